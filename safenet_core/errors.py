@@ -1,0 +1,74 @@
+"""The exceptions SafeNet raises on bad input.
+
+Every error a user can cause derives from :class:`SafenetError`, so a caller (the CLI, the
+workbench) catches one class and shows its message; anything else is a bug::
+
+    SafenetError                 base; the message says what is wrong and where
+    ├── ParseError               STL text that does not parse (line, column, caret)
+    ├── FormulaError             a formula tree built with invalid parts (e.g. an interval b < a)
+    ├── TraceError               a trace that cannot be evaluated (missing signal, NaN, ragged)
+    ├── ConfigError              an invalid option value (names the option in backticks)
+    └── MissingExtraError        an optional dependency is not installed (names the pip command)
+
+All of them are also ``ValueError`` (``MissingExtraError`` is an ``ImportError``), so code written
+against the standard exceptions keeps working.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "ConfigError",
+    "FormulaError",
+    "MissingExtraError",
+    "ParseError",
+    "SafenetError",
+    "TraceError",
+]
+
+
+class SafenetError(Exception):
+    """Base class of every error caused by user input."""
+
+
+class FormulaError(SafenetError, ValueError):
+    """A formula tree was built from invalid parts."""
+
+
+class TraceError(SafenetError, ValueError):
+    """A trace cannot be evaluated: a signal is missing, ragged, NaN or not numeric."""
+
+
+class ConfigError(SafenetError, ValueError):
+    """An option has an invalid value."""
+
+
+class MissingExtraError(SafenetError, ImportError):
+    """An optional dependency is missing; the message names the ``pip install`` command."""
+
+
+class ParseError(SafenetError, ValueError):
+    """STL text that does not parse.
+
+    Attributes:
+        message: What is wrong, in one sentence.
+        line: 1-based line of the problem.
+        column: 1-based column of the problem.
+        source: The full text that was parsed.
+    """
+
+    def __init__(self, message: str, *, line: int, column: int, source: str) -> None:
+        self.message = message
+        self.line = line
+        self.column = column
+        self.source = source
+        super().__init__(self.render())
+
+    def render(self) -> str:
+        """The message, the offending source line and a caret under the problem."""
+        lines = self.source.splitlines() or [""]
+        text = lines[self.line - 1] if 0 < self.line <= len(lines) else ""
+        gutter = f"{self.line} | "
+        # Tabs would misplace the caret; show them as single spaces.
+        shown = text.replace("\t", " ")
+        caret = " " * (len(gutter) + self.column - 1) + "^"
+        return f"line {self.line}, column {self.column}: {self.message}\n{gutter}{shown}\n{caret}"

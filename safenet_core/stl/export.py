@@ -1,0 +1,68 @@
+"""Formulas in the syntax of other STL tools, for users who cross-check or migrate.
+
+Only the syntax is translated; see :mod:`safenet_core.stl.semantics` for the conventions under
+which RTAMT's discrete-time offline monitor gives the same robustness as ours.
+"""
+
+from __future__ import annotations
+
+from safenet_core.errors import FormulaError
+from safenet_core.stl.formula import (
+    Always,
+    And,
+    BoolConst,
+    Compare,
+    Eventually,
+    Formula,
+    Implies,
+    Interval,
+    Next,
+    Not,
+    Or,
+    Until,
+    Var,
+)
+from safenet_core.stl.printer import format_number
+
+__all__ = ["to_rtamt"]
+
+_RTAMT_CMP = {"<": "<", "<=": "<=", ">": ">", ">=": ">=", "==": "==", "!=": "!=="}
+
+
+def _rtamt_interval(iv: Interval) -> str:
+    if iv.is_default:
+        return ""
+    if iv.hi is None:
+        raise FormulaError(f"RTAMT has no half-open interval [{iv.lo},∞)")
+    return f"[{iv.lo}:{iv.hi}]"
+
+
+def to_rtamt(formula: Formula) -> str:
+    """RTAMT specification text (``always[a:b]``, ``until``, ``!==`` …), fully parenthesised.
+
+    Raises:
+        FormulaError: For ``true``/``false`` and ``[a,∞)`` intervals, which RTAMT cannot express.
+    """
+    match formula:
+        case BoolConst():
+            raise FormulaError("RTAMT has no Boolean constants")
+        case Compare(op=op, left=a, right=b):
+            side = [t.name if isinstance(t, Var) else format_number(t.value) for t in (a, b)]
+            return f"({side[0]} {_RTAMT_CMP[op.value]} {side[1]})"
+        case Not(arg=g):
+            return f"(not {to_rtamt(g)})"
+        case And(args=gs):
+            return "(" + " and ".join(to_rtamt(g) for g in gs) + ")"
+        case Or(args=gs):
+            return "(" + " or ".join(to_rtamt(g) for g in gs) + ")"
+        case Implies(left=a, right=b):
+            return f"({to_rtamt(a)} -> {to_rtamt(b)})"
+        case Always(arg=g, interval=iv):
+            return f"(always{_rtamt_interval(iv)}{to_rtamt(g)})"
+        case Eventually(arg=g, interval=iv):
+            return f"(eventually{_rtamt_interval(iv)}{to_rtamt(g)})"
+        case Next(arg=g):
+            return f"(next{to_rtamt(g)})"
+        case Until(left=a, right=b, interval=iv):
+            return f"({to_rtamt(a)} until{_rtamt_interval(iv)} {to_rtamt(b)})"
+    raise TypeError(f"not a formula: {formula!r}")

@@ -1,0 +1,396 @@
+"""STL text to formula tree: a tokenizer and a recursive-descent parser.
+
+Accepted spellings (any mix in one formula):
+
+=========  ==========================================
+and        ``∧  &  &&  and  /\\``
+or         ``∨  |  ||  or  \\/``
+not        ``¬  !  ~  not``
+implies    ``⇒  →  ->  =>  implies``
+compare    ``<  <=  ≤  >  >=  ≥  =  ==  ≠  !=  !==``
+temporal   ``G F X U`` and ``always eventually next until``; bounds ``[a,b]``, ``_[a,b]``,
+           ``[a, b]``, ``[a:b]``, ``[a,inf]``, ``[a,∞)``
+constants  ``true false``, integers and decimals (``3``, ``-2``, ``0.5``, ``1e3``)
+=========  ==========================================
+
+Grammar, loosest first (``U`` and ``⇒`` are right-associative)::
+
+    implies := or ( IMPLIES implies )?
+    or      := and ( OR and )*
+    and     := until ( AND until )*
+    until   := unary ( UNTIL interval? until )?
+    unary   := NOT unary | (G|F) interval? unary | X unary | primary
+    primary := "(" implies ")" | "true" | "false" | term CMP term
+    term    := NAME | "-"? NUMBER
+
+Single letters are common signal names (blocks ``A``-``Z``, ``a``-``z``), so ``G``, ``F``, ``X``
+and ``U`` are operators only where the grammar needs one: a letter directly followed by a
+comparison operator is a signal (``G = 0``, ``(F ≠ 0)``), and ``U`` is ``until`` exactly when it
+follows a complete operand. ``G[1,2](U = 0)`` and ``(R = 0) U (F ≠ 0)`` therefore parse as
+written. The words (``and``, ``always`` …) are reserved and cannot name a signal.
+"""
+
+from __future__ import annotations
+
+import enum
+import re
+from dataclasses import dataclass
+
+from safenet_core.errors import FormulaError, ParseError
+from safenet_core.stl.formula import (
+    FALSE,
+    TRUE,
+    Always,
+    And,
+    CmpOp,
+    Compare,
+    Const,
+    Eventually,
+    Formula,
+    Implies,
+    Interval,
+    Next,
+    Not,
+    Or,
+    Term,
+    Until,
+    Var,
+)
+
+__all__ = ["parse"]
+
+
+class _K(enum.Enum):
+    NAME = "name"
+    NUMBER = "number"
+    AND = "and"
+    OR = "or"
+    NOT = "not"
+    IMPLIES = "implies"
+    CMP = "comparison"
+    LPAREN = "'('"
+    RPAREN = "')'"
+    LBRACK = "'['"
+    RBRACK = "']'"
+    SEP = "','"
+    MINUS = "'-'"
+    INF = "'inf'"
+    EOF = "end of input"
+
+
+@dataclass(frozen=True, slots=True)
+class _Tok:
+    kind: _K
+    text: str
+    pos: int
+    cmp: CmpOp | None = None
+
+
+# Longest spellings first so that '&&' wins over '&' and '!==' over '!='.
+_SYMBOLS: list[tuple[str, _K, CmpOp | None]] = [
+    ("!==", _K.CMP, CmpOp.NE),
+    ("&&", _K.AND, None),
+    ("/\\", _K.AND, None),
+    ("||", _K.OR, None),
+    ("\\/", _K.OR, None),
+    ("->", _K.IMPLIES, None),
+    ("=>", _K.IMPLIES, None),
+    ("<=", _K.CMP, CmpOp.LE),
+    (">=", _K.CMP, CmpOp.GE),
+    ("==", _K.CMP, CmpOp.EQ),
+    ("!=", _K.CMP, CmpOp.NE),
+    ("∧", _K.AND, None),
+    ("&", _K.AND, None),
+    ("∨", _K.OR, None),
+    ("|", _K.OR, None),
+    ("¬", _K.NOT, None),
+    ("!", _K.NOT, None),
+    ("~", _K.NOT, None),
+    ("⇒", _K.IMPLIES, None),
+    ("→", _K.IMPLIES, None),
+    ("≤", _K.CMP, CmpOp.LE),
+    ("≥", _K.CMP, CmpOp.GE),
+    ("≠", _K.CMP, CmpOp.NE),
+    ("<", _K.CMP, CmpOp.LT),
+    (">", _K.CMP, CmpOp.GT),
+    ("=", _K.CMP, CmpOp.EQ),
+    ("(", _K.LPAREN, None),
+    (")", _K.RPAREN, None),
+    ("[", _K.LBRACK, None),
+    ("]", _K.RBRACK, None),
+    (",", _K.SEP, None),
+    (":", _K.SEP, None),
+    ("-", _K.MINUS, None),
+    ("∞", _K.INF, None),
+]
+
+_WORDS = {
+    "and": _K.AND,
+    "or": _K.OR,
+    "not": _K.NOT,
+    "implies": _K.IMPLIES,
+    "inf": _K.INF,
+}
+# Words that are operators or constants wherever they appear; never signal names.
+_RESERVED = frozenset({*_WORDS, "true", "false", "always", "eventually", "next", "until"})
+
+_NAME_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+_NUMBER_RE = re.compile(r"(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+
+_PREFIX_G = frozenset({"G", "G_", "always"})
+_PREFIX_F = frozenset({"F", "F_", "eventually"})
+_PREFIX_X = frozenset({"X", "next"})
+_INFIX_U = frozenset({"U", "U_", "until"})
+
+
+def _tokenize(src: str) -> list[_Tok]:
+    toks: list[_Tok] = []
+    i, n = 0, len(src)
+    while i < n:
+        c = src[i]
+        if c.isspace():
+            i += 1
+            continue
+        m = _NAME_RE.match(src, i)
+        if m:
+            word = m.group()
+            kind = _WORDS.get(word, _K.NAME)
+            toks.append(_Tok(kind, word, i))
+            i = m.end()
+            continue
+        m = _NUMBER_RE.match(src, i)
+        if m:
+            toks.append(_Tok(_K.NUMBER, m.group(), i))
+            i = m.end()
+            continue
+        for text, kind, cmp in _SYMBOLS:
+            if src.startswith(text, i):
+                toks.append(_Tok(kind, text, i, cmp))
+                i += len(text)
+                break
+        else:
+            raise _error(src, i, f"unexpected character {c!r}")
+    toks.append(_Tok(_K.EOF, "", n))
+    return toks
+
+
+def _error(src: str, pos: int, message: str) -> ParseError:
+    line = src.count("\n", 0, pos) + 1
+    column = pos - (src.rfind("\n", 0, pos) + 1) + 1
+    return ParseError(message, line=line, column=column, source=src)
+
+
+def _describe(t: _Tok) -> str:
+    return "end of input" if t.kind is _K.EOF else repr(t.text)
+
+
+class _Parser:
+    def __init__(self, src: str) -> None:
+        self.src = src
+        self.toks = _tokenize(src)
+        self.i = 0
+
+    # -- helpers
+
+    @property
+    def tok(self) -> _Tok:
+        return self.toks[self.i]
+
+    def peek(self, k: int = 1) -> _Tok:
+        return self.toks[min(self.i + k, len(self.toks) - 1)]
+
+    def advance(self) -> _Tok:
+        t = self.toks[self.i]
+        self.i = min(self.i + 1, len(self.toks) - 1)
+        return t
+
+    def fail(self, message: str, tok: _Tok | None = None) -> ParseError:
+        return _error(self.src, (tok or self.tok).pos, message)
+
+    def expect(self, kind: _K, what: str) -> _Tok:
+        if self.tok.kind is not kind:
+            raise self.fail(f"expected {what}, found {_describe(self.tok)}")
+        return self.advance()
+
+    def is_word(self, t: _Tok, words: frozenset[str]) -> bool:
+        return t.kind is _K.NAME and t.text in words
+
+    # -- grammar
+
+    def parse(self) -> Formula:
+        if self.tok.kind is _K.EOF:
+            raise self.fail("empty formula")
+        f = self.implies()
+        if self.tok.kind is not _K.EOF:
+            if self.tok.kind is _K.RPAREN:
+                raise self.fail("unmatched ')'")
+            raise self.fail(f"unexpected {_describe(self.tok)} after a complete formula")
+        return f
+
+    def implies(self) -> Formula:
+        left = self.or_()
+        if self.tok.kind is _K.IMPLIES:
+            self.advance()
+            return Implies(left, self.implies())
+        return left
+
+    def or_(self) -> Formula:
+        args = [self.and_()]
+        while self.tok.kind is _K.OR:
+            self.advance()
+            args.append(self.and_())
+        return args[0] if len(args) == 1 else Or(tuple(args))
+
+    def and_(self) -> Formula:
+        args = [self.until()]
+        while self.tok.kind is _K.AND:
+            self.advance()
+            args.append(self.until())
+        return args[0] if len(args) == 1 else And(tuple(args))
+
+    def until(self) -> Formula:
+        left = self.unary()
+        if self.is_word(self.tok, _INFIX_U):
+            op = self.advance()
+            interval = self.interval(op)
+            return Until(left, self.until(), interval)
+        return left
+
+    def unary(self) -> Formula:
+        t = self.tok
+        if t.kind is _K.NOT:
+            self.advance()
+            return Not(self.operand(t))
+        # A letter followed by a comparison is a signal, never an operator.
+        if t.kind is _K.NAME and self.peek().kind is not _K.CMP:
+            if t.text in _PREFIX_G or t.text in _PREFIX_F:
+                self.advance()
+                interval = self.interval(t)
+                arg = self.operand(t)
+                return Always(arg, interval) if t.text in _PREFIX_G else Eventually(arg, interval)
+            if t.text in _PREFIX_X:
+                self.advance()
+                if self.tok.kind is _K.LBRACK:
+                    raise self.fail("X (next) takes no interval; write F[k,k] for 'at step k'")
+                return Next(self.operand(t))
+        return self.primary()
+
+    def operand(self, op: _Tok) -> Formula:
+        if self.tok.kind in (_K.EOF, _K.RPAREN, _K.AND, _K.OR, _K.IMPLIES):
+            hint = ""
+            if len(op.text) == 1 and op.text.isalpha():
+                hint = f" (a signal named {op.text} must be compared, e.g. {op.text} = 0)"
+            raise self.fail(f"expected a formula after {op.text!r}{hint}")
+        return self.unary()
+
+    def interval(self, op: _Tok) -> Interval:
+        if self.tok.kind is not _K.LBRACK:
+            if op.text.endswith("_"):
+                raise self.fail(f"expected '[' after {op.text!r}")
+            return Interval()
+        open_ = self.advance()
+        lo_tok = self.tok
+        lo = self.int_bound()
+        self.expect(_K.SEP, "',' between the interval bounds")
+        hi_tok = self.tok
+        hi = self.upper_bound()
+        if self.tok.kind is _K.RPAREN and hi is None:
+            self.advance()  # [a,∞) is fine
+        else:
+            self.expect(_K.RBRACK, "']' to close the interval")
+        if hi is not None and hi < lo:
+            raise self.fail(f"interval [{lo},{hi}] ends before it starts", hi_tok)
+        try:
+            return Interval(lo, hi)
+        except FormulaError as e:  # pragma: no cover - bounds are checked above
+            raise self.fail(str(e), lo_tok or open_) from None
+
+    def upper_bound(self) -> int | None:
+        if self.tok.kind is _K.INF:
+            self.advance()
+            return None
+        return self.int_bound()
+
+    def int_bound(self) -> int:
+        t = self.tok
+        if t.kind is _K.MINUS:
+            raise self.fail("interval bounds must be non-negative")
+        if t.kind is not _K.NUMBER:
+            raise self.fail(f"expected an integer interval bound, found {_describe(t)}")
+        if not t.text.isdigit():
+            raise self.fail(f"interval bounds are integer steps, got {t.text}")
+        self.advance()
+        return int(t.text)
+
+    def primary(self) -> Formula:
+        t = self.tok
+        if t.kind is _K.LPAREN:
+            self.advance()
+            if self.tok.kind is _K.RPAREN:
+                raise self.fail("empty parentheses")
+            f = self.implies()
+            if self.tok.kind is not _K.RPAREN:
+                if self.tok.kind is _K.EOF:
+                    raise self.fail(
+                        f"expected ')' to close the '(' at column {self._column(t)}, found end of input"
+                    )
+                raise self.fail(f"expected ')' or an operator, found {_describe(self.tok)}")
+            self.advance()
+            return f
+        if t.kind is _K.NAME and t.text in ("true", "false") and self.peek().kind is not _K.CMP:
+            self.advance()
+            return TRUE if t.text == "true" else FALSE
+        left = self.term()
+        if self.tok.kind is not _K.CMP:
+            if isinstance(left, Var):
+                raise self.fail(
+                    f"expected a comparison operator after signal {left.name!r}, found {_describe(self.tok)}"
+                )
+            raise self.fail(f"expected a comparison operator, found {_describe(self.tok)}")
+        op = self.advance()
+        right = self.term()
+        if self.tok.kind is _K.CMP:
+            raise self.fail("chained comparisons are not supported; join them with ∧ (e.g. 0 <= x ∧ x <= 3)")
+        assert op.cmp is not None
+        return Compare(op.cmp, left, right)
+
+    def term(self) -> Term:
+        t = self.tok
+        if t.kind is _K.NAME:
+            if t.text in _RESERVED:
+                raise self.fail(f"{t.text!r} is a keyword and cannot name a signal")
+            self.advance()
+            return Var(t.text)
+        negative = False
+        if t.kind is _K.MINUS:
+            self.advance()
+            negative = True
+            if self.tok.kind is not _K.NUMBER:
+                raise self.fail("'-' must be followed by a number (arithmetic on signals is not supported)")
+        if self.tok.kind is _K.NUMBER:
+            num = self.tok
+            value = float(self.advance().text)
+            if value == float("inf"):
+                raise self.fail(f"number {num.text} is too large", num)
+            return Const(-value if negative else value)
+        if t.kind in _WORDS.values() or t.kind is _K.NOT:
+            raise self.fail(f"expected a formula, found {_describe(t)}")
+        raise self.fail(f"expected a signal name or a number, found {_describe(t)}")
+
+    def _column(self, t: _Tok) -> int:
+        return t.pos - (self.src.rfind("\n", 0, t.pos) + 1) + 1
+
+
+def parse(text: str) -> Formula:
+    """Parse STL text into a formula tree.
+
+    Args:
+        text: The formula, in any of the spellings in this module's docstring.
+
+    Raises:
+        ParseError: With the message, 1-based line and column, and a caret display
+            (``str(err)``).
+    """
+    if not isinstance(text, str):
+        raise TypeError(f"parse() takes a str, got {type(text).__name__}")
+    return _Parser(text).parse()

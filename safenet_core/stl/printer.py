@@ -1,0 +1,151 @@
+"""Canonical text for formulas, in a Unicode style (as the paper writes) and an ASCII style.
+
+The output always parses back to the same tree: ``parse(to_text(f, style)) == f`` for both
+styles. Parentheses are added only where precedence needs them, plus around comparisons that are
+operands of a temporal operator or of ``¬`` (``G[1,1](D = 0)``, ``(A = 0) U (C ≠ 0)``), which is
+how the paper writes them.
+
+Precedence, loosest first: ``⇒`` (right-associative), ``∨``, ``∧``, ``U`` (right-associative),
+then the prefix operators ``¬ G F X``, then comparisons.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from safenet_core.stl.formula import (
+    Always,
+    And,
+    BoolConst,
+    CmpOp,
+    Compare,
+    Eventually,
+    Formula,
+    Implies,
+    Interval,
+    Next,
+    Not,
+    Or,
+    Term,
+    Until,
+    Var,
+)
+
+__all__ = ["Style", "format_number", "to_text"]
+
+Style = Literal["unicode", "ascii"]
+
+_UNICODE: dict[object, str] = {
+    "and": " ∧ ",
+    "or": " ∨ ",
+    "implies": " ⇒ ",
+    "not": "¬",
+    "inf": "∞",
+    CmpOp.LT: "<",
+    CmpOp.LE: "≤",
+    CmpOp.GT: ">",
+    CmpOp.GE: "≥",
+    CmpOp.EQ: "=",
+    CmpOp.NE: "≠",
+}
+_ASCII: dict[object, str] = {
+    "and": " & ",
+    "or": " | ",
+    "implies": " -> ",
+    "not": "!",
+    "inf": "inf",
+    **{op: op.value for op in CmpOp},
+}
+
+# Binding strength: higher binds tighter.
+_IMPLIES, _OR, _AND, _UNTIL, _PREFIX, _ATOM = range(6)
+
+
+def to_text(formula: Formula, style: Style = "unicode") -> str:
+    """Print a formula canonically.
+
+    Args:
+        formula: The formula tree.
+        style: ``"unicode"`` (``∧ ∨ ¬ ⇒ ≤ ≥ ≠ =``) or ``"ascii"`` (``& | ! -> <= >= != ==``).
+    """
+    table = _UNICODE if style == "unicode" else _ASCII
+    return _fmt(formula, table)
+
+
+def format_number(v: float) -> str:
+    """Shortest text for a constant: ``3`` rather than ``3.0``, ``0.25``, ``1e+20``."""
+    if v.is_integer() and abs(v) < 1e16:
+        return str(int(v))
+    return repr(v)
+
+
+def _term(t: Term) -> str:
+    return t.name if isinstance(t, Var) else format_number(t.value)
+
+
+def _interval(iv: Interval, table: dict[object, str]) -> str:
+    if iv.is_default:
+        return ""
+    hi = table["inf"] if iv.hi is None else str(iv.hi)
+    return f"[{iv.lo},{hi}]"
+
+
+def _level(f: Formula) -> int:
+    match f:
+        case Implies():
+            return _IMPLIES
+        case Or():
+            return _OR
+        case And():
+            return _AND
+        case Until():
+            return _UNTIL
+        case Not() | Always() | Eventually() | Next():
+            return _PREFIX
+        case _:
+            return _ATOM
+
+
+def _wrap(f: Formula, table: dict[object, str], *, above: int) -> str:
+    """Print ``f`` as an operand; parenthesise unless it binds strictly tighter than ``above``."""
+    text = _fmt(f, table)
+    return text if _level(f) > above else f"({text})"
+
+
+def _operand(f: Formula, table: dict[object, str], *, sep: str = "") -> str:
+    """Operand of a prefix operator or of ``U``: all but prefix forms get parentheses.
+
+    ``sep`` goes before a prefix-form operand, so that ``G`` then ``F`` prints as ``G F(…)``
+    rather than the identifier ``GF``.
+    """
+    if _level(f) == _PREFIX:
+        return sep + _fmt(f, table)
+    return f"({_fmt(f, table)})"
+
+
+def _fmt(f: Formula, table: dict[object, str]) -> str:
+    match f:
+        case BoolConst(value=v):
+            return "true" if v else "false"
+        case Compare(op=op, left=a, right=b):
+            return f"{_term(a)} {table[op]} {_term(b)}"
+        case Not(arg=g):
+            return table["not"] + _operand(g, table)
+        case And(args=gs):
+            # Nested conjunctions keep their parentheses so the tree shape round-trips.
+            return table["and"].join(_wrap(g, table, above=_AND) for g in gs)
+        case Or(args=gs):
+            return table["or"].join(_wrap(g, table, above=_OR) for g in gs)
+        case Implies(left=a, right=b):
+            # Right-associative: a ⇒ (b ⇒ c) prints as a ⇒ b ⇒ c.
+            return f"{_wrap(a, table, above=_IMPLIES)}{table['implies']}{_fmt(b, table)}"
+        case Always(arg=g, interval=iv):
+            return f"G{_interval(iv, table)}{_operand(g, table, sep=' ')}"
+        case Eventually(arg=g, interval=iv):
+            return f"F{_interval(iv, table)}{_operand(g, table, sep=' ')}"
+        case Next(arg=g):
+            return f"X{_operand(g, table, sep=' ')}"
+        case Until(left=a, right=b, interval=iv):
+            right = _fmt(b, table) if isinstance(b, Until) else _operand(b, table)
+            return f"{_operand(a, table)} U{_interval(iv, table)} {right}"
+    raise TypeError(f"not a formula: {f!r}")

@@ -1,0 +1,252 @@
+"""The parser: every spelling the paper and ASCII users write, single-letter signals, errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from stl_strategies import formulas
+
+from safenet_core.errors import ParseError
+from safenet_core.stl import (
+    Always,
+    And,
+    CmpOp,
+    Compare,
+    Const,
+    Eventually,
+    Implies,
+    Interval,
+    Next,
+    Not,
+    Or,
+    Until,
+    Var,
+    parse,
+    to_text,
+)
+
+GOLDEN = Path(__file__).parent / "golden"
+
+
+def eq(name: str, v: float) -> Compare:
+    return Compare(CmpOp.EQ, Var(name), Const(v))
+
+
+def ne(name: str, v: float) -> Compare:
+    return Compare(CmpOp.NE, Var(name), Const(v))
+
+
+@pytest.mark.parametrize(
+    "text",
+    ["a > 0 ∧ b > 0", "a > 0 & b > 0", "a > 0 && b > 0", "a > 0 and b > 0", r"a > 0 /\ b > 0"],
+)
+def test_and_spellings(text: str) -> None:
+    assert parse(text) == And((Compare.of("a", ">", 0), Compare.of("b", ">", 0)))
+
+
+@pytest.mark.parametrize("text", ["a > 0 ∨ b > 0", "a > 0 | b > 0", "a > 0 || b > 0", "a > 0 or b > 0"])
+def test_or_spellings(text: str) -> None:
+    assert parse(text) == Or((Compare.of("a", ">", 0), Compare.of("b", ">", 0)))
+
+
+@pytest.mark.parametrize("text", ["¬(a > 0)", "!(a > 0)", "~(a > 0)", "not (a > 0)", "not a > 0"])
+def test_not_spellings(text: str) -> None:
+    assert parse(text) == Not(Compare.of("a", ">", 0))
+
+
+@pytest.mark.parametrize("text", ["a > 0 ⇒ b > 0", "a > 0 -> b > 0", "a > 0 => b > 0", "a > 0 implies b > 0"])
+def test_implies_spellings(text: str) -> None:
+    assert parse(text) == Implies(Compare.of("a", ">", 0), Compare.of("b", ">", 0))
+
+
+@pytest.mark.parametrize(
+    ("text", "op"),
+    [
+        ("x ≠ 1", "!="),
+        ("x != 1", "!="),
+        ("x !== 1", "!="),
+        ("x ≤ 1", "<="),
+        ("x <= 1", "<="),
+        ("x ≥ 1", ">="),
+        ("x >= 1", ">="),
+        ("x = 1", "=="),
+        ("x == 1", "=="),
+        ("x < 1", "<"),
+        ("x > 1", ">"),
+    ],
+)
+def test_comparison_spellings(text: str, op: str) -> None:
+    assert parse(text) == Compare.of("x", op, 1)
+
+
+@pytest.mark.parametrize(
+    "text", ["G[1,2](x > 0)", "G_[1,2](x > 0)", "G[1, 2](x > 0)", "G[1:2](x > 0)", "always[1,2](x > 0)"]
+)
+def test_interval_spellings(text: str) -> None:
+    assert parse(text) == Always(Compare.of("x", ">", 0), Interval(1, 2))
+
+
+def test_unbounded_and_half_open_intervals() -> None:
+    body = Compare.of("x", ">", 0)
+    assert parse("F(x > 0)") == Eventually(body)
+    assert parse("F[2,inf](x > 0)") == Eventually(body, Interval(2, None))
+    assert parse("F[2,∞)(x > 0)") == Eventually(body, Interval(2, None))
+    assert parse("eventually (x > 0)") == Eventually(body)
+
+
+def test_decimal_negative_and_exponent_constants() -> None:
+    assert parse("x >= 0.0") == Compare.of("x", ">=", 0)
+    assert parse("x > -2.5") == Compare.of("x", ">", -2.5)
+    assert parse("x < 1e3") == Compare.of("x", "<", 1000)
+    assert parse("x < .5") == Compare.of("x", "<", 0.5)
+    assert parse("3 < x") == Compare(CmpOp.LT, Const(3), Var("x"))
+    assert parse("x < y") == Compare(CmpOp.LT, Var("x"), Var("y"))
+
+
+def test_paper_block_world_example() -> None:
+    f = parse("(A = 0) U (C ≠ 0) ∧ G[1,1](D = 0) ∧ (E = 0) U (D ≠ 0)")
+    assert f == And(
+        (
+            Until(eq("A", 0), ne("C", 0)),
+            Always(eq("D", 0), Interval(1, 1)),
+            Until(eq("E", 0), ne("D", 0)),
+        )
+    )
+
+
+def test_paper_prompt_example_with_block_named_f() -> None:
+    f = parse("G[1,2](E = 0) ∧ F[3,5](E ≠ 0) ∧ (R = 0) U (F ≠ 0) ∧ F[1,2](M ≠ 0)")
+    assert f == And(
+        (
+            Always(eq("E", 0), Interval(1, 2)),
+            Eventually(ne("E", 0), Interval(3, 5)),
+            Until(eq("R", 0), ne("F", 0)),
+            Eventually(ne("M", 0), Interval(1, 2)),
+        )
+    )
+
+
+def test_paper_rtamt_style_spelling_from_the_experiments_section() -> None:
+    # Section V-C writes the same formula as (A == 0)U(C! = 0) ... with a space inside "!=".
+    f = parse("(A == 0)U(C != 0) ∧ G[1, 1](D == 0) ∧ (E == 0)U(D != 0)")
+    assert f == parse("(A = 0) U (C ≠ 0) ∧ G[1,1](D = 0) ∧ (E = 0) U (D ≠ 0)")
+
+
+def test_paper_path_planning_example() -> None:
+    f = parse(
+        "G((x ≥ 0.0 ∧ x ≤ 3.0 ∧ y ≥ 0.0 ∧ y ≤ 3.0) ∧ ¬(x = 2.0 ∧ y = 1.0)) ∧ "
+        "F_[8,10](x = 0.0 ∧ y = 1.0) ∧ G_[0,7] ¬(x = 0.0 ∧ y = 1.0)"
+    )
+    assert isinstance(f, And) and len(f.args) == 3
+    goal = And((eq("x", 0), eq("y", 1)))
+    assert f.args[1] == Eventually(goal, Interval(8, 10))
+    assert f.args[2] == Always(Not(goal), Interval(0, 7))
+
+
+@pytest.mark.parametrize("letter", ["G", "F", "U", "X"])
+def test_operator_letters_as_signals(letter: str) -> None:
+    """Blocks are named A-Z: a letter followed by a comparison is always a signal."""
+    assert parse(f"{letter} = 0") == eq(letter, 0)
+    assert parse(f"G[1,2]({letter} = 0)") == Always(eq(letter, 0), Interval(1, 2))
+    assert parse(f"(R = 0) U ({letter} ≠ 0)") == Until(eq("R", 0), ne(letter, 0))
+    assert parse(f"({letter} = 0) U (R ≠ 0)") == Until(eq(letter, 0), ne("R", 0))
+    assert parse(f"F[1,2]({letter} ≠ 0)") == Eventually(ne(letter, 0), Interval(1, 2))
+
+
+def test_letters_decided_by_grammar_not_by_guessing() -> None:
+    # U after a complete operand is until; G before an operand is always; X before one is next.
+    assert parse("U = 0 U X = 1") == Until(eq("U", 0), eq("X", 1))
+    assert parse("G G = 1") == Always(eq("G", 1))
+    assert parse("X X = 1") == Next(eq("X", 1))
+    assert parse("F F ≠ 0") == Eventually(ne("F", 0))
+    assert parse("(G = 0) U[1,3] (F = 0)") == Until(eq("G", 0), eq("F", 0), Interval(1, 3))
+
+
+def test_precedence() -> None:
+    a, b, c = (Compare.of(s, ">", 0) for s in "abc")
+    assert parse("a > 0 ∨ b > 0 ∧ c > 0") == Or((a, And((b, c))))
+    assert parse("a > 0 ∧ b > 0 U c > 0") == And((a, Until(b, c)))
+    assert parse("a > 0 ⇒ b > 0 ⇒ c > 0") == Implies(a, Implies(b, c))
+    assert parse("a > 0 U b > 0 U c > 0") == Until(a, Until(b, c))
+    assert parse("¬a > 0 ∧ b > 0") == And((Not(a), b))
+    assert parse("G a > 0 ∧ b > 0") == And((Always(a), b))
+    assert parse("((a > 0))") == a
+
+
+def test_nary_chains_and_parenthesised_groups_keep_their_shape() -> None:
+    a, b, c = (Compare.of(s, ">", 0) for s in "abc")
+    assert parse("a > 0 ∧ b > 0 ∧ c > 0") == And((a, b, c))
+    assert parse("(a > 0 ∧ b > 0) ∧ c > 0") == And((And((a, b)), c))
+
+
+def test_multiline_input() -> None:
+    assert parse("G[0,3](x > 0)\n  ∧ F[1,2](y = 1)") == parse("G[0,3](x > 0) ∧ F[1,2](y = 1)")
+
+
+@settings(max_examples=400, deadline=None)
+@given(formulas())
+def test_round_trip_unicode_and_ascii(f) -> None:  # type: ignore[no-untyped-def]
+    assert parse(to_text(f)) == f
+    assert parse(to_text(f, "ascii")) == f
+    assert to_text(parse(to_text(f))) == to_text(f)
+
+
+def test_printer_matches_the_papers_notation() -> None:
+    text = "(A = 0) U (C ≠ 0) ∧ G[1,1](D = 0) ∧ (E = 0) U (D ≠ 0)"
+    assert to_text(parse(text)) == text
+    assert to_text(parse(text), "ascii") == "(A == 0) U (C != 0) & G[1,1](D == 0) & (E == 0) U (D != 0)"
+    assert to_text(parse("G_[0,7] ¬(x = 0.0 ∧ y = 1.0)")) == "G[0,7] ¬(x = 0 ∧ y = 1)"
+
+
+# Each case: (golden file stem, bad input). Regenerate the files after an intended change with
+#   SAFENET_REGEN_GOLDEN=1 .venv/bin/pytest tests/safenet_core/stl/test_parser.py -k golden
+ERROR_CASES = [
+    ("unclosed_paren", "G[1,2](U = 0"),
+    ("missing_operand", "x <"),
+    ("reversed_interval", "G[5,2](x > 0)"),
+    ("operator_without_operand", "x > 0 ∧ G"),
+    ("chained_comparison", "0 <= x <= 3"),
+    ("bad_character", "x > 0 $ y"),
+    ("empty", ""),
+    ("decimal_bound", "F[1.5,3](x > 0)"),
+    ("negative_bound", "F[-1,3](x > 0)"),
+    ("keyword_as_signal", "and = 3"),
+    ("next_with_interval", "X[1,2](x > 0)"),
+    ("unmatched_close", "x > 0)"),
+    ("bare_signal", "G[0,3](x)"),
+    ("second_line", "G[0,3](x > 0) ∧\n  F[1,2](y = )"),
+    ("trailing_junk", "x > 0 y > 0"),
+    ("huge_constant", "x < 1e999"),
+]
+
+
+@pytest.mark.parametrize(("name", "text"), ERROR_CASES, ids=[c[0] for c in ERROR_CASES])
+def test_parse_error_golden(name: str, text: str) -> None:
+    import os
+
+    with pytest.raises(ParseError) as info:
+        parse(text)
+    err = info.value
+    assert err.line >= 1 and err.column >= 1
+    assert err.source == text
+    path = GOLDEN / f"parse_error_{name}.txt"
+    rendered = str(err) + "\n"
+    if os.environ.get("SAFENET_REGEN_GOLDEN"):
+        path.write_text(rendered, encoding="utf-8")
+    assert rendered == path.read_text(encoding="utf-8")
+
+
+def test_caret_points_at_the_problem() -> None:
+    with pytest.raises(ParseError) as info:
+        parse("G[0,3](x > 0) ∧ F[1,2](y $ 1)")
+    err = info.value
+    assert (err.line, err.column) == (1, 26)
+    source_line, caret_line = str(err).splitlines()[1:]
+    assert caret_line.index("^") == source_line.index("$")
+
+
+def test_parse_rejects_non_strings() -> None:
+    with pytest.raises(TypeError, match="takes a str"):
+        parse(3)  # type: ignore[arg-type]

@@ -1,0 +1,286 @@
+"""Semantics: hand-checked cases, algebraic properties, fast kernels against naive definitions."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from stl_strategies import formulas, intervals, traces
+
+from safenet_core.errors import TraceError
+from safenet_core.stl import (
+    Always,
+    And,
+    Eventually,
+    Formula,
+    Implies,
+    Interval,
+    Monitor,
+    Next,
+    Not,
+    Or,
+    Until,
+    evaluate,
+    parse,
+    robustness,
+    robustness_signal,
+    satisfaction_signal,
+    satisfied,
+)
+from safenet_core.stl.formula import BoolConst, CmpOp, Compare, Const, Var
+from safenet_core.stl.windows import naive_window_reduce, until_unbounded, window_reduce
+
+INF = math.inf
+
+
+def rob(text: str, **signals: list[float]) -> list[float]:
+    return robustness_signal(parse(text), signals)[0].tolist()
+
+
+def sat(text: str, **signals: list[float]) -> list[bool]:
+    return satisfaction_signal(parse(text), signals)[0].tolist()
+
+
+# --------------------------------------------------------------------------- hand-checked
+
+
+def test_atoms_follow_section_iii_a() -> None:
+    x = [0.0, 1.0, 2.0, 3.0]
+    assert rob("x > 1", x=x) == [-1, 0, 1, 2]
+    assert rob("x < 1", x=x) == [1, 0, -1, -2]
+    assert rob("x >= 1", x=x) == [-1, 0, 1, 2]
+    assert rob("x <= 1", x=x) == [1, 0, -1, -2]
+    assert rob("x = 1", x=x) == [-1, 0, -1, -2]
+    assert rob("x ≠ 1", x=x) == [1, 0, 1, 2]
+    assert sat("x > 1", x=x) == [False, False, True, True]
+    assert sat("x >= 1", x=x) == [False, True, True, True]
+    assert sat("x = 1", x=x) == [False, True, False, False]
+    assert sat("x ≠ 1", x=x) == [True, False, True, True]
+
+
+def test_windows_are_cut_at_the_trace_end() -> None:
+    x = [0.0, 1.0, 2.0]
+    assert rob("G[1,5](x > 0)", x=x) == [1, 2, INF]
+    assert rob("F[1,5](x > 0)", x=x) == [2, 2, -INF]
+    assert sat("G[1,5](x > 0)", x=x) == [True, True, True]
+    assert sat("F[1,5](x > 0)", x=x) == [True, True, False]
+    assert rob("F[3,5](x > 0)", x=x) == [-INF, -INF, -INF]
+    assert rob("G(x > 0)", x=x) == [0, 1, 2]
+
+
+def test_bounded_until_needs_left_before_but_not_at_the_goal_step() -> None:
+    # ψ at step 2 only; φ holds at 0 and 1 but not at 2: still satisfied.
+    phi = [1.0, 1.0, 0.0, 0.0]
+    psi = [0.0, 0.0, 1.0, 0.0]
+    assert sat("(p > 0) U[1,3] (q > 0)", p=phi, q=psi) == [True, True, False, False]
+    assert rob("(p > 0) U[1,3] (q > 0)", p=phi, q=psi) == [1, 1, 0, -INF]
+    # φ breaks at step 1, before ψ: violated at step 0.
+    assert sat("(p > 0) U (q > 0)", p=[1.0, 0.0, 1.0, 1.0], q=psi) == [False, False, True, False]
+
+
+def test_next_is_vacuously_true_at_the_last_step() -> None:
+    assert rob("X(x > 0)", x=[0.0, 1.0, 2.0]) == [1, 2, INF]
+    assert sat("X(x > 0)", x=[0.0, 1.0, -2.0]) == [True, False, True]
+    assert sat("F[1,1](x > 0)", x=[0.0, 1.0, -2.0]) == [True, False, False]
+
+
+def test_boolean_constants_and_implication() -> None:
+    assert rob("true", x=[0.0]) == [INF]
+    assert rob("false ∨ x > 0", x=[1.0]) == [1]
+    assert rob("x > 0 ⇒ y > 0", x=[1.0, -1.0], y=[-2.0, -2.0]) == [-1, 1]
+    assert sat("x > 0 ⇒ y > 0", x=[1.0, -1.0], y=[-2.0, -2.0]) == [False, True]
+
+
+def test_equality_verdict_comes_from_the_boolean_semantics() -> None:
+    # Robustness 0 either way: the verdict must not be read from its sign.
+    v_eq = evaluate(parse("x = 2"), {"x": [2]})
+    v_ne = evaluate(parse("x ≠ 2"), {"x": [2]})
+    assert (v_eq.satisfied, v_eq.robustness) == (True, 0.0)
+    assert (v_ne.satisfied, v_ne.robustness) == (False, 0.0)
+
+
+def test_evaluate_at_a_later_step_and_out_of_range() -> None:
+    f = parse("x > 0")
+    assert evaluate(f, {"x": [0, 5]}, t=1).robustness == 5
+    with pytest.raises(TraceError, match="outside the trace"):
+        evaluate(f, {"x": [0, 5]}, t=2)
+
+
+def test_bad_traces_name_the_signal() -> None:
+    f = parse("x > 0 ∧ y > 0")
+    with pytest.raises(TraceError, match="no signal 'y'"):
+        evaluate(f, {"x": [1, 2]})
+    with pytest.raises(TraceError, match="'y' has shape 3 steps but 'x' has 2 steps"):
+        evaluate(f, {"x": [1, 2], "y": [1, 2, 3]})
+    with pytest.raises(TraceError, match="'x' is NaN at step 1"):
+        evaluate(f, {"x": [1, float("nan")], "y": [1, 2]})
+    with pytest.raises(TraceError, match="'x' has non-numeric"):
+        evaluate(f, {"x": ["a", "b"], "y": [1, 2]})
+    with pytest.raises(TraceError, match="at least one step"):
+        evaluate(f, {"x": [], "y": []})
+    with pytest.raises(TraceError, match="checks one trace"):
+        evaluate(f, {"x": [[1], [2]], "y": [[1], [2]]})
+
+
+def test_extra_signals_are_ignored() -> None:
+    assert evaluate(parse("x > 0"), {"x": [1], "unused": ["not even numbers"]}).satisfied
+
+
+# --------------------------------------------------------------------------- properties
+
+
+def _naive_rob(f: Formula, tr: dict[str, np.ndarray], t: int) -> float:
+    """Direct transcription of the definitions, one step at a time (the oracle)."""
+    n = len(next(iter(tr.values())))
+    match f:
+        case BoolConst(value=v):
+            return INF if v else -INF
+        case Compare(op=op, left=a, right=b):
+            lv = tr[a.name][t] if isinstance(a, Var) else a.value
+            rv = tr[b.name][t] if isinstance(b, Var) else b.value
+            return {
+                CmpOp.LT: rv - lv,
+                CmpOp.LE: rv - lv,
+                CmpOp.GT: lv - rv,
+                CmpOp.GE: lv - rv,
+                CmpOp.EQ: -abs(lv - rv),
+                CmpOp.NE: abs(lv - rv),
+            }[op]
+        case Not(arg=g):
+            return -_naive_rob(g, tr, t)
+        case And(args=gs):
+            return min(_naive_rob(g, tr, t) for g in gs)
+        case Or(args=gs):
+            return max(_naive_rob(g, tr, t) for g in gs)
+        case Implies(left=a, right=b):
+            return max(-_naive_rob(a, tr, t), _naive_rob(b, tr, t))
+        case Always(arg=g, interval=iv) | Eventually(arg=g, interval=iv):
+            hi = n - 1 if iv.hi is None else min(t + iv.hi, n - 1)
+            vals = [_naive_rob(g, tr, s) for s in range(t + iv.lo, hi + 1)]
+            if isinstance(f, Always):
+                return min(vals, default=INF)
+            return max(vals, default=-INF)
+        case Next(arg=g):
+            return _naive_rob(g, tr, t + 1) if t + 1 < n else INF
+        case Until(left=a, right=b, interval=iv):
+            hi = n - 1 if iv.hi is None else min(t + iv.hi, n - 1)
+            best = -INF
+            for s in range(t + iv.lo, hi + 1):
+                held = min((_naive_rob(a, tr, k) for k in range(t, s)), default=INF)
+                best = max(best, min(_naive_rob(b, tr, s), held))
+            return best
+    raise AssertionError(f)
+
+
+@settings(max_examples=300, deadline=None)
+@given(formulas(max_leaves=8), traces(max_len=9))
+def test_batched_evaluator_equals_the_naive_definition(f: Formula, tr: dict[str, np.ndarray]) -> None:
+    got = robustness_signal(f, tr)[0]
+    n = len(tr["x"])
+    want = [_naive_rob(f, tr, t) for t in range(n)]
+    assert got.tolist() == want
+
+
+@settings(max_examples=200, deadline=None)
+@given(formulas(), traces())
+def test_negation_negates_robustness_and_verdict(f: Formula, tr: dict[str, np.ndarray]) -> None:
+    assert np.array_equal(robustness_signal(Not(f), tr), -robustness_signal(f, tr))
+    assert np.array_equal(satisfaction_signal(Not(f), tr), ~satisfaction_signal(f, tr))
+
+
+@settings(max_examples=200, deadline=None)
+@given(formulas(max_leaves=6), traces(), st.sampled_from(["G", "F"]), intervals())
+def test_always_eventually_duality(f: Formula, tr: dict[str, np.ndarray], op: str, iv: Interval) -> None:
+    if op == "G":
+        lhs, rhs = Always(f, iv), Not(Eventually(Not(f), iv))
+    else:
+        lhs, rhs = Eventually(f, iv), Not(Always(Not(f), iv))
+    assert np.array_equal(robustness_signal(lhs, tr), robustness_signal(rhs, tr))
+    assert np.array_equal(satisfaction_signal(lhs, tr), satisfaction_signal(rhs, tr))
+
+
+@settings(max_examples=300, deadline=None)
+@given(formulas(), traces())
+def test_nonzero_robustness_agrees_with_the_verdict(f: Formula, tr: dict[str, np.ndarray]) -> None:
+    r = robustness_signal(f, tr)
+    s = satisfaction_signal(f, tr)
+    assert not np.any((r > 0) & ~s)
+    assert not np.any((r < 0) & s)
+
+
+@settings(max_examples=100, deadline=None)
+@given(formulas(), traces(n=7, max_len=12))
+def test_batched_equals_one_at_a_time(f: Formula, tr: dict[str, np.ndarray]) -> None:
+    batch_r = robustness(f, tr)
+    batch_s = satisfied(f, tr)
+    for i in range(7):
+        one = {k: v[i] for k, v in tr.items()}
+        v = evaluate(f, one)
+        assert v.robustness == batch_r[i]
+        assert v.satisfied == batch_s[i]
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.integers(1, 5),
+    st.integers(1, 70),
+    st.integers(0, 12),
+    st.one_of(st.none(), st.integers(0, 80)),
+    st.booleans(),
+    st.integers(0, 2**32 - 1),
+)
+def test_fast_window_equals_naive(
+    n: int, t: int, lo: int, width: int | None, use_max: bool, seed: int
+) -> None:
+    x = np.random.default_rng(seed).integers(-5, 6, size=(n, t)).astype(float)
+    hi = None if width is None else lo + width
+    identity = -INF if use_max else INF
+    fast = window_reduce(x, lo, hi, use_max=use_max, identity=identity)
+    slow = naive_window_reduce(x, lo, hi, use_max=use_max, identity=identity)
+    assert np.array_equal(fast, slow)
+    fb = window_reduce(x > 0, lo, hi, use_max=use_max, identity=not use_max)
+    sb = naive_window_reduce(x > 0, lo, hi, use_max=use_max, identity=not use_max)
+    assert np.array_equal(fb, sb)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 4), st.integers(1, 300), st.integers(0, 2**32 - 1))
+def test_until_scan_equals_backward_recursion(n: int, t: int, seed: int) -> None:
+    """Long traces take the parallel clamp scan; short ones the dense form; both are exact."""
+    rng = np.random.default_rng(seed)
+    phi = rng.integers(-4, 5, size=(n, t)).astype(float)
+    psi = rng.integers(-4, 5, size=(n, t)).astype(float)
+    want = np.empty((n, t))
+    nxt = np.full(n, -INF)
+    for s in range(t - 1, -1, -1):
+        nxt = np.maximum(psi[:, s], np.minimum(phi[:, s], nxt))
+        want[:, s] = nxt
+    assert np.array_equal(until_unbounded(phi, psi), want)
+    assert np.array_equal(until_unbounded(phi > 0, psi > 0), want > 0)
+
+
+def test_shared_subformulas_are_evaluated_once() -> None:
+    goal = parse("x = 3 ∧ y = 4")
+    f = And((Eventually(goal), Always(Not(goal))))
+    m = Monitor(f)
+    # x = 3, y = 4, their ∧, F, ¬, G and the root ∧: the goal is computed once, not twice.
+    assert len(m.run({"x": [3], "y": [4]}, boolean=True)) == 7
+    assert m.slot(goal) == m.slot(parse("x = 3 ∧ y = 4"))
+
+
+def test_monitor_matches_the_functions() -> None:
+    f = parse("G[0,3](x <= 2) ∧ F[1,3](x = 2)")
+    tr = {"x": np.array([[0, 1, 2, 2], [0, 0, 0, 3]], dtype=float)}
+    m = Monitor(f)
+    assert np.array_equal(m.robustness(tr), robustness(f, tr))
+    assert np.array_equal(m.satisfied(tr), satisfied(f, tr))
+    with pytest.raises(KeyError, match="not a subformula"):
+        m.slot(parse("z > 0"))
+
+
+def test_constant_only_comparisons() -> None:
+    assert evaluate(parse("1 < 2"), {}).satisfied
+    assert evaluate(Compare(CmpOp.EQ, Const(1), Const(1)), {}).robustness == 0
