@@ -23,8 +23,10 @@ semantics. Robustness ranks trajectories: where it is non-zero its sign agrees w
 it holds and ``x != c`` exactly when it is violated, as do strict comparisons on the boundary.
 Never derive the verdict from ``robustness >= 0`` on integer-valued signals.
 
-Every operator is O(N·T) in numpy (see :mod:`safenet_core.stl.windows`); a formula is compiled
-once into a flat program with shared subformulas evaluated once.
+Every operator is O(N·T) in numpy (see :mod:`safenet_core.stl.windows`). A formula is compiled
+once into a flat program with shared subformulas evaluated once; evaluation at one step computes
+each subformula only at the steps its parents read (a top-level ``G[0,39]`` becomes one reduction),
+reuses the buffers of dead intermediates, and walks large batches in cache-sized slices of traces.
 """
 
 from __future__ import annotations
@@ -55,7 +57,7 @@ from safenet_core.stl.formula import (
     Var,
     signals,
 )
-from safenet_core.stl.windows import Array, shift, until_unbounded, window_reduce
+from safenet_core.stl.windows import Array, shift, until_at, until_unbounded, window_reduce
 
 __all__ = [
     "Batch",
@@ -86,7 +88,8 @@ class Verdict:
 
 @dataclass(frozen=True, slots=True)
 class Batch:
-    """N traces of equal length T, one float64 array of shape (N, T) per signal."""
+    """N traces of equal length T, validated: one float64 array per signal, stored time-major
+    with shape (T, N) so that every kernel works on whole rows of N values."""
 
     signals: Mapping[str, Array]
     n: int
@@ -94,7 +97,7 @@ class Batch:
 
 
 def as_batch(trace: Mapping[str, Any], needed: frozenset[str] | set[str] | None = None) -> Batch:
-    """Validate a trace or batch of traces and convert it to float64 arrays of shape (N, T).
+    """Validate a trace or batch of traces and convert it to a :class:`Batch`.
 
     Args:
         trace: Signal name to values: a sequence (one trace) or a 2-D array (N traces).
@@ -123,7 +126,8 @@ def as_batch(trace: Mapping[str, Any], needed: frozenset[str] | set[str] | None 
             a = a[None, :]
         if a.ndim != 2:
             raise TraceError(f"signal {name!r} must be 1-D (one trace) or 2-D (N traces), got {a.ndim}-D")
-        if np.isnan(a).any():
+        # The sum is NaN whenever an element is (one pass, no temporary); then find which.
+        if np.isnan(a.sum()) and np.isnan(a).any():
             idx = tuple(int(i) for i in np.argwhere(np.isnan(a))[0])
             raise TraceError(f"signal {name!r} is NaN at {'step ' + str(idx[1]) if a.shape[0] == 1 else idx}")
         if shape is None:
@@ -133,7 +137,7 @@ def as_batch(trace: Mapping[str, Any], needed: frozenset[str] | set[str] | None 
                 f"signal {name!r} has shape {_shape(a.shape)} but {first!r} has {_shape(shape)}; "
                 "all signals need the same number of traces and steps"
             )
-        out[name] = a
+        out[name] = np.ascontiguousarray(a.T)
     if shape is None:
         # A formula without signals: a single trace of one step.
         shape = (1, 1)
@@ -161,6 +165,8 @@ class _Program:
     instrs: tuple[_Instr, ...]
     signals: frozenset[str]
     slots: Mapping[Any, int]
+    # Per instruction: the slots whose last reader it is (their buffers can be reused after it).
+    frees: tuple[tuple[int, ...], ...]
 
 
 @lru_cache(maxsize=4096)
@@ -191,115 +197,271 @@ def _compile(formula: Formula) -> _Program:
         return slots[node]
 
     emit(formula)
-    return _Program(tuple(instrs), signals(formula), slots)
+    last_use = {slot: i for i, ins in enumerate(instrs) for slot in ins.args}
+    frees = tuple(tuple(sorted({s for s in ins.args if last_use[s] == i})) for i, ins in enumerate(instrs))
+    return _Program(tuple(instrs), signals(formula), slots, frees)
 
 
 # --------------------------------------------------------------------------- evaluation
 
+# A slot's value: rows for steps lo..lo+len-1 of a time-major (steps, N) array.
+_Reg = tuple[Array, int]
 
-def _term(t: Var | Const, batch: Batch) -> Array | float:
-    return batch.signals[t.name] if isinstance(t, Var) else t.value
+
+def _needed(program: _Program, length: int, at: int | None, every: bool) -> list[tuple[int, int]]:
+    """The steps at which each slot's value is needed, as ``(lo, hi)``; ``lo > hi`` if none.
+
+    Evaluating at one step only needs the root there; a ``G[a,b]`` needs its body on
+    ``[lo+a, hi+b]`` and so on down. Operators whose whole range is one step then reduce over
+    their window instead of sliding it, and the other subformulas skip steps nobody reads.
+    """
+    last = length - 1
+    if every:
+        return [(0, last)] * len(program.instrs)
+    need = [(length, -1)] * len(program.instrs)
+    need[-1] = (0, last) if at is None else (at, at)
+
+    def want(slot: int, lo: int, hi: int) -> None:
+        lo, hi = max(lo, 0), min(hi, last)
+        if lo <= hi:
+            old = need[slot]
+            need[slot] = (min(old[0], lo), max(old[1], hi))
+
+    for i in range(len(program.instrs) - 1, -1, -1):
+        lo, hi = need[i]
+        if lo > hi:
+            continue
+        ins = program.instrs[i]
+        match ins.op:
+            case "not" | "and" | "or" | "implies":
+                for a in ins.args:
+                    want(a, lo, hi)
+            case "always" | "eventually":
+                iv = ins.node.interval
+                want(ins.args[0], lo + iv.lo, last if iv.hi is None else hi + iv.hi)
+            case "next":
+                want(ins.args[0], lo + 1, hi + 1)
+            case "until":
+                iv = ins.node.interval
+                if lo == hi and iv.hi is not None:
+                    want(ins.args[0], lo, lo + iv.hi - 1)
+                    want(ins.args[1], lo + iv.lo, lo + iv.hi)
+                elif lo == hi:
+                    want(ins.args[0], lo, last)
+                    want(ins.args[1], lo + iv.lo, last)
+                else:
+                    want(ins.args[0], lo, last)
+                    want(ins.args[1], lo, last)
+    return need
 
 
-def _atom(node: Compare, batch: Batch, boolean: bool) -> Array:
-    left, right = _term(node.left, batch), _term(node.right, batch)
-    shape = (batch.n, batch.length)
+def _rows(reg: _Reg | None, lo: int, hi: int) -> Array:
+    """Rows for steps lo..hi of a slot's value (which must cover them)."""
+    assert reg is not None
+    arr, base = reg
+    return arr[lo - base : hi - base + 1]
+
+
+def _term(t: Var | Const, batch: Batch, lo: int, hi: int) -> Array | float:
+    return batch.signals[t.name][lo : hi + 1] if isinstance(t, Var) else t.value
+
+
+_BOOL_CMP = {
+    CmpOp.LT: np.less,
+    CmpOp.LE: np.less_equal,
+    CmpOp.GT: np.greater,
+    CmpOp.GE: np.greater_equal,
+    CmpOp.EQ: np.equal,
+    CmpOp.NE: np.not_equal,
+}
+
+
+def _atom(node: Compare, batch: Batch, boolean: bool, lo: int, hi: int, out: Array) -> tuple[Array, bool]:
+    """The atom over steps lo..hi, written into ``out`` when it reads a signal.
+
+    Returns the value and whether it is ``out`` (constant-only atoms are a broadcast scalar).
+    """
+    left, right = _term(node.left, batch, lo, hi), _term(node.right, batch, lo, hi)
+    if not isinstance(left, np.ndarray) and not isinstance(right, np.ndarray):
+        value = _atom_scalar(node.op, float(left), float(right), boolean)
+        return np.broadcast_to(np.array(value), out.shape), False
     op = node.op
     if boolean:
-        match op:
-            case CmpOp.LT:
-                r = np.less(left, right)
-            case CmpOp.LE:
-                r = np.less_equal(left, right)
-            case CmpOp.GT:
-                r = np.greater(left, right)
-            case CmpOp.GE:
-                r = np.greater_equal(left, right)
-            case CmpOp.EQ:
-                r = np.equal(left, right)
-            case CmpOp.NE:
-                r = np.not_equal(left, right)
-        return r if r.shape == shape else np.broadcast_to(r, shape)
+        _BOOL_CMP[op](left, right, out=out)
+        return out, True
     match op:
         case CmpOp.LT | CmpOp.LE:
-            r = np.subtract(right, left)
+            np.subtract(right, left, out=out)
         case CmpOp.GT | CmpOp.GE:
-            r = np.subtract(left, right)
+            np.subtract(left, right, out=out)
         case CmpOp.EQ:
-            r = np.subtract(left, right)
-            r = np.negative(np.abs(r, out=r) if isinstance(r, np.ndarray) else abs(r))
+            np.subtract(left, right, out=out)
+            np.abs(out, out=out)
+            np.subtract(0.0, out, out=out)  # -|l - r|, and +0.0 (not -0.0) where equal
         case CmpOp.NE:
-            r = np.abs(np.subtract(left, right))
-    r = np.asarray(r, dtype=np.float64)
-    return r if r.shape == shape else np.broadcast_to(r, shape)
+            np.subtract(left, right, out=out)
+            np.abs(out, out=out)
+    return out, True
 
 
-def _run(program: _Program, batch: Batch, boolean: bool) -> Array:
-    """Evaluate every instruction over all steps; returns the root's (N, T) array."""
-    return _run_all(program, batch, boolean)[-1]
+def _atom_scalar(op: CmpOp, left: float, right: float, boolean: bool) -> bool | float:
+    if boolean:
+        return bool(_BOOL_CMP[op](left, right))
+    match op:
+        case CmpOp.LT | CmpOp.LE:
+            return right - left
+        case CmpOp.GT | CmpOp.GE:
+            return left - right
+        case CmpOp.EQ:
+            return 0.0 - abs(left - right)
+        case CmpOp.NE:
+            return abs(left - right)
 
 
-def _run_all(program: _Program, batch: Batch, boolean: bool) -> list[Array]:
-    """Evaluate every instruction over all steps; returns every slot's (N, T) array."""
+def _run(
+    program: _Program, batch: Batch, boolean: bool, at: int | None = None, *, every: bool = False
+) -> list[_Reg | None]:
+    """Evaluate every instruction over the steps where it is needed.
+
+    Args:
+        program: The compiled formula.
+        batch: The traces.
+        boolean: Boolean semantics instead of robustness.
+        at: The one step the root is needed at; ``None`` for all steps.
+        every: Compute every slot at every step (for explanations), needed or not.
+    """
     top: Any = True if boolean else math.inf
     bottom: Any = False if boolean else -math.inf
     dtype = np.bool_ if boolean else np.float64
-    shape = (batch.n, batch.length)
-    regs: list[Array] = []
-    for ins in program.instrs:
+    n, length = batch.n, batch.length
+    need = _needed(program, length, at, every)
+    regs: list[_Reg | None] = []
+    # Buffers of slots nobody reads any more, by row count, reused to spare fresh allocations
+    # (page faults on fresh (T, N) arrays cost more than the arithmetic). Kept off in `every` mode,
+    # where all slots are returned.
+    pool: dict[int, list[Array]] = {}
+    owned = [False] * len(program.instrs)
+
+    def take(rows: int) -> Array:
+        free = pool.get(rows)
+        return free.pop() if free else np.empty((rows, n), dtype=dtype)
+
+    for i, (ins, (lo, hi)) in enumerate(zip(program.instrs, need, strict=True)):
+        if lo > hi:
+            regs.append(None)
+            continue
         a = ins.args
+        rows = hi - lo + 1
+        mine = True
         match ins.op:
             case "compare":
-                r = _atom(ins.node, batch, boolean)
+                r, mine = _atom(ins.node, batch, boolean, lo, hi, take(rows))
             case "const":
-                r = np.broadcast_to(np.array(top if ins.node.value else bottom, dtype=dtype), shape)
+                r = np.broadcast_to(np.array(top if ins.node.value else bottom, dtype=dtype), (rows, n))
+                mine = False
             case "not":
-                r = np.logical_not(regs[a[0]]) if boolean else np.negative(regs[a[0]])
+                r = _negate(_rows(regs[a[0]], lo, hi), take(rows), boolean)
             case "and" | "or":
                 ufunc = np.minimum if ins.op == "and" else np.maximum
-                r = ufunc(regs[a[0]], regs[a[1]])
+                r = take(rows)
+                ufunc(_rows(regs[a[0]], lo, hi), _rows(regs[a[1]], lo, hi), out=r)
                 for k in a[2:]:
-                    ufunc(r, regs[k], out=r)
+                    ufunc(r, _rows(regs[k], lo, hi), out=r)
             case "implies":
-                neg = np.logical_not(regs[a[0]]) if boolean else np.negative(regs[a[0]])
-                r = np.maximum(neg, regs[a[1]])
+                r = _negate(_rows(regs[a[0]], lo, hi), take(rows), boolean)
+                np.maximum(r, _rows(regs[a[1]], lo, hi), out=r)
             case "always" | "eventually":
-                iv = ins.node.interval
-                use_max = ins.op == "eventually"
-                r = window_reduce(
-                    np.ascontiguousarray(regs[a[0]]),
-                    iv.lo,
-                    iv.hi,
-                    use_max=use_max,
-                    identity=bottom if use_max else top,
-                )
+                r = _window(ins.node, regs[a[0]], lo, hi, length, n, top, bottom, dtype)
             case "next":
-                r = shift(np.ascontiguousarray(regs[a[0]]), 1, top)
+                r = np.full((rows, n), top, dtype=dtype)
+                if lo + 1 <= length - 1:
+                    src = _rows(regs[a[0]], lo + 1, min(hi + 1, length - 1))
+                    r[: src.shape[0]] = src
             case "until":
-                r = _until(regs[a[0]], regs[a[1]], ins.node, top, bottom)
+                r = _until(ins.node, regs[a[0]], regs[a[1]], lo, hi, length, n, top, bottom, dtype)
             case _:  # pragma: no cover - _compile emits only the ops above
                 raise AssertionError(ins.op)
-        regs.append(r)
+        regs.append((r, lo))
+        owned[i] = mine
+        if not every:
+            for s in program.frees[i]:
+                reg = regs[s]
+                if owned[s] and reg is not None and reg[0].flags.c_contiguous:
+                    pool.setdefault(reg[0].shape[0], []).append(reg[0])
+                    owned[s] = False
     return regs
 
 
-def _until(phi: Array, psi: Array, node: Until, top: Any, bottom: Any) -> Array:
-    """``φ U[a,b] ψ`` from three O(N·T) pieces (exact in both semantics, checked by tests):
+def _negate(x: Array, out: Array, boolean: bool) -> Array:
+    return np.logical_not(x, out=out) if boolean else np.negative(x, out=out)
 
-    ``φ U[0,c] ψ = F[0,c] ψ ∧ φ U ψ`` and ``φ U[a,b] ψ (t) = G[0,a-1] φ (t) ∧ (φ U[0,b-a] ψ)(t+a)``.
+
+def _window(
+    node: Always | Eventually,
+    child: _Reg | None,
+    lo: int,
+    hi: int,
+    length: int,
+    n: int,
+    top: Any,
+    bottom: Any,
+    dtype: Any,
+) -> Array:
+    iv = node.interval
+    use_max = isinstance(node, Eventually)
+    identity = bottom if use_max else top
+    first = lo + iv.lo
+    if first > length - 1:
+        return np.full((hi - lo + 1, n), identity, dtype=dtype)
+    if lo == hi:
+        # One step: a plain reduction over the window.
+        end = length - 1 if iv.hi is None else min(lo + iv.hi, length - 1)
+        seg = _rows(child, first, end)
+        return (seg.max(axis=0) if use_max else seg.min(axis=0))[None]
+    end = length - 1 if iv.hi is None else min(hi + iv.hi, length - 1)
+    x = _rows(child, first, end)
+    width = None if iv.hi is None else iv.hi - iv.lo
+    return window_reduce(x, 0, width, use_max=use_max, identity=identity, length=hi - lo + 1)
+
+
+def _until(
+    node: Until,
+    phi_reg: _Reg | None,
+    psi_reg: _Reg | None,
+    lo: int,
+    hi: int,
+    length: int,
+    n: int,
+    top: Any,
+    bottom: Any,
+    dtype: Any,
+) -> Array:
+    """``φ U[a,b] ψ`` over steps lo..hi.
+
+    At one step: running minima of φ (:func:`until_at`). Over a range, from three O(N·T) pieces
+    (exact in both semantics, checked by tests): ``φ U[0,c] ψ = F[0,c] ψ ∧ φ U ψ`` and
+    ``φ U[a,b] ψ (t) = G[0,a-1] φ (t) ∧ (φ U[0,b-a] ψ)(t+a)``.
     """
-    phi = np.ascontiguousarray(phi)
-    psi = np.ascontiguousarray(psi)
-    lo, hi = node.interval.lo, node.interval.hi
+    a, b = node.interval.lo, node.interval.hi
+    last = length - 1
+    if lo == hi:
+        if lo + a > last:
+            return np.full((1, n), bottom, dtype=dtype)
+        end = last if b is None else min(lo + b, last)
+        psi = _rows(psi_reg, lo + a, end)
+        # φ is needed on [lo, end-1]; pad ψ's rows before lo+a so indices line up with φ's.
+        phi = _rows(phi_reg, lo, end - 1) if end > lo else np.empty((0, n), dtype=dtype)
+        full_psi = np.full((end - lo + 1, n), bottom, dtype=dtype)
+        full_psi[a:] = psi
+        return until_at(phi, full_psi, a, end - lo, top=top, bottom=bottom)[None]
+    phi = np.ascontiguousarray(_rows(phi_reg, lo, last))
+    psi = np.ascontiguousarray(_rows(psi_reg, lo, last))
     r = until_unbounded(phi, psi)
-    if hi is not None:
-        np.minimum(r, window_reduce(psi, 0, hi - lo, use_max=True, identity=bottom), out=r)
-    if lo > 0:
-        r = np.minimum(
-            window_reduce(phi, 0, lo - 1, use_max=False, identity=top),
-            shift(r, lo, bottom),
-        )
-    return r
+    if b is not None:
+        np.minimum(r, window_reduce(psi, 0, b - a, use_max=True, identity=bottom), out=r)
+    if a > 0:
+        r = np.minimum(window_reduce(phi, 0, a - 1, use_max=False, identity=top), shift(r, a, bottom))
+    return r[: hi - lo + 1]
 
 
 class Monitor:
@@ -329,18 +491,24 @@ class Monitor:
             raise KeyError(f"{node!r} is not a subformula of the monitored formula") from None
 
     def run(self, trace: Mapping[str, Any] | Batch, *, boolean: bool) -> list[Array]:
-        """Every subformula's (N, T) signal, in :meth:`slot` order; the last is the formula's."""
-        return _run_all(self._program, self.batch(trace), boolean)
+        """Every subformula's signal at every step, shape (N, T), in :meth:`slot` order.
+
+        The last entry is the formula's own signal.
+        """
+        b = self.batch(trace)
+        out = []
+        for reg in _run(self._program, b, boolean, every=True):
+            assert reg is not None and reg[1] == 0
+            out.append(reg[0].T)
+        return out
 
     def robustness(self, trace: Mapping[str, Any] | Batch, *, t: int = 0) -> Array:
         """Robustness of each trace at step ``t``, shape (N,)."""
-        b = self.batch(trace)
-        return np.array(_at(_run(self._program, b, False), t, b.length), dtype=np.float64)
+        return _at(self._program, self.batch(trace), t, boolean=False)
 
     def satisfied(self, trace: Mapping[str, Any] | Batch, *, t: int = 0) -> Array:
         """Boolean verdict of each trace at step ``t``, shape (N,)."""
-        b = self.batch(trace)
-        return np.array(_at(_run(self._program, b, True), t, b.length), dtype=np.bool_)
+        return _at(self._program, self.batch(trace), t, boolean=True)
 
 
 def _prepare(formula: Formula, trace: Mapping[str, Any] | Batch) -> tuple[_Program, Batch]:
@@ -349,22 +517,53 @@ def _prepare(formula: Formula, trace: Mapping[str, Any] | Batch) -> tuple[_Progr
     return program, batch
 
 
+def _signal(program: _Program, batch: Batch, boolean: bool) -> Array:
+    reg = _run(program, batch, boolean)[-1]
+    assert reg is not None
+    return np.ascontiguousarray(reg[0].T, dtype=np.bool_ if boolean else np.float64)
+
+
 def robustness_signal(formula: Formula, trace: Mapping[str, Any] | Batch) -> Array:
     """Robustness at every step: float64 array of shape (N, T)."""
-    program, batch = _prepare(formula, trace)
-    return np.asarray(_run(program, batch, boolean=False), dtype=np.float64)
+    return _signal(*_prepare(formula, trace), boolean=False)
 
 
 def satisfaction_signal(formula: Formula, trace: Mapping[str, Any] | Batch) -> Array:
     """Boolean satisfaction at every step: bool array of shape (N, T)."""
-    program, batch = _prepare(formula, trace)
-    return np.asarray(_run(program, batch, boolean=True), dtype=np.bool_)
+    return _signal(*_prepare(formula, trace), boolean=True)
 
 
-def _at(x: Array, t: int, length: int) -> Array:
-    if not 0 <= t < length:
-        raise TraceError(f"step t={t} is outside the trace (steps 0..{length - 1})")
-    return x[:, t]
+# Traces per chunk: large batches are evaluated a slice of traces at a time so that each
+# intermediate (steps × traces) array stays within the CPU cache (about this many values).
+_CHUNK_VALUES = 1 << 16
+
+
+def _chunks(batch: Batch) -> list[tuple[int, Batch]]:
+    width = max(1, _CHUNK_VALUES // batch.length)
+    if batch.n <= width:
+        return [(0, batch)]
+    return [
+        (
+            c,
+            Batch(
+                {k: v[:, c : c + width] for k, v in batch.signals.items()},
+                min(width, batch.n - c),
+                batch.length,
+            ),
+        )
+        for c in range(0, batch.n, width)
+    ]
+
+
+def _at(program: _Program, batch: Batch, t: int, *, boolean: bool) -> Array:
+    if not 0 <= t < batch.length:
+        raise TraceError(f"step t={t} is outside the trace (steps 0..{batch.length - 1})")
+    out: Array = np.empty(batch.n, dtype=np.bool_ if boolean else np.float64)
+    for c, part in _chunks(batch):
+        reg = _run(program, part, boolean, at=t)[-1]
+        assert reg is not None
+        out[c : c + part.n] = reg[0][0]
+    return out
 
 
 def robustness(formula: Formula, trace: Mapping[str, Any] | Batch, *, t: int = 0) -> Array:
@@ -375,14 +574,12 @@ def robustness(formula: Formula, trace: Mapping[str, Any] | Batch, *, t: int = 0
         trace: Signal name to values, each (T,) for one trace or (N, T) for a batch.
         t: The step to evaluate at.
     """
-    program, batch = _prepare(formula, trace)
-    return np.array(_at(_run(program, batch, boolean=False), t, batch.length), dtype=np.float64)
+    return _at(*_prepare(formula, trace), t, boolean=False)
 
 
 def satisfied(formula: Formula, trace: Mapping[str, Any] | Batch, *, t: int = 0) -> Array:
     """Boolean verdict of each trace at step ``t``: bool array of shape (N,)."""
-    program, batch = _prepare(formula, trace)
-    return np.array(_at(_run(program, batch, boolean=True), t, batch.length), dtype=np.bool_)
+    return _at(*_prepare(formula, trace), t, boolean=True)
 
 
 def evaluate(formula: Formula, trace: Mapping[str, Any], *, t: int = 0) -> Verdict:
@@ -394,6 +591,6 @@ def evaluate(formula: Formula, trace: Mapping[str, Any], *, t: int = 0) -> Verdi
     program, batch = _prepare(formula, trace)
     if batch.n != 1:
         raise TraceError(f"evaluate() checks one trace, got {batch.n}; use robustness()/satisfied()")
-    sat = bool(_at(_run(program, batch, boolean=True), t, batch.length)[0])
-    rob = float(_at(_run(program, batch, boolean=False), t, batch.length)[0]) + 0.0  # no -0.0
+    sat = bool(_at(program, batch, t, boolean=True)[0])
+    rob = float(_at(program, batch, t, boolean=False)[0]) + 0.0  # no -0.0
     return Verdict(sat, rob)

@@ -238,6 +238,7 @@ def test_fast_window_equals_naive(
     x = np.random.default_rng(seed).integers(-5, 6, size=(n, t)).astype(float)
     hi = None if width is None else lo + width
     identity = -INF if use_max else INF
+    x = x.T  # the kernels are time-major: (T, N)
     fast = window_reduce(x, lo, hi, use_max=use_max, identity=identity)
     slow = naive_window_reduce(x, lo, hi, use_max=use_max, identity=identity)
     assert np.array_equal(fast, slow)
@@ -253,11 +254,12 @@ def test_until_scan_equals_backward_recursion(n: int, t: int, seed: int) -> None
     rng = np.random.default_rng(seed)
     phi = rng.integers(-4, 5, size=(n, t)).astype(float)
     psi = rng.integers(-4, 5, size=(n, t)).astype(float)
-    want = np.empty((n, t))
+    phi, psi = phi.T, psi.T  # time-major
+    want = np.empty((t, n))
     nxt = np.full(n, -INF)
     for s in range(t - 1, -1, -1):
-        nxt = np.maximum(psi[:, s], np.minimum(phi[:, s], nxt))
-        want[:, s] = nxt
+        nxt = np.maximum(psi[s], np.minimum(phi[s], nxt))
+        want[s] = nxt
     assert np.array_equal(until_unbounded(phi, psi), want)
     assert np.array_equal(until_unbounded(phi > 0, psi > 0), want > 0)
 
@@ -284,3 +286,31 @@ def test_monitor_matches_the_functions() -> None:
 def test_constant_only_comparisons() -> None:
     assert evaluate(parse("1 < 2"), {}).satisfied
     assert evaluate(Compare(CmpOp.EQ, Const(1), Const(1)), {}).robustness == 0
+
+
+@settings(max_examples=300, deadline=None)
+@given(formulas(), traces(n=3, max_len=12))
+def test_evaluating_at_one_step_equals_the_full_signal(f: Formula, tr: dict[str, np.ndarray]) -> None:
+    """At one step, operators reduce over their windows instead of sliding: same numbers."""
+    full_r = robustness_signal(f, tr)
+    full_s = satisfaction_signal(f, tr)
+    for t in range(full_r.shape[1]):
+        assert np.array_equal(robustness(f, tr, t=t), full_r[:, t])
+        assert np.array_equal(satisfied(f, tr, t=t), full_s[:, t])
+
+
+@settings(max_examples=60, deadline=None)
+@given(formulas(max_leaves=8), traces(n=9, max_len=10))
+def test_large_batches_evaluated_in_slices_give_the_same_numbers(
+    f: Formula, tr: dict[str, np.ndarray]
+) -> None:
+    import safenet_core.stl.semantics as semantics
+
+    whole_r, whole_s = robustness(f, tr), satisfied(f, tr)
+    saved = semantics._CHUNK_VALUES
+    semantics._CHUNK_VALUES = 16  # slices of one or a few traces
+    try:
+        assert np.array_equal(robustness(f, tr), whole_r)
+        assert np.array_equal(satisfied(f, tr), whole_s)
+    finally:
+        semantics._CHUNK_VALUES = saved
