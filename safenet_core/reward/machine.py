@@ -28,7 +28,7 @@ from typing import Any, Literal
 import numpy as np
 
 from safenet_core.errors import ConfigError
-from safenet_core.stl.formula import Always, Eventually, Formula, Interval, Not, Until, conjuncts
+from safenet_core.stl.formula import Always, And, Eventually, Formula, Interval, Not, Until, conjuncts
 from safenet_core.stl.printer import to_text
 from safenet_core.stl.semantics import Batch, Monitor, as_batch
 
@@ -176,8 +176,13 @@ class RewardMachine:
                 f"`r_up`={self.r_up} must exceed (m-1) + r_lo = {floor} for this formula's "
                 f"{m} sub-constraints, or a violating trajectory could outscore a safe one"
             )
-        self._monitors = tuple(_Explained(c) for c in self.constraints)
-        self.signals: frozenset[str] = frozenset().union(*(m.monitor.signals for m in self._monitors))
+        # One program for all sub-constraints: shared parts are computed once, and one pass per
+        # semantics scores every sub-constraint.
+        whole = self.constraints[0] if m == 1 else And(self.constraints)
+        self.monitor = Monitor(whole)
+        self._explained = tuple(_Explained(c, self.monitor) for c in self.constraints)
+        self._slots = [e.slot for e in self._explained]
+        self.signals: frozenset[str] = self.monitor.signals
 
     def _batch(self, trace: Mapping[str, Any] | Batch) -> Batch:
         return trace if isinstance(trace, Batch) else as_batch(trace, self.signals)
@@ -185,29 +190,27 @@ class RewardMachine:
     def rewards(self, trace: Mapping[str, Any] | Batch) -> tuple[np.ndarray, np.ndarray]:
         """Batched: ``(reward, satisfied)`` for N traces of one length, each shape (N,)."""
         batch = self._batch(trace)
-        total = np.zeros(batch.n)
-        all_ok = np.ones(batch.n, dtype=bool)
-        for m in self._monitors:
-            ok = m.monitor.satisfied(batch)
-            rho = m.monitor.robustness(batch)
-            total += np.where(ok, self.config.shape(np.where(ok, rho, 0.0)), self.config.r_lo)
-            all_ok &= ok
-        return np.where(all_ok, self.r_up, total), all_ok
+        ok = self.monitor.values_at(batch, self._slots, boolean=True)
+        rho = self.monitor.values_at(batch, self._slots, boolean=False)
+        sub = np.where(ok, self.config.shape(np.where(ok, rho, 0.0)), self.config.r_lo)
+        all_ok = ok.all(axis=0)
+        return np.where(all_ok, self.r_up, sub.sum(axis=0)), all_ok
 
     def score(self, trace: Mapping[str, Any] | Batch) -> RewardResult:
         """Explain one trajectory: every sub-constraint's verdict, robustness and where it fails."""
         batch = self._batch(trace)
         if batch.n != 1:
             raise ConfigError(f"score() explains one trajectory, got {batch.n}; use rewards()")
+        sat = self.monitor.run(batch, boolean=True)
+        rhos = self.monitor.values_at(batch, self._slots, boolean=False)[:, 0] + 0.0  # no -0.0
         results = []
         total = 0.0
-        for i, (m, text) in enumerate(zip(self._monitors, self.texts, strict=True)):
-            sat = m.monitor.run(batch, boolean=True)
-            ok = bool(sat[-1][0, 0])
-            rho = float(m.monitor.robustness(batch)[0]) + 0.0  # + 0.0: report 0, not -0
+        for i, (e, text) in enumerate(zip(self._explained, self.texts, strict=True)):
+            ok = bool(sat[e.slot][0, 0])
+            rho = float(rhos[i])
             sub = float(self.config.shape(np.array(max(rho, 0.0)))) if ok else self.config.r_lo
             total += sub
-            first_violation, window, witness = m.locate(sat, batch.length, ok)
+            first_violation, window, witness = e.locate(sat, batch.length, ok)
             results.append(ConstraintResult(i, text, ok, rho, sub, first_violation, window, witness))
         all_ok = all(r.satisfied for r in results)
         rob = min((r.robustness for r in results), default=math.inf)
@@ -222,21 +225,21 @@ def _window(lo: int, hi: int | None, length: int) -> tuple[int, int] | None:
 class _Explained:
     """A sub-constraint's monitor plus the slots of the parts that explain a failure."""
 
-    def __init__(self, c: Formula) -> None:
-        self.monitor = Monitor(c)
+    def __init__(self, c: Formula, monitor: Monitor) -> None:
+        self.slot = monitor.slot(c)
         self.kind = "other"
         self.interval: Interval | None = None
         self.body = self.goal = self.hold = -1
         match c:
             case Always(arg=body, interval=iv):
-                self.kind, self.interval, self.body = "always", iv, self.monitor.slot(body)
+                self.kind, self.interval, self.body = "always", iv, monitor.slot(body)
             case Not(arg=Eventually(arg=body, interval=iv)):
-                self.kind, self.interval, self.body = "never", iv, self.monitor.slot(body)
+                self.kind, self.interval, self.body = "never", iv, monitor.slot(body)
             case Eventually(arg=goal, interval=iv):
-                self.kind, self.interval, self.goal = "eventually", iv, self.monitor.slot(goal)
+                self.kind, self.interval, self.goal = "eventually", iv, monitor.slot(goal)
             case Until(left=hold, right=goal, interval=iv):
                 self.kind, self.interval = "until", iv
-                self.goal, self.hold = self.monitor.slot(goal), self.monitor.slot(hold)
+                self.goal, self.hold = monitor.slot(goal), monitor.slot(hold)
 
     def locate(
         self, sat: list[np.ndarray], length: int, ok: bool

@@ -32,7 +32,7 @@ reuses the buffers of dead intermediates, and walks large batches in cache-sized
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any, Literal
@@ -319,7 +319,13 @@ def _atom_scalar(op: CmpOp, left: float, right: float, boolean: bool) -> bool | 
 
 
 def _run(
-    program: _Program, batch: Batch, boolean: bool, at: int | None = None, *, every: bool = False
+    program: _Program,
+    batch: Batch,
+    boolean: bool,
+    at: int | None = None,
+    *,
+    every: bool = False,
+    keep: Sequence[int] = (),
 ) -> list[_Reg | None]:
     """Evaluate every instruction over the steps where it is needed.
 
@@ -329,6 +335,7 @@ def _run(
         boolean: Boolean semantics instead of robustness.
         at: The one step the root is needed at; ``None`` for all steps.
         every: Compute every slot at every step (for explanations), needed or not.
+        keep: Slots whose buffers must survive to the end (the caller reads them).
     """
     top: Any = True if boolean else math.inf
     bottom: Any = False if boolean else -math.inf
@@ -341,6 +348,7 @@ def _run(
     # where all slots are returned.
     pool: dict[int, list[Array]] = {}
     owned = [False] * len(program.instrs)
+    kept = frozenset(keep)
 
     def take(rows: int) -> Array:
         free = pool.get(rows)
@@ -386,7 +394,7 @@ def _run(
         if not every:
             for s in program.frees[i]:
                 reg = regs[s]
-                if owned[s] and reg is not None and reg[0].flags.c_contiguous:
+                if owned[s] and s not in kept and reg is not None and reg[0].flags.c_contiguous:
                     pool.setdefault(reg[0].shape[0], []).append(reg[0])
                     owned[s] = False
     return regs
@@ -502,6 +510,16 @@ class Monitor:
             out.append(reg[0].T)
         return out
 
+    def values_at(
+        self, trace: Mapping[str, Any] | Batch, slots: Sequence[int], *, t: int = 0, boolean: bool
+    ) -> Array:
+        """Several subformulas at step ``t`` in one pass: shape (len(slots), N).
+
+        Each slot must be needed at ``t`` when the whole formula is evaluated there (the root,
+        and the operands of Boolean operators above any temporal one, qualify).
+        """
+        return _at(self._program, self.batch(trace), t, boolean=boolean, slots=slots)
+
     def robustness(self, trace: Mapping[str, Any] | Batch, *, t: int = 0) -> Array:
         """Robustness of each trace at step ``t``, shape (N,)."""
         return _at(self._program, self.batch(trace), t, boolean=False)
@@ -555,15 +573,22 @@ def _chunks(batch: Batch) -> list[tuple[int, Batch]]:
     ]
 
 
-def _at(program: _Program, batch: Batch, t: int, *, boolean: bool) -> Array:
+def _at(
+    program: _Program, batch: Batch, t: int, *, boolean: bool, slots: Sequence[int] | None = None
+) -> Array:
+    """The root (or the given slots, shape (len(slots), N)) at step t."""
     if not 0 <= t < batch.length:
         raise TraceError(f"step t={t} is outside the trace (steps 0..{batch.length - 1})")
-    out: Array = np.empty(batch.n, dtype=np.bool_ if boolean else np.float64)
+    wanted = [len(program.instrs) - 1] if slots is None else list(slots)
+    out: Array = np.empty((len(wanted), batch.n), dtype=np.bool_ if boolean else np.float64)
     for c, part in _chunks(batch):
-        reg = _run(program, part, boolean, at=t)[-1]
-        assert reg is not None
-        out[c : c + part.n] = reg[0][0]
-    return out
+        regs = _run(program, part, boolean, at=t, keep=wanted)
+        for j, s in enumerate(wanted):
+            reg = regs[s]
+            if reg is None or not reg[1] <= t < reg[1] + reg[0].shape[0]:
+                raise ValueError(f"slot {s} is not evaluated at step {t}")
+            out[j, c : c + part.n] = reg[0][t - reg[1]]
+    return out[0] if slots is None else out
 
 
 def robustness(formula: Formula, trace: Mapping[str, Any] | Batch, *, t: int = 0) -> Array:
