@@ -193,7 +193,7 @@ class RewardMachine:
         ok = self.monitor.values_at(batch, self._slots, boolean=True)
         rho = self.monitor.values_at(batch, self._slots, boolean=False)
         sub = np.where(ok, self.config.shape(np.where(ok, rho, 0.0)), self.config.r_lo)
-        all_ok = ok.all(axis=0)
+        all_ok: np.ndarray = np.asarray(ok.all(axis=0))
         return np.where(all_ok, self.r_up, sub.sum(axis=0)), all_ok
 
     def score(self, trace: Mapping[str, Any] | Batch) -> RewardResult:
