@@ -24,7 +24,72 @@ from safenet_core.stl.formula import (
 )
 from safenet_core.stl.printer import format_number
 
-__all__ = ["to_rtamt"]
+__all__ = ["RTAMT_RESERVED", "rtamt_name", "to_rtamt"]
+
+# Names RTAMT's parser takes as keywords or units (found by declaring each as a signal); a
+# block named F or U is common in our tasks. They are written with a prefix instead.
+RTAMT_RESERVED = frozenset(
+    [
+        "F",
+        "G",
+        "H",
+        "O",
+        "S",
+        "U",
+        "W",
+        "X",
+        "Y",
+        "s",
+        "ms",
+        "us",
+        "ns",
+        "ps",
+        "xor",
+        "abs",
+        "rise",
+        "fall",
+        "once",
+        "since",
+        "historically",
+        "prev",
+        "int",
+        "float",
+        "input",
+        "output",
+        "const",
+        "pow",
+        "sqrt",
+        "exp",
+        "until",
+        "always",
+        "eventually",
+        "next",
+        "not",
+        "and",
+        "or",
+        "implies",
+        "iff",
+        "true",
+        "false",
+        "unless",
+        "topic",
+        "import",
+        "from",
+        "specification",
+        "assertion",
+        "internal",
+        "bool",
+        "real",
+        "long",
+        "complex",
+    ]
+)
+
+
+def rtamt_name(signal: str) -> str:
+    """The variable name :func:`to_rtamt` uses for a signal (``sig_F`` for ``F``)."""
+    return f"sig_{signal}" if signal in RTAMT_RESERVED or signal.startswith("sig_") else signal
+
 
 _RTAMT_CMP = {"<": "<", "<=": "<=", ">": ">", ">=": ">=", "==": "==", "!=": "!=="}
 
@@ -40,6 +105,9 @@ def _rtamt_interval(iv: Interval) -> str:
 def to_rtamt(formula: Formula) -> str:
     """RTAMT specification text (``always[a:b]``, ``until``, ``!==`` …), fully parenthesised.
 
+    Signals whose names RTAMT reserves are renamed by :func:`rtamt_name`; declare and feed the
+    variables under those names.
+
     Raises:
         FormulaError: For ``true``/``false`` and ``[a,∞)`` intervals, which RTAMT cannot express.
     """
@@ -47,7 +115,7 @@ def to_rtamt(formula: Formula) -> str:
         case BoolConst():
             raise FormulaError("RTAMT has no Boolean constants")
         case Compare(op=op, left=a, right=b):
-            side = [t.name if isinstance(t, Var) else format_number(t.value) for t in (a, b)]
+            side = [rtamt_name(t.name) if isinstance(t, Var) else format_number(t.value) for t in (a, b)]
             return f"({side[0]} {_RTAMT_CMP[op.value]} {side[1]})"
         case Not(arg=g):
             return f"(not {to_rtamt(g)})"

@@ -88,8 +88,18 @@ class Verdict:
 
 @dataclass(frozen=True, slots=True)
 class Batch:
-    """N traces of equal length T, validated: one float64 array per signal, stored time-major
-    with shape (T, N) so that every kernel works on whole rows of N values."""
+    """N traces of equal length T, validated: one C-contiguous float64 array of shape (N, T)
+    per signal."""
+
+    signals: Mapping[str, Array]
+    n: int
+    length: int
+
+
+@dataclass(frozen=True, slots=True)
+class _Frame:
+    """Traces as the kernels want them: time-major (T, n) arrays, so that every numpy call
+    works on whole rows of n values."""
 
     signals: Mapping[str, Array]
     n: int
@@ -137,7 +147,7 @@ def as_batch(trace: Mapping[str, Any], needed: frozenset[str] | set[str] | None 
                 f"signal {name!r} has shape {_shape(a.shape)} but {first!r} has {_shape(shape)}; "
                 "all signals need the same number of traces and steps"
             )
-        out[name] = np.ascontiguousarray(a.T)
+        out[name] = np.ascontiguousarray(a)
     if shape is None:
         # A formula without signals: a single trace of one step.
         shape = (1, 1)
@@ -262,7 +272,7 @@ def _rows(reg: _Reg | None, lo: int, hi: int) -> Array:
     return arr[lo - base : hi - base + 1]
 
 
-def _term(t: Var | Const, batch: Batch, lo: int, hi: int) -> Array | float:
+def _term(t: Var | Const, batch: _Frame, lo: int, hi: int) -> Array | float:
     return batch.signals[t.name][lo : hi + 1] if isinstance(t, Var) else t.value
 
 
@@ -276,7 +286,7 @@ _BOOL_CMP = {
 }
 
 
-def _atom(node: Compare, batch: Batch, boolean: bool, lo: int, hi: int, out: Array) -> tuple[Array, bool]:
+def _atom(node: Compare, batch: _Frame, boolean: bool, lo: int, hi: int, out: Array) -> tuple[Array, bool]:
     """The atom over steps lo..hi, written into ``out`` when it reads a signal.
 
     Returns the value and whether it is ``out`` (constant-only atoms are a broadcast scalar).
@@ -320,7 +330,7 @@ def _atom_scalar(op: CmpOp, left: float, right: float, boolean: bool) -> bool | 
 
 def _run(
     program: _Program,
-    batch: Batch,
+    batch: _Frame,
     boolean: bool,
     at: int | None = None,
     *,
@@ -425,6 +435,9 @@ def _window(
         # One step: a plain reduction over the window.
         end = length - 1 if iv.hi is None else min(lo + iv.hi, length - 1)
         seg = _rows(child, first, end)
+        if seg.shape[0] > 64 and seg.shape[1] < 32:
+            # numpy reduces along axis 0 row by row: with narrow rows, transposing first is 4x faster.
+            seg = np.ascontiguousarray(seg.T).T
         return (seg.max(axis=0) if use_max else seg.min(axis=0))[None]
     end = length - 1 if iv.hi is None else min(hi + iv.hi, length - 1)
     x = _rows(child, first, end)
@@ -505,7 +518,7 @@ class Monitor:
         """
         b = self.batch(trace)
         out = []
-        for reg in _run(self._program, b, boolean, every=True):
+        for reg in _run(self._program, _frame(b, 0, b.n), boolean, every=True):
             assert reg is not None and reg[1] == 0
             out.append(reg[0].T)
         return out
@@ -536,7 +549,7 @@ def _prepare(formula: Formula, trace: Mapping[str, Any] | Batch) -> tuple[_Progr
 
 
 def _signal(program: _Program, batch: Batch, boolean: bool) -> Array:
-    reg = _run(program, batch, boolean)[-1]
+    reg = _run(program, _frame(batch, 0, batch.n), boolean)[-1]
     assert reg is not None
     return np.ascontiguousarray(reg[0].T, dtype=np.bool_ if boolean else np.float64)
 
@@ -551,26 +564,22 @@ def satisfaction_signal(formula: Formula, trace: Mapping[str, Any] | Batch) -> A
     return _signal(*_prepare(formula, trace), boolean=True)
 
 
-# Traces per chunk: large batches are evaluated a slice of traces at a time so that each
-# intermediate (steps × traces) array stays within the CPU cache (about this many values).
-_CHUNK_VALUES = 1 << 16
+# Large batches are evaluated a slice of traces at a time so that each intermediate
+# (steps × traces) array stays within the CPU cache (about this many values), with a floor on
+# the slice width so that rows stay long enough for numpy to be efficient.
+_CHUNK_VALUES = 1 << 15
+_MIN_CHUNK_TRACES = 8
 
 
-def _chunks(batch: Batch) -> list[tuple[int, Batch]]:
-    width = max(1, _CHUNK_VALUES // batch.length)
-    if batch.n <= width:
-        return [(0, batch)]
-    return [
-        (
-            c,
-            Batch(
-                {k: v[:, c : c + width] for k, v in batch.signals.items()},
-                min(width, batch.n - c),
-                batch.length,
-            ),
-        )
-        for c in range(0, batch.n, width)
-    ]
+def _frame(batch: Batch, start: int, stop: int) -> _Frame:
+    """Traces start..stop-1, transposed to time-major (a slice fits in cache, so this is cheap)."""
+    signals = {k: np.ascontiguousarray(v[start:stop].T) for k, v in batch.signals.items()}
+    return _Frame(signals, stop - start, batch.length)
+
+
+def _frames(batch: Batch) -> list[tuple[int, _Frame]]:
+    width = max(1, min(batch.n, max(_MIN_CHUNK_TRACES, _CHUNK_VALUES // batch.length)))
+    return [(c, _frame(batch, c, min(c + width, batch.n))) for c in range(0, batch.n, width)]
 
 
 def _at(
@@ -581,7 +590,7 @@ def _at(
         raise TraceError(f"step t={t} is outside the trace (steps 0..{batch.length - 1})")
     wanted = [len(program.instrs) - 1] if slots is None else list(slots)
     out: Array = np.empty((len(wanted), batch.n), dtype=np.bool_ if boolean else np.float64)
-    for c, part in _chunks(batch):
+    for c, part in _frames(batch):
         regs = _run(program, part, boolean, at=t, keep=wanted)
         for j, s in enumerate(wanted):
             reg = regs[s]

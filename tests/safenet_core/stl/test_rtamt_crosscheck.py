@@ -44,3 +44,21 @@ def test_paper_specifications_agree_with_rtamt() -> None:
     for _ in range(20):
         tr = {"x": rng.integers(-1, 5, 21).astype(float), "y": rng.integers(-1, 5, 21).astype(float)}
         assert robustness_signal(path, tr)[0].tolist() == rtamt_robustness(path, tr)
+
+
+def test_block_names_rtamt_reserves_are_renamed() -> None:
+    from safenet_core.stl import parse
+    from safenet_core.stl.export import rtamt_name
+
+    f = parse("(H = 0) U (F ≠ 0) ∧ G[1,2](U = 0) ∧ F[1,1](A ≠ 0)")
+    trace = {"H": [0, 0, 1, 1], "F": [0, 1, 1, 1], "U": [0, 0, 0, 2], "A": [0, 3, 3, 3]}
+    spec = rtamt.StlDiscreteTimeOfflineSpecification()
+    for name in trace:
+        spec.declare_var(rtamt_name(name), "float")
+    spec.spec = to_rtamt(f)
+    spec.parse()
+    data = {rtamt_name(k): [float(v) for v in vals] for k, vals in trace.items()}
+    data["time"] = [0.0, 1.0, 2.0, 3.0]
+    theirs = [float(v) for _, v in spec.evaluate(data)]
+    assert robustness_signal(f, trace)[0].tolist() == theirs
+    assert "sig_F" in to_rtamt(f) and "sig_A" not in to_rtamt(f)

@@ -307,10 +307,19 @@ def test_large_batches_evaluated_in_slices_give_the_same_numbers(
     import safenet_core.stl.semantics as semantics
 
     whole_r, whole_s = robustness(f, tr), satisfied(f, tr)
-    saved = semantics._CHUNK_VALUES
-    semantics._CHUNK_VALUES = 16  # slices of one or a few traces
+    saved = semantics._CHUNK_VALUES, semantics._MIN_CHUNK_TRACES
+    semantics._CHUNK_VALUES, semantics._MIN_CHUNK_TRACES = 16, 1  # slices of one or a few traces
     try:
         assert np.array_equal(robustness(f, tr), whole_r)
         assert np.array_equal(satisfied(f, tr), whole_s)
     finally:
-        semantics._CHUNK_VALUES = saved
+        semantics._CHUNK_VALUES, semantics._MIN_CHUNK_TRACES = saved
+
+
+def test_long_windows_at_one_step_equal_the_full_signal() -> None:
+    """Long, narrow windows take a transposed reduction; it must give the same numbers."""
+    rng = np.random.default_rng(3)
+    tr = {"x": rng.integers(-3, 4, (5, 300)).astype(float), "y": rng.integers(-3, 4, (5, 300)).astype(float)}
+    f = parse("G[0,299](x ≥ -2 ∧ ¬(x = 1 ∧ y = 1)) ∧ F[20,250](x = 3) ∧ (y < 3) U[5,200] (x = -3)")
+    assert np.array_equal(robustness(f, tr), robustness_signal(f, tr)[:, 0])
+    assert np.array_equal(satisfied(f, tr), satisfaction_signal(f, tr)[:, 0])
