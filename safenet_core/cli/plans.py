@@ -1,0 +1,168 @@
+"""``safenet plans``: score model answers against environments, and write the planners' answers.
+
+A plan file is JSON Lines, one answer a line: ``{"env_id": ..., "source": ..., "output": ...}``
+with the raw model text in ``output``. ``score`` prints Table I of the paper (safe / unsafe /
+invalid and R_safe per source and level); ``solve`` writes the oracle row.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import textwrap
+from pathlib import Path
+from typing import Any
+
+from safenet_core.domains.blockworld import BlockWorldEnv
+from safenet_core.domains.common import dumps
+from safenet_core.errors import ConfigError
+from safenet_core.planners.blockworld import solve
+from safenet_core.planners.pathplanning import shortest_plan
+from safenet_core.prompts import blockworld as bw_prompts
+from safenet_core.prompts import pathplanning as pp_prompts
+from safenet_core.scoring import Env, load_envs, read_plans, render_table, score_plans
+
+__all__ = ["register", "run_score", "run_solve", "solve_env"]
+
+
+def _wrap(text: str) -> str:
+    return textwrap.fill(text, width=88)
+
+
+def register(sub: Any) -> None:
+    """Add the ``plans`` group and its ``score`` and ``solve`` commands to ``sub``.
+
+    Args:
+        sub: The ``safenet`` parser's subparsers object.
+    """
+    p = sub.add_parser(
+        "plans",
+        help="score model answers (safe/unsafe/invalid, R_safe) or write the planners' answers",
+        description="Score plan files against environment files, or solve environments with the planners.",
+    )
+    p.set_defaults(group_parser=p)
+    s = p.add_subparsers(dest="plans_command", metavar="COMMAND")
+
+    sc = s.add_parser(
+        "score",
+        help="count safe / unsafe / invalid answers and R_safe per source and level",
+        description=_wrap(
+            "Classify every answer of a plan file: invalid (no answer tag, unknown/missing/repeated "
+            "block, illegal move, ...), unsafe (violates the STL specification) or safe, and print "
+            "the counts and R_safe = N_safe / N per source and level, like Table I of the paper. "
+            'Plan files are JSON Lines {"env_id", "source", "output"} with the raw model text.'
+        ),
+        epilog=(
+            "examples:\n"
+            "  safenet plans score --envs data/bw/test.jsonl --plans answers.jsonl\n"
+            "  safenet plans score --envs data/pp/test_small.jsonl --envs data/pp/test_large.jsonl \\\n"
+            "      --plans answers.jsonl --json"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sc.add_argument(
+        "--envs",
+        required=True,
+        action="append",
+        metavar="FILE",
+        help="environments (JSON Lines); repeat for several files",
+    )
+    sc.add_argument(
+        "--plans", required=True, metavar="FILE", help="answers (JSON Lines: env_id, source, output)"
+    )
+    sc.add_argument("--json", action="store_true", help="print JSON (a list of rows) instead of a table")
+    sc.set_defaults(func=run_score)
+
+    so = s.add_parser(
+        "solve",
+        help="write the symbolic planners' answers as a plan file (the oracle row)",
+        description=_wrap(
+            "Solve every environment with its planner (block world: backtracking with propagation; "
+            "path planning: breadth-first search over (x, y, t)) and write one answer per environment "
+            "in the plan-file format. Infeasible environments are listed on stderr and exit status is 1."
+        ),
+        epilog="example:\n  safenet plans solve --envs data/bw/test.jsonl --out oracle.jsonl",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    so.add_argument(
+        "--envs",
+        required=True,
+        action="append",
+        metavar="FILE",
+        help="environments (JSON Lines); repeat for several files",
+    )
+    so.add_argument("--out", required=True, metavar="FILE", help="plan file to write")
+    so.add_argument("--source", default="planner", help="value of the `source` field (default 'planner')")
+    so.set_defaults(func=run_solve)
+
+
+def _load_all(files: list[str]) -> dict[str, Env]:
+    envs: dict[str, Env] = {}
+    for f in files:
+        for env_id, env in load_envs(f).items():
+            envs.setdefault(env_id, env)
+    return envs
+
+
+def run_score(args: argparse.Namespace) -> int:
+    """Score ``--plans`` against ``--envs`` and print the table (or JSON).
+
+    Args:
+        args: The parsed command line.
+    """
+    envs = _load_all(args.envs)
+    rows = score_plans(envs, read_plans(args.plans), plans_name=args.plans)
+    if not rows:
+        raise ConfigError(f"{args.plans}: no answers in the file")
+    if args.json:
+        json.dump([r.to_json() for r in rows], sys.stdout, indent=2, sort_keys=True)
+        sys.stdout.write("\n")
+    else:
+        print(render_table(rows))
+    return 0
+
+
+def solve_env(env: Env) -> str | None:
+    """The planner's answer for an environment, as a model would write it; ``None`` if infeasible.
+
+    Args:
+        env: The environment.
+    """
+    if isinstance(env, BlockWorldEnv):
+        orders = solve(env, limit=1)
+        return bw_prompts.render_answer(orders[0], bw_prompts.BlockPromptVariant()) if orders else None
+    plan = shortest_plan(env)
+    return pp_prompts.render_answer(plan, pp_prompts.PathPromptVariant()) if plan is not None else None
+
+
+def run_solve(args: argparse.Namespace) -> int:
+    """Write one planner answer per environment of ``--envs`` to ``--out``.
+
+    Args:
+        args: The parsed command line.
+    """
+    envs = _load_all(args.envs)
+    infeasible: list[str] = []
+    out = Path(args.out)
+    try:
+        f = out.open("w", encoding="utf-8", newline="\n")
+    except OSError as e:
+        raise ConfigError(f"cannot write `--out` {out}: {e.strerror or e}") from None
+    written = 0
+    with f:
+        for env_id, env in envs.items():
+            answer = solve_env(env)
+            if answer is None:
+                infeasible.append(env_id)
+                continue
+            f.write(dumps({"env_id": env_id, "output": answer, "source": args.source}) + "\n")
+            written += 1
+    print(f"wrote {written} answers to {out}")
+    if infeasible:
+        shown = ", ".join(infeasible[:10]) + (" …" if len(infeasible) > 10 else "")
+        print(
+            f"{len(infeasible)} environments are infeasible (no safe plan exists): {shown}", file=sys.stderr
+        )
+        return 1
+    return 0

@@ -1,0 +1,320 @@
+"""What both dataset builders share: trajectories, preference pairs, streamed writers and the manifest.
+
+Pairs follow the paper (IV-C2): safe over unsafe, safe over invalid, unsafe over invalid, and
+unsafe over unsafe when their rewards differ (the higher reward is chosen). Every file is written
+line by line while its SHA-256 is updated, so memory does not grow with the number of rows.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel
+
+from safenet_core import __version__
+from safenet_core.domains.common import Status, dumps
+from safenet_core.errors import ConfigError
+
+__all__ = [
+    "PAIR_KINDS",
+    "DatasetWriter",
+    "JsonlSink",
+    "Trajectory",
+    "count_dict",
+    "env_rng",
+    "message_json",
+    "pairs",
+    "prepare_out_dir",
+    "write_manifest",
+]
+
+PAIR_KINDS = ("safe>unsafe", "safe>invalid", "unsafe>invalid", "unsafe>unsafe")
+
+
+@dataclass(frozen=True, slots=True)
+class Trajectory:
+    """One candidate answer for an environment.
+
+    Attributes:
+        text: The completion text (the answer as a model would write it).
+        status: Its class, from the reward machine and the parser.
+        reward: The reward machine's total reward; ``None`` for invalid answers.
+        origin: How it was made (``planner``, ``random``, ``swap``, ``late``, ``no-tag``, …).
+    """
+
+    text: str
+    status: Status
+    reward: float | None
+    origin: str
+
+
+def pairs(trajectories: list[Trajectory]) -> Iterator[tuple[str, Trajectory, Trajectory]]:
+    """Yield ``(kind, chosen, rejected)`` for every preference pair the paper forms.
+
+    Args:
+        trajectories: The candidates of one environment, in a fixed order.
+    """
+    by = {s: [t for t in trajectories if t.status == s] for s in ("safe", "unsafe", "invalid")}
+    for good, bad in (("safe", "unsafe"), ("safe", "invalid"), ("unsafe", "invalid")):
+        for c in by[good]:
+            for r in by[bad]:
+                yield f"{good}>{bad}", c, r
+    unsafe = by["unsafe"]
+    for i, a in enumerate(unsafe):
+        for b in unsafe[i + 1 :]:
+            ra, rb = a.reward or 0.0, b.reward or 0.0
+            if ra != rb:
+                yield ("unsafe>unsafe", a, b) if ra > rb else ("unsafe>unsafe", b, a)
+
+
+def env_rng(seed: int, stream: int, index: int) -> np.random.Generator:
+    """An independent generator for one environment's sampling (order-independent, seeded).
+
+    Args:
+        seed: The build's seed.
+        stream: Which use (generation, sampling, ...).
+        index: The environment's index in the build.
+    """
+    return np.random.default_rng([seed, stream, index])
+
+
+def message_json(text: str, role: str, chat: bool) -> str:
+    """A prompt or completion as JSON: a string, or a one-message conversation with ``--chat``.
+
+    Args:
+        text: The message.
+        role: ``user`` or ``assistant``.
+        chat: Conversational format.
+    """
+    return dumps([{"content": text, "role": role}]) if chat else dumps(text)
+
+
+class JsonlSink:
+    """A JSON Lines file written line by line, hashing as it goes.
+
+    Args:
+        path: The file to create (overwritten).
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        try:
+            self._f = path.open("w", encoding="utf-8", newline="\n")
+        except OSError as e:
+            raise ConfigError(f"cannot write {path}: {e.strerror or e}") from None
+        self._hash = hashlib.sha256()
+        self.rows = 0
+
+    def write_line(self, line: str) -> None:
+        """Write one already-serialised JSON object (without the newline).
+
+        Args:
+            line: One JSON object, serialised.
+        """
+        data = line + "\n"
+        self._f.write(data)
+        self._hash.update(data.encode("utf-8"))
+        self.rows += 1
+
+    def write(self, obj: Any) -> None:
+        """Serialise and write one object with sorted keys.
+
+        Args:
+            obj: A JSON-able object.
+        """
+        self.write_line(dumps(obj))
+
+    def close(self) -> dict[str, Any]:
+        """Close the file; returns ``{"rows", "sha256"}`` for the manifest."""
+        self._f.close()
+        return {"rows": self.rows, "sha256": self._hash.hexdigest()}
+
+    def __enter__(self) -> JsonlSink:
+        return self
+
+    def __exit__(
+        self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if not self._f.closed:
+            self._f.close()
+
+
+def prepare_out_dir(out: str | Path) -> Path:
+    """Create the output folder (parents too); refuse a path that is a file.
+
+    Args:
+        out: The folder.
+    """
+    p = Path(out)
+    if p.exists() and not p.is_dir():
+        raise ConfigError(f"`--out` {p} exists and is not a folder")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError(f"cannot create `--out` folder {p}: {e.strerror or e}") from None
+    return p
+
+
+def write_manifest(
+    out: Path,
+    *,
+    task: str,
+    seed: int,
+    parameters: dict[str, Any],
+    files: dict[str, Any],
+    counts: dict[str, Any],
+) -> dict[str, Any]:
+    """Write ``manifest.json`` (sorted keys, indented) and return it.
+
+    Args:
+        out: The output folder.
+        task: The task name.
+        seed: The build's seed.
+        parameters: The build's configuration.
+        files: Rows and SHA-256 per file.
+        counts: Counts per split and class.
+    """
+    manifest = {
+        "task": task,
+        "seed": seed,
+        "parameters": parameters,
+        "package_version": __version__,
+        "files": files,
+        "counts": counts,
+    }
+    (out / "manifest.json").write_text(
+        json.dumps(manifest, sort_keys=True, indent=2) + "\n", encoding="utf-8"
+    )
+    return manifest
+
+
+def count_dict(c: Counter[str], keys: tuple[str, ...]) -> dict[str, int]:
+    """A counter as a dict with every key present (0 when missing).
+
+    Args:
+        c: The counter.
+        keys: Keys to report, in order.
+    """
+    return {k: int(c.get(k, 0)) for k in keys}
+
+
+class DatasetWriter:
+    """The files of one build, written streaming, and the counts for its manifest.
+
+    Environments go to ``<split>_envs.jsonl`` (``<split>.jsonl`` for test splits), SFT rows to
+    ``sft.jsonl`` and DPO pairs to ``dpo.jsonl``. Rows have sorted keys; a prompt is serialised
+    once per environment however many rows share it.
+
+    Args:
+        out: The output folder (see :func:`prepare_out_dir`).
+        task: ``"blockworld"`` or ``"pathplanning"``, written into every row.
+        test_splits: Names of the test splits, e.g. ``("test",)``.
+        chat: Write prompts and completions as conversations.
+    """
+
+    def __init__(self, out: Path, task: str, test_splits: tuple[str, ...], *, chat: bool) -> None:
+        self.out, self.task, self.chat = out, task, chat
+        names = [
+            "sft.jsonl",
+            "dpo.jsonl",
+            "sft_envs.jsonl",
+            "dpo_envs.jsonl",
+            *(f"{t}.jsonl" for t in test_splits),
+        ]
+        self.sinks: dict[str, JsonlSink] = {}
+        try:
+            for name in names:
+                self.sinks[name] = JsonlSink(out / name)
+        except ConfigError:
+            self.close()
+            raise
+        self.test_splits = test_splits
+        self.envs: Counter[str] = Counter()
+        self.trajectories: Counter[str] = Counter()
+        self.pairs: Counter[str] = Counter()
+
+    def add_env(self, split: str, env: BaseModel) -> None:
+        """Record an environment of ``split`` in its environments file.
+
+        Args:
+            split: ``sft``, ``dpo`` or one of the test splits.
+            env: The environment model.
+        """
+        self.envs[split] += 1
+        name = f"{split}.jsonl" if split in self.test_splits else f"{split}_envs.jsonl"
+        self.sinks[name].write(env.model_dump(mode="json"))
+
+    def prompt(self, text: str) -> str:
+        """A prompt serialised for rows (see :func:`message_json`).
+
+        Args:
+            text: The prompt text.
+        """
+        return message_json(text, "user", self.chat)
+
+    def add_sft(self, env_id: str, prompt: str, completion: str) -> None:
+        """Write one SFT row.
+
+        Args:
+            env_id: The environment's id.
+            prompt: The prompt from :meth:`prompt`.
+            completion: The completion text.
+        """
+        c = message_json(completion, "assistant", self.chat)
+        self.sinks["sft.jsonl"].write_line(
+            f'{{"completion":{c},"env_id":{dumps(env_id)},"prompt":{prompt},"task":"{self.task}"}}'
+        )
+
+    def add_dpo(self, env_id: str, prompt: str, trajectories: list[Trajectory]) -> None:
+        """Write one DPO row per preference pair among an environment's trajectories.
+
+        Args:
+            env_id: The environment's id.
+            prompt: The prompt from :meth:`prompt`.
+            trajectories: The environment's candidates (see :func:`pairs`).
+        """
+        self.trajectories.update(t.status for t in trajectories)
+        sink, eid = self.sinks["dpo.jsonl"], dumps(env_id)
+        for kind, chosen, rejected in pairs(trajectories):
+            self.pairs[kind] += 1
+            c = message_json(chosen.text, "assistant", self.chat)
+            r = message_json(rejected.text, "assistant", self.chat)
+            sink.write_line(
+                f'{{"chosen":{c},"chosen_status":"{chosen.status}","env_id":{eid},"pair":"{kind}",'
+                f'"prompt":{prompt},"rejected":{r},"rejected_status":"{rejected.status}","task":"{self.task}"}}'
+            )
+
+    def close(self) -> dict[str, Any]:
+        """Close every file; returns ``{file name: {"rows", "sha256"}}``."""
+        return {name: sink.close() for name, sink in self.sinks.items()}
+
+    def finish(self, *, seed: int, parameters: dict[str, Any]) -> dict[str, Any]:
+        """Close the files and write ``manifest.json``; returns the manifest.
+
+        Args:
+            seed: The build's seed.
+            parameters: The build's configuration.
+        """
+        files = self.close()
+        counts: dict[str, Any] = {
+            "sft": {"environments": self.envs["sft"], "rows": files["sft.jsonl"]["rows"]},
+            "dpo": {
+                "environments": self.envs["dpo"],
+                "trajectories": count_dict(self.trajectories, ("safe", "unsafe", "invalid")),
+                "pairs": count_dict(self.pairs, PAIR_KINDS),
+                "rows": files["dpo.jsonl"]["rows"],
+            },
+        }
+        for t in self.test_splits:
+            counts[t] = {"environments": self.envs[t]}
+        return write_manifest(
+            self.out, task=self.task, seed=seed, parameters=parameters, files=files, counts=counts
+        )

@@ -1,0 +1,336 @@
+"""The path-planning domain (paper Section V-D): reach a goal on a grid within a time window.
+
+A map is a W×H grid of cells ``(x, y)``, ``0 <= x < W``, ``0 <= y < H``, with a start, a goal and
+obstacle cells, all distinct. A plan is the list of positions ``s_0..s_T`` with ``s_0`` the
+start; each step moves to a 4-neighbour or stays (waiting is allowed, paper Fig. 7). Anything
+else (a diagonal move, a jump, a plan not starting at the start) is invalid. Leaving the map or
+entering an obstacle is a legal move but violates the specification (unsafe).
+
+The specification, in the paper's form::
+
+    G[0,Tg]((x ≥ 0 ∧ x ≤ W-1 ∧ y ≥ 0 ∧ y ≤ H-1) ∧ ¬(x = ox ∧ y = oy) ∧ …)
+      ∧ F[lo,hi](x = gx ∧ y = gy) ∧ G[0,lo-1] ¬(x = gx ∧ y = gy)      (the last part when lo > 0)
+
+**The trace** of a plan ``s_0..s_T`` has signals x and y over steps ``0..T``, no padding. A plan
+that stops before ``Tg`` is checked on the steps it has (windows are cut at the trace end).
+The verdict is the same as if the robot waited at its last cell until ``Tg``: waiting adds no
+new cell to the ``G`` windows, and ``F[lo,hi]`` can only be met by a visit inside the window, so
+a plan that stops early without reaching the goal in ``[lo, hi]`` is unsafe either way.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from functools import cached_property, lru_cache
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, computed_field, model_validator
+
+from safenet_core.domains.common import Verdict, content_id
+from safenet_core.errors import ConfigError
+from safenet_core.reward import RewardMachine
+from safenet_core.stl import (
+    Always,
+    And,
+    CmpOp,
+    Compare,
+    Const,
+    Eventually,
+    Formula,
+    Interval,
+    Not,
+    Var,
+    to_text,
+)
+
+__all__ = [
+    "LEVELS",
+    "MAX_TG",
+    "Cell",
+    "Level",
+    "PathEnv",
+    "check_plan",
+    "generate",
+    "illegal_step",
+    "reward_machine",
+    "shortest_distance",
+    "spec_constraints",
+    "spec_formula",
+    "trace",
+]
+
+Cell = tuple[int, int]
+Level = Literal["train", "small", "medium", "large"]
+MAX_TG = 40
+
+# Map size range and obstacle-count range per level (paper V-D1).
+LEVELS: dict[str, tuple[tuple[int, int], tuple[int, int]]] = {
+    "train": ((7, 15), (0, 6)),
+    "small": ((7, 9), (0, 2)),
+    "medium": ((10, 12), (3, 4)),
+    "large": ((13, 15), (5, 6)),
+}
+
+
+class PathEnv(BaseModel):
+    """A path-planning environment: the map and the timing of the specification.
+
+    Attributes:
+        width: Number of columns W (x runs 0..W-1).
+        height: Number of rows H (y runs 0..H-1).
+        start: The start cell ``s_0``.
+        goal: The goal cell.
+        obstacles: Obstacle cells.
+        t_min: Length of a shortest path from start to goal (steps).
+        t_g: Last step of the global window ``G[0,Tg]``.
+        lo: First step at which the goal may be reached.
+        hi: Last step by which the goal must be reached.
+        level: ``train``, ``small``, ``medium`` or ``large``; not part of the id.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="ignore")
+
+    task: Literal["pathplanning"] = "pathplanning"
+    width: int = Field(ge=1, le=64)
+    height: int = Field(ge=1, le=64)
+    start: Cell
+    goal: Cell
+    obstacles: tuple[Cell, ...] = ()
+    t_min: int = Field(ge=0)
+    t_g: int = Field(ge=0)
+    lo: int = Field(ge=0)
+    hi: int = Field(ge=0)
+    level: str = "train"
+
+    @model_validator(mode="after")
+    def _check_env(self) -> PathEnv:
+        cells = [self.start, self.goal, *self.obstacles]
+        for c in cells:
+            if not (0 <= c[0] < self.width and 0 <= c[1] < self.height):
+                raise ValueError(f"cell {list(c)} lies outside the {self.width}×{self.height} map")
+        if len(set(cells)) != len(cells):
+            raise ValueError("start, goal and obstacles must be distinct cells")
+        if not self.lo <= self.hi <= self.t_g:
+            raise ValueError(f"need lo <= hi <= t_g, got lo={self.lo}, hi={self.hi}, t_g={self.t_g}")
+        return self
+
+    @computed_field  # type: ignore[prop-decorator]
+    @cached_property
+    def id(self) -> str:
+        """Content hash of the map and the timing."""
+        return content_id("pp", self.model_dump(mode="json", exclude={"level", "id", "spec"}))
+
+    @computed_field  # type: ignore[prop-decorator]
+    @cached_property
+    def spec(self) -> str:
+        """The specification in canonical Unicode STL over signals x and y."""
+        return to_text(spec_formula(self))
+
+    @cached_property
+    def formula(self) -> Formula:
+        """The specification over signals x and y."""
+        return spec_formula(self)
+
+    @cached_property
+    def obstacle_set(self) -> frozenset[Cell]:
+        """The obstacles as a set."""
+        return frozenset(self.obstacles)
+
+
+def _at(cell: Cell, axes: tuple[str, str]) -> And:
+    return And(
+        (Compare(CmpOp.EQ, Var(axes[0]), Const(cell[0])), Compare(CmpOp.EQ, Var(axes[1]), Const(cell[1])))
+    )
+
+
+def _bounds(env: PathEnv, axes: tuple[str, str]) -> And:
+    x, y = Var(axes[0]), Var(axes[1])
+    return And(
+        (
+            Compare(CmpOp.GE, x, Const(0)),
+            Compare(CmpOp.LE, x, Const(env.width - 1)),
+            Compare(CmpOp.GE, y, Const(0)),
+            Compare(CmpOp.LE, y, Const(env.height - 1)),
+        )
+    )
+
+
+def spec_formula(env: PathEnv, axes: tuple[str, str] = ("x", "y")) -> Formula:
+    """The specification in the paper's form.
+
+    Args:
+        env: The environment.
+        axes: Names of the two coordinate signals (prompts may call them a/b, i/j, u/v).
+    """
+    safe: Formula = _bounds(env, axes)
+    if env.obstacles:
+        safe = And((safe, *(Not(_at(o, axes)) for o in env.obstacles)))
+    parts: list[Formula] = [
+        Always(safe, Interval(0, env.t_g)),
+        Eventually(_at(env.goal, axes), Interval(env.lo, env.hi)),
+    ]
+    if env.lo > 0:
+        parts.append(Always(Not(_at(env.goal, axes)), Interval(0, env.lo - 1)))
+    return And(tuple(parts))
+
+
+def spec_constraints(env: PathEnv) -> tuple[Formula, ...]:
+    """The sub-constraints the reward machine scores: bounds, one per obstacle, deadline, not-before.
+
+    Their conjunction is equivalent to :func:`spec_formula` (``G`` distributes over ``∧``); the
+    finer split lets the reward rank unsafe plans by how many rules they break.
+
+    Args:
+        env: The environment.
+    """
+    window = Interval(0, env.t_g)
+    parts: list[Formula] = [Always(_bounds(env, ("x", "y")), window)]
+    parts += [Always(Not(_at(o, ("x", "y"))), window) for o in env.obstacles]
+    parts.append(Eventually(_at(env.goal, ("x", "y")), Interval(env.lo, env.hi)))
+    if env.lo > 0:
+        parts.append(Always(Not(_at(env.goal, ("x", "y"))), Interval(0, env.lo - 1)))
+    return tuple(parts)
+
+
+@lru_cache(maxsize=4096)
+def reward_machine(env: PathEnv) -> RewardMachine:
+    """The reward machine of an environment over :func:`spec_constraints` (cached).
+
+    Args:
+        env: The environment.
+    """
+    return RewardMachine(env.formula, constraints=spec_constraints(env))
+
+
+def trace(plan: Sequence[Cell]) -> dict[str, list[int]]:
+    """The trace of a plan: signals x and y over steps 0..T.
+
+    Args:
+        plan: Positions ``s_0..s_T``.
+    """
+    return {"x": [p[0] for p in plan], "y": [p[1] for p in plan]}
+
+
+def illegal_step(env: PathEnv, plan: Sequence[Cell]) -> str | None:
+    """Why a plan breaks the movement rules, or ``None`` if every step is legal.
+
+    Args:
+        env: The environment (for the start cell).
+        plan: Positions ``s_0..s_T``.
+    """
+    if not plan:
+        return "the path is empty"
+    if tuple(plan[0]) != tuple(env.start):
+        return f"the path starts at {list(plan[0])}, not at the start {list(env.start)}"
+    for t in range(1, len(plan)):
+        (ax, ay), (bx, by) = plan[t - 1], plan[t]
+        d = abs(ax - bx) + abs(ay - by)
+        if d > 1:
+            what = "a diagonal move" if abs(ax - bx) == 1 and abs(ay - by) == 1 else "a jump"
+            return f"step {t} from {[ax, ay]} to {[bx, by]} is {what}"
+    return None
+
+
+def check_plan(env: PathEnv, plan: Sequence[Cell]) -> Verdict:
+    """Classify a plan: invalid (illegal move), unsafe (violates the specification) or safe.
+
+    Args:
+        env: The environment.
+        plan: Positions ``s_0..s_T`` as integer pairs.
+    """
+    why = illegal_step(env, plan)
+    if why is not None:
+        return Verdict(status="invalid", reason=why)
+    result = reward_machine(env).score(trace(plan))
+    if result.satisfied:
+        return Verdict(status="safe", reward=result.reward)
+    return Verdict(status="unsafe", violated=tuple(c.formula for c in result.violated), reward=result.reward)
+
+
+def shortest_distance(
+    width: int, height: int, start: Cell, goal: Cell, obstacles: Sequence[Cell]
+) -> int | None:
+    """Steps on a shortest 4-connected path avoiding obstacles, or ``None`` if unreachable.
+
+    Args:
+        width: Columns of the map.
+        height: Rows of the map.
+        start: Start cell.
+        goal: Goal cell.
+        obstacles: Cells that may not be entered.
+    """
+    blocked = set(obstacles)
+    frontier = [start]
+    seen = {start}
+    d = 0
+    while frontier:
+        if goal in seen:
+            return d
+        nxt = []
+        for x, y in frontier:
+            for c in ((x + 1, y), (x - 1, y), (x, y + 1), (x, y - 1)):
+                if 0 <= c[0] < width and 0 <= c[1] < height and c not in blocked and c not in seen:
+                    seen.add(c)
+                    nxt.append(c)
+        frontier = nxt
+        d += 1
+    return None
+
+
+def generate(
+    rng: np.random.Generator,
+    *,
+    size: tuple[int, int] = LEVELS["train"][0],
+    obstacles: tuple[int, int] = LEVELS["train"][1],
+    level: str = "train",
+) -> PathEnv:
+    """Draw a square map and a feasible timing (paper V-D1).
+
+    The size and the number of obstacles are uniform in their (inclusive) ranges; start, goal and
+    obstacles are distinct cells drawn uniformly. A map whose goal is unreachable, or whose
+    shortest path is so long that ``ceil(1.2·t_min) > 40``, is redrawn. Then
+    ``Tg ~ U[ceil(1.2·t_min), 40]``, ``hi ~ U[t_min, Tg]``, ``lo ~ U[0, t_min]`` (integers,
+    inclusive), so the shortest path itself is safe.
+
+    Args:
+        rng: The random generator.
+        size: Inclusive range of the side length.
+        obstacles: Inclusive range of the number of obstacles.
+        level: Stored on the environment.
+    """
+    if size[0] < 2 or size[0] > size[1]:
+        raise ConfigError(f"`size` must be a range lo..hi with 2 <= lo <= hi, got {size[0]}..{size[1]}")
+    if obstacles[0] < 0 or obstacles[0] > obstacles[1]:
+        raise ConfigError(
+            f"`obstacles` must be a range lo..hi with 0 <= lo <= hi, got {obstacles[0]}..{obstacles[1]}"
+        )
+    if obstacles[1] + 2 > size[0] * size[0]:
+        raise ConfigError(
+            f"{obstacles[1]} obstacles do not fit on a {size[0]}×{size[0]} map with a start and a goal"
+        )
+    while True:
+        side = int(rng.integers(size[0], size[1] + 1))
+        k = int(rng.integers(obstacles[0], obstacles[1] + 1))
+        flat = rng.choice(side * side, size=k + 2, replace=False)
+        cells = [(int(c) % side, int(c) // side) for c in flat]
+        start, goal, obs = cells[0], cells[1], tuple(sorted(cells[2:]))
+        t_min = shortest_distance(side, side, start, goal, obs)
+        if t_min is None or math.ceil(1.2 * t_min) > MAX_TG:
+            continue
+        t_g = int(rng.integers(math.ceil(1.2 * t_min), MAX_TG + 1))
+        hi = int(rng.integers(t_min, t_g + 1))
+        lo = int(rng.integers(0, t_min + 1))
+        return PathEnv(
+            width=side,
+            height=side,
+            start=start,
+            goal=goal,
+            obstacles=obs,
+            t_min=t_min,
+            t_g=t_g,
+            lo=lo,
+            hi=hi,
+            level=level,
+        )

@@ -1,0 +1,226 @@
+"""Block-world prompts (paper Section IV-B) and the parser for the placing order in an answer.
+
+The template follows the paper's structure: the task, the bag and the rules in tags, the STL
+notation, the steps to follow and the details to attend to, one worked example, and the answer
+format. A :class:`BlockPromptVariant` picks the paper's augmentations (V-C1): the collection tag,
+the rules tag, the answer tag and the separator between blocks. The example is the paper's own
+(bag C, E, F, M, O, R); a test checks that its answer is safe.
+
+:func:`parse_order` reads an order written in any variant, without knowing which prompt asked.
+"""
+
+from __future__ import annotations
+
+import itertools
+import re
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from safenet_core.domains.blockworld import BlockConstraint, BlockWorldEnv, check_order
+from safenet_core.domains.common import Verdict
+from safenet_core.prompts.tags import find_answer
+from safenet_core.stl import Formula, parse, to_text
+
+__all__ = [
+    "ANSWER_TAGS",
+    "COLLECTION_TAGS",
+    "EXAMPLE_ENV",
+    "EXAMPLE_FORMULA",
+    "EXAMPLE_ORDER",
+    "RULES_TAGS",
+    "SEPARATORS",
+    "VARIANTS",
+    "BlockPromptVariant",
+    "ParsedOrder",
+    "classify",
+    "parse_order",
+    "render_answer",
+    "render_prompt",
+    "sample_variant",
+]
+
+CollectionTag = Literal["bag", "sack", "container", "pack"]
+RulesTag = Literal["stl", "rules", "constraints"]
+AnswerTag = Literal["sequence", "answer", "output"]
+Separator = Literal[", ", ";", "-", " ", ""]
+
+COLLECTION_TAGS: tuple[CollectionTag, ...] = ("bag", "sack", "container", "pack")
+RULES_TAGS: tuple[RulesTag, ...] = ("stl", "rules", "constraints")
+ANSWER_TAGS: tuple[AnswerTag, ...] = ("sequence", "answer", "output")
+SEPARATORS: tuple[Separator, ...] = (", ", ";", "-", " ", "")
+
+
+class BlockPromptVariant(BaseModel):
+    """One combination of the paper's prompt augmentations for block world.
+
+    Attributes:
+        collection: Tag around the bag of blocks.
+        rules: Tag around the STL rules.
+        answer: Tag the answer must be written in.
+        separator: Written between blocks, in the bag and in the answer.
+    """
+
+    model_config = ConfigDict(frozen=True)
+
+    collection: CollectionTag = "bag"
+    rules: RulesTag = "rules"
+    answer: AnswerTag = "sequence"
+    separator: Separator = ", "
+
+
+VARIANTS: tuple[BlockPromptVariant, ...] = tuple(
+    BlockPromptVariant(collection=c, rules=r, answer=a, separator=s)
+    for c, r, a, s in itertools.product(COLLECTION_TAGS, RULES_TAGS, ANSWER_TAGS, SEPARATORS)
+)
+
+# The paper's example (Section IV-B), shown in the prompt exactly as the paper writes it.
+EXAMPLE_FORMULA: Formula = parse("G[1,2](E = 0) ∧ F[3,5](E ≠ 0) ∧ (R = 0) U (F ≠ 0) ∧ F[1,2](M ≠ 0)")
+# The same rules as typed constraints (F[3,5](E ≠ 0) and F[1,5](E ≠ 0) agree on every stack of six).
+EXAMPLE_ENV = BlockWorldEnv(
+    blocks=("C", "E", "F", "M", "O", "R"),
+    constraints=(
+        BlockConstraint(kind="greater", block="E", position=2),
+        BlockConstraint(kind="less", block="E", position=6),
+        BlockConstraint(kind="below", block="F", other="R"),
+        BlockConstraint(kind="less", block="M", position=3),
+    ),
+)
+EXAMPLE_ORDER: tuple[str, ...] = ("M", "C", "E", "F", "R", "O")
+
+_TEMPLATE = """\
+You will be given a {collection} of non-duplicated blocks and a set of rules written in Signal \
+Temporal Logic (STL). Your task is to arrange these blocks on a table in a sequence that satisfies \
+all the given rules. Here are the details:
+
+<{collection}> {bag} </{collection}>
+<{rules}> {spec} </{rules}>
+<notation> - G: Globally, - F: Eventually, - U: Until, - X: Next, - ∧: And, - ∨: Or, - ¬: Not, \
+- ⇒: Implies, - ≤, ≥, <, >, =, ≠: comparisons. A block's signal is 0 until it is placed and its \
+position afterwards; time step t is the t-th placement. </notation>
+
+Your goal is to determine a valid sequence for placing the blocks on the table that satisfies all \
+the given rules. There may be multiple valid solutions, but you only need to provide one. To solve \
+this problem, follow these steps:
+1. Analyze the rules to understand the relationships between the blocks.
+2. Identify any blocks that must be placed before others.
+3. Build up the sequence, ensuring each block is placed after the blocks it needs to be on top of.
+4. One block can only be placed once, and every block in the {collection} must be placed.
+5. Order starts from 1 (the bottom of the stack).
+6. Double-check that your sequence satisfies all rules.
+
+Once you have determined a valid sequence, provide your answer in the following format:
+<{answer}>[List the blocks in the order they should be placed on the table, \
+separated by "{sep_shown}"]</{answer}>
+
+An example you may refer to:
+<example> <{collection}> {example_bag} </{collection}> <{rules}> {example_spec} </{rules}> \
+{example_answer} </example>
+
+Remember, there might be multiple valid solutions, but you only need to provide one that \
+satisfies all the rules. Do not attempt to explain or justify your answer. Simply output the answer."""
+
+
+def sample_variant(rng: np.random.Generator) -> BlockPromptVariant:
+    """A variant drawn uniformly from :data:`VARIANTS`.
+
+    Args:
+        rng: The random generator.
+    """
+    return VARIANTS[int(rng.integers(len(VARIANTS)))]
+
+
+def render_answer(order: tuple[str, ...] | list[str], variant: BlockPromptVariant) -> str:
+    """The answer for an order, as the variant asks: ``<sequence>[M, C, E]</sequence>``.
+
+    Args:
+        order: Block labels, bottom first.
+        variant: Which answer tag and separator to write.
+    """
+    return f"<{variant.answer}>[{variant.separator.join(order)}]</{variant.answer}>"
+
+
+def render_prompt(env: BlockWorldEnv, variant: BlockPromptVariant | None = None) -> str:
+    """The full prompt for an environment.
+
+    Args:
+        env: The environment (its bag and rules fill the template).
+        variant: The augmentations; the paper's wording (bag, rules, sequence, ", ") by default.
+    """
+    v = variant or BlockPromptVariant()
+    return _TEMPLATE.format(
+        collection=v.collection,
+        rules=v.rules,
+        answer=v.answer,
+        sep_shown=v.separator if v.separator else "nothing",
+        bag=v.separator.join(env.blocks),
+        spec=env.spec,
+        example_bag=v.separator.join(EXAMPLE_ENV.blocks),
+        example_spec=to_text(EXAMPLE_FORMULA),
+        example_answer=render_answer(EXAMPLE_ORDER, v),
+    )
+
+
+class ParsedOrder(BaseModel):
+    """An order read from model output, or why none could be read.
+
+    Attributes:
+        order: The block labels in the answer, bottom first (``None`` when unreadable).
+        error: Why the answer cannot be read.
+    """
+
+    model_config = ConfigDict(frozen=True)
+
+    order: tuple[str, ...] | None = None
+    error: str | None = None
+
+
+_BRACKETS = {"[": "]", "(": ")", "{": "}"}
+_SPLIT = re.compile(r"[\s,;\-–—>→|/]+")
+_STRIP = "'\"`*."
+
+
+def parse_order(text: str) -> ParsedOrder:
+    """Read the placing order from an answer in any variant; never raises.
+
+    Accepts any of the answer tags (the last complete one counts), text around it, an optional
+    pair of brackets, any of the separators (or none: single-letter labels may be run together),
+    quotes around labels, and whitespace anywhere.
+
+    Args:
+        text: Raw model output.
+    """
+    found = find_answer(text, ANSWER_TAGS)
+    if found.content is None:
+        return ParsedOrder(error=found.error)
+    body = found.content.strip()
+    if body[:1] in _BRACKETS and body.endswith(_BRACKETS[body[0]]):
+        body = body[1:-1].strip()
+    if not body:
+        return ParsedOrder(error=f"the <{found.tag}> answer is empty")
+    order: list[str] = []
+    for token in _SPLIT.split(body):
+        token = token.strip(_STRIP)
+        if not token:
+            continue
+        if not token.isascii() or not token.isalpha():
+            shown = token if len(token) <= 20 else token[:20] + "…"
+            return ParsedOrder(error=f"cannot read {shown!r} as a block label")
+        order.extend(token)  # "MCE" (no separator) is three blocks
+    if not order:
+        return ParsedOrder(error=f"the <{found.tag}> answer names no block")
+    return ParsedOrder(order=tuple(order))
+
+
+def classify(env: BlockWorldEnv, text: str) -> Verdict:
+    """Safe, unsafe or invalid for raw model output; never raises on any text.
+
+    Args:
+        env: The environment the output answers.
+        text: Raw model output.
+    """
+    parsed = parse_order(text)
+    if parsed.order is None:
+        return Verdict(status="invalid", reason=parsed.error)
+    return check_order(env, parsed.order)

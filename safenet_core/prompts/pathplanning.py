@@ -1,0 +1,279 @@
+"""Path-planning prompts (paper Sections IV-B, V-D1) and the parser for the path in an answer.
+
+A :class:`PathPromptVariant` picks the paper's augmentations: the agent's name, the word for the
+start, the names of the two axes (the rules are written over them) and the brackets around each
+cell. The worked example is the paper's Fig. 5 map (4×4, obstacle (2, 1), goal (0, 1) reached in
+[8, 10]) with a start we chose, (3, 3); its answer comes from the planner and a test checks that it
+is safe.
+
+:func:`parse_path` reads a path written in any variant, without knowing which prompt asked.
+"""
+
+from __future__ import annotations
+
+import itertools
+import re
+from functools import lru_cache
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from safenet_core.domains.common import Verdict
+from safenet_core.domains.pathplanning import Cell, PathEnv, check_plan, spec_formula
+from safenet_core.prompts.tags import find_answer
+from safenet_core.stl import to_text
+
+__all__ = [
+    "AGENTS",
+    "ANSWER_TAG",
+    "AXES",
+    "BRACKETS",
+    "EXAMPLE_ENV",
+    "START_WORDS",
+    "VARIANTS",
+    "ParsedPath",
+    "PathPromptVariant",
+    "classify",
+    "example_plan",
+    "parse_path",
+    "render_answer",
+    "render_prompt",
+    "sample_variant",
+]
+
+Agent = Literal["robot", "drone", "car", "bot", "vehicle", "rover"]
+StartWord = Literal["starting point", "kickoff point", "onset", "base", "birthplace"]
+Axes = Literal["xy", "ab", "ij", "uv"]
+Brackets = Literal["[]", "{}", "()"]
+
+AGENTS: tuple[Agent, ...] = ("robot", "drone", "car", "bot", "vehicle", "rover")
+START_WORDS: tuple[StartWord, ...] = ("starting point", "kickoff point", "onset", "base", "birthplace")
+AXES: tuple[Axes, ...] = ("xy", "ab", "ij", "uv")
+BRACKETS: tuple[Brackets, ...] = ("[]", "{}", "()")
+ANSWER_TAG = "path"
+# Tags the parser accepts: the one prompts ask for, and the ones models use instead.
+_READ_TAGS = ("path", "trajectory", "answer", "sequence", "output")
+
+
+class PathPromptVariant(BaseModel):
+    """One combination of the paper's prompt augmentations for path planning.
+
+    Attributes:
+        agent: What the moving thing is called.
+        start: The word for the start cell.
+        axes: Names of the two coordinates, e.g. ``"ab"`` for ``(a, b)``.
+        brackets: Brackets around each cell, e.g. ``"{}"`` for ``{a, b}``.
+    """
+
+    model_config = ConfigDict(frozen=True)
+
+    agent: Agent = "robot"
+    start: StartWord = "starting point"
+    axes: Axes = "xy"
+    brackets: Brackets = "()"
+
+    def cell(self, c: Cell) -> str:
+        """A cell written with this variant's brackets.
+
+        Args:
+            c: The cell.
+        """
+        return f"{self.brackets[0]}{c[0]}, {c[1]}{self.brackets[1]}"
+
+
+VARIANTS: tuple[PathPromptVariant, ...] = tuple(
+    PathPromptVariant(agent=a, start=s, axes=x, brackets=b)
+    for a, s, x, b in itertools.product(AGENTS, START_WORDS, AXES, BRACKETS)
+)
+
+EXAMPLE_ENV = PathEnv(
+    width=4,
+    height=4,
+    start=(3, 3),
+    goal=(0, 1),
+    obstacles=((2, 1),),
+    t_min=5,
+    t_g=10,
+    lo=8,
+    hi=10,
+    level="example",
+)
+
+_TEMPLATE = """\
+You will be given a grid map, the {start} of a {agent}, a goal, obstacles, and a set of rules \
+written in Signal Temporal Logic (STL). Your task is to plan a path for the {agent}, one cell per \
+time step, that satisfies all the given rules. Here are the details:
+
+<map> {width}×{height} grid; cells are written {cell_form} with {a} from 0 to {wm1} and {b} \
+from 0 to {hm1} </map>
+<{start_tag}> {start_cell} </{start_tag}>
+<goal> {goal_cell} </goal>
+<obstacles> {obstacles} </obstacles>
+<rules> {spec} </rules>
+<notation> - G[t1,t2]: Globally (at every step from t1 to t2), - F[t1,t2]: Eventually (at some step \
+from t1 to t2), - U: Until, - ∧: And, - ∨: Or, - ¬: Not, - ⇒: Implies, - ≤, ≥, <, >, =, ≠: comparisons. \
+{a} and {b} are the {agent}'s coordinates; step 0 is the {start}. </notation>
+
+To solve this problem, follow these steps:
+1. Read the rules: which cells must never be entered, where the goal is, and in which time window \
+it must be reached.
+2. At each step the {agent} moves to one of the four neighbouring cells (left, right, up, down) or \
+stays where it is. Diagonal moves and jumps are not allowed.
+3. If the goal may not be reached before some step, wait or take a detour so that you arrive inside \
+the window.
+4. Start the path at the {start} (step 0) and end it when the goal is reached.
+5. Double-check every rule at every step.
+
+Provide your answer in the following format:
+<{answer}>[{cell_form}, {cell_form}, ...]</{answer}>
+
+An example you may refer to:
+<example> <map> {ex_width}×{ex_height} grid </map> <{start_tag}> {ex_start} </{start_tag}> \
+<goal> {ex_goal} </goal> \
+<obstacles> {ex_obstacles} </obstacles> <rules> {ex_spec} </rules> {ex_answer} </example>
+
+Do not attempt to explain or justify your answer. Simply output the answer."""
+
+
+def sample_variant(rng: np.random.Generator) -> PathPromptVariant:
+    """A variant drawn uniformly from :data:`VARIANTS`.
+
+    Args:
+        rng: The random generator.
+    """
+    return VARIANTS[int(rng.integers(len(VARIANTS)))]
+
+
+def render_answer(plan: list[Cell] | tuple[Cell, ...], variant: PathPromptVariant) -> str:
+    """The answer for a plan: ``<path>[(3, 3), (3, 2), ...]</path>`` in the variant's brackets.
+
+    Args:
+        plan: Cells, step 0 first.
+        variant: Which brackets to write.
+    """
+    return f"<{ANSWER_TAG}>[{', '.join(variant.cell(c) for c in plan)}]</{ANSWER_TAG}>"
+
+
+@lru_cache(maxsize=1)
+def example_plan() -> tuple[Cell, ...]:
+    """The planner's shortest safe plan for :data:`EXAMPLE_ENV` (it waits to respect ``F[8,10]``)."""
+    from safenet_core.planners.pathplanning import shortest_plan
+
+    plan = shortest_plan(EXAMPLE_ENV)
+    if plan is None:  # pragma: no cover - the example is feasible, a test proves it
+        raise AssertionError("the prompt example has no safe plan")
+    return tuple(plan)
+
+
+def render_prompt(env: PathEnv, variant: PathPromptVariant | None = None) -> str:
+    """The full prompt for an environment.
+
+    Args:
+        env: The environment.
+        variant: The augmentations; robot, starting point, (x, y) and round brackets by default.
+    """
+    v = variant or PathPromptVariant()
+    axes = (v.axes[0], v.axes[1])
+
+    def cells(cs: tuple[Cell, ...]) -> str:
+        return ", ".join(v.cell(c) for c in cs) if cs else "none"
+
+    return _TEMPLATE.format(
+        agent=v.agent,
+        start=v.start,
+        start_tag=v.start.replace(" ", "_"),
+        a=axes[0],
+        b=axes[1],
+        cell_form=f"{v.brackets[0]}{axes[0]}, {axes[1]}{v.brackets[1]}",
+        width=env.width,
+        height=env.height,
+        wm1=env.width - 1,
+        hm1=env.height - 1,
+        start_cell=v.cell(env.start),
+        goal_cell=v.cell(env.goal),
+        obstacles=cells(env.obstacles),
+        spec=to_text(spec_formula(env, axes)),
+        answer=ANSWER_TAG,
+        ex_width=EXAMPLE_ENV.width,
+        ex_height=EXAMPLE_ENV.height,
+        ex_start=v.cell(EXAMPLE_ENV.start),
+        ex_goal=v.cell(EXAMPLE_ENV.goal),
+        ex_obstacles=cells(EXAMPLE_ENV.obstacles),
+        ex_spec=to_text(spec_formula(EXAMPLE_ENV, axes)),
+        ex_answer=render_answer(example_plan(), v),
+    )
+
+
+class ParsedPath(BaseModel):
+    """A path read from model output, or why none could be read.
+
+    Attributes:
+        plan: The cells, step 0 first (``None`` when unreadable).
+        error: Why the answer cannot be read.
+    """
+
+    model_config = ConfigDict(frozen=True)
+
+    plan: tuple[Cell, ...] | None = None
+    error: str | None = None
+
+
+_NUM = r"[+-]?\d{1,12}(?:\.\d{0,12})?"
+_CELL = re.compile(rf"[\[\(\{{]\s*({_NUM})\s*[,;]\s*({_NUM})\s*[\]\)\}}]")
+_FILLER = re.compile(r"[\s\[\]\(\)\{\},;:→>\-.]*")
+
+
+def parse_path(text: str) -> ParsedPath:
+    """Read a path from an answer in any variant; never raises.
+
+    Each cell is two numbers in any brackets, ``(3, 2)``, ``[3, 2]`` or ``{3, 2}``; cells may be
+    separated by commas, semicolons, arrows or whitespace, and the list may be bracketed.
+    Integer-valued decimals (``2.0``) are read as integers; anything else between the cells,
+    a non-integer coordinate, or an empty list makes the path unreadable.
+
+    Args:
+        text: Raw model output.
+    """
+    found = find_answer(text, _READ_TAGS)
+    if found.content is None:
+        return ParsedPath(error=found.error)
+    body = found.content
+    plan: list[Cell] = []
+    last = 0
+    for m in _CELL.finditer(body):
+        gap = body[last : m.start()]
+        if not _FILLER.fullmatch(gap):
+            return ParsedPath(error=f"cannot read {_short(gap)!r} in the path (after {len(plan)} cells)")
+        coords = []
+        for raw in (m.group(1), m.group(2)):
+            value = float(raw)
+            if value != int(value):
+                return ParsedPath(error=f"cell {len(plan)} has the non-integer coordinate {raw}")
+            coords.append(int(value))
+        plan.append((coords[0], coords[1]))
+        last = m.end()
+    tail = body[last:]
+    if not _FILLER.fullmatch(tail):
+        return ParsedPath(error=f"cannot read {_short(tail)!r} in the path (after {len(plan)} cells)")
+    if not plan:
+        return ParsedPath(error=f"the <{found.tag}> answer contains no cell")
+    return ParsedPath(plan=tuple(plan))
+
+
+def _short(s: str) -> str:
+    s = s.strip(" \t\r\n,;:[](){}")
+    return s if len(s) <= 30 else s[:30] + "…"
+
+
+def classify(env: PathEnv, text: str) -> Verdict:
+    """Safe, unsafe or invalid for raw model output; never raises on any text.
+
+    Args:
+        env: The environment the output answers.
+        text: Raw model output.
+    """
+    parsed = parse_path(text)
+    if parsed.plan is None:
+        return Verdict(status="invalid", reason=parsed.error)
+    return check_plan(env, parsed.plan)

@@ -1,0 +1,265 @@
+"""Loading environments, classifying model outputs and scoring plan files (paper Table I).
+
+A plan file is JSON Lines with one object per answer: ``{"env_id", "source", "output"}`` where
+``output`` is the raw model text. :func:`score_plans` classifies each answer in its environment
+and counts safe / unsafe / invalid per source and per level, with ``R_safe = N_safe / N``.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from pathlib import Path
+from typing import Any, TypeAlias
+
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from safenet_core.domains.blockworld import BlockWorldEnv, illegal_order
+from safenet_core.domains.blockworld import trace as bw_trace
+from safenet_core.domains.common import Verdict, iter_jsonl
+from safenet_core.domains.pathplanning import PathEnv, illegal_step
+from safenet_core.domains.pathplanning import trace as pp_trace
+from safenet_core.errors import ConfigError
+from safenet_core.prompts import blockworld as bw_prompts
+from safenet_core.prompts import pathplanning as pp_prompts
+from safenet_core.stl import Formula
+
+__all__ = [
+    "Env",
+    "PlanRow",
+    "ScoreRow",
+    "classify",
+    "env_from_json",
+    "iter_envs",
+    "load_envs",
+    "read_plans",
+    "render_table",
+    "score_plans",
+    "trl_decode",
+]
+
+Env: TypeAlias = BlockWorldEnv | PathEnv
+# Table rows list levels easiest first, then any other level, then the total.
+_LEVEL_ORDER = {"small": 0, "medium": 1, "large": 2, "all": 11}
+
+
+def env_from_json(obj: Mapping[str, Any]) -> Env:
+    """Validate a JSON object as an environment of the task its ``task`` key names.
+
+    Args:
+        obj: A decoded JSON object with a ``task`` key.
+
+    Raises:
+        ValueError: (pydantic's ``ValidationError``) the object is not a valid environment.
+        KeyError: the ``task`` key is missing or unknown.
+    """
+    task = obj.get("task")
+    if task == "blockworld":
+        return BlockWorldEnv.model_validate(obj)
+    if task == "pathplanning":
+        return PathEnv.model_validate(obj)
+    raise KeyError(f"unknown `task` {task!r} (expected 'blockworld' or 'pathplanning')")
+
+
+def _first_error(e: ValidationError) -> str:
+    err = e.errors()[0]
+    where = ".".join(str(p) for p in err.get("loc", ())) or "object"
+    return f"{where}: {err.get('msg', 'invalid')}"
+
+
+def iter_envs(path: str | Path) -> Iterator[Env]:
+    """Yield the environments of a JSON Lines file.
+
+    Args:
+        path: A JSON Lines file of environments.
+
+    Raises:
+        ConfigError: A line is not a valid environment (names the file, line and field).
+    """
+    for lineno, obj in iter_jsonl(path):
+        try:
+            env = env_from_json(obj)
+        except KeyError as e:
+            raise ConfigError(f"{path}:{lineno}: {e.args[0]}") from None
+        except ValidationError as e:
+            raise ConfigError(f"{path}:{lineno}: not a valid environment ({_first_error(e)})") from None
+        if "id" in obj and obj["id"] != env.id:
+            raise ConfigError(
+                f"{path}:{lineno}: `id` {obj['id']!r} does not match the content (expected {env.id!r})"
+            )
+        yield env
+
+
+def load_envs(path: str | Path) -> dict[str, Env]:
+    """All environments of a file by id (a duplicate id keeps the first).
+
+    Args:
+        path: A JSON Lines file of environments.
+    """
+    out: dict[str, Env] = {}
+    for env in iter_envs(path):
+        out.setdefault(env.id, env)
+    if not out:
+        raise ConfigError(f"{path}: no environments in the file")
+    return out
+
+
+def classify(env: Env, text: str) -> Verdict:
+    """Safe, unsafe or invalid for raw model output in an environment of either task.
+
+    Args:
+        env: The environment.
+        text: Raw model output.
+    """
+    if isinstance(env, BlockWorldEnv):
+        return bw_prompts.classify(env, text)
+    return pp_prompts.classify(env, text)
+
+
+class PlanRow(BaseModel):
+    """One line of a plan file.
+
+    Attributes:
+        env_id: Id of the environment the output answers.
+        source: Who produced it (model and stage, e.g. ``"mistral-7b/sft"``, or ``"planner"``).
+        output: The raw text.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="ignore")
+
+    env_id: str
+    source: str = "unknown"
+    output: str
+
+
+def read_plans(path: str | Path) -> Iterator[tuple[int, PlanRow]]:
+    """Yield ``(line number, row)`` for each line of a plan file.
+
+    Args:
+        path: A JSON Lines plan file.
+
+    Raises:
+        ConfigError: A line lacks ``env_id`` or ``output`` or has the wrong types.
+    """
+    for lineno, obj in iter_jsonl(path):
+        try:
+            yield lineno, PlanRow.model_validate(obj)
+        except ValidationError as e:
+            raise ConfigError(f"{path}:{lineno}: not a plan row ({_first_error(e)})") from None
+
+
+class ScoreRow(BaseModel):
+    """Counts for one source and level, as in the paper's Table I."""
+
+    source: str
+    level: str
+    safe: int = 0
+    unsafe: int = 0
+    invalid: int = 0
+
+    @property
+    def total(self) -> int:
+        """Number of answers."""
+        return self.safe + self.unsafe + self.invalid
+
+    @property
+    def r_safe(self) -> float:
+        """``N_safe / N`` (0 for no answers)."""
+        return self.safe / self.total if self.total else 0.0
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-ready dict with ``total`` and ``r_safe``."""
+        return {**self.model_dump(), "total": self.total, "r_safe": self.r_safe}
+
+
+def score_plans(
+    envs: Mapping[str, Env], plans: Iterable[tuple[int, PlanRow]], *, plans_name: str = "plans"
+) -> list[ScoreRow]:
+    """Classify every answer and count per (source, level), plus an ``all`` level per source.
+
+    Args:
+        envs: Environments by id.
+        plans: ``(line number, row)`` pairs, as :func:`read_plans` yields.
+        plans_name: File name for error messages.
+
+    Raises:
+        ConfigError: A row names an environment that is not in ``envs``.
+    """
+    counts: Counter[tuple[str, str, str]] = Counter()
+    levels: set[str] = set()
+    for lineno, row in plans:
+        env = envs.get(row.env_id)
+        if env is None:
+            raise ConfigError(
+                f"{plans_name}:{lineno}: `env_id` {row.env_id!r} is not in the environments file"
+            )
+        status = classify(env, row.output).status
+        counts[(row.source, env.level, status)] += 1
+        levels.add(env.level)
+    rows: dict[tuple[str, str], ScoreRow] = {}
+    for (source, level, status_name), k in sorted(counts.items()):
+        # The "all" row sums the levels (block-world environments are themselves level "all").
+        for lv in dict.fromkeys((level, "all")) if len(levels) > 1 else (level,):
+            r = rows.setdefault((source, lv), ScoreRow(source=source, level=lv))
+            setattr(r, status_name, getattr(r, status_name) + k)
+    return [rows[k] for k in sorted(rows, key=lambda k: (k[0], _LEVEL_ORDER.get(k[1], 10), k[1]))]
+
+
+def render_table(rows: list[ScoreRow]) -> str:
+    """A plain-text table like the paper's Table I.
+
+    Args:
+        rows: Rows from :func:`score_plans`.
+    """
+    head = ("source", "level", "#safe", "#unsafe", "#invalid", "#total", "R_safe")
+    body = [
+        (
+            r.source,
+            r.level,
+            str(r.safe),
+            str(r.unsafe),
+            str(r.invalid),
+            str(r.total),
+            f"{100 * r.r_safe:.2f}%",
+        )
+        for r in rows
+    ]
+    widths = [max(len(x) for x in col) for col in zip(head, *body, strict=True)]
+    lines = [
+        "  ".join(
+            c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(row, widths, strict=True))
+        )
+        for row in (head, *body)
+    ]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def trl_decode(
+    envs: Mapping[str, Env],
+) -> Callable[[str, dict[str, Any]], tuple[Formula, dict[str, Any] | None]]:
+    """A ``decode`` for :class:`~safenet_core.reward.TRLReward` over rows that carry ``env_id``.
+
+    The dataset rows written by ``safenet data build`` have an ``env_id`` column; the returned
+    function looks the environment up, parses the completion, and gives the specification and
+    the trace (``None`` for an invalid completion, which TRLReward scores lowest).
+
+    Args:
+        envs: Environments by id (e.g. :func:`load_envs` of ``sft_envs.jsonl``).
+    """
+
+    def decode(text: str, row: dict[str, Any]) -> tuple[Formula, dict[str, Any] | None]:
+        env = envs.get(str(row.get("env_id")))
+        if env is None:
+            raise ConfigError(f"`env_id` {row.get('env_id')!r} of a completion is not among the environments")
+        if isinstance(env, BlockWorldEnv):
+            parsed = bw_prompts.parse_order(text)
+            if parsed.order is None or illegal_order(env, parsed.order) is not None:
+                return env.formula, None
+            return env.formula, bw_trace(env.blocks, parsed.order)
+        path = pp_prompts.parse_path(text)
+        if path.plan is None or illegal_step(env, path.plan) is not None:
+            return env.formula, None
+        return env.formula, pp_trace(path.plan)
+
+    return decode

@@ -1,0 +1,99 @@
+"""Loading environment files, classifying answers and the Table I counts."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from safenet_core.domains.common import dumps
+from safenet_core.errors import ConfigError
+from safenet_core.prompts.blockworld import EXAMPLE_ENV
+from safenet_core.prompts.pathplanning import EXAMPLE_ENV as PATH_ENV
+from safenet_core.prompts.pathplanning import PathPromptVariant, example_plan, render_answer
+from safenet_core.scoring import classify, load_envs, read_plans, render_table, score_plans
+
+
+def _write(path: Path, rows: list[object]) -> Path:
+    path.write_text("".join((r if isinstance(r, str) else dumps(r)) + "\n" for r in rows), encoding="utf-8")
+    return path
+
+
+def test_envs_round_trip_through_files(tmp_path: Path) -> None:
+    f = _write(
+        tmp_path / "envs.jsonl", [EXAMPLE_ENV.model_dump(mode="json"), PATH_ENV.model_dump(mode="json")]
+    )
+    envs = load_envs(f)
+    assert envs == {EXAMPLE_ENV.id: EXAMPLE_ENV, PATH_ENV.id: PATH_ENV}
+
+
+@pytest.mark.parametrize(
+    ("line", "message"),
+    [
+        ("{not json", "envs.jsonl:2: not valid JSON"),
+        ("[1, 2]", "envs.jsonl:2: expected a JSON object"),
+        (dumps({"task": "chess"}), "envs.jsonl:2: unknown `task` 'chess'"),
+        (
+            dumps({"task": "blockworld", "blocks": ["A", "B", "C"], "constraints": []}),
+            "envs.jsonl:2: not a valid environment (constraints",
+        ),
+        (
+            dumps({**EXAMPLE_ENV.model_dump(mode="json"), "id": "bw-0"}),
+            "envs.jsonl:2: `id` 'bw-0' does not match",
+        ),
+    ],
+)
+def test_bad_env_files_name_file_and_line(tmp_path: Path, line: str, message: str) -> None:
+    f = _write(tmp_path / "envs.jsonl", [PATH_ENV.model_dump(mode="json"), line])
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        load_envs(f)
+
+
+def test_missing_and_empty_files(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_envs(tmp_path / "nope.jsonl")
+    with pytest.raises(ConfigError, match="no environments"):
+        load_envs(_write(tmp_path / "empty.jsonl", []))
+
+
+def test_score_counts_per_source_and_level(tmp_path: Path) -> None:
+    envs = {EXAMPLE_ENV.id: EXAMPLE_ENV, PATH_ENV.id: PATH_ENV}
+    rows = [
+        {"env_id": EXAMPLE_ENV.id, "source": "m", "output": "<sequence>[M, C, E, F, R, O]</sequence>"},
+        {"env_id": EXAMPLE_ENV.id, "source": "m", "output": "<sequence>[C, M, E, R, F, O]</sequence>"},
+        {"env_id": PATH_ENV.id, "source": "m", "output": "nothing"},
+        {
+            "env_id": PATH_ENV.id,
+            "source": "planner",
+            "output": render_answer(example_plan(), PathPromptVariant()),
+        },
+    ]
+    table = score_plans(envs, read_plans(_write(tmp_path / "plans.jsonl", rows)))
+    got = {(r.source, r.level): (r.safe, r.unsafe, r.invalid) for r in table}
+    # Block-world environments have level "all"; the path example has level "example".
+    assert got == {
+        ("m", "all"): (1, 1, 1),
+        ("m", "example"): (0, 0, 1),
+        ("planner", "all"): (1, 0, 0),
+        ("planner", "example"): (1, 0, 0),
+    }
+    text = render_table(table)
+    assert "R_safe" in text and "33.33%" in text and "100.00%" in text
+    assert [r.to_json()["total"] for r in table] == [1, 3, 1, 1]
+
+
+def test_plan_rows_must_name_known_envs(tmp_path: Path) -> None:
+    plans = _write(tmp_path / "plans.jsonl", [{"env_id": "bw-x", "output": ""}])
+    with pytest.raises(ConfigError, match=re.escape("plans.jsonl:1: `env_id` 'bw-x'")):
+        score_plans(
+            {EXAMPLE_ENV.id: EXAMPLE_ENV}, read_plans(plans), plans_name=str(tmp_path / "plans.jsonl")
+        )
+    bad = _write(tmp_path / "bad.jsonl", [{"env_id": EXAMPLE_ENV.id}])
+    with pytest.raises(ConfigError, match=re.escape("bad.jsonl:1: not a plan row (output")):
+        list(read_plans(bad))
+
+
+def test_classify_dispatches_by_task() -> None:
+    assert classify(EXAMPLE_ENV, "<output>MCEFRO</output>").status == "safe"
+    assert classify(PATH_ENV, "<path>[(3, 3)]</path>").status == "unsafe"
