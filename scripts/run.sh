@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# Quick start: set up .venv and run SafeNet on the built-in demo data.
-# Until the workbench lands this runs `safenet demo` (the paper's worked examples, checked live);
-# extra arguments are passed to it.
+# Quick start: set up .venv with the GUI extra and run the workbench on the built-in demo data.
+# Serves http://127.0.0.1:8080 (the URL is printed); extra arguments go to `safenet workbench`
+# (e.g. `bash scripts/run.sh --port 0`). Stop it with Ctrl+C.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
-exec .venv/bin/safenet demo "$@"
+bash scripts/setup.sh gui
+exec .venv/bin/safenet workbench "$@"

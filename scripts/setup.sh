@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Create .venv (if missing) and install SafeNet into it with the extras named as arguments.
-#   bash scripts/setup.sh            # core only
-#   bash scripts/setup.sh dev gui    # core + dev tools + GUI
+#   bash scripts/setup.sh                 # core only
+#   bash scripts/setup.sh gui             # + the workbench (viser, trimesh)
+#   bash scripts/setup.sh dev gui train   # everything the test suite needs
 # Uses PYTHON (default python3, 3.11 or newer). Safe to rerun: pip skips what is installed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -10,8 +11,17 @@ if [ ! -x .venv/bin/python ]; then
   echo "setup: creating .venv with $($python --version 2>&1)"
   "$python" -m venv .venv
 fi
+pip=(.venv/bin/python -m pip install --quiet --disable-pip-version-check)
+for extra in "$@"; do
+  if [ "$extra" = train ]; then
+    # torch first, pinned: on this project's machines 2.13.0 is a CPU build on local disk, and
+    # an unpinned requirement would pull a multi-GB CUDA build instead.
+    echo "setup: installing torch==2.13.0"
+    "${pip[@]}" "torch==2.13.0"
+  fi
+done
 extras=$(IFS=,; echo "$*")
 spec="."
 [ -n "$extras" ] && spec=".[$extras]"
 echo "setup: installing $spec into .venv"
-.venv/bin/python -m pip install --quiet --disable-pip-version-check --editable "$spec"
+"${pip[@]}" --editable "$spec"

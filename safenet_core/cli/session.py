@@ -1,0 +1,116 @@
+"""``safenet session``: list, check and export annotation sessions (``sessions/<name>/``).
+
+The session log format is owned by the ``workbench`` package; it is imported inside the run
+functions, so importing the CLI stays light (no viser is needed to export).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import textwrap
+from pathlib import Path
+from typing import Any
+
+from safenet_core.errors import ConfigError, MissingExtraError
+
+__all__ = ["register", "run_export", "run_list"]
+
+
+def register(sub: Any) -> None:
+    """Add the ``session`` group and its ``list`` and ``export`` commands to ``sub``.
+
+    Args:
+        sub: The ``safenet`` parser's subparsers object.
+    """
+    p = sub.add_parser(
+        "session",
+        help="list annotation sessions or export one as D_SFT / D_DPO for training",
+        description="Work with the annotation sessions the workbench writes to sessions/<name>/.",
+    )
+    p.set_defaults(group_parser=p)
+    s = p.add_subparsers(dest="session_command", metavar="COMMAND")
+    ls = s.add_parser("list", help="sessions with their record counts and any damage found in the log")
+    ls.add_argument(
+        "--sessions-dir", type=Path, default=Path("sessions"), help="folder of sessions (default sessions/)"
+    )
+    ls.set_defaults(func=run_list)
+    ex = s.add_parser(
+        "export",
+        help="write D_SFT, D_DPO and the raw log of a session",
+        description=textwrap.fill(
+            "Write OUT/records.jsonl (the raw log) and, per task, OUT/<task>/sft.jsonl (TRL "
+            "prompt/completion from the goldens), OUT/<task>/dpo.jsonl (prompt/chosen/rejected by the "
+            "paper's pairing rules over goldens, saved negatives and generated negatives) and a "
+            "manifest.json, in the layout of `safenet data build`.",
+            width=88,
+        ),
+        epilog="example:\n  safenet session export --session bw-round1 --out exports/bw-round1",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ex.add_argument("--session", required=True, help="the session name")
+    ex.add_argument("--out", type=Path, required=True, help="output folder (created)")
+    ex.add_argument(
+        "--sessions-dir", type=Path, default=Path("sessions"), help="folder of sessions (default sessions/)"
+    )
+    ex.add_argument(
+        "--variants", type=int, default=1, help="prompt augmentations per golden in D_SFT (default 1)"
+    )
+    ex.add_argument("--no-generated", action="store_true", help="do not add generated negatives to D_DPO")
+    ex.add_argument(
+        "--chat", action="store_true", help="write conversations ([{role, content}]) instead of strings"
+    )
+    ex.add_argument("--seed", type=int, default=0, help="seed of variant and negative sampling (default 0)")
+    ex.set_defaults(func=run_export)
+
+
+def _workbench() -> Any:
+    try:
+        import workbench.export as export
+        import workbench.sessions as sessions
+    except ImportError as e:  # pragma: no cover - the package ships with safenet
+        raise MissingExtraError(
+            f"the workbench package is missing ({e.name}): pip install 'safenet[gui]'"
+        ) from None
+    return sessions, export
+
+
+def run_list(args: argparse.Namespace) -> int:
+    """Print each session with its counts.
+
+    Args:
+        args: The parsed arguments.
+    """
+    sessions, _ = _workbench()
+    root: Path = args.sessions_dir
+    if not root.is_dir():
+        raise ConfigError(f"`--sessions-dir` {root} is not a folder")
+    for d in sorted(p for p in root.iterdir() if p.is_dir() and (p / sessions.LOG_NAME).exists()):
+        s = sessions.Session(root, d.name, create=False)
+        golden = sum(r.kind == "golden" for r in s.records)
+        print(f"{s.name}: {len(s.records)} records ({golden} golden, {len(s.records) - golden} negative)")
+        for w in s.warnings:
+            print(f"  warning: {w}")
+    return 0
+
+
+def run_export(args: argparse.Namespace) -> int:
+    """Export one session.
+
+    Args:
+        args: The parsed arguments.
+    """
+    sessions, export = _workbench()
+    s = sessions.Session(args.sessions_dir, args.session, create=False)
+    for w in s.warnings:
+        print(f"warning: {w}")
+    config = export.ExportConfig(
+        variants=args.variants, generated=not args.no_generated, chat=args.chat, seed=args.seed
+    )
+    summary = export.export_session(s, args.out, config)
+    print(json.dumps(summary["tasks"] and {t: m["counts"] for t, m in summary["tasks"].items()}, indent=2))
+    print(
+        f"wrote {args.out}: {summary['records']} records "
+        f"({summary['skipped_typed']} on typed environments, kept in the raw log only)"
+    )
+    return 0

@@ -1,0 +1,98 @@
+"""``safenet workbench``: serve the annotation and replay workbench (viser) in the browser.
+
+viser and the ``workbench`` package are imported inside :func:`run_workbench` only, so
+importing the CLI (and the rest of ``safenet_core``) stays light.
+"""
+
+from __future__ import annotations
+
+import argparse
+import textwrap
+from pathlib import Path
+from typing import Any
+
+from safenet_core.errors import MissingExtraError
+
+__all__ = ["config_from_args", "register", "run_workbench"]
+
+
+def register(sub: Any) -> None:
+    """Add the ``workbench`` command to ``sub``.
+
+    Args:
+        sub: The ``safenet`` parser's subparsers object.
+    """
+    p = sub.add_parser(
+        "workbench",
+        help="annotate golden trajectories, replay plans side by side, export SFT/DPO (browser)",
+        description=textwrap.fill(
+            "Serve the SafeNet Workbench, a viser app: annotate golden trajectories with the reward "
+            "machine checking every step, save unsafe ones as DPO negatives, replay two plan sources "
+            "side by side, and export D_SFT / D_DPO. With no --data it opens built-in demo data "
+            "(block worlds with 3-9 blocks, maps of every level, and plan files to replay).",
+            width=88,
+        ),
+        epilog=(
+            "examples:\n"
+            "  safenet workbench                        # demo data on http://localhost:8080\n"
+            "  safenet workbench --port 0               # any free port (the URL is printed)\n"
+            "  safenet workbench --data data/bw --session bw-round1 --annotator alice\n"
+            "  safenet workbench --data data/pp --plans answers.jsonl"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1: this machine only)"
+    )
+    p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0 picks a free one)")
+    p.add_argument(
+        "--data", type=Path, default=None, help="dataset folder from `safenet data build` (default: demo)"
+    )
+    p.add_argument("--session", default="default", help="session name: sessions/NAME/ (default: default)")
+    p.add_argument("--annotator", default="annotator", help="default annotator name of new tabs")
+    p.add_argument(
+        "--sessions-dir", type=Path, default=Path("sessions"), help="folder of sessions (default sessions/)"
+    )
+    p.add_argument(
+        "--plans",
+        type=Path,
+        action="append",
+        default=[],
+        help='plan file {"env_id","source","output"} (repeatable)',
+    )
+    p.set_defaults(func=run_workbench)
+
+
+def config_from_args(args: argparse.Namespace) -> Any:
+    """The workbench configuration from parsed arguments (imports the workbench package).
+
+    Args:
+        args: The parsed ``safenet workbench`` arguments.
+    """
+    try:
+        from workbench.server import WorkbenchConfig
+    except ImportError as e:
+        raise MissingExtraError(
+            f"the workbench needs its extra ({e.name} is missing): pip install 'safenet[gui]'"
+        ) from None
+    return WorkbenchConfig(
+        host=args.host,
+        port=args.port,
+        data=args.data,
+        session=args.session,
+        annotator=args.annotator,
+        sessions_dir=args.sessions_dir,
+        plans=tuple(args.plans),
+    )
+
+
+def run_workbench(args: argparse.Namespace) -> int:
+    """Serve until interrupted.
+
+    Args:
+        args: The parsed ``safenet workbench`` arguments.
+    """
+    config = config_from_args(args)
+    from workbench.server import serve
+
+    return serve(config)

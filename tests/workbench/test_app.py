@@ -1,0 +1,248 @@
+"""The viser app in-process: a real ViserServer on 127.0.0.1:0, tabs connected by a websocket client."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
+
+from viser_wsclient import FakeViserClient
+
+from safenet_core.cli import workbench as workbench_cli
+from workbench.app import ClientApp, replay_html
+from workbench.server import Workbench, WorkbenchConfig, start
+
+pytestmark = pytest.mark.gui
+
+
+@pytest.fixture
+def wb(tmp_path: Path) -> Iterator[Workbench]:
+    bench = start(WorkbenchConfig(port=0, sessions_dir=tmp_path, session="t", annotator="alice"))
+    yield bench
+    bench.stop()
+
+
+@pytest.fixture
+def tab(wb: Workbench) -> Iterator[ClientApp]:
+    with FakeViserClient(wb.url):
+        yield wb.app.wait_for_clients(1)[0]
+
+
+def _click(button: object) -> None:
+    button.value = True  # type: ignore[attr-defined]  # a button "update" fires its click callbacks
+
+
+def test_binds_localhost_and_hides_share(wb: Workbench) -> None:
+    assert wb.url.startswith("http://localhost:") and wb.server.get_host() == "127.0.0.1"
+    from viser import _messages
+
+    buffer = wb.server._websock_server._broadcast_buffer.message_from_id.values()
+    themes = [m for m in buffer if isinstance(m, _messages.ThemeConfigurationMessage)]
+    assert themes and themes[-1].show_share_button is False
+
+
+def test_a_tab_builds_and_annotates_through_its_widgets(tab: ClientApp, wb: Workbench) -> None:
+    assert tab.ctl.entry.task == "blockworld" and "incomplete" in tab.verdict.content
+    assert tab.b_submit.disabled and tab.b_undo.disabled and tab.b_wait.disabled
+    texts = []
+    for label in ["i", "f", "G"]:  # the first demo environment: F[1,2](f ≠ 0) ∧ F[1,1](i ≠ 0)
+        tab._on_block(label)  # what a click on /annotate/bw/blocks/<label> calls
+        texts.append(tab.verdict.content)
+    assert len(set(texts)) == 3 and "safe" in texts[-1]
+    assert tab.block_scene.boxes["G"].color == (60, 185, 95)  # all green once safe
+    assert not tab.b_submit.disabled
+    _click(tab.b_submit)
+    assert tab.notes[-1] == ("Saved as golden", "")
+    line = json.loads(wb.app.session.log_path.read_text())
+    assert line["trajectory"] == ["i", "f", "G"] and line["annotator"] == "alice"
+    assert "blockworld: 1 / 14" in tab.progress.content
+    _click(tab.b_next)
+    assert tab.ctl.entry.id != line["env_id"] and tab.drawn == tab.ctl.entry.id
+
+
+def test_refusals_and_bugs_become_notifications(tab: ClientApp) -> None:
+    _click(tab.b_undo)
+    assert tab.notes[-1] == ("Not done", "nothing to undo")
+    tab._on_block("G")
+    tab._on_block("G")
+    assert "already placed" in tab.notes[-1][1]
+
+    def boom() -> None:
+        raise RuntimeError("bug")
+
+    tab.act(boom)(None)
+    assert tab.notes[-1] == ("Internal error", "RuntimeError: bug")
+    assert tab.ctl.steps == ["G"]  # the server and the tab keep working
+
+
+def test_grid_cells_clicks_and_wait(tab: ClientApp) -> None:
+    tab.f_task.value = "pathplanning"
+    entry = tab.ctl.entry
+    assert entry.task == "pathplanning" and tab.grid_scene.cells is not None
+    sx, sy = entry.path_env.start
+    target = (sx + 1, sy) if sx + 1 < entry.path_env.width else (sx - 1, sy)
+
+    class Event:
+        instance_index = target[0] * entry.path_env.height + target[1]
+
+    tab.grid_scene._cell_clicked(Event())  # what a click on instance i of /annotate/grid/cells calls
+    assert tab.ctl.steps[-1] == target
+    _click(tab.b_wait)
+    assert tab.ctl.steps[-2:] == [target, target] and "step 2" in tab.verdict.content
+    assert "step t = 2" in tab.grid_scene.info.text and "goal window" in tab.grid_scene.info.text
+    tab.grid_scene._cell_clicked(type("E", (), {"instance_index": 0})())
+    assert tab.notes[-1][0] == "Not done"
+
+
+def test_typed_formula_is_parsed_as_the_user_types(tab: ClientApp) -> None:
+    tab.n_formula.value = "G[1,2](A = 0"
+    assert "column 13" in tab.n_status.content and "^" in tab.n_status.content
+    tab.n_formula.value = "G[1,1](A = 0) & <b>"
+    assert "&lt;b&gt;" in tab.n_status.content and "<b>" not in tab.n_status.content
+    tab.n_formula.value = "G[1,1](A = 0)"
+    assert "parses" in tab.n_status.content
+    _click(tab.b_typed)
+    assert tab.ctl.entry.custom and tab.ctl.entry.blocks == ("A", "B", "C", "D", "E", "F")
+
+
+def test_replay_play_pause_step_and_html(tab: ClientApp) -> None:
+    tab.f_task.value = "pathplanning"
+    tab.mode.value = "Replay"
+    assert tab.sides is not None and tab.r_right.value == "demo/noisy"
+    assert "left: planner: safe" in tab.r_info.content
+    tab.r_speed.value = 10.0
+    start = tuple(tab.replay_grid.robots["left"].position)
+    _click(tab.b_play)
+    deadline = time.monotonic() + 5
+    while tab.r_time.value < 3 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    _click(tab.b_play)  # pause
+    paused_at = tab.r_time.value
+    assert paused_at >= 3 and tuple(tab.replay_grid.robots["left"].position) != tuple(start)
+    time.sleep(0.4)
+    assert tab.r_time.value == paused_at
+    _click(tab.b_step)
+    assert tab.r_time.value == min(paused_at + 1, tab.r_time.max)
+    _click(tab.b_disagree)
+    assert tab.sides[0].verdict.status != tab.sides[1].verdict.status
+    html = replay_html(tab.ctl.entry, tab.sides, tab.replayer)
+    assert b"__VISER_EMBED_DATA__" in html and len(html) > 100_000
+
+
+def test_model_text_is_escaped(tab: ClientApp) -> None:
+    entry = tab.ctl.entry
+    tab.app.plans.add(entry.id, "<script>x</script>", "<sequence>[<img src=x>]</sequence>")
+    tab.drawn = None
+    tab.mode.value = "Replay"
+    tab.r_right.value = "<script>x</script>"
+    assert "<script>" not in tab.r_info.content and "&lt;script&gt;" in tab.r_info.content
+    assert "<img" not in tab.r_info.content
+
+
+def test_two_tabs_keep_their_own_trajectories_and_share_the_log(wb: Workbench) -> None:
+    with FakeViserClient(wb.url), FakeViserClient(wb.url):
+        a, b = wb.app.wait_for_clients(2)
+        a.ctl.set_annotator("ann")
+        b.ctl.set_annotator("bob")
+        a._on_block("i")
+        assert b.ctl.steps == [] and a.ctl.steps == ["i"]
+        for tab in (a, b):
+            _click(tab.b_suggest)
+            _click(tab.b_submit)
+        lines = wb.app.session.log_path.read_text().splitlines()
+        assert sorted(json.loads(x)["annotator"] for x in lines) == ["ann", "bob"]
+        assert "agreement here: 1/1" in a.progress.content or "agreement here: 1/1" in b.progress.content
+    deadline = time.monotonic() + 5
+    while wb.app.clients and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert wb.app.clients == {}
+
+
+def test_cli_parses_and_config_validates(tmp_path: Path) -> None:
+    parser = argparse.ArgumentParser(prog="safenet")
+    workbench_cli.register(parser.add_subparsers())
+    args = parser.parse_args(["workbench", "--port", "0", "--session", "s1", "--sessions-dir", str(tmp_path)])
+    config = workbench_cli.config_from_args(args)
+    assert config.host == "127.0.0.1" and config.port == 0 and config.session == "s1"
+    from safenet_core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="not allowed"):
+        workbench_cli.config_from_args(parser.parse_args(["workbench", "--session", "../x"]))
+    with pytest.raises(ConfigError, match="--port"):
+        workbench_cli.config_from_args(parser.parse_args(["workbench", "--port", "70000"]))
+
+
+@pytest.mark.slow
+def test_the_command_serves_and_prints_the_url(tmp_path: Path) -> None:
+    code = (
+        "import argparse, sys\n"
+        "from safenet_core.cli import workbench\n"
+        "p = argparse.ArgumentParser(); workbench.register(p.add_subparsers())\n"
+        "a = p.parse_args(sys.argv[1:]); sys.exit(a.func(a))\n"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, "workbench", "--port", "0", "--sessions-dir", str(tmp_path)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        url = ""
+        deadline = time.monotonic() + 30
+        while not url and time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if line.startswith("open http://localhost:"):
+                url = line.split()[1]
+        assert url
+        import urllib.request
+
+        with urllib.request.urlopen(url, timeout=10) as r:
+            assert b"<html" in r.read(2000).lower()
+    finally:
+        proc.terminate()
+        proc.wait(10)
+
+
+def _upload(tab: ClientApp, name: str, content: bytes) -> None:
+    """What viser does when an upload completes: store the file, then run the upload callbacks."""
+    from viser._gui_handles import UploadedFile
+
+    tab.upload._impl.value = UploadedFile(name, content)
+    for cb in tab.upload._impl.update_cb:
+        cb(None)
+
+
+def test_uploads_are_checked_and_bad_ones_keep_the_server_alive(tab: ClientApp) -> None:
+    _upload(tab, "junk.jsonl", b"{not json")
+    assert tab.notes[-1][0] == "Not done" and "not valid JSON" in tab.notes[-1][1]
+    row = {"env_id": tab.ctl.entry.id, "source": "uploaded/model", "output": "<sequence>[G, f, i]</sequence>"}
+    _upload(tab, "plans.jsonl", json.dumps(row).encode())
+    assert tab.notes[-1] == ("Imported", "plans.jsonl: 1 new of 1 plans")
+    assert "uploaded/model" in tab.r_left.options
+
+
+def test_hotkey_commands_drive_the_controller(tab: ClientApp) -> None:
+    assert set(tab.commands) == {"Undo", "Redo", "Wait", "Submit golden", "Next environment"}
+
+    def trigger(label: str) -> None:
+        for cb in tab.commands[label]._impl.trigger_cb:
+            cb(None)
+
+    tab._on_block("i")
+    trigger("Undo")
+    assert tab.ctl.steps == []
+    trigger("Redo")
+    assert tab.ctl.steps == ["i"]
+    trigger("Submit golden")
+    assert tab.notes[-1][0] == "Not done" and "not complete" in tab.notes[-1][1]
+    first = tab.ctl.entry.id
+    trigger("Next environment")
+    assert tab.ctl.entry.id != first

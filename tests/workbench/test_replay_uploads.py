@@ -1,0 +1,157 @@
+"""Replay sides (verdicts, valid prefixes, disagreements) and imports by upload."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from safenet_core.errors import ConfigError
+from workbench.catalog import Catalog, PlanSet, demo_catalog, demo_plans, load_folder
+from workbench.controller import AnnotationController
+from workbench.replay import PLANNER, Replayer
+from workbench.sessions import Session
+from workbench.uploads import MAX_UPLOAD_BYTES, ImportResult, import_upload
+
+
+@pytest.fixture(scope="module")
+def demo() -> tuple[Catalog, PlanSet]:
+    catalog = demo_catalog()
+    return catalog, demo_plans(catalog)
+
+
+def test_demo_data_covers_every_level_and_has_plans(demo: tuple[Catalog, PlanSet]) -> None:
+    catalog, plans = demo
+    levels = {(e.task, e.level) for e in catalog}
+    assert levels == {
+        ("blockworld", "all"),
+        ("pathplanning", "small"),
+        ("pathplanning", "medium"),
+        ("pathplanning", "large"),
+    }
+    assert {len(e.blocks) for e in catalog if e.task == "blockworld"} == set(range(3, 10))
+    assert 30 <= len(catalog) <= 40
+    assert plans.sources() == ["demo/noisy", "demo/planner"]
+    assert demo_catalog().ids() == catalog.ids()
+
+
+def test_sides_carry_verdicts_and_invalid_plans_replay_their_valid_prefix(
+    demo: tuple[Catalog, PlanSet],
+) -> None:
+    catalog, plans = demo
+    replayer = Replayer(catalog, plans)
+    statuses = set()
+    for entry in catalog:
+        left, right = replayer.pair(entry, PLANNER, "demo/noisy")
+        assert left.verdict.status == "safe" and left.label == "planner: safe"
+        statuses.add(right.verdict.status)
+        if right.verdict.status == "invalid":
+            assert right.note and right.label.endswith(f"({right.note})")
+            assert entry.check(list(right.steps)).status != "invalid"  # the prefix itself is legal
+        assert replayer.length(entry, (left, right)) >= 1
+    assert statuses == {"safe", "unsafe", "invalid"}
+
+
+def test_frames_at_time_t(demo: tuple[Catalog, PlanSet]) -> None:
+    catalog, plans = demo
+    replayer = Replayer(catalog, plans)
+    path_entry = catalog.filtered(task="pathplanning")[0]
+    side, _ = replayer.pair(path_entry, PLANNER, PLANNER)
+    assert side.at(0) == side.steps[:1] and side.at(3) == side.steps[:4]
+    block_entry = catalog.filtered(task="blockworld")[0]
+    side, _ = replayer.pair(block_entry, PLANNER, PLANNER)
+    assert side.at(0) == () and side.at(2) == side.steps[:2]
+
+
+def test_next_disagreement_and_goldens(demo: tuple[Catalog, PlanSet], tmp_path: Path) -> None:
+    catalog, plans = demo
+    session = Session(tmp_path, "s")
+    replayer = Replayer(catalog, plans, session)
+    ids = catalog.ids()
+    found = replayer.next_disagreement(ids[0], PLANNER, "demo/noisy")
+    assert found is not None and found != ids[0]
+    a, b = replayer.pair(catalog.get(found), PLANNER, "demo/noisy")
+    assert a.verdict.status != b.verdict.status
+    assert replayer.next_disagreement(ids[0], PLANNER, "demo/planner") is None
+    ctl = AnnotationController(catalog, session, "alice")
+    ctl.suggest()
+    ctl.submit()
+    assert "golden:alice" in replayer.sources(ctl.entry)
+    side = replayer.pair(ctl.entry, "golden:alice", PLANNER)[0]
+    assert side.verdict.status == "safe" and list(side.steps) == ctl.steps
+    with pytest.raises(ConfigError, match="no golden"):
+        replayer.pair(catalog.get(ids[1]), "golden:alice", PLANNER)
+
+
+def _upload(tmp_path: Path, name: str, content: bytes) -> tuple[ImportResult, Catalog, PlanSet, Session]:
+    catalog = demo_catalog()
+    plans = PlanSet()
+    session = Session(tmp_path, "s")
+    return import_upload(name, content, catalog, plans, session), catalog, plans, session
+
+
+def test_upload_plans_envs_and_records(tmp_path: Path, demo: tuple[Catalog, PlanSet]) -> None:
+    catalog, _ = demo
+    first = catalog.ids()[0]
+    rows = "\n".join(
+        json.dumps({"env_id": first, "source": f"m{i}", "output": "<sequence>[A]</sequence>"})
+        for i in range(3)
+    )
+    result, _, plans, _ = _upload(tmp_path / "a", "plans.jsonl", rows.encode())
+    assert result.kind == "plans" and result.added == 3 and plans.sources() == ["m0", "m1", "m2"]
+    env = catalog.filtered(task="pathplanning")[0].to_json()
+    env["level"] = "uploaded"
+    result, _, _, _ = _upload(tmp_path / "b", "envs.jsonl", json.dumps(env).encode())
+    assert result.kind == "envs" and result.added == 0  # same content, same id: already there
+    src = Session(tmp_path / "c", "src")
+    ctl = AnnotationController(demo_catalog(), src, "alice")
+    ctl.suggest()
+    ctl.submit()
+    result, _, _, dst = _upload(tmp_path / "d", "records.jsonl", src.log_path.read_bytes())
+    assert result.kind == "records" and result.added == 1 and len(dst.records) == 1
+    assert (
+        import_upload("records.jsonl", src.log_path.read_bytes(), demo_catalog(), PlanSet(), dst).added == 0
+    )
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (b"\xff\xfe", "not UTF-8"),
+        (b"", "is empty"),
+        (b"{not json", "not valid JSON"),
+        (b"[1, 2]", "expected a JSON object"),
+        (b'{"prompt": "p", "completion": "c"}', "neither a session record"),
+        (
+            b'{"env_id": "x", "source": "s", "output": "o"}\n{"task": "blockworld", "blocks": ["A"]}',
+            "not like line 1",
+        ),
+        (b'{"task": "blockworld", "blocks": ["A"], "constraints": []}', "entry 1 is not valid"),
+        (b'{"record_id": "r", "trajectory": [], "kind": "golden"}', "lacks"),
+    ],
+)
+def test_bad_uploads_are_rejected_whole(tmp_path: Path, content: bytes, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        _upload(tmp_path, "up.jsonl", content)
+
+
+def test_oversized_upload_is_rejected(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="upload limit"):
+        _upload(tmp_path, "big.jsonl", b" " * (MAX_UPLOAD_BYTES + 1))
+
+
+def test_load_folder_reads_envs_and_plans(tmp_path: Path, demo: tuple[Catalog, PlanSet]) -> None:
+    catalog, _ = demo
+    entries = list(catalog)[:4]
+    (tmp_path / "test.jsonl").write_text("".join(json.dumps(e.to_json()) + "\n" for e in entries))
+    (tmp_path / "answers.jsonl").write_text(
+        json.dumps({"env_id": entries[0].id, "source": "m", "output": "x"}) + "\n"
+    )
+    (tmp_path / "sft.jsonl").write_text(
+        json.dumps({"prompt": "p", "completion": "c", "task": "blockworld"}) + "\n"
+    )
+    loaded, plans = load_folder(tmp_path)
+    assert loaded.ids() == [e.id for e in entries] and plans.get(entries[0].id, "m") == "x"
+    with pytest.raises(ConfigError, match="not a folder"):
+        load_folder(tmp_path / "missing")

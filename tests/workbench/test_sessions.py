@@ -1,0 +1,175 @@
+"""Sessions on disk: names, append + fsync, torn lines, resume, concurrency, agreement, SIGKILL."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from safenet_core.errors import ConfigError
+from workbench.sessions import Record, Session, new_record_id, validate_name
+
+
+def _record(
+    env_id: str = "bw-1", annotator: str = "alice", trajectory: tuple[str, ...] = ("A", "B")
+) -> Record:
+    return Record(
+        record_id=new_record_id(),
+        kind="golden",
+        env_id=env_id,
+        task="blockworld",
+        trajectory=trajectory,
+        status="safe",
+        reward=2.0,
+        violated=(),
+        annotator=annotator,
+        started_at=1.0,
+        saved_at=2.0,
+        seconds=1.0,
+    )
+
+
+@pytest.mark.parametrize("name", ["", "..", "../x", "/abs", "a/b", "a\\b", ".hidden", "x" * 65, "a..b", "é"])
+def test_bad_names_are_refused(name: str) -> None:
+    with pytest.raises(ConfigError, match="not allowed"):
+        validate_name(name)
+
+
+def test_good_names_pass() -> None:
+    for name in ("round1", "bw-2024.06", "A_b-c"):
+        assert validate_name(name) == name
+
+
+def test_append_is_durable_and_reloads(tmp_path: Path) -> None:
+    s = Session(tmp_path, "s1")
+    r = s.append(_record())
+    assert json.loads(s.log_path.read_text())["record_id"] == r.record_id
+    again = Session(tmp_path, "s1")
+    assert [x.record_id for x in again.records] == [r.record_id] and again.warnings == []
+    meta = json.loads((tmp_path / "s1" / "session.json").read_text())
+    assert meta["name"] == "s1" and "version" in meta
+
+
+def test_missing_session_is_an_error_when_not_creating(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="no session"):
+        Session(tmp_path, "nope", create=False)
+
+
+def test_torn_last_line_is_reported_skipped_and_cut(tmp_path: Path) -> None:
+    s = Session(tmp_path, "s")
+    a, b = s.append(_record()), s.append(_record(env_id="bw-2"))
+    with s.log_path.open("ab") as f:
+        f.write(b'{"record_id": "half", "kind": "gol')
+    again = Session(tmp_path, "s")
+    assert [r.record_id for r in again.records] == [a.record_id, b.record_id]
+    assert len(again.warnings) == 1 and "incomplete" in again.warnings[0] and ":3:" in again.warnings[0]
+    assert (tmp_path / "s" / "records.jsonl.torn").read_bytes().startswith(b'{"record_id": "half"')
+    c = again.append(_record(env_id="bw-3"))  # the next append starts on a clean line
+    assert [r.record_id for r in Session(tmp_path, "s").records] == [a.record_id, b.record_id, c.record_id]
+
+
+def test_bad_middle_lines_are_skipped_with_a_warning(tmp_path: Path) -> None:
+    s = Session(tmp_path, "s")
+    s.append(_record())
+    with s.log_path.open("a") as f:
+        f.write('{"not": "a record"}\n')
+    s.append(_record())
+    again = Session(tmp_path, "s")
+    assert len(again.records) == 2 and "line 2" not in again.warnings[0] and ":2:" in again.warnings[0]
+
+
+def test_resume_position_per_annotator(tmp_path: Path) -> None:
+    s = Session(tmp_path, "s")
+    s.set_current("alice", "bw-1")
+    s.set_current("bob", "pp-2")
+    again = Session(tmp_path, "s")
+    assert (
+        again.current("alice") == "bw-1" and again.current("bob") == "pp-2" and again.current("eve") is None
+    )
+
+
+def test_many_threads_append_without_loss_or_interleaving(tmp_path: Path) -> None:
+    s = Session(tmp_path, "s")
+    n_threads, per = 8, 25
+
+    def work(k: int) -> None:
+        for i in range(per):
+            s.append(_record(env_id=f"bw-{k}-{i}", annotator=f"a{k}", trajectory=tuple("ABCDEFGHI") * 20))
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(n_threads)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    lines = s.log_path.read_text().splitlines()
+    assert len(lines) == n_threads * per
+    assert len({json.loads(line)["env_id"] for line in lines}) == n_threads * per
+    assert Session(tmp_path, "s").warnings == []
+
+
+def test_agreement_between_annotators(tmp_path: Path) -> None:
+    s = Session(tmp_path, "s")
+    s.append(_record(annotator="alice", trajectory=("A", "B")))
+    s.append(_record(annotator="bob", trajectory=("A", "B")))
+    s.append(_record(annotator="carol", trajectory=("B", "A")))
+    s.append(_record(annotator="alice", trajectory=("B", "A")))  # same annotator: not a pair
+    g = s.agreement("bw-1")
+    assert g.annotators == ("alice", "bob", "carol") and g.records == 4
+    assert (g.identical, g.pairs) == (2, 5) and g.rate == pytest.approx(0.4)
+    assert s.agreement("bw-none").rate is None
+
+
+# The UI's own code path: the controller's submit (re-check, record, append + fsync), then what the
+# browser would be told. Only viser is left out.
+_WRITER = textwrap.dedent(
+    """
+    import sys
+    from workbench.catalog import demo_catalog
+    from workbench.controller import AnnotationController
+    from workbench.sessions import Session
+    catalog = demo_catalog()
+    ctl = AnnotationController(catalog, Session(sys.argv[1], "crash"), "alice")
+    i = 0
+    while True:
+        ctl.open(catalog.ids()[i % len(catalog)])
+        ctl.suggest()
+        record = ctl.submit()
+        print(f"confirmed {i} {record.record_id}", flush=True)
+        i += 1
+    """
+)
+
+
+@pytest.mark.slow
+def test_sigkill_mid_session_loses_no_confirmed_record(tmp_path: Path) -> None:
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _WRITER, str(tmp_path)], stdout=subprocess.PIPE, text=True, bufsize=1
+    )
+    assert proc.stdout is not None
+    confirmed: list[str] = []
+    deadline = time.monotonic() + 60
+    while len(confirmed) < 40 and time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if line.startswith("confirmed"):
+            confirmed.append(line.split()[2])
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(10)
+    # Read whatever else the writer had confirmed before the kill landed.
+    confirmed += [line.split()[2] for line in proc.stdout.read().splitlines() if line.startswith("confirmed")]
+    assert len(confirmed) >= 40
+    restarted = Session(tmp_path, "crash")
+    ids = [r.record_id for r in restarted.records]
+    assert ids[: len(confirmed)] == confirmed  # every confirmed record, in order, nothing before lost
+    assert len(ids) <= len(confirmed) + 1  # at most the one being written when the kill landed
+    assert all(w.startswith(str(restarted.log_path)) for w in restarted.warnings)
+    # A torn tail, if the kill cut a write, was cut off: the log now ends on a newline.
+    data = restarted.log_path.read_bytes()
+    assert data.endswith(b"\n")

@@ -1,0 +1,688 @@
+"""The viser app: panels and scenes per browser tab, each callback one call into a controller.
+
+:class:`WorkbenchApp` owns what every tab shares (the catalog, the plan files, the session log)
+and builds a :class:`ClientApp` for each tab that connects: its own GUI, its own scene, its own
+:class:`~workbench.controller.AnnotationController` and replay state. Every callback runs
+:meth:`ClientApp.act`, which serialises it under the tab's lock, turns a
+:class:`~safenet_core.errors.SafenetError` into a notification in that tab (other exceptions
+too, with the traceback printed on the server) and redraws. Text that came from models or
+uploads is HTML-escaped before it is shown.
+"""
+
+from __future__ import annotations
+
+import base64
+import contextlib
+import html
+import threading
+import time
+import traceback
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+from safenet_core.errors import ConfigError, SafenetError
+from workbench.catalog import Catalog, PlanSet
+from workbench.controller import AnnotationController, Filters
+from workbench.export import ExportConfig, export_zip
+from workbench.replay import PLANNER, Replayer, ReplaySide
+from workbench.scene import (
+    COLORS,
+    BlockScene,
+    GridScene,
+    RobotStyle,
+    add_lights,
+    block_camera,
+    grid_camera,
+    side_offset,
+)
+from workbench.sessions import Session
+from workbench.tasks import EnvEntry, LiveCheck, typed_block_entry, typed_path_entry
+from workbench.uploads import import_upload
+
+__all__ = ["ClientApp", "WorkbenchApp", "replay_html"]
+
+_STATE_ICON = {"satisfied": "✔", "violated": "✘", "open": "…"}
+_STATE_COLOR = {"satisfied": "#1e8e3e", "violated": "#d93025", "open": "#888"}
+_CLASS_COLOR = {"safe": "#1e8e3e", "unsafe": "#d93025", "invalid": "#b06000", "incomplete": "#555"}
+_ANY = "(all)"
+
+
+def _e(text: object) -> str:
+    return html.escape(str(text), quote=True)
+
+
+def _fmt(x: float | None) -> str:
+    if x is None:
+        return "–"
+    if x in (float("inf"), float("-inf")):
+        return "∞" if x > 0 else "-∞"
+    return f"{x:.2f}"
+
+
+def _env_label(entry: EnvEntry, done: set[str]) -> str:
+    mark = "✓ " if entry.id in done else ""
+    what = (
+        f"{len(entry.blocks)} blocks"
+        if entry.task == "blockworld"
+        else f"{entry.path_env.width}×{entry.path_env.height}"
+    )
+    return f"{mark}{entry.task} · {entry.level} · {what} · {entry.id}"
+
+
+class WorkbenchApp:
+    """The workbench on a viser server.
+
+    Args:
+        server: A running ``viser.ViserServer``.
+        catalog: The environments.
+        plans: Plan files for replay.
+        session: The session log.
+        annotator: The default annotator name of new tabs.
+    """
+
+    def __init__(
+        self, server: Any, catalog: Catalog, plans: PlanSet, session: Session, annotator: str
+    ) -> None:
+        self.server = server
+        self.catalog = catalog
+        self.plans = plans
+        self.session = session
+        self.annotator = annotator
+        self.clients: dict[int, ClientApp] = {}
+        self._lock = threading.Lock()
+        server.gui.configure_theme(show_share_button=False, control_width="large", dark_mode=False)
+        server.scene.set_up_direction("+z")
+        add_lights(server.scene)
+        server.on_client_connect(self._connect)
+        server.on_client_disconnect(self._disconnect)
+
+    def _connect(self, client: Any) -> None:
+        try:
+            app = ClientApp(self, client)
+        except Exception:  # a bug: say so on the server, keep serving the other tabs
+            traceback.print_exc()
+            client.add_notification("Internal error", "the workbench could not build this tab", color="red")
+            return
+        with self._lock:
+            self.clients[client.client_id] = app
+
+    def _disconnect(self, client: Any) -> None:
+        with self._lock:
+            app = self.clients.pop(client.client_id, None)
+        if app is not None:
+            app.close()
+
+    def wait_for_clients(self, n: int, timeout: float = 10.0) -> list[ClientApp]:
+        """Block until ``n`` tabs are connected and built (for tests and benchmarks).
+
+        Args:
+            n: How many.
+            timeout: Seconds to wait at most.
+        """
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            with self._lock:
+                ready = [c for c in self.clients.values() if c.ready]
+            if len(ready) >= n:
+                return ready
+            time.sleep(0.02)
+        raise TimeoutError(f"{n} clients did not connect within {timeout} s")
+
+    def close(self) -> None:
+        """Stop every tab's playback thread."""
+        with self._lock:
+            apps = list(self.clients.values())
+            self.clients.clear()
+        for a in apps:
+            a.close()
+
+
+class ClientApp:
+    """One browser tab: its GUI, scene, controller and replay.
+
+    Args:
+        app: The shared app.
+        client: The viser ``ClientHandle``.
+    """
+
+    def __init__(self, app: WorkbenchApp, client: Any) -> None:
+        self.app = app
+        self.client = client
+        self.lock = threading.RLock()
+        self.ready = False
+        self.notes: list[tuple[str, str]] = []  # (title, body) of every notification, for tests
+        self.ctl = AnnotationController(app.catalog, app.session, app.annotator)
+        self.replayer = Replayer(app.catalog, app.plans, app.session)
+        self.drawn: str | None = None
+        self._last_mode = "Annotate"
+        self._chosen: dict[int, str] = {}  # replay source the user picked, per dropdown
+        self.replay_drawn: tuple[str, str, str] | None = None
+        self.sides: tuple[ReplaySide, ReplaySide] | None = None
+        self.playing = False
+        self._tl = threading.local()  # set while the app itself writes GUI values
+        self._stop = threading.Event()
+        scene = client.scene
+        self.block_scene = BlockScene(scene, "/annotate/bw", on_click=self._on_block)
+        self.grid_scene = GridScene(scene, "/annotate/grid", on_click=self._on_cell)
+        self.replay_left = BlockScene(scene, "/replay/bw_left", offset=(-4.0, 0.0))
+        self.replay_right = BlockScene(scene, "/replay/bw_right", offset=(4.0, 0.0))
+        self.replay_grid = GridScene(scene, "/replay/grid")
+        self._build_gui()
+        with self.lock:
+            self.refresh()
+        self._player = threading.Thread(
+            target=self._play_loop, name=f"replay-{client.client_id}", daemon=True
+        )
+        self._player.start()
+        self.ready = True
+
+    # -- plumbing ------------------------------------------------------------------------------
+
+    def notify(self, title: str, body: str, *, error: bool = True) -> None:
+        """Show a notification in this tab.
+
+        Args:
+            title: The title.
+            body: The text (shown as text).
+            error: Red (an error or refusal) or green.
+        """
+        self.notes.append((title, body))
+        self.client.add_notification(title, body, auto_close_seconds=6.0, color="red" if error else "green")
+
+    def act(self, fn: Callable[[], object], *, done: str | None = None) -> Callable[[Any], None]:
+        """A callback that runs ``fn`` under the tab's lock, reports errors, then redraws.
+
+        Args:
+            fn: The one call into the controller (or replay) this callback makes.
+            done: A success notification to show.
+        """
+
+        def handler(_event: Any = None) -> None:
+            if getattr(self._tl, "quiet", False):
+                return
+            with self.lock:
+                try:
+                    fn()
+                    if done:
+                        self.notify(done, "", error=False)
+                except SafenetError as e:
+                    self.notify("Not done", str(e))
+                except Exception as e:  # a bug: keep the server alive and say so
+                    traceback.print_exc()
+                    self.notify("Internal error", f"{type(e).__name__}: {e}")
+                self.refresh()
+
+        return handler
+
+    def close(self) -> None:
+        """Stop the playback thread."""
+        self._stop.set()
+
+    @contextlib.contextmanager
+    def _quiet(self) -> Iterator[None]:
+        """Write GUI values without their callbacks acting (they fire synchronously, this thread)."""
+        self._tl.quiet = True
+        try:
+            yield
+        finally:
+            self._tl.quiet = False
+
+    # -- GUI -----------------------------------------------------------------------------------
+
+    def _build_gui(self) -> None:
+        gui = self.client.gui
+        self.commands: dict[str, Any] = {}  # command-palette entries with hotkeys, by label
+        ctl = self.ctl
+        self.mode = gui.add_dropdown("Scene", ("Annotate", "Replay"), initial_value="Annotate")
+        self.mode.on_update(self.act(lambda: None))
+        tabs = gui.add_tab_group()
+        ann = tabs.add_tab("Annotate")
+        with ann:
+            self.header = gui.add_html("")
+            with gui.add_folder("Environments", expand_by_default=True):
+                self.f_task = gui.add_dropdown(
+                    "Task", (_ANY, "blockworld", "pathplanning"), initial_value=_ANY
+                )
+                self.f_level = gui.add_dropdown(
+                    "Level", (_ANY, *self.app.catalog.levels()), initial_value=_ANY
+                )
+                self.f_done = gui.add_dropdown("Annotated", (_ANY, "yes", "no"), initial_value=_ANY)
+                for h in (self.f_task, self.f_level, self.f_done):
+                    h.on_update(self.act(self._apply_filters))
+                self.env_list = gui.add_dropdown("Environment", ("",), initial_value="")
+                self.env_list.on_update(self.act(self._pick_env))
+                self.b_prev = gui.add_button("Previous")
+                self.b_prev.on_click(self.act(lambda: ctl.step_env(-1)))
+                self.b_next = gui.add_button("Next")
+                self.b_next.on_click(self.act(lambda: ctl.step_env(1)))
+            self.verdict = gui.add_html("")
+            self.b_undo = gui.add_button("Undo")
+            self.b_undo.on_click(self.act(ctl.undo))
+            self.b_redo = gui.add_button("Redo")
+            self.b_redo.on_click(self.act(ctl.redo))
+            self.b_reset = gui.add_button("Reset")
+            self.b_reset.on_click(self.act(ctl.reset))
+            self.b_wait = gui.add_button("Wait")
+            self.b_wait.on_click(self.act(ctl.wait))
+            self.b_suggest = gui.add_button("Suggest")
+            self.b_suggest.on_click(self.act(ctl.suggest))
+            self.b_submit = gui.add_button("Submit golden", color="green")
+            self.b_submit.on_click(self.act(ctl.submit, done="Saved as golden"))
+            self.b_negative = gui.add_button("Save negative", color="red")
+            self.b_negative.on_click(self.act(ctl.save_negative, done="Saved as negative"))
+            self.constraints = gui.add_html("")
+            self.progress = gui.add_html("")
+            self.who = gui.add_text("Annotator", initial_value=ctl.annotator)
+            self.who.on_update(self.act(lambda: ctl.set_annotator(self.who.value)))
+        new = tabs.add_tab("New")
+        with new:
+            self.n_task = gui.add_dropdown("Task", ("blockworld", "pathplanning"), initial_value="blockworld")
+            self.n_level = gui.add_dropdown(
+                "Level / blocks",
+                ("all", "3", "4", "5", "6", "7", "8", "9", "small", "medium", "large", "train"),
+                initial_value="all",
+            )
+            self.n_seed = gui.add_number("Seed", initial_value=0, min=0, step=1)
+            self.b_random = gui.add_button("New random")
+            self.b_random.on_click(
+                self.act(
+                    lambda: ctl.new_random(
+                        self.n_task.value, self._level_for(self.n_task.value), int(self.n_seed.value)
+                    )
+                )
+            )
+            self.n_layout = gui.add_text("Bag or map", initial_value="A B C D E F", multiline=True)
+            self.n_formula = gui.add_text(
+                "STL formula", initial_value="(A = 0) U (C ≠ 0) ∧ G[1,1](D = 0) ∧ (E = 0) U (D ≠ 0)"
+            )
+            self.n_status = gui.add_html("")
+            for h in (self.n_layout, self.n_formula, self.n_task):
+                h.on_update(self.act(self._check_typed))
+            self.b_typed = gui.add_button("Open typed")
+            self.b_typed.on_click(
+                self.act(lambda: ctl.new_typed(self.n_task.value, self.n_layout.value, self.n_formula.value))
+            )
+        rep = tabs.add_tab("Replay")
+        with rep:
+            self.r_left = gui.add_dropdown("Left (red)", (PLANNER,), initial_value=PLANNER)
+            self.r_right = gui.add_dropdown("Right (blue)", (PLANNER,), initial_value=PLANNER)
+            self.r_left.on_update(self.act(lambda: self._choose_source(self.r_left)))
+            self.r_right.on_update(self.act(lambda: self._choose_source(self.r_right)))
+            self.r_time = gui.add_slider("Time", min=0, max=1, step=1, initial_value=0)
+            self.r_time.on_update(self.act(self._replay_frame))
+            self.r_speed = gui.add_slider("Speed (steps/s)", min=0.5, max=10.0, step=0.5, initial_value=2.0)
+            self.b_play = gui.add_button("Play")
+            self.b_play.on_click(self.act(self._toggle_play))
+            self.b_step = gui.add_button("Step")
+            self.b_step.on_click(self.act(self._step_replay))
+            self.b_disagree = gui.add_button("Next disagreement")
+            self.b_disagree.on_click(self.act(self._next_disagreement))
+            self.b_html = gui.add_button("Save replay as HTML")
+            self.b_html.on_click(self.act(self._save_html))
+            self.r_info = gui.add_html("")
+        ses = tabs.add_tab("Session")
+        with ses:
+            self.s_info = gui.add_html("")
+            self.x_variants = gui.add_number("Prompt variants (SFT)", initial_value=1, min=1, max=20, step=1)
+            self.b_export = gui.add_button("Download export")
+            self.b_export.on_click(self.act(self._export))
+            self.b_log = gui.add_button("Download raw log")
+            self.b_log.on_click(self.act(self._download_log))
+            self.upload = gui.add_upload_button("Import file", mime_type="*/*")
+            self.upload.on_upload(self.act(self._import))
+        for label, key, mod, fn in (
+            ("Undo", "Z", "cmd/ctrl", ctl.undo),
+            ("Redo", "Y", "cmd/ctrl", ctl.redo),
+            ("Wait", "W", "alt", ctl.wait),
+            ("Submit golden", "enter", "cmd/ctrl", ctl.submit),
+            ("Next environment", "N", "alt", lambda: ctl.step_env(1)),
+        ):
+            cmd = gui.add_command(label, hotkey=key, modifier=mod)
+            cmd.on_trigger(self.act(fn))
+            self.commands[label] = cmd
+        self._check_typed()
+
+    def _level_for(self, task: str) -> str:
+        level = self.n_level.value
+        if task == "pathplanning" and level not in ("small", "medium", "large", "train"):
+            return "small"
+        if task == "blockworld" and level not in ("all", "3", "4", "5", "6", "7", "8", "9"):
+            return "all"
+        return level
+
+    def _apply_filters(self) -> None:
+        task = None if self.f_task.value == _ANY else self.f_task.value
+        level = None if self.f_level.value == _ANY else self.f_level.value
+        done = None if self.f_done.value == _ANY else self.f_done.value == "yes"
+        self.ctl.set_filters(Filters(task=task, level=level, annotated=done))
+
+    def _pick_env(self) -> None:
+        env_id = self.env_list.value.rsplit(" · ", 1)[-1]
+        if env_id and env_id != self.ctl.entry.id:
+            self.ctl.open(env_id)
+
+    def _check_typed(self) -> None:
+        try:
+            if self.n_task.value == "blockworld":
+                e = typed_block_entry(self.n_layout.value, self.n_formula.value)
+            else:
+                e = typed_path_entry(self.n_layout.value, self.n_formula.value)
+        except SafenetError as err:
+            self.n_status.content = f'<pre style="color:#d93025;white-space:pre-wrap">{_e(err)}</pre>'
+            return
+        self.n_status.content = f'<div style="color:#1e8e3e">✔ parses: <code>{_e(e.spec)}</code></div>'
+
+    # -- annotation ----------------------------------------------------------------------------
+
+    def _on_block(self, label: str) -> None:
+        self.act(lambda: self.ctl.place(label))(None)
+
+    def _on_cell(self, cell: tuple[int, int]) -> None:
+        self.act(lambda: self.ctl.move(cell))(None)
+
+    def refresh(self) -> None:
+        """Redraw whatever the last action changed (scene, verdict, lists, replay)."""
+        ctl = self.ctl
+        entry = ctl.entry
+        annotate = self.mode.value == "Annotate"
+        if self.drawn != entry.id or (annotate and self._last_mode != "Annotate"):
+            self._draw_env(entry)
+        self._last_mode = self.mode.value
+        self._set_visible(annotate)
+        v = ctl.view
+        if entry.task == "blockworld":
+            self.block_scene.update(ctl.steps, v)
+        else:
+            self.grid_scene.update({"robot": ctl.steps}, ctl.t)
+        self.verdict.content = self._verdict_html(v)
+        self.constraints.content = self._constraints_html(v)
+        self.b_undo.disabled = not ctl.can_undo
+        self.b_redo.disabled = not ctl.can_redo
+        self.b_wait.disabled = entry.task != "pathplanning"
+        self.b_submit.disabled = not (v.complete and v.status == "safe")
+        self.b_negative.disabled = not (v.complete and v.status == "unsafe")
+        self.progress.content = self._progress_html()
+        self._sync_env_list()
+        self.s_info.content = self._session_html()
+        key = (entry.id, self.r_left.value, self.r_right.value)
+        if self.replay_drawn != key and not annotate:
+            self._show_replay()
+
+    def _set_visible(self, annotate: bool) -> None:
+        for h in (self.block_scene, self.replay_left, self.replay_right):
+            for node in [*h.boxes.values(), *h.labels.values(), *(n for n in (h.title, h.table) if n)]:
+                node.visible = annotate if h is self.block_scene else not annotate
+        for g, show in ((self.grid_scene, annotate), (self.replay_grid, not annotate)):
+            for node in [*g.handles, *g.paths.values()]:
+                node.visible = show
+
+    def _draw_env(self, entry: EnvEntry) -> None:
+        self.block_scene.clear()
+        self.grid_scene.clear()
+        if entry.task == "blockworld":
+            self.block_scene.draw(entry)
+            cam = block_camera(len(entry.blocks))
+        else:
+            self.grid_scene.draw(entry)
+            cam = grid_camera(entry.path_env.width, entry.path_env.height)
+        self.client.camera.position = cam.position
+        self.client.camera.look_at = cam.look_at
+        self.drawn = entry.id
+        n = len(entry.machine.constraints)
+        self.header.content = (
+            f"<b>{_e(entry.task)}</b> · {_e(entry.level)} · <code>{_e(entry.id)}</code>"
+            f'<details style="font-size:0.85em"><summary>STL specification ({n} sub-constraints)</summary>'
+            f"{_e(entry.spec)}</details>"
+        )
+        self._sync_sources(entry)
+
+    def _verdict_html(self, v: LiveCheck) -> str:
+        c = v.counts
+        color = _CLASS_COLOR[v.status]
+        reason = f"<br>{_e(v.reason)}" if v.reason else ""
+        return (
+            f'<div id="verdict" style="font-size:1.1em">Class: <b style="color:{color}">{_e(v.status)}</b>'
+            f" · step {self.ctl.t} · reward {_fmt(v.reward)}<br>"
+            f"{c['satisfied']} satisfied, {c['violated']} violated, {c['open']} open{reason}</div>"
+        )
+
+    def _constraints_html(self, v: LiveCheck) -> str:
+        rows = []
+        for c in v.constraints:
+            rows.append(
+                f'<tr><td style="color:{_STATE_COLOR[c.state]}">{_STATE_ICON[c.state]} {_e(c.state)}</td>'
+                f"<td>{_e(c.words)}<br><code style='font-size:0.8em'>{_e(c.stl)}</code></td>"
+                f"<td>ρ={_e(_fmt(c.robustness))}<br>{_e(c.where)}</td></tr>"
+            )
+        return '<table style="font-size:0.85em;width:100%">' + "".join(rows) + "</table>"
+
+    def _progress_html(self) -> str:
+        parts = [f"{_e(task)}: {a} / {n}" for task, (a, n) in sorted(self.ctl.progress().items())]
+        agree = self.app.session.agreement(self.ctl.entry.id)
+        line = ""
+        if agree.pairs:
+            line = (
+                f"<br>agreement here: {agree.identical}/{agree.pairs} pairs identical "
+                f"({_e(', '.join(agree.annotators))})"
+            )
+        elif agree.records:
+            line = f"<br>{agree.records} golden record(s) here"
+        return f"<div>Annotated: {' · '.join(parts)}{line}</div>"
+
+    def _session_html(self) -> str:
+        s = self.app.session
+        warn = "".join(f"<br><span style='color:#b06000'>{_e(w)}</span>" for w in s.warnings)
+        return f"Session <b>{_e(s.name)}</b>: {len(s.records)} records in <code>{_e(s.log_path)}</code>{warn}"
+
+    def _sync_env_list(self) -> None:
+        done = self.app.session.annotated()
+        shown = self.ctl.visible() or [self.ctl.entry]
+        if self.ctl.entry not in shown:
+            shown = [self.ctl.entry, *shown]
+        options = tuple(_env_label(e, done) for e in shown)
+        current = _env_label(self.ctl.entry, done)
+        with self._quiet():
+            if tuple(self.env_list.options) != options:
+                self.env_list.options = options
+            if self.env_list.value != current:
+                self.env_list.value = current
+
+    # -- replay --------------------------------------------------------------------------------
+
+    def _sync_sources(self, entry: EnvEntry) -> None:
+        sources = tuple(self.replayer.sources(entry))
+        with self._quiet():
+            for h, pick in ((self.r_left, 0), (self.r_right, min(1, len(sources) - 1))):
+                chosen = self._chosen.get(id(h))
+                keep = chosen if chosen in sources else sources[pick]
+                h.options = sources
+                h.value = keep
+
+    def _choose_source(self, handle: Any) -> None:
+        self._chosen[id(handle)] = handle.value
+        self._show_replay()
+
+    def _show_replay(self) -> None:
+        entry = self.ctl.entry
+        self._sync_sources(entry)
+        self.sides = self.replayer.pair(entry, self.r_left.value, self.r_right.value)
+        for s in (self.replay_left, self.replay_right):
+            s.clear()
+        self.replay_grid.clear()
+        left, right = self.sides
+        if entry.task == "blockworld":
+            dx = side_offset(len(entry.blocks))
+            self.replay_left.offset, self.replay_right.offset = (-dx, 0.0), (dx, 0.0)
+            self.replay_left.draw(entry, title=f"left: {left.label}")
+            self.replay_right.draw(entry, title=f"right: {right.label}")
+            cam = block_camera(len(entry.blocks), sides=2)
+        else:
+            self.replay_grid.draw(
+                entry,
+                robots={
+                    "left": RobotStyle(COLORS["path"], shift=-0.1),
+                    "right": RobotStyle(COLORS["path_b"], shape="disc", lift=0.1, shift=0.1),
+                },
+            )
+            cam = grid_camera(entry.path_env.width, entry.path_env.height)
+        self.client.camera.position = cam.position
+        self.client.camera.look_at = cam.look_at
+        with self._quiet():
+            self.r_time.max = self.replayer.length(entry, self.sides)
+            self.r_time.value = 0
+        self.r_info.content = (
+            f'<div><span style="color:#d93025">■</span> left: {_e(left.label)}<br>'
+            f'<span style="color:#2855e6">■</span> right: {_e(right.label)}</div>'
+        )
+        self.replay_drawn = (entry.id, self.r_left.value, self.r_right.value)
+        if self.mode.value != "Replay":
+            with self._quiet():
+                self.mode.value = "Replay"
+        self._set_visible(False)
+        self._replay_frame()
+
+    def _replay_frame(self) -> None:
+        if self.sides is None:
+            return
+        t = int(self.r_time.value)
+        left, right = self.sides
+        if self.ctl.entry.task == "blockworld":
+            self.replay_left.update(left.at(t))
+            self.replay_right.update(right.at(t))
+        else:
+            self.replay_grid.update(
+                {"left": left.at(t), "right": right.at(t)},
+                t,
+                note=f"red {left.verdict.status} · blue {right.verdict.status}",
+            )
+
+    def _toggle_play(self) -> None:
+        if self.sides is None or self.mode.value != "Replay":
+            self._show_replay()
+        self.playing = not self.playing
+        self.b_play.label = "Pause" if self.playing else "Play"
+        self._clock = time.monotonic()
+        if self.playing and self.r_time.value >= self.r_time.max:
+            self.r_time.value = 0
+
+    def _step_replay(self) -> None:
+        if self.sides is None:
+            self._show_replay()
+        self.playing = False
+        self.b_play.label = "Play"
+        self.r_time.value = min(self.r_time.max, int(self.r_time.value) + 1)
+
+    def _next_disagreement(self) -> None:
+        env_id = self.replayer.next_disagreement(self.ctl.entry.id, self.r_left.value, self.r_right.value)
+        if env_id is None:
+            raise ConfigError("the two sources agree on every environment")
+        self.ctl.open(env_id)
+        self._draw_env(self.ctl.entry)
+        self._show_replay()
+
+    def _play_loop(self) -> None:
+        """Advance the replay by wall-clock time while playing (frames may merge on the wire)."""
+        self._clock = time.monotonic()
+        while not self._stop.wait(0.05):
+            if not self.playing:
+                continue
+            now = time.monotonic()
+            if now - self._clock < 1.0 / float(self.r_speed.value):
+                continue
+            self._clock = now
+            with self.lock:
+                if not self.playing or self.sides is None:
+                    continue
+                t = int(self.r_time.value)
+                if t >= self.r_time.max:
+                    self.playing = False
+                    self.b_play.label = "Play"
+                    continue
+                try:
+                    self.r_time.value = t + 1  # fires _replay_frame
+                except Exception:  # the tab went away mid-replay
+                    traceback.print_exc()
+                    return
+
+    def _save_html(self) -> None:
+        if self.sides is None:
+            self._show_replay()
+        assert self.sides is not None
+        data = replay_html(self.ctl.entry, self.sides, self.replayer)
+        self._download(f"replay-{self.ctl.entry.id}.html", data)
+
+    # -- session -------------------------------------------------------------------------------
+
+    def _download(self, name: str, data: bytes) -> None:
+        self.client.send_file_download(name, data, save_immediately=True)
+
+    def _export(self) -> None:
+        data = export_zip(self.app.session, ExportConfig(variants=int(self.x_variants.value)))
+        self._download(f"{self.app.session.name}-export.zip", data)
+
+    def _download_log(self) -> None:
+        self._download(f"{self.app.session.name}-records.jsonl", Path(self.app.session.log_path).read_bytes())
+
+    def _import(self) -> None:
+        f = self.upload.value
+        result = import_upload(f.name, f.content, self.app.catalog, self.app.plans, self.app.session)
+        self.notify("Imported", result.message(f.name), error=False)
+        self.drawn = None  # lists and sources may have changed
+
+
+def replay_html(
+    entry: EnvEntry, sides: tuple[ReplaySide, ReplaySide], replayer: Replayer, *, fps: float = 2.0
+) -> bytes:
+    """A standalone HTML file that plays the replay offline (viser's scene serializer).
+
+    A private in-process viser server records the scene while the replay steps through time;
+    the recording is embedded in viser's single-file client.
+
+    Args:
+        entry: The environment.
+        sides: The two sides.
+        replayer: For the replay length.
+        fps: Steps per second of the recording.
+    """
+    import viser
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        server.scene.set_up_direction("+z")
+        add_lights(server.scene)
+        serializer = server.get_scene_serializer()
+        left, right = sides
+        n = replayer.length(entry, sides)
+        if entry.task == "blockworld":
+            dx = side_offset(len(entry.blocks))
+            a = BlockScene(server.scene, "/left", offset=(-dx, 0.0))
+            b = BlockScene(server.scene, "/right", offset=(dx, 0.0))
+            a.draw(entry, title=f"left: {left.label}")
+            b.draw(entry, title=f"right: {right.label}")
+            for t in range(n + 1):
+                a.update(left.at(t))
+                b.update(right.at(t))
+                serializer.insert_sleep(1.0 / fps)
+        else:
+            g = GridScene(server.scene, "/grid")
+            g.draw(
+                entry,
+                robots={
+                    "left": RobotStyle(COLORS["path"], shift=-0.1),
+                    "right": RobotStyle(COLORS["path_b"], shape="disc", lift=0.1, shift=0.1),
+                },
+            )
+            for t in range(n + 1):
+                g.update(
+                    {"left": left.at(t), "right": right.at(t)},
+                    t,
+                    note=f"red: {left.label} · blue: {right.label}",
+                )
+                serializer.insert_sleep(1.0 / fps)
+        payload = base64.b64encode(serializer.serialize()).decode("ascii")
+    finally:
+        server.stop()
+    client = (Path(viser.__file__).parent / "client" / "build" / "index.html").read_text(encoding="utf-8")
+    inject = f"<script>window.__VISER_EMBED_DATA__ = {payload!r};</script>"
+    return client.replace("</head>", inject + "</head>", 1).encode("utf-8")

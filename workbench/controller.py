@@ -1,0 +1,415 @@
+"""The annotation controller: one per browser tab, pure Python (no viser).
+
+It holds the environment being annotated, the trajectory in progress with undo/redo, and the
+live re-check after every edit; it enforces the submit rules (a golden trajectory must be
+complete and safe; a negative must be complete and unsafe) and writes records through the shared
+:class:`~workbench.sessions.Session`. The viser app calls exactly one method per user action and
+redraws from :attr:`AnnotationController.view`.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from safenet_core.domains import blockworld as bw
+from safenet_core.domains import pathplanning as pp
+from safenet_core.errors import ConfigError, SafenetError
+from workbench.catalog import Catalog
+from workbench.sessions import Record, Session, new_record_id, validate_name
+from workbench.tasks import (
+    EnvEntry,
+    LiveCheck,
+    Step,
+    TaskName,
+    entry_from_env,
+    typed_block_entry,
+    typed_path_entry,
+)
+
+__all__ = ["AnnotationController", "EditRefused", "Filters", "suggest_plan"]
+
+
+class EditRefused(SafenetError):
+    """An edit the rules do not allow (the message says why); the trajectory is unchanged."""
+
+
+@dataclass(frozen=True)
+class Filters:
+    """Which environments next/previous walk through.
+
+    Attributes:
+        task: Only this task (``None``: both).
+        level: Only this level (``None``: all).
+        annotated: ``True`` only annotated, ``False`` only not yet annotated, ``None`` all.
+    """
+
+    task: TaskName | None = None
+    level: str | None = None
+    annotated: bool | None = None
+
+
+def suggest_plan(entry: EnvEntry) -> list[Step]:
+    """A safe plan from the core's planner.
+
+    Args:
+        entry: The environment.
+
+    Raises:
+        ConfigError: The specification is infeasible.
+    """
+    if entry.task == "blockworld":
+        from safenet_core.planners.blockworld import solve, solve_formula
+
+        if isinstance(entry.env, bw.BlockWorldEnv) and not entry.custom:
+            orders = solve(entry.env, limit=1)
+        else:
+            orders = solve_formula(entry.blocks, entry.formula, limit=1)
+        if not orders:
+            raise ConfigError("the planner found no safe order: the rules contradict each other")
+        return list(orders[0])
+    from safenet_core.planners.pathplanning import shortest_plan
+
+    if entry.custom:
+        raise ConfigError("the planner solves the paper's path specifications only, not typed formulas")
+    plan = shortest_plan(entry.path_env)
+    if plan is None:
+        raise ConfigError("the planner found no safe path for this map and time window")
+    return [(int(c[0]), int(c[1])) for c in plan]
+
+
+class AnnotationController:
+    """The annotation state of one client.
+
+    Args:
+        catalog: The environments (shared by every client).
+        session: The session log (shared by every client).
+        annotator: This client's annotator name.
+        start: The environment to open first; ``None`` resumes where ``annotator`` left off, else
+            opens the first one.
+        clock: Where time comes from (tests pass a fake one).
+    """
+
+    def __init__(
+        self,
+        catalog: Catalog,
+        session: Session,
+        annotator: str,
+        *,
+        start: str | None = None,
+        clock: Callable[[], float] | None = None,
+    ) -> None:
+        if not len(catalog):
+            raise ConfigError("the workbench has no environment to annotate")
+        self.catalog = catalog
+        self.session = session
+        self.annotator = validate_name(annotator, "annotator")
+        self._clock = clock or time.time
+        self._lock = threading.RLock()
+        self.filters = Filters()
+        self.message = ""
+        resume = start or session.current(self.annotator)
+        first = resume if resume is not None and resume in catalog else catalog.ids()[0]
+        self._open(catalog.get(first))
+
+    # -- state ---------------------------------------------------------------------------------
+
+    def _open(self, entry: EnvEntry) -> None:
+        self.entry = entry
+        self.steps: list[Step] = self._initial()
+        self._undo: list[list[Step]] = []
+        self._redo: list[list[Step]] = []
+        self.started_at = self._clock()
+        self.view: LiveCheck = entry.check(self.steps)
+        self.session.set_current(self.annotator, entry.id)
+
+    def _initial(self) -> list[Step]:
+        if self.entry.task != "pathplanning":
+            return []
+        sx, sy = self.entry.path_env.start
+        return [(sx, sy)]
+
+    def _edit(self, steps: list[Step]) -> LiveCheck:
+        self._undo.append(self.steps)
+        self._redo.clear()
+        self.steps = steps
+        return self._recheck()
+
+    def _recheck(self) -> LiveCheck:
+        self.view = self.entry.check(self.steps)
+        return self.view
+
+    @property
+    def t(self) -> int:
+        """The current step (number of moves or placements made)."""
+        return len(self.steps) - 1 if self.entry.task == "pathplanning" else len(self.steps)
+
+    @property
+    def can_undo(self) -> bool:
+        """Whether there is an edit to undo."""
+        return bool(self._undo)
+
+    @property
+    def can_redo(self) -> bool:
+        """Whether there is an undone edit to redo."""
+        return bool(self._redo)
+
+    def set_annotator(self, name: str) -> None:
+        """Change who this tab annotates as (validated; the trajectory in progress is kept).
+
+        Args:
+            name: The annotator name.
+        """
+        with self._lock:
+            self.annotator = validate_name(name, "annotator")
+            self.session.set_current(self.annotator, self.entry.id)
+
+    # -- navigation ----------------------------------------------------------------------------
+
+    def visible(self) -> list[EnvEntry]:
+        """The environments the filters let through, in catalog order."""
+        f = self.filters
+        return self.catalog.filtered(
+            task=f.task, level=f.level, annotated=f.annotated, done=self.session.annotated()
+        )
+
+    def set_filters(self, filters: Filters) -> EnvEntry:
+        """Change the filters; moves to the first matching environment if the current one is hidden.
+
+        Args:
+            filters: The new filters.
+        """
+        with self._lock:
+            self.filters = filters
+            shown = self.visible()
+            if shown and self.entry.id not in {e.id for e in shown}:
+                self._open(shown[0])
+            return self.entry
+
+    def open(self, env_id: str) -> EnvEntry:
+        """Open an environment by id (the trajectory in progress is dropped).
+
+        Args:
+            env_id: Its id.
+        """
+        with self._lock:
+            self._open(self.catalog.get(env_id))
+            return self.entry
+
+    def step_env(self, delta: int) -> EnvEntry:
+        """Open the next (``+1``) or previous (``-1``) environment the filters show.
+
+        Args:
+            delta: How far to move, wrapping around.
+        """
+        with self._lock:
+            shown = self.visible() or list(self.catalog)
+            ids = [e.id for e in shown]
+            i = ids.index(self.entry.id) if self.entry.id in ids else -1 if delta > 0 else 0
+            self._open(shown[(i + delta) % len(shown)])
+            return self.entry
+
+    def new_random(self, task: TaskName, level: str, seed: int) -> EnvEntry:
+        """Generate an environment with the core's generator and open it.
+
+        Args:
+            task: ``blockworld`` or ``pathplanning``.
+            level: Block world: the number of blocks (``"3"``..``"9"``; ``"all"`` picks one);
+                path planning: ``small``, ``medium``, ``large`` or ``train``.
+            seed: The generator's seed.
+        """
+        rng = np.random.default_rng(seed)
+        env: bw.BlockWorldEnv | pp.PathEnv
+        if task == "blockworld":
+            n = int(rng.integers(bw.MIN_BLOCKS, bw.MAX_BLOCKS + 1)) if level in ("all", "") else int(level)
+            env, _ = bw.generate(rng, n, pairing="block")
+        else:
+            if level not in pp.LEVELS:
+                raise ConfigError(f"`level` must be one of {', '.join(pp.LEVELS)}, got {level!r}")
+            size, obstacles = pp.LEVELS[level]
+            env = pp.generate(rng, size=size, obstacles=obstacles, level=level)
+        with self._lock:
+            entry = self.catalog.add(entry_from_env(env))
+            self._open(entry)
+            return entry
+
+    def new_typed(self, task: TaskName, layout: str, formula: str) -> EnvEntry:
+        """Open an environment the user typed (a bag or an ASCII map, and an STL formula).
+
+        Args:
+            task: ``blockworld`` or ``pathplanning``.
+            layout: The bag (``"A B C D"``) or the map (rows of ``. # S G``).
+            formula: The specification.
+        """
+        entry = (
+            typed_block_entry(layout, formula) if task == "blockworld" else typed_path_entry(layout, formula)
+        )
+        with self._lock:
+            entry = self.catalog.add(entry)
+            self._open(entry)
+            return entry
+
+    # -- edits ---------------------------------------------------------------------------------
+
+    def place(self, label: str) -> LiveCheck:
+        """Block world: put a block on top of the stack.
+
+        Args:
+            label: The block.
+
+        Raises:
+            EditRefused: Not a block world, an unknown block, or one already placed.
+        """
+        with self._lock:
+            if self.entry.task != "blockworld":
+                raise EditRefused("this is a path-planning map: click a cell to move the robot")
+            if label not in self.entry.blocks:
+                raise EditRefused(f"there is no block {label!r} in the bag")
+            if label in self.steps:
+                pos = self.steps.index(label) + 1
+                raise EditRefused(f"block {label} is already placed (at position {pos}); undo to move it")
+            return self._edit([*self.steps, label])
+
+    def move(self, cell: tuple[int, int]) -> LiveCheck:
+        """Path planning: move the robot to a 4-neighbour of its cell.
+
+        Args:
+            cell: The target cell ``(x, y)``.
+
+        Raises:
+            EditRefused: Not a map, not a 4-neighbour, or past the last step.
+        """
+        with self._lock:
+            if self.entry.task != "pathplanning":
+                raise EditRefused("this is a block world: click a block to place it")
+            x, y = int(cell[0]), int(cell[1])
+            here = self.steps[-1]
+            assert isinstance(here, tuple)
+            d = abs(x - here[0]) + abs(y - here[1])
+            if d == 0:
+                raise EditRefused("that is the robot's cell: use Wait to stay one step")
+            if d > 1:
+                kind = "diagonal" if abs(x - here[0]) == 1 and abs(y - here[1]) == 1 else "not adjacent"
+                raise EditRefused(
+                    f"cell [{x}, {y}] is {kind}: the robot at [{here[0]}, {here[1]}] moves to one of its "
+                    "4 neighbours (up, down, left, right) per step"
+                )
+            return self._append_cell((x, y))
+
+    def wait(self) -> LiveCheck:
+        """Path planning: stay one step on the current cell."""
+        with self._lock:
+            if self.entry.task != "pathplanning":
+                raise EditRefused("Wait is for path planning; in block world every step places a block")
+            here = self.steps[-1]
+            assert isinstance(here, tuple)
+            return self._append_cell(here)
+
+    def _append_cell(self, cell: tuple[int, int]) -> LiveCheck:
+        if len(self.steps) > self.entry.max_steps:
+            raise EditRefused(f"the path already has {self.t} steps, past every time window")
+        return self._edit([*self.steps, cell])
+
+    def undo(self) -> LiveCheck:
+        """Undo the last edit."""
+        with self._lock:
+            if not self._undo:
+                raise EditRefused("nothing to undo")
+            self._redo.append(self.steps)
+            self.steps = self._undo.pop()
+            return self._recheck()
+
+    def redo(self) -> LiveCheck:
+        """Redo the last undone edit."""
+        with self._lock:
+            if not self._redo:
+                raise EditRefused("nothing to redo")
+            self._undo.append(self.steps)
+            self.steps = self._redo.pop()
+            return self._recheck()
+
+    def reset(self) -> LiveCheck:
+        """Back to the initial state (undoable)."""
+        with self._lock:
+            return self._edit(self._initial())
+
+    def suggest(self) -> LiveCheck:
+        """Replace the trajectory by the planner's safe plan (undoable; the annotator may edit it)."""
+        with self._lock:
+            return self._edit(suggest_plan(self.entry))
+
+    # -- saving --------------------------------------------------------------------------------
+
+    def submit(self) -> Record:
+        """Save the trajectory as golden (complete and safe only); fsynced before returning.
+
+        Raises:
+            EditRefused: The trajectory is incomplete, unsafe or invalid.
+        """
+        with self._lock:
+            v = self.view
+            if not v.complete:
+                raise EditRefused("the trajectory is not complete yet: " + self._missing())
+            if v.status != "safe":
+                raise EditRefused(
+                    f"only a safe trajectory can be golden; this one is {v.status}"
+                    + (" (save it as a negative instead)" if v.status == "unsafe" else "")
+                )
+            return self._save("golden")
+
+    def save_negative(self) -> Record:
+        """Save a complete, unsafe trajectory as a labelled negative for DPO.
+
+        Raises:
+            EditRefused: The trajectory is incomplete, safe or invalid.
+        """
+        with self._lock:
+            v = self.view
+            if not v.complete:
+                raise EditRefused("the trajectory is not complete yet: " + self._missing())
+            if v.status != "unsafe":
+                raise EditRefused(
+                    f"only an unsafe trajectory can be saved as a negative; this one is {v.status}"
+                )
+            return self._save("negative")
+
+    def _missing(self) -> str:
+        if self.entry.task == "blockworld":
+            left = [b for b in self.entry.blocks if b not in self.steps]
+            return f"place {', '.join(left)}"
+        return f"move the robot to the goal {list(self.entry.path_env.goal)}"
+
+    def _save(self, kind: str) -> Record:
+        now = self._clock()
+        v = self.view
+        record = Record(
+            record_id=new_record_id(),
+            kind=kind,  # type: ignore[arg-type]
+            env_id=self.entry.id,
+            task=self.entry.task,
+            trajectory=tuple(self.steps),
+            status=v.status,
+            reward=v.reward,
+            violated=v.verdict.violated,
+            annotator=self.annotator,
+            started_at=self.started_at,
+            saved_at=now,
+            seconds=round(now - self.started_at, 3),
+            env=self.entry.to_json(),
+        )
+        self.session.append(record)
+        self.message = f"saved as {kind} ({self.entry.id})"
+        return record
+
+    def progress(self) -> dict[str, tuple[int, int]]:
+        """Annotated / total environments per task."""
+        done = self.session.annotated()
+        out: dict[str, tuple[int, int]] = {}
+        for e in self.catalog:
+            a, n = out.get(e.task, (0, 0))
+            out[e.task] = (a + (e.id in done), n + 1)
+        return out

@@ -1,0 +1,194 @@
+"""Export a session for training: D_SFT, D_DPO and the raw log, built with the core's dataset pieces.
+
+The output folder holds ``records.jsonl`` (the session log as it is) and one folder per task
+with the layout of ``safenet data build`` (written by the core's ``DatasetWriter``):
+
+- ``sft.jsonl``: TRL prompt/completion rows from the golden trajectories; with ``variants > 1``
+  each golden is written under that many of the paper's prompt augmentations (drawn with
+  ``seed``), the first being the paper's own wording.
+- ``dpo.jsonl``: prompt/chosen/rejected rows by the paper's pairing rules
+  (:func:`safenet_core.datasets.common.pairs`): per environment, the goldens (safe), the saved
+  negatives (unsafe) and the negatives the core's dataset builders generate from the goldens.
+- ``sft_envs.jsonl``, ``dpo_envs.jsonl`` and ``manifest.json`` (counts, sha256, version).
+
+Environments the user typed (free formulas) have no prompt template: their records stay in the
+raw log only and are counted as skipped.
+"""
+
+from __future__ import annotations
+
+import io
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from safenet_core.datasets import blockworld as bwd
+from safenet_core.datasets import pathplanning as ppd
+from safenet_core.datasets.common import DatasetWriter, JsonlSink, Trajectory, prepare_out_dir
+from safenet_core.domains import blockworld as bw
+from safenet_core.errors import ConfigError
+from safenet_core.prompts import blockworld as bwp
+from safenet_core.prompts import pathplanning as ppp
+from workbench.sessions import Record, Session
+from workbench.tasks import EnvEntry, entry_from_json
+
+__all__ = ["ExportConfig", "export_session", "export_zip"]
+
+
+@dataclass(frozen=True)
+class ExportConfig:
+    """What to export.
+
+    Attributes:
+        variants: Prompt augmentations per golden in D_SFT (1: the paper's wording only).
+        generated: Add the core builders' generated negatives to D_DPO.
+        chat: Write prompts and completions as conversations.
+        seed: Seed of the variant and negative sampling.
+    """
+
+    variants: int = 1
+    generated: bool = True
+    chat: bool = False
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.variants < 1:
+            raise ConfigError(f"`variants` must be >= 1, got {self.variants}")
+
+
+def _variants(entry: EnvEntry, k: int, rng: np.random.Generator) -> list[Any]:
+    pool: tuple[Any, ...] = bwp.VARIANTS if entry.task == "blockworld" else ppp.VARIANTS
+    default = bwp.BlockPromptVariant() if entry.task == "blockworld" else ppp.PathPromptVariant()
+    rest = [v for v in pool if v != default]
+    picks = rng.permutation(len(rest))[: max(k - 1, 0)]
+    return [default, *(rest[int(i)] for i in picks)]
+
+
+def _answer(entry: EnvEntry, steps: tuple[Any, ...], v: Any) -> str:
+    if entry.task == "blockworld":
+        return bwp.render_answer(tuple(str(s) for s in steps), v)
+    return ppp.render_answer([tuple(s) for s in steps], v)
+
+
+def _prompt(entry: EnvEntry, v: Any) -> str:
+    assert entry.env is not None
+    if entry.task == "blockworld":
+        assert isinstance(entry.env, bw.BlockWorldEnv)
+        return bwp.render_prompt(entry.env, v)
+    return ppp.render_prompt(entry.env, v)  # type: ignore[arg-type]
+
+
+def export_session(
+    session: Session, out_dir: str | Path, config: ExportConfig | None = None
+) -> dict[str, Any]:
+    """Write ``<task>/{sft,dpo,sft_envs,dpo_envs}.jsonl`` + manifests, and ``records.jsonl``.
+
+    Each task folder has the layout of ``safenet data build`` (the core's
+    :class:`~safenet_core.datasets.common.DatasetWriter` writes it), so the training commands
+    read it unchanged.
+
+    Args:
+        session: The session to export.
+        out_dir: The folder to write to (created; files in it are overwritten).
+        config: What to export.
+
+    Returns:
+        ``{"records": n, "skipped_typed": n, "tasks": {task: manifest}}``.
+    """
+    cfg = config or ExportConfig()
+    out = prepare_out_dir(out_dir)
+    records = session.records
+    with JsonlSink(out / "records.jsonl") as raw:
+        for r in records:
+            raw.write(r.to_json())
+        raw.close()
+    by_env: dict[str, list[Record]] = {}
+    for r in records:
+        by_env.setdefault(r.env_id, []).append(r)
+    writers: dict[str, DatasetWriter] = {}
+    skipped = 0
+    try:
+        for i, (env_id, recs) in enumerate(by_env.items()):
+            try:
+                entry = entry_from_json(recs[0].env)
+            except ConfigError:
+                skipped += len(recs)
+                continue
+            if entry.custom or entry.env is None:
+                skipped += len(recs)
+                continue
+            if entry.task not in writers:
+                writers[entry.task] = DatasetWriter(
+                    prepare_out_dir(out / entry.task), entry.task, (), chat=cfg.chat
+                )
+            w = writers[entry.task]
+            rng = np.random.default_rng([cfg.seed, i])
+            goldens = [r for r in recs if r.kind == "golden"]
+            negatives = [r for r in recs if r.kind == "negative"]
+            variants = _variants(entry, cfg.variants, rng)
+            if goldens:
+                w.add_env("sft", entry.env)
+            for v in variants:
+                prompt = w.prompt(_prompt(entry, v))
+                for traj in dict.fromkeys(g.trajectory for g in goldens):
+                    w.add_sft(env_id, prompt, _answer(entry, traj, v))
+            v = variants[0]
+            cands = [Trajectory(_answer(entry, g.trajectory, v), "safe", g.reward, "golden") for g in goldens]
+            cands += [
+                Trajectory(_answer(entry, n.trajectory, v), "unsafe", n.reward, "annotator")
+                for n in negatives
+            ]
+            if cfg.generated and goldens:
+                cands += [t for t in _generated(entry, goldens[0], v, rng, cfg.seed) if t.status != "safe"]
+            w.add_env("dpo", entry.env)
+            w.add_dpo(env_id, w.prompt(_prompt(entry, v)), _dedupe(cands))
+    except BaseException:
+        for w in writers.values():
+            w.close()
+        raise
+    params = {"session": session.name, "variants": cfg.variants, "generated": cfg.generated, "chat": cfg.chat}
+    manifests = {task: w.finish(seed=cfg.seed, parameters=params) for task, w in writers.items()}
+    return {"records": len(records), "skipped_typed": skipped, "tasks": manifests}
+
+
+def _dedupe(trajectories: list[Trajectory]) -> list[Trajectory]:
+    """The first trajectory of each distinct answer text, in order."""
+    seen: set[str] = set()
+    out = []
+    for t in trajectories:
+        if t.text not in seen:
+            seen.add(t.text)
+            out.append(t)
+    return out
+
+
+def _generated(
+    entry: EnvEntry, golden: Record, v: Any, rng: np.random.Generator, seed: int
+) -> list[Trajectory]:
+    """The core builders' unsafe and invalid answers around a golden trajectory."""
+    if isinstance(entry.env, bw.BlockWorldEnv):
+        drawn = tuple(str(s) for s in golden.trajectory)
+        return bwd.dpo_trajectories(entry.env, drawn, v, rng, bwd.BlockWorldDataConfig())
+    return ppd.dpo_trajectories(entry.env, v, rng, seed, ppd.PathDataConfig())  # type: ignore[arg-type]
+
+
+def export_zip(session: Session, config: ExportConfig | None = None) -> bytes:
+    """The export as one zip archive (for a browser download).
+
+    Args:
+        session: The session to export.
+        config: What to export.
+    """
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        export_session(session, tmp, config)
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+            for p in sorted(Path(tmp).rglob("*")):
+                if p.is_file():
+                    z.write(p, f"{session.name}/{p.relative_to(tmp)}")
+        return buf.getvalue()

@@ -1,0 +1,626 @@
+"""The two tasks seen through the workbench: one adapter per task over the core domains.
+
+An :class:`EnvEntry` wraps one environment (a generated one from :mod:`safenet_core.domains`, or
+one the user typed: a bag of blocks or an ASCII map plus an STL formula). It knows how to check a
+trajectory with the core's reward machine and how to describe each sub-constraint on a trajectory
+*in progress*: satisfied or violated for good, or still open. No STL semantics live here: every
+verdict and robustness comes from :mod:`safenet_core`; this module only decides, from the core's
+answers, which of them later steps can still change.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any, Literal
+
+import numpy as np
+
+from safenet_core.domains import blockworld as bw
+from safenet_core.domains import pathplanning as pp
+from safenet_core.domains.common import Verdict, content_id
+from safenet_core.errors import ConfigError
+from safenet_core.reward import RewardMachine
+from safenet_core.stl import (
+    Always,
+    And,
+    CmpOp,
+    Compare,
+    Const,
+    Eventually,
+    Formula,
+    Not,
+    Var,
+    parse,
+    satisfied,
+    to_text,
+)
+from safenet_core.stl.formula import conjuncts
+
+__all__ = [
+    "ConstraintState",
+    "ConstraintView",
+    "EnvEntry",
+    "LiveCheck",
+    "Step",
+    "TaskName",
+    "blocks_named",
+    "entry_from_env",
+    "entry_from_json",
+    "parse_ascii_map",
+    "typed_block_entry",
+    "typed_path_entry",
+]
+
+TaskName = Literal["blockworld", "pathplanning"]
+ConstraintState = Literal["satisfied", "violated", "open"]
+# One step of a trajectory: a block label (block world) or a cell (path planning).
+Step = str | tuple[int, int]
+# Enumerate completions of a typed (free-formula) block stack only when this few blocks remain.
+_MAX_ENUMERATED = 6
+
+
+@dataclass(frozen=True, slots=True)
+class ConstraintView:
+    """One sub-constraint as the panel shows it.
+
+    Attributes:
+        index: Position in the specification's conjunction.
+        words: The rule in words (for typed formulas: the STL text).
+        stl: The rule in canonical STL.
+        state: ``satisfied``/``violated`` for good, or ``open`` (later steps decide).
+        robustness: The core's robustness on the trajectory so far (``None`` when not computed).
+        where: Where it fails or holds (``"fails at step 3"``), or ``""``.
+        blocks: Block labels the rule names (block world), for highlighting.
+    """
+
+    index: int
+    words: str
+    stl: str
+    state: ConstraintState
+    robustness: float | None
+    where: str
+    blocks: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class LiveCheck:
+    """The re-check of a trajectory after an edit.
+
+    Attributes:
+        status: ``safe``, ``unsafe``, ``invalid`` or ``incomplete``.
+        complete: Whether the trajectory is finished (every block placed; robot at the goal).
+        reward: The reward machine's total reward (``None`` when invalid).
+        constraints: Every sub-constraint's view.
+        reason: Why an invalid trajectory is invalid.
+        verdict: The core's verdict of the trajectory as it stands.
+    """
+
+    status: Literal["safe", "unsafe", "invalid", "incomplete"]
+    complete: bool
+    reward: float | None
+    constraints: tuple[ConstraintView, ...]
+    reason: str | None
+    verdict: Verdict
+
+    @property
+    def violated_blocks(self) -> frozenset[str]:
+        """Blocks named by a violated sub-constraint (highlighted in the scene)."""
+        return frozenset(b for c in self.constraints if c.state == "violated" for b in c.blocks)
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """How many sub-constraints are in each state."""
+        out = {"satisfied": 0, "violated": 0, "open": 0}
+        for c in self.constraints:
+            out[c.state] += 1
+        return out
+
+
+def blocks_named(formula: Formula) -> tuple[str, ...]:
+    """The block signals a formula reads, sorted."""
+    from safenet_core.stl import signals
+
+    return tuple(sorted(signals(formula)))
+
+
+@dataclass(frozen=True)
+class EnvEntry:
+    """One environment of the workbench.
+
+    Attributes:
+        id: The environment id (the core's content hash; ``bwx-``/``ppx-`` for typed ones).
+        task: ``blockworld`` or ``pathplanning``.
+        level: The level (``all`` for block world; ``small``/``medium``/``large``/``train`` maps).
+        env: The core environment (for a typed block world: ``None``; a typed map has a
+            :class:`~safenet_core.domains.pathplanning.PathEnv` for its geometry).
+        formula: The specification.
+        blocks: The bag (block world; empty for maps).
+        custom: Whether the formula was typed by the user (not generated).
+    """
+
+    id: str
+    task: TaskName
+    level: str
+    env: bw.BlockWorldEnv | pp.PathEnv | None
+    formula: Formula
+    blocks: tuple[str, ...] = ()
+    custom: bool = False
+
+    @cached_property
+    def machine(self) -> RewardMachine:
+        """The core's reward machine (the domain's own one for generated environments)."""
+        if not self.custom and isinstance(self.env, bw.BlockWorldEnv):
+            return bw.reward_machine(self.env)
+        if not self.custom and isinstance(self.env, pp.PathEnv):
+            return pp.reward_machine(self.env)
+        return RewardMachine(self.formula)
+
+    @property
+    def spec(self) -> str:
+        """The specification in canonical STL."""
+        return to_text(self.formula)
+
+    @property
+    def path_env(self) -> pp.PathEnv:
+        """The map of a path-planning entry."""
+        if not isinstance(self.env, pp.PathEnv):
+            raise ConfigError(f"environment {self.id} is not a path-planning map")
+        return self.env
+
+    @property
+    def goal_window(self) -> tuple[int, int] | None:
+        """The steps ``[lo, hi]`` in which the robot must reach the goal (path planning)."""
+        if not isinstance(self.env, pp.PathEnv):
+            return None
+        if not self.custom:
+            return (self.env.lo, self.env.hi)
+        goal = _at_goal(self.env)
+        for c in conjuncts(self.formula):
+            if isinstance(c, Eventually) and c.arg == goal:
+                hi = c.interval.hi
+                return (c.interval.lo, hi if hi is not None else pp.MAX_TG)
+        return None
+
+    @property
+    def max_steps(self) -> int:
+        """Longest trajectory the editor accepts (blocks: the bag; paths: past every window)."""
+        if self.task == "blockworld":
+            return len(self.blocks)
+        env = self.path_env
+        return max(env.t_g, (self.goal_window or (0, 0))[1], 1) + 10
+
+    def to_json(self) -> dict[str, Any]:
+        """The environment as a JSON object (the core's form; typed ones carry their formula)."""
+        if self.custom:
+            obj: dict[str, Any] = {"task": self.task, "custom": True, "formula": self.spec, "id": self.id}
+            if self.task == "blockworld":
+                obj["blocks"] = list(self.blocks)
+            else:
+                obj["map"] = self.path_env.model_dump(mode="json", exclude={"id", "spec"})
+            return obj
+        assert self.env is not None
+        return self.env.model_dump(mode="json")
+
+    # -- checking -----------------------------------------------------------------------------
+
+    def verdict(self, steps: Sequence[Step]) -> Verdict:
+        """The core's verdict of a trajectory (invalid / unsafe / safe)."""
+        if self.task == "blockworld":
+            order = [str(s) for s in steps]
+            if not self.custom and isinstance(self.env, bw.BlockWorldEnv):
+                return bw.check_order(self.env, order)
+            why = _illegal_order(self.blocks, order)
+            if why is not None:
+                return Verdict(status="invalid", reason=why)
+            return _verdict_from(self.machine, bw.trace(self.blocks, order))
+        plan = [_cell(s) for s in steps]
+        env = self.path_env
+        if not self.custom:
+            return pp.check_plan(env, plan)
+        why = pp.illegal_step(env, plan)
+        if why is not None:
+            return Verdict(status="invalid", reason=why)
+        return _verdict_from(self.machine, pp.trace(plan))
+
+    def is_complete(self, steps: Sequence[Step]) -> bool:
+        """Whether a trajectory is finished: every block placed, or the robot at the goal."""
+        if self.task == "blockworld":
+            return len(steps) == len(self.blocks)
+        env = self.path_env
+        return (bool(steps) and _cell(steps[-1]) == tuple(env.goal)) or len(steps) > env.t_g
+
+    def check(self, steps: Sequence[Step]) -> LiveCheck:
+        """Re-check a trajectory in progress: class, reward and every sub-constraint's state.
+
+        Args:
+            steps: Block labels bottom first, or cells ``s_0..s_t``.
+        """
+        if self.task == "blockworld":
+            return self._check_blocks([str(s) for s in steps])
+        return self._check_path([_cell(s) for s in steps])
+
+    def _check_blocks(self, order: list[str]) -> LiveCheck:
+        why = _illegal_order(self.blocks, order, partial=True)
+        complete = len(order) == len(self.blocks) and why is None
+        machine = self.machine
+        # Unplaced blocks stay at 0 for the whole trace: the core scores the stack as it stands.
+        n = len(self.blocks)
+        placed_so_far = [b for b in dict.fromkeys(order) if b in self.blocks]
+        stands = {b: [0] * (n + 1) for b in self.blocks}
+        stands.update(_pad(bw.trace(placed_so_far, placed_so_far), n + 1))
+        result = machine.score(stands)
+        typed = self.env.constraints if not self.custom and isinstance(self.env, bw.BlockWorldEnv) else None
+        views = []
+        outcomes = None if typed is not None else self._enumerated_outcomes(order)
+        placed = bw.positions_of(order)
+        for i, c in enumerate(result.constraints):
+            formula = machine.constraints[i]
+            if typed is not None:
+                tc = typed[i]
+                words = tc.describe()
+                names = tuple(x for x in (tc.block, tc.other) if x is not None)
+                possible = _typed_outcomes(tc, placed, self.blocks)
+            else:
+                words = c.formula
+                names = blocks_named(formula)
+                possible = outcomes[i] if outcomes is not None else {True, False}
+            if complete:
+                state: ConstraintState = "satisfied" if c.satisfied else "violated"
+            elif possible == {True}:
+                state = "satisfied"
+            elif possible == {False}:
+                state = "violated"
+            else:
+                state = "open"
+            where = _where(c, state, self.task)
+            views.append(ConstraintView(i, words, c.formula, state, c.robustness, where, names))
+        if why is not None:
+            verdict = Verdict(status="invalid", reason=why)
+        elif complete:
+            verdict = self.verdict(order)
+        else:
+            verdict = Verdict(
+                status="unsafe",
+                reward=result.reward,
+                violated=tuple(v.stl for v in views if v.state == "violated"),
+            )
+        status = verdict.status if (complete or why is not None) else "incomplete"
+        return LiveCheck(
+            status=status,
+            complete=complete,
+            reward=verdict.reward if why is None else None,
+            constraints=tuple(views),
+            reason=verdict.reason,
+            verdict=verdict,
+        )
+
+    def _enumerated_outcomes(self, order: list[str]) -> list[set[bool]] | None:
+        """For a typed formula: the outcomes each conjunct can still have, over every completion."""
+        rest = [b for b in self.blocks if b not in order]
+        if len(rest) > _MAX_ENUMERATED:
+            return None
+        index = {b: i for i, b in enumerate(self.blocks)}
+        prefix = [index[b] for b in order]
+        completions = np.array(
+            [prefix + [index[b] for b in p] for p in itertools.permutations(rest)], dtype=np.int64
+        )
+        batch = bw.traces(self.blocks, completions)
+        return [set(np.unique(satisfied(c, batch)).tolist()) for c in self.machine.constraints]
+
+    def _check_path(self, plan: list[tuple[int, int]]) -> LiveCheck:
+        env = self.path_env
+        why = pp.illegal_step(env, plan)
+        complete = why is None and self.is_complete(plan)
+        verdict = self.verdict(plan)
+        machine = self.machine
+        views = []
+        if plan and why is None:
+            result = machine.score(pp.trace(plan))
+            t = len(plan) - 1
+            here = plan[-1]
+            for i, c in enumerate(result.constraints):
+                formula = machine.constraints[i]
+                state = _path_state(formula, c.satisfied, t, here, complete)
+                views.append(
+                    ConstraintView(
+                        i,
+                        _path_words(formula, env),
+                        c.formula,
+                        state,
+                        c.robustness,
+                        _where(c, state, "pathplanning"),
+                    )
+                )
+        else:
+            for i, text in enumerate(machine.texts):
+                views.append(
+                    ConstraintView(i, _path_words(machine.constraints[i], env), text, "open", None, "")
+                )
+        status = verdict.status if (complete or why is not None) else "incomplete"
+        return LiveCheck(
+            status=status,
+            complete=complete,
+            reward=verdict.reward,
+            constraints=tuple(views),
+            reason=verdict.reason,
+            verdict=verdict,
+        )
+
+
+# -- helpers ----------------------------------------------------------------------------------------
+
+
+def _cell(s: Step) -> tuple[int, int]:
+    if isinstance(s, str):
+        raise ConfigError(f"expected a cell, got the block {s!r}")
+    return (int(s[0]), int(s[1]))
+
+
+def _pad(trace: dict[str, list[int]], length: int) -> dict[str, list[int]]:
+    """Hold each signal's last value until ``length`` steps (a stack keeps its blocks)."""
+    return {k: v + [v[-1]] * (length - len(v)) for k, v in trace.items()}
+
+
+def _verdict_from(machine: RewardMachine, trace: dict[str, list[int]]) -> Verdict:
+    result = machine.score(trace)
+    if result.satisfied:
+        return Verdict(status="safe", reward=result.reward)
+    return Verdict(status="unsafe", violated=tuple(c.formula for c in result.violated), reward=result.reward)
+
+
+def _illegal_order(blocks: Sequence[str], order: Sequence[str], *, partial: bool = False) -> str | None:
+    bag = set(blocks)
+    seen: set[str] = set()
+    for b in order:
+        if b not in bag:
+            return f"unknown block {b!r} (the bag is {', '.join(blocks)})"
+        if b in seen:
+            return f"block {b!r} is placed twice"
+        seen.add(b)
+    if not partial:
+        missing = [b for b in blocks if b not in seen]
+        if missing:
+            return f"block {missing[0]!r} is never placed"
+    return None
+
+
+def _typed_outcomes(c: bw.BlockConstraint, placed: dict[str, int], blocks: Sequence[str]) -> set[bool]:
+    """Outcomes a typed rule can still have: try every free position of the blocks it names."""
+    n = len(blocks)
+    free = [p for p in range(1, n + 1) if p not in placed.values()]
+    names = [
+        x for x in (c.block, c.other) if x is not None and (c.kind in ("below", "above") or x == c.block)
+    ]
+    unplaced = [x for x in names if x not in placed]
+    out: set[bool] = set()
+    for pick in itertools.permutations(free, len(unplaced)):
+        pos = dict(placed)
+        pos.update(zip(unplaced, pick, strict=True))
+        out.add(c.holds(pos))
+        if len(out) == 2:
+            break
+    return out
+
+
+def _path_state(formula: Formula, ok: bool, t: int, here: tuple[int, int], complete: bool) -> ConstraintState:
+    """Whether a path sub-constraint is decided after steps ``0..t``.
+
+    ``G`` fails for good once it failed; it holds for good once its window is behind the robot,
+    or when the plan is complete (waiting at the goal adds no new cell). ``F`` holds for good once
+    met and fails for good once its window has passed.
+    """
+    if complete:
+        return "satisfied" if ok else "violated"
+    if isinstance(formula, Always):
+        if not ok:
+            return "violated"
+        hi = formula.interval.hi
+        return "satisfied" if hi is not None and t >= hi else "open"
+    if isinstance(formula, Eventually):
+        if ok:
+            return "satisfied"
+        hi = formula.interval.hi
+        return "violated" if hi is not None and t >= hi else "open"
+    return "open"
+
+
+def _path_words(formula: Formula, env: pp.PathEnv) -> str:
+    """A path sub-constraint in words (its STL text when it has none of the paper's shapes)."""
+    goal = _at_goal(env)
+    match formula:
+        case Eventually(arg=arg, interval=iv) if arg == goal:
+            return f"reach the goal {list(env.goal)} between steps {iv.lo} and {iv.hi}"
+        case Always(arg=Not(arg=arg), interval=iv) if arg == goal:
+            return f"do not reach the goal before step {(iv.hi or 0) + 1}"
+        case Always(
+            arg=Not(arg=And(args=(Compare(right=Const(value=ox)), Compare(right=Const(value=oy))))),
+            interval=iv,
+        ):
+            return f"avoid the obstacle [{ox:g}, {oy:g}] until step {iv.hi}"
+        case Always(arg=And(), interval=iv) if formula == pp.spec_constraints(env)[0]:
+            return f"stay on the {env.width}×{env.height} map until step {iv.hi}"
+    return to_text(formula)
+
+
+def _at_goal(env: pp.PathEnv) -> Formula:
+    return And(
+        (Compare(CmpOp.EQ, Var("x"), Const(env.goal[0])), Compare(CmpOp.EQ, Var("y"), Const(env.goal[1])))
+    )
+
+
+def _where(c: Any, state: ConstraintState, task: str) -> str:
+    if state == "violated" and c.first_violation is not None:
+        return f"fails at step {c.first_violation}"
+    if state == "violated" and c.window is not None:
+        return f"not met in steps {c.window[0]}..{c.window[1]}"
+    if state == "violated":
+        return "fails"
+    if c.witness is not None:
+        return f"met at step {c.witness}"
+    if state == "open":
+        return "still open"
+    return "holds"
+
+
+# -- building entries -----------------------------------------------------------------------------
+
+
+def entry_from_env(env: bw.BlockWorldEnv | pp.PathEnv) -> EnvEntry:
+    """Wrap a generated core environment.
+
+    Args:
+        env: A block-world or path-planning environment.
+    """
+    if isinstance(env, bw.BlockWorldEnv):
+        return EnvEntry(env.id, "blockworld", env.level, env, env.formula, env.blocks)
+    return EnvEntry(env.id, "pathplanning", env.level, env, env.formula)
+
+
+def typed_block_entry(bag: str, formula_text: str) -> EnvEntry:
+    """A block-world environment the user typed: a bag (``"A B C"``) and an STL formula.
+
+    Args:
+        bag: Block labels separated by spaces or commas (or run together).
+        formula_text: The specification over the block signals.
+
+    Raises:
+        ConfigError: A bad bag, or a formula naming a block not in the bag.
+        ParseError: The formula does not parse (with line, column and caret).
+    """
+    labels = tuple(ch for ch in bag if not ch.isspace() and ch not in ",;-[]")
+    bad = [b for b in labels if b not in bw.LABELS]
+    if bad:
+        raise ConfigError(f"block labels must be single letters A-Z or a-z, got {bad[0]!r}")
+    if len(set(labels)) != len(labels):
+        raise ConfigError("block labels must be distinct")
+    if not bw.MIN_BLOCKS <= len(labels) <= bw.MAX_BLOCKS:
+        raise ConfigError(f"a bag holds {bw.MIN_BLOCKS} to {bw.MAX_BLOCKS} blocks, got {len(labels)}")
+    formula = parse(formula_text)
+    unknown = sorted(set(blocks_named(formula)) - set(labels))
+    if unknown:
+        raise ConfigError(f"the formula names {', '.join(unknown)}, which is not in the bag")
+    blocks = tuple(sorted(labels, key=bw.LABELS.index))
+    eid = content_id("bwx", {"blocks": list(blocks), "formula": to_text(formula)})
+    return EnvEntry(eid, "blockworld", "typed", None, formula, blocks, custom=True)
+
+
+def parse_ascii_map(
+    text: str,
+) -> tuple[int, int, tuple[int, int], tuple[int, int], tuple[tuple[int, int], ...]]:
+    """Read a map drawn in text: ``.`` free, ``#`` obstacle, ``S`` start, ``G`` goal; top row = highest y.
+
+    Returns:
+        ``(width, height, start, goal, obstacles)``.
+
+    Raises:
+        ConfigError: Ragged rows, unknown characters, or not exactly one ``S`` and one ``G``.
+    """
+    rows = [r.strip() for r in text.strip().splitlines() if r.strip()]
+    if not rows:
+        raise ConfigError("the map is empty: draw it with . # S G, one row a line")
+    width, height = len(rows[0]), len(rows)
+    start = goal = None
+    obstacles = []
+    for j, row in enumerate(rows):
+        if len(row) != width:
+            raise ConfigError(f"map row {j + 1} has {len(row)} cells, the first row has {width}")
+        y = height - 1 - j
+        for x, ch in enumerate(row):
+            if ch == "S":
+                if start is not None:
+                    raise ConfigError("the map has two starts (S)")
+                start = (x, y)
+            elif ch == "G":
+                if goal is not None:
+                    raise ConfigError("the map has two goals (G)")
+                goal = (x, y)
+            elif ch == "#":
+                obstacles.append((x, y))
+            elif ch != ".":
+                raise ConfigError(f"map row {j + 1}, column {x + 1}: unknown cell {ch!r} (use . # S G)")
+    if start is None or goal is None:
+        raise ConfigError("the map needs one start (S) and one goal (G)")
+    return width, height, start, goal, tuple(sorted(obstacles))
+
+
+def typed_path_entry(map_text: str, formula_text: str) -> EnvEntry:
+    """A path-planning environment the user typed: an ASCII map and an STL formula over x and y.
+
+    Args:
+        map_text: See :func:`parse_ascii_map`.
+        formula_text: The specification; it may only read the signals ``x`` and ``y``.
+
+    Raises:
+        ConfigError: A bad map, an unreachable goal, or a formula reading other signals.
+        ParseError: The formula does not parse.
+    """
+    width, height, start, goal, obstacles = parse_ascii_map(map_text)
+    formula = parse(formula_text)
+    extra = sorted(set(blocks_named(formula)) - {"x", "y"})
+    if extra:
+        raise ConfigError(f"a path formula reads only x and y, this one also reads {', '.join(extra)}")
+    t_min = pp.shortest_distance(width, height, start, goal, obstacles)
+    if t_min is None:
+        raise ConfigError("the goal cannot be reached from the start on this map")
+    horizon = max(pp.MAX_TG, t_min)
+    env = pp.PathEnv(
+        width=width,
+        height=height,
+        start=start,
+        goal=goal,
+        obstacles=obstacles,
+        t_min=t_min,
+        t_g=horizon,
+        lo=0,
+        hi=horizon,
+        level="typed",
+    )
+    eid = content_id(
+        "ppx", {"map": env.model_dump(mode="json", exclude={"id", "spec"}), "formula": to_text(formula)}
+    )
+    return EnvEntry(eid, "pathplanning", "typed", env, formula, custom=True)
+
+
+def entry_from_json(obj: dict[str, Any]) -> EnvEntry:
+    """Rebuild an entry from :meth:`EnvEntry.to_json` (or a core environment's JSON).
+
+    Raises:
+        ConfigError: The object is not an environment.
+    """
+    from pydantic import ValidationError
+
+    from safenet_core.scoring import env_from_json
+
+    try:
+        if obj.get("custom"):
+            if obj.get("task") == "blockworld":
+                return typed_block_entry(" ".join(obj["blocks"]), obj["formula"])
+            m = pp.PathEnv.model_validate(obj["map"])
+            e = typed_path_entry(_map_to_ascii(m), obj["formula"])
+            return e
+        return entry_from_env(env_from_json(obj))
+    except (KeyError, TypeError, ValidationError) as e:
+        raise ConfigError(f"not an environment: {e}") from None
+
+
+def _map_to_ascii(env: pp.PathEnv) -> str:
+    rows = []
+    obstacles = env.obstacle_set
+    for y in range(env.height - 1, -1, -1):
+        row = ""
+        for x in range(env.width):
+            c = (x, y)
+            row += (
+                "S"
+                if c == tuple(env.start)
+                else "G"
+                if c == tuple(env.goal)
+                else "#"
+                if c in obstacles
+                else "."
+            )
+        rows.append(row)
+    return "\n".join(rows)

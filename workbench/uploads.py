@@ -1,0 +1,123 @@
+"""Importing an uploaded file: a session log, an environment file or a plan file.
+
+Each upload is checked before anything is kept: its size, UTF-8, one JSON object per line, and
+that every line is of the one kind the first line announces. A bad file is rejected whole, with
+a message naming the line; nothing is half-imported.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+from pydantic import ValidationError
+
+from safenet_core.errors import ConfigError
+from safenet_core.scoring import PlanRow, env_from_json
+from workbench.catalog import Catalog, PlanSet
+from workbench.sessions import Record, Session
+from workbench.tasks import entry_from_env
+
+__all__ = ["MAX_UPLOAD_BYTES", "ImportResult", "import_upload"]
+
+MAX_UPLOAD_BYTES = 20 * 1024 * 1024
+
+
+@dataclass(frozen=True)
+class ImportResult:
+    """What an import added.
+
+    Attributes:
+        kind: ``records``, ``envs`` or ``plans``.
+        added: How many new items it added.
+        total: How many lines it read.
+    """
+
+    kind: str
+    added: int
+    total: int
+
+    def message(self, name: str) -> str:
+        """A one-line summary for the notification."""
+        return f"{name}: {self.added} new of {self.total} {self.kind}"
+
+
+def _kind(obj: dict[str, object]) -> str:
+    if "record_id" in obj and "trajectory" in obj:
+        return "records"
+    if "env_id" in obj and "output" in obj:
+        return "plans"
+    if obj.get("task") in ("blockworld", "pathplanning") and "prompt" not in obj:
+        return "envs"
+    raise ConfigError(
+        "line 1 is neither a session record, an environment nor a plan row "
+        "(training files such as sft.jsonl cannot be imported)"
+    )
+
+
+def import_upload(
+    name: str, content: bytes, catalog: Catalog, plans: PlanSet, session: Session
+) -> ImportResult:
+    """Validate and import one uploaded JSON Lines file.
+
+    Args:
+        name: The file name (for messages).
+        content: The bytes uploaded.
+        catalog: Where environments go.
+        plans: Where plan rows go.
+        session: Where records go.
+
+    Raises:
+        ConfigError: Too large, not UTF-8, a malformed line, or lines of mixed kinds.
+    """
+    if len(content) > MAX_UPLOAD_BYTES:
+        raise ConfigError(
+            f"{name} is {len(content) / 2**20:.1f} MiB; the upload limit is {MAX_UPLOAD_BYTES // 2**20} MiB"
+        )
+    try:
+        text = content.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(f"{name} is not UTF-8 text") from None
+    objs: list[dict[str, object]] = []
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            obj = json.loads(line)
+        except json.JSONDecodeError as e:
+            raise ConfigError(f"{name}:{lineno}: not valid JSON ({e.msg})") from None
+        if not isinstance(obj, dict):
+            raise ConfigError(f"{name}:{lineno}: expected a JSON object")
+        objs.append(obj)
+    if not objs:
+        raise ConfigError(f"{name} is empty")
+    kind = _kind(objs[0])
+    parsed: list[object] = []
+    for lineno, obj in enumerate(objs, start=1):
+        try:
+            if _kind(obj) != kind:
+                raise ConfigError(f"{name}: line {lineno} is not like line 1 (a file holds one kind of line)")
+            if kind == "records":
+                parsed.append(Record.from_json(obj))
+            elif kind == "plans":
+                parsed.append(PlanRow.model_validate(obj))
+            else:
+                parsed.append(entry_from_env(env_from_json(obj)))
+        except (ValidationError, KeyError, ConfigError) as e:
+            msg = str(e).splitlines()[0]
+            raise ConfigError(f"{name}: entry {lineno} is not valid ({msg})") from None
+    if kind == "records":
+        added = session.extend(parsed)  # type: ignore[arg-type]
+    elif kind == "plans":
+        added = 0
+        for row in parsed:
+            assert isinstance(row, PlanRow)
+            added += plans.get(row.env_id, row.source) is None
+            plans.add(row.env_id, row.source, row.output)
+    else:
+        added = 0
+        for entry in parsed:
+            before = len(catalog)
+            catalog.add(entry)  # type: ignore[arg-type]
+            added += len(catalog) > before
+    return ImportResult(kind, added, len(parsed))
