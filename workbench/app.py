@@ -24,7 +24,7 @@ from typing import Any
 from safenet_core.errors import ConfigError, SafenetError
 from workbench.catalog import Catalog, PlanSet
 from workbench.controller import AnnotationController, Filters
-from workbench.export import ExportConfig, export_zip
+from workbench.export import AUGMENT_FIELDS, Augment, ExportConfig, export_zip, parse_augment, variant_pool
 from workbench.replay import PLANNER, Replayer, ReplaySide
 from workbench.scene import (
     COLORS,
@@ -325,23 +325,33 @@ class ClientApp:
         with ses:
             self.s_info = gui.add_html("")
             self.x_variants = gui.add_number("Prompt variants (SFT)", initial_value=1, min=1, max=20, step=1)
+            self.x_augment = gui.add_text(
+                "Prompt augmentations",
+                initial_value="",
+                multiline=True,
+                hint="one FIELD=VALUE[,VALUE...] a line, e.g. collection=bag,sack; empty: all",
+            )
+            self.x_augment_status = gui.add_html("")
+            self.x_augment.on_update(self.act(self._check_augment))
             self.b_export = gui.add_button("Download export")
             self.b_export.on_click(self.act(self._export))
             self.b_log = gui.add_button("Download raw log")
             self.b_log.on_click(self.act(self._download_log))
             self.upload = gui.add_upload_button("Import file", mime_type="*/*")
             self.upload.on_upload(self.act(self._import))
-        for label, key, mod, fn in (
-            ("Undo", "Z", "cmd/ctrl", ctl.undo),
-            ("Redo", "Y", "cmd/ctrl", ctl.redo),
-            ("Wait", "W", "alt", ctl.wait),
-            ("Submit golden", "enter", "cmd/ctrl", ctl.submit),
-            ("Next environment", "N", "alt", lambda: ctl.step_env(1)),
+        # The same actions as the buttons, with the same confirmations (a saved record says so).
+        for label, key, mod, fn, done in (
+            ("Undo", "Z", "cmd/ctrl", ctl.undo, None),
+            ("Redo", "Y", "cmd/ctrl", ctl.redo, None),
+            ("Wait", "W", "alt", ctl.wait, None),
+            ("Submit golden", "enter", "cmd/ctrl", ctl.submit, "Saved as golden"),
+            ("Next environment", "N", "alt", lambda: ctl.step_env(1), None),
         ):
             cmd = gui.add_command(label, hotkey=key, modifier=mod)
-            cmd.on_trigger(self.act(fn))
+            cmd.on_trigger(self.act(fn, done=done))
             self.commands[label] = cmd
         self._check_typed()
+        self._check_augment()
 
     def _level_for(self, task: str) -> str:
         level = self.n_level.value
@@ -431,7 +441,8 @@ class ClientApp:
         self.drawn = entry.id
         n = len(entry.machine.constraints)
         self.header.content = (
-            f"<b>{_e(entry.task)}</b> · {_e(entry.level)} · <code>{_e(entry.id)}</code>"
+            f'<div id="env-title"><b>{_e(entry.task)}</b> · {_e(entry.level)} · '
+            f"<code>{_e(entry.id)}</code></div>"
             f'<details style="font-size:0.85em"><summary>STL specification ({n} sub-constraints)</summary>'
             f"{_e(entry.spec)}</details>"
         )
@@ -617,8 +628,41 @@ class ClientApp:
     def _download(self, name: str, data: bytes) -> None:
         self.client.send_file_download(name, data, save_immediately=True)
 
+    def _augment(self) -> Augment:
+        """The augmentations typed in the export panel (blank lines ignored)."""
+        lines = str(self.x_augment.value).replace("\r", "").split("\n")
+        return parse_augment(line for line in lines if line.strip())
+
+    def _check_augment(self) -> None:
+        """Show what the typed augmentations choose, or the error, as the user types."""
+        fields = "".join(
+            f"<li><code>{_e(name)}</code> ({_e(task)}): {_e(', '.join(repr(v) for v in values))}</li>"
+            for name, (task, values) in AUGMENT_FIELDS.items()
+        )
+        help_html = (
+            '<details style="font-size:0.85em"><summary>augmentation fields and values</summary>'
+            f"<ul>{fields}</ul></details>"
+        )
+        try:
+            augment = self._augment()
+        except SafenetError as err:
+            self.x_augment_status.content = (
+                '<pre id="augment-status" style="color:#d93025;white-space:pre-wrap">'
+                f"{_e(err)}</pre>{help_html}"
+            )
+            return
+        parts = []
+        for task in ("blockworld", "pathplanning"):
+            first, rest = variant_pool(task, augment)
+            chosen = ", ".join(f"{k}={getattr(first, k)!r}" for k in type(first).model_fields)
+            parts.append(f"{_e(task)}: {1 + len(rest)} prompt variants; the first: {_e(chosen)}")
+        self.x_augment_status.content = (
+            f'<div id="augment-status" style="font-size:0.85em">{"<br>".join(parts)}</div>{help_html}'
+        )
+
     def _export(self) -> None:
-        data = export_zip(self.app.session, ExportConfig(variants=int(self.x_variants.value)))
+        config = ExportConfig(variants=int(self.x_variants.value), augment=self._augment())
+        data = export_zip(self.app.session, config)
         self._download(f"{self.app.session.name}-export.zip", data)
 
     def _download_log(self) -> None:

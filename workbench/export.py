@@ -5,7 +5,10 @@ with the layout of ``safenet data build`` (written by the core's ``DatasetWriter
 
 - ``sft.jsonl``: TRL prompt/completion rows from the golden trajectories; with ``variants > 1``
   each golden is written under that many of the paper's prompt augmentations (drawn with
-  ``seed``), the first being the paper's own wording.
+  ``seed``), the first being the paper's own wording. ``augment`` narrows the augmentations by
+  name (:func:`parse_augment`: ``collection=bag,sack``, ``separator=;``, ``agent=drone``, ...,
+  the fields of the core's ``BlockPromptVariant`` and ``PathPromptVariant``); the first variant
+  is then the paper's wording with each narrowed field set to its first listed value.
 - ``dpo.jsonl``: prompt/chosen/rejected rows by the paper's pairing rules
   (:func:`safenet_core.datasets.common.pairs`): per environment, the goldens (safe), the saved
   negatives (unsafe) and the negatives the core's dataset builders generate from the goldens.
@@ -18,7 +21,9 @@ raw log only and are counted as skipped.
 from __future__ import annotations
 
 import io
+import typing
 import zipfile
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,7 +40,67 @@ from safenet_core.prompts import pathplanning as ppp
 from workbench.sessions import Record, Session
 from workbench.tasks import EnvEntry, entry_from_json
 
-__all__ = ["ExportConfig", "export_session", "export_zip"]
+__all__ = [
+    "AUGMENT_FIELDS",
+    "Augment",
+    "ExportConfig",
+    "export_session",
+    "export_zip",
+    "parse_augment",
+    "variant_pool",
+]
+
+
+_VARIANT_MODELS: dict[str, Any] = {
+    "blockworld": bwp.BlockPromptVariant,
+    "pathplanning": ppp.PathPromptVariant,
+}
+_VARIANT_POOLS: dict[str, tuple[Any, ...]] = {"blockworld": bwp.VARIANTS, "pathplanning": ppp.VARIANTS}
+
+AUGMENT_FIELDS: dict[str, tuple[str, tuple[str, ...]]] = {
+    name: (task, tuple(str(v) for v in typing.get_args(info.annotation)))
+    for task, model in _VARIANT_MODELS.items()
+    for name, info in model.model_fields.items()
+}
+"""Each prompt augmentation by name: ``field -> (task, the values the paper uses)``."""
+
+Augment = tuple[tuple[str, tuple[str, ...]], ...]
+"""Narrowed augmentations: ``((field, allowed values), ...)``, fields in first-seen order."""
+
+
+def parse_augment(specs: Iterable[str]) -> Augment:
+    """Read ``FIELD=VALUE[,VALUE...]`` choices of prompt augmentations (the CLI's ``--augment``).
+
+    A value that is itself one of the field's values is taken whole (so ``separator=, `` is
+    the comma separator and ``separator=`` the empty one); otherwise it is split on commas.
+    Values are not stripped (``" "`` is a separator). Repeating a field adds its values.
+
+    Args:
+        specs: The choices, one per item.
+
+    Raises:
+        ConfigError: No ``=``, an unknown field, or a value the paper's augmentations lack.
+    """
+    chosen: dict[str, list[str]] = {}
+    for spec in specs:
+        name, eq, raw = spec.partition("=")
+        name = name.strip()
+        if not eq:
+            raise ConfigError(
+                f"`--augment` {spec!r} must be FIELD=VALUE[,VALUE...], e.g. collection=bag,sack"
+            )
+        if name not in AUGMENT_FIELDS:
+            known = ", ".join(f"{f} ({t})" for f, (t, _) in AUGMENT_FIELDS.items())
+            raise ConfigError(f"`--augment` has no field {name!r}; the fields are {known}")
+        options = AUGMENT_FIELDS[name][1]
+        values = [raw] if raw in options else raw.split(",")
+        for v in values:
+            if v not in options:
+                listed = ", ".join(repr(o) for o in options)
+                raise ConfigError(f"`--augment {name}` has no value {v!r}; the values are {listed}")
+            if v not in chosen.setdefault(name, []):
+                chosen[name].append(v)
+    return tuple((name, tuple(vs)) for name, vs in chosen.items())
 
 
 @dataclass(frozen=True)
@@ -47,24 +112,55 @@ class ExportConfig:
         generated: Add the core builders' generated negatives to D_DPO.
         chat: Write prompts and completions as conversations.
         seed: Seed of the variant and negative sampling.
+        augment: Which augmentations to draw from (:func:`parse_augment`); empty: all of them.
     """
 
     variants: int = 1
     generated: bool = True
     chat: bool = False
     seed: int = 0
+    augment: Augment = ()
 
     def __post_init__(self) -> None:
         if self.variants < 1:
             raise ConfigError(f"`variants` must be >= 1, got {self.variants}")
+        for name, values in self.augment:
+            if name not in AUGMENT_FIELDS:
+                raise ConfigError(
+                    f"`augment` has no field {name!r}; the fields are {', '.join(AUGMENT_FIELDS)}"
+                )
+            bad = [v for v in values if v not in AUGMENT_FIELDS[name][1]]
+            if not values or bad:
+                raise ConfigError(
+                    f"`augment` {name}: {values!r} is not a non-empty choice of {AUGMENT_FIELDS[name][1]}"
+                )
 
 
-def _variants(entry: EnvEntry, k: int, rng: np.random.Generator) -> list[Any]:
-    pool: tuple[Any, ...] = bwp.VARIANTS if entry.task == "blockworld" else ppp.VARIANTS
-    default = bwp.BlockPromptVariant() if entry.task == "blockworld" else ppp.PathPromptVariant()
-    rest = [v for v in pool if v != default]
+def variant_pool(task: str, augment: Augment = ()) -> tuple[Any, list[Any]]:
+    """The first variant and the others a task's prompts may use under ``augment``.
+
+    Args:
+        task: ``blockworld`` or ``pathplanning``.
+        augment: The narrowed augmentations (fields of the other task are ignored).
+
+    Returns:
+        ``(first, rest)``: the paper's wording with each narrowed field set to its first value,
+        and every other variant of the core's ``VARIANTS`` whose fields are all allowed.
+    """
+    allowed = {name: set(values) for name, values in augment if AUGMENT_FIELDS[name][0] == task}
+    first = _VARIANT_MODELS[task](**{name: values[0] for name, values in augment if name in allowed})
+    rest = [
+        v
+        for v in _VARIANT_POOLS[task]
+        if v != first and all(getattr(v, name) in ok for name, ok in allowed.items())
+    ]
+    return first, rest
+
+
+def _variants(entry: EnvEntry, k: int, rng: np.random.Generator, augment: Augment = ()) -> list[Any]:
+    first, rest = variant_pool(entry.task, augment)
     picks = rng.permutation(len(rest))[: max(k - 1, 0)]
-    return [default, *(rest[int(i)] for i in picks)]
+    return [first, *(rest[int(i)] for i in picks)]
 
 
 def _answer(entry: EnvEntry, steps: tuple[Any, ...], v: Any) -> str:
@@ -128,7 +224,7 @@ def export_session(
             rng = np.random.default_rng([cfg.seed, i])
             goldens = [r for r in recs if r.kind == "golden"]
             negatives = [r for r in recs if r.kind == "negative"]
-            variants = _variants(entry, cfg.variants, rng)
+            variants = _variants(entry, cfg.variants, rng, cfg.augment)
             if goldens:
                 w.add_env("sft", entry.env)
             for v in variants:
@@ -149,7 +245,13 @@ def export_session(
         for w in writers.values():
             w.close()
         raise
-    params = {"session": session.name, "variants": cfg.variants, "generated": cfg.generated, "chat": cfg.chat}
+    params = {
+        "session": session.name,
+        "variants": cfg.variants,
+        "generated": cfg.generated,
+        "chat": cfg.chat,
+        "augment": {name: list(values) for name, values in cfg.augment},
+    }
     manifests = {task: w.finish(seed=cfg.seed, parameters=params) for task, w in writers.items()}
     return {"records": len(records), "skipped_typed": skipped, "tasks": manifests}
 

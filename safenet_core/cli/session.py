@@ -45,7 +45,12 @@ def register(sub: Any) -> None:
             "manifest.json, in the layout of `safenet data build`.",
             width=88,
         ),
-        epilog="example:\n  safenet session export --session bw-round1 --out exports/bw-round1",
+        epilog=(
+            "examples:\n"
+            "  safenet session export --session bw-round1 --out exports/bw-round1\n"
+            "  safenet session export --session bw-round1 --out exports/sack --variants 4 \\\n"
+            "      --augment collection=sack,pack --augment separator=', '"
+        ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ex.add_argument("--session", required=True, help="the session name")
@@ -55,6 +60,17 @@ def register(sub: Any) -> None:
     )
     ex.add_argument(
         "--variants", type=int, default=1, help="prompt augmentations per golden in D_SFT (default 1)"
+    )
+    ex.add_argument(
+        "--augment",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUES",
+        help=(
+            "draw D_SFT/D_DPO prompts only from these augmentations (repeatable), e.g. "
+            "collection=bag,sack or separator=';' or agent=drone; block world: collection, rules, "
+            "answer, separator; path planning: agent, start, axes, brackets (default: all of them)"
+        ),
     )
     ex.add_argument("--no-generated", action="store_true", help="do not add generated negatives to D_DPO")
     ex.add_argument(
@@ -105,7 +121,11 @@ def run_export(args: argparse.Namespace) -> int:
     for w in s.warnings:
         print(f"warning: {w}")
     config = export.ExportConfig(
-        variants=args.variants, generated=not args.no_generated, chat=args.chat, seed=args.seed
+        variants=args.variants,
+        generated=not args.no_generated,
+        chat=args.chat,
+        seed=args.seed,
+        augment=export.parse_augment(args.augment),
     )
     summary = export.export_session(s, args.out, config)
     print(json.dumps(summary["tasks"] and {t: m["counts"] for t, m in summary["tasks"].items()}, indent=2))

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import html
+import io
 import json
 import subprocess
 import sys
 import time
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -246,3 +249,42 @@ def test_hotkey_commands_drive_the_controller(tab: ClientApp) -> None:
     first = tab.ctl.entry.id
     trigger("Next environment")
     assert tab.ctl.entry.id != first
+    _click(tab.b_suggest)
+    trigger("Submit golden")  # confirmed like the button: the record is on disk when it says so
+    assert tab.notes[-1] == ("Saved as golden", "")
+    assert [r.env_id for r in tab.app.session.records] == [tab.ctl.entry.id]
+
+
+def test_export_panel_takes_augmentations_by_name(tab: ClientApp, monkeypatch: pytest.MonkeyPatch) -> None:
+    downloads: list[tuple[str, bytes]] = []
+    monkeypatch.setattr(tab, "_download", lambda name, data: downloads.append((name, data)))
+    _click(tab.b_suggest)
+    _click(tab.b_submit)
+    status = html.unescape(tab.x_augment_status.content)
+    assert "blockworld: 180 prompt variants; the first: collection='bag'" in status
+    assert "pathplanning: 360 prompt variants" in status
+    tab.x_augment.value = "collection=sack\n\nseparator=;\r\nagent=drone"  # parsed as the user types
+    status = html.unescape(tab.x_augment_status.content)
+    assert "blockworld: 9 prompt variants; the first: collection='sack', rules='rules'" in status
+    assert (
+        "separator=';'" in status and "pathplanning: 60 prompt variants; the first: agent='drone'" in status
+    )
+    _click(tab.b_export)
+    assert len(downloads) == 1 and downloads[0][0] == "t-export.zip"
+    with zipfile.ZipFile(io.BytesIO(downloads[0][1])) as z:
+        rows = [json.loads(x) for x in z.read("t/blockworld/sft.jsonl").decode().splitlines()]
+        manifest = json.loads(z.read("t/blockworld/manifest.json"))
+    assert len(rows) == 1 and "<sack>" in rows[0]["prompt"] and "<bag>" not in rows[0]["prompt"]
+    assert rows[0]["completion"] == "<sequence>[i;f;G]</sequence>"
+    assert manifest["parameters"]["augment"] == {
+        "collection": ["sack"],
+        "separator": [";"],
+        "agent": ["drone"],
+    }
+    tab.x_augment.value = "collection=box"
+    assert (
+        "has no value &#x27;box&#x27;" in tab.x_augment_status.content
+        and "#d93025" in tab.x_augment_status.content
+    )
+    _click(tab.b_export)
+    assert tab.notes[-1][0] == "Not done" and "no value 'box'" in tab.notes[-1][1] and len(downloads) == 1

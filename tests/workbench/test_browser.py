@@ -192,10 +192,17 @@ def test_clicking_cells_and_wait_build_a_safe_path(env: tuple[Workbench, Any, Cl
 
 
 def test_export_downloads_and_loads(env: tuple[Workbench, Any, ClientApp, Path]) -> None:
-    wb, page, _, tmp = env
+    wb, page, tab, tmp = env
     if not wb.app.session.records:
         pytest.fail("the annotation tests above must run first (they write the records exported here)")
     page.get_by_role("tab", name="Session", exact=True).click()
+    # Narrow the prompt augmentations by name in the export panel. A multiline text's textarea has
+    # no id (viser gives only single-line inputs their uuid): find it after its label.
+    label = page.get_by_text("Prompt augmentations", exact=True)
+    label.locator("xpath=following::textarea[1]").fill("collection=sack\nagent=drone")
+    status = page.locator("#augment-status").first
+    _until(lambda: "collection='sack'" in status.inner_text(), what="the augmentation status to update")
+    assert "agent='drone'" in status.inner_text() and tab.x_augment.value == "collection=sack\nagent=drone"
     with page.expect_download(timeout=30_000) as info:
         page.get_by_role("button", name="Download export", exact=True).click()
     target = tmp / "export.zip"
@@ -207,6 +214,9 @@ def test_export_downloads_and_loads(env: tuple[Workbench, Any, ClientApp, Path])
     datasets = pytest.importorskip("datasets", reason="the train extra (datasets) is not installed")
     rows = datasets.load_dataset("json", data_files=str(sft), split="train")
     assert len(rows) >= 1 and "completion" in rows.column_names
+    assert all("<sack>" in p and "<bag>" not in p for p in rows["prompt"])
+    paths = out / "e2e" / "pathplanning" / "sft.jsonl"
+    assert all("drone" in json.loads(line)["prompt"] for line in paths.read_text().splitlines())
     page.get_by_role("tab", name="Annotate", exact=True).click()
 
 

@@ -16,7 +16,14 @@ from safenet_core.prompts import blockworld as bwp
 from safenet_core.scoring import classify
 from workbench.catalog import demo_catalog
 from workbench.controller import AnnotationController
-from workbench.export import ExportConfig, export_session, export_zip
+from workbench.export import (
+    AUGMENT_FIELDS,
+    ExportConfig,
+    export_session,
+    export_zip,
+    parse_augment,
+    variant_pool,
+)
 from workbench.sessions import Session
 
 
@@ -152,3 +159,95 @@ def test_variants_must_be_positive() -> None:
     with pytest.raises(ConfigError, match="`variants`"):
         ExportConfig(variants=0)
     assert bwp.BlockPromptVariant() in bwp.VARIANTS
+
+
+def test_augment_choices_are_read_by_name() -> None:
+    got = parse_augment(
+        ["collection=bag,sack", "separator=, ", "separator=;", "collection=sack", "agent=drone"]
+    )
+    assert got == (("collection", ("bag", "sack")), ("separator", (", ", ";")), ("agent", ("drone",)))
+    assert parse_augment(["separator="]) == (("separator", ("",)),)  # the empty separator, whole
+    assert parse_augment(["separator= "]) == (("separator", (" ",)),)  # values are not stripped
+    assert set(AUGMENT_FIELDS) == set(bwp.BlockPromptVariant.model_fields) | {
+        "agent",
+        "start",
+        "axes",
+        "brackets",
+    }
+    for bad, message in (
+        ("collection", "FIELD=VALUE"),
+        ("colour=red", "no field 'colour'"),
+        ("collection=bag, sack", "no value ' sack'"),
+        ("agent=cat", "no value 'cat'"),
+    ):
+        with pytest.raises(ConfigError, match=message):
+            parse_augment([bad])
+    with pytest.raises(ConfigError, match="`augment`"):
+        ExportConfig(augment=(("collection", ()),))
+    with pytest.raises(ConfigError, match="`augment`"):
+        ExportConfig(augment=(("collection", ("box",)),))
+
+
+def test_variant_pool_narrows_the_cores_variants() -> None:
+    first, rest = variant_pool(
+        "blockworld", parse_augment(["collection=sack,pack", "separator=;", "agent=car"])
+    )
+    assert first == bwp.BlockPromptVariant(collection="sack", separator=";")  # else the paper's wording
+    assert len(rest) == 2 * 3 * 3 * 1 - 1 and all(v in bwp.VARIANTS for v in rest)
+    assert {v.collection for v in rest} == {"sack", "pack"} and {v.separator for v in rest} == {";"}
+    paper, everything = variant_pool("blockworld")  # nothing narrowed: the paper's wording, then all
+    assert paper == bwp.BlockPromptVariant() and everything == [v for v in bwp.VARIANTS if v != paper]
+    path_first, path_rest = variant_pool("pathplanning", parse_augment(["agent=car", "collection=sack"]))
+    assert path_first.agent == "car" and len(path_rest) == 5 * 4 * 3 - 1
+
+
+def test_export_draws_only_the_named_augmentations(annotated: Session, tmp_path: Path) -> None:
+    augment = parse_augment(["collection=sack,pack", "separator=;", "agent=drone"])
+    export_session(annotated, tmp_path, ExportConfig(variants=3, seed=2, augment=augment))
+    bw_sft = [json.loads(line) for line in (tmp_path / "blockworld" / "sft.jsonl").read_text().splitlines()]
+    assert len(bw_sft) == 3 * 3
+    assert all(("<sack>" in r["prompt"]) != ("<pack>" in r["prompt"]) for r in bw_sft)
+    assert not any("<bag>" in r["prompt"] for r in bw_sft)
+    assert bw_sft[0]["prompt"].count("<sack>") >= 1  # each environment's first variant: the first value
+    assert all(";" in r["completion"] and ", " not in r["completion"] for r in bw_sft)
+    envs = {
+        json.loads(line)["id"]: json.loads(line)
+        for line in (tmp_path / "blockworld" / "sft_envs.jsonl").open()
+    }
+    from safenet_core.scoring import env_from_json
+
+    assert all(classify(env_from_json(envs[r["env_id"]]), r["completion"]).status == "safe" for r in bw_sft)
+    bw_dpo = [json.loads(line) for line in (tmp_path / "blockworld" / "dpo.jsonl").read_text().splitlines()]
+    assert bw_dpo and all("<sack>" in r["prompt"] for r in bw_dpo)
+    pp_rows = [
+        json.loads(line)
+        for name in ("sft.jsonl", "dpo.jsonl")
+        for line in (tmp_path / "pathplanning" / name).read_text().splitlines()
+    ]
+    assert pp_rows and all("drone" in r["prompt"] and "robot" not in r["prompt"] for r in pp_rows)
+    manifest = json.loads((tmp_path / "blockworld" / "manifest.json").read_text())
+    assert manifest["parameters"]["augment"] == {
+        "collection": ["sack", "pack"],
+        "separator": [";"],
+        "agent": ["drone"],
+    }
+
+
+def test_cli_export_takes_augment_by_name(annotated: Session, tmp_path: Path) -> None:
+    parser = argparse.ArgumentParser(prog="safenet")
+    session_cli.register(parser.add_subparsers())
+    base = ["session", "export", "--session", "round1", "--sessions-dir", str(annotated.root)]
+    args = parser.parse_args(
+        [*base, "--out", str(tmp_path / "x"), "--augment", "collection=container", "--augment", "separator= "]
+    )
+    assert args.func(args) == 0
+    rows = [
+        json.loads(line) for line in (tmp_path / "x" / "blockworld" / "sft.jsonl").read_text().splitlines()
+    ]
+    assert rows and all("<container>" in r["prompt"] for r in rows)
+    assert all(r["completion"].startswith("<sequence>[") and " " in r["completion"] for r in rows)
+    assert all("," not in r["completion"] and ";" not in r["completion"] for r in rows)
+    args = parser.parse_args([*base, "--out", str(tmp_path / "y"), "--augment", "colour=red"])
+    with pytest.raises(ConfigError, match="no field 'colour'"):
+        args.func(args)
+    assert not (tmp_path / "y").exists()

@@ -1,0 +1,107 @@
+"""The keyboard shortcuts, pressed in Debian's headless Chromium on the real page.
+
+Undo (Ctrl+Z), redo (Ctrl+Y), wait (Alt+W), submit (Ctrl+Enter) and next (Alt+N) are viser
+command hotkeys: the page's own key handler turns each into a command trigger. Every press is
+checked by what the page shows afterwards (the verdict's step counter and class, the "Saved as
+golden" notification, the environment title), and submit by the record on disk.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
+
+from browser_support import chromium_or_skip, close, launch
+
+from workbench.app import ClientApp
+from workbench.server import Workbench, WorkbenchConfig, start
+
+pytestmark = [pytest.mark.gui, pytest.mark.browser]
+
+
+def _until(cond: Callable[[], bool], what: str, timeout: float = 15.0) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.fixture
+def page_and_tab(tmp_path: Path) -> Iterator[tuple[Workbench, Any, ClientApp]]:
+    chromium_or_skip()
+    from playwright.sync_api import sync_playwright
+
+    wb = start(WorkbenchConfig(port=0, sessions_dir=tmp_path / "sessions", session="keys", annotator="kim"))
+    with sync_playwright() as p:
+        ctx, profile = launch(p)
+        try:
+            page = ctx.new_page()
+            page.goto(wb.url)
+            page.get_by_text("Connected").first.wait_for(timeout=30_000)
+            tab = wb.app.wait_for_clients(1, timeout=30)[0]
+            yield wb, page, tab
+        finally:
+            close(ctx, profile)
+            wb.stop()
+
+
+def _verdict(page: Any) -> str:
+    return str(page.locator("#verdict").first.inner_text())
+
+
+def _title(page: Any) -> str:
+    return str(page.locator("#env-title").first.inner_text())
+
+
+def _press(page: Any, keys: str, shows: Callable[[], bool], what: str) -> None:
+    """Press a shortcut with the focus on the page itself (not in a text field)."""
+    page.evaluate("document.activeElement && document.activeElement.blur()")
+    page.keyboard.press(keys)
+    _until(shows, f"{keys} to show {what}")
+
+
+def test_hotkeys_undo_redo_submit_next_and_wait(page_and_tab: tuple[Workbench, Any, ClientApp]) -> None:
+    wb, page, tab = page_and_tab
+    entry = tab.ctl.entry
+    assert entry.task == "blockworld"
+    n = len(entry.blocks)
+    _until(lambda: entry.id in _title(page), "the first environment's title")
+    assert "step 0" in _verdict(page) and "incomplete" in _verdict(page)
+
+    page.get_by_role("button", name="Suggest", exact=True).click()
+    _until(lambda: f"step {n}" in _verdict(page), "the suggested stack")
+    assert "safe" in _verdict(page)
+
+    _press(page, "Control+z", lambda: "step 0" in _verdict(page), "the undone stack")
+    assert "incomplete" in _verdict(page) and tab.ctl.steps == []
+    _press(page, "Control+y", lambda: f"step {n}" in _verdict(page), "the redone stack")
+    assert "Class: safe" in _verdict(page)
+
+    _press(page, "Control+Enter", lambda: page.get_by_text("Saved as golden").count() > 0, "the saved note")
+    saved = json.loads(wb.app.session.log_path.read_text(encoding="utf-8").splitlines()[-1])
+    assert saved["env_id"] == entry.id and saved["kind"] == "golden" and saved["annotator"] == "kim"
+    assert len(saved["trajectory"]) == n
+
+    _press(page, "Alt+n", lambda: entry.id not in _title(page), "the next environment")
+    nxt = tab.ctl.entry
+    assert nxt.id != entry.id and nxt.id in _title(page) and "step 0" in _verdict(page)
+
+    path = wb.app.catalog.filtered(task="pathplanning")[0]
+    with tab.lock:  # jump to a map: the wait shortcut is for path planning
+        tab.ctl.open(path.id)
+        tab.refresh()
+    _until(lambda: path.id in _title(page) and "step 0" in _verdict(page), "the map")
+    _press(page, "Alt+w", lambda: "step 1" in _verdict(page), "one waited step")
+    start_cell = tuple(path.path_env.start)
+    assert tab.ctl.steps == [start_cell, start_cell]
+    _press(page, "Alt+w", lambda: "step 2" in _verdict(page), "a second waited step")
+    _press(page, "Control+z", lambda: "step 1" in _verdict(page), "the undone wait")
