@@ -19,7 +19,7 @@ from safenet_core.errors import SafenetError
 __all__ = ["build_parser", "main"]
 
 # Command-group modules, in the order `safenet --help` lists them.
-_GROUPS = ("workbench", "session", "demo", "stl", "data", "plans")
+_GROUPS = ("workbench", "session", "demo", "stl", "data", "plans", "model", "train", "evaluate", "reproduce")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,110 @@
+"""``safenet evaluate``: the safe rate of models on test environments (paper V-B, Table I)."""
+
+from __future__ import annotations
+
+import argparse
+import textwrap
+from typing import Any
+
+from safenet_core.errors import ConfigError
+
+__all__ = ["register", "run_evaluate"]
+
+
+def register(sub: Any) -> None:
+    """Add the ``evaluate`` command to ``sub``."""
+    p = sub.add_parser(
+        "evaluate",
+        help="generate plans with models and report #safe/#unsafe/#invalid and R_safe",
+        description=textwrap.fill(
+            "Answer every test environment with each model (batched Hugging Face generate, left "
+            "padding), classify each answer with the domain parser and the reward machine, and write "
+            "plans.jsonl ({env_id, source, output}, the workbench's replay format), report.json, report.md "
+            "(a table like the paper's Table I, plus each model's cost) and PNG figures. The 'random' "
+            "(well-formed random plans) and 'planner' (symbolic oracle) rows are always added for scale. "
+            "--decode best-of-k samples k answers and keeps the first the reward machine calls safe, else "
+            "the highest-reward one.",
+            width=88,
+        ),
+        epilog=(
+            "examples:\n"
+            "  safenet evaluate --model runs/bw-sft --model runs/bw-dpo \\\n"
+            "      --envs data/bw/test.jsonl --out eval/bw\n"
+            "  safenet evaluate --model runs/pp-dpo --envs data/pp/test_small.jsonl \\\n"
+            "      --envs data/pp/test_medium.jsonl --decode greedy --decode best-of-k --k 8 --out eval/pp\n"
+            "  safenet evaluate --envs data/bw/test.jsonl --out eval/baselines   # baselines only"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--model",
+        action="append",
+        default=[],
+        metavar="RUN_OR_MODEL",
+        help="a run folder, model folder or hub id; repeat for several models",
+    )
+    p.add_argument(
+        "--label", action="append", default=[], help="name of each --model in the report, in order"
+    )
+    p.add_argument(
+        "--envs", action="append", required=True, metavar="FILE", help="test environments; repeat per level"
+    )
+    p.add_argument("--out", required=True, metavar="DIR", help="folder to write")
+    p.add_argument(
+        "--decode",
+        action="append",
+        choices=("greedy", "best-of-k", "constrained", "constrained-best-of-k"),
+        help="decoding; repeat for several (default greedy). 'constrained' allows only well-formed "
+        "plans (compact answers; needs a tokenizer from `safenet model init`)",
+    )
+    p.add_argument("--k", type=int, default=8, help="samples per prompt for best-of-k (default 8)")
+    p.add_argument(
+        "--temperature", type=float, default=1.0, help="sampling temperature for best-of-k (default 1.0)"
+    )
+    p.add_argument("--batch-size", type=int, default=32, help="prompts per generate call (default 32)")
+    p.add_argument("--max-new-tokens", type=int, help="longest answer (default: enough for the task)")
+    p.add_argument("--limit", type=int, help="at most N environments per file")
+    p.add_argument(
+        "--prompt-format",
+        choices=("paper", "compact"),
+        help="prompt format (default: the run's, else paper)",
+    )
+    p.add_argument("--chat", action="store_true", help="wrap prompts in the tokenizer's chat template")
+    p.add_argument("--no-baselines", action="store_true", help="leave out the random and planner rows")
+    p.add_argument("--seed", type=int, default=0, help="seed of sampling and the random baseline (default 0)")
+    p.set_defaults(func=run_evaluate)
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    """Evaluate the models and print the table."""
+    from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, evaluate
+    from safenet_core.scoring import ScoreRow, render_table
+
+    if args.label and len(args.label) != len(args.model):
+        raise ConfigError(f"give one `--label` per `--model` ({len(args.model)}), got {len(args.label)}")
+    if args.k < 1 or args.batch_size < 1:
+        raise ConfigError("`--k` and `--batch-size` must be positive")
+    labels = args.label or [None] * len(args.model)
+    specs = [
+        ModelSpec(m, label=lb, prompt_format=args.prompt_format)
+        for m, lb in zip(args.model, labels, strict=True)
+    ]
+    cfg = EvalConfig(
+        decode=tuple(dict.fromkeys(args.decode or ["greedy"])),
+        k=args.k,
+        temperature=args.temperature,
+        batch_size=args.batch_size,
+        max_new_tokens=args.max_new_tokens,
+        limit=args.limit,
+        seed=args.seed,
+        chat=args.chat,
+        baselines=not args.no_baselines,
+    )
+    report = evaluate(specs, args.envs, args.out, cfg, log=lambda s: None)
+    rows = [
+        ScoreRow(**{k: r[k] for k in ("source", "level", "safe", "unsafe", "invalid")})
+        for r in report["rows"]
+    ]
+    print(render_table(rows))
+    print(f"wrote {args.out}/plans.jsonl, report.json, report.md, {', '.join(report['figures'])}")
+    return 0

@@ -1,0 +1,64 @@
+"""``safenet reproduce``: data → base → SFT → DPO → evaluation in one resumable command."""
+
+from __future__ import annotations
+
+import argparse
+import textwrap
+from typing import Any
+
+from safenet_core.errors import ConfigError
+
+__all__ = ["register", "run_reproduce"]
+
+
+def register(sub: Any) -> None:
+    """Add the ``reproduce`` command to ``sub``."""
+    p = sub.add_parser(
+        "reproduce",
+        help="run the paper's pipeline (data, SFT, DPO, evaluation) in one command",
+        description=textwrap.fill(
+            "Build the datasets, train each stage and evaluate every stage on D_test (all three levels "
+            "for path planning) into one report (OUT/<task>/report.md). Finished stages are skipped, so "
+            "rerunning the command resumes. 'tiny' trains a 0.84M-parameter model from scratch on CPU "
+            "(both tasks in about 30 minutes on 2 cores) with a format-only base stage standing in for "
+            "pre-training; 'paper' uses the paper's sizes and hyperparameters on Mistral-7B-Instruct (GPU); "
+            "'micro' is a toy run for CI.",
+            width=88,
+        ),
+        epilog=(
+            "examples:\n"
+            "  safenet reproduce --task all --preset tiny --out runs/tiny\n"
+            "  safenet reproduce --task pathplanning --preset paper --out runs/paper --lora-ranks 4,8,16,32"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--task", required=True, choices=("blockworld", "pathplanning", "all"), help="which task(s)"
+    )
+    p.add_argument(
+        "--preset", default="tiny", choices=("tiny", "paper", "micro"), help="sizes (default tiny)"
+    )
+    p.add_argument("--out", required=True, metavar="DIR", help="folder of the run (resumed when it exists)")
+    p.add_argument("--lora-ranks", metavar="R,R,…", help="train SFT and DPO once per LoRA rank (Fig. 8b)")
+    p.add_argument("--seed", type=int, default=0, help="seed of data and training (default 0)")
+    p.set_defaults(func=run_reproduce)
+
+
+def run_reproduce(args: argparse.Namespace) -> int:
+    """Run the pipeline and print where the reports are."""
+    from safenet_core.reproduce import reproduce
+
+    ranks = None
+    if args.lora_ranks:
+        try:
+            ranks = [int(r) for r in args.lora_ranks.split(",") if r.strip()]
+        except ValueError:
+            raise ConfigError(
+                f"`--lora-ranks` must be integers separated by commas, got {args.lora_ranks!r}"
+            ) from None
+        if not ranks or min(ranks) < 1:
+            raise ConfigError("`--lora-ranks` must list positive ranks")
+    reports = reproduce(args.task, args.preset, args.out, lora_ranks=ranks, seed=args.seed)
+    for task in reports:
+        print(f"{task}: {args.out}/{task}/report.md")
+    return 0

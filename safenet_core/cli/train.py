@@ -1,0 +1,129 @@
+"""``safenet train sft|dpo``: LoRA fine-tuning with TRL, the paper's defaults (Section V-A).
+
+Every option of :class:`~safenet_core.training.config.SFTRunConfig` /
+:class:`~safenet_core.training.config.DPORunConfig` is a flag; ``--config FILE`` (JSON or TOML)
+sets many at once, and flags override the file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import textwrap
+import types
+from typing import Any, Union, get_args, get_origin
+
+from safenet_core.training.config import DPORunConfig, SFTRunConfig, TrainConfig
+
+__all__ = ["register", "run_dpo", "run_sft"]
+
+_EPILOG = {
+    "sft": (
+        "examples:\n"
+        "  safenet train sft --data data/bw/sft.jsonl --model mistralai/Mistral-7B-Instruct-v0.2 \\\n"
+        "      --out runs/bw-sft --load-in-4bit\n"
+        "  safenet train sft --data data/bw/sft.jsonl --model models/tiny --out runs/tiny-sft \\\n"
+        "      --epochs 3 --learning-rate 1e-3 --batch-size 8 --grad-accum 1\n"
+        "  accelerate launch --config_file ds_zero2.yaml -m safenet_core train sft ...   # several GPUs\n\n"
+        "The run folder holds run_config.json, data_manifest.json, metrics.jsonl, the adapter, README.md\n"
+        "(model card) and summary.json; rerunning the same command resumes from the last checkpoint."
+    ),
+    "dpo": (
+        "examples:\n"
+        "  safenet train dpo --data data/bw/dpo.jsonl --model runs/bw-sft --out runs/bw-dpo\n\n"
+        "With an SFT run folder as --model, its adapter is both the starting point and the frozen\n"
+        "reference (a copy of the adapter on the same base model: no second model in memory)."
+    ),
+}
+
+
+def _scalar(tp: Any) -> Any:
+    if get_origin(tp) in (Union, types.UnionType):
+        tp = next(a for a in get_args(tp) if a is not type(None))
+    return tp
+
+
+def _add_config_flags(p: argparse.ArgumentParser, cls: type[TrainConfig]) -> None:
+    hints = {f.name: f for f in dataclasses.fields(cls)}
+    import typing
+
+    types_ = typing.get_type_hints(cls)
+    for name, f in hints.items():
+        flag = "--" + name.replace("_", "-")
+        tp = _scalar(types_[name])
+        default = f.default
+        shown = ",".join(default) if isinstance(default, tuple) else default
+        help_ = f.metadata.get("help", "")
+        if name in ("data", "model", "out"):
+            p.add_argument(flag, default=None, metavar=name.upper(), help=help_ + " (required)")
+        elif tp is bool:
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=help_)
+        elif get_origin(tp) is tuple:
+            p.add_argument(flag, default=None, metavar="A,B,…", help=f"{help_} (default {shown})")
+        else:
+            p.add_argument(flag, type=tp, default=None, help=f"{help_} (default {shown})")
+
+
+def register(sub: Any) -> None:
+    """Add the ``train`` group and its ``sft`` and ``dpo`` commands to ``sub``."""
+    p = sub.add_parser(
+        "train",
+        help="fine-tune a model with SFT or DPO (LoRA, TRL)",
+        description="Fine-tune a causal LM on SafeNet datasets: SFT first, then DPO (paper IV-D).",
+    )
+    p.set_defaults(group_parser=p)
+    s = p.add_subparsers(dest="train_command", metavar="COMMAND")
+    for kind, cls, fn, what in (
+        ("sft", SFTRunConfig, run_sft, "supervised fine-tuning on prompt/completion rows (sft.jsonl)"),
+        (
+            "dpo",
+            DPORunConfig,
+            run_dpo,
+            "direct preference optimisation on prompt/chosen/rejected rows (dpo.jsonl)",
+        ),
+    ):
+        c = s.add_parser(
+            kind,
+            help=what,
+            description=textwrap.fill(
+                f"{what[0].upper()}{what[1:]}. Defaults are the paper's: "
+                "LoRA rank 16 on q/k/v/o/gate/up/down, "
+                + (
+                    "learning rate 3e-4, 6 epochs"
+                    if kind == "sft"
+                    else "learning rate 8e-8, 1.2 epochs, β 0.2"
+                )
+                + ", batch 2 with 4 accumulation steps, 5% warmup, 8-bit AdamW where bitsandbytes and CUDA "
+                "exist (AdamW otherwise, said in the log).",
+                width=88,
+            ),
+            epilog=_EPILOG[kind],
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        c.add_argument("--config", metavar="FILE", help="JSON or TOML file of options (flags override it)")
+        _add_config_flags(c, cls)
+        c.set_defaults(func=fn)
+
+
+def _resolve(args: argparse.Namespace, cls: type[TrainConfig]) -> Any:
+    from safenet_core.training.config import load_config, resolve_config
+
+    file_values = load_config(args.config) if args.config else {}
+    flags = {f.name: getattr(args, f.name) for f in dataclasses.fields(cls)}
+    return resolve_config(cls, file_values, flags)
+
+
+def run_sft(args: argparse.Namespace) -> int:
+    """Resolve the options and run SFT."""
+    from safenet_core.training.trainers import train_sft
+
+    train_sft(_resolve(args, SFTRunConfig))
+    return 0
+
+
+def run_dpo(args: argparse.Namespace) -> int:
+    """Resolve the options and run DPO."""
+    from safenet_core.training.trainers import train_dpo
+
+    train_dpo(_resolve(args, DPORunConfig))
+    return 0

@@ -1,0 +1,115 @@
+"""Constrained decoding: every answer is a well-formed plan, so none is invalid by construction.
+
+At each step only tokens that keep the answer a legal plan in the compact answer format are
+allowed (a ``prefix_allowed_tokens_fn`` for Hugging Face ``generate``):
+
+- block world: ``<sequence>``, then labels of the bag not yet placed, then ``</sequence>``;
+- path planning: ``<path>``, the start cell, then cells one move (or a wait) from the previous
+  one, with non-negative coordinates, then ``</path>`` (at the latest after ``t_g`` steps).
+
+The safety rules are *not* enforced: which legal plan to write is still the model's choice, so
+the safe rate under constraints measures what the model knows about the rules. It needs a
+tokenizer in which every label, number and tag is one token (the one ``safenet model init``
+builds).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from safenet_core.domains.blockworld import BlockWorldEnv
+from safenet_core.errors import ConfigError
+from safenet_core.scoring import Env
+
+__all__ = ["PlanConstraint", "allowed_next"]
+
+
+def allowed_next(env: Env, generated: Sequence[str], eos: str) -> list[str]:
+    """The token strings that may follow ``generated`` (the answer's tokens so far).
+
+    Args:
+        env: The environment the answer is for.
+        generated: Tokens generated so far, as strings.
+        eos: The end-of-sequence token.
+    """
+    if isinstance(env, BlockWorldEnv):
+        if not generated:
+            return ["<sequence>"]
+        if "</sequence>" in generated or eos in generated:
+            return [eos]
+        used = set(generated[1:])
+        left = [b for b in env.blocks if b not in used]
+        return left or ["</sequence>"]
+    if not generated:
+        return ["<path>"]
+    if "</path>" in generated or eos in generated:
+        return [eos]
+    body = list(generated[1:])
+    cells = len([t for t in body if t == ")"])
+    pos = len(body) - (len(body) // 5) * 5  # a cell is five tokens: ( x , y )
+    done = body[: (len(body) // 5) * 5]
+    prev = (int(done[-4]), int(done[-2])) if done else None
+    if pos == 0:
+        if prev is not None and cells >= env.t_g + 1:
+            return ["</path>"]
+        return ["("] if prev is None else ["(", "</path>"]
+    if pos == 1:
+        if prev is None:
+            return [str(env.start[0])]
+        return [str(x) for x in (prev[0] - 1, prev[0], prev[0] + 1) if x >= 0]
+    if pos == 2:
+        return [","]
+    if pos == 3:
+        if prev is None:
+            return [str(env.start[1])]
+        x = int(body[-2])
+        ys = (prev[1] - 1, prev[1], prev[1] + 1) if x == prev[0] else (prev[1],)
+        return [str(y) for y in ys if y >= 0]
+    return [")"]
+
+
+class PlanConstraint:
+    """A ``prefix_allowed_tokens_fn`` for one ``generate`` call.
+
+    Rows are matched to environments by their prompt tokens, not by ``batch_id``, whose meaning
+    changes with sampling (transformers counts ``num_return_sequences`` as beams).
+
+    Args:
+        tokenizer: The model's tokenizer (every label, number and tag must be one token).
+        envs: The environment of each prompt of the batch.
+        prompt_ids: The padded prompt token ids of the batch (a 2-D tensor or nested lists).
+
+    Raises:
+        ConfigError: The tokenizer splits a label, number or tag into several tokens.
+    """
+
+    def __init__(self, tokenizer: Any, envs: Sequence[Env], prompt_ids: Any) -> None:
+        rows = [[int(i) for i in row] for row in prompt_ids]
+        self._pad = int(tokenizer.pad_token_id)
+        self._start = len(rows[0]) if rows else 0
+        self._envs = {self._key(row): env for row, env in zip(rows, envs, strict=True)}
+        self._eos = str(tokenizer.eos_token)
+        vocab: dict[str, int] = tokenizer.get_vocab()
+        needed = ["<sequence>", "</sequence>", "<path>", "</path>", "(", ")", ",", *map(str, range(100))]
+        needed += [chr(c) for c in range(ord("A"), ord("Z") + 1)] + [
+            chr(c) for c in range(ord("a"), ord("z") + 1)
+        ]
+        missing = [t for t in needed if t not in vocab]
+        if missing:
+            raise ConfigError(
+                "constrained decoding needs a tokenizer where each block label, number and tag is one token "
+                f"(missing {', '.join(missing[:5])}); use a model made by `safenet model init`"
+            )
+        self._id = vocab
+        self._tok = {i: t for t, i in vocab.items()}
+
+    def _key(self, ids: Sequence[int]) -> tuple[int, ...]:
+        return tuple(i for i in ids if i != self._pad)
+
+    def __call__(self, batch_id: int, input_ids: Any) -> list[int]:
+        """The allowed next token ids for a row given its tokens so far (prompt included)."""
+        ids = [int(i) for i in input_ids]
+        env = self._envs[self._key(ids[: self._start])]
+        generated = [self._tok.get(i, "") for i in ids[self._start :]]
+        return [self._id[t] for t in allowed_next(env, generated, self._eos)]

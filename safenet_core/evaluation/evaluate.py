@@ -1,0 +1,241 @@
+"""``safenet evaluate``: plans from models and baselines, classified and reported (paper V-B).
+
+For each model (a hub id, a model folder, or a run folder of ``safenet train``) the test prompts
+are answered in batches; every answer is classified by the domain parser and the reward machine.
+Two reference sources appear in every report for scale: ``random`` (well-formed random plans, the
+floor) and ``planner`` (the symbolic planners, the ceiling: always safe on generated tests).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from safenet_core.domains.blockworld import BlockWorldEnv
+from safenet_core.domains.common import dumps
+from safenet_core.errors import ConfigError
+from safenet_core.scoring import Env, iter_envs, read_plans, score_plans
+from safenet_core.training.compact import PromptFormat, oracle_answer, prompt_for, random_answer
+from safenet_core.training.runs import is_adapter, read_run
+
+__all__ = ["DECODES", "EvalConfig", "ModelSpec", "evaluate", "load_test_envs"]
+
+# "constrained" decodes only well-formed plans (safenet_core.evaluation.constrained).
+DECODES = ("greedy", "best-of-k", "constrained", "constrained-best-of-k")
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """A model to evaluate.
+
+    Attributes:
+        ref: Hub id, model folder or run folder.
+        label: Its name in the report (default: the run's stage, or the folder name).
+        prompt_format: ``paper`` or ``compact`` (default: the run's, else paper).
+    """
+
+    ref: str
+    label: str | None = None
+    prompt_format: PromptFormat | None = None
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """How to generate.
+
+    Attributes:
+        decode: Any of :data:`DECODES` (each gives its own rows): ``greedy``, ``best-of-k``
+            (verifier-guided), and both again with constrained decoding (always well-formed).
+        k: Samples per prompt for best-of-k.
+        temperature: Sampling temperature for best-of-k.
+        batch_size: Prompts per generate call.
+        max_new_tokens: Longest answer (``None``: enough for the task's longest plan).
+        limit: Evaluate at most this many environments per file.
+        seed: Seed of sampling and of the random baseline.
+        chat: Wrap prompts in the tokenizer's chat template.
+        baselines: Add the random and planner rows.
+    """
+
+    decode: tuple[str, ...] = ("greedy",)
+    k: int = 8
+    temperature: float = 1.0
+    batch_size: int = 32
+    max_new_tokens: int | None = None
+    limit: int | None = None
+    seed: int = 0
+    chat: bool = False
+    baselines: bool = True
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+
+def load_test_envs(files: Sequence[str | Path], limit: int | None = None) -> list[Env]:
+    """The environments of the test files, in file order (``limit`` per file).
+
+    Raises:
+        ConfigError: A file is missing, invalid or empty.
+    """
+    envs: list[Env] = []
+    for f in files:
+        got: list[Env] = []
+        for env in iter_envs(f):
+            if limit is not None and len(got) >= limit:
+                break
+            got.append(env)
+        if not got:
+            raise ConfigError(f"`--envs` {f} has no environments")
+        envs.extend(got)
+    return envs
+
+
+def _max_new_tokens(envs: Sequence[Env], fmt: PromptFormat) -> int:
+    if all(isinstance(e, BlockWorldEnv) for e in envs):
+        return 48 if fmt == "compact" else 64
+    longest = max((e.t_g for e in envs if not isinstance(e, BlockWorldEnv)), default=40) + 1
+    return longest * (5 if fmt == "compact" else 8) + 16
+
+
+def _resolve(spec: ModelSpec) -> tuple[str, PromptFormat, dict[str, Any]]:
+    run = read_run(spec.ref) if Path(spec.ref).is_dir() else {"config": {}, "summary": {}}
+    label = spec.label or run["config"].get("stage") or Path(spec.ref).name
+    fmt = spec.prompt_format or run["config"].get("prompt_format") or "paper"
+    return label, fmt, run
+
+
+def evaluate(
+    models: Sequence[ModelSpec],
+    env_files: Sequence[str | Path],
+    out: str | Path,
+    config: EvalConfig | None = None,
+    *,
+    log: Any = print,
+) -> dict[str, Any]:
+    """Generate, classify and report; writes plans.jsonl, report.json, report.md and PNG figures.
+
+    Args:
+        models: Models to evaluate (may be empty: then only the baselines).
+        env_files: Test environment files (``test.jsonl``, ``test_small.jsonl``, …).
+        out: Folder to write (created).
+        config: Generation options.
+        log: Where progress lines go.
+
+    Returns:
+        The JSON report.
+
+    Raises:
+        ConfigError: Bad files or options.
+    """
+    cfg = config or EvalConfig()
+    bad = [d for d in cfg.decode if d not in DECODES]
+    if bad:
+        raise ConfigError(f"`--decode` must be one of {', '.join(DECODES)}, got {', '.join(bad)}")
+    if not models and not cfg.baselines:
+        raise ConfigError("nothing to evaluate: give `--model` or keep the baselines")
+    envs = load_test_envs(env_files, cfg.limit)
+    by_id = {e.id: e for e in envs}
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    plans_path = out / "plans.jsonl"
+    costs: dict[str, dict[str, Any]] = {}
+    ranks: dict[str, int] = {}
+    formats = {_resolve(m)[1] for m in models} or {"compact"}
+    with plans_path.open("w", encoding="utf-8") as f:
+
+        def write(source: str, answers: Sequence[str]) -> None:
+            for env, text in zip(envs, answers, strict=True):
+                f.write(dumps({"env_id": env.id, "source": source, "output": text}) + "\n")
+
+        if cfg.baselines:
+            rng = np.random.default_rng(cfg.seed)
+            fmt0: PromptFormat = "compact" if formats == {"compact"} else "paper"
+            write("random", [random_answer(e, rng, fmt0) for e in envs])
+            oracle = [oracle_answer(e, fmt0) for e in envs]
+            write("planner", [a if a is not None else "" for a in oracle])
+        for spec in models:
+            label, fmt, run = _resolve(spec)
+            from safenet_core.training.trainers import load_model
+
+            model, tok = load_model(spec.ref)
+            model.eval()
+            from safenet_core.evaluation.generate import best_of_k, generate_texts
+            from safenet_core.training.model import count_parameters
+
+            prompts = [prompt_for(e, fmt) for e in envs]
+            max_new = cfg.max_new_tokens or _max_new_tokens(envs, fmt)
+            summary = run["summary"]
+            total, _ = count_parameters(model)
+            base_cost = {
+                "parameters": total,
+                "trainable_parameters": summary.get("trainable_parameters"),
+                "train_wall_s": summary.get("train_wall_s"),
+                "train_tokens": summary.get("train_tokens"),
+                "peak_memory_mb": summary.get("peak_memory_mb"),
+                "prompt_format": fmt,
+                "model": spec.ref,
+            }
+            rank = int(run["config"].get("lora_r", 0)) if is_adapter(spec.ref) else 0
+            base_cost["lora_r"] = rank
+            for decode in cfg.decode:
+                constrain = envs if decode.startswith("constrained") else None
+                if decode.endswith("best-of-k"):
+                    source = f"{label}/{'constrained-' if constrain else ''}best-of-{cfg.k}"
+                    answers, stats = generate_texts(
+                        model,
+                        tok,
+                        prompts,
+                        batch_size=max(1, cfg.batch_size // cfg.k),
+                        max_new_tokens=max_new,
+                        num_samples=cfg.k,
+                        temperature=cfg.temperature,
+                        seed=cfg.seed,
+                        chat=cfg.chat,
+                        constrain=constrain,
+                    )
+                    chosen = best_of_k(envs, answers)
+                else:
+                    source = f"{label}/constrained" if constrain else label
+                    answers, stats = generate_texts(
+                        model,
+                        tok,
+                        prompts,
+                        batch_size=cfg.batch_size,
+                        max_new_tokens=max_new,
+                        chat=cfg.chat,
+                        constrain=constrain,
+                    )
+                    chosen = [a[0] for a in answers]
+                write(source, chosen)
+                costs[source] = {
+                    **base_cost,
+                    "problems_per_s": round(stats.problems_per_s, 2),
+                    "gen_wall_s": round(stats.wall_s, 2),
+                }
+                ranks[source] = rank
+                log(
+                    f"{source}: {stats.problems} problems in {stats.wall_s:.1f} s "
+                    f"({stats.problems_per_s:.1f}/s)"
+                )
+    rows = score_plans(by_id, read_plans(plans_path), plans_name=str(plans_path))
+    # Rows in the order the sources were written (baselines, then models by stage), not by name.
+    first = {s: i for i, s in enumerate(dict.fromkeys(["random", "planner", *costs]))}
+    rows.sort(key=lambda r: first.get(r.source, len(first)))
+    meta = {
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "envs": [str(Path(p).resolve()) for p in env_files],
+        "environments": len(envs),
+        "decode": list(cfg.decode),
+        "k": cfg.k,
+        "temperature": cfg.temperature,
+        "models": [spec.ref for spec in models],
+    }
+    from safenet_core.evaluation.report import write_report
+
+    notes = list(cfg.notes) or [f"{len(envs)} environments from {', '.join(Path(p).name for p in env_files)}"]
+    report = write_report(out, rows, costs, meta, notes, ranks)
+    log(json.dumps({r.source + ":" + r.level: round(100 * r.r_safe, 2) for r in rows}))
+    return report

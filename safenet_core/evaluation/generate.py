@@ -1,0 +1,159 @@
+"""Batched generation of plans with Hugging Face ``generate`` and verifier-guided best-of-k.
+
+Prompts are sorted by length and padded on the left, so each batch decodes in lock-step and stops
+when every row has written EOS. Best-of-k (beyond the paper) samples k answers per prompt and
+keeps the first the reward machine calls safe, else the one with the highest reward (a readable
+unsafe answer beats an unreadable one).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from safenet_core.errors import ConfigError
+from safenet_core.scoring import Env, classify
+
+__all__ = ["GenerationStats", "best_of_k", "generate_texts", "pick_best"]
+
+
+@dataclass(frozen=True)
+class GenerationStats:
+    """What generating cost.
+
+    Attributes:
+        problems: Prompts answered.
+        samples: Answers generated (problems × k for best-of-k).
+        wall_s: Seconds spent in ``generate``.
+        new_tokens: Tokens generated (padding after EOS excluded).
+    """
+
+    problems: int
+    samples: int
+    wall_s: float
+    new_tokens: int
+
+    @property
+    def problems_per_s(self) -> float:
+        """Throughput in prompts answered per second."""
+        return self.problems / self.wall_s if self.wall_s > 0 else math.inf
+
+
+def generate_texts(
+    model: Any,
+    tokenizer: Any,
+    prompts: Sequence[str],
+    *,
+    batch_size: int = 32,
+    max_new_tokens: int = 256,
+    num_samples: int = 1,
+    temperature: float = 1.0,
+    seed: int = 0,
+    chat: bool = False,
+    constrain: Sequence[Env] | None = None,
+) -> tuple[list[list[str]], GenerationStats]:
+    """Answer every prompt: greedy when ``num_samples == 1``, else ``num_samples`` samples each.
+
+    Args:
+        model: A causal LM (or peft model) in eval mode.
+        tokenizer: Its tokenizer.
+        prompts: The prompts.
+        batch_size: Prompts per ``generate`` call (each gives ``num_samples`` rows).
+        max_new_tokens: Longest answer.
+        num_samples: Answers per prompt.
+        temperature: Sampling temperature (ignored for greedy).
+        seed: Seed of the sampling.
+        chat: Wrap each prompt as a user turn with the tokenizer's chat template.
+        constrain: The environment of each prompt, to decode only well-formed plans
+            (:mod:`safenet_core.evaluation.constrained`); ``None`` decodes freely.
+
+    Returns:
+        The answers per prompt (in prompt order) and the cost.
+
+    Raises:
+        ConfigError: A size is not positive, or ``chat`` without a chat template.
+    """
+    import torch
+
+    if constrain is not None and len(constrain) != len(prompts):
+        raise ConfigError("`constrain` needs one environment per prompt")
+    if batch_size < 1 or max_new_tokens < 1 or num_samples < 1:
+        raise ConfigError("`batch_size`, `max_new_tokens` and `k` must be positive")
+    if chat and not getattr(tokenizer, "chat_template", None):
+        raise ConfigError("`--chat` needs a tokenizer with a chat template")
+    texts = [
+        tokenizer.apply_chat_template(
+            [{"role": "user", "content": p}], tokenize=False, add_generation_prompt=True
+        )
+        if chat
+        else p
+        for p in prompts
+    ]
+    tokenizer.padding_side = "left"
+    if tokenizer.pad_token is None:
+        tokenizer.pad_token = tokenizer.eos_token
+    device = next(model.parameters()).device
+    lengths = [len(tokenizer(t, add_special_tokens=False)["input_ids"]) for t in texts]
+    order = sorted(range(len(texts)), key=lambda i: lengths[i])
+    out: list[list[str]] = [[] for _ in texts]
+    torch.manual_seed(seed)
+    new_tokens = 0
+    start = time.perf_counter()
+    with torch.inference_mode():
+        for b in range(0, len(order), batch_size):
+            idx = order[b : b + batch_size]
+            enc = tokenizer(
+                [texts[i] for i in idx], return_tensors="pt", padding=True, add_special_tokens=False
+            )
+            enc = {k: v.to(device) for k, v in enc.items()}
+            extra: dict[str, Any] = {}
+            if constrain is not None:
+                from safenet_core.evaluation.constrained import PlanConstraint
+
+                extra["prefix_allowed_tokens_fn"] = PlanConstraint(
+                    tokenizer, [constrain[i] for i in idx], enc["input_ids"].tolist()
+                )
+            gen = model.generate(
+                **enc,
+                max_new_tokens=max_new_tokens,
+                do_sample=num_samples > 1,
+                temperature=temperature if num_samples > 1 else None,
+                top_p=None,
+                top_k=None,
+                num_return_sequences=num_samples,
+                pad_token_id=tokenizer.pad_token_id,
+                eos_token_id=tokenizer.eos_token_id,
+                **extra,
+            )
+            answers = gen[:, enc["input_ids"].shape[1] :]
+            new_tokens += int((answers != tokenizer.pad_token_id).sum())
+            decoded = tokenizer.batch_decode(answers, skip_special_tokens=True)
+            for j, i in enumerate(idx):
+                out[i] = decoded[j * num_samples : (j + 1) * num_samples]
+    wall = time.perf_counter() - start
+    return out, GenerationStats(len(texts), len(texts) * num_samples, wall, new_tokens)
+
+
+def pick_best(env: Env, candidates: Sequence[str]) -> str:
+    """The first safe candidate, else the readable one with the highest reward, else the first.
+
+    Args:
+        env: The environment the candidates answer.
+        candidates: Sampled answers (at least one).
+    """
+    best, best_reward = candidates[0], -math.inf
+    for text in candidates:
+        v = classify(env, text)
+        if v.status == "safe":
+            return text
+        if v.reward is not None and v.reward > best_reward:
+            best, best_reward = text, v.reward
+    return best
+
+
+def best_of_k(envs: Sequence[Env], samples: Sequence[Sequence[str]]) -> list[str]:
+    """Verifier-guided choice per environment (:func:`pick_best`) over its samples."""
+    return [pick_best(env, s) for env, s in zip(envs, samples, strict=True)]

@@ -1,0 +1,153 @@
+"""Training configurations with the paper's defaults (Section V-A), from files and the command line.
+
+One frozen dataclass per stage, beside its trainer: :class:`SFTRunConfig` and
+:class:`DPORunConfig`. Each field's docstring-style ``help`` metadata is the CLI help text.
+Values come, lowest priority first, from the dataclass defaults (the paper's), a JSON or TOML
+config file (``--config``), and command-line flags; the resolved result is saved in the run folder.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+from safenet_core.errors import ConfigError
+
+__all__ = ["LORA_TARGETS", "DPORunConfig", "SFTRunConfig", "TrainConfig", "load_config", "resolve_config"]
+
+LORA_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
+
+
+def _f(default: Any, help: str) -> Any:
+    return field(default=default, metadata={"help": help})
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """What SFT and DPO runs share. Defaults are the paper's (V-A)."""
+
+    data: str = _f("", "the JSON Lines dataset (sft.jsonl or dpo.jsonl of `safenet data build`)")
+    model: str = _f("", "a hub id, a local model folder, or a run folder (adapter runs load their base)")
+    out: str = _f("", "the run folder to write (resumes when it holds checkpoints)")
+    epochs: float = _f(6.0, "training epochs; fractions are allowed")
+    learning_rate: float = _f(3e-4, "peak learning rate")
+    batch_size: int = _f(2, "examples per device and step")
+    grad_accum: int = _f(4, "gradient accumulation steps")
+    warmup: float = _f(0.05, "warmup: a ratio of the steps when < 1, else a number of steps")
+    lora_r: int = _f(16, "LoRA rank; 0 trains every weight (full fine-tuning)")
+    lora_alpha: int = _f(32, "LoRA scaling alpha")
+    lora_dropout: float = _f(0.05, "LoRA dropout")
+    lora_targets: tuple[str, ...] = _f(LORA_TARGETS, "modules LoRA adapts (comma-separated on the CLI)")
+    max_length: int = _f(1024, "longest tokenized prompt+answer; longer rows are truncated")
+    max_steps: int = _f(-1, "stop after this many optimizer steps (-1: run the epochs)")
+    seed: int = _f(0, "seed of shuffling, dropout and initialisation")
+    logging_steps: int = _f(10, "log metrics every this many steps")
+    save_steps: int = _f(200, "write a resumable checkpoint every this many steps")
+    optimizer: str = _f("auto", "auto (8-bit AdamW with bitsandbytes on CUDA, else AdamW), adamw, adamw_8bit")
+    load_in_4bit: bool = _f(False, "load the base model in 4 bits (QLoRA; needs CUDA and bitsandbytes)")
+    gradient_checkpointing: bool | None = _f(
+        None, "recompute activations (default: on with CUDA, off on CPU)"
+    )
+    prompt_format: str = _f(
+        "paper", "the prompt format of the data (paper or compact), recorded for evaluation"
+    )
+    stage: str = _f("", "label of the stage in reports (default: sft or dpo)")
+
+
+@dataclass(frozen=True)
+class SFTRunConfig(TrainConfig):
+    """Supervised fine-tuning on prompt/completion rows (loss on the completion only)."""
+
+
+@dataclass(frozen=True)
+class DPORunConfig(TrainConfig):
+    """Direct preference optimisation on prompt/chosen/rejected rows, from an SFT run."""
+
+    epochs: float = _f(1.2, "training epochs; fractions are allowed")
+    learning_rate: float = _f(8e-8, "peak learning rate")
+    beta: float = _f(0.2, "DPO β: how far the policy may move from the reference")
+
+
+C = TypeVar("C", bound=TrainConfig)
+
+
+def load_config(path: str | Path) -> dict[str, Any]:
+    """Read a JSON or TOML config file into a dict (a ``[train]`` TOML table is also accepted).
+
+    Raises:
+        ConfigError: The file is missing or does not parse.
+    """
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as e:
+        raise ConfigError(f"`--config` {p}: {e.strerror or e}") from None
+    try:
+        obj = tomllib.loads(raw.decode()) if p.suffix == ".toml" else json.loads(raw)
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ConfigError(f"`--config` {p} does not parse: {e}") from None
+    if not isinstance(obj, dict):
+        raise ConfigError(f"`--config` {p} must hold an object of options")
+    return dict(obj.get("train", obj))
+
+
+def resolve_config(cls: type[C], *layers: dict[str, Any]) -> C:
+    """Build a config from the defaults and layers of overrides (later layers win; ``None`` skipped).
+
+    Raises:
+        ConfigError: An unknown option or a value of the wrong type or range.
+    """
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    values: dict[str, Any] = {}
+    for layer in layers:
+        for k, v in layer.items():
+            key = k.replace("-", "_")
+            if key not in fields:
+                raise ConfigError(f"unknown option `{k}` (known: {', '.join(sorted(fields))})")
+            if v is not None:
+                values[key] = tuple(v.split(",")) if key == "lora_targets" and isinstance(v, str) else v
+    for k, v in values.items():
+        default = fields[k].default
+        if isinstance(default, bool) and not isinstance(v, bool):
+            raise ConfigError(f"`{k}` must be true or false, got {v!r}")
+        if isinstance(default, int | float) and not isinstance(default, bool):
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                raise ConfigError(f"`{k}` must be a number, got {v!r}")
+            values[k] = type(default)(v) if isinstance(default, float) or float(v).is_integer() else v
+        if isinstance(default, tuple):
+            values[k] = tuple(v)
+    cfg = cls(**values)
+    _validate(cfg)
+    return cfg
+
+
+def _validate(cfg: TrainConfig) -> None:
+    if not cfg.data:
+        raise ConfigError("`--data` is required: a dataset file written by `safenet data build`")
+    if not cfg.model:
+        raise ConfigError("`--model` is required: a hub id, a model folder or a run folder")
+    if not cfg.out:
+        raise ConfigError("`--out` is required: the run folder to write")
+    positive = {"epochs": cfg.epochs, "learning_rate": cfg.learning_rate, "batch_size": cfg.batch_size}
+    positive |= {
+        "grad_accum": cfg.grad_accum,
+        "max_length": cfg.max_length,
+        "logging_steps": cfg.logging_steps,
+    }
+    for name, v in positive.items():
+        if v <= 0:
+            raise ConfigError(f"`{name}` must be positive, got {v}")
+    if cfg.lora_r < 0:
+        raise ConfigError(f"`lora_r` must be >= 0 (0 = full fine-tuning), got {cfg.lora_r}")
+    if cfg.warmup < 0:
+        raise ConfigError(f"`warmup` must be >= 0, got {cfg.warmup}")
+    if cfg.optimizer not in ("auto", "adamw", "adamw_8bit"):
+        raise ConfigError(f"`optimizer` must be auto, adamw or adamw_8bit, got {cfg.optimizer!r}")
+    if cfg.prompt_format not in ("paper", "compact"):
+        raise ConfigError(f"`prompt_format` must be paper or compact, got {cfg.prompt_format!r}")
+    if isinstance(cfg, DPORunConfig) and cfg.beta <= 0:
+        raise ConfigError(f"`beta` must be positive, got {cfg.beta}")

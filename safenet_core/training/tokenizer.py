@@ -1,0 +1,112 @@
+"""A tokenizer built locally from the task vocabulary (no download).
+
+Every block label, every coordinate or time step below 100, every tag of the prompts (``<bag>``,
+``</path>``, …) and every STL symbol is one token, so a small model copies a label or a number in
+one step instead of spelling it. Other text falls back to one token per character (``<unk>`` for
+characters outside the vocabulary). The decoder concatenates tokens as they are, so decoding
+reproduces the text exactly, spaces included. ``</s>`` is a single special token, as TRL needs
+when it appends the EOS string to plain-text rows.
+"""
+
+from __future__ import annotations
+
+import itertools
+import string
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from safenet_core.training.deps import require_train_extra
+
+if TYPE_CHECKING:
+    from transformers import PreTrainedTokenizerFast
+
+__all__ = ["CHAT_TEMPLATE", "SPECIAL_TOKENS", "TAG_NAMES", "build_tokenizer", "vocabulary"]
+
+SPECIAL_TOKENS = ("<pad>", "<s>", "</s>", "<unk>", "<|system|>", "<|user|>", "<|assistant|>")
+# Tag names used by the prompts of both tasks (all augmentation variants) and read by the parsers.
+TAG_NAMES = (
+    "bag",
+    "sack",
+    "container",
+    "pack",
+    "stl",
+    "rules",
+    "constraints",
+    "sequence",
+    "answer",
+    "output",
+    "notation",
+    "example",
+    "map",
+    "goal",
+    "obstacles",
+    "path",
+    "trajectory",
+    "starting_point",
+    "kickoff_point",
+    "onset",
+    "base",
+    "birthplace",
+    "size",
+    "start",
+)
+_SYMBOLS = "∧∨¬⇒≤≥≠×→…–—"
+# A conversation: role markers are special tokens, turns end with </s>.
+CHAT_TEMPLATE = (
+    "{% for m in messages %}<|{{ m['role'] }}|>{{ m['content'] }}"
+    "{% if m['role'] == 'assistant' %}</s>{% endif %}{% endfor %}"
+    "{% if add_generation_prompt %}<|assistant|>{% endif %}"
+)
+
+
+def vocabulary() -> list[str]:
+    """The token strings, in id order: special tokens, tags, numbers 0-99, then single characters."""
+    tags = [f"<{t}>" for t in TAG_NAMES] + [f"</{t}>" for t in TAG_NAMES]
+    numbers = [str(i) for i in range(100)] + [f"0{i}" for i in range(10)]
+    chars = [c for c in string.printable if c not in "\x0b\x0c\r"] + list(_SYMBOLS)
+    seen: dict[str, None] = {}
+    for tok in itertools.chain(SPECIAL_TOKENS, tags, numbers, chars):
+        seen.setdefault(tok, None)
+    return list(seen)
+
+
+def _pattern() -> str:
+    tags = "|".join(sorted(TAG_NAMES, key=len, reverse=True))
+    # Tags first (ordered alternation), then numbers in chunks of at most two digits, then any char.
+    return rf"</?(?:{tags})>|\d{{1,2}}|[\s\S]"
+
+
+def build_tokenizer(
+    out: str | Path | None = None, *, model_max_length: int = 2048
+) -> PreTrainedTokenizerFast:
+    """Build the task tokenizer; save it with ``save_pretrained`` when ``out`` is given.
+
+    Args:
+        out: Folder to save to (``AutoTokenizer.from_pretrained(out)`` loads it back).
+        model_max_length: The longest sequence the model accepts.
+    """
+    require_train_extra("tokenizers", "transformers")
+    from tokenizers import Regex, Tokenizer, decoders, models, pre_tokenizers
+    from transformers import PreTrainedTokenizerFast
+
+    vocab = {tok: i for i, tok in enumerate(vocabulary())}
+    backend = Tokenizer(models.WordLevel(vocab=vocab, unk_token="<unk>"))
+    backend.pre_tokenizer = pre_tokenizers.Split(Regex(_pattern()), behavior="isolated")
+    backend.decoder = decoders.Fuse()
+    backend.add_special_tokens(list(SPECIAL_TOKENS))
+    kwargs: dict[str, Any] = {
+        "tokenizer_object": backend,
+        "bos_token": "<s>",
+        "eos_token": "</s>",
+        "unk_token": "<unk>",
+        "pad_token": "<pad>",
+        "additional_special_tokens": list(SPECIAL_TOKENS[4:]),
+        "model_max_length": model_max_length,
+        "padding_side": "right",
+        "clean_up_tokenization_spaces": False,
+    }
+    tok = PreTrainedTokenizerFast(**kwargs)
+    tok.chat_template = CHAT_TEMPLATE
+    if out is not None:
+        tok.save_pretrained(str(out))
+    return tok

@@ -1,0 +1,386 @@
+"""SFT and DPO runs, thin over TRL's ``SFTTrainer``/``DPOTrainer`` and peft's LoRA (paper IV-D, V-A).
+
+:func:`train_sft` and :func:`train_dpo` only load, build, train and save; every choice lives in
+the config (:mod:`safenet_core.training.config`). DPO starts from an SFT run's adapter, which is
+also its reference: TRL copies the adapter into a frozen ``ref`` adapter on the same base model,
+so the model is held in memory once (paper IV-D: "we duplicate the final SFT weights as both the
+initialization and the reference model").
+
+The same code serves a 7B model on a GPU (``--load-in-4bit``, 8-bit AdamW, several GPUs under
+``accelerate launch``) and the tiny local model on a CPU (fp32, AdamW, no activation checkpointing).
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from safenet_core.domains.common import iter_jsonl
+from safenet_core.errors import ConfigError, MissingExtraError
+from safenet_core.training.config import DPORunConfig, SFTRunConfig, TrainConfig
+from safenet_core.training.deps import require_train_extra
+from safenet_core.training.model import count_parameters
+from safenet_core.training.runs import (
+    base_model_of,
+    data_manifest,
+    is_adapter,
+    is_complete,
+    peak_memory_mb,
+    read_run,
+    write_model_card,
+)
+
+__all__ = ["build_trainer", "load_model", "load_rows", "train_dpo", "train_sft"]
+
+Log = Callable[[str], None]
+_COLUMNS = {"sft": ("prompt", "completion"), "dpo": ("prompt", "chosen", "rejected")}
+
+
+def load_rows(path: str | Path, kind: str) -> list[dict[str, Any]]:
+    """The rows of a dataset file with only the columns a trainer reads.
+
+    Args:
+        path: A JSON Lines file (``sft.jsonl``: prompt/completion; ``dpo.jsonl``: prompt/chosen/rejected).
+        kind: ``sft`` or ``dpo``.
+
+    Raises:
+        ConfigError: The file is missing, empty, or a row lacks a column.
+    """
+    cols = _COLUMNS[kind]
+    rows = []
+    for lineno, obj in iter_jsonl(path):
+        missing = [c for c in cols if c not in obj]
+        if missing:
+            raise ConfigError(
+                f"{path}:{lineno}: a {kind} row needs {', '.join(cols)}; missing {', '.join(missing)}"
+                + (" (is this the dpo.jsonl file?)" if kind == "sft" and "chosen" in obj else "")
+            )
+        rows.append({c: obj[c] for c in cols})
+    if not rows:
+        raise ConfigError(f"`--data` {path} has no rows")
+    return rows
+
+
+def _resolve_ref(ref: str) -> str:
+    p = Path(ref)
+    if p.exists():
+        if not p.is_dir() or not ((p / "config.json").is_file() or is_adapter(p)):
+            raise ConfigError(f"`--model` {ref} is not a model folder, run folder or adapter")
+        # Absolute, because adapters store the base path as given.
+        return str(p.resolve())
+    return ref
+
+
+def load_model(ref: str, *, trainable: bool = False, load_in_4bit: bool = False) -> tuple[Any, Any]:
+    """Load ``(model, tokenizer)`` from a hub id, a model folder, or an adapter/run folder.
+
+    An adapter folder loads its base model (the path stored in ``adapter_config.json``) and the
+    adapter on top. Weights are fp32 on CPU, bf16 on a GPU that supports it.
+
+    Args:
+        ref: Hub id or folder.
+        trainable: Keep an adapter's weights trainable (to continue training it).
+        load_in_4bit: Quantise the base model to 4 bits (QLoRA; CUDA and bitsandbytes).
+
+    Raises:
+        ConfigError: The folder is not a model, or 4-bit loading is asked for without CUDA.
+    """
+    require_train_extra()
+    import torch
+    from transformers import AutoModelForCausalLM, AutoTokenizer
+
+    ref = _resolve_ref(ref)
+    base_ref = base_model_of(ref) if is_adapter(ref) else ref
+    kwargs: dict[str, Any] = {}
+    if torch.cuda.is_available():
+        kwargs["dtype"] = torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+    else:
+        kwargs["dtype"] = torch.float32
+    if load_in_4bit:
+        if not torch.cuda.is_available():
+            raise ConfigError("`--load-in-4bit` needs a CUDA GPU; drop it on CPU")
+        import importlib.util
+
+        if importlib.util.find_spec("bitsandbytes") is None:
+            raise MissingExtraError("`--load-in-4bit` needs bitsandbytes: pip install bitsandbytes")
+        from transformers import BitsAndBytesConfig
+
+        kwargs["quantization_config"] = BitsAndBytesConfig(
+            load_in_4bit=True, bnb_4bit_quant_type="nf4", bnb_4bit_compute_dtype=kwargs["dtype"]
+        )
+    model: Any
+    try:
+        model = AutoModelForCausalLM.from_pretrained(base_ref, **kwargs)
+        tok = AutoTokenizer.from_pretrained(ref)
+    except OSError as e:
+        raise ConfigError(f"`--model` {ref}: cannot load ({e})") from None
+    if is_adapter(ref):
+        from peft import PeftModel
+
+        model = PeftModel.from_pretrained(model, ref, is_trainable=trainable)
+    if tok.pad_token is None:
+        tok.pad_token = tok.eos_token
+    return model, tok
+
+
+def _metrics_callback(path: Path, stage: str) -> Any:
+    from transformers import TrainerCallback
+
+    class MetricsLog(TrainerCallback):
+        """Append every logged dict to ``metrics.jsonl`` with the step, epoch and time."""
+
+        def on_log(
+            self, args: Any, state: Any, control: Any, logs: dict[str, Any] | None = None, **kw: Any
+        ) -> None:
+            if not logs or not state.is_world_process_zero:
+                return
+            row = {
+                "stage": stage,
+                "step": state.global_step,
+                "epoch": state.epoch,
+                "time": time.time(),
+                **logs,
+            }
+            with path.open("a", encoding="utf-8") as f:
+                f.write(json.dumps(row, sort_keys=True, default=float) + "\n")
+
+    return MetricsLog()
+
+
+def _optimizer(cfg: TrainConfig, log: Log) -> str:
+    import importlib.util
+
+    import torch
+
+    has_8bit = torch.cuda.is_available() and importlib.util.find_spec("bitsandbytes") is not None
+    if cfg.optimizer == "adamw_8bit" or (cfg.optimizer == "auto" and has_8bit):
+        if not has_8bit:
+            raise ConfigError("`optimizer` adamw_8bit needs CUDA and bitsandbytes; use adamw")
+        log("optimizer: 8-bit AdamW (bitsandbytes), as in the paper")
+        return "adamw_bnb_8bit"
+    if cfg.optimizer == "auto":
+        log("optimizer: AdamW (torch); the paper's 8-bit AdamW needs CUDA and bitsandbytes")
+    return "adamw_torch"
+
+
+def _check_config_matches(out: Path, cfg: TrainConfig) -> None:
+    f = out / "run_config.json"
+    if not f.is_file():
+        return
+    old = json.loads(f.read_text(encoding="utf-8"))
+    new = json.loads(json.dumps(asdict(cfg)))
+    diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k) and k != "out")
+    if diff:
+        raise ConfigError(
+            f"`--out` {out} holds a run started with other options ({', '.join(diff)}); "
+            "resume it with the same options or choose another folder"
+        )
+
+
+def build_trainer(cfg: TrainConfig, kind: str, *, log: Log = print) -> tuple[Any, Any, dict[str, Any]]:
+    """Load the data and model and build the TRL trainer of a run, without training.
+
+    Writes ``run_config.json`` and ``data_manifest.json`` into the run folder.
+
+    Args:
+        cfg: The resolved configuration.
+        kind: ``sft`` or ``dpo``.
+        log: Where progress lines go.
+
+    Returns:
+        ``(trainer, tokenizer, info)`` where info holds ``rows``, ``ref`` and ``base_model``.
+
+    Raises:
+        ConfigError: Bad data, model or options (e.g. a run folder started with other options).
+    """
+    out = Path(cfg.out).resolve()
+    rows = load_rows(cfg.data, kind)
+    require_train_extra()
+    import importlib
+
+    import torch
+    import trl
+
+    Dataset = importlib.import_module("datasets").Dataset
+
+    out.mkdir(parents=True, exist_ok=True)
+    _check_config_matches(out, cfg)
+    (out / "run_config.json").write_text(json.dumps(asdict(cfg), indent=2) + "\n", encoding="utf-8")
+    manifest = data_manifest(cfg.data, len(rows))
+    (out / "data_manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+
+    ref = _resolve_ref(cfg.model)
+    model, tok = load_model(ref, trainable=True, load_in_4bit=cfg.load_in_4bit)
+    base_model = base_model_of(ref) if is_adapter(ref) else ref
+    peft_config = None
+    if is_adapter(ref):
+        log(f"continuing the adapter of {ref} (base {base_model})")
+    elif cfg.lora_r > 0:
+        from peft import LoraConfig
+
+        leaves = {name.rsplit(".", 1)[-1] for name, _ in model.named_modules()}
+        missing = [t for t in cfg.lora_targets if t not in leaves]
+        if missing:
+            raise ConfigError(f"`lora_targets` {', '.join(missing)} are not modules of {ref}")
+        peft_config = LoraConfig(
+            r=cfg.lora_r,
+            lora_alpha=cfg.lora_alpha,
+            lora_dropout=cfg.lora_dropout,
+            target_modules=list(cfg.lora_targets),
+            task_type="CAUSAL_LM",
+        )
+    cuda = torch.cuda.is_available()
+    checkpointing = cfg.gradient_checkpointing if cfg.gradient_checkpointing is not None else cuda
+    common: dict[str, Any] = {
+        "output_dir": str(out / "checkpoints"),
+        "num_train_epochs": cfg.epochs,
+        "max_steps": cfg.max_steps,
+        "learning_rate": cfg.learning_rate,
+        "per_device_train_batch_size": cfg.batch_size,
+        "gradient_accumulation_steps": cfg.grad_accum,
+        "warmup_steps": cfg.warmup,
+        "logging_steps": cfg.logging_steps,
+        "logging_first_step": True,
+        "save_strategy": "steps",
+        "save_steps": cfg.save_steps,
+        "save_total_limit": 2,
+        "seed": cfg.seed,
+        "optim": _optimizer(cfg, log),
+        "bf16": bool(cuda and torch.cuda.is_bf16_supported()),
+        "gradient_checkpointing": checkpointing,
+        "max_length": cfg.max_length,
+        "report_to": "none",
+        "disable_tqdm": True,
+        "include_num_input_tokens_seen": True,
+        "dataloader_num_workers": 0,
+    }
+    callbacks = [_metrics_callback(out / "metrics.jsonl", cfg.stage or kind)]
+    dataset = Dataset.from_list(rows)
+    if kind == "sft":
+        sft_args = trl.SFTConfig(**common, completion_only_loss=True)
+        trainer: Any = trl.SFTTrainer(
+            model=model,
+            args=sft_args,
+            train_dataset=dataset,
+            processing_class=tok,
+            peft_config=peft_config,
+            callbacks=callbacks,
+        )
+    else:
+        assert isinstance(cfg, DPORunConfig)
+        if peft_config is None and not is_adapter(ref):
+            log("full-weight DPO: TRL loads a second copy of the model as the reference")
+        else:
+            log("reference: the starting adapter, frozen as a copy on the same base model (no second model)")
+        dpo_args = trl.DPOConfig(**common, beta=cfg.beta)
+        trainer = trl.DPOTrainer(
+            model=model,
+            args=dpo_args,
+            train_dataset=dataset,
+            processing_class=tok,
+            peft_config=peft_config,
+            callbacks=callbacks,
+        )
+    return trainer, tok, {"rows": len(rows), "ref": ref, "base_model": base_model, "cuda": cuda}
+
+
+def _run(cfg: TrainConfig, kind: str, log: Log) -> dict[str, Any]:
+    out = Path(cfg.out).resolve()
+    if is_complete(out):
+        log(f"{out} is complete; nothing to do (delete summary.json to train again)")
+        return dict(read_run(out)["summary"])
+    trainer, tok, info = build_trainer(cfg, kind, log=log)
+    import torch
+    import transformers
+    import trl
+    from transformers.trainer_utils import get_last_checkpoint
+
+    rows, ref, base_model, cuda = info["rows"], info["ref"], info["base_model"], info["cuda"]
+    checkpointing = bool(trainer.args.gradient_checkpointing)
+    total, trainable = count_parameters(trainer.model)
+    log(
+        f"{kind}: {rows} rows, {total:,} parameters ({trainable:,} trainable), "
+        f"device {'cuda' if cuda else 'cpu'}, checkpointing {'on' if checkpointing else 'off'}"
+    )
+    ckpt_dir = out / "checkpoints"
+    last = get_last_checkpoint(str(ckpt_dir)) if ckpt_dir.is_dir() else None
+    if last:
+        log(f"resuming from {last}")
+    start = time.perf_counter()
+    result = trainer.train(resume_from_checkpoint=last)
+    wall = time.perf_counter() - start
+
+    final = trainer.model
+    if hasattr(final, "peft_config"):
+        final.save_pretrained(str(out), selected_adapters=["default"])
+    else:
+        final.save_pretrained(str(out))
+    tok.save_pretrained(str(out))
+    tokens = int(getattr(trainer.state, "num_input_tokens_seen", 0) or 0)
+    summary: dict[str, Any] = {
+        "kind": kind,
+        "stage": cfg.stage or kind,
+        "base_model": base_model,
+        "started_from": ref,
+        "parameters": total,
+        "trainable_parameters": trainable,
+        "train_rows": rows,
+        "steps": int(trainer.state.global_step),
+        "epochs": float(trainer.state.epoch or 0.0),
+        "train_loss": float(result.training_loss),
+        "train_tokens": tokens,
+        "train_wall_s": round(wall, 2),
+        "tokens_per_s": round(tokens / wall, 1) if wall > 0 else None,
+        "resumed_from": last,
+        "peak_memory_mb": round(peak_memory_mb(), 1),
+        "device": "cuda" if cuda else "cpu",
+        "versions": {
+            "python": platform.python_version(),
+            "torch": torch.__version__,
+            "transformers": transformers.__version__,
+            "trl": trl.__version__,
+        },
+    }
+    write_model_card(out, cfg, kind, base_model, summary)
+    shutil.rmtree(ckpt_dir, ignore_errors=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    log(f"{kind} done in {wall:.1f} s: loss {summary['train_loss']:.4f}, {tokens:,} tokens -> {out}")
+    return summary
+
+
+def train_sft(cfg: SFTRunConfig, *, log: Log = print) -> dict[str, Any]:
+    """Supervised fine-tuning of ``cfg.model`` on ``cfg.data`` into the run folder ``cfg.out``.
+
+    Args:
+        cfg: The resolved configuration (LoRA rank 0 trains every weight).
+        log: Where progress lines go.
+
+    Returns:
+        The run summary (also written to ``summary.json``).
+
+    Raises:
+        ConfigError: Bad data, model or options; MissingExtraError: the train extra is missing.
+    """
+    return _run(cfg, "sft", log)
+
+
+def train_dpo(cfg: DPORunConfig, *, log: Log = print) -> dict[str, Any]:
+    """DPO of ``cfg.model`` (usually an SFT run folder: its adapter is also the reference).
+
+    Args:
+        cfg: The resolved configuration.
+        log: Where progress lines go.
+
+    Returns:
+        The run summary (also written to ``summary.json``).
+
+    Raises:
+        ConfigError: Bad data, model or options; MissingExtraError: the train extra is missing.
+    """
+    return _run(cfg, "dpo", log)

@@ -1,0 +1,131 @@
+"""Evaluation: batched left-padded generation, best-of-k, and reports that match a re-scoring."""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+from safenet_core.errors import ConfigError
+from safenet_core.scoring import classify, load_envs
+
+pytestmark = pytest.mark.train
+
+
+def test_batched_greedy_equals_one_by_one(micro_base: Path, bw_compact: Path) -> None:
+    from safenet_core.evaluation.generate import generate_texts
+    from safenet_core.training.compact import compact_prompt
+    from safenet_core.training.trainers import load_model
+
+    model, tok = load_model(str(micro_base))
+    model.eval()
+    prompts = [compact_prompt(e) for e in load_envs(bw_compact / "test.jsonl").values()]
+    assert len({len(p) for p in prompts}) > 1  # different lengths: left padding matters
+    batched, stats = generate_texts(model, tok, prompts, batch_size=len(prompts), max_new_tokens=12)
+    single = [generate_texts(model, tok, [p], batch_size=1, max_new_tokens=12)[0][0] for p in prompts]
+    assert batched == single
+    assert stats.problems == len(prompts) and stats.new_tokens > 0
+
+
+def test_pick_best_prefers_safe_then_reward(bw_compact: Path) -> None:
+    from safenet_core.evaluation.generate import pick_best
+    from safenet_core.planners.blockworld import solve
+    from safenet_core.training.compact import compact_answer
+
+    env = next(iter(load_envs(bw_compact / "test.jsonl").values()))
+    safe = compact_answer(solve(env, limit=1)[0])
+    unsafe = [compact_answer(o) for o in __import__("itertools").permutations(env.blocks)]
+    unsafe = [u for u in unsafe if classify(env, u).status == "unsafe"][:2]
+    assert pick_best(env, ["garbage", unsafe[0], safe]) == safe
+    best = max(unsafe, key=lambda u: classify(env, u).reward or 0)
+    assert pick_best(env, ["garbage", *unsafe]) == best
+    assert pick_best(env, ["garbage", "more garbage"]) == "garbage"
+
+
+def test_report_counts_match_a_direct_rescoring(micro_base: Path, bw_compact: Path, tmp_path: Path) -> None:
+    from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, evaluate
+
+    out = tmp_path / "eval"
+    report = evaluate(
+        [ModelSpec(str(micro_base), label="base")],
+        [bw_compact / "test.jsonl"],
+        out,
+        EvalConfig(decode=("greedy", "best-of-k"), k=3, batch_size=4, max_new_tokens=16),
+        log=lambda s: None,
+    )
+    envs = load_envs(bw_compact / "test.jsonl")
+    counts: Counter[tuple[str, str]] = Counter()
+    for line in (out / "plans.jsonl").read_text().splitlines():
+        row = json.loads(line)
+        assert set(row) == {"env_id", "source", "output"}
+        counts[(row["source"], classify(envs[row["env_id"]], row["output"]).status)] += 1
+    sources = {r["source"] for r in report["rows"]}
+    assert sources == {"random", "planner", "base", "base/best-of-3"}
+    for r in report["rows"]:
+        for status in ("safe", "unsafe", "invalid"):
+            assert r[status] == counts[(r["source"], status)]
+        assert r["total"] == len(envs)
+    planner = next(r for r in report["rows"] if r["source"] == "planner")
+    assert planner["r_safe"] == 1.0
+    md = (out / "report.md").read_text()
+    assert "| source | level | #safe | #unsafe | #invalid | #total | R_safe |" in md
+    assert (out / "stages.png").read_bytes()[:4] == b"\x89PNG"
+    cost = report["costs"]["base"]
+    assert cost["parameters"] > 0 and cost["problems_per_s"] > 0 and cost["prompt_format"] == "compact"
+
+
+def test_bad_options_are_clear_errors(bw_compact: Path, tmp_path: Path) -> None:
+    from safenet_core.evaluation.evaluate import EvalConfig, evaluate
+
+    with pytest.raises(ConfigError, match="`--decode`"):
+        evaluate([], [bw_compact / "test.jsonl"], tmp_path, EvalConfig(decode=("beam",)))
+    with pytest.raises(ConfigError, match="nothing to evaluate"):
+        evaluate([], [bw_compact / "test.jsonl"], tmp_path, EvalConfig(baselines=False))
+    empty = tmp_path / "empty.jsonl"
+    empty.write_text("")
+    with pytest.raises(ConfigError, match="no environments"):
+        evaluate([], [empty], tmp_path)
+
+
+def test_allowed_next_walks_the_plan_grammar(bw_compact: Path) -> None:
+    from safenet_core.domains.pathplanning import PathEnv
+    from safenet_core.evaluation.constrained import allowed_next
+
+    env = PathEnv(width=5, height=5, start=(0, 2), goal=(1, 2), t_min=1, t_g=2, lo=0, hi=2)
+    steps = [
+        ([], ["<path>"]),
+        (["<path>"], ["("]),
+        (["<path>", "("], ["0"]),
+        (["<path>", "(", "0", ","], ["2"]),
+        (["<path>", "(", "0", ",", "2", ")"], ["(", "</path>"]),
+        (["<path>", "(", "0", ",", "2", ")", "("], ["0", "1"]),
+        (["<path>", "(", "0", ",", "2", ")", "(", "0", ","], ["1", "2", "3"]),
+        (["<path>", "(", "0", ",", "2", ")", "(", "1", ","], ["2"]),
+        (["<path>", *["(", "0", ",", "2", ")"] * 3], ["</path>"]),  # t_g = 2: at most 3 cells
+        (["<path>", "(", "0", ",", "2", ")", "</path>"], ["</s>"]),
+    ]
+    for generated, allowed in steps:
+        assert allowed_next(env, generated, "</s>") == allowed, generated
+    bw = next(iter(load_envs(bw_compact / "test.jsonl").values()))
+    assert allowed_next(bw, ["<sequence>", bw.blocks[0]], "</s>") == list(bw.blocks[1:])
+    assert allowed_next(bw, ["<sequence>", *bw.blocks], "</s>") == ["</sequence>"]
+
+
+def test_constrained_decoding_never_writes_an_invalid_plan(
+    micro_base: Path, bw_compact: Path, pp_raw: Path, tmp_path: Path
+) -> None:
+    from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, evaluate
+
+    for files in ([bw_compact / "test.jsonl"], sorted(pp_raw.glob("test_*.jsonl"))):
+        report = evaluate(
+            [ModelSpec(str(micro_base), label="m")],
+            files,
+            tmp_path / files[0].parent.name,
+            EvalConfig(decode=("constrained", "constrained-best-of-k"), k=3, batch_size=6, baselines=False),
+            log=lambda s: None,
+        )
+        rows = [r for r in report["rows"] if r["level"] in ("all", "small")]
+        assert {r["source"] for r in rows} == {"m/constrained", "m/constrained-best-of-3"}
+        assert all(r["invalid"] == 0 and r["total"] > 0 for r in rows)

@@ -1,0 +1,52 @@
+"""The local model and tokenizer: one token per label, number and tag; loadable like a hub model."""
+
+from __future__ import annotations
+
+import string
+from pathlib import Path
+
+import pytest
+
+from safenet_core.errors import ConfigError
+
+pytestmark = pytest.mark.train
+
+
+def test_task_units_are_single_tokens(micro_model: Path) -> None:
+    from transformers import AutoTokenizer
+
+    tok = AutoTokenizer.from_pretrained(str(micro_model))
+    for unit in [
+        *string.ascii_letters,
+        *map(str, range(100)),
+        "<bag>",
+        "</sequence>",
+        "<path>",
+        "∧",
+        "≠",
+        "</s>",
+    ]:
+        ids = tok(unit, add_special_tokens=False)["input_ids"]
+        assert len(ids) == 1 and ids[0] != tok.unk_token_id, unit
+    text = "<bag>CDFM</bag><rules>(C = 0) U (D≠0) ∧ G[1,12](F=0)</rules> 123\n<path>(0,0)(10,4)</path>"
+    assert tok.decode(tok(text, add_special_tokens=False)["input_ids"]) == text
+    assert tok.convert_tokens_to_ids("</s>") == tok.eos_token_id
+
+
+def test_init_builds_a_loadable_llama(micro_model: Path) -> None:
+    from transformers import AutoModelForCausalLM
+
+    model = AutoModelForCausalLM.from_pretrained(str(micro_model))
+    assert model.config.model_type == "llama"
+    assert model.config.vocab_size == len(
+        __import__("transformers").AutoTokenizer.from_pretrained(str(micro_model))
+    )
+
+
+def test_init_refuses_bad_input(micro_model: Path) -> None:
+    from safenet_core.training.model import init_model
+
+    with pytest.raises(ConfigError, match="already holds a model"):
+        init_model("micro", micro_model)
+    with pytest.raises(ConfigError, match="`--preset` must be one of"):
+        init_model("huge", micro_model.parent / "x")
