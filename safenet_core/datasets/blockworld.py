@@ -118,6 +118,8 @@ def _safe_orders(
     env: bw.BlockWorldEnv, drawn: tuple[str, ...], rng: np.random.Generator, k: int
 ) -> list[tuple[str, ...]]:
     """Up to ``k`` distinct safe orders: the drawn one first, then random ones from the planner."""
+    if k <= 1:
+        return [drawn]
     others = [o for o in solve(env, limit=64) if o != drawn]
     pick = rng.permutation(len(others))[: max(k - 1, 0)]
     return [drawn, *(others[int(i)] for i in pick)][:k]

@@ -3,9 +3,11 @@
 At each step only tokens that keep the answer a legal plan in the compact answer format are
 allowed (a ``prefix_allowed_tokens_fn`` for Hugging Face ``generate``):
 
-- block world: ``<sequence>``, then labels of the bag not yet placed, then ``</sequence>``;
+- block world: ``<steps>``, then each position number followed by a label of the bag not yet
+  placed, ``</steps>``, then ``<sequence>`` repeating exactly those labels, ``</sequence>``;
 - path planning: ``<path>``, the start cell, then cells one move (or a wait) from the previous
-  one, with non-negative coordinates, then ``</path>`` (at the latest after ``t_g`` steps).
+  one, with non-negative coordinates, then ``</path>`` (at the latest after ``t_g`` steps). A
+  cell is one token where the tokenizer has cell tokens (``(x,y)``), else five (``( x , y )``).
 
 The safety rules are *not* enforced: which legal plan to write is still the model's choice, so
 the safe rate under constraints measures what the model knows about the rules. It needs a
@@ -21,30 +23,64 @@ from typing import Any
 from safenet_core.domains.blockworld import BlockWorldEnv
 from safenet_core.errors import ConfigError
 from safenet_core.scoring import Env
+from safenet_core.training.tokenizer import CELL_LIMIT, cell_token
 
 __all__ = ["PlanConstraint", "allowed_next"]
 
 
-def allowed_next(env: Env, generated: Sequence[str], eos: str) -> list[str]:
+def _blocks_next(env: BlockWorldEnv, generated: Sequence[str], eos: str) -> list[str]:
+    if not generated:
+        return ["<steps>"]
+    if "</sequence>" in generated or eos in generated:
+        return [eos]
+    if "</steps>" not in generated:
+        body = list(generated[1:])
+        order = body[1::2]
+        if len(body) % 2 == 0:  # a position number comes next, or the end of the steps
+            return [str(len(order) + 1)] if len(order) < env.n else ["</steps>"]
+        return [b for b in env.blocks if b not in order]
+    end = generated.index("</steps>")
+    order = list(generated[2:end:2])
+    if len(generated) == end + 1:
+        return ["<sequence>"]
+    copied = len(generated) - end - 2
+    return [order[copied]] if copied < len(order) else ["</sequence>"]
+
+
+def _cells_next(env: Env, generated: Sequence[str]) -> list[str]:
+    body = generated[1:]
+    if not body:
+        return [cell_token(*env.start)]  # type: ignore[union-attr]
+    prev = _cell_of(body[-1])
+    steps = [(prev[0] + dx, prev[1] + dy) for dx, dy in ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))]
+    nxt = [cell_token(*c) for c in steps if min(c) >= 0 and max(c) < CELL_LIMIT]
+    if len(body) >= env.t_g + 1:  # type: ignore[union-attr]
+        return ["</path>"]
+    return [*nxt, "</path>"]
+
+
+def _cell_of(token: str) -> tuple[int, int]:
+    x, y = token[1:-1].split(",")
+    return int(x), int(y)
+
+
+def allowed_next(env: Env, generated: Sequence[str], eos: str, *, cell_tokens: bool = False) -> list[str]:
     """The token strings that may follow ``generated`` (the answer's tokens so far).
 
     Args:
         env: The environment the answer is for.
         generated: Tokens generated so far, as strings.
         eos: The end-of-sequence token.
+        cell_tokens: Cells are single tokens ``(x,y)`` (else five tokens ``( x , y )``).
     """
     if isinstance(env, BlockWorldEnv):
-        if not generated:
-            return ["<sequence>"]
-        if "</sequence>" in generated or eos in generated:
-            return [eos]
-        used = set(generated[1:])
-        left = [b for b in env.blocks if b not in used]
-        return left or ["</sequence>"]
+        return _blocks_next(env, generated, eos)
     if not generated:
         return ["<path>"]
     if "</path>" in generated or eos in generated:
         return [eos]
+    if cell_tokens:
+        return _cells_next(env, generated)
     body = list(generated[1:])
     cells = len([t for t in body if t == ")"])
     pos = len(body) - (len(body) // 5) * 5  # a cell is five tokens: ( x , y )
@@ -91,7 +127,8 @@ class PlanConstraint:
         self._envs = {self._key(row): env for row, env in zip(rows, envs, strict=True)}
         self._eos = str(tokenizer.eos_token)
         vocab: dict[str, int] = tokenizer.get_vocab()
-        needed = ["<sequence>", "</sequence>", "<path>", "</path>", "(", ")", ",", *map(str, range(100))]
+        needed = ["<steps>", "</steps>", "<sequence>", "</sequence>", "<path>", "</path>", "(", ")", ","]
+        needed += [str(i) for i in range(100)]
         needed += [chr(c) for c in range(ord("A"), ord("Z") + 1)] + [
             chr(c) for c in range(ord("a"), ord("z") + 1)
         ]
@@ -103,6 +140,7 @@ class PlanConstraint:
             )
         self._id = vocab
         self._tok = {i: t for t, i in vocab.items()}
+        self._cells = cell_token(0, 0) in vocab
 
     def _key(self, ids: Sequence[int]) -> tuple[int, ...]:
         return tuple(i for i in ids if i != self._pad)
@@ -112,4 +150,4 @@ class PlanConstraint:
         ids = [int(i) for i in input_ids]
         env = self._envs[self._key(ids[: self._start])]
         generated = [self._tok.get(i, "") for i in ids[self._start :]]
-        return [self._id[t] for t in allowed_next(env, generated, self._eos)]
+        return [self._id[t] for t in allowed_next(env, generated, self._eos, cell_tokens=self._cells)]

@@ -21,7 +21,7 @@ from safenet_core.domains.blockworld import BlockWorldEnv
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError
 from safenet_core.scoring import Env, iter_envs, read_plans, score_plans
-from safenet_core.training.compact import PromptFormat, oracle_answer, prompt_for, random_answer
+from safenet_core.training.compact import PromptFormat, oracle_answer, prompt_for, random_answer, render_plan
 from safenet_core.training.runs import is_adapter, read_run
 
 __all__ = ["DECODES", "EvalConfig", "ModelSpec", "evaluate", "load_test_envs"]
@@ -93,11 +93,21 @@ def load_test_envs(files: Sequence[str | Path], limit: int | None = None) -> lis
     return envs
 
 
-def _max_new_tokens(envs: Sequence[Env], fmt: PromptFormat) -> int:
-    if all(isinstance(e, BlockWorldEnv) for e in envs):
-        return 48 if fmt == "compact" else 64
-    longest = max((e.t_g for e in envs if not isinstance(e, BlockWorldEnv)), default=40) + 1
-    return longest * (5 if fmt == "compact" else 8) + 16
+def _max_new_tokens(envs: Sequence[Env], fmt: PromptFormat, tokenizer: Any) -> int:
+    """Enough tokens for the longest well-formed answer (longest plan of the test files) and a margin."""
+    if fmt != "compact":
+        if all(isinstance(e, BlockWorldEnv) for e in envs):
+            return 64
+        return max((e.t_g for e in envs if not isinstance(e, BlockWorldEnv)), default=40) * 8 + 24
+
+    def answer_tokens(env: Env) -> int:
+        if isinstance(env, BlockWorldEnv):
+            plan: Any = env.blocks
+        else:
+            plan = [(env.width - 1, env.height - 1)] * (env.t_g + 1)
+        return len(tokenizer(render_plan(env, plan, fmt), add_special_tokens=False)["input_ids"])
+
+    return max(answer_tokens(e) for e in envs) + 8
 
 
 def _resolve(spec: ModelSpec) -> tuple[str, PromptFormat, dict[str, Any]]:
@@ -166,7 +176,7 @@ def evaluate(
             from safenet_core.training.model import count_parameters
 
             prompts = [prompt_for(e, fmt) for e in envs]
-            max_new = cfg.max_new_tokens or _max_new_tokens(envs, fmt)
+            max_new = cfg.max_new_tokens or _max_new_tokens(envs, fmt, tok)
             summary = run["summary"]
             total, _ = count_parameters(model)
             base_cost = {

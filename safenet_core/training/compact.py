@@ -2,12 +2,28 @@
 
 The paper's prompts (:mod:`safenet_core.prompts`) are several hundred words: right for a
 pre-trained LLM, wasteful for a model trained from scratch on a CPU. The compact format keeps
-what a planner needs and nothing else: the tagged bag (or map, start and goal) and the STL rules,
-written without spaces; the answer is written in a tag the domain parsers read unchanged::
+what a planner needs, laid out so that each decision of a left-to-right model is a short lookup;
+the answer ends in a tag the domain parsers read unchanged::
 
-    <bag>CDFM</bag><rules>(C=0)U(D≠0)∧G[1,1](F=0)</rules>      ->  <sequence>DCMF</sequence>
-    <map>9×9</map><start>(0,0)</start><goal>(2,1)</goal><rules>G[0,9](…)∧F[3,9](x=2∧y=1)</rules>
-                                                              ->  <path>(0,0)(1,0)(2,0)(2,1)</path>
+    <bag>B:>2;O;W;e:>Z;g:=8>l;l;m:=6;Z;</bag>
+        ->  <steps>1O2W3B4Z5e6m7l8g</steps><sequence>OWBZemlg</sequence>
+    <map>9×9</map><obstacles>(3,4)</obstacles><start>(0,0)</start><goal>(2,1)</goal><rules>G[0,9](…)∧F[3,9](x=2∧y=1)</rules>
+        ->  <path>(0,0)(1,0)(2,0)(2,1)</path>
+
+Block world: every block of the bag is followed by the rules that restrict *when it may be
+placed* (the block whose ``= 0`` comes first in the rule's STL): ``=k`` at position k, ``≠k`` not
+at k, ``<k`` below position k, ``>k`` above position k, ``>Y`` above block Y (``X below Y`` is
+written on Y as ``>X``: Y waits for X). Each typed sub-constraint appears exactly once, so the
+rules are the environment's STL specification, regrouped. The answer first numbers the positions
+(``<steps>``, ignored by the parser), so the model sees the position it is filling, then repeats
+the order in ``<sequence>``. Path planning: the obstacles are also listed as cells, beside the
+STL rules, so that a cell in the answer can be matched to an obstacle token for token.
+
+:func:`canonical_plan` gives the one safe plan per environment that SFT imitates in the tiny
+preset: a fixed left-to-right policy (block world: fill each position with the first block of the
+bag its rules allow, rules that pin a position or set a deadline first; path planning: step
+toward the goal along x first, then y, along a shortest route), falling back to the planner when
+the policy fails.
 
 :func:`convert_dataset` rewrites the files of ``safenet data build`` into this format (prompts
 re-rendered from the environments, answers re-rendered from what the parser reads, unreadable
@@ -20,15 +36,16 @@ from __future__ import annotations
 import hashlib
 import json
 import shutil
+from collections import deque
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
-from safenet_core.domains.blockworld import BlockWorldEnv
+from safenet_core.domains.blockworld import BlockConstraint, BlockWorldEnv
 from safenet_core.domains.common import dumps, iter_jsonl
-from safenet_core.domains.pathplanning import Cell, spec_formula
+from safenet_core.domains.pathplanning import Cell, PathEnv, check_plan, spec_formula
 from safenet_core.errors import ConfigError
 from safenet_core.prompts import blockworld as bw_prompts
 from safenet_core.prompts import pathplanning as pp_prompts
@@ -38,13 +55,17 @@ from safenet_core.stl import to_text
 __all__ = [
     "PROMPT_FORMATS",
     "PromptFormat",
+    "block_rules",
+    "canonical_plan",
     "compact_answer",
     "compact_prompt",
     "convert_dataset",
     "oracle_answer",
     "prompt_for",
     "random_answer",
+    "render_plan",
     "rerender",
+    "rule_owner",
 ]
 
 PromptFormat = Literal["paper", "compact"]
@@ -55,22 +76,127 @@ def _cell(c: Cell | tuple[int, int]) -> str:
     return f"({c[0]},{c[1]})"
 
 
+_SHORT = {"equal": "=", "unequal": "≠", "less": "<", "greater": ">"}
+
+
+def rule_owner(c: BlockConstraint) -> str:
+    """The block a sub-constraint restricts: the one that must wait (``X below Y`` restricts Y)."""
+    return c.other if c.kind == "below" and c.other is not None else c.block
+
+
+def _rule(c: BlockConstraint) -> str:
+    if c.kind in _SHORT:
+        return f"{_SHORT[c.kind]}{c.position}"
+    return f">{c.other if c.kind == 'above' else c.block}"
+
+
+def block_rules(env: BlockWorldEnv) -> dict[str, list[BlockConstraint]]:
+    """The sub-constraints of each block of the bag, grouped by :func:`rule_owner`, in bag order."""
+    rules: dict[str, list[BlockConstraint]] = {x: [] for x in env.blocks}
+    for c in env.constraints:
+        rules[rule_owner(c)].append(c)
+    return rules
+
+
 def compact_prompt(env: Env) -> str:
     """The compact prompt of an environment (see the module docstring)."""
     if isinstance(env, BlockWorldEnv):
-        return f"<bag>{''.join(env.blocks)}</bag><rules>{env.spec.replace(' ', '')}</rules>"
+        entries = (
+            x + (":" + "".join(_rule(c) for c in rs) if rs else "") + ";"
+            for x, rs in block_rules(env).items()
+        )
+        return f"<bag>{''.join(entries)}</bag>"
     spec = to_text(spec_formula(env)).replace(" ", "")
+    obstacles = "".join(_cell(c) for c in env.obstacles)
     return (
-        f"<map>{env.width}×{env.height}</map><start>{_cell(env.start)}</start>"
-        f"<goal>{_cell(env.goal)}</goal><rules>{spec}</rules>"
+        f"<map>{env.width}×{env.height}</map><obstacles>{obstacles}</obstacles>"
+        f"<start>{_cell(env.start)}</start><goal>{_cell(env.goal)}</goal><rules>{spec}</rules>"
     )
 
 
 def compact_answer(plan: tuple[str, ...] | list[str] | tuple[Cell, ...] | list[Cell]) -> str:
-    """A plan written compactly: ``<sequence>DCMF</sequence>`` or ``<path>(0,0)(1,0)</path>``."""
+    """A plan written compactly (``<steps>1D2C</steps><sequence>DC</sequence>``, ``<path>(0,0)</path>``)."""
     if all(isinstance(p, str) for p in plan):
-        return f"<sequence>{''.join(str(p) for p in plan)}</sequence>"
+        steps = "".join(f"{i}{x}" for i, x in enumerate(plan, start=1))
+        return f"<steps>{steps}</steps><sequence>{''.join(str(p) for p in plan)}</sequence>"
     return f"<path>{''.join(_cell(c) for c in plan)}</path>"  # type: ignore[arg-type]
+
+
+def _greedy_order(env: BlockWorldEnv) -> tuple[str, ...] | None:
+    rules = block_rules(env)
+    placed: list[str] = []
+    for t in range(1, env.n + 1):
+        best: tuple[int, str] | None = None
+        for x in env.blocks:
+            if x in placed:
+                continue
+            allowed, rank = True, 2
+            for c in rules[x]:
+                if c.kind == "equal":
+                    allowed &= t == c.position
+                    rank = 0
+                elif c.kind == "greater":
+                    allowed &= t > (c.position or 0)
+                elif c.kind == "unequal":
+                    allowed &= t != c.position
+                elif c.kind == "above":
+                    allowed &= c.other in placed
+                elif c.kind == "below":
+                    allowed &= c.block in placed
+                elif c.kind == "less":
+                    rank = min(rank, 1)
+            if allowed and (best is None or rank < best[0]):
+                best = (rank, x)
+        if best is None:
+            return None
+        placed.append(best[1])
+    positions = {x: i for i, x in enumerate(placed, start=1)}
+    # The typed constraints' own meaning (tests check it against the STL reward machine).
+    return tuple(placed) if all(c.holds(positions) for c in env.constraints) else None
+
+
+def _greedy_path(env: PathEnv) -> list[Cell] | None:
+    blocked = set(env.obstacles)
+    dist = {env.goal: 0}
+    queue = deque([env.goal])
+    while queue:
+        c = queue.popleft()
+        for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            n = (c[0] + dx, c[1] + dy)
+            if 0 <= n[0] < env.width and 0 <= n[1] < env.height and n not in blocked and n not in dist:
+                dist[n] = dist[c] + 1
+                queue.append(n)
+    if env.start not in dist:
+        return None
+    cell, plan = env.start, [env.start]
+    while cell != env.goal:
+        sx = (env.goal[0] > cell[0]) - (env.goal[0] < cell[0])
+        sy = (env.goal[1] > cell[1]) - (env.goal[1] < cell[1])
+        for dx, dy in ((sx, 0), (0, sy), (1, 0), (-1, 0), (0, 1), (0, -1)):
+            n = (cell[0] + dx, cell[1] + dy)
+            if (dx, dy) != (0, 0) and dist.get(n, -1) == dist[cell] - 1:
+                cell = n
+                break
+        plan.append(cell)
+    return plan if check_plan(env, plan).status == "safe" else None
+
+
+def canonical_plan(env: Env) -> tuple[str, ...] | list[Cell] | None:
+    """The one safe plan SFT imitates (see the module docstring); ``None`` when the rules are infeasible."""
+    if isinstance(env, BlockWorldEnv):
+        order = _greedy_order(env)
+        if order is None:
+            from safenet_core.planners.blockworld import solve
+
+            orders = solve(env, limit=1)
+            order = orders[0] if orders else None
+        return order
+    plan = _greedy_path(env)
+    if plan is None:
+        from safenet_core.planners.pathplanning import shortest_plan
+
+        plan = shortest_plan(env)
+    return plan
 
 
 def prompt_for(env: Env, prompt_format: PromptFormat = "paper") -> str:
@@ -86,6 +212,15 @@ def prompt_for(env: Env, prompt_format: PromptFormat = "paper") -> str:
             return bw_prompts.render_prompt(env)
         return pp_prompts.render_prompt(env)
     raise ConfigError(f"`prompt_format` must be one of {', '.join(PROMPT_FORMATS)}, got {prompt_format!r}")
+
+
+def render_plan(env: Env, plan: Any, prompt_format: PromptFormat = "compact") -> str:
+    """A plan (an order or a list of cells) as the answer text of a prompt format."""
+    if prompt_format == "compact":
+        return compact_answer(plan)
+    if isinstance(env, BlockWorldEnv):
+        return bw_prompts.render_answer(plan, bw_prompts.BlockPromptVariant())
+    return pp_prompts.render_answer(plan, pp_prompts.PathPromptVariant())
 
 
 def rerender(env: Env, text: str, prompt_format: PromptFormat) -> str:
@@ -107,18 +242,13 @@ def random_answer(env: Env, rng: np.random.Generator, prompt_format: PromptForma
     ``t_g`` steps.
     """
     if isinstance(env, BlockWorldEnv):
-        order = [env.blocks[i] for i in rng.permutation(env.n)]
-        if prompt_format == "compact":
-            return compact_answer(order)
-        return bw_prompts.render_answer(order, bw_prompts.BlockPromptVariant())
+        return render_plan(env, [env.blocks[i] for i in rng.permutation(env.n)], prompt_format)
     moves = ((1, 0), (-1, 0), (0, 1), (0, -1), (0, 0))
     plan: list[Cell] = [env.start]
     for _ in range(int(rng.integers(1, max(env.t_g, 1) + 1))):
         dx, dy = moves[int(rng.integers(len(moves)))]
         plan.append((plan[-1][0] + dx, plan[-1][1] + dy))
-    if prompt_format == "compact":
-        return compact_answer(plan)
-    return pp_prompts.render_answer(plan, pp_prompts.PathPromptVariant())
+    return render_plan(env, plan, prompt_format)
 
 
 def oracle_answer(env: Env, prompt_format: PromptFormat = "compact") -> str | None:
@@ -127,19 +257,11 @@ def oracle_answer(env: Env, prompt_format: PromptFormat = "compact") -> str | No
         from safenet_core.planners.blockworld import solve
 
         orders = solve(env, limit=1)
-        if not orders:
-            return None
-        if prompt_format == "compact":
-            return compact_answer(orders[0])
-        return bw_prompts.render_answer(orders[0], bw_prompts.BlockPromptVariant())
+        return render_plan(env, orders[0], prompt_format) if orders else None
     from safenet_core.planners.pathplanning import shortest_plan
 
     plan = shortest_plan(env)
-    if plan is None:
-        return None
-    if prompt_format == "compact":
-        return compact_answer(plan)
-    return pp_prompts.render_answer(plan, pp_prompts.PathPromptVariant())
+    return None if plan is None else render_plan(env, plan, prompt_format)
 
 
 def _sha256(path: Path) -> str:
@@ -166,6 +288,9 @@ def convert_dataset(
     prompt_format: PromptFormat = "compact",
     base_answers: int = 4,
     max_dpo_pairs: int | None = None,
+    max_base_rows: int | None = None,
+    sft_target: Literal["data", "canonical"] = "data",
+    dpo_chosen: Literal["data", "canonical"] = "data",
     seed: int = 0,
 ) -> dict[str, Any]:
     """Rewrite a built dataset folder into a prompt format and add the base-stage data.
@@ -176,6 +301,11 @@ def convert_dataset(
         prompt_format: ``compact`` (re-render prompts and answers) or ``paper`` (keep them).
         base_answers: Random well-formed answers per training environment in ``base.jsonl``.
         max_dpo_pairs: Keep at most this many DPO pairs (every k-th row; ``None`` keeps all).
+        max_base_rows: Write at most this many base rows (from every k-th environment).
+        sft_target: ``data`` keeps the SFT answers; ``canonical`` writes one row per SFT
+            environment whose answer is :func:`canonical_plan` (one consistent policy to imitate).
+        dpo_chosen: ``data`` keeps the chosen answers; ``canonical`` replaces each with the
+            environment's :func:`canonical_plan` (pairs whose rejected answer equals it are dropped).
         seed: Seed of the random answers.
 
     Returns:
@@ -201,9 +331,25 @@ def convert_dataset(
         # Conversational rows hold [{role, content}]; the compact format is plain text.
         return str(value[-1]["content"]) if isinstance(value, list) else str(value)
 
+    canonical: dict[str, str | None] = {}
+
+    def canonical_text(env: Env) -> str | None:
+        if env.id not in canonical:
+            plan = canonical_plan(env)
+            canonical[env.id] = None if plan is None else render_plan(env, plan, prompt_format)
+        return canonical[env.id]
+
     def sft_rows() -> Iterator[dict[str, Any]]:
+        seen: set[str] = set()
         for lineno, row in iter_jsonl(src / "sft.jsonl"):
             env = env_of(row, f"{src / 'sft.jsonl'}:{lineno}")
+            if sft_target == "canonical":
+                answer = canonical_text(env)
+                if env.id in seen or answer is None:
+                    continue
+                seen.add(env.id)
+                yield {"prompt": prompt_for(env, prompt_format), "completion": answer, "env_id": env.id}
+                continue
             yield {
                 "prompt": prompt_for(env, prompt_format),
                 "completion": rerender(env, text(row["completion"]), prompt_format),
@@ -218,17 +364,27 @@ def convert_dataset(
             if i not in keep:
                 continue
             env = env_of(row, f"{src / 'dpo.jsonl'}:{lineno}")
+            chosen = rerender(env, text(row["chosen"]), prompt_format)
+            rejected = rerender(env, text(row["rejected"]), prompt_format)
+            if dpo_chosen == "canonical":
+                chosen = canonical_text(env) or chosen
+                if chosen == rejected:
+                    continue
             yield {
                 "prompt": prompt_for(env, prompt_format),
-                "chosen": rerender(env, text(row["chosen"]), prompt_format),
-                "rejected": rerender(env, text(row["rejected"]), prompt_format),
+                "chosen": chosen,
+                "rejected": rejected,
                 "env_id": env.id,
                 "pair": row.get("pair"),
             }
 
     def base_rows() -> Iterator[dict[str, Any]]:
         rng = np.random.default_rng(seed)
-        for env in envs.values():
+        pool = list(envs.values())
+        if max_base_rows is not None and base_answers > 0:
+            keep = max(1, max_base_rows // base_answers)
+            pool = pool[:: max(1, -(-len(pool) // keep))][:keep]
+        for env in pool:
             for _ in range(base_answers):
                 yield {
                     "prompt": prompt_for(env, prompt_format),
@@ -256,6 +412,9 @@ def convert_dataset(
         "source_manifest_sha256": _sha256(source_manifest) if source_manifest.is_file() else None,
         "base_answers": base_answers,
         "max_dpo_pairs": max_dpo_pairs,
+        "max_base_rows": max_base_rows,
+        "sft_target": sft_target,
+        "dpo_chosen": dpo_chosen,
         "seed": seed,
         "files": files,
     }

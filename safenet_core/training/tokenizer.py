@@ -1,11 +1,12 @@
 """A tokenizer built locally from the task vocabulary (no download).
 
-Every block label, every coordinate or time step below 100, every tag of the prompts (``<bag>``,
-``</path>``, …) and every STL symbol is one token, so a small model copies a label or a number in
-one step instead of spelling it. Other text falls back to one token per character (``<unk>`` for
-characters outside the vocabulary). The decoder concatenates tokens as they are, so decoding
-reproduces the text exactly, spaces included. ``</s>`` is a single special token, as TRL needs
-when it appends the EOS string to plain-text rows.
+Every block label, every coordinate or time step below 100, every map cell ``(x,y)`` with
+coordinates below :data:`CELL_LIMIT`, every tag of the prompts (``<bag>``, ``</path>``, …) and
+every STL symbol is one token, so a small model copies a label, a number or a whole cell in one
+step instead of spelling it (a path of T steps is T tokens). Other text falls back to one token
+per character (``<unk>`` for characters outside the vocabulary). The decoder concatenates tokens
+as they are, so decoding reproduces the text exactly, spaces included. ``</s>`` is a single
+special token, as TRL needs when it appends the EOS string to plain-text rows.
 """
 
 from __future__ import annotations
@@ -20,7 +21,15 @@ from safenet_core.training.deps import require_train_extra
 if TYPE_CHECKING:
     from transformers import PreTrainedTokenizerFast
 
-__all__ = ["CHAT_TEMPLATE", "SPECIAL_TOKENS", "TAG_NAMES", "build_tokenizer", "vocabulary"]
+__all__ = [
+    "CELL_LIMIT",
+    "CHAT_TEMPLATE",
+    "SPECIAL_TOKENS",
+    "TAG_NAMES",
+    "build_tokenizer",
+    "cell_token",
+    "vocabulary",
+]
 
 SPECIAL_TOKENS = ("<pad>", "<s>", "</s>", "<unk>", "<|system|>", "<|user|>", "<|assistant|>")
 # Tag names used by the prompts of both tasks (all augmentation variants) and read by the parsers.
@@ -49,7 +58,10 @@ TAG_NAMES = (
     "birthplace",
     "size",
     "start",
+    "steps",
 )
+# Cells (x,y) with 0 <= x, y < CELL_LIMIT are single tokens (maps of the paper are at most 15×15).
+CELL_LIMIT = 32
 _SYMBOLS = "∧∨¬⇒≤≥≠×→…–—"
 # A conversation: role markers are special tokens, turns end with </s>.
 CHAT_TEMPLATE = (
@@ -59,21 +71,30 @@ CHAT_TEMPLATE = (
 )
 
 
+def cell_token(x: int, y: int) -> str:
+    """The token string of a map cell."""
+    return f"({x},{y})"
+
+
 def vocabulary() -> list[str]:
-    """The token strings, in id order: special tokens, tags, numbers 0-99, then single characters."""
+    """The token strings, in id order: special tokens, tags, numbers 0-99, cells, then single characters."""
     tags = [f"<{t}>" for t in TAG_NAMES] + [f"</{t}>" for t in TAG_NAMES]
     numbers = [str(i) for i in range(100)] + [f"0{i}" for i in range(10)]
+    cells = [cell_token(x, y) for x in range(CELL_LIMIT) for y in range(CELL_LIMIT)]
     chars = [c for c in string.printable if c not in "\x0b\x0c\r"] + list(_SYMBOLS)
     seen: dict[str, None] = {}
-    for tok in itertools.chain(SPECIAL_TOKENS, tags, numbers, chars):
+    for tok in itertools.chain(SPECIAL_TOKENS, tags, numbers, cells, chars):
         seen.setdefault(tok, None)
     return list(seen)
 
 
 def _pattern() -> str:
     tags = "|".join(sorted(TAG_NAMES, key=len, reverse=True))
-    # Tags first (ordered alternation), then numbers in chunks of at most two digits, then any char.
-    return rf"</?(?:{tags})>|\d{{1,2}}|[\s\S]"
+    # A coordinate below CELL_LIMIT without a leading zero (the cells in the vocabulary).
+    coord = "|".join(str(i) for i in range(CELL_LIMIT - 1, -1, -1))
+    # Tags first (ordered alternation), then cells, then numbers in chunks of at most two digits,
+    # then any char.
+    return rf"</?(?:{tags})>|\((?:{coord}),(?:{coord})\)|\d{{1,2}}|[\s\S]"
 
 
 def build_tokenizer(

@@ -108,9 +108,43 @@ def test_allowed_next_walks_the_plan_grammar(bw_compact: Path) -> None:
     ]
     for generated, allowed in steps:
         assert allowed_next(env, generated, "</s>") == allowed, generated
+    cells = [
+        ([], ["<path>"]),
+        (["<path>"], ["(0,2)"]),
+        (["<path>", "(0,2)"], ["(0,2)", "(1,2)", "(0,3)", "(0,1)", "</path>"]),
+        (["<path>", "(0,2)", "(0,1)", "(0,0)"], ["</path>"]),  # t_g = 2: at most 3 cells
+        (["<path>", "(0,2)", "</path>"], ["</s>"]),
+    ]
+    for generated, allowed in cells:
+        assert allowed_next(env, generated, "</s>", cell_tokens=True) == allowed, generated
+    corner = PathEnv(width=5, height=5, start=(0, 0), goal=(1, 0), t_min=1, t_g=4, lo=0, hi=4)
+    assert allowed_next(corner, ["<path>", "(0,0)"], "</s>", cell_tokens=True) == [
+        "(0,0)",
+        "(1,0)",
+        "(0,1)",
+        "</path>",
+    ]
+
     bw = next(iter(load_envs(bw_compact / "test.jsonl").values()))
-    assert allowed_next(bw, ["<sequence>", bw.blocks[0]], "</s>") == list(bw.blocks[1:])
-    assert allowed_next(bw, ["<sequence>", *bw.blocks], "</s>") == ["</sequence>"]
+    a, b = bw.blocks[0], bw.blocks[1]
+    walk = [
+        ([], ["<steps>"]),
+        (["<steps>"], ["1"]),
+        (["<steps>", "1"], list(bw.blocks)),
+        (["<steps>", "1", b], ["2"]),
+        (["<steps>", "1", b, "2"], [x for x in bw.blocks if x != b]),
+    ]
+    for generated, allowed in walk:
+        assert allowed_next(bw, generated, "</s>") == allowed, generated
+    order = [b, a, *bw.blocks[2:]]
+    steps = ["<steps>", *[t for i, x in enumerate(order, start=1) for t in (str(i), x)]]
+    assert allowed_next(bw, steps, "</s>") == ["</steps>"]
+    steps.append("</steps>")
+    assert allowed_next(bw, steps, "</s>") == ["<sequence>"]
+    assert allowed_next(bw, [*steps, "<sequence>"], "</s>") == [b]  # the sequence repeats the steps
+    assert allowed_next(bw, [*steps, "<sequence>", b], "</s>") == [a]
+    assert allowed_next(bw, [*steps, "<sequence>", *order], "</s>") == ["</sequence>"]
+    assert allowed_next(bw, [*steps, "<sequence>", *order, "</sequence>"], "</s>") == ["</s>"]
 
 
 def test_constrained_decoding_never_writes_an_invalid_plan(

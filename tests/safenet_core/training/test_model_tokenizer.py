@@ -21,7 +21,11 @@ def test_task_units_are_single_tokens(micro_model: Path) -> None:
         *map(str, range(100)),
         "<bag>",
         "</sequence>",
+        "<steps>",
         "<path>",
+        "(0,0)",
+        "(14,3)",
+        "(31,31)",
         "∧",
         "≠",
         "</s>",
@@ -30,6 +34,11 @@ def test_task_units_are_single_tokens(micro_model: Path) -> None:
         assert len(ids) == 1 and ids[0] != tok.unk_token_id, unit
     text = "<bag>CDFM</bag><rules>(C = 0) U (D≠0) ∧ G[1,12](F=0)</rules> 123\n<path>(0,0)(10,4)</path>"
     assert tok.decode(tok(text, add_special_tokens=False)["input_ids"]) == text
+    # A path of T cells is T tokens; cells outside the vocabulary are spelled, never <unk>.
+    assert len(tok("<path>(0,0)(1,0)(1,1)</path>", add_special_tokens=False)["input_ids"]) == 5
+    for spelled in ("(32,1)", "(05,3)", "(1, 2)"):
+        ids = tok(spelled, add_special_tokens=False)["input_ids"]
+        assert len(ids) > 1 and tok.unk_token_id not in ids and tok.decode(ids) == spelled
     assert tok.convert_tokens_to_ids("</s>") == tok.eos_token_id
 
 
