@@ -70,6 +70,11 @@ class DPORunConfig(TrainConfig):
     epochs: float = _f(1.2, "training epochs; fractions are allowed")
     learning_rate: float = _f(8e-8, "peak learning rate")
     beta: float = _f(0.2, "DPO β: how far the policy may move from the reference")
+    sft_weight: float = _f(
+        0.0,
+        "weight of an SFT (negative log-likelihood) loss on the chosen answers added to the DPO loss "
+        "(0: the paper's pure DPO); keeps DPO from lowering the chosen answers along with the rejected",
+    )
 
 
 C = TypeVar("C", bound=TrainConfig)
@@ -151,3 +156,5 @@ def _validate(cfg: TrainConfig) -> None:
         raise ConfigError(f"`prompt_format` must be paper or compact, got {cfg.prompt_format!r}")
     if isinstance(cfg, DPORunConfig) and cfg.beta <= 0:
         raise ConfigError(f"`beta` must be positive, got {cfg.beta}")
+    if isinstance(cfg, DPORunConfig) and cfg.sft_weight < 0:
+        raise ConfigError(f"`sft_weight` must be >= 0, got {cfg.sft_weight}")

@@ -1,0 +1,152 @@
+"""Preference pairs from a model's own samples, labelled by the reward machine (paper IV-C).
+
+The paper builds D_DPO from "multiple sources": trajectories several models generated, the
+pre-trained one among them, classified safe / unsafe / invalid by the reward machine and paired
+(safe over unsafe and invalid, unsafe over invalid). :func:`sample_pairs` adds the model being
+fine-tuned as one such source: it samples ``k`` answers per D_DPO environment from the SFT
+stage, classifies each, and pairs the environment's safe answer (:func:`~safenet_core.training.
+compact.canonical_plan`, else a safe sample) with every distinct unsafe or invalid sample (and,
+if asked, each unsafe sample with every invalid one). Those are exactly the mistakes the SFT
+model still makes, which is where a preference step has something to teach.
+
+With ``cut=True`` a rejected answer ends one token after it leaves the chosen answer: the shared
+prefix cancels in DPO's log-ratio, so the loss pushes down exactly the wrong decision instead of
+every later token of a sequence that is well-formed after it (measured on the tiny block-world
+model: whole rejected sequences taught it to write blocks outside the bag).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from safenet_core.domains.common import dumps
+from safenet_core.errors import ConfigError
+from safenet_core.scoring import Env, classify
+from safenet_core.training.compact import PromptFormat, canonical_plan, prompt_for, render_plan
+
+__all__ = ["sample_pairs"]
+
+_PAIRS = ("safe>unsafe", "safe>invalid", "unsafe>invalid")
+
+
+def sample_pairs(
+    model_ref: str,
+    envs: Sequence[Env],
+    out: str | Path,
+    *,
+    k: int = 4,
+    temperature: float = 1.0,
+    batch_size: int = 64,
+    prompt_format: PromptFormat = "compact",
+    pairs: Sequence[str] = ("safe>unsafe", "safe>invalid"),
+    cut: bool = True,
+    seed: int = 0,
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Sample ``k`` answers per environment from a model and write DPO pairs to ``out``.
+
+    Args:
+        model_ref: A model or run folder (an SFT run).
+        envs: The D_DPO environments.
+        out: JSON Lines file to write (``prompt``, ``chosen``, ``rejected``, ``env_id``, ``pair``).
+        k: Samples per environment.
+        temperature: Sampling temperature.
+        batch_size: Sequences per ``generate`` call (``batch_size // k`` prompts).
+        prompt_format: Format of the prompts and answers.
+        pairs: Which pairs to write: any of ``safe>unsafe``, ``safe>invalid``, ``unsafe>invalid``.
+        cut: End each rejected answer one token after it leaves the chosen one.
+        seed: Seed of the sampling.
+        log: Where the summary line goes.
+
+    Returns:
+        Counts: samples by class and pairs by kind.
+
+    Raises:
+        ConfigError: No environments, ``k`` below 1 or an unknown pair kind.
+    """
+    unknown = [p for p in pairs if p not in _PAIRS]
+    if unknown or not pairs:
+        raise ConfigError(f"`pairs` must be among {', '.join(_PAIRS)}, got {', '.join(pairs) or 'none'}")
+    if not envs:
+        raise ConfigError("no environments to sample preference pairs for")
+    if k < 1:
+        raise ConfigError(f"`k` must be at least 1, got {k}")
+    from safenet_core.evaluation.generate import generate_texts
+    from safenet_core.training.trainers import load_model
+
+    model, tok = load_model(model_ref)
+    model.eval()
+    prompts = [prompt_for(e, prompt_format) for e in envs]
+    longest = max(len(tok(render_plan(e, _longest(e), prompt_format))["input_ids"]) for e in envs) + 8
+    samples, stats = generate_texts(
+        model,
+        tok,
+        prompts,
+        batch_size=max(1, batch_size // k),
+        max_new_tokens=longest,
+        num_samples=k,
+        temperature=temperature,
+        seed=seed,
+    )
+    counts = {"safe": 0, "unsafe": 0, "invalid": 0}
+    written = dict.fromkeys(pairs, 0)
+
+    def decisive(chosen: str, rejected: str) -> str:
+        a = tok(chosen, add_special_tokens=False)["input_ids"]
+        b = tok(rejected, add_special_tokens=False)["input_ids"]
+        i = next((i for i, (x, y) in enumerate(zip(a, b, strict=False)) if x != y), min(len(a), len(b)))
+        return str(tok.decode(b[: i + 1]))
+
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with out.open("w", encoding="utf-8") as f:
+        for env, prompt, answers in zip(envs, prompts, samples, strict=True):
+            by_class: dict[str, dict[str, None]] = {"safe": {}, "unsafe": {}, "invalid": {}}
+            for text in answers:
+                status = classify(env, text).status
+                counts[status] += 1
+                by_class[status].setdefault(text, None)
+            plan = canonical_plan(env)
+            best = (
+                render_plan(env, plan, prompt_format)
+                if plan is not None
+                else next(iter(by_class["safe"]), None)
+            )
+            groups = [
+                ("safe>unsafe", [best], by_class["unsafe"]),
+                ("safe>invalid", [best], by_class["invalid"]),
+            ]
+            groups.append(("unsafe>invalid", list(by_class["unsafe"]), by_class["invalid"]))
+            for kind, winners, losers in groups:
+                if kind not in written:
+                    continue
+                for chosen in winners:
+                    if chosen is None:
+                        continue
+                    rows = {decisive(chosen, r) if cut else r: r for r in losers}
+                    for rejected in rows:
+                        if rejected == chosen:
+                            continue
+                        row = {
+                            "prompt": prompt,
+                            "chosen": chosen,
+                            "rejected": rejected,
+                            "env_id": env.id,
+                            "pair": kind,
+                        }
+                        f.write(dumps(row) + "\n")
+                        written[kind] += 1
+    summary = {"samples": counts, "pairs": written, "cut": cut, "gen_wall_s": round(stats.wall_s, 1), "k": k}
+    log("on-policy pairs: " + json.dumps(summary))
+    return summary
+
+
+def _longest(env: Env) -> Any:
+    from safenet_core.domains.blockworld import BlockWorldEnv
+
+    if isinstance(env, BlockWorldEnv):
+        return env.blocks
+    return [(env.width - 1, env.height - 1)] * (env.t_g + 1)
