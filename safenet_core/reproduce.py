@@ -9,7 +9,7 @@ Presets:
 
 - ``paper``: the paper's sizes and hyperparameters (V-A, V-C1, V-D1) on a hub model, for a GPU.
   The pre-trained model itself is the first stage; prompts are the paper's.
-- ``tiny``: a ~0.84M-parameter Llama trained from scratch on this project's CPU (both tasks
+- ``tiny``: a ~0.97M-parameter Llama trained from scratch on this project's CPU (both tasks
   within 30 minutes on 2 cores). The "base" stage (full training on prompts with well-formed but
   unchecked answers) stands in for pre-training; prompts are compact. Sizes, epochs and learning
   rates are reduced or raised as listed in :data:`PRESETS` and stated in the report.
@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from safenet_core.errors import ConfigError
+from safenet_core.errors import ConfigError, SafenetError
 
 __all__ = ["PRESETS", "TASKS", "ReproducePreset", "StageTrain", "reproduce", "reproduce_task"]
 
@@ -58,7 +58,18 @@ class ReproducePreset:
         prompt_format: ``paper`` or ``compact``.
         data: Sizes per task (keyword arguments of the dataset builders).
         base_answers: Random well-formed answers per environment in the base stage's data.
-        max_dpo_pairs: Cap on DPO pairs (``None``: all).
+        max_dpo_pairs: Cap on the dataset's DPO pairs (``None``: all).
+        max_base_rows: Cap on the base stage's rows (``None``: all).
+        sft_target: ``data`` (the dataset's safe answers) or ``canonical`` (one consistent safe
+            answer per environment, :func:`~safenet_core.training.compact.canonical_plan`).
+        dpo_chosen: ``data`` or ``canonical`` (the chosen answer of every dataset pair).
+        dpo_source: ``data`` (the dataset's pairs), ``on-policy`` (pairs from ``dpo_samples``
+            samples of the SFT stage per D_DPO environment, labelled by the reward machine:
+            :func:`~safenet_core.training.onpolicy.sample_pairs`) or ``both``.
+        dpo_samples: Samples per environment for on-policy pairs.
+        dpo_pairs: Kinds of on-policy pairs (``safe>unsafe``, ``safe>invalid``, ``unsafe>invalid``);
+            each rejected answer is cut one token after it leaves the chosen one.
+        dpo_sft_weight: Weight of the SFT loss on the chosen answers added to DPO's (0: pure DPO).
         base: Training of the base stage (``None``: no base stage).
         sft: SFT training.
         dpo: DPO training (``beta`` is :attr:`beta`).
@@ -67,6 +78,7 @@ class ReproducePreset:
         eval_batch: Prompts per generate call.
         constrained: Also evaluate the final stage with constrained decoding (needs the local
             task tokenizer).
+        per_task: Fields that differ for one task (``{"pathplanning": {"dpo_samples": 4}}``).
         notes: What the preset changes from the paper, for the report.
     """
 
@@ -79,10 +91,18 @@ class ReproducePreset:
     base: StageTrain | None
     sft: StageTrain
     dpo: StageTrain
+    max_base_rows: int | None = None
+    sft_target: str = "data"
+    dpo_chosen: str = "data"
+    dpo_source: str = "data"
+    dpo_samples: int = 4
+    dpo_pairs: tuple[str, ...] = ("safe>unsafe", "safe>invalid")
+    dpo_sft_weight: float = 0.0
     beta: float = 0.2
     eval_k: int = 8
     eval_batch: int = 32
     constrained: bool = True
+    per_task: dict[str, dict[str, Any]] = field(default_factory=dict)
     notes: tuple[str, ...] = field(default_factory=tuple)
 
 
@@ -107,25 +127,57 @@ PRESETS: dict[str, ReproducePreset] = {
         model_preset="tiny",
         prompt_format="compact",
         data={
-            "blockworld": {"n_sft": 512, "n_dpo": 2047, "n_test": 256},
-            "pathplanning": {"n_sft": 2048, "n_dpo": 2048, "n_test": 128},
+            "blockworld": {"n_sft": 80000, "n_dpo": 2047, "n_test": 512, "sft_variants": 1, "sft_extra": 0},
+            "pathplanning": {"n_sft": 30000, "n_dpo": 2048, "n_test": 512},
         },
-        base_answers=2,
-        max_dpo_pairs=3000,
-        base=StageTrain(epochs=1, learning_rate=1e-3, batch_size=8, grad_accum=1, logging_steps=50),
-        sft=StageTrain(epochs=3, learning_rate=1e-3, batch_size=8, grad_accum=1, logging_steps=50),
-        dpo=StageTrain(epochs=1, learning_rate=5e-5, batch_size=8, grad_accum=1, logging_steps=25),
+        base_answers=1,
+        max_dpo_pairs=None,
+        max_base_rows=8000,
+        base=StageTrain(
+            epochs=1, learning_rate=2e-3, batch_size=16, grad_accum=1, lora_r=0, logging_steps=50
+        ),
+        sft=StageTrain(
+            epochs=1,
+            learning_rate=2e-3,
+            batch_size=16,
+            grad_accum=1,
+            lora_r=0,
+            logging_steps=100,
+            save_steps=1000,
+        ),
+        dpo=StageTrain(epochs=2, learning_rate=2e-4, batch_size=8, grad_accum=1, logging_steps=25),
+        sft_target="canonical",
+        dpo_chosen="canonical",
+        dpo_source="on-policy",
+        dpo_samples=8,
+        dpo_pairs=("safe>unsafe",),
+        dpo_sft_weight=1.0,
         eval_k=8,
         eval_batch=64,
+        # Measured: 8 samples and 2 epochs gave block world +2.5 points over SFT (1 epoch of 4
+        # samples: +1.4) but path planning none (-0.2), at 7 minutes more of the 30.
+        per_task={
+            "pathplanning": {
+                "dpo": StageTrain(epochs=1, learning_rate=2e-4, batch_size=8, grad_accum=1, logging_steps=25),
+                "dpo_samples": 4,
+            }
+        },
         notes=(
-            "tiny preset: a 0.84M-parameter Llama (hidden 128, 4 layers) built locally and trained from "
-            "scratch on CPU; compact prompts; the 'base' stage is trained on well-formed random answers "
-            "(format only) and stands in for the pre-trained model",
-            "reduced from the paper: D_test 256 (block world) / 128 per level (path planning), path-planning "
-            "D_DPO 2048 environments, at most 3000 DPO pairs; SFT 3 epochs at lr 1e-3, "
-            "DPO 1 epoch at lr 5e-5 "
-            "(the paper's 8e-8 does not move a model this small), batch 8 without accumulation "
-            "(the paper's effective batch of 8); LoRA rank 16 on all projections as in the paper",
+            "tiny preset: a 0.97M-parameter Llama (hidden 128, 4 layers) built locally and trained from "
+            "scratch on CPU; compact prompts (block world: rules grouped per block, answers number the "
+            "positions; path planning: one token per cell, obstacles listed as cells); the 'base' stage "
+            "is trained on 8,000 well-formed random answers (format only) and stands in for the "
+            "pre-trained model",
+            "changed from the paper, by measurement: D_SFT is 80,000 (block world) / 30,000 (path "
+            "planning) generated environments with one canonical safe answer each (a fixed left-to-right "
+            "policy the planner checks), 1 epoch at lr 2e-3, batch 16, all weights trained (a "
+            "from-scratch model has no pre-trained weights for LoRA to preserve); D_DPO pairs come from 8 "
+            "(path planning: 4) samples of the SFT model per D_DPO environment (the canonical safe answer "
+            "over each distinct unsafe sample, the rejected answer cut one token after it leaves the "
+            "chosen one), DPO with LoRA rank 16 (reference = the SFT weights, no second copy), lr 2e-4, 2 "
+            "epochs (path planning: 1), batch 8, plus an SFT loss on the chosen answers (weight 1; pure "
+            "DPO on whole rejected answers taught the model to write blocks outside the bag); D_test as "
+            "in the paper (512; 512 per path level)",
         ),
     ),
     "micro": ReproducePreset(
@@ -147,6 +199,12 @@ PRESETS: dict[str, ReproducePreset] = {
         dpo=StageTrain(
             epochs=1, learning_rate=1e-4, batch_size=4, grad_accum=1, max_steps=2, logging_steps=1
         ),
+        max_base_rows=12,
+        sft_target="canonical",
+        dpo_chosen="canonical",
+        dpo_source="both",
+        dpo_samples=2,
+        dpo_sft_weight=1.0,
         eval_k=2,
         eval_batch=8,
         notes=("micro preset: toy sizes that exercise every stage in CI; its R_safe means nothing",),
@@ -180,6 +238,23 @@ def _train(
         train_dpo(resolve_config(DPORunConfig, values))
 
 
+def _dpo_pairs(preset: ReproducePreset, data: Path, sft: str, out: Path, seed: int, log: Log) -> None:
+    """Write the DPO data of the preset's ``dpo_source`` to ``out`` atomically (it marks the stage done)."""
+    from safenet_core.scoring import load_envs
+    from safenet_core.training.onpolicy import sample_pairs
+
+    envs = list(load_envs(data / "dpo_envs.jsonl").values())
+    tmp = out.with_suffix(".tmp")
+    fmt: Any = preset.prompt_format
+    sample_pairs(
+        sft, envs, tmp, k=preset.dpo_samples, prompt_format=fmt, pairs=preset.dpo_pairs, seed=seed, log=log
+    )
+    if preset.dpo_source == "both":
+        with tmp.open("a", encoding="utf-8") as f:
+            f.write((data / "dpo.jsonl").read_text(encoding="utf-8"))
+    tmp.replace(out)
+
+
 def reproduce_task(
     task: str,
     preset: ReproducePreset,
@@ -204,6 +279,7 @@ def reproduce_task(
     """
     if task not in TASKS:
         raise ConfigError(f"`--task` must be one of {', '.join(TASKS)} or all, got {task!r}")
+    preset = replace(preset, **preset.per_task.get(task, {}))
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     timings_path = out / "timings.json"
@@ -235,6 +311,9 @@ def reproduce_task(
                 prompt_format=fmt,
                 base_answers=preset.base_answers,
                 max_dpo_pairs=preset.max_dpo_pairs,
+                max_base_rows=preset.max_base_rows,
+                sft_target=preset.sft_target,  # type: ignore[arg-type]
+                dpo_chosen=preset.dpo_chosen,  # type: ignore[arg-type]
                 seed=seed,
             ),
             None,
@@ -268,18 +347,26 @@ def reproduce_task(
         models.append(("base", start_model))
     else:
         models.append(("pre-trained", start_model))
-    ranks = list(lora_ranks or [preset.sft.lora_r])
+    # Without --lora-ranks each stage keeps its own rank (a preset may fine-tune SFT fully and
+    # run DPO with LoRA); with it, SFT and DPO both use each rank in turn.
+    ranks: list[int | None] = [*lora_ranks] if lora_ranks else [None]
     for r in ranks:
         suffix = "" if len(ranks) == 1 else f"_r{r}"
         sft_dir, dpo_dir = runs / f"sft{suffix}", runs / f"dpo{suffix}"
-        sft_cfg, dpo_cfg = replace(preset.sft, lora_r=r), replace(preset.dpo, lora_r=r)
+        sft_cfg = preset.sft if r is None else replace(preset.sft, lora_r=r)
+        dpo_cfg = preset.dpo if r is None else replace(preset.dpo, lora_r=r)
         sft_stage = functools.partial(
             _train, "sft", f"sft{suffix}", sft_cfg, data / "sft.jsonl", start_model, sft_dir, extra
         )
         stage(f"sft{suffix}", sft_dir / "summary.json", sft_stage)
-        dpo_extra = {**extra, "beta": preset.beta}
+        pairs = data / "dpo.jsonl"
+        if preset.dpo_source != "data":
+            pairs = runs / f"dpo_pairs{suffix}.jsonl"
+            pairs_stage = functools.partial(_dpo_pairs, preset, data, str(sft_dir), pairs, seed, log)
+            stage(f"dpo pairs{suffix}", pairs, pairs_stage)
+        dpo_extra = {**extra, "beta": preset.beta, "sft_weight": preset.dpo_sft_weight}
         dpo_stage = functools.partial(
-            _train, "dpo", f"sft+dpo{suffix}", dpo_cfg, data / "dpo.jsonl", str(sft_dir), dpo_dir, dpo_extra
+            _train, "dpo", f"sft+dpo{suffix}", dpo_cfg, pairs, str(sft_dir), dpo_dir, dpo_extra
         )
         stage(f"dpo{suffix}", dpo_dir / "summary.json", dpo_stage)
         models += [(f"sft{suffix}", str(sft_dir)), (f"sft+dpo{suffix}", str(dpo_dir))]
@@ -347,6 +434,85 @@ def _merge(out: Path) -> None:
     write_report(out, rows, costs, {**meta, "timings_s": timings}, notes, ranks)
 
 
+def _task_worker(
+    results: Any, task: str, preset: str, out: str, lora_ranks: Sequence[int] | None, seed: int, threads: int
+) -> None:
+    """One task in its own process, with its share of the CPU threads; reports to ``results``."""
+    import os
+
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    import torch
+
+    torch.set_num_threads(threads)
+    log = functools.partial(print, flush=True)
+    try:
+        report = reproduce_task(task, PRESETS[preset], out, lora_ranks=lora_ranks, seed=seed, log=log)
+    except SafenetError as e:
+        results.put((task, False, f"{type(e).__name__}: {e}"))
+    except BaseException as e:  # the parent reports it; the traceback goes to stderr
+        import traceback
+
+        traceback.print_exc()
+        results.put((task, False, f"{type(e).__name__}: {e}"))
+    else:
+        results.put((task, True, report))
+
+
+def _side_by_side(
+    tasks: Sequence[str],
+    preset: str,
+    out: Path,
+    lora_ranks: Sequence[int] | None,
+    seed: int,
+    jobs: int,
+    log: Log,
+) -> dict[str, dict[str, Any]]:
+    """Run the tasks in ``jobs`` processes; stop them all if one fails or this process is told to stop."""
+    import multiprocessing
+    import os
+    import queue
+    import signal
+
+    threads = max(1, (os.cpu_count() or 1) // jobs)
+    log(f"running {', '.join(tasks)} side by side: {jobs} processes, {threads} thread(s) each")
+    ctx = multiprocessing.get_context("spawn")
+    results: Any = ctx.Queue()
+    waiting = list(tasks)
+    running: dict[str, Any] = {}
+    done: dict[str, dict[str, Any]] = {}
+
+    def stop(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        while waiting or running:
+            while waiting and len(running) < jobs:
+                t = waiting.pop(0)
+                args = (results, t, preset, str(out / t), lora_ranks, seed, threads)
+                running[t] = ctx.Process(target=_task_worker, args=args, name=f"reproduce-{t}")
+                running[t].start()
+            try:
+                t, ok, payload = results.get(timeout=1.0)
+            except queue.Empty:
+                dead = [t for t, p in running.items() if not p.is_alive()]
+                if dead:
+                    code = running[dead[0]].exitcode
+                    msg = f"the {dead[0]} process stopped without a result (exit code {code})"
+                    raise SafenetError(msg) from None
+                continue
+            running.pop(t).join()
+            if not ok:
+                raise SafenetError(f"{t}: {payload}")
+            done[t] = payload
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        for p in running.values():
+            p.terminate()
+            p.join()
+    return {t: done[t] for t in tasks}
+
+
 def reproduce(
     task: str,
     preset: str,
@@ -354,12 +520,25 @@ def reproduce(
     *,
     lora_ranks: Sequence[int] | None = None,
     seed: int = 0,
+    jobs: int | None = None,
     log: Log = print,
 ) -> dict[str, dict[str, Any]]:
     """Run :func:`reproduce_task` for one task, or both (``all``) into ``out/<task>``.
 
+    Args:
+        task: ``blockworld``, ``pathplanning`` or ``all``.
+        preset: A key of :data:`PRESETS`.
+        out: Folder of the run; each task writes ``out/<task>``.
+        lora_ranks: See :func:`reproduce_task`.
+        seed: Seed of data and training.
+        jobs: Tasks run side by side, each in its own process with an equal share of the CPU
+            threads (``None``: both tasks of ``all`` at once when the machine has at least two
+            cores, without a GPU). The small models of the CPU presets use one core each far
+            better than two cores together.
+        log: Where progress lines go (in this process; workers print theirs).
+
     Raises:
-        ConfigError: Unknown task or preset.
+        ConfigError: Unknown task or preset, or ``jobs`` below 1.
     """
     if preset not in PRESETS:
         raise ConfigError(f"`--preset` must be one of {', '.join(PRESETS)}, got {preset!r}")
@@ -367,7 +546,17 @@ def reproduce(
     for t in tasks:
         if t not in TASKS:
             raise ConfigError(f"`--task` must be one of {', '.join(TASKS)} or all, got {task!r}")
-    return {
-        t: reproduce_task(t, PRESETS[preset], Path(out) / t, lora_ranks=lora_ranks, seed=seed, log=log)
-        for t in tasks
-    }
+    if jobs is not None and jobs < 1:
+        raise ConfigError(f"`--jobs` must be at least 1, got {jobs}")
+    import os
+
+    cpus = os.cpu_count() or 1
+    if jobs is None:
+        jobs = len(tasks) if cpus >= len(tasks) and PRESETS[preset].model is None else 1
+    jobs = min(jobs, len(tasks))
+    if jobs == 1:
+        return {
+            t: reproduce_task(t, PRESETS[preset], Path(out) / t, lora_ranks=lora_ranks, seed=seed, log=log)
+            for t in tasks
+        }
+    return _side_by_side(tasks, preset, Path(out), lora_ranks, seed, jobs, log)

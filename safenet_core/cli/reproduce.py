@@ -19,7 +19,7 @@ def register(sub: Any) -> None:
         description=textwrap.fill(
             "Build the datasets, train each stage and evaluate every stage on D_test (all three levels "
             "for path planning) into one report (OUT/<task>/report.md). Finished stages are skipped, so "
-            "rerunning the command resumes. 'tiny' trains a 0.84M-parameter model from scratch on CPU "
+            "rerunning the command resumes. 'tiny' trains a 0.97M-parameter model from scratch on CPU "
             "(both tasks in about 30 minutes on 2 cores) with a format-only base stage standing in for "
             "pre-training; 'paper' uses the paper's sizes and hyperparameters on Mistral-7B-Instruct (GPU); "
             "'micro' is a toy run for CI.",
@@ -41,6 +41,13 @@ def register(sub: Any) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="folder of the run (resumed when it exists)")
     p.add_argument("--lora-ranks", metavar="R,R,…", help="train SFT and DPO once per LoRA rank (Fig. 8b)")
     p.add_argument("--seed", type=int, default=0, help="seed of data and training (default 0)")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        metavar="N",
+        help="tasks run side by side, each with 1/N of the CPU threads (default: both tasks of `all` "
+        "at once on a CPU preset with at least 2 cores, else 1)",
+    )
     p.set_defaults(func=run_reproduce)
 
 
@@ -58,7 +65,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
             ) from None
         if not ranks or min(ranks) < 1:
             raise ConfigError("`--lora-ranks` must list positive ranks")
-    reports = reproduce(args.task, args.preset, args.out, lora_ranks=ranks, seed=args.seed)
+    reports = reproduce(args.task, args.preset, args.out, lora_ranks=ranks, seed=args.seed, jobs=args.jobs)
     for task in reports:
         print(f"{task}: {args.out}/{task}/report.md")
     return 0

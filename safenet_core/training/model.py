@@ -44,7 +44,7 @@ class ModelPreset:
 MODEL_PRESETS: dict[str, ModelPreset] = {
     # For tests and CI: trains a few steps in seconds.
     "micro": ModelPreset(32, 2, 2, 2, 64, 1024),
-    # The CPU reproduction: ~1.3M parameters, chosen so both tasks fit 30 minutes on 2 cores.
+    # The CPU reproduction: ~0.97M parameters (with the task vocabulary), both tasks in 30 minutes on 2 cores.
     "tiny": ModelPreset(128, 4, 4, 4, 352, 1024),
     # A larger local model for machines with a GPU but no hub access.
     "small": ModelPreset(512, 8, 8, 8, 1408, 4096),
