@@ -2,7 +2,9 @@
 
 What it measures (one fresh run folder per measurement, compact block-world data):
 
-1. **SFT tokens/s**: LoRA rank 16 on all projections, batch 8, a fixed number of steps.
+1. **SFT tokens/s**: LoRA rank 16 on all projections, batch 8, a fixed number of steps; and full
+   fine-tuning with one thread against all threads (the peer of ``reproduce --jobs``: two tasks at
+   one thread each beat one task at a time on two threads when 2 threads give less than 2×).
 2. **DPO tokens/s**: the same adapter continued with DPO (reference = adapter copy), tokens of
    prompt + chosen + rejected per second.
 3. **Generation problems/s** by batch size, greedy and best-of-k (k samples per problem, the
@@ -33,7 +35,7 @@ from typing import Any
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
-def _train(kind: str, data: Path, model: str, out: Path, steps: int) -> dict[str, Any]:
+def _train(kind: str, data: Path, model: str, out: Path, steps: int, lora_r: int = 16) -> dict[str, Any]:
     from safenet_core.training.config import DPORunConfig, SFTRunConfig, resolve_config
     from safenet_core.training.trainers import train_dpo, train_sft
 
@@ -47,6 +49,7 @@ def _train(kind: str, data: Path, model: str, out: Path, steps: int) -> dict[str
         "learning_rate": 1e-3 if kind == "sft" else 5e-5,
         "logging_steps": max(1, steps),
         "prompt_format": "compact",
+        "lora_r": lora_r,
     }
     if kind == "sft":
         return train_sft(resolve_config(SFTRunConfig, values), log=lambda s: None)
@@ -80,6 +83,16 @@ def main(argv: list[str] | None = None) -> int:
         build_blockworld(BlockWorldDataConfig(n_sft=n, n_dpo=n, n_test=problems), tmp / "raw")
         convert_dataset(tmp / "raw", tmp / "data", base_answers=1)
         init_model(preset, tmp / "model")
+        import torch
+
+        threads = torch.get_num_threads()
+        full: dict[int, float] = {}
+        for t in sorted({1, threads}):
+            torch.set_num_threads(t)
+            run = _train("sft", tmp / "data" / "sft.jsonl", str(tmp / "model"), tmp / f"full{t}", steps, 0)
+            full[t] = run["tokens_per_s"]
+        torch.set_num_threads(threads)
+        results["sft_full_tokens_per_s_by_threads"] = full
         sft = _train("sft", tmp / "data" / "sft.jsonl", str(tmp / "model"), tmp / "sft", steps)
         dpo = _train("dpo", tmp / "data" / "dpo.jsonl", str(tmp / "sft"), tmp / "dpo", steps)
         results["sft_tokens_per_s"] = sft["tokens_per_s"]
@@ -91,10 +104,10 @@ def main(argv: list[str] | None = None) -> int:
         prompts = [compact_prompt(e) for e in envs]
         gen: list[dict[str, Any]] = []
         for b in batches:
-            _, greedy = generate_texts(model, tok, prompts, batch_size=b, max_new_tokens=24)
+            _, greedy = generate_texts(model, tok, prompts, batch_size=b, max_new_tokens=40)
             start = time.perf_counter()
             samples, _ = generate_texts(
-                model, tok, prompts, batch_size=max(1, b // k), max_new_tokens=24, num_samples=k
+                model, tok, prompts, batch_size=max(1, b // k), max_new_tokens=40, num_samples=k
             )
             best_of_k(envs, samples)
             bok = len(prompts) / (time.perf_counter() - start)
@@ -110,6 +123,11 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"model preset {preset}: {results['parameters']:,} parameters, {results['cpus']} CPUs")
     print(f"SFT  {results['sft_tokens_per_s']:>10,.0f} tokens/s  (LoRA r=16, batch 8)")
+    for t, v in full.items():
+        print(f"SFT  {v:>10,.0f} tokens/s  (all weights, batch 8, {t} thread(s))")
+    if len(full) > 1:
+        one, many = full[1], full[max(full)]
+        print(f"     {max(full)} threads give {many / one:.2f}× one thread's throughput")
     print(f"DPO  {results['dpo_tokens_per_s']:>10,.0f} tokens/s  (reference = adapter copy)")
     print()
     print(f"| batch | greedy problems/s | best-of-{k} problems/s |")
