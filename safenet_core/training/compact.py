@@ -5,7 +5,7 @@ pre-trained LLM, wasteful for a model trained from scratch on a CPU. The compact
 what a planner needs, laid out so that each decision of a left-to-right model is a short lookup;
 the answer ends in a tag the domain parsers read unchanged::
 
-    <bag>B:>2;O;W;e:>Z;g:=8>l;l;m:=6;Z;</bag>
+    <bag>B:>2;O;W;Z;e:>Z;g:=8>l;l;m:=6;</bag>
         ->  <steps>1O2W3B4Z5e6m7l8g</steps><sequence>OWBZemlg</sequence>
     <map>9×9</map><obstacles>(3,4)</obstacles><start>(0,0)</start><goal>(2,1)</goal><rules>G[0,9](…)∧F[3,9](x=2∧y=1)</rules>
         ->  <path>(0,0)(1,0)(2,0)(2,1)</path>
