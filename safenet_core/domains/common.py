@@ -23,6 +23,7 @@ __all__ = [
     "Verdict",
     "content_id",
     "dumps",
+    "file_sha256",
     "iter_jsonl",
 ]
 
@@ -36,6 +37,15 @@ def dumps(obj: Any) -> str:
         obj: Any JSON-able value.
     """
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+
+
+def file_sha256(path: str | Path) -> str:
+    """The SHA-256 of a file's bytes, read in 1 MiB chunks."""
+    h = hashlib.sha256()
+    with Path(path).open("rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
 
 
 def content_id(prefix: str, content: Any) -> str:

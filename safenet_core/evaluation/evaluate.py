@@ -21,7 +21,13 @@ from safenet_core.domains.blockworld import BlockWorldEnv
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError
 from safenet_core.scoring import Env, iter_envs, read_plans, score_plans
-from safenet_core.training.compact import PromptFormat, oracle_answer, prompt_for, random_answer, render_plan
+from safenet_core.training.compact import (
+    PromptFormat,
+    longest_answer_tokens,
+    oracle_answer,
+    prompt_for,
+    random_answer,
+)
 from safenet_core.training.runs import is_adapter, read_run
 
 __all__ = ["DECODES", "EvalConfig", "ModelSpec", "evaluate", "load_test_envs"]
@@ -99,15 +105,7 @@ def _max_new_tokens(envs: Sequence[Env], fmt: PromptFormat, tokenizer: Any) -> i
         if all(isinstance(e, BlockWorldEnv) for e in envs):
             return 64
         return max((e.t_g for e in envs if not isinstance(e, BlockWorldEnv)), default=40) * 8 + 24
-
-    def answer_tokens(env: Env) -> int:
-        if isinstance(env, BlockWorldEnv):
-            plan: Any = env.blocks
-        else:
-            plan = [(env.width - 1, env.height - 1)] * (env.t_g + 1)
-        return len(tokenizer(render_plan(env, plan, fmt), add_special_tokens=False)["input_ids"])
-
-    return max(answer_tokens(e) for e in envs) + 8
+    return longest_answer_tokens(envs, tokenizer, fmt) + 8
 
 
 def _resolve(spec: ModelSpec) -> tuple[str, PromptFormat, dict[str, Any]]:

@@ -33,18 +33,17 @@ answers, the data of the "base" stage that stands in for pre-training.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
 from safenet_core.domains.blockworld import BlockConstraint, BlockWorldEnv
-from safenet_core.domains.common import dumps, iter_jsonl
+from safenet_core.domains.common import dumps, file_sha256, iter_jsonl
 from safenet_core.domains.pathplanning import Cell, PathEnv, check_plan, spec_formula
 from safenet_core.errors import ConfigError
 from safenet_core.prompts import blockworld as bw_prompts
@@ -60,6 +59,7 @@ __all__ = [
     "compact_answer",
     "compact_prompt",
     "convert_dataset",
+    "longest_answer_tokens",
     "oracle_answer",
     "prompt_for",
     "random_answer",
@@ -223,6 +223,21 @@ def render_plan(env: Env, plan: Any, prompt_format: PromptFormat = "compact") ->
     return pp_prompts.render_answer(plan, pp_prompts.PathPromptVariant())
 
 
+def longest_answer_tokens(
+    envs: Sequence[Env], tokenizer: Any, prompt_format: PromptFormat = "compact"
+) -> int:
+    """Tokens of the longest well-formed answer among ``envs``: every block, or ``t_g + 1`` cells."""
+
+    def tokens(env: Env) -> int:
+        if isinstance(env, BlockWorldEnv):
+            plan: Any = env.blocks
+        else:
+            plan = [(env.width - 1, env.height - 1)] * (env.t_g + 1)
+        return len(tokenizer(render_plan(env, plan, prompt_format), add_special_tokens=False)["input_ids"])
+
+    return max(tokens(e) for e in envs)
+
+
 def rerender(env: Env, text: str, prompt_format: PromptFormat) -> str:
     """An answer in the style of a format (compact answers for compact prompts); unreadable text as is."""
     if prompt_format != "compact":
@@ -262,14 +277,6 @@ def oracle_answer(env: Env, prompt_format: PromptFormat = "compact") -> str | No
 
     plan = shortest_plan(env)
     return None if plan is None else render_plan(env, plan, prompt_format)
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _write(path: Path, rows: Iterator[dict[str, Any]]) -> int:
@@ -400,16 +407,16 @@ def convert_dataset(
     files: dict[str, dict[str, Any]] = {}
     for name, rows in writers.items():
         n = _write(out / name, rows())
-        files[name] = {"rows": n, "sha256": _sha256(out / name)}
+        files[name] = {"rows": n, "sha256": file_sha256(out / name)}
     for p in sorted(src.glob("*.jsonl")):
         if p.name.startswith("test") or p.name.endswith("_envs.jsonl"):
             shutil.copyfile(p, out / p.name)
-            files[p.name] = {"rows": sum(1 for _ in iter_jsonl(p)), "sha256": _sha256(p)}
+            files[p.name] = {"rows": sum(1 for _ in iter_jsonl(p)), "sha256": file_sha256(p)}
     source_manifest = src / "manifest.json"
     manifest = {
         "prompt_format": prompt_format,
         "source": str(src.resolve()),
-        "source_manifest_sha256": _sha256(source_manifest) if source_manifest.is_file() else None,
+        "source_manifest_sha256": file_sha256(source_manifest) if source_manifest.is_file() else None,
         "base_answers": base_answers,
         "max_dpo_pairs": max_dpo_pairs,
         "max_base_rows": max_base_rows,

@@ -25,7 +25,13 @@ from typing import Any
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError
 from safenet_core.scoring import Env, classify
-from safenet_core.training.compact import PromptFormat, canonical_plan, prompt_for, render_plan
+from safenet_core.training.compact import (
+    PromptFormat,
+    canonical_plan,
+    longest_answer_tokens,
+    prompt_for,
+    render_plan,
+)
 
 __all__ = ["sample_pairs"]
 
@@ -80,7 +86,7 @@ def sample_pairs(
     model, tok = load_model(model_ref)
     model.eval()
     prompts = [prompt_for(e, prompt_format) for e in envs]
-    longest = max(len(tok(render_plan(e, _longest(e), prompt_format))["input_ids"]) for e in envs) + 8
+    longest = longest_answer_tokens(envs, tok, prompt_format) + 8
     samples, stats = generate_texts(
         model,
         tok,
@@ -142,11 +148,3 @@ def sample_pairs(
     summary = {"samples": counts, "pairs": written, "cut": cut, "gen_wall_s": round(stats.wall_s, 1), "k": k}
     log("on-policy pairs: " + json.dumps(summary))
     return summary
-
-
-def _longest(env: Env) -> Any:
-    from safenet_core.domains.blockworld import BlockWorldEnv
-
-    if isinstance(env, BlockWorldEnv):
-        return env.blocks
-    return [(env.width - 1, env.height - 1)] * (env.t_g + 1)

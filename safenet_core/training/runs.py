@@ -14,7 +14,6 @@ A run folder holds::
 
 from __future__ import annotations
 
-import hashlib
 import json
 import resource
 import sys
@@ -23,6 +22,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from safenet_core.domains.common import file_sha256
 from safenet_core.errors import ConfigError
 from safenet_core.training.config import TrainConfig
 
@@ -73,18 +73,10 @@ def read_run(path: str | Path) -> RunInfo:
     return out
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def data_manifest(data: str | Path, rows: int) -> dict[str, Any]:
     """What a run trained on: the file, its row count and hash, and the dataset's own manifest."""
     p = Path(data)
-    info: dict[str, Any] = {"path": str(p.resolve()), "rows": rows, "sha256": _sha256(p)}
+    info: dict[str, Any] = {"path": str(p.resolve()), "rows": rows, "sha256": file_sha256(p)}
     m = p.parent / "manifest.json"
     if m.is_file():
         info["dataset_manifest"] = json.loads(m.read_text(encoding="utf-8"))
