@@ -412,11 +412,7 @@ def _merge(out: Path) -> None:
         for p in parts
         if (p / "report.json").is_file()
     ]
-    rows = [
-        ScoreRow(**{k: r[k] for k in ("source", "level", "safe", "unsafe", "invalid")})
-        for rep in reports
-        for r in rep["rows"]
-    ]
+    rows = [ScoreRow.model_validate(r) for rep in reports for r in rep["rows"]]
     costs = {k: v for rep in reports for k, v in rep["costs"].items()}
     with (out / "plans.jsonl").open("w", encoding="utf-8") as f:
         for p in parts:

@@ -101,10 +101,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
         baselines=not args.no_baselines,
     )
     report = evaluate(specs, args.envs, args.out, cfg, log=lambda s: None)
-    rows = [
-        ScoreRow(**{k: r[k] for k in ("source", "level", "safe", "unsafe", "invalid")})
-        for r in report["rows"]
-    ]
+    rows = [ScoreRow.model_validate(r) for r in report["rows"]]
     print(render_table(rows))
     print(f"wrote {args.out}/plans.jsonl, report.json, report.md, {', '.join(report['figures'])}")
     return 0

@@ -51,6 +51,8 @@ def register(sub: Any) -> None:
             "Classify every answer of a plan file: invalid (no answer tag, unknown/missing/repeated "
             "block, illegal move, ...), unsafe (violates the STL specification) or safe, and print "
             "the counts and R_safe = N_safe / N per source and level, like Table I of the paper. "
+            "N is the number of environments: an environment a source did not answer counts as "
+            "invalid (#no answer), and a second answer of one source for one environment is an error. "
             'Plan files are JSON Lines {"env_id", "source", "output"} with the raw model text.'
         ),
         epilog=(
