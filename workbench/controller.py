@@ -5,6 +5,12 @@ live re-check after every edit; it enforces the submit rules (a golden trajector
 complete and safe; a negative must be complete and unsafe) and writes records through the shared
 :class:`~workbench.sessions.Session`. The viser app calls exactly one method per user action and
 redraws from :attr:`AnnotationController.view`.
+
+Nothing an annotator does is lost or written twice: every edit stores the trajectory with its
+undo/redo history as a draft in the session folder (so a reload or a server restart resumes
+it, per annotator and environment), saving is idempotent (the same trajectory saved again by
+the same annotator returns the saved record), and reopening an environment the annotator saved
+shows the saved trajectory.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ from safenet_core.domains import blockworld as bw
 from safenet_core.domains import pathplanning as pp
 from safenet_core.errors import ConfigError, SafenetError
 from workbench.catalog import Catalog
-from workbench.sessions import Record, Session, new_record_id, validate_name
+from workbench.sessions import Record, RecordKind, Session, new_record_id, validate_name
 from workbench.tasks import (
     EnvEntry,
     LiveCheck,
@@ -32,6 +38,8 @@ from workbench.tasks import (
 )
 
 __all__ = ["AnnotationController", "EditRefused", "Filters", "suggest_plan"]
+
+_REQUIRED = {"golden": "safe", "negative": "unsafe"}
 
 
 class EditRefused(SafenetError):
@@ -51,6 +59,20 @@ class Filters:
     task: TaskName | None = None
     level: str | None = None
     annotated: bool | None = None
+
+    def to_json(self) -> dict[str, object]:
+        """The filters as stored in the annotator's drafts file."""
+        return {"task": self.task, "level": self.level, "annotated": self.annotated}
+
+    @classmethod
+    def from_json(cls, obj: object) -> Filters:
+        """Filters from a drafts file (anything unreadable becomes "no filter")."""
+        if not isinstance(obj, dict):
+            return cls()
+        task = obj.get("task") if obj.get("task") in ("blockworld", "pathplanning") else None
+        level = obj.get("level") if isinstance(obj.get("level"), str) else None
+        done = obj.get("annotated") if isinstance(obj.get("annotated"), bool) else None
+        return cls(task=task, level=level, annotated=done)
 
 
 def suggest_plan(entry: EnvEntry) -> list[Step]:
@@ -110,8 +132,9 @@ class AnnotationController:
         self.annotator = validate_name(annotator, "annotator")
         self._clock = clock or time.time
         self._lock = threading.RLock()
-        self.filters = Filters()
-        self.message = ""
+        self.filters = Filters.from_json(session.drafts.load(self.annotator).get("filters"))
+        self.restored = 0  # steps of a draft restored by the last open (the app says so once)
+        self.last_written = False  # whether the last save wrote a record (False: already saved)
         resume = start or session.current(self.annotator)
         first = resume if resume is not None and resume in catalog else catalog.ids()[0]
         self._open(catalog.get(first))
@@ -123,9 +146,55 @@ class AnnotationController:
         self.steps: list[Step] = self._initial()
         self._undo: list[list[Step]] = []
         self._redo: list[list[Step]] = []
+        self.origin = "hand"
+        self.edits = 0
         self.started_at = self._clock()
+        self.restored = 0
+        if not self._restore_draft():
+            saved = self.session.find(entry.id, self.annotator)
+            if saved:  # reopening a saved environment shows what was saved (golden first)
+                best = next((r for r in saved if r.kind == "golden"), saved[0])
+                self.steps = [tuple(s) if isinstance(s, list | tuple) else s for s in best.trajectory]
         self.view: LiveCheck = entry.check(self.steps)
         self.session.set_current(self.annotator, entry.id)
+
+    def _restore_draft(self) -> bool:
+        """Load this annotator's draft of the open environment (a bad draft is ignored)."""
+        draft = self.session.drafts.get(self.annotator, self.entry.id)
+        if draft is None:
+            return False
+        try:
+            steps = _steps(draft["steps"])
+            undo = [_steps(x) for x in draft.get("undo", [])]
+            redo = [_steps(x) for x in draft.get("redo", [])]
+            if self.entry.check(steps).status == "invalid":
+                return False
+        except (KeyError, TypeError, ValueError, SafenetError):
+            return False
+        self.steps, self._undo, self._redo = steps, undo, redo
+        self.origin = str(draft.get("origin", "hand"))
+        self.edits = int(draft.get("edits", 0)) if isinstance(draft.get("edits"), int) else 0
+        started = draft.get("started_at")
+        if isinstance(started, int | float):
+            self.started_at = float(started)
+        self.restored = len(steps) - (1 if self.entry.task == "pathplanning" else 0)
+        return True
+
+    def _store_draft(self) -> None:
+        """Keep the trajectory and its history on disk (dropped once nothing is in progress)."""
+        if not self._undo and not self._redo:
+            self.session.drafts.put(self.annotator, self.entry.id, None)
+            return
+        draft = {
+            "steps": _json_steps(self.steps),
+            "undo": [_json_steps(x) for x in self._undo[-200:]],
+            "redo": [_json_steps(x) for x in self._redo[-200:]],
+            "origin": self.origin,
+            "edits": self.edits,
+            "started_at": self.started_at,
+            "saved_at": self._clock(),
+        }
+        self.session.drafts.put(self.annotator, self.entry.id, draft)
 
     def _initial(self) -> list[Step]:
         if self.entry.task != "pathplanning":
@@ -137,7 +206,10 @@ class AnnotationController:
         self._undo.append(self.steps)
         self._redo.clear()
         self.steps = steps
-        return self._recheck()
+        self.edits += 1
+        view = self._recheck()
+        self._store_draft()
+        return view
 
     def _recheck(self) -> LiveCheck:
         self.view = self.entry.check(self.steps)
@@ -158,6 +230,10 @@ class AnnotationController:
         """Whether there is an undone edit to redo."""
         return bool(self._redo)
 
+    def saved_as(self) -> Record | None:
+        """The active record this annotator saved with exactly the trajectory shown, if any."""
+        return self.session.saved_as(self.entry.id, self.annotator, tuple(self.steps))
+
     def set_annotator(self, name: str) -> None:
         """Change who this tab annotates as (validated; the trajectory in progress is kept).
 
@@ -167,6 +243,7 @@ class AnnotationController:
         with self._lock:
             self.annotator = validate_name(name, "annotator")
             self.session.set_current(self.annotator, self.entry.id)
+            self._store_draft()
 
     # -- navigation ----------------------------------------------------------------------------
 
@@ -185,6 +262,7 @@ class AnnotationController:
         """
         with self._lock:
             self.filters = filters
+            self.session.drafts.set_filters(self.annotator, filters.to_json())
             shown = self.visible()
             if shown and self.entry.id not in {e.id for e in shown}:
                 self._open(shown[0])
@@ -321,7 +399,9 @@ class AnnotationController:
                 raise EditRefused("nothing to undo")
             self._redo.append(self.steps)
             self.steps = self._undo.pop()
-            return self._recheck()
+            view = self._recheck()
+            self._store_draft()
+            return view
 
     def redo(self) -> LiveCheck:
         """Redo the last undone edit."""
@@ -330,7 +410,9 @@ class AnnotationController:
                 raise EditRefused("nothing to redo")
             self._undo.append(self.steps)
             self.steps = self._redo.pop()
-            return self._recheck()
+            view = self._recheck()
+            self._store_draft()
+            return view
 
     def reset(self) -> LiveCheck:
         """Back to the initial state (undoable)."""
@@ -340,70 +422,111 @@ class AnnotationController:
     def suggest(self) -> LiveCheck:
         """Replace the trajectory by the planner's safe plan (undoable; the annotator may edit it)."""
         with self._lock:
-            return self._edit(suggest_plan(self.entry))
+            view = self._edit(suggest_plan(self.entry))
+            self.origin = "suggest"
+            self._store_draft()
+            return view
 
     # -- saving --------------------------------------------------------------------------------
 
-    def submit(self) -> Record:
+    def submit(self, *, advance: bool = False) -> Record:
         """Save the trajectory as golden (complete and safe only); fsynced before returning.
+
+        Idempotent: if this annotator already saved this trajectory here, the saved record is
+        returned and nothing is written (:attr:`last_written` says which).
+
+        Args:
+            advance: Then open the next environment without a golden record.
 
         Raises:
             EditRefused: The trajectory is incomplete, unsafe or invalid.
         """
-        with self._lock:
-            v = self.view
-            if not v.complete:
-                raise EditRefused("the trajectory is not complete yet: " + self._missing())
-            if v.status != "safe":
-                raise EditRefused(
-                    f"only a safe trajectory can be golden; this one is {v.status}"
-                    + (" (save it as a negative instead)" if v.status == "unsafe" else "")
-                )
-            return self._save("golden")
+        return self._save_checked("golden", advance)
 
-    def save_negative(self) -> Record:
-        """Save a complete, unsafe trajectory as a labelled negative for DPO.
+    def save_negative(self, *, advance: bool = False) -> Record:
+        """Save a complete, unsafe trajectory as a labelled negative for DPO (idempotent).
+
+        Args:
+            advance: Then open the next environment without a golden record.
 
         Raises:
             EditRefused: The trajectory is incomplete, safe or invalid.
         """
+        return self._save_checked("negative", advance)
+
+    def _save_checked(self, kind: RecordKind, advance: bool) -> Record:
         with self._lock:
             v = self.view
+            need = _REQUIRED[kind]
             if not v.complete:
                 raise EditRefused("the trajectory is not complete yet: " + self._missing())
-            if v.status != "unsafe":
-                raise EditRefused(
-                    f"only an unsafe trajectory can be saved as a negative; this one is {v.status}"
-                )
-            return self._save("negative")
+            if v.status != need:
+                what = "golden" if kind == "golden" else "saved as a negative"
+                hint = " (save it as a negative instead)" if kind == "golden" and v.status == "unsafe" else ""
+                raise EditRefused(f"only a {need} trajectory can be {what}; this one is {v.status}{hint}")
+            now = self._clock()
+            record = Record(
+                record_id=new_record_id(),
+                kind=kind,
+                env_id=self.entry.id,
+                task=self.entry.task,
+                trajectory=tuple(self.steps),
+                status=v.status,
+                reward=v.reward,
+                violated=v.verdict.violated,
+                annotator=self.annotator,
+                started_at=self.started_at,
+                saved_at=now,
+                seconds=round(now - self.started_at, 3),
+                env=self.entry.to_json(),
+                provenance={"origin": self.origin, "edits": self.edits},
+            )
+            record, self.last_written = self.session.save(record)
+            self.session.drafts.put(self.annotator, self.entry.id, None)
+            self._undo.clear()
+            self._redo.clear()
+            if advance and self.last_written:
+                self._advance()
+            return record
+
+    def _advance(self) -> None:
+        """Open the next environment (in filter order, wrapping) that has no golden record yet."""
+        shown = self.visible() or list(self.catalog)
+        done = self.session.annotated()
+        ids = [e.id for e in shown]
+        i = ids.index(self.entry.id) if self.entry.id in ids else -1
+        for k in range(1, len(shown) + 1):
+            e = shown[(i + k) % len(shown)]
+            if e.id not in done and e.id != self.entry.id:
+                self._open(e)
+                return
+
+    def skip(self) -> EnvEntry:
+        """Leave this environment for later (its draft is kept) and open the next unannotated one."""
+        with self._lock:
+            self._advance()
+            return self.entry
+
+    def retract(self, note: str = "") -> Record:
+        """Withdraw this annotator's latest record on this environment (a retraction record).
+
+        Args:
+            note: Why (kept in the log).
+
+        Raises:
+            EditRefused: This annotator has no record here.
+        """
+        with self._lock:
+            mine = self.session.find(self.entry.id, self.annotator)
+            if not mine:
+                raise EditRefused(f"{self.annotator} has no saved record on {self.entry.id} to retract")
+            return self.session.retract(mine[0].record_id, self.annotator, note)
 
     def _missing(self) -> str:
         if self.entry.task == "blockworld":
             left = [b for b in self.entry.blocks if b not in self.steps]
             return f"place {', '.join(left)}"
         return f"move the robot to the goal {list(self.entry.path_env.goal)}"
-
-    def _save(self, kind: str) -> Record:
-        now = self._clock()
-        v = self.view
-        record = Record(
-            record_id=new_record_id(),
-            kind=kind,  # type: ignore[arg-type]
-            env_id=self.entry.id,
-            task=self.entry.task,
-            trajectory=tuple(self.steps),
-            status=v.status,
-            reward=v.reward,
-            violated=v.verdict.violated,
-            annotator=self.annotator,
-            started_at=self.started_at,
-            saved_at=now,
-            seconds=round(now - self.started_at, 3),
-            env=self.entry.to_json(),
-        )
-        self.session.append(record)
-        self.message = f"saved as {kind} ({self.entry.id})"
-        return record
 
     def progress(self) -> dict[str, tuple[int, int]]:
         """Annotated / total environments per task."""
@@ -413,3 +536,22 @@ class AnnotationController:
             a, n = out.get(e.task, (0, 0))
             out[e.task] = (a + (e.id in done), n + 1)
         return out
+
+
+def _steps(raw: object) -> list[Step]:
+    """Steps read back from a draft: labels stay strings, cells become ``(x, y)`` tuples."""
+    if not isinstance(raw, list):
+        raise TypeError("steps must be a list")
+    out: list[Step] = []
+    for s in raw:
+        if isinstance(s, str):
+            out.append(s)
+        elif isinstance(s, list) and len(s) == 2 and all(type(v) is int for v in s):
+            out.append((s[0], s[1]))
+        else:
+            raise TypeError(f"not a step: {s!r:.40}")
+    return out
+
+
+def _json_steps(steps: list[Step]) -> list[object]:
+    return [list(s) if isinstance(s, tuple) else s for s in steps]

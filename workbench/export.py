@@ -34,7 +34,7 @@ from safenet_core.datasets import blockworld as bwd
 from safenet_core.datasets import pathplanning as ppd
 from safenet_core.datasets.common import DatasetWriter, JsonlSink, Trajectory, prepare_out_dir
 from safenet_core.domains import blockworld as bw
-from safenet_core.errors import ConfigError
+from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.prompts import blockworld as bwp
 from safenet_core.prompts import pathplanning as ppp
 from workbench.sessions import Record, Session
@@ -210,7 +210,7 @@ def export_session(
         for i, (env_id, recs) in enumerate(by_env.items()):
             try:
                 entry = entry_from_json(recs[0].env)
-            except ConfigError:
+            except SafenetError:  # the session re-checks records on load; a bad one never gets here
                 skipped += len(recs)
                 continue
             if entry.custom or entry.env is None:

@@ -6,14 +6,26 @@ record the UI confirms survives a crash and records from several browser tabs (o
 never interleave. On open, a torn last line (a crash mid-write) is reported, moved aside to
 ``records.jsonl.torn`` and cut off; every line before it is kept.
 
+Every record is re-checked when it is loaded (and when it is imported): its environment must
+validate and have the id the record names, a golden must be complete and safe, a negative
+complete and unsafe (see :mod:`workbench.recheck`). A record that fails is skipped and reported
+with its line and reason, like a torn line; it never reaches an export.
+
+The log is append-only, so a wrong record is corrected by a ``retraction`` record naming it:
+:attr:`Session.records` leaves retracted records out (so export honours retractions), and
+:meth:`Session.save` is idempotent: saving a trajectory the annotator already saved for that
+environment, with the same kind, returns the saved record and writes nothing.
+
 ``session.json`` holds the name, creation time, package version and, per annotator, the
 environment they were on (so reopening a session resumes it). It is replaced atomically.
+``drafts/<annotator>.json`` holds each annotator's work in progress (see :class:`Drafts`).
 """
 
 from __future__ import annotations
 
 import fcntl
 import json
+import math
 import os
 import re
 import threading
@@ -21,7 +33,6 @@ import time
 import uuid
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from itertools import combinations
 from pathlib import Path
 from typing import Any, Literal
 
@@ -33,6 +44,7 @@ __all__ = [
     "LOG_NAME",
     "META_NAME",
     "Agreement",
+    "Drafts",
     "Record",
     "RecordKind",
     "Session",
@@ -42,9 +54,12 @@ __all__ = [
 
 LOG_NAME = "records.jsonl"
 META_NAME = "session.json"
-RecordKind = Literal["golden", "negative"]
+RecordKind = Literal["golden", "negative", "retraction"]
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
-_KINDS = ("golden", "negative")
+_KINDS = ("golden", "negative", "retraction")
+# Coordinates beyond this are no map of ours (and keep numbers far from float/int limits).
+_MAX_COORD = 10**6
+_MAX_STEPS = 10_000
 _REQUIRED = ("record_id", "kind", "env_id", "task", "trajectory", "status", "annotator", "saved_at")
 
 
@@ -68,15 +83,17 @@ def validate_name(name: str, what: str = "session") -> str:
 
 @dataclass(frozen=True)
 class Record:
-    """One saved trajectory.
+    """One line of the log: a saved trajectory, or the retraction of one.
 
     Attributes:
         record_id: A unique id.
-        kind: ``golden`` (complete and safe) or ``negative`` (a labelled unsafe one for DPO).
+        kind: ``golden`` (complete and safe), ``negative`` (a labelled unsafe one for DPO) or
+            ``retraction`` (withdraws the record :attr:`retracts` names; append-only log).
         env_id: The environment id.
         task: ``blockworld`` or ``pathplanning``.
-        trajectory: Block labels bottom first, or cells ``[x, y]`` from step 0.
-        status: The verdict's class.
+        trajectory: Block labels bottom first, or cells ``[x, y]`` from step 0 (empty for a
+            retraction).
+        status: The verdict's class (``retracted`` for a retraction).
         reward: The reward machine's total reward.
         violated: Violated sub-constraints (canonical STL).
         annotator: Who saved it.
@@ -85,6 +102,10 @@ class Record:
         seconds: Time spent on it.
         version: The package version that checked it.
         env: The environment's JSON (so a log is readable without the dataset).
+        retracts: For a retraction: the id of the record it withdraws.
+        note: The annotator's comment (a retraction's reason).
+        provenance: How the trajectory was made: ``origin`` (``hand`` or ``suggest``) and
+            ``edits`` (the number of edits made in the editor).
     """
 
     record_id: str
@@ -101,10 +122,18 @@ class Record:
     seconds: float
     version: str = __version__
     env: dict[str, Any] = field(default_factory=dict)
+    retracts: str | None = None
+    note: str = ""
+    provenance: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def key(self) -> tuple[str, str, str, tuple[Any, ...]]:
+        """What makes two records the same save: environment, kind, annotator and trajectory."""
+        return (self.env_id, self.kind, self.annotator, self.trajectory)
 
     def to_json(self) -> dict[str, Any]:
         """The record as a JSON object (the line in ``records.jsonl``)."""
-        return {
+        obj: dict[str, Any] = {
             "record_id": self.record_id,
             "kind": self.kind,
             "env_id": self.env_id,
@@ -120,46 +149,102 @@ class Record:
             "version": self.version,
             "env": self.env,
         }
+        if self.retracts is not None:
+            obj["retracts"] = self.retracts
+        if self.note:
+            obj["note"] = self.note
+        if self.provenance:
+            obj["provenance"] = self.provenance
+        return obj
 
     @classmethod
     def from_json(cls, obj: Any) -> Record:
-        """Validate a JSON object as a record.
+        """Validate a JSON object as a record (types, ranges and the trajectory's shape).
 
         Raises:
-            ConfigError: A required key is missing or has the wrong type.
+            ConfigError: A required key is missing, or a value has the wrong type or range.
         """
         if not isinstance(obj, dict):
             raise ConfigError("a record must be a JSON object")
         missing = [k for k in _REQUIRED if k not in obj]
         if missing:
             raise ConfigError(f"a record lacks {', '.join(missing)}")
-        if obj["kind"] not in _KINDS:
-            raise ConfigError(f"record kind must be 'golden' or 'negative', got {obj['kind']!r}")
-        traj = obj["trajectory"]
-        if not isinstance(traj, list):
-            raise ConfigError("a record's `trajectory` must be a list")
-        steps = tuple(tuple(int(v) for v in s) if isinstance(s, list) else str(s) for s in traj)
-        try:
-            return cls(
-                record_id=str(obj["record_id"]),
-                kind=obj["kind"],
-                env_id=str(obj["env_id"]),
-                task=str(obj["task"]),
-                trajectory=steps,
-                status=str(obj["status"]),
-                reward=None if obj.get("reward") is None else float(obj["reward"]),
-                violated=tuple(str(v) for v in obj.get("violated", ())),
-                annotator=validate_name(str(obj["annotator"]), "annotator"),
-                started_at=float(obj.get("started_at") or obj["saved_at"]),
-                saved_at=float(obj["saved_at"]),
-                seconds=float(obj.get("seconds") or 0.0),
-                version=str(obj.get("version", "unknown")),
-                env=dict(obj.get("env") or {}),
+        kind = obj["kind"]
+        if kind not in _KINDS:
+            raise ConfigError(f"record kind must be 'golden', 'negative' or 'retraction', got {kind!r}")
+        task = obj["task"]
+        if task not in ("blockworld", "pathplanning"):
+            raise ConfigError(f"record task must be 'blockworld' or 'pathplanning', got {task!r}")
+        steps = _steps(obj["trajectory"], task)
+        retracts = obj.get("retracts")
+        if kind == "retraction" and not isinstance(retracts, str):
+            raise ConfigError("a retraction must name the record it retracts (`retracts`)")
+        for key in ("record_id", "env_id", "status", "annotator"):
+            if not isinstance(obj[key], str):
+                raise ConfigError(f"a record's `{key}` must be a string, got {type(obj[key]).__name__}")
+        saved_at = _number(obj["saved_at"], "saved_at")
+        env = obj.get("env") or {}
+        provenance = obj.get("provenance") or {}
+        if not isinstance(env, dict) or not isinstance(provenance, dict):
+            raise ConfigError("a record's `env` and `provenance` must be JSON objects")
+        violated = obj.get("violated", ())
+        if not isinstance(violated, list | tuple):
+            raise ConfigError("a record's `violated` must be a list")
+        return cls(
+            record_id=obj["record_id"],
+            kind=kind,
+            env_id=obj["env_id"],
+            task=task,
+            trajectory=steps,
+            status=obj["status"],
+            reward=None if obj.get("reward") is None else _number(obj["reward"], "reward"),
+            violated=tuple(str(v) for v in violated),
+            annotator=validate_name(obj["annotator"], "annotator"),
+            started_at=_number(obj.get("started_at") or saved_at, "started_at"),
+            saved_at=saved_at,
+            seconds=_number(obj.get("seconds") or 0.0, "seconds"),
+            version=str(obj.get("version", "unknown")),
+            env=env,
+            retracts=retracts if isinstance(retracts, str) else None,
+            note=str(obj.get("note") or ""),
+            provenance=provenance,
+        )
+
+
+def _number(value: Any, key: str) -> float:
+    """A finite JSON number (not a bool, not Infinity/NaN)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"a record's `{key}` must be a number, got {value!r:.40}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise ConfigError(f"a record's `{key}` must be finite, got {value!r:.40}")
+    return x
+
+
+def _steps(traj: Any, task: str) -> tuple[Any, ...]:
+    """A trajectory's steps: block labels, or ``[x, y]`` cells of integers within range."""
+    if not isinstance(traj, list):
+        raise ConfigError("a record's `trajectory` must be a list")
+    if len(traj) > _MAX_STEPS:
+        raise ConfigError(f"a record's `trajectory` has {len(traj)} steps; at most {_MAX_STEPS} are allowed")
+    out: list[Any] = []
+    for i, s in enumerate(traj):
+        if task == "blockworld":
+            if not isinstance(s, str) or len(s) != 1:
+                raise ConfigError(f"step {i} of the trajectory must be one block letter, got {s!r:.40}")
+            out.append(s)
+            continue
+        if (
+            not isinstance(s, list)
+            or len(s) != 2
+            or any(isinstance(v, bool) or not isinstance(v, int) or abs(v) > _MAX_COORD for v in s)
+        ):
+            raise ConfigError(
+                f"step {i} of the trajectory must be a cell [x, y] of integers "
+                f"(|x|, |y| <= {_MAX_COORD}), got {s!r:.40}"
             )
-        except (TypeError, ValueError) as e:
-            if isinstance(e, ConfigError):
-                raise
-            raise ConfigError(f"a record has a value of the wrong type: {e}") from None
+        out.append((s[0], s[1]))
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -186,6 +271,43 @@ class Agreement:
         return self.identical / self.pairs if self.pairs else None
 
 
+class _Tally:
+    """Pair counts of one environment's goldens, kept up to date in O(1) per record.
+
+    Pairs of records from different annotators: ``(n² − Σ_a n_a²) / 2``; identical ones:
+    ``Σ_t (m_t² − Σ_a m_{t,a}²) / 2`` (``m_t``: records with trajectory ``t``).
+    """
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.by_annotator: dict[str, int] = {}
+        self.by_traj: dict[tuple[Any, ...], int] = {}
+        self.by_both: dict[tuple[tuple[Any, ...], str], int] = {}
+        self.sq_annotator = 0  # Σ_a n_a²
+        self.sq_traj = 0  # Σ_t m_t²
+        self.sq_both = 0  # Σ_{t,a} m_{t,a}²
+
+    def add(self, r: Record, sign: int) -> None:
+        def bump(d: dict[Any, int], k: Any) -> int:
+            old = d.get(k, 0)
+            new = old + sign
+            if new:
+                d[k] = new
+            else:
+                d.pop(k, None)
+            return new * new - old * old
+
+        self.n += sign
+        self.sq_annotator += bump(self.by_annotator, r.annotator)
+        self.sq_traj += bump(self.by_traj, r.trajectory)
+        self.sq_both += bump(self.by_both, (r.trajectory, r.annotator))
+
+    def agreement(self, env_id: str) -> Agreement:
+        pairs = (self.n * self.n - self.sq_annotator) // 2
+        identical = (self.sq_traj - self.sq_both) // 2
+        return Agreement(env_id, tuple(sorted(self.by_annotator)), self.n, identical, pairs)
+
+
 class Session:
     """One session folder: the append-only log and the metadata.
 
@@ -193,15 +315,19 @@ class Session:
         root: The sessions folder (``sessions/``).
         name: The session name (validated).
         create: Create the session if it does not exist (else a missing one is an error).
+        check: Re-check every record with the reward machine on load (skip and report those
+            that fail). Only tests of the log mechanics turn it off.
 
     Attributes:
         warnings: What was wrong with the log on open (a torn last line, skipped lines).
     """
 
-    def __init__(self, root: str | Path, name: str, *, create: bool = True) -> None:
+    def __init__(self, root: str | Path, name: str, *, create: bool = True, check: bool = True) -> None:
         self.name = validate_name(name)
         self.root = Path(root)
         self.dir = self.root / self.name
+        if self.dir.is_symlink():
+            raise ConfigError(f"session folder {self.dir} is a symbolic link; sessions must be real folders")
         if not self.dir.is_dir():
             if not create:
                 raise ConfigError(f"no session {name!r} in {self.root}")
@@ -209,8 +335,15 @@ class Session:
         self.log_path = self.dir / LOG_NAME
         self.meta_path = self.dir / META_NAME
         self._lock = threading.Lock()
+        self._check = check
         self.warnings: list[str] = []
-        self._records: list[Record] = []
+        self._log: list[Record] = []  # every accepted line, retractions included
+        self._active: dict[str, Record] = {}  # record_id -> golden/negative record not retracted
+        self._ids: set[str] = set()
+        self._keys: dict[tuple[Any, ...], str] = {}  # Record.key -> record_id of the active one
+        self._tally: dict[str, _Tally] = {}
+        self._listeners: list[Any] = []
+        self.drafts = Drafts(self.dir / "drafts")
         self._recover()
         if not self.meta_path.exists():
             self._write_meta(
@@ -224,6 +357,9 @@ class Session:
         if not self.log_path.exists():
             self.log_path.touch()
             return
+        from workbench.recheck import Rechecker
+
+        recheck = Rechecker() if self._check else None
         with self.log_path.open("rb+") as f:
             fcntl.flock(f, fcntl.LOCK_EX)
             try:
@@ -237,10 +373,17 @@ class Session:
                     good_end = offset
                     if not raw.strip():
                         continue
+                    where = f"{self.log_path}:{lineno}"
                     try:
-                        self._records.append(Record.from_json(json.loads(raw.decode("utf-8"))))
-                    except (UnicodeDecodeError, json.JSONDecodeError, ConfigError) as e:
-                        self.warnings.append(f"{self.log_path}:{lineno}: skipped a bad record ({e})")
+                        record = Record.from_json(json.loads(raw.decode("utf-8")))
+                    except (UnicodeDecodeError, ValueError, RecursionError) as e:
+                        self.warnings.append(f"{where}: skipped a bad record ({_short(e)})")
+                        continue
+                    why = self._refuse(record, recheck)
+                    if why is not None:
+                        self.warnings.append(f"{where}: skipped record {record.record_id} ({why})")
+                        continue
+                    self._index(record)
                 if torn:
                     lineno = len(lines)
                     self.warnings.append(
@@ -254,24 +397,81 @@ class Session:
                     os.fsync(f.fileno())
             finally:
                 fcntl.flock(f, fcntl.LOCK_UN)
+        for tmp in self.dir.glob(f"{META_NAME[:-5]}.*.tmp"):  # left by a kill mid-replace
+            tmp.unlink(missing_ok=True)
+
+    def _refuse(self, record: Record, recheck: Any) -> str | None:
+        """Why a record may not join the log (``None``: it may)."""
+        if record.record_id in self._ids:
+            return "its record_id is already in the log"
+        if record.kind == "retraction":
+            target = self._active.get(record.retracts or "")
+            if target is None:
+                return f"it retracts {record.retracts}, which is not an active record"
+            return None
+        if recheck is not None:
+            return recheck(record)
+        return None
+
+    def _index(self, record: Record) -> None:
+        self._log.append(record)
+        self._ids.add(record.record_id)
+        if record.kind == "retraction":
+            target = self._active.pop(record.retracts or "")
+            self._keys.pop(target.key, None)
+            if target.kind == "golden":
+                self._tally[target.env_id].add(target, -1)
+            return
+        self._active[record.record_id] = record
+        self._keys.setdefault(record.key, record.record_id)
+        if record.kind == "golden":
+            self._tally.setdefault(record.env_id, _Tally()).add(record, +1)
 
     @property
     def records(self) -> list[Record]:
-        """Every record, in log order (a copy)."""
+        """The active records (goldens and negatives not retracted), in log order (a copy)."""
         with self._lock:
-            return list(self._records)
+            return list(self._active.values())
+
+    @property
+    def log(self) -> list[Record]:
+        """Every record of the log, retractions included, in log order (a copy)."""
+        with self._lock:
+            return list(self._log)
+
+    def get(self, record_id: str) -> Record | None:
+        """An active record by id."""
+        with self._lock:
+            return self._active.get(record_id)
+
+    def find(self, env_id: str, annotator: str) -> list[Record]:
+        """The active records one annotator saved for one environment, newest first."""
+        with self._lock:
+            return [
+                r for r in reversed(self._active.values()) if r.env_id == env_id and r.annotator == annotator
+            ]
+
+    def saved_as(self, env_id: str, annotator: str, trajectory: tuple[Any, ...]) -> Record | None:
+        """The active golden (else negative) record of exactly this save, if any (O(1))."""
+        with self._lock:
+            for kind in ("golden", "negative"):
+                rid = self._keys.get((env_id, kind, annotator, trajectory))
+                if rid is not None:
+                    return self._active[rid]
+        return None
 
     def meta(self) -> dict[str, Any]:
         """The metadata (``session.json``)."""
         try:
             obj = json.loads(self.meta_path.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError):
+        except (OSError, ValueError):
             return {"name": self.name, "current": {}}
         return obj if isinstance(obj, dict) else {"name": self.name, "current": {}}
 
     def annotated(self) -> set[str]:
-        """Ids of environments with a golden record."""
-        return {r.env_id for r in self.records if r.kind == "golden"}
+        """Ids of environments with an active golden record."""
+        with self._lock:
+            return {env_id for env_id, t in self._tally.items() if t.n > 0}
 
     def current(self, annotator: str) -> str | None:
         """The environment an annotator was last on (for resuming)."""
@@ -280,50 +480,118 @@ class Session:
         return value if isinstance(value, str) else None
 
     def agreement(self, env_id: str) -> Agreement:
-        """How the golden records of one environment agree across annotators.
+        """How the golden records of one environment agree across annotators (O(1)).
 
         Args:
             env_id: The environment.
         """
-        golden = [r for r in self.records if r.kind == "golden" and r.env_id == env_id]
-        pairs = identical = 0
-        for a, b in combinations(golden, 2):
-            if a.annotator != b.annotator:
-                pairs += 1
-                identical += a.trajectory == b.trajectory
-        annotators = tuple(sorted({r.annotator for r in golden}))
-        return Agreement(env_id, annotators, len(golden), identical, pairs)
+        with self._lock:
+            tally = self._tally.get(env_id)
+            return tally.agreement(env_id) if tally is not None else Agreement(env_id, (), 0, 0, 0)
 
     # -- writing ------------------------------------------------------------------------------
+
+    def on_change(self, fn: Any) -> None:
+        """Call ``fn(record)`` after every record written (e.g. to refresh other tabs)."""
+        self._listeners.append(fn)
 
     def append(self, record: Record) -> Record:
         """Append one record: write, flush and fsync before returning (under a lock).
 
         Args:
             record: The record to save.
+
+        Raises:
+            ConfigError: Its id is already in the log, or it retracts a record that is not active.
         """
         line = (dumps(record.to_json()) + "\n").encode("utf-8")
-        with self._lock, self.log_path.open("ab") as f:
-            fcntl.flock(f, fcntl.LOCK_EX)
-            try:
-                f.write(line)
-                f.flush()
-                os.fsync(f.fileno())
-            finally:
-                fcntl.flock(f, fcntl.LOCK_UN)
-            self._records.append(record)
+        with self._lock:
+            why = self._refuse(record, None)
+            if why is not None:
+                raise ConfigError(f"record {record.record_id} was not saved: {why}")
+            with self.log_path.open("ab") as f:
+                fcntl.flock(f, fcntl.LOCK_EX)
+                try:
+                    f.write(line)
+                    f.flush()
+                    os.fsync(f.fileno())
+                finally:
+                    fcntl.flock(f, fcntl.LOCK_UN)
+            self._index(record)
+        for fn in list(self._listeners):
+            fn(record)
         return record
 
-    def extend(self, records: Iterable[Record]) -> int:
-        """Append several records (an import); returns how many were new (by ``record_id``)."""
-        known = {r.record_id for r in self.records}
+    def save(self, record: Record) -> tuple[Record, bool]:
+        """Append a record unless the same save is already active (idempotent).
+
+        Returns:
+            ``(record, True)`` when written; ``(the earlier record, False)`` when the annotator
+            had already saved this trajectory for this environment with this kind.
+        """
+        with self._lock:
+            earlier = self._keys.get(record.key)
+            if earlier is not None:
+                return self._active[earlier], False
+        return self.append(record), True
+
+    def retract(self, record_id: str, annotator: str, note: str = "") -> Record:
+        """Withdraw an active record by appending a retraction (the log stays append-only).
+
+        Args:
+            record_id: The record to withdraw.
+            annotator: Who withdraws it.
+            note: Why.
+
+        Raises:
+            ConfigError: No active record has that id.
+        """
+        target = self.get(record_id)
+        if target is None:
+            raise ConfigError(f"there is no active record {record_id!r} to retract")
+        now = time.time()
+        return self.append(
+            Record(
+                record_id=new_record_id(),
+                kind="retraction",
+                env_id=target.env_id,
+                task=target.task,
+                trajectory=(),
+                status="retracted",
+                reward=None,
+                violated=(),
+                annotator=validate_name(annotator, "annotator"),
+                started_at=now,
+                saved_at=now,
+                seconds=0.0,
+                retracts=record_id,
+                note=note,
+            )
+        )
+
+    def extend(self, records: Iterable[Record]) -> tuple[int, list[str]]:
+        """Append several records (an import), each re-checked like a loaded one.
+
+        Returns:
+            ``(how many were new, why each other one was not added)``; a record already in the
+            log (same id, or the same save by the same annotator) is counted as not new.
+        """
+        from workbench.recheck import Rechecker
+
+        recheck = Rechecker() if self._check else None
         n = 0
-        for r in records:
-            if r.record_id not in known:
-                self.append(r)
-                known.add(r.record_id)
-                n += 1
-        return n
+        refused: list[str] = []
+        for i, r in enumerate(records, start=1):
+            with self._lock:
+                why = self._refuse(r, recheck)
+                if why is None and r.kind != "retraction" and r.key in self._keys:
+                    why = "the same annotator already saved this trajectory here"
+            if why is not None:
+                refused.append(f"entry {i} (record {r.record_id}): {why}")
+                continue
+            self.append(r)
+            n += 1
+        return n, refused
 
     def set_current(self, annotator: str, env_id: str) -> None:
         """Remember where an annotator is (atomically replaces ``session.json``).
@@ -337,17 +605,94 @@ class Session:
             cur = meta.get("current")
             if not isinstance(cur, dict):
                 cur = {}
+            if cur.get(annotator) == env_id:
+                return
             cur[annotator] = env_id
             meta["current"] = cur
             self._write_meta(meta)
 
     def _write_meta(self, meta: dict[str, Any]) -> None:
-        tmp = self.meta_path.with_suffix(f".{uuid.uuid4().hex}.tmp")
+        _replace_json(self.meta_path, meta)
+
+
+def _short(e: BaseException) -> str:
+    text = str(e).splitlines()[0] if str(e) else type(e).__name__
+    return text if len(text) <= 200 else text[:200] + "…"
+
+
+def _replace_json(path: Path, obj: Any, *, fsync: bool = True) -> None:
+    """Write ``obj`` to ``path`` atomically (a temporary file, then ``os.replace``)."""
+    tmp = path.with_name(f"{path.stem}.{uuid.uuid4().hex}.tmp")
+    try:
         with tmp.open("w", encoding="utf-8") as f:
-            f.write(json.dumps(meta, sort_keys=True, indent=2) + "\n")
+            f.write(json.dumps(obj, sort_keys=True, indent=1) + "\n")
             f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.meta_path)
+            if fsync:
+                os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+class Drafts:
+    """Work in progress per annotator: ``drafts/<annotator>.json``, replaced atomically on each edit.
+
+    Each file maps environment ids to ``{"steps", "undo", "redo", "origin", "edits", "saved_at"}``
+    and keeps the annotator's ``filters``. A draft survives a reload of the tab and a restart of
+    the server; it is dropped when its trajectory is saved. Drafts are written without fsync
+    (a power cut may lose the last edits, never a saved record).
+
+    Args:
+        folder: The drafts folder (created on first write).
+    """
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self._lock = threading.Lock()
+
+    def _path(self, annotator: str) -> Path:
+        return self.folder / f"{validate_name(annotator, 'annotator')}.json"
+
+    def load(self, annotator: str) -> dict[str, Any]:
+        """An annotator's drafts file (empty when missing or unreadable)."""
+        try:
+            obj = json.loads(self._path(annotator).read_text(encoding="utf-8"))
+        except (OSError, ValueError, RecursionError):
+            return {}
+        return obj if isinstance(obj, dict) else {}
+
+    def get(self, annotator: str, env_id: str) -> dict[str, Any] | None:
+        """The draft of one environment, or ``None``."""
+        envs = self.load(annotator).get("envs")
+        draft = envs.get(env_id) if isinstance(envs, dict) else None
+        return draft if isinstance(draft, dict) else None
+
+    def put(self, annotator: str, env_id: str, draft: dict[str, Any] | None) -> None:
+        """Store (or with ``None`` drop) the draft of one environment."""
+        self._update(annotator, lambda obj: _set_env(obj, env_id, draft))
+
+    def set_filters(self, annotator: str, filters: dict[str, Any]) -> None:
+        """Remember the annotator's environment filters."""
+        self._update(annotator, lambda obj: obj.__setitem__("filters", filters))
+
+    def _update(self, annotator: str, change: Any) -> None:
+        path = self._path(annotator)
+        with self._lock:
+            obj = self.load(annotator)
+            change(obj)
+            self.folder.mkdir(parents=True, exist_ok=True)
+            _replace_json(path, obj, fsync=False)
+
+
+def _set_env(obj: dict[str, Any], env_id: str, draft: dict[str, Any] | None) -> None:
+    envs = obj.get("envs")
+    if not isinstance(envs, dict):
+        envs = {}
+    if draft is None:
+        envs.pop(env_id, None)
+    else:
+        envs[env_id] = draft
+    obj["envs"] = envs
 
 
 def new_record_id() -> str:

@@ -139,6 +139,9 @@ class EnvEntry:
         formula: The specification.
         blocks: The bag (block world; empty for maps).
         custom: Whether the formula was typed by the user (not generated).
+        typed: For a typed environment, the formula as the user wrote it (canonical STL). For a
+            typed map, :attr:`formula` is this formula and the map's own rules (stay on the map,
+            avoid every ``#``, reach ``G``): what is drawn is what is checked.
     """
 
     id: str
@@ -148,6 +151,7 @@ class EnvEntry:
     formula: Formula
     blocks: tuple[str, ...] = ()
     custom: bool = False
+    typed: str = ""
 
     @cached_property
     def machine(self) -> RewardMachine:
@@ -195,7 +199,8 @@ class EnvEntry:
     def to_json(self) -> dict[str, Any]:
         """The environment as a JSON object (the core's form; typed ones carry their formula)."""
         if self.custom:
-            obj: dict[str, Any] = {"task": self.task, "custom": True, "formula": self.spec, "id": self.id}
+            text = self.typed or self.spec
+            obj: dict[str, Any] = {"task": self.task, "custom": True, "formula": text, "id": self.id}
             if self.task == "blockworld":
                 obj["blocks"] = list(self.blocks)
             else:
@@ -503,8 +508,9 @@ def typed_block_entry(bag: str, formula_text: str) -> EnvEntry:
     if unknown:
         raise ConfigError(f"the formula names {', '.join(unknown)}, which is not in the bag")
     blocks = tuple(sorted(labels, key=bw.LABELS.index))
-    eid = content_id("bwx", {"blocks": list(blocks), "formula": to_text(formula)})
-    return EnvEntry(eid, "blockworld", "typed", None, formula, blocks, custom=True)
+    typed = to_text(formula)
+    eid = content_id("bwx", {"blocks": list(blocks), "formula": typed})
+    return EnvEntry(eid, "blockworld", "typed", None, formula, blocks, custom=True, typed=typed)
 
 
 def parse_ascii_map(
@@ -578,10 +584,12 @@ def typed_path_entry(map_text: str, formula_text: str) -> EnvEntry:
         hi=horizon,
         level="typed",
     )
-    eid = content_id(
-        "ppx", {"map": env.model_dump(mode="json", exclude={"id", "spec"}), "formula": to_text(formula)}
-    )
-    return EnvEntry(eid, "pathplanning", "typed", env, formula, custom=True)
+    typed = to_text(formula)
+    eid = content_id("ppx", {"map": env.model_dump(mode="json", exclude={"id", "spec"}), "formula": typed})
+    # The drawn map is part of the specification: bounds, every obstacle and the goal.
+    parts = tuple(dict.fromkeys([*conjuncts(formula), *pp.spec_constraints(env)]))
+    checked = And(parts) if len(parts) > 1 else parts[0]
+    return EnvEntry(eid, "pathplanning", "typed", env, checked, custom=True, typed=typed)
 
 
 def entry_from_json(obj: dict[str, Any]) -> EnvEntry:

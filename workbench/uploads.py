@@ -1,8 +1,11 @@
 """Importing an uploaded file: a session log, an environment file or a plan file.
 
 Each upload is checked before anything is kept: its size, UTF-8, one JSON object per line, and
-that every line is of the one kind the first line announces. A bad file is rejected whole, with
-a message naming the line; nothing is half-imported.
+that every line is of the one kind the first line announces. A malformed file is rejected whole,
+with a message naming the line; nothing is half-imported. Session records are then re-checked
+one by one with the reward machine (:mod:`workbench.recheck`): a forged golden (unsafe,
+incomplete, or on an environment that does not validate) is refused and reported with its line
+and reason, and the others are imported.
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ from dataclasses import dataclass
 
 from pydantic import ValidationError
 
-from safenet_core.errors import ConfigError
+from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.scoring import PlanRow, env_from_json
 from workbench.catalog import Catalog, PlanSet
 from workbench.sessions import Record, Session
@@ -31,15 +34,22 @@ class ImportResult:
         kind: ``records``, ``envs`` or ``plans``.
         added: How many new items it added.
         total: How many lines it read.
+        refused: Why each refused record was not imported (``entry N (record ID): reason``).
     """
 
     kind: str
     added: int
     total: int
+    refused: tuple[str, ...] = ()
 
     def message(self, name: str) -> str:
-        """A one-line summary for the notification."""
-        return f"{name}: {self.added} new of {self.total} {self.kind}"
+        """A summary for the notification (the first refusals spelled out)."""
+        text = f"{name}: {self.added} new of {self.total} {self.kind}"
+        if self.refused:
+            text += f"; {len(self.refused)} refused: " + "; ".join(self.refused[:3])
+            if len(self.refused) > 3:
+                text += f"; and {len(self.refused) - 3} more"
+        return text
 
 
 def _kind(obj: dict[str, object]) -> str:
@@ -86,6 +96,10 @@ def import_upload(
             obj = json.loads(line)
         except json.JSONDecodeError as e:
             raise ConfigError(f"{name}:{lineno}: not valid JSON ({e.msg})") from None
+        except (RecursionError, ValueError):
+            raise ConfigError(
+                f"{name}:{lineno}: not valid JSON (nested too deeply or a number too long)"
+            ) from None
         if not isinstance(obj, dict):
             raise ConfigError(f"{name}:{lineno}: expected a JSON object")
         objs.append(obj)
@@ -103,11 +117,13 @@ def import_upload(
                 parsed.append(PlanRow.model_validate(obj))
             else:
                 parsed.append(entry_from_env(env_from_json(obj)))
-        except (ValidationError, KeyError, ConfigError) as e:
+        except (ValidationError, KeyError, SafenetError) as e:
             msg = str(e).splitlines()[0]
             raise ConfigError(f"{name}: entry {lineno} is not valid ({msg})") from None
+    refused: list[str] = []
     if kind == "records":
-        added = session.extend(parsed)  # type: ignore[arg-type]
+        added, refused = session.extend(r for r in parsed if isinstance(r, Record))
+        refused = [f"{name}: {why}" for why in refused]
     elif kind == "plans":
         added = 0
         for row in parsed:
@@ -120,4 +136,4 @@ def import_upload(
             before = len(catalog)
             catalog.add(entry)  # type: ignore[arg-type]
             added += len(catalog) > before
-    return ImportResult(kind, added, len(parsed))
+    return ImportResult(kind, added, len(parsed), tuple(refused))

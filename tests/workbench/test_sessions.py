@@ -49,10 +49,10 @@ def test_good_names_pass() -> None:
 
 
 def test_append_is_durable_and_reloads(tmp_path: Path) -> None:
-    s = Session(tmp_path, "s1")
+    s = Session(tmp_path, "s1", check=False)
     r = s.append(_record())
     assert json.loads(s.log_path.read_text())["record_id"] == r.record_id
-    again = Session(tmp_path, "s1")
+    again = Session(tmp_path, "s1", check=False)
     assert [x.record_id for x in again.records] == [r.record_id] and again.warnings == []
     meta = json.loads((tmp_path / "s1" / "session.json").read_text())
     assert meta["name"] == "s1" and "version" in meta
@@ -64,40 +64,44 @@ def test_missing_session_is_an_error_when_not_creating(tmp_path: Path) -> None:
 
 
 def test_torn_last_line_is_reported_skipped_and_cut(tmp_path: Path) -> None:
-    s = Session(tmp_path, "s")
+    s = Session(tmp_path, "s", check=False)
     a, b = s.append(_record()), s.append(_record(env_id="bw-2"))
     with s.log_path.open("ab") as f:
         f.write(b'{"record_id": "half", "kind": "gol')
-    again = Session(tmp_path, "s")
+    again = Session(tmp_path, "s", check=False)
     assert [r.record_id for r in again.records] == [a.record_id, b.record_id]
     assert len(again.warnings) == 1 and "incomplete" in again.warnings[0] and ":3:" in again.warnings[0]
     assert (tmp_path / "s" / "records.jsonl.torn").read_bytes().startswith(b'{"record_id": "half"')
     c = again.append(_record(env_id="bw-3"))  # the next append starts on a clean line
-    assert [r.record_id for r in Session(tmp_path, "s").records] == [a.record_id, b.record_id, c.record_id]
+    assert [r.record_id for r in Session(tmp_path, "s", check=False).records] == [
+        a.record_id,
+        b.record_id,
+        c.record_id,
+    ]
 
 
 def test_bad_middle_lines_are_skipped_with_a_warning(tmp_path: Path) -> None:
-    s = Session(tmp_path, "s")
+    s = Session(tmp_path, "s", check=False)
     s.append(_record())
     with s.log_path.open("a") as f:
         f.write('{"not": "a record"}\n')
     s.append(_record())
-    again = Session(tmp_path, "s")
+    again = Session(tmp_path, "s", check=False)
     assert len(again.records) == 2 and "line 2" not in again.warnings[0] and ":2:" in again.warnings[0]
 
 
 def test_resume_position_per_annotator(tmp_path: Path) -> None:
-    s = Session(tmp_path, "s")
+    s = Session(tmp_path, "s", check=False)
     s.set_current("alice", "bw-1")
     s.set_current("bob", "pp-2")
-    again = Session(tmp_path, "s")
+    again = Session(tmp_path, "s", check=False)
     assert (
         again.current("alice") == "bw-1" and again.current("bob") == "pp-2" and again.current("eve") is None
     )
 
 
 def test_many_threads_append_without_loss_or_interleaving(tmp_path: Path) -> None:
-    s = Session(tmp_path, "s")
+    s = Session(tmp_path, "s", check=False)
     n_threads, per = 8, 25
 
     def work(k: int) -> None:
@@ -112,11 +116,11 @@ def test_many_threads_append_without_loss_or_interleaving(tmp_path: Path) -> Non
     lines = s.log_path.read_text().splitlines()
     assert len(lines) == n_threads * per
     assert len({json.loads(line)["env_id"] for line in lines}) == n_threads * per
-    assert Session(tmp_path, "s").warnings == []
+    assert Session(tmp_path, "s", check=False).warnings == []
 
 
 def test_agreement_between_annotators(tmp_path: Path) -> None:
-    s = Session(tmp_path, "s")
+    s = Session(tmp_path, "s", check=False)
     s.append(_record(annotator="alice", trajectory=("A", "B")))
     s.append(_record(annotator="bob", trajectory=("A", "B")))
     s.append(_record(annotator="carol", trajectory=("B", "A")))
@@ -139,9 +143,11 @@ _WRITER = textwrap.dedent(
     ctl = AnnotationController(catalog, Session(sys.argv[1], "crash"), "alice")
     i = 0
     while True:
+        ctl.set_annotator(f"a{i}")  # saving is idempotent per annotator: a new one each round
         ctl.open(catalog.ids()[i % len(catalog)])
         ctl.suggest()
         record = ctl.submit()
+        assert ctl.last_written
         print(f"confirmed {i} {record.record_id}", flush=True)
         i += 1
     """
