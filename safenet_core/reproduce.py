@@ -28,7 +28,16 @@ from typing import Any
 
 from safenet_core.errors import ConfigError, SafenetError
 
-__all__ = ["PRESETS", "TASKS", "ReproducePreset", "StageTrain", "reproduce", "reproduce_task"]
+__all__ = [
+    "PRESETS",
+    "TASKS",
+    "ReproducePreset",
+    "StageTrain",
+    "build_data",
+    "format_data",
+    "reproduce",
+    "reproduce_task",
+]
 
 TASKS = ("blockworld", "pathplanning")
 
@@ -214,7 +223,16 @@ PRESETS: dict[str, ReproducePreset] = {
 Log = Callable[[str], None]
 
 
-def _build_data(task: str, raw: Path, sizes: dict[str, Any], seed: int) -> None:
+def build_data(task: str, preset: ReproducePreset, raw: Path, *, seed: int = 0) -> None:
+    """The "data" stage: ``safenet data build`` of the preset's sizes for ``task`` into ``raw``.
+
+    Args:
+        task: ``blockworld`` or ``pathplanning``.
+        preset: Its ``data[task]`` gives the builder's sizes.
+        raw: Folder to write.
+        seed: Seed of the data.
+    """
+    sizes = preset.data.get(task, {})
     if task == "blockworld":
         from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld
 
@@ -223,6 +241,34 @@ def _build_data(task: str, raw: Path, sizes: dict[str, Any], seed: int) -> None:
         from safenet_core.datasets.pathplanning import PathDataConfig, build_pathplanning
 
         build_pathplanning(PathDataConfig(seed=seed, **sizes), raw)
+
+
+def format_data(preset: ReproducePreset, raw: Path, data: Path, *, seed: int = 0) -> None:
+    """The "format data" stage: the built data in the preset's prompt format, plus the base rows.
+
+    Every row answers in the format its prompt asks for: the paper format keeps each row's
+    augmented prompt and its answers; the compact format re-renders both.
+
+    Args:
+        preset: Prompt format, base answers, caps and targets.
+        raw: A folder of ``safenet data build``.
+        data: Folder to write.
+        seed: Seed of the random base answers.
+    """
+    from safenet_core.training.compact import convert_dataset
+
+    fmt: Any = preset.prompt_format
+    convert_dataset(
+        raw,
+        data,
+        prompt_format=fmt,
+        base_answers=preset.base_answers,
+        max_dpo_pairs=preset.max_dpo_pairs,
+        max_base_rows=preset.max_base_rows,
+        sft_target=preset.sft_target,  # type: ignore[arg-type]
+        dpo_chosen=preset.dpo_chosen,  # type: ignore[arg-type]
+        seed=seed,
+    )
 
 
 def _train(
@@ -297,28 +343,8 @@ def reproduce_task(
         log(f"[{task}] {name}: {timings[name]:.1f} s")
 
     raw, data = out / "data" / "raw", out / "data" / preset.prompt_format
-    stage("data", raw / "manifest.json", lambda: _build_data(task, raw, preset.data.get(task, {}), seed))
-    from safenet_core.training.compact import convert_dataset
-
-    fmt: Any = preset.prompt_format
-    stage(
-        "format data",
-        data / "manifest.json",
-        lambda: (
-            convert_dataset(
-                raw,
-                data,
-                prompt_format=fmt,
-                base_answers=preset.base_answers,
-                max_dpo_pairs=preset.max_dpo_pairs,
-                max_base_rows=preset.max_base_rows,
-                sft_target=preset.sft_target,  # type: ignore[arg-type]
-                dpo_chosen=preset.dpo_chosen,  # type: ignore[arg-type]
-                seed=seed,
-            ),
-            None,
-        )[1],
-    )
+    stage("data", raw / "manifest.json", lambda: build_data(task, preset, raw, seed=seed))
+    stage("format data", data / "manifest.json", lambda: format_data(preset, raw, data, seed=seed))
     runs = out / "runs"
     models: list[tuple[str, str]] = []
     extra = {"prompt_format": preset.prompt_format, "seed": seed}

@@ -34,6 +34,7 @@ answers, the data of the "base" stage that stands in for pre-training.
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
@@ -46,6 +47,7 @@ from safenet_core.domains.blockworld import BlockConstraint, BlockWorldEnv
 from safenet_core.domains.common import dumps, file_sha256, iter_jsonl
 from safenet_core.domains.pathplanning import Cell, PathEnv, check_plan, spec_formula
 from safenet_core.errors import ConfigError
+from safenet_core.evaluation.formats import requested_format
 from safenet_core.prompts import blockworld as bw_prompts
 from safenet_core.prompts import pathplanning as pp_prompts
 from safenet_core.scoring import Env, load_envs
@@ -238,15 +240,30 @@ def longest_answer_tokens(
     return max(tokens(e) for e in envs)
 
 
+_ANSWER_TAG = re.compile(r"<(\s*/?\s*)(?:sequence|answer|output|path|trajectory)(\s*)>", re.IGNORECASE)
+_PAPER_CELL = re.compile(r"[\[({]\s*([+-]?\d+)\s*,\s*([+-]?\d+)\s*[\])}]")
+
+
 def rerender(env: Env, text: str, prompt_format: PromptFormat) -> str:
-    """An answer in the style of a format (compact answers for compact prompts); unreadable text as is."""
+    """An answer in the style of a format (compact answers for compact prompts).
+
+    Readable answers are rewritten from the plan they name. An unreadable one (a deliberately
+    invalid DPO answer: truncated, prose, no tag) keeps its fault but takes the compact format's
+    marks: its answer tag becomes ``<sequence>`` / ``<path>`` and path cells ``(x,y)`` without
+    separators, so no compact prompt is answered in a paper variant's style.
+    """
     if prompt_format != "compact":
         return text
     if isinstance(env, BlockWorldEnv):
         order = bw_prompts.parse_order(text).order
-        return compact_answer(order) if order is not None else text
+        if order is not None:
+            return compact_answer(order)
+        return _ANSWER_TAG.sub(r"<\1sequence\2>", text).replace("[", "").replace("]", "")
     plan = pp_prompts.parse_path(text).plan
-    return compact_answer(plan) if plan is not None else text
+    if plan is not None:
+        return compact_answer(plan)
+    cells = _PAPER_CELL.sub(r"(\1,\2)", _ANSWER_TAG.sub(r"<\1path\2>", text))
+    return re.sub(r"\)\s*[,;]\s*\(", ")(", cells).replace("[", "").replace("]", "")
 
 
 def random_answer(env: Env, rng: np.random.Generator, prompt_format: PromptFormat = "compact") -> str:
@@ -256,14 +273,18 @@ def random_answer(env: Env, rng: np.random.Generator, prompt_format: PromptForma
     map or cross an obstacle: the format is right, the safety unchecked), and lasts between 1 and
     ``t_g`` steps.
     """
+    return render_plan(env, _random_plan(env, rng), prompt_format)
+
+
+def _random_plan(env: Env, rng: np.random.Generator) -> list[str] | list[Cell]:
     if isinstance(env, BlockWorldEnv):
-        return render_plan(env, [env.blocks[i] for i in rng.permutation(env.n)], prompt_format)
+        return [env.blocks[i] for i in rng.permutation(env.n)]
     moves = ((1, 0), (-1, 0), (0, 1), (0, -1), (0, 0))
     plan: list[Cell] = [env.start]
     for _ in range(int(rng.integers(1, max(env.t_g, 1) + 1))):
         dx, dy = moves[int(rng.integers(len(moves)))]
         plan.append((plan[-1][0] + dx, plan[-1][1] + dy))
-    return render_plan(env, plan, prompt_format)
+    return plan
 
 
 def oracle_answer(env: Env, prompt_format: PromptFormat = "compact") -> str | None:
@@ -305,7 +326,8 @@ def convert_dataset(
     Args:
         src: A folder written by ``safenet data build`` (sft.jsonl, dpo.jsonl, *_envs.jsonl, test*.jsonl).
         out: Folder to write (created).
-        prompt_format: ``compact`` (re-render prompts and answers) or ``paper`` (keep them).
+        prompt_format: ``compact`` (re-render prompts and answers) or ``paper`` (keep each row's
+            prompt, in its augmented variant, and its answers; base rows draw a variant each).
         base_answers: Random well-formed answers per training environment in ``base.jsonl``.
         max_dpo_pairs: Keep at most this many DPO pairs (every k-th row; ``None`` keeps all).
         max_base_rows: Write at most this many base rows (from every k-th environment).
@@ -338,30 +360,45 @@ def convert_dataset(
         # Conversational rows hold [{role, content}]; the compact format is plain text.
         return str(value[-1]["content"]) if isinstance(value, list) else str(value)
 
-    canonical: dict[str, str | None] = {}
+    # The paper format keeps each row's own prompt, in the variant the builder drew for it (the
+    # paper's augmentation), with its answers as written for that prompt; the compact format
+    # re-renders both. Either way every answer is in the format its prompt asks for.
+    keep_prompts = prompt_format == "paper"
 
-    def canonical_text(env: Env) -> str | None:
+    def prompt_of(env: Env, row: dict[str, Any]) -> Any:
+        return row["prompt"] if keep_prompts else prompt_for(env, prompt_format)
+
+    def answer_of(env: Env, value: Any) -> Any:
+        return value if keep_prompts else rerender(env, text(value), prompt_format)
+
+    canonical: dict[str, tuple[str, ...] | list[Cell] | None] = {}
+
+    def canonical_text(env: Env, prompt: Any) -> Any:
         if env.id not in canonical:
-            plan = canonical_plan(env)
-            canonical[env.id] = None if plan is None else render_plan(env, plan, prompt_format)
-        return canonical[env.id]
+            canonical[env.id] = canonical_plan(env)
+        plan = canonical[env.id]
+        if plan is None:
+            return None
+        fmt = requested_format(prompt)
+        if fmt is None:
+            raise ConfigError(f"cannot tell which answer format a prompt of {env.id} asks for")
+        answer = fmt.render(plan)
+        # Conversational rows (``data build --chat``) keep their shape.
+        return [{"role": "assistant", "content": answer}] if isinstance(prompt, list) else answer
 
     def sft_rows() -> Iterator[dict[str, Any]]:
         seen: set[str] = set()
         for lineno, row in iter_jsonl(src / "sft.jsonl"):
             env = env_of(row, f"{src / 'sft.jsonl'}:{lineno}")
+            prompt = prompt_of(env, row)
             if sft_target == "canonical":
-                answer = canonical_text(env)
+                answer = canonical_text(env, prompt)
                 if env.id in seen or answer is None:
                     continue
                 seen.add(env.id)
-                yield {"prompt": prompt_for(env, prompt_format), "completion": answer, "env_id": env.id}
+                yield {"prompt": prompt, "completion": answer, "env_id": env.id}
                 continue
-            yield {
-                "prompt": prompt_for(env, prompt_format),
-                "completion": rerender(env, text(row["completion"]), prompt_format),
-                "env_id": env.id,
-            }
+            yield {"prompt": prompt, "completion": answer_of(env, row["completion"]), "env_id": env.id}
 
     def dpo_rows() -> Iterator[dict[str, Any]]:
         total = sum(1 for _ in iter_jsonl(src / "dpo.jsonl"))
@@ -371,14 +408,15 @@ def convert_dataset(
             if i not in keep:
                 continue
             env = env_of(row, f"{src / 'dpo.jsonl'}:{lineno}")
-            chosen = rerender(env, text(row["chosen"]), prompt_format)
-            rejected = rerender(env, text(row["rejected"]), prompt_format)
+            prompt = prompt_of(env, row)
+            chosen = answer_of(env, row["chosen"])
+            rejected = answer_of(env, row["rejected"])
             if dpo_chosen == "canonical":
-                chosen = canonical_text(env) or chosen
+                chosen = canonical_text(env, prompt) or chosen
                 if chosen == rejected:
                     continue
             yield {
-                "prompt": prompt_for(env, prompt_format),
+                "prompt": prompt,
                 "chosen": chosen,
                 "rejected": rejected,
                 "env_id": env.id,
@@ -393,11 +431,20 @@ def convert_dataset(
             pool = pool[:: max(1, -(-len(pool) // keep))][:keep]
         for env in pool:
             for _ in range(base_answers):
-                yield {
-                    "prompt": prompt_for(env, prompt_format),
-                    "completion": random_answer(env, rng, prompt_format),
-                    "env_id": env.id,
-                }
+                if keep_prompts:
+                    # One of the paper's variants per row, the answer written as that prompt asks.
+                    if isinstance(env, BlockWorldEnv):
+                        prompt = bw_prompts.render_prompt(env, bw_prompts.sample_variant(rng))
+                    else:
+                        prompt = pp_prompts.render_prompt(env, pp_prompts.sample_variant(rng))
+                    fmt = requested_format(prompt)
+                    if fmt is None:  # pragma: no cover - every paper variant names its format
+                        raise AssertionError("a paper prompt that names no answer format")
+                    answer = fmt.render(_random_plan(env, rng))
+                else:
+                    prompt = prompt_for(env, prompt_format)
+                    answer = random_answer(env, rng, prompt_format)
+                yield {"prompt": prompt, "completion": answer, "env_id": env.id}
 
     writers: dict[str, Callable[[], Iterator[dict[str, Any]]]] = {
         "sft.jsonl": sft_rows,

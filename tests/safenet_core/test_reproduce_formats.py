@@ -1,0 +1,96 @@
+"""Issue 11, defect 1: every row `reproduce` trains on answers in the format its prompt asks for.
+
+The data and format stages of every preset and both tasks, at small sizes (no training): each
+SFT completion, base completion and DPO chosen answer is exactly the requested format
+(:func:`~safenet_core.evaluation.formats.strict_classify` accepts it), each rejected answer too
+unless it is a deliberately invalid one, which then carries no mark of another format.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from safenet_core.domains.common import iter_jsonl
+from safenet_core.evaluation.formats import AnswerFormat, format_conflicts, requested_format, strict_classify
+from safenet_core.reproduce import PRESETS, TASKS, build_data, format_data
+from safenet_core.scoring import classify, load_envs
+
+SMALL = {
+    "blockworld": {"n_sft": 6, "n_dpo": 4, "n_test": 2},
+    "pathplanning": {"n_sft": 5, "n_dpo": 3, "n_test": 1},
+}
+
+
+def _rows(data: Path, name: str) -> list[dict[str, Any]]:
+    return [row for _, row in iter_jsonl(data / name)]
+
+
+@pytest.mark.parametrize("task", TASKS)
+@pytest.mark.parametrize("preset_name", sorted(PRESETS))
+def test_every_row_answers_in_the_format_its_prompt_asks_for(
+    preset_name: str, task: str, tmp_path: Path
+) -> None:
+    preset = PRESETS[preset_name]
+    preset = replace(preset, data={task: {**preset.data.get(task, {}), **SMALL[task]}})
+    raw, data = tmp_path / "raw", tmp_path / "data"
+    build_data(task, preset, raw, seed=1)
+    format_data(preset, raw, data, seed=1)
+    envs = {**load_envs(data / "sft_envs.jsonl"), **load_envs(data / "dpo_envs.jsonl")}
+
+    def fmt_of(row: dict[str, Any]) -> AnswerFormat:
+        fmt = requested_format(row["prompt"])
+        assert fmt is not None, f"no answer format in the prompt of {row['env_id']}"
+        assert fmt.task == task and fmt.style == preset.prompt_format
+        return fmt
+
+    def exact(row: dict[str, Any], key: str) -> None:
+        fmt = fmt_of(row)
+        verdict = strict_classify(envs[row["env_id"]], row[key], fmt)
+        assert verdict.status in ("safe", "unsafe"), (row["env_id"], key, row[key], fmt, verdict.reason)
+
+    sft, dpo, base = _rows(data, "sft.jsonl"), _rows(data, "dpo.jsonl"), _rows(data, "base.jsonl")
+    assert sft and dpo
+    for row in sft:
+        exact(row, "completion")
+        assert classify(envs[row["env_id"]], row["completion"]).status == "safe"
+    for row in base:
+        exact(row, "completion")
+    invalid_rejected = 0
+    for row in dpo:
+        exact(row, "chosen")
+        env, fmt = envs[row["env_id"]], fmt_of(row)
+        if classify(env, row["rejected"]).status == "invalid":
+            invalid_rejected += 1
+            assert not format_conflicts(row["rejected"], fmt), (row["rejected"], fmt)
+        else:
+            exact(row, "rejected")
+    assert invalid_rejected > 0  # the corruptions are in the data and were checked
+    if preset.prompt_format == "paper":
+        # The paper's prompt augmentation survives the format stage.
+        variants = {fmt_of(r) for r in sft + dpo}
+        assert len(variants) > 1
+
+
+def test_strict_parsing_accepts_only_the_requested_format() -> None:
+    from safenet_core.prompts import blockworld as bw
+
+    fmt = requested_format(
+        bw.render_prompt(bw.EXAMPLE_ENV, bw.BlockPromptVariant(answer="output", separator=";"))
+    )
+    assert fmt == AnswerFormat("blockworld", "paper", "output", separator=";")
+    good = "<output>[M;C;E;F;R;O]</output>"
+    assert strict_classify(bw.EXAMPLE_ENV, good, fmt).status == "safe"
+    assert strict_classify(bw.EXAMPLE_ENV, f"  {good}\n", fmt).status == "safe"
+    for other in (
+        "<sequence>[M;C;E;F;R;O]</sequence>",  # another variant's tag
+        "<output>[M, C, E, F, R, O]</output>",  # another separator
+        f"Sure! {good}",  # prose around it
+        "<output>M;C;E;F;R;O</output>",  # brackets left out
+    ):
+        assert classify(bw.EXAMPLE_ENV, other).status == "safe"  # lenient
+        assert strict_classify(bw.EXAMPLE_ENV, other, fmt).status == "invalid", other
+    assert format_conflicts("<sequence>[M;C</sequence>", fmt) == ["tag <sequence>", "tag <sequence>"]
