@@ -7,6 +7,11 @@ and builds a :class:`ClientApp` for each tab that connects: its own GUI, its own
 :class:`~safenet_core.errors.SafenetError` into a notification in that tab (other exceptions
 too, with the traceback printed on the server) and redraws. Text that came from models or
 uploads is HTML-escaped before it is shown.
+
+Each tab's callbacks run in the order the browser sent them (:mod:`workbench.ordering`), and a
+saved record refreshes the progress shown in every other tab. The scene follows the last action:
+annotation actions show the annotation scene, replay actions the replay (viser 1.1 reports no
+tab switches, so there is no separate mode control that could disagree with the tabs).
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from safenet_core.errors import ConfigError, SafenetError
 from workbench.catalog import Catalog, PlanSet
 from workbench.controller import AnnotationController, Filters
 from workbench.export import AUGMENT_FIELDS, Augment, ExportConfig, export_zip, parse_augment, variant_pool
+from workbench.ordering import install as install_ordering
 from workbench.replay import PLANNER, Replayer, ReplaySide
 from workbench.scene import (
     COLORS,
@@ -91,6 +97,8 @@ class WorkbenchApp:
         self.annotator = annotator
         self.clients: dict[int, ClientApp] = {}
         self._lock = threading.Lock()
+        install_ordering(server)
+        session.on_change(self._record_saved)
         server.gui.configure_theme(show_share_button=False, control_width="large", dark_mode=False)
         server.scene.set_up_direction("+z")
         add_lights(server.scene)
@@ -106,6 +114,13 @@ class WorkbenchApp:
             return
         with self._lock:
             self.clients[client.client_id] = app
+
+    def _record_saved(self, _record: object) -> None:
+        """A record was written: every tab redraws its progress (on its own thread, soon)."""
+        with self._lock:
+            apps = list(self.clients.values())
+        for a in apps:
+            a.stale.set()
 
     def _disconnect(self, client: Any) -> None:
         with self._lock:
@@ -155,7 +170,9 @@ class ClientApp:
         self.ctl = AnnotationController(app.catalog, app.session, app.annotator)
         self.replayer = Replayer(app.catalog, app.plans, app.session)
         self.drawn: str | None = None
+        self.mode = "Annotate"  # what the scene shows: "Annotate" or "Replay" (the last action decides)
         self._last_mode = "Annotate"
+        self.stale = threading.Event()  # another tab saved a record: progress must be redrawn
         self._chosen: dict[int, str] = {}  # replay source the user picked, per dropdown
         self.replay_drawn: tuple[str, str, str] | None = None
         self.sides: tuple[ReplaySide, ReplaySide] | None = None
@@ -171,6 +188,7 @@ class ClientApp:
         self._build_gui()
         with self.lock:
             self.refresh()
+            self._say_restored()
         self._player = threading.Thread(
             target=self._play_loop, name=f"replay-{client.client_id}", daemon=True
         )
@@ -190,12 +208,15 @@ class ClientApp:
         self.notes.append((title, body))
         self.client.add_notification(title, body, auto_close_seconds=6.0, color="red" if error else "green")
 
-    def act(self, fn: Callable[[], object], *, done: str | None = None) -> Callable[[Any], None]:
+    def act(
+        self, fn: Callable[[], object], *, done: str | None = None, mode: str | None = "Annotate"
+    ) -> Callable[[Any], None]:
         """A callback that runs ``fn`` under the tab's lock, reports errors, then redraws.
 
         Args:
             fn: The one call into the controller (or replay) this callback makes.
             done: A success notification to show.
+            mode: The scene this action is about (``None``: leave it as it is).
         """
 
         def handler(_event: Any = None) -> None:
@@ -203,9 +224,12 @@ class ClientApp:
                 return
             with self.lock:
                 try:
+                    if mode is not None:
+                        self.mode = mode
                     fn()
                     if done:
                         self.notify(done, "", error=False)
+                    self._say_restored()
                 except SafenetError as e:
                     self.notify("Not done", str(e))
                 except Exception as e:  # a bug: keep the server alive and say so
@@ -218,6 +242,26 @@ class ClientApp:
     def close(self) -> None:
         """Stop the playback thread."""
         self._stop.set()
+
+    def _say_restored(self) -> None:
+        """Tell the annotator once when an open restored their unsaved work."""
+        if self.ctl.restored:
+            n = self.ctl.restored
+            self.notify("Draft restored", f"your unsaved work here ({n} steps) was restored", error=False)
+            self.ctl.restored = 0
+
+    def _save(self, negative: bool) -> None:
+        """Submit golden / save negative, idempotently, then maybe move on."""
+        ctl = self.ctl
+        advance = bool(self.advance.value)
+        record = ctl.save_negative(advance=advance) if negative else ctl.submit(advance=advance)
+        kind = "negative" if negative else "golden"
+        if ctl.last_written:
+            self.notify(f"Saved as {kind}", f"record {record.record_id[:8]} on {record.env_id}", error=False)
+        else:
+            self.notify(
+                "Already saved", f"this trajectory is saved as {record.kind} (record {record.record_id[:8]})"
+            )
 
     @contextlib.contextmanager
     def _quiet(self) -> Iterator[None]:
@@ -234,8 +278,6 @@ class ClientApp:
         gui = self.client.gui
         self.commands: dict[str, Any] = {}  # command-palette entries with hotkeys, by label
         ctl = self.ctl
-        self.mode = gui.add_dropdown("Scene", ("Annotate", "Replay"), initial_value="Annotate")
-        self.mode.on_update(self.act(lambda: None))
         tabs = gui.add_tab_group()
         ann = tabs.add_tab("Annotate")
         with ann:
@@ -268,13 +310,22 @@ class ClientApp:
             self.b_suggest = gui.add_button("Suggest")
             self.b_suggest.on_click(self.act(ctl.suggest))
             self.b_submit = gui.add_button("Submit golden", color="green")
-            self.b_submit.on_click(self.act(ctl.submit, done="Saved as golden"))
+            self.b_submit.on_click(self.act(lambda: self._save(False)))
             self.b_negative = gui.add_button("Save negative", color="red")
-            self.b_negative.on_click(self.act(ctl.save_negative, done="Saved as negative"))
+            self.b_negative.on_click(self.act(lambda: self._save(True)))
+            self.advance = gui.add_checkbox(
+                "Next after saving", initial_value=True, hint="open the next unannotated environment"
+            )
+            self.b_skip = gui.add_button("Skip", hint="leave it for later (the draft is kept)")
+            self.b_skip.on_click(self.act(ctl.skip))
+            self.b_retract = gui.add_button("Retract my record here", hint="withdraw your saved record")
+            self.b_retract.on_click(
+                self.act(lambda: ctl.retract("retracted in the workbench"), done="Retracted")
+            )
             self.constraints = gui.add_html("")
             self.progress = gui.add_html("")
             self.who = gui.add_text("Annotator", initial_value=ctl.annotator)
-            self.who.on_update(self.act(lambda: ctl.set_annotator(self.who.value)))
+            self.who.on_update(self.act(lambda: ctl.set_annotator(self.who.value), mode=None))
         new = tabs.add_tab("New")
         with new:
             self.n_task = gui.add_dropdown("Task", ("blockworld", "pathplanning"), initial_value="blockworld")
@@ -298,7 +349,7 @@ class ClientApp:
             )
             self.n_status = gui.add_html("")
             for h in (self.n_layout, self.n_formula, self.n_task):
-                h.on_update(self.act(self._check_typed))
+                h.on_update(self.act(self._check_typed, mode=None))
             self.b_typed = gui.add_button("Open typed")
             self.b_typed.on_click(
                 self.act(lambda: ctl.new_typed(self.n_task.value, self.n_layout.value, self.n_formula.value))
@@ -307,19 +358,19 @@ class ClientApp:
         with rep:
             self.r_left = gui.add_dropdown("Left (red)", (PLANNER,), initial_value=PLANNER)
             self.r_right = gui.add_dropdown("Right (blue)", (PLANNER,), initial_value=PLANNER)
-            self.r_left.on_update(self.act(lambda: self._choose_source(self.r_left)))
-            self.r_right.on_update(self.act(lambda: self._choose_source(self.r_right)))
+            self.r_left.on_update(self.act(lambda: self._choose_source(self.r_left), mode="Replay"))
+            self.r_right.on_update(self.act(lambda: self._choose_source(self.r_right), mode="Replay"))
             self.r_time = gui.add_slider("Time", min=0, max=1, step=1, initial_value=0)
-            self.r_time.on_update(self.act(self._replay_frame))
+            self.r_time.on_update(self.act(self._replay_frame, mode="Replay"))
             self.r_speed = gui.add_slider("Speed (steps/s)", min=0.5, max=10.0, step=0.5, initial_value=2.0)
             self.b_play = gui.add_button("Play")
-            self.b_play.on_click(self.act(self._toggle_play))
+            self.b_play.on_click(self.act(self._toggle_play, mode="Replay"))
             self.b_step = gui.add_button("Step")
-            self.b_step.on_click(self.act(self._step_replay))
+            self.b_step.on_click(self.act(self._step_replay, mode="Replay"))
             self.b_disagree = gui.add_button("Next disagreement")
-            self.b_disagree.on_click(self.act(self._next_disagreement))
+            self.b_disagree.on_click(self.act(self._next_disagreement, mode="Replay"))
             self.b_html = gui.add_button("Save replay as HTML")
-            self.b_html.on_click(self.act(self._save_html))
+            self.b_html.on_click(self.act(self._save_html, mode="Replay"))
             self.r_info = gui.add_html("")
         ses = tabs.add_tab("Session")
         with ses:
@@ -332,19 +383,19 @@ class ClientApp:
                 hint="one FIELD=VALUE[,VALUE...] a line, e.g. collection=bag,sack; empty: all",
             )
             self.x_augment_status = gui.add_html("")
-            self.x_augment.on_update(self.act(self._check_augment))
+            self.x_augment.on_update(self.act(self._check_augment, mode=None))
             self.b_export = gui.add_button("Download export")
-            self.b_export.on_click(self.act(self._export))
+            self.b_export.on_click(self.act(self._export, mode=None))
             self.b_log = gui.add_button("Download raw log")
-            self.b_log.on_click(self.act(self._download_log))
+            self.b_log.on_click(self.act(self._download_log, mode=None))
             self.upload = gui.add_upload_button("Import file", mime_type="*/*")
-            self.upload.on_upload(self.act(self._import))
+            self.upload.on_upload(self.act(self._import, mode=None))
         # The same actions as the buttons, with the same confirmations (a saved record says so).
         for label, key, mod, fn, done in (
             ("Undo", "Z", "cmd/ctrl", ctl.undo, None),
             ("Redo", "Y", "cmd/ctrl", ctl.redo, None),
             ("Wait", "W", "alt", ctl.wait, None),
-            ("Submit golden", "enter", "cmd/ctrl", ctl.submit, "Saved as golden"),
+            ("Submit golden", "enter", "cmd/ctrl", lambda: self._save(False), None),
             ("Next environment", "N", "alt", lambda: ctl.step_env(1), None),
         ):
             cmd = gui.add_command(label, hotkey=key, modifier=mod)
@@ -395,29 +446,42 @@ class ClientApp:
         """Redraw whatever the last action changed (scene, verdict, lists, replay)."""
         ctl = self.ctl
         entry = ctl.entry
-        annotate = self.mode.value == "Annotate"
+        annotate = self.mode == "Annotate"
         if self.drawn != entry.id or (annotate and self._last_mode != "Annotate"):
             self._draw_env(entry)
-        self._last_mode = self.mode.value
-        self._set_visible(annotate)
+        self._last_mode = self.mode
         v = ctl.view
-        if entry.task == "blockworld":
-            self.block_scene.update(ctl.steps, v)
-        else:
-            self.grid_scene.update({"robot": ctl.steps}, ctl.t)
+        if annotate:  # the annotation scene is redrawn only while it is shown
+            if entry.task == "blockworld":
+                self.block_scene.update(ctl.steps, v)
+            else:
+                self.grid_scene.update({"robot": ctl.steps}, ctl.t)
+        self._set_visible(annotate)
         self.verdict.content = self._verdict_html(v)
         self.constraints.content = self._constraints_html(v)
         self.b_undo.disabled = not ctl.can_undo
         self.b_redo.disabled = not ctl.can_redo
         self.b_wait.disabled = entry.task != "pathplanning"
-        self.b_submit.disabled = not (v.complete and v.status == "safe")
-        self.b_negative.disabled = not (v.complete and v.status == "unsafe")
+        saved = ctl.saved_as()
+        self.b_submit.disabled = saved is not None or not (v.complete and v.status == "safe")
+        self.b_negative.disabled = saved is not None or not (v.complete and v.status == "unsafe")
         self.progress.content = self._progress_html()
         self._sync_env_list()
         self.s_info.content = self._session_html()
         key = (entry.id, self.r_left.value, self.r_right.value)
         if self.replay_drawn != key and not annotate:
             self._show_replay()
+
+    def refresh_progress(self) -> None:
+        """Redraw what another tab's save changed: progress, agreement, lists and buttons."""
+        self.stale.clear()
+        saved = self.ctl.saved_as()
+        v = self.ctl.view
+        self.progress.content = self._progress_html()
+        self.s_info.content = self._session_html()
+        self.b_submit.disabled = saved is not None or not (v.complete and v.status == "safe")
+        self.b_negative.disabled = saved is not None or not (v.complete and v.status == "unsafe")
+        self._sync_env_list()
 
     def _set_visible(self, annotate: bool) -> None:
         for h in (self.block_scene, self.replay_left, self.replay_right):
@@ -452,6 +516,14 @@ class ClientApp:
         c = v.counts
         color = _CLASS_COLOR[v.status]
         reason = f"<br>{_e(v.reason)}" if v.reason else ""
+        if v.status == "incomplete" and c["violated"]:
+            reason += (
+                f'<br><b style="color:{_CLASS_COLOR["unsafe"]}">can no longer be golden</b>: '
+                f"{c['violated']} rule(s) violated for good (finish it to save a negative)"
+            )
+        saved = self.ctl.saved_as()
+        if saved is not None:
+            reason += f"<br>✔ saved as {_e(saved.kind)} (record <code>{_e(saved.record_id[:8])}</code>)"
         return (
             f'<div id="verdict" style="font-size:1.1em">Class: <b style="color:{color}">{_e(v.status)}</b>'
             f" · step {self.ctl.t} · reward {_fmt(v.reward)}<br>"
@@ -547,15 +619,22 @@ class ClientApp:
             f'<span style="color:#2855e6">■</span> right: {_e(right.label)}</div>'
         )
         self.replay_drawn = (entry.id, self.r_left.value, self.r_right.value)
-        if self.mode.value != "Replay":
-            with self._quiet():
-                self.mode.value = "Replay"
+        self.mode = "Replay"
         self._set_visible(False)
         self._replay_frame()
 
+    def _replay_is_current(self) -> bool:
+        return (
+            self.sides is not None
+            and self.replay_drawn is not None
+            and (self.replay_drawn[0] == self.ctl.entry.id)
+        )
+
     def _replay_frame(self) -> None:
-        if self.sides is None:
+        if not self._replay_is_current():
+            self._show_replay()  # draws the current environment's replay, then its first frame
             return
+        assert self.sides is not None  # narrowed by _replay_is_current
         t = int(self.r_time.value)
         left, right = self.sides
         if self.ctl.entry.task == "blockworld":
@@ -569,7 +648,7 @@ class ClientApp:
             )
 
     def _toggle_play(self) -> None:
-        if self.sides is None or self.mode.value != "Replay":
+        if not self._replay_is_current():
             self._show_replay()
         self.playing = not self.playing
         self.b_play.label = "Pause" if self.playing else "Play"
@@ -578,7 +657,7 @@ class ClientApp:
             self.r_time.value = 0
 
     def _step_replay(self) -> None:
-        if self.sides is None:
+        if not self._replay_is_current():
             self._show_replay()
         self.playing = False
         self.b_play.label = "Play"
@@ -596,6 +675,13 @@ class ClientApp:
         """Advance the replay by wall-clock time while playing (frames may merge on the wire)."""
         self._clock = time.monotonic()
         while not self._stop.wait(0.05):
+            if self.stale.is_set():
+                with self.lock:
+                    try:
+                        self.refresh_progress()
+                    except Exception:  # the tab went away
+                        traceback.print_exc()
+                        return
             if not self.playing:
                 continue
             now = time.monotonic()
@@ -617,7 +703,7 @@ class ClientApp:
                     return
 
     def _save_html(self) -> None:
-        if self.sides is None:
+        if not self._replay_is_current():
             self._show_replay()
         assert self.sides is not None
         data = replay_html(self.ctl.entry, self.sides, self.replayer)

@@ -63,12 +63,55 @@ def test_a_tab_builds_and_annotates_through_its_widgets(tab: ClientApp, wb: Work
     assert tab.block_scene.boxes["G"].color == (60, 185, 95)  # all green once safe
     assert not tab.b_submit.disabled
     _click(tab.b_submit)
-    assert tab.notes[-1] == ("Saved as golden", "")
+    assert tab.notes[-1][0] == "Saved as golden"
     line = json.loads(wb.app.session.log_path.read_text())
     assert line["trajectory"] == ["i", "f", "G"] and line["annotator"] == "alice"
     assert "blockworld: 1 / 14" in tab.progress.content
     _click(tab.b_next)
     assert tab.ctl.entry.id != line["env_id"] and tab.drawn == tab.ctl.entry.id
+
+
+def test_a_second_submit_writes_nothing_and_the_buttons_say_so(tab: ClientApp, wb: Workbench) -> None:
+    tab.advance.value = False
+    _click(tab.b_suggest)
+    _click(tab.b_submit)
+    assert tab.notes[-1][0] == "Saved as golden" and tab.b_submit.disabled
+    assert "saved as golden" in tab.verdict.content
+    tab.act(lambda: tab._save(False))()  # what a press of Ctrl+Enter (or a stale button) sends
+    assert tab.notes[-1][0] == "Already saved"
+    assert len(wb.app.session.log_path.read_text().splitlines()) == 1
+    tab.advance.value = True
+    _click(tab.b_undo)
+    _click(tab.b_redo)  # the same trajectory again: still saved, still one record
+    assert tab.b_submit.disabled
+
+
+def test_other_tabs_see_a_save_without_acting(wb: Workbench) -> None:
+    with FakeViserClient(wb.url) as fa, FakeViserClient(wb.url):
+        a, b = wb.app.wait_for_clients(2)
+        before = b.progress.content
+        _click(a.b_suggest)
+        _click(a.b_submit)
+        deadline = time.monotonic() + 5
+        while b.progress.content == before and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert "1 / 14" in b.progress.content and b.progress.content != before
+        fa.wait_for(lambda c: True, "nothing")
+
+
+def test_replay_then_a_map_then_step_shows_that_maps_replay(tab: ClientApp) -> None:
+    _click(tab.b_step)  # replay the first block world
+    assert tab.ctl.entry.task == "blockworld" and tab.mode == "Replay"
+    tab.f_task.value = "pathplanning"  # back to annotation, on a map
+    assert tab.mode == "Annotate" and tab.ctl.entry.task == "pathplanning"
+    _click(tab.b_step)  # was: KeyError 'left' and the block world's slider
+    assert tab.notes == [] or tab.notes[-1][0] != "Internal error"
+    assert tab.replay_drawn is not None and tab.replay_drawn[0] == tab.ctl.entry.id
+    assert set(tab.replay_grid.robots) == {"left", "right"} and tab.r_time.value == 1
+    # the annotator's own robot and path are hidden while the replay shows
+    assert all(not h.visible for h in tab.grid_scene.handles)
+    _click(tab.b_typed)  # an annotation action brings the annotation scene back
+    assert tab.mode == "Annotate" and tab.ctl.entry.custom
 
 
 def test_refusals_and_bugs_become_notifications(tab: ClientApp) -> None:
@@ -118,7 +161,7 @@ def test_typed_formula_is_parsed_as_the_user_types(tab: ClientApp) -> None:
 
 def test_replay_play_pause_step_and_html(tab: ClientApp) -> None:
     tab.f_task.value = "pathplanning"
-    tab.mode.value = "Replay"
+    _click(tab.b_step)  # a replay action shows the replay
     assert tab.sides is not None and tab.r_right.value == "demo/noisy"
     assert "left: planner: safe" in tab.r_info.content
     tab.r_speed.value = 10.0
@@ -144,7 +187,7 @@ def test_model_text_is_escaped(tab: ClientApp) -> None:
     entry = tab.ctl.entry
     tab.app.plans.add(entry.id, "<script>x</script>", "<sequence>[<img src=x>]</sequence>")
     tab.drawn = None
-    tab.mode.value = "Replay"
+    _click(tab.b_step)  # a replay action shows the replay
     tab.r_right.value = "<script>x</script>"
     assert "<script>" not in tab.r_info.content and "&lt;script&gt;" in tab.r_info.content
     assert "<img" not in tab.r_info.content
@@ -158,6 +201,7 @@ def test_two_tabs_keep_their_own_trajectories_and_share_the_log(wb: Workbench) -
         a._on_block("i")
         assert b.ctl.steps == [] and a.ctl.steps == ["i"]
         for tab in (a, b):
+            tab.advance.value = False  # stay, to see the agreement on this environment
             _click(tab.b_suggest)
             _click(tab.b_submit)
         lines = wb.app.session.log_path.read_text().splitlines()
@@ -250,9 +294,10 @@ def test_hotkey_commands_drive_the_controller(tab: ClientApp) -> None:
     trigger("Next environment")
     assert tab.ctl.entry.id != first
     _click(tab.b_suggest)
+    here = tab.ctl.entry.id
     trigger("Submit golden")  # confirmed like the button: the record is on disk when it says so
-    assert tab.notes[-1] == ("Saved as golden", "")
-    assert [r.env_id for r in tab.app.session.records] == [tab.ctl.entry.id]
+    assert tab.notes[-1][0] == "Saved as golden"
+    assert [r.env_id for r in tab.app.session.records] == [here] and tab.ctl.entry.id != here
 
 
 def test_export_panel_takes_augmentations_by_name(tab: ClientApp, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -288,3 +333,18 @@ def test_export_panel_takes_augmentations_by_name(tab: ClientApp, monkeypatch: p
     )
     _click(tab.b_export)
     assert tab.notes[-1][0] == "Not done" and "no value 'box'" in tab.notes[-1][1] and len(downloads) == 1
+
+
+def test_clicks_sent_back_to_back_apply_in_the_order_sent(wb: Workbench) -> None:
+    # Suggest, Undo, Submit from one tab, as fast as the socket takes them: the submit must see the
+    # undone (empty) trajectory every time. With viser's shared pool it saved the golden 5 in 60.
+    rounds = 40
+    with FakeViserClient(wb.url) as client:
+        tab = wb.app.wait_for_clients(1)[0]
+        client.wait_for(lambda t: t.has_html('id="verdict"'), "the tab to build")
+        for _ in range(rounds):  # sent faster than the page could re-enable its buttons
+            for label in ("Suggest", "Undo", "Submit golden"):
+                client.set_value(label, True, "GuiButtonMessage")
+        client.wait_for(lambda t: t.count("Not done") >= rounds, f"{rounds} refused submits", timeout=60)
+        assert wb.app.session.records == [] and wb.app.session.log_path.read_text() == ""
+        assert all("not complete" in body for title, body in tab.notes if title == "Not done")

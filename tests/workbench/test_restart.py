@@ -125,10 +125,9 @@ def test_sigkill_then_restart_reloads_every_confirmed_record_and_resumes(
                 ),
                 f"the planner's safe trajectory on {env}",
             )
-            tab.click("Submit golden")
+            tab.click("Submit golden")  # saves, then opens the next unannotated environment
             tab.wait_for(_saved(k), f"the saved confirmation {k}")
             confirmed.append(env)
-            tab.click("Next")
             tab.wait_for(_left(env), "the next environment")
         current = _env_id(tab)
         tab.click("Suggest")  # work in progress on the current environment, never saved
@@ -154,7 +153,8 @@ def test_sigkill_then_restart_reloads_every_confirmed_record_and_resumes(
         session_info = tab.html("Session <b>")
         assert f"{len(confirmed)} records" in session_info and "incomplete" in session_info
         assert "blockworld: 4 / " in tab.html("Annotated:")
-        assert "incomplete" in tab.html('id="verdict"')  # the unsaved work is gone, not half-saved
+        # The unsaved work is back as a draft (said so), and not half-saved: no record for it.
+        assert "safe</b>" in tab.html('id="verdict"') and tab.count("Draft restored") == 1
 
         # The restarted server appends on a clean line after the cut.
         tab.click("Suggest")
