@@ -179,6 +179,8 @@ class ParsedOrder(BaseModel):
 _BRACKETS = {"[": "]", "(": ")", "{": "}"}
 _SPLIT = re.compile(r"[\s,;\-–—>→|/]+")
 _STRIP = "'\"`*."
+# Letters and separators only (the common case): the order is the letters, read in one pass.
+_LETTERS_AND_SEPARATORS = re.compile(r"[A-Za-z\s,;\-–—>→|/]*")
 
 
 def parse_order(text: str) -> ParsedOrder:
@@ -199,6 +201,10 @@ def parse_order(text: str) -> ParsedOrder:
         body = body[1:-1].strip()
     if not body:
         return ParsedOrder(error=f"the <{found.tag}> answer is empty")
+    if _LETTERS_AND_SEPARATORS.fullmatch(body):
+        letters = _SPLIT.sub("", body)
+        if letters:
+            return ParsedOrder(order=tuple(letters))
     order: list[str] = []
     for token in _SPLIT.split(body):
         token = token.strip(_STRIP)

@@ -219,7 +219,8 @@ class ParsedPath(BaseModel):
     error: str | None = None
 
 
-_NUM = r"[+-]?\d{1,12}(?:\.\d{0,12})?"
+# ASCII digits only: `\d` would also read Arabic-Indic or Devanagari digits as coordinates.
+_NUM = r"[+-]?[0-9]{1,12}(?:\.[0-9]{0,12})?"
 _CELL = re.compile(rf"[\[\(\{{]\s*({_NUM})\s*[,;]\s*({_NUM})\s*[\]\)\}}]")
 _FILLER = re.compile(r"[\s\[\]\(\)\{\},;:→>\-.]*")
 
@@ -239,6 +240,9 @@ def parse_path(text: str) -> ParsedPath:
     if found.content is None:
         return ParsedPath(error=found.error)
     body = found.content
+    fast = _read_integer_cells(body)
+    if fast is not None:
+        return ParsedPath(plan=fast)
     plan: list[Cell] = []
     last = 0
     for m in _CELL.finditer(body):
@@ -259,6 +263,22 @@ def parse_path(text: str) -> ParsedPath:
     if not plan:
         return ParsedPath(error=f"the <{found.tag}> answer contains no cell")
     return ParsedPath(plan=tuple(plan))
+
+
+def _read_integer_cells(body: str) -> tuple[Cell, ...] | None:
+    """The common case in C-speed passes: integer cells and filler only; ``None`` for anything else.
+
+    The filler between cells is a run of filler characters exactly when all the gaps put
+    together are, so one split and one full match check every gap at once. Decimals,
+    junk and empty answers return ``None`` and go through the cell-by-cell reader for its message.
+    """
+    parts = _CELL.split(body)  # gap, x, y, gap, x, y, …, gap
+    if len(parts) < 4 or not _FILLER.fullmatch("".join(parts[0::3])):
+        return None
+    try:
+        return tuple(zip(map(int, parts[1::3]), map(int, parts[2::3]), strict=True))
+    except ValueError:  # a decimal such as 2.0 or 2.5
+        return None
 
 
 def _short(s: str) -> str:

@@ -142,3 +142,15 @@ def test_long_malformed_input_is_fast() -> None:
         start = time.perf_counter()
         assert classify(EXAMPLE_ENV, text).status == "invalid"
         assert time.perf_counter() - start < 5.0
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    order=st.lists(st.sampled_from("ABCDEFGabc"), min_size=1, max_size=30),
+    sep=st.sampled_from([", ", ",", " ", "", " -> ", " → ", "|", "/", ";", " – "]),
+    quoted=st.booleans(),
+)
+def test_orders_read_back_with_any_separator_and_quotes(order: list[str], sep: str, quoted: bool) -> None:
+    q = "'" if quoted and sep else ""  # quoted labels need a separator between them
+    text = f"<sequence>[{sep.join(q + b + q for b in order)}]</sequence>"
+    assert parse_order(text).order == tuple(order)

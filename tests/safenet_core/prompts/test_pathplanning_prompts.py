@@ -118,3 +118,34 @@ def test_long_malformed_input_is_fast() -> None:
         start = time.perf_counter()
         assert classify(EXAMPLE_ENV, text).status == "invalid"
         assert time.perf_counter() - start < 5.0
+
+
+def test_non_ascii_digits_are_not_coordinates() -> None:
+    # Arabic-Indic 3 and 2 once read as the cell (3, 2).
+    parsed = parse_path("<path>[(\u0663, \u0662)]</path>")
+    assert parsed.plan is None and parsed.error is not None
+
+
+_SEPARATORS = st.sampled_from([", ", ",", " -> ", " → ", "; ", "\n", " ", ""])
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    cells=st.lists(st.tuples(st.integers(-99, 99), st.integers(-99, 99)), min_size=1, max_size=40),
+    sep=_SEPARATORS,
+    brackets=st.sampled_from(["()", "[]", "{}"]),
+    outer=st.booleans(),
+)
+def test_integer_cells_read_back_with_any_separator(
+    cells: list[tuple[int, int]], sep: str, brackets: str, outer: bool
+) -> None:
+    body = sep.join(f"{brackets[0]}{x}, {y}{brackets[1]}" for x, y in cells)
+    text = f"<path>{'[' + body + ']' if outer else body}</path>"
+    assert parse_path(text).plan == tuple(cells)
+
+
+def test_a_decimal_cell_still_goes_through_the_careful_reader() -> None:
+    assert (
+        parse_path("<path>[(1, 2.0), (1.5, 2)]</path>").error == "cell 1 has the non-integer coordinate 1.5"
+    )
+    assert parse_path("<path>[(1, 2.0), (1, 3)]</path>").plan == ((1, 2), (1, 3))
