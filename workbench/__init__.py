@@ -10,6 +10,8 @@ A thin viser app over :mod:`safenet_core` (every verdict comes from the core's r
 - :mod:`workbench.replay`: two plan sources side by side on one time axis.
 - :mod:`workbench.export`: D_SFT / D_DPO / raw log from a session, with the core's builders.
 - :mod:`workbench.uploads`: validated imports of uploaded files.
+- :mod:`workbench.security`: who may connect (access token, Origin check);
+  :mod:`workbench.viser_guard`: where that check and the upload size limit hook into viser.
 - :mod:`workbench.scene`, :mod:`workbench.app`, :mod:`workbench.server`: viser scenes, panels
   and the server (these import viser).
 """

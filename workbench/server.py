@@ -2,11 +2,14 @@
 
 :func:`start` returns a running :class:`Workbench` (server, app, URL) without blocking, for tests
 and benchmarks; :func:`serve` is what ``safenet workbench`` runs: it starts, prints the URL and
-waits until interrupted.
+waits until interrupted. Every request needs the access token and every websocket a local
+Origin (:mod:`workbench.security`); uploads over the limit are refused on their first message
+(:mod:`workbench.viser_guard`).
 """
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,10 +18,20 @@ from typing import Any
 from safenet_core.errors import ConfigError
 from workbench.app import WorkbenchApp
 from workbench.catalog import Catalog, PlanSet, demo_catalog, demo_plans, load_folder
+from workbench.security import (
+    AccessPolicy,
+    Refusal,
+    allowed_origins,
+    is_loopback,
+    machine_addresses,
+    new_token,
+    validate_token,
+)
 from workbench.sessions import Session, validate_name
 from workbench.tasks import entry_from_json
+from workbench.uploads import MAX_UPLOAD_BYTES
 
-__all__ = ["Workbench", "WorkbenchConfig", "load_data", "serve", "start"]
+__all__ = ["Workbench", "WorkbenchConfig", "access_lines", "load_data", "serve", "start"]
 
 
 @dataclass(frozen=True)
@@ -33,6 +46,11 @@ class WorkbenchConfig:
         annotator: The default annotator name of new tabs.
         sessions_dir: Where sessions live.
         plans: Extra plan files (JSON Lines ``{"env_id", "source", "output"}``) to replay.
+        token: The access token (``--token``); ``None``: a random one at each start.
+        require_token: ``False`` (``--no-token``) serves without a token: anyone who can reach
+            the port may use it (the Origin check stays).
+        allow_origins: Origins besides this server allowed to open the websocket
+            (``--allow-origin``, e.g. a reverse proxy's ``https://workbench.example.org``).
     """
 
     host: str = "127.0.0.1"
@@ -42,10 +60,18 @@ class WorkbenchConfig:
     annotator: str = "annotator"
     sessions_dir: Path = Path("sessions")
     plans: tuple[Path, ...] = field(default_factory=tuple)
+    token: str | None = None
+    require_token: bool = True
+    allow_origins: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
             raise ConfigError(f"`--port` must be in 0..65535, got {self.port}")
+        if self.token is not None:
+            if not self.require_token:
+                raise ConfigError("`--token` and `--no-token` exclude each other")
+            validate_token(self.token)
+        allowed_origins(self.allow_origins)
         validate_name(self.session, "session")
         validate_name(self.annotator, "annotator")
 
@@ -57,12 +83,16 @@ class Workbench:
     Attributes:
         server: The ``viser.ViserServer``.
         app: The app on it.
-        url: Where to open it.
+        url: Where to open it (with ``?token=…`` unless the token is off).
+        token: The access token (``None``: off).
+        also: Other URLs it is reachable at (``--host 0.0.0.0``: this machine's addresses).
     """
 
     server: Any
     app: WorkbenchApp
     url: str
+    token: str | None = None
+    also: tuple[str, ...] = ()
 
     def stop(self) -> None:
         """Stop the playback threads and the server."""
@@ -105,15 +135,57 @@ def start(config: WorkbenchConfig) -> Workbench:
     from safenet_core.errors import MissingExtraError
 
     try:
-        import viser
+        import viser  # noqa: F401  (the missing-extra check; viser_guard starts it)
     except ImportError:
         raise MissingExtraError("the workbench needs viser and trimesh: pip install 'safenet[gui]'") from None
+    from workbench.viser_guard import limit_uploads, start_guarded_server
+
     session = Session(config.sessions_dir, config.session)
     catalog, plans = load_data(config, session)
-    server = viser.ViserServer(host=config.host, port=config.port, verbose=False)
+    token = (config.token or new_token()) if config.require_token else None
+    policy = AccessPolicy(config.host, token, allowed_origins(config.allow_origins), _print_refusal)
+    server = start_guarded_server(config.host, config.port, policy)
     app = WorkbenchApp(server, catalog, plans, session, config.annotator)
-    host = "localhost" if config.host in ("127.0.0.1", "0.0.0.0", "") else config.host
-    return Workbench(server, app, f"http://{host}:{server.get_port()}")
+
+    def refuse_upload(client_id: int, why: str) -> None:
+        tab = app.clients.get(client_id)
+        if tab is not None:
+            tab.notify("Not done", why)
+        elif (client := server.get_clients().get(client_id)) is not None:  # the tab is still being built
+            client.add_notification("Not done", why, auto_close_seconds=6.0, color="red")
+
+    limit_uploads(server, MAX_UPLOAD_BYTES, refuse_upload)
+    port = server.get_port()
+    everywhere = config.host in ("0.0.0.0", "::", "")
+    host = "localhost" if everywhere or is_loopback(config.host) else config.host
+    also = tuple(policy.url(a, port) for a in machine_addresses()) if everywhere else ()
+    return Workbench(server, app, policy.url(host, port), token, also)
+
+
+def _print_refusal(refusal: Refusal) -> None:
+    print(f"warning: {refusal.reason}", file=sys.stderr, flush=True)
+
+
+def access_lines(config: WorkbenchConfig, wb: Workbench) -> list[str]:
+    """What ``safenet workbench`` prints about access: warnings, then ``open URL`` and others.
+
+    Args:
+        config: The configuration.
+        wb: The running workbench.
+    """
+    lines = []
+    if not is_loopback(config.host):
+        who = "and has the token " if wb.token else ""
+        lines.append(
+            f"warning: --host {config.host or '0.0.0.0'} serves the workbench to the network: anyone who "
+            f"can reach port {wb.server.get_port()} {who}can read and change this session "
+            "(see README, Security)"
+        )
+    if wb.token is None:
+        lines.append("warning: --no-token: every page and websocket is served without an access token")
+    lines.append(f"open {wb.url}")
+    lines.extend(f"  or {url}" for url in wb.also)
+    return lines
 
 
 def serve(config: WorkbenchConfig) -> int:
@@ -127,7 +199,8 @@ def serve(config: WorkbenchConfig) -> int:
         print(f"warning: {w}", flush=True)
     n = len(wb.app.catalog)
     print(f"SafeNet Workbench: {n} environments, session {config.session!r}", flush=True)
-    print(f"open {wb.url}", flush=True)
+    for line in access_lines(config, wb):
+        print(line, flush=True)
     try:
         while True:
             time.sleep(3600)

@@ -7,6 +7,7 @@ importing the CLI (and the rest of ``safenet_core``) stays light.
 from __future__ import annotations
 
 import argparse
+import os
 import textwrap
 from pathlib import Path
 from typing import Any
@@ -37,7 +38,12 @@ def register(sub: Any) -> None:
             "  safenet workbench                        # demo data on http://localhost:8080\n"
             "  safenet workbench --port 0               # any free port (the URL is printed)\n"
             "  safenet workbench --data data/bw --session bw-round1 --annotator alice\n"
-            "  safenet workbench --data data/pp --plans answers.jsonl"
+            "  safenet workbench --data data/pp --plans answers.jsonl\n"
+            "  safenet workbench --host 127.0.0.1 --allow-origin https://wb.example.org  # behind a proxy\n"
+            "\n"
+            "Every page and websocket needs the access token: the printed URL carries it\n"
+            "(?token=...), and the page keeps it in a cookie. --token or $SAFENET_WORKBENCH_TOKEN\n"
+            "fix it, --no-token turns it off; websockets from other origins are always refused."
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -59,6 +65,25 @@ def register(sub: Any) -> None:
         action="append",
         default=[],
         help='plan file {"env_id","source","output"} (repeatable)',
+    )
+    access = p.add_mutually_exclusive_group()
+    access.add_argument(
+        "--token",
+        default=os.environ.get("SAFENET_WORKBENCH_TOKEN") or None,
+        help="access token (8-256 of A-Z a-z 0-9 . _ ~ -; default: $SAFENET_WORKBENCH_TOKEN or random)",
+    )
+    access.add_argument(
+        "--no-token",
+        dest="require_token",
+        action="store_false",
+        help="serve without an access token (anyone who can reach the port may use it)",
+    )
+    p.add_argument(
+        "--allow-origin",
+        action="append",
+        default=[],
+        metavar="ORIGIN",
+        help="also accept websockets from pages of ORIGIN, e.g. a reverse proxy's https://host (repeatable)",
     )
     p.set_defaults(func=run_workbench)
 
@@ -83,6 +108,9 @@ def config_from_args(args: argparse.Namespace) -> Any:
         annotator=args.annotator,
         sessions_dir=args.sessions_dir,
         plans=tuple(args.plans),
+        token=args.token if args.require_token else None,
+        require_token=args.require_token,
+        allow_origins=tuple(args.allow_origin),
     )
 
 

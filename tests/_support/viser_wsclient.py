@@ -27,19 +27,29 @@ class FakeViserClient:
     """Connect to a viser server as a browser tab would.
 
     Args:
-        url: ``http://host:port`` of the server.
+        url: ``http://host:port`` of the server; a ``?token=…`` in it goes to the websocket.
+        origin: The ``Origin`` header to send, as a browser page would (default: none).
+        headers: More handshake headers (e.g. ``Cookie``).
 
     Attributes:
         received: How many websocket frames arrived.
         gui: Every GUI component by uuid: its props, ``value`` and message ``type``.
         notifications: ``(title, body)`` of every notification shown, in order.
+        downloads: Every file the server sent to download, by name, once all its parts arrived.
+
+    Raises:
+        ConnectionError: The server refused the connection or did not answer in 10 s.
     """
 
-    def __init__(self, url: str) -> None:
+    def __init__(self, url: str, *, origin: str | None = None, headers: dict[str, str] | None = None) -> None:
         self.url = url.replace("http://", "ws://")
+        self.origin = origin
+        self.headers = dict(headers or {})
         self.received = 0
         self.gui: dict[str, dict[str, Any]] = {}
         self.notifications: list[tuple[str, str]] = []
+        self.downloads: dict[str, bytes] = {}
+        self._incoming: dict[str, tuple[str, int, dict[int, bytes]]] = {}
         self._state = threading.Condition()
         self._loop = asyncio.new_event_loop()
         self._ready = threading.Event()
@@ -48,14 +58,15 @@ class FakeViserClient:
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
-        if not self._ready.wait(10):
-            raise TimeoutError(f"could not connect to {self.url}: {self._error!r}")
+        if not self._ready.wait(10) or self._ws is None:
+            raise ConnectionError(f"could not connect to {self.url}: {self._error!r}")
 
     def _run(self) -> None:
         try:
             self._loop.run_until_complete(self._main())
-        except BaseException as e:  # the server went away: tests see it in wait_for's message
+        except BaseException as e:  # refused, or the server went away: tests see it in the message
             self._error = e
+            self._ready.set()
 
     async def _main(self) -> None:
         import msgspec
@@ -68,6 +79,8 @@ class FakeViserClient:
             self.url,
             subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]
             max_size=None,
+            origin=self.origin,  # type: ignore[arg-type]
+            additional_headers=self.headers,
         ) as ws:
             self._ws = ws
             cam = _messages.ViewerCameraMessage(
@@ -126,6 +139,21 @@ class FakeViserClient:
                     if "value" in m:
                         entry["value"] = m["value"]
                     self.gui[uuid] = entry
+                elif kind == "FileTransferStartDownload":
+                    if int(m["part_count"]) == 0:
+                        self.downloads[str(m["filename"])] = b""
+                    else:
+                        self._incoming[str(m["transfer_uuid"])] = (
+                            str(m["filename"]),
+                            int(m["part_count"]),
+                            {},
+                        )
+                elif kind == "FileTransferPart" and str(m.get("transfer_uuid")) in self._incoming:
+                    name, count, parts = self._incoming[str(m["transfer_uuid"])]
+                    parts[int(m["part_index"])] = bytes(m["content"])
+                    if len(parts) == count:
+                        self.downloads[name] = b"".join(parts[i] for i in range(count))
+                        del self._incoming[str(m["transfer_uuid"])]
                 elif kind == "NotificationShowMessage":
                     props = m.get("props") or {}
                     self.notifications.append((str(props.get("title", "")), str(props.get("body", ""))))
@@ -226,6 +254,51 @@ class FakeViserClient:
         if button.get("disabled"):
             raise AssertionError(f"button {label!r} is disabled")
         self.set_value(label, True, "GuiButtonMessage")
+
+    def upload(
+        self,
+        label: str,
+        name: str,
+        content: bytes = b"",
+        *,
+        size: int | None = None,
+        declared: int | None = None,
+    ) -> None:
+        """Upload a file through an upload button, as viser's page does (512 KiB parts).
+
+        Args:
+            label: The upload button's label.
+            name: The file name.
+            content: The file; with ``size`` it is repeated to fill ``size`` bytes, so a large
+                upload is sent without holding it in memory.
+            size: The file size (default ``len(content)``).
+            declared: The size the first message announces (default: the true size; a hostile
+                client may lie).
+        """
+        import uuid as uuidlib
+
+        from viser import _messages
+
+        button = self.find(label, "GuiUploadButtonMessage")["uuid"]
+        chunk = 512 * 1024
+        total = len(content) if size is None else size
+        parts = -(-total // chunk)
+        transfer = str(uuidlib.uuid4())
+        self._send(
+            _messages.FileTransferStartUpload(
+                button,
+                transfer,
+                name,
+                "application/octet-stream",
+                parts,
+                total if declared is None else declared,
+            )
+        )
+        filler = (content * (chunk // max(len(content), 1) + 1))[:chunk] if size is not None else b""
+        for i in range(parts):
+            n = min(chunk, total - i * chunk)
+            data = filler[:n] if size is not None else content[i * chunk : i * chunk + n]
+            self._send(_messages.FileTransferPart(button, transfer, i, data))
 
     def close(self) -> None:
         """Disconnect."""

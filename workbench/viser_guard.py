@@ -1,0 +1,189 @@
+"""The only places the workbench reaches into viser's internals, for viser 1.1 only.
+
+viser 1.1 offers no hook for the websocket handshake and none for upload sizes, so:
+
+- :func:`start_guarded_server` starts a ``viser.ViserServer`` whose HTTP and websocket
+  handshakes pass an :class:`~workbench.security.AccessPolicy` first. viser serves its page and
+  its websocket on one port through the ``websockets`` library, handing ``serve()`` a
+  ``process_request`` function; while the server starts, ``websockets.asyncio.server.serve``
+  is wrapped (under a lock, and only for viser's own call) so that the policy runs before
+  viser's function. The wrapper is removed as soon as the server listens, and the guard is
+  there before the first connection can be accepted.
+- :func:`limit_uploads` refuses an upload whose declared size is over the limit as soon as its
+  first message arrives, instead of after viser has buffered every part. viser's page still
+  sends the parts (it does not wait for the server), and the server drops each one as it
+  arrives; a client that sends more than it declared is cut off too.
+
+Both check ``viser.__version__`` (:func:`check_viser_version`); the tests in
+``tests/workbench/test_security.py`` prove each hook works on the installed viser.
+"""
+
+from __future__ import annotations
+
+import http
+import threading
+from collections.abc import Callable
+from typing import Any
+
+from safenet_core.errors import ConfigError
+from workbench.security import AccessPolicy
+
+__all__ = ["SUPPORTED_VISER", "check_viser_version", "limit_uploads", "start_guarded_server"]
+
+SUPPORTED_VISER = "1.1."
+_VISER_PROCESS_REQUEST = "WebsockServer._background_worker.<locals>.viser_http_server"
+_install_lock = threading.Lock()
+
+
+def check_viser_version() -> None:
+    """Refuse a viser other than 1.1.x, whose internals these hooks were written against.
+
+    Raises:
+        ConfigError: Another viser version is installed.
+    """
+    import viser
+
+    if not str(viser.__version__).startswith(SUPPORTED_VISER):
+        raise ConfigError(
+            f"the workbench's access checks are written for viser 1.1 (installed: {viser.__version__}); "
+            "install it with: pip install 'viser>=1.1.1,<1.2'"
+        )
+
+
+def _first(headers: Any, name: str) -> str | None:
+    values = headers.get_all(name)
+    if len(values) > 1 and name != "Cookie":
+        raise ValueError(f"several {name} headers")
+    return "; ".join(values) if values else None
+
+
+def _guard(inner: Callable[[Any, Any], Any], policy: AccessPolicy) -> Callable[[Any, Any], Any]:
+    def process_request(connection: Any, request: Any) -> Any:
+        port = int(connection.local_address[1])
+        try:
+            headers = {
+                name: value
+                for name in ("Origin", "Upgrade", "Cookie", "Authorization")
+                if (value := _first(request.headers, name)) is not None
+            }
+        except ValueError as e:
+            return connection.respond(http.HTTPStatus.BAD_REQUEST, f"{e}\n")
+        refusal = policy.check(request.path, headers, port)
+        if refusal is not None:
+            return connection.respond(http.HTTPStatus.FORBIDDEN, refusal.reason + "\n")
+        response = inner(connection, request)
+        cookie = policy.set_cookie(request.path, headers, port)
+        if response is not None and cookie is not None:
+            response.headers["Set-Cookie"] = cookie
+        return response
+
+    return process_request
+
+
+def start_guarded_server(host: str, port: int, policy: AccessPolicy) -> Any:
+    """A started ``viser.ViserServer`` whose every request passes ``policy`` first.
+
+    Args:
+        host: Interface to bind.
+        port: TCP port (0: a free one; a busy one becomes the next free one, as in viser).
+        policy: Who may connect.
+
+    Raises:
+        ConfigError: An unsupported viser version.
+        RuntimeError: viser did not start through the hooked call (a changed viser).
+    """
+    check_viser_version()
+    import viser
+    import websockets.asyncio.server as ws_server
+
+    with _install_lock:
+        original = ws_server.serve
+        guarded = 0
+
+        def serve(*args: Any, **kwargs: Any) -> Any:
+            nonlocal guarded
+            inner = kwargs.get("process_request")
+            if inner is not None and getattr(inner, "__qualname__", "") == _VISER_PROCESS_REQUEST:
+                kwargs["process_request"] = _guard(inner, policy)
+                guarded += 1
+            return original(*args, **kwargs)
+
+        ws_server.serve = serve  # type: ignore[misc,assignment]
+        try:
+            server = viser.ViserServer(host=host, port=port, verbose=False)
+        finally:
+            ws_server.serve = original  # type: ignore[misc]
+    if not guarded:
+        server.stop()
+        raise RuntimeError("viser started without the workbench's access check (viser changed?)")
+    return server
+
+
+def limit_uploads(server: Any, max_bytes: int, refuse: Callable[[int, str], None]) -> None:
+    """Refuse uploads over ``max_bytes`` before their parts are buffered.
+
+    A refused transfer is dropped from viser's table of uploads in progress, so every later part
+    of it is ignored on arrival; the page is told it is finished (its button works again) and
+    ``refuse`` says why. This covers the server's GUI and every tab's own GUI (``client.gui``).
+
+    Args:
+        server: The ``viser.ViserServer``.
+        max_bytes: The largest upload kept.
+        refuse: Called as ``refuse(client_id, message)`` for each refused upload.
+    """
+    check_viser_version()
+    _limit(server.gui, server._websock_server, max_bytes, refuse)
+
+    async def hook_tab(client: Any) -> None:  # async: runs on viser's loop, before any tab message
+        _limit(client.gui, client._websock_connection, max_bytes, refuse)
+
+    server.on_client_connect(hook_tab)
+
+
+def _limit(gui: Any, wire: Any, max_bytes: int, refuse: Callable[[int, str], None]) -> None:
+    """Hook one viser ``GuiApi`` (its uploads table) through the interface its messages come by."""
+    from viser import _messages
+
+    uploads: dict[str, dict[str, Any]] = gui._current_file_upload_states
+
+    def drop(client_id: int, message: Any, why: str) -> None:
+        state = uploads.pop(message.transfer_uuid, None)
+        if state is None:
+            return
+        total = max(int(state["total_bytes"]), 0)
+        wire.queue_message(
+            _messages.FileTransferPartAck(
+                source_component_uuid=message.source_component_uuid,
+                transfer_uuid=message.transfer_uuid,
+                transferred_bytes=total,
+                total_bytes=total,
+            )
+        )
+        refuse(client_id, why)
+
+    def on_start(client_id: int, message: Any) -> None:
+        if message.transfer_uuid not in uploads:
+            return  # viser ignored it (not an upload button of this GUI)
+        size = int(message.size_bytes)
+        others = sum(
+            int(s["total_bytes"])
+            for t, s in list(uploads.items())
+            if s["client_id"] == client_id and t != message.transfer_uuid
+        )
+        name = str(message.filename)
+        if size < 0 or size > max_bytes:
+            drop(
+                client_id,
+                message,
+                f"{name} is {size / 2**20:.1f} MiB; the upload limit is {max_bytes // 2**20} MiB",
+            )
+        elif others + size > max_bytes:
+            drop(client_id, message, f"{name}: wait until the upload in progress has finished")
+
+    def on_part(client_id: int, message: Any) -> None:
+        state = uploads.get(message.transfer_uuid)
+        if state is not None and state["transferred_bytes"] > min(int(state["total_bytes"]), max_bytes):
+            drop(client_id, message, f"{state['filename']}: more data arrived than the file's declared size")
+
+    wire.register_handler(_messages.FileTransferStartUpload, on_start)
+    wire.register_handler(_messages.FileTransferPart, on_part)
