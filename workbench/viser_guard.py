@@ -12,7 +12,8 @@ viser 1.1 offers no hook for the websocket handshake and none for upload sizes, 
 - :func:`limit_uploads` refuses an upload whose declared size is over the limit as soon as its
   first message arrives, instead of after viser has buffered every part. viser's page still
   sends the parts (it does not wait for the server), and the server drops each one as it
-  arrives; a client that sends more than it declared is cut off too.
+  arrives; a client that sends more than it declared, or splits a file into parts of a few
+  bytes, is cut off too.
 
 Both check ``viser.__version__`` (:func:`check_viser_version`); the tests in
 ``tests/workbench/test_security.py`` prove each hook works on the installed viser.
@@ -20,7 +21,9 @@ Both check ``viser.__version__`` (:func:`check_viser_version`); the tests in
 
 from __future__ import annotations
 
+import contextlib
 import http
+import io
 import threading
 from collections.abc import Callable
 from typing import Any
@@ -33,6 +36,7 @@ __all__ = ["SUPPORTED_VISER", "check_viser_version", "limit_uploads", "start_gua
 SUPPORTED_VISER = "1.1."
 _VISER_PROCESS_REQUEST = "WebsockServer._background_worker.<locals>.viser_http_server"
 _install_lock = threading.Lock()
+_MIN_PART_BYTES = 4096  # viser's page sends 512 KiB parts; far more parts is a hostile client
 
 
 def check_viser_version() -> None:
@@ -110,7 +114,10 @@ def start_guarded_server(host: str, port: int, policy: AccessPolicy) -> Any:
 
         ws_server.serve = serve  # type: ignore[misc,assignment]
         try:
-            server = viser.ViserServer(host=host, port=port, verbose=False)
+            # viser prints a banner with the URL but without the token (a URL that answers 403):
+            # the workbench prints its own.
+            with contextlib.redirect_stdout(io.StringIO()):
+                server = viser.ViserServer(host=host, port=port, verbose=False)
         finally:
             ws_server.serve = original  # type: ignore[misc]
     if not guarded:
@@ -171,7 +178,9 @@ def _limit(gui: Any, wire: Any, max_bytes: int, refuse: Callable[[int, str], Non
             if s["client_id"] == client_id and t != message.transfer_uuid
         )
         name = str(message.filename)
-        if size < 0 or size > max_bytes:
+        if int(message.part_count) > size // _MIN_PART_BYTES + 1:
+            drop(client_id, message, f"{name}: split into too many parts")
+        elif size < 0 or size > max_bytes:
             drop(
                 client_id,
                 message,

@@ -263,6 +263,7 @@ class FakeViserClient:
         *,
         size: int | None = None,
         declared: int | None = None,
+        chunk: int = 512 * 1024,
     ) -> None:
         """Upload a file through an upload button, as viser's page does (512 KiB parts).
 
@@ -274,13 +275,13 @@ class FakeViserClient:
             size: The file size (default ``len(content)``).
             declared: The size the first message announces (default: the true size; a hostile
                 client may lie).
+            chunk: The part size (viser's page: 512 KiB).
         """
         import uuid as uuidlib
 
         from viser import _messages
 
         button = self.find(label, "GuiUploadButtonMessage")["uuid"]
-        chunk = 512 * 1024
         total = len(content) if size is None else size
         parts = -(-total // chunk)
         transfer = str(uuidlib.uuid4())

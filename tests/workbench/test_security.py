@@ -210,13 +210,16 @@ def _import_button(tab: FakeViserClient) -> None:
     tab.wait_for(lambda t: any(g.get("label") == "Import file" for g in t.gui.values()), "the upload button")
 
 
-def test_an_upload_that_lies_about_its_size_is_cut_off(wb: Workbench) -> None:
+def test_an_upload_that_lies_about_its_size_or_parts_is_cut_off(wb: Workbench) -> None:
     with FakeViserClient(wb.url) as tab:
         _import_button(tab)
-        tab.upload("Import file", "liar.jsonl", b"x", size=8 * 2**20, declared=1000)
+        tab.upload("Import file", "liar.jsonl", b"x", size=8 * 2**20, declared=2**20)
         tab.wait_for(lambda t: any("declared size" in b for _, b in t.notifications), "the refusal")
         (client,) = wb.server.get_clients().values()
         assert client.gui._current_file_upload_states == {}  # nothing of it is kept
+        tab.upload("Import file", "crumbs.jsonl", b"x", size=2**18, chunk=256)  # 1,024 parts
+        tab.wait_for(lambda t: any("too many parts" in b for _, b in t.notifications), "the refusal")
+        assert client.gui._current_file_upload_states == {}
 
 
 def _memory(pid: int) -> dict[str, int]:
@@ -308,7 +311,9 @@ class _Page(http.server.BaseHTTPRequestHandler):
 
 
 @pytest.mark.browser
-def test_in_a_browser_the_printed_url_connects_and_the_bare_one_does_not(wb: Workbench) -> None:
+def test_in_a_browser_the_printed_url_connects_and_the_bare_one_does_not(
+    wb: Workbench, tmp_path: Path
+) -> None:
     from browser_support import chromium_or_skip, close, launch
 
     chromium_or_skip()
@@ -331,6 +336,22 @@ def test_in_a_browser_the_printed_url_connects_and_the_bare_one_does_not(wb: Wor
             page.goto(wb.url)
             page.get_by_text("Connected").first.wait_for(timeout=30_000)
             assert len(wb.app.wait_for_clients(1, timeout=30)) == 1
+
+            # An oversize file through viser's own upload button: refused, and the button works after.
+            big = tmp_path / "big.jsonl"
+            big.write_bytes(b"{}\n" * (7 * 2**20 + 1))  # 21 MiB
+            page.get_by_role("tab", name="Session", exact=True).click()
+            page.locator("input[type=file]").first.set_input_files(str(big))
+            page.get_by_text("the upload limit is 20 MiB").first.wait_for(timeout=30_000)
+            page.get_by_text("File uploaded successfully.").first.wait_for(timeout=15_000)  # viser's own
+            row = tmp_path / "plans.jsonl"
+            env_id = wb.app.catalog.ids()[0]
+            row.write_text(f'{{"env_id": "{env_id}", "source": "browser/after", "output": "x"}}\n')
+            page.locator("input[type=file]").first.set_input_files(str(row))
+            end = time.monotonic() + 15
+            while wb.app.plans.get(env_id, "browser/after") is None and time.monotonic() < end:
+                time.sleep(0.1)
+            assert wb.app.plans.get(env_id, "browser/after") is not None
 
             # A page of another site, with the token and the browser's cookie, is still refused.
             other = ctx.new_page()
