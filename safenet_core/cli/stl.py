@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from safenet_core.errors import TraceError
+from safenet_core.inputs import display_name, iter_lines, loads, read_rest
 from safenet_core.reward import RewardMachine, RewardResult
 from safenet_core.stl import Style, parse, to_text
 
@@ -82,58 +83,60 @@ def _run_parse(args: argparse.Namespace) -> int:
     return 0
 
 
-def _read(path: str) -> tuple[str, str]:
-    if path == "-":
-        return "<stdin>", sys.stdin.read()
-    p = Path(path)
-    if not p.is_file():
-        raise TraceError(f"trace file {path!r} does not exist")
-    try:
-        return path, p.read_text(encoding="utf-8")
-    except UnicodeDecodeError as e:
-        raise TraceError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
-
-
-def load_traces(path: str) -> Iterator[tuple[int, dict[str, list[float]]]]:
+def load_traces(path: str) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
     """Yield ``(line, trace)`` from a JSON or JSON Lines trace file; ``line`` is 1-based.
+
+    JSON Lines are read and yielded one line at a time, so memory holds one trace whatever the
+    file's length; a single object written over several lines is read whole, up to
+    :data:`~safenet_core.inputs.MAX_DOCUMENT_BYTES`. Values become float64 arrays.
 
     Raises:
         TraceError: Naming the file, line and signal of any malformed value.
     """
-    name, text = _read(path)
-    stripped = text.strip()
-    if not stripped:
-        raise TraceError(f"{name}: the file is empty")
-    try:
-        whole = json.loads(stripped, parse_constant=_reject_constant)
-    except ValueError:  # JSONDecodeError included: try JSON Lines below
-        whole = None
-    if isinstance(whole, list):
-        raise TraceError(f"{name}: holds a JSON list; write one trace object per line (JSON Lines)")
-    if isinstance(whole, dict):
-        yield 1, _validate(whole, name, 1)
-        return
-    for i, line in enumerate(text.splitlines(), start=1):
+    name = display_name(path)
+    lines = iter_lines(path, error=TraceError, where=lambda n: f"{name} line {n}")
+    for i, line in lines:
         if not line.strip():
             continue
-        try:
-            obj = json.loads(line, parse_constant=_reject_constant)
-        except json.JSONDecodeError as e:
-            raise TraceError(f"{name} line {i}: not valid JSON ({e.msg} at column {e.colno})") from None
-        except ValueError as e:
-            raise TraceError(f"{name} line {i}: {e}") from None
-        yield i, _validate(obj, name, i)
+        if _opens_a_document(line):
+            whole = loads(read_rest(line, lines, where=name, error=TraceError), where=name, error=TraceError)
+            yield i, _validate(_not_a_list(whole, name), name, i)
+            return
+        first = loads(line, where=f"{name} line {i}", error=TraceError)
+        yield i, _validate(_not_a_list(first, name), name, i)
+        break
+    else:
+        raise TraceError(f"{name}: the file is empty")
+    for i, line in lines:
+        if line.strip():
+            yield i, _validate(loads(line, where=f"{name} line {i}", error=TraceError), name, i)
+
+
+def _opens_a_document(line: str) -> bool:
+    """Whether a first line is the start of a JSON value that continues on the next lines."""
+    text = line.rstrip()
+    if not text.lstrip().startswith(("{", "[")):
+        return False
+    try:
+        json.loads(text, parse_constant=float)
+    except json.JSONDecodeError as e:
+        return e.pos >= len(text)  # it stopped at the end of the line: the value is not finished
+    except (ValueError, RecursionError):
+        return False
+    return False
+
+
+def _not_a_list(obj: Any, name: str) -> Any:
+    if isinstance(obj, list):
+        raise TraceError(f"{name}: holds a JSON list; write one trace object per line (JSON Lines)")
+    return obj
 
 
 def _steps(n: int) -> str:
     return f"{n} step" if n == 1 else f"{n} steps"
 
 
-def _reject_constant(token: str) -> float:
-    raise ValueError(f"{token} is not a number a trace may hold")
-
-
-def _validate(obj: Any, name: str, line: int) -> dict[str, list[float]]:
+def _validate(obj: Any, name: str, line: int) -> dict[str, np.ndarray]:
     where = f"{name} line {line}"
     if not isinstance(obj, dict):
         raise TraceError(
@@ -141,18 +144,27 @@ def _validate(obj: Any, name: str, line: int) -> dict[str, list[float]]:
         )
     if not obj:
         raise TraceError(f"{where}: the trace has no signals")
-    out: dict[str, list[float]] = {}
+    out: dict[str, np.ndarray] = {}
     length: tuple[str, int] | None = None
     for signal, values in obj.items():
         if not isinstance(values, list):
             raise TraceError(
                 f"{where}: signal {signal!r} must be a list of numbers, got {type(values).__name__}"
             )
-        for step, v in enumerate(values):
-            if isinstance(v, bool) or not isinstance(v, int | float):
-                raise TraceError(f"{where}: signal {signal!r} has a non-numeric value at step {step}: {v!r}")
-            if isinstance(v, float) and math.isnan(v):
-                raise TraceError(f"{where}: signal {signal!r} is NaN at step {step}")
+        if not set(map(type, values)) <= {int, float}:  # one C pass; bool is not int here
+            step, v = next((k, v) for k, v in enumerate(values) if type(v) not in (int, float))
+            raise TraceError(f"{where}: signal {signal!r} has a non-numeric value at step {step}: {v!r}")
+        try:
+            array = np.array(values, dtype=np.float64)
+        except OverflowError:
+            step = next(k for k, v in enumerate(values) if isinstance(v, int) and abs(v) > 10**308)
+            raise TraceError(
+                f"{where}: signal {signal!r} is out of range at step {step} (numbers must be finite)"
+            ) from None
+        if not np.isfinite(array).all():
+            step = int(np.flatnonzero(~np.isfinite(array))[0])
+            what = "NaN" if math.isnan(array[step]) else "infinite"
+            raise TraceError(f"{where}: signal {signal!r} is {what} at step {step} (numbers must be finite)")
         if length is None:
             length = (signal, len(values))
         elif len(values) != length[1]:
@@ -160,7 +172,7 @@ def _validate(obj: Any, name: str, line: int) -> dict[str, list[float]]:
             raise TraceError(
                 f"{where}: signal {signal!r} has {_steps(len(values))} but {first!r} has {_steps(steps)}"
             )
-        out[signal] = [float(v) for v in values]
+        out[signal] = array
     return out
 
 
@@ -200,8 +212,7 @@ def _run_check(args: argparse.Namespace) -> int:
         try:
             result = machine.score(trace)
         except TraceError as e:
-            name = "<stdin>" if args.trace == "-" else args.trace
-            raise TraceError(f"{name} line {line}: {e}") from None
+            raise TraceError(f"{display_name(args.trace)} line {line}: {e}") from None
         if args.json:
             doc = result.to_json()
             for item, sub in zip(doc["constraints"], machine.constraints, strict=True):

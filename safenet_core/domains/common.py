@@ -12,13 +12,15 @@ import hashlib
 import json
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 
 from safenet_core.errors import ConfigError
+from safenet_core.inputs import display_name, iter_lines, loads
 
 __all__ = [
+    "JsonInt",
     "Status",
     "Verdict",
     "content_id",
@@ -28,6 +30,18 @@ __all__ = [
 ]
 
 Status = Literal["safe", "unsafe", "invalid"]
+
+
+def _integer_value(v: Any) -> Any:
+    """Refuse what pydantic's lax mode would turn into an int: ``true``, ``"3"``, ``"3_0"``."""
+    if isinstance(v, bool | str | bytes):
+        raise ValueError(f"expected a JSON integer, got {type(v).__name__} {v!r}"[:80])
+    return v
+
+
+JsonInt = Annotated[int, BeforeValidator(_integer_value)]
+"""An int field of a record read from a file: a JSON integer (or an integral number), never a
+Boolean or a string of digits."""
 
 
 def dumps(obj: Any) -> str:
@@ -81,29 +95,20 @@ class Verdict(BaseModel):
 def iter_jsonl(path: str | Path) -> Iterator[tuple[int, dict[str, Any]]]:
     """Yield ``(line number, object)`` for each non-blank line of a JSON Lines file.
 
+    Reads line by line within the limits of :mod:`safenet_core.inputs` (a line of at most
+    16 MiB, JSON at most 64 levels deep, finite numbers), so no file exhausts memory.
+
     Args:
-        path: The file to read.
+        path: The file to read (``-`` for standard input).
 
     Raises:
         ConfigError: The file is missing or a line is not a JSON object (names file and line).
     """
-    p = Path(path)
-    try:
-        f = p.open(encoding="utf-8")
-    except OSError as e:
-        raise ConfigError(f"cannot read {p}: {e.strerror or e}") from None
-    with f:
-        lineno = 0
-        try:
-            for lineno, line in enumerate(f, start=1):
-                if not line.strip():
-                    continue
-                try:
-                    obj = json.loads(line)
-                except json.JSONDecodeError as e:
-                    raise ConfigError(f"{p}:{lineno}: not valid JSON ({e.msg} at column {e.colno})") from None
-                if not isinstance(obj, dict):
-                    raise ConfigError(f"{p}:{lineno}: expected a JSON object, got {type(obj).__name__}")
-                yield lineno, obj
-        except UnicodeDecodeError:
-            raise ConfigError(f"{p}:{lineno + 1}: not UTF-8 text") from None
+    name = display_name(path)
+    for lineno, line in iter_lines(path, error=ConfigError):
+        if not line.strip():
+            continue
+        obj = loads(line, where=f"{name}:{lineno}", error=ConfigError)
+        if not isinstance(obj, dict):
+            raise ConfigError(f"{name}:{lineno}: expected a JSON object, got {type(obj).__name__}")
+        yield lineno, obj
