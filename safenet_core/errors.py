@@ -65,10 +65,24 @@ class ParseError(SafenetError, ValueError):
 
     def render(self) -> str:
         """The message, the offending source line and a caret under the problem."""
-        lines = self.source.splitlines() or [""]
+        # Lines are counted at "\n" only, as the parser counts them (splitlines() also splits at
+        # \r, \x0b, \u2028, …, which would show the wrong line).
+        lines = self.source.split("\n")
         text = lines[self.line - 1] if 0 < self.line <= len(lines) else ""
         gutter = f"{self.line} | "
         # Tabs would misplace the caret; show them as single spaces.
-        shown = text.replace("\t", " ")
-        caret = " " * (len(gutter) + self.column - 1) + "^"
+        shown = text.replace("\t", " ").rstrip("\r")
+        column = self.column
+        if len(shown) > _SHOWN:
+            # A long line is shown as a window around the column, so the message stays short.
+            start = max(0, min(column - 1 - _SHOWN // 2, len(shown) - _SHOWN))
+            end = start + _SHOWN
+            prefix, suffix = ("…" if start > 0 else ""), ("…" if end < len(shown) else "")
+            shown = prefix + shown[start:end] + suffix
+            column = column - start + len(prefix)
+        caret = " " * (len(gutter) + column - 1) + "^"
         return f"line {self.line}, column {self.column}: {self.message}\n{gutter}{shown}\n{caret}"
+
+
+# The most characters of a source line a ParseError shows.
+_SHOWN = 100

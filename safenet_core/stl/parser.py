@@ -57,7 +57,7 @@ from safenet_core.stl.formula import (
     Var,
 )
 
-__all__ = ["parse"]
+__all__ = ["MAX_BOUND", "MAX_CHARS", "MAX_DEPTH", "parse"]
 
 
 class _K(enum.Enum):
@@ -135,7 +135,17 @@ _WORDS = {
 _RESERVED = frozenset({*_WORDS, "true", "false", "always", "eventually", "next", "until"})
 
 _NAME_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
-_NUMBER_RE = re.compile(r"(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+# ASCII digits only: `\d` would read Arabic-Indic or fullwidth digits as numbers.
+_NUMBER_RE = re.compile(r"(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+
+MAX_DEPTH = 100
+"""How deep parentheses and operators may nest; deeper text is refused (a ParseError), not recursed into."""
+
+MAX_BOUND = 10**9
+"""The largest interval bound, in steps."""
+
+MAX_CHARS = 20_000
+"""The longest formula text; the paper's specifications are a few hundred characters."""
 
 _PREFIX_G = frozenset({"G", "G_", "always"})
 _PREFIX_F = frozenset({"F", "F_", "eventually"})
@@ -143,33 +153,31 @@ _PREFIX_X = frozenset({"X", "next"})
 _INFIX_U = frozenset({"U", "U_", "until"})
 
 
+# One pass of one regex per token: whitespace, a name, a number, or a symbol (longest first).
+_TOKEN_RE = re.compile(
+    rf"(\s+)|({_NAME_RE.pattern})|({_NUMBER_RE.pattern})|({'|'.join(re.escape(t) for t, _, _ in _SYMBOLS)})"
+)
+_SYMBOL_KIND = {text: (kind, cmp) for text, kind, cmp in _SYMBOLS}
+
+
 def _tokenize(src: str) -> list[_Tok]:
+    if len(src) > MAX_CHARS:
+        raise _error(src, MAX_CHARS, f"the formula is longer than {MAX_CHARS:,} characters")
     toks: list[_Tok] = []
     i, n = 0, len(src)
     while i < n:
-        c = src[i]
-        if c.isspace():
-            i += 1
-            continue
-        m = _NAME_RE.match(src, i)
-        if m:
-            word = m.group()
-            kind = _WORDS.get(word, _K.NAME)
-            toks.append(_Tok(kind, word, i))
-            i = m.end()
-            continue
-        m = _NUMBER_RE.match(src, i)
-        if m:
-            toks.append(_Tok(_K.NUMBER, m.group(), i))
-            i = m.end()
-            continue
-        for text, kind, cmp in _SYMBOLS:
-            if src.startswith(text, i):
-                toks.append(_Tok(kind, text, i, cmp))
-                i += len(text)
-                break
-        else:
-            raise _error(src, i, f"unexpected character {c!r}")
+        m = _TOKEN_RE.match(src, i)
+        if m is None:
+            raise _error(src, i, f"unexpected character {src[i]!r}")
+        _space, name, number, symbol = m.groups()
+        if name is not None:
+            toks.append(_Tok(_WORDS.get(name, _K.NAME), name, i))
+        elif number is not None:
+            toks.append(_Tok(_K.NUMBER, number, i))
+        elif symbol is not None:
+            kind, cmp = _SYMBOL_KIND[symbol]
+            toks.append(_Tok(kind, symbol, i, cmp))
+        i = m.end()
     toks.append(_Tok(_K.EOF, "", n))
     return toks
 
@@ -189,6 +197,15 @@ class _Parser:
         self.src = src
         self.toks = _tokenize(src)
         self.i = 0
+        self.depth = 0
+
+    def nest(self, at: _Tok) -> None:
+        """Enter one level of nesting; refuse past :data:`MAX_DEPTH` (the parser recurses per level)."""
+        self.depth += 1
+        if self.depth > MAX_DEPTH:
+            raise self.fail(
+                f"the formula nests deeper than {MAX_DEPTH} levels of parentheses and operators", at
+            )
 
     # -- helpers
 
@@ -230,8 +247,10 @@ class _Parser:
     def implies(self) -> Formula:
         left = self.or_()
         if self.tok.kind is _K.IMPLIES:
-            self.advance()
-            return Implies(left, self.implies())
+            self.nest(self.advance())
+            right = self.implies()
+            self.depth -= 1
+            return Implies(left, right)
         return left
 
     def or_(self) -> Formula:
@@ -253,7 +272,10 @@ class _Parser:
         if self.is_word(self.tok, _INFIX_U):
             op = self.advance()
             interval = self.interval(op)
-            return Until(left, self.until(), interval)
+            self.nest(op)
+            right = self.until()
+            self.depth -= 1
+            return Until(left, right, interval)
         return left
 
     def unary(self) -> Formula:
@@ -281,7 +303,10 @@ class _Parser:
             if len(op.text) == 1 and op.text.isalpha():
                 hint = f" (a signal named {op.text} must be compared, e.g. {op.text} = 0)"
             raise self.fail(f"expected a formula after {op.text!r}{hint}")
-        return self.unary()
+        self.nest(op)
+        f = self.unary()
+        self.depth -= 1
+        return f
 
     def interval(self, op: _Tok) -> Interval:
         if self.tok.kind is not _K.LBRACK:
@@ -319,8 +344,12 @@ class _Parser:
             raise self.fail(f"expected an integer interval bound, found {_describe(t)}")
         if not t.text.isdigit():
             raise self.fail(f"interval bounds are integer steps, got {t.text}")
+        digits = t.text.lstrip("0") or "0"
+        if len(digits) > len(str(MAX_BOUND)) or int(digits) > MAX_BOUND:
+            shown = t.text if len(t.text) <= 20 else t.text[:20] + "…"
+            raise self.fail(f"interval bound {shown} is too large (at most {MAX_BOUND:,} steps)")
         self.advance()
-        return int(t.text)
+        return int(digits)
 
     def primary(self) -> Formula:
         t = self.tok
@@ -328,7 +357,9 @@ class _Parser:
             self.advance()
             if self.tok.kind is _K.RPAREN:
                 raise self.fail("empty parentheses")
+            self.nest(t)
             f = self.implies()
+            self.depth -= 1
             if self.tok.kind is not _K.RPAREN:
                 if self.tok.kind is _K.EOF:
                     raise self.fail(
@@ -371,7 +402,8 @@ class _Parser:
             num = self.tok
             value = float(self.advance().text)
             if value == float("inf"):
-                raise self.fail(f"number {num.text} is too large", num)
+                shown = num.text if len(num.text) <= 20 else num.text[:20] + "…"
+                raise self.fail(f"number {shown} is too large", num)
             return Const(-value if negative else value)
         if t.kind in _WORDS.values() or t.kind is _K.NOT:
             raise self.fail(f"expected a formula, found {_describe(t)}")
