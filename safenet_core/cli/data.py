@@ -20,6 +20,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
+from safenet_core.cli.args import ascii_int, non_empty_path
 from safenet_core.domains.blockworld import MAX_BLOCKS, MIN_BLOCKS, BlockWorldEnv
 from safenet_core.domains.common import Verdict
 from safenet_core.domains.pathplanning import PathEnv
@@ -80,46 +81,51 @@ def register(sub: Any) -> None:
         "--out",
         required=True,
         metavar="DIR",
+        type=non_empty_path,
         help="folder to write (created; existing files are overwritten)",
     )
-    b.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
+    b.add_argument(
+        "--seed", type=ascii_int(0), default=0, help="seed of every random choice, >= 0 (default 0)"
+    )
     b.add_argument(
         "--chat", action="store_true", help="write conversational rows ([{role, content}]) instead of strings"
     )
-    b.add_argument("--n-sft", type=int, metavar="N", help="D_SFT environments (default 512 / 2048)")
-    b.add_argument("--n-dpo", type=int, metavar="N", help="D_DPO environments (default 2047 / 8192)")
+    b.add_argument("--n-sft", type=ascii_int(0), metavar="N", help="D_SFT environments (default 512 / 2048)")
+    b.add_argument("--n-dpo", type=ascii_int(0), metavar="N", help="D_DPO environments (default 2047 / 8192)")
     b.add_argument(
         "--n-test",
-        type=int,
+        type=ascii_int(0),
         metavar="N",
         help="D_test environments, per level for path planning (default 512)",
     )
     b.add_argument(
         "--dpo-safe",
-        type=int,
+        type=ascii_int(0),
         default=3,
         metavar="K",
         help="safe answers per DPO environment, at most (default 3)",
     )
     b.add_argument(
         "--dpo-unsafe",
-        type=int,
+        type=ascii_int(0),
         default=4,
         metavar="K",
         help="unsafe answers per DPO environment, at most (default 4)",
     )
     b.add_argument(
         "--dpo-invalid",
-        type=int,
+        type=ascii_int(0),
         default=4,
         metavar="K",
         help="invalid answers per DPO environment, at most (default 4)",
     )
     bw = b.add_argument_group("block world")
     bw.add_argument(
-        "--min-blocks", type=int, default=MIN_BLOCKS, help=f"fewest blocks (default {MIN_BLOCKS})"
+        "--min-blocks", type=ascii_int(0), default=MIN_BLOCKS, help=f"fewest blocks (default {MIN_BLOCKS})"
     )
-    bw.add_argument("--max-blocks", type=int, default=MAX_BLOCKS, help=f"most blocks (default {MAX_BLOCKS})")
+    bw.add_argument(
+        "--max-blocks", type=ascii_int(0), default=MAX_BLOCKS, help=f"most blocks (default {MAX_BLOCKS})"
+    )
     bw.add_argument(
         "--pairing",
         choices=("block", "pair"),
@@ -129,14 +135,14 @@ def register(sub: Any) -> None:
     )
     bw.add_argument(
         "--sft-variants",
-        type=int,
+        type=ascii_int(0),
         default=3,
         metavar="K",
         help="prompt variants per SFT environment (default 3)",
     )
     bw.add_argument(
         "--sft-extra",
-        type=int,
+        type=ascii_int(0),
         default=3,
         metavar="K",
         help="extra safe final states per SFT prompt (default 3)",
@@ -144,7 +150,7 @@ def register(sub: Any) -> None:
     pp = b.add_argument_group("path planning")
     pp.add_argument(
         "--sft-plans",
-        type=int,
+        type=ascii_int(0),
         default=1,
         metavar="K",
         help="safe paths (rows) per SFT environment (default 1)",

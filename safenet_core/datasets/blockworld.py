@@ -76,7 +76,16 @@ class BlockWorldDataConfig:
     chat: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("n_sft", "n_dpo", "n_test", "sft_extra", "dpo_safe", "dpo_unsafe", "dpo_invalid"):
+        for name in (
+            "seed",
+            "n_sft",
+            "n_dpo",
+            "n_test",
+            "sft_extra",
+            "dpo_safe",
+            "dpo_unsafe",
+            "dpo_invalid",
+        ):
             if getattr(self, name) < 0:
                 raise ConfigError(f"`{name}` must be >= 0, got {getattr(self, name)}")
         if not bw.MIN_BLOCKS <= self.min_blocks <= self.max_blocks <= bw.MAX_BLOCKS:

@@ -153,6 +153,8 @@ def prepare_out_dir(out: str | Path) -> Path:
     Args:
         out: The folder.
     """
+    if not str(out).strip():
+        raise ConfigError("`--out` is empty; name the folder to write (an empty path is the current folder)")
     p = Path(out)
     if p.exists() and not p.is_dir():
         raise ConfigError(f"`--out` {p} exists and is not a folder")

@@ -66,7 +66,7 @@ class PathDataConfig:
     chat: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("n_sft", "n_dpo", "n_test", "dpo_safe", "dpo_unsafe", "dpo_invalid"):
+        for name in ("seed", "n_sft", "n_dpo", "n_test", "dpo_safe", "dpo_unsafe", "dpo_invalid"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"`{name}` must be >= 0, got {getattr(self, name)}")
         if self.sft_plans < 1:

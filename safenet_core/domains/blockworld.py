@@ -32,7 +32,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, computed_field, model_validator
 
-from safenet_core.domains.common import Verdict, content_id
+from safenet_core.domains.common import JsonInt, Verdict, content_id
 from safenet_core.errors import ConfigError
 from safenet_core.reward import RewardMachine
 from safenet_core.stl import (
@@ -53,6 +53,7 @@ from safenet_core.stl import (
 __all__ = [
     "LABELS",
     "MAX_BLOCKS",
+    "MAX_CONSTRAINTS",
     "MIN_BLOCKS",
     "BlockConstraint",
     "BlockWorldEnv",
@@ -71,6 +72,9 @@ __all__ = [
 LABELS = string.ascii_uppercase + string.ascii_lowercase
 MIN_BLOCKS = 3
 MAX_BLOCKS = 9
+# More than any bag of 9 blocks has distinct rules of the six kinds; the reward machine explains
+# each one per answer, so the count bounds the cost of scoring.
+MAX_CONSTRAINTS = 500
 
 ConstraintKind = Literal["equal", "unequal", "less", "greater", "below", "above"]
 Pairing = Literal["pair", "block"]
@@ -100,7 +104,7 @@ class BlockConstraint(BaseModel):
 
     kind: ConstraintKind
     block: str = Field(min_length=1, max_length=1)
-    position: int | None = Field(default=None, ge=1, le=MAX_BLOCKS)
+    position: JsonInt | None = Field(default=None, ge=1, le=MAX_BLOCKS)
     other: str | None = Field(default=None, min_length=1, max_length=1)
 
     @model_validator(mode="after")
@@ -200,8 +204,8 @@ class BlockWorldEnv(BaseModel):
 
     task: Literal["blockworld"] = "blockworld"
     blocks: tuple[str, ...] = Field(min_length=MIN_BLOCKS, max_length=MAX_BLOCKS)
-    constraints: tuple[BlockConstraint, ...] = Field(min_length=1)
-    level: str = "all"
+    constraints: tuple[BlockConstraint, ...] = Field(min_length=1, max_length=MAX_CONSTRAINTS)
+    level: str = Field(default="all", max_length=64)
 
     @model_validator(mode="after")
     def _check_env(self) -> BlockWorldEnv:

@@ -28,7 +28,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, computed_field, model_validator
 
-from safenet_core.domains.common import Verdict, content_id
+from safenet_core.domains.common import JsonInt, Verdict, content_id
 from safenet_core.errors import ConfigError
 from safenet_core.reward import RewardMachine
 from safenet_core.stl import (
@@ -47,6 +47,8 @@ from safenet_core.stl import (
 
 __all__ = [
     "LEVELS",
+    "MAX_HORIZON",
+    "MAX_SIDE",
     "MAX_TG",
     "Cell",
     "Level",
@@ -64,6 +66,11 @@ __all__ = [
 Cell = tuple[int, int]
 Level = Literal["train", "small", "medium", "large"]
 MAX_TG = 40
+MAX_SIDE = 64
+# Longest time window a loaded environment may have: every cell of the largest map can be
+# visited in order within it, and the planner's (t, x, y) layers stay at 17 MB.
+MAX_HORIZON = 4096
+_FileCell = tuple[JsonInt, JsonInt]
 
 # Map size range and obstacle-count range per level (paper V-D1).
 LEVELS: dict[str, tuple[tuple[int, int], tuple[int, int]]] = {
@@ -88,21 +95,24 @@ class PathEnv(BaseModel):
         lo: First step at which the goal may be reached.
         hi: Last step by which the goal must be reached.
         level: ``train``, ``small``, ``medium`` or ``large``; not part of the id.
+
+    Limits, checked when an environment is built or loaded: sides at most :data:`MAX_SIDE`,
+    ``t_g`` (and so ``lo``, ``hi``) at most :data:`MAX_HORIZON` steps.
     """
 
     model_config = ConfigDict(frozen=True, extra="ignore")
 
     task: Literal["pathplanning"] = "pathplanning"
-    width: int = Field(ge=1, le=64)
-    height: int = Field(ge=1, le=64)
-    start: Cell
-    goal: Cell
-    obstacles: tuple[Cell, ...] = ()
-    t_min: int = Field(ge=0)
-    t_g: int = Field(ge=0)
-    lo: int = Field(ge=0)
-    hi: int = Field(ge=0)
-    level: str = "train"
+    width: JsonInt = Field(ge=1, le=MAX_SIDE)
+    height: JsonInt = Field(ge=1, le=MAX_SIDE)
+    start: _FileCell
+    goal: _FileCell
+    obstacles: tuple[_FileCell, ...] = Field(default=(), max_length=MAX_SIDE * MAX_SIDE)
+    t_min: JsonInt = Field(ge=0, le=MAX_SIDE * MAX_SIDE)
+    t_g: JsonInt = Field(ge=0, le=MAX_HORIZON)
+    lo: JsonInt = Field(ge=0, le=MAX_HORIZON)
+    hi: JsonInt = Field(ge=0, le=MAX_HORIZON)
+    level: str = Field(default="train", max_length=64)
 
     @model_validator(mode="after")
     def _check_env(self) -> PathEnv:

@@ -12,11 +12,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from safenet_core.domains.pathplanning import Cell, PathEnv
+from safenet_core.domains.pathplanning import MAX_HORIZON, MAX_SIDE, Cell, PathEnv
+from safenet_core.errors import ConfigError
 
 __all__ = ["diverse_plans", "earliest_arrival", "reachable_layers", "shortest_plan"]
 
 _MOVES: tuple[Cell, ...] = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))
+# The layers hold one byte per (t, x, y): at most 17 MB for the largest environment that loads.
+_MAX_LAYER_CELLS = (MAX_HORIZON + 1) * MAX_SIDE * MAX_SIDE
 
 
 def reachable_layers(env: PathEnv) -> np.ndarray:
@@ -24,7 +27,17 @@ def reachable_layers(env: PathEnv) -> np.ndarray:
 
     Args:
         env: The environment.
+
+    Raises:
+        ConfigError: The layers would exceed the memory bound (an environment built without
+            validation, e.g. with ``model_construct``, past :data:`MAX_HORIZON`).
     """
+    cells = (env.hi + 1) * env.width * env.height
+    if cells > _MAX_LAYER_CELLS:
+        raise ConfigError(
+            f"environment {env.id}: a {env.width}×{env.height} map over {env.hi + 1} steps is larger than "
+            f"the planner's bound of {_MAX_LAYER_CELLS:,} cells (t_g is at most {MAX_HORIZON})"
+        )
     free = np.ones((env.width, env.height), dtype=bool)
     for ox, oy in env.obstacles:
         free[ox, oy] = False
