@@ -69,7 +69,13 @@ def register(sub: Any) -> None:
         choices=("paper", "compact"),
         help="prompt format (default: the run's, else paper)",
     )
-    p.add_argument("--chat", action="store_true", help="wrap prompts in the tokenizer's chat template")
+    p.add_argument(
+        "--chat",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="wrap each prompt as the user turn of the tokenizer's chat template (default: as the run "
+        "was trained, else when the tokenizer has a template of its own, as instruct models do)",
+    )
     p.add_argument("--no-baselines", action="store_true", help="leave out the random and planner rows")
     p.add_argument("--seed", type=int, default=0, help="seed of sampling and the random baseline (default 0)")
     p.set_defaults(func=run_evaluate)

@@ -64,7 +64,8 @@ class EvalConfig:
         max_new_tokens: Longest answer (``None``: enough for the task's longest plan).
         limit: Evaluate at most this many environments per file.
         seed: Seed of sampling and of the random baseline.
-        chat: Wrap prompts in the tokenizer's chat template.
+        chat: Wrap prompts in the tokenizer's chat template (``None``: as the run was trained, else
+            when the tokenizer has a template of its own).
         baselines: Add the random and planner rows.
     """
 
@@ -75,7 +76,7 @@ class EvalConfig:
     max_new_tokens: int | None = None
     limit: int | None = None
     seed: int = 0
-    chat: bool = False
+    chat: bool | None = None
     baselines: bool = True
     notes: tuple[str, ...] = field(default_factory=tuple)
 
@@ -174,6 +175,12 @@ def evaluate(
             from safenet_core.training.model import count_parameters
 
             prompts = [prompt_for(e, fmt) for e in envs]
+            # As the run was trained (its summary says), unless the user decides.
+            from safenet_core.training.tokenizer import uses_chat_template
+
+            chat = uses_chat_template(
+                tok, cfg.chat if cfg.chat is not None else run["summary"].get("chat_template")
+            )
             max_new = cfg.max_new_tokens or _max_new_tokens(envs, fmt, tok)
             summary = run["summary"]
             total, _ = count_parameters(model)
@@ -184,6 +191,7 @@ def evaluate(
                 "train_tokens": summary.get("train_tokens"),
                 "peak_memory_mb": summary.get("peak_memory_mb"),
                 "prompt_format": fmt,
+                "chat_template": chat,
                 "model": spec.ref,
             }
             rank = int(run["config"].get("lora_r", 0)) if is_adapter(spec.ref) else 0
@@ -201,7 +209,7 @@ def evaluate(
                         num_samples=cfg.k,
                         temperature=cfg.temperature,
                         seed=cfg.seed,
-                        chat=cfg.chat,
+                        chat=chat,
                         constrain=constrain,
                     )
                     chosen = best_of_k(envs, answers)
@@ -213,7 +221,7 @@ def evaluate(
                         prompts,
                         batch_size=cfg.batch_size,
                         max_new_tokens=max_new,
-                        chat=cfg.chat,
+                        chat=chat,
                         constrain=constrain,
                     )
                     chosen = [a[0] for a in answers]

@@ -52,7 +52,7 @@ def generate_texts(
     num_samples: int = 1,
     temperature: float = 1.0,
     seed: int = 0,
-    chat: bool = False,
+    chat: bool | None = None,
     constrain: Sequence[Env] | None = None,
 ) -> tuple[list[list[str]], GenerationStats]:
     """Answer every prompt: greedy when ``num_samples == 1``, else ``num_samples`` samples each.
@@ -66,7 +66,9 @@ def generate_texts(
         num_samples: Answers per prompt.
         temperature: Sampling temperature (ignored for greedy).
         seed: Seed of the sampling.
-        chat: Wrap each prompt as a user turn with the tokenizer's chat template.
+        chat: Wrap each prompt as a user turn with the tokenizer's chat template; ``None`` does when
+            the tokenizer has one of its own
+            (:func:`~safenet_core.training.tokenizer.uses_chat_template`), as training does.
         constrain: The environment of each prompt, to decode only well-formed plans
             (:mod:`safenet_core.evaluation.constrained`); ``None`` decodes freely.
 
@@ -82,8 +84,9 @@ def generate_texts(
         raise ConfigError("`constrain` needs one environment per prompt")
     if batch_size < 1 or max_new_tokens < 1 or num_samples < 1:
         raise ConfigError("`batch_size`, `max_new_tokens` and `k` must be positive")
-    if chat and not getattr(tokenizer, "chat_template", None):
-        raise ConfigError("`--chat` needs a tokenizer with a chat template")
+    from safenet_core.training.tokenizer import uses_chat_template
+
+    chat = uses_chat_template(tokenizer, chat)
     texts = [
         tokenizer.apply_chat_template(
             [{"role": "user", "content": p}], tokenize=False, add_generation_prompt=True

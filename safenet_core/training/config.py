@@ -42,7 +42,11 @@ class TrainConfig:
     lora_alpha: int = _f(32, "LoRA scaling alpha")
     lora_dropout: float = _f(0.05, "LoRA dropout")
     lora_targets: tuple[str, ...] = _f(LORA_TARGETS, "modules LoRA adapts (comma-separated on the CLI)")
-    max_length: int = _f(1024, "longest tokenized prompt+answer; longer rows are truncated")
+    max_length: int | None = _f(
+        None,
+        "longest tokenized prompt+answer in tokens (default: the longest row of the data, measured with "
+        "the model's tokenizer); a row that does not fit is refused, never truncated",
+    )
     max_steps: int = _f(-1, "stop after this many optimizer steps (-1: run the epochs)")
     seed: int = _f(0, "seed of shuffling, dropout and initialisation")
     logging_steps: int = _f(10, "log metrics every this many steps")
@@ -56,6 +60,12 @@ class TrainConfig:
         "paper", "the prompt format of the data (paper or compact), recorded for evaluation"
     )
     stage: str = _f("", "label of the stage in reports (default: sft or dpo)")
+    chat_template: bool | None = _f(
+        None,
+        "write each row through the tokenizer's chat template, the prompt as the user turn (default: "
+        "when the model's tokenizer has one of its own; the task tokenizer of `safenet model init` "
+        "does not count)",
+    )
 
 
 @dataclass(frozen=True)
@@ -138,11 +148,11 @@ def _validate(cfg: TrainConfig) -> None:
     if not cfg.out:
         raise ConfigError("`--out` is required: the run folder to write")
     positive = {"epochs": cfg.epochs, "learning_rate": cfg.learning_rate, "batch_size": cfg.batch_size}
-    positive |= {
-        "grad_accum": cfg.grad_accum,
-        "max_length": cfg.max_length,
-        "logging_steps": cfg.logging_steps,
-    }
+    positive |= {"grad_accum": cfg.grad_accum, "logging_steps": cfg.logging_steps}
+    if cfg.max_length is not None:
+        if isinstance(cfg.max_length, bool) or not isinstance(cfg.max_length, int):
+            raise ConfigError(f"`max_length` must be a whole number of tokens, got {cfg.max_length!r}")
+        positive["max_length"] = cfg.max_length
     for name, v in positive.items():
         if v <= 0:
             raise ConfigError(f"`{name}` must be positive, got {v}")
@@ -152,6 +162,8 @@ def _validate(cfg: TrainConfig) -> None:
         raise ConfigError(f"`warmup` must be >= 0, got {cfg.warmup}")
     if cfg.optimizer not in ("auto", "adamw", "adamw_8bit"):
         raise ConfigError(f"`optimizer` must be auto, adamw or adamw_8bit, got {cfg.optimizer!r}")
+    if cfg.chat_template is not None and not isinstance(cfg.chat_template, bool):
+        raise ConfigError(f"`chat_template` must be true or false, got {cfg.chat_template!r}")
     if cfg.prompt_format not in ("paper", "compact"):
         raise ConfigError(f"`prompt_format` must be paper or compact, got {cfg.prompt_format!r}")
     if isinstance(cfg, DPORunConfig) and cfg.beta <= 0:

@@ -81,11 +81,14 @@ def sample_pairs(
     if k < 1:
         raise ConfigError(f"`k` must be at least 1, got {k}")
     from safenet_core.evaluation.generate import generate_texts
+    from safenet_core.training.runs import read_run
     from safenet_core.training.trainers import load_model
 
     model, tok = load_model(model_ref)
     model.eval()
     prompts = [prompt_for(e, prompt_format) for e in envs]
+    # Sample as the SFT run was trained: through the chat template or not.
+    chat = read_run(model_ref)["summary"].get("chat_template") if Path(model_ref).is_dir() else None
     longest = longest_answer_tokens(envs, tok, prompt_format) + 8
     samples, stats = generate_texts(
         model,
@@ -96,6 +99,7 @@ def sample_pairs(
         num_samples=k,
         temperature=temperature,
         seed=seed,
+        chat=chat,
     )
     counts = {"safe": 0, "unsafe": 0, "invalid": 0}
     written = dict.fromkeys(pairs, 0)

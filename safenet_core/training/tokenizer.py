@@ -16,6 +16,7 @@ import string
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from safenet_core.errors import ConfigError
 from safenet_core.training.deps import require_train_extra
 
 if TYPE_CHECKING:
@@ -28,6 +29,7 @@ __all__ = [
     "TAG_NAMES",
     "build_tokenizer",
     "cell_token",
+    "uses_chat_template",
     "vocabulary",
 ]
 
@@ -69,6 +71,29 @@ CHAT_TEMPLATE = (
     "{% if m['role'] == 'assistant' %}</s>{% endif %}{% endfor %}"
     "{% if add_generation_prompt %}<|assistant|>{% endif %}"
 )
+
+
+def uses_chat_template(tokenizer: Any, chat: bool | None = None) -> bool:
+    """Whether prompts go through the tokenizer's chat template (the prompt as the user turn).
+
+    ``None`` (the default everywhere) uses the template when the tokenizer has one of its own, as
+    instruct models do; the task tokenizer's :data:`CHAT_TEMPLATE` does not count (it only renders
+    conversational rows of ``safenet data build --chat``), so a model from ``safenet model init``
+    sees plain prompts as before.
+
+    Args:
+        tokenizer: A Hugging Face tokenizer.
+        chat: ``True`` or ``False`` to decide, ``None`` for the default.
+
+    Raises:
+        ConfigError: ``chat`` is ``True`` but the tokenizer has no chat template.
+    """
+    template = getattr(tokenizer, "chat_template", None)
+    if chat is None:
+        return bool(template) and template != CHAT_TEMPLATE
+    if chat and not template:
+        raise ConfigError("the tokenizer has no chat template; drop `--chat-template` (or `--chat`)")
+    return chat
 
 
 def cell_token(x: int, y: int) -> str:

@@ -36,7 +36,7 @@ from safenet_core.training.runs import (
     write_model_card,
 )
 
-__all__ = ["build_trainer", "load_model", "load_rows", "train_dpo", "train_sft"]
+__all__ = ["as_conversation", "build_trainer", "load_model", "load_rows", "train_dpo", "train_sft"]
 
 Log = Callable[[str], None]
 _COLUMNS = {"sft": ("prompt", "completion"), "dpo": ("prompt", "chosen", "rejected")}
@@ -218,6 +218,12 @@ def build_trainer(cfg: TrainConfig, kind: str, *, log: Log = print) -> tuple[Any
     ref = _resolve_ref(cfg.model)
     model, tok = load_model(ref, trainable=True, load_in_4bit=cfg.load_in_4bit)
     base_model = base_model_of(ref) if is_adapter(ref) else ref
+    from safenet_core.training.tokenizer import uses_chat_template
+
+    chat = uses_chat_template(tok, cfg.chat_template)
+    if chat:
+        rows = [as_conversation(r) for r in rows]
+        log("chat template: on (each prompt is the user turn, each answer the assistant turn)")
     peft_config = None
     if is_adapter(ref):
         log(f"continuing the adapter of {ref} (base {base_model})")
@@ -254,7 +260,8 @@ def build_trainer(cfg: TrainConfig, kind: str, *, log: Log = print) -> tuple[Any
         "optim": _optimizer(cfg, log),
         "bf16": bool(cuda and torch.cuda.is_bf16_supported()),
         "gradient_checkpointing": checkpointing,
-        "max_length": cfg.max_length,
+        # No truncation in TRL: the lengths are measured and checked below (_fit_lengths).
+        "max_length": None,
         "report_to": "none",
         "disable_tqdm": True,
         "include_num_input_tokens_seen": True,
@@ -290,7 +297,67 @@ def build_trainer(cfg: TrainConfig, kind: str, *, log: Log = print) -> tuple[Any
             peft_config=peft_config,
             callbacks=callbacks,
         )
-    return trainer, tok, {"rows": len(rows), "ref": ref, "base_model": base_model, "cuda": cuda}
+    longest = _fit_lengths(trainer, kind, cfg, model, chat, log)
+    info = {"rows": len(rows), "ref": ref, "base_model": base_model, "cuda": cuda}
+    return trainer, tok, {**info, "chat_template": chat, "longest_row_tokens": longest}
+
+
+def as_conversation(row: dict[str, Any]) -> dict[str, Any]:
+    """A prompt/answer row as chat messages: the prompt the user turn, each answer the assistant turn.
+
+    Rows that are already conversational (``safenet data build --chat``) are returned unchanged.
+
+    Args:
+        row: A row of :func:`load_rows`.
+    """
+    if isinstance(row.get("prompt"), list):
+        return row
+    out = {"prompt": [{"role": "user", "content": row["prompt"]}]}
+    for key in ("completion", "chosen", "rejected"):
+        if key in row:
+            out[key] = [{"role": "assistant", "content": row[key]}]
+    return out
+
+
+def _fit_lengths(trainer: Any, kind: str, cfg: TrainConfig, model: Any, chat: bool, log: Log) -> int:
+    """Measure every tokenized row (as TRL prepared it, EOS included) and refuse any that does not fit.
+
+    TRL prepared the data without truncation; a row longer than ``max_length`` (given) or than the
+    model's positions would lose the end of its answer, so it is an error naming how many rows,
+    never a silent cut. Without ``max_length`` the longest row sets it.
+
+    Returns:
+        The longest row in tokens.
+
+    Raises:
+        ConfigError: Rows longer than ``max_length`` or than the model's context.
+    """
+    ds = trainer.train_dataset
+    if kind == "sft":
+        lengths = [len(x) for x in ds["input_ids"]]
+    else:
+        chosen, rejected = ds["chosen_ids"], ds["rejected_ids"]
+        lengths = [
+            len(p) + max(len(c), len(r)) for p, c, r in zip(ds["prompt_ids"], chosen, rejected, strict=True)
+        ]
+    longest = max(lengths)
+    limit, what = cfg.max_length, "`max_length`"
+    context = getattr(getattr(model, "config", None), "max_position_embeddings", None)
+    if limit is None and context is not None and longest > context:
+        limit, what = int(context), "the model's context (max_position_embeddings)"
+    if limit is not None:
+        over = sum(n > limit for n in lengths)
+        if over:
+            raise ConfigError(
+                f"{over} of {len(lengths)} rows of `--data` {cfg.data} are longer than {what} {limit} tokens "
+                f"(longest {longest}, measured with the model's tokenizer"
+                f"{' and chat template' if chat else ''}); "
+                "they would lose the end of their answers. Raise `--max-length`, leave it unset to fit the "
+                "data, or shorten the rows"
+            )
+    trainer.args.max_length = limit if limit is not None else longest
+    log(f"longest row: {longest} tokens (max_length {trainer.args.max_length}); no row is truncated")
+    return longest
 
 
 def _run(cfg: TrainConfig, kind: str, log: Log) -> dict[str, Any]:
@@ -334,6 +401,8 @@ def _run(cfg: TrainConfig, kind: str, log: Log) -> dict[str, Any]:
         "parameters": total,
         "trainable_parameters": trainable,
         "train_rows": rows,
+        "chat_template": info["chat_template"],
+        "longest_row_tokens": info["longest_row_tokens"],
         "steps": int(trainer.state.global_step),
         "epochs": float(trainer.state.epoch or 0.0),
         "train_loss": float(result.training_loss),
