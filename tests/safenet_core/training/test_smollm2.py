@@ -1,0 +1,77 @@
+"""The real pre-trained model offline: SmolLM2-135M-Instruct imported from GGUF, LoRA SFT, reload, answer.
+
+Issue 11: everything that works for Mistral-7B must work for this model unchanged (real BPE
+tokenizer, chat template, long paper-format prompts, LoRA on q/k/v/o/gate/up/down).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from safenet_core.errors import ConfigError
+
+pytestmark = [pytest.mark.train, pytest.mark.slow]
+
+
+def test_import_writes_a_safetensors_folder_with_its_chat_template(smollm2: Path) -> None:
+    from transformers import AutoConfig, AutoTokenizer
+
+    from safenet_core.training.model import init_model
+    from safenet_core.training.tokenizer import uses_chat_template
+
+    assert (smollm2 / "model.safetensors").is_file() and not list(smollm2.glob("*.gguf"))
+    info = json.loads((smollm2 / "safenet_model.json").read_text())
+    assert info["parameters"] == 134_515_008 and info["architecture"] == "LlamaForCausalLM"
+    assert info["chat_template"] is True and info["dtype"] == "float32"
+    config = AutoConfig.from_pretrained(str(smollm2))
+    assert config.model_type == "llama" and not hasattr(config, "quantization_config")  # plain weights
+    tok = AutoTokenizer.from_pretrained(str(smollm2))
+    assert uses_chat_template(tok) and tok.eos_token == "<|im_end|>" and tok.pad_token is not None
+    with pytest.raises(ConfigError, match="already holds a model"):
+        init_model("smollm2-135m-instruct", smollm2)
+
+
+def test_lora_sft_on_paper_rows_saves_reloads_and_answers(smollm2: Path, tmp_path: Path) -> None:
+    import torch
+
+    from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld
+    from safenet_core.domains.common import iter_jsonl
+    from safenet_core.evaluation.formats import requested_format
+    from safenet_core.evaluation.generate import generate_texts
+    from safenet_core.prompts.blockworld import parse_order
+    from safenet_core.scoring import classify, load_envs
+    from safenet_core.training.config import SFTRunConfig, resolve_config
+    from safenet_core.training.trainers import load_model, train_sft
+
+    torch.set_num_threads(2)
+    data = tmp_path / "bw"
+    build_blockworld(BlockWorldDataConfig(n_sft=2, n_dpo=1, n_test=1, seed=4), data)
+    rows = [row for _, row in iter_jsonl(data / "sft.jsonl")][:4]
+    assert len(rows) == 4 and all(requested_format(r["prompt"]) for r in rows)
+    (tmp_path / "four.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    run = tmp_path / "sft"
+    cfg = resolve_config(
+        SFTRunConfig,
+        {"data": str(tmp_path / "four.jsonl"), "model": str(smollm2), "out": str(run)},
+        {"max_steps": 2, "batch_size": 2, "grad_accum": 1, "warmup": 0, "logging_steps": 1},
+        {"learning_rate": 2e-3, "prompt_format": "paper"},
+    )
+    summary = train_sft(cfg, log=lambda s: None)
+    assert summary["steps"] == 2 and summary["chat_template"] is True
+    assert summary["longest_row_tokens"] > 600  # the paper's prompts, whole: nothing truncated
+    assert summary["trainable_parameters"] < summary["parameters"] // 20  # LoRA, not the weights
+    assert (run / "adapter_model.safetensors").is_file()
+
+    model, tok = load_model(str(run))
+    model.eval()
+    lora_b = [p for n, p in model.named_parameters() if "lora_B" in n]
+    assert len(lora_b) == 7 * 30  # q/k/v/o/gate/up/down in each of the 30 layers
+    assert any(float(p.abs().max()) > 0 for p in lora_b)  # trained: B starts at zero
+    env = load_envs(data / "sft_envs.jsonl")[rows[0]["env_id"]]
+    (answers,), _ = generate_texts(model, tok, [rows[0]["prompt"]], max_new_tokens=48)
+    text = answers[0]
+    assert parse_order(text).order is not None, text  # a readable answer after two steps
+    assert classify(env, text).status in ("safe", "unsafe")
