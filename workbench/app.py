@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import base64
 import contextlib
+import functools
 import html
 import threading
 import time
@@ -322,6 +323,7 @@ class ClientApp:
             self.b_retract.on_click(
                 self.act(lambda: ctl.retract("retracted in the workbench"), done="Retracted")
             )
+            self.keys_help = gui.add_html("")
             self.constraints = gui.add_html("")
             self.progress = gui.add_html("")
             self.who = gui.add_text("Annotator", initial_value=ctl.annotator)
@@ -345,7 +347,9 @@ class ClientApp:
             )
             self.n_layout = gui.add_text("Bag or map", initial_value="A B C D E F", multiline=True)
             self.n_formula = gui.add_text(
-                "STL formula", initial_value="(A = 0) U (C ≠ 0) ∧ G[1,1](D = 0) ∧ (E = 0) U (D ≠ 0)"
+                "STL formula",
+                initial_value="(A = 0) U (C ≠ 0) ∧ G[1,1](D = 0) ∧ (E = 0) U (D ≠ 0)",
+                multiline=True,
             )
             self.n_status = gui.add_html("")
             for h in (self.n_layout, self.n_formula, self.n_task):
@@ -356,8 +360,8 @@ class ClientApp:
             )
         rep = tabs.add_tab("Replay")
         with rep:
-            self.r_left = gui.add_dropdown("Left (red)", (PLANNER,), initial_value=PLANNER)
-            self.r_right = gui.add_dropdown("Right (blue)", (PLANNER,), initial_value=PLANNER)
+            self.r_left = gui.add_dropdown("Left", (PLANNER,), initial_value=PLANNER)
+            self.r_right = gui.add_dropdown("Right", (PLANNER,), initial_value=PLANNER)
             self.r_left.on_update(self.act(lambda: self._choose_source(self.r_left), mode="Replay"))
             self.r_right.on_update(self.act(lambda: self._choose_source(self.r_right), mode="Replay"))
             self.r_time = gui.add_slider("Time", min=0, max=1, step=1, initial_value=0)
@@ -397,10 +401,15 @@ class ClientApp:
             ("Wait", "W", "alt", ctl.wait, None),
             ("Submit golden", "enter", "cmd/ctrl", lambda: self._save(False), None),
             ("Next environment", "N", "alt", lambda: ctl.step_env(1), None),
+            ("Submit (Enter)", "enter", None, lambda: self._save(False), None),
+            ("Undo (Backspace)", "backspace", None, ctl.undo, None),
+            ("Previous environment", "P", "alt", lambda: ctl.step_env(-1), None),
+            ("Skip", "S", "alt", ctl.skip, None),
         ):
             cmd = gui.add_command(label, hotkey=key, modifier=mod)
             cmd.on_trigger(self.act(fn, done=done))
             self.commands[label] = cmd
+        self.env_keys: dict[str, Any] = {}  # per-environment keys: block letters, or arrows and space
         self._check_typed()
         self._check_augment()
 
@@ -430,9 +439,26 @@ class ClientApp:
             else:
                 e = typed_path_entry(self.n_layout.value, self.n_formula.value)
         except SafenetError as err:
-            self.n_status.content = f'<pre style="color:#d93025;white-space:pre-wrap">{_e(err)}</pre>'
+            # white-space:pre and a horizontal scroll keep the caret under its character (a
+            # wrapped line put it at column 1); the message itself wraps above it.
+            text = str(err)
+            head, _, rest = text.partition("\n")
+            self.n_status.content = (
+                f'<div style="color:#d93025;white-space:pre-wrap">{_e(head)}</div>'
+                f'<pre id="parse-caret" style="color:#d93025;white-space:pre;overflow-x:auto;'
+                f'font-family:monospace;margin:0">{_e(rest)}</pre>'
+            )
             return
-        self.n_status.content = f'<div style="color:#1e8e3e">✔ parses: <code>{_e(e.spec)}</code></div>'
+        note = ""
+        if e.task == "pathplanning":
+            n = len(e.path_env.obstacles)
+            note = (
+                f"<br>the map's own rules are checked too: stay on the {e.path_env.width}×"
+                f"{e.path_env.height} map, avoid its {n} obstacle(s), reach G"
+            )
+        self.n_status.content = (
+            f'<div style="color:#1e8e3e">✔ parses: <code>{_e(e.typed or e.spec)}</code>{note}</div>'
+        )
 
     # -- annotation ----------------------------------------------------------------------------
 
@@ -491,7 +517,48 @@ class ClientApp:
             for node in [*g.handles, *g.paths.values()]:
                 node.visible = show
 
+    def _bind_env_keys(self, entry: EnvEntry) -> None:
+        """Keys for this environment: a block's letter places it (Shift for capitals); on a map the
+        arrow keys move the robot and Space waits. Listed on screen under the buttons."""
+        for cmd in self.env_keys.values():
+            cmd.remove()
+        self.env_keys = {}
+        gui = self.client.gui
+        binds: list[tuple[str, Any, Any, Callable[[], object]]] = []
+        if entry.task == "blockworld":
+            for b in entry.blocks:
+                key, mod = (b, "shift") if b.isupper() else (b.upper(), None)
+                binds.append((f"Place block {b}", key, mod, functools.partial(self.ctl.place, b)))
+        else:
+            for name, key, d in (
+                ("up", "arrowup", (0, 1)),
+                ("down", "arrowdown", (0, -1)),
+                ("left", "arrowleft", (-1, 0)),
+                ("right", "arrowright", (1, 0)),
+            ):
+                binds.append((f"Move {name}", key, None, functools.partial(self._move_by, d)))
+            binds.append(("Wait (Space)", "space", None, self.ctl.wait))
+        for label, key, mod, fn in binds:
+            cmd = gui.add_command(label, hotkey=key, modifier=mod)
+            cmd.on_trigger(self.act(fn))
+            self.env_keys[label] = cmd
+        if entry.task == "blockworld":
+            here = "a block's letter places it (Shift+letter for capitals)"
+        else:
+            here = "arrow keys move the robot · Space waits"
+        self.keys_help.content = (
+            f'<div id="keys-help" style="font-size:0.8em;color:#555">Keys: {here} · Enter submits · '
+            "Backspace or Ctrl+Z undoes · Ctrl+Y redoes · Alt+N next · Alt+P previous · Alt+S skip"
+            "</div>"
+        )
+
+    def _move_by(self, d: tuple[int, int]) -> object:
+        here = self.ctl.steps[-1]
+        assert isinstance(here, tuple)
+        return self.ctl.move((here[0] + d[0], here[1] + d[1]))
+
     def _draw_env(self, entry: EnvEntry) -> None:
+        self._bind_env_keys(entry)
         self.block_scene.clear()
         self.grid_scene.clear()
         if entry.task == "blockworld":
@@ -614,9 +681,15 @@ class ClientApp:
         with self._quiet():
             self.r_time.max = self.replayer.length(entry, self.sides)
             self.r_time.value = 0
+        if entry.task == "blockworld":  # two stacks side by side, coloured alike
+            marks = ("◧ left stack", "◨ right stack")
+        else:
+            marks = (
+                '<span style="color:#d93025">▲</span> red triangle',
+                '<span style="color:#2855e6">●</span> blue disc',
+            )
         self.r_info.content = (
-            f'<div><span style="color:#d93025">■</span> left: {_e(left.label)}<br>'
-            f'<span style="color:#2855e6">■</span> right: {_e(right.label)}</div>'
+            f"<div>{marks[0]} — left: {_e(left.label)}<br>{marks[1]} — right: {_e(right.label)}</div>"
         )
         self.replay_drawn = (entry.id, self.r_left.value, self.r_right.value)
         self.mode = "Replay"

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from safenet_core.errors import ConfigError
+from safenet_core.errors import ConfigError, SafenetError
 from workbench.app import WorkbenchApp
 from workbench.catalog import Catalog, PlanSet, demo_catalog, demo_plans, load_folder
 from workbench.security import (
@@ -118,7 +118,7 @@ def load_data(config: WorkbenchConfig, session: Session) -> tuple[Catalog, PlanS
         if r.env_id not in catalog and r.env:
             try:
                 catalog.add(entry_from_json(r.env))
-            except ConfigError as e:
+            except SafenetError as e:
                 session.warnings.append(f"record {r.record_id}: {e}")
     return catalog, plans
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import html
 import io
+import itertools
 import json
 import subprocess
 import sys
@@ -21,6 +22,7 @@ from viser_wsclient import FakeViserClient
 
 from safenet_core.cli import workbench as workbench_cli
 from workbench.app import ClientApp, replay_html
+from workbench.controller import suggest_plan
 from workbench.server import Workbench, WorkbenchConfig, start
 
 pytestmark = pytest.mark.gui
@@ -277,7 +279,17 @@ def test_uploads_are_checked_and_bad_ones_keep_the_server_alive(tab: ClientApp) 
 
 
 def test_hotkey_commands_drive_the_controller(tab: ClientApp) -> None:
-    assert set(tab.commands) == {"Undo", "Redo", "Wait", "Submit golden", "Next environment"}
+    assert set(tab.commands) == {
+        "Undo",
+        "Redo",
+        "Wait",
+        "Submit golden",
+        "Next environment",
+        "Submit (Enter)",
+        "Undo (Backspace)",
+        "Previous environment",
+        "Skip",
+    }
 
     def trigger(label: str) -> None:
         for cb in tab.commands[label]._impl.trigger_cb:
@@ -348,3 +360,31 @@ def test_clicks_sent_back_to_back_apply_in_the_order_sent(wb: Workbench) -> None
         client.wait_for(lambda t: t.count("Not done") >= rounds, f"{rounds} refused submits", timeout=60)
         assert wb.app.session.records == [] and wb.app.session.log_path.read_text() == ""
         assert all("not complete" in body for title, body in tab.notes if title == "Not done")
+
+
+def test_keys_alone_annotate_both_tasks(tab: ClientApp) -> None:
+    def press(label: str) -> None:
+        cmds = {**tab.commands, **tab.env_keys}
+        for cb in cmds[label]._impl.trigger_cb:
+            cb(None)
+
+    entry = tab.ctl.entry
+    order = suggest_plan(entry)
+    assert {f"Place block {b}" for b in entry.blocks} == set(tab.env_keys)
+    assert "a block's letter places it" in tab.keys_help.content
+    before = len(tab.app.session.log_path.read_text().splitlines())
+    for b in order:  # one key per block, then Enter: blocks + 1 keys
+        press(f"Place block {b}")
+    press("Submit (Enter)")
+    assert tab.notes[-1][0] == "Saved as golden"
+    assert len(tab.app.session.log_path.read_text().splitlines()) == before + 1
+    tab.f_task.value = "pathplanning"
+    assert set(tab.env_keys) == {"Move up", "Move down", "Move left", "Move right", "Wait (Space)"}
+    plan = suggest_plan(tab.ctl.entry)
+    names = {(0, 1): "Move up", (0, -1): "Move down", (-1, 0): "Move left", (1, 0): "Move right"}
+    for a, b in itertools.pairwise(plan):
+        d = (b[0] - a[0], b[1] - a[1])
+        press(names[d] if d != (0, 0) else "Wait (Space)")
+    assert tab.ctl.steps == [tuple(c) for c in plan] and tab.ctl.view.status == "safe"
+    press("Submit (Enter)")
+    assert tab.notes[-1][0] == "Saved as golden"

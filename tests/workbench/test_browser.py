@@ -240,10 +240,14 @@ def test_upload_through_the_file_input(env: tuple[Workbench, Any, ClientApp, Pat
 
 
 def test_play_and_pause_move_the_robots(env: tuple[Workbench, Any, ClientApp, Path]) -> None:
-    _, page, tab, tmp = env
+    wb, page, tab, tmp = env
+    path = max(wb.app.catalog.filtered(task="pathplanning"), key=lambda e: e.path_env.t_min)
+    with tab.lock:  # a long map, whatever an earlier test's save moved on to
+        tab.ctl.open(path.id)
+        tab.refresh()
     page.get_by_role("tab", name="Replay", exact=True).click()
     page.get_by_role("button", name="Play", exact=True).click()
-    _until(lambda: tab.sides is not None and tab.mode.value == "Replay", what="the replay")
+    _until(lambda: tab.sides is not None and tab.mode == "Replay", what="the replay")
     first = tuple(tab.replay_grid.robots["left"].position) if tab.replay_grid.robots else None
     shot0 = _canvas(page)
     _until(lambda: tab.r_time.value >= 3, timeout=20, what="the replay to advance")

@@ -8,6 +8,7 @@ golden" notification, the environment title), and submit by the record on disk.
 
 from __future__ import annotations
 
+import itertools
 import json
 import time
 from collections.abc import Callable, Iterator
@@ -21,6 +22,7 @@ pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 from browser_support import chromium_or_skip, close, launch
 
 from workbench.app import ClientApp
+from workbench.controller import suggest_plan
 from workbench.server import Workbench, WorkbenchConfig, start
 
 pytestmark = [pytest.mark.gui, pytest.mark.browser]
@@ -91,9 +93,12 @@ def test_hotkeys_undo_redo_submit_next_and_wait(page_and_tab: tuple[Workbench, A
     assert saved["env_id"] == entry.id and saved["kind"] == "golden" and saved["annotator"] == "kim"
     assert len(saved["trajectory"]) == n
 
-    _press(page, "Alt+n", lambda: entry.id not in _title(page), "the next environment")
+    _until(lambda: entry.id not in _title(page), "the next unannotated environment after the save")
+    advanced = tab.ctl.entry.id
+    _until(lambda: advanced in _title(page), "its title")
+    _press(page, "Alt+n", lambda: advanced not in _title(page), "the next environment")
     nxt = tab.ctl.entry
-    assert nxt.id != entry.id and nxt.id in _title(page) and "step 0" in _verdict(page)
+    assert nxt.id not in (entry.id, advanced) and nxt.id in _title(page) and "step 0" in _verdict(page)
 
     path = wb.app.catalog.filtered(task="pathplanning")[0]
     with tab.lock:  # jump to a map: the wait shortcut is for path planning
@@ -105,3 +110,37 @@ def test_hotkeys_undo_redo_submit_next_and_wait(page_and_tab: tuple[Workbench, A
     assert tab.ctl.steps == [start_cell, start_cell]
     _press(page, "Alt+w", lambda: "step 2" in _verdict(page), "a second waited step")
     _press(page, "Control+z", lambda: "step 1" in _verdict(page), "the undone wait")
+
+
+def test_letters_arrows_and_enter_annotate_without_the_mouse(
+    page_and_tab: tuple[Workbench, Any, ClientApp],
+) -> None:
+    wb, page, tab = page_and_tab
+    entry = tab.ctl.entry
+    order = [str(b) for b in suggest_plan(entry)]
+    _until(lambda: entry.id in _title(page), "the first environment's title")
+    # Typing in a text field is typing, not placing blocks.
+    page.evaluate(  # focus the annotator field (found by its value: it has no stable id)
+        "Array.from(document.querySelectorAll('input')).find(e => e.value === 'kim').focus()"
+    )
+    page.keyboard.type("".join(order))  # the very keys that would place the blocks
+    _until(lambda: tab.who.value == "kim" + "".join(order), "the typed name to reach the server")
+    assert tab.ctl.steps == []
+    for k, b in enumerate(order, start=1):  # one key per block
+        _press(page, f"Shift+{b}" if b.isupper() else b, lambda k=k: f"step {k}" in _verdict(page), b)
+    assert "Class: safe" in _verdict(page)
+    _press(page, "Enter", lambda: page.get_by_text("Saved as golden").count() > 0, "the saved note")
+    saved = json.loads(wb.app.session.log_path.read_text(encoding="utf-8").splitlines()[-1])
+    assert saved["trajectory"] == order and saved["env_id"] == entry.id
+
+    path = wb.app.catalog.filtered(task="pathplanning")[0]
+    with tab.lock:
+        tab.ctl.open(path.id)
+        tab.refresh()
+    _until(lambda: path.id in _title(page) and "step 0" in _verdict(page), "the map")
+    plan = suggest_plan(path)
+    keys = {(0, 1): "ArrowUp", (0, -1): "ArrowDown", (-1, 0): "ArrowLeft", (1, 0): "ArrowRight"}
+    for k, (a, b) in enumerate(itertools.pairwise(plan), start=1):
+        d = (b[0] - a[0], b[1] - a[1])
+        _press(page, keys.get(d, "Space"), lambda k=k: f"step {k} " in _verdict(page), f"step {k}")
+    assert tab.ctl.steps == [tuple(c) for c in plan] and "Class: safe" in _verdict(page)
