@@ -139,7 +139,12 @@ _NAME_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _NUMBER_RE = re.compile(r"(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 
 MAX_DEPTH = 100
-"""How deep parentheses and operators may nest; deeper text is refused (a ParseError), not recursed into."""
+"""How deep operators and parentheses may nest; deeper text is refused (a ParseError), not recursed into.
+
+Counted: each prefix operator (¬ G F X), the right side of each ``U`` and ``⇒``, and each pair of
+parentheses except those around a single comparison. The canonical text of a formula nests
+exactly as deep, so ``parse(to_text(f)) == f`` holds for every formula that parses.
+"""
 
 MAX_BOUND = 10**9
 """The largest interval bound, in steps."""
@@ -231,6 +236,23 @@ class _Parser:
 
     def is_word(self, t: _Tok, words: frozenset[str]) -> bool:
         return t.kind is _K.NAME and t.text in words
+
+    def parenthesised_atom(self) -> bool:
+        """Whether the tokens from here to the next ``)`` are one comparison or ``true``/``false``."""
+        k = self.i
+
+        def term_end(k: int) -> int | None:
+            if self.toks[k].kind is _K.MINUS:
+                k += 1
+            return k + 1 if self.toks[k].kind in (_K.NAME, _K.NUMBER) else None
+
+        if self.toks[k].text in ("true", "false") and self.toks[k + 1].kind is _K.RPAREN:
+            return True
+        end = term_end(k)
+        if end is None or self.toks[end].kind is not _K.CMP:
+            return False
+        end = term_end(end + 1)
+        return end is not None and self.toks[end].kind is _K.RPAREN
 
     # -- grammar
 
@@ -357,9 +379,13 @@ class _Parser:
             self.advance()
             if self.tok.kind is _K.RPAREN:
                 raise self.fail("empty parentheses")
-            self.nest(t)
+            # Parentheses around a single comparison cannot nest further; not counting them keeps
+            # the limit closed under printing (the printer adds exactly those: G(x = 0)).
+            counted = not self.parenthesised_atom()
+            if counted:
+                self.nest(t)
             f = self.implies()
-            self.depth -= 1
+            self.depth -= counted
             if self.tok.kind is not _K.RPAREN:
                 if self.tok.kind is _K.EOF:
                     raise self.fail(
