@@ -32,7 +32,7 @@ from workbench.catalog import Catalog, PlanSet
 from workbench.controller import AnnotationController, Filters
 from workbench.export import AUGMENT_FIELDS, Augment, ExportConfig, export_zip, parse_augment, variant_pool
 from workbench.ordering import install as install_ordering
-from workbench.replay import PLANNER, Replayer, ReplaySide
+from workbench.replay import PLANNER, Replayer, ReplaySide, side_for
 from workbench.scene import (
     COLORS,
     BlockScene,
@@ -46,6 +46,7 @@ from workbench.scene import (
 from workbench.sessions import Session
 from workbench.tasks import EnvEntry, LiveCheck, typed_block_entry, typed_path_entry
 from workbench.uploads import import_upload
+from workbench.views import summary_html
 
 __all__ = ["ClientApp", "WorkbenchApp", "replay_html"]
 
@@ -53,6 +54,9 @@ _STATE_ICON = {"satisfied": "✔", "violated": "✘", "open": "…"}
 _STATE_COLOR = {"satisfied": "#1e8e3e", "violated": "#d93025", "open": "#888"}
 _CLASS_COLOR = {"safe": "#1e8e3e", "unsafe": "#d93025", "invalid": "#b06000", "incomplete": "#555"}
 _ANY = "(all)"
+_NO_PLANS = "(no plan files loaded)"
+# How badly a plan source does on an environment, for the correction queue (lower: first).
+_RANK = {"invalid": 0, "unsafe": 1, "safe": 2}
 
 
 def _e(text: object) -> str:
@@ -168,7 +172,9 @@ class ClientApp:
         self.lock = threading.RLock()
         self.ready = False
         self.notes: list[tuple[str, str]] = []  # (title, body) of every notification, for tests
-        self.ctl = AnnotationController(app.catalog, app.session, app.annotator)
+        self._ranks: dict[tuple[str, str, str], int] = {}
+        self.ctl = AnnotationController(app.catalog, app.session, app.annotator, rank=self._rank)
+        self._summary: tuple[int, str] = (-1, "")
         self.replayer = Replayer(app.catalog, app.plans, app.session)
         self.drawn: str | None = None
         self.mode = "Annotate"  # what the scene shows: "Annotate" or "Replay" (the last action decides)
@@ -319,6 +325,15 @@ class ClientApp:
             )
             self.b_skip = gui.add_button("Skip", hint="leave it for later (the draft is kept)")
             self.b_skip.on_click(self.act(ctl.skip))
+            with gui.add_folder("Correct a model's plan", expand_by_default=False):
+                sources = tuple(self.app.plans.sources()) or (_NO_PLANS,)
+                self.c_source = gui.add_dropdown("Plan source", sources, initial_value=sources[0])
+                self.b_correct = gui.add_button("Load its plan", hint="start from the model's answer")
+                self.b_correct.on_click(self.act(self._load_model_plan))
+                self.c_worst = gui.add_checkbox(
+                    "Its worst plans first", initial_value=False, hint="invalid, then unsafe, then safe"
+                )
+                self.c_worst.on_update(self.act(self._apply_filters))
             self.b_retract = gui.add_button("Retract my record here", hint="withdraw your saved record")
             self.b_retract.on_click(
                 self.act(lambda: ctl.retract("retracted in the workbench"), done="Retracted")
@@ -376,6 +391,16 @@ class ClientApp:
             self.b_html = gui.add_button("Save replay as HTML")
             self.b_html.on_click(self.act(self._save_html, mode="Replay"))
             self.r_info = gui.add_html("")
+        rev = tabs.add_tab("Review")
+        with rev:
+            self.rv_info = gui.add_html("")
+            self.b_review_next = gui.add_button("Next to review")
+            self.b_review_next.on_click(self.act(self._review_next))
+            self.rv_note = gui.add_text("Reason (to reject)", initial_value="")
+            self.b_accept = gui.add_button("Accept", color="green")
+            self.b_accept.on_click(self.act(lambda: self._review(True)))
+            self.b_reject = gui.add_button("Reject", color="red")
+            self.b_reject.on_click(self.act(lambda: self._review(False)))
         ses = tabs.add_tab("Session")
         with ses:
             self.s_info = gui.add_html("")
@@ -425,7 +450,55 @@ class ClientApp:
         task = None if self.f_task.value == _ANY else self.f_task.value
         level = None if self.f_level.value == _ANY else self.f_level.value
         done = None if self.f_done.value == _ANY else self.f_done.value == "yes"
-        self.ctl.set_filters(Filters(task=task, level=level, annotated=done))
+        worst = self.c_source.value if self.c_worst.value and self.c_source.value != _NO_PLANS else None
+        self.ctl.set_filters(Filters(task=task, level=level, annotated=done, worst_first=worst))
+
+    def _rank(self, entry: EnvEntry, source: str) -> int:
+        """The correction queue's order: the source's invalid plans, then unsafe, safe, none."""
+        text = self.app.plans.get(entry.id, source)
+        key = (entry.id, source, text or "")
+        if key not in self._ranks:
+            try:
+                status = side_for(entry, source, self.app.plans, None).verdict.status
+                self._ranks[key] = _RANK.get(status, 3)
+            except SafenetError:
+                self._ranks[key] = 3  # no plan for it
+        return self._ranks[key]
+
+    def _load_model_plan(self) -> None:
+        source = self.c_source.value
+        if source == _NO_PLANS:
+            raise ConfigError("no plan file is loaded: start the workbench with --plans FILE or import one")
+        entry = self.ctl.entry
+        side = side_for(entry, source, self.app.plans, None)
+        answer = self.app.plans.get(entry.id, source) or ""
+        self.ctl.correct(source, answer, side.verdict.status, list(side.steps))
+        what = f"{source}'s plan is {side.verdict.status}" + (f" ({side.note})" if side.note else "")
+        self.notify("Model plan loaded", f"{what}; edit it into a safe golden", error=False)
+
+    def _review_next(self) -> None:
+        record = self.ctl.review_next()
+        self.rv_info.content = self._review_html(record)
+
+    def _review(self, accept: bool) -> None:
+        record = self.ctl.reviewing
+        self.ctl.review(accept, str(self.rv_note.value))
+        verb = "Accepted" if accept else "Rejected"
+        assert record is not None
+        self.notify(verb, f"{record.kind} by {record.annotator} on {record.env_id}", error=False)
+        with self._quiet():
+            self.rv_note.value = ""
+        left = len(self.app.session.review_queue(self.ctl.annotator))
+        self.rv_info.content = f"<div id='review-info'>{left} record(s) left to review</div>"
+
+    def _review_html(self, r: Any) -> str:
+        prov = ", ".join(f"{k}: {v}" for k, v in r.provenance.items() if k != "original") or "–"
+        left = len(self.app.session.review_queue(self.ctl.annotator))
+        return (
+            f"<div id='review-info'><b>{_e(r.kind)}</b> by <b>{_e(r.annotator)}</b> on "
+            f"<code>{_e(r.env_id)}</code> · {r.seconds:.0f} s<br>made: {_e(prov)}<br>"
+            f"the scene shows its trajectory ({len(r.trajectory)} steps) · {left} left to review</div>"
+        )
 
     def _pick_env(self) -> None:
         env_id = self.env_list.value.rsplit(" · ", 1)[-1]
@@ -622,8 +695,13 @@ class ClientApp:
 
     def _session_html(self) -> str:
         s = self.app.session
-        warn = "".join(f"<br><span style='color:#b06000'>{_e(w)}</span>" for w in s.warnings)
-        return f"Session <b>{_e(s.name)}</b>: {len(s.records)} records in <code>{_e(s.log_path)}</code>{warn}"
+        n = s.log_length
+        if self._summary[0] != n:  # rebuilt only when the log grew (edits stay O(1) in records)
+            warn = "".join(f"<br><span style='color:#b06000'>{_e(w)}</span>" for w in s.warnings)
+            head = f"Session <b>{_e(s.name)}</b>: {len(s.records)} records in <code>{_e(s.log_path)}</code>"
+            head += warn
+            self._summary = (n, head + summary_html(s))
+        return self._summary[1]
 
     def _sync_env_list(self) -> None:
         done = self.app.session.annotated()

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +33,7 @@ from workbench.tasks import (
     Step,
     TaskName,
     entry_from_env,
+    entry_from_json,
     typed_block_entry,
     typed_path_entry,
 )
@@ -54,15 +55,23 @@ class Filters:
         task: Only this task (``None``: both).
         level: Only this level (``None``: all).
         annotated: ``True`` only annotated, ``False`` only not yet annotated, ``None`` all.
+        worst_first: A plan source: environments where its plan is invalid come first, then
+            unsafe, then safe, then those it has no plan for (the correction queue).
     """
 
     task: TaskName | None = None
     level: str | None = None
     annotated: bool | None = None
+    worst_first: str | None = None
 
     def to_json(self) -> dict[str, object]:
         """The filters as stored in the annotator's drafts file."""
-        return {"task": self.task, "level": self.level, "annotated": self.annotated}
+        return {
+            "task": self.task,
+            "level": self.level,
+            "annotated": self.annotated,
+            "worst_first": self.worst_first,
+        }
 
     @classmethod
     def from_json(cls, obj: object) -> Filters:
@@ -72,7 +81,8 @@ class Filters:
         task = obj.get("task") if obj.get("task") in ("blockworld", "pathplanning") else None
         level = obj.get("level") if isinstance(obj.get("level"), str) else None
         done = obj.get("annotated") if isinstance(obj.get("annotated"), bool) else None
-        return cls(task=task, level=level, annotated=done)
+        worst = obj.get("worst_first") if isinstance(obj.get("worst_first"), str) else None
+        return cls(task=task, level=level, annotated=done, worst_first=worst)
 
 
 def suggest_plan(entry: EnvEntry) -> list[Step]:
@@ -114,6 +124,8 @@ class AnnotationController:
         start: The environment to open first; ``None`` resumes where ``annotator`` left off, else
             opens the first one.
         clock: Where time comes from (tests pass a fake one).
+        rank: ``rank(entry, source)``: how badly a plan source does on an environment (lower is
+            worse), for :attr:`Filters.worst_first`.
     """
 
     def __init__(
@@ -124,6 +136,7 @@ class AnnotationController:
         *,
         start: str | None = None,
         clock: Callable[[], float] | None = None,
+        rank: Callable[[EnvEntry, str], int] | None = None,
     ) -> None:
         if not len(catalog):
             raise ConfigError("the workbench has no environment to annotate")
@@ -131,6 +144,7 @@ class AnnotationController:
         self.session = session
         self.annotator = validate_name(annotator, "annotator")
         self._clock = clock or time.time
+        self._rank = rank
         self._lock = threading.RLock()
         self.filters = Filters.from_json(session.drafts.load(self.annotator).get("filters"))
         self.restored = 0  # steps of a draft restored by the last open (the app says so once)
@@ -148,6 +162,8 @@ class AnnotationController:
         self._redo: list[list[Step]] = []
         self.origin = "hand"
         self.edits = 0
+        self.original: dict[str, str] | None = None  # the model answer being corrected, if any
+        self.reviewing: Record | None = None  # the record under review, if any
         self.started_at = self._clock()
         self.restored = 0
         if not self._restore_draft():
@@ -173,6 +189,9 @@ class AnnotationController:
             return False
         self.steps, self._undo, self._redo = steps, undo, redo
         self.origin = str(draft.get("origin", "hand"))
+        original = draft.get("original")
+        if isinstance(original, dict) and all(isinstance(v, str) for v in original.values()):
+            self.original = {str(k): v for k, v in original.items()}
         self.edits = int(draft.get("edits", 0)) if isinstance(draft.get("edits"), int) else 0
         started = draft.get("started_at")
         if isinstance(started, int | float):
@@ -191,6 +210,7 @@ class AnnotationController:
             "redo": [_json_steps(x) for x in self._redo[-200:]],
             "origin": self.origin,
             "edits": self.edits,
+            "original": self.original,
             "started_at": self.started_at,
             "saved_at": self._clock(),
         }
@@ -250,22 +270,28 @@ class AnnotationController:
     def visible(self) -> list[EnvEntry]:
         """The environments the filters let through, in catalog order."""
         f = self.filters
-        return self.catalog.filtered(
+        shown = self.catalog.filtered(
             task=f.task, level=f.level, annotated=f.annotated, done=self.session.annotated()
         )
+        if f.worst_first and self._rank is not None:
+            source, rank = f.worst_first, self._rank
+            shown = sorted(shown, key=lambda e: rank(e, source))  # stable: catalog order within a rank
+        return shown
 
     def set_filters(self, filters: Filters) -> EnvEntry:
-        """Change the filters; moves to the first matching environment if the current one is hidden.
+        """Change the filters; opens the first matching environment if the current one is hidden
+        (or the first of a new :attr:`Filters.worst_first` queue).
 
         Args:
             filters: The new filters.
         """
         with self._lock:
+            new_queue = filters.worst_first is not None and filters.worst_first != self.filters.worst_first
             self.filters = filters
             self.session.drafts.set_filters(self.annotator, filters.to_json())
             shown = self.visible()
-            if shown and self.entry.id not in {e.id for e in shown}:
-                self._open(shown[0])
+            if shown and (new_queue or self.entry.id not in {e.id for e in shown}):
+                self._open(shown[0])  # a new correction queue starts at its worst environment
             return self.entry
 
     def open(self, env_id: str) -> EnvEntry:
@@ -427,6 +453,66 @@ class AnnotationController:
             self._store_draft()
             return view
 
+    def correct(self, source: str, answer: str, status: str, steps: Sequence[Step]) -> LiveCheck:
+        """Start from a model's plan (its valid prefix) to correct it into a golden (undoable).
+
+        The saved record keeps the model's answer (``provenance.original``), and the export turns
+        a corrected unsafe or invalid answer into a DPO pair with the golden.
+
+        Args:
+            source: The plan source (a plan file's model name).
+            answer: The model's raw answer.
+            status: Its class by the core.
+            steps: Its valid prefix (what the editor can show).
+        """
+        with self._lock:
+            start = list(steps) or self._initial()
+            view = self._edit(start)
+            self.origin = "corrected"
+            self.original = {"source": source, "original": answer, "original_status": status}
+            self._store_draft()
+            return view
+
+    # -- review --------------------------------------------------------------------------------
+
+    def review_next(self) -> Record:
+        """Open the oldest record of another annotator that has no review yet, showing its trajectory.
+
+        Raises:
+            EditRefused: Nothing is left to review.
+        """
+        with self._lock:
+            queue = self.session.review_queue(self.annotator)
+            if not queue:
+                raise EditRefused("nothing to review: every other annotator's record has a review")
+            record = queue[0]
+            if record.env_id not in self.catalog:
+                self.catalog.add(entry_from_json(record.env))
+            self._open(self.catalog.get(record.env_id))
+            self.steps = [tuple(s) if isinstance(s, list | tuple) else s for s in record.trajectory]
+            self.view = self.entry.check(self.steps)
+            self.reviewing = record
+            return record
+
+    def review(self, accept: bool, note: str = "") -> Record:
+        """Accept or reject the record under review (a review record in the log).
+
+        Args:
+            accept: Accept (``True``) or reject.
+            note: Why (required to reject).
+
+        Raises:
+            EditRefused: No record is under review.
+        """
+        with self._lock:
+            if self.reviewing is None:
+                raise EditRefused("no record is under review: press 'Next to review' first")
+            record = self.session.review(
+                self.reviewing.record_id, self.annotator, "accept" if accept else "reject", note
+            )
+            self.reviewing = None
+            return record
+
     # -- saving --------------------------------------------------------------------------------
 
     def submit(self, *, advance: bool = False) -> Record:
@@ -479,7 +565,7 @@ class AnnotationController:
                 saved_at=now,
                 seconds=round(now - self.started_at, 3),
                 env=self.entry.to_json(),
-                provenance={"origin": self.origin, "edits": self.edits},
+                provenance={"origin": self.origin, "edits": self.edits, **(self.original or {})},
             )
             record, self.last_written = self.session.save(record)
             self.session.drafts.put(self.annotator, self.entry.id, None)

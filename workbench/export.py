@@ -11,7 +11,11 @@ with the layout of ``safenet data build`` (written by the core's ``DatasetWriter
   is then the paper's wording with each narrowed field set to its first listed value.
 - ``dpo.jsonl``: prompt/chosen/rejected rows by the paper's pairing rules
   (:func:`safenet_core.datasets.common.pairs`): per environment, the goldens (safe), the saved
-  negatives (unsafe) and the negatives the core's dataset builders generate from the goldens.
+  negatives (unsafe), the model answers annotators corrected into goldens (re-classified by
+  the core: a corrected unsafe or invalid answer becomes the rejected side of a pair with its
+  golden) and the negatives the core's dataset builders generate from the goldens.
+- Reviews decide what is exported: a record a reviewer rejected never is; with
+  ``accepted_only`` only records a reviewer accepted are.
 - ``sft_envs.jsonl``, ``dpo_envs.jsonl`` and ``manifest.json`` (counts, sha256, version).
 
 Environments the user typed (free formulas) have no prompt template: their records stay in the
@@ -113,6 +117,7 @@ class ExportConfig:
         chat: Write prompts and completions as conversations.
         seed: Seed of the variant and negative sampling.
         augment: Which augmentations to draw from (:func:`parse_augment`); empty: all of them.
+        accepted_only: Export only records a reviewer accepted (rejected ones never are).
     """
 
     variants: int = 1
@@ -120,6 +125,7 @@ class ExportConfig:
     chat: bool = False
     seed: int = 0
     augment: Augment = ()
+    accepted_only: bool = False
 
     def __post_init__(self) -> None:
         if self.variants < 1:
@@ -192,11 +198,21 @@ def export_session(
         config: What to export.
 
     Returns:
-        ``{"records": n, "skipped_typed": n, "tasks": {task: manifest}}``.
+        ``{"records": n, "skipped_typed": n, "rejected": n, "unreviewed": n, "corrections": n,
+        "tasks": {task: manifest}}`` (``rejected``/``unreviewed``: left out by the reviews).
     """
     cfg = config or ExportConfig()
     out = prepare_out_dir(out_dir)
-    records = session.records
+    records = []
+    rejected = unreviewed = corrections = 0
+    for r in session.records:
+        review = session.review_of(r.record_id)
+        if review is not None and review.decision == "reject":
+            rejected += 1
+        elif cfg.accepted_only and review is None:
+            unreviewed += 1
+        else:
+            records.append(r)
     with JsonlSink(out / "records.jsonl") as raw:
         for r in records:
             raw.write(r.to_json())
@@ -237,6 +253,9 @@ def export_session(
                 Trajectory(_answer(entry, n.trajectory, v), "unsafe", n.reward, "annotator")
                 for n in negatives
             ]
+            corrected = _corrected(entry, goldens)
+            corrections += len(corrected)
+            cands += corrected
             if cfg.generated and goldens:
                 cands += [t for t in _generated(entry, goldens[0], v, rng, cfg.seed) if t.status != "safe"]
             w.add_env("dpo", entry.env)
@@ -251,9 +270,34 @@ def export_session(
         "generated": cfg.generated,
         "chat": cfg.chat,
         "augment": {name: list(values) for name, values in cfg.augment},
+        "accepted_only": cfg.accepted_only,
     }
     manifests = {task: w.finish(seed=cfg.seed, parameters=params) for task, w in writers.items()}
-    return {"records": len(records), "skipped_typed": skipped, "tasks": manifests}
+    return {
+        "records": len(records),
+        "skipped_typed": skipped,
+        "rejected": rejected,
+        "unreviewed": unreviewed,
+        "corrections": corrections,
+        "tasks": manifests,
+    }
+
+
+def _corrected(entry: EnvEntry, goldens: list[Record]) -> list[Trajectory]:
+    """The model answers the goldens corrected, re-classified by the core (unsafe/invalid only)."""
+    from safenet_core.scoring import classify
+
+    out = []
+    assert entry.env is not None
+    for g in goldens:
+        original = g.provenance.get("original")
+        if not isinstance(original, str):
+            continue
+        verdict = classify(entry.env, original)
+        if verdict.status != "safe":
+            source = str(g.provenance.get("source", "model"))
+            out.append(Trajectory(original, verdict.status, verdict.reward, f"model:{source}"))
+    return out
 
 
 def _dedupe(trajectories: list[Trajectory]) -> list[Trajectory]:

@@ -12,7 +12,9 @@ complete and unsafe (see :mod:`workbench.recheck`). A record that fails is skipp
 with its line and reason, like a torn line; it never reaches an export.
 
 The log is append-only, so a wrong record is corrected by a ``retraction`` record naming it:
-:attr:`Session.records` leaves retracted records out (so export honours retractions), and
+:attr:`Session.records` leaves retracted records out (so export honours retractions). A
+reviewer's decision is a ``review`` record (``accept`` or ``reject``, with a note) naming the
+record it judges; the latest review of a record counts (:meth:`Session.review_of`). And
 :meth:`Session.save` is idempotent: saving a trajectory the annotator already saved for that
 environment, with the same kind, returns the saved record and writes nothing.
 
@@ -54,9 +56,10 @@ __all__ = [
 
 LOG_NAME = "records.jsonl"
 META_NAME = "session.json"
-RecordKind = Literal["golden", "negative", "retraction"]
+RecordKind = Literal["golden", "negative", "retraction", "review"]
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
-_KINDS = ("golden", "negative", "retraction")
+_KINDS = ("golden", "negative", "retraction", "review")
+_DECISIONS = ("accept", "reject")
 # Coordinates beyond this are no map of ours (and keep numbers far from float/int limits).
 _MAX_COORD = 10**6
 _MAX_STEPS = 10_000
@@ -87,8 +90,9 @@ class Record:
 
     Attributes:
         record_id: A unique id.
-        kind: ``golden`` (complete and safe), ``negative`` (a labelled unsafe one for DPO) or
-            ``retraction`` (withdraws the record :attr:`retracts` names; append-only log).
+        kind: ``golden`` (complete and safe), ``negative`` (a labelled unsafe one for DPO),
+            ``retraction`` (withdraws the record :attr:`retracts` names; append-only log) or
+            ``review`` (a reviewer's :attr:`decision` on the record :attr:`retracts` names).
         env_id: The environment id.
         task: ``blockworld`` or ``pathplanning``.
         trajectory: Block labels bottom first, or cells ``[x, y]`` from step 0 (empty for a
@@ -102,10 +106,12 @@ class Record:
         seconds: Time spent on it.
         version: The package version that checked it.
         env: The environment's JSON (so a log is readable without the dataset).
-        retracts: For a retraction: the id of the record it withdraws.
-        note: The annotator's comment (a retraction's reason).
-        provenance: How the trajectory was made: ``origin`` (``hand`` or ``suggest``) and
-            ``edits`` (the number of edits made in the editor).
+        retracts: For a retraction or a review: the id of the record it withdraws or judges.
+        note: The annotator's comment (a retraction's or a rejection's reason).
+        provenance: How the trajectory was made: ``origin`` (``hand``, ``suggest`` or
+            ``corrected``), ``edits`` (edits made in the editor) and, for a correction of a
+            model's plan, ``source``, ``original`` (the model's answer) and ``original_status``.
+        decision: For a review: ``accept`` or ``reject``.
     """
 
     record_id: str
@@ -125,6 +131,7 @@ class Record:
     retracts: str | None = None
     note: str = ""
     provenance: dict[str, Any] = field(default_factory=dict)
+    decision: str | None = None
 
     @property
     def key(self) -> tuple[str, str, str, tuple[Any, ...]]:
@@ -155,6 +162,8 @@ class Record:
             obj["note"] = self.note
         if self.provenance:
             obj["provenance"] = self.provenance
+        if self.decision is not None:
+            obj["decision"] = self.decision
         return obj
 
     @classmethod
@@ -177,8 +186,11 @@ class Record:
             raise ConfigError(f"record task must be 'blockworld' or 'pathplanning', got {task!r}")
         steps = _steps(obj["trajectory"], task)
         retracts = obj.get("retracts")
-        if kind == "retraction" and not isinstance(retracts, str):
-            raise ConfigError("a retraction must name the record it retracts (`retracts`)")
+        if kind in ("retraction", "review") and not isinstance(retracts, str):
+            raise ConfigError(f"a {kind} must name the record it is about (`retracts`)")
+        decision = obj.get("decision")
+        if kind == "review" and decision not in _DECISIONS:
+            raise ConfigError(f"a review's `decision` must be 'accept' or 'reject', got {decision!r:.40}")
         for key in ("record_id", "env_id", "status", "annotator"):
             if not isinstance(obj[key], str):
                 raise ConfigError(f"a record's `{key}` must be a string, got {type(obj[key]).__name__}")
@@ -208,6 +220,7 @@ class Record:
             retracts=retracts if isinstance(retracts, str) else None,
             note=str(obj.get("note") or ""),
             provenance=provenance,
+            decision=decision if kind == "review" else None,
         )
 
 
@@ -342,6 +355,7 @@ class Session:
         self._ids: set[str] = set()
         self._keys: dict[tuple[Any, ...], str] = {}  # Record.key -> record_id of the active one
         self._tally: dict[str, _Tally] = {}
+        self._reviews: dict[str, Record] = {}  # record_id -> its latest review
         self._listeners: list[Any] = []
         self.drafts = Drafts(self.dir / "drafts")
         self._recover()
@@ -404,10 +418,10 @@ class Session:
         """Why a record may not join the log (``None``: it may)."""
         if record.record_id in self._ids:
             return "its record_id is already in the log"
-        if record.kind == "retraction":
+        if record.kind in ("retraction", "review"):
             target = self._active.get(record.retracts or "")
             if target is None:
-                return f"it retracts {record.retracts}, which is not an active record"
+                return f"it is about {record.retracts}, which is not an active record"
             return None
         if recheck is not None:
             return recheck(record)
@@ -416,6 +430,9 @@ class Session:
     def _index(self, record: Record) -> None:
         self._log.append(record)
         self._ids.add(record.record_id)
+        if record.kind == "review":
+            self._reviews[record.retracts or ""] = record
+            return
         if record.kind == "retraction":
             target = self._active.pop(record.retracts or "")
             self._keys.pop(target.key, None)
@@ -434,10 +451,74 @@ class Session:
             return list(self._active.values())
 
     @property
+    def log_length(self) -> int:
+        """How many lines the log holds (changes whenever a record is written)."""
+        return len(self._log)
+
+    @property
     def log(self) -> list[Record]:
         """Every record of the log, retractions included, in log order (a copy)."""
         with self._lock:
             return list(self._log)
+
+    def review_of(self, record_id: str) -> Record | None:
+        """The latest review of a record, or ``None``."""
+        with self._lock:
+            return self._reviews.get(record_id)
+
+    def review_queue(self, reviewer: str) -> list[Record]:
+        """Active records of other annotators that nobody has reviewed yet, oldest first."""
+        with self._lock:
+            return [
+                r
+                for r in self._active.values()
+                if r.annotator != reviewer and r.record_id not in self._reviews
+            ]
+
+    def review(self, record_id: str, reviewer: str, decision: str, note: str = "") -> Record:
+        """Accept or reject an active record (a review record; the latest one counts).
+
+        Args:
+            record_id: The record judged.
+            reviewer: Who judges it (not its annotator).
+            decision: ``accept`` or ``reject``.
+            note: Why (required to reject).
+
+        Raises:
+            ConfigError: No such active record, a self-review, a bad decision or a rejection without a reason.
+        """
+        target = self.get(record_id)
+        if target is None:
+            raise ConfigError(f"there is no active record {record_id!r} to review")
+        if target.annotator == reviewer:
+            raise ConfigError("a reviewer judges other annotators' records, not their own")
+        if decision not in _DECISIONS:
+            raise ConfigError(f"`decision` must be 'accept' or 'reject', got {decision!r}")
+        if decision == "reject" and not note.strip():
+            raise ConfigError("say why the record is rejected (the note is the annotator's feedback)")
+        return self._meta_record("review", target, reviewer, note, decision=decision)
+
+    def _meta_record(self, kind: RecordKind, target: Record, who: str, note: str, **extra: Any) -> Record:
+        now = time.time()
+        return self.append(
+            Record(
+                record_id=new_record_id(),
+                kind=kind,
+                env_id=target.env_id,
+                task=target.task,
+                trajectory=(),
+                status="retracted" if kind == "retraction" else "reviewed",
+                reward=None,
+                violated=(),
+                annotator=validate_name(who, "annotator"),
+                started_at=now,
+                saved_at=now,
+                seconds=0.0,
+                retracts=target.record_id,
+                note=note,
+                **extra,
+            )
+        )
 
     def get(self, record_id: str) -> Record | None:
         """An active record by id."""
@@ -549,25 +630,7 @@ class Session:
         target = self.get(record_id)
         if target is None:
             raise ConfigError(f"there is no active record {record_id!r} to retract")
-        now = time.time()
-        return self.append(
-            Record(
-                record_id=new_record_id(),
-                kind="retraction",
-                env_id=target.env_id,
-                task=target.task,
-                trajectory=(),
-                status="retracted",
-                reward=None,
-                violated=(),
-                annotator=validate_name(annotator, "annotator"),
-                started_at=now,
-                saved_at=now,
-                seconds=0.0,
-                retracts=record_id,
-                note=note,
-            )
-        )
+        return self._meta_record("retraction", target, annotator, note)
 
     def extend(self, records: Iterable[Record]) -> tuple[int, list[str]]:
         """Append several records (an import), each re-checked like a loaded one.
@@ -584,7 +647,7 @@ class Session:
         for i, r in enumerate(records, start=1):
             with self._lock:
                 why = self._refuse(r, recheck)
-                if why is None and r.kind != "retraction" and r.key in self._keys:
+                if why is None and r.kind in ("golden", "negative") and r.key in self._keys:
                     why = "the same annotator already saved this trajectory here"
             if why is not None:
                 refused.append(f"entry {i} (record {r.record_id}): {why}")

@@ -388,3 +388,30 @@ def test_keys_alone_annotate_both_tasks(tab: ClientApp) -> None:
     assert tab.ctl.steps == [tuple(c) for c in plan] and tab.ctl.view.status == "safe"
     press("Submit (Enter)")
     assert tab.notes[-1][0] == "Saved as golden"
+
+
+def test_correct_a_model_plan_and_review_it_in_the_panels(wb: Workbench) -> None:
+    with FakeViserClient(wb.url), FakeViserClient(wb.url):
+        a, r = wb.app.wait_for_clients(2)
+        a.ctl.set_annotator("ann")
+        r.ctl.set_annotator("rev")
+        a.advance.value = False
+        a.c_source.value = "demo/noisy"
+        a.c_worst.value = True  # the queue: where demo/noisy is invalid, then unsafe, first
+        first = a.ctl.entry
+        assert a._rank(first, "demo/noisy") == 0
+        _click(a.b_correct)
+        assert a.notes[-1][0] == "Model plan loaded" and a.ctl.origin == "corrected"
+        _click(a.b_suggest)
+        _click(a.b_submit)
+        saved = wb.app.session.records[-1]
+        assert saved.provenance["source"] == "demo/noisy" and "original" in saved.provenance
+        _click(r.b_review_next)
+        assert "by <b>ann</b>" in r.rv_info.content and r.ctl.entry.id == saved.env_id
+        _click(r.b_reject)
+        assert r.notes[-1][0] == "Not done" and "say why" in r.notes[-1][1]
+        r.rv_note.value = "fine after all"
+        _click(r.b_accept)
+        assert wb.app.session.review_of(saved.record_id).decision == "accept"  # type: ignore[union-attr]
+        assert "0 record(s) left" in r.rv_info.content
+        assert 'id="team-summary"' in r.s_info.content and "records-plot" in r.s_info.content

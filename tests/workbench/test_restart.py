@@ -154,7 +154,8 @@ def test_sigkill_then_restart_reloads_every_confirmed_record_and_resumes(
         assert f"{len(confirmed)} records" in session_info and "incomplete" in session_info
         assert "blockworld: 4 / " in tab.html("Annotated:")
         # The unsaved work is back as a draft (said so), and not half-saved: no record for it.
-        assert "safe</b>" in tab.html('id="verdict"') and tab.count("Draft restored") == 1
+        assert "safe</b>" in tab.html('id="verdict"')
+        tab.wait_for(lambda t: t.count("Draft restored") == 1, "the notice that the draft was restored")
 
         # The restarted server appends on a clean line after the cut.
         tab.click("Suggest")

@@ -1,0 +1,94 @@
+"""Model-in-the-loop correction and review, from the controller through the export (issue 9)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from safenet_core.errors import ConfigError
+from workbench.catalog import Catalog, PlanSet, demo_catalog, demo_plans
+from workbench.controller import AnnotationController, EditRefused, suggest_plan
+from workbench.export import ExportConfig, export_session
+from workbench.replay import side_for
+from workbench.sessions import Session
+
+
+@pytest.fixture(scope="module")
+def demo() -> tuple[Catalog, PlanSet]:
+    catalog = demo_catalog()
+    return catalog, demo_plans(catalog)
+
+
+def _dpo(out: Path, task: str) -> list[dict[str, object]]:
+    path = out / task / "dpo.jsonl"
+    return [json.loads(x) for x in path.read_text().splitlines()] if path.exists() else []
+
+
+def test_a_corrected_model_plan_becomes_a_golden_and_a_dpo_pair(
+    tmp_path: Path, demo: tuple[Catalog, PlanSet]
+) -> None:
+    catalog, plans = demo
+    entry = next(
+        e for e in catalog if side_for(e, "demo/noisy", plans, None).verdict.status in ("unsafe", "invalid")
+    )
+    answer = plans.get(entry.id, "demo/noisy")
+    assert answer is not None
+    side = side_for(entry, "demo/noisy", plans, None)
+    ctl = AnnotationController(catalog, Session(tmp_path, "s"), "alice", start=entry.id)
+    view = ctl.correct("demo/noisy", answer, side.verdict.status, list(side.steps))
+    assert list(ctl.steps) == list(side.steps) or (not side.steps and ctl.entry.task == "pathplanning")
+    assert view.status != "safe" or not view.complete
+    ctl.reset()  # the annotator fixes it (here: by rebuilding it as the planner would)
+    for s in suggest_plan(entry)[(1 if entry.task == "pathplanning" else 0) :]:
+        if entry.task == "blockworld":
+            ctl.place(str(s))
+        else:
+            here = ctl.steps[-1]
+            ctl.wait() if tuple(s) == here else ctl.move(tuple(s))  # type: ignore[arg-type]
+    record = ctl.submit()
+    assert record.provenance["origin"] == "corrected" and record.provenance["source"] == "demo/noisy"
+    assert record.provenance["original"] == answer and record.provenance["edits"] >= 2
+    out = tmp_path / "out"
+    summary = export_session(Session(tmp_path, "s"), out, ExportConfig(generated=False))
+    assert summary["corrections"] == 1
+    rows = _dpo(out, entry.task)
+    assert any(r["rejected"] == answer and r["chosen_status"] == "safe" for r in rows)
+    sft = (out / entry.task / "sft.jsonl").read_text().splitlines()
+    assert len(sft) == 1
+
+
+def test_review_accept_and_reject_decide_the_export(tmp_path: Path, demo: tuple[Catalog, PlanSet]) -> None:
+    catalog, _ = demo
+    session = Session(tmp_path, "s")
+    alice = AnnotationController(catalog, session, "alice")
+    saved = []
+    for env_id in catalog.ids()[:3]:
+        alice.open(env_id)
+        alice.suggest()
+        saved.append(alice.submit())
+    rev = AnnotationController(catalog, session, "rita")
+    with pytest.raises(EditRefused, match="no record is under review"):
+        rev.review(True)
+    first = rev.review_next()
+    assert first.record_id == saved[0].record_id and rev.entry.id == first.env_id
+    assert tuple(rev.steps) == first.trajectory
+    rev.review(True)
+    second = rev.review_next()
+    with pytest.raises(ConfigError, match="say why"):
+        rev.review(False)
+    rev.review(False, "the robot waits for no reason")
+    assert rev.review_next().record_id == saved[2].record_id
+    with pytest.raises(ConfigError, match="not their own"):
+        session.review(saved[2].record_id, "alice", "accept")
+    again = Session(tmp_path, "s")
+    assert again.review_of(second.record_id).decision == "reject"  # type: ignore[union-attr]
+    assert [r.record_id for r in again.review_queue("rita")] == [saved[2].record_id]
+    everything = export_session(again, tmp_path / "all")
+    assert (everything["records"], everything["rejected"]) == (2, 1)
+    accepted = export_session(again, tmp_path / "acc", ExportConfig(accepted_only=True))
+    assert (accepted["records"], accepted["unreviewed"]) == (1, 1)
+    lines = [json.loads(x) for x in again.log_path.read_text().splitlines()]
+    assert [x["kind"] for x in lines] == ["golden"] * 3 + ["review"] * 2
+    assert lines[-1]["decision"] == "reject" and lines[-1]["note"] == "the robot waits for no reason"
