@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
-from typing import Any, TypeAlias
+from typing import Any, Literal, TypeAlias
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
@@ -21,6 +21,7 @@ from safenet_core.domains.common import Verdict, iter_jsonl
 from safenet_core.domains.pathplanning import PathEnv, illegal_step
 from safenet_core.domains.pathplanning import trace as pp_trace
 from safenet_core.errors import ConfigError
+from safenet_core.evaluation.formats import prompt_format_of, strict_classify
 from safenet_core.prompts import blockworld as bw_prompts
 from safenet_core.prompts import pathplanning as pp_prompts
 from safenet_core.stl import Formula
@@ -124,6 +125,8 @@ class PlanRow(BaseModel):
         env_id: Id of the environment the output answers.
         source: Who produced it (model and stage, e.g. ``"mistral-7b/sft"``, or ``"planner"``).
         output: The raw text.
+        prompt_format: The prompt that asked: ``paper`` (the paper's default variant) or
+            ``compact``; strict parsing accepts only the answer format it asks for.
     """
 
     model_config = ConfigDict(frozen=True, extra="ignore")
@@ -131,6 +134,7 @@ class PlanRow(BaseModel):
     env_id: str
     source: str = "unknown"
     output: str
+    prompt_format: Literal["paper", "compact"] = "paper"
 
 
 def read_plans(path: str | Path) -> Iterator[tuple[int, PlanRow]]:
@@ -152,7 +156,11 @@ def read_plans(path: str | Path) -> Iterator[tuple[int, PlanRow]]:
 class ScoreRow(BaseModel):
     """Counts for one source and level, as in the paper's Table I.
 
-    ``invalid`` includes ``no_answer``: environments of the level the source gave no answer for.
+    ``safe`` / ``unsafe`` / ``invalid`` parse strictly (the paper's #invalid: anything but exactly
+    the answer format the prompt asked for is invalid,
+    :func:`~safenet_core.evaluation.formats.strict_classify`); the ``lenient_*`` counts read any
+    answer tag, text around it and any separator. ``invalid`` includes ``no_answer``:
+    environments of the level the source gave no answer for.
     """
 
     source: str
@@ -161,6 +169,9 @@ class ScoreRow(BaseModel):
     unsafe: int = 0
     invalid: int = 0
     no_answer: int = 0
+    lenient_safe: int = 0
+    lenient_unsafe: int = 0
+    lenient_invalid: int = 0
 
     @property
     def total(self) -> int:
@@ -169,12 +180,22 @@ class ScoreRow(BaseModel):
 
     @property
     def r_safe(self) -> float:
-        """``N_safe / N`` with N the environments (0 for none)."""
+        """``N_safe / N`` with N the environments (0 for none), strict parsing."""
         return self.safe / self.total if self.total else 0.0
 
+    @property
+    def r_safe_lenient(self) -> float:
+        """``N_safe / N`` with lenient parsing."""
+        return self.lenient_safe / self.total if self.total else 0.0
+
     def to_json(self) -> dict[str, Any]:
-        """A JSON-ready dict with ``total`` and ``r_safe``."""
-        return {**self.model_dump(), "total": self.total, "r_safe": self.r_safe}
+        """A JSON-ready dict with ``total``, ``r_safe`` (strict) and ``r_safe_lenient``."""
+        return {
+            **self.model_dump(),
+            "total": self.total,
+            "r_safe": self.r_safe,
+            "r_safe_lenient": self.r_safe_lenient,
+        }
 
 
 def score_plans(
@@ -183,7 +204,9 @@ def score_plans(
     """Classify every answer and count per (source, level), plus an ``all`` level per source.
 
     N is the number of environments, not of answers: every source is counted over all of
-    ``envs``, and an environment it did not answer counts as invalid (``no_answer``).
+    ``envs``, and an environment it did not answer counts as invalid (``no_answer``). Each answer
+    is classified twice: strictly against the format its row's ``prompt_format`` asked for (the
+    main counts) and leniently (the ``lenient_*`` counts).
 
     Args:
         envs: Environments by id.
@@ -208,14 +231,18 @@ def score_plans(
                 f"{plans_name}:{lineno}: a second answer of source {row.source!r} for `env_id` "
                 f"{row.env_id!r} (first at line {seen}); keep one answer per environment and source"
             )
-        status = classify(env, row.output).status
-        counts[(row.source, env.level, status)] += 1
+        lenient = classify(env, row.output).status
+        strict = lenient
+        if lenient != "invalid":
+            strict = strict_classify(env, row.output, prompt_format_of(env, row.prompt_format)).status
+        counts[(row.source, env.level, strict)] += 1
+        counts[(row.source, env.level, f"lenient_{lenient}")] += 1
     sources = sorted({s for s, _ in first_line})
     for source in sources:
         for env_id, env in envs.items():
             if (source, env_id) not in first_line:
-                counts[(source, env.level, "invalid")] += 1
-                counts[(source, env.level, "no_answer")] += 1
+                for name in ("invalid", "no_answer", "lenient_invalid"):
+                    counts[(source, env.level, name)] += 1
     levels = {env.level for env in envs.values()}
     rows: dict[tuple[str, str], ScoreRow] = {}
     for (source, level, status_name), k in sorted(counts.items()):
@@ -227,7 +254,7 @@ def score_plans(
 
 
 def render_table(rows: list[ScoreRow]) -> str:
-    """A plain-text table like the paper's Table I.
+    """A plain-text table like the paper's Table I (counts and R_safe strict, then R_safe lenient).
 
     Args:
         rows: Rows from :func:`score_plans`.
@@ -235,7 +262,7 @@ def render_table(rows: list[ScoreRow]) -> str:
     # "#no answer" (part of #invalid) is shown only when some source left environments unanswered.
     missing = any(r.no_answer for r in rows)
     head = ("source", "level", "#safe", "#unsafe", "#invalid", *(("#no answer",) if missing else ()))
-    head = (*head, "#total", "R_safe")
+    head = (*head, "#total", "R_safe", "R_safe lenient")
     body = [
         (
             r.source,
@@ -246,6 +273,7 @@ def render_table(rows: list[ScoreRow]) -> str:
             *((str(r.no_answer),) if missing else ()),
             str(r.total),
             f"{100 * r.r_safe:.2f}%",
+            f"{100 * r.r_safe_lenient:.2f}%",
         )
         for r in rows
     ]

@@ -155,16 +155,18 @@ def evaluate(
     formats = {_resolve(m)[1] for m in models} or {"compact"}
     with plans_path.open("w", encoding="utf-8") as f:
 
-        def write(source: str, answers: Sequence[str]) -> None:
+        def write(source: str, answers: Sequence[str], prompt_format: str) -> None:
+            # prompt_format: what the prompts asked for, which strict parsing holds the answers to.
             for env, text in zip(envs, answers, strict=True):
-                f.write(dumps({"env_id": env.id, "source": source, "output": text}) + "\n")
+                row = {"env_id": env.id, "source": source, "output": text, "prompt_format": prompt_format}
+                f.write(dumps(row) + "\n")
 
         if cfg.baselines:
             rng = np.random.default_rng(cfg.seed)
             fmt0: PromptFormat = "compact" if formats == {"compact"} else "paper"
-            write("random", [random_answer(e, rng, fmt0) for e in envs])
+            write("random", [random_answer(e, rng, fmt0) for e in envs], fmt0)
             oracle = [oracle_answer(e, fmt0) for e in envs]
-            write("planner", [a if a is not None else "" for a in oracle])
+            write("planner", [a if a is not None else "" for a in oracle], fmt0)
         for spec in models:
             label, fmt, run = _resolve(spec)
             from safenet_core.training.trainers import load_model
@@ -225,7 +227,7 @@ def evaluate(
                         constrain=constrain,
                     )
                     chosen = [a[0] for a in answers]
-                write(source, chosen)
+                write(source, chosen, fmt)
                 costs[source] = {
                     **base_cost,
                     "problems_per_s": round(stats.problems_per_s, 2),

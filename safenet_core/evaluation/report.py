@@ -44,14 +44,18 @@ def render_markdown(
     lines = ["# SafeNet evaluation", ""]
     lines += [f"- {n}" for n in notes]
     lines += [
+        "- counts and R_safe parse strictly (the paper's #invalid: an answer not in exactly the format "
+        "its prompt asked for is invalid); R_safe lenient reads any answer tag, text around it and any "
+        "separator; N is the number of environments (#no answer: environments left unanswered, "
+        "counted invalid)",
         "",
-        "| source | level | #safe | #unsafe | #invalid | #total | R_safe |",
-        "|---|---|--:|--:|--:|--:|--:|",
+        "| source | level | #safe | #unsafe | #invalid | #no answer | #total | R_safe | R_safe lenient |",
+        "|---|---|--:|--:|--:|--:|--:|--:|--:|",
     ]
     for r in rows:
         lines.append(
-            f"| {r.source} | {r.level} | {r.safe} | {r.unsafe} | {r.invalid} | {r.total} "
-            f"| {100 * r.r_safe:.2f}% |"
+            f"| {r.source} | {r.level} | {r.safe} | {r.unsafe} | {r.invalid} | {r.no_answer} | {r.total} "
+            f"| {100 * r.r_safe:.2f}% | {100 * r.r_safe_lenient:.2f}% |"
         )
     lines += ["", "## Cost", "", "| source | " + " | ".join(h for _, h in _COST_KEYS) + " |"]
     lines.append("|---|" + "--:|" * len(_COST_KEYS))

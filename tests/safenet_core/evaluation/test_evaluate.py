@@ -55,22 +55,28 @@ def test_report_counts_match_a_direct_rescoring(micro_base: Path, bw_compact: Pa
         EvalConfig(decode=("greedy", "best-of-k"), k=3, batch_size=4, max_new_tokens=16),
         log=lambda s: None,
     )
+    from safenet_core.evaluation.formats import AnswerFormat, strict_classify
+
     envs = load_envs(bw_compact / "test.jsonl")
     counts: Counter[tuple[str, str]] = Counter()
+    compact = AnswerFormat("blockworld", "compact", "sequence")
     for line in (out / "plans.jsonl").read_text().splitlines():
         row = json.loads(line)
-        assert set(row) == {"env_id", "source", "output"}
-        counts[(row["source"], classify(envs[row["env_id"]], row["output"]).status)] += 1
+        assert set(row) == {"env_id", "source", "output", "prompt_format"}
+        assert row["prompt_format"] == "compact"
+        env = envs[row["env_id"]]
+        counts[(row["source"], strict_classify(env, row["output"], compact).status)] += 1
+        counts[(row["source"], "lenient_" + classify(env, row["output"]).status)] += 1
     sources = {r["source"] for r in report["rows"]}
     assert sources == {"random", "planner", "base", "base/best-of-3"}
     for r in report["rows"]:
-        for status in ("safe", "unsafe", "invalid"):
+        for status in ("safe", "unsafe", "invalid", "lenient_safe", "lenient_unsafe", "lenient_invalid"):
             assert r[status] == counts[(r["source"], status)]
-        assert r["total"] == len(envs)
+        assert r["total"] == len(envs) and r["no_answer"] == 0
     planner = next(r for r in report["rows"] if r["source"] == "planner")
-    assert planner["r_safe"] == 1.0
+    assert planner["r_safe"] == planner["r_safe_lenient"] == 1.0
     md = (out / "report.md").read_text()
-    assert "| source | level | #safe | #unsafe | #invalid | #total | R_safe |" in md
+    assert "| #safe | #unsafe | #invalid | #no answer | #total | R_safe | R_safe lenient |" in md
     assert (out / "stages.png").read_bytes()[:4] == b"\x89PNG"
     cost = report["costs"]["base"]
     assert cost["parameters"] > 0 and cost["problems_per_s"] > 0 and cost["prompt_format"] == "compact"
