@@ -41,13 +41,16 @@ def register(sub: Any) -> None:
         description=textwrap.fill(
             "Write OUT/records.jsonl (the raw log) and, per task, OUT/<task>/sft.jsonl (TRL "
             "prompt/completion from the goldens), OUT/<task>/dpo.jsonl (prompt/chosen/rejected by the "
-            "paper's pairing rules over goldens, saved negatives and generated negatives) and a "
-            "manifest.json, in the layout of `safenet data build`.",
+            "paper's pairing rules over goldens, saved negatives, corrected model answers and generated "
+            "negatives) and a manifest.json, in the layout of `safenet data build`. Every record is "
+            "re-checked by the reward machine as the session loads (failures are reported and left "
+            "out); retracted records and records a reviewer rejected are never exported.",
             width=88,
         ),
         epilog=(
             "examples:\n"
             "  safenet session export --session bw-round1 --out exports/bw-round1\n"
+            "  safenet session export --session bw-round1 --out exports/reviewed --accepted-only\n"
             "  safenet session export --session bw-round1 --out exports/sack --variants 4 \\\n"
             "      --augment collection=sack,pack --augment separator=', '"
         ),
@@ -73,6 +76,11 @@ def register(sub: Any) -> None:
         ),
     )
     ex.add_argument("--no-generated", action="store_true", help="do not add generated negatives to D_DPO")
+    ex.add_argument(
+        "--accepted-only",
+        action="store_true",
+        help="export only records a reviewer accepted (rejected records are never exported)",
+    )
     ex.add_argument(
         "--chat", action="store_true", help="write conversations ([{role, content}]) instead of strings"
     )
@@ -103,8 +111,17 @@ def run_list(args: argparse.Namespace) -> int:
         raise ConfigError(f"`--sessions-dir` {root} is not a folder")
     for d in sorted(p for p in root.iterdir() if p.is_dir() and (p / sessions.LOG_NAME).exists()):
         s = sessions.Session(root, d.name, create=False)
-        golden = sum(r.kind == "golden" for r in s.records)
-        print(f"{s.name}: {len(s.records)} records ({golden} golden, {len(s.records) - golden} negative)")
+        active = s.records
+        golden = sum(r.kind == "golden" for r in active)
+        log = s.log
+        retracted = sum(r.kind == "retraction" for r in log)
+        reviews = [s.review_of(r.record_id) for r in active]
+        accepted = sum(v is not None and v.decision == "accept" for v in reviews)
+        rejected = sum(v is not None and v.decision == "reject" for v in reviews)
+        print(
+            f"{s.name}: {len(active)} records ({golden} golden, {len(active) - golden} negative; "
+            f"{retracted} retracted; reviews: {accepted} accepted, {rejected} rejected)"
+        )
         for w in s.warnings:
             print(f"  warning: {w}")
     return 0
@@ -126,11 +143,14 @@ def run_export(args: argparse.Namespace) -> int:
         chat=args.chat,
         seed=args.seed,
         augment=export.parse_augment(args.augment),
+        accepted_only=args.accepted_only,
     )
     summary = export.export_session(s, args.out, config)
     print(json.dumps(summary["tasks"] and {t: m["counts"] for t, m in summary["tasks"].items()}, indent=2))
     print(
         f"wrote {args.out}: {summary['records']} records "
-        f"({summary['skipped_typed']} on typed environments, kept in the raw log only)"
+        f"({summary['skipped_typed']} on typed environments, kept in the raw log only; "
+        f"{summary['corrections']} corrected model answers; left out by review: "
+        f"{summary['rejected']} rejected, {summary['unreviewed']} unreviewed)"
     )
     return 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import io
 import json
+import shutil
 import zipfile
 from pathlib import Path
 
@@ -149,7 +150,21 @@ def test_cli_export_and_list(annotated: Session, tmp_path: Path, capsys: pytest.
     assert "7 records" in capsys.readouterr().out
     args = parser.parse_args(["session", "list", "--sessions-dir", str(annotated.root)])
     assert args.func(args) == 0
-    assert "round1: 7 records (6 golden, 1 negative)" in capsys.readouterr().out
+    assert "round1: 7 records (6 golden, 1 negative; 0 retracted" in capsys.readouterr().out
+    copy = tmp_path / "copy"  # the fixture is shared: review a copy of it
+    shutil.copytree(annotated.root, copy)
+    reviewed = Session(copy, "round1", create=False)
+    reviewed.review(reviewed.records[0].record_id, "rita", "reject", "placed out of order")
+    args = parser.parse_args(["session", "list", "--sessions-dir", str(copy)])
+    assert args.func(args) == 0
+    assert "reviews: 0 accepted, 1 rejected" in capsys.readouterr().out
+    args = parser.parse_args(
+        ["session", "export", "--session", "round1", "--sessions-dir", str(copy)]
+        + ["--out", str(tmp_path / "z"), "--accepted-only"]
+    )
+    assert args.func(args) == 0
+    printed = capsys.readouterr().out
+    assert "wrote" in printed and ": 0 records" in printed and "1 rejected, 6 unreviewed" in printed
     args = parser.parse_args(["session", "export", "--session", "../etc", "--out", str(tmp_path / "y")])
     with pytest.raises(ConfigError, match="not allowed"):
         args.func(args)
