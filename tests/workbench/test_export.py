@@ -159,8 +159,17 @@ def test_cli_export_and_list(annotated: Session, tmp_path: Path, capsys: pytest.
     assert args.func(args) == 0
     assert "reviews: 0 accepted, 1 rejected" in capsys.readouterr().out
     args = parser.parse_args(
-        ["session", "export", "--session", "round1", "--sessions-dir", str(copy)]
-        + ["--out", str(tmp_path / "z"), "--accepted-only"]
+        [
+            "session",
+            "export",
+            "--session",
+            "round1",
+            "--sessions-dir",
+            str(copy),
+            "--accepted-only",
+            "--out",
+            str(tmp_path / "z"),
+        ]
     )
     assert args.func(args) == 0
     printed = capsys.readouterr().out
