@@ -173,6 +173,7 @@ def evaluate(
 
             model, tok = load_model(spec.ref)
             model.eval()
+            from safenet_core.evaluation.formats import prompt_format_of
             from safenet_core.evaluation.generate import best_of_k, generate_texts
             from safenet_core.training.model import count_parameters
 
@@ -214,7 +215,7 @@ def evaluate(
                         chat=chat,
                         constrain=constrain,
                     )
-                    chosen = best_of_k(envs, answers)
+                    chosen = best_of_k(envs, answers, [prompt_format_of(e, fmt) for e in envs])
                 else:
                     source = f"{label}/constrained" if constrain else label
                     answers, stats = generate_texts(

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from safenet_core.errors import ConfigError
+from safenet_core.evaluation.formats import AnswerFormat, strict_classify
 from safenet_core.scoring import Env, classify
 
 __all__ = ["GenerationStats", "best_of_k", "generate_texts", "pick_best"]
@@ -140,23 +141,40 @@ def generate_texts(
     return out, GenerationStats(len(texts), len(texts) * num_samples, wall, new_tokens)
 
 
-def pick_best(env: Env, candidates: Sequence[str]) -> str:
+def pick_best(env: Env, candidates: Sequence[str], fmt: AnswerFormat | None = None) -> str:
     """The first safe candidate, else the readable one with the highest reward, else the first.
+
+    With ``fmt`` (the format the prompt asked for), a safe candidate written exactly in it comes
+    before a safe one the strict parser would call invalid, so the verifier's choice counts in
+    the strict R_safe too.
 
     Args:
         env: The environment the candidates answer.
         candidates: Sampled answers (at least one).
+        fmt: The requested answer format, or ``None`` to judge leniently only.
     """
     best, best_reward = candidates[0], -math.inf
+    first_safe: str | None = None
     for text in candidates:
         v = classify(env, text)
         if v.status == "safe":
-            return text
+            if fmt is None or strict_classify(env, text, fmt).status == "safe":
+                return text
+            first_safe = first_safe or text
         if v.reward is not None and v.reward > best_reward:
             best, best_reward = text, v.reward
-    return best
+    return first_safe or best
 
 
-def best_of_k(envs: Sequence[Env], samples: Sequence[Sequence[str]]) -> list[str]:
-    """Verifier-guided choice per environment (:func:`pick_best`) over its samples."""
-    return [pick_best(env, s) for env, s in zip(envs, samples, strict=True)]
+def best_of_k(
+    envs: Sequence[Env], samples: Sequence[Sequence[str]], formats: Sequence[AnswerFormat] | None = None
+) -> list[str]:
+    """Verifier-guided choice per environment (:func:`pick_best`) over its samples.
+
+    Args:
+        envs: The environments.
+        samples: The samples of each.
+        formats: The answer format each prompt asked for (``None``: lenient only).
+    """
+    fmts = formats if formats is not None else [None] * len(envs)
+    return [pick_best(env, s, f) for env, s, f in zip(envs, samples, fmts, strict=True)]

@@ -42,6 +42,15 @@ def test_pick_best_prefers_safe_then_reward(bw_compact: Path) -> None:
     best = max(unsafe, key=lambda u: classify(env, u).reward or 0)
     assert pick_best(env, ["garbage", *unsafe]) == best
     assert pick_best(env, ["garbage", "more garbage"]) == "garbage"
+    # With the requested format, an exactly formatted safe answer beats a chatty safe one.
+    from safenet_core.evaluation.formats import prompt_format_of
+
+    fmt = prompt_format_of(env, "compact")
+    chatty = f"Here you go: {safe}"
+    assert classify(env, chatty).status == "safe"
+    assert pick_best(env, [chatty, safe]) == chatty
+    assert pick_best(env, [chatty, safe], fmt) == safe
+    assert pick_best(env, [chatty, "garbage"], fmt) == chatty
 
 
 def test_report_counts_match_a_direct_rescoring(micro_base: Path, bw_compact: Path, tmp_path: Path) -> None:
