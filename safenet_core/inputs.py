@@ -154,7 +154,9 @@ def _depth(obj: Any) -> int:
         deepest = max(deepest, d)
         if d > MAX_JSON_DEPTH:
             return d
-        stack.extend((c, d + 1) for c in children if isinstance(c, dict | list))
+        kinds = set(map(type, children))  # one C-speed pass: long lists of numbers cost little
+        if dict in kinds or list in kinds:
+            stack.extend((c, d + 1) for c in children if isinstance(c, dict | list))
     return deepest
 
 

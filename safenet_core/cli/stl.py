@@ -98,11 +98,14 @@ def load_traces(path: str) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
     for i, line in lines:
         if not line.strip():
             continue
-        if _opens_a_document(line):
+        try:
+            first = loads(line, where=f"{name} line {i}", error=TraceError)
+        except TraceError:
+            if not _opens_a_document(line):
+                raise
             whole = loads(read_rest(line, lines, where=name, error=TraceError), where=name, error=TraceError)
             yield i, _validate(_not_a_list(whole, name), name, i)
             return
-        first = loads(line, where=f"{name} line {i}", error=TraceError)
         yield i, _validate(_not_a_list(first, name), name, i)
         break
     else:
