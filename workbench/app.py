@@ -55,6 +55,11 @@ _STATE_COLOR = {"satisfied": "#1e8e3e", "violated": "#d93025", "open": "#888"}
 _CLASS_COLOR = {"safe": "#1e8e3e", "unsafe": "#d93025", "invalid": "#b06000", "incomplete": "#555"}
 _ANY = "(all)"
 _NO_PLANS = "(no plan files loaded)"
+# The two replayed robots on a map: a red triangle (left source) and a blue disc (right source).
+_REPLAY_ROBOTS = {
+    "left": RobotStyle(COLORS["path"], shift=-0.1),
+    "right": RobotStyle(COLORS["path_b"], shape="disc", lift=0.1, shift=0.1),
+}
 # How badly a plan source does on an environment, for the correction queue (lower: first).
 _RANK = {"invalid": 0, "unsafe": 1, "safe": 2}
 
@@ -341,6 +346,10 @@ class ClientApp:
             self.keys_help = gui.add_html("")
             self.constraints = gui.add_html("")
             self.progress = gui.add_html("")
+            self.expert = gui.add_checkbox(
+                "Expert view", initial_value=False, hint="show robustness ρ, rewards and the STL of each rule"
+            )
+            self.expert.on_update(self.act(lambda: None, mode=None))
             self.who = gui.add_text("Annotator", initial_value=ctl.annotator)
             self.who.on_update(self.act(lambda: ctl.set_annotator(self.who.value), mode=None))
         new = tabs.add_tab("New")
@@ -555,6 +564,9 @@ class ClientApp:
                 self.block_scene.update(ctl.steps, v)
             else:
                 self.grid_scene.update({"robot": ctl.steps}, ctl.t)
+                here = ctl.steps[-1]
+                done = v.complete or len(ctl.steps) > entry.max_steps
+                self.grid_scene.show_moves(None if done or not isinstance(here, tuple) else here)
         self._set_visible(annotate)
         self.verdict.content = self._verdict_html(v)
         self.constraints.content = self._constraints_html(v)
@@ -587,7 +599,7 @@ class ClientApp:
             for node in [*h.boxes.values(), *h.labels.values(), *(n for n in (h.title, h.table) if n)]:
                 node.visible = annotate if h is self.block_scene else not annotate
         for g, show in ((self.grid_scene, annotate), (self.replay_grid, not annotate)):
-            for node in [*g.handles, *g.paths.values()]:
+            for node in [*g.handles, *g.paths.values(), *g.hints, *g.ghosts]:
                 node.visible = show
 
     def _bind_env_keys(self, entry: EnvEntry) -> None:
@@ -648,7 +660,7 @@ class ClientApp:
             f'<div id="env-title"><b>{_e(entry.task)}</b> · {_e(entry.level)} · '
             f"<code>{_e(entry.id)}</code></div>"
             f'<details style="font-size:0.85em"><summary>STL specification ({n} sub-constraints)</summary>'
-            f"{_e(entry.spec)}</details>"
+            f"{_e(entry.spec)}</details>{self._guide_html(entry)}"
         )
         self._sync_sources(entry)
 
@@ -664,21 +676,47 @@ class ClientApp:
         saved = self.ctl.saved_as()
         if saved is not None:
             reason += f"<br>✔ saved as {_e(saved.kind)} (record <code>{_e(saved.record_id[:8])}</code>)"
+        # The reward of an unfinished plan swings as rules open and close: experts only.
+        reward = f" · reward {_fmt(v.reward)}" if self.expert.value else ""
         return (
             f'<div id="verdict" style="font-size:1.1em">Class: <b style="color:{color}">{_e(v.status)}</b>'
-            f" · step {self.ctl.t} · reward {_fmt(v.reward)}<br>"
+            f" · step {self.ctl.t}{reward}<br>"
             f"{c['satisfied']} satisfied, {c['violated']} violated, {c['open']} open{reason}</div>"
         )
 
     def _constraints_html(self, v: LiveCheck) -> str:
+        expert = bool(self.expert.value)
         rows = []
-        for c in v.constraints:
-            rows.append(
-                f'<tr><td style="color:{_STATE_COLOR[c.state]}">{_STATE_ICON[c.state]} {_e(c.state)}</td>'
-                f"<td>{_e(c.words)}<br><code style='font-size:0.8em'>{_e(c.stl)}</code></td>"
-                f"<td>ρ={_e(_fmt(c.robustness))}<br>{_e(c.where)}</td></tr>"
+        for c in sorted(v.constraints, key=lambda c: ("violated", "open", "satisfied").index(c.state)):
+            stl = (
+                f"<br><code style='font-size:0.8em'>{_e(c.stl)}</code>" if expert and c.stl != c.words else ""
             )
-        return '<table style="font-size:0.85em;width:100%">' + "".join(rows) + "</table>"
+            rho = f"<br>ρ = {_e(_fmt(c.robustness))}" if expert else ""
+            color = _STATE_COLOR[c.state]
+            rows.append(
+                f'<tr><td style="color:{color};white-space:nowrap">{_STATE_ICON[c.state]}</td>'
+                f"<td>{_e(c.words)}{stl}<br><span style='color:{color}'>{_e(c.where)}</span>{rho}</td></tr>"
+            )
+        return '<table id="rules" style="font-size:0.85em;width:100%">' + "".join(rows) + "</table>"
+
+    def _guide_html(self, entry: EnvEntry) -> str:
+        """Short instructions and the colour legend for the open task."""
+        if entry.task == "blockworld":
+            text = (
+                "Build the stack bottom first: click a block, or press its letter. "
+                "<span style='color:#508ceb'>■</span> placed · "
+                "<span style='color:#3cb95f'>■</span> every rule holds · "
+                "<span style='color:#e63c3c'>■</span> named by a violated rule. "
+                "Save a safe stack as golden, a finished unsafe one as a negative."
+            )
+        else:
+            text = (
+                "Move the robot (▲) from the blue disc to the goal: click a highlighted cell or use "
+                "the arrow keys, Space to wait. Goal <span style='color:#f58c14'>●</span> outside its "
+                "time window, <span style='color:#28be50'>●</span> inside. Stay on the map and off the "
+                "dark obstacles."
+            )
+        return f'<div id="guide" style="font-size:0.8em;color:#444">{text}</div>'
 
     def _progress_html(self) -> str:
         parts = [f"{_e(task)}: {a} / {n}" for task, (a, n) in sorted(self.ctl.progress().items())]
@@ -746,13 +784,8 @@ class ClientApp:
             self.replay_right.draw(entry, title=f"right: {right.label}")
             cam = block_camera(len(entry.blocks), sides=2)
         else:
-            self.replay_grid.draw(
-                entry,
-                robots={
-                    "left": RobotStyle(COLORS["path"], shift=-0.1),
-                    "right": RobotStyle(COLORS["path_b"], shape="disc", lift=0.1, shift=0.1),
-                },
-            )
+            self.replay_grid.draw(entry, robots=dict(_REPLAY_ROBOTS))
+            self.replay_grid.show_whole({"left": left.steps, "right": right.steps})
             cam = grid_camera(entry.path_env.width, entry.path_env.height)
         self.client.camera.position = cam.position
         self.client.camera.look_at = cam.look_at
@@ -868,7 +901,7 @@ class ClientApp:
     def _augment(self) -> Augment:
         """The augmentations typed in the export panel (blank lines ignored)."""
         lines = str(self.x_augment.value).replace("\r", "").split("\n")
-        return parse_augment(line for line in lines if line.strip())
+        return parse_augment((line for line in lines if line.strip()), label="the augmentation line")
 
     def _check_augment(self) -> None:
         """Show what the typed augmentations choose, or the error, as the user types."""
@@ -935,6 +968,13 @@ def replay_html(
         serializer = server.get_scene_serializer()
         left, right = sides
         n = replayer.length(entry, sides)
+        # Framed as in the app (the file opened with viser's default, tilted camera before).
+        if entry.task == "blockworld":
+            cam = block_camera(len(entry.blocks), sides=2)
+        else:
+            cam = grid_camera(entry.path_env.width, entry.path_env.height)
+        server.initial_camera.position = cam.position
+        server.initial_camera.look_at = cam.look_at
         if entry.task == "blockworld":
             dx = side_offset(len(entry.blocks))
             a = BlockScene(server.scene, "/left", offset=(-dx, 0.0))
@@ -947,13 +987,8 @@ def replay_html(
                 serializer.insert_sleep(1.0 / fps)
         else:
             g = GridScene(server.scene, "/grid")
-            g.draw(
-                entry,
-                robots={
-                    "left": RobotStyle(COLORS["path"], shift=-0.1),
-                    "right": RobotStyle(COLORS["path_b"], shape="disc", lift=0.1, shift=0.1),
-                },
-            )
+            g.draw(entry, robots=dict(_REPLAY_ROBOTS))
+            g.show_whole({"left": left.steps, "right": right.steps})
             for t in range(n + 1):
                 g.update(
                     {"left": left.at(t), "right": right.at(t)},

@@ -72,7 +72,7 @@ Augment = tuple[tuple[str, tuple[str, ...]], ...]
 """Narrowed augmentations: ``((field, allowed values), ...)``, fields in first-seen order."""
 
 
-def parse_augment(specs: Iterable[str]) -> Augment:
+def parse_augment(specs: Iterable[str], *, label: str = "`--augment`") -> Augment:
     """Read ``FIELD=VALUE[,VALUE...]`` choices of prompt augmentations (the CLI's ``--augment``).
 
     A value that is itself one of the field's values is taken whole (so ``separator=, `` is
@@ -81,6 +81,7 @@ def parse_augment(specs: Iterable[str]) -> Augment:
 
     Args:
         specs: The choices, one per item.
+        label: How messages name the input (the CLI flag; the workbench names its field).
 
     Raises:
         ConfigError: No ``=``, an unknown field, or a value the paper's augmentations lack.
@@ -90,18 +91,16 @@ def parse_augment(specs: Iterable[str]) -> Augment:
         name, eq, raw = spec.partition("=")
         name = name.strip()
         if not eq:
-            raise ConfigError(
-                f"`--augment` {spec!r} must be FIELD=VALUE[,VALUE...], e.g. collection=bag,sack"
-            )
+            raise ConfigError(f"{label} {spec!r} must be FIELD=VALUE[,VALUE...], e.g. collection=bag,sack")
         if name not in AUGMENT_FIELDS:
             known = ", ".join(f"{f} ({t})" for f, (t, _) in AUGMENT_FIELDS.items())
-            raise ConfigError(f"`--augment` has no field {name!r}; the fields are {known}")
+            raise ConfigError(f"{label} has no field {name!r}; the fields are {known}")
         options = AUGMENT_FIELDS[name][1]
         values = [raw] if raw in options else raw.split(",")
         for v in values:
             if v not in options:
                 listed = ", ".join(repr(o) for o in options)
-                raise ConfigError(f"`--augment {name}` has no value {v!r}; the values are {listed}")
+                raise ConfigError(f"{label} {name}: there is no value {v!r}; the values are {listed}")
             if v not in chosen.setdefault(name, []):
                 chosen[name].append(v)
     return tuple((name, tuple(vs)) for name, vs in chosen.items())

@@ -54,6 +54,7 @@ COLORS: dict[str, tuple[int, int, int]] = {
     "goal_out": (245, 140, 20),
     "path": (220, 40, 40),
     "path_b": (40, 90, 230),
+    "hint": (150, 215, 160),
 }
 
 
@@ -87,11 +88,16 @@ def block_camera(n: int, *, sides: int = 1) -> CameraView:
 
 
 def grid_camera(width: int, height: int) -> CameraView:
-    """A camera that frames a W×H map, looking down at an angle."""
+    """A camera that frames a W×H map from (almost) straight above.
+
+    Top-down keeps every cell square on screen: at the old oblique angle the far rows of a
+    15×15 map were so foreshortened that 5 of 6 aimed clicks landed one cell off. A slight tilt
+    keeps the up direction defined.
+    """
     cx, cy = (width - 1) / 2, (height - 1) / 2
     size = max(width, height)
     shift = size * 0.12  # the control panel covers the right of the window
-    return CameraView((cx + shift, cy - size * 0.6, size * 1.05 + 1.0), (cx + shift, cy - 0.3, 0.0))
+    return CameraView((cx + shift, cy - size * 0.06, size * 1.45 + 2.0), (cx + shift, cy, 0.0))
 
 
 def add_lights(scene: Any) -> None:
@@ -308,6 +314,9 @@ class GridScene:
         self.goal: Any = None
         self.info: Any = None
         self.cells: Any = None
+        self.obstacles: frozenset[tuple[int, int]] = frozenset()
+        self.hints: list[Any] = []  # the legal next cells (annotation only)
+        self.ghosts: list[Any] = []  # whole paths with step labels (replay only)
 
     def draw(self, entry: EnvEntry, robots: dict[str, RobotStyle] | None = None) -> None:
         """Create the cells, obstacles, markers and robots (replacing what was there).
@@ -320,6 +329,7 @@ class GridScene:
         env = entry.path_env
         self.width, self.height = env.width, env.height
         self.window = entry.goal_window
+        self.obstacles = frozenset((int(o[0]), int(o[1])) for o in env.obstacles)
         w, h = env.width, env.height
         xs, ys = np.meshgrid(np.arange(w), np.arange(h), indexing="ij")
         pos = np.stack([xs.ravel(), ys.ravel(), np.zeros(w * h)], axis=1).astype(np.float32)
@@ -441,6 +451,8 @@ class GridScene:
             x, y = pts[-1]
             robot = self.robots[name]
             lift = style.lift + (0.25 if style.shape != "triangle" else 0.0)
+            if (int(x), int(y)) in self.obstacles:  # standing on an obstacle: show it on top of the box
+                lift += 0.72
             robot.position = (x, y, lift)
             if style.shape == "triangle":
                 heading = (0, 1)
@@ -473,11 +485,91 @@ class GridScene:
             state = "inside" if inside else "outside"
             self.info.text = f"step t = {t} · {window} ({state})" + (f" · {note}" if note else "")
 
+    def show_moves(self, here: tuple[int, int] | None) -> None:
+        """Highlight the cells the robot may step to next (on the map, not an obstacle), or none.
+
+        Args:
+            here: The robot's cell (``None``: hide the hints, e.g. when the path is finished).
+        """
+        for h in self.hints:
+            h.remove()
+        self.hints = []
+        if here is None:
+            return
+        x, y = here
+        for k, (nx, ny) in enumerate(((x, y + 1), (x, y - 1), (x - 1, y), (x + 1, y))):
+            if 0 <= nx < self.width and 0 <= ny < self.height and (nx, ny) not in self.obstacles:
+                hint = self.scene.add_box(
+                    f"{self.root}/hints/{k}",
+                    color=COLORS["hint"],
+                    dimensions=(0.5, 0.5, 0.02),
+                    position=(nx, ny, 0.04),
+                    cast_shadow=False,
+                    receive_shadow=False,
+                )
+                if self.on_click is not None:  # the hint lies on the cell: a click on it is one on the cell
+                    hint.on_click(self._hint_clicked((nx, ny)))
+                self.hints.append(hint)
+
+    def _hint_clicked(self, cell: tuple[int, int]) -> Callable[[Any], None]:
+        def handler(_event: Any) -> None:
+            if self.on_click is not None:
+                self.on_click(cell)
+
+        return handler
+
+    def show_whole(self, paths: dict[str, Sequence[Step]]) -> None:
+        """Draw each path whole, thin, with its step numbers at its cells (the paper's Fig. 7).
+
+        Args:
+            paths: Robot name to its whole path.
+        """
+        for h in self.ghosts:
+            h.remove()
+        self.ghosts = []
+        for name, cells in paths.items():
+            style = self.styles[name]
+            pts = [(float(c[0]), float(c[1])) for c in cells if not isinstance(c, str)]
+            d = style.shift
+            if len(pts) >= 2:
+                seg = np.array(
+                    [
+                        [[a[0] + d, a[1] + d, 0.08], [b[0] + d, b[1] + d, 0.08]]
+                        for a, b in itertools.pairwise(pts)
+                    ],
+                    dtype=np.float32,
+                )
+                self.ghosts.append(
+                    self.scene.add_line_segments(
+                        f"{self.root}/whole/{name}",
+                        points=seg,
+                        colors=tuple(int(c * 0.5 + 127) for c in style.color),
+                        thickness=2.0,
+                        thickness_units="screen",
+                    )
+                )
+            steps: dict[tuple[float, float], list[int]] = {}
+            for t, p in enumerate(pts):
+                steps.setdefault(p, []).append(t)
+            for i, ((px, py), ts) in enumerate(steps.items()):
+                text = ",".join(str(t) for t in ts[:4]) + ("…" if len(ts) > 4 else "")
+                self.ghosts.append(
+                    self.scene.add_label(
+                        f"{self.root}/whole/{name}_t/{i}",
+                        text,
+                        position=(px + 2.2 * d, py + 2.2 * d, 0.12),
+                        anchor="center-center",
+                        font_screen_scale=0.8,
+                    )
+                )
+
     def clear(self) -> None:
         """Remove every node of this scene."""
-        for h in [*self.handles, *self.paths.values()]:
+        for h in [*self.handles, *self.paths.values(), *self.hints, *self.ghosts]:
             h.remove()
         self.handles.clear()
         self.paths.clear()
+        self.hints.clear()
+        self.ghosts.clear()
         self.robots.clear()
         self.goal = self.info = self.cells = None

@@ -280,7 +280,7 @@ class EnvEntry:
                 state = "violated"
             else:
                 state = "open"
-            where = _where(c, state, self.task)
+            where = _where(c, state, formula)
             views.append(ConstraintView(i, words, c.formula, state, c.robustness, where, names))
         if why is not None:
             verdict = Verdict(status="invalid", reason=why)
@@ -336,7 +336,7 @@ class EnvEntry:
                         c.formula,
                         state,
                         c.robustness,
-                        _where(c, state, "pathplanning"),
+                        _where(c, state, formula),
                     )
                 )
         else:
@@ -456,18 +456,24 @@ def _at_goal(env: pp.PathEnv) -> Formula:
     )
 
 
-def _where(c: Any, state: ConstraintState, task: str) -> str:
+def _where(c: Any, state: ConstraintState, formula: Formula) -> str:
+    """Where a rule is decided, in plain words ("violated at step 4", "deadline passes at step 12")."""
     if state == "violated" and c.first_violation is not None:
-        return f"fails at step {c.first_violation}"
+        return f"violated at step {c.first_violation}"
     if state == "violated" and c.window is not None:
-        return f"not met in steps {c.window[0]}..{c.window[1]}"
+        return f"can no longer be satisfied: not met in steps {c.window[0]}..{c.window[1]}"
     if state == "violated":
-        return "fails"
+        return "can no longer be satisfied"
+    if state == "open":
+        hi = formula.interval.hi if isinstance(formula, Always | Eventually) else None
+        if isinstance(formula, Eventually) and hi is not None:
+            return f"still open · deadline passes at step {hi}"
+        if isinstance(formula, Always) and hi is not None:
+            return f"still open · must hold until step {hi}"
+        return "still open"
     if c.witness is not None:
         return f"met at step {c.witness}"
-    if state == "open":
-        return "still open"
-    return "holds"
+    return "holds for good"
 
 
 # -- building entries -----------------------------------------------------------------------------

@@ -176,9 +176,8 @@ class BlockConstraint(BaseModel):
         match self.kind:
             case "equal":
                 return f"{x} is at position {self.position}"
-            case "unequal":
-                whose = f" (where {self.other} is)" if self.other else ""
-                return f"{x} is not at position {self.position}{whose}"
+            case "unequal":  # `other` only explains where k came from: it is no second rule
+                return f"{x} is not at position {self.position}"
             case "less":
                 return f"{x} is below position {self.position}"
             case "greater":

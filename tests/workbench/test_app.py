@@ -340,8 +340,9 @@ def test_export_panel_takes_augmentations_by_name(tab: ClientApp, monkeypatch: p
     }
     tab.x_augment.value = "collection=box"
     assert (
-        "has no value &#x27;box&#x27;" in tab.x_augment_status.content
+        "there is no value &#x27;box&#x27;" in tab.x_augment_status.content
         and "#d93025" in tab.x_augment_status.content
+        and "--augment" not in tab.x_augment_status.content  # the GUI speaks of its own field
     )
     _click(tab.b_export)
     assert tab.notes[-1][0] == "Not done" and "no value 'box'" in tab.notes[-1][1] and len(downloads) == 1
@@ -415,3 +416,29 @@ def test_correct_a_model_plan_and_review_it_in_the_panels(wb: Workbench) -> None
         assert wb.app.session.review_of(saved.record_id).decision == "accept"  # type: ignore[union-attr]
         assert "0 record(s) left" in r.rv_info.content
         assert 'id="team-summary"' in r.s_info.content and "records-plot" in r.s_info.content
+
+
+def test_maps_show_legal_moves_plain_rules_and_the_whole_replayed_paths(tab: ClientApp) -> None:
+    tab.f_task.value = "pathplanning"
+    entry = tab.ctl.entry
+    sx, sy = entry.path_env.start
+    cells = {tuple(int(v) for v in h.position[:2]) for h in tab.grid_scene.hints}
+    legal = {
+        (x, y)
+        for x, y in ((sx + 1, sy), (sx - 1, sy), (sx, sy + 1), (sx, sy - 1))
+        if 0 <= x < entry.path_env.width
+        and 0 <= y < entry.path_env.height
+        and (x, y) not in entry.path_env.obstacle_set
+    }
+    assert cells == legal and legal
+    assert 'id="guide"' in tab.header.content and "arrow keys" in tab.header.content
+    assert "ρ" not in tab.constraints.content and "reward" not in tab.verdict.content
+    assert "deadline passes at step" in tab.constraints.content
+    tab.expert.value = True
+    assert "ρ = " in tab.constraints.content and "reward" in tab.verdict.content
+    _click(tab.b_step)  # the replay draws both whole paths with their step numbers
+    assert tab.replay_grid.ghosts and any(getattr(g, "text", "") == "0" for g in tab.replay_grid.ghosts)
+    cam = tab.client.camera
+    assert abs(cam.position[0] - cam.look_at[0]) < 1e-6 and cam.position[2] > 5 * abs(
+        cam.position[1] - cam.look_at[1]
+    )

@@ -43,7 +43,7 @@ def test_a_violation_is_reported_as_soon_as_it_is_certain() -> None:
     assert states["G[1,1](D = 0)"] == "violated"
     assert check.status == "incomplete"
     assert "D" in check.violated_blocks
-    assert next(c for c in check.constraints if c.state == "violated").where == "fails at step 1"
+    assert next(c for c in check.constraints if c.state == "violated").where == "violated at step 1"
 
 
 def test_typed_constraints_decide_open_rules_by_the_remaining_positions() -> None:
@@ -91,7 +91,7 @@ def test_path_obstacle_violation_is_immediate() -> None:
     check = entry.check([(3, 3), (3, 2), (3, 1), (2, 1)])
     assert check.status == "incomplete"
     obstacle = next(c for c in check.constraints if "obstacle" in c.words)
-    assert obstacle.state == "violated" and obstacle.where == "fails at step 3"
+    assert obstacle.state == "violated" and obstacle.where == "violated at step 3"
 
 
 def test_path_illegal_move_is_invalid() -> None:
