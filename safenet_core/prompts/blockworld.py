@@ -204,7 +204,8 @@ def parse_order(text: str) -> ParsedOrder:
     if _LETTERS_AND_SEPARATORS.fullmatch(body):
         letters = _SPLIT.sub("", body)
         if letters:
-            return ParsedOrder(order=tuple(letters))
+            # Single letters by construction: skip re-validating each one.
+            return ParsedOrder.model_construct(order=tuple(letters), error=None)
     order: list[str] = []
     for token in _SPLIT.split(body):
         token = token.strip(_STRIP)

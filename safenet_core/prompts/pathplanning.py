@@ -242,7 +242,8 @@ def parse_path(text: str) -> ParsedPath:
     body = found.content
     fast = _read_integer_cells(body)
     if fast is not None:
-        return ParsedPath(plan=fast)
+        # Integer pairs by construction: skip re-validating every cell (a long answer's main cost).
+        return ParsedPath.model_construct(plan=fast, error=None)
     plan: list[Cell] = []
     last = 0
     for m in _CELL.finditer(body):
