@@ -46,7 +46,7 @@ from workbench.scene import (
 from workbench.sessions import Session
 from workbench.tasks import EnvEntry, LiveCheck, typed_block_entry, typed_path_entry
 from workbench.uploads import import_upload
-from workbench.views import summary_html
+from workbench.views import png_bytes, summary_html
 
 __all__ = ["ClientApp", "WorkbenchApp", "replay_html"]
 
@@ -55,6 +55,7 @@ _STATE_COLOR = {"satisfied": "#1e8e3e", "violated": "#d93025", "open": "#888"}
 _CLASS_COLOR = {"safe": "#1e8e3e", "unsafe": "#d93025", "invalid": "#b06000", "incomplete": "#555"}
 _ANY = "(all)"
 _NO_PLANS = "(no plan files loaded)"
+_STORAGE_KEY = "safenet.annotator"  # the browser remembers who annotates in it
 # The two replayed robots on a map: a red triangle (left source) and a blue disc (right source).
 _REPLAY_ROBOTS = {
     "left": RobotStyle(COLORS["path"], shift=-0.1),
@@ -206,6 +207,9 @@ class ClientApp:
         )
         self._player.start()
         self.ready = True
+        threading.Thread(
+            target=self._recall_annotator, name=f"recall-{client.client_id}", daemon=True
+        ).start()
 
     # -- plumbing ------------------------------------------------------------------------------
 
@@ -254,6 +258,26 @@ class ClientApp:
     def close(self) -> None:
         """Stop the playback thread."""
         self._stop.set()
+
+    def _recall_annotator(self) -> None:
+        """After a reload, become the annotator this browser was (kept in its localStorage)."""
+        try:
+            name = self.client.local_storage.get_item(_STORAGE_KEY, timeout=10.0)
+        except (RuntimeError, TimeoutError):  # no answer (a scripted client) or storage blocked
+            return
+        if not name or name == self.ctl.annotator:
+            return
+        self.act(lambda: self._become(name), mode=None)(None)
+
+    def _become(self, name: str) -> None:
+        self.ctl.resume_as(name)
+        with self._quiet():
+            self.who.value = name
+        self.notify("Welcome back", f"annotating as {name}", error=False)
+
+    def _set_annotator(self) -> None:
+        self.ctl.set_annotator(str(self.who.value))
+        self.client.local_storage.set_item(_STORAGE_KEY, self.ctl.annotator)
 
     def _say_restored(self) -> None:
         """Tell the annotator once when an open restored their unsaved work."""
@@ -351,7 +375,7 @@ class ClientApp:
             )
             self.expert.on_update(self.act(lambda: None, mode=None))
             self.who = gui.add_text("Annotator", initial_value=ctl.annotator)
-            self.who.on_update(self.act(lambda: ctl.set_annotator(self.who.value), mode=None))
+            self.who.on_update(self.act(self._set_annotator, mode=None))
         new = tabs.add_tab("New")
         with new:
             self.n_task = gui.add_dropdown("Task", ("blockworld", "pathplanning"), initial_value="blockworld")
@@ -399,6 +423,8 @@ class ClientApp:
             self.b_disagree.on_click(self.act(self._next_disagreement, mode="Replay"))
             self.b_html = gui.add_button("Save replay as HTML")
             self.b_html.on_click(self.act(self._save_html, mode="Replay"))
+            self.b_png = gui.add_button("Save figure (PNG)", hint="the scene as this browser draws it")
+            self.b_png.on_click(self.act(self._save_png, mode="Replay"))
             self.r_info = gui.add_html("")
         rev = tabs.add_tab("Review")
         with rev:
@@ -892,6 +918,16 @@ class ClientApp:
         assert self.sides is not None
         data = replay_html(self.ctl.entry, self.sides, self.replayer)
         self._download(f"replay-{self.ctl.entry.id}.html", data)
+
+    def _save_png(self) -> None:
+        if not self._replay_is_current():
+            self._show_replay()
+        # Both whole paths are on screen: the figure is what the paper's Fig. 7 shows.
+        try:
+            rgba = self.client.get_render(height=720, width=1280, transport_format="png", timeout=30.0)
+        except (RuntimeError, TimeoutError) as e:
+            raise ConfigError(f"the browser did not send a picture of the scene ({e})") from None
+        self._download(f"replay-{self.ctl.entry.id}.png", png_bytes(rgba))
 
     # -- session -------------------------------------------------------------------------------
 

@@ -265,6 +265,19 @@ class AnnotationController:
             self.session.set_current(self.annotator, self.entry.id)
             self._store_draft()
 
+    def resume_as(self, name: str) -> EnvEntry:
+        """Become another annotator and resume their work: their environment, draft and filters.
+
+        Args:
+            name: The annotator name (validated).
+        """
+        with self._lock:
+            self.annotator = validate_name(name, "annotator")
+            self.filters = Filters.from_json(self.session.drafts.load(self.annotator).get("filters"))
+            where = self.session.current(self.annotator)
+            self._open(self.catalog.get(where) if where is not None and where in self.catalog else self.entry)
+            return self.entry
+
     # -- navigation ----------------------------------------------------------------------------
 
     def visible(self) -> list[EnvEntry]:

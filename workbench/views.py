@@ -7,11 +7,15 @@ from __future__ import annotations
 
 import html
 import statistics
+import struct
+import zlib
 from collections.abc import Sequence
+
+import numpy as np
 
 from workbench.sessions import Record, Session
 
-__all__ = ["records_plot_svg", "summary_html"]
+__all__ = ["png_bytes", "records_plot_svg", "summary_html"]
 
 _PALETTE = ("#2855e6", "#d93025", "#1e8e3e", "#b06000", "#7b1fa2", "#00838f", "#5d4037", "#c2185b")
 
@@ -94,4 +98,28 @@ def records_plot_svg(records: Sequence[Record], width: int = 300, height: int = 
     return (
         f'<svg id="records-plot" width="{width}" height="{height}" viewBox="0 0 {width} {height}">'
         f"{axis}{''.join(lines)}</svg><div style='font-size:0.8em'>{' · '.join(legend)}</div>"
+    )
+
+
+def png_bytes(image: np.ndarray) -> bytes:
+    """Encode an ``(H, W, 3)`` RGB or ``(H, W, 4)`` RGBA uint8 image as PNG (no imaging library).
+
+    Args:
+        image: The pixels, top row first.
+    """
+    img = np.ascontiguousarray(image, dtype=np.uint8)
+    if img.ndim != 3 or img.shape[2] not in (3, 4):
+        raise ValueError(f"expected an (H, W, 3|4) image, got shape {img.shape}")
+    h, w, c = img.shape
+    raw = np.concatenate([np.zeros((h, 1), dtype=np.uint8), img.reshape(h, w * c)], axis=1).tobytes()
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    header = struct.pack(">IIBBBBB", w, h, 8, 6 if c == 4 else 2, 0, 0, 0)
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", header)
+        + chunk(b"IDAT", zlib.compress(raw, 6))
+        + chunk(b"IEND", b"")
     )

@@ -144,3 +144,50 @@ def test_letters_arrows_and_enter_annotate_without_the_mouse(
         d = (b[0] - a[0], b[1] - a[1])
         _press(page, keys.get(d, "Space"), lambda k=k: f"step {k} " in _verdict(page), f"step {k}")
     assert tab.ctl.steps == [tuple(c) for c in plan] and "Class: safe" in _verdict(page)
+
+
+def test_a_reload_comes_back_as_the_same_annotator_with_the_work_in_progress(
+    page_and_tab: tuple[Workbench, Any, ClientApp],
+) -> None:
+    wb, page, tab = page_and_tab
+    page.evaluate(
+        "(() => { const e = Array.from(document.querySelectorAll('input')).find(e => e.value === 'kim');"
+        " e.focus(); e.select(); })()"
+    )
+    page.keyboard.type("bob")
+    _until(lambda: tab.ctl.annotator == "bob", "the tab to annotate as bob")
+    entry = tab.ctl.entry
+    first = str(suggest_plan(entry)[0])
+    _press(
+        page, f"Shift+{first}" if first.isupper() else first, lambda: "step 1" in _verdict(page), "a block"
+    )
+    page.reload()
+    page.get_by_text("Connected").first.wait_for(timeout=30_000)
+
+    def fresh() -> ClientApp | None:
+        tabs = [c for c in wb.app.clients.values() if c is not tab and c.ready]
+        return tabs[0] if tabs else None
+
+    _until(lambda: fresh() is not None, "the reloaded tab")
+    new = fresh()
+    assert new is not None
+    _until(lambda: new.ctl.annotator == "bob", "the browser to say it was bob")
+    assert new.ctl.entry.id == entry.id and new.ctl.steps == [first]
+    _until(lambda: "step 1" in _verdict(page) and page.get_by_text("Welcome back").count() > 0, "the restore")
+    assert any(t == "Draft restored" for t, _ in new.notes)
+
+
+def test_save_figure_downloads_the_replay_as_a_png(page_and_tab: tuple[Workbench, Any, ClientApp]) -> None:
+    wb, page, tab = page_and_tab
+    path = wb.app.catalog.filtered(task="pathplanning")[0]
+    with tab.lock:
+        tab.ctl.open(path.id)
+        tab.refresh()
+    page.get_by_role("tab", name="Replay", exact=True).click()
+    page.get_by_role("button", name="Step", exact=True).click()
+    _until(lambda: tab.mode == "Replay" and tab.replay_grid.ghosts, "the replay with whole paths")
+    with page.expect_download(timeout=60_000) as dl:
+        page.get_by_role("button", name="Save figure (PNG)", exact=True).click()
+    data = Path(dl.value.path()).read_bytes()
+    assert data.startswith(b"\x89PNG\r\n\x1a\n") and len(data) > 5_000
+    assert dl.value.suggested_filename == f"replay-{path.id}.png"
