@@ -22,7 +22,9 @@ trace files:
   One JSON object mapping each signal to its values at steps 0..T-1, e.g.
       {"x": [0, 1, 1, 2], "y": [0, 0, 1, 1]}
   or JSON Lines, one such object per line (blank lines are skipped). Signals the formula does
-  not use are ignored. Use - to read standard input.
+  not use are ignored. Use - to read standard input. Values are finite numbers (no NaN,
+  Infinity or 1e400); JSON Lines are checked one line at a time, each line at most 16 MiB;
+  one object over several lines is read whole, at most 16 MiB.
 
 output:
   For each trace: the verdict, robustness and reward, then every sub-constraint of the
