@@ -56,19 +56,26 @@ def display_name(path: str | Path) -> str:
     return "<stdin>" if str(path) == "-" else str(path)
 
 
-def _open(path: str | Path, error: ErrorType) -> BinaryIO | None:
-    """A binary stream for ``path``; ``None`` for a standard input that only has text (tests)."""
+def _open(path: str | Path, error: ErrorType) -> tuple[Callable[[int], bytes], BinaryIO | None]:
+    """``(readline, file to close)`` for a path, or for standard input (``-``)."""
     if str(path) == "-":
-        return getattr(sys.stdin, "buffer", None)
+        if sys.stdin is None:  # started with standard input closed
+            raise error("cannot read <stdin>: standard input is closed")
+        buffer = getattr(sys.stdin, "buffer", None)
+        if buffer is not None:
+            return buffer.readline, None
+        text = sys.stdin  # a text-only stream (tests, embedding): lines of at most `limit` characters
+        return (lambda limit: text.readline(limit).encode("utf-8", "surrogatepass")), None
     p = Path(path)
     if p.is_dir():
         raise error(f"{p} is a folder, not a file")
     try:
-        return p.open("rb")
+        f = p.open("rb")
     except FileNotFoundError:
         raise error(f"cannot read {p}: it does not exist") from None
     except OSError as e:
         raise error(f"cannot read {p}: {e.strerror or e}") from None
+    return f.readline, f
 
 
 def iter_lines(
@@ -90,17 +97,12 @@ def iter_lines(
     """
     name = display_name(path)
     at = where or (lambda n: f"{name}:{n}")
-    stream = _open(path, error)
+    readline, owned = _open(path, error)
     total = 0
     lineno = 0
-    text_stdin = sys.stdin if stream is None else None
     try:
         while True:
-            if text_stdin is not None:
-                raw = text_stdin.readline(MAX_LINE_BYTES + 1).encode("utf-8", "surrogatepass")
-            else:
-                assert stream is not None
-                raw = stream.readline(MAX_LINE_BYTES + 1)
+            raw = readline(MAX_LINE_BYTES + 1)
             if not raw:
                 return
             lineno += 1
@@ -119,8 +121,8 @@ def iter_lines(
     except OSError as e:
         raise error(f"cannot read {name}: {e.strerror or e}") from None
     finally:
-        if stream is not None and str(path) != "-":
-            stream.close()
+        if owned is not None:
+            owned.close()
 
 
 class _Refused(ValueError):

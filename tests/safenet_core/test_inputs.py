@@ -110,6 +110,12 @@ def test_a_stream_past_the_total_limit_is_refused(monkeypatch: pytest.MonkeyPatc
         list(iter_lines("-"))
 
 
+def test_a_closed_stdin_is_an_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(sys, "stdin", None)
+    with pytest.raises(ConfigError, match="standard input is closed"):
+        list(iter_lines("-"))
+
+
 def test_text_stdin_is_read_too(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(sys, "stdin", io.StringIO('{"a": 1}\n{"b": 2}\n'))
     assert list(iter_jsonl("-")) == [(1, {"a": 1}), (2, {"b": 2})]
