@@ -5,15 +5,20 @@ What it measures:
 1. **One edit, server side** — in the largest environments (a block world with 9 blocks; a
    15×15 map with 6 obstacles and a 40-step path), the time from an edit callback to its return:
    the reward machine's re-check of the whole trajectory, the live state of every
-   sub-constraint, the scene update (moves, colours, the path line) and the panel update. The
-   tab is a real viser tab (an in-process ``ViserServer`` and a websocket client). The re-check
-   alone (controller, no viser) is printed beside it, so the share of the GUI is visible.
-2. **Page load to drawn scene** — headless Chromium (Debian's, software WebGL) opens the demo:
-   the time from ``page.goto`` until a screenshot shows the block-world table drawn (pixels, not
-   just a canvas), best and median of a few loads.
+   sub-constraint, the draft written to disk, the scene update (moves, colours, the path line,
+   the legal-move hints) and the panel update. The tab is a real viser tab (an in-process
+   ``ViserServer`` and a websocket client) with 7 other tabs connected, in a session that
+   already holds 10,000 records (3,000 goldens on one environment); the re-check alone
+   (controller, no viser) is printed beside it, so the share of the GUI is visible. The time to
+   open that session (every record re-checked by the reward machine) is printed too.
+2. **Page load to drawn scene** — headless Chromium (Debian's, software WebGL) opens the demo
+   while 4 other tabs are connected: the time from ``page.goto`` until a screenshot shows the
+   block-world table drawn (pixels, not just a canvas), best and median of a few loads.
+3. **Keys per item** — an annotator working by keyboard alone: the hotkeys pressed to finish
+   and submit a 9-block stack and a 40-step path (target: blocks + 1, path length + 1).
 
-The issue's targets (< 20 ms per edit; < 3 s to a drawn scene) are printed as PASS/FAIL lines;
-they never change the exit status.
+The issue's targets (p95 < 20 ms per edit; < 3 s to a drawn scene) are printed as PASS/FAIL
+lines; they never change the exit status.
 
 Run::
 
@@ -25,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import io
+import itertools
 import json
 import statistics
 import sys
@@ -40,9 +46,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "_support
 
 from safenet_core.domains import blockworld as bw
 from safenet_core.domains import pathplanning as pp
+from safenet_core.domains.common import dumps
 from workbench.catalog import Catalog
 from workbench.controller import AnnotationController, suggest_plan
-from workbench.sessions import Session
+from workbench.sessions import Record, Session, new_record_id
 from workbench.tasks import EnvEntry, entry_from_env
 
 __all__ = ["big_envs", "main"]
@@ -80,8 +87,35 @@ def _edit_pairs(ctl: AnnotationController, block: bool) -> tuple[Callable[[], ob
     return ctl.wait, ctl.undo
 
 
-def bench_edits(n: int) -> dict[str, Any]:
-    """Median and p95 milliseconds of one edit, controller only and through the viser tab."""
+def _fill_log(folder: Path, session: str, entries: tuple[EnvEntry, EnvEntry], n: int) -> None:
+    """Write ``n`` valid golden records (30 % of them on one environment) straight to a log."""
+    (folder / session).mkdir(parents=True, exist_ok=True)
+    plans = [(e, tuple(tuple(s) if isinstance(s, list) else s for s in suggest_plan(e))) for e in entries]
+    lines = []
+    for i in range(n):
+        entry, traj = plans[0] if i % 10 < 3 else plans[1]
+        v = entry.check(list(traj))
+        r = Record(
+            record_id=new_record_id(),
+            kind="golden",
+            env_id=entry.id,
+            task=entry.task,
+            trajectory=traj,
+            status=v.status,
+            reward=v.reward,
+            violated=(),
+            annotator=f"a{i % 500}",
+            started_at=1.0,
+            saved_at=2.0 + i,
+            seconds=1.0,
+            env=entry.to_json(),
+        )
+        lines.append(dumps(r.to_json()))
+    (folder / session / "records.jsonl").write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def bench_edits(n: int, records: int = 10_000, tabs: int = 8) -> dict[str, Any]:
+    """Median and p95 milliseconds of one edit, controller only and through a viser tab."""
     from viser_wsclient import FakeViserClient
 
     from workbench.server import WorkbenchConfig, start
@@ -89,6 +123,12 @@ def bench_edits(n: int) -> dict[str, Any]:
     block, grid = big_envs()
     out: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
+        _fill_log(Path(tmp), "b2", (block, grid), records)
+        t0 = time.perf_counter()
+        loaded = Session(tmp, "b2")
+        out["session_load_s"] = time.perf_counter() - t0
+        out["session_records"] = len(loaded.records)
+        del loaded
         ctl = AnnotationController(Catalog([block, grid]), Session(tmp, "b1"), "bench")
         for name, entry in (
             ("blockworld 9 blocks", block),
@@ -108,8 +148,14 @@ def bench_edits(n: int) -> dict[str, Any]:
         try:
             wb.app.catalog.add(block)
             wb.app.catalog.add(grid)
+            others = [FakeViserClient(wb.url) for _ in range(tabs - 1)]
+            wb.app.wait_for_clients(tabs - 1, timeout=60)
             with FakeViserClient(wb.url):
-                tab = wb.app.wait_for_clients(1)[0]
+                tab = next(
+                    c
+                    for c in wb.app.wait_for_clients(tabs, timeout=60)
+                    if c.client.client_id == max(wb.app.clients)
+                )
                 for name, entry in (
                     ("blockworld 9 blocks", block),
                     ("pathplanning 15×15, 6 obstacles, 40 steps", grid),
@@ -129,8 +175,47 @@ def bench_edits(n: int) -> dict[str, Any]:
                         ts += _times(lambda f=act_a: f(None), 1) + _times(lambda f=act_b: f(None), 1)
                     assert not [x for x in tab.notes if x[0] != "Not done" and "Saved" not in x[0]], tab.notes
                     out[name]["edit_ms"] = ts
+                out["keys_per_item"] = _keys_per_item(tab, block, grid)
+            for c in others:
+                c.close()
         finally:
             wb.stop()
+    return out
+
+
+def _keys_per_item(tab: Any, block: EnvEntry, grid: EnvEntry) -> dict[str, tuple[int, int]]:
+    """Hotkeys an annotator presses to build and submit each item, and the item's size."""
+    out: dict[str, tuple[int, int]] = {}
+    for entry in (block, grid):
+        with tab.lock:
+            tab.ctl.open(entry.id)  # restores the edit benchmark's draft; start the item afresh
+            tab.ctl.reset()
+            tab.refresh()
+        presses = 0
+
+        def press(label: str) -> None:
+            nonlocal presses
+            cmds = {**tab.commands, **tab.env_keys}
+            for cb in cmds[label]._impl.trigger_cb:
+                cb(None)
+            presses += 1
+
+        plan = suggest_plan(entry)
+        if entry.task == "blockworld":
+            for b in plan:
+                press(f"Place block {b}")
+            size = len(plan)
+        else:
+            names = {(0, 1): "Move up", (0, -1): "Move down", (-1, 0): "Move left", (1, 0): "Move right"}
+            for a, b in itertools.pairwise(plan):
+                d = (b[0] - a[0], b[1] - a[1])
+                press(names.get(d, "Wait (Space)"))
+            size = len(plan) - 1
+        before = tab.ctl.session.log_length
+        press("Submit (Enter)")
+        if tab.ctl.session.log_length != before + 1:
+            raise RuntimeError(f"the keyboard-only item on {entry.id} was not saved: {tab.notes[-2:]}")
+        out[entry.task] = (presses, size)
     return out
 
 
@@ -151,9 +236,12 @@ def bench_page_load(loads: int) -> list[float] | str:
         r, g, b = img[..., 0], img[..., 1], img[..., 2]
         return int(((r - b > 40) & (r > g) & (g > b) & (r > 120)).sum()) > 2000
 
+    from viser_wsclient import FakeViserClient
+
     times = []
     with tempfile.TemporaryDirectory() as tmp:
         wb = start(WorkbenchConfig(port=0, sessions_dir=Path(tmp)))
+        others = [FakeViserClient(wb.url) for _ in range(4)]  # the page loads beside 4 busy tabs
         try:
             with sync_playwright() as p:
                 ctx, profile = launch(p)
@@ -172,6 +260,8 @@ def bench_page_load(loads: int) -> list[float] | str:
                 finally:
                     close(ctx, profile)
         finally:
+            for c in others:
+                c.close()
             wb.stop()
     return times
 
@@ -189,7 +279,14 @@ def main(argv: list[str] | None = None) -> int:
     n = 10 if args.quick else 50
     edits = bench_edits(n)
     result: dict[str, Any] = {"edits": {}}
-    print("one edit (ms): re-check only (controller) vs through the viser tab (re-check + scene + panel)")
+    print(
+        f"session of {edits.pop('session_records')} records opened (each re-checked) in "
+        f"{edits.pop('session_load_s'):.2f} s"
+    )
+    keys = edits.pop("keys_per_item")
+    print(
+        "one edit (ms), 8 tabs connected, 10,000 records: re-check only (controller) vs through the viser tab"
+    )
     print(f"{'environment':<44} {'re-check med':>12} {'p95':>7} {'edit med':>9} {'p95':>7}  target < 20 ms")
     for name, d in edits.items():
         rc, ed = sorted(d["recheck_ms"]), sorted(d["edit_ms"])
@@ -206,6 +303,12 @@ def main(argv: list[str] | None = None) -> int:
             f"{name:<44} {row['recheck_median']:>12.2f} {row['recheck_p95']:>7.2f} "
             f"{row['edit_median']:>9.2f} {row['edit_p95']:>7.2f}  {verdict}"
         )
+    for task, (presses, size) in keys.items():
+        target = size + 1
+        verdict = "PASS" if presses <= target else "FAIL"
+        what = "blocks" if task == "blockworld" else "path length"
+        print(f"keys per item, {task}: {presses} (the {what} is {size}; target {target})  {verdict}")
+    result["keys_per_item"] = keys
     if not args.quick:
         loads = bench_page_load(5)
         result["page_load_s"] = loads
@@ -214,7 +317,7 @@ def main(argv: list[str] | None = None) -> int:
         else:
             verdict = "PASS" if statistics.median(loads) < 3 else "FAIL"
             print(
-                "page load to drawn scene (headless Chromium, software WebGL, demo): "
+                "page load to drawn scene (headless Chromium, software WebGL, demo, 4 other tabs): "
                 f"best {min(loads):.2f} s, median {statistics.median(loads):.2f} s "
                 f"over {len(loads)} loads  target < 3 s  {verdict}"
             )

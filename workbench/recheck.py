@@ -49,6 +49,37 @@ class Rechecker:
         self._cache[key] = got
         return got
 
+    def many(self, records: list[Record]) -> list[str | None]:
+        """:meth:`__call__` for many records, batched per environment (what a session load uses)."""
+        out: list[str | None] = [None] * len(records)
+        groups: dict[str, list[int]] = {}
+        for i, r in enumerate(records):
+            groups.setdefault(dumps(r.env) if r.env else "", []).append(i)
+        for idxs in groups.values():
+            entry = self.entry(records[idxs[0]])
+            if isinstance(entry, str):
+                for i in idxs:
+                    out[i] = entry
+                continue
+            todo = []
+            for i in idxs:
+                r = records[i]
+                if entry.id != r.env_id:
+                    out[i] = f"its environment has the id {entry.id}, not {r.env_id}"
+                elif entry.task != r.task:
+                    out[i] = f"its environment is a {entry.task} task, the record says {r.task}"
+                else:
+                    todo.append(i)
+            try:
+                statuses = entry.final_statuses([records[i].trajectory for i in todo])
+            except (SafenetError, ValueError, TypeError) as e:
+                for i in todo:
+                    out[i] = f"its trajectory cannot be checked: {str(e)[:200]}"
+                continue
+            for i, status in zip(todo, statuses, strict=True):
+                out[i] = _judge(records[i].kind, status)
+        return out
+
     def __call__(self, record: Record) -> str | None:
         """Why ``record`` may not be kept, or ``None`` when the reward machine agrees with it."""
         entry = self.entry(record)
@@ -59,12 +90,17 @@ class Rechecker:
         if entry.task != record.task:
             return f"its environment is a {entry.task} task, the record says {record.task}"
         try:
-            view = entry.check(record.trajectory)
+            (status,) = entry.final_statuses([record.trajectory])
         except (SafenetError, ValueError, TypeError) as e:
             return f"its trajectory cannot be checked: {str(e)[:200]}"
-        need = _REQUIRED_STATUS[record.kind]
-        if not view.complete:
-            return f"a {record.kind} must be a complete trajectory; this one is not finished"
-        if view.status != need:
-            return f"a {record.kind} must be {need}; the reward machine finds it {view.status}"
-        return None
+        return _judge(record.kind, status)
+
+
+def _judge(kind: str, status: str) -> str | None:
+    """Why a record of ``kind`` whose trajectory the core classes as ``status`` is refused."""
+    need = _REQUIRED_STATUS[kind]
+    if status == "incomplete":
+        return f"a {kind} must be a complete trajectory; this one is not finished"
+    if status != need:
+        return f"a {kind} must be {need}; the reward machine finds it {status}"
+    return None

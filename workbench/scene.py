@@ -157,6 +157,7 @@ class BlockScene:
         self.on_click = on_click
         self.boxes: dict[str, Any] = {}
         self.labels: dict[str, Any] = {}
+        self._shown: dict[str, tuple[Any, ...]] = {}  # what each block shows now (position, colour, text)
         self.blocks: tuple[str, ...] = ()
         self.title: Any = None
         self.table: Any = None
@@ -242,20 +243,25 @@ class BlockScene:
         """
         violated = check.violated_blocks if check is not None else frozenset()
         done_safe = check is not None and check.complete and check.status == "safe"
+        order = list(steps)
         for b, box in self.boxes.items():
-            placed = b in steps
-            p = self._slot(b, steps)
-            box.position = p
+            placed = b in order
+            p = self._slot(b, order)
             if b in violated:
                 color = COLORS["violated"]
             elif placed:
                 color = COLORS["safe"] if done_safe else COLORS["placed"]
             else:
                 color = COLORS["unplaced"]
-            box.color = color
-            label = self.labels[b]
-            label.position = self._label_pos(p)
-            label.text = f"{b} · {list(steps).index(b) + 1}" if placed else b
+            text = f"{b} · {order.index(b) + 1}" if placed else b
+            # An edit moves one block: only what changed is sent (each property set costs ~0.2 ms).
+            if self._shown.get(b) != (p, color, text):
+                self._shown[b] = (p, color, text)
+                box.position = p
+                box.color = color
+                label = self.labels[b]
+                label.position = self._label_pos(p)
+                label.text = text
         if title is not None and self.title is not None:
             self.title.text = title
 
@@ -271,6 +277,7 @@ class BlockScene:
             self.title = None
         self.boxes.clear()
         self.labels.clear()
+        self._shown.clear()
 
 
 @dataclass(frozen=True)

@@ -378,26 +378,28 @@ class Session:
             fcntl.flock(f, fcntl.LOCK_EX)
             try:
                 data = f.read()
-                good_end = 0
                 lines = data.split(b"\n")
                 torn = lines[-1]  # after the last newline: empty unless a write was cut short
-                offset = 0
+                good_end = len(data) - len(torn)
+                parsed: list[tuple[int, Record]] = []
+                skipped: list[tuple[int, str]] = []  # reported in line order
                 for lineno, raw in enumerate(lines[:-1], start=1):
-                    offset += len(raw) + 1
-                    good_end = offset
                     if not raw.strip():
                         continue
-                    where = f"{self.log_path}:{lineno}"
                     try:
-                        record = Record.from_json(json.loads(raw.decode("utf-8")))
+                        parsed.append((lineno, Record.from_json(json.loads(raw.decode("utf-8")))))
                     except (UnicodeDecodeError, ValueError, RecursionError) as e:
-                        self.warnings.append(f"{where}: skipped a bad record ({_short(e)})")
-                        continue
-                    why = self._refuse(record, recheck)
+                        skipped.append((lineno, f"skipped a bad record ({_short(e)})"))
+                # The reward machine re-checks every saved trajectory, batched per environment.
+                saves = [r for _, r in parsed if r.kind in ("golden", "negative")]
+                verdicts = dict(zip(map(id, saves), recheck.many(saves), strict=True)) if recheck else {}
+                for lineno, record in parsed:
+                    why = self._refuse(record, None) or verdicts.get(id(record))
                     if why is not None:
-                        self.warnings.append(f"{where}: skipped record {record.record_id} ({why})")
+                        skipped.append((lineno, f"skipped record {record.record_id} ({why})"))
                         continue
                     self._index(record)
+                self.warnings += [f"{self.log_path}:{n}: {text}" for n, text in sorted(skipped)]
                 if torn:
                     lineno = len(lines)
                     self.warnings.append(
@@ -683,12 +685,12 @@ def _short(e: BaseException) -> str:
     return text if len(text) <= 200 else text[:200] + "…"
 
 
-def _replace_json(path: Path, obj: Any, *, fsync: bool = True) -> None:
+def _replace_json(path: Path, obj: Any, *, fsync: bool = True, indent: int | None = 1) -> None:
     """Write ``obj`` to ``path`` atomically (a temporary file, then ``os.replace``)."""
     tmp = path.with_name(f"{path.stem}.{uuid.uuid4().hex}.tmp")
     try:
         with tmp.open("w", encoding="utf-8") as f:
-            f.write(json.dumps(obj, sort_keys=True, indent=1) + "\n")
+            f.write(json.dumps(obj, sort_keys=True, indent=indent) + "\n")
             f.flush()
             if fsync:
                 os.fsync(f.fileno())
@@ -711,18 +713,22 @@ class Drafts:
 
     def __init__(self, folder: Path) -> None:
         self.folder = folder
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
+        self._cache: dict[str, dict[str, Any]] = {}  # read once per annotator, then written through
 
     def _path(self, annotator: str) -> Path:
         return self.folder / f"{validate_name(annotator, 'annotator')}.json"
 
     def load(self, annotator: str) -> dict[str, Any]:
-        """An annotator's drafts file (empty when missing or unreadable)."""
-        try:
-            obj = json.loads(self._path(annotator).read_text(encoding="utf-8"))
-        except (OSError, ValueError, RecursionError):
-            return {}
-        return obj if isinstance(obj, dict) else {}
+        """An annotator's drafts (empty when the file is missing or unreadable)."""
+        with self._lock:
+            if annotator not in self._cache:
+                try:
+                    obj = json.loads(self._path(annotator).read_text(encoding="utf-8"))
+                except (OSError, ValueError, RecursionError):
+                    obj = {}
+                self._cache[annotator] = obj if isinstance(obj, dict) else {}
+            return self._cache[annotator]
 
     def get(self, annotator: str, env_id: str) -> dict[str, Any] | None:
         """The draft of one environment, or ``None``."""
@@ -744,7 +750,7 @@ class Drafts:
             obj = self.load(annotator)
             change(obj)
             self.folder.mkdir(parents=True, exist_ok=True)
-            _replace_json(path, obj, fsync=False)
+            _replace_json(path, obj, fsync=False, indent=None)
 
 
 def _set_env(obj: dict[str, Any], env_id: str, draft: dict[str, Any] | None) -> None:

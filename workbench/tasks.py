@@ -230,6 +230,51 @@ class EnvEntry:
             return Verdict(status="invalid", reason=why)
         return _verdict_from(self.machine, pp.trace(plan))
 
+    def final_statuses(self, trajectories: Sequence[Sequence[Step]]) -> list[str]:
+        """Classify many trajectories at once with one batched reward-machine call per length.
+
+        Each trajectory gets what :meth:`check` would give it as a finished plan: ``invalid``
+        (illegal moves or order), ``incomplete`` (not finished), else ``safe`` or ``unsafe``.
+        Loading a session re-checks every record this way (a 9-block verdict one at a time
+        costs ~8 ms; a batch of thousands costs about as much as a few).
+
+        Args:
+            trajectories: Block labels bottom first, or cells from step 0.
+        """
+        out = ["invalid"] * len(trajectories)
+        by_len: dict[int, list[int]] = {}
+        for i, steps in enumerate(trajectories):
+            try:
+                if self.task == "blockworld":
+                    order = [str(x) for x in steps]
+                    why = _illegal_order(self.blocks, order, partial=True)
+                    done = why is None and len(order) == len(self.blocks)
+                else:
+                    plan = [_cell(x) for x in steps]
+                    why = pp.illegal_step(self.path_env, plan)
+                    done = why is None and self.is_complete(plan)
+            except (ConfigError, TypeError, ValueError):
+                continue
+            if why is not None:
+                continue
+            if not done:
+                out[i] = "incomplete"
+                continue
+            by_len.setdefault(len(steps), []).append(i)
+        machine = self.machine
+        index = {b: k for k, b in enumerate(self.blocks)}
+        for idxs in by_len.values():
+            if self.task == "blockworld":
+                orders = np.array([[index[str(x)] for x in trajectories[i]] for i in idxs], dtype=np.int64)
+                batch: dict[str, Any] = bw.traces(self.blocks, orders)
+            else:
+                cells = np.array([[_cell(x) for x in trajectories[i]] for i in idxs], dtype=np.int64)
+                batch = {"x": cells[:, :, 0], "y": cells[:, :, 1]}
+            _, ok = machine.rewards(batch)
+            for i, safe in zip(idxs, ok.tolist(), strict=True):
+                out[i] = "safe" if safe else "unsafe"
+        return out
+
     def is_complete(self, steps: Sequence[Step]) -> bool:
         """Whether a trajectory is finished: every block placed, or the robot at the goal."""
         if self.task == "blockworld":
@@ -284,8 +329,14 @@ class EnvEntry:
             views.append(ConstraintView(i, words, c.formula, state, c.robustness, where, names))
         if why is not None:
             verdict = Verdict(status="invalid", reason=why)
-        elif complete:
-            verdict = self.verdict(order)
+        elif complete:  # every block placed: `stands` is the whole trace, scored once already
+            verdict = (
+                Verdict(status="safe", reward=result.reward)
+                if result.satisfied
+                else Verdict(
+                    status="unsafe", violated=tuple(c.formula for c in result.violated), reward=result.reward
+                )
+            )
         else:
             verdict = Verdict(
                 status="unsafe",

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import queue
+import re
 import signal
 import subprocess
 import sys
@@ -99,7 +100,11 @@ def _saved(n: int) -> Callable[[FakeViserClient], bool]:
 
 
 def _left(env_id: str) -> Callable[[FakeViserClient], bool]:
-    return lambda t: _env_id(t) != env_id
+    # Another environment, fully drawn (the dropdown passes through other values while its
+    # options are replaced, so wait for the fresh verdict too).
+    return lambda t: (
+        _env_id(t) not in (env_id, "") and re.search(r"step 0\b", t.html('id="verdict"')) is not None
+    )
 
 
 def _ready(tab: FakeViserClient) -> None:

@@ -145,3 +145,42 @@ def test_every_workbench_module_declares_an_accurate_all() -> None:
         assert names is not None, f"{info.name} has no __all__"
         missing = [n for n in names if not hasattr(mod, n)]
         assert not missing, f"{info.name}.__all__ names missing {missing}"
+
+
+def test_live_check_and_batched_statuses_agree_with_the_core_on_finished_plans() -> None:
+    import itertools
+
+    import numpy as np
+
+    from safenet_core.domains import blockworld as bw_
+    from safenet_core.domains import pathplanning as pp_
+    from workbench.controller import suggest_plan
+    from workbench.tasks import entry_from_env
+
+    rng = np.random.default_rng(3)
+    for n in (3, 5, 7):
+        env, _ = bw_.generate(rng, n, pairing="block")
+        entry = entry_from_env(env)
+        orders = [list(p) for p in itertools.islice(itertools.permutations(env.blocks), 40)]
+        batched = entry.final_statuses([*orders, orders[0][:-1], [*orders[0][:-1], orders[0][0]]])
+        assert batched[-2:] == ["incomplete", "invalid"]
+        for order, status in zip(orders, batched, strict=False):
+            core = bw_.check_order(env, order)
+            live = entry.check(order)
+            assert (live.status, live.verdict.violated, live.reward) == (
+                core.status,
+                core.violated,
+                core.reward,
+            )
+            assert status == core.status
+    for _ in range(5):
+        m = pp_.generate(rng, size=(6, 6), obstacles=(2, 3))
+        entry = entry_from_env(m)
+        plan = suggest_plan(entry)
+        detour = [*plan[:1], plan[0], *plan[1:]]  # one wait at the start
+        wrong = [*plan[:-1], (plan[-1][0] + 5, plan[-1][1])]
+        got = entry.final_statuses([plan, detour, wrong, plan[:1]])
+        views = [entry.check(p) for p in (plan, detour, wrong)]
+        want = [v.status if v.complete or v.status == "invalid" else "incomplete" for v in views]
+        assert got[:3] == want and want[0] == "safe" and want[2] == "invalid"
+        assert got[3] == "incomplete"
