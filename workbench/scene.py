@@ -254,13 +254,16 @@ class BlockScene:
             else:
                 color = COLORS["unplaced"]
             text = f"{b} · {order.index(b) + 1}" if placed else b
-            # An edit moves one block: only what changed is sent (each property set costs ~0.2 ms).
-            if self._shown.get(b) != (p, color, text):
-                self._shown[b] = (p, color, text)
+            # An edit moves one block: only what changed is sent (a position set costs ~0.2 ms).
+            was = self._shown.get(b, (None, None, None))
+            self._shown[b] = (p, color, text)
+            label = self.labels[b]
+            if was[0] != p:
                 box.position = p
-                box.color = color
-                label = self.labels[b]
                 label.position = self._label_pos(p)
+            if was[1] != color:
+                box.color = color
+            if was[2] != text:
                 label.text = text
         if title is not None and self.title is not None:
             self.title.text = title
