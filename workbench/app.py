@@ -77,8 +77,8 @@ def _fmt(x: float | None) -> str:
     return f"{x:.2f}"
 
 
-def _env_label(entry: EnvEntry, done: set[str]) -> str:
-    mark = "✓ " if entry.id in done else ""
+def _env_label(entry: EnvEntry, done: set[str], flagged: frozenset[str] | set[str] = frozenset()) -> str:
+    mark = ("✓ " if entry.id in done else "") + ("⚑ " if entry.id in flagged else "")
     what = (
         f"{len(entry.blocks)} blocks"
         if entry.task == "blockworld"
@@ -363,6 +363,10 @@ class ClientApp:
                     "Its worst plans first", initial_value=False, hint="invalid, then unsafe, then safe"
                 )
                 self.c_worst.on_update(self.act(self._apply_filters))
+            with gui.add_folder("Flag this environment", expand_by_default=False):
+                self.fl_note = gui.add_text("Comment", initial_value="", hint="what is wrong or unclear here")
+                self.b_flag = gui.add_button("Flag with comment")
+                self.b_flag.on_click(self.act(self._flag))
             self.b_retract = gui.add_button("Retract my record here", hint="withdraw your saved record")
             self.b_retract.on_click(
                 self.act(lambda: ctl.retract("retracted in the workbench"), done="Retracted")
@@ -511,6 +515,16 @@ class ClientApp:
         what = f"{source}'s plan is {side.verdict.status}" + (f" ({side.note})" if side.note else "")
         self.notify("Model plan loaded", f"{what}; edit it into a safe golden", error=False)
 
+    def _flag(self) -> None:
+        entry = self.ctl.entry
+        self.app.session.flag(
+            entry.id, entry.task, self.ctl.annotator, str(self.fl_note.value), entry.to_json()
+        )
+        with self._quiet():
+            self.fl_note.value = ""
+        self.notify("Flagged", f"{entry.id}: the comment is in the log for reviewers", error=False)
+        self._draw_env(entry)  # the title lists the flags
+
     def _review_next(self) -> None:
         record = self.ctl.review_next()
         self.rv_info.content = self._review_html(record)
@@ -589,7 +603,7 @@ class ClientApp:
             if entry.task == "blockworld":
                 self.block_scene.update(ctl.steps, v)
             else:
-                self.grid_scene.update({"robot": ctl.steps}, ctl.t)
+                self.grid_scene.update({"robot": ctl.steps}, ctl.t, hit=v.violated_cells)
                 here = ctl.steps[-1]
                 done = v.complete or len(ctl.steps) > entry.max_steps
                 self.grid_scene.show_moves(None if done or not isinstance(here, tuple) else here)
@@ -686,7 +700,7 @@ class ClientApp:
             f'<div id="env-title"><b>{_e(entry.task)}</b> · {_e(entry.level)} · '
             f"<code>{_e(entry.id)}</code></div>"
             f'<details style="font-size:0.85em"><summary>STL specification ({n} sub-constraints)</summary>'
-            f"{_e(entry.spec)}</details>{self._guide_html(entry)}"
+            f"{_e(entry.spec)}</details>{self._flags_html(entry)}{self._guide_html(entry)}"
         )
         self._sync_sources(entry)
 
@@ -725,6 +739,13 @@ class ClientApp:
             )
         return '<table id="rules" style="font-size:0.85em;width:100%">' + "".join(rows) + "</table>"
 
+    def _flags_html(self, entry: EnvEntry) -> str:
+        flags = self.app.session.flags(entry.id)
+        if not flags:
+            return ""
+        items = "".join(f"<li><b>{_e(f.annotator)}</b>: {_e(f.note)}</li>" for f in flags[-5:])
+        return f'<div id="flags" style="font-size:0.85em;color:#b06000">⚑ flagged:<ul>{items}</ul></div>'
+
     def _guide_html(self, entry: EnvEntry) -> str:
         """Short instructions and the colour legend for the open task."""
         if entry.task == "blockworld":
@@ -748,9 +769,10 @@ class ClientApp:
         parts = [f"{_e(task)}: {a} / {n}" for task, (a, n) in sorted(self.ctl.progress().items())]
         agree = self.app.session.agreement(self.ctl.entry.id)
         line = ""
-        if agree.pairs:
+        if agree.verdict_pairs:
             line = (
-                f"<br>agreement here: {agree.identical}/{agree.pairs} pairs identical "
+                f"<br>agreement here: {agree.verdict_agree}/{agree.verdict_pairs} annotator pairs agree on "
+                f"the verdict; {agree.identical}/{agree.pairs} golden pairs identical "
                 f"({_e(', '.join(agree.annotators))})"
             )
         elif agree.records:
@@ -769,11 +791,12 @@ class ClientApp:
 
     def _sync_env_list(self) -> None:
         done = self.app.session.annotated()
+        flagged = self.app.session.flagged()
         shown = self.ctl.visible() or [self.ctl.entry]
         if self.ctl.entry not in shown:
             shown = [self.ctl.entry, *shown]
-        options = tuple(_env_label(e, done) for e in shown)
-        current = _env_label(self.ctl.entry, done)
+        options = tuple(_env_label(e, done, flagged) for e in shown)
+        current = _env_label(self.ctl.entry, done, flagged)
         with self._quiet():
             if tuple(self.env_list.options) != options:
                 self.env_list.options = options

@@ -325,6 +325,8 @@ class GridScene:
         self.info: Any = None
         self.cells: Any = None
         self.obstacles: frozenset[tuple[int, int]] = frozenset()
+        self.obstacle_boxes: dict[tuple[int, int], Any] = {}
+        self._hit: frozenset[tuple[int, int]] = frozenset()  # obstacles drawn red now
         self.hints: list[Any] = []  # the legal next cells (annotation only)
         self.ghosts: list[Any] = []  # whole paths with step labels (replay only)
 
@@ -359,17 +361,19 @@ class GridScene:
         if self.on_click is not None:
             self.cells.on_click(self._cell_clicked)
         self.handles.append(self.cells)
+        self.obstacle_boxes = {}
+        self._hit = frozenset()
         for i, (ox, oy) in enumerate(env.obstacles):
-            self.handles.append(
-                self.scene.add_box(
-                    f"{self.root}/obstacles/{i}",
-                    color=COLORS["obstacle"],
-                    dimensions=(0.9, 0.9, 0.7),
-                    position=(ox, oy, 0.35),
-                    cast_shadow=False,
-                    receive_shadow=False,
-                )
+            box = self.scene.add_box(
+                f"{self.root}/obstacles/{i}",
+                color=COLORS["obstacle"],
+                dimensions=(0.9, 0.9, 0.7),
+                position=(ox, oy, 0.35),
+                cast_shadow=False,
+                receive_shadow=False,
             )
+            self.obstacle_boxes[(int(ox), int(oy))] = box
+            self.handles.append(box)
         sx, sy = env.start
         self.handles.append(
             self.scene.add_cylinder(
@@ -447,14 +451,28 @@ class GridScene:
         # Instances are laid out x-major (meshgrid with indexing="ij").
         self.on_click((int(i) // self.height, int(i) % self.height))
 
-    def update(self, paths: dict[str, Sequence[Step]], t: int, *, note: str = "") -> None:
+    def update(
+        self,
+        paths: dict[str, Sequence[Step]],
+        t: int,
+        *,
+        note: str = "",
+        hit: frozenset[tuple[int, int]] = frozenset(),
+    ) -> None:
         """Move each robot to the end of its path, draw the paths, show the step and window.
 
         Args:
             paths: Robot name to its cells ``s_0..s_t``.
             t: The current step (shown, and compared with the goal window).
             note: Extra text for the info label.
+            hit: Obstacles a violated rule names (drawn red).
         """
+        if hit != self._hit:
+            for cell in hit ^ self._hit:
+                box = self.obstacle_boxes.get(cell)
+                if box is not None:
+                    box.color = COLORS["violated"] if cell in hit else COLORS["obstacle"]
+            self._hit = hit
         for name, cells in paths.items():
             style = self.styles[name]
             pts = [(float(c[0]), float(c[1])) for c in cells if not isinstance(c, str)] or [(0.0, 0.0)]

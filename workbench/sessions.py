@@ -56,9 +56,9 @@ __all__ = [
 
 LOG_NAME = "records.jsonl"
 META_NAME = "session.json"
-RecordKind = Literal["golden", "negative", "retraction", "review"]
+RecordKind = Literal["golden", "negative", "retraction", "review", "flag"]
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
-_KINDS = ("golden", "negative", "retraction", "review")
+_KINDS = ("golden", "negative", "retraction", "review", "flag")
 _DECISIONS = ("accept", "reject")
 # Coordinates beyond this are no map of ours (and keep numbers far from float/int limits).
 _MAX_COORD = 10**6
@@ -92,7 +92,8 @@ class Record:
         record_id: A unique id.
         kind: ``golden`` (complete and safe), ``negative`` (a labelled unsafe one for DPO),
             ``retraction`` (withdraws the record :attr:`retracts` names; append-only log) or
-            ``review`` (a reviewer's :attr:`decision` on the record :attr:`retracts` names).
+            ``review`` (a reviewer's :attr:`decision` on the record :attr:`retracts` names) or
+            ``flag`` (an annotator's comment on the environment itself, in :attr:`note`).
         env_id: The environment id.
         task: ``blockworld`` or ``pathplanning``.
         trajectory: Block labels bottom first, or cells ``[x, y]`` from step 0 (empty for a
@@ -270,6 +271,8 @@ class Agreement:
         records: How many golden records it has.
         identical: Pairs of records (from different annotators) with the same trajectory.
         pairs: Pairs of records from different annotators.
+        verdict_pairs: Pairs of annotators who saved anything (golden or negative) here.
+        verdict_agree: Those pairs whose verdicts agree (see :attr:`verdict_rate`).
     """
 
     env_id: str
@@ -278,10 +281,22 @@ class Agreement:
     identical: int
     pairs: int
 
+    verdict_pairs: int = 0
+    verdict_agree: int = 0
+
     @property
     def rate(self) -> float | None:
         """The share of identical pairs; ``None`` without two annotators."""
         return self.identical / self.pairs if self.pairs else None
+
+    @property
+    def verdict_rate(self) -> float | None:
+        """The share of annotator pairs with the same verdict on the environment.
+
+        An annotator's verdict is *safe* when they saved a golden here (any safe path: two
+        different safe paths agree), else *unsafe* when they saved only negatives.
+        """
+        return self.verdict_agree / self.verdict_pairs if self.verdict_pairs else None
 
 
 class _Tally:
@@ -356,6 +371,8 @@ class Session:
         self._keys: dict[tuple[Any, ...], str] = {}  # Record.key -> record_id of the active one
         self._tally: dict[str, _Tally] = {}
         self._reviews: dict[str, Record] = {}  # record_id -> its latest review
+        self._saves: dict[str, dict[str, list[int]]] = {}  # env -> annotator -> [goldens, negatives]
+        self._flags: dict[str, list[Record]] = {}  # env -> its flags
         self._listeners: list[Any] = []
         self.drafts = Drafts(self.dir / "drafts")
         self._recover()
@@ -435,16 +452,28 @@ class Session:
         if record.kind == "review":
             self._reviews[record.retracts or ""] = record
             return
+        if record.kind == "flag":
+            self._flags.setdefault(record.env_id, []).append(record)
+            return
         if record.kind == "retraction":
             target = self._active.pop(record.retracts or "")
             self._keys.pop(target.key, None)
             if target.kind == "golden":
                 self._tally[target.env_id].add(target, -1)
+            self._count_save(target, -1)
             return
         self._active[record.record_id] = record
         self._keys.setdefault(record.key, record.record_id)
         if record.kind == "golden":
             self._tally.setdefault(record.env_id, _Tally()).add(record, +1)
+        self._count_save(record, +1)
+
+    def _count_save(self, record: Record, sign: int) -> None:
+        per = self._saves.setdefault(record.env_id, {})
+        counts = per.setdefault(record.annotator, [0, 0])
+        counts[0 if record.kind == "golden" else 1] += sign
+        if counts == [0, 0]:
+            del per[record.annotator]
 
     @property
     def records(self) -> list[Record]:
@@ -570,7 +599,59 @@ class Session:
         """
         with self._lock:
             tally = self._tally.get(env_id)
-            return tally.agreement(env_id) if tally is not None else Agreement(env_id, (), 0, 0, 0)
+            got = tally.agreement(env_id) if tally is not None else Agreement(env_id, (), 0, 0, 0)
+            verdicts = [g > 0 for g, _ in self._saves.get(env_id, {}).values()]
+        safe = sum(verdicts)
+        n = len(verdicts)
+        agree = safe * (safe - 1) // 2 + (n - safe) * (n - safe - 1) // 2
+        return Agreement(
+            got.env_id, got.annotators, got.records, got.identical, got.pairs, n * (n - 1) // 2, agree
+        )
+
+    def flag(self, env_id: str, task: str, annotator: str, note: str, env: dict[str, Any]) -> Record:
+        """Flag an environment with a comment (ambiguous, broken, worth a second look).
+
+        Args:
+            env_id: The environment.
+            task: Its task.
+            annotator: Who flags it.
+            note: The comment (required).
+            env: The environment's JSON.
+
+        Raises:
+            ConfigError: No comment.
+        """
+        if not note.strip():
+            raise ConfigError("say why the environment is flagged (the comment is what a reviewer reads)")
+        now = time.time()
+        return self.append(
+            Record(
+                record_id=new_record_id(),
+                kind="flag",
+                env_id=env_id,
+                task=task,
+                trajectory=(),
+                status="flagged",
+                reward=None,
+                violated=(),
+                annotator=validate_name(annotator, "annotator"),
+                started_at=now,
+                saved_at=now,
+                seconds=0.0,
+                env=env,
+                note=note.strip(),
+            )
+        )
+
+    def flags(self, env_id: str) -> list[Record]:
+        """The flags raised on an environment, oldest first."""
+        with self._lock:
+            return list(self._flags.get(env_id, ()))
+
+    def flagged(self) -> set[str]:
+        """Ids of environments with a flag."""
+        with self._lock:
+            return set(self._flags)
 
     # -- writing ------------------------------------------------------------------------------
 

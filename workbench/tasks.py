@@ -74,6 +74,7 @@ class ConstraintView:
         robustness: The core's robustness on the trajectory so far (``None`` when not computed).
         where: Where it fails or holds (``"fails at step 3"``), or ``""``.
         blocks: Block labels the rule names (block world), for highlighting.
+        cells: Obstacle cells the rule keeps the robot off (path planning), for highlighting.
     """
 
     index: int
@@ -83,6 +84,7 @@ class ConstraintView:
     robustness: float | None
     where: str
     blocks: tuple[str, ...] = ()
+    cells: tuple[tuple[int, int], ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,6 +111,11 @@ class LiveCheck:
     def violated_blocks(self) -> frozenset[str]:
         """Blocks named by a violated sub-constraint (highlighted in the scene)."""
         return frozenset(b for c in self.constraints if c.state == "violated" for b in c.blocks)
+
+    @property
+    def violated_cells(self) -> frozenset[tuple[int, int]]:
+        """Obstacles named by a violated sub-constraint (highlighted on the map)."""
+        return frozenset(x for c in self.constraints if c.state == "violated" for x in c.cells)
 
     @property
     def counts(self) -> dict[str, int]:
@@ -370,11 +377,19 @@ class EnvEntry:
         env = self.path_env
         why = pp.illegal_step(env, plan)
         complete = why is None and self.is_complete(plan)
-        verdict = self.verdict(plan)
         machine = self.machine
         views = []
+        if why is not None:
+            verdict = Verdict(status="invalid", reason=why)
         if plan and why is None:
             result = machine.score(pp.trace(plan))
+            verdict = (  # the core's check_plan on the same trace, scored once
+                Verdict(status="safe", reward=result.reward)
+                if result.satisfied
+                else Verdict(
+                    status="unsafe", violated=tuple(c.formula for c in result.violated), reward=result.reward
+                )
+            )
             t = len(plan) - 1
             here = plan[-1]
             for i, c in enumerate(result.constraints):
@@ -388,6 +403,7 @@ class EnvEntry:
                         state,
                         c.robustness,
                         _where(c, state, formula),
+                        cells=_obstacle_cell(formula),
                     )
                 )
         else:
@@ -499,6 +515,23 @@ def _path_words(formula: Formula, env: pp.PathEnv) -> str:
         case Always(arg=And(), interval=iv) if formula == pp.spec_constraints(env)[0]:
             return f"stay on the {env.width}×{env.height} map until step {iv.hi}"
     return to_text(formula)
+
+
+def _obstacle_cell(formula: Formula) -> tuple[tuple[int, int], ...]:
+    """The cell of a "keep off this obstacle" rule (``G ¬(x = a ∧ y = b)``), or none."""
+    match formula:
+        case Always(
+            arg=Not(
+                arg=And(
+                    args=(
+                        Compare(op=CmpOp.EQ, left=Var(name="x"), right=Const(value=ox)),
+                        Compare(op=CmpOp.EQ, left=Var(name="y"), right=Const(value=oy)),
+                    )
+                )
+            )
+        ):
+            return ((int(ox), int(oy)),)
+    return ()
 
 
 def _at_goal(env: pp.PathEnv) -> Formula:

@@ -115,12 +115,13 @@ def run_list(args: argparse.Namespace) -> int:
         golden = sum(r.kind == "golden" for r in active)
         log = s.log
         retracted = sum(r.kind == "retraction" for r in log)
+        flags = sum(r.kind == "flag" for r in log)
         reviews = [s.review_of(r.record_id) for r in active]
         accepted = sum(v is not None and v.decision == "accept" for v in reviews)
         rejected = sum(v is not None and v.decision == "reject" for v in reviews)
         print(
             f"{s.name}: {len(active)} records ({golden} golden, {len(active) - golden} negative; "
-            f"{retracted} retracted; reviews: {accepted} accepted, {rejected} rejected)"
+            f"{retracted} retracted; reviews: {accepted} accepted, {rejected} rejected; {flags} flags)"
         )
         for w in s.warnings:
             print(f"  warning: {w}")

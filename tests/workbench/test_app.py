@@ -442,3 +442,25 @@ def test_maps_show_legal_moves_plain_rules_and_the_whole_replayed_paths(tab: Cli
     assert abs(cam.position[0] - cam.look_at[0]) < 1e-6 and cam.position[2] > 5 * abs(
         cam.position[1] - cam.look_at[1]
     )
+
+
+def test_a_hit_obstacle_turns_red_and_a_flag_shows_in_the_title(tab: ClientApp) -> None:
+    from safenet_core.domains import pathplanning as pp
+
+    env = pp.PathEnv(
+        width=3, height=1, start=(0, 0), goal=(2, 0), obstacles=((1, 0),), t_min=2, t_g=6, lo=0, hi=6
+    )
+    from workbench.tasks import entry_from_env
+
+    entry = tab.app.catalog.add(entry_from_env(env))
+    tab.act(lambda: tab.ctl.open(entry.id))(None)
+    box = tab.grid_scene.obstacle_boxes[(1, 0)]
+    assert tuple(box.color) != (230, 60, 60)
+    tab._on_cell((1, 0))  # onto the obstacle
+    assert tuple(box.color) == (230, 60, 60) and "violated at step 1" in tab.constraints.content
+    _click(tab.b_undo)
+    assert tuple(box.color) != (230, 60, 60)
+    tab.fl_note.value = "the goal sits behind a wall"
+    _click(tab.b_flag)
+    assert 'id="flags"' in tab.header.content and "behind a wall" in tab.header.content
+    assert str(tab.env_list.value).startswith("⚑ ")

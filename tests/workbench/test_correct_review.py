@@ -92,3 +92,35 @@ def test_review_accept_and_reject_decide_the_export(tmp_path: Path, demo: tuple[
     lines = [json.loads(x) for x in again.log_path.read_text().splitlines()]
     assert [x["kind"] for x in lines] == ["golden"] * 3 + ["review"] * 2
     assert lines[-1]["decision"] == "reject" and lines[-1]["note"] == "the robot waits for no reason"
+
+
+def test_flags_and_verdict_agreement(tmp_path: Path, demo: tuple[Catalog, PlanSet]) -> None:
+    catalog, _ = demo
+    session = Session(tmp_path, "s")
+    entry = next(e for e in catalog if e.task == "blockworld" and len(e.blocks) >= 4)
+    unsafe = next(
+        list(p)
+        for p in __import__("itertools").permutations(entry.blocks)
+        if entry.verdict(list(p)).status == "unsafe"
+    )
+    for who in ("ann", "bob"):  # two goldens, different or not: both say "safe"
+        ctl = AnnotationController(catalog, session, who, start=entry.id)
+        ctl.suggest()
+        ctl.submit()
+    carl = AnnotationController(catalog, session, "carl", start=entry.id)
+    for b in unsafe:
+        carl.place(b)
+    carl.save_negative()  # carl found only an unsafe stack
+    got = session.agreement(entry.id)
+    assert (got.verdict_pairs, got.verdict_agree) == (3, 1) and got.verdict_rate == pytest.approx(1 / 3)
+    with pytest.raises(ConfigError, match="say why"):
+        session.flag(entry.id, entry.task, "carl", "  ", entry.to_json())
+    session.flag(entry.id, entry.task, "carl", "the rules contradict the picture", entry.to_json())
+    again = Session(tmp_path, "s")
+    assert (
+        again.flagged() == {entry.id} and again.flags(entry.id)[0].note == "the rules contradict the picture"
+    )
+    assert again.agreement(entry.id) == got
+    assert len(again.records) == 3  # a flag is no training record
+    out = export_session(again, tmp_path / "out")
+    assert out["records"] == 3
