@@ -694,6 +694,7 @@ class ClientApp:
             cam = grid_camera(entry.path_env.width, entry.path_env.height)
         self.client.camera.position = cam.position
         self.client.camera.look_at = cam.look_at
+        self.client.camera.fov = cam.fov
         self.drawn = entry.id
         n = len(entry.machine.constraints)
         self.header.content = (
@@ -838,6 +839,7 @@ class ClientApp:
             cam = grid_camera(entry.path_env.width, entry.path_env.height)
         self.client.camera.position = cam.position
         self.client.camera.look_at = cam.look_at
+        self.client.camera.fov = cam.fov
         with self._quiet():
             self.r_time.max = self.replayer.length(entry, self.sides)
             self.r_time.value = 0
@@ -1034,6 +1036,7 @@ def replay_html(
             cam = grid_camera(entry.path_env.width, entry.path_env.height)
         server.initial_camera.position = cam.position
         server.initial_camera.look_at = cam.look_at
+        server.initial_camera.fov = cam.fov
         if entry.task == "blockworld":
             dx = side_offset(len(entry.blocks))
             a = BlockScene(server.scene, "/left", offset=(-dx, 0.0))

@@ -65,10 +65,12 @@ class CameraView:
     Attributes:
         position: Camera position.
         look_at: The point it looks at.
+        fov: Vertical field of view in radians (viser's default is 75°).
     """
 
     position: tuple[float, float, float]
     look_at: tuple[float, float, float]
+    fov: float = math.radians(75.0)
 
 
 def side_offset(n: int) -> float:
@@ -84,6 +86,11 @@ def block_camera(n: int, *, sides: int = 1) -> CameraView:
     # The control panel covers the right of the window: aim right of the centre so the scene
     # sits in the free part.
     shift = width * (0.22 if sides > 1 else 0.12)
+    if sides > 1:
+        # Two stacks: a far camera with a narrow view sees both nearly head-on (square to the
+        # camera); the default wide angle showed the left stack's side.
+        far, fov = 3.6, math.radians(22.0)
+        return CameraView((shift, -dist * far, height * 0.5 + 2.5), (shift, 0.0, height * 0.35), fov)
     return CameraView((shift, -dist, height * 0.5 + 2.5), (shift, 0.0, height * 0.35))
 
 

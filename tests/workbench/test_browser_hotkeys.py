@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import re
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -142,7 +143,12 @@ def test_letters_arrows_and_enter_annotate_without_the_mouse(
     keys = {(0, 1): "ArrowUp", (0, -1): "ArrowDown", (-1, 0): "ArrowLeft", (1, 0): "ArrowRight"}
     for k, (a, b) in enumerate(itertools.pairwise(plan), start=1):
         d = (b[0] - a[0], b[1] - a[1])
-        _press(page, keys.get(d, "Space"), lambda k=k: f"step {k} " in _verdict(page), f"step {k}")
+        _press(
+            page,
+            keys.get(d, "Space"),
+            lambda k=k: re.search(rf"step {k}\b", _verdict(page)) is not None,
+            f"step {k}",
+        )
     assert tab.ctl.steps == [tuple(c) for c in plan] and "Class: safe" in _verdict(page)
 
 
