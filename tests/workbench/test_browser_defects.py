@@ -1,0 +1,141 @@
+"""Issue 9's reported defects, each replayed in Debian's headless Chromium on the real page.
+
+Two pages share one server (two annotators). Each test drives the page as a person does
+(buttons, keys, text fields) and checks what the page shows and what the log holds; navigation
+that needs a dropdown is done through the tab's own controller under its lock.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
+
+from browser_support import chromium_or_skip, close, launch
+
+from workbench.app import ClientApp
+from workbench.server import Workbench, WorkbenchConfig, start
+
+pytestmark = [pytest.mark.gui, pytest.mark.browser]
+
+
+def _until(cond: Callable[[], bool], what: str, timeout: float = 20.0) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.fixture
+def two(tmp_path: Path) -> Iterator[tuple[Workbench, Any, ClientApp, Any, ClientApp]]:
+    chromium_or_skip()
+    from playwright.sync_api import sync_playwright
+
+    wb = start(WorkbenchConfig(port=0, sessions_dir=tmp_path / "sessions", session="d", annotator="ann"))
+    with sync_playwright() as p:
+        ctx, profile = launch(p)
+        try:
+            pages, tabs = [], []
+            for k in range(1, 3):
+                page = ctx.new_page()
+                page.goto(wb.url)
+                page.get_by_text("Connected").first.wait_for(timeout=30_000)
+                _until(lambda k=k: len(wb.app.clients) >= k, "the tab")
+                tab = next(c for c in wb.app.clients.values() if c not in tabs)
+                _until(lambda t=tab: t.ready, "the tab to build")
+                pages.append(page)
+                tabs.append(tab)
+            yield wb, pages[0], tabs[0], pages[1], tabs[1]
+        finally:
+            close(ctx, profile)
+            wb.stop()
+
+
+def _verdict(page: Any) -> str:
+    return str(page.locator("#verdict").first.inner_text())
+
+
+def _lines(wb: Workbench) -> list[dict[str, Any]]:
+    return [json.loads(x) for x in wb.app.session.log_path.read_text().splitlines() if x.strip()]
+
+
+def test_double_submit_writes_one_record_and_the_other_tab_sees_it(
+    two: tuple[Workbench, Any, ClientApp, Any, ClientApp],
+) -> None:
+    wb, page, tab, other_page, other = two
+    tab.advance.value = False  # stay on the environment to press again
+    page.get_by_role("button", name="Suggest", exact=True).click()
+    _until(lambda: "Class: safe" in _verdict(page), "the suggested golden")
+    page.get_by_role("button", name="Submit golden", exact=True).click()
+    page.get_by_text("Saved as golden").first.wait_for(timeout=15_000)
+    _until(
+        lambda: page.get_by_role("button", name="Submit golden", exact=True).is_disabled(),
+        "a disabled Submit",
+    )
+    page.evaluate("document.activeElement && document.activeElement.blur()")
+    page.keyboard.press("Enter")  # a second submit by key: said, not written
+    page.get_by_text("Already saved").first.wait_for(timeout=15_000)
+    assert len(_lines(wb)) == 1
+    # Defect 9: the other tab's progress moves without it acting.
+    _until(
+        lambda: "blockworld: 1 / 14" in other_page.locator("text=Annotated:").first.inner_text(), "progress"
+    )
+    assert other.ctl.steps == []
+
+
+def test_replay_then_a_map_then_step_replays_that_map(
+    two: tuple[Workbench, Any, ClientApp, Any, ClientApp],
+) -> None:
+    wb, page, tab, _, _ = two
+    page.get_by_role("tab", name="Replay", exact=True).click()
+    page.get_by_role("button", name="Step", exact=True).click()
+    _until(lambda: tab.mode == "Replay" and tab.sides is not None, "the block-world replay")
+    page.get_by_role("tab", name="Annotate", exact=True).click()
+    path = wb.app.catalog.filtered(task="pathplanning")[0]
+    tab.act(lambda: tab.ctl.open(path.id))(None)  # what picking it in the Environment list does
+    _until(
+        lambda: tab.mode == "Annotate" and path.id in page.locator("#env-title").first.inner_text(), "the map"
+    )
+    page.get_by_role("tab", name="Replay", exact=True).click()
+    page.get_by_role("button", name="Step", exact=True).click()
+    _until(lambda: tab.replay_drawn is not None and tab.replay_drawn[0] == path.id, "the map's replay")
+    assert not [n for n in tab.notes if n[0] == "Internal error"]
+    assert page.get_by_text("Internal error").count() == 0
+    assert all(not h.visible for h in tab.grid_scene.handles)  # the annotator's own robot is hidden
+    assert "red triangle" in page.get_by_text("red triangle").first.inner_text()
+
+
+def test_a_typed_map_checks_its_drawn_obstacle_and_the_caret_sits_under_the_error(
+    two: tuple[Workbench, Any, ClientApp, Any, ClientApp],
+) -> None:
+    _, page, tab, _, _ = two
+    page.get_by_role("tab", name="New", exact=True).click()
+    tab.n_task.value = "pathplanning"  # the Task dropdown
+    layout = page.get_by_text("Bag or map", exact=True).locator("xpath=following::textarea[1]")
+    formula = page.get_by_text("STL formula", exact=True).locator("xpath=following::textarea[1]")
+    layout.fill("S.#.\n..#.\n...G")
+    bad = "F[0,20](x = 3 ∧ y = 0) ∧ G[0,20](x ≥ 0) ∧ G[0,20](y ≥ 0) ∧ G[0,20](x ≤ 3 ∧ y ≤ 2)) ∧ G[0,9](x ≥ 0)"
+    formula.fill(bad)
+    caret = page.locator("#parse-caret").first
+    _until(lambda: caret.count() > 0 and "^" in caret.inner_text(), "the parse error")
+    source, marker = caret.inner_text().splitlines()[:2]
+    column = marker.index("^") - source.index("|") - 2  # 0-based column under the caret
+    assert column == bad.index("))") + 1, (source, marker)  # the stray ')' itself
+    formula.fill("F[0,20](x = 3 ∧ y = 0)")
+    _until(lambda: "the map's own rules are checked too" in page.locator("body").inner_text(), "the parse")
+    page.get_by_role("button", name="Open typed", exact=True).click()
+    _until(lambda: tab.ctl.entry.custom and tab.ctl.entry.task == "pathplanning", "the typed map")
+    for cell in [(1, 2), (2, 2), (3, 2), (3, 1), (3, 0)]:  # (2, 2) is a '#'
+        tab._on_cell(cell)
+    page.get_by_role("tab", name="Annotate", exact=True).click()
+    _until(lambda: "Class: unsafe" in _verdict(page), "the unsafe verdict")
+    assert page.get_by_role("button", name="Submit golden", exact=True).is_disabled()
+    assert "avoid the obstacle [2, 2]" in page.locator("#rules").first.inner_text()
