@@ -6,6 +6,7 @@ import argparse
 import textwrap
 from typing import Any
 
+from safenet_core.cli.args import ascii_int, non_empty_path
 from safenet_core.errors import ConfigError
 
 __all__ = ["register", "run_evaluate"]
@@ -49,7 +50,7 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--envs", action="append", required=True, metavar="FILE", help="test environments; repeat per level"
     )
-    p.add_argument("--out", required=True, metavar="DIR", help="folder to write")
+    p.add_argument("--out", type=non_empty_path, required=True, metavar="DIR", help="folder to write")
     p.add_argument(
         "--decode",
         action="append",
@@ -57,13 +58,17 @@ def register(sub: Any) -> None:
         help="decoding; repeat for several (default greedy). 'constrained' allows only well-formed "
         "plans (compact answers; needs a tokenizer from `safenet model init`)",
     )
-    p.add_argument("--k", type=int, default=8, help="samples per prompt for best-of-k (default 8)")
+    p.add_argument("--k", type=ascii_int(1), default=8, help="samples per prompt for best-of-k (default 8)")
     p.add_argument(
         "--temperature", type=float, default=1.0, help="sampling temperature for best-of-k (default 1.0)"
     )
-    p.add_argument("--batch-size", type=int, default=32, help="prompts per generate call (default 32)")
-    p.add_argument("--max-new-tokens", type=int, help="longest answer (default: enough for the task)")
-    p.add_argument("--limit", type=int, help="at most N environments per file")
+    p.add_argument(
+        "--batch-size", type=ascii_int(1), default=32, help="prompts per generate call (default 32)"
+    )
+    p.add_argument(
+        "--max-new-tokens", type=ascii_int(1), help="longest answer (default: enough for the task)"
+    )
+    p.add_argument("--limit", type=ascii_int(1), help="at most N environments per file")
     p.add_argument(
         "--prompt-format",
         choices=("paper", "compact"),
@@ -77,7 +82,9 @@ def register(sub: Any) -> None:
         "was trained, else when the tokenizer has a template of its own, as instruct models do)",
     )
     p.add_argument("--no-baselines", action="store_true", help="leave out the random and planner rows")
-    p.add_argument("--seed", type=int, default=0, help="seed of sampling and the random baseline (default 0)")
+    p.add_argument(
+        "--seed", type=ascii_int(0), default=0, help="seed of sampling and the random baseline (default 0)"
+    )
     p.set_defaults(func=run_evaluate)
 
 

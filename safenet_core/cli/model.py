@@ -13,6 +13,8 @@ import argparse
 import textwrap
 from typing import Any
 
+from safenet_core.cli.args import ascii_int, non_empty_path
+
 __all__ = ["register", "run_import", "run_init"]
 
 
@@ -61,8 +63,14 @@ def register(sub: Any) -> None:
         choices=[*sorted(MODEL_PRESETS), *sorted(GGUF_PRESETS)],
         help="model size or pre-trained model (default tiny)",
     )
-    i.add_argument("--out", required=True, metavar="DIR", help="folder to write (must not hold a model)")
-    i.add_argument("--seed", type=int, default=0, help="seed of the initial weights (default 0)")
+    i.add_argument(
+        "--out",
+        type=non_empty_path,
+        required=True,
+        metavar="DIR",
+        help="folder to write (must not hold a model)",
+    )
+    i.add_argument("--seed", type=ascii_int(0), default=0, help="seed of the initial weights (default 0)")
     i.set_defaults(func=run_init)
 
     im = s.add_parser(
@@ -79,7 +87,9 @@ def register(sub: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     im.add_argument("--gguf", required=True, metavar="FILE", help="the .gguf model file")
-    im.add_argument("--out", required=True, metavar="DIR", help="folder to write (missing or empty)")
+    im.add_argument(
+        "--out", type=non_empty_path, required=True, metavar="DIR", help="folder to write (missing or empty)"
+    )
     im.set_defaults(func=run_import)
 
 

@@ -6,6 +6,7 @@ import argparse
 import textwrap
 from typing import Any
 
+from safenet_core.cli.args import ascii_int, non_empty_path
 from safenet_core.errors import ConfigError
 
 __all__ = ["register", "run_reproduce"]
@@ -38,12 +39,18 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--preset", default="tiny", choices=("tiny", "paper", "micro"), help="sizes (default tiny)"
     )
-    p.add_argument("--out", required=True, metavar="DIR", help="folder of the run (resumed when it exists)")
+    p.add_argument(
+        "--out",
+        type=non_empty_path,
+        required=True,
+        metavar="DIR",
+        help="folder of the run (resumed when it exists)",
+    )
     p.add_argument("--lora-ranks", metavar="R,R,…", help="train SFT and DPO once per LoRA rank (Fig. 8b)")
-    p.add_argument("--seed", type=int, default=0, help="seed of data and training (default 0)")
+    p.add_argument("--seed", type=ascii_int(0), default=0, help="seed of data and training (default 0)")
     p.add_argument(
         "--jobs",
-        type=int,
+        type=ascii_int(1),
         metavar="N",
         help="tasks run side by side, each with 1/N of the CPU threads (default: both tasks of `all` "
         "at once on a CPU preset with at least 2 cores, else 1)",

@@ -12,6 +12,7 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
+from safenet_core.cli.args import ascii_int, non_empty_path
 from safenet_core.errors import ConfigError, MissingExtraError
 
 __all__ = ["register", "run_export", "run_list"]
@@ -57,12 +58,15 @@ def register(sub: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ex.add_argument("--session", required=True, help="the session name")
-    ex.add_argument("--out", type=Path, required=True, help="output folder (created)")
+    ex.add_argument("--out", type=non_empty_path, required=True, help="output folder (created)")
     ex.add_argument(
         "--sessions-dir", type=Path, default=Path("sessions"), help="folder of sessions (default sessions/)"
     )
     ex.add_argument(
-        "--variants", type=int, default=1, help="prompt augmentations per golden in D_SFT (default 1)"
+        "--variants",
+        type=ascii_int(1),
+        default=1,
+        help="prompt augmentations per golden in D_SFT (default 1)",
     )
     ex.add_argument(
         "--augment",
@@ -84,7 +88,9 @@ def register(sub: Any) -> None:
     ex.add_argument(
         "--chat", action="store_true", help="write conversations ([{role, content}]) instead of strings"
     )
-    ex.add_argument("--seed", type=int, default=0, help="seed of variant and negative sampling (default 0)")
+    ex.add_argument(
+        "--seed", type=ascii_int(0), default=0, help="seed of variant and negative sampling (default 0)"
+    )
     ex.set_defaults(func=run_export)
 
 

@@ -12,6 +12,7 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
+from safenet_core.cli.args import ascii_int
 from safenet_core.errors import MissingExtraError
 
 __all__ = ["config_from_args", "register", "run_workbench"]
@@ -50,7 +51,9 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1: this machine only)"
     )
-    p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0 picks a free one)")
+    p.add_argument(
+        "--port", type=ascii_int(0), default=8080, help="TCP port (default 8080; 0 picks a free one)"
+    )
     p.add_argument(
         "--data", type=Path, default=None, help="dataset folder from `safenet data build` (default: demo)"
     )
