@@ -42,6 +42,45 @@ def _reversed_pattern(names: tuple[str, ...]) -> re.Pattern[str]:
     return re.compile(rf">(?=\s*+[{lasts}])\s*+({alternatives})\s*+(/?)\s*+<", re.IGNORECASE)
 
 
+@lru_cache(maxsize=64)
+def _name_patterns(name: str) -> tuple[re.Pattern[str], re.Pattern[str]]:
+    """For one name: its opening tag written backwards, and its closing tag forwards."""
+    e = re.escape(name)
+    return (
+        re.compile(rf">\s*+({re.escape(name[::-1])})\s*+<", re.IGNORECASE),
+        re.compile(rf"<\s*+/\s*+{e}\s*+>", re.IGNORECASE),
+    )
+
+
+def _last_pairs(text: str, rev: str, names: Sequence[str]) -> tuple[bool, tuple[int, int, str] | None]:
+    """The last complete pair from each name's *last* opening tag and the first closing after it.
+
+    That pair is the name's last complete one (a later pair would need a later opening), and it
+    takes two searches instead of a walk over every tag.
+
+    Returns:
+        ``(any opening tag, the best pair)``; the pair is ``None`` when there is no opening tag
+        or some name's last opening is never closed (then only the full walk knows which
+        earlier pair counts).
+    """
+    n = len(text)
+    best: tuple[int, int, str] | None = None
+    seen = False
+    for name in dict.fromkeys(x for x in names if x):
+        opening, closing = _name_patterns(name)
+        o = opening.search(rev)
+        if o is None:
+            continue
+        seen = True
+        start = n - o.start()
+        c = closing.search(text, start)
+        if c is None:
+            return True, None
+        if best is None or c.start() > best[1]:
+            best = (start, c.start(), o.group(1)[::-1].lower())
+    return seen, best
+
+
 def find_answer(text: str, names: Sequence[str]) -> TagMatch:
     """The content of the last complete ``<name>…</name>`` in ``text`` for any of ``names``.
 
@@ -50,10 +89,11 @@ def find_answer(text: str, names: Sequence[str]) -> TagMatch:
     correctly. A closing tag pairs with the latest opening tag of its name since the previous
     closing tag of that name.
 
-    The text is searched from the end (one regex pass over the reversed text, stopping at the
-    last complete pair), so a model that echoes thousands of tags costs no more than one that
-    writes a single answer, and no input makes this slower than linear
-    (``bench/bench_parsing.py`` measures it).
+    Linear time, whatever the text (``bench/bench_parsing.py`` measures it): a substring search
+    rules out text that never names a tag; otherwise, per name, one backward search finds its
+    last opening tag and one forward search the first closing tag after it, which is that name's
+    last pair. Only when a name's last opening is never closed (a truncated answer) does one
+    regex pass walk the reversed text's tags, stopping at the last complete pair.
 
     Args:
         text: Raw model output.
@@ -61,13 +101,23 @@ def find_answer(text: str, names: Sequence[str]) -> TagMatch:
     """
     if not isinstance(text, str):
         return TagMatch(None, error=f"the output is not text ({type(text).__name__})")
+    listed = ", ".join(f"<{n}>" for n in names)
+    lowered = text.lower()
+    if not any(n.lower() in lowered for n in names if n):  # a substring search: never named
+        return TagMatch(None, error=f"no answer tag (expected one of {listed})")
+    rev = text[::-1]
+    opened, fast = _last_pairs(text, rev, names)
+    if not opened:  # no opening tag anywhere: no pair and nothing unclosed
+        return TagMatch(None, error=f"no answer tag (expected one of {listed})")
+    if fast is not None:
+        return TagMatch(text[fast[0] : fast[1]], tag=fast[2])
     pattern = _reversed_pattern(tuple(names))
     n = len(text)
     # name -> start of the latest closing tag seen (from the end) whose pairing is not known yet
     waiting: dict[str, int] = {}
     best: tuple[int, int, str] | None = None  # (content start, content end, name)
     first_open: str | None = None
-    for m in pattern.finditer(text[::-1]):
+    for m in pattern.finditer(rev):
         name = m.group(1)[::-1].lower()
         closing = bool(m.group(2))
         later_close = waiting.pop(name, None)
@@ -83,5 +133,4 @@ def find_answer(text: str, names: Sequence[str]) -> TagMatch:
         return TagMatch(text[best[0] : best[1]], tag=best[2])
     if first_open is not None:
         return TagMatch(None, error=f"the <{first_open}> tag is never closed (truncated output?)")
-    listed = ", ".join(f"<{n}>" for n in names)
     return TagMatch(None, error=f"no answer tag (expected one of {listed})")

@@ -104,3 +104,12 @@ def test_an_unpaired_closing_tag_after_the_answer_does_not_hide_it() -> None:
 
 def test_no_names_means_no_tag() -> None:
     assert find_answer("<answer>x</answer>", ()).content is None
+
+
+def test_one_opening_then_many_closings_pairs_the_first_closing() -> None:
+    text = "<sequence>[A]" + "</sequence>" * 5000 + "<answer>" + "</answer >" * 3
+    got = find_answer(text, NAMES)
+    assert (got.content, got.tag) == ("", "answer")
+    got = find_answer(text.rsplit("<answer>", 1)[0], NAMES)
+    assert (got.content, got.tag) == ("[A]", "sequence")
+    assert find_answer("</sequence>" * 1000, NAMES).error == _naive("</sequence>" * 1000, NAMES).error
