@@ -371,14 +371,7 @@ class GridScene:
         self.obstacle_boxes = {}
         self._hit = frozenset()
         for i, (ox, oy) in enumerate(env.obstacles):
-            box = self.scene.add_box(
-                f"{self.root}/obstacles/{i}",
-                color=COLORS["obstacle"],
-                dimensions=(0.9, 0.9, 0.7),
-                position=(ox, oy, 0.35),
-                cast_shadow=False,
-                receive_shadow=False,
-            )
+            box = self._box(f"obstacles/{i}", COLORS["obstacle"], (0.9, 0.9, 0.7), (ox, oy, 0.35))
             self.obstacle_boxes[(int(ox), int(oy))] = box
             self.handles.append(box)
         sx, sy = env.start
@@ -450,6 +443,19 @@ class GridScene:
                 )
             self.robots[name] = handle
             self.handles.append(handle)
+
+    def _box(
+        self, name: str, color: tuple[int, int, int], dims: tuple[float, float, float], pos: tuple[float, ...]
+    ) -> Any:
+        """A box under this scene's root, without shadows."""
+        return self.scene.add_box(
+            f"{self.root}/{name}",
+            color=color,
+            dimensions=dims,
+            position=pos,
+            cast_shadow=False,
+            receive_shadow=False,
+        )
 
     def _cell_clicked(self, event: Any) -> None:
         i = event.instance_index
@@ -534,14 +540,7 @@ class GridScene:
         x, y = here
         for k, (nx, ny) in enumerate(((x, y + 1), (x, y - 1), (x - 1, y), (x + 1, y))):
             if 0 <= nx < self.width and 0 <= ny < self.height and (nx, ny) not in self.obstacles:
-                hint = self.scene.add_box(
-                    f"{self.root}/hints/{k}",
-                    color=COLORS["hint"],
-                    dimensions=(0.5, 0.5, 0.02),
-                    position=(nx, ny, 0.04),
-                    cast_shadow=False,
-                    receive_shadow=False,
-                )
+                hint = self._box(f"hints/{k}", COLORS["hint"], (0.5, 0.5, 0.02), (nx, ny, 0.04))
                 if self.on_click is not None:  # the hint lies on the cell: a click on it is one on the cell
                     hint.on_click(self._hint_clicked((nx, ny)))
                 self.hints.append(hint)

@@ -527,25 +527,30 @@ class Session:
             raise ConfigError(f"`decision` must be 'accept' or 'reject', got {decision!r}")
         if decision == "reject" and not note.strip():
             raise ConfigError("say why the record is rejected (the note is the annotator's feedback)")
-        return self._meta_record("review", target, reviewer, note, decision=decision)
+        return self._meta_record(
+            "review", target.env_id, target.task, reviewer, note, retracts=target.record_id, decision=decision
+        )
 
-    def _meta_record(self, kind: RecordKind, target: Record, who: str, note: str, **extra: Any) -> Record:
+    def _meta_record(
+        self, kind: RecordKind, env_id: str, task: str, who: str, note: str, **extra: Any
+    ) -> Record:
+        """Append a record without a trajectory: a retraction, a review or a flag."""
         now = time.time()
+        status = {"retraction": "retracted", "review": "reviewed", "flag": "flagged"}[kind]
         return self.append(
             Record(
                 record_id=new_record_id(),
                 kind=kind,
-                env_id=target.env_id,
-                task=target.task,
+                env_id=env_id,
+                task=task,
                 trajectory=(),
-                status="retracted" if kind == "retraction" else "reviewed",
+                status=status,
                 reward=None,
                 violated=(),
                 annotator=validate_name(who, "annotator"),
                 started_at=now,
                 saved_at=now,
                 seconds=0.0,
-                retracts=target.record_id,
                 note=note,
                 **extra,
             )
@@ -623,25 +628,7 @@ class Session:
         """
         if not note.strip():
             raise ConfigError("say why the environment is flagged (the comment is what a reviewer reads)")
-        now = time.time()
-        return self.append(
-            Record(
-                record_id=new_record_id(),
-                kind="flag",
-                env_id=env_id,
-                task=task,
-                trajectory=(),
-                status="flagged",
-                reward=None,
-                violated=(),
-                annotator=validate_name(annotator, "annotator"),
-                started_at=now,
-                saved_at=now,
-                seconds=0.0,
-                env=env,
-                note=note.strip(),
-            )
-        )
+        return self._meta_record("flag", env_id, task, annotator, note.strip(), env=env)
 
     def flags(self, env_id: str) -> list[Record]:
         """The flags raised on an environment, oldest first."""
@@ -713,7 +700,9 @@ class Session:
         target = self.get(record_id)
         if target is None:
             raise ConfigError(f"there is no active record {record_id!r} to retract")
-        return self._meta_record("retraction", target, annotator, note)
+        return self._meta_record(
+            "retraction", target.env_id, target.task, annotator, note, retracts=record_id
+        )
 
     def extend(self, records: Iterable[Record]) -> tuple[int, list[str]]:
         """Append several records (an import), each re-checked like a loaded one.

@@ -11,6 +11,8 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
+import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -117,3 +119,13 @@ def project(
     if canvas is None:
         return (u, v)
     return (u * canvas[0] / wd, v * canvas[1] / h)
+
+
+def until(cond: Callable[[], bool], what: str = "condition", timeout: float = 15.0) -> None:
+    """Poll ``cond`` every 50 ms until it holds; fail naming ``what`` after ``timeout`` seconds."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")

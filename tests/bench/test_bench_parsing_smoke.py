@@ -2,28 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
-from types import ModuleType
 
 import pytest
-
-BENCH = Path(__file__).resolve().parents[2] / "bench" / "bench_parsing.py"
-
-
-def _load() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("bench_parsing", BENCH)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+from bench_support import load_bench
 
 
 def test_quick_run_reports_every_shape_and_length(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    bench = _load()
+    bench = load_bench("bench_parsing")
     out = tmp_path / "bench.json"
     assert bench.main(["--quick", "--json", str(out)]) == 0
     report = json.loads(out.read_text())
@@ -38,6 +25,6 @@ def test_quick_run_reports_every_shape_and_length(tmp_path: Path, capsys: pytest
 
 
 def test_every_shape_is_the_length_it_claims() -> None:
-    bench = _load()
+    bench = load_bench("bench_parsing")
     for name, (make, _task) in bench.SHAPES.items():
         assert 0.9 * 4096 <= len(make(4096)) <= 1.25 * 4096, name

@@ -6,31 +6,18 @@ the stall times it prints are for the README, never asserted.
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
-from types import ModuleType
 
 import pytest
-
-PROBE = Path(__file__).resolve().parents[2] / "bench" / "probe_inputs.py"
-
-
-def _load() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("probe_inputs", PROBE)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+from bench_support import load_bench
 
 
 @pytest.mark.slow
 def test_quick_probe_finds_no_traceback_and_no_hang(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    probe = _load()
+    probe = load_bench("probe_inputs")
     out = tmp_path / "probe.json"
     assert probe.main(["--quick", "--json", str(out)]) == 0
     report = json.loads(out.read_text())

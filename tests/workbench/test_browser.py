@@ -20,6 +20,7 @@ import pytest
 pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 
 from browser_support import chromium_or_skip, close, launch, pixels, project
+from browser_support import until as _until
 
 from workbench.app import ClientApp
 from workbench.controller import suggest_plan
@@ -28,15 +29,6 @@ from workbench.server import Workbench, WorkbenchConfig, start
 
 pytestmark = [pytest.mark.gui, pytest.mark.browser]
 VIEWPORT = (1400, 900)
-
-
-def _until(cond: Callable[[], bool], timeout: float = 15.0, what: str = "condition") -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 @pytest.fixture(scope="module")

@@ -8,8 +8,7 @@ that needs a dropdown is done through the tab's own controller under its lock.
 from __future__ import annotations
 
 import json
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -18,20 +17,12 @@ import pytest
 pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 
 from browser_support import chromium_or_skip, close, launch
+from browser_support import until as _until
 
 from workbench.app import ClientApp
 from workbench.server import Workbench, WorkbenchConfig, start
 
 pytestmark = [pytest.mark.gui, pytest.mark.browser]
-
-
-def _until(cond: Callable[[], bool], what: str, timeout: float = 20.0) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 @pytest.fixture

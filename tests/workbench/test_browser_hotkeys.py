@@ -11,7 +11,6 @@ from __future__ import annotations
 import itertools
 import json
 import re
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -21,21 +20,13 @@ import pytest
 pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 
 from browser_support import chromium_or_skip, close, launch
+from browser_support import until as _until
 
 from workbench.app import ClientApp
 from workbench.controller import suggest_plan
 from workbench.server import Workbench, WorkbenchConfig, start
 
 pytestmark = [pytest.mark.gui, pytest.mark.browser]
-
-
-def _until(cond: Callable[[], bool], what: str, timeout: float = 15.0) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 @pytest.fixture
