@@ -808,6 +808,8 @@ class Drafts:
 
     def put(self, annotator: str, env_id: str, draft: dict[str, Any] | None) -> None:
         """Store (or with ``None`` drop) the draft of one environment."""
+        if draft is None and self.get(annotator, env_id) is None:
+            return  # nothing to drop: no write (and no file for a name typed half-way)
         self._update(annotator, lambda obj: _set_env(obj, env_id, draft))
 
     def set_filters(self, annotator: str, filters: dict[str, Any]) -> None:
