@@ -92,7 +92,12 @@ def served(tmp_path: Path) -> Iterator[list[Served]]:
 
 
 def _env_id(tab: FakeViserClient) -> str:
-    return str(tab.find("Environment", "GuiDropdownMessage")["value"]).rsplit(" · ", 1)[-1]
+    """The open environment, from its title (set in one message, unlike the dropdown's options
+    and value, which can be read between their two updates)."""
+    if not tab.has_html('id="env-title"'):
+        return ""
+    found = re.search(r"<code>([^<]+)</code>", tab.html('id="env-title"'))
+    return found.group(1) if found else ""
 
 
 def _saved(n: int) -> Callable[[FakeViserClient], bool]:
@@ -108,7 +113,12 @@ def _left(env_id: str) -> Callable[[FakeViserClient], bool]:
 
 
 def _ready(tab: FakeViserClient) -> None:
-    tab.wait_for(lambda t: t.has_html('id="verdict"') and t.has_html("Session <b>"), "the tab to build")
+    # The Environment dropdown gets its value after the panels: wait for it too (it was read as
+    # "" once under load).
+    tab.wait_for(
+        lambda t: t.has_html('id="verdict"') and t.has_html("Session <b>") and _env_id(t) != "",
+        "the tab to build",
+    )
 
 
 def test_sigkill_then_restart_reloads_every_confirmed_record_and_resumes(
