@@ -244,3 +244,30 @@ def test_agreement_counts_match_every_pair_after_adds_and_retractions(tmp_path: 
             len(live),
         )
     assert Session(tmp_path, "s").agreement(entry.id) == session.agreement(entry.id)
+
+
+def test_a_log_written_by_the_previous_workbench_loads_and_exports(tmp_path: Path, catalog: Catalog) -> None:
+    # The pre-round record format: no provenance, retracts, note or decision; kinds golden/negative.
+    entry = next(e for e in catalog if e.task == "blockworld")
+    old = {
+        "record_id": "a" * 32,
+        "kind": "golden",
+        "env_id": entry.id,
+        "task": "blockworld",
+        "trajectory": [str(s) for s in suggest_plan(entry)],
+        "status": "safe",
+        "reward": 2.0,
+        "violated": [],
+        "annotator": "alice",
+        "started_at": 1.0,
+        "saved_at": 2.0,
+        "seconds": 1.0,
+        "version": "0.1.0",
+        "env": entry.to_json(),
+    }
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "records.jsonl").write_text(json.dumps(old) + "\n")
+    session = Session(tmp_path, "old")
+    assert session.warnings == [] and [r.record_id for r in session.records] == ["a" * 32]
+    summary = export_session(session, tmp_path / "out")
+    assert summary["records"] == 1 and (tmp_path / "out" / "blockworld" / "sft.jsonl").read_text().strip()
