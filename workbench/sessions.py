@@ -411,7 +411,7 @@ class Session:
                 saves = [r for _, r in parsed if r.kind in ("golden", "negative")]
                 verdicts = dict(zip(map(id, saves), recheck.many(saves), strict=True)) if recheck else {}
                 for lineno, record in parsed:
-                    why = self._refuse(record, None) or verdicts.get(id(record))
+                    why = self._refuse(record) or verdicts.get(id(record))
                     if why is not None:
                         skipped.append((lineno, f"skipped record {record.record_id} ({why})"))
                         continue
@@ -433,17 +433,14 @@ class Session:
         for tmp in self.dir.glob(f"{META_NAME[:-5]}.*.tmp"):  # left by a kill mid-replace
             tmp.unlink(missing_ok=True)
 
-    def _refuse(self, record: Record, recheck: Any) -> str | None:
-        """Why a record may not join the log (``None``: it may)."""
+    def _refuse(self, record: Record) -> str | None:
+        """Why a record may not join the log, the reward machine's re-check aside (``None``: it may)."""
         if record.record_id in self._ids:
             return "its record_id is already in the log"
         if record.kind in ("retraction", "review"):
             target = self._active.get(record.retracts or "")
             if target is None:
                 return f"it is about {record.retracts}, which is not an active record"
-            return None
-        if recheck is not None:
-            return recheck(record)
         return None
 
     def _index(self, record: Record) -> None:
@@ -657,7 +654,7 @@ class Session:
         """
         line = (dumps(record.to_json()) + "\n").encode("utf-8")
         with self._lock:
-            why = self._refuse(record, None)
+            why = self._refuse(record)
             if why is not None:
                 raise ConfigError(f"record {record.record_id} was not saved: {why}")
             with self.log_path.open("ab") as f:
@@ -713,12 +710,15 @@ class Session:
         """
         from workbench.recheck import Rechecker
 
-        recheck = Rechecker() if self._check else None
+        records = list(records)
+        saves = [r for r in records if r.kind in ("golden", "negative")]
+        # Batched per environment, as on load (one verdict at a time took ~8 ms a record).
+        verdicts = dict(zip(map(id, saves), Rechecker().many(saves), strict=True)) if self._check else {}
         n = 0
         refused: list[str] = []
         for i, r in enumerate(records, start=1):
             with self._lock:
-                why = self._refuse(r, recheck)
+                why = self._refuse(r) or verdicts.get(id(r))
                 if why is None and r.kind in ("golden", "negative") and r.key in self._keys:
                     why = "the same annotator already saved this trajectory here"
             if why is not None:

@@ -22,7 +22,7 @@ from safenet_core.domains import blockworld as bw
 from safenet_core.domains import pathplanning as pp
 from safenet_core.domains.common import Verdict, content_id
 from safenet_core.errors import ConfigError
-from safenet_core.reward import RewardMachine
+from safenet_core.reward import RewardMachine, RewardResult
 from safenet_core.stl import (
     Always,
     And,
@@ -337,13 +337,7 @@ class EnvEntry:
         if why is not None:
             verdict = Verdict(status="invalid", reason=why)
         elif complete:  # every block placed: `stands` is the whole trace, scored once already
-            verdict = (
-                Verdict(status="safe", reward=result.reward)
-                if result.satisfied
-                else Verdict(
-                    status="unsafe", violated=tuple(c.formula for c in result.violated), reward=result.reward
-                )
-            )
+            verdict = _verdict_of(result)
         else:
             verdict = Verdict(
                 status="unsafe",
@@ -383,13 +377,7 @@ class EnvEntry:
             verdict = Verdict(status="invalid", reason=why)
         if plan and why is None:
             result = machine.score(pp.trace(plan))
-            verdict = (  # the core's check_plan on the same trace, scored once
-                Verdict(status="safe", reward=result.reward)
-                if result.satisfied
-                else Verdict(
-                    status="unsafe", violated=tuple(c.formula for c in result.violated), reward=result.reward
-                )
-            )
+            verdict = _verdict_of(result)  # the core's check_plan on the same trace, scored once
             t = len(plan) - 1
             here = plan[-1]
             for i, c in enumerate(result.constraints):
@@ -437,7 +425,11 @@ def _pad(trace: dict[str, list[int]], length: int) -> dict[str, list[int]]:
 
 
 def _verdict_from(machine: RewardMachine, trace: dict[str, list[int]]) -> Verdict:
-    result = machine.score(trace)
+    return _verdict_of(machine.score(trace))
+
+
+def _verdict_of(result: RewardResult) -> Verdict:
+    """The verdict of a scored (legal, finished) trace: safe, or unsafe with what it violates."""
     if result.satisfied:
         return Verdict(status="safe", reward=result.reward)
     return Verdict(status="unsafe", violated=tuple(c.formula for c in result.violated), reward=result.reward)
