@@ -464,3 +464,20 @@ def test_a_hit_obstacle_turns_red_and_a_flag_shows_in_the_title(tab: ClientApp) 
     _click(tab.b_flag)
     assert 'id="flags"' in tab.header.content and "behind a wall" in tab.header.content
     assert str(tab.env_list.value).startswith("⚑ ")
+
+
+def test_a_robot_on_an_obstacle_is_drawn_on_top_of_the_box_and_the_legend_names_shapes(
+    tab: ClientApp,
+) -> None:
+    from safenet_core.domains import pathplanning as pp
+    from workbench.tasks import entry_from_env
+
+    env = pp.PathEnv(
+        width=3, height=2, start=(0, 0), goal=(2, 0), obstacles=((1, 0),), t_min=4, t_g=8, lo=0, hi=8
+    )
+    entry = tab.app.catalog.add(entry_from_env(env))
+    tab.act(lambda: tab.ctl.open(entry.id))(None)
+    tab._on_cell((1, 0))
+    assert tab.grid_scene.robots["robot"].position[2] > 0.7  # the box is 0.7 tall
+    _click(tab.b_step)
+    assert "red triangle" in tab.r_info.content and "(red)" not in tab.r_info.content
