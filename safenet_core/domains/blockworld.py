@@ -32,7 +32,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, computed_field, model_validator
 
-from safenet_core.domains.common import JsonInt, Verdict, content_id
+from safenet_core.domains.common import JsonInt, Verdict, content_id, verdict_of
 from safenet_core.errors import ConfigError
 from safenet_core.reward import RewardMachine
 from safenet_core.stl import (
@@ -332,10 +332,7 @@ def check_order(env: BlockWorldEnv, order: Sequence[str]) -> Verdict:
     why = illegal_order(env, order)
     if why is not None:
         return Verdict(status="invalid", reason=why)
-    result = _machine(env).score(trace(env.blocks, order))
-    if result.satisfied:
-        return Verdict(status="safe", reward=result.reward)
-    return Verdict(status="unsafe", violated=tuple(c.formula for c in result.violated), reward=result.reward)
+    return verdict_of(_machine(env).score(trace(env.blocks, order)))
 
 
 def generate(

@@ -18,6 +18,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 
 from safenet_core.errors import ConfigError
 from safenet_core.inputs import display_name, iter_lines, loads
+from safenet_core.reward.machine import RewardResult
 
 __all__ = [
     "JsonInt",
@@ -27,6 +28,7 @@ __all__ = [
     "dumps",
     "file_sha256",
     "iter_jsonl",
+    "verdict_of",
 ]
 
 Status = Literal["safe", "unsafe", "invalid"]
@@ -90,6 +92,17 @@ class Verdict(BaseModel):
     reason: str | None = None
     violated: tuple[str, ...] = Field(default_factory=tuple)
     reward: float | None = None
+
+
+def verdict_of(result: RewardResult) -> Verdict:
+    """The verdict of a legal plan from its reward-machine result: safe, or unsafe with what it violates.
+
+    Args:
+        result: :meth:`~safenet_core.reward.RewardMachine.score` of the plan's trace.
+    """
+    if result.satisfied:
+        return Verdict(status="safe", reward=result.reward)
+    return Verdict(status="unsafe", violated=tuple(c.formula for c in result.violated), reward=result.reward)
 
 
 def iter_jsonl(path: str | Path) -> Iterator[tuple[int, dict[str, Any]]]:

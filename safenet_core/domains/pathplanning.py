@@ -28,7 +28,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, computed_field, model_validator
 
-from safenet_core.domains.common import JsonInt, Verdict, content_id
+from safenet_core.domains.common import JsonInt, Verdict, content_id, verdict_of
 from safenet_core.errors import ConfigError
 from safenet_core.reward import RewardMachine
 from safenet_core.stl import (
@@ -253,10 +253,7 @@ def check_plan(env: PathEnv, plan: Sequence[Cell]) -> Verdict:
     why = illegal_step(env, plan)
     if why is not None:
         return Verdict(status="invalid", reason=why)
-    result = reward_machine(env).score(trace(plan))
-    if result.satisfied:
-        return Verdict(status="safe", reward=result.reward)
-    return Verdict(status="unsafe", violated=tuple(c.formula for c in result.violated), reward=result.reward)
+    return verdict_of(reward_machine(env).score(trace(plan)))
 
 
 def shortest_distance(

@@ -1,0 +1,260 @@
+"""The :class:`Task` protocol: everything that differs between one robot-planning domain and another.
+
+Shared code (scoring, evaluation, dataset conversion, the CLI, the workbench) holds a ``Task`` and
+calls it; it never asks which domain it holds. A domain is one instance of a class that
+implements this protocol (see :mod:`safenet_core.tasks.blockworld` for the simplest), registered
+once in :mod:`safenet_core.tasks`.
+
+A task is generic in two types:
+
+- ``E``, its environment: a frozen pydantic model with a ``task`` literal (the task's name), a
+  content-hash ``id``, a ``level``, a ``formula`` (the STL specification) and a ``spec`` (its
+  canonical text).
+- ``P``, its plan: a tuple (block labels bottom first, cells step 0 first, one path per robot…)
+  that :meth:`Task.plan_to_json` / :meth:`Task.plan_from_json` write and read as JSON.
+
+What a plan *means* is given by :meth:`Task.trace` (the signals the specification is evaluated
+on) and :meth:`Task.illegal` (the domain's rules that make a plan invalid, before any STL).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Generic, Protocol, TypeVar
+
+import numpy as np
+
+from safenet_core.domains.common import Verdict
+from safenet_core.reward.machine import RewardMachine
+from safenet_core.stl import Formula
+
+__all__ = ["Parsed", "Scene", "SceneAgent", "Task"]
+
+E = TypeVar("E")
+P = TypeVar("P")
+V = TypeVar("V")
+
+
+@dataclass(frozen=True)
+class Parsed(Generic[P]):
+    """A plan read from model output, or why none could be read.
+
+    Attributes:
+        plan: The plan (``None`` when the text cannot be read as one).
+        error: Why the text cannot be read, in words.
+    """
+
+    plan: P | None = None
+    error: str | None = None
+
+
+@dataclass(frozen=True)
+class SceneAgent:
+    """One moving thing of a grid scene.
+
+    Attributes:
+        name: Its label (``"robot"``, ``"R1"``).
+        start: Its start cell.
+        goal: Its goal cell.
+    """
+
+    name: str
+    start: tuple[int, int]
+    goal: tuple[int, int]
+
+
+@dataclass(frozen=True)
+class Scene:
+    """What the workbench draws for an environment: a description, not drawing calls.
+
+    Two kinds exist. ``stack``: blocks placed one on another (``items`` are the block labels).
+    ``grid``: a ``width`` × ``height`` map with ``obstacles`` and one or more ``agents``, each
+    moving one cell (or waiting) per step.
+
+    Attributes:
+        kind: ``"stack"`` or ``"grid"``.
+        items: The block labels of a stack scene.
+        width: Columns of a grid scene.
+        height: Rows of a grid scene.
+        obstacles: Obstacle cells of a grid scene.
+        agents: The agents of a grid scene.
+    """
+
+    kind: str
+    items: tuple[str, ...] = ()
+    width: int = 0
+    height: int = 0
+    obstacles: tuple[tuple[int, int], ...] = ()
+    agents: tuple[SceneAgent, ...] = field(default_factory=tuple)
+
+
+class Task(Protocol[E, P, V]):
+    """One robot-planning domain: its environments, specification, prompts, planner and datasets.
+
+    ``V`` is the type of a prompt variant (one combination of the paper's prompt augmentations).
+
+    Attributes:
+        name: The name stored in every environment's ``task`` key (``"blockworld"``).
+        title: The name shown to people (``"Block world"``).
+        env_type: The environment model.
+        levels: The test levels, easiest first (``("all",)`` when a task has one).
+        new_levels: The levels the workbench's *New* tab offers, default first.
+        plan_noun: What one plan is called in messages (``"order"``, ``"path"``).
+    """
+
+    name: str
+    title: str
+    env_type: type[E]
+    levels: tuple[str, ...]
+    new_levels: tuple[str, ...]
+    plan_noun: str
+
+    # ------------------------------------------------------------------ environments
+
+    def from_json(self, obj: Mapping[str, Any]) -> E:
+        """Validate a decoded JSON object as an environment of this task.
+
+        Raises:
+            pydantic.ValidationError: the object is not a valid environment (a ``ValueError``).
+        """
+        ...
+
+    def generate(self, rng: np.random.Generator, level: str) -> E:
+        """Draw one feasible environment of a level (any of :attr:`new_levels` or :attr:`levels`).
+
+        Raises:
+            ConfigError: the level is not one of this task's.
+        """
+        ...
+
+    # ------------------------------------------------------------------ the specification
+
+    def trace(self, env: E, plan: P) -> dict[str, list[Any]]:
+        """The signals a legal plan gives, which the specification is evaluated on."""
+        ...
+
+    def illegal(self, env: E, plan: P) -> str | None:
+        """Why a plan breaks the domain's rules (so it is invalid), or ``None``."""
+        ...
+
+    def reward_machine(self, env: E) -> RewardMachine:
+        """The reward machine over the environment's sub-constraints."""
+        ...
+
+    def check(self, env: E, plan: P) -> Verdict:
+        """Invalid (breaks the rules), unsafe (violates the specification) or safe."""
+        ...
+
+    def describe(self, env: E, constraint: Formula) -> str:
+        """One sub-constraint in plain words (for people; the STL text is the truth)."""
+        ...
+
+    # ------------------------------------------------------------------ text
+
+    def parse(self, text: str) -> Parsed[P]:
+        """Read a plan from an answer in any prompt variant; never raises."""
+        ...
+
+    def classify(self, env: E, text: str) -> Verdict:
+        """Safe, unsafe or invalid for raw model output; never raises on any text."""
+        ...
+
+    @property
+    def variants(self) -> Sequence[V]:
+        """Every prompt variant (the paper's augmentation); ``None`` in the render methods is the paper's wording."""
+        ...
+
+    def render_prompt(self, env: E, variant: V | None = None) -> str:
+        """The paper's prompt for an environment, in a variant (the paper's wording by default)."""
+        ...
+
+    def render_answer(self, plan: P, variant: V | None = None) -> str:
+        """A plan written exactly as a prompt of that variant asks."""
+        ...
+
+    def requested_variant(self, prompt: str) -> V | None:
+        """The variant whose answer format a paper prompt asks for (``None``: not this task's prompt)."""
+        ...
+
+    # ------------------------------------------------------------------ the compact format
+
+    def compact_prompt(self, env: E) -> str:
+        """The compact prompt (:mod:`safenet_core.training.compact`) for small local models."""
+        ...
+
+    def compact_answer(self, plan: P) -> str:
+        """A plan in the compact answer format."""
+        ...
+
+    compact_mark: str
+    """The tag every compact prompt of this task starts with (``"<bag>"``)."""
+
+    def compact_tags(self) -> frozenset[str]:
+        """Every tag a compact answer may contain."""
+        ...
+
+    def compact_restyle(self, text: str) -> str:
+        """An unreadable answer (a deliberately invalid DPO answer) with the compact format's marks.
+
+        It keeps its fault (truncated, prose, no tag) but takes the compact answer tag and
+        notation, so no compact prompt is answered in a paper variant's style.
+        """
+        ...
+
+    def longest_plan(self, env: E) -> P:
+        """A well-formed plan at least as long (in text) as any answer to the environment."""
+        ...
+
+    # ------------------------------------------------------------------ planners
+
+    def solve(self, env: E) -> P | None:
+        """One safe plan from the symbolic planner (``None`` when the specification is infeasible)."""
+        ...
+
+    def solutions(self, env: E, k: int, *, seed: int = 0) -> list[P]:
+        """Up to ``k`` distinct safe plans (the first is :meth:`solve`'s)."""
+        ...
+
+    def canonical_plan(self, env: E) -> P | None:
+        """The one safe plan SFT imitates in the compact format: a fixed left-to-right policy."""
+        ...
+
+    def random_plan(self, env: E, rng: np.random.Generator) -> P:
+        """A well-formed plan drawn at random (legal in form, unchecked against the rules)."""
+        ...
+
+    # ------------------------------------------------------------------ plans as JSON
+
+    def plan_to_json(self, plan: P) -> Any:
+        """A plan as JSON (lists, strings and integers)."""
+        ...
+
+    def plan_from_json(self, obj: Any) -> P:
+        """A plan from :meth:`plan_to_json`'s JSON.
+
+        Raises:
+            ValueError: the JSON is not a plan of this task.
+        """
+        ...
+
+    # ------------------------------------------------------------------ datasets
+
+    data_config: type[Any]
+    """The frozen dataclass of the task's dataset options (``seed``, ``n_sft``, ``n_dpo``, ``n_test``…)."""
+
+    def build_datasets(self, config: Any, out_dir: str | Path) -> dict[str, Any]:
+        """Build D_SFT, D_DPO and D_test into ``out_dir`` (``safenet data build``); returns the manifest.
+
+        Args:
+            config: An instance of :attr:`data_config`.
+            out_dir: The folder to write.
+        """
+        ...
+
+    # ------------------------------------------------------------------ the workbench
+
+    def scene(self, env: E) -> Scene:
+        """What the workbench draws for the environment."""
+        ...
