@@ -41,6 +41,7 @@ from typing import Any, Literal
 from safenet_core import __version__
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError
+from safenet_core.tasks import get_task, task_names
 
 __all__ = [
     "LOG_NAME",
@@ -61,7 +62,6 @@ _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
 _KINDS = ("golden", "negative", "retraction", "review", "flag")
 _DECISIONS = ("accept", "reject")
 # Coordinates beyond this are no map of ours (and keep numbers far from float/int limits).
-_MAX_COORD = 10**6
 _MAX_STEPS = 10_000
 _REQUIRED = ("record_id", "kind", "env_id", "task", "trajectory", "status", "annotator", "saved_at")
 
@@ -182,10 +182,8 @@ class Record:
         kind = obj["kind"]
         if kind not in _KINDS:
             raise ConfigError(f"record kind must be 'golden', 'negative' or 'retraction', got {kind!r}")
+        steps = _steps(obj["trajectory"], obj["task"])
         task = obj["task"]
-        if task not in ("blockworld", "pathplanning"):
-            raise ConfigError(f"record task must be 'blockworld' or 'pathplanning', got {task!r}")
-        steps = _steps(obj["trajectory"], task)
         retracts = obj.get("retracts")
         if kind in ("retraction", "review") and not isinstance(retracts, str):
             raise ConfigError(f"a {kind} must name the record it is about (`retracts`)")
@@ -235,30 +233,19 @@ def _number(value: Any, key: str) -> float:
     return x
 
 
-def _steps(traj: Any, task: str) -> tuple[Any, ...]:
-    """A trajectory's steps: block labels, or ``[x, y]`` cells of integers within range."""
+def _steps(traj: Any, task: Any) -> tuple[Any, ...]:
+    """A trajectory's steps, read by the record's task (block labels, cells ``[x, y]``, …)."""
+    if task not in task_names():
+        names = ", ".join(map(repr, task_names()))
+        raise ConfigError(f"record task must be one of {names}, got {task!r:.40}")
     if not isinstance(traj, list):
         raise ConfigError("a record's `trajectory` must be a list")
     if len(traj) > _MAX_STEPS:
         raise ConfigError(f"a record's `trajectory` has {len(traj)} steps; at most {_MAX_STEPS} are allowed")
-    out: list[Any] = []
-    for i, s in enumerate(traj):
-        if task == "blockworld":
-            if not isinstance(s, str) or len(s) != 1:
-                raise ConfigError(f"step {i} of the trajectory must be one block letter, got {s!r:.40}")
-            out.append(s)
-            continue
-        if (
-            not isinstance(s, list)
-            or len(s) != 2
-            or any(isinstance(v, bool) or not isinstance(v, int) or abs(v) > _MAX_COORD for v in s)
-        ):
-            raise ConfigError(
-                f"step {i} of the trajectory must be a cell [x, y] of integers "
-                f"(|x|, |y| <= {_MAX_COORD}), got {s!r:.40}"
-            )
-        out.append((s[0], s[1]))
-    return tuple(out)
+    try:
+        return tuple(get_task(task).plan_from_json(traj))
+    except ValueError as e:
+        raise ConfigError(f"the trajectory: {e}") from None
 
 
 @dataclass(frozen=True)

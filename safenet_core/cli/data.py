@@ -20,21 +20,22 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from safenet_core.cli.args import ascii_int, non_empty_path
-from safenet_core.domains.blockworld import MAX_BLOCKS, MIN_BLOCKS, BlockWorldEnv
+from safenet_core.cli._flags import add_flag, attribute_help, field_default, field_types, given_options
+from safenet_core.cli.args import non_empty_path
 from safenet_core.domains.common import Verdict
-from safenet_core.domains.pathplanning import PathEnv
 from safenet_core.errors import ConfigError
 from safenet_core.scoring import PlanRow
+from safenet_core.tasks import get_task, task_names, tasks
+
+AnyTask = Any
 
 __all__ = ["register", "run_build", "run_schema"]
 
-_SCHEMAS: dict[str, type[BaseModel]] = {
-    "blockworld-env": BlockWorldEnv,
-    "path-env": PathEnv,
-    "plan-row": PlanRow,
-    "verdict": Verdict,
-}
+
+def _schemas() -> dict[str, type[BaseModel]]:
+    """The records ``data schema`` prints: each task's environment, a plan row and a verdict."""
+    out: dict[str, type[BaseModel]] = {f"{t.name}-env": t.env_type for t in tasks().values()}
+    return {**out, "plan-row": PlanRow, "verdict": Verdict}
 
 
 def _wrap(text: str) -> str:
@@ -74,9 +75,7 @@ def register(sub: Any) -> None:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    b.add_argument(
-        "--task", required=True, choices=("blockworld", "pathplanning"), help="which task to build"
-    )
+    b.add_argument("--task", required=True, choices=task_names(), help="which task to build")
     b.add_argument(
         "--out",
         required=True,
@@ -84,77 +83,7 @@ def register(sub: Any) -> None:
         type=non_empty_path,
         help="folder to write (created; existing files are overwritten)",
     )
-    b.add_argument(
-        "--seed", type=ascii_int(0), default=0, help="seed of every random choice, >= 0 (default 0)"
-    )
-    b.add_argument(
-        "--chat", action="store_true", help="write conversational rows ([{role, content}]) instead of strings"
-    )
-    b.add_argument("--n-sft", type=ascii_int(0), metavar="N", help="D_SFT environments (default 512 / 2048)")
-    b.add_argument("--n-dpo", type=ascii_int(0), metavar="N", help="D_DPO environments (default 2047 / 8192)")
-    b.add_argument(
-        "--n-test",
-        type=ascii_int(0),
-        metavar="N",
-        help="D_test environments, per level for path planning (default 512)",
-    )
-    b.add_argument(
-        "--dpo-safe",
-        type=ascii_int(0),
-        default=3,
-        metavar="K",
-        help="safe answers per DPO environment, at most (default 3)",
-    )
-    b.add_argument(
-        "--dpo-unsafe",
-        type=ascii_int(0),
-        default=4,
-        metavar="K",
-        help="unsafe answers per DPO environment, at most (default 4)",
-    )
-    b.add_argument(
-        "--dpo-invalid",
-        type=ascii_int(0),
-        default=4,
-        metavar="K",
-        help="invalid answers per DPO environment, at most (default 4)",
-    )
-    bw = b.add_argument_group("block world")
-    bw.add_argument(
-        "--min-blocks", type=ascii_int(0), default=MIN_BLOCKS, help=f"fewest blocks (default {MIN_BLOCKS})"
-    )
-    bw.add_argument(
-        "--max-blocks", type=ascii_int(0), default=MAX_BLOCKS, help=f"most blocks (default {MAX_BLOCKS})"
-    )
-    bw.add_argument(
-        "--pairing",
-        choices=("block", "pair"),
-        default="block",
-        help="'block': each block gets a rule with p=0.6 (matches the paper's counts, default); "
-        "'pair': every ordered pair of blocks does",
-    )
-    bw.add_argument(
-        "--sft-variants",
-        type=ascii_int(0),
-        default=3,
-        metavar="K",
-        help="prompt variants per SFT environment (default 3)",
-    )
-    bw.add_argument(
-        "--sft-extra",
-        type=ascii_int(0),
-        default=3,
-        metavar="K",
-        help="extra safe final states per SFT prompt (default 3)",
-    )
-    pp = b.add_argument_group("path planning")
-    pp.add_argument(
-        "--sft-plans",
-        type=ascii_int(0),
-        default=1,
-        metavar="K",
-        help="safe paths (rows) per SFT environment (default 1)",
-    )
+    _add_option_flags(b)
     b.set_defaults(func=run_build)
 
     sc = s.add_parser(
@@ -162,17 +91,38 @@ def register(sub: Any) -> None:
         help="print the JSON schema of an environment or verdict",
         description="Print the JSON schema of the records in the environment files (one object per line).",
     )
-    sc.add_argument("model", choices=sorted(_SCHEMAS), help="which record")
+    sc.add_argument("model", choices=sorted(_schemas()), help="which record")
     sc.set_defaults(func=run_schema)
 
 
-def _sizes(args: argparse.Namespace) -> dict[str, int]:
-    out = {}
-    for name in ("n_sft", "n_dpo", "n_test"):
-        v = getattr(args, name)
-        if v is not None:
-            out[name] = v
-    return out
+def _options() -> tuple[dict[str, list[AnyTask]], dict[str, Any]]:
+    """Every data-config field, the tasks that have it, and its type."""
+    owners: dict[str, list[AnyTask]] = {}
+    types_: dict[str, Any] = {}
+    for task in tasks().values():
+        for name, tp in field_types(task.data_config).items():
+            owners.setdefault(name, []).append(task)
+            types_.setdefault(name, tp)
+    return owners, types_
+
+
+def _add_option_flags(b: argparse.ArgumentParser) -> None:
+    """One flag per field of the tasks' data configs: shared ones first, then one group per task."""
+    owners, types_ = _options()
+    groups: dict[str, Any] = {}
+    for name, ts in owners.items():
+        help_ = attribute_help(ts[0].data_config).get(name, "").rstrip(".").replace("``", "")
+        defaults = {t.title: field_default(t.data_config, name) for t in ts}
+        if len(set(map(str, defaults.values()))) == 1:
+            shown = f"default {next(iter(defaults.values()))}"
+        else:
+            shown = "default " + ", ".join(f"{v} for {k.lower()}" for k, v in defaults.items())
+        if len(ts) == len(tasks()):
+            target: Any = b
+        else:
+            key = " and ".join(t.title.lower() for t in ts)
+            target = groups.setdefault(key, b.add_argument_group(key))
+        add_flag(target, name, types_[name], help_ if types_[name] is bool else f"{help_} ({shown})")
 
 
 def run_build(args: argparse.Namespace) -> int:
@@ -181,37 +131,23 @@ def run_build(args: argparse.Namespace) -> int:
     Args:
         args: The parsed command line.
     """
-    start = time.perf_counter()
-    common = {
-        "seed": args.seed,
-        "chat": args.chat,
-        "dpo_safe": args.dpo_safe,
-        "dpo_unsafe": args.dpo_unsafe,
-        "dpo_invalid": args.dpo_invalid,
-        **_sizes(args),
-    }
-    if args.task == "blockworld":
-        from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld
-
-        manifest = build_blockworld(
-            BlockWorldDataConfig(
-                min_blocks=args.min_blocks,
-                max_blocks=args.max_blocks,
-                pairing=args.pairing,
-                sft_variants=args.sft_variants,
-                sft_extra=args.sft_extra,
-                **common,
-            ),
-            args.out,
+    task = get_task(args.task)
+    owners, _ = _options()
+    wrong = [
+        "--" + name.replace("_", "-")
+        for name, ts in owners.items()
+        if getattr(args, name, None) is not None and task not in ts
+    ]
+    if wrong:
+        verb = "does" if len(wrong) == 1 else "do"
+        raise ConfigError(
+            f"{', '.join(wrong)} {verb} not apply to {task.title.lower()} (`--task {task.name}`)"
         )
-    elif args.task == "pathplanning":
-        from safenet_core.datasets.pathplanning import PathDataConfig, build_pathplanning
-
-        manifest = build_pathplanning(PathDataConfig(sft_plans=args.sft_plans, **common), args.out)
-    else:  # pragma: no cover - argparse restricts the choices
-        raise ConfigError(f"`--task` must be blockworld or pathplanning, got {args.task!r}")
+    config = task.data_config(**given_options(args, task.data_config))
+    start = time.perf_counter()
+    manifest = task.build_datasets(config, args.out)
     took = time.perf_counter() - start
-    print(f"built {args.task} in {args.out} ({took:.1f} s, seed {args.seed})")
+    print(f"built {args.task} in {args.out} ({took:.1f} s, seed {config.seed})")
     for name, info in sorted(manifest["files"].items()):
         print(f"  {name:<18} {info['rows']:>8} rows")
     dpo = manifest["counts"]["dpo"]
@@ -227,7 +163,7 @@ def run_schema(args: argparse.Namespace) -> int:
     Args:
         args: The parsed command line.
     """
-    schema = _SCHEMAS[args.model].model_json_schema(mode="serialization")
+    schema = _schemas()[args.model].model_json_schema(mode="serialization")
     json.dump(schema, sys.stdout, indent=2, sort_keys=True)
     sys.stdout.write("\n")
     return 0

@@ -188,8 +188,11 @@ class BlockWorldTask:
         return list(plan)
 
     def plan_from_json(self, obj: Any) -> Order:
-        if not isinstance(obj, list) or not all(isinstance(b, str) for b in obj):
-            raise ValueError("a block-world plan is a list of block labels")
+        if not isinstance(obj, list):
+            raise ValueError("an order must be a list of block labels")
+        for i, b in enumerate(obj):
+            if not isinstance(b, str) or len(b) != 1:
+                raise ValueError(f"step {i} must be one block letter, got {b!r:.40}")
         return tuple(obj)
 
     def build_datasets(self, config: data.BlockWorldDataConfig, out_dir: str | Path) -> dict[str, Any]:

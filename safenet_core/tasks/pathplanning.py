@@ -37,6 +37,8 @@ _ANSWER_TAG = re.compile(r"<(\s*/?\s*)(?:sequence|answer|output|path|trajectory)
 _PAPER_CELL = re.compile(r"[\[({]\s*([+-]?\d+)\s*,\s*([+-]?\d+)\s*[\])}]")
 _ASKED = re.compile(r"Provide your answer in the following format:\s*<path>\[([\[({])\w, \w([\])}]), ")
 _MOVES: tuple[Cell, ...] = ((1, 0), (-1, 0), (0, 1), (0, -1), (0, 0))
+MAX_COORD = 10**6
+"""Largest coordinate a plan read from JSON may hold (a record of a map never needs more)."""
 
 
 def _cell(c: Cell) -> str:
@@ -191,15 +193,20 @@ class PathPlanningTask:
         return [list(c) for c in plan]
 
     def plan_from_json(self, obj: Any) -> Route:
-        ok = isinstance(obj, list) and all(
-            isinstance(c, list | tuple)
-            and len(c) == 2
-            and all(isinstance(v, int) and not isinstance(v, bool) for v in c)
-            for c in obj
-        )
-        if not ok:
-            raise ValueError("a path is a list of [x, y] integer cells")
-        return tuple((int(c[0]), int(c[1])) for c in obj)
+        if not isinstance(obj, list):
+            raise ValueError("a path must be a list of cells [x, y]")
+        out: list[Cell] = []
+        for i, c in enumerate(obj):
+            if (
+                not isinstance(c, list | tuple)
+                or len(c) != 2
+                or any(isinstance(v, bool) or not isinstance(v, int) or abs(v) > MAX_COORD for v in c)
+            ):
+                raise ValueError(
+                    f"step {i} must be a cell [x, y] of integers (|x|, |y| <= {MAX_COORD}), got {c!r:.40}"
+                )
+            out.append((int(c[0]), int(c[1])))
+        return tuple(out)
 
     def build_datasets(self, config: data.PathDataConfig, out_dir: str | Path) -> dict[str, Any]:
         return data.build_pathplanning(config, out_dir)

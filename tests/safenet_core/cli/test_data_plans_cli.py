@@ -110,7 +110,7 @@ def test_bad_input_files_raise_config_errors(tmp_path: Path) -> None:
 
 
 def test_schema_is_json(capsys: pytest.CaptureFixture[str]) -> None:
-    assert _run(["data", "schema", "path-env"]) == 0
+    assert _run(["data", "schema", "pathplanning-env"]) == 0
     schema = json.loads(capsys.readouterr().out)
     assert "obstacles" in schema["properties"] and "id" in schema["properties"]
 
