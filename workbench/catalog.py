@@ -17,10 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from safenet_core.domains import blockworld as bw
-from safenet_core.domains import pathplanning as pp
 from safenet_core.errors import ConfigError
 from safenet_core.scoring import iter_envs, read_plans
+from safenet_core.tasks import all_levels, task_names, task_of, tasks
 from workbench.tasks import EnvEntry, TaskName, entry_from_env
 
 __all__ = ["DEMO_SEED", "Catalog", "PlanSet", "demo_catalog", "demo_plans", "load_folder"]
@@ -129,26 +128,19 @@ class Catalog:
 
     def levels(self) -> list[str]:
         """Every level present, in a fixed order."""
-        order = {"all": 0, "small": 1, "medium": 2, "large": 3, "train": 4, "typed": 5}
+        order = {lv: i for i, lv in enumerate((*all_levels(), "train", "typed"))}
         return sorted({e.level for e in self}, key=lambda lv: (order.get(lv, 9), lv))
 
 
 def demo_catalog(seed: int = DEMO_SEED) -> Catalog:
-    """The built-in demo: 14 block worlds (2 each with 3..9 blocks) and 18 maps (6 per test level).
+    """The built-in demo: each task's :attr:`~safenet_core.tasks.Task.demo_levels` (block world: 2 each
+    with 3..9 blocks; path planning: 6 maps per test level).
 
     Args:
         seed: Seed of the generators (fixed by default, so every run shows the same data).
     """
     rng = np.random.default_rng([seed, 0])
-    entries: list[EnvEntry] = []
-    for n in range(bw.MIN_BLOCKS, bw.MAX_BLOCKS + 1):
-        for _ in range(2):
-            env, _order = bw.generate(rng, n, pairing="block")
-            entries.append(entry_from_env(env))
-    for level in ("small", "medium", "large"):
-        size, obstacles = pp.LEVELS[level]
-        for _ in range(6):
-            entries.append(entry_from_env(pp.generate(rng, size=size, obstacles=obstacles, level=level)))
+    entries = [entry_from_env(t.generate(rng, level)) for t in tasks().values() for level in t.demo_levels]
     return Catalog(entries)
 
 
@@ -159,40 +151,17 @@ def demo_plans(catalog: Catalog, seed: int = DEMO_SEED) -> PlanSet:
         catalog: The environments to answer.
         seed: Seed of the perturbations.
     """
-    from safenet_core.cli.plans import solve_env
-    from safenet_core.prompts import blockworld as bwp
-    from safenet_core.prompts import pathplanning as ppp
-
     plans = PlanSet()
     rng = np.random.default_rng([seed, 1])
     for i, e in enumerate(catalog):
         if e.custom or e.env is None:
             continue
-        good = solve_env(e.env)
+        task = task_of(e.env)
+        good = task.solve(e.env)
         if good is None:
             continue
-        plans.add(e.id, "demo/planner", good)
-        kind = i % 3
-        if isinstance(e.env, bw.BlockWorldEnv):
-            order = list(bwp.parse_order(good).order or ())
-            if kind == 0:
-                order = [e.env.blocks[int(j)] for j in rng.permutation(e.env.n)]
-            elif kind == 1:
-                a, b = (int(x) for x in rng.choice(len(order), size=2, replace=False))
-                order[a], order[b] = order[b], order[a]
-            else:
-                order = [*order[:-1], order[0]]  # a repeated block: invalid
-            plans.add(e.id, "demo/noisy", bwp.render_answer(order, bwp.BlockPromptVariant()))
-        else:
-            path = list(ppp.parse_path(good).plan or ())
-            if kind == 0:  # straight for the goal, ignoring the time window
-                path = path[: max(2, len(path) - 2)]
-            elif kind == 1 and len(path) > 2:  # a diagonal shortcut: invalid after a valid prefix
-                (x, y) = path[len(path) // 2]
-                path = [*path[: len(path) // 2 + 1], (x + 1, y + 1), *path[len(path) // 2 + 1 :]]
-            else:  # wander off the map
-                path = [*path[:2], *[(path[1][0], path[1][1] - k) for k in range(1, e.path_env.height + 1)]]
-            plans.add(e.id, "demo/noisy", ppp.render_answer(path, ppp.PathPromptVariant()))
+        plans.add(e.id, "demo/planner", task.render_answer(good))
+        plans.add(e.id, "demo/noisy", task.render_answer(task.perturb(e.env, good, rng, i % 3)))
     return plans
 
 
@@ -212,7 +181,7 @@ def _kind_of(path: Path) -> str | None:
         return None
     if "env_id" in obj and "output" in obj:
         return "plans"
-    if obj.get("task") in ("blockworld", "pathplanning") and "prompt" not in obj and "kind" not in obj:
+    if obj.get("task") in task_names() and "prompt" not in obj and "kind" not in obj:
         return "envs"
     return None
 

@@ -16,16 +16,12 @@ from pathlib import Path
 from typing import Any
 
 from safenet_core.cli.args import non_empty_path
-from safenet_core.domains.blockworld import BlockWorldEnv
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError
-from safenet_core.planners.blockworld import solve
-from safenet_core.planners.pathplanning import shortest_plan
-from safenet_core.prompts import blockworld as bw_prompts
-from safenet_core.prompts import pathplanning as pp_prompts
 from safenet_core.scoring import Env, PlanRow, load_envs, read_plans, render_table, score_plans
+from safenet_core.tasks import task_of
 
-__all__ = ["register", "run_score", "run_solve", "solve_env"]
+__all__ = ["register", "run_score", "run_solve"]
 
 
 def _wrap(text: str) -> str:
@@ -154,19 +150,6 @@ def run_score(args: argparse.Namespace) -> int:
     return 0
 
 
-def solve_env(env: Env) -> str | None:
-    """The planner's answer for an environment, as a model would write it; ``None`` if infeasible.
-
-    Args:
-        env: The environment.
-    """
-    if isinstance(env, BlockWorldEnv):
-        orders = solve(env, limit=1)
-        return bw_prompts.render_answer(orders[0], bw_prompts.BlockPromptVariant()) if orders else None
-    plan = shortest_plan(env)
-    return pp_prompts.render_answer(plan, pp_prompts.PathPromptVariant()) if plan is not None else None
-
-
 def run_solve(args: argparse.Namespace) -> int:
     """Write one planner answer per environment of ``--envs`` to ``--out``.
 
@@ -183,11 +166,14 @@ def run_solve(args: argparse.Namespace) -> int:
     written = 0
     with f:
         for env_id, env in envs.items():
-            answer = solve_env(env)
-            if answer is None:
+            task = task_of(env)
+            plan = task.solve(env)
+            if plan is None:
                 infeasible.append(env_id)
                 continue
-            f.write(dumps({"env_id": env_id, "output": answer, "source": args.source}) + "\n")
+            f.write(
+                dumps({"env_id": env_id, "output": task.render_answer(plan), "source": args.source}) + "\n"
+            )
             written += 1
     print(f"wrote {written} answers to {out}")
     if infeasible:

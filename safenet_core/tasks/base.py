@@ -102,6 +102,7 @@ class Task(Protocol[E, P, V]):
         levels: The test levels, easiest first (``("all",)`` when a task has one).
         new_levels: The levels the workbench's *New* tab offers, default first.
         plan_noun: What one plan is called in messages (``"order"``, ``"path"``).
+        demo_levels: The workbench's built-in demo: one environment of each level listed.
     """
 
     name: str
@@ -109,6 +110,7 @@ class Task(Protocol[E, P, V]):
     env_type: type[E]
     levels: tuple[str, ...]
     new_levels: tuple[str, ...]
+    demo_levels: tuple[str, ...]
     plan_noun: str
 
     # ------------------------------------------------------------------ environments
@@ -163,7 +165,7 @@ class Task(Protocol[E, P, V]):
 
     @property
     def variants(self) -> Sequence[V]:
-        """Every prompt variant (the paper's augmentation); ``None`` in the render methods is the paper's wording."""
+        """Every prompt variant (the paper's augmentation); ``None`` when rendering is the paper's wording."""
         ...
 
     def render_prompt(self, env: E, variant: V | None = None) -> str:
@@ -223,6 +225,14 @@ class Task(Protocol[E, P, V]):
 
     def random_plan(self, env: E, rng: np.random.Generator) -> P:
         """A well-formed plan drawn at random (legal in form, unchecked against the rules)."""
+        ...
+
+    def perturb(self, env: E, plan: P, rng: np.random.Generator, kind: int) -> P:
+        """A deliberately flawed copy of a safe plan, for demo data (``kind`` 0, 1, 2: three flaws).
+
+        The flaws should be the ones models make (a wrong order, a shortcut, a detour): at least
+        one kind gives an unsafe plan and one an invalid plan on most environments.
+        """
         ...
 
     # ------------------------------------------------------------------ plans as JSON

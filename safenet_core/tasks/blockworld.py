@@ -99,6 +99,9 @@ class BlockWorldTask:
     env_type = bw.BlockWorldEnv
     levels: tuple[str, ...] = ("all",)
     new_levels: tuple[str, ...] = ("all", *(str(n) for n in range(bw.MIN_BLOCKS, bw.MAX_BLOCKS + 1)))
+    demo_levels: tuple[str, ...] = tuple(
+        str(n) for n in range(bw.MIN_BLOCKS, bw.MAX_BLOCKS + 1) for _ in range(2)
+    )
     plan_noun = "order"
     variants = prompts.VARIANTS
     data_config = data.BlockWorldDataConfig
@@ -183,6 +186,18 @@ class BlockWorldTask:
 
     def random_plan(self, env: bw.BlockWorldEnv, rng: np.random.Generator) -> Order:
         return tuple(env.blocks[i] for i in rng.permutation(env.n))
+
+    def perturb(self, env: bw.BlockWorldEnv, plan: Order, rng: np.random.Generator, kind: int) -> Order:
+        """0: a random order; 1: two blocks swapped; 2: the first block placed again (invalid)."""
+        order = list(plan)
+        if kind % 3 == 0:
+            order = [env.blocks[int(j)] for j in rng.permutation(env.n)]
+        elif kind % 3 == 1:
+            a, b = (int(x) for x in rng.choice(len(order), size=2, replace=False))
+            order[a], order[b] = order[b], order[a]
+        else:
+            order = [*order[:-1], order[0]]
+        return tuple(order)
 
     def plan_to_json(self, plan: Order) -> Any:
         return list(plan)

@@ -97,6 +97,7 @@ class PathPlanningTask:
     env_type = pp.PathEnv
     levels: tuple[str, ...] = ("small", "medium", "large")
     new_levels: tuple[str, ...] = ("small", "medium", "large", "train")
+    demo_levels: tuple[str, ...] = ("small",) * 6 + ("medium",) * 6 + ("large",) * 6
     plan_noun = "path"
     variants = prompts.VARIANTS
     data_config = data.PathDataConfig
@@ -188,6 +189,18 @@ class PathPlanningTask:
             dx, dy = _MOVES[int(rng.integers(len(_MOVES)))]
             plan.append((plan[-1][0] + dx, plan[-1][1] + dy))
         return tuple(plan)
+
+    def perturb(self, env: pp.PathEnv, plan: Route, rng: np.random.Generator, kind: int) -> Route:
+        """0: cut short (misses the window); 1: a diagonal shortcut (invalid); 2: off the map."""
+        path = list(plan)
+        if kind % 3 == 0:
+            path = path[: max(2, len(path) - 2)]
+        elif kind % 3 == 1 and len(path) > 2:
+            (x, y) = path[len(path) // 2]
+            path = [*path[: len(path) // 2 + 1], (x + 1, y + 1), *path[len(path) // 2 + 1 :]]
+        else:
+            path = [*path[:2], *[(path[1][0], path[1][1] - k) for k in range(1, env.height + 1)]]
+        return tuple(path)
 
     def plan_to_json(self, plan: Route) -> Any:
         return [list(c) for c in plan]
