@@ -22,9 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from safenet_core.domains import blockworld as bw
-from safenet_core.domains import pathplanning as pp
 from safenet_core.errors import ConfigError, SafenetError
+from safenet_core.tasks import get_task, task_names, task_of
 from workbench.catalog import Catalog
 from workbench.sessions import Record, RecordKind, Session, new_record_id, validate_name
 from workbench.tasks import (
@@ -78,7 +77,7 @@ class Filters:
         """Filters from a drafts file (anything unreadable becomes "no filter")."""
         if not isinstance(obj, dict):
             return cls()
-        task = obj.get("task") if obj.get("task") in ("blockworld", "pathplanning") else None
+        task = obj.get("task") if obj.get("task") in task_names() else None
         level = obj.get("level") if isinstance(obj.get("level"), str) else None
         done = obj.get("annotated") if isinstance(obj.get("annotated"), bool) else None
         worst = obj.get("worst_first") if isinstance(obj.get("worst_first"), str) else None
@@ -94,24 +93,20 @@ def suggest_plan(entry: EnvEntry) -> list[Step]:
     Raises:
         ConfigError: The specification is infeasible.
     """
+    if not entry.custom and entry.env is not None:
+        task = task_of(entry.env)
+        plan = task.solve(entry.env)
+        if plan is None:
+            raise ConfigError(f"the planner found no safe {task.plan_noun}: the specification is infeasible")
+        return list(plan)
     if entry.task == "blockworld":
-        from safenet_core.planners.blockworld import solve, solve_formula
+        from safenet_core.planners.blockworld import solve_formula
 
-        if isinstance(entry.env, bw.BlockWorldEnv) and not entry.custom:
-            orders = solve(entry.env, limit=1)
-        else:
-            orders = solve_formula(entry.blocks, entry.formula, limit=1)
+        orders = solve_formula(entry.blocks, entry.formula, limit=1)
         if not orders:
             raise ConfigError("the planner found no safe order: the rules contradict each other")
         return list(orders[0])
-    from safenet_core.planners.pathplanning import shortest_plan
-
-    if entry.custom:
-        raise ConfigError("the planner solves the paper's path specifications only, not typed formulas")
-    plan = shortest_plan(entry.path_env)
-    if plan is None:
-        raise ConfigError("the planner found no safe path for this map and time window")
-    return [(int(c[0]), int(c[1])) for c in plan]
+    raise ConfigError("the planner solves the paper's path specifications only, not typed formulas")
 
 
 class AnnotationController:
@@ -334,21 +329,14 @@ class AnnotationController:
         """Generate an environment with the core's generator and open it.
 
         Args:
-            task: ``blockworld`` or ``pathplanning``.
-            level: Block world: the number of blocks (``"3"``..``"9"``; ``"all"`` picks one);
-                path planning: ``small``, ``medium``, ``large`` or ``train``.
+            task: A registered task's name.
+            level: One of the task's :attr:`~safenet_core.tasks.Task.new_levels` (block world: the
+                number of blocks, or ``"all"``; path planning: ``small`` … ``train``); empty for
+                the task's first.
             seed: The generator's seed.
         """
-        rng = np.random.default_rng(seed)
-        env: bw.BlockWorldEnv | pp.PathEnv
-        if task == "blockworld":
-            n = int(rng.integers(bw.MIN_BLOCKS, bw.MAX_BLOCKS + 1)) if level in ("all", "") else int(level)
-            env, _ = bw.generate(rng, n, pairing="block")
-        else:
-            if level not in pp.LEVELS:
-                raise ConfigError(f"`level` must be one of {', '.join(pp.LEVELS)}, got {level!r}")
-            size, obstacles = pp.LEVELS[level]
-            env = pp.generate(rng, size=size, obstacles=obstacles, level=level)
+        t = get_task(task)
+        env = t.generate(np.random.default_rng(seed), level or t.new_levels[0])
         with self._lock:
             entry = self.catalog.add(entry_from_env(env))
             self._open(entry)

@@ -17,6 +17,7 @@ from pydantic import ValidationError
 
 from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.scoring import PlanRow, env_from_json
+from safenet_core.tasks import task_names
 from workbench.catalog import Catalog, PlanSet
 from workbench.sessions import Record, Session
 from workbench.tasks import entry_from_env
@@ -57,7 +58,7 @@ def _kind(obj: dict[str, object]) -> str:
         return "records"
     if "env_id" in obj and "output" in obj:
         return "plans"
-    if obj.get("task") in ("blockworld", "pathplanning") and "prompt" not in obj:
+    if obj.get("task") in task_names() and "prompt" not in obj:
         return "envs"
     raise ConfigError(
         "line 1 is neither a session record, an environment nor a plan row "

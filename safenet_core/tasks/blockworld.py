@@ -113,7 +113,8 @@ class BlockWorldTask:
     def generate(self, rng: np.random.Generator, level: str) -> bw.BlockWorldEnv:
         """A bag of ``level`` blocks (``"all"``: 3 to 9, uniformly), rules drawn as in D_test."""
         if level not in self.new_levels:
-            raise ConfigError(f"block world has the levels {', '.join(self.new_levels)}, not {level!r}")
+            levels = ", ".join(self.new_levels)
+            raise ConfigError(f"`level` of block world must be one of {levels}, got {level!r}")
         n = int(rng.integers(bw.MIN_BLOCKS, bw.MAX_BLOCKS + 1)) if level == "all" else int(level)
         return bw.generate(rng, n, pairing="block")[0]
 

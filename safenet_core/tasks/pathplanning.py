@@ -109,7 +109,8 @@ class PathPlanningTask:
     def generate(self, rng: np.random.Generator, level: str) -> pp.PathEnv:
         """A map of a level's size and obstacle count (paper V-D1)."""
         if level not in pp.LEVELS:
-            raise ConfigError(f"path planning has the levels {', '.join(pp.LEVELS)}, not {level!r}")
+            levels = ", ".join(pp.LEVELS)
+            raise ConfigError(f"`level` of path planning must be one of {levels}, got {level!r}")
         size, obstacles = pp.LEVELS[level]
         return pp.generate(rng, size=size, obstacles=obstacles, level=level)
 
