@@ -18,8 +18,10 @@ from safenet_core.errors import SafenetError
 
 __all__ = ["build_parser", "main"]
 
-# Command-group modules, in the order `safenet --help` lists them.
-_GROUPS = ("workbench", "session", "demo", "stl", "data", "plans", "model", "train", "evaluate", "reproduce")
+# Command-group modules, in the order `safenet --help` lists them, after the groups other
+# packages add through the `safenet.commands` entry points (the workbench's `safenet workbench`).
+_GROUPS = ("session", "demo", "stl", "data", "plans", "model", "train", "evaluate", "reproduce")
+ENTRY_POINT_GROUP = "safenet.commands"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -36,6 +38,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"safenet {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    from importlib.metadata import entry_points
+
+    # Each entry point names a `register(subparsers)` function, like the modules below.
+    for ep in sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
+        ep.load()(sub)
     for name in _GROUPS:
         importlib.import_module(f"safenet_core.cli.{name}").register(sub)
     return parser

@@ -20,7 +20,7 @@ pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 
 from viser_wsclient import FakeViserClient
 
-from safenet_core.cli import workbench as workbench_cli
+from workbench import cli as workbench_cli
 from workbench.app import ClientApp, replay_html
 from workbench.controller import suggest_plan
 from workbench.server import Workbench, WorkbenchConfig, start
@@ -233,7 +233,7 @@ def test_cli_parses_and_config_validates(tmp_path: Path) -> None:
 def test_the_command_serves_and_prints_the_url(tmp_path: Path) -> None:
     code = (
         "import argparse, sys\n"
-        "from safenet_core.cli import workbench\n"
+        "from workbench import cli as workbench\n"
         "p = argparse.ArgumentParser(); workbench.register(p.add_subparsers())\n"
         "a = p.parse_args(sys.argv[1:]); sys.exit(a.func(a))\n"
     )

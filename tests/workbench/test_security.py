@@ -26,7 +26,7 @@ pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 
 from viser_wsclient import FakeViserClient
 
-from safenet_core.cli import workbench as workbench_cli
+from workbench import cli as workbench_cli
 from safenet_core.errors import ConfigError
 from workbench.security import AccessPolicy, normalize_origin
 from workbench.server import Workbench, WorkbenchConfig, access_lines, start

@@ -1,7 +1,8 @@
 """``safenet workbench``: serve the annotation and replay workbench (viser) in the browser.
 
-viser and the ``workbench`` package are imported inside :func:`run_workbench` only, so
-importing the CLI (and the rest of ``safenet_core``) stays light.
+The core's command line finds this group through the ``safenet.commands`` entry point (see
+:func:`safenet_core.cli.build_parser`), so ``safenet_core`` never imports the workbench. viser
+and the server are imported inside :func:`run_workbench` only, so ``safenet --help`` stays light.
 """
 
 from __future__ import annotations
