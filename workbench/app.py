@@ -19,7 +19,6 @@ from __future__ import annotations
 import base64
 import contextlib
 import functools
-import html
 import threading
 import time
 import traceback
@@ -41,18 +40,32 @@ from workbench.scene import (
     add_lights,
     block_camera,
     grid_camera,
+    scene_of,
     side_offset,
 )
 from workbench.sessions import Session
-from workbench.tasks import EnvEntry, LiveCheck, typed_block_entry, typed_path_entry
+from workbench.tasks import EnvEntry, typed_block_entry, typed_path_entry
 from workbench.uploads import import_upload
-from workbench.views import png_bytes, summary_html
+from workbench.views import (
+    augment_error_html,
+    augment_status_html,
+    constraints_html,
+    env_label,
+    header_html,
+    keys_help_html,
+    png_bytes,
+    progress_html,
+    replay_info_html,
+    review_html,
+    reviewed_html,
+    session_html,
+    typed_error_html,
+    typed_status_html,
+    verdict_html,
+)
 
 __all__ = ["ClientApp", "WorkbenchApp", "replay_html"]
 
-_STATE_ICON = {"satisfied": "✔", "violated": "✘", "open": "…"}
-_STATE_COLOR = {"satisfied": "#1e8e3e", "violated": "#d93025", "open": "#888"}
-_CLASS_COLOR = {"safe": "#1e8e3e", "unsafe": "#d93025", "invalid": "#b06000", "incomplete": "#555"}
 _ANY = "(all)"
 _NO_PLANS = "(no plan files loaded)"
 _STORAGE_KEY = "safenet.annotator"  # the browser remembers who annotates in it
@@ -63,28 +76,6 @@ _REPLAY_ROBOTS = {
 }
 # How badly a plan source does on an environment, for the correction queue (lower: first).
 _RANK = {"invalid": 0, "unsafe": 1, "safe": 2}
-
-
-def _e(text: object) -> str:
-    return html.escape(str(text), quote=True)
-
-
-def _fmt(x: float | None) -> str:
-    if x is None:
-        return "–"
-    if x in (float("inf"), float("-inf")):
-        return "∞" if x > 0 else "-∞"
-    return f"{x:.2f}"
-
-
-def _env_label(entry: EnvEntry, done: set[str], flagged: frozenset[str] | set[str] = frozenset()) -> str:
-    mark = ("✓ " if entry.id in done else "") + ("⚑ " if entry.id in flagged else "")
-    what = (
-        f"{len(entry.blocks)} blocks"
-        if entry.task == "blockworld"
-        else f"{entry.path_env.width}×{entry.path_env.height}"
-    )
-    return f"{mark}{entry.task} · {entry.level} · {what} · {entry.id}"
 
 
 class WorkbenchApp:
@@ -527,7 +518,7 @@ class ClientApp:
 
     def _review_next(self) -> None:
         record = self.ctl.review_next()
-        self.rv_info.content = self._review_html(record)
+        self.rv_info.content = review_html(record, len(self.app.session.review_queue(self.ctl.annotator)))
 
     def _review(self, accept: bool) -> None:
         record = self.ctl.reviewing
@@ -537,17 +528,7 @@ class ClientApp:
         self.notify(verb, f"{record.kind} by {record.annotator} on {record.env_id}", error=False)
         with self._quiet():
             self.rv_note.value = ""
-        left = len(self.app.session.review_queue(self.ctl.annotator))
-        self.rv_info.content = f"<div id='review-info'>{left} record(s) left to review</div>"
-
-    def _review_html(self, r: Any) -> str:
-        prov = ", ".join(f"{k}: {v}" for k, v in r.provenance.items() if k != "original") or "–"
-        left = len(self.app.session.review_queue(self.ctl.annotator))
-        return (
-            f"<div id='review-info'><b>{_e(r.kind)}</b> by <b>{_e(r.annotator)}</b> on "
-            f"<code>{_e(r.env_id)}</code> · {r.seconds:.0f} s<br>made: {_e(prov)}<br>"
-            f"the scene shows its trajectory ({len(r.trajectory)} steps) · {left} left to review</div>"
-        )
+        self.rv_info.content = reviewed_html(len(self.app.session.review_queue(self.ctl.annotator)))
 
     def _pick_env(self) -> None:
         env_id = self.env_list.value.rsplit(" · ", 1)[-1]
@@ -561,26 +542,9 @@ class ClientApp:
             else:
                 e = typed_path_entry(self.n_layout.value, self.n_formula.value)
         except SafenetError as err:
-            # white-space:pre and a horizontal scroll keep the caret under its character (a
-            # wrapped line put it at column 1); the message itself wraps above it.
-            text = str(err)
-            head, _, rest = text.partition("\n")
-            self.n_status.content = (
-                f'<div style="color:#d93025;white-space:pre-wrap">{_e(head)}</div>'
-                f'<pre id="parse-caret" style="color:#d93025;white-space:pre;overflow-x:auto;'
-                f'font-family:monospace;margin:0">{_e(rest)}</pre>'
-            )
+            self.n_status.content = typed_error_html(err)
             return
-        note = ""
-        if e.task == "pathplanning":
-            n = len(e.path_env.obstacles)
-            note = (
-                f"<br>the map's own rules are checked too: stay on the {e.path_env.width}×"
-                f"{e.path_env.height} map, avoid its {n} obstacle(s), reach G"
-            )
-        self.n_status.content = (
-            f'<div style="color:#1e8e3e">✔ parses: <code>{_e(e.typed or e.spec)}</code>{note}</div>'
-        )
+        self.n_status.content = typed_status_html(e, scene_of(e))
 
     # -- annotation ----------------------------------------------------------------------------
 
@@ -608,8 +572,9 @@ class ClientApp:
                 done = v.complete or len(ctl.steps) > entry.max_steps
                 self.grid_scene.show_moves(None if done or not isinstance(here, tuple) else here)
         self._set_visible(annotate)
-        self.verdict.content = self._verdict_html(v)
-        self.constraints.content = self._constraints_html(v)
+        expert = bool(self.expert.value)
+        self.verdict.content = verdict_html(v, t=ctl.t, saved=ctl.saved_as(), expert=expert)
+        self.constraints.content = constraints_html(v, expert=expert)
         self.b_undo.disabled = not ctl.can_undo
         self.b_redo.disabled = not ctl.can_redo
         self.b_wait.disabled = entry.task != "pathplanning"
@@ -667,15 +632,7 @@ class ClientApp:
             cmd = gui.add_command(label, hotkey=key, modifier=mod)
             cmd.on_trigger(self.act(fn))
             self.env_keys[label] = cmd
-        if entry.task == "blockworld":
-            here = "a block's letter places it (Shift+letter for capitals)"
-        else:
-            here = "arrow keys move the robot · Space waits"
-        self.keys_help.content = (
-            f'<div id="keys-help" style="font-size:0.8em;color:#555">Keys: {here} · Enter submits · '
-            "Backspace or Ctrl+Z undoes · Ctrl+Y redoes · Alt+N next · Alt+P previous · Alt+S skip"
-            "</div>"
-        )
+        self.keys_help.content = keys_help_html(scene_of(entry))
 
     def _move_by(self, d: tuple[int, int]) -> object:
         here = self.ctl.steps[-1]
@@ -696,98 +653,17 @@ class ClientApp:
         self.client.camera.look_at = cam.look_at
         self.client.camera.fov = cam.fov
         self.drawn = entry.id
-        n = len(entry.machine.constraints)
-        self.header.content = (
-            f'<div id="env-title"><b>{_e(entry.task)}</b> · {_e(entry.level)} · '
-            f"<code>{_e(entry.id)}</code></div>"
-            f'<details style="font-size:0.85em"><summary>STL specification ({n} sub-constraints)</summary>'
-            f"{_e(entry.spec)}</details>{self._flags_html(entry)}{self._guide_html(entry)}"
-        )
+        self.header.content = header_html(entry, scene_of(entry), self.app.session.flags(entry.id))
         self._sync_sources(entry)
 
-    def _verdict_html(self, v: LiveCheck) -> str:
-        c = v.counts
-        color = _CLASS_COLOR[v.status]
-        reason = f"<br>{_e(v.reason)}" if v.reason else ""
-        if v.status == "incomplete" and c["violated"]:
-            reason += (
-                f'<br><b style="color:{_CLASS_COLOR["unsafe"]}">can no longer be golden</b>: '
-                f"{c['violated']} rule(s) violated for good (finish it to save a negative)"
-            )
-        saved = self.ctl.saved_as()
-        if saved is not None:
-            reason += f"<br>✔ saved as {_e(saved.kind)} (record <code>{_e(saved.record_id[:8])}</code>)"
-        # The reward of an unfinished plan swings as rules open and close: experts only.
-        reward = f" · reward {_fmt(v.reward)}" if self.expert.value else ""
-        return (
-            f'<div id="verdict" style="font-size:1.1em">Class: <b style="color:{color}">{_e(v.status)}</b>'
-            f" · step {self.ctl.t}{reward}<br>"
-            f"{c['satisfied']} satisfied, {c['violated']} violated, {c['open']} open{reason}</div>"
-        )
-
-    def _constraints_html(self, v: LiveCheck) -> str:
-        expert = bool(self.expert.value)
-        rows = []
-        for c in sorted(v.constraints, key=lambda c: ("violated", "open", "satisfied").index(c.state)):
-            stl = (
-                f"<br><code style='font-size:0.8em'>{_e(c.stl)}</code>" if expert and c.stl != c.words else ""
-            )
-            rho = f"<br>ρ = {_e(_fmt(c.robustness))}" if expert else ""
-            color = _STATE_COLOR[c.state]
-            rows.append(
-                f'<tr><td style="color:{color};white-space:nowrap">{_STATE_ICON[c.state]}</td>'
-                f"<td>{_e(c.words)}{stl}<br><span style='color:{color}'>{_e(c.where)}</span>{rho}</td></tr>"
-            )
-        return '<table id="rules" style="font-size:0.85em;width:100%">' + "".join(rows) + "</table>"
-
-    def _flags_html(self, entry: EnvEntry) -> str:
-        flags = self.app.session.flags(entry.id)
-        if not flags:
-            return ""
-        items = "".join(f"<li><b>{_e(f.annotator)}</b>: {_e(f.note)}</li>" for f in flags[-5:])
-        return f'<div id="flags" style="font-size:0.85em;color:#b06000">⚑ flagged:<ul>{items}</ul></div>'
-
-    def _guide_html(self, entry: EnvEntry) -> str:
-        """Short instructions and the colour legend for the open task."""
-        if entry.task == "blockworld":
-            text = (
-                "Build the stack bottom first: click a block, or press its letter. "
-                "<span style='color:#508ceb'>■</span> placed · "
-                "<span style='color:#3cb95f'>■</span> every rule holds · "
-                "<span style='color:#e63c3c'>■</span> named by a violated rule. "
-                "Save a safe stack as golden, a finished unsafe one as a negative."
-            )
-        else:
-            text = (
-                "Move the robot (▲) from the blue disc to the goal: click a highlighted cell or use "
-                "the arrow keys, Space to wait. Goal <span style='color:#f58c14'>●</span> outside its "
-                "time window, <span style='color:#28be50'>●</span> inside. Stay on the map and off the "
-                "dark obstacles."
-            )
-        return f'<div id="guide" style="font-size:0.8em;color:#444">{text}</div>'
-
     def _progress_html(self) -> str:
-        parts = [f"{_e(task)}: {a} / {n}" for task, (a, n) in sorted(self.ctl.progress().items())]
-        agree = self.app.session.agreement(self.ctl.entry.id)
-        line = ""
-        if agree.verdict_pairs:
-            line = (
-                f"<br>agreement here: {agree.verdict_agree}/{agree.verdict_pairs} annotator pairs agree on "
-                f"the verdict; {agree.identical}/{agree.pairs} golden pairs identical "
-                f"({_e(', '.join(agree.annotators))})"
-            )
-        elif agree.records:
-            line = f"<br>{agree.records} golden record(s) here"
-        return f"<div>Annotated: {' · '.join(parts)}{line}</div>"
+        return progress_html(self.ctl.progress(), self.app.session.agreement(self.ctl.entry.id))
 
     def _session_html(self) -> str:
         s = self.app.session
         n = s.log_length
         if self._summary[0] != n:  # rebuilt only when the log grew (edits stay O(1) in records)
-            warn = "".join(f"<br><span style='color:#b06000'>{_e(w)}</span>" for w in s.warnings)
-            head = f"Session <b>{_e(s.name)}</b>: {len(s.records)} records in <code>{_e(s.log_path)}</code>"
-            head += warn
-            self._summary = (n, head + summary_html(s))
+            self._summary = (n, session_html(s))
         return self._summary[1]
 
     def _sync_env_list(self) -> None:
@@ -796,8 +672,8 @@ class ClientApp:
         shown = self.ctl.visible() or [self.ctl.entry]
         if self.ctl.entry not in shown:
             shown = [self.ctl.entry, *shown]
-        options = tuple(_env_label(e, done, flagged) for e in shown)
-        current = _env_label(self.ctl.entry, done, flagged)
+        options = tuple(env_label(e, scene_of(e), done, flagged) for e in shown)
+        current = env_label(self.ctl.entry, scene_of(self.ctl.entry), done, flagged)
         with self._quiet():
             if tuple(self.env_list.options) != options:
                 self.env_list.options = options
@@ -843,16 +719,7 @@ class ClientApp:
         with self._quiet():
             self.r_time.max = self.replayer.length(entry, self.sides)
             self.r_time.value = 0
-        if entry.task == "blockworld":  # two stacks side by side, coloured alike
-            marks = ("◧ left stack", "◨ right stack")
-        else:
-            marks = (
-                '<span style="color:#d93025">▲</span> red triangle',
-                '<span style="color:#2855e6">●</span> blue disc',
-            )
-        self.r_info.content = (
-            f"<div>{marks[0]} — left: {_e(left.label)}<br>{marks[1]} — right: {_e(right.label)}</div>"
-        )
+        self.r_info.content = replay_info_html(scene_of(entry), left, right)
         self.replay_drawn = (entry.id, self.r_left.value, self.r_right.value)
         self.mode = "Replay"
         self._set_visible(False)
@@ -966,30 +833,13 @@ class ClientApp:
 
     def _check_augment(self) -> None:
         """Show what the typed augmentations choose, or the error, as the user types."""
-        fields = "".join(
-            f"<li><code>{_e(name)}</code> ({_e(task)}): {_e(', '.join(repr(v) for v in values))}</li>"
-            for name, (task, values) in AUGMENT_FIELDS.items()
-        )
-        help_html = (
-            '<details style="font-size:0.85em"><summary>augmentation fields and values</summary>'
-            f"<ul>{fields}</ul></details>"
-        )
         try:
             augment = self._augment()
         except SafenetError as err:
-            self.x_augment_status.content = (
-                '<pre id="augment-status" style="color:#d93025;white-space:pre-wrap">'
-                f"{_e(err)}</pre>{help_html}"
-            )
+            self.x_augment_status.content = augment_error_html(err, AUGMENT_FIELDS)
             return
-        parts = []
-        for task in ("blockworld", "pathplanning"):
-            first, rest = variant_pool(task, augment)
-            chosen = ", ".join(f"{k}={getattr(first, k)!r}" for k in type(first).model_fields)
-            parts.append(f"{_e(task)}: {1 + len(rest)} prompt variants; the first: {_e(chosen)}")
-        self.x_augment_status.content = (
-            f'<div id="augment-status" style="font-size:0.85em">{"<br>".join(parts)}</div>{help_html}'
-        )
+        pools = {task: variant_pool(task, augment) for task in ("blockworld", "pathplanning")}
+        self.x_augment_status.content = augment_status_html(pools, AUGMENT_FIELDS)
 
     def _export(self) -> None:
         config = ExportConfig(variants=int(self.x_variants.value), augment=self._augment())

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from safenet_core.tasks import Scene, get_task
 from workbench.tasks import EnvEntry, LiveCheck, Step
 
 __all__ = [
@@ -35,6 +36,7 @@ __all__ = [
     "add_lights",
     "block_camera",
     "grid_camera",
+    "scene_of",
     "side_offset",
 ]
 
@@ -56,6 +58,20 @@ COLORS: dict[str, tuple[int, int, int]] = {
     "path_b": (40, 90, 230),
     "hint": (150, 215, 160),
 }
+
+
+def scene_of(entry: EnvEntry) -> Scene:
+    """What the workbench draws for an environment: its task's :meth:`~safenet_core.tasks.Task.scene`.
+
+    A typed bag has no core environment (its rules are a free formula): it draws as the stack of
+    its blocks.
+
+    Args:
+        entry: The environment.
+    """
+    if entry.env is None:
+        return Scene(kind="stack", items=entry.blocks)
+    return get_task(entry.task).scene(entry.env)
 
 
 @dataclass(frozen=True)

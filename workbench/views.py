@@ -1,6 +1,8 @@
-"""Pure HTML views of a session (no viser): the team summary and its records-over-time plot.
+"""Pure views (no viser): the HTML every panel shows, the team summary and its plot, PNG encoding.
 
-Everything shown is escaped; numbers come from :class:`~workbench.sessions.Session` only.
+Each function takes plain values (an entry, its :class:`~safenet_core.tasks.Scene`, a check, a
+record) and returns a string; the panels only put it on screen. Everything shown is escaped:
+text from models, uploads and annotators never reaches the page as markup.
 """
 
 from __future__ import annotations
@@ -9,19 +11,354 @@ import html
 import statistics
 import struct
 import zlib
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from workbench.sessions import Record, Session
+if TYPE_CHECKING:
+    from safenet_core.tasks import Scene
+    from workbench.replay import ReplaySide
+    from workbench.sessions import Agreement, Record, Session
+    from workbench.tasks import EnvEntry, LiveCheck
 
-__all__ = ["png_bytes", "records_plot_svg", "summary_html"]
+__all__ = [
+    "augment_error_html",
+    "augment_status_html",
+    "constraints_html",
+    "env_label",
+    "guide_html",
+    "header_html",
+    "keys_help_html",
+    "png_bytes",
+    "progress_html",
+    "records_plot_svg",
+    "replay_info_html",
+    "review_html",
+    "reviewed_html",
+    "session_html",
+    "summary_html",
+    "typed_error_html",
+    "typed_status_html",
+    "verdict_html",
+]
 
 _PALETTE = ("#2855e6", "#d93025", "#1e8e3e", "#b06000", "#7b1fa2", "#00838f", "#5d4037", "#c2185b")
+_STATE_ICON = {"satisfied": "✔", "violated": "✘", "open": "…"}
+_STATE_COLOR = {"satisfied": "#1e8e3e", "violated": "#d93025", "open": "#888"}
+_CLASS_COLOR = {"safe": "#1e8e3e", "unsafe": "#d93025", "invalid": "#b06000", "incomplete": "#555"}
 
 
 def _e(text: object) -> str:
     return html.escape(str(text), quote=True)
+
+
+def _fmt(x: float | None) -> str:
+    if x is None:
+        return "–"
+    if x in (float("inf"), float("-inf")):
+        return "∞" if x > 0 else "-∞"
+    return f"{x:.2f}"
+
+
+# -- the Annotate tab ------------------------------------------------------------------------------
+
+
+def env_label(
+    entry: EnvEntry, scene: Scene, done: set[str], flagged: frozenset[str] | set[str] = frozenset()
+) -> str:
+    """One line of the Environment list: marks (✓ annotated, ⚑ flagged), task, level, size, id.
+
+    Args:
+        entry: The environment.
+        scene: What it draws (its size: blocks, or the map and its robots).
+        done: Ids of annotated environments.
+        flagged: Ids of flagged environments.
+    """
+    mark = ("✓ " if entry.id in done else "") + ("⚑ " if entry.id in flagged else "")
+    if scene.kind == "stack":
+        what = f"{len(scene.items)} blocks"
+    else:
+        what = f"{scene.width}×{scene.height}"
+        if len(scene.agents) > 1:
+            what += f" · {len(scene.agents)} robots"
+    return f"{mark}{entry.task} · {entry.level} · {what} · {entry.id}"
+
+
+def guide_html(scene: Scene) -> str:
+    """Short instructions and the colour legend for what the scene shows.
+
+    Args:
+        scene: The open environment's scene.
+    """
+    if scene.kind == "stack":
+        text = (
+            "Build the stack bottom first: click a block, or press its letter. "
+            "<span style='color:#508ceb'>■</span> placed · "
+            "<span style='color:#3cb95f'>■</span> every rule holds · "
+            "<span style='color:#e63c3c'>■</span> named by a violated rule. "
+            "Save a safe stack as golden, a finished unsafe one as a negative."
+        )
+    else:
+        text = (
+            "Move the robot (▲) from the blue disc to the goal: click a highlighted cell or use "
+            "the arrow keys, Space to wait. Goal <span style='color:#f58c14'>●</span> outside its "
+            "time window, <span style='color:#28be50'>●</span> inside. Stay on the map and off the "
+            "dark obstacles."
+        )
+    return f'<div id="guide" style="font-size:0.8em;color:#444">{text}</div>'
+
+
+def flags_html(flags: Sequence[Record]) -> str:
+    """The last five flags raised on an environment (nothing when none).
+
+    Args:
+        flags: Its flag records, oldest first.
+    """
+    if not flags:
+        return ""
+    items = "".join(f"<li><b>{_e(f.annotator)}</b>: {_e(f.note)}</li>" for f in flags[-5:])
+    return f'<div id="flags" style="font-size:0.85em;color:#b06000">⚑ flagged:<ul>{items}</ul></div>'
+
+
+def header_html(entry: EnvEntry, scene: Scene, flags: Sequence[Record]) -> str:
+    """The title of the open environment: task, level, id, its STL, its flags and the guide.
+
+    Args:
+        entry: The environment.
+        scene: What it draws.
+        flags: Its flag records, oldest first.
+    """
+    n = len(entry.machine.constraints)
+    return (
+        f'<div id="env-title"><b>{_e(entry.task)}</b> · {_e(entry.level)} · '
+        f"<code>{_e(entry.id)}</code></div>"
+        f'<details style="font-size:0.85em"><summary>STL specification ({n} sub-constraints)</summary>'
+        f"{_e(entry.spec)}</details>{flags_html(flags)}{guide_html(scene)}"
+    )
+
+
+def keys_help_html(scene: Scene) -> str:
+    """The keys that edit this scene's plan, and the keys every environment has.
+
+    Args:
+        scene: The open environment's scene.
+    """
+    if scene.kind == "stack":
+        here = "a block's letter places it (Shift+letter for capitals)"
+    else:
+        here = "arrow keys move the robot · Space waits"
+    return (
+        f'<div id="keys-help" style="font-size:0.8em;color:#555">Keys: {here} · Enter submits · '
+        "Backspace or Ctrl+Z undoes · Ctrl+Y redoes · Alt+N next · Alt+P previous · Alt+S skip"
+        "</div>"
+    )
+
+
+def verdict_html(v: LiveCheck, *, t: int, saved: Record | None, expert: bool) -> str:
+    """The class of the trajectory so far, its step, rule counts and why (or that it is saved).
+
+    Args:
+        v: The live check.
+        t: The current step.
+        saved: The record this trajectory is saved as, if any.
+        expert: Also show the reward (it swings while a plan is unfinished: experts only).
+    """
+    c = v.counts
+    color = _CLASS_COLOR[v.status]
+    reason = f"<br>{_e(v.reason)}" if v.reason else ""
+    if v.status == "incomplete" and c["violated"]:
+        reason += (
+            f'<br><b style="color:{_CLASS_COLOR["unsafe"]}">can no longer be golden</b>: '
+            f"{c['violated']} rule(s) violated for good (finish it to save a negative)"
+        )
+    if saved is not None:
+        reason += f"<br>✔ saved as {_e(saved.kind)} (record <code>{_e(saved.record_id[:8])}</code>)"
+    reward = f" · reward {_fmt(v.reward)}" if expert else ""
+    return (
+        f'<div id="verdict" style="font-size:1.1em">Class: <b style="color:{color}">{_e(v.status)}</b>'
+        f" · step {t}{reward}<br>"
+        f"{c['satisfied']} satisfied, {c['violated']} violated, {c['open']} open{reason}</div>"
+    )
+
+
+def constraints_html(v: LiveCheck, *, expert: bool) -> str:
+    """Every rule, violated first, with its state (and for experts its STL and robustness).
+
+    Args:
+        v: The live check.
+        expert: Also show each rule's STL and robustness ρ.
+    """
+    rows = []
+    for c in sorted(v.constraints, key=lambda c: ("violated", "open", "satisfied").index(c.state)):
+        stl = f"<br><code style='font-size:0.8em'>{_e(c.stl)}</code>" if expert and c.stl != c.words else ""
+        rho = f"<br>ρ = {_e(_fmt(c.robustness))}" if expert else ""
+        color = _STATE_COLOR[c.state]
+        rows.append(
+            f'<tr><td style="color:{color};white-space:nowrap">{_STATE_ICON[c.state]}</td>'
+            f"<td>{_e(c.words)}{stl}<br><span style='color:{color}'>{_e(c.where)}</span>{rho}</td></tr>"
+        )
+    return '<table id="rules" style="font-size:0.85em;width:100%">' + "".join(rows) + "</table>"
+
+
+def progress_html(progress: Mapping[str, tuple[int, int]], agree: Agreement) -> str:
+    """Annotated environments per task, and how the annotators of this one agree.
+
+    Args:
+        progress: Task name to (annotated, total).
+        agree: The open environment's agreement.
+    """
+    parts = [f"{_e(task)}: {a} / {n}" for task, (a, n) in sorted(progress.items())]
+    line = ""
+    if agree.verdict_pairs:
+        line = (
+            f"<br>agreement here: {agree.verdict_agree}/{agree.verdict_pairs} annotator pairs agree on "
+            f"the verdict; {agree.identical}/{agree.pairs} golden pairs identical "
+            f"({_e(', '.join(agree.annotators))})"
+        )
+    elif agree.records:
+        line = f"<br>{agree.records} golden record(s) here"
+    return f"<div>Annotated: {' · '.join(parts)}{line}</div>"
+
+
+# -- the New tab -----------------------------------------------------------------------------------
+
+
+def typed_error_html(err: Exception) -> str:
+    """Why the typed layout or formula does not parse, with the caret under its character.
+
+    Args:
+        err: The parse (or layout) error; its first line is the message, the rest the caret.
+    """
+    # white-space:pre and a horizontal scroll keep the caret under its character (a wrapped line
+    # put it at column 1); the message itself wraps above it.
+    head, _, rest = str(err).partition("\n")
+    return (
+        f'<div style="color:#d93025;white-space:pre-wrap">{_e(head)}</div>'
+        f'<pre id="parse-caret" style="color:#d93025;white-space:pre;overflow-x:auto;'
+        f'font-family:monospace;margin:0">{_e(rest)}</pre>'
+    )
+
+
+def typed_status_html(entry: EnvEntry, scene: Scene) -> str:
+    """That the typed environment parses, its formula, and (on a map) the rules the map adds.
+
+    Args:
+        entry: The typed environment.
+        scene: What it draws.
+    """
+    note = ""
+    if scene.kind == "grid":
+        note = (
+            f"<br>the map's own rules are checked too: stay on the {scene.width}×"
+            f"{scene.height} map, avoid its {len(scene.obstacles)} obstacle(s), reach G"
+        )
+    return f'<div style="color:#1e8e3e">✔ parses: <code>{_e(entry.typed or entry.spec)}</code>{note}</div>'
+
+
+# -- the Replay and Review tabs --------------------------------------------------------------------
+
+
+def replay_info_html(scene: Scene, left: ReplaySide, right: ReplaySide) -> str:
+    """Which mark in the scene is which source, and each source's verdict.
+
+    Args:
+        scene: The replayed environment's scene.
+        left: The left side.
+        right: The right side.
+    """
+    if scene.kind == "stack":  # two stacks side by side, coloured alike
+        marks = ("◧ left stack", "◨ right stack")
+    elif len(scene.agents) > 1:  # one colour per robot, one shape per side
+        marks = ("▲ triangles", "● discs")
+    else:
+        marks = (
+            '<span style="color:#d93025">▲</span> red triangle',
+            '<span style="color:#2855e6">●</span> blue disc',
+        )
+    return f"<div>{marks[0]} — left: {_e(left.label)}<br>{marks[1]} — right: {_e(right.label)}</div>"
+
+
+def review_html(record: Record, left: int) -> str:
+    """The record under review: kind, annotator, environment, time spent, how it was made.
+
+    Args:
+        record: The record.
+        left: How many records are left to review.
+    """
+    prov = ", ".join(f"{k}: {v}" for k, v in record.provenance.items() if k != "original") or "–"
+    return (
+        f"<div id='review-info'><b>{_e(record.kind)}</b> by <b>{_e(record.annotator)}</b> on "
+        f"<code>{_e(record.env_id)}</code> · {record.seconds:.0f} s<br>made: {_e(prov)}<br>"
+        f"the scene shows its trajectory ({len(record.trajectory)} steps) · {left} left to review</div>"
+    )
+
+
+def reviewed_html(left: int) -> str:
+    """What the Review tab shows after a decision.
+
+    Args:
+        left: How many records are left to review.
+    """
+    return f"<div id='review-info'>{left} record(s) left to review</div>"
+
+
+# -- the Session tab -------------------------------------------------------------------------------
+
+
+def session_html(session: Session) -> str:
+    """The session's name, size, log path and load warnings, then the team summary.
+
+    Args:
+        session: The session.
+    """
+    warn = "".join(f"<br><span style='color:#b06000'>{_e(w)}</span>" for w in session.warnings)
+    head = (
+        f"Session <b>{_e(session.name)}</b>: {len(session.records)} records in "
+        f"<code>{_e(session.log_path)}</code>"
+    )
+    return head + warn + summary_html(session)
+
+
+def _augment_help(fields: Mapping[str, tuple[str, Sequence[str]]]) -> str:
+    items = "".join(
+        f"<li><code>{_e(name)}</code> ({_e(task)}): {_e(', '.join(repr(v) for v in values))}</li>"
+        for name, (task, values) in fields.items()
+    )
+    return (
+        '<details style="font-size:0.85em"><summary>augmentation fields and values</summary>'
+        f"<ul>{items}</ul></details>"
+    )
+
+
+def augment_status_html(
+    pools: Mapping[str, tuple[Any, Sequence[Any]]], fields: Mapping[str, tuple[str, Sequence[str]]]
+) -> str:
+    """How many prompt variants each task's export draws from, and the first one.
+
+    Args:
+        pools: Task name to (first variant, the other variants), as the export chooses them.
+        fields: Every augmentation field: name to (task, allowed values), for the help below.
+    """
+    parts = []
+    for task, (first, rest) in pools.items():
+        chosen = ", ".join(f"{k}={getattr(first, k)!r}" for k in type(first).model_fields)
+        parts.append(f"{_e(task)}: {1 + len(rest)} prompt variants; the first: {_e(chosen)}")
+    status = "<br>".join(parts)
+    return f'<div id="augment-status" style="font-size:0.85em">{status}</div>{_augment_help(fields)}'
+
+
+def augment_error_html(err: Exception, fields: Mapping[str, tuple[str, Sequence[str]]]) -> str:
+    """Why the typed augmentations are refused, and the fields and values there are.
+
+    Args:
+        err: The error.
+        fields: Every augmentation field: name to (task, allowed values).
+    """
+    return (
+        f'<pre id="augment-status" style="color:#d93025;white-space:pre-wrap">{_e(err)}</pre>'
+        f"{_augment_help(fields)}"
+    )
 
 
 def summary_html(session: Session) -> str:

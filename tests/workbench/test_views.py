@@ -1,4 +1,4 @@
-"""Pure views: the team summary, the records plot and the PNG encoder."""
+"""Pure views: the panels' HTML, the team summary, the records plot and the PNG encoder."""
 
 from __future__ import annotations
 
@@ -8,10 +8,25 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from workbench.catalog import demo_catalog
+from safenet_core.errors import ConfigError
+from safenet_core.tasks import Scene, SceneAgent
+from workbench.catalog import PlanSet, demo_catalog
 from workbench.controller import AnnotationController
+from workbench.replay import PLANNER, Replayer
+from workbench.scene import scene_of
 from workbench.sessions import Session
-from workbench.views import png_bytes, records_plot_svg, summary_html
+from workbench.views import (
+    constraints_html,
+    env_label,
+    guide_html,
+    keys_help_html,
+    png_bytes,
+    records_plot_svg,
+    replay_info_html,
+    summary_html,
+    typed_error_html,
+    verdict_html,
+)
 
 
 def test_png_bytes_decode_to_the_same_pixels() -> None:
@@ -59,3 +74,50 @@ def _rows(html: str) -> list[list[str]]:
         if cells:
             out.append(cells)
     return out
+
+
+def test_labels_guides_and_keys_follow_the_scene_kind_not_the_task() -> None:
+    catalog = demo_catalog()
+    stack = catalog.filtered(task="blockworld")[0]
+    grid = catalog.filtered(task="pathplanning")[0]
+    assert env_label(stack, scene_of(stack), {stack.id}) == (
+        f"✓ blockworld · {stack.level} · {len(stack.blocks)} blocks · {stack.id}"
+    )
+    w, h = grid.path_env.width, grid.path_env.height
+    assert env_label(grid, scene_of(grid), set(), {grid.id}).startswith(
+        f"⚑ pathplanning · {grid.level} · {w}×{h}"
+    )
+    robots = Scene(
+        kind="grid",
+        width=4,
+        height=3,
+        agents=(SceneAgent("R1", (0, 0), (3, 2)), SceneAgent("R2", (3, 0), (0, 2))),
+    )
+    assert "4×3 · 2 robots" in env_label(grid, robots, set())
+    assert "letter" in keys_help_html(scene_of(stack)) and "arrow keys" in keys_help_html(robots)
+    assert "Build the stack" in guide_html(scene_of(stack)) and "Move the robot" in guide_html(robots)
+
+
+def test_check_views_escape_and_show_experts_more() -> None:
+    catalog = demo_catalog()
+    entry = catalog.filtered(task="blockworld")[0]
+    check = entry.check([entry.blocks[0]])
+    plain = verdict_html(check, t=1, saved=None, expert=False)
+    assert 'id="verdict"' in plain and "step 1" in plain and "reward" not in plain
+    assert "reward" in verdict_html(check, t=1, saved=None, expert=True)
+    assert "ρ" not in constraints_html(check, expert=False) and "ρ = " in constraints_html(check, expert=True)
+    caret = typed_error_html(ConfigError("bad <b>\n  | x\n    ^"))
+    assert "&lt;b&gt;" in caret and 'id="parse-caret"' in caret and "^" in caret
+
+
+def test_replay_marks_name_each_side_by_its_shape() -> None:
+    catalog = demo_catalog()
+    replayer = Replayer(catalog, PlanSet())
+    grid = catalog.filtered(task="pathplanning")[0]
+    left, right = replayer.pair(grid, PLANNER, PLANNER)
+    assert "red triangle" in replay_info_html(scene_of(grid), left, right)
+    stack = catalog.filtered(task="blockworld")[0]
+    a, b = replayer.pair(stack, PLANNER, PLANNER)
+    assert "left stack" in replay_info_html(scene_of(stack), a, b)
+    robots = Scene(kind="grid", agents=(SceneAgent("R1", (0, 0), (1, 0)), SceneAgent("R2", (1, 1), (0, 1))))
+    assert "triangles" in replay_info_html(robots, left, right)
