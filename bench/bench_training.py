@@ -71,10 +71,9 @@ def main(argv: list[str] | None = None) -> int:
 
     from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld
     from safenet_core.evaluation.generate import best_of_k, generate_texts
+    from safenet_core.models import init_model, load_model
     from safenet_core.scoring import load_envs
     from safenet_core.training.compact import compact_prompt, convert_dataset
-    from safenet_core.training.model import init_model
-    from safenet_core.training.trainers import load_model
 
     results: dict[str, Any] = {"preset": preset, "python": platform.python_version(), "cpus": os.cpu_count()}
     with tempfile.TemporaryDirectory() as tmp_s:

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from safenet_core.errors import ConfigError, SafenetError
+from safenet_core.progress import Log
 
 __all__ = [
     "PRESETS",
@@ -220,8 +221,6 @@ PRESETS: dict[str, ReproducePreset] = {
     ),
 }
 
-Log = Callable[[str], None]
-
 
 def build_data(task: str, preset: ReproducePreset, raw: Path, *, seed: int = 0) -> None:
     """The "data" stage: ``safenet data build`` of the preset's sizes for ``task`` into ``raw``.
@@ -349,7 +348,7 @@ def reproduce_task(
     models: list[tuple[str, str]] = []
     extra = {"prompt_format": preset.prompt_format, "seed": seed}
     if preset.model is None:
-        from safenet_core.training.model import init_model
+        from safenet_core.models.build import init_model
 
         init_dir = out / "model"
         stage(

@@ -91,6 +91,7 @@ def register(sub: Any) -> None:
 def run_evaluate(args: argparse.Namespace) -> int:
     """Evaluate the models and print the table."""
     from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, evaluate
+    from safenet_core.progress import quiet
     from safenet_core.scoring import ScoreRow, render_table
 
     if args.label and len(args.label) != len(args.model):
@@ -113,7 +114,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
         chat=args.chat,
         baselines=not args.no_baselines,
     )
-    report = evaluate(specs, args.envs, args.out, cfg, log=lambda s: None)
+    report = evaluate(specs, args.envs, args.out, cfg, log=quiet)
     rows = [ScoreRow.model_validate(r) for r in report["rows"]]
     print(render_table(rows))
     print(f"wrote {args.out}/plans.jsonl, report.json, report.md, {', '.join(report['figures'])}")

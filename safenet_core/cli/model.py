@@ -20,7 +20,7 @@ __all__ = ["register", "run_import", "run_init"]
 
 def register(sub: Any) -> None:
     """Add the ``model`` group and its ``init`` and ``import`` commands to ``sub``."""
-    from safenet_core.training.model import GGUF_PRESETS, MODEL_PRESETS
+    from safenet_core.models.build import GGUF_PRESETS, MODEL_PRESETS
 
     p = sub.add_parser(
         "model",
@@ -95,7 +95,7 @@ def register(sub: Any) -> None:
 
 def run_init(args: argparse.Namespace) -> int:
     """Build the model of ``--preset`` into ``--out``."""
-    from safenet_core.training.model import init_model
+    from safenet_core.models.build import init_model
 
     info = init_model(args.preset, args.out, seed=args.seed)
     print(
@@ -107,7 +107,7 @@ def run_init(args: argparse.Namespace) -> int:
 
 def run_import(args: argparse.Namespace) -> int:
     """Convert ``--gguf`` into ``--out``."""
-    from safenet_core.training.model import import_gguf
+    from safenet_core.models.build import import_gguf
 
     info = import_gguf(args.gguf, args.out)
     template = "with" if info["chat_template"] else "without"

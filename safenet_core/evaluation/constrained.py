@@ -22,8 +22,8 @@ from typing import Any
 
 from safenet_core.domains.blockworld import BlockWorldEnv
 from safenet_core.errors import ConfigError
+from safenet_core.models.tokenizer import CELL_LIMIT, cell_token
 from safenet_core.scoring import Env
-from safenet_core.training.tokenizer import CELL_LIMIT, cell_token
 
 __all__ = ["PlanConstraint", "allowed_next"]
 

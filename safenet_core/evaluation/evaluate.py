@@ -20,6 +20,8 @@ import numpy as np
 from safenet_core.domains.blockworld import BlockWorldEnv
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError
+from safenet_core.models.load import is_adapter, read_run
+from safenet_core.progress import Log
 from safenet_core.scoring import Env, iter_envs, read_plans, score_plans
 from safenet_core.training.compact import (
     PromptFormat,
@@ -28,7 +30,6 @@ from safenet_core.training.compact import (
     prompt_for,
     random_answer,
 )
-from safenet_core.training.runs import is_adapter, read_run
 
 __all__ = ["DECODES", "EvalConfig", "ModelSpec", "evaluate", "load_test_envs"]
 
@@ -122,7 +123,7 @@ def evaluate(
     out: str | Path,
     config: EvalConfig | None = None,
     *,
-    log: Any = print,
+    log: Log = print,
 ) -> dict[str, Any]:
     """Generate, classify and report; writes plans.jsonl, report.json, report.md and PNG figures.
 
@@ -169,17 +170,16 @@ def evaluate(
             write("planner", [a if a is not None else "" for a in oracle], fmt0)
         for spec in models:
             label, fmt, run = _resolve(spec)
-            from safenet_core.training.trainers import load_model
+            from safenet_core.models.load import count_parameters, load_model
 
             model, tok = load_model(spec.ref)
             model.eval()
             from safenet_core.evaluation.formats import prompt_format_of
             from safenet_core.evaluation.generate import best_of_k, generate_texts
-            from safenet_core.training.model import count_parameters
 
             prompts = [prompt_for(e, fmt) for e in envs]
             # As the run was trained (its summary says), unless the user decides.
-            from safenet_core.training.tokenizer import uses_chat_template
+            from safenet_core.models.tokenizer import uses_chat_template
 
             chat = uses_chat_template(
                 tok, cfg.chat if cfg.chat is not None else run["summary"].get("chat_template")

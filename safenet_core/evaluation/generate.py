@@ -69,7 +69,7 @@ def generate_texts(
         seed: Seed of the sampling.
         chat: Wrap each prompt as a user turn with the tokenizer's chat template; ``None`` does when
             the tokenizer has one of its own
-            (:func:`~safenet_core.training.tokenizer.uses_chat_template`), as training does.
+            (:func:`~safenet_core.models.tokenizer.uses_chat_template`), as training does.
         constrain: The environment of each prompt, to decode only well-formed plans
             (:mod:`safenet_core.evaluation.constrained`); ``None`` decodes freely.
 
@@ -85,7 +85,7 @@ def generate_texts(
         raise ConfigError("`constrain` needs one environment per prompt")
     if batch_size < 1 or max_new_tokens < 1 or num_samples < 1:
         raise ConfigError("`batch_size`, `max_new_tokens` and `k` must be positive")
-    from safenet_core.training.tokenizer import uses_chat_template
+    from safenet_core.models.tokenizer import uses_chat_template
 
     chat = uses_chat_template(tokenizer, chat)
     texts = [

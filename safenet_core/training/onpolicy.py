@@ -18,12 +18,13 @@ model: whole rejected sequences taught it to write blocks outside the bag).
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError
+from safenet_core.progress import Log
 from safenet_core.scoring import Env, classify
 from safenet_core.training.compact import (
     PromptFormat,
@@ -50,7 +51,7 @@ def sample_pairs(
     pairs: Sequence[str] = ("safe>unsafe", "safe>invalid"),
     cut: bool = True,
     seed: int = 0,
-    log: Callable[[str], None] = print,
+    log: Log = print,
 ) -> dict[str, Any]:
     """Sample ``k`` answers per environment from a model and write DPO pairs to ``out``.
 
@@ -81,8 +82,7 @@ def sample_pairs(
     if k < 1:
         raise ConfigError(f"`k` must be at least 1, got {k}")
     from safenet_core.evaluation.generate import generate_texts
-    from safenet_core.training.runs import read_run
-    from safenet_core.training.trainers import load_model
+    from safenet_core.models.load import load_model, read_run
 
     model, tok = load_model(model_ref)
     model.eval()

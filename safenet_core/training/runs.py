@@ -1,4 +1,4 @@
-"""Run folders: what a training run writes beside its weights, and how later steps read it back.
+"""Run folders: what a training run writes beside its weights.
 
 A run folder holds::
 
@@ -10,6 +10,9 @@ A run folder holds::
     README.md            the model card, YAML metadata first (base_model, library_name, datasets)
     summary.json         written last: wall time, tokens, parameters, peak memory; marks it complete
     checkpoints/         resumable trainer checkpoints while the run is in progress
+
+Reading a run back (its adapter, base model, config and summary) is
+:mod:`safenet_core.models.load`'s job, since evaluation needs it too.
 """
 
 from __future__ import annotations
@@ -23,54 +26,14 @@ from pathlib import Path
 from typing import Any
 
 from safenet_core.domains.common import file_sha256
-from safenet_core.errors import ConfigError
 from safenet_core.training.config import TrainConfig
 
-__all__ = [
-    "RunInfo",
-    "base_model_of",
-    "data_manifest",
-    "is_adapter",
-    "is_complete",
-    "peak_memory_mb",
-    "read_run",
-    "write_model_card",
-]
-
-RunInfo = dict[str, Any]
-
-
-def is_adapter(path: str | Path) -> bool:
-    """Whether a folder holds a peft adapter (rather than full weights)."""
-    return (Path(path) / "adapter_config.json").is_file()
+__all__ = ["data_manifest", "is_complete", "peak_memory_mb", "write_model_card"]
 
 
 def is_complete(run: str | Path) -> bool:
     """Whether a run folder finished (its ``summary.json`` exists)."""
     return (Path(run) / "summary.json").is_file()
-
-
-def base_model_of(path: str | Path) -> str:
-    """The base model an adapter folder was trained on (as stored in ``adapter_config.json``).
-
-    Raises:
-        ConfigError: The folder is not an adapter, or its config is unreadable.
-    """
-    p = Path(path) / "adapter_config.json"
-    try:
-        base = json.loads(p.read_text(encoding="utf-8"))["base_model_name_or_path"]
-    except (OSError, KeyError, json.JSONDecodeError) as e:
-        raise ConfigError(f"{p}: cannot read the base model of the adapter ({e})") from None
-    return str(base)
-
-
-def read_run(path: str | Path) -> RunInfo:
-    """``run_config.json`` and ``summary.json`` of a run folder (empty dicts when absent)."""
-    out: RunInfo = {}
-    for key, name in (("config", "run_config.json"), ("summary", "summary.json")):
-        f = Path(path) / name
-        out[key] = json.loads(f.read_text(encoding="utf-8")) if f.is_file() else {}
-    return out
 
 
 def data_manifest(data: str | Path, rows: int) -> dict[str, Any]:

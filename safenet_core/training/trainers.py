@@ -16,29 +16,26 @@ import json
 import platform
 import shutil
 import time
-from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from safenet_core.domains.common import iter_jsonl
-from safenet_core.errors import ConfigError, MissingExtraError
-from safenet_core.training.config import DPORunConfig, SFTRunConfig, TrainConfig
-from safenet_core.training.deps import require_train_extra
-from safenet_core.training.model import count_parameters
-from safenet_core.training.runs import (
+from safenet_core.errors import ConfigError
+from safenet_core.models.deps import require_train_extra
+from safenet_core.models.load import (
     base_model_of,
-    data_manifest,
+    count_parameters,
     is_adapter,
-    is_complete,
-    peak_memory_mb,
+    load_model,
     read_run,
-    write_model_card,
+    resolve_ref,
 )
+from safenet_core.progress import Log
+from safenet_core.training.config import DPORunConfig, SFTRunConfig, TrainConfig
+from safenet_core.training.runs import data_manifest, is_complete, peak_memory_mb, write_model_card
 
-__all__ = ["as_conversation", "build_trainer", "load_model", "load_rows", "train_dpo", "train_sft"]
-
-Log = Callable[[str], None]
+__all__ = ["as_conversation", "build_trainer", "load_rows", "train_dpo", "train_sft"]
 _COLUMNS = {"sft": ("prompt", "completion"), "dpo": ("prompt", "chosen", "rejected")}
 
 
@@ -65,68 +62,6 @@ def load_rows(path: str | Path, kind: str) -> list[dict[str, Any]]:
     if not rows:
         raise ConfigError(f"`--data` {path} has no rows")
     return rows
-
-
-def _resolve_ref(ref: str) -> str:
-    p = Path(ref)
-    if p.exists():
-        if not p.is_dir() or not ((p / "config.json").is_file() or is_adapter(p)):
-            raise ConfigError(f"`--model` {ref} is not a model folder, run folder or adapter")
-        # Absolute, because adapters store the base path as given.
-        return str(p.resolve())
-    return ref
-
-
-def load_model(ref: str, *, trainable: bool = False, load_in_4bit: bool = False) -> tuple[Any, Any]:
-    """Load ``(model, tokenizer)`` from a hub id, a model folder, or an adapter/run folder.
-
-    An adapter folder loads its base model (the path stored in ``adapter_config.json``) and the
-    adapter on top. Weights are fp32 on CPU, bf16 on a GPU that supports it.
-
-    Args:
-        ref: Hub id or folder.
-        trainable: Keep an adapter's weights trainable (to continue training it).
-        load_in_4bit: Quantise the base model to 4 bits (QLoRA; CUDA and bitsandbytes).
-
-    Raises:
-        ConfigError: The folder is not a model, or 4-bit loading is asked for without CUDA.
-    """
-    require_train_extra()
-    import torch
-    from transformers import AutoModelForCausalLM, AutoTokenizer
-
-    ref = _resolve_ref(ref)
-    base_ref = base_model_of(ref) if is_adapter(ref) else ref
-    kwargs: dict[str, Any] = {}
-    if torch.cuda.is_available():
-        kwargs["dtype"] = torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
-    else:
-        kwargs["dtype"] = torch.float32
-    if load_in_4bit:
-        if not torch.cuda.is_available():
-            raise ConfigError("`--load-in-4bit` needs a CUDA GPU; drop it on CPU")
-        import importlib.util
-
-        if importlib.util.find_spec("bitsandbytes") is None:
-            raise MissingExtraError("`--load-in-4bit` needs bitsandbytes: pip install bitsandbytes")
-        from transformers import BitsAndBytesConfig
-
-        kwargs["quantization_config"] = BitsAndBytesConfig(
-            load_in_4bit=True, bnb_4bit_quant_type="nf4", bnb_4bit_compute_dtype=kwargs["dtype"]
-        )
-    model: Any
-    try:
-        model = AutoModelForCausalLM.from_pretrained(base_ref, **kwargs)
-        tok = AutoTokenizer.from_pretrained(ref)
-    except OSError as e:
-        raise ConfigError(f"`--model` {ref}: cannot load ({e})") from None
-    if is_adapter(ref):
-        from peft import PeftModel
-
-        model = PeftModel.from_pretrained(model, ref, is_trainable=trainable)
-    if tok.pad_token is None:
-        tok.pad_token = tok.eos_token
-    return model, tok
 
 
 def _metrics_callback(path: Path, stage: str) -> Any:
@@ -215,10 +150,10 @@ def build_trainer(cfg: TrainConfig, kind: str, *, log: Log = print) -> tuple[Any
     manifest = data_manifest(cfg.data, len(rows))
     (out / "data_manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
 
-    ref = _resolve_ref(cfg.model)
+    ref = resolve_ref(cfg.model)
     model, tok = load_model(ref, trainable=True, load_in_4bit=cfg.load_in_4bit)
     base_model = base_model_of(ref) if is_adapter(ref) else ref
-    from safenet_core.training.tokenizer import uses_chat_template
+    from safenet_core.models.tokenizer import uses_chat_template
 
     chat = uses_chat_template(tok, cfg.chat_template)
     if chat:

@@ -16,8 +16,8 @@ pytestmark = pytest.mark.train
 
 def test_batched_greedy_equals_one_by_one(micro_base: Path, bw_compact: Path) -> None:
     from safenet_core.evaluation.generate import generate_texts
+    from safenet_core.models.load import load_model
     from safenet_core.training.compact import compact_prompt
-    from safenet_core.training.trainers import load_model
 
     model, tok = load_model(str(micro_base))
     model.eval()

@@ -18,7 +18,7 @@ def smollm2(tmp_path_factory: pytest.TempPathFactory) -> Path:
     pytest.importorskip("trl")
     pytest.importorskip("gguf", reason="the GGUF reader: bash scripts/setup.sh train installs it")
     from safenet_core.errors import MissingExtraError
-    from safenet_core.training.model import find_gguf, init_model
+    from safenet_core.models.build import find_gguf, init_model
 
     try:
         find_gguf("smollm2-135m-instruct")

@@ -19,7 +19,7 @@ def instruct_micro(micro_model: Path, tmp_path_factory: pytest.TempPathFactory) 
     """The micro model with a chat template of its own, as an instruct model's tokenizer has."""
     from transformers import AutoTokenizer
 
-    from safenet_core.training.tokenizer import CHAT_TEMPLATE
+    from safenet_core.models.tokenizer import CHAT_TEMPLATE
 
     out = tmp_path_factory.mktemp("instruct") / "model"
     shutil.copytree(micro_model, out)
@@ -65,7 +65,7 @@ def test_the_chat_template_is_used_when_the_tokenizer_has_one(
 
 def test_generation_uses_the_chat_template_like_training(instruct_micro: Path, micro_model: Path) -> None:
     from safenet_core.evaluation.generate import generate_texts
-    from safenet_core.training.trainers import load_model
+    from safenet_core.models.load import load_model
 
     for model_dir, expected in ((instruct_micro, True), (micro_model, False)):
         model, tok = load_model(str(model_dir))

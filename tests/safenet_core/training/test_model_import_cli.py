@@ -31,7 +31,7 @@ def test_bad_gguf_files_are_clear_errors(tmp_path: Path, capsys: pytest.CaptureF
 
 def test_the_preset_is_listed_and_found(capsys: pytest.CaptureFixture[str]) -> None:
     from safenet_core.errors import ConfigError, MissingExtraError
-    from safenet_core.training.model import find_gguf
+    from safenet_core.models.build import find_gguf
 
     with pytest.raises(SystemExit):
         cli.main(["model", "init", "--help"])

@@ -53,7 +53,7 @@ def test_init_builds_a_loadable_llama(micro_model: Path) -> None:
 
 
 def test_init_refuses_bad_input(micro_model: Path) -> None:
-    from safenet_core.training.model import init_model
+    from safenet_core.models.build import init_model
 
     with pytest.raises(ConfigError, match="already holds a model"):
         init_model("micro", micro_model)

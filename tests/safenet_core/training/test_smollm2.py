@@ -19,8 +19,8 @@ pytestmark = [pytest.mark.train, pytest.mark.slow]
 def test_import_writes_a_safetensors_folder_with_its_chat_template(smollm2: Path) -> None:
     from transformers import AutoConfig, AutoTokenizer
 
-    from safenet_core.training.model import init_model
-    from safenet_core.training.tokenizer import uses_chat_template
+    from safenet_core.models.build import init_model
+    from safenet_core.models.tokenizer import uses_chat_template
 
     assert (smollm2 / "model.safetensors").is_file() and not list(smollm2.glob("*.gguf"))
     info = json.loads((smollm2 / "safenet_model.json").read_text())
@@ -41,10 +41,11 @@ def test_lora_sft_on_paper_rows_saves_reloads_and_answers(smollm2: Path, tmp_pat
     from safenet_core.domains.common import iter_jsonl
     from safenet_core.evaluation.formats import requested_format
     from safenet_core.evaluation.generate import generate_texts
+    from safenet_core.models.load import load_model
     from safenet_core.prompts.blockworld import parse_order
     from safenet_core.scoring import classify, load_envs
     from safenet_core.training.config import SFTRunConfig, resolve_config
-    from safenet_core.training.trainers import load_model, train_sft
+    from safenet_core.training.trainers import train_sft
 
     torch.set_num_threads(2)
     data = tmp_path / "bw"

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from safenet_core.errors import ConfigError
-from safenet_core.training.deps import require_train_extra
+from safenet_core.models.deps import require_train_extra
 
 if TYPE_CHECKING:
     from transformers import PreTrainedTokenizerFast
