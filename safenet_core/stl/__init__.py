@@ -9,6 +9,8 @@ Verdict(satisfied=True, robustness=0.0)
 from safenet_core.stl.formula import (
     FALSE,
     TRUE,
+    Abs,
+    Add,
     Always,
     And,
     BoolConst,
@@ -19,14 +21,18 @@ from safenet_core.stl.formula import (
     Formula,
     Implies,
     Interval,
+    Mul,
+    Neg,
     Next,
     Not,
     Or,
+    Sub,
     Term,
     Until,
     Var,
     conjuncts,
     signals,
+    term_signals,
 )
 from safenet_core.stl.parser import parse
 from safenet_core.stl.printer import Style, to_text
@@ -45,6 +51,8 @@ from safenet_core.stl.semantics import (
 __all__ = [
     "FALSE",
     "TRUE",
+    "Abs",
+    "Add",
     "Always",
     "And",
     "Batch",
@@ -57,10 +65,13 @@ __all__ = [
     "Implies",
     "Interval",
     "Monitor",
+    "Mul",
+    "Neg",
     "Next",
     "Not",
     "Or",
     "Style",
+    "Sub",
     "Term",
     "Until",
     "Var",
@@ -74,5 +85,6 @@ __all__ = [
     "satisfaction_signal",
     "satisfied",
     "signals",
+    "term_signals",
     "to_text",
 ]

@@ -8,17 +8,24 @@ from __future__ import annotations
 
 from safenet_core.errors import FormulaError
 from safenet_core.stl.formula import (
+    Abs,
+    Add,
     Always,
     And,
     BoolConst,
     Compare,
+    Const,
     Eventually,
     Formula,
     Implies,
     Interval,
+    Mul,
+    Neg,
     Next,
     Not,
     Or,
+    Sub,
+    Term,
     Until,
     Var,
 )
@@ -102,6 +109,27 @@ def _rtamt_interval(iv: Interval) -> str:
     return f"[{iv.lo}:{iv.hi}]"
 
 
+def _rtamt_term(t: Term) -> str:
+    """A term, fully parenthesised: RTAMT's parser reports ``x - y - 1`` as ambiguous."""
+    match t:
+        case Var(name=name):
+            return rtamt_name(name)
+        case Const(value=v):
+            return format_number(v)
+        case Neg(arg=a):
+            # RTAMT has unary minus on literals only; -1 * a gives the same float, -0.0 included.
+            return f"(-1 * {_rtamt_term(a)})"
+        case Abs(arg=a):
+            return f"abs({_rtamt_term(a)})"
+        case Add(left=a, right=b):
+            return f"({_rtamt_term(a)} + {_rtamt_term(b)})"
+        case Sub(left=a, right=b):
+            return f"({_rtamt_term(a)} - {_rtamt_term(b)})"
+        case Mul(left=a, right=b):
+            return f"({_rtamt_term(a)} * {_rtamt_term(b)})"
+    raise TypeError(f"not a term: {t!r}")
+
+
 def to_rtamt(formula: Formula) -> str:
     """RTAMT specification text (``always[a:b]``, ``until``, ``!==`` …), fully parenthesised.
 
@@ -115,8 +143,7 @@ def to_rtamt(formula: Formula) -> str:
         case BoolConst():
             raise FormulaError("RTAMT has no Boolean constants")
         case Compare(op=op, left=a, right=b):
-            side = [rtamt_name(t.name) if isinstance(t, Var) else format_number(t.value) for t in (a, b)]
-            return f"({side[0]} {_RTAMT_CMP[op.value]} {side[1]})"
+            return f"({_rtamt_term(a)} {_RTAMT_CMP[op.value]} {_rtamt_term(b)})"
         case Not(arg=g):
             return f"(not {to_rtamt(g)})"
         case And(args=gs):

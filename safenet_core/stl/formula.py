@@ -1,8 +1,10 @@
 """The STL formula tree: closed, immutable and two-sorted.
 
-Numeric *terms* (:class:`Var`, :class:`Const`) only appear inside a :class:`Compare`; everything
-else is a Boolean *formula*. Nodes are frozen dataclasses, so they are hashable, compare by value
-and can be shared between formulas (the evaluators cache results per node).
+Numeric *terms* (:class:`Var`, :class:`Const` and the arithmetic over them: :class:`Neg`,
+:class:`Add`, :class:`Sub`, :class:`Mul` by a constant, :class:`Abs`) only appear inside a
+:class:`Compare`; everything else is a Boolean *formula*. Nodes are frozen dataclasses, so they
+are hashable, compare by value and can be shared between formulas (the evaluators cache results
+per node).
 
 Temporal operators carry an :class:`Interval` of integer steps ``[lo, hi]``; ``hi=None`` means
 unbounded (to the end of the trace). ``And``/``Or`` are n-ary with at least two operands; the
@@ -22,6 +24,8 @@ from safenet_core.errors import FormulaError
 __all__ = [
     "FALSE",
     "TRUE",
+    "Abs",
+    "Add",
     "Always",
     "And",
     "BoolConst",
@@ -32,33 +36,70 @@ __all__ = [
     "Formula",
     "Implies",
     "Interval",
+    "Mul",
+    "Neg",
     "Next",
     "Not",
     "Or",
+    "Sub",
     "Term",
     "Until",
     "Var",
     "conjuncts",
     "signals",
+    "term_signals",
 ]
 
 
 # --------------------------------------------------------------------------- terms
 
 
+class _TermOps:
+    """Arithmetic sugar shared by all term nodes: ``x - y``, ``2 * x``, ``-x``, ``abs(x - y)``.
+
+    Numbers on either side become :class:`Const`; the result is a plain term node.
+    """
+
+    __slots__ = ()
+
+    def __add__(self, other: Term | float) -> Add:
+        return Add(self, _as_term(other))  # type: ignore[arg-type]
+
+    def __radd__(self, other: float) -> Add:
+        return Add(_as_term(other), self)  # type: ignore[arg-type]
+
+    def __sub__(self, other: Term | float) -> Sub:
+        return Sub(self, _as_term(other))  # type: ignore[arg-type]
+
+    def __rsub__(self, other: float) -> Sub:
+        return Sub(_as_term(other), self)  # type: ignore[arg-type]
+
+    def __mul__(self, other: Term | float) -> Mul:
+        return Mul(self, _as_term(other))  # type: ignore[arg-type]
+
+    def __rmul__(self, other: float) -> Mul:
+        return Mul(_as_term(other), self)  # type: ignore[arg-type]
+
+    def __neg__(self) -> Neg:
+        return Neg(self)  # type: ignore[arg-type]
+
+    def __abs__(self) -> Abs:
+        return Abs(self)  # type: ignore[arg-type]
+
+
 @dataclass(frozen=True, slots=True)
-class Var:
+class Var(_TermOps):
     """A signal, looked up by name in the trace."""
 
     name: str
 
     def __post_init__(self) -> None:
-        if not self.name.isidentifier():
+        if not isinstance(self.name, str) or not self.name.isidentifier():
             raise FormulaError(f"signal name {self.name!r} is not an identifier")
 
 
 @dataclass(frozen=True, slots=True)
-class Const:
+class Const(_TermOps):
     """A finite numeric constant."""
 
     value: float
@@ -72,7 +113,84 @@ class Const:
         object.__setattr__(self, "value", float(self.value))
 
 
-Term: TypeAlias = Var | Const
+@dataclass(frozen=True, slots=True)
+class Neg(_TermOps):
+    """``-arg``."""
+
+    arg: Term
+
+    def __post_init__(self) -> None:
+        _check_terms("-", self.arg)
+
+
+@dataclass(frozen=True, slots=True)
+class Add(_TermOps):
+    """``left + right``."""
+
+    left: Term
+    right: Term
+
+    def __post_init__(self) -> None:
+        _check_terms("+", self.left, self.right)
+
+
+@dataclass(frozen=True, slots=True)
+class Sub(_TermOps):
+    """``left - right``."""
+
+    left: Term
+    right: Term
+
+    def __post_init__(self) -> None:
+        _check_terms("-", self.left, self.right)
+
+
+@dataclass(frozen=True, slots=True)
+class Mul(_TermOps):
+    """``left * right`` where at least one side reads no signal (constant scaling: ``2 * x``).
+
+    Products of signals are refused: terms stay linear up to ``abs``, which keeps robustness a
+    distance in the signals' own units.
+    """
+
+    left: Term
+    right: Term
+
+    def __post_init__(self) -> None:
+        _check_terms("*", self.left, self.right)
+        if term_signals(self.left) and term_signals(self.right):
+            raise FormulaError(
+                "`*` needs a constant on one side (e.g. 2 * x); products of signals are not supported"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class Abs(_TermOps):
+    """``abs(arg)``."""
+
+    arg: Term
+
+    def __post_init__(self) -> None:
+        _check_terms("abs", self.arg)
+
+
+Term: TypeAlias = Var | Const | Neg | Add | Sub | Mul | Abs
+
+_TERM_TYPES = (Var, Const, Neg, Add, Sub, Mul, Abs)
+
+
+def _check_terms(op: str, *sides: object) -> None:
+    for side in sides:
+        if not isinstance(side, _TERM_TYPES):
+            raise FormulaError(f"operands of `{op}` must be terms (Var, Const, …), got {side!r}")
+
+
+def _as_term(v: object) -> Term:
+    if isinstance(v, _TERM_TYPES):
+        return v
+    if isinstance(v, int | float) and not isinstance(v, bool):
+        return Const(v)
+    raise FormulaError(f"expected a term or a number, got {v!r}")
 
 
 class CmpOp(enum.Enum):
@@ -172,17 +290,21 @@ class Compare(_FormulaOps):
         if not isinstance(self.op, CmpOp):
             raise FormulaError(f"comparison operator must be a CmpOp, got {self.op!r}")
         for side in (self.left, self.right):
-            if not isinstance(side, Var | Const):
-                raise FormulaError(f"comparison operands must be terms (Var or Const), got {side!r}")
+            if not isinstance(side, _TERM_TYPES):
+                raise FormulaError(f"comparison operands must be terms (Var, Const, …), got {side!r}")
 
     @staticmethod
-    def of(left: str | float, op: str, right: str | float) -> Compare:
-        """Build ``left op right`` from names and numbers, e.g. ``Compare.of("x", "<=", 3)``."""
+    def of(left: Term | str | float, op: str, right: Term | str | float) -> Compare:
+        """Build ``left op right`` from names, numbers and terms.
+
+        ``Compare.of("x", "<=", 3)``, or
+        ``Compare.of(abs(Var("x1") - Var("x2")) + abs(Var("y1") - Var("y2")), ">=", 1)``.
+        """
         return Compare(CmpOp(op), _term(left), _term(right))
 
 
-def _term(v: str | float) -> Term:
-    return Var(v) if isinstance(v, str) else Const(v)
+def _term(v: Term | str | float) -> Term:
+    return Var(v) if isinstance(v, str) else _as_term(v)
 
 
 @dataclass(frozen=True, slots=True)
@@ -278,7 +400,7 @@ def signals(formula: Formula) -> frozenset[str]:
         f = stack.pop()
         match f:
             case Compare(left=a, right=b):
-                out.update(t.name for t in (a, b) if isinstance(t, Var))
+                out.update(term_signals(a), term_signals(b))
             case Not(arg=g) | Always(arg=g) | Eventually(arg=g) | Next(arg=g):
                 stack.append(g)
             case And(args=gs) | Or(args=gs):
@@ -286,6 +408,24 @@ def signals(formula: Formula) -> frozenset[str]:
             case Implies(left=a, right=b) | Until(left=a, right=b):
                 stack.extend((a, b))
             case BoolConst():
+                pass
+    return frozenset(out)
+
+
+def term_signals(term: Term) -> frozenset[str]:
+    """The names of all signals a term reads."""
+    out: set[str] = set()
+    stack: list[Term] = [term]
+    while stack:
+        t = stack.pop()
+        match t:
+            case Var(name=name):
+                out.add(name)
+            case Neg(arg=a) | Abs(arg=a):
+                stack.append(a)
+            case Add(left=a, right=b) | Sub(left=a, right=b) | Mul(left=a, right=b):
+                stack.extend((a, b))
+            case Const():
                 pass
     return frozenset(out)
 

@@ -40,6 +40,8 @@ from safenet_core.errors import FormulaError, ParseError
 from safenet_core.stl.formula import (
     FALSE,
     TRUE,
+    Abs,
+    Add,
     Always,
     And,
     CmpOp,
@@ -49,9 +51,12 @@ from safenet_core.stl.formula import (
     Formula,
     Implies,
     Interval,
+    Mul,
+    Neg,
     Next,
     Not,
     Or,
+    Sub,
     Term,
     Until,
     Var,
@@ -74,6 +79,8 @@ class _K(enum.Enum):
     RBRACK = "']'"
     SEP = "','"
     MINUS = "'-'"
+    PLUS = "'+'"
+    STAR = "'*'"
     INF = "'inf'"
     EOF = "end of input"
 
@@ -121,6 +128,8 @@ _SYMBOLS: list[tuple[str, _K, CmpOp | None]] = [
     (",", _K.SEP, None),
     (":", _K.SEP, None),
     ("-", _K.MINUS, None),
+    ("+", _K.PLUS, None),
+    ("*", _K.STAR, None),
     ("∞", _K.INF, None),
 ]
 
@@ -132,7 +141,7 @@ _WORDS = {
     "inf": _K.INF,
 }
 # Words that are operators or constants wherever they appear; never signal names.
-_RESERVED = frozenset({*_WORDS, "true", "false", "always", "eventually", "next", "until"})
+_RESERVED = frozenset({*_WORDS, "true", "false", "always", "eventually", "next", "until", "abs"})
 
 _NAME_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 # ASCII digits only: `\d` would read Arabic-Indic or fullwidth digits as numbers.
@@ -156,6 +165,9 @@ _PREFIX_G = frozenset({"G", "G_", "always"})
 _PREFIX_F = frozenset({"F", "F_", "eventually"})
 _PREFIX_X = frozenset({"X", "next"})
 _INFIX_U = frozenset({"U", "U_", "until"})
+# The letter spellings, which may also name signals, and the reserved words.
+_PREFIX_ANY = frozenset({"G", "G_", "F", "F_", "X"})
+_OPERATOR_WORDS = frozenset({"always", "eventually", "next"})
 
 
 # One pass of one regex per token: whitespace, a name, a number, or a symbol (longest first).
@@ -203,6 +215,14 @@ class _Parser:
         self.toks = _tokenize(src)
         self.i = 0
         self.depth = 0
+        # Matching ')' of every '(' (by token index), so that lookahead can skip a group in O(1).
+        self.match: dict[int, int] = {}
+        opened: list[int] = []
+        for k, t in enumerate(self.toks):
+            if t.kind is _K.LPAREN:
+                opened.append(k)
+            elif t.kind is _K.RPAREN and opened:
+                self.match[opened.pop()] = k
 
     def nest(self, at: _Tok) -> None:
         """Enter one level of nesting; refuse past :data:`MAX_DEPTH` (the parser recurses per level)."""
@@ -211,6 +231,12 @@ class _Parser:
             raise self.fail(
                 f"the formula nests deeper than {MAX_DEPTH} levels of parentheses and operators", at
             )
+
+    def tall(self, height: int, at: _Tok) -> int:
+        """Check a term's height (operators stacked on one path) against :data:`MAX_DEPTH`."""
+        if height > MAX_DEPTH:
+            raise self.fail(f"the term nests deeper than {MAX_DEPTH} levels of arithmetic", at)
+        return height
 
     # -- helpers
 
@@ -237,21 +263,54 @@ class _Parser:
     def is_word(self, t: _Tok, words: frozenset[str]) -> bool:
         return t.kind is _K.NAME and t.text in words
 
-    def parenthesised_atom(self) -> bool:
-        """Whether the tokens from here to the next ``)`` are one comparison or ``true``/``false``."""
-        k = self.i
+    def is_prefix_operator(self, k: int) -> bool:
+        """Whether the name at token k is ``G``/``F``/``X`` used as an operator.
 
-        def term_end(k: int) -> int | None:
-            if self.toks[k].kind is _K.MINUS:
+        A letter directly followed by a comparison, ``+`` or ``*`` is a signal (``G = 0``,
+        ``F + 1 > 2``); otherwise it is the operator (``G -x > 0`` is ``G(-x > 0)``).
+        """
+        t = self.toks[k]
+        if t.kind is not _K.NAME or t.text not in _PREFIX_ANY:
+            return False
+        return self.toks[k + 1].kind not in (_K.CMP, _K.PLUS, _K.STAR)
+
+    def term_end(self, k: int) -> int | None:
+        """Index just past the term that starts at token k, judged by its shape; None if none does.
+
+        Parenthesised groups are skipped whole (whatever they hold), so each token is looked at
+        a bounded number of times over a whole parse.
+        """
+        toks = self.toks
+        if self.is_prefix_operator(k):
+            return None
+        while True:
+            while toks[k].kind is _K.MINUS:
                 k += 1
-            return k + 1 if self.toks[k].kind in (_K.NAME, _K.NUMBER) else None
+            t = toks[k]
+            if t.kind is _K.NUMBER:
+                k += 1
+            elif t.kind is _K.LPAREN or (t.text == "abs" and toks[k + 1].kind is _K.LPAREN):
+                close = self.match.get(k if t.kind is _K.LPAREN else k + 1)
+                if close is None:
+                    return None
+                k = close + 1
+            elif t.kind is _K.NAME and t.text not in _RESERVED:
+                k += 1
+            else:
+                return None
+            if toks[k].kind not in (_K.PLUS, _K.MINUS, _K.STAR):
+                return k
+            k += 1
 
+    def parenthesised_atom(self, k: int) -> bool:
+        """Whether the group opening at token k holds one comparison or ``true``/``false``."""
+        k += 1
         if self.toks[k].text in ("true", "false") and self.toks[k + 1].kind is _K.RPAREN:
             return True
-        end = term_end(k)
+        end = self.term_end(k)
         if end is None or self.toks[end].kind is not _K.CMP:
             return False
-        end = term_end(end + 1)
+        end = self.term_end(end + 1)
         return end is not None and self.toks[end].kind is _K.RPAREN
 
     # -- grammar
@@ -305,18 +364,24 @@ class _Parser:
         if t.kind is _K.NOT:
             self.advance()
             return Not(self.operand(t))
-        # A letter followed by a comparison is a signal, never an operator.
-        if t.kind is _K.NAME and self.peek().kind is not _K.CMP:
-            if t.text in _PREFIX_G or t.text in _PREFIX_F:
-                self.advance()
-                interval = self.interval(t)
-                arg = self.operand(t)
-                return Always(arg, interval) if t.text in _PREFIX_G else Eventually(arg, interval)
+        if self.is_prefix_operator(self.i):
+            self.advance()
             if t.text in _PREFIX_X:
-                self.advance()
                 if self.tok.kind is _K.LBRACK:
                     raise self.fail("X (next) takes no interval; write F[k,k] for 'at step k'")
                 return Next(self.operand(t))
+            interval = self.interval(t)
+            arg = self.operand(t)
+            return Always(arg, interval) if t.text in _PREFIX_G else Eventually(arg, interval)
+        if t.kind is _K.NAME and t.text in _OPERATOR_WORDS and self.peek().kind is not _K.CMP:
+            self.advance()
+            if t.text == "next":
+                if self.tok.kind is _K.LBRACK:
+                    raise self.fail("X (next) takes no interval; write F[k,k] for 'at step k'")
+                return Next(self.operand(t))
+            interval = self.interval(t)
+            arg = self.operand(t)
+            return Always(arg, interval) if t.text == "always" else Eventually(arg, interval)
         return self.primary()
 
     def operand(self, op: _Tok) -> Formula:
@@ -375,65 +440,120 @@ class _Parser:
 
     def primary(self) -> Formula:
         t = self.tok
+        end = self.term_end(self.i)
+        if end is not None and self.toks[end].kind is _K.CMP:
+            return self.comparison()
         if t.kind is _K.LPAREN:
             self.advance()
             if self.tok.kind is _K.RPAREN:
                 raise self.fail("empty parentheses")
             # Parentheses around a single comparison cannot nest further; not counting them keeps
             # the limit closed under printing (the printer adds exactly those: G(x = 0)).
-            counted = not self.parenthesised_atom()
+            counted = not self.parenthesised_atom(self.i - 1)
             if counted:
                 self.nest(t)
             f = self.implies()
             self.depth -= counted
-            if self.tok.kind is not _K.RPAREN:
-                if self.tok.kind is _K.EOF:
-                    raise self.fail(
-                        f"expected ')' to close the '(' at column {self._column(t)}, found end of input"
-                    )
-                raise self.fail(f"expected ')' or an operator, found {_describe(self.tok)}")
-            self.advance()
+            self.close(t)
             return f
         if t.kind is _K.NAME and t.text in ("true", "false") and self.peek().kind is not _K.CMP:
             self.advance()
             return TRUE if t.text == "true" else FALSE
-        left = self.term()
+        left, _ = self.sum()
+        if isinstance(left, Var):
+            raise self.fail(
+                f"expected a comparison operator after signal {left.name!r}, found {_describe(self.tok)}"
+            )
+        raise self.fail(f"expected a comparison operator, found {_describe(self.tok)}")
+
+    def close(self, open_: _Tok) -> None:
+        """Consume the ``)`` that closes ``open_``."""
+        if self.tok.kind is _K.RPAREN:
+            self.advance()
+            return
+        if self.tok.kind is _K.EOF:
+            raise self.fail(
+                f"expected ')' to close the '(' at column {self._column(open_)}, found end of input"
+            )
+        raise self.fail(f"expected ')' or an operator, found {_describe(self.tok)}")
+
+    def comparison(self) -> Compare:
+        left, _ = self.sum()
         if self.tok.kind is not _K.CMP:
-            if isinstance(left, Var):
-                raise self.fail(
-                    f"expected a comparison operator after signal {left.name!r}, found {_describe(self.tok)}"
-                )
             raise self.fail(f"expected a comparison operator, found {_describe(self.tok)}")
         op = self.advance()
-        right = self.term()
+        right, _ = self.sum()
         if self.tok.kind is _K.CMP:
             raise self.fail("chained comparisons are not supported; join them with ∧ (e.g. 0 <= x ∧ x <= 3)")
         assert op.cmp is not None
         return Compare(op.cmp, left, right)
 
-    def term(self) -> Term:
+    # -- terms: sum := product (("+" | "-") product)*, product := signed ("*" signed)*
+    # Each returns the term and its height, which :meth:`tall` bounds (chains do not recurse
+    # here, but everything downstream of the tree does).
+
+    def sum(self) -> tuple[Term, int]:
+        left, height = self.product()
+        while self.tok.kind in (_K.PLUS, _K.MINUS):
+            op = self.advance()
+            right, h = self.product()
+            left = Add(left, right) if op.kind is _K.PLUS else Sub(left, right)
+            height = self.tall(max(height, h) + 1, op)
+        return left, height
+
+    def product(self) -> tuple[Term, int]:
+        left, height = self.signed()
+        while self.tok.kind is _K.STAR:
+            op = self.advance()
+            right, h = self.signed()
+            try:
+                left = Mul(left, right)
+            except FormulaError as e:
+                raise self.fail(str(e), op) from None
+            height = self.tall(max(height, h) + 1, op)
+        return left, height
+
+    def signed(self) -> tuple[Term, int]:
         t = self.tok
+        if t.kind is not _K.MINUS:
+            return self.atom_term()
+        self.advance()
+        if self.tok.kind is _K.NUMBER:
+            return self.number(negative=True), 0  # -2 is a constant, not Neg(2)
+        self.nest(t)
+        arg, height = self.signed()
+        self.depth -= 1
+        return Neg(arg), self.tall(height + 1, t)
+
+    def atom_term(self) -> tuple[Term, int]:
+        t = self.tok
+        if t.kind is _K.LPAREN or (t.text == "abs" and self.peek().kind is _K.LPAREN):
+            is_abs = t.kind is _K.NAME
+            self.advance()
+            open_ = self.advance() if is_abs else t
+            self.nest(t)
+            inner, height = self.sum()
+            self.depth -= 1
+            self.close(open_)
+            return (Abs(inner), self.tall(height + 1, t)) if is_abs else (inner, height)
         if t.kind is _K.NAME:
             if t.text in _RESERVED:
                 raise self.fail(f"{t.text!r} is a keyword and cannot name a signal")
             self.advance()
-            return Var(t.text)
-        negative = False
-        if t.kind is _K.MINUS:
-            self.advance()
-            negative = True
-            if self.tok.kind is not _K.NUMBER:
-                raise self.fail("'-' must be followed by a number (arithmetic on signals is not supported)")
-        if self.tok.kind is _K.NUMBER:
-            num = self.tok
-            value = float(self.advance().text)
-            if value == float("inf"):
-                shown = num.text if len(num.text) <= 20 else num.text[:20] + "…"
-                raise self.fail(f"number {shown} is too large", num)
-            return Const(-value if negative else value)
+            return Var(t.text), 0
+        if t.kind is _K.NUMBER:
+            return self.number(negative=False), 0
         if t.kind in _WORDS.values() or t.kind is _K.NOT:
             raise self.fail(f"expected a formula, found {_describe(t)}")
         raise self.fail(f"expected a signal name or a number, found {_describe(t)}")
+
+    def number(self, *, negative: bool) -> Const:
+        num = self.advance()
+        value = float(num.text)
+        if value == float("inf"):
+            shown = num.text if len(num.text) <= 20 else num.text[:20] + "…"
+            raise self.fail(f"number {shown} is too large", num)
+        return Const(-value if negative else value)
 
     def _column(self, t: _Tok) -> int:
         return t.pos - (self.src.rfind("\n", 0, t.pos) + 1) + 1

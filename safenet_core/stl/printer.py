@@ -6,7 +6,8 @@ operands of a temporal operator or of ``¬`` (``G[1,1](D = 0)``, ``(A = 0) U (C 
 how the paper writes them.
 
 Precedence, loosest first: ``⇒`` (right-associative), ``∨``, ``∧``, ``U`` (right-associative),
-then the prefix operators ``¬ G F X``, then comparisons.
+then the prefix operators ``¬ G F X``, then comparisons. Inside terms: ``+``/``-`` (left-
+associative), then ``*``, then unary ``-``, then signals, numbers and ``abs(…)``.
 """
 
 from __future__ import annotations
@@ -14,18 +15,24 @@ from __future__ import annotations
 from typing import Literal
 
 from safenet_core.stl.formula import (
+    Abs,
+    Add,
     Always,
     And,
     BoolConst,
     CmpOp,
     Compare,
+    Const,
     Eventually,
     Formula,
     Implies,
     Interval,
+    Mul,
+    Neg,
     Next,
     Not,
     Or,
+    Sub,
     Term,
     Until,
     Var,
@@ -79,8 +86,65 @@ def format_number(v: float) -> str:
     return repr(v)
 
 
+# Term binding strength: higher binds tighter.
+_SUM, _PRODUCT, _NEGATION, _TERM_ATOM = range(4)
+
+# Letters the parser reads as G/F/X before a '-' (``G - 1 > 0`` is ``G(-1 > 0)``); a signal so
+# named that starts a comparison and is followed by a binary minus is printed in parentheses.
+_OPERATOR_LETTERS = frozenset({"G", "G_", "F", "F_", "X"})
+
+
+def _term_level(t: Term) -> int:
+    match t:
+        case Add() | Sub():
+            return _SUM
+        case Mul():
+            return _PRODUCT
+        case Neg():
+            return _NEGATION
+        case _:
+            return _TERM_ATOM
+
+
 def _term(t: Term) -> str:
-    return t.name if isinstance(t, Var) else format_number(t.value)
+    match t:
+        case Var(name=name):
+            return name
+        case Const(value=v):
+            return format_number(v)
+        case Abs(arg=a):
+            return f"abs({_term(a)})"
+        case Neg(arg=Const(value=v)):
+            # -2 is the constant; -(2) is the negation of 2, and - -2 that of -2.
+            return f"- {format_number(v)}" if v < 0 else f"-({format_number(v)})"
+        case Neg(arg=a):
+            inner = _term(a)
+            if _term_level(a) < _NEGATION:
+                return f"-({inner})"
+            return f"- {inner}" if inner.startswith("-") else f"-{inner}"
+        case Add(left=a, right=b) | Sub(left=a, right=b):
+            sign = "+" if isinstance(t, Add) else "-"
+            return f"{_term(a)} {sign} {_term_operand(b, above=_SUM)}"
+        case Mul(left=a, right=b):
+            left = _term(a) if _term_level(a) >= _PRODUCT else f"({_term(a)})"
+            return f"{left} * {_term_operand(b, above=_PRODUCT)}"
+    raise TypeError(f"not a term: {t!r}")
+
+
+def _term_operand(t: Term, *, above: int) -> str:
+    """A right operand: parenthesised unless it binds strictly tighter than ``above``."""
+    text = _term(t)
+    return text if _term_level(t) > above else f"({text})"
+
+
+def _comparison_side(t: Term) -> str:
+    text = _term(t)
+    lead = t
+    while isinstance(lead, Add | Sub | Mul):
+        lead = lead.left
+    if isinstance(lead, Var) and lead.name in _OPERATOR_LETTERS and text.startswith(f"{lead.name} - "):
+        return f"({lead.name}){text[len(lead.name) :]}"
+    return text
 
 
 def _interval(iv: Interval, table: dict[object, str]) -> str:
@@ -128,7 +192,7 @@ def _fmt(f: Formula, table: dict[object, str]) -> str:
         case BoolConst(value=v):
             return "true" if v else "false"
         case Compare(op=op, left=a, right=b):
-            return f"{_term(a)} {table[op]} {_term(b)}"
+            return f"{_comparison_side(a)} {table[op]} {_term(b)}"
         case Not(arg=g):
             return table["not"] + _operand(g, table)
         case And(args=gs):

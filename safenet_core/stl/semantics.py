@@ -7,8 +7,10 @@ as arrays of shape (N, T) (a 1-D array is one trace). Formulas are evaluated at 
 Robustness follows Section III-A of the SafeNet paper, with these discrete-time conventions
 (they agree exactly with RTAMT's discrete-time offline monitor):
 
-- ``x < c`` and ``x <= c`` give ``c - x``; ``x > c`` and ``x >= c`` give ``x - c``;
-  ``x == c`` gives ``-|x - c|`` and ``x != c`` gives ``|x - c|``.
+- ``a < b`` and ``a <= b`` give ``b - a``; ``a > b`` and ``a >= b`` give ``a - b``;
+  ``a == b`` gives ``-|a - b|`` and ``a != b`` gives ``|a - b|``, for any terms ``a``, ``b``
+  (signals, constants, ``+ - *`` by a constant, ``abs``), computed in the written order of
+  operations, as RTAMT does, so that the floating-point results agree bit for bit.
 - ``¬`` negates, ``∧``/``∨`` take min/max, ``a ⇒ b`` is ``¬a ∨ b``.
 - ``G[a,b]``/``F[a,b]`` take min/max over steps ``t+a .. t+b`` cut at the trace end; an empty
   window makes ``G`` true (``+∞``) and ``F`` false (``-∞``). Unbounded means to the end.
@@ -41,6 +43,8 @@ import numpy as np
 
 from safenet_core.errors import TraceError
 from safenet_core.stl.formula import (
+    Abs,
+    Add,
     Always,
     And,
     BoolConst,
@@ -50,9 +54,13 @@ from safenet_core.stl.formula import (
     Eventually,
     Formula,
     Implies,
+    Mul,
+    Neg,
     Next,
     Not,
     Or,
+    Sub,
+    Term,
     Until,
     Var,
     signals,
@@ -272,8 +280,26 @@ def _rows(reg: _Reg | None, lo: int, hi: int) -> Array:
     return arr[lo - base : hi - base + 1]
 
 
-def _term(t: Var | Const, batch: _Frame, lo: int, hi: int) -> Array | float:
-    return batch.signals[t.name][lo : hi + 1] if isinstance(t, Var) else t.value
+def _term(t: Term, batch: _Frame, lo: int, hi: int) -> Array | float:
+    """A term's value over steps lo..hi: rows of a signal (a view, never written), a new array,
+    or a float when the term reads no signal. One numpy operation per node: O(N·T) each."""
+    match t:
+        case Var(name=name):
+            return batch.signals[name][lo : hi + 1]
+        case Const(value=v):
+            return v
+        case Neg(arg=a):
+            return -_term(a, batch, lo, hi)
+        case Abs(arg=a):
+            inner = _term(a, batch, lo, hi)
+            return abs(inner) if isinstance(inner, float) else np.abs(inner)
+        case Add(left=a, right=b):
+            return _term(a, batch, lo, hi) + _term(b, batch, lo, hi)
+        case Sub(left=a, right=b):
+            return _term(a, batch, lo, hi) - _term(b, batch, lo, hi)
+        case Mul(left=a, right=b):
+            return _term(a, batch, lo, hi) * _term(b, batch, lo, hi)
+    raise TypeError(f"not a term: {t!r}")
 
 
 _BOOL_CMP = {

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
-from stl_strategies import formulas
+from stl_strategies import all_formulas, formulas
 
 from safenet_core.errors import ParseError
 from safenet_core.stl import (
+    Abs,
+    Add,
     Always,
     And,
     CmpOp,
@@ -18,12 +21,16 @@ from safenet_core.stl import (
     Eventually,
     Implies,
     Interval,
+    Mul,
+    Neg,
     Next,
     Not,
     Or,
+    Sub,
     Until,
     Var,
     parse,
+    signals,
     to_text,
 )
 
@@ -103,6 +110,64 @@ def test_decimal_negative_and_exponent_constants() -> None:
     assert parse("x < .5") == Compare.of("x", "<", 0.5)
     assert parse("3 < x") == Compare(CmpOp.LT, Const(3), Var("x"))
     assert parse("x < y") == Compare(CmpOp.LT, Var("x"), Var("y"))
+
+
+def test_arithmetic_terms() -> None:
+    x1, x2, y1, y2 = Var("x1"), Var("x2"), Var("y1"), Var("y2")
+    collision = parse("abs(x1 - x2) + abs(y1 - y2) >= 1")
+    assert collision == Compare(CmpOp.GE, Add(Abs(Sub(x1, x2)), Abs(Sub(y1, y2))), Const(1))
+    assert collision == Compare.of(abs(x1 - x2) + abs(y1 - y2), ">=", 1)  # the Python sugar
+    assert signals(collision) == {"x1", "x2", "y1", "y2"}
+    x, y = Var("x"), Var("y")
+    assert parse("x + y > 3") == Compare(CmpOp.GT, Add(x, y), Const(3))
+    assert parse("2 * x <= x * 2") == Compare(CmpOp.LE, Mul(Const(2), x), Mul(x, Const(2)))
+    assert parse("x - y - 1 < 0") == Compare(CmpOp.LT, Sub(Sub(x, y), Const(1)), Const(0))
+    assert parse("x - (y - 1) < 0") == Compare(CmpOp.LT, Sub(x, Sub(y, Const(1))), Const(0))
+    assert parse("x + y * 2 = 0") == Compare(CmpOp.EQ, Add(x, Mul(y, Const(2))), Const(0))
+    assert parse("(x + y) * 2 = 0") == Compare(CmpOp.EQ, Mul(Add(x, y), Const(2)), Const(0))
+    # Unary minus: on a number it is the constant, on anything else a Neg node.
+    assert parse("-x > -2") == Compare(CmpOp.GT, Neg(x), Const(-2))
+    assert parse("-2 * x > 0") == Compare(CmpOp.GT, Mul(Const(-2), x), Const(0))
+    assert parse("-(2) > - -2") == Compare(CmpOp.GT, Neg(Const(2)), Neg(Const(-2)))
+    assert parse("x - -y != 0") == Compare(CmpOp.NE, Sub(x, Neg(y)), Const(0))
+
+
+def test_parenthesised_terms_and_formulas_are_told_apart() -> None:
+    x, y = Var("x"), Var("y")
+    assert parse("(x + y) > 3") == Compare(CmpOp.GT, Add(x, y), Const(3))
+    assert parse("((x)) > 3") == Compare.of("x", ">", 3)
+    assert parse("(x > 3) ∧ (x + y) * 2 < 1") == And(
+        (Compare.of("x", ">", 3), Compare(CmpOp.LT, Mul(Add(x, y), Const(2)), Const(1)))
+    )
+    assert parse("G[0,2](abs(x - y) >= 1)") == Always(
+        Compare(CmpOp.GE, Abs(Sub(x, y)), Const(1)), Interval(0, 2)
+    )
+
+
+def test_operator_letters_next_to_arithmetic() -> None:
+    """``G + 1`` cannot start a formula, so G is a signal; ``G -x`` can, so G is always."""
+    g = Var("G")
+    assert parse("G + 1 > 2") == Compare(CmpOp.GT, Add(g, Const(1)), Const(2))
+    assert parse("G * 2 > 2") == Compare(CmpOp.GT, Mul(g, Const(2)), Const(2))
+    assert parse("G -x > 0") == Always(Compare(CmpOp.GT, Neg(Var("x")), Const(0)))
+    assert parse("(G) - 1 > 0") == Compare(CmpOp.GT, Sub(g, Const(1)), Const(0))
+    assert to_text(parse("(G) - 1 > 0")) == "(G) - 1 > 0"
+    assert parse("x > G - 1") == Compare(CmpOp.GT, Var("x"), Sub(g, Const(1)))
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("x * y > 0", "`*` needs a constant on one side"),
+        ("abs(x > 0", "expected ')' or an operator, found '>'"),
+        ("x + > 0", "expected a signal name or a number, found '>'"),
+        ("x + y", "expected a comparison operator, found end of input"),
+        ("abs = 1", "'abs' is a keyword"),
+    ],
+)
+def test_arithmetic_errors(text: str, message: str) -> None:
+    with pytest.raises(ParseError, match=re.escape(message)):
+        parse(text)
 
 
 def test_paper_block_world_example() -> None:
@@ -186,11 +251,35 @@ def test_multiline_input() -> None:
 
 
 @settings(max_examples=400, deadline=None)
-@given(formulas())
+@given(all_formulas())
 def test_round_trip_unicode_and_ascii(f) -> None:  # type: ignore[no-untyped-def]
     assert parse(to_text(f)) == f
     assert parse(to_text(f, "ascii")) == f
     assert to_text(parse(to_text(f))) == to_text(f)
+
+
+@settings(max_examples=300, deadline=None)
+@given(formulas(names=("G", "F", "X", "U", "x"), arithmetic=True))
+def test_round_trip_with_operator_letters_as_signals(f) -> None:  # type: ignore[no-untyped-def]
+    assert parse(to_text(f)) == f
+    assert parse(to_text(f, "ascii")) == f
+
+
+def test_printer_writes_terms_with_the_fewest_parentheses() -> None:
+    for text in [
+        "abs(x1 - x2) + abs(y1 - y2) ≥ 1",
+        "x - (y - 1) > 0",
+        "x - y - 1 > 0",
+        "(x + y) * 2 > 3",
+        "2 * (3 * x) > 0",
+        "-(x * 2) > 0",
+        "-x * 2 > 0",
+        "- -x > 0",
+        "-(2) < - -2",
+        "x * -2 = x - -2",
+        "G(x + y > 3)",
+    ]:
+        assert to_text(parse(text)) == text
 
 
 def test_printer_matches_the_papers_notation() -> None:

@@ -28,7 +28,17 @@ _OPENERS = [
     "y = 0 & (",
     "y = 0 | (",
 ]
-_ATOMS = ["x = 0", "(x = 0)", "((x = 0))", "true", "(false)", "x <= -2", "G = 1"]
+_ATOMS = [
+    "x = 0",
+    "(x = 0)",
+    "((x = 0))",
+    "true",
+    "(false)",
+    "x <= -2",
+    "G = 1",
+    "abs(x - y) + 2 * y >= 1",
+    "(abs(x - (y - 1)) * -2) < -(x)",
+]
 
 
 @st.composite
@@ -69,6 +79,34 @@ def test_past_the_depth_limit_is_a_parse_error(make: object, n: int) -> None:
     with pytest.raises(ParseError, match="nests deeper than 100 levels") as e:
         parse(text)
     assert e.value.line == 1 and e.value.column > MAX_DEPTH // 2
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda n: "x" + " + x" * n + " > 0",  # a left-leaning chain: no recursion, a tall tree
+        lambda n: "-" * n + "x > 0",
+        lambda n: "abs(" * n + "x" + ")" * n + " > 0",
+        lambda n: "(" * n + "x" + ")" * n + " > 0",
+        lambda n: "x" + " - (x" * n + ")" * n + " > 0",
+    ],
+)
+@pytest.mark.parametrize("n", [MAX_DEPTH + 1, 3_000])
+def test_past_the_depth_limit_terms_are_a_parse_error(make: object, n: int) -> None:
+    text = make(n)  # type: ignore[operator]
+    with pytest.raises(ParseError, match="nests deeper than 100 levels"):
+        parse(text)
+
+
+@given(st.integers(0, MAX_DEPTH), st.sampled_from(["+", "-", "*"]), st.integers(0, 60))
+@settings(max_examples=100, deadline=None)
+def test_terms_at_the_limit_round_trip(ops: int, op: str, prefix: int) -> None:
+    """A term as tall as the limit, under formula operators, reads back from its printed text."""
+    rhs = " 2" if op == "*" else " x"
+    text = "G " * prefix + "(x" + f" {op}{rhs}" * ops + " > 0)"
+    f = parse(text)
+    for style in ("unicode", "ascii"):
+        assert parse(to_text(f, style)) == f
 
 
 def test_parentheses_around_comparisons_do_not_count() -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
-from stl_strategies import formulas, traces
+from stl_strategies import all_formulas, traces
 
 from safenet_core.stl import Formula, robustness_signal
 from safenet_core.stl.export import to_rtamt
@@ -27,7 +27,7 @@ def rtamt_robustness(f: Formula, tr: dict[str, np.ndarray]) -> list[float]:
 # RTAMT has no [a,∞) intervals and crashes on one-step traces, so those are left out here; the
 # naive-definition property in test_semantics covers them.
 @settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(formulas(allow_half_open=False, max_leaves=10), traces(min_len=2, max_len=16))
+@given(all_formulas(allow_half_open=False, max_leaves=10), traces(min_len=2, max_len=16))
 def test_robustness_agrees_with_rtamt_at_every_step(f: Formula, tr: dict[str, np.ndarray]) -> None:
     ours = robustness_signal(f, tr)[0].tolist()
     assert ours == rtamt_robustness(f, tr), to_rtamt(f)
@@ -62,3 +62,21 @@ def test_block_names_rtamt_reserves_are_renamed() -> None:
     theirs = [float(v) for _, v in spec.evaluate(data)]
     assert robustness_signal(f, trace)[0].tolist() == theirs
     assert "sig_F" in to_rtamt(f) and "sig_A" not in to_rtamt(f)
+
+
+def test_collision_avoidance_of_two_robots_agrees_with_rtamt() -> None:
+    from safenet_core.stl import parse
+
+    f = parse("G[0,9](abs(x1 - x2) + abs(y1 - y2) >= 1) ∧ F[2,6](2 * x1 - x2 * 0.5 > -(y2) + 1)")
+    assert "(abs((x1 - x2)) + abs((y1 - y2)))" in to_rtamt(f)
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        tr = {s: rng.integers(-2, 3, 12).astype(float) for s in ("x1", "x2", "y1", "y2")}
+        spec = rtamt.StlDiscreteTimeOfflineSpecification()
+        for name in tr:
+            spec.declare_var(name, "float")
+        spec.spec = to_rtamt(f)
+        spec.parse()
+        data: dict[str, list[float]] = {k: v.tolist() for k, v in tr.items()}
+        data["time"] = [float(t) for t in range(12)]
+        assert robustness_signal(f, tr)[0].tolist() == [float(v) for _, v in spec.evaluate(data)]

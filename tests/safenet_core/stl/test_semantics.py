@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from stl_strategies import formulas, intervals, traces
+from stl_strategies import all_formulas, intervals, traces
 
 from safenet_core.errors import TraceError
 from safenet_core.stl import (
@@ -23,6 +23,7 @@ from safenet_core.stl import (
     Not,
     Or,
     Until,
+    Verdict,
     evaluate,
     parse,
     robustness,
@@ -30,7 +31,7 @@ from safenet_core.stl import (
     satisfaction_signal,
     satisfied,
 )
-from safenet_core.stl.formula import BoolConst, CmpOp, Compare, Const, Var
+from safenet_core.stl.formula import Abs, Add, BoolConst, CmpOp, Compare, Const, Mul, Neg, Sub, Term, Var
 from safenet_core.stl.windows import naive_window_reduce, until_unbounded, window_reduce
 
 INF = math.inf
@@ -59,6 +60,28 @@ def test_atoms_follow_section_iii_a() -> None:
     assert sat("x >= 1", x=x) == [False, True, True, True]
     assert sat("x = 1", x=x) == [False, True, False, False]
     assert sat("x ≠ 1", x=x) == [True, False, True, True]
+
+
+def test_comparisons_of_terms_are_the_difference_of_their_sides() -> None:
+    x1, x2 = [0.0, 1.0, 2.0, 0.0], [0.0, 0.0, 0.0, 2.0]
+    y1, y2 = [0.0, 0.0, 3.0, 0.0], [0.0, 1.0, 1.0, 0.0]
+    # Manhattan distance of two robots, 0 1 4 2 at the four steps.
+    collision = "abs(x1 - x2) + abs(y1 - y2) >= 1"
+    assert rob(collision, x1=x1, x2=x2, y1=y1, y2=y2) == [-1, 1, 3, 1]
+    assert sat(collision, x1=x1, x2=x2, y1=y1, y2=y2) == [False, True, True, True]
+    assert rob("x1 - x2 > 1", x1=x1, x2=x2) == [-1, 0, 1, -3]
+    assert rob("1 < x1 - x2", x1=x1, x2=x2) == [-1, 0, 1, -3]
+    assert rob("x1 + x2 < 2", x1=x1, x2=x2) == [2, 1, 0, 0]
+    assert rob("2 * x1 = x2 * 2", x1=x1, x2=x2) == [0, -2, -4, -4]
+    assert rob("-x1 != x2", x1=x1, x2=x2) == [0, 1, 2, 2]
+    assert sat("-x1 != x2", x1=x1, x2=x2) == [False, True, True, True]
+    assert rob("G[0,1](abs(x1 - x2) <= 2)", x1=x1, x2=x2) == [1, 0, 0, 0]
+
+
+def test_terms_are_computed_in_the_written_order() -> None:
+    # (x + 0.1) + 0.2 and x + (0.1 + 0.2) differ in floating point; each keeps its own order.
+    left, right = rob("x + 0.1 + 0.2 > 0", x=[3.0]), rob("x + (0.1 + 0.2) > 0", x=[3.0])
+    assert left == [(3.0 + 0.1) + 0.2] and right == [3.0 + (0.1 + 0.2)] and left != right
 
 
 def test_windows_are_cut_at_the_trace_end() -> None:
@@ -132,6 +155,25 @@ def test_extra_signals_are_ignored() -> None:
 # --------------------------------------------------------------------------- properties
 
 
+def _naive_term(term: Term, tr: dict[str, np.ndarray], t: int) -> float:
+    match term:
+        case Var(name=name):
+            return float(tr[name][t])
+        case Const(value=v):
+            return v
+        case Neg(arg=a):
+            return -_naive_term(a, tr, t)
+        case Abs(arg=a):
+            return abs(_naive_term(a, tr, t))
+        case Add(left=a, right=b):
+            return _naive_term(a, tr, t) + _naive_term(b, tr, t)
+        case Sub(left=a, right=b):
+            return _naive_term(a, tr, t) - _naive_term(b, tr, t)
+        case Mul(left=a, right=b):
+            return _naive_term(a, tr, t) * _naive_term(b, tr, t)
+    raise AssertionError(term)
+
+
 def _naive_rob(f: Formula, tr: dict[str, np.ndarray], t: int) -> float:
     """Direct transcription of the definitions, one step at a time (the oracle)."""
     n = len(next(iter(tr.values())))
@@ -139,8 +181,7 @@ def _naive_rob(f: Formula, tr: dict[str, np.ndarray], t: int) -> float:
         case BoolConst(value=v):
             return INF if v else -INF
         case Compare(op=op, left=a, right=b):
-            lv = tr[a.name][t] if isinstance(a, Var) else a.value
-            rv = tr[b.name][t] if isinstance(b, Var) else b.value
+            lv, rv = _naive_term(a, tr, t), _naive_term(b, tr, t)
             return {
                 CmpOp.LT: rv - lv,
                 CmpOp.LE: rv - lv,
@@ -176,7 +217,7 @@ def _naive_rob(f: Formula, tr: dict[str, np.ndarray], t: int) -> float:
 
 
 @settings(max_examples=300, deadline=None)
-@given(formulas(max_leaves=8), traces(max_len=9))
+@given(all_formulas(max_leaves=8), traces(max_len=9))
 def test_batched_evaluator_equals_the_naive_definition(f: Formula, tr: dict[str, np.ndarray]) -> None:
     got = robustness_signal(f, tr)[0]
     n = len(tr["x"])
@@ -185,15 +226,16 @@ def test_batched_evaluator_equals_the_naive_definition(f: Formula, tr: dict[str,
 
 
 @settings(max_examples=200, deadline=None)
-@given(formulas(), traces())
+@given(all_formulas(), traces())
 def test_negation_negates_robustness_and_verdict(f: Formula, tr: dict[str, np.ndarray]) -> None:
     assert np.array_equal(robustness_signal(Not(f), tr), -robustness_signal(f, tr))
     assert np.array_equal(satisfaction_signal(Not(f), tr), ~satisfaction_signal(f, tr))
 
 
 @settings(max_examples=200, deadline=None)
-@given(formulas(max_leaves=6), traces(), st.sampled_from(["G", "F"]), intervals())
+@given(all_formulas(max_leaves=6), traces(), st.sampled_from(["G", "F"]), intervals())
 def test_always_eventually_duality(f: Formula, tr: dict[str, np.ndarray], op: str, iv: Interval) -> None:
+    lhs: Formula
     if op == "G":
         lhs, rhs = Always(f, iv), Not(Eventually(Not(f), iv))
     else:
@@ -203,7 +245,7 @@ def test_always_eventually_duality(f: Formula, tr: dict[str, np.ndarray], op: st
 
 
 @settings(max_examples=300, deadline=None)
-@given(formulas(), traces())
+@given(all_formulas(), traces())
 def test_nonzero_robustness_agrees_with_the_verdict(f: Formula, tr: dict[str, np.ndarray]) -> None:
     r = robustness_signal(f, tr)
     s = satisfaction_signal(f, tr)
@@ -212,7 +254,7 @@ def test_nonzero_robustness_agrees_with_the_verdict(f: Formula, tr: dict[str, np
 
 
 @settings(max_examples=100, deadline=None)
-@given(formulas(), traces(n=7, max_len=12))
+@given(all_formulas(), traces(n=7, max_len=12))
 def test_batched_equals_one_at_a_time(f: Formula, tr: dict[str, np.ndarray]) -> None:
     batch_r = robustness(f, tr)
     batch_s = satisfied(f, tr)
@@ -286,10 +328,13 @@ def test_monitor_matches_the_functions() -> None:
 def test_constant_only_comparisons() -> None:
     assert evaluate(parse("1 < 2"), {}).satisfied
     assert evaluate(Compare(CmpOp.EQ, Const(1), Const(1)), {}).robustness == 0
+    assert evaluate(parse("abs(-3) - 2 * 2 < -(0.5)"), {}) == Verdict(True, 0.5)  # -1 < -0.5
+    # A constant-only atom beside a signal one broadcasts over the batch.
+    assert robustness_signal(parse("x > 0 ∧ 2 * 3 > 5"), {"x": [3.0, 0.5]}).tolist() == [[1.0, 0.5]]
 
 
 @settings(max_examples=300, deadline=None)
-@given(formulas(), traces(n=3, max_len=12))
+@given(all_formulas(), traces(n=3, max_len=12))
 def test_evaluating_at_one_step_equals_the_full_signal(f: Formula, tr: dict[str, np.ndarray]) -> None:
     """At one step, operators reduce over their windows instead of sliding: same numbers."""
     full_r = robustness_signal(f, tr)
@@ -300,7 +345,7 @@ def test_evaluating_at_one_step_equals_the_full_signal(f: Formula, tr: dict[str,
 
 
 @settings(max_examples=60, deadline=None)
-@given(formulas(max_leaves=8), traces(n=9, max_len=10))
+@given(all_formulas(max_leaves=8), traces(n=9, max_len=10))
 def test_large_batches_evaluated_in_slices_give_the_same_numbers(
     f: Formula, tr: dict[str, np.ndarray]
 ) -> None:
