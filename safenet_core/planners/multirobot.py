@@ -1,0 +1,204 @@
+"""Safe plans for multi-robot planning: prioritised planning in space-time.
+
+The robots are planned one at a time, in a priority order. Each one runs path planning's
+layered search (:mod:`safenet_core.planners.pathplanning`: layer t is the set of cells it can
+occupy safely at step t, grown by one 4-neighbour step or a wait) with two more rules from the
+robots planned before it: a cell one of them occupies at step t is not in layer t (no shared
+cell; a robot that has arrived occupies its goal from then on), and a move from a to b between
+t and t+1 is not taken when one of them moves from b to a (no swap). Its goal counts as reached
+at step t only if no robot planned before it is on that goal at t or later, because it then
+waits there to the end. Walking back through the layers gives its path.
+
+Every path returned is safe by construction, and the combined plan (all paths waited out to the
+longest) is checked with the reward machine by the tests. When some robot finds no path, the
+next priority order is tried: earliest deadline first, then the other orders (all of them for up
+to four robots). Prioritised planning is not complete: it can miss a plan that needs a robot to
+step aside for one planned after it. :func:`~safenet_core.domains.multirobot.generate` keeps
+only environments this planner solves, so it is 100 % safe on every generated environment; on a
+loaded environment ``None`` means "no plan found", not "infeasible".
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+
+import numpy as np
+
+from safenet_core.domains.multirobot import Cell, MultiRobotEnv, Paths, Robot
+
+__all__ = ["diverse_plans", "plan", "priority_orders"]
+
+# Waits first: the deterministic walk back takes the last option, so it prefers moving.
+_MOVES: tuple[Cell, ...] = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))
+_MAX_ORDERS = 24
+
+
+class _Reserved:
+    """The cells and moves of the robots planned so far, step by step up to ``Tg``."""
+
+    def __init__(self, env: MultiRobotEnv) -> None:
+        self.env = env
+        self.occupied = np.zeros((env.t_g + 1, env.width, env.height), dtype=bool)
+        # step t -> moves (a, b) from t to t+1 that would swap with a planned robot
+        self.swaps: dict[int, set[tuple[Cell, Cell]]] = {}
+
+    def add(self, path: Sequence[Cell]) -> None:
+        last = len(path) - 1
+        for t in range(self.env.t_g + 1):
+            x, y = path[min(t, last)]
+            self.occupied[t, x, y] = True
+        for t in range(last):
+            a, b = path[t], path[t + 1]
+            if a != b:
+                self.swaps.setdefault(t, set()).add((b, a))
+
+
+def _neighbours(env: MultiRobotEnv, c: Cell) -> list[Cell]:
+    return [
+        (c[0] + dx, c[1] + dy)
+        for dx, dy in _MOVES
+        if 0 <= c[0] + dx < env.width and 0 <= c[1] + dy < env.height
+    ]
+
+
+def _layers(env: MultiRobotEnv, robot: Robot, free: np.ndarray, reserved: _Reserved) -> np.ndarray:
+    """Boolean array (hi+1, W, H): the robot can be on (x, y) at step t, given the planned robots."""
+    layers = np.zeros((robot.hi + 1, env.width, env.height), dtype=bool)
+    layers[0, robot.start[0], robot.start[1]] = True
+    gx, gy = robot.goal
+    for t in range(1, robot.hi + 1):
+        prev = layers[t - 1]
+        cur = prev.copy()
+        cur[1:, :] |= prev[:-1, :]
+        cur[:-1, :] |= prev[1:, :]
+        cur[:, 1:] |= prev[:, :-1]
+        cur[:, :-1] |= prev[:, 1:]
+        cur &= free
+        cur &= ~reserved.occupied[t]
+        if t < robot.lo:
+            cur[gx, gy] = False
+        for a, b in reserved.swaps.get(t - 1, ()):
+            # b was reached; keep it only if some predecessor other than the swapping a reaches it
+            if cur[b] and not any(prev[p] for p in _neighbours(env, b) if p != a):
+                cur[b] = False
+        layers[t] = cur
+    return layers
+
+
+def _arrivals(robot: Robot, layers: np.ndarray, reserved: _Reserved) -> list[int]:
+    """The steps in [lo, hi] at which the robot can reach its goal and then wait on it."""
+    busy = np.flatnonzero(reserved.occupied[:, robot.goal[0], robot.goal[1]])
+    first = max(robot.lo, int(busy[-1]) + 1 if busy.size else 0)
+    return [t for t in range(first, robot.hi + 1) if layers[t, robot.goal[0], robot.goal[1]]]
+
+
+def _walk_back(
+    env: MultiRobotEnv,
+    robot: Robot,
+    layers: np.ndarray,
+    reserved: _Reserved,
+    arrival: int,
+    rng: np.random.Generator | None,
+) -> list[Cell]:
+    c = robot.goal
+    path = [c]
+    for t in range(arrival - 1, -1, -1):
+        swaps = reserved.swaps.get(t, set())
+        options = [p for p in _neighbours(env, c) if layers[t, p[0], p[1]] and (p, c) not in swaps]
+        c = options[int(rng.integers(len(options)))] if rng is not None else options[-1]
+        path.append(c)
+    path.reverse()
+    return path
+
+
+def _plan_in_order(env: MultiRobotEnv, order: Sequence[int], rng: np.random.Generator | None) -> Paths | None:
+    """Plan the robots in ``order`` (indices from 0); ``rng`` picks arrivals and routes at random."""
+    free = np.ones((env.width, env.height), dtype=bool)
+    for ox, oy in env.obstacles:
+        free[ox, oy] = False
+    reserved = _Reserved(env)
+    paths: dict[int, list[Cell]] = {}
+    for i in order:
+        robot = env.robots[i]
+        layers = _layers(env, robot, free, reserved)
+        arrivals = _arrivals(robot, layers, reserved)
+        if not arrivals:
+            return None
+        # Random plans take any arrival half the time (other waits), the earliest otherwise.
+        arrival = (
+            arrivals[int(rng.integers(len(arrivals)))]
+            if rng is not None and rng.random() < 0.5
+            else arrivals[0]
+        )
+        paths[i] = _walk_back(env, robot, layers, reserved, arrival, rng)
+        reserved.add(paths[i])
+    end = max(len(p) for p in paths.values())
+    return tuple(tuple(p + [p[-1]] * (end - len(p))) for _, p in sorted(paths.items()))
+
+
+def priority_orders(env: MultiRobotEnv, limit: int = _MAX_ORDERS) -> list[tuple[int, ...]]:
+    """The priority orders :func:`plan` tries, robot indices from 0, highest priority first.
+
+    Earliest deadline first (ties by number), then every other order in lexicographic order when
+    there are at most four robots, else seeded random orders; ``limit`` orders at most.
+
+    Args:
+        env: The environment.
+        limit: How many orders at most.
+    """
+    first = tuple(sorted(range(env.n), key=lambda i: (env.robots[i].hi, i)))
+    out = [first]
+    if env.n <= 4:
+        out += [p for p in itertools.permutations(range(env.n)) if p != first]
+    else:
+        rng = np.random.default_rng(env.n)
+        seen = {first}
+        for _ in range(20 * limit):
+            p = tuple(int(i) for i in rng.permutation(env.n))
+            if p not in seen:
+                seen.add(p)
+                out.append(p)
+            if len(out) >= limit:
+                break
+    return out[:limit]
+
+
+def plan(env: MultiRobotEnv) -> Paths | None:
+    """A safe plan (each robot's earliest arrival in the first priority order that works), or ``None``.
+
+    Args:
+        env: The environment.
+    """
+    for order in priority_orders(env):
+        found = _plan_in_order(env, order, None)
+        if found is not None:
+            return found
+    return None
+
+
+def diverse_plans(env: MultiRobotEnv, k: int, *, seed: int = 0, tries: int | None = None) -> list[Paths]:
+    """Up to ``k`` distinct safe plans: :func:`plan`'s first, then random orders, arrivals and routes.
+
+    Args:
+        env: The environment.
+        k: How many plans to return at most.
+        seed: Seed of the random choices (same seed, same plans).
+        tries: Random attempts; defaults to ``20·k``.
+
+    Returns:
+        Distinct plans; empty when :func:`plan` finds none.
+    """
+    first = plan(env)
+    if first is None or k <= 0:
+        return []
+    plans, seen = [first], {first}
+    rng = np.random.default_rng(seed)
+    for _ in range(tries if tries is not None else 20 * k):
+        if len(plans) >= k:
+            break
+        found = _plan_in_order(env, [int(i) for i in rng.permutation(env.n)], rng)
+        if found is not None and found not in seen:
+            seen.add(found)
+            plans.append(found)
+    return plans
