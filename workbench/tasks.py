@@ -4,13 +4,12 @@ An :class:`EnvEntry` wraps one environment (a generated one from :mod:`safenet_c
 one the user typed: a bag of blocks or an ASCII map plus an STL formula). It knows how to check a
 trajectory with the core's reward machine and how to describe each sub-constraint on a trajectory
 *in progress*: satisfied or violated for good, or still open. No STL semantics live here: every
-verdict and robustness comes from :mod:`safenet_core`; this module only decides, from the core's
-answers, which of them later steps can still change.
+verdict, robustness and live state comes from :mod:`safenet_core` (live states from
+:mod:`safenet_core.reward.live`); this module only puts them into words.
 """
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -23,6 +22,7 @@ from safenet_core.domains import pathplanning as pp
 from safenet_core.domains.common import Verdict, content_id
 from safenet_core.errors import ConfigError
 from safenet_core.reward import RewardMachine, RewardResult
+from safenet_core.reward.live import blockworld_states, path_states
 from safenet_core.stl import (
     Always,
     And,
@@ -32,9 +32,9 @@ from safenet_core.stl import (
     Eventually,
     Formula,
     Not,
+    Until,
     Var,
     parse,
-    satisfied,
     to_text,
 )
 from safenet_core.stl.formula import conjuncts
@@ -58,8 +58,6 @@ TaskName = Literal["blockworld", "pathplanning"]
 ConstraintState = Literal["satisfied", "violated", "open"]
 # One step of a trajectory: a block label (block world) or a cell (path planning).
 Step = str | tuple[int, int]
-# Enumerate completions of a typed (free-formula) block stack only when this few blocks remain.
-_MAX_ENUMERATED = 6
 
 
 @dataclass(frozen=True, slots=True)
@@ -311,27 +309,22 @@ class EnvEntry:
         result = machine.score(stands)
         typed = self.env.constraints if not self.custom and isinstance(self.env, bw.BlockWorldEnv) else None
         views = []
-        outcomes = None if typed is not None else self._enumerated_outcomes(order)
-        placed = bw.positions_of(order)
-        for i, c in enumerate(result.constraints):
+        # An order that breaks the rules has no completions to speak of: everything stays open.
+        undecided: ConstraintState = "open"
+        states = (
+            blockworld_states(machine, self.blocks, order)
+            if why is None
+            else (undecided,) * len(machine.constraints)
+        )
+        for i, (c, state) in enumerate(zip(result.constraints, states, strict=True)):
             formula = machine.constraints[i]
             if typed is not None:
                 tc = typed[i]
                 words = tc.describe()
                 names = tuple(x for x in (tc.block, tc.other) if x is not None)
-                possible = _typed_outcomes(tc, placed, self.blocks)
             else:
                 words = c.formula
                 names = blocks_named(formula)
-                possible = outcomes[i] if outcomes is not None else {True, False}
-            if complete:
-                state: ConstraintState = "satisfied" if c.satisfied else "violated"
-            elif possible == {True}:
-                state = "satisfied"
-            elif possible == {False}:
-                state = "violated"
-            else:
-                state = "open"
             where = _where(c, state, formula)
             views.append(ConstraintView(i, words, c.formula, state, c.robustness, where, names))
         if why is not None:
@@ -354,19 +347,6 @@ class EnvEntry:
             verdict=verdict,
         )
 
-    def _enumerated_outcomes(self, order: list[str]) -> list[set[bool]] | None:
-        """For a typed formula: the outcomes each conjunct can still have, over every completion."""
-        rest = [b for b in self.blocks if b not in order]
-        if len(rest) > _MAX_ENUMERATED:
-            return None
-        index = {b: i for i, b in enumerate(self.blocks)}
-        prefix = [index[b] for b in order]
-        completions = np.array(
-            [prefix + [index[b] for b in p] for p in itertools.permutations(rest)], dtype=np.int64
-        )
-        batch = bw.traces(self.blocks, completions)
-        return [set(np.unique(satisfied(c, batch)).tolist()) for c in self.machine.constraints]
-
     def _check_path(self, plan: list[tuple[int, int]]) -> LiveCheck:
         env = self.path_env
         why = pp.illegal_step(env, plan)
@@ -378,11 +358,10 @@ class EnvEntry:
         if plan and why is None:
             result = machine.score(pp.trace(plan))
             verdict = _verdict_of(result)  # the core's check_plan on the same trace, scored once
-            t = len(plan) - 1
-            here = plan[-1]
-            for i, c in enumerate(result.constraints):
+            # A complete plan is scored as it stands; else it may grow up to the editor's limit.
+            states = path_states(machine, plan, final=complete, max_len=self.max_steps + 1)
+            for i, (c, state) in enumerate(zip(result.constraints, states, strict=True)):
                 formula = machine.constraints[i]
-                state = _path_state(formula, c.satisfied, t, here, complete)
                 views.append(
                     ConstraintView(
                         i,
@@ -451,46 +430,6 @@ def _illegal_order(blocks: Sequence[str], order: Sequence[str], *, partial: bool
     return None
 
 
-def _typed_outcomes(c: bw.BlockConstraint, placed: dict[str, int], blocks: Sequence[str]) -> set[bool]:
-    """Outcomes a typed rule can still have: try every free position of the blocks it names."""
-    n = len(blocks)
-    free = [p for p in range(1, n + 1) if p not in placed.values()]
-    names = [
-        x for x in (c.block, c.other) if x is not None and (c.kind in ("below", "above") or x == c.block)
-    ]
-    unplaced = [x for x in names if x not in placed]
-    out: set[bool] = set()
-    for pick in itertools.permutations(free, len(unplaced)):
-        pos = dict(placed)
-        pos.update(zip(unplaced, pick, strict=True))
-        out.add(c.holds(pos))
-        if len(out) == 2:
-            break
-    return out
-
-
-def _path_state(formula: Formula, ok: bool, t: int, here: tuple[int, int], complete: bool) -> ConstraintState:
-    """Whether a path sub-constraint is decided after steps ``0..t``.
-
-    ``G`` fails for good once it failed; it holds for good once its window is behind the robot,
-    or when the plan is complete (waiting at the goal adds no new cell). ``F`` holds for good once
-    met and fails for good once its window has passed.
-    """
-    if complete:
-        return "satisfied" if ok else "violated"
-    if isinstance(formula, Always):
-        if not ok:
-            return "violated"
-        hi = formula.interval.hi
-        return "satisfied" if hi is not None and t >= hi else "open"
-    if isinstance(formula, Eventually):
-        if ok:
-            return "satisfied"
-        hi = formula.interval.hi
-        return "violated" if hi is not None and t >= hi else "open"
-    return "open"
-
-
 def _path_words(formula: Formula, env: pp.PathEnv) -> str:
     """A path sub-constraint in words (its STL text when it has none of the paper's shapes)."""
     goal = _at_goal(env)
@@ -532,11 +471,20 @@ def _at_goal(env: pp.PathEnv) -> Formula:
     )
 
 
+def _window_passed(formula: Formula, window: tuple[int, int]) -> bool:
+    """Whether the steps searched so far are the rule's whole window (the core may decide a rule
+    violated before its window has passed, when the rest of it can no longer help)."""
+    match formula:
+        case Always(interval=iv) | Eventually(interval=iv) | Until(interval=iv):
+            return iv.hi is not None and window[1] >= iv.hi
+    return False
+
+
 def _where(c: Any, state: ConstraintState, formula: Formula) -> str:
     """Where a rule is decided, in plain words ("violated at step 4", "deadline passes at step 12")."""
     if state == "violated" and c.first_violation is not None:
         return f"violated at step {c.first_violation}"
-    if state == "violated" and c.window is not None:
+    if state == "violated" and c.window is not None and _window_passed(formula, c.window):
         return f"can no longer be satisfied: not met in steps {c.window[0]}..{c.window[1]}"
     if state == "violated":
         return "can no longer be satisfied"
