@@ -24,14 +24,15 @@ trace's verdict.
 **How.** Each subformula's value at each step is three-valued (true / false / unknown), kept as
 two bit sets: the steps where it *must* hold and those where it *may* hold (Kleene logic:
 ``¬`` swaps them, every other operator is monotone and maps each set alone). An atom is decided at
-a step when its terms' possible values decide it: interval comparison on the bounds, and exact
-comparison over the values of a :class:`ValueSet`. An unknown trace length is enumerated: each
-allowed length is one row of the bit sets, with the window cuts of the semantics (``G`` over an
-empty window true, ``F`` and ``U`` false, ``X`` true at the last step) applied per row. Lengths
-past the point where no answer can change are one row: for formulas with bounded windows only,
-past the furthest step the formula reads; otherwise past a horizon computed from the intervals,
-beyond which the (constant) unknown tail only repeats. All rows share the bits of one Python
-integer, so a step of a temporal operator is a shift and a mask.
+a step when its terms' possible values decide it: interval arithmetic over the bounds (``+ - *``,
+``abs``), and exact comparison over the values of a :class:`ValueSet` for a plain signal. An
+unknown trace length is enumerated: each allowed length is one row of the bit sets, with the
+window cuts of the semantics (``G`` over an empty window true, ``F`` and ``U`` false, ``X`` true
+at the last step) applied per row. Lengths past the point where no answer can change are one
+row: for formulas with bounded windows only, past the furthest step the formula reads; otherwise
+past a horizon computed from the intervals, beyond which the (constant) unknown tail only
+repeats. All rows share the bits of one Python integer, so a step of a temporal operator is a
+shift and a mask.
 
 **Incomplete.** The values of different atoms, and of one atom at different steps, are treated
 as independent, so correlations between them are lost: ``x > 0 ∨ x <= 0`` on an unknown sample
@@ -62,6 +63,8 @@ import numpy as np
 
 from safenet_core.errors import ConfigError, FormulaError, TraceError
 from safenet_core.stl.formula import (
+    Abs,
+    Add,
     Always,
     And,
     BoolConst,
@@ -71,9 +74,12 @@ from safenet_core.stl.formula import (
     Eventually,
     Formula,
     Implies,
+    Mul,
+    Neg,
     Next,
     Not,
     Or,
+    Sub,
     Term,
     Until,
     Var,
@@ -259,6 +265,10 @@ def _term_signals(t: Term) -> frozenset[str]:
             return frozenset((name,))
         case Const():
             return frozenset()
+        case Neg(arg=a) | Abs(arg=a):
+            return _term_signals(a)
+        case Add(left=a, right=b) | Sub(left=a, right=b) | Mul(left=a, right=b):
+            return _term_signals(a) | _term_signals(b)
         case _:
             raise FormulaError(
                 f"prefix monitoring does not know the term {type(t).__name__}: "
@@ -341,11 +351,35 @@ def _term_bounds(t: Term, sig: Mapping[str, _Signal], steps: int) -> tuple[np.nd
         case Const(value=v):
             c = np.full(steps, v)
             return c, c
+        case Neg(arg=a):
+            lo, hi = _term_bounds(a, sig, steps)
+            return -hi, -lo
+        case Abs(arg=a):
+            lo, hi = _term_bounds(a, sig, steps)
+            return np.where(lo >= 0, lo, np.where(hi <= 0, -hi, 0.0)), np.maximum(np.abs(lo), np.abs(hi))
+        case Add(left=a, right=b):
+            (alo, ahi), (blo, bhi) = _term_bounds(a, sig, steps), _term_bounds(b, sig, steps)
+            return _widen(alo + blo, ahi + bhi)
+        case Sub(left=a, right=b):
+            (alo, ahi), (blo, bhi) = _term_bounds(a, sig, steps), _term_bounds(b, sig, steps)
+            return _widen(alo - bhi, ahi - blo)
+        case Mul(left=a, right=b):
+            (alo, ahi), (blo, bhi) = _term_bounds(a, sig, steps), _term_bounds(b, sig, steps)
+            corners = np.stack((alo * blo, alo * bhi, ahi * blo, ahi * bhi))
+            if np.isnan(corners).any():
+                nan = np.isnan(corners).any(axis=0)
+                return np.where(nan, -np.inf, corners.min(axis=0)), np.where(nan, np.inf, corners.max(axis=0))
+            return corners.min(axis=0), corners.max(axis=0)
         case _:
             raise FormulaError(
                 f"prefix monitoring does not know the term {type(t).__name__}: "
                 "add it to safenet_core.stl.online"
             )
+
+
+def _widen(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """NaN bounds (from ``∞ - ∞``) to the widest ones."""
+    return np.where(np.isnan(lo), -np.inf, lo), np.where(np.isnan(hi), np.inf, hi)
 
 
 def _compare_bounds(

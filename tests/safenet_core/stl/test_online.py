@@ -72,7 +72,7 @@ def _completions(
 
 @settings(max_examples=600, deadline=None)
 @given(
-    formulas(max_leaves=8),
+    formulas(max_leaves=8, arithmetic=True),
     traces(min_len=1, max_len=12),
     st.data(),
 )
@@ -113,7 +113,7 @@ def test_a_decided_prefix_agrees_with_every_completion(
 
 
 @settings(max_examples=300, deadline=None)
-@given(formulas(max_leaves=10), traces(min_len=1, max_len=14))
+@given(formulas(max_leaves=10, arithmetic=True), traces(min_len=1, max_len=14))
 def test_a_complete_trace_is_decided_as_the_semantics_decides_it(
     f: Formula, full: dict[str, np.ndarray]
 ) -> None:
@@ -205,6 +205,18 @@ def test_bounds_decide_what_an_unbounded_sample_leaves_open() -> None:
     # Two unknown signals: their ranges decide `x < y` when they do not overlap.
     assert status("G[0,3](x < y)", bounds={"x": ValueRange(0, 1), "y": ValueRange(2, 3)}) == "satisfied"
     assert status("G[0,3](x < y)", bounds={"x": ValueRange(0, 2), "y": ValueRange(2, 3)}) == "open"
+
+
+def test_arithmetic_terms_are_bounded_by_interval_arithmetic() -> None:
+    near = {"x": ValueRange(0, 2), "y": ValueRange(5, 6)}
+    assert status("G[0,4](abs(x - y) >= 3)", bounds=near) == "satisfied"
+    assert status("G[0,4](abs(x - y) >= 4)", bounds=near) == "open"
+    assert status("F[0,4](x + y > 8.5)", bounds=near) == "violated"
+    assert status("G[0,4](-2 * x <= 0)", bounds=near) == "satisfied"
+    assert status("abs(x - y) + abs(x - 1) < 1", x=[1], y=[1.5], length=1) == "satisfied"
+    # 0·x on an unbounded x: ∞ is a possible value and 0·∞ is NaN, so it stays undecided.
+    assert status("0 * x < 1", x=[]) == "open"
+    assert status("0 * x < 1", x=[3]) == "satisfied"
 
 
 def test_documented_incompleteness_stays_open() -> None:
