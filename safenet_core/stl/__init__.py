@@ -34,6 +34,15 @@ from safenet_core.stl.formula import (
     signals,
     term_signals,
 )
+from safenet_core.stl.online import (
+    Domain,
+    PrefixMonitor,
+    Status3,
+    ValueRange,
+    ValueSet,
+    prefix_status,
+    prefix_statuses,
+)
 from safenet_core.stl.parser import parse
 from safenet_core.stl.printer import Style, to_text
 from safenet_core.stl.semantics import (
@@ -60,6 +69,7 @@ __all__ = [
     "CmpOp",
     "Compare",
     "Const",
+    "Domain",
     "Eventually",
     "Formula",
     "Implies",
@@ -70,16 +80,22 @@ __all__ = [
     "Next",
     "Not",
     "Or",
+    "PrefixMonitor",
+    "Status3",
     "Style",
     "Sub",
     "Term",
     "Until",
+    "ValueRange",
+    "ValueSet",
     "Var",
     "Verdict",
     "as_batch",
     "conjuncts",
     "evaluate",
     "parse",
+    "prefix_status",
+    "prefix_statuses",
     "robustness",
     "robustness_signal",
     "satisfaction_signal",
