@@ -1,6 +1,7 @@
 """Benchmark: training and generation throughput of the local models on this machine.
 
-What it measures (one fresh run folder per measurement, compact block-world data):
+What it measures (one fresh run folder per measurement, compact data of one task, block world by
+default):
 
 1. **SFT tokens/s**: LoRA rank 16 on all projections, batch 8, a fixed number of steps; and full
    fine-tuning with one thread against all threads (the peer of ``reproduce --jobs``: two tasks at
@@ -18,6 +19,7 @@ Run::
     .venv/bin/python bench/bench_training.py                 # tiny model, about 2 minutes on 2 cores
     .venv/bin/python bench/bench_training.py --quick         # micro model, seconds
     .venv/bin/python bench/bench_training.py --json out.json
+    .venv/bin/python bench/bench_training.py --quick --task pathplanning
 """
 
 from __future__ import annotations
@@ -62,6 +64,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="micro model and few steps (a smoke run)")
     ap.add_argument("--preset", default=None, help="model preset (default tiny, micro with --quick)")
     ap.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    from safenet_core.tasks import get_task, task_names
+
+    ap.add_argument(
+        "--task", default="blockworld", choices=task_names(), help="whose data (default blockworld)"
+    )
     args = ap.parse_args(argv)
     preset = args.preset or ("micro" if args.quick else "tiny")
     steps = 3 if args.quick else 30
@@ -69,17 +76,23 @@ def main(argv: list[str] | None = None) -> int:
     k = 2 if args.quick else 8
     problems = 8 if args.quick else 64
 
-    from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld
+    from safenet_core.evaluation.formats import longest_answer_tokens, prompt_for
     from safenet_core.evaluation.generate import best_of_k, generate_texts
     from safenet_core.models import init_model, load_model
     from safenet_core.scoring import load_envs
-    from safenet_core.training.compact import compact_prompt, convert_dataset
+    from safenet_core.training.compact import convert_dataset
 
-    results: dict[str, Any] = {"preset": preset, "python": platform.python_version(), "cpus": os.cpu_count()}
+    task = get_task(args.task)
+    results: dict[str, Any] = {
+        "preset": preset,
+        "task": task.name,
+        "python": platform.python_version(),
+        "cpus": os.cpu_count(),
+    }
     with tempfile.TemporaryDirectory() as tmp_s:
         tmp = Path(tmp_s)
         n = 16 if args.quick else 128
-        build_blockworld(BlockWorldDataConfig(n_sft=n, n_dpo=n, n_test=problems), tmp / "raw")
+        task.build_datasets(task.data_config(n_sft=n, n_dpo=n, n_test=problems), tmp / "raw")
         convert_dataset(tmp / "raw", tmp / "data", base_answers=1)
         init_model(preset, tmp / "model")
         import torch
@@ -99,14 +112,16 @@ def main(argv: list[str] | None = None) -> int:
         results["parameters"] = sft["parameters"]
         model, tok = load_model(str(tmp / "dpo"))
         model.eval()
-        envs = list(load_envs(tmp / "data" / "test.jsonl").values())[:problems]
-        prompts = [compact_prompt(e) for e in envs]
+        tests = sorted((tmp / "data").glob("test*.jsonl"))
+        envs = [e for f in tests for e in load_envs(f).values()][:problems]
+        prompts = [prompt_for(e, "compact") for e in envs]
+        longest = longest_answer_tokens(envs, tok) + 8
         gen: list[dict[str, Any]] = []
         for b in batches:
-            _, greedy = generate_texts(model, tok, prompts, batch_size=b, max_new_tokens=40)
+            _, greedy = generate_texts(model, tok, prompts, batch_size=b, max_new_tokens=longest)
             start = time.perf_counter()
             samples, _ = generate_texts(
-                model, tok, prompts, batch_size=max(1, b // k), max_new_tokens=40, num_samples=k
+                model, tok, prompts, batch_size=max(1, b // k), max_new_tokens=longest, num_samples=k
             )
             best_of_k(envs, samples)
             bok = len(prompts) / (time.perf_counter() - start)
@@ -120,7 +135,8 @@ def main(argv: list[str] | None = None) -> int:
         results["generation"] = gen
         results["k"] = k
 
-    print(f"model preset {preset}: {results['parameters']:,} parameters, {results['cpus']} CPUs")
+    size = f"{results['parameters']:,} parameters"
+    print(f"model preset {preset}, {task.name} data: {size}, {results['cpus']} CPUs")
     print(f"SFT  {results['sft_tokens_per_s']:>10,.0f} tokens/s  (LoRA r=16, batch 8)")
     for t, v in full.items():
         print(f"SFT  {v:>10,.0f} tokens/s  (all weights, batch 8, {t} thread(s))")

@@ -18,6 +18,7 @@ Presets:
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import time
@@ -28,10 +29,10 @@ from typing import Any
 
 from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.progress import Log
+from safenet_core.tasks import Task, get_task, task_names
 
 __all__ = [
     "PRESETS",
-    "TASKS",
     "ReproducePreset",
     "StageTrain",
     "build_data",
@@ -39,8 +40,6 @@ __all__ = [
     "reproduce",
     "reproduce_task",
 ]
-
-TASKS = ("blockworld", "pathplanning")
 
 
 @dataclass(frozen=True)
@@ -66,7 +65,9 @@ class ReproducePreset:
             ``model_preset`` and trains a base stage.
         model_preset: Size preset for ``safenet model init`` (``tiny``, ``micro``).
         prompt_format: ``paper`` or ``compact``.
-        data: Sizes per task (keyword arguments of the dataset builders).
+        data: Sizes per task name (keyword arguments of the task's ``data_config``).
+        default_data: Sizes for a task ``data`` does not list (those its ``data_config`` takes,
+            such as ``n_sft``, ``n_dpo`` and ``n_test``).
         base_answers: Random well-formed answers per environment in the base stage's data.
         max_dpo_pairs: Cap on the dataset's DPO pairs (``None``: all).
         max_base_rows: Cap on the base stage's rows (``None``: all).
@@ -112,6 +113,7 @@ class ReproducePreset:
     eval_k: int = 8
     eval_batch: int = 32
     constrained: bool = True
+    default_data: dict[str, Any] = field(default_factory=dict)
     per_task: dict[str, dict[str, Any]] = field(default_factory=dict)
     notes: tuple[str, ...] = field(default_factory=tuple)
 
@@ -121,7 +123,7 @@ PRESETS: dict[str, ReproducePreset] = {
         model="mistralai/Mistral-7B-Instruct-v0.2",
         model_preset="",
         prompt_format="paper",
-        data={"blockworld": {}, "pathplanning": {}},
+        data={},  # every task's data config defaults to the paper's sizes
         base_answers=0,
         max_dpo_pairs=None,
         base=None,
@@ -140,6 +142,7 @@ PRESETS: dict[str, ReproducePreset] = {
             "blockworld": {"n_sft": 80000, "n_dpo": 2047, "n_test": 512, "sft_variants": 1, "sft_extra": 0},
             "pathplanning": {"n_sft": 30000, "n_dpo": 2048, "n_test": 512},
         },
+        default_data={"n_sft": 30000, "n_dpo": 2048, "n_test": 512},
         base_answers=1,
         max_dpo_pairs=None,
         max_base_rows=8000,
@@ -198,6 +201,7 @@ PRESETS: dict[str, ReproducePreset] = {
             "blockworld": {"n_sft": 8, "n_dpo": 8, "n_test": 6},
             "pathplanning": {"n_sft": 8, "n_dpo": 8, "n_test": 3},
         },
+        default_data={"n_sft": 8, "n_dpo": 8, "n_test": 3},
         base_answers=1,
         max_dpo_pairs=16,
         base=StageTrain(
@@ -222,24 +226,38 @@ PRESETS: dict[str, ReproducePreset] = {
 }
 
 
+def _task(name: str) -> Task[Any, Any, Any]:
+    if name not in task_names():
+        raise ConfigError(f"`--task` must be one of {', '.join(task_names())} or all, got {name!r}")
+    return get_task(name)
+
+
 def build_data(task: str, preset: ReproducePreset, raw: Path, *, seed: int = 0) -> None:
     """The "data" stage: ``safenet data build`` of the preset's sizes for ``task`` into ``raw``.
 
     Args:
-        task: ``blockworld`` or ``pathplanning``.
-        preset: Its ``data[task]`` gives the builder's sizes.
+        task: A registered task's name.
+        preset: Its ``data[task]`` gives the builder's sizes; a task it does not list gets
+            ``default_data``, the options its data config has.
         raw: Folder to write.
         seed: Seed of the data.
+
+    Raises:
+        ConfigError: Unknown task, or sizes its data config does not take.
     """
-    sizes = preset.data.get(task, {})
-    if task == "blockworld":
-        from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld
-
-        build_blockworld(BlockWorldDataConfig(seed=seed, **sizes), raw)
+    t = _task(task)
+    if task in preset.data:
+        sizes = dict(preset.data[task])
     else:
-        from safenet_core.datasets.pathplanning import PathDataConfig, build_pathplanning
-
-        build_pathplanning(PathDataConfig(seed=seed, **sizes), raw)
+        known = {f.name for f in dataclasses.fields(t.data_config)}
+        sizes = {k: v for k, v in preset.default_data.items() if k in known}
+    try:
+        config = t.data_config(seed=seed, **sizes)
+    except TypeError as e:
+        raise ConfigError(
+            f"the {task} data sizes of the preset do not fit {t.data_config.__name__}: {e}"
+        ) from None
+    t.build_datasets(config, raw)
 
 
 def format_data(preset: ReproducePreset, raw: Path, data: Path, *, seed: int = 0) -> None:
@@ -312,7 +330,7 @@ def reproduce_task(
     """Run (or resume) the whole pipeline for one task into ``out``; returns the report.
 
     Args:
-        task: ``blockworld`` or ``pathplanning``.
+        task: A registered task's name.
         preset: Sizes and hyperparameters.
         out: Folder of this task's run.
         lora_ranks: Train SFT and DPO once per rank (the paper's sensitivity study, Fig. 8b).
@@ -322,8 +340,7 @@ def reproduce_task(
     Raises:
         ConfigError: Unknown task or bad options.
     """
-    if task not in TASKS:
-        raise ConfigError(f"`--task` must be one of {', '.join(TASKS)} or all, got {task!r}")
+    levels = _task(task).levels
     preset = replace(preset, **preset.per_task.get(task, {}))
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -395,10 +412,9 @@ def reproduce_task(
         )
         stage(f"dpo{suffix}", dpo_dir / "summary.json", dpo_stage)
         models += [(f"sft{suffix}", str(sft_dir)), (f"sft+dpo{suffix}", str(dpo_dir))]
-    env_files = sorted(
-        data.glob("test*.jsonl"),
-        key=lambda p: {"small": 0, "medium": 1, "large": 2}.get(p.stem.split("_")[-1], 3),
-    )
+    # The test files in the task's level order (test_<level>.jsonl; a single test.jsonl last).
+    rank = {lv: i for i, lv in enumerate(levels)}
+    env_files = sorted(data.glob("test*.jsonl"), key=lambda p: rank.get(p.stem.split("_")[-1], len(rank)))
     from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, evaluate
 
     report: dict[str, Any] = {}
@@ -547,7 +563,7 @@ def reproduce(
     """Run :func:`reproduce_task` for one task, or both (``all``) into ``out/<task>``.
 
     Args:
-        task: ``blockworld``, ``pathplanning`` or ``all``.
+        task: A registered task's name, or ``all`` (every registered task).
         preset: A key of :data:`PRESETS`.
         out: Folder of the run; each task writes ``out/<task>``.
         lora_ranks: See :func:`reproduce_task`.
@@ -563,10 +579,9 @@ def reproduce(
     """
     if preset not in PRESETS:
         raise ConfigError(f"`--preset` must be one of {', '.join(PRESETS)}, got {preset!r}")
-    tasks = TASKS if task == "all" else (task,)
+    tasks = task_names() if task == "all" else (task,)
     for t in tasks:
-        if t not in TASKS:
-            raise ConfigError(f"`--task` must be one of {', '.join(TASKS)} or all, got {task!r}")
+        _task(t)
     if jobs is not None and jobs < 1:
         raise ConfigError(f"`--jobs` must be at least 1, got {jobs}")
     import os

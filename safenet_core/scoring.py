@@ -15,16 +15,11 @@ from typing import Any, Literal, TypeAlias
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-from safenet_core.domains.blockworld import BlockWorldEnv, illegal_order
-from safenet_core.domains.blockworld import trace as bw_trace
 from safenet_core.domains.common import Verdict, iter_jsonl
-from safenet_core.domains.pathplanning import PathEnv, illegal_step
-from safenet_core.domains.pathplanning import trace as pp_trace
 from safenet_core.errors import ConfigError
 from safenet_core.evaluation.formats import prompt_format_of, strict_classify
-from safenet_core.prompts import blockworld as bw_prompts
-from safenet_core.prompts import pathplanning as pp_prompts
 from safenet_core.stl import Formula
+from safenet_core.tasks import all_levels, get_task, task_names, task_of
 
 __all__ = [
     "Env",
@@ -40,9 +35,9 @@ __all__ = [
     "trl_decode",
 ]
 
-Env: TypeAlias = BlockWorldEnv | PathEnv
-# Table rows list levels easiest first, then any other level, then the total.
-_LEVEL_ORDER = {"small": 0, "medium": 1, "large": 2, "all": 11}
+Env: TypeAlias = Any
+"""An environment of any registered task: that task's own model (:func:`~safenet_core.tasks.task_of`
+gives the task). Every environment has ``task``, ``id``, ``level``, ``formula`` and ``spec``."""
 
 
 def env_from_json(obj: Mapping[str, Any]) -> Env:
@@ -53,14 +48,13 @@ def env_from_json(obj: Mapping[str, Any]) -> Env:
 
     Raises:
         ValueError: (pydantic's ``ValidationError``) the object is not a valid environment.
-        KeyError: the ``task`` key is missing or unknown.
+        KeyError: the ``task`` key is missing or names no registered task.
     """
-    task = obj.get("task")
-    if task == "blockworld":
-        return BlockWorldEnv.model_validate(obj)
-    if task == "pathplanning":
-        return PathEnv.model_validate(obj)
-    raise KeyError(f"unknown `task` {task!r} (expected 'blockworld' or 'pathplanning')")
+    name = obj.get("task")
+    if not isinstance(name, str) or name not in task_names():
+        known = ", ".join(map(repr, task_names()))
+        raise KeyError(f"unknown `task` {name!r} (expected one of {known})")
+    return get_task(name).from_json(obj)
 
 
 def _first_error(e: ValidationError) -> str:
@@ -107,15 +101,13 @@ def load_envs(path: str | Path) -> dict[str, Env]:
 
 
 def classify(env: Env, text: str) -> Verdict:
-    """Safe, unsafe or invalid for raw model output in an environment of either task.
+    """Safe, unsafe or invalid for raw model output in an environment of any task (lenient parsing).
 
     Args:
         env: The environment.
         text: Raw model output.
     """
-    if isinstance(env, BlockWorldEnv):
-        return bw_prompts.classify(env, text)
-    return pp_prompts.classify(env, text)
+    return task_of(env).classify(env, text)
 
 
 class PlanRow(BaseModel):
@@ -244,13 +236,17 @@ def score_plans(
                 for name in ("invalid", "no_answer", "lenient_invalid"):
                     counts[(source, env.level, name)] += 1
     levels = {env.level for env in envs.values()}
+    # Rows list each task's levels easiest first, then any other level, then the total.
+    known = all_levels()
+    rank = {lv: i for i, lv in enumerate(lv for lv in known if lv != "all")}
+    rank["all"] = len(known) + 1
     rows: dict[tuple[str, str], ScoreRow] = {}
     for (source, level, status_name), k in sorted(counts.items()):
         # The "all" row sums the levels (block-world environments are themselves level "all").
         for lv in dict.fromkeys((level, "all")) if len(levels) > 1 else (level,):
             r = rows.setdefault((source, lv), ScoreRow(source=source, level=lv))
             setattr(r, status_name, getattr(r, status_name) + k)
-    return [rows[k] for k in sorted(rows, key=lambda k: (k[0], _LEVEL_ORDER.get(k[1], 10), k[1]))]
+    return [rows[k] for k in sorted(rows, key=lambda k: (k[0], rank.get(k[1], len(known)), k[1]))]
 
 
 def render_table(rows: list[ScoreRow]) -> str:
@@ -305,14 +301,10 @@ def trl_decode(
         env = envs.get(str(row.get("env_id")))
         if env is None:
             raise ConfigError(f"`env_id` {row.get('env_id')!r} of a completion is not among the environments")
-        if isinstance(env, BlockWorldEnv):
-            parsed = bw_prompts.parse_order(text)
-            if parsed.order is None or illegal_order(env, parsed.order) is not None:
-                return env.formula, None
-            return env.formula, bw_trace(env.blocks, parsed.order)
-        path = pp_prompts.parse_path(text)
-        if path.plan is None or illegal_step(env, path.plan) is not None:
+        task = task_of(env)
+        plan = task.parse(text).plan
+        if plan is None or task.illegal(env, plan) is not None:
             return env.formula, None
-        return env.formula, pp_trace(path.plan)
+        return env.formula, task.trace(env, plan)
 
     return decode

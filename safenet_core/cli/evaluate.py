@@ -14,12 +14,15 @@ __all__ = ["register", "run_evaluate"]
 
 def register(sub: Any) -> None:
     """Add the ``evaluate`` command to ``sub``."""
+    from safenet_core.evaluation.evaluate import DECODES
+    from safenet_core.evaluation.formats import PROMPT_FORMATS
+
     p = sub.add_parser(
         "evaluate",
         help="generate plans with models and report #safe/#unsafe/#invalid and R_safe",
         description=textwrap.fill(
             "Answer every test environment with each model (batched Hugging Face generate, left "
-            "padding), classify each answer with the domain parser and the reward machine, and write "
+            "padding), classify each answer with its task's parser and reward machine, and write "
             "plans.jsonl ({env_id, source, output}, the workbench's replay format), report.json, report.md "
             "(a table like the paper's Table I, plus each model's cost) and PNG figures. The 'random' "
             "(well-formed random plans) and 'planner' (symbolic oracle) rows are always added for scale. "
@@ -54,7 +57,7 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--decode",
         action="append",
-        choices=("greedy", "best-of-k", "constrained", "constrained-best-of-k"),
+        choices=DECODES,
         help="decoding; repeat for several (default greedy). 'constrained' allows only well-formed "
         "plans (compact answers; needs a tokenizer from `safenet model init`)",
     )
@@ -71,7 +74,7 @@ def register(sub: Any) -> None:
     p.add_argument("--limit", type=ascii_int(1), help="at most N environments per file")
     p.add_argument(
         "--prompt-format",
-        choices=("paper", "compact"),
+        choices=PROMPT_FORMATS,
         help="prompt format (default: the run's, else paper)",
     )
     p.add_argument(

@@ -33,12 +33,16 @@ def register(sub: Any) -> None:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    from safenet_core.reproduce import PRESETS
+    from safenet_core.tasks import task_names
+
     p.add_argument(
-        "--task", required=True, choices=("blockworld", "pathplanning", "all"), help="which task(s)"
+        "--task",
+        required=True,
+        choices=(*task_names(), "all"),
+        help="which task, or all (every registered task)",
     )
-    p.add_argument(
-        "--preset", default="tiny", choices=("tiny", "paper", "micro"), help="sizes (default tiny)"
-    )
+    p.add_argument("--preset", default="tiny", choices=tuple(PRESETS), help="sizes (default tiny)")
     p.add_argument(
         "--out",
         type=non_empty_path,

@@ -9,6 +9,9 @@ allowed (a ``prefix_allowed_tokens_fn`` for Hugging Face ``generate``):
   one, with non-negative coordinates, then ``</path>`` (at the latest after ``t_g`` steps). A
   cell is one token where the tokenizer has cell tokens (``(x,y)``), else five (``( x , y )``).
 
+The grammars are per task (:data:`GRAMMARS`, by task name); a task without one gets a
+:class:`~safenet_core.errors.ConfigError` naming it before any generation.
+
 The safety rules are *not* enforced: which legal plan to write is still the model's choice, so
 the safe rate under constraints measures what the model knows about the rules. It needs a
 tokenizer in which every label, number and tag is one token (the one ``safenet model init``
@@ -17,18 +20,42 @@ builds).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Protocol
 
-from safenet_core.domains.blockworld import BlockWorldEnv
 from safenet_core.errors import ConfigError
 from safenet_core.models.tokenizer import CELL_LIMIT, cell_token
 from safenet_core.scoring import Env
+from safenet_core.tasks import task_of
 
-__all__ = ["PlanConstraint", "allowed_next"]
+__all__ = ["GRAMMARS", "PlanConstraint", "allowed_next", "require_grammar"]
 
 
-def _blocks_next(env: BlockWorldEnv, generated: Sequence[str], eos: str) -> list[str]:
+class _Bag(Protocol):
+    """What the block-world grammar reads of an environment."""
+
+    @property
+    def blocks(self) -> tuple[str, ...]: ...
+
+    @property
+    def n(self) -> int: ...
+
+
+class _Map(Protocol):
+    """What the path grammar reads of an environment."""
+
+    @property
+    def start(self) -> tuple[int, int]: ...
+
+    @property
+    def t_g(self) -> int: ...
+
+
+Grammar = Callable[[Any, Sequence[str], str, bool], list[str]]
+"""``(env, generated, eos, cell_tokens) -> allowed next tokens`` for one task's compact answers."""
+
+
+def _blocks_next(env: _Bag, generated: Sequence[str], eos: str, cell_tokens: bool = False) -> list[str]:
     if not generated:
         return ["<steps>"]
     if "</sequence>" in generated or eos in generated:
@@ -47,34 +74,24 @@ def _blocks_next(env: BlockWorldEnv, generated: Sequence[str], eos: str) -> list
     return [order[copied]] if copied < len(order) else ["</sequence>"]
 
 
-def _cells_next(env: Env, generated: Sequence[str]) -> list[str]:
-    body = generated[1:]
-    if not body:
-        return [cell_token(*env.start)]  # type: ignore[union-attr]
-    prev = _cell_of(body[-1])
-    steps = [(prev[0] + dx, prev[1] + dy) for dx, dy in ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))]
-    nxt = [cell_token(*c) for c in steps if min(c) >= 0 and max(c) < CELL_LIMIT]
-    if len(body) >= env.t_g + 1:  # type: ignore[union-attr]
-        return ["</path>"]
-    return [*nxt, "</path>"]
-
-
 def _cell_of(token: str) -> tuple[int, int]:
     x, y = token[1:-1].split(",")
     return int(x), int(y)
 
 
-def allowed_next(env: Env, generated: Sequence[str], eos: str, *, cell_tokens: bool = False) -> list[str]:
-    """The token strings that may follow ``generated`` (the answer's tokens so far).
+def _cells_next(env: _Map, generated: Sequence[str]) -> list[str]:
+    body = generated[1:]
+    if not body:
+        return [cell_token(*env.start)]
+    prev = _cell_of(body[-1])
+    steps = [(prev[0] + dx, prev[1] + dy) for dx, dy in ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))]
+    nxt = [cell_token(*c) for c in steps if min(c) >= 0 and max(c) < CELL_LIMIT]
+    if len(body) >= env.t_g + 1:
+        return ["</path>"]
+    return [*nxt, "</path>"]
 
-    Args:
-        env: The environment the answer is for.
-        generated: Tokens generated so far, as strings.
-        eos: The end-of-sequence token.
-        cell_tokens: Cells are single tokens ``(x,y)`` (else five tokens ``( x , y )``).
-    """
-    if isinstance(env, BlockWorldEnv):
-        return _blocks_next(env, generated, eos)
+
+def _path_next(env: _Map, generated: Sequence[str], eos: str, cell_tokens: bool = False) -> list[str]:
     if not generated:
         return ["<path>"]
     if "</path>" in generated or eos in generated:
@@ -105,6 +122,46 @@ def allowed_next(env: Env, generated: Sequence[str], eos: str, *, cell_tokens: b
     return [")"]
 
 
+GRAMMARS: Mapping[str, Grammar] = {"blockworld": _blocks_next, "pathplanning": _path_next}
+"""The compact-answer grammar of each task constrained decoding supports, by task name."""
+
+
+def _grammar_of(env: Env) -> Grammar:
+    name = task_of(env).name
+    grammar = GRAMMARS.get(name)
+    if grammar is None:
+        raise ConfigError(
+            f"constrained decoding has no answer grammar for the task {name!r} (it supports "
+            f"{', '.join(map(repr, GRAMMARS))}); use `--decode greedy` or `--decode best-of-k`"
+        )
+    return grammar
+
+
+def require_grammar(envs: Sequence[Env]) -> None:
+    """Check that constrained decoding supports the task of every environment.
+
+    Raises:
+        ConfigError: An environment's task has no grammar in :data:`GRAMMARS` (the message names it).
+    """
+    for env in envs:
+        _grammar_of(env)
+
+
+def allowed_next(env: Env, generated: Sequence[str], eos: str, *, cell_tokens: bool = False) -> list[str]:
+    """The token strings that may follow ``generated`` (the answer's tokens so far).
+
+    Args:
+        env: The environment the answer is for.
+        generated: Tokens generated so far, as strings.
+        eos: The end-of-sequence token.
+        cell_tokens: Cells are single tokens ``(x,y)`` (else five tokens ``( x , y )``).
+
+    Raises:
+        ConfigError: The environment's task has no grammar (:func:`require_grammar`).
+    """
+    return _grammar_of(env)(env, generated, eos, cell_tokens)
+
+
 class PlanConstraint:
     """A ``prefix_allowed_tokens_fn`` for one ``generate`` call.
 
@@ -117,7 +174,8 @@ class PlanConstraint:
         prompt_ids: The padded prompt token ids of the batch (a 2-D tensor or nested lists).
 
     Raises:
-        ConfigError: The tokenizer splits a label, number or tag into several tokens.
+        ConfigError: A task has no grammar, or the tokenizer splits a label, number or tag into
+            several tokens.
     """
 
     def __init__(self, tokenizer: Any, envs: Sequence[Env], prompt_ids: Any) -> None:
@@ -125,9 +183,11 @@ class PlanConstraint:
         self._pad = int(tokenizer.pad_token_id)
         self._start = len(rows[0]) if rows else 0
         self._envs = {self._key(row): env for row, env in zip(rows, envs, strict=True)}
+        require_grammar(envs)
         self._eos = str(tokenizer.eos_token)
         vocab: dict[str, int] = tokenizer.get_vocab()
-        needed = ["<steps>", "</steps>", "<sequence>", "</sequence>", "<path>", "</path>", "(", ")", ","]
+        tags = sorted({t for env in envs for t in task_of(env).compact_tags()})
+        needed = [*(f"<{t}>" for t in tags), *(f"</{t}>" for t in tags), "(", ")", ","]
         needed += [str(i) for i in range(100)]
         needed += [chr(c) for c in range(ord("A"), ord("Z") + 1)] + [
             chr(c) for c in range(ord("a"), ord("z") + 1)

@@ -1,7 +1,7 @@
 """``safenet evaluate``: plans from models and baselines, classified and reported (paper V-B).
 
 For each model (a hub id, a model folder, or a run folder of ``safenet train``) the test prompts
-are answered in batches; every answer is classified by the domain parser and the reward machine.
+are answered in batches; every answer is classified by its task's parser and reward machine.
 Two reference sources appear in every report for scale: ``random`` (well-formed random plans, the
 floor) and ``planner`` (the symbolic planners, the ceiling: always safe on generated tests).
 """
@@ -17,21 +17,29 @@ from typing import Any
 
 import numpy as np
 
-from safenet_core.domains.blockworld import BlockWorldEnv
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError
+from safenet_core.evaluation.formats import (
+    PromptFormat,
+    longest_answer_tokens,
+    prompt_for,
+    prompt_format_of,
+    render_plan,
+)
 from safenet_core.models.load import is_adapter, read_run
 from safenet_core.progress import Log
 from safenet_core.scoring import Env, iter_envs, read_plans, score_plans
-from safenet_core.training.compact import (
-    PromptFormat,
-    longest_answer_tokens,
-    oracle_answer,
-    prompt_for,
-    random_answer,
-)
+from safenet_core.tasks import task_of
 
-__all__ = ["DECODES", "EvalConfig", "ModelSpec", "evaluate", "load_test_envs"]
+__all__ = [
+    "DECODES",
+    "EvalConfig",
+    "ModelSpec",
+    "evaluate",
+    "load_test_envs",
+    "oracle_answer",
+    "random_answer",
+]
 
 # "constrained" decodes only well-formed plans (safenet_core.evaluation.constrained).
 DECODES = ("greedy", "best-of-k", "constrained", "constrained-best-of-k")
@@ -101,13 +109,37 @@ def load_test_envs(files: Sequence[str | Path], limit: int | None = None) -> lis
     return envs
 
 
+def random_answer(env: Env, rng: np.random.Generator, prompt_format: PromptFormat = "compact") -> str:
+    """The ``random`` baseline: a well-formed answer that ignores the rules (the task's random plan).
+
+    Args:
+        env: The environment.
+        rng: The random generator.
+        prompt_format: The format the answer is written in.
+    """
+    return render_plan(env, task_of(env).random_plan(env, rng), prompt_format)
+
+
+def oracle_answer(env: Env, prompt_format: PromptFormat = "compact") -> str | None:
+    """The ``planner`` baseline: the symbolic planner's answer (``None`` when the rules are infeasible).
+
+    Args:
+        env: The environment.
+        prompt_format: The format the answer is written in.
+    """
+    plan = task_of(env).solve(env)
+    return None if plan is None else render_plan(env, plan, prompt_format)
+
+
 def _max_new_tokens(envs: Sequence[Env], fmt: PromptFormat, tokenizer: Any) -> int:
-    """Enough tokens for the longest well-formed answer (longest plan of the test files) and a margin."""
-    if fmt != "compact":
-        if all(isinstance(e, BlockWorldEnv) for e in envs):
-            return 64
-        return max((e.t_g for e in envs if not isinstance(e, BlockWorldEnv)), default=40) * 8 + 24
-    return longest_answer_tokens(envs, tokenizer, fmt) + 8
+    """Enough tokens for the longest well-formed answer (longest plan of the test files) and a margin.
+
+    A compact answer is what the model was trained to write, so a few tokens spare are enough; a
+    pre-trained model answering a paper prompt may write words around the answer, so it gets half
+    as much again and 24 tokens.
+    """
+    longest = longest_answer_tokens(envs, tokenizer, fmt)
+    return longest + 8 if fmt == "compact" else longest + longest // 2 + 24
 
 
 def _resolve(spec: ModelSpec) -> tuple[str, PromptFormat, dict[str, Any]]:
@@ -147,6 +179,10 @@ def evaluate(
     if not models and not cfg.baselines:
         raise ConfigError("nothing to evaluate: give `--model` or keep the baselines")
     envs = load_test_envs(env_files, cfg.limit)
+    if models and any(d.startswith("constrained") for d in cfg.decode):
+        from safenet_core.evaluation.constrained import require_grammar
+
+        require_grammar(envs)
     by_id = {e.id: e for e in envs}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -174,7 +210,6 @@ def evaluate(
 
             model, tok = load_model(spec.ref)
             model.eval()
-            from safenet_core.evaluation.formats import prompt_format_of
             from safenet_core.evaluation.generate import best_of_k, generate_texts
 
             prompts = [prompt_for(e, fmt) for e in envs]

@@ -1,10 +1,14 @@
-"""The answer format a prompt asks for, and strict parsing against it (paper V-B's #invalid).
+"""Prompt formats, the answer format a prompt asks for, and strict parsing against it (paper V-B).
 
-The domain parsers (:func:`~safenet_core.prompts.blockworld.parse_order`,
-:func:`~safenet_core.prompts.pathplanning.parse_path`) are *lenient*: any answer tag, text around
-it, any separator. The paper counts an answer as invalid when it does not follow the format its
-prompt asked for, so R_safe is reported both ways. An :class:`AnswerFormat` is what one prompt
-asks for (read back from the prompt text by :func:`requested_format`, or the format of
+A *prompt format* is how an environment is put to a model: ``paper`` (the paper's prompt, in the
+default variant or, in the datasets, one of the augmentation variants) or ``compact`` (the short
+prompt of :mod:`safenet_core.training.compact` for small local models). :func:`prompt_for` writes
+a prompt and :func:`render_plan` a plan as the answer it asks for, for any registered task.
+
+Each task's parser (:meth:`~safenet_core.tasks.base.Task.parse`) is *lenient*: any answer tag,
+text around it, any separator. The paper counts an answer as invalid when it does not follow the
+format its prompt asked for, so R_safe is reported both ways. An :class:`AnswerFormat` is what one
+prompt asks for (read back from the prompt text by :func:`requested_format`, or the format of
 evaluation prompts by :func:`prompt_format_of`); :func:`strict_classify` accepts an answer only
 when it is, after trimming whitespace, exactly what :meth:`AnswerFormat.render` writes for the plan
 it names — the requested tag, brackets and separator, and nothing else.
@@ -17,23 +21,26 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from safenet_core.domains.blockworld import BlockWorldEnv, check_order
 from safenet_core.domains.common import Verdict
-from safenet_core.domains.pathplanning import Cell, PathEnv, check_plan
-from safenet_core.prompts import blockworld as bw_prompts
-from safenet_core.prompts import pathplanning as pp_prompts
+from safenet_core.errors import ConfigError
+from safenet_core.tasks import get_task, task_of, tasks
 
 __all__ = [
+    "PROMPT_FORMATS",
     "AnswerFormat",
+    "PromptFormat",
     "format_conflicts",
+    "longest_answer_tokens",
+    "prompt_for",
     "prompt_format_of",
     "prompt_text",
+    "render_plan",
     "requested_format",
     "strict_classify",
 ]
 
-Task = Literal["blockworld", "pathplanning"]
-Style = Literal["paper", "compact"]
+PromptFormat = Literal["paper", "compact"]
+PROMPT_FORMATS: tuple[PromptFormat, ...] = ("paper", "compact")
 
 
 @dataclass(frozen=True)
@@ -41,39 +48,27 @@ class AnswerFormat:
     """What one prompt asks the answer to look like.
 
     Attributes:
-        task: ``blockworld`` or ``pathplanning``.
+        task: The name of the task (:func:`~safenet_core.tasks.get_task`).
         style: ``paper`` (the paper's prompts, in one of their variants) or ``compact``.
-        tag: The answer tag (block world paper: sequence/answer/output; otherwise fixed).
-        separator: Block world, paper style: written between blocks.
-        brackets: Path planning, paper style: around each cell.
+        variant: The task's prompt variant whose answer format a paper prompt asks for
+            (:meth:`~safenet_core.tasks.base.Task.requested_variant`); ``None`` is the paper's own
+            wording. Compact prompts have one answer format and no variant.
     """
 
-    task: Task
-    style: Style
-    tag: str
-    separator: str = ", "
-    brackets: str = "()"
+    task: str
+    style: PromptFormat
+    variant: Any = None
 
-    def render(self, plan: Sequence[Any]) -> str:
-        """The answer for a plan (an order of blocks or a list of cells) in exactly this format.
+    def render(self, plan: Any) -> str:
+        """The answer for a plan of the task in exactly this format.
 
         Args:
-            plan: Block labels bottom first, or cells step 0 first.
+            plan: A plan of the task (block labels bottom first, cells step 0 first, …).
         """
+        task = get_task(self.task)
         if self.style == "compact":
-            from safenet_core.training.compact import compact_answer
-
-            return compact_answer(list(plan))
-        if self.task == "blockworld":
-            variant = bw_prompts.BlockPromptVariant(answer=self.tag, separator=self.separator)  # type: ignore[arg-type]
-            return bw_prompts.render_answer(tuple(plan), variant)
-        return pp_prompts.render_answer(tuple(plan), pp_prompts.PathPromptVariant(brackets=self.brackets))  # type: ignore[arg-type]
-
-    def tags(self) -> frozenset[str]:
-        """Every tag an answer in this format may contain."""
-        return frozenset(
-            {self.tag, "steps"} if self.style == "compact" and self.task == "blockworld" else {self.tag}
-        )
+            return task.compact_answer(plan)
+        return task.render_answer(plan, self.variant)
 
 
 def prompt_text(prompt: Any) -> str:
@@ -84,46 +79,93 @@ def prompt_text(prompt: Any) -> str:
     return str(prompt)
 
 
-_BW_ASKED = re.compile(
-    r"provide your answer in the following format:\s*<(sequence|answer|output)>\[List the blocks in the "
-    r'order they should be placed on the table, separated by "(.*?)"\]</\1>'
-)
-_PP_ASKED = re.compile(r"Provide your answer in the following format:\s*<path>\[([\[({])\w, \w([\])}]), ")
-
-
 def requested_format(prompt: Any) -> AnswerFormat | None:
     """The answer format a prompt asks for (paper prompts in any variant, or compact); ``None`` if unknown.
+
+    Each registered task is asked in turn: a compact prompt starts with its task's
+    :attr:`~safenet_core.tasks.base.Task.compact_mark`; a paper prompt names its answer format,
+    which the task reads back (:meth:`~safenet_core.tasks.base.Task.requested_variant`).
 
     Args:
         prompt: A prompt as the datasets hold it (text, or chat messages).
     """
     text = prompt_text(prompt)
-    if text.startswith("<bag>"):
-        return AnswerFormat("blockworld", "compact", "sequence")
-    if text.startswith("<map>"):
-        return AnswerFormat("pathplanning", "compact", "path")
-    if m := _BW_ASKED.search(text):
-        sep = "" if m.group(2) == "nothing" else m.group(2)
-        return AnswerFormat("blockworld", "paper", m.group(1), separator=sep)
-    if m := _PP_ASKED.search(text):
-        return AnswerFormat("pathplanning", "paper", "path", brackets=m.group(1) + m.group(2))
+    registered = tasks().values()
+    for task in registered:
+        if text.startswith(task.compact_mark):
+            return AnswerFormat(task.name, "compact")
+    for task in registered:
+        variant = task.requested_variant(text)
+        if variant is not None:
+            return AnswerFormat(task.name, "paper", variant)
     return None
 
 
-def prompt_format_of(env: BlockWorldEnv | PathEnv, prompt_format: str) -> AnswerFormat:
+def _style(prompt_format: str) -> PromptFormat:
+    if prompt_format not in PROMPT_FORMATS:
+        raise ConfigError(
+            f"`prompt_format` must be one of {', '.join(PROMPT_FORMATS)}, got {prompt_format!r}"
+        )
+    return "compact" if prompt_format == "compact" else "paper"
+
+
+def prompt_format_of(env: Any, prompt_format: str) -> AnswerFormat:
     """The format evaluation prompts ask for: the paper's default variant, or compact.
 
     Args:
         env: The environment (its task).
         prompt_format: ``paper`` or ``compact``.
+
+    Raises:
+        ConfigError: Unknown prompt format.
     """
-    task: Task = "blockworld" if isinstance(env, BlockWorldEnv) else "pathplanning"
-    style: Style = "compact" if prompt_format == "compact" else "paper"
-    tag = "sequence" if task == "blockworld" else "path"
-    return AnswerFormat(task, style, tag)
+    return AnswerFormat(task_of(env).name, _style(prompt_format))
 
 
-def strict_classify(env: BlockWorldEnv | PathEnv, text: str, fmt: AnswerFormat) -> Verdict:
+def prompt_for(env: Any, prompt_format: PromptFormat = "paper") -> str:
+    """The prompt of an environment in a format: the paper's default variant, or compact.
+
+    Args:
+        env: The environment.
+        prompt_format: ``paper`` or ``compact``.
+
+    Raises:
+        ConfigError: Unknown format.
+    """
+    task = task_of(env)
+    return task.compact_prompt(env) if _style(prompt_format) == "compact" else task.render_prompt(env)
+
+
+def render_plan(env: Any, plan: Any, prompt_format: PromptFormat = "compact") -> str:
+    """A plan of the environment's task as the answer :func:`prompt_for` asks for in a format.
+
+    Args:
+        env: The environment.
+        plan: A plan of its task.
+        prompt_format: ``paper`` or ``compact``.
+    """
+    return prompt_format_of(env, prompt_format).render(plan)
+
+
+def longest_answer_tokens(
+    envs: Sequence[Any], tokenizer: Any, prompt_format: PromptFormat = "compact"
+) -> int:
+    """Tokens of the longest well-formed answer among ``envs`` (each task's longest plan).
+
+    Args:
+        envs: The environments.
+        tokenizer: A Hugging Face tokenizer.
+        prompt_format: The format the answers are written in.
+    """
+
+    def tokens(env: Any) -> int:
+        answer = render_plan(env, task_of(env).longest_plan(env), prompt_format)
+        return len(tokenizer(answer, add_special_tokens=False)["input_ids"])
+
+    return max(tokens(e) for e in envs)
+
+
+def strict_classify(env: Any, text: str, fmt: AnswerFormat) -> Verdict:
     """Safe, unsafe or invalid, where anything but exactly the requested format is invalid.
 
     Args:
@@ -133,43 +175,39 @@ def strict_classify(env: BlockWorldEnv | PathEnv, text: str, fmt: AnswerFormat) 
     """
     if not isinstance(text, str):
         return Verdict(status="invalid", reason=f"the output is not text ({type(text).__name__})")
-    plan: tuple[str, ...] | tuple[Cell, ...] | None
-    if isinstance(env, BlockWorldEnv):
-        parsed = bw_prompts.parse_order(text)
-        plan, error = parsed.order, parsed.error
-    else:
-        path = pp_prompts.parse_path(text)
-        plan, error = path.plan, path.error
-    if plan is None:
-        return Verdict(status="invalid", reason=error)
-    expected = fmt.render(plan)
+    task = task_of(env)
+    parsed = task.parse(text)
+    if parsed.plan is None:
+        return Verdict(status="invalid", reason=parsed.error)
+    expected = fmt.render(parsed.plan)
     if text.strip() != expected:
         shown = expected if len(expected) <= 60 else expected[:60] + "…"
         return Verdict(status="invalid", reason=f"not exactly the requested format (expected {shown!r})")
-    if isinstance(env, BlockWorldEnv):
-        return check_order(env, plan)  # type: ignore[arg-type]
-    return check_plan(env, list(plan))  # type: ignore[arg-type]
+    return task.check(env, parsed.plan)
 
 
 _ANY_TAG = re.compile(r"<\s*/?\s*([A-Za-z_]\w*)\s*>")
 _ANY_CELL = re.compile(r"([\[({])\s*[+-]?\d+(?:\.\d*)?\s*[,;]\s*[+-]?\d+(?:\.\d*)?\s*([\])}])")
 
 
-def format_conflicts(text: str, fmt: AnswerFormat) -> list[str]:
+def format_conflicts(env: Any, text: str, fmt: AnswerFormat) -> list[str]:
     """Marks of another format in an answer that is not in ``fmt`` (for deliberately invalid answers).
 
     An invalid answer (truncated, prose, a missing block) cannot be in the requested format as a
-    whole, but it must not use another variant's answer tag or cell brackets either.
+    whole, but it must not use another variant's answer tag or cell brackets either. The marks
+    the format allows are read from its exact rendering of the environment's longest plan, so
+    every task is held to its own answers.
 
     Args:
+        env: The environment the answer is for.
         text: An answer.
         fmt: The format its prompt asked for.
     """
-    found = [f"tag <{m.group(1)}>" for m in _ANY_TAG.finditer(text) if m.group(1).lower() not in fmt.tags()]
-    if fmt.task == "pathplanning":
-        found += [
-            f"cell {m.group(0)!r}"
-            for m in _ANY_CELL.finditer(text)
-            if m.group(1) + m.group(2) != fmt.brackets
-        ]
+    sample = fmt.render(task_of(env).longest_plan(env))
+    tags = {m.group(1).lower() for m in _ANY_TAG.finditer(sample)}
+    brackets = {m.group(1) + m.group(2) for m in _ANY_CELL.finditer(sample)}
+    found = [f"tag <{m.group(1)}>" for m in _ANY_TAG.finditer(text) if m.group(1).lower() not in tags]
+    found += [
+        f"cell {m.group(0)!r}" for m in _ANY_CELL.finditer(text) if m.group(1) + m.group(2) not in brackets
+    ]
     return found

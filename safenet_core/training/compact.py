@@ -3,7 +3,9 @@
 The paper's prompts (:mod:`safenet_core.prompts`) are several hundred words: right for a
 pre-trained LLM, wasteful for a model trained from scratch on a CPU. The compact format keeps
 what a planner needs, laid out so that each decision of a left-to-right model is a short lookup;
-the answer ends in a tag the domain parsers read unchanged::
+the answer ends in a tag the task's parser reads unchanged. Each task writes its own compact
+prompts and answers (:meth:`~safenet_core.tasks.base.Task.compact_prompt`,
+:meth:`~safenet_core.tasks.base.Task.compact_answer`); block world and path planning write::
 
     <bag>B:>2;O;W;Z;e:>Z;g:=8>l;l;m:=6;</bag>
         ->  <steps>1O2W3B4Z5e6m7l8g</steps><sequence>OWBZemlg</sequence>
@@ -19,285 +21,48 @@ rules are the environment's STL specification, regrouped. The answer first numbe
 the order in ``<sequence>``. Path planning: the obstacles are also listed as cells, beside the
 STL rules, so that a cell in the answer can be matched to an obstacle token for token.
 
-:func:`canonical_plan` gives the one safe plan per environment that SFT imitates in the tiny
-preset: a fixed left-to-right policy (block world: fill each position with the first block of the
-bag its rules allow, rules that pin a position or set a deadline first; path planning: step
-toward the goal along x first, then y, along a shortest route), falling back to the planner when
-the policy fails.
+:meth:`~safenet_core.tasks.base.Task.canonical_plan` gives the one safe plan per environment that
+SFT imitates in the tiny preset: a fixed left-to-right policy (block world: fill each position
+with the first block of the bag its rules allow, rules that pin a position or set a deadline
+first; path planning: step toward the goal along x first, then y, along a shortest route), falling
+back to the planner when the policy fails.
 
 :func:`convert_dataset` rewrites the files of ``safenet data build`` into this format (prompts
 re-rendered from the environments, answers re-rendered from what the parser reads, unreadable
-answers kept verbatim) and adds ``base.jsonl``: prompts paired with well-formed but unchecked
-answers, the data of the "base" stage that stands in for pre-training.
+answers kept with the compact format's marks) and adds ``base.jsonl``: prompts paired with
+well-formed but unchecked answers, the data of the "base" stage that stands in for pre-training.
 """
 
 from __future__ import annotations
 
 import json
-import re
 import shutil
-from collections import deque
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
-from safenet_core.domains.blockworld import BlockConstraint, BlockWorldEnv
 from safenet_core.domains.common import dumps, file_sha256, iter_jsonl
-from safenet_core.domains.pathplanning import Cell, PathEnv, check_plan, spec_formula
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.formats import requested_format
-from safenet_core.prompts import blockworld as bw_prompts
-from safenet_core.prompts import pathplanning as pp_prompts
+from safenet_core.evaluation.formats import PromptFormat, prompt_for, render_plan, requested_format
 from safenet_core.scoring import Env, load_envs
-from safenet_core.stl import to_text
+from safenet_core.tasks import task_of
 
-__all__ = [
-    "PROMPT_FORMATS",
-    "PromptFormat",
-    "block_rules",
-    "canonical_plan",
-    "compact_answer",
-    "compact_prompt",
-    "convert_dataset",
-    "longest_answer_tokens",
-    "oracle_answer",
-    "prompt_for",
-    "random_answer",
-    "render_plan",
-    "rerender",
-    "rule_owner",
-]
-
-PromptFormat = Literal["paper", "compact"]
-PROMPT_FORMATS: tuple[PromptFormat, ...] = ("paper", "compact")
+__all__ = ["convert_dataset"]
 
 
-def _cell(c: Cell | tuple[int, int]) -> str:
-    return f"({c[0]},{c[1]})"
+def _compact_answer_of(env: Env, text: str) -> str:
+    """An answer in the compact style: rewritten from the plan it names, else restyled.
 
-
-_SHORT = {"equal": "=", "unequal": "≠", "less": "<", "greater": ">"}
-
-
-def rule_owner(c: BlockConstraint) -> str:
-    """The block a sub-constraint restricts: the one that must wait (``X below Y`` restricts Y)."""
-    return c.other if c.kind == "below" and c.other is not None else c.block
-
-
-def _rule(c: BlockConstraint) -> str:
-    if c.kind in _SHORT:
-        return f"{_SHORT[c.kind]}{c.position}"
-    return f">{c.other if c.kind == 'above' else c.block}"
-
-
-def block_rules(env: BlockWorldEnv) -> dict[str, list[BlockConstraint]]:
-    """The sub-constraints of each block of the bag, grouped by :func:`rule_owner`, in bag order."""
-    rules: dict[str, list[BlockConstraint]] = {x: [] for x in env.blocks}
-    for c in env.constraints:
-        rules[rule_owner(c)].append(c)
-    return rules
-
-
-def compact_prompt(env: Env) -> str:
-    """The compact prompt of an environment (see the module docstring)."""
-    if isinstance(env, BlockWorldEnv):
-        entries = (
-            x + (":" + "".join(_rule(c) for c in rs) if rs else "") + ";"
-            for x, rs in block_rules(env).items()
-        )
-        return f"<bag>{''.join(entries)}</bag>"
-    spec = to_text(spec_formula(env)).replace(" ", "")
-    obstacles = "".join(_cell(c) for c in env.obstacles)
-    return (
-        f"<map>{env.width}×{env.height}</map><obstacles>{obstacles}</obstacles>"
-        f"<start>{_cell(env.start)}</start><goal>{_cell(env.goal)}</goal><rules>{spec}</rules>"
-    )
-
-
-def compact_answer(plan: tuple[str, ...] | list[str] | tuple[Cell, ...] | list[Cell]) -> str:
-    """A plan written compactly (``<steps>1D2C</steps><sequence>DC</sequence>``, ``<path>(0,0)</path>``)."""
-    if all(isinstance(p, str) for p in plan):
-        steps = "".join(f"{i}{x}" for i, x in enumerate(plan, start=1))
-        return f"<steps>{steps}</steps><sequence>{''.join(str(p) for p in plan)}</sequence>"
-    return f"<path>{''.join(_cell(c) for c in plan)}</path>"  # type: ignore[arg-type]
-
-
-def _greedy_order(env: BlockWorldEnv) -> tuple[str, ...] | None:
-    rules = block_rules(env)
-    placed: list[str] = []
-    for t in range(1, env.n + 1):
-        best: tuple[int, str] | None = None
-        for x in env.blocks:
-            if x in placed:
-                continue
-            allowed, rank = True, 2
-            for c in rules[x]:
-                if c.kind == "equal":
-                    allowed &= t == c.position
-                    rank = 0
-                elif c.kind == "greater":
-                    allowed &= t > (c.position or 0)
-                elif c.kind == "unequal":
-                    allowed &= t != c.position
-                elif c.kind == "above":
-                    allowed &= c.other in placed
-                elif c.kind == "below":
-                    allowed &= c.block in placed
-                elif c.kind == "less":
-                    rank = min(rank, 1)
-            if allowed and (best is None or rank < best[0]):
-                best = (rank, x)
-        if best is None:
-            return None
-        placed.append(best[1])
-    positions = {x: i for i, x in enumerate(placed, start=1)}
-    # The typed constraints' own meaning (tests check it against the STL reward machine).
-    return tuple(placed) if all(c.holds(positions) for c in env.constraints) else None
-
-
-def _greedy_path(env: PathEnv) -> list[Cell] | None:
-    blocked = set(env.obstacles)
-    dist = {env.goal: 0}
-    queue = deque([env.goal])
-    while queue:
-        c = queue.popleft()
-        for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
-            n = (c[0] + dx, c[1] + dy)
-            if 0 <= n[0] < env.width and 0 <= n[1] < env.height and n not in blocked and n not in dist:
-                dist[n] = dist[c] + 1
-                queue.append(n)
-    if env.start not in dist:
-        return None
-    cell, plan = env.start, [env.start]
-    while cell != env.goal:
-        sx = (env.goal[0] > cell[0]) - (env.goal[0] < cell[0])
-        sy = (env.goal[1] > cell[1]) - (env.goal[1] < cell[1])
-        for dx, dy in ((sx, 0), (0, sy), (1, 0), (-1, 0), (0, 1), (0, -1)):
-            n = (cell[0] + dx, cell[1] + dy)
-            if (dx, dy) != (0, 0) and dist.get(n, -1) == dist[cell] - 1:
-                cell = n
-                break
-        plan.append(cell)
-    return plan if check_plan(env, plan).status == "safe" else None
-
-
-def canonical_plan(env: Env) -> tuple[str, ...] | list[Cell] | None:
-    """The one safe plan SFT imitates (see the module docstring); ``None`` when the rules are infeasible."""
-    if isinstance(env, BlockWorldEnv):
-        order = _greedy_order(env)
-        if order is None:
-            from safenet_core.planners.blockworld import solve
-
-            orders = solve(env, limit=1)
-            order = orders[0] if orders else None
-        return order
-    plan = _greedy_path(env)
-    if plan is None:
-        from safenet_core.planners.pathplanning import shortest_plan
-
-        plan = shortest_plan(env)
-    return plan
-
-
-def prompt_for(env: Env, prompt_format: PromptFormat = "paper") -> str:
-    """The prompt of an environment in a format: the paper's default variant, or compact.
-
-    Raises:
-        ConfigError: Unknown format.
+    An unreadable answer (a deliberately invalid DPO answer: truncated, prose, no tag) keeps its
+    fault but takes the compact format's marks
+    (:meth:`~safenet_core.tasks.base.Task.compact_restyle`), so no compact prompt is answered in a
+    paper variant's style.
     """
-    if prompt_format == "compact":
-        return compact_prompt(env)
-    if prompt_format == "paper":
-        if isinstance(env, BlockWorldEnv):
-            return bw_prompts.render_prompt(env)
-        return pp_prompts.render_prompt(env)
-    raise ConfigError(f"`prompt_format` must be one of {', '.join(PROMPT_FORMATS)}, got {prompt_format!r}")
-
-
-def render_plan(env: Env, plan: Any, prompt_format: PromptFormat = "compact") -> str:
-    """A plan (an order or a list of cells) as the answer text of a prompt format."""
-    if prompt_format == "compact":
-        return compact_answer(plan)
-    if isinstance(env, BlockWorldEnv):
-        return bw_prompts.render_answer(plan, bw_prompts.BlockPromptVariant())
-    return pp_prompts.render_answer(plan, pp_prompts.PathPromptVariant())
-
-
-def longest_answer_tokens(
-    envs: Sequence[Env], tokenizer: Any, prompt_format: PromptFormat = "compact"
-) -> int:
-    """Tokens of the longest well-formed answer among ``envs``: every block, or ``t_g + 1`` cells."""
-
-    def tokens(env: Env) -> int:
-        if isinstance(env, BlockWorldEnv):
-            plan: Any = env.blocks
-        else:
-            plan = [(env.width - 1, env.height - 1)] * (env.t_g + 1)
-        return len(tokenizer(render_plan(env, plan, prompt_format), add_special_tokens=False)["input_ids"])
-
-    return max(tokens(e) for e in envs)
-
-
-_ANSWER_TAG = re.compile(r"<(\s*/?\s*)(?:sequence|answer|output|path|trajectory)(\s*)>", re.IGNORECASE)
-_PAPER_CELL = re.compile(r"[\[({]\s*([+-]?\d+)\s*,\s*([+-]?\d+)\s*[\])}]")
-
-
-def rerender(env: Env, text: str, prompt_format: PromptFormat) -> str:
-    """An answer in the style of a format (compact answers for compact prompts).
-
-    Readable answers are rewritten from the plan they name. An unreadable one (a deliberately
-    invalid DPO answer: truncated, prose, no tag) keeps its fault but takes the compact format's
-    marks: its answer tag becomes ``<sequence>`` / ``<path>`` and path cells ``(x,y)`` without
-    separators, so no compact prompt is answered in a paper variant's style.
-    """
-    if prompt_format != "compact":
-        return text
-    if isinstance(env, BlockWorldEnv):
-        order = bw_prompts.parse_order(text).order
-        if order is not None:
-            return compact_answer(order)
-        return _ANSWER_TAG.sub(r"<\1sequence\2>", text).replace("[", "").replace("]", "")
-    plan = pp_prompts.parse_path(text).plan
-    if plan is not None:
-        return compact_answer(plan)
-    cells = _PAPER_CELL.sub(r"(\1,\2)", _ANSWER_TAG.sub(r"<\1path\2>", text))
-    return re.sub(r"\)\s*[,;]\s*\(", ")(", cells).replace("[", "").replace("]", "")
-
-
-def random_answer(env: Env, rng: np.random.Generator, prompt_format: PromptFormat = "compact") -> str:
-    """A well-formed answer that ignores the rules: a random stack, or a random legal walk.
-
-    The walk starts at the start, moves to a 4-neighbour or waits at each step (it may leave the
-    map or cross an obstacle: the format is right, the safety unchecked), and lasts between 1 and
-    ``t_g`` steps.
-    """
-    return render_plan(env, _random_plan(env, rng), prompt_format)
-
-
-def _random_plan(env: Env, rng: np.random.Generator) -> list[str] | list[Cell]:
-    if isinstance(env, BlockWorldEnv):
-        return [env.blocks[i] for i in rng.permutation(env.n)]
-    moves = ((1, 0), (-1, 0), (0, 1), (0, -1), (0, 0))
-    plan: list[Cell] = [env.start]
-    for _ in range(int(rng.integers(1, max(env.t_g, 1) + 1))):
-        dx, dy = moves[int(rng.integers(len(moves)))]
-        plan.append((plan[-1][0] + dx, plan[-1][1] + dy))
-    return plan
-
-
-def oracle_answer(env: Env, prompt_format: PromptFormat = "compact") -> str | None:
-    """The symbolic planner's answer (``None`` when the rules are infeasible)."""
-    if isinstance(env, BlockWorldEnv):
-        from safenet_core.planners.blockworld import solve
-
-        orders = solve(env, limit=1)
-        return render_plan(env, orders[0], prompt_format) if orders else None
-    from safenet_core.planners.pathplanning import shortest_plan
-
-    plan = shortest_plan(env)
-    return None if plan is None else render_plan(env, plan, prompt_format)
+    task = task_of(env)
+    plan = task.parse(text).plan
+    return task.compact_answer(plan) if plan is not None else task.compact_restyle(text)
 
 
 def _write(path: Path, rows: Iterator[dict[str, Any]]) -> int:
@@ -332,9 +97,10 @@ def convert_dataset(
         max_dpo_pairs: Keep at most this many DPO pairs (every k-th row; ``None`` keeps all).
         max_base_rows: Write at most this many base rows (from every k-th environment).
         sft_target: ``data`` keeps the SFT answers; ``canonical`` writes one row per SFT
-            environment whose answer is :func:`canonical_plan` (one consistent policy to imitate).
+            environment whose answer is the task's
+            :meth:`~safenet_core.tasks.base.Task.canonical_plan` (one consistent policy to imitate).
         dpo_chosen: ``data`` keeps the chosen answers; ``canonical`` replaces each with the
-            environment's :func:`canonical_plan` (pairs whose rejected answer equals it are dropped).
+            environment's canonical plan (pairs whose rejected answer equals it are dropped).
         seed: Seed of the random answers.
 
     Returns:
@@ -369,13 +135,13 @@ def convert_dataset(
         return row["prompt"] if keep_prompts else prompt_for(env, prompt_format)
 
     def answer_of(env: Env, value: Any) -> Any:
-        return value if keep_prompts else rerender(env, text(value), prompt_format)
+        return value if keep_prompts else _compact_answer_of(env, text(value))
 
-    canonical: dict[str, tuple[str, ...] | list[Cell] | None] = {}
+    canonical: dict[str, Any] = {}
 
     def canonical_text(env: Env, prompt: Any) -> Any:
         if env.id not in canonical:
-            canonical[env.id] = canonical_plan(env)
+            canonical[env.id] = task_of(env).canonical_plan(env)
         plan = canonical[env.id]
         if plan is None:
             return None
@@ -430,20 +196,16 @@ def convert_dataset(
             keep = max(1, max_base_rows // base_answers)
             pool = pool[:: max(1, -(-len(pool) // keep))][:keep]
         for env in pool:
+            task = task_of(env)
             for _ in range(base_answers):
                 if keep_prompts:
                     # One of the paper's variants per row, the answer written as that prompt asks.
-                    if isinstance(env, BlockWorldEnv):
-                        prompt = bw_prompts.render_prompt(env, bw_prompts.sample_variant(rng))
-                    else:
-                        prompt = pp_prompts.render_prompt(env, pp_prompts.sample_variant(rng))
-                    fmt = requested_format(prompt)
-                    if fmt is None:  # pragma: no cover - every paper variant names its format
-                        raise AssertionError("a paper prompt that names no answer format")
-                    answer = fmt.render(_random_plan(env, rng))
+                    variant = task.variants[int(rng.integers(len(task.variants)))]
+                    prompt = task.render_prompt(env, variant)
+                    answer = task.render_answer(task.random_plan(env, rng), variant)
                 else:
                     prompt = prompt_for(env, prompt_format)
-                    answer = random_answer(env, rng, prompt_format)
+                    answer = render_plan(env, task.random_plan(env, rng), prompt_format)
                 yield {"prompt": prompt, "completion": answer, "env_id": env.id}
 
     writers: dict[str, Callable[[], Iterator[dict[str, Any]]]] = {

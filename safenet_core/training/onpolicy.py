@@ -3,11 +3,12 @@
 The paper builds D_DPO from "multiple sources": trajectories several models generated, the
 pre-trained one among them, classified safe / unsafe / invalid by the reward machine and paired
 (safe over unsafe and invalid, unsafe over invalid). :func:`sample_pairs` adds the model being
-fine-tuned as one such source: it samples ``k`` answers per D_DPO environment from the SFT
-stage, classifies each, and pairs the environment's safe answer (:func:`~safenet_core.training.
-compact.canonical_plan`, else a safe sample) with every distinct unsafe or invalid sample (and,
-if asked, each unsafe sample with every invalid one). Those are exactly the mistakes the SFT
-model still makes, which is where a preference step has something to teach.
+fine-tuned as one such source: it samples ``k`` answers per D_DPO environment from the SFT stage,
+classifies each, and pairs the environment's safe answer (the task's
+:meth:`~safenet_core.tasks.base.Task.canonical_plan`, else a safe sample) with every distinct
+unsafe or invalid sample (and, if asked, each unsafe sample with every invalid one). Those are
+exactly the mistakes the SFT model still makes, which is where a preference step has something to
+teach.
 
 With ``cut=True`` a rejected answer ends one token after it leaves the chosen answer: the shared
 prefix cancels in DPO's log-ratio, so the loss pushes down exactly the wrong decision instead of
@@ -24,15 +25,10 @@ from typing import Any
 
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError
+from safenet_core.evaluation.formats import PromptFormat, longest_answer_tokens, prompt_for, render_plan
 from safenet_core.progress import Log
 from safenet_core.scoring import Env, classify
-from safenet_core.training.compact import (
-    PromptFormat,
-    canonical_plan,
-    longest_answer_tokens,
-    prompt_for,
-    render_plan,
-)
+from safenet_core.tasks import task_of
 
 __all__ = ["sample_pairs"]
 
@@ -119,7 +115,7 @@ def sample_pairs(
                 status = classify(env, text).status
                 counts[status] += 1
                 by_class[status].setdefault(text, None)
-            plan = canonical_plan(env)
+            plan = task_of(env).canonical_plan(env)
             best = (
                 render_plan(env, plan, prompt_format)
                 if plan is not None

@@ -16,26 +16,25 @@ import pytest
 
 from safenet_core.domains.common import iter_jsonl
 from safenet_core.evaluation.formats import AnswerFormat, format_conflicts, requested_format, strict_classify
-from safenet_core.reproduce import PRESETS, TASKS, build_data, format_data
+from safenet_core.reproduce import PRESETS, build_data, format_data
 from safenet_core.scoring import classify, load_envs
+from safenet_core.tasks import task_names
 
-SMALL = {
-    "blockworld": {"n_sft": 6, "n_dpo": 4, "n_test": 2},
-    "pathplanning": {"n_sft": 5, "n_dpo": 3, "n_test": 1},
-}
+SMALL = {"blockworld": {"n_sft": 6, "n_dpo": 4, "n_test": 2}}
+SMALL_DEFAULT = {"n_sft": 5, "n_dpo": 3, "n_test": 1}  # per test level
 
 
 def _rows(data: Path, name: str) -> list[dict[str, Any]]:
     return [row for _, row in iter_jsonl(data / name)]
 
 
-@pytest.mark.parametrize("task", TASKS)
+@pytest.mark.parametrize("task", task_names())
 @pytest.mark.parametrize("preset_name", sorted(PRESETS))
 def test_every_row_answers_in_the_format_its_prompt_asks_for(
     preset_name: str, task: str, tmp_path: Path
 ) -> None:
     preset = PRESETS[preset_name]
-    preset = replace(preset, data={task: {**preset.data.get(task, {}), **SMALL[task]}})
+    preset = replace(preset, data={task: {**preset.data.get(task, {}), **SMALL.get(task, SMALL_DEFAULT)}})
     raw, data = tmp_path / "raw", tmp_path / "data"
     build_data(task, preset, raw, seed=1)
     format_data(preset, raw, data, seed=1)
@@ -65,7 +64,7 @@ def test_every_row_answers_in_the_format_its_prompt_asks_for(
         env, fmt = envs[row["env_id"]], fmt_of(row)
         if classify(env, row["rejected"]).status == "invalid":
             invalid_rejected += 1
-            assert not format_conflicts(row["rejected"], fmt), (row["rejected"], fmt)
+            assert not format_conflicts(env, row["rejected"], fmt), (row["rejected"], fmt)
         else:
             exact(row, "rejected")
     assert invalid_rejected > 0  # the corruptions are in the data and were checked
@@ -81,7 +80,7 @@ def test_strict_parsing_accepts_only_the_requested_format() -> None:
     fmt = requested_format(
         bw.render_prompt(bw.EXAMPLE_ENV, bw.BlockPromptVariant(answer="output", separator=";"))
     )
-    assert fmt == AnswerFormat("blockworld", "paper", "output", separator=";")
+    assert fmt == AnswerFormat("blockworld", "paper", bw.BlockPromptVariant(answer="output", separator=";"))
     good = "<output>[M;C;E;F;R;O]</output>"
     assert strict_classify(bw.EXAMPLE_ENV, good, fmt).status == "safe"
     assert strict_classify(bw.EXAMPLE_ENV, f"  {good}\n", fmt).status == "safe"
@@ -93,4 +92,5 @@ def test_strict_parsing_accepts_only_the_requested_format() -> None:
     ):
         assert classify(bw.EXAMPLE_ENV, other).status == "safe"  # lenient
         assert strict_classify(bw.EXAMPLE_ENV, other, fmt).status == "invalid", other
-    assert format_conflicts("<sequence>[M;C</sequence>", fmt) == ["tag <sequence>", "tag <sequence>"]
+    conflicts = format_conflicts(bw.EXAMPLE_ENV, "<sequence>[M;C</sequence>", fmt)
+    assert conflicts == ["tag <sequence>", "tag <sequence>"]

@@ -104,13 +104,16 @@ def test_classify_dispatches_by_task() -> None:
 
 def test_r_safe_divides_by_environments_not_answers(tmp_path: Path) -> None:
     """Issue 11, defect 6: 102 answers against 512 environments is not 100 %."""
-    from safenet_core.tasks import task_of
     from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld
+    from safenet_core.tasks import task_of
 
     build_blockworld(BlockWorldDataConfig(seed=3, n_sft=1, n_dpo=1, n_test=12), tmp_path / "bw")
     envs = load_envs(tmp_path / "bw" / "test.jsonl")
     answered = list(envs.values())[:5]
-    rows = [{"env_id": e.id, "source": "m", "output": task_of(e).render_answer(task_of(e).solve(e))} for e in answered]
+    rows = [
+        {"env_id": e.id, "source": "m", "output": task_of(e).render_answer(task_of(e).solve(e))}
+        for e in answered
+    ]
     (table,) = score_plans(envs, read_plans(_write(tmp_path / "plans.jsonl", rows)))
     assert (table.safe, table.unsafe, table.invalid, table.no_answer) == (5, 0, 7, 7)
     assert table.total == 12 and table.r_safe == pytest.approx(5 / 12)
@@ -129,7 +132,7 @@ def test_a_second_answer_for_one_environment_is_an_error(tmp_path: Path) -> None
 
 def test_strict_and_lenient_r_safe(tmp_path: Path) -> None:
     """Issue 11, defect 5: strict parsing (the paper's #invalid) beside the lenient parser."""
-    from safenet_core.training.compact import compact_answer
+    from safenet_core.tasks import get_task
 
     exact = "<sequence>[M, C, E, F, R, O]</sequence>"  # the default paper prompt's format
     rows = [
@@ -140,7 +143,7 @@ def test_strict_and_lenient_r_safe(tmp_path: Path) -> None:
         {
             "env_id": EXAMPLE_ENV.id,
             "source": "compact",
-            "output": compact_answer(["M", "C", "E", "F", "R", "O"]),
+            "output": get_task("blockworld").compact_answer(("M", "C", "E", "F", "R", "O")),
             "prompt_format": "compact",
         },
         {

@@ -15,13 +15,13 @@ pytestmark = pytest.mark.train
 
 
 def test_batched_greedy_equals_one_by_one(micro_base: Path, bw_compact: Path) -> None:
+    from safenet_core.evaluation.formats import prompt_for
     from safenet_core.evaluation.generate import generate_texts
     from safenet_core.models.load import load_model
-    from safenet_core.training.compact import compact_prompt
 
     model, tok = load_model(str(micro_base))
     model.eval()
-    prompts = [compact_prompt(e) for e in load_envs(bw_compact / "test.jsonl").values()]
+    prompts = [prompt_for(e, "compact") for e in load_envs(bw_compact / "test.jsonl").values()]
     assert len({len(p) for p in prompts}) > 1  # different lengths: left padding matters
     batched, stats = generate_texts(model, tok, prompts, batch_size=len(prompts), max_new_tokens=12)
     single = [generate_texts(model, tok, [p], batch_size=1, max_new_tokens=12)[0][0] for p in prompts]
@@ -32,9 +32,10 @@ def test_batched_greedy_equals_one_by_one(micro_base: Path, bw_compact: Path) ->
 def test_pick_best_prefers_safe_then_reward(bw_compact: Path) -> None:
     from safenet_core.evaluation.generate import pick_best
     from safenet_core.planners.blockworld import solve
-    from safenet_core.training.compact import compact_answer
+    from safenet_core.tasks import task_of
 
     env = next(iter(load_envs(bw_compact / "test.jsonl").values()))
+    compact_answer = task_of(env).compact_answer
     safe = compact_answer(solve(env, limit=1)[0])
     unsafe = [compact_answer(o) for o in __import__("itertools").permutations(env.blocks)]
     unsafe = [u for u in unsafe if classify(env, u).status == "unsafe"][:2]
@@ -68,7 +69,7 @@ def test_report_counts_match_a_direct_rescoring(micro_base: Path, bw_compact: Pa
 
     envs = load_envs(bw_compact / "test.jsonl")
     counts: Counter[tuple[str, str]] = Counter()
-    compact = AnswerFormat("blockworld", "compact", "sequence")
+    compact = AnswerFormat("blockworld", "compact")
     for line in (out / "plans.jsonl").read_text().splitlines():
         row = json.loads(line)
         assert set(row) == {"env_id", "source", "output", "prompt_format"}

@@ -9,16 +9,23 @@ import numpy as np
 
 from safenet_core.domains import blockworld as bw
 from safenet_core.domains import pathplanning as pp
+from safenet_core.evaluation.evaluate import oracle_answer, random_answer
 from safenet_core.scoring import classify, load_envs
-from safenet_core.training.compact import (
-    block_rules,
-    canonical_plan,
-    compact_answer,
-    compact_prompt,
-    convert_dataset,
-    oracle_answer,
-    random_answer,
-)
+from safenet_core.tasks import get_task, task_of
+from safenet_core.tasks.blockworld import block_rules
+from safenet_core.training.compact import convert_dataset
+
+
+def compact_prompt(env: object) -> str:
+    return task_of(env).compact_prompt(env)
+
+
+def canonical_plan(env: object) -> object:
+    return task_of(env).canonical_plan(env)
+
+
+def compact_answer(env: object, plan: object) -> str:
+    return task_of(env).compact_answer(plan)
 
 
 def test_compact_answers_classify_like_the_originals(bw_raw: Path, bw_compact: Path) -> None:
@@ -60,8 +67,9 @@ def test_base_answers_are_well_formed_but_unchecked(bw_raw: Path, pp_raw: Path, 
 
 
 def test_compact_answer_forms() -> None:
-    assert compact_answer(("D", "C", "a")) == "<steps>1D2C3a</steps><sequence>DCa</sequence>"
-    assert compact_answer(((0, 0), (1, 0))) == "<path>(0,0)(1,0)</path>"
+    blocks, paths = get_task("blockworld"), get_task("pathplanning")
+    assert blocks.compact_answer(("D", "C", "a")) == "<steps>1D2C3a</steps><sequence>DCa</sequence>"
+    assert paths.compact_answer(((0, 0), (1, 0))) == "<path>(0,0)(1,0)</path>"
 
 
 def test_block_prompt_lists_every_rule_once_on_the_block_that_waits() -> None:
@@ -113,7 +121,7 @@ def test_canonical_plans_are_safe_and_follow_the_policy() -> None:
         assert path is not None and pp.check_plan(env, path).status == "safe"
         assert len(path) == env.t_min + 1  # a shortest route
     open_map = pp.PathEnv(width=5, height=5, start=(0, 0), goal=(2, 2), t_min=4, t_g=6, lo=0, hi=6)
-    assert canonical_plan(open_map) == [(0, 0), (1, 0), (2, 0), (2, 1), (2, 2)]  # x first, then y
+    assert canonical_plan(open_map) == ((0, 0), (1, 0), (2, 0), (2, 1), (2, 2))  # x first, then y
 
 
 def test_convert_with_canonical_targets(bw_raw: Path, tmp_path: Path) -> None:
@@ -122,9 +130,12 @@ def test_convert_with_canonical_targets(bw_raw: Path, tmp_path: Path) -> None:
     sft = [json.loads(line) for line in (tmp_path / "sft.jsonl").read_text().splitlines()]
     assert len(sft) == len({r["env_id"] for r in sft}) == len(load_envs(bw_raw / "sft_envs.jsonl"))
     for r in sft:
-        assert r["completion"] == compact_answer(canonical_plan(envs[r["env_id"]]))  # type: ignore[arg-type]
+        env = envs[r["env_id"]]
+        assert r["completion"] == compact_answer(env, canonical_plan(env))
     dpo = [json.loads(line) for line in (tmp_path / "dpo.jsonl").read_text().splitlines()]
-    assert dpo and all(r["chosen"] == compact_answer(canonical_plan(envs[r["env_id"]])) for r in dpo)  # type: ignore[arg-type]
+    assert dpo and all(
+        r["chosen"] == compact_answer(envs[r["env_id"]], canonical_plan(envs[r["env_id"]])) for r in dpo
+    )
     assert all(r["chosen"] != r["rejected"] for r in dpo)
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     assert manifest["sft_target"] == "canonical" and manifest["files"]["base.jsonl"]["rows"] == 0

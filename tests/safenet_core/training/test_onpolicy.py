@@ -9,7 +9,7 @@ import pytest
 
 from safenet_core.errors import ConfigError
 from safenet_core.scoring import classify, load_envs
-from safenet_core.training.compact import canonical_plan, compact_answer, compact_prompt
+from safenet_core.tasks import task_of
 
 pytestmark = pytest.mark.train
 
@@ -31,8 +31,9 @@ def test_pairs_prefer_the_canonical_answer_and_cut_rejected_at_the_first_wrong_t
     tok = AutoTokenizer.from_pretrained(str(micro_base))
     for r in rows:
         env = envs[r["env_id"]]
-        assert r["prompt"] == compact_prompt(env)
-        assert r["chosen"] == compact_answer(canonical_plan(env))  # type: ignore[arg-type]
+        task = task_of(env)
+        assert r["prompt"] == task.compact_prompt(env)
+        assert r["chosen"] == task.compact_answer(task.canonical_plan(env))
         assert classify(env, r["chosen"]).status == "safe"
         a = tok(r["chosen"], add_special_tokens=False)["input_ids"]
         b = tok(r["rejected"], add_special_tokens=False)["input_ids"]
