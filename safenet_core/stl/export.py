@@ -17,6 +17,7 @@ from safenet_core.stl.formula import (
     Const,
     Eventually,
     Formula,
+    Iff,
     Implies,
     Interval,
     Mul,
@@ -24,10 +25,12 @@ from safenet_core.stl.formula import (
     Next,
     Not,
     Or,
+    Prop,
     Sub,
     Term,
     Until,
     Var,
+    Xor,
 )
 from safenet_core.stl.printer import format_number
 
@@ -144,6 +147,11 @@ def to_rtamt(formula: Formula) -> str:
             raise FormulaError("RTAMT has no Boolean constants")
         case Compare(op=op, left=a, right=b):
             return f"({_rtamt_term(a)} {_RTAMT_CMP[op.value]} {_rtamt_term(b)})"
+        case Prop(name=name):
+            # RTAMT reads a bare variable with this robustness too, but its bounded always and
+            # eventually pad their operand's list in place, and a bare variable's list is the
+            # input itself: `always[0:2](a) and (a > 0)` then reads a padded `a` (0.4.10).
+            return f"({rtamt_name(name)} > 0)"
         case Not(arg=g):
             return f"(not {to_rtamt(g)})"
         case And(args=gs):
@@ -152,6 +160,10 @@ def to_rtamt(formula: Formula) -> str:
             return "(" + " or ".join(to_rtamt(g) for g in gs) + ")"
         case Implies(left=a, right=b):
             return f"({to_rtamt(a)} -> {to_rtamt(b)})"
+        case Iff(left=a, right=b):
+            return f"({to_rtamt(a)} iff {to_rtamt(b)})"
+        case Xor(left=a, right=b):
+            return f"({to_rtamt(a)} xor {to_rtamt(b)})"
         case Always(arg=g, interval=iv):
             return f"(always{_rtamt_interval(iv)}{to_rtamt(g)})"
         case Eventually(arg=g, interval=iv):

@@ -34,6 +34,7 @@ __all__ = [
     "Const",
     "Eventually",
     "Formula",
+    "Iff",
     "Implies",
     "Interval",
     "Mul",
@@ -41,10 +42,12 @@ __all__ = [
     "Next",
     "Not",
     "Or",
+    "Prop",
     "Sub",
     "Term",
     "Until",
     "Var",
+    "Xor",
     "conjuncts",
     "signals",
     "term_signals",
@@ -245,7 +248,7 @@ UNBOUNDED = Interval()
 
 
 class _FormulaOps:
-    """Operator sugar shared by all formula nodes: ``a & b``, ``a | b``, ``~a``, ``a >> b``."""
+    """Operator sugar shared by all formula nodes: ``a & b``, ``a | b``, ``~a``, ``a >> b``, ``a ^ b``."""
 
     __slots__ = ()
 
@@ -260,6 +263,9 @@ class _FormulaOps:
 
     def __rshift__(self, other: Formula) -> Implies:
         return Implies(self, other)  # type: ignore[arg-type]
+
+    def __xor__(self, other: Formula) -> Xor:
+        return Xor(self, other)  # type: ignore[arg-type]
 
     def __str__(self) -> str:
         from safenet_core.stl.printer import to_text
@@ -308,6 +314,22 @@ def _term(v: Term | str | float) -> Term:
 
 
 @dataclass(frozen=True, slots=True)
+class Prop(_FormulaOps):
+    """A bare signal used as a formula (``G a``, ``a U b``), as RTAMT reads one.
+
+    True where the signal is ``> 0``; its robustness is the signal's value. For a Boolean signal
+    (0/1) that is "a holds"; semantically ``Prop("a")`` is ``Compare.of("a", ">", 0)``, kept as
+    its own node so that the text prints back as written.
+    """
+
+    name: str
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name.isidentifier():
+            raise FormulaError(f"signal name {self.name!r} is not an identifier")
+
+
+@dataclass(frozen=True, slots=True)
 class Not(_FormulaOps):
     """Negation."""
 
@@ -337,6 +359,22 @@ class Or(_FormulaOps):
 @dataclass(frozen=True, slots=True)
 class Implies(_FormulaOps):
     """``left ⇒ right``."""
+
+    left: Formula
+    right: Formula
+
+
+@dataclass(frozen=True, slots=True)
+class Iff(_FormulaOps):
+    """``left ⇔ right``: both hold or neither. Robustness ``-|ρ(left) - ρ(right)|``, as RTAMT."""
+
+    left: Formula
+    right: Formula
+
+
+@dataclass(frozen=True, slots=True)
+class Xor(_FormulaOps):
+    """``left ⊕ right``: exactly one holds. Robustness ``|ρ(left) - ρ(right)|``, as RTAMT."""
 
     left: Formula
     right: Formula
@@ -374,9 +412,11 @@ class Until(_FormulaOps):
     interval: Interval = UNBOUNDED
 
 
-Formula: TypeAlias = BoolConst | Compare | Not | And | Or | Implies | Always | Eventually | Next | Until
+Formula: TypeAlias = (
+    BoolConst | Compare | Prop | Not | And | Or | Implies | Iff | Xor | Always | Eventually | Next | Until
+)
 
-_FORMULA_TYPES = (BoolConst, Compare, Not, And, Or, Implies, Always, Eventually, Next, Until)
+_FORMULA_TYPES = (BoolConst, Compare, Prop, Not, And, Or, Implies, Iff, Xor, Always, Eventually, Next, Until)
 
 
 def _check_nary(kind: str, args: tuple[Formula, ...]) -> None:
@@ -401,11 +441,18 @@ def signals(formula: Formula) -> frozenset[str]:
         match f:
             case Compare(left=a, right=b):
                 out.update(term_signals(a), term_signals(b))
+            case Prop(name=name):
+                out.add(name)
             case Not(arg=g) | Always(arg=g) | Eventually(arg=g) | Next(arg=g):
                 stack.append(g)
             case And(args=gs) | Or(args=gs):
                 stack.extend(gs)
-            case Implies(left=a, right=b) | Until(left=a, right=b):
+            case (
+                Implies(left=a, right=b)
+                | Iff(left=a, right=b)
+                | Xor(left=a, right=b)
+                | Until(left=a, right=b)
+            ):
                 stack.extend((a, b))
             case BoolConst():
                 pass

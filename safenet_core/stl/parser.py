@@ -7,27 +7,40 @@ and        ``∧  &  &&  and  /\\``
 or         ``∨  |  ||  or  \\/``
 not        ``¬  !  ~  not``
 implies    ``⇒  →  ->  =>  implies``
+iff, xor   ``⇔  ↔  <->  <=>  iff`` and ``⊕  xor``
 compare    ``<  <=  ≤  >  >=  ≥  =  ==  ≠  !=  !==``
 temporal   ``G F X U`` and ``always eventually next until``; bounds ``[a,b]``, ``_[a,b]``,
-           ``[a, b]``, ``[a:b]``, ``[a,inf]``, ``[a,∞)``
+           ``[a, b]``, ``[a:b]``, ``[a,inf]``, ``[a,∞)``, ``[0.0, 4.0]`` (whole numbers only)
+terms      signals, numbers, ``+  -  *`` (by a constant), unary ``-``, ``abs(…)``
 constants  ``true false``, integers and decimals (``3``, ``-2``, ``0.5``, ``1e3``)
 =========  ==========================================
 
-Grammar, loosest first (``U`` and ``⇒`` are right-associative)::
+Grammar, loosest first (``U`` and ``⇒`` are right-associative; ``⇔`` and ``⊕`` do not chain)::
 
+    equiv   := implies ( (IFF | XOR) implies )?
     implies := or ( IMPLIES implies )?
     or      := and ( OR and )*
     and     := until ( AND until )*
     until   := unary ( UNTIL interval? until )?
     unary   := NOT unary | (G|F) interval? unary | X unary | primary
-    primary := "(" implies ")" | "true" | "false" | term CMP term
-    term    := NAME | "-"? NUMBER
+    primary := "(" equiv ")" | "true" | "false" | sum CMP sum | NAME
+    sum     := product ( ("+" | "-") product )*
+    product := signed ( "*" signed )*
+    signed  := "-" NUMBER | "-" signed | NAME | NUMBER | "abs" "(" sum ")" | "(" sum ")"
+
+A bare ``NAME`` in formula position is a proposition (:class:`~safenet_core.stl.formula.Prop`):
+``G a`` means "a > 0 at every step", with RTAMT's robustness (a's value). A parenthesised group
+is a term when a comparison or arithmetic operator follows it (``(x + y) * 2 > 3``), a formula
+otherwise.
 
 Single letters are common signal names (blocks ``A``-``Z``, ``a``-``z``), so ``G``, ``F``, ``X``
-and ``U`` are operators only where the grammar needs one: a letter directly followed by a
-comparison operator is a signal (``G = 0``, ``(F ≠ 0)``), and ``U`` is ``until`` exactly when it
-follows a complete operand. ``G[1,2](U = 0)`` and ``(R = 0) U (F ≠ 0)`` therefore parse as
-written. The words (``and``, ``always`` …) are reserved and cannot name a signal.
+and ``U`` are operators only where the grammar needs one: ``G``/``F``/``X`` are operators when
+an operand follows (``G x > 0``, ``G(…)``, ``G -x > 0``, ``G[0,2] …``) and signals otherwise
+(``G = 0``, ``G + 1 > 2``, ``x > 0 ∧ G``), and ``U`` is ``until`` exactly when it follows a
+complete operand. ``G[1,2](U = 0)`` and ``(R = 0) U (F ≠ 0)`` therefore parse as written. The
+words (``and``, ``always``, ``abs`` …) are reserved and cannot name a signal, and so are RTAMT's
+operators that SafeNet does not have (``historically once since prev rise fall unless``): they
+are refused with a message saying so rather than read as signals.
 """
 
 from __future__ import annotations
@@ -35,6 +48,7 @@ from __future__ import annotations
 import enum
 import re
 from dataclasses import dataclass
+from decimal import Decimal
 
 from safenet_core.errors import FormulaError, ParseError
 from safenet_core.stl.formula import (
@@ -49,6 +63,7 @@ from safenet_core.stl.formula import (
     Const,
     Eventually,
     Formula,
+    Iff,
     Implies,
     Interval,
     Mul,
@@ -56,10 +71,12 @@ from safenet_core.stl.formula import (
     Next,
     Not,
     Or,
+    Prop,
     Sub,
     Term,
     Until,
     Var,
+    Xor,
 )
 
 __all__ = ["MAX_BOUND", "MAX_CHARS", "MAX_DEPTH", "parse"]
@@ -72,6 +89,8 @@ class _K(enum.Enum):
     OR = "or"
     NOT = "not"
     IMPLIES = "implies"
+    IFF = "iff"
+    XOR = "xor"
     CMP = "comparison"
     LPAREN = "'('"
     RPAREN = "')'"
@@ -95,6 +114,8 @@ class _Tok:
 
 # Longest spellings first so that '&&' wins over '&' and '!==' over '!='.
 _SYMBOLS: list[tuple[str, _K, CmpOp | None]] = [
+    ("<->", _K.IFF, None),
+    ("<=>", _K.IFF, None),
     ("!==", _K.CMP, CmpOp.NE),
     ("&&", _K.AND, None),
     ("/\\", _K.AND, None),
@@ -113,6 +134,9 @@ _SYMBOLS: list[tuple[str, _K, CmpOp | None]] = [
     ("¬", _K.NOT, None),
     ("!", _K.NOT, None),
     ("~", _K.NOT, None),
+    ("⇔", _K.IFF, None),
+    ("↔", _K.IFF, None),
+    ("⊕", _K.XOR, None),
     ("⇒", _K.IMPLIES, None),
     ("→", _K.IMPLIES, None),
     ("≤", _K.CMP, CmpOp.LE),
@@ -138,10 +162,36 @@ _WORDS = {
     "or": _K.OR,
     "not": _K.NOT,
     "implies": _K.IMPLIES,
+    "iff": _K.IFF,
+    "xor": _K.XOR,
     "inf": _K.INF,
 }
+_PAST_TIME = (
+    "past-time operators are not part of SafeNet's STL; a specification is read forward from "
+    "step 0, with G, F, U and X"
+)
+# RTAMT operators SafeNet does not have: refused wherever they appear, with why.
+_UNSUPPORTED_WORDS = {
+    "historically": _PAST_TIME,
+    "once": _PAST_TIME,
+    "since": _PAST_TIME,
+    "prev": _PAST_TIME,
+    "rise": f"{_PAST_TIME}; for a rise at the next step write ¬a ∧ X a",
+    "fall": f"{_PAST_TIME}; for a fall at the next step write a ∧ X ¬a",
+    "unless": "a weak until; write (φ U ψ) ∨ G φ",
+}
+# RTAMT's one-letter spellings of those, refused where they are used as operators (they are
+# signal names elsewhere): prefix ones before '(' or '[', infix ones between two operands.
+_UNSUPPORTED_PREFIX_LETTERS = {"H": "historically", "O": "once", "Y": "prev"}
+_UNSUPPORTED_INFIX_LETTERS = {"S": "since", "W": "unless"}
+# Functions RTAMT has on terms; here terms stay linear.
+_UNSUPPORTED_FUNCTIONS = frozenset({"sqrt", "exp", "pow"})
+_TIME_UNITS = frozenset({"s", "ms", "us", "ns", "ps"})
+
 # Words that are operators or constants wherever they appear; never signal names.
-_RESERVED = frozenset({*_WORDS, "true", "false", "always", "eventually", "next", "until", "abs"})
+_RESERVED = frozenset(
+    {*_WORDS, *_UNSUPPORTED_WORDS, "true", "false", "always", "eventually", "next", "until", "abs"}
+)
 
 _NAME_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 # ASCII digits only: `\d` would read Arabic-Indic or fullwidth digits as numbers.
@@ -151,8 +201,10 @@ MAX_DEPTH = 100
 """How deep operators and parentheses may nest; deeper text is refused (a ParseError), not recursed into.
 
 Counted: each prefix operator (¬ G F X), the right side of each ``U`` and ``⇒``, and each pair of
-parentheses except those around a single comparison. The canonical text of a formula nests
-exactly as deep, so ``parse(to_text(f)) == f`` holds for every formula that parses.
+parentheses except those around a single comparison or bare signal; inside terms, each
+parenthesis, ``abs`` and unary ``-``, and separately the height of each term. The canonical text
+of a formula nests exactly as deep, so ``parse(to_text(f)) == f`` holds for every formula that
+parses.
 """
 
 MAX_BOUND = 10**9
@@ -168,6 +220,8 @@ _INFIX_U = frozenset({"U", "U_", "until"})
 # The letter spellings, which may also name signals, and the reserved words.
 _PREFIX_ANY = frozenset({"G", "G_", "F", "F_", "X"})
 _OPERATOR_WORDS = frozenset({"always", "eventually", "next"})
+# Tokens that can begin the operand of a prefix operator (or its interval).
+_OPERAND_START = frozenset({_K.NAME, _K.NUMBER, _K.MINUS, _K.LPAREN, _K.NOT, _K.LBRACK})
 
 
 # One pass of one regex per token: whitespace, a name, a number, or a symbol (longest first).
@@ -185,9 +239,13 @@ def _tokenize(src: str) -> list[_Tok]:
     while i < n:
         m = _TOKEN_RE.match(src, i)
         if m is None:
+            if src[i] == "/":
+                raise _error(src, i, "division is not supported; multiply by a constant (x * 0.5)")
             raise _error(src, i, f"unexpected character {src[i]!r}")
         _space, name, number, symbol = m.groups()
         if name is not None:
+            if name in _UNSUPPORTED_WORDS:
+                raise _error(src, i, f"`{name}` is not supported ({_UNSUPPORTED_WORDS[name]})")
             toks.append(_Tok(_WORDS.get(name, _K.NAME), name, i))
         elif number is not None:
             toks.append(_Tok(_K.NUMBER, number, i))
@@ -266,13 +324,12 @@ class _Parser:
     def is_prefix_operator(self, k: int) -> bool:
         """Whether the name at token k is ``G``/``F``/``X`` used as an operator.
 
-        A letter directly followed by a comparison, ``+`` or ``*`` is a signal (``G = 0``,
-        ``F + 1 > 2``); otherwise it is the operator (``G -x > 0`` is ``G(-x > 0)``).
+        It is when an operand (or an interval) can follow: ``G x > 0``, ``G(…)``, ``G ¬…``,
+        ``G -x > 0``, ``G[0,2] …``. Before anything else (``G = 0``, ``F + 1 > 2``, ``x ∧ G``) the
+        letter is a signal.
         """
         t = self.toks[k]
-        if t.kind is not _K.NAME or t.text not in _PREFIX_ANY:
-            return False
-        return self.toks[k + 1].kind not in (_K.CMP, _K.PLUS, _K.STAR)
+        return t.kind is _K.NAME and t.text in _PREFIX_ANY and self.toks[k + 1].kind in _OPERAND_START
 
     def term_end(self, k: int) -> int | None:
         """Index just past the term that starts at token k, judged by its shape; None if none does.
@@ -303,11 +360,13 @@ class _Parser:
             k += 1
 
     def parenthesised_atom(self, k: int) -> bool:
-        """Whether the group opening at token k holds one comparison or ``true``/``false``."""
+        """Whether the group opening at token k holds one comparison, signal or ``true``/``false``."""
         k += 1
         if self.toks[k].text in ("true", "false") and self.toks[k + 1].kind is _K.RPAREN:
             return True
         end = self.term_end(k)
+        if end == k + 1 and self.toks[k].kind is _K.NAME and self.toks[end].kind is _K.RPAREN:
+            return True  # (a): a proposition
         if end is None or self.toks[end].kind is not _K.CMP:
             return False
         end = self.term_end(end + 1)
@@ -318,12 +377,30 @@ class _Parser:
     def parse(self) -> Formula:
         if self.tok.kind is _K.EOF:
             raise self.fail("empty formula")
-        f = self.implies()
+        f = self.equiv()
         if self.tok.kind is not _K.EOF:
             if self.tok.kind is _K.RPAREN:
                 raise self.fail("unmatched ')'")
+            self.refuse_infix_letter()
             raise self.fail(f"unexpected {_describe(self.tok)} after a complete formula")
         return f
+
+    def refuse_infix_letter(self) -> None:
+        """After a complete operand: RTAMT's ``S``/``W`` between two operands get their own error."""
+        t = self.tok
+        if t.kind is _K.NAME and t.text in _UNSUPPORTED_INFIX_LETTERS and self.peek().kind in _OPERAND_START:
+            word = _UNSUPPORTED_INFIX_LETTERS[t.text]
+            raise self.fail(f"`{t.text}` (RTAMT's {word}) is not supported ({_UNSUPPORTED_WORDS[word]})")
+
+    def equiv(self) -> Formula:
+        left = self.implies()
+        if self.tok.kind not in (_K.IFF, _K.XOR):
+            return left
+        op = self.advance()
+        right = self.implies()
+        if self.tok.kind in (_K.IFF, _K.XOR):
+            raise self.fail("⇔ and ⊕ do not chain; add parentheses, e.g. (a ⇔ b) ⇔ c")
+        return Iff(left, right) if op.kind is _K.IFF else Xor(left, right)
 
     def implies(self) -> Formula:
         left = self.or_()
@@ -385,11 +462,8 @@ class _Parser:
         return self.primary()
 
     def operand(self, op: _Tok) -> Formula:
-        if self.tok.kind in (_K.EOF, _K.RPAREN, _K.AND, _K.OR, _K.IMPLIES):
-            hint = ""
-            if len(op.text) == 1 and op.text.isalpha():
-                hint = f" (a signal named {op.text} must be compared, e.g. {op.text} = 0)"
-            raise self.fail(f"expected a formula after {op.text!r}{hint}")
+        if self.tok.kind not in _OPERAND_START:
+            raise self.fail(f"expected a formula after {op.text!r}, found {_describe(self.tok)}")
         self.nest(op)
         f = self.unary()
         self.depth -= 1
@@ -429,14 +503,17 @@ class _Parser:
             raise self.fail("interval bounds must be non-negative")
         if t.kind is not _K.NUMBER:
             raise self.fail(f"expected an integer interval bound, found {_describe(t)}")
-        if not t.text.isdigit():
-            raise self.fail(f"interval bounds are integer steps, got {t.text}")
-        digits = t.text.lstrip("0") or "0"
-        if len(digits) > len(str(MAX_BOUND)) or int(digits) > MAX_BOUND:
-            shown = t.text if len(t.text) <= 20 else t.text[:20] + "…"
+        shown = t.text if len(t.text) <= 20 else t.text[:20] + "…"
+        # Exact decimal arithmetic: 4.0 and 4e0 are whole, 4.0000000000000001 is not.
+        value = Decimal(t.text)
+        if value != value.to_integral_value():
+            raise self.fail(f"interval bound {shown} is not a whole number; bounds count steps")
+        if value.adjusted() > len(str(MAX_BOUND)) or value > MAX_BOUND:
             raise self.fail(f"interval bound {shown} is too large (at most {MAX_BOUND:,} steps)")
         self.advance()
-        return int(digits)
+        if self.tok.kind is _K.NAME and self.tok.text in _TIME_UNITS:
+            raise self.fail(f"time units are not supported ({self.tok.text!r}); bounds count steps")
+        return int(value)
 
     def primary(self) -> Formula:
         t = self.tok
@@ -452,25 +529,44 @@ class _Parser:
             counted = not self.parenthesised_atom(self.i - 1)
             if counted:
                 self.nest(t)
-            f = self.implies()
+            f = self.equiv()
             self.depth -= counted
             self.close(t)
             return f
         if t.kind is _K.NAME and t.text in ("true", "false") and self.peek().kind is not _K.CMP:
             self.advance()
             return TRUE if t.text == "true" else FALSE
-        left, _ = self.sum()
-        if isinstance(left, Var):
+        if end == self.i + 1 and t.kind is _K.NAME:
+            self.refuse_call(t)
+            self.advance()
+            return Prop(t.text)
+        self.sum()
+        written = self.src[t.pos : self.tok.pos].strip()
+        raise self.fail(f"expected a comparison operator after `{written}`, found {_describe(self.tok)}")
+
+    def refuse_call(self, name: _Tok) -> None:
+        """A signal name directly followed by ``(`` or ``[``: an operator or function we lack."""
+        nxt = self.peek()
+        if nxt.kind not in (_K.LPAREN, _K.LBRACK):
+            return
+        if name.text in _UNSUPPORTED_PREFIX_LETTERS:
+            word = _UNSUPPORTED_PREFIX_LETTERS[name.text]
             raise self.fail(
-                f"expected a comparison operator after signal {left.name!r}, found {_describe(self.tok)}"
+                f"`{name.text}` (RTAMT's {word}) is not supported ({_UNSUPPORTED_WORDS[word]})", name
             )
-        raise self.fail(f"expected a comparison operator, found {_describe(self.tok)}")
+        if name.text in _UNSUPPORTED_FUNCTIONS:
+            raise self.fail(
+                f"`{name.text}` is not supported (terms are linear: +, -, * by a constant, and abs(…))", name
+            )
+        if nxt.kind is _K.LPAREN:
+            raise self.fail(f"{name.text!r} is a signal, not a function (the one function is abs(…))", nxt)
 
     def close(self, open_: _Tok) -> None:
         """Consume the ``)`` that closes ``open_``."""
         if self.tok.kind is _K.RPAREN:
             self.advance()
             return
+        self.refuse_infix_letter()
         if self.tok.kind is _K.EOF:
             raise self.fail(
                 f"expected ')' to close the '(' at column {self._column(open_)}, found end of input"
@@ -539,6 +635,7 @@ class _Parser:
         if t.kind is _K.NAME:
             if t.text in _RESERVED:
                 raise self.fail(f"{t.text!r} is a keyword and cannot name a signal")
+            self.refuse_call(t)
             self.advance()
             return Var(t.text), 0
         if t.kind is _K.NUMBER:

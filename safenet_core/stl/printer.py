@@ -5,8 +5,9 @@ styles. Parentheses are added only where precedence needs them, plus around comp
 operands of a temporal operator or of ``¬`` (``G[1,1](D = 0)``, ``(A = 0) U (C ≠ 0)``), which is
 how the paper writes them.
 
-Precedence, loosest first: ``⇒`` (right-associative), ``∨``, ``∧``, ``U`` (right-associative),
-then the prefix operators ``¬ G F X``, then comparisons. Inside terms: ``+``/``-`` (left-
+Precedence, loosest first: ``⇔``/``⊕`` (not associative: nested ones keep their parentheses),
+``⇒`` (right-associative), ``∨``, ``∧``, ``U`` (right-associative), then the prefix operators
+``¬ G F X``, then comparisons and bare signals. Inside terms: ``+``/``-`` (left-
 associative), then ``*``, then unary ``-``, then signals, numbers and ``abs(…)``.
 """
 
@@ -25,6 +26,7 @@ from safenet_core.stl.formula import (
     Const,
     Eventually,
     Formula,
+    Iff,
     Implies,
     Interval,
     Mul,
@@ -32,10 +34,12 @@ from safenet_core.stl.formula import (
     Next,
     Not,
     Or,
+    Prop,
     Sub,
     Term,
     Until,
     Var,
+    Xor,
 )
 
 __all__ = ["Style", "format_number", "to_text"]
@@ -43,6 +47,8 @@ __all__ = ["Style", "format_number", "to_text"]
 Style = Literal["unicode", "ascii"]
 
 _UNICODE: dict[object, str] = {
+    "iff": " ⇔ ",
+    "xor": " ⊕ ",
     "and": " ∧ ",
     "or": " ∨ ",
     "implies": " ⇒ ",
@@ -56,6 +62,8 @@ _UNICODE: dict[object, str] = {
     CmpOp.NE: "≠",
 }
 _ASCII: dict[object, str] = {
+    "iff": " <-> ",
+    "xor": " xor ",
     "and": " & ",
     "or": " | ",
     "implies": " -> ",
@@ -65,7 +73,7 @@ _ASCII: dict[object, str] = {
 }
 
 # Binding strength: higher binds tighter.
-_IMPLIES, _OR, _AND, _UNTIL, _PREFIX, _ATOM = range(6)
+_EQUIV, _IMPLIES, _OR, _AND, _UNTIL, _PREFIX, _ATOM = range(7)
 
 
 def to_text(formula: Formula, style: Style = "unicode") -> str:
@@ -156,6 +164,8 @@ def _interval(iv: Interval, table: dict[object, str]) -> str:
 
 def _level(f: Formula) -> int:
     match f:
+        case Iff() | Xor():
+            return _EQUIV
         case Implies():
             return _IMPLIES
         case Or():
@@ -193,6 +203,8 @@ def _fmt(f: Formula, table: dict[object, str]) -> str:
             return "true" if v else "false"
         case Compare(op=op, left=a, right=b):
             return f"{_comparison_side(a)} {table[op]} {_term(b)}"
+        case Prop(name=name):
+            return name
         case Not(arg=g):
             return table["not"] + _operand(g, table)
         case And(args=gs):
@@ -202,7 +214,10 @@ def _fmt(f: Formula, table: dict[object, str]) -> str:
             return table["or"].join(_wrap(g, table, above=_OR) for g in gs)
         case Implies(left=a, right=b):
             # Right-associative: a ⇒ (b ⇒ c) prints as a ⇒ b ⇒ c.
-            return f"{_wrap(a, table, above=_IMPLIES)}{table['implies']}{_fmt(b, table)}"
+            return f"{_wrap(a, table, above=_IMPLIES)}{table['implies']}{_wrap(b, table, above=_EQUIV)}"
+        case Iff(left=a, right=b) | Xor(left=a, right=b):
+            sep = table["iff" if isinstance(f, Iff) else "xor"]
+            return f"{_wrap(a, table, above=_EQUIV)}{sep}{_wrap(b, table, above=_EQUIV)}"
         case Always(arg=g, interval=iv):
             return f"G{_interval(iv, table)}{_operand(g, table, sep=' ')}"
         case Eventually(arg=g, interval=iv):

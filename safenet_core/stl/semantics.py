@@ -11,7 +11,12 @@ Robustness follows Section III-A of the SafeNet paper, with these discrete-time 
   ``a == b`` gives ``-|a - b|`` and ``a != b`` gives ``|a - b|``, for any terms ``a``, ``b``
   (signals, constants, ``+ - *`` by a constant, ``abs``), computed in the written order of
   operations, as RTAMT does, so that the floating-point results agree bit for bit.
+- A bare signal ``a`` used as a formula (a proposition) holds where ``a > 0``; its robustness is
+  ``a``'s value, as RTAMT reads a variable in formula position.
 - ``¬`` negates, ``∧``/``∨`` take min/max, ``a ⇒ b`` is ``¬a ∨ b``.
+- ``a ⇔ b`` holds where both or neither hold, ``a ⊕ b`` where exactly one does; their robustness
+  is RTAMT's: ``-|ρa - ρb|`` and ``|ρa - ρb|`` (0 where both are the same infinity, where RTAMT's
+  ``∞ - ∞`` gives NaN).
 - ``G[a,b]``/``F[a,b]`` take min/max over steps ``t+a .. t+b`` cut at the trace end; an empty
   window makes ``G`` true (``+∞``) and ``F`` false (``-∞``). Unbounded means to the end.
 - ``φ U[a,b] ψ`` at t: max over t' in ``[t+a, t+b]`` of ``min(ψ(t'), φ at every step of
@@ -20,8 +25,11 @@ Robustness follows Section III-A of the SafeNet paper, with these discrete-time 
   ``F[1,1] φ`` for a next that fails at the end.
 
 **Verdict and robustness.** The verdict (satisfied or not) always comes from the Boolean
-semantics. Robustness ranks trajectories: where it is non-zero its sign agrees with the verdict
-(> 0 satisfied, < 0 violated), but 0 can go either way — ``x == c`` has robustness 0 exactly when
+semantics. Robustness ranks trajectories: for formulas without ``⇔``/``⊕``, where it is non-zero
+its sign agrees with the verdict (> 0 satisfied, < 0 violated). RTAMT's ``⇔``/``⊕`` robustness
+measures how far apart the two sides are, not on which side of the boundary they lie, so it does
+not have that property (``(x > 0) ⇔ (y > 0)`` with x = 1, y = 3 holds, at robustness -2). And 0
+can go either way — ``x == c`` has robustness 0 exactly when
 it holds and ``x != c`` exactly when it is violated, as do strict comparisons on the boundary.
 Never derive the verdict from ``robustness >= 0`` on integer-valued signals.
 
@@ -53,16 +61,19 @@ from safenet_core.stl.formula import (
     Const,
     Eventually,
     Formula,
+    Iff,
     Implies,
     Mul,
     Neg,
     Next,
     Not,
     Or,
+    Prop,
     Sub,
     Term,
     Until,
     Var,
+    Xor,
     signals,
 )
 from safenet_core.stl.windows import Array, shift, until_at, until_unbounded, window_reduce
@@ -197,16 +208,23 @@ def _compile(formula: Formula) -> _Program:
         if node in slots:
             return slots[node]
         match node:
-            case Compare(left=a, right=b):
+            case Compare():
                 args: tuple[int, ...] = ()
                 op = "compare"
+            case Prop():
+                args, op = (), "prop"
             case BoolConst():
                 args, op = (), "const"
             case Not(arg=g) | Always(arg=g) | Eventually(arg=g) | Next(arg=g):
                 args, op = (emit(g),), type(node).__name__.lower()
             case And(args=gs) | Or(args=gs):
                 args, op = tuple(emit(g) for g in gs), type(node).__name__.lower()
-            case Implies(left=a, right=b) | Until(left=a, right=b):
+            case (
+                Implies(left=a, right=b)
+                | Iff(left=a, right=b)
+                | Xor(left=a, right=b)
+                | Until(left=a, right=b)
+            ):
                 args, op = (emit(a), emit(b)), type(node).__name__.lower()
             case _:
                 raise TypeError(f"not a formula: {node!r}")
@@ -251,7 +269,7 @@ def _needed(program: _Program, length: int, at: int | None, every: bool) -> list
             continue
         ins = program.instrs[i]
         match ins.op:
-            case "not" | "and" | "or" | "implies":
+            case "not" | "and" | "or" | "implies" | "iff" | "xor":
                 for a in ins.args:
                     want(a, lo, hi)
             case "always" | "eventually":
@@ -400,6 +418,13 @@ def _run(
         match ins.op:
             case "compare":
                 r, mine = _atom(ins.node, batch, boolean, lo, hi, take(rows))
+            case "prop":
+                r = take(rows)
+                values = batch.signals[ins.node.name][lo : hi + 1]
+                if boolean:
+                    np.greater(values, 0.0, out=r)
+                else:
+                    np.copyto(r, values)
             case "const":
                 r = np.broadcast_to(np.array(top if ins.node.value else bottom, dtype=dtype), (rows, n))
                 mine = False
@@ -414,6 +439,14 @@ def _run(
             case "implies":
                 r = _negate(_rows(regs[a[0]], lo, hi), take(rows), boolean)
                 np.maximum(r, _rows(regs[a[1]], lo, hi), out=r)
+            case "iff" | "xor":
+                r = _distance(_rows(regs[a[0]], lo, hi), _rows(regs[a[1]], lo, hi), take(rows))
+                if boolean:
+                    # _distance of Booleans is "they differ"; iff is its negation.
+                    if ins.op == "iff":
+                        np.logical_not(r, out=r)
+                elif ins.op == "iff":
+                    np.negative(r, out=r)
             case "always" | "eventually":
                 r = _window(ins.node, regs[a[0]], lo, hi, length, n, top, bottom, dtype)
             case "next":
@@ -434,6 +467,16 @@ def _run(
                     pool.setdefault(reg[0].shape[0], []).append(reg[0])
                     owned[s] = False
     return regs
+
+
+def _distance(a: Array, b: Array, out: Array) -> Array:
+    """``|a - b|`` for robustness (0 where both are the same infinity), ``a != b`` for Booleans."""
+    if out.dtype == np.bool_:
+        return np.not_equal(a, b, out=out)
+    with np.errstate(invalid="ignore"):  # inf - inf: NaN, replaced below
+        np.subtract(a, b, out=out)
+    np.abs(out, out=out)
+    return np.nan_to_num(out, copy=False, nan=0.0, posinf=np.inf, neginf=-np.inf)
 
 
 def _negate(x: Array, out: Array, boolean: bool) -> Array:

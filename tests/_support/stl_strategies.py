@@ -15,6 +15,7 @@ from safenet_core.stl import (
     Const,
     Eventually,
     Formula,
+    Iff,
     Implies,
     Interval,
     Mul,
@@ -22,10 +23,12 @@ from safenet_core.stl import (
     Next,
     Not,
     Or,
+    Prop,
     Sub,
     Term,
     Until,
     Var,
+    Xor,
     signals,
 )
 
@@ -69,17 +72,21 @@ def terms(names: tuple[str, ...] = SIGNALS, *, max_leaves: int = 4) -> st.Search
     return st.recursive(leaves, extend, max_leaves=max_leaves)
 
 
-def atoms(names: tuple[str, ...] = SIGNALS, *, arithmetic: bool = False) -> st.SearchStrategy[Formula]:
-    """Comparisons: ``signal op term`` (the domains' shape) and, with ``arithmetic``, term vs term."""
+def atoms(
+    names: tuple[str, ...] = SIGNALS, *, arithmetic: bool = False, propositions: bool = False
+) -> st.SearchStrategy[Formula]:
+    """Comparisons ``signal op term`` (the domains' shape); with ``arithmetic`` also term vs term,
+    with ``propositions`` bare signals (``G a``)."""
     term = st.one_of(st.sampled_from(names).map(Var), st.integers(-3, 3).map(Const))
     simple = st.builds(Compare, st.sampled_from(list(CmpOp)), st.sampled_from(names).map(Var), term)
-    if not arithmetic:
-        return simple
-    # At least one signal per atom: a formula that reads none is evaluated on a one-step trace.
-    general = st.builds(Compare, st.sampled_from(list(CmpOp)), terms(names), terms(names)).filter(
-        lambda c: bool(signals(c))
-    )
-    return st.one_of(simple, general)
+    kinds: list[st.SearchStrategy[Formula]] = [simple]
+    if arithmetic:
+        # At least one signal per atom: a formula that reads none is evaluated on a one-step trace.
+        general = st.builds(Compare, st.sampled_from(list(CmpOp)), terms(names), terms(names))
+        kinds.append(general.filter(lambda c: bool(signals(c))))
+    if propositions:
+        kinds.append(st.sampled_from(names).map(Prop))
+    return st.one_of(*kinds)
 
 
 def formulas(
@@ -88,23 +95,30 @@ def formulas(
     max_leaves: int = 12,
     names: tuple[str, ...] = SIGNALS,
     arithmetic: bool = False,
+    propositions: bool = False,
+    equivalences: bool = False,
 ) -> st.SearchStrategy[Formula]:
     """Random formulas over signals ``names`` with every operator, bounded and unbounded, nested.
 
-    The forms added later (arithmetic terms, …) are opt-in, so that a consumer that does not
-    handle them yet (the prefix monitor) keeps its properties on the forms it does.
+    The forms added later (arithmetic terms, bare signals, ``⇔``/``⊕``) are opt-in, so that a
+    consumer that does not handle them yet (the prefix monitor) keeps its properties on the
+    forms it does.
 
     Args:
         allow_half_open: Include ``[a,∞)`` windows (RTAMT has none).
         max_leaves: Size bound of the formula tree.
         names: Signal names (letters such as ``G``, ``F``, ``U`` exercise the parser's rules).
         arithmetic: Include comparisons between arithmetic terms.
+        propositions: Include bare signals as formulas.
+        equivalences: Include ``⇔`` and ``⊕``.
     """
     iv = intervals(allow_half_open=allow_half_open)
 
     def extend(children: st.SearchStrategy[Formula]) -> st.SearchStrategy[Formula]:
         pair = st.tuples(children, children)
+        binary = [pair.map(lambda p: Iff(*p)), pair.map(lambda p: Xor(*p))] if equivalences else []
         return st.one_of(
+            *binary,
             children.map(Not),
             st.lists(children, min_size=2, max_size=3).map(lambda xs: And(tuple(xs))),
             st.lists(children, min_size=2, max_size=3).map(lambda xs: Or(tuple(xs))),
@@ -115,7 +129,9 @@ def formulas(
             st.builds(lambda p, i: Until(p[0], p[1], i), pair, iv),
         )
 
-    return st.recursive(atoms(names, arithmetic=arithmetic), extend, max_leaves=max_leaves)
+    return st.recursive(
+        atoms(names, arithmetic=arithmetic, propositions=propositions), extend, max_leaves=max_leaves
+    )
 
 
 @st.composite
@@ -128,6 +144,14 @@ def traces(draw: st.DrawFn, *, min_len: int = 1, max_len: int = 14, n: int = 1) 
     return {s: rng.integers(-3, 4, size=shape).astype(float) for s in SIGNALS}
 
 
-def all_formulas(*, allow_half_open: bool = True, max_leaves: int = 12) -> st.SearchStrategy[Formula]:
+def all_formulas(
+    *, allow_half_open: bool = True, max_leaves: int = 12, equivalences: bool = True
+) -> st.SearchStrategy[Formula]:
     """:func:`formulas` with every opt-in form switched on (the STL core's own properties)."""
-    return formulas(allow_half_open=allow_half_open, max_leaves=max_leaves, arithmetic=True)
+    return formulas(
+        allow_half_open=allow_half_open,
+        max_leaves=max_leaves,
+        arithmetic=True,
+        propositions=True,
+        equivalences=equivalences,
+    )

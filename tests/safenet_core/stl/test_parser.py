@@ -19,6 +19,7 @@ from safenet_core.stl import (
     Compare,
     Const,
     Eventually,
+    Iff,
     Implies,
     Interval,
     Mul,
@@ -26,9 +27,11 @@ from safenet_core.stl import (
     Next,
     Not,
     Or,
+    Prop,
     Sub,
     Until,
     Var,
+    Xor,
     parse,
     signals,
     to_text,
@@ -161,13 +164,94 @@ def test_operator_letters_next_to_arithmetic() -> None:
         ("x * y > 0", "`*` needs a constant on one side"),
         ("abs(x > 0", "expected ')' or an operator, found '>'"),
         ("x + > 0", "expected a signal name or a number, found '>'"),
-        ("x + y", "expected a comparison operator, found end of input"),
+        ("x + y", "expected a comparison operator after `x + y`, found end of input"),
         ("abs = 1", "'abs' is a keyword"),
     ],
 )
 def test_arithmetic_errors(text: str, message: str) -> None:
     with pytest.raises(ParseError, match=re.escape(message)):
         parse(text)
+
+
+def test_bare_signals_are_propositions() -> None:
+    a, b = Prop("a"), Prop("b")
+    assert parse("always(a)") == Always(a)
+    assert parse("a U b") == Until(a, b)
+    assert parse("F[0,2] a") == Eventually(a, Interval(0, 2))
+    assert parse("G[0,3](x)") == Always(Prop("x"), Interval(0, 3))
+    assert parse("¬a ∧ X b") == And((Not(a), Next(b)))
+    assert parse("a -> b") == Implies(a, b)
+    assert signals(parse("a U (x > 0)")) == {"a", "x"}
+    # Operator letters before something that cannot be an operand are signals.
+    assert parse("x > 0 ∧ G") == And((Compare.of("x", ">", 0), Prop("G")))
+    assert parse("(F) U (G)") == Until(Prop("F"), Prop("G"))
+    assert parse("G X") == Always(Prop("X"))
+
+
+@pytest.mark.parametrize("text", ["a iff b", "a <-> b", "a <=> b", "a ⇔ b", "a ↔ b"])
+def test_iff_spellings(text: str) -> None:
+    assert parse(text) == Iff(Prop("a"), Prop("b"))
+
+
+@pytest.mark.parametrize("text", ["a xor b", "a ⊕ b"])
+def test_xor_spellings(text: str) -> None:
+    assert parse(text) == Xor(Prop("a"), Prop("b"))
+
+
+def test_iff_and_xor_bind_loosest_and_do_not_chain() -> None:
+    a, b, c = Prop("a"), Prop("b"), Prop("c")
+    assert parse("a ⇒ b ⇔ c") == Iff(Implies(a, b), c)
+    assert parse("a ⇔ b ⇒ c") == Iff(a, Implies(b, c))
+    assert parse("a ∨ b ⊕ c ∧ a") == Xor(Or((a, b)), And((c, a)))
+    assert parse("(a ⇔ b) ⊕ c") == Xor(Iff(a, b), c)
+    assert parse("x < 0 <-> y >= 0") == Iff(Compare.of("x", "<", 0), Compare.of("y", ">=", 0))
+    assert to_text(Iff(Iff(a, b), Xor(b, c))) == "(a ⇔ b) ⇔ (b ⊕ c)"
+    assert to_text(Iff(Implies(a, b), c), "ascii") == "a -> b <-> c"
+    with pytest.raises(ParseError, match="do not chain"):
+        parse("a xor b iff c")
+
+
+@pytest.mark.parametrize(
+    ("text", "interval"),
+    [
+        ("F[0.0, 4.0](x > 0)", Interval(0, 4)),
+        ("F[0.0:4.0](x > 0)", Interval(0, 4)),
+        ("F[1., 2e0](x > 0)", Interval(1, 2)),
+        ("F[2.0,inf](x > 0)", Interval(2, None)),
+    ],
+)
+def test_integral_float_bounds(text: str, interval: Interval) -> None:
+    assert parse(text) == Eventually(Compare.of("x", ">", 0), interval)
+
+
+def test_a_non_integral_bound_names_its_column() -> None:
+    with pytest.raises(ParseError, match=r"interval bound 4\.5 is not a whole number") as info:
+        parse("F[0.0, 4.5](x > 0)")
+    assert (info.value.line, info.value.column) == (1, 8)
+    with pytest.raises(ParseError, match="not a whole number"):
+        parse("F[0, 4.0000000000000001](x > 0)")  # exact: not rounded to 4
+
+
+@pytest.mark.parametrize("word", ["historically", "once", "since", "prev", "rise", "fall", "unless"])
+@pytest.mark.parametrize(
+    "shape", ["{w}(x > 0)", "{w}[0,2](x > 0)", "(a > 0) {w} (b > 0)", "G[0,3]({w} a)", "x > 0 ∧ {w} = 1"]
+)
+def test_unsupported_rtamt_keywords_say_so_wherever_they_appear(word: str, shape: str) -> None:
+    text = shape.format(w=word)
+    with pytest.raises(ParseError) as info:
+        parse(text)
+    err = info.value
+    assert err.message.startswith(f"`{word}` is not supported (")
+    assert err.column == text.index(word) + 1
+    caret_line = str(err).splitlines()[2]
+    assert caret_line.index("^") == str(err).splitlines()[1].index(word)
+
+
+def test_rtamt_letters_are_signals_unless_used_as_operators() -> None:
+    assert parse("H = 1 ∧ S > 0 ∧ O") == And((Compare.of("H", "==", 1), Compare.of("S", ">", 0), Prop("O")))
+    for text in ["O(x > 0)", "Y[0,1](x > 0)", "(a > 0) W (b > 0)", "a S b"]:
+        with pytest.raises(ParseError, match="is not supported"):
+            parse(text)
 
 
 def test_paper_block_world_example() -> None:
@@ -259,7 +343,7 @@ def test_round_trip_unicode_and_ascii(f) -> None:  # type: ignore[no-untyped-def
 
 
 @settings(max_examples=300, deadline=None)
-@given(formulas(names=("G", "F", "X", "U", "x"), arithmetic=True))
+@given(formulas(names=("G", "F", "X", "U", "x"), arithmetic=True, propositions=True, equivalences=True))
 def test_round_trip_with_operator_letters_as_signals(f) -> None:  # type: ignore[no-untyped-def]
     assert parse(to_text(f)) == f
     assert parse(to_text(f, "ascii")) == f
@@ -295,7 +379,7 @@ ERROR_CASES = [
     ("unclosed_paren", "G[1,2](U = 0"),
     ("missing_operand", "x <"),
     ("reversed_interval", "G[5,2](x > 0)"),
-    ("operator_without_operand", "x > 0 ∧ G"),
+    ("operator_without_operand", "x > 0 ∧ G[0,2]"),
     ("chained_comparison", "0 <= x <= 3"),
     ("bad_character", "x > 0 $ y"),
     ("empty", ""),
@@ -304,10 +388,24 @@ ERROR_CASES = [
     ("keyword_as_signal", "and = 3"),
     ("next_with_interval", "X[1,2](x > 0)"),
     ("unmatched_close", "x > 0)"),
-    ("bare_signal", "G[0,3](x)"),
+    ("term_without_comparison", "G[0,3](x + 1)"),
     ("second_line", "G[0,3](x > 0) ∧\n  F[1,2](y = )"),
     ("trailing_junk", "x > 0 y > 0"),
     ("huge_constant", "x < 1e999"),
+    ("product_of_signals", "abs(x1 - x2) * y > 1"),
+    ("division", "x / 2 > 1"),
+    ("past_time_historically", "historically(x > 0)"),
+    ("past_time_once", "G[0,4](once[0,2](x > 0))"),
+    ("past_time_since", "(a > 0) since (b > 0)"),
+    ("past_time_prev", "prev(x) > 0"),
+    ("past_time_rise", "F[0,3](rise(a))"),
+    ("past_time_fall", "fall(a) -> b"),
+    ("past_time_letter_h", "H[0,3](x > 0)"),
+    ("past_time_letter_s", "(a > 0) S (b > 0)"),
+    ("unless", "(a > 0) unless (b > 0)"),
+    ("sqrt", "sqrt(x * 2) >= 1"),
+    ("time_units", "G[0:5 s](x > 0)"),
+    ("iff_chain", "a ⇔ b ⇔ c"),
 ]
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -21,7 +23,8 @@ def rtamt_robustness(f: Formula, tr: dict[str, np.ndarray]) -> list[float]:
     spec.parse()
     data: dict[str, list[float]] = {k: [float(v) for v in vals] for k, vals in tr.items()}
     data["time"] = [float(t) for t in range(len(tr["x"]))]
-    return [float(v) for _, v in spec.evaluate(data)]
+    # RTAMT's ⇔/⊕ of two equal infinities is ∞ - ∞ = NaN; ours is 0 (see the semantics docs).
+    return [0.0 if math.isnan(v) else float(v) for _, v in spec.evaluate(data)]
 
 
 # RTAMT has no [a,∞) intervals and crashes on one-step traces, so those are left out here; the
@@ -62,6 +65,43 @@ def test_block_names_rtamt_reserves_are_renamed() -> None:
     theirs = [float(v) for _, v in spec.evaluate(data)]
     assert robustness_signal(f, trace)[0].tolist() == theirs
     assert "sig_F" in to_rtamt(f) and "sig_A" not in to_rtamt(f)
+
+
+def test_propositions_iff_and_xor_agree_with_rtamt() -> None:
+    from safenet_core.stl import parse
+
+    f = parse("G[0,4](a ⇒ F[0,2] b) ∧ (a U[1,3] b) ∧ ((x > 0) ⇔ (y ≤ 1)) ∨ (a ⊕ G[0,2](x - y > 0))")
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        tr = {
+            "a": rng.integers(0, 2, 10).astype(float),  # Boolean signals, 0/1
+            "b": rng.integers(0, 2, 10).astype(float),
+            "x": rng.integers(-3, 4, 10).astype(float),
+            "y": rng.integers(-3, 4, 10).astype(float),
+        }
+        assert robustness_signal(f, tr)[0].tolist() == rtamt_robustness(f, tr)
+
+
+def test_a_bare_signal_has_rtamts_robustness_for_a_variable_in_formula_position() -> None:
+    """to_rtamt writes `a > 0`; RTAMT's own reading of a bare `a` gives the same numbers."""
+    from safenet_core.stl import parse
+
+    tr = {"a": np.array([0.0, 1.0, 1.0, 0.0, 1.0]), "b": np.array([1.0, 0.0, 0.0, 1.0, 0.0])}
+    for ours, theirs in [
+        ("G a", "always(a)"),
+        ("a U b", "a until b"),
+        ("¬a ∨ X b", "(not a) or (next b)"),
+        ("a ⇔ b", "a iff b"),
+        ("a ⊕ b", "a xor b"),
+    ]:
+        spec = rtamt.StlDiscreteTimeOfflineSpecification()
+        for name in tr:
+            spec.declare_var(name, "float")
+        spec.spec = theirs
+        spec.parse()
+        data: dict[str, list[float]] = {k: v.tolist() for k, v in tr.items()}
+        data["time"] = [float(t) for t in range(5)]
+        assert robustness_signal(parse(ours), tr)[0].tolist() == [float(v) for _, v in spec.evaluate(data)]
 
 
 def test_collision_avoidance_of_two_robots_agrees_with_rtamt() -> None:

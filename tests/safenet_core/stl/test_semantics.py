@@ -31,7 +31,22 @@ from safenet_core.stl import (
     satisfaction_signal,
     satisfied,
 )
-from safenet_core.stl.formula import Abs, Add, BoolConst, CmpOp, Compare, Const, Mul, Neg, Sub, Term, Var
+from safenet_core.stl.formula import (
+    Abs,
+    Add,
+    BoolConst,
+    CmpOp,
+    Compare,
+    Const,
+    Iff,
+    Mul,
+    Neg,
+    Prop,
+    Sub,
+    Term,
+    Var,
+    Xor,
+)
 from safenet_core.stl.windows import naive_window_reduce, until_unbounded, window_reduce
 
 INF = math.inf
@@ -82,6 +97,37 @@ def test_terms_are_computed_in_the_written_order() -> None:
     # (x + 0.1) + 0.2 and x + (0.1 + 0.2) differ in floating point; each keeps its own order.
     left, right = rob("x + 0.1 + 0.2 > 0", x=[3.0]), rob("x + (0.1 + 0.2) > 0", x=[3.0])
     assert left == [(3.0 + 0.1) + 0.2] and right == [3.0 + (0.1 + 0.2)] and left != right
+
+
+def test_bare_signals_are_propositions_with_rtamts_robustness() -> None:
+    a, b = [0.0, 1.0, 1.0, 0.0], [1.0, 1.0, 0.0, 0.0]
+    assert rob("G a", a=a) == [0, 0, 0, 0]
+    assert sat("G[0,1] a", a=a) == [False, True, False, False]
+    assert rob("a U b", a=a, b=b) == [1, 1, 0, 0]
+    assert sat("F[0,2] a", a=a) == [True, True, True, False]
+    assert rob("¬a", a=[2.0, -3.0]) == [-2, 3]
+    # A proposition is `a > 0` in both semantics, also for a non-Boolean signal.
+    x = [-2.0, 0.0, 0.5, 3.0]
+    assert rob("x", x=x) == rob("x > 0", x=x) and sat("x", x=x) == sat("x > 0", x=x)
+
+
+def test_iff_and_xor() -> None:
+    x, y = [0.0, 2.0, -1.0, 3.0], [1.0, -2.0, 0.0, 5.0]
+    assert sat("x > 0 ⇔ y > 0", x=x, y=y) == [False, False, True, True]
+    assert sat("x > 0 ⊕ y > 0", x=x, y=y) == [True, True, False, False]
+    assert rob("x ⇔ y", x=x, y=y) == [-1, -4, -1, -2]  # RTAMT: -|ρ1 - ρ2|
+    assert rob("x ⊕ y", x=x, y=y) == [1, 4, 1, 2]  # RTAMT: |ρ1 - ρ2|
+    # Both sides +∞ (empty G windows at the end): RTAMT's -|∞ - ∞| is NaN, ours is 0.
+    assert rob("G[5,6] x ⇔ G[5,6] y", x=x, y=y) == [0, 0, 0, 0]
+    assert rob("G[5,6] x ⊕ F[5,6] y", x=x, y=y) == [INF] * 4
+
+
+def test_iff_robustness_can_disagree_with_the_verdict() -> None:
+    """RTAMT's ⇔ measures how far apart the sides are: both true, far apart, is negative."""
+    v = evaluate(parse("x > 0 ⇔ y > 0"), {"x": [1.0], "y": [3.0]})
+    assert v == Verdict(True, -2.0)
+    v = evaluate(parse("x > 0 ⊕ y > 0"), {"x": [1.0], "y": [3.0]})
+    assert v == Verdict(False, 2.0)
 
 
 def test_windows_are_cut_at_the_trace_end() -> None:
@@ -190,6 +236,12 @@ def _naive_rob(f: Formula, tr: dict[str, np.ndarray], t: int) -> float:
                 CmpOp.EQ: -abs(lv - rv),
                 CmpOp.NE: abs(lv - rv),
             }[op]
+        case Prop(name=name):
+            return float(tr[name][t])
+        case Iff(left=a, right=b) | Xor(left=a, right=b):
+            ra, rb = _naive_rob(a, tr, t), _naive_rob(b, tr, t)
+            gap = 0.0 if ra == rb else abs(ra - rb)  # ∞ and ∞ are as close as can be
+            return -gap if isinstance(f, Iff) else gap
         case Not(arg=g):
             return -_naive_rob(g, tr, t)
         case And(args=gs):
@@ -245,7 +297,7 @@ def test_always_eventually_duality(f: Formula, tr: dict[str, np.ndarray], op: st
 
 
 @settings(max_examples=300, deadline=None)
-@given(all_formulas(), traces())
+@given(all_formulas(equivalences=False), traces())
 def test_nonzero_robustness_agrees_with_the_verdict(f: Formula, tr: dict[str, np.ndarray]) -> None:
     r = robustness_signal(f, tr)
     s = satisfaction_signal(f, tr)
