@@ -9,7 +9,10 @@ What it measures, in one process on the same traces for every tool:
 2. **Block world** — an 8-block ordering specification with until/F/G/⇒ constraints; a trace is
    a random permutation, ``X(t)`` = position of block X (1-based) once placed by step t, else 0,
    for t = 0..8.
-3. **T growth** — ours only, the path specification with its windows scaled in proportion to T
+3. **Two robots** — arithmetic terms: two of those walks must stay apart in Manhattan distance
+   (``G[0,39](abs(x1 - x2) + abs(y1 - y2) ≥ 1)``), both on the map, and robot 1 reaches the goal
+   within steps 8..30. banquo is skipped here (its atoms are ``var op const`` in this translation).
+4. **T growth** — ours only, the path specification with its windows scaled in proportion to T
    (``G[0,T-1]``, ``F[T/5, 3T/4]``, ``G[0,T/5-1]``) at T = 40, 400, 4000 and equal N.
 
 Ours is timed as one batched ``robustness(formula, {signal: (N, T) array})`` call (best of a few
@@ -39,6 +42,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +58,7 @@ from safenet_core.stl import (
     Interval,
     Not,
     Until,
+    Var,
     robustness,
     satisfied,
     to_text,
@@ -129,6 +134,29 @@ def path_traces(rng: np.random.Generator, n: int, length: int) -> Traces:
         greedy[np.arange(n), axis] = np.sign(delta[np.arange(n), axis])
         pos[:, t] = pos[:, t - 1] + np.where(rng.random(n)[:, None] < 0.5, greedy, step)
     return {"x": pos[:, :, 0].astype(np.float64), "y": pos[:, :, 1].astype(np.float64)}
+
+
+def two_robot_spec(horizon: int = 40) -> Formula:
+    """Collision avoidance of two robots, ``abs(x1 - x2) + abs(y1 - y2) >= 1``, plus map and goal."""
+    x1, y1, x2, y2 = Var("x1"), Var("y1"), Var("x2"), Var("y2")
+    hi = MAP_SIZE - 1
+    apart = Compare.of(abs(x1 - x2) + abs(y1 - y2), ">=", 1)
+    on_map = [
+        Compare.of(v, op, bound) for v in ("x1", "y1", "x2", "y2") for op, bound in ((">=", 0), ("<=", hi))
+    ]
+    goal = And((_eq("x1", GOAL[0]), _eq("y1", GOAL[1])))
+    return And(
+        (
+            Always(And((apart, *on_map)), Interval(0, horizon - 1)),
+            Eventually(goal, Interval(8, 30)),
+        )
+    )
+
+
+def two_robot_traces(rng: np.random.Generator, n: int, length: int) -> Traces:
+    """Two independent goal-seeking walks (see :func:`path_traces`) as signals x1, y1, x2, y2."""
+    first, second = path_traces(rng, n, length), path_traces(rng, n, length)
+    return {"x1": first["x"], "y1": first["y"], "x2": second["x"], "y2": second["y"]}
 
 
 def block_spec() -> Formula:
@@ -289,7 +317,7 @@ def bench_growth(lengths: Sequence[int], n: int, repeats: int, seed: int) -> lis
         rng = np.random.default_rng(seed + length)
         traces = path_traces(rng, n, length)
         formula = path_spec(length)
-        seconds, _ = best_of(lambda f=formula, tr=traces: robustness(f, tr), repeats)
+        seconds, _ = best_of(partial(robustness, formula, traces), repeats)
         out.append(Growth(length, n, seconds))
         del traces
     return out
@@ -436,6 +464,7 @@ def run(args: argparse.Namespace) -> Report:
     workloads = [
         bench_workload("path planning", path_spec(), path_traces(rng, n, 40), peer_traces, repeats),
         bench_workload("block world", block_spec(), block_traces(rng, n), peer_traces, repeats),
+        bench_workload("two robots", two_robot_spec(), two_robot_traces(rng, n, 40), peer_traces, repeats),
     ]
     for w in workloads:
         _print_workload(w)

@@ -40,6 +40,8 @@ from typing import Any
 import numpy as np
 
 from safenet_core.stl import (
+    Abs,
+    Add,
     Always,
     And,
     BoolConst,
@@ -48,12 +50,19 @@ from safenet_core.stl import (
     Const,
     Eventually,
     Formula,
+    Iff,
     Implies,
+    Mul,
+    Neg,
     Next,
     Not,
     Or,
+    Prop,
+    Sub,
+    Term,
     Until,
     Var,
+    Xor,
     signals,
 )
 from safenet_core.stl.export import rtamt_name, to_rtamt
@@ -130,13 +139,32 @@ def argus_expr(formula: Formula) -> Any:
     """An Argus ``BoolExpr`` for ``formula`` (signals as ``VarFloat``)."""
     import argus
 
-    def term(t: Var | Const) -> Any:
-        return argus.VarFloat(t.name) if isinstance(t, Var) else argus.ConstFloat(t.value)
+    def term(t: Term) -> Any:
+        match t:
+            case Var(name=name):
+                return argus.VarFloat(name)
+            case Const(value=v):
+                return argus.ConstFloat(v)
+            case Neg(arg=a):
+                return -term(a)
+            case Abs(arg=a):
+                return abs(term(a))
+            case Add(left=a, right=b):
+                return term(a) + term(b)
+            case Sub(left=a, right=b):
+                return term(a) - term(b)
+            case Mul(left=a, right=b):
+                return term(a) * term(b)
+        raise TypeError(f"not a term: {t!r}")
 
     def go(f: Formula) -> Any:
         match f:
             case BoolConst(value=v):
                 return argus.ConstBool(v)
+            case Prop(name=name):
+                return argus.Cmp.greater_than(argus.VarFloat(name), argus.ConstFloat(0.0))
+            case Iff() | Xor():
+                raise Unsupported("Argus has no ⇔/⊕ with RTAMT's robustness")
             case Compare(op=op, left=a, right=b):
                 lhs, rhs = term(a), term(b)
                 match op:
@@ -175,6 +203,7 @@ def argus_expr(formula: Formula) -> Any:
 
 
 def _argus_prepare(formula: Formula, names: list[str]) -> Any:
+    # Unsupported is raised here, in prepare, so that the bench skips Argus with a note.
     return argus_expr(formula)
 
 
@@ -204,7 +233,9 @@ def _banquo_pred(var: str, sign: float, bound: float) -> str:
 
 def _banquo_atom(f: Compare) -> str:
     """``f`` as banquo linear predicates (robustness ``b - a·x`` of ``a·x <= b``)."""
-    a, b, op = f.left, f.right, f.op
+    a: Term = f.left
+    b: Term = f.right
+    op = f.op
     if isinstance(a, Const) and isinstance(b, Var):
         flipped = {CmpOp.LT: CmpOp.GT, CmpOp.LE: CmpOp.GE, CmpOp.GT: CmpOp.LT, CmpOp.GE: CmpOp.LE}
         a, b, op = b, a, flipped.get(op, op)
@@ -239,6 +270,10 @@ def banquo_text(formula: Formula) -> str:
             raise Unsupported("banquo's parser has no Boolean constants")
         case Compare():
             return _banquo_atom(formula)
+        case Prop(name=name):
+            return _banquo_pred(name, -1.0, 0.0)  # -a <= 0: robustness a, as ours
+        case Iff() | Xor():
+            raise Unsupported("banquo has no ⇔/⊕")
         case Not(arg=g):
             return f"(! {banquo_text(g)})"
         case And(args=gs):

@@ -1,4 +1,5 @@
-"""Smoke run of ``bench/bench_stl.py --quick``: it finishes, exits 0 and RTAMT agrees with us."""
+"""Smoke run of ``bench/bench_stl.py --quick``: it finishes, exits 0 and RTAMT agrees with us on
+every workload, the arithmetic-term one included."""
 
 from __future__ import annotations
 
@@ -38,14 +39,18 @@ def test_quick_run_exits_zero_and_rtamt_agrees_on_every_trace(
     assert bench.main(["--quick", "--json", str(out)]) == 0
 
     report = json.loads(out.read_text())
-    assert {w["name"] for w in report["workloads"]} == {"path planning", "block world"}
+    assert {w["name"] for w in report["workloads"]} == {"path planning", "block world", "two robots"}
     for workload in report["workloads"]:
         rows = {r["tool"]: r for r in workload["rows"]}
         rtamt = rows["RTAMT"]
         assert rtamt["traces"] > 0
         assert rtamt["agree"] == rtamt["traces"], workload["name"]
-        # banquo runs on exact rewrites (equality as two inequalities, until as (φ ∨ ψ) U ψ).
-        assert rows["banquo"]["agree"] == rows["banquo"]["traces"], workload["name"]
+        # banquo runs on exact rewrites (equality as two inequalities, until as (φ ∨ ψ) U ψ), and
+        # is skipped where the translation has no linear predicate for an atom (abs terms).
+        if workload["name"] == "two robots":
+            assert "banquo" not in rows
+        else:
+            assert rows["banquo"]["agree"] == rows["banquo"]["traces"], workload["name"]
         assert all(r["traces_per_s"] > 0 for r in workload["rows"])
     assert [g["length"] for g in report["growth"]] == [40, 400]
 
