@@ -73,16 +73,19 @@ from safenet_core.stl.formula import (
     Const,
     Eventually,
     Formula,
+    Iff,
     Implies,
     Mul,
     Neg,
     Next,
     Not,
     Or,
+    Prop,
     Sub,
     Term,
     Until,
     Var,
+    Xor,
 )
 
 __all__ = [
@@ -152,7 +155,7 @@ _MAX_PAIRS = 4096
 
 # --------------------------------------------------------------------------- compilation
 
-_CONST, _ATOM, _NOT, _AND, _OR, _IMPLIES, _ALWAYS, _EVENTUALLY, _NEXT, _UNTIL = range(10)
+_CONST, _ATOM, _NOT, _AND, _OR, _IMPLIES, _IFF, _XOR, _ALWAYS, _EVENTUALLY, _NEXT, _UNTIL = range(12)
 
 
 @dataclass(frozen=True, slots=True)
@@ -215,10 +218,14 @@ def _compile(formulas: tuple[Formula, ...]) -> _Program:
                     max(tail[c] for c in cs),
                     max(settle[c] for c in cs),
                 )
-            case Implies(left=a, right=b):
+            case Prop(name=name):  # a bare signal holds where it is > 0
+                sigs.add(name)
+                i = add(_Node(_ATOM, (), atom=Compare(CmpOp.GT, Var(name), Const(0))), 0, 1, 0)
+            case Implies(left=a, right=b) | Iff(left=a, right=b) | Xor(left=a, right=b):
                 cs = (emit(a), emit(b))
+                op = _IMPLIES if isinstance(f, Implies) else _IFF if isinstance(f, Iff) else _XOR
                 i = add(
-                    _Node(_IMPLIES, cs),
+                    _Node(op, cs),
                     max(reach[c] for c in cs),
                     max(tail[c] for c in cs),
                     max(settle[c] for c in cs),
@@ -705,6 +712,14 @@ def _run(program: _Program, sig: Mapping[str, _Signal], rows: _Rows) -> tuple[li
         elif op == _IMPLIES:
             a, b = args
             m, y = (full & ~may[a]) | must[b], (full & ~must[a]) | may[b]
+        elif op == _IFF:  # both or neither
+            ma, ya, mb, yb = must[args[0]], may[args[0]], must[args[1]], may[args[1]]
+            m = (ma & mb) | (full & ~ya & ~yb)
+            y = (ya & yb) | (full & ~ma & ~mb)
+        elif op == _XOR:  # exactly one
+            ma, ya, mb, yb = must[args[0]], may[args[0]], must[args[1]], may[args[1]]
+            m = (ma & ~yb) | (mb & ~ya)
+            y = (ya & full & ~mb) | (yb & full & ~ma)
         elif op in (_ALWAYS, _EVENTUALLY):
             c, lo, hi = args[0], node.lo, node.hi
             if lo > last:  # the window starts past the end of every trace

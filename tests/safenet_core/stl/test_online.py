@@ -72,7 +72,7 @@ def _completions(
 
 @settings(max_examples=600, deadline=None)
 @given(
-    formulas(max_leaves=8, arithmetic=True),
+    formulas(max_leaves=8, arithmetic=True, propositions=True, equivalences=True),
     traces(min_len=1, max_len=12),
     st.data(),
 )
@@ -113,7 +113,10 @@ def test_a_decided_prefix_agrees_with_every_completion(
 
 
 @settings(max_examples=300, deadline=None)
-@given(formulas(max_leaves=10, arithmetic=True), traces(min_len=1, max_len=14))
+@given(
+    formulas(max_leaves=10, arithmetic=True, propositions=True, equivalences=True),
+    traces(min_len=1, max_len=14),
+)
 def test_a_complete_trace_is_decided_as_the_semantics_decides_it(
     f: Formula, full: dict[str, np.ndarray]
 ) -> None:
@@ -217,6 +220,17 @@ def test_arithmetic_terms_are_bounded_by_interval_arithmetic() -> None:
     # 0·x on an unbounded x: ∞ is a possible value and 0·∞ is NaN, so it stays undecided.
     assert status("0 * x < 1", x=[]) == "open"
     assert status("0 * x < 1", x=[3]) == "satisfied"
+
+
+def test_bare_signals_and_equivalences() -> None:
+    assert status("G[0,2] x", x=[1, 2, 0.5]) == "satisfied"  # a bare signal holds where it is > 0
+    assert status("G[0,2] x", x=[1, 0]) == "violated"
+    assert status("x U y", x=[1, 1], y=[0, 3]) == "satisfied"
+    assert status("(x > 0) ⇔ (y > 0)", x=[1], y=[2]) == "satisfied"
+    assert status("(x > 0) ⇔ (y > 0)", x=[1], y=[]) == "open"
+    assert status("(x > 0) ⇔ (y > 0)", x=[1], bounds={"y": ValueRange(-5, 0)}) == "violated"
+    assert status("(x > 0) ⊕ (y > 0)", x=[0], bounds={"y": ValueRange(1, 5)}) == "satisfied"
+    assert status("F[0,3](x > 0) ⊕ G[0,3](y > 0)", x=[0, 5], y=[0]) == "satisfied"
 
 
 def test_documented_incompleteness_stays_open() -> None:
