@@ -93,6 +93,8 @@ Paths = tuple[tuple[Cell, ...], ...]
 """A plan: one path per robot (robot 1 first), each its cells step 0 first."""
 
 MAX_ROBOTS = 8
+# Draws before generate gives up (the levels redraw about 1 timed draw in 1,000).
+_MAX_DRAWS = 10_000
 _FileCell = tuple[JsonInt, JsonInt]
 
 
@@ -418,7 +420,7 @@ def generate(
     rng: np.random.Generator,
     *,
     level: str = "train",
-    spec: LevelSpec | None = None,
+    ranges: LevelSpec | None = None,
 ) -> MultiRobotEnv:
     """Draw an environment the planner solves.
 
@@ -432,35 +434,36 @@ def generate(
     Args:
         rng: The random generator.
         level: One of :data:`LEVELS`; stored on the environment.
-        spec: Ranges to draw from instead of the level's (the level name is still stored).
+        ranges: Ranges to draw from instead of the level's (the level name is still stored).
 
     Raises:
-        ConfigError: The level is unknown, or the ranges are empty or do not fit on the map.
+        ConfigError: The level is unknown, the ranges are empty or do not fit on the map, or
+            10,000 draws in a row had no plan.
     """
     from safenet_core.planners.multirobot import plan as solve
 
-    if spec is None:
+    if ranges is None:
         if level not in LEVELS:
             raise ConfigError(f"multi-robot planning has the levels {', '.join(LEVELS)}, not {level!r}")
-        spec = LEVELS[level]
+        ranges = LEVELS[level]
     for name, (lo, hi), least in (
-        ("robots", spec.robots, 2),
-        ("size", spec.size, 2),
-        ("obstacles", spec.obstacles, 0),
+        ("robots", ranges.robots, 2),
+        ("size", ranges.size, 2),
+        ("obstacles", ranges.obstacles, 0),
     ):
         if lo < least or lo > hi:
             raise ConfigError(f"`{name}` must be a range lo..hi with {least} <= lo <= hi, got {lo}..{hi}")
-    if spec.robots[1] > MAX_ROBOTS:
-        raise ConfigError(f"`robots` may be at most {MAX_ROBOTS}, got {spec.robots[1]}")
-    if spec.obstacles[1] + 2 * spec.robots[1] > spec.size[0] ** 2:
+    if ranges.robots[1] > MAX_ROBOTS:
+        raise ConfigError(f"`robots` may be at most {MAX_ROBOTS}, got {ranges.robots[1]}")
+    if ranges.obstacles[1] + 2 * ranges.robots[1] > ranges.size[0] ** 2:
         raise ConfigError(
-            f"{spec.robots[1]} robots and {spec.obstacles[1]} obstacles do not fit on a "
-            f"{spec.size[0]}×{spec.size[0]} map"
+            f"{ranges.robots[1]} robots and {ranges.obstacles[1]} obstacles do not fit on a "
+            f"{ranges.size[0]}×{ranges.size[0]} map"
         )
-    while True:
-        n = int(rng.integers(spec.robots[0], spec.robots[1] + 1))
-        side = int(rng.integers(spec.size[0], spec.size[1] + 1))
-        k = int(rng.integers(spec.obstacles[0], spec.obstacles[1] + 1))
+    for _ in range(_MAX_DRAWS):
+        n = int(rng.integers(ranges.robots[0], ranges.robots[1] + 1))
+        side = int(rng.integers(ranges.size[0], ranges.size[1] + 1))
+        k = int(rng.integers(ranges.obstacles[0], ranges.obstacles[1] + 1))
         flat = rng.choice(side * side, size=k + 2 * n, replace=False)
         cells = [(int(c) % side, int(c) // side) for c in flat]
         starts, goals, obs = cells[:n], cells[n : 2 * n], tuple(sorted(cells[2 * n :]))
@@ -484,3 +487,4 @@ def generate(
         env = MultiRobotEnv(width=side, height=side, obstacles=obs, robots=robots, t_g=t_g, level=level)
         if solve(env) is not None:
             return env
+    raise ConfigError(f"no draw of {_MAX_DRAWS:,} had a plan; the ranges leave the robots too little room")

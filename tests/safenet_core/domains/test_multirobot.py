@@ -306,8 +306,18 @@ def test_generate_refuses_bad_levels_and_ranges() -> None:
     with pytest.raises(ConfigError, match="levels train, small, medium, large, not 'huge'"):
         generate(rng, level="huge")
     with pytest.raises(ConfigError, match="`robots`"):
-        generate(rng, spec=LevelSpec((1, 2), (7, 9), (0, 2)))
+        generate(rng, ranges=LevelSpec((1, 2), (7, 9), (0, 2)))
     with pytest.raises(ConfigError, match="`size`"):
-        generate(rng, spec=LevelSpec((2, 2), (9, 7), (0, 2)))
+        generate(rng, ranges=LevelSpec((2, 2), (9, 7), (0, 2)))
     with pytest.raises(ConfigError, match="do not fit"):
-        generate(rng, spec=LevelSpec((4, 4), (2, 2), (0, 0)))
+        generate(rng, ranges=LevelSpec((4, 4), (2, 2), (0, 0)))
+
+
+def test_generate_gives_up_when_no_draw_has_a_plan(monkeypatch: pytest.MonkeyPatch) -> None:
+    import safenet_core.domains.multirobot as domain
+    import safenet_core.planners.multirobot as planner
+
+    monkeypatch.setattr(planner, "plan", lambda env: None)
+    monkeypatch.setattr(domain, "_MAX_DRAWS", 5)
+    with pytest.raises(ConfigError, match="no draw of 5 had a plan"):
+        generate(np.random.default_rng(0), level="small")
