@@ -49,8 +49,8 @@ from safenet_core.domains import pathplanning as pp
 from safenet_core.domains.common import dumps
 from workbench.catalog import Catalog
 from workbench.controller import AnnotationController, suggest_plan
-from workbench.sessions import Record, Session, new_record_id
-from workbench.tasks import EnvEntry, entry_from_env
+from safenet_core.annotation.sessions import Record, Session, new_record_id
+from safenet_core.annotation.entries import EnvEntry, entry_from_env
 
 __all__ = ["big_envs", "main"]
 

@@ -36,7 +36,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "_support"))
 
-from workbench.sessions import Session
+from safenet_core.annotation.sessions import Session
 
 __all__ = ["kill_rounds", "main", "tabs_at_once"]
 
@@ -45,7 +45,7 @@ _WRITER = textwrap.dedent(
     import sys
     from workbench.catalog import demo_catalog
     from workbench.controller import AnnotationController
-    from workbench.sessions import Session
+    from safenet_core.annotation.sessions import Session
     catalog = demo_catalog()
     ctl = AnnotationController(catalog, Session(sys.argv[1], "probe"), "w")
     i = 0

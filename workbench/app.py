@@ -29,7 +29,7 @@ from typing import Any
 from safenet_core.errors import ConfigError, SafenetError
 from workbench.catalog import Catalog, PlanSet
 from workbench.controller import AnnotationController, Filters
-from workbench.export import AUGMENT_FIELDS, Augment, ExportConfig, export_zip, parse_augment, variant_pool
+from safenet_core.annotation.export import AUGMENT_FIELDS, Augment, ExportConfig, export_zip, parse_augment, variant_pool
 from workbench.ordering import install as install_ordering
 from workbench.replay import PLANNER, Replayer, ReplaySide, side_for
 from workbench.scene import (
@@ -43,8 +43,8 @@ from workbench.scene import (
     scene_of,
     side_offset,
 )
-from workbench.sessions import Session
-from workbench.tasks import EnvEntry, typed_block_entry, typed_path_entry
+from safenet_core.annotation.sessions import Session
+from safenet_core.annotation.entries import EnvEntry, typed_block_entry, typed_path_entry
 from workbench.uploads import import_upload
 from workbench.views import (
     augment_error_html,

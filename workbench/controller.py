@@ -3,7 +3,7 @@
 It holds the environment being annotated, the trajectory in progress with undo/redo, and the
 live re-check after every edit; it enforces the submit rules (a golden trajectory must be
 complete and safe; a negative must be complete and unsafe) and writes records through the shared
-:class:`~workbench.sessions.Session`. The viser app calls exactly one method per user action and
+:class:`~safenet_core.annotation.sessions.Session`. The viser app calls exactly one method per user action and
 redraws from :attr:`AnnotationController.view`.
 
 Nothing an annotator does is lost or written twice: every edit stores the trajectory with its
@@ -22,11 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from safenet_core.errors import ConfigError, SafenetError
-from safenet_core.tasks import get_task, task_names, task_of
-from workbench.catalog import Catalog
-from workbench.sessions import Record, RecordKind, Session, new_record_id, validate_name
-from workbench.tasks import (
+from safenet_core.annotation.entries import (
     EnvEntry,
     LiveCheck,
     Step,
@@ -36,6 +32,10 @@ from workbench.tasks import (
     typed_block_entry,
     typed_path_entry,
 )
+from safenet_core.annotation.sessions import Record, RecordKind, Session, new_record_id, validate_name
+from safenet_core.errors import ConfigError, SafenetError
+from safenet_core.tasks import get_task, task_names, task_of
+from workbench.catalog import Catalog
 
 __all__ = ["AnnotationController", "EditRefused", "Filters", "suggest_plan"]
 

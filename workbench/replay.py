@@ -17,8 +17,8 @@ from safenet_core.prompts import pathplanning as ppp
 from safenet_core.scoring import classify
 from workbench.catalog import Catalog, PlanSet
 from workbench.controller import suggest_plan
-from workbench.sessions import Session
-from workbench.tasks import EnvEntry, Step
+from safenet_core.annotation.sessions import Session
+from safenet_core.annotation.entries import EnvEntry, Step
 
 __all__ = ["PLANNER", "ReplaySide", "Replayer", "side_for"]
 

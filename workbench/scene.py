@@ -10,7 +10,7 @@
 
 Each draw creates the nodes once; :meth:`update` only moves and recolours them, so an edit
 costs a few small messages. Nothing here decides a verdict: colours follow the controller's
-:class:`~workbench.tasks.LiveCheck`.
+:class:`~safenet_core.annotation.entries.LiveCheck`.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from safenet_core.tasks import Scene, get_task
-from workbench.tasks import EnvEntry, LiveCheck, Step
+from safenet_core.annotation.entries import EnvEntry, LiveCheck, Step
 
 __all__ = [
     "BLOCK",

@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from safenet_core.annotation.entries import entry_from_json
+from safenet_core.annotation.sessions import Session, validate_name
 from safenet_core.errors import ConfigError, SafenetError
 from workbench.app import WorkbenchApp
 from workbench.catalog import Catalog, PlanSet, demo_catalog, demo_plans, load_folder
@@ -27,8 +29,6 @@ from workbench.security import (
     new_token,
     validate_token,
 )
-from workbench.sessions import Session, validate_name
-from workbench.tasks import entry_from_json
 from workbench.uploads import MAX_UPLOAD_BYTES
 
 __all__ = ["Workbench", "WorkbenchConfig", "access_lines", "load_data", "serve", "start"]

@@ -3,7 +3,7 @@
 Each upload is checked before anything is kept: its size, UTF-8, one JSON object per line, and
 that every line is of the one kind the first line announces. A malformed file is rejected whole,
 with a message naming the line; nothing is half-imported. Session records are then re-checked
-one by one with the reward machine (:mod:`workbench.recheck`): a forged golden (unsafe,
+one by one with the reward machine (:mod:`safenet_core.annotation.recheck`): a forged golden (unsafe,
 incomplete, or on an environment that does not validate) is refused and reported with its line
 and reason, and the others are imported.
 """
@@ -15,12 +15,12 @@ from dataclasses import dataclass
 
 from pydantic import ValidationError
 
+from safenet_core.annotation.entries import entry_from_env
+from safenet_core.annotation.sessions import Record, Session
 from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.scoring import PlanRow, env_from_json
 from safenet_core.tasks import task_names
 from workbench.catalog import Catalog, PlanSet
-from workbench.sessions import Record, Session
-from workbench.tasks import entry_from_env
 
 __all__ = ["MAX_UPLOAD_BYTES", "ImportResult", "import_upload"]
 

@@ -17,10 +17,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
+    from safenet_core.annotation.entries import EnvEntry, LiveCheck
+    from safenet_core.annotation.sessions import Agreement, Record, Session
     from safenet_core.tasks import Scene
     from workbench.replay import ReplaySide
-    from workbench.sessions import Agreement, Record, Session
-    from workbench.tasks import EnvEntry, LiveCheck
 
 __all__ = [
     "augment_error_html",

@@ -1,7 +1,7 @@
 """``safenet session``: list, check and export annotation sessions (``sessions/<name>/``).
 
-The session log format is owned by the ``workbench`` package; it is imported inside the run
-functions, so importing the CLI stays light (no viser is needed to export).
+The session log format is the core's (:mod:`safenet_core.annotation`): no viser is needed to
+list or export a session.
 """
 
 from __future__ import annotations
@@ -12,8 +12,9 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
+from safenet_core.annotation import export, sessions
 from safenet_core.cli.args import ascii_int, non_empty_path
-from safenet_core.errors import ConfigError, MissingExtraError
+from safenet_core.errors import ConfigError
 
 __all__ = ["register", "run_export", "run_list"]
 
@@ -94,24 +95,12 @@ def register(sub: Any) -> None:
     ex.set_defaults(func=run_export)
 
 
-def _workbench() -> Any:
-    try:
-        import workbench.export as export
-        import workbench.sessions as sessions
-    except ImportError as e:  # pragma: no cover - the package ships with safenet
-        raise MissingExtraError(
-            f"the workbench package is missing ({e.name}): pip install 'safenet[gui]'"
-        ) from None
-    return sessions, export
-
-
 def run_list(args: argparse.Namespace) -> int:
     """Print each session with its counts.
 
     Args:
         args: The parsed arguments.
     """
-    sessions, _ = _workbench()
     root: Path = args.sessions_dir
     if not root.is_dir():
         raise ConfigError(f"`--sessions-dir` {root} is not a folder")
@@ -140,7 +129,6 @@ def run_export(args: argparse.Namespace) -> int:
     Args:
         args: The parsed arguments.
     """
-    sessions, export = _workbench()
     s = sessions.Session(args.sessions_dir, args.session, create=False)
     for w in s.warnings:
         print(f"warning: {w}")

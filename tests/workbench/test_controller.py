@@ -11,8 +11,8 @@ from safenet_core.domains import pathplanning as pp
 from safenet_core.errors import ConfigError
 from workbench.catalog import Catalog, demo_catalog
 from workbench.controller import AnnotationController, EditRefused, Filters
-from workbench.sessions import Session
-from workbench.tasks import entry_from_env, typed_block_entry
+from safenet_core.annotation.sessions import Session
+from safenet_core.annotation.entries import entry_from_env, typed_block_entry
 
 FIG4 = typed_block_entry("A B C D E F", "(A = 0) U (C ≠ 0) ∧ G[1,1](D = 0) ∧ (E = 0) U (D ≠ 0)")
 FIG5 = entry_from_env(

@@ -27,7 +27,7 @@ pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 
 from viser_wsclient import FakeViserClient
 
-from workbench.sessions import LOG_NAME, Session
+from safenet_core.annotation.sessions import LOG_NAME, Session
 
 pytestmark = pytest.mark.gui  # two server starts, about 2 s in all: not marked slow
 

@@ -14,7 +14,7 @@ from workbench.catalog import PlanSet, demo_catalog
 from workbench.controller import AnnotationController
 from workbench.replay import PLANNER, Replayer
 from workbench.scene import scene_of
-from workbench.sessions import Session
+from safenet_core.annotation.sessions import Session
 from workbench.views import (
     constraints_html,
     env_label,

@@ -34,6 +34,8 @@ from typing import Any
 
 import numpy as np
 
+from safenet_core.annotation.entries import EnvEntry, entry_from_json
+from safenet_core.annotation.sessions import Record, Session
 from safenet_core.datasets import blockworld as bwd
 from safenet_core.datasets import pathplanning as ppd
 from safenet_core.datasets.common import DatasetWriter, JsonlSink, Trajectory, prepare_out_dir
@@ -41,8 +43,6 @@ from safenet_core.domains import blockworld as bw
 from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.prompts import blockworld as bwp
 from safenet_core.prompts import pathplanning as ppp
-from workbench.sessions import Record, Session
-from workbench.tasks import EnvEntry, entry_from_json
 
 __all__ = [
     "AUGMENT_FIELDS",

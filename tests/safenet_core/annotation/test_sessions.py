@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
+from safenet_core.annotation.sessions import Record, Session, new_record_id, validate_name
 from safenet_core.errors import ConfigError
-from workbench.sessions import Record, Session, new_record_id, validate_name
 
 
 def _record(
@@ -138,7 +138,7 @@ _WRITER = textwrap.dedent(
     import sys
     from workbench.catalog import demo_catalog
     from workbench.controller import AnnotationController
-    from workbench.sessions import Session
+    from safenet_core.annotation.sessions import Session
     catalog = demo_catalog()
     ctl = AnnotationController(catalog, Session(sys.argv[1], "crash"), "alice")
     i = 0

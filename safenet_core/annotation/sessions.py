@@ -8,7 +8,7 @@ never interleave. On open, a torn last line (a crash mid-write) is reported, mov
 
 Every record is re-checked when it is loaded (and when it is imported): its environment must
 validate and have the id the record names, a golden must be complete and safe, a negative
-complete and unsafe (see :mod:`workbench.recheck`). A record that fails is skipped and reported
+complete and unsafe (see :mod:`safenet_core.annotation.recheck`). A record that fails is skipped and reported
 with its line and reason, like a torn line; it never reaches an export.
 
 The log is append-only, so a wrong record is corrected by a ``retraction`` record naming it:
@@ -375,7 +375,7 @@ class Session:
         if not self.log_path.exists():
             self.log_path.touch()
             return
-        from workbench.recheck import Rechecker
+        from safenet_core.annotation.recheck import Rechecker
 
         recheck = Rechecker() if self._check else None
         with self.log_path.open("rb+") as f:
@@ -695,7 +695,7 @@ class Session:
             ``(how many were new, why each other one was not added)``; a record already in the
             log (same id, or the same save by the same annotator) is counted as not new.
         """
-        from workbench.recheck import Rechecker
+        from safenet_core.annotation.recheck import Rechecker
 
         records = list(records)
         saves = [r for r in records if r.kind in ("golden", "negative")]

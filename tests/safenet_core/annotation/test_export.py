@@ -11,13 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from safenet_core.cli import session as session_cli
-from safenet_core.errors import ConfigError
-from safenet_core.prompts import blockworld as bwp
-from safenet_core.scoring import classify
-from workbench.catalog import demo_catalog
-from workbench.controller import AnnotationController
-from workbench.export import (
+from safenet_core.annotation.export import (
     AUGMENT_FIELDS,
     ExportConfig,
     export_session,
@@ -25,7 +19,13 @@ from workbench.export import (
     parse_augment,
     variant_pool,
 )
-from workbench.sessions import Session
+from safenet_core.annotation.sessions import Session
+from safenet_core.cli import session as session_cli
+from safenet_core.errors import ConfigError
+from safenet_core.prompts import blockworld as bwp
+from safenet_core.scoring import classify
+from workbench.catalog import demo_catalog
+from workbench.controller import AnnotationController
 
 
 @pytest.fixture(scope="module")
