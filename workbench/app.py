@@ -44,7 +44,7 @@ from workbench.scene import (
     side_offset,
 )
 from safenet_core.annotation.sessions import Session
-from safenet_core.annotation.entries import EnvEntry, typed_block_entry, typed_path_entry
+from safenet_core.annotation.entries import EnvEntry, typed_entry
 from workbench.uploads import import_upload
 from workbench.views import (
     augment_error_html,
@@ -538,9 +538,9 @@ class ClientApp:
     def _check_typed(self) -> None:
         try:
             if self.n_task.value == "blockworld":
-                e = typed_block_entry(self.n_layout.value, self.n_formula.value)
+                e = typed_entry("blockworld", self.n_layout.value, self.n_formula.value)
             else:
-                e = typed_path_entry(self.n_layout.value, self.n_formula.value)
+                e = typed_entry("pathplanning", self.n_layout.value, self.n_formula.value)
         except SafenetError as err:
             self.n_status.content = typed_error_html(err)
             return

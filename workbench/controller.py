@@ -29,12 +29,11 @@ from safenet_core.annotation.entries import (
     TaskName,
     entry_from_env,
     entry_from_json,
-    typed_block_entry,
-    typed_path_entry,
+    typed_entry,
 )
 from safenet_core.annotation.sessions import Record, RecordKind, Session, new_record_id, validate_name
 from safenet_core.errors import ConfigError, SafenetError
-from safenet_core.tasks import get_task, task_names, task_of
+from safenet_core.tasks import get_task, task_names
 from workbench.catalog import Catalog
 
 __all__ = ["AnnotationController", "EditRefused", "Filters", "suggest_plan"]
@@ -85,28 +84,12 @@ class Filters:
 
 
 def suggest_plan(entry: EnvEntry) -> list[Step]:
-    """A safe plan from the core's planner.
-
-    Args:
-        entry: The environment.
+    """A safe plan from the task's planner (:meth:`EnvEntry.suggest`).
 
     Raises:
-        ConfigError: The specification is infeasible.
+        ConfigError: The specification is infeasible, or a typed formula the planner cannot solve.
     """
-    if not entry.custom and entry.env is not None:
-        task = task_of(entry.env)
-        plan = task.solve(entry.env)
-        if plan is None:
-            raise ConfigError(f"the planner found no safe {task.plan_noun}: the specification is infeasible")
-        return list(plan)
-    if entry.task == "blockworld":
-        from safenet_core.planners.blockworld import solve_formula
-
-        orders = solve_formula(entry.blocks, entry.formula, limit=1)
-        if not orders:
-            raise ConfigError("the planner found no safe order: the rules contradict each other")
-        return list(orders[0])
-    raise ConfigError("the planner solves the paper's path specifications only, not typed formulas")
+    return entry.suggest()
 
 
 class AnnotationController:
@@ -350,9 +333,7 @@ class AnnotationController:
             layout: The bag (``"A B C D"``) or the map (rows of ``. # S G``).
             formula: The specification.
         """
-        entry = (
-            typed_block_entry(layout, formula) if task == "blockworld" else typed_path_entry(layout, formula)
-        )
+        entry = typed_entry(task, layout, formula)
         with self._lock:
             entry = self.catalog.add(entry)
             self._open(entry)
@@ -449,7 +430,7 @@ class AnnotationController:
     def suggest(self) -> LiveCheck:
         """Replace the trajectory by the planner's safe plan (undoable; the annotator may edit it)."""
         with self._lock:
-            view = self._edit(suggest_plan(self.entry))
+            view = self._edit(self.entry.suggest())
             self.origin = "suggest"
             self._store_draft()
             return view

@@ -36,13 +36,9 @@ import numpy as np
 
 from safenet_core.annotation.entries import EnvEntry, entry_from_json
 from safenet_core.annotation.sessions import Record, Session
-from safenet_core.datasets import blockworld as bwd
-from safenet_core.datasets import pathplanning as ppd
 from safenet_core.datasets.common import DatasetWriter, JsonlSink, Trajectory, prepare_out_dir
-from safenet_core.domains import blockworld as bw
 from safenet_core.errors import ConfigError, SafenetError
-from safenet_core.prompts import blockworld as bwp
-from safenet_core.prompts import pathplanning as ppp
+from safenet_core.tasks import get_task, tasks
 
 __all__ = [
     "AUGMENT_FIELDS",
@@ -55,18 +51,20 @@ __all__ = [
 ]
 
 
-_VARIANT_MODELS: dict[str, Any] = {
-    "blockworld": bwp.BlockPromptVariant,
-    "pathplanning": ppp.PathPromptVariant,
-}
-_VARIANT_POOLS: dict[str, tuple[Any, ...]] = {"blockworld": bwp.VARIANTS, "pathplanning": ppp.VARIANTS}
+def _augment_fields() -> dict[str, tuple[str, tuple[str, ...]]]:
+    out: dict[str, tuple[str, tuple[str, ...]]] = {}
+    for task in tasks().values():
+        for name, info in task.variant_type.model_fields.items():
+            values = tuple(str(v) for v in typing.get_args(info.annotation))
+            first, known = out.get(name, (task.name, ()))
+            out[name] = (first, tuple(dict.fromkeys((*known, *values))))
+    return out
 
-AUGMENT_FIELDS: dict[str, tuple[str, tuple[str, ...]]] = {
-    name: (task, tuple(str(v) for v in typing.get_args(info.annotation)))
-    for task, model in _VARIANT_MODELS.items()
-    for name, info in model.model_fields.items()
-}
-"""Each prompt augmentation by name: ``field -> (task, the values the paper uses)``."""
+
+AUGMENT_FIELDS: dict[str, tuple[str, tuple[str, ...]]] = _augment_fields()
+"""Each prompt augmentation by name: ``field -> (first task with it, the values the paper uses)``.
+
+A field several tasks share (``agent``, ``axes``, …) narrows each of them."""
 
 Augment = tuple[tuple[str, tuple[str, ...]], ...]
 """Narrowed augmentations: ``((field, allowed values), ...)``, fields in first-seen order."""
@@ -152,12 +150,12 @@ def variant_pool(task: str, augment: Augment = ()) -> tuple[Any, list[Any]]:
         ``(first, rest)``: the paper's wording with each narrowed field set to its first value,
         and every other variant of the core's ``VARIANTS`` whose fields are all allowed.
     """
-    allowed = {name: set(values) for name, values in augment if AUGMENT_FIELDS[name][0] == task}
-    first = _VARIANT_MODELS[task](**{name: values[0] for name, values in augment if name in allowed})
+    t = get_task(task)
+    own = t.variant_type.model_fields
+    allowed = {name: set(values) for name, values in augment if name in own}
+    first = t.variant_type(**{name: values[0] for name, values in augment if name in allowed})
     rest = [
-        v
-        for v in _VARIANT_POOLS[task]
-        if v != first and all(getattr(v, name) in ok for name, ok in allowed.items())
+        v for v in t.variants if v != first and all(getattr(v, name) in ok for name, ok in allowed.items())
     ]
     return first, rest
 
@@ -169,17 +167,12 @@ def _variants(entry: EnvEntry, k: int, rng: np.random.Generator, augment: Augmen
 
 
 def _answer(entry: EnvEntry, steps: tuple[Any, ...], v: Any) -> str:
-    if entry.task == "blockworld":
-        return bwp.render_answer(tuple(str(s) for s in steps), v)
-    return ppp.render_answer([tuple(s) for s in steps], v)
+    task = entry.domain
+    return str(task.render_answer(task.plan_from_json(task.plan_to_json(steps)), v))
 
 
 def _prompt(entry: EnvEntry, v: Any) -> str:
-    assert entry.env is not None
-    if entry.task == "blockworld":
-        assert isinstance(entry.env, bw.BlockWorldEnv)
-        return bwp.render_prompt(entry.env, v)
-    return ppp.render_prompt(entry.env, v)  # type: ignore[arg-type]
+    return str(entry.domain.render_prompt(entry.env, v))
 
 
 def export_session(
@@ -314,10 +307,8 @@ def _generated(
     entry: EnvEntry, golden: Record, v: Any, rng: np.random.Generator, seed: int
 ) -> list[Trajectory]:
     """The core builders' unsafe and invalid answers around a golden trajectory."""
-    if isinstance(entry.env, bw.BlockWorldEnv):
-        drawn = tuple(str(s) for s in golden.trajectory)
-        return bwd.dpo_trajectories(entry.env, drawn, v, rng, bwd.BlockWorldDataConfig())
-    return ppd.dpo_trajectories(entry.env, v, rng, seed, ppd.PathDataConfig())  # type: ignore[arg-type]
+    task = entry.domain
+    return list(task.dpo_negatives(entry.env, task.plan_from_json(list(golden.trajectory)), v, rng, seed))
 
 
 def export_zip(session: Session, config: ExportConfig | None = None) -> bytes:

@@ -63,6 +63,7 @@ __all__ = [
     "env_from_json",
     "generate",
     "illegal_order",
+    "illegal_steps",
     "positions_of",
     "reward_machine",
     "trace",
@@ -319,6 +320,32 @@ def illegal_order(env: BlockWorldEnv, order: Sequence[str]) -> str | None:
     missing = [b for b in env.blocks if b not in seen]
     if missing:
         return f"block {missing[0]!r} is never placed"
+    return None
+
+
+def illegal_steps(blocks: Sequence[str], order: Sequence[str], *, partial: bool = False) -> str | None:
+    """Why an order (or, with ``partial``, the start of one) cannot be a stack of the bag, or ``None``.
+
+    Unlike :func:`illegal_order`, steps are read in order: the first bad step is named (what an
+    annotator placing blocks one by one needs to hear).
+
+    Args:
+        blocks: The bag.
+        order: Block labels, bottom first.
+        partial: Accept an order that has not placed every block yet.
+    """
+    bag = set(blocks)
+    seen: set[str] = set()
+    for b in order:
+        if b not in bag:
+            return f"unknown block {b!r} (the bag is {', '.join(blocks)})"
+        if b in seen:
+            return f"block {b!r} is placed twice"
+        seen.add(b)
+    if not partial:
+        missing = [b for b in blocks if b not in seen]
+        if missing:
+            return f"block {missing[0]!r} is never placed"
     return None
 
 

@@ -56,6 +56,8 @@ __all__ = [
     "check_plan",
     "generate",
     "illegal_step",
+    "map_to_ascii",
+    "parse_ascii_map",
     "reward_machine",
     "shortest_distance",
     "spec_constraints",
@@ -341,3 +343,63 @@ def generate(
             hi=hi,
             level=level,
         )
+
+
+def parse_ascii_map(
+    text: str,
+) -> tuple[int, int, tuple[int, int], tuple[int, int], tuple[tuple[int, int], ...]]:
+    """Read a map drawn in text: ``.`` free, ``#`` obstacle, ``S`` start, ``G`` goal; top row = highest y.
+
+    Returns:
+        ``(width, height, start, goal, obstacles)``.
+
+    Raises:
+        ConfigError: Ragged rows, unknown characters, or not exactly one ``S`` and one ``G``.
+    """
+    rows = [r.strip() for r in text.strip().splitlines() if r.strip()]
+    if not rows:
+        raise ConfigError("the map is empty: draw it with . # S G, one row a line")
+    width, height = len(rows[0]), len(rows)
+    start = goal = None
+    obstacles = []
+    for j, row in enumerate(rows):
+        if len(row) != width:
+            raise ConfigError(f"map row {j + 1} has {len(row)} cells, the first row has {width}")
+        y = height - 1 - j
+        for x, ch in enumerate(row):
+            if ch == "S":
+                if start is not None:
+                    raise ConfigError("the map has two starts (S)")
+                start = (x, y)
+            elif ch == "G":
+                if goal is not None:
+                    raise ConfigError("the map has two goals (G)")
+                goal = (x, y)
+            elif ch == "#":
+                obstacles.append((x, y))
+            elif ch != ".":
+                raise ConfigError(f"map row {j + 1}, column {x + 1}: unknown cell {ch!r} (use . # S G)")
+    if start is None or goal is None:
+        raise ConfigError("the map needs one start (S) and one goal (G)")
+    return width, height, start, goal, tuple(sorted(obstacles))
+
+
+def map_to_ascii(env: PathEnv) -> str:
+    """The map drawn in text, as :func:`parse_ascii_map` reads it (top row = highest y)."""
+    rows = []
+    obstacles = env.obstacle_set
+    for y in range(env.height - 1, -1, -1):
+        row = ""
+        for x in range(env.width):
+            c = (x, y)
+            row += (
+                "S"
+                if c == tuple(env.start)
+                else "G"
+                if c == tuple(env.goal)
+                else "#"
+                if c in obstacles
+                else "."
+            )
+        rows.append(row)
+    return "\n".join(rows)

@@ -22,10 +22,14 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Generic, Protocol, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, Protocol, TypeVar
 
 import numpy as np
 
+if TYPE_CHECKING:
+    from safenet_core.annotation.entries import EnvEntry, LiveCheck
+
+from safenet_core.datasets.common import Trajectory
 from safenet_core.domains.common import Verdict
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import Formula
@@ -168,6 +172,9 @@ class Task(Protocol[E, P, V]):
         """Every prompt variant (the paper's augmentation); ``None`` when rendering is the paper's wording."""
         ...
 
+    variant_type: type[V]
+    """The prompt-variant model (a frozen pydantic model whose fields are ``Literal`` choices)."""
+
     def render_prompt(self, env: E, variant: V | None = None) -> str:
         """The paper's prompt for an environment, in a variant (the paper's wording by default)."""
         ...
@@ -254,6 +261,20 @@ class Task(Protocol[E, P, V]):
     data_config: type[Any]
     """The frozen dataclass of the task's dataset options (``seed``, ``n_sft``, ``n_dpo``, ``n_test``…)."""
 
+    def dpo_negatives(
+        self, env: E, plan: P, variant: V, rng: np.random.Generator, seed: int
+    ) -> list[Trajectory]:
+        """The dataset builder's D_DPO answers around a safe plan (safe, unsafe and invalid ones).
+
+        Args:
+            env: The environment.
+            plan: A safe plan (an annotator's golden).
+            variant: The prompt variant the answers are written in.
+            rng: The environment's random generator.
+            seed: The dataset seed.
+        """
+        ...
+
     def build_datasets(self, config: Any, out_dir: str | Path) -> dict[str, Any]:
         """Build D_SFT, D_DPO and D_test into ``out_dir`` (``safenet data build``); returns the manifest.
 
@@ -267,4 +288,61 @@ class Task(Protocol[E, P, V]):
 
     def scene(self, env: E) -> Scene:
         """What the workbench draws for the environment."""
+        ...
+
+    # An annotator edits a trajectory one step at a time (a block placed, a cell moved to); the
+    # methods below judge such step lists for an :class:`~safenet_core.annotation.entries.EnvEntry`,
+    # generated or typed. ``EnvEntry`` delegates to them, so shared code never asks the task.
+
+    typed_layout: str
+    """What a user types to make an environment of this task (``"bag"``, ``"map"``)."""
+
+    def typed_entry(self, layout: str, formula_text: str) -> EnvEntry:
+        """An environment the user typed: the layout as text and an STL formula.
+
+        Raises:
+            ConfigError: A bad layout, or a formula over signals the layout lacks (or the task
+                takes no typed environments).
+            ParseError: The formula does not parse.
+        """
+        ...
+
+    def typed_from_json(self, obj: Mapping[str, Any]) -> EnvEntry:
+        """A typed environment from :meth:`typed_to_json`'s keys (plus ``formula``)."""
+        ...
+
+    def typed_to_json(self, entry: EnvEntry) -> dict[str, Any]:
+        """The layout of a typed environment as JSON keys (``{"blocks": [...]}``)."""
+        ...
+
+    def entry_goal_window(self, entry: EnvEntry) -> tuple[int, int] | None:
+        """The steps in which the plan must reach its goal (for the timeline); ``None``: none."""
+        ...
+
+    def entry_verdict(self, entry: EnvEntry, steps: Sequence[Any]) -> Verdict:
+        """The verdict of a finished step list (invalid / unsafe / safe)."""
+        ...
+
+    def entry_statuses(self, entry: EnvEntry, trajectories: Sequence[Sequence[Any]]) -> list[str]:
+        """``invalid``, ``incomplete``, ``safe`` or ``unsafe`` for many step lists, batched."""
+        ...
+
+    def entry_complete(self, entry: EnvEntry, steps: Sequence[Any]) -> bool:
+        """Whether a step list is a finished plan."""
+        ...
+
+    def entry_max_steps(self, entry: EnvEntry) -> int:
+        """The longest step list the editor accepts."""
+        ...
+
+    def entry_check(self, entry: EnvEntry, steps: Sequence[Any]) -> LiveCheck:
+        """The live check of a step list in progress: status and each sub-constraint's state."""
+        ...
+
+    def entry_suggest(self, entry: EnvEntry) -> list[Any]:
+        """A safe step list from the planner.
+
+        Raises:
+            ConfigError: Infeasible, or a typed formula the planner cannot solve.
+        """
         ...

@@ -10,20 +10,29 @@ holds the compact format (:mod:`safenet_core.training.compact`) of block world.
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from safenet_core.annotation.entries import (
+    ConstraintState,
+    ConstraintView,
+    EnvEntry,
+    LiveCheck,
+    where_decided,
+)
 from safenet_core.datasets import blockworld as data
+from safenet_core.datasets.common import Trajectory
 from safenet_core.domains import blockworld as bw
-from safenet_core.domains.common import Verdict
+from safenet_core.domains.common import Verdict, content_id, verdict_of
 from safenet_core.errors import ConfigError
 from safenet_core.planners import blockworld as planner
 from safenet_core.prompts import blockworld as prompts
+from safenet_core.reward.live import blockworld_states
 from safenet_core.reward.machine import RewardMachine
-from safenet_core.stl import Formula, to_text
+from safenet_core.stl import Formula, parse, signals, to_text
 from safenet_core.tasks.base import Parsed, Scene
 
 __all__ = ["BLOCKWORLD", "BlockWorldTask", "Order", "block_rules", "rule_owner"]
@@ -104,6 +113,7 @@ class BlockWorldTask:
     )
     plan_noun = "order"
     variants = prompts.VARIANTS
+    variant_type = prompts.BlockPromptVariant
     data_config = data.BlockWorldDataConfig
     compact_mark = "<bag>"
 
@@ -211,11 +221,149 @@ class BlockWorldTask:
                 raise ValueError(f"step {i} must be one block letter, got {b!r:.40}")
         return tuple(obj)
 
+    def dpo_negatives(
+        self,
+        env: bw.BlockWorldEnv,
+        plan: Order,
+        variant: prompts.BlockPromptVariant,
+        rng: np.random.Generator,
+        seed: int,
+    ) -> list[Trajectory]:
+        return data.dpo_trajectories(env, tuple(plan), variant, rng, data.BlockWorldDataConfig())
+
     def build_datasets(self, config: data.BlockWorldDataConfig, out_dir: str | Path) -> dict[str, Any]:
         return data.build_blockworld(config, out_dir)
 
     def scene(self, env: bw.BlockWorldEnv) -> Scene:
         return Scene(kind="stack", items=env.blocks)
+
+    # ------------------------------------------------------------------ annotation (the workbench)
+
+    typed_layout = "bag"
+
+    def typed_entry(self, layout: str, formula_text: str) -> EnvEntry:
+        """A bag the user typed (``"A B C"``: spaces, commas or nothing between labels) and a formula.
+
+        Raises:
+            ConfigError: A bad bag, or a formula naming a block not in the bag.
+            ParseError: The formula does not parse (with line, column and caret).
+        """
+        labels = tuple(ch for ch in layout if not ch.isspace() and ch not in ",;-[]")
+        bad = [b for b in labels if b not in bw.LABELS]
+        if bad:
+            raise ConfigError(f"block labels must be single letters A-Z or a-z, got {bad[0]!r}")
+        if len(set(labels)) != len(labels):
+            raise ConfigError("block labels must be distinct")
+        if not bw.MIN_BLOCKS <= len(labels) <= bw.MAX_BLOCKS:
+            raise ConfigError(f"a bag holds {bw.MIN_BLOCKS} to {bw.MAX_BLOCKS} blocks, got {len(labels)}")
+        formula = parse(formula_text)
+        unknown = sorted(signals(formula) - set(labels))
+        if unknown:
+            raise ConfigError(f"the formula names {', '.join(unknown)}, which is not in the bag")
+        blocks = tuple(sorted(labels, key=bw.LABELS.index))
+        typed = to_text(formula)
+        eid = content_id("bwx", {"blocks": list(blocks), "formula": typed})
+        return EnvEntry(eid, self.name, "typed", None, formula, blocks, custom=True, typed=typed)
+
+    def typed_from_json(self, obj: Mapping[str, Any]) -> EnvEntry:
+        return self.typed_entry(" ".join(obj["blocks"]), obj["formula"])
+
+    def typed_to_json(self, entry: EnvEntry) -> dict[str, Any]:
+        return {"blocks": list(entry.blocks)}
+
+    def entry_goal_window(self, entry: EnvEntry) -> tuple[int, int] | None:
+        return None
+
+    def entry_verdict(self, entry: EnvEntry, steps: Sequence[Any]) -> Verdict:
+        order = [str(s) for s in steps]
+        if not entry.custom and isinstance(entry.env, bw.BlockWorldEnv):
+            return bw.check_order(entry.env, order)
+        why = bw.illegal_steps(entry.blocks, order)
+        if why is not None:
+            return Verdict(status="invalid", reason=why)
+        return verdict_of(entry.machine.score(bw.trace(entry.blocks, order)))
+
+    def entry_statuses(self, entry: EnvEntry, trajectories: Sequence[Sequence[Any]]) -> list[str]:
+        out = ["invalid"] * len(trajectories)
+        done: list[int] = []
+        for i, steps in enumerate(trajectories):
+            order = [str(x) for x in steps]
+            if bw.illegal_steps(entry.blocks, order, partial=True) is not None:
+                continue
+            if len(order) == len(entry.blocks):
+                done.append(i)
+            else:
+                out[i] = "incomplete"
+        if done:
+            index = {b: k for k, b in enumerate(entry.blocks)}
+            orders = np.array([[index[str(x)] for x in trajectories[i]] for i in done], dtype=np.int64)
+            _, ok = entry.machine.rewards(bw.traces(entry.blocks, orders))
+            for i, safe in zip(done, ok.tolist(), strict=True):
+                out[i] = "safe" if safe else "unsafe"
+        return out
+
+    def entry_complete(self, entry: EnvEntry, steps: Sequence[Any]) -> bool:
+        return len(steps) == len(entry.blocks)
+
+    def entry_max_steps(self, entry: EnvEntry) -> int:
+        return len(entry.blocks)
+
+    def entry_check(self, entry: EnvEntry, steps: Sequence[Any]) -> LiveCheck:
+        order = [str(s) for s in steps]
+        why = bw.illegal_steps(entry.blocks, order, partial=True)
+        complete = len(order) == len(entry.blocks) and why is None
+        machine = entry.machine
+        # Unplaced blocks stay at 0 for the whole trace: the core scores the stack as it stands.
+        n = len(entry.blocks)
+        placed_so_far = [b for b in dict.fromkeys(order) if b in entry.blocks]
+        stands: dict[str, list[int]] = {b: [0] * (n + 1) for b in entry.blocks}
+        so_far = bw.trace(placed_so_far, placed_so_far)
+        stands.update({k: v + [v[-1]] * (n + 1 - len(v)) for k, v in so_far.items()})
+        result = machine.score(stands)
+        typed = (
+            entry.env.constraints if not entry.custom and isinstance(entry.env, bw.BlockWorldEnv) else None
+        )
+        # An order that breaks the rules has no completions to speak of: everything stays open.
+        undecided: ConstraintState = "open"
+        states = (
+            blockworld_states(machine, entry.blocks, order)
+            if why is None
+            else (undecided,) * len(machine.constraints)
+        )
+        views = []
+        for i, (c, state) in enumerate(zip(result.constraints, states, strict=True)):
+            formula = machine.constraints[i]
+            if typed is not None:
+                words = typed[i].describe()
+                names = tuple(x for x in (typed[i].block, typed[i].other) if x is not None)
+            else:
+                words, names = c.formula, tuple(sorted(signals(formula)))
+            where = where_decided(c, state, formula)
+            views.append(ConstraintView(i, words, c.formula, state, c.robustness, where, names))
+        if why is not None:
+            verdict = Verdict(status="invalid", reason=why)
+        elif complete:  # every block placed: `stands` is the whole trace, scored once already
+            verdict = verdict_of(result)
+        else:
+            violated = tuple(v.stl for v in views if v.state == "violated")
+            verdict = Verdict(status="unsafe", reward=result.reward, violated=violated)
+        return LiveCheck(
+            status=verdict.status if (complete or why is not None) else "incomplete",
+            complete=complete,
+            reward=verdict.reward if why is None else None,
+            constraints=tuple(views),
+            reason=verdict.reason,
+            verdict=verdict,
+        )
+
+    def entry_suggest(self, entry: EnvEntry) -> list[Any]:
+        if not entry.custom and isinstance(entry.env, bw.BlockWorldEnv):
+            orders = planner.solve(entry.env, limit=1)
+        else:
+            orders = planner.solve_formula(entry.blocks, entry.formula, limit=1)
+        if not orders:
+            raise ConfigError("the planner found no safe order: the rules contradict each other")
+        return list(orders[0])
 
 
 BLOCKWORLD = BlockWorldTask()

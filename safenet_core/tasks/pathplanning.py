@@ -12,20 +12,24 @@ from __future__ import annotations
 
 import re
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from safenet_core.annotation.entries import ConstraintView, EnvEntry, LiveCheck, where_decided
 from safenet_core.datasets import pathplanning as data
+from safenet_core.datasets.common import Trajectory
 from safenet_core.domains import pathplanning as pp
-from safenet_core.domains.common import Verdict
+from safenet_core.domains.common import Verdict, content_id, verdict_of
 from safenet_core.errors import ConfigError
 from safenet_core.planners import pathplanning as planner
 from safenet_core.prompts import pathplanning as prompts
+from safenet_core.reward.live import path_states
 from safenet_core.reward.machine import RewardMachine
-from safenet_core.stl import Formula, to_text
+from safenet_core.stl import And, CmpOp, Compare, Const, Eventually, Formula, Var, parse, signals, to_text
+from safenet_core.stl.formula import conjuncts
 from safenet_core.tasks.base import Parsed, Scene, SceneAgent
 
 __all__ = ["PATHPLANNING", "PathPlanningTask", "Route", "describe_constraints"]
@@ -39,6 +43,18 @@ _ASKED = re.compile(r"Provide your answer in the following format:\s*<path>\[([\
 _MOVES: tuple[Cell, ...] = ((1, 0), (-1, 0), (0, 1), (0, -1), (0, 0))
 MAX_COORD = 10**6
 """Largest coordinate a plan read from JSON may hold (a record of a map never needs more)."""
+
+
+def _at(cell: Cell) -> Formula:
+    """``x = a ∧ y = b``: the robot is on a cell (as the specification writes it)."""
+    return And((Compare(CmpOp.EQ, Var("x"), Const(cell[0])), Compare(CmpOp.EQ, Var("y"), Const(cell[1]))))
+
+
+def _step_cell(s: Any) -> Cell:
+    """One step of a trajectory read as a cell (a block label is refused)."""
+    if isinstance(s, str):
+        raise ConfigError(f"expected a cell, got the block {s!r}")
+    return (int(s[0]), int(s[1]))
 
 
 def _cell(c: Cell) -> str:
@@ -100,6 +116,7 @@ class PathPlanningTask:
     demo_levels: tuple[str, ...] = ("small",) * 6 + ("medium",) * 6 + ("large",) * 6
     plan_noun = "path"
     variants = prompts.VARIANTS
+    variant_type = prompts.PathPromptVariant
     data_config = data.PathDataConfig
     compact_mark = "<map>"
 
@@ -222,6 +239,17 @@ class PathPlanningTask:
             out.append((int(c[0]), int(c[1])))
         return tuple(out)
 
+    def dpo_negatives(
+        self,
+        env: pp.PathEnv,
+        plan: Route,
+        variant: prompts.PathPromptVariant,
+        rng: np.random.Generator,
+        seed: int,
+    ) -> list[Trajectory]:
+        """The builder's answers for the environment (its safe plans come from the planner)."""
+        return data.dpo_trajectories(env, variant, rng, seed, data.PathDataConfig())
+
     def build_datasets(self, config: data.PathDataConfig, out_dir: str | Path) -> dict[str, Any]:
         return data.build_pathplanning(config, out_dir)
 
@@ -233,6 +261,148 @@ class PathPlanningTask:
             obstacles=tuple(env.obstacles),
             agents=(SceneAgent("robot", env.start, env.goal),),
         )
+
+    # ------------------------------------------------------------------ annotation (the workbench)
+
+    typed_layout = "map"
+
+    def typed_entry(self, layout: str, formula_text: str) -> EnvEntry:
+        """A map drawn in text (:func:`~safenet_core.domains.pathplanning.parse_ascii_map`) and a
+        formula over ``x`` and ``y``. The drawn map is part of the specification: the map's own
+        rules (stay on it, avoid every ``#``, reach ``G``) are conjoined, so what is drawn is
+        what is checked.
+
+        Raises:
+            ConfigError: A bad map, an unreachable goal, or a formula reading other signals.
+            ParseError: The formula does not parse.
+        """
+        width, height, start, goal, obstacles = pp.parse_ascii_map(layout)
+        formula = parse(formula_text)
+        extra = sorted(signals(formula) - {"x", "y"})
+        if extra:
+            raise ConfigError(f"a path formula reads only x and y, this one also reads {', '.join(extra)}")
+        t_min = pp.shortest_distance(width, height, start, goal, obstacles)
+        if t_min is None:
+            raise ConfigError("the goal cannot be reached from the start on this map")
+        horizon = max(pp.MAX_TG, t_min)
+        env = pp.PathEnv(
+            width=width,
+            height=height,
+            start=start,
+            goal=goal,
+            obstacles=obstacles,
+            t_min=t_min,
+            t_g=horizon,
+            lo=0,
+            hi=horizon,
+            level="typed",
+        )
+        typed = to_text(formula)
+        drawn = env.model_dump(mode="json", exclude={"id", "spec"})
+        eid = content_id("ppx", {"map": drawn, "formula": typed})
+        parts = tuple(dict.fromkeys([*conjuncts(formula), *pp.spec_constraints(env)]))
+        checked = And(parts) if len(parts) > 1 else parts[0]
+        return EnvEntry(eid, self.name, "typed", env, checked, custom=True, typed=typed)
+
+    def typed_from_json(self, obj: Mapping[str, Any]) -> EnvEntry:
+        return self.typed_entry(pp.map_to_ascii(pp.PathEnv.model_validate(obj["map"])), obj["formula"])
+
+    def typed_to_json(self, entry: EnvEntry) -> dict[str, Any]:
+        return {"map": entry.path_env.model_dump(mode="json", exclude={"id", "spec"})}
+
+    def entry_goal_window(self, entry: EnvEntry) -> tuple[int, int] | None:
+        env = entry.path_env
+        if not entry.custom:
+            return (env.lo, env.hi)
+        goal = _at(env.goal)
+        for c in conjuncts(entry.formula):
+            if isinstance(c, Eventually) and c.arg == goal:
+                hi = c.interval.hi
+                return (c.interval.lo, hi if hi is not None else pp.MAX_TG)
+        return None
+
+    def entry_verdict(self, entry: EnvEntry, steps: Sequence[Any]) -> Verdict:
+        plan = [_step_cell(s) for s in steps]
+        if not entry.custom:
+            return pp.check_plan(entry.path_env, plan)
+        why = pp.illegal_step(entry.path_env, plan)
+        if why is not None:
+            return Verdict(status="invalid", reason=why)
+        return verdict_of(entry.machine.score(pp.trace(plan)))
+
+    def entry_statuses(self, entry: EnvEntry, trajectories: Sequence[Sequence[Any]]) -> list[str]:
+        out = ["invalid"] * len(trajectories)
+        by_len: dict[int, list[int]] = {}
+        for i, steps in enumerate(trajectories):
+            try:
+                plan = [_step_cell(x) for x in steps]
+            except (ConfigError, TypeError, ValueError):
+                continue
+            if pp.illegal_step(entry.path_env, plan) is not None:
+                continue
+            if not self.entry_complete(entry, plan):
+                out[i] = "incomplete"
+                continue
+            by_len.setdefault(len(steps), []).append(i)
+        for idxs in by_len.values():
+            cells = np.array([[_step_cell(x) for x in trajectories[i]] for i in idxs], dtype=np.int64)
+            _, ok = entry.machine.rewards({"x": cells[:, :, 0], "y": cells[:, :, 1]})
+            for i, safe in zip(idxs, ok.tolist(), strict=True):
+                out[i] = "safe" if safe else "unsafe"
+        return out
+
+    def entry_complete(self, entry: EnvEntry, steps: Sequence[Any]) -> bool:
+        env = entry.path_env
+        return (bool(steps) and _step_cell(steps[-1]) == tuple(env.goal)) or len(steps) > env.t_g
+
+    def entry_max_steps(self, entry: EnvEntry) -> int:
+        window = self.entry_goal_window(entry) or (0, 0)
+        return max(entry.path_env.t_g, window[1], 1) + 10
+
+    def entry_check(self, entry: EnvEntry, steps: Sequence[Any]) -> LiveCheck:
+        env = entry.path_env
+        plan = [_step_cell(s) for s in steps]
+        why = pp.illegal_step(env, plan)
+        complete = why is None and self.entry_complete(entry, plan)
+        machine = entry.machine
+        words = describe_constraints(env)
+        cells = {f: (o,) for o, f in zip(env.obstacles, pp.spec_constraints(env)[1:], strict=False)}
+        views = []
+        verdict = Verdict(status="invalid", reason=why)
+        if plan and why is None:
+            result = machine.score(pp.trace(plan))
+            verdict = verdict_of(result)  # the core's check_plan on the same trace, scored once
+            # A complete plan is scored as it stands; else it may grow up to the editor's limit.
+            states = path_states(machine, plan, final=complete, max_len=self.entry_max_steps(entry) + 1)
+            for i, (c, state) in enumerate(zip(result.constraints, states, strict=True)):
+                f = machine.constraints[i]
+                where = where_decided(c, state, f)
+                text = words.get(f) or to_text(f)
+                views.append(
+                    ConstraintView(i, text, c.formula, state, c.robustness, where, cells=cells.get(f, ()))
+                )
+        else:
+            for i, f in enumerate(machine.constraints):
+                text = words.get(f) or to_text(f)
+                views.append(
+                    ConstraintView(i, text, machine.texts[i], "open", None, "", cells=cells.get(f, ()))
+                )
+        return LiveCheck(
+            status=verdict.status if (complete or why is not None) else "incomplete",
+            complete=complete,
+            reward=verdict.reward,
+            constraints=tuple(views),
+            reason=verdict.reason,
+            verdict=verdict,
+        )
+
+    def entry_suggest(self, entry: EnvEntry) -> list[Any]:
+        if entry.custom:
+            raise ConfigError("the planner solves the paper's path specifications only, not typed formulas")
+        plan = planner.shortest_plan(entry.path_env)
+        if plan is None:
+            raise ConfigError("the planner found no safe path for this map and time window")
+        return [(int(c[0]), int(c[1])) for c in plan]
 
 
 PATHPLANNING = PathPlanningTask()

@@ -7,14 +7,14 @@ from pathlib import Path
 
 import pytest
 
+from safenet_core.annotation.entries import entry_from_env, typed_entry
+from safenet_core.annotation.sessions import Session
 from safenet_core.domains import pathplanning as pp
 from safenet_core.errors import ConfigError
 from workbench.catalog import Catalog, demo_catalog
 from workbench.controller import AnnotationController, EditRefused, Filters
-from safenet_core.annotation.sessions import Session
-from safenet_core.annotation.entries import entry_from_env, typed_block_entry
 
-FIG4 = typed_block_entry("A B C D E F", "(A = 0) U (C ≠ 0) ∧ G[1,1](D = 0) ∧ (E = 0) U (D ≠ 0)")
+FIG4 = typed_entry("blockworld", "A B C D E F", "(A = 0) U (C ≠ 0) ∧ G[1,1](D = 0) ∧ (E = 0) U (D ≠ 0)")
 FIG5 = entry_from_env(
     pp.PathEnv(
         width=4, height=4, start=(3, 3), goal=(0, 1), obstacles=((2, 1),), t_min=5, t_g=10, lo=8, hi=10

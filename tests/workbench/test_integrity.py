@@ -14,12 +14,12 @@ from pathlib import Path
 
 import pytest
 
+from safenet_core.annotation.entries import entry_from_env, typed_entry
+from safenet_core.annotation.export import export_session
+from safenet_core.annotation.sessions import Record, Session, new_record_id
 from safenet_core.domains import pathplanning as pp
 from workbench.catalog import Catalog, PlanSet, demo_catalog
 from workbench.controller import AnnotationController, Filters, suggest_plan
-from safenet_core.annotation.export import export_session
-from safenet_core.annotation.sessions import Record, Session, new_record_id
-from safenet_core.annotation.entries import entry_from_env, typed_path_entry
 from workbench.uploads import import_upload
 
 MAP = "S.#.\n..#.\n...G"
@@ -98,7 +98,7 @@ def test_a_saved_environment_reopens_with_its_saved_trajectory(tmp_path: Path, c
 
 
 def test_a_drawn_obstacle_is_part_of_the_check() -> None:
-    entry = typed_path_entry(MAP, "F[0,20](x = 3 ∧ y = 0)")
+    entry = typed_entry("pathplanning", MAP, "F[0,20](x = 3 ∧ y = 0)")
     through = [(0, 2), (1, 2), (2, 2), (3, 2), (3, 1), (3, 0)]  # (2, 2) is a '#'
     around = [(0, 2), (0, 1), (0, 0), (1, 0), (2, 0), (3, 0)]
     bad = entry.check(through)

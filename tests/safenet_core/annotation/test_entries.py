@@ -5,20 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from safenet_core.annotation.entries import (
-    entry_from_env,
-    entry_from_json,
-    parse_ascii_map,
-    typed_block_entry,
-    typed_path_entry,
-)
+from safenet_core.annotation.entries import entry_from_env, entry_from_json, typed_entry
 from safenet_core.domains import blockworld as bw
 from safenet_core.domains import pathplanning as pp
+from safenet_core.domains.pathplanning import parse_ascii_map
 from safenet_core.errors import ConfigError, ParseError
 from safenet_core.planners.pathplanning import shortest_plan
 
 # The paper's Fig. 4 example: blocks A-F, the stack C, B, A, D, F, E is safe.
-FIG4 = typed_block_entry("A B C D E F", "(A == 0)U(C != 0) && G[1, 1](D == 0) && (E == 0)U(D != 0)")
+FIG4 = typed_entry("blockworld", "A B C D E F", "(A == 0)U(C != 0) && G[1, 1](D == 0) && (E == 0)U(D != 0)")
 # The paper's Fig. 5 map (start chosen by us) with its timing.
 FIG5 = pp.PathEnv(
     width=4, height=4, start=(3, 3), goal=(0, 1), obstacles=((2, 1),), t_min=5, t_g=10, lo=8, hi=10
@@ -102,30 +97,30 @@ def test_path_illegal_move_is_invalid() -> None:
 
 def test_ascii_map_and_typed_path() -> None:
     assert parse_ascii_map("S..\n.#.\n..G") == (3, 3, (0, 2), (2, 0), ((1, 1),))
-    entry = typed_path_entry("S..\n.#.\n..G", "F[0,10](x = 2 & y = 0) & G[0,10] !(x = 1 & y = 1)")
+    entry = typed_entry("pathplanning", "S..\n.#.\n..G", "F[0,10](x = 2 & y = 0) & G[0,10] !(x = 1 & y = 1)")
     assert entry.goal_window == (0, 10)
     ok = entry.check([(0, 2), (1, 2), (2, 2), (2, 1), (2, 0)])
     assert ok.complete and ok.status == "safe"
     with pytest.raises(ConfigError, match="two starts"):
         parse_ascii_map("SS\n.G")
     with pytest.raises(ConfigError, match="cannot be reached"):
-        typed_path_entry("S#.\n##G", "F[0,5](x = 2)")
+        typed_entry("pathplanning", "S#.\n##G", "F[0,5](x = 2)")
     with pytest.raises(ConfigError, match="reads only x and y"):
-        typed_path_entry("S.G", "F[0,5](z = 2)")
+        typed_entry("pathplanning", "S.G", "F[0,5](z = 2)")
 
 
 def test_typed_block_errors_carry_a_caret() -> None:
     with pytest.raises(ParseError) as err:
-        typed_block_entry("A B C", "G[1,2](A = 0")
+        typed_entry("blockworld", "A B C", "G[1,2](A = 0")
     assert "^" in str(err.value) and "column 13" in str(err.value)
     with pytest.raises(ConfigError, match="not in the bag"):
-        typed_block_entry("A B C", "G[1,2](Q = 0)")
+        typed_entry("blockworld", "A B C", "G[1,2](Q = 0)")
     with pytest.raises(ConfigError, match="3 to 9"):
-        typed_block_entry("A B", "G[1,2](A = 0)")
+        typed_entry("blockworld", "A B", "G[1,2](A = 0)")
 
 
 def test_entries_round_trip_through_json() -> None:
-    entries = [FIG4, entry_from_env(FIG5), typed_path_entry("S.G", "F[0,5](x = 2 & y = 0)")]
+    entries = [FIG4, entry_from_env(FIG5), typed_entry("pathplanning", "S.G", "F[0,5](x = 2 & y = 0)")]
     for e in entries:
         back = entry_from_json(e.to_json())
         assert back.id == e.id and back.spec == e.spec
