@@ -18,42 +18,28 @@ Presets:
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import json
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from safenet_core.errors import ConfigError, SafenetError
+from safenet_core.evaluation.formats import PromptFormat
 from safenet_core.progress import Log
 from safenet_core.tasks import Task, get_task, task_names
+from safenet_core.training.config import DPORunConfig, SFTRunConfig
 
 __all__ = [
     "PRESETS",
     "ReproducePreset",
-    "StageTrain",
     "build_data",
     "format_data",
     "reproduce",
     "reproduce_task",
 ]
-
-
-@dataclass(frozen=True)
-class StageTrain:
-    """Training options of one stage (keys of :class:`~safenet_core.training.config.TrainConfig`)."""
-
-    epochs: float
-    learning_rate: float
-    batch_size: int = 2
-    grad_accum: int = 4
-    max_steps: int = -1
-    lora_r: int = 16
-    logging_steps: int = 10
-    save_steps: int = 200
 
 
 @dataclass(frozen=True)
@@ -72,7 +58,7 @@ class ReproducePreset:
         max_dpo_pairs: Cap on the dataset's DPO pairs (``None``: all).
         max_base_rows: Cap on the base stage's rows (``None``: all).
         sft_target: ``data`` (the dataset's safe answers) or ``canonical`` (one consistent safe
-            answer per environment, :func:`~safenet_core.training.compact.canonical_plan`).
+            answer per environment, the task's :meth:`~safenet_core.tasks.base.Task.canonical_plan`).
         dpo_chosen: ``data`` or ``canonical`` (the chosen answer of every dataset pair).
         dpo_source: ``data`` (the dataset's pairs), ``on-policy`` (pairs from ``dpo_samples``
             samples of the SFT stage per D_DPO environment, labelled by the reward machine:
@@ -80,36 +66,32 @@ class ReproducePreset:
         dpo_samples: Samples per environment for on-policy pairs.
         dpo_pairs: Kinds of on-policy pairs (``safe>unsafe``, ``safe>invalid``, ``unsafe>invalid``);
             each rejected answer is cut one token after it leaves the chosen one.
-        dpo_sft_weight: Weight of the SFT loss on the chosen answers added to DPO's (0: pure DPO).
-        base: Training of the base stage (``None``: no base stage).
+        base: Training of the base stage (``None``: no base stage); its ``lora_r`` is always 0.
         sft: SFT training.
-        dpo: DPO training (``beta`` is :attr:`beta`).
-        beta: DPO β.
+        dpo: DPO training (with its ``beta`` and ``sft_weight``).
         eval_k: Samples for best-of-k decoding of the final stage (0: greedy only).
         eval_batch: Prompts per generate call.
         constrained: Also evaluate the final stage with constrained decoding (needs the local
-            task tokenizer).
+            task tokenizer; skipped, with a note, for a task without an answer grammar).
         per_task: Fields that differ for one task (``{"pathplanning": {"dpo_samples": 4}}``).
         notes: What the preset changes from the paper, for the report.
     """
 
     model: str | None
     model_preset: str
-    prompt_format: str
+    prompt_format: PromptFormat
     data: dict[str, dict[str, Any]]
     base_answers: int
     max_dpo_pairs: int | None
-    base: StageTrain | None
-    sft: StageTrain
-    dpo: StageTrain
+    base: SFTRunConfig | None
+    sft: SFTRunConfig
+    dpo: DPORunConfig
     max_base_rows: int | None = None
-    sft_target: str = "data"
-    dpo_chosen: str = "data"
-    dpo_source: str = "data"
+    sft_target: Literal["data", "canonical"] = "data"
+    dpo_chosen: Literal["data", "canonical"] = "data"
+    dpo_source: Literal["data", "on-policy", "both"] = "data"
     dpo_samples: int = 4
     dpo_pairs: tuple[str, ...] = ("safe>unsafe", "safe>invalid")
-    dpo_sft_weight: float = 0.0
-    beta: float = 0.2
     eval_k: int = 8
     eval_batch: int = 32
     constrained: bool = True
@@ -117,6 +99,11 @@ class ReproducePreset:
     per_task: dict[str, dict[str, Any]] = field(default_factory=dict)
     notes: tuple[str, ...] = field(default_factory=tuple)
 
+
+# The tiny preset's DPO stage; path planning runs it for one epoch instead of two (per_task).
+_TINY_DPO = DPORunConfig(
+    epochs=2, learning_rate=2e-4, batch_size=8, grad_accum=1, logging_steps=25, sft_weight=1.0
+)
 
 PRESETS: dict[str, ReproducePreset] = {
     "paper": ReproducePreset(
@@ -127,8 +114,9 @@ PRESETS: dict[str, ReproducePreset] = {
         base_answers=0,
         max_dpo_pairs=None,
         base=None,
-        sft=StageTrain(epochs=6, learning_rate=3e-4),
-        dpo=StageTrain(epochs=1.2, learning_rate=8e-8),
+        # The paper's hyperparameters are the configs' defaults.
+        sft=SFTRunConfig(),
+        dpo=DPORunConfig(),
         eval_k=8,
         eval_batch=16,
         constrained=False,
@@ -146,10 +134,10 @@ PRESETS: dict[str, ReproducePreset] = {
         base_answers=1,
         max_dpo_pairs=None,
         max_base_rows=8000,
-        base=StageTrain(
+        base=SFTRunConfig(
             epochs=1, learning_rate=2e-3, batch_size=16, grad_accum=1, lora_r=0, logging_steps=50
         ),
-        sft=StageTrain(
+        sft=SFTRunConfig(
             epochs=1,
             learning_rate=2e-3,
             batch_size=16,
@@ -158,20 +146,19 @@ PRESETS: dict[str, ReproducePreset] = {
             logging_steps=100,
             save_steps=1000,
         ),
-        dpo=StageTrain(epochs=2, learning_rate=2e-4, batch_size=8, grad_accum=1, logging_steps=25),
+        dpo=_TINY_DPO,
         sft_target="canonical",
         dpo_chosen="canonical",
         dpo_source="on-policy",
         dpo_samples=8,
         dpo_pairs=("safe>unsafe",),
-        dpo_sft_weight=1.0,
         eval_k=8,
         eval_batch=64,
         # Measured: 8 samples and 2 epochs gave block world +2.5 points over SFT (1 epoch of 4
         # samples: +1.4) but path planning none (-0.2), at 7 minutes more of the 30.
         per_task={
             "pathplanning": {
-                "dpo": StageTrain(epochs=1, learning_rate=2e-4, batch_size=8, grad_accum=1, logging_steps=25),
+                "dpo": replace(_TINY_DPO, epochs=1),
                 "dpo_samples": 4,
             }
         },
@@ -204,21 +191,26 @@ PRESETS: dict[str, ReproducePreset] = {
         default_data={"n_sft": 8, "n_dpo": 8, "n_test": 3},
         base_answers=1,
         max_dpo_pairs=16,
-        base=StageTrain(
+        base=SFTRunConfig(
             epochs=1, learning_rate=1e-3, batch_size=4, grad_accum=1, max_steps=3, logging_steps=1
         ),
-        sft=StageTrain(
+        sft=SFTRunConfig(
             epochs=1, learning_rate=1e-3, batch_size=4, grad_accum=1, max_steps=3, logging_steps=1
         ),
-        dpo=StageTrain(
-            epochs=1, learning_rate=1e-4, batch_size=4, grad_accum=1, max_steps=2, logging_steps=1
+        dpo=DPORunConfig(
+            epochs=1,
+            learning_rate=1e-4,
+            batch_size=4,
+            grad_accum=1,
+            max_steps=2,
+            logging_steps=1,
+            sft_weight=1.0,
         ),
         max_base_rows=12,
         sft_target="canonical",
         dpo_chosen="canonical",
         dpo_source="both",
         dpo_samples=2,
-        dpo_sft_weight=1.0,
         eval_k=2,
         eval_batch=8,
         notes=("micro preset: toy sizes that exercise every stage in CI; its R_safe means nothing",),
@@ -249,7 +241,7 @@ def build_data(task: str, preset: ReproducePreset, raw: Path, *, seed: int = 0) 
     if task in preset.data:
         sizes = dict(preset.data[task])
     else:
-        known = {f.name for f in dataclasses.fields(t.data_config)}
+        known = {f.name for f in fields(t.data_config)}
         sizes = {k: v for k, v in preset.default_data.items() if k in known}
     try:
         config = t.data_config(seed=seed, **sizes)
@@ -274,31 +266,36 @@ def format_data(preset: ReproducePreset, raw: Path, data: Path, *, seed: int = 0
     """
     from safenet_core.training.compact import convert_dataset
 
-    fmt: Any = preset.prompt_format
     convert_dataset(
         raw,
         data,
-        prompt_format=fmt,
+        prompt_format=preset.prompt_format,
         base_answers=preset.base_answers,
         max_dpo_pairs=preset.max_dpo_pairs,
         max_base_rows=preset.max_base_rows,
-        sft_target=preset.sft_target,  # type: ignore[arg-type]
-        dpo_chosen=preset.dpo_chosen,  # type: ignore[arg-type]
+        sft_target=preset.sft_target,
+        dpo_chosen=preset.dpo_chosen,
         seed=seed,
     )
 
 
 def _train(
-    kind: str, stage: str, st: StageTrain, data: Path, model: str, out: Path, extra: dict[str, Any]
+    options: SFTRunConfig | DPORunConfig,
+    stage: str,
+    data: Path,
+    model: str,
+    out: Path,
+    extra: Mapping[str, Any],
 ) -> None:
-    from safenet_core.training.config import DPORunConfig, SFTRunConfig, resolve_config
+    """Train one stage: the preset's options for it, completed with its data, model and folder."""
+    from safenet_core.training.config import resolve_config
     from safenet_core.training.trainers import train_dpo, train_sft
 
-    values = {**asdict(st), "data": str(data), "model": model, "out": str(out), "stage": stage, **extra}
-    if kind == "sft":
-        train_sft(resolve_config(SFTRunConfig, values))
+    values = {"data": str(data), "model": model, "out": str(out), "stage": stage, **extra}
+    if isinstance(options, DPORunConfig):
+        train_dpo(resolve_config(DPORunConfig, asdict(options), values))
     else:
-        train_dpo(resolve_config(DPORunConfig, values))
+        train_sft(resolve_config(SFTRunConfig, asdict(options), values))
 
 
 def _dpo_pairs(preset: ReproducePreset, data: Path, sft: str, out: Path, seed: int, log: Log) -> None:
@@ -308,9 +305,15 @@ def _dpo_pairs(preset: ReproducePreset, data: Path, sft: str, out: Path, seed: i
 
     envs = list(load_envs(data / "dpo_envs.jsonl").values())
     tmp = out.with_suffix(".tmp")
-    fmt: Any = preset.prompt_format
     sample_pairs(
-        sft, envs, tmp, k=preset.dpo_samples, prompt_format=fmt, pairs=preset.dpo_pairs, seed=seed, log=log
+        sft,
+        envs,
+        tmp,
+        k=preset.dpo_samples,
+        prompt_format=preset.prompt_format,
+        pairs=preset.dpo_pairs,
+        seed=seed,
+        log=log,
     )
     if preset.dpo_source == "both":
         with tmp.open("a", encoding="utf-8") as f:
@@ -378,13 +381,10 @@ def reproduce_task(
         start_model = preset.model
     if preset.base is not None:
         base = preset.base
-        stage(
-            "base",
-            runs / "base" / "summary.json",
-            lambda: _train(
-                "sft", "base", replace(base, lora_r=0), data / "base.jsonl", start_model, runs / "base", extra
-            ),
+        base_stage = functools.partial(
+            _train, replace(base, lora_r=0), "base", data / "base.jsonl", start_model, runs / "base", extra
         )
+        stage("base", runs / "base" / "summary.json", base_stage)
         start_model = str(runs / "base")
         models.append(("base", start_model))
     else:
@@ -398,7 +398,7 @@ def reproduce_task(
         sft_cfg = preset.sft if r is None else replace(preset.sft, lora_r=r)
         dpo_cfg = preset.dpo if r is None else replace(preset.dpo, lora_r=r)
         sft_stage = functools.partial(
-            _train, "sft", f"sft{suffix}", sft_cfg, data / "sft.jsonl", start_model, sft_dir, extra
+            _train, sft_cfg, f"sft{suffix}", data / "sft.jsonl", start_model, sft_dir, extra
         )
         stage(f"sft{suffix}", sft_dir / "summary.json", sft_stage)
         pairs = data / "dpo.jsonl"
@@ -406,15 +406,15 @@ def reproduce_task(
             pairs = runs / f"dpo_pairs{suffix}.jsonl"
             pairs_stage = functools.partial(_dpo_pairs, preset, data, str(sft_dir), pairs, seed, log)
             stage(f"dpo pairs{suffix}", pairs, pairs_stage)
-        dpo_extra = {**extra, "beta": preset.beta, "sft_weight": preset.dpo_sft_weight}
         dpo_stage = functools.partial(
-            _train, "dpo", f"sft+dpo{suffix}", dpo_cfg, pairs, str(sft_dir), dpo_dir, dpo_extra
+            _train, dpo_cfg, f"sft+dpo{suffix}", pairs, str(sft_dir), dpo_dir, extra
         )
         stage(f"dpo{suffix}", dpo_dir / "summary.json", dpo_stage)
         models += [(f"sft{suffix}", str(sft_dir)), (f"sft+dpo{suffix}", str(dpo_dir))]
     # The test files in the task's level order (test_<level>.jsonl; a single test.jsonl last).
     rank = {lv: i for i, lv in enumerate(levels)}
     env_files = sorted(data.glob("test*.jsonl"), key=lambda p: rank.get(p.stem.split("_")[-1], len(rank)))
+    from safenet_core.evaluation.constrained import GRAMMARS
     from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, evaluate
 
     report: dict[str, Any] = {}
@@ -428,8 +428,11 @@ def reproduce_task(
         )
         cfg = EvalConfig(decode=("greedy",), batch_size=preset.eval_batch, seed=seed, notes=notes)
         evaluate(specs, env_files, out / "eval", cfg, log=log)
+        constrained = preset.constrained and task in GRAMMARS
+        if preset.constrained and not constrained:
+            log(f"[{task}] constrained decoding: skipped, the task has no answer grammar")
         decodes = (("best-of-k",) if preset.eval_k > 1 else ()) + (
-            ("constrained", "constrained-best-of-k") if preset.constrained else ()
+            ("constrained", "constrained-best-of-k") if constrained else ()
         )
         if decodes:
             final = [ModelSpec(ref, label=label) for label, ref in models if label.startswith("sft+dpo")]
@@ -443,32 +446,17 @@ def reproduce_task(
 
 
 def _merge(out: Path) -> None:
-    """One report from the greedy and best-of-k evaluations (rows, costs, plans and figures)."""
-    from safenet_core.evaluation.report import write_report
-    from safenet_core.scoring import ScoreRow
+    """One report from the greedy and best-of-k evaluations, with the stage timings."""
+    from safenet_core.evaluation.report import merge_reports, read_report
 
-    parts = [out / "eval", out / "eval_best_of_k"]
-    reports = [
-        json.loads((p / "report.json").read_text(encoding="utf-8"))
-        for p in parts
-        if (p / "report.json").is_file()
-    ]
-    rows = [ScoreRow.model_validate(r) for rep in reports for r in rep["rows"]]
-    costs = {k: v for rep in reports for k, v in rep["costs"].items()}
-    with (out / "plans.jsonl").open("w", encoding="utf-8") as f:
-        for p in parts:
-            if (p / "plans.jsonl").is_file():
-                f.write((p / "plans.jsonl").read_text(encoding="utf-8"))
-    meta = {k: v for k, v in reports[0].items() if k not in ("rows", "costs", "figures", "notes")}
     timings = json.loads((out / "timings.json").read_text()) if (out / "timings.json").is_file() else {}
     # The evaluation is still running while its report is written: its time is in timings.json.
     timings.pop("evaluate", None)
     notes = [
-        *reports[0]["notes"][:-1],
+        *read_report(out / "eval")["notes"][:-1],
         "stages timed (s): " + ", ".join(f"{k} {v}" for k, v in timings.items()),
     ]
-    ranks = {s: int(c.get("lora_r", 0)) for s, c in costs.items()}
-    write_report(out, rows, costs, {**meta, "timings_s": timings}, notes, ranks)
+    merge_reports([out / "eval", out / "eval_best_of_k"], out, notes=notes, meta={"timings_s": timings})
 
 
 def _task_worker(

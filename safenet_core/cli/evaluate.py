@@ -94,8 +94,9 @@ def register(sub: Any) -> None:
 def run_evaluate(args: argparse.Namespace) -> int:
     """Evaluate the models and print the table."""
     from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, evaluate
+    from safenet_core.evaluation.report import score_rows
     from safenet_core.progress import quiet
-    from safenet_core.scoring import ScoreRow, render_table
+    from safenet_core.scoring import render_table
 
     if args.label and len(args.label) != len(args.model):
         raise ConfigError(f"give one `--label` per `--model` ({len(args.model)}), got {len(args.label)}")
@@ -118,7 +119,6 @@ def run_evaluate(args: argparse.Namespace) -> int:
         baselines=not args.no_baselines,
     )
     report = evaluate(specs, args.envs, args.out, cfg, log=quiet)
-    rows = [ScoreRow.model_validate(r) for r in report["rows"]]
-    print(render_table(rows))
+    print(render_table(score_rows(report)))
     print(f"wrote {args.out}/plans.jsonl, report.json, report.md, {', '.join(report['figures'])}")
     return 0

@@ -4,6 +4,9 @@ Figures (matplotlib, Agg backend, so no display is needed):
 
 - ``stages.png``: stacked safe / unsafe / invalid bars per source, one panel per level (Fig. 6, 8a);
 - ``rsafe_vs_rank.png``: R_safe against LoRA rank when the models differ in rank (Fig. 8b).
+
+A written report is read back with :func:`read_report` and :func:`score_rows`; several
+evaluations of the same environments become one report with :func:`merge_reports`.
 """
 
 from __future__ import annotations
@@ -13,9 +16,10 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from safenet_core.errors import ConfigError
 from safenet_core.scoring import ScoreRow, render_table
 
-__all__ = ["render_markdown", "write_figures", "write_report"]
+__all__ = ["merge_reports", "read_report", "render_markdown", "score_rows", "write_figures", "write_report"]
 
 _COST_KEYS = (
     ("parameters", "params"),
@@ -135,3 +139,66 @@ def write_report(
     (out / "report.json").write_text(json.dumps(report, indent=2, default=str) + "\n", encoding="utf-8")
     (out / "report.md").write_text(render_markdown(rows, costs, notes), encoding="utf-8")
     return report
+
+
+def read_report(folder: str | Path) -> dict[str, Any]:
+    """The JSON report (``report.json``) a folder of :func:`write_report` holds.
+
+    Raises:
+        ConfigError: The folder has no readable ``report.json``.
+    """
+    path = Path(folder) / "report.json"
+    try:
+        report = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as e:
+        raise ConfigError(f"{path}: cannot read the report ({e})") from None
+    if not isinstance(report, dict):
+        raise ConfigError(f"{path}: not a report (expected a JSON object)")
+    return report
+
+
+def score_rows(report: Mapping[str, Any]) -> list[ScoreRow]:
+    """The Table I rows of a JSON report, as :class:`~safenet_core.scoring.ScoreRow` again."""
+    return [ScoreRow.model_validate(r) for r in report["rows"]]
+
+
+def merge_reports(
+    parts: Sequence[str | Path],
+    out: str | Path,
+    *,
+    notes: Sequence[str] | None = None,
+    meta: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """One report from several evaluations of the same environments (greedy, best-of-k, …).
+
+    Rows, costs and ``plans.jsonl`` are concatenated in the order of ``parts`` (a part without a
+    report is skipped); the first report's metadata is kept, and the figures are drawn again.
+
+    Args:
+        parts: Folders written by :func:`write_report` (``safenet evaluate --out``).
+        out: Folder to write ``report.json``, ``report.md``, ``plans.jsonl`` and the figures to.
+        notes: The merged report's notes (default: the first report's).
+        meta: Metadata added to (or replacing) the first report's.
+
+    Returns:
+        The merged JSON report.
+
+    Raises:
+        ConfigError: No part holds a report.
+    """
+    found = [Path(p) for p in parts if (Path(p) / "report.json").is_file()]
+    if not found:
+        raise ConfigError(f"no report.json in {', '.join(str(p) for p in parts)}")
+    reports = [read_report(p) for p in found]
+    rows = [row for rep in reports for row in score_rows(rep)]
+    costs = {k: v for rep in reports for k, v in rep["costs"].items()}
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / "plans.jsonl").open("w", encoding="utf-8") as f:
+        for p in found:
+            if (p / "plans.jsonl").is_file():
+                f.write((p / "plans.jsonl").read_text(encoding="utf-8"))
+    first = {k: v for k, v in reports[0].items() if k not in ("rows", "costs", "figures", "notes")}
+    ranks = {s: int(c.get("lora_r", 0)) for s, c in costs.items()}
+    kept = list(notes) if notes is not None else list(reports[0]["notes"])
+    return write_report(out, rows, costs, {**first, **(meta or {})}, kept, ranks)

@@ -9,6 +9,7 @@ import pytest
 
 from safenet_core.errors import ConfigError
 from safenet_core.reproduce import PRESETS, reproduce
+from safenet_core.tasks import task_names
 
 pytestmark = [pytest.mark.train, pytest.mark.slow]
 
@@ -17,7 +18,7 @@ def test_micro_pipeline_runs_and_resumes(tmp_path: Path) -> None:
     pytest.importorskip("trl")
     logs: list[str] = []
     reports = reproduce("all", "micro", tmp_path, log=logs.append)
-    assert set(reports) == {"blockworld", "pathplanning"}
+    assert set(reports) == set(task_names())  # all: every registered task
     pp = reports["pathplanning"]
     levels = {r["level"] for r in pp["rows"]}
     assert levels == {"small", "medium", "large", "all"}
@@ -35,15 +36,15 @@ def test_micro_pipeline_runs_and_resumes(tmp_path: Path) -> None:
     for r in pp["rows"]:
         if "constrained" in r["source"]:
             assert r["invalid"] == 0
-    for task in ("blockworld", "pathplanning"):
+    for task in reports:
         d = tmp_path / task
         for f in ("report.md", "report.json", "plans.jsonl", "stages.png", "timings.json"):
             assert (d / f).is_file(), f
         for stage in ("base", "sft", "dpo"):
             assert json.loads((d / "runs" / stage / "summary.json").read_text())["steps"] > 0
         cfg = json.loads((d / "runs" / "dpo" / "run_config.json").read_text())
-        assert cfg["beta"] == PRESETS["micro"].beta and cfg["prompt_format"] == "compact"
-        assert cfg["sft_weight"] == PRESETS["micro"].dpo_sft_weight
+        assert cfg["beta"] == PRESETS["micro"].dpo.beta and cfg["prompt_format"] == "compact"
+        assert cfg["sft_weight"] == PRESETS["micro"].dpo.sft_weight
         # dpo_source "both": the SFT model's own samples, then the dataset's pairs.
         pairs = (d / "runs" / "dpo_pairs.jsonl").read_text().splitlines()
         offline = (d / "data" / "compact" / "dpo.jsonl").read_text().splitlines()
