@@ -1,12 +1,18 @@
 """Safe-rate evaluation of planners (paper V-B): generate plans, classify them, report Table I.
 
+- :mod:`safenet_core.evaluation.formats`: prompt formats (paper, compact), the answer format a
+  prompt asks for, and strict parsing against it, for every registered task.
 - :mod:`safenet_core.evaluation.generate`: batched generation with left padding, greedy or
   verifier-guided best-of-k, for a model, run folder or adapter.
+- :mod:`safenet_core.evaluation.constrained`: constrained decoding (only well-formed plans), for
+  the tasks with an answer grammar.
 - :mod:`safenet_core.evaluation.report`: ``report.json``, ``report.md`` and the PNG figures.
 - :mod:`safenet_core.evaluation.evaluate`: :func:`~safenet_core.evaluation.evaluate.evaluate`, the
   whole of ``safenet evaluate`` (models, random baseline and planner oracle in one report).
 
 Importing this package loads neither torch nor matplotlib; the functions that need them do.
+Models are loaded through :mod:`safenet_core.models`; nothing here imports
+:mod:`safenet_core.training`.
 """
 
 __all__: list[str] = []
