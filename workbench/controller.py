@@ -174,7 +174,7 @@ class AnnotationController:
         started = draft.get("started_at")
         if isinstance(started, int | float):
             self.started_at = float(started)
-        self.restored = len(steps) - (1 if self.entry.task == "pathplanning" else 0)
+        self.restored = len(steps) - len(self._initial())
         return True
 
     def _store_draft(self) -> None:
@@ -194,10 +194,16 @@ class AnnotationController:
         }
         self.session.drafts.put(self.annotator, self.entry.id, draft)
 
+    @property
+    def _on_grid(self) -> bool:
+        """Whether the open environment moves a robot on a map (else: it stacks blocks)."""
+        return bool(self.entry.scene.kind == "grid")
+
     def _initial(self) -> list[Step]:
-        if self.entry.task != "pathplanning":
+        """A map's trajectory starts on the robot's start cell; a stack starts empty."""
+        if not self._on_grid:
             return []
-        sx, sy = self.entry.path_env.start
+        sx, sy = self.entry.scene.agents[0].start
         return [(sx, sy)]
 
     def _edit(self, steps: list[Step]) -> LiveCheck:
@@ -216,7 +222,7 @@ class AnnotationController:
     @property
     def t(self) -> int:
         """The current step (number of moves or placements made)."""
-        return len(self.steps) - 1 if self.entry.task == "pathplanning" else len(self.steps)
+        return len(self.steps) - len(self._initial())
 
     @property
     def can_undo(self) -> bool:
@@ -351,8 +357,8 @@ class AnnotationController:
             EditRefused: Not a block world, an unknown block, or one already placed.
         """
         with self._lock:
-            if self.entry.task != "blockworld":
-                raise EditRefused("this is a path-planning map: click a cell to move the robot")
+            if self._on_grid:
+                raise EditRefused("this is a map: click a cell to move the robot")
             if label not in self.entry.blocks:
                 raise EditRefused(f"there is no block {label!r} in the bag")
             if label in self.steps:
@@ -370,7 +376,7 @@ class AnnotationController:
             EditRefused: Not a map, not a 4-neighbour, or past the last step.
         """
         with self._lock:
-            if self.entry.task != "pathplanning":
+            if not self._on_grid:
                 raise EditRefused("this is a block world: click a block to place it")
             x, y = int(cell[0]), int(cell[1])
             here = self.steps[-1]
@@ -389,7 +395,7 @@ class AnnotationController:
     def wait(self) -> LiveCheck:
         """Path planning: stay one step on the current cell."""
         with self._lock:
-            if self.entry.task != "pathplanning":
+            if not self._on_grid:
                 raise EditRefused("Wait is for path planning; in block world every step places a block")
             here = self.steps[-1]
             assert isinstance(here, tuple)
@@ -591,10 +597,10 @@ class AnnotationController:
             return self.session.retract(mine[0].record_id, self.annotator, note)
 
     def _missing(self) -> str:
-        if self.entry.task == "blockworld":
+        if not self._on_grid:
             left = [b for b in self.entry.blocks if b not in self.steps]
             return f"place {', '.join(left)}"
-        return f"move the robot to the goal {list(self.entry.path_env.goal)}"
+        return f"move the robot to the goal {list(self.entry.scene.agents[0].goal)}"
 
     def progress(self) -> dict[str, tuple[int, int]]:
         """Annotated / total environments per task."""

@@ -167,6 +167,11 @@ class EnvEntry:
         return self.env
 
     @property
+    def scene(self) -> Any:
+        """What the workbench draws (a :class:`~safenet_core.tasks.Scene`: a stack or a grid)."""
+        return self.domain.entry_scene(self)
+
+    @property
     def goal_window(self) -> tuple[int, int] | None:
         """The steps ``[lo, hi]`` in which the plan must reach its goal (``None``: no such window)."""
         return self.domain.entry_goal_window(self)

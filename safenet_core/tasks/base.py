@@ -315,6 +315,10 @@ class Task(Protocol[E, P, V]):
         """The layout of a typed environment as JSON keys (``{"blocks": [...]}``)."""
         ...
 
+    def entry_scene(self, entry: EnvEntry) -> Scene:
+        """What the workbench draws for an entry (typed ones included): :meth:`scene` of its layout."""
+        ...
+
     def entry_goal_window(self, entry: EnvEntry) -> tuple[int, int] | None:
         """The steps in which the plan must reach its goal (for the timeline); ``None``: none."""
         ...

@@ -271,6 +271,9 @@ class BlockWorldTask:
     def typed_to_json(self, entry: EnvEntry) -> dict[str, Any]:
         return {"blocks": list(entry.blocks)}
 
+    def entry_scene(self, entry: EnvEntry) -> Scene:
+        return Scene(kind="stack", items=entry.blocks)
+
     def entry_goal_window(self, entry: EnvEntry) -> tuple[int, int] | None:
         return None
 

@@ -310,6 +310,9 @@ class PathPlanningTask:
     def typed_to_json(self, entry: EnvEntry) -> dict[str, Any]:
         return {"map": entry.path_env.model_dump(mode="json", exclude={"id", "spec"})}
 
+    def entry_scene(self, entry: EnvEntry) -> Scene:
+        return self.scene(entry.path_env)
+
     def entry_goal_window(self, entry: EnvEntry) -> tuple[int, int] | None:
         env = entry.path_env
         if not entry.custom:

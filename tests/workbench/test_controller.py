@@ -71,7 +71,7 @@ def test_refusals_leave_the_trajectory_unchanged(session: Session) -> None:
         ctl.move((0, 0))
     with pytest.raises(EditRefused, match="use Wait"):
         ctl.move((3, 3))
-    with pytest.raises(EditRefused, match="path-planning map: click a cell"):
+    with pytest.raises(EditRefused, match="map: click a cell"):
         ctl.place("A")
     assert ctl.steps == [(3, 3)]
 
