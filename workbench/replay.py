@@ -1,28 +1,37 @@
 """Replay: two plan sources for one environment, side by side, on one time axis (pure Python).
 
-A source is a plan file's source name (raw model output, parsed by the core), ``planner`` (the
+A source is a plan file's source name (raw model output, parsed by the task), ``planner`` (the
 core's planner) or ``golden:<annotator>`` (a saved golden trajectory). Each side carries its
 verdict from the core and the *valid prefix* it can replay: an invalid plan shows why and replays
 the steps before the first illegal one.
+
+:class:`ReplayController` is what the Replay tab shows, without viser: the chosen sources, the
+two sides, the time and playback (on an injectable clock). The app draws what it says
+(:func:`workbench.scene.draw_replay`).
 """
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any, Literal
 
+from safenet_core.annotation.entries import EnvEntry, Step
+from safenet_core.annotation.sessions import Session
 from safenet_core.domains.common import Verdict
-from safenet_core.errors import ConfigError
-from safenet_core.prompts import blockworld as bwp
-from safenet_core.prompts import pathplanning as ppp
-from safenet_core.scoring import classify
+from safenet_core.errors import ConfigError, SafenetError
+from safenet_core.tasks import Scene, get_task
 from workbench.catalog import Catalog, PlanSet
 from workbench.controller import suggest_plan
-from safenet_core.annotation.sessions import Session
-from safenet_core.annotation.entries import EnvEntry, Step
+from workbench.scene import scene_of
 
-__all__ = ["PLANNER", "ReplaySide", "Replayer", "side_for"]
+__all__ = ["PLANNER", "ReplayController", "ReplaySide", "Replayer", "Side", "replay_length", "side_for"]
 
 PLANNER = "planner"
+Side = Literal["left", "right"]
+# How badly a plan source does on an environment, for the correction queue (lower: first).
+_RANK = {"invalid": 0, "unsafe": 1, "safe": 2}
 
 
 @dataclass(frozen=True)
@@ -55,16 +64,33 @@ class ReplaySide:
 
 
 def _valid_prefix(entry: EnvEntry, steps: list[Step]) -> list[Step]:
-    out: list[Step] = []
-    for s in steps:
-        candidate = [*out, s]
-        if entry.task == "blockworld":
-            if s not in entry.blocks or s in out:
-                break
-        elif entry.check(candidate).status == "invalid":
-            break
-        out = candidate
-    return out
+    """The longest prefix the domain's rules allow (every prefix is classified in one batch)."""
+    statuses = entry.final_statuses([steps[: k + 1] for k in range(len(steps))])
+    return steps[: statuses.index("invalid")] if "invalid" in statuses else steps
+
+
+def _cell(c: Sequence[int]) -> tuple[int, int]:
+    return (int(c[0]), int(c[1]))
+
+
+def _as_steps(scene: Scene, plan: Sequence[Any]) -> list[Step]:
+    """A parsed plan as replay steps: labels stay, cells become integer pairs.
+
+    A grid with several agents has one path per agent; its step is then a *joint* step, one
+    cell per agent (the form :func:`workbench.scene.agent_paths` draws).
+    """
+    if scene.kind == "grid" and len(scene.agents) > 1:
+        return [tuple(_cell(c) for c in cells) for cells in zip(*plan, strict=False)]
+    return [s if isinstance(s, str) else _cell(s) for s in plan]
+
+
+def _start(scene: Scene) -> list[Step]:
+    """Where a grid plan that replays nothing stands: every agent at its start."""
+    if scene.kind != "grid":
+        return []
+    if len(scene.agents) == 1:
+        return [scene.agents[0].start]
+    return [tuple(a.start for a in scene.agents)]
 
 
 def side_for(entry: EnvEntry, source: str, plans: PlanSet, session: Session | None) -> ReplaySide:
@@ -98,17 +124,11 @@ def side_for(entry: EnvEntry, source: str, plans: PlanSet, session: Session | No
         raise ConfigError(f"the source {source!r} has no plan for {entry.id}")
     if entry.custom or entry.env is None:
         raise ConfigError("plan files answer generated environments only")
-    verdict = classify(entry.env, text)
-    parsed: list[Step]
-    if entry.task == "blockworld":
-        order = bwp.parse_order(text)
-        parsed = list(order.order or ())
-    else:
-        path = ppp.parse_path(text)
-        parsed = [(int(c[0]), int(c[1])) for c in path.plan] if path.plan else []
-    prefix = _valid_prefix(entry, parsed)
-    if entry.task == "pathplanning" and not prefix:
-        prefix = [(entry.path_env.start[0], entry.path_env.start[1])]
+    task = get_task(entry.task)
+    verdict = task.classify(entry.env, text)
+    scene = scene_of(entry)
+    plan = task.parse(text).plan
+    prefix = _valid_prefix(entry, _as_steps(scene, plan or ())) or _start(scene)
     note = (verdict.reason or "") if verdict.status == "invalid" else ""
     return ReplaySide(source, verdict, tuple(prefix), note)
 
@@ -126,6 +146,7 @@ class Replayer:
         self.catalog = catalog
         self.plans = plans
         self.session = session
+        self._ranks: dict[tuple[str, str, str], int] = {}
 
     def sources(self, entry: EnvEntry | None = None) -> list[str]:
         """Every source (for an environment: only those with a plan for it)."""
@@ -160,10 +181,27 @@ class Replayer:
         )
 
     def length(self, entry: EnvEntry, sides: tuple[ReplaySide, ReplaySide]) -> int:
-        """The last time step of the replay."""
-        if entry.task == "blockworld":
-            return max(len(entry.blocks), *(len(s.steps) for s in sides))
-        return max(1, *(len(s.steps) - 1 for s in sides))
+        """The last time step of the replay (see :func:`replay_length`)."""
+        return replay_length(scene_of(entry), sides)
+
+    def rank(self, entry: EnvEntry, source: str) -> int:
+        """How badly a plan file's source does on an environment: 0 invalid, 1 unsafe, 2 safe, 3 none.
+
+        The correction queue opens a source's worst plans first. Each answer is classified once.
+
+        Args:
+            entry: The environment.
+            source: A plan file's source.
+        """
+        text = self.plans.get(entry.id, source)
+        key = (entry.id, source, text or "")
+        if key not in self._ranks:
+            try:
+                status = side_for(entry, source, self.plans, None).verdict.status
+                self._ranks[key] = _RANK.get(status, 3)
+            except SafenetError:
+                self._ranks[key] = 3  # no plan for it
+        return self._ranks[key]
 
     def next_disagreement(self, current: str, left: str, right: str) -> str | None:
         """The next environment (after ``current``, wrapping) where the two sources' classes differ.
@@ -184,3 +222,151 @@ class Replayer:
             if a.verdict.status != b.verdict.status:
                 return entry.id
         return None
+
+
+def replay_length(scene: Scene, sides: tuple[ReplaySide, ReplaySide]) -> int:
+    """The last time step of a replay: a stack's last block, or a grid plan's last step (at least 1).
+
+    Args:
+        scene: The replayed environment's scene.
+        sides: The two sides.
+    """
+    if scene.kind == "stack":
+        return max(len(scene.items), *(len(s.steps) for s in sides))
+    return max(1, *(len(s.steps) - 1 for s in sides))
+
+
+class ReplayController:
+    """What the Replay tab shows, without viser: sources, the two sides, the time, playback.
+
+    The app calls one method per control and draws the result; tests drive it directly, with a
+    fake clock.
+
+    Args:
+        replayer: The sources and sides over the catalog.
+        clock: Seconds on a monotonic clock (playback is paced by it).
+
+    Attributes:
+        sources: The sources with a plan for the environment last synced.
+        left: The left side's source.
+        right: The right side's source.
+        sides: The two sides last shown (``None`` before the first replay).
+        drawn: ``(environment id, left, right)`` of those sides.
+        t: The step shown.
+        length: The last step (the time slider's end).
+        playing: Whether playback advances :attr:`t`.
+        speed: Steps per second while playing.
+    """
+
+    def __init__(self, replayer: Replayer, *, clock: Callable[[], float] = time.monotonic) -> None:
+        self.replayer = replayer
+        self.clock = clock
+        self.sources: tuple[str, ...] = (PLANNER,)
+        self.left = self.right = PLANNER
+        self._picked: dict[Side, str] = {}
+        self.sides: tuple[ReplaySide, ReplaySide] | None = None
+        self.drawn: tuple[str, str, str] | None = None
+        self.t = 0
+        self.length = 1
+        self.playing = False
+        self.speed = 2.0
+        self._last_tick = clock()
+
+    def sync(self, entry: EnvEntry) -> tuple[str, ...]:
+        """Offer the sources with a plan for an environment; each side keeps its pick if it has one.
+
+        Otherwise the left side shows the planner and the right side the next source.
+
+        Args:
+            entry: The environment.
+        """
+        self.sources = sources = tuple(self.replayer.sources(entry))
+        left, right = self._picked.get("left"), self._picked.get("right")
+        self.left = left if left is not None and left in sources else sources[0]
+        self.right = right if right is not None and right in sources else sources[min(1, len(sources) - 1)]
+        return self.sources
+
+    def choose(self, side: Side, source: str) -> None:
+        """The user picked a source for one side (kept across environments that have it).
+
+        Args:
+            side: ``left`` or ``right``.
+            source: The source.
+        """
+        self._picked[side] = source
+
+    def show(self, entry: EnvEntry) -> tuple[ReplaySide, ReplaySide]:
+        """Build both sides for an environment and rewind to step 0.
+
+        Args:
+            entry: The environment.
+
+        Raises:
+            ConfigError: A chosen source has no plan for it.
+        """
+        self.sync(entry)
+        sides = self.replayer.pair(entry, self.left, self.right)
+        self.sides = sides
+        self.length = self.replayer.length(entry, sides)
+        self.t = 0
+        self.drawn = (entry.id, self.left, self.right)
+        return sides
+
+    def is_current(self, env_id: str) -> bool:
+        """Whether the sides shown are an environment's (whatever their sources)."""
+        return self.sides is not None and self.drawn is not None and self.drawn[0] == env_id
+
+    def is_drawn(self, env_id: str) -> bool:
+        """Whether the sides shown are an environment's, from the sources chosen now."""
+        return self.drawn == (env_id, self.left, self.right)
+
+    def seek(self, t: int) -> int:
+        """Show step ``t`` (clamped to the replay).
+
+        Args:
+            t: The step.
+        """
+        self.t = max(0, min(self.length, int(t)))
+        return self.t
+
+    def step(self) -> int:
+        """Pause and show the next step (the last one stays)."""
+        self.playing = False
+        return self.seek(self.t + 1)
+
+    def toggle(self) -> bool:
+        """Play or pause; playing from the end starts again. Returns whether it rewound."""
+        self.playing = not self.playing
+        self._last_tick = self.clock()
+        if self.playing and self.t >= self.length:
+            self.t = 0
+            return True
+        return False
+
+    def tick(self) -> bool:
+        """While playing, move one step once ``1 / speed`` seconds have passed; stop at the end.
+
+        Returns:
+            Whether :attr:`t` moved (the frame must be drawn).
+        """
+        if not self.playing:
+            return False
+        now = self.clock()
+        if now - self._last_tick < 1.0 / self.speed:
+            return False
+        self._last_tick = now
+        if self.sides is None:
+            return False
+        if self.t >= self.length:
+            self.playing = False
+            return False
+        self.t += 1
+        return True
+
+    def next_disagreement(self, current: str) -> str | None:
+        """The next environment after ``current`` where the two chosen sources' classes differ.
+
+        Args:
+            current: The environment now shown.
+        """
+        return self.replayer.next_disagreement(current, self.left, self.right)

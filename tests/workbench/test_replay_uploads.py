@@ -7,11 +7,11 @@ from pathlib import Path
 
 import pytest
 
+from safenet_core.annotation.sessions import Session
 from safenet_core.errors import ConfigError
 from workbench.catalog import Catalog, PlanSet, demo_catalog, demo_plans, load_folder
 from workbench.controller import AnnotationController
 from workbench.replay import PLANNER, Replayer
-from safenet_core.annotation.sessions import Session
 from workbench.uploads import MAX_UPLOAD_BYTES, ImportResult, import_upload
 
 
