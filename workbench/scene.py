@@ -1,41 +1,60 @@
-"""3D scenes for the two tasks, drawn with viser (one scene per browser tab).
+"""3D scenes drawn with viser (one scene per browser tab), chosen by a task's scene kind.
 
-- :class:`BlockScene`: a table, the unplaced blocks in a row at the front, the stack growing
-  bottom to top at the back; each block a box (``/<root>/blocks/A``) with a label giving its
-  letter and, once placed, its position. Blocks named by a violated sub-constraint are red.
-- :class:`GridScene`: the map as one batched mesh of cells (``/<root>/cells``), obstacles raised,
-  start and goal markers, robots as oriented triangles (or discs), the path so far as a line,
-  and a label with the current step and the goal window ``[lo, hi]``; the goal marker is green
-  while the current step is inside the window.
+A task describes what to draw as a :class:`~safenet_core.tasks.Scene` (:func:`scene_of`); this
+module draws its two kinds and never asks which task it holds:
 
-Each draw creates the nodes once; :meth:`update` only moves and recolours them, so an edit
-costs a few small messages. Nothing here decides a verdict: colours follow the controller's
-:class:`~safenet_core.annotation.entries.LiveCheck`.
+- ``stack`` (:class:`BlockScene`): a table, the unplaced blocks in a row at the front, the stack
+  growing bottom to top at the back; each block a box (``/<root>/blocks/A``) with a label giving
+  its letter and, once placed, its position. Blocks named by a violated sub-constraint are red.
+- ``grid`` (:class:`GridScene`): the map as one batched mesh of cells (``/<root>/cells``),
+  obstacles raised, a start and a goal marker per agent, each agent a robot of its own colour
+  (an oriented triangle, or a disc), the path so far as a line, and a label with the current
+  step and the goal window ``[lo, hi]``; goal markers are green while the step is inside it.
+
+:class:`EnvScene` is the annotation scene of one environment (either kind);
+:class:`ReplayScene` and :func:`draw_replay` draw the two sides of a replay, both in the app
+and in the standalone HTML file (:func:`replay_html`). Each draw creates the nodes once;
+``update`` only moves and recolours them, so an edit costs a few small messages. Nothing here
+decides a verdict: colours follow the controller's :class:`~safenet_core.annotation.entries.LiveCheck`.
 """
 
 from __future__ import annotations
 
+import base64
 import itertools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from safenet_core.tasks import Scene, get_task
 from safenet_core.annotation.entries import EnvEntry, LiveCheck, Step
+from safenet_core.errors import ConfigError
+from safenet_core.tasks import Scene
+
+if TYPE_CHECKING:
+    from viser import BatchedMeshHandle, BoxHandle, CylinderHandle, LabelHandle, SceneApi, SceneNodeHandle
+
+    from workbench.replay import ReplaySide
 
 __all__ = [
+    "AGENT_COLORS",
     "BLOCK",
     "COLORS",
     "BlockScene",
     "CameraView",
+    "EnvScene",
     "GridScene",
+    "ReplayScene",
     "RobotStyle",
     "add_lights",
+    "agent_paths",
     "block_camera",
+    "draw_replay",
     "grid_camera",
+    "replay_html",
     "scene_of",
     "side_offset",
 ]
@@ -58,20 +77,36 @@ COLORS: dict[str, tuple[int, int, int]] = {
     "path_b": (40, 90, 230),
     "hint": (150, 215, 160),
 }
+AGENT_COLORS: tuple[tuple[int, int, int], ...] = (
+    COLORS["path"],
+    COLORS["path_b"],
+    (40, 160, 70),
+    (150, 60, 200),
+    (235, 150, 20),
+    (20, 160, 170),
+)
+"""One colour per agent of a grid scene, in the scene's agent order (the first is the robot's)."""
+
+
+# Scenes by environment id: the id is a content hash, so an id always draws the same scene. The
+# environment list labels every listed environment on each edit (2,000 of them cost 20 ms uncached).
+_SCENES: dict[str, Scene] = {}
+_MAX_SCENES = 100_000
 
 
 def scene_of(entry: EnvEntry) -> Scene:
-    """What the workbench draws for an environment: its task's :meth:`~safenet_core.tasks.Task.scene`.
-
-    A typed bag has no core environment (its rules are a free formula): it draws as the stack of
-    its blocks.
+    """What the workbench draws for an environment (:attr:`EnvEntry.scene`, its task's), cached.
 
     Args:
         entry: The environment.
     """
-    if entry.env is None:
-        return Scene(kind="stack", items=entry.blocks)
-    return get_task(entry.task).scene(entry.env)
+    found = _SCENES.get(entry.id)
+    if found is None:
+        found = entry.scene
+        if len(_SCENES) >= _MAX_SCENES:
+            _SCENES.clear()
+        _SCENES[entry.id] = found
+    return found
 
 
 @dataclass(frozen=True)
@@ -123,7 +158,7 @@ def grid_camera(width: int, height: int) -> CameraView:
     return CameraView((cx + shift, cy - size * 0.06, size * 1.45 + 2.0), (cx + shift, cy, 0.0))
 
 
-def add_lights(scene: Any) -> None:
+def add_lights(scene: SceneApi) -> None:
     """Even lighting without an environment map: an ambient light and one from the camera side.
 
     Args:
@@ -157,18 +192,18 @@ def _yaw(dx: int, dy: int) -> tuple[float, float, float, float]:
 
 
 class BlockScene:
-    """A block world: table, unplaced row, stack.
+    """A stack scene: table, unplaced row, stack.
 
     Args:
         scene: A viser ``SceneApi`` (``client.scene`` or ``server.scene``).
-        root: Name of the subtree (``/annotate`` or ``/replay/left``).
+        root: Name of the subtree (``/annotate/stack`` or ``/replay/stack_left``).
         offset: Where the table's centre is.
         on_click: Called with a block label when a block is clicked (``None``: not clickable).
     """
 
     def __init__(
         self,
-        scene: Any,
+        scene: SceneApi,
         root: str,
         *,
         offset: tuple[float, float] = (0.0, 0.0),
@@ -178,12 +213,12 @@ class BlockScene:
         self.root = root
         self.offset = offset
         self.on_click = on_click
-        self.boxes: dict[str, Any] = {}
-        self.labels: dict[str, Any] = {}
+        self.boxes: dict[str, BoxHandle] = {}
+        self.labels: dict[str, LabelHandle] = {}
         self._shown: dict[str, tuple[Any, ...]] = {}  # what each block shows now (position, colour, text)
         self.blocks: tuple[str, ...] = ()
-        self.title: Any = None
-        self.table: Any = None
+        self.title: LabelHandle | None = None
+        self.table: BoxHandle | None = None
 
     def _slot(self, label: str, steps: Sequence[Step]) -> tuple[float, float, float]:
         ox, oy = self.offset
@@ -194,15 +229,15 @@ class BlockScene:
         n = len(self.blocks)
         return (ox + (i - (n - 1) / 2) * (BLOCK + _GAP), oy - 1.2, BLOCK / 2)
 
-    def draw(self, entry: EnvEntry, title: str | None = None) -> None:
+    def draw(self, layout: Scene, title: str | None = None) -> None:
         """Create the table and one box and label per block (replacing what was there).
 
         Args:
-            entry: The block-world environment.
+            layout: A ``stack`` scene (its items are the blocks).
             title: A caption above the table (replay: the source and its verdict).
         """
         self.clear()
-        self.blocks = entry.blocks
+        self.blocks = layout.items
         n = len(self.blocks)
         ox, oy = self.offset
         width = max(n, 3) * (BLOCK + _GAP) + 0.6
@@ -243,10 +278,18 @@ class BlockScene:
                 font_screen_scale=1.2,
             )
 
+    def click(self, label: str) -> None:
+        """What a click on a block's box does: report its label (nothing if not clickable).
+
+        Args:
+            label: The block.
+        """
+        if self.on_click is not None:
+            self.on_click(label)
+
     def _clicker(self, label: str) -> Callable[[Any], None]:
         def handler(_event: Any) -> None:
-            assert self.on_click is not None
-            self.on_click(label)
+            self.click(label)
 
         return handler
 
@@ -291,16 +334,16 @@ class BlockScene:
         if title is not None and self.title is not None:
             self.title.text = title
 
+    def nodes(self) -> list[SceneNodeHandle]:
+        """Every node drawn now (to show or hide them together)."""
+        return [*self.boxes.values(), *self.labels.values(), *(n for n in (self.title, self.table) if n)]
+
     def clear(self) -> None:
         """Remove every node of this scene."""
-        for h in [*self.boxes.values(), *self.labels.values()]:
+        for h in self.nodes():
             h.remove()
-        if self.table is not None:
-            self.table.remove()
-            self.table = None
-        if self.title is not None:
-            self.title.remove()
-            self.title = None
+        self.table = None
+        self.title = None
         self.boxes.clear()
         self.labels.clear()
         self._shown.clear()
@@ -323,54 +366,85 @@ class RobotStyle:
     shift: float = 0.0
 
 
+def agent_styles(layout: Scene) -> dict[str, RobotStyle]:
+    """One triangle per agent of a grid scene, each in its own colour, by agent name."""
+    return {a.name: RobotStyle(AGENT_COLORS[i % len(AGENT_COLORS)]) for i, a in enumerate(layout.agents)}
+
+
+def agent_paths(layout: Scene, steps: Sequence[Step], *, side: str | None = None) -> dict[str, list[Step]]:
+    """Each agent's cells in a grid plan, by robot name.
+
+    With one agent a step is its cell; with several a step is a joint step, one cell per agent
+    in the scene's agent order.
+
+    Args:
+        layout: The grid scene.
+        steps: The plan, step 0 first.
+        side: A replay side: robots are then named ``side`` (one agent) or ``side/agent``.
+    """
+    agents = layout.agents
+    if len(agents) == 1:
+        return {side or agents[0].name: list(steps)}
+    return {
+        (f"{side}/{a.name}" if side else a.name): [s[i] for s in steps if not isinstance(s, str)]
+        for i, a in enumerate(agents)
+    }
+
+
 class GridScene:
-    """A path-planning map with one or more robots.
+    """A grid scene: a map with obstacles and one or more robots.
 
     Args:
         scene: A viser ``SceneApi``.
-        root: Name of the subtree (``/annotate`` or ``/replay``).
+        root: Name of the subtree (``/annotate/grid`` or ``/replay/grid``).
         on_click: Called with ``(x, y)`` when a cell is clicked (``None``: not clickable).
     """
 
     def __init__(
-        self, scene: Any, root: str, *, on_click: Callable[[tuple[int, int]], None] | None = None
+        self, scene: SceneApi, root: str, *, on_click: Callable[[tuple[int, int]], None] | None = None
     ) -> None:
         self.scene = scene
         self.root = root
         self.on_click = on_click
-        self.handles: list[Any] = []
-        self.robots: dict[str, Any] = {}
-        self.paths: dict[str, Any] = {}
+        self.handles: list[SceneNodeHandle] = []
+        self.robots: dict[str, SceneNodeHandle] = {}
+        self.paths: dict[str, SceneNodeHandle] = {}
         self.styles: dict[str, RobotStyle] = {}
         self.width = self.height = 0
         self.window: tuple[int, int] | None = None
-        self.goal: Any = None
-        self.info: Any = None
-        self.cells: Any = None
+        self.goals: list[CylinderHandle] = []
+        self.info: LabelHandle | None = None
+        self.cells: BatchedMeshHandle | None = None
         self.obstacles: frozenset[tuple[int, int]] = frozenset()
-        self.obstacle_boxes: dict[tuple[int, int], Any] = {}
+        self.obstacle_boxes: dict[tuple[int, int], BoxHandle] = {}
         self._hit: frozenset[tuple[int, int]] = frozenset()  # obstacles drawn red now
-        self.hints: list[Any] = []  # the legal next cells (annotation only)
-        self.ghosts: list[Any] = []  # whole paths with step labels (replay only)
+        self.hints: list[BoxHandle] = []  # the legal next cells (annotation only)
+        self.ghosts: list[SceneNodeHandle] = []  # whole paths with step labels (replay only)
 
-    def draw(self, entry: EnvEntry, robots: dict[str, RobotStyle] | None = None) -> None:
+    def draw(
+        self,
+        layout: Scene,
+        *,
+        window: tuple[int, int] | None = None,
+        robots: Mapping[str, RobotStyle] | None = None,
+    ) -> None:
         """Create the cells, obstacles, markers and robots (replacing what was there).
 
         Args:
-            entry: The path-planning environment.
-            robots: Robot name to style; default one red triangle called ``robot``.
+            layout: A ``grid`` scene.
+            window: The steps ``[lo, hi]`` in which the goals must be reached (``None``: none).
+            robots: Robot name to style; default one per agent (:func:`agent_styles`). A robot
+                named ``agent`` or ``side/agent`` starts at that agent's start.
         """
         self.clear()
-        env = entry.path_env
-        self.width, self.height = env.width, env.height
-        self.window = entry.goal_window
-        self.obstacles = frozenset((int(o[0]), int(o[1])) for o in env.obstacles)
-        w, h = env.width, env.height
+        self.width, self.height = w, h = layout.width, layout.height
+        self.window = window
+        self.obstacles = frozenset((int(o[0]), int(o[1])) for o in layout.obstacles)
         xs, ys = np.meshgrid(np.arange(w), np.arange(h), indexing="ij")
         pos = np.stack([xs.ravel(), ys.ravel(), np.zeros(w * h)], axis=1).astype(np.float32)
         colors = np.where(((xs.ravel() + ys.ravel()) % 2 == 0)[:, None], COLORS["cell_a"], COLORS["cell_b"])
         verts, faces = _box_mesh((0.96, 0.96, 0.04))
-        self.cells = self.scene.add_batched_meshes_simple(
+        self.cells = cells = self.scene.add_batched_meshes_simple(
             f"{self.root}/cells",
             verts,
             faces,
@@ -382,38 +456,51 @@ class GridScene:
             lod="off",
         )
         if self.on_click is not None:
-            self.cells.on_click(self._cell_clicked)
-        self.handles.append(self.cells)
+            cells.on_click(lambda event: self.click_instance(event.instance_index))
+        self.handles.append(cells)
         self.obstacle_boxes = {}
         self._hit = frozenset()
-        for i, (ox, oy) in enumerate(env.obstacles):
+        for i, (ox, oy) in enumerate(layout.obstacles):
             box = self._box(f"obstacles/{i}", COLORS["obstacle"], (0.9, 0.9, 0.7), (ox, oy, 0.35))
             self.obstacle_boxes[(int(ox), int(oy))] = box
             self.handles.append(box)
-        sx, sy = env.start
-        self.handles.append(
-            self.scene.add_cylinder(
-                f"{self.root}/start",
-                radius=0.38,
-                height=0.05,
-                color=COLORS["start"],
-                position=(sx, sy, 0.045),
-                wxyz=(1.0, 0.0, 0.0, 0.0),
+        several = len(layout.agents) > 1
+        for i, agent in enumerate(layout.agents):
+            where = f"/{agent.name}" if several else ""
+            sx, sy = agent.start
+            self.handles.append(
+                self.scene.add_cylinder(
+                    f"{self.root}/start{where}",
+                    radius=0.38,
+                    height=0.05,
+                    color=AGENT_COLORS[i % len(AGENT_COLORS)] if several else COLORS["start"],
+                    position=(sx, sy, 0.045),
+                    wxyz=(1.0, 0.0, 0.0, 0.0),
+                    cast_shadow=False,
+                    receive_shadow=False,
+                )
+            )
+            gx, gy = agent.goal
+            goal = self.scene.add_cylinder(
+                f"{self.root}/goal{where}",
+                radius=0.42,
+                height=0.08,
+                color=COLORS["goal_out"],
+                position=(gx, gy, 0.06),
                 cast_shadow=False,
                 receive_shadow=False,
             )
-        )
-        gx, gy = env.goal
-        self.goal = self.scene.add_cylinder(
-            f"{self.root}/goal",
-            radius=0.42,
-            height=0.08,
-            color=COLORS["goal_out"],
-            position=(gx, gy, 0.06),
-            cast_shadow=False,
-            receive_shadow=False,
-        )
-        self.handles.append(self.goal)
+            self.goals.append(goal)
+            self.handles.append(goal)
+            if several:  # which goal is whose
+                self.handles.append(
+                    self.scene.add_label(
+                        f"{self.root}/goal_labels/{agent.name}",
+                        agent.name,
+                        position=(gx, gy, 0.3),
+                        anchor="center-center",
+                    )
+                )
         for k in range(w):
             self.handles.append(
                 self.scene.add_label(
@@ -434,9 +521,12 @@ class GridScene:
             font_screen_scale=1.2,
         )
         self.handles.append(self.info)
-        self.styles = robots or {"robot": RobotStyle(COLORS["path"])}
+        self.styles = dict(robots) if robots is not None else agent_styles(layout)
+        starts = {a.name: a.start for a in layout.agents}
         tri_v, tri_f = _triangle_mesh(0.95)
+        handle: SceneNodeHandle
         for name, style in self.styles.items():
+            sx, sy = starts.get(name.rsplit("/", 1)[-1], layout.agents[0].start if layout.agents else (0, 0))
             if style.shape == "triangle":
                 handle = self.scene.add_mesh_simple(
                     f"{self.root}/robots/{name}",
@@ -461,8 +551,12 @@ class GridScene:
             self.handles.append(handle)
 
     def _box(
-        self, name: str, color: tuple[int, int, int], dims: tuple[float, float, float], pos: tuple[float, ...]
-    ) -> Any:
+        self,
+        name: str,
+        color: tuple[int, int, int],
+        dims: tuple[float, float, float],
+        pos: tuple[float, float, float],
+    ) -> BoxHandle:
         """A box under this scene's root, without shadows."""
         return self.scene.add_box(
             f"{self.root}/{name}",
@@ -473,16 +567,29 @@ class GridScene:
             receive_shadow=False,
         )
 
-    def _cell_clicked(self, event: Any) -> None:
-        i = event.instance_index
-        if i is None or self.on_click is None:
+    def click(self, cell: tuple[int, int]) -> None:
+        """What a click on a cell (or on its move hint) does: report the cell (if clickable).
+
+        Args:
+            cell: ``(x, y)``.
+        """
+        if self.on_click is not None:
+            self.on_click(cell)
+
+    def click_instance(self, index: int | None) -> None:
+        """What a click on instance ``index`` of the cells mesh does (``None``: a miss).
+
+        Args:
+            index: The batched mesh's instance index, as viser's click event reports it.
+        """
+        if index is None:
             return
         # Instances are laid out x-major (meshgrid with indexing="ij").
-        self.on_click((int(i) // self.height, int(i) % self.height))
+        self.click((int(index) // self.height, int(index) % self.height))
 
     def update(
         self,
-        paths: dict[str, Sequence[Step]],
+        paths: Mapping[str, Sequence[Step]],
         t: int,
         *,
         note: str = "",
@@ -535,8 +642,8 @@ class GridScene:
                     thickness_units="screen",
                 )
         inside = self.window is not None and self.window[0] <= t <= self.window[1]
-        if self.goal is not None:
-            self.goal.color = COLORS["goal_in"] if inside else COLORS["goal_out"]
+        for goal in self.goals:
+            goal.color = COLORS["goal_in"] if inside else COLORS["goal_out"]
         if self.info is not None:
             window = f"goal window [{self.window[0]}, {self.window[1]}]" if self.window else "no goal window"
             state = "inside" if inside else "outside"
@@ -563,12 +670,11 @@ class GridScene:
 
     def _hint_clicked(self, cell: tuple[int, int]) -> Callable[[Any], None]:
         def handler(_event: Any) -> None:
-            if self.on_click is not None:
-                self.on_click(cell)
+            self.click(cell)
 
         return handler
 
-    def show_whole(self, paths: dict[str, Sequence[Step]]) -> None:
+    def show_whole(self, paths: Mapping[str, Sequence[Step]]) -> None:
         """Draw each path whole, thin, with its step numbers at its cells (the paper's Fig. 7).
 
         Args:
@@ -581,6 +687,8 @@ class GridScene:
             style = self.styles[name]
             pts = [(float(c[0]), float(c[1])) for c in cells if not isinstance(c, str)]
             d = style.shift
+            r, g, b = style.color
+            faded = (int(r * 0.5 + 127), int(g * 0.5 + 127), int(b * 0.5 + 127))
             if len(pts) >= 2:
                 seg = np.array(
                     [
@@ -593,7 +701,7 @@ class GridScene:
                     self.scene.add_line_segments(
                         f"{self.root}/whole/{name}",
                         points=seg,
-                        colors=tuple(int(c * 0.5 + 127) for c in style.color),
+                        colors=faded,
                         thickness=2.0,
                         thickness_units="screen",
                     )
@@ -613,13 +721,268 @@ class GridScene:
                     )
                 )
 
+    def nodes(self) -> list[SceneNodeHandle]:
+        """Every node drawn now (to show or hide them together)."""
+        return [*self.handles, *self.paths.values(), *self.hints, *self.ghosts]
+
     def clear(self) -> None:
         """Remove every node of this scene."""
-        for h in [*self.handles, *self.paths.values(), *self.hints, *self.ghosts]:
+        for h in self.nodes():
             h.remove()
         self.handles.clear()
         self.paths.clear()
         self.hints.clear()
         self.ghosts.clear()
         self.robots.clear()
-        self.goal = self.info = self.cells = None
+        self.goals.clear()
+        self.info = self.cells = None
+
+
+def _unknown(layout: Scene) -> ConfigError:
+    return ConfigError(f"the workbench draws 'stack' and 'grid' scenes, not {layout.kind!r}")
+
+
+class EnvScene:
+    """The annotation scene of one environment: a stack or a grid, by its scene's kind.
+
+    Args:
+        scene: A viser ``SceneApi``.
+        root: Name of the subtree (``/annotate``).
+        on_block: Called with a block label when a block is clicked.
+        on_cell: Called with ``(x, y)`` when a cell (or its move hint) is clicked.
+
+    Attributes:
+        stack: The stack drawing (empty while a grid is shown).
+        grid: The grid drawing (empty while a stack is shown).
+        layout: What is drawn now (``None`` before the first draw).
+    """
+
+    def __init__(
+        self,
+        scene: SceneApi,
+        root: str,
+        *,
+        on_block: Callable[[str], None],
+        on_cell: Callable[[tuple[int, int]], None],
+    ) -> None:
+        self.stack = BlockScene(scene, f"{root}/stack", on_click=on_block)
+        self.grid = GridScene(scene, f"{root}/grid", on_click=on_cell)
+        self.layout: Scene | None = None
+
+    def draw(self, entry: EnvEntry) -> CameraView:
+        """Draw an environment (replacing what was there); returns the camera that frames it.
+
+        Raises:
+            ConfigError: Its task draws a kind of scene the workbench does not know.
+        """
+        layout = scene_of(entry)
+        self.stack.clear()
+        self.grid.clear()
+        self.layout = layout
+        if layout.kind == "stack":
+            self.stack.draw(layout)
+            return block_camera(len(layout.items))
+        if layout.kind == "grid":
+            self.grid.draw(layout, window=entry.goal_window)
+            return grid_camera(layout.width, layout.height)
+        raise _unknown(layout)
+
+    def update(self, steps: Sequence[Step], check: LiveCheck, *, t: int, finished: bool) -> None:
+        """Show a plan in progress and its check.
+
+        Args:
+            steps: The plan so far.
+            check: Its live check (colours, violated obstacles).
+            t: The current step.
+            finished: No further step may be added (a grid then shows no move hints).
+        """
+        if self.layout is None:
+            return
+        if self.layout.kind == "stack":
+            self.stack.update(steps, check)
+            return
+        self.grid.update(agent_paths(self.layout, steps), t, hit=check.violated_cells)
+        here = steps[-1] if steps else None
+        single = len(self.layout.agents) == 1  # hints for one robot; a joint step has no single cell
+        show = single and not finished and isinstance(here, tuple)
+        self.grid.show_moves(here if show else None)
+
+    def nodes(self) -> list[SceneNodeHandle]:
+        """Every node drawn now."""
+        return [*self.stack.nodes(), *self.grid.nodes()]
+
+
+# The two replayed robots on a map with one agent: a red triangle (left) and a blue disc (right).
+_REPLAY_ROBOTS = {
+    "left": RobotStyle(COLORS["path"], shift=-0.1),
+    "right": RobotStyle(COLORS["path_b"], shape="disc", lift=0.1, shift=0.1),
+}
+
+
+def _replay_styles(layout: Scene) -> dict[str, RobotStyle]:
+    """One agent: a red triangle and a blue disc. Several: each agent's colour, a shape per side."""
+    if len(layout.agents) == 1:
+        return dict(_REPLAY_ROBOTS)
+    out = {}
+    for i, a in enumerate(layout.agents):
+        color = AGENT_COLORS[i % len(AGENT_COLORS)]
+        out[f"left/{a.name}"] = RobotStyle(color, shift=-0.1)
+        out[f"right/{a.name}"] = RobotStyle(color, shape="disc", lift=0.1, shift=0.1)
+    return out
+
+
+class ReplayScene:
+    """Both sides of a replay in one viser scene: two stacks side by side, or one grid.
+
+    On a grid each side has its robots: one agent is a red triangle (left) and a blue disc
+    (right); several agents keep their colours, triangles left and discs right.
+
+    Args:
+        scene: A viser ``SceneApi``.
+        root: Name of the subtree (``/replay``).
+
+    Attributes:
+        left: The left stack.
+        right: The right stack.
+        grid: The grid.
+    """
+
+    def __init__(self, scene: SceneApi, root: str = "/replay") -> None:
+        self.left = BlockScene(scene, f"{root}/stack_left")
+        self.right = BlockScene(scene, f"{root}/stack_right")
+        self.grid = GridScene(scene, f"{root}/grid")
+        self._drawn: tuple[Scene, ReplaySide, ReplaySide, bool] | None = None
+
+    def draw(
+        self,
+        layout: Scene,
+        sides: tuple[ReplaySide, ReplaySide],
+        *,
+        window: tuple[int, int] | None = None,
+        labels: bool = False,
+    ) -> CameraView:
+        """Draw two sides on a scene description (replacing what was there); returns the camera.
+
+        Stacks get a caption with their source and verdict; a grid draws each side's whole path
+        with its step numbers. :meth:`frame` then shows each step.
+
+        Args:
+            layout: What the environment draws.
+            sides: The two sides.
+            window: A grid's goal window ``[lo, hi]`` (``None``: none).
+            labels: Name each side's source in a grid's step label too (a saved file has no panel).
+
+        Raises:
+            ConfigError: A kind of scene the workbench does not know.
+        """
+        self.clear()
+        left, right = sides
+        if layout.kind == "stack":
+            dx = side_offset(len(layout.items))
+            self.left.offset, self.right.offset = (-dx, 0.0), (dx, 0.0)
+            self.left.draw(layout, title=f"left: {left.label}")
+            self.right.draw(layout, title=f"right: {right.label}")
+            cam = block_camera(len(layout.items), sides=2)
+        elif layout.kind == "grid":
+            self.grid.draw(layout, window=window, robots=_replay_styles(layout))
+            self.grid.show_whole(
+                {
+                    **agent_paths(layout, left.steps, side="left"),
+                    **agent_paths(layout, right.steps, side="right"),
+                }
+            )
+            cam = grid_camera(layout.width, layout.height)
+        else:
+            raise _unknown(layout)
+        self._drawn = (layout, left, right, labels)
+        return cam
+
+    def frame(self, t: int) -> None:
+        """Show step ``t`` of the replay drawn last (nothing before a draw).
+
+        Args:
+            t: The step.
+        """
+        if self._drawn is None:
+            return
+        layout, left, right, full = self._drawn
+        if layout.kind == "stack":
+            self.left.update(left.at(t))
+            self.right.update(right.at(t))
+            return
+        paths = {
+            **agent_paths(layout, left.at(t), side="left"),
+            **agent_paths(layout, right.at(t), side="right"),
+        }
+        a, b = (s.label if full else s.verdict.status for s in (left, right))
+        if len(layout.agents) == 1:
+            note = f"red: {a} · blue: {b}" if full else f"red {a} · blue {b}"
+        else:
+            note = f"triangles: {a} · discs: {b}" if full else f"triangles {a} · discs {b}"
+        self.grid.update(paths, t, note=note)
+
+    def nodes(self) -> list[SceneNodeHandle]:
+        """Every node drawn now."""
+        return [*self.left.nodes(), *self.right.nodes(), *self.grid.nodes()]
+
+    def clear(self) -> None:
+        """Remove every node."""
+        self.left.clear()
+        self.right.clear()
+        self.grid.clear()
+        self._drawn = None
+
+
+def draw_replay(
+    scene: ReplayScene, entry: EnvEntry, sides: tuple[ReplaySide, ReplaySide], *, labels: bool = False
+) -> CameraView:
+    """Draw an environment's replay, as the app and the saved HTML file both do; returns the camera.
+
+    Args:
+        scene: Where to draw.
+        entry: The environment (its task's scene and its goal window).
+        sides: The two sides.
+        labels: Name each side's source in a grid's step label too (a saved file has no panel).
+
+    Raises:
+        ConfigError: Its task draws a kind of scene the workbench does not know.
+    """
+    return scene.draw(scene_of(entry), sides, window=entry.goal_window, labels=labels)
+
+
+def replay_html(entry: EnvEntry, sides: tuple[ReplaySide, ReplaySide], *, fps: float = 2.0) -> bytes:
+    """A standalone HTML file that plays the replay offline (viser's scene serializer).
+
+    A private in-process viser server records the scene while the replay steps through time
+    (drawn by :func:`draw_replay`, as in the app); the recording is embedded in viser's
+    single-file client.
+
+    Args:
+        entry: The environment.
+        sides: The two sides.
+        fps: Steps per second of the recording.
+    """
+    import viser
+
+    from workbench.replay import replay_length
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        server.scene.set_up_direction("+z")
+        add_lights(server.scene)
+        serializer = server.get_scene_serializer()
+        replay = ReplayScene(server.scene)
+        # Framed as in the app (the file opened with viser's default, tilted camera before).
+        cam = draw_replay(replay, entry, sides, labels=True)
+        server.initial_camera.position = cam.position
+        server.initial_camera.look_at = cam.look_at
+        server.initial_camera.fov = cam.fov
+        for t in range(replay_length(scene_of(entry), sides) + 1):
+            replay.frame(t)
+            serializer.insert_sleep(1.0 / fps)
+        payload = base64.b64encode(serializer.serialize()).decode("ascii")
+    finally:
+        server.stop()
+    client = (Path(viser.__file__).parent / "client" / "build" / "index.html").read_text(encoding="utf-8")
+    inject = f"<script>window.__VISER_EMBED_DATA__ = {payload!r};</script>"
+    return client.replace("</head>", inject + "</head>", 1).encode("utf-8")

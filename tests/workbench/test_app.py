@@ -21,8 +21,9 @@ pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 from viser_wsclient import FakeViserClient
 
 from workbench import cli as workbench_cli
-from workbench.app import ClientApp, replay_html
+from workbench.app import ClientApp
 from workbench.controller import suggest_plan
+from workbench.scene import replay_html
 from workbench.server import Workbench, WorkbenchConfig, start
 
 pytestmark = pytest.mark.gui
@@ -36,13 +37,26 @@ def wb(tmp_path: Path) -> Iterator[Workbench]:
 
 
 @pytest.fixture
-def tab(wb: Workbench) -> Iterator[ClientApp]:
-    with FakeViserClient(wb.url):
-        yield wb.app.wait_for_clients(1)[0]
+def page(wb: Workbench) -> Iterator[tuple[ClientApp, FakeViserClient]]:
+    """A tab and the websocket client that plays its browser page (downloads, uploads)."""
+    with FakeViserClient(wb.url) as client:
+        yield wb.app.wait_for_clients(1)[0], client
+
+
+@pytest.fixture
+def tab(page: tuple[ClientApp, FakeViserClient]) -> ClientApp:
+    return page[0]
 
 
 def _click(button: object) -> None:
     button.value = True  # type: ignore[attr-defined]  # a button "update" fires its click callbacks
+
+
+def _trigger(tab: ClientApp, label: str) -> None:
+    """What pressing a command's hotkey does: run its callbacks."""
+    cmds = {**tab.commands, **tab.env_keys}
+    for cb in cmds[label]._impl.trigger_cb:
+        cb(None)
 
 
 def test_binds_localhost_and_hides_share(wb: Workbench) -> None:
@@ -55,72 +69,76 @@ def test_binds_localhost_and_hides_share(wb: Workbench) -> None:
 
 
 def test_a_tab_builds_and_annotates_through_its_widgets(tab: ClientApp, wb: Workbench) -> None:
-    assert tab.ctl.entry.task == "blockworld" and "incomplete" in tab.verdict.content
-    assert tab.b_submit.disabled and tab.b_undo.disabled and tab.b_wait.disabled
+    assert tab.ctl.entry.task == "blockworld" and "incomplete" in tab.panels.annotate.verdict.content
+    assert (
+        tab.panels.annotate.submit_button.disabled
+        and tab.panels.annotate.undo_button.disabled
+        and tab.panels.annotate.wait_button.disabled
+    )
     texts = []
     for label in ["i", "f", "G"]:  # the first demo environment: F[1,2](f ≠ 0) ∧ F[1,1](i ≠ 0)
-        tab._on_block(label)  # what a click on /annotate/bw/blocks/<label> calls
-        texts.append(tab.verdict.content)
+        tab.env_scene.stack.click(label)  # what a click on /annotate/bw/blocks/<label> calls
+        texts.append(tab.panels.annotate.verdict.content)
     assert len(set(texts)) == 3 and "safe" in texts[-1]
-    assert tab.block_scene.boxes["G"].color == (60, 185, 95)  # all green once safe
-    assert not tab.b_submit.disabled
-    _click(tab.b_submit)
+    assert tab.env_scene.stack.boxes["G"].color == (60, 185, 95)  # all green once safe
+    assert not tab.panels.annotate.submit_button.disabled
+    _click(tab.panels.annotate.submit_button)
     assert tab.notes[-1][0] == "Saved as golden"
     line = json.loads(wb.app.session.log_path.read_text())
     assert line["trajectory"] == ["i", "f", "G"] and line["annotator"] == "alice"
-    assert "blockworld: 1 / 14" in tab.progress.content
-    _click(tab.b_next)
+    assert "blockworld: 1 / 14" in tab.panels.annotate.progress.content
+    _click(tab.panels.annotate.next_button)
     assert tab.ctl.entry.id != line["env_id"] and tab.drawn == tab.ctl.entry.id
 
 
 def test_a_second_submit_writes_nothing_and_the_buttons_say_so(tab: ClientApp, wb: Workbench) -> None:
-    tab.advance.value = False
-    _click(tab.b_suggest)
-    _click(tab.b_submit)
-    assert tab.notes[-1][0] == "Saved as golden" and tab.b_submit.disabled
-    assert "saved as golden" in tab.verdict.content
-    tab.act(lambda: tab._save(False))()  # what a press of Ctrl+Enter (or a stale button) sends
+    tab.panels.annotate.advance.value = False
+    _click(tab.panels.annotate.suggest_button)
+    _click(tab.panels.annotate.submit_button)
+    assert tab.notes[-1][0] == "Saved as golden" and tab.panels.annotate.submit_button.disabled
+    assert "saved as golden" in tab.panels.annotate.verdict.content
+    _trigger(tab, "Submit golden")  # what a press of Ctrl+Enter (or a stale button) sends
     assert tab.notes[-1][0] == "Already saved"
     assert len(wb.app.session.log_path.read_text().splitlines()) == 1
-    tab.advance.value = True
-    _click(tab.b_undo)
-    _click(tab.b_redo)  # the same trajectory again: still saved, still one record
-    assert tab.b_submit.disabled
+    tab.panels.annotate.advance.value = True
+    _click(tab.panels.annotate.undo_button)
+    _click(tab.panels.annotate.redo_button)  # the same trajectory again: still saved, still one record
+    assert tab.panels.annotate.submit_button.disabled
 
 
 def test_other_tabs_see_a_save_without_acting(wb: Workbench) -> None:
     with FakeViserClient(wb.url) as fa, FakeViserClient(wb.url):
         a, b = wb.app.wait_for_clients(2)
-        before = b.progress.content
-        _click(a.b_suggest)
-        _click(a.b_submit)
+        before = b.panels.annotate.progress.content
+        _click(a.panels.annotate.suggest_button)
+        _click(a.panels.annotate.submit_button)
         deadline = time.monotonic() + 5
-        while b.progress.content == before and time.monotonic() < deadline:
+        while b.panels.annotate.progress.content == before and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert "1 / 14" in b.progress.content and b.progress.content != before
+        assert "1 / 14" in b.panels.annotate.progress.content and b.panels.annotate.progress.content != before
         fa.wait_for(lambda c: True, "nothing")
 
 
 def test_replay_then_a_map_then_step_shows_that_maps_replay(tab: ClientApp) -> None:
-    _click(tab.b_step)  # replay the first block world
+    _click(tab.panels.replay.step_button)  # replay the first block world
     assert tab.ctl.entry.task == "blockworld" and tab.mode == "Replay"
-    tab.f_task.value = "pathplanning"  # back to annotation, on a map
+    tab.panels.annotate.task_filter.value = "pathplanning"  # back to annotation, on a map
     assert tab.mode == "Annotate" and tab.ctl.entry.task == "pathplanning"
-    _click(tab.b_step)  # was: KeyError 'left' and the block world's slider
+    _click(tab.panels.replay.step_button)  # was: KeyError 'left' and the block world's slider
     assert tab.notes == [] or tab.notes[-1][0] != "Internal error"
-    assert tab.replay_drawn is not None and tab.replay_drawn[0] == tab.ctl.entry.id
-    assert set(tab.replay_grid.robots) == {"left", "right"} and tab.r_time.value == 1
+    assert tab.replay.drawn is not None and tab.replay.drawn[0] == tab.ctl.entry.id
+    assert set(tab.replay_scene.grid.robots) == {"left", "right"} and tab.panels.replay.time.value == 1
     # the annotator's own robot and path are hidden while the replay shows
-    assert all(not h.visible for h in tab.grid_scene.handles)
-    _click(tab.b_typed)  # an annotation action brings the annotation scene back
+    assert all(not h.visible for h in tab.env_scene.grid.handles)
+    _click(tab.panels.new.typed_button)  # an annotation action brings the annotation scene back
     assert tab.mode == "Annotate" and tab.ctl.entry.custom
 
 
 def test_refusals_and_bugs_become_notifications(tab: ClientApp) -> None:
-    _click(tab.b_undo)
+    _click(tab.panels.annotate.undo_button)
     assert tab.notes[-1] == ("Not done", "nothing to undo")
-    tab._on_block("G")
-    tab._on_block("G")
+    tab.env_scene.stack.click("G")
+    tab.env_scene.stack.click("G")
     assert "already placed" in tab.notes[-1][1]
 
     def boom() -> None:
@@ -132,56 +150,56 @@ def test_refusals_and_bugs_become_notifications(tab: ClientApp) -> None:
 
 
 def test_grid_cells_clicks_and_wait(tab: ClientApp) -> None:
-    tab.f_task.value = "pathplanning"
+    tab.panels.annotate.task_filter.value = "pathplanning"
     entry = tab.ctl.entry
-    assert entry.task == "pathplanning" and tab.grid_scene.cells is not None
+    assert entry.task == "pathplanning" and tab.env_scene.grid.cells is not None
     sx, sy = entry.path_env.start
     target = (sx + 1, sy) if sx + 1 < entry.path_env.width else (sx - 1, sy)
 
-    class Event:
-        instance_index = target[0] * entry.path_env.height + target[1]
-
-    tab.grid_scene._cell_clicked(Event())  # what a click on instance i of /annotate/grid/cells calls
+    # what a click on instance i of /annotate/grid/cells reports
+    tab.env_scene.grid.click_instance(target[0] * entry.path_env.height + target[1])
     assert tab.ctl.steps[-1] == target
-    _click(tab.b_wait)
-    assert tab.ctl.steps[-2:] == [target, target] and "step 2" in tab.verdict.content
-    assert "step t = 2" in tab.grid_scene.info.text and "goal window" in tab.grid_scene.info.text
-    tab.grid_scene._cell_clicked(type("E", (), {"instance_index": 0})())
+    _click(tab.panels.annotate.wait_button)
+    assert tab.ctl.steps[-2:] == [target, target] and "step 2" in tab.panels.annotate.verdict.content
+    assert "step t = 2" in tab.env_scene.grid.info.text and "goal window" in tab.env_scene.grid.info.text
+    tab.env_scene.grid.click_instance(None)  # a click that hit no instance does nothing
+    assert tab.ctl.steps[-1] == target
+    tab.env_scene.grid.click_instance(0)
     assert tab.notes[-1][0] == "Not done"
 
 
 def test_typed_formula_is_parsed_as_the_user_types(tab: ClientApp) -> None:
-    tab.n_formula.value = "G[1,2](A = 0"
-    assert "column 13" in tab.n_status.content and "^" in tab.n_status.content
-    tab.n_formula.value = "G[1,1](A = 0) & <b>"
-    assert "&lt;b&gt;" in tab.n_status.content and "<b>" not in tab.n_status.content
-    tab.n_formula.value = "G[1,1](A = 0)"
-    assert "parses" in tab.n_status.content
-    _click(tab.b_typed)
+    tab.panels.new.formula.value = "G[1,2](A = 0"
+    assert "column 13" in tab.panels.new.status.content and "^" in tab.panels.new.status.content
+    tab.panels.new.formula.value = "G[1,1](A = 0) & <b>"
+    assert "&lt;b&gt;" in tab.panels.new.status.content and "<b>" not in tab.panels.new.status.content
+    tab.panels.new.formula.value = "G[1,1](A = 0)"
+    assert "parses" in tab.panels.new.status.content
+    _click(tab.panels.new.typed_button)
     assert tab.ctl.entry.custom and tab.ctl.entry.blocks == ("A", "B", "C", "D", "E", "F")
 
 
 def test_replay_play_pause_step_and_html(tab: ClientApp) -> None:
-    tab.f_task.value = "pathplanning"
-    _click(tab.b_step)  # a replay action shows the replay
-    assert tab.sides is not None and tab.r_right.value == "demo/noisy"
-    assert "left: planner: safe" in tab.r_info.content
-    tab.r_speed.value = 10.0
-    start = tuple(tab.replay_grid.robots["left"].position)
-    _click(tab.b_play)
+    tab.panels.annotate.task_filter.value = "pathplanning"
+    _click(tab.panels.replay.step_button)  # a replay action shows the replay
+    assert tab.replay.sides is not None and tab.panels.replay.right.value == "demo/noisy"
+    assert "left: planner: safe" in tab.panels.replay.info.content
+    tab.panels.replay.speed.value = 10.0
+    start = tuple(tab.replay_scene.grid.robots["left"].position)
+    _click(tab.panels.replay.play_button)
     deadline = time.monotonic() + 5
-    while tab.r_time.value < 3 and time.monotonic() < deadline:
+    while tab.panels.replay.time.value < 3 and time.monotonic() < deadline:
         time.sleep(0.05)
-    _click(tab.b_play)  # pause
-    paused_at = tab.r_time.value
-    assert paused_at >= 3 and tuple(tab.replay_grid.robots["left"].position) != tuple(start)
+    _click(tab.panels.replay.play_button)  # pause
+    paused_at = tab.panels.replay.time.value
+    assert paused_at >= 3 and tuple(tab.replay_scene.grid.robots["left"].position) != tuple(start)
     time.sleep(0.4)
-    assert tab.r_time.value == paused_at
-    _click(tab.b_step)
-    assert tab.r_time.value == min(paused_at + 1, tab.r_time.max)
-    _click(tab.b_disagree)
-    assert tab.sides[0].verdict.status != tab.sides[1].verdict.status
-    html = replay_html(tab.ctl.entry, tab.sides, tab.replayer)
+    assert tab.panels.replay.time.value == paused_at
+    _click(tab.panels.replay.step_button)
+    assert tab.panels.replay.time.value == min(paused_at + 1, tab.panels.replay.time.max)
+    _click(tab.panels.replay.disagreement_button)
+    assert tab.replay.sides[0].verdict.status != tab.replay.sides[1].verdict.status
+    html = replay_html(tab.ctl.entry, tab.replay.sides)
     assert b"__VISER_EMBED_DATA__" in html and len(html) > 100_000
 
 
@@ -189,10 +207,13 @@ def test_model_text_is_escaped(tab: ClientApp) -> None:
     entry = tab.ctl.entry
     tab.app.plans.add(entry.id, "<script>x</script>", "<sequence>[<img src=x>]</sequence>")
     tab.drawn = None
-    _click(tab.b_step)  # a replay action shows the replay
-    tab.r_right.value = "<script>x</script>"
-    assert "<script>" not in tab.r_info.content and "&lt;script&gt;" in tab.r_info.content
-    assert "<img" not in tab.r_info.content
+    _click(tab.panels.replay.step_button)  # a replay action shows the replay
+    tab.panels.replay.right.value = "<script>x</script>"
+    assert (
+        "<script>" not in tab.panels.replay.info.content
+        and "&lt;script&gt;" in tab.panels.replay.info.content
+    )
+    assert "<img" not in tab.panels.replay.info.content
 
 
 def test_two_tabs_keep_their_own_trajectories_and_share_the_log(wb: Workbench) -> None:
@@ -200,15 +221,18 @@ def test_two_tabs_keep_their_own_trajectories_and_share_the_log(wb: Workbench) -
         a, b = wb.app.wait_for_clients(2)
         a.ctl.set_annotator("ann")
         b.ctl.set_annotator("bob")
-        a._on_block("i")
+        a.env_scene.stack.click("i")
         assert b.ctl.steps == [] and a.ctl.steps == ["i"]
         for tab in (a, b):
-            tab.advance.value = False  # stay, to see the agreement on this environment
-            _click(tab.b_suggest)
-            _click(tab.b_submit)
+            tab.panels.annotate.advance.value = False  # stay, to see the agreement on this environment
+            _click(tab.panels.annotate.suggest_button)
+            _click(tab.panels.annotate.submit_button)
         lines = wb.app.session.log_path.read_text().splitlines()
         assert sorted(json.loads(x)["annotator"] for x in lines) == ["ann", "bob"]
-        assert "agreement here: 1/1" in a.progress.content or "agreement here: 1/1" in b.progress.content
+        assert (
+            "agreement here: 1/1" in a.panels.annotate.progress.content
+            or "agreement here: 1/1" in b.panels.annotate.progress.content
+        )
     deadline = time.monotonic() + 5
     while wb.app.clients and time.monotonic() < deadline:
         time.sleep(0.05)
@@ -260,22 +284,30 @@ def test_the_command_serves_and_prints_the_url(tmp_path: Path) -> None:
         proc.wait(10)
 
 
-def _upload(tab: ClientApp, name: str, content: bytes) -> None:
-    """What viser does when an upload completes: store the file, then run the upload callbacks."""
-    from viser._gui_handles import UploadedFile
+def _upload(page: tuple[ClientApp, FakeViserClient], name: str, content: bytes) -> tuple[str, str]:
+    """Upload a file through the Import button as the page does; the tab's notification about it."""
+    tab, client = page
+    n = len(tab.notes)
+    client.upload("Import file", name, content)
+    deadline = time.monotonic() + 10
+    while len(tab.notes) == n and time.monotonic() < deadline:
+        time.sleep(0.02)
+    with tab.lock:  # the callback notifies, then redraws, under the lock
+        return tab.notes[-1]
 
-    tab.upload._impl.value = UploadedFile(name, content)
-    for cb in tab.upload._impl.update_cb:
-        cb(None)
 
-
-def test_uploads_are_checked_and_bad_ones_keep_the_server_alive(tab: ClientApp) -> None:
-    _upload(tab, "junk.jsonl", b"{not json")
-    assert tab.notes[-1][0] == "Not done" and "not valid JSON" in tab.notes[-1][1]
+def test_uploads_are_checked_and_bad_ones_keep_the_server_alive(
+    page: tuple[ClientApp, FakeViserClient],
+) -> None:
+    tab = page[0]
+    title, body = _upload(page, "junk.jsonl", b"{not json")
+    assert title == "Not done" and "not valid JSON" in body
     row = {"env_id": tab.ctl.entry.id, "source": "uploaded/model", "output": "<sequence>[G, f, i]</sequence>"}
-    _upload(tab, "plans.jsonl", json.dumps(row).encode())
-    assert tab.notes[-1] == ("Imported", "plans.jsonl: 1 new of 1 plans")
-    assert "uploaded/model" in tab.r_left.options
+    assert _upload(page, "plans.jsonl", json.dumps(row).encode()) == (
+        "Imported",
+        "plans.jsonl: 1 new of 1 plans",
+    )
+    assert "uploaded/model" in tab.panels.replay.left.options
 
 
 def test_hotkey_commands_drive_the_controller(tab: ClientApp) -> None:
@@ -292,10 +324,9 @@ def test_hotkey_commands_drive_the_controller(tab: ClientApp) -> None:
     }
 
     def trigger(label: str) -> None:
-        for cb in tab.commands[label]._impl.trigger_cb:
-            cb(None)
+        _trigger(tab, label)
 
-    tab._on_block("i")
+    tab.env_scene.stack.click("i")
     trigger("Undo")
     assert tab.ctl.steps == []
     trigger("Redo")
@@ -305,30 +336,34 @@ def test_hotkey_commands_drive_the_controller(tab: ClientApp) -> None:
     first = tab.ctl.entry.id
     trigger("Next environment")
     assert tab.ctl.entry.id != first
-    _click(tab.b_suggest)
+    _click(tab.panels.annotate.suggest_button)
     here = tab.ctl.entry.id
     trigger("Submit golden")  # confirmed like the button: the record is on disk when it says so
     assert tab.notes[-1][0] == "Saved as golden"
     assert [r.env_id for r in tab.app.session.records] == [here] and tab.ctl.entry.id != here
 
 
-def test_export_panel_takes_augmentations_by_name(tab: ClientApp, monkeypatch: pytest.MonkeyPatch) -> None:
-    downloads: list[tuple[str, bytes]] = []
-    monkeypatch.setattr(tab, "_download", lambda name, data: downloads.append((name, data)))
-    _click(tab.b_suggest)
-    _click(tab.b_submit)
-    status = html.unescape(tab.x_augment_status.content)
+def test_export_panel_takes_augmentations_by_name(page: tuple[ClientApp, FakeViserClient]) -> None:
+    tab, client = page
+    _click(tab.panels.annotate.suggest_button)
+    _click(tab.panels.annotate.submit_button)
+    status = html.unescape(tab.panels.session.augment_status.content)
     assert "blockworld: 180 prompt variants; the first: collection='bag'" in status
     assert "pathplanning: 360 prompt variants" in status
-    tab.x_augment.value = "collection=sack\n\nseparator=;\r\nagent=drone"  # parsed as the user types
-    status = html.unescape(tab.x_augment_status.content)
+    tab.panels.session.export_augment.value = (
+        "collection=sack\n\nseparator=;\r\nagent=drone"  # parsed as the user types
+    )
+    status = html.unescape(tab.panels.session.augment_status.content)
     assert "blockworld: 9 prompt variants; the first: collection='sack', rules='rules'" in status
     assert (
         "separator=';'" in status and "pathplanning: 60 prompt variants; the first: agent='drone'" in status
     )
-    _click(tab.b_export)
-    assert len(downloads) == 1 and downloads[0][0] == "t-export.zip"
-    with zipfile.ZipFile(io.BytesIO(downloads[0][1])) as z:
+    _click(tab.panels.session.export_button)
+    client.wait_for(
+        lambda c: "t-export.zip" in c.downloads and bool(c.downloads["t-export.zip"]), "the export"
+    )
+    assert list(client.downloads) == ["t-export.zip"]
+    with zipfile.ZipFile(io.BytesIO(client.downloads["t-export.zip"])) as z:
         rows = [json.loads(x) for x in z.read("t/blockworld/sft.jsonl").decode().splitlines()]
         manifest = json.loads(z.read("t/blockworld/manifest.json"))
     assert len(rows) == 1 and "<sack>" in rows[0]["prompt"] and "<bag>" not in rows[0]["prompt"]
@@ -338,14 +373,16 @@ def test_export_panel_takes_augmentations_by_name(tab: ClientApp, monkeypatch: p
         "separator": [";"],
         "agent": ["drone"],
     }
-    tab.x_augment.value = "collection=box"
+    tab.panels.session.export_augment.value = "collection=box"
     assert (
-        "there is no value &#x27;box&#x27;" in tab.x_augment_status.content
-        and "#d93025" in tab.x_augment_status.content
-        and "--augment" not in tab.x_augment_status.content  # the GUI speaks of its own field
+        "there is no value &#x27;box&#x27;" in tab.panels.session.augment_status.content
+        and "#d93025" in tab.panels.session.augment_status.content
+        and "--augment" not in tab.panels.session.augment_status.content  # the GUI speaks of its own field
     )
-    _click(tab.b_export)
-    assert tab.notes[-1][0] == "Not done" and "no value 'box'" in tab.notes[-1][1] and len(downloads) == 1
+    _click(tab.panels.session.export_button)
+    assert tab.notes[-1][0] == "Not done" and "no value 'box'" in tab.notes[-1][1]
+    time.sleep(0.2)
+    assert list(client.downloads) == ["t-export.zip"]  # the refused export sent nothing
 
 
 def test_clicks_sent_back_to_back_apply_in_the_order_sent(wb: Workbench) -> None:
@@ -372,14 +409,14 @@ def test_keys_alone_annotate_both_tasks(tab: ClientApp) -> None:
     entry = tab.ctl.entry
     order = suggest_plan(entry)
     assert {f"Place block {b}" for b in entry.blocks} == set(tab.env_keys)
-    assert "a block's letter places it" in tab.keys_help.content
+    assert "a block's letter places it" in tab.panels.annotate.keys_help.content
     before = len(tab.app.session.log_path.read_text().splitlines())
     for b in order:  # one key per block, then Enter: blocks + 1 keys
         press(f"Place block {b}")
     press("Submit (Enter)")
     assert tab.notes[-1][0] == "Saved as golden"
     assert len(tab.app.session.log_path.read_text().splitlines()) == before + 1
-    tab.f_task.value = "pathplanning"
+    tab.panels.annotate.task_filter.value = "pathplanning"
     assert set(tab.env_keys) == {"Move up", "Move down", "Move left", "Move right", "Wait (Space)"}
     plan = suggest_plan(tab.ctl.entry)
     names = {(0, 1): "Move up", (0, -1): "Move down", (-1, 0): "Move left", (1, 0): "Move right"}
@@ -396,33 +433,38 @@ def test_correct_a_model_plan_and_review_it_in_the_panels(wb: Workbench) -> None
         a, r = wb.app.wait_for_clients(2)
         a.ctl.set_annotator("ann")
         r.ctl.set_annotator("rev")
-        a.advance.value = False
-        a.c_source.value = "demo/noisy"
-        a.c_worst.value = True  # the queue: where demo/noisy is invalid, then unsafe, first
+        a.panels.annotate.advance.value = False
+        a.panels.annotate.plan_source.value = "demo/noisy"
+        a.panels.annotate.worst_first.value = (
+            True  # the queue: where demo/noisy is invalid, then unsafe, first
+        )
         first = a.ctl.entry
-        assert a._rank(first, "demo/noisy") == 0
-        _click(a.b_correct)
+        assert a.replay.replayer.rank(first, "demo/noisy") == 0
+        _click(a.panels.annotate.load_plan_button)
         assert a.notes[-1][0] == "Model plan loaded" and a.ctl.origin == "corrected"
-        _click(a.b_suggest)
-        _click(a.b_submit)
+        _click(a.panels.annotate.suggest_button)
+        _click(a.panels.annotate.submit_button)
         saved = wb.app.session.records[-1]
         assert saved.provenance["source"] == "demo/noisy" and "original" in saved.provenance
-        _click(r.b_review_next)
-        assert "by <b>ann</b>" in r.rv_info.content and r.ctl.entry.id == saved.env_id
-        _click(r.b_reject)
+        _click(r.panels.review.next_button)
+        assert "by <b>ann</b>" in r.panels.review.info.content and r.ctl.entry.id == saved.env_id
+        _click(r.panels.review.reject_button)
         assert r.notes[-1][0] == "Not done" and "say why" in r.notes[-1][1]
-        r.rv_note.value = "fine after all"
-        _click(r.b_accept)
+        r.panels.review.reason.value = "fine after all"
+        _click(r.panels.review.accept_button)
         assert wb.app.session.review_of(saved.record_id).decision == "accept"  # type: ignore[union-attr]
-        assert "0 record(s) left" in r.rv_info.content
-        assert 'id="team-summary"' in r.s_info.content and "records-plot" in r.s_info.content
+        assert "0 record(s) left" in r.panels.review.info.content
+        assert (
+            'id="team-summary"' in r.panels.session.summary.content
+            and "records-plot" in r.panels.session.summary.content
+        )
 
 
 def test_maps_show_legal_moves_plain_rules_and_the_whole_replayed_paths(tab: ClientApp) -> None:
-    tab.f_task.value = "pathplanning"
+    tab.panels.annotate.task_filter.value = "pathplanning"
     entry = tab.ctl.entry
     sx, sy = entry.path_env.start
-    cells = {tuple(int(v) for v in h.position[:2]) for h in tab.grid_scene.hints}
+    cells = {tuple(int(v) for v in h.position[:2]) for h in tab.env_scene.grid.hints}
     legal = {
         (x, y)
         for x, y in ((sx + 1, sy), (sx - 1, sy), (sx, sy + 1), (sx, sy - 1))
@@ -431,13 +473,23 @@ def test_maps_show_legal_moves_plain_rules_and_the_whole_replayed_paths(tab: Cli
         and (x, y) not in entry.path_env.obstacle_set
     }
     assert cells == legal and legal
-    assert 'id="guide"' in tab.header.content and "arrow keys" in tab.header.content
-    assert "ρ" not in tab.constraints.content and "reward" not in tab.verdict.content
-    assert "deadline passes at step" in tab.constraints.content
-    tab.expert.value = True
-    assert "ρ = " in tab.constraints.content and "reward" in tab.verdict.content
-    _click(tab.b_step)  # the replay draws both whole paths with their step numbers
-    assert tab.replay_grid.ghosts and any(getattr(g, "text", "") == "0" for g in tab.replay_grid.ghosts)
+    assert (
+        'id="guide"' in tab.panels.annotate.header.content
+        and "arrow keys" in tab.panels.annotate.header.content
+    )
+    assert (
+        "ρ" not in tab.panels.annotate.constraints.content
+        and "reward" not in tab.panels.annotate.verdict.content
+    )
+    assert "deadline passes at step" in tab.panels.annotate.constraints.content
+    tab.panels.annotate.expert.value = True
+    assert (
+        "ρ = " in tab.panels.annotate.constraints.content and "reward" in tab.panels.annotate.verdict.content
+    )
+    _click(tab.panels.replay.step_button)  # the replay draws both whole paths with their step numbers
+    assert tab.replay_scene.grid.ghosts and any(
+        getattr(g, "text", "") == "0" for g in tab.replay_scene.grid.ghosts
+    )
     cam = tab.client.camera
     assert abs(cam.position[0] - cam.look_at[0]) < 1e-6 and cam.position[2] > 5 * abs(
         cam.position[1] - cam.look_at[1]
@@ -454,30 +506,35 @@ def test_a_hit_obstacle_turns_red_and_a_flag_shows_in_the_title(tab: ClientApp) 
 
     entry = tab.app.catalog.add(entry_from_env(env))
     tab.act(lambda: tab.ctl.open(entry.id))(None)
-    box = tab.grid_scene.obstacle_boxes[(1, 0)]
+    box = tab.env_scene.grid.obstacle_boxes[(1, 0)]
     assert tuple(box.color) != (230, 60, 60)
-    tab._on_cell((1, 0))  # onto the obstacle
-    assert tuple(box.color) == (230, 60, 60) and "violated at step 1" in tab.constraints.content
-    _click(tab.b_undo)
+    tab.env_scene.grid.click((1, 0))  # onto the obstacle
+    assert (
+        tuple(box.color) == (230, 60, 60) and "violated at step 1" in tab.panels.annotate.constraints.content
+    )
+    _click(tab.panels.annotate.undo_button)
     assert tuple(box.color) != (230, 60, 60)
-    tab.fl_note.value = "the goal sits behind a wall"
-    _click(tab.b_flag)
-    assert 'id="flags"' in tab.header.content and "behind a wall" in tab.header.content
-    assert str(tab.env_list.value).startswith("⚑ ")
+    tab.panels.annotate.flag_comment.value = "the goal sits behind a wall"
+    _click(tab.panels.annotate.flag_button)
+    assert (
+        'id="flags"' in tab.panels.annotate.header.content
+        and "behind a wall" in tab.panels.annotate.header.content
+    )
+    assert str(tab.panels.annotate.environments.value).startswith("⚑ ")
 
 
 def test_a_robot_on_an_obstacle_is_drawn_on_top_of_the_box_and_the_legend_names_shapes(
     tab: ClientApp,
 ) -> None:
-    from safenet_core.domains import pathplanning as pp
     from safenet_core.annotation.entries import entry_from_env
+    from safenet_core.domains import pathplanning as pp
 
     env = pp.PathEnv(
         width=3, height=2, start=(0, 0), goal=(2, 0), obstacles=((1, 0),), t_min=4, t_g=8, lo=0, hi=8
     )
     entry = tab.app.catalog.add(entry_from_env(env))
     tab.act(lambda: tab.ctl.open(entry.id))(None)
-    tab._on_cell((1, 0))
-    assert tab.grid_scene.robots["robot"].position[2] > 0.7  # the box is 0.7 tall
-    _click(tab.b_step)
-    assert "red triangle" in tab.r_info.content and "(red)" not in tab.r_info.content
+    tab.env_scene.grid.click((1, 0))
+    assert tab.env_scene.grid.robots["robot"].position[2] > 0.7  # the box is 0.7 tall
+    _click(tab.panels.replay.step_button)
+    assert "red triangle" in tab.panels.replay.info.content and "(red)" not in tab.panels.replay.info.content

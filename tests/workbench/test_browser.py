@@ -138,7 +138,7 @@ def test_clicking_blocks_builds_a_safe_stack_and_submit_writes_it(
     order = suggest_plan(tab.ctl.entry)
     texts = [_verdict(page)]
     for k, label in enumerate(order, start=1):
-        u, v = project(tab.client.camera, tuple(tab.block_scene.boxes[str(label)].position), VIEWPORT)
+        u, v = project(tab.client.camera, tuple(tab.env_scene.stack.boxes[str(label)].position), VIEWPORT)
         page.mouse.click(u, v)
         _until(lambda k=k: len(tab.ctl.steps) == k, what=f"block {label} to be placed")
         _until(lambda: _verdict(page) != texts[-1], what="the verdict text to change")
@@ -194,7 +194,10 @@ def test_export_downloads_and_loads(env: tuple[Workbench, Any, ClientApp, Path])
     label.locator("xpath=following::textarea[1]").fill("collection=sack\nagent=drone")
     status = page.locator("#augment-status").first
     _until(lambda: "collection='sack'" in status.inner_text(), what="the augmentation status to update")
-    assert "agent='drone'" in status.inner_text() and tab.x_augment.value == "collection=sack\nagent=drone"
+    assert (
+        "agent='drone'" in status.inner_text()
+        and tab.panels.session.export_augment.value == "collection=sack\nagent=drone"
+    )
     with page.expect_download(timeout=30_000) as info:
         page.get_by_role("button", name="Download export", exact=True).click()
     target = tmp / "export.zip"
@@ -239,17 +242,17 @@ def test_play_and_pause_move_the_robots(env: tuple[Workbench, Any, ClientApp, Pa
         tab.refresh()
     page.get_by_role("tab", name="Replay", exact=True).click()
     page.get_by_role("button", name="Play", exact=True).click()
-    _until(lambda: tab.sides is not None and tab.mode == "Replay", what="the replay")
-    first = tuple(tab.replay_grid.robots["left"].position) if tab.replay_grid.robots else None
+    _until(lambda: tab.replay.sides is not None and tab.mode == "Replay", what="the replay")
+    first = tuple(tab.replay_scene.grid.robots["left"].position) if tab.replay_scene.grid.robots else None
     shot0 = _canvas(page)
-    _until(lambda: tab.r_time.value >= 3, timeout=20, what="the replay to advance")
+    _until(lambda: tab.panels.replay.time.value >= 3, timeout=20, what="the replay to advance")
     page.get_by_role("button", name="Pause", exact=True).click()
-    _until(lambda: not tab.playing, what="pause")
-    paused = tab.r_time.value
+    _until(lambda: not tab.replay.playing, what="pause")
+    paused = tab.panels.replay.time.value
     time.sleep(0.8)
-    assert tab.r_time.value == paused
+    assert tab.panels.replay.time.value == paused
     if first is not None:
-        assert tuple(tab.replay_grid.robots["left"].position) != first
+        assert tuple(tab.replay_scene.grid.robots["left"].position) != first
     time.sleep(1.0)
     shot1 = _canvas(page)
     page.screenshot(path=str(tmp / "replay.png"))

@@ -62,7 +62,7 @@ def test_double_submit_writes_one_record_and_the_other_tab_sees_it(
     two: tuple[Workbench, Any, ClientApp, Any, ClientApp],
 ) -> None:
     wb, page, tab, other_page, other = two
-    tab.advance.value = False  # stay on the environment to press again
+    tab.panels.annotate.advance.value = False  # stay on the environment to press again
     page.get_by_role("button", name="Suggest", exact=True).click()
     _until(lambda: "Class: safe" in _verdict(page), "the suggested golden")
     page.get_by_role("button", name="Submit golden", exact=True).click()
@@ -88,7 +88,7 @@ def test_replay_then_a_map_then_step_replays_that_map(
     wb, page, tab, _, _ = two
     page.get_by_role("tab", name="Replay", exact=True).click()
     page.get_by_role("button", name="Step", exact=True).click()
-    _until(lambda: tab.mode == "Replay" and tab.sides is not None, "the block-world replay")
+    _until(lambda: tab.mode == "Replay" and tab.replay.sides is not None, "the block-world replay")
     page.get_by_role("tab", name="Annotate", exact=True).click()
     path = wb.app.catalog.filtered(task="pathplanning")[0]
     tab.act(lambda: tab.ctl.open(path.id))(None)  # what picking it in the Environment list does
@@ -97,10 +97,10 @@ def test_replay_then_a_map_then_step_replays_that_map(
     )
     page.get_by_role("tab", name="Replay", exact=True).click()
     page.get_by_role("button", name="Step", exact=True).click()
-    _until(lambda: tab.replay_drawn is not None and tab.replay_drawn[0] == path.id, "the map's replay")
+    _until(lambda: tab.replay.drawn is not None and tab.replay.drawn[0] == path.id, "the map's replay")
     assert not [n for n in tab.notes if n[0] == "Internal error"]
     assert page.get_by_text("Internal error").count() == 0
-    assert all(not h.visible for h in tab.grid_scene.handles)  # the annotator's own robot is hidden
+    assert all(not h.visible for h in tab.env_scene.grid.handles)  # the annotator's own robot is hidden
     assert "red triangle" in page.get_by_text("red triangle").first.inner_text()
 
 
@@ -109,7 +109,7 @@ def test_a_typed_map_checks_its_drawn_obstacle_and_the_caret_sits_under_the_erro
 ) -> None:
     _, page, tab, _, _ = two
     page.get_by_role("tab", name="New", exact=True).click()
-    tab.n_task.value = "pathplanning"  # the Task dropdown
+    tab.panels.new.task.value = "pathplanning"  # the Task dropdown
     layout = page.get_by_text("Bag or map", exact=True).locator("xpath=following::textarea[1]")
     formula = page.get_by_text("STL formula", exact=True).locator("xpath=following::textarea[1]")
     layout.fill("S.#.\n..#.\n...G")
@@ -125,7 +125,7 @@ def test_a_typed_map_checks_its_drawn_obstacle_and_the_caret_sits_under_the_erro
     page.get_by_role("button", name="Open typed", exact=True).click()
     _until(lambda: tab.ctl.entry.custom and tab.ctl.entry.task == "pathplanning", "the typed map")
     for cell in [(1, 2), (2, 2), (3, 2), (3, 1), (3, 0)]:  # (2, 2) is a '#'
-        tab._on_cell(cell)
+        tab.env_scene.grid.click(cell)
     page.get_by_role("tab", name="Annotate", exact=True).click()
     _until(lambda: "Class: unsafe" in _verdict(page), "the unsafe verdict")
     assert page.get_by_role("button", name="Submit golden", exact=True).is_disabled()

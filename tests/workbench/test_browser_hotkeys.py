@@ -116,7 +116,10 @@ def test_letters_arrows_and_enter_annotate_without_the_mouse(
         "Array.from(document.querySelectorAll('input')).find(e => e.value === 'kim').focus()"
     )
     page.keyboard.type("".join(order))  # the very keys that would place the blocks
-    _until(lambda: tab.who.value == "kim" + "".join(order), "the typed name to reach the server")
+    _until(
+        lambda: tab.panels.annotate.annotator.value == "kim" + "".join(order),
+        "the typed name to reach the server",
+    )
     assert tab.ctl.steps == []
     for k, b in enumerate(order, start=1):  # one key per block
         _press(page, f"Shift+{b}" if b.isupper() else b, lambda k=k: f"step {k}" in _verdict(page), b)
@@ -182,7 +185,7 @@ def test_save_figure_downloads_the_replay_as_a_png(page_and_tab: tuple[Workbench
         tab.refresh()
     page.get_by_role("tab", name="Replay", exact=True).click()
     page.get_by_role("button", name="Step", exact=True).click()
-    _until(lambda: tab.mode == "Replay" and tab.replay_grid.ghosts, "the replay with whole paths")
+    _until(lambda: tab.mode == "Replay" and tab.replay_scene.grid.ghosts, "the replay with whole paths")
     with page.expect_download(timeout=60_000) as dl:
         page.get_by_role("button", name="Save figure (PNG)", exact=True).click()
     data = Path(dl.value.path()).read_bytes()

@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from safenet_core.annotation.sessions import Session
 from safenet_core.errors import ConfigError
 from safenet_core.tasks import Scene, SceneAgent
 from workbench.catalog import PlanSet, demo_catalog
 from workbench.controller import AnnotationController
 from workbench.replay import PLANNER, Replayer
 from workbench.scene import scene_of
-from safenet_core.annotation.sessions import Session
 from workbench.views import (
     constraints_html,
     env_label,

@@ -1,0 +1,113 @@
+"""Scenes drawn on a real in-process viser server: by scene kind, a grid of several agents, click seams."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
+
+from safenet_core.domains.common import Verdict
+from safenet_core.errors import ConfigError
+from safenet_core.tasks import Scene, SceneAgent
+from workbench.catalog import demo_catalog
+from workbench.replay import ReplaySide
+from workbench.scene import AGENT_COLORS, COLORS, EnvScene, GridScene, ReplayScene, agent_paths, scene_of
+
+pytestmark = pytest.mark.gui
+
+ROBOTS = Scene(
+    kind="grid",
+    width=5,
+    height=4,
+    obstacles=((2, 1),),
+    agents=(
+        SceneAgent("R1", (0, 0), (4, 0)),
+        SceneAgent("R2", (4, 3), (0, 3)),
+        SceneAgent("R3", (0, 3), (4, 3)),
+    ),
+)
+
+
+@pytest.fixture
+def scene() -> Iterator[Any]:
+    import viser
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        yield server.scene
+    finally:
+        server.stop()
+
+
+def test_the_annotation_scene_draws_a_stack_or_a_grid_by_kind_and_reports_clicks(scene: Any) -> None:
+    clicked: list[object] = []
+    view = EnvScene(scene, "/annotate", on_block=clicked.append, on_cell=clicked.append)
+    catalog = demo_catalog()
+    stack = catalog.filtered(task="blockworld")[0]
+    view.draw(stack)
+    assert set(view.stack.boxes) == set(stack.blocks) and view.grid.cells is None
+    view.stack.click(stack.blocks[0])  # what a click on /annotate/stack/blocks/<label> reports
+    grid = catalog.filtered(task="pathplanning")[0]
+    view.draw(grid)
+    assert view.stack.boxes == {} and set(view.grid.robots) == {"robot"} and view.layout == scene_of(grid)
+    h = grid.path_env.height
+    view.grid.click_instance(3 * h + 1)  # instances are x-major
+    view.grid.click_instance(None)  # a click that hit no instance
+    assert clicked == [stack.blocks[0], (3, 1)]
+    start = tuple(grid.path_env.start)
+    view.update([start], grid.check([start]), t=0, finished=False)
+    assert view.grid.hints  # the moves open to the robot
+
+
+def test_a_grid_of_several_agents_gives_each_its_colour_start_goal_and_path(scene: Any) -> None:
+    grid = GridScene(scene, "/grid")
+    grid.draw(ROBOTS, window=(2, 6))
+    assert list(grid.robots) == ["R1", "R2", "R3"] and len(grid.goals) == 3
+    assert [grid.styles[n].color for n in grid.robots] == list(AGENT_COLORS[:3])
+    joint = [
+        ((0, 0), (4, 3), (0, 3)),
+        ((1, 0), (3, 3), (0, 2)),
+        ((2, 0), (3, 3), (1, 2)),
+    ]  # one cell per agent
+    paths = agent_paths(ROBOTS, joint)
+    assert paths == {
+        "R1": [(0, 0), (1, 0), (2, 0)],
+        "R2": [(4, 3), (3, 3), (3, 3)],
+        "R3": [(0, 3), (0, 2), (1, 2)],
+    }
+    grid.update(paths, 2)
+    assert [tuple(grid.robots[n].position[:2]) for n in ("R1", "R2", "R3")] == [
+        (2.0, 0.0),
+        (3.0, 3.0),
+        (1.0, 2.0),
+    ]
+    assert all(tuple(g.color) == COLORS["goal_in"] for g in grid.goals)  # step 2 is inside [2, 6]
+    assert set(grid.paths) == {"R1", "R2", "R3"}
+
+
+def test_a_replay_of_several_agents_draws_each_side_in_the_agents_colours(scene: Any) -> None:
+    replay = ReplayScene(scene)
+    starts = ((0, 0), (4, 3), (0, 3))
+    left = ReplaySide("planner", Verdict(status="safe"), (starts, ((1, 0), (3, 3), (0, 2))))
+    right = ReplaySide("model", Verdict(status="unsafe"), (starts,))
+    replay.draw(ROBOTS, (left, right))
+    assert set(replay.grid.robots) == {f"{side}/R{i}" for side in ("left", "right") for i in (1, 2, 3)}
+    assert replay.grid.styles["left/R2"].color == replay.grid.styles["right/R2"].color == AGENT_COLORS[1]
+    assert (
+        replay.grid.styles["right/R2"].shape == "disc" and replay.grid.styles["left/R2"].shape == "triangle"
+    )
+    replay.frame(1)
+    assert tuple(replay.grid.robots["left/R1"].position[:2]) == (1.0, 0.0)
+    assert tuple(replay.grid.robots["right/R1"].position[:2]) == (0.0, 0.0)
+    assert replay.grid.info is not None and "triangles safe · discs unsafe" in replay.grid.info.text
+    replay.clear()
+    assert replay.nodes() == []
+
+
+def test_a_scene_kind_the_workbench_does_not_know_is_refused(scene: Any) -> None:
+    side = ReplaySide("planner", Verdict(status="safe"), ())
+    with pytest.raises(ConfigError, match="'stack' and 'grid'"):
+        ReplayScene(scene).draw(Scene(kind="graph"), (side, side))

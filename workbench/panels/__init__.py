@@ -1,0 +1,88 @@
+"""The workbench's panels: one module per tab, each a dataclass of widget handles and its builder.
+
+A builder (``build_<tab>_panel(gui, tab, ...) -> <Tab>Panel``) only creates widgets; the app
+connects each one to a single call into a controller (:class:`workbench.app.ClientApp`). The
+few functions beside each builder read a panel's inputs or show a view in it. Tests drive a tab
+through these handles (``tab.panels.annotate.submit_button``) instead of private methods.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from workbench.panels.annotate import AnnotatePanel, build_annotate_panel
+from workbench.panels.new import NewPanel, build_new_panel
+from workbench.panels.replay import ReplayPanel, build_replay_panel
+from workbench.panels.review import ReviewPanel, build_review_panel
+from workbench.panels.session import SessionPanel, build_session_panel
+
+if TYPE_CHECKING:
+    from viser import GuiApi
+
+    from safenet_core.tasks import Task
+
+__all__ = [
+    "AnnotatePanel",
+    "NewPanel",
+    "Panels",
+    "ReplayPanel",
+    "ReviewPanel",
+    "SessionPanel",
+    "build_annotate_panel",
+    "build_new_panel",
+    "build_panels",
+    "build_replay_panel",
+    "build_review_panel",
+    "build_session_panel",
+]
+
+
+@dataclass(frozen=True)
+class Panels:
+    """Every tab of one browser tab's control panel, in the order they are shown.
+
+    Attributes:
+        annotate: Pick an environment, edit and check its plan, save it.
+        new: Generate an environment, or type one.
+        replay: Two plan sources side by side on one time axis.
+        review: Accept or reject other annotators' records.
+        session: The team summary, export, the raw log and imports.
+    """
+
+    annotate: AnnotatePanel
+    new: NewPanel
+    replay: ReplayPanel
+    review: ReviewPanel
+    session: SessionPanel
+
+
+def build_panels(
+    gui: GuiApi,
+    *,
+    tasks: Sequence[Task[Any, Any, Any]],
+    levels: Sequence[str],
+    sources: Sequence[str],
+    annotator: str,
+) -> Panels:
+    """Build the five tabs.
+
+    Args:
+        gui: The tab's ``client.gui``.
+        tasks: The registered tasks (:func:`safenet_core.tasks.tasks`), in order.
+        levels: The catalog's levels (the Level filter).
+        sources: The loaded plan files' sources (the correction folder).
+        annotator: The annotator name the tab starts with.
+    """
+    tabs = gui.add_tab_group()
+    names = [t.name for t in tasks]
+    return Panels(
+        annotate=build_annotate_panel(
+            gui, tabs.add_tab("Annotate"), tasks=names, levels=levels, sources=sources, annotator=annotator
+        ),
+        new=build_new_panel(gui, tabs.add_tab("New"), tasks=tasks),
+        replay=build_replay_panel(gui, tabs.add_tab("Replay")),
+        review=build_review_panel(gui, tabs.add_tab("Review")),
+        session=build_session_panel(gui, tabs.add_tab("Session")),
+    )

@@ -1,0 +1,49 @@
+"""The Review tab: accept or reject the records of other annotators, one at a time.
+
+Its widgets, once prefixed ``rv_``, are ``info`` and ``reason``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from viser import GuiApi, GuiButtonHandle, GuiHtmlHandle, GuiTabHandle, GuiTextHandle
+
+__all__ = ["ReviewPanel", "build_review_panel"]
+
+
+@dataclass
+class ReviewPanel:
+    """The Review tab's widgets.
+
+    Attributes:
+        info: The record under review, or how many are left.
+        next_button: Open the next record to review (the scene shows its trajectory).
+        reason: Why a record is rejected (required to reject).
+        accept_button: Accept the record.
+        reject_button: Reject it.
+    """
+
+    info: GuiHtmlHandle
+    next_button: GuiButtonHandle
+    reason: GuiTextHandle
+    accept_button: GuiButtonHandle
+    reject_button: GuiButtonHandle
+
+
+def build_review_panel(gui: GuiApi, tab: GuiTabHandle) -> ReviewPanel:
+    """Create the Review tab's widgets (no callbacks: the app connects them).
+
+    Args:
+        gui: The tab's ``client.gui``.
+        tab: The tab to fill.
+    """
+    with tab:
+        info = gui.add_html("")
+        next_button = gui.add_button("Next to review")
+        reason = gui.add_text("Reason (to reject)", initial_value="")
+        accept_button = gui.add_button("Accept", color="green")
+        reject_button = gui.add_button("Reject", color="red")
+    return ReviewPanel(info, next_button, reason, accept_button, reject_button)
