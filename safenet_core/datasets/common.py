@@ -155,6 +155,8 @@ def prepare_out_dir(out: str | Path) -> Path:
     """
     if not str(out).strip():
         raise ConfigError("`--out` is empty; name the folder to write (an empty path is the current folder)")
+    if "\x00" in str(out):
+        raise ConfigError("`--out` contains a NUL character, which no file system allows in a path")
     p = Path(out)
     if p.exists() and not p.is_dir():
         raise ConfigError(f"`--out` {p} exists and is not a folder")
