@@ -28,7 +28,7 @@ def test_levels_are_ordered_easiest_first_each_once() -> None:
 
 
 def test_unknown_names_and_duplicates_are_refused_with_the_choices() -> None:
-    with pytest.raises(ConfigError, match="unknown task 'chess'.*'blockworld'"):
+    with pytest.raises(ConfigError, match=r"unknown task 'chess'.*'blockworld'"):
         get_task("chess")
 
     class Impostor:
