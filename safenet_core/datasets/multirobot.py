@@ -313,6 +313,8 @@ def dpo_trajectories(
     rng: np.random.Generator,
     seed: int,
     config: MultiRobotDataConfig,
+    *,
+    golden: mr.Paths | None = None,
 ) -> list[Trajectory]:
     """The safe, unsafe and invalid answers for one D_DPO environment, scored by the reward machine.
 
@@ -322,8 +324,17 @@ def dpo_trajectories(
         rng: The environment's random generator.
         seed: Seed of the planner's diverse plans.
         config: How many answers of each class.
+        golden: A safe plan to put first and build on (an annotator's), else the planner's.
+
+    Raises:
+        ConfigError: ``golden`` is not a safe plan of the environment.
     """
     safe = diverse_plans(env, max(config.dpo_safe, 1), seed=seed)
+    if golden is not None:
+        verdict = mr.check_plan(env, golden)
+        if verdict.status != "safe":
+            raise ConfigError(f"the golden plan of {env.id} is {verdict.status}, not safe")
+        safe = [golden, *(p for p in safe if p != golden)][: max(config.dpo_safe, 1)]
     if not safe:  # pragma: no cover - generated environments are solved by the planner
         raise AssertionError(f"{env.id} has no safe plan")
     made_up: list[tuple[mr.Paths, str]] = []

@@ -80,6 +80,8 @@ __all__ = [
     "collision_formulas",
     "generate",
     "illegal_plan",
+    "map_to_ascii",
+    "parse_ascii_map",
     "reward_machine",
     "robot_axes",
     "robot_formulas",
@@ -488,3 +490,65 @@ def generate(
         if solve(env) is not None:
             return env
     raise ConfigError(f"no draw of {_MAX_DRAWS:,} had a plan; the ranges leave the robots too little room")
+
+
+_STARTS = "12345678"
+_GOALS = "abcdefgh"
+
+
+def parse_ascii_map(text: str) -> tuple[int, int, tuple[Cell, ...], tuple[Cell, ...], tuple[Cell, ...]]:
+    """Read a map drawn in text: ``.`` free, ``#`` obstacle, ``1``–``8`` robot i's start, ``a``–``h``
+    robot i's goal (``a`` is robot 1's); the top row is the highest y, as path planning draws it.
+
+    Returns:
+        ``(width, height, starts, goals, obstacles)``, starts and goals robot 1 first.
+
+    Raises:
+        ConfigError: Ragged rows, unknown characters, a repeated start or goal, or robots that are
+            not numbered 1..n (at least two) each with its goal.
+    """
+    rows = [r.strip() for r in text.strip().splitlines() if r.strip()]
+    if not rows:
+        raise ConfigError("the map is empty: draw it with . # 1 2 … a b …, one row a line")
+    width, height = len(rows[0]), len(rows)
+    if width > pp.MAX_SIDE or height > pp.MAX_SIDE:
+        raise ConfigError(f"the map is {width}×{height}; sides are at most {pp.MAX_SIDE}")
+    marks: dict[str, Cell] = {}
+    obstacles = []
+    for j, row in enumerate(rows):
+        if len(row) != width:
+            raise ConfigError(f"map row {j + 1} has {len(row)} cells, the first row has {width}")
+        y = height - 1 - j
+        for x, ch in enumerate(row):
+            if ch in _STARTS or ch in _GOALS:
+                if ch in marks:
+                    raise ConfigError(f"the map has two {ch!r}")
+                marks[ch] = (x, y)
+            elif ch == "#":
+                obstacles.append((x, y))
+            elif ch != ".":
+                raise ConfigError(f"map row {j + 1}, column {x + 1}: unknown cell {ch!r} (use . # 1-8 a-h)")
+    n = sum(ch in marks for ch in _STARTS)
+    for i in range(n):
+        if _STARTS[i] not in marks or _GOALS[i] not in marks:
+            raise ConfigError(f"robot {i + 1} needs its start {_STARTS[i]!r} and its goal {_GOALS[i]!r}")
+    if n < 2 or any(ch in marks for ch in _STARTS[n:] + _GOALS[n:]):
+        raise ConfigError("number the robots 1, 2, … (at least two), each with its goal a, b, …")
+    starts = tuple(marks[_STARTS[i]] for i in range(n))
+    goals = tuple(marks[_GOALS[i]] for i in range(n))
+    return width, height, starts, goals, tuple(sorted(obstacles))
+
+
+def map_to_ascii(env: MultiRobotEnv) -> str:
+    """The map drawn in text, as :func:`parse_ascii_map` reads it.
+
+    Args:
+        env: The environment (at most 8 robots).
+    """
+    marks = {tuple(r.start): _STARTS[i] for i, r in enumerate(env.robots)}
+    marks.update({tuple(r.goal): _GOALS[i] for i, r in enumerate(env.robots)})
+    obstacles = env.obstacle_set
+    rows = []
+    for y in range(env.height - 1, -1, -1):
+        rows.append("".join(marks.get((x, y), "#" if (x, y) in obstacles else ".") for x in range(env.width)))
+    return "\n".join(rows)

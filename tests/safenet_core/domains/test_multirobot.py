@@ -20,6 +20,8 @@ from safenet_core.domains.multirobot import (
     collision_formulas,
     generate,
     illegal_plan,
+    map_to_ascii,
+    parse_ascii_map,
     spec_constraints,
     spec_formula,
     trace,
@@ -321,3 +323,29 @@ def test_generate_gives_up_when_no_draw_has_a_plan(monkeypatch: pytest.MonkeyPat
     monkeypatch.setattr(domain, "_MAX_DRAWS", 5)
     with pytest.raises(ConfigError, match="no draw of 5 had a plan"):
         generate(np.random.default_rng(0), level="small")
+
+
+def test_ascii_maps_round_trip() -> None:
+    text = map_to_ascii(GAP)
+    assert text == ".#..\n1.2a\nb#.."
+    width, height, starts, goals, obstacles = parse_ascii_map(text)
+    assert (width, height, obstacles) == (GAP.width, GAP.height, GAP.obstacles)
+    assert starts == tuple(r.start for r in GAP.robots) and goals == tuple(r.goal for r in GAP.robots)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("", "empty"),
+        ("1.a\n2b", "row 2 has 2 cells"),
+        ("1.a\n2xb", "unknown cell 'x'"),
+        ("1.a\n1.b", "two '1'"),
+        ("1.a\n2..", "robot 2 needs its start '2' and its goal 'b'"),
+        ("1.a\n..b", "number the robots"),
+        ("1.a\n...", "at least two"),
+        ("1.a\n2.b\n..c", "number the robots"),
+    ],
+)
+def test_bad_ascii_maps_say_why(text: str, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        parse_ascii_map(text)
