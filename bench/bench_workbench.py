@@ -44,13 +44,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "_support"))
 
+from safenet_core.annotation.entries import EnvEntry, entry_from_env
+from safenet_core.annotation.sessions import Record, Session, new_record_id
 from safenet_core.domains import blockworld as bw
 from safenet_core.domains import pathplanning as pp
 from safenet_core.domains.common import dumps
 from workbench.catalog import Catalog
 from workbench.controller import AnnotationController, suggest_plan
-from safenet_core.annotation.sessions import Record, Session, new_record_id
-from safenet_core.annotation.entries import EnvEntry, entry_from_env
 
 __all__ = ["big_envs", "main"]
 

@@ -7,12 +7,12 @@ from pathlib import Path
 
 import pytest
 
+from safenet_core.annotation.export import ExportConfig, export_session
+from safenet_core.annotation.sessions import Session
 from safenet_core.errors import ConfigError
 from workbench.catalog import Catalog, PlanSet, demo_catalog, demo_plans
 from workbench.controller import AnnotationController, EditRefused, suggest_plan
-from safenet_core.annotation.export import ExportConfig, export_session
 from workbench.replay import side_for
-from safenet_core.annotation.sessions import Session
 
 
 @pytest.fixture(scope="module")

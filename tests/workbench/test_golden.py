@@ -17,13 +17,13 @@ from pathlib import Path
 
 import pytest
 
-from workbench import controller as controller_module
 from safenet_core.annotation import sessions as sessions_module
+from safenet_core.annotation.export import ExportConfig, export_session
+from safenet_core.annotation.sessions import Session
+from workbench import controller as controller_module
 from workbench.catalog import demo_catalog, demo_plans
 from workbench.controller import AnnotationController, suggest_plan
-from safenet_core.annotation.export import ExportConfig, export_session
 from workbench.replay import side_for
-from safenet_core.annotation.sessions import Session
 
 GOLDEN = Path(__file__).parent / "golden"
 

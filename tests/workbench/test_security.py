@@ -26,8 +26,8 @@ pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 
 from viser_wsclient import FakeViserClient
 
-from workbench import cli as workbench_cli
 from safenet_core.errors import ConfigError
+from workbench import cli as workbench_cli
 from workbench.security import AccessPolicy, normalize_origin
 from workbench.server import Workbench, WorkbenchConfig, access_lines, start
 from workbench.uploads import MAX_UPLOAD_BYTES
