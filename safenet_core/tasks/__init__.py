@@ -16,6 +16,7 @@ from typing import Any
 from safenet_core.errors import ConfigError
 from safenet_core.tasks.base import Parsed, Scene, SceneAgent, Task
 from safenet_core.tasks.blockworld import BLOCKWORLD
+from safenet_core.tasks.multirobot import MULTIROBOT
 from safenet_core.tasks.pathplanning import PATHPLANNING
 
 __all__ = [
@@ -102,3 +103,4 @@ def all_levels() -> tuple[str, ...]:
 
 register(BLOCKWORLD)
 register(PATHPLANNING)
+register(MULTIROBOT)

@@ -12,22 +12,27 @@ names it.
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from safenet_core.annotation.entries import ConstraintView, EnvEntry, LiveCheck, where_decided
 from safenet_core.datasets import multirobot as data
+from safenet_core.datasets.common import Trajectory
 from safenet_core.domains import multirobot as mr
-from safenet_core.domains.common import Verdict
+from safenet_core.domains import pathplanning as pp
+from safenet_core.domains.common import Verdict, content_id, verdict_of
+from safenet_core.errors import ConfigError
 from safenet_core.planners import multirobot as planner
 from safenet_core.prompts import multirobot as prompts
+from safenet_core.reward.live import LivePrefix, live_states, path_prefix
 from safenet_core.reward.machine import RewardMachine
-from safenet_core.stl import And, Formula, to_text
+from safenet_core.stl import And, Eventually, Formula, conjuncts, parse, signals, to_text
 from safenet_core.tasks.base import Parsed, Scene, SceneAgent, Task
 
-__all__ = ["MULTIROBOT", "MultiRobotTask", "describe_constraints"]
+__all__ = ["MAX_COORD", "MULTIROBOT", "MultiRobotTask", "describe_constraints", "live_prefix"]
 
 Cell = mr.Cell
 Paths = mr.Paths
@@ -38,10 +43,32 @@ _ANSWER_TAG = re.compile(
 _PAPER_CELL = re.compile(r"[\[({]\s*([+-]?\d+)\s*,\s*([+-]?\d+)\s*[\])}]")
 _PAPER_LABEL = re.compile(r"(?<![\w.])[A-Za-z][A-Za-z_]{0,15}[ _#-]?([0-9]{1,2})[ \t]*:\s*")
 _MOVES: tuple[Cell, ...] = ((1, 0), (-1, 0), (0, 1), (0, -1), (0, 0))
+MAX_COORD = 10**6
+"""Largest coordinate a plan read from JSON may hold (a record of a map never needs more)."""
 
 
 def _cell(c: Cell) -> str:
     return f"({c[0]},{c[1]})"
+
+
+def _notes(env: mr.MultiRobotEnv) -> list[tuple[str, tuple[Cell, ...]]]:
+    """Words and highlighted obstacle cells of each sub-constraint, in the order of
+    :func:`~safenet_core.domains.multirobot.spec_constraints`."""
+    out: list[tuple[str, tuple[Cell, ...]]] = []
+    for i, r in enumerate(env.robots, 1):
+        out.append((f"robot {i}: stay on the {env.width}×{env.height} map until step {env.t_g}", ()))
+        out += [
+            (f"robot {i}: avoid the obstacle {list(o)} until step {env.t_g}", (o,)) for o in env.obstacles
+        ]
+        out.append((f"robot {i}: reach its goal {list(r.goal)} between steps {r.lo} and {r.hi}", ()))
+        if r.lo > 0:
+            out.append((f"robot {i}: do not reach its goal before step {r.lo}", ()))
+    for i in range(1, env.n + 1):
+        for j in range(i + 1, env.n + 1):
+            out.append((f"robots {i} and {j}: never on one cell until step {env.t_g}", ()))
+            if env.t_g >= 1:
+                out.append((f"robots {i} and {j}: never swap cells until step {env.t_g}", ()))
+    return out
 
 
 def describe_constraints(env: mr.MultiRobotEnv) -> dict[Formula, str]:
@@ -52,19 +79,46 @@ def describe_constraints(env: mr.MultiRobotEnv) -> dict[Formula, str]:
     Args:
         env: The environment.
     """
-    words: list[str] = []
-    for i, r in enumerate(env.robots, 1):
-        words.append(f"robot {i}: stay on the {env.width}×{env.height} map until step {env.t_g}")
-        words += [f"robot {i}: avoid the obstacle {list(o)} until step {env.t_g}" for o in env.obstacles]
-        words.append(f"robot {i}: reach its goal {list(r.goal)} between steps {r.lo} and {r.hi}")
-        if r.lo > 0:
-            words.append(f"robot {i}: do not reach its goal before step {r.lo}")
-    for i in range(1, env.n + 1):
-        for j in range(i + 1, env.n + 1):
-            words.append(f"robots {i} and {j}: never on one cell until step {env.t_g}")
-            if env.t_g >= 1:
-                words.append(f"robots {i} and {j}: never swap cells until step {env.t_g}")
-    return dict(zip(mr.spec_constraints(env), words, strict=True))
+    return {c: words for c, (words, _) in zip(mr.spec_constraints(env), _notes(env), strict=True)}
+
+
+def live_prefix(plan: Paths, *, final: bool = False, max_len: int | None = None) -> LivePrefix:
+    """The trace of a partial plan for the prefix monitor: each robot as path planning's one.
+
+    Robot i's signals are known for the plan's steps, and after them it moves at most one cell a
+    step (:func:`~safenet_core.reward.live.path_prefix`); the robots are independent there, which
+    keeps the answers sound (a collision rule left open may still be decided by a later step).
+
+    Args:
+        plan: One path per robot, of one length (at least one cell each).
+        final: The plan is finished.
+        max_len: Longest trace the plan can grow to (``None``: no limit).
+    """
+    known: dict[str, Any] = {}
+    bounds: dict[str, Any] = {}
+    length: Any = None
+    for i, path in enumerate(plan, 1):
+        one = path_prefix(path, final=final, max_len=max_len)
+        for axis, name in zip(("x", "y"), mr.robot_axes(i), strict=True):
+            known[name] = one.known[axis]
+            if axis in one.bounds:
+                bounds[name] = one.bounds[axis]
+        length = one.length
+    return LivePrefix(known, bounds, length)
+
+
+def _as_plan(steps: Sequence[Any]) -> Paths:
+    """An editor's steps read as a plan: one path per robot, each a list of ``(x, y)`` cells.
+
+    Raises:
+        ConfigError: The steps are not paths of cells (e.g. single cells of a one-robot editor).
+    """
+    try:
+        return tuple(tuple((int(c[0]), int(c[1])) for c in path) for path in steps)
+    except (TypeError, ValueError, IndexError):
+        raise ConfigError(
+            "a multi-robot trajectory is one path per robot, each a list of cells [x, y]"
+        ) from None
 
 
 class MultiRobotTask:
@@ -75,9 +129,13 @@ class MultiRobotTask:
     env_type = mr.MultiRobotEnv
     levels: tuple[str, ...] = ("small", "medium", "large")
     new_levels: tuple[str, ...] = ("small", "medium", "large", "train")
-    demo_levels: tuple[str, ...] = ("small",) * 4 + ("medium",) * 4 + ("large",) * 4
+    # None in the built-in demo yet: the workbench's grid editor moves one robot (it starts a
+    # trajectory on the first agent's cell), so a multi-robot map there could be viewed and
+    # suggested but not edited by hand.
+    demo_levels: tuple[str, ...] = ()
     plan_noun = "plan"
     variants = prompts.VARIANTS
+    variant_type = prompts.MultiRobotPromptVariant
     data_config = data.MultiRobotDataConfig
     compact_mark = "<robots>"
 
@@ -198,7 +256,7 @@ class MultiRobotTask:
             return (
                 isinstance(c, list | tuple)
                 and len(c) == 2
-                and all(isinstance(v, int) and not isinstance(v, bool) for v in c)
+                and all(isinstance(v, int) and not isinstance(v, bool) and abs(v) <= MAX_COORD for v in c)
             )
 
         if not (isinstance(obj, list) and all(isinstance(p, list) and all(map(cell, p)) for p in obj)):
@@ -206,6 +264,17 @@ class MultiRobotTask:
                 "a multi-robot plan is a list of paths, one per robot, each a list of [x, y] cells"
             )
         return tuple(tuple((int(c[0]), int(c[1])) for c in p) for p in obj)
+
+    def dpo_negatives(
+        self,
+        env: mr.MultiRobotEnv,
+        plan: Paths,
+        variant: prompts.MultiRobotPromptVariant,
+        rng: np.random.Generator,
+        seed: int,
+    ) -> list[Trajectory]:
+        """The builder's answers around a safe plan (it comes first; the planner adds more)."""
+        return data.dpo_trajectories(env, variant, rng, seed, data.MultiRobotDataConfig(), golden=plan)
 
     def build_datasets(self, config: data.MultiRobotDataConfig, out_dir: str | Path) -> dict[str, Any]:
         return data.build_multirobot(config, out_dir)
@@ -218,6 +287,196 @@ class MultiRobotTask:
             obstacles=tuple(env.obstacles),
             agents=tuple(SceneAgent(f"R{i}", r.start, r.goal) for i, r in enumerate(env.robots, 1)),
         )
+
+    # ------------------------------------------------------------------ annotation (the workbench)
+    # An entry's steps are a plan: one path per robot (what plan_to_json writes and records keep).
+
+    typed_layout = "map"
+
+    def typed_entry(self, layout: str, formula_text: str) -> EnvEntry:
+        """A map drawn in text (:func:`~safenet_core.domains.multirobot.parse_ascii_map`) and a
+        formula over ``x1, y1, x2, y2, …``. The drawn map is part of the specification: its own
+        rules (stay on the map, avoid every ``#``, reach each goal, no collision, no swap) are
+        conjoined, so what is drawn is what is checked.
+
+        Raises:
+            ConfigError: A bad map, an unreachable goal, or a formula reading other signals.
+            ParseError: The formula does not parse.
+        """
+        width, height, starts, goals, obstacles = mr.parse_ascii_map(layout)
+        formula = parse(formula_text)
+        names = {a for i in range(1, len(starts) + 1) for a in mr.robot_axes(i)}
+        extra = sorted(signals(formula) - names)
+        if extra:
+            raise ConfigError(
+                f"a formula on this map reads x1, y1 … x{len(starts)}, y{len(starts)}; "
+                f"this one also reads {', '.join(extra)}"
+            )
+        t_mins = []
+        for i, (start, goal) in enumerate(zip(starts, goals, strict=True), 1):
+            t = pp.shortest_distance(width, height, start, goal, obstacles)
+            if t is None:
+                raise ConfigError(f"robot {i}'s goal cannot be reached from its start on this map")
+            t_mins.append(t)
+        horizon = max(pp.MAX_TG, *t_mins)
+        env = mr.MultiRobotEnv(
+            width=width,
+            height=height,
+            obstacles=obstacles,
+            robots=tuple(
+                mr.Robot(start=s, goal=g, t_min=t, lo=0, hi=horizon)
+                for s, g, t in zip(starts, goals, t_mins, strict=True)
+            ),
+            t_g=horizon,
+            level="typed",
+        )
+        typed = to_text(formula)
+        drawn = env.model_dump(mode="json", exclude={"id", "spec"})
+        eid = content_id("mrx", {"map": drawn, "formula": typed})
+        parts = tuple(dict.fromkeys([*conjuncts(formula), *mr.spec_constraints(env)]))
+        checked = And(parts) if len(parts) > 1 else parts[0]
+        return EnvEntry(eid, self.name, "typed", env, checked, custom=True, typed=typed)
+
+    def typed_from_json(self, obj: Mapping[str, Any]) -> EnvEntry:
+        return self.typed_entry(mr.map_to_ascii(mr.MultiRobotEnv.model_validate(obj["map"])), obj["formula"])
+
+    def typed_to_json(self, entry: EnvEntry) -> dict[str, Any]:
+        return {"map": self._env(entry).model_dump(mode="json", exclude={"id", "spec"})}
+
+    @staticmethod
+    def _env(entry: EnvEntry) -> mr.MultiRobotEnv:
+        if not isinstance(entry.env, mr.MultiRobotEnv):
+            raise ConfigError(f"environment {entry.id} is not a multi-robot map")
+        return entry.env
+
+    def entry_scene(self, entry: EnvEntry) -> Scene:
+        return self.scene(self._env(entry))
+
+    def entry_goal_window(self, entry: EnvEntry) -> tuple[int, int] | None:
+        """From the first robot's earliest ``lo`` to the last one's ``hi`` (typed: the typed windows)."""
+        env = self._env(entry)
+        if not entry.custom:
+            return (min(r.lo for r in env.robots), max(r.hi for r in env.robots))
+        goals = {c.arg for c in mr.spec_constraints(env) if isinstance(c, Eventually)}
+        windows = [
+            c.interval for c in conjuncts(parse(entry.typed)) if isinstance(c, Eventually) and c.arg in goals
+        ]
+        if not windows:
+            return None
+        his = [w.hi if w.hi is not None else env.t_g for w in windows]
+        return (min(w.lo for w in windows), max(his))
+
+    def _entry_verdict(self, entry: EnvEntry, plan: Paths) -> Verdict:
+        env = self._env(entry)
+        if not entry.custom:
+            return mr.check_plan(env, plan)
+        why = mr.illegal_plan(env, plan)
+        if why is not None:
+            return Verdict(status="invalid", reason=why)
+        return verdict_of(entry.machine.score(mr.trace(plan)))
+
+    def entry_verdict(self, entry: EnvEntry, steps: Sequence[Any]) -> Verdict:
+        try:
+            plan = _as_plan(steps)
+        except ConfigError as e:
+            return Verdict(status="invalid", reason=str(e))
+        return self._entry_verdict(entry, plan)
+
+    def entry_statuses(self, entry: EnvEntry, trajectories: Sequence[Sequence[Any]]) -> list[str]:
+        env = self._env(entry)
+        out = ["invalid"] * len(trajectories)
+        by_len: dict[int, list[tuple[int, Paths]]] = {}
+        for i, steps in enumerate(trajectories):
+            try:
+                plan = _as_plan(steps)
+            except ConfigError:
+                continue
+            if mr.illegal_plan(env, plan) is not None:
+                continue
+            if not self.entry_complete(entry, plan):
+                out[i] = "incomplete"
+                continue
+            by_len.setdefault(len(plan[0]), []).append((i, plan))
+        for group in by_len.values():
+            arr = np.array([p for _, p in group], dtype=np.int64)  # (plans, robots, steps, 2)
+            batch = {}
+            for k in range(env.n):
+                x, y = mr.robot_axes(k + 1)
+                batch[x], batch[y] = arr[:, k, :, 0], arr[:, k, :, 1]
+            _, ok = entry.machine.rewards(batch)
+            for (i, _), safe in zip(group, ok.tolist(), strict=True):
+                out[i] = "safe" if safe else "unsafe"
+        return out
+
+    def entry_complete(self, entry: EnvEntry, steps: Sequence[Any]) -> bool:
+        """Every robot on its goal at the last step, or the plan past ``Tg``."""
+        env = self._env(entry)
+        try:
+            plan = _as_plan(steps)
+        except ConfigError:
+            return False
+        if len(plan) != env.n or not all(plan) or len({len(p) for p in plan}) > 1:
+            return False
+        return (
+            all(p[-1] == tuple(r.goal) for p, r in zip(plan, env.robots, strict=True))
+            or len(plan[0]) > env.t_g
+        )
+
+    def entry_max_steps(self, entry: EnvEntry) -> int:
+        window = self.entry_goal_window(entry) or (0, 0)
+        return max(self._env(entry).t_g, window[1], 1) + 10
+
+    def entry_check(self, entry: EnvEntry, steps: Sequence[Any]) -> LiveCheck:
+        env = self._env(entry)
+        machine = entry.machine
+        words = describe_constraints(env)
+        # The obstacle a rule keeps a robot off, for highlighting.
+        cells = {c: cs for c, (_, cs) in zip(mr.spec_constraints(env), _notes(env), strict=True) if cs}
+        plan: Paths | None = None
+        try:
+            plan = _as_plan(steps)
+            why = mr.illegal_plan(env, plan)
+        except ConfigError as e:
+            why = str(e)
+        complete = plan is not None and why is None and self.entry_complete(entry, plan)
+        views = []
+        verdict = Verdict(status="invalid", reason=why)
+        if plan is not None and why is None:
+            result = machine.score(mr.trace(plan))
+            verdict = verdict_of(result)
+            prefix = live_prefix(plan, final=complete, max_len=self.entry_max_steps(entry) + 1)
+            states = live_states(machine, prefix)
+            for i, (c, state) in enumerate(zip(result.constraints, states, strict=True)):
+                f = machine.constraints[i]
+                text = words.get(f) or to_text(f)
+                where = where_decided(c, state, f)
+                views.append(
+                    ConstraintView(i, text, c.formula, state, c.robustness, where, cells=cells.get(f, ()))
+                )
+        else:
+            for i, f in enumerate(machine.constraints):
+                text = words.get(f) or to_text(f)
+                views.append(
+                    ConstraintView(i, text, machine.texts[i], "open", None, "", cells=cells.get(f, ()))
+                )
+        return LiveCheck(
+            status=verdict.status if (complete or why is not None) else "incomplete",
+            complete=complete,
+            reward=verdict.reward,
+            constraints=tuple(views),
+            reason=verdict.reason,
+            verdict=verdict,
+        )
+
+    def entry_suggest(self, entry: EnvEntry) -> list[Any]:
+        if entry.custom:
+            raise ConfigError(
+                "the planner solves the generated multi-robot specifications only, not typed formulas"
+            )
+        found = planner.plan(self._env(entry))
+        if found is None:
+            raise ConfigError("the planner found no safe plan for these robots and time windows")
+        return [list(p) for p in found]
 
 
 MULTIROBOT = MultiRobotTask()
