@@ -478,6 +478,10 @@ class ClientApp:
             ):
                 binds.append((f"Move {name}", key, None, functools.partial(self._move_by, d)))
             binds.append(("Wait (Space)", "space", None, self.ctl.wait))
+            if len(layout.agents) > 1:  # the digit keys choose which robot moves
+                for i, agent in enumerate(layout.agents[:9]):
+                    choose = functools.partial(self.ctl.select_agent, i)
+                    binds.append((f"Choose robot {i + 1} ({agent.name})", str(i + 1), None, choose))
         for label, key, mod, fn in binds:
             cmd = self.client.gui.add_command(label, hotkey=key, modifier=mod)
             cmd.on_trigger(self.act(fn))
@@ -485,8 +489,7 @@ class ClientApp:
         self.panels.annotate.keys_help.content = keys_help_html(layout)
 
     def _move_by(self, d: tuple[int, int]) -> object:
-        here = self.ctl.steps[-1]
-        assert isinstance(here, tuple)
+        here = self.ctl.here
         return self.ctl.move((here[0] + d[0], here[1] + d[1]))
 
     def _draw_env(self, entry: EnvEntry) -> None:

@@ -126,6 +126,7 @@ class AnnotationController:
         self._lock = threading.RLock()
         self.filters = Filters.from_json(session.drafts.load(self.annotator).get("filters"))
         self.restored = 0  # steps of a draft restored by the last open (the app says so once)
+        self.agent = 0  # the robot the keys and clicks move, on a grid with several
         self.last_written = False  # whether the last save wrote a record (False: already saved)
         resume = start or session.current(self.annotator)
         first = resume if resume is not None and resume in catalog else catalog.ids()[0]
@@ -144,6 +145,7 @@ class AnnotationController:
         self.reviewing: Record | None = None  # the record under review, if any
         self.started_at = self._clock()
         self.restored = 0
+        self.agent = 0
         if not self._restore_draft():
             saved = self.session.find(entry.id, self.annotator)
             if saved:  # reopening a saved environment shows what was saved (golden first)
@@ -174,7 +176,7 @@ class AnnotationController:
         started = draft.get("started_at")
         if isinstance(started, int | float):
             self.started_at = float(started)
-        self.restored = len(steps) - len(self._initial())
+        self.restored = self._moves(steps)
         return True
 
     def _store_draft(self) -> None:
@@ -199,12 +201,57 @@ class AnnotationController:
         """Whether the open environment moves a robot on a map (else: it stacks blocks)."""
         return bool(self.entry.scene.kind == "grid")
 
+    @property
+    def agents(self) -> int:
+        """How many robots the open map has (0 for a stack). With several, the trajectory is one
+        path per robot and edits move :attr:`agent`."""
+        return len(self.entry.scene.agents) if self._on_grid else 0
+
     def _initial(self) -> list[Step]:
-        """A map's trajectory starts on the robot's start cell; a stack starts empty."""
+        """A map's trajectory starts on the start cell (one path per robot when several share the
+        map, each on its own start); a stack starts empty."""
         if not self._on_grid:
             return []
+        if self.agents > 1:
+            return [((int(a.start[0]), int(a.start[1])),) for a in self.entry.scene.agents]
         sx, sy = self.entry.scene.agents[0].start
         return [(sx, sy)]
+
+    def _saved_steps(self) -> tuple[Step, ...]:
+        """The trajectory as a record holds it: on a map with several robots, every path as long
+        as the longest (a robot that stopped waits on its cell), so the plan is well formed."""
+        if self.agents > 1:
+            longest = max(len(p) for p in self.steps)
+            return tuple(p + (p[-1],) * (longest - len(p)) for p in self.steps)
+        return tuple(self.steps)
+
+    def _moves(self, steps: list[Step]) -> int:
+        """Edits a trajectory holds: blocks placed, or moves made (by every robot)."""
+        if self.agents > 1:
+            return sum(len(p) - 1 for p in steps)
+        return len(steps) - len(self._initial())
+
+    @property
+    def here(self) -> tuple[int, int]:
+        """The cell of the robot the keys move (the selected one on a map with several)."""
+        if not self._on_grid:
+            raise EditRefused("this is a block world: there is no robot to move")
+        last = self.steps[self.agent][-1] if self.agents > 1 else self.steps[-1]
+        return (int(last[0]), int(last[1]))
+
+    def select_agent(self, index: int) -> int:
+        """Choose which robot the keys and clicks move (0-based), on a map with several robots.
+
+        Raises:
+            EditRefused: Not a map with several robots, or no robot of that number.
+        """
+        with self._lock:
+            if self.agents < 2:
+                raise EditRefused("only maps with several robots have robots to choose from")
+            if not 0 <= index < self.agents:
+                raise EditRefused(f"there is no robot {index + 1}: this map has {self.agents}")
+            self.agent = index
+            return index
 
     def _edit(self, steps: list[Step]) -> LiveCheck:
         self._undo.append(self.steps)
@@ -222,6 +269,8 @@ class AnnotationController:
     @property
     def t(self) -> int:
         """The current step (number of moves or placements made)."""
+        if self.agents > 1:
+            return max(len(p) for p in self.steps) - 1
         return len(self.steps) - len(self._initial())
 
     @property
@@ -236,7 +285,7 @@ class AnnotationController:
 
     def saved_as(self) -> Record | None:
         """The active record this annotator saved with exactly the trajectory shown, if any."""
-        return self.session.saved_as(self.entry.id, self.annotator, tuple(self.steps))
+        return self.session.saved_as(self.entry.id, self.annotator, self._saved_steps())
 
     def set_annotator(self, name: str) -> None:
         """Change who this tab annotates as (validated; the trajectory in progress is kept).
@@ -379,8 +428,7 @@ class AnnotationController:
             if not self._on_grid:
                 raise EditRefused("this is a block world: click a block to place it")
             x, y = int(cell[0]), int(cell[1])
-            here = self.steps[-1]
-            assert isinstance(here, tuple)
+            here = self.here
             d = abs(x - here[0]) + abs(y - here[1])
             if d == 0:
                 raise EditRefused("that is the robot's cell: use Wait to stay one step")
@@ -397,11 +445,16 @@ class AnnotationController:
         with self._lock:
             if not self._on_grid:
                 raise EditRefused("Wait is for path planning; in block world every step places a block")
-            here = self.steps[-1]
-            assert isinstance(here, tuple)
-            return self._append_cell(here)
+            return self._append_cell(self.here)
 
     def _append_cell(self, cell: tuple[int, int]) -> LiveCheck:
+        if self.agents > 1:
+            path = self.steps[self.agent]
+            if len(path) > self.entry.max_steps:
+                raise EditRefused(
+                    f"robot {self.agent + 1}'s path already has {len(path) - 1} steps, past every window"
+                )
+            return self._edit([(*p, cell) if i == self.agent else p for i, p in enumerate(self.steps)])
         if len(self.steps) > self.entry.max_steps:
             raise EditRefused(f"the path already has {self.t} steps, past every time window")
         return self._edit([*self.steps, cell])
@@ -544,7 +597,7 @@ class AnnotationController:
                 kind=kind,
                 env_id=self.entry.id,
                 task=self.entry.task,
-                trajectory=tuple(self.steps),
+                trajectory=self._saved_steps(),
                 status=v.status,
                 reward=v.reward,
                 violated=v.verdict.violated,
@@ -600,6 +653,8 @@ class AnnotationController:
         if not self._on_grid:
             left = [b for b in self.entry.blocks if b not in self.steps]
             return f"place {', '.join(left)}"
+        if self.agents > 1:
+            return "move every robot to its goal (1–9 choose the robot)"
         return f"move the robot to the goal {list(self.entry.scene.agents[0].goal)}"
 
     def progress(self) -> dict[str, tuple[int, int]]:
@@ -622,10 +677,12 @@ def _steps(raw: object) -> list[Step]:
             out.append(s)
         elif isinstance(s, list) and len(s) == 2 and all(type(v) is int for v in s):
             out.append((s[0], s[1]))
+        elif isinstance(s, list) and s and all(isinstance(c, list) and len(c) == 2 for c in s):
+            out.append(tuple((int(c[0]), int(c[1])) for c in s))  # one robot's path
         else:
             raise TypeError(f"not a step: {s!r:.40}")
     return out
 
 
 def _json_steps(steps: list[Step]) -> list[object]:
-    return [list(s) if isinstance(s, tuple) else s for s in steps]
+    return [[list(c) if isinstance(c, tuple) else c for c in s] if isinstance(s, tuple) else s for s in steps]

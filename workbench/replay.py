@@ -57,14 +57,30 @@ class ReplaySide:
         return f"{text} ({self.note})" if self.note else text
 
     def at(self, t: int) -> tuple[Step, ...]:
-        """What is shown at time ``t``: the stack of the first t blocks, or the path up to step t."""
+        """What is shown at time ``t``: the stack of the first t blocks, the path up to step t, or
+        (several robots) every robot's path up to step t."""
         if not self.steps:
             return ()
+        if _is_path(self.steps[0]):
+            return tuple(p[: t + 1] for p in self.steps)
         return self.steps[: t + 1] if isinstance(self.steps[0], tuple) else self.steps[:t]
 
 
+def _is_path(step: Step) -> bool:
+    """Whether a step is one robot's whole path (a plan of several robots), not a cell or a block."""
+    return isinstance(step, tuple) and bool(step) and isinstance(step[0], tuple)
+
+
 def _valid_prefix(entry: EnvEntry, steps: list[Step]) -> list[Step]:
-    """The longest prefix the domain's rules allow (every prefix is classified in one batch)."""
+    """The longest prefix the domain's rules allow (every prefix is classified in one batch).
+
+    A plan of several robots is cut at one time step for all of them."""
+    if steps and _is_path(steps[0]):
+        longest = max(len(p) for p in steps)
+        cuts = [[p[: k + 1] for p in steps] for k in range(longest)]
+        statuses = entry.final_statuses(cuts)
+        k = statuses.index("invalid") if "invalid" in statuses else longest
+        return [p[:k] for p in steps] if k else []
     statuses = entry.final_statuses([steps[: k + 1] for k in range(len(steps))])
     return steps[: statuses.index("invalid")] if "invalid" in statuses else steps
 
@@ -76,11 +92,11 @@ def _cell(c: Sequence[int]) -> tuple[int, int]:
 def _as_steps(scene: Scene, plan: Sequence[Any]) -> list[Step]:
     """A parsed plan as replay steps: labels stay, cells become integer pairs.
 
-    A grid with several agents has one path per agent; its step is then a *joint* step, one
-    cell per agent (the form :func:`workbench.scene.agent_paths` draws).
+    A grid with several agents keeps one path per agent (the form
+    :func:`workbench.scene.agent_paths` draws).
     """
     if scene.kind == "grid" and len(scene.agents) > 1:
-        return [tuple(_cell(c) for c in cells) for cells in zip(*plan, strict=False)]
+        return [tuple(_cell(c) for c in path) for path in plan]
     return [s if isinstance(s, str) else _cell(s) for s in plan]
 
 
@@ -90,7 +106,7 @@ def _start(scene: Scene) -> list[Step]:
         return []
     if len(scene.agents) == 1:
         return [scene.agents[0].start]
-    return [tuple(a.start for a in scene.agents)]
+    return [(a.start,) for a in scene.agents]
 
 
 def side_for(entry: EnvEntry, source: str, plans: PlanSet, session: Session | None) -> ReplaySide:
@@ -106,7 +122,7 @@ def side_for(entry: EnvEntry, source: str, plans: PlanSet, session: Session | No
         ConfigError: The source has no plan for this environment.
     """
     if source == PLANNER:
-        steps = suggest_plan(entry)
+        steps = _as_steps(scene_of(entry), suggest_plan(entry))
         return ReplaySide(source, entry.verdict(steps), tuple(steps))
     if source.startswith("golden:"):
         who = source.split(":", 1)[1]
@@ -117,7 +133,7 @@ def side_for(entry: EnvEntry, source: str, plans: PlanSet, session: Session | No
         ]
         if not records:
             raise ConfigError(f"{who} has no golden trajectory for {entry.id}")
-        steps = list(records[-1].trajectory)
+        steps = _as_steps(scene_of(entry), list(records[-1].trajectory))
         return ReplaySide(source, entry.verdict(steps), tuple(steps))
     text = plans.get(entry.id, source)
     if text is None:

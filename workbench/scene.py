@@ -374,19 +374,20 @@ def agent_styles(layout: Scene) -> dict[str, RobotStyle]:
 def agent_paths(layout: Scene, steps: Sequence[Step], *, side: str | None = None) -> dict[str, list[Step]]:
     """Each agent's cells in a grid plan, by robot name.
 
-    With one agent a step is its cell; with several a step is a joint step, one cell per agent
-    in the scene's agent order.
+    With one agent a step is its cell; with several the steps are one path per agent, in the
+    scene's agent order (what the multi-robot plan and the editor hold).
 
     Args:
         layout: The grid scene.
-        steps: The plan, step 0 first.
+        steps: The plan: cells step 0 first, or one path per agent.
         side: A replay side: robots are then named ``side`` (one agent) or ``side/agent``.
     """
     agents = layout.agents
     if len(agents) == 1:
         return {side or agents[0].name: list(steps)}
+    paths = [list(p) for p in steps if not isinstance(p, str)]
     return {
-        (f"{side}/{a.name}" if side else a.name): [s[i] for s in steps if not isinstance(s, str)]
+        (f"{side}/{a.name}" if side else a.name): (paths[i] if i < len(paths) else [a.start])
         for i, a in enumerate(agents)
     }
 

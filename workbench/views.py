@@ -146,6 +146,9 @@ def keys_help_html(scene: Scene) -> str:
     """
     if scene.kind == "stack":
         here = "a block's letter places it (Shift+letter for capitals)"
+    elif len(scene.agents) > 1:
+        n = min(len(scene.agents), 9)
+        here = f"1–{n} choose the robot · arrow keys (or a click) move it · Space waits"
     else:
         here = "arrow keys move the robot · Space waits"
     return (

@@ -25,6 +25,7 @@ raw log only and are counted as skipped.
 from __future__ import annotations
 
 import io
+import json
 import typing
 import zipfile
 from collections.abc import Iterable
@@ -37,6 +38,7 @@ import numpy as np
 from safenet_core.annotation.entries import EnvEntry, entry_from_json
 from safenet_core.annotation.sessions import Record, Session
 from safenet_core.datasets.common import DatasetWriter, JsonlSink, Trajectory, prepare_out_dir
+from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.tasks import get_task, tasks
 
@@ -166,9 +168,14 @@ def _variants(entry: EnvEntry, k: int, rng: np.random.Generator, augment: Augmen
     return [first, *(rest[int(i)] for i in picks)]
 
 
-def _answer(entry: EnvEntry, steps: tuple[Any, ...], v: Any) -> str:
+def _plan(entry: EnvEntry, steps: tuple[Any, ...]) -> Any:
+    """A record's trajectory as the task's plan (through its JSON form, so tuples and lists agree)."""
     task = entry.domain
-    return str(task.render_answer(task.plan_from_json(task.plan_to_json(steps)), v))
+    return task.plan_from_json(json.loads(dumps(task.plan_to_json(tuple(steps)))))
+
+
+def _answer(entry: EnvEntry, steps: tuple[Any, ...], v: Any) -> str:
+    return str(entry.domain.render_answer(_plan(entry, steps), v))
 
 
 def _prompt(entry: EnvEntry, v: Any) -> str:
@@ -308,7 +315,7 @@ def _generated(
 ) -> list[Trajectory]:
     """The core builders' unsafe and invalid answers around a golden trajectory."""
     task = entry.domain
-    return list(task.dpo_negatives(entry.env, task.plan_from_json(list(golden.trajectory)), v, rng, seed))
+    return list(task.dpo_negatives(entry.env, _plan(entry, golden.trajectory), v, rng, seed))
 
 
 def export_zip(session: Session, config: ExportConfig | None = None) -> bytes:

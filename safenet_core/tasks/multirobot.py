@@ -110,15 +110,21 @@ def live_prefix(plan: Paths, *, final: bool = False, max_len: int | None = None)
 def _as_plan(steps: Sequence[Any]) -> Paths:
     """An editor's steps read as a plan: one path per robot, each a list of ``(x, y)`` cells.
 
+    The editor moves one robot at a time, so paths may differ in length while one is being
+    drawn: a robot whose path is shorter has stopped and waits on its last cell (the workbench
+    saves paths padded so). An empty path stays empty (and is invalid).
+
     Raises:
         ConfigError: The steps are not paths of cells (e.g. single cells of a one-robot editor).
     """
     try:
-        return tuple(tuple((int(c[0]), int(c[1])) for c in path) for path in steps)
+        paths = [tuple((int(c[0]), int(c[1])) for c in path) for path in steps]
     except (TypeError, ValueError, IndexError):
         raise ConfigError(
             "a multi-robot trajectory is one path per robot, each a list of cells [x, y]"
         ) from None
+    longest = max((len(p) for p in paths), default=0)
+    return tuple(p + (p[-1],) * (longest - len(p)) if p else p for p in paths)
 
 
 class MultiRobotTask:

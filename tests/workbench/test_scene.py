@@ -67,12 +67,12 @@ def test_a_grid_of_several_agents_gives_each_its_colour_start_goal_and_path(scen
     grid.draw(ROBOTS, window=(2, 6))
     assert list(grid.robots) == ["R1", "R2", "R3"] and len(grid.goals) == 3
     assert [grid.styles[n].color for n in grid.robots] == list(AGENT_COLORS[:3])
-    joint = [
-        ((0, 0), (4, 3), (0, 3)),
-        ((1, 0), (3, 3), (0, 2)),
-        ((2, 0), (3, 3), (1, 2)),
-    ]  # one cell per agent
-    paths = agent_paths(ROBOTS, joint)
+    plan = [
+        ((0, 0), (1, 0), (2, 0)),
+        ((4, 3), (3, 3), (3, 3)),
+        ((0, 3), (0, 2), (1, 2)),
+    ]  # one path per agent
+    paths = agent_paths(ROBOTS, plan)
     assert paths == {
         "R1": [(0, 0), (1, 0), (2, 0)],
         "R2": [(4, 3), (3, 3), (3, 3)],
@@ -90,9 +90,10 @@ def test_a_grid_of_several_agents_gives_each_its_colour_start_goal_and_path(scen
 
 def test_a_replay_of_several_agents_draws_each_side_in_the_agents_colours(scene: Any) -> None:
     replay = ReplayScene(scene)
-    starts = ((0, 0), (4, 3), (0, 3))
-    left = ReplaySide("planner", Verdict(status="safe"), (starts, ((1, 0), (3, 3), (0, 2))))
-    right = ReplaySide("model", Verdict(status="unsafe"), (starts,))
+    left = ReplaySide(
+        "planner", Verdict(status="safe"), (((0, 0), (1, 0)), ((4, 3), (3, 3)), ((0, 3), (0, 2)))
+    )
+    right = ReplaySide("model", Verdict(status="unsafe"), (((0, 0),), ((4, 3),), ((0, 3),)))
     replay.draw(ROBOTS, (left, right))
     assert set(replay.grid.robots) == {f"{side}/R{i}" for side in ("left", "right") for i in (1, 2, 3)}
     assert replay.grid.styles["left/R2"].color == replay.grid.styles["right/R2"].color == AGENT_COLORS[1]
