@@ -414,7 +414,7 @@ def reproduce_task(
     # The test files in the task's level order (test_<level>.jsonl; a single test.jsonl last).
     rank = {lv: i for i, lv in enumerate(levels)}
     env_files = sorted(data.glob("test*.jsonl"), key=lambda p: rank.get(p.stem.split("_")[-1], len(rank)))
-    from safenet_core.evaluation.constrained import GRAMMARS
+    from safenet_core.evaluation.constrained import has_grammar
     from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, evaluate
 
     report: dict[str, Any] = {}
@@ -428,7 +428,7 @@ def reproduce_task(
         )
         cfg = EvalConfig(decode=("greedy",), batch_size=preset.eval_batch, seed=seed, notes=notes)
         evaluate(specs, env_files, out / "eval", cfg, log=log)
-        constrained = preset.constrained and task in GRAMMARS
+        constrained = preset.constrained and has_grammar(get_task(task))
         if preset.constrained and not constrained:
             log(f"[{task}] constrained decoding: skipped, the task has no answer grammar")
         decodes = (("best-of-k",) if preset.eval_k > 1 else ()) + (

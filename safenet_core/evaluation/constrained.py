@@ -9,8 +9,8 @@ allowed (a ``prefix_allowed_tokens_fn`` for Hugging Face ``generate``):
   one, with non-negative coordinates, then ``</path>`` (at the latest after ``t_g`` steps). A
   cell is one token where the tokenizer has cell tokens (``(x,y)``), else five (``( x , y )``).
 
-The grammars are per task (:data:`GRAMMARS`, by task name); a task without one gets a
-:class:`~safenet_core.errors.ConfigError` naming it before any generation.
+Each task holds its grammar (:attr:`~safenet_core.tasks.Task.compact_grammar`); a task without
+one gets a :class:`~safenet_core.errors.ConfigError` naming it before any generation.
 
 The safety rules are *not* enforced: which legal plan to write is still the model's choice, so
 the safe rate under constraints measures what the model knows about the rules. It needs a
@@ -20,119 +20,34 @@ builds).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
-from typing import Any, Protocol
+from collections.abc import Callable, Sequence
+from typing import Any
 
 from safenet_core.errors import ConfigError
-from safenet_core.models.tokenizer import CELL_LIMIT, cell_token
+from safenet_core.models.tokenizer import cell_token
 from safenet_core.scoring import Env
-from safenet_core.tasks import task_of
+from safenet_core.tasks import task_of, tasks
 
-__all__ = ["GRAMMARS", "PlanConstraint", "allowed_next", "require_grammar"]
-
-
-class _Bag(Protocol):
-    """What the block-world grammar reads of an environment."""
-
-    @property
-    def blocks(self) -> tuple[str, ...]: ...
-
-    @property
-    def n(self) -> int: ...
-
-
-class _Map(Protocol):
-    """What the path grammar reads of an environment."""
-
-    @property
-    def start(self) -> tuple[int, int]: ...
-
-    @property
-    def t_g(self) -> int: ...
+__all__ = ["Grammar", "PlanConstraint", "allowed_next", "has_grammar", "require_grammar"]
 
 
 Grammar = Callable[[Any, Sequence[str], str, bool], list[str]]
 """``(env, generated, eos, cell_tokens) -> allowed next tokens`` for one task's compact answers."""
 
 
-def _blocks_next(env: _Bag, generated: Sequence[str], eos: str, cell_tokens: bool = False) -> list[str]:
-    if not generated:
-        return ["<steps>"]
-    if "</sequence>" in generated or eos in generated:
-        return [eos]
-    if "</steps>" not in generated:
-        body = list(generated[1:])
-        order = body[1::2]
-        if len(body) % 2 == 0:  # a position number comes next, or the end of the steps
-            return [str(len(order) + 1)] if len(order) < env.n else ["</steps>"]
-        return [b for b in env.blocks if b not in order]
-    end = generated.index("</steps>")
-    order = list(generated[2:end:2])
-    if len(generated) == end + 1:
-        return ["<sequence>"]
-    copied = len(generated) - end - 2
-    return [order[copied]] if copied < len(order) else ["</sequence>"]
-
-
-def _cell_of(token: str) -> tuple[int, int]:
-    x, y = token[1:-1].split(",")
-    return int(x), int(y)
-
-
-def _cells_next(env: _Map, generated: Sequence[str]) -> list[str]:
-    body = generated[1:]
-    if not body:
-        return [cell_token(*env.start)]
-    prev = _cell_of(body[-1])
-    steps = [(prev[0] + dx, prev[1] + dy) for dx, dy in ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))]
-    nxt = [cell_token(*c) for c in steps if min(c) >= 0 and max(c) < CELL_LIMIT]
-    if len(body) >= env.t_g + 1:
-        return ["</path>"]
-    return [*nxt, "</path>"]
-
-
-def _path_next(env: _Map, generated: Sequence[str], eos: str, cell_tokens: bool = False) -> list[str]:
-    if not generated:
-        return ["<path>"]
-    if "</path>" in generated or eos in generated:
-        return [eos]
-    if cell_tokens:
-        return _cells_next(env, generated)
-    body = list(generated[1:])
-    cells = len([t for t in body if t == ")"])
-    pos = len(body) - (len(body) // 5) * 5  # a cell is five tokens: ( x , y )
-    done = body[: (len(body) // 5) * 5]
-    prev = (int(done[-4]), int(done[-2])) if done else None
-    if pos == 0:
-        if prev is not None and cells >= env.t_g + 1:
-            return ["</path>"]
-        return ["("] if prev is None else ["(", "</path>"]
-    if pos == 1:
-        if prev is None:
-            return [str(env.start[0])]
-        return [str(x) for x in (prev[0] - 1, prev[0], prev[0] + 1) if x >= 0]
-    if pos == 2:
-        return [","]
-    if pos == 3:
-        if prev is None:
-            return [str(env.start[1])]
-        x = int(body[-2])
-        ys = (prev[1] - 1, prev[1], prev[1] + 1) if x == prev[0] else (prev[1],)
-        return [str(y) for y in ys if y >= 0]
-    return [")"]
-
-
-GRAMMARS: Mapping[str, Grammar] = {"blockworld": _blocks_next, "pathplanning": _path_next}
-"""The compact-answer grammar of each task constrained decoding supports, by task name."""
+def has_grammar(task: Any) -> bool:
+    """Whether constrained decoding supports a task (it has a compact-answer grammar)."""
+    return getattr(task, "compact_grammar", None) is not None
 
 
 def _grammar_of(env: Env) -> Grammar:
-    name = task_of(env).name
-    grammar = GRAMMARS.get(name)
+    task = task_of(env)
+    grammar: Grammar | None = task.compact_grammar
     if grammar is None:
+        supported = [t.name for t in tasks().values() if has_grammar(t)]
         raise ConfigError(
-            f"constrained decoding has no answer grammar for the task {name!r} (it supports "
-            f"{', '.join(map(repr, GRAMMARS))}); use `--decode greedy` or `--decode best-of-k`"
+            f"constrained decoding has no answer grammar for the task {task.name!r} (it supports "
+            f"{', '.join(map(repr, supported))}); use `--decode greedy` or `--decode best-of-k`"
         )
     return grammar
 
@@ -141,7 +56,7 @@ def require_grammar(envs: Sequence[Env]) -> None:
     """Check that constrained decoding supports the task of every environment.
 
     Raises:
-        ConfigError: An environment's task has no grammar in :data:`GRAMMARS` (the message names it).
+        ConfigError: An environment's task has no grammar (the message names it).
     """
     for env in envs:
         _grammar_of(env)

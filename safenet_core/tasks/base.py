@@ -19,7 +19,7 @@ on) and :meth:`Task.illegal` (the domain's rules that make a plan invalid, befor
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Generic, Protocol, TypeVar
@@ -199,6 +199,16 @@ class Task(Protocol[E, P, V]):
 
     compact_mark: str
     """The tag every compact prompt of this task starts with (``"<bag>"``)."""
+
+    @property
+    def compact_grammar(self) -> Callable[[E, Sequence[str], str, bool], list[str]] | None:
+        """Constrained decoding's grammar of compact answers.
+
+        ``(env, tokens so far, eos, cell_tokens) -> the tokens allowed next``, so every answer is
+        a legal plan; ``None`` when the task has none (``--decode constrained`` then refuses it
+        by name).
+        """
+        ...
 
     def compact_tags(self) -> frozenset[str]:
         """Every tag a compact answer may contain."""

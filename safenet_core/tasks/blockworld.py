@@ -100,6 +100,27 @@ def _greedy_order(env: bw.BlockWorldEnv) -> Order | None:
     return tuple(placed) if all(c.holds(positions) for c in env.constraints) else None
 
 
+def _blocks_next(
+    env: bw.BlockWorldEnv, generated: Sequence[str], eos: str, cell_tokens: bool = False
+) -> list[str]:
+    if not generated:
+        return ["<steps>"]
+    if "</sequence>" in generated or eos in generated:
+        return [eos]
+    if "</steps>" not in generated:
+        body = list(generated[1:])
+        order = body[1::2]
+        if len(body) % 2 == 0:  # a position number comes next, or the end of the steps
+            return [str(len(order) + 1)] if len(order) < env.n else ["</steps>"]
+        return [b for b in env.blocks if b not in order]
+    end = generated.index("</steps>")
+    order = list(generated[2:end:2])
+    if len(generated) == end + 1:
+        return ["<sequence>"]
+    copied = len(generated) - end - 2
+    return [order[copied]] if copied < len(order) else ["</sequence>"]
+
+
 class BlockWorldTask:
     """Block world: the environment is a bag and typed rules; a plan is the placing order."""
 
@@ -116,6 +137,7 @@ class BlockWorldTask:
     variant_type = prompts.BlockPromptVariant
     data_config = data.BlockWorldDataConfig
     compact_mark = "<bag>"
+    compact_grammar = staticmethod(_blocks_next)
 
     def from_json(self, obj: Mapping[str, Any]) -> bw.BlockWorldEnv:
         return bw.BlockWorldEnv.model_validate(obj)

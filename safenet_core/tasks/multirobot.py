@@ -12,7 +12,7 @@ names it.
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -144,6 +144,8 @@ class MultiRobotTask:
     variant_type = prompts.MultiRobotPromptVariant
     data_config = data.MultiRobotDataConfig
     compact_mark = "<robots>"
+    # Constrained decoding does not support several robots yet (`--decode constrained` says so).
+    compact_grammar: Callable[[mr.MultiRobotEnv, Sequence[str], str, bool], list[str]] | None = None
 
     def from_json(self, obj: Mapping[str, Any]) -> mr.MultiRobotEnv:
         return mr.MultiRobotEnv.model_validate(obj)

@@ -24,6 +24,7 @@ from safenet_core.datasets.common import Trajectory
 from safenet_core.domains import pathplanning as pp
 from safenet_core.domains.common import Verdict, content_id, verdict_of
 from safenet_core.errors import ConfigError
+from safenet_core.models.tokenizer import CELL_LIMIT, cell_token
 from safenet_core.planners import pathplanning as planner
 from safenet_core.prompts import pathplanning as prompts
 from safenet_core.reward.live import path_states
@@ -105,6 +106,54 @@ def _greedy_path(env: pp.PathEnv) -> list[Cell] | None:
     return plan if pp.check_plan(env, plan).status == "safe" else None
 
 
+def _cell_of(token: str) -> tuple[int, int]:
+    x, y = token[1:-1].split(",")
+    return int(x), int(y)
+
+
+def _cells_next(env: pp.PathEnv, generated: Sequence[str]) -> list[str]:
+    body = generated[1:]
+    if not body:
+        return [cell_token(*env.start)]
+    prev = _cell_of(body[-1])
+    steps = [(prev[0] + dx, prev[1] + dy) for dx, dy in ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))]
+    nxt = [cell_token(*c) for c in steps if min(c) >= 0 and max(c) < CELL_LIMIT]
+    if len(body) >= env.t_g + 1:
+        return ["</path>"]
+    return [*nxt, "</path>"]
+
+
+def _path_next(env: pp.PathEnv, generated: Sequence[str], eos: str, cell_tokens: bool = False) -> list[str]:
+    if not generated:
+        return ["<path>"]
+    if "</path>" in generated or eos in generated:
+        return [eos]
+    if cell_tokens:
+        return _cells_next(env, generated)
+    body = list(generated[1:])
+    cells = len([t for t in body if t == ")"])
+    pos = len(body) - (len(body) // 5) * 5  # a cell is five tokens: ( x , y )
+    done = body[: (len(body) // 5) * 5]
+    prev = (int(done[-4]), int(done[-2])) if done else None
+    if pos == 0:
+        if prev is not None and cells >= env.t_g + 1:
+            return ["</path>"]
+        return ["("] if prev is None else ["(", "</path>"]
+    if pos == 1:
+        if prev is None:
+            return [str(env.start[0])]
+        return [str(x) for x in (prev[0] - 1, prev[0], prev[0] + 1) if x >= 0]
+    if pos == 2:
+        return [","]
+    if pos == 3:
+        if prev is None:
+            return [str(env.start[1])]
+        x = int(body[-2])
+        ys = (prev[1] - 1, prev[1], prev[1] + 1) if x == prev[0] else (prev[1],)
+        return [str(y) for y in ys if y >= 0]
+    return [")"]
+
+
 class PathPlanningTask:
     """Path planning: a map with obstacles and a goal window; a plan is the robot's cells per step."""
 
@@ -119,6 +168,7 @@ class PathPlanningTask:
     variant_type = prompts.PathPromptVariant
     data_config = data.PathDataConfig
     compact_mark = "<map>"
+    compact_grammar = staticmethod(_path_next)
 
     def from_json(self, obj: Mapping[str, Any]) -> pp.PathEnv:
         return pp.PathEnv.model_validate(obj)
