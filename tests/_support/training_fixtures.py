@@ -37,7 +37,7 @@ def bw_compact(bw_raw: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="session")
 def micro_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     pytest.importorskip("trl")
-    from safenet_core.training.model import init_model
+    from safenet_core.models.build import init_model
 
     out = tmp_path_factory.mktemp("micro") / "model"
     init_model("micro", out, seed=0)
