@@ -23,13 +23,22 @@ from __future__ import annotations
 import itertools
 import re
 from functools import lru_cache
-from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
 from safenet_core.domains.common import Verdict
 from safenet_core.domains.multirobot import Cell, MultiRobotEnv, Paths, Robot, check_plan, spec_formula
+from safenet_core.prompts.pathplanning import (
+    AGENTS,
+    AXES,
+    BRACKETS,
+    START_WORDS,
+    Agent,
+    Axes,
+    Brackets,
+    StartWord,
+)
 from safenet_core.prompts.tags import find_answer
 from safenet_core.stl import to_text
 
@@ -53,16 +62,7 @@ __all__ = [
     "sample_variant",
 ]
 
-# The augmentations of path planning's prompts (paper V-D1); a test checks they stay the same.
-Agent = Literal["robot", "drone", "car", "bot", "vehicle", "rover"]
-StartWord = Literal["starting point", "kickoff point", "onset", "base", "birthplace"]
-Axes = Literal["xy", "ab", "ij", "uv"]
-Brackets = Literal["[]", "{}", "()"]
-
-AGENTS: tuple[Agent, ...] = ("robot", "drone", "car", "bot", "vehicle", "rover")
-START_WORDS: tuple[StartWord, ...] = ("starting point", "kickoff point", "onset", "base", "birthplace")
-AXES: tuple[Axes, ...] = ("xy", "ab", "ij", "uv")
-BRACKETS: tuple[Brackets, ...] = ("[]", "{}", "()")
+# The augmentations of path planning's prompts (paper V-D1), shared with it.
 ANSWER_TAG = "paths"
 READ_TAGS = ("paths", "path", "plan", "answer", "output", "trajectories", "trajectory", "sequence")
 """Tags the parser accepts: the one prompts ask for, and the ones models use instead."""
