@@ -245,6 +245,7 @@ def test_plans_solve_out_empty(tmp_path: Path, capsys: pytest.CaptureFixture[str
         ("--n-sft", "-5", "argument --n-sft: must be >= 0"),
         ("--out", "", "argument --out: is empty"),
         ("--out", "   ", "argument --out: is empty"),
+        ("--out", "a\x00b", "`--out` contains a NUL character"),
     ],
 )
 def test_data_build_arguments(

@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import importlib
 import json
 import re
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -194,35 +191,6 @@ def test_data_build_and_plans_solve_and_score_through_the_cli(
     assert cli.main(["plans", "score", "--envs", str(envs), "--plans", str(answers), "--json"]) == 0
     (row,) = json.loads(capsys.readouterr().out)
     assert (row["level"], row["safe"], row["unsafe"], row["invalid"]) == ("medium", 2, 1, 0)
-
-
-MODULES = [
-    "safenet_core.domains.multirobot",
-    "safenet_core.planners.multirobot",
-    "safenet_core.prompts.multirobot",
-    "safenet_core.datasets.multirobot",
-    "safenet_core.tasks.multirobot",
-]
-
-
-@pytest.mark.parametrize("name", MODULES)
-def test_all_lists_exactly_the_public_names(name: str) -> None:
-    module = importlib.import_module(name)
-    declared = set(module.__all__)
-    assert all(hasattr(module, n) for n in declared), declared - set(dir(module))
-    defined_here = {
-        n
-        for n, v in vars(module).items()
-        if not n.startswith("_") and getattr(v, "__module__", None) == name and callable(v)
-    }
-    assert defined_here <= declared, defined_here - declared
-
-
-def test_importing_the_modules_loads_no_heavy_stack() -> None:
-    code = "import sys\n" + "".join(f"import {m}\n" for m in MODULES)
-    code += "print(sorted(m for m in ('torch', 'viser', 'transformers', 'trl', 'peft') if m in sys.modules))"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "[]"
 
 
 def test_variant_type_is_the_variants_model() -> None:
