@@ -34,10 +34,7 @@ from safenet_core.prompts.pathplanning import (
     AXES,
     BRACKETS,
     START_WORDS,
-    Agent,
-    Axes,
-    Brackets,
-    StartWord,
+    PathPromptVariant,
 )
 from safenet_core.prompts.tags import find_answer
 from safenet_core.stl import to_text
@@ -68,30 +65,13 @@ READ_TAGS = ("paths", "path", "plan", "answer", "output", "trajectories", "traje
 """Tags the parser accepts: the one prompts ask for, and the ones models use instead."""
 
 
-class MultiRobotPromptVariant(BaseModel):
+class MultiRobotPromptVariant(PathPromptVariant):
     """One combination of the paper's prompt augmentations, for several robots.
 
-    Attributes:
-        agent: What each moving thing is called (numbered: ``drone 1``, ``drone 2``).
-        start: The word for the start cells.
-        axes: Names of the two coordinates, e.g. ``"ab"``: robot 2's signals are ``a2``, ``b2``.
-        brackets: Brackets around each cell, e.g. ``"{}"`` for ``{a, b}``.
+    The fields and :meth:`cell` are path planning's (:class:`PathPromptVariant`); here the agent
+    name is numbered (``drone 1``, ``drone 2``) and robot i's signals are the axes with i
+    appended (``a2``, ``b2``).
     """
-
-    model_config = ConfigDict(frozen=True)
-
-    agent: Agent = "robot"
-    start: StartWord = "starting point"
-    axes: Axes = "xy"
-    brackets: Brackets = "()"
-
-    def cell(self, c: Cell) -> str:
-        """A cell written with this variant's brackets.
-
-        Args:
-            c: The cell.
-        """
-        return f"{self.brackets[0]}{c[0]}, {c[1]}{self.brackets[1]}"
 
     def label(self, i: int) -> str:
         """The name of robot ``i`` (from 1): ``drone 2``.
