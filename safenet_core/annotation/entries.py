@@ -147,7 +147,7 @@ class EnvEntry:
             return self.domain.reward_machine(self.env)
         return RewardMachine(self.formula)
 
-    @property
+    @cached_property
     def domain(self) -> Any:
         """The :class:`~safenet_core.tasks.Task` this environment belongs to."""
         from safenet_core.tasks import get_task
@@ -166,9 +166,11 @@ class EnvEntry:
             raise ConfigError(f"environment {self.id} is not a path-planning map")
         return self.env
 
-    @property
+    @cached_property
     def scene(self) -> Any:
-        """What the workbench draws (a :class:`~safenet_core.tasks.Scene`: a stack or a grid)."""
+        """What the workbench draws (a :class:`~safenet_core.tasks.Scene`: a stack or a grid).
+
+        Built once: the editor asks for it several times per key press."""
         return self.domain.entry_scene(self)
 
     @property

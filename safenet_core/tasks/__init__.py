@@ -78,7 +78,8 @@ def get_task(name: str) -> AnyTask:
     Raises:
         ConfigError: No task has that name (the message lists the names that exist).
     """
-    found = tasks().get(name)
+    _load_entry_points()
+    found = _TASKS.get(name)  # no copy: every entry's check looks its task up
     if found is None:
         raise ConfigError(f"unknown task {name!r} (expected one of {', '.join(map(repr, task_names()))})")
     return found
