@@ -9,10 +9,11 @@ Presets:
 
 - ``paper``: the paper's sizes and hyperparameters (V-A, V-C1, V-D1) on a hub model, for a GPU.
   The pre-trained model itself is the first stage; prompts are the paper's.
-- ``tiny``: a ~0.97M-parameter Llama trained from scratch on this project's CPU (both tasks
-  within 30 minutes on 2 cores). The "base" stage (full training on prompts with well-formed but
-  unchecked answers) stands in for pre-training; prompts are compact. Sizes, epochs and learning
-  rates are reduced or raised as listed in :data:`PRESETS` and stated in the report.
+- ``tiny``: a ~0.97M-parameter Llama trained from scratch on this project's CPU (block world and
+  path planning within 30 minutes on 2 cores; multi-robot has not been timed). The "base" stage
+  (full training on prompts with well-formed but unchecked answers) stands in for pre-training;
+  prompts are compact. Sizes, epochs and learning rates are reduced or raised as listed in
+  :data:`PRESETS` and stated in the report.
 - ``micro``: the same pipeline at toy sizes, for tests and CI (minutes).
 """
 
@@ -548,17 +549,18 @@ def reproduce(
     jobs: int | None = None,
     log: Log = print,
 ) -> dict[str, dict[str, Any]]:
-    """Run :func:`reproduce_task` for one task, or both (``all``) into ``out/<task>``.
+    """Run :func:`reproduce_task` for one task, several, or ``all`` into ``out/<task>``.
 
     Args:
-        task: A registered task's name, or ``all`` (every registered task).
+        task: A registered task's name, several separated by commas
+            (``blockworld,pathplanning``: the paper's two), or ``all`` (every registered task).
         preset: A key of :data:`PRESETS`.
         out: Folder of the run; each task writes ``out/<task>``.
         lora_ranks: See :func:`reproduce_task`.
         seed: Seed of data and training.
         jobs: Tasks run side by side, each in its own process with an equal share of the CPU
-            threads (``None``: both tasks of ``all`` at once when the machine has at least two
-            cores, without a GPU). The small models of the CPU presets use one core each far
+            threads (``None``: every task at once when the machine has a core for each, without
+            a GPU). The small models of the CPU presets use one core each far
             better than two cores together.
         log: Where progress lines go (in this process; workers print theirs).
 
@@ -567,7 +569,7 @@ def reproduce(
     """
     if preset not in PRESETS:
         raise ConfigError(f"`--preset` must be one of {', '.join(PRESETS)}, got {preset!r}")
-    tasks = task_names() if task == "all" else (task,)
+    tasks = task_names() if task == "all" else tuple(dict.fromkeys(t.strip() for t in task.split(",")))
     for t in tasks:
         _task(t)
     if jobs is not None and jobs < 1:

@@ -21,14 +21,14 @@ def register(sub: Any) -> None:
             "Build the datasets, train each stage and evaluate every stage on D_test (all three levels "
             "for path planning) into one report (OUT/<task>/report.md). Finished stages are skipped, so "
             "rerunning the command resumes. 'tiny' trains a 0.97M-parameter model from scratch on CPU "
-            "(both tasks in about 30 minutes on 2 cores) with a format-only base stage standing in for "
-            "pre-training; 'paper' uses the paper's sizes and hyperparameters on Mistral-7B-Instruct (GPU); "
-            "'micro' is a toy run for CI.",
+            "(block world and path planning in about 30 minutes on 2 cores) with a format-only base stage "
+            "standing in for pre-training; 'paper' uses the paper's sizes and hyperparameters on "
+            "Mistral-7B-Instruct (GPU); 'micro' is a toy run for CI.",
             width=88,
         ),
         epilog=(
             "examples:\n"
-            "  safenet reproduce --task all --preset tiny --out runs/tiny\n"
+            "  safenet reproduce --task blockworld,pathplanning --preset tiny --out runs/tiny\n"
             "  safenet reproduce --task pathplanning --preset paper --out runs/paper --lora-ranks 4,8,16,32"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -39,8 +39,10 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--task",
         required=True,
-        choices=(*task_names(), "all"),
-        help="which task, or all (every registered task)",
+        type=_tasks,
+        metavar="TASK[,TASK…]|all",
+        help=f"which task ({', '.join(task_names())}), several separated by commas "
+        "(blockworld,pathplanning: the paper's two), or all (every registered task)",
     )
     p.add_argument("--preset", default="tiny", choices=tuple(PRESETS), help="sizes (default tiny)")
     p.add_argument(
@@ -56,10 +58,27 @@ def register(sub: Any) -> None:
         "--jobs",
         type=ascii_int(1),
         metavar="N",
-        help="tasks run side by side, each with 1/N of the CPU threads (default: both tasks of `all` "
-        "at once on a CPU preset with at least 2 cores, else 1)",
+        help="tasks run side by side, each with 1/N of the CPU threads (default: every task at once "
+        "on a CPU preset with a core for each, else 1)",
     )
     p.set_defaults(func=run_reproduce)
+
+
+def _tasks(text: str) -> str:
+    """An argparse type: ``all``, or registered task names separated by commas."""
+    from safenet_core.tasks import task_names
+
+    if text == "all":
+        return text
+    names = [t.strip() for t in text.split(",")]
+    if not all(names):
+        raise argparse.ArgumentTypeError(f"{text!r} has an empty task name between its commas")
+    unknown = [t for t in names if t not in task_names()]
+    if unknown:
+        raise argparse.ArgumentTypeError(
+            f"{', '.join(map(repr, unknown))} is not a task; the tasks are {', '.join(task_names())} (or all)"
+        )
+    return text
 
 
 def run_reproduce(args: argparse.Namespace) -> int:

@@ -103,3 +103,21 @@ def test_evaluate_baselines_only(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert "planner" in out and "100.00%" in out
     rows = (tmp_path / "e" / "plans.jsonl").read_text().splitlines()
     assert len(rows) == 10
+
+
+def test_reproduce_takes_a_list_of_tasks_and_names_a_wrong_one(capsys: pytest.CaptureFixture[str]) -> None:
+    """`all` now includes multi-robot; the paper's two tasks are asked for by name."""
+    args = _parser().parse_args(["reproduce", "--task", "blockworld,pathplanning", "--out", "o"])
+    assert args.task == "blockworld,pathplanning"
+    for bad, needle in (("blockworld,chess", "'chess' is not a task"), ("blockworld,,", "empty task name")):
+        with pytest.raises(SystemExit):
+            _parser().parse_args(["reproduce", "--task", bad, "--out", "o"])
+        assert needle in capsys.readouterr().err
+
+
+def test_reproduce_runs_the_listed_tasks_only(tmp_path: Path) -> None:
+    from safenet_core.reproduce import reproduce as run
+
+    with pytest.raises(ConfigError, match="must be one of .* got 'chess'"):
+        run("blockworld,chess", "micro", tmp_path)
+    assert not (tmp_path / "blockworld").exists()  # refused before any work
