@@ -118,6 +118,6 @@ def test_reproduce_takes_a_list_of_tasks_and_names_a_wrong_one(capsys: pytest.Ca
 def test_reproduce_runs_the_listed_tasks_only(tmp_path: Path) -> None:
     from safenet_core.reproduce import reproduce as run
 
-    with pytest.raises(ConfigError, match="must be one of .* got 'chess'"):
+    with pytest.raises(ConfigError, match=r"must be one of .* got 'chess'"):
         run("blockworld,chess", "micro", tmp_path)
     assert not (tmp_path / "blockworld").exists()  # refused before any work
