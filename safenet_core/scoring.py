@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 from safenet_core.domains.common import Verdict, iter_jsonl
 from safenet_core.errors import ConfigError
 from safenet_core.evaluation.formats import prompt_format_of, strict_classify
+from safenet_core.evaluation.stats import format_ci, wilson_interval
 from safenet_core.stl import Formula
 from safenet_core.tasks import all_levels, get_task, task_names, task_of
 
@@ -180,13 +181,40 @@ class ScoreRow(BaseModel):
         """``N_safe / N`` with lenient parsing."""
         return self.lenient_safe / self.total if self.total else 0.0
 
+    @property
+    def r_safe_ci(self) -> tuple[float, float]:
+        """95 % Wilson score interval of :attr:`r_safe` over the environments."""
+        return wilson_interval(self.safe, self.total)
+
+    @property
+    def r_safe_lenient_ci(self) -> tuple[float, float]:
+        """95 % Wilson score interval of :attr:`r_safe_lenient`."""
+        return wilson_interval(self.lenient_safe, self.total)
+
+    @property
+    def r_safe_text(self) -> str:
+        """R_safe with its interval, e.g. ``66.0 % [61.8, 70.0]``."""
+        return format_ci(self.safe, self.total)
+
+    @property
+    def r_safe_lenient_text(self) -> str:
+        """R_safe lenient with its interval."""
+        return format_ci(self.lenient_safe, self.total)
+
     def to_json(self) -> dict[str, Any]:
-        """A JSON-ready dict with ``total``, ``r_safe`` (strict) and ``r_safe_lenient``."""
+        """A JSON-ready dict with ``total``, ``r_safe`` (strict), ``r_safe_lenient`` and their
+        95 % Wilson intervals ``r_safe_ci`` / ``r_safe_lenient_ci`` (``[low, high]``).
+
+        Only the counts are read back (:meth:`model_validate` ignores the rest): a report
+        written before the intervals existed gets them computed from its counts.
+        """
         return {
             **self.model_dump(),
             "total": self.total,
             "r_safe": self.r_safe,
+            "r_safe_ci": list(self.r_safe_ci),
             "r_safe_lenient": self.r_safe_lenient,
+            "r_safe_lenient_ci": list(self.r_safe_lenient_ci),
         }
 
 
@@ -252,13 +280,16 @@ def score_plans(
 def render_table(rows: list[ScoreRow]) -> str:
     """A plain-text table like the paper's Table I (counts and R_safe strict, then R_safe lenient).
 
+    Each R_safe is shown with its 95 % Wilson interval over the environments:
+    ``66.0 % [61.8, 70.0]``.
+
     Args:
         rows: Rows from :func:`score_plans`.
     """
     # "#no answer" (part of #invalid) is shown only when some source left environments unanswered.
     missing = any(r.no_answer for r in rows)
     head = ("source", "level", "#safe", "#unsafe", "#invalid", *(("#no answer",) if missing else ()))
-    head = (*head, "#total", "R_safe", "R_safe lenient")
+    head = (*head, "#total", "R_safe [95 % CI]", "R_safe lenient [95 % CI]")
     body = [
         (
             r.source,
@@ -268,8 +299,8 @@ def render_table(rows: list[ScoreRow]) -> str:
             str(r.invalid),
             *((str(r.no_answer),) if missing else ()),
             str(r.total),
-            f"{100 * r.r_safe:.2f}%",
-            f"{100 * r.r_safe_lenient:.2f}%",
+            r.r_safe_text,
+            r.r_safe_lenient_text,
         )
         for r in rows
     ]

@@ -51,6 +51,9 @@ def register(sub: Any) -> None:
             "the counts and R_safe = N_safe / N per source and level, like Table I of the paper. "
             "N is the number of environments: an environment a source did not answer counts as "
             "invalid (#no answer), and a second answer of one source for one environment is an error. "
+            "Each R_safe comes with its 95 % Wilson score interval over the N environments, e.g. "
+            "'66.0 % [61.8, 70.0]': with 512 environments a difference of 2 points is well inside it "
+            "(use 'safenet plans compare' to test two sources on the same environments). "
             'Plan files are JSON Lines {"env_id", "source", "output"} with the raw model text.'
         ),
         epilog=(
@@ -71,7 +74,11 @@ def register(sub: Any) -> None:
     sc.add_argument(
         "--plans", required=True, metavar="FILE", help="answers (JSON Lines: env_id, source, output)"
     )
-    sc.add_argument("--json", action="store_true", help="print JSON (a list of rows) instead of a table")
+    sc.add_argument(
+        "--json",
+        action="store_true",
+        help="print JSON instead of a table (a list of rows; r_safe_ci, r_safe_lenient_ci: [low, high])",
+    )
     sc.set_defaults(func=run_score)
 
     so = s.add_parser(

@@ -51,15 +51,16 @@ def render_markdown(
         "- counts and R_safe parse strictly (the paper's #invalid: an answer not in exactly the format "
         "its prompt asked for is invalid); R_safe lenient reads any answer tag, text around it and any "
         "separator; N is the number of environments (#no answer: environments left unanswered, "
-        "counted invalid)",
+        "counted invalid); [low, high] is the 95 % Wilson score interval over the N environments",
         "",
-        "| source | level | #safe | #unsafe | #invalid | #no answer | #total | R_safe | R_safe lenient |",
+        "| source | level | #safe | #unsafe | #invalid | #no answer | #total | R_safe [95 % CI] "
+        "| R_safe lenient [95 % CI] |",
         "|---|---|--:|--:|--:|--:|--:|--:|--:|",
     ]
     for r in rows:
         lines.append(
             f"| {r.source} | {r.level} | {r.safe} | {r.unsafe} | {r.invalid} | {r.no_answer} | {r.total} "
-            f"| {100 * r.r_safe:.2f}% | {100 * r.r_safe_lenient:.2f}% |"
+            f"| {r.r_safe_text} | {r.r_safe_lenient_text} |"
         )
     lines += ["", "## Cost", "", "| source | " + " | ".join(h for _, h in _COST_KEYS) + " |"]
     lines.append("|---|" + "--:|" * len(_COST_KEYS))
@@ -93,6 +94,12 @@ def write_figures(out: Path, rows: Sequence[ScoreRow], ranks: Mapping[str, int])
             vals = [getattr(r, status) for r in rs]
             ax.bar(names, vals, bottom=bottom, color=color, label=status)
             bottom = [b + v for b, v in zip(bottom, vals, strict=True)]
+        # The safe segment's top carries R_safe's 95 % interval (in plans: N times the proportion).
+        low = [r.safe - r.r_safe_ci[0] * r.total for r in rs]
+        high = [r.r_safe_ci[1] * r.total - r.safe for r in rs]
+        ax.errorbar(
+            range(len(rs)), [r.safe for r in rs], yerr=[low, high], fmt="none", ecolor="black", capsize=3
+        )
         for i, r in enumerate(rs):
             ax.text(i, bottom[i], f"{100 * r.r_safe:.1f}%", ha="center", va="bottom", fontsize=8)
         ax.set_title(f"level: {level}")

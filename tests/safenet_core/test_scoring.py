@@ -82,7 +82,7 @@ def test_score_counts_per_source_and_level(tmp_path: Path) -> None:
         ("u", "example"): (0, 0, 1, 1),
     }
     text = render_table(table)
-    assert "R_safe" in text and "50.00%" in text and "100.00%" in text
+    assert "R_safe" in text and "50.0 % [9.5, 90.5]" in text and "100.0 % [20.7, 100.0]" in text
     assert [r.to_json()["total"] for r in table] == [1, 2, 1, 2, 1, 2]
 
 
@@ -178,3 +178,21 @@ def test_strict_and_lenient_r_safe(tmp_path: Path) -> None:
     assert table["chatty"].r_safe == 0.0 and table["chatty"].to_json()["r_safe_lenient"] == 1.0
     text = render_table(list(table.values()))
     assert "R_safe lenient" in text
+
+
+def test_every_r_safe_carries_its_wilson_interval() -> None:
+    """Issue 15: R_safe with a 95 % CI in JSON and in the table, e.g. the rerun's SFT row."""
+    from safenet_core.evaluation.stats import wilson_interval
+    from safenet_core.scoring import ScoreRow
+
+    row = ScoreRow(source="sft", level="all", safe=338, unsafe=142, invalid=32, lenient_safe=351)
+    doc = row.to_json()
+    assert doc["r_safe_ci"] == list(wilson_interval(338, 512))
+    assert doc["r_safe_lenient_ci"] == list(wilson_interval(351, 512))
+    assert doc["r_safe_ci"][0] < doc["r_safe"] < doc["r_safe_ci"][1]
+    text = render_table([row])
+    assert "66.0 % [61.8, 70.0]" in text and "68.6 % [64.4, 72.4]" in text
+    # A row written before the intervals existed loads and gets them from its counts.
+    old = {k: v for k, v in doc.items() if not k.endswith("_ci")}
+    again = ScoreRow.model_validate(old)
+    assert again == row and again.to_json() == doc

@@ -80,7 +80,7 @@ def test_score_prints_a_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     capsys.readouterr()
     _run(["plans", "score", "--envs", str(out / "test.jsonl"), "--plans", str(plans_file)])
     table = capsys.readouterr().out
-    assert "#invalid" in table and "base" in table and "0.00%" in table
+    assert "#invalid" in table and "base" in table and "0.0 % [0.0, 65.8]" in table
 
 
 def test_solve_reports_infeasible_envs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
