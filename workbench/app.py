@@ -35,6 +35,7 @@ from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.tasks import Scene, tasks
 from workbench.catalog import Catalog, PlanSet
 from workbench.controller import AnnotationController
+from workbench.model_source import ModelPlans
 from workbench.ordering import install as install_ordering
 from workbench.panels import build_panels
 from workbench.panels.annotate import chosen_env, chosen_source, filters_of, show_check, show_save_buttons
@@ -50,6 +51,7 @@ from workbench.views import (
     png_bytes,
     progress_html,
     replay_info_html,
+    replay_waiting_html,
     review_html,
     reviewed_html,
 )
@@ -73,16 +75,24 @@ class WorkbenchApp:
         plans: Plan files for replay.
         session: The session log.
         annotator: The default annotator name of new tabs.
+        models: Model sources that answer environments on demand (``--model-source``).
     """
 
     def __init__(
-        self, server: ViserServer, catalog: Catalog, plans: PlanSet, session: Session, annotator: str
+        self,
+        server: ViserServer,
+        catalog: Catalog,
+        plans: PlanSet,
+        session: Session,
+        annotator: str,
+        models: ModelPlans | None = None,
     ) -> None:
         self.server = server
         self.catalog = catalog
         self.plans = plans
         self.session = session
         self.annotator = annotator
+        self.models = models
         self.clients: dict[int, ClientApp] = {}
         self._lock = threading.Lock()
         install_ordering(server)
@@ -133,12 +143,14 @@ class WorkbenchApp:
         raise TimeoutError(f"{n} clients did not connect within {timeout} s")
 
     def close(self) -> None:
-        """Stop every tab's playback thread."""
+        """Stop every tab's playback thread and the model sources' worker."""
         with self._lock:
             apps = list(self.clients.values())
             self.clients.clear()
         for a in apps:
             a.close()
+        if self.models is not None:
+            self.models.close()
 
 
 class ClientApp:
@@ -166,7 +178,8 @@ class ClientApp:
         self.lock = threading.RLock()
         self.ready = False
         self.notes: list[tuple[str, str]] = []
-        self.replay = ReplayController(Replayer(app.catalog, app.plans, app.session))
+        self.replay = ReplayController(Replayer(app.catalog, app.plans, app.session, app.models))
+        self._failed_shown: set[tuple[str, str]] = set()  # (source, env id) failures notified
         self.ctl = AnnotationController(
             app.catalog, app.session, app.annotator, rank=self.replay.replayer.rank
         )
@@ -540,12 +553,29 @@ class ClientApp:
         self.replay.choose(side, source)
         self._show_replay()
 
-    def _show_replay(self) -> None:
-        """Draw the open environment's replay from the chosen sources, at step 0."""
+    def _show_replay(self) -> bool:
+        """Draw the open environment's replay from the chosen sources, at step 0.
+
+        A model source that has not answered yet is asked to (on its worker thread): the tab says
+        "generating…" and draws the replay when the answer arrives (:meth:`_model_answered`).
+
+        Returns:
+            Whether the replay is drawn (``False`` while a model source is still answering).
+        """
         entry = self.ctl.entry
         self.mode = "Replay"
         self._set_visible(False)  # the annotator's own scene first: it must not show through
         self._sync_sources(entry)
+        waiting = self.replay.waiting(entry, self._model_answered)
+        if waiting:
+            self.replay_scene.clear()
+            self.panels.replay.info.content = replay_waiting_html(entry.id, waiting)
+            self.panels.replay.play_button.label = "Play"
+            for source, state, why in waiting:
+                if state == "failed" and (source, entry.id) not in self._failed_shown:
+                    self._failed_shown.add((source, entry.id))
+                    self.notify("Model plan failed", why)
+            return False
         left, right = self.replay.show(entry)
         self._aim(draw_replay(self.replay_scene, entry, (left, right)))
         r = self.panels.replay
@@ -554,6 +584,18 @@ class ClientApp:
         self._show(r.time, 0)
         r.info.content = replay_info_html(scene_of(entry), left, right)
         self.replay_scene.frame(0)
+        return True
+
+    def _model_answered(self) -> None:
+        """A model source answered (or failed): redraw the replay if this tab is waiting for it."""
+        if self._stop.is_set():
+            return
+        self.act(lambda: None, mode=None)(None)  # refresh() draws a replay that is not drawn yet
+
+    def _ready_replay(self) -> None:
+        """Draw the open environment's replay unless it is; refuse while a model still answers."""
+        if not self.replay.is_current(self.ctl.entry.id) and not self._show_replay():
+            raise ConfigError("the replay starts when the model sources have answered (see the Replay tab)")
 
     def _frame(self) -> None:
         """Show the replay controller's step (a replay of another environment is drawn anew)."""
@@ -570,16 +612,14 @@ class ClientApp:
         self._frame()
 
     def _toggle_play(self) -> None:
-        if not self.replay.is_current(self.ctl.entry.id):
-            self._show_replay()
+        self._ready_replay()
         rewound = self.replay.toggle()
         self.panels.replay.play_button.label = "Pause" if self.replay.playing else "Play"
         if rewound:
             self._frame()
 
     def _step_replay(self) -> None:
-        if not self.replay.is_current(self.ctl.entry.id):
-            self._show_replay()
+        self._ready_replay()
         self.replay.step()
         self.panels.replay.play_button.label = "Play"
         self._frame()
@@ -587,6 +627,12 @@ class ClientApp:
     def _next_disagreement(self) -> None:
         env_id = self.replay.next_disagreement(self.ctl.entry.id)
         if env_id is None:
+            owed = self.replay.still_to_answer()
+            if owed:
+                raise ConfigError(
+                    f"no disagreement among the plans ready so far; the model sources are answering "
+                    f"{owed} more environments: try again in a moment"
+                )
             raise ConfigError("the two sources agree on every environment")
         self.ctl.open(env_id)
         self._draw_env(self.ctl.entry)
@@ -618,14 +664,12 @@ class ClientApp:
                     return
 
     def _save_html(self) -> None:
-        if not self.replay.is_current(self.ctl.entry.id):
-            self._show_replay()
+        self._ready_replay()
         assert self.replay.sides is not None
         self.download(f"replay-{self.ctl.entry.id}.html", replay_html(self.ctl.entry, self.replay.sides))
 
     def _save_png(self) -> None:
-        if not self.replay.is_current(self.ctl.entry.id):
-            self._show_replay()
+        self._ready_replay()
         # Both whole paths are on screen: the figure is what the paper's Fig. 7 shows.
         try:
             rgba = self.client.get_render(height=720, width=1280, transport_format="png", timeout=30.0)

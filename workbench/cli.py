@@ -41,6 +41,8 @@ def register(sub: Any) -> None:
             "  safenet workbench --port 0               # any free port (the URL is printed)\n"
             "  safenet workbench --data data/bw --session bw-round1 --annotator alice\n"
             "  safenet workbench --data data/pp --plans answers.jsonl\n"
+            "  safenet workbench --data data/bw --model-source base=micro --model-source sft=run/sft\n"
+            "                                           # pre-trained vs fine-tuned, no plan files\n"
             "  safenet workbench --host 127.0.0.1 --allow-origin https://wb.example.org  # behind a proxy\n"
             "\n"
             "Every page and websocket needs the access token: the printed URL carries it\n"
@@ -69,6 +71,19 @@ def register(sub: Any) -> None:
         action="append",
         default=[],
         help='plan file {"env_id","source","output"} (repeatable)',
+    )
+    p.add_argument(
+        "--model-source",
+        action="append",
+        default=[],
+        metavar="LABEL=PATH",
+        help=(
+            "a model folder, run folder or adapter that answers each environment a replay shows, "
+            "as `safenet evaluate` would (greedy, the run's prompt format), offered as the replay "
+            "source LABEL (default label: the folder name); answers are generated in the "
+            "background and kept in the session folder (model_plans.jsonl). Needs the train "
+            "extra (repeatable)"
+        ),
     )
     access = p.add_mutually_exclusive_group()
     access.add_argument(
@@ -104,6 +119,15 @@ def config_from_args(args: argparse.Namespace) -> Any:
         raise MissingExtraError(
             f"the workbench needs its extra ({e.name} is missing): pip install 'safenet[gui]'"
         ) from None
+    from workbench.model_source import parse_model_source
+
+    models = tuple(parse_model_source(m) for m in args.model_source)
+    if models:
+        from safenet_core.models.deps import require_train_extra
+
+        require_train_extra("torch", "transformers")
+        if any((m.path / "adapter_config.json").is_file() for m in models):
+            require_train_extra("torch", "transformers", "peft")
     return WorkbenchConfig(
         host=args.host,
         port=args.port,
@@ -112,6 +136,7 @@ def config_from_args(args: argparse.Namespace) -> Any:
         annotator=args.annotator,
         sessions_dir=args.sessions_dir,
         plans=tuple(args.plans),
+        models=models,
         token=args.token if args.require_token else None,
         require_token=args.require_token,
         allow_origins=tuple(args.allow_origin),

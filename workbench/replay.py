@@ -1,7 +1,8 @@
 """Replay: two plan sources for one environment, side by side, on one time axis (pure Python).
 
-A source is a plan file's source name (raw model output, parsed by the task), ``planner`` (the
-core's planner) or ``golden:<annotator>`` (a saved golden trajectory). Each side carries its
+A source is a plan file's source name (raw model output, parsed by the task), a model source's
+label (a model that answers on demand, :mod:`workbench.model_source`), ``planner`` (the core's
+planner) or ``golden:<annotator>`` (a saved golden trajectory). Each side carries its
 verdict from the core and the *valid prefix* it can replay: an invalid plan shows why and replays
 the steps before the first illegal one.
 
@@ -24,6 +25,7 @@ from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.tasks import Scene, get_task
 from workbench.catalog import Catalog, PlanSet
 from workbench.controller import suggest_plan
+from workbench.model_source import ModelPlans, PlanPending, PlanState
 from workbench.scene import scene_of
 
 __all__ = ["PLANNER", "ReplayController", "ReplaySide", "Replayer", "Side", "replay_length", "side_for"]
@@ -109,16 +111,24 @@ def _start(scene: Scene) -> list[Step]:
     return [(a.start,) for a in scene.agents]
 
 
-def side_for(entry: EnvEntry, source: str, plans: PlanSet, session: Session | None) -> ReplaySide:
+def side_for(
+    entry: EnvEntry,
+    source: str,
+    plans: PlanSet,
+    session: Session | None,
+    models: ModelPlans | None = None,
+) -> ReplaySide:
     """Build one side of a replay.
 
     Args:
         entry: The environment.
-        source: A plan-file source, ``planner`` or ``golden:<annotator>``.
+        source: A plan-file source, a model source, ``planner`` or ``golden:<annotator>``.
         plans: The loaded plan files.
         session: The session (for goldens).
+        models: The model sources (their answers so far; this never generates).
 
     Raises:
+        PlanPending: A model source has not answered this environment yet (or failed to).
         ConfigError: The source has no plan for this environment.
     """
     if source == PLANNER:
@@ -135,7 +145,15 @@ def side_for(entry: EnvEntry, source: str, plans: PlanSet, session: Session | No
             raise ConfigError(f"{who} has no golden trajectory for {entry.id}")
         steps = _as_steps(scene_of(entry), list(records[-1].trajectory))
         return ReplaySide(source, entry.verdict(steps), tuple(steps))
-    text = plans.get(entry.id, source)
+    if models is not None and source in models:
+        text = models.get(source, entry)
+        if text is None:
+            state, why = models.state(source, entry)
+            raise PlanPending(
+                why if state == "failed" else f"{source} is still generating its plan for {entry.id}"
+            )
+    else:
+        text = plans.get(entry.id, source)
     if text is None:
         raise ConfigError(f"the source {source!r} has no plan for {entry.id}")
     if entry.custom or entry.env is None:
@@ -156,23 +174,34 @@ class Replayer:
         catalog: The environments.
         plans: The loaded plan files.
         session: The session (for goldens).
+        models: Model sources that answer on demand.
     """
 
-    def __init__(self, catalog: Catalog, plans: PlanSet, session: Session | None = None) -> None:
+    def __init__(
+        self,
+        catalog: Catalog,
+        plans: PlanSet,
+        session: Session | None = None,
+        models: ModelPlans | None = None,
+    ) -> None:
         self.catalog = catalog
         self.plans = plans
         self.session = session
+        self.models = models
         self._ranks: dict[tuple[str, str, str], int] = {}
 
     def sources(self, entry: EnvEntry | None = None) -> list[str]:
-        """Every source (for an environment: only those with a plan for it)."""
+        """Every source (for an environment: only those with a plan for it, or a model to answer it)."""
         names = [PLANNER]
+        models = self.models.labels() if self.models is not None else []
         if entry is None:
-            names += self.plans.sources()
+            names += self.plans.sources() + models
             if self.session:
                 names += sorted({f"golden:{r.annotator}" for r in self.session.records if r.kind == "golden"})
             return names
         names += sorted(self.plans.plans.get(entry.id, {}))
+        if self.models is not None and self.models.answers(entry):
+            names += [m for m in models if m not in names]
         if self.session:
             names += sorted(
                 {
@@ -192,8 +221,8 @@ class Replayer:
             right: The right source.
         """
         return (
-            side_for(entry, left, self.plans, self.session),
-            side_for(entry, right, self.plans, self.session),
+            side_for(entry, left, self.plans, self.session, self.models),
+            side_for(entry, right, self.plans, self.session, self.models),
         )
 
     def length(self, entry: EnvEntry, sides: tuple[ReplaySide, ReplaySide]) -> int:
@@ -222,11 +251,15 @@ class Replayer:
     def next_disagreement(self, current: str, left: str, right: str) -> str | None:
         """The next environment (after ``current``, wrapping) where the two sources' classes differ.
 
+        A model source is compared where it has answered; every environment it has not answered
+        yet is queued for it (behind the one a tab waits for), so a later call finds more.
+
         Args:
             current: The environment now shown.
             left: The left source.
             right: The right source.
         """
+        self.prefetch(left, right)
         ids = self.catalog.ids()
         start = ids.index(current) if current in ids else -1
         for k in range(1, len(ids) + 1):
@@ -238,6 +271,43 @@ class Replayer:
             if a.verdict.status != b.verdict.status:
                 return entry.id
         return None
+
+    def prefetch(self, *sources: str) -> int:
+        """Queue every environment the model sources among ``sources`` have not answered yet.
+
+        Returns:
+            How many answers are still to come.
+        """
+        if self.models is None:
+            return 0
+        return sum(
+            self.models.request_all(s, self.catalog) for s in dict.fromkeys(sources) if s in self.models
+        )
+
+    def waiting(
+        self, entry: EnvEntry, sources: Sequence[str], on_ready: Callable[[], None] | None = None
+    ) -> tuple[tuple[str, PlanState, str], ...]:
+        """The model sources among ``sources`` without an answer for an environment yet.
+
+        Each is asked for one (once); ``on_ready`` is called when it is ready or has failed.
+
+        Args:
+            entry: The environment.
+            sources: The sources shown.
+            on_ready: Called on the worker thread when an answer arrives.
+
+        Returns:
+            ``(source, state, message)`` of each: ``generating``, or ``failed`` with why.
+        """
+        if self.models is None or not self.models.answers(entry):
+            return ()
+        out = []
+        for source in dict.fromkeys(sources):
+            if source in self.models:
+                state, why = self.models.request(source, entry, on_ready)
+                if state != "ready":
+                    out.append((source, state, why))
+        return tuple(out)
 
 
 def replay_length(scene: Scene, sides: tuple[ReplaySide, ReplaySide]) -> int:
@@ -379,10 +449,38 @@ class ReplayController:
         self.t += 1
         return True
 
+    def waiting(
+        self, entry: EnvEntry, on_ready: Callable[[], None] | None = None
+    ) -> tuple[tuple[str, PlanState, str], ...]:
+        """The chosen model sources still without an answer for an environment (asks them once).
+
+        While one is, nothing is shown: :attr:`sides` is cleared.
+
+        Args:
+            entry: The environment.
+            on_ready: Called on the worker thread when an answer arrives.
+        """
+        self.sync(entry)
+        out = self.replayer.waiting(entry, (self.left, self.right), on_ready)
+        if out:
+            self.sides = None
+            self.drawn = None
+            self.playing = False
+        return out
+
     def next_disagreement(self, current: str) -> str | None:
         """The next environment after ``current`` where the two chosen sources' classes differ.
+
+        Model sources are compared where they have answered (the rest is queued for them).
 
         Args:
             current: The environment now shown.
         """
         return self.replayer.next_disagreement(current, self.left, self.right)
+
+    def still_to_answer(self) -> int:
+        """How many answers the chosen model sources still owe (0 without model sources)."""
+        models = self.replayer.models
+        return (
+            models.waiting() if models is not None and {self.left, self.right} & set(models.labels()) else 0
+        )

@@ -20,6 +20,7 @@ from safenet_core.annotation.sessions import Session, validate_name
 from safenet_core.errors import ConfigError, SafenetError
 from workbench.app import WorkbenchApp
 from workbench.catalog import Catalog, PlanSet, demo_catalog, demo_plans, load_folder
+from workbench.model_source import CACHE_NAME, Generate, ModelPlans, ModelSource
 from workbench.security import (
     AccessPolicy,
     Refusal,
@@ -46,6 +47,8 @@ class WorkbenchConfig:
         annotator: The default annotator name of new tabs.
         sessions_dir: Where sessions live.
         plans: Extra plan files (JSON Lines ``{"env_id", "source", "output"}``) to replay.
+        models: Models that answer the open environment on demand as replay sources
+            (``--model-source LABEL=PATH``; :mod:`workbench.model_source`).
         token: The access token (``--token``); ``None``: a random one at each start.
         require_token: ``False`` (``--no-token``) serves without a token: anyone who can reach
             the port may use it (the Origin check stays).
@@ -60,6 +63,7 @@ class WorkbenchConfig:
     annotator: str = "annotator"
     sessions_dir: Path = Path("sessions")
     plans: tuple[Path, ...] = field(default_factory=tuple)
+    models: tuple[ModelSource, ...] = ()
     token: str | None = None
     require_token: bool = True
     allow_origins: tuple[str, ...] = ()
@@ -74,6 +78,10 @@ class WorkbenchConfig:
         allowed_origins(self.allow_origins)
         validate_name(self.session, "session")
         validate_name(self.annotator, "annotator")
+        labels = [m.label for m in self.models]
+        twice = sorted({x for x in labels if labels.count(x) > 1})
+        if twice:
+            raise ConfigError(f"`--model-source` label {twice[0]!r} is given twice; labels must differ")
 
 
 @dataclass
@@ -123,11 +131,38 @@ def load_data(config: WorkbenchConfig, session: Session) -> tuple[Catalog, PlanS
     return catalog, plans
 
 
-def start(config: WorkbenchConfig) -> Workbench:
+def model_plans(
+    config: WorkbenchConfig, session: Session, plans: PlanSet, generate: Generate | None = None
+) -> ModelPlans | None:
+    """The model sources, their answers kept in the session folder (``None`` without any).
+
+    Args:
+        config: The configuration.
+        session: The session (its folder keeps the answers).
+        plans: The plan files (a model's label must not be one of their sources).
+        generate: What answers an environment (default: the model, as ``safenet evaluate`` does).
+
+    Raises:
+        ConfigError: A label is also a plan file's source.
+    """
+    if not config.models:
+        return None
+    taken = set(plans.sources())
+    for m in config.models:
+        if m.label in taken:
+            raise ConfigError(
+                f"`--model-source` label {m.label!r} is also a source in the plan files; choose another label"
+            )
+    return ModelPlans(config.models, session.dir / CACHE_NAME, generate=generate)
+
+
+def start(config: WorkbenchConfig, *, generate: Generate | None = None) -> Workbench:
     """Start the workbench without blocking.
 
     Args:
         config: The configuration.
+        generate: What answers an environment for the model sources (default: each model, as
+            ``safenet evaluate`` does; tests pass a stand-in to hold or fail an answer).
 
     Raises:
         MissingExtraError: viser is not installed.
@@ -142,10 +177,11 @@ def start(config: WorkbenchConfig) -> Workbench:
 
     session = Session(config.sessions_dir, config.session)
     catalog, plans = load_data(config, session)
+    models = model_plans(config, session, plans, generate)
     token = (config.token or new_token()) if config.require_token else None
     policy = AccessPolicy(config.host, token, allowed_origins(config.allow_origins), _print_refusal)
     server = start_guarded_server(config.host, config.port, policy)
-    app = WorkbenchApp(server, catalog, plans, session, config.annotator)
+    app = WorkbenchApp(server, catalog, plans, session, config.annotator, models)
 
     def refuse_upload(client_id: int, why: str) -> None:
         tab = app.clients.get(client_id)
@@ -199,6 +235,13 @@ def serve(config: WorkbenchConfig) -> int:
         print(f"warning: {w}", flush=True)
     n = len(wb.app.catalog)
     print(f"SafeNet Workbench: {n} environments, session {config.session!r}", flush=True)
+    if config.models:
+        names = ", ".join(f"{m.label} ({m.path})" for m in config.models)
+        print(
+            f"model sources: {names}; each answers an environment when a replay shows it, kept in "
+            f"{wb.app.session.dir / CACHE_NAME}",
+            flush=True,
+        )
     for line in access_lines(config, wb):
         print(line, flush=True)
     try:

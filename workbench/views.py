@@ -34,6 +34,7 @@ __all__ = [
     "progress_html",
     "records_plot_svg",
     "replay_info_html",
+    "replay_waiting_html",
     "review_html",
     "reviewed_html",
     "session_html",
@@ -280,6 +281,23 @@ def replay_info_html(scene: Scene, left: ReplaySide, right: ReplaySide) -> str:
             '<span style="color:#2855e6">●</span> blue disc',
         )
     return f"<div>{marks[0]} — left: {_e(left.label)}<br>{marks[1]} — right: {_e(right.label)}</div>"
+
+
+def replay_waiting_html(env_id: str, waiting: Sequence[tuple[str, str, str]]) -> str:
+    """What the Replay tab says while a model source answers (or after it failed to).
+
+    Args:
+        env_id: The environment.
+        waiting: ``(source, state, message)`` per model source without an answer: ``generating``
+            or ``failed`` (with why).
+    """
+    lines = []
+    for source, state, why in waiting:
+        if state == "failed":
+            lines.append(f'<span style="color:#d93025">✘ {_e(source)}: failed — {_e(why)}</span>')
+        else:
+            lines.append(f"⏳ {_e(source)}: generating… its plan for <code>{_e(env_id)}</code>")
+    return "<div id='replay-waiting'>" + "<br>".join(lines) + "</div>"
 
 
 def review_html(record: Record, left: int) -> str:
