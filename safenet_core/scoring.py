@@ -27,12 +27,15 @@ __all__ = [
     "PlanRow",
     "ScoreRow",
     "classify",
+    "classify_plans",
     "env_from_json",
     "iter_envs",
     "load_envs",
     "read_plans",
     "render_table",
+    "safe_by_source",
     "score_plans",
+    "score_verdicts",
     "trl_decode",
 ]
 
@@ -218,6 +221,63 @@ class ScoreRow(BaseModel):
         }
 
 
+def classify_plans(
+    envs: Mapping[str, Env], plans: Iterable[tuple[int, PlanRow]], *, plans_name: str = "plans"
+) -> dict[str, dict[str, tuple[str, str]]]:
+    """Each source's verdict per environment it answered: ``source → env_id → (strict, lenient)``.
+
+    Each answer is classified twice: strictly against the format its row's ``prompt_format``
+    asked for, and leniently. An environment a source did not answer is absent from its dict
+    (:func:`score_plans` counts it invalid, :func:`safe_by_source` not safe).
+
+    Args:
+        envs: Environments by id.
+        plans: ``(line number, row)`` pairs, as :func:`read_plans` yields.
+        plans_name: File name for error messages.
+
+    Raises:
+        ConfigError: A row names an environment that is not in ``envs``, or a source answers
+            one environment twice.
+    """
+    out: dict[str, dict[str, tuple[str, str]]] = {}
+    first_line: dict[tuple[str, str], int] = {}
+    for lineno, row in plans:
+        env = envs.get(row.env_id)
+        if env is None:
+            raise ConfigError(
+                f"{plans_name}:{lineno}: `env_id` {row.env_id!r} is not in the environments file"
+            )
+        seen = first_line.setdefault((row.source, row.env_id), lineno)
+        if seen != lineno:
+            raise ConfigError(
+                f"{plans_name}:{lineno}: a second answer of source {row.source!r} for `env_id` "
+                f"{row.env_id!r} (first at line {seen}); keep one answer per environment and source"
+            )
+        lenient = classify(env, row.output).status
+        strict = lenient
+        if lenient != "invalid":
+            strict = strict_classify(env, row.output, prompt_format_of(env, row.prompt_format)).status
+        out.setdefault(row.source, {})[row.env_id] = (strict, lenient)
+    return out
+
+
+def safe_by_source(
+    envs: Mapping[str, Env], verdicts: Mapping[str, Mapping[str, tuple[str, str]]]
+) -> dict[str, dict[str, bool]]:
+    """``source → env_id → safe`` over *every* environment (strict parsing; unanswered: not safe).
+
+    The input of a paired comparison (:func:`~safenet_core.evaluation.stats.compare_paired`).
+
+    Args:
+        envs: Environments by id.
+        verdicts: From :func:`classify_plans`.
+    """
+    return {
+        source: {env_id: by_env.get(env_id, ("invalid", ""))[0] == "safe" for env_id in envs}
+        for source, by_env in verdicts.items()
+    }
+
+
 def score_plans(
     envs: Mapping[str, Env], plans: Iterable[tuple[int, PlanRow]], *, plans_name: str = "plans"
 ) -> list[ScoreRow]:
@@ -237,32 +297,28 @@ def score_plans(
         ConfigError: A row names an environment that is not in ``envs``, or a source answers
             one environment twice.
     """
+    return score_verdicts(envs, classify_plans(envs, plans, plans_name=plans_name))
+
+
+def score_verdicts(
+    envs: Mapping[str, Env], verdicts: Mapping[str, Mapping[str, tuple[str, str]]]
+) -> list[ScoreRow]:
+    """The Table I rows of :func:`classify_plans`'s verdicts (see :func:`score_plans`).
+
+    Args:
+        envs: Environments by id.
+        verdicts: ``source → env_id → (strict, lenient)``.
+    """
     counts: Counter[tuple[str, str, str]] = Counter()
-    first_line: dict[tuple[str, str], int] = {}
-    for lineno, row in plans:
-        env = envs.get(row.env_id)
-        if env is None:
-            raise ConfigError(
-                f"{plans_name}:{lineno}: `env_id` {row.env_id!r} is not in the environments file"
-            )
-        seen = first_line.setdefault((row.source, row.env_id), lineno)
-        if seen != lineno:
-            raise ConfigError(
-                f"{plans_name}:{lineno}: a second answer of source {row.source!r} for `env_id` "
-                f"{row.env_id!r} (first at line {seen}); keep one answer per environment and source"
-            )
-        lenient = classify(env, row.output).status
-        strict = lenient
-        if lenient != "invalid":
-            strict = strict_classify(env, row.output, prompt_format_of(env, row.prompt_format)).status
-        counts[(row.source, env.level, strict)] += 1
-        counts[(row.source, env.level, f"lenient_{lenient}")] += 1
-    sources = sorted({s for s, _ in first_line})
-    for source in sources:
+    for source, by_env in verdicts.items():
         for env_id, env in envs.items():
-            if (source, env_id) not in first_line:
+            got = by_env.get(env_id)
+            if got is None:
                 for name in ("invalid", "no_answer", "lenient_invalid"):
                     counts[(source, env.level, name)] += 1
+            else:
+                counts[(source, env.level, got[0])] += 1
+                counts[(source, env.level, f"lenient_{got[1]}")] += 1
     levels = {env.level for env in envs.values()}
     # Rows list each task's levels easiest first, then any other level, then the total.
     known = all_levels()

@@ -2,7 +2,9 @@
 
 A plan file is JSON Lines, one answer a line: ``{"env_id": ..., "source": ..., "output": ...}``
 with the raw model text in ``output``. ``score`` prints Table I of the paper (safe / unsafe /
-invalid and R_safe per source and level); ``solve`` writes the oracle row.
+invalid and R_safe per source and level, each R_safe with its 95 % interval); ``compare`` tests
+two sources on the same environments (flips each way, exact McNemar p); ``solve`` writes the
+oracle row.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from safenet_core.errors import ConfigError
 from safenet_core.scoring import Env, PlanRow, load_envs, read_plans, render_table, score_plans
 from safenet_core.tasks import task_of
 
-__all__ = ["register", "run_score", "run_solve"]
+__all__ = ["register", "run_compare", "run_score", "run_solve"]
 
 
 def _wrap(text: str) -> str:
@@ -29,7 +31,7 @@ def _wrap(text: str) -> str:
 
 
 def register(sub: Any) -> None:
-    """Add the ``plans`` group and its ``score`` and ``solve`` commands to ``sub``.
+    """Add the ``plans`` group and its ``score``, ``compare`` and ``solve`` commands to ``sub``.
 
     Args:
         sub: The ``safenet`` parser's subparsers object.
@@ -80,6 +82,60 @@ def register(sub: Any) -> None:
         help="print JSON instead of a table (a list of rows; r_safe_ci, r_safe_lenient_ci: [low, high])",
     )
     sc.set_defaults(func=run_score)
+
+    co = s.add_parser(
+        "compare",
+        help="is B better than A? flips each way and an exact McNemar p over the same environments",
+        description=_wrap(
+            "Compare sources that answered the same environments (SFT vs SFT+DPO, greedy vs "
+            "best-of-k, ...). Two R_safe values with overlapping intervals can still differ, and "
+            "two that differ by a few points often do not: what counts is how many environments "
+            "flipped. For each pair this counts the environments safe for both, only for A, only "
+            "for B and for neither (strict parsing, as the #safe of 'plans score'; an unanswered "
+            "environment is not safe), and gives the exact two-sided McNemar p-value of the flips. "
+            "The verdict reads from A to B: 'improves' or 'worsens' only when p < --alpha, else "
+            "'no measurable difference'. One row per level, plus 'all' when there are several. "
+            "Without --a/--b every stage is compared with the stage it was trained from and every "
+            "decoding with greedy decoding of the same model (the pairs of report.md)."
+        ),
+        epilog=(
+            "examples:\n"
+            "  # SFT against SFT+DPO, greedy, in one run's answers\n"
+            "  safenet plans compare --envs runs/tiny/blockworld/data/compact/test.jsonl \\\n"
+            "      --plans runs/tiny/blockworld/plans.jsonl --a sft --b sft+dpo\n"
+            "  # every default pair, answers from two evaluations, as JSON\n"
+            "  safenet plans compare --envs test.jsonl --plans eval/plans.jsonl \\\n"
+            "      --plans eval_best_of_k/plans.jsonl --json"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    co.add_argument(
+        "--envs",
+        required=True,
+        action="append",
+        metavar="FILE",
+        help="environments (JSON Lines); repeat for several files",
+    )
+    co.add_argument(
+        "--plans",
+        required=True,
+        action="append",
+        metavar="FILE",
+        help="answers (JSON Lines: env_id, source, output); repeat to combine files (one source may "
+        "answer an environment once over all of them)",
+    )
+    co.add_argument("--a", metavar="SOURCE", help="the source compared from (e.g. sft); needs --b")
+    co.add_argument("--b", metavar="SOURCE", help="the source compared to (e.g. sft+dpo); needs --a")
+    co.add_argument(
+        "--alpha",
+        type=_alpha,
+        default=0.05,
+        help="significance level of the verdict (default 0.05)",
+    )
+    co.add_argument(
+        "--json", action="store_true", help="print JSON (a list of comparisons) instead of a table"
+    )
+    co.set_defaults(func=run_compare)
 
     so = s.add_parser(
         "solve",
@@ -154,6 +210,59 @@ def run_score(args: argparse.Namespace) -> int:
         sys.stdout.write("\n")
     else:
         print(render_table(rows))
+    return 0
+
+
+def _alpha(text: str) -> float:
+    """An argparse type: a number strictly between 0 and 1."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number between 0 and 1, got {text!r}") from None
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number between 0 and 1 (exclusive), got {text!r}")
+    return value
+
+
+def run_compare(args: argparse.Namespace) -> int:
+    """Compare ``--a`` with ``--b`` (or every default pair) and print the table (or JSON).
+
+    Args:
+        args: The parsed command line.
+    """
+    from safenet_core.evaluation.report import default_pairs, paired_comparisons, render_comparisons
+    from safenet_core.scoring import classify_plans, safe_by_source
+
+    if (args.a is None) != (args.b is None):
+        raise ConfigError("`--a` and `--b` go together: name both sources, or neither for the default pairs")
+    envs = _load_all(args.envs)
+    verdicts: dict[str, dict[str, tuple[str, str]]] = {}
+    where: dict[str, str] = {}  # source → the file that held its answers
+    for name in args.plans:
+        part = classify_plans(envs, _known(envs, read_plans(name), name), plans_name=name)
+        for source, by_env in part.items():
+            twice = verdicts.get(source, {}).keys() & by_env.keys()
+            if twice:
+                raise ConfigError(
+                    f"{name}: source {source!r} answers {len(twice):,} environments that {where[source]} "
+                    f"already answered (e.g. {min(twice)!r}); keep one answer per environment and source"
+                )
+            verdicts.setdefault(source, {}).update(by_env)
+            where.setdefault(source, name)
+    if not verdicts:
+        raise ConfigError(f"{', '.join(args.plans)}: no answers in the files")
+    safe = safe_by_source(envs, verdicts)
+    pairs = [(args.a, args.b)] if args.a is not None else default_pairs(list(verdicts))
+    if not pairs:
+        raise ConfigError(
+            f"no default pairs among the sources {', '.join(map(repr, verdicts))}; name two with --a and --b"
+        )
+    comparisons = paired_comparisons(envs, safe, pairs, alpha=args.alpha)
+    if args.json:
+        json.dump(comparisons, sys.stdout, indent=2, sort_keys=True)
+        sys.stdout.write("\n")
+    else:
+        print(render_comparisons(comparisons))
     return 0
 
 

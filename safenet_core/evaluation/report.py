@@ -5,6 +5,11 @@ Figures (matplotlib, Agg backend, so no display is needed):
 - ``stages.png``: stacked safe / unsafe / invalid bars per source, one panel per level (Fig. 6, 8a);
 - ``rsafe_vs_rank.png``: R_safe against LoRA rank when the models differ in rank (Fig. 8b).
 
+Every R_safe carries its 95 % Wilson interval (:mod:`safenet_core.evaluation.stats`), and stage
+against stage (base → SFT → SFT+DPO, greedy → each other decoding of one model) is a paired
+comparison over the same environments: the flips each way and an exact McNemar p-value
+(:func:`default_pairs`, :func:`paired_comparisons`).
+
 A written report is read back with :func:`read_report` and :func:`score_rows`; several
 evaluations of the same environments become one report with :func:`merge_reports`.
 """
@@ -12,14 +17,42 @@ evaluations of the same environments become one report with :func:`merge_reports
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from safenet_core.errors import ConfigError
-from safenet_core.scoring import ScoreRow, render_table
+from safenet_core.evaluation.stats import compare_paired
+from safenet_core.scoring import (
+    Env,
+    ScoreRow,
+    classify_plans,
+    load_envs,
+    read_plans,
+    render_table,
+    safe_by_source,
+)
+from safenet_core.tasks import all_levels
 
-__all__ = ["merge_reports", "read_report", "render_markdown", "score_rows", "write_figures", "write_report"]
+__all__ = [
+    "BASELINES",
+    "default_pairs",
+    "merge_reports",
+    "paired_comparisons",
+    "read_report",
+    "render_comparisons",
+    "render_markdown",
+    "score_rows",
+    "write_figures",
+    "write_report",
+]
+
+BASELINES = ("random", "planner")
+"""Sources :func:`~safenet_core.evaluation.evaluate.evaluate` writes besides the models; they are
+no stage of training, so :func:`default_pairs` leaves them out."""
+
+_RANK_SUFFIX = re.compile(r"^(?P<stem>.*?)(?P<rank>_r\d+)?$")
 
 _COST_KEYS = (
     ("parameters", "params"),
@@ -41,20 +74,217 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def _stem_rank(label: str) -> tuple[str, str]:
+    """``sft+dpo_r8`` → ``("sft+dpo", "_r8")``: the stage and the ``--lora-ranks`` suffix."""
+    m = _RANK_SUFFIX.match(label)
+    assert m is not None  # the pattern matches every string
+    return m["stem"], m["rank"] or ""
+
+
+def default_pairs(sources: Sequence[str]) -> list[tuple[str, str]]:
+    """The comparisons a report makes, ``(a, b)`` read "from a to b", for sources in stage order.
+
+    - Stage against its parent: a greedy source (no ``/``) that extends an earlier one by
+      ``+`` (``sft+dpo`` extends ``sft``, ``sft+grpo`` too) is compared with the longest such
+      one; any other stage with the stage before it (``sft`` with ``base`` or
+      ``pre-trained``). Rank suffixes (``sft_r8``) stay within their rank; a stage without one
+      (the base) precedes every rank.
+    - Each other decoding with greedy decoding of the same model (``sft+dpo`` →
+      ``sft+dpo/best-of-8``), and a decoding with the one it adds to
+      (``…/best-of-8`` → ``…/constrained-best-of-8``).
+
+    The baselines (:data:`BASELINES`) are no stage and are left out.
+
+    Args:
+        sources: Source names in the order the stages ran (a report's row order).
+    """
+    names = [s for s in dict.fromkeys(sources) if s not in BASELINES]
+    stages = [s for s in names if "/" not in s]
+    pairs: list[tuple[str, str]] = []
+    for i, label in enumerate(stages):
+        stem, rank = _stem_rank(label)
+        earlier = [c for c in stages[:i] if _stem_rank(c)[1] in ("", rank)]
+        if not earlier:
+            continue
+        parents = [c for c in earlier if stem.startswith(_stem_rank(c)[0] + "+")]
+        parent = max(parents, key=lambda c: len(_stem_rank(c)[0])) if parents else earlier[-1]
+        pairs.append((parent, label))
+    present = set(names)
+    for source in names:
+        if "/" not in source:
+            continue
+        label, decode = source.split("/", 1)
+        if label in present:
+            pairs.append((label, source))
+        for other in names:
+            if (
+                other.startswith(label + "/")
+                and other != source
+                and decode.endswith("-" + other.split("/", 1)[1])
+            ):
+                pairs.append((other, source))
+    return pairs
+
+
+def _level_order(levels: set[str]) -> list[str]:
+    known = [lv for lv in all_levels() if lv != "all"]
+    ordered = sorted(levels, key=lambda lv: (known.index(lv) if lv in known else len(known), lv))
+    return [*ordered, "all"] if len(ordered) > 1 else ordered
+
+
+def paired_comparisons(
+    envs: Mapping[str, Env],
+    safe: Mapping[str, Mapping[str, bool]],
+    pairs: Sequence[tuple[str, str]],
+    *,
+    alpha: float = 0.05,
+) -> list[dict[str, Any]]:
+    """Each pair compared per level (and over all levels when there are several).
+
+    Args:
+        envs: Environments by id (their ``level`` groups the comparisons).
+        safe: ``source → env_id → safe`` over every environment
+            (:func:`~safenet_core.scoring.safe_by_source`).
+        pairs: ``(a, b)`` source names; a pair naming a source not in ``safe`` is an error.
+        alpha: Significance level of the verdicts.
+
+    Returns:
+        JSON-ready dicts: ``a``, ``b``, ``level`` and
+        :meth:`~safenet_core.evaluation.stats.PairedComparison.to_json`'s fields.
+
+    Raises:
+        ConfigError: A pair names an unknown source.
+    """
+    for a, b in pairs:
+        for name in (a, b):
+            if name not in safe:
+                known = ", ".join(map(repr, safe))
+                raise ConfigError(f"source {name!r} has no answers here (the sources are {known})")
+    out: list[dict[str, Any]] = []
+    for a, b in pairs:
+        for level in _level_order({e.level for e in envs.values()}):
+            ids = [i for i, e in envs.items() if level in ("all", e.level)]
+            cmp = compare_paired({i: safe[a][i] for i in ids}, {i: safe[b][i] for i in ids}, alpha=alpha)
+            out.append({"a": a, "b": b, "level": level, **cmp.to_json()})
+    return out
+
+
+def _comparisons_from_files(
+    out: Path, meta: Mapping[str, Any], rows: Sequence[ScoreRow]
+) -> tuple[list[dict[str, Any]], str | None]:
+    """The default comparisons of the plans beside a report; or none and why."""
+    plans, env_files = out / "plans.jsonl", [Path(p) for p in meta.get("envs", ())]
+    missing = [p for p in (plans, *env_files) if not p.is_file()]
+    if not env_files or missing:
+        why = f"{missing[0]} is missing" if missing else "the report names no environment files"
+        return [], f"paired comparisons: not computed ({why})"
+    envs: dict[str, Env] = {}
+    for f in env_files:
+        for env_id, env in load_envs(f).items():
+            envs.setdefault(env_id, env)
+    safe = safe_by_source(envs, classify_plans(envs, read_plans(plans), plans_name=str(plans)))
+    order = [r.source for r in rows if r.source in safe]
+    return paired_comparisons(envs, safe, default_pairs(order)), None
+
+
+def _p_text(p: float) -> str:
+    return "1" if p >= 0.9995 else f"{p:.3f}" if p >= 0.001 else f"{p:.1e}"
+
+
+_COMPARISON_HEAD = (
+    "a",
+    "b",
+    "level",
+    "N",
+    "both safe",
+    "safe only in a",
+    "safe only in b",
+    "neither",
+    "R_safe a → b",
+    "McNemar p",
+    "verdict (a → b)",
+)
+
+
+def _comparison_cells(c: Mapping[str, Any]) -> tuple[str, ...]:
+    return (
+        str(c["a"]),
+        str(c["b"]),
+        str(c["level"]),
+        str(c["n"]),
+        str(c["both"]),
+        str(c["a_only"]),
+        str(c["b_only"]),
+        str(c["neither"]),
+        f"{100 * c['r_safe_a']:.1f} → {100 * c['r_safe_b']:.1f} %",
+        _p_text(float(c["p_value"])),
+        str(c["verdict"]),
+    )
+
+
+def render_comparisons(comparisons: Sequence[Mapping[str, Any]]) -> str:
+    """A plain-text table of :func:`paired_comparisons` (for the terminal).
+
+    Args:
+        comparisons: Dicts from :func:`paired_comparisons`.
+    """
+    body = [_comparison_cells(c) for c in comparisons]
+    widths = [max(len(x) for x in col) for col in zip(_COMPARISON_HEAD, *body, strict=True)]
+    lines = [
+        "  ".join(
+            c.ljust(w) if i < 3 or i == 10 else c.rjust(w)
+            for i, (c, w) in enumerate(zip(row, widths, strict=True))
+        )
+        for row in (_COMPARISON_HEAD, *body)
+    ]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(line.rstrip() for line in lines)
+
+
+def _comparisons_markdown(comparisons: Sequence[Mapping[str, Any]]) -> list[str]:
+    alpha = comparisons[0]["alpha"] if comparisons else 0.05
+    lines = [
+        "## Paired comparisons",
+        "",
+        "Each pair answered the same environments, so only the environments that flipped carry "
+        "evidence: 'safe only in a' / 'safe only in b' count them (strict parsing; an unanswered "
+        "environment is not safe) and p is the exact two-sided McNemar test on those flips. The "
+        f"verdict reads from a to b: 'improves' or 'worsens' only where p < {alpha}, else 'no "
+        "measurable difference'.",
+        "",
+        "| " + " | ".join(_COMPARISON_HEAD) + " |",
+        "|---|---|---|" + "--:|" * 7 + "---|",
+    ]
+    lines += ["| " + " | ".join(_comparison_cells(c)) + " |" for c in comparisons]
+    return [*lines, ""]
+
+
 def render_markdown(
-    rows: Sequence[ScoreRow], costs: Mapping[str, Mapping[str, Any]], notes: Sequence[str]
+    rows: Sequence[ScoreRow],
+    costs: Mapping[str, Mapping[str, Any]],
+    notes: Sequence[str],
+    *,
+    comparisons: Sequence[Mapping[str, Any]] = (),
 ) -> str:
-    """``report.md``: the Table I counts per source and level, then the cost of each source."""
+    """``report.md``: the Table I counts per source and level, the paired comparisons, then the
+    cost of each source.
+
+    Args:
+        rows: Score rows.
+        costs: Cost per source.
+        notes: Bullet lines under the title.
+        comparisons: From :func:`paired_comparisons` (none: no section).
+    """
     lines = ["# SafeNet evaluation", ""]
     lines += [f"- {n}" for n in notes]
     lines += [
         "- counts and R_safe parse strictly (the paper's #invalid: an answer not in exactly the format "
         "its prompt asked for is invalid); R_safe lenient reads any answer tag, text around it and any "
         "separator; N is the number of environments (#no answer: environments left unanswered, "
-        "counted invalid); [low, high] is the 95 % Wilson score interval over the N environments",
+        "counted invalid); each R_safe is followed by its 95 % Wilson score interval [low, high] over "
+        "the N environments",
         "",
-        "| source | level | #safe | #unsafe | #invalid | #no answer | #total | R_safe [95 % CI] "
-        "| R_safe lenient [95 % CI] |",
+        "| source | level | #safe | #unsafe | #invalid | #no answer | #total | R_safe | R_safe lenient |",
         "|---|---|--:|--:|--:|--:|--:|--:|--:|",
     ]
     for r in rows:
@@ -62,7 +292,10 @@ def render_markdown(
             f"| {r.source} | {r.level} | {r.safe} | {r.unsafe} | {r.invalid} | {r.no_answer} | {r.total} "
             f"| {r.r_safe_text} | {r.r_safe_lenient_text} |"
         )
-    lines += ["", "## Cost", "", "| source | " + " | ".join(h for _, h in _COST_KEYS) + " |"]
+    lines.append("")
+    if comparisons:
+        lines += _comparisons_markdown(comparisons)
+    lines += ["## Cost", "", "| source | " + " | ".join(h for _, h in _COST_KEYS) + " |"]
     lines.append("|---|" + "--:|" * len(_COST_KEYS))
     for source, c in costs.items():
         lines.append(f"| {source} | " + " | ".join(_fmt(c.get(k)) for k, _ in _COST_KEYS) + " |")
@@ -133,18 +366,39 @@ def write_report(
     meta: Mapping[str, Any],
     notes: Sequence[str],
     ranks: Mapping[str, int],
+    *,
+    comparisons: Sequence[Mapping[str, Any]] | None = None,
 ) -> dict[str, Any]:
-    """Write ``report.json``, ``report.md`` and the figures into ``out``; returns the JSON report."""
+    """Write ``report.json``, ``report.md`` and the figures into ``out``; returns the JSON report.
+
+    Args:
+        out: Folder to write (``plans.jsonl`` may already be there).
+        rows: Score rows, in stage order.
+        costs: Cost per source.
+        meta: Metadata of the report (``envs``: the environment files).
+        notes: Notes for the report.
+        ranks: LoRA rank per source.
+        comparisons: Paired comparisons; ``None`` computes :func:`default_pairs` from
+            ``out/plans.jsonl`` and the environment files ``meta["envs"]`` names (a note says
+            so when they are missing).
+    """
+    notes = list(notes)
+    if comparisons is None:
+        comparisons, why = _comparisons_from_files(out, meta, rows)
+        if why:
+            notes.append(why)
     figures = write_figures(out, rows, ranks)
     report = {
         **meta,
-        "notes": list(notes),
+        "notes": notes,
         "rows": [r.to_json() for r in rows],
+        "comparisons": [dict(c) for c in comparisons],
         "costs": {k: dict(v) for k, v in costs.items()},
         "figures": figures,
     }
     (out / "report.json").write_text(json.dumps(report, indent=2, default=str) + "\n", encoding="utf-8")
-    (out / "report.md").write_text(render_markdown(rows, costs, notes), encoding="utf-8")
+    md = render_markdown(rows, costs, notes, comparisons=comparisons)
+    (out / "report.md").write_text(md, encoding="utf-8")
     return report
 
 
@@ -205,7 +459,8 @@ def merge_reports(
         for p in found:
             if (p / "plans.jsonl").is_file():
                 f.write((p / "plans.jsonl").read_text(encoding="utf-8"))
-    first = {k: v for k, v in reports[0].items() if k not in ("rows", "costs", "figures", "notes")}
+    dropped = ("rows", "costs", "figures", "notes", "comparisons")
+    first = {k: v for k, v in reports[0].items() if k not in dropped}
     ranks = {s: int(c.get("lora_r", 0)) for s, c in costs.items()}
     kept = list(notes) if notes is not None else list(reports[0]["notes"])
     return write_report(out, rows, costs, {**first, **(meta or {})}, kept, ranks)

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from safenet_core.evaluation.report import (
+    default_pairs,
     merge_reports,
     read_report,
     render_markdown,
@@ -76,3 +77,81 @@ def test_old_reports_without_intervals_load_and_merge(tmp_path: Path) -> None:
     ]
     md = (tmp_path / "out" / "report.md").read_text(encoding="utf-8")
     assert "68.6 % [64.4, 72.4]" in md
+
+
+def test_default_pairs_stage_against_parent_and_decode_against_greedy() -> None:
+    sources = [
+        "random",
+        "planner",
+        "base",
+        "sft",
+        "sft+dpo",
+        "sft+dpo/best-of-8",
+        "sft+dpo/constrained",
+        "sft+dpo/constrained-best-of-8",
+    ]
+    assert default_pairs(sources) == [
+        ("base", "sft"),
+        ("sft", "sft+dpo"),
+        ("sft+dpo", "sft+dpo/best-of-8"),
+        ("sft+dpo", "sft+dpo/constrained"),
+        ("sft+dpo", "sft+dpo/constrained-best-of-8"),
+        ("sft+dpo/best-of-8", "sft+dpo/constrained-best-of-8"),
+    ]
+    # A later stage compares with the stage it extends, not with the one before it.
+    assert default_pairs(["pre-trained", "sft", "sft+dpo", "sft+grpo"]) == [
+        ("pre-trained", "sft"),
+        ("sft", "sft+dpo"),
+        ("sft", "sft+grpo"),
+    ]
+    # --lora-ranks: each rank is its own chain from the base.
+    assert default_pairs(["base", "sft_r4", "sft+dpo_r4", "sft_r8", "sft+dpo_r8"]) == [
+        ("base", "sft_r4"),
+        ("sft_r4", "sft+dpo_r4"),
+        ("base", "sft_r8"),
+        ("sft_r8", "sft+dpo_r8"),
+    ]
+
+
+def _bw_run(tmp_path: Path) -> tuple[Path, list[str]]:
+    """A block-world test file of 12 environments and plans: "sft" safe on 3, "sft+dpo" on all."""
+    from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld
+    from safenet_core.domains.common import dumps
+    from safenet_core.scoring import load_envs
+    from safenet_core.tasks import task_of
+
+    build_blockworld(BlockWorldDataConfig(seed=5, n_sft=1, n_dpo=1, n_test=12), tmp_path / "bw")
+    envs = list(load_envs(tmp_path / "bw" / "test.jsonl").values())
+    lines = []
+    for i, e in enumerate(envs):
+        good = task_of(e).render_answer(task_of(e).solve(e))
+        lines.append(dumps({"env_id": e.id, "source": "sft", "output": good if i < 3 else "no idea"}))
+        lines.append(dumps({"env_id": e.id, "source": "sft+dpo", "output": good}))
+    return tmp_path / "bw" / "test.jsonl", lines
+
+
+def test_report_compares_stages_on_the_same_environments(tmp_path: Path) -> None:
+    from safenet_core.scoring import load_envs, read_plans, score_plans
+
+    env_file, lines = _bw_run(tmp_path)
+    out = tmp_path / "eval"
+    out.mkdir()
+    (out / "plans.jsonl").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    rows = score_plans(load_envs(env_file), read_plans(out / "plans.jsonl"))
+    report = write_report(out, rows, {}, {"envs": [str(env_file)]}, ["n"], {})
+    (cmp,) = report["comparisons"]
+    assert (cmp["a"], cmp["b"], cmp["level"]) == ("sft", "sft+dpo", "all")
+    assert (cmp["both"], cmp["a_only"], cmp["b_only"], cmp["neither"]) == (3, 0, 9, 0)
+    assert cmp["p_value"] == 2 / 2**9 and cmp["verdict"] == "improves"
+    md = (out / "report.md").read_text(encoding="utf-8")
+    assert "## Paired comparisons" in md
+    assert "| sft | sft+dpo | all | 12 | 3 | 0 | 9 | 0 | 25.0 → 100.0 % | 0.004 | improves |" in md
+    assert read_report(out)["comparisons"] == report["comparisons"]
+
+
+def test_report_without_its_environment_files_says_so(tmp_path: Path) -> None:
+    rows = [ScoreRow(source="sft", level="all", safe=3, unsafe=1, invalid=0, lenient_safe=3)]
+    (tmp_path / "plans.jsonl").write_text("", encoding="utf-8")
+    report = write_report(tmp_path, rows, {}, {"envs": [str(tmp_path / "gone.jsonl")]}, ["n"], {})
+    assert report["comparisons"] == []
+    assert any("paired comparisons: not computed" in n and "gone.jsonl" in n for n in report["notes"])
