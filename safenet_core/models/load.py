@@ -20,7 +20,9 @@ __all__ = [
     "base_model_of",
     "count_parameters",
     "is_adapter",
+    "is_task_tokenizer",
     "load_model",
+    "load_tokenizer",
     "read_run",
     "resolve_ref",
 ]
@@ -59,14 +61,43 @@ def read_run(path: str | Path) -> RunInfo:
     return out
 
 
+def _unfinished_run(p: Path, ref: str) -> str:
+    """Why a run folder without ``summary.json`` cannot be loaded, and the command that resumes it."""
+    try:
+        config = json.loads((p / "run_config.json").read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        config = {}
+    kind = "dpo" if "beta" in config else "sft"
+    checkpoints = sorted((p / "checkpoints").glob("checkpoint-*")) if (p / "checkpoints").is_dir() else []
+    has_weights = (p / "config.json").is_file() or is_adapter(p)
+    state = (
+        "its weights are saved but summary.json is missing"
+        if has_weights
+        else "no summary.json and no weights"
+        + (f"; its last checkpoint is {checkpoints[-1].name}" if checkpoints else "; no checkpoint yet")
+    )
+    flags = " ".join(
+        f"--{k.replace('_', '-')} {config[k]}" for k in ("data", "model") if isinstance(config.get(k), str)
+    )
+    return (
+        f"`--model` {ref} is a run folder whose training did not finish: {state}; rerun "
+        f"`safenet train {kind} {flags or '...'} --out {ref}` (with its other options) to resume it"
+    )
+
+
 def resolve_ref(ref: str) -> str:
     """A model reference as :func:`load_model` takes it: an existing folder made absolute, else a hub id.
 
+    A run folder counts only once its training finished (``summary.json``, written last, exists).
+
     Raises:
-        ConfigError: ``ref`` exists but is not a model folder, run folder or adapter.
+        ConfigError: ``ref`` exists but is not a model folder, run folder or adapter, or it is a
+            run folder whose training did not finish (the message says how to resume it).
     """
     p = Path(ref)
     if p.exists():
+        if p.is_dir() and (p / "run_config.json").is_file() and not (p / "summary.json").is_file():
+            raise ConfigError(_unfinished_run(p, ref))
         if not p.is_dir() or not ((p / "config.json").is_file() or is_adapter(p)):
             raise ConfigError(f"`--model` {ref} is not a model folder, run folder or adapter")
         # Absolute, because adapters store the base path as given.
@@ -90,7 +121,7 @@ def load_model(ref: str, *, trainable: bool = False, load_in_4bit: bool = False)
     """
     require_train_extra()
     import torch
-    from transformers import AutoModelForCausalLM, AutoTokenizer
+    from transformers import AutoModelForCausalLM
 
     ref = resolve_ref(ref)
     base_ref = base_model_of(ref) if is_adapter(ref) else ref
@@ -114,16 +145,52 @@ def load_model(ref: str, *, trainable: bool = False, load_in_4bit: bool = False)
     model: Any
     try:
         model = AutoModelForCausalLM.from_pretrained(base_ref, **kwargs)
-        tok = AutoTokenizer.from_pretrained(ref)
     except OSError as e:
         raise ConfigError(f"`--model` {ref}: cannot load ({e})") from None
+    tok = load_tokenizer(ref)
     if is_adapter(ref):
         from peft import PeftModel
 
         model = PeftModel.from_pretrained(model, ref, is_trainable=trainable)
+    return model, tok
+
+
+def load_tokenizer(ref: str) -> Any:
+    """The tokenizer of a model reference (a run folder keeps its own copy), without the weights.
+
+    Args:
+        ref: Hub id or folder, as :func:`resolve_ref` returns it.
+
+    Raises:
+        ConfigError: It cannot be loaded.
+    """
+    require_train_extra("transformers")
+    from transformers import AutoTokenizer
+
+    try:
+        tok = AutoTokenizer.from_pretrained(ref)
+    except OSError as e:
+        where = "" if Path(ref).exists() else " (no such folder; as a hub id)"
+        raise ConfigError(f"`--model` {ref}{where}: cannot load its tokenizer ({e})") from None
     if tok.pad_token is None:
         tok.pad_token = tok.eos_token
-    return model, tok
+    return tok
+
+
+def is_task_tokenizer(tokenizer: Any) -> bool:
+    """Whether a tokenizer is the task tokenizer of ``safenet model init`` (built for compact prompts).
+
+    It is when its vocabulary is exactly :func:`~safenet_core.models.tokenizer.vocabulary`; a
+    pre-trained model's BPE tokenizer never is.
+
+    Args:
+        tokenizer: A Hugging Face tokenizer.
+    """
+    from safenet_core.models.tokenizer import vocabulary
+
+    vocab = tokenizer.get_vocab()
+    expected = vocabulary()
+    return len(vocab) == len(expected) and all(vocab.get(t) == i for i, t in enumerate(expected))
 
 
 def count_parameters(model: Any) -> tuple[int, int]:

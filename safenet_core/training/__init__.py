@@ -1,6 +1,8 @@
 """Fine-tuning (paper IV-D, V-A): small local models, SFT and DPO with LoRA, run folders.
 
 - :mod:`safenet_core.training.compact`: datasets rewritten into a prompt format, and base-stage data.
+- :mod:`safenet_core.training.data`: the rows a run trains on, in the prompt format chosen for its
+  model (a session export or `data build` folder converted to compact for the task tokenizer).
 - :mod:`safenet_core.training.config`: :class:`SFTRunConfig`/:class:`DPORunConfig`, paper defaults.
 - :mod:`safenet_core.training.trainers`: :func:`train_sft`, :func:`train_dpo` over TRL and peft.
 - :mod:`safenet_core.training.onpolicy`: DPO pairs from the model's own samples.

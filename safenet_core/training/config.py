@@ -57,7 +57,10 @@ class TrainConfig:
         None, "recompute activations (default: on with CUDA, off on CPU)"
     )
     prompt_format: str = _f(
-        "paper", "the prompt format of the data (paper or compact), recorded for evaluation"
+        "auto",
+        "the prompt format to train in: auto (a run folder's own; compact for a model with the task "
+        "tokenizer of `safenet model init`, paper-format data converted into the run folder; else the "
+        "data's), paper or compact; the resolved one is recorded for evaluation",
     )
     stage: str = _f("", "label of the stage in reports (default: sft or dpo)")
     chat_template: bool | None = _f(
@@ -164,8 +167,8 @@ def _validate(cfg: TrainConfig) -> None:
         raise ConfigError(f"`optimizer` must be auto, adamw or adamw_8bit, got {cfg.optimizer!r}")
     if cfg.chat_template is not None and not isinstance(cfg.chat_template, bool):
         raise ConfigError(f"`chat_template` must be true or false, got {cfg.chat_template!r}")
-    if cfg.prompt_format not in ("paper", "compact"):
-        raise ConfigError(f"`prompt_format` must be paper or compact, got {cfg.prompt_format!r}")
+    if cfg.prompt_format not in ("auto", "paper", "compact"):
+        raise ConfigError(f"`prompt_format` must be auto, paper or compact, got {cfg.prompt_format!r}")
     if isinstance(cfg, DPORunConfig) and cfg.beta <= 0:
         raise ConfigError(f"`beta` must be positive, got {cfg.beta}")
     if isinstance(cfg, DPORunConfig) and cfg.sft_weight < 0:

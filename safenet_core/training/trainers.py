@@ -20,48 +20,24 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from safenet_core.domains.common import iter_jsonl
 from safenet_core.errors import ConfigError
 from safenet_core.models.deps import require_train_extra
 from safenet_core.models.load import (
     base_model_of,
     count_parameters,
     is_adapter,
+    is_task_tokenizer,
     load_model,
+    load_tokenizer,
     read_run,
     resolve_ref,
 )
 from safenet_core.progress import Log
 from safenet_core.training.config import DPORunConfig, SFTRunConfig, TrainConfig
+from safenet_core.training.data import load_rows, prepare_data
 from safenet_core.training.runs import data_manifest, is_complete, peak_memory_mb, write_model_card
 
 __all__ = ["as_conversation", "build_trainer", "load_rows", "train_dpo", "train_sft"]
-_COLUMNS = {"sft": ("prompt", "completion"), "dpo": ("prompt", "chosen", "rejected")}
-
-
-def load_rows(path: str | Path, kind: str) -> list[dict[str, Any]]:
-    """The rows of a dataset file with only the columns a trainer reads.
-
-    Args:
-        path: A JSON Lines file (``sft.jsonl``: prompt/completion; ``dpo.jsonl``: prompt/chosen/rejected).
-        kind: ``sft`` or ``dpo``.
-
-    Raises:
-        ConfigError: The file is missing, empty, or a row lacks a column.
-    """
-    cols = _COLUMNS[kind]
-    rows = []
-    for lineno, obj in iter_jsonl(path):
-        missing = [c for c in cols if c not in obj]
-        if missing:
-            raise ConfigError(
-                f"{path}:{lineno}: a {kind} row needs {', '.join(cols)}; missing {', '.join(missing)}"
-                + (" (is this the dpo.jsonl file?)" if kind == "sft" and "chosen" in obj else "")
-            )
-        rows.append({c: obj[c] for c in cols})
-    if not rows:
-        raise ConfigError(f"`--data` {path} has no rows")
-    return rows
 
 
 def _metrics_callback(path: Path, stage: str) -> Any:
@@ -128,14 +104,19 @@ def build_trainer(cfg: TrainConfig, kind: str, *, log: Log = print) -> tuple[Any
         kind: ``sft`` or ``dpo``.
         log: Where progress lines go.
 
+    The prompt format is resolved first (:func:`~safenet_core.training.data.prepare_data`: a model
+    with the task tokenizer gets compact rows, converted from the paper's when needed).
+
     Returns:
-        ``(trainer, tokenizer, info)`` where info holds ``rows``, ``ref`` and ``base_model``.
+        ``(trainer, tokenizer, info)`` where info holds ``rows``, ``ref``, ``base_model``, ``cfg``
+        (the configuration with ``prompt_format`` resolved), ``prompt_format`` and
+        ``data_converted``.
 
     Raises:
         ConfigError: Bad data, model or options (e.g. a run folder started with other options).
     """
     out = Path(cfg.out).resolve()
-    rows = load_rows(cfg.data, kind)
+    load_rows(cfg.data, kind)  # data errors first, before anything heavy loads
     require_train_extra()
     import importlib
 
@@ -144,13 +125,17 @@ def build_trainer(cfg: TrainConfig, kind: str, *, log: Log = print) -> tuple[Any
 
     Dataset = importlib.import_module("datasets").Dataset
 
+    ref = resolve_ref(cfg.model)
     out.mkdir(parents=True, exist_ok=True)
+    prepared = prepare_data(cfg, kind, ref, load_tokenizer(ref), out, log=log)
+    cfg, rows = prepared.cfg, prepared.rows
     _check_config_matches(out, cfg)
     (out / "run_config.json").write_text(json.dumps(asdict(cfg), indent=2) + "\n", encoding="utf-8")
-    manifest = data_manifest(cfg.data, len(rows))
+    manifest = data_manifest(prepared.path, len(rows))
+    if prepared.converted:
+        manifest["converted"] = prepared.converted
     (out / "data_manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
 
-    ref = resolve_ref(cfg.model)
     model, tok = load_model(ref, trainable=True, load_in_4bit=cfg.load_in_4bit)
     base_model = base_model_of(ref) if is_adapter(ref) else ref
     from safenet_core.models.tokenizer import uses_chat_template
@@ -232,8 +217,9 @@ def build_trainer(cfg: TrainConfig, kind: str, *, log: Log = print) -> tuple[Any
             peft_config=peft_config,
             callbacks=callbacks,
         )
-    longest = _fit_lengths(trainer, kind, cfg, model, chat, log)
-    info = {"rows": len(rows), "ref": ref, "base_model": base_model, "cuda": cuda}
+    longest = _fit_lengths(trainer, kind, cfg, model, chat, log, read=len(rows), task=is_task_tokenizer(tok))
+    info = {"rows": len(rows), "ref": ref, "base_model": base_model, "cuda": cuda, "cfg": cfg}
+    info |= {"prompt_format": cfg.prompt_format, "data_converted": prepared.converted}
     return trainer, tok, {**info, "chat_template": chat, "longest_row_tokens": longest}
 
 
@@ -254,18 +240,33 @@ def as_conversation(row: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _fit_lengths(trainer: Any, kind: str, cfg: TrainConfig, model: Any, chat: bool, log: Log) -> int:
+def _fit_lengths(
+    trainer: Any,
+    kind: str,
+    cfg: TrainConfig,
+    model: Any,
+    chat: bool,
+    log: Log,
+    *,
+    read: int,
+    task: bool = False,
+) -> int:
     """Measure every tokenized row (as TRL prepared it, EOS included) and refuse any that does not fit.
 
     TRL prepared the data without truncation; a row longer than ``max_length`` (given) or than the
     model's positions would lose the end of its answer, so it is an error naming how many rows,
-    never a silent cut. Without ``max_length`` the longest row sets it.
+    never a silent cut. Without ``max_length`` the longest row sets it. Rows TRL left out while
+    preparing are counted in the log; none left is an error, never TRL's own traceback.
+
+    Args:
+        read: Rows read from the data.
+        task: Whether the model has the task tokenizer (the error then points at the compact format).
 
     Returns:
         The longest row in tokens.
 
     Raises:
-        ConfigError: Rows longer than ``max_length`` or than the model's context.
+        ConfigError: No rows left, or rows longer than ``max_length`` or than the model's context.
     """
     ds = trainer.train_dataset
     if kind == "sft":
@@ -275,6 +276,13 @@ def _fit_lengths(trainer: Any, kind: str, cfg: TrainConfig, model: Any, chat: bo
         lengths = [
             len(p) + max(len(c), len(r)) for p, c, r in zip(ds["prompt_ids"], chosen, rejected, strict=True)
         ]
+    if not lengths:
+        raise ConfigError(
+            f"0 rows left: TRL's preparation of `--data` {cfg.data} kept none of its {read} rows; "
+            "check that each row has a non-empty answer"
+        )
+    if len(lengths) < read:
+        log(f"{read - len(lengths)} of {read} rows were left out by TRL's preparation (empty answers)")
     longest = max(lengths)
     limit, what = cfg.max_length, "`max_length`"
     context = getattr(getattr(model, "config", None), "max_position_embeddings", None)
@@ -283,15 +291,28 @@ def _fit_lengths(trainer: Any, kind: str, cfg: TrainConfig, model: Any, chat: bo
     if limit is not None:
         over = sum(n > limit for n in lengths)
         if over:
+            hint = (
+                "Raise `--max-length`, leave it unset to fit the data, or shorten the rows"
+                if what == "`max_length`"
+                else "Use a model with a longer context, or shorten the rows"
+            )
+            if task and cfg.prompt_format == "paper":
+                hint = (
+                    "This model has the task tokenizer, built for compact prompts: leave "
+                    "`--prompt-format` at auto (the paper's rows are then converted)"
+                )
+            left = len(lengths) - over
             raise ConfigError(
                 f"{over} of {len(lengths)} rows of `--data` {cfg.data} are longer than {what} {limit} tokens "
                 f"(longest {longest}, measured with the model's tokenizer"
-                f"{' and chat template' if chat else ''}); "
-                "they would lose the end of their answers. Raise `--max-length`, leave it unset to fit the "
-                "data, or shorten the rows"
+                f"{' and chat template' if chat else ''}; {left} rows left); "
+                f"they would lose the end of their answers. {hint}"
             )
     trainer.args.max_length = limit if limit is not None else longest
-    log(f"longest row: {longest} tokens (max_length {trainer.args.max_length}); no row is truncated")
+    log(
+        f"{len(lengths)} rows fit: longest {longest} tokens (max_length {trainer.args.max_length}); "
+        "no row is truncated"
+    )
     return longest
 
 
@@ -301,6 +322,7 @@ def _run(cfg: TrainConfig, kind: str, log: Log) -> dict[str, Any]:
         log(f"{out} is complete; nothing to do (delete summary.json to train again)")
         return dict(read_run(out)["summary"])
     trainer, tok, info = build_trainer(cfg, kind, log=log)
+    cfg = info["cfg"]  # prompt_format resolved
     import torch
     import transformers
     import trl
@@ -336,6 +358,8 @@ def _run(cfg: TrainConfig, kind: str, log: Log) -> dict[str, Any]:
         "parameters": total,
         "trainable_parameters": trainable,
         "train_rows": rows,
+        "prompt_format": info["prompt_format"],
+        "data_converted": info["data_converted"],
         "chat_template": info["chat_template"],
         "longest_row_tokens": info["longest_row_tokens"],
         "steps": int(trainer.state.global_step),

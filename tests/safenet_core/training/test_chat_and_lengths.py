@@ -93,7 +93,9 @@ def test_rows_that_do_not_fit_are_refused_never_truncated(
     kind: str, micro_model: Path, bw_raw: Path, tmp_path: Path
 ) -> None:
     # Without max_length the longest row (measured with the model's tokenizer) sets it.
-    trainer, _, info = _trainer(kind, bw_raw, micro_model, tmp_path / "fit", max_length=100_000)
+    # The paper's prompts on purpose: long rows (auto would convert them to compact, issue 14).
+    paper = {"prompt_format": "paper"}
+    trainer, _, info = _trainer(kind, bw_raw, micro_model, tmp_path / "fit", max_length=100_000, **paper)
     ds = trainer.train_dataset
     if kind == "sft":
         lengths = [len(x) for x in ds["input_ids"]]
@@ -110,7 +112,7 @@ def test_rows_that_do_not_fit_are_refused_never_truncated(
     with pytest.raises(
         ConfigError, match=rf"{over} of {len(lengths)} rows .* longer than `max_length` {short}"
     ):
-        _trainer(kind, bw_raw, micro_model, tmp_path / "short", max_length=short)
+        _trainer(kind, bw_raw, micro_model, tmp_path / "short", max_length=short, **paper)
     # Rows longer than the model's context are refused too when no max_length is given.
     with pytest.raises(ConfigError, match=r"longer than the model's context"):
-        _trainer(kind, bw_raw, micro_model, tmp_path / "auto")
+        _trainer(kind, bw_raw, micro_model, tmp_path / "auto", **paper)
