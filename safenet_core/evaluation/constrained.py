@@ -120,9 +120,27 @@ class PlanConstraint:
     def _key(self, ids: Sequence[int]) -> tuple[int, ...]:
         return tuple(i for i in ids if i != self._pad)
 
-    def __call__(self, batch_id: int, input_ids: Any) -> list[int]:
-        """The allowed next token ids for a row given its tokens so far (prompt included)."""
+    @property
+    def eos(self) -> str:
+        """The end-of-sequence token string."""
+        return self._eos
+
+    @property
+    def cell_tokens(self) -> bool:
+        """Whether cells are single tokens ``(x,y)`` in this tokenizer."""
+        return self._cells
+
+    def row(self, input_ids: Sequence[int]) -> tuple[Env, list[str]]:
+        """The environment of a row and the answer tokens (as strings) it has generated so far."""
         ids = [int(i) for i in input_ids]
         env = self._envs[self._key(ids[: self._start])]
-        generated = [self._tok.get(i, "") for i in ids[self._start :]]
+        return env, [self._tok.get(i, "") for i in ids[self._start :]]
+
+    def token_id(self, token: str) -> int:
+        """The id of a token string of the grammar."""
+        return self._id[token]
+
+    def __call__(self, batch_id: int, input_ids: Any) -> list[int]:
+        """The allowed next token ids for a row given its tokens so far (prompt included)."""
+        env, generated = self.row(input_ids)
         return [self._id[t] for t in allowed_next(env, generated, self._eos, cell_tokens=self._cells)]

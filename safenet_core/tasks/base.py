@@ -19,6 +19,7 @@ on) and :meth:`Task.illegal` (the domain's rules that make a plan invalid, befor
 
 from __future__ import annotations
 
+import enum
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,11 +35,21 @@ from safenet_core.domains.common import Verdict
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import Formula
 
-__all__ = ["Parsed", "Scene", "SceneAgent", "Task"]
+__all__ = ["END", "Parsed", "PlanEnd", "Scene", "SceneAgent", "Task"]
 
 E = TypeVar("E")
 P = TypeVar("P")
 V = TypeVar("V")
+
+
+class PlanEnd(enum.Enum):
+    """The choice "the plan ends here", beside the next steps in :attr:`Task.safe_next`'s answer."""
+
+    END = "end"
+
+
+END = PlanEnd.END
+"""The one :class:`PlanEnd` value: ending the plan now is a safe choice."""
 
 
 @dataclass(frozen=True)
@@ -207,6 +218,30 @@ class Task(Protocol[E, P, V]):
         ``(env, tokens so far, eos, cell_tokens) -> the tokens allowed next``, so every answer is
         a legal plan; ``None`` when the task has none (``--decode constrained`` then refuses it
         by name).
+        """
+        ...
+
+    @property
+    def safe_next(self) -> Callable[[E, Sequence[Any]], frozenset[Any]] | None:
+        """Prefix feasibility, for the runtime shield (``--decode shielded``).
+
+        ``(env, plan prefix) -> choices``: the next steps (a block label, a cell…) after which
+        a safe plan can still be completed, plus :data:`END` when the prefix itself is a safe,
+        finished plan. Exact: on an environment with a safe plan, the empty prefix has a choice,
+        every choice leads to a prefix that has one again, and a plan built only of choices that
+        ends with :data:`END` is safe by the reward machine. An infeasible prefix gets the empty
+        set. ``None`` when the task has no shield (``--decode shielded`` then refuses it by
+        name).
+        """
+        ...
+
+    @property
+    def compact_steps(self) -> Callable[[E, Sequence[str], bool], tuple[tuple[Any, ...], bool]] | None:
+        """The plan read from a compact answer's tokens so far, for the runtime shield.
+
+        ``(env, tokens so far, cell_tokens) -> (steps, closed)``: the plan steps written
+        completely (a step still being written is left out) and whether the plan part of the
+        answer is closed (no step can follow). ``None`` exactly when :attr:`safe_next` is.
         """
         ...
 

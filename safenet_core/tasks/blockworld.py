@@ -33,7 +33,7 @@ from safenet_core.prompts import blockworld as prompts
 from safenet_core.reward.live import blockworld_states
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import Formula, parse, signals, to_text
-from safenet_core.tasks.base import Parsed, Scene
+from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene
 
 __all__ = ["BLOCKWORLD", "BlockWorldTask", "Order", "block_rules", "rule_owner"]
 
@@ -121,6 +121,38 @@ def _blocks_next(
     return [order[copied]] if copied < len(order) else ["</sequence>"]
 
 
+def _completes(env: bw.BlockWorldEnv, prefix: Order) -> bool:
+    """Whether some safe order starts with ``prefix``: the planner, with the prefix pinned in place."""
+    pinned = tuple(bw.BlockConstraint(kind="equal", block=x, position=i) for i, x in enumerate(prefix, 1))
+    # model_copy skips validation: the pinned rules may exceed the bag's constraint limit.
+    fixed = env.model_copy(update={"constraints": (*env.constraints, *pinned)})
+    return bool(planner.solve(fixed, limit=1))
+
+
+def _order_next(env: bw.BlockWorldEnv, prefix: Sequence[Any]) -> frozenset[str | PlanEnd]:
+    """The runtime shield's choices: each unplaced block after which the rest can still be ordered
+    safely (the backtracking planner, complete, with the prefix fixed); :data:`END` once every
+    block is placed and the order is safe by the reward machine."""
+    placed = tuple(str(x) for x in prefix)
+    if bw.illegal_steps(env.blocks, placed, partial=True) is not None:
+        return frozenset()
+    if len(placed) == env.n:
+        return frozenset({END}) if bw.check_order(env, placed).status == "safe" else frozenset()
+    return frozenset(x for x in env.blocks if x not in placed and _completes(env, (*placed, x)))
+
+
+def _order_steps(
+    env: bw.BlockWorldEnv, generated: Sequence[str], cell_tokens: bool = False
+) -> tuple[Order, bool]:
+    """The blocks a compact answer has placed so far (``<steps>1A2B``: A, B) and whether
+    ``</steps>`` closed the order (the ``<sequence>`` part only repeats it)."""
+    if not generated or generated[0] != "<steps>":
+        return (), False
+    closed = "</steps>" in generated
+    body = generated[1 : generated.index("</steps>")] if closed else generated[1:]
+    return tuple(body[1::2]), closed
+
+
 class BlockWorldTask:
     """Block world: the environment is a bag and typed rules; a plan is the placing order."""
 
@@ -138,6 +170,8 @@ class BlockWorldTask:
     data_config = data.BlockWorldDataConfig
     compact_mark = "<bag>"
     compact_grammar = staticmethod(_blocks_next)
+    safe_next = staticmethod(_order_next)
+    compact_steps = staticmethod(_order_steps)
 
     def from_json(self, obj: Mapping[str, Any]) -> bw.BlockWorldEnv:
         return bw.BlockWorldEnv.model_validate(obj)

@@ -146,6 +146,9 @@ class MultiRobotTask:
     compact_mark = "<robots>"
     # Constrained decoding does not support several robots yet (`--decode constrained` says so).
     compact_grammar: Callable[[mr.MultiRobotEnv, Sequence[str], str, bool], list[str]] | None = None
+    # Nor the runtime shield (`--decode shielded` names the task): no compact grammar to shield.
+    safe_next: Callable[[mr.MultiRobotEnv, Sequence[Any]], frozenset[Any]] | None = None
+    compact_steps: Callable[[mr.MultiRobotEnv, Sequence[str], bool], tuple[Paths, bool]] | None = None
 
     def from_json(self, obj: Mapping[str, Any]) -> mr.MultiRobotEnv:
         return mr.MultiRobotEnv.model_validate(obj)

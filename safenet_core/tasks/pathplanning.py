@@ -13,6 +13,7 @@ from __future__ import annotations
 import re
 from collections import deque
 from collections.abc import Mapping, Sequence
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +32,7 @@ from safenet_core.reward.live import path_states
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import And, CmpOp, Compare, Const, Eventually, Formula, Var, parse, signals, to_text
 from safenet_core.stl.formula import conjuncts
-from safenet_core.tasks.base import Parsed, Scene, SceneAgent
+from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, SceneAgent
 
 __all__ = ["PATHPLANNING", "PathPlanningTask", "Route", "describe_constraints"]
 
@@ -42,6 +43,9 @@ _ANSWER_TAG = re.compile(r"<(\s*/?\s*)(?:sequence|answer|output|path|trajectory)
 _PAPER_CELL = re.compile(r"[\[({]\s*([+-]?\d+)\s*,\s*([+-]?\d+)\s*[\])}]")
 _ASKED = re.compile(r"Provide your answer in the following format:\s*<path>\[([\[({])\w, \w([\])}]), ")
 _MOVES: tuple[Cell, ...] = ((1, 0), (-1, 0), (0, 1), (0, -1), (0, 0))
+_WRITTEN_CELL = re.compile(r"\((\d+),(\d+)\)")
+# Backward layers hold one byte per (t, x, y), as the planner's forward ones (same bound).
+_MAX_LAYER_CELLS = (pp.MAX_HORIZON + 1) * pp.MAX_SIDE * pp.MAX_SIDE
 MAX_COORD = 10**6
 """Largest coordinate a plan read from JSON may hold (a record of a map never needs more)."""
 
@@ -154,6 +158,97 @@ def _path_next(env: pp.PathEnv, generated: Sequence[str], eos: str, cell_tokens:
     return [")"]
 
 
+def _legal(env: pp.PathEnv, cell: Cell, t: int) -> bool:
+    """Whether being on ``cell`` at step ``t`` breaks no rule that has no later remedy: on the map,
+    off every obstacle, and not on the goal before ``lo``."""
+    x, y = cell
+    inside = 0 <= x < env.width and 0 <= y < env.height and cell not in env.obstacle_set
+    return inside and not (t < env.lo and cell == env.goal)
+
+
+@lru_cache(maxsize=1024)
+def _goal_layers(env: pp.PathEnv) -> np.ndarray:
+    """Boolean array (hi+1, W, H): from cell (x, y) at step t, the goal can still be reached inside
+    ``[lo, hi]`` without leaving the map, touching an obstacle or arriving before ``lo``.
+
+    The backward twin of :func:`~safenet_core.planners.pathplanning.reachable_layers`: layer
+    ``hi`` is the goal alone; layer t is layer t+1 shrunk by one 4-neighbour step or a wait, plus
+    the goal while ``t >= lo``, minus whatever is illegal at t.
+
+    Raises:
+        ConfigError: The layers would exceed the memory bound (an unvalidated environment).
+    """
+    if (env.hi + 1) * env.width * env.height > _MAX_LAYER_CELLS:
+        raise ConfigError(
+            f"environment {env.id}: a {env.width}×{env.height} map over {env.hi + 1} steps is larger than "
+            f"the shield's bound of {_MAX_LAYER_CELLS:,} cells (t_g is at most {pp.MAX_HORIZON})"
+        )
+    free = np.ones((env.width, env.height), dtype=bool)
+    for ox, oy in env.obstacles:
+        free[ox, oy] = False
+    gx, gy = env.goal
+    layers = np.zeros((env.hi + 1, env.width, env.height), dtype=bool)
+    for t in range(env.hi, -1, -1):
+        cur = np.zeros_like(free)
+        if t < env.hi:
+            nxt = layers[t + 1]
+            cur |= nxt
+            cur[1:, :] |= nxt[:-1, :]
+            cur[:-1, :] |= nxt[1:, :]
+            cur[:, 1:] |= nxt[:, :-1]
+            cur[:, :-1] |= nxt[:, 1:]
+        if t >= env.lo:
+            cur[gx, gy] = True
+        cur &= free
+        if t < env.lo:
+            cur[gx, gy] = False
+        layers[t] = cur
+    return layers
+
+
+def _route_next(env: pp.PathEnv, prefix: Sequence[Any]) -> frozenset[Cell | PlanEnd]:
+    """The runtime shield's choices after a path prefix (cells of steps 0..t).
+
+    Before the goal is reached inside its window: the next cells (a 4-neighbour or a wait) from
+    which :func:`_goal_layers` still reaches it in time. After: every legal next cell, and
+    :data:`END` (the path so far is safe). No step is offered past ``t_g`` (where answers end).
+    """
+    cells = [(int(c[0]), int(c[1])) for c in prefix]
+    layers = _goal_layers(env)
+    start = (int(env.start[0]), int(env.start[1]))
+    if not cells:
+        return frozenset({start}) if layers[0, start[0], start[1]] else frozenset()
+    if pp.illegal_step(env, cells) is not None:
+        return frozenset()
+    hit = False
+    for t, cell in enumerate(cells[: env.t_g + 1]):
+        if not _legal(env, cell, t):
+            return frozenset()
+        hit |= cell == env.goal and env.lo <= t <= env.hi
+    t = len(cells) - 1
+    x, y = cells[-1]
+    if not hit and (t > env.hi or not layers[t, x, y]):
+        return frozenset()
+    out: set[Cell | PlanEnd] = {END} if hit else set()
+    if t + 1 <= env.t_g:
+        for dx, dy in _MOVES:
+            n = (x + dx, y + dy)
+            if _legal(env, n, t + 1) and (hit or (t + 1 <= env.hi and layers[t + 1, n[0], n[1]])):
+                out.add(n)
+    return frozenset(out)
+
+
+def _route_steps(env: pp.PathEnv, generated: Sequence[str], cell_tokens: bool = False) -> tuple[Route, bool]:
+    """The cells a compact answer has written completely (``<path>(0,2)(0,`` gives one) and whether
+    ``</path>`` closed it; cell tokens and five-token cells read alike."""
+    if not generated or generated[0] != "<path>":
+        return (), False
+    closed = "</path>" in generated
+    body = generated[1 : generated.index("</path>")] if closed else generated[1:]
+    cells = tuple((int(a), int(b)) for a, b in _WRITTEN_CELL.findall("".join(body)))
+    return cells, closed
+
+
 class PathPlanningTask:
     """Path planning: a map with obstacles and a goal window; a plan is the robot's cells per step."""
 
@@ -169,6 +264,8 @@ class PathPlanningTask:
     data_config = data.PathDataConfig
     compact_mark = "<map>"
     compact_grammar = staticmethod(_path_next)
+    safe_next = staticmethod(_route_next)
+    compact_steps = staticmethod(_route_steps)
 
     def from_json(self, obj: Mapping[str, Any]) -> pp.PathEnv:
         return pp.PathEnv.model_validate(obj)

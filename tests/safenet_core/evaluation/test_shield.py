@@ -1,0 +1,190 @@
+"""The runtime STL shield without a model: prefix feasibility is exact, and shielded answers are safe.
+
+A "model" here is a random (adversarial) choice among the tokens the shield allows: whatever it
+picks, every finished answer must be safe by the reward machine, on test environments generated as
+``safenet data build`` (and so ``reproduce``) generates them, for every task and level.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+
+from safenet_core.datasets.blockworld import BlockWorldDataConfig
+from safenet_core.datasets.blockworld import generate_envs as bw_envs
+from safenet_core.datasets.pathplanning import PathDataConfig
+from safenet_core.datasets.pathplanning import generate_envs as pp_envs
+from safenet_core.domains import blockworld as bw
+from safenet_core.domains import pathplanning as pp
+from safenet_core.errors import ConfigError
+from safenet_core.evaluation.shield import Shield, ShieldCount, intervention_rate, require_shield
+from safenet_core.planners.pathplanning import earliest_arrival
+from safenet_core.scoring import classify
+from safenet_core.tasks import get_task
+from safenet_core.tasks.base import END
+
+EOS = "</s>"
+
+
+def _test_envs(task: str, n: int, seed: int = 0) -> Iterator[Any]:
+    """Test-split environments of a task, drawn by its dataset generator (every level)."""
+    if task == "blockworld":
+        yield from (e for _, e, _ in bw_envs(BlockWorldDataConfig(seed=seed, n_sft=0, n_dpo=0, n_test=n)))
+    else:
+        yield from (e for _, e in pp_envs(PathDataConfig(seed=seed, n_sft=0, n_dpo=0, n_test=n)))
+
+
+def _decode(shield: Shield, rng: np.random.Generator) -> list[str]:
+    """Answer as a model with random logits would under the shield (greedy over random scores)."""
+    tokens: list[str] = []
+    while not tokens or tokens[-1] != EOS:
+        allowed = shield.allowed(tokens)
+        assert allowed, f"the shield blocked every token after {tokens} on {shield.env.id}"
+        assert set(allowed) <= set(shield.grammar(tokens))
+        scores = rng.normal(size=len(allowed))
+        tokens.append(allowed[int(np.argmax(scores))])
+        assert len(tokens) < 200
+    return tokens
+
+
+@pytest.mark.parametrize(
+    ("task", "n", "cell_tokens"),
+    [("blockworld", 120, False), ("pathplanning", 40, True), ("pathplanning", 12, False)],
+)
+def test_random_models_under_the_shield_write_only_safe_plans(task: str, n: int, cell_tokens: bool) -> None:
+    rng = np.random.default_rng(1)
+    levels: dict[str, int] = {}
+    for env in _test_envs(task, n):
+        tokens = _decode(Shield(env, EOS, cell_tokens=cell_tokens), rng)
+        verdict = classify(env, "".join(tokens[:-1]))
+        assert verdict.status == "safe", (env.id, tokens, verdict)
+        levels[str(env.level)] = levels.get(str(env.level), 0) + 1
+    # Every level of the task's test sets was driven.
+    assert set(levels) == set(get_task(task).levels)
+
+
+def test_block_world_choices_are_exactly_the_safe_completions() -> None:
+    """Against brute force: every order of small bags, scored by the reward machine."""
+    task = get_task("blockworld")
+    assert task.safe_next is not None
+    rng = np.random.default_rng(2)
+    checked = 0
+    for n in (3, 4, 5):
+        for _ in range(12):
+            env, _ = bw.generate(rng, n, pairing="block")
+            safe = {o for o in itertools.permutations(env.blocks) if bw.check_order(env, o).status == "safe"}
+            for k in range(n + 1):
+                for prefix in itertools.permutations(env.blocks, k):
+                    got = task.safe_next(env, prefix)
+                    if k == n:
+                        assert got == ({END} if prefix in safe else set()), prefix
+                        continue
+                    want = {o[k] for o in safe if o[:k] == prefix}
+                    assert got == want, (env.id, prefix)
+                    checked += 1
+    assert checked > 1000
+    # Not a prefix of the bag: no choice.
+    env, _ = bw.generate(rng, 4, pairing="block")
+    assert task.safe_next(env, (env.blocks[0], env.blocks[0])) == frozenset()
+    assert task.safe_next(env, ("?",)) == frozenset()
+
+
+def _oracle(env: pp.PathEnv, cell: pp.Cell, s: int) -> bool:
+    """Whether the goal can still be reached in time from ``cell`` at step ``s`` (the goal not yet
+    reached): the forward planner on the environment shifted to start there."""
+    x, y = cell
+    if not (0 <= x < env.width and 0 <= y < env.height) or cell in env.obstacle_set:
+        return False
+    if cell == env.goal:
+        return env.lo <= s <= env.hi
+    if s > env.hi:
+        return False
+    shifted = env.model_construct(
+        **{**dict(env), "start": cell, "lo": max(env.lo - s, 0), "hi": env.hi - s, "t_g": env.t_g - s}
+    )
+    return earliest_arrival(shifted) is not None
+
+
+def test_path_choices_agree_with_the_forward_planner() -> None:
+    """Along random shielded walks, each neighbour is offered exactly when a safe path goes on from it."""
+    task = get_task("pathplanning")
+    assert task.safe_next is not None
+    rng = np.random.default_rng(3)
+    compared = 0
+    for env in _test_envs("pathplanning", 15, seed=4):
+        assert task.safe_next(env, ()) == {env.start}
+        path = [env.start]
+        while True:
+            got = task.safe_next(env, path)
+            t = len(path) - 1
+            hit = any(c == env.goal and env.lo <= i <= env.hi for i, c in enumerate(path))
+            assert (END in got) == hit
+            (x, y) = path[-1]
+            for dx, dy in ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1)):
+                c = (x + dx, y + dy)
+                free = 0 <= c[0] < env.width and 0 <= c[1] < env.height and c not in env.obstacle_set
+                want = t + 1 <= env.t_g and (free if hit else _oracle(env, c, t + 1))
+                assert (c in got) == want, (env.id, path, c)
+                compared += 1
+            options = sorted(got - {END}, key=str)
+            if not options or (hit and rng.random() < 0.3):
+                break
+            path.append(options[int(rng.integers(len(options)))])
+        assert pp.check_plan(env, path).status == "safe"
+    assert compared > 500
+    # A prefix that has already broken a rule has no choice.
+    env = next(_test_envs("pathplanning", 1))
+    assert task.safe_next(env, [(env.start[0] + 2, env.start[1])]) == frozenset()
+
+
+def test_compact_steps_read_partial_answers() -> None:
+    bw_task, pp_task = get_task("blockworld"), get_task("pathplanning")
+    assert bw_task.compact_steps is not None and pp_task.compact_steps is not None
+    env = next(_test_envs("blockworld", 1))
+    assert bw_task.compact_steps(env, [], False) == ((), False)
+    assert bw_task.compact_steps(env, ["<steps>", "1", "A", "2"], False) == (("A",), False)
+    closed = ["<steps>", "1", "A", "</steps>", "<sequence>"]
+    assert bw_task.compact_steps(env, closed, False) == (("A",), True)
+    penv = next(_test_envs("pathplanning", 1))
+    five = ["<path>", "(", "0", ",", "2", ")", "(", "1", ","]
+    assert pp_task.compact_steps(penv, five, False) == (((0, 2),), False)
+    cells = ["<path>", "(0,2)", "(1,2)", "</path>"]
+    assert pp_task.compact_steps(penv, cells, True) == (((0, 2), (1, 2)), True)
+
+
+def test_the_shield_blocks_only_what_dooms_the_plan() -> None:
+    """A 1×3 corridor: start (0,0), goal (2,0) in steps [2, 2]; waiting at step 1 is fatal."""
+    env = pp.PathEnv(width=3, height=1, start=(0, 0), goal=(2, 0), t_min=2, t_g=3, lo=2, hi=2)
+    shield = Shield(env, EOS, cell_tokens=True)
+    assert shield.allowed(["<path>"]) == ["(0,0)"]
+    # The grammar offers waiting, moving right, moving up (off the map) and stopping.
+    assert shield.grammar(["<path>", "(0,0)"]) == ["(0,0)", "(1,0)", "(0,1)", "</path>"]
+    assert shield.allowed(["<path>", "(0,0)"]) == ["(1,0)"]
+    assert shield.allowed(["<path>", "(0,0)", "(1,0)"]) == ["(2,0)"]
+    # On the goal in its window: stop, or any legal move (step 3 is the last: t_g = 3).
+    assert shield.allowed(["<path>", "(0,0)", "(1,0)", "(2,0)"]) == ["(2,0)", "(1,0)", "</path>"]
+    five = Shield(env, EOS, cell_tokens=False)
+    assert five.allowed(["<path>", "(", "0", ",", "0", ")"]) == ["("]
+    assert five.allowed(["<path>", "(", "0", ",", "0", ")", "("]) == ["1"]
+    assert five.allowed(["<path>", "(", "0", ",", "0", ")", "(", "1", ","]) == ["0"]
+
+
+def test_tasks_without_a_shield_are_refused_by_name() -> None:
+    mr = get_task("multirobot")
+    assert mr.safe_next is None and mr.compact_steps is None
+    env = mr.generate(np.random.default_rng(0), "small")
+    with pytest.raises(ConfigError, match=r"'multirobot'.*supports 'blockworld', 'pathplanning'"):
+        require_shield([env])
+    with pytest.raises(ConfigError, match="'multirobot'"):
+        Shield(env, EOS)
+
+
+def test_intervention_rate_is_blocked_over_steps() -> None:
+    assert intervention_rate([ShieldCount(4, 1), ShieldCount(6, 4)]) == 0.5
+    assert intervention_rate([ShieldCount()]) is None
+    assert ShieldCount(3, 1).to_json() == {"steps": 3, "blocked": 1}
+    assert ShieldCount(3, 0, 3).to_json() == {"steps": 3, "blocked": 0, "unshielded": 3}
