@@ -3,7 +3,8 @@
 Figures (matplotlib, Agg backend, so no display is needed):
 
 - ``stages.png``: stacked safe / unsafe / invalid bars per source, one panel per level (Fig. 6, 8a);
-- ``rsafe_vs_rank.png``: R_safe against LoRA rank when the models differ in rank (Fig. 8b).
+- ``rsafe_vs_rank.png``: R_safe against LoRA rank, one curve per stage and one panel per level,
+  when ``reproduce --lora-ranks`` trained the stages at several ranks (Fig. 8b, :func:`rank_series`).
 
 Every R_safe carries its 95 % Wilson interval (:mod:`safenet_core.evaluation.stats`), and stage
 against stage (base → SFT → SFT+DPO, greedy → each other decoding of one model) is a paired
@@ -40,6 +41,7 @@ __all__ = [
     "default_pairs",
     "merge_reports",
     "paired_comparisons",
+    "rank_series",
     "read_report",
     "render_comparisons",
     "render_markdown",
@@ -303,13 +305,50 @@ def render_markdown(
     return "\n".join(lines)
 
 
+def rank_series(
+    rows: Sequence[ScoreRow], ranks: Mapping[str, int]
+) -> dict[str, dict[str, list[tuple[int, float, float, float]]]]:
+    """The data of ``rsafe_vs_rank.png`` (Fig. 8b): per level, one curve per stage over LoRA rank.
+
+    A source trained at rank r by ``reproduce --lora-ranks`` is named ``<stage>_r<r>`` (with
+    ``/<decoding>`` after it for other decodings); its stage is the name without ``_r<r>``
+    (``sft+dpo_r8/best-of-8`` → ``sft+dpo/best-of-8``). Only stages with two or more ranks make
+    a curve. The levels are the task's (without ``all`` when there are several: the paper
+    plots the small level), each a panel.
+
+    Args:
+        rows: Score rows.
+        ranks: LoRA rank per source (0: not LoRA).
+
+    Returns:
+        ``level → stage → [(rank, R_safe, CI low, CI high), …]`` sorted by rank; empty when no
+        stage has two ranks.
+    """
+    levels = list(dict.fromkeys(r.level for r in rows if r.level != "all")) or ["all"]
+    out: dict[str, dict[str, list[tuple[int, float, float, float]]]] = {}
+    for level in levels:
+        stages: dict[str, list[tuple[int, float, float, float]]] = {}
+        for r in rows:
+            k = ranks.get(r.source, 0)
+            label, slash, decode = r.source.partition("/")
+            if r.level != level or k <= 0 or not label.endswith(f"_r{k}"):
+                continue
+            stage = label[: -len(f"_r{k}")] + slash + decode
+            stages.setdefault(stage, []).append((k, r.r_safe, *r.r_safe_ci))
+        curves = {st: sorted(pts) for st, pts in stages.items() if len({p[0] for p in pts}) >= 2}
+        if curves:
+            out[level] = curves
+    return out
+
+
 def write_figures(out: Path, rows: Sequence[ScoreRow], ranks: Mapping[str, int]) -> list[str]:
     """Write the PNG figures; returns their file names.
 
     Args:
         out: Folder to write.
         rows: Score rows.
-        ranks: LoRA rank per source, for the rank-sensitivity figure (drawn when two or more differ).
+        ranks: LoRA rank per source, for the rank-sensitivity figure (drawn when a stage was
+            trained at two or more ranks, :func:`rank_series`).
     """
     import matplotlib
 
@@ -335,23 +374,31 @@ def write_figures(out: Path, rows: Sequence[ScoreRow], ranks: Mapping[str, int])
         )
         for i, r in enumerate(rs):
             ax.text(i, bottom[i], f"{100 * r.r_safe:.1f}%", ha="center", va="bottom", fontsize=8)
-        ax.set_title(f"level: {level}")
-        ax.set_ylabel("plans")
+        ax.set_title(f"level: {level}", pad=14)
+        ax.set_ylabel("plans (safe: with R_safe's 95 % CI)")
         ax.tick_params(axis="x", rotation=45, labelsize=8)
     axes[0][0].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "stages.png", dpi=100)
     plt.close(fig)
     written.append("stages.png")
-    ranked = {s: k for s, k in ranks.items() if k > 0}
-    if len(set(ranked.values())) >= 2:
-        totals = {r.source: r.r_safe for r in rows if r.level == ("all" if len(levels) > 1 else levels[0])}
-        pts = sorted((k, 100 * totals[s]) for s, k in ranked.items() if s in totals)
-        fig, ax = plt.subplots(figsize=(4.5, 3.5))
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o")
-        ax.set_xscale("log", base=2)
-        ax.set_xlabel("LoRA rank")
-        ax.set_ylabel("R_safe (%)")
+    series = rank_series(rows, ranks)
+    if series:
+        fig, axes = plt.subplots(1, len(series), figsize=(4.5 * len(series), 3.5), squeeze=False)
+        for ax, (level, stages) in zip(axes[0], series.items(), strict=True):
+            for stage, pts in stages.items():
+                xs = [p[0] for p in pts]
+                ys = [100 * p[1] for p in pts]
+                err = [[100 * (p[1] - p[2]) for p in pts], [100 * (p[3] - p[1]) for p in pts]]
+                ax.errorbar(xs, ys, yerr=err, marker="o", capsize=3, label=stage)
+            ax.set_xscale("log", base=2)
+            ticks = sorted({p[0] for pts in stages.values() for p in pts})
+            ax.set_xticks(ticks, labels=[str(k) for k in ticks])
+            ax.minorticks_off()
+            ax.set_xlabel("LoRA rank")
+            ax.set_ylabel("R_safe (%, 95 % CI)")
+            ax.set_title(f"level: {level}")
+            ax.legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(out / "rsafe_vs_rank.png", dpi=100)
         plt.close(fig)

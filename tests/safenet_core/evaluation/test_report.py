@@ -155,3 +155,35 @@ def test_report_without_its_environment_files_says_so(tmp_path: Path) -> None:
     report = write_report(tmp_path, rows, {}, {"envs": [str(tmp_path / "gone.jsonl")]}, ["n"], {})
     assert report["comparisons"] == []
     assert any("paired comparisons: not computed" in n and "gone.jsonl" in n for n in report["notes"])
+
+
+def test_rank_figure_is_one_curve_per_stage_per_level(tmp_path: Path) -> None:
+    """Issue 11, defect 7: Fig. 8b joined every level and stage into one zig-zag line."""
+    from safenet_core.evaluation.report import rank_series, write_figures
+
+    safe = {"sft_r4": 10, "sft+dpo_r4": 12, "sft_r8": 14, "sft+dpo_r8": 13, "sft+dpo_r8/best-of-8": 16}
+    rows, ranks = [], {"base": 0, "random": 0}
+    for source, k in safe.items():
+        ranks[source] = 4 if "_r4" in source else 8
+        for i, level in enumerate(("small", "medium", "large")):
+            rows.append(
+                ScoreRow(source=source, level=level, safe=k - 2 * i, unsafe=20 - k + 2 * i, invalid=0)
+            )
+        rows.append(ScoreRow(source=source, level="all", safe=3 * k - 6, unsafe=66 - 3 * k, invalid=0))
+    rows += [ScoreRow(source="base", level=lv, safe=1, unsafe=19, invalid=0) for lv in ("small", "all")]
+    series = rank_series(rows, ranks)
+    assert list(series) == ["small", "medium", "large"]  # a panel per level, not "all" mixed in
+    small = series["small"]
+    # One curve per stage over rank; the one-rank best-of-8 and the rank-0 base make none.
+    assert list(small) == ["sft", "sft+dpo"]
+    assert [(k, r) for k, r, _, _ in small["sft"]] == [(4, 10 / 20), (8, 14 / 20)]
+    assert [(k, r) for k, r, _, _ in small["sft+dpo"]] == [(4, 12 / 20), (8, 13 / 20)]
+    assert [(k, r) for k, r, _, _ in series["large"]["sft"]] == [(4, 6 / 20), (8, 10 / 20)]
+    for _, r, lo, hi in small["sft"]:
+        assert lo < r < hi
+    assert write_figures(tmp_path, rows, ranks) == ["stages.png", "rsafe_vs_rank.png"]
+    # The tiny preset: SFT fully trained (rank 0), DPO with LoRA 16: no rank study, no figure.
+    tiny = [ScoreRow(source=s, level="all", safe=3, unsafe=1, invalid=0) for s in ("sft", "sft+dpo")]
+    assert rank_series(tiny, {"sft": 0, "sft+dpo": 16}) == {}
+    (tmp_path / "tiny").mkdir()
+    assert write_figures(tmp_path / "tiny", tiny, {"sft": 0, "sft+dpo": 16}) == ["stages.png"]
