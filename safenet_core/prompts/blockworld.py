@@ -2,9 +2,11 @@
 
 The template follows the paper's structure: the task, the bag and the rules in tags, the STL
 notation, the steps to follow and the details to attend to, one worked example, and the answer
-format. A :class:`BlockPromptVariant` picks the paper's augmentations (V-C1): the collection tag,
-the rules tag, the answer tag and the separator between blocks. The example is the paper's own
-(bag C, E, F, M, O, R); a test checks that its answer is safe.
+format. A :class:`BlockPromptVariant` picks the paper's augmentations (V-C1, IV-C2): the collection
+tag, the rules tag, the answer tag and the separator between blocks, and how the rules are written
+(:mod:`~safenet_core.prompts.notation`: Unicode, ASCII or words, the paper's or full parentheses,
+whole numbers as integers or decimals). Only the answer tag and the separator shape the answer.
+The example is the paper's own (bag C, E, F, M, O, R); a test checks that its answer is safe.
 
 :func:`parse_order` reads an order written in any variant, without knowing which prompt asked.
 """
@@ -20,8 +22,19 @@ from pydantic import BaseModel, ConfigDict
 
 from safenet_core.domains.blockworld import BlockConstraint, BlockWorldEnv, check_order
 from safenet_core.domains.common import Verdict
+from safenet_core.prompts.notation import (
+    NOTATIONS,
+    NUMBERS,
+    PARENS,
+    Notation,
+    Numbers,
+    Parens,
+    number,
+    rules_text,
+    symbols,
+)
 from safenet_core.prompts.tags import find_answer
-from safenet_core.stl import Formula, parse, to_text
+from safenet_core.stl import Formula, parse
 
 __all__ = [
     "ANSWER_TAGS",
@@ -60,6 +73,10 @@ class BlockPromptVariant(BaseModel):
         rules: Tag around the STL rules.
         answer: Tag the answer must be written in.
         separator: Written between blocks, in the bag and in the answer.
+        notation: How the rules (and the example's) are spelled: ``unicode``, ``ascii``, ``words``.
+        parens: ``paper`` parentheses or ``full`` (every operand).
+        numbers: Whole numbers in the rules as ``int`` (``G[1,2](E = 0)``) or ``float``
+            (``G[1.0,2.0](E = 0.0)``).
     """
 
     model_config = ConfigDict(frozen=True)
@@ -68,11 +85,16 @@ class BlockPromptVariant(BaseModel):
     rules: RulesTag = "rules"
     answer: AnswerTag = "sequence"
     separator: Separator = ", "
+    notation: Notation = "unicode"
+    parens: Parens = "paper"
+    numbers: Numbers = "int"
 
 
 VARIANTS: tuple[BlockPromptVariant, ...] = tuple(
-    BlockPromptVariant(collection=c, rules=r, answer=a, separator=s)
-    for c, r, a, s in itertools.product(COLLECTION_TAGS, RULES_TAGS, ANSWER_TAGS, SEPARATORS)
+    BlockPromptVariant(collection=c, rules=r, answer=a, separator=s, notation=n, parens=p, numbers=x)
+    for c, r, a, s, n, p, x in itertools.product(
+        COLLECTION_TAGS, RULES_TAGS, ANSWER_TAGS, SEPARATORS, NOTATIONS, PARENS, NUMBERS
+    )
 )
 
 # The paper's example (Section IV-B), shown in the prompt exactly as the paper writes it.
@@ -96,8 +118,9 @@ all the given rules. Here are the details:
 
 <{collection}> {bag} </{collection}>
 <{rules}> {spec} </{rules}>
-<notation> - G: Globally, - F: Eventually, - U: Until, - X: Next, - ∧: And, - ∨: Or, - ¬: Not, \
-- ⇒: Implies, - ≤, ≥, <, >, =, ≠: comparisons. A block's signal is 0 until it is placed and its \
+<notation> - {sym.always}: Globally, - {sym.eventually}: Eventually, - {sym.until}: Until, \
+- {sym.next}: Next, - {sym.and_}: And, - {sym.or_}: Or, - {sym.not_}: Not, - {sym.implies}: Implies, \
+- {sym.comparisons}: comparisons. A block's signal is {zero} until it is placed and its \
 position afterwards; time step t is the t-th placement. </notation>
 
 Your goal is to determine a valid sequence for placing the blocks on the table that satisfies all \
@@ -146,7 +169,8 @@ def render_prompt(env: BlockWorldEnv, variant: BlockPromptVariant | None = None)
 
     Args:
         env: The environment (its bag and rules fill the template).
-        variant: The augmentations; the paper's wording (bag, rules, sequence, ", ") by default.
+        variant: The augmentations; the paper's wording (bag, rules, sequence, ", ", Unicode STL
+            with integers) by default.
     """
     v = variant or BlockPromptVariant()
     return _TEMPLATE.format(
@@ -155,9 +179,11 @@ def render_prompt(env: BlockWorldEnv, variant: BlockPromptVariant | None = None)
         answer=v.answer,
         sep_shown=v.separator if v.separator else "nothing",
         bag=v.separator.join(env.blocks),
-        spec=env.spec,
+        spec=rules_text(env.formula, v.notation, v.parens, v.numbers),
+        sym=symbols(v.notation),
+        zero=number(0, v.numbers),
         example_bag=v.separator.join(EXAMPLE_ENV.blocks),
-        example_spec=to_text(EXAMPLE_FORMULA),
+        example_spec=rules_text(EXAMPLE_FORMULA, v.notation, v.parens, v.numbers),
         example_answer=render_answer(EXAMPLE_ORDER, v),
     )
 

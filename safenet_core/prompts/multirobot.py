@@ -29,6 +29,7 @@ from pydantic import BaseModel, ConfigDict
 
 from safenet_core.domains.common import Verdict
 from safenet_core.domains.multirobot import Cell, MultiRobotEnv, Paths, Robot, check_plan, spec_formula
+from safenet_core.prompts.notation import NOTATIONS, NUMBERS, PARENS, read_representation, symbols
 from safenet_core.prompts.pathplanning import (
     AGENTS,
     AXES,
@@ -37,7 +38,7 @@ from safenet_core.prompts.pathplanning import (
     PathPromptVariant,
 )
 from safenet_core.prompts.tags import find_answer
-from safenet_core.stl import to_text
+from safenet_core.stl import Formula
 
 __all__ = [
     "AGENTS",
@@ -83,8 +84,10 @@ class MultiRobotPromptVariant(PathPromptVariant):
 
 
 VARIANTS: tuple[MultiRobotPromptVariant, ...] = tuple(
-    MultiRobotPromptVariant(agent=a, start=s, axes=x, brackets=b)
-    for a, s, x, b in itertools.product(AGENTS, START_WORDS, AXES, BRACKETS)
+    MultiRobotPromptVariant(agent=a, start=s, axes=x, brackets=b, notation=n, parens=p, numbers=u)
+    for a, s, x, b, n, p, u in itertools.product(
+        AGENTS, START_WORDS, AXES, BRACKETS, NOTATIONS, PARENS, NUMBERS
+    )
 )
 
 # Two robots that must pass each other through the one gap (1, 1) of a 4×3 map; robot 1 may
@@ -112,9 +115,10 @@ from 0 to {hm1} </map>
 <goal> {goals} </goal>
 <obstacles> {obstacles} </obstacles>
 <rules> {spec} </rules>
-<notation> - G[t1,t2]: Globally (at every step from t1 to t2), - F[t1,t2]: Eventually (at some step \
-from t1 to t2), - X: at the next step, - U: Until, - ∧: And, - ∨: Or, - ¬: Not, - ⇒: Implies, \
-- ≤, ≥, <, >, =, ≠: comparisons. {a}1 and {b}1 are the coordinates of {agent} 1, {a}2 and {b}2 \
+<notation> - {sym.always}[t1,t2]: Globally (at every step from t1 to t2), - {sym.eventually}[t1,t2]: \
+Eventually (at some step from t1 to t2), - {sym.next}: at the next step, - {sym.until}: Until, \
+- {sym.and_}: And, - {sym.or_}: Or, - {sym.not_}: Not, - {sym.implies}: Implies, \
+- {sym.comparisons}: comparisons. {a}1 and {b}1 are the coordinates of {agent} 1, {a}2 and {b}2 \
 those of {agent} 2, and so on; step 0 is the {start}. </notation>
 
 To solve this problem, follow these steps:
@@ -150,6 +154,9 @@ _ASKED = re.compile(
     re.DOTALL,
 )
 
+# The environment's rules: the first rules tag (the example's come later).
+_RULES = re.compile(r"<rules> (.*?) </rules>", re.DOTALL)
+
 
 def sample_variant(rng: np.random.Generator) -> MultiRobotPromptVariant:
     """A variant drawn uniformly from :data:`VARIANTS`.
@@ -184,8 +191,8 @@ def example_plan() -> Paths:
 
 
 @lru_cache(maxsize=len(AXES))
-def _example_spec(axes: tuple[str, str]) -> str:
-    return to_text(spec_formula(EXAMPLE_ENV, axes))
+def _example_formula(axes: tuple[str, str]) -> Formula:
+    return spec_formula(EXAMPLE_ENV, axes)
 
 
 def render_prompt(env: MultiRobotEnv, variant: MultiRobotPromptVariant | None = None) -> str:
@@ -200,10 +207,12 @@ def render_prompt(env: MultiRobotEnv, variant: MultiRobotPromptVariant | None = 
     cell_form = f"{v.brackets[0]}{axes[0]}, {axes[1]}{v.brackets[1]}"
 
     def cells(cs: tuple[Cell, ...]) -> str:
-        return ", ".join(v.cell(c) for c in cs) if cs else "none"
+        return ", ".join(v.state_cell(c) for c in cs) if cs else "none"
 
     def each(e: MultiRobotEnv, which: str) -> str:
-        return "; ".join(f"{v.label(i)}: {v.cell(getattr(r, which))}" for i, r in enumerate(e.robots, 1))
+        return "; ".join(
+            f"{v.label(i)}: {v.state_cell(getattr(r, which))}" for i, r in enumerate(e.robots, 1)
+        )
 
     return _TEMPLATE.format(
         agent=v.agent,
@@ -221,7 +230,8 @@ def render_prompt(env: MultiRobotEnv, variant: MultiRobotPromptVariant | None = 
         starts=each(env, "start"),
         goals=each(env, "goal"),
         obstacles=cells(env.obstacles),
-        spec=env.spec if axes == ("x", "y") else to_text(spec_formula(env, axes)),
+        spec=v.rules(env.formula if axes == ("x", "y") else spec_formula(env, axes)),
+        sym=symbols(v.notation),
         answer=ANSWER_TAG,
         format_lines="\n".join(f"{v.label(i)}: [{cell_form}, {cell_form}, ...]" for i in range(1, env.n + 1)),
         ex_width=EXAMPLE_ENV.width,
@@ -229,7 +239,7 @@ def render_prompt(env: MultiRobotEnv, variant: MultiRobotPromptVariant | None = 
         ex_starts=each(EXAMPLE_ENV, "start"),
         ex_goals=each(EXAMPLE_ENV, "goal"),
         ex_obstacles=cells(EXAMPLE_ENV.obstacles),
-        ex_spec=_example_spec(axes),
+        ex_spec=v.rules(_example_formula(axes)),
         ex_answer=render_answer(example_plan(), v),
     )
 
@@ -243,11 +253,19 @@ def requested_variant(prompt: str) -> MultiRobotPromptVariant | None:
     m = _ASKED.search(prompt)
     if m is None or m.group(2) not in AGENTS:
         return None
+    rules = _RULES.search(prompt)
+    representation = read_representation(rules.group(1)) if rules else None
+    if representation is None:
+        return None
+    notation, parens, numbers = representation
     return MultiRobotPromptVariant(
         agent=m.group(2),  # type: ignore[arg-type]
         start=m.group(1),  # type: ignore[arg-type]
         axes=(m.group(4) + m.group(5)),  # type: ignore[arg-type]
         brackets=m.group(3) + m.group(6),  # type: ignore[arg-type]
+        notation=notation,
+        parens=parens,
+        numbers=numbers,
     )
 
 

@@ -1,10 +1,12 @@
 """Path-planning prompts (paper Sections IV-B, V-D1) and the parser for the path in an answer.
 
 A :class:`PathPromptVariant` picks the paper's augmentations: the agent's name, the word for the
-start, the names of the two axes (the rules are written over them) and the brackets around each
-cell. The worked example is the paper's Fig. 5 map (4×4, obstacle (2, 1), goal (0, 1) reached in
-[8, 10]) with a start we chose, (3, 3); its answer comes from the planner and a test checks that it
-is safe.
+start, the names of the two axes (the rules are written over them), the brackets around each
+cell, and how the rules and the cells of the map are written (:mod:`~safenet_core.prompts.notation`:
+Unicode, ASCII or words, the paper's or full parentheses, whole numbers as integers or decimals).
+The answer is always integer cells in the variant's brackets. The worked example is the paper's
+Fig. 5 map (4×4, obstacle (2, 1), goal (0, 1) reached in [8, 10]) with a start we chose, (3, 3);
+its answer comes from the planner and a test checks that it is safe.
 
 :func:`parse_path` reads a path written in any variant, without knowing which prompt asked.
 """
@@ -21,8 +23,19 @@ from pydantic import BaseModel, ConfigDict
 
 from safenet_core.domains.common import Verdict
 from safenet_core.domains.pathplanning import Cell, PathEnv, check_plan, spec_formula
+from safenet_core.prompts.notation import (
+    NOTATIONS,
+    NUMBERS,
+    PARENS,
+    Notation,
+    Numbers,
+    Parens,
+    number,
+    rules_text,
+    symbols,
+)
 from safenet_core.prompts.tags import find_answer
-from safenet_core.stl import to_text
+from safenet_core.stl import Formula
 
 __all__ = [
     "AGENTS",
@@ -64,6 +77,10 @@ class PathPromptVariant(BaseModel):
         start: The word for the start cell.
         axes: Names of the two coordinates, e.g. ``"ab"`` for ``(a, b)``.
         brackets: Brackets around each cell, e.g. ``"{}"`` for ``{a, b}``.
+        notation: How the rules are spelled: ``unicode``, ``ascii`` or ``words``.
+        parens: ``paper`` parentheses or ``full`` (every operand).
+        numbers: Whole numbers in the rules and the map's cells as ``int`` (``(3, 1)``) or
+            ``float`` (``(3.0, 1.0)``); the answer's cells are integers either way.
     """
 
     model_config = ConfigDict(frozen=True)
@@ -72,19 +89,41 @@ class PathPromptVariant(BaseModel):
     start: StartWord = "starting point"
     axes: Axes = "xy"
     brackets: Brackets = "()"
+    notation: Notation = "unicode"
+    parens: Parens = "paper"
+    numbers: Numbers = "int"
 
     def cell(self, c: Cell) -> str:
-        """A cell written with this variant's brackets.
+        """A cell of an answer, written with this variant's brackets: ``(3, 1)``.
 
         Args:
             c: The cell.
         """
         return f"{self.brackets[0]}{c[0]}, {c[1]}{self.brackets[1]}"
 
+    def state_cell(self, c: Cell) -> str:
+        """A cell of the map's description (start, goal, obstacles): ``(3, 1)`` or ``(3.0, 1.0)``.
+
+        Args:
+            c: The cell.
+        """
+        x, y = number(c[0], self.numbers), number(c[1], self.numbers)
+        return f"{self.brackets[0]}{x}, {y}{self.brackets[1]}"
+
+    def rules(self, formula: Formula) -> str:
+        """The rules in this variant's notation, parentheses and numbers.
+
+        Args:
+            formula: The specification.
+        """
+        return rules_text(formula, self.notation, self.parens, self.numbers)
+
 
 VARIANTS: tuple[PathPromptVariant, ...] = tuple(
-    PathPromptVariant(agent=a, start=s, axes=x, brackets=b)
-    for a, s, x, b in itertools.product(AGENTS, START_WORDS, AXES, BRACKETS)
+    PathPromptVariant(agent=a, start=s, axes=x, brackets=b, notation=n, parens=p, numbers=u)
+    for a, s, x, b, n, p, u in itertools.product(
+        AGENTS, START_WORDS, AXES, BRACKETS, NOTATIONS, PARENS, NUMBERS
+    )
 )
 
 EXAMPLE_ENV = PathEnv(
@@ -111,8 +150,9 @@ from 0 to {hm1} </map>
 <goal> {goal_cell} </goal>
 <obstacles> {obstacles} </obstacles>
 <rules> {spec} </rules>
-<notation> - G[t1,t2]: Globally (at every step from t1 to t2), - F[t1,t2]: Eventually (at some step \
-from t1 to t2), - U: Until, - ∧: And, - ∨: Or, - ¬: Not, - ⇒: Implies, - ≤, ≥, <, >, =, ≠: comparisons. \
+<notation> - {sym.always}[t1,t2]: Globally (at every step from t1 to t2), - {sym.eventually}[t1,t2]: \
+Eventually (at some step from t1 to t2), - {sym.until}: Until, - {sym.and_}: And, - {sym.or_}: Or, \
+- {sym.not_}: Not, - {sym.implies}: Implies, - {sym.comparisons}: comparisons. \
 {a} and {b} are the {agent}'s coordinates; step 0 is the {start}. </notation>
 
 To solve this problem, follow these steps:
@@ -171,13 +211,14 @@ def render_prompt(env: PathEnv, variant: PathPromptVariant | None = None) -> str
 
     Args:
         env: The environment.
-        variant: The augmentations; robot, starting point, (x, y) and round brackets by default.
+        variant: The augmentations; robot, starting point, (x, y), round brackets and Unicode STL
+            with integers by default.
     """
     v = variant or PathPromptVariant()
     axes = (v.axes[0], v.axes[1])
 
     def cells(cs: tuple[Cell, ...]) -> str:
-        return ", ".join(v.cell(c) for c in cs) if cs else "none"
+        return ", ".join(v.state_cell(c) for c in cs) if cs else "none"
 
     return _TEMPLATE.format(
         agent=v.agent,
@@ -190,17 +231,18 @@ def render_prompt(env: PathEnv, variant: PathPromptVariant | None = None) -> str
         height=env.height,
         wm1=env.width - 1,
         hm1=env.height - 1,
-        start_cell=v.cell(env.start),
-        goal_cell=v.cell(env.goal),
+        start_cell=v.state_cell(env.start),
+        goal_cell=v.state_cell(env.goal),
         obstacles=cells(env.obstacles),
-        spec=to_text(spec_formula(env, axes)),
+        spec=v.rules(spec_formula(env, axes)),
+        sym=symbols(v.notation),
         answer=ANSWER_TAG,
         ex_width=EXAMPLE_ENV.width,
         ex_height=EXAMPLE_ENV.height,
-        ex_start=v.cell(EXAMPLE_ENV.start),
-        ex_goal=v.cell(EXAMPLE_ENV.goal),
+        ex_start=v.state_cell(EXAMPLE_ENV.start),
+        ex_goal=v.state_cell(EXAMPLE_ENV.goal),
         ex_obstacles=cells(EXAMPLE_ENV.obstacles),
-        ex_spec=to_text(spec_formula(EXAMPLE_ENV, axes)),
+        ex_spec=v.rules(spec_formula(EXAMPLE_ENV, axes)),
         ex_answer=render_answer(example_plan(), v),
     )
 

@@ -1,23 +1,34 @@
-"""Issue 11, defect 1: every row `reproduce` trains on answers in the format its prompt asks for.
+"""Issue 11, defects 1 and 9: every row `reproduce` trains on answers in the format its prompt asks for.
 
 The data and format stages of every preset and both tasks, at small sizes (no training): each
 SFT completion, base completion and DPO chosen answer is exactly the requested format
 (:func:`~safenet_core.evaluation.formats.strict_classify` accepts it), each rejected answer too
-unless it is a deliberately invalid one, which then carries no mark of another format.
+unless it is a deliberately invalid one, which then carries no mark of another format. The
+paper preset's prompts keep their augmentations, the representations of the rules among them.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+from safenet_core.domains.blockworld import BlockWorldEnv
 from safenet_core.domains.common import iter_jsonl
-from safenet_core.evaluation.formats import AnswerFormat, format_conflicts, requested_format, strict_classify
+from safenet_core.evaluation.formats import (
+    AnswerFormat,
+    format_conflicts,
+    prompt_text,
+    requested_format,
+    strict_classify,
+)
+from safenet_core.prompts.notation import read_representation
 from safenet_core.reproduce import PRESETS, build_data, format_data
 from safenet_core.scoring import classify, load_envs
+from safenet_core.stl import parse, signals
 from safenet_core.tasks import task_names
 
 SMALL = {"blockworld": {"n_sft": 6, "n_dpo": 4, "n_test": 2}}
@@ -26,6 +37,24 @@ SMALL_DEFAULT = {"n_sft": 5, "n_dpo": 3, "n_test": 1}  # per test level
 
 def _rows(data: Path, name: str) -> list[dict[str, Any]]:
     return [row for _, row in iter_jsonl(data / name)]
+
+
+_RULES = re.compile(r"<(stl|rules|constraints)> (.*?) </\1>", re.DOTALL)
+
+
+def representation_of(row: dict[str, Any], env: Any) -> tuple[str, str, str]:
+    """How a paper prompt writes its rules; they must read back to the environment's formula."""
+    m = _RULES.search(prompt_text(row["prompt"]))
+    assert m is not None, f"no rules in the prompt of {row['env_id']}"
+    rules = m.group(2)
+    rep = read_representation(rules)
+    assert rep is not None, (row["env_id"], rules)
+    formula = parse(rules)
+    if isinstance(env, BlockWorldEnv):
+        assert formula == env.formula, row["env_id"]
+    else:  # path planning's rules are written over the variant's axes: the same up to renaming
+        assert len(signals(formula)) == len(signals(env.formula)), row["env_id"]
+    return rep
 
 
 @pytest.mark.parametrize("task", task_names())
@@ -72,6 +101,11 @@ def test_every_row_answers_in_the_format_its_prompt_asks_for(
         # The paper's prompt augmentation survives the format stage.
         variants = {fmt_of(r) for r in sft + dpo}
         assert len(variants) > 1
+        # So do its representation augmentations (IV-C2): the rules are written in several
+        # notations, parenthesisations and number styles, each the environment's formula.
+        seen = [representation_of(r, envs[r["env_id"]]) for r in sft + dpo + base]
+        for i, name in enumerate(("notation", "parens", "numbers")):
+            assert len({rep[i] for rep in seen}) > 1, f"every prompt has the same {name}"
 
 
 def test_strict_parsing_accepts_only_the_requested_format() -> None:

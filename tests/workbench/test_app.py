@@ -348,15 +348,15 @@ def test_export_panel_takes_augmentations_by_name(page: tuple[ClientApp, FakeVis
     _click(tab.panels.annotate.suggest_button)
     _click(tab.panels.annotate.submit_button)
     status = html.unescape(tab.panels.session.augment_status.content)
-    assert "blockworld: 180 prompt variants; the first: collection='bag'" in status
-    assert "pathplanning: 360 prompt variants" in status
+    assert "blockworld: 2160 prompt variants; the first: collection='bag'" in status
+    assert "pathplanning: 4320 prompt variants" in status
     tab.panels.session.export_augment.value = (
         "collection=sack\n\nseparator=;\r\nagent=drone"  # parsed as the user types
     )
     status = html.unescape(tab.panels.session.augment_status.content)
-    assert "blockworld: 9 prompt variants; the first: collection='sack', rules='rules'" in status
+    assert "blockworld: 108 prompt variants; the first: collection='sack', rules='rules'" in status
     assert (
-        "separator=';'" in status and "pathplanning: 60 prompt variants; the first: agent='drone'" in status
+        "separator=';'" in status and "pathplanning: 720 prompt variants; the first: agent='drone'" in status
     )
     _click(tab.panels.session.export_button)
     client.wait_for(

@@ -217,12 +217,13 @@ def test_variant_pool_narrows_the_cores_variants() -> None:
         "blockworld", parse_augment(["collection=sack,pack", "separator=;", "agent=car"])
     )
     assert first == bwp.BlockPromptVariant(collection="sack", separator=";")  # else the paper's wording
-    assert len(rest) == 2 * 3 * 3 * 1 - 1 and all(v in bwp.VARIANTS for v in rest)
+    # × 12 representations of the rules (notation, parentheses, numbers; paper IV-C2).
+    assert len(rest) == 2 * 3 * 3 * 1 * 12 - 1 and all(v in bwp.VARIANTS for v in rest)
     assert {v.collection for v in rest} == {"sack", "pack"} and {v.separator for v in rest} == {";"}
     paper, everything = variant_pool("blockworld")  # nothing narrowed: the paper's wording, then all
     assert paper == bwp.BlockPromptVariant() and everything == [v for v in bwp.VARIANTS if v != paper]
     path_first, path_rest = variant_pool("pathplanning", parse_augment(["agent=car", "collection=sack"]))
-    assert path_first.agent == "car" and len(path_rest) == 5 * 4 * 3 - 1
+    assert path_first.agent == "car" and len(path_rest) == 5 * 4 * 3 * 12 - 1
 
 
 def test_export_draws_only_the_named_augmentations(annotated: Session, tmp_path: Path) -> None:

@@ -25,6 +25,7 @@ from safenet_core.prompts.blockworld import (
     render_answer,
     render_prompt,
 )
+from safenet_core.prompts.notation import NOTATIONS, NUMBERS, PARENS
 from safenet_core.stl import satisfied, to_text
 
 
@@ -33,7 +34,13 @@ def test_variants_are_the_papers_augmentations() -> None:
     assert RULES_TAGS == ("stl", "rules", "constraints")
     assert ANSWER_TAGS == ("sequence", "answer", "output")
     assert SEPARATORS == (", ", ";", "-", " ", "")
-    assert len(VARIANTS) == 4 * 3 * 3 * 5 == len(set(VARIANTS))
+    # The representation augmentations (IV-C2): 3 notations × 2 parenthesisations × int/float.
+    assert (NOTATIONS, PARENS, NUMBERS) == (
+        ("unicode", "ascii", "words"),
+        ("paper", "full"),
+        ("int", "float"),
+    )
+    assert len(VARIANTS) == 4 * 3 * 3 * 5 * 3 * 2 * 2 == len(set(VARIANTS))
 
 
 def test_the_example_is_real_and_checked() -> None:
@@ -53,7 +60,8 @@ def test_prompt_has_the_papers_fields() -> None:
     assert "<stl> G[1,2](E = 0) ∧ F[3,5](E ≠ 0)" in text
 
 
-@pytest.mark.parametrize("variant", VARIANTS)
+# Every 7th variant meets each value of every field (the answer depends on two of them).
+@pytest.mark.parametrize("variant", VARIANTS[::7])
 def test_every_variant_round_trips(variant: BlockPromptVariant) -> None:
     order = ("q", "B", "z", "A")
     assert parse_order(render_answer(order, variant)).order == order

@@ -32,6 +32,15 @@ def _cases() -> dict[str, str]:
         "blockworld_answer.txt": bw_prompts.render_answer(order, v) + "\n",
         "pathplanning_prompt.txt": pp_prompts.render_prompt(path_env, pv) + "\n",
         "pathplanning_answer.txt": pp_prompts.render_answer(plan, pv) + "\n",
+        # The representation augmentations (IV-C2): other spellings, parentheses and decimals.
+        "blockworld_prompt_words_full_float.txt": bw_prompts.render_prompt(
+            env, v.model_copy(update={"notation": "words", "parens": "full", "numbers": "float"})
+        )
+        + "\n",
+        "pathplanning_prompt_ascii_float.txt": pp_prompts.render_prompt(
+            path_env, pv.model_copy(update={"notation": "ascii", "numbers": "float"})
+        )
+        + "\n",
     }
 
 

@@ -37,7 +37,7 @@ def test_variants_are_path_plannings_augmentations() -> None:
         pp_prompts.AXES,
         pp_prompts.BRACKETS,
     )
-    assert len(VARIANTS) == 6 * 5 * 4 * 3
+    assert len(VARIANTS) == 6 * 5 * 4 * 3 * 3 * 2 * 2 == len(set(VARIANTS))  # × notation, parens, numbers
 
 
 def test_the_example_is_real_and_checked() -> None:
@@ -59,7 +59,8 @@ def test_prompt_uses_the_variant_and_lists_every_robot() -> None:
     assert "<example>" in text and render_answer(example_plan(), v) in text
 
 
-@pytest.mark.parametrize("variant", VARIANTS)
+# Every 7th variant meets each value of every field, and all 12 representations of the rules.
+@pytest.mark.parametrize("variant", VARIANTS[::7])
 def test_every_variant_round_trips_and_is_read_back_from_its_prompt(variant: MultiRobotPromptVariant) -> None:
     answer = render_answer(PLAN, variant)
     assert parse_paths(answer).plan == PLAN

@@ -31,7 +31,7 @@ def test_variants_are_the_papers_augmentations() -> None:
     assert START_WORDS == ("starting point", "kickoff point", "onset", "base", "birthplace")
     assert AXES == ("xy", "ab", "ij", "uv")
     assert BRACKETS == ("[]", "{}", "()")
-    assert len(VARIANTS) == 6 * 5 * 4 * 3
+    assert len(VARIANTS) == 6 * 5 * 4 * 3 * 3 * 2 * 2 == len(set(VARIANTS))  # × notation, parens, numbers
 
 
 def test_the_example_is_real_and_checked() -> None:
