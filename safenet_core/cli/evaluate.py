@@ -27,7 +27,9 @@ def register(sub: Any) -> None:
             "(a table like the paper's Table I, plus each model's cost) and PNG figures. The 'random' "
             "(well-formed random plans) and 'planner' (symbolic oracle) rows are always added for scale. "
             "--decode best-of-k samples k answers and keeps the first the reward machine calls safe, else "
-            "the highest-reward one.",
+            "the highest-reward one. --decode shielded measures how much safety the model learned by itself: "
+            "its intervention rate (report.json costs, per level) is the share of choices the shield had "
+            "to overrule.",
             width=88,
         ),
         epilog=(
@@ -36,6 +38,8 @@ def register(sub: Any) -> None:
             "      --envs data/bw/test.jsonl --out eval/bw\n"
             "  safenet evaluate --model runs/pp-dpo --envs data/pp/test_small.jsonl \\\n"
             "      --envs data/pp/test_medium.jsonl --decode greedy --decode best-of-k --k 8 --out eval/pp\n"
+            "  safenet evaluate --model runs/bw-sft --envs data/bw/test.jsonl \\\n"
+            "      --decode greedy --decode shielded --out eval/bw-shield   # + intervention rate\n"
             "  safenet evaluate --envs data/bw/test.jsonl --out eval/baselines   # baselines only"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -59,7 +63,11 @@ def register(sub: Any) -> None:
         action="append",
         choices=DECODES,
         help="decoding; repeat for several (default greedy). 'constrained' allows only well-formed "
-        "plans (compact answers; needs a tokenizer from `safenet model init`)",
+        "plans (compact answers; needs a tokenizer from `safenet model init`); 'shielded' also allows "
+        "only choices from which the specification can still be satisfied (the runtime STL shield: "
+        "every answer on a feasible environment is safe), choosing among them by the model's "
+        "probabilities, and reports the intervention rate (the share of choices where the model's "
+        "top token was blocked); the -best-of-k forms sample k such answers",
     )
     p.add_argument("--k", type=ascii_int(1), default=8, help="samples per prompt for best-of-k (default 8)")
     p.add_argument(

@@ -41,8 +41,16 @@ __all__ = [
     "random_answer",
 ]
 
-# "constrained" decodes only well-formed plans (safenet_core.evaluation.constrained).
-DECODES = ("greedy", "best-of-k", "constrained", "constrained-best-of-k")
+# "constrained" decodes only well-formed plans (safenet_core.evaluation.constrained); "shielded"
+# only well-formed plans from which the specification still holds (safenet_core.evaluation.shield).
+DECODES = (
+    "greedy",
+    "best-of-k",
+    "constrained",
+    "constrained-best-of-k",
+    "shielded",
+    "shielded-best-of-k",
+)
 
 
 @dataclass(frozen=True)
@@ -66,7 +74,9 @@ class EvalConfig:
 
     Attributes:
         decode: Any of :data:`DECODES` (each gives its own rows): ``greedy``, ``best-of-k``
-            (verifier-guided), and both again with constrained decoding (always well-formed).
+            (verifier-guided), both again with constrained decoding (always well-formed), and
+            both with the runtime shield (``shielded``: always safe on a feasible environment;
+            its plan rows and costs count the shield's interventions).
         k: Samples per prompt for best-of-k.
         temperature: Sampling temperature for best-of-k.
         batch_size: Prompts per generate call.
@@ -149,6 +159,33 @@ def _resolve(spec: ModelSpec) -> tuple[str, PromptFormat, dict[str, Any]]:
     return label, fmt, run
 
 
+def _interventions(envs: Sequence[Env], counts: Sequence[Any]) -> dict[str, Any]:
+    """A shielded source's intervention rate per level (and ``all``) and the counts behind it.
+
+    The rate is blocked choice points over all choice points
+    (:func:`~safenet_core.evaluation.shield.intervention_rate`); ``None`` where a level had none.
+    """
+    from safenet_core.evaluation.shield import ShieldCount, intervention_rate
+
+    by_level: dict[str, list[ShieldCount]] = {}
+    for env, c in zip(envs, counts, strict=True):
+        by_level.setdefault(str(env.level), []).append(c)
+    if len(by_level) > 1:
+        by_level["all"] = list(counts)
+    rates = {lv: intervention_rate(cs) for lv, cs in by_level.items()}
+    return {
+        "intervention_rate": {lv: None if r is None else round(r, 4) for lv, r in rates.items()},
+        "shield": {
+            lv: {
+                "steps": sum(c.steps for c in cs),
+                "blocked": sum(c.blocked for c in cs),
+                "unshielded": sum(c.unshielded for c in cs),
+            }
+            for lv, cs in by_level.items()
+        },
+    }
+
+
 def evaluate(
     models: Sequence[ModelSpec],
     env_files: Sequence[str | Path],
@@ -179,6 +216,10 @@ def evaluate(
     if not models and not cfg.baselines:
         raise ConfigError("nothing to evaluate: give `--model` or keep the baselines")
     envs = load_test_envs(env_files, cfg.limit)
+    if models and any(d.startswith("shielded") for d in cfg.decode):
+        from safenet_core.evaluation.shield import require_shield
+
+        require_shield(envs)  # a shield needs a grammar too: one message names what is missing
     if models and any(d.startswith("constrained") for d in cfg.decode):
         from safenet_core.evaluation.constrained import require_grammar
 
@@ -192,10 +233,15 @@ def evaluate(
     formats = {_resolve(m)[1] for m in models} or {"compact"}
     with plans_path.open("w", encoding="utf-8") as f:
 
-        def write(source: str, answers: Sequence[str], prompt_format: str) -> None:
+        def write(
+            source: str, answers: Sequence[str], prompt_format: str, shield: Sequence[Any] | None = None
+        ) -> None:
             # prompt_format: what the prompts asked for, which strict parsing holds the answers to.
-            for env, text in zip(envs, answers, strict=True):
+            # shield: what the shield did to each answer (ShieldCount), for shielded decoding.
+            for i, (env, text) in enumerate(zip(envs, answers, strict=True)):
                 row = {"env_id": env.id, "source": source, "output": text, "prompt_format": prompt_format}
+                if shield is not None:
+                    row["shield"] = shield[i].to_json()
                 f.write(dumps(row) + "\n")
 
         if cfg.baselines:
@@ -235,9 +281,11 @@ def evaluate(
             rank = int(run["config"].get("lora_r", 0)) if is_adapter(spec.ref) else 0
             base_cost["lora_r"] = rank
             for decode in cfg.decode:
-                constrain = envs if decode.startswith("constrained") else None
+                shielded = decode.startswith("shielded")
+                constrain = envs if shielded or decode.startswith("constrained") else None
+                kind = "shielded-" if shielded else "constrained-" if constrain else ""
                 if decode.endswith("best-of-k"):
-                    source = f"{label}/{'constrained-' if constrain else ''}best-of-{cfg.k}"
+                    source = f"{label}/{kind}best-of-{cfg.k}"
                     answers, stats = generate_texts(
                         model,
                         tok,
@@ -249,10 +297,11 @@ def evaluate(
                         seed=cfg.seed,
                         chat=chat,
                         constrain=constrain,
+                        shield=shielded,
                     )
                     chosen = best_of_k(envs, answers, [prompt_format_of(e, fmt) for e in envs])
                 else:
-                    source = f"{label}/constrained" if constrain else label
+                    source = f"{label}/{kind[:-1]}" if kind else label
                     answers, stats = generate_texts(
                         model,
                         tok,
@@ -261,18 +310,30 @@ def evaluate(
                         max_new_tokens=max_new,
                         chat=chat,
                         constrain=constrain,
+                        shield=shielded,
                     )
                     chosen = [a[0] for a in answers]
-                write(source, chosen, fmt)
+                # The shield's counts of the answer kept (best-of-k: the chosen sample's).
+                shield = (
+                    [c[a.index(t)] for a, c, t in zip(answers, stats.shield, chosen, strict=True)]
+                    if stats.shield is not None
+                    else None
+                )
+                write(source, chosen, fmt, shield)
                 costs[source] = {
                     **base_cost,
                     "problems_per_s": round(stats.problems_per_s, 2),
                     "gen_wall_s": round(stats.wall_s, 2),
                 }
+                if shield is not None:
+                    costs[source].update(_interventions(envs, shield))
                 ranks[source] = rank
+                rate = costs[source].get("intervention_rate", {})
+                blocked = rate.get("all", next(iter(rate.values()), None))
                 log(
                     f"{source}: {stats.problems} problems in {stats.wall_s:.1f} s "
                     f"({stats.problems_per_s:.1f}/s)"
+                    + ("" if blocked is None else f", the shield blocked {100 * blocked:.1f}% of choices")
                 )
     rows = score_plans(by_id, read_plans(plans_path), plans_name=str(plans_path))
     # Rows in the order the sources were written (baselines, then models by stage), not by name.

@@ -1,7 +1,9 @@
 """Batched generation of plans with Hugging Face ``generate`` and verifier-guided best-of-k.
 
 Prompts are sorted by length and padded on the left, so each batch decodes in lock-step and stops
-when every row has written EOS. Best-of-k (beyond the paper) samples k answers per prompt and
+when every row has written EOS. With ``constrain`` only well-formed plans are written, and with
+``shield`` as well only plans from which the specification still holds
+(:mod:`safenet_core.evaluation.shield`). Best-of-k (beyond the paper) samples k answers per prompt and
 keeps the first the reward machine calls safe, else the one with the highest reward (a readable
 unsafe answer beats an unreadable one).
 """
@@ -12,11 +14,14 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from safenet_core.errors import ConfigError
 from safenet_core.evaluation.formats import AnswerFormat, strict_classify
 from safenet_core.scoring import Env, classify
+
+if TYPE_CHECKING:
+    from safenet_core.evaluation.shield import ShieldCount
 
 __all__ = ["GenerationStats", "best_of_k", "generate_texts", "pick_best"]
 
@@ -30,12 +35,15 @@ class GenerationStats:
         samples: Answers generated (problems × k for best-of-k).
         wall_s: Seconds spent in ``generate``.
         new_tokens: Tokens generated (padding after EOS excluded).
+        shield: With shielded decoding, what the shield did to each answer (per prompt, one
+            :class:`~safenet_core.evaluation.shield.ShieldCount` per sample); else ``None``.
     """
 
     problems: int
     samples: int
     wall_s: float
     new_tokens: int
+    shield: tuple[tuple[ShieldCount, ...], ...] | None = None
 
     @property
     def problems_per_s(self) -> float:
@@ -55,6 +63,7 @@ def generate_texts(
     seed: int = 0,
     chat: bool | None = None,
     constrain: Sequence[Env] | None = None,
+    shield: bool = False,
 ) -> tuple[list[list[str]], GenerationStats]:
     """Answer every prompt: greedy when ``num_samples == 1``, else ``num_samples`` samples each.
 
@@ -72,17 +81,23 @@ def generate_texts(
             (:func:`~safenet_core.models.tokenizer.uses_chat_template`), as training does.
         constrain: The environment of each prompt, to decode only well-formed plans
             (:mod:`safenet_core.evaluation.constrained`); ``None`` decodes freely.
+        shield: With ``constrain``, also allow only tokens after which a safe plan can still be
+            completed (:mod:`safenet_core.evaluation.shield`); the stats then count the shield's
+            interventions.
 
     Returns:
         The answers per prompt (in prompt order) and the cost.
 
     Raises:
-        ConfigError: A size is not positive, or ``chat`` without a chat template.
+        ConfigError: A size is not positive, ``chat`` without a chat template, or ``shield``
+            without ``constrain``.
     """
     import torch
 
     if constrain is not None and len(constrain) != len(prompts):
         raise ConfigError("`constrain` needs one environment per prompt")
+    if shield and constrain is None:
+        raise ConfigError("`shield` needs `constrain`: the environment of each prompt")
     if batch_size < 1 or max_new_tokens < 1 or num_samples < 1:
         raise ConfigError("`batch_size`, `max_new_tokens` and `k` must be positive")
     from safenet_core.models.tokenizer import uses_chat_template
@@ -103,6 +118,7 @@ def generate_texts(
     lengths = [len(tokenizer(t, add_special_tokens=False)["input_ids"]) for t in texts]
     order = sorted(range(len(texts)), key=lambda i: lengths[i])
     out: list[list[str]] = [[] for _ in texts]
+    counts: list[tuple[ShieldCount, ...]] = [() for _ in texts]
     torch.manual_seed(seed)
     new_tokens = 0
     start = time.perf_counter()
@@ -114,7 +130,15 @@ def generate_texts(
             )
             enc = {k: v.to(device) for k, v in enc.items()}
             extra: dict[str, Any] = {}
-            if constrain is not None:
+            processor = None
+            if constrain is not None and shield:
+                from transformers import LogitsProcessorList
+
+                from safenet_core.evaluation.shield import ShieldProcessor
+
+                processor = ShieldProcessor(tokenizer, [constrain[i] for i in idx], enc["input_ids"].tolist())
+                extra["logits_processor"] = LogitsProcessorList([processor])
+            elif constrain is not None:
                 from safenet_core.evaluation.constrained import PlanConstraint
 
                 extra["prefix_allowed_tokens_fn"] = PlanConstraint(
@@ -137,8 +161,13 @@ def generate_texts(
             decoded = tokenizer.batch_decode(answers, skip_special_tokens=True)
             for j, i in enumerate(idx):
                 out[i] = decoded[j * num_samples : (j + 1) * num_samples]
+                if processor is not None:  # rows j·k … j·k+k-1 are prompt j's samples
+                    counts[i] = tuple(processor.counts[j * num_samples : (j + 1) * num_samples])
     wall = time.perf_counter() - start
-    return out, GenerationStats(len(texts), len(texts) * num_samples, wall, new_tokens)
+    stats = GenerationStats(
+        len(texts), len(texts) * num_samples, wall, new_tokens, tuple(counts) if shield else None
+    )
+    return out, stats
 
 
 def pick_best(env: Env, candidates: Sequence[str], fmt: AnswerFormat | None = None) -> str:

@@ -83,9 +83,14 @@ def require_shield(envs: Sequence[Env]) -> None:
     for task in dict.fromkeys(task_of(env) for env in envs):
         if not has_shield(task):
             supported = [t.name for t in tasks().values() if has_shield(t)]
+            instead = (
+                "`--decode constrained` or `--decode greedy`"
+                if has_grammar(task)
+                else ("`--decode greedy` or `--decode best-of-k`")
+            )
             raise ConfigError(
                 f"shielded decoding has no prefix feasibility for the task {task.name!r} (it supports "
-                f"{', '.join(map(repr, supported))}); use `--decode constrained` or `--decode greedy`"
+                f"{', '.join(map(repr, supported))}); use {instead}"
             )
 
 

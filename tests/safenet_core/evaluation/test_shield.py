@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -188,3 +189,15 @@ def test_intervention_rate_is_blocked_over_steps() -> None:
     assert intervention_rate([ShieldCount()]) is None
     assert ShieldCount(3, 1).to_json() == {"steps": 3, "blocked": 1}
     assert ShieldCount(3, 0, 3).to_json() == {"steps": 3, "blocked": 0, "unshielded": 3}
+
+
+def test_evaluate_refuses_shielding_a_task_without_a_shield_before_loading_a_model(tmp_path: Path) -> None:
+    from safenet_core.domains.common import dumps
+    from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, evaluate
+
+    env = get_task("multirobot").generate(np.random.default_rng(0), "small")
+    envs = tmp_path / "test_small.jsonl"
+    envs.write_text(dumps(env.model_dump(mode="json")) + "\n")
+    missing = ModelSpec(str(tmp_path / "no-such-model"))
+    with pytest.raises(ConfigError, match=r"task 'multirobot'.*use `--decode greedy` or"):
+        evaluate([missing], [envs], tmp_path / "out", EvalConfig(decode=("shielded",)))
