@@ -1,0 +1,650 @@
+"""GRPO with the reward machine as the reward: online RL over TRL's ``GRPOTrainer`` (beyond the paper).
+
+The paper trains with SFT then DPO on fixed preference pairs. The reward machine is exact and
+fast, which is what online reinforcement learning needs: :func:`train_grpo` samples
+``num_generations`` answers per prompt from the policy (usually an SFT run), scores them all with
+the specification of the prompt's environment, and moves the policy toward the answers that score
+above their group's mean (GRPO's group-relative advantage). The reward is
+:class:`~safenet_core.reward.TRLReward`'s: every safe answer above every unsafe one, every
+unsafe one above every invalid one (:class:`PlanReward` only scores a batch in one call per
+environment instead of one per answer, and counts the classes).
+
+A run folder has the same contract as ``safenet train sft|dpo`` (:mod:`safenet_core.training.runs`):
+``run_config.json``, ``data_manifest.json``, ``metrics.jsonl`` (one row per logged step with
+``reward``, ``reward_std``, ``safe_fraction``, ``unsafe_fraction``, ``invalid_fraction`` and TRL's
+own GRPO metrics), the adapter, the model card and ``summary.json``; rerunning the command resumes
+from the last checkpoint.
+
+Prompts come from the files the project writes: ``sft.jsonl`` or ``base.jsonl`` rows (``prompt``
+and ``env_id``; the answer columns are ignored and repeated prompts count once), or environment
+rows (``sft_envs.jsonl``, ``test.jsonl``), whose prompts are written in ``--prompt-format``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import shutil
+import time
+from collections import defaultdict
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from safenet_core.domains.common import file_sha256, iter_jsonl
+from safenet_core.errors import ConfigError
+from safenet_core.evaluation.formats import AnswerFormat, prompt_for, prompt_text, requested_format
+from safenet_core.progress import Log
+from safenet_core.reward.machine import RewardConfig
+from safenet_core.reward.trl import Decoded, TRLReward, completion_text
+from safenet_core.scoring import Env, env_from_json, load_envs, trl_decode
+from safenet_core.stl.formula import Formula
+from safenet_core.tasks import task_of
+from safenet_core.training.config import TrainConfig, _f, load_config, resolve_config
+from safenet_core.training.runs import data_manifest, is_complete, peak_memory_mb, write_model_card
+
+__all__ = [
+    "LOSS_TYPES",
+    "GRPORunConfig",
+    "PlanReward",
+    "build_grpo_trainer",
+    "config_from_file_and_flags",
+    "load_prompts",
+    "resolve_grpo_config",
+    "strict_decode",
+    "train_grpo",
+]
+
+LOSS_TYPES = ("grpo", "dapo", "dr_grpo", "bnpo", "cispo", "sapo", "luspo", "vespo")
+_SCALE_REWARDS = ("group", "batch", "none")
+
+
+@dataclass(frozen=True)
+class GRPORunConfig(TrainConfig):
+    """Group-relative policy optimisation with the reward machine as the reward, from an SFT run.
+
+    ``batch_size`` counts completions, as in TRL: one optimizer step samples
+    ``batch_size × grad_accum`` completions, ``num_generations`` per prompt.
+    """
+
+    data: str = _f(
+        "",
+        "prompts: sft.jsonl or base.jsonl rows (`prompt` and `env_id`; answers are ignored, a repeated "
+        "prompt counts once), or environment rows (prompts written in --prompt-format)",
+    )
+    model: str = _f("", "the policy to start from: an SFT run folder (its adapter trains on), or a model")
+    epochs: float = _f(1.0, "passes over the prompts; fractions are allowed")
+    learning_rate: float = _f(1e-5, "peak learning rate")
+    batch_size: int = _f(
+        8, "completions per device and step; batch_size × grad_accum must be a multiple of num_generations"
+    )
+    grad_accum: int = _f(4, "gradient accumulation steps (one generation round per optimizer step)")
+    warmup: float = _f(0.0, "warmup: a ratio of the steps when < 1, else a number of steps")
+    max_length: int | None = _f(
+        None,
+        "longest prompt plus completion in tokens; a prompt that does not fit with max_completion_length "
+        "is refused, never truncated (default: the model's context)",
+    )
+    logging_steps: int = _f(1, "log metrics (reward mean/std, safe fraction) every this many steps")
+    save_steps: int = _f(50, "write a resumable checkpoint every this many steps")
+    envs: str = _f(
+        "",
+        "environment files (comma-separated) holding the rows' env_id (default: every *_envs.jsonl "
+        "beside --data)",
+    )
+    num_generations: int = _f(8, "answers sampled per prompt (GRPO's group; at least 2)")
+    max_completion_length: int | None = _f(
+        None,
+        "longest sampled answer in tokens (default: the longest well-formed answer of the prompts' "
+        "environments plus 8)",
+    )
+    temperature: float = _f(1.0, "sampling temperature of the answers")
+    top_p: float = _f(1.0, "nucleus sampling: keep the smallest set of tokens with this probability")
+    beta: float = _f(
+        0.0,
+        "KL coefficient against the starting policy (0: no reference model; > 0 with an SFT run keeps a "
+        "frozen copy of its adapter on the same base model)",
+    )
+    epsilon: float = _f(0.2, "clipping range of the probability ratio")
+    num_iterations: int = _f(1, "optimisation passes over each generated batch (GRPO's μ)")
+    loss_type: str = _f("dapo", f"TRL's loss aggregation: {', '.join(LOSS_TYPES)}")
+    scale_rewards: str = _f(
+        "group", "divide advantages by the reward std of the group, of the batch, or none"
+    )
+    reward_format: str = _f(
+        "strict",
+        "strict: an answer not written exactly in the format its prompt asks for is invalid (as the "
+        "strict R_safe counts it); lenient: any answer the task's parser reads is scored",
+    )
+    reward_shaping: str = _f(
+        "tanh", "sub-reward of a satisfied sub-constraint from its robustness: tanh, clip or zero"
+    )
+    reward_scale: float = _f(1.0, "robustness that counts as comfortably satisfied for the shaping")
+    reward_r_lo: float = _f(-1.0, "sub-reward of a violated sub-constraint (below 0)")
+
+    def __post_init__(self) -> None:
+        positive = {
+            "num_iterations": self.num_iterations,
+            "temperature": self.temperature,
+            "epsilon": self.epsilon,
+        }
+        for name, v in positive.items():
+            if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
+                raise ConfigError(f"`{name}` must be positive, got {v!r}")
+        if isinstance(self.num_generations, bool) or not isinstance(self.num_generations, int):
+            raise ConfigError(f"`num_generations` must be a whole number, got {self.num_generations!r}")
+        if self.num_generations < 2:
+            raise ConfigError(
+                f"`num_generations` must be at least 2 (GRPO compares answers within a group), "
+                f"got {self.num_generations}"
+            )
+        per_step = self.batch_size * self.grad_accum
+        if isinstance(per_step, int) and per_step > 0 and per_step % self.num_generations:
+            raise ConfigError(
+                f"`batch_size` × `grad_accum` = {per_step} completions per step must be a multiple of "
+                f"`num_generations` {self.num_generations} (whole groups of answers per prompt)"
+            )
+        m = self.max_completion_length
+        if m is not None and (isinstance(m, bool) or not isinstance(m, int) or m < 1):
+            raise ConfigError(f"`max_completion_length` must be a positive whole number of tokens, got {m!r}")
+        if not 0 < self.top_p <= 1:
+            raise ConfigError(f"`top_p` must be in (0, 1], got {self.top_p}")
+        if self.beta < 0:
+            raise ConfigError(f"`beta` must be >= 0, got {self.beta}")
+        choices = {
+            "loss_type": (self.loss_type, LOSS_TYPES),
+            "scale_rewards": (self.scale_rewards, _SCALE_REWARDS),
+            "reward_format": (self.reward_format, ("strict", "lenient")),
+        }
+        for name, (choice, allowed) in choices.items():
+            if choice not in allowed:
+                raise ConfigError(f"`{name}` must be one of {', '.join(allowed)}, got {choice!r}")
+        self.reward_config()  # validates shaping, scale and r_lo
+
+    def reward_config(self) -> RewardConfig:
+        """The reward machine's configuration these options describe."""
+        return RewardConfig(r_lo=self.reward_r_lo, shaping=self.reward_shaping, scale=self.reward_scale)  # type: ignore[arg-type]
+
+    def env_files(self) -> list[Path]:
+        """The environment files: ``envs`` as given, else every ``*_envs.jsonl`` beside ``data``."""
+        if self.envs:
+            return [Path(p) for p in self.envs.split(",") if p]
+        return sorted(Path(self.data).parent.glob("*_envs.jsonl"))
+
+
+def resolve_grpo_config(*layers: dict[str, Any]) -> GRPORunConfig:
+    """A :class:`GRPORunConfig` from the defaults and layers of overrides (later layers win).
+
+    Raises:
+        ConfigError: An unknown option or a value of the wrong type or range.
+    """
+    return resolve_config(GRPORunConfig, *layers)
+
+
+def config_from_file_and_flags(config_file: str | None, flags: dict[str, Any]) -> GRPORunConfig:
+    """Resolve defaults < ``config_file`` (JSON or TOML) < flags, as ``safenet train grpo`` does."""
+    return resolve_grpo_config(load_config(config_file) if config_file else {}, flags)
+
+
+class PlanReward(TRLReward):
+    """:class:`~safenet_core.reward.TRLReward`, scoring a batch with one reward-machine call per environment.
+
+    Values are TRLReward's (``(m + 1)·r_lo`` for an invalid answer, the machine's total reward
+    otherwise: safe > unsafe > invalid); the G answers to one prompt share a specification, so their
+    traces are stacked and scored together. Each call also reports the fraction of safe, unsafe
+    and invalid answers and the seconds it took, through TRL's ``log_metric`` when given.
+
+    Args:
+        decode: ``decode(text, row) -> (formula, trace | None)`` as for TRLReward.
+        config: Reward configuration shared by all specifications.
+    """
+
+    __name__ = "safenet_stl_reward"
+
+    def __init__(self, decode: Any, config: RewardConfig | None = None) -> None:
+        super().__init__(decode, config)
+        self.seconds = 0.0
+        self.calls = 0
+        self.counts = {"safe": 0, "unsafe": 0, "invalid": 0}
+
+    def classify(self, completions: Sequence[Any], **kwargs: Any) -> tuple[list[float], list[str]]:
+        """Rewards and classes (``safe``/``unsafe``/``invalid``) of a batch of completions.
+
+        Args:
+            completions: Texts, or conversational ``[{"role", "content"}]`` completions.
+            **kwargs: The dataset's other columns as lists, one value per completion.
+        """
+        n = len(completions)
+        cols = {
+            k: v
+            for k, v in kwargs.items()
+            if isinstance(v, Sequence) and not isinstance(v, str) and len(v) == n
+        }
+        rewards = np.empty(n, dtype=np.float64)
+        status = ["invalid"] * n
+        groups: dict[tuple[Formula, int], list[tuple[int, Mapping[str, Any]]]] = defaultdict(list)
+        for i, completion in enumerate(completions):
+            row = {k: v[i] for k, v in cols.items()}
+            formula, trace = self.decode(completion_text(completion), row)
+            if trace is None:
+                rewards[i] = (len(self._machine(formula).constraints) + 1) * self.config.r_lo
+                continue
+            length = len(next(iter(trace.values()))) if trace else 1
+            groups[(formula, length)].append((i, trace))
+        for (formula, _), items in groups.items():
+            machine = self._machine(formula)
+            batch = {
+                s: np.stack([np.asarray(t[s], dtype=np.float64) for _, t in items]) for s in machine.signals
+            }
+            total, safe = machine.rewards(batch)
+            total = np.broadcast_to(total, (len(items),))
+            safe = np.broadcast_to(safe, (len(items),))
+            for (i, _), r, ok in zip(items, total, safe, strict=True):
+                rewards[i] = r
+                status[i] = "safe" if ok else "unsafe"
+        return rewards.tolist(), status
+
+    def __call__(self, completions: Sequence[Any], **kwargs: Any) -> list[float]:
+        start = time.perf_counter()
+        rewards, status = self.classify(completions, **kwargs)
+        seconds = time.perf_counter() - start
+        self.seconds += seconds
+        self.calls += 1
+        for s in status:
+            self.counts[s] += 1
+        log_metric = kwargs.get("log_metric")
+        if callable(log_metric) and status:
+            for s in ("safe", "unsafe", "invalid"):
+                log_metric(f"{s}_fraction", status.count(s) / len(status))
+            log_metric("reward_seconds", seconds)
+        return rewards
+
+
+def strict_decode(envs: Mapping[str, Env]) -> Any:
+    """A ``decode`` that calls an answer invalid unless it is exactly in the format its prompt asks for.
+
+    The prompt is the row's ``prompts`` (what TRL passes) or ``prompt`` column; its format is read
+    back with :func:`~safenet_core.evaluation.formats.requested_format`, as the strict R_safe does.
+
+    Args:
+        envs: Environments by id.
+    """
+    fmt_of = lru_cache(maxsize=4096)(requested_format)
+
+    def decode(text: str, row: dict[str, Any]) -> Decoded:
+        env = envs.get(str(row.get("env_id")))
+        if env is None:
+            raise ConfigError(f"`env_id` {row.get('env_id')!r} of a completion is not among the environments")
+        task = task_of(env)
+        plan = task.parse(text).plan
+        if plan is None or task.illegal(env, plan) is not None:
+            return env.formula, None
+        fmt = fmt_of(prompt_text(row.get("prompts", row.get("prompt", ""))))
+        if fmt is None or text.strip() != fmt.render(plan):
+            return env.formula, None
+        return env.formula, task.trace(env, plan)
+
+    return decode
+
+
+def _load_envs(cfg: GRPORunConfig) -> dict[str, Env]:
+    files = cfg.env_files()
+    envs: dict[str, Env] = {}
+    for f in files:
+        if not f.is_file():
+            raise ConfigError(f"`--envs` {f}: no such file")
+        for k, v in load_envs(f).items():
+            envs.setdefault(k, v)
+    return envs
+
+
+def load_prompts(
+    path: str | Path, envs: dict[str, Env], prompt_format: str, *, strict: bool = True
+) -> list[dict[str, Any]]:
+    """The distinct ``{"prompt", "env_id"}`` rows of a prompts file, with their environments checked.
+
+    Rows with a ``prompt`` need an ``env_id`` found in ``envs``; environment rows (``task`` and its
+    fields) get the prompt of ``prompt_format`` and are added to ``envs``.
+
+    Args:
+        path: A JSON Lines file (sft.jsonl, base.jsonl, or a file of environments).
+        envs: Environments by id (extended in place by environment rows).
+        prompt_format: ``paper`` or ``compact``: what the prompts must ask for.
+        strict: Require every prompt to name an answer format the tasks know (for strict rewards).
+
+    Raises:
+        ConfigError: A row lacks a column or names an unknown environment, a prompt is in another
+            format than ``prompt_format``, or the file has no rows.
+    """
+    rows: dict[tuple[str, str], dict[str, Any]] = {}
+    for lineno, obj in iter_jsonl(path):
+        where = f"{path}:{lineno}"
+        if "prompt" in obj:
+            env_id = obj.get("env_id")
+            if not isinstance(env_id, str):
+                raise ConfigError(
+                    f"{where}: a prompt row needs `env_id` (the environment its answers are scored in)"
+                )
+            if env_id not in envs:
+                raise ConfigError(
+                    f"{where}: `env_id` {env_id!r} is in none of the environment files "
+                    f"({len(envs)} environments); name them with `--envs`"
+                )
+            prompt = obj["prompt"]
+        elif "task" in obj:
+            try:
+                env = env_from_json(obj)
+            except (KeyError, ValueError) as e:
+                raise ConfigError(f"{where}: not a valid environment ({e})") from None
+            envs.setdefault(env.id, env)
+            env_id, prompt = env.id, prompt_for(env, "compact" if prompt_format == "compact" else "paper")
+        else:
+            raise ConfigError(f"{where}: a GRPO row needs `prompt` and `env_id`, or is an environment")
+        fmt: AnswerFormat | None = requested_format(prompt)
+        if fmt is None and strict:
+            raise ConfigError(
+                f"{where}: the prompt asks for no answer format a task knows; strict rewards need one "
+                "(use `--reward-format lenient`)"
+            )
+        if fmt is not None and fmt.style != prompt_format:
+            raise ConfigError(
+                f"{where}: the prompt is in the {fmt.style} format but `prompt_format` is {prompt_format}; "
+                f"pass `--prompt-format {fmt.style}`"
+            )
+        key = (json.dumps(prompt, sort_keys=True), env_id)
+        rows.setdefault(key, {"prompt": prompt, "env_id": env_id})
+    if not rows:
+        raise ConfigError(f"`--data` {path} has no rows")
+    return list(rows.values())
+
+
+def _completion_budget(rows: list[dict[str, Any]], envs: Mapping[str, Env], tok: Any) -> int:
+    """Tokens of the longest well-formed answer any row's prompt asks for."""
+    seen: dict[tuple[str, str], int] = {}
+    for row in rows:
+        fmt = requested_format(row["prompt"])
+        env = envs[row["env_id"]]
+        key = (env.id, repr(fmt))
+        if fmt is None or key in seen:
+            continue
+        answer = fmt.render(task_of(env).longest_plan(env))
+        seen[key] = len(tok(answer, add_special_tokens=False)["input_ids"])
+    return max(seen.values(), default=64)
+
+
+def build_grpo_trainer(cfg: GRPORunConfig, *, log: Log = print) -> tuple[Any, Any, dict[str, Any]]:
+    """Load the prompts, environments and policy and build TRL's ``GRPOTrainer``, without training.
+
+    Writes ``run_config.json`` and ``data_manifest.json`` into the run folder.
+
+    Args:
+        cfg: The resolved configuration.
+        log: Where progress lines go.
+
+    Returns:
+        ``(trainer, tokenizer, info)``; ``info["reward"]`` is the :class:`PlanReward` in use.
+
+    Raises:
+        ConfigError: Bad data, model or options (e.g. a run folder started with other options).
+    """
+    from safenet_core.models.deps import require_train_extra
+    from safenet_core.models.load import base_model_of, is_adapter, load_model, read_run, resolve_ref
+    from safenet_core.training.trainers import _check_config_matches, _metrics_callback, _optimizer
+
+    out = Path(cfg.out).resolve()
+    strict = cfg.reward_format == "strict"
+    envs = _load_envs(cfg)
+    rows = load_prompts(cfg.data, envs, cfg.prompt_format, strict=strict)
+    per_step = cfg.batch_size * cfg.grad_accum // cfg.num_generations
+    if len(rows) < per_step:
+        # TRL's sampler drops an incomplete round: training would stop at step 0 without a word.
+        raise ConfigError(
+            f"`--data` {cfg.data} has {len(rows)} distinct prompts, but a step samples {per_step} "
+            f"(batch_size × grad_accum / num_generations); lower `grad_accum` or `batch_size`, or add prompts"
+        )
+    require_train_extra()
+    import importlib
+
+    import torch
+    import trl
+
+    Dataset = importlib.import_module("datasets").Dataset
+
+    out.mkdir(parents=True, exist_ok=True)
+    _check_config_matches(out, cfg)
+    (out / "run_config.json").write_text(json.dumps(asdict(cfg), indent=2) + "\n", encoding="utf-8")
+    manifest = data_manifest(cfg.data, len(rows))
+    manifest["envs"] = [{"path": str(f.resolve()), "sha256": file_sha256(f)} for f in cfg.env_files()]
+    (out / "data_manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+
+    ref = resolve_ref(cfg.model)
+    model, tok = load_model(ref, trainable=True, load_in_4bit=cfg.load_in_4bit)
+    base_model = base_model_of(ref) if is_adapter(ref) else ref
+    from safenet_core.models.tokenizer import uses_chat_template
+
+    # Sample as the starting run was trained: through the chat template or not.
+    started_chat = read_run(ref)["summary"].get("chat_template") if Path(ref).is_dir() else None
+    chat = uses_chat_template(tok, cfg.chat_template if cfg.chat_template is not None else started_chat)
+    if chat:
+        rows = [
+            r
+            if isinstance(r["prompt"], list)
+            else {**r, "prompt": [{"role": "user", "content": r["prompt"]}]}
+            for r in rows
+        ]
+        log("chat template: on (each prompt is the user turn)")
+
+    peft_config = None
+    if is_adapter(ref):
+        log(f"continuing the adapter of {ref} (base {base_model})")
+    elif cfg.lora_r > 0:
+        from peft import LoraConfig
+
+        leaves = {name.rsplit(".", 1)[-1] for name, _ in model.named_modules()}
+        missing = [t for t in cfg.lora_targets if t not in leaves]
+        if missing:
+            raise ConfigError(f"`lora_targets` {', '.join(missing)} are not modules of {ref}")
+        peft_config = LoraConfig(
+            r=cfg.lora_r,
+            lora_alpha=cfg.lora_alpha,
+            lora_dropout=cfg.lora_dropout,
+            target_modules=list(cfg.lora_targets),
+            task_type="CAUSAL_LM",
+        )
+
+    completion = cfg.max_completion_length or _completion_budget(rows, envs, tok) + 8
+    context = getattr(getattr(model, "config", None), "max_position_embeddings", None)
+    limit = cfg.max_length or (int(context) if context else None)
+    longest_prompt = _longest_prompt(rows, tok, chat)
+    if limit is not None and longest_prompt + completion > limit:
+        what = "`max_length`" if cfg.max_length else "the model's context (max_position_embeddings)"
+        raise ConfigError(
+            f"the longest prompt of `--data` {cfg.data} ({longest_prompt} tokens) plus "
+            f"`max_completion_length` {completion} exceeds {what} {limit}; prompts are never truncated"
+        )
+    log(f"longest prompt: {longest_prompt} tokens; answers up to {completion} tokens")
+
+    cuda = torch.cuda.is_available()
+    checkpointing = cfg.gradient_checkpointing if cfg.gradient_checkpointing is not None else cuda
+    try:
+        args = trl.GRPOConfig(
+            output_dir=str(out / "checkpoints"),
+            num_train_epochs=cfg.epochs,
+            max_steps=cfg.max_steps,
+            learning_rate=cfg.learning_rate,
+            per_device_train_batch_size=cfg.batch_size,
+            gradient_accumulation_steps=cfg.grad_accum,
+            warmup_steps=cfg.warmup,
+            logging_steps=cfg.logging_steps,
+            logging_first_step=True,
+            save_strategy="steps",
+            save_steps=cfg.save_steps,
+            save_total_limit=2,
+            seed=cfg.seed,
+            optim=_optimizer(cfg, log),
+            bf16=bool(cuda and torch.cuda.is_bf16_supported()),
+            gradient_checkpointing=checkpointing,
+            report_to="none",
+            disable_tqdm=True,
+            dataloader_num_workers=0,
+            num_generations=cfg.num_generations,
+            max_completion_length=completion,
+            temperature=cfg.temperature,
+            top_p=cfg.top_p,
+            beta=cfg.beta,
+            epsilon=cfg.epsilon,
+            num_iterations=cfg.num_iterations,
+            loss_type=cfg.loss_type,
+            scale_rewards=cfg.scale_rewards,
+            log_completions=False,
+        )
+    except ValueError as e:  # TRL's own checks of option combinations
+        raise ConfigError(f"GRPO options: {e}") from None
+    decode = strict_decode(envs) if strict else trl_decode(envs)
+    reward = PlanReward(decode, cfg.reward_config())
+    reward_funcs: list[Any] = [reward]
+    trainer = trl.GRPOTrainer(
+        model=model,
+        reward_funcs=reward_funcs,
+        args=args,
+        train_dataset=Dataset.from_list(rows),
+        processing_class=tok,
+        peft_config=peft_config,
+        callbacks=[_metrics_callback(out / "metrics.jsonl", cfg.stage or "grpo")],
+    )
+    info = {
+        "rows": len(rows),
+        "ref": ref,
+        "base_model": base_model,
+        "cuda": cuda,
+        "chat_template": chat,
+        "longest_prompt_tokens": longest_prompt,
+        "max_completion_length": completion,
+        "environments": len({r["env_id"] for r in rows}),
+        "reward": reward,
+    }
+    return trainer, tok, info
+
+
+def _longest_prompt(rows: list[dict[str, Any]], tok: Any, chat: bool) -> int:
+    def n(prompt: Any) -> int:
+        if chat:
+            ids = tok.apply_chat_template(prompt, tokenize=True, add_generation_prompt=True)
+            ids = ids["input_ids"] if isinstance(ids, Mapping) else ids
+            return len(ids)
+        return len(tok(prompt)["input_ids"])  # as TRL tokenizes plain prompts
+
+    return max(n(r["prompt"]) for r in rows)
+
+
+def _series(metrics: Path, key: str) -> list[float]:
+    if not metrics.is_file():
+        return []
+    out = []
+    for line in metrics.read_text(encoding="utf-8").splitlines():
+        v = json.loads(line).get(key)
+        if isinstance(v, int | float) and math.isfinite(v):
+            out.append(float(v))
+    return out
+
+
+def train_grpo(cfg: GRPORunConfig, *, log: Log = print) -> dict[str, Any]:
+    """GRPO of ``cfg.model`` on the prompts of ``cfg.data``, rewarded by the reward machine.
+
+    Args:
+        cfg: The resolved configuration.
+        log: Where progress lines go.
+
+    Returns:
+        The run summary (also written to ``summary.json``).
+
+    Raises:
+        ConfigError: Bad data, model or options; MissingExtraError: the train extra is missing.
+    """
+    from safenet_core.models.load import count_parameters, read_run
+
+    out = Path(cfg.out).resolve()
+    if is_complete(out):
+        log(f"{out} is complete; nothing to do (delete summary.json to train again)")
+        return dict(read_run(out)["summary"])
+    trainer, tok, info = build_grpo_trainer(cfg, log=log)
+    import torch
+    import transformers
+    import trl
+    from transformers.trainer_utils import get_last_checkpoint
+
+    reward: PlanReward = info["reward"]
+    total, trainable = count_parameters(trainer.model)
+    log(
+        f"grpo: {info['rows']} prompts of {info['environments']} environments, {cfg.num_generations} answers "
+        f"each, {total:,} parameters ({trainable:,} trainable), device {'cuda' if info['cuda'] else 'cpu'}, "
+        f"reward {cfg.reward_format}"
+    )
+    ckpt_dir = out / "checkpoints"
+    last = get_last_checkpoint(str(ckpt_dir)) if ckpt_dir.is_dir() else None
+    if last:
+        log(f"resuming from {last}")
+    start = time.perf_counter()
+    result = trainer.train(resume_from_checkpoint=last)
+    wall = time.perf_counter() - start
+
+    final = trainer.model
+    if hasattr(final, "peft_config"):
+        final.save_pretrained(str(out), selected_adapters=["default"])
+    else:
+        final.save_pretrained(str(out))
+    tok.save_pretrained(str(out))
+    metrics = out / "metrics.jsonl"
+    rewards, safe = _series(metrics, "reward"), _series(metrics, "safe_fraction")
+    tokens = int(getattr(trainer.state, "num_input_tokens_seen", 0) or 0)
+    answers = sum(reward.counts.values())
+    summary: dict[str, Any] = {
+        "kind": "grpo",
+        "stage": cfg.stage or "grpo",
+        "base_model": info["base_model"],
+        "started_from": info["ref"],
+        "parameters": total,
+        "trainable_parameters": trainable,
+        "train_rows": info["rows"],
+        "environments": info["environments"],
+        "chat_template": info["chat_template"],
+        "longest_prompt_tokens": info["longest_prompt_tokens"],
+        "max_completion_length": info["max_completion_length"],
+        "steps": int(trainer.state.global_step),
+        "epochs": float(trainer.state.epoch or 0.0),
+        "train_loss": float(result.training_loss),
+        "reward_first": rewards[0] if rewards else None,
+        "reward_last": rewards[-1] if rewards else None,
+        "safe_fraction_first": safe[0] if safe else None,
+        "safe_fraction_last": safe[-1] if safe else None,
+        "answers_scored": answers,
+        "reward_seconds": round(reward.seconds, 3),
+        "reward_share": round(reward.seconds / wall, 4) if wall > 0 else None,
+        "train_tokens": tokens,
+        "train_wall_s": round(wall, 2),
+        "tokens_per_s": round(tokens / wall, 1) if wall > 0 else None,
+        "answers_per_s": round(answers / wall, 2) if wall > 0 else None,
+        "resumed_from": last,
+        "peak_memory_mb": round(peak_memory_mb(), 1),
+        "device": "cuda" if info["cuda"] else "cpu",
+        "versions": {
+            "python": platform.python_version(),
+            "torch": torch.__version__,
+            "transformers": transformers.__version__,
+            "trl": trl.__version__,
+        },
+    }
+    write_model_card(out, cfg, "grpo", info["base_model"], summary)
+    shutil.rmtree(ckpt_dir, ignore_errors=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    shown = f"{summary['safe_fraction_last']:.2f}" if safe else "n/a"
+    log(
+        f"grpo done in {wall:.1f} s: {summary['steps']} steps, safe fraction of the last step {shown}, "
+        f"reward machine {100 * (summary['reward_share'] or 0):.1f}% of the time -> {out}"
+    )
+    return summary
