@@ -20,7 +20,7 @@ __all__ = ["build_parser", "main"]
 
 # Command-group modules, in the order `safenet --help` lists them, after the groups other
 # packages add through the `safenet.commands` entry points (the workbench's `safenet workbench`).
-_GROUPS = ("session", "demo", "stl", "data", "plans", "model", "train", "evaluate", "reproduce")
+_GROUPS = ("session", "demo", "stl", "data", "plans", "model", "train", "evaluate", "loop", "reproduce")
 ENTRY_POINT_GROUP = "safenet.commands"
 
 

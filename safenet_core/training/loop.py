@@ -1,0 +1,347 @@
+"""The loop of the paper's Fig. 7: annotations → SFT (→ DPO) → evaluation → plans to replay.
+
+:func:`run_loop` walks one folder ``OUT`` through these steps, each skipped when an earlier run
+finished it (so rerunning the same command resumes)::
+
+    OUT/export/          1. the session exported (``--session``; ``--export DIR`` uses DIR as it is)
+    OUT/data/            2. the tasks' rows and environments merged: one dataset for one model
+    OUT/test/<task>.jsonl  3. the test environments (given with ``--test``, else generated, none of
+                            them a training environment)
+    OUT/runs/sft/        4. SFT of ``--model`` (``safenet train sft``; resumes from checkpoints)
+    OUT/runs/dpo/        5. DPO from the SFT run, when the export has preference pairs
+    OUT/eval/<stage>/    6. ``safenet evaluate`` of the base model and each stage
+    OUT/plans/<stage>.jsonl  the plan file of each stage (base, sft, dpo), ``safenet workbench --plans``
+    OUT/loop.json        the options, the finished steps and the scores
+
+Several tasks in one export (``blockworld/`` and ``pathplanning/``) train **one model on the
+mix**: each prompt names its task, so one model answers both, each stage is one plan file that
+replays every task in the workbench, and a session with a few goldens per task gives the model all
+of them. (Per-task models: run the loop once per ``OUT/export/<task>`` with ``--export``.)
+
+The prompt format follows the model (:mod:`safenet_core.training.data`): compact for a model with
+the task tokenizer, the paper's prompts for a pre-trained one; the base model is evaluated in the
+format the SFT run trained in.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from safenet_core.domains.common import dumps, iter_jsonl
+from safenet_core.errors import ConfigError
+from safenet_core.progress import Log
+
+__all__ = ["STAGES", "LoopConfig", "replay_command", "run_loop"]
+
+STAGES = ("base", "sft", "dpo")
+_FILES = ("sft.jsonl", "dpo.jsonl", "sft_envs.jsonl", "dpo_envs.jsonl")
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """What one loop runs.
+
+    Attributes:
+        out: The loop's folder.
+        model: The model to fine-tune (hub id, model folder or run folder); also the ``base`` stage.
+        session: A session name (exported from ``sessions_dir``); or give ``export``.
+        sessions_dir: Where sessions live.
+        export: A folder of ``safenet session export`` or ``safenet data build`` (``<task>/`` folders or
+            one task's files).
+        test: Test environment files; empty: ``test_count`` generated per task.
+        test_count: Environments generated per task when no ``test`` is given.
+        max_steps: Optimizer steps of each training stage (-1: the configs' epochs).
+        sft: Options of the SFT stage (as ``safenet train sft --config``), before the loop's own.
+        dpo: Options of the DPO stage.
+        batch_size: Prompts per generate call in evaluation.
+        seed: Seed of the generated test set and of evaluation.
+    """
+
+    out: str
+    model: str
+    session: str | None = None
+    sessions_dir: str = "sessions"
+    export: str | None = None
+    test: tuple[str, ...] = ()
+    test_count: int = 8
+    max_steps: int = -1
+    sft: dict[str, Any] = field(default_factory=dict)
+    dpo: dict[str, Any] = field(default_factory=dict)
+    batch_size: int = 16
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if (self.session is None) == (self.export is None):
+            raise ConfigError("give one of `--session NAME` or `--export DIR`")
+        if not self.out:
+            raise ConfigError("`--out` is required: the loop's folder")
+        if not self.model:
+            raise ConfigError("`--model` is required: the model to fine-tune (e.g. `safenet model init`'s)")
+        if self.test_count < 1:
+            raise ConfigError(f"`--test-count` must be positive, got {self.test_count}")
+        if self.batch_size < 1:
+            raise ConfigError(f"`--batch-size` must be positive, got {self.batch_size}")
+        if self.max_steps == 0 or self.max_steps < -1:
+            raise ConfigError(f"`--max-steps` must be positive (or -1: the epochs), got {self.max_steps}")
+
+
+class _State:
+    """``OUT/loop.json``: the options the loop started with and the steps it finished."""
+
+    def __init__(self, out: Path, cfg: LoopConfig) -> None:
+        self.path = out / "loop.json"
+        options = json.loads(json.dumps(asdict(cfg)))
+        options.pop("out")
+        self.data: dict[str, Any] = {"options": options, "done": {}}
+        if self.path.is_file():
+            old = json.loads(self.path.read_text(encoding="utf-8"))
+            diff = sorted(k for k in options if old.get("options", {}).get(k) != options[k])
+            if diff:
+                raise ConfigError(
+                    f"`--out` {out} holds a loop started with other options ({', '.join(diff)}); "
+                    "resume it with the same options or choose another folder"
+                )
+            self.data["done"] = old.get("done", {})
+
+    def done(self, step: str) -> bool:
+        return step in self.data["done"]
+
+    def finish(self, step: str, info: Any) -> None:
+        self.data["done"][step] = info
+        tmp = self.path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(self.data, indent=2) + "\n", encoding="utf-8")
+        tmp.replace(self.path)
+
+
+def _task_folders(root: Path) -> dict[str, Path]:
+    """The task folders of an export (``<task>/sft.jsonl``), or the folder itself for one task's files."""
+    from safenet_core.scoring import iter_envs
+
+    if (root / "sft.jsonl").is_file():
+        env = next(iter_envs(root / "sft_envs.jsonl"), None) if (root / "sft_envs.jsonl").is_file() else None
+        return {env.task if env is not None else root.name: root}
+    found = {p.name: p for p in sorted(root.iterdir()) if p.is_dir() and (p / "sft.jsonl").is_file()}
+    if not found:
+        raise ConfigError(
+            f"`--export` {root} holds no task folder with an sft.jsonl; give the folder that "
+            "`safenet session export --out` or `safenet data build --out` wrote"
+        )
+    return found
+
+
+def _merge(folders: dict[str, Path], out: Path) -> dict[str, Any]:
+    """Concatenate the tasks' rows and environments into one dataset folder (one model on the mix)."""
+    from safenet_core.domains.common import file_sha256
+
+    out.mkdir(parents=True, exist_ok=True)
+    counts: dict[str, dict[str, int]] = {}
+    for name in _FILES:
+        with (out / name).open("w", encoding="utf-8") as f:
+            for task, folder in folders.items():
+                src = folder / name
+                if not src.is_file():
+                    raise ConfigError(f"`--export` {folder} has no {name}; export or build it again")
+                n = 0
+                for _, row in iter_jsonl(src):
+                    f.write(dumps(row) + "\n")
+                    n += 1
+                counts.setdefault(task, {})[name] = n
+    manifest = {
+        "merged_from": {task: str(p.resolve()) for task, p in folders.items()},
+        "counts": counts,
+        "files": {name: {"sha256": file_sha256(out / name)} for name in _FILES},
+    }
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+    return counts
+
+
+def _test_set(cfg: LoopConfig, tasks: Sequence[str], data: Path, out: Path, log: Log) -> list[str]:
+    """The test files: ``--test`` copied into ``out``, else ``test_count`` new environments per task."""
+    from safenet_core.scoring import iter_envs, load_envs
+    from safenet_core.tasks import get_task
+
+    out.mkdir(parents=True, exist_ok=True)
+    if cfg.test:
+        files = []
+        for src in map(Path, cfg.test):
+            n = sum(1 for _ in iter_envs(src))  # checks every line before anything is trained
+            if n == 0:
+                raise ConfigError(f"`--test` {src} has no environments")
+            dest = out / src.name
+            shutil.copyfile(src, dest)
+            log(f"test set: {n} environments of {src}")
+            files.append(str(dest))
+        return files
+    seen = set(load_envs(data / "sft_envs.jsonl")) | set(load_envs(data / "dpo_envs.jsonl"))
+    files = []
+    for t, name in enumerate(tasks):
+        task = get_task(name)
+        rng = np.random.default_rng([cfg.seed, 7, t])
+        envs: dict[str, Any] = {}
+        tries = 0
+        while len(envs) < cfg.test_count:
+            tries += 1
+            if tries > 50 * cfg.test_count:
+                raise ConfigError(f"cannot draw {cfg.test_count} new {name} test environments; give `--test`")
+            env = task.generate(rng, task.levels[len(envs) % len(task.levels)])
+            if env.id not in seen and env.id not in envs:
+                envs[env.id] = env
+        dest = out / f"{name}.jsonl"
+        dest.write_text("".join(dumps(e.model_dump(mode="json")) + "\n" for e in envs.values()))
+        levels = ", ".join(dict.fromkeys(e.level for e in envs.values()))
+        log(f"test set: {len(envs)} new {name} environments ({levels}) -> {dest}")
+        files.append(str(dest))
+    return files
+
+
+def _train(cfg: LoopConfig, kind: str, data: Path, model: str, out: Path, log: Log) -> dict[str, Any]:
+    from safenet_core.training.config import DPORunConfig, SFTRunConfig, resolve_config
+    from safenet_core.training.trainers import train_dpo, train_sft
+
+    own: dict[str, Any] = {"data": str(data), "model": model, "out": str(out), "stage": kind}
+    if cfg.max_steps != -1:
+        own["max_steps"] = cfg.max_steps
+    if kind == "sft":
+        return train_sft(resolve_config(SFTRunConfig, cfg.sft, own), log=log)
+    return train_dpo(resolve_config(DPORunConfig, cfg.dpo, own), log=log)
+
+
+def _evaluate(
+    cfg: LoopConfig, stage: str, ref: str, fmt: Any, tests: list[str], out: Path, log: Log
+) -> dict[str, Any]:
+    """Evaluate one stage into ``OUT/eval/<stage>`` and write its plan file ``OUT/plans/<stage>.jsonl``."""
+    from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, evaluate
+
+    report = evaluate(
+        [ModelSpec(ref, label=stage, prompt_format=fmt)],
+        tests,
+        out / "eval" / stage,
+        EvalConfig(batch_size=cfg.batch_size, seed=cfg.seed, baselines=False),
+        log=log,
+    )
+    plans = out / "plans" / f"{stage}.jsonl"
+    plans.parent.mkdir(parents=True, exist_ok=True)
+    tmp = plans.with_suffix(".tmp")
+    with tmp.open("w", encoding="utf-8") as f:
+        for _, row in iter_jsonl(out / "eval" / stage / "plans.jsonl"):
+            if row.get("source") == stage:
+                f.write(dumps(row) + "\n")
+    tmp.replace(plans)  # the plan file marks the stage evaluated
+    return {"rows": report["rows"], "plans": str(plans)}
+
+
+def replay_command(out: str | Path, stages: Sequence[str]) -> str:
+    """The ``safenet workbench`` command that replays the stages' plans over the test set.
+
+    Args:
+        out: The loop's folder.
+        stages: The stages that have plan files, in order.
+    """
+    o = Path(out)
+    plans = " ".join(f"--plans {o / 'plans' / f'{s}.jsonl'}" for s in stages)
+    return f"safenet workbench --data {o / 'test'} {plans}"
+
+
+def run_loop(cfg: LoopConfig, *, log: Log = print) -> dict[str, Any]:
+    """Export → SFT (→ DPO) → evaluate base and each stage → plan files; resumable.
+
+    Args:
+        cfg: What to run.
+        log: Where progress lines go.
+
+    Returns:
+        ``{"stages", "scores", "replay", "out"}``: the stages run, each stage's Table I rows, and
+        the workbench command that replays them.
+
+    Raises:
+        ConfigError: Bad options, an export without goldens, or a failing step (training and
+            evaluation errors pass through unchanged).
+    """
+    from safenet_core.training.config import DPORunConfig, SFTRunConfig, resolve_config
+
+    # The stages' options are checked before anything runs (the paths are filled in later).
+    placeholder = {"data": "-", "model": "-", "out": "-"}
+    resolve_config(SFTRunConfig, cfg.sft, placeholder)
+    resolve_config(DPORunConfig, cfg.dpo, placeholder)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    state = _State(out, cfg)
+    total = 6
+
+    def step(i: int, name: str, what: str) -> bool:
+        skip = state.done(name)
+        log(f"[loop {i}/{total}] {what}" + (" (done earlier; skipped)" if skip else ""))
+        return not skip
+
+    export = out / "export" if cfg.session is not None else Path(str(cfg.export))
+    if cfg.session is not None and step(1, "export", f"export session {cfg.session} -> {export}"):
+        from safenet_core.annotation.export import export_session
+        from safenet_core.annotation.sessions import Session
+
+        session = Session(cfg.sessions_dir, cfg.session, create=False)
+        for w in session.warnings:
+            log(f"warning: {w}")
+        summary = export_session(session, export)
+        counts = {t: m["counts"] for t, m in summary["tasks"].items()}
+        log(f"exported {summary['records']} records ({', '.join(counts) or 'no task'})")
+        if not any(c["sft"]["rows"] for c in counts.values()):
+            raise ConfigError(
+                f"session {cfg.session} has no golden trajectories to train on (typed environments stay "
+                "in the raw log only): submit goldens in the workbench first"
+            )
+        state.finish("export", counts)
+    elif cfg.session is None:
+        log(f"[loop 1/{total}] export: {export} (given)")
+    if not export.is_dir():
+        raise ConfigError(f"`--export` {export} is not a folder")
+
+    data = out / "data"
+    if step(2, "data", f"merge the tasks' rows -> {data}"):
+        counts = _merge(_task_folders(export), data)
+        for task, c in counts.items():
+            log(f"  {task}: {c['sft.jsonl']} SFT rows, {c['dpo.jsonl']} DPO pairs")
+        if not any(c["sft.jsonl"] for c in counts.values()):
+            raise ConfigError(
+                f"the export {export} has no SFT rows (no golden trajectories): submit goldens first"
+            )
+        state.finish("data", counts)
+    counts = state.data["done"]["data"]
+    tasks = list(counts)
+    pairs = sum(c["dpo.jsonl"] for c in counts.values())
+
+    if step(3, "test", f"test set -> {out / 'test'}"):
+        state.finish("test", _test_set(cfg, tasks, data, out / "test", log))
+    tests = list(state.data["done"]["test"])
+
+    runs = out / "runs"
+    stages = ["base", "sft"]
+    log(f"[loop 4/{total}] SFT of {cfg.model} -> {runs / 'sft'}")
+    sft = _train(cfg, "sft", data / "sft.jsonl", cfg.model, runs / "sft", log)
+    if pairs:
+        stages.append("dpo")
+        log(f"[loop 5/{total}] DPO from the SFT run on {pairs} pairs -> {runs / 'dpo'}")
+        _train(cfg, "dpo", data / "dpo.jsonl", str(runs / "sft"), runs / "dpo", log)
+    else:
+        log(f"[loop 5/{total}] DPO: skipped (the export has no preference pairs: save negatives to get some)")
+
+    fmt = sft["prompt_format"]
+    refs = {"base": cfg.model, "sft": str(runs / "sft"), "dpo": str(runs / "dpo")}
+    scores: dict[str, Any] = dict(state.data["done"].get("eval", {}))
+    for stage in stages:
+        if stage in scores and (out / "plans" / f"{stage}.jsonl").is_file():
+            log(f"[loop 6/{total}] evaluate {stage} (done earlier; skipped)")
+            continue
+        log(f"[loop 6/{total}] evaluate {stage} ({fmt} prompts) on {', '.join(tests)}")
+        scores[stage] = _evaluate(cfg, stage, refs[stage], fmt, tests, out, log)["rows"]
+        state.finish("eval", scores)
+    command = replay_command(out, stages)
+    result = {"out": str(out), "stages": stages, "prompt_format": fmt, "scores": scores, "replay": command}
+    state.finish("result", result)
+    return result

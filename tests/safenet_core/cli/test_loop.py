@@ -1,0 +1,136 @@
+"""``safenet loop`` end to end on the micro model: session → SFT → DPO → evaluation → plan files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from safenet_core.annotation.entries import entry_from_env
+from safenet_core.annotation.sessions import Record, Session, new_record_id
+from safenet_core.cli import main
+from safenet_core.scoring import iter_envs, load_envs, read_plans
+from safenet_core.tasks import get_task
+
+
+def _session(root: Path, name: str, goldens: dict[str, int]) -> Session:
+    """A session with planner-made goldens per task, saved with the core's annotation API."""
+    s = Session(root, name)
+    for t, (task_name, n) in enumerate(goldens.items()):
+        task = get_task(task_name)
+        rng = np.random.default_rng([3, t])
+        for _ in range(n):
+            entry = entry_from_env(task.generate(rng, task.levels[0]))
+            steps = tuple(entry.suggest())
+            check = entry.check(steps)
+            assert check.status == "safe"
+            s.append(
+                Record(
+                    record_id=new_record_id(),
+                    kind="golden",
+                    env_id=entry.id,
+                    task=entry.task,
+                    trajectory=steps,
+                    status=check.status,
+                    reward=check.reward,
+                    violated=(),
+                    annotator="alice",
+                    started_at=1.0,
+                    saved_at=2.0,
+                    seconds=1.0,
+                    env=entry.to_json(),
+                )
+            )
+    return s
+
+
+@pytest.fixture(scope="module")
+def micro(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    pytest.importorskip("trl")
+    from safenet_core.models.build import init_model
+
+    out = tmp_path_factory.mktemp("micro") / "model"
+    init_model("micro", out, seed=0)
+    return out
+
+
+@pytest.mark.train
+def test_the_loop_runs_from_a_session_to_plan_files_and_resumes(
+    micro: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    sessions = tmp_path / "sessions"
+    _session(sessions, "mix", {"blockworld": 2, "pathplanning": 1})
+    out = tmp_path / "loop"
+    argv = ["loop", "--session", "mix", "--sessions-dir", str(sessions), "--model", str(micro)]
+    argv += ["--out", str(out), "--max-steps", "1", "--test-count", "2"]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    for i in range(1, 7):
+        assert f"[loop {i}/6]" in printed
+    # One model on the mix: both tasks' rows in one dataset, trained in the compact format.
+    sft = json.loads((out / "runs" / "sft" / "summary.json").read_text())
+    assert sft["prompt_format"] == "compact" and sft["train_rows"] == 3 and sft["steps"] == 1
+    assert json.loads((out / "runs" / "dpo" / "summary.json").read_text())["steps"] == 1
+    # A generated test set per task, none of it trained on.
+    data = out / "data"
+    trained = set(load_envs(data / "sft_envs.jsonl")) | set(load_envs(data / "dpo_envs.jsonl"))
+    tests = {p.stem: [e.id for e in iter_envs(p)] for p in sorted((out / "test").glob("*.jsonl"))}
+    assert {k: len(v) for k, v in tests.items()} == {"blockworld": 2, "pathplanning": 2}
+    assert not trained & {i for ids in tests.values() for i in ids}
+    # One plan file per stage, answering every test environment, named by its stage.
+    every = sorted(i for ids in tests.values() for i in ids)
+    for stage in ("base", "sft", "dpo"):
+        rows = [row for _, row in read_plans(out / "plans" / f"{stage}.jsonl")]
+        assert sorted(r.env_id for r in rows) == every
+        assert {r.source for r in rows} == {stage} and {r.prompt_format for r in rows} == {"compact"}
+    command = (
+        f"safenet workbench --data {out / 'test'} --plans {out / 'plans' / 'base.jsonl'} "
+        f"--plans {out / 'plans' / 'sft.jsonl'} --plans {out / 'plans' / 'dpo.jsonl'}"
+    )
+    assert command in printed
+    state = json.loads((out / "loop.json").read_text())
+    assert set(state["done"]) == {"export", "data", "test", "eval", "result"}
+    assert set(state["done"]["eval"]) == {"base", "sft", "dpo"}
+
+    # The same command again: every step is skipped, the table and the command printed again.
+    before = {p: p.stat().st_mtime_ns for p in (out / "plans").iterdir()}
+    assert main(argv) == 0
+    again = capsys.readouterr().out
+    assert again.count("done earlier; skipped") == 6 and "is complete; nothing to do" in again
+    assert command in again
+    assert {p: p.stat().st_mtime_ns for p in (out / "plans").iterdir()} == before
+    # Other options in the same folder are refused, naming them.
+    assert main([*argv[:-1], "3"]) == 2
+    assert "other options (test_count)" in capsys.readouterr().err
+
+
+def test_bad_loops_are_one_error_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    sessions = tmp_path / "sessions"
+    Session(sessions, "empty")
+    base = ["loop", "--sessions-dir", str(sessions), "--model", "m", "--out", str(tmp_path / "o")]
+    # An option the SFT stage does not know: refused before anything runs.
+    bad = tmp_path / "sft.json"
+    bad.write_text(json.dumps({"learning_rat": 1e-3}))
+    assert main([*base, "--session", "empty", "--sft-config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: unknown option `learning_rat`") and not (tmp_path / "o").exists()
+    bad.write_text(json.dumps({"out": "x"}))
+    assert main([*base, "--session", "empty", "--sft-config", str(bad)]) == 2
+    assert "`out` is the loop's to set" in capsys.readouterr().err
+    # A session without goldens has nothing to fine-tune on.
+    assert main([*base, "--session", "empty"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error:") and "no golden trajectories" in err and "\n" not in err
+    with pytest.raises(SystemExit):
+        main([*base, "--session", "empty", "--export", str(tmp_path)])
+    assert "not allowed with argument" in capsys.readouterr().err
+
+
+def test_help_teaches_the_steps_and_the_replay(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["loop", "--help"])
+    text = capsys.readouterr().out
+    for needle in ("OUT/plans/<stage>.jsonl", "safenet workbench --data", "resume", "one model", "compact"):
+        assert needle in text
