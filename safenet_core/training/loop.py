@@ -331,7 +331,10 @@ def run_loop(cfg: LoopConfig, *, log: Log = print) -> dict[str, Any]:
     else:
         log(f"[loop 5/{total}] DPO: skipped (the export has no preference pairs: save negatives to get some)")
 
-    fmt = sft["prompt_format"]
+    from safenet_core.models.load import read_run
+
+    # The base model answers in the format the SFT run trained in (its resolved config says).
+    fmt = sft.get("prompt_format") or read_run(runs / "sft")["config"].get("prompt_format", "paper")
     refs = {"base": cfg.model, "sft": str(runs / "sft"), "dpo": str(runs / "dpo")}
     scores: dict[str, Any] = dict(state.data["done"].get("eval", {}))
     for stage in stages:

@@ -13,6 +13,7 @@ from safenet_core.annotation.sessions import Record, Session, new_record_id
 from safenet_core.cli import main
 from safenet_core.scoring import iter_envs, load_envs, read_plans
 from safenet_core.tasks import get_task
+from safenet_core.training.loop import replay_command
 
 
 def _session(root: Path, name: str, goldens: dict[str, int]) -> Session:
@@ -134,3 +135,49 @@ def test_help_teaches_the_steps_and_the_replay(capsys: pytest.CaptureFixture[str
     text = capsys.readouterr().out
     for needle in ("OUT/plans/<stage>.jsonl", "safenet workbench --data", "resume", "one model", "compact"):
         assert needle in text
+
+
+def test_an_export_without_pairs_skips_dpo_and_given_test_files_are_used(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from safenet_core.annotation.export import export_session
+    from safenet_core.training import loop
+
+    export = tmp_path / "export"
+    export_session(_session(tmp_path / "sessions", "bw", {"blockworld": 1}), export)
+    (export / "blockworld" / "dpo.jsonl").write_text("")  # no negatives, no pairs
+    test = tmp_path / "mine.jsonl"
+    task = get_task("blockworld")
+    rng = np.random.default_rng(99)
+    test.write_text(
+        "".join(json.dumps(task.generate(rng, "all").model_dump(mode="json")) + "\n" for _ in range(3))
+    )
+    trained: list[tuple[str, str]] = []
+    evaluated: list[tuple[str, str, list[str]]] = []
+
+    def train(cfg: object, kind: str, data: Path, model: str, out: Path, log: object) -> dict[str, str]:
+        trained.append((kind, model))
+        return {"prompt_format": "compact"}
+
+    def evaluate(
+        cfg: object, stage: str, ref: str, fmt: str, tests: list[str], out: Path, log: object
+    ) -> dict[str, object]:
+        evaluated.append((stage, fmt, tests))
+        (out / "plans").mkdir(exist_ok=True)
+        (out / "plans" / f"{stage}.jsonl").write_text("")
+        return {"rows": []}
+
+    monkeypatch.setattr(loop, "_train", train)
+    monkeypatch.setattr(loop, "_evaluate", evaluate)
+    logs: list[str] = []
+    out = tmp_path / "loop"
+    result = loop.run_loop(
+        loop.LoopConfig(out=str(out), model="m", export=str(export), test=(str(test),)), log=logs.append
+    )
+    assert result["stages"] == ["base", "sft"] and trained == [("sft", "m")]
+    assert any("DPO: skipped" in line for line in logs)
+    copied = str(out / "test" / "mine.jsonl")
+    assert evaluated == [("base", "compact", [copied]), ("sft", "compact", [copied])]
+    assert (out / "test" / "mine.jsonl").read_text() == test.read_text()
+    assert result["replay"] == replay_command(out, ["base", "sft"]) and "dpo" not in result["replay"]
+    assert not (out / "export").exists()  # --export is used where it is
