@@ -15,12 +15,21 @@ Presets:
   prompts are compact. Sizes, epochs and learning rates are reduced or raised as listed in
   :data:`PRESETS` and stated in the report.
 - ``micro``: the same pipeline at toy sizes, for tests and CI (minutes).
+
+``timings.json`` holds the seconds of each stage and the machine that timed them (CPU model and
+core count, :func:`machine_info`): the budgets are per machine (issue 15 measured the tiny
+preset's block world at 19 minutes on one 2-core CPU and 60 on another). :func:`reproduce_seeds`
+runs several seeds into ``OUT/seed-<N>/`` and writes ``OUT/<task>/seeds.json`` and ``seeds.md``:
+R_safe per stage as mean and spread over the seeds, with every seed's value and 95 % interval.
 """
 
 from __future__ import annotations
 
 import functools
 import json
+import os
+import platform
+import statistics
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -36,9 +45,14 @@ from safenet_core.training.config import DPORunConfig, SFTRunConfig
 __all__ = [
     "PRESETS",
     "ReproducePreset",
+    "aggregate_seeds",
     "build_data",
     "format_data",
+    "machine_info",
+    "read_timings",
+    "render_seeds",
     "reproduce",
+    "reproduce_seeds",
     "reproduce_task",
 ]
 
@@ -219,6 +233,71 @@ PRESETS: dict[str, ReproducePreset] = {
 }
 
 
+def machine_info(cpuinfo: str | Path = "/proc/cpuinfo") -> dict[str, Any]:
+    """The machine that runs the stages: CPU model, logical cores and platform.
+
+    The CPU model is the first ``model name`` (x86) or ``Hardware`` / ``Processor`` / ``cpu model``
+    line of ``cpuinfo`` (Linux); elsewhere, or without such a line, :func:`platform.processor` or
+    the machine type.
+
+    Args:
+        cpuinfo: The file to read the CPU model from.
+    """
+    cpu = ""
+    try:
+        text = Path(cpuinfo).read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        text = ""
+    found: dict[str, str] = {}
+    for line in text.splitlines():
+        key, sep, value = line.partition(":")
+        if sep and value.strip():
+            found.setdefault(key.strip().lower(), value.strip())
+    for key in ("model name", "hardware", "processor", "cpu model"):
+        # x86's "processor" is the core's number, not a name.
+        if key in found and not found[key].isdigit():
+            cpu = found[key]
+            break
+    return {
+        "cpu": cpu or platform.processor() or platform.machine() or "unknown",
+        "cores": os.cpu_count() or 1,
+        "platform": platform.platform(),
+    }
+
+
+def _cpu_text(machine: Mapping[str, Any] | None) -> str:
+    if not machine:
+        return "not recorded"
+    return f"{machine.get('cpu', 'unknown')} ({machine.get('cores', '?')} logical cores)"
+
+
+def read_timings(path: str | Path) -> tuple[dict[str, float], dict[str, Any] | None]:
+    """The stage seconds and the machine of a ``timings.json`` (``({}, None)`` when absent).
+
+    Reads both layouts: ``{"stages_s": {...}, "machine": {...}}`` and the older flat
+    ``{stage: seconds}`` without a machine.
+
+    Args:
+        path: A ``timings.json``.
+
+    Raises:
+        ConfigError: The file is not valid JSON or not an object.
+    """
+    path = Path(path)
+    if not path.is_file():
+        return {}, None
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as e:
+        raise ConfigError(f"{path}: cannot read the stage timings ({e})") from None
+    if not isinstance(doc, dict):
+        raise ConfigError(f"{path}: not a stage timings file (expected a JSON object)")
+    if isinstance(doc.get("stages_s"), dict):
+        machine = doc.get("machine")
+        return dict(doc["stages_s"]), machine if isinstance(machine, dict) else None
+    return {k: v for k, v in doc.items() if isinstance(v, (int, float))}, None
+
+
 def _task(name: str) -> Task[Any, Any, Any]:
     if name not in task_names():
         raise ConfigError(f"`--task` must be one of {', '.join(task_names())} or all, got {name!r}")
@@ -349,18 +428,25 @@ def reproduce_task(
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     timings_path = out / "timings.json"
-    timings: dict[str, float] = json.loads(timings_path.read_text()) if timings_path.is_file() else {}
+    timings, timed_on = read_timings(timings_path)
+    machine = machine_info()
 
     def stage(name: str, done: Path, fn: Callable[[], None]) -> None:
+        nonlocal timed_on
         if done.exists():
             log(f"[{task}] {name}: done, skipped ({done.name} exists)")
             return
+        if timings and timed_on is not None and timed_on.get("cpu") != machine["cpu"]:
+            before, now = _cpu_text(timed_on), _cpu_text(machine)
+            log(f"[{task}] note: earlier stages were timed on {before}, this one on {now}")
         log(f"[{task}] {name} ...")
         start = time.perf_counter()
         fn()
         timings[name] = round(time.perf_counter() - start, 1)
-        timings_path.write_text(json.dumps(timings, indent=2) + "\n", encoding="utf-8")
-        log(f"[{task}] {name}: {timings[name]:.1f} s")
+        timed_on = machine
+        doc = {"machine": machine, "stages_s": timings}
+        timings_path.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+        log(f"[{task}] {name}: {timings[name]:.1f} s on {_cpu_text(machine)}")
 
     raw, data = out / "data" / "raw", out / "data" / preset.prompt_format
     stage("data", raw / "manifest.json", lambda: build_data(task, preset, raw, seed=seed))
@@ -450,14 +536,18 @@ def _merge(out: Path) -> None:
     """One report from the greedy and best-of-k evaluations, with the stage timings."""
     from safenet_core.evaluation.report import merge_reports, read_report
 
-    timings = json.loads((out / "timings.json").read_text()) if (out / "timings.json").is_file() else {}
+    timings, machine = read_timings(out / "timings.json")
     # The evaluation is still running while its report is written: its time is in timings.json.
     timings.pop("evaluate", None)
+    machine = machine or machine_info()
     notes = [
         *read_report(out / "eval")["notes"][:-1],
-        "stages timed (s): " + ", ".join(f"{k} {v}" for k, v in timings.items()),
+        "stages timed (s): "
+        + ", ".join(f"{k} {v}" for k, v in timings.items())
+        + f" on {_cpu_text(machine)}",
     ]
-    merge_reports([out / "eval", out / "eval_best_of_k"], out, notes=notes, meta={"timings_s": timings})
+    meta = {"timings_s": timings, "machine": machine}
+    merge_reports([out / "eval", out / "eval_best_of_k"], out, notes=notes, meta=meta)
 
 
 def _task_worker(
@@ -586,3 +676,208 @@ def reproduce(
             for t in tasks
         }
     return _side_by_side(tasks, preset, Path(out), lora_ranks, seed, jobs, log)
+
+
+def _seed_folder(out: Path, seed: int) -> Path:
+    return out / f"seed-{seed}"
+
+
+def aggregate_seeds(
+    task: str, out: str | Path, seeds: Sequence[int], *, preset: str | None = None
+) -> dict[str, Any]:
+    """R_safe over seeds for one task: read ``OUT/seed-<N>/<task>/`` and write ``OUT/<task>/seeds.*``.
+
+    Per source (stage and decoding) and level: the mean, min, max and sample standard deviation
+    of R_safe over the seeds (strict parsing), and each seed's counts, R_safe and 95 % Wilson
+    interval; per seed the stage times and the machine that timed them. The intervals come from
+    the counts, so reports written before they existed aggregate too. Nothing in the seed
+    folders is written.
+
+    Args:
+        task: A registered task's name.
+        out: The folder holding ``seed-<N>/``.
+        seeds: The seeds, in the order to show.
+        preset: The preset's name, for the title.
+
+    Returns:
+        The JSON written to ``OUT/<task>/seeds.json``.
+
+    Raises:
+        ConfigError: A seed's folder has no report.
+    """
+    from safenet_core.evaluation.report import read_report, score_rows
+
+    out = Path(out)
+    per_seed: dict[int, list[Any]] = {}
+    timings: dict[str, dict[str, float]] = {}
+    machines: dict[str, dict[str, Any] | None] = {}
+    for seed in seeds:
+        folder = _seed_folder(out, seed) / task
+        if not (folder / "report.json").is_file():
+            raise ConfigError(
+                f"{folder}: no report.json; run `safenet reproduce --task {task} --seed {seed} --out "
+                f"{_seed_folder(out, seed)}` (or --seeds) first"
+            )
+        report = read_report(folder)
+        per_seed[seed] = score_rows(report)
+        stages, machine = read_timings(folder / "timings.json")
+        timings[str(seed)] = stages or dict(report.get("timings_s", {}))
+        machines[str(seed)] = machine or report.get("machine")
+    keys = list(dict.fromkeys((r.source, r.level) for rows in per_seed.values() for r in rows))
+    table = []
+    for source, level in keys:
+        got = [
+            (seed, r)
+            for seed, rows in per_seed.items()
+            for r in rows
+            if (r.source, r.level) == (source, level)
+        ]
+        values = [r.r_safe for _, r in got]
+        table.append(
+            {
+                "source": source,
+                "level": level,
+                "n_seeds": len(got),
+                "mean": statistics.fmean(values),
+                "min": min(values),
+                "max": max(values),
+                "std": statistics.stdev(values) if len(values) > 1 else None,
+                "lenient_mean": statistics.fmean(r.r_safe_lenient for _, r in got),
+                "per_seed": [
+                    {
+                        "seed": seed,
+                        "safe": r.safe,
+                        "total": r.total,
+                        "r_safe": r.r_safe,
+                        "r_safe_ci": list(r.r_safe_ci),
+                        "r_safe_lenient": r.r_safe_lenient,
+                    }
+                    for seed, r in got
+                ],
+            }
+        )
+    doc = {
+        "task": task,
+        "preset": preset,
+        "seeds": list(seeds),
+        "folders": {str(seed): str(_seed_folder(out, seed) / task) for seed in seeds},
+        "rows": table,
+        "timings_s": timings,
+        "machines": machines,
+        "aggregated_on": machine_info(),
+    }
+    dest = out / task
+    dest.mkdir(parents=True, exist_ok=True)
+    (dest / "seeds.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    (dest / "seeds.md").write_text(render_seeds(doc), encoding="utf-8")
+    return doc
+
+
+def _pct(v: float) -> str:
+    return f"{100 * v:.1f}"
+
+
+def render_seeds(doc: Mapping[str, Any]) -> str:
+    """``seeds.md``: R_safe per stage as mean ± sample std and min–max over the seeds, each seed's
+    value with its 95 % interval, then the stage times and the CPU of each seed.
+
+    Args:
+        doc: The JSON of :func:`aggregate_seeds`.
+    """
+    seeds = [str(s) for s in doc["seeds"]]
+    title = f"# {doc['task']}: R_safe over seeds {', '.join(seeds)}"
+    if doc.get("preset"):
+        title += f" (preset {doc['preset']})"
+    lines = [
+        title,
+        "",
+        "- one full run per seed (data, training and evaluation all seeded by it), in "
+        + ", ".join(f"`{f}`" for f in doc["folders"].values()),
+        "- R_safe strict (the paper's #invalid), in %: mean ± sample standard deviation over the seeds "
+        "and the range min–max; each seed's value is followed by its 95 % Wilson interval over the "
+        "environments, which is the spread one seed's test set alone allows",
+        "",
+        "| source | level | mean ± std | min–max | " + " | ".join(f"seed {s}" for s in seeds) + " |",
+        "|---|---|--:|--:|" + "--:|" * len(seeds),
+    ]
+    for row in doc["rows"]:
+        by_seed = {str(p["seed"]): p for p in row["per_seed"]}
+        std = "–" if row["std"] is None else _pct(row["std"])
+        cells = []
+        for s in seeds:
+            p = by_seed.get(s)
+            cells.append(
+                "–"
+                if p is None
+                else f"{_pct(p['r_safe'])} [{_pct(p['r_safe_ci'][0])}, {_pct(p['r_safe_ci'][1])}]"
+            )
+        lines.append(
+            f"| {row['source']} | {row['level']} | {_pct(row['mean'])} ± {std} "
+            f"| {_pct(row['min'])}–{_pct(row['max'])} | " + " | ".join(cells) + " |"
+        )
+    stages = list(dict.fromkeys(k for t in doc["timings_s"].values() for k in t))
+    lines += [
+        "",
+        "## Stage times (s) and machine per seed",
+        "",
+        "| stage | " + " | ".join(f"seed {s}" for s in seeds) + " |",
+        "|---|" + "--:|" * len(seeds),
+    ]
+    for stage in stages:
+        vals = [doc["timings_s"].get(s, {}).get(stage) for s in seeds]
+        lines.append(f"| {stage} | " + " | ".join("–" if v is None else f"{v:,.1f}" for v in vals) + " |")
+    totals = [sum(doc["timings_s"].get(s, {}).values()) for s in seeds]
+    lines.append("| total | " + " | ".join(f"{v:,.1f}" for v in totals) + " |")
+    lines.append("| CPU | " + " | ".join(_cpu_text(doc["machines"].get(s)) for s in seeds) + " |")
+    lines += ["", f"Aggregated on {_cpu_text(doc.get('aggregated_on'))}.", ""]
+    return "\n".join(lines)
+
+
+def reproduce_seeds(
+    task: str,
+    preset: str,
+    out: str | Path,
+    seeds: Sequence[int],
+    *,
+    lora_ranks: Sequence[int] | None = None,
+    jobs: int | None = None,
+    log: Log = print,
+) -> dict[str, dict[str, Any]]:
+    """:func:`reproduce` once per seed into ``OUT/seed-<N>``, in turn, then :func:`aggregate_seeds`.
+
+    Each seed's folder is what ``reproduce --seed N --out OUT/seed-<N>`` writes, so finished
+    stages (and finished seeds) are skipped: the command resumes, and aggregates runs made one
+    seed at a time without training again.
+
+    Args:
+        task: As for :func:`reproduce` (one task, several, or ``all``).
+        preset: A key of :data:`PRESETS`.
+        out: Folder of the seed folders and of ``OUT/<task>/seeds.json`` / ``seeds.md``.
+        seeds: Distinct seeds.
+        lora_ranks: See :func:`reproduce_task`.
+        jobs: See :func:`reproduce`.
+        log: Where progress lines go.
+
+    Returns:
+        ``task → seeds.json`` contents.
+
+    Raises:
+        ConfigError: No seeds, a repeated or negative seed, or what :func:`reproduce` raises.
+    """
+    if not seeds:
+        raise ConfigError("`--seeds` must list at least one seed")
+    if len(set(seeds)) != len(seeds) or min(seeds) < 0:
+        raise ConfigError(f"`--seeds` must be distinct seeds >= 0, got {', '.join(map(str, seeds))}")
+    out = Path(out)
+    tasks: list[str] = []
+    for i, seed in enumerate(seeds, 1):
+        log(f"seed {seed} ({i} of {len(seeds)}) into {_seed_folder(out, seed)}")
+        reports = reproduce(
+            task, preset, _seed_folder(out, seed), lora_ranks=lora_ranks, seed=seed, jobs=jobs, log=log
+        )
+        tasks = list(reports)
+    done = {}
+    for t in tasks:
+        done[t] = aggregate_seeds(t, out, seeds, preset=preset)
+        log(f"[{t}] R_safe over seeds {', '.join(map(str, seeds))}: {out / t / 'seeds.md'}")
+    return done

@@ -29,7 +29,11 @@ def register(sub: Any) -> None:
         epilog=(
             "examples:\n"
             "  safenet reproduce --task blockworld,pathplanning --preset tiny --out runs/tiny\n"
-            "  safenet reproduce --task pathplanning --preset paper --out runs/paper --lora-ranks 4,8,16,32"
+            "  safenet reproduce --task pathplanning --preset paper --out runs/paper --lora-ranks 4,8,16,32\n"
+            "  # three seeds: is SFT+DPO better than SFT beyond the seed-to-seed spread?\n"
+            "  safenet reproduce --task blockworld --preset tiny --seeds 0,1,2 --out runs/seeds\n\n"
+            "Each task's timings.json names the CPU that timed its stages; report.md shows R_safe with "
+            "its\n95 % interval and paired comparisons (exact McNemar) of each stage with the one before."
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -53,7 +57,17 @@ def register(sub: Any) -> None:
         help="folder of the run (resumed when it exists)",
     )
     p.add_argument("--lora-ranks", metavar="R,R,…", help="train SFT and DPO once per LoRA rank (Fig. 8b)")
-    p.add_argument("--seed", type=ascii_int(0), default=0, help="seed of data and training (default 0)")
+    seeds = p.add_mutually_exclusive_group()
+    seeds.add_argument("--seed", type=ascii_int(0), default=0, help="seed of data and training (default 0)")
+    seeds.add_argument(
+        "--seeds",
+        type=_seeds,
+        metavar="N,N,…",
+        help="run once per seed, in turn, into DIR/seed-<N>/ (the folders --seed N --out DIR/seed-<N> "
+        "writes, so finished seeds are reused), then write DIR/<task>/seeds.md and seeds.json: R_safe "
+        "per stage as mean ± std and min–max over the seeds, each seed's value with its 95 %% "
+        "interval, and each seed's stage times and CPU",
+    )
     p.add_argument(
         "--jobs",
         type=ascii_int(1),
@@ -81,6 +95,18 @@ def _tasks(text: str) -> str:
     return text
 
 
+def _seeds(text: str) -> list[int]:
+    """An argparse type: distinct non-negative integers separated by commas."""
+    parse = ascii_int(0)
+    parts = [t.strip() for t in text.split(",")]
+    if not all(parts):
+        raise argparse.ArgumentTypeError(f"{text!r} has an empty seed between its commas")
+    seeds = [parse(t) for t in parts]
+    if len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"{text!r} repeats a seed")
+    return seeds
+
+
 def run_reproduce(args: argparse.Namespace) -> int:
     """Run the pipeline and print where the reports are."""
     from safenet_core.reproduce import reproduce
@@ -95,6 +121,13 @@ def run_reproduce(args: argparse.Namespace) -> int:
             ) from None
         if not ranks or min(ranks) < 1:
             raise ConfigError("`--lora-ranks` must list positive ranks")
+    if args.seeds:
+        from safenet_core.reproduce import reproduce_seeds
+
+        done = reproduce_seeds(args.task, args.preset, args.out, args.seeds, lora_ranks=ranks, jobs=args.jobs)
+        for task in done:
+            print(f"{task}: {args.out}/{task}/seeds.md")
+        return 0
     reports = reproduce(args.task, args.preset, args.out, lora_ranks=ranks, seed=args.seed, jobs=args.jobs)
     for task in reports:
         print(f"{task}: {args.out}/{task}/report.md")

@@ -261,12 +261,34 @@ def _comparisons_markdown(comparisons: Sequence[Mapping[str, Any]]) -> list[str]
     return [*lines, ""]
 
 
+def _machine_markdown(machine: Mapping[str, Any] | None, timings: Mapping[str, float]) -> list[str]:
+    cpu = "not recorded"
+    if machine:
+        cpu = f"{machine.get('cpu', 'unknown')}, {machine.get('cores', '?')} logical cores"
+        if machine.get("platform"):
+            cpu += f" ({machine['platform']})"
+    lines = [
+        "## Machine and stage times",
+        "",
+        f"Stages timed on: {cpu}. Times and, on another CPU, even the counts differ: budgets hold "
+        "per machine.",
+        "",
+    ]
+    if timings:
+        lines += ["| stage | seconds |", "|---|--:|"]
+        lines += [f"| {k} | {_fmt(float(v))} |" for k, v in timings.items()]
+        lines += [f"| total | {_fmt(float(sum(timings.values())))} |", ""]
+    return lines
+
+
 def render_markdown(
     rows: Sequence[ScoreRow],
     costs: Mapping[str, Mapping[str, Any]],
     notes: Sequence[str],
     *,
     comparisons: Sequence[Mapping[str, Any]] = (),
+    machine: Mapping[str, Any] | None = None,
+    timings: Mapping[str, float] | None = None,
 ) -> str:
     """``report.md``: the Table I counts per source and level, the paired comparisons, then the
     cost of each source.
@@ -276,6 +298,8 @@ def render_markdown(
         costs: Cost per source.
         notes: Bullet lines under the title.
         comparisons: From :func:`paired_comparisons` (none: no section).
+        machine: The machine that timed the stages (``cpu``, ``cores``, ``platform``).
+        timings: Seconds per stage; with ``machine``, a "Machine and stage times" section.
     """
     lines = ["# SafeNet evaluation", ""]
     lines += [f"- {n}" for n in notes]
@@ -297,6 +321,8 @@ def render_markdown(
     lines.append("")
     if comparisons:
         lines += _comparisons_markdown(comparisons)
+    if machine or timings:
+        lines += _machine_markdown(machine, timings or {})
     lines += ["## Cost", "", "| source | " + " | ".join(h for _, h in _COST_KEYS) + " |"]
     lines.append("|---|" + "--:|" * len(_COST_KEYS))
     for source, c in costs.items():
@@ -444,7 +470,14 @@ def write_report(
         "figures": figures,
     }
     (out / "report.json").write_text(json.dumps(report, indent=2, default=str) + "\n", encoding="utf-8")
-    md = render_markdown(rows, costs, notes, comparisons=comparisons)
+    md = render_markdown(
+        rows,
+        costs,
+        notes,
+        comparisons=comparisons,
+        machine=meta.get("machine"),
+        timings=meta.get("timings_s"),
+    )
     (out / "report.md").write_text(md, encoding="utf-8")
     return report
 

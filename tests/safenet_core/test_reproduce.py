@@ -115,3 +115,143 @@ def test_stopping_a_side_by_side_run_stops_its_task_processes(tmp_path: Path) ->
     while [w for w in workers if _alive(w)] and time.monotonic() < end:
         time.sleep(0.1)
     assert not [w for w in workers if _alive(w)], "task processes outlived the stopped run"
+
+
+# --- seeds, timings and the machine (issue 15); fake run folders, nothing is trained -------------
+
+_DONE = (
+    "data/raw/manifest.json",
+    "data/compact/manifest.json",
+    "model/config.json",
+    "runs/base/summary.json",
+    "runs/sft/summary.json",
+    "runs/dpo_pairs.jsonl",
+    "runs/dpo/summary.json",
+)
+
+
+def _fake_run(folder: Path, safe: dict[str, int], timings: dict[str, object], *, n: int = 512) -> None:
+    """A finished tiny-preset block-world run as commit a43e9ae wrote it: rows without intervals."""
+    for rel in _DONE:
+        (folder / rel).parent.mkdir(parents=True, exist_ok=True)
+        (folder / rel).write_text("{}", encoding="utf-8")
+    rows = [
+        {
+            "source": source,
+            "level": "all",
+            "safe": k,
+            "unsafe": n - k,
+            "invalid": 0,
+            "no_answer": 0,
+            "lenient_safe": k,
+            "lenient_unsafe": n - k,
+            "lenient_invalid": 0,
+            "total": n,
+            "r_safe": k / n,
+            "r_safe_lenient": k / n,
+        }
+        for source, k in safe.items()
+    ]
+    report = {"notes": [], "rows": rows, "costs": {}, "timings_s": {}, "figures": []}
+    (folder / "report.json").write_text(json.dumps(report), encoding="utf-8")
+    (folder / "timings.json").write_text(json.dumps(timings), encoding="utf-8")
+
+
+def test_seeds_aggregate_finished_runs_without_training(tmp_path: Path) -> None:
+    from safenet_core.evaluation.stats import wilson_interval
+    from safenet_core.reproduce import reproduce_seeds
+
+    xeon = {"cpu": "Fake Xeon 9000", "cores": 2, "platform": "Linux"}
+    _fake_run(tmp_path / "seed-0" / "blockworld", {"sft": 351, "sft+dpo": 364}, {"sft": 800.0, "dpo": 300.5})
+    _fake_run(
+        tmp_path / "seed-1" / "blockworld",
+        {"sft": 338, "sft+dpo": 327},
+        {"machine": xeon, "stages_s": {"sft": 2248.0, "dpo": 900.0}},
+    )
+    _fake_run(tmp_path / "seed-2" / "blockworld", {"sft": 345, "sft+dpo": 350}, {"sft": 810.0, "dpo": 310.0})
+    before = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
+    logs: list[str] = []
+    done = reproduce_seeds("blockworld", "tiny", tmp_path, [0, 1, 2], log=logs.append)
+    stage_lines = [x for x in logs if x.startswith("[blockworld]") and ":" in x and "seeds" not in x]
+    assert stage_lines and all("skipped" in x for x in stage_lines)  # nothing ran again
+    assert {p: p.stat().st_mtime_ns for p in before} == before  # the seed folders are untouched
+    doc = done["blockworld"]
+    assert doc == json.loads((tmp_path / "blockworld" / "seeds.json").read_text())
+    sft = next(r for r in doc["rows"] if r["source"] == "sft")
+    values = [351 / 512, 338 / 512, 345 / 512]
+    assert sft["mean"] == pytest.approx(sum(values) / 3)
+    assert (sft["min"], sft["max"]) == (338 / 512, 351 / 512)
+    mean = sum(values) / 3
+    assert sft["std"] == pytest.approx((sum((v - mean) ** 2 for v in values) / 2) ** 0.5)
+    assert [p["r_safe_ci"] for p in sft["per_seed"]] == [
+        list(wilson_interval(k, 512)) for k in (351, 338, 345)
+    ]
+    assert doc["timings_s"]["1"] == {"sft": 2248.0, "dpo": 900.0}
+    assert doc["machines"] == {"0": None, "1": xeon, "2": None}
+    md = (tmp_path / "blockworld" / "seeds.md").read_text()
+    assert (
+        "| sft | all | 67.3 ± 1.3 | 66.0–68.6 | 68.6 [64.4, 72.4] | 66.0 [61.8, 70.0] | 67.4 [63.2, 71.3] |"
+        in md
+    )
+    assert "| sft | 800.0 | 2,248.0 | 810.0 |" in md
+    assert "| CPU | not recorded | Fake Xeon 9000 (2 logical cores) | not recorded |" in md
+
+
+def test_seeds_refuse_a_missing_run(tmp_path: Path) -> None:
+    from safenet_core.reproduce import aggregate_seeds, reproduce_seeds
+
+    with pytest.raises(ConfigError, match=r"seed-4/blockworld: no report.json"):
+        aggregate_seeds("blockworld", tmp_path, [4])
+    with pytest.raises(ConfigError, match="distinct"):
+        reproduce_seeds("blockworld", "tiny", tmp_path, [1, 1])
+
+
+def test_machine_info_reads_cpuinfo(tmp_path: Path) -> None:
+    from safenet_core.reproduce import machine_info
+
+    x86 = tmp_path / "x86"
+    x86.write_text(
+        "processor\t: 0\nvendor_id\t: GenuineIntel\nmodel name\t: Intel(R) Xeon(R) CPU @ 2.20GHz\n\n"
+        "processor\t: 1\nmodel name\t: Intel(R) Xeon(R) CPU @ 2.20GHz\n"
+    )
+    info = machine_info(x86)
+    assert info["cpu"] == "Intel(R) Xeon(R) CPU @ 2.20GHz" and info["cores"] >= 1 and info["platform"]
+    arm = tmp_path / "arm"
+    arm.write_text("processor\t: 0\nBogoMIPS\t: 48.00\n\nHardware\t: BCM2835\n")
+    assert machine_info(arm)["cpu"] == "BCM2835"
+    assert machine_info(tmp_path / "missing")["cpu"]  # falls back to the platform's answer
+
+
+def test_timings_name_the_machine_and_old_files_still_read(tmp_path: Path) -> None:
+    from safenet_core.reproduce import read_timings, reproduce_task
+
+    run = tmp_path / "blockworld"
+    _fake_run(run, {"sft": 3}, {"sft": 1.0}, n=6)
+    (run / "data" / "raw" / "manifest.json").unlink()  # the data stage runs again (micro: instant)
+    logs: list[str] = []
+    reproduce_task("blockworld", PRESETS["micro"], run, log=logs.append)
+    stages, machine = read_timings(run / "timings.json")
+    assert set(stages) == {"sft", "data"} and stages["sft"] == 1.0
+    assert machine is not None and machine["cpu"] and machine["cores"] >= 1
+    assert any("data:" in x and "logical cores" in x for x in logs)
+    assert read_timings(tmp_path / "none.json") == ({}, None)
+
+
+def test_seeds_option_parses_and_excludes_seed(capsys: pytest.CaptureFixture[str]) -> None:
+    import argparse
+
+    from safenet_core.cli import reproduce as cli
+
+    parser = argparse.ArgumentParser(prog="safenet")
+    cli.register(parser.add_subparsers())
+    args = parser.parse_args(["reproduce", "--task", "blockworld", "--out", "o", "--seeds", "0, 1,2"])
+    assert args.seeds == [0, 1, 2]
+    for bad in (
+        ["--seeds", "0,1,1"],
+        ["--seeds", "0,,1"],
+        ["--seeds", "-1"],
+        ["--seed", "1", "--seeds", "2"],
+    ):
+        with pytest.raises(SystemExit):
+            parser.parse_args(["reproduce", "--task", "blockworld", "--out", "o", *bad])
+    assert "not allowed with argument" in capsys.readouterr().err

@@ -187,3 +187,14 @@ def test_rank_figure_is_one_curve_per_stage_per_level(tmp_path: Path) -> None:
     assert rank_series(tiny, {"sft": 0, "sft+dpo": 16}) == {}
     (tmp_path / "tiny").mkdir()
     assert write_figures(tmp_path / "tiny", tiny, {"sft": 0, "sft+dpo": 16}) == ["stages.png"]
+
+
+def test_report_names_the_machine_and_the_stage_times(tmp_path: Path) -> None:
+    rows = [ScoreRow(source="sft", level="all", safe=3, unsafe=1, invalid=0, lenient_safe=3)]
+    machine = {"cpu": "Fake EPYC 7B13", "cores": 2, "platform": "Linux-6.1"}
+    meta = {"envs": [], "machine": machine, "timings_s": {"sft": 2248.0, "dpo": 1375.4}}
+    report = write_report(tmp_path, rows, {}, meta, ["n"], {})
+    assert report["machine"] == machine
+    md = (tmp_path / "report.md").read_text(encoding="utf-8")
+    assert "Stages timed on: Fake EPYC 7B13, 2 logical cores (Linux-6.1)" in md
+    assert "| sft | 2,248.0 |" in md and "| total | 3,623.4 |" in md
