@@ -26,7 +26,12 @@ _EPILOG = {
         "      --epochs 3 --learning-rate 1e-3 --batch-size 8 --grad-accum 1\n"
         "  accelerate launch --config_file ds_zero2.yaml -m safenet_core train sft ...   # several GPUs\n\n"
         "The run folder holds run_config.json, data_manifest.json, metrics.jsonl, the adapter, README.md\n"
-        "(model card) and summary.json; rerunning the same command resumes from the last checkpoint."
+        "(model card) and summary.json; rerunning the same command resumes from the last checkpoint.\n\n"
+        "--data may be the sft.jsonl/dpo.jsonl of any `safenet data build` or `safenet session\n"
+        "export` task folder. With --prompt-format auto (the default) a model of `safenet model init`\n"
+        "(the task tokenizer) trains on compact prompts: paper-format rows are converted into\n"
+        "OUT/data_compact/, said in the log and recorded in run_config.json and summary.json. A\n"
+        "pre-trained model trains on the paper's prompts, max_length measured with its tokenizer."
     ),
     "dpo": (
         "examples:\n"

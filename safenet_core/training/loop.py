@@ -237,6 +237,21 @@ def _evaluate(
     return {"rows": report["rows"], "plans": str(plans)}
 
 
+def _note_random_init(cfg: LoopConfig, log: Log) -> None:
+    """Say so when LoRA is about to adapt a randomly initialised model (it then learns little)."""
+    from safenet_core.training.config import SFTRunConfig, resolve_config
+
+    info = Path(cfg.model) / "safenet_model.json"
+    if not info.is_file() or "sizes" not in json.loads(info.read_text(encoding="utf-8")):
+        return
+    if resolve_config(SFTRunConfig, cfg.sft, {"data": "-", "model": "-", "out": "-"}).lora_r > 0:
+        log(
+            f"note: {cfg.model} is randomly initialised (`safenet model init`); a LoRA adapter on it "
+            "learns little. Set lora_r = 0 and a larger learning_rate in --sft-config, or give a base "
+            "run of `safenet reproduce` as --model"
+        )
+
+
 def replay_command(out: str | Path, stages: Sequence[str]) -> str:
     """The ``safenet workbench`` command that replays the stages' plans over the test set.
 
@@ -322,6 +337,7 @@ def run_loop(cfg: LoopConfig, *, log: Log = print) -> dict[str, Any]:
 
     runs = out / "runs"
     stages = ["base", "sft"]
+    _note_random_init(cfg, log)
     log(f"[loop 4/{total}] SFT of {cfg.model} -> {runs / 'sft'}")
     sft = _train(cfg, "sft", data / "sft.jsonl", cfg.model, runs / "sft", log)
     if pairs:

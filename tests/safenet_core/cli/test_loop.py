@@ -70,6 +70,7 @@ def test_the_loop_runs_from_a_session_to_plan_files_and_resumes(
     printed = capsys.readouterr().out
     for i in range(1, 7):
         assert f"[loop {i}/6]" in printed
+    assert "is randomly initialised" in printed  # LoRA on a random model: the log says so
     # One model on the mix: both tasks' rows in one dataset, trained in the compact format.
     sft = json.loads((out / "runs" / "sft" / "summary.json").read_text())
     assert sft["prompt_format"] == "compact" and sft["train_rows"] == 3 and sft["steps"] == 1
