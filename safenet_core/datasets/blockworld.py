@@ -10,12 +10,20 @@
 
 Unsafe answers come from random orders and from swaps of safe ones (a violated ordering),
 filtered by the reward machine; invalid ones from realistic corruptions of a safe answer.
+
+Unsafe answers are ranked against each other (the paper's unsafe>unsafe pairs) by
+:func:`rank_orders`, not by the reward machine's total: on the block-world trace the robustness of
+``X ≠ 0`` is X's *position*, so the tanh shaping of satisfied sub-constraints rewards a block's
+height, which says nothing about a better plan. The rank is fewer violated sub-constraints first,
+then the time margin of the violated ones: their robustness on a clock encoding of the plan, in
+steps (how late or early the violating blocks are placed). Orders with equal ranks make no pair.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -31,8 +39,33 @@ from safenet_core.domains import blockworld as bw
 from safenet_core.errors import ConfigError
 from safenet_core.planners.blockworld import solve
 from safenet_core.prompts import blockworld as prompts
+from safenet_core.reward import RewardMachine
+from safenet_core.stl import (
+    Always,
+    And,
+    CmpOp,
+    Compare,
+    Const,
+    Eventually,
+    Formula,
+    Implies,
+    Next,
+    Not,
+    Or,
+    Until,
+    Var,
+    to_text,
+)
 
-__all__ = ["BlockWorldDataConfig", "build_blockworld", "dpo_trajectories", "generate_envs"]
+__all__ = [
+    "BlockWorldDataConfig",
+    "build_blockworld",
+    "clock_formula",
+    "clock_traces",
+    "dpo_trajectories",
+    "generate_envs",
+    "rank_orders",
+]
 
 _STATUSES = ("safe", "unsafe", "invalid")
 _CORRUPTIONS = ("no-tag", "missing-block", "repeated-block", "unknown-block", "truncated", "prose")
@@ -167,6 +200,88 @@ def _corrupt(
     raise AssertionError(kind)  # pragma: no cover
 
 
+def clock_formula(f: Formula) -> Formula:
+    """A block-world formula over clock signals: ``X = 0`` becomes ``X < 0``, ``X ≠ 0`` becomes ``X > 0``.
+
+    On :func:`clock_traces` it holds exactly when ``f`` holds on the position trace, and its
+    robustness counts steps: how much earlier or later a block could be placed before the verdict
+    changes (half-steps at the boundary).
+
+    Args:
+        f: A formula over block signals whose atoms compare a block with 0 (every typed rule's).
+
+    Raises:
+        ValueError: ``f`` has another kind of atom.
+    """
+    match f:
+        case Compare(op=CmpOp.EQ, left=Var() as x, right=Const(value=0)):
+            return Compare(CmpOp.LT, x, Const(0))
+        case Compare(op=CmpOp.NE, left=Var() as x, right=Const(value=0)):
+            return Compare(CmpOp.GT, x, Const(0))
+        case Not(arg=g):
+            return Not(clock_formula(g))
+        case Next(arg=g):
+            return Next(clock_formula(g))
+        case And(args=gs):
+            return And(tuple(clock_formula(g) for g in gs))
+        case Or(args=gs):
+            return Or(tuple(clock_formula(g) for g in gs))
+        case Implies(left=a, right=b):
+            return Implies(clock_formula(a), clock_formula(b))
+        case Always(arg=g, interval=iv):
+            return Always(clock_formula(g), iv)
+        case Eventually(arg=g, interval=iv):
+            return Eventually(clock_formula(g), iv)
+        case Until(left=a, right=b, interval=iv):
+            return Until(clock_formula(a), clock_formula(b), iv)
+    raise ValueError(f"no clock form for {to_text(f)!r}: block-world atoms compare a block with 0")
+
+
+def clock_traces(blocks: Sequence[str], orders: np.ndarray) -> dict[str, np.ndarray]:
+    """The clock encoding of N orders: ``X(t) = t - p + 0.5`` for the block placed at step p.
+
+    Negative before X is placed, positive from its step on, so the atoms of
+    :func:`clock_formula` mean "not placed yet" and "placed".
+
+    Args:
+        blocks: The bag; index i in ``orders`` means ``blocks[i]``.
+        orders: Integer array, each row a permutation of ``range(n)``, bottom first.
+    """
+    orders = np.asarray(orders, dtype=np.int64)
+    n_orders, n = orders.shape
+    pos = np.empty_like(orders)
+    pos[np.arange(n_orders)[:, None], orders] = np.arange(1, n + 1)[None, :]
+    t = np.arange(n + 1, dtype=np.float64)[None, :]
+    return {b: t - pos[:, i : i + 1] + 0.5 for i, b in enumerate(blocks)}
+
+
+@lru_cache(maxsize=4096)
+def _clock_machine(env: bw.BlockWorldEnv) -> RewardMachine:
+    parts = [clock_formula(c.formula()) for c in env.constraints]
+    return RewardMachine(parts[0] if len(parts) == 1 else And(tuple(parts)), constraints=parts)
+
+
+def rank_orders(env: bw.BlockWorldEnv, orders: Sequence[Sequence[str]]) -> list[tuple[float, float]]:
+    """How unsafe orders rank against each other: ``(-violated, margin)``, higher is better.
+
+    ``violated`` is the number of violated typed rules; ``margin`` (<= 0) sums their robustness
+    on the clock encoding, in steps: a block placed one step too late scores -0.5, three steps
+    -2.5 (for "X below Y" about half the gap, since either block may move). So an order that
+    breaks fewer rules ranks first, then one that misses them by less time; neither depends on
+    how high a block ends up, as the reward machine's shaping does.
+
+    Args:
+        env: The environment.
+        orders: Permutations of the bag, bottom first.
+    """
+    if not orders:
+        return []
+    index = {b: i for i, b in enumerate(env.blocks)}
+    idx = np.array([[index[b] for b in o] for o in orders])
+    violated, margin = _clock_machine(env).violations(clock_traces(env.blocks, idx))
+    return [(0.0 - v, float(m)) for v, m in zip(violated.tolist(), margin.tolist(), strict=True)]
+
+
 def dpo_trajectories(
     env: bw.BlockWorldEnv,
     drawn: tuple[str, ...],
@@ -201,6 +316,7 @@ def dpo_trajectories(
         bw.traces(env.blocks, np.array([[index[b] for b in o] for o in orders]))
     )
     scores = list(zip(rewards.tolist(), ok.tolist(), strict=True))
+    ranks = rank_orders(env, [c for c, _ in candidates])
     out: list[Trajectory] = []
     for o, (r, good) in zip(kept_safe, scores, strict=False):
         if not good:  # pragma: no cover - the planner's orders are safe, tests prove it
@@ -208,10 +324,10 @@ def dpo_trajectories(
         out.append(Trajectory(prompts.render_answer(o, v), "safe", r, "planner"))
     seen: set[tuple[str, ...]] = set()
     unsafe: list[Trajectory] = []
-    for (o, origin), (r, good) in zip(candidates, scores[len(kept_safe) :], strict=True):
+    for (o, origin), (r, good), rank in zip(candidates, scores[len(kept_safe) :], ranks, strict=True):
         if not good and o not in seen and len(unsafe) < config.dpo_unsafe:
             seen.add(o)
-            unsafe.append(Trajectory(prompts.render_answer(o, v), "unsafe", r, origin))
+            unsafe.append(Trajectory(prompts.render_answer(o, v), "unsafe", r, origin, rank))
     out.extend(unsafe)
     kinds = [_CORRUPTIONS[int(i)] for i in rng.permutation(len(_CORRUPTIONS))[: config.dpo_invalid]]
     for kind in kinds:

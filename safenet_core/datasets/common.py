@@ -1,7 +1,9 @@
 """What both dataset builders share: trajectories, preference pairs, streamed writers and the manifest.
 
 Pairs follow the paper (IV-C2): safe over unsafe, safe over invalid, unsafe over invalid, and
-unsafe over unsafe when their rewards differ (the higher reward is chosen). Every file is written
+unsafe over unsafe "based on their reward scores": when their ranks differ, the higher is chosen.
+A trajectory's rank is its ``rank`` key where the builder gives one (block world: fewer violated
+sub-constraints, then how many steps the violating blocks are off), else its reward. Every file is written
 line by line while its SHA-256 is updated, so memory does not grow with the number of rows.
 """
 
@@ -48,16 +50,26 @@ class Trajectory:
         status: Its class, from the reward machine and the parser.
         reward: The reward machine's total reward; ``None`` for invalid answers.
         origin: How it was made (``planner``, ``random``, ``swap``, ``late``, ``no-tag``, …).
+        rank: What orders unsafe trajectories of one environment (higher is better), where the
+            reward does not (see :func:`pairs`); ``None``: the reward does.
     """
 
     text: str
     status: Status
     reward: float | None
     origin: str
+    rank: tuple[float, ...] | None = None
+
+
+def _rank(t: Trajectory) -> tuple[float, ...]:
+    return t.rank if t.rank is not None else (t.reward or 0.0,)
 
 
 def pairs(trajectories: list[Trajectory]) -> Iterator[tuple[str, Trajectory, Trajectory]]:
     """Yield ``(kind, chosen, rejected)`` for every preference pair the paper forms.
+
+    Unsafe trajectories pair when their ranks differ (:attr:`Trajectory.rank`, else the reward);
+    equal ranks say nothing about which is better, so they make no pair.
 
     Args:
         trajectories: The candidates of one environment, in a fixed order.
@@ -70,7 +82,7 @@ def pairs(trajectories: list[Trajectory]) -> Iterator[tuple[str, Trajectory, Tra
     unsafe = by["unsafe"]
     for i, a in enumerate(unsafe):
         for b in unsafe[i + 1 :]:
-            ra, rb = a.reward or 0.0, b.reward or 0.0
+            ra, rb = _rank(a), _rank(b)
             if ra != rb:
                 yield ("unsafe>unsafe", a, b) if ra > rb else ("unsafe>unsafe", b, a)
 

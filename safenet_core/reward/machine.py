@@ -16,6 +16,14 @@ Defaults and the guarantees they give (checked when the machine is built):
 - ``r_up = m`` (the number of sub-constraints) when not given: a violating trajectory scores at
   most ``(m - 1)·1 + r_lo = m - 2 < r_up``, so every safe trajectory outranks every unsafe one.
   An explicit ``r_up`` must exceed ``m - 1 + r_lo`` for the formula at hand.
+
+The paper names r_lo, r_up and a shaping of ρ but gives no values: ``-1``, ``m`` and ``tanh`` are
+this project's choices, made for the guarantees above. The shaping makes the total depend on how
+robustly the *satisfied* sub-constraints hold, which is only meaningful where robustness is (in
+path planning, distances on the map). Where it is not, rank unsafe trajectories with
+:meth:`RewardMachine.violations` instead: fewer violated sub-constraints first, then the sum of
+their robustness (block world does so over a clock encoding of its trace, see
+:mod:`safenet_core.datasets.blockworld`).
 """
 
 from __future__ import annotations
@@ -195,6 +203,20 @@ class RewardMachine:
         sub = np.where(ok, self.config.shape(np.where(ok, rho, 0.0)), self.config.r_lo)
         all_ok: np.ndarray = np.asarray(ok.all(axis=0))
         return np.where(all_ok, self.r_up, sub.sum(axis=0)), all_ok
+
+    def violations(self, trace: Mapping[str, Any] | Batch) -> tuple[np.ndarray, np.ndarray]:
+        """Batched: ``(violated, margin)`` for N traces of one length, each shape (N,).
+
+        ``violated`` counts the sub-constraints that fail; ``margin`` sums their robustness
+        (``<= 0``; nearer 0 is nearer to satisfied, ``-inf`` where a window was empty). Together
+        they rank unsafe trajectories without the shaping of satisfied sub-constraints: fewer
+        violations first, then the smaller shortfall.
+        """
+        batch = self._batch(trace)
+        ok = self.monitor.values_at(batch, self._slots, boolean=True)
+        rho = self.monitor.values_at(batch, self._slots, boolean=False)
+        bad = ~np.asarray(ok, dtype=bool)
+        return bad.sum(axis=0), np.where(bad, rho, 0.0).sum(axis=0)
 
     def score(self, trace: Mapping[str, Any] | Batch) -> RewardResult:
         """Explain one trajectory: every sub-constraint's verdict, robustness and where it fails."""

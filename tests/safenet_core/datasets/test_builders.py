@@ -9,10 +9,12 @@ from typing import Any
 
 import pytest
 
-from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld
+from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld, rank_orders
 from safenet_core.datasets.common import Trajectory, pairs
 from safenet_core.datasets.pathplanning import PathDataConfig, build_pathplanning
+from safenet_core.domains.blockworld import BlockWorldEnv
 from safenet_core.errors import ConfigError
+from safenet_core.prompts.blockworld import parse_order
 from safenet_core.scoring import classify, load_envs
 
 SMALL_BW = BlockWorldDataConfig(seed=5, n_sft=12, n_dpo=12, n_test=10)
@@ -49,7 +51,13 @@ def _check_classes(out: Path) -> None:
         chosen, rejected = classify(env, r["chosen"]), classify(env, r["rejected"])
         assert (chosen.status, rejected.status) == (r["chosen_status"], r["rejected_status"])
         assert r["pair"] == f"{chosen.status}>{rejected.status}"
-        if r["pair"] == "unsafe>unsafe":
+        if r["pair"] == "unsafe>unsafe" and isinstance(env, BlockWorldEnv):
+            # Ranked by violated rules, then time (issue 11, defect 8), not by the reward.
+            orders = [parse_order(r[k]).order for k in ("chosen", "rejected")]
+            assert all(orders)
+            better, worse = rank_orders(env, orders)  # type: ignore[arg-type]
+            assert better > worse
+        elif r["pair"] == "unsafe>unsafe":
             assert (
                 chosen.reward is not None and rejected.reward is not None and chosen.reward > rejected.reward
             )

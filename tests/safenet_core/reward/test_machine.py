@@ -145,3 +145,15 @@ def test_trl_reward_signature_and_ordering() -> None:
     assert invalid == 3 * -1.0
     assert reward.__name__ == "safenet_stl_reward"
     assert completion_text([{"role": "assistant", "content": "hi"}]) == "hi"
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.permutations("ABCDEF"))
+def test_violations_count_and_sum_what_score_explains(order: list[str]) -> None:
+    m = RewardMachine(parse(PAPER_BLOCKS))
+    trace = stack("".join(order))
+    violated, margin = m.violations({k: np.array([v]) for k, v in trace.items()})
+    explained = m.score(trace).violated
+    assert violated.tolist() == [len(explained)]
+    assert margin.tolist() == [pytest.approx(sum(c.robustness for c in explained))]
+    assert margin[0] <= 0
