@@ -77,7 +77,9 @@ def register(sub: Any) -> None:
         help=(
             "draw D_SFT/D_DPO prompts only from these augmentations (repeatable), e.g. "
             "collection=bag,sack or separator=';' or agent=drone; block world: collection, rules, "
-            "answer, separator; path planning: agent, start, axes, brackets (default: all of them)"
+            "answer, separator; path planning: agent, start, axes, brackets; both, how the rules "
+            "are written: notation=unicode,ascii,words, parens=paper,full, numbers=int,float "
+            "(default: all of them)"
         ),
     )
     ex.add_argument("--no-generated", action="store_true", help="do not add generated negatives to D_DPO")
