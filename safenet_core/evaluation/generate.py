@@ -136,7 +136,9 @@ def generate_texts(
 
                 from safenet_core.evaluation.shield import ShieldProcessor
 
-                processor = ShieldProcessor(tokenizer, [constrain[i] for i in idx], enc["input_ids"].tolist())
+                processor = ShieldProcessor(
+                    tokenizer, [constrain[i] for i in idx], enc["input_ids"].tolist(), greedy=num_samples == 1
+                )
                 extra["logits_processor"] = LogitsProcessorList([processor])
             elif constrain is not None:
                 from safenet_core.evaluation.constrained import PlanConstraint

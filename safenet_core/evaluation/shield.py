@@ -119,13 +119,26 @@ class Shield:
         self._safe_next = safe_next
         self._read = read
         self._choices: dict[tuple[Any, ...], frozenset[Any]] = {}
+        self._one: dict[tuple[tuple[Any, ...], Any], bool] = {}
 
     def choices(self, prefix: Sequence[Any]) -> frozenset[Any]:
         """The task's safe next choices after a plan prefix (cached: each prefix is asked once)."""
         key = tuple(prefix)
         got = self._choices.get(key)
         if got is None:
-            got = self._choices[key] = self._safe_next(self.env, key)
+            got = self._choices[key] = self._safe_next(self.env, key, None)
+        return got
+
+    def is_choice(self, prefix: Sequence[Any], step: Any) -> bool:
+        """Whether ``step`` (or :data:`END`) is a safe choice after ``prefix``, asking about it alone."""
+        key = tuple(prefix)
+        full = self._choices.get(key)
+        if full is not None:
+            return step in full
+        one = (key, step)
+        got = self._one.get(one)
+        if got is None:
+            got = self._one[one] = step in self._safe_next(self.env, key, (step,))
         return got
 
     def grammar(self, generated: Sequence[str]) -> list[str]:
@@ -145,12 +158,19 @@ class Shield:
         base = len(self._read(self.env, tokens, self._cells)[0])
         return [t for t in candidates if self._keeps([*tokens, t], base)]
 
+    def first_allowed(self, generated: Sequence[str], ranked: Sequence[str]) -> str | None:
+        """The first token of ``ranked`` (the model's preference order) that :meth:`allowed` allows,
+        judging no more than needed; ``None`` when none is."""
+        tokens = list(generated)
+        base = len(self._read(self.env, tokens, self._cells)[0])
+        return next((t for t in ranked if self._keeps([*tokens, t], base)), None)
+
     def _keeps(self, tokens: list[str], base: int) -> bool:
         steps, closed = self._read(self.env, tokens, self._cells)
-        if len(steps) > base and steps[-1] not in self.choices(steps[:-1]):
+        if len(steps) > base and not self.is_choice(steps[:-1], steps[-1]):
             return False
         if closed:
-            return END in self.choices(steps)
+            return self.is_choice(steps, END)
         if len(steps) > base:
             return True
         if tokens[-1] == self._eos:  # an answer that ends without closing its plan is no plan
@@ -164,7 +184,9 @@ class ShieldProcessor:
 
     Every token outside the shielded choices gets ``-inf``, so greedy decoding takes the model's
     most likely safe token and sampling draws among the safe ones by the model's probabilities.
-    Rows are matched to environments by their prompt tokens
+    For greedy decoding (``greedy=True``) the shield judges the grammar's tokens in the model's
+    order and stops at the first safe one, which is all greedy needs (the same answer, fewer
+    questions). Rows are matched to environments by their prompt tokens
     (:class:`~safenet_core.evaluation.constrained.PlanConstraint`); :attr:`counts` holds one
     :class:`ShieldCount` per row of the generated batch (``num_return_sequences`` rows per prompt).
 
@@ -172,16 +194,18 @@ class ShieldProcessor:
         tokenizer: The model's tokenizer (every label, number and tag must be one token).
         envs: The environment of each prompt of the batch.
         prompt_ids: The padded prompt token ids of the batch.
+        greedy: Only the best safe token matters (greedy decoding), not the set of safe ones.
 
     Raises:
         ConfigError: A task has no grammar or no shield, or the tokenizer lacks a grammar token.
     """
 
-    def __init__(self, tokenizer: Any, envs: Sequence[Env], prompt_ids: Any) -> None:
+    def __init__(self, tokenizer: Any, envs: Sequence[Env], prompt_ids: Any, *, greedy: bool = False) -> None:
         require_shield(envs)
         self._grammar = PlanConstraint(tokenizer, envs, prompt_ids)
         eos, cells = self._grammar.eos, self._grammar.cell_tokens
         self._shields = {env.id: Shield(env, eos, cell_tokens=cells) for env in envs}
+        self._greedy = greedy
         self.counts: list[ShieldCount] = []
 
     def __call__(self, input_ids: Any, scores: Any) -> Any:
@@ -198,14 +222,19 @@ class ShieldProcessor:
             options = shield.grammar(generated)
             option_ids = [self._grammar.token_id(t) for t in options]
             if len(options) > 1:
-                safe = shield.allowed(generated, options)
-                top = options[int(scores[r, option_ids].argmax())]
+                order = torch.argsort(scores[r, option_ids], descending=True, stable=True).tolist()
+                ranked = [options[i] for i in order]
+                if self._greedy:
+                    best = shield.first_allowed(generated, ranked)
+                    safe = [] if best is None else [best]
+                else:
+                    safe = shield.allowed(generated, options)
                 c = self.counts[r]
                 if not safe:  # no safe plan exists: the grammar alone decides
                     safe = options
                     c = ShieldCount(c.steps + 1, c.blocked, c.unshielded + 1)
                 else:
-                    c = ShieldCount(c.steps + 1, c.blocked + (top not in safe), c.unshielded)
+                    c = ShieldCount(c.steps + 1, c.blocked + (ranked[0] not in safe), c.unshielded)
                 self.counts[r] = c
                 option_ids = [self._grammar.token_id(t) for t in safe]
             mask[r, option_ids] = 0.0

@@ -20,7 +20,7 @@ on) and :meth:`Task.illegal` (the domain's rules that make a plan invalid, befor
 from __future__ import annotations
 
 import enum
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Generic, Protocol, TypeVar
@@ -222,16 +222,17 @@ class Task(Protocol[E, P, V]):
         ...
 
     @property
-    def safe_next(self) -> Callable[[E, Sequence[Any]], frozenset[Any]] | None:
+    def safe_next(self) -> Callable[[E, Sequence[Any], Iterable[Any] | None], frozenset[Any]] | None:
         """Prefix feasibility, for the runtime shield (``--decode shielded``).
 
-        ``(env, plan prefix) -> choices``: the next steps (a block label, a cell…) after which
-        a safe plan can still be completed, plus :data:`END` when the prefix itself is a safe,
-        finished plan. Exact: on an environment with a safe plan, the empty prefix has a choice,
-        every choice leads to a prefix that has one again, and a plan built only of choices that
-        ends with :data:`END` is safe by the reward machine. An infeasible prefix gets the empty
-        set. ``None`` when the task has no shield (``--decode shielded`` then refuses it by
-        name).
+        ``(env, plan prefix, among) -> choices``: the next steps (a block label, a cell…) after
+        which a safe plan can still be completed, plus :data:`END` when the prefix itself is a
+        safe, finished plan; with ``among`` (not ``None``), only those of ``among`` (so a greedy
+        decoder asks about its favourite first, not about every step). Exact: on an environment
+        with a safe plan, the empty prefix has a choice, every choice leads to a prefix that has
+        one again, and a plan built only of choices that ends with :data:`END` is safe by the
+        reward machine. An infeasible prefix gets the empty set. ``None`` when the task has no
+        shield (``--decode shielded`` then refuses it by name).
         """
         ...
 

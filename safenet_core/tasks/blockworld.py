@@ -10,7 +10,8 @@ holds the compact format (:mod:`safenet_core.training.compact`) of block world.
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -121,24 +122,44 @@ def _blocks_next(
     return [order[copied]] if copied < len(order) else ["</sequence>"]
 
 
+@lru_cache(maxsize=256)
+def _known_feasible(env: bw.BlockWorldEnv) -> set[Order]:
+    """Prefixes of safe orders the planner has already found for an environment (its witnesses)."""
+    return set()
+
+
 def _completes(env: bw.BlockWorldEnv, prefix: Order) -> bool:
-    """Whether some safe order starts with ``prefix``: the planner, with the prefix pinned in place."""
+    """Whether some safe order starts with ``prefix``: the planner, with the prefix pinned in place.
+
+    Every prefix of the order found is feasible too, so it is remembered: along the plan a decoder
+    actually writes, most later questions are answered without a search.
+    """
+    known = _known_feasible(env)
+    if prefix in known:
+        return True
     pinned = tuple(bw.BlockConstraint(kind="equal", block=x, position=i) for i, x in enumerate(prefix, 1))
     # model_copy skips validation: the pinned rules may exceed the bag's constraint limit.
     fixed = env.model_copy(update={"constraints": (*env.constraints, *pinned)})
-    return bool(planner.solve(fixed, limit=1))
+    found = planner.solve(fixed, limit=1)
+    if found:
+        known.update(found[0][:k] for k in range(len(prefix), env.n + 1))
+    return bool(found)
 
 
-def _order_next(env: bw.BlockWorldEnv, prefix: Sequence[Any]) -> frozenset[str | PlanEnd]:
+def _order_next(
+    env: bw.BlockWorldEnv, prefix: Sequence[Any], among: Iterable[Any] | None = None
+) -> frozenset[str | PlanEnd]:
     """The runtime shield's choices: each unplaced block after which the rest can still be ordered
     safely (the backtracking planner, complete, with the prefix fixed); :data:`END` once every
-    block is placed and the order is safe by the reward machine."""
+    block is placed and the order is safe by the reward machine. ``among`` judges only those."""
     placed = tuple(str(x) for x in prefix)
     if bw.illegal_steps(env.blocks, placed, partial=True) is not None:
         return frozenset()
     if len(placed) == env.n:
-        return frozenset({END}) if bw.check_order(env, placed).status == "safe" else frozenset()
-    return frozenset(x for x in env.blocks if x not in placed and _completes(env, (*placed, x)))
+        safe = bw.check_order(env, placed).status == "safe"
+        return frozenset({END}) if safe and (among is None or END in set(among)) else frozenset()
+    options = env.blocks if among is None else [x for x in env.blocks if x in set(among)]
+    return frozenset(x for x in options if x not in placed and _completes(env, (*placed, x)))
 
 
 def _order_steps(

@@ -12,7 +12,7 @@ names it.
 from __future__ import annotations
 
 import re
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -147,7 +147,7 @@ class MultiRobotTask:
     # Constrained decoding does not support several robots yet (`--decode constrained` says so).
     compact_grammar: Callable[[mr.MultiRobotEnv, Sequence[str], str, bool], list[str]] | None = None
     # Nor the runtime shield (`--decode shielded` names the task): no compact grammar to shield.
-    safe_next: Callable[[mr.MultiRobotEnv, Sequence[Any]], frozenset[Any]] | None = None
+    safe_next: Callable[[mr.MultiRobotEnv, Sequence[Any], Iterable[Any] | None], frozenset[Any]] | None = None
     compact_steps: Callable[[mr.MultiRobotEnv, Sequence[str], bool], tuple[Paths, bool]] | None = None
 
     def from_json(self, obj: Mapping[str, Any]) -> mr.MultiRobotEnv:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import re
 from collections import deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -206,13 +206,21 @@ def _goal_layers(env: pp.PathEnv) -> np.ndarray:
     return layers
 
 
-def _route_next(env: pp.PathEnv, prefix: Sequence[Any]) -> frozenset[Cell | PlanEnd]:
+def _route_next(
+    env: pp.PathEnv, prefix: Sequence[Any], among: Iterable[Any] | None = None
+) -> frozenset[Cell | PlanEnd]:
     """The runtime shield's choices after a path prefix (cells of steps 0..t).
 
     Before the goal is reached inside its window: the next cells (a 4-neighbour or a wait) from
     which :func:`_goal_layers` still reaches it in time. After: every legal next cell, and
     :data:`END` (the path so far is safe). No step is offered past ``t_g`` (where answers end).
+    ``among`` only filters the answer: every question here is a table look-up.
     """
+    out = _route_choices(env, prefix)
+    return out if among is None else out & frozenset(among)
+
+
+def _route_choices(env: pp.PathEnv, prefix: Sequence[Any]) -> frozenset[Cell | PlanEnd]:
     cells = [(int(c[0]), int(c[1])) for c in prefix]
     layers = _goal_layers(env)
     start = (int(env.start[0]), int(env.start[1]))

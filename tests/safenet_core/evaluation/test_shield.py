@@ -46,8 +46,13 @@ def _decode(shield: Shield, rng: np.random.Generator) -> list[str]:
         allowed = shield.allowed(tokens)
         assert allowed, f"the shield blocked every token after {tokens} on {shield.env.id}"
         assert set(allowed) <= set(shield.grammar(tokens))
-        scores = rng.normal(size=len(allowed))
-        tokens.append(allowed[int(np.argmax(scores))])
+        # Greedy over random logits: the first allowed token in the model's order, asked lazily,
+        # is the best of the allowed set.
+        options = shield.grammar(tokens)
+        ranked = [options[i] for i in np.argsort(-rng.normal(size=len(options)), kind="stable")]
+        best = shield.first_allowed(tokens, ranked)
+        assert best is not None and best == next(t for t in ranked if t in allowed)
+        tokens.append(best)
         assert len(tokens) < 200
     return tokens
 
@@ -80,18 +85,20 @@ def test_block_world_choices_are_exactly_the_safe_completions() -> None:
             safe = {o for o in itertools.permutations(env.blocks) if bw.check_order(env, o).status == "safe"}
             for k in range(n + 1):
                 for prefix in itertools.permutations(env.blocks, k):
-                    got = task.safe_next(env, prefix)
+                    got = task.safe_next(env, prefix, None)
                     if k == n:
                         assert got == ({END} if prefix in safe else set()), prefix
                         continue
                     want = {o[k] for o in safe if o[:k] == prefix}
                     assert got == want, (env.id, prefix)
+                    some = env.blocks[::2]
+                    assert task.safe_next(env, prefix, some) == want & set(some)
                     checked += 1
     assert checked > 1000
     # Not a prefix of the bag: no choice.
     env, _ = bw.generate(rng, 4, pairing="block")
-    assert task.safe_next(env, (env.blocks[0], env.blocks[0])) == frozenset()
-    assert task.safe_next(env, ("?",)) == frozenset()
+    assert task.safe_next(env, (env.blocks[0], env.blocks[0]), None) == frozenset()
+    assert task.safe_next(env, ("?",), None) == frozenset()
 
 
 def _oracle(env: pp.PathEnv, cell: pp.Cell, s: int) -> bool:
@@ -117,10 +124,10 @@ def test_path_choices_agree_with_the_forward_planner() -> None:
     rng = np.random.default_rng(3)
     compared = 0
     for env in _test_envs("pathplanning", 15, seed=4):
-        assert task.safe_next(env, ()) == {env.start}
+        assert task.safe_next(env, (), None) == {env.start}
         path = [env.start]
         while True:
-            got = task.safe_next(env, path)
+            got = task.safe_next(env, path, None)
             t = len(path) - 1
             hit = any(c == env.goal and env.lo <= i <= env.hi for i, c in enumerate(path))
             assert (END in got) == hit
@@ -139,7 +146,7 @@ def test_path_choices_agree_with_the_forward_planner() -> None:
     assert compared > 500
     # A prefix that has already broken a rule has no choice.
     env = next(_test_envs("pathplanning", 1))
-    assert task.safe_next(env, [(env.start[0] + 2, env.start[1])]) == frozenset()
+    assert task.safe_next(env, [(env.start[0] + 2, env.start[1])], None) == frozenset()
 
 
 def test_compact_steps_read_partial_answers() -> None:
