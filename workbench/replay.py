@@ -198,10 +198,10 @@ class Replayer:
             names += self.plans.sources() + models
             if self.session:
                 names += sorted({f"golden:{r.annotator}" for r in self.session.records if r.kind == "golden"})
-            return names
+            return list(dict.fromkeys(names))
         names += sorted(self.plans.plans.get(entry.id, {}))
         if self.models is not None and self.models.answers(entry):
-            names += [m for m in models if m not in names]
+            names += models
         if self.session:
             names += sorted(
                 {
@@ -210,7 +210,7 @@ class Replayer:
                     if r.kind == "golden" and r.env_id == entry.id
                 }
             )
-        return names
+        return list(dict.fromkeys(names))  # a plan file's "planner" rows are the planner's
 
     def pair(self, entry: EnvEntry, left: str, right: str) -> tuple[ReplaySide, ReplaySide]:
         """Both sides for one environment.

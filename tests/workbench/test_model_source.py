@@ -292,6 +292,17 @@ def test_next_disagreement_works_across_a_plan_file_and_a_model(
     assert left.verdict.status == "safe" and right.verdict.status == "invalid"
 
 
+def test_an_evaluation_plan_files_planner_rows_are_offered_once(catalog: Any) -> None:
+    # `safenet evaluate` writes a "planner" source into plans.jsonl: it was offered twice.
+    entry = catalog.filtered(task="blockworld")[0]
+    plans = PlanSet()
+    plans.add(entry.id, "planner", _safe(None, entry.env))  # type: ignore[arg-type]
+    plans.add(entry.id, "base", "no plan")
+    replayer = Replayer(catalog, plans)
+    assert replayer.sources(entry) == ["planner", "base"]
+    assert replayer.sources() == ["planner", "base"]
+
+
 # -- the app: "generating…", then the verdicts ----------------------------------------------------
 
 
