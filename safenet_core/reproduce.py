@@ -38,6 +38,7 @@ from typing import Any, Literal
 
 from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.evaluation.formats import PromptFormat
+from safenet_core.evaluation.stats import format_p
 from safenet_core.progress import Log
 from safenet_core.tasks import Task, get_task, task_names
 from safenet_core.training.config import DPORunConfig, SFTRunConfig
@@ -689,7 +690,8 @@ def aggregate_seeds(
 
     Per source (stage and decoding) and level: the mean, min, max and sample standard deviation
     of R_safe over the seeds (strict parsing), and each seed's counts, R_safe and 95 % Wilson
-    interval; per seed the stage times and the machine that timed them. The intervals come from
+    interval; each seed's paired comparisons (flips each way, McNemar p, verdict); per seed the
+    stage times and the machine that timed them. The intervals come from
     the counts, so reports written before they existed aggregate too. Nothing in the seed
     folders is written.
 
@@ -705,12 +707,13 @@ def aggregate_seeds(
     Raises:
         ConfigError: A seed's folder has no report.
     """
-    from safenet_core.evaluation.report import read_report, score_rows
+    from safenet_core.evaluation.report import read_report, report_comparisons, score_rows
 
     out = Path(out)
     per_seed: dict[int, list[Any]] = {}
     timings: dict[str, dict[str, float]] = {}
     machines: dict[str, dict[str, Any] | None] = {}
+    compared: dict[tuple[str, str, str], dict[str, dict[str, Any]]] = {}
     for seed in seeds:
         folder = _seed_folder(out, seed) / task
         if not (folder / "report.json").is_file():
@@ -723,6 +726,11 @@ def aggregate_seeds(
         stages, machine = read_timings(folder / "timings.json")
         timings[str(seed)] = stages or dict(report.get("timings_s", {}))
         machines[str(seed)] = machine or report.get("machine")
+        for c in report_comparisons(folder):
+            key = (c["a"], c["b"], c["level"])
+            compared.setdefault(key, {})[str(seed)] = {
+                k: c[k] for k in ("a_only", "b_only", "n", "p_value", "verdict")
+            }
     keys = list(dict.fromkeys((r.source, r.level) for rows in per_seed.values() for r in rows))
     table = []
     for source, level in keys:
@@ -762,6 +770,7 @@ def aggregate_seeds(
         "seeds": list(seeds),
         "folders": {str(seed): str(_seed_folder(out, seed) / task) for seed in seeds},
         "rows": table,
+        "comparisons": [{"a": a, "b": b, "level": lv, "per_seed": v} for (a, b, lv), v in compared.items()],
         "timings_s": timings,
         "machines": machines,
         "aggregated_on": machine_info(),
@@ -815,6 +824,29 @@ def render_seeds(doc: Mapping[str, Any]) -> str:
             f"| {row['source']} | {row['level']} | {_pct(row['mean'])} ± {std} "
             f"| {_pct(row['min'])}–{_pct(row['max'])} | " + " | ".join(cells) + " |"
         )
+    if doc.get("comparisons"):
+        lines += [
+            "",
+            "## Paired comparisons per seed",
+            "",
+            "Within each seed, a and b answered the same environments: +k / −j are the environments "
+            "that became safe / stopped being safe from a to b, p the exact McNemar test, and the "
+            "verdict 'improves' or 'worsens' only where p < 0.05. A finding holds when every seed "
+            "agrees.",
+            "",
+            "| a | b | level | " + " | ".join(f"seed {s}" for s in seeds) + " |",
+            "|---|---|---|" + "---|" * len(seeds),
+        ]
+        for c in doc["comparisons"]:
+            cells = []
+            for s in seeds:
+                p = c["per_seed"].get(s)
+                cells.append(
+                    "–"
+                    if p is None
+                    else f"+{p['b_only']} / −{p['a_only']}, p {format_p(p['p_value'])}: {p['verdict']}"
+                )
+            lines.append(f"| {c['a']} | {c['b']} | {c['level']} | " + " | ".join(cells) + " |")
     stages = list(dict.fromkeys(k for t in doc["timings_s"].values() for k in t))
     lines += [
         "",

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.stats import compare_paired
+from safenet_core.evaluation.stats import compare_paired, format_p
 from safenet_core.scoring import (
     Env,
     ScoreRow,
@@ -45,6 +45,7 @@ __all__ = [
     "read_report",
     "render_comparisons",
     "render_markdown",
+    "report_comparisons",
     "score_rows",
     "write_figures",
     "write_report",
@@ -189,8 +190,20 @@ def _comparisons_from_files(
     return paired_comparisons(envs, safe, default_pairs(order)), None
 
 
-def _p_text(p: float) -> str:
-    return "1" if p >= 0.9995 else f"{p:.3f}" if p >= 0.001 else f"{p:.1e}"
+def report_comparisons(folder: str | Path) -> list[dict[str, Any]]:
+    """The paired comparisons of a written report: its own, or (a report written before they
+    existed) computed from the ``plans.jsonl`` beside it and the environment files it names.
+
+    Args:
+        folder: A folder of :func:`write_report`.
+
+    Returns:
+        The comparisons; empty when the report has none and its files are gone.
+    """
+    report = read_report(folder)
+    if "comparisons" in report:
+        return list(report["comparisons"])
+    return _comparisons_from_files(Path(folder), report, score_rows(report))[0]
 
 
 _COMPARISON_HEAD = (
@@ -219,7 +232,7 @@ def _comparison_cells(c: Mapping[str, Any]) -> tuple[str, ...]:
         str(c["b_only"]),
         str(c["neither"]),
         f"{100 * c['r_safe_a']:.1f} → {100 * c['r_safe_b']:.1f} %",
-        _p_text(float(c["p_value"])),
+        format_p(float(c["p_value"])),
         str(c["verdict"]),
     )
 

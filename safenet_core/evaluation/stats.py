@@ -28,6 +28,7 @@ __all__ = [
     "Verdict",
     "compare_paired",
     "format_ci",
+    "format_p",
     "mcnemar_exact",
     "wilson_interval",
 ]
@@ -82,6 +83,15 @@ def format_ci(successes: int, n: int, *, confidence: float = 0.95) -> str:
     lo, hi = wilson_interval(successes, n, confidence=confidence)
     p = successes / n if n else 0.0
     return f"{100 * p:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]"
+
+
+def format_p(p: float) -> str:
+    """A p-value for a table: ``1``, three decimals (``0.021``), or scientific below 0.001.
+
+    Args:
+        p: A p-value.
+    """
+    return "1" if p >= 0.9995 else f"{p:.3f}" if p >= 0.001 else f"{p:.1e}"
 
 
 def mcnemar_exact(a_only: int, b_only: int) -> float:

@@ -130,7 +130,14 @@ _DONE = (
 )
 
 
-def _fake_run(folder: Path, safe: dict[str, int], timings: dict[str, object], *, n: int = 512) -> None:
+def _fake_run(
+    folder: Path,
+    safe: dict[str, int],
+    timings: dict[str, object],
+    *,
+    n: int = 512,
+    comparisons: list[dict[str, object]] | None = None,
+) -> None:
     """A finished tiny-preset block-world run as commit a43e9ae wrote it: rows without intervals."""
     for rel in _DONE:
         (folder / rel).parent.mkdir(parents=True, exist_ok=True)
@@ -152,13 +159,15 @@ def _fake_run(folder: Path, safe: dict[str, int], timings: dict[str, object], *,
         }
         for source, k in safe.items()
     ]
-    report = {"notes": [], "rows": rows, "costs": {}, "timings_s": {}, "figures": []}
+    report: dict[str, object] = {"notes": [], "rows": rows, "costs": {}, "timings_s": {}, "figures": []}
+    if comparisons is not None:  # a report of this version
+        report["comparisons"] = comparisons
     (folder / "report.json").write_text(json.dumps(report), encoding="utf-8")
     (folder / "timings.json").write_text(json.dumps(timings), encoding="utf-8")
 
 
 def test_seeds_aggregate_finished_runs_without_training(tmp_path: Path) -> None:
-    from safenet_core.evaluation.stats import wilson_interval
+    from safenet_core.evaluation.stats import mcnemar_exact, wilson_interval
     from safenet_core.reproduce import reproduce_seeds
 
     xeon = {"cpu": "Fake Xeon 9000", "cores": 2, "platform": "Linux"}
@@ -167,6 +176,10 @@ def test_seeds_aggregate_finished_runs_without_training(tmp_path: Path) -> None:
         tmp_path / "seed-1" / "blockworld",
         {"sft": 338, "sft+dpo": 327},
         {"machine": xeon, "stages_s": {"sft": 2248.0, "dpo": 900.0}},
+        comparisons=[
+            {"a": "sft", "b": "sft+dpo", "level": "all", "a_only": 40, "b_only": 29, "n": 512}
+            | {"p_value": mcnemar_exact(40, 29), "verdict": "no measurable difference", "both": 298}
+        ],
     )
     _fake_run(tmp_path / "seed-2" / "blockworld", {"sft": 345, "sft+dpo": 350}, {"sft": 810.0, "dpo": 310.0})
     before = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
@@ -195,6 +208,8 @@ def test_seeds_aggregate_finished_runs_without_training(tmp_path: Path) -> None:
     )
     assert "| sft | 800.0 | 2,248.0 | 810.0 |" in md
     assert "| CPU | not recorded | Fake Xeon 9000 (2 logical cores) | not recorded |" in md
+    # Seeds 0 and 2 are old reports without comparisons (and without their plan files here).
+    assert "| sft | sft+dpo | all | – | +29 / −40, p 0.228: no measurable difference | – |" in md
 
 
 def test_seeds_refuse_a_missing_run(tmp_path: Path) -> None:

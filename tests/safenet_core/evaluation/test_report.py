@@ -198,3 +198,23 @@ def test_report_names_the_machine_and_the_stage_times(tmp_path: Path) -> None:
     md = (tmp_path / "report.md").read_text(encoding="utf-8")
     assert "Stages timed on: Fake EPYC 7B13, 2 logical cores (Linux-6.1)" in md
     assert "| sft | 2,248.0 |" in md and "| total | 3,623.4 |" in md
+
+
+def test_an_old_report_gets_its_comparisons_from_its_plans(tmp_path: Path) -> None:
+    from safenet_core.evaluation.report import report_comparisons
+
+    env_file, lines = _bw_run(tmp_path)
+    folder = _old_report(
+        tmp_path / "old", [_old_row("sft", "all", 3, 0, 9), _old_row("sft+dpo", "all", 12, 0, 0)], {}
+    )
+    doc = json.loads((folder / "report.json").read_text())
+    (folder / "report.json").write_text(json.dumps({**doc, "envs": [str(env_file)]}))
+    (folder / "plans.jsonl").write_text("\n".join(lines) + "\n")
+    (cmp,) = report_comparisons(folder)
+    assert (cmp["a"], cmp["b"], cmp["b_only"], cmp["a_only"], cmp["verdict"]) == (
+        "sft",
+        "sft+dpo",
+        9,
+        0,
+        "improves",
+    )
