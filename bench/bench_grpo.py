@@ -71,12 +71,18 @@ def _scoring(envs: dict[str, Any], g: int, rounds: int) -> dict[str, Any]:
         "batched_lenient": PlanReward(trl_decode(envs)),
         "per_answer_lenient": TRLReward(trl_decode(envs)),
     }
-    for name, reward in peers.items():
+    best = dict.fromkeys(peers, float("inf"))
+    for reward in peers.values():
         reward(texts, env_id=ids, prompts=prompts)  # builds and caches each environment's machine
-        start = time.perf_counter()
-        for _ in range(rounds):
+    # Interleaved rounds, the fastest of each kept: other work on a shared machine slows a round,
+    # never speeds one up.
+    for _ in range(rounds):
+        for name, reward in peers.items():
+            start = time.perf_counter()
             reward(texts, env_id=ids, prompts=prompts)
-        out[f"{name}_answers_per_s"] = round(rounds * len(texts) / (time.perf_counter() - start), 1)
+            best[name] = min(best[name], time.perf_counter() - start)
+    for name, seconds in best.items():
+        out[f"{name}_answers_per_s"] = round(len(texts) / seconds, 1)
     _, status = strict.classify(texts, env_id=ids, prompts=prompts)
     out["safe_fraction"] = round(status.count("safe") / len(status), 3)
     return out

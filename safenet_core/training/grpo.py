@@ -27,9 +27,9 @@ import math
 import platform
 import shutil
 import time
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -38,7 +38,7 @@ import numpy as np
 
 from safenet_core.domains.common import file_sha256, iter_jsonl
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.formats import AnswerFormat, prompt_for, prompt_text, requested_format
+from safenet_core.evaluation.formats import PromptFormat, prompt_for, prompt_text, requested_format
 from safenet_core.progress import Log
 from safenet_core.reward.machine import RewardConfig
 from safenet_core.reward.trl import Decoded, TRLReward, completion_text
@@ -55,6 +55,7 @@ __all__ = [
     "build_grpo_trainer",
     "config_from_file_and_flags",
     "load_prompts",
+    "prompt_style",
     "resolve_grpo_config",
     "strict_decode",
     "train_grpo",
@@ -89,6 +90,12 @@ class GRPORunConfig(TrainConfig):
         None,
         "longest prompt plus completion in tokens; a prompt that does not fit with max_completion_length "
         "is refused, never truncated (default: the model's context)",
+    )
+    prompt_format: str = _f(
+        "auto",
+        "the prompt format to sample in: auto (a run folder's own; compact for a model with the task "
+        "tokenizer of `safenet model init`; else the data's), paper or compact; a prompt in another "
+        "format is written again from its environment; the resolved one is recorded for evaluation",
     )
     logging_steps: int = _f(1, "log metrics (reward mean/std, safe fraction) every this many steps")
     save_steps: int = _f(50, "write a resumable checkpoint every this many steps")
@@ -187,7 +194,11 @@ def resolve_grpo_config(*layers: dict[str, Any]) -> GRPORunConfig:
 
 
 def config_from_file_and_flags(config_file: str | None, flags: dict[str, Any]) -> GRPORunConfig:
-    """Resolve defaults < ``config_file`` (JSON or TOML) < flags, as ``safenet train grpo`` does."""
+    """Resolve defaults < ``config_file`` (JSON or TOML) < flags, as ``safenet train grpo`` does.
+
+    Raises:
+        ConfigError: An unreadable file, an unknown option or a bad value.
+    """
     return resolve_grpo_config(load_config(config_file) if config_file else {}, flags)
 
 
@@ -303,25 +314,45 @@ def _load_envs(cfg: GRPORunConfig) -> dict[str, Env]:
     return envs
 
 
-def load_prompts(
-    path: str | Path, envs: dict[str, Env], prompt_format: str, *, strict: bool = True
-) -> list[dict[str, Any]]:
-    """The distinct ``{"prompt", "env_id"}`` rows of a prompts file, with their environments checked.
+def prompt_style(path: str | Path) -> PromptFormat | None:
+    """The prompt format most ``prompt`` rows of a file ask for (``None``: no row has a known one).
 
-    Rows with a ``prompt`` need an ``env_id`` found in ``envs``; environment rows (``task`` and its
-    fields) get the prompt of ``prompt_format`` and are added to ``envs``.
+    Args:
+        path: A JSON Lines file of prompt rows or environments.
+    """
+    counts: Counter[str] = Counter()
+    for _, obj in iter_jsonl(path):
+        fmt = requested_format(obj["prompt"]) if "prompt" in obj else None
+        if fmt is not None:
+            counts[fmt.style] += 1
+    style = counts.most_common(1)[0][0] if counts else None
+    return "compact" if style == "compact" else "paper" if style == "paper" else None
+
+
+def load_prompts(
+    path: str | Path, envs: dict[str, Env], prompt_format: PromptFormat, *, strict: bool = True
+) -> tuple[list[dict[str, Any]], int]:
+    """The distinct ``{"prompt", "env_id"}`` rows of a prompts file, every prompt in ``prompt_format``.
+
+    Rows with a ``prompt`` need an ``env_id`` found in ``envs``; a prompt in the other format (or,
+    for strict rewards, in no format a task knows) is written again from its environment, which
+    holds everything a prompt says. Environment rows (``task`` and its fields) get the prompt of
+    ``prompt_format`` and are added to ``envs``.
 
     Args:
         path: A JSON Lines file (sft.jsonl, base.jsonl, or a file of environments).
         envs: Environments by id (extended in place by environment rows).
-        prompt_format: ``paper`` or ``compact``: what the prompts must ask for.
-        strict: Require every prompt to name an answer format the tasks know (for strict rewards).
+        prompt_format: ``paper`` or ``compact``: what the prompts ask for.
+        strict: Rewards will be strict: every prompt must name an answer format a task knows.
+
+    Returns:
+        The rows and how many prompts were written again from their environments.
 
     Raises:
-        ConfigError: A row lacks a column or names an unknown environment, a prompt is in another
-            format than ``prompt_format``, or the file has no rows.
+        ConfigError: A row lacks a column or names an unknown environment, or the file has no rows.
     """
     rows: dict[tuple[str, str], dict[str, Any]] = {}
+    rewritten = 0
     for lineno, obj in iter_jsonl(path):
         where = f"{path}:{lineno}"
         if "prompt" in obj:
@@ -336,31 +367,24 @@ def load_prompts(
                     f"({len(envs)} environments); name them with `--envs`"
                 )
             prompt = obj["prompt"]
+            fmt = requested_format(prompt)
+            if (fmt is None and strict) or (fmt is not None and fmt.style != prompt_format):
+                prompt = prompt_for(envs[env_id], prompt_format)
+                rewritten += 1
         elif "task" in obj:
             try:
                 env = env_from_json(obj)
             except (KeyError, ValueError) as e:
                 raise ConfigError(f"{where}: not a valid environment ({e})") from None
             envs.setdefault(env.id, env)
-            env_id, prompt = env.id, prompt_for(env, "compact" if prompt_format == "compact" else "paper")
+            env_id, prompt = env.id, prompt_for(env, prompt_format)
         else:
             raise ConfigError(f"{where}: a GRPO row needs `prompt` and `env_id`, or is an environment")
-        fmt: AnswerFormat | None = requested_format(prompt)
-        if fmt is None and strict:
-            raise ConfigError(
-                f"{where}: the prompt asks for no answer format a task knows; strict rewards need one "
-                "(use `--reward-format lenient`)"
-            )
-        if fmt is not None and fmt.style != prompt_format:
-            raise ConfigError(
-                f"{where}: the prompt is in the {fmt.style} format but `prompt_format` is {prompt_format}; "
-                f"pass `--prompt-format {fmt.style}`"
-            )
         key = (json.dumps(prompt, sort_keys=True), env_id)
         rows.setdefault(key, {"prompt": prompt, "env_id": env_id})
     if not rows:
         raise ConfigError(f"`--data` {path} has no rows")
-    return list(rows.values())
+    return list(rows.values()), rewritten
 
 
 def _completion_budget(rows: list[dict[str, Any]], envs: Mapping[str, Env], tok: Any) -> int:
@@ -393,13 +417,30 @@ def build_grpo_trainer(cfg: GRPORunConfig, *, log: Log = print) -> tuple[Any, An
         ConfigError: Bad data, model or options (e.g. a run folder started with other options).
     """
     from safenet_core.models.deps import require_train_extra
-    from safenet_core.models.load import base_model_of, is_adapter, load_model, read_run, resolve_ref
+    from safenet_core.models.load import (
+        base_model_of,
+        is_adapter,
+        load_model,
+        load_tokenizer,
+        read_run,
+        resolve_ref,
+    )
+    from safenet_core.training.data import target_format
     from safenet_core.training.trainers import _check_config_matches, _metrics_callback, _optimizer
 
     out = Path(cfg.out).resolve()
     strict = cfg.reward_format == "strict"
     envs = _load_envs(cfg)
-    rows = load_prompts(cfg.data, envs, cfg.prompt_format, strict=strict)
+    ref = resolve_ref(cfg.model)
+    prompt_format, why = target_format(cfg.prompt_format, ref, load_tokenizer(ref), prompt_style(cfg.data))
+    cfg = replace(cfg, prompt_format=prompt_format)  # run_config.json records the resolved format
+    rows, rewritten = load_prompts(cfg.data, envs, prompt_format, strict=strict)
+    log(f"prompt format: {prompt_format} ({why})")
+    if rewritten:
+        log(
+            f"{rewritten} prompts of `--data` written again in the {prompt_format} format "
+            "from their environments"
+        )
     per_step = cfg.batch_size * cfg.grad_accum // cfg.num_generations
     if len(rows) < per_step:
         # TRL's sampler drops an incomplete round: training would stop at step 0 without a word.
@@ -422,7 +463,6 @@ def build_grpo_trainer(cfg: GRPORunConfig, *, log: Log = print) -> tuple[Any, An
     manifest["envs"] = [{"path": str(f.resolve()), "sha256": file_sha256(f)} for f in cfg.env_files()]
     (out / "data_manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
 
-    ref = resolve_ref(cfg.model)
     model, tok = load_model(ref, trainable=True, load_in_4bit=cfg.load_in_4bit)
     base_model = base_model_of(ref) if is_adapter(ref) else ref
     from safenet_core.models.tokenizer import uses_chat_template
@@ -527,6 +567,8 @@ def build_grpo_trainer(cfg: GRPORunConfig, *, log: Log = print) -> tuple[Any, An
         "max_completion_length": completion,
         "environments": len({r["env_id"] for r in rows}),
         "reward": reward,
+        "cfg": cfg,
+        "prompts_rewritten": rewritten,
     }
     return trainer, tok, info
 
@@ -579,6 +621,7 @@ def train_grpo(cfg: GRPORunConfig, *, log: Log = print) -> dict[str, Any]:
     from transformers.trainer_utils import get_last_checkpoint
 
     reward: PlanReward = info["reward"]
+    cfg = info["cfg"]  # prompt_format resolved
     total, trainable = count_parameters(trainer.model)
     log(
         f"grpo: {info['rows']} prompts of {info['environments']} environments, {cfg.num_generations} answers "
@@ -612,6 +655,8 @@ def train_grpo(cfg: GRPORunConfig, *, log: Log = print) -> dict[str, Any]:
         "trainable_parameters": trainable,
         "train_rows": info["rows"],
         "environments": info["environments"],
+        "prompt_format": cfg.prompt_format,
+        "prompts_rewritten": info["prompts_rewritten"],
         "chat_template": info["chat_template"],
         "longest_prompt_tokens": info["longest_prompt_tokens"],
         "max_completion_length": info["max_completion_length"],

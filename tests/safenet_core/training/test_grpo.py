@@ -11,13 +11,19 @@ import numpy as np
 import pytest
 
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.formats import PromptFormat
+from safenet_core.evaluation.formats import PromptFormat, prompt_for, requested_format
 from safenet_core.reward import TRLReward
 from safenet_core.scoring import classify, load_envs, trl_decode
 from safenet_core.tasks import task_of
-from safenet_core.training.grpo import PlanReward, load_prompts, resolve_grpo_config, strict_decode
+from safenet_core.training.grpo import (
+    PlanReward,
+    load_prompts,
+    prompt_style,
+    resolve_grpo_config,
+    strict_decode,
+)
 
-FAST = {"prompt_format": "compact", "num_generations": 4, "batch_size": 4, "grad_accum": 2, "lora_r": 8}
+FAST = {"num_generations": 4, "batch_size": 4, "grad_accum": 2, "lora_r": 8}
 
 
 def _envs(*folders: Path) -> dict[str, Any]:
@@ -75,7 +81,7 @@ def test_batched_reward_equals_trl_reward_and_counts_the_classes(bw_compact: Pat
 
 
 def test_strict_reward_calls_other_formats_invalid(bw_compact: Path) -> None:
-    from safenet_core.evaluation.formats import prompt_for, render_plan
+    from safenet_core.evaluation.formats import render_plan
 
     envs = _envs(bw_compact)
     env = next(iter(envs.values()))
@@ -90,34 +96,54 @@ def test_strict_reward_calls_other_formats_invalid(bw_compact: Path) -> None:
 def test_prompts_are_distinct_and_environment_rows_get_prompts(bw_compact: Path, tmp_path: Path) -> None:
     envs = _envs(bw_compact)
     sft = [json.loads(line) for line in (bw_compact / "sft.jsonl").read_text().splitlines()]
-    rows = load_prompts(bw_compact / "sft.jsonl", dict(envs), "compact")
-    assert len(rows) == len({(r["prompt"], r["env_id"]) for r in sft}) < len(sft)
+    rows, rewritten = load_prompts(bw_compact / "sft.jsonl", dict(envs), "compact")
+    assert len(rows) == len({(r["prompt"], r["env_id"]) for r in sft}) < len(sft) and rewritten == 0
     assert all(set(r) == {"prompt", "env_id"} for r in rows)
+    assert (
+        prompt_style(bw_compact / "sft.jsonl") == "compact"
+        and prompt_style(bw_compact / "test.jsonl") is None
+    )
     test = load_envs(bw_compact / "test.jsonl")
     grown = dict(envs)
-    rows = load_prompts(bw_compact / "test.jsonl", grown, "compact")
+    rows, _ = load_prompts(bw_compact / "test.jsonl", grown, "compact")
     assert {r["env_id"] for r in rows} == set(test) and set(test) <= set(grown)
-    assert all(r["prompt"].startswith("<bag>") for r in rows)
+    assert all(r["prompt"] == prompt_for(test[r["env_id"]], "compact") for r in rows)
+
+
+def test_prompts_in_another_format_are_written_again_from_their_environments(
+    bw_raw: Path, bw_compact: Path
+) -> None:
+    envs = _envs(bw_raw)
+    assert prompt_style(bw_raw / "sft.jsonl") == "paper"
+    rows, rewritten = load_prompts(bw_raw / "sft.jsonl", dict(envs), "compact")
+    n = sum(1 for _ in (bw_raw / "sft.jsonl").open())
+    assert rewritten == n and len(rows) == len(
+        {json.loads(line)["env_id"] for line in (bw_raw / "sft.jsonl").open()}
+    )
+    assert all(r["prompt"] == prompt_for(envs[r["env_id"]], "compact") for r in rows)
+    rows, rewritten = load_prompts(bw_compact / "sft.jsonl", _envs(bw_compact), "paper")
+    styles = {getattr(requested_format(r["prompt"]), "style", None) for r in rows}
+    assert rewritten > 0 and styles == {"paper"}
 
 
 @pytest.mark.parametrize(
-    ("row", "fmt", "message"),
+    ("row", "message"),
     [
-        ({"prompt": "<bag>a;</bag>"}, "compact", "needs `env_id`"),
-        ({"prompt": "<bag>a;</bag>", "env_id": "bw-nope"}, "compact", "none of the environment files"),
-        ({"completion": "x"}, "compact", "needs `prompt` and `env_id`"),
-        (None, "paper", "pass `--prompt-format compact`"),
+        ({"prompt": "<bag>a;</bag>"}, "needs `env_id`"),
+        ({"prompt": "<bag>a;</bag>", "env_id": "bw-nope"}, "none of the environment files"),
+        ({"completion": "x"}, "needs `prompt` and `env_id`"),
+        ({"task": "blockworld", "blocks": "not a list"}, "not a valid environment"),
     ],
 )
 def test_bad_prompt_rows_are_clear_errors(
-    bw_compact: Path, tmp_path: Path, row: dict[str, Any] | None, fmt: str, message: str
+    bw_compact: Path, tmp_path: Path, row: dict[str, Any], message: str
 ) -> None:
     data = tmp_path / "p.jsonl"
     first = (bw_compact / "sft.jsonl").read_text().splitlines()[0]
-    data.write_text(first + "\n" + (json.dumps(row) + "\n" if row else ""))
+    data.write_text(first + "\n" + json.dumps(row) + "\n")
     with pytest.raises(ConfigError, match=message) as e:
-        load_prompts(data, _envs(bw_compact), fmt)
-    assert str(data) in str(e.value)
+        load_prompts(data, _envs(bw_compact), "compact")
+    assert f"{data}:2:" in str(e.value)
 
 
 @pytest.mark.parametrize(
@@ -202,13 +228,15 @@ def sft_run(micro_base: Path, bw_compact: Path, tmp_path_factory: pytest.TempPat
     return tmp / "sft"
 
 
-def test_fewer_prompts_than_a_step_needs_is_a_clear_error(bw_compact: Path, tmp_path: Path) -> None:
+def test_fewer_prompts_than_a_step_needs_is_a_clear_error(
+    micro_model: Path, bw_compact: Path, tmp_path: Path
+) -> None:
     from safenet_core.training.grpo import train_grpo
 
     data = tmp_path / "one.jsonl"  # one environment's rows: one distinct prompt
     data.write_text("".join((bw_compact / "sft.jsonl").read_text().splitlines(keepends=True)[:4]))
     cfg = resolve_grpo_config(
-        {"data": str(data), "model": "m", "out": str(tmp_path / "o")},
+        {"data": str(data), "model": str(micro_model), "out": str(tmp_path / "o")},
         {**FAST, "envs": str(bw_compact / "sft_envs.jsonl")},
     )
     with pytest.raises(ConfigError, match="has 1 distinct prompts, but a step samples 2"):
@@ -251,6 +279,9 @@ def test_grpo_run_is_complete_logs_rewards_and_resumes(
         assert (out / name).is_file(), name
     assert not (out / "checkpoints").exists()
     assert "- grpo" in (out / "README.md").read_text()
+    # `auto` resolved to the format the SFT run was trained in, and the run folder records it.
+    assert json.loads((out / "run_config.json").read_text())["prompt_format"] == "compact"
+    assert summary["prompt_format"] == "compact" and summary["prompts_rewritten"] == 0
     manifest = json.loads((out / "data_manifest.json").read_text())
     assert manifest["envs"] and manifest["rows"] == summary["train_rows"]
     steps = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
