@@ -10,7 +10,8 @@ Presets:
 - ``paper``: the paper's sizes and hyperparameters (V-A, V-C1, V-D1) on a hub model, for a GPU.
   The pre-trained model itself is the first stage; prompts are the paper's.
 - ``tiny``: a ~0.97M-parameter Llama trained from scratch on this project's CPU (block world and
-  path planning within 30 minutes on 2 cores; multi-robot has not been timed). The "base" stage
+  path planning within 30 minutes on the 2-core CPU it was timed on; SFT took 2.8 times longer on
+  another 2-core CPU, issue 15; multi-robot has not been timed). The "base" stage
   (full training on prompts with well-formed but unchecked answers) stands in for pre-training;
   prompts are compact. Sizes, epochs and learning rates are reduced or raised as listed in
   :data:`PRESETS` and stated in the report.

@@ -21,9 +21,10 @@ def register(sub: Any) -> None:
             "Build the datasets, train each stage and evaluate every stage on D_test (all three levels "
             "for path planning) into one report (OUT/<task>/report.md). Finished stages are skipped, so "
             "rerunning the command resumes. 'tiny' trains a 0.97M-parameter model from scratch on CPU "
-            "(block world and path planning in about 30 minutes on 2 cores) with a format-only base stage "
-            "standing in for pre-training; 'paper' uses the paper's sizes and hyperparameters on "
-            "Mistral-7B-Instruct (GPU); 'micro' is a toy run for CI.",
+            "(block world and path planning in about 30 minutes on the 2-core CPU it was timed on, "
+            "2.8 times longer measured on another 2-core CPU: timings.json names the CPU) with a "
+            "format-only base stage standing in for pre-training; 'paper' uses the paper's sizes and "
+            "hyperparameters on Mistral-7B-Instruct (GPU); 'micro' is a toy run for CI.",
             width=88,
         ),
         epilog=(
