@@ -238,17 +238,25 @@ class PlanReward(TRLReward):
         }
         rewards = np.empty(n, dtype=np.float64)
         status = ["invalid"] * n
-        groups: dict[tuple[Formula, int], list[tuple[int, Mapping[str, Any]]]] = defaultdict(list)
+        # Keyed by the formula object's id: the answers to one prompt share their environment's
+        # formula object, and hashing a formula tree walks all of it (a tenth of the call's time).
+        formulas: dict[int, Formula] = {}
+        groups: dict[tuple[int, int], list[tuple[int, Mapping[str, Any]]]] = defaultdict(list)
+        floors: dict[int, float] = {}
         for i, completion in enumerate(completions):
             row = {k: v[i] for k, v in cols.items()}
             formula, trace = self.decode(completion_text(completion), row)
+            key = id(formula)
+            formulas[key] = formula
             if trace is None:
-                rewards[i] = (len(self._machine(formula).constraints) + 1) * self.config.r_lo
+                if key not in floors:
+                    floors[key] = (len(self._machine(formula).constraints) + 1) * self.config.r_lo
+                rewards[i] = floors[key]
                 continue
             length = len(next(iter(trace.values()))) if trace else 1
-            groups[(formula, length)].append((i, trace))
-        for (formula, _), items in groups.items():
-            machine = self._machine(formula)
+            groups[(key, length)].append((i, trace))
+        for (key, _), items in groups.items():
+            machine = self._machine(formulas[key])
             batch = {
                 s: np.stack([np.asarray(t[s], dtype=np.float64) for _, t in items]) for s in machine.signals
             }
