@@ -19,8 +19,9 @@ __all__ = ["register_grpo", "run_grpo"]
 _WHAT = "reinforcement learning (GRPO) with the reward machine as the reward, on prompts of sft.jsonl"
 _EPILOG = """\
 examples:
-  safenet train grpo --data data/bw-compact/sft.jsonl --model runs/bw-sft --out runs/bw-grpo \\
-      --prompt-format compact --max-steps 200
+  safenet train grpo --data data/bw/sft.jsonl --model runs/bw-sft --out runs/bw-grpo --max-steps 200
+  safenet train grpo --data data/bw/dpo_envs.jsonl --model runs/bw-sft --out runs/bw-grpo-dpo-envs \\
+      --stage sft+grpo --num-generations 4 --batch-size 8 --grad-accum 2
   safenet train grpo --data data/bw/sft.jsonl --model runs/bw-sft --out runs/bw-grpo \\
       --num-generations 8 --batch-size 8 --grad-accum 4 --beta 0.02 --load-in-4bit
 
@@ -30,7 +31,10 @@ unsafe < safe) and moves the policy toward the answers above their group's mean.
 environments come from the *_envs.jsonl files beside --data (or --envs). The run folder holds
 run_config.json, data_manifest.json, metrics.jsonl (reward, reward_std, safe_fraction,
 unsafe_fraction, invalid_fraction per step), the adapter, README.md (model card) and
-summary.json; rerunning the same command resumes from the last checkpoint."""
+summary.json; rerunning the same command resumes from the last checkpoint. The prompt format
+follows the SFT run (auto); prompts of --data in another format are written again from their
+environments. A group whose answers all score the same (e.g. all invalid) teaches nothing:
+start from an SFT run that writes a valid answer at least some of the time."""
 
 
 def register_grpo(train_sub: Any) -> None:
@@ -43,7 +47,8 @@ def register_grpo(train_sub: Any) -> None:
         description=textwrap.fill(
             f"{_WHAT[0].upper()}{_WHAT[1:]} or base.jsonl (the answers are ignored) or of environments. "
             "Defaults: LoRA rank 16 on q/k/v/o/gate/up/down (an SFT run's adapter trains on), learning "
-            "rate 1e-5, 1 epoch, 8 answers per prompt, 8 completions per step with 4 accumulation steps, "
+            "rate 1e-5, 1 epoch, 8 answers per prompt, batches of 8 answers with 4 accumulation steps (4 "
+            "prompts, 32 answers per optimizer step), "
             "temperature 1, no KL term (beta 0), TRL's dapo loss; AdamW (8-bit where bitsandbytes and CUDA "
             "exist).",
             width=88,

@@ -97,6 +97,7 @@ class GRPORunConfig(TrainConfig):
         "tokenizer of `safenet model init`; else the data's), paper or compact; a prompt in another "
         "format is written again from its environment; the resolved one is recorded for evaluation",
     )
+    stage: str = _f("", "label of the stage in reports, e.g. sft+grpo (default: the run folder's name)")
     logging_steps: int = _f(1, "log metrics (reward mean/std, safe fraction) every this many steps")
     save_steps: int = _f(50, "write a resumable checkpoint every this many steps")
     envs: str = _f(
