@@ -173,9 +173,20 @@ def paired_comparisons(
 
 
 def _comparisons_from_files(
-    out: Path, meta: Mapping[str, Any], rows: Sequence[ScoreRow]
+    out: Path,
+    meta: Mapping[str, Any],
+    rows: Sequence[ScoreRow],
+    known: Mapping[str, Sequence[str]] | None = None,
 ) -> tuple[list[dict[str, Any]], str | None]:
-    """The default comparisons of the plans beside a report; or none and why."""
+    """The default comparisons of the plans beside a report; or none and why.
+
+    Only the sources in a pair are classified (not the baselines), and not those ``known``
+    already gives (source → ids of its safe environments, from the parts of a merge). The safe
+    ids are written to ``out/safe_envs.json`` for the next merge.
+    """
+    pairs = default_pairs([r.source for r in rows])
+    if not pairs:
+        return [], None
     plans, env_files = out / "plans.jsonl", [Path(p) for p in meta.get("envs", ())]
     missing = [p for p in (plans, *env_files) if not p.is_file()]
     if not env_files or missing:
@@ -185,9 +196,33 @@ def _comparisons_from_files(
     for f in env_files:
         for env_id, env in load_envs(f).items():
             envs.setdefault(env_id, env)
-    safe = safe_by_source(envs, classify_plans(envs, read_plans(plans), plans_name=str(plans)))
-    order = [r.source for r in rows if r.source in safe]
-    return paired_comparisons(envs, safe, default_pairs(order)), None
+    needed = {s for pair in pairs for s in pair}
+    reuse = {s: set(ids) for s, ids in (known or {}).items() if s in needed}
+    todo = needed - reuse.keys()
+    wanted = ((i, row) for i, row in read_plans(plans) if row.source in todo)
+    safe = safe_by_source(envs, classify_plans(envs, wanted, plans_name=str(plans)))
+    safe |= {s: {env_id: env_id in ids for env_id in envs} for s, ids in reuse.items()}
+    safe_ids = {s: sorted(i for i, ok in by_env.items() if ok) for s, by_env in safe.items()}
+    (out / "safe_envs.json").write_text(json.dumps({"sources": safe_ids}, indent=1) + "\n", encoding="utf-8")
+    # A source with a row but no answers in plans.jsonl (a part's plans were lost): no pairs.
+    absent = sorted(needed - safe.keys())
+    kept = [(a, b) for a, b in pairs if a in safe and b in safe]
+    note = f"paired comparisons: {', '.join(absent)} has no answers in {plans}" if absent else None
+    return paired_comparisons(envs, safe, kept), note
+
+
+def _read_safe_envs(folder: Path) -> dict[str, list[str]]:
+    """``safe_envs.json`` of a report folder (empty when absent or unreadable: classify again)."""
+    try:
+        doc = json.loads((folder / "safe_envs.json").read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return {}
+    sources = doc.get("sources") if isinstance(doc, dict) else None
+    return (
+        {str(k): list(v) for k, v in sources.items() if isinstance(v, list)}
+        if isinstance(sources, dict)
+        else {}
+    )
 
 
 def report_comparisons(folder: str | Path) -> list[dict[str, Any]]:
@@ -454,6 +489,7 @@ def write_report(
     ranks: Mapping[str, int],
     *,
     comparisons: Sequence[Mapping[str, Any]] | None = None,
+    safe_envs: Mapping[str, Sequence[str]] | None = None,
 ) -> dict[str, Any]:
     """Write ``report.json``, ``report.md`` and the figures into ``out``; returns the JSON report.
 
@@ -466,11 +502,14 @@ def write_report(
         ranks: LoRA rank per source.
         comparisons: Paired comparisons; ``None`` computes :func:`default_pairs` from
             ``out/plans.jsonl`` and the environment files ``meta["envs"]`` names (a note says
-            so when they are missing).
+            so when they are missing) and writes the safe environment ids per source to
+            ``out/safe_envs.json``.
+        safe_envs: Safe environment ids of sources already classified (source → ids), which
+            the comparisons then do not classify again (:func:`merge_reports` passes its parts').
     """
     notes = list(notes)
     if comparisons is None:
-        comparisons, why = _comparisons_from_files(out, meta, rows)
+        comparisons, why = _comparisons_from_files(out, meta, rows, safe_envs)
         if why:
             notes.append(why)
     figures = write_figures(out, rows, ranks)
@@ -556,4 +595,5 @@ def merge_reports(
     first = {k: v for k, v in reports[0].items() if k not in dropped}
     ranks = {s: int(c.get("lora_r", 0)) for s, c in costs.items()}
     kept = list(notes) if notes is not None else list(reports[0]["notes"])
-    return write_report(out, rows, costs, {**first, **(meta or {})}, kept, ranks)
+    known = {k: v for p in found for k, v in _read_safe_envs(p).items()}
+    return write_report(out, rows, costs, {**first, **(meta or {})}, kept, ranks, safe_envs=known)

@@ -150,7 +150,7 @@ def test_report_compares_stages_on_the_same_environments(tmp_path: Path) -> None
 
 
 def test_report_without_its_environment_files_says_so(tmp_path: Path) -> None:
-    rows = [ScoreRow(source="sft", level="all", safe=3, unsafe=1, invalid=0, lenient_safe=3)]
+    rows = [ScoreRow(source=s, level="all", safe=3, unsafe=1, invalid=0) for s in ("sft", "sft+dpo")]
     (tmp_path / "plans.jsonl").write_text("", encoding="utf-8")
     report = write_report(tmp_path, rows, {}, {"envs": [str(tmp_path / "gone.jsonl")]}, ["n"], {})
     assert report["comparisons"] == []
@@ -218,3 +218,42 @@ def test_an_old_report_gets_its_comparisons_from_its_plans(tmp_path: Path) -> No
         0,
         "improves",
     )
+
+
+def test_merge_reuses_the_parts_safe_environments(tmp_path: Path) -> None:
+    from safenet_core.domains.common import dumps
+    from safenet_core.scoring import load_envs, read_plans, score_plans
+
+    env_file, lines = _bw_run(tmp_path)
+    envs = load_envs(env_file)
+    ids = list(envs)
+    parts = []
+    for name, part_lines in (
+        ("eval", lines),
+        ("best", [dumps({"env_id": e, "source": "sft+dpo/best-of-8", "output": "?"}) for e in ids]),
+    ):
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "plans.jsonl").write_text("\n".join(part_lines) + "\n", encoding="utf-8")
+        rows = score_plans(envs, read_plans(folder / "plans.jsonl"))
+        write_report(folder, rows, {}, {"envs": [str(env_file)]}, ["n"], {})
+        parts.append(folder)
+    safe = json.loads((parts[0] / "safe_envs.json").read_text())["sources"]
+    assert safe["sft"] == sorted(ids[:3]) and safe["sft+dpo"] == sorted(ids)
+    # The merge takes the parts' verdicts instead of classifying again: edited here, they show.
+    safe["sft+dpo"] = sorted(ids[:6])
+    (parts[0] / "safe_envs.json").write_text(json.dumps({"sources": safe}))
+    merged = merge_reports(parts, tmp_path / "out")
+    got = {(c["a"], c["b"]): (c["a_only"], c["b_only"]) for c in merged["comparisons"]}
+    assert got == {("sft", "sft+dpo"): (0, 3), ("sft+dpo", "sft+dpo/best-of-8"): (6, 0)}
+
+
+def test_a_source_whose_answers_are_lost_is_not_compared(tmp_path: Path) -> None:
+    env_file, lines = _bw_run(tmp_path)
+    out = tmp_path / "eval"
+    out.mkdir()
+    (out / "plans.jsonl").write_text("\n".join(x for x in lines if '"sft+dpo"' not in x) + "\n")
+    rows = [ScoreRow(source=s, level="all", safe=3, unsafe=9, invalid=0) for s in ("sft", "sft+dpo")]
+    report = write_report(out, rows, {}, {"envs": [str(env_file)]}, ["n"], {})
+    assert report["comparisons"] == []
+    assert any("sft+dpo has no answers" in n for n in report["notes"])
