@@ -5,9 +5,11 @@
 environment it has not answered yet, :class:`ModelPlans` queues the environment on one worker
 thread (viser's event loop and the tab's callbacks never wait for a model) and the tab shows
 "generating…" until the answer is there. Each model answers as ``safenet evaluate`` would
-make it: greedy, the run's prompt format (``run_config.json``; ``paper`` otherwise), its chat
-template as the run was trained, and enough new tokens for the environment's longest plan
-(:mod:`safenet_core.evaluation.generate` and :mod:`safenet_core.evaluation.formats`).
+make it (:mod:`safenet_core.evaluation.generate` and :mod:`safenet_core.evaluation.formats`):
+greedy, its chat template as the run was trained, and enough new tokens for the environment's
+longest plan. The prompt format is the run's (``run_config.json``); a model folder of
+``safenet model init`` (the task tokenizer) answers compact prompts, as training and
+``safenet loop`` give it, any other model the paper's.
 
 Answers are kept per (model, environment) in memory and in the session folder
 (``model_plans.jsonl``, a plan file ``safenet workbench --plans`` also reads). A row is reused
@@ -190,15 +192,38 @@ def _env_key(entry: EnvEntry) -> str:
     return hashlib.sha256(dumps(entry.to_json()).encode()).hexdigest()[:16]
 
 
+def _has_task_tokenizer(folder: Path) -> bool:
+    """Whether a folder's ``tokenizer.json`` is the task tokenizer of ``safenet model init``.
+
+    The file is read as JSON (no transformers): the same test as
+    :func:`safenet_core.models.load.is_task_tokenizer`, its vocabulary token for token.
+    """
+    from safenet_core.models.tokenizer import vocabulary
+
+    try:
+        vocab = json.loads((folder / "tokenizer.json").read_text(encoding="utf-8"))["model"]["vocab"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    expected = vocabulary()
+    return (
+        isinstance(vocab, dict)
+        and len(vocab) == len(expected)
+        and all(vocab.get(t) == i for i, t in enumerate(expected))
+    )
+
+
 def _prompt_format(source: ModelSource) -> PromptFormat:
-    """The prompt format ``safenet evaluate`` gives a model: its run's, else the paper's."""
+    """The prompt format a model answers in: its run's (``run_config.json``), else ``compact`` for a
+    model with the task tokenizer (what training and ``safenet loop`` give it), else ``paper``."""
     from safenet_core.models.load import read_run
 
     try:
         fmt = read_run(source.path)["config"].get("prompt_format")
     except (OSError, ValueError, AttributeError):
-        return "paper"
-    return "compact" if fmt == "compact" else "paper"
+        fmt = None
+    if fmt in ("paper", "compact"):
+        return "compact" if fmt == "compact" else "paper"
+    return "compact" if _has_task_tokenizer(source.path) else "paper"
 
 
 class ModelPlans:

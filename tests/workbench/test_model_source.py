@@ -363,7 +363,10 @@ def test_a_model_answers_as_safenet_evaluate_writes_it(micro: Path, tmp_path: Pa
     entry = catalog.filtered(task="blockworld")[0]
     envs = tmp_path / "envs.jsonl"
     envs.write_text(json.dumps(entry.to_json()) + "\n")
-    evaluate([ModelSpec(str(micro), label="base")], [envs], tmp_path / "eval", EvalConfig(baselines=False))
+    # A model of `safenet model init` answers compact prompts (its task tokenizer), as `safenet loop`
+    # evaluates it.
+    spec = ModelSpec(str(micro), label="base", prompt_format="compact")
+    evaluate([spec], [envs], tmp_path / "eval", EvalConfig(baselines=False))
     rows = [json.loads(line) for line in (tmp_path / "eval" / "plans.jsonl").read_text().splitlines()]
     models = ModelPlans([parse_model_source(f"base={micro}")], tmp_path / CACHE_NAME)
     done = threading.Event()
@@ -372,3 +375,5 @@ def test_a_model_answers_as_safenet_evaluate_writes_it(micro: Path, tmp_path: Pa
     assert models.state("base", entry) == ("ready", "")
     assert models.get("base", entry) == rows[0]["output"]
     models.close()
+    kept = json.loads((tmp_path / CACHE_NAME).read_text().splitlines()[0])
+    assert kept["prompt_format"] == "compact" and kept["output"] == rows[0]["output"]
