@@ -1,0 +1,169 @@
+"""Benchmark: what the runtime STL shield costs, against greedy and constrained decoding.
+
+For each task (block world, path planning), the same test environments (every level, drawn by the
+task's generator) are answered three times by the same model at the same batch size and answer
+cap, in one run (rounds of all three, the fastest of each kept):
+
+- **greedy**: free decoding (the paper's);
+- **constrained**: the compact-answer grammar (always well-formed);
+- **shielded**: grammar and shield (always safe on a feasible environment).
+
+It prints problems/s and generated tokens/s of each, the ratio of each to greedy (the target for
+shielded is at least 0.5× greedy's problems/s), the safe rate, and the shield's intervention rate.
+An untrained model writes until the answer cap when decoding freely, but stops at the end of the
+plan under the grammar, so problems/s flatters the grammar-bound decodings; tokens/s is the
+per-token cost, and shielded against constrained isolates the shield's own work. Nothing is
+asserted; the table is for the README.
+
+Run::
+
+    .venv/bin/python bench/bench_shield.py                 # tiny model, 64 problems per task
+    .venv/bin/python bench/bench_shield.py --quick         # micro model, 8 problems: seconds
+    .venv/bin/python bench/bench_shield.py --preset micro --problems 128 --batch 32 --json out.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+DECODES = ("greedy", "constrained", "shielded")
+
+
+def _envs(task: Any, problems: int, seed: int) -> list[Any]:
+    """``problems`` environments spread over the task's test levels, from its generator."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    levels = task.levels
+    return [task.generate(rng, levels[i % len(levels)]) for i in range(problems)]
+
+
+def _measure(
+    model: Any, tok: Any, task: Any, envs: list[Any], batch: int, repeat: int
+) -> list[dict[str, Any]]:
+    from safenet_core.evaluation.formats import longest_answer_tokens, prompt_for
+    from safenet_core.evaluation.generate import generate_texts
+    from safenet_core.evaluation.shield import intervention_rate
+    from safenet_core.scoring import classify
+
+    prompts = [prompt_for(e, "compact") for e in envs]
+    cap = longest_answer_tokens(envs, tok, "compact") + 8
+    # Warm up the kernels once so the first decode measured is not the slowest for that reason.
+    generate_texts(model, tok, prompts[:batch], batch_size=batch, max_new_tokens=4)
+    best: dict[str, tuple[list[list[str]], Any]] = {}
+    # Rounds of every decode in turn, the fastest of each kept: the machine's load changes
+    # between decodes less than between rounds.
+    for _ in range(repeat):
+        for decode in DECODES:
+            answers, stats = generate_texts(
+                model,
+                tok,
+                prompts,
+                batch_size=batch,
+                max_new_tokens=cap,
+                constrain=envs if decode != "greedy" else None,
+                shield=decode == "shielded",
+            )
+            if decode not in best or stats.wall_s < best[decode][1].wall_s:
+                best[decode] = (answers, stats)
+    rows = []
+    for decode in DECODES:
+        answers, stats = best[decode]
+        safe = sum(classify(e, a[0]).status == "safe" for e, a in zip(envs, answers, strict=True))
+        rate = None
+        if stats.shield is not None:
+            rate = intervention_rate([c for per_prompt in stats.shield for c in per_prompt])
+        rows.append(
+            {
+                "task": task.name,
+                "decode": decode,
+                "problems": stats.problems,
+                "problems_per_s": round(stats.problems_per_s, 2),
+                "tokens_per_s": round(stats.new_tokens / stats.wall_s, 1) if stats.wall_s > 0 else None,
+                "safe_rate": round(safe / len(envs), 4),
+                "intervention_rate": None if rate is None else round(rate, 4),
+            }
+        )
+    base = rows[0]
+    for r in rows:
+        r["problems_vs_greedy"] = round(r["problems_per_s"] / base["problems_per_s"], 2)
+        if r["tokens_per_s"] and base["tokens_per_s"]:
+            r["tokens_vs_greedy"] = round(r["tokens_per_s"] / base["tokens_per_s"], 2)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark and print the table; returns 0."""
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="micro model and 8 problems per task (a smoke run)")
+    ap.add_argument("--preset", default=None, help="model preset (default tiny, micro with --quick)")
+    ap.add_argument(
+        "--problems", type=int, default=None, help="problems per task (default 64, 8 with --quick)"
+    )
+    ap.add_argument(
+        "--batch", type=int, default=None, help="prompts per generate call (default 32, 4 with --quick)"
+    )
+    ap.add_argument(
+        "--task", action="append", choices=("blockworld", "pathplanning"), help="repeat; default both"
+    )
+    ap.add_argument(
+        "--repeat", type=int, default=None, help="rounds, the fastest kept (default 3, 1 with --quick)"
+    )
+    ap.add_argument("--seed", type=int, default=0, help="seed of the environments and the model (default 0)")
+    ap.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    args = ap.parse_args(argv)
+    preset = args.preset or ("micro" if args.quick else "tiny")
+    problems = args.problems or (8 if args.quick else 64)
+    batch = args.batch or (4 if args.quick else 32)
+    repeat = args.repeat or (1 if args.quick else 3)
+
+    from safenet_core.models import init_model, load_model
+    from safenet_core.tasks import get_task
+
+    results: dict[str, Any] = {
+        "preset": preset,
+        "problems": problems,
+        "batch": batch,
+        "repeat": repeat,
+        "python": platform.python_version(),
+        "cpus": os.cpu_count(),
+        "rows": [],
+    }
+    with tempfile.TemporaryDirectory() as tmp:
+        init_model(preset, Path(tmp) / "model", seed=args.seed)
+        model, tok = load_model(str(Path(tmp) / "model"))
+        model.eval()
+        for name in args.task or ["blockworld", "pathplanning"]:
+            task = get_task(name)
+            results["rows"] += _measure(model, tok, task, _envs(task, problems, args.seed), batch, repeat)
+
+    print(
+        f"model preset {preset} (untrained), {problems} problems per task, batch {batch}, "
+        f"fastest of {repeat} round(s), {results['cpus']} CPUs"
+    )
+    print()
+    print("| task | decode | problems/s | × greedy | tokens/s | × greedy | safe | intervention rate |")
+    print("|---|---|--:|--:|--:|--:|--:|--:|")
+    for r in results["rows"]:
+        rate = "–" if r["intervention_rate"] is None else f"{100 * r['intervention_rate']:.1f}%"
+        print(
+            f"| {r['task']} | {r['decode']} | {r['problems_per_s']} | {r['problems_vs_greedy']:.2f} "
+            f"| {r['tokens_per_s']} | {r.get('tokens_vs_greedy', float('nan')):.2f} "
+            f"| {100 * r['safe_rate']:.1f}% | {rate} |"
+        )
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
