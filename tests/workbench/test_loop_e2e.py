@@ -54,7 +54,7 @@ def browser() -> Iterator[Any]:
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
-        ctx, profile = launch(p)
+        ctx, profile = launch(p, width=1100, height=760)  # fewer pixels for software WebGL to draw
         try:
             yield ctx
         finally:
