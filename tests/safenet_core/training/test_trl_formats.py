@@ -57,7 +57,8 @@ def test_conversational_rows_use_the_chat_template(micro_model: Path, tmp_path: 
     cfg = resolve_config(
         SFTRunConfig,
         {"data": str(tmp_path / "chat" / "sft.jsonl"), "model": str(micro_model), "out": str(tmp_path / "o")},
-        {"max_length": 4096},
+        # The paper's conversations as they are (auto would convert them to compact strings).
+        {"max_length": 4096, "prompt_format": "paper"},
     )
     trainer, tok, _ = build_trainer(cfg, "sft", log=lambda s: None)
     ids = trainer.train_dataset[0]["input_ids"]
