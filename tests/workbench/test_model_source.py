@@ -316,13 +316,16 @@ def test_the_replay_tab_says_generating_then_draws_the_answer(tmp_path: Path) ->
     gate = threading.Event()
 
     def held(source: ModelSource, env: Any) -> str:
+        if source.label == "broken":
+            raise ConfigError(f"`--model` {source.path}: cannot load (truncated weights)")
         gate.wait(20)
         return _safe(source, env)
 
-    folder = _model_folder(tmp_path)
-    config = WorkbenchConfig(
-        port=0, sessions_dir=tmp_path / "s", session="m", models=(parse_model_source(f"tuned={folder}"),)
+    models = (
+        parse_model_source(f"tuned={_model_folder(tmp_path)}"),
+        parse_model_source(f"broken={_model_folder(tmp_path, 'b')}"),
     )
+    config = WorkbenchConfig(port=0, sessions_dir=tmp_path / "s", session="m", models=models)
     wb = start(config, generate=held)
     try:
         with FakeViserClient(wb.url):
@@ -337,6 +340,17 @@ def test_the_replay_tab_says_generating_then_draws_the_answer(tmp_path: Path) ->
             _until(lambda: "right: tuned: safe" in r.info.content, "the model's verdict in the Replay tab")
             assert tab.replay.sides is not None and tab.replay.sides[1].source == "tuned"
             assert (tmp_path / "s" / "m" / CACHE_NAME).is_file()
+            # A model that cannot answer: said in the tab, once, and in the Replay tab's text.
+            r.left.value = "broken"
+            _until(lambda: "broken: failed" in r.info.content, "the failure in the Replay tab")
+            assert "truncated weights" in r.info.content and tab.replay.sides is None
+            assert [n for n in tab.notes if n[0] == "Model plan failed"] == [
+                (
+                    "Model plan failed",
+                    f"broken could not answer {tab.ctl.entry.id}: `--model` "
+                    f"{models[1].path}: cannot load (truncated weights)",
+                )
+            ]
     finally:
         gate.set()
         wb.stop()
