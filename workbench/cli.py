@@ -41,8 +41,8 @@ def register(sub: Any) -> None:
             "  safenet workbench --port 0               # any free port (the URL is printed)\n"
             "  safenet workbench --data data/bw --session bw-round1 --annotator alice\n"
             "  safenet workbench --data data/pp --plans answers.jsonl\n"
-            "  safenet workbench --data data/bw --model-source base=micro --model-source sft=run/sft\n"
-            "                                           # pre-trained vs fine-tuned, no plan files\n"
+            "  safenet workbench --data loops/r1/test --model-source base=models/micro \\\n"
+            "      --model-source tuned=loops/r1/runs/dpo   # pre-trained vs fine-tuned, no plan files\n"
             "  safenet workbench --host 127.0.0.1 --allow-origin https://wb.example.org  # behind a proxy\n"
             "\n"
             "Every page and websocket needs the access token: the printed URL carries it\n"
@@ -78,11 +78,11 @@ def register(sub: Any) -> None:
         default=[],
         metavar="LABEL=PATH",
         help=(
-            "a model folder, run folder or adapter that answers each environment a replay shows, "
-            "as `safenet evaluate` would (greedy, the run's prompt format), offered as the replay "
-            "source LABEL (default label: the folder name); answers are generated in the "
-            "background and kept in the session folder (model_plans.jsonl). Needs the train "
-            "extra (repeatable)"
+            "a model folder, run folder or adapter offered as the replay source LABEL (default: "
+            "the folder's name); it answers each environment a replay shows, greedy, in the run's "
+            "prompt format (compact for a `safenet model init` folder, else the paper's), in the "
+            "background; answers are kept in the session folder (model_plans.jsonl) until the "
+            "model's files change. Needs the train extra (repeatable)"
         ),
     )
     access = p.add_mutually_exclusive_group()
