@@ -196,7 +196,8 @@ def _test_set(cfg: LoopConfig, tasks: Sequence[str], data: Path, out: Path, log:
         dest = out / f"{name}.jsonl"
         dest.write_text("".join(dumps(e.model_dump(mode="json")) + "\n" for e in envs.values()))
         levels = ", ".join(dict.fromkeys(e.level for e in envs.values()))
-        log(f"test set: {len(envs)} new {name} environments ({levels}) -> {dest}")
+        plural = "s" if len(envs) != 1 else ""
+        log(f"test set: {len(envs)} new {name} environment{plural} ({levels}) -> {dest}")
         files.append(str(dest))
     return files
 
@@ -337,8 +338,8 @@ def run_loop(cfg: LoopConfig, *, log: Log = print) -> dict[str, Any]:
 
     runs = out / "runs"
     stages = ["base", "sft"]
-    _note_random_init(cfg, log)
     log(f"[loop 4/{total}] SFT of {cfg.model} -> {runs / 'sft'}")
+    _note_random_init(cfg, log)
     sft = _train(cfg, "sft", data / "sft.jsonl", cfg.model, runs / "sft", log)
     if pairs:
         stages.append("dpo")
