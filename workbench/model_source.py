@@ -97,11 +97,13 @@ def _check_folder(path: Path, text: str) -> None:
         raise ConfigError(f"{where}: no such folder")
     if not path.is_dir():
         raise ConfigError(f"{where}: is a file; give a model folder, run folder or adapter folder")
-    if (path / "run_config.json").is_file() and not (path / "summary.json").is_file():
-        raise ConfigError(
-            f"{where}: is a run folder whose training did not finish (no summary.json); rerun its "
-            "`safenet train` command with the same --out to resume, or choose a finished run"
-        )
+    from safenet_core.models.load import resolve_ref
+
+    try:  # the loader's own refusals: a half-finished run says how to resume it
+        resolve_ref(str(path))
+    except ConfigError as e:
+        why, head = str(e), f"`--model` {path} "
+        raise ConfigError(f"{where}: {why.removeprefix(head)}") from None
     adapter = path / "adapter_config.json"
     if not (path / "config.json").is_file() and not adapter.is_file():
         raise ConfigError(

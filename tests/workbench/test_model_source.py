@@ -87,7 +87,7 @@ def _broken_folder(root: Path, kind: str) -> Path:
         ("missing", "no such folder"),
         ("file", "is a file"),
         ("empty", "is not a model folder, run folder or adapter"),
-        ("unfinished-run", "is a run folder whose training did not finish (no summary.json)"),
+        ("unfinished-run", "is a run folder whose training did not finish: no summary.json and no weights"),
         ("no-weights", "has no weights"),
     ],
 )
@@ -129,7 +129,10 @@ def test_the_command_line_says_one_error_line(tmp_path: Path, capsys: pytest.Cap
     assert main([*argv, "--model-source", f"sft={run}"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: `--model-source` sft=")
-    assert "training did not finish" in err[0]
+    assert (
+        "training did not finish" in err[0]
+        and f"--out {run}` (with its other options) to resume it" in err[0]
+    )
     assert main([*argv, "--model-source", f"base={tmp_path / 'micro'}"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"error: `--model-source` base={tmp_path / 'micro'}: no such folder"]
