@@ -166,7 +166,7 @@ def _legal(env: pp.PathEnv, cell: Cell, t: int) -> bool:
     return inside and not (t < env.lo and cell == env.goal)
 
 
-@lru_cache(maxsize=1024)
+@lru_cache(maxsize=64)  # at most 17 MB each (the largest map that loads), usually a few kB
 def _goal_layers(env: pp.PathEnv) -> np.ndarray:
     """Boolean array (hi+1, W, H): from cell (x, y) at step t, the goal can still be reached inside
     ``[lo, hi]`` without leaving the map, touching an obstacle or arriving before ``lo``.
