@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import platform
 import shutil
+import tempfile
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -32,9 +33,10 @@ from safenet_core.models.load import (
     read_run,
     resolve_ref,
 )
-from safenet_core.progress import Log
+from safenet_core.progress import Log, quiet
 from safenet_core.training.config import DPORunConfig, SFTRunConfig, TrainConfig
 from safenet_core.training.data import load_rows, prepare_data
+from safenet_core.training.distributed import check_launch, is_main_process, world_size
 from safenet_core.training.runs import data_manifest, is_complete, peak_memory_mb, write_model_card
 
 __all__ = ["as_conversation", "build_trainer", "load_rows", "train_dpo", "train_sft"]
@@ -127,14 +129,19 @@ def build_trainer(cfg: TrainConfig, kind: str, *, log: Log = print) -> tuple[Any
 
     ref = resolve_ref(cfg.model)
     out.mkdir(parents=True, exist_ok=True)
-    prepared = prepare_data(cfg, kind, ref, load_tokenizer(ref), out, log=log)
+    # Under torch DDP only the main process writes the run folder; the others convert the same
+    # rows (the conversion is seeded) into a folder of their own and only train.
+    main = is_main_process()
+    prep_out = out if main else Path(tempfile.mkdtemp(prefix="safenet-rank-"))
+    prepared = prepare_data(cfg, kind, ref, load_tokenizer(ref), prep_out, log=log)
     cfg, rows = prepared.cfg, prepared.rows
-    _check_config_matches(out, cfg)
-    (out / "run_config.json").write_text(json.dumps(asdict(cfg), indent=2) + "\n", encoding="utf-8")
-    manifest = data_manifest(prepared.path, len(rows))
-    if prepared.converted:
-        manifest["converted"] = prepared.converted
-    (out / "data_manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+    if main:
+        _check_config_matches(out, cfg)
+        (out / "run_config.json").write_text(json.dumps(asdict(cfg), indent=2) + "\n", encoding="utf-8")
+        manifest = data_manifest(prepared.path, len(rows))
+        if prepared.converted:
+            manifest["converted"] = prepared.converted
+        (out / "data_manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
 
     model, tok = load_model(ref, trainable=True, load_in_4bit=cfg.load_in_4bit)
     base_model = base_model_of(ref) if is_adapter(ref) else ref
@@ -186,6 +193,9 @@ def build_trainer(cfg: TrainConfig, kind: str, *, log: Log = print) -> tuple[Any
         "disable_tqdm": True,
         "include_num_input_tokens_seen": True,
         "dataloader_num_workers": 0,
+        # Several processes without CUDA (torchrun, `accelerate launch --multi_gpu`): Hugging
+        # Face's Trainer takes them as distributed only when told the device is the CPU (gloo).
+        "use_cpu": not cuda and world_size() > 1,
     }
     callbacks = [_metrics_callback(out / "metrics.jsonl", cfg.stage or kind)]
     dataset = Dataset.from_list(rows)
@@ -317,6 +327,10 @@ def _fit_lengths(
 
 
 def _run(cfg: TrainConfig, kind: str, log: Log) -> dict[str, Any]:
+    check_launch()
+    main = is_main_process()
+    if not main:  # one process of several reports; the main one speaks for the run
+        log = quiet
     out = Path(cfg.out).resolve()
     if is_complete(out):
         log(f"{out} is complete; nothing to do (delete summary.json to train again)")
@@ -344,11 +358,12 @@ def _run(cfg: TrainConfig, kind: str, log: Log) -> dict[str, Any]:
     wall = time.perf_counter() - start
 
     final = trainer.model
-    if hasattr(final, "peft_config"):
-        final.save_pretrained(str(out), selected_adapters=["default"])
-    else:
-        final.save_pretrained(str(out))
-    tok.save_pretrained(str(out))
+    if main:
+        if hasattr(final, "peft_config"):
+            final.save_pretrained(str(out), selected_adapters=["default"])
+        else:
+            final.save_pretrained(str(out))
+        tok.save_pretrained(str(out))
     tokens = int(getattr(trainer.state, "num_input_tokens_seen", 0) or 0)
     summary: dict[str, Any] = {
         "kind": kind,
@@ -371,6 +386,7 @@ def _run(cfg: TrainConfig, kind: str, log: Log) -> dict[str, Any]:
         "resumed_from": last,
         "peak_memory_mb": round(peak_memory_mb(), 1),
         "device": "cuda" if cuda else "cpu",
+        "world_size": world_size(),
         "versions": {
             "python": platform.python_version(),
             "torch": torch.__version__,
@@ -378,6 +394,8 @@ def _run(cfg: TrainConfig, kind: str, log: Log) -> dict[str, Any]:
             "trl": trl.__version__,
         },
     }
+    if not main:
+        return summary
     write_model_card(out, cfg, kind, base_model, summary)
     shutil.rmtree(ckpt_dir, ignore_errors=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
