@@ -70,10 +70,10 @@ def _add_config_flags(p: argparse.ArgumentParser, cls: type[TrainConfig]) -> Non
 
 
 def register(sub: Any) -> None:
-    """Add the ``train`` group and its ``sft`` and ``dpo`` commands to ``sub``."""
+    """Add the ``train`` group and its ``sft``, ``dpo`` and ``grpo`` commands to ``sub``."""
     p = sub.add_parser(
         "train",
-        help="fine-tune a model with SFT or DPO (LoRA, TRL)",
+        help="fine-tune a model with SFT, DPO or GRPO (LoRA, TRL)",
         description="Fine-tune a causal LM on SafeNet datasets: SFT first, then DPO (paper IV-D).",
     )
     p.set_defaults(group_parser=p)
@@ -108,6 +108,9 @@ def register(sub: Any) -> None:
         c.add_argument("--config", metavar="FILE", help="JSON or TOML file of options (flags override it)")
         _add_config_flags(c, cls)
         c.set_defaults(func=fn)
+    from safenet_core.cli.grpo import register_grpo
+
+    register_grpo(s)
 
 
 def _resolve(args: argparse.Namespace, cls: type[TrainConfig]) -> Any:

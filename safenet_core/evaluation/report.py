@@ -369,6 +369,7 @@ def render_markdown(
     lines.append("")
     if comparisons:
         lines += _comparisons_markdown(comparisons)
+    lines += _shield_markdown(costs)
     if machine or timings:
         lines += _machine_markdown(machine, timings or {})
     lines += ["## Cost", "", "| source | " + " | ".join(h for _, h in _COST_KEYS) + " |"]
@@ -377,6 +378,31 @@ def render_markdown(
         lines.append(f"| {source} | " + " | ".join(_fmt(c.get(k)) for k, _ in _COST_KEYS) + " |")
     lines += ["", "```", render_table(list(rows)), "```", ""]
     return "\n".join(lines)
+
+
+def _shield_markdown(costs: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """The runtime shield's intervention rate per shielded source and level (none: no section)."""
+    shielded = {s: c for s, c in costs.items() if c.get("intervention_rate")}
+    if not shielded:
+        return []
+    lines = [
+        "## Runtime STL shield",
+        "",
+        "A choice point is a token where the answer grammar allows more than one; the intervention "
+        "rate is the share of choice points at which the model's own top choice was blocked because "
+        "no safe plan could follow it (how much safety the shield added, not the model).",
+        "",
+        "| source | level | choice points | blocked | intervention rate |",
+        "|---|---|--:|--:|--:|",
+    ]
+    for source, c in shielded.items():
+        for level, rate in c["intervention_rate"].items():
+            n = c.get("shield", {}).get(level, {})
+            shown = "–" if rate is None else f"{100 * rate:.1f} %"
+            lines.append(
+                f"| {source} | {level} | {n.get('steps', '–')} | {n.get('blocked', '–')} | {shown} |"
+            )
+    return [*lines, ""]
 
 
 def rank_series(

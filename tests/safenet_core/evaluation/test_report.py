@@ -257,3 +257,23 @@ def test_a_source_whose_answers_are_lost_is_not_compared(tmp_path: Path) -> None
     report = write_report(out, rows, {}, {"envs": [str(env_file)]}, ["n"], {})
     assert report["comparisons"] == []
     assert any("sft+dpo has no answers" in n for n in report["notes"])
+
+
+def test_markdown_shows_the_shield_intervention_rate_only_for_shielded_sources() -> None:
+    rows = [ScoreRow(source="sft/shielded", level="small", safe=10, unsafe=0, invalid=0, lenient_safe=10)]
+    costs = {
+        "sft": {"problems_per_s": 2.0},
+        "sft/shielded": {
+            "intervention_rate": {"small": 0.25, "large": None},
+            "shield": {
+                "small": {"steps": 40, "blocked": 10, "unshielded": 0},
+                "large": {"steps": 0, "blocked": 0},
+            },
+        },
+    }
+    md = render_markdown(rows, costs, [])
+    assert "## Runtime STL shield" in md
+    assert "| sft/shielded | small | 40 | 10 | 25.0 % |" in md
+    assert "| sft/shielded | large | 0 | 0 | – |" in md
+    assert "| sft | small" not in md.split("## Runtime STL shield")[1].split("## Cost")[0]
+    assert "## Runtime STL shield" not in render_markdown(rows, {"sft": {"problems_per_s": 2.0}}, [])
