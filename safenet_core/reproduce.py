@@ -40,6 +40,7 @@ from typing import Any, Literal
 from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.evaluation.formats import PromptFormat
 from safenet_core.evaluation.stats import format_p
+from safenet_core.models.hub import HUB_PRESETS
 from safenet_core.progress import Log
 from safenet_core.tasks import Task, get_task, task_names
 from safenet_core.training.config import DPORunConfig, SFTRunConfig
@@ -56,6 +57,7 @@ __all__ = [
     "reproduce",
     "reproduce_seeds",
     "reproduce_task",
+    "with_model",
 ]
 
 
@@ -124,16 +126,17 @@ _TINY_DPO = DPORunConfig(
 
 PRESETS: dict[str, ReproducePreset] = {
     "paper": ReproducePreset(
-        model="mistralai/Mistral-7B-Instruct-v0.2",
+        model=HUB_PRESETS["mistral-7b-instruct-v0.3"].repo,  # the paper's main model (V-D1)
         model_preset="",
         prompt_format="paper",
         data={},  # every task's data config defaults to the paper's sizes
         base_answers=0,
         max_dpo_pairs=None,
         base=None,
-        # The paper's hyperparameters are the configs' defaults.
-        sft=SFTRunConfig(),
-        dpo=DPORunConfig(),
+        # The paper's hyperparameters are the configs' defaults, in 4 bits with 8-bit AdamW (V-D1);
+        # a machine without CUDA or bitsandbytes records what replaced them (substitutions.json).
+        sft=SFTRunConfig(load_in_4bit=True, optimizer="adamw_8bit"),
+        dpo=DPORunConfig(load_in_4bit=True, optimizer="adamw_8bit"),
         eval_k=8,
         eval_batch=16,
         constrained=False,
@@ -450,6 +453,7 @@ def reproduce_task(
         timings_path.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
         log(f"[{task}] {name}: {timings[name]:.1f} s on {_cpu_text(machine)}")
 
+    preset = _machine_setup(preset, out, task, log)
     raw, data = out / "data" / "raw", out / "data" / preset.prompt_format
     stage("data", raw / "manifest.json", lambda: build_data(task, preset, raw, seed=seed))
     stage("format data", data / "manifest.json", lambda: format_data(preset, raw, data, seed=seed))
@@ -553,7 +557,13 @@ def _merge(out: Path) -> None:
 
 
 def _task_worker(
-    results: Any, task: str, preset: str, out: str, lora_ranks: Sequence[int] | None, seed: int, threads: int
+    results: Any,
+    task: str,
+    preset: ReproducePreset,
+    out: str,
+    lora_ranks: Sequence[int] | None,
+    seed: int,
+    threads: int,
 ) -> None:
     """One task in its own process, with its share of the CPU threads; reports to ``results``."""
     import os
@@ -564,7 +574,7 @@ def _task_worker(
     torch.set_num_threads(threads)
     log = functools.partial(print, flush=True)
     try:
-        report = reproduce_task(task, PRESETS[preset], out, lora_ranks=lora_ranks, seed=seed, log=log)
+        report = reproduce_task(task, preset, out, lora_ranks=lora_ranks, seed=seed, log=log)
     except SafenetError as e:
         results.put((task, False, f"{type(e).__name__}: {e}"))
     except BaseException as e:  # the parent reports it; the traceback goes to stderr
@@ -578,7 +588,7 @@ def _task_worker(
 
 def _side_by_side(
     tasks: Sequence[str],
-    preset: str,
+    preset: ReproducePreset,
     out: Path,
     lora_ranks: Sequence[int] | None,
     seed: int,
@@ -639,6 +649,7 @@ def reproduce(
     lora_ranks: Sequence[int] | None = None,
     seed: int = 0,
     jobs: int | None = None,
+    model: str | None = None,
     log: Log = print,
 ) -> dict[str, dict[str, Any]]:
     """Run :func:`reproduce_task` for one task, several, or ``all`` into ``out/<task>``.
@@ -654,6 +665,8 @@ def reproduce(
             threads (``None``: every task at once when the machine has a core for each, without
             a GPU). The small models of the CPU presets use one core each far
             better than two cores together.
+        model: The pre-trained model instead of the preset's (:func:`with_model`): a Table I
+            preset name (:data:`~safenet_core.models.hub.HUB_PRESETS`), a hub id or a folder.
         log: Where progress lines go (in this process; workers print theirs).
 
     Raises:
@@ -661,6 +674,7 @@ def reproduce(
     """
     if preset not in PRESETS:
         raise ConfigError(f"`--preset` must be one of {', '.join(PRESETS)}, got {preset!r}")
+    chosen = with_model(PRESETS[preset], model)
     tasks = task_names() if task == "all" else tuple(dict.fromkeys(t.strip() for t in task.split(",")))
     for t in tasks:
         _task(t)
@@ -670,14 +684,59 @@ def reproduce(
 
     cpus = os.cpu_count() or 1
     if jobs is None:
-        jobs = len(tasks) if cpus >= len(tasks) and PRESETS[preset].model is None else 1
+        jobs = len(tasks) if cpus >= len(tasks) and chosen.model is None else 1
     jobs = min(jobs, len(tasks))
     if jobs == 1:
         return {
-            t: reproduce_task(t, PRESETS[preset], Path(out) / t, lora_ranks=lora_ranks, seed=seed, log=log)
+            t: reproduce_task(t, chosen, Path(out) / t, lora_ranks=lora_ranks, seed=seed, log=log)
             for t in tasks
         }
-    return _side_by_side(tasks, preset, Path(out), lora_ranks, seed, jobs, log)
+    return _side_by_side(tasks, chosen, Path(out), lora_ranks, seed, jobs, log)
+
+
+def with_model(preset: ReproducePreset, model: str | None) -> ReproducePreset:
+    """The preset with another pre-trained model (``reproduce --model``).
+
+    ``model`` is a Table I preset name (:data:`~safenet_core.models.hub.HUB_PRESETS`, e.g.
+    ``llama-3.2-3b-instruct``), a hub id or a model folder. A preset that builds its model
+    locally (tiny, micro) then starts from that model instead, with no base stage (the model is
+    pre-trained). ``None`` keeps the preset as it is.
+    """
+    if model is None:
+        return preset
+    from safenet_core.models.hub import resolve_model
+
+    ref = resolve_model(model)
+    note = f"pre-trained model: {ref}" + (f" (Table I preset {model})" if ref != model else "")
+    return replace(preset, model=ref, base=None, notes=(*preset.notes, note))
+
+
+def _machine_setup(preset: ReproducePreset, out: Path, task: str, log: Log) -> ReproducePreset:
+    """The preset with the 4-bit / 8-bit-AdamW settings this machine can run, each change said.
+
+    A requested setting the machine lacks (no CUDA, or no bitsandbytes) is replaced, logged, added
+    to the report's notes and written to ``substitutions.json`` in the task's folder.
+    """
+    from safenet_core.models.hub import available_setup
+
+    changed: dict[str, Any] = {}
+    said: list[str] = []
+    for name in ("base", "sft", "dpo"):
+        cfg = getattr(preset, name)
+        if cfg is None:
+            continue
+        setup = available_setup(load_in_4bit=cfg.load_in_4bit, optimizer=cfg.optimizer)
+        if setup.substitutions:
+            changed[name] = replace(cfg, load_in_4bit=setup.load_in_4bit, optimizer=setup.optimizer)
+            said += [s for s in setup.substitutions if s not in said]
+    path = out / "substitutions.json"
+    if not said:
+        path.unlink(missing_ok=True)
+        return preset
+    for line in said:
+        log(f"[{task}] note: {line}")
+    path.write_text(json.dumps({"substitutions": said}, indent=2) + "\n", encoding="utf-8")
+    return replace(preset, **changed, notes=(*preset.notes, *said))
 
 
 def _seed_folder(out: Path, seed: int) -> Path:
@@ -874,6 +933,7 @@ def reproduce_seeds(
     *,
     lora_ranks: Sequence[int] | None = None,
     jobs: int | None = None,
+    model: str | None = None,
     log: Log = print,
 ) -> dict[str, dict[str, Any]]:
     """:func:`reproduce` once per seed into ``OUT/seed-<N>``, in turn, then :func:`aggregate_seeds`.
@@ -889,6 +949,7 @@ def reproduce_seeds(
         seeds: Distinct seeds.
         lora_ranks: See :func:`reproduce_task`.
         jobs: See :func:`reproduce`.
+        model: See :func:`reproduce`.
         log: Where progress lines go.
 
     Returns:
@@ -906,7 +967,14 @@ def reproduce_seeds(
     for i, seed in enumerate(seeds, 1):
         log(f"seed {seed} ({i} of {len(seeds)}) into {_seed_folder(out, seed)}")
         reports = reproduce(
-            task, preset, _seed_folder(out, seed), lora_ranks=lora_ranks, seed=seed, jobs=jobs, log=log
+            task,
+            preset,
+            _seed_folder(out, seed),
+            lora_ranks=lora_ranks,
+            seed=seed,
+            jobs=jobs,
+            model=model,
+            log=log,
         )
         tasks = list(reports)
     done = {}

@@ -31,6 +31,7 @@ def register(sub: Any) -> None:
             "examples:\n"
             "  safenet reproduce --task blockworld,pathplanning --preset tiny --out runs/tiny\n"
             "  safenet reproduce --task pathplanning --preset paper --out runs/paper --lora-ranks 4,8,16,32\n"
+            "  safenet reproduce --task blockworld --preset paper --model llama-3.2-3b-instruct --out l3\n"
             "  # three seeds: is SFT+DPO better than SFT beyond the seed-to-seed spread?\n"
             "  safenet reproduce --task blockworld --preset tiny --seeds 0,1,2 --out runs/seeds\n\n"
             "Each task's timings.json names the CPU that timed its stages; report.md shows R_safe with "
@@ -58,6 +59,17 @@ def register(sub: Any) -> None:
         help="folder of the run (resumed when it exists)",
     )
     p.add_argument("--lora-ranks", metavar="R,R,…", help="train SFT and DPO once per LoRA rank (Fig. 8b)")
+    from safenet_core.models.hub import HUB_PRESETS
+
+    p.add_argument(
+        "--model",
+        metavar="NAME|HUB_ID|DIR",
+        help="the pre-trained model instead of the preset's: one of the paper's Table I models "
+        f"({', '.join(HUB_PRESETS)}), a hub id or a model folder (e.g. one `safenet model init "
+        "--preset smollm2-135m-instruct` wrote); with tiny or micro it replaces the locally built "
+        "model and its base stage. 4-bit loading and 8-bit AdamW (the paper preset) need CUDA and "
+        "bitsandbytes; elsewhere the log, report.md and substitutions.json say what replaced them",
+    )
     seeds = p.add_mutually_exclusive_group()
     seeds.add_argument("--seed", type=ascii_int(0), default=0, help="seed of data and training (default 0)")
     seeds.add_argument(
@@ -125,11 +137,15 @@ def run_reproduce(args: argparse.Namespace) -> int:
     if args.seeds:
         from safenet_core.reproduce import reproduce_seeds
 
-        done = reproduce_seeds(args.task, args.preset, args.out, args.seeds, lora_ranks=ranks, jobs=args.jobs)
+        done = reproduce_seeds(
+            args.task, args.preset, args.out, args.seeds, lora_ranks=ranks, jobs=args.jobs, model=args.model
+        )
         for task in done:
             print(f"{task}: {args.out}/{task}/seeds.md")
         return 0
-    reports = reproduce(args.task, args.preset, args.out, lora_ranks=ranks, seed=args.seed, jobs=args.jobs)
+    reports = reproduce(
+        args.task, args.preset, args.out, lora_ranks=ranks, seed=args.seed, jobs=args.jobs, model=args.model
+    )
     for task in reports:
         print(f"{task}: {args.out}/{task}/report.md")
     return 0

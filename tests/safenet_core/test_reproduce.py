@@ -270,3 +270,48 @@ def test_seeds_option_parses_and_excludes_seed(capsys: pytest.CaptureFixture[str
         with pytest.raises(SystemExit):
             parser.parse_args(["reproduce", "--task", "blockworld", "--out", "o", *bad])
     assert "not allowed with argument" in capsys.readouterr().err
+
+
+def test_the_paper_preset_asks_for_the_papers_model_in_4_bits() -> None:
+    from safenet_core.reproduce import PRESETS
+
+    paper = PRESETS["paper"]
+    assert paper.model == "mistralai/Mistral-7B-Instruct-v0.3"  # V-D1, not v0.2
+    for cfg in (paper.sft, paper.dpo):
+        assert cfg.load_in_4bit and cfg.optimizer == "adamw_8bit"
+
+
+def test_model_replaces_the_presets_model_and_base_stage() -> None:
+    from safenet_core.reproduce import PRESETS, with_model
+
+    tiny = PRESETS["tiny"]
+    assert with_model(tiny, None) is tiny
+    llama = with_model(tiny, "llama-3.2-3b-instruct")
+    assert llama.model == "meta-llama/Llama-3.2-3B-Instruct" and llama.base is None
+    assert (
+        llama.notes[-1]
+        == "pre-trained model: meta-llama/Llama-3.2-3B-Instruct (Table I preset llama-3.2-3b-instruct)"
+    )
+    folder = with_model(tiny, "models/smollm2")
+    assert folder.model == "models/smollm2" and folder.notes[-1] == "pre-trained model: models/smollm2"
+
+
+def test_settings_a_machine_lacks_are_replaced_logged_and_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from safenet_core import reproduce as rp
+    from safenet_core.models import hub
+
+    real = hub.available_setup
+    monkeypatch.setattr(hub, "available_setup", lambda **kw: real(**kw, cuda=False))
+    lines: list[str] = []
+    paper = rp._machine_setup(rp.PRESETS["paper"], tmp_path, "blockworld", lines.append)
+    for cfg in (paper.sft, paper.dpo):
+        assert not cfg.load_in_4bit and cfg.optimizer == "adamw"
+    said = json.loads((tmp_path / "substitutions.json").read_text())["substitutions"]
+    assert len(said) == 2 and "4-bit" in said[0] and "8-bit AdamW" in said[1]
+    assert all(s in paper.notes for s in said)  # the report's notes
+    assert lines == [f"[blockworld] note: {s}" for s in said]
+    # A preset that asks for nothing the machine lacks changes nothing and leaves no file behind.
+    tiny = rp._machine_setup(rp.PRESETS["tiny"], tmp_path, "blockworld", lines.append)
+    assert tiny == rp.PRESETS["tiny"] and not (tmp_path / "substitutions.json").exists()
