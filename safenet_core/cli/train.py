@@ -20,7 +20,7 @@ __all__ = ["register", "run_dpo", "run_sft"]
 _EPILOG = {
     "sft": (
         "examples:\n"
-        "  safenet train sft --data data/bw/sft.jsonl --model mistralai/Mistral-7B-Instruct-v0.2 \\\n"
+        "  safenet train sft --data data/bw/sft.jsonl --model mistralai/Mistral-7B-Instruct-v0.3 \\\n"
         "      --out runs/bw-sft --load-in-4bit\n"
         "  safenet train sft --data data/bw/sft.jsonl --model models/tiny --out runs/tiny-sft \\\n"
         "      --epochs 3 --learning-rate 1e-3 --batch-size 8 --grad-accum 1\n"
