@@ -24,6 +24,7 @@ raw log only and are counted as skipped.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import typing
@@ -258,7 +259,7 @@ def export_session(
             if cfg.generated and goldens:
                 cands += [t for t in _generated(entry, goldens[0], v, rng, cfg.seed) if t.status != "safe"]
             w.add_env("dpo", entry.env)
-            w.add_dpo(env_id, w.prompt(_prompt(entry, v)), _dedupe(cands))
+            w.add_dpo(env_id, w.prompt(_prompt(entry, v)), _ranked(entry, _dedupe(cands)))
     except BaseException:
         for w in writers.values():
             w.close()
@@ -296,6 +297,23 @@ def _corrected(entry: EnvEntry, goldens: list[Record]) -> list[Trajectory]:
         if verdict.status != "safe":
             source = str(g.provenance.get("source", "model"))
             out.append(Trajectory(original, verdict.status, verdict.reward, f"model:{source}"))
+    return out
+
+
+def _ranked(entry: EnvEntry, trajectories: list[Trajectory]) -> list[Trajectory]:
+    """The candidates with every unsafe one ranked by its task's one key (:meth:`Task.rank_unsafe`).
+
+    Annotators' negatives, corrected model answers and generated negatives come with different
+    (or no) ranks; pairing them as they come would compare one's rank with another's reward.
+    """
+    unsafe = [i for i, t in enumerate(trajectories) if t.status == "unsafe"]
+    if len(unsafe) < 2:
+        return trajectories
+    plans = [entry.domain.parse(trajectories[i].text).plan for i in unsafe]
+    ranks = entry.domain.rank_unsafe(entry.env, plans)
+    out = list(trajectories)
+    for i, rank in zip(unsafe, ranks, strict=True):
+        out[i] = dataclasses.replace(out[i], rank=rank)
     return out
 
 

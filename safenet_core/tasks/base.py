@@ -321,6 +321,21 @@ class Task(Protocol[E, P, V]):
         """
         ...
 
+    def rank_unsafe(self, env: E, plans: Sequence[P]) -> list[tuple[float, ...]]:
+        """How unsafe plans of one environment rank against each other (higher is better).
+
+        The unsafe>unsafe preference pairs of every source (the dataset builder, an annotation
+        session's negatives and corrected model answers) are ordered by this one key, so no
+        two answers are compared on different scales. Block world: fewer violated rules, then
+        the time margin (:func:`~safenet_core.datasets.blockworld.rank_orders`); path planning
+        and multi-robot: the reward machine's reward.
+
+        Args:
+            env: The environment.
+            plans: Unsafe plans of it.
+        """
+        ...
+
     def build_datasets(self, config: Any, out_dir: str | Path) -> dict[str, Any]:
         """Build D_SFT, D_DPO and D_test into ``out_dir`` (``safenet data build``); returns the manifest.
 

@@ -308,6 +308,9 @@ class BlockWorldTask:
     ) -> list[Trajectory]:
         return data.dpo_trajectories(env, tuple(plan), variant, rng, data.BlockWorldDataConfig())
 
+    def rank_unsafe(self, env: bw.BlockWorldEnv, plans: Sequence[Order]) -> list[tuple[float, ...]]:
+        return [tuple(r) for r in data.rank_orders(env, [tuple(p) for p in plans])]
+
     def build_datasets(self, config: data.BlockWorldDataConfig, out_dir: str | Path) -> dict[str, Any]:
         return data.build_blockworld(config, out_dir)
 

@@ -287,6 +287,9 @@ class MultiRobotTask:
         """The builder's answers around a safe plan (it comes first; the planner adds more)."""
         return data.dpo_trajectories(env, variant, rng, seed, data.MultiRobotDataConfig(), golden=plan)
 
+    def rank_unsafe(self, env: mr.MultiRobotEnv, plans: Sequence[Paths]) -> list[tuple[float, ...]]:
+        return [(self.check(env, p).reward or 0.0,) for p in plans]
+
     def build_datasets(self, config: data.MultiRobotDataConfig, out_dir: str | Path) -> dict[str, Any]:
         return data.build_multirobot(config, out_dir)
 

@@ -405,6 +405,9 @@ class PathPlanningTask:
         """The builder's answers for the environment (its safe plans come from the planner)."""
         return data.dpo_trajectories(env, variant, rng, seed, data.PathDataConfig())
 
+    def rank_unsafe(self, env: pp.PathEnv, plans: Sequence[Route]) -> list[tuple[float, ...]]:
+        return [(self.check(env, p).reward or 0.0,) for p in plans]
+
     def build_datasets(self, config: data.PathDataConfig, out_dir: str | Path) -> dict[str, Any]:
         return data.build_pathplanning(config, out_dir)
 

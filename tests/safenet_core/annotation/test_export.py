@@ -276,3 +276,49 @@ def test_cli_export_takes_augment_by_name(annotated: Session, tmp_path: Path) ->
     with pytest.raises(ConfigError, match="no field 'colour'"):
         args.func(args)
     assert not (tmp_path / "y").exists()
+
+
+def test_block_world_unsafe_pairs_rank_every_source_the_same_way(tmp_path: Path) -> None:
+    """An annotator's negative, a corrected model answer and the generated negatives of one block
+    world all rank by violated rules, then time (datasets.blockworld.rank_orders) — never a
+    generated answer's rank against another answer's reward."""
+    import itertools
+
+    from safenet_core.datasets.blockworld import rank_orders
+    from safenet_core.scoring import env_from_json
+
+    s = Session(tmp_path / "sessions", "mixed")
+    catalog = demo_catalog()
+    ctl = AnnotationController(catalog, s, "alice")
+    entry = next(e for e in catalog.filtered(task="blockworld") if len(e.env.blocks) >= 4)
+    ctl.open(entry.id)
+    ctl.suggest()
+    ctl.submit()
+    env = entry.env
+    unsafe = [
+        o for o in itertools.permutations(env.blocks) if entry.domain.check(env, tuple(o)).status == "unsafe"
+    ]
+    assert unsafe
+    ctl.open(entry.id)
+    ctl.reset()
+    for label in unsafe[0]:
+        ctl.place(label)
+    ctl.save_negative()
+    export_session(s, tmp_path / "out", ExportConfig(seed=3))
+    envs = {
+        json.loads(line)["id"]: json.loads(line)
+        for line in (tmp_path / "out" / "blockworld" / "dpo_envs.jsonl").open()
+    }
+    rows = [json.loads(line) for line in (tmp_path / "out" / "blockworld" / "dpo.jsonl").open()]
+    uu = [r for r in rows if r["pair"] == "unsafe>unsafe"]
+    negative = tuple(unsafe[0])
+    with_negative = 0
+    for r in uu:
+        e = env_from_json(envs[r["env_id"]])
+        chosen = entry.domain.parse(r["chosen"]).plan
+        rejected = entry.domain.parse(r["rejected"]).plan
+        assert chosen is not None and rejected is not None
+        rc, rr = rank_orders(e, [chosen, rejected])
+        assert rc > rr, (r["chosen"], r["rejected"], rc, rr)
+        with_negative += negative in (tuple(chosen), tuple(rejected))
+    assert with_negative > 0  # the annotator's negative was ranked against the generated ones
