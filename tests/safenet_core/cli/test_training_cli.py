@@ -100,7 +100,7 @@ def test_evaluate_baselines_only(tmp_path: Path, capsys: pytest.CaptureFixture[s
     )
     assert args.func(args) == 0
     out = capsys.readouterr().out
-    assert "planner" in out and "100.00%" in out
+    assert "planner" in out and "100.0 % [" in out  # R_safe with its 95 % interval
     rows = (tmp_path / "e" / "plans.jsonl").read_text().splitlines()
     assert len(rows) == 10
 

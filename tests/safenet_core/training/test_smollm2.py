@@ -62,7 +62,9 @@ def test_lora_sft_on_paper_rows_saves_reloads_and_answers(smollm2: Path, tmp_pat
     )
     summary = train_sft(cfg, log=lambda s: None)
     assert summary["steps"] == 2 and summary["chat_template"] is True
-    assert summary["longest_row_tokens"] > 600  # the paper's prompts, whole: nothing truncated
+    # The paper's prompts, whole (500-700 tokens with this tokenizer, by notation and number style;
+    # compact rows would be under 100): nothing truncated.
+    assert summary["longest_row_tokens"] > 500
     assert summary["trainable_parameters"] < summary["parameters"] // 20  # LoRA, not the weights
     assert (run / "adapter_model.safetensors").is_file()
 
