@@ -435,7 +435,12 @@ def build_grpo_trainer(cfg: GRPORunConfig, *, log: Log = print) -> tuple[Any, An
         resolve_ref,
     )
     from safenet_core.training.data import target_format
-    from safenet_core.training.trainers import _check_config_matches, _metrics_callback, _optimizer
+    from safenet_core.training.trainers import (
+        _check_config_matches,
+        _metrics_callback,
+        _optimizer,
+        lora_config,
+    )
 
     out = Path(cfg.out).resolve()
     strict = cfg.reward_format == "strict"
@@ -488,23 +493,7 @@ def build_grpo_trainer(cfg: GRPORunConfig, *, log: Log = print) -> tuple[Any, An
         ]
         log("chat template: on (each prompt is the user turn)")
 
-    peft_config = None
-    if is_adapter(ref):
-        log(f"continuing the adapter of {ref} (base {base_model})")
-    elif cfg.lora_r > 0:
-        from peft import LoraConfig
-
-        leaves = {name.rsplit(".", 1)[-1] for name, _ in model.named_modules()}
-        missing = [t for t in cfg.lora_targets if t not in leaves]
-        if missing:
-            raise ConfigError(f"`lora_targets` {', '.join(missing)} are not modules of {ref}")
-        peft_config = LoraConfig(
-            r=cfg.lora_r,
-            lora_alpha=cfg.lora_alpha,
-            lora_dropout=cfg.lora_dropout,
-            target_modules=list(cfg.lora_targets),
-            task_type="CAUSAL_LM",
-        )
+    peft_config = lora_config(cfg, model, ref, base_model, log)
 
     completion = cfg.max_completion_length or _completion_budget(rows, envs, tok) + 8
     context = getattr(getattr(model, "config", None), "max_position_embeddings", None)

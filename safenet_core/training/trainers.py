@@ -39,7 +39,7 @@ from safenet_core.training.data import load_rows, prepare_data
 from safenet_core.training.distributed import check_launch, is_main_process, world_size
 from safenet_core.training.runs import data_manifest, is_complete, peak_memory_mb, write_model_card
 
-__all__ = ["as_conversation", "build_trainer", "load_rows", "train_dpo", "train_sft"]
+__all__ = ["as_conversation", "build_trainer", "load_rows", "lora_config", "train_dpo", "train_sft"]
 
 
 def _metrics_callback(path: Path, stage: str) -> Any:
@@ -151,23 +151,7 @@ def build_trainer(cfg: TrainConfig, kind: str, *, log: Log = print) -> tuple[Any
     if chat:
         rows = [as_conversation(r) for r in rows]
         log("chat template: on (each prompt is the user turn, each answer the assistant turn)")
-    peft_config = None
-    if is_adapter(ref):
-        log(f"continuing the adapter of {ref} (base {base_model})")
-    elif cfg.lora_r > 0:
-        from peft import LoraConfig
-
-        leaves = {name.rsplit(".", 1)[-1] for name, _ in model.named_modules()}
-        missing = [t for t in cfg.lora_targets if t not in leaves]
-        if missing:
-            raise ConfigError(f"`lora_targets` {', '.join(missing)} are not modules of {ref}")
-        peft_config = LoraConfig(
-            r=cfg.lora_r,
-            lora_alpha=cfg.lora_alpha,
-            lora_dropout=cfg.lora_dropout,
-            target_modules=list(cfg.lora_targets),
-            task_type="CAUSAL_LM",
-        )
+    peft_config = lora_config(cfg, model, ref, base_model, log)
     cuda = torch.cuda.is_available()
     checkpointing = cfg.gradient_checkpointing if cfg.gradient_checkpointing is not None else cuda
     common: dict[str, Any] = {
@@ -231,6 +215,35 @@ def build_trainer(cfg: TrainConfig, kind: str, *, log: Log = print) -> tuple[Any
     info = {"rows": len(rows), "ref": ref, "base_model": base_model, "cuda": cuda, "cfg": cfg}
     info |= {"prompt_format": cfg.prompt_format, "data_converted": prepared.converted}
     return trainer, tok, {**info, "chat_template": chat, "longest_row_tokens": longest}
+
+
+def lora_config(cfg: TrainConfig, model: Any, ref: str, base_model: str, log: Log) -> Any:
+    """The peft ``LoraConfig`` a run puts on ``model``, or ``None``.
+
+    ``None`` when ``ref`` is an adapter (its adapter trains on; said in the log) or ``lora_r`` is 0
+    (every weight trains).
+
+    Raises:
+        ConfigError: A ``lora_targets`` name is not a module of the model.
+    """
+    if is_adapter(ref):
+        log(f"continuing the adapter of {ref} (base {base_model})")
+        return None
+    if cfg.lora_r <= 0:
+        return None
+    from peft import LoraConfig
+
+    leaves = {name.rsplit(".", 1)[-1] for name, _ in model.named_modules()}
+    missing = [t for t in cfg.lora_targets if t not in leaves]
+    if missing:
+        raise ConfigError(f"`lora_targets` {', '.join(missing)} are not modules of {ref}")
+    return LoraConfig(
+        r=cfg.lora_r,
+        lora_alpha=cfg.lora_alpha,
+        lora_dropout=cfg.lora_dropout,
+        target_modules=list(cfg.lora_targets),
+        task_type="CAUSAL_LM",
+    )
 
 
 def as_conversation(row: dict[str, Any]) -> dict[str, Any]:

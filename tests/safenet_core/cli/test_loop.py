@@ -7,44 +7,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from session_support import planner_goldens
 
-from safenet_core.annotation.entries import entry_from_env
-from safenet_core.annotation.sessions import Record, Session, new_record_id
+from safenet_core.annotation.sessions import Session
 from safenet_core.cli import main
 from safenet_core.scoring import iter_envs, load_envs, read_plans
 from safenet_core.tasks import get_task
 from safenet_core.training.loop import replay_command
-
-
-def _session(root: Path, name: str, goldens: dict[str, int]) -> Session:
-    """A session with planner-made goldens per task, saved with the core's annotation API."""
-    s = Session(root, name)
-    for t, (task_name, n) in enumerate(goldens.items()):
-        task = get_task(task_name)
-        rng = np.random.default_rng([3, t])
-        for _ in range(n):
-            entry = entry_from_env(task.generate(rng, task.levels[0]))
-            steps = tuple(entry.suggest())
-            check = entry.check(steps)
-            assert check.status == "safe"
-            s.append(
-                Record(
-                    record_id=new_record_id(),
-                    kind="golden",
-                    env_id=entry.id,
-                    task=entry.task,
-                    trajectory=steps,
-                    status=check.status,
-                    reward=check.reward,
-                    violated=(),
-                    annotator="alice",
-                    started_at=1.0,
-                    saved_at=2.0,
-                    seconds=1.0,
-                    env=entry.to_json(),
-                )
-            )
-    return s
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +31,7 @@ def test_the_loop_runs_from_a_session_to_plan_files_and_resumes(
     micro: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     sessions = tmp_path / "sessions"
-    _session(sessions, "mix", {"blockworld": 2, "pathplanning": 1})
+    planner_goldens(sessions, "mix", {"blockworld": 2, "pathplanning": 1})
     out = tmp_path / "loop"
     argv = ["loop", "--session", "mix", "--sessions-dir", str(sessions), "--model", str(micro)]
     argv += ["--out", str(out), "--max-steps", "1", "--test-count", "2"]
@@ -145,7 +114,7 @@ def test_an_export_without_pairs_skips_dpo_and_given_test_files_are_used(
     from safenet_core.training import loop
 
     export = tmp_path / "export"
-    export_session(_session(tmp_path / "sessions", "bw", {"blockworld": 1}), export)
+    export_session(planner_goldens(tmp_path / "sessions", "bw", {"blockworld": 1}), export)
     (export / "blockworld" / "dpo.jsonl").write_text("")  # no negatives, no pairs
     test = tmp_path / "mine.jsonl"
     task = get_task("blockworld")

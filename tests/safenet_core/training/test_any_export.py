@@ -10,55 +10,22 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
 import pytest
+from session_support import planner_goldens
 
-from safenet_core.annotation.entries import entry_from_env
 from safenet_core.annotation.export import export_session
-from safenet_core.annotation.sessions import Record, Session, new_record_id
 from safenet_core.cli import main
 from safenet_core.errors import ConfigError
-from safenet_core.tasks import get_task
 from safenet_core.training.data import data_format, load_rows, prepare_data
 
 pytestmark = pytest.mark.train
-
-
-def _goldens(root: Path, name: str, n: int, seed: int = 0) -> Session:
-    """A session with ``n`` block-world goldens (the planner's plans), saved with the core's API."""
-    s = Session(root, name)
-    task = get_task("blockworld")
-    rng = np.random.default_rng(seed)
-    for _ in range(n):
-        entry = entry_from_env(task.generate(rng, task.levels[0]))
-        steps = tuple(entry.suggest())
-        check = entry.check(steps)
-        assert check.status == "safe"
-        s.append(
-            Record(
-                record_id=new_record_id(),
-                kind="golden",
-                env_id=entry.id,
-                task=entry.task,
-                trajectory=steps,
-                status=check.status,
-                reward=check.reward,
-                violated=(),
-                annotator="alice",
-                started_at=1.0,
-                saved_at=2.0,
-                seconds=1.0,
-                env=entry.to_json(),
-            )
-        )
-    return s
 
 
 @pytest.fixture(scope="module")
 def export(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("export")
     out = root / "export"
-    export_session(_goldens(root / "sessions", "two", 2), out)
+    export_session(planner_goldens(root / "sessions", "two", {"blockworld": 2}, seed=0), out)
     return out / "blockworld"
 
 
