@@ -83,7 +83,8 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--prompt-format",
         choices=PROMPT_FORMATS,
-        help="prompt format (default: the run's, else paper)",
+        help="prompt format (default: the run's; compact for a `safenet model init` folder, which has "
+        "the task tokenizer; else paper)",
     )
     p.add_argument(
         "--chat",

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from safenet_core.domains.common import dumps
-from safenet_core.errors import ConfigError
+from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.evaluation.formats import (
     PromptFormat,
     longest_answer_tokens,
@@ -155,8 +155,23 @@ def _max_new_tokens(envs: Sequence[Env], fmt: PromptFormat, tokenizer: Any) -> i
 def _resolve(spec: ModelSpec) -> tuple[str, PromptFormat, dict[str, Any]]:
     run = read_run(spec.ref) if Path(spec.ref).is_dir() else {"config": {}, "summary": {}}
     label = spec.label or run["config"].get("stage") or Path(spec.ref).name
-    fmt = spec.prompt_format or run["config"].get("prompt_format") or "paper"
+    fmt = spec.prompt_format or run["config"].get("prompt_format") or _built_for(spec.ref)
     return label, fmt, run
+
+
+def _built_for(ref: str) -> PromptFormat:
+    """The format a model folder without a run config answers in: compact for the task tokenizer of
+    ``safenet model init`` (what it was built and trained for, as ``train`` resolves it), else the
+    paper's prompt (pre-trained models, hub ids)."""
+    if not Path(ref).is_dir():
+        return "paper"
+    from safenet_core.models.load import is_task_tokenizer, load_tokenizer
+
+    try:
+        tokenizer = load_tokenizer(ref)
+    except SafenetError:
+        return "paper"  # loading the model says what is wrong with the folder
+    return "compact" if is_task_tokenizer(tokenizer) else "paper"
 
 
 def _interventions(envs: Sequence[Env], counts: Sequence[Any]) -> dict[str, Any]:

@@ -179,3 +179,27 @@ def test_constrained_decoding_never_writes_an_invalid_plan(
         rows = [r for r in report["rows"] if r["level"] in ("all", "small")]
         assert {r["source"] for r in rows} == {"m/constrained", "m/constrained-best-of-3"}
         assert all(r["invalid"] == 0 and r["total"] > 0 for r in rows)
+
+
+def test_a_model_init_folder_is_evaluated_in_the_compact_format_it_was_built_for(
+    micro_model: Path, bw_compact: Path, tmp_path: Path
+) -> None:
+    """`safenet evaluate --model micro` asked the paper's prompt (1,700+ tokens for the task tokenizer,
+    past its 1,024-token context); a folder with the task tokenizer answers compact prompts, as
+    `train` and `safenet loop` give it, and a flag still decides."""
+    import json
+
+    from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, _resolve, evaluate
+
+    assert _resolve(ModelSpec(str(micro_model)))[1] == "compact"
+    assert _resolve(ModelSpec(str(micro_model), prompt_format="paper"))[1] == "paper"
+    assert _resolve(ModelSpec("org/hub-model"))[1] == "paper"
+    evaluate(
+        [ModelSpec(str(micro_model), label="init")],
+        [bw_compact / "test.jsonl"],
+        tmp_path / "e",
+        EvalConfig(decode=("greedy",), batch_size=8, baselines=False),
+        log=lambda s: None,
+    )
+    rows = [json.loads(line) for line in (tmp_path / "e" / "plans.jsonl").read_text().splitlines()]
+    assert rows and {r["prompt_format"] for r in rows} == {"compact"}
