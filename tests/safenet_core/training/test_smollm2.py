@@ -44,6 +44,7 @@ def test_lora_sft_on_paper_rows_saves_reloads_and_answers(smollm2: Path, tmp_pat
     from safenet_core.models.load import load_model
     from safenet_core.prompts.blockworld import parse_order
     from safenet_core.scoring import classify, load_envs
+    from safenet_core.tasks import get_task
     from safenet_core.training.config import SFTRunConfig, resolve_config
     from safenet_core.training.trainers import train_sft
 
@@ -76,5 +77,9 @@ def test_lora_sft_on_paper_rows_saves_reloads_and_answers(smollm2: Path, tmp_pat
     env = load_envs(data / "sft_envs.jsonl")[rows[0]["env_id"]]
     (answers,), _ = generate_texts(model, tok, [rows[0]["prompt"]], max_new_tokens=48)
     text = answers[0]
-    assert parse_order(text).order is not None, text  # a readable answer after two steps
-    assert classify(env, text).status in ("safe", "unsafe")
+    order = parse_order(text).order
+    assert order is not None, text  # a readable answer path after two steps
+    # Classified as the plan it reads as: the domain's verdict of that order (safe, unsafe, or
+    # invalid for a block missed or placed twice), not a format failure. Which of the three it is
+    # after two steps depends on the rows drawn, so the test does not pin it.
+    assert classify(env, text) == get_task("blockworld").check(env, tuple(order)), text
