@@ -372,7 +372,7 @@ def render_table(rows: list[ScoreRow]) -> str:
 
 
 def trl_decode(
-    envs: Mapping[str, Env],
+    envs: Mapping[str, Env], *, strict: bool = False
 ) -> Callable[[str, dict[str, Any]], tuple[Formula, dict[str, Any] | None]]:
     """A ``decode`` for :class:`~safenet_core.reward.TRLReward` over rows that carry ``env_id``.
 
@@ -382,7 +382,14 @@ def trl_decode(
 
     Args:
         envs: Environments by id (e.g. :func:`load_envs` of ``sft_envs.jsonl``).
+        strict: Also call an answer invalid unless it is exactly in the format its row's prompt
+            (the ``prompts`` column TRL passes, else ``prompt``) asks for, as the strict R_safe does.
     """
+    from functools import lru_cache
+
+    from safenet_core.evaluation.formats import prompt_text, requested_format
+
+    fmt_of = lru_cache(maxsize=4096)(requested_format)
 
     def decode(text: str, row: dict[str, Any]) -> tuple[Formula, dict[str, Any] | None]:
         env = envs.get(str(row.get("env_id")))
@@ -392,6 +399,10 @@ def trl_decode(
         plan = task.parse(text).plan
         if plan is None or task.illegal(env, plan) is not None:
             return env.formula, None
+        if strict:
+            fmt = fmt_of(prompt_text(row.get("prompts", row.get("prompt", ""))))
+            if fmt is None or text.strip() != fmt.render(plan):
+                return env.formula, None
         return env.formula, task.trace(env, plan)
 
     return decode

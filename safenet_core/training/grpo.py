@@ -30,7 +30,6 @@ import time
 from collections import Counter, defaultdict
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -38,10 +37,10 @@ import numpy as np
 
 from safenet_core.domains.common import file_sha256, iter_jsonl
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.formats import PromptFormat, prompt_for, prompt_text, requested_format
+from safenet_core.evaluation.formats import PromptFormat, prompt_for, requested_format
 from safenet_core.progress import Log
 from safenet_core.reward.machine import RewardConfig
-from safenet_core.reward.trl import Decoded, TRLReward, completion_text
+from safenet_core.reward.trl import TRLReward, completion_text
 from safenet_core.scoring import Env, env_from_json, load_envs, trl_decode
 from safenet_core.stl.formula import Formula
 from safenet_core.tasks import task_of
@@ -286,30 +285,13 @@ class PlanReward(TRLReward):
 
 
 def strict_decode(envs: Mapping[str, Env]) -> Any:
-    """A ``decode`` that calls an answer invalid unless it is exactly in the format its prompt asks for.
-
-    The prompt is the row's ``prompts`` (what TRL passes) or ``prompt`` column; its format is read
-    back with :func:`~safenet_core.evaluation.formats.requested_format`, as the strict R_safe does.
+    """A ``decode`` that calls an answer invalid unless it is exactly in the format its prompt asks for
+    (:func:`~safenet_core.scoring.trl_decode` with ``strict=True``).
 
     Args:
         envs: Environments by id.
     """
-    fmt_of = lru_cache(maxsize=4096)(requested_format)
-
-    def decode(text: str, row: dict[str, Any]) -> Decoded:
-        env = envs.get(str(row.get("env_id")))
-        if env is None:
-            raise ConfigError(f"`env_id` {row.get('env_id')!r} of a completion is not among the environments")
-        task = task_of(env)
-        plan = task.parse(text).plan
-        if plan is None or task.illegal(env, plan) is not None:
-            return env.formula, None
-        fmt = fmt_of(prompt_text(row.get("prompts", row.get("prompt", ""))))
-        if fmt is None or text.strip() != fmt.render(plan):
-            return env.formula, None
-        return env.formula, task.trace(env, plan)
-
-    return decode
+    return trl_decode(envs, strict=True)
 
 
 def _load_envs(cfg: GRPORunConfig) -> dict[str, Env]:
