@@ -17,7 +17,7 @@ from __future__ import annotations
 import importlib.util
 from dataclasses import dataclass
 
-__all__ = ["HUB_PRESETS", "HubPreset", "Setup", "available_setup", "resolve_model"]
+__all__ = ["HUB_PRESETS", "HubPreset", "Setup", "available_setup", "bitsandbytes_missing", "resolve_model"]
 
 
 @dataclass(frozen=True)
@@ -87,6 +87,19 @@ def _cuda_available() -> bool:
     return bool(torch.cuda.is_available())
 
 
+def bitsandbytes_missing(*, cuda: bool | None = None) -> str:
+    """Why 4-bit loading and 8-bit AdamW cannot run here (``""`` when they can).
+
+    Args:
+        cuda: Whether CUDA is available (detected when ``None``).
+    """
+    if not (_cuda_available() if cuda is None else cuda):
+        return "no CUDA device"
+    if importlib.util.find_spec("bitsandbytes") is None:
+        return "bitsandbytes is not installed (pip install 'safenet[cuda]')"
+    return ""
+
+
 def available_setup(*, load_in_4bit: bool, optimizer: str, cuda: bool | None = None) -> Setup:
     """What of a requested 4-bit / 8-bit-AdamW setup this machine can run.
 
@@ -99,15 +112,7 @@ def available_setup(*, load_in_4bit: bool, optimizer: str, cuda: bool | None = N
         The settings to use; ``substitutions`` names each replaced one (4-bit → the model's
         full precision, 8-bit AdamW → torch AdamW) and why (no CUDA, or no bitsandbytes).
     """
-    has_cuda = _cuda_available() if cuda is None else cuda
-    has_bnb = importlib.util.find_spec("bitsandbytes") is not None
-    why = (
-        ""
-        if has_cuda and has_bnb
-        else "no CUDA device"
-        if not has_cuda
-        else "bitsandbytes is not installed (pip install 'safenet[cuda]')"
-    )
+    why = bitsandbytes_missing(cuda=cuda)
     notes: list[str] = []
     if load_in_4bit and why:
         notes.append(f"4-bit loading was requested but {why}: the model is loaded in full precision")

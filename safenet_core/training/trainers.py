@@ -67,11 +67,9 @@ def _metrics_callback(path: Path, stage: str) -> Any:
 
 
 def _optimizer(cfg: TrainConfig, log: Log) -> str:
-    import importlib.util
+    from safenet_core.models.hub import bitsandbytes_missing
 
-    import torch
-
-    has_8bit = torch.cuda.is_available() and importlib.util.find_spec("bitsandbytes") is not None
+    has_8bit = not bitsandbytes_missing()
     if cfg.optimizer == "adamw_8bit" or (cfg.optimizer == "auto" and has_8bit):
         if not has_8bit:
             raise ConfigError("`optimizer` adamw_8bit needs CUDA and bitsandbytes; use adamw")

@@ -57,3 +57,19 @@ def test_cuda_with_bitsandbytes_keeps_the_paper_setup(monkeypatch: pytest.Monkey
     )
     s = available_setup(load_in_4bit=True, optimizer="adamw_8bit", cuda=True)
     assert (s.load_in_4bit, s.optimizer, s.substitutions) == (True, "adamw_8bit", ())
+
+
+def test_training_reads_the_same_availability(monkeypatch: pytest.MonkeyPatch) -> None:
+    """`safenet train --optimizer adamw_8bit` is refused where available_setup would substitute."""
+    pytest.importorskip("torch")
+    from safenet_core.errors import ConfigError
+    from safenet_core.models import hub
+    from safenet_core.training.config import SFTRunConfig
+    from safenet_core.training.trainers import _optimizer
+
+    monkeypatch.setattr(hub, "_cuda_available", lambda: False)
+    lines: list[str] = []
+    assert _optimizer(SFTRunConfig(optimizer="auto"), lines.append) == "adamw_torch"
+    assert "8-bit AdamW needs CUDA" in lines[0]
+    with pytest.raises(ConfigError, match="adamw_8bit needs CUDA and bitsandbytes"):
+        _optimizer(SFTRunConfig(optimizer="adamw_8bit"), lines.append)
