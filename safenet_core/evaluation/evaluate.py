@@ -245,7 +245,8 @@ def evaluate(
     plans_path = out / "plans.jsonl"
     costs: dict[str, dict[str, Any]] = {}
     ranks: dict[str, int] = {}
-    formats = {_resolve(m)[1] for m in models} or {"compact"}
+    resolved = [_resolve(m) for m in models]  # once each: the format may load a tokenizer
+    formats = {fmt for _, fmt, _ in resolved} or {"compact"}
     with plans_path.open("w", encoding="utf-8") as f:
 
         def write(
@@ -265,8 +266,7 @@ def evaluate(
             write("random", [random_answer(e, rng, fmt0) for e in envs], fmt0)
             oracle = [oracle_answer(e, fmt0) for e in envs]
             write("planner", [a if a is not None else "" for a in oracle], fmt0)
-        for spec in models:
-            label, fmt, run = _resolve(spec)
+        for spec, (label, fmt, run) in zip(models, resolved, strict=True):
             from safenet_core.models.load import count_parameters, load_model
 
             model, tok = load_model(spec.ref)
