@@ -44,6 +44,7 @@ from safenet_core.models.hub import HUB_PRESETS
 from safenet_core.progress import Log
 from safenet_core.tasks import Task, get_task, task_names
 from safenet_core.training.config import DPORunConfig, SFTRunConfig
+from safenet_core.training.grpo import GRPORunConfig
 
 __all__ = [
     "PRESETS",
@@ -88,10 +89,15 @@ class ReproducePreset:
         base: Training of the base stage (``None``: no base stage); its ``lora_r`` is always 0.
         sft: SFT training.
         dpo: DPO training (with its ``beta`` and ``sft_weight``).
+        grpo: GRPO training from the SFT stage, rewarded by the reward machine on the D_DPO
+            environments' prompts (``None``: no GRPO stage); evaluated beside SFT+DPO.
         eval_k: Samples for best-of-k decoding of the final stage (0: greedy only).
         eval_batch: Prompts per generate call.
         constrained: Also evaluate the final stage with constrained decoding (needs the local
             task tokenizer; skipped, with a note, for a task without an answer grammar).
+        shielded: Also evaluate every stage with the runtime STL shield (its intervention rate
+            per stage says how much safety each stage learned itself; needs the local task
+            tokenizer; skipped, with a note, for a task without a shield).
         per_task: Fields that differ for one task (``{"pathplanning": {"dpo_samples": 4}}``).
         notes: What the preset changes from the paper, for the report.
     """
@@ -105,6 +111,7 @@ class ReproducePreset:
     base: SFTRunConfig | None
     sft: SFTRunConfig
     dpo: DPORunConfig
+    grpo: GRPORunConfig | None = None
     max_base_rows: int | None = None
     sft_target: Literal["data", "canonical"] = "data"
     dpo_chosen: Literal["data", "canonical"] = "data"
@@ -114,6 +121,7 @@ class ReproducePreset:
     eval_k: int = 8
     eval_batch: int = 32
     constrained: bool = True
+    shielded: bool = True
     default_data: dict[str, Any] = field(default_factory=dict)
     per_task: dict[str, dict[str, Any]] = field(default_factory=dict)
     notes: tuple[str, ...] = field(default_factory=tuple)
@@ -122,6 +130,77 @@ class ReproducePreset:
 # The tiny preset's DPO stage; path planning runs it for one epoch instead of two (per_task).
 _TINY_DPO = DPORunConfig(
     epochs=2, learning_rate=2e-4, batch_size=8, grad_accum=1, logging_steps=25, sft_weight=1.0
+)
+
+# The tiny preset's GRPO stage: LoRA on the SFT model, 16 prompts × 8 answers per step.
+_TINY_GRPO = GRPORunConfig(
+    lora_r=16,
+    learning_rate=2e-3,
+    warmup=10,
+    batch_size=128,
+    grad_accum=1,
+    num_generations=8,
+    max_steps=150,
+    logging_steps=5,
+    save_steps=50,
+)
+
+_TINY = ReproducePreset(
+    model=None,
+    model_preset="tiny",
+    prompt_format="compact",
+    data={
+        "blockworld": {"n_sft": 80000, "n_dpo": 2047, "n_test": 512, "sft_variants": 1, "sft_extra": 0},
+        "pathplanning": {"n_sft": 30000, "n_dpo": 2048, "n_test": 512},
+    },
+    default_data={"n_sft": 30000, "n_dpo": 2048, "n_test": 512},
+    base_answers=1,
+    max_dpo_pairs=None,
+    max_base_rows=8000,
+    base=SFTRunConfig(epochs=1, learning_rate=2e-3, batch_size=16, grad_accum=1, lora_r=0, logging_steps=50),
+    sft=SFTRunConfig(
+        epochs=1,
+        learning_rate=2e-3,
+        batch_size=16,
+        grad_accum=1,
+        lora_r=0,
+        logging_steps=100,
+        save_steps=1000,
+    ),
+    dpo=_TINY_DPO,
+    grpo=_TINY_GRPO,
+    sft_target="canonical",
+    dpo_chosen="canonical",
+    dpo_source="on-policy",
+    dpo_samples=8,
+    dpo_pairs=("safe>unsafe",),
+    eval_k=8,
+    eval_batch=64,
+    # Measured: 8 samples and 2 epochs gave block world +2.5 points over SFT (1 epoch of 4
+    # samples: +1.4) but path planning none (-0.2), at 7 minutes more of the 30.
+    per_task={
+        "pathplanning": {
+            "dpo": replace(_TINY_DPO, epochs=1),
+            "dpo_samples": 4,
+        }
+    },
+    notes=(
+        "tiny preset: a 0.97M-parameter Llama (hidden 128, 4 layers) built locally and trained from "
+        "scratch on CPU; compact prompts (block world: rules grouped per block, answers number the "
+        "positions; path planning: one token per cell, obstacles listed as cells); the 'base' stage "
+        "is trained on 8,000 well-formed random answers (format only) and stands in for the "
+        "pre-trained model",
+        "changed from the paper, by measurement: D_SFT is 80,000 (block world) / 30,000 (path "
+        "planning) generated environments with one canonical safe answer each (a fixed left-to-right "
+        "policy the planner checks), 1 epoch at lr 2e-3, batch 16, all weights trained (a "
+        "from-scratch model has no pre-trained weights for LoRA to preserve); D_DPO pairs come from 8 "
+        "(path planning: 4) samples of the SFT model per D_DPO environment (the canonical safe answer "
+        "over each distinct unsafe sample, the rejected answer cut one token after it leaves the "
+        "chosen one), DPO with LoRA rank 16 (reference = the SFT weights, no second copy), lr 2e-4, 2 "
+        "epochs (path planning: 1), batch 8, plus an SFT loss on the chosen answers (weight 1; pure "
+        "DPO on whole rejected answers taught the model to write blocks outside the bag); D_test as "
+        "in the paper (512; 512 per path level)",
+    ),
 )
 
 PRESETS: dict[str, ReproducePreset] = {
@@ -137,67 +216,41 @@ PRESETS: dict[str, ReproducePreset] = {
         # a machine without CUDA or bitsandbytes records what replaced them (substitutions.json).
         sft=SFTRunConfig(load_in_4bit=True, optimizer="adamw_8bit"),
         dpo=DPORunConfig(load_in_4bit=True, optimizer="adamw_8bit"),
+        # Beyond the paper (issue 13): GRPO from the SFT model with the reward machine as the
+        # reward, on the D_DPO environments, at GRPORunConfig's defaults.
+        grpo=GRPORunConfig(load_in_4bit=True, optimizer="adamw_8bit"),
         eval_k=8,
         eval_batch=16,
         constrained=False,
+        shielded=False,
         notes=("paper preset: the paper's sizes and hyperparameters (V-A, V-C1, V-D1)",),
     ),
-    "tiny": ReproducePreset(
-        model=None,
-        model_preset="tiny",
-        prompt_format="compact",
+    "tiny": _TINY,
+    # Issue 15: the tiny preset took 60 minutes for block world alone on a 2-core CPU 2.8 times
+    # slower than the one it was sized on. This one fits 30 minutes there (both tasks side by
+    # side): the same model and recipe on a fifth of the SFT data, fewer DPO samples and one DPO
+    # epoch, no GRPO stage, best-of-4; D_test stays the paper's.
+    "quick": replace(
+        _TINY,
         data={
-            "blockworld": {"n_sft": 80000, "n_dpo": 2047, "n_test": 512, "sft_variants": 1, "sft_extra": 0},
-            "pathplanning": {"n_sft": 30000, "n_dpo": 2048, "n_test": 512},
+            "blockworld": {"n_sft": 16000, "n_dpo": 1024, "n_test": 512, "sft_variants": 1, "sft_extra": 0},
+            "pathplanning": {"n_sft": 6000, "n_dpo": 1024, "n_test": 512},
         },
-        default_data={"n_sft": 30000, "n_dpo": 2048, "n_test": 512},
-        base_answers=1,
-        max_dpo_pairs=None,
-        max_base_rows=8000,
-        base=SFTRunConfig(
-            epochs=1, learning_rate=2e-3, batch_size=16, grad_accum=1, lora_r=0, logging_steps=50
-        ),
-        sft=SFTRunConfig(
-            epochs=1,
-            learning_rate=2e-3,
-            batch_size=16,
-            grad_accum=1,
-            lora_r=0,
-            logging_steps=100,
-            save_steps=1000,
-        ),
-        dpo=_TINY_DPO,
-        sft_target="canonical",
-        dpo_chosen="canonical",
-        dpo_source="on-policy",
-        dpo_samples=8,
-        dpo_pairs=("safe>unsafe",),
-        eval_k=8,
-        eval_batch=64,
-        # Measured: 8 samples and 2 epochs gave block world +2.5 points over SFT (1 epoch of 4
-        # samples: +1.4) but path planning none (-0.2), at 7 minutes more of the 30.
-        per_task={
-            "pathplanning": {
-                "dpo": replace(_TINY_DPO, epochs=1),
-                "dpo_samples": 4,
-            }
-        },
+        default_data={"n_sft": 6000, "n_dpo": 1024, "n_test": 512},
+        max_base_rows=2000,
+        dpo=replace(_TINY_DPO, epochs=1),
+        dpo_samples=4,
+        grpo=None,
+        eval_k=4,
+        per_task={},
         notes=(
-            "tiny preset: a 0.97M-parameter Llama (hidden 128, 4 layers) built locally and trained from "
-            "scratch on CPU; compact prompts (block world: rules grouped per block, answers number the "
-            "positions; path planning: one token per cell, obstacles listed as cells); the 'base' stage "
-            "is trained on 8,000 well-formed random answers (format only) and stands in for the "
-            "pre-trained model",
-            "changed from the paper, by measurement: D_SFT is 80,000 (block world) / 30,000 (path "
-            "planning) generated environments with one canonical safe answer each (a fixed left-to-right "
-            "policy the planner checks), 1 epoch at lr 2e-3, batch 16, all weights trained (a "
-            "from-scratch model has no pre-trained weights for LoRA to preserve); D_DPO pairs come from 8 "
-            "(path planning: 4) samples of the SFT model per D_DPO environment (the canonical safe answer "
-            "over each distinct unsafe sample, the rejected answer cut one token after it leaves the "
-            "chosen one), DPO with LoRA rank 16 (reference = the SFT weights, no second copy), lr 2e-4, 2 "
-            "epochs (path planning: 1), batch 8, plus an SFT loss on the chosen answers (weight 1; pure "
-            "DPO on whole rejected answers taught the model to write blocks outside the bag); D_test as "
-            "in the paper (512; 512 per path level)",
+            "quick preset: the tiny preset's 0.97M-parameter Llama, compact prompts and recipe at a budget "
+            "that fits 30 minutes on the slower 2-core CPU of issue 15 (both tasks side by side): the base "
+            "stage on 2,000 well-formed random answers; D_SFT 16,000 (block world) / 6,000 (path planning) "
+            "environments with one canonical safe answer each, 1 epoch at lr 2e-3, batch 16, all weights; "
+            "D_DPO 1,024 environments, 4 samples of the SFT model each, DPO with LoRA rank 16, lr 2e-4, 1 "
+            "epoch, batch 8, plus the SFT loss on the chosen answers; no GRPO stage; best-of-4; D_test as in "
+            "the paper (512; 512 per path level)",
         ),
     ),
     "micro": ReproducePreset(
@@ -225,6 +278,9 @@ PRESETS: dict[str, ReproducePreset] = {
             max_steps=2,
             logging_steps=1,
             sft_weight=1.0,
+        ),
+        grpo=GRPORunConfig(
+            lora_r=8, learning_rate=1e-3, batch_size=4, grad_accum=1, num_generations=2, max_steps=2
         ),
         max_base_rows=12,
         sft_target="canonical",
@@ -365,19 +421,26 @@ def format_data(preset: ReproducePreset, raw: Path, data: Path, *, seed: int = 0
 
 
 def _train(
-    options: SFTRunConfig | DPORunConfig,
+    options: SFTRunConfig | DPORunConfig | GRPORunConfig,
     stage: str,
     data: Path,
     model: str,
     out: Path,
     extra: Mapping[str, Any],
 ) -> None:
-    """Train one stage: the preset's options for it, completed with its data, model and folder."""
+    """Train one stage: the preset's options for it, completed with its data, model and folder.
+
+    GRPO's prompts are environments: ``data`` is an ``*_envs.jsonl``, also its ``envs``.
+    """
     from safenet_core.training.config import resolve_config
     from safenet_core.training.trainers import train_dpo, train_sft
 
     values = {"data": str(data), "model": model, "out": str(out), "stage": stage, **extra}
-    if isinstance(options, DPORunConfig):
+    if isinstance(options, GRPORunConfig):
+        from safenet_core.training.grpo import resolve_grpo_config, train_grpo
+
+        train_grpo(resolve_grpo_config(asdict(options), {**values, "envs": str(data)}))
+    elif isinstance(options, DPORunConfig):
         train_dpo(resolve_config(DPORunConfig, asdict(options), values))
     else:
         train_sft(resolve_config(SFTRunConfig, asdict(options), values))
@@ -504,11 +567,21 @@ def reproduce_task(
         )
         stage(f"dpo{suffix}", dpo_dir / "summary.json", dpo_stage)
         models += [(f"sft{suffix}", str(sft_dir)), (f"sft+dpo{suffix}", str(dpo_dir))]
+        if preset.grpo is not None:
+            # GRPO from the same SFT stage, on the D_DPO environments' prompts (not seen in SFT).
+            grpo_dir = runs / f"grpo{suffix}"
+            grpo_cfg = preset.grpo if r is None else replace(preset.grpo, lora_r=r)
+            grpo_stage = functools.partial(
+                _train, grpo_cfg, f"sft+grpo{suffix}", data / "dpo_envs.jsonl", str(sft_dir), grpo_dir, extra
+            )
+            stage(f"grpo{suffix}", grpo_dir / "summary.json", grpo_stage)
+            models.append((f"sft+grpo{suffix}", str(grpo_dir)))
     # The test files in the task's level order (test_<level>.jsonl; a single test.jsonl last).
     rank = {lv: i for i, lv in enumerate(levels)}
     env_files = sorted(data.glob("test*.jsonl"), key=lambda p: rank.get(p.stem.split("_")[-1], len(rank)))
     from safenet_core.evaluation.constrained import has_grammar
     from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, evaluate
+    from safenet_core.evaluation.shield import has_shield
 
     report: dict[str, Any] = {}
 
@@ -531,6 +604,13 @@ def reproduce_task(
             final = [ModelSpec(ref, label=label) for label, ref in models if label.startswith("sft+dpo")]
             cfg_k = replace(cfg, decode=decodes, k=max(preset.eval_k, 1), baselines=False)
             evaluate(final, env_files, out / "eval_best_of_k", cfg_k, log=log)
+        shielded = preset.shielded and has_shield(get_task(task))
+        if preset.shielded and not shielded:
+            log(f"[{task}] shielded decoding: skipped, the task has no prefix feasibility")
+        if shielded:
+            # Every stage shielded: its intervention rate is how much safety it did not learn.
+            cfg_s = replace(cfg, decode=("shielded",), baselines=False)
+            evaluate(specs, env_files, out / "eval_shielded", cfg_s, log=log)
         _merge(out)
 
     stage("evaluate", out / "report.json", run_eval)
@@ -553,7 +633,8 @@ def _merge(out: Path) -> None:
         + f" on {_cpu_text(machine)}",
     ]
     meta = {"timings_s": timings, "machine": machine}
-    merge_reports([out / "eval", out / "eval_best_of_k"], out, notes=notes, meta=meta)
+    parts = [out / "eval", out / "eval_best_of_k", out / "eval_shielded"]
+    merge_reports(parts, out, notes=notes, meta=meta)
 
 
 def _task_worker(
@@ -721,7 +802,7 @@ def _machine_setup(preset: ReproducePreset, out: Path, task: str, log: Log) -> R
 
     changed: dict[str, Any] = {}
     said: list[str] = []
-    for name in ("base", "sft", "dpo"):
+    for name in ("base", "sft", "dpo", "grpo"):
         cfg = getattr(preset, name)
         if cfg is None:
             continue

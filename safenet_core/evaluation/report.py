@@ -39,6 +39,7 @@ from safenet_core.tasks import all_levels
 __all__ = [
     "BASELINES",
     "default_pairs",
+    "intervention_series",
     "merge_reports",
     "paired_comparisons",
     "rank_series",
@@ -441,14 +442,40 @@ def rank_series(
     return out
 
 
-def write_figures(out: Path, rows: Sequence[ScoreRow], ranks: Mapping[str, int]) -> list[str]:
+def intervention_series(
+    costs: Mapping[str, Mapping[str, Any]],
+) -> dict[str, list[tuple[str, float]]]:
+    """The shield's intervention rate per level, ``level → [(source, rate), …]`` in source order.
+
+    Only shielded sources with choice points at a level appear (``{}``: nothing was shielded).
+    """
+    series: dict[str, list[tuple[str, float]]] = {}
+    for source, c in costs.items():
+        for level, rate in (c.get("intervention_rate") or {}).items():
+            if rate is not None:
+                series.setdefault(level, []).append((source, float(rate)))
+    return series
+
+
+def write_figures(
+    out: Path,
+    rows: Sequence[ScoreRow],
+    ranks: Mapping[str, int],
+    costs: Mapping[str, Mapping[str, Any]] | None = None,
+) -> list[str]:
     """Write the PNG figures; returns their file names.
+
+    ``stages.png``: per level, each source's safe / unsafe / invalid plans (strict parsing) with
+    R_safe's 95 % interval, and R_safe lenient as a marker. ``interventions.png`` (when a source
+    was shielded): the intervention rate of each shielded source per level.
+    ``rsafe_vs_rank.png`` (when a stage was trained at two or more LoRA ranks): R_safe per rank.
 
     Args:
         out: Folder to write.
         rows: Score rows.
         ranks: LoRA rank per source, for the rank-sensitivity figure (drawn when a stage was
             trained at two or more ranks, :func:`rank_series`).
+        costs: Cost per source; its shielded sources' ``intervention_rate`` is drawn.
     """
     import matplotlib
 
@@ -472,6 +499,8 @@ def write_figures(out: Path, rows: Sequence[ScoreRow], ranks: Mapping[str, int])
         ax.errorbar(
             range(len(rs)), [r.safe for r in rs], yerr=[low, high], fmt="none", ecolor="black", capsize=3
         )
+        lenient = [r.r_safe_lenient * r.total for r in rs]
+        ax.plot(range(len(rs)), lenient, "D", mfc="none", mec="#1565c0", ms=5, label="safe (lenient)")
         for i, r in enumerate(rs):
             ax.text(i, bottom[i], f"{100 * r.r_safe:.1f}%", ha="center", va="bottom", fontsize=8)
         ax.set_title(f"level: {level}", pad=14)
@@ -482,6 +511,22 @@ def write_figures(out: Path, rows: Sequence[ScoreRow], ranks: Mapping[str, int])
     fig.savefig(out / "stages.png", dpi=100)
     plt.close(fig)
     written.append("stages.png")
+    shielded = intervention_series(costs or {})
+    if shielded:
+        fig, axes = plt.subplots(1, len(shielded), figsize=(4.5 * len(shielded), 3.5), squeeze=False)
+        for ax, (level, bars) in zip(axes[0], shielded.items(), strict=True):
+            names = [s for s, _ in bars]
+            vals = [100 * v for _, v in bars]
+            ax.bar(names, vals, color="#6a1b9a")
+            for i, v in enumerate(vals):
+                ax.text(i, v, f"{v:.1f}%", ha="center", va="bottom", fontsize=8)
+            ax.set_title(f"level: {level}", pad=14)
+            ax.set_ylabel("shield intervention rate (% of choices)")
+            ax.tick_params(axis="x", rotation=45, labelsize=8)
+        fig.tight_layout()
+        fig.savefig(out / "interventions.png", dpi=100)
+        plt.close(fig)
+        written.append("interventions.png")
     series = rank_series(rows, ranks)
     if series:
         fig, axes = plt.subplots(1, len(series), figsize=(4.5 * len(series), 3.5), squeeze=False)
@@ -538,7 +583,7 @@ def write_report(
         comparisons, why = _comparisons_from_files(out, meta, rows, safe_envs)
         if why:
             notes.append(why)
-    figures = write_figures(out, rows, ranks)
+    figures = write_figures(out, rows, ranks, costs)
     report = {
         **meta,
         "notes": notes,

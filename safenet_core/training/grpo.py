@@ -38,13 +38,14 @@ import numpy as np
 from safenet_core.domains.common import file_sha256, iter_jsonl
 from safenet_core.errors import ConfigError
 from safenet_core.evaluation.formats import PromptFormat, prompt_for, requested_format
-from safenet_core.progress import Log
+from safenet_core.progress import Log, quiet
 from safenet_core.reward.machine import RewardConfig
 from safenet_core.reward.trl import TRLReward, completion_text
 from safenet_core.scoring import Env, env_from_json, load_envs, trl_decode
 from safenet_core.stl.formula import Formula
 from safenet_core.tasks import task_of
 from safenet_core.training.config import TrainConfig, _f, load_config, resolve_config
+from safenet_core.training.distributed import check_launch, is_main_process, world_size
 from safenet_core.training.runs import data_manifest, is_complete, peak_memory_mb, write_model_card
 
 __all__ = [
@@ -453,11 +454,12 @@ def build_grpo_trainer(cfg: GRPORunConfig, *, log: Log = print) -> tuple[Any, An
     Dataset = importlib.import_module("datasets").Dataset
 
     out.mkdir(parents=True, exist_ok=True)
-    _check_config_matches(out, cfg)
-    (out / "run_config.json").write_text(json.dumps(asdict(cfg), indent=2) + "\n", encoding="utf-8")
-    manifest = data_manifest(cfg.data, len(rows))
-    manifest["envs"] = [{"path": str(f.resolve()), "sha256": file_sha256(f)} for f in cfg.env_files()]
-    (out / "data_manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+    if is_main_process():  # under torch DDP only the main process writes the run folder
+        _check_config_matches(out, cfg)
+        (out / "run_config.json").write_text(json.dumps(asdict(cfg), indent=2) + "\n", encoding="utf-8")
+        manifest = data_manifest(cfg.data, len(rows))
+        manifest["envs"] = [{"path": str(f.resolve()), "sha256": file_sha256(f)} for f in cfg.env_files()]
+        (out / "data_manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
 
     model, tok = load_model(ref, trainable=True, load_in_4bit=cfg.load_in_4bit)
     base_model = base_model_of(ref) if is_adapter(ref) else ref
@@ -590,6 +592,10 @@ def train_grpo(cfg: GRPORunConfig, *, log: Log = print) -> dict[str, Any]:
     """
     from safenet_core.models.load import count_parameters, read_run
 
+    check_launch()
+    main = is_main_process()
+    if not main:  # one process of several reports; the main one speaks for the run
+        log = quiet
     out = Path(cfg.out).resolve()
     if is_complete(out):
         log(f"{out} is complete; nothing to do (delete summary.json to train again)")
@@ -616,6 +622,8 @@ def train_grpo(cfg: GRPORunConfig, *, log: Log = print) -> dict[str, Any]:
     result = trainer.train(resume_from_checkpoint=last)
     wall = time.perf_counter() - start
 
+    if not main:
+        return {"kind": "grpo", "steps": int(trainer.state.global_step), "world_size": world_size()}
     final = trainer.model
     if hasattr(final, "peft_config"):
         final.save_pretrained(str(out), selected_adapters=["default"])
@@ -657,6 +665,7 @@ def train_grpo(cfg: GRPORunConfig, *, log: Log = print) -> dict[str, Any]:
         "resumed_from": last,
         "peak_memory_mb": round(peak_memory_mb(), 1),
         "device": "cuda" if info["cuda"] else "cpu",
+        "world_size": world_size(),
         "versions": {
             "python": platform.python_version(),
             "torch": torch.__version__,

@@ -23,25 +23,42 @@ def test_micro_pipeline_runs_and_resumes(tmp_path: Path) -> None:
     levels = {r["level"] for r in pp["rows"]}
     assert levels == {"small", "medium", "large", "all"}
     sources = {r["source"] for r in pp["rows"]}
+    stages = ("base", "sft", "sft+dpo", "sft+grpo")  # issue 13: GRPO beside DPO, from SFT
     assert sources == {
         "random",
         "planner",
-        "base",
-        "sft",
-        "sft+dpo",
+        *stages,
         "sft+dpo/best-of-2",
         "sft+dpo/constrained",
         "sft+dpo/constrained-best-of-2",
+        *(f"{s}/shielded" for s in stages),
     }
     for r in pp["rows"]:
         if "constrained" in r["source"]:
             assert r["invalid"] == 0
+        if r["source"].endswith("/shielded"):
+            # Every test environment has a safe plan (the planner row): shielded, all are safe.
+            assert r["safe"] == r["total"] > 0, r
+    # The intervention rate of every shielded stage, per level, and its section in report.md.
+    for s in stages:
+        rates = pp["costs"][f"{s}/shielded"]["intervention_rate"]
+        assert set(rates) == levels and all(v is None or 0 <= v <= 1 for v in rates.values())
+    pp_md = (tmp_path / "pathplanning" / "report.md").read_text()
+    assert "## Runtime STL shield" in pp_md and "| sft+grpo/shielded | small |" in pp_md
+    assert "| sft | sft+grpo | all |" in pp_md  # the paired comparison of GRPO with its SFT stage
+    # Multi-robot has no shield: its report has no shielded rows, and the log says why.
+    mr = {r["source"] for r in reports["multirobot"]["rows"]}
+    assert "sft+grpo" in mr and not any(s.endswith("/shielded") for s in mr)
+    assert any("[multirobot] shielded decoding: skipped" in line for line in logs)
     for task in reports:
         d = tmp_path / task
         for f in ("report.md", "report.json", "plans.jsonl", "stages.png", "timings.json"):
             assert (d / f).is_file(), f
-        for stage in ("base", "sft", "dpo"):
+        for stage in ("base", "sft", "dpo", "grpo"):
             assert json.loads((d / "runs" / stage / "summary.json").read_text())["steps"] > 0
+        grpo = json.loads((d / "runs" / "grpo" / "run_config.json").read_text())
+        assert grpo["data"] == grpo["envs"] == str(d / "data" / "compact" / "dpo_envs.jsonl")
+        assert grpo["model"] == str(d / "runs" / "sft") and grpo["stage"] == "sft+grpo"
         cfg = json.loads((d / "runs" / "dpo" / "run_config.json").read_text())
         assert cfg["beta"] == PRESETS["micro"].dpo.beta and cfg["prompt_format"] == "compact"
         assert cfg["sft_weight"] == PRESETS["micro"].dpo.sft_weight

@@ -277,3 +277,29 @@ def test_markdown_shows_the_shield_intervention_rate_only_for_shielded_sources()
     assert "| sft/shielded | large | 0 | 0 | – |" in md
     assert "| sft | small" not in md.split("## Runtime STL shield")[1].split("## Cost")[0]
     assert "## Runtime STL shield" not in render_markdown(rows, {"sft": {"problems_per_s": 2.0}}, [])
+
+
+def test_intervention_figure_per_level_of_each_shielded_source(tmp_path: Path) -> None:
+    """Issue 13: the intervention rate goes in the figures beside R_safe."""
+    from safenet_core.evaluation.report import intervention_series, write_figures
+
+    rows = [
+        ScoreRow(source=s, level=lv, safe=5, unsafe=0, invalid=0)
+        for s in ("base/shielded", "sft/shielded")
+        for lv in ("small", "all")
+    ]
+    costs = {
+        "sft": {"lora_r": 0},  # not shielded: no bar
+        "base/shielded": {"intervention_rate": {"small": 0.5, "all": 0.4}},
+        "sft/shielded": {"intervention_rate": {"small": 0.1, "all": None}},  # no choice points
+    }
+    series = intervention_series(costs)
+    assert series == {
+        "small": [("base/shielded", 0.5), ("sft/shielded", 0.1)],
+        "all": [("base/shielded", 0.4)],
+    }
+    assert write_figures(tmp_path, rows, {}, costs) == ["stages.png", "interventions.png"]
+    assert (tmp_path / "interventions.png").stat().st_size > 0
+    assert intervention_series({"sft": {"lora_r": 0}}) == {}
+    (tmp_path / "none").mkdir()
+    assert write_figures(tmp_path / "none", rows, {}, {"sft": {}}) == ["stages.png"]

@@ -104,3 +104,27 @@ def test_two_process_ddp_on_cpu_trains_one_run(tmp_path: Path) -> None:
         cpu.returncode != 0
         and "error: `accelerate launch --cpu --num_processes N` started one process" in cpu.stderr
     ), cpu.stderr[-2000:]
+
+
+@pytest.mark.train
+@pytest.mark.slow
+def test_two_process_grpo_on_cpu_writes_one_run(tmp_path: Path) -> None:
+    accelerate = shutil.which("accelerate", path=str(Path(sys.executable).parent))
+    assert accelerate
+    data, model = _compact_data(tmp_path)
+    out = tmp_path / "grpo"
+    args = ["-m", "safenet_core", "train", "grpo", "--data", str(data), "--model", str(model)]
+    args += ["--out", str(out), "--max-steps", "2", "--batch-size", "4", "--grad-accum", "1"]
+    args += ["--num-generations", "4", "--logging-steps", "1", "--max-completion-length", "24"]
+    env = {**os.environ, "OMP_WAIT_POLICY": "PASSIVE", "OMP_NUM_THREADS": "1", "CI": ""}
+    launch = [accelerate, "launch", "--multi_gpu", "--num_processes", "2"]
+    launch += ["--main_process_port", str(_free_port())]
+    r = subprocess.run([*launch, *args], env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    # Only the main process reports and writes: one "grpo done", one summary with both processes.
+    assert r.stdout.count("grpo done") == 1, r.stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["world_size"] == 2 and summary["steps"] == 2
+    assert (out / "adapter_model.safetensors").is_file()
+    steps = [json.loads(line)["step"] for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert steps == sorted(steps) and len(steps) == len(set(steps))  # one writer, no duplicated rows
