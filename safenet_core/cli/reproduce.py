@@ -18,13 +18,16 @@ def register(sub: Any) -> None:
         "reproduce",
         help="run the paper's pipeline (data, SFT, DPO, evaluation) in one command",
         description=textwrap.fill(
-            "Build the datasets, train each stage and evaluate every stage on D_test (all three levels "
-            "for path planning) into one report (OUT/<task>/report.md). Finished stages are skipped, so "
-            "rerunning the command resumes. 'tiny' trains a 0.97M-parameter model from scratch on CPU "
-            "(block world and path planning in about 30 minutes on the 2-core CPU it was timed on, "
-            "2.8 times longer measured on another 2-core CPU: timings.json names the CPU) with a "
-            "format-only base stage standing in for pre-training; 'paper' uses the paper's sizes and "
-            "hyperparameters on Mistral-7B-Instruct (GPU); 'micro' is a toy run for CI.",
+            "Build the datasets, train each stage (SFT, then DPO and, beyond the paper, GRPO with the "
+            "reward machine as the reward, both from SFT) and evaluate every stage on D_test (all three "
+            "levels for path planning; greedy, and shielded on the CPU presets) into one report "
+            "(OUT/<task>/report.md). Finished stages are skipped, so rerunning the command resumes. "
+            "'tiny' trains a 0.97M-parameter model from scratch on CPU (block world and path planning "
+            "in about 30 minutes on the 2-core CPU it was timed on, 2.8 times longer measured on another "
+            "2-core CPU: timings.json names the CPU) with a format-only base stage standing in for "
+            "pre-training; 'quick' is tiny's recipe on less data, sized to fit 30 minutes on that slower "
+            "CPU; 'paper' uses the paper's sizes and hyperparameters on Mistral-7B-Instruct (GPU); "
+            "'micro' is a toy run for CI.",
             width=88,
         ),
         epilog=(

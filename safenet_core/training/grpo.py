@@ -524,6 +524,8 @@ def build_grpo_trainer(cfg: GRPORunConfig, *, log: Log = print) -> tuple[Any, An
             loss_type=cfg.loss_type,
             scale_rewards=cfg.scale_rewards,
             log_completions=False,
+            # Several processes without CUDA: distributed (gloo) only when told the device is the CPU.
+            use_cpu=not cuda and world_size() > 1,
         )
     except ValueError as e:  # TRL's own checks of option combinations
         raise ConfigError(f"GRPO options: {e}") from None

@@ -126,5 +126,7 @@ def test_two_process_grpo_on_cpu_writes_one_run(tmp_path: Path) -> None:
     summary = json.loads((out / "summary.json").read_text())
     assert summary["world_size"] == 2 and summary["steps"] == 2
     assert (out / "adapter_model.safetensors").is_file()
-    steps = [json.loads(line)["step"] for line in (out / "metrics.jsonl").read_text().splitlines()]
-    assert steps == sorted(steps) and len(steps) == len(set(steps))  # one writer, no duplicated rows
+    rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    # One writer, and one distributed run: each step logged once (two independent runs that each
+    # believed they were rank 0 wrote every step twice).
+    assert [r["step"] for r in rows if "reward" in r] == [1, 2]
