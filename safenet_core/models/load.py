@@ -67,8 +67,14 @@ def _unfinished_run(p: Path, ref: str) -> str:
         config = json.loads((p / "run_config.json").read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError):
         config = {}
-    kind = "dpo" if "beta" in config else "sft"
-    checkpoints = sorted((p / "checkpoints").glob("checkpoint-*")) if (p / "checkpoints").is_dir() else []
+    # GRPO's options have a beta too; only GRPO samples a group of answers per prompt.
+    kind = "grpo" if "num_generations" in config else "dpo" if "beta" in config else "sft"
+    found = (p / "checkpoints").glob("checkpoint-*") if (p / "checkpoints").is_dir() else ()
+    # By step, not by name: checkpoint-120 comes after checkpoint-80.
+    checkpoints = sorted(
+        (c for c in found if c.name.removeprefix("checkpoint-").isdigit()),
+        key=lambda c: int(c.name.removeprefix("checkpoint-")),
+    )
     has_weights = (p / "config.json").is_file() or is_adapter(p)
     state = (
         "its weights are saved but summary.json is missing"
