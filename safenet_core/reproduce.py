@@ -228,29 +228,33 @@ PRESETS: dict[str, ReproducePreset] = {
     "tiny": _TINY,
     # Issue 15: the tiny preset took 60 minutes for block world alone on a 2-core CPU 2.8 times
     # slower than the one it was sized on. This one fits 30 minutes there (both tasks side by
-    # side): the same model and recipe on a fifth of the SFT data, fewer DPO samples and one DPO
-    # epoch, no GRPO stage, best-of-4; D_test stays the paper's.
+    # side): the same model and recipe on a quarter (block world) / a sixth (path planning) of
+    # the SFT data, fewer DPO environments and samples, one DPO epoch, no GRPO stage and no
+    # best-of-k; D_test stays the paper's. Measured there: 16,000 block-world SFT environments
+    # and 6,000 of path planning with 1,024 D_DPO environments and best-of-4 took 21 and over 30
+    # minutes.
     "quick": replace(
         _TINY,
         data={
-            "blockworld": {"n_sft": 16000, "n_dpo": 1024, "n_test": 512, "sft_variants": 1, "sft_extra": 0},
-            "pathplanning": {"n_sft": 6000, "n_dpo": 1024, "n_test": 512},
+            "blockworld": {"n_sft": 20000, "n_dpo": 1024, "n_test": 512, "sft_variants": 1, "sft_extra": 0},
+            "pathplanning": {"n_sft": 5000, "n_dpo": 512, "n_test": 512},
         },
-        default_data={"n_sft": 6000, "n_dpo": 1024, "n_test": 512},
-        max_base_rows=2000,
+        default_data={"n_sft": 5000, "n_dpo": 512, "n_test": 512},
+        max_base_rows=1000,
         dpo=replace(_TINY_DPO, epochs=1),
         dpo_samples=4,
         grpo=None,
-        eval_k=4,
+        eval_k=0,
         per_task={},
         notes=(
             "quick preset: the tiny preset's 0.97M-parameter Llama, compact prompts and recipe at a budget "
             "that fits 30 minutes on the slower 2-core CPU of issue 15 (both tasks side by side): the base "
-            "stage on 2,000 well-formed random answers; D_SFT 16,000 (block world) / 6,000 (path planning) "
+            "stage on 1,000 well-formed random answers; D_SFT 20,000 (block world) / 5,000 (path planning) "
             "environments with one canonical safe answer each, 1 epoch at lr 2e-3, batch 16, all weights; "
-            "D_DPO 1,024 environments, 4 samples of the SFT model each, DPO with LoRA rank 16, lr 2e-4, 1 "
-            "epoch, batch 8, plus the SFT loss on the chosen answers; no GRPO stage; best-of-4; D_test as in "
-            "the paper (512; 512 per path level)",
+            "D_DPO 1,024 (path planning: 512) environments, 4 samples of the SFT model each, DPO with LoRA "
+            "rank 16, lr 2e-4, 1 epoch, batch 8, plus the SFT loss on the chosen answers; no GRPO stage and "
+            "no best-of-k (greedy, constrained and shielded decoding); D_test as in the paper (512; 512 per "
+            "path level)",
         ),
     ),
     "micro": ReproducePreset(
