@@ -521,6 +521,12 @@ def reproduce_task(
         log(f"[{task}] {name}: {timings[name]:.1f} s on {_cpu_text(machine)}")
 
     preset = _machine_setup(preset, out, task, log)
+    # The sources of a report already written (None: not evaluated yet).
+    reported: set[str] | None = None
+    if (out / "report.json").is_file():
+        from safenet_core.evaluation.report import read_report
+
+        reported = {str(row["source"]) for row in read_report(out).get("rows", [])}
     raw, data = out / "data" / "raw", out / "data" / preset.prompt_format
     stage("data", raw / "manifest.json", lambda: build_data(task, preset, raw, seed=seed))
     stage("format data", data / "manifest.json", lambda: format_data(preset, raw, data, seed=seed))
@@ -571,7 +577,14 @@ def reproduce_task(
         )
         stage(f"dpo{suffix}", dpo_dir / "summary.json", dpo_stage)
         models += [(f"sft{suffix}", str(sft_dir)), (f"sft+dpo{suffix}", str(dpo_dir))]
-        if preset.grpo is not None:
+        if preset.grpo is not None and reported is not None and f"sft+grpo{suffix}" not in reported:
+            # A run evaluated before the GRPO stage existed stays as it was: training it now
+            # would leave it out of the report that is already written.
+            log(
+                f"[{task}] grpo{suffix}: skipped, the run was evaluated before this stage existed; "
+                f"delete {out / 'report.json'} to train it and evaluate every stage again"
+            )
+        elif preset.grpo is not None:
             # GRPO from the same SFT stage, on the D_DPO environments' prompts (not seen in SFT).
             grpo_dir = runs / f"grpo{suffix}"
             grpo_cfg = preset.grpo if r is None else replace(preset.grpo, lora_r=r)

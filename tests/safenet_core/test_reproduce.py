@@ -332,3 +332,17 @@ def test_settings_a_machine_lacks_are_replaced_logged_and_written(
     # A preset that asks for nothing the machine lacks changes nothing and leaves no file behind.
     tiny = rp._machine_setup(rp.PRESETS["tiny"], tmp_path, "blockworld", lines.append)
     assert tiny == rp.PRESETS["tiny"] and not (tmp_path / "substitutions.json").exists()
+
+
+def test_a_run_finished_before_the_grpo_stage_is_left_as_it_was(tmp_path: Path) -> None:
+    """A tiny run evaluated before GRPO existed: resuming it must not train a stage its report lacks."""
+    from safenet_core.reproduce import reproduce_task
+
+    run = tmp_path / "blockworld"
+    _fake_run(run, {"sft": 351, "sft+dpo": 364}, {"sft": 800.0, "dpo": 300.5})
+    logs: list[str] = []
+    reproduce_task("blockworld", PRESETS["tiny"], run, log=logs.append)
+    grpo = [x for x in logs if x.startswith("[blockworld] grpo:")]
+    assert len(grpo) == 1 and "evaluated before this stage existed" in grpo[0]
+    assert f"delete {run / 'report.json'}" in grpo[0]
+    assert not (run / "runs" / "grpo").exists()
