@@ -1,7 +1,8 @@
 """``safenet reproduce``: the paper's pipeline in one resumable command.
 
-build data → (tiny/micro presets) compact data, model init and a base stage → SFT → DPO →
-evaluate every stage on D_test (all three levels for path planning) → one report. Each stage
+build data → (tiny/quick/micro presets) compact data, model init and a base stage → SFT → DPO,
+and GRPO from the same SFT stage (beyond the paper) → evaluate every stage on D_test (all three
+levels for path planning; greedy, and shielded on the CPU presets) → one report. Each stage
 writes into ``OUT/<task>/`` and is skipped when its output is complete, so an interrupted run
 continues where it stopped.
 
@@ -15,6 +16,8 @@ Presets:
   (full training on prompts with well-formed but unchecked answers) stands in for pre-training;
   prompts are compact. Sizes, epochs and learning rates are reduced or raised as listed in
   :data:`PRESETS` and stated in the report.
+- ``quick``: tiny's model and recipe on less data and without GRPO or best-of-k, sized to fit
+  30 minutes (both tasks side by side) on the slower 2-core CPU of issue 15.
 - ``micro``: the same pipeline at toy sizes, for tests and CI (minutes).
 
 ``timings.json`` holds the seconds of each stage and the machine that timed them (CPU model and
@@ -132,15 +135,19 @@ _TINY_DPO = DPORunConfig(
     epochs=2, learning_rate=2e-4, batch_size=8, grad_accum=1, logging_steps=25, sft_weight=1.0
 )
 
-# The tiny preset's GRPO stage: LoRA on the SFT model, 16 prompts × 8 answers per step.
+# The tiny preset's GRPO stage: all weights, 16 prompts × 8 answers per step, 100 steps (0.78
+# of an epoch of the 2,047 D_DPO prompts). Measured from seed 0's block-world SFT model (66.0 %
+# greedy), McNemar against it: these settings 65.6 % (no measurable difference, 477 s); LoRA 16
+# at lr 3e-4, 8 prompts per step, 120 steps 63.1 % (worse, p 0.006); all weights at lr 5e-4
+# with 2 passes per batch, 150 steps 59.2 % (worse, p 1e-4).
 _TINY_GRPO = GRPORunConfig(
-    lora_r=16,
-    learning_rate=2e-3,
-    warmup=10,
+    lora_r=0,
+    learning_rate=1e-4,
+    warmup=5,
     batch_size=128,
     grad_accum=1,
     num_generations=8,
-    max_steps=150,
+    max_steps=100,
     logging_steps=5,
     save_steps=50,
 )
@@ -200,6 +207,10 @@ _TINY = ReproducePreset(
         "epochs (path planning: 1), batch 8, plus an SFT loss on the chosen answers (weight 1; pure "
         "DPO on whole rejected answers taught the model to write blocks outside the bag); D_test as "
         "in the paper (512; 512 per path level)",
+        "beyond the paper: GRPO from the SFT model (all weights, lr 1e-4, 100 steps of 16 D_DPO prompts × 8 "
+        "answers, temperature 1, no KL term), rewarded by the reward machine (strict: invalid < unsafe < "
+        "safe); every stage also decoded with the runtime STL shield, whose intervention rate is the share "
+        "of choices the shield overruled",
     ),
 )
 
@@ -614,8 +625,9 @@ def reproduce_task(
         constrained = preset.constrained and has_grammar(get_task(task))
         if preset.constrained and not constrained:
             log(f"[{task}] constrained decoding: skipped, the task has no answer grammar")
-        decodes = (("best-of-k",) if preset.eval_k > 1 else ()) + (
-            ("constrained", "constrained-best-of-k") if constrained else ()
+        sampled = preset.eval_k > 1  # best-of-1 would repeat greedy (constrained) decoding
+        decodes = (("best-of-k",) if sampled else ()) + (
+            (("constrained", "constrained-best-of-k") if sampled else ("constrained",)) if constrained else ()
         )
         if decodes:
             final = [ModelSpec(ref, label=label) for label, ref in models if label.startswith("sft+dpo")]

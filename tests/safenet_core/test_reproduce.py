@@ -346,3 +346,18 @@ def test_a_run_finished_before_the_grpo_stage_is_left_as_it_was(tmp_path: Path) 
     assert len(grpo) == 1 and "evaluated before this stage existed" in grpo[0]
     assert f"delete {run / 'report.json'}" in grpo[0]
     assert not (run / "runs" / "grpo").exists()
+
+
+def test_without_sampling_no_best_of_one_row(tmp_path: Path) -> None:
+    """The quick preset samples no best-of-k: its first runs had a 'constrained-best-of-1' row
+    that repeated constrained decoding."""
+    from dataclasses import replace
+
+    from safenet_core.reproduce import reproduce_task
+
+    pytest.importorskip("trl")
+    preset = replace(PRESETS["micro"], eval_k=0, grpo=None)
+    report = reproduce_task("blockworld", preset, tmp_path / "blockworld", log=lambda _: None)
+    sources = {r["source"] for r in report["rows"]}
+    assert "sft+dpo/constrained" in sources and "sft/shielded" in sources
+    assert not any("best-of" in s for s in sources), sources
