@@ -484,7 +484,9 @@ def write_figures(
 
     written = []
     levels = list(dict.fromkeys(r.level for r in rows if r.level != "all")) or ["all"]
-    fig, axes = plt.subplots(1, len(levels), figsize=(4.5 * len(levels), 4), squeeze=False)
+    # Wide enough for every source's label: a reproduction shows a dozen stages and decodings.
+    width = max(4.5, 0.5 * len({r.source for r in rows}) + 1.5)
+    fig, axes = plt.subplots(1, len(levels), figsize=(width * len(levels), 4.5), squeeze=False)
     for ax, level in zip(axes[0], levels, strict=True):
         rs = [r for r in rows if r.level == level]
         names = [r.source for r in rs]
@@ -505,8 +507,9 @@ def write_figures(
             ax.text(i, bottom[i], f"{100 * r.r_safe:.1f}%", ha="center", va="bottom", fontsize=8)
         ax.set_title(f"level: {level}", pad=14)
         ax.set_ylabel("plans (safe: with R_safe's 95 % CI)")
-        ax.tick_params(axis="x", rotation=45, labelsize=8)
-    axes[0][0].legend(fontsize=8)
+        ax.tick_params(axis="x", labelsize=8)
+        plt.setp(ax.get_xticklabels(), rotation=45, ha="right", rotation_mode="anchor")
+    axes[0][-1].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))  # outside the bars
     fig.tight_layout()
     fig.savefig(out / "stages.png", dpi=100)
     plt.close(fig)
