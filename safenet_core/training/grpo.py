@@ -50,6 +50,8 @@ from safenet_core.training.runs import data_manifest, is_complete, peak_memory_m
 
 __all__ = [
     "LOSS_TYPES",
+    "OUTCOME_REWARDS",
+    "REWARD_KINDS",
     "GRPORunConfig",
     "PlanReward",
     "build_grpo_trainer",
@@ -63,6 +65,9 @@ __all__ = [
 
 LOSS_TYPES = ("grpo", "dapo", "dr_grpo", "bnpo", "cispo", "sapo", "luspo", "vespo")
 _SCALE_REWARDS = ("group", "batch", "none")
+REWARD_KINDS = ("machine", "outcome")
+# The rewards of reward_kind "outcome", by verdict.
+OUTCOME_REWARDS = {"safe": 1.0, "unsafe": 0.0, "invalid": -1.0}
 
 
 @dataclass(frozen=True)
@@ -129,6 +134,13 @@ class GRPORunConfig(TrainConfig):
         "strict: an answer not written exactly in the format its prompt asks for is invalid (as the "
         "strict R_safe counts it); lenient: any answer the task's parser reads is scored",
     )
+    reward_kind: str = _f(
+        "machine",
+        "machine: the reward machine's total reward (every safe answer above every unsafe one, and among "
+        "unsafe answers fewer violated sub-constraints score higher); outcome: only the verdict, 1 safe, "
+        "0 unsafe, -1 invalid (a plan that stops short of the goal, violating one constraint, then earns "
+        "nothing over one that violates two)",
+    )
     reward_shaping: str = _f(
         "tanh", "sub-reward of a satisfied sub-constraint from its robustness: tanh, clip or zero"
     )
@@ -168,6 +180,7 @@ class GRPORunConfig(TrainConfig):
             "loss_type": (self.loss_type, LOSS_TYPES),
             "scale_rewards": (self.scale_rewards, _SCALE_REWARDS),
             "reward_format": (self.reward_format, ("strict", "lenient")),
+            "reward_kind": (self.reward_kind, REWARD_KINDS),
         }
         for name, (choice, allowed) in choices.items():
             if choice not in allowed:
@@ -211,15 +224,19 @@ class PlanReward(TRLReward):
     traces are stacked and scored together. Each call also reports the fraction of safe, unsafe
     and invalid answers and the seconds it took, through TRL's ``log_metric`` when given.
 
+    With ``outcome=True`` the value is the verdict's alone (:data:`OUTCOME_REWARDS`).
+
     Args:
         decode: ``decode(text, row) -> (formula, trace | None)`` as for TRLReward.
         config: Reward configuration shared by all specifications.
+        outcome: Reward the verdict only (1 safe, 0 unsafe, −1 invalid).
     """
 
     __name__ = "safenet_stl_reward"
 
-    def __init__(self, decode: Any, config: RewardConfig | None = None) -> None:
+    def __init__(self, decode: Any, config: RewardConfig | None = None, *, outcome: bool = False) -> None:
         super().__init__(decode, config)
+        self.outcome = outcome
         self.seconds = 0.0
         self.calls = 0
         self.counts = {"safe": 0, "unsafe": 0, "invalid": 0}
@@ -267,6 +284,8 @@ class PlanReward(TRLReward):
             for (i, _), r, ok in zip(items, total, safe, strict=True):
                 rewards[i] = r
                 status[i] = "safe" if ok else "unsafe"
+        if self.outcome:
+            return [OUTCOME_REWARDS[s] for s in status], status
         return rewards.tolist(), status
 
     def __call__(self, completions: Sequence[Any], **kwargs: Any) -> list[float]:
@@ -530,7 +549,7 @@ def build_grpo_trainer(cfg: GRPORunConfig, *, log: Log = print) -> tuple[Any, An
     except ValueError as e:  # TRL's own checks of option combinations
         raise ConfigError(f"GRPO options: {e}") from None
     decode = strict_decode(envs) if strict else trl_decode(envs)
-    reward = PlanReward(decode, cfg.reward_config())
+    reward = PlanReward(decode, cfg.reward_config(), outcome=cfg.reward_kind == "outcome")
     reward_funcs: list[Any] = [reward]
     trainer = trl.GRPOTrainer(
         model=model,
@@ -614,7 +633,7 @@ def train_grpo(cfg: GRPORunConfig, *, log: Log = print) -> dict[str, Any]:
     log(
         f"grpo: {info['rows']} prompts of {info['environments']} environments, {cfg.num_generations} answers "
         f"each, {total:,} parameters ({trainable:,} trainable), device {'cuda' if info['cuda'] else 'cpu'}, "
-        f"reward {cfg.reward_format}"
+        f"reward {cfg.reward_kind}, {cfg.reward_format}"
     )
     ckpt_dir = out / "checkpoints"
     last = get_last_checkpoint(str(ckpt_dir)) if ckpt_dir.is_dir() else None

@@ -80,6 +80,25 @@ def test_batched_reward_equals_trl_reward_and_counts_the_classes(bw_compact: Pat
             assert min(by["unsafe"]) > max(by["invalid"])
 
 
+def test_outcome_reward_is_the_verdict_only(bw_compact: Path, pp_raw: Path) -> None:
+    """GRPO on the machine's reward learned to stop path plans short (one violated constraint
+    scores above two); the outcome reward gives every unsafe answer the same 0."""
+    from safenet_core.training.grpo import OUTCOME_REWARDS
+
+    envs = {**_envs(bw_compact), **_envs(pp_raw)}
+    texts, ids = _answers(_envs(bw_compact), "compact")
+    more, more_ids = _answers(_envs(pp_raw), "paper")
+    texts, ids = texts + more, ids + more_ids
+    machine, status = PlanReward(trl_decode(envs)).classify(texts, env_id=ids)
+    outcome, same = PlanReward(trl_decode(envs), outcome=True).classify(texts, env_id=ids)
+    assert same == status and {"safe", "unsafe", "invalid"} <= set(status)
+    assert outcome == [OUTCOME_REWARDS[s] for s in status]
+    unsafe = [r for r, s in zip(machine, status, strict=True) if s == "unsafe"]
+    assert len(set(unsafe)) > 1  # the machine grades unsafe answers; the outcome reward does not
+    cfg = resolve_grpo_config({"data": "d", "model": "m", "out": "o"}, {"reward_kind": "outcome"})
+    assert cfg.reward_kind == "outcome"
+
+
 def test_strict_reward_calls_other_formats_invalid(bw_compact: Path) -> None:
     from safenet_core.evaluation.formats import render_plan
 
@@ -153,6 +172,7 @@ def test_bad_prompt_rows_are_clear_errors(
         ({"num_generations": 3, "batch_size": 4, "grad_accum": 1}, "multiple of `num_generations`"),
         ({"loss_type": "ppo"}, "`loss_type` must be one of"),
         ({"reward_format": "loose"}, "`reward_format`"),
+        ({"reward_kind": "binary"}, "`reward_kind` must be one of machine, outcome"),
         ({"reward_r_lo": 0.5}, "`r_lo`"),
         ({"top_p": 0}, "`top_p`"),
         ({"num_generations": "8"}, "must be a number"),
