@@ -255,10 +255,14 @@ def test_annotations_to_a_fine_tuned_model_replayed_beside_its_base(
         assert mine and (theirs.startswith(mine) or mine.startswith(theirs))
 
         # Next disagreement across a plan file (base) and the model (tuned), disagreements first.
-        differ = sorted(i for i in envs if status[(i, "base")] != status[(i, "dpo")])
         button = page.get_by_role("button", name="Next disagreement", exact=True)
         button.click()  # compares where the model has answered, and queues the rest for it
         _until(lambda: tab.replay.still_to_answer() == 0, "the model to answer every test environment", 120)
+        # The model's own answers decide (a shorter budget of new tokens may cut one its plan file has whole).
+        answers = [json.loads(x) for x in (wb.app.session.dir / CACHE_NAME).read_text().splitlines()]
+        tuned = {c["env_id"]: classify(envs[c["env_id"]], c["output"]).status for c in answers}
+        assert set(tuned) == set(envs)
+        differ = sorted(i for i in envs if status[(i, "base")] != tuned[i])
         ids = wb.app.catalog.ids()
         here = ids.index(tab.ctl.entry.id)
         after = [ids[(here + k) % len(ids)] for k in range(1, len(ids) + 1)]
@@ -267,9 +271,12 @@ def test_annotations_to_a_fine_tuned_model_replayed_beside_its_base(
             found = next(i for i in after if i in differ)
             _until(lambda: tab.replay.drawn is not None and tab.replay.drawn[0] == found, "the disagreement")
             _until(lambda: f"left: base: {status[(found, 'base')]}" in _info(page), "its verdicts")
-            assert f"right: tuned: {status[(found, 'dpo')]}" in _info(page)
+            assert f"right: tuned: {tuned[found]}" in _info(page)
         else:
-            page.get_by_text("the two sources agree on every environment").first.wait_for(timeout=10_000)
+            # Waited for on the server: under load the click reaches the tab late, and the
+            # browser's notification closes itself after 6 s (CI once missed it in 10 s).
+            said = "the two sources agree on every environment"
+            _until(lambda: any(said in body for _, body in tab.notes), "the notification", 120)
         page.screenshot(path=str(tmp_path / "replay.png"))
         clock("replay: plan files, the model source, Next disagreement")
     finally:
