@@ -242,8 +242,8 @@ PRESETS: dict[str, ReproducePreset] = {
     # side): the same model and recipe on a quarter (block world) / a sixth (path planning) of
     # the SFT data, fewer DPO environments and samples, one DPO epoch, no GRPO stage and no
     # best-of-k; D_test stays the paper's. Measured there: 16,000 block-world SFT environments
-    # and 6,000 of path planning with 1,024 D_DPO environments and best-of-4 took 21 and over 30
-    # minutes.
+    # and 6,000 of path planning with 1,024 D_DPO environments and best-of-4 took 21 minutes for
+    # block world, and path planning's stages before its evaluation alone took 25.7.
     "quick": replace(
         _TINY,
         data={
