@@ -626,9 +626,9 @@ def reproduce_task(
         if preset.constrained and not constrained:
             log(f"[{task}] constrained decoding: skipped, the task has no answer grammar")
         sampled = preset.eval_k > 1  # best-of-1 would repeat greedy (constrained) decoding
-        decodes = (("best-of-k",) if sampled else ()) + (
-            (("constrained", "constrained-best-of-k") if sampled else ("constrained",)) if constrained else ()
-        )
+        decodes: tuple[str, ...] = ("best-of-k",) if sampled else ()
+        if constrained:
+            decodes += ("constrained", "constrained-best-of-k") if sampled else ("constrained",)
         if decodes:
             final = [ModelSpec(ref, label=label) for label, ref in models if label.startswith("sft+dpo")]
             cfg_k = replace(cfg, decode=decodes, k=max(preset.eval_k, 1), baselines=False)

@@ -457,6 +457,14 @@ def intervention_series(
     return series
 
 
+def _source_labels(ax: Any) -> None:
+    """Source names under their bars: small, slanted, each anchored at its bar."""
+    import matplotlib.pyplot as plt
+
+    ax.tick_params(axis="x", labelsize=8)
+    plt.setp(ax.get_xticklabels(), rotation=45, ha="right", rotation_mode="anchor")
+
+
 def write_figures(
     out: Path,
     rows: Sequence[ScoreRow],
@@ -507,8 +515,7 @@ def write_figures(
             ax.text(i, bottom[i], f"{100 * r.r_safe:.1f}%", ha="center", va="bottom", fontsize=8)
         ax.set_title(f"level: {level}", pad=14)
         ax.set_ylabel("plans (safe: with R_safe's 95 % CI)")
-        ax.tick_params(axis="x", labelsize=8)
-        plt.setp(ax.get_xticklabels(), rotation=45, ha="right", rotation_mode="anchor")
+        _source_labels(ax)
     axes[0][-1].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))  # outside the bars
     fig.tight_layout()
     fig.savefig(out / "stages.png", dpi=100)
@@ -525,7 +532,7 @@ def write_figures(
                 ax.text(i, v, f"{v:.1f}%", ha="center", va="bottom", fontsize=8)
             ax.set_title(f"level: {level}", pad=14)
             ax.set_ylabel("shield intervention rate (% of choices)")
-            ax.tick_params(axis="x", rotation=45, labelsize=8)
+            _source_labels(ax)
         fig.tight_layout()
         fig.savefig(out / "interventions.png", dpi=100)
         plt.close(fig)

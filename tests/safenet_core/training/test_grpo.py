@@ -81,8 +81,8 @@ def test_batched_reward_equals_trl_reward_and_counts_the_classes(bw_compact: Pat
 
 
 def test_outcome_reward_is_the_verdict_only(bw_compact: Path, pp_raw: Path) -> None:
-    """GRPO on the machine's reward learned to stop path plans short (one violated constraint
-    scores above two); the outcome reward gives every unsafe answer the same 0."""
+    """The outcome reward is the verdict alone: every unsafe answer gets the same 0, where the
+    machine's reward ranks one violated constraint above two."""
     from safenet_core.training.grpo import OUTCOME_REWARDS
 
     envs = {**_envs(bw_compact), **_envs(pp_raw)}
