@@ -361,3 +361,66 @@ def test_without_sampling_no_best_of_one_row(tmp_path: Path) -> None:
     sources = {r["source"] for r in report["rows"]}
     assert "sft+dpo/constrained" in sources and "sft/shielded" in sources
     assert not any("best-of" in s for s in sources), sources
+
+
+def test_the_pretrained_model_answers_the_prompts_its_stages_were_trained_on(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Issue 11 (smol preset): a model folder alone is evaluated on the paper's prompts, so a
+    preset that trains on compact prompts compared a pre-trained row on other prompts with its
+    stages. Each row must be asked the preset's prompts; the paper's come as a row of their own."""
+    from dataclasses import replace
+
+    import safenet_core.evaluation.evaluate as ev
+    from safenet_core.reproduce import reproduce_task, with_model
+
+    run = tmp_path / "blockworld"
+    for stage in ("sft", "dpo"):  # trained already: only the evaluation's models are asked for
+        (run / "runs" / stage).mkdir(parents=True)
+        (run / "runs" / stage / "summary.json").write_text("{}")
+    (run / "runs" / "dpo_pairs.jsonl").write_text("")
+    asked: list[tuple[str | None, str | None]] = []
+
+    class Asked(Exception):
+        pass
+
+    def record(models: list[ev.ModelSpec], *args: object, **kwargs: object) -> None:
+        asked.extend((m.label, m.prompt_format) for m in models)
+        raise Asked
+
+    monkeypatch.setattr(ev, "evaluate", record)
+    hub = str(tmp_path / "pretrained")
+    for paper, extra in ((False, []), (True, [("pre-trained/paper-prompts", "paper")])):
+        asked.clear()
+        preset = replace(with_model(PRESETS["micro"], hub), grpo=None, pretrained_paper=paper)
+        with pytest.raises(Asked):
+            reproduce_task("blockworld", preset, run, log=lambda _: None)
+        stages = [("pre-trained", "compact"), ("sft", "compact"), ("sft+dpo", "compact")]
+        assert asked == [*stages, *extra]
+
+
+def test_the_smol_preset_runs_its_tasks_one_after_the_other(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """SmolLM2 at one core per task would take each task past its 60 minutes: one after the
+    other at every core; the tiny presets still run side by side on a machine with a core each."""
+    import safenet_core.reproduce as rp
+
+    ran: list[tuple[str, str]] = []
+
+    def one(task: str, preset: rp.ReproducePreset, out: Path, **kwargs: object) -> dict[str, object]:
+        ran.append((task, preset.model_preset))
+        return {}
+
+    def side_by_side(tasks: list[str], preset: rp.ReproducePreset, *args: object) -> dict[str, object]:
+        ran.append(("side by side", ",".join(tasks)))
+        return {}
+
+    monkeypatch.setattr(rp, "reproduce_task", one)
+    monkeypatch.setattr(rp, "_side_by_side", side_by_side)
+    monkeypatch.setattr("os.cpu_count", lambda: 2)
+    rp.reproduce("blockworld,pathplanning", "smol", tmp_path)
+    assert ran == [("blockworld", "smollm2-135m-instruct"), ("pathplanning", "smollm2-135m-instruct")]
+    ran.clear()
+    rp.reproduce("blockworld,pathplanning", "tiny", tmp_path)
+    assert ran == [("side by side", "blockworld,pathplanning")]

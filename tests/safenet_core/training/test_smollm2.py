@@ -83,3 +83,52 @@ def test_lora_sft_on_paper_rows_saves_reloads_and_answers(smollm2: Path, tmp_pat
     # invalid for a block missed or placed twice), not a format failure. Which of the three it is
     # after two steps depends on the rows drawn, so the test does not pin it.
     assert classify(env, text) == get_task("blockworld").check(env, tuple(order)), text
+
+
+def test_the_smol_preset_end_to_end_at_toy_sizes(smollm2: Path, tmp_path: Path) -> None:
+    """`reproduce --preset smol`, shrunk: the real pre-trained model is the first row, on the compact
+    prompts its stages train on and on the paper's; LoRA SFT and DPO run through its chat template."""
+    from dataclasses import replace
+
+    import torch
+
+    from safenet_core.evaluation.report import report_comparisons
+    from safenet_core.reproduce import PRESETS, reproduce_task
+
+    torch.set_num_threads(2)
+    smol = PRESETS["smol"]
+    preset = replace(
+        smol,
+        data={"blockworld": {"n_sft": 8, "n_dpo": 2, "n_test": 3, "sft_variants": 1, "sft_extra": 0}},
+        sft=replace(smol.sft, max_steps=2, batch_size=4, logging_steps=1),
+        dpo=replace(smol.dpo, max_steps=1, batch_size=2, logging_steps=1),
+        dpo_samples=2,
+        dpo_source="both",  # the dataset's pairs too: DPO has rows whatever the two samples are
+        max_dpo_pairs=4,
+    )
+    run = tmp_path / "blockworld"
+    run.mkdir()
+    (run / "model").symlink_to(smollm2)  # the "model init" stage's output, converted once per session
+    logs: list[str] = []
+    report = reproduce_task("blockworld", preset, run, log=logs.append)
+    assert any("model init: done, skipped" in line for line in logs)
+    rows = {r["source"]: r for r in report["rows"]}
+    assert {"pre-trained", "pre-trained/paper-prompts", "sft", "sft+dpo"} <= set(rows)
+    assert all(rows[s]["total"] == 3 for s in ("pre-trained", "pre-trained/paper-prompts", "sft+dpo"))
+    asked = {
+        (p["source"], p["prompt_format"])
+        for p in map(json.loads, (run / "plans.jsonl").read_text().splitlines())
+        if p["source"].startswith(("pre-trained", "sft"))
+    }
+    assert asked == {
+        ("pre-trained", "compact"),
+        ("pre-trained/paper-prompts", "paper"),
+        ("sft", "compact"),
+        ("sft+dpo", "compact"),
+    }
+    for stage in ("sft", "dpo"):
+        summary = json.loads((run / "runs" / stage / "summary.json").read_text())
+        assert summary["chat_template"] is True
+        assert summary["trainable_parameters"] < summary["parameters"] // 20  # LoRA
+    pairs = {c["a"] + " → " + c["b"] for c in report_comparisons(run)}
+    assert {"pre-trained → sft", "sft → sft+dpo", "pre-trained → pre-trained/paper-prompts"} <= pairs, pairs
