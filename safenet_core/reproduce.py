@@ -289,6 +289,9 @@ PRESETS: dict[str, ReproducePreset] = {
     # evaluated on compact prompts, and block world's pre-trained model also answers the paper's.
     # Sizes that did not fit: block-world DPO from 4 samples (392 pairs, 31 s per step: 25
     # minutes); path-planning SFT on 320 or 256 environments (about 53 s per step of 8 rows).
+    # Block world took 55.7 minutes; path planning does not fit yet: its stages before the
+    # evaluation took 20.1 minutes, but evaluating 129 environments is slow (the pre-trained
+    # row alone took 1,008 s, its answers being up to about 115 tokens).
     "smol": ReproducePreset(
         model=None,
         model_preset="smollm2-135m-instruct",
