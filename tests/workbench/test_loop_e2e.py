@@ -16,6 +16,7 @@ Runs under ``CI=true`` without skipping (a missing browser fails); locally it sk
 
 from __future__ import annotations
 
+import contextlib
 import io
 import itertools
 import json
@@ -257,10 +258,22 @@ def test_annotations_to_a_fine_tuned_model_replayed_beside_its_base(
         # Next disagreement across a plan file (base) and the model (tuned), disagreements first.
         button = page.get_by_role("button", name="Next disagreement", exact=True)
         button.click()  # compares where the model has answered, and queues the rest for it
-        _until(lambda: tab.replay.still_to_answer() == 0, "the model to answer every test environment", 120)
+        # Awaited in the model's answer cache, not in the queue: under load the click reaches the
+        # server late, and an empty queue then said "answered" with one answer in the cache (CI).
+        cache = wb.app.session.dir / CACHE_NAME
+
+        def cached_answers() -> dict[str, str]:
+            lines = cache.read_text().splitlines() if cache.is_file() else []
+            rows = [json.loads(x) for x in lines[:-1]]  # the last line may still be being written
+            if lines:
+                with contextlib.suppress(json.JSONDecodeError):
+                    rows.append(json.loads(lines[-1]))
+            return {c["env_id"]: c["output"] for c in rows}
+
+        _until(lambda: set(cached_answers()) == set(envs), "the model to answer every test environment", 120)
+        _until(lambda: tab.replay.still_to_answer() == 0, "the queue to empty", 60)
         # The model's own answers decide (a shorter budget of new tokens may cut one its plan file has whole).
-        answers = [json.loads(x) for x in (wb.app.session.dir / CACHE_NAME).read_text().splitlines()]
-        tuned = {c["env_id"]: classify(envs[c["env_id"]], c["output"]).status for c in answers}
+        tuned = {i: classify(envs[i], out).status for i, out in cached_answers().items()}
         assert set(tuned) == set(envs)
         differ = sorted(i for i in envs if status[(i, "base")] != tuned[i])
         ids = wb.app.catalog.ids()
