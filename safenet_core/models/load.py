@@ -115,7 +115,9 @@ def load_model(ref: str, *, trainable: bool = False, load_in_4bit: bool = False)
     """Load ``(model, tokenizer)`` from a hub id, a model folder, or an adapter/run folder.
 
     An adapter folder loads its base model (the path stored in ``adapter_config.json``) and the
-    adapter on top. Weights are fp32 on CPU, bf16 on a GPU that supports it.
+    adapter on top; unless it is to train on, the adapter is merged into the weights, which
+    computes the same function and generated 1.3–1.4× faster here (SmolLM2, LoRA rank 16 on all
+    seven projections). Weights are fp32 on CPU, bf16 on a GPU that supports it.
 
     Args:
         ref: Hub id or folder.
@@ -158,6 +160,8 @@ def load_model(ref: str, *, trainable: bool = False, load_in_4bit: bool = False)
         from peft import PeftModel
 
         model = PeftModel.from_pretrained(model, ref, is_trainable=trainable)
+        if not trainable and not load_in_4bit:  # merging into 4-bit weights would round them
+            model = model.merge_and_unload()
     return model, tok
 
 

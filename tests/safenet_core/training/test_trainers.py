@@ -72,6 +72,26 @@ def test_sft_lowers_the_loss_and_trains_only_the_adapter(sft_run: Path, micro_ba
     }
 
 
+def test_an_adapter_loaded_to_answer_is_merged_and_computes_what_the_adapter_does(sft_run: Path) -> None:
+    import torch
+    from peft import PeftModel
+
+    from safenet_core.models.load import load_model
+
+    merged, tok = load_model(str(sft_run))
+    adapter, _ = load_model(str(sft_run), trainable=True)
+    assert not isinstance(merged, PeftModel) and isinstance(adapter, PeftModel)
+    assert not any("lora" in name for name, _ in merged.named_parameters())
+    ids = tok("<bag>A;B;C;</bag>", return_tensors="pt")["input_ids"]
+    with torch.inference_mode():
+        got, want = merged(input_ids=ids).logits, adapter.eval()(input_ids=ids).logits
+    base, _ = load_model(json.loads((sft_run / "adapter_config.json").read_text())["base_model_name_or_path"])
+    with torch.inference_mode():
+        before = base(input_ids=ids).logits
+    assert float((want - before).abs().max()) > 1e-3  # the adapter changes the answer …
+    assert torch.allclose(got, want, atol=1e-4)  # … and the merged weights change it the same way
+
+
 def test_run_folder_contents(sft_run: Path) -> None:
     for name in ("run_config.json", "data_manifest.json", "metrics.jsonl", "README.md", "summary.json"):
         assert (sft_run / name).is_file(), name
