@@ -21,7 +21,7 @@ from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.evaluation.formats import (
     PromptFormat,
-    longest_answer_tokens,
+    longest_answer_tokens_by_level,
     prompt_for,
     prompt_format_of,
     render_plan,
@@ -80,7 +80,7 @@ class EvalConfig:
         k: Samples per prompt for best-of-k.
         temperature: Sampling temperature for best-of-k.
         batch_size: Prompts per generate call.
-        max_new_tokens: Longest answer (``None``: enough for the task's longest plan).
+        max_new_tokens: Longest answer (``None``: enough for the longest plan of each level).
         limit: Evaluate at most this many environments per file.
         seed: Seed of sampling and of the random baseline.
         chat: Wrap prompts in the tokenizer's chat template (``None``: as the run was trained, else
@@ -141,15 +141,18 @@ def oracle_answer(env: Env, prompt_format: PromptFormat = "compact") -> str | No
     return None if plan is None else render_plan(env, plan, prompt_format)
 
 
-def _max_new_tokens(envs: Sequence[Env], fmt: PromptFormat, tokenizer: Any) -> int:
-    """Enough tokens for the longest well-formed answer (longest plan of the test files) and a margin.
+def _max_new_tokens(envs: Sequence[Env], fmt: PromptFormat, tokenizer: Any) -> list[int]:
+    """Each environment's answer cap: its level's longest well-formed answer and a margin.
 
     A compact answer is what the model was trained to write, so a few tokens spare are enough; a
     pre-trained model answering a paper prompt may write words around the answer, so it gets half
-    as much again and 24 tokens.
+    as much again and 24 tokens. A cap per level, not one for all: a runaway answer to a small map
+    stops at the small maps' longest plan, not the large maps'.
     """
-    longest = longest_answer_tokens(envs, tokenizer, fmt)
-    return longest + 8 if fmt == "compact" else longest + longest // 2 + 24
+    return [
+        n + 8 if fmt == "compact" else n + n // 2 + 24
+        for n in longest_answer_tokens_by_level(envs, tokenizer, fmt)
+    ]
 
 
 def _resolve(spec: ModelSpec) -> tuple[str, PromptFormat, dict[str, Any]]:

@@ -31,6 +31,7 @@ __all__ = [
     "PromptFormat",
     "format_conflicts",
     "longest_answer_tokens",
+    "longest_answer_tokens_by_level",
     "prompt_for",
     "prompt_format_of",
     "prompt_text",
@@ -163,6 +164,26 @@ def longest_answer_tokens(
         return len(tokenizer(answer, add_special_tokens=False)["input_ids"])
 
     return max(tokens(e) for e in envs)
+
+
+def longest_answer_tokens_by_level(
+    envs: Sequence[Any], tokenizer: Any, prompt_format: PromptFormat = "compact"
+) -> list[int]:
+    """For each environment, :func:`longest_answer_tokens` over the environments of its level.
+
+    A level's maps and bags share their size, so its longest answer bounds its answers as the
+    longest of all levels does, without giving a small map the answer room of a large one.
+
+    Args:
+        envs: The environments.
+        tokenizer: A Hugging Face tokenizer.
+        prompt_format: The format the answers are written in.
+    """
+    levels: dict[str, list[Any]] = {}
+    for env in envs:
+        levels.setdefault(str(env.level), []).append(env)
+    longest = {lv: longest_answer_tokens(es, tokenizer, prompt_format) for lv, es in levels.items()}
+    return [longest[str(env.level)] for env in envs]
 
 
 def strict_classify(env: Any, text: str, fmt: AnswerFormat) -> Verdict:

@@ -1,7 +1,8 @@
 """Batched generation of plans with Hugging Face ``generate`` and verifier-guided best-of-k.
 
-Prompts are sorted by length and padded on the left, so each batch decodes in lock-step and stops
-when every row has written EOS. With ``constrain`` only well-formed plans are written, and with
+Prompts are sorted by answer cap, then length, and padded on the left, so each batch decodes in
+lock-step and stops when every row has written EOS; a batch never mixes caps, so each answer ends
+at its own cap whatever else shares its batch. With ``constrain`` only well-formed plans are written, and with
 ``shield`` as well only plans from which the specification still holds
 (:mod:`safenet_core.evaluation.shield`). Best-of-k (beyond the paper) samples k answers per prompt and
 keeps the first the reward machine calls safe, else the one with the highest reward (a readable
@@ -57,7 +58,7 @@ def generate_texts(
     prompts: Sequence[str],
     *,
     batch_size: int = 32,
-    max_new_tokens: int = 256,
+    max_new_tokens: int | Sequence[int] = 256,
     num_samples: int = 1,
     temperature: float = 1.0,
     seed: int = 0,
@@ -72,7 +73,7 @@ def generate_texts(
         tokenizer: Its tokenizer.
         prompts: The prompts.
         batch_size: Prompts per ``generate`` call (each gives ``num_samples`` rows).
-        max_new_tokens: Longest answer.
+        max_new_tokens: Longest answer: one cap for every prompt, or one per prompt.
         num_samples: Answers per prompt.
         temperature: Sampling temperature (ignored for greedy).
         seed: Seed of the sampling.
@@ -89,8 +90,8 @@ def generate_texts(
         The answers per prompt (in prompt order) and the cost.
 
     Raises:
-        ConfigError: A size is not positive, ``chat`` without a chat template, or ``shield``
-            without ``constrain``.
+        ConfigError: A size is not positive, ``max_new_tokens`` does not give one cap per
+            prompt, ``chat`` without a chat template, or ``shield`` without ``constrain``.
     """
     import torch
 
@@ -98,7 +99,10 @@ def generate_texts(
         raise ConfigError("`constrain` needs one environment per prompt")
     if shield and constrain is None:
         raise ConfigError("`shield` needs `constrain`: the environment of each prompt")
-    if batch_size < 1 or max_new_tokens < 1 or num_samples < 1:
+    caps = [max_new_tokens] * len(prompts) if isinstance(max_new_tokens, int) else list(max_new_tokens)
+    if len(caps) != len(prompts):
+        raise ConfigError(f"`max_new_tokens` gives {len(caps)} caps for {len(prompts)} prompts")
+    if batch_size < 1 or num_samples < 1 or any(c < 1 for c in caps):
         raise ConfigError("`batch_size`, `max_new_tokens` and `k` must be positive")
     from safenet_core.models.tokenizer import uses_chat_template
 
@@ -116,15 +120,20 @@ def generate_texts(
         tokenizer.pad_token = tokenizer.eos_token
     device = next(model.parameters()).device
     lengths = [len(tokenizer(t, add_special_tokens=False)["input_ids"]) for t in texts]
-    order = sorted(range(len(texts)), key=lambda i: lengths[i])
+    order = sorted(range(len(texts)), key=lambda i: (caps[i], lengths[i]))
+    batches: list[list[int]] = []
+    for i in order:  # runs of one cap, cut into batches
+        if batches and caps[batches[-1][0]] == caps[i] and len(batches[-1]) < batch_size:
+            batches[-1].append(i)
+        else:
+            batches.append([i])
     out: list[list[str]] = [[] for _ in texts]
     counts: list[tuple[ShieldCount, ...]] = [() for _ in texts]
     torch.manual_seed(seed)
     new_tokens = 0
     start = time.perf_counter()
     with torch.inference_mode():
-        for b in range(0, len(order), batch_size):
-            idx = order[b : b + batch_size]
+        for idx in batches:
             enc = tokenizer(
                 [texts[i] for i in idx], return_tensors="pt", padding=True, add_special_tokens=False
             )
@@ -148,7 +157,7 @@ def generate_texts(
                 )
             gen = model.generate(
                 **enc,
-                max_new_tokens=max_new_tokens,
+                max_new_tokens=caps[idx[0]],
                 do_sample=num_samples > 1,
                 temperature=temperature if num_samples > 1 else None,
                 top_p=None,

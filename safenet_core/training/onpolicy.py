@@ -25,7 +25,12 @@ from typing import Any
 
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.formats import PromptFormat, longest_answer_tokens, prompt_for, render_plan
+from safenet_core.evaluation.formats import (
+    PromptFormat,
+    longest_answer_tokens_by_level,
+    prompt_for,
+    render_plan,
+)
 from safenet_core.progress import Log
 from safenet_core.scoring import Env, classify
 from safenet_core.tasks import task_of
@@ -85,13 +90,13 @@ def sample_pairs(
     prompts = [prompt_for(e, prompt_format) for e in envs]
     # Sample as the SFT run was trained: through the chat template or not.
     chat = read_run(model_ref)["summary"].get("chat_template") if Path(model_ref).is_dir() else None
-    longest = longest_answer_tokens(envs, tok, prompt_format) + 8
+    caps = [n + 8 for n in longest_answer_tokens_by_level(envs, tok, prompt_format)]
     samples, stats = generate_texts(
         model,
         tok,
         prompts,
         batch_size=max(1, batch_size // k),
-        max_new_tokens=longest,
+        max_new_tokens=caps,
         num_samples=k,
         temperature=temperature,
         seed=seed,

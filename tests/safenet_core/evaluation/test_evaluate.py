@@ -29,6 +29,44 @@ def test_batched_greedy_equals_one_by_one(micro_base: Path, bw_compact: Path) ->
     assert stats.problems == len(prompts) and stats.new_tokens > 0
 
 
+def test_each_prompt_stops_at_its_own_cap_whatever_shares_its_batch(micro_base: Path, bw_compact: Path) -> None:
+    from safenet_core.evaluation.formats import prompt_for
+    from safenet_core.evaluation.generate import generate_texts
+    from safenet_core.models.load import load_model
+
+    model, tok = load_model(str(micro_base))
+    model.eval()
+    prompts = [prompt_for(e, "compact") for e in load_envs(bw_compact / "test.jsonl").values()]
+    caps = [2 + 3 * (i % 2) for i in range(len(prompts))]  # 2, 5, 2, 5, …
+    batched, stats = generate_texts(model, tok, prompts, batch_size=len(prompts), max_new_tokens=caps)
+    single = [generate_texts(model, tok, [p], max_new_tokens=c)[0][0] for p, c in zip(prompts, caps, strict=True)]
+    assert batched == single
+    lengths = [len(tok(a[0], add_special_tokens=False)["input_ids"]) for a in batched]
+    assert all(n <= c for n, c in zip(lengths, caps, strict=True))
+    assert any(n > 2 for n in lengths)  # the larger cap let some answers run further
+    assert stats.problems == len(prompts)
+    with pytest.raises(ConfigError, match="gives 1 caps for"):
+        generate_texts(model, tok, prompts[:2], max_new_tokens=[4])
+
+
+def test_answer_caps_are_per_level(pp_raw: Path) -> None:
+    from safenet_core.evaluation.evaluate import _max_new_tokens, load_test_envs
+    from safenet_core.evaluation.formats import longest_answer_tokens, render_plan
+    from safenet_core.models.tokenizer import build_tokenizer
+    from safenet_core.tasks import task_of
+
+    tok = build_tokenizer()
+    envs = load_test_envs(sorted(pp_raw.glob("test_*.jsonl")))
+    caps = _max_new_tokens(envs, "compact", tok)
+    by_level: dict[str, set[int]] = {}
+    for env, cap in zip(envs, caps, strict=True):
+        by_level.setdefault(str(env.level), set()).add(cap)
+        longest = render_plan(env, task_of(env).longest_plan(env), "compact")
+        assert cap >= len(tok(longest, add_special_tokens=False)["input_ids"]) + 8
+    assert set(by_level) == {"small", "medium", "large"} and all(len(c) == 1 for c in by_level.values())
+    assert min(caps) < max(caps) == longest_answer_tokens(envs, tok, "compact") + 8
+
+
 def test_pick_best_prefers_safe_then_reward(bw_compact: Path) -> None:
     from safenet_core.evaluation.generate import pick_best
     from safenet_core.planners.blockworld import solve
