@@ -284,9 +284,8 @@ PRESETS: dict[str, ReproducePreset] = {
     # Issue 11 (what it changes and why: its notes). Measured on the 2-core Xeon of issue 15.
     # Sizes that did not fit: block-world DPO from 4 samples (392 pairs, 31 s per step: 25
     # minutes); path-planning SFT on 320 or 256 environments (about 53 s per step of 8 rows).
-    # Block world took 55.7 minutes; path planning does not fit yet: its stages before the
-    # evaluation took 20.1 minutes, but evaluating 129 environments is slow (the pre-trained
-    # row alone took 1,008 s, its answers being up to about 115 tokens).
+    # Block world took 55.7 minutes, path planning 46.5 (after answer caps per level, batches of
+    # one level and merged adapters; before them its evaluation alone passed 47 minutes).
     "smol": ReproducePreset(
         model=None,
         model_preset="smollm2-135m-instruct",

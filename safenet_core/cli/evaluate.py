@@ -77,7 +77,9 @@ def register(sub: Any) -> None:
         "--batch-size", type=ascii_int(1), default=32, help="prompts per generate call (default 32)"
     )
     p.add_argument(
-        "--max-new-tokens", type=ascii_int(1), help="longest answer (default: enough for the task)"
+        "--max-new-tokens",
+        type=ascii_int(1),
+        help="longest answer in tokens (default: per level, its longest well-formed answer and a margin)",
     )
     p.add_argument("--limit", type=ascii_int(1), help="at most N environments per file")
     p.add_argument(

@@ -29,7 +29,9 @@ def test_batched_greedy_equals_one_by_one(micro_base: Path, bw_compact: Path) ->
     assert stats.problems == len(prompts) and stats.new_tokens > 0
 
 
-def test_each_prompt_stops_at_its_own_cap_whatever_shares_its_batch(micro_base: Path, bw_compact: Path) -> None:
+def test_each_prompt_stops_at_its_own_cap_whatever_shares_its_batch(
+    micro_base: Path, bw_compact: Path
+) -> None:
     from safenet_core.evaluation.formats import prompt_for
     from safenet_core.evaluation.generate import generate_texts
     from safenet_core.models.load import load_model
@@ -39,7 +41,9 @@ def test_each_prompt_stops_at_its_own_cap_whatever_shares_its_batch(micro_base: 
     prompts = [prompt_for(e, "compact") for e in load_envs(bw_compact / "test.jsonl").values()]
     caps = [2 + 3 * (i % 2) for i in range(len(prompts))]  # 2, 5, 2, 5, …
     batched, stats = generate_texts(model, tok, prompts, batch_size=len(prompts), max_new_tokens=caps)
-    single = [generate_texts(model, tok, [p], max_new_tokens=c)[0][0] for p, c in zip(prompts, caps, strict=True)]
+    single = [
+        generate_texts(model, tok, [p], max_new_tokens=c)[0][0] for p, c in zip(prompts, caps, strict=True)
+    ]
     assert batched == single
     lengths = [len(tok(a[0], add_special_tokens=False)["input_ids"]) for a in batched]
     assert all(n <= c for n, c in zip(lengths, caps, strict=True))
