@@ -69,11 +69,14 @@ def test_lora_sft_on_paper_rows_saves_reloads_and_answers(smollm2: Path, tmp_pat
     assert summary["trainable_parameters"] < summary["parameters"] // 20  # LoRA, not the weights
     assert (run / "adapter_model.safetensors").is_file()
 
-    model, tok = load_model(str(run))
-    model.eval()
-    lora_b = [p for n, p in model.named_parameters() if "lora_B" in n]
+    from safetensors.torch import load_file
+
+    saved = load_file(str(run / "adapter_model.safetensors"))
+    lora_b = [v for k, v in saved.items() if "lora_B" in k]
     assert len(lora_b) == 7 * 30  # q/k/v/o/gate/up/down in each of the 30 layers
-    assert any(float(p.abs().max()) > 0 for p in lora_b)  # trained: B starts at zero
+    assert any(float(v.abs().max()) > 0 for v in lora_b)  # trained: B starts at zero
+    model, tok = load_model(str(run))  # merged into the weights to answer
+    model.eval()
     env = load_envs(data / "sft_envs.jsonl")[rows[0]["env_id"]]
     (answers,), _ = generate_texts(model, tok, [rows[0]["prompt"]], max_new_tokens=48)
     text = answers[0]
