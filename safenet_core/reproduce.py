@@ -612,13 +612,27 @@ def reproduce_task(
         timings_path.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
         log(f"[{task}] {name}: {timings[name]:.1f} s on {_cpu_text(machine)}")
 
-    preset = _machine_setup(preset, out, task, log)
-    # The sources of a report already written (None: not evaluated yet).
-    reported: set[str] | None = None
     if (out / "report.json").is_file():
+        # An evaluated run is finished. A stage trained now (its folder deleted to save disk, or a
+        # seed kept as its report only) would never reach the report that is already written.
         from safenet_core.evaluation.report import read_report
 
-        reported = {str(row["source"]) for row in read_report(out).get("rows", [])}
+        report = read_report(out)
+        log(
+            f"[{task}] evaluated: {out / 'report.json'} exists, every stage skipped "
+            "(delete it to train what is missing and evaluate again)"
+        )
+        reported = {str(row["source"]) for row in report.get("rows", [])}
+        ranks_done: list[int | None] = [*lora_ranks] if lora_ranks else [None]
+        for r in ranks_done if preset.grpo is not None else []:
+            suffix = "" if len(ranks_done) == 1 else f"_r{r}"
+            if f"sft+grpo{suffix}" not in reported:
+                log(
+                    f"[{task}] grpo{suffix}: skipped, the run was evaluated before this stage existed; "
+                    f"delete {out / 'report.json'} to train it and evaluate every stage again"
+                )
+        return dict(report)
+    preset = _machine_setup(preset, out, task, log)
     raw, data = out / "data" / "raw", out / "data" / preset.prompt_format
     stage("data", raw / "manifest.json", lambda: build_data(task, preset, raw, seed=seed))
     stage("format data", data / "manifest.json", lambda: format_data(preset, raw, data, seed=seed))
@@ -669,14 +683,7 @@ def reproduce_task(
         )
         stage(f"dpo{suffix}", dpo_dir / "summary.json", dpo_stage)
         models += [(f"sft{suffix}", str(sft_dir)), (f"sft+dpo{suffix}", str(dpo_dir))]
-        if preset.grpo is not None and reported is not None and f"sft+grpo{suffix}" not in reported:
-            # A run evaluated before the GRPO stage existed stays as it was: training it now
-            # would leave it out of the report that is already written.
-            log(
-                f"[{task}] grpo{suffix}: skipped, the run was evaluated before this stage existed; "
-                f"delete {out / 'report.json'} to train it and evaluate every stage again"
-            )
-        elif preset.grpo is not None:
+        if preset.grpo is not None:
             # GRPO from the same SFT stage, on the D_DPO environments' prompts (not seen in SFT).
             grpo_dir = runs / f"grpo{suffix}"
             grpo_cfg = preset.grpo if r is None else replace(preset.grpo, lora_r=r)

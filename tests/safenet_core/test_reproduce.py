@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -202,8 +203,9 @@ def test_seeds_aggregate_finished_runs_without_training(tmp_path: Path) -> None:
     before = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
     logs: list[str] = []
     done = reproduce_seeds("blockworld", "tiny", tmp_path, [0, 1, 2], log=logs.append)
-    stage_lines = [x for x in logs if x.startswith("[blockworld]") and ":" in x and "seeds" not in x]
+    stage_lines = [x for x in logs if x.startswith("[blockworld]") and "R_safe over seeds" not in x]
     assert stage_lines and all("skipped" in x for x in stage_lines)  # nothing ran again
+    assert sum("every stage skipped" in x for x in stage_lines) == 3  # one line per seed
     assert {p: p.stat().st_mtime_ns for p in before} == before  # the seed folders are untouched
     doc = done["blockworld"]
     assert doc == json.loads((tmp_path / "blockworld" / "seeds.json").read_text())
@@ -227,6 +229,28 @@ def test_seeds_aggregate_finished_runs_without_training(tmp_path: Path) -> None:
     assert "| CPU | not recorded | Fake Xeon 9000 (2 logical cores) | not recorded |" in md
     # Seeds 0 and 2 are old reports without comparisons (and without their plan files here).
     assert "| sft | sft+dpo | all | – | +29 / −40, p 0.228: no measurable difference | – |" in md
+
+
+def test_an_evaluated_run_is_finished_even_when_its_model_folders_are_gone(tmp_path: Path) -> None:
+    """A run whose report is written trains nothing again: a stage retrained after its folder was
+    deleted (to save disk, or kept as report files only) would never reach the report."""
+    from safenet_core.reproduce import reproduce_task
+
+    run = tmp_path / "blockworld"
+    _fake_run(run, {"sft": 351, "sft+dpo": 364}, {"sft": 800.0, "dpo": 300.5})
+    for sub in ("data", "model", "runs"):  # only report.json and timings.json are left
+        shutil.rmtree(run / sub)
+    kept = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    logs: list[str] = []
+    report = reproduce_task("blockworld", PRESETS["micro"], run, log=logs.append)
+    assert report == json.loads((run / "report.json").read_text())
+    assert not (run / "data").exists() and not (run / "runs").exists() and not (run / "model").exists()
+    assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == kept
+    done = [x for x in logs if x.startswith("[blockworld] evaluated:")]
+    assert done == [
+        f"[blockworld] evaluated: {run / 'report.json'} exists, every stage skipped "
+        f"(delete it to train what is missing and evaluate again)"
+    ], logs
 
 
 def test_seeds_refuse_a_missing_run(tmp_path: Path) -> None:
