@@ -4,7 +4,8 @@ build data → (tiny/quick/micro presets) compact data, model init and a base st
 and GRPO from the same SFT stage (beyond the paper) → evaluate every stage on D_test (all three
 levels for path planning; greedy, and shielded on the CPU presets) → one report. Each stage
 writes into ``OUT/<task>/`` and is skipped when its output is complete, so an interrupted run
-continues where it stopped.
+continues where it stopped; once ``report.json`` is written the run is finished and nothing is
+trained again (delete it to evaluate again).
 
 Presets:
 
