@@ -618,12 +618,12 @@ def reproduce_task(
         # seed kept as its report only) would never reach the report that is already written.
         from safenet_core.evaluation.report import read_report
 
-        report = read_report(out)
+        written = read_report(out)
         log(
             f"[{task}] evaluated: {out / 'report.json'} exists, every stage skipped "
             "(delete it to train what is missing and evaluate again)"
         )
-        reported = {str(row["source"]) for row in report.get("rows", [])}
+        reported = {str(row["source"]) for row in written.get("rows", [])}
         ranks_done: list[int | None] = [*lora_ranks] if lora_ranks else [None]
         for r in ranks_done if preset.grpo is not None else []:
             suffix = "" if len(ranks_done) == 1 else f"_r{r}"
@@ -632,7 +632,7 @@ def reproduce_task(
                     f"[{task}] grpo{suffix}: skipped, the run was evaluated before this stage existed; "
                     f"delete {out / 'report.json'} to train it and evaluate every stage again"
                 )
-        return dict(report)
+        return dict(written)
     preset = _machine_setup(preset, out, task, log)
     raw, data = out / "data" / "raw", out / "data" / preset.prompt_format
     stage("data", raw / "manifest.json", lambda: build_data(task, preset, raw, seed=seed))
