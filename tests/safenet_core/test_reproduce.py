@@ -278,16 +278,28 @@ def test_machine_info_reads_cpuinfo(tmp_path: Path) -> None:
     assert machine_info(tmp_path / "missing")["cpu"]  # falls back to the platform's answer
 
 
-def test_timings_name_the_machine_and_old_files_still_read(tmp_path: Path) -> None:
+def test_timings_name_the_machine_and_old_files_still_read(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from safenet_core import reproduce as rp
+    from safenet_core.evaluation import evaluate as ev
     from safenet_core.reproduce import read_timings, reproduce_task
 
     run = tmp_path / "blockworld"
     _fake_run(run, {"sft": 3}, {"sft": 1.0}, n=6)
-    (run / "data" / "raw" / "manifest.json").unlink()  # the data stage runs again (micro: instant)
+    # An unfinished run (no report yet) whose data stage runs again (micro: instant); the
+    # evaluation is stood in for, so that only the stages' timing is under test.
+    report = (run / "report.json").read_text()
+    (run / "report.json").unlink()
+    (run / "data" / "raw" / "manifest.json").unlink()
+    (run / "runs" / "grpo").mkdir()
+    (run / "runs" / "grpo" / "summary.json").write_text("{}")
+    monkeypatch.setattr(ev, "evaluate", lambda *a, **k: None)
+    monkeypatch.setattr(rp, "_merge", lambda out: (out / "report.json").write_text(report))
     logs: list[str] = []
     reproduce_task("blockworld", PRESETS["micro"], run, log=logs.append)
     stages, machine = read_timings(run / "timings.json")
-    assert set(stages) == {"sft", "data"} and stages["sft"] == 1.0
+    assert set(stages) == {"sft", "data", "evaluate"} and stages["sft"] == 1.0
     assert machine is not None and machine["cpu"] and machine["cores"] >= 1
     assert any("data:" in x and "logical cores" in x for x in logs)
     assert read_timings(tmp_path / "none.json") == ({}, None)
