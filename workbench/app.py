@@ -55,6 +55,7 @@ from workbench.views import (
     review_html,
     reviewed_html,
 )
+from workbench.wakeups import install as install_wakeups
 
 if TYPE_CHECKING:
     from viser import ClientHandle, CommandHandle, GuiInputHandle, ViserServer
@@ -96,6 +97,7 @@ class WorkbenchApp:
         self.clients: dict[int, ClientApp] = {}
         self._lock = threading.Lock()
         install_ordering(server)
+        install_wakeups(server)
         session.on_change(self._record_saved)
         server.gui.configure_theme(show_share_button=False, control_width="large", dark_mode=False)
         server.scene.set_up_direction("+z")
