@@ -149,11 +149,11 @@ def bench_edits(n: int, records: int = 10_000, tabs: int = 8) -> dict[str, Any]:
             wb.app.catalog.add(block)
             wb.app.catalog.add(grid)
             others = [FakeViserClient(wb.url) for _ in range(tabs - 1)]
-            wb.app.wait_for_clients(tabs - 1, timeout=60)
+            wb.app.wait_for_clients(tabs - 1, timeout=300)
             with FakeViserClient(wb.url):
                 tab = next(
                     c
-                    for c in wb.app.wait_for_clients(tabs, timeout=60)
+                    for c in wb.app.wait_for_clients(tabs, timeout=300)
                     if c.client.client_id == max(wb.app.clients)
                 )
                 for name, entry in (
