@@ -6,15 +6,15 @@ callbacks and tab builds run on worker threads) and then calls ``set()`` on the 
 event's waiters while the event loop adds and removes them. A CI run saw ``RuntimeError: deque
 mutated during iteration`` raised out of a tab's first refresh, so the tab was never built (8
 tabs connecting at once); a stress test of a plain ``asyncio.Event`` set from one thread while 30
-coroutines wait on it raised it 6 times in 3 seconds.
+coroutines wait on it raised it 2 to 7 times in 3 seconds (four runs).
 
 :class:`LoopSafeEvent` is an ``asyncio.Event`` whose ``set`` from another thread only raises the
 flag (what viser reads at once) and hands the waking of the waiters to the loop
 (``call_soon_threadsafe``, at most one wake outstanding, so a burst of updates costs one); on the
-loop's own thread it is the plain ``set``. :func:`install`
-gives one to every message buffer: the server's broadcast buffer now, and each tab's buffer as
-viser makes it. Like :mod:`workbench.ordering`, it refuses (raises) when this viser version keeps
-its buffers elsewhere, so an upgrade fails loudly in the tests instead of silently racing again.
+loop's own thread it is the plain ``set``. :func:`install` gives one to every message buffer: the
+server's broadcast buffer now, and each tab's buffer as viser makes it. Like
+:mod:`workbench.ordering`, it refuses (raises) when this viser version keeps its buffers
+elsewhere, so an upgrade fails loudly in the tests instead of silently racing again.
 """
 
 from __future__ import annotations

@@ -3,8 +3,8 @@
 The defect: a tab's first refresh raised ``RuntimeError: deque mutated during iteration`` out of
 viser's ``AsyncMessageBuffer.push`` (``asyncio.Event.set`` from a worker thread while the loop
 changed the event's waiters), and the tab was never built. The stress harness below sets an event
-from a thread while 30 coroutines wait on it; with viser's own ``asyncio.Event`` it raised 6 times
-in 3 s here, with the buffers' events after :func:`install` it must never raise.
+from a thread while 30 coroutines wait on it; with viser's own ``asyncio.Event`` it raised 2 to 7
+times in 3 s here (four runs), with the buffers' events after :func:`install` it must never raise.
 """
 
 from __future__ import annotations
