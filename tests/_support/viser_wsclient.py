@@ -196,6 +196,25 @@ class FakeViserClient:
             raise LookupError(f"{len(hits)} GUI components labelled {label!r} ({kind or 'any type'})")
         return hits[0]
 
+    def shown(self, label: str, kind: str | None = None, timeout: float = 20.0) -> dict[str, Any]:
+        """``find``, once the component has arrived: a page acts only on what it has drawn.
+
+        A tab is built on the server before its messages reach this client, so acting right
+        after ``wait_for_clients`` would race the frames still on the wire.
+
+        Raises:
+            AssertionError: No single component with this label arrived in time.
+        """
+
+        def one(t: FakeViserClient) -> bool:
+            return (
+                sum(g.get("label") == label and (kind is None or g["type"] == kind) for g in t.gui.values())
+                == 1
+            )
+
+        self.wait_for(one, f"the {kind or 'component'} labelled {label!r}", timeout)
+        return self.find(label, kind)
+
     def html(self, contains: str) -> str:
         """The content of the one HTML component whose content contains ``contains``.
 
@@ -245,12 +264,12 @@ class FakeViserClient:
         """
         from viser import _messages
 
-        uuid = self.find(label, kind)["uuid"]
+        uuid = self.shown(label, kind)["uuid"]
         self._send(_messages.GuiUpdateMessage(uuid, {"value": value}))
 
     def click(self, label: str) -> None:
         """Press the button with this label (refuses a disabled one, as the page would)."""
-        button = self.find(label, "GuiButtonMessage")
+        button = self.shown(label, "GuiButtonMessage")
         if button.get("disabled"):
             raise AssertionError(f"button {label!r} is disabled")
         self.set_value(label, True, "GuiButtonMessage")
@@ -281,7 +300,7 @@ class FakeViserClient:
 
         from viser import _messages
 
-        button = self.find(label, "GuiUploadButtonMessage")["uuid"]
+        button = self.shown(label, "GuiUploadButtonMessage")["uuid"]
         total = len(content) if size is None else size
         parts = -(-total // chunk)
         transfer = str(uuidlib.uuid4())

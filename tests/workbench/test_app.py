@@ -9,6 +9,7 @@ import itertools
 import json
 import subprocess
 import sys
+import threading
 import time
 import zipfile
 from collections.abc import Iterator
@@ -294,6 +295,29 @@ def _upload(page: tuple[ClientApp, FakeViserClient], name: str, content: bytes) 
         time.sleep(0.02)
     with tab.lock:  # the callback notifies, then redraws, under the lock
         return tab.notes[-1]
+
+
+def test_the_page_acts_only_once_its_widgets_arrived(wb: Workbench, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A tab is built on the server before its frames reach the page: acting must wait for them.
+
+    CI once failed here with "0 GUI components labelled 'Import file'": the upload went out the
+    moment the server said the tab was ready, before the frame with the button had arrived.
+    """
+    slow, gate = FakeViserClient._apply, threading.Event()
+
+    def held(self: FakeViserClient, messages: list[dict[str, object]]) -> None:
+        gate.wait(10)  # the frames wait on the wire until the gate opens
+        slow(self, messages)
+
+    monkeypatch.setattr(FakeViserClient, "_apply", held)
+    with FakeViserClient(wb.url) as client:
+        tab = wb.app.wait_for_clients(1)[0]
+        assert not client.gui  # built on the server, nothing drawn on the page yet
+        threading.Timer(0.3, gate.set).start()
+        n = len(tab.notes)
+        client.upload("Import file", "junk.jsonl", b"{not json")
+        client.wait_for(lambda _: len(tab.notes) > n, "the tab's answer to the upload")
+    assert tab.notes[-1][0] == "Not done"
 
 
 def test_uploads_are_checked_and_bad_ones_keep_the_server_alive(

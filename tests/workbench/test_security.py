@@ -206,13 +206,8 @@ def test_all_interfaces_warns_and_prints_the_reachable_urls(tmp_path: Path) -> N
 # -- uploads -------------------------------------------------------------------------------------
 
 
-def _import_button(tab: FakeViserClient) -> None:
-    tab.wait_for(lambda t: any(g.get("label") == "Import file" for g in t.gui.values()), "the upload button")
-
-
 def test_an_upload_that_lies_about_its_size_or_parts_is_cut_off(wb: Workbench) -> None:
     with FakeViserClient(wb.url) as tab:
-        _import_button(tab)
         tab.upload("Import file", "liar.jsonl", b"x", size=8 * 2**20, declared=2**20)
         tab.wait_for(lambda t: any("declared size" in b for _, b in t.notifications), "the refusal")
         (client,) = wb.server.get_clients().values()
@@ -246,7 +241,6 @@ def upload_peak(sessions: Path, size: int) -> tuple[int, float, list[tuple[str, 
             assert line, "the server exited before printing its URL"
             url = line.split()[1] if line.startswith("open http://") else ""
         with FakeViserClient(url) as tab:
-            _import_button(tab)
             time.sleep(1.0)
             before = _memory(proc.pid)["VmRSS"]
             Path(f"/proc/{proc.pid}/clear_refs").write_text("5")  # reset the peak (VmHWM) to now
@@ -275,7 +269,6 @@ def test_an_upload_under_the_limit_still_imports(wb: Workbench) -> None:
     env_id = wb.app.catalog.ids()[0]
     row = f'{{"env_id": "{env_id}", "source": "sec-test", "output": "anything"}}\n'
     with FakeViserClient(wb.url) as tab:
-        _import_button(tab)
         tab.upload("Import file", "plans.jsonl", row.encode() * 3000)  # 3 parts
         tab.wait_for(
             lambda t: any("plans.jsonl" in b or "plans.jsonl" in h for h, b in t.notifications), "the import"
