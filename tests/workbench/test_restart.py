@@ -112,11 +112,25 @@ def _left(env_id: str) -> Callable[[FakeViserClient], bool]:
     )
 
 
+def _dropdown_on(t: FakeViserClient, env_id: str) -> bool:
+    try:
+        value = str(t.find("Environment", "GuiDropdownMessage").get("value", ""))
+    except LookupError:
+        return False
+    return value.rsplit(" · ", 1)[-1] == env_id
+
+
 def _ready(tab: FakeViserClient) -> None:
     # The Environment dropdown gets its value after the panels: wait for it too (it was read as
-    # "" once under load).
+    # "" once under load), and for the progress line, which the test reads right after.
     tab.wait_for(
-        lambda t: t.has_html('id="verdict"') and t.has_html("Session <b>") and _env_id(t) != "",
+        lambda t: (
+            t.has_html('id="verdict"')
+            and t.has_html("Session <b>")
+            and t.has_html("Annotated:")
+            and _env_id(t) != ""
+            and _dropdown_on(t, _env_id(t))
+        ),
         "the tab to build",
     )
 
