@@ -186,15 +186,18 @@ class FakeViserClient:
         Raises:
             LookupError: None or several match.
         """
+        hits = self._labelled(label, kind)
+        if len(hits) != 1:
+            raise LookupError(f"{len(hits)} GUI components labelled {label!r} ({kind or 'any type'})")
+        return hits[0]
+
+    def _labelled(self, label: str, kind: str | None) -> list[dict[str, Any]]:
         with self._state:
-            hits = [
+            return [
                 {"uuid": u, **g}
                 for u, g in self.gui.items()
                 if g.get("label") == label and (kind is None or g["type"] == kind)
             ]
-        if len(hits) != 1:
-            raise LookupError(f"{len(hits)} GUI components labelled {label!r} ({kind or 'any type'})")
-        return hits[0]
 
     def shown(self, label: str, kind: str | None = None, timeout: float = 20.0) -> dict[str, Any]:
         """``find``, once the component has arrived: a page acts only on what it has drawn.
@@ -205,14 +208,11 @@ class FakeViserClient:
         Raises:
             AssertionError: No single component with this label arrived in time.
         """
-
-        def one(t: FakeViserClient) -> bool:
-            return (
-                sum(g.get("label") == label and (kind is None or g["type"] == kind) for g in t.gui.values())
-                == 1
-            )
-
-        self.wait_for(one, f"the {kind or 'component'} labelled {label!r}", timeout)
+        self.wait_for(
+            lambda t: len(t._labelled(label, kind)) == 1,
+            f"the {kind or 'component'} labelled {label!r}",
+            timeout,
+        )
         return self.find(label, kind)
 
     def html(self, contains: str) -> str:
@@ -262,9 +262,11 @@ class FakeViserClient:
             value: The new value.
             kind: The component's message type, when labels repeat across types.
         """
+        self._update(self.shown(label, kind)["uuid"], value)
+
+    def _update(self, uuid: str, value: Any) -> None:
         from viser import _messages
 
-        uuid = self.shown(label, kind)["uuid"]
         self._send(_messages.GuiUpdateMessage(uuid, {"value": value}))
 
     def click(self, label: str) -> None:
@@ -272,7 +274,7 @@ class FakeViserClient:
         button = self.shown(label, "GuiButtonMessage")
         if button.get("disabled"):
             raise AssertionError(f"button {label!r} is disabled")
-        self.set_value(label, True, "GuiButtonMessage")
+        self._update(button["uuid"], True)
 
     def upload(
         self,

@@ -241,6 +241,7 @@ def upload_peak(sessions: Path, size: int) -> tuple[int, float, list[tuple[str, 
             assert line, "the server exited before printing its URL"
             url = line.split()[1] if line.startswith("open http://") else ""
         with FakeViserClient(url) as tab:
+            tab.shown("Import file", "GuiUploadButtonMessage")  # the tab is built before the baseline
             time.sleep(1.0)
             before = _memory(proc.pid)["VmRSS"]
             Path(f"/proc/{proc.pid}/clear_refs").write_text("5")  # reset the peak (VmHWM) to now
