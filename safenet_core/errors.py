@@ -8,10 +8,11 @@ workbench) catches one class and shows its message; anything else is a bug::
     ├── FormulaError             a formula tree built with invalid parts (e.g. an interval b < a)
     ├── TraceError               a trace that cannot be evaluated (missing signal, NaN, ragged)
     ├── ConfigError              an invalid option value (names the option in backticks)
+    ├── StoreError               a save the disk refused (full, read-only): nothing was written
     └── MissingExtraError        an optional dependency is not installed (names the pip command)
 
-All of them are also ``ValueError`` (``MissingExtraError`` is an ``ImportError``), so code written
-against the standard exceptions keeps working.
+All of them are also ``ValueError`` (``MissingExtraError`` is an ``ImportError``, ``StoreError`` an
+``OSError``), so code written against the standard exceptions keeps working.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ __all__ = [
     "MissingExtraError",
     "ParseError",
     "SafenetError",
+    "StoreError",
     "TraceError",
 ]
 
@@ -40,6 +42,10 @@ class TraceError(SafenetError, ValueError):
 
 class ConfigError(SafenetError, ValueError):
     """An option has an invalid value."""
+
+
+class StoreError(SafenetError, OSError):
+    """A record could not be written (the disk is full, read-only, …); the store is unchanged."""
 
 
 class MissingExtraError(SafenetError, ImportError):

@@ -179,6 +179,7 @@ class ClientApp:
         self.client = client
         self.lock = threading.RLock()
         self.ready = False
+        self._drafts_problem: str | None = None  # the drafts failure last shown, if any
         self.notes: list[tuple[str, str]] = []
         self.replay = ReplayController(Replayer(app.catalog, app.plans, app.session, app.models))
         self._failed_shown: set[tuple[str, str]] = set()  # (source, env id) failures notified
@@ -387,6 +388,11 @@ class ClientApp:
             n = self.ctl.restored
             self.notify("Draft restored", f"your unsaved work here ({n} steps) was restored", error=False)
             self.ctl.restored = 0
+        problem = self.ctl.session.drafts.error
+        if problem != self._drafts_problem:  # said once when it starts, not at every edit
+            self._drafts_problem = problem
+            if problem is not None:
+                self.notify("Drafts not stored", problem)
 
     def _save(self, negative: bool) -> None:
         """Submit golden / save negative, idempotently, then maybe move on."""

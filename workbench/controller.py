@@ -165,7 +165,7 @@ class AnnotationController:
             redo = [_steps(x) for x in draft.get("redo", [])]
             if self.entry.check(steps).status == "invalid":
                 return False
-        except (KeyError, TypeError, ValueError, SafenetError):
+        except (KeyError, TypeError, ValueError, OverflowError, SafenetError):  # 1e400 is inf
             return False
         self.steps, self._undo, self._redo = steps, undo, redo
         self.origin = str(draft.get("origin", "hand"))

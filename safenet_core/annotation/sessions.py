@@ -25,6 +25,8 @@ environment they were on (so reopening a session resumes it). It is replaced ato
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import fcntl
 import json
 import math
@@ -40,7 +42,7 @@ from typing import Any, Literal
 
 from safenet_core import __version__
 from safenet_core.domains.common import dumps
-from safenet_core.errors import ConfigError
+from safenet_core.errors import ConfigError, StoreError
 from safenet_core.tasks import get_task, task_names
 
 __all__ = [
@@ -63,6 +65,9 @@ _KINDS = ("golden", "negative", "retraction", "review", "flag")
 _DECISIONS = ("accept", "reject")
 # Coordinates beyond this are no map of ours (and keep numbers far from float/int limits).
 _MAX_STEPS = 10_000
+# A temporary session.json older than this (seconds) was left by a killed writer; a younger one
+# may be another process's atomic replace in flight (which takes milliseconds).
+_STALE_TMP = 600.0
 _REQUIRED = ("record_id", "kind", "env_id", "task", "trajectory", "status", "annotator", "saved_at")
 
 
@@ -227,7 +232,10 @@ def _number(value: Any, key: str) -> float:
     """A finite JSON number (not a bool, not Infinity/NaN)."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ConfigError(f"a record's `{key}` must be a number, got {value!r:.40}")
-    x = float(value)
+    try:
+        x = float(value)
+    except OverflowError:  # an integer past the float range, e.g. 10**400
+        raise ConfigError(f"a record's `{key}` is out of range (an integer past 1.8e308)") from None
     if not math.isfinite(x):
         raise ConfigError(f"a record's `{key}` must be finite, got {value!r:.40}")
     return x
@@ -332,23 +340,35 @@ class Session:
         create: Create the session if it does not exist (else a missing one is an error).
         check: Re-check every record with the reward machine on load (skip and report those
             that fail). Only tests of the log mechanics turn it off.
+        read_only: Open to read (``session list``, ``session export``): nothing in the folder is
+            created, cut, swept or written, so a live server's files are left alone; a torn last
+            line is reported and skipped but stays on disk; :meth:`append` refuses.
 
     Attributes:
         warnings: What was wrong with the log on open (a torn last line, skipped lines).
     """
 
-    def __init__(self, root: str | Path, name: str, *, create: bool = True, check: bool = True) -> None:
+    def __init__(
+        self, root: str | Path, name: str, *, create: bool = True, check: bool = True, read_only: bool = False
+    ) -> None:
         self.name = validate_name(name)
         self.root = Path(root)
         self.dir = self.root / self.name
+        self.read_only = read_only
         if self.dir.is_symlink():
             raise ConfigError(f"session folder {self.dir} is a symbolic link; sessions must be real folders")
         if not self.dir.is_dir():
-            if not create:
+            if not create or read_only:
                 raise ConfigError(f"no session {name!r} in {self.root}")
-            self.dir.mkdir(parents=True, exist_ok=True)
+            try:
+                self.dir.mkdir(parents=True, exist_ok=True)
+            except OSError as e:
+                raise StoreError(f"cannot create the session folder {self.dir}: {_why_os(e)}") from None
         self.log_path = self.dir / LOG_NAME
         self.meta_path = self.dir / META_NAME
+        for path in (self.log_path, self.meta_path):
+            if path.is_symlink():
+                raise ConfigError(f"{path} is a symbolic link; a session's files must be real files")
         self._lock = threading.Lock()
         self._check = check
         self.warnings: list[str] = []
@@ -363,7 +383,7 @@ class Session:
         self._listeners: list[Any] = []
         self.drafts = Drafts(self.dir / "drafts")
         self._recover()
-        if not self.meta_path.exists():
+        if not read_only and not self.meta_path.exists():
             self._write_meta(
                 {"name": self.name, "created_at": time.time(), "version": __version__, "current": {}}
             )
@@ -371,15 +391,20 @@ class Session:
     # -- reading ------------------------------------------------------------------------------
 
     def _recover(self) -> None:
-        """Load the log; report and cut off a torn last line, skip (and report) bad lines."""
+        """Load the log; report and cut off a torn last line, skip (and report) bad lines.
+
+        Read-only, the torn line is reported and left where it is, and nothing is swept.
+        """
         if not self.log_path.exists():
-            self.log_path.touch()
+            if not self.read_only:
+                self.log_path.touch()
             return
         from safenet_core.annotation.recheck import Rechecker
 
         recheck = Rechecker() if self._check else None
-        with self.log_path.open("rb+") as f:
-            fcntl.flock(f, fcntl.LOCK_EX)
+        flags = os.O_RDONLY if self.read_only else os.O_RDWR
+        with os.fdopen(os.open(self.log_path, flags | os.O_NOFOLLOW), "rb" if self.read_only else "rb+") as f:
+            fcntl.flock(f, fcntl.LOCK_SH if self.read_only else fcntl.LOCK_EX)
             try:
                 data = f.read()
                 lines = data.split(b"\n")
@@ -392,7 +417,7 @@ class Session:
                         continue
                     try:
                         parsed.append((lineno, Record.from_json(json.loads(raw.decode("utf-8")))))
-                    except (UnicodeDecodeError, ValueError, RecursionError) as e:
+                    except (UnicodeDecodeError, ValueError, RecursionError, OverflowError) as e:
                         skipped.append((lineno, f"skipped a bad record ({_short(e)})"))
                 # The reward machine re-checks every saved trajectory, batched per environment.
                 saves = [r for _, r in parsed if r.kind in ("golden", "negative")]
@@ -404,7 +429,12 @@ class Session:
                         continue
                     self._index(record)
                 self.warnings += [f"{self.log_path}:{n}: {text}" for n, text in sorted(skipped)]
-                if torn:
+                if torn and self.read_only:
+                    self.warnings.append(
+                        f"{self.log_path}:{len(lines)}: the last line is incomplete (a crash mid-write, "
+                        "or a save in progress); it was skipped, every line before it is kept"
+                    )
+                elif torn:
                     lineno = len(lines)
                     self.warnings.append(
                         f"{self.log_path}:{lineno}: the last line is incomplete (a crash mid-write?); "
@@ -417,17 +447,43 @@ class Session:
                     os.fsync(f.fileno())
             finally:
                 fcntl.flock(f, fcntl.LOCK_UN)
-        for tmp in self.dir.glob(f"{META_NAME[:-5]}.*.tmp"):  # left by a kill mid-replace
-            tmp.unlink(missing_ok=True)
+        if not self.read_only:
+            self._sweep_temporary()
+
+    def _sweep_temporary(self) -> None:
+        """Delete the temporary files a writer killed mid-replace left, and only those: a file
+        younger than :data:`_STALE_TMP` seconds may be a live server's replace in flight."""
+        now = time.time()
+        for tmp in self.dir.glob(f"{META_NAME[:-5]}.*.tmp"):
+            with contextlib.suppress(OSError):
+                if now - tmp.lstat().st_mtime > _STALE_TMP:
+                    tmp.unlink()
 
     def _refuse(self, record: Record) -> str | None:
-        """Why a record may not join the log, the reward machine's re-check aside (``None``: it may)."""
+        """Why a record may not join the log, the reward machine's re-check aside (``None``: it may).
+
+        The rules are the workbench's, whichever way a record arrives (the UI, an import, a log
+        opened from disk): only a record's annotator retracts it; a reviewer judges other
+        annotators' records, never their own, and says why they reject one.
+        """
         if record.record_id in self._ids:
             return "its record_id is already in the log"
         if record.kind in ("retraction", "review"):
             target = self._active.get(record.retracts or "")
             if target is None:
                 return f"it is about {record.retracts}, which is not an active record"
+            if record.kind == "retraction" and record.annotator != target.annotator:
+                return (
+                    f"{record.annotator} retracts {target.annotator}'s record; only a record's "
+                    "annotator may retract it"
+                )
+            if record.kind == "review" and record.annotator == target.annotator:
+                return (
+                    f"{record.annotator} reviews their own record; a reviewer judges other "
+                    "annotators' records"
+                )
+            if record.kind == "review" and record.decision == "reject" and not record.note.strip():
+                return "a rejection must say why (its note is empty)"
         return None
 
     def _index(self, record: Record) -> None:
@@ -637,25 +693,81 @@ class Session:
             record: The record to save.
 
         Raises:
-            ConfigError: Its id is already in the log, or it retracts a record that is not active.
+            ConfigError: Its id is already in the log, it is about a record that is not active, or it
+                breaks a rule of :meth:`_refuse` (a self-review, another annotator's retraction).
+            StoreError: The disk refused the write; the log and this session are unchanged.
         """
         line = (dumps(record.to_json()) + "\n").encode("utf-8")
+        if self.read_only:
+            raise StoreError(
+                f"record {record.record_id} was not saved: session {self.name!r} is open read-only"
+            )
         with self._lock:
             why = self._refuse(record)
             if why is not None:
                 raise ConfigError(f"record {record.record_id} was not saved: {why}")
-            with self.log_path.open("ab") as f:
-                fcntl.flock(f, fcntl.LOCK_EX)
-                try:
-                    f.write(line)
-                    f.flush()
-                    os.fsync(f.fileno())
-                finally:
-                    fcntl.flock(f, fcntl.LOCK_UN)
+            self._write_line(line, record.record_id)
             self._index(record)
         for fn in list(self._listeners):
             fn(record)
         return record
+
+    def _write_line(self, line: bytes, record_id: str) -> None:
+        """Append one line to the log, all of it or nothing (under the caller's lock and a flock).
+
+        A log whose last line has no newline (a write cut short by a crash or a full disk in
+        another process) is fenced first: the torn bytes go to ``records.jsonl.torn`` and are cut,
+        so the new line never glues onto them. A write that fails (``ENOSPC``, ``EIO``, …) is cut
+        back to the length the log had, so the log is as it was and the caller is told.
+
+        Raises:
+            StoreError: The line could not be written; nothing of it is left in the log.
+        """
+        try:
+            fd = os.open(self.log_path, os.O_RDWR | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+        except OSError as e:
+            raise StoreError(f"record {record_id} was not saved: {_why_os(e)}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            size = self._fence(fd)
+            try:
+                view = memoryview(line)
+                while view:
+                    view = view[os.write(fd, view) :]
+                os.fsync(fd)
+            except OSError:
+                with contextlib.suppress(OSError):
+                    os.ftruncate(fd, size)
+                    os.fsync(fd)
+                raise
+        except OSError as e:
+            raise StoreError(f"record {record_id} was not saved: {_why_os(e)}") from None
+        finally:
+            os.close(fd)  # closing releases the flock
+
+    def _fence(self, fd: int) -> int:
+        """Cut a torn tail off the log (moved to ``records.jsonl.torn``); the log's length after."""
+        size = os.fstat(fd).st_size
+        if size == 0 or os.pread(fd, 1, size - 1) == b"\n":
+            return size
+        start = size
+        while start > 0:  # back to the byte after the last newline
+            chunk = os.pread(fd, min(start, 65536), max(0, start - 65536))
+            cut = chunk.rfind(b"\n")
+            if cut >= 0:
+                start = start - len(chunk) + cut + 1
+                break
+            start -= len(chunk)
+        torn = os.pread(fd, size - start, start)
+        with contextlib.suppress(OSError), (self.dir / f"{LOG_NAME}.torn").open("ab") as t:
+            t.write(torn + b"\n")
+        os.ftruncate(fd, start)
+        os.fsync(fd)
+        self.warnings.append(
+            f"{self.log_path}: its last {size - start} bytes were an incomplete line (a write cut "
+            f"short); they were moved to {LOG_NAME}.torn before the next record was written"
+        )
+        return start
 
     def save(self, record: Record) -> tuple[Record, bool]:
         """Append a record unless the same save is already active (idempotent).
@@ -675,15 +787,17 @@ class Session:
 
         Args:
             record_id: The record to withdraw.
-            annotator: Who withdraws it.
+            annotator: Who withdraws it (the record's own annotator).
             note: Why.
 
         Raises:
-            ConfigError: No active record has that id.
+            ConfigError: No active record has that id, or another annotator saved it.
         """
         target = self.get(record_id)
         if target is None:
             raise ConfigError(f"there is no active record {record_id!r} to retract")
+        if target.annotator != annotator:
+            raise ConfigError(f"only {target.annotator}, who saved record {record_id}, may retract it")
         return self._meta_record(
             "retraction", target.env_id, target.task, annotator, note, retracts=record_id
         )
@@ -715,26 +829,50 @@ class Session:
             n += 1
         return n, refused
 
-    def set_current(self, annotator: str, env_id: str) -> None:
+    def set_current(self, annotator: str, env_id: str) -> bool:
         """Remember where an annotator is (atomically replaces ``session.json``).
+
+        Only a convenience for resuming: a disk that refuses the write (full, read-only) leaves the
+        old position and a warning, and never stops the work.
 
         Args:
             annotator: The annotator.
             env_id: The environment they are on.
+
+        Returns:
+            Whether the position is stored.
         """
+        if self.read_only:
+            return False
         with self._lock:
             meta = self.meta()
             cur = meta.get("current")
             if not isinstance(cur, dict):
                 cur = {}
             if cur.get(annotator) == env_id:
-                return
+                return True
             cur[annotator] = env_id
             meta["current"] = cur
-            self._write_meta(meta)
+            try:
+                self._write_meta(meta)
+            except OSError as e:
+                self.warnings.append(f"{self.meta_path}: the resume position was not stored: {_why_os(e)}")
+                return False
+        return True
 
     def _write_meta(self, meta: dict[str, Any]) -> None:
         _replace_json(self.meta_path, meta)
+
+
+def _why_os(e: OSError) -> str:
+    """What a failed write means for the annotator, in words."""
+    if e.errno == errno.ENOSPC or e.errno == errno.EDQUOT:
+        return "the disk is full; free some space and save again (nothing was written)"
+    if e.errno == errno.EROFS:
+        return "the disk is read-only (nothing was written)"
+    if e.errno == errno.ELOOP:
+        return f"{LOG_NAME} is a symbolic link; a session log must be a real file (nothing was written)"
+    return f"{e.strerror or type(e).__name__} (nothing was written)"
 
 
 def _short(e: BaseException) -> str:
@@ -764,12 +902,20 @@ class Drafts:
     the server; it is dropped when its trajectory is saved. Drafts are written without fsync
     (a power cut may lose the last edits, never a saved record).
 
+    Drafts are a convenience and never stop a save: a write that fails (a full disk, ``drafts``
+    being a file, or a symbolic link, which is never written through) keeps the draft in memory,
+    and :attr:`error` says why until a write succeeds again.
+
     Args:
         folder: The drafts folder (created on first write).
+
+    Attributes:
+        error: Why the last write failed (``None`` when it succeeded).
     """
 
     def __init__(self, folder: Path) -> None:
         self.folder = folder
+        self.error: str | None = None
         self._lock = threading.RLock()
         self._cache: dict[str, dict[str, Any]] = {}  # read once per annotator, then written through
 
@@ -781,7 +927,10 @@ class Drafts:
         with self._lock:
             if annotator not in self._cache:
                 try:
-                    obj = json.loads(self._path(annotator).read_text(encoding="utf-8"))
+                    path = self._path(annotator)
+                    if self.folder.is_symlink() or path.is_symlink():
+                        raise OSError(errno.ELOOP, "a symbolic link")
+                    obj = json.loads(path.read_text(encoding="utf-8"))
                 except (OSError, ValueError, RecursionError):
                     obj = {}
                 self._cache[annotator] = obj if isinstance(obj, dict) else {}
@@ -808,8 +957,19 @@ class Drafts:
         with self._lock:
             obj = self.load(annotator)
             change(obj)
-            self.folder.mkdir(parents=True, exist_ok=True)
-            _replace_json(path, obj, fsync=False, indent=None)
+            try:
+                if self.folder.is_symlink() or path.is_symlink():
+                    raise OSError(errno.ELOOP, "a symbolic link")
+                self.folder.mkdir(parents=True, exist_ok=True)
+                _replace_json(path, obj, fsync=False, indent=None)
+            except OSError as e:
+                self.error = (
+                    f"drafts are not being stored ({self.folder}: "
+                    f"{'a symbolic link is never written through' if e.errno == errno.ELOOP else e.strerror})"
+                    "; saving still works"
+                )
+                return
+            self.error = None
 
 
 def _set_env(obj: dict[str, Any], env_id: str, draft: dict[str, Any] | None) -> None:

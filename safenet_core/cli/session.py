@@ -107,7 +107,7 @@ def run_list(args: argparse.Namespace) -> int:
     if not root.is_dir():
         raise ConfigError(f"`--sessions-dir` {root} is not a folder")
     for d in sorted(p for p in root.iterdir() if p.is_dir() and (p / sessions.LOG_NAME).exists()):
-        s = sessions.Session(root, d.name, create=False)
+        s = sessions.Session(root, d.name, create=False, read_only=True)
         active = s.records
         golden = sum(r.kind == "golden" for r in active)
         log = s.log
@@ -131,7 +131,7 @@ def run_export(args: argparse.Namespace) -> int:
     Args:
         args: The parsed arguments.
     """
-    s = sessions.Session(args.sessions_dir, args.session, create=False)
+    s = sessions.Session(args.sessions_dir, args.session, create=False, read_only=True)
     for w in s.warnings:
         print(f"warning: {w}")
     config = export.ExportConfig(

@@ -301,7 +301,7 @@ def run_loop(cfg: LoopConfig, *, log: Log = print) -> dict[str, Any]:
         from safenet_core.annotation.export import export_session
         from safenet_core.annotation.sessions import Session
 
-        session = Session(cfg.sessions_dir, cfg.session, create=False)
+        session = Session(cfg.sessions_dir, cfg.session, create=False, read_only=True)
         for w in session.warnings:
             log(f"warning: {w}")
         summary = export_session(session, export)

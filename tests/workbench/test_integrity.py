@@ -218,7 +218,7 @@ def test_agreement_counts_match_every_pair_after_adds_and_retractions(tmp_path: 
     for _ in range(60):
         if live and rnd.random() < 0.25:
             victim = live.pop(rnd.randrange(len(live)))
-            session.retract(victim.record_id, "x")
+            session.retract(victim.record_id, victim.annotator)
         else:
             r = Record(
                 record_id=new_record_id(),
