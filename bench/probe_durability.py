@@ -10,8 +10,16 @@
    them, while "Next after saving" moves each to its next environment. Afterwards every line of
    the log must parse, the lines must equal the confirmations, and no record may be duplicated.
 
-Targets (issue 10): 0 records lost, 0 interleaved lines, 0 duplicates. Printed as PASS/FAIL; the
-exit status does not depend on them.
+3. **A full disk** (root: the sessions folder on a small tmpfs) — N tabs save in three phases:
+   with space, after a filler file took every free byte, and after it was deleted. A refused save
+   must say so in words and leave the log as it was; afterwards the reopened session must hold
+   exactly the confirmed records, every line parsing.
+4. **Readers racing a live server** — while N tabs save, other threads keep opening the same
+   session read-only, as ``session list`` and ``session export`` do, and a second process keeps
+   opening it for writing. No tab may see an internal error and nothing confirmed may be lost.
+
+Targets (issues 10 and 29): 0 records lost, 0 interleaved lines, 0 duplicates, 0 internal
+errors. Printed as PASS/FAIL; the exit status does not depend on them.
 
 Run::
 
@@ -38,7 +46,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "_support
 
 from safenet_core.annotation.sessions import Session
 
-__all__ = ["kill_rounds", "main", "tabs_at_once"]
+__all__ = ["full_disk", "kill_rounds", "main", "readers_racing", "tabs_at_once"]
 
 _WRITER = textwrap.dedent(
     """
@@ -94,36 +102,181 @@ def kill_rounds(rounds: int, seed: int = 0) -> dict[str, Any]:
     }
 
 
+class _Tabs:
+    """A live in-process workbench over ``root`` with ``n`` websocket tabs, each its own annotator."""
+
+    def __init__(self, root: Path, name: str, n: int) -> None:
+        from viser_wsclient import FakeViserClient
+
+        from workbench.server import WorkbenchConfig, start
+
+        self.wb = start(WorkbenchConfig(port=0, sessions_dir=root, session=name))
+        self.clients = [FakeViserClient(self.wb.url) for _ in range(n)]
+        for i, tab in enumerate(self.wb.app.wait_for_clients(n, timeout=60)):
+            tab.ctl.set_annotator(f"tab{i}")
+        for c in self.clients:
+            c.wait_for(lambda t: t.has_html('id="verdict"'), "the tab to build")
+
+    def answered(self) -> int:
+        return sum(
+            c.count("Saved as golden") + c.count("Already saved") + c.count("Not done") for c in self.clients
+        )
+
+    def save(self, rounds: int) -> None:
+        """Suggest then Submit golden ``rounds`` times from every tab; wait for every answer."""
+        want = self.answered() + rounds * len(self.clients)
+        for _ in range(rounds):
+            for c in self.clients:
+                c.set_value("Suggest", True, "GuiButtonMessage")
+                c.set_value("Submit golden", True, "GuiButtonMessage")
+        deadline = time.monotonic() + 120
+        while self.answered() < want and time.monotonic() < deadline:
+            time.sleep(0.05)
+
+    def count(self, title: str) -> int:
+        return sum(c.count(title) for c in self.clients)
+
+    def said(self, text: str) -> int:
+        """Notifications whose body holds ``text``."""
+        return sum(text in body for c in self.clients for _, body in list(c.notifications))
+
+    def close(self) -> None:
+        for c in self.clients:
+            c.close()
+        self.wb.stop()
+
+
+def _read_log(path: Path) -> tuple[list[dict[str, Any]], int]:
+    """The log's lines as JSON, and how many did not parse."""
+    parsed, bad = [], 0
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            parsed.append(json.loads(line))
+        except ValueError:
+            bad += 1
+    return parsed, bad
+
+
+def full_disk(n_tabs: int, saves_per_phase: int, size_kib: int = 1024) -> dict[str, Any] | None:
+    """Tabs saving while the disk under the session fills and is freed (``None``: no tmpfs here)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        mnt = Path(tmp)
+        done = subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", f"size={size_kib}k", "tmpfs", str(mnt)], capture_output=True
+        )
+        if done.returncode != 0:
+            return None
+        try:
+            tabs = _Tabs(mnt, "disk", n_tabs)
+            try:
+                tabs.save(saves_per_phase)
+                filler = mnt / "filler"
+                with filler.open("wb", buffering=0) as f:
+                    while True:
+                        try:
+                            f.write(b"x" * 4096)
+                        except OSError:
+                            break
+                tabs.save(saves_per_phase)
+                for _ in range(50):  # the log's last page may still take a record or two
+                    if tabs.said("the disk is full"):
+                        break
+                    tabs.save(1)
+                refused = tabs.said("the disk is full")
+                filler.unlink()
+                tabs.save(saves_per_phase)
+                confirmed = tabs.count("Saved as golden")
+                internal = tabs.count("Internal error")
+            finally:
+                tabs.close()
+            parsed, bad = _read_log(mnt / "disk" / "records.jsonl")
+            recovered = len(Session(mnt, "disk").records)
+        finally:
+            subprocess.run(["umount", "-l", str(mnt)], check=False)
+    return {
+        "tabs": n_tabs,
+        "confirmed": confirmed,
+        "refused_full": refused,
+        "recovered": recovered,
+        "lines": len(parsed),
+        "bad_lines": bad,
+        "lost": max(0, confirmed - recovered),
+        "internal_errors": internal,
+    }
+
+
+def readers_racing(n_tabs: int, saves_per_tab: int) -> dict[str, Any]:
+    """Tabs saving while readers (``session list``/``export``) and a second writer open the session."""
+    import threading
+
+    from safenet_core.annotation.export import export_session
+
+    stop = threading.Event()
+    opened = [0]
+    failures: list[str] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        tabs = _Tabs(root, "live", n_tabs)
+
+        def read() -> None:
+            k = 0
+            while not stop.is_set():
+                try:
+                    s = Session(root, "live", create=False, read_only=True)
+                    if k % 5 == 0:
+                        export_session(s, root / f"export-{threading.get_ident()}")
+                    opened[0] += 1
+                except Exception as e:
+                    failures.append(f"{type(e).__name__}: {e}")
+                k += 1
+
+        code = (
+            "import sys, time; from safenet_core.annotation.sessions import Session\n"
+            "end = time.monotonic() + float(sys.argv[2])\n"
+            "while time.monotonic() < end: Session(sys.argv[1], 'live').set_current('other', 'x')\n"
+        )
+        readers = [threading.Thread(target=read, daemon=True) for _ in range(2)]
+        for t in readers:
+            t.start()
+        writer = subprocess.Popen([sys.executable, "-c", code, tmp, "30"], stderr=subprocess.PIPE, text=True)
+        try:
+            tabs.save(saves_per_tab)
+            confirmed = tabs.count("Saved as golden")
+            internal = tabs.count("Internal error")
+        finally:
+            stop.set()
+            for t in readers:
+                t.join(30)
+            writer.kill()
+            _, err = writer.communicate(30)
+            tabs.close()
+        if "Traceback" in err:
+            failures.append("the second writer: " + err.strip().splitlines()[-1])
+        parsed, bad = _read_log(root / "live" / "records.jsonl")
+        recovered = len(Session(root, "live").records)
+    return {
+        "tabs": n_tabs,
+        "confirmed": confirmed,
+        "recovered": recovered,
+        "lines": len(parsed),
+        "bad_lines": bad,
+        "reader_opens": opened[0],
+        "reader_failures": len(failures),
+        "internal_errors": internal,
+        "lost": max(0, confirmed - recovered),
+        "first_failure": failures[0] if failures else None,
+    }
+
+
 def tabs_at_once(n_tabs: int, saves_per_tab: int) -> dict[str, Any]:
     """``n_tabs`` annotators saving through the websocket at the same time."""
-    from viser_wsclient import FakeViserClient
-
-    from workbench.server import WorkbenchConfig, start
-
     with tempfile.TemporaryDirectory() as tmp:
-        wb = start(WorkbenchConfig(port=0, sessions_dir=Path(tmp), session="tabs"))
+        tabs = _Tabs(Path(tmp), "tabs", n_tabs)
         try:
-            clients = [FakeViserClient(wb.url) for _ in range(n_tabs)]
-            tabs = wb.app.wait_for_clients(n_tabs, timeout=60)
-            for i, tab in enumerate(tabs):
-                tab.ctl.set_annotator(f"tab{i}")
-            for c in clients:
-                c.wait_for(lambda t: t.has_html('id="verdict"'), "the tab to build")
-            for _ in range(saves_per_tab):
-                for c in clients:
-                    c.set_value("Suggest", True, "GuiButtonMessage")
-                    c.set_value("Submit golden", True, "GuiButtonMessage")
-            for c in clients:
-                c.wait_for(
-                    lambda t: t.count("Saved as golden") + t.count("Already saved") >= saves_per_tab,
-                    "the saves",
-                    timeout=120,
-                )
-            said = sum(c.count("Saved as golden") for c in clients)
-            for c in clients:
-                c.close()
+            tabs.save(saves_per_tab)
+            said = tabs.count("Saved as golden")
         finally:
-            wb.stop()
+            tabs.close()
         lines = (Path(tmp) / "tabs" / "records.jsonl").read_text(encoding="utf-8").splitlines()
     parsed = []
     bad = 0
@@ -171,8 +324,31 @@ def main(argv: list[str] | None = None) -> int:
         f"{tabs['lines']} lines, {tabs['interleaved']} interleaved, {tabs['duplicates']} duplicates"
         f"  target 0 / 0  {verdict}"
     )
+    disk = full_disk(args.tabs, max(1, args.saves // 2))
+    if disk is None:
+        print("full disk: skipped (mounting a small tmpfs needs root)")
+    else:
+        ok = disk["lost"] == 0 and disk["bad_lines"] == 0 and disk["internal_errors"] == 0
+        ok = ok and disk["lines"] == disk["confirmed"] == disk["recovered"] and disk["refused_full"] > 0
+        print(
+            f"full disk: {disk['tabs']} tabs, {disk['confirmed']} confirmed, {disk['refused_full']} refused "
+            f"'the disk is full', {disk['recovered']} recovered, {disk['lines']} lines ({disk['bad_lines']} "
+            f"bad), {disk['lost']} lost, {disk['internal_errors']} internal errors  target 0 lost, 0 bad, "
+            f"0 internal  {'PASS' if ok else 'FAIL'}"
+        )
+    race = readers_racing(args.tabs, args.saves)
+    ok = race["lost"] == 0 and race["reader_failures"] == 0 and race["internal_errors"] == 0
+    ok = ok and race["lines"] == race["confirmed"] == race["recovered"]
+    print(
+        f"readers racing: {race['tabs']} tabs, {race['confirmed']} confirmed, {race['recovered']} recovered, "
+        f"{race['reader_opens']} read-only opens, {race['reader_failures']} reader failures, "
+        f"{race['internal_errors']} internal errors, {race['lost']} lost  target 0 / 0 / 0  "
+        f"{'PASS' if ok else 'FAIL'}"
+        + (f"  first failure: {race['first_failure']}" if race["first_failure"] else "")
+    )
     if args.json:
-        args.json.write_text(json.dumps({"sigkill": kills, "tabs": tabs}, indent=2) + "\n")
+        report = {"sigkill": kills, "tabs": tabs, "full_disk": disk, "readers_racing": race}
+        args.json.write_text(json.dumps(report, indent=2) + "\n")
     return 0
 
 

@@ -1,8 +1,10 @@
-"""Smoke run of ``bench/probe_durability.py``: one SIGKILL round and two tabs lose and mix nothing."""
+"""Smoke run of ``bench/probe_durability.py``: one SIGKILL round, two tabs, a full disk (as root) and
+readers racing a live server lose and mix nothing."""
 
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -25,3 +27,12 @@ def test_a_kill_round_and_two_tabs_lose_and_mix_nothing(tmp_path: Path) -> None:
     kills, tabs = report["sigkill"], report["tabs"]
     assert kills["confirmed"] > 0 and kills["lost"] == 0 and kills["recovered"] >= kills["confirmed"]
     assert tabs["confirmed"] == tabs["lines"] == 6 and tabs["interleaved"] == tabs["duplicates"] == 0
+    race = report["readers_racing"]
+    assert race["reader_opens"] > 0 and race["reader_failures"] == race["internal_errors"] == 0
+    assert race["confirmed"] == race["lines"] == race["recovered"] == 6
+    disk = report["full_disk"]
+    if disk is None:
+        assert os.geteuid() != 0, "root mounts a tmpfs here; the full-disk probe must run"
+    else:
+        assert disk["refused_full"] > 0 and disk["lost"] == disk["bad_lines"] == disk["internal_errors"] == 0
+        assert disk["confirmed"] == disk["lines"] == disk["recovered"] > 0
