@@ -16,6 +16,10 @@ What it measures:
    block-world table drawn (pixels, not just a canvas), best and median of a few loads.
 3. **Keys per item** — an annotator working by keyboard alone: the hotkeys pressed to finish
    and submit a 9-block stack and a 40-step path (target: blocks + 1, path length + 1).
+4. **A hot environment** — one tab on a 9-block world, in an empty session and in one with
+   3,000 goldens on that environment by 3,000 annotators: an edit (undo, place) and an edit
+   after the log grew (a flag, as another annotator's save does: the session summary and the
+   agreement are rebuilt). Target: within 2× of the empty session (issue 29; it was 7 s).
 
 The issue's targets (p95 < 20 ms per edit; < 3 s to a drawn scene) are printed as PASS/FAIL
 lines; they never change the exit status.
@@ -29,6 +33,7 @@ Run::
 from __future__ import annotations
 
 import argparse
+import functools
 import io
 import itertools
 import json
@@ -266,6 +271,75 @@ def bench_page_load(loads: int) -> list[float] | str:
     return times
 
 
+def _hot_log(folder: Path, block: EnvEntry, plan: list[str], count: int) -> None:
+    """``count`` saves on ``block``, each by another annotator (goldens and negatives as checked)."""
+    folder.mkdir()
+    lines = []
+    for i, traj in enumerate(itertools.islice(itertools.permutations(plan), count)):
+        v = block.check(list(traj))
+        r = Record(
+            record_id=new_record_id(),
+            kind="golden" if v.status == "safe" else "negative",
+            env_id=block.id,
+            task=block.task,
+            trajectory=tuple(traj),
+            status=v.status,
+            reward=v.reward,
+            violated=(),
+            annotator=f"a{i}",
+            started_at=1.0,
+            saved_at=2.0 + i,
+            seconds=1.0,
+            env=block.to_json(),
+        )
+        lines.append(dumps(r.to_json()) + "\n")
+    (folder / "records.jsonl").write_text("".join(lines), encoding="utf-8")
+
+
+def _hot_times(root: Path, block: EnvEntry, plan: list[str], n: int) -> tuple[list[float], list[float]]:
+    """Seconds of ``n`` edits (undo, place) and of ``n`` flag-then-edit rounds in one viser tab."""
+    from viser_wsclient import FakeViserClient
+
+    from workbench.server import WorkbenchConfig, start
+
+    wb = start(WorkbenchConfig(port=0, sessions_dir=root, session="hot", annotator="bench"))
+    try:
+        wb.app.catalog.add(block)
+        with FakeViserClient(wb.url):
+            tab = wb.app.wait_for_clients(1, timeout=300)[0]
+            with tab.lock:
+                tab.ctl.open(block.id)
+                for b in plan:
+                    tab.ctl.place(b)
+                tab.refresh()
+            undo, place = tab.act(tab.ctl.undo), tab.act(functools.partial(tab.ctl.place, plan[-1]))
+            session = wb.app.session
+            edit, grown = [], []
+            for i in range(n):
+                edit += _times(lambda: (undo(None), place(None)), 1)
+                flag = tab.act(functools.partial(session.flag, block.id, block.task, "other", f"n{i}", {}))
+                grown += _times(lambda f=flag: (f(None), undo(None), place(None)), 1)
+    finally:
+        wb.stop()
+    return edit, grown
+
+
+def bench_hot_env(n: int, goldens: int = 3000) -> dict[str, dict[str, float]]:
+    """Median milliseconds of an edit, and of an edit after the log grew, empty vs hot session."""
+    block, _ = big_envs()
+    plan = [str(b) for b in suggest_plan(block)]
+    out: dict[str, dict[str, float]] = {}
+    for label, count in (("empty session", 0), (f"{goldens} saves on the open environment", goldens)):
+        with tempfile.TemporaryDirectory() as tmp:
+            _hot_log(Path(tmp) / "hot", block, plan, count)
+            edit, grown = _hot_times(Path(tmp), block, plan, n)
+        out[label] = {
+            "edit_ms": statistics.median(edit) / 2,
+            "grown_ms": statistics.median(grown) / 3,
+        }
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark and print the numbers.
 
@@ -309,6 +383,16 @@ def main(argv: list[str] | None = None) -> int:
         what = "blocks" if task == "blockworld" else "path length"
         print(f"keys per item, {task}: {presses} (the {what} is {size}; target {target})  {verdict}")
     result["keys_per_item"] = keys
+    hot = bench_hot_env(5 if args.quick else 20)
+    result["hot_env"] = hot
+    (empty, e), (busy, b) = hot.items()
+    for what in ("edit_ms", "grown_ms"):
+        ratio = b[what] / e[what]
+        name = "an edit" if what == "edit_ms" else "an action after the log grew"
+        print(
+            f"{name}, median per callback: {empty} {e[what]:.1f} ms, {busy} {b[what]:.1f} ms, "
+            f"{ratio:.2f}×  target ≤ 2×  {'PASS' if ratio <= 2 else 'FAIL'}"
+        )
     if not args.quick:
         loads = bench_page_load(5)
         result["page_load_s"] = loads

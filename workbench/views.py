@@ -11,6 +11,7 @@ import html
 import statistics
 import struct
 import zlib
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -382,29 +383,69 @@ def augment_error_html(err: Exception, fields: Mapping[str, tuple[str, Sequence[
     )
 
 
-def summary_html(session: Session) -> str:
+def summary_html(session: Session, most: int = 20) -> str:
     """Per annotator and for the team: goldens, negatives, retractions, reviews, time per item.
+
+    One pass over the log (it is rebuilt after every save, in every tab): with 3,000 annotators
+    on 3,000 records a table per annotator over every record took 2 s. Past ``most`` annotators
+    the table shows the ``most`` with the most records and says how many more there are.
 
     Args:
         session: The session.
+        most: The most annotators given a row of their own.
     """
     log = session.log
     active = session.records
-    names = sorted({r.annotator for r in log if r.kind in ("golden", "negative", "retraction")})
+    reviews = session.reviews()
+    golden: Counter[str | None] = Counter()
+    negative: Counter[str | None] = Counter()
+    retracted: Counter[str | None] = Counter()
+    accepted: Counter[str | None] = Counter()
+    rejected: Counter[str | None] = Counter()
+    secs: dict[str | None, list[float]] = {None: []}
+    names_seen: set[str] = set()
+    for r in log:
+        if r.kind in ("golden", "negative", "retraction"):
+            names_seen.add(r.annotator)
+        if r.kind == "retraction":
+            retracted[r.annotator] += 1
+    for r in active:
+        who = r.annotator
+        (golden if r.kind == "golden" else negative)[who] += 1
+        review = reviews.get(r.record_id)
+        if review is not None:
+            (accepted if review.decision == "accept" else rejected)[who] += 1
+        if r.seconds > 0:
+            secs.setdefault(who, []).append(r.seconds)
+            secs[None].append(r.seconds)
+    for c in (golden, negative, retracted, accepted, rejected):
+        c[None] = sum(c.values())
+    counts = {
+        who: [golden[who], negative[who], retracted[who], accepted[who], rejected[who]]
+        for who in [*names_seen, None]
+    }
+    names = sorted(k for k in counts if k is not None)
+    hidden = 0
+    if len(names) > most:
+        top = sorted(names, key=lambda n: (-(counts[n][0] + counts[n][1]), n))[:most]
+        hidden = len(names) - most
+        names = sorted(top)
     rows = []
-    for who in [*names, None]:
-        mine = [r for r in active if who is None or r.annotator == who]
-        reviews = [session.review_of(r.record_id) for r in mine]
-        accepted = sum(v is not None and v.decision == "accept" for v in reviews)
-        rejected = sum(v is not None and v.decision == "reject" for v in reviews)
-        retracted = sum(r.kind == "retraction" and (who is None or r.annotator == who) for r in log)
-        secs = [r.seconds for r in mine if r.seconds > 0]
-        median = f"{statistics.median(secs):.0f} s" if secs else "–"
-        label = "<b>team</b>" if who is None else _e(who)
+    row_of: list[str | None] = [*names, None]
+    for person in row_of:
+        n_golden, n_negative, n_retracted, n_accepted, n_rejected = counts[person]
+        times = secs.get(person, [])
+        median = f"{statistics.median(times):.0f} s" if times else "–"
+        label = "<b>team</b>" if person is None else _e(person)
         rows.append(
-            f"<tr><td>{label}</td><td>{sum(r.kind == 'golden' for r in mine)}</td>"
-            f"<td>{sum(r.kind == 'negative' for r in mine)}</td><td>{retracted}</td>"
-            f"<td>{accepted} / {rejected}</td><td>{median}</td></tr>"
+            f"<tr><td>{label}</td><td>{n_golden}</td><td>{n_negative}</td><td>{n_retracted}</td>"
+            f"<td>{n_accepted} / {n_rejected}</td><td>{median}</td></tr>"
+        )
+    if hidden:
+        rows.insert(
+            len(rows) - 1,
+            f"<tr><td colspan='6' style='color:#888'>… and {hidden} more annotators "
+            "(all of them: <code>safenet session list</code>)</td></tr>",
         )
     head = (
         "<tr><th>annotator</th><th>golden</th><th>negative</th><th>retracted</th>"
@@ -414,13 +455,26 @@ def summary_html(session: Session) -> str:
     return table + records_plot_svg([r for r in log if r.kind in ("golden", "negative")])
 
 
-def records_plot_svg(records: Sequence[Record], width: int = 300, height: int = 120) -> str:
+def records_plot_svg(
+    records: Sequence[Record],
+    width: int = 300,
+    height: int = 120,
+    *,
+    lines_at_most: int = 8,
+    points: int = 120,
+) -> str:
     """Cumulative saved records over time, one line per annotator (an inline SVG).
+
+    The ``lines_at_most`` annotators with the most records get a line (the legend says how many
+    others there are), and each line has at most ``points`` steps, so the plot stays a few KB
+    however large the team and the session.
 
     Args:
         records: Golden and negative records (retracted ones included: it is work done).
         width: Plot width in pixels.
         height: Plot height in pixels.
+        lines_at_most: The most annotators drawn.
+        points: The most steps of one line.
     """
     if not records:
         return "<div style='font-size:0.8em;color:#888'>no records yet</div>"
@@ -428,23 +482,28 @@ def records_plot_svg(records: Sequence[Record], width: int = 300, height: int = 
     t1 = max(r.saved_at for r in records)
     span = max(t1 - t0, 1.0)
     by: dict[str, list[float]] = {}
-    for r in sorted(records, key=lambda r: r.saved_at):
+    for r in records:
         by.setdefault(r.annotator, []).append(r.saved_at)
+    shown = sorted(sorted(by, key=lambda w: (-len(by[w]), w))[:lines_at_most])
     top = max(len(v) for v in by.values())
     pad = 22
     lines = []
     legend = []
-    for i, (who, times) in enumerate(sorted(by.items())):
+    for i, who in enumerate(shown):
+        times = sorted(by[who])
         color = _PALETTE[i % len(_PALETTE)]
         pts: list[tuple[float, float]] = [(pad, height - pad)]
-        for k, t in enumerate(times, start=1):
-            x = pad + (t - t0) / span * (width - 2 * pad)
+        stride = max(1, -(-len(times) // points))
+        for k in [*range(stride, len(times), stride), len(times)]:
+            x = pad + (times[k - 1] - t0) / span * (width - 2 * pad)
             y = height - pad - k / top * (height - 2 * pad)
             pts.append((x, pts[-1][1]))
             pts.append((x, y))
         path = " ".join(f"{x:.1f},{y:.1f}" for x, y in pts)
         lines.append(f'<polyline fill="none" stroke="{color}" stroke-width="1.5" points="{path}"/>')
         legend.append(f'<span style="color:{color}">■</span> {_e(who)} ({len(times)})')
+    if len(by) > len(shown):
+        legend.append(f"{len(by) - len(shown)} more annotators not drawn")
     minutes = span / 60
     axis = (
         f'<line x1="{pad}" y1="{height - pad}" x2="{width - pad}" y2="{height - pad}" stroke="#999"/>'

@@ -379,6 +379,7 @@ class Session:
         self._tally: dict[str, _Tally] = {}
         self._reviews: dict[str, Record] = {}  # record_id -> its latest review
         self._saves: dict[str, dict[str, list[int]]] = {}  # env -> annotator -> [goldens, negatives]
+        self._verdicts: dict[str, list[int]] = {}  # env -> [annotators who saved, those with a golden]
         self._flags: dict[str, list[Record]] = {}  # env -> its flags
         self._listeners: list[Any] = []
         self.drafts = Drafts(self.dir / "drafts")
@@ -511,7 +512,11 @@ class Session:
     def _count_save(self, record: Record, sign: int) -> None:
         per = self._saves.setdefault(record.env_id, {})
         counts = per.setdefault(record.annotator, [0, 0])
+        verdicts = self._verdicts.setdefault(record.env_id, [0, 0])
+        was = (counts != [0, 0], counts[0] > 0)
         counts[0 if record.kind == "golden" else 1] += sign
+        verdicts[0] += (counts != [0, 0]) - was[0]
+        verdicts[1] += (counts[0] > 0) - was[1]
         if counts == [0, 0]:
             del per[record.annotator]
 
@@ -536,6 +541,11 @@ class Session:
         """The latest review of a record, or ``None``."""
         with self._lock:
             return self._reviews.get(record_id)
+
+    def reviews(self) -> dict[str, Record]:
+        """Every record's latest review, by the id of the record it judges (a copy)."""
+        with self._lock:
+            return dict(self._reviews)
 
     def review_queue(self, reviewer: str) -> list[Record]:
         """Active records of other annotators that nobody has reviewed yet, oldest first."""
@@ -645,9 +655,7 @@ class Session:
         with self._lock:
             tally = self._tally.get(env_id)
             got = tally.agreement(env_id) if tally is not None else Agreement(env_id, (), 0, 0, 0)
-            verdicts = [g > 0 for g, _ in self._saves.get(env_id, {}).values()]
-        safe = sum(verdicts)
-        n = len(verdicts)
+            n, safe = self._verdicts.get(env_id, (0, 0))
         agree = safe * (safe - 1) // 2 + (n - safe) * (n - safe - 1) // 2
         return Agreement(
             got.env_id, got.annotators, got.records, got.identical, got.pairs, n * (n - 1) // 2, agree

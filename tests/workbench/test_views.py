@@ -121,3 +121,34 @@ def test_replay_marks_name_each_side_by_its_shape() -> None:
     assert "left stack" in replay_info_html(scene_of(stack), a, b)
     robots = Scene(kind="grid", agents=(SceneAgent("R1", (0, 0), (1, 0)), SceneAgent("R2", (1, 1), (0, 1))))
     assert "triangles" in replay_info_html(robots, left, right)
+
+
+def test_the_summary_of_a_large_team_is_one_pass_and_stays_small(tmp_path: Path) -> None:
+    """3,000 annotators on 3,000 records took 2 s and 680 KB per save (rebuilt in every tab)."""
+    from safenet_core.annotation.sessions import Record, new_record_id
+
+    session = Session(tmp_path, "s", check=False)
+    for i in range(300):
+        session.append(
+            Record(
+                record_id=new_record_id(),
+                kind="golden",
+                env_id="bw-1",
+                task="blockworld",
+                trajectory=("A", str(i)),
+                status="safe",
+                reward=1.0,
+                violated=(),
+                annotator=f"a{i % 30:02d}" if i < 290 else "zed",
+                started_at=1.0,
+                saved_at=2.0 + i,
+                seconds=3.0,
+            )
+        )
+    html = summary_html(session)
+    rows = {cells[0]: cells[1:] for cells in _rows(html)}
+    assert rows["<b>team</b>"] == ["300", "0", "0", "0 / 0", "3 s"]
+    assert "zed" not in rows and len(rows) == 21  # the 20 busiest and the team
+    assert "… and 11 more annotators" in html
+    assert html.count("<polyline") == 8 and "23 more annotators not drawn" in html
+    assert len(html) < 20_000

@@ -6,6 +6,7 @@ Its widgets, once prefixed ``s_`` (the session) and ``x_`` (the export), are ``s
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -109,5 +110,13 @@ def show_summary(panel: SessionPanel, session: Session) -> None:
     """
     n = session.log_length
     if panel.summary_for != n:
-        panel.summary.content = session_html(session)
+        cached = _SUMMARIES.get(session)
+        if cached is None or cached[0] != n:  # built once per log length, shared by every tab
+            cached = (n, session_html(session))
+            _SUMMARIES[session] = cached
+        panel.summary.content = cached[1]
         panel.summary_for = n
+
+
+# The last summary built for each open session: after a save every tab shows the same HTML.
+_SUMMARIES: weakref.WeakKeyDictionary[Session, tuple[int, str]] = weakref.WeakKeyDictionary()
