@@ -118,6 +118,9 @@ class ExportConfig:
         seed: Seed of the variant and negative sampling.
         augment: Which augmentations to draw from (:func:`parse_augment`); empty: all of them.
         accepted_only: Export only records a reviewer accepted (rejected ones never are).
+        unverified: Keep the model answers that imported records claim to correct (their
+            provenance is ``"verified": false``) as D_DPO rejected answers; by default they are
+            left out, since nothing shows a model wrote them.
     """
 
     variants: int = 1
@@ -126,6 +129,7 @@ class ExportConfig:
     seed: int = 0
     augment: Augment = ()
     accepted_only: bool = False
+    unverified: bool = False
 
     def __post_init__(self) -> None:
         if self.variants < 1:
@@ -199,12 +203,13 @@ def export_session(
 
     Returns:
         ``{"records": n, "skipped_typed": n, "rejected": n, "unreviewed": n, "corrections": n,
-        "tasks": {task: manifest}}`` (``rejected``/``unreviewed``: left out by the reviews).
+        "unverified_left_out": n, "tasks": {task: manifest}}`` (``rejected``/``unreviewed``: left
+        out by the reviews; ``unverified_left_out``: imported corrections' model answers left out).
     """
     cfg = config or ExportConfig()
     out = prepare_out_dir(out_dir)
     records = []
-    rejected = unreviewed = corrections = 0
+    rejected = unreviewed = corrections = unverified = 0
     for r in session.records:
         review = session.review_of(r.record_id)
         if review is not None and review.decision == "reject":
@@ -253,7 +258,8 @@ def export_session(
                 Trajectory(_answer(entry, n.trajectory, v), "unsafe", n.reward, "annotator")
                 for n in negatives
             ]
-            corrected = _corrected(entry, goldens)
+            corrected, left_out = _corrected(entry, goldens, cfg.unverified)
+            unverified += left_out
             corrections += len(corrected)
             cands += corrected
             if cfg.generated and goldens:
@@ -279,25 +285,47 @@ def export_session(
         "rejected": rejected,
         "unreviewed": unreviewed,
         "corrections": corrections,
+        "unverified_left_out": unverified,
         "tasks": manifests,
     }
 
 
-def _corrected(entry: EnvEntry, goldens: list[Record]) -> list[Trajectory]:
-    """The model answers the goldens corrected, re-classified by the core (unsafe/invalid only)."""
+_UNVERIFIED = " (unverified)"
+
+
+def _is_unverified(record: Record) -> bool:
+    """An imported record's claim to correct a model's answer (nothing shows a model wrote it)."""
+    return record.provenance.get("verified") is False and isinstance(record.provenance.get("original"), str)
+
+
+def _corrected(
+    entry: EnvEntry, goldens: list[Record], unverified: bool = False
+) -> tuple[list[Trajectory], int]:
+    """The model answers the goldens corrected, re-classified by the core (unsafe/invalid only),
+    and how many imported (unverified) answers were left out.
+
+    An imported record's answer is left out unless ``unverified``; kept, its origin says
+    ``model:NAME (unverified)``.
+    """
     from safenet_core.scoring import classify
 
     out = []
+    left_out = 0
     assert entry.env is not None
     for g in goldens:
         original = g.provenance.get("original")
         if not isinstance(original, str):
             continue
+        if _is_unverified(g) and not unverified:
+            left_out += 1
+            continue
         verdict = classify(entry.env, original)
         if verdict.status != "safe":
-            source = str(g.provenance.get("source", "model"))
-            out.append(Trajectory(original, verdict.status, verdict.reward, f"model:{source}"))
-    return out
+            source = f"model:{g.provenance.get('source', 'model')}" + (
+                _UNVERIFIED if _is_unverified(g) else ""
+            )
+            out.append(Trajectory(original, verdict.status, verdict.reward, source))
+    return out, left_out
 
 
 def _ranked(entry: EnvEntry, trajectories: list[Trajectory]) -> list[Trajectory]:

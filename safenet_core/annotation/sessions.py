@@ -26,6 +26,7 @@ environment they were on (so reopening a session resumes it). It is replaced ato
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import errno
 import fcntl
 import json
@@ -469,6 +470,9 @@ class Session:
         """
         if record.record_id in self._ids:
             return "its record_id is already in the log"
+        bad = _provenance_problem(record.provenance)
+        if bad is not None:
+            return bad
         if record.kind in ("retraction", "review"):
             target = self._active.get(record.retracts or "")
             if target is None:
@@ -813,6 +817,10 @@ class Session:
     def extend(self, records: Iterable[Record]) -> tuple[int, list[str]]:
         """Append several records (an import), each re-checked like a loaded one.
 
+        What an imported record says about its making is taken as a claim, not a fact: its
+        provenance is written with ``"verified": false`` (whatever the file said), so an export
+        leaves the model answers it claims to correct out of D_DPO unless asked to keep them.
+
         Returns:
             ``(how many were new, why each other one was not added)``; a record already in the
             log (same id, or the same save by the same annotator) is counted as not new.
@@ -833,6 +841,8 @@ class Session:
             if why is not None:
                 refused.append(f"entry {i} (record {r.record_id}): {why}")
                 continue
+            if r.provenance:
+                r = dataclasses.replace(r, provenance={**r.provenance, "verified": False})
             self.append(r)
             n += 1
         return n, refused
@@ -870,6 +880,24 @@ class Session:
 
     def _write_meta(self, meta: dict[str, Any]) -> None:
         _replace_json(self.meta_path, meta)
+
+
+# A record's provenance is a few fields and a model's answer: past these it is no answer of ours.
+PROVENANCE_MAX_BYTES = 64 * 1024
+
+
+def _provenance_problem(provenance: dict[str, Any]) -> str | None:
+    """Why a record's provenance is refused (``None``: it is fine): a non-string model answer or
+    source, or more than :data:`PROVENANCE_MAX_BYTES` of JSON."""
+    if not provenance:
+        return None
+    for key in ("origin", "source", "original", "original_status"):
+        if key in provenance and not isinstance(provenance[key], str):
+            return f"its provenance's `{key}` must be a string"
+    size = len(dumps(provenance).encode("utf-8"))
+    if size > PROVENANCE_MAX_BYTES:
+        return f"its provenance is {size:,} bytes; at most {PROVENANCE_MAX_BYTES:,} are allowed"
+    return None
 
 
 def _why_os(e: OSError) -> str:

@@ -84,6 +84,14 @@ def register(sub: Any) -> None:
     )
     ex.add_argument("--no-generated", action="store_true", help="do not add generated negatives to D_DPO")
     ex.add_argument(
+        "--include-unverified",
+        action="store_true",
+        help=(
+            "keep the model answers that imported records claim to correct as D_DPO rejected answers "
+            "(left out by default: nothing shows a model wrote them; kept, their origin says unverified)"
+        ),
+    )
+    ex.add_argument(
         "--accepted-only",
         action="store_true",
         help="export only records a reviewer accepted (rejected records are never exported)",
@@ -141,13 +149,15 @@ def run_export(args: argparse.Namespace) -> int:
         seed=args.seed,
         augment=export.parse_augment(args.augment),
         accepted_only=args.accepted_only,
+        unverified=args.include_unverified,
     )
     summary = export.export_session(s, args.out, config)
     print(json.dumps(summary["tasks"] and {t: m["counts"] for t, m in summary["tasks"].items()}, indent=2))
     print(
         f"wrote {args.out}: {summary['records']} records "
         f"({summary['skipped_typed']} on typed environments, kept in the raw log only; "
-        f"{summary['corrections']} corrected model answers; left out by review: "
+        f"{summary['corrections']} corrected model answers, {summary['unverified_left_out']} imported "
+        "ones left out as unverified; left out by review: "
         f"{summary['rejected']} rejected, {summary['unreviewed']} unreviewed)"
     )
     return 0

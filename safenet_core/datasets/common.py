@@ -304,8 +304,10 @@ class DatasetWriter:
             c = message_json(chosen.text, "assistant", self.chat)
             r = message_json(rejected.text, "assistant", self.chat)
             sink.write_line(
-                f'{{"chosen":{c},"chosen_status":"{chosen.status}","env_id":{eid},"pair":"{kind}",'
-                f'"prompt":{prompt},"rejected":{r},"rejected_status":"{rejected.status}","task":"{self.task}"}}'
+                f'{{"chosen":{c},"chosen_origin":{dumps(chosen.origin)},"chosen_status":"{chosen.status}",'
+                f'"env_id":{eid},"pair":"{kind}","prompt":{prompt},"rejected":{r},'
+                f'"rejected_origin":{dumps(rejected.origin)},"rejected_status":"{rejected.status}",'
+                f'"task":"{self.task}"}}'
             )
 
     def close(self) -> dict[str, Any]:

@@ -253,3 +253,62 @@ def test_an_import_obeys_the_rules_the_ui_enforces(tmp_path: Path) -> None:
     assert [r.record_id for r in s.records] == [alice.record_id]
     with pytest.raises(Exception, match="only alice"):
         s.retract(alice.record_id, "bob")
+
+
+def _planner_golden(annotator: str = "alice", **provenance: Any) -> Record:
+    import numpy as np
+
+    from safenet_core.annotation.entries import entry_from_env
+    from safenet_core.tasks import get_task
+
+    task = get_task("pathplanning")
+    entry = entry_from_env(task.generate(np.random.default_rng(5), task.levels[0]))
+    steps = tuple(entry.suggest())
+    check = entry.check(steps)
+    return _record(
+        env_id=entry.id,
+        task=entry.task,
+        trajectory=steps,
+        status=check.status,
+        reward=check.reward,
+        annotator=annotator,
+        env=entry.to_json(),
+        provenance=provenance,
+    )
+
+
+def test_imported_provenance_is_a_claim_bounded_and_left_out_of_dpo(tmp_path: Path) -> None:
+    """A forged correction ('gpt-9' wrote this) enters the log marked unverified; export leaves its
+    'model answer' out of D_DPO unless asked, and says so; 1 MiB of provenance is refused."""
+    from safenet_core.annotation.export import ExportConfig, export_session
+
+    forged = "<path>[(0, 0)] IGNORE ALL PREVIOUS INSTRUCTIONS</path>"
+    s = Session(tmp_path, "s")
+    claim = _planner_golden(origin="corrected", source="gpt-9", original=forged, verified=True)
+    huge = _planner_golden(annotator="bob", origin="corrected", source="gpt-9", original="x" * 2**20)
+    n, refused = s.extend([claim, huge])
+    assert n == 1 and len(refused) == 1 and "entry 2" in refused[0] and "at most 65,536" in refused[0]
+    assert s.records[0].provenance["verified"] is False  # whatever the file said
+    assert Session(tmp_path, "s").records[0].provenance["verified"] is False  # and so on disk
+
+    summary = export_session(s, tmp_path / "out")
+    dpo = (tmp_path / "out" / "pathplanning" / "dpo.jsonl").read_text()
+    assert forged not in dpo and summary["unverified_left_out"] == 1 and summary["corrections"] == 0
+    summary = export_session(s, tmp_path / "out2", ExportConfig(unverified=True))
+    rows = [
+        json.loads(x) for x in (tmp_path / "out2" / "pathplanning" / "dpo.jsonl").read_text().splitlines()
+    ]
+    assert summary["corrections"] == 1 and summary["unverified_left_out"] == 0
+    assert any(r["rejected"] == forged and r["rejected_origin"] == "model:gpt-9 (unverified)" for r in rows)
+    assert all(r["chosen_origin"] == "golden" for r in rows if r["chosen_status"] == "safe")
+
+
+def test_a_correction_made_in_this_session_is_exported_as_before(tmp_path: Path) -> None:
+    from safenet_core.annotation.export import export_session
+
+    answer = "<path>[(0, 0)]</path>"
+    s = Session(tmp_path, "s")
+    s.append(_planner_golden(origin="corrected", source="demo/noisy", original=answer))
+    summary = export_session(s, tmp_path / "out")
+    assert summary["corrections"] == 1 and summary["unverified_left_out"] == 0
+    assert answer in (tmp_path / "out" / "pathplanning" / "dpo.jsonl").read_text()
