@@ -168,7 +168,9 @@ class ClientApp:
         replay: The replay controller (sources, sides, time, playback).
         env_scene: The annotation scene (a stack or a grid).
         replay_scene: The replay scene.
-        mode: What the scene shows: ``"Annotate"`` or ``"Replay"`` (the last action decides).
+        review_scene: The record under review (read-only; the annotator's own work stays as it was).
+        mode: What the scene shows: ``"Annotate"``, ``"Replay"`` or ``"Review"`` (the last
+            action decides).
         commands: Command-palette entries with hotkeys, by label.
         env_keys: The open environment's own keys (block letters, or arrows and Space), by label.
         notes: ``(title, body)`` of every notification shown, in order.
@@ -198,6 +200,13 @@ class ClientApp:
             on_cell=lambda cell: self.act(lambda: self.ctl.move(cell))(None),
         )
         self.replay_scene = ReplayScene(client.scene, "/replay")
+        # The record under review is drawn apart from the annotator's own scene (never into it).
+        self.review_scene = EnvScene(
+            client.scene,
+            "/review",
+            on_block=lambda _label: self.act(self._review_click, mode="Review")(None),
+            on_cell=lambda _cell: self.act(self._review_click, mode="Review")(None),
+        )
         self.panels = build_panels(
             client.gui,
             tasks=tuple(tasks().values()),
@@ -335,9 +344,10 @@ class ClientApp:
         r.disagreement_button.on_click(self.act(self._next_disagreement, mode="Replay"))
         r.html_button.on_click(self.act(self._save_html, mode="Replay"))
         r.png_button.on_click(self.act(self._save_png, mode="Replay"))
-        v.next_button.on_click(self.act(self._review_next))
-        v.accept_button.on_click(self.act(lambda: self._review(True)))
-        v.reject_button.on_click(self.act(lambda: self._review(False)))
+        v.next_button.on_click(self.act(self._review_next, mode="Review"))
+        v.accept_button.on_click(self.act(lambda: self._review(True), mode="Review"))
+        v.reject_button.on_click(self.act(lambda: self._review(False), mode="Review"))
+        v.copy_button.on_click(self.act(self._copy_reviewed))
         s.export_augment.on_update(self.act(lambda: check_augment(s), mode=None))
         s.export_button.on_click(self.act(self._export, mode=None))
         s.log_button.on_click(self.act(self._download_log, mode=None))
@@ -425,16 +435,56 @@ class ClientApp:
 
     def _review_next(self) -> None:
         record = self.ctl.review_next()
+        self._draw_review()
         self.panels.review.info.content = review_html(record, self._left_to_review())
 
+    def _draw_review(self) -> None:
+        """Draw the record under review in its own scene (the annotation scene is left alone)."""
+        under = self.ctl.under_review
+        if under is None:
+            self.review_scene.stack.clear()
+            self.review_scene.grid.clear()
+            return
+        self._aim(self.review_scene.draw(under.entry))
+        steps = list(under.steps)
+        if under.entry.scene.kind == "grid" and len(under.entry.scene.agents) > 1:
+            t = max(len(p) for p in steps) - 1
+        elif under.entry.scene.kind == "grid":
+            t = len(steps) - 1
+        else:
+            t = len(steps)
+        self.review_scene.update(steps, under.view, t=t, finished=True)
+
+    def _review_click(self) -> None:
+        under = self.ctl.under_review
+        who = f"{under.record.annotator}'s record" if under is not None else "the record"
+        raise ConfigError(
+            f"the scene shows {who} under review: it is not edited here. 'Copy into my draft' "
+            "edits a copy (saved as copied); any Annotate action goes back to your own work"
+        )
+
     def _review(self, accept: bool) -> None:
-        record = self.ctl.reviewing
+        under = self.ctl.under_review
         self.ctl.review(accept, str(self.panels.review.reason.value))
         verb = "Accepted" if accept else "Rejected"
-        assert record is not None
+        assert under is not None  # review() refuses when nothing is under review
+        record = under.record
         self.notify(verb, f"{record.kind} by {record.annotator} on {record.env_id}", error=False)
         self._show(self.panels.review.reason, "")
         self.panels.review.info.content = reviewed_html(self._left_to_review())
+        self._draw_review()
+        self.mode = "Annotate"  # nothing is under review: the scene shows the annotator's own work
+
+    def _copy_reviewed(self) -> None:
+        under = self.ctl.under_review
+        self.ctl.copy_reviewed()
+        assert under is not None  # copy_reviewed() refuses when nothing is under review
+        self.notify(
+            "Copied into your draft",
+            f"{under.record.annotator}'s trajectory on {under.entry.id}: a save is recorded as copied "
+            "and never counts as a second opinion",
+            error=False,
+        )
 
     def _left_to_review(self) -> int:
         return len(self.app.session.review_queue(self.ctl.annotator))
@@ -451,12 +501,12 @@ class ClientApp:
         if annotate:  # the annotation scene is redrawn only while it is shown
             finished = v.complete or len(ctl.steps) > entry.max_steps
             self.env_scene.update(ctl.steps, v, t=ctl.t, finished=finished)
-        self._set_visible(annotate)
+        self._set_visible(self.mode)
         show_check(self.panels.annotate, ctl, scene_of(entry))
         self.panels.annotate.progress.content = self._progress_html()
         self._sync_env_list()
         show_summary(self.panels.session, self.app.session)
-        if not annotate and not self.replay.is_drawn(entry.id):
+        if self.mode == "Replay" and not self.replay.is_drawn(entry.id):
             self._show_replay()
 
     def refresh_progress(self) -> None:
@@ -467,11 +517,15 @@ class ClientApp:
         show_save_buttons(self.panels.annotate, self.ctl)
         self._sync_env_list()
 
-    def _set_visible(self, annotate: bool) -> None:
-        for node in self.env_scene.nodes():
-            node.visible = annotate
-        for node in self.replay_scene.nodes():
-            node.visible = not annotate
+    def _set_visible(self, mode: str) -> None:
+        """Show the scene of ``mode`` (``Annotate``, ``Replay`` or ``Review``) and hide the others."""
+        for scene, shown in (
+            (self.env_scene, mode == "Annotate"),
+            (self.replay_scene, mode == "Replay"),
+            (self.review_scene, mode == "Review"),
+        ):
+            for node in scene.nodes():
+                node.visible = shown
 
     def _bind_env_keys(self, layout: Scene) -> None:
         """Keys for this environment: on a stack a block's letter places it (Shift for capitals);
@@ -566,7 +620,7 @@ class ClientApp:
         """
         entry = self.ctl.entry
         self.mode = "Replay"
-        self._set_visible(False)  # the annotator's own scene first: it must not show through
+        self._set_visible("Replay")  # the annotator's own scene first: it must not show through
         self._sync_sources(entry)
         waiting = self.replay.waiting(entry, self._model_answered)
         if waiting:

@@ -36,7 +36,7 @@ from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.tasks import get_task, task_names
 from workbench.catalog import Catalog
 
-__all__ = ["AnnotationController", "EditRefused", "Filters", "suggest_plan"]
+__all__ = ["AnnotationController", "EditRefused", "Filters", "UnderReview", "suggest_plan"]
 
 _REQUIRED = {"golden": "safe", "negative": "unsafe"}
 
@@ -81,6 +81,23 @@ class Filters:
         done = obj.get("annotated") if isinstance(obj.get("annotated"), bool) else None
         worst = obj.get("worst_first") if isinstance(obj.get("worst_first"), str) else None
         return cls(task=task, level=level, annotated=done, worst_first=worst)
+
+
+@dataclass(frozen=True)
+class UnderReview:
+    """A record another annotator saved, opened for review beside (never into) the reviewer's work.
+
+    Attributes:
+        record: The record.
+        entry: Its environment.
+        steps: Its trajectory, as the editor holds one.
+        view: The live check of that trajectory (what the review scene colours by).
+    """
+
+    record: Record
+    entry: EnvEntry
+    steps: tuple[Step, ...]
+    view: LiveCheck
 
 
 def suggest_plan(entry: EnvEntry) -> list[Step]:
@@ -128,6 +145,7 @@ class AnnotationController:
         self.restored = 0  # steps of a draft restored by the last open (the app says so once)
         self.agent = 0  # the robot the keys and clicks move, on a grid with several
         self.last_written = False  # whether the last save wrote a record (False: already saved)
+        self.under_review: UnderReview | None = None  # kept apart from the annotator's own work
         resume = start or session.current(self.annotator)
         first = resume if resume is not None and resume in catalog else catalog.ids()[0]
         self._open(catalog.get(first))
@@ -142,7 +160,7 @@ class AnnotationController:
         self.origin = "hand"
         self.edits = 0
         self.original: dict[str, str] | None = None  # the model answer being corrected, if any
-        self.reviewing: Record | None = None  # the record under review, if any
+        self.copied: dict[str, str] | None = None  # the other annotator's record this started from
         self.started_at = self._clock()
         self.restored = 0
         self.agent = 0
@@ -172,6 +190,10 @@ class AnnotationController:
         original = draft.get("original")
         if isinstance(original, dict) and all(isinstance(v, str) for v in original.values()):
             self.original = {str(k): v for k, v in original.items()}
+        copied = draft.get("copied")
+        if isinstance(copied, dict) and all(isinstance(v, str) for v in copied.values()):
+            self.copied = {str(k): v for k, v in copied.items()}
+            self.origin = "copied"
         self.edits = int(draft.get("edits", 0)) if isinstance(draft.get("edits"), int) else 0
         started = draft.get("started_at")
         if isinstance(started, int | float):
@@ -191,6 +213,7 @@ class AnnotationController:
             "origin": self.origin,
             "edits": self.edits,
             "original": self.original,
+            "copied": self.copied,
             "started_at": self.started_at,
             "saved_at": self._clock(),
         }
@@ -516,8 +539,16 @@ class AnnotationController:
 
     # -- review --------------------------------------------------------------------------------
 
+    @property
+    def reviewing(self) -> Record | None:
+        """The record under review, if any."""
+        return self.under_review.record if self.under_review is not None else None
+
     def review_next(self) -> Record:
-        """Open the oldest record of another annotator that has no review yet, showing its trajectory.
+        """Open the oldest record of another annotator that has no review yet, for review only.
+
+        The record is held in :attr:`under_review`: the annotator's own open environment, its
+        trajectory, undo history and draft are left exactly as they were (reviewing is reading).
 
         Raises:
             EditRefused: Nothing is left to review.
@@ -529,10 +560,9 @@ class AnnotationController:
             record = queue[0]
             if record.env_id not in self.catalog:
                 self.catalog.add(entry_from_json(record.env))
-            self._open(self.catalog.get(record.env_id))
-            self.steps = [tuple(s) if isinstance(s, list | tuple) else s for s in record.trajectory]
-            self.view = self.entry.check(self.steps)
-            self.reviewing = record
+            entry = self.catalog.get(record.env_id)
+            steps = tuple(tuple(s) if isinstance(s, list | tuple) else s for s in record.trajectory)
+            self.under_review = UnderReview(record, entry, steps, entry.check(list(steps)))
             return record
 
     def review(self, accept: bool, note: str = "") -> Record:
@@ -546,13 +576,42 @@ class AnnotationController:
             EditRefused: No record is under review.
         """
         with self._lock:
-            if self.reviewing is None:
+            if self.under_review is None:
                 raise EditRefused("no record is under review: press 'Next to review' first")
             record = self.session.review(
-                self.reviewing.record_id, self.annotator, "accept" if accept else "reject", note
+                self.under_review.record.record_id, self.annotator, "accept" if accept else "reject", note
             )
-            self.reviewing = None
+            self.under_review = None
             return record
+
+    def copy_reviewed(self) -> LiveCheck:
+        """Open the record under review's environment with a copy of its trajectory to edit.
+
+        The one way another annotator's work enters this annotator's draft, on purpose: the save
+        is recorded as ``provenance.origin = "copied"`` with the source record's id and
+        annotator (even after edits, undo or a reset: the annotator has seen the answer), and the
+        session never counts it as an independent second opinion. The copy replaces the
+        trajectory there as one undoable edit.
+
+        Raises:
+            EditRefused: No record is under review.
+        """
+        with self._lock:
+            if self.under_review is None:
+                raise EditRefused("no record is under review: press 'Next to review' first")
+            source = self.under_review
+            if self.entry.id != source.entry.id:
+                self._open(source.entry)
+            view = self._edit(list(source.steps))
+            self.origin = "copied"
+            self.edits = 0  # edits made to the copy
+            self.original = None
+            self.copied = {
+                "copied_from": source.record.record_id,
+                "copied_from_annotator": source.record.annotator,
+            }
+            self._store_draft()
+            return view
 
     # -- saving --------------------------------------------------------------------------------
 
@@ -606,7 +665,12 @@ class AnnotationController:
                 saved_at=now,
                 seconds=round(now - self.started_at, 3),
                 env=self.entry.to_json(),
-                provenance={"origin": self.origin, "edits": self.edits, **(self.original or {})},
+                provenance={
+                    "origin": "copied" if self.copied else self.origin,
+                    "edits": self.edits,
+                    **(self.original or {}),
+                    **(self.copied or {}),
+                },
             )
             record, self.last_written = self.session.save(record)
             self.session.drafts.put(self.annotator, self.entry.id, None)

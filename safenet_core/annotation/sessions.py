@@ -109,9 +109,11 @@ class Record:
         env: The environment's JSON (so a log is readable without the dataset).
         retracts: For a retraction or a review: the id of the record it withdraws or judges.
         note: The annotator's comment (a retraction's or a rejection's reason).
-        provenance: How the trajectory was made: ``origin`` (``hand``, ``suggest`` or
-            ``corrected``), ``edits`` (edits made in the editor) and, for a correction of a
-            model's plan, ``source``, ``original`` (the model's answer) and ``original_status``.
+        provenance: How the trajectory was made: ``origin`` (``hand``, ``suggest``,
+            ``corrected`` or ``copied``), ``edits`` (edits made in the editor), for a correction of
+            a model's plan ``source``, ``original`` (the model's answer) and ``original_status``,
+            and for a copy of another annotator's record ``copied_from`` (its record id) and
+            ``copied_from_annotator`` (a copy never counts in :class:`Agreement`).
         decision: For a review: ``accept`` or ``reject``.
     """
 
@@ -255,7 +257,8 @@ class Agreement:
     Attributes:
         env_id: The environment.
         annotators: Who saved a golden trajectory for it.
-        records: How many golden records it has.
+        records: How many independent golden records it has (copies of another annotator's
+            record are not counted here, nor in any pair below).
         identical: Pairs of records (from different annotators) with the same trajectory.
         pairs: Pairs of records from different annotators.
         verdict_pairs: Pairs of annotators who saved anything (golden or negative) here.
@@ -286,15 +289,29 @@ class Agreement:
         return self.verdict_agree / self.verdict_pairs if self.verdict_pairs else None
 
 
+def _copied(record: Record) -> bool:
+    """Whether a record started from another annotator's record (``provenance.origin == "copied"``).
+
+    Such a record agrees with its source by construction, so agreement never counts it.
+
+    Args:
+        record: A golden or negative record.
+    """
+    return record.provenance.get("origin") == "copied"
+
+
 class _Tally:
     """Pair counts of one environment's goldens, kept up to date in O(1) per record.
 
     Pairs of records from different annotators: ``(n² − Σ_a n_a²) / 2``; identical ones:
-    ``Σ_t (m_t² − Σ_a m_{t,a}²) / 2`` (``m_t``: records with trajectory ``t``).
+    ``Σ_t (m_t² − Σ_a m_{t,a}²) / 2`` (``m_t``: records with trajectory ``t``). A golden copied
+    from another annotator's record (:func:`_copied`) is no second opinion: it is counted in
+    :attr:`copies` only, never in a pair.
     """
 
     def __init__(self) -> None:
         self.n = 0
+        self.copies = 0
         self.by_annotator: dict[str, int] = {}
         self.by_traj: dict[tuple[Any, ...], int] = {}
         self.by_both: dict[tuple[tuple[Any, ...], str], int] = {}
@@ -312,6 +329,9 @@ class _Tally:
                 d.pop(k, None)
             return new * new - old * old
 
+        if _copied(r):
+            self.copies += sign
+            return
         self.n += sign
         self.sq_annotator += bump(self.by_annotator, r.annotator)
         self.sq_traj += bump(self.by_traj, r.trajectory)
@@ -453,6 +473,8 @@ class Session:
         self._count_save(record, +1)
 
     def _count_save(self, record: Record, sign: int) -> None:
+        if _copied(record):  # a copy's verdict is its source's, not a second opinion
+            return
         per = self._saves.setdefault(record.env_id, {})
         counts = per.setdefault(record.annotator, [0, 0])
         counts[0 if record.kind == "golden" else 1] += sign
@@ -572,7 +594,7 @@ class Session:
     def annotated(self) -> set[str]:
         """Ids of environments with an active golden record."""
         with self._lock:
-            return {env_id for env_id, t in self._tally.items() if t.n > 0}
+            return {env_id for env_id, t in self._tally.items() if t.n + t.copies > 0}
 
     def current(self, annotator: str) -> str | None:
         """The environment an annotator was last on (for resuming)."""

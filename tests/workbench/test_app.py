@@ -470,8 +470,12 @@ def test_correct_a_model_plan_and_review_it_in_the_panels(wb: Workbench) -> None
         _click(a.panels.annotate.submit_button)
         saved = wb.app.session.records[-1]
         assert saved.provenance["source"] == "demo/noisy" and "original" in saved.provenance
+        own = r.ctl.entry.id
         _click(r.panels.review.next_button)
-        assert "by <b>ann</b>" in r.panels.review.info.content and r.ctl.entry.id == saved.env_id
+        assert "by <b>ann</b>" in r.panels.review.info.content and r.mode == "Review"
+        # The record is drawn in the review scene; the reviewer's own environment stays open.
+        assert r.ctl.under_review is not None and r.ctl.under_review.entry.id == saved.env_id
+        assert r.ctl.entry.id == own and r.review_scene.nodes() and not r.env_scene.nodes()[0].visible
         _click(r.panels.review.reject_button)
         assert r.notes[-1][0] == "Not done" and "say why" in r.notes[-1][1]
         r.panels.review.reason.value = "fine after all"

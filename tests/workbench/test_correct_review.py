@@ -68,12 +68,17 @@ def test_review_accept_and_reject_decide_the_export(tmp_path: Path, demo: tuple[
         alice.open(env_id)
         alice.suggest()
         saved.append(alice.submit())
-    rev = AnnotationController(catalog, session, "rita")
+    rev = AnnotationController(catalog, session, "rita", start=catalog.ids()[5])
     with pytest.raises(EditRefused, match="no record is under review"):
         rev.review(True)
+    rev.place(str(suggest_plan(rev.entry)[0]))  # rita's own work in progress
+    own = (rev.entry.id, list(rev.steps), session.drafts.get("rita", rev.entry.id))
     first = rev.review_next()
-    assert first.record_id == saved[0].record_id and rev.entry.id == first.env_id
-    assert tuple(rev.steps) == first.trajectory
+    assert first.record_id == saved[0].record_id and rev.under_review is not None
+    assert rev.under_review.entry.id == first.env_id and rev.under_review.steps == first.trajectory
+    # Reviewing reads: rita's environment, trajectory, draft and resume point are untouched.
+    assert (rev.entry.id, list(rev.steps), session.drafts.get("rita", rev.entry.id)) == own
+    assert session.current("rita") == own[0] and rev.can_undo
     rev.review(True)
     second = rev.review_next()
     with pytest.raises(ConfigError, match="say why"):
@@ -124,3 +129,47 @@ def test_flags_and_verdict_agreement(tmp_path: Path, demo: tuple[Catalog, PlanSe
     assert len(again.records) == 3  # a flag is no training record
     out = export_session(again, tmp_path / "out")
     assert out["records"] == 3
+
+
+def test_a_copy_of_a_reviewed_record_is_saved_as_copied_and_is_no_second_opinion(
+    tmp_path: Path, demo: tuple[Catalog, PlanSet]
+) -> None:
+    catalog, _ = demo
+    session = Session(tmp_path, "s")
+    entry = next(e for e in catalog if e.task == "blockworld" and len(e.blocks) >= 3)
+    alice = AnnotationController(catalog, session, "alice", start=entry.id)
+    alice.suggest()
+    source = alice.submit(advance=False)
+    bob = AnnotationController(catalog, session, "bob", start=catalog.ids()[-1])
+    with pytest.raises(EditRefused, match="no record is under review"):
+        bob.copy_reviewed()
+    bob.review_next()
+    bob.copy_reviewed()
+    assert bob.entry.id == entry.id and tuple(bob.steps) == source.trajectory and bob.can_undo
+    # The copy survives a reload as a copy (the draft keeps where it came from) ...
+    bob = AnnotationController(catalog, session, "bob")
+    assert bob.entry.id == entry.id and tuple(bob.steps) == source.trajectory
+    bob.undo()  # ... and stays one after edits, even an undo back to nothing of alice's
+    bob.redo()
+    copy = bob.submit(advance=False)
+    assert copy.provenance == {
+        "origin": "copied",
+        "edits": 0,
+        "copied_from": source.record_id,
+        "copied_from_annotator": "alice",
+    }
+    for s in (session, Session(tmp_path, "s")):  # counted alike live and after a reload
+        got = s.agreement(entry.id)
+        assert (got.records, got.pairs, got.identical, got.annotators) == (1, 0, 0, ("alice",))
+        assert (got.verdict_pairs, got.verdict_agree) == (0, 0)
+        assert entry.id in s.annotated()
+    carl = AnnotationController(catalog, session, "carl", start=entry.id)  # an independent one
+    carl.suggest()
+    carl.submit(advance=False)
+    got = session.agreement(entry.id)
+    assert (got.records, got.pairs, got.identical, got.annotators) == (2, 1, 1, ("alice", "carl"))
+    alice.retract("wrong environment")
+    carl.retract("wrong environment")
+    assert entry.id in session.annotated()  # bob's copy is still a golden here
+    bob.retract("copied by mistake")
+    assert entry.id not in session.annotated()

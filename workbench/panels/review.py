@@ -1,6 +1,8 @@
 """The Review tab: accept or reject the records of other annotators, one at a time.
 
-Its widgets, once prefixed ``rv_``, are ``info`` and ``reason``.
+Its widgets, once prefixed ``rv_``, are ``info`` and ``reason``. Reviewing only reads: the
+record is drawn in a scene of its own, and the reviewer's draft changes only through
+*Copy into my draft* (whose save is recorded as copied).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ class ReviewPanel:
         reason: Why a record is rejected (required to reject).
         accept_button: Accept the record.
         reject_button: Reject it.
+        copy_button: Copy its trajectory into the reviewer's own draft to edit (saved as copied).
     """
 
     info: GuiHtmlHandle
@@ -31,6 +34,7 @@ class ReviewPanel:
     reason: GuiTextHandle
     accept_button: GuiButtonHandle
     reject_button: GuiButtonHandle
+    copy_button: GuiButtonHandle
 
 
 def build_review_panel(gui: GuiApi, tab: GuiTabHandle) -> ReviewPanel:
@@ -46,4 +50,8 @@ def build_review_panel(gui: GuiApi, tab: GuiTabHandle) -> ReviewPanel:
         reason = gui.add_text("Reason (to reject)", initial_value="")
         accept_button = gui.add_button("Accept", color="green")
         reject_button = gui.add_button("Reject", color="red")
-    return ReviewPanel(info, next_button, reason, accept_button, reject_button)
+        copy_button = gui.add_button(
+            "Copy into my draft",
+            hint="edit a copy in Annotate; its save is recorded as copied, never as a second opinion",
+        )
+    return ReviewPanel(info, next_button, reason, accept_button, reject_button, copy_button)
