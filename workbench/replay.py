@@ -313,13 +313,22 @@ class Replayer:
 def replay_length(scene: Scene, sides: tuple[ReplaySide, ReplaySide]) -> int:
     """The last time step of a replay: a stack's last block, or a grid plan's last step (at least 1).
 
+    A plan of several robots is one path per robot: its last step is its longest path's.
+
     Args:
         scene: The replayed environment's scene.
         sides: The two sides.
     """
     if scene.kind == "stack":
         return max(len(scene.items), *(len(s.steps) for s in sides))
-    return max(1, *(len(s.steps) - 1 for s in sides))
+    return max(1, *(_last_step(s.steps) for s in sides))
+
+
+def _last_step(steps: tuple[Step, ...]) -> int:
+    """A grid plan's last step: its length less one, or its longest robot path's."""
+    if steps and _is_path(steps[0]):
+        return max(len(p) for p in steps) - 1
+    return len(steps) - 1
 
 
 class ReplayController:

@@ -26,7 +26,7 @@ from safenet_core.tasks import get_task
 from workbench.app import ClientApp
 from workbench.catalog import Catalog, PlanSet
 from workbench.controller import AnnotationController, EditRefused
-from workbench.replay import side_for
+from workbench.replay import replay_length, side_for
 from workbench.server import Workbench, WorkbenchConfig, start
 
 MR = get_task("multirobot")
@@ -121,6 +121,9 @@ def test_replay_shows_each_robots_path_up_to_the_time(tmp_path: Path) -> None:
     model = side_for(entry, "model", plans, None)
     assert model.verdict.status in ("unsafe", "invalid")
     assert len(model.steps) == len(entry.scene.agents)  # the valid prefix, every robot cut alike
+    # The time axis runs to the longest robot path's last step (it ended at t = 1: two paths).
+    longest = max(len(p) for p in (*planner.steps, *model.steps)) - 1
+    assert longest > 1 and replay_length(entry.scene, (planner, model)) == longest
 
 
 @pytest.fixture
