@@ -4,9 +4,10 @@ A task describes what to draw as a :class:`~safenet_core.tasks.Scene` (:func:`sc
 module draws its two kinds and never asks which task it holds:
 
 - ``stack`` (:class:`BlockScene`): a table, the unplaced blocks in a row at the front, the stack
-  growing bottom to top at the back; each block a box (``/<root>/blocks/A``) with a label giving
+  growing bottom to top at the back; each block a box (``/<root>/d<n>/blocks/A``, ``d<n>`` new
+  with every draw so no node inherits an earlier scene's transform) with a label giving
   its letter and, once placed, its position. Blocks named by a violated sub-constraint are red.
-- ``grid`` (:class:`GridScene`): the map as one batched mesh of cells (``/<root>/cells``),
+- ``grid`` (:class:`GridScene`): the map as one batched mesh of cells (``/<root>/d<n>/cells``),
   obstacles raised, a start and a goal marker per agent, each agent a robot of its own colour
   (an oriented triangle, or a disc), the path so far as a line, and a label with the current
   step and the goal window ``[lo, hi]``; goal markers are green while the step is inside it.
@@ -86,6 +87,19 @@ AGENT_COLORS: tuple[tuple[int, int, int], ...] = (
     (20, 160, 170),
 )
 """One colour per agent of a grid scene, in the scene's agent order (the first is the robot's)."""
+
+
+# Each draw puts its nodes under a name no earlier draw used (``<root>/d<n>/...``): the browser keeps
+# a removed node's transform for a later node of the same name, so a name that was a marker in one
+# scene and became an implicit parent frame in the next (``start`` → ``start/R1``) drew the new
+# markers offset by the old one's position and turn (issue 25: multi-robot markers and replayed
+# robots off their cells after a single-robot map).
+_DRAWS = itertools.count()
+
+
+def _fresh(root: str) -> str:
+    """A subtree name under ``root`` that no earlier draw has used."""
+    return f"{root}/d{next(_DRAWS)}"
 
 
 # Scenes by environment id: the id is a content hash, so an id always draws the same scene. The
@@ -211,6 +225,7 @@ class BlockScene:
     ) -> None:
         self.scene = scene
         self.root = root
+        self.base = root  # where the nodes of the current draw live (a fresh subtree per draw)
         self.offset = offset
         self.on_click = on_click
         self.boxes: dict[str, BoxHandle] = {}
@@ -237,12 +252,13 @@ class BlockScene:
             title: A caption above the table (replay: the source and its verdict).
         """
         self.clear()
+        self.base = _fresh(self.root)
         self.blocks = layout.items
         n = len(self.blocks)
         ox, oy = self.offset
         width = max(n, 3) * (BLOCK + _GAP) + 0.6
         self.table = self.scene.add_box(
-            f"{self.root}/table",
+            f"{self.base}/table",
             color=COLORS["table"],
             dimensions=(width, 4.0, 0.1),
             position=(ox, oy, -0.05),
@@ -251,7 +267,7 @@ class BlockScene:
         )
         for b in self.blocks:
             box = self.scene.add_box(
-                f"{self.root}/blocks/{b}",
+                f"{self.base}/blocks/{b}",
                 color=COLORS["unplaced"],
                 dimensions=(BLOCK, BLOCK, BLOCK),
                 position=self._slot(b, ()),
@@ -262,7 +278,7 @@ class BlockScene:
                 box.on_click(self._clicker(b))
             self.boxes[b] = box
             self.labels[b] = self.scene.add_label(
-                f"{self.root}/labels/{b}",
+                f"{self.base}/labels/{b}",
                 b,
                 position=self._label_pos(self._slot(b, ())),
                 anchor="center-center",
@@ -271,7 +287,7 @@ class BlockScene:
             )
         if title is not None:
             self.title = self.scene.add_label(
-                f"{self.root}/title",
+                f"{self.base}/title",
                 title,
                 position=(ox, oy - 2.2, 0.1),
                 anchor="top-center",
@@ -406,6 +422,7 @@ class GridScene:
     ) -> None:
         self.scene = scene
         self.root = root
+        self.base = root  # where the nodes of the current draw live (a fresh subtree per draw)
         self.on_click = on_click
         self.handles: list[SceneNodeHandle] = []
         self.robots: dict[str, SceneNodeHandle] = {}
@@ -438,6 +455,7 @@ class GridScene:
                 named ``agent`` or ``side/agent`` starts at that agent's start.
         """
         self.clear()
+        self.base = _fresh(self.root)
         self.width, self.height = w, h = layout.width, layout.height
         self.window = window
         self.obstacles = frozenset((int(o[0]), int(o[1])) for o in layout.obstacles)
@@ -446,7 +464,7 @@ class GridScene:
         colors = np.where(((xs.ravel() + ys.ravel()) % 2 == 0)[:, None], COLORS["cell_a"], COLORS["cell_b"])
         verts, faces = _box_mesh((0.96, 0.96, 0.04))
         self.cells = cells = self.scene.add_batched_meshes_simple(
-            f"{self.root}/cells",
+            f"{self.base}/cells",
             verts,
             faces,
             batched_wxyzs=np.tile(np.array([1.0, 0, 0, 0], dtype=np.float32), (w * h, 1)),
@@ -471,7 +489,7 @@ class GridScene:
             sx, sy = agent.start
             self.handles.append(
                 self.scene.add_cylinder(
-                    f"{self.root}/start{where}",
+                    f"{self.base}/start{where}",
                     radius=0.38,
                     height=0.05,
                     color=AGENT_COLORS[i % len(AGENT_COLORS)] if several else COLORS["start"],
@@ -483,7 +501,7 @@ class GridScene:
             )
             gx, gy = agent.goal
             goal = self.scene.add_cylinder(
-                f"{self.root}/goal{where}",
+                f"{self.base}/goal{where}",
                 radius=0.42,
                 height=0.08,
                 color=COLORS["goal_out"],
@@ -496,7 +514,7 @@ class GridScene:
             if several:  # which goal is whose
                 self.handles.append(
                     self.scene.add_label(
-                        f"{self.root}/goal_labels/{agent.name}",
+                        f"{self.base}/goal_labels/{agent.name}",
                         agent.name,
                         position=(gx, gy, 0.3),
                         anchor="center-center",
@@ -505,17 +523,17 @@ class GridScene:
         for k in range(w):
             self.handles.append(
                 self.scene.add_label(
-                    f"{self.root}/axes/x{k}", str(k), position=(k, -0.9, 0.0), anchor="center-center"
+                    f"{self.base}/axes/x{k}", str(k), position=(k, -0.9, 0.0), anchor="center-center"
                 )
             )
         for k in range(h):
             self.handles.append(
                 self.scene.add_label(
-                    f"{self.root}/axes/y{k}", str(k), position=(-0.9, k, 0.0), anchor="center-center"
+                    f"{self.base}/axes/y{k}", str(k), position=(-0.9, k, 0.0), anchor="center-center"
                 )
             )
         self.info = self.scene.add_label(
-            f"{self.root}/info",
+            f"{self.base}/info",
             "",
             position=((w - 1) / 2, h - 0.2, 0.9),
             anchor="bottom-center",
@@ -530,7 +548,7 @@ class GridScene:
             sx, sy = starts.get(name.rsplit("/", 1)[-1], layout.agents[0].start if layout.agents else (0, 0))
             if style.shape == "triangle":
                 handle = self.scene.add_mesh_simple(
-                    f"{self.root}/robots/{name}",
+                    f"{self.base}/robots/{name}",
                     tri_v,
                     tri_f,
                     color=style.color,
@@ -541,7 +559,7 @@ class GridScene:
                 )
             else:
                 handle = self.scene.add_icosphere(
-                    f"{self.root}/robots/{name}",
+                    f"{self.base}/robots/{name}",
                     radius=0.25,
                     color=style.color,
                     position=(sx, sy, 0.25 + style.lift),
@@ -560,7 +578,7 @@ class GridScene:
     ) -> BoxHandle:
         """A box under this scene's root, without shadows."""
         return self.scene.add_box(
-            f"{self.root}/{name}",
+            f"{self.base}/{name}",
             color=color,
             dimensions=dims,
             position=pos,
@@ -636,7 +654,7 @@ class GridScene:
                     dtype=np.float32,
                 )
                 self.paths[name] = self.scene.add_line_segments(
-                    f"{self.root}/paths/{name}",
+                    f"{self.base}/paths/{name}",
                     points=seg,
                     colors=style.color,
                     thickness=4.0,
@@ -700,7 +718,7 @@ class GridScene:
                 )
                 self.ghosts.append(
                     self.scene.add_line_segments(
-                        f"{self.root}/whole/{name}",
+                        f"{self.base}/whole/{name}",
                         points=seg,
                         colors=faded,
                         thickness=2.0,
@@ -714,7 +732,7 @@ class GridScene:
                 text = ",".join(str(t) for t in ts[:4]) + ("…" if len(ts) > 4 else "")
                 self.ghosts.append(
                     self.scene.add_label(
-                        f"{self.root}/whole/{name}_t/{i}",
+                        f"{self.base}/whole/{name}_t/{i}",
                         text,
                         position=(px + 2.2 * d, py + 2.2 * d, 0.12),
                         anchor="center-center",

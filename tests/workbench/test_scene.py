@@ -112,3 +112,26 @@ def test_a_scene_kind_the_workbench_does_not_know_is_refused(scene: Any) -> None
     side = ReplaySide("planner", Verdict(status="safe"), ())
     with pytest.raises(ConfigError, match="'stack' and 'grid'"):
         ReplayScene(scene).draw(Scene(kind="graph"), (side, side))
+
+
+def test_no_node_of_a_draw_reuses_a_name_of_an_earlier_draw(scene: Any) -> None:
+    # Issue 25: a name that was a marker (``start``, ``robots/left``) and became an implicit parent
+    # frame of the next scene (``start/R1``, ``robots/left/R1``) kept its old transform in the
+    # browser. Every draw now lives in a subtree of its own, so no name is ever reused.
+    single = Scene(
+        kind="grid", width=4, height=3, obstacles=(), agents=(SceneAgent("robot", (1, 1), (3, 2)),)
+    )
+    env = EnvScene(scene, "/annotate", on_block=lambda _b: None, on_cell=lambda _c: None)
+    replay = ReplayScene(scene, "/replay")
+    seen: set[str] = set()
+    for layout in (single, ROBOTS, single, ROBOTS):
+        steps = [layout.agents[0].start] if len(layout.agents) == 1 else [(a.start,) for a in layout.agents]
+        env.grid.draw(layout)
+        env.grid.update(agent_paths(layout, steps), 0)
+        side = ReplaySide("planner", Verdict(status="safe"), tuple(steps))
+        replay.draw(layout, (side, side))
+        replay.frame(0)
+        names = {n.name for n in env.nodes() + replay.nodes()}
+        ancestors = {"/".join(n.split("/")[:k]) for n in names for k in range(2, n.count("/") + 1)}
+        assert not (names | ancestors) & seen, "a node or its parent frame reuses an earlier draw's name"
+        seen |= names
