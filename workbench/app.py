@@ -188,6 +188,7 @@ class ClientApp:
             app.catalog, app.session, app.annotator, rank=self.replay.replayer.rank
         )
         self.drawn: str | None = None  # the environment the annotation scene shows
+        self._view: CameraView | None = None  # the camera that frames the scene shown last
         self.mode = "Annotate"
         self._last_mode = "Annotate"
         self.stale = threading.Event()  # another tab saved a record: progress must be redrawn
@@ -364,10 +365,12 @@ class ClientApp:
             ("Undo (Backspace)", "backspace", None, ctl.undo),
             ("Previous environment", "P", "alt", lambda: ctl.step_env(-1)),
             ("Skip", "S", "alt", ctl.skip),
+            ("Reset view", "V", "alt", self._reset_view),
         )
         for label, key, mod, fn in hotkeys:
             cmd = self.client.gui.add_command(label, hotkey=key, modifier=mod)
-            cmd.on_trigger(self.act(fn))
+            # Resetting the view is about whichever scene is shown: it switches none.
+            cmd.on_trigger(self.act(fn, mode=None if fn == self._reset_view else "Annotate"))
             self.commands[label] = cmd
 
     # -- annotation ----------------------------------------------------------------------------
@@ -569,7 +572,13 @@ class ClientApp:
         self.panels.annotate.header.content = header_html(entry, layout, self.app.session.flags(entry.id))
         self._sync_sources(entry)
 
+    def _reset_view(self) -> None:
+        """Put the camera back where the scene shown was framed (after the mouse moved it)."""
+        if self._view is not None:
+            self._aim(self._view)
+
     def _aim(self, cam: CameraView) -> None:
+        self._view = cam
         self.client.camera.position = cam.position
         self.client.camera.look_at = cam.look_at
         self.client.camera.fov = cam.fov

@@ -25,6 +25,7 @@ if TYPE_CHECKING:
 __all__ = [
     "augment_error_html",
     "augment_status_html",
+    "camera_keys_guard_html",
     "constraints_html",
     "env_label",
     "guide_html",
@@ -139,6 +140,27 @@ def header_html(entry: EnvEntry, scene: Scene, flags: Sequence[Record]) -> str:
     )
 
 
+# viser's page moves its camera with the arrow keys and W A S D Q E (a listener on `document`),
+# and those are the workbench's keys too (moves, block letters): an arrow moved the robot *and*
+# turned the view. viser's command hotkeys listen on <html>, one step earlier on the way up, so
+# a listener there that stops these keys from going further keeps the hotkeys and leaves the
+# camera alone (text fields keep them: the camera ignores those anyway). The mouse still moves
+# the camera; Alt+V puts it back. GUI HTML runs no <script>, hence the image's onerror, once.
+_CAMERA_KEYS_JS = (
+    "if(!window.__safenetCameraKeys){window.__safenetCameraKeys=1;"
+    "const c=new Set(['KeyW','KeyA','KeyS','KeyD','KeyQ','KeyE',"
+    "'ArrowUp','ArrowDown','ArrowLeft','ArrowRight']);"
+    "document.documentElement.addEventListener('keydown',function(e){const t=e.target;"
+    "if(c.has(e.code)&amp;&amp;!(t&amp;&amp;(t.isContentEditable||"
+    "/^(INPUT|TEXTAREA|SELECT)$/.test(t.tagName||''))))e.stopPropagation();});}"
+)
+
+
+def camera_keys_guard_html() -> str:
+    """An invisible element that keeps the annotating keys from moving viser's camera (see above)."""
+    return f'<img alt="" src="data:," style="display:none" onerror="{_CAMERA_KEYS_JS}">'
+
+
 def keys_help_html(scene: Scene) -> str:
     """The keys that edit this scene's plan, and the keys every environment has.
 
@@ -154,7 +176,8 @@ def keys_help_html(scene: Scene) -> str:
         here = "arrow keys move the robot · Space waits"
     return (
         f'<div id="keys-help" style="font-size:0.8em;color:#555">Keys: {here} · Enter submits · '
-        "Backspace or Ctrl+Z undoes · Ctrl+Y redoes · Alt+N next · Alt+P previous · Alt+S skip"
+        "Backspace or Ctrl+Z undoes · Ctrl+Y redoes · Alt+N next · Alt+P previous · Alt+S skip · "
+        "Alt+V resets the view (keys never move the camera; the mouse does)"
         "</div>"
     )
 

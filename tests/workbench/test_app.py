@@ -345,6 +345,7 @@ def test_hotkey_commands_drive_the_controller(tab: ClientApp) -> None:
         "Undo (Backspace)",
         "Previous environment",
         "Skip",
+        "Reset view",
     }
 
     def trigger(label: str) -> None:

@@ -11,10 +11,12 @@ from __future__ import annotations
 import itertools
 import json
 import re
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
@@ -24,6 +26,7 @@ from browser_support import until as _until
 
 from workbench.app import ClientApp
 from workbench.controller import suggest_plan
+from workbench.scene import grid_camera
 from workbench.server import Workbench, WorkbenchConfig, start
 
 pytestmark = [pytest.mark.gui, pytest.mark.browser]
@@ -191,3 +194,50 @@ def test_save_figure_downloads_the_replay_as_a_png(page_and_tab: tuple[Workbench
     data = Path(dl.value.path()).read_bytes()
     assert data.startswith(b"\x89PNG\r\n\x1a\n") and len(data) > 5_000
     assert dl.value.suggested_filename == f"replay-{path.id}.png"
+
+
+def _camera(tab: ClientApp) -> np.ndarray:
+    cam = tab.client.camera
+    return np.concatenate([np.asarray(cam.position, dtype=float), np.asarray(cam.wxyz, dtype=float)])
+
+
+def test_arrow_keys_move_the_robot_and_never_the_camera_and_alt_v_resets_the_view(
+    page_and_tab: tuple[Workbench, Any, ClientApp],
+) -> None:
+    wb, page, tab = page_and_tab
+    path = wb.app.catalog.filtered(task="pathplanning")[0]
+    with tab.lock:
+        tab.ctl.open(path.id)
+        tab.refresh()
+    _until(lambda: path.id in _title(page) and "step 0" in _verdict(page), "the map")
+    want = grid_camera(path.scene.width, path.scene.height)
+    _until(
+        lambda: np.allclose(np.asarray(tab.client.camera.look_at), want.look_at, atol=1e-3),
+        "the browser to report the map's camera",
+    )
+    time.sleep(0.5)
+    framed = _camera(tab)
+    # Twelve arrow presses that each move the robot (away and back): the issue saw ~45° of camera
+    # turn after 8 presses. Each press is held as a person's is, ~80 ms.
+    here = tab.ctl.here
+    x, y = here
+    free = (x + 1, y) not in set(path.scene.obstacles) and x + 1 < path.scene.width
+    there, back = ("ArrowRight", "ArrowLeft") if free else ("ArrowLeft", "ArrowRight")
+    for k in range(1, 13):
+        page.evaluate("document.activeElement && document.activeElement.blur()")
+        page.keyboard.down(there if k % 2 else back)
+        time.sleep(0.08)
+        page.keyboard.up(there if k % 2 else back)
+        _until(lambda k=k: re.search(rf"step {k}\b", _verdict(page)) is not None, f"step {k}")
+    assert len(tab.ctl.steps) == 13 and tab.ctl.here == here
+    time.sleep(0.5)  # a moved camera reports itself within a frame or two
+    assert np.allclose(_camera(tab), framed, atol=1e-3), "the arrow keys moved the camera"
+    assert "Alt+V resets the view" in page.locator("#keys-help").first.inner_text()
+
+    # The mouse still turns the view; Alt+V frames the map again.
+    page.mouse.move(500, 500)
+    page.mouse.down()
+    page.mouse.move(650, 420, steps=10)
+    page.mouse.up()
+    _until(lambda: not np.allclose(_camera(tab), framed, atol=1e-2), "the dragged view")
+    _press(page, "Alt+v", lambda: np.allclose(_camera(tab), framed, atol=1e-2), "the framed view again")

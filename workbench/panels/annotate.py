@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from safenet_core.errors import ConfigError
 from workbench.controller import Filters
-from workbench.views import constraints_html, verdict_html
+from workbench.views import camera_keys_guard_html, constraints_html, verdict_html
 
 if TYPE_CHECKING:
     from viser import (
@@ -76,6 +76,7 @@ class AnnotatePanel:
         flag_button: Flag it with the comment.
         retract_button: Withdraw this annotator's record here.
         keys_help: The keys that edit the plan.
+        keys_guard: Keeps those keys from moving viser's camera (an invisible element).
         constraints: Every rule and its state.
         progress: Annotated environments per task and the agreement here.
         expert: Show robustness, rewards and each rule's STL.
@@ -107,6 +108,7 @@ class AnnotatePanel:
     flag_button: GuiButtonHandle
     retract_button: GuiButtonHandle
     keys_help: GuiHtmlHandle
+    keys_guard: GuiHtmlHandle
     constraints: GuiHtmlHandle
     progress: GuiHtmlHandle
     expert: GuiCheckboxHandle
@@ -166,6 +168,7 @@ def build_annotate_panel(
             flag_button = gui.add_button("Flag with comment")
         retract_button = gui.add_button("Retract my record here", hint="withdraw your saved record")
         keys_help = gui.add_html("")
+        keys_guard = gui.add_html(camera_keys_guard_html())
         constraints = gui.add_html("")
         progress = gui.add_html("")
         expert = gui.add_checkbox(
@@ -197,6 +200,7 @@ def build_annotate_panel(
         flag_button=flag_button,
         retract_button=retract_button,
         keys_help=keys_help,
+        keys_guard=keys_guard,
         constraints=constraints,
         progress=progress,
         expert=expert,
