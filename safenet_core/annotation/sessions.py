@@ -367,6 +367,8 @@ class Session:
 
     Attributes:
         warnings: What was wrong with the log on open (a torn last line, skipped lines).
+        rechecked: How many saves the reward machine re-checked on open; the others passed the
+            same check before on this machine (see :mod:`safenet_core.annotation.verdicts`).
     """
 
     def __init__(
@@ -393,6 +395,7 @@ class Session:
         self._lock = threading.Lock()
         self._check = check
         self.warnings: list[str] = []
+        self.rechecked = 0  # saves the reward machine re-checked on open (the rest: the verdict cache)
         self._log: list[Record] = []  # every accepted line, retractions included
         self._active: dict[str, Record] = {}  # record_id -> golden/negative record not retracted
         self._ids: set[str] = set()
@@ -422,6 +425,7 @@ class Session:
                 self.log_path.touch()
             return
         from safenet_core.annotation.recheck import Rechecker
+        from safenet_core.annotation.verdicts import VerdictCache
 
         recheck = Rechecker() if self._check else None
         flags = os.O_RDONLY if self.read_only else os.O_RDWR
@@ -433,17 +437,34 @@ class Session:
                 torn = lines[-1]  # after the last newline: empty unless a write was cut short
                 good_end = len(data) - len(torn)
                 parsed: list[tuple[int, Record]] = []
+                raws: dict[int, bytes] = {}  # id(record) -> its line, for the verdict cache
                 skipped: list[tuple[int, str]] = []  # reported in line order
                 for lineno, raw in enumerate(lines[:-1], start=1):
                     if not raw.strip():
                         continue
                     try:
-                        parsed.append((lineno, Record.from_json(json.loads(raw.decode("utf-8")))))
+                        record = Record.from_json(json.loads(raw.decode("utf-8")))
                     except (UnicodeDecodeError, ValueError, RecursionError, OverflowError) as e:
                         skipped.append((lineno, f"skipped a bad record ({_short(e)})"))
-                # The reward machine re-checks every saved trajectory, batched per environment.
+                        continue
+                    parsed.append((lineno, record))
+                    raws[id(record)] = raw
+                # The reward machine re-checks every saved trajectory, batched per environment, but
+                # for the lines it passed before on this machine with this checker (the cache).
                 saves = [r for _, r in parsed if r.kind in ("golden", "negative")]
-                verdicts = dict(zip(map(id, saves), recheck.many(saves), strict=True)) if recheck else {}
+                verdicts: dict[int, str | None] = {}
+                if recheck is not None:
+                    cache = VerdictCache(self.dir, writable=not self.read_only)
+                    keys = cache.keys([raws[id(r)] for r in saves])
+                    known = cache.known(keys)
+                    todo = [r for r, k in zip(saves, keys, strict=True) if k not in known]
+                    verdicts = dict(zip(map(id, todo), recheck.many(todo), strict=True))
+                    cache.add(
+                        k
+                        for r, k in zip(saves, keys, strict=True)
+                        if id(r) in verdicts and verdicts[id(r)] is None
+                    )
+                    self.rechecked = len(todo)
                 for lineno, record in parsed:
                     why = self._refuse(record) or verdicts.get(id(record))
                     if why is not None:

@@ -1,0 +1,19 @@
+"""Smoke run of ``bench/bench_sessions.py``: a small log opens, then opens again from the cache."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from bench_support import load_bench
+
+
+@pytest.mark.slow
+def test_a_small_log_reopens_without_a_recheck(tmp_path: Path) -> None:
+    out = tmp_path / "sessions.json"
+    assert load_bench("bench_sessions").main(["--sizes", "100", "--json", str(out)]) == 0
+    (row,) = json.loads(out.read_text())
+    first, *cached = row["opens"]
+    assert row["records"] == 100 and first["records"] == 100 and first["rechecked"] == 100
+    assert all(o["records"] == 100 and o["rechecked"] == 0 for o in cached)
