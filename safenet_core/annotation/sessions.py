@@ -438,6 +438,7 @@ class Session:
                 good_end = len(data) - len(torn)
                 parsed: list[tuple[int, Record]] = []
                 raws: dict[int, bytes] = {}  # id(record) -> its line, for the verdict cache
+                envs: dict[str, dict[str, Any]] = {}  # env_id -> the first record's environment JSON
                 skipped: list[tuple[int, str]] = []  # reported in line order
                 for lineno, raw in enumerate(lines[:-1], start=1):
                     if not raw.strip():
@@ -447,6 +448,11 @@ class Session:
                     except (UnicodeDecodeError, ValueError, RecursionError, OverflowError) as e:
                         skipped.append((lineno, f"skipped a bad record ({_short(e)})"))
                         continue
+                    shared = envs.setdefault(record.env_id, record.env)
+                    if shared is not record.env and shared == record.env:
+                        # One environment's records share its JSON object: 5 records an environment
+                        # held 5 copies (50,000 records: ~700 MB).
+                        object.__setattr__(record, "env", shared)
                     parsed.append((lineno, record))
                     raws[id(record)] = raw
                 # The reward machine re-checks every saved trajectory, batched per environment, but
