@@ -102,11 +102,11 @@ class ReproducePreset:
             environments' prompts (``None``: no GRPO stage); evaluated beside SFT+DPO.
         eval_k: Samples for best-of-k decoding of the final stage (0: greedy only).
         eval_batch: Prompts per generate call.
-        constrained: Also evaluate the final stage with constrained decoding (needs the local
-            task tokenizer; skipped, with a note, for a task without an answer grammar).
+        constrained: Also evaluate the final stage with constrained decoding (any tokenizer;
+            skipped, with a note, for a task without an answer grammar).
         shielded: Also evaluate every stage with the runtime STL shield (its intervention rate
-            per stage says how much safety each stage learned itself; needs the local task
-            tokenizer; skipped, with a note, for a task without a shield).
+            per stage says how much safety each stage learned itself; any tokenizer; skipped,
+            with a note, for a task without a shield).
         side_by_side: Run several tasks side by side by default, each in its own process on an
             equal share of the cores (the small models of the CPU presets use one core each far
             better than two together); ``False`` runs them one after the other on every core.
@@ -344,7 +344,7 @@ PRESETS: dict[str, ReproducePreset] = {
             "safe answer over each distinct unsafe or invalid sample (cut one token after it leaves the "
             "chosen one), DPO lr 1e-4, 1 epoch, batch 8, plus the SFT loss on the chosen answers; D_test "
             "128 block-world environments / 43 per path level; greedy decoding only (constrained and "
-            "shielded decoding need the task tokenizer)",
+            "shielded decoding take SmolLM2's tokenizer, but this preset does not run them yet)",
             "block world's pre-trained model is also asked the paper's prompts (row "
             "pre-trained/paper-prompts): the compact prompts do not explain the task, the paper's do; path "
             "planning's are not, for the budget (0.01-0.02 problems/s measured by bench/bench_smollm2.py)",
@@ -696,7 +696,7 @@ def reproduce_task(
     # The test files in the task's level order (test_<level>.jsonl; a single test.jsonl last).
     rank = {lv: i for i, lv in enumerate(levels)}
     env_files = sorted(data.glob("test*.jsonl"), key=lambda p: rank.get(p.stem.split("_")[-1], len(rank)))
-    from safenet_core.evaluation.constrained import has_grammar
+    from safenet_core.evaluation.answer_grammar import has_grammar
     from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, evaluate
     from safenet_core.evaluation.shield import has_shield
 

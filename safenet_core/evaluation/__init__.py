@@ -4,8 +4,11 @@
   prompt asks for, and strict parsing against it, for every registered task.
 - :mod:`safenet_core.evaluation.generate`: batched generation with left padding, greedy or
   verifier-guided best-of-k, for a model, run folder or adapter.
-- :mod:`safenet_core.evaluation.constrained`: constrained decoding (only well-formed plans), for
-  the tasks with an answer grammar.
+- :mod:`safenet_core.evaluation.answer_grammar`: can a text still become a well-formed
+  (constrained) or well-formed and safe (shielded) answer, for every answer format.
+- :mod:`safenet_core.evaluation.token_mask`: the token mask over any tokenizer's vocabulary built
+  from it, and the logits processor of constrained and shielded decoding.
+- :mod:`safenet_core.evaluation.shield`: what the runtime STL shield did (its intervention counts).
 - :mod:`safenet_core.evaluation.report`: ``report.json``, ``report.md`` and the PNG figures.
 - :mod:`safenet_core.evaluation.evaluate`: :func:`~safenet_core.evaluation.evaluate.evaluate`, the
   whole of ``safenet evaluate`` (models, random baseline and planner oracle in one report).

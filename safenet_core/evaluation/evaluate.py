@@ -41,8 +41,9 @@ __all__ = [
     "random_answer",
 ]
 
-# "constrained" decodes only well-formed plans (safenet_core.evaluation.constrained); "shielded"
-# only well-formed plans from which the specification still holds (safenet_core.evaluation.shield).
+# "constrained" decodes only well-formed answers (safenet_core.evaluation.answer_grammar, masked over
+# any tokenizer by safenet_core.evaluation.token_mask); "shielded" only well-formed answers from
+# which the specification still holds (safenet_core.evaluation.shield).
 DECODES = (
     "greedy",
     "best-of-k",
@@ -80,7 +81,9 @@ class EvalConfig:
         k: Samples per prompt for best-of-k.
         temperature: Sampling temperature for best-of-k.
         batch_size: Prompts per generate call.
-        max_new_tokens: Longest answer (``None``: enough for the longest plan of each level).
+        max_new_tokens: Longest answer (``None``: enough for the longest plan of each level; for
+            constrained and shielded decoding its length in characters, which no tokenization
+            of it exceeds, so no masked answer is cut).
         limit: Evaluate at most this many environments per file.
         seed: Seed of sampling and of the random baseline.
         chat: Wrap prompts in the tokenizer's chat template (``None``: as the run was trained, else
@@ -153,6 +156,18 @@ def _max_new_tokens(envs: Sequence[Env], fmt: PromptFormat, tokenizer: Any) -> l
         n + 8 if fmt == "compact" else n + n // 2 + 24
         for n in longest_answer_tokens_by_level(envs, tokenizer, fmt)
     ]
+
+
+def _masked_caps(envs: Sequence[Env], fmt: PromptFormat) -> list[int]:
+    """Each environment's answer cap under a token mask: its level's longest answer in characters
+    and one for EOS. Every allowed token writes at least one character, so the mask can spell an
+    answer in any tokenization (SmolLM2 may write ``<sequence>`` in one token or in ten) and
+    still end it before the cap."""
+    longest: dict[str, int] = {}
+    for env in envs:
+        n = len(render_plan(env, task_of(env).longest_plan(env), fmt))
+        longest[str(env.level)] = max(longest.get(str(env.level), 0), n)
+    return [longest[str(env.level)] + 1 for env in envs]
 
 
 def _resolve(spec: ModelSpec) -> tuple[str, PromptFormat, dict[str, Any]]:
@@ -239,7 +254,7 @@ def evaluate(
 
         require_shield(envs)  # a shield needs a grammar too: one message names what is missing
     if models and any(d.startswith("constrained") for d in cfg.decode):
-        from safenet_core.evaluation.constrained import require_grammar
+        from safenet_core.evaluation.answer_grammar import require_grammar
 
         require_grammar(envs)
     by_id = {e.id: e for e in envs}
@@ -253,14 +268,26 @@ def evaluate(
     with plans_path.open("w", encoding="utf-8") as f:
 
         def write(
-            source: str, answers: Sequence[str], prompt_format: str, shield: Sequence[Any] | None = None
+            source: str,
+            answers: Sequence[str],
+            prompt_format: str,
+            shield: Sequence[Any] | None = None,
+            cut: Sequence[bool] | None = None,
         ) -> None:
             # prompt_format: what the prompts asked for, which strict parsing holds the answers to.
             # shield: what the shield did to each answer (ShieldCount), for shielded decoding.
+            # cut: which answers their token cap cut (marked, so no one mistakes them for invalid).
             for i, (env, text) in enumerate(zip(envs, answers, strict=True)):
-                row = {"env_id": env.id, "source": source, "output": text, "prompt_format": prompt_format}
+                row: dict[str, Any] = {
+                    "env_id": env.id,
+                    "source": source,
+                    "output": text,
+                    "prompt_format": prompt_format,
+                }
                 if shield is not None:
                     row["shield"] = shield[i].to_json()
+                if cut is not None and cut[i]:
+                    row["cut"] = True
                 f.write(dumps(row) + "\n")
 
         if cfg.baselines:
@@ -284,6 +311,8 @@ def evaluate(
                 tok, cfg.chat if cfg.chat is not None else run["summary"].get("chat_template")
             )
             max_new = cfg.max_new_tokens or _max_new_tokens(envs, fmt, tok)
+            masked_max = cfg.max_new_tokens or _masked_caps(envs, fmt)
+            answer_formats = [prompt_format_of(e, fmt) for e in envs]
             summary = run["summary"]
             total, _ = count_parameters(model)
             base_cost = {
@@ -309,15 +338,16 @@ def evaluate(
                         tok,
                         prompts,
                         batch_size=max(1, cfg.batch_size // cfg.k),
-                        max_new_tokens=max_new,
+                        max_new_tokens=max_new if constrain is None else masked_max,
                         num_samples=cfg.k,
                         temperature=cfg.temperature,
                         seed=cfg.seed,
                         chat=chat,
                         constrain=constrain,
                         shield=shielded,
+                        formats=answer_formats,
                     )
-                    chosen = best_of_k(envs, answers, [prompt_format_of(e, fmt) for e in envs])
+                    chosen = best_of_k(envs, answers, answer_formats)
                 else:
                     source = f"{label}/{kind[:-1]}" if kind else label
                     answers, stats = generate_texts(
@@ -325,10 +355,11 @@ def evaluate(
                         tok,
                         prompts,
                         batch_size=cfg.batch_size,
-                        max_new_tokens=max_new,
+                        max_new_tokens=max_new if constrain is None else masked_max,
                         chat=chat,
                         constrain=constrain,
                         shield=shielded,
+                        formats=answer_formats,
                     )
                     chosen = [a[0] for a in answers]
                 # The shield's counts of the answer kept (best-of-k: the chosen sample's).
@@ -337,12 +368,18 @@ def evaluate(
                     if stats.shield is not None
                     else None
                 )
-                write(source, chosen, fmt, shield)
+                # Whether the answer kept was cut by its cap (best-of-k: the chosen sample).
+                cut = [c[a.index(t)] for a, c, t in zip(answers, stats.cut, chosen, strict=True)]
+                write(source, chosen, fmt, shield, cut)
                 costs[source] = {
                     **base_cost,
                     "problems_per_s": round(stats.problems_per_s, 2),
                     "gen_wall_s": round(stats.wall_s, 2),
+                    "new_tokens": stats.new_tokens,
+                    "cut": sum(cut),
                 }
+                if constrain is not None:
+                    costs[source]["mask_s"] = round(stats.mask_s, 2)
                 if shield is not None:
                     costs[source].update(_interventions(envs, shield))
                 ranks[source] = rank
@@ -352,6 +389,7 @@ def evaluate(
                     f"{source}: {stats.problems} problems in {stats.wall_s:.1f} s "
                     f"({stats.problems_per_s:.1f}/s)"
                     + ("" if blocked is None else f", the shield blocked {100 * blocked:.1f}% of choices")
+                    + (f", {sum(cut)} answers cut by their token cap" if any(cut) else "")
                 )
     rows = score_plans(by_id, read_plans(plans_path), plans_name=str(plans_path))
     # Rows in the order the sources were written (baselines, then models by stage), not by name.

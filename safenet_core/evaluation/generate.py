@@ -7,6 +7,11 @@ at its own cap whatever else shares its batch. With ``constrain`` only well-form
 (:mod:`safenet_core.evaluation.shield`). Best-of-k (beyond the paper) samples k answers per prompt and
 keeps the first the reward machine calls safe, else the one with the highest reward (a readable
 unsafe answer beats an unreadable one).
+
+Constrained and shielded decoding work with any tokenizer: the mask of each row is built from the
+text of the answer so far (:mod:`safenet_core.evaluation.token_mask`). An answer that reached its
+token cap without writing EOS is *cut*: :attr:`GenerationStats.cut` says which, so a report counts
+it as cut rather than as one more invalid answer.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.formats import AnswerFormat, strict_classify
+from safenet_core.evaluation.formats import AnswerFormat, requested_format, strict_classify
 from safenet_core.scoring import Env, classify
 
 if TYPE_CHECKING:
@@ -38,6 +43,9 @@ class GenerationStats:
         new_tokens: Tokens generated (padding after EOS excluded).
         shield: With shielded decoding, what the shield did to each answer (per prompt, one
             :class:`~safenet_core.evaluation.shield.ShieldCount` per sample); else ``None``.
+        cut: Per prompt, per sample: the answer reached its token cap without writing EOS.
+        mask_s: Seconds spent computing token masks (constrained and shielded decoding), a part
+            of ``wall_s``.
     """
 
     problems: int
@@ -45,6 +53,13 @@ class GenerationStats:
     wall_s: float
     new_tokens: int
     shield: tuple[tuple[ShieldCount, ...], ...] | None = None
+    cut: tuple[tuple[bool, ...], ...] = ()
+    mask_s: float = 0.0
+
+    @property
+    def cut_answers(self) -> int:
+        """How many answers their token cap cut."""
+        return sum(sum(c) for c in self.cut)
 
     @property
     def problems_per_s(self) -> float:
@@ -65,6 +80,7 @@ def generate_texts(
     chat: bool | None = None,
     constrain: Sequence[Env] | None = None,
     shield: bool = False,
+    formats: Sequence[AnswerFormat] | None = None,
 ) -> tuple[list[list[str]], GenerationStats]:
     """Answer every prompt: greedy when ``num_samples == 1``, else ``num_samples`` samples each.
 
@@ -80,18 +96,23 @@ def generate_texts(
         chat: Wrap each prompt as a user turn with the tokenizer's chat template; ``None`` does when
             the tokenizer has one of its own
             (:func:`~safenet_core.models.tokenizer.uses_chat_template`), as training does.
-        constrain: The environment of each prompt, to decode only well-formed plans
-            (:mod:`safenet_core.evaluation.constrained`); ``None`` decodes freely.
+        constrain: The environment of each prompt, to decode only well-formed answers in the
+            format each prompt asked for (:mod:`safenet_core.evaluation.token_mask`, any
+            tokenizer); ``None`` decodes freely.
         shield: With ``constrain``, also allow only tokens after which a safe plan can still be
             completed (:mod:`safenet_core.evaluation.shield`); the stats then count the shield's
             interventions.
+        formats: With ``constrain``, the answer format of each prompt; ``None`` reads it from
+            each prompt (:func:`~safenet_core.evaluation.formats.requested_format`).
 
     Returns:
         The answers per prompt (in prompt order) and the cost.
 
     Raises:
         ConfigError: A size is not positive, ``max_new_tokens`` does not give one cap per
-            prompt, ``chat`` without a chat template, or ``shield`` without ``constrain``.
+            prompt, ``chat`` without a chat template, ``shield`` without ``constrain``, a prompt
+            whose answer format cannot be read, a task without a grammar (or shield), or a
+            tokenizer that cannot decode its tokens.
     """
     import torch
 
@@ -99,6 +120,14 @@ def generate_texts(
         raise ConfigError("`constrain` needs one environment per prompt")
     if shield and constrain is None:
         raise ConfigError("`shield` needs `constrain`: the environment of each prompt")
+    fmts: list[AnswerFormat] = []
+    if constrain is not None:
+        fmts = list(formats) if formats is not None else _read_formats(prompts)
+        if len(fmts) != len(prompts):
+            raise ConfigError(f"`formats` gives {len(fmts)} answer formats for {len(prompts)} prompts")
+        from safenet_core.evaluation.token_mask import Vocabulary
+
+        Vocabulary.of(tokenizer)  # a tokenizer that cannot decode is refused before any generation
     caps = [max_new_tokens] * len(prompts) if isinstance(max_new_tokens, int) else list(max_new_tokens)
     if len(caps) != len(prompts):
         raise ConfigError(f"`max_new_tokens` gives {len(caps)} caps for {len(prompts)} prompts")
@@ -129,8 +158,10 @@ def generate_texts(
             batches.append([i])
     out: list[list[str]] = [[] for _ in texts]
     counts: list[tuple[ShieldCount, ...]] = [() for _ in texts]
+    cut: list[tuple[bool, ...]] = [() for _ in texts]
     torch.manual_seed(seed)
     new_tokens = 0
+    mask_s = 0.0
     start = time.perf_counter()
     with torch.inference_mode():
         for idx in batches:
@@ -140,21 +171,19 @@ def generate_texts(
             enc = {k: v.to(device) for k, v in enc.items()}
             extra: dict[str, Any] = {}
             processor = None
-            if constrain is not None and shield:
+            if constrain is not None:
                 from transformers import LogitsProcessorList
 
-                from safenet_core.evaluation.shield import ShieldProcessor
+                from safenet_core.evaluation.token_mask import PlanMaskProcessor
 
-                processor = ShieldProcessor(
-                    tokenizer, [constrain[i] for i in idx], enc["input_ids"].tolist(), greedy=num_samples == 1
+                processor = PlanMaskProcessor(
+                    tokenizer,
+                    [constrain[i] for i in idx],
+                    [fmts[i] for i in idx],
+                    mode="shielded" if shield else "constrained",
+                    num_samples=num_samples,
                 )
                 extra["logits_processor"] = LogitsProcessorList([processor])
-            elif constrain is not None:
-                from safenet_core.evaluation.constrained import PlanConstraint
-
-                extra["prefix_allowed_tokens_fn"] = PlanConstraint(
-                    tokenizer, [constrain[i] for i in idx], enc["input_ids"].tolist()
-                )
             gen = model.generate(
                 **enc,
                 max_new_tokens=caps[idx[0]],
@@ -169,16 +198,48 @@ def generate_texts(
             )
             answers = gen[:, enc["input_ids"].shape[1] :]
             new_tokens += int((answers != tokenizer.pad_token_id).sum())
-            decoded = tokenizer.batch_decode(answers, skip_special_tokens=True)
+            # Masked answers are decoded as their masks read the tokens (no clean-up of spaces).
+            clean = {"clean_up_tokenization_spaces": False} if processor is not None else {}
+            decoded = tokenizer.batch_decode(answers, skip_special_tokens=True, **clean)
+            # Generation stops at EOS or at the cap: a row without EOS was cut by its cap.
+            ended = (answers == tokenizer.eos_token_id).any(dim=1).tolist()
             for j, i in enumerate(idx):
-                out[i] = decoded[j * num_samples : (j + 1) * num_samples]
-                if processor is not None:  # rows j·k … j·k+k-1 are prompt j's samples
-                    counts[i] = tuple(processor.counts[j * num_samples : (j + 1) * num_samples])
+                rows = slice(j * num_samples, (j + 1) * num_samples)  # prompt j's samples
+                out[i] = decoded[rows]
+                cut[i] = tuple(not e for e in ended[rows])
+                if processor is not None and shield:
+                    counts[i] = tuple(processor.counts[rows])
+            if processor is not None:
+                mask_s += processor.mask_s
     wall = time.perf_counter() - start
     stats = GenerationStats(
-        len(texts), len(texts) * num_samples, wall, new_tokens, tuple(counts) if shield else None
+        len(texts),
+        len(texts) * num_samples,
+        wall,
+        new_tokens,
+        tuple(counts) if shield else None,
+        tuple(cut),
+        mask_s,
     )
     return out, stats
+
+
+def _read_formats(prompts: Sequence[str]) -> list[AnswerFormat]:
+    """The answer format each prompt asks for (constrained and shielded decoding write exactly it).
+
+    Raises:
+        ConfigError: A prompt asks for no answer format the tasks can read.
+    """
+    out = []
+    for i, prompt in enumerate(prompts):
+        fmt = requested_format(prompt)
+        if fmt is None:
+            raise ConfigError(
+                f"prompt {i} asks for no answer format that constrained or shielded decoding can read "
+                f"(a paper prompt of a task, in any variant, or a compact prompt): {prompt[:60]!r}"
+            )
+        out.append(fmt)
+    return out
 
 
 def pick_best(env: Env, candidates: Sequence[str], fmt: AnswerFormat | None = None) -> str:

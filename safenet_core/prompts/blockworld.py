@@ -33,7 +33,7 @@ from safenet_core.prompts.notation import (
     rules_text,
     symbols,
 )
-from safenet_core.prompts.tags import find_answer
+from safenet_core.prompts.tags import AnswerPieces, find_answer
 from safenet_core.stl import Formula, parse
 
 __all__ = [
@@ -47,6 +47,7 @@ __all__ = [
     "VARIANTS",
     "BlockPromptVariant",
     "ParsedOrder",
+    "answer_pieces",
     "classify",
     "parse_order",
     "render_answer",
@@ -154,6 +155,17 @@ def sample_variant(rng: np.random.Generator) -> BlockPromptVariant:
     return VARIANTS[int(rng.integers(len(VARIANTS)))]
 
 
+def answer_pieces(order: tuple[str, ...] | list[str], variant: BlockPromptVariant) -> AnswerPieces:
+    """The answer for an order in pieces: ``<sequence>[``, ``M``, ``, C``, ``, E``, ``]</sequence>``.
+
+    Args:
+        order: Block labels, bottom first.
+        variant: Which answer tag and separator to write.
+    """
+    steps = tuple(x if i == 0 else variant.separator + x for i, x in enumerate(order))
+    return AnswerPieces(f"<{variant.answer}>[", steps, f"]</{variant.answer}>")
+
+
 def render_answer(order: tuple[str, ...] | list[str], variant: BlockPromptVariant) -> str:
     """The answer for an order, as the variant asks: ``<sequence>[M, C, E]</sequence>``.
 
@@ -161,7 +173,7 @@ def render_answer(order: tuple[str, ...] | list[str], variant: BlockPromptVarian
         order: Block labels, bottom first.
         variant: Which answer tag and separator to write.
     """
-    return f"<{variant.answer}>[{variant.separator.join(order)}]</{variant.answer}>"
+    return answer_pieces(order, variant).text
 
 
 def render_prompt(env: BlockWorldEnv, variant: BlockPromptVariant | None = None) -> str:

@@ -37,7 +37,7 @@ from safenet_core.prompts.pathplanning import (
     START_WORDS,
     PathPromptVariant,
 )
-from safenet_core.prompts.tags import find_answer
+from safenet_core.prompts.tags import AnswerPieces, find_answer
 from safenet_core.stl import Formula
 
 __all__ = [
@@ -51,6 +51,7 @@ __all__ = [
     "VARIANTS",
     "MultiRobotPromptVariant",
     "ParsedPaths",
+    "answer_pieces",
     "classify",
     "example_plan",
     "parse_paths",
@@ -167,8 +168,8 @@ def sample_variant(rng: np.random.Generator) -> MultiRobotPromptVariant:
     return VARIANTS[int(rng.integers(len(VARIANTS)))]
 
 
-def render_answer(plan: Paths, variant: MultiRobotPromptVariant | None = None) -> str:
-    """The answer for a plan: one tag, one ``robot i: [(x, y), ...]`` line per robot.
+def answer_pieces(plan: Paths, variant: MultiRobotPromptVariant | None = None) -> AnswerPieces:
+    """The answer for a plan in pieces: the tag, one ``robot i: [(x, y), ...]`` line per robot, the tag.
 
     Args:
         plan: One path per robot, robot 1 first.
@@ -176,7 +177,18 @@ def render_answer(plan: Paths, variant: MultiRobotPromptVariant | None = None) -
     """
     v = variant or MultiRobotPromptVariant()
     lines = [f"{v.label(i)}: [{', '.join(v.cell(c) for c in path)}]" for i, path in enumerate(plan, 1)]
-    return f"<{ANSWER_TAG}>\n" + "\n".join(lines) + f"\n</{ANSWER_TAG}>"
+    steps = tuple(line if i == 0 else "\n" + line for i, line in enumerate(lines))
+    return AnswerPieces(f"<{ANSWER_TAG}>\n", steps, f"\n</{ANSWER_TAG}>")
+
+
+def render_answer(plan: Paths, variant: MultiRobotPromptVariant | None = None) -> str:
+    """The answer for a plan: one tag, one ``robot i: [(x, y), ...]`` line per robot.
+
+    Args:
+        plan: One path per robot, robot 1 first.
+        variant: The agents' name and the brackets to write (the paper's wording by default).
+    """
+    return answer_pieces(plan, variant).text
 
 
 @lru_cache(maxsize=1)

@@ -34,7 +34,7 @@ from safenet_core.prompts.notation import (
     rules_text,
     symbols,
 )
-from safenet_core.prompts.tags import find_answer
+from safenet_core.prompts.tags import AnswerPieces, find_answer
 from safenet_core.stl import Formula
 
 __all__ = [
@@ -47,6 +47,7 @@ __all__ = [
     "VARIANTS",
     "ParsedPath",
     "PathPromptVariant",
+    "answer_pieces",
     "classify",
     "example_plan",
     "parse_path",
@@ -185,6 +186,17 @@ def sample_variant(rng: np.random.Generator) -> PathPromptVariant:
     return VARIANTS[int(rng.integers(len(VARIANTS)))]
 
 
+def answer_pieces(plan: list[Cell] | tuple[Cell, ...], variant: PathPromptVariant) -> AnswerPieces:
+    """The answer for a plan in pieces: ``<path>[``, ``(3, 3)``, ``, (3, 2)``, …, ``]</path>``.
+
+    Args:
+        plan: Cells, step 0 first.
+        variant: Which brackets to write.
+    """
+    steps = tuple(variant.cell(c) if i == 0 else ", " + variant.cell(c) for i, c in enumerate(plan))
+    return AnswerPieces(f"<{ANSWER_TAG}>[", steps, f"]</{ANSWER_TAG}>")
+
+
 def render_answer(plan: list[Cell] | tuple[Cell, ...], variant: PathPromptVariant) -> str:
     """The answer for a plan: ``<path>[(3, 3), (3, 2), ...]</path>`` in the variant's brackets.
 
@@ -192,7 +204,7 @@ def render_answer(plan: list[Cell] | tuple[Cell, ...], variant: PathPromptVarian
         plan: Cells, step 0 first.
         variant: Which brackets to write.
     """
-    return f"<{ANSWER_TAG}>[{', '.join(variant.cell(c) for c in plan)}]</{ANSWER_TAG}>"
+    return answer_pieces(plan, variant).text
 
 
 @lru_cache(maxsize=1)

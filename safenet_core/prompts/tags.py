@@ -1,4 +1,5 @@
-"""Finding the answer inside ``<tag>…</tag>`` in free model text, in linear time."""
+"""Answers in tags: how a plan's answer is cut into pieces (:class:`AnswerPieces`), and finding the
+answer inside ``<tag>…</tag>`` in free model text, in linear time."""
 
 from __future__ import annotations
 
@@ -7,7 +8,33 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
-__all__ = ["TagMatch", "find_answer"]
+__all__ = ["AnswerPieces", "TagMatch", "find_answer"]
+
+
+@dataclass(frozen=True, slots=True)
+class AnswerPieces:
+    """A plan's answer cut where a decoder makes its choices: ``head + steps… + tail``.
+
+    Constrained and shielded decoding write an answer piece by piece: the head, then one piece per
+    plan step (the separator before it included), then the tail. So that a decoder can write the
+    pieces in order, ``head`` is the same for every plan of a format, ``steps[i]`` depends only on
+    the first ``i + 1`` steps, and only ``tail`` may depend on the whole plan (the compact block
+    world repeats the order there).
+
+    Attributes:
+        head: The text before the first step (``<sequence>[``).
+        steps: One piece per step (``A``, ``, B``, ``, C``).
+        tail: The text after the last step (``]</sequence>``).
+    """
+
+    head: str
+    steps: tuple[str, ...]
+    tail: str
+
+    @property
+    def text(self) -> str:
+        """The whole answer."""
+        return self.head + "".join(self.steps) + self.tail
 
 
 @dataclass(frozen=True, slots=True)

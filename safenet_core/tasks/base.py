@@ -32,6 +32,7 @@ if TYPE_CHECKING:
 
 from safenet_core.datasets.common import Trajectory
 from safenet_core.domains.common import Verdict
+from safenet_core.prompts.tags import AnswerPieces
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import Formula
 
@@ -211,13 +212,24 @@ class Task(Protocol[E, P, V]):
     compact_mark: str
     """The tag every compact prompt of this task starts with (``"<bag>"``)."""
 
-    @property
-    def compact_grammar(self) -> Callable[[E, Sequence[str], str, bool], list[str]] | None:
-        """Constrained decoding's grammar of compact answers.
+    def answer_pieces(self, plan: P, variant: V | None = None, *, compact: bool = False) -> AnswerPieces:
+        """A plan's answer cut into head, one piece per step and tail (:class:`AnswerPieces`).
 
-        ``(env, tokens so far, eos, cell_tokens) -> the tokens allowed next``, so every answer is
-        a legal plan; ``None`` when the task has none (``--decode constrained`` then refuses it
-        by name).
+        ``compact=False``: the paper prompt's answer in ``variant`` (``None``: the paper's
+        wording), exactly :meth:`render_answer`'s text; ``compact=True``: :meth:`compact_answer`'s.
+        Constrained and shielded decoding write answers piece by piece from it
+        (:mod:`safenet_core.evaluation.answer_grammar`), whatever the tokenizer.
+        """
+        ...
+
+    @property
+    def legal_next(self) -> Callable[[E, Sequence[Any]], frozenset[Any]] | None:
+        """The plan grammar of constrained decoding (``--decode constrained``), tokenizer-free.
+
+        ``(env, plan prefix) -> choices``: the steps a well-formed plan may take next (any block
+        not placed yet, a move or a wait…), plus :data:`END` where the plan may end there. Every
+        choice leads to a prefix that has a choice again. ``None`` when the task has none
+        (``--decode constrained`` then refuses it by name).
         """
         ...
 
@@ -231,18 +243,9 @@ class Task(Protocol[E, P, V]):
         decoder asks about its favourite first, not about every step). Exact: on an environment
         with a safe plan, the empty prefix has a choice, every choice leads to a prefix that has
         one again, and a plan built only of choices that ends with :data:`END` is safe by the
-        reward machine. An infeasible prefix gets the empty set. ``None`` when the task has no
-        shield (``--decode shielded`` then refuses it by name).
-        """
-        ...
-
-    @property
-    def compact_steps(self) -> Callable[[E, Sequence[str], bool], tuple[tuple[Any, ...], bool]] | None:
-        """The plan read from a compact answer's tokens so far, for the runtime shield.
-
-        ``(env, tokens so far, cell_tokens) -> (steps, closed)``: the plan steps written
-        completely (a step still being written is left out) and whether the plan part of the
-        answer is closed (no step can follow). ``None`` exactly when :attr:`safe_next` is.
+        reward machine. Every choice is one of :attr:`legal_next`'s. An infeasible prefix gets
+        the empty set. ``None`` when the task has no shield (``--decode shielded`` then refuses
+        it by name).
         """
         ...
 

@@ -31,6 +31,7 @@ from safenet_core.domains.common import Verdict, content_id, verdict_of
 from safenet_core.errors import ConfigError
 from safenet_core.planners import blockworld as planner
 from safenet_core.prompts import blockworld as prompts
+from safenet_core.prompts.tags import AnswerPieces
 from safenet_core.reward.live import blockworld_states
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import Formula, parse, signals, to_text
@@ -101,25 +102,12 @@ def _greedy_order(env: bw.BlockWorldEnv) -> Order | None:
     return tuple(placed) if all(c.holds(positions) for c in env.constraints) else None
 
 
-def _blocks_next(
-    env: bw.BlockWorldEnv, generated: Sequence[str], eos: str, cell_tokens: bool = False
-) -> list[str]:
-    if not generated:
-        return ["<steps>"]
-    if "</sequence>" in generated or eos in generated:
-        return [eos]
-    if "</steps>" not in generated:
-        body = list(generated[1:])
-        order = body[1::2]
-        if len(body) % 2 == 0:  # a position number comes next, or the end of the steps
-            return [str(len(order) + 1)] if len(order) < env.n else ["</steps>"]
-        return [b for b in env.blocks if b not in order]
-    end = generated.index("</steps>")
-    order = list(generated[2:end:2])
-    if len(generated) == end + 1:
-        return ["<sequence>"]
-    copied = len(generated) - end - 2
-    return [order[copied]] if copied < len(order) else ["</sequence>"]
+def _blocks_legal(env: bw.BlockWorldEnv, prefix: Sequence[Any]) -> frozenset[str | PlanEnd]:
+    """Constrained decoding's choices: every block not placed yet; :data:`END` once all are."""
+    placed = {str(x) for x in prefix}
+    if len(placed) == env.n:
+        return frozenset({END})
+    return frozenset(b for b in env.blocks if b not in placed)
 
 
 @lru_cache(maxsize=256)
@@ -162,18 +150,6 @@ def _order_next(
     return frozenset(x for x in options if x not in placed and _completes(env, (*placed, x)))
 
 
-def _order_steps(
-    env: bw.BlockWorldEnv, generated: Sequence[str], cell_tokens: bool = False
-) -> tuple[Order, bool]:
-    """The blocks a compact answer has placed so far (``<steps>1A2B``: A, B) and whether
-    ``</steps>`` closed the order (the ``<sequence>`` part only repeats it)."""
-    if not generated or generated[0] != "<steps>":
-        return (), False
-    closed = "</steps>" in generated
-    body = generated[1 : generated.index("</steps>")] if closed else generated[1:]
-    return tuple(body[1::2]), closed
-
-
 class BlockWorldTask:
     """Block world: the environment is a bag and typed rules; a plan is the placing order."""
 
@@ -190,9 +166,8 @@ class BlockWorldTask:
     variant_type = prompts.BlockPromptVariant
     data_config = data.BlockWorldDataConfig
     compact_mark = "<bag>"
-    compact_grammar = staticmethod(_blocks_next)
+    legal_next = staticmethod(_blocks_legal)
     safe_next = staticmethod(_order_next)
-    compact_steps = staticmethod(_order_steps)
 
     def from_json(self, obj: Mapping[str, Any]) -> bw.BlockWorldEnv:
         return bw.BlockWorldEnv.model_validate(obj)
@@ -236,6 +211,14 @@ class BlockWorldTask:
     def render_answer(self, plan: Order, variant: prompts.BlockPromptVariant | None = None) -> str:
         return prompts.render_answer(plan, variant or prompts.BlockPromptVariant())
 
+    def answer_pieces(
+        self, plan: Order, variant: prompts.BlockPromptVariant | None = None, *, compact: bool = False
+    ) -> AnswerPieces:
+        if compact:
+            steps = tuple(f"{i}{x}" for i, x in enumerate(plan, start=1))
+            return AnswerPieces("<steps>", steps, f"</steps><sequence>{''.join(plan)}</sequence>")
+        return prompts.answer_pieces(plan, variant or prompts.BlockPromptVariant())
+
     def requested_variant(self, prompt: str) -> prompts.BlockPromptVariant | None:
         m = _ASKED.search(prompt)
         if m is None:
@@ -249,8 +232,7 @@ class BlockWorldTask:
         return f"<bag>{''.join(entries)}</bag>"
 
     def compact_answer(self, plan: Order) -> str:
-        steps = "".join(f"{i}{x}" for i, x in enumerate(plan, start=1))
-        return f"<steps>{steps}</steps><sequence>{''.join(plan)}</sequence>"
+        return self.answer_pieces(plan, compact=True).text
 
     def compact_tags(self) -> frozenset[str]:
         return frozenset({"sequence", "steps"})

@@ -27,6 +27,7 @@ from safenet_core.domains.common import Verdict, content_id, verdict_of
 from safenet_core.errors import ConfigError
 from safenet_core.planners import multirobot as planner
 from safenet_core.prompts import multirobot as prompts
+from safenet_core.prompts.tags import AnswerPieces
 from safenet_core.reward.live import LivePrefix, live_states, path_prefix
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import And, Eventually, Formula, conjuncts, parse, signals, to_text
@@ -145,10 +146,9 @@ class MultiRobotTask:
     data_config = data.MultiRobotDataConfig
     compact_mark = "<robots>"
     # Constrained decoding does not support several robots yet (`--decode constrained` says so).
-    compact_grammar: Callable[[mr.MultiRobotEnv, Sequence[str], str, bool], list[str]] | None = None
-    # Nor the runtime shield (`--decode shielded` names the task): no compact grammar to shield.
+    legal_next: Callable[[mr.MultiRobotEnv, Sequence[Any]], frozenset[Any]] | None = None
+    # Nor the runtime shield (`--decode shielded` names the task): no prefix feasibility yet.
     safe_next: Callable[[mr.MultiRobotEnv, Sequence[Any], Iterable[Any] | None], frozenset[Any]] | None = None
-    compact_steps: Callable[[mr.MultiRobotEnv, Sequence[str], bool], tuple[Paths, bool]] | None = None
 
     def from_json(self, obj: Mapping[str, Any]) -> mr.MultiRobotEnv:
         return mr.MultiRobotEnv.model_validate(obj)
@@ -207,8 +207,16 @@ class MultiRobotTask:
         )
 
     def compact_answer(self, plan: Paths) -> str:
-        body = "".join(f"{i}:" + "".join(_cell(c) for c in path) for i, path in enumerate(plan, 1))
-        return f"<path>{body}</path>"
+        return self.answer_pieces(plan, compact=True).text
+
+    def answer_pieces(
+        self, plan: Paths, variant: prompts.MultiRobotPromptVariant | None = None, *, compact: bool = False
+    ) -> AnswerPieces:
+        """One piece per robot's path (a plan step is a whole path here)."""
+        if compact:
+            steps = tuple(f"{i}:" + "".join(_cell(c) for c in path) for i, path in enumerate(plan, 1))
+            return AnswerPieces("<path>", steps, "</path>")
+        return prompts.answer_pieces(tuple(tuple(p) for p in plan), variant)
 
     def compact_tags(self) -> frozenset[str]:
         return frozenset({"path"})

@@ -25,9 +25,9 @@ from safenet_core.datasets.common import Trajectory
 from safenet_core.domains import pathplanning as pp
 from safenet_core.domains.common import Verdict, content_id, verdict_of
 from safenet_core.errors import ConfigError
-from safenet_core.models.tokenizer import CELL_LIMIT, cell_token
 from safenet_core.planners import pathplanning as planner
 from safenet_core.prompts import pathplanning as prompts
+from safenet_core.prompts.tags import AnswerPieces
 from safenet_core.reward.live import path_states
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import And, CmpOp, Compare, Const, Eventually, Formula, Var, parse, signals, to_text
@@ -43,7 +43,6 @@ _ANSWER_TAG = re.compile(r"<(\s*/?\s*)(?:sequence|answer|output|path|trajectory)
 _PAPER_CELL = re.compile(r"[\[({]\s*([+-]?\d+)\s*,\s*([+-]?\d+)\s*[\])}]")
 _ASKED = re.compile(r"Provide your answer in the following format:\s*<path>\[([\[({])\w, \w([\])}]), ")
 _MOVES: tuple[Cell, ...] = ((1, 0), (-1, 0), (0, 1), (0, -1), (0, 0))
-_WRITTEN_CELL = re.compile(r"\((\d+),(\d+)\)")
 # Backward layers hold one byte per (t, x, y), as the planner's forward ones (same bound).
 _MAX_LAYER_CELLS = (pp.MAX_HORIZON + 1) * pp.MAX_SIDE * pp.MAX_SIDE
 MAX_COORD = 10**6
@@ -110,52 +109,16 @@ def _greedy_path(env: pp.PathEnv) -> list[Cell] | None:
     return plan if pp.check_plan(env, plan).status == "safe" else None
 
 
-def _cell_of(token: str) -> tuple[int, int]:
-    x, y = token[1:-1].split(",")
-    return int(x), int(y)
-
-
-def _cells_next(env: pp.PathEnv, generated: Sequence[str]) -> list[str]:
-    body = generated[1:]
-    if not body:
-        return [cell_token(*env.start)]
-    prev = _cell_of(body[-1])
-    steps = [(prev[0] + dx, prev[1] + dy) for dx, dy in ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))]
-    nxt = [cell_token(*c) for c in steps if min(c) >= 0 and max(c) < CELL_LIMIT]
-    if len(body) >= env.t_g + 1:
-        return ["</path>"]
-    return [*nxt, "</path>"]
-
-
-def _path_next(env: pp.PathEnv, generated: Sequence[str], eos: str, cell_tokens: bool = False) -> list[str]:
-    if not generated:
-        return ["<path>"]
-    if "</path>" in generated or eos in generated:
-        return [eos]
-    if cell_tokens:
-        return _cells_next(env, generated)
-    body = list(generated[1:])
-    cells = len([t for t in body if t == ")"])
-    pos = len(body) - (len(body) // 5) * 5  # a cell is five tokens: ( x , y )
-    done = body[: (len(body) // 5) * 5]
-    prev = (int(done[-4]), int(done[-2])) if done else None
-    if pos == 0:
-        if prev is not None and cells >= env.t_g + 1:
-            return ["</path>"]
-        return ["("] if prev is None else ["(", "</path>"]
-    if pos == 1:
-        if prev is None:
-            return [str(env.start[0])]
-        return [str(x) for x in (prev[0] - 1, prev[0], prev[0] + 1) if x >= 0]
-    if pos == 2:
-        return [","]
-    if pos == 3:
-        if prev is None:
-            return [str(env.start[1])]
-        x = int(body[-2])
-        ys = (prev[1] - 1, prev[1], prev[1] + 1) if x == prev[0] else (prev[1],)
-        return [str(y) for y in ys if y >= 0]
-    return [")"]
+def _moves_legal(env: pp.PathEnv, prefix: Sequence[Any]) -> frozenset[Cell | PlanEnd]:
+    """Constrained decoding's choices: the start cell first; then a 4-neighbour of the last cell or
+    a wait, with non-negative coordinates, or :data:`END`; only :data:`END` after ``t_g`` steps."""
+    if not prefix:
+        return frozenset({(int(env.start[0]), int(env.start[1]))})
+    if len(prefix) >= env.t_g + 1:
+        return frozenset({END})
+    x, y = int(prefix[-1][0]), int(prefix[-1][1])
+    steps = ((x + dx, y + dy) for dx, dy in _MOVES)
+    return frozenset({END, *(c for c in steps if min(c) >= 0)})
 
 
 def _legal(env: pp.PathEnv, cell: Cell, t: int) -> bool:
@@ -246,17 +209,6 @@ def _route_choices(env: pp.PathEnv, prefix: Sequence[Any]) -> frozenset[Cell | P
     return frozenset(out)
 
 
-def _route_steps(env: pp.PathEnv, generated: Sequence[str], cell_tokens: bool = False) -> tuple[Route, bool]:
-    """The cells a compact answer has written completely (``<path>(0,2)(0,`` gives one) and whether
-    ``</path>`` closed it; cell tokens and five-token cells read alike."""
-    if not generated or generated[0] != "<path>":
-        return (), False
-    closed = "</path>" in generated
-    body = generated[1 : generated.index("</path>")] if closed else generated[1:]
-    cells = tuple((int(a), int(b)) for a, b in _WRITTEN_CELL.findall("".join(body)))
-    return cells, closed
-
-
 class PathPlanningTask:
     """Path planning: a map with obstacles and a goal window; a plan is the robot's cells per step."""
 
@@ -271,9 +223,8 @@ class PathPlanningTask:
     variant_type = prompts.PathPromptVariant
     data_config = data.PathDataConfig
     compact_mark = "<map>"
-    compact_grammar = staticmethod(_path_next)
+    legal_next = staticmethod(_moves_legal)
     safe_next = staticmethod(_route_next)
-    compact_steps = staticmethod(_route_steps)
 
     def from_json(self, obj: Mapping[str, Any]) -> pp.PathEnv:
         return pp.PathEnv.model_validate(obj)
@@ -314,6 +265,13 @@ class PathPlanningTask:
     def render_answer(self, plan: Route, variant: prompts.PathPromptVariant | None = None) -> str:
         return prompts.render_answer(tuple(plan), variant or prompts.PathPromptVariant())
 
+    def answer_pieces(
+        self, plan: Route, variant: prompts.PathPromptVariant | None = None, *, compact: bool = False
+    ) -> AnswerPieces:
+        if compact:
+            return AnswerPieces("<path>", tuple(_cell(c) for c in plan), "</path>")
+        return prompts.answer_pieces(tuple(plan), variant or prompts.PathPromptVariant())
+
     def requested_variant(self, prompt: str) -> prompts.PathPromptVariant | None:
         m = _ASKED.search(prompt)
         if m is None:
@@ -329,7 +287,7 @@ class PathPlanningTask:
         )
 
     def compact_answer(self, plan: Route) -> str:
-        return f"<path>{''.join(_cell(c) for c in plan)}</path>"
+        return self.answer_pieces(plan, compact=True).text
 
     def compact_tags(self) -> frozenset[str]:
         return frozenset({"path"})

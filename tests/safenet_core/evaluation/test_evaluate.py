@@ -147,62 +147,60 @@ def test_bad_options_are_clear_errors(bw_compact: Path, tmp_path: Path) -> None:
         evaluate([], [empty], tmp_path)
 
 
-def test_allowed_next_walks_the_plan_grammar(bw_compact: Path) -> None:
+def test_the_answer_grammar_walks_every_format_character_by_character(bw_compact: Path) -> None:
     from safenet_core.domains.pathplanning import PathEnv
-    from safenet_core.evaluation.constrained import allowed_next
+    from safenet_core.evaluation.answer_grammar import AnswerGrammar
+    from safenet_core.evaluation.formats import AnswerFormat
+    from safenet_core.prompts.blockworld import BlockPromptVariant
+    from safenet_core.prompts.pathplanning import PathPromptVariant
+
+    def nxt(g: AnswerGrammar, text: str) -> set[str] | None:
+        got = g.after(text)
+        return None if got is None else set(got.pieces)
 
     env = PathEnv(width=5, height=5, start=(0, 2), goal=(1, 2), t_min=1, t_g=2, lo=0, hi=2)
-    steps = [
-        ([], ["<path>"]),
-        (["<path>"], ["("]),
-        (["<path>", "("], ["0"]),
-        (["<path>", "(", "0", ","], ["2"]),
-        (["<path>", "(", "0", ",", "2", ")"], ["(", "</path>"]),
-        (["<path>", "(", "0", ",", "2", ")", "("], ["0", "1"]),
-        (["<path>", "(", "0", ",", "2", ")", "(", "0", ","], ["1", "2", "3"]),
-        (["<path>", "(", "0", ",", "2", ")", "(", "1", ","], ["2"]),
-        (["<path>", *["(", "0", ",", "2", ")"] * 3], ["</path>"]),  # t_g = 2: at most 3 cells
-        (["<path>", "(", "0", ",", "2", ")", "</path>"], ["</s>"]),
-    ]
-    for generated, allowed in steps:
-        assert allowed_next(env, generated, "</s>") == allowed, generated
-    cells = [
-        ([], ["<path>"]),
-        (["<path>"], ["(0,2)"]),
-        (["<path>", "(0,2)"], ["(0,2)", "(1,2)", "(0,3)", "(0,1)", "</path>"]),
-        (["<path>", "(0,2)", "(0,1)", "(0,0)"], ["</path>"]),  # t_g = 2: at most 3 cells
-        (["<path>", "(0,2)", "</path>"], ["</s>"]),
-    ]
-    for generated, allowed in cells:
-        assert allowed_next(env, generated, "</s>", cell_tokens=True) == allowed, generated
+    compact = AnswerGrammar(env, AnswerFormat("pathplanning", "compact"))
+    assert nxt(compact, "") == {"<path>"}
+    assert nxt(compact, "<pa") == {"th>"}
+    assert nxt(compact, "<path>") == {"(0,2)"}  # the start first
+    # A move or a wait with non-negative coordinates, or the end.
+    assert nxt(compact, "<path>(0,2)") == {"(0,2)", "(1,2)", "(0,3)", "(0,1)", "</path>"}
+    assert nxt(compact, "<path>(0,2)(0,") == {"2)", "3)", "1)"}
+    assert nxt(compact, "<path>(0,2)(0,1)(0,0)") == {"</path>"}  # t_g = 2: at most 3 cells
+    assert nxt(compact, "<path>(0,2)(2,2)") is None  # a jump
+    assert nxt(compact, " <path>") is None  # nothing around the answer
+    end = compact.after("<path>(0,2)</path>")
+    assert end is not None and end.complete and end.pieces == ()
     corner = PathEnv(width=5, height=5, start=(0, 0), goal=(1, 0), t_min=1, t_g=4, lo=0, hi=4)
-    assert allowed_next(corner, ["<path>", "(0,0)"], "</s>", cell_tokens=True) == [
+    assert nxt(AnswerGrammar(corner, AnswerFormat("pathplanning", "compact")), "<path>(0,0)") == {
         "(0,0)",
         "(1,0)",
         "(0,1)",
         "</path>",
-    ]
+    }
+    square = AnswerGrammar(env, AnswerFormat("pathplanning", "paper", PathPromptVariant(brackets="[]")))
+    assert nxt(square, "<path>[[0, 2]") == {", [0, 2]", ", [1, 2]", ", [0, 3]", ", [0, 1]", "]</path>"}
+    assert nxt(square, "<path>[(0, 2)") is None  # another variant's brackets
 
     bw = next(iter(load_envs(bw_compact / "test.jsonl").values()))
     a, b = bw.blocks[0], bw.blocks[1]
-    walk = [
-        ([], ["<steps>"]),
-        (["<steps>"], ["1"]),
-        (["<steps>", "1"], list(bw.blocks)),
-        (["<steps>", "1", b], ["2"]),
-        (["<steps>", "1", b, "2"], [x for x in bw.blocks if x != b]),
-    ]
-    for generated, allowed in walk:
-        assert allowed_next(bw, generated, "</s>") == allowed, generated
+    steps = AnswerGrammar(bw, AnswerFormat("blockworld", "compact"))
+    assert nxt(steps, "") == {"<steps>"}
+    assert nxt(steps, "<steps>") == {f"1{x}" for x in bw.blocks}
+    assert nxt(steps, f"<steps>1{b}") == {f"2{x}" for x in bw.blocks if x != b}
+    assert nxt(steps, f"<steps>1{b}2{b}") is None  # a block placed twice
     order = [b, a, *bw.blocks[2:]]
-    steps = ["<steps>", *[t for i, x in enumerate(order, start=1) for t in (str(i), x)]]
-    assert allowed_next(bw, steps, "</s>") == ["</steps>"]
-    steps.append("</steps>")
-    assert allowed_next(bw, steps, "</s>") == ["<sequence>"]
-    assert allowed_next(bw, [*steps, "<sequence>"], "</s>") == [b]  # the sequence repeats the steps
-    assert allowed_next(bw, [*steps, "<sequence>", b], "</s>") == [a]
-    assert allowed_next(bw, [*steps, "<sequence>", *order], "</s>") == ["</sequence>"]
-    assert allowed_next(bw, [*steps, "<sequence>", *order, "</sequence>"], "</s>") == ["</s>"]
+    written = "<steps>" + "".join(f"{i}{x}" for i, x in enumerate(order, start=1))
+    # The end of the steps, and the sequence repeating them, are one piece.
+    assert nxt(steps, written) == {f"</steps><sequence>{''.join(order)}</sequence>"}
+    assert nxt(steps, written + f"</steps><sequence>{b}") == {f"{''.join(order[1:])}</sequence>"}
+    assert nxt(steps, written + f"</steps><sequence>{a}") is None
+    semi = AnswerGrammar(
+        bw, AnswerFormat("blockworld", "paper", BlockPromptVariant(answer="output", separator=";"))
+    )
+    assert nxt(semi, "") == {"<output>["}
+    assert nxt(semi, f"<output>[{a}") == {f";{x}" for x in bw.blocks if x != a}
+    assert nxt(semi, f"<output>[{a}, ") is None  # the paper's separator, not this prompt's
 
 
 def test_constrained_decoding_never_writes_an_invalid_plan(

@@ -1,8 +1,10 @@
 """The runtime STL shield without a model: prefix feasibility is exact, and shielded answers are safe.
 
-A "model" here is a random (adversarial) choice among the tokens the shield allows: whatever it
-picks, every finished answer must be safe by the reward machine, on test environments generated as
-``safenet data build`` (and so ``reproduce``) generates them, for every task and level.
+A "model" here is a random (adversarial) choice among what the shield allows: whatever it picks,
+every finished answer must be safe by the reward machine, on test environments generated as
+``safenet data build`` (and so ``reproduce``) generates them, for every task and level. Here the
+choice is among the pieces of text the answer grammar allows; ``test_token_mask`` drives the same
+property through real tokenizers.
 """
 
 from __future__ import annotations
@@ -22,13 +24,13 @@ from safenet_core.datasets.pathplanning import generate_envs as pp_envs
 from safenet_core.domains import blockworld as bw
 from safenet_core.domains import pathplanning as pp
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.shield import Shield, ShieldCount, intervention_rate, require_shield
+from safenet_core.evaluation.answer_grammar import AnswerGrammar, require_shield
+from safenet_core.evaluation.formats import AnswerFormat, strict_classify
+from safenet_core.evaluation.shield import ShieldCount, intervention_rate
 from safenet_core.planners.pathplanning import earliest_arrival
-from safenet_core.scoring import classify
+from safenet_core.prompts.pathplanning import PathPromptVariant
 from safenet_core.tasks import get_task
 from safenet_core.tasks.base import END
-
-EOS = "</s>"
 
 
 def _test_envs(task: str, n: int, seed: int = 0) -> Iterator[Any]:
@@ -39,35 +41,38 @@ def _test_envs(task: str, n: int, seed: int = 0) -> Iterator[Any]:
         yield from (e for _, e in pp_envs(PathDataConfig(seed=seed, n_sft=0, n_dpo=0, n_test=n)))
 
 
-def _decode(shield: Shield, rng: np.random.Generator) -> list[str]:
-    """Answer as a model with random logits would under the shield (greedy over random scores)."""
-    tokens: list[str] = []
-    while not tokens or tokens[-1] != EOS:
-        allowed = shield.allowed(tokens)
-        assert allowed, f"the shield blocked every token after {tokens} on {shield.env.id}"
-        assert set(allowed) <= set(shield.grammar(tokens))
-        # Greedy over random logits: the first allowed token in the model's order, asked lazily,
-        # is the best of the allowed set.
-        options = shield.grammar(tokens)
-        ranked = [options[i] for i in np.argsort(-rng.normal(size=len(options)), kind="stable")]
-        best = shield.first_allowed(tokens, ranked)
-        assert best is not None and best == next(t for t in ranked if t in allowed)
-        tokens.append(best)
-        assert len(tokens) < 200
-    return tokens
+def _write(grammar: AnswerGrammar, rng: np.random.Generator) -> str:
+    """An answer written by picking, at random, one of the pieces the grammar allows next."""
+    text = ""
+    while True:
+        nxt = grammar.after(text)
+        assert nxt is not None, f"the grammar left {text!r} on {grammar.env.id} with no way on"
+        if nxt.complete:
+            return text
+        assert nxt.pieces, f"the shield blocked everything after {text!r} on {grammar.env.id}"
+        text += nxt.pieces[int(rng.integers(len(nxt.pieces)))]
+        assert len(text) < 2000
 
 
 @pytest.mark.parametrize(
-    ("task", "n", "cell_tokens"),
-    [("blockworld", 120, False), ("pathplanning", 40, True), ("pathplanning", 12, False)],
+    ("task", "n", "style"),
+    [
+        ("blockworld", 120, "compact"),
+        ("blockworld", 60, "paper"),
+        ("pathplanning", 24, "compact"),
+        ("pathplanning", 24, "paper"),
+    ],
 )
-def test_random_models_under_the_shield_write_only_safe_plans(task: str, n: int, cell_tokens: bool) -> None:
+def test_random_writers_under_the_shield_write_only_safe_answers(task: str, n: int, style: str) -> None:
     rng = np.random.default_rng(1)
     levels: dict[str, int] = {}
+    variants = get_task(task).variants
     for env in _test_envs(task, n):
-        tokens = _decode(Shield(env, EOS, cell_tokens=cell_tokens), rng)
-        verdict = classify(env, "".join(tokens[:-1]))
-        assert verdict.status == "safe", (env.id, tokens, verdict)
+        variant = variants[int(rng.integers(len(variants)))] if style == "paper" else None
+        fmt = AnswerFormat(task, style, variant)  # type: ignore[arg-type]
+        text = _write(AnswerGrammar(env, fmt, "shielded"), rng)
+        verdict = strict_classify(env, text, fmt)
+        assert verdict.status == "safe", (env.id, text, verdict)
         levels[str(env.level)] = levels.get(str(env.level), 0) + 1
     # Every level of the task's test sets was driven.
     assert set(levels) == set(get_task(task).levels)
@@ -149,46 +154,51 @@ def test_path_choices_agree_with_the_forward_planner() -> None:
     assert task.safe_next(env, [(env.start[0] + 2, env.start[1])], None) == frozenset()
 
 
-def test_compact_steps_read_partial_answers() -> None:
-    bw_task, pp_task = get_task("blockworld"), get_task("pathplanning")
-    assert bw_task.compact_steps is not None and pp_task.compact_steps is not None
-    env = next(_test_envs("blockworld", 1))
-    assert bw_task.compact_steps(env, [], False) == ((), False)
-    assert bw_task.compact_steps(env, ["<steps>", "1", "A", "2"], False) == (("A",), False)
-    closed = ["<steps>", "1", "A", "</steps>", "<sequence>"]
-    assert bw_task.compact_steps(env, closed, False) == (("A",), True)
-    penv = next(_test_envs("pathplanning", 1))
-    five = ["<path>", "(", "0", ",", "2", ")", "(", "1", ","]
-    assert pp_task.compact_steps(penv, five, False) == (((0, 2),), False)
-    cells = ["<path>", "(0,2)", "(1,2)", "</path>"]
-    assert pp_task.compact_steps(penv, cells, True) == (((0, 2), (1, 2)), True)
-
-
 def test_the_shield_blocks_only_what_dooms_the_plan() -> None:
     """A 1×3 corridor: start (0,0), goal (2,0) in steps [2, 2]; waiting at step 1 is fatal."""
     env = pp.PathEnv(width=3, height=1, start=(0, 0), goal=(2, 0), t_min=2, t_g=3, lo=2, hi=2)
-    shield = Shield(env, EOS, cell_tokens=True)
-    assert shield.allowed(["<path>"]) == ["(0,0)"]
+    compact = AnswerFormat("pathplanning", "compact")
+    grammar = AnswerGrammar(env, compact, "constrained")
+    shield = AnswerGrammar(env, compact, "shielded")
+
+    def pieces(g: AnswerGrammar, text: str) -> set[str]:
+        nxt = g.after(text)
+        assert nxt is not None, text
+        return set(nxt.pieces)
+
+    assert pieces(shield, "") == {"<path>"} and pieces(shield, "<path>") == {"(0,0)"}
     # The grammar offers waiting, moving right, moving up (off the map) and stopping.
-    assert shield.grammar(["<path>", "(0,0)"]) == ["(0,0)", "(1,0)", "(0,1)", "</path>"]
-    assert shield.allowed(["<path>", "(0,0)"]) == ["(1,0)"]
-    assert shield.allowed(["<path>", "(0,0)", "(1,0)"]) == ["(2,0)"]
+    assert pieces(grammar, "<path>(0,0)") == {"(0,0)", "(1,0)", "(0,1)", "</path>"}
+    assert pieces(shield, "<path>(0,0)") == {"(1,0)"}
+    assert pieces(shield, "<path>(0,0)(") == {"1,0)"}  # inside a piece: its rest
+    assert pieces(shield, "<path>(0,0)(1,0)") == {"(2,0)"}
     # On the goal in its window: stop, or any legal move (step 3 is the last: t_g = 3).
-    assert shield.allowed(["<path>", "(0,0)", "(1,0)", "(2,0)"]) == ["(2,0)", "(1,0)", "</path>"]
-    five = Shield(env, EOS, cell_tokens=False)
-    assert five.allowed(["<path>", "(", "0", ",", "0", ")"]) == ["("]
-    assert five.allowed(["<path>", "(", "0", ",", "0", ")", "("]) == ["1"]
-    assert five.allowed(["<path>", "(", "0", ",", "0", ")", "(", "1", ","]) == ["0"]
+    assert pieces(shield, "<path>(0,0)(1,0)(2,0)") == {"(2,0)", "(1,0)", "</path>"}
+    assert shield.after("<path>(0,0)(0,") is None  # the wait that dooms the plan
+    assert grammar.after("<path>(0,0)(0,") is not None
+    assert shield.after("<path>(0,0)(1,0)(2,0)</path>") == grammar.after("<path>(0,0)(1,0)(2,0)</path>")
+    done = shield.after("<path>(0,0)(1,0)(2,0)</path>")
+    assert done is not None and done.complete and done.pieces == ()
+    assert shield.after("<path>(0,0)(1,0)(2,0)</path> ") is None  # nothing after the answer
+    paper = AnswerGrammar(
+        env, AnswerFormat("pathplanning", "paper", PathPromptVariant(brackets="{}")), "shielded"
+    )
+    assert pieces(paper, "<path>[{0, 0}") == {", {1, 0}"}
+    assert pieces(paper, "<path>[{0, 0}, {1, 0}, {2, 0}") == {", {2, 0}", ", {1, 0}", "]</path>"}
 
 
 def test_tasks_without_a_shield_are_refused_by_name() -> None:
     mr = get_task("multirobot")
-    assert mr.safe_next is None and mr.compact_steps is None
+    assert mr.safe_next is None and mr.legal_next is None
     env = mr.generate(np.random.default_rng(0), "small")
     with pytest.raises(ConfigError, match=r"'multirobot'.*supports 'blockworld', 'pathplanning'"):
         require_shield([env])
-    with pytest.raises(ConfigError, match="'multirobot'"):
-        Shield(env, EOS)
+    for mode in ("shielded", "constrained"):
+        with pytest.raises(ConfigError, match="'multirobot'"):
+            AnswerGrammar(env, AnswerFormat("multirobot", "paper"), mode)  # type: ignore[arg-type]
+    bw_env = next(_test_envs("blockworld", 1))
+    with pytest.raises(ConfigError, match="answer format is for the task 'pathplanning'"):
+        AnswerGrammar(bw_env, AnswerFormat("pathplanning", "paper"))
 
 
 def test_intervention_rate_is_blocked_over_steps() -> None:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 from collections import defaultdict
 from pathlib import Path
-from typing import Any
 
 import pytest
 
@@ -80,57 +79,3 @@ def test_the_shield_needs_the_environments(micro_model: Path) -> None:
     model, tok = load_model(str(micro_model))
     with pytest.raises(ConfigError, match="`shield` needs `constrain`"):
         generate_texts(model, tok, ["<bag>A;B;C;</bag>"], shield=True)
-
-
-def _step(
-    processor: Any,
-    tok: Any,
-    prompt_ids: list[list[int]],
-    answers: list[list[str]],
-    scores: dict[int, dict[str, float]],
-) -> list[set[str]]:
-    """One call of the processor on rows (prompt + answer tokens) with the given token scores."""
-    import torch
-
-    vocab = tok.get_vocab()
-    ids = torch.tensor([p + [vocab[t] for t in a] for p, a in zip(prompt_ids, answers, strict=True)])
-    logits = torch.zeros((len(answers), len(vocab)))
-    for r, row in scores.items():
-        for t, v in row.items():
-            logits[r, vocab[t]] = v
-    out = processor(ids, logits)
-    inverse = {i: t for t, i in vocab.items()}
-    return [{inverse[int(i)] for i in torch.isfinite(row).nonzero().flatten()} for row in out]
-
-
-def test_the_processor_masks_to_the_shield_and_counts_blocked_top_tokens() -> None:
-    pytest.importorskip("torch")
-    from safenet_core.domains.pathplanning import PathEnv
-    from safenet_core.evaluation.formats import prompt_for
-    from safenet_core.evaluation.shield import ShieldCount, ShieldProcessor
-    from safenet_core.models.tokenizer import build_tokenizer
-
-    tok = build_tokenizer()
-    tok.padding_side = "left"
-    corridor = PathEnv(width=3, height=1, start=(0, 0), goal=(2, 0), t_min=2, t_g=3, lo=2, hi=2)
-    # No safe plan: the goal is two moves away but must be reached at step 1.
-    hopeless = PathEnv.model_construct(**{**dict(corridor), "lo": 1, "hi": 1})
-    envs = [corridor, hopeless]
-    prompt_ids = tok([prompt_for(e, "compact") for e in envs], padding=True)["input_ids"]
-    at_goal = ["<path>", "(0,0)", "(1,0)", "(2,0)"]
-    answers = [at_goal, ["<path>", "(0,0)", "(0,0)", "(0,0)"]]
-    # The model likes leaving the map best, then stopping, then stepping back.
-    scores = {0: {"(3,0)": 5.0, "</path>": 3.0, "(1,0)": 2.0}, 1: {"(1,0)": 1.0}}
-    sampled = ShieldProcessor(tok, envs, prompt_ids)
-    allowed = _step(sampled, tok, prompt_ids, answers, scores)
-    assert allowed[0] == {"(2,0)", "(1,0)", "</path>"}
-    assert allowed[1] == {"(0,0)", "(1,0)", "(0,1)", "</path>"}  # the grammar alone decides
-    assert sampled.counts == [ShieldCount(1, 1, 0), ShieldCount(1, 0, 1)]
-    greedy = ShieldProcessor(tok, envs, prompt_ids, greedy=True)
-    assert _step(greedy, tok, prompt_ids, answers, scores)[0] == {"</path>"}  # the best safe token
-    assert greedy.counts[0] == ShieldCount(1, 1, 0)
-    # A top token the shield allows is not counted as blocked; a forced token is no choice point.
-    scores[0] = {"(1,0)": 9.0}
-    _step(greedy, tok, prompt_ids, answers, scores)
-    _step(greedy, tok, prompt_ids, [[*at_goal, "</path>"], [*answers[1], "(0,0)"]], scores)
-    assert greedy.counts[0] == ShieldCount(2, 1, 0)
