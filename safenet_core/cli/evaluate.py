@@ -63,7 +63,8 @@ def register(sub: Any) -> None:
         action="append",
         choices=DECODES,
         help="decoding; repeat for several (default greedy). 'constrained' allows only well-formed "
-        "plans (compact answers; needs a tokenizer from `safenet model init`); 'shielded' also allows "
+        "answers in exactly the format the prompt asked for (any tokenizer: each token is read as "
+        "text; answers that reach their token cap are reported as cut); 'shielded' also allows "
         "only choices from which the specification can still be satisfied (the runtime STL shield: "
         "every answer on a feasible environment is safe), choosing among them by the model's "
         "probabilities, and reports the intervention rate (the share of choices where the model's "

@@ -65,6 +65,7 @@ _COST_KEYS = (
     ("train_tokens", "train tokens"),
     ("peak_memory_mb", "peak MiB"),
     ("problems_per_s", "gen problems/s"),
+    ("cut", "cut by cap"),
 )
 
 
@@ -357,7 +358,8 @@ def render_markdown(
         "its prompt asked for is invalid); R_safe lenient reads any answer tag, text around it and any "
         "separator; N is the number of environments (#no answer: environments left unanswered, "
         "counted invalid); each R_safe is followed by its 95 % Wilson score interval [low, high] over "
-        "the N environments",
+        "the N environments; an answer that reached its token cap without ending is among #invalid "
+        'and counted apart as *cut by cap* in the Cost table (plans.jsonl marks it `"cut": true`)',
         "",
         "| source | level | #safe | #unsafe | #invalid | #no answer | #total | R_safe | R_safe lenient |",
         "|---|---|--:|--:|--:|--:|--:|--:|--:|",

@@ -79,3 +79,47 @@ def test_the_shield_needs_the_environments(micro_model: Path) -> None:
     model, tok = load_model(str(micro_model))
     with pytest.raises(ConfigError, match="`shield` needs `constrain`"):
         generate_texts(model, tok, ["<bag>A;B;C;</bag>"], shield=True)
+
+
+def test_an_answer_cut_by_its_cap_is_reported_as_cut(
+    micro_model: Path, bw_compact: Path, tmp_path: Path
+) -> None:
+    from safenet_core.evaluation.answer_grammar import AnswerGrammar
+    from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, evaluate
+    from safenet_core.evaluation.formats import AnswerFormat, prompt_for
+    from safenet_core.evaluation.generate import generate_texts
+    from safenet_core.models.load import load_model
+
+    envs = list(load_envs(bw_compact / "test.jsonl").values())[:3]
+    model, tok = load_model(str(micro_model))
+    prompts = [prompt_for(e, "compact") for e in envs]
+    # Three tokens cannot hold a shielded answer (tag, position, block, …, EOS); the default cap can.
+    answers, stats = generate_texts(model, tok, prompts, max_new_tokens=3, constrain=envs, shield=True)
+    assert stats.cut == ((True,), (True,), (True,)) and stats.cut_answers == 3
+    compact = AnswerFormat("blockworld", "compact")
+    for env, (text,) in zip(envs, answers, strict=True):  # the beginning of a safe answer, cut
+        after = AnswerGrammar(env, compact, "shielded").after(text)
+        assert text and after is not None and not after.complete, text
+    _, full = generate_texts(model, tok, prompts, max_new_tokens=200, constrain=envs, shield=True)
+    assert full.cut_answers == 0 and full.mask_s > 0
+    out = tmp_path / "cut"
+    files = [tmp_path / "three.jsonl"]
+    files[0].write_text(
+        "".join(line + "\n" for line in (bw_compact / "test.jsonl").read_text().splitlines()[:3])
+    )
+    report = evaluate(
+        [ModelSpec(str(micro_model), label="m", prompt_format="compact")],
+        files,
+        out,
+        EvalConfig(decode=("shielded",), max_new_tokens=3, batch_size=4, baselines=False),
+        log=lambda s: None,
+    )
+    rows = [json.loads(line) for line in (out / "plans.jsonl").read_text().splitlines()]
+    assert [r.get("cut") for r in rows] == [True, True, True]
+    assert report["costs"]["m/shielded"]["cut"] == 3
+    (invalid,) = [r["invalid"] for r in report["rows"] if r["source"] == "m/shielded"]
+    assert invalid == 3  # a cut answer is no plan: invalid, and counted apart as cut
+    md = (out / "report.md").read_text()
+    assert "cut by cap" in md and "| m/shielded |" in md.split("## Cost")[1]
+    cost_row = next(line for line in md.split("## Cost")[1].splitlines() if line.startswith("| m/shielded"))
+    assert cost_row.rstrip(" |").endswith("3")
