@@ -218,3 +218,19 @@ def test_evaluate_refuses_shielding_a_task_without_a_shield_before_loading_a_mod
     missing = ModelSpec(str(tmp_path / "no-such-model"))
     with pytest.raises(ConfigError, match=r"task 'multirobot'.*use `--decode greedy` or"):
         evaluate([missing], [envs], tmp_path / "out", EvalConfig(decode=("shielded",)))
+
+
+def test_the_cli_refuses_what_the_shield_cannot_read_with_an_error_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from safenet_core.cli import main
+    from safenet_core.domains.common import dumps
+
+    env = get_task("multirobot").generate(np.random.default_rng(0), "small")
+    envs = tmp_path / "test_small.jsonl"
+    envs.write_text(dumps(env.model_dump(mode="json")) + "\n")
+    argv = ["evaluate", "--model", str(tmp_path / "m"), "--envs", str(envs), "--out", str(tmp_path / "o")]
+    for decode in ("shielded", "constrained"):
+        assert main([*argv, "--decode", decode]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and "'multirobot'" in err and "Traceback" not in err, err
