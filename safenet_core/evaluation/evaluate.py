@@ -37,6 +37,7 @@ __all__ = [
     "ModelSpec",
     "evaluate",
     "load_test_envs",
+    "masked_caps",
     "oracle_answer",
     "random_answer",
 ]
@@ -158,7 +159,7 @@ def _max_new_tokens(envs: Sequence[Env], fmt: PromptFormat, tokenizer: Any) -> l
     ]
 
 
-def _masked_caps(envs: Sequence[Env], fmt: PromptFormat) -> list[int]:
+def masked_caps(envs: Sequence[Env], fmt: PromptFormat) -> list[int]:
     """Each environment's answer cap under a token mask: its level's longest answer in characters
     and one for EOS. Every allowed token writes at least one character, so the mask can spell an
     answer in any tokenization (SmolLM2 may write ``<sequence>`` in one token or in ten) and
@@ -311,7 +312,7 @@ def evaluate(
                 tok, cfg.chat if cfg.chat is not None else run["summary"].get("chat_template")
             )
             max_new = cfg.max_new_tokens or _max_new_tokens(envs, fmt, tok)
-            masked_max = cfg.max_new_tokens or _masked_caps(envs, fmt)
+            masked_max = cfg.max_new_tokens or masked_caps(envs, fmt)
             answer_formats = [prompt_format_of(e, fmt) for e in envs]
             summary = run["summary"]
             total, _ = count_parameters(model)

@@ -26,5 +26,12 @@ def test_quick_run_reports_every_decode(tmp_path: Path, capsys: pytest.CaptureFi
         else:
             assert row["intervention_rate"] is None
         if row["decode"] == "greedy":
-            assert row["problems_vs_greedy"] == 1.0
-    assert "| task | decode | problems/s | × greedy |" in capsys.readouterr().out
+            assert row["problems_vs_greedy"] == 1.0 and row["mask_ms_per_token"] == 0
+        else:  # masked: the mask cost something, and the character cap of evaluate cuts nothing
+            assert row["mask_ms_per_token"] > 0 and row["time_per_token_vs_greedy"] > 0 and row["cut"] == 0
+    assert r["vocabulary"]["tokens"] > 1000 and r["vocabulary"]["trie_build_s"] > 0
+    printed = capsys.readouterr().out
+    assert (
+        "| task | decode | problems/s | × greedy | ms/token |" in printed
+        and "prefix tree built in" in printed
+    )
