@@ -114,9 +114,13 @@ def test_report_counts_match_a_direct_rescoring(micro_base: Path, bw_compact: Pa
     compact = AnswerFormat("blockworld", "compact")
     for line in (out / "plans.jsonl").read_text().splitlines():
         row = json.loads(line)
-        assert set(row) == {"env_id", "source", "output", "prompt_format"}
+        # An answer that reached the 16-token cap without EOS is marked cut (and is no plan).
+        assert set(row) - {"cut"} == {"env_id", "source", "output", "prompt_format"}
         assert row["prompt_format"] == "compact"
         env = envs[row["env_id"]]
+        if row.get("cut"):
+            assert strict_classify(env, row["output"], compact).status == "invalid"
+            counts[(row["source"], "cut")] += 1
         counts[(row["source"], strict_classify(env, row["output"], compact).status)] += 1
         counts[(row["source"], "lenient_" + classify(env, row["output"]).status)] += 1
     sources = {r["source"] for r in report["rows"]}
@@ -132,6 +136,8 @@ def test_report_counts_match_a_direct_rescoring(micro_base: Path, bw_compact: Pa
     assert (out / "stages.png").read_bytes()[:4] == b"\x89PNG"
     cost = report["costs"]["base"]
     assert cost["parameters"] > 0 and cost["problems_per_s"] > 0 and cost["prompt_format"] == "compact"
+    for source in ("base", "base/best-of-3"):
+        assert report["costs"][source]["cut"] == counts[(source, "cut")]
 
 
 def test_bad_options_are_clear_errors(bw_compact: Path, tmp_path: Path) -> None:
