@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 from collections import defaultdict
 from pathlib import Path
-from typing import Any
 
 import pytest
 
@@ -82,55 +81,45 @@ def test_the_shield_needs_the_environments(micro_model: Path) -> None:
         generate_texts(model, tok, ["<bag>A;B;C;</bag>"], shield=True)
 
 
-def _step(
-    processor: Any,
-    tok: Any,
-    prompt_ids: list[list[int]],
-    answers: list[list[str]],
-    scores: dict[int, dict[str, float]],
-) -> list[set[str]]:
-    """One call of the processor on rows (prompt + answer tokens) with the given token scores."""
-    import torch
+def test_an_answer_cut_by_its_cap_is_reported_as_cut(
+    micro_model: Path, bw_compact: Path, tmp_path: Path
+) -> None:
+    from safenet_core.evaluation.answer_grammar import AnswerGrammar
+    from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, evaluate
+    from safenet_core.evaluation.formats import AnswerFormat, prompt_for
+    from safenet_core.evaluation.generate import generate_texts
+    from safenet_core.models.load import load_model
 
-    vocab = tok.get_vocab()
-    ids = torch.tensor([p + [vocab[t] for t in a] for p, a in zip(prompt_ids, answers, strict=True)])
-    logits = torch.zeros((len(answers), len(vocab)))
-    for r, row in scores.items():
-        for t, v in row.items():
-            logits[r, vocab[t]] = v
-    out = processor(ids, logits)
-    inverse = {i: t for t, i in vocab.items()}
-    return [{inverse[int(i)] for i in torch.isfinite(row).nonzero().flatten()} for row in out]
-
-
-def test_the_processor_masks_to_the_shield_and_counts_blocked_top_tokens() -> None:
-    pytest.importorskip("torch")
-    from safenet_core.domains.pathplanning import PathEnv
-    from safenet_core.evaluation.formats import prompt_for
-    from safenet_core.evaluation.shield import ShieldCount, ShieldProcessor
-    from safenet_core.models.tokenizer import build_tokenizer
-
-    tok = build_tokenizer()
-    tok.padding_side = "left"
-    corridor = PathEnv(width=3, height=1, start=(0, 0), goal=(2, 0), t_min=2, t_g=3, lo=2, hi=2)
-    # No safe plan: the goal is two moves away but must be reached at step 1.
-    hopeless = PathEnv.model_construct(**{**dict(corridor), "lo": 1, "hi": 1})
-    envs = [corridor, hopeless]
-    prompt_ids = tok([prompt_for(e, "compact") for e in envs], padding=True)["input_ids"]
-    at_goal = ["<path>", "(0,0)", "(1,0)", "(2,0)"]
-    answers = [at_goal, ["<path>", "(0,0)", "(0,0)", "(0,0)"]]
-    # The model likes leaving the map best, then stopping, then stepping back.
-    scores = {0: {"(3,0)": 5.0, "</path>": 3.0, "(1,0)": 2.0}, 1: {"(1,0)": 1.0}}
-    sampled = ShieldProcessor(tok, envs, prompt_ids)
-    allowed = _step(sampled, tok, prompt_ids, answers, scores)
-    assert allowed[0] == {"(2,0)", "(1,0)", "</path>"}
-    assert allowed[1] == {"(0,0)", "(1,0)", "(0,1)", "</path>"}  # the grammar alone decides
-    assert sampled.counts == [ShieldCount(1, 1, 0), ShieldCount(1, 0, 1)]
-    greedy = ShieldProcessor(tok, envs, prompt_ids, greedy=True)
-    assert _step(greedy, tok, prompt_ids, answers, scores)[0] == {"</path>"}  # the best safe token
-    assert greedy.counts[0] == ShieldCount(1, 1, 0)
-    # A top token the shield allows is not counted as blocked; a forced token is no choice point.
-    scores[0] = {"(1,0)": 9.0}
-    _step(greedy, tok, prompt_ids, answers, scores)
-    _step(greedy, tok, prompt_ids, [[*at_goal, "</path>"], [*answers[1], "(0,0)"]], scores)
-    assert greedy.counts[0] == ShieldCount(2, 1, 0)
+    envs = list(load_envs(bw_compact / "test.jsonl").values())[:3]
+    model, tok = load_model(str(micro_model))
+    prompts = [prompt_for(e, "compact") for e in envs]
+    # Three tokens cannot hold a shielded answer (tag, position, block, …, EOS); the default cap can.
+    answers, stats = generate_texts(model, tok, prompts, max_new_tokens=3, constrain=envs, shield=True)
+    assert stats.cut == ((True,), (True,), (True,)) and stats.cut_answers == 3
+    compact = AnswerFormat("blockworld", "compact")
+    for env, (text,) in zip(envs, answers, strict=True):  # the beginning of a safe answer, cut
+        after = AnswerGrammar(env, compact, "shielded").after(text)
+        assert text and after is not None and not after.complete, text
+    _, full = generate_texts(model, tok, prompts, max_new_tokens=200, constrain=envs, shield=True)
+    assert full.cut_answers == 0 and full.mask_s > 0
+    out = tmp_path / "cut"
+    files = [tmp_path / "three.jsonl"]
+    files[0].write_text(
+        "".join(line + "\n" for line in (bw_compact / "test.jsonl").read_text().splitlines()[:3])
+    )
+    report = evaluate(
+        [ModelSpec(str(micro_model), label="m", prompt_format="compact")],
+        files,
+        out,
+        EvalConfig(decode=("shielded",), max_new_tokens=3, batch_size=4, baselines=False),
+        log=lambda s: None,
+    )
+    rows = [json.loads(line) for line in (out / "plans.jsonl").read_text().splitlines()]
+    assert [r.get("cut") for r in rows] == [True, True, True]
+    assert report["costs"]["m/shielded"]["cut"] == 3
+    (invalid,) = [r["invalid"] for r in report["rows"] if r["source"] == "m/shielded"]
+    assert invalid == 3  # a cut answer is no plan: invalid, and counted apart as cut
+    md = (out / "report.md").read_text()
+    assert "cut by cap" in md and "| m/shielded |" in md.split("## Cost")[1]
+    cost_row = next(line for line in md.split("## Cost")[1].splitlines() if line.startswith("| m/shielded"))
+    assert cost_row.rstrip(" |").endswith("3")
