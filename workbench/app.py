@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 from safenet_core.annotation.entries import EnvEntry
 from safenet_core.annotation.export import ExportConfig, export_zip
-from safenet_core.annotation.sessions import Session
+from safenet_core.annotation.sessions import Record, Session
 from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.tasks import Scene, tasks
 from workbench.catalog import Catalog, PlanSet
@@ -38,7 +38,7 @@ from workbench.controller import AnnotationController
 from workbench.model_source import ModelPlans
 from workbench.ordering import install as install_ordering
 from workbench.panels import build_panels
-from workbench.panels.annotate import chosen_env, chosen_source, filters_of, show_check, show_save_buttons
+from workbench.panels.annotate import chosen_env, chosen_source, filters_of, show_check
 from workbench.panels.new import check_typed, level_for
 from workbench.panels.session import augment_of, check_augment, show_summary
 from workbench.replay import ReplayController, Replayer, Side, side_for
@@ -115,11 +115,18 @@ class WorkbenchApp:
         with self._lock:
             self.clients[client.client_id] = app
 
-    def _record_saved(self, _record: object) -> None:
-        """A record was written: every tab redraws its progress (on its own thread, soon)."""
+    def _record_saved(self, record: object) -> None:
+        """A record was written: every tab redraws its progress (on its own thread, soon); a
+        rejection is also told to the tabs of the annotator whose record it rejects."""
         with self._lock:
             apps = list(self.clients.values())
+        rejected = None
+        if isinstance(record, Record) and record.kind == "review" and record.decision == "reject":
+            rejected = self.session.get(record.retracts or "")
         for a in apps:
+            if rejected is not None and isinstance(record, Record) and a.ctl.annotator == rejected.annotator:
+                why = f"{record.annotator} rejected your {rejected.kind} on {rejected.env_id}: {record.note}"
+                a.inbox.append(("Record rejected", why))
             a.stale.set()
 
     def _disconnect(self, client: ClientHandle) -> None:
@@ -193,6 +200,7 @@ class ClientApp:
         self.mode = "Annotate"
         self._last_mode = "Annotate"
         self.stale = threading.Event()  # another tab saved a record: progress must be redrawn
+        self.inbox: list[tuple[str, str]] = []  # notifications from other tabs' records, to show
         self._tl = threading.local()  # set while the app itself writes GUI values
         self._stop = threading.Event()
         self.env_scene = EnvScene(
@@ -521,9 +529,12 @@ class ClientApp:
     def refresh_progress(self) -> None:
         """Redraw what another tab's save changed: progress, agreement, lists and buttons."""
         self.stale.clear()
+        while self.inbox:
+            title, body = self.inbox.pop(0)
+            self.notify(title, body)
         self.panels.annotate.progress.content = self._progress_html()
         show_summary(self.panels.session, self.app.session)
-        show_save_buttons(self.panels.annotate, self.ctl)
+        show_check(self.panels.annotate, self.ctl, scene_of(self.ctl.entry))  # a review changes the verdict
         self._sync_env_list()
 
     def _set_visible(self, mode: str) -> None:
@@ -595,11 +606,12 @@ class ClientApp:
     def _sync_env_list(self) -> None:
         done = self.app.session.annotated()
         flagged = self.app.session.flagged()
+        rejected = self.ctl.rejected()
         shown = self.ctl.visible() or [self.ctl.entry]
         if self.ctl.entry not in shown:
             shown = [self.ctl.entry, *shown]
-        labels = [(env_label(e, scene_of(e), done, flagged), e.id) for e in shown]
-        current = env_label(self.ctl.entry, scene_of(self.ctl.entry), done, flagged)
+        labels = [(env_label(e, scene_of(e), done, flagged, rejected), e.id) for e in shown]
+        current = env_label(self.ctl.entry, scene_of(self.ctl.entry), done, flagged, rejected)
         a = self.panels.annotate
         options = tuple(label for label, _ in labels)
         a.env_ids = dict(labels)

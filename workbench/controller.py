@@ -310,6 +310,27 @@ class AnnotationController:
         """The active record this annotator saved with exactly the trajectory shown, if any."""
         return self.session.saved_as(self.entry.id, self.annotator, self._saved_steps())
 
+    def rejection(self) -> tuple[Record, Record] | None:
+        """This annotator's newest record here whose latest review rejects it, and that review.
+
+        A rejected record is sent back: the annotator sees why, and it no longer counts as
+        annotated (:meth:`Session.annotated`) until they save another one.
+        """
+        for record in self.session.find(self.entry.id, self.annotator):
+            review = self.session.review_of(record.record_id)
+            if review is not None and review.decision == "reject":
+                return record, review
+        return None
+
+    def rejected(self) -> set[str]:
+        """Ids of the environments where a record of this annotator stands rejected."""
+        out = set()
+        for record_id, review in self.session.reviews().items():
+            target = self.session.get(record_id)
+            if review.decision == "reject" and target is not None and target.annotator == self.annotator:
+                out.add(target.env_id)
+        return out
+
     def set_annotator(self, name: str) -> None:
         """Change who this tab annotates as (validated; the trajectory in progress is kept).
 

@@ -68,17 +68,27 @@ def _fmt(x: float | None) -> str:
 
 
 def env_label(
-    entry: EnvEntry, scene: Scene, done: set[str], flagged: frozenset[str] | set[str] = frozenset()
+    entry: EnvEntry,
+    scene: Scene,
+    done: set[str],
+    flagged: frozenset[str] | set[str] = frozenset(),
+    rejected: frozenset[str] | set[str] = frozenset(),
 ) -> str:
-    """One line of the Environment list: marks (✓ annotated, ⚑ flagged), task, level, size, id.
+    """One line of the Environment list: marks (✘ your record rejected, ✓ annotated, ⚑ flagged),
+    task, level, size, id.
 
     Args:
         entry: The environment.
         scene: What it draws (its size: blocks, or the map and its robots).
         done: Ids of annotated environments.
         flagged: Ids of flagged environments.
+        rejected: Ids of environments where a reviewer rejected this annotator's record.
     """
-    mark = ("✓ " if entry.id in done else "") + ("⚑ " if entry.id in flagged else "")
+    mark = (
+        ("✘ " if entry.id in rejected else "")
+        + ("✓ " if entry.id in done else "")
+        + ("⚑ " if entry.id in flagged else "")
+    )
     if scene.kind == "stack":
         what = f"{len(scene.items)} blocks"
     else:
@@ -183,14 +193,23 @@ def keys_help_html(scene: Scene) -> str:
     )
 
 
-def verdict_html(v: LiveCheck, *, t: int, saved: Record | None, expert: bool) -> str:
-    """The class of the trajectory so far, its step, rule counts and why (or that it is saved).
+def verdict_html(
+    v: LiveCheck,
+    *,
+    t: int,
+    saved: Record | None,
+    expert: bool,
+    rejection: tuple[Record, Record] | None = None,
+) -> str:
+    """The class of the trajectory so far, its step, rule counts and why (or that it is saved,
+    or that a reviewer rejected the annotator's record here, and why).
 
     Args:
         v: The live check.
         t: The current step.
         saved: The record this trajectory is saved as, if any.
         expert: Also show the reward (it swings while a plan is unfinished: experts only).
+        rejection: The annotator's rejected record here and the review that rejects it.
     """
     c = v.counts
     color = _CLASS_COLOR[v.status]
@@ -200,7 +219,16 @@ def verdict_html(v: LiveCheck, *, t: int, saved: Record | None, expert: bool) ->
             f'<br><b style="color:{_CLASS_COLOR["unsafe"]}">can no longer be golden</b>: '
             f"{c['violated']} rule(s) violated for good (finish it to save a negative)"
         )
-    if saved is not None:
+    if rejection is not None:
+        record, review = rejection
+        which = "this" if saved is not None and saved.record_id == record.record_id else "your"
+        reason += (
+            f'<br><b style="color:{_CLASS_COLOR["unsafe"]}">✘ {which} {_e(record.kind)} '
+            f"(record <code>{_e(record.record_id[:8])}</code>) was rejected</b> by <b>{_e(review.annotator)}"
+            f"</b>: {_e(review.note)}<br>it does not count as annotated: edit it and save again, "
+            "or retract it"
+        )
+    elif saved is not None:
         reason += f"<br>✔ saved as {_e(saved.kind)} (record <code>{_e(saved.record_id[:8])}</code>)"
     reward = f" · reward {_fmt(v.reward)}" if expert else ""
     return (

@@ -662,9 +662,18 @@ class Session:
         return obj if isinstance(obj, dict) else {"name": self.name, "current": {}}
 
     def annotated(self) -> set[str]:
-        """Ids of environments with an active golden record."""
+        """Ids of environments with an active golden record that no review rejects.
+
+        A golden whose latest review is a rejection is sent back to its annotator: it does not
+        count until they save another one (O(reviews)).
+        """
         with self._lock:
-            return {env_id for env_id, t in self._tally.items() if t.n + t.copies > 0}
+            rejected: dict[str, int] = {}
+            for record_id, review in self._reviews.items():
+                target = self._active.get(record_id)
+                if review.decision == "reject" and target is not None and target.kind == "golden":
+                    rejected[target.env_id] = rejected.get(target.env_id, 0) + 1
+            return {env_id for env_id, t in self._tally.items() if t.n + t.copies > rejected.get(env_id, 0)}
 
     def current(self, annotator: str) -> str | None:
         """The environment an annotator was last on (for resuming)."""

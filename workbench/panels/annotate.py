@@ -245,7 +245,9 @@ def show_check(panel: AnnotatePanel, ctl: AnnotationController, scene: Scene) ->
     """
     v = ctl.view
     expert = bool(panel.expert.value)
-    panel.verdict.content = verdict_html(v, t=ctl.t, saved=ctl.saved_as(), expert=expert)
+    panel.verdict.content = verdict_html(
+        v, t=ctl.t, saved=ctl.saved_as(), expert=expert, rejection=ctl.rejection()
+    )
     panel.constraints.content = constraints_html(v, expert=expert)
     panel.undo_button.disabled = not ctl.can_undo
     panel.redo_button.disabled = not ctl.can_redo
