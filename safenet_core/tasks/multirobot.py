@@ -85,26 +85,33 @@ def describe_constraints(env: mr.MultiRobotEnv) -> dict[Formula, str]:
 def live_prefix(plan: Paths, *, final: bool = False, max_len: int | None = None) -> LivePrefix:
     """The trace of a partial plan for the prefix monitor: each robot as path planning's one.
 
-    Robot i's signals are known for the plan's steps, and after them it moves at most one cell a
-    step (:func:`~safenet_core.reward.live.path_prefix`); the robots are independent there, which
-    keeps the answers sound (a collision rule left open may still be decided by a later step).
+    Robot i's signals are known for its own path's steps, and after them it moves at most one
+    cell a step (:func:`~safenet_core.reward.live.path_prefix`); the robots are independent
+    there, which keeps the answers sound (a collision rule left open may still be decided by a
+    later step). An unfinished plan's paths may differ in length (the editor moves one robot at
+    a time): a shorter path is not padded with waits here, since its robot may still move at
+    those steps; the trace is at least as long as the longest path.
 
     Args:
-        plan: One path per robot, of one length (at least one cell each).
+        plan: One path per robot (at least one cell each); of one length when ``final``.
         final: The plan is finished.
         max_len: Longest trace the plan can grow to (``None``: no limit).
+
+    Raises:
+        ConfigError: A finished plan whose paths differ in length.
     """
+    if final and len({len(p) for p in plan}) > 1:
+        raise ConfigError("a finished multi-robot plan has one path length for every robot")
+    longest = max((len(p) for p in plan), default=0)
     known: dict[str, Any] = {}
     bounds: dict[str, Any] = {}
-    length: Any = None
     for i, path in enumerate(plan, 1):
         one = path_prefix(path, final=final, max_len=max_len)
         for axis, name in zip(("x", "y"), mr.robot_axes(i), strict=True):
             known[name] = one.known[axis]
             if axis in one.bounds:
                 bounds[name] = one.bounds[axis]
-        length = one.length
-    return LivePrefix(known, bounds, length)
+    return LivePrefix(known, bounds, longest if final else (longest, max_len))
 
 
 def _as_plan(steps: Sequence[Any]) -> Paths:
@@ -125,6 +132,11 @@ def _as_plan(steps: Sequence[Any]) -> Paths:
         ) from None
     longest = max((len(p) for p in paths), default=0)
     return tuple(p + (p[-1],) * (longest - len(p)) if p else p for p in paths)
+
+
+def _drawn(steps: Sequence[Any]) -> Paths:
+    """The paths as drawn so far, unpadded (read after :func:`_as_plan` accepted them)."""
+    return tuple(tuple((int(c[0]), int(c[1])) for c in path) for path in steps)
 
 
 class MultiRobotTask:
@@ -458,7 +470,10 @@ class MultiRobotTask:
         if plan is not None and why is None:
             result = machine.score(mr.trace(plan))
             verdict = verdict_of(result)
-            prefix = live_prefix(plan, final=complete, max_len=self.entry_max_steps(entry) + 1)
+            # Unfinished, each robot is known only as far as its own path: the waits that pad a
+            # shorter one are what a save would write, not steps that robot has taken.
+            drawn = plan if complete else _drawn(steps)
+            prefix = live_prefix(drawn, final=complete, max_len=self.entry_max_steps(entry) + 1)
             states = live_states(machine, prefix)
             for i, (c, state) in enumerate(zip(result.constraints, states, strict=True)):
                 f = machine.constraints[i]

@@ -6,6 +6,7 @@ same controller, session, export, replay and app as the paper's two tasks.
 
 from __future__ import annotations
 
+import itertools
 import json
 import time
 from collections.abc import Iterator
@@ -164,3 +165,53 @@ def test_in_the_app_the_digit_keys_choose_the_robot_and_the_arrows_move_it(wb: W
                 break
         assert tab.ctl.here != start_2 and len(tab.ctl.steps[1]) == 2 and len(tab.ctl.steps[0]) == 1
         assert "1–2 choose the robot" in tab.panels.annotate.keys_help.content
+
+
+@pytest.mark.parametrize("order", ["robot by robot", "last robot first"])
+def test_an_unfinished_plan_is_never_called_hopeless_while_it_can_still_end_safe(
+    tmp_path: Path, order: str
+) -> None:
+    """Issue 25, defect 5: drawing a safe plan one robot at a time, no rule is ever judged
+    violated for good (the waits that pad a shorter path are not that robot's last word), and
+    the verdict never says "can no longer be golden"; the finished plan is safe."""
+    from workbench.views import verdict_html
+
+    checked = 0
+    for level, seed in itertools.product(("small", "medium"), range(6)):
+        entry = _entry(seed, level)
+        plan = entry.suggest()
+        ctl = AnnotationController(
+            Catalog([entry]), Session(tmp_path, f"mr-{level}-{seed}-{order[0]}"), "ann"
+        )
+        robots = list(range(len(plan)))
+        for a in robots if order == "robot by robot" else robots[::-1]:
+            ctl.select_agent(a)
+            for cell in plan[a][1:]:
+                ctl.wait() if tuple(cell) == ctl.here else ctl.move(tuple(cell))
+                if not ctl.view.complete:
+                    gone = [c.words for c in ctl.view.constraints if c.state == "violated"]
+                    assert not gone, (level, seed, a, ctl.t, gone)
+                    html = verdict_html(ctl.view, t=ctl.t, saved=None, expert=False)
+                    assert "can no longer be golden" not in html
+                    checked += 1
+        assert ctl.view.complete and ctl.view.status == "safe", (level, seed)
+    assert checked > 50
+
+
+def test_a_rule_broken_on_steps_every_robot_has_taken_is_still_violated_at_once(tmp_path: Path) -> None:
+    """The fix keeps the verdict sharp: two robots on one cell at a step both paths reach."""
+    for seed in range(40):
+        entry = _entry(seed)
+        a, b = entry.scene.agents[0], entry.scene.agents[1]
+        if abs(a.start[0] - b.start[0]) + abs(a.start[1] - b.start[1]) == 1:
+            break
+    else:
+        pytest.skip("no generated map puts two starts side by side")
+    ctl = AnnotationController(Catalog([entry]), Session(tmp_path, "mr"), "ann")
+    ctl.select_agent(0)
+    ctl.wait()  # robot 1 stays on its start at step 1
+    assert not [c for c in ctl.view.constraints if c.state == "violated" and "never on one cell" in c.words]
+    ctl.select_agent(1)
+    ctl.move(tuple(a.start))  # robot 2 steps onto it at step 1
+    assert ctl.view.status == "incomplete"
+    assert any(c.state == "violated" and "never on one cell" in c.words for c in ctl.view.constraints)
