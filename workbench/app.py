@@ -45,6 +45,7 @@ from workbench.replay import ReplayController, Replayer, Side, side_for
 from workbench.scene import CameraView, EnvScene, ReplayScene, add_lights, draw_replay, replay_html, scene_of
 from workbench.uploads import import_upload
 from workbench.views import (
+    constraints_html,
     env_label,
     header_html,
     keys_help_html,
@@ -52,6 +53,7 @@ from workbench.views import (
     progress_html,
     replay_info_html,
     replay_waiting_html,
+    review_check_html,
     review_html,
     reviewed_html,
 )
@@ -381,6 +383,16 @@ class ClientApp:
             # Resetting the view is about whichever scene is shown: it switches none.
             cmd.on_trigger(self.act(fn, mode=None if fn == self._reset_view else "Annotate"))
             self.commands[label] = cmd
+        # The Review tab's keys (listed in that tab): they act on the record under review.
+        review_keys: tuple[tuple[str, Any, Any, Callable[[], object]], ...] = (
+            ("Next to review", "N", "alt+shift", self._review_next),
+            ("Accept", "A", "alt", lambda: self._review(True)),
+            ("Reject", "R", "alt", lambda: self._review(False)),
+        )
+        for label, key, mod, fn in review_keys:
+            cmd = self.client.gui.add_command(label, hotkey=key, modifier=mod)
+            cmd.on_trigger(self.act(fn, mode="Review"))
+            self.commands[label] = cmd
 
     # -- annotation ----------------------------------------------------------------------------
 
@@ -453,7 +465,17 @@ class ClientApp:
     def _review_next(self) -> None:
         record = self.ctl.review_next()
         self._draw_review()
-        self.panels.review.info.content = review_html(record, self._left_to_review())
+        others = self.ctl.flags_without_record()
+        flags = self.app.session.flags(record.env_id)
+        self.panels.review.info.content = review_html(record, self._left_to_review(), flags, others)
+        self._show_review_check()
+
+    def _show_review_check(self) -> None:
+        """The record under review's verdict and rules (empty when nothing is under review)."""
+        under = self.ctl.under_review
+        v = self.panels.review
+        v.check.content = review_check_html(under.view if under is not None else None)
+        v.rules.content = constraints_html(under.view, expert=False, html_id="review-rules") if under else ""
 
     def _draw_review(self) -> None:
         """Draw the record under review in its own scene (the annotation scene is left alone)."""
@@ -488,8 +510,11 @@ class ClientApp:
         record = under.record
         self.notify(verb, f"{record.kind} by {record.annotator} on {record.env_id}", error=False)
         self._show(self.panels.review.reason, "")
-        self.panels.review.info.content = reviewed_html(self._left_to_review())
+        self.panels.review.info.content = reviewed_html(
+            self._left_to_review(), self.ctl.flags_without_record()
+        )
         self._draw_review()
+        self._show_review_check()
         self.mode = "Annotate"  # nothing is under review: the scene shows the annotator's own work
 
     def _copy_reviewed(self) -> None:
@@ -504,7 +529,7 @@ class ClientApp:
         )
 
     def _left_to_review(self) -> int:
-        return len(self.app.session.review_queue(self.ctl.annotator))
+        return len(self.ctl.review_queue())
 
     def refresh(self) -> None:
         """Redraw whatever the last action changed (scene, verdict, lists, replay)."""

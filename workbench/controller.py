@@ -565,8 +565,21 @@ class AnnotationController:
         """The record under review, if any."""
         return self.under_review.record if self.under_review is not None else None
 
+    def review_queue(self) -> list[Record]:
+        """Records of other annotators with no review yet: those on flagged environments (⚑)
+        first, then the others, each group oldest first."""
+        flagged = self.session.flagged()
+        return sorted(self.session.review_queue(self.annotator), key=lambda r: r.env_id not in flagged)
+
+    def flags_without_record(self) -> list[Record]:
+        """The flags raised on environments that have no record in the review queue (a flag is
+        about the environment: the reviewer reads it even when there is no record to judge)."""
+        queued = {r.env_id for r in self.review_queue()}
+        return [f for env_id in sorted(self.session.flagged() - queued) for f in self.session.flags(env_id)]
+
     def review_next(self) -> Record:
-        """Open the oldest record of another annotator that has no review yet, for review only.
+        """Open the next record of another annotator that has no review yet, for review only
+        (flagged environments first, see :meth:`review_queue`).
 
         The record is held in :attr:`under_review`: the annotator's own open environment, its
         trajectory, undo history and draft are left exactly as they were (reviewing is reading).
@@ -575,7 +588,7 @@ class AnnotationController:
             EditRefused: Nothing is left to review.
         """
         with self._lock:
-            queue = self.session.review_queue(self.annotator)
+            queue = self.review_queue()
             if not queue:
                 raise EditRefused("nothing to review: every other annotator's record has a review")
             record = queue[0]

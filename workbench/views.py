@@ -238,12 +238,13 @@ def verdict_html(
     )
 
 
-def constraints_html(v: LiveCheck, *, expert: bool) -> str:
+def constraints_html(v: LiveCheck, *, expert: bool, html_id: str = "rules") -> str:
     """Every rule, violated first, with its state (and for experts its STL and robustness).
 
     Args:
         v: The live check.
         expert: Also show each rule's STL and robustness ρ.
+        html_id: The table's id (each tab that shows rules has its own).
     """
     rows = []
     for c in sorted(v.constraints, key=lambda c: ("violated", "open", "satisfied").index(c.state)):
@@ -254,7 +255,7 @@ def constraints_html(v: LiveCheck, *, expert: bool) -> str:
             f'<tr><td style="color:{color};white-space:nowrap">{_STATE_ICON[c.state]}</td>'
             f"<td>{_e(c.words)}{stl}<br><span style='color:{color}'>{_e(c.where)}</span>{rho}</td></tr>"
         )
-    return '<table id="rules" style="font-size:0.85em;width:100%">' + "".join(rows) + "</table>"
+    return f'<table id="{html_id}" style="font-size:0.85em;width:100%">' + "".join(rows) + "</table>"
 
 
 def progress_html(progress: Mapping[str, tuple[int, int]], agree: Agreement) -> str:
@@ -352,28 +353,75 @@ def replay_waiting_html(env_id: str, waiting: Sequence[tuple[str, str, str]]) ->
     return "<div id='replay-waiting'>" + "<br>".join(lines) + "</div>"
 
 
-def review_html(record: Record, left: int) -> str:
-    """The record under review: kind, annotator, environment, time spent, how it was made.
+def review_html(
+    record: Record, left: int, flags: Sequence[Record] = (), others: Sequence[Record] = ()
+) -> str:
+    """The record under review: kind, annotator, environment, time spent, how it was made, and
+    the flags (⚑) raised on its environment.
 
     Args:
         record: The record.
         left: How many records are left to review.
+        flags: The flags of its environment.
+        others: Flags of environments with no record to review.
     """
     prov = ", ".join(f"{k}: {v}" for k, v in record.provenance.items() if k != "original") or "–"
+    marks = "".join(f"<br>⚑ <b>{_e(f.annotator)}</b>: {_e(f.note)}" for f in flags[-5:])
     return (
         f"<div id='review-info'><b>{_e(record.kind)}</b> by <b>{_e(record.annotator)}</b> on "
-        f"<code>{_e(record.env_id)}</code> · {record.seconds:.0f} s<br>made: {_e(prov)}<br>"
-        f"the scene shows its trajectory ({len(record.trajectory)} steps) · {left} left to review</div>"
+        f"<code>{_e(record.env_id)}</code> · {record.seconds:.0f} s<br>made: {_e(prov)}{marks}<br>"
+        f"the scene shows its trajectory ({len(record.trajectory)} steps) · {left} left to review"
+        f"{_other_flags(others)}</div>"
     )
 
 
-def reviewed_html(left: int) -> str:
+def reviewed_html(left: int, others: Sequence[Record] = ()) -> str:
     """What the Review tab shows after a decision.
 
     Args:
         left: How many records are left to review.
+        others: Flags of environments with no record to review.
     """
-    return f"<div id='review-info'>{left} record(s) left to review</div>"
+    return f"<div id='review-info'>{left} record(s) left to review{_other_flags(others)}</div>"
+
+
+def _other_flags(flags: Sequence[Record]) -> str:
+    if not flags:
+        return ""
+    items = "".join(
+        f"<li><code>{_e(f.env_id)}</code> · <b>{_e(f.annotator)}</b>: {_e(f.note)}</li>" for f in flags[:10]
+    )
+    more = f"<li>… and {len(flags) - 10} more</li>" if len(flags) > 10 else ""
+    return f"<br>⚑ flagged, no record to judge (open them in Annotate):<ul>{items}{more}</ul>"
+
+
+def review_check_html(v: LiveCheck | None) -> str:
+    """The verdict of the record under review: its class, rule counts and the rules it violates.
+
+    Args:
+        v: The record's check (``None``: nothing is under review).
+    """
+    if v is None:
+        return ""
+    c = v.counts
+    broken = "".join(
+        f"<br><span style='color:{_CLASS_COLOR['unsafe']}'>violated: {_e(r.words)}</span> ({_e(r.where)})"
+        for r in v.constraints
+        if r.state == "violated"
+    )
+    reason = f"<br>{_e(v.reason)}" if v.reason else ""
+    return (
+        f'<div id="review-verdict">Class: <b style="color:{_CLASS_COLOR[v.status]}">{_e(v.status)}</b> · '
+        f"{c['satisfied']} satisfied, {c['violated']} violated, {c['open']} open{reason}{broken}</div>"
+    )
+
+
+def review_keys_html() -> str:
+    """The Review tab's keys (they act while no text field has the focus)."""
+    return (
+        '<div id="review-keys" style="font-size:0.8em;color:#555">Keys: Alt+Shift+N next to review · '
+        "Alt+A accepts · Alt+R rejects (type the reason first, then Tab out of the field)</div>"
+    )
 
 
 # -- the Session tab -------------------------------------------------------------------------------

@@ -346,6 +346,9 @@ def test_hotkey_commands_drive_the_controller(tab: ClientApp) -> None:
         "Previous environment",
         "Skip",
         "Reset view",
+        "Next to review",
+        "Accept",
+        "Reject",
     }
 
     def trigger(label: str) -> None:

@@ -8,6 +8,8 @@ queue.
 
 from __future__ import annotations
 
+import html
+import itertools
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -82,3 +84,68 @@ def test_a_rejection_reaches_the_annotator_and_stops_counting_as_annotated(wb: W
         assert entry.id in [e.id for e in alice.ctl.visible()]
         # bob's tab is not told: it is not his record.
         assert not any(t == "Record rejected" for t, _ in bob.notes)
+
+
+def _trigger(tab: ClientApp, label: str) -> None:
+    """What pressing a command's hotkey does: run its callbacks."""
+    for cb in tab.commands[label]._impl.trigger_cb:
+        cb(None)
+
+
+def test_the_review_tab_shows_rules_verdict_violated_rule_and_flags_and_has_keys(wb: Workbench) -> None:
+    with FakeViserClient(wb.url), FakeViserClient(wb.url) as fb:
+        alice, bob = _two(wb)
+        grids = wb.app.catalog.filtered(task="pathplanning")
+        plain, flagged = grids[0], grids[1]
+        for entry in (plain, flagged):  # two goldens: the flagged environment's is saved last
+            alice.ctl.open(entry.id)
+            _click(alice.panels.annotate.suggest_button)
+            _click(alice.panels.annotate.submit_button)
+        alice.ctl.open(flagged.id)
+        alice.panels.annotate.flag_comment.value = "goal window looks <i>off</i>"
+        _click(alice.panels.annotate.flag_button)
+        lonely = wb.app.catalog.filtered(task="blockworld")[0]  # flagged, nobody saved a record
+        alice.ctl.open(lonely.id)
+        alice.panels.annotate.flag_comment.value = "two blocks share a letter?"
+        _click(alice.panels.annotate.flag_button)
+
+        fb.wait_for(lambda c: c.has_html("Alt+A accepts"), "the review keys on bob's page")
+        keys = bob.panels.review.keys_help.content
+        assert "Alt+A" in keys and "Alt+R" in keys and "Alt+Shift+N" in keys
+        _trigger(bob, "Next to review")
+        under = bob.ctl.under_review
+        assert under is not None and under.entry.id == flagged.id  # the flagged one first
+        info = bob.panels.review.info.content
+        assert "⚑" in info and "goal window looks &lt;i&gt;off&lt;/i&gt;" in info
+        assert lonely.id in info and "two blocks share a letter?" in info  # no record, still listed
+        check = bob.panels.review.check.content
+        assert "Class: <b" in check and "safe" in check
+        rules = bob.panels.review.rules.content
+        assert rules.count("<tr>") == len(under.view.constraints) > 0
+        _trigger(bob, "Accept")
+        assert wb.app.session.review_of(under.record.record_id).decision == "accept"  # type: ignore[union-attr]
+        assert bob.panels.review.check.content == "" and bob.panels.review.rules.content == ""
+
+        # A negative: the review names the rule it breaks.
+        stack = wb.app.catalog.filtered(task="blockworld")[1]
+        order = next(
+            list(p) for p in itertools.permutations(stack.blocks) if stack.check(list(p)).status == "unsafe"
+        )
+        alice.ctl.open(stack.id)
+        for b in order:
+            alice.ctl.place(b)
+        _click(alice.panels.annotate.negative_button)
+        negative = wb.app.session.records[-1]
+        assert negative.kind == "negative" and negative.violated
+        _trigger(bob, "Next to review")
+        while bob.ctl.reviewing is not None and bob.ctl.reviewing.record_id != negative.record_id:
+            _trigger(bob, "Accept")
+            _trigger(bob, "Next to review")
+        under = bob.ctl.under_review
+        assert under is not None
+        broken = [c.words for c in under.view.constraints if c.state == "violated"]
+        assert broken and f"violated: {html.escape(broken[0])}" in bob.panels.review.check.content
+        bob.panels.review.reason.value = "a negative of the wrong rule"
+        _trigger(bob, "Reject")
+        review = wb.app.session.review_of(negative.record_id)
+        assert review is not None and review.decision == "reject"
