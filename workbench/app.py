@@ -203,6 +203,8 @@ class ClientApp:
         self._last_mode = "Annotate"
         self.stale = threading.Event()  # another tab saved a record: progress must be redrawn
         self.inbox: list[tuple[str, str]] = []  # notifications from other tabs' records, to show
+        self._retract_armed: tuple[str, str] | None = None  # (record, annotator) a retract asked about
+        self._retract_until = 0.0
         self._tl = threading.local()  # set while the app itself writes GUI values
         self._stop = threading.Event()
         self.env_scene = EnvScene(
@@ -334,9 +336,7 @@ class ClientApp:
         a.skip_button.on_click(self.act(ctl.skip))
         a.load_plan_button.on_click(self.act(self._load_model_plan))
         a.flag_button.on_click(self.act(self._flag))
-        a.retract_button.on_click(
-            self.act(lambda: ctl.retract("retracted in the workbench"), done="Retracted")
-        )
+        a.retract_button.on_click(self.act(self._retract))
         a.expert.on_update(self.act(lambda: None, mode=None))
         a.annotator.on_update(self.act(self._set_annotator, mode=None))
         n.random_button.on_click(
@@ -377,6 +377,11 @@ class ClientApp:
             ("Previous environment", "P", "alt", lambda: ctl.step_env(-1)),
             ("Skip", "S", "alt", ctl.skip),
             ("Reset view", "V", "alt", self._reset_view),
+            ("Save negative", "enter", "shift", lambda: self._save(True)),
+            ("Reset", "backspace", "alt", ctl.reset),
+            ("Suggest", "G", "alt", ctl.suggest),
+            ("Flag", "F", "alt+shift", self._flag),
+            ("Retract", "R", "alt+shift", self._retract),
         )
         for label, key, mod, fn in hotkeys:
             cmd = self.client.gui.add_command(label, hotkey=key, modifier=mod)
@@ -457,10 +462,33 @@ class ClientApp:
     def _flag(self) -> None:
         entry = self.ctl.entry
         note = str(self.panels.annotate.flag_comment.value)
+        if not note.strip():
+            raise ConfigError(
+                "type the comment in 'Flag this environment' › Comment first (what a reviewer should "
+                "look at), then press Alt+Shift+F or 'Flag with comment'"
+            )
         self.app.session.flag(entry.id, entry.task, self.ctl.annotator, note, entry.to_json())
         self._show(self.panels.annotate.flag_comment, "")
         self.notify("Flagged", f"{entry.id}: the comment is in the log for reviewers", error=False)
         self._draw_env(entry)  # the title lists the flags
+
+    def _retract(self) -> None:
+        """Retract this annotator's record here, on a second press within 10 s (the first asks)."""
+        mine = self.ctl.session.find(self.ctl.entry.id, self.ctl.annotator)
+        if not mine:
+            raise ConfigError(f"{self.ctl.annotator} has no saved record on {self.ctl.entry.id} to retract")
+        armed, self._retract_armed = self._retract_armed, None
+        if armed != (mine[0].record_id, self.ctl.annotator) or time.monotonic() > self._retract_until:
+            self._retract_armed = (mine[0].record_id, self.ctl.annotator)
+            self._retract_until = time.monotonic() + 10.0
+            self.notify(
+                "Retract?",
+                f"press Alt+Shift+R (or 'Retract my record here') again to retract your {mine[0].kind} "
+                f"(record {mine[0].record_id[:8]}) on {self.ctl.entry.id}",
+            )
+            return
+        self.ctl.retract("retracted in the workbench")
+        self.notify("Retracted", f"record {mine[0].record_id[:8]} on {self.ctl.entry.id}", error=False)
 
     def _review_next(self) -> None:
         record = self.ctl.review_next()

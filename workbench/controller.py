@@ -169,6 +169,7 @@ class AnnotationController:
             if saved:  # reopening a saved environment shows what was saved (golden first)
                 best = next((r for r in saved if r.kind == "golden"), saved[0])
                 self.steps = [tuple(s) if isinstance(s, list | tuple) else s for s in best.trajectory]
+                self._undo = self._build_up(self.steps)  # Backspace takes it apart, step by step
         self.view: LiveCheck = entry.check(self.steps)
         self.session.set_current(self.annotator, entry.id)
 
@@ -247,6 +248,18 @@ class AnnotationController:
             longest = max(len(p) for p in self.steps)
             return tuple(p + (p[-1],) * (longest - len(p)) for p in self.steps)
         return tuple(self.steps)
+
+    def _build_up(self, steps: list[Step]) -> list[list[Step]]:
+        """The undo history of a trajectory built one step at a time: every shorter prefix, from
+        the initial state (on a map with several robots, every path cut at each earlier step).
+
+        A reopened saved environment has no draft behind it; with this history Backspace undoes
+        its last step as it would have right after the save.
+        """
+        if self.agents > 1:
+            longest = max(len(p) for p in steps)
+            return [[p[: min(k, len(p))] for p in steps] for k in range(1, longest)]
+        return [steps[:k] for k in range(len(self._initial()), len(steps))]
 
     def _moves(self, steps: list[Step]) -> int:
         """Edits a trajectory holds: blocks placed, or moves made (by every robot)."""

@@ -37,7 +37,9 @@ __all__ = [
     "records_plot_svg",
     "replay_info_html",
     "replay_waiting_html",
+    "review_check_html",
     "review_html",
+    "review_keys_html",
     "reviewed_html",
     "session_html",
     "summary_html",
@@ -167,9 +169,40 @@ _CAMERA_KEYS_JS = (
 )
 
 
+# Two more page-side helpers, installed the same way:
+# - A letter that is no block of the bag has no command (52 letters would flood viser's command
+#   palette), so the page itself says so, in the keys line (#key-feedback), from the bag listed
+#   in #keys-help's data-bag. A placed block's letter is a command: the server says why.
+# - A filter dropdown (a Mantine select) keeps the focus after a choice, and the next arrow key
+#   re-opened it: once an option is chosen (click, or Enter in the list) the focus leaves it.
+_PAGE_KEYS_JS = (
+    "if(!window.__safenetPageKeys){window.__safenetPageKeys=1;"
+    "const typing=function(t){return t&amp;&amp;(t.isContentEditable||"
+    "/^(INPUT|TEXTAREA|SELECT)$/.test(t.tagName||''));};"
+    "document.documentElement.addEventListener('keydown',function(e){"
+    "if(e.ctrlKey||e.altKey||e.metaKey||typing(e.target)||!/^[A-Za-z]$/.test(e.key))return;"
+    "const h=document.querySelector('#keys-help[data-bag]');if(!h)return;"
+    "const bag=h.dataset.bag.split(' ');if(bag.includes(e.key))return;"
+    "const f=h.querySelector('#key-feedback');if(f)f.textContent=' · there is no block '"
+    "+String.fromCharCode(39)+e.key+String.fromCharCode(39)+' in the bag ('+bag.join(', ')+')';"
+    "},true);"
+    "const done=function(){setTimeout(function(){const a=document.activeElement;"
+    "if(a&amp;&amp;a.tagName==='INPUT'&amp;&amp;(a.readOnly||a.getAttribute('aria-haspopup')))a.blur();},0);};"
+    "document.addEventListener('click',function(e){if(e.target.closest&amp;&amp;"
+    "e.target.closest('[role=option]'))done();},true);"
+    "document.addEventListener('keydown',function(e){const t=e.target;if(e.key==='Enter'&amp;&amp;t"
+    "&amp;&amp;t.tagName==='INPUT'&amp;&amp;t.getAttribute('aria-expanded')==='true')done();},true);}"
+)
+
+
 def camera_keys_guard_html() -> str:
-    """An invisible element that keeps the annotating keys from moving viser's camera (see above)."""
-    return f'<img alt="" src="data:," style="display:none" onerror="{_CAMERA_KEYS_JS}">'
+    """An invisible element that keeps the annotating keys from moving viser's camera, says when
+    a letter is no block of the bag, and takes the focus out of a dropdown after a choice (see
+    above)."""
+    return (
+        f'<img alt="" src="data:," style="display:none" onerror="{_CAMERA_KEYS_JS}">'
+        f'<img alt="" src="data:," style="display:none" onerror="{_PAGE_KEYS_JS}">'
+    )
 
 
 def keys_help_html(scene: Scene) -> str:
@@ -178,18 +211,23 @@ def keys_help_html(scene: Scene) -> str:
     Args:
         scene: The open environment's scene.
     """
+    bag = ""
     if scene.kind == "stack":
         here = "a block's letter places it (Shift+letter for capitals)"
+        bag = f' data-bag="{_e(" ".join(scene.items))}"'
+
     elif len(scene.agents) > 1:
         n = min(len(scene.agents), 9)
         here = f"1–{n} choose the robot · arrow keys (or a click) move it · Space waits"
     else:
         here = "arrow keys move the robot · Space waits"
     return (
-        f'<div id="keys-help" style="font-size:0.8em;color:#555">Keys: {here} · Enter submits · '
-        "Backspace or Ctrl+Z undoes · Ctrl+Y redoes · Alt+N next · Alt+P previous · Alt+S skip · "
+        f'<div id="keys-help"{bag} style="font-size:0.8em;color:#555">Keys: {here} · Enter submits · '
+        "Shift+Enter saves a negative · Backspace or Ctrl+Z undoes · Ctrl+Y redoes · "
+        "Alt+Backspace resets · Alt+G suggests · Alt+N next · Alt+P previous · Alt+S skip · "
+        "Alt+Shift+F flags (type the comment first) · Alt+Shift+R retracts (press twice) · "
         "Alt+V resets the view (keys never move the camera; the mouse does)"
-        "</div>"
+        '<span id="key-feedback" style="color:#d93025"></span></div>'
     )
 
 

@@ -349,6 +349,11 @@ def test_hotkey_commands_drive_the_controller(tab: ClientApp) -> None:
         "Next to review",
         "Accept",
         "Reject",
+        "Save negative",
+        "Reset",
+        "Suggest",
+        "Flag",
+        "Retract",
     }
 
     def trigger(label: str) -> None:
