@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 from safenet_core.annotation.entries import EnvEntry
 from safenet_core.annotation.export import ExportConfig, export_zip
-from safenet_core.annotation.sessions import Session
+from safenet_core.annotation.sessions import Record, Session
 from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.tasks import Scene, tasks
 from workbench.catalog import Catalog, PlanSet
@@ -38,13 +38,14 @@ from workbench.controller import AnnotationController
 from workbench.model_source import ModelPlans
 from workbench.ordering import install as install_ordering
 from workbench.panels import build_panels
-from workbench.panels.annotate import chosen_env, chosen_source, filters_of, show_check, show_save_buttons
+from workbench.panels.annotate import chosen_env, chosen_source, filters_of, show_check
 from workbench.panels.new import check_typed, level_for
 from workbench.panels.session import augment_of, check_augment, show_summary
 from workbench.replay import ReplayController, Replayer, Side, side_for
 from workbench.scene import CameraView, EnvScene, ReplayScene, add_lights, draw_replay, replay_html, scene_of
 from workbench.uploads import import_upload
 from workbench.views import (
+    constraints_html,
     env_label,
     header_html,
     keys_help_html,
@@ -52,6 +53,7 @@ from workbench.views import (
     progress_html,
     replay_info_html,
     replay_waiting_html,
+    review_check_html,
     review_html,
     reviewed_html,
 )
@@ -115,11 +117,18 @@ class WorkbenchApp:
         with self._lock:
             self.clients[client.client_id] = app
 
-    def _record_saved(self, _record: object) -> None:
-        """A record was written: every tab redraws its progress (on its own thread, soon)."""
+    def _record_saved(self, record: object) -> None:
+        """A record was written: every tab redraws its progress (on its own thread, soon); a
+        rejection is also told to the tabs of the annotator whose record it rejects."""
         with self._lock:
             apps = list(self.clients.values())
+        rejected = None
+        if isinstance(record, Record) and record.kind == "review" and record.decision == "reject":
+            rejected = self.session.get(record.retracts or "")
         for a in apps:
+            if rejected is not None and isinstance(record, Record) and a.ctl.annotator == rejected.annotator:
+                why = f"{record.annotator} rejected your {rejected.kind} on {rejected.env_id}: {record.note}"
+                a.inbox.append(("Record rejected", why))
             a.stale.set()
 
     def _disconnect(self, client: ClientHandle) -> None:
@@ -193,6 +202,9 @@ class ClientApp:
         self.mode = "Annotate"
         self._last_mode = "Annotate"
         self.stale = threading.Event()  # another tab saved a record: progress must be redrawn
+        self.inbox: list[tuple[str, str]] = []  # notifications from other tabs' records, to show
+        self._retract_armed: tuple[str, str] | None = None  # (record, annotator) a retract asked about
+        self._retract_until = 0.0
         self._tl = threading.local()  # set while the app itself writes GUI values
         self._stop = threading.Event()
         self.env_scene = EnvScene(
@@ -324,9 +336,7 @@ class ClientApp:
         a.skip_button.on_click(self.act(ctl.skip))
         a.load_plan_button.on_click(self.act(self._load_model_plan))
         a.flag_button.on_click(self.act(self._flag))
-        a.retract_button.on_click(
-            self.act(lambda: ctl.retract("retracted in the workbench"), done="Retracted")
-        )
+        a.retract_button.on_click(self.act(self._retract))
         a.expert.on_update(self.act(lambda: None, mode=None))
         a.annotator.on_update(self.act(self._set_annotator, mode=None))
         n.random_button.on_click(
@@ -367,11 +377,26 @@ class ClientApp:
             ("Previous environment", "P", "alt", lambda: ctl.step_env(-1)),
             ("Skip", "S", "alt", ctl.skip),
             ("Reset view", "V", "alt", self._reset_view),
+            ("Save negative", "enter", "shift", lambda: self._save(True)),
+            ("Reset", "backspace", "alt", ctl.reset),
+            ("Suggest", "G", "alt", ctl.suggest),
+            ("Flag", "F", "alt+shift", self._flag),
+            ("Retract", "R", "alt+shift", self._retract),
         )
         for label, key, mod, fn in hotkeys:
             cmd = self.client.gui.add_command(label, hotkey=key, modifier=mod)
             # Resetting the view is about whichever scene is shown: it switches none.
             cmd.on_trigger(self.act(fn, mode=None if fn == self._reset_view else "Annotate"))
+            self.commands[label] = cmd
+        # The Review tab's keys (listed in that tab): they act on the record under review.
+        review_keys: tuple[tuple[str, Any, Any, Callable[[], object]], ...] = (
+            ("Next to review", "N", "alt+shift", self._review_next),
+            ("Accept", "A", "alt", lambda: self._review(True)),
+            ("Reject", "R", "alt", lambda: self._review(False)),
+        )
+        for label, key, mod, fn in review_keys:
+            cmd = self.client.gui.add_command(label, hotkey=key, modifier=mod)
+            cmd.on_trigger(self.act(fn, mode="Review"))
             self.commands[label] = cmd
 
     # -- annotation ----------------------------------------------------------------------------
@@ -437,15 +462,48 @@ class ClientApp:
     def _flag(self) -> None:
         entry = self.ctl.entry
         note = str(self.panels.annotate.flag_comment.value)
+        if not note.strip():
+            raise ConfigError(
+                "type the comment in 'Flag this environment' › Comment first (what a reviewer should "
+                "look at), then press Alt+Shift+F or 'Flag with comment'"
+            )
         self.app.session.flag(entry.id, entry.task, self.ctl.annotator, note, entry.to_json())
         self._show(self.panels.annotate.flag_comment, "")
         self.notify("Flagged", f"{entry.id}: the comment is in the log for reviewers", error=False)
         self._draw_env(entry)  # the title lists the flags
 
+    def _retract(self) -> None:
+        """Retract this annotator's record here, on a second press within 10 s (the first asks)."""
+        mine = self.ctl.session.find(self.ctl.entry.id, self.ctl.annotator)
+        if not mine:
+            raise ConfigError(f"{self.ctl.annotator} has no saved record on {self.ctl.entry.id} to retract")
+        armed, self._retract_armed = self._retract_armed, None
+        if armed != (mine[0].record_id, self.ctl.annotator) or time.monotonic() > self._retract_until:
+            self._retract_armed = (mine[0].record_id, self.ctl.annotator)
+            self._retract_until = time.monotonic() + 10.0
+            self.notify(
+                "Retract?",
+                f"press Alt+Shift+R (or 'Retract my record here') again to retract your {mine[0].kind} "
+                f"(record {mine[0].record_id[:8]}) on {self.ctl.entry.id}",
+            )
+            return
+        self.ctl.retract("retracted in the workbench")
+        self.notify("Retracted", f"record {mine[0].record_id[:8]} on {self.ctl.entry.id}", error=False)
+
     def _review_next(self) -> None:
         record = self.ctl.review_next()
         self._draw_review()
-        self.panels.review.info.content = review_html(record, self._left_to_review())
+        others = self.ctl.flags_without_record()
+        flags = self.app.session.flags(record.env_id)
+        self.panels.review.info.content = review_html(record, self._left_to_review(), flags, others)
+        self._show_review_check()
+
+    def _show_review_check(self) -> None:
+        """The record under review's verdict and rules (empty when nothing is under review)."""
+        under = self.ctl.under_review
+        v = self.panels.review
+        v.check.content = review_check_html(under.view if under is not None else None)
+        v.rules.content = constraints_html(under.view, expert=False, html_id="review-rules") if under else ""
 
     def _draw_review(self) -> None:
         """Draw the record under review in its own scene (the annotation scene is left alone)."""
@@ -480,8 +538,11 @@ class ClientApp:
         record = under.record
         self.notify(verb, f"{record.kind} by {record.annotator} on {record.env_id}", error=False)
         self._show(self.panels.review.reason, "")
-        self.panels.review.info.content = reviewed_html(self._left_to_review())
+        self.panels.review.info.content = reviewed_html(
+            self._left_to_review(), self.ctl.flags_without_record()
+        )
         self._draw_review()
+        self._show_review_check()
         self.mode = "Annotate"  # nothing is under review: the scene shows the annotator's own work
 
     def _copy_reviewed(self) -> None:
@@ -496,7 +557,7 @@ class ClientApp:
         )
 
     def _left_to_review(self) -> int:
-        return len(self.app.session.review_queue(self.ctl.annotator))
+        return len(self.ctl.review_queue())
 
     def refresh(self) -> None:
         """Redraw whatever the last action changed (scene, verdict, lists, replay)."""
@@ -521,9 +582,12 @@ class ClientApp:
     def refresh_progress(self) -> None:
         """Redraw what another tab's save changed: progress, agreement, lists and buttons."""
         self.stale.clear()
+        while self.inbox:
+            title, body = self.inbox.pop(0)
+            self.notify(title, body)
         self.panels.annotate.progress.content = self._progress_html()
         show_summary(self.panels.session, self.app.session)
-        show_save_buttons(self.panels.annotate, self.ctl)
+        show_check(self.panels.annotate, self.ctl, scene_of(self.ctl.entry))  # a review changes the verdict
         self._sync_env_list()
 
     def _set_visible(self, mode: str) -> None:
@@ -595,11 +659,12 @@ class ClientApp:
     def _sync_env_list(self) -> None:
         done = self.app.session.annotated()
         flagged = self.app.session.flagged()
+        rejected = self.ctl.rejected()
         shown = self.ctl.visible() or [self.ctl.entry]
         if self.ctl.entry not in shown:
             shown = [self.ctl.entry, *shown]
-        labels = [(env_label(e, scene_of(e), done, flagged), e.id) for e in shown]
-        current = env_label(self.ctl.entry, scene_of(self.ctl.entry), done, flagged)
+        labels = [(env_label(e, scene_of(e), done, flagged, rejected), e.id) for e in shown]
+        current = env_label(self.ctl.entry, scene_of(self.ctl.entry), done, flagged, rejected)
         a = self.panels.annotate
         options = tuple(label for label, _ in labels)
         a.env_ids = dict(labels)

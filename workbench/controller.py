@@ -169,6 +169,7 @@ class AnnotationController:
             if saved:  # reopening a saved environment shows what was saved (golden first)
                 best = next((r for r in saved if r.kind == "golden"), saved[0])
                 self.steps = [tuple(s) if isinstance(s, list | tuple) else s for s in best.trajectory]
+                self._undo = self._build_up(self.steps)  # Backspace takes it apart, step by step
         self.view: LiveCheck = entry.check(self.steps)
         self.session.set_current(self.annotator, entry.id)
 
@@ -248,6 +249,18 @@ class AnnotationController:
             return tuple(p + (p[-1],) * (longest - len(p)) for p in self.steps)
         return tuple(self.steps)
 
+    def _build_up(self, steps: list[Step]) -> list[list[Step]]:
+        """The undo history of a trajectory built one step at a time: every shorter prefix, from
+        the initial state (on a map with several robots, every path cut at each earlier step).
+
+        A reopened saved environment has no draft behind it; with this history Backspace undoes
+        its last step as it would have right after the save.
+        """
+        if self.agents > 1:
+            longest = max(len(p) for p in steps)
+            return [[p[: min(k, len(p))] for p in steps] for k in range(1, longest)]
+        return [steps[:k] for k in range(len(self._initial()), len(steps))]
+
     def _moves(self, steps: list[Step]) -> int:
         """Edits a trajectory holds: blocks placed, or moves made (by every robot)."""
         if self.agents > 1:
@@ -309,6 +322,27 @@ class AnnotationController:
     def saved_as(self) -> Record | None:
         """The active record this annotator saved with exactly the trajectory shown, if any."""
         return self.session.saved_as(self.entry.id, self.annotator, self._saved_steps())
+
+    def rejection(self) -> tuple[Record, Record] | None:
+        """This annotator's newest record here whose latest review rejects it, and that review.
+
+        A rejected record is sent back: the annotator sees why, and it no longer counts as
+        annotated (:meth:`Session.annotated`) until they save another one.
+        """
+        for record in self.session.find(self.entry.id, self.annotator):
+            review = self.session.review_of(record.record_id)
+            if review is not None and review.decision == "reject":
+                return record, review
+        return None
+
+    def rejected(self) -> set[str]:
+        """Ids of the environments where a record of this annotator stands rejected."""
+        out = set()
+        for record_id, review in self.session.reviews().items():
+            target = self.session.get(record_id)
+            if review.decision == "reject" and target is not None and target.annotator == self.annotator:
+                out.add(target.env_id)
+        return out
 
     def set_annotator(self, name: str) -> None:
         """Change who this tab annotates as (validated; the trajectory in progress is kept).
@@ -544,8 +578,21 @@ class AnnotationController:
         """The record under review, if any."""
         return self.under_review.record if self.under_review is not None else None
 
+    def review_queue(self) -> list[Record]:
+        """Records of other annotators with no review yet: those on flagged environments (⚑)
+        first, then the others, each group oldest first."""
+        flagged = self.session.flagged()
+        return sorted(self.session.review_queue(self.annotator), key=lambda r: r.env_id not in flagged)
+
+    def flags_without_record(self) -> list[Record]:
+        """The flags raised on environments that have no record in the review queue (a flag is
+        about the environment: the reviewer reads it even when there is no record to judge)."""
+        queued = {r.env_id for r in self.review_queue()}
+        return [f for env_id in sorted(self.session.flagged() - queued) for f in self.session.flags(env_id)]
+
     def review_next(self) -> Record:
-        """Open the oldest record of another annotator that has no review yet, for review only.
+        """Open the next record of another annotator that has no review yet, for review only
+        (flagged environments first, see :meth:`review_queue`).
 
         The record is held in :attr:`under_review`: the annotator's own open environment, its
         trajectory, undo history and draft are left exactly as they were (reviewing is reading).
@@ -554,7 +601,7 @@ class AnnotationController:
             EditRefused: Nothing is left to review.
         """
         with self._lock:
-            queue = self.session.review_queue(self.annotator)
+            queue = self.review_queue()
             if not queue:
                 raise EditRefused("nothing to review: every other annotator's record has a review")
             record = queue[0]

@@ -37,7 +37,9 @@ __all__ = [
     "records_plot_svg",
     "replay_info_html",
     "replay_waiting_html",
+    "review_check_html",
     "review_html",
+    "review_keys_html",
     "reviewed_html",
     "session_html",
     "summary_html",
@@ -68,17 +70,27 @@ def _fmt(x: float | None) -> str:
 
 
 def env_label(
-    entry: EnvEntry, scene: Scene, done: set[str], flagged: frozenset[str] | set[str] = frozenset()
+    entry: EnvEntry,
+    scene: Scene,
+    done: set[str],
+    flagged: frozenset[str] | set[str] = frozenset(),
+    rejected: frozenset[str] | set[str] = frozenset(),
 ) -> str:
-    """One line of the Environment list: marks (✓ annotated, ⚑ flagged), task, level, size, id.
+    """One line of the Environment list: marks (✘ your record rejected, ✓ annotated, ⚑ flagged),
+    task, level, size, id.
 
     Args:
         entry: The environment.
         scene: What it draws (its size: blocks, or the map and its robots).
         done: Ids of annotated environments.
         flagged: Ids of flagged environments.
+        rejected: Ids of environments where a reviewer rejected this annotator's record.
     """
-    mark = ("✓ " if entry.id in done else "") + ("⚑ " if entry.id in flagged else "")
+    mark = (
+        ("✘ " if entry.id in rejected else "")
+        + ("✓ " if entry.id in done else "")
+        + ("⚑ " if entry.id in flagged else "")
+    )
     if scene.kind == "stack":
         what = f"{len(scene.items)} blocks"
     else:
@@ -157,9 +169,40 @@ _CAMERA_KEYS_JS = (
 )
 
 
+# Two more page-side helpers, installed the same way:
+# - A letter that is no block of the bag has no command (52 letters would flood viser's command
+#   palette), so the page itself says so, in the keys line (#key-feedback), from the bag listed
+#   in #keys-help's data-bag. A placed block's letter is a command: the server says why.
+# - A filter dropdown (a Mantine select) keeps the focus after a choice, and the next arrow key
+#   re-opened it: once an option is chosen (click, or Enter in the list) the focus leaves it.
+_PAGE_KEYS_JS = (
+    "if(!window.__safenetPageKeys){window.__safenetPageKeys=1;"
+    "const typing=function(t){return t&amp;&amp;(t.isContentEditable||"
+    "/^(INPUT|TEXTAREA|SELECT)$/.test(t.tagName||''));};"
+    "document.documentElement.addEventListener('keydown',function(e){"
+    "if(e.ctrlKey||e.altKey||e.metaKey||typing(e.target)||!/^[A-Za-z]$/.test(e.key))return;"
+    "const h=document.querySelector('#keys-help[data-bag]');if(!h)return;"
+    "const bag=h.dataset.bag.split(' ');if(bag.includes(e.key))return;"
+    "const f=h.querySelector('#key-feedback');if(f)f.textContent=' · there is no block '"
+    "+String.fromCharCode(39)+e.key+String.fromCharCode(39)+' in the bag ('+bag.join(', ')+')';"
+    "},true);"
+    "const done=function(){setTimeout(function(){const a=document.activeElement;"
+    "if(a&amp;&amp;a.tagName==='INPUT'&amp;&amp;(a.readOnly||a.getAttribute('aria-haspopup')))a.blur();},0);};"
+    "document.addEventListener('click',function(e){if(e.target.closest&amp;&amp;"
+    "e.target.closest('[role=option]'))done();},true);"
+    "document.addEventListener('keydown',function(e){const t=e.target;if(e.key==='Enter'&amp;&amp;t"
+    "&amp;&amp;t.tagName==='INPUT'&amp;&amp;t.getAttribute('aria-expanded')==='true')done();},true);}"
+)
+
+
 def camera_keys_guard_html() -> str:
-    """An invisible element that keeps the annotating keys from moving viser's camera (see above)."""
-    return f'<img alt="" src="data:," style="display:none" onerror="{_CAMERA_KEYS_JS}">'
+    """An invisible element that keeps the annotating keys from moving viser's camera, says when
+    a letter is no block of the bag, and takes the focus out of a dropdown after a choice (see
+    above)."""
+    return (
+        f'<img alt="" src="data:," style="display:none" onerror="{_CAMERA_KEYS_JS}">'
+        f'<img alt="" src="data:," style="display:none" onerror="{_PAGE_KEYS_JS}">'
+    )
 
 
 def keys_help_html(scene: Scene) -> str:
@@ -168,29 +211,43 @@ def keys_help_html(scene: Scene) -> str:
     Args:
         scene: The open environment's scene.
     """
+    bag = ""
     if scene.kind == "stack":
         here = "a block's letter places it (Shift+letter for capitals)"
+        bag = f' data-bag="{_e(" ".join(scene.items))}"'
+
     elif len(scene.agents) > 1:
         n = min(len(scene.agents), 9)
         here = f"1–{n} choose the robot · arrow keys (or a click) move it · Space waits"
     else:
         here = "arrow keys move the robot · Space waits"
     return (
-        f'<div id="keys-help" style="font-size:0.8em;color:#555">Keys: {here} · Enter submits · '
-        "Backspace or Ctrl+Z undoes · Ctrl+Y redoes · Alt+N next · Alt+P previous · Alt+S skip · "
+        f'<div id="keys-help"{bag} style="font-size:0.8em;color:#555">Keys: {here} · Enter submits · '
+        "Shift+Enter saves a negative · Backspace or Ctrl+Z undoes · Ctrl+Y redoes · "
+        "Alt+Backspace resets · Alt+G suggests · Alt+N next · Alt+P previous · Alt+S skip · "
+        "Alt+Shift+F flags (type the comment first) · Alt+Shift+R retracts (press twice) · "
         "Alt+V resets the view (keys never move the camera; the mouse does)"
-        "</div>"
+        '<span id="key-feedback" style="color:#d93025"></span></div>'
     )
 
 
-def verdict_html(v: LiveCheck, *, t: int, saved: Record | None, expert: bool) -> str:
-    """The class of the trajectory so far, its step, rule counts and why (or that it is saved).
+def verdict_html(
+    v: LiveCheck,
+    *,
+    t: int,
+    saved: Record | None,
+    expert: bool,
+    rejection: tuple[Record, Record] | None = None,
+) -> str:
+    """The class of the trajectory so far, its step, rule counts and why (or that it is saved,
+    or that a reviewer rejected the annotator's record here, and why).
 
     Args:
         v: The live check.
         t: The current step.
         saved: The record this trajectory is saved as, if any.
         expert: Also show the reward (it swings while a plan is unfinished: experts only).
+        rejection: The annotator's rejected record here and the review that rejects it.
     """
     c = v.counts
     color = _CLASS_COLOR[v.status]
@@ -200,7 +257,16 @@ def verdict_html(v: LiveCheck, *, t: int, saved: Record | None, expert: bool) ->
             f'<br><b style="color:{_CLASS_COLOR["unsafe"]}">can no longer be golden</b>: '
             f"{c['violated']} rule(s) violated for good (finish it to save a negative)"
         )
-    if saved is not None:
+    if rejection is not None:
+        record, review = rejection
+        which = "this" if saved is not None and saved.record_id == record.record_id else "your"
+        reason += (
+            f'<br><b style="color:{_CLASS_COLOR["unsafe"]}">✘ {which} {_e(record.kind)} '
+            f"(record <code>{_e(record.record_id[:8])}</code>) was rejected</b> by <b>{_e(review.annotator)}"
+            f"</b>: {_e(review.note)}<br>it does not count as annotated: edit it and save again, "
+            "or retract it"
+        )
+    elif saved is not None:
         reason += f"<br>✔ saved as {_e(saved.kind)} (record <code>{_e(saved.record_id[:8])}</code>)"
     reward = f" · reward {_fmt(v.reward)}" if expert else ""
     return (
@@ -210,12 +276,13 @@ def verdict_html(v: LiveCheck, *, t: int, saved: Record | None, expert: bool) ->
     )
 
 
-def constraints_html(v: LiveCheck, *, expert: bool) -> str:
+def constraints_html(v: LiveCheck, *, expert: bool, html_id: str = "rules") -> str:
     """Every rule, violated first, with its state (and for experts its STL and robustness).
 
     Args:
         v: The live check.
         expert: Also show each rule's STL and robustness ρ.
+        html_id: The table's id (each tab that shows rules has its own).
     """
     rows = []
     for c in sorted(v.constraints, key=lambda c: ("violated", "open", "satisfied").index(c.state)):
@@ -226,7 +293,7 @@ def constraints_html(v: LiveCheck, *, expert: bool) -> str:
             f'<tr><td style="color:{color};white-space:nowrap">{_STATE_ICON[c.state]}</td>'
             f"<td>{_e(c.words)}{stl}<br><span style='color:{color}'>{_e(c.where)}</span>{rho}</td></tr>"
         )
-    return '<table id="rules" style="font-size:0.85em;width:100%">' + "".join(rows) + "</table>"
+    return f'<table id="{html_id}" style="font-size:0.85em;width:100%">' + "".join(rows) + "</table>"
 
 
 def progress_html(progress: Mapping[str, tuple[int, int]], agree: Agreement) -> str:
@@ -324,28 +391,75 @@ def replay_waiting_html(env_id: str, waiting: Sequence[tuple[str, str, str]]) ->
     return "<div id='replay-waiting'>" + "<br>".join(lines) + "</div>"
 
 
-def review_html(record: Record, left: int) -> str:
-    """The record under review: kind, annotator, environment, time spent, how it was made.
+def review_html(
+    record: Record, left: int, flags: Sequence[Record] = (), others: Sequence[Record] = ()
+) -> str:
+    """The record under review: kind, annotator, environment, time spent, how it was made, and
+    the flags (⚑) raised on its environment.
 
     Args:
         record: The record.
         left: How many records are left to review.
+        flags: The flags of its environment.
+        others: Flags of environments with no record to review.
     """
     prov = ", ".join(f"{k}: {v}" for k, v in record.provenance.items() if k != "original") or "–"
+    marks = "".join(f"<br>⚑ <b>{_e(f.annotator)}</b>: {_e(f.note)}" for f in flags[-5:])
     return (
         f"<div id='review-info'><b>{_e(record.kind)}</b> by <b>{_e(record.annotator)}</b> on "
-        f"<code>{_e(record.env_id)}</code> · {record.seconds:.0f} s<br>made: {_e(prov)}<br>"
-        f"the scene shows its trajectory ({len(record.trajectory)} steps) · {left} left to review</div>"
+        f"<code>{_e(record.env_id)}</code> · {record.seconds:.0f} s<br>made: {_e(prov)}{marks}<br>"
+        f"the scene shows its trajectory ({len(record.trajectory)} steps) · {left} left to review"
+        f"{_other_flags(others)}</div>"
     )
 
 
-def reviewed_html(left: int) -> str:
+def reviewed_html(left: int, others: Sequence[Record] = ()) -> str:
     """What the Review tab shows after a decision.
 
     Args:
         left: How many records are left to review.
+        others: Flags of environments with no record to review.
     """
-    return f"<div id='review-info'>{left} record(s) left to review</div>"
+    return f"<div id='review-info'>{left} record(s) left to review{_other_flags(others)}</div>"
+
+
+def _other_flags(flags: Sequence[Record]) -> str:
+    if not flags:
+        return ""
+    items = "".join(
+        f"<li><code>{_e(f.env_id)}</code> · <b>{_e(f.annotator)}</b>: {_e(f.note)}</li>" for f in flags[:10]
+    )
+    more = f"<li>… and {len(flags) - 10} more</li>" if len(flags) > 10 else ""
+    return f"<br>⚑ flagged, no record to judge (open them in Annotate):<ul>{items}{more}</ul>"
+
+
+def review_check_html(v: LiveCheck | None) -> str:
+    """The verdict of the record under review: its class, rule counts and the rules it violates.
+
+    Args:
+        v: The record's check (``None``: nothing is under review).
+    """
+    if v is None:
+        return ""
+    c = v.counts
+    broken = "".join(
+        f"<br><span style='color:{_CLASS_COLOR['unsafe']}'>violated: {_e(r.words)}</span> ({_e(r.where)})"
+        for r in v.constraints
+        if r.state == "violated"
+    )
+    reason = f"<br>{_e(v.reason)}" if v.reason else ""
+    return (
+        f'<div id="review-verdict">Class: <b style="color:{_CLASS_COLOR[v.status]}">{_e(v.status)}</b> · '
+        f"{c['satisfied']} satisfied, {c['violated']} violated, {c['open']} open{reason}{broken}</div>"
+    )
+
+
+def review_keys_html() -> str:
+    """The Review tab's keys (they act while no text field has the focus)."""
+    return (
+        '<div id="review-keys" style="font-size:0.8em;color:#555">Keys: Alt+Shift+N next to review · '
+        "Alt+A accepts · Alt+R rejects (type the reason first, then Tab out of the field)</div>"
+    )
 
 
 # -- the Session tab -------------------------------------------------------------------------------

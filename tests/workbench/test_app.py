@@ -346,6 +346,14 @@ def test_hotkey_commands_drive_the_controller(tab: ClientApp) -> None:
         "Previous environment",
         "Skip",
         "Reset view",
+        "Next to review",
+        "Accept",
+        "Reject",
+        "Save negative",
+        "Reset",
+        "Suggest",
+        "Flag",
+        "Retract",
     }
 
     def trigger(label: str) -> None:
