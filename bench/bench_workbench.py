@@ -92,31 +92,33 @@ def _edit_pairs(ctl: AnnotationController, block: bool) -> tuple[Callable[[], ob
     return ctl.wait, ctl.undo
 
 
+def _line(entry: EnvEntry, traj: tuple[Any, ...], i: int, annotator: str) -> str:
+    """One log line: ``traj`` on ``entry`` saved by ``annotator``, golden or negative as it checks."""
+    v = entry.check(list(traj))
+    r = Record(
+        record_id=new_record_id(),
+        kind="golden" if v.status == "safe" else "negative",
+        env_id=entry.id,
+        task=entry.task,
+        trajectory=traj,
+        status=v.status,
+        reward=v.reward,
+        violated=(),
+        annotator=annotator,
+        started_at=1.0,
+        saved_at=2.0 + i,
+        seconds=1.0,
+        env=entry.to_json(),
+    )
+    return dumps(r.to_json()) + "\n"
+
+
 def _fill_log(folder: Path, session: str, entries: tuple[EnvEntry, EnvEntry], n: int) -> None:
     """Write ``n`` valid golden records (30 % of them on one environment) straight to a log."""
     (folder / session).mkdir(parents=True, exist_ok=True)
     plans = [(e, tuple(tuple(s) if isinstance(s, list) else s for s in suggest_plan(e))) for e in entries]
-    lines = []
-    for i in range(n):
-        entry, traj = plans[0] if i % 10 < 3 else plans[1]
-        v = entry.check(list(traj))
-        r = Record(
-            record_id=new_record_id(),
-            kind="golden",
-            env_id=entry.id,
-            task=entry.task,
-            trajectory=traj,
-            status=v.status,
-            reward=v.reward,
-            violated=(),
-            annotator=f"a{i % 500}",
-            started_at=1.0,
-            saved_at=2.0 + i,
-            seconds=1.0,
-            env=entry.to_json(),
-        )
-        lines.append(dumps(r.to_json()))
-    (folder / session / "records.jsonl").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    lines = [_line(*(plans[0] if i % 10 < 3 else plans[1]), i, f"a{i % 500}") for i in range(n)]
+    (folder / session / "records.jsonl").write_text("".join(lines), encoding="utf-8")
 
 
 def bench_edits(n: int, records: int = 10_000, tabs: int = 8) -> dict[str, Any]:
@@ -274,25 +276,8 @@ def bench_page_load(loads: int) -> list[float] | str:
 def _hot_log(folder: Path, block: EnvEntry, plan: list[str], count: int) -> None:
     """``count`` saves on ``block``, each by another annotator (goldens and negatives as checked)."""
     folder.mkdir()
-    lines = []
-    for i, traj in enumerate(itertools.islice(itertools.permutations(plan), count)):
-        v = block.check(list(traj))
-        r = Record(
-            record_id=new_record_id(),
-            kind="golden" if v.status == "safe" else "negative",
-            env_id=block.id,
-            task=block.task,
-            trajectory=tuple(traj),
-            status=v.status,
-            reward=v.reward,
-            violated=(),
-            annotator=f"a{i}",
-            started_at=1.0,
-            saved_at=2.0 + i,
-            seconds=1.0,
-            env=block.to_json(),
-        )
-        lines.append(dumps(r.to_json()) + "\n")
+    perms = itertools.islice(itertools.permutations(plan), count)
+    lines = [_line(block, tuple(traj), i, f"a{i}") for i, traj in enumerate(perms)]
     (folder / "records.jsonl").write_text("".join(lines), encoding="utf-8")
 
 

@@ -9,41 +9,16 @@ import json
 import sqlite3
 from pathlib import Path
 
-import numpy as np
 import pytest
+from session_support import planner_goldens
 
 from safenet_core.annotation import verdicts
-from safenet_core.annotation.entries import entry_from_env
-from safenet_core.annotation.sessions import Record, Session, new_record_id
-from safenet_core.tasks import get_task
+from safenet_core.annotation.sessions import Session
 
 
 def _session(root: Path, n: int = 6) -> Session:
-    s = Session(root, "s")
-    task = get_task("pathplanning")
-    rng = np.random.default_rng(2)
-    for _ in range(n):
-        entry = entry_from_env(task.generate(rng, task.levels[0]))
-        steps = tuple(entry.suggest())
-        c = entry.check(steps)
-        s.append(
-            Record(
-                record_id=new_record_id(),
-                kind="golden",
-                env_id=entry.id,
-                task=entry.task,
-                trajectory=steps,
-                status=c.status,
-                reward=c.reward,
-                violated=(),
-                annotator="alice",
-                started_at=1.0,
-                saved_at=2.0,
-                seconds=1.0,
-                env=entry.to_json(),
-            )
-        )
-    return s
+    """Six planner goldens on path-planning environments, written through the session."""
+    return planner_goldens(root, "s", {"pathplanning": n})
 
 
 def _forge_first_line(s: Session) -> str:
