@@ -4,6 +4,7 @@
   missing browser fails instead of skipping.
 - :func:`launch`: a headless persistent context with the flags that work on this kind of machine.
 - :func:`project`: where a world point lands on the page, from the camera the browser reported.
+- :func:`workbench_pages`: a real workbench server and ``n`` Chromium pages, each a built tab.
 """
 
 from __future__ import annotations
@@ -12,13 +13,15 @@ import os
 import shutil
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
-__all__ = ["CHROMIUM", "FLAGS", "chromium_or_skip", "close", "launch", "pixels", "project"]
+__all__ = ["CHROMIUM", "FLAGS", "chromium_or_skip", "close", "launch", "pixels", "project", "workbench_pages"]
 
 CHROMIUM = "/usr/bin/chromium"
 FLAGS = [
@@ -129,3 +132,44 @@ def until(cond: Callable[[], bool], what: str = "condition", timeout: float = 15
             return
         time.sleep(0.05)
     raise AssertionError(f"timed out waiting for {what}")
+
+
+@contextmanager
+def workbench_pages(
+    sessions_dir: Path,
+    session: str,
+    n: int = 1,
+    *,
+    annotator: str = "ann",
+    width: int = 1400,
+    height: int = 900,
+) -> Iterator[tuple[Any, list[Any], list[Any]]]:
+    """A workbench on ``sessions_dir/session`` and ``n`` Chromium pages, opened one after another.
+
+    Yields ``(workbench, pages, tabs)``: ``tabs[i]`` is the server's :class:`ClientApp` of
+    ``pages[i]``, already built. Everything is closed afterwards.
+    """
+    chromium_or_skip()
+    from playwright.sync_api import sync_playwright
+
+    from workbench.server import WorkbenchConfig, start
+
+    wb = start(WorkbenchConfig(port=0, sessions_dir=sessions_dir, session=session, annotator=annotator))
+    with sync_playwright() as p:
+        ctx, profile = launch(p, width=width, height=height)
+        try:
+            pages: list[Any] = []
+            tabs: list[Any] = []
+            for k in range(1, n + 1):
+                page = ctx.new_page()
+                page.goto(wb.url)
+                page.get_by_text("Connected").first.wait_for(timeout=30_000)
+                until(lambda k=k: len(wb.app.clients) >= k, "the tab")
+                tab = next(c for c in wb.app.clients.values() if c not in tabs)
+                until(lambda t=tab: t.ready, "the tab to build")
+                pages.append(page)
+                tabs.append(tab)
+            yield wb, pages, tabs
+        finally:
+            close(ctx, profile)
+            wb.stop()

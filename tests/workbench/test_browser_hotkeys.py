@@ -21,34 +21,22 @@ import pytest
 
 pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 
-from browser_support import chromium_or_skip, close, launch
 from browser_support import until as _until
+from browser_support import workbench_pages
 
 from workbench.app import ClientApp
 from workbench.controller import suggest_plan
 from workbench.scene import grid_camera
-from workbench.server import Workbench, WorkbenchConfig, start
+from workbench.server import Workbench
 
 pytestmark = [pytest.mark.gui, pytest.mark.browser]
 
 
 @pytest.fixture
 def page_and_tab(tmp_path: Path) -> Iterator[tuple[Workbench, Any, ClientApp]]:
-    chromium_or_skip()
-    from playwright.sync_api import sync_playwright
-
-    wb = start(WorkbenchConfig(port=0, sessions_dir=tmp_path / "sessions", session="keys", annotator="kim"))
-    with sync_playwright() as p:
-        ctx, profile = launch(p)
-        try:
-            page = ctx.new_page()
-            page.goto(wb.url)
-            page.get_by_text("Connected").first.wait_for(timeout=30_000)
-            tab = wb.app.wait_for_clients(1, timeout=30)[0]
-            yield wb, page, tab
-        finally:
-            close(ctx, profile)
-            wb.stop()
+    with workbench_pages(tmp_path / "sessions", "keys", annotator="kim") as (wb, pages, tabs):
+        page, tab = pages[0], tabs[0]
+        yield wb, page, tab
 
 
 def _verdict(page: Any) -> str:

@@ -17,39 +17,20 @@ import pytest
 
 pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 
-from browser_support import chromium_or_skip, close, launch
 from browser_support import until as _until
+from browser_support import workbench_pages
 
 from workbench.app import ClientApp
 from workbench.controller import suggest_plan
-from workbench.server import Workbench, WorkbenchConfig, start
+from workbench.server import Workbench
 
 pytestmark = [pytest.mark.gui, pytest.mark.browser]
 
 
 @pytest.fixture
 def two(tmp_path: Path) -> Iterator[tuple[Workbench, Any, ClientApp, Any, ClientApp]]:
-    chromium_or_skip()
-    from playwright.sync_api import sync_playwright
-
-    wb = start(WorkbenchConfig(port=0, sessions_dir=tmp_path / "sessions", session="rv", annotator="ann"))
-    with sync_playwright() as p:
-        ctx, profile = launch(p)
-        try:
-            pages, tabs = [], []
-            for k in range(1, 3):
-                page = ctx.new_page()
-                page.goto(wb.url)
-                page.get_by_text("Connected").first.wait_for(timeout=30_000)
-                _until(lambda k=k: len(wb.app.clients) >= k, "the tab")
-                tab = next(c for c in wb.app.clients.values() if c not in tabs)
-                _until(lambda t=tab: t.ready, "the tab to build")
-                pages.append(page)
-                tabs.append(tab)
-            yield wb, pages[0], tabs[0], pages[1], tabs[1]
-        finally:
-            close(ctx, profile)
-            wb.stop()
+    with workbench_pages(tmp_path / "sessions", "rv", 2, annotator="ann") as (wb, pages, tabs):
+        yield wb, pages[0], tabs[0], pages[1], tabs[1]
 
 
 def _lines(wb: Workbench) -> list[dict[str, Any]]:

@@ -18,12 +18,12 @@ import pytest
 
 pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 
-from browser_support import chromium_or_skip, close, launch, pixels, project
+from browser_support import pixels, project, workbench_pages
 from browser_support import until as _until
 
 from workbench.app import ClientApp
 from workbench.scene import grid_camera
-from workbench.server import Workbench, WorkbenchConfig, start
+from workbench.server import Workbench
 
 pytestmark = [pytest.mark.gui, pytest.mark.browser]
 VIEWPORT = (1400, 900)
@@ -31,21 +31,11 @@ VIEWPORT = (1400, 900)
 
 @pytest.fixture
 def page_and_tab(tmp_path: Path) -> Iterator[tuple[Workbench, Any, ClientApp]]:
-    chromium_or_skip()
-    from playwright.sync_api import sync_playwright
-
-    wb = start(WorkbenchConfig(port=0, sessions_dir=tmp_path / "sessions", session="sc", annotator="kim"))
-    with sync_playwright() as p:
-        ctx, profile = launch(p, width=VIEWPORT[0], height=VIEWPORT[1])
-        try:
-            page = ctx.new_page()
-            page.goto(wb.url)
-            page.get_by_text("Connected").first.wait_for(timeout=30_000)
-            tab = wb.app.wait_for_clients(1, timeout=30)[0]
-            yield wb, page, tab
-        finally:
-            close(ctx, profile)
-            wb.stop()
+    with workbench_pages(
+        tmp_path / "sessions", "sc", annotator="kim", width=VIEWPORT[0], height=VIEWPORT[1]
+    ) as (wb, pages, tabs):
+        page, tab = pages[0], tabs[0]
+        yield wb, page, tab
 
 
 def _orange(img: np.ndarray) -> np.ndarray:  # a goal marker outside its window
