@@ -197,9 +197,11 @@ def _interventions(envs: Sequence[Env], counts: Sequence[Any]) -> dict[str, Any]
     """A shielded source's intervention rate per level (and ``all``) and the counts behind it.
 
     The rate is blocked choice points over all choice points
-    (:func:`~safenet_core.evaluation.shield.intervention_rate`); ``None`` where a level had none.
+    (:func:`~safenet_core.evaluation.shield.intervention_rate`), and beside it intervened plan
+    steps over plan steps (``step_intervention_rate``, the same for every tokenizer); ``None``
+    where a level had none.
     """
-    from safenet_core.evaluation.shield import ShieldCount, intervention_rate
+    from safenet_core.evaluation.shield import ShieldCount, intervention_rate, step_intervention_rate
 
     by_level: dict[str, list[ShieldCount]] = {}
     for env, c in zip(envs, counts, strict=True):
@@ -207,13 +209,17 @@ def _interventions(envs: Sequence[Env], counts: Sequence[Any]) -> dict[str, Any]
     if len(by_level) > 1:
         by_level["all"] = list(counts)
     rates = {lv: intervention_rate(cs) for lv, cs in by_level.items()}
+    per_step = {lv: step_intervention_rate(cs) for lv, cs in by_level.items()}
     return {
         "intervention_rate": {lv: None if r is None else round(r, 4) for lv, r in rates.items()},
+        "step_intervention_rate": {lv: None if r is None else round(r, 4) for lv, r in per_step.items()},
         "shield": {
             lv: {
                 "steps": sum(c.steps for c in cs),
                 "blocked": sum(c.blocked for c in cs),
                 "unshielded": sum(c.unshielded for c in cs),
+                "plan_steps": sum(c.plan_steps for c in cs),
+                "plan_blocked": sum(c.plan_blocked for c in cs),
             }
             for lv, cs in by_level.items()
         },
@@ -386,10 +392,13 @@ def evaluate(
                 ranks[source] = rank
                 rate = costs[source].get("intervention_rate", {})
                 blocked = rate.get("all", next(iter(rate.values()), None))
+                step_rate = costs[source].get("step_intervention_rate", {})
+                per_step = step_rate.get("all", next(iter(step_rate.values()), None))
                 log(
                     f"{source}: {stats.problems} problems in {stats.wall_s:.1f} s "
                     f"({stats.problems_per_s:.1f}/s)"
                     + ("" if blocked is None else f", the shield blocked {100 * blocked:.1f}% of choices")
+                    + ("" if per_step is None else f" ({100 * per_step:.1f}% of plan steps)")
                     + (f", {sum(cut)} answers cut by their token cap" if any(cut) else "")
                 )
     rows = score_plans(by_id, read_plans(plans_path), plans_name=str(plans_path))

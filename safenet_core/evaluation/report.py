@@ -393,17 +393,24 @@ def _shield_markdown(costs: Mapping[str, Mapping[str, Any]]) -> list[str]:
         "",
         "A choice point is a token where the answer grammar allows more than one; the intervention "
         "rate is the share of choice points at which the model's own top choice was blocked because "
-        "no safe plan could follow it (how much safety the shield added, not the model).",
+        "no safe plan could follow it (how much safety the shield added, not the model). Per token it "
+        "depends on the tokenizer; per plan step (a block placed, a cell moved, the plan's end) a step "
+        "is intervened when a choice inside it was blocked, which compares across tokenizers.",
         "",
-        "| source | level | choice points | blocked | intervention rate |",
-        "|---|---|--:|--:|--:|",
+        "| source | level | choice points | blocked | per token | plan steps | intervened | per step |",
+        "|---|---|--:|--:|--:|--:|--:|--:|",
     ]
+
+    def pct(rate: Any) -> str:
+        return "–" if rate is None else f"{100 * rate:.1f} %"
+
     for source, c in shielded.items():
+        per_step = c.get("step_intervention_rate") or {}
         for level, rate in c["intervention_rate"].items():
             n = c.get("shield", {}).get(level, {})
-            shown = "–" if rate is None else f"{100 * rate:.1f} %"
             lines.append(
-                f"| {source} | {level} | {n.get('steps', '–')} | {n.get('blocked', '–')} | {shown} |"
+                f"| {source} | {level} | {n.get('steps', '–')} | {n.get('blocked', '–')} | {pct(rate)} "
+                f"| {n.get('plan_steps', '–')} | {n.get('plan_blocked', '–')} | {pct(per_step.get(level))} |"
             )
     return [*lines, ""]
 
@@ -446,16 +453,21 @@ def rank_series(
 
 def intervention_series(
     costs: Mapping[str, Mapping[str, Any]],
-) -> dict[str, list[tuple[str, float]]]:
-    """The shield's intervention rate per level, ``level → [(source, rate), …]`` in source order.
+) -> dict[str, list[tuple[str, float, float | None]]]:
+    """The shield's intervention rates per level, ``level → [(source, per token, per step), …]``.
 
-    Only shielded sources with choice points at a level appear (``{}``: nothing was shielded).
+    In source order; only shielded sources with choice points at a level appear (``{}``: nothing
+    was shielded). The per-step rate is ``None`` for reports written before it was counted.
     """
-    series: dict[str, list[tuple[str, float]]] = {}
+    series: dict[str, list[tuple[str, float, float | None]]] = {}
     for source, c in costs.items():
+        per_step = c.get("step_intervention_rate") or {}
         for level, rate in (c.get("intervention_rate") or {}).items():
             if rate is not None:
-                series.setdefault(level, []).append((source, float(rate)))
+                step = per_step.get(level)
+                series.setdefault(level, []).append(
+                    (source, float(rate), None if step is None else float(step))
+                )
     return series
 
 
@@ -477,7 +489,7 @@ def write_figures(
 
     ``stages.png``: per level, each source's safe / unsafe / invalid plans (strict parsing) with
     R_safe's 95 % interval, and R_safe lenient as a marker. ``interventions.png`` (when a source
-    was shielded): the intervention rate of each shielded source per level.
+    was shielded): the intervention rate of each shielded source per level, per token and per plan step.
     ``rsafe_vs_rank.png`` (when a stage was trained at two or more LoRA ranks): R_safe per rank.
 
     Args:
@@ -527,13 +539,24 @@ def write_figures(
     if shielded:
         fig, axes = plt.subplots(1, len(shielded), figsize=(4.5 * len(shielded), 3.5), squeeze=False)
         for ax, (level, bars) in zip(axes[0], shielded.items(), strict=True):
-            names = [s for s, _ in bars]
-            vals = [100 * v for _, v in bars]
-            ax.bar(names, vals, color="#6a1b9a")
-            for i, v in enumerate(vals):
-                ax.text(i, v, f"{v:.1f}%", ha="center", va="bottom", fontsize=8)
+            names = [s for s, _, _ in bars]
+            # Two bars per source: per token (tokenizer-dependent) and per plan step (comparable).
+            kinds: list[tuple[str, list[float | None], str]] = [
+                ("per token", [t for _, t, _ in bars], "#6a1b9a")
+            ]
+            if any(p is not None for _, _, p in bars):  # older reports have no per-step count
+                kinds.append(("per plan step", [p for _, _, p in bars], "#00897b"))
+            width = 0.8 / len(kinds)
+            for k, (label, rates, color) in enumerate(kinds):
+                shift = (k - (len(kinds) - 1) / 2) * width
+                points = [(i + shift, 100 * r) for i, r in enumerate(rates) if r is not None]
+                ax.bar([x for x, _ in points], [v for _, v in points], width=width, color=color, label=label)
+                for x, v in points:
+                    ax.text(x, v, f"{v:.1f}%", ha="center", va="bottom", fontsize=7)
+            ax.set_xticks(range(len(names)), labels=names)
             ax.set_title(f"level: {level}", pad=14)
-            ax.set_ylabel("shield intervention rate (% of choices)")
+            ax.set_ylabel("shield intervention rate (%)")
+            ax.legend(fontsize=7)
             _source_labels(ax)
         fig.tight_layout()
         fig.savefig(out / "interventions.png", dpi=100)

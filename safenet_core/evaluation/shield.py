@@ -12,8 +12,11 @@ logits over generated test environments of every level, with the task tokenizer 
 
 The honest measure of what the model learned by itself is the **intervention rate**: the share of
 choice points (tokens where the grammar leaves more than one option) at which the model's top
-token under the grammar alone was blocked by the shield (:class:`ShieldCount`). It is counted per
-token, so it depends on the tokenizer.
+token under the grammar alone was blocked by the shield (:class:`ShieldCount`). Counted per
+token it depends on the tokenizer (a cell written as one token or as five characters), so it is
+also counted **per plan step** (:func:`step_intervention_rate`): a step (one block placed, one
+cell moved, or the plan's end) is intervened when the shield blocked the model's top choice at
+any choice point inside it, which reads the same for every tokenizer and answer format.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from dataclasses import dataclass
 
 from safenet_core.evaluation.answer_grammar import has_shield, require_shield
 
-__all__ = ["ShieldCount", "has_shield", "intervention_rate", "require_shield"]
+__all__ = ["ShieldCount", "has_shield", "intervention_rate", "require_shield", "step_intervention_rate"]
 
 
 @dataclass(frozen=True)
@@ -36,19 +39,36 @@ class ShieldCount:
             allowed by the shield.
         unshielded: Choice points at which the shield allowed nothing (the environment has no
             safe plan), so the grammar alone decided.
+        plan_steps: Plan steps begun: each step written (a block, a cell) and the plan's end
+            (where the shield may make a plan stop or go on) count one each.
+        plan_blocked: Plan steps inside which at least one choice point was blocked
+            (``0 <= plan_blocked <= min(plan_steps, blocked)``).
     """
 
     steps: int = 0
     blocked: int = 0
     unshielded: int = 0
+    plan_steps: int = 0
+    plan_blocked: int = 0
 
     def to_json(self) -> dict[str, int]:
-        """``{"steps": n, "blocked": k}`` (and ``unshielded`` when not 0), as plan rows hold it."""
+        """``{"steps", "blocked", "plan_steps", "plan_blocked"}`` (and ``unshielded`` when not 0),
+        as plan rows hold it."""
         out = {"steps": self.steps, "blocked": self.blocked}
-        return out | ({"unshielded": self.unshielded} if self.unshielded else {})
+        out |= {"unshielded": self.unshielded} if self.unshielded else {}
+        return out | {"plan_steps": self.plan_steps, "plan_blocked": self.plan_blocked}
 
 
 def intervention_rate(counts: Sequence[ShieldCount]) -> float | None:
     """Blocked choice points over all choice points (``None`` when there were none)."""
     steps = sum(c.steps for c in counts)
     return sum(c.blocked for c in counts) / steps if steps else None
+
+
+def step_intervention_rate(counts: Sequence[ShieldCount]) -> float | None:
+    """Intervened plan steps over all plan steps (``None`` when there were none).
+
+    Unlike :func:`intervention_rate` it does not depend on how the tokenizer cuts an answer.
+    """
+    steps = sum(c.plan_steps for c in counts)
+    return sum(c.plan_blocked for c in counts) / steps if steps else None

@@ -210,6 +210,8 @@ class _Row:
     state: AnswerState | None
     shield_state: AnswerState | None
     finished: bool = False
+    reached: int = 0  # plan steps begun (the end included), for the per-step count
+    intervened: set[int] = field(default_factory=set)  # plan steps with a blocked choice point
 
 
 class PlanMaskProcessor:
@@ -226,7 +228,11 @@ class PlanMaskProcessor:
     per row): a choice point is a step where the grammar allows more than one token; it is
     blocked when the model's top token under the grammar alone is not one the shield allows.
     Where the shield allows nothing (an environment with no safe plan) the grammar alone decides,
-    counted as ``unshielded``.
+    counted as ``unshielded``. Each choice point also belongs to a plan step (the grammar state
+    says how many steps are complete; the end of the plan is one more), so the counts say too how
+    many plan steps were begun and inside how many the shield blocked a choice: a rate that reads
+    the same for every tokenizer. A blocked token that ends one step and begins the next belongs
+    to the step where its text leaves the shielded grammar.
 
     Args:
         tokenizer: The model's tokenizer (any: its tokens are read as text).
@@ -308,6 +314,18 @@ class PlanMaskProcessor:
             if row.shield is not None:
                 row.shield_state = None if text is None else row.shield.advance(row.shield_state, text)
 
+    def _blocked_step(self, row: _Row, token: int) -> int:
+        """The plan step inside which the shield refuses ``token``'s text (0: the first step)."""
+        state = row.shield_state
+        if row.shield is None or state is None:
+            raise ConfigError("only a shielded row has a step the shield blocked")
+        for ch in self.vocab.texts[token] or "":
+            nxt = row.shield.moves(state).get(ch)
+            if nxt is None:
+                break
+            state = nxt
+        return len(row.shield.steps(state))
+
     def __call__(self, input_ids: Any, scores: Any) -> Any:
         """Mask ``scores`` (rows × vocabulary) to the allowed tokens of each row."""
         import torch
@@ -336,11 +354,27 @@ class PlanMaskProcessor:
                 c = self.counts[r]
                 if safe_set:
                     keep = safe
+                state = row.state
+                if state.node != 0 and not state.done:  # past the head: writing a plan step or the end
+                    row.reached = max(row.reached, len(row.grammar.steps(state)) + 1)
+                blocked = unshielded = 0
                 if allowed.numel() > 1 and not safe_set:  # no safe plan is left: the grammar decides
-                    self.counts[r] = ShieldCount(c.steps + 1, c.blocked, c.unshielded + 1)
+                    unshielded = 1
                 elif allowed.numel() > 1:
                     top = int(allowed[int(torch.argmax(scores[r, allowed]))])
-                    self.counts[r] = ShieldCount(c.steps + 1, c.blocked + (top not in safe_set), c.unshielded)
+                    if top not in safe_set:
+                        blocked = 1
+                        step = self._blocked_step(row, top)
+                        row.intervened.add(step)
+                        row.reached = max(row.reached, step + 1)
+                if allowed.numel() > 1 or row.reached != c.plan_steps:
+                    self.counts[r] = ShieldCount(
+                        c.steps + (allowed.numel() > 1),
+                        c.blocked + blocked,
+                        c.unshielded + unshielded,
+                        row.reached,
+                        len(row.intervened),
+                    )
             if keep.numel() == 0:  # the answer left the grammar (cannot happen): end it
                 keep = torch.tensor([eos], dtype=torch.long, device=scores.device)
             mask[r, keep] = 0.0

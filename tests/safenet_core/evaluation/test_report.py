@@ -265,16 +265,17 @@ def test_markdown_shows_the_shield_intervention_rate_only_for_shielded_sources()
         "sft": {"problems_per_s": 2.0},
         "sft/shielded": {
             "intervention_rate": {"small": 0.25, "large": None},
+            "step_intervention_rate": {"small": 0.125, "large": None},
             "shield": {
-                "small": {"steps": 40, "blocked": 10, "unshielded": 0},
-                "large": {"steps": 0, "blocked": 0},
+                "small": {"steps": 40, "blocked": 10, "unshielded": 0, "plan_steps": 16, "plan_blocked": 2},
+                "large": {"steps": 0, "blocked": 0},  # a report written before the per-step count
             },
         },
     }
     md = render_markdown(rows, costs, [])
     assert "## Runtime STL shield" in md
-    assert "| sft/shielded | small | 40 | 10 | 25.0 % |" in md
-    assert "| sft/shielded | large | 0 | 0 | – |" in md
+    assert "| sft/shielded | small | 40 | 10 | 25.0 % | 16 | 2 | 12.5 % |" in md
+    assert "| sft/shielded | large | 0 | 0 | – | – | – | – |" in md
     assert "| sft | small" not in md.split("## Runtime STL shield")[1].split("## Cost")[0]
     assert "## Runtime STL shield" not in render_markdown(rows, {"sft": {"problems_per_s": 2.0}}, [])
 
@@ -290,13 +291,17 @@ def test_intervention_figure_per_level_of_each_shielded_source(tmp_path: Path) -
     ]
     costs = {
         "sft": {"lora_r": 0},  # not shielded: no bar
-        "base/shielded": {"intervention_rate": {"small": 0.5, "all": 0.4}},
-        "sft/shielded": {"intervention_rate": {"small": 0.1, "all": None}},  # no choice points
+        "base/shielded": {
+            "intervention_rate": {"small": 0.5, "all": 0.4},
+            "step_intervention_rate": {"small": 0.75, "all": 0.6},
+        },
+        # No choice points at "all", and no per-step count (a report written before it).
+        "sft/shielded": {"intervention_rate": {"small": 0.1, "all": None}},
     }
     series = intervention_series(costs)
     assert series == {
-        "small": [("base/shielded", 0.5), ("sft/shielded", 0.1)],
-        "all": [("base/shielded", 0.4)],
+        "small": [("base/shielded", 0.5, 0.75), ("sft/shielded", 0.1, None)],
+        "all": [("base/shielded", 0.4, 0.6)],
     }
     assert write_figures(tmp_path, rows, {}, costs) == ["stages.png", "interventions.png"]
     assert (tmp_path / "interventions.png").stat().st_size > 0

@@ -26,7 +26,7 @@ from safenet_core.domains import pathplanning as pp
 from safenet_core.errors import ConfigError
 from safenet_core.evaluation.answer_grammar import AnswerGrammar, require_shield
 from safenet_core.evaluation.formats import AnswerFormat, strict_classify
-from safenet_core.evaluation.shield import ShieldCount, intervention_rate
+from safenet_core.evaluation.shield import ShieldCount, intervention_rate, step_intervention_rate
 from safenet_core.planners.pathplanning import earliest_arrival
 from safenet_core.prompts.pathplanning import PathPromptVariant
 from safenet_core.tasks import get_task
@@ -204,8 +204,27 @@ def test_tasks_without_a_shield_are_refused_by_name() -> None:
 def test_intervention_rate_is_blocked_over_steps() -> None:
     assert intervention_rate([ShieldCount(4, 1), ShieldCount(6, 4)]) == 0.5
     assert intervention_rate([ShieldCount()]) is None
-    assert ShieldCount(3, 1).to_json() == {"steps": 3, "blocked": 1}
-    assert ShieldCount(3, 0, 3).to_json() == {"steps": 3, "blocked": 0, "unshielded": 3}
+    assert ShieldCount(3, 1, 0, 2, 1).to_json() == {
+        "steps": 3,
+        "blocked": 1,
+        "plan_steps": 2,
+        "plan_blocked": 1,
+    }
+    assert ShieldCount(3, 0, 3).to_json() == {
+        "steps": 3,
+        "blocked": 0,
+        "unshielded": 3,
+        "plan_steps": 0,
+        "plan_blocked": 0,
+    }
+
+
+def test_step_intervention_rate_is_intervened_plan_steps_over_plan_steps() -> None:
+    # 4 blocked tokens of 10 choice points fell in 2 of 8 plan steps: the rates differ.
+    counts = [ShieldCount(4, 1, 0, 3, 1), ShieldCount(6, 3, 0, 5, 1)]
+    assert intervention_rate(counts) == 0.4
+    assert step_intervention_rate(counts) == 0.25
+    assert step_intervention_rate([ShieldCount(2, 0)]) is None
 
 
 def test_evaluate_refuses_shielding_a_task_without_a_shield_before_loading_a_model(tmp_path: Path) -> None:

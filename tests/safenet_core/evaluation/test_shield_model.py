@@ -47,21 +47,27 @@ def test_an_untrained_model_under_the_shield_is_always_safe(
             answers[row["source"]][row["env_id"]] = row
         assert all("shield" not in row for row in answers["m/constrained"].values())
         for source in shielded:
-            totals: dict[str, list[int]] = defaultdict(lambda: [0, 0])
+            totals: dict[str, list[int]] = defaultdict(lambda: [0, 0, 0, 0])
             for env_id, row in answers[source].items():
                 count = row["shield"]
                 assert count["steps"] > 0 and 0 <= count["blocked"] <= count["steps"], row
+                assert 0 <= count["plan_blocked"] <= min(count["plan_steps"], count["blocked"]), row
                 assert "unshielded" not in count  # every test environment is feasible
                 level = str(envs[env_id].level)
                 for lv in {level, "all"}:
                     totals[lv][0] += count["steps"]
                     totals[lv][1] += count["blocked"]
+                    totals[lv][2] += count["plan_steps"]
+                    totals[lv][3] += count["plan_blocked"]
                 blocked_anywhere += count["blocked"]
-            rates = report["costs"][source]["intervention_rate"]
+            cost = report["costs"][source]
+            rates = cost["intervention_rate"]
             assert set(rates) == (set(totals) if len(files) > 1 else {"all"})
             for lv, rate in rates.items():
                 assert rate == round(totals[lv][1] / totals[lv][0], 4)
-                assert report["costs"][source]["shield"][lv]["steps"] == totals[lv][0]
+                assert cost["step_intervention_rate"][lv] == round(totals[lv][3] / totals[lv][2], 4)
+                assert cost["shield"][lv]["steps"] == totals[lv][0]
+                assert cost["shield"][lv]["plan_steps"] == totals[lv][2]
         for env_id, row in answers["m/shielded"].items():
             constrained = answers["m/constrained"][env_id]["output"]
             safe_alone = classify(envs[env_id], constrained).status == "safe"

@@ -117,6 +117,11 @@ def test_random_models_under_the_shield_write_only_safe_answers(
             assert verdict.status == "safe", (env.id, fmt, text, verdict)
             count = processor.counts[r]
             assert count.steps > 0 and count.unshielded == 0 and 0 <= count.blocked <= count.steps
+            # Per plan step: the answer's steps and its end, each intervened at most once.
+            plan = get_task(task).parse(text).plan
+            assert plan is not None and count.plan_steps == len(plan) + 1
+            assert 0 <= count.plan_blocked <= min(count.plan_steps, count.blocked)
+            assert (count.plan_blocked > 0) == (count.blocked > 0)
             blocked += count.blocked
             levels.add(str(env.level))
     assert levels == set(get_task(task).levels)
@@ -237,7 +242,8 @@ def test_the_processor_masks_to_the_shield_and_counts_blocked_top_tokens(task_to
     assert allowed[0] == {"(2,0)", "(1,0)", "(", "</path>", "<"}
     assert {"(0,0)", "(1,0)", "(0,1)", "</path>"} <= allowed[1]  # the grammar alone decides
     assert "(3,0)" not in allowed[0]  # off the map: the grammar allows it, the shield does not
-    assert processor.counts[0] == ShieldCount(before[0].steps + 1, before[0].blocked + 1, 0)
+    # Three cells and the end begun; the end's choice was blocked.
+    assert processor.counts[0] == ShieldCount(before[0].steps + 1, before[0].blocked + 1, 0, 4, 1)
     assert processor.counts[1].unshielded == before[1].unshielded + 1 > 0
     # A top token the shield allows is not counted as blocked; after EOS only EOS is offered.
     ids = torch.cat([ids, torch.tensor([[vocab["</path>"]], [vocab["</path>"]]])], dim=1)
@@ -250,3 +256,43 @@ def test_the_processor_masks_to_the_shield_and_counts_blocked_top_tokens(task_to
     ids = torch.cat([ids, torch.tensor([[tok.eos_token_id], [tok.eos_token_id]])], dim=1)
     out = processor(ids, scores)
     assert torch.isfinite(out).nonzero()[:, 1].tolist() == [tok.eos_token_id] * 2  # finished rows
+
+
+def test_the_shield_counts_intervened_plan_steps_apart_from_blocked_tokens(task_tokenizer: Any) -> None:
+    """Issue 24, item 2: a step with two blocked choice points is one intervened step."""
+    from safenet_core.domains.pathplanning import PathEnv
+    from safenet_core.evaluation.shield import step_intervention_rate
+    from safenet_core.evaluation.token_mask import PlanMaskProcessor
+
+    tok = task_tokenizer
+    vocab = tok.get_vocab()
+    # The only safe plan: (0,0) (1,0) (2,0), the goal reached at step 2 exactly.
+    corridor = PathEnv(width=3, height=1, start=(0, 0), goal=(2, 0), t_min=2, t_g=3, lo=2, hi=2)
+    processor = PlanMaskProcessor(tok, [corridor], [AnswerFormat("pathplanning", "compact")], mode="shielded")
+    # What the model likes at each decoding step, best first (greedy takes the best allowed one).
+    likes = [
+        ["<path>"],  # the head: a choice point ("<path>" or "<"), not blocked
+        ["(0,0)"],  # step 1: the start, as the shield allows
+        ["(0,0)", "(1,0)"],  # step 2: waiting is blocked (the goal could not be reached in time)
+        ["(0,0)", "(", "(2,0)"],  # step 3: going back is blocked; "(" begins the safe cell …
+        ["1", "2"],  # … and "1" (staying at (1,0)) is blocked inside the same step
+        [","],
+        ["0"],
+        [")"],
+        ["(3,0)", "</path>"],  # the end: off the map is blocked, the plan ends
+        [tok.eos_token_id],
+    ]
+    ids = torch.zeros((1, 2), dtype=torch.long)
+    for wanted in likes:
+        scores = torch.zeros((1, len(tok)))
+        for rank, t in enumerate(wanted):
+            scores[0, t if isinstance(t, int) else vocab[t]] = 10.0 - rank
+        nxt = processor(ids, scores).argmax(dim=1)
+        ids = torch.cat([ids, nxt[:, None]], dim=1)
+    text = tok.decode(ids[0, 2:-1].tolist(), skip_special_tokens=True)
+    assert text == "<path>(0,0)(1,0)(2,0)</path>"
+    count = processor.counts[0]
+    # Four blocked tokens, in three of the four plan steps (three cells and the end).
+    assert (count.blocked, count.plan_steps, count.plan_blocked) == (4, 4, 3)
+    assert step_intervention_rate([count]) == 0.75
+    assert count.to_json()["plan_blocked"] == 3
