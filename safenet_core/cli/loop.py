@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from safenet_core.cli.args import ascii_int, non_empty_path
+from safenet_core.training.loop import DECODES
 
 __all__ = ["register", "run_loop_command"]
 
@@ -24,8 +25,11 @@ steps (each skipped when done: rerun the same command to resume):
   3 test      OUT/test/<task>.jsonl   --test files, else --test-count new environments per task
   4 sft       OUT/runs/sft/           safenet train sft --model MODEL
   5 dpo       OUT/runs/dpo/           safenet train dpo --model OUT/runs/sft (when there are pairs)
-  6 evaluate  OUT/eval/<stage>/       safenet evaluate of base, sft and dpo
+  6 evaluate  OUT/eval/<stage>/       safenet evaluate of base, sft and dpo, with each --decode
               OUT/plans/<stage>.jsonl  one plan file per stage, for safenet workbench --plans
+              OUT/plans/<stage>-shielded.jsonl  the same stage under the runtime STL shield
+                                       (--decode shielded; -constrained likewise), sources
+                                       named <stage>/shielded
   OUT/loop.json holds the options, the finished steps and the scores.
 
 The prompt format follows the model: a model of `safenet model init` (task tokenizer) trains
@@ -39,7 +43,13 @@ examples:
   safenet loop --export exports/bw-round1 --model models/tiny --out loops/round1b \\
       --test data/bw/test.jsonl --sft-config sft.toml --max-steps 200
   safenet workbench --data loops/round1/test --plans loops/round1/plans/base.jsonl \\
-      --plans loops/round1/plans/sft.jsonl --plans loops/round1/plans/dpo.jsonl"""
+      --plans loops/round1/plans/sft.jsonl --plans loops/round1/plans/dpo.jsonl
+  # base vs shielded base vs tuned (the loop prints this replay command when it ends):
+  safenet loop --session bw-round1 --model models/tiny --out loops/round2 \\
+      --decode greedy --decode shielded
+  safenet workbench --data loops/round2/test --plans loops/round2/plans/base.jsonl \\
+      --plans loops/round2/plans/base-shielded.jsonl --plans loops/round2/plans/sft.jsonl \\
+      --plans loops/round2/plans/sft-shielded.jsonl"""
 
 
 def register(sub: Any) -> None:
@@ -108,6 +118,15 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--seed", type=ascii_int(0), default=0, help="seed of the test set and sampling (default 0)"
     )
+    p.add_argument(
+        "--decode",
+        action="append",
+        choices=DECODES,
+        default=None,
+        help="how every stage answers the test set (repeatable, a plan file each; default greedy): "
+        "greedy, constrained (well-formed answers only) or shielded (the runtime STL shield: only "
+        "answers from which the specification can still be met)",
+    )
     p.set_defaults(func=run_loop_command)
 
 
@@ -142,6 +161,7 @@ def run_loop_command(args: argparse.Namespace) -> int:
         dpo=layers["dpo"],
         batch_size=args.batch_size,
         seed=args.seed,
+        decode=tuple(args.decode or ("greedy",)),
     )
     result = run_loop(cfg)
     rows = [row for stage in result["stages"] for row in result["scores"][stage]]

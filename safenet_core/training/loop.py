@@ -9,8 +9,10 @@ finished it (so rerunning the same command resumes)::
                             them a training environment)
     OUT/runs/sft/        4. SFT of ``--model`` (``safenet train sft``; resumes from checkpoints)
     OUT/runs/dpo/        5. DPO from the SFT run, when the export has preference pairs
-    OUT/eval/<stage>/    6. ``safenet evaluate`` of the base model and each stage
-    OUT/plans/<stage>.jsonl  the plan file of each stage (base, sft, dpo), ``safenet workbench --plans``
+    OUT/eval/<stage>/    6. ``safenet evaluate`` of the base model and each stage, with each decoding
+    OUT/plans/<stage>.jsonl  the plan file of each stage (base, sft, dpo), ``safenet workbench --plans``;
+                            ``<stage>-shielded.jsonl`` / ``<stage>-constrained.jsonl`` for the other
+                            decodings (``--decode``), so a replay shows base, shielded base and tuned
     OUT/loop.json        the options, the finished steps and the scores
 
 Several tasks in one export (``blockworld/`` and ``pathplanning/``) train **one model on the
@@ -28,19 +30,19 @@ from __future__ import annotations
 import json
 import shutil
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from safenet_core.domains.common import dumps, iter_jsonl
 from safenet_core.errors import ConfigError
 from safenet_core.progress import Log
 
-__all__ = ["STAGES", "LoopConfig", "replay_command", "run_loop"]
+__all__ = ["DECODES", "STAGES", "LoopConfig", "plan_file", "replay_command", "run_loop"]
 
 STAGES = ("base", "sft", "dpo")
+DECODES = ("greedy", "constrained", "shielded")
+"""How a loop's stages may answer: freely, well-formed only, or under the runtime STL shield."""
 _FILES = ("sft.jsonl", "dpo.jsonl", "sft_envs.jsonl", "dpo_envs.jsonl")
 
 
@@ -62,6 +64,8 @@ class LoopConfig:
         dpo: Options of the DPO stage.
         batch_size: Prompts per generate call in evaluation.
         seed: Seed of the generated test set and of evaluation.
+        decode: How every stage answers the test set (:data:`DECODES`), each decoding a plan file
+            per stage (:func:`plan_file`).
     """
 
     out: str
@@ -76,8 +80,16 @@ class LoopConfig:
     dpo: dict[str, Any] = field(default_factory=dict)
     batch_size: int = 16
     seed: int = 0
+    decode: tuple[str, ...] = ("greedy",)
 
     def __post_init__(self) -> None:
+        bad = [d for d in self.decode if d not in DECODES]
+        if bad or not self.decode:
+            raise ConfigError(
+                f"`--decode` must be one of {', '.join(DECODES)}, got {', '.join(bad) or 'none'}"
+            )
+        if len(set(self.decode)) != len(self.decode):
+            raise ConfigError(f"`--decode` names a decoding twice: {', '.join(self.decode)}")
         if (self.session is None) == (self.export is None):
             raise ConfigError("give one of `--session NAME` or `--export DIR`")
         if not self.out:
@@ -102,7 +114,11 @@ class _State:
         self.data: dict[str, Any] = {"options": options, "done": {}}
         if self.path.is_file():
             old = json.loads(self.path.read_text(encoding="utf-8"))
-            diff = sorted(k for k in options if old.get("options", {}).get(k) != options[k])
+            before = old.get("options", {})
+            # An option a loop written before it existed had at its default.
+            defaults = {f.name: f.default for f in fields(LoopConfig) if f.default is not MISSING}
+            known = {k: before.get(k, json.loads(json.dumps(defaults.get(k)))) for k in options}
+            diff = sorted(k for k in options if known[k] != options[k])
             if diff:
                 raise ConfigError(
                     f"`--out` {out} holds a loop started with other options ({', '.join(diff)}); "
@@ -164,6 +180,8 @@ def _merge(folders: dict[str, Path], out: Path) -> dict[str, Any]:
 
 def _test_set(cfg: LoopConfig, tasks: Sequence[str], data: Path, out: Path, log: Log) -> list[str]:
     """The test files: ``--test`` copied into ``out``, else ``test_count`` new environments per task."""
+    import numpy as np
+
     from safenet_core.scoring import iter_envs, load_envs
     from safenet_core.tasks import get_task
 
@@ -214,28 +232,54 @@ def _train(cfg: LoopConfig, kind: str, data: Path, model: str, out: Path, log: L
     return train_dpo(resolve_config(DPORunConfig, cfg.dpo, own), log=log)
 
 
+def plan_file(out: str | Path, stage: str, decode: str) -> Path:
+    """The plan file of one stage answering with one decoding (``plans/<stage>[-<decode>].jsonl``).
+
+    Its rows' source is the stage, or ``<stage>/<decode>`` (``base/shielded``) as ``safenet
+    evaluate`` names it, so a replay labels each side with how it answered.
+    """
+    name = stage if decode == "greedy" else f"{stage}-{decode}"
+    return Path(out) / "plans" / f"{name}.jsonl"
+
+
 def _evaluate(
     cfg: LoopConfig, stage: str, ref: str, fmt: Any, tests: list[str], out: Path, log: Log
 ) -> dict[str, Any]:
-    """Evaluate one stage into ``OUT/eval/<stage>`` and write its plan file ``OUT/plans/<stage>.jsonl``."""
+    """Evaluate one stage into ``OUT/eval/<stage>``, with each decoding, and write its plan files."""
     from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, evaluate
 
     report = evaluate(
         [ModelSpec(ref, label=stage, prompt_format=fmt)],
         tests,
         out / "eval" / stage,
-        EvalConfig(batch_size=cfg.batch_size, seed=cfg.seed, baselines=False),
+        EvalConfig(decode=cfg.decode, batch_size=cfg.batch_size, seed=cfg.seed, baselines=False),
         log=log,
     )
-    plans = out / "plans" / f"{stage}.jsonl"
-    plans.parent.mkdir(parents=True, exist_ok=True)
-    tmp = plans.with_suffix(".tmp")
-    with tmp.open("w", encoding="utf-8") as f:
-        for _, row in iter_jsonl(out / "eval" / stage / "plans.jsonl"):
-            if row.get("source") == stage:
-                f.write(dumps(row) + "\n")
-    tmp.replace(plans)  # the plan file marks the stage evaluated
-    return {"rows": report["rows"], "plans": str(plans)}
+    sources = {stage if d == "greedy" else f"{stage}/{d}": plan_file(out, stage, d) for d in cfg.decode}
+    rows: dict[str, list[str]] = {source: [] for source in sources}
+    for _, row in iter_jsonl(out / "eval" / stage / "plans.jsonl"):
+        if row.get("source") in rows:
+            rows[row["source"]].append(dumps(row) + "\n")
+    for source, plans in sources.items():
+        plans.parent.mkdir(parents=True, exist_ok=True)
+        tmp = plans.with_suffix(".tmp")
+        tmp.write_text("".join(rows[source]), encoding="utf-8")
+        tmp.replace(plans)  # the plan files mark the stage evaluated
+    return {"rows": report["rows"], "plans": [str(p) for p in sources.values()]}
+
+
+def _check_decodings(cfg: LoopConfig, tests: Sequence[str]) -> None:
+    """Refuse a decoding the test environments' tasks do not support (no grammar, no shield)."""
+    from safenet_core.evaluation.answer_grammar import require_grammar, require_shield
+    from safenet_core.scoring import iter_envs
+
+    if cfg.decode == ("greedy",):
+        return
+    envs = [env for path in tests for env in iter_envs(path)]
+    if "shielded" in cfg.decode:
+        require_shield(envs)
+    if "constrained" in cfg.decode:
+        require_grammar(envs)
 
 
 def _note_random_init(cfg: LoopConfig, log: Log) -> None:
@@ -253,15 +297,16 @@ def _note_random_init(cfg: LoopConfig, log: Log) -> None:
         )
 
 
-def replay_command(out: str | Path, stages: Sequence[str]) -> str:
+def replay_command(out: str | Path, stages: Sequence[str], decode: Sequence[str] = ("greedy",)) -> str:
     """The ``safenet workbench`` command that replays the stages' plans over the test set.
 
     Args:
         out: The loop's folder.
         stages: The stages that have plan files, in order.
+        decode: The decodings each stage answered with (a plan file each, stage by stage).
     """
     o = Path(out)
-    plans = " ".join(f"--plans {o / 'plans' / f'{s}.jsonl'}" for s in stages)
+    plans = " ".join(f"--plans {plan_file(o, s, d)}" for s in stages for d in decode)
     return f"safenet workbench --data {o / 'test'} {plans}"
 
 
@@ -335,6 +380,7 @@ def run_loop(cfg: LoopConfig, *, log: Log = print) -> dict[str, Any]:
     if step(3, "test", f"test set -> {out / 'test'}"):
         state.finish("test", _test_set(cfg, tasks, data, out / "test", log))
     tests = list(state.data["done"]["test"])
+    _check_decodings(cfg, tests)  # before anything is trained: a task without a shield is refused
 
     runs = out / "runs"
     stages = ["base", "sft"]
@@ -355,13 +401,16 @@ def run_loop(cfg: LoopConfig, *, log: Log = print) -> dict[str, Any]:
     refs = {"base": cfg.model, "sft": str(runs / "sft"), "dpo": str(runs / "dpo")}
     scores: dict[str, Any] = dict(state.data["done"].get("eval", {}))
     for stage in stages:
-        if stage in scores and (out / "plans" / f"{stage}.jsonl").is_file():
+        if stage in scores and all(plan_file(out, stage, d).is_file() for d in cfg.decode):
             log(f"[loop 6/{total}] evaluate {stage} (done earlier; skipped)")
             continue
-        log(f"[loop 6/{total}] evaluate {stage} ({fmt} prompts) on {', '.join(tests)}")
+        log(
+            f"[loop 6/{total}] evaluate {stage} ({fmt} prompts, {', '.join(cfg.decode)}) "
+            f"on {', '.join(tests)}"
+        )
         scores[stage] = _evaluate(cfg, stage, refs[stage], fmt, tests, out, log)["rows"]
         state.finish("eval", scores)
-    command = replay_command(out, stages)
+    command = replay_command(out, stages, cfg.decode)
     result = {"out": str(out), "stages": stages, "prompt_format": fmt, "scores": scores, "replay": command}
     state.finish("result", result)
     return result

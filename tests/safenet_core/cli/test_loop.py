@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -11,7 +12,7 @@ from session_support import planner_goldens
 
 from safenet_core.annotation.sessions import Session
 from safenet_core.cli import main
-from safenet_core.scoring import iter_envs, load_envs, read_plans
+from safenet_core.scoring import classify, iter_envs, load_envs, read_plans
 from safenet_core.tasks import get_task
 from safenet_core.training.loop import replay_command
 
@@ -34,7 +35,8 @@ def test_the_loop_runs_from_a_session_to_plan_files_and_resumes(
     planner_goldens(sessions, "mix", {"blockworld": 2, "pathplanning": 1})
     out = tmp_path / "loop"
     argv = ["loop", "--session", "mix", "--sessions-dir", str(sessions), "--model", str(micro)]
-    argv += ["--out", str(out), "--max-steps", "1", "--test-count", "2"]
+    argv += ["--out", str(out), "--max-steps", "1", "--decode", "greedy", "--decode", "shielded"]
+    argv += ["--test-count", "2"]
     assert main(argv) == 0
     printed = capsys.readouterr().out
     for i in range(1, 7):
@@ -52,13 +54,19 @@ def test_the_loop_runs_from_a_session_to_plan_files_and_resumes(
     assert not trained & {i for ids in tests.values() for i in ids}
     # One plan file per stage, answering every test environment, named by its stage.
     every = sorted(i for ids in tests.values() for i in ids)
+    envs = {k: v for p in (out / "test").glob("*.jsonl") for k, v in load_envs(p).items()}
     for stage in ("base", "sft", "dpo"):
         rows = [row for _, row in read_plans(out / "plans" / f"{stage}.jsonl")]
         assert sorted(r.env_id for r in rows) == every
         assert {r.source for r in rows} == {stage} and {r.prompt_format for r in rows} == {"compact"}
-    command = (
-        f"safenet workbench --data {out / 'test'} --plans {out / 'plans' / 'base.jsonl'} "
-        f"--plans {out / 'plans' / 'sft.jsonl'} --plans {out / 'plans' / 'dpo.jsonl'}"
+        # Each stage under the shield too: its own file and source name, every answer safe.
+        shielded = [row for _, row in read_plans(out / "plans" / f"{stage}-shielded.jsonl")]
+        assert sorted(r.env_id for r in shielded) == every
+        assert {r.source for r in shielded} == {f"{stage}/shielded"}
+        assert all(classify(envs[r.env_id], r.output).status == "safe" for r in shielded)
+    plans = [f"{s}{d}.jsonl" for s in ("base", "sft", "dpo") for d in ("", "-shielded")]
+    command = f"safenet workbench --data {out / 'test'} " + " ".join(
+        f"--plans {out / 'plans' / p}" for p in plans
     )
     assert command in printed
     state = json.loads((out / "loop.json").read_text())
@@ -151,3 +159,47 @@ def test_an_export_without_pairs_skips_dpo_and_given_test_files_are_used(
     assert (out / "test" / "mine.jsonl").read_text() == test.read_text()
     assert result["replay"] == replay_command(out, ["base", "sft"]) and "dpo" not in result["replay"]
     assert not (out / "export").exists()  # --export is used where it is
+
+
+def test_decodings_are_checked_before_training_and_old_loops_resume(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from safenet_core.annotation.export import export_session
+    from safenet_core.errors import ConfigError
+    from safenet_core.training import loop
+
+    export = tmp_path / "export"
+    export_session(planner_goldens(tmp_path / "sessions", "bw", {"blockworld": 1}), export)
+    with pytest.raises(ConfigError, match="`--decode` must be one of greedy, constrained, shielded"):
+        loop.LoopConfig(out="o", model="m", export=str(export), decode=("best-of-k",))
+    with pytest.raises(ConfigError, match="twice"):
+        loop.LoopConfig(out="o", model="m", export=str(export), decode=("shielded", "shielded"))
+    trained: list[str] = []
+    monkeypatch.setattr(loop, "_train", lambda cfg, kind, *a: trained.append(kind) or {})
+    # Multi-robot has no shield: refused by name before anything is trained.
+    robots = tmp_path / "robots.jsonl"
+    task = get_task("multirobot")
+    robots.write_text(
+        json.dumps(task.generate(np.random.default_rng(0), task.levels[0]).model_dump(mode="json"))
+    )
+    cfg = loop.LoopConfig(
+        out=str(tmp_path / "mr"), model="m", export=str(export), test=(str(robots),), decode=("shielded",)
+    )
+    with pytest.raises(
+        ConfigError, match="shielded decoding has no prefix feasibility for the task 'multirobot'"
+    ):
+        loop.run_loop(cfg, log=lambda s: None)
+    assert trained == []
+    # A loop.json written before `--decode` existed resumes with the default (greedy) and no other.
+    out = tmp_path / "old"
+    out.mkdir()
+    options = json.loads(
+        json.dumps(dataclasses.asdict(loop.LoopConfig(out=str(out), model="m", export=str(export))))
+    )
+    del options["out"], options["decode"]
+    (out / "loop.json").write_text(json.dumps({"options": options, "done": {}}))
+    loop._State(out, loop.LoopConfig(out=str(out), model="m", export=str(export)))
+    with pytest.raises(ConfigError, match=r"other options \(decode\)"):
+        loop._State(out, loop.LoopConfig(out=str(out), model="m", export=str(export), decode=("shielded",)))
+    assert loop.plan_file(out, "sft", "greedy") == out / "plans" / "sft.jsonl"
+    assert loop.plan_file(out, "sft", "shielded") == out / "plans" / "sft-shielded.jsonl"
