@@ -76,10 +76,12 @@ def register(sub: Any) -> None:
         "--model-source",
         action="append",
         default=[],
-        metavar="LABEL=PATH",
+        metavar="LABEL=PATH[:shielded|:constrained]",
         help=(
             "a model folder, run folder or adapter offered as the replay source LABEL (default: "
-            "the folder's name); it answers each environment a replay shows, greedy, in the run's "
+            "the folder's name); it answers each environment a replay shows, greedy (PATH:shielded: "
+            "under the runtime STL shield, labelled LABEL/shielded; :constrained: well-formed "
+            "only), in the run's "
             "prompt format (compact for a `safenet model init` folder, else the paper's), in the "
             "background; answers are kept in the session folder (model_plans.jsonl) until the "
             "model's files change. Needs the train extra (repeatable)"

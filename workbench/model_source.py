@@ -7,9 +7,12 @@ thread (viser's event loop and the tab's callbacks never wait for a model) and t
 "generating…" until the answer is there. Each model answers as ``safenet evaluate`` would
 make it (:mod:`safenet_core.evaluation.generate` and :mod:`safenet_core.evaluation.formats`):
 greedy, its chat template as the run was trained, and enough new tokens for the environment's
-longest plan. The prompt format is the run's (``run_config.json``); a model folder of
-``safenet model init`` (the task tokenizer) answers compact prompts, as training and
-``safenet loop`` give it, any other model the paper's.
+longest plan. ``LABEL=PATH:shielded`` answers under the runtime STL shield instead (as
+``safenet evaluate --decode shielded``: only answers from which the specification can still be
+met) and ``:constrained`` well-formed only; the label then says so (``base/shielded``), so the
+same model can be offered plain and shielded side by side. The prompt format is the run's
+(``run_config.json``); a model folder of ``safenet model init`` (the task tokenizer) answers
+compact prompts, as training and ``safenet loop`` give it, any other model the paper's.
 
 Answers are kept per (model, environment) in memory and in the session folder
 (``model_plans.jsonl``, a plan file ``safenet workbench --plans`` also reads). A row is reused
@@ -51,6 +54,8 @@ __all__ = [
 CACHE_NAME = "model_plans.jsonl"
 _WEIGHTS = ("model.safetensors", "adapter_model.safetensors", "pytorch_model.bin", "adapter_model.bin")
 PlanState = Literal["ready", "generating", "failed", "none"]
+Decode = Literal["greedy", "constrained", "shielded"]
+_MASKED: tuple[Decode, ...] = ("constrained", "shielded")
 
 
 class PlanPending(ConfigError):
@@ -64,14 +69,18 @@ class ModelSource:
     Attributes:
         label: Its name among the replay sources (``base``, ``sft``, …).
         path: The model folder, run folder or adapter folder (absolute).
+        decode: How it answers: ``greedy``, ``constrained`` or ``shielded`` (the label ends in
+            ``/<decode>`` for the last two).
     """
 
     label: str
     path: Path
+    decode: Decode = "greedy"
 
     def fingerprint(self) -> str:
-        """Which weights answered: the folder and the size and time of its weight and run files."""
-        parts = [str(self.path)]
+        """Which weights answered, and how: the folder, the size and time of its weight and run
+        files, and the decoding (when not greedy)."""
+        parts = [str(self.path)] + ([f"decode:{self.decode}"] if self.decode != "greedy" else [])
         for name in (*_WEIGHTS, "config.json", "adapter_config.json", "summary.json", "run_config.json"):
             f = self.path / name
             if f.is_file():
@@ -125,7 +134,9 @@ def _check_folder(path: Path, text: str) -> None:
 def parse_model_source(text: str) -> ModelSource:
     """A ``--model-source`` value, ``LABEL=PATH`` or ``PATH`` (labelled by its folder name), checked.
 
-    A label may hold ``/`` (``base/greedy``); it ends at the first ``=``.
+    A label may hold ``/`` (``base/greedy``); it ends at the first ``=``. ``PATH:shielded`` (or
+    ``:constrained``) answers with that decoding, labelled ``LABEL/shielded``; a folder whose name
+    ends so is a PATH.
 
     Args:
         text: The value.
@@ -139,12 +150,18 @@ def parse_model_source(text: str) -> ModelSource:
         path = Path(rest)
     else:
         path = Path(text)
-        label = path.resolve().name
+        label = ""
+    decode: Decode = "greedy"
+    for mode in _MASKED:
+        suffix = f":{mode}"
+        if str(path).endswith(suffix) and not path.exists() and len(str(path)) > len(suffix):
+            path, decode = Path(str(path)[: -len(suffix)]), mode
     if "\0" in str(path):
         raise ConfigError("`--model-source`: the path contains a NUL character")
+    label = label or path.resolve().name
     _check_label(label, text)
     _check_folder(path, text)
-    return ModelSource(label, path.resolve())
+    return ModelSource(label if decode == "greedy" else f"{label}/{decode}", path.resolve(), decode)
 
 
 # What generates one answer: (source, environment) -> raw model text.
@@ -164,11 +181,25 @@ class _Loaded:
         self.model.eval()
         self.chat = uses_chat_template(self.tokenizer, run["summary"].get("chat_template"))
 
-    def answer(self, env: Any) -> str:
-        from safenet_core.evaluation.formats import longest_answer_tokens, prompt_for
+    def answer(self, env: Any, decode: Decode = "greedy") -> str:
+        from safenet_core.evaluation.formats import longest_answer_tokens, prompt_for, prompt_format_of
         from safenet_core.evaluation.generate import generate_texts
 
         fmt = self.prompt_format
+        if decode in _MASKED:  # as safenet evaluate --decode shielded|constrained answers
+            from safenet_core.evaluation.evaluate import masked_caps
+
+            answers, _ = generate_texts(
+                self.model,
+                self.tokenizer,
+                [prompt_for(env, fmt)],
+                max_new_tokens=masked_caps([env], fmt),
+                chat=self.chat,
+                constrain=[env],
+                shield=decode == "shielded",
+                formats=[prompt_format_of(env, fmt)],
+            )
+            return answers[0][0]
         longest = longest_answer_tokens([env], self.tokenizer, fmt)
         # The margin safenet evaluate gives (evaluation.evaluate._max_new_tokens).
         max_new = longest + 8 if fmt == "compact" else longest + longest // 2 + 24
@@ -179,13 +210,14 @@ class _Loaded:
 
 
 def evaluation_generate() -> Generate:
-    """Greedy answers as ``safenet evaluate`` writes them, each model loaded once (on first use)."""
+    """Answers as ``safenet evaluate`` writes them (greedy, or the source's constrained or shielded
+    decoding), each model loaded once (on first use) however many sources share it."""
     loaded: dict[Path, _Loaded] = {}
 
     def generate(source: ModelSource, env: Any) -> str:
         if source.path not in loaded:
             loaded[source.path] = _Loaded(source)
-        return loaded[source.path].answer(env)
+        return loaded[source.path].answer(env, source.decode)
 
     return generate
 
@@ -432,6 +464,7 @@ class ModelPlans:
             "output": text,
             "prompt_format": _prompt_format(source),
             "model": str(source.path),
+            "decode": source.decode,
             "model_sha": self._fingerprints[label],
             "env_sha": _env_key(entry),
         }

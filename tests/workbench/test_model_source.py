@@ -21,6 +21,7 @@ import pytest
 from safenet_core.annotation.entries import EnvEntry
 from safenet_core.cli import main
 from safenet_core.errors import ConfigError
+from safenet_core.scoring import classify
 from safenet_core.tasks import task_of
 from workbench.catalog import PlanSet, demo_catalog, demo_plans
 from workbench.model_source import CACHE_NAME, ModelPlans, ModelSource, PlanPending, parse_model_source
@@ -64,6 +65,24 @@ def test_label_and_path(tmp_path: Path) -> None:
     folder = _model_folder(tmp_path)
     assert parse_model_source(f"sft={folder}") == ModelSource("sft", folder.resolve())
     assert parse_model_source(str(folder)).label == "m"  # no label: the folder's name
+
+
+def test_a_source_may_answer_shielded_and_its_label_says_so(tmp_path: Path) -> None:
+    folder = _model_folder(tmp_path)
+    plain = parse_model_source(f"base={folder}")
+    shielded = parse_model_source(f"base={folder}:shielded")
+    assert shielded == ModelSource("base/shielded", folder.resolve(), "shielded")
+    assert parse_model_source(f"{folder}:constrained") == ModelSource(
+        "m/constrained", folder.resolve(), "constrained"
+    )
+    # The same weights shielded are another answer: another cache key, beside the plain one.
+    assert plain.fingerprint() != shielded.fingerprint()
+    assert ModelPlans([plain, shielded]).labels() == ["base", "base/shielded"]
+    # A folder whose name ends in ":shielded" is a PATH; an unknown decoding is no folder.
+    odd = _model_folder(tmp_path, "x:shielded")
+    assert parse_model_source(f"x={odd}") == ModelSource("x", odd.resolve())
+    with pytest.raises(ConfigError, match="no such folder"):
+        parse_model_source(f"base={folder}:sampled")
 
 
 def _broken_folder(root: Path, kind: str) -> Path:
@@ -383,14 +402,19 @@ def test_a_model_answers_as_safenet_evaluate_writes_it(micro: Path, tmp_path: Pa
     # A model of `safenet model init` answers compact prompts (its task tokenizer), as `safenet loop`
     # evaluates it.
     spec = ModelSpec(str(micro), label="base", prompt_format="compact")
-    evaluate([spec], [envs], tmp_path / "eval", EvalConfig(baselines=False))
-    rows = [json.loads(line) for line in (tmp_path / "eval" / "plans.jsonl").read_text().splitlines()]
-    models = ModelPlans([parse_model_source(f"base={micro}")], tmp_path / CACHE_NAME)
-    done = threading.Event()
-    models.request("base", entry, done.set)
-    assert done.wait(300), "the micro model did not answer"
-    assert models.state("base", entry) == ("ready", "")
-    assert models.get("base", entry) == rows[0]["output"]
+    evaluate([spec], [envs], tmp_path / "eval", EvalConfig(decode=("greedy", "shielded"), baselines=False))
+    lines = (tmp_path / "eval" / "plans.jsonl").read_text().splitlines()
+    rows = {r["source"]: r for r in map(json.loads, lines)}
+    sources = [parse_model_source(f"base={micro}"), parse_model_source(f"base={micro}:shielded")]
+    models = ModelPlans(sources, tmp_path / CACHE_NAME)
+    for label in ("base", "base/shielded"):
+        done = threading.Event()
+        models.request(label, entry, done.set)
+        assert done.wait(300), f"the micro model did not answer as {label}"
+        assert models.state(label, entry) == ("ready", "")
+        assert models.get(label, entry) == rows[label]["output"]
     models.close()
-    kept = json.loads((tmp_path / CACHE_NAME).read_text().splitlines()[0])
-    assert kept["prompt_format"] == "compact" and kept["output"] == rows[0]["output"]
+    assert classify(entry.env, rows["base/shielded"]["output"]).status == "safe"
+    kept = [json.loads(line) for line in (tmp_path / CACHE_NAME).read_text().splitlines()]
+    assert kept[0]["prompt_format"] == "compact" and kept[0]["output"] == rows["base"]["output"]
+    assert (kept[1]["source"], kept[1]["decode"]) == ("base/shielded", "shielded")
