@@ -13,7 +13,7 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
-from safenet_core.cli.args import ascii_int
+from safenet_core.cli.args import ascii_int, path_value
 from safenet_core.errors import MissingExtraError
 
 __all__ = ["config_from_args", "register", "run_workbench"]
@@ -58,16 +58,22 @@ def register(sub: Any) -> None:
         "--port", type=ascii_int(0), default=8080, help="TCP port (default 8080; 0 picks a free one)"
     )
     p.add_argument(
-        "--data", type=Path, default=None, help="dataset folder from `safenet data build` (default: demo)"
+        "--data",
+        type=path_value,
+        default=None,
+        help="dataset folder from `safenet data build` (default: demo)",
     )
     p.add_argument("--session", default="default", help="session name: sessions/NAME/ (default: default)")
     p.add_argument("--annotator", default="annotator", help="default annotator name of new tabs")
     p.add_argument(
-        "--sessions-dir", type=Path, default=Path("sessions"), help="folder of sessions (default sessions/)"
+        "--sessions-dir",
+        type=path_value,
+        default=Path("sessions"),
+        help="folder of sessions (default sessions/)",
     )
     p.add_argument(
         "--plans",
-        type=Path,
+        type=path_value,
         action="append",
         default=[],
         help='plan file {"env_id","source","output"} (repeatable)',

@@ -22,6 +22,7 @@ from pydantic import BaseModel
 
 from safenet_core.cli._flags import add_flag, attribute_help, field_default, field_types, given_options
 from safenet_core.cli.args import non_empty_path
+from safenet_core.datasets.common import check_out_dir
 from safenet_core.domains.common import Verdict
 from safenet_core.errors import ConfigError
 from safenet_core.scoring import PlanRow
@@ -144,6 +145,7 @@ def run_build(args: argparse.Namespace) -> int:
             f"{', '.join(wrong)} {verb} not apply to {task.title.lower()} (`--task {task.name}`)"
         )
     config = task.data_config(**given_options(args, task.data_config))
+    check_out_dir(args.out)
     start = time.perf_counter()
     manifest = task.build_datasets(config, args.out)
     took = time.perf_counter() - start

@@ -6,7 +6,8 @@ import argparse
 import textwrap
 from typing import Any
 
-from safenet_core.cli.args import ascii_int, non_empty_path
+from safenet_core.cli.args import ascii_int, finite_float, non_empty_path, path_arg
+from safenet_core.datasets.common import check_out_dir
 from safenet_core.errors import ConfigError
 
 __all__ = ["register", "run_evaluate"]
@@ -47,6 +48,7 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--model",
         action="append",
+        type=path_arg,
         default=[],
         metavar="RUN_OR_MODEL",
         help="a run folder, model folder or hub id; repeat for several models",
@@ -55,7 +57,12 @@ def register(sub: Any) -> None:
         "--label", action="append", default=[], help="name of each --model in the report, in order"
     )
     p.add_argument(
-        "--envs", action="append", required=True, metavar="FILE", help="test environments; repeat per level"
+        "--envs",
+        action="append",
+        required=True,
+        type=path_arg,
+        metavar="FILE",
+        help="test environments; repeat per level",
     )
     p.add_argument("--out", type=non_empty_path, required=True, metavar="DIR", help="folder to write")
     p.add_argument(
@@ -71,7 +78,10 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--k", type=ascii_int(1), default=8, help="samples per prompt for best-of-k (default 8)")
     p.add_argument(
-        "--temperature", type=float, default=1.0, help="sampling temperature for best-of-k (default 1.0)"
+        "--temperature",
+        type=finite_float,
+        default=1.0,
+        help="sampling temperature for best-of-k (default 1.0)",
     )
     p.add_argument(
         "--batch-size", type=ascii_int(1), default=32, help="prompts per generate call (default 32)"
@@ -106,6 +116,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     """Evaluate the models and print the table."""
     from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, evaluate
     from safenet_core.evaluation.report import score_rows
+    from safenet_core.models.deps import require_train_extra
     from safenet_core.progress import quiet
     from safenet_core.scoring import render_table
 
@@ -113,6 +124,9 @@ def run_evaluate(args: argparse.Namespace) -> int:
         raise ConfigError(f"give one `--label` per `--model` ({len(args.model)}), got {len(args.label)}")
     if args.k < 1 or args.batch_size < 1:
         raise ConfigError("`--k` and `--batch-size` must be positive")
+    # Before any work: the figures need matplotlib, the models torch and transformers.
+    require_train_extra("matplotlib", *(("torch", "transformers") if args.model else ()))
+    check_out_dir(args.out)
     labels = args.label or [None] * len(args.model)
     specs = [
         ModelSpec(m, label=lb, prompt_format=args.prompt_format)

@@ -12,6 +12,7 @@ import dataclasses
 import textwrap
 from typing import Any
 
+from safenet_core.cli.args import path_arg
 from safenet_core.training.grpo import GRPORunConfig
 
 __all__ = ["register_grpo", "run_grpo"]
@@ -56,15 +57,20 @@ def register_grpo(train_sub: Any) -> None:
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    c.add_argument("--config", metavar="FILE", help="JSON or TOML file of options (flags override it)")
+    c.add_argument(
+        "--config", type=path_arg, metavar="FILE", help="JSON or TOML file of options (flags override it)"
+    )
     _add_config_flags(c, GRPORunConfig)
     c.set_defaults(func=run_grpo)
 
 
 def run_grpo(args: argparse.Namespace) -> int:
     """Resolve the options and run GRPO."""
+    from safenet_core.datasets.common import check_out_dir
     from safenet_core.training.grpo import config_from_file_and_flags, train_grpo
 
     flags = {f.name: getattr(args, f.name) for f in dataclasses.fields(GRPORunConfig)}
-    train_grpo(config_from_file_and_flags(args.config, flags))
+    cfg = config_from_file_and_flags(args.config, flags)
+    check_out_dir(cfg.out)  # before the model loads: a bad --out is said at once
+    train_grpo(cfg)
     return 0

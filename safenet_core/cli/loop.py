@@ -13,7 +13,8 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
-from safenet_core.cli.args import ascii_int, non_empty_path
+from safenet_core.cli.args import ascii_int, non_empty_path, path_arg
+from safenet_core.datasets.common import check_out_dir
 
 __all__ = ["register", "run_loop_command"]
 
@@ -66,15 +67,20 @@ def register(sub: Any) -> None:
     source.add_argument("--session", help="the annotation session to export (sessions/NAME/)")
     source.add_argument(
         "--export",
+        type=path_arg,
         metavar="DIR",
         help="a folder of `safenet session export` or `safenet data build` to train on instead",
     )
     p.add_argument(
-        "--sessions-dir", default="sessions", help="folder of sessions for --session (default sessions/)"
+        "--sessions-dir",
+        type=path_arg,
+        default="sessions",
+        help="folder of sessions for --session (default sessions/)",
     )
     p.add_argument(
         "--model",
         required=True,
+        type=path_arg,
         help="the model to fine-tune: a folder of `safenet model init`, a hub id or a run folder; "
         "it is also the 'base' stage",
     )
@@ -83,6 +89,7 @@ def register(sub: Any) -> None:
     tests.add_argument(
         "--test",
         action="append",
+        type=path_arg,
         default=[],
         metavar="ENVS.jsonl",
         help="test environments (repeatable), e.g. the test.jsonl of `safenet data build`",
@@ -100,8 +107,12 @@ def register(sub: Any) -> None:
         default=-1,
         help="optimizer steps of each training stage (default -1: the stage's epochs)",
     )
-    p.add_argument("--sft-config", metavar="FILE", help="JSON or TOML options of the SFT stage")
-    p.add_argument("--dpo-config", metavar="FILE", help="JSON or TOML options of the DPO stage")
+    p.add_argument(
+        "--sft-config", type=path_arg, metavar="FILE", help="JSON or TOML options of the SFT stage"
+    )
+    p.add_argument(
+        "--dpo-config", type=path_arg, metavar="FILE", help="JSON or TOML options of the DPO stage"
+    )
     p.add_argument(
         "--batch-size", type=ascii_int(1), default=16, help="prompts per generate call (default 16)"
     )
@@ -143,6 +154,7 @@ def run_loop_command(args: argparse.Namespace) -> int:
         batch_size=args.batch_size,
         seed=args.seed,
     )
+    check_out_dir(args.out)  # after the options are checked, before the first step
     result = run_loop(cfg)
     rows = [row for stage in result["stages"] for row in result["scores"][stage]]
     print(render_table(score_rows({"rows": rows})))

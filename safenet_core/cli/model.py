@@ -13,7 +13,7 @@ import argparse
 import textwrap
 from typing import Any
 
-from safenet_core.cli.args import ascii_int, non_empty_path
+from safenet_core.cli.args import ascii_int, non_empty_path, path_arg
 
 __all__ = ["register", "run_import", "run_init"]
 
@@ -86,7 +86,7 @@ def register(sub: Any) -> None:
         epilog="example:\n  safenet model import --gguf SmolLM2-135M-Instruct.Q4_1.gguf --out models/smollm2",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    im.add_argument("--gguf", required=True, metavar="FILE", help="the .gguf model file")
+    im.add_argument("--gguf", required=True, type=path_arg, metavar="FILE", help="the .gguf model file")
     im.add_argument(
         "--out", type=non_empty_path, required=True, metavar="DIR", help="folder to write (missing or empty)"
     )
@@ -95,8 +95,10 @@ def register(sub: Any) -> None:
 
 def run_init(args: argparse.Namespace) -> int:
     """Build the model of ``--preset`` into ``--out``."""
+    from safenet_core.datasets.common import check_out_dir
     from safenet_core.models.build import init_model
 
+    check_out_dir(args.out)
     info = init_model(args.preset, args.out, seed=args.seed)
     print(
         f"wrote {info['preset']} model to {args.out}: {info['parameters']:,} parameters, "
@@ -107,8 +109,10 @@ def run_init(args: argparse.Namespace) -> int:
 
 def run_import(args: argparse.Namespace) -> int:
     """Convert ``--gguf`` into ``--out``."""
+    from safenet_core.datasets.common import check_out_dir
     from safenet_core.models.build import import_gguf
 
+    check_out_dir(args.out)
     info = import_gguf(args.gguf, args.out)
     template = "with" if info["chat_template"] else "without"
     print(

@@ -17,7 +17,7 @@ from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from safenet_core.cli.args import non_empty_path
+from safenet_core.cli.args import non_empty_path, path_arg
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError
 from safenet_core.scoring import Env, PlanRow, load_envs, read_plans, render_table, score_plans
@@ -70,11 +70,16 @@ def register(sub: Any) -> None:
         "--envs",
         required=True,
         action="append",
+        type=path_arg,
         metavar="FILE",
         help="environments (JSON Lines); repeat for several files",
     )
     sc.add_argument(
-        "--plans", required=True, metavar="FILE", help="answers (JSON Lines: env_id, source, output)"
+        "--plans",
+        required=True,
+        type=path_arg,
+        metavar="FILE",
+        help="answers (JSON Lines: env_id, source, output)",
     )
     sc.add_argument(
         "--json",
@@ -113,6 +118,7 @@ def register(sub: Any) -> None:
         "--envs",
         required=True,
         action="append",
+        type=path_arg,
         metavar="FILE",
         help="environments (JSON Lines); repeat for several files",
     )
@@ -120,6 +126,7 @@ def register(sub: Any) -> None:
         "--plans",
         required=True,
         action="append",
+        type=path_arg,
         metavar="FILE",
         help="answers (JSON Lines: env_id, source, output); repeat to combine files (one source may "
         "answer an environment once over all of them)",
@@ -152,6 +159,7 @@ def register(sub: Any) -> None:
         "--envs",
         required=True,
         action="append",
+        type=path_arg,
         metavar="FILE",
         help="environments (JSON Lines); repeat for several files",
     )

@@ -6,7 +6,8 @@ import argparse
 import textwrap
 from typing import Any
 
-from safenet_core.cli.args import ascii_int, non_empty_path
+from safenet_core.cli.args import ascii_int, non_empty_path, path_arg
+from safenet_core.datasets.common import check_out_dir
 from safenet_core.errors import ConfigError
 
 __all__ = ["register", "run_reproduce"]
@@ -70,6 +71,7 @@ def register(sub: Any) -> None:
 
     p.add_argument(
         "--model",
+        type=path_arg,
         metavar="NAME|HUB_ID|DIR",
         help="the pre-trained model instead of the preset's: one of the paper's Table I models "
         f"({', '.join(HUB_PRESETS)}), a hub id or a model folder (e.g. one `safenet model init "
@@ -134,13 +136,14 @@ def run_reproduce(args: argparse.Namespace) -> int:
     ranks = None
     if args.lora_ranks:
         try:
-            ranks = [int(r) for r in args.lora_ranks.split(",") if r.strip()]
-        except ValueError:
+            ranks = [ascii_int(1)(r.strip()) for r in args.lora_ranks.split(",") if r.strip()]
+        except argparse.ArgumentTypeError:
             raise ConfigError(
                 f"`--lora-ranks` must be integers separated by commas, got {args.lora_ranks!r}"
             ) from None
         if not ranks or min(ranks) < 1:
             raise ConfigError("`--lora-ranks` must list positive ranks")
+    check_out_dir(args.out)
     if args.seeds:
         from safenet_core.reproduce import reproduce_seeds
 

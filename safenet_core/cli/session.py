@@ -13,7 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from safenet_core.annotation import export, sessions
-from safenet_core.cli.args import ascii_int, non_empty_path
+from safenet_core.cli.args import ascii_int, non_empty_path, path_value
+from safenet_core.datasets.common import check_out_dir
 from safenet_core.errors import ConfigError
 
 __all__ = ["register", "run_export", "run_list"]
@@ -34,7 +35,10 @@ def register(sub: Any) -> None:
     s = p.add_subparsers(dest="session_command", metavar="COMMAND")
     ls = s.add_parser("list", help="sessions with their record counts and any damage found in the log")
     ls.add_argument(
-        "--sessions-dir", type=Path, default=Path("sessions"), help="folder of sessions (default sessions/)"
+        "--sessions-dir",
+        type=path_value,
+        default=Path("sessions"),
+        help="folder of sessions (default sessions/)",
     )
     ls.set_defaults(func=run_list)
     ex = s.add_parser(
@@ -61,7 +65,10 @@ def register(sub: Any) -> None:
     ex.add_argument("--session", required=True, help="the session name")
     ex.add_argument("--out", type=non_empty_path, required=True, help="output folder (created)")
     ex.add_argument(
-        "--sessions-dir", type=Path, default=Path("sessions"), help="folder of sessions (default sessions/)"
+        "--sessions-dir",
+        type=path_value,
+        default=Path("sessions"),
+        help="folder of sessions (default sessions/)",
     )
     ex.add_argument(
         "--variants",
@@ -132,6 +139,7 @@ def run_export(args: argparse.Namespace) -> int:
         args: The parsed arguments.
     """
     s = sessions.Session(args.sessions_dir, args.session, create=False, read_only=True)
+    check_out_dir(args.out)
     for w in s.warnings:
         print(f"warning: {w}")
     config = export.ExportConfig(

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from safenet_core.cli.args import path_arg
 from safenet_core.errors import TraceError
 from safenet_core.inputs import display_name, iter_lines, loads, read_rest
 from safenet_core.reward import RewardMachine, RewardResult
@@ -74,7 +75,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     c.add_argument("--formula", required=True, help="the specification in STL")
-    c.add_argument("--trace", required=True, help="JSON or JSON Lines trace file, or - for stdin")
+    c.add_argument(
+        "--trace", required=True, type=path_arg, help="JSON or JSON Lines trace file, or - for stdin"
+    )
     c.add_argument("--json", action="store_true", help="one JSON object per trace instead of text")
     c.add_argument("--ascii", action="store_true", help="print formulas with ASCII operators")
     c.set_defaults(func=_run_check)

@@ -13,6 +13,7 @@ import textwrap
 import types
 from typing import Any, Union, get_args, get_origin
 
+from safenet_core.cli.args import ascii_int, finite_float, path_arg
 from safenet_core.training.config import DPORunConfig, SFTRunConfig, TrainConfig
 
 __all__ = ["register", "run_dpo", "run_sft"]
@@ -61,11 +62,21 @@ def _add_config_flags(p: argparse.ArgumentParser, cls: type[TrainConfig]) -> Non
         shown = ",".join(default) if isinstance(default, tuple) else default
         help_ = f.metadata.get("help", "")
         if name in ("data", "model", "out"):
-            p.add_argument(flag, default=None, metavar=name.upper(), help=help_ + " (required)")
+            p.add_argument(
+                flag, type=path_arg, default=None, metavar=name.upper(), help=help_ + " (required)"
+            )
+        elif name == "envs":  # GRPO's environment files, separated by commas
+            p.add_argument(flag, type=path_arg, default=None, help=f"{help_} (default {shown})")
         elif tp is bool:
             p.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=help_)
         elif get_origin(tp) is tuple:
             p.add_argument(flag, default=None, metavar="A,B,…", help=f"{help_} (default {shown})")
+        elif tp is int:  # ASCII digits, at most 18 (10**400 is refused here, ranges by the config)
+            p.add_argument(
+                flag, type=ascii_int(), default=None, metavar="N", help=f"{help_} (default {shown})"
+            )
+        elif tp is float:
+            p.add_argument(flag, type=finite_float, default=None, help=f"{help_} (default {shown})")
         else:
             p.add_argument(flag, type=tp, default=None, help=f"{help_} (default {shown})")
 
@@ -106,7 +117,9 @@ def register(sub: Any) -> None:
             epilog=_EPILOG[kind],
             formatter_class=argparse.RawDescriptionHelpFormatter,
         )
-        c.add_argument("--config", metavar="FILE", help="JSON or TOML file of options (flags override it)")
+        c.add_argument(
+            "--config", type=path_arg, metavar="FILE", help="JSON or TOML file of options (flags override it)"
+        )
         _add_config_flags(c, cls)
         c.set_defaults(func=fn)
     from safenet_core.cli.grpo import register_grpo
@@ -115,11 +128,14 @@ def register(sub: Any) -> None:
 
 
 def _resolve(args: argparse.Namespace, cls: type[TrainConfig]) -> Any:
+    from safenet_core.datasets.common import check_out_dir
     from safenet_core.training.config import load_config, resolve_config
 
     file_values = load_config(args.config) if args.config else {}
     flags = {f.name: getattr(args, f.name) for f in dataclasses.fields(cls)}
-    return resolve_config(cls, file_values, flags)
+    cfg = resolve_config(cls, file_values, flags)
+    check_out_dir(cfg.out)  # before the model loads: a bad --out is said at once
+    return cfg
 
 
 def run_sft(args: argparse.Namespace) -> int:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import tempfile
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -30,6 +31,7 @@ __all__ = [
     "DatasetWriter",
     "JsonlSink",
     "Trajectory",
+    "check_out_dir",
     "count_dict",
     "env_rng",
     "message_json",
@@ -159,23 +161,58 @@ class JsonlSink:
             self._f.close()
 
 
-def prepare_out_dir(out: str | Path) -> Path:
-    """Create the output folder (parents too); refuse a path that is a file.
+def check_out_dir(out: str | Path, flag: str = "--out") -> Path:
+    """Check, creating nothing, that ``out`` is or can become a folder that files can be written in.
+
+    Every command that writes a folder calls this before its work starts, so a bad ``--out``
+    (a file, a path under a file, ``/proc/self``, a name too long) ends in one clear error
+    instead of a traceback after minutes of training or generation.
 
     Args:
         out: The folder.
+        flag: The option that named it, for messages.
+
+    Raises:
+        ConfigError: The path is empty, is a file, lies under a file, or files cannot be
+            written in it (or in the nearest folder above it that exists).
     """
     if not str(out).strip():
-        raise ConfigError("`--out` is empty; name the folder to write (an empty path is the current folder)")
+        raise ConfigError(
+            f"`{flag}` is empty; name the folder to write (an empty path is the current folder)"
+        )
     if "\x00" in str(out):
-        raise ConfigError("`--out` contains a NUL character, which no file system allows in a path")
+        raise ConfigError(f"`{flag}` contains a NUL character, which no file system allows in a path")
     p = Path(out)
-    if p.exists() and not p.is_dir():
-        raise ConfigError(f"`--out` {p} exists and is not a folder")
+    try:
+        there = p
+        while not there.exists() and there.parent != there:
+            there = there.parent
+        if there.exists() and not there.is_dir():
+            if there == p:
+                raise ConfigError(f"`{flag}` {p} exists and is not a folder")
+            raise ConfigError(f"`{flag}` {p} lies under a file, not a folder ({there})")
+        with tempfile.TemporaryFile(dir=there):  # a folder that cannot hold a file (/proc/self)
+            pass
+    except OSError as e:
+        raise ConfigError(f"cannot write into `{flag}` folder {p}: {e.strerror or e}") from None
+    return p
+
+
+def prepare_out_dir(out: str | Path, flag: str = "--out") -> Path:
+    """Create the output folder (parents too) once :func:`check_out_dir` finds it usable.
+
+    Args:
+        out: The folder.
+        flag: The option that named it, for messages.
+
+    Raises:
+        ConfigError: As :func:`check_out_dir`, or the folder cannot be created.
+    """
+    p = check_out_dir(out, flag)
     try:
         p.mkdir(parents=True, exist_ok=True)
     except OSError as e:
-        raise ConfigError(f"cannot create `--out` folder {p}: {e.strerror or e}") from None
+        raise ConfigError(f"cannot create `{flag}` folder {p}: {e.strerror or e}") from None
     return p
 
 

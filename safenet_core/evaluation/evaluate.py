@@ -226,8 +226,12 @@ def evaluate(
 
     Raises:
         ConfigError: Bad files or options.
+        MissingExtraError: matplotlib (the train extra) is not installed.
     """
     cfg = config or EvalConfig()
+    from safenet_core.models.deps import require_train_extra
+
+    require_train_extra("matplotlib")  # the figures, written last: say so before any work
     bad = [d for d in cfg.decode if d not in DECODES]
     if bad:
         raise ConfigError(f"`--decode` must be one of {', '.join(DECODES)}, got {', '.join(bad)}")

@@ -179,7 +179,7 @@ def load_tokenizer(ref: str) -> Any:
 
     try:
         tok = AutoTokenizer.from_pretrained(ref)
-    except OSError as e:
+    except (OSError, ValueError) as e:  # ValueError: a folder without tokenizer files
         where = "" if Path(ref).exists() else " (no such folder; as a hub id)"
         raise ConfigError(f"`--model` {ref}{where}: cannot load its tokenizer ({e})") from None
     if tok.pad_token is None:

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +22,10 @@ from safenet_core.errors import ConfigError
 __all__ = ["LORA_TARGETS", "DPORunConfig", "SFTRunConfig", "TrainConfig", "load_config", "resolve_config"]
 
 LORA_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
+
+# Whole-number options (steps, sizes, seeds) stay within what torch and numpy take as an int32.
+MAX_INT_OPTION = 2**31 - 1
+_MODULE_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z0-9_]+)*")
 
 
 def _f(default: Any, help: str) -> Any:
@@ -135,6 +141,13 @@ def resolve_config(cls: type[C], *layers: dict[str, Any]) -> C:
         if isinstance(default, int | float) and not isinstance(default, bool):
             if isinstance(v, bool) or not isinstance(v, int | float):
                 raise ConfigError(f"`{k}` must be a number, got {v!r}")
+            if isinstance(v, int) and abs(v) > MAX_INT_OPTION:
+                raise ConfigError(
+                    f"`{k}` is out of range (at most {MAX_INT_OPTION:,}), got an integer of "
+                    f"{len(str(abs(v)))} digits"
+                )
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ConfigError(f"`{k}` must be a finite number, got {v!r}")
             values[k] = type(default)(v) if isinstance(default, float) or float(v).is_integer() else v
         if isinstance(default, tuple):
             values[k] = tuple(v)
@@ -163,6 +176,16 @@ def _validate(cfg: TrainConfig) -> None:
         raise ConfigError(f"`lora_r` must be >= 0 (0 = full fine-tuning), got {cfg.lora_r}")
     if cfg.warmup < 0:
         raise ConfigError(f"`warmup` must be >= 0, got {cfg.warmup}")
+    if not 0 <= cfg.lora_dropout < 1:
+        raise ConfigError(f"`lora_dropout` must be in [0, 1), got {cfg.lora_dropout}")
+    if cfg.seed < 0:
+        raise ConfigError(f"`seed` must be >= 0, got {cfg.seed}")
+    bad = [t for t in cfg.lora_targets if not isinstance(t, str) or not _MODULE_NAME.fullmatch(t)]
+    if bad or not cfg.lora_targets:
+        raise ConfigError(
+            f"`lora_targets` must name modules (e.g. {','.join(LORA_TARGETS[:2])}), got "
+            f"{', '.join(map(repr, bad)) or 'none'}"
+        )
     if cfg.optimizer not in ("auto", "adamw", "adamw_8bit"):
         raise ConfigError(f"`optimizer` must be auto, adamw or adamw_8bit, got {cfg.optimizer!r}")
     if cfg.chat_template is not None and not isinstance(cfg.chat_template, bool):
