@@ -1,8 +1,9 @@
 """Reading untrusted files: bounded reads and strict JSON, with errors that name the file and line.
 
-Every file the command line reads (environments, plan files, traces, standard input) goes
-through here, so one set of limits holds everywhere and no input can exhaust memory, recurse
-too deep or come back as a traceback:
+Every file the command line reads (environments, plan files, traces, standard input) and every
+file uploaded to the workbench (:func:`iter_bytes_lines`) goes through here, so one set of limits
+holds for every way in and no input can exhaust memory, recurse too deep or come back as a
+traceback:
 
 =======================  ============================================================
 limit                    value
@@ -12,9 +13,15 @@ a whole document         :data:`MAX_DOCUMENT_BYTES` (16 MiB), for a JSON object 
                          over several lines (a pretty-printed trace file)
 a file or stream         :data:`MAX_INPUT_BYTES` (2 GiB), read line by line in constant
                          memory; an endless stream (``/dev/zero``, ``yes |``) ends in an error
+an upload                :data:`MAX_UPLOAD_BYTES` (20 MiB), refused on its first message
 JSON nesting             :data:`MAX_JSON_DEPTH` (64 levels of arrays and objects)
 numbers                  finite: ``NaN``, ``Infinity`` and overflowing literals such as
                          ``1e400`` are refused; integers of more than 4,300 digits too
+ids in a session record  :data:`MAX_ID_CHARS` (``record_id``, ``env_id``, ``retracts``)
+times in a record        ``saved_at`` / ``started_at`` in [0, :data:`MAX_TIMESTAMP`] (the year
+                         3000); ``seconds`` in [0, :data:`MAX_SECONDS`] (a year)
+plan rows                each ``env_id`` among the environments loaded (``plans score``, an
+                         upload): :func:`safenet_core.scoring.known_rows` counts the others
 =======================  ============================================================
 
 Files are read as bytes and decoded as UTF-8 line by line (a UTF-8 byte-order mark on the first
@@ -23,6 +30,7 @@ line is skipped), so a bad byte is reported with its line.
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import sys
@@ -34,10 +42,15 @@ from safenet_core.errors import ConfigError, SafenetError
 
 __all__ = [
     "MAX_DOCUMENT_BYTES",
+    "MAX_ID_CHARS",
     "MAX_INPUT_BYTES",
     "MAX_JSON_DEPTH",
     "MAX_LINE_BYTES",
+    "MAX_SECONDS",
+    "MAX_TIMESTAMP",
+    "MAX_UPLOAD_BYTES",
     "display_name",
+    "iter_bytes_lines",
     "iter_lines",
     "loads",
     "read_rest",
@@ -46,7 +59,11 @@ __all__ = [
 MAX_LINE_BYTES = 16 << 20
 MAX_DOCUMENT_BYTES = 16 << 20
 MAX_INPUT_BYTES = 2 << 30
+MAX_UPLOAD_BYTES = 20 << 20
 MAX_JSON_DEPTH = 64
+MAX_ID_CHARS = 256
+MAX_TIMESTAMP = 32_503_680_000.0  # 3000-01-01 in seconds since 1970
+MAX_SECONDS = 366 * 24 * 3600.0
 
 ErrorType = Callable[[str], SafenetError]
 
@@ -96,8 +113,30 @@ def iter_lines(
         SafenetError: Of type ``error``, naming the file and line.
     """
     name = display_name(path)
-    at = where or (lambda n: f"{name}:{n}")
     readline, owned = _open(path, error)
+    try:
+        yield from _lines(readline, name, error, where or (lambda n: f"{name}:{n}"))
+    finally:
+        if owned is not None:
+            owned.close()
+
+
+def iter_bytes_lines(
+    content: bytes, *, name: str, error: ErrorType = ConfigError
+) -> Iterator[tuple[int, str]]:
+    """:func:`iter_lines` over bytes already in memory (an upload), with the same limits and messages.
+
+    Args:
+        content: The bytes.
+        name: How messages name them (``"plans.jsonl"``; lines are ``"plans.jsonl:12"``).
+        error: The exception class to raise.
+    """
+    yield from _lines(io.BytesIO(content).readline, name, error, lambda n: f"{name}:{n}")
+
+
+def _lines(
+    readline: Callable[[int], bytes], name: str, error: ErrorType, at: Callable[[int], str]
+) -> Iterator[tuple[int, str]]:
     total = 0
     lineno = 0
     try:
@@ -120,9 +159,6 @@ def iter_lines(
             yield lineno, text.rstrip("\r\n")
     except OSError as e:
         raise error(f"cannot read {name}: {e.strerror or e}") from None
-    finally:
-        if owned is not None:
-            owned.close()
 
 
 class _Refused(ValueError):

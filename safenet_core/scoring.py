@@ -9,7 +9,7 @@ is the number of environments: an environment a source did not answer counts as 
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Container, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, Literal, TypeAlias
 
@@ -30,6 +30,7 @@ __all__ = [
     "classify_plans",
     "env_from_json",
     "iter_envs",
+    "known_rows",
     "load_envs",
     "read_plans",
     "render_table",
@@ -147,6 +148,49 @@ def read_plans(path: str | Path) -> Iterator[tuple[int, PlanRow]]:
             yield lineno, PlanRow.model_validate(obj)
         except ValidationError as e:
             raise ConfigError(f"{path}:{lineno}: not a plan row ({_first_error(e)})") from None
+
+
+def known_rows(
+    known: Container[str],
+    rows: Iterable[tuple[int, PlanRow]],
+    name: str,
+    *,
+    where: str = "the `--envs` files",
+    hint: str = "pass the environment files these answers were made for",
+) -> Iterator[tuple[int, PlanRow]]:
+    """The rows whose environment is known; at the end, an error counting the others (if any).
+
+    A plan file scored against the wrong environment files would otherwise stop at its first
+    row, or (had it been skipped) vanish without a word; this says how many rows and ids miss.
+    ``plans score``, ``plans compare`` and the workbench's upload share this rule.
+
+    Args:
+        known: The environment ids loaded (a mapping or set).
+        rows: ``(line, row)`` pairs, as :func:`read_plans` yields them.
+        name: The file, for the message.
+        where: Where the environments were looked up, for the message.
+        hint: What to do about it, for the message.
+
+    Raises:
+        ConfigError: After the last row, when any row names an unknown environment.
+    """
+    missing = 0
+    total = 0
+    ids: dict[str, int] = {}  # a few unknown ids and the line of each, for the message
+    for lineno, row in rows:
+        total += 1
+        if row.env_id in known:
+            yield lineno, row
+            continue
+        missing += 1
+        if len(ids) < 3:
+            ids.setdefault(row.env_id, lineno)
+    if missing:
+        shown = ", ".join(f"{env_id!r:.60} (line {line})" for env_id, line in ids.items())
+        raise ConfigError(
+            f"{name}: {missing:,} of {total:,} answers name environments that are not in {where}, "
+            f"e.g. {shown}; {hint}"
+        )
 
 
 class ScoreRow(BaseModel):

@@ -1,8 +1,11 @@
 """Importing an uploaded file: a session log, an environment file or a plan file.
 
-Each upload is checked before anything is kept: its size, UTF-8, one JSON object per line, and
-that every line is of the one kind the first line announces. A malformed file is rejected whole,
-with a message naming the line; nothing is half-imported. Session records are then re-checked
+Each upload is checked before anything is kept, with the command line's limits
+(:mod:`safenet_core.inputs`: its size, each line at most 16 MiB, UTF-8, strict JSON of one object
+per line) and that every line is of the one kind the first line announces; a plan file's rows
+must all answer environments the workbench holds, as ``safenet plans score`` asks of its
+``--envs``. A malformed file is rejected whole, with a message naming the line; nothing is
+half-imported. Session records are then re-checked
 one by one with the reward machine (:mod:`safenet_core.annotation.recheck`): a forged golden (unsafe,
 incomplete, or on an environment that does not validate) is refused and reported with its line
 and reason, and the others are imported.
@@ -10,7 +13,6 @@ and reason, and the others are imported.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 
 from pydantic import ValidationError
@@ -18,13 +20,12 @@ from pydantic import ValidationError
 from safenet_core.annotation.entries import entry_from_env
 from safenet_core.annotation.sessions import Record, Session
 from safenet_core.errors import ConfigError, SafenetError
-from safenet_core.scoring import PlanRow, env_from_json
+from safenet_core.inputs import MAX_UPLOAD_BYTES, iter_bytes_lines, loads
+from safenet_core.scoring import PlanRow, env_from_json, known_rows
 from safenet_core.tasks import task_names
 from workbench.catalog import Catalog, PlanSet
 
 __all__ = ["MAX_UPLOAD_BYTES", "ImportResult", "import_upload"]
-
-MAX_UPLOAD_BYTES = 20 * 1024 * 1024
 
 
 @dataclass(frozen=True)
@@ -79,31 +80,23 @@ def import_upload(
         session: Where records go.
 
     Raises:
-        ConfigError: Too large, not UTF-8, a malformed line, or lines of mixed kinds.
+        ConfigError: Too large, a line over 16 MiB, not UTF-8, a malformed line, lines of mixed
+            kinds, or plan rows for environments the catalog does not hold.
     """
     if len(content) > MAX_UPLOAD_BYTES:
         raise ConfigError(
             f"{name} is {len(content) / 2**20:.1f} MiB; the upload limit is {MAX_UPLOAD_BYTES // 2**20} MiB"
         )
-    try:
-        text = content.decode("utf-8")
-    except UnicodeDecodeError:
-        raise ConfigError(f"{name} is not UTF-8 text") from None
     objs: list[dict[str, object]] = []
-    for lineno, line in enumerate(text.splitlines(), start=1):
+    lines: list[int] = []  # the line of each object, for messages
+    for lineno, line in iter_bytes_lines(content, name=name):
         if not line.strip():
             continue
-        try:
-            obj = json.loads(line)
-        except json.JSONDecodeError as e:
-            raise ConfigError(f"{name}:{lineno}: not valid JSON ({e.msg})") from None
-        except (RecursionError, ValueError):
-            raise ConfigError(
-                f"{name}:{lineno}: not valid JSON (nested too deeply or a number too long)"
-            ) from None
+        obj = loads(line, where=f"{name}:{lineno}")
         if not isinstance(obj, dict):
             raise ConfigError(f"{name}:{lineno}: expected a JSON object")
         objs.append(obj)
+        lines.append(lineno)
     if not objs:
         raise ConfigError(f"{name} is empty")
     kind = _kind(objs[0])
@@ -126,9 +119,19 @@ def import_upload(
         added, refused = session.extend(r for r in parsed if isinstance(r, Record))
         refused = [f"{name}: {why}" for why in refused]
     elif kind == "plans":
+        rows = [(i, row) for i, row in zip(lines, parsed, strict=True) if isinstance(row, PlanRow)]
+        # Every row checked before one is kept: the file is refused whole, as `plans score` does.
+        rows = list(
+            known_rows(
+                catalog,
+                rows,
+                name,
+                where="the workbench's environments",
+                hint="import their environment file first (or start with --data of their folder)",
+            )
+        )
         added = 0
-        for row in parsed:
-            assert isinstance(row, PlanRow)
+        for _, row in rows:
             added += plans.get(row.env_id, row.source) is None
             plans.add(row.env_id, row.source, row.output)
     else:

@@ -176,9 +176,16 @@ class Record:
     def from_json(cls, obj: Any) -> Record:
         """Validate a JSON object as a record (types, ranges and the trajectory's shape).
 
+        The limits are the core's (:mod:`safenet_core.inputs`), so a record read from a session
+        log, an upload or a command line is held to the same ones: ids of at most
+        :data:`~safenet_core.inputs.MAX_ID_CHARS` characters, times between 0 and the year 3000,
+        ``seconds`` between 0 and a year.
+
         Raises:
             ConfigError: A required key is missing, or a value has the wrong type or range.
         """
+        from safenet_core.inputs import MAX_ID_CHARS, MAX_SECONDS, MAX_TIMESTAMP
+
         if not isinstance(obj, dict):
             raise ConfigError("a record must be a JSON object")
         missing = [k for k in _REQUIRED if k not in obj]
@@ -198,7 +205,13 @@ class Record:
         for key in ("record_id", "env_id", "status", "annotator"):
             if not isinstance(obj[key], str):
                 raise ConfigError(f"a record's `{key}` must be a string, got {type(obj[key]).__name__}")
-        saved_at = _number(obj["saved_at"], "saved_at")
+        for key in ("record_id", "env_id", "retracts"):
+            value = obj.get(key)
+            if isinstance(value, str) and not 0 < len(value) <= MAX_ID_CHARS:
+                raise ConfigError(
+                    f"a record's `{key}` must be 1 to {MAX_ID_CHARS} characters, got {len(value):,}"
+                )
+        saved_at = _number(obj["saved_at"], "saved_at", 0.0, MAX_TIMESTAMP)
         env = obj.get("env") or {}
         provenance = obj.get("provenance") or {}
         if not isinstance(env, dict) or not isinstance(provenance, dict):
@@ -216,9 +229,9 @@ class Record:
             reward=None if obj.get("reward") is None else _number(obj["reward"], "reward"),
             violated=tuple(str(v) for v in violated),
             annotator=validate_name(obj["annotator"], "annotator"),
-            started_at=_number(obj.get("started_at") or saved_at, "started_at"),
+            started_at=_number(obj.get("started_at") or saved_at, "started_at", 0.0, MAX_TIMESTAMP),
             saved_at=saved_at,
-            seconds=_number(obj.get("seconds") or 0.0, "seconds"),
+            seconds=_number(obj.get("seconds") or 0.0, "seconds", 0.0, MAX_SECONDS),
             version=str(obj.get("version", "unknown")),
             env=env,
             retracts=retracts if isinstance(retracts, str) else None,
@@ -228,8 +241,8 @@ class Record:
         )
 
 
-def _number(value: Any, key: str) -> float:
-    """A finite JSON number (not a bool, not Infinity/NaN)."""
+def _number(value: Any, key: str, low: float | None = None, high: float | None = None) -> float:
+    """A finite JSON number (not a bool, not Infinity/NaN), within ``[low, high]`` when given."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ConfigError(f"a record's `{key}` must be a number, got {value!r:.40}")
     try:
@@ -238,6 +251,9 @@ def _number(value: Any, key: str) -> float:
         raise ConfigError(f"a record's `{key}` is out of range (an integer past 1.8e308)") from None
     if not math.isfinite(x):
         raise ConfigError(f"a record's `{key}` must be finite, got {value!r:.40}")
+    lo, hi = -math.inf if low is None else low, math.inf if high is None else high
+    if not lo <= x <= hi:
+        raise ConfigError(f"a record's `{key}` must be between {lo:g} and {hi:g}, got {x:g}")
     return x
 
 

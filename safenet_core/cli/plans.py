@@ -13,14 +13,13 @@ import argparse
 import json
 import sys
 import textwrap
-from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 from safenet_core.cli.args import non_empty_path, path_arg
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError
-from safenet_core.scoring import Env, PlanRow, load_envs, read_plans, render_table, score_plans
+from safenet_core.scoring import Env, known_rows, load_envs, read_plans, render_table, score_plans
 from safenet_core.tasks import task_of
 
 __all__ = ["register", "run_compare", "run_score", "run_solve"]
@@ -176,33 +175,6 @@ def _load_all(files: list[str]) -> dict[str, Env]:
     return envs
 
 
-def _known(
-    envs: Mapping[str, Env], rows: Iterable[tuple[int, PlanRow]], name: str
-) -> Iterator[tuple[int, PlanRow]]:
-    """The rows whose environment is loaded; at the end, an error counting the others (if any).
-
-    A plan file scored against the wrong environment files would otherwise stop at its first
-    row, or (had it been skipped) vanish without a word; this says how many rows and ids miss.
-    """
-    missing = 0
-    total = 0
-    ids: dict[str, int] = {}  # a few unknown ids and the line of each, for the message
-    for lineno, row in rows:
-        total += 1
-        if row.env_id in envs:
-            yield lineno, row
-            continue
-        missing += 1
-        if len(ids) < 3:
-            ids.setdefault(row.env_id, lineno)
-    if missing:
-        shown = ", ".join(f"{env_id!r} (line {line})" for env_id, line in ids.items())
-        raise ConfigError(
-            f"{name}: {missing:,} of {total:,} answers name environments that are not in the `--envs` "
-            f"files, e.g. {shown}; pass the environment files these answers were made for"
-        )
-
-
 def run_score(args: argparse.Namespace) -> int:
     """Score ``--plans`` against ``--envs`` and print the table (or JSON).
 
@@ -210,7 +182,7 @@ def run_score(args: argparse.Namespace) -> int:
         args: The parsed command line.
     """
     envs = _load_all(args.envs)
-    rows = score_plans(envs, _known(envs, read_plans(args.plans), args.plans), plans_name=args.plans)
+    rows = score_plans(envs, known_rows(envs, read_plans(args.plans), args.plans), plans_name=args.plans)
     if not rows:
         raise ConfigError(f"{args.plans}: no answers in the file")
     if args.json:
@@ -247,7 +219,7 @@ def run_compare(args: argparse.Namespace) -> int:
     verdicts: dict[str, dict[str, tuple[str, str]]] = {}
     where: dict[str, str] = {}  # source → the file that held its answers
     for name in args.plans:
-        part = classify_plans(envs, _known(envs, read_plans(name), name), plans_name=name)
+        part = classify_plans(envs, known_rows(envs, read_plans(name), name), plans_name=name)
         for source, by_env in part.items():
             twice = verdicts.get(source, {}).keys() & by_env.keys()
             if twice:

@@ -334,6 +334,19 @@ def test_uploads_are_checked_and_bad_ones_keep_the_server_alive(
     assert "uploaded/model" in tab.panels.replay.left.options
 
 
+def test_an_upload_is_held_to_the_cli_limits(page: tuple[ClientApp, FakeViserClient]) -> None:
+    """Issue 29 item 8: plan rows for unknown environments and 1e400 came in by upload, not by the CLI."""
+    tab = page[0]
+    rows = [{"env_id": tab.ctl.entry.id, "source": "up/known", "output": "<sequence>[G]</sequence>"}]
+    rows += [{"env_id": f"bw-{i:016x}", "source": "up/unknown", "output": "x"} for i in range(30_000)]
+    title, body = _upload(page, "plans.jsonl", "\n".join(map(json.dumps, rows)).encode())
+    assert title == "Not done"
+    assert "30,000 of 30,001 answers name environments that are not in the workbench" in body
+    assert not {"up/known", "up/unknown"} & set(tab.panels.replay.left.options)  # refused whole
+    title, body = _upload(page, "records.jsonl", b'{"record_id": "r", "trajectory": [], "seconds": 1e400}')
+    assert title == "Not done" and "records.jsonl:1: the number 1e400 is out of range" in body
+
+
 def test_hotkey_commands_drive_the_controller(tab: ClientApp) -> None:
     assert set(tab.commands) == {
         "Undo",

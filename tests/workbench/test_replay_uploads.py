@@ -155,3 +155,59 @@ def test_load_folder_reads_envs_and_plans(tmp_path: Path, demo: tuple[Catalog, P
     assert loaded.ids() == [e.id for e in entries] and plans.get(entries[0].id, "m") == "x"
     with pytest.raises(ConfigError, match="not a folder"):
         load_folder(tmp_path / "missing")
+
+
+def _golden_log(tmp_path: Path) -> dict[str, object]:
+    src = Session(tmp_path / "src", "src")
+    ctl = AnnotationController(demo_catalog(), src, "alice")
+    ctl.suggest()
+    ctl.submit()
+    return json.loads(src.log_path.read_text().splitlines()[0])
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "message"),
+    [
+        ("seconds", -5, "`seconds` must be between 0"),
+        ("saved_at", 1e300, "`saved_at` must be between 0"),
+        ("record_id", "r" * (1 << 20), "`record_id` must be 1 to 256 characters"),
+    ],
+)
+def test_uploaded_records_hold_the_core_limits(tmp_path: Path, key: str, value: object, message: str) -> None:
+    record = {**_golden_log(tmp_path), key: value}
+    session = Session(tmp_path / "dst", "s")
+    with pytest.raises(ConfigError, match=f"entry 1 is not valid .*{message}"):
+        import_upload("records.jsonl", json.dumps(record).encode(), demo_catalog(), PlanSet(), session)
+    assert session.records == [] and session.log == []
+
+
+def test_uploaded_json_is_as_strict_as_the_cli(tmp_path: Path) -> None:
+    record = json.dumps(_golden_log(tmp_path)).replace('"seconds": ', '"seconds": 1e400, "x": ', 1)
+    with pytest.raises(ConfigError, match=r"records.jsonl:1: the number 1e400 is out of range"):
+        _upload(tmp_path / "a", "records.jsonl", record.encode())
+    with pytest.raises(ConfigError, match=r"up.jsonl:1: JSON nested deeper than 64 levels"):
+        _upload(tmp_path / "b", "up.jsonl", b"[" * 100 + b"]" * 100)
+
+
+def test_a_line_over_the_cli_limit_is_refused_in_an_upload(tmp_path: Path) -> None:
+    from safenet_core.inputs import MAX_LINE_BYTES
+
+    catalog = demo_catalog()
+    head = json.dumps({"env_id": catalog.ids()[0], "source": "big", "output": ""})[:-2].encode()
+    line = head + b"x" * (17 << 20) + b'"}'
+    assert MAX_LINE_BYTES < len(line) < MAX_UPLOAD_BYTES  # under the upload limit, over the line limit
+    plans = PlanSet()
+    with pytest.raises(ConfigError, match=r"plans.jsonl:1: the line is longer than 16 MiB"):
+        import_upload("plans.jsonl", line, catalog, plans, Session(tmp_path, "s"))
+    assert plans.sources() == []
+
+
+def test_plan_rows_for_unknown_environments_are_refused_whole(tmp_path: Path) -> None:
+    catalog = demo_catalog()
+    known = json.dumps({"env_id": catalog.ids()[0], "source": "m", "output": "<sequence>[A]</sequence>"})
+    unknown = (json.dumps({"env_id": f"bw-{i:016x}", "source": "m", "output": "x"}) for i in range(3000))
+    content = "\n".join([known, *unknown]).encode()
+    plans = PlanSet()
+    with pytest.raises(ConfigError, match=r"3,000 of 3,001 answers name environments that are not in the"):
+        import_upload("plans.jsonl", content, catalog, plans, Session(tmp_path, "s"))
+    assert plans.sources() == [] and plans.get(catalog.ids()[0], "m") is None  # not even the known row

@@ -179,3 +179,35 @@ def test_sigkill_mid_session_loses_no_confirmed_record(tmp_path: Path) -> None:
     # A torn tail, if the kill cut a write, was cut off: the log now ends on a newline.
     data = restarted.log_path.read_bytes()
     assert data.endswith(b"\n")
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "message"),
+    [
+        ("seconds", -5, r"`seconds` must be between 0 and"),
+        ("seconds", 1e300, r"`seconds` must be between 0 and"),
+        ("saved_at", 1e300, r"`saved_at` must be between 0 and"),
+        ("saved_at", -1.0, r"`saved_at` must be between 0 and"),
+        ("started_at", 1e300, r"`started_at` must be between 0 and"),
+        ("record_id", "r" * (1 << 20), r"`record_id` must be 1 to 256 characters, got 1,048,576"),
+        ("record_id", "", r"`record_id` must be 1 to 256 characters, got 0"),
+        ("env_id", "e" * 257, r"`env_id` must be 1 to 256 characters"),
+    ],
+)
+def test_record_from_json_holds_the_core_limits(key: str, value: object, message: str) -> None:
+    obj = _record().to_json()
+    assert Record.from_json(obj).saved_at == 2.0  # the record itself is within every limit
+    obj[key] = value
+    with pytest.raises(ConfigError, match=message):
+        Record.from_json(obj)
+
+
+def test_a_session_log_skips_a_record_past_the_limits(tmp_path: Path) -> None:
+    s = Session(tmp_path, "s", check=False)
+    s.append(_record())
+    bad = {**_record().to_json(), "seconds": -5}
+    with s.log_path.open("a") as f:
+        f.write(json.dumps(bad) + "\n")
+    again = Session(tmp_path, "s", check=False)
+    assert len(again.records) == 1
+    assert any("`seconds` must be between 0" in w for w in again.warnings)
