@@ -18,8 +18,8 @@ built once in a temporary folder, which is also the current folder during the ru
 
 Run::
 
-    .venv/bin/python bench/probe_cli.py                 # every option × 12 values, a few minutes
-    .venv/bin/python bench/probe_cli.py --quick         # every option × 5 path values, a shorter limit
+    .venv/bin/python bench/probe_cli.py                 # 163 options × 12 values, about 8 minutes
+    .venv/bin/python bench/probe_cli.py --quick         # 5 path and byte values, about 2 minutes
     .venv/bin/python bench/probe_cli.py --json bench/results/probe_cli.json
 """
 
@@ -53,7 +53,7 @@ from safenet_core.cli import main as safenet
 
 LIMIT_S = 3.0
 QUICK_LIMIT_S = 1.5
-QUICK_VALUES = ("empty", "long path", "under a file", "/proc/self", "existing file")
+QUICK_VALUES = ("long path", "under a file", "/proc/self", "existing file", "non-UTF-8 + control")
 
 
 class _Limit(BaseException):
@@ -378,10 +378,17 @@ def probe(quick: bool, only: str | None = None) -> dict[str, Any]:
             missing = sorted({" ".join(o.command) for o in options} - {" ".join(c) for c in base})
             if missing:
                 raise SystemExit(f"no minimal arguments for: {', '.join(missing)}")
+            seen: set[tuple[str, str]] = set()
             for opt in options:
                 name = " ".join(opt.command)
                 if only and not name.startswith(only):
                     continue
+                # --quick: `train sft|dpo|grpo` share their flags (one function adds them all);
+                # each shared flag is probed in the first of them only.
+                shared = (opt.command[0], opt.flag)
+                if quick and opt.command[0] == "train" and shared in seen:
+                    continue
+                seen.add(shared)
                 t = tallies.setdefault(name, Tally())
                 t.options += 1
                 for label, make in values.items():
@@ -407,7 +414,11 @@ def probe(quick: bool, only: str | None = None) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     """Run the probe and print the results."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="5 path values per option, a shorter limit")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="5 values (the paths and the non-UTF-8 one), a train flag once, a 1.5 s limit",
+    )
     parser.add_argument("--only", metavar="COMMAND", help="only commands starting with this, e.g. 'plans'")
     parser.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     args = parser.parse_args(argv)
