@@ -18,7 +18,7 @@ built once in a temporary folder, which is also the current folder during the ru
 
 Run::
 
-    .venv/bin/python bench/probe_cli.py                 # 163 options × 12 values, about 8 minutes
+    .venv/bin/python bench/probe_cli.py                 # 163 options × 12 values, 6-8 minutes on 2 cores
     .venv/bin/python bench/probe_cli.py --quick         # 5 path and byte values, about 2 minutes
     .venv/bin/python bench/probe_cli.py --json bench/results/probe_cli.json
 """
@@ -293,7 +293,9 @@ def run_one(argv: list[str], limit_s: float) -> tuple[str, str]:
     old_stdin = sys.stdin
     sys.stdin = io.StringIO("")
     code: int | None = None
-    signal.setitimer(signal.ITIMER_REAL, limit_s)
+    # Repeating every 0.5 s after the limit: a signal that lands in a finalizer is only printed
+    # ("Exception ignored in …"), so it fires again until it stops the command.
+    signal.setitimer(signal.ITIMER_REAL, limit_s, 0.5)
     try:
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
             try:
@@ -314,6 +316,8 @@ def run_one(argv: list[str], limit_s: float) -> tuple[str, str]:
         signal.setitimer(signal.ITIMER_REAL, 0)
         sys.stdin = old_stdin
     text = err_bytes.getvalue().decode("utf-8", "replace")
+    if "_Limit" in text:  # the limit fired where Python ignores exceptions: the run was cut short
+        return "ran", f"stopped by the {limit_s:g} s limit"
     if "Traceback (most recent call last)" in text:
         return "traceback", text[-600:]
     if code == 2 and "error:" in text:
