@@ -13,7 +13,8 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
-from safenet_core.cli.args import ascii_int, non_empty_path
+from safenet_core.cli.args import ascii_int, non_empty_path, path_arg
+from safenet_core.datasets.common import check_out_dir
 from safenet_core.training.loop import DECODES
 
 __all__ = ["register", "run_loop_command"]
@@ -76,15 +77,20 @@ def register(sub: Any) -> None:
     source.add_argument("--session", help="the annotation session to export (sessions/NAME/)")
     source.add_argument(
         "--export",
+        type=path_arg,
         metavar="DIR",
         help="a folder of `safenet session export` or `safenet data build` to train on instead",
     )
     p.add_argument(
-        "--sessions-dir", default="sessions", help="folder of sessions for --session (default sessions/)"
+        "--sessions-dir",
+        type=path_arg,
+        default="sessions",
+        help="folder of sessions for --session (default sessions/)",
     )
     p.add_argument(
         "--model",
         required=True,
+        type=path_arg,
         help="the model to fine-tune: a folder of `safenet model init`, a hub id or a run folder; "
         "it is also the 'base' stage",
     )
@@ -93,6 +99,7 @@ def register(sub: Any) -> None:
     tests.add_argument(
         "--test",
         action="append",
+        type=path_arg,
         default=[],
         metavar="ENVS.jsonl",
         help="test environments (repeatable), e.g. the test.jsonl of `safenet data build`",
@@ -110,8 +117,12 @@ def register(sub: Any) -> None:
         default=-1,
         help="optimizer steps of each training stage (default -1: the stage's epochs)",
     )
-    p.add_argument("--sft-config", metavar="FILE", help="JSON or TOML options of the SFT stage")
-    p.add_argument("--dpo-config", metavar="FILE", help="JSON or TOML options of the DPO stage")
+    p.add_argument(
+        "--sft-config", type=path_arg, metavar="FILE", help="JSON or TOML options of the SFT stage"
+    )
+    p.add_argument(
+        "--dpo-config", type=path_arg, metavar="FILE", help="JSON or TOML options of the DPO stage"
+    )
     p.add_argument(
         "--batch-size", type=ascii_int(1), default=16, help="prompts per generate call (default 16)"
     )
@@ -163,6 +174,7 @@ def run_loop_command(args: argparse.Namespace) -> int:
         seed=args.seed,
         decode=tuple(args.decode or ("greedy",)),
     )
+    check_out_dir(args.out)  # after the options are checked, before the first step
     result = run_loop(cfg)
     rows = [row for stage in result["stages"] for row in result["scores"][stage]]
     print(render_table(score_rows({"rows": rows})))
