@@ -4,12 +4,17 @@ The log is append-only JSON Lines, one record a line. :meth:`Session.append` wri
 flushes and fsyncs before it returns, under a thread lock and an ``flock`` on the file, so every
 record the UI confirms survives a crash and records from several browser tabs (or processes)
 never interleave. On open, a torn last line (a crash mid-write) is reported, moved aside to
-``records.jsonl.torn`` and cut off; every line before it is kept.
+``records.jsonl.torn`` and cut off; every line before it is kept. A write the disk refuses is cut
+back, so the log is as it was (:class:`~safenet_core.errors.StoreError` says why), and a torn tail
+another process left is fenced before the next line is written. Opened ``read_only`` (``session
+list``, ``session export``), a session reads and reports, and writes, cuts and sweeps nothing.
 
 Every record is re-checked when it is loaded (and when it is imported): its environment must
 validate and have the id the record names, a golden must be complete and safe, a negative
-complete and unsafe (see :mod:`safenet_core.annotation.recheck`). A record that fails is skipped and reported
-with its line and reason, like a torn line; it never reaches an export.
+complete and unsafe (see :mod:`safenet_core.annotation.recheck`; lines that passed before on this
+machine are read from the verdict cache, :mod:`safenet_core.annotation.verdicts`). A record that
+fails is skipped and reported with its line and reason, like a torn line; it never reaches an
+export.
 
 The log is append-only, so a wrong record is corrected by a ``retraction`` record naming it:
 :attr:`Session.records` leaves retracted records out (so export honours retractions). A

@@ -156,7 +156,8 @@ def test_forged_records_are_refused_on_import_and_never_exported(tmp_path: Path,
         json.dumps(path[1]), "[1e400, 0]"
     )
     session = Session(tmp_path, "s")
-    with pytest.raises(Exception, match="entry 5 is not valid"):  # 1e400 is no cell: the file is refused
+    # 1e400 is no number a cell can hold: the whole file is refused, naming the line
+    with pytest.raises(Exception, match=r"x\.jsonl:5: the number 1e400 is out of range"):
         import_upload("x.jsonl", text.encode(), catalog, PlanSet(), session)
     result = import_upload("x.jsonl", text.rsplit("\n", 1)[0].encode(), catalog, PlanSet(), session)
     assert (result.added, len(result.refused)) == (1, 3)

@@ -220,7 +220,7 @@ def test_cli_bad_flags_are_one_line_errors(bw_compact: Path, tmp_path: Path, cli
         rc == 2 and err.startswith("error: `num_generations` must be at least 2") and "Traceback" not in err
     )
     rc, _, err = cli([*base, "--num-generations", "many"])
-    assert rc == 2 and "--num-generations: invalid int value: 'many'" in err
+    assert rc == 2 and "--num-generations: expected an integer in ASCII digits, got 'many'" in err
     config = tmp_path / "grpo.toml"
     config.write_text('[train]\nloss_type = "ppo"\n')
     rc, _, err = cli([*base, "--config", str(config)])
