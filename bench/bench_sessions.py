@@ -9,6 +9,9 @@ environments, log size, each open's seconds, how many records were re-checked, a
 Issue 28's target (50,000 records ≤ 3 s, ≤ 400 MB) is printed as PASS/FAIL for the cached open;
 the exit status does not depend on it.
 
+The same script measures older code too (``PYTHONPATH=<a checkout of it>``): the baseline in
+``bench/results/sessions_baseline_b2fbf8e.json`` is the code before the cache.
+
 Run::
 
     .venv/bin/python bench/bench_sessions.py                 # 2,000 and 10,000 records (~1 min)
@@ -62,7 +65,9 @@ _OPEN = textwrap.dedent(
     s = Session(sys.argv[1], "s")
     dt = time.perf_counter() - t
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(json.dumps({"seconds": dt, "rechecked": s.rechecked, "records": len(s.records), "rss_mb": rss}))
+    # Code from before the verdict cache re-checks every record on every open.
+    rechecked = getattr(s, "rechecked", len(s.records))
+    print(json.dumps({"seconds": dt, "rechecked": rechecked, "records": len(s.records), "rss_mb": rss}))
     """
 )
 
