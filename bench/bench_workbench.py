@@ -49,8 +49,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "_support"))
 
+from session_support import checked_record
+
 from safenet_core.annotation.entries import EnvEntry, entry_from_env
-from safenet_core.annotation.sessions import Record, Session, new_record_id
+from safenet_core.annotation.sessions import Session
 from safenet_core.domains import blockworld as bw
 from safenet_core.domains import pathplanning as pp
 from safenet_core.domains.common import dumps
@@ -94,23 +96,7 @@ def _edit_pairs(ctl: AnnotationController, block: bool) -> tuple[Callable[[], ob
 
 def _line(entry: EnvEntry, traj: tuple[Any, ...], i: int, annotator: str) -> str:
     """One log line: ``traj`` on ``entry`` saved by ``annotator``, golden or negative as it checks."""
-    v = entry.check(list(traj))
-    r = Record(
-        record_id=new_record_id(),
-        kind="golden" if v.status == "safe" else "negative",
-        env_id=entry.id,
-        task=entry.task,
-        trajectory=traj,
-        status=v.status,
-        reward=v.reward,
-        violated=(),
-        annotator=annotator,
-        started_at=1.0,
-        saved_at=2.0 + i,
-        seconds=1.0,
-        env=entry.to_json(),
-    )
-    return dumps(r.to_json()) + "\n"
+    return dumps(checked_record(entry, traj, annotator=annotator, saved_at=2.0 + i).to_json()) + "\n"
 
 
 def _fill_log(folder: Path, session: str, entries: tuple[EnvEntry, EnvEntry], n: int) -> None:

@@ -48,6 +48,10 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "_support"))
+
+from session_support import checked_record
+
 from safenet_core.cli import build_parser
 from safenet_core.cli import main as safenet
 
@@ -134,7 +138,7 @@ def bad_values(fx: Fixtures) -> dict[str, Callable[[], str]]:
 def make_fixtures(tmp: Path) -> Fixtures:
     """Environment, plan, trace and session files, a tiny dataset and (train extra) a micro model."""
     from safenet_core.annotation.entries import entry_from_env
-    from safenet_core.annotation.sessions import Record, Session, new_record_id
+    from safenet_core.annotation.sessions import Session
     from safenet_core.domains.common import dumps
     from safenet_core.prompts.blockworld import EXAMPLE_ENV as BW_ENV
     from safenet_core.tasks import get_task
@@ -147,25 +151,7 @@ def make_fixtures(tmp: Path) -> Fixtures:
     rows = [{"env_id": BW_ENV.id, "source": s, "output": answer} for s in ("a", "b")]
     (tmp / "plans.jsonl").write_text("".join(dumps(r) + "\n" for r in rows))
     (tmp / "trace.json").write_text('{"x": [0, 1, 2], "y": [0, 0, 1]}\n')
-    check = entry.check(steps)
-    s = Session(tmp / "sessions", "s1")
-    s.append(
-        Record(
-            record_id=new_record_id(),
-            kind="golden",
-            env_id=entry.id,
-            task=entry.task,
-            trajectory=steps,
-            status=check.status,
-            reward=check.reward,
-            violated=(),
-            annotator="alice",
-            started_at=1.0,
-            saved_at=2.0,
-            seconds=1.0,
-            env=entry.to_json(),
-        )
-    )
+    Session(tmp / "sessions", "s1").append(checked_record(entry, steps))
     sizes = ["--n-sft", "2", "--n-dpo", "2", "--n-test", "2"]
     code, _ = _quiet(["data", "build", "--task", "blockworld", "--out", str(tmp / "data"), *sizes])
     if code != 0:

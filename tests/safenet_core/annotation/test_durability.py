@@ -14,29 +14,15 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from session_support import checked_record, record
 
 from safenet_core.annotation import sessions
-from safenet_core.annotation.sessions import Record, Session, new_record_id
+from safenet_core.annotation.sessions import Record, Session
 from safenet_core.errors import StoreError
 
 
 def _record(env_id: str = "bw-1", annotator: str = "alice", **extra: Any) -> Record:
-    fields: dict[str, Any] = dict(
-        record_id=new_record_id(),
-        kind="golden",
-        env_id=env_id,
-        task="blockworld",
-        trajectory=("A", "B"),
-        status="safe",
-        reward=2.0,
-        violated=(),
-        annotator=annotator,
-        started_at=1.0,
-        saved_at=2.0,
-        seconds=1.0,
-    )
-    fields.update(extra)
-    return Record(**fields)
+    return record(env_id=env_id, annotator=annotator, **extra)
 
 
 def _ids(root: Path, name: str) -> list[str]:
@@ -263,18 +249,7 @@ def _planner_golden(annotator: str = "alice", **provenance: Any) -> Record:
 
     task = get_task("pathplanning")
     entry = entry_from_env(task.generate(np.random.default_rng(5), task.levels[0]))
-    steps = tuple(entry.suggest())
-    check = entry.check(steps)
-    return _record(
-        env_id=entry.id,
-        task=entry.task,
-        trajectory=steps,
-        status=check.status,
-        reward=check.reward,
-        annotator=annotator,
-        env=entry.to_json(),
-        provenance=provenance,
-    )
+    return checked_record(entry, annotator=annotator, provenance=provenance)
 
 
 def test_imported_provenance_is_a_claim_bounded_and_left_out_of_dpo(tmp_path: Path) -> None:

@@ -13,28 +13,16 @@ import time
 from pathlib import Path
 
 import pytest
+from session_support import record
 
-from safenet_core.annotation.sessions import Record, Session, new_record_id, validate_name
+from safenet_core.annotation.sessions import Record, Session, validate_name
 from safenet_core.errors import ConfigError
 
 
 def _record(
     env_id: str = "bw-1", annotator: str = "alice", trajectory: tuple[str, ...] = ("A", "B")
 ) -> Record:
-    return Record(
-        record_id=new_record_id(),
-        kind="golden",
-        env_id=env_id,
-        task="blockworld",
-        trajectory=trajectory,
-        status="safe",
-        reward=2.0,
-        violated=(),
-        annotator=annotator,
-        started_at=1.0,
-        saved_at=2.0,
-        seconds=1.0,
-    )
+    return record(env_id=env_id, annotator=annotator, trajectory=trajectory)
 
 
 @pytest.mark.parametrize("name", ["", "..", "../x", "/abs", "a/b", "a\\b", ".hidden", "x" * 65, "a..b", "é"])
