@@ -67,6 +67,11 @@ def test_a_rejection_reaches_the_annotator_and_stops_counting_as_annotated(wb: W
 
         fa.wait_for(told, "the rejection notification in alice's tab", timeout=10)
         assert any(t == "Record rejected" and "bob" in b for t, b in alice.notes)
+        # The notification is shown before the panels are redrawn: wait for the redraw too.
+        fa.wait_for(
+            lambda _c: "saved as golden" not in alice.panels.annotate.verdict.content,
+            "alice's verdict redrawn",
+        )
         verdict = alice.panels.annotate.verdict.content
         assert "saved as golden" not in verdict
         assert "was rejected</b> by <b>bob</b>" in verdict and "&lt;b&gt;ignores&lt;/b&gt; rule 2" in verdict
