@@ -162,8 +162,14 @@ def test_a_reload_comes_back_as_the_same_annotator_with_the_work_in_progress(
     _until(lambda: fresh() is not None, "the reloaded tab")
     new = fresh()
     assert new is not None
-    _until(lambda: new.ctl.annotator == "bob", "the browser to say it was bob")
-    assert new.ctl.entry.id == entry.id and new.ctl.steps == [first]
+    def state() -> tuple[str, str, list[object]]:
+        # Under the tab's lock: the recall thread sets the annotator, then restores the draft, in one
+        # locked call; read without the lock, a test can land between the two.
+        with new.lock:
+            return new.ctl.annotator, new.ctl.entry.id, list(new.ctl.steps)
+
+    _until(lambda: state()[0] == "bob", "the browser to say it was bob")
+    assert state() == ("bob", entry.id, [first])
     _until(lambda: "step 1" in _verdict(page) and page.get_by_text("Welcome back").count() > 0, "the restore")
     assert any(t == "Draft restored" for t, _ in new.notes)
 
