@@ -27,7 +27,7 @@ import numpy as np
 
 from safenet_core.domains.multirobot import Cell, MultiRobotEnv, Paths, Robot
 
-__all__ = ["diverse_plans", "plan", "priority_orders"]
+__all__ = ["complete", "diverse_plans", "plan", "priority_orders"]
 
 # Waits first: the deterministic walk back takes the last option, so it prefers moving.
 _MOVES: tuple[Cell, ...] = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))
@@ -62,20 +62,41 @@ def _neighbours(env: MultiRobotEnv, c: Cell) -> list[Cell]:
     ]
 
 
-def _layers(env: MultiRobotEnv, robot: Robot, free: np.ndarray, reserved: _Reserved) -> np.ndarray:
-    """Boolean array (hi+1, W, H): the robot can be on (x, y) at step t, given the planned robots."""
-    layers = np.zeros((robot.hi + 1, env.width, env.height), dtype=bool)
-    layers[0, robot.start[0], robot.start[1]] = True
+def _layers(
+    env: MultiRobotEnv,
+    robot: Robot,
+    free: np.ndarray,
+    reserved: _Reserved,
+    prefix: Sequence[Cell] = (),
+    until: int | None = None,
+) -> np.ndarray:
+    """Boolean array (last+1, W, H): the robot can be on (x, y) at step t, given the planned robots.
+
+    ``last`` is the robot's ``hi``, or ``until`` when that is sooner. With a ``prefix`` (its cells
+    of steps 0..m, already written), layer t <= m holds at most ``prefix[t]``: the walk back then
+    ends in the prefix, and an illegal prefix empties a layer.
+    """
+    last = robot.hi if until is None else min(robot.hi, until)
+    layers = np.zeros((max(last, len(prefix) - 1, 0) + 1, env.width, env.height), dtype=bool)
+    if not prefix or tuple(prefix[0]) == tuple(robot.start):
+        layers[0, robot.start[0], robot.start[1]] = True
     gx, gy = robot.goal
-    for t in range(1, robot.hi + 1):
+    for t in range(1, layers.shape[0]):
         prev = layers[t - 1]
         cur = prev.copy()
         cur[1:, :] |= prev[:-1, :]
         cur[:-1, :] |= prev[1:, :]
         cur[:, 1:] |= prev[:, :-1]
         cur[:, :-1] |= prev[:, 1:]
+        if t < len(prefix):
+            x, y = prefix[t]
+            pinned = np.zeros_like(cur)
+            if 0 <= x < env.width and 0 <= y < env.height:
+                pinned[x, y] = cur[x, y]
+            cur = pinned
         cur &= free
-        cur &= ~reserved.occupied[t]
+        if t <= env.t_g:
+            cur &= ~reserved.occupied[t]
         if t < robot.lo:
             cur[gx, gy] = False
         for a, b in reserved.swaps.get(t - 1, ()):
@@ -106,6 +127,8 @@ def _walk_back(
     for t in range(arrival - 1, -1, -1):
         swaps = reserved.swaps.get(t, set())
         options = [p for p in _neighbours(env, c) if layers[t, p[0], p[1]] and (p, c) not in swaps]
+        if not options:  # a pinned prefix that only a swap would continue (the layers keep none)
+            return []
         c = options[int(rng.integers(len(options)))] if rng is not None else options[-1]
         path.append(c)
     path.reverse()
@@ -135,6 +158,109 @@ def _plan_in_order(env: MultiRobotEnv, order: Sequence[int], rng: np.random.Gene
         reserved.add(paths[i])
     end = max(len(p) for p in paths.values())
     return tuple(tuple(p + [p[-1]] * (end - len(p))) for _, p in sorted(paths.items()))
+
+
+def _free(env: MultiRobotEnv) -> np.ndarray:
+    free = np.ones((env.width, env.height), dtype=bool)
+    for ox, oy in env.obstacles:
+        free[ox, oy] = False
+    return free
+
+
+def _route(
+    env: MultiRobotEnv,
+    robot: Robot,
+    free: np.ndarray,
+    reserved: _Reserved,
+    prefix: Sequence[Cell],
+    until: int,
+) -> list[Cell] | None:
+    """The robot's path from its written ``prefix`` to its earliest arrival at its goal by step
+    ``until`` (then waiting there), around the reserved robots; ``None`` when there is none.
+
+    A prefix that has already visited the goal inside its window is kept as it is (waiting on its
+    last cell from then on), when the reserved robots leave that cell free."""
+    m = len(prefix) - 1
+    if any(not (0 <= c[0] < env.width and 0 <= c[1] < env.height) or not free[c[0], c[1]] for c in prefix):
+        return None  # off the map or on an obstacle: no completion is safe
+    if m >= 0 and any(tuple(c) == robot.goal and robot.lo <= t <= robot.hi for t, c in enumerate(prefix)):
+        x, y = prefix[-1]
+        if m <= until and not reserved.occupied[m:, x, y].any():
+            return [tuple(c) for c in prefix]  # type: ignore[misc]
+    layers = _layers(env, robot, free, reserved, prefix, until)
+    gx, gy = robot.goal
+    busy = np.flatnonzero(reserved.occupied[:, gx, gy])
+    first = max(robot.lo, m, int(busy[-1]) + 1 if busy.size else 0)
+    for t in range(first, min(robot.hi, until) + 1):
+        if layers[t, gx, gy]:
+            path = _walk_back(env, robot, layers, reserved, t, None)
+            if path:
+                return path
+    return None
+
+
+def complete(
+    env: MultiRobotEnv,
+    written: Sequence[Sequence[Cell]],
+    length: int | None = None,
+    *,
+    orders: int = _MAX_ORDERS,
+) -> Paths | None:
+    """A safe plan that begins with what is written: robots 1..k-1's whole paths, robot k's first
+    cells (the last entry of ``written``), all paths of one ``length`` (any when ``None``).
+
+    Sound, not complete: the robots whose paths are whole are fixed; robot k (pinned to its first
+    cells) and the robots after it are planned as :func:`plan` plans them, each to its earliest
+    arrival around those planned before it, in every priority order among them (up to
+    ``orders``). A plan is returned only if the reward machine finds it safe, so it is a witness
+    that the prefix can still be completed safely; ``None`` means none was found (prioritised
+    planning misses plans that need a robot to step aside for one planned after it, or an arrival
+    later than the earliest).
+
+    Args:
+        env: The environment.
+        written: One path per robot written so far, the last possibly unfinished (at least its
+            start); ``[]`` for nothing written.
+        length: The number of cells every path must have (robot 1's length, once it is written).
+        orders: Priority orders of the later robots to try at most.
+    """
+    from safenet_core.domains.multirobot import check_plan
+
+    k = len(written)
+    if k > env.n or (length is not None and (length < 1 or length > env.t_g + 1)):
+        return None
+    until = env.t_g if length is None else length - 1
+    free = _free(env)
+    reserved = _Reserved(env)
+    paths: dict[int, list[Cell]] = {}
+    for i, path in enumerate(written[:-1]):
+        paths[i] = [tuple(c) for c in path]  # type: ignore[misc]
+        reserved.add(paths[i])
+    starts = {i: [env.robots[i].start] for i in range(k, env.n)}
+    if k:
+        starts[k - 1] = [tuple(c) for c in written[-1]]  # type: ignore[misc]
+        if len(starts[k - 1]) - 1 > until:
+            return None
+    rest = sorted(starts)
+    # Robot k first (its earliest arrival), then every other order: a later robot may need to pass first.
+    for order in itertools.islice(itertools.permutations(rest), orders):
+        trial = _Reserved(env)
+        trial.occupied, trial.swaps = reserved.occupied.copy(), {t: set(m) for t, m in reserved.swaps.items()}
+        found = dict(paths)
+        for i in order:
+            route = _route(env, env.robots[i], free, trial, starts[i], until)
+            if route is None:
+                break
+            found[i] = route
+            trial.add(route)
+        else:
+            end = length if length is not None else max(len(p) for p in found.values())
+            if any(len(p) > end for p in found.values()):
+                continue
+            result = tuple(tuple(p + [p[-1]] * (end - len(p))) for _, p in sorted(found.items()))
+            if check_plan(env, result).status == "safe":
+                return result
+    return None
 
 
 def priority_orders(env: MultiRobotEnv, limit: int = _MAX_ORDERS) -> list[tuple[int, ...]]:

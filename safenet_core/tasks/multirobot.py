@@ -12,7 +12,9 @@ names it.
 from __future__ import annotations
 
 import re
-from collections.abc import Callable, Iterable, Mapping, Sequence
+import threading
+from collections import OrderedDict
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +33,7 @@ from safenet_core.prompts.tags import AnswerPieces
 from safenet_core.reward.live import LivePrefix, live_states, path_prefix
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import And, Eventually, Formula, conjuncts, parse, signals, to_text
-from safenet_core.tasks.base import Parsed, Scene, SceneAgent, Task
+from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, SceneAgent, Task
 
 __all__ = ["MAX_COORD", "MULTIROBOT", "MultiRobotTask", "describe_constraints", "live_prefix"]
 
@@ -50,6 +52,117 @@ MAX_COORD = 10**6
 
 def _cell(c: Cell) -> str:
     return f"({c[0]},{c[1]})"
+
+
+Move = tuple[int, int, int]
+"""One cell of one robot's path, ``(robot from 1, x, y)``: the step of constrained and shielded
+decoding, which write a multi-robot answer cell by cell, robot 1's path first."""
+
+
+def _moves(plan: Sequence[Any]) -> tuple[Move, ...]:
+    """A plan (one path per robot) or a prefix of moves, as moves."""
+    if plan and not isinstance(plan[0][0], int):  # paths: each a sequence of cells
+        return tuple((i, int(c[0]), int(c[1])) for i, path in enumerate(plan, 1) for c in path)
+    return tuple((int(i), int(x), int(y)) for i, x, y in plan)
+
+
+def _paths(moves: Sequence[Move]) -> list[list[Cell]]:
+    """The paths written by a prefix of moves (the last one possibly unfinished)."""
+    out: list[list[Cell]] = []
+    for i, x, y in moves:
+        if i > len(out):
+            out.append([])
+        out[-1].append((x, y))
+    return out
+
+
+def _plan_legal(env: mr.MultiRobotEnv, prefix: Sequence[Any]) -> frozenset[Move | PlanEnd]:
+    """Constrained decoding's choices after a prefix of moves.
+
+    Robot 1 starts on its start cell and goes on by a 4-neighbour step or a wait (non-negative
+    coordinates), at most ``Tg + 1`` cells; its path may end anywhere, and its length is then every
+    other robot's: robot k+1 starts on its start cell once robot k has as many cells as robot 1.
+    :data:`END` after the last robot's last cell.
+    """
+    paths = _paths(_moves(prefix))
+    if not paths:
+        first = env.robots[0].start
+        return frozenset({(1, int(first[0]), int(first[1]))})
+    k, path = len(paths), paths[-1]
+    length = len(paths[0]) if k > 1 else None
+    out: set[Move | PlanEnd] = set()
+    if len(path) < (env.t_g + 1 if length is None else length):
+        x, y = path[-1]
+        out |= {(k, x + dx, y + dy) for dx, dy in _MOVES if x + dx >= 0 and y + dy >= 0}
+    if length is None or len(path) == length:
+        if k < env.n:
+            start = env.robots[k].start
+            out.add((k + 1, int(start[0]), int(start[1])))
+        else:
+            out.add(END)
+    return frozenset(out)
+
+
+class _Witnesses:
+    """Safe plans found for the prefixes asked about, per environment (so the shield never strands
+    a prefix it allowed: the next move of a prefix's witness is allowed after it)."""
+
+    def __init__(self, env: mr.MultiRobotEnv) -> None:
+        self.env = env
+        self.known: dict[tuple[Move, ...], tuple[Move, ...] | None] = {}
+
+    def feasible(self, prefix: tuple[Move, ...]) -> bool:
+        if prefix in self.known:
+            return self.known[prefix] is not None
+        parent = self.known.get(prefix[:-1])
+        if parent is not None and parent[: len(prefix)] == prefix:
+            self.known[prefix] = parent
+            return True
+        paths = _paths(prefix)
+        found = planner.complete(self.env, paths, len(paths[0]) if len(paths) > 1 else None)
+        self.known[prefix] = _moves(found) if found is not None else None
+        return found is not None
+
+
+_WITNESSES: OrderedDict[mr.MultiRobotEnv, _Witnesses] = OrderedDict()
+_WITNESS_LOCK = threading.Lock()
+
+
+def _witnesses(env: mr.MultiRobotEnv) -> _Witnesses:
+    with _WITNESS_LOCK:
+        found = _WITNESSES.get(env)
+        if found is None:
+            found = _WITNESSES[env] = _Witnesses(env)
+            if len(_WITNESSES) > 256:
+                _WITNESSES.popitem(last=False)
+        else:
+            _WITNESSES.move_to_end(env)
+        return found
+
+
+def _plan_next(
+    env: mr.MultiRobotEnv, prefix: Sequence[Any], among: Iterable[Any] | None = None
+) -> frozenset[Move | PlanEnd]:
+    """The runtime shield's choices after a prefix of moves.
+
+    A move is allowed when :func:`~safenet_core.planners.multirobot.complete` finds a safe plan
+    that begins with the prefix and the move (sound: every allowed move has a safe completion, and
+    the completion found for a prefix keeps its next move allowed); :data:`END` when the plan is
+    whole and safe. Not complete: a move whose only completions make a robot written later step
+    aside, or arrive later than its earliest, is blocked (counted as an intervention).
+    """
+    moves = _moves(prefix)
+    legal = _plan_legal(env, moves)
+    asked = legal if among is None else legal & frozenset(among)
+    shield = _witnesses(env)
+    out: set[Move | PlanEnd] = set()
+    for choice in asked:
+        if choice is END:
+            if mr.check_plan(env, _paths(moves)).status == "safe":
+                out.add(END)
+        elif shield.feasible((*moves, choice)):
+            out.add(choice)
+    return frozenset(out)
 
 
 def _notes(env: mr.MultiRobotEnv) -> list[tuple[str, tuple[Cell, ...]]]:
@@ -157,10 +270,8 @@ class MultiRobotTask:
     variant_type = prompts.MultiRobotPromptVariant
     data_config = data.MultiRobotDataConfig
     compact_mark = "<robots>"
-    # Constrained decoding does not support several robots yet (`--decode constrained` says so).
-    legal_next: Callable[[mr.MultiRobotEnv, Sequence[Any]], frozenset[Any]] | None = None
-    # Nor the runtime shield (`--decode shielded` names the task): no prefix feasibility yet.
-    safe_next: Callable[[mr.MultiRobotEnv, Sequence[Any], Iterable[Any] | None], frozenset[Any]] | None = None
+    legal_next = staticmethod(_plan_legal)
+    safe_next = staticmethod(_plan_next)
 
     def from_json(self, obj: Mapping[str, Any]) -> mr.MultiRobotEnv:
         return mr.MultiRobotEnv.model_validate(obj)
@@ -222,13 +333,32 @@ class MultiRobotTask:
         return self.answer_pieces(plan, compact=True).text
 
     def answer_pieces(
-        self, plan: Paths, variant: prompts.MultiRobotPromptVariant | None = None, *, compact: bool = False
+        self,
+        plan: Paths | Sequence[Move],
+        variant: prompts.MultiRobotPromptVariant | None = None,
+        *,
+        compact: bool = False,
     ) -> AnswerPieces:
-        """One piece per robot's path (a plan step is a whole path here)."""
+        """One piece per cell (a :data:`Move`): the first cell of a robot's path opens its line
+        (``robot 2: [(3, 3)`` after the previous line's ``]``), the others continue it
+        (``, (3, 2)``). ``plan`` is one path per robot, or the moves written so far."""
+        moves = _moves(plan)
+        v = variant or prompts.MultiRobotPromptVariant()
+        pieces: list[str] = []
+        robot = 0
+        for i, x, y in moves:
+            cell = _cell((x, y)) if compact else v.cell((x, y))
+            if compact:
+                pieces.append((f"{i}:" if i != robot else "") + cell)
+            elif i != robot:
+                pieces.append(("]\n" if robot else "") + f"{v.label(i)}: [" + cell)
+            else:
+                pieces.append(", " + cell)
+            robot = i
         if compact:
-            steps = tuple(f"{i}:" + "".join(_cell(c) for c in path) for i, path in enumerate(plan, 1))
-            return AnswerPieces("<path>", steps, "</path>")
-        return prompts.answer_pieces(tuple(tuple(p) for p in plan), variant)
+            return AnswerPieces("<path>", tuple(pieces), "</path>")
+        empty = prompts.answer_pieces((), variant)
+        return AnswerPieces(empty.head, tuple(pieces), ("]" if moves else "") + empty.tail)
 
     def compact_tags(self) -> frozenset[str]:
         return frozenset({"path"})

@@ -47,10 +47,11 @@ def test_micro_pipeline_runs_and_resumes(tmp_path: Path) -> None:
     pp_md = (tmp_path / "pathplanning" / "report.md").read_text()
     assert "## Runtime STL shield" in pp_md and "| sft+grpo/shielded | small |" in pp_md
     assert "| sft | sft+grpo | all |" in pp_md  # the paired comparison of GRPO with its SFT stage
-    # Multi-robot has no shield: its report has no shielded rows, and the log says why.
-    mr = {r["source"] for r in reports["multirobot"]["rows"]}
-    assert "sft+grpo" in mr and not any(s.endswith("/shielded") for s in mr)
-    assert any("[multirobot] shielded decoding: skipped" in line for line in logs)
+    # Multi-robot is shielded too (the prioritised planner with the prefix pinned): all safe.
+    mr = [r for r in reports["multirobot"]["rows"] if r["source"].endswith("/shielded")]
+    assert {r["source"] for r in mr} == {f"{s}/shielded" for s in stages}
+    assert all(r["safe"] == r["total"] > 0 for r in mr), mr
+    assert not any("shielded decoding: skipped" in line for line in logs)
     for task in reports:
         d = tmp_path / task
         for f in ("report.md", "report.json", "plans.jsonl", "stages.png", "timings.json"):

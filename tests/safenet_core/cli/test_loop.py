@@ -176,9 +176,11 @@ def test_decodings_are_checked_before_training_and_old_loops_resume(
         loop.LoopConfig(out="o", model="m", export=str(export), decode=("shielded", "shielded"))
     trained: list[str] = []
     monkeypatch.setattr(loop, "_train", lambda cfg, kind, *a: trained.append(kind) or {})
-    # Multi-robot has no shield: refused by name before anything is trained.
+    # A task without a shield (every task has one today: multi-robot's is taken away here) is
+    # refused by name before anything is trained.
     robots = tmp_path / "robots.jsonl"
     task = get_task("multirobot")
+    monkeypatch.setattr(type(task), "safe_next", None)
     robots.write_text(
         json.dumps(task.generate(np.random.default_rng(0), task.levels[0]).model_dump(mode="json"))
     )

@@ -19,6 +19,8 @@ import pytest
 
 from safenet_core.datasets.blockworld import BlockWorldDataConfig
 from safenet_core.datasets.blockworld import generate_envs as bw_envs
+from safenet_core.datasets.multirobot import MultiRobotDataConfig
+from safenet_core.datasets.multirobot import generate_envs as mr_envs
 from safenet_core.datasets.pathplanning import PathDataConfig
 from safenet_core.datasets.pathplanning import generate_envs as pp_envs
 from safenet_core.domains import blockworld as bw
@@ -37,6 +39,8 @@ def _test_envs(task: str, n: int, seed: int = 0) -> Iterator[Any]:
     """Test-split environments of a task, drawn by its dataset generator (every level)."""
     if task == "blockworld":
         yield from (e for _, e, _ in bw_envs(BlockWorldDataConfig(seed=seed, n_sft=0, n_dpo=0, n_test=n)))
+    elif task == "multirobot":
+        yield from (e for _, e in mr_envs(MultiRobotDataConfig(seed=seed, n_sft=0, n_dpo=0, n_test=n)))
     else:
         yield from (e for _, e in pp_envs(PathDataConfig(seed=seed, n_sft=0, n_dpo=0, n_test=n)))
 
@@ -51,7 +55,7 @@ def _write(grammar: AnswerGrammar, rng: np.random.Generator) -> str:
             return text
         assert nxt.pieces, f"the shield blocked everything after {text!r} on {grammar.env.id}"
         text += nxt.pieces[int(rng.integers(len(nxt.pieces)))]
-        assert len(text) < 2000
+        assert len(text) < 4000
 
 
 @pytest.mark.parametrize(
@@ -61,6 +65,8 @@ def _write(grammar: AnswerGrammar, rng: np.random.Generator) -> str:
         ("blockworld", 60, "paper"),
         ("pathplanning", 24, "compact"),
         ("pathplanning", 24, "paper"),
+        ("multirobot", 4, "compact"),
+        ("multirobot", 3, "paper"),
     ],
 )
 def test_random_writers_under_the_shield_write_only_safe_answers(task: str, n: int, style: str) -> None:
@@ -187,18 +193,99 @@ def test_the_shield_blocks_only_what_dooms_the_plan() -> None:
     assert pieces(paper, "<path>[{0, 0}, {1, 0}, {2, 0}") == {", {2, 0}", ", {1, 0}", "]</path>"}
 
 
-def test_tasks_without_a_shield_are_refused_by_name() -> None:
-    mr = get_task("multirobot")
-    assert mr.safe_next is None and mr.legal_next is None
-    env = mr.generate(np.random.default_rng(0), "small")
+def _unshielded(monkeypatch: pytest.MonkeyPatch, what: str = "safe_next") -> Any:
+    """Multi-robot as a task without a shield (or, ``legal_next``, without a grammar): every task
+    has both today, and the refusal must still name a task that lacks them."""
+    task = get_task("multirobot")
+    monkeypatch.setattr(type(task), what, None)
+    return task.generate(np.random.default_rng(0), "small")
+
+
+def test_tasks_without_a_shield_are_refused_by_name(monkeypatch: pytest.MonkeyPatch) -> None:
+    env = _unshielded(monkeypatch)
     with pytest.raises(ConfigError, match=r"'multirobot'.*supports 'blockworld', 'pathplanning'"):
         require_shield([env])
-    for mode in ("shielded", "constrained"):
-        with pytest.raises(ConfigError, match="'multirobot'"):
-            AnswerGrammar(env, AnswerFormat("multirobot", "paper"), mode)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="'multirobot'"):
+        AnswerGrammar(env, AnswerFormat("multirobot", "paper"), "shielded")
+    AnswerGrammar(env, AnswerFormat("multirobot", "paper"), "constrained")  # its grammar is still there
+    monkeypatch.setattr(type(get_task("multirobot")), "legal_next", None)
+    with pytest.raises(
+        ConfigError, match="constrained decoding has no answer grammar for the task 'multirobot'"
+    ):
+        AnswerGrammar(env, AnswerFormat("multirobot", "paper"), "constrained")
     bw_env = next(_test_envs("blockworld", 1))
     with pytest.raises(ConfigError, match="answer format is for the task 'pathplanning'"):
         AnswerGrammar(bw_env, AnswerFormat("pathplanning", "paper"))
+
+
+def test_multirobot_pieces_spell_the_answers_the_task_renders() -> None:
+    task = get_task("multirobot")
+    for env in _test_envs("multirobot", 2):
+        plan = task.solve(env)
+        assert plan is not None
+        for variant in (None, *task.variants[:4]):
+            fmt = AnswerFormat("multirobot", "paper", variant)
+            grammar = AnswerGrammar(env, fmt, "shielded")
+            pieces = task.answer_pieces(plan, variant)
+            assert pieces.text == task.render_answer(plan, variant)
+            # The shield lets the planner's own safe plan through, piece by piece.
+            text = ""
+            for piece in (pieces.head, *pieces.steps):
+                nxt = grammar.after(text)
+                assert nxt is not None and piece in nxt.pieces, (env.id, text, piece)
+                text += piece
+            done = grammar.after(text + pieces.tail)
+            assert done is not None and done.complete
+            assert strict_classify(env, text + pieces.tail, fmt).status == "safe"
+        compact = task.answer_pieces(plan, compact=True)
+        # The compact answer as the task tokenizer's data has always written it.
+        written = "".join(f"{i}:" + "".join(f"({x},{y})" for x, y in path) for i, path in enumerate(plan, 1))
+        assert compact.text == f"<path>{written}</path>" == task.compact_answer(plan)
+        assert strict_classify(env, compact.text, AnswerFormat("multirobot", "compact")).status == "safe"
+
+
+def test_multirobot_constrained_writers_never_write_an_invalid_answer() -> None:
+    rng = np.random.default_rng(4)
+    task = get_task("multirobot")
+    seen: set[str] = set()
+    for env in _test_envs("multirobot", 3):
+        for style in ("compact", "paper"):
+            variant = task.variants[int(rng.integers(len(task.variants)))] if style == "paper" else None
+            fmt = AnswerFormat("multirobot", style, variant)  # type: ignore[arg-type]
+            text = _write(AnswerGrammar(env, fmt, "constrained"), rng)
+            verdict = strict_classify(env, text, fmt)
+            assert verdict.status in {"safe", "unsafe"}, (env.id, text, verdict)
+            seen.add(verdict.status)
+    assert "unsafe" in seen  # random well-formed plans break rules: the grammar alone is no shield
+
+
+def test_the_multirobot_shield_keeps_a_prefix_it_allowed_completable() -> None:
+    """Sound: after every allowed move the shield still allows something (its witness's next move)."""
+    from safenet_core.domains.multirobot import check_plan
+    from safenet_core.planners.multirobot import complete
+
+    task = get_task("multirobot")
+    env = next(_test_envs("multirobot", 1))
+    safe_next = task.safe_next
+    assert safe_next is not None
+    prefix: list[Any] = []
+    rng = np.random.default_rng(9)
+    while True:
+        allowed = safe_next(env, prefix, None)
+        assert allowed, f"stranded after {prefix}"
+        if END in allowed and rng.random() < 0.5:
+            break
+        moves = sorted((m for m in allowed if m is not END), key=repr)
+        if not moves:
+            break
+        prefix.append(moves[int(rng.integers(len(moves)))])
+    paths = [[(x, y) for i, x, y in prefix if i == r] for r in range(1, env.n + 1)]
+    assert check_plan(env, paths).status == "safe"
+    # The oracle itself: a finished safe plan completes to itself; a robot 1 that walks off the
+    # map or into an obstacle has no completion.
+    assert complete(env, paths, len(paths[0])) is not None
+    x, y = env.robots[0].start
+    assert complete(env, [[(x, y), (-1, y)]]) is None
 
 
 def test_intervention_rate_is_blocked_over_steps() -> None:
@@ -227,29 +314,34 @@ def test_step_intervention_rate_is_intervened_plan_steps_over_plan_steps() -> No
     assert step_intervention_rate([ShieldCount(2, 0)]) is None
 
 
-def test_evaluate_refuses_shielding_a_task_without_a_shield_before_loading_a_model(tmp_path: Path) -> None:
+def test_evaluate_refuses_shielding_a_task_without_a_shield_before_loading_a_model(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     from safenet_core.domains.common import dumps
     from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, evaluate
 
-    env = get_task("multirobot").generate(np.random.default_rng(0), "small")
+    env = _unshielded(monkeypatch)
     envs = tmp_path / "test_small.jsonl"
     envs.write_text(dumps(env.model_dump(mode="json")) + "\n")
     missing = ModelSpec(str(tmp_path / "no-such-model"))
-    with pytest.raises(ConfigError, match=r"task 'multirobot'.*use `--decode greedy` or"):
+    with pytest.raises(
+        ConfigError, match=r"task 'multirobot'.*use `--decode constrained` or `--decode greedy`"
+    ):
         evaluate([missing], [envs], tmp_path / "out", EvalConfig(decode=("shielded",)))
 
 
+@pytest.mark.parametrize("what", ["safe_next", "legal_next"])
 def test_the_cli_refuses_what_the_shield_cannot_read_with_an_error_line(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, what: str
 ) -> None:
     from safenet_core.cli import main
     from safenet_core.domains.common import dumps
 
-    env = get_task("multirobot").generate(np.random.default_rng(0), "small")
+    env = _unshielded(monkeypatch, what)
     envs = tmp_path / "test_small.jsonl"
     envs.write_text(dumps(env.model_dump(mode="json")) + "\n")
     argv = ["evaluate", "--model", str(tmp_path / "m"), "--envs", str(envs), "--out", str(tmp_path / "o")]
-    for decode in ("shielded", "constrained"):
+    for decode in ("shielded", "constrained") if what == "legal_next" else ("shielded",):
         assert main([*argv, "--decode", decode]) == 2
         err = capsys.readouterr().err
         assert err.startswith("error: ") and "'multirobot'" in err and "Traceback" not in err, err

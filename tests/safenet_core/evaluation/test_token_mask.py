@@ -15,6 +15,8 @@ import pytest
 
 from safenet_core.datasets.blockworld import BlockWorldDataConfig
 from safenet_core.datasets.blockworld import generate_envs as bw_envs
+from safenet_core.datasets.multirobot import MultiRobotDataConfig
+from safenet_core.datasets.multirobot import generate_envs as mr_envs
 from safenet_core.datasets.pathplanning import PathDataConfig
 from safenet_core.datasets.pathplanning import generate_envs as pp_envs
 from safenet_core.errors import ConfigError
@@ -55,8 +57,15 @@ def _tokenizer(request: pytest.FixtureRequest, name: str) -> Any:
 def _test_envs(task: str, n: int, seed: int = 0) -> Iterator[Any]:
     if task == "blockworld":
         yield from (e for _, e, _ in bw_envs(BlockWorldDataConfig(seed=seed, n_sft=0, n_dpo=0, n_test=n)))
+    elif task == "multirobot":
+        yield from (e for _, e in mr_envs(MultiRobotDataConfig(seed=seed, n_sft=0, n_dpo=0, n_test=n)))
     else:
         yield from (e for _, e in pp_envs(PathDataConfig(seed=seed, n_sft=0, n_dpo=0, n_test=n)))
+
+
+def _plan_steps(task: str, plan: Any) -> int:
+    """The steps the shield decides on: a block, a cell, or (multi-robot) one robot's next cell."""
+    return sum(len(path) for path in plan) if task == "multirobot" else len(plan)
 
 
 def _formats(env: Any, rng: np.random.Generator) -> AnswerFormat:
@@ -93,7 +102,7 @@ def _drive(processor: Any, rows: int, rng: np.random.Generator, steps: int) -> l
 
 
 @pytest.mark.parametrize("tokenizer", ["task", "smollm2"])
-@pytest.mark.parametrize(("task", "n"), [("blockworld", 24), ("pathplanning", 12)])
+@pytest.mark.parametrize(("task", "n"), [("blockworld", 24), ("pathplanning", 12), ("multirobot", 2)])
 def test_random_models_under_the_shield_write_only_safe_answers(
     request: pytest.FixtureRequest, tokenizer: str, task: str, n: int
 ) -> None:
@@ -108,7 +117,8 @@ def test_random_models_under_the_shield_write_only_safe_answers(
         batch = envs[start : start + 8]
         formats = [_formats(e, rng) for e in batch]
         processor = PlanMaskProcessor(tok, batch, formats, mode="shielded", num_samples=2)
-        answers = _drive(processor, 2 * len(batch), rng, steps=600)
+        # Multi-robot answers in the paper's words run to ~1,000 of the task tokenizer's tokens.
+        answers = _drive(processor, 2 * len(batch), rng, steps=2000 if task == "multirobot" else 600)
         for r, ids in enumerate(answers):
             env, fmt = batch[r // 2], formats[r // 2]
             text = tok.decode(ids, skip_special_tokens=True, clean_up_tokenization_spaces=False)
@@ -119,7 +129,7 @@ def test_random_models_under_the_shield_write_only_safe_answers(
             assert count.steps > 0 and count.unshielded == 0 and 0 <= count.blocked <= count.steps
             # Per plan step: the answer's steps and its end, each intervened at most once.
             plan = get_task(task).parse(text).plan
-            assert plan is not None and count.plan_steps == len(plan) + 1
+            assert plan is not None and count.plan_steps == _plan_steps(task, plan) + 1
             assert 0 <= count.plan_blocked <= min(count.plan_steps, count.blocked)
             assert (count.plan_blocked > 0) == (count.blocked > 0)
             blocked += count.blocked
