@@ -679,8 +679,10 @@ def reproduce_task(
             pairs = runs / f"dpo_pairs{suffix}.jsonl"
             pairs_stage = functools.partial(_dpo_pairs, preset, data, str(sft_dir), pairs, seed, log)
             stage(f"dpo pairs{suffix}", pairs, pairs_stage)
+        # The D_DPO environments, for the diagnostics' safe rate on the training environments.
+        dpo_extra = {**extra, "envs": str(data / "dpo_envs.jsonl")}
         dpo_stage = functools.partial(
-            _train, dpo_cfg, f"sft+dpo{suffix}", pairs, str(sft_dir), dpo_dir, extra
+            _train, dpo_cfg, f"sft+dpo{suffix}", pairs, str(sft_dir), dpo_dir, dpo_extra
         )
         stage(f"dpo{suffix}", dpo_dir / "summary.json", dpo_stage)
         models += [(f"sft{suffix}", str(sft_dir)), (f"sft+dpo{suffix}", str(dpo_dir))]
@@ -756,9 +758,27 @@ def _merge(out: Path) -> None:
         + ", ".join(f"{k} {v}" for k, v in timings.items())
         + f" on {_cpu_text(machine)}",
     ]
-    meta = {"timings_s": timings, "machine": machine}
+    meta: dict[str, Any] = {"timings_s": timings, "machine": machine}
+    diagnostics = _dpo_diagnostics(out)
+    if diagnostics:
+        meta["dpo_diagnostics"] = diagnostics
     parts = [out / "eval", out / "eval_best_of_k", out / "eval_shielded"]
     merge_reports(parts, out, notes=notes, meta=meta)
+
+
+def _dpo_diagnostics(out: Path) -> dict[str, Any]:
+    """Each DPO stage's ``dpo_diagnostics.json`` by stage label (runs written before it have none)."""
+    from safenet_core.training.diagnostics import DIAGNOSTICS_FILE
+
+    found: dict[str, Any] = {}
+    for f in sorted((out / "runs").glob(f"dpo*/{DIAGNOSTICS_FILE}")):
+        try:
+            doc = json.loads(f.read_text(encoding="utf-8"))
+            stage = json.loads((f.parent / "run_config.json").read_text(encoding="utf-8")).get("stage")
+        except (OSError, json.JSONDecodeError):
+            continue
+        found[str(stage or f.parent.name)] = doc
+    return found
 
 
 def _task_worker(

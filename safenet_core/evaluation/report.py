@@ -339,6 +339,7 @@ def render_markdown(
     comparisons: Sequence[Mapping[str, Any]] = (),
     machine: Mapping[str, Any] | None = None,
     timings: Mapping[str, float] | None = None,
+    dpo_diagnostics: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> str:
     """``report.md``: the Table I counts per source and level, the paired comparisons, then the
     cost of each source.
@@ -350,6 +351,8 @@ def render_markdown(
         comparisons: From :func:`paired_comparisons` (none: no section).
         machine: The machine that timed the stages (``cpu``, ``cores``, ``platform``).
         timings: Seconds per stage; with ``machine``, a "Machine and stage times" section.
+        dpo_diagnostics: Each DPO stage's ``dpo_diagnostics.json``
+            (:mod:`~safenet_core.training.diagnostics`); a "DPO diagnostics" section.
     """
     lines = ["# SafeNet evaluation", ""]
     lines += [f"- {n}" for n in notes]
@@ -373,6 +376,8 @@ def render_markdown(
     if comparisons:
         lines += _comparisons_markdown(comparisons)
     lines += _shield_markdown(costs)
+    if dpo_diagnostics:
+        lines += _diagnostics_markdown(dpo_diagnostics)
     if machine or timings:
         lines += _machine_markdown(machine, timings or {})
     lines += ["## Cost", "", "| source | " + " | ".join(h for _, h in _COST_KEYS) + " |"]
@@ -381,6 +386,59 @@ def render_markdown(
         lines.append(f"| {source} | " + " | ".join(_fmt(c.get(k)) for k, _ in _COST_KEYS) + " |")
     lines += ["", "```", render_table(list(rows)), "```", ""]
     return "\n".join(lines)
+
+
+def _diagnostics_markdown(docs: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """The DPO diagnostics of each DPO stage: pairs held out and trained on, training environments."""
+
+    def num(v: Any, fmt: str = ".3f") -> str:
+        return "–" if v is None else format(v, fmt)
+
+    lines = [
+        "## DPO diagnostics",
+        "",
+        "Measured by each DPO stage (`runs/dpo*/dpo_diagnostics.json`) on pairs of environments held out "
+        "of its training and on a sample of its training pairs. *Preference accuracy*: the share of pairs "
+        "whose chosen answer the policy finds likelier than the rejected one (per answer), before → "
+        "after. *Margin* and *reward accuracy*: DPO's implicit reward β·(log π − log π_ref) of chosen "
+        "minus rejected, its mean and the share above 0 (both 0 before: the policy is the reference "
+        "then). *Δ log p*: the change of the mean log-probability of the chosen / rejected answers per "
+        "answer (and per token); **both fall** marks DPO's known failure of lowering the chosen answers "
+        "with the rejected. *KL*: KL(π ‖ π_ref) per token along the chosen answers.",
+        "",
+        "| stage | pairs | n | preference accuracy | margin | reward accuracy | Δ log p chosen / rejected "
+        "| per token | KL per token |",
+        "|---|---|--:|--:|--:|--:|--:|--:|--:|",
+    ]
+    for stage, doc in docs.items():
+        for name, s in doc.get("pairs", {}).items():
+            b, a, ch = s["before"], s["after"], s["change"]
+            fall = " **both fall**" if ch.get("both_fall") else ""
+            lines.append(
+                f"| {stage} | {name} | {s['n']} | {num(b['preference_accuracy'], '.2f')} → "
+                f"{num(a['preference_accuracy'], '.2f')} | {num(a['reward_margin'])} | "
+                f"{num(a['reward_accuracy'], '.2f')} | "
+                f"{ch['chosen_logp']:+.3f} / {ch['rejected_logp']:+.3f}{fall} "
+                f"| {ch['chosen_logp_per_token']:+.4f} / {ch['rejected_logp_per_token']:+.4f} "
+                f"| {num(a['kl_per_token'], '.4f')} |"
+            )
+    envs = {stage: doc["training_envs"] for stage, doc in docs.items() if doc.get("training_envs")}
+    if envs:
+        lines += [
+            "",
+            "Greedy answers on a sample of each stage's own D_DPO training environments (strict parsing), "
+            "before and after DPO; p is the exact McNemar test on the environments that flipped. If DPO "
+            "cannot move its own training environments, the cause is the optimisation, not generalisation.",
+            "",
+            "| stage | environments | safe before | safe after | became safe | stopped being safe | p |",
+            "|---|--:|--:|--:|--:|--:|--:|",
+        ]
+        for stage, e in envs.items():
+            lines.append(
+                f"| {stage} | {e['n']} | {e['before']['safe']} | {e['after']['safe']} | {e['became_safe']} "
+                f"| {e['stopped_safe']} | {format_p(e['p_value'])} |"
+            )
+    return [*lines, ""]
 
 
 def _shield_markdown(costs: Mapping[str, Mapping[str, Any]]) -> list[str]:
@@ -635,6 +693,7 @@ def write_report(
         comparisons=comparisons,
         machine=meta.get("machine"),
         timings=meta.get("timings_s"),
+        dpo_diagnostics=meta.get("dpo_diagnostics"),
     )
     (out / "report.md").write_text(md, encoding="utf-8")
     return report

@@ -94,6 +94,19 @@ class DPORunConfig(TrainConfig):
         "weight of an SFT (negative log-likelihood) loss on the chosen answers added to the DPO loss "
         "(0: the paper's pure DPO); keeps DPO from lowering the chosen answers along with the rejected",
     )
+    diagnostic_pairs: int = _f(
+        64,
+        "pairs for dpo_diagnostics.json: this many of whole environments (at most a tenth of the rows) are "
+        "held out of training, and as many training pairs are sampled; 0 measures no pairs",
+    )
+    diagnostic_envs: int = _f(
+        64, "training environments answered greedily before and after DPO for dpo_diagnostics.json (0: none)"
+    )
+    envs: str = _f(
+        "",
+        "the environments of the pairs, for the diagnostics' safe rate (default: dpo_envs.jsonl beside "
+        "`--data`, when it is there)",
+    )
 
 
 C = TypeVar("C", bound=TrainConfig)
@@ -196,3 +209,8 @@ def _validate(cfg: TrainConfig) -> None:
         raise ConfigError(f"`beta` must be positive, got {cfg.beta}")
     if isinstance(cfg, DPORunConfig) and cfg.sft_weight < 0:
         raise ConfigError(f"`sft_weight` must be >= 0, got {cfg.sft_weight}")
+    if isinstance(cfg, DPORunConfig):
+        for name in ("diagnostic_pairs", "diagnostic_envs"):
+            v = getattr(cfg, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ConfigError(f"`{name}` must be a whole number >= 0, got {v!r}")

@@ -17,6 +17,7 @@ import platform
 import shutil
 import tempfile
 import time
+from collections.abc import Mapping
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -141,6 +142,25 @@ def build_trainer(cfg: TrainConfig, kind: str, *, log: Log = print) -> tuple[Any
             manifest["converted"] = prepared.converted
         (out / "data_manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
 
+    heldout: list[dict[str, Any]] = []
+    heldout_ids: list[str] = []
+    env_of: dict[str, str] = {}
+    if kind == "dpo":
+        assert isinstance(cfg, DPORunConfig)
+        from safenet_core.training.diagnostics import env_ids_by_prompt, split_heldout
+
+        # The trainer's rows keep only prompt/chosen/rejected; their environments come from the file.
+        env_of = env_ids_by_prompt(prepared.path)
+
+        def group(row: Mapping[str, Any]) -> str:
+            key = json.dumps(row["prompt"], sort_keys=True)
+            return env_of.get(key, key)
+
+        rows, heldout = split_heldout(rows, cfg.diagnostic_pairs, cfg.seed, group=group)
+        heldout_ids = sorted({group(r) for r in heldout})
+        if heldout:
+            log(f"diagnostics: {len(heldout)} pairs of {len(heldout_ids)} environments held out of training")
+    plain_rows = rows
     model, tok = load_model(ref, trainable=True, load_in_4bit=cfg.load_in_4bit)
     base_model = base_model_of(ref) if is_adapter(ref) else ref
     from safenet_core.models.tokenizer import uses_chat_template
@@ -148,6 +168,7 @@ def build_trainer(cfg: TrainConfig, kind: str, *, log: Log = print) -> tuple[Any
     chat = uses_chat_template(tok, cfg.chat_template)
     if chat:
         rows = [as_conversation(r) for r in rows]
+        heldout = [as_conversation(r) for r in heldout]
         log("chat template: on (each prompt is the user turn, each answer the assistant turn)")
     peft_config = lora_config(cfg, model, ref, base_model, log)
     cuda = torch.cuda.is_available()
@@ -211,6 +232,9 @@ def build_trainer(cfg: TrainConfig, kind: str, *, log: Log = print) -> tuple[Any
         )
     longest = _fit_lengths(trainer, kind, cfg, model, chat, log, read=len(rows), task=is_task_tokenizer(tok))
     info = {"rows": len(rows), "ref": ref, "base_model": base_model, "cuda": cuda, "cfg": cfg}
+    if kind == "dpo":
+        info |= {"heldout": heldout, "heldout_ids": heldout_ids, "train_rows": rows, "plain_rows": plain_rows}
+        info["env_of"] = env_of
     info |= {"prompt_format": cfg.prompt_format, "data_converted": prepared.converted}
     return trainer, tok, {**info, "chat_template": chat, "longest_row_tokens": longest}
 
@@ -364,6 +388,12 @@ def _run(cfg: TrainConfig, kind: str, log: Log) -> dict[str, Any]:
     last = get_last_checkpoint(str(ckpt_dir)) if ckpt_dir.is_dir() else None
     if last:
         log(f"resuming from {last}")
+    diagnostics = _diagnostics(trainer, tok, info, cfg, log) if kind == "dpo" and main else None
+    diag_s = 0.0
+    if diagnostics is not None:
+        diag_start = time.perf_counter()
+        diagnostics.measure_before()
+        diag_s = time.perf_counter() - diag_start
     start = time.perf_counter()
     result = trainer.train(resume_from_checkpoint=last)
     wall = time.perf_counter() - start
@@ -407,11 +437,61 @@ def _run(cfg: TrainConfig, kind: str, log: Log) -> dict[str, Any]:
     }
     if not main:
         return summary
+    if diagnostics is not None:
+        diag_start = time.perf_counter()
+        diagnostics.measure_after(out)
+        summary["heldout_rows"] = len(info["heldout"])
+        summary["diagnostics_wall_s"] = round(diag_s + time.perf_counter() - diag_start, 2)
     write_model_card(out, cfg, kind, base_model, summary)
     shutil.rmtree(ckpt_dir, ignore_errors=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     log(f"{kind} done in {wall:.1f} s: loss {summary['train_loss']:.4f}, {tokens:,} tokens -> {out}")
     return summary
+
+
+def _diagnostics(trainer: Any, tok: Any, info: dict[str, Any], cfg: TrainConfig, log: Log) -> Any:
+    """The :class:`~safenet_core.training.diagnostics.DPODiagnostics` of a DPO run (its samples seeded)."""
+    import random
+
+    from safenet_core.scoring import load_envs
+    from safenet_core.training.diagnostics import DPODiagnostics
+
+    assert isinstance(cfg, DPORunConfig)
+    rng = random.Random(cfg.seed)
+    train_rows: list[dict[str, Any]] = info["train_rows"]
+    sample = rng.sample(train_rows, min(cfg.diagnostic_pairs, len(train_rows)))
+    envs: list[tuple[Any, str]] = []
+    path = Path(cfg.envs) if cfg.envs else Path(cfg.data).parent / "dpo_envs.jsonl"
+    if cfg.diagnostic_envs > 0:
+        if not path.is_file():
+            log(
+                f"diagnostics: no environments file ({path}); "
+                "the safe rate on the training environments is skipped"
+            )
+        else:
+            known = load_envs(path)
+            prompts: dict[str, str] = {}
+            for r in info["plain_rows"]:
+                env_id = info["env_of"].get(json.dumps(r["prompt"], sort_keys=True))
+                if isinstance(r["prompt"], str) and env_id in known:
+                    prompts.setdefault(env_id, r["prompt"])
+            ids = sorted(prompts)
+            chosen = rng.sample(ids, min(cfg.diagnostic_envs, len(ids)))
+            envs = [(known[i], prompts[i]) for i in sorted(chosen)]
+            if not envs:
+                log(f"diagnostics: no training row names an environment of {path}; the safe rate is skipped")
+    return DPODiagnostics(
+        trainer,
+        tok,
+        beta=cfg.beta,
+        heldout=info["heldout"],
+        train_sample=sample,
+        envs=envs,
+        chat=bool(info["chat_template"]),
+        heldout_ids=info["heldout_ids"],
+        batch_size=cfg.batch_size,
+        log=log,
+    )
 
 
 def train_sft(cfg: SFTRunConfig, *, log: Log = print) -> dict[str, Any]:

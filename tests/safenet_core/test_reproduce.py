@@ -68,6 +68,13 @@ def test_micro_pipeline_runs_and_resumes(tmp_path: Path) -> None:
         offline = (d / "data" / "compact" / "dpo.jsonl").read_text().splitlines()
         assert len(pairs) > len(offline) and pairs[-len(offline) :] == offline
         assert cfg["data"] == str(d / "runs" / "dpo_pairs.jsonl")
+        # Issue 27: the DPO stage measured itself, on held-out pairs and its own training environments.
+        diag = json.loads((d / "runs" / "dpo" / "dpo_diagnostics.json").read_text())
+        assert diag["pairs"]["heldout"]["n"] > 0 and diag["training_envs"]["n"] > 0, task
+        assert (
+            "## DPO diagnostics" in (d / "report.md").read_text()
+            and "| sft+dpo | heldout |" in (d / "report.md").read_text()
+        )
         sft_rows = [json.loads(x) for x in (d / "data" / "compact" / "sft.jsonl").read_text().splitlines()]
         assert len(sft_rows) == len({r["env_id"] for r in sft_rows})  # one canonical answer each
     again: list[str] = []
