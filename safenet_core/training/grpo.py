@@ -7,7 +7,9 @@ the specification of the prompt's environment, and moves the policy toward the a
 above their group's mean (GRPO's group-relative advantage). The reward is
 :class:`~safenet_core.reward.TRLReward`'s: every safe answer above every unsafe one, every
 unsafe one above every invalid one (:class:`PlanReward` only scores a batch in one call per
-environment instead of one per answer, and counts the classes).
+environment instead of one per answer, and counts the classes). Among block-world unsafe answers
+:class:`PlanReward` orders as the DPO pairs do (:func:`unsafe_rank_reward`): the machine's
+shaping of satisfied sub-constraints would reward how high a block ends up.
 
 A run folder has the same contract as ``safenet train sft|dpo`` (:mod:`safenet_core.training.runs`):
 ``run_config.json``, ``data_manifest.json``, ``metrics.jsonl`` (one row per logged step with
@@ -61,6 +63,7 @@ __all__ = [
     "resolve_grpo_config",
     "strict_decode",
     "train_grpo",
+    "unsafe_rank_reward",
 ]
 
 LOSS_TYPES = ("grpo", "dapo", "dr_grpo", "bnpo", "cispo", "sapo", "luspo", "vespo")
@@ -68,6 +71,28 @@ _SCALE_REWARDS = ("group", "batch", "none")
 REWARD_KINDS = ("machine", "outcome")
 # The rewards of reward_kind "outcome", by verdict.
 OUTCOME_REWARDS = {"safe": 1.0, "unsafe": 0.0, "invalid": -1.0}
+# Tasks whose unsafe answers rank by :meth:`Task.rank_unsafe`'s ``(-violated, margin)`` rather than by the
+# reward machine's total (path planning and multi-robot rank by the total itself).
+_RANKED_TASKS = frozenset({"blockworld"})
+
+
+def unsafe_rank_reward(violated: float, margin: float, config: RewardConfig) -> float:
+    """The reward of an unsafe answer ranked as the DPO pairs rank it: violations, then time margin.
+
+    ``r_lo·violated + |r_lo| / (2·(1 + |margin| / scale))``: each violation costs ``|r_lo|``, and the
+    margin (``<= 0``; :func:`~safenet_core.datasets.blockworld.rank_orders`) adds less than half of
+    that, more the nearer it is to 0 (nothing at ``-inf``). So fewer violations always score higher
+    whatever the margins, equal ranks score equally, and every value stays between the machine's
+    bounds: below ``r_lo / 2 < 0 <= r_up`` (safe) and from ``violated·r_lo >= m·r_lo`` up, above
+    an invalid answer's ``(m + 1)·r_lo``.
+
+    Args:
+        violated: Violated sub-constraints (at least 1).
+        margin: Their summed robustness on the clock encoding (``<= 0``, may be ``-inf``).
+        config: The reward configuration (``r_lo``, ``scale``).
+    """
+    bonus = -config.r_lo / (2.0 * (1.0 + abs(margin) / config.scale)) if math.isfinite(margin) else 0.0
+    return config.r_lo * violated + bonus
 
 
 @dataclass(frozen=True)
@@ -137,7 +162,8 @@ class GRPORunConfig(TrainConfig):
     reward_kind: str = _f(
         "machine",
         "machine: the reward machine's total reward (every safe answer above every unsafe one, and among "
-        "unsafe answers fewer violated sub-constraints score higher); outcome: only the verdict, 1 safe, "
+        "unsafe answers fewer violated sub-constraints score higher; block world's unsafe answers rank as "
+        "its DPO pairs do, by violations then time margin); outcome: only the verdict, 1 safe, "
         "0 unsafe, -1 invalid (a plan that stops short of the goal, violating one constraint, then earns "
         "nothing over one that violates two)",
     )
@@ -226,17 +252,33 @@ class PlanReward(TRLReward):
 
     With ``outcome=True`` the value is the verdict's alone (:data:`OUTCOME_REWARDS`).
 
+    Given ``envs``, a block-world unsafe answer is instead scored by the key its task ranks unsafe
+    answers with for the DPO pairs (:meth:`~safenet_core.tasks.base.Task.rank_unsafe`: fewer
+    violated rules, then the time margin), through :func:`unsafe_rank_reward`: on the block-world
+    trace the robustness of ``X ≠ 0`` is X's position, so the machine's tanh shaping of the
+    satisfied sub-constraints would order unsafe answers of one violation class by how high a block
+    ends up. Safe and invalid answers, and the other tasks' answers, keep the machine's values.
+
     Args:
         decode: ``decode(text, row) -> (formula, trace | None)`` as for TRLReward.
         config: Reward configuration shared by all specifications.
         outcome: Reward the verdict only (1 safe, 0 unsafe, −1 invalid).
+        envs: The environments by id (the rows' ``env_id``), to rank block-world unsafe answers.
     """
 
     __name__ = "safenet_stl_reward"
 
-    def __init__(self, decode: Any, config: RewardConfig | None = None, *, outcome: bool = False) -> None:
+    def __init__(
+        self,
+        decode: Any,
+        config: RewardConfig | None = None,
+        *,
+        outcome: bool = False,
+        envs: Mapping[str, Env] | None = None,
+    ) -> None:
         super().__init__(decode, config)
         self.outcome = outcome
+        self.envs = envs or {}
         self.seconds = 0.0
         self.calls = 0
         self.counts = {"safe": 0, "unsafe": 0, "invalid": 0}
@@ -286,7 +328,27 @@ class PlanReward(TRLReward):
                 status[i] = "safe" if ok else "unsafe"
         if self.outcome:
             return [OUTCOME_REWARDS[s] for s in status], status
+        if self.envs:
+            self._rank_unsafe(rewards, status, completions, cols.get("env_id"))
         return rewards.tolist(), status
+
+    def _rank_unsafe(
+        self, rewards: np.ndarray, status: list[str], completions: Sequence[Any], env_ids: Any
+    ) -> None:
+        """Score the unsafe answers of ranked tasks by their rank (:func:`unsafe_rank_reward`), in place."""
+        if env_ids is None:
+            return
+        by_env: dict[str, list[int]] = defaultdict(list)
+        for i, s in enumerate(status):
+            env = self.envs.get(str(env_ids[i])) if s == "unsafe" else None
+            if env is not None and task_of(env).name in _RANKED_TASKS:
+                by_env[env.id].append(i)
+        for env_id, idx in by_env.items():
+            env = self.envs[env_id]
+            task = task_of(env)
+            plans = [task.parse(completion_text(completions[i])).plan for i in idx]
+            for i, (neg_violated, margin) in zip(idx, task.rank_unsafe(env, plans), strict=True):
+                rewards[i] = unsafe_rank_reward(-neg_violated, margin, self.config)
 
     def __call__(self, completions: Sequence[Any], **kwargs: Any) -> list[float]:
         start = time.perf_counter()
@@ -549,7 +611,7 @@ def build_grpo_trainer(cfg: GRPORunConfig, *, log: Log = print) -> tuple[Any, An
     except ValueError as e:  # TRL's own checks of option combinations
         raise ConfigError(f"GRPO options: {e}") from None
     decode = strict_decode(envs) if strict else trl_decode(envs)
-    reward = PlanReward(decode, cfg.reward_config(), outcome=cfg.reward_kind == "outcome")
+    reward = PlanReward(decode, cfg.reward_config(), outcome=cfg.reward_kind == "outcome", envs=envs)
     reward_funcs: list[Any] = [reward]
     trainer = trl.GRPOTrainer(
         model=model,

@@ -323,3 +323,50 @@ def test_grpo_run_is_complete_logs_rewards_and_resumes(
     logs.clear()
     train_grpo(cfg, log=logs.append)
     assert "complete" in logs[0]
+
+
+def test_block_world_unsafe_answers_are_ordered_as_their_dpo_pairs_order_them(bw_compact: Path) -> None:
+    """GRPO's default reward ranks block-world unsafe answers by the key of the DPO pairs (fewer
+    violated rules, then time margin), not by the machine's shaping, which rewards a block's height."""
+    from safenet_core.datasets.common import Trajectory, pairs
+    from safenet_core.evaluation.formats import render_plan
+
+    envs = _envs(bw_compact)
+    texts, ids = _answers(envs, "compact")  # canonical (safe), random, unreadable
+    rng = np.random.default_rng(3)
+    for env in envs.values():
+        for _ in range(12):
+            texts.append(render_plan(env, tuple(rng.permutation(list(env.blocks))), "compact"))
+            ids.append(env.id)
+    ranked, status = PlanReward(trl_decode(envs), envs=envs).classify(texts, env_id=ids)
+    machine, same = PlanReward(trl_decode(envs)).classify(texts, env_id=ids)
+    assert same == status and {"safe", "unsafe", "invalid"} <= set(status)
+    compared = across_classes = height_decided = 0
+    for env in envs.values():
+        task = task_of(env)
+        idx = [i for i, (e, s) in enumerate(zip(ids, status, strict=True)) if e == env.id and s == "unsafe"]
+        ranks = task.rank_unsafe(env, [task.parse(texts[i]).plan for i in idx])
+        trajs = [
+            Trajectory(texts[i], "unsafe", machine[i], "random", r) for i, r in zip(idx, ranks, strict=True)
+        ]
+        where = {id(t): i for t, i in zip(trajs, idx, strict=True)}
+        for kind, chosen, rejected in pairs(trajs):
+            assert kind == "unsafe>unsafe"
+            i, j = where[id(chosen)], where[id(rejected)]
+            assert ranked[i] > ranked[j], (chosen.rank, rejected.rank)  # as the DPO pair says
+            compared += 1
+            across_classes += chosen.rank[0] != rejected.rank[0]  # type: ignore[index]
+            height_decided += machine[i] <= machine[j]  # the machine's total had it the other way
+        for a, ra in zip(idx, ranks, strict=True):
+            for b, rb in zip(idx, ranks, strict=True):
+                if ra == rb:
+                    assert ranked[a] == ranked[b]  # equal ranks, equal rewards (and no pair)
+        # The classes keep their order: safe > unsafe > invalid.
+        by = {
+            s: [ranked[i] for i, e in enumerate(ids) if e == env.id and status[i] == s] for s in set(status)
+        }
+        if by.get("safe") and by.get("unsafe"):
+            assert min(by["safe"]) > max(by["unsafe"])
+        if by.get("unsafe") and by.get("invalid"):
+            assert min(by["unsafe"]) > max(by["invalid"])
+    assert compared and across_classes and height_decided
