@@ -353,24 +353,31 @@ def score_verdicts(
         envs: Environments by id.
         verdicts: ``source → env_id → (strict, lenient)``.
     """
+    levels = {env.level for env in envs.values()}
+    # A task without levels (block world) calls its environments level "all". Beside other levels
+    # its row is named by its task, so the "all" row is the sum of the rows above it.
+    level_of = {
+        env_id: task_of(env).name if env.level == "all" and len(levels) > 1 else env.level
+        for env_id, env in envs.items()
+    }
     counts: Counter[tuple[str, str, str]] = Counter()
     for source, by_env in verdicts.items():
-        for env_id, env in envs.items():
+        for env_id in envs:
             got = by_env.get(env_id)
+            level = level_of[env_id]
             if got is None:
                 for name in ("invalid", "no_answer", "lenient_invalid"):
-                    counts[(source, env.level, name)] += 1
+                    counts[(source, level, name)] += 1
             else:
-                counts[(source, env.level, got[0])] += 1
-                counts[(source, env.level, f"lenient_{got[1]}")] += 1
-    levels = {env.level for env in envs.values()}
+                counts[(source, level, got[0])] += 1
+                counts[(source, level, f"lenient_{got[1]}")] += 1
     # Rows list each task's levels easiest first, then any other level, then the total.
     known = all_levels()
     rank = {lv: i for i, lv in enumerate(lv for lv in known if lv != "all")}
     rank["all"] = len(known) + 1
     rows: dict[tuple[str, str], ScoreRow] = {}
     for (source, level, status_name), k in sorted(counts.items()):
-        # The "all" row sums the levels (block-world environments are themselves level "all").
+        # The "all" row sums the levels.
         for lv in dict.fromkeys((level, "all")) if len(levels) > 1 else (level,):
             r = rows.setdefault((source, lv), ScoreRow(source=source, level=lv))
             setattr(r, status_name, getattr(r, status_name) + k)

@@ -178,5 +178,7 @@ def run_loop_command(args: argparse.Namespace) -> int:
     result = run_loop(cfg)
     rows = [row for stage in result["stages"] for row in result["scores"][stage]]
     print(render_table(score_rows({"rows": rows})))
+    if result.get("advice"):
+        print(result["advice"])
     print(f"replay them side by side:\n  {result['replay']}")
     return 0

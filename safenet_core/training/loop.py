@@ -28,8 +28,10 @@ format the SFT run trained in.
 from __future__ import annotations
 
 import json
+import re
+import shlex
 import shutil
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -38,7 +40,16 @@ from safenet_core.domains.common import dumps, iter_jsonl
 from safenet_core.errors import ConfigError
 from safenet_core.progress import Log
 
-__all__ = ["DECODES", "STAGES", "LoopConfig", "plan_file", "replay_command", "run_loop"]
+__all__ = [
+    "DECODES",
+    "STAGES",
+    "LoopConfig",
+    "plan_file",
+    "replay_command",
+    "replay_session",
+    "run_loop",
+    "zero_safe_advice",
+]
 
 STAGES = ("base", "sft", "dpo")
 DECODES = ("greedy", "constrained", "shielded")
@@ -286,8 +297,7 @@ def _note_random_init(cfg: LoopConfig, log: Log) -> None:
     """Say so when LoRA is about to adapt a randomly initialised model (it then learns little)."""
     from safenet_core.training.config import SFTRunConfig, resolve_config
 
-    info = Path(cfg.model) / "safenet_model.json"
-    if not info.is_file() or "sizes" not in json.loads(info.read_text(encoding="utf-8")):
+    if not _random_init(cfg.model):
         return
     if resolve_config(SFTRunConfig, cfg.sft, {"data": "-", "model": "-", "out": "-"}).lora_r > 0:
         log(
@@ -297,17 +307,112 @@ def _note_random_init(cfg: LoopConfig, log: Log) -> None:
         )
 
 
-def replay_command(out: str | Path, stages: Sequence[str], decode: Sequence[str] = ("greedy",)) -> str:
+def replay_command(
+    out: str | Path,
+    stages: Sequence[str],
+    decode: Sequence[str] = ("greedy",),
+    *,
+    session: str | None = None,
+    sessions_dir: str | Path = "sessions",
+) -> str:
     """The ``safenet workbench`` command that replays the stages' plans over the test set.
+
+    It names the session the replay's corrections go to: the loop's own (``--session``), so a
+    corrected model answer lands where the next loop exports from, else one named after the
+    loop's folder (:func:`replay_session`; never the workbench's ``default``).
 
     Args:
         out: The loop's folder.
         stages: The stages that have plan files, in order.
         decode: The decodings each stage answered with (a plan file each, stage by stage).
+        session: The loop's session (``None``: named after the loop's folder).
+        sessions_dir: Where sessions live (named when not the default ``sessions``).
     """
     o = Path(out)
-    plans = " ".join(f"--plans {plan_file(o, s, d)}" for s in stages for d in decode)
-    return f"safenet workbench --data {o / 'test'} {plans}"
+    name = session if session is not None else replay_session(o)
+    where = (
+        f" --sessions-dir {shlex.quote(str(sessions_dir))}" if Path(sessions_dir) != Path("sessions") else ""
+    )
+    plans = " ".join(f"--plans {shlex.quote(str(plan_file(o, s, d)))}" for s in stages for d in decode)
+    data = shlex.quote(str(o / "test"))
+    return f"safenet workbench --data {data} --session {shlex.quote(name)}{where} {plans}"
+
+
+def replay_session(out: str | Path) -> str:
+    """The session a loop trained from ``--export`` replays into: its folder's name, made a valid one."""
+    name = re.sub(r"[^A-Za-z0-9._-]+", "-", Path(out).resolve().name).replace("..", ".").strip(".-_")
+    return f"loop-{name}"[:64].rstrip(".-_") if name else "loop"
+
+
+def zero_safe_advice(
+    scores: Mapping[str, Sequence[Mapping[str, Any]]],
+    stages: Sequence[str],
+    *,
+    sft_rows: int,
+    max_steps: int,
+    random_init: bool,
+) -> str | None:
+    """What to change when no stage answered any test environment safely (``None`` otherwise).
+
+    Only the models' own answers count (greedy and constrained decoding): a shielded answer is
+    safe by the shield, not by the model.
+
+    Args:
+        scores: Each stage's Table I rows (``evaluate``'s, as dicts; one source per decoding).
+        stages: The stages evaluated.
+        sft_rows: The SFT rows the loop trained on.
+        max_steps: The loop's ``--max-steps`` (-1: the configs' epochs).
+        random_init: Whether ``--model`` is randomly initialised (``safenet model init``).
+    """
+    own = {
+        s: [r for r in scores.get(s, []) if not str(r.get("source", "")).endswith("/shielded")]
+        for s in stages
+    }
+    rows = [r for s in stages for r in own[s]]
+    if not rows or any(int(r.get("safe", 0)) for r in rows):
+        return None
+    totals = [f"{source} 0 of {n}" for s in stages for source, n in _totals(own[s]).items()]
+    lenient = max((int(r.get("lenient_safe", 0)) for r in rows if r.get("level") == "all"), default=0)
+    lines = [
+        f"every stage is 0 % safe ({', '.join(totals)} test environments, strict parsing): "
+        "fine-tuning has not taught the model to answer safely yet. What to change:"
+    ]
+    if lenient:
+        lines.append(
+            f"- up to {lenient} answers of a stage are safe read leniently: the plans are there, but "
+            "not in the exact format the prompt asks for (the strict count needs it); train longer"
+        )
+    lines.append(
+        f"- more goldens: SFT trained on {sft_rows} rows; annotate more (or give `--export` a "
+        "`safenet data build` folder)"
+    )
+    if max_steps != -1:
+        lines.append(f"- more training: `--max-steps {max_steps}` capped each stage; raise it or drop it")
+    else:
+        lines.append("- more training: more epochs or a larger learning_rate in `--sft-config`")
+    if random_init:
+        lines.append(
+            "- the model is randomly initialised: set lora_r = 0 and a larger learning_rate in "
+            "`--sft-config`, or start from a base run of `safenet reproduce` as `--model`"
+        )
+    return "\n".join(lines)
+
+
+def _totals(rows: Sequence[Mapping[str, Any]]) -> dict[str, int]:
+    """Environments per source of a stage's rows: its ``all`` row's, else the sum of its levels."""
+    by: dict[str, list[Mapping[str, Any]]] = {}
+    for r in rows:
+        by.setdefault(str(r.get("source", "")), []).append(r)
+    out = {}
+    for source, rs in by.items():
+        every = [r for r in rs if r.get("level") == "all"] or rs
+        out[source] = sum(int(r.get(k, 0)) for r in every for k in ("safe", "unsafe", "invalid"))
+    return out
+
+
+def _random_init(model: str) -> bool:
+    info = Path(model) / "safenet_model.json"
+    return info.is_file() and "sizes" in json.loads(info.read_text(encoding="utf-8"))
 
 
 def run_loop(cfg: LoopConfig, *, log: Log = print) -> dict[str, Any]:
@@ -319,7 +424,8 @@ def run_loop(cfg: LoopConfig, *, log: Log = print) -> dict[str, Any]:
 
     Returns:
         ``{"stages", "scores", "replay", "out"}``: the stages run, each stage's Table I rows, and
-        the workbench command that replays them.
+        the workbench command that replays them; with ``advice`` (:func:`zero_safe_advice`) when
+        every stage is 0 % safe.
 
     Raises:
         ConfigError: Bad options, an export without goldens, or a failing step (training and
@@ -410,7 +516,16 @@ def run_loop(cfg: LoopConfig, *, log: Log = print) -> dict[str, Any]:
         )
         scores[stage] = _evaluate(cfg, stage, refs[stage], fmt, tests, out, log)["rows"]
         state.finish("eval", scores)
-    command = replay_command(out, stages, cfg.decode)
+    command = replay_command(out, stages, cfg.decode, session=cfg.session, sessions_dir=cfg.sessions_dir)
     result = {"out": str(out), "stages": stages, "prompt_format": fmt, "scores": scores, "replay": command}
+    advice = zero_safe_advice(
+        scores,
+        stages,
+        sft_rows=sum(int(c.get("sft.jsonl", 0)) for c in counts.values()),
+        max_steps=cfg.max_steps,
+        random_init=_random_init(cfg.model),
+    )
+    if advice:
+        result["advice"] = advice
     state.finish("result", result)
     return result

@@ -71,19 +71,30 @@ def test_score_counts_per_source_and_level(tmp_path: Path) -> None:
     ]
     table = score_plans(envs, read_plans(_write(tmp_path / "plans.jsonl", rows)))
     got = {(r.source, r.level): (r.safe, r.unsafe, r.invalid, r.no_answer) for r in table}
-    # Block-world environments have level "all"; the path example has level "example". Every
-    # source is counted over both environments: one it did not answer is invalid ("no answer").
+    # Block-world environments have level "all"; beside the path example's level "example" their
+    # row is named by their task, so the levels add up to "all" (issue 25 item 23). Every source is
+    # counted over both environments: one it did not answer is invalid ("no answer").
     assert got == {
         ("m", "all"): (1, 0, 1, 0),
+        ("m", "blockworld"): (1, 0, 0, 0),
         ("m", "example"): (0, 0, 1, 0),
         ("planner", "all"): (1, 0, 1, 1),
+        ("planner", "blockworld"): (0, 0, 1, 1),
         ("planner", "example"): (1, 0, 0, 0),
         ("u", "all"): (0, 1, 1, 1),
+        ("u", "blockworld"): (0, 1, 0, 0),
         ("u", "example"): (0, 0, 1, 1),
     }
+    for source in ("m", "planner", "u"):
+        parts = [v for (s, lv), v in got.items() if s == source and lv != "all"]
+        assert tuple(map(sum, zip(*parts, strict=True))) == got[(source, "all")]
     text = render_table(table)
     assert "R_safe" in text and "50.0 % [9.5, 90.5]" in text and "100.0 % [20.7, 100.0]" in text
-    assert [r.to_json()["total"] for r in table] == [1, 2, 1, 2, 1, 2]
+    assert [r.to_json()["total"] for r in table] == [1, 1, 2] * 3
+    assert [r.level for r in table][:3] == ["blockworld", "example", "all"]  # the total last
+    # Block world alone keeps its one level, "all".
+    alone = score_plans({EXAMPLE_ENV.id: EXAMPLE_ENV}, read_plans(_write(tmp_path / "bw.jsonl", rows[:2])))
+    assert {(r.source, r.level) for r in alone} == {("m", "all"), ("u", "all")}
 
 
 def test_plan_rows_must_name_known_envs(tmp_path: Path) -> None:

@@ -65,11 +65,30 @@ def test_the_loop_runs_from_a_session_to_plan_files_and_resumes(
         assert {r.source for r in shielded} == {f"{stage}/shielded"}
         assert all(classify(envs[r.env_id], r.output).status == "safe" for r in shielded)
     plans = [f"{s}{d}.jsonl" for s in ("base", "sft", "dpo") for d in ("", "-shielded")]
-    command = f"safenet workbench --data {out / 'test'} " + " ".join(
+    # The replay's corrections go to the loop's own session (issue 25 item 23), not to "default".
+    command = f"safenet workbench --data {out / 'test'} --session mix --sessions-dir {sessions} " + " ".join(
         f"--plans {out / 'plans' / p}" for p in plans
     )
     assert command in printed
+    # The score table's levels add up to "all": block world's row is named by its task beside
+    # path planning's levels, for every source.
     state = json.loads((out / "loop.json").read_text())
+    for stage, rows in state["done"]["eval"].items():
+        by_source: dict[str, dict[str, list[int]]] = {}
+        for r in rows:
+            by_source.setdefault(r["source"], {})[r["level"]] = [r[k] for k in ("safe", "unsafe", "invalid")]
+        for source, levels in by_source.items():
+            assert "blockworld" in levels and "small" in levels, (stage, levels)
+            parts = [v for lv, v in levels.items() if lv != "all"]
+            assert [sum(c) for c in zip(*parts, strict=True)] == levels["all"], (stage, source)
+            assert sum(levels["all"]) == 4
+    # 0 % safe everywhere (the shield's answers aside): the loop says so and what to change.
+    own_safe = any(
+        r["safe"] for rows in state["done"]["eval"].values() for r in rows if "/" not in r["source"]
+    )
+    assert ("every stage is 0 % safe" in printed) is not own_safe
+    if not own_safe:
+        assert "`--max-steps 1` capped each stage" in printed and "randomly initialised" in printed
     assert set(state["done"]) == {"export", "data", "test", "eval", "result"}
     assert set(state["done"]["eval"]) == {"base", "sft", "dpo"}
 
@@ -79,6 +98,7 @@ def test_the_loop_runs_from_a_session_to_plan_files_and_resumes(
     again = capsys.readouterr().out
     assert again.count("done earlier; skipped") == 6 and "is complete; nothing to do" in again
     assert command in again
+    assert ("every stage is 0 % safe" in again) is not own_safe
     assert {p: p.stat().st_mtime_ns for p in (out / "plans").iterdir()} == before
     # Other options in the same folder are refused, naming them.
     assert main([*argv[:-1], "3"]) == 2
@@ -203,3 +223,117 @@ def test_decodings_are_checked_before_training_and_old_loops_resume(
         loop._State(out, loop.LoopConfig(out=str(out), model="m", export=str(export), decode=("shielded",)))
     assert loop.plan_file(out, "sft", "greedy") == out / "plans" / "sft.jsonl"
     assert loop.plan_file(out, "sft", "shielded") == out / "plans" / "sft-shielded.jsonl"
+
+
+def _row(
+    source: str, level: str, safe: int, unsafe: int, invalid: int, lenient_safe: int = 0
+) -> dict[str, object]:
+    return {
+        "source": source,
+        "level": level,
+        "safe": safe,
+        "unsafe": unsafe,
+        "invalid": invalid,
+        "lenient_safe": lenient_safe,
+    }
+
+
+def test_zero_safe_advice_names_the_counts_and_what_to_change() -> None:
+    from safenet_core.training.loop import zero_safe_advice
+
+    scores = {
+        "base": [_row("base", "all", 0, 1, 3), _row("base/shielded", "all", 4, 0, 0)],
+        "sft": [_row("sft", "all", 0, 2, 2, lenient_safe=1), _row("sft/shielded", "all", 4, 0, 0)],
+    }
+    advice = zero_safe_advice(scores, ["base", "sft"], sft_rows=3, max_steps=2, random_init=True)
+    assert advice is not None
+    first, *changes = advice.splitlines()
+    # The shield's answers are safe by the shield: they neither count nor hide the model's 0 %.
+    assert first.startswith("every stage is 0 % safe (base 0 of 4, sft 0 of 4 test environments")
+    assert "shielded" not in first
+    assert any("1 answers of a stage are safe read leniently" in c for c in changes)
+    assert any("SFT trained on 3 rows" in c for c in changes)
+    assert any("`--max-steps 2` capped each stage" in c for c in changes)
+    assert any("randomly initialised: set lora_r = 0" in c for c in changes)
+    assert all(c.startswith("- ") for c in changes)
+    # Without a cap, a random model or lenient answers, those lines go.
+    plain = zero_safe_advice(
+        {"base": [_row("base", "small", 0, 2, 0), _row("base", "large", 0, 0, 3)]},
+        ["base"],
+        sft_rows=9,
+        max_steps=-1,
+        random_init=False,
+    )
+    assert plain is not None and "base 0 of 5" in plain  # no "all" row: the levels' sum
+    assert "--max-steps" not in plain and "random" not in plain and "lenient" not in plain
+    assert "more epochs or a larger learning_rate" in plain
+    # One safe answer of the model itself, at any stage: nothing to say.
+    scores["sft"][0] = _row("sft", "all", 1, 1, 2)
+    assert zero_safe_advice(scores, ["base", "sft"], sft_rows=3, max_steps=2, random_init=True) is None
+    assert zero_safe_advice({}, ["base"], sft_rows=3, max_steps=2, random_init=False) is None
+
+
+def test_the_replay_command_names_a_session(tmp_path: Path) -> None:
+    import shlex
+
+    from safenet_core.training.loop import replay_session
+
+    out = tmp_path / "round 1"
+    cmd = replay_command(out, ["base", "sft"], ("greedy", "shielded"), session="bw-round1")
+    argv = shlex.split(cmd)  # a folder with a space stays one argument
+    assert argv[:6] == ["safenet", "workbench", "--data", str(out / "test"), "--session", "bw-round1"]
+    assert argv[6:] == [
+        x
+        for p in ("base", "base-shielded", "sft", "sft-shielded")
+        for x in ("--plans", str(out / "plans" / f"{p}.jsonl"))
+    ]
+    # A non-default sessions folder is named too; from --export, a session named after the folder.
+    argv = shlex.split(replay_command(out, ["base"], sessions_dir=tmp_path / "s"))
+    assert argv[4:8] == ["--session", "loop-round-1", "--sessions-dir", str(tmp_path / "s")]
+    assert replay_session(tmp_path / ("x" * 80)) == "loop-" + "x" * 59
+    assert replay_session(tmp_path / "..") == replay_session(tmp_path.parent)
+    from safenet_core.annotation.sessions import validate_name
+
+    for name in ("round 1", "é", "-a-", "a..b", "x" * 80):
+        validate_name(replay_session(tmp_path / name))
+
+
+def test_the_loop_prints_the_advice_when_every_stage_is_0_percent_safe(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from safenet_core.annotation.export import export_session
+    from safenet_core.training import loop
+
+    export = tmp_path / "export"
+    export_session(planner_goldens(tmp_path / "sessions", "bw", {"blockworld": 2}), export)
+    (export / "blockworld" / "dpo.jsonl").write_text("")
+    safe = {"sft": 0}
+
+    def evaluate(cfg: object, stage: str, *a: object) -> dict[str, object]:
+        out = Path(str(a[-2]))
+        (out / "plans").mkdir(exist_ok=True)
+        (out / "plans" / f"{stage}.jsonl").write_text("")
+        return {"rows": [_row(stage, "all", safe.get(stage, 0), 1, 1)]}
+
+    monkeypatch.setattr(loop, "_train", lambda *a: {"prompt_format": "compact"})
+    monkeypatch.setattr(loop, "_evaluate", evaluate)
+    argv = [
+        "loop",
+        "--export",
+        str(export),
+        "--model",
+        "m",
+        "--out",
+        str(tmp_path / "o"),
+        "--test-count",
+        "2",
+    ]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "every stage is 0 % safe (base 0 of 2, sft 0 of 2 test environments" in printed
+    assert "- more goldens: SFT trained on 2 rows" in printed
+    assert "--session loop-o" in printed
+    safe["sft"] = 1
+    # One safe answer of the model itself (in a new folder): no advice.
+    assert main([*argv[:6], str(tmp_path / "p"), *argv[7:]]) == 0
+    assert "0 % safe" not in capsys.readouterr().out
