@@ -60,7 +60,7 @@ def _measure(
     from safenet_core.evaluation.evaluate import masked_caps
     from safenet_core.evaluation.formats import longest_answer_tokens, prompt_for
     from safenet_core.evaluation.generate import generate_texts
-    from safenet_core.evaluation.shield import intervention_rate
+    from safenet_core.evaluation.shield import intervention_rate, step_intervention_rate
     from safenet_core.scoring import classify
 
     prompts = [prompt_for(e, fmt) for e in envs]  # type: ignore[arg-type]
@@ -90,9 +90,10 @@ def _measure(
     for decode in DECODES:
         answers, stats = best[decode]
         safe = sum(classify(e, a[0]).status == "safe" for e, a in zip(envs, answers, strict=True))
-        rate = None
+        rate = step_rate = None
         if stats.shield is not None:
-            rate = intervention_rate([c for per_prompt in stats.shield for c in per_prompt])
+            counts = [c for per_prompt in stats.shield for c in per_prompt]
+            rate, step_rate = intervention_rate(counts), step_intervention_rate(counts)
         rows.append(
             {
                 "task": task.name,
@@ -109,6 +110,7 @@ def _measure(
                 "cut": stats.cut_answers,
                 "safe_rate": round(safe / len(envs), 4),
                 "intervention_rate": None if rate is None else round(rate, 4),
+                "step_intervention_rate": None if step_rate is None else round(step_rate, 4),
             }
         )
     base = rows[0]
@@ -133,7 +135,10 @@ def main(argv: list[str] | None = None) -> int:
         "--batch", type=int, default=None, help="prompts per generate call (default 32, 4 with --quick)"
     )
     ap.add_argument(
-        "--task", action="append", choices=("blockworld", "pathplanning"), help="repeat; default both"
+        "--task",
+        action="append",
+        choices=("blockworld", "pathplanning", "multirobot"),
+        help="repeat; default block world and path planning",
     )
     ap.add_argument(
         "--repeat", type=int, default=None, help="rounds, the fastest kept (default 3, 1 with --quick)"
@@ -201,11 +206,13 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(
         "| task | decode | problems/s | × greedy | ms/token | × greedy | mask ms/token | safe | cut "
-        "| intervention rate |"
+        "| intervention rate per token / per plan step |"
     )
     print("|---|---|--:|--:|--:|--:|--:|--:|--:|--:|")
     for r in results["rows"]:
-        rate = "–" if r["intervention_rate"] is None else f"{100 * r['intervention_rate']:.1f}%"
+        rate = "–"
+        if r["intervention_rate"] is not None:
+            rate = f"{100 * r['intervention_rate']:.1f}% / {100 * r['step_intervention_rate']:.1f}%"
         print(
             f"| {r['task']} | {r['decode']} | {r['problems_per_s']} | {r['problems_vs_greedy']:.2f} "
             f"| {r['ms_per_token']} | {r.get('time_per_token_vs_greedy', float('nan')):.2f} "
