@@ -36,6 +36,7 @@ __all__ = [
     "TaskName",
     "entry_from_env",
     "entry_from_json",
+    "first_failure",
     "typed_entry",
     "where_decided",
 ]
@@ -61,6 +62,10 @@ class ConstraintView:
         where: Where it fails or holds (``"fails at step 3"``), or ``""``.
         blocks: Block labels the rule names (block world), for highlighting.
         cells: Obstacle cells the rule keeps the robot off (path planning), for highlighting.
+        step: For a violated rule, the first step where it fails (the reward machine's
+            ``first_violation``; ``None`` when no single step breaks it, e.g. a missed deadline).
+        agents: The agents a rule is about, as indices in the scene's agent order (several
+            robots); empty when it is about the only one.
     """
 
     index: int
@@ -71,6 +76,8 @@ class ConstraintView:
     where: str
     blocks: tuple[str, ...] = ()
     cells: tuple[tuple[int, int], ...] = ()
+    step: int | None = None
+    agents: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -242,6 +249,16 @@ def _window_passed(formula: Formula, window: tuple[int, int]) -> bool:
         case Always(interval=iv) | Eventually(interval=iv) | Until(interval=iv):
             return iv.hi is not None and window[1] >= iv.hi
     return False
+
+
+def first_failure(c: Any, state: ConstraintState) -> int | None:
+    """The first step where a violated rule fails (the reward machine's ``first_violation``); else ``None``.
+
+    Args:
+        c: The rule's :class:`~safenet_core.reward.machine.ConstraintResult`.
+        state: Its state.
+    """
+    return c.first_violation if state == "violated" else None
 
 
 def where_decided(c: Any, state: ConstraintState, formula: Formula) -> str:

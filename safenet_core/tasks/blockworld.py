@@ -22,6 +22,7 @@ from safenet_core.annotation.entries import (
     ConstraintView,
     EnvEntry,
     LiveCheck,
+    first_failure,
     where_decided,
 )
 from safenet_core.datasets import blockworld as data
@@ -404,7 +405,11 @@ class BlockWorldTask:
             else:
                 words, names = c.formula, tuple(sorted(signals(formula)))
             where = where_decided(c, state, formula)
-            views.append(ConstraintView(i, words, c.formula, state, c.robustness, where, names))
+            views.append(
+                ConstraintView(
+                    i, words, c.formula, state, c.robustness, where, names, step=first_failure(c, state)
+                )
+            )
         if why is not None:
             verdict = Verdict(status="invalid", reason=why)
         elif complete:  # every block placed: `stands` is the whole trace, scored once already

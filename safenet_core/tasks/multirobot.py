@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from safenet_core.annotation.entries import ConstraintView, EnvEntry, LiveCheck, where_decided
+from safenet_core.annotation.entries import ConstraintView, EnvEntry, LiveCheck, first_failure, where_decided
 from safenet_core.datasets import multirobot as data
 from safenet_core.datasets.common import Trajectory
 from safenet_core.domains import multirobot as mr
@@ -50,6 +50,12 @@ MAX_COORD = 10**6
 
 def _cell(c: Cell) -> str:
     return f"({c[0]},{c[1]})"
+
+
+def _robots_of(formula: Formula, n: int) -> tuple[int, ...]:
+    """The robots (0-based) whose position signals a rule reads."""
+    names = signals(formula)
+    return tuple(i for i in range(n) if names & set(mr.robot_axes(i + 1)))
 
 
 def _notes(env: mr.MultiRobotEnv) -> list[tuple[str, tuple[Cell, ...]]]:
@@ -488,7 +494,17 @@ class MultiRobotTask:
                 text = words.get(f) or to_text(f)
                 where = where_decided(c, state, f)
                 views.append(
-                    ConstraintView(i, text, c.formula, state, c.robustness, where, cells=cells.get(f, ()))
+                    ConstraintView(
+                        i,
+                        text,
+                        c.formula,
+                        state,
+                        c.robustness,
+                        where,
+                        cells=cells.get(f, ()),
+                        step=first_failure(c, state),
+                        agents=_robots_of(f, len(env.robots)),
+                    )
                 )
         else:
             for i, f in enumerate(machine.constraints):

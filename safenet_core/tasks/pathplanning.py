@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from safenet_core.annotation.entries import ConstraintView, EnvEntry, LiveCheck, where_decided
+from safenet_core.annotation.entries import ConstraintView, EnvEntry, LiveCheck, first_failure, where_decided
 from safenet_core.datasets import pathplanning as data
 from safenet_core.datasets.common import Trajectory
 from safenet_core.domains import pathplanning as pp
@@ -498,7 +498,16 @@ class PathPlanningTask:
                 where = where_decided(c, state, f)
                 text = words.get(f) or to_text(f)
                 views.append(
-                    ConstraintView(i, text, c.formula, state, c.robustness, where, cells=cells.get(f, ()))
+                    ConstraintView(
+                        i,
+                        text,
+                        c.formula,
+                        state,
+                        c.robustness,
+                        where,
+                        cells=cells.get(f, ()),
+                        step=first_failure(c, state),
+                    )
                 )
         else:
             for i, f in enumerate(machine.constraints):

@@ -10,7 +10,7 @@ import sys
 
 import safenet_core
 
-HEAVY = ("viser", "torch", "transformers", "peft", "trl", "workbench")
+HEAVY = ("viser", "torch", "transformers", "peft", "trl", "matplotlib", "workbench")
 
 
 def test_importing_the_core_loads_no_heavy_dependency() -> None:
