@@ -4,7 +4,7 @@ A plan file is JSON Lines, one answer a line: ``{"env_id": ..., "source": ..., "
 with the raw model text in ``output``. ``score`` prints Table I of the paper (safe / unsafe /
 invalid and R_safe per source and level, each R_safe with its 95 % interval); ``compare`` tests
 two sources on the same environments (flips each way, exact McNemar p); ``solve`` writes the
-oracle row.
+oracle row; ``figure`` draws two sources' plans for one environment (the paper's Fig. 7).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from safenet_core.errors import ConfigError
 from safenet_core.scoring import Env, known_rows, load_envs, read_plans, render_table, score_plans
 from safenet_core.tasks import task_of
 
-__all__ = ["register", "run_compare", "run_score", "run_solve"]
+__all__ = ["register", "run_compare", "run_figure", "run_score", "run_solve"]
 
 
 def _wrap(text: str) -> str:
@@ -30,7 +30,7 @@ def _wrap(text: str) -> str:
 
 
 def register(sub: Any) -> None:
-    """Add the ``plans`` group and its ``score``, ``compare`` and ``solve`` commands to ``sub``.
+    """Add the ``plans`` group and its ``score``, ``compare``, ``solve`` and ``figure`` commands to ``sub``.
 
     Args:
         sub: The ``safenet`` parser's subparsers object.
@@ -166,6 +166,66 @@ def register(sub: Any) -> None:
     so.add_argument("--source", default="planner", help="value of the `source` field (default 'planner')")
     so.set_defaults(func=run_solve)
 
+    fi = s.add_parser(
+        "figure",
+        help="draw two sources' plans for one environment as a publication figure (PDF, SVG, PNG)",
+        description=_wrap(
+            "Draw the plans of two sources for one environment, like Fig. 7 of the paper: a map with "
+            "both whole paths (told apart by line style and marker, several robots by colour, each "
+            "path offset towards its own corner of the cells, step numbers with a white halo), or "
+            "block world as two labelled stacks. The title names the environment id, the legend "
+            "each source with its verdict (safe / unsafe / invalid, as 'plans score' classifies "
+            "it), the caption each violated rule and where it breaks; the obstacle or block a "
+            "violated rule names is red and the robot where it breaks has a red cross. An invalid "
+            "plan is drawn up to its last legal step. The format follows the suffix of --out: "
+            ".pdf and .svg are vector (text stays text), .png is 300 dpi. A source is a plan file's "
+            "`source`, or 'planner' (the symbolic planner's plan, no plan file needed). Needs "
+            "matplotlib (the gui or train extra)."
+        ),
+        epilog=(
+            "examples:\n"
+            "  safenet plans figure --envs data/pp/test_small.jsonl --plans plans.jsonl \\\n"
+            "      --env pp-d6b8eb3cca937175 --a base --b sft+dpo --out fig7.pdf\n"
+            "  safenet plans figure --envs data/bw/test.jsonl --plans plans.jsonl \\\n"
+            "      --env bw-78983b34324a28b9 --a sft --b planner --out fig7.png"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    fi.add_argument(
+        "--envs",
+        required=True,
+        action="append",
+        type=path_arg,
+        metavar="FILE",
+        help="environments (JSON Lines); repeat for several files",
+    )
+    fi.add_argument(
+        "--plans",
+        action="append",
+        default=[],
+        type=path_arg,
+        metavar="FILE",
+        help="answers (JSON Lines: env_id, source, output); repeat to combine files; not needed when "
+        "both sources are 'planner'",
+    )
+    fi.add_argument(
+        "--env", required=True, metavar="ENV_ID", help="the environment's id (e.g. pp-d6b8eb3cca937175)"
+    )
+    fi.add_argument(
+        "--a", required=True, metavar="SOURCE", help="the first source (drawn solid, with triangles)"
+    )
+    fi.add_argument(
+        "--b", required=True, metavar="SOURCE", help="the second source (drawn dashed, with discs)"
+    )
+    fi.add_argument(
+        "--out",
+        required=True,
+        metavar="FILE",
+        type=non_empty_path,
+        help="the figure to write: .pdf or .svg (vector) or .png (300 dpi)",
+    )
+    fi.set_defaults(func=run_figure)
+
 
 def _load_all(files: list[str]) -> dict[str, Env]:
     envs: dict[str, Env] = {}
@@ -278,4 +338,66 @@ def run_solve(args: argparse.Namespace) -> int:
             f"{len(infeasible)} environments are infeasible (no safe plan exists): {shown}", file=sys.stderr
         )
         return 1
+    return 0
+
+
+def _answers(env_id: str, files: list[str]) -> dict[str, str]:
+    """Every source's answer for one environment over the plan files (one answer per source)."""
+    found: dict[str, tuple[str, int, str]] = {}
+    for name in files:
+        for lineno, row in read_plans(name):
+            if row.env_id != env_id:
+                continue
+            if row.source in found:
+                where, line, _ = found[row.source]
+                raise ConfigError(
+                    f"{name}:{lineno}: source {row.source!r} answers {env_id} a second time "
+                    f"(first at {where}:{line}); keep one answer per environment and source"
+                )
+            found[row.source] = (name, lineno, row.output)
+    return {source: output for source, (_, _, output) in found.items()}
+
+
+def run_figure(args: argparse.Namespace) -> int:
+    """Draw ``--a`` and ``--b``'s plans for ``--env`` into ``--out``.
+
+    Args:
+        args: The parsed command line.
+    """
+    from safenet_core.annotation.entries import entry_from_env
+    from safenet_core.annotation.sides import plan_side, steps_side
+    from safenet_core.figures import figure_format, require_matplotlib, write_figure
+
+    try:  # before any work: a bad suffix, or no matplotlib, is said at once
+        figure_format(args.out)
+    except ConfigError as e:
+        raise ConfigError(f"`--out` {e}") from None
+    require_matplotlib()
+    envs = _load_all(args.envs)
+    env = envs.get(args.env)
+    if env is None:
+        some = ", ".join(list(envs)[:3])
+        raise ConfigError(
+            f"`--env` {args.env!r} is not in {', '.join(args.envs)} ({len(envs):,} environments, e.g. {some})"
+        )
+    answers = _answers(args.env, args.plans)
+    entry = entry_from_env(env)
+    sides = []
+    for flag, source in (("--a", args.a), ("--b", args.b)):
+        if source in answers:
+            sides.append(plan_side(entry, source, answers[source]))
+        elif source == "planner":
+            try:
+                sides.append(steps_side(entry, source, entry.suggest()))
+            except ConfigError as e:
+                raise ConfigError(f"`{flag}` planner: {e}") from None
+        else:
+            offered = ", ".join(repr(s) for s in [*sorted(answers), "planner"])
+            where = f"in {', '.join(args.plans)}" if args.plans else "(no `--plans` file given)"
+            raise ConfigError(
+                f"`{flag}` {source!r} has no answer for {args.env} {where}; sources with one: {offered}"
+            )
+    out = write_figure(entry, (sides[0], sides[1]), args.out)
+    verdicts = ", ".join(f"{s.source} {s.verdict.status}" for s in sides)
+    print(f"wrote {out} ({args.env}: {verdicts})")
     return 0
