@@ -49,7 +49,6 @@ from workbench.views import (
     env_label,
     header_html,
     keys_help_html,
-    png_bytes,
     progress_html,
     replay_info_html,
     replay_waiting_html,
@@ -355,7 +354,8 @@ class ClientApp:
         r.step_button.on_click(self.act(self._step_replay, mode="Replay"))
         r.disagreement_button.on_click(self.act(self._next_disagreement, mode="Replay"))
         r.html_button.on_click(self.act(self._save_html, mode="Replay"))
-        r.png_button.on_click(self.act(self._save_png, mode="Replay"))
+        r.figure_pdf_button.on_click(self.act(lambda: self._save_figure("pdf"), mode="Replay"))
+        r.figure_png_button.on_click(self.act(lambda: self._save_figure("png"), mode="Replay"))
         v.next_button.on_click(self.act(self._review_next, mode="Review"))
         v.accept_button.on_click(self.act(lambda: self._review(True), mode="Review"))
         v.reject_button.on_click(self.act(lambda: self._review(False), mode="Review"))
@@ -804,14 +804,14 @@ class ClientApp:
         assert self.replay.sides is not None
         self.download(f"replay-{self.ctl.entry.id}.html", replay_html(self.ctl.entry, self.replay.sides))
 
-    def _save_png(self) -> None:
+    def _save_figure(self, fmt: str) -> None:
+        """Download the publication figure of the replay shown (:mod:`safenet_core.figures`)."""
+        from safenet_core.figures import render_figure
+
         self._ready_replay()
-        # Both whole paths are on screen: the figure is what the paper's Fig. 7 shows.
-        try:
-            rgba = self.client.get_render(height=720, width=1280, transport_format="png", timeout=30.0)
-        except (RuntimeError, TimeoutError) as e:
-            raise ConfigError(f"the browser did not send a picture of the scene ({e})") from None
-        self.download(f"replay-{self.ctl.entry.id}.png", png_bytes(rgba))
+        assert self.replay.sides is not None
+        entry = self.ctl.entry
+        self.download(f"replay-{entry.id}.{fmt}", render_figure(entry, self.replay.sides, fmt))
 
     # -- session -------------------------------------------------------------------------------
 

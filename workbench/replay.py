@@ -15,14 +15,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Literal
 
 from safenet_core.annotation.entries import EnvEntry, Step
 from safenet_core.annotation.sessions import Session
-from safenet_core.domains.common import Verdict
+from safenet_core.annotation.sides import PlanSide, is_path, plan_side, steps_side
 from safenet_core.errors import ConfigError, SafenetError
-from safenet_core.tasks import Scene, get_task
+from safenet_core.tasks import Scene
 from workbench.catalog import Catalog, PlanSet
 from workbench.controller import suggest_plan
 from workbench.model_source import ModelPlans, PlanPending, PlanState
@@ -36,79 +35,9 @@ Side = Literal["left", "right"]
 _RANK = {"invalid": 0, "unsafe": 1, "safe": 2}
 
 
-@dataclass(frozen=True)
-class ReplaySide:
-    """One side of a replay.
-
-    Attributes:
-        source: Where the plan came from.
-        verdict: The core's verdict of the whole plan.
-        steps: The valid prefix to replay (cells from step 0, or blocks bottom first).
-        note: Why the plan is invalid (``""`` otherwise).
-    """
-
-    source: str
-    verdict: Verdict
-    steps: tuple[Step, ...]
-    note: str = ""
-
-    @property
-    def label(self) -> str:
-        """``source: status`` (with the reason for an invalid plan)."""
-        text = f"{self.source}: {self.verdict.status}"
-        return f"{text} ({self.note})" if self.note else text
-
-    def at(self, t: int) -> tuple[Step, ...]:
-        """What is shown at time ``t``: the stack of the first t blocks, the path up to step t, or
-        (several robots) every robot's path up to step t."""
-        if not self.steps:
-            return ()
-        if _is_path(self.steps[0]):
-            return tuple(p[: t + 1] for p in self.steps)
-        return self.steps[: t + 1] if isinstance(self.steps[0], tuple) else self.steps[:t]
-
-
-def _is_path(step: Step) -> bool:
-    """Whether a step is one robot's whole path (a plan of several robots), not a cell or a block."""
-    return isinstance(step, tuple) and bool(step) and isinstance(step[0], tuple)
-
-
-def _valid_prefix(entry: EnvEntry, steps: list[Step]) -> list[Step]:
-    """The longest prefix the domain's rules allow (every prefix is classified in one batch).
-
-    A plan of several robots is cut at one time step for all of them."""
-    if steps and _is_path(steps[0]):
-        longest = max(len(p) for p in steps)
-        cuts = [[p[: k + 1] for p in steps] for k in range(longest)]
-        statuses = entry.final_statuses(cuts)
-        k = statuses.index("invalid") if "invalid" in statuses else longest
-        return [p[:k] for p in steps] if k else []
-    statuses = entry.final_statuses([steps[: k + 1] for k in range(len(steps))])
-    return steps[: statuses.index("invalid")] if "invalid" in statuses else steps
-
-
-def _cell(c: Sequence[int]) -> tuple[int, int]:
-    return (int(c[0]), int(c[1]))
-
-
-def _as_steps(scene: Scene, plan: Sequence[Any]) -> list[Step]:
-    """A parsed plan as replay steps: labels stay, cells become integer pairs.
-
-    A grid with several agents keeps one path per agent (the form
-    :func:`workbench.scene.agent_paths` draws).
-    """
-    if scene.kind == "grid" and len(scene.agents) > 1:
-        return [tuple(_cell(c) for c in path) for path in plan]
-    return [s if isinstance(s, str) else _cell(s) for s in plan]
-
-
-def _start(scene: Scene) -> list[Step]:
-    """Where a grid plan that replays nothing stands: every agent at its start."""
-    if scene.kind != "grid":
-        return []
-    if len(scene.agents) == 1:
-        return [scene.agents[0].start]
-    return [(a.start,) for a in scene.agents]
+ReplaySide = PlanSide
+"""One side of a replay: the core's :class:`~safenet_core.annotation.sides.PlanSide` (source, verdict,
+valid prefix, why an invalid plan is invalid)."""
 
 
 def side_for(
@@ -132,8 +61,7 @@ def side_for(
         ConfigError: The source has no plan for this environment.
     """
     if source == PLANNER:
-        steps = _as_steps(scene_of(entry), suggest_plan(entry))
-        return ReplaySide(source, entry.verdict(steps), tuple(steps))
+        return steps_side(entry, source, suggest_plan(entry))
     if source.startswith("golden:"):
         who = source.split(":", 1)[1]
         records = [
@@ -143,8 +71,7 @@ def side_for(
         ]
         if not records:
             raise ConfigError(f"{who} has no golden trajectory for {entry.id}")
-        steps = _as_steps(scene_of(entry), list(records[-1].trajectory))
-        return ReplaySide(source, entry.verdict(steps), tuple(steps))
+        return steps_side(entry, source, list(records[-1].trajectory))
     if models is not None and source in models:
         text = models.get(source, entry)
         if text is None:
@@ -156,15 +83,7 @@ def side_for(
         text = plans.get(entry.id, source)
     if text is None:
         raise ConfigError(f"the source {source!r} has no plan for {entry.id}")
-    if entry.custom or entry.env is None:
-        raise ConfigError("plan files answer generated environments only")
-    task = get_task(entry.task)
-    verdict = task.classify(entry.env, text)
-    scene = scene_of(entry)
-    plan = task.parse(text).plan
-    prefix = _valid_prefix(entry, _as_steps(scene, plan or ())) or _start(scene)
-    note = (verdict.reason or "") if verdict.status == "invalid" else ""
-    return ReplaySide(source, verdict, tuple(prefix), note)
+    return plan_side(entry, source, text)
 
 
 class Replayer:
@@ -326,7 +245,7 @@ def replay_length(scene: Scene, sides: tuple[ReplaySide, ReplaySide]) -> int:
 
 def _last_step(steps: tuple[Step, ...]) -> int:
     """A grid plan's last step: its length less one, or its longest robot path's."""
-    if steps and _is_path(steps[0]):
+    if steps and is_path(steps[0]):
         return max(len(p) for p in steps) - 1
     return len(steps) - 1
 

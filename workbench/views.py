@@ -1,4 +1,4 @@
-"""Pure views (no viser): the HTML every panel shows, the team summary and its plot, PNG encoding.
+"""Pure views (no viser): the HTML every panel shows, the team summary and its plot.
 
 Each function takes plain values (an entry, its :class:`~safenet_core.tasks.Scene`, a check, a
 record) and returns a string; the panels only put it on screen. Everything shown is escaped:
@@ -9,13 +9,9 @@ from __future__ import annotations
 
 import html
 import statistics
-import struct
-import zlib
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
-
-import numpy as np
 
 if TYPE_CHECKING:
     from safenet_core.annotation.entries import EnvEntry, LiveCheck
@@ -32,7 +28,6 @@ __all__ = [
     "guide_html",
     "header_html",
     "keys_help_html",
-    "png_bytes",
     "progress_html",
     "records_plot_svg",
     "replay_info_html",
@@ -652,28 +647,4 @@ def records_plot_svg(
     return (
         f'<svg id="records-plot" width="{width}" height="{height}" viewBox="0 0 {width} {height}">'
         f"{axis}{''.join(lines)}</svg><div style='font-size:0.8em'>{' · '.join(legend)}</div>"
-    )
-
-
-def png_bytes(image: np.ndarray) -> bytes:
-    """Encode an ``(H, W, 3)`` RGB or ``(H, W, 4)`` RGBA uint8 image as PNG (no imaging library).
-
-    Args:
-        image: The pixels, top row first.
-    """
-    img = np.ascontiguousarray(image, dtype=np.uint8)
-    if img.ndim != 3 or img.shape[2] not in (3, 4):
-        raise ValueError(f"expected an (H, W, 3|4) image, got shape {img.shape}")
-    h, w, c = img.shape
-    raw = np.concatenate([np.zeros((h, 1), dtype=np.uint8), img.reshape(h, w * c)], axis=1).tobytes()
-
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
-
-    header = struct.pack(">IIBBBBB", w, h, 8, 6 if c == 4 else 2, 0, 0, 0)
-    return (
-        b"\x89PNG\r\n\x1a\n"
-        + chunk(b"IHDR", header)
-        + chunk(b"IDAT", zlib.compress(raw, 6))
-        + chunk(b"IEND", b"")
     )

@@ -8,6 +8,7 @@ golden" notification, the environment title), and submit by the record on disk.
 
 from __future__ import annotations
 
+import io
 import itertools
 import json
 import re
@@ -162,6 +163,7 @@ def test_a_reload_comes_back_as_the_same_annotator_with_the_work_in_progress(
     _until(lambda: fresh() is not None, "the reloaded tab")
     new = fresh()
     assert new is not None
+
     def state() -> tuple[str, str, list[object]]:
         # Under the tab's lock: the recall thread sets the annotator, then restores the draft, in one
         # locked call; read without the lock, a test can land between the two.
@@ -174,7 +176,12 @@ def test_a_reload_comes_back_as_the_same_annotator_with_the_work_in_progress(
     assert any(t == "Draft restored" for t, _ in new.notes)
 
 
-def test_save_figure_downloads_the_replay_as_a_png(page_and_tab: tuple[Workbench, Any, ClientApp]) -> None:
+def test_save_figure_downloads_the_publication_figure_as_pdf_and_300_dpi_png(
+    page_and_tab: tuple[Workbench, Any, ClientApp],
+) -> None:
+    """The Replay tab's figure buttons save the matplotlib figure of the two sides shown (vector PDF,
+    300-dpi PNG), not a screenshot: its title names the environment, its legend the sources."""
+    image = pytest.importorskip("PIL.Image")
     wb, page, tab = page_and_tab
     path = wb.app.catalog.filtered(task="pathplanning")[0]
     with tab.lock:
@@ -183,11 +190,21 @@ def test_save_figure_downloads_the_replay_as_a_png(page_and_tab: tuple[Workbench
     page.get_by_role("tab", name="Replay", exact=True).click()
     page.get_by_role("button", name="Step", exact=True).click()
     _until(lambda: tab.mode == "Replay" and tab.replay_scene.grid.ghosts, "the replay with whole paths")
+    assert tab.replay.sides is not None
+    sources = [s.source for s in tab.replay.sides]
+    with page.expect_download(timeout=60_000) as dl:
+        page.get_by_role("button", name="Save figure (PDF)", exact=True).click()
+    pdf = Path(dl.value.path()).read_bytes()
+    assert dl.value.suggested_filename == f"replay-{path.id}.pdf"
+    assert pdf.startswith(b"%PDF") and b"/Subtype /Image" not in pdf
+    assert f"/Title ({path.id}: {sources[0]} vs {sources[1]})".encode() in pdf
     with page.expect_download(timeout=60_000) as dl:
         page.get_by_role("button", name="Save figure (PNG)", exact=True).click()
-    data = Path(dl.value.path()).read_bytes()
-    assert data.startswith(b"\x89PNG\r\n\x1a\n") and len(data) > 5_000
+    png = Path(dl.value.path()).read_bytes()
     assert dl.value.suggested_filename == f"replay-{path.id}.png"
+    img = image.open(io.BytesIO(png))
+    assert img.info["dpi"] == pytest.approx((300, 300), abs=0.01) and img.width >= 1050
+    assert img.info.get("Title") == f"{path.id}: {sources[0]} vs {sources[1]}"
 
 
 def _camera(tab: ClientApp) -> np.ndarray:

@@ -1,12 +1,8 @@
-"""Pure views: the panels' HTML, the team summary, the records plot and the PNG encoder."""
+"""Pure views: the panels' HTML, the team summary and the records plot."""
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
-
-import numpy as np
-import pytest
 
 from safenet_core.annotation.sessions import Session
 from safenet_core.errors import ConfigError
@@ -20,24 +16,12 @@ from workbench.views import (
     env_label,
     guide_html,
     keys_help_html,
-    png_bytes,
     records_plot_svg,
     replay_info_html,
     summary_html,
     typed_error_html,
     verdict_html,
 )
-
-
-def test_png_bytes_decode_to_the_same_pixels() -> None:
-    image = pytest.importorskip("PIL.Image")
-    rng = np.random.default_rng(0)
-    for channels in (3, 4):
-        pixels = rng.integers(0, 256, size=(7, 5, channels), dtype=np.uint8)
-        back = np.asarray(image.open(io.BytesIO(png_bytes(pixels))))
-        assert back.shape == pixels.shape and np.array_equal(back, pixels)
-    with pytest.raises(ValueError, match="expected an"):
-        png_bytes(np.zeros((2, 2), dtype=np.uint8))
 
 
 def test_summary_counts_per_annotator_and_team(tmp_path: Path) -> None:

@@ -30,7 +30,8 @@ class ReplayPanel:
         step_button: One step forward (pauses).
         disagreement_button: Open the next environment where the two sources' classes differ.
         html_button: Download the replay as a standalone HTML file.
-        png_button: Download the scene as this browser draws it.
+        figure_pdf_button: Download the publication figure of the two plans (vector PDF).
+        figure_png_button: Download the publication figure of the two plans (300-dpi PNG).
         info: Which mark is which source, with each verdict.
     """
 
@@ -42,7 +43,8 @@ class ReplayPanel:
     step_button: GuiButtonHandle
     disagreement_button: GuiButtonHandle
     html_button: GuiButtonHandle
-    png_button: GuiButtonHandle
+    figure_pdf_button: GuiButtonHandle
+    figure_png_button: GuiButtonHandle
     info: GuiHtmlHandle
 
 
@@ -62,8 +64,21 @@ def build_replay_panel(gui: GuiApi, tab: GuiTabHandle) -> ReplayPanel:
         step_button = gui.add_button("Step")
         disagreement_button = gui.add_button("Next disagreement")
         html_button = gui.add_button("Save replay as HTML")
-        png_button = gui.add_button("Save figure (PNG)", hint="the scene as this browser draws it")
+        figure_pdf_button = gui.add_button(
+            "Save figure (PDF)", hint="both whole plans, verdicts and violated rules, as a vector figure"
+        )
+        figure_png_button = gui.add_button("Save figure (PNG)", hint="the same figure at 300 dpi")
         info = gui.add_html("")
     return ReplayPanel(
-        left, right, time, speed, play_button, step_button, disagreement_button, html_button, png_button, info
+        left,
+        right,
+        time,
+        speed,
+        play_button,
+        step_button,
+        disagreement_button,
+        html_button,
+        figure_pdf_button,
+        figure_png_button,
+        info,
     )
