@@ -153,9 +153,14 @@ def block_camera(n: int, *, sides: int = 1) -> CameraView:
     shift = width * (0.22 if sides > 1 else 0.12)
     if sides > 1:
         # Two stacks: a far camera with a narrow view sees both nearly head-on (square to the
-        # camera); the default wide angle showed the left stack's side.
-        far, fov = 3.6, math.radians(22.0)
-        return CameraView((shift, -dist * far, height * 0.5 + 2.5), (shift, 0.0, height * 0.35), fov)
+        # camera); the default wide angle showed the left stack's side. It looks down at 35°:
+        # from lower, the row of unplaced blocks in front hid the bottom of each stack (a
+        # placed block drawn behind an unplaced one, issue 25 item 13); it clears them from
+        # about 30°.
+        far, fov, up = 3.6, math.radians(22.0), math.radians(35.0)
+        look = (shift, 0.0, height * 0.35)
+        r = dist * far
+        return CameraView((shift, -r * math.cos(up), look[2] + r * math.sin(up)), look, fov)
     return CameraView((shift, -dist, height * 0.5 + 2.5), (shift, 0.0, height * 0.35))
 
 
@@ -213,6 +218,8 @@ class BlockScene:
         root: Name of the subtree (``/annotate/stack`` or ``/replay/stack_left``).
         offset: Where the table's centre is.
         on_click: Called with a block label when a block is clicked (``None``: not clickable).
+        label_scale: The blocks' label size on screen (a replay's far camera draws small blocks:
+            smaller labels leave their colour visible).
     """
 
     def __init__(
@@ -222,9 +229,11 @@ class BlockScene:
         *,
         offset: tuple[float, float] = (0.0, 0.0),
         on_click: Callable[[str], None] | None = None,
+        label_scale: float = 1.5,
     ) -> None:
         self.scene = scene
         self.root = root
+        self.label_scale = label_scale
         self.base = root  # where the nodes of the current draw live (a fresh subtree per draw)
         self.offset = offset
         self.on_click = on_click
@@ -233,6 +242,7 @@ class BlockScene:
         self._shown: dict[str, tuple[Any, ...]] = {}  # what each block shows now (position, colour, text)
         self.blocks: tuple[str, ...] = ()
         self.title: LabelHandle | None = None
+        self.status: LabelHandle | None = None  # the verdict, under the title (replay)
         self.table: BoxHandle | None = None
 
     def _slot(self, label: str, steps: Sequence[Step]) -> tuple[float, float, float]:
@@ -244,12 +254,13 @@ class BlockScene:
         n = len(self.blocks)
         return (ox + (i - (n - 1) / 2) * (BLOCK + _GAP), oy - 1.2, BLOCK / 2)
 
-    def draw(self, layout: Scene, title: str | None = None) -> None:
+    def draw(self, layout: Scene, title: str | None = None, status: str | None = None) -> None:
         """Create the table and one box and label per block (replacing what was there).
 
         Args:
             layout: A ``stack`` scene (its items are the blocks).
-            title: A caption above the table (replay: the source and its verdict).
+            title: A caption in front of the table (replay: which side, its source).
+            status: A second line under the title (replay: the verdict).
         """
         self.clear()
         self.base = _fresh(self.root)
@@ -282,16 +293,24 @@ class BlockScene:
                 b,
                 position=self._label_pos(self._slot(b, ())),
                 anchor="center-center",
-                font_screen_scale=1.5,
+                font_screen_scale=self.label_scale,
                 depth_test=False,
             )
+        # Two lines meeting at one point in front of the table, the title just above it and the
+        # status just below (labels are sized on screen: one line each, side by side under two
+        # tables, read as one line).
+        at = (ox, oy - 2.2, -0.6)  # below the front edge: the row of unplaced blocks stands near it
         if title is not None:
             self.title = self.scene.add_label(
                 f"{self.base}/title",
                 title,
-                position=(ox, oy - 2.2, 0.1),
-                anchor="top-center",
+                position=at,
+                anchor="bottom-center" if status is not None else "top-center",
                 font_screen_scale=1.2,
+            )
+        if status is not None:
+            self.status = self.scene.add_label(
+                f"{self.base}/status", status, position=at, anchor="top-center", font_screen_scale=1.1
             )
 
     def click(self, label: str) -> None:
@@ -352,7 +371,11 @@ class BlockScene:
 
     def nodes(self) -> list[SceneNodeHandle]:
         """Every node drawn now (to show or hide them together)."""
-        return [*self.boxes.values(), *self.labels.values(), *(n for n in (self.title, self.table) if n)]
+        return [
+            *self.boxes.values(),
+            *self.labels.values(),
+            *(n for n in (self.title, self.status, self.table) if n),
+        ]
 
     def clear(self) -> None:
         """Remove every node of this scene."""
@@ -360,6 +383,7 @@ class BlockScene:
             h.remove()
         self.table = None
         self.title = None
+        self.status = None
         self.boxes.clear()
         self.labels.clear()
         self._shown.clear()
@@ -867,10 +891,12 @@ class ReplayScene:
     """
 
     def __init__(self, scene: SceneApi, root: str = "/replay") -> None:
-        self.left = BlockScene(scene, f"{root}/stack_left")
-        self.right = BlockScene(scene, f"{root}/stack_right")
+        self.left = BlockScene(scene, f"{root}/stack_left", label_scale=1.1)
+        self.right = BlockScene(scene, f"{root}/stack_right", label_scale=1.1)
         self.grid = GridScene(scene, f"{root}/grid")
         self._drawn: tuple[Scene, ReplaySide, ReplaySide, bool] | None = None
+        self._check: Callable[[list[Step]], LiveCheck] | None = None
+        self._checks: dict[tuple[int, int], LiveCheck] = {}  # (side, t) -> the check shown
 
     def draw(
         self,
@@ -879,6 +905,7 @@ class ReplayScene:
         *,
         window: tuple[int, int] | None = None,
         labels: bool = False,
+        check: Callable[[list[Step]], LiveCheck] | None = None,
     ) -> CameraView:
         """Draw two sides on a scene description (replacing what was there); returns the camera.
 
@@ -890,6 +917,9 @@ class ReplayScene:
             sides: The two sides.
             window: A grid's goal window ``[lo, hi]`` (``None``: none).
             labels: Name each side's source in a grid's step label too (a saved file has no panel).
+            check: The environment's live check (:meth:`EnvEntry.check`): a stack is coloured by
+                it at each step, as the annotation scene is (a block a broken rule names red, a
+                finished safe stack green); ``None``: placed blocks stay blue.
 
         Raises:
             ConfigError: A kind of scene the workbench does not know.
@@ -899,8 +929,9 @@ class ReplayScene:
         if layout.kind == "stack":
             dx = side_offset(len(layout.items))
             self.left.offset, self.right.offset = (-dx, 0.0), (dx, 0.0)
-            self.left.draw(layout, title=f"left: {left.label}")
-            self.right.draw(layout, title=f"right: {right.label}")
+            for stack, name, side in ((self.left, "left", left), (self.right, "right", right)):
+                status = f"{side.verdict.status} ({side.note})" if side.note else side.verdict.status
+                stack.draw(layout, title=f"{name}: {side.source}", status=status)
             cam = block_camera(len(layout.items), sides=2)
         elif layout.kind == "grid":
             self.grid.draw(layout, window=window, robots=_replay_styles(layout))
@@ -914,6 +945,7 @@ class ReplayScene:
         else:
             raise _unknown(layout)
         self._drawn = (layout, left, right, labels)
+        self._check = check
         return cam
 
     def frame(self, t: int) -> None:
@@ -926,8 +958,9 @@ class ReplayScene:
             return
         layout, left, right, full = self._drawn
         if layout.kind == "stack":
-            self.left.update(left.at(t))
-            self.right.update(right.at(t))
+            for i, (stack, side) in enumerate(((self.left, left), (self.right, right))):
+                steps = side.at(t)
+                stack.update(steps, self._stack_check(i, t, steps))
             return
         paths = {
             **agent_paths(layout, left.at(t), side="left"),
@@ -940,6 +973,15 @@ class ReplayScene:
             note = f"triangles: {a} · discs: {b}" if full else f"triangles {a} · discs {b}"
         self.grid.update(paths, t, note=note)
 
+    def _stack_check(self, side: int, t: int, steps: Sequence[Step]) -> LiveCheck | None:
+        """The live check of one stack at step ``t`` (each computed once per draw)."""
+        if self._check is None:
+            return None
+        key = (side, t)
+        if key not in self._checks:
+            self._checks[key] = self._check(list(steps))
+        return self._checks[key]
+
     def nodes(self) -> list[SceneNodeHandle]:
         """Every node drawn now."""
         return [*self.left.nodes(), *self.right.nodes(), *self.grid.nodes()]
@@ -950,6 +992,8 @@ class ReplayScene:
         self.right.clear()
         self.grid.clear()
         self._drawn = None
+        self._check = None
+        self._checks.clear()
 
 
 def draw_replay(
@@ -966,7 +1010,7 @@ def draw_replay(
     Raises:
         ConfigError: Its task draws a kind of scene the workbench does not know.
     """
-    return scene.draw(scene_of(entry), sides, window=entry.goal_window, labels=labels)
+    return scene.draw(scene_of(entry), sides, window=entry.goal_window, labels=labels, check=entry.check)
 
 
 def replay_html(entry: EnvEntry, sides: tuple[ReplaySide, ReplaySide], *, fps: float = 2.0) -> bytes:

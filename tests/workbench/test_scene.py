@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import pytest
@@ -14,7 +14,16 @@ from safenet_core.errors import ConfigError
 from safenet_core.tasks import Scene, SceneAgent
 from workbench.catalog import demo_catalog
 from workbench.replay import ReplaySide
-from workbench.scene import AGENT_COLORS, COLORS, EnvScene, GridScene, ReplayScene, agent_paths, scene_of
+from workbench.scene import (
+    AGENT_COLORS,
+    BLOCK,
+    COLORS,
+    EnvScene,
+    GridScene,
+    ReplayScene,
+    agent_paths,
+    scene_of,
+)
 
 pytestmark = pytest.mark.gui
 
@@ -135,3 +144,90 @@ def test_no_node_of_a_draw_reuses_a_name_of_an_earlier_draw(scene: Any) -> None:
         ancestors = {"/".join(n.split("/")[:k]) for n in names for k in range(2, n.count("/") + 1)}
         assert not (names | ancestors) & seen, "a node or its parent frame reuses an earlier draw's name"
         seen |= names
+
+
+# -- issue 25 item 13: the block-world replay ---------------------------------------------------
+
+
+def _unsafe_block_replay() -> tuple[Any, tuple[ReplaySide, ReplaySide]]:
+    """A generated block world, an unsafe plan (left) and the planner's safe one (right)."""
+    import numpy as np
+
+    from safenet_core.annotation.entries import entry_from_env
+    from safenet_core.annotation.sides import steps_side
+    from safenet_core.tasks import get_task
+
+    task = get_task("blockworld")
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        env = task.generate(rng, "all")
+        good = task.solve(env)
+        if good is None or len(good) < 5:
+            continue
+        entry = entry_from_env(env)
+        bad = steps_side(entry, "noisy", task.perturb(env, good, rng, 1))
+        if bad.verdict.status == "unsafe":
+            return entry, (bad, steps_side(entry, "planner", good))
+    raise AssertionError("no unsafe block-world plan in 50 environments")
+
+
+def _screen_up(cam: Any, p: Sequence[float]) -> float:
+    """How high a world point appears on screen (tangent of its angle above the view's centre)."""
+    import numpy as np
+
+    pos, look = np.asarray(cam.position, float), np.asarray(cam.look_at, float)
+    f = (look - pos) / np.linalg.norm(look - pos)
+    r = np.cross(f, (0.0, 0.0, 1.0))
+    u = np.cross(r / np.linalg.norm(r), f)
+    d = np.asarray(p, float) - pos
+    return float(d @ u / (d @ f))
+
+
+def _corners(center: Sequence[float], half: float) -> list[tuple[float, float, float]]:
+    x, y, z = center
+    return [(x + a, y + b, z + c) for a in (-half, half) for b in (-half, half) for c in (-half, half)]
+
+
+def test_a_block_replay_marks_the_unsafe_stack_and_shows_the_safe_one_done(scene: Any) -> None:
+    from workbench.scene import draw_replay
+
+    entry, sides = _unsafe_block_replay()
+    replay = ReplayScene(scene)
+    draw_replay(replay, entry, sides)
+    n = len(entry.blocks)
+    replay.frame(n)
+    broken = entry.check(list(sides[0].steps)).violated_blocks
+    assert broken
+    left = {b: tuple(box.color) for b, box in replay.left.boxes.items()}
+    assert {b for b, c in left.items() if c == COLORS["violated"]} == set(broken)
+    assert all(tuple(box.color) == COLORS["safe"] for box in replay.right.boxes.values())
+
+
+def test_a_block_replay_never_hides_a_placed_block_behind_an_unplaced_one(scene: Any) -> None:
+    from workbench.scene import draw_replay
+
+    entry, sides = _unsafe_block_replay()
+    replay = ReplayScene(scene)
+    cam = draw_replay(replay, entry, sides)
+    replay.frame(1)  # one block on each stack, the others in the row in front of it
+    for stack, side in ((replay.left, sides[0]), (replay.right, sides[1])):
+        bottom = str(side.steps[0])
+        placed = _corners(tuple(stack.boxes[bottom].position), BLOCK / 2)
+        lowest = min(_screen_up(cam, p) for p in placed)
+        for b, box in stack.boxes.items():
+            if b != bottom:  # the row: its tops must stay below the stack's bottom on screen
+                assert max(_screen_up(cam, p) for p in _corners(tuple(box.position), BLOCK / 2)) < lowest
+
+
+def test_the_two_stacks_captions_are_source_over_verdict_under_each_own_stack(scene: Any) -> None:
+    from workbench.scene import draw_replay
+
+    entry, sides = _unsafe_block_replay()
+    replay = ReplayScene(scene)
+    draw_replay(replay, entry, sides)
+    for stack, name, side in ((replay.left, "left", sides[0]), (replay.right, "right", sides[1])):
+        assert stack.title is not None and stack.status is not None
+        assert stack.title.text == f"{name}: {side.source}" and stack.status.text == side.verdict.status
+        # Two lines at one point under the stack's own table: the source above, the verdict below.
+        assert tuple(stack.title.position) == tuple(stack.status.position)
+        assert stack.title.position[0] == pytest.approx(stack.offset[0])
