@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from safenet_core.annotation.entries import ConstraintView, EnvEntry, LiveCheck, where_decided
+from safenet_core.annotation.entries import ConstraintView, EnvEntry, LiveCheck, first_failure, where_decided
 from safenet_core.datasets import multirobot as data
 from safenet_core.datasets.common import Trajectory
 from safenet_core.domains import multirobot as mr
@@ -163,6 +163,12 @@ def _plan_next(
         elif shield.feasible((*moves, choice)):
             out.add(choice)
     return frozenset(out)
+
+
+def _robots_of(formula: Formula, n: int) -> tuple[int, ...]:
+    """The robots (0-based) whose position signals a rule reads."""
+    names = signals(formula)
+    return tuple(i for i in range(n) if names & set(mr.robot_axes(i + 1)))
 
 
 def _notes(env: mr.MultiRobotEnv) -> list[tuple[str, tuple[Cell, ...]]]:
@@ -618,7 +624,17 @@ class MultiRobotTask:
                 text = words.get(f) or to_text(f)
                 where = where_decided(c, state, f)
                 views.append(
-                    ConstraintView(i, text, c.formula, state, c.robustness, where, cells=cells.get(f, ()))
+                    ConstraintView(
+                        i,
+                        text,
+                        c.formula,
+                        state,
+                        c.robustness,
+                        where,
+                        cells=cells.get(f, ()),
+                        step=first_failure(c, state),
+                        agents=_robots_of(f, len(env.robots)),
+                    )
                 )
         else:
             for i, f in enumerate(machine.constraints):
