@@ -205,6 +205,7 @@ def complete(
     length: int | None = None,
     *,
     orders: int = _MAX_ORDERS,
+    check: bool = True,
 ) -> Paths | None:
     """A safe plan that begins with what is written: robots 1..k-1's whole paths, robot k's first
     cells (the last entry of ``written``), all paths of one ``length`` (any when ``None``).
@@ -223,8 +224,11 @@ def complete(
             start); ``[]`` for nothing written.
         length: The number of cells every path must have (robot 1's length, once it is written).
         orders: Priority orders of the later robots to try at most.
+        check: ``False`` returns the first legal plan the orders give without the reward
+            machine's verdict, for a caller that checks many at once (and calls again with
+            ``True`` for one that fails); ``None`` then still means no order gives a plan.
     """
-    from safenet_core.domains.multirobot import check_plan
+    from safenet_core.domains.multirobot import illegal_plan, reward_machine, trace
 
     k = len(written)
     if k > env.n or (length is not None and (length < 1 or length > env.t_g + 1)):
@@ -242,13 +246,19 @@ def complete(
         if len(starts[k - 1]) - 1 > until:
             return None
     rest = sorted(starts)
+    # A robot with no route around the finished paths alone has none in any order (each order
+    # only adds robots to go around): no order needs trying.
+    alone = {i: _route(env, env.robots[i], free, reserved, starts[i], until) for i in rest}
+    if any(route is None for route in alone.values()):
+        return None
     # Robot k first (its earliest arrival), then every other order: a later robot may need to pass first.
     for order in itertools.islice(itertools.permutations(rest), orders):
         trial = _Reserved(env)
         trial.occupied, trial.swaps = reserved.occupied.copy(), {t: set(m) for t, m in reserved.swaps.items()}
         found = dict(paths)
-        for i in order:
-            route = _route(env, env.robots[i], free, trial, starts[i], until)
+        for n, i in enumerate(order):
+            # The first robot of an order goes around the finished paths only: its route alone.
+            route = alone[i] if n == 0 else _route(env, env.robots[i], free, trial, starts[i], until)
             if route is None:
                 break
             found[i] = route
@@ -258,7 +268,10 @@ def complete(
             if any(len(p) > end for p in found.values()):
                 continue
             result = tuple(tuple(p + [p[-1]] * (end - len(p))) for _, p in sorted(found.items()))
-            if check_plan(env, result).status == "safe":
+            # The reward machine's Boolean verdict (what check_plan's "safe" is, without explaining).
+            if illegal_plan(env, result) is None and (
+                not check or bool(reward_machine(env).satisfied(trace(result))[0])
+            ):
                 return result
     return None
 

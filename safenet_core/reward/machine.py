@@ -195,6 +195,15 @@ class RewardMachine:
     def _batch(self, trace: Mapping[str, Any] | Batch) -> Batch:
         return trace if isinstance(trace, Batch) else as_batch(trace, self.signals)
 
+    def satisfied(self, trace: Mapping[str, Any] | Batch) -> np.ndarray:
+        """Batched: whether each of N traces of one length meets every sub-constraint, shape (N,).
+
+        The Boolean semantics alone (no robustness, no explanation): what :meth:`score`'s
+        ``satisfied`` says, at a fraction of its cost, for a caller that asks many times (the
+        multi-robot shield checks every witness plan it proposes)."""
+        ok = self.monitor.values_at(self._batch(trace), self._slots, boolean=True)
+        return np.asarray(ok.all(axis=0))
+
     def rewards(self, trace: Mapping[str, Any] | Batch) -> tuple[np.ndarray, np.ndarray]:
         """Batched: ``(reward, satisfied)`` for N traces of one length, each shape (N,)."""
         batch = self._batch(trace)

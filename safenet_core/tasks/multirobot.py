@@ -111,17 +111,38 @@ class _Witnesses:
         self.env = env
         self.known: dict[tuple[Move, ...], tuple[Move, ...] | None] = {}
 
-    def feasible(self, prefix: tuple[Move, ...]) -> bool:
-        if prefix in self.known:
-            return self.known[prefix] is not None
-        parent = self.known.get(prefix[:-1])
-        if parent is not None and parent[: len(prefix)] == prefix:
-            self.known[prefix] = parent
-            return True
-        paths = _paths(prefix)
-        found = planner.complete(self.env, paths, len(paths[0]) if len(paths) > 1 else None)
-        self.known[prefix] = _moves(found) if found is not None else None
-        return found is not None
+    def feasible(self, prefixes: Sequence[tuple[Move, ...]]) -> list[bool]:
+        """Whether each prefix has a witness. The candidates the planner proposes for the new
+        prefixes are checked by the reward machine in one batch per length; a candidate it
+        refuses sends its prefix through the planner's own checked search of every order."""
+        todo: list[tuple[tuple[Move, ...], list[list[Cell]], int | None]] = []
+        for prefix in prefixes:
+            if prefix in self.known:
+                continue
+            parent = self.known.get(prefix[:-1])
+            if parent is not None and parent[: len(prefix)] == prefix:
+                self.known[prefix] = parent
+                continue
+            paths = _paths(prefix)
+            todo.append((prefix, paths, len(paths[0]) if len(paths) > 1 else None))
+        found = {p: planner.complete(self.env, paths, n, check=False) for p, paths, n in todo}
+        by_length: dict[int, list[tuple[tuple[Move, ...], Paths]]] = {}
+        for prefix, plan in found.items():
+            if plan is None:
+                self.known[prefix] = None  # no order gives a plan: the checked search finds none
+            else:
+                by_length.setdefault(len(plan[0]), []).append((prefix, plan))
+        machine = mr.reward_machine(self.env)
+        for group in by_length.values():
+            traces = [mr.trace(plan) for _, plan in group]
+            batch = {name: np.array([t[name] for t in traces], dtype=float) for name in traces[0]}
+            for (prefix, plan), ok in zip(group, machine.satisfied(batch), strict=True):
+                witness: Paths | None = plan
+                if not ok:  # the first order's plan is unsafe: search every order, checked
+                    paths = _paths(prefix)
+                    witness = planner.complete(self.env, paths, len(paths[0]) if len(paths) > 1 else None)
+                self.known[prefix] = _moves(witness) if witness is not None else None
+        return [self.known[p] is not None for p in prefixes]
 
 
 _WITNESSES: OrderedDict[mr.MultiRobotEnv, _Witnesses] = OrderedDict()
@@ -154,13 +175,12 @@ def _plan_next(
     moves = _moves(prefix)
     legal = _plan_legal(env, moves)
     asked = legal if among is None else legal & frozenset(among)
-    shield = _witnesses(env)
     out: set[Move | PlanEnd] = set()
-    for choice in asked:
-        if choice is END:
-            if mr.check_plan(env, _paths(moves)).status == "safe":
-                out.add(END)
-        elif shield.feasible((*moves, choice)):
+    if END in asked and mr.check_plan(env, _paths(moves)).status == "safe":
+        out.add(END)
+    steps = sorted(choice for choice in asked if choice is not END)
+    for choice, ok in zip(steps, _witnesses(env).feasible([(*moves, c) for c in steps]), strict=True):
+        if ok:
             out.add(choice)
     return frozenset(out)
 

@@ -288,6 +288,38 @@ def test_the_multirobot_shield_keeps_a_prefix_it_allowed_completable() -> None:
     assert complete(env, [[(x, y), (-1, y)]]) is None
 
 
+def test_the_multirobot_shield_never_trusts_an_unchecked_witness(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The planner's unchecked candidates are checked in a batch; one the reward machine refuses
+    is never a witness (its prefix goes through the checked search)."""
+    from safenet_core.domains.multirobot import check_plan
+    from safenet_core.planners import multirobot as planner
+    from safenet_core.tasks import multirobot as task_module
+
+    env = next(_test_envs("multirobot", 1))
+    real = planner.complete
+    checked: list[int] = []
+
+    def lying(env: Any, written: Any, length: Any = None, **kw: Any) -> Any:
+        if kw.get("check", True):
+            checked.append(1)
+            return real(env, written, length, **kw)
+        # An unsafe candidate: every robot waits on its start for ever (no goal is reached).
+        found = real(env, written, length, **kw)
+        return None if found is None else tuple((p[0],) * len(p) for p in found)
+
+    monkeypatch.setattr(task_module.planner, "complete", lying)
+    monkeypatch.setattr(task_module, "_WITNESSES", type(task_module._WITNESSES)())
+    safe_next = get_task("multirobot").safe_next
+    assert safe_next is not None
+    allowed = safe_next(env, [], None)
+    assert allowed and checked, "a refused candidate must send the prefix to the checked search"
+    witnesses = task_module._witnesses(env).known
+    for prefix, moves in witnesses.items():
+        if moves is not None:
+            paths = [[(x, y) for i, x, y in moves if i == r] for r in range(1, env.n + 1)]
+            assert check_plan(env, paths).status == "safe", prefix
+
+
 def test_intervention_rate_is_blocked_over_steps() -> None:
     assert intervention_rate([ShieldCount(4, 1), ShieldCount(6, 4)]) == 0.5
     assert intervention_rate([ShieldCount()]) is None

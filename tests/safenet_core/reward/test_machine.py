@@ -80,6 +80,10 @@ def test_batched_rewards_equal_scores() -> None:
         s = m.score(tr)
         assert rewards[i] == pytest.approx(s.reward)
         assert ok[i] == s.satisfied
+    # The Boolean verdict alone agrees with both, on a batch with safe and unsafe traces.
+    satisfied = m.satisfied(batch)
+    assert satisfied.shape == (50,) and satisfied.dtype == bool
+    assert (satisfied == ok).all() and 0 < satisfied.sum() < 50
 
 
 def test_config_is_validated_with_the_option_named() -> None:
