@@ -129,7 +129,12 @@ def write_figure(entry: EnvEntry, sides: tuple[PlanSide, PlanSide], out: str | P
 
 # Text stays text in SVG, TrueType fonts in PDF, and an SVG's ids do not change between runs. Typed
 # `Any`: matplotlib types rc keys as literals, which a dict of settings does not keep.
-_RC: Any = {"svg.fonttype": "none", "pdf.fonttype": 42, "font.family": "DejaVu Sans", "svg.hashsalt": "safenet"}
+_RC: Any = {
+    "svg.fonttype": "none",
+    "pdf.fonttype": 42,
+    "font.family": "DejaVu Sans",
+    "svg.hashsalt": "safenet",
+}
 
 
 def draw_figure(entry: EnvEntry, sides: tuple[PlanSide, PlanSide]) -> Any:
