@@ -137,6 +137,11 @@ def build_annotate_panel(
     """
     with tab:
         header = gui.add_html("")
+        # The verdict and every rule come first, where the eye is: at 1366×768 a 9-block world's
+        # 7 rules sat below the fold, under the environment list and a column of (often
+        # disabled) buttons.
+        verdict = gui.add_html("")
+        constraints = gui.add_html("")
         with gui.add_folder("Environments", expand_by_default=True):
             task_filter = gui.add_dropdown("Task", (ANY, *tasks), initial_value=ANY)
             level_filter = gui.add_dropdown("Level", (ANY, *levels), initial_value=ANY)
@@ -144,7 +149,6 @@ def build_annotate_panel(
             environments = gui.add_dropdown("Environment", ("",), initial_value="")
             previous_button = gui.add_button("Previous")
             next_button = gui.add_button("Next")
-        verdict = gui.add_html("")
         undo_button = gui.add_button("Undo")
         redo_button = gui.add_button("Redo")
         reset_button = gui.add_button("Reset")
@@ -169,7 +173,6 @@ def build_annotate_panel(
         retract_button = gui.add_button("Retract my record here", hint="withdraw your saved record")
         keys_help = gui.add_html("")
         keys_guard = gui.add_html(camera_keys_guard_html())
-        constraints = gui.add_html("")
         progress = gui.add_html("")
         expert = gui.add_checkbox(
             "Expert view", initial_value=False, hint="show robustness ρ, rewards and the STL of each rule"
