@@ -319,19 +319,51 @@ def progress_html(progress: Mapping[str, tuple[int, int]], agree: Agreement) -> 
 # -- the New tab -----------------------------------------------------------------------------------
 
 
+_CARET_WINDOW = 36
+"""Characters of a long source line shown around the caret (the New tab's panel is ~384 px wide)."""
+
+
+def _caret_window(rest: str) -> tuple[str, str, int] | None:
+    """``(source line, marker line, caret column)`` of a parse error's ``N | source`` / ``    ^``
+    lines, the source cut to :data:`_CARET_WINDOW` characters around the caret (``…`` marking a
+    cut); ``None`` for any other shape (left as it is)."""
+    lines = rest.split("\n")
+    if len(lines) != 2 or " | " not in lines[0] or lines[1].strip() != "^":
+        return None
+    gutter, _, source = lines[0].partition(" | ")
+    width = len(gutter) + 3
+    column = lines[1].index("^") - width
+    if not 0 <= column <= len(source):
+        return None
+    start = max(0, min(column - _CARET_WINDOW // 2, len(source) - _CARET_WINDOW))
+    end = start + _CARET_WINDOW
+    shown = ("…" if start > 0 else "") + source[start:end] + ("…" if end < len(source) else "")
+    caret = column - start + (1 if start > 0 else 0)
+    return lines[0][:width] + shown, " " * width, caret
+
+
 def typed_error_html(err: Exception) -> str:
     """Why the typed layout or formula does not parse, with the caret under its character.
+
+    A long line is shown cut around the caret, so the caret is on screen in the panel (the
+    whole line was a 909 px ``<pre>`` in a 384 px panel, the caret far off to the right).
 
     Args:
         err: The parse (or layout) error; its first line is the message, the rest the caret.
     """
-    # white-space:pre and a horizontal scroll keep the caret under its character (a wrapped line
-    # put it at column 1); the message itself wraps above it.
+    # white-space:pre keeps the caret under its character (a wrapped line put it at column 1);
+    # the message itself wraps above it.
     head, _, rest = str(err).partition("\n")
+    style = "color:#d93025;white-space:pre;overflow-x:auto;max-width:100%;font-family:monospace;margin:0"
+    cut = _caret_window(rest)
+    if cut is None:
+        body = _e(rest)
+    else:
+        source, pad, caret = cut
+        body = f'{_e(source)}\n{pad}{" " * caret}<span id="parse-caret-mark">^</span>'
     return (
         f'<div style="color:#d93025;white-space:pre-wrap">{_e(head)}</div>'
-        f'<pre id="parse-caret" style="color:#d93025;white-space:pre;overflow-x:auto;'
-        f'font-family:monospace;margin:0">{_e(rest)}</pre>'
+        f'<pre id="parse-caret" style="{style}">{body}</pre>'
     )
 
 

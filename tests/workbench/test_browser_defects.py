@@ -99,8 +99,10 @@ def test_a_typed_map_checks_its_drawn_obstacle_and_the_caret_sits_under_the_erro
     caret = page.locator("#parse-caret").first
     _until(lambda: caret.count() > 0 and "^" in caret.inner_text(), "the parse error")
     source, marker = caret.inner_text().splitlines()[:2]
-    column = marker.index("^") - source.index("|") - 2  # 0-based column under the caret
-    assert column == bad.index("))") + 1, (source, marker)  # the stray ')' itself
+    # The long line is shown cut around the caret (issue 25 item 14): the caret sits under the
+    # stray ')' itself, the second of "2))".
+    column = marker.index("^")
+    assert source[column - 2 : column + 1] == "2))", (source, marker)
     formula.fill("F[0,20](x = 3 ∧ y = 0)")
     _until(lambda: "the map's own rules are checked too" in page.locator("body").inner_text(), "the parse")
     page.get_by_role("button", name="Open typed", exact=True).click()

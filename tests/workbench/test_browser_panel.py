@@ -79,3 +79,28 @@ def test_every_rule_of_a_nine_block_world_and_the_verdict_are_above_the_fold(
         if b.is_visible() and b.is_disabled() and (b.bounding_box() or {"y": 1e9})["y"] < bottom["y"]
     ]
     assert above == [], f"disabled buttons above the rules: {above}"
+
+
+def test_the_caret_under_a_long_formulas_parse_error_is_on_screen_in_the_panel(
+    laptop: tuple[Workbench, Any, ClientApp],
+) -> None:
+    _, page, tab = laptop
+    page.get_by_role("tab", name="New", exact=True).click()
+    tab.panels.new.task.value = "pathplanning"  # the Task dropdown
+    page.get_by_text("Bag or map", exact=True).locator("xpath=following::textarea[1]").fill(
+        "S.#.\n..#.\n...G"
+    )
+    formula = page.get_by_text("STL formula", exact=True).locator("xpath=following::textarea[1]")
+    rules = " ∧ ".join(f"G[0,20](x ≥ {k} ∨ y ≥ {k})" for k in range(6))
+    bad = f"F[0,20](x = 3 ∧ y = 0) ∧ {rules}) ∧ G[0,9](x ≥ 0)"  # the stray ')' ~190 characters in
+    formula.fill(bad)
+    mark = page.locator("#parse-caret-mark").first
+    _until(lambda: mark.count() > 0 and mark.is_visible(), "the parse error's caret")
+    assert _on_screen(page, "#parse-caret-mark"), "the caret is outside the window or covered"
+    pre, box = page.locator("#parse-caret").first.bounding_box(), mark.bounding_box()
+    assert pre is not None and box is not None
+    assert pre["x"] <= box["x"] and box["x"] + box["width"] <= pre["x"] + pre["width"], (pre, box)
+    assert pre["width"] <= 400, f"the <pre> is {pre['width']} px wide in a 384 px panel"
+    # The character shown above the caret is the stray ')' (aligned, in the window shown).
+    source, marker = page.locator("#parse-caret").first.inner_text().splitlines()[:2]
+    assert source[marker.index("^")] == ")" and source[marker.index("^") - 1] == ")", (source, marker)

@@ -110,6 +110,25 @@ def test_check_views_escape_and_show_experts_more() -> None:
     assert "&lt;b&gt;" in caret and 'id="parse-caret"' in caret and "^" in caret
 
 
+@pytest.mark.parametrize("column", [0, 5, 60, 119, 120])
+def test_a_long_parse_errors_line_is_cut_around_the_caret_which_stays_under_its_character(
+    column: int,
+) -> None:
+    import html
+    import re
+
+    source = "".join(chr(ord("a") + k % 26) for k in range(120))
+    err = ConfigError(f"line 1, column {column + 1}: bad\n1 | {source}\n{' ' * (4 + column)}^")
+    text = html.unescape(re.sub(r"<[^>]+>", "", typed_error_html(err).split("<pre", 1)[1].split(">", 1)[1]))
+    shown, marker = text.split("\n")[:2]
+    at = marker.index("^")
+    assert len(shown) <= 4 + 36 + 2  # the gutter, the window and two cut marks
+    if column < len(source):
+        assert shown[at] == source[column]
+    else:  # the caret just past the end (a missing closing bracket)
+        assert at == len(shown) and shown.endswith(source[-5:])
+
+
 def test_replay_marks_name_each_side_by_its_shape() -> None:
     catalog = demo_catalog()
     replayer = Replayer(catalog, PlanSet())
