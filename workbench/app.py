@@ -12,9 +12,10 @@ too, with the traceback printed on the server) and redraws. Text that came from 
 uploads is HTML-escaped before it is shown.
 
 Each tab's callbacks run in the order the browser sent them (:mod:`workbench.ordering`), and a
-saved record refreshes the progress shown in every other tab. The scene follows the last action:
-annotation actions show the annotation scene, replay actions the replay (viser 1.1 reports no
-tab switches, so there is no separate mode control that could disagree with the tabs).
+saved record refreshes the progress shown in every other tab. The scene follows the active tab
+and the last action: viser 1.1 reports no tab switches, so the page presses a hidden button per
+tab when that tab is chosen (:data:`workbench.views.SCENE_TABS`); annotation actions show the
+annotation scene, replay actions the replay.
 """
 
 from __future__ import annotations
@@ -213,7 +214,9 @@ class ClientApp:
             on_block=lambda label: self.act(lambda: self.ctl.place(label))(None),
             on_cell=lambda cell: self.act(lambda: self.ctl.move(cell))(None),
         )
-        self.replay_scene = ReplayScene(client.scene, "/replay")
+        self._replay_view: CameraView | None = None  # the camera that frames the replay drawn
+        self._review_view: CameraView | None = None  # and the record under review
+        self.replay_scene = ReplayScene(client.scene, "/replay", on_click=self._replay_click)
         # The record under review is drawn apart from the annotator's own scene (never into it).
         self.review_scene = EnvScene(
             client.scene,
@@ -364,6 +367,9 @@ class ClientApp:
         s.export_button.on_click(self.act(self._export, mode=None))
         s.log_button.on_click(self.act(self._download_log, mode=None))
         s.upload.on_upload(self.act(self._import, mode=None))
+        # The page presses these when its tab is chosen: the scene follows the active tab.
+        for name, button in self.panels.tab_scenes.items():
+            button.on_click(self.act(functools.partial(self._show_tab, name), mode=name))
         # The same actions as the buttons, with the same confirmations (a saved record says so).
         # (Keys and modifiers are viser's literal names; Any spares restating its private aliases.)
         hotkeys: tuple[tuple[str, Any, Any, Callable[[], object]], ...] = (
@@ -512,7 +518,8 @@ class ClientApp:
             self.review_scene.stack.clear()
             self.review_scene.grid.clear()
             return
-        self._aim(self.review_scene.draw(under.entry))
+        self._review_view = self.review_scene.draw(under.entry)
+        self._aim(self._review_view)
         steps = list(under.steps)
         if under.entry.scene.kind == "grid" and len(under.entry.scene.agents) > 1:
             t = max(len(p) for p in steps) - 1
@@ -521,6 +528,24 @@ class ClientApp:
         else:
             t = len(steps)
         self.review_scene.update(steps, under.view, t=t, finished=True)
+
+    def _show_tab(self, name: str) -> None:
+        """The page chose tab ``name``: frame its scene (:meth:`refresh` draws what is missing:
+        the open environment's annotation scene, or its replay from the chosen sources)."""
+        if name == "Replay" and self.replay.is_drawn(self.ctl.entry.id) and self._replay_view is not None:
+            self._aim(self._replay_view)
+        elif name == "Review" and self.ctl.under_review is not None and self._review_view is not None:
+            self._aim(self._review_view)
+
+    def _replay_click(self, _what: object) -> None:
+        """A click on the replay scene: it is not edited, say so (and where the plan is edited)."""
+        self.act(self._refuse_replay_click, mode=None)(None)
+
+    def _refuse_replay_click(self) -> None:
+        raise ConfigError(
+            f"this is the replay of {self.ctl.entry.id} (the Replay tab): it is not edited; "
+            "the Annotate tab edits your own plan"
+        )
 
     def _review_click(self) -> None:
         under = self.ctl.under_review
@@ -713,12 +738,13 @@ class ClientApp:
                     self.notify("Model plan failed", why)
             return False
         left, right = self.replay.show(entry)
-        self._aim(draw_replay(self.replay_scene, entry, (left, right)))
+        self._replay_view = draw_replay(self.replay_scene, entry, (left, right))
+        self._aim(self._replay_view)
         r = self.panels.replay
         with self._quiet():
             r.time.max = self.replay.length
         self._show(r.time, 0)
-        r.info.content = replay_info_html(scene_of(entry), left, right)
+        r.info.content = replay_info_html(scene_of(entry), left, right, entry=entry)
         self.replay_scene.frame(0)
         return True
 
@@ -771,8 +797,14 @@ class ClientApp:
                 )
             raise ConfigError("the two sources agree on every environment")
         self.ctl.open(env_id)
-        self._draw_env(self.ctl.entry)
+        entry = self.ctl.entry
+        self._draw_env(entry)
         self._show_replay()
+        sides = self.replay.sides
+        why = f": {sides[0].label} against {sides[1].label}" if sides is not None else ""
+        self.notify(
+            "Next disagreement", f"moved to {entry.task} · {entry.level} · {entry.id}{why}", error=False
+        )
 
     def _play_loop(self) -> None:
         """Advance the replay by the controller's clock while playing (frames may merge on the wire)."""

@@ -859,6 +859,8 @@ class ReplayScene:
     Args:
         scene: A viser ``SceneApi``.
         root: Name of the subtree (``/replay``).
+        on_click: Called with the block or cell clicked (``None``: not clickable); a replay is
+            never edited, the app says so.
 
     Attributes:
         left: The left stack.
@@ -866,10 +868,12 @@ class ReplayScene:
         grid: The grid.
     """
 
-    def __init__(self, scene: SceneApi, root: str = "/replay") -> None:
-        self.left = BlockScene(scene, f"{root}/stack_left")
-        self.right = BlockScene(scene, f"{root}/stack_right")
-        self.grid = GridScene(scene, f"{root}/grid")
+    def __init__(
+        self, scene: SceneApi, root: str = "/replay", *, on_click: Callable[[object], None] | None = None
+    ) -> None:
+        self.left = BlockScene(scene, f"{root}/stack_left", on_click=on_click)
+        self.right = BlockScene(scene, f"{root}/stack_right", on_click=on_click)
+        self.grid = GridScene(scene, f"{root}/grid", on_click=on_click)
         self._drawn: tuple[Scene, ReplaySide, ReplaySide, bool] | None = None
 
     def draw(

@@ -24,6 +24,7 @@ if TYPE_CHECKING:
     from workbench.replay import ReplaySide
 
 __all__ = [
+    "SCENE_TABS",
     "augment_error_html",
     "augment_status_html",
     "camera_keys_guard_html",
@@ -43,6 +44,7 @@ __all__ = [
     "reviewed_html",
     "session_html",
     "summary_html",
+    "tab_scene_label",
     "typed_error_html",
     "typed_status_html",
     "verdict_html",
@@ -195,13 +197,51 @@ _PAGE_KEYS_JS = (
 )
 
 
+SCENE_TABS = ("Annotate", "Replay", "Review")
+"""The tabs that each have a scene of their own (the others leave the scene as it is)."""
+
+
+def tab_scene_label(tab: str) -> str:
+    """The label of the button the page presses when ``tab`` is chosen (it finds the button by it).
+
+    Args:
+        tab: One of :data:`SCENE_TABS`.
+    """
+    return f"Scene of the {tab} tab"
+
+
+# viser 1.1 reports no tab switches, and the scene must show what the active tab is about (the
+# Replay tab showed the annotation scene under the last replay's legend; Annotate after a replay
+# kept the replay, and cell clicks fell on it). The page watches the tabs' aria-selected and,
+# when Annotate, Replay or Review is chosen (a click, or the keyboard), presses that tab's
+# button (panels.Panels.tab_scenes), which it keeps hidden; the server then shows that scene.
+_TAB_SCENES_JS = (
+    "if(!window.__safenetTabs){window.__safenetTabs=1;"
+    f"const names={list(SCENE_TABS)!r};const found={{}};"
+    f"const labels={ {t: tab_scene_label(t) for t in SCENE_TABS}!r};"
+    "const label=function(n){return labels[n];};"
+    "const find=function(n){const b=found[n];if(b&amp;&amp;b.isConnected)return b;"
+    "const got=Array.from(document.querySelectorAll('button')).find(function(x){"
+    "return x.textContent===label(n);});if(got){found[n]=got;got.parentElement.style.display='none';}"
+    "return got;};"
+    "const hide=function(){names.forEach(find);};"
+    "new MutationObserver(function(ms){let tab=null;let added=false;"
+    "for(const m of ms){if(m.type==='childList'){added=true;continue;}const t=m.target;"
+    "if(t.getAttribute('role')==='tab'&amp;&amp;t.getAttribute('aria-selected')==='true')tab=t.textContent;}"
+    "if(added)hide();if(tab&amp;&amp;names.includes(tab)){const b=find(tab);if(b)b.click();}"
+    "}).observe(document.body,{subtree:true,childList:true,attributes:true,"
+    "attributeFilter:['aria-selected']});hide();}"
+)
+
+
 def camera_keys_guard_html() -> str:
     """An invisible element that keeps the annotating keys from moving viser's camera, says when
-    a letter is no block of the bag, and takes the focus out of a dropdown after a choice (see
-    above)."""
+    a letter is no block of the bag, takes the focus out of a dropdown after a choice, and tells
+    the server which tab is chosen (see above)."""
     return (
         f'<img alt="" src="data:," style="display:none" onerror="{_CAMERA_KEYS_JS}">'
         f'<img alt="" src="data:," style="display:none" onerror="{_PAGE_KEYS_JS}">'
+        f'<img alt="" src="data:," style="display:none" onerror="{_TAB_SCENES_JS}">'
     )
 
 
@@ -386,13 +426,16 @@ def typed_status_html(entry: EnvEntry, scene: Scene) -> str:
 # -- the Replay and Review tabs --------------------------------------------------------------------
 
 
-def replay_info_html(scene: Scene, left: ReplaySide, right: ReplaySide) -> str:
-    """Which mark in the scene is which source, and each source's verdict.
+def replay_info_html(
+    scene: Scene, left: ReplaySide, right: ReplaySide, *, entry: EnvEntry | None = None
+) -> str:
+    """Which environment is replayed, which mark in the scene is which source, and each verdict.
 
     Args:
         scene: The replayed environment's scene.
         left: The left side.
         right: The right side.
+        entry: The replayed environment (its task, level and id head the text).
     """
     if scene.kind == "stack":  # two stacks side by side, coloured alike
         marks = ("◧ left stack", "◨ right stack")
@@ -403,7 +446,13 @@ def replay_info_html(scene: Scene, left: ReplaySide, right: ReplaySide) -> str:
             '<span style="color:#d93025">▲</span> red triangle',
             '<span style="color:#2855e6">●</span> blue disc',
         )
-    return f"<div>{marks[0]} — left: {_e(left.label)}<br>{marks[1]} — right: {_e(right.label)}</div>"
+    head = ""
+    if entry is not None:
+        head = (
+            f'<div id="replay-env"><b>{_e(entry.task)}</b> · {_e(entry.level)} · '
+            f"<code>{_e(entry.id)}</code></div>"
+        )
+    return f"{head}<div>{marks[0]} — left: {_e(left.label)}<br>{marks[1]} — right: {_e(right.label)}</div>"
 
 
 def replay_waiting_html(env_id: str, waiting: Sequence[tuple[str, str, str]]) -> str:

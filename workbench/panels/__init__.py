@@ -17,13 +17,15 @@ from workbench.panels.new import NewPanel, build_new_panel
 from workbench.panels.replay import ReplayPanel, build_replay_panel
 from workbench.panels.review import ReviewPanel, build_review_panel
 from workbench.panels.session import SessionPanel, build_session_panel
+from workbench.views import SCENE_TABS, tab_scene_label
 
 if TYPE_CHECKING:
-    from viser import GuiApi
+    from viser import GuiApi, GuiButtonHandle
 
     from safenet_core.tasks import Task
 
 __all__ = [
+    "SCENE_TABS",
     "AnnotatePanel",
     "NewPanel",
     "Panels",
@@ -49,6 +51,9 @@ class Panels:
         replay: Two plan sources side by side on one time axis.
         review: Accept or reject other annotators' records.
         session: The team summary, export, the raw log and imports.
+        tab_scenes: Per tab of :data:`SCENE_TABS`, a button the page presses (and hides) when
+            that tab is chosen: viser reports no tab switches, and the scene must show what the
+            active tab is about.
     """
 
     annotate: AnnotatePanel
@@ -56,6 +61,7 @@ class Panels:
     replay: ReplayPanel
     review: ReviewPanel
     session: SessionPanel
+    tab_scenes: dict[str, GuiButtonHandle]
 
 
 def build_panels(
@@ -77,7 +83,7 @@ def build_panels(
     """
     tabs = gui.add_tab_group()
     names = [t.name for t in tasks]
-    return Panels(
+    panels = Panels(
         annotate=build_annotate_panel(
             gui, tabs.add_tab("Annotate"), tasks=names, levels=levels, sources=sources, annotator=annotator
         ),
@@ -85,4 +91,9 @@ def build_panels(
         replay=build_replay_panel(gui, tabs.add_tab("Replay")),
         review=build_review_panel(gui, tabs.add_tab("Review")),
         session=build_session_panel(gui, tabs.add_tab("Session")),
+        tab_scenes={},
     )
+    # Below the tabs, hidden by the page (views.camera_keys_guard_html), which presses them.
+    for tab in SCENE_TABS:
+        panels.tab_scenes[tab] = gui.add_button(tab_scene_label(tab))
+    return panels
