@@ -40,7 +40,7 @@ from workbench.model_source import ModelPlans
 from workbench.ordering import install as install_ordering
 from workbench.panels import build_panels
 from workbench.panels.annotate import chosen_env, chosen_source, filters_of, show_check
-from workbench.panels.new import check_typed, level_for
+from workbench.panels.new import check_typed, level_for, show_levels
 from workbench.panels.session import augment_of, check_augment, show_summary
 from workbench.replay import ReplayController, Replayer, Side, side_for
 from workbench.scene import CameraView, EnvScene, ReplayScene, add_lights, draw_replay, replay_html, scene_of
@@ -342,12 +342,10 @@ class ClientApp:
         a.retract_button.on_click(self.act(self._retract))
         a.expert.on_update(self.act(lambda: None, mode=None))
         a.annotator.on_update(self.act(self._set_annotator, mode=None))
-        n.random_button.on_click(
-            self.act(lambda: ctl.new_random(n.task.value, level_for(n), int(n.seed.value)))
-        )
+        n.random_button.on_click(self.act(self._new_random))
         for typed in (n.layout, n.formula):
             typed.on_update(self.act(lambda: check_typed(n), mode=None))
-        n.task.on_update(self.act(lambda: check_typed(n), mode=None))
+        n.task.on_update(self.act(self._new_task, mode=None))
         n.typed_button.on_click(
             self.act(lambda: ctl.new_typed(n.task.value, n.layout.value, n.formula.value))
         )
@@ -450,6 +448,30 @@ class ClientApp:
             self.notify(
                 "Already saved", f"this trajectory is saved as {record.kind} (record {record.record_id[:8]})"
             )
+
+    def _new_random(self) -> None:
+        """Generate an environment from the New tab's seed, then move the seed on by one: the next
+        press makes another environment (a seed already used reopens its environment, and says so)."""
+        n = self.panels.new
+        seed = int(n.seed.value)
+        known = set(self.app.catalog.ids())
+        entry = self.ctl.new_random(n.task.value, level_for(n), seed)
+        self._show(n.seed, seed + 1)
+        if entry.id in known:
+            self.notify(
+                "Already in the workbench",
+                f"seed {seed} makes {entry.id}, which is already here: reopened it "
+                f"(the seed is now {seed + 1}, press New random for another)",
+                error=False,
+            )
+        else:
+            self.notify("New environment", f"{entry.id} from seed {seed} (next seed {seed + 1})", error=False)
+
+    def _new_task(self) -> None:
+        """The New tab's task changed: offer that task's levels only, and re-check the typed text."""
+        n = self.panels.new
+        show_levels(n)
+        check_typed(n)
 
     def _pick_env(self) -> None:
         env_id = chosen_env(self.panels.annotate)
@@ -679,7 +701,8 @@ class ClientApp:
         self.client.camera.fov = cam.fov
 
     def _progress_html(self) -> str:
-        return progress_html(self.ctl.progress(), self.app.session.agreement(self.ctl.entry.id))
+        agree = self.app.session.agreement(self.ctl.entry.id)
+        return progress_html(self.ctl.progress(), agree, self.ctl.made_progress())
 
     def _sync_env_list(self) -> None:
         done = self.app.session.annotated()

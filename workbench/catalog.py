@@ -61,18 +61,36 @@ class PlanSet:
 
 
 class Catalog:
-    """An ordered, thread-safe list of environments (demo, loaded or typed)."""
+    """An ordered, thread-safe list of environments (demo, loaded or typed).
+
+    Environments made in the workbench (the New tab, or a saved record's own environment) are
+    listed like the others but are not the dataset: :meth:`is_made` tells them apart, so progress
+    totals stay the dataset's size however many are made.
+    """
 
     def __init__(self, entries: Iterable[EnvEntry] = ()) -> None:
         self._lock = threading.Lock()
         self._entries: dict[str, EnvEntry] = {}
+        self._made: set[str] = set()
         for e in entries:
             self._entries.setdefault(e.id, e)
 
-    def add(self, entry: EnvEntry) -> EnvEntry:
-        """Add an environment (an id already present keeps the first); returns the stored one."""
+    def add(self, entry: EnvEntry, *, made: bool = False) -> EnvEntry:
+        """Add an environment (an id already present keeps the first); returns the stored one.
+
+        Args:
+            entry: The environment.
+            made: Made in the workbench (New random, Open typed), not part of the dataset; an
+                environment already in the dataset stays part of it.
+        """
         with self._lock:
+            if made and entry.id not in self._entries:
+                self._made.add(entry.id)
             return self._entries.setdefault(entry.id, entry)
+
+    def is_made(self, env_id: str) -> bool:
+        """Whether the environment was made in the workbench (see :meth:`add`)."""
+        return env_id in self._made
 
     def get(self, env_id: str) -> EnvEntry:
         """The environment with this id.

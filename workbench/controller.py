@@ -433,7 +433,7 @@ class AnnotationController:
         t = get_task(task)
         env = t.generate(np.random.default_rng(seed), level or t.new_levels[0])
         with self._lock:
-            entry = self.catalog.add(entry_from_env(env))
+            entry = self.catalog.add(entry_from_env(env), made=True)
             self._open(entry)
             return entry
 
@@ -447,7 +447,7 @@ class AnnotationController:
         """
         entry = typed_entry(task, layout, formula)
         with self._lock:
-            entry = self.catalog.add(entry)
+            entry = self.catalog.add(entry, made=True)
             self._open(entry)
             return entry
 
@@ -606,7 +606,7 @@ class AnnotationController:
                 raise EditRefused("nothing to review: every other annotator's record has a review")
             record = queue[0]
             if record.env_id not in self.catalog:
-                self.catalog.add(entry_from_json(record.env))
+                self.catalog.add(entry_from_json(record.env), made=True)
             entry = self.catalog.get(record.env_id)
             steps = tuple(tuple(s) if isinstance(s, list | tuple) else s for s in record.trajectory)
             self.under_review = UnderReview(record, entry, steps, entry.check(list(steps)))
@@ -769,13 +769,22 @@ class AnnotationController:
         return f"move the robot to the goal {list(self.entry.scene.agents[0].goal)}"
 
     def progress(self) -> dict[str, tuple[int, int]]:
-        """Annotated / total environments per task."""
+        """Annotated / total environments of the dataset per task (those made in the workbench,
+        by New random or Open typed, are counted apart: :meth:`made_progress`)."""
         done = self.session.annotated()
         out: dict[str, tuple[int, int]] = {}
         for e in self.catalog:
+            if self.catalog.is_made(e.id):
+                continue
             a, n = out.get(e.task, (0, 0))
             out[e.task] = (a + (e.id in done), n + 1)
         return out
+
+    def made_progress(self) -> tuple[int, int]:
+        """Annotated / total environments made in the workbench (every task)."""
+        done = self.session.annotated()
+        made = [e.id for e in self.catalog if self.catalog.is_made(e.id)]
+        return sum(i in done for i in made), len(made)
 
 
 def _steps(raw: object) -> list[Step]:

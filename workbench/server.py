@@ -125,7 +125,7 @@ def load_data(config: WorkbenchConfig, session: Session) -> tuple[Catalog, PlanS
     for r in session.records:
         if r.env_id not in catalog and r.env:
             try:
-                catalog.add(entry_from_json(r.env))
+                catalog.add(entry_from_json(r.env), made=True)
             except SafenetError as e:
                 session.warnings.append(f"record {r.record_id}: {e}")
     return catalog, plans

@@ -336,14 +336,20 @@ def constraints_html(v: LiveCheck, *, expert: bool, html_id: str = "rules") -> s
     return f'<table id="{html_id}" style="font-size:0.85em;width:100%">' + "".join(rows) + "</table>"
 
 
-def progress_html(progress: Mapping[str, tuple[int, int]], agree: Agreement) -> str:
+def progress_html(
+    progress: Mapping[str, tuple[int, int]], agree: Agreement, made: tuple[int, int] = (0, 0)
+) -> str:
     """Annotated environments per task, and how the annotators of this one agree.
 
     Args:
-        progress: Task name to (annotated, total).
+        progress: Task name to (annotated, total) of the dataset.
         agree: The open environment's agreement.
+        made: (annotated, total) of the environments made in the workbench (New tab), shown
+            apart: making one must not grow the dataset's totals.
     """
     parts = [f"{_e(task)}: {a} / {n}" for task, (a, n) in sorted(progress.items())]
+    if made[1]:
+        parts.append(f"made here (New tab): {made[0]} / {made[1]}")
     line = ""
     if agree.verdict_pairs:
         line = (

@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 
     from safenet_core.tasks import Task
 
-__all__ = ["NewPanel", "build_new_panel", "check_typed", "level_for"]
+__all__ = ["NewPanel", "build_new_panel", "check_typed", "level_for", "show_levels"]
 
 
 @dataclass
@@ -38,7 +38,7 @@ class NewPanel:
 
     Attributes:
         task: The task of the environment to make.
-        level: Its level (each task offers its own; another task's falls back to its default).
+        level: Its level (the chosen task's levels only, see :func:`show_levels`).
         seed: The generator's seed.
         random_button: Generate an environment and open it.
         layout: A typed bag (``A B C``) or map (rows of ``. # S G``).
@@ -66,7 +66,7 @@ def build_new_panel(gui: GuiApi, tab: GuiTabHandle, *, tasks: Sequence[Task[Any,
         tasks: The registered tasks: their names and every task's New levels, in order.
     """
     names = tuple(t.name for t in tasks)
-    levels = tuple(dict.fromkeys(level for t in tasks for level in t.new_levels))
+    levels = tasks[0].new_levels  # the first task's; show_levels() follows the Task choice
     with tab:
         task = gui.add_dropdown("Task", names, initial_value=names[0])
         level = gui.add_dropdown("Level / blocks", levels, initial_value=levels[0])
@@ -81,6 +81,15 @@ def build_new_panel(gui: GuiApi, tab: GuiTabHandle, *, tasks: Sequence[Task[Any,
         status = gui.add_html("")
         typed_button = gui.add_button("Open typed")
     return NewPanel(task, level, seed, random_button, layout, formula, status, typed_button)
+
+
+def show_levels(panel: NewPanel) -> None:
+    """Offer the chosen task's levels only (the level kept if that task has it, else its default)."""
+    levels = get_task(str(panel.task.value)).new_levels
+    if tuple(panel.level.options) != levels:
+        keep = str(panel.level.value)
+        panel.level.options = levels
+        panel.level.value = keep if keep in levels else levels[0]
 
 
 def level_for(panel: NewPanel) -> str:

@@ -1,0 +1,100 @@
+"""Issue 25, the smaller defects (items 16-22), on a real in-process viser server.
+
+Each test drives a tab as its page does, through a websocket client that speaks viser's
+protocol (:class:`viser_wsclient.FakeViserClient`): it sets inputs and presses buttons, and reads
+what the page was sent.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
+
+from viser_wsclient import FakeViserClient
+
+from safenet_core.tasks import get_task
+from workbench.app import ClientApp
+from workbench.server import Workbench, WorkbenchConfig, start
+
+pytestmark = pytest.mark.gui
+
+
+@pytest.fixture
+def wb(tmp_path: Path) -> Iterator[Workbench]:
+    bench = start(WorkbenchConfig(port=0, sessions_dir=tmp_path, session="t", annotator="alice"))
+    yield bench
+    bench.stop()
+
+
+@pytest.fixture
+def page(wb: Workbench) -> Iterator[tuple[ClientApp, FakeViserClient]]:
+    with FakeViserClient(wb.url) as client:
+        yield wb.app.wait_for_clients(1)[0], client
+
+
+def _until(cond: Callable[[], bool], what: str, timeout: float = 15.0) -> None:
+    end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.02)
+
+
+def _progress(client: FakeViserClient) -> str:
+    return client.html("Annotated: ")
+
+
+# -- item 18 -------------------------------------------------------------------------------------
+
+
+def test_new_random_moves_the_seed_on_and_leaves_the_dataset_totals_alone(
+    page: tuple[ClientApp, FakeViserClient],
+) -> None:
+    tab, client = page
+    client.wait_for(lambda c: c.has_html("Annotated: "), "the progress line")
+    before = _progress(client)
+    assert "blockworld: 0 / 14" in before and "pathplanning: 0 / 18" in before
+    ids = set(tab.app.catalog.ids())
+
+    client.click("New random")
+    _until(lambda: tab.ctl.entry.id not in ids, "a new environment")
+    first = tab.ctl.entry.id
+    client.wait_for(lambda c: c.find("Seed")["value"] == 1, "the seed moved on to 1")
+    client.click("New random")  # the same press again: another environment, not the same one
+    _until(lambda: tab.ctl.entry.id not in {*ids, first}, "a second new environment")
+    assert len(tab.app.catalog) == len(ids) + 2
+
+    # The dataset's totals do not grow; what was made here is counted apart.
+    client.wait_for(lambda c: "made here (New tab): 0 / 2" in _progress(c), "the made environments apart")
+    after = _progress(client)
+    assert "blockworld: 0 / 14" in after and "pathplanning: 0 / 18" in after
+
+    # A seed typed again reopens its environment, and says so.
+    client.set_value("Seed", 0)
+    _until(lambda: tab.panels.new.seed.value == 0, "the seed typed")
+    client.click("New random")
+    _until(lambda: tab.ctl.entry.id == first, "seed 0's environment reopened")
+    client.wait_for(lambda c: c.count("Already in the workbench") == 1, "the notice that it was reopened")
+    assert len(tab.app.catalog) == len(ids) + 2
+
+
+def test_the_level_list_is_the_chosen_tasks(page: tuple[ClientApp, FakeViserClient]) -> None:
+    tab, client = page
+    levels = client.shown("Level / blocks")
+    assert tuple(levels["options"]) == get_task("blockworld").new_levels
+    # The New tab's Task (the Annotate tab's Task filter has the same label): as the page sends it.
+    client.shown("Seed")
+    client._update(tab.panels.new.task._impl.uuid, "pathplanning")
+    paths = get_task("pathplanning").new_levels
+    client.wait_for(lambda c: tuple(c.find("Level / blocks")["options"]) == paths, "the map levels only")
+    assert client.find("Level / blocks")["value"] == paths[0]
+    client.set_value("Level / blocks", "large")
+    _until(lambda: tab.panels.new.level.value == "large", "the level picked")
+    client.click("New random")
+    _until(lambda: tab.ctl.entry.task == "pathplanning", "a map")
+    assert tab.ctl.entry.level == "large"
