@@ -39,8 +39,8 @@ from workbench.controller import AnnotationController
 from workbench.model_source import ModelPlans
 from workbench.ordering import install as install_ordering
 from workbench.panels import build_panels
-from workbench.panels.annotate import chosen_env, chosen_source, filters_of, show_check
-from workbench.panels.new import check_typed, level_for, show_levels
+from workbench.panels.annotate import chosen_env, chosen_source, filter_values, filters_of, show_check
+from workbench.panels.new import check_typed, level_for, show_levels, typed_for
 from workbench.panels.session import augment_of, check_augment, show_summary
 from workbench.replay import ReplayController, Replayer, Side, side_for
 from workbench.scene import CameraView, EnvScene, ReplayScene, add_lights, draw_replay, replay_html, scene_of
@@ -237,6 +237,7 @@ class ClientApp:
         check_typed(self.panels.new)
         check_augment(self.panels.session)
         with self.lock:
+            self._show_filters()
             self.refresh()
             self._say_restored()
         self._player = threading.Thread(
@@ -325,7 +326,7 @@ class ClientApp:
         ctl = self.ctl
         a, n, r, v, s = (getattr(self.panels, f) for f in ("annotate", "new", "replay", "review", "session"))
         for choice in (a.task_filter, a.level_filter, a.annotated_filter, a.worst_first):
-            choice.on_update(self.act(lambda: ctl.set_filters(filters_of(a))))
+            choice.on_update(self.act(self._filter))
         a.environments.on_update(self.act(self._pick_env))
         a.previous_button.on_click(self.act(lambda: ctl.step_env(-1)))
         a.next_button.on_click(self.act(lambda: ctl.step_env(1)))
@@ -417,6 +418,7 @@ class ClientApp:
 
     def _become(self, name: str) -> None:
         self.ctl.resume_as(name)
+        self._show_filters()  # the filters the annotator left, as the list shows them
         self._show(self.panels.annotate.annotator, name)
         self.notify("Welcome back", f"annotating as {name}", error=False)
 
@@ -449,6 +451,35 @@ class ClientApp:
                 "Already saved", f"this trajectory is saved as {record.kind} (record {record.record_id[:8]})"
             )
 
+    def _show_filters(self) -> None:
+        """Show the controller's filters in the Annotate tab's dropdowns (without acting)."""
+        a = self.panels.annotate
+        for name, value in filter_values(a, self.ctl.filters).items():
+            handle = getattr(a, name)
+            if handle.value != value:
+                self._show(handle, value)
+
+    def _filter(self) -> None:
+        """Apply the Annotate tab's filters; say so when no environment passes them."""
+        a = self.panels.annotate
+        self.ctl.set_filters(filters_of(a))
+        if not self.ctl.visible():
+            f = self.ctl.filters
+            what = ", ".join(
+                part
+                for part in (
+                    f"task {f.task}" if f.task else "",
+                    f"level {f.level}" if f.level else "",
+                    {True: "annotated", False: "not annotated", None: ""}[f.annotated],
+                )
+                if part
+            )
+            self.notify(
+                "No environment",
+                f"no environment here matches {what or 'these filters'}: the list shows the open one "
+                f"({self.ctl.entry.id}); choose other filters, or make one in the New tab",
+            )
+
     def _new_random(self) -> None:
         """Generate an environment from the New tab's seed, then move the seed on by one: the next
         press makes another environment (a seed already used reopens its environment, and says so)."""
@@ -468,9 +499,14 @@ class ClientApp:
             self.notify("New environment", f"{entry.id} from seed {seed} (next seed {seed + 1})", error=False)
 
     def _new_task(self) -> None:
-        """The New tab's task changed: offer that task's levels only, and re-check the typed text."""
+        """The New tab's task changed: offer that task's levels only, show the layout and formula
+        typed for it (a map error must not stay on screen for a bag), and check them."""
         n = self.panels.new
         show_levels(n)
+        if str(n.task.value) != n.typed_task:  # the fields hold the other task's bag or map
+            layout, formula = typed_for(n)
+            self._show(n.layout, layout)
+            self._show(n.formula, formula)
         check_typed(n)
 
     def _pick_env(self) -> None:

@@ -361,6 +361,10 @@ class Task(Protocol[E, P, V]):
     typed_layout: str
     """What a user types to make an environment of this task (``"bag"``, ``"map"``)."""
 
+    typed_example: tuple[str, str]
+    """A layout and formula that parse (:meth:`typed_entry`): what the workbench's New tab shows
+    for this task until the user types their own."""
+
     def typed_entry(self, layout: str, formula_text: str) -> EnvEntry:
         """An environment the user typed: the layout as text and an STL formula.
 

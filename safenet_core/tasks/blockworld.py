@@ -302,6 +302,7 @@ class BlockWorldTask:
     # ------------------------------------------------------------------ annotation (the workbench)
 
     typed_layout = "bag"
+    typed_example: tuple[str, str] = ("A B C D E F", "(A = 0) U (C ≠ 0) ∧ G[1,1](D = 0) ∧ (E = 0) U (D ≠ 0)")
 
     def typed_entry(self, layout: str, formula_text: str) -> EnvEntry:
         """A bag the user typed (``"A B C"``: spaces, commas or nothing between labels) and a formula.

@@ -326,6 +326,7 @@ class MultiRobotTask:
     # An entry's steps are a plan: one path per robot (what plan_to_json writes and records keep).
 
     typed_layout = "map"
+    typed_example: tuple[str, str] = ("1..#b\n.#...\na...2", "F[2,9](x1 = 0 ∧ y1 = 0)")
 
     def typed_entry(self, layout: str, formula_text: str) -> EnvEntry:
         """A map drawn in text (:func:`~safenet_core.domains.multirobot.parse_ascii_map`) and a

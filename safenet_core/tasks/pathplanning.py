@@ -381,6 +381,7 @@ class PathPlanningTask:
     # ------------------------------------------------------------------ annotation (the workbench)
 
     typed_layout = "map"
+    typed_example: tuple[str, str] = ("S..\n.#.\n..G", "F[0,10](x = 2 ∧ y = 0) ∧ G[0,10] ¬(x = 1 ∧ y = 1)")
 
     def typed_entry(self, layout: str, formula_text: str) -> EnvEntry:
         """A map drawn in text (:func:`~safenet_core.domains.pathplanning.parse_ascii_map`) and a

@@ -98,3 +98,53 @@ def test_the_level_list_is_the_chosen_tasks(page: tuple[ClientApp, FakeViserClie
     client.click("New random")
     _until(lambda: tab.ctl.entry.task == "pathplanning", "a map")
     assert tab.ctl.entry.level == "large"
+
+
+# -- item 19 -------------------------------------------------------------------------------------
+
+
+def test_a_reloaded_tab_shows_the_filters_its_list_obeys(wb: Workbench) -> None:
+    with FakeViserClient(wb.url) as client:
+        tab = wb.app.wait_for_clients(1)[0]
+        client.shown("Seed")
+        a = tab.panels.annotate
+        client._update(a.task_filter._impl.uuid, "pathplanning")
+        client._update(a.level_filter._impl.uuid, "large")
+        _until(lambda: tab.ctl.filters.level == "large", "the filters applied")
+    _until(lambda: not wb.app.clients, "the tab closed")
+    with FakeViserClient(wb.url) as client:  # the reload: the same annotator, a new tab
+        tab = wb.app.wait_for_clients(1)[0]
+        assert {e.task for e in tab.ctl.visible()} == {"pathplanning"}  # the list holds one task
+        client.shown("Seed")
+        filters = [g for g in client.gui.values() if g.get("label") in ("Task", "Level")]
+        shown = {g["label"]: g["value"] for g in filters if "(all)" in g.get("options", ())}
+        assert shown == {"Task": "pathplanning", "Level": "large"}
+
+
+def test_a_filter_that_lets_nothing_through_says_so(page: tuple[ClientApp, FakeViserClient]) -> None:
+    tab, client = page
+    client.shown("Seed")
+    opened = tab.ctl.entry.id
+    assert not [e for e in tab.app.catalog if e.task == "multirobot"]  # the demo has no multi-robot map
+    client._update(tab.panels.annotate.task_filter._impl.uuid, "multirobot")
+    client.wait_for(lambda c: c.count("No environment") == 1, "the notice that nothing matches")
+    body = next(b for t, b in client.notifications if t == "No environment")
+    assert "task multirobot" in body and opened in body and tab.ctl.entry.id == opened
+
+
+def test_a_task_switch_in_the_new_tab_shows_that_tasks_layout_not_a_stale_error(
+    page: tuple[ClientApp, FakeViserClient],
+) -> None:
+    tab, client = page
+    n = tab.panels.new
+    client.shown("Seed")
+    client._update(n.task._impl.uuid, "pathplanning")
+    _until(lambda: tab.panels.new.task.value == "pathplanning", "the task chosen")
+    client.set_value("Bag or map", "S.#\n..X")  # a broken map
+    client.wait_for(lambda c: c.has_html("unknown cell"), "the map's error")
+    client._update(n.task._impl.uuid, "blockworld")
+    client.wait_for(lambda c: c.has_html("✔ parses"), "the bag of block world parses")
+    assert not client.has_html("unknown cell") and not client.has_html("block labels")
+    assert client.find("Bag or map")["value"] == get_task("blockworld").typed_example[0]
+    client._update(n.task._impl.uuid, "pathplanning")  # the map typed for it comes back
+    client.wait_for(lambda c: c.find("Bag or map")["value"] == "S.#\n..X", "the map typed before")

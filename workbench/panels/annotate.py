@@ -36,6 +36,7 @@ __all__ = [
     "build_annotate_panel",
     "chosen_env",
     "chosen_source",
+    "filter_values",
     "filters_of",
     "show_check",
     "show_save_buttons",
@@ -219,6 +220,31 @@ def filters_of(panel: AnnotatePanel) -> Filters:
     source = panel.plan_source.value
     worst = source if panel.worst_first.value and source != NO_PLANS else None
     return Filters(task=task, level=level, annotated=done, worst_first=worst)
+
+
+def filter_values(panel: AnnotatePanel, filters: Filters) -> dict[str, object]:
+    """The dropdown and checkbox values that show ``filters`` (a reloaded tab resumes its
+    annotator's filters: the Task filter must not read "(all)" over a list of one task).
+
+    Args:
+        panel: The panel (a level or plan source it does not offer shows as "(all)" / off).
+        filters: The controller's filters.
+
+    Returns:
+        Widget attribute name to the value to show.
+    """
+    level = filters.level if filters.level in panel.level_filter.options else ANY
+    done = ANY if filters.annotated is None else "yes" if filters.annotated else "no"
+    out: dict[str, object] = {
+        "task_filter": filters.task or ANY,
+        "level_filter": level,
+        "annotated_filter": done,
+        "worst_first": False,
+    }
+    if filters.worst_first is not None and filters.worst_first in panel.plan_source.options:
+        out["plan_source"] = filters.worst_first
+        out["worst_first"] = True
+    return out
 
 
 def chosen_source(panel: AnnotatePanel) -> str:

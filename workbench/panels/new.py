@@ -7,7 +7,7 @@ Its widgets, once prefixed ``n_``, are named for what they set: ``task``, ``leve
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from safenet_core.annotation.entries import typed_entry
@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 
     from safenet_core.tasks import Task
 
-__all__ = ["NewPanel", "build_new_panel", "check_typed", "level_for", "show_levels"]
+__all__ = ["NewPanel", "build_new_panel", "check_typed", "level_for", "show_levels", "typed_for"]
 
 
 @dataclass
@@ -45,6 +45,10 @@ class NewPanel:
         formula: A typed STL specification.
         status: Whether the typed layout and formula parse (with the caret under an error).
         typed_button: Open the typed environment.
+        typed_task: The task whose layout and formula the fields hold.
+        typed: Per task left, the layout and formula typed for it (a task switch brings back
+            that task's, or its :attr:`~safenet_core.tasks.Task.typed_example`: a map never
+            stays in the field of a bag).
     """
 
     task: GuiDropdownHandle[Any]  # a task name from the registry
@@ -55,6 +59,8 @@ class NewPanel:
     formula: GuiTextHandle
     status: GuiHtmlHandle
     typed_button: GuiButtonHandle
+    typed_task: str = ""
+    typed: dict[str, tuple[str, str]] = field(default_factory=dict)
 
 
 def build_new_panel(gui: GuiApi, tab: GuiTabHandle, *, tasks: Sequence[Task[Any, Any, Any]]) -> NewPanel:
@@ -72,15 +78,24 @@ def build_new_panel(gui: GuiApi, tab: GuiTabHandle, *, tasks: Sequence[Task[Any,
         level = gui.add_dropdown("Level / blocks", levels, initial_value=levels[0])
         seed = gui.add_number("Seed", initial_value=0, min=0, step=1)
         random_button = gui.add_button("New random")
-        layout = gui.add_text("Bag or map", initial_value="A B C D E F", multiline=True)
-        formula = gui.add_text(
-            "STL formula",
-            initial_value="(A = 0) U (C ≠ 0) ∧ G[1,1](D = 0) ∧ (E = 0) U (D ≠ 0)",
-            multiline=True,
-        )
+        example_layout, example_formula = tasks[0].typed_example
+        layout = gui.add_text("Bag or map", initial_value=example_layout, multiline=True)
+        formula = gui.add_text("STL formula", initial_value=example_formula, multiline=True)
         status = gui.add_html("")
         typed_button = gui.add_button("Open typed")
-    return NewPanel(task, level, seed, random_button, layout, formula, status, typed_button)
+    return NewPanel(
+        task, level, seed, random_button, layout, formula, status, typed_button, typed_task=names[0]
+    )
+
+
+def typed_for(panel: NewPanel) -> tuple[str, str]:
+    """The task chosen in the panel changed: keep the fields' text for the task they held and
+    return the layout and formula to show for the chosen one (its own, or its example)."""
+    task = str(panel.task.value)
+    if panel.typed_task:
+        panel.typed[panel.typed_task] = (str(panel.layout.value), str(panel.formula.value))
+    panel.typed_task = task
+    return panel.typed.get(task, get_task(task).typed_example)
 
 
 def show_levels(panel: NewPanel) -> None:
