@@ -747,8 +747,15 @@ class ClientApp:
         shown = self.ctl.visible() or [self.ctl.entry]
         if self.ctl.entry not in shown:
             shown = [self.ctl.entry, *shown]
-        labels = [(env_label(e, scene_of(e), done, flagged, rejected), e.id) for e in shown]
-        current = env_label(self.ctl.entry, scene_of(self.ctl.entry), done, flagged, rejected)
+        source = self.ctl.filters.worst_first  # the correction queue shows each plan's class
+        status = self.replay.replayer.plan_status
+
+        def label(e: EnvEntry) -> str:
+            plan = status(e, source) if source is not None else None
+            return env_label(e, scene_of(e), done, flagged, rejected, plan)
+
+        labels = [(label(e), e.id) for e in shown]
+        current = label(self.ctl.entry)
         a = self.panels.annotate
         options = tuple(label for label, _ in labels)
         a.env_ids = dict(labels)

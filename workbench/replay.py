@@ -188,7 +188,7 @@ class Replayer:
         self.plans = plans
         self.session = session
         self.models = models
-        self._ranks: dict[tuple[str, str, str], int] = {}
+        self._statuses: dict[tuple[str, str, str], str] = {}
 
     def sources(self, entry: EnvEntry | None = None) -> list[str]:
         """Every source (for an environment: only those with a plan for it, or a model to answer it)."""
@@ -238,15 +238,24 @@ class Replayer:
             entry: The environment.
             source: A plan file's source.
         """
+        return _RANK.get(self.plan_status(entry, source), 3)
+
+    def plan_status(self, entry: EnvEntry, source: str) -> str:
+        """The class of a plan file's source's answer on an environment (``"no plan"``: none),
+        classified once (what the correction queue orders by, and its list shows).
+
+        Args:
+            entry: The environment.
+            source: A plan file's source.
+        """
         text = self.plans.get(entry.id, source)
         key = (entry.id, source, text or "")
-        if key not in self._ranks:
+        if key not in self._statuses:
             try:
-                status = side_for(entry, source, self.plans, None).verdict.status
-                self._ranks[key] = _RANK.get(status, 3)
+                self._statuses[key] = side_for(entry, source, self.plans, None).verdict.status
             except SafenetError:
-                self._ranks[key] = 3  # no plan for it
-        return self._ranks[key]
+                self._statuses[key] = "no plan"
+        return self._statuses[key]
 
     def next_disagreement(self, current: str, left: str, right: str) -> str | None:
         """The next environment (after ``current``, wrapping) where the two sources' classes differ.

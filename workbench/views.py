@@ -77,9 +77,10 @@ def env_label(
     done: set[str],
     flagged: frozenset[str] | set[str] = frozenset(),
     rejected: frozenset[str] | set[str] = frozenset(),
+    plan_class: str | None = None,
 ) -> str:
     """One line of the Environment list: marks (✘ your record rejected, ✓ annotated, ⚑ flagged),
-    task, level, size, id.
+    the class of the plan being corrected (in *Its worst plans first* order), task, level, size, id.
 
     Args:
         entry: The environment.
@@ -87,11 +88,14 @@ def env_label(
         done: Ids of annotated environments.
         flagged: Ids of flagged environments.
         rejected: Ids of environments where a reviewer rejected this annotator's record.
+        plan_class: The correction source's class here (``invalid``, ``unsafe``, ``safe``,
+            ``no plan``), shown first in brackets; ``None``: not ordered by a source.
     """
     mark = (
         ("✘ " if entry.id in rejected else "")
         + ("✓ " if entry.id in done else "")
         + ("⚑ " if entry.id in flagged else "")
+        + (f"[{plan_class}] " if plan_class is not None else "")
     )
     if scene.kind == "stack":
         what = f"{len(scene.items)} blocks"

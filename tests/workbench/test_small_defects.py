@@ -148,3 +148,46 @@ def test_a_task_switch_in_the_new_tab_shows_that_tasks_layout_not_a_stale_error(
     assert client.find("Bag or map")["value"] == get_task("blockworld").typed_example[0]
     client._update(n.task._impl.uuid, "pathplanning")  # the map typed for it comes back
     client.wait_for(lambda c: c.find("Bag or map")["value"] == "S.#\n..X", "the map typed before")
+
+
+# -- item 21 -------------------------------------------------------------------------------------
+
+
+def test_its_worst_plans_first_shows_each_environments_class(page: tuple[ClientApp, FakeViserClient]) -> None:
+    tab, client = page
+    client.shown("Seed")
+    client.set_value("Plan source", "demo/noisy")
+    client.set_value("Its worst plans first", True)
+    _until(lambda: tab.ctl.filters.worst_first == "demo/noisy", "the correction queue")
+    client.wait_for(lambda c: c.find("Environment")["options"][0].startswith("[invalid] "), "the classes")
+    options = client.find("Environment")["options"]
+    order = {"invalid": 0, "unsafe": 1, "safe": 2, "no plan": 3}
+    classes = [label[1 : label.index("]")] for label in options]
+    assert set(classes) <= set(order) and {"invalid", "unsafe", "safe"} <= set(classes)
+    assert classes == sorted(classes, key=order.__getitem__)  # worst first, as it says
+    status = tab.replay.replayer.plan_status
+    for label in options:
+        env_id = label.rsplit(" · ", 1)[1]
+        assert label.startswith(f"[{status(tab.app.catalog.get(env_id), 'demo/noisy')}] ")
+    client.set_value("Its worst plans first", False)  # back to catalog order: no classes
+    client.wait_for(lambda c: not c.find("Environment")["options"][0].startswith("["), "the plain list")
+
+
+def test_retract_is_enabled_only_with_a_record_and_asks_first(page: tuple[ClientApp, FakeViserClient]) -> None:
+    tab, client = page
+    button = "Retract my record here"
+    client.set_value("Next after saving", False)
+    _until(lambda: tab.panels.annotate.advance.value is False, "the checkbox off")
+    client.wait_for(lambda c: c.find(button)["disabled"] is True, "Retract disabled: no record here")
+    client.click("Suggest")
+    client.wait_for(lambda c: not c.find("Submit golden")["disabled"], "a safe plan")
+    client.click("Submit golden")
+    client.wait_for(lambda c: c.find(button)["disabled"] is False, "Retract enabled on the saved record")
+    env_id = tab.ctl.entry.id
+    client.click(button)
+    client.wait_for(lambda c: c.count("Retract?") == 1, "the confirmation asked")
+    assert tab.app.session.find(env_id, "alice")  # nothing retracted yet
+    client.click(button)
+    client.wait_for(lambda c: c.count("Retracted") == 1, "the retraction")
+    assert not tab.app.session.find(env_id, "alice")
+    client.wait_for(lambda c: c.find(button)["disabled"] is True, "Retract disabled again")

@@ -265,7 +265,7 @@ def chosen_env(panel: AnnotatePanel) -> str | None:
 
 
 def show_check(panel: AnnotatePanel, ctl: AnnotationController, scene: Scene) -> None:
-    """Show the controller's live check: verdict, rules and which edit and save buttons apply.
+    """Show the controller's live check: verdict, rules and which edit, save and retract buttons apply.
 
     Args:
         panel: The panel.
@@ -281,6 +281,8 @@ def show_check(panel: AnnotatePanel, ctl: AnnotationController, scene: Scene) ->
     panel.undo_button.disabled = not ctl.can_undo
     panel.redo_button.disabled = not ctl.can_redo
     panel.wait_button.disabled = scene.kind != "grid"
+    # Retract only where this annotator has a record to withdraw (it asks again before it acts).
+    panel.retract_button.disabled = not ctl.session.find(ctl.entry.id, ctl.annotator)
     show_save_buttons(panel, ctl)
 
 
