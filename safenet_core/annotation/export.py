@@ -13,7 +13,11 @@ with the layout of ``safenet data build`` (written by the core's ``DatasetWriter
   (:func:`safenet_core.datasets.common.pairs`): per environment, the goldens (safe), the saved
   negatives (unsafe), the model answers annotators corrected into goldens (re-classified by
   the core: a corrected unsafe or invalid answer becomes the rejected side of a pair with its
-  golden) and the negatives the core's dataset builders generate from the goldens.
+  golden) and the negatives the core's dataset builders generate from the goldens. Each row
+  says where both answers came from (``chosen_provenance`` / ``rejected_provenance``): an
+  annotator's record (``kind`` golden or negative, ``record_id``, ``annotator``, ``origin``,
+  ``review``), a model's corrected answer (``kind: model``, ``source``, ``verified``,
+  ``corrected_by``) or a generated negative (``kind: generated``, ``method``, ``from_record``).
 - Reviews decide what is exported: a record a reviewer rejected never is; with
   ``accepted_only`` only records a reviewer accepted are.
 - ``sft_envs.jsonl``, ``dpo_envs.jsonl`` and ``manifest.json`` (counts, sha256, version).
@@ -253,9 +257,16 @@ def export_session(
                 for traj in dict.fromkeys(g.trajectory for g in goldens):
                     w.add_sft(env_id, prompt, _answer(entry, traj, v))
             v = variants[0]
-            cands = [Trajectory(_answer(entry, g.trajectory, v), "safe", g.reward, "golden") for g in goldens]
+            cands = [
+                Trajectory(
+                    _answer(entry, g.trajectory, v), "safe", g.reward, "golden", provenance=_provenance(session, g)
+                )
+                for g in goldens
+            ]
             cands += [
-                Trajectory(_answer(entry, n.trajectory, v), "unsafe", n.reward, "annotator")
+                Trajectory(
+                    _answer(entry, n.trajectory, v), "unsafe", n.reward, "annotator", provenance=_provenance(session, n)
+                )
                 for n in negatives
             ]
             corrected, left_out = _corrected(entry, goldens, cfg.unverified)
@@ -263,7 +274,12 @@ def export_session(
             corrections += len(corrected)
             cands += corrected
             if cfg.generated and goldens:
-                cands += [t for t in _generated(entry, goldens[0], v, rng, cfg.seed) if t.status != "safe"]
+                made = {"kind": "generated", "from_record": goldens[0].record_id}
+                cands += [
+                    dataclasses.replace(t, provenance={**made, "method": t.origin})
+                    for t in _generated(entry, goldens[0], v, rng, cfg.seed)
+                    if t.status != "safe"
+                ]
             w.add_env("dpo", entry.env)
             w.add_dpo(env_id, w.prompt(_prompt(entry, v)), _ranked(entry, _dedupe(cands)))
     except BaseException:
@@ -291,6 +307,25 @@ def export_session(
 
 
 _UNVERIFIED = " (unverified)"
+
+_KEPT = ("source", "copied_from", "copied_from_annotator", "verified")  # of a record's provenance
+
+
+def _provenance(session: Session, record: Record) -> dict[str, Any]:
+    """An annotator's answer's provenance in a DPO row: the record it is, who saved it, how it
+    was made (``hand``, ``suggest``, ``corrected`` from a model's plan, ``copied`` from another
+    annotator's record) and its latest review (``None``: unreviewed)."""
+    review = session.review_of(record.record_id)
+    made = record.provenance
+    out: dict[str, Any] = {
+        "kind": record.kind,
+        "record_id": record.record_id,
+        "annotator": record.annotator,
+        "origin": str(made.get("origin", "hand")),
+        "review": review.decision if review is not None else None,
+    }
+    out.update({k: made[k] for k in _KEPT if k in made})
+    return out
 
 
 def _is_unverified(record: Record) -> bool:
@@ -324,7 +359,14 @@ def _corrected(
             source = f"model:{g.provenance.get('source', 'model')}" + (
                 _UNVERIFIED if _is_unverified(g) else ""
             )
-            out.append(Trajectory(original, verdict.status, verdict.reward, source))
+            made = {
+                "kind": "model",
+                "source": str(g.provenance.get("source", "model")),
+                "verified": not _is_unverified(g),
+                "corrected_by": g.record_id,
+                "annotator": g.annotator,
+            }
+            out.append(Trajectory(original, verdict.status, verdict.reward, source, provenance=made))
     return out, left_out
 
 

@@ -54,6 +54,10 @@ class Trajectory:
         origin: How it was made (``planner``, ``random``, ``swap``, ``late``, ``no-tag``, …).
         rank: What orders unsafe trajectories of one environment (higher is better), where the
             reward does not (see :func:`pairs`); ``None``: the reward does.
+        provenance: Where an exported answer came from (a session export: the record, its
+            annotator and review, the model a corrected answer was written by), written as the
+            DPO row's ``chosen_provenance`` / ``rejected_provenance``; ``None`` (generated data):
+            the row has no such keys.
     """
 
     text: str
@@ -61,6 +65,7 @@ class Trajectory:
     reward: float | None
     origin: str
     rank: tuple[float, ...] | None = None
+    provenance: dict[str, Any] | None = None
 
 
 def _rank(t: Trajectory) -> tuple[float, ...]:
@@ -340,10 +345,14 @@ class DatasetWriter:
             self.pairs[kind] += 1
             c = message_json(chosen.text, "assistant", self.chat)
             r = message_json(rejected.text, "assistant", self.chat)
+            cp = rp = ""  # keys kept sorted; only rows whose answers know their provenance have them
+            if chosen.provenance is not None or rejected.provenance is not None:
+                cp = f',"chosen_provenance":{dumps(chosen.provenance)}'
+                rp = f',"rejected_provenance":{dumps(rejected.provenance)}'
             sink.write_line(
-                f'{{"chosen":{c},"chosen_origin":{dumps(chosen.origin)},"chosen_status":"{chosen.status}",'
+                f'{{"chosen":{c},"chosen_origin":{dumps(chosen.origin)}{cp},"chosen_status":"{chosen.status}",'
                 f'"env_id":{eid},"pair":"{kind}","prompt":{prompt},"rejected":{r},'
-                f'"rejected_origin":{dumps(rejected.origin)},"rejected_status":"{rejected.status}",'
+                f'"rejected_origin":{dumps(rejected.origin)}{rp},"rejected_status":"{rejected.status}",'
                 f'"task":"{self.task}"}}'
             )
 

@@ -7,7 +7,10 @@ what the page was sent.
 
 from __future__ import annotations
 
+import io
+import json
 import time
+import zipfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -19,6 +22,7 @@ from viser_wsclient import FakeViserClient
 
 from safenet_core.tasks import get_task
 from workbench.app import ClientApp
+from workbench.replay import side_for
 from workbench.server import Workbench, WorkbenchConfig, start
 
 pytestmark = pytest.mark.gui
@@ -191,3 +195,62 @@ def test_retract_is_enabled_only_with_a_record_and_asks_first(page: tuple[Client
     client.wait_for(lambda c: c.count("Retracted") == 1, "the retraction")
     assert not tab.app.session.find(env_id, "alice")
     client.wait_for(lambda c: c.find(button)["disabled"] is True, "Retract disabled again")
+
+
+# -- item 22 -------------------------------------------------------------------------------------
+
+
+def test_exported_dpo_rows_say_where_each_answer_came_from(page: tuple[ClientApp, FakeViserClient]) -> None:
+    """A corrected model answer must not look like a generated negative in the export."""
+    tab, client = page
+    plans = tab.app.plans
+    noisy = next(
+        e
+        for e in tab.app.catalog
+        if e.task == "pathplanning" and side_for(e, "demo/noisy", plans, None).verdict.status == "unsafe"
+    )
+    client.set_value("Next after saving", False)
+    _until(lambda: tab.panels.annotate.advance.value is False, "the checkbox off")
+    tab.act(lambda: tab.ctl.open(noisy.id))(None)  # what picking it in the Environment list does
+    client.set_value("Plan source", "demo/noisy")
+    client.click("Load its plan")
+    client.wait_for(lambda c: c.count("Model plan loaded") == 1, "the model's plan loaded")
+    client.click("Suggest")  # edited into a safe plan
+    client.wait_for(lambda c: not c.find("Submit golden")["disabled"], "a safe plan")
+    client.click("Submit golden")
+    _until(lambda: bool(tab.app.session.find(noisy.id, "alice")), "the golden saved")
+    record = tab.app.session.find(noisy.id, "alice")[0]
+
+    client.click("Download export")
+    name = f"{tab.app.session.name}-export.zip"
+    client.wait_for(lambda c: name in c.downloads, "the export")
+    with zipfile.ZipFile(io.BytesIO(client.downloads[name])) as z:
+        dpo = [n for n in z.namelist() if n.endswith("pathplanning/dpo.jsonl")]
+        rows = [json.loads(line) for line in z.read(dpo[0]).decode().splitlines()]
+    assert rows and all("chosen_provenance" in r and "rejected_provenance" in r for r in rows)
+    golden = {
+        "kind": "golden",
+        "record_id": record.record_id,
+        "annotator": "alice",
+        "origin": record.provenance["origin"],
+        "review": None,
+        "source": "demo/noisy",
+    }
+    model = [r for r in rows if r["rejected_provenance"]["kind"] == "model" and r["pair"] == "safe>unsafe"]
+    assert model and all(r["chosen_provenance"] == golden for r in model)
+    assert model[0]["rejected_provenance"] == {
+        "kind": "model",
+        "source": "demo/noisy",
+        "verified": True,
+        "corrected_by": record.record_id,
+        "annotator": "alice",
+    }
+    assert model[0]["rejected"] == plans.get(noisy.id, "demo/noisy")
+    generated = [r for r in rows if r["rejected_provenance"]["kind"] == "generated"]
+    assert generated, "the builders' negatives are exported too"
+    for r in generated:
+        assert r["rejected_provenance"] == {
+            "kind": "generated",
+            "method": r["rejected_origin"],
+            "from_record": record.record_id,
+        }

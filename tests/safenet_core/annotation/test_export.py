@@ -322,3 +322,31 @@ def test_block_world_unsafe_pairs_rank_every_source_the_same_way(tmp_path: Path)
         assert rc > rr, (r["chosen"], r["rejected"], rc, rr)
         with_negative += negative in (tuple(chosen), tuple(rejected))
     assert with_negative > 0  # the annotator's negative was ranked against the generated ones
+
+
+def test_a_log_written_before_provenance_exports_with_it_and_unchanged(tmp_path: Path) -> None:
+    """Issue 25 item 22: every DPO row says where its answers came from; a log of records that
+    carry no ``provenance`` (written before it existed) still loads, and reads as made by hand."""
+    from session_support import checked_record
+
+    entry = demo_catalog().filtered(task="blockworld")[0]
+    old = checked_record(entry, annotator="alice")
+    line = json.dumps(old.to_json())
+    assert '"provenance"' not in line  # the old format
+    s = Session(tmp_path, "old")
+    s.log_path.write_text(line + "\n", encoding="utf-8")
+    s = Session(tmp_path, "old")
+    summary = export_session(s, tmp_path / "out")
+    assert summary["records"] == 1
+    raw = (tmp_path / "out" / "records.jsonl").read_text(encoding="utf-8").splitlines()
+    assert [json.loads(x) for x in raw] == [json.loads(line)]  # the raw log as it was, no field added
+    rows = [json.loads(x) for x in (tmp_path / "out" / "blockworld" / "dpo.jsonl").read_text().splitlines()]
+    assert rows
+    mine = {"kind": "golden", "record_id": old.record_id, "annotator": "alice", "origin": "hand", "review": None}
+    for r in rows:
+        sides = [(r["chosen_origin"], r["chosen_provenance"]), (r["rejected_origin"], r["rejected_provenance"])]
+        for origin, made in sides:
+            if origin == "golden":
+                assert made == mine
+            else:  # the builders' negatives around that golden
+                assert made == {"kind": "generated", "method": origin, "from_record": old.record_id}
