@@ -988,9 +988,9 @@ def replay_html(entry: EnvEntry, sides: tuple[ReplaySide, ReplaySide], *, fps: f
     import viser
 
     from workbench.replay import replay_length
+    from workbench.viser_guard import private_server
 
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
+    with private_server() as server:  # its banner and "Server stopped" stay out of the log
         server.scene.set_up_direction("+z")
         add_lights(server.scene)
         serializer = server.get_scene_serializer()
@@ -1004,8 +1004,6 @@ def replay_html(entry: EnvEntry, sides: tuple[ReplaySide, ReplaySide], *, fps: f
             replay.frame(t)
             serializer.insert_sleep(1.0 / fps)
         payload = base64.b64encode(serializer.serialize()).decode("ascii")
-    finally:
-        server.stop()
     client = (Path(viser.__file__).parent / "client" / "build" / "index.html").read_text(encoding="utf-8")
     inject = f"<script>window.__VISER_EMBED_DATA__ = {payload!r};</script>"
     return client.replace("</head>", inject + "</head>", 1).encode("utf-8")

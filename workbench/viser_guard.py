@@ -15,6 +15,12 @@ viser 1.1 offers no hook for the websocket handshake and none for upload sizes, 
   arrives; a client that sends more than it declared, or splits a file into parts of a few
   bytes, is cut off too.
 
+- :func:`private_server` runs a short-lived in-process server (the one that records a replay
+  as a standalone HTML file) without writing into the workbench's log: viser prints its banner
+  and "Server stopped" with ``rich.print`` whatever ``verbose`` says, so ``rich.print`` is
+  wrapped once to drop what the private server's threads print (its creator's, while it runs,
+  and its own event loop's); every other print goes through.
+
 Both check ``viser.__version__`` (:func:`check_viser_version`); the tests in
 ``tests/workbench/test_security.py`` prove each hook works on the installed viser.
 """
@@ -25,18 +31,76 @@ import contextlib
 import http
 import io
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 from safenet_core.errors import ConfigError
 from workbench.security import AccessPolicy
 
-__all__ = ["SUPPORTED_VISER", "check_viser_version", "limit_uploads", "start_guarded_server"]
+__all__ = ["SUPPORTED_VISER", "check_viser_version", "limit_uploads", "private_server", "start_guarded_server"]
 
 SUPPORTED_VISER = "1.1."
 _VISER_PROCESS_REQUEST = "WebsockServer._background_worker.<locals>.viser_http_server"
 _install_lock = threading.Lock()
 _MIN_PART_BYTES = 4096  # viser's page sends 512 KiB parts; far more parts is a hostile client
+
+
+_silenced: set[int] = set()  # idents of the threads whose rich.print is dropped
+_silence_lock = threading.Lock()
+
+
+def _silence_rich() -> None:
+    """Wrap ``rich.print`` (once) so the threads in :data:`_silenced` print nothing."""
+    import rich
+
+    with _silence_lock:
+        if getattr(rich.print, "_safenet_silencer", False):
+            return
+        original = rich.print
+
+        def print_unless_silenced(*args: Any, **kwargs: Any) -> None:
+            if threading.get_ident() not in _silenced:
+                original(*args, **kwargs)
+
+        print_unless_silenced._safenet_silencer = True  # type: ignore[attr-defined]
+        rich.print = print_unless_silenced
+
+
+@contextlib.contextmanager
+def private_server() -> Iterator[Any]:
+    """A private ``viser.ViserServer`` on 127.0.0.1 (an ephemeral port) that prints nothing.
+
+    It is stopped when the block ends. What it prints (its banner, "Server stopped") is dropped;
+    the workbench's own server and everything else print as before.
+
+    Yields:
+        The running server.
+    """
+    import viser
+
+    _silence_rich()
+    me = threading.get_ident()
+    with _silence_lock:
+        nested = me in _silenced
+        _silenced.add(me)
+    loop: int | None = None
+    try:
+        server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+        thread = getattr(server._websock_server, "_server_thread", None)
+        loop = thread.ident if isinstance(thread, threading.Thread) else None
+        if loop is not None:
+            with _silence_lock:
+                _silenced.add(loop)
+        try:
+            yield server
+        finally:
+            server.stop()  # joins its event loop's thread, which prints "Server stopped" last
+    finally:
+        with _silence_lock:
+            if not nested:
+                _silenced.discard(me)
+            if loop is not None:
+                _silenced.discard(loop)
 
 
 def check_viser_version() -> None:

@@ -254,3 +254,32 @@ def test_exported_dpo_rows_say_where_each_answer_came_from(page: tuple[ClientApp
             "method": r["rejected_origin"],
             "from_record": record.record_id,
         }
+
+
+# -- item 16 -------------------------------------------------------------------------------------
+
+
+def test_save_replay_as_html_prints_nothing_into_the_server_log(
+    page: tuple[ClientApp, FakeViserClient], capfd: pytest.CaptureFixture[str]
+) -> None:
+    """The file is recorded on a private viser server: its banner and "Server stopped" went into
+    the workbench's log at every save."""
+    tab, client = page
+    client.shown("Seed")
+    capfd.readouterr()  # the workbench's own banner
+    name = f"replay-{tab.ctl.entry.id}.html"
+    for _ in range(2):
+        client.downloads.pop(name, None)
+        client.click("Save replay as HTML")
+        client.wait_for(lambda c: name in c.downloads, "the replay file")
+        assert b"__VISER_EMBED_DATA__" in client.downloads[name]
+    time.sleep(0.5)  # a late print from the private server's thread would land here
+    out, err = capfd.readouterr()
+    assert "Server stopped" not in out + err
+    assert "viser" not in out + err and "HTTP" not in out + err
+    import rich
+
+    rich.print("(viser) the workbench's own line")  # everything else still prints
+    assert "the workbench's own line" in capfd.readouterr().out
+    client.click("Step")
+    _until(lambda: tab.replay.t == 1, "the replay to step on the live server")
