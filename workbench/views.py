@@ -238,14 +238,34 @@ _TAB_SCENES_JS = (
 )
 
 
+# viser's page says "File uploaded successfully." once the bytes are sent, whatever the server
+# then does with them: beside a refusal it read as if the file were imported. The server cannot
+# stop that notice (viser 1.1 has no hook), so the page hides it once the upload is done; the
+# workbench's own answer ("Imported: …" or a red "Not done: …") is the one notice left.
+_UPLOAD_DONE = "File uploaded successfully."
+_UPLOADS_JS = (
+    "if(!window.__safenetUploads){window.__safenetUploads=1;"
+    "const st=document.createElement('style');"
+    "st.textContent='[data-safenet-upload-done]{display:none !important}';"
+    "document.head.appendChild(st);"
+    f"const done={_UPLOAD_DONE!r};"
+    "const hide=function(){document.querySelectorAll('[role=alert]').forEach(function(n){"
+    "if(!n.hasAttribute('data-safenet-upload-done')&amp;&amp;n.textContent.indexOf(done)&gt;=0)"
+    "n.setAttribute('data-safenet-upload-done','');});};"
+    "new MutationObserver(hide).observe(document.body,{subtree:true,childList:true,characterData:true});"
+    "hide();}"
+)
+
+
 def camera_keys_guard_html() -> str:
     """An invisible element that keeps the annotating keys from moving viser's camera, says when
-    a letter is no block of the bag, takes the focus out of a dropdown after a choice, and tells
-    the server which tab is chosen (see above)."""
+    a letter is no block of the bag, takes the focus out of a dropdown after a choice, tells
+    the server which tab is chosen, and hides viser's "File uploaded successfully." (see above)."""
     return (
         f'<img alt="" src="data:," style="display:none" onerror="{_CAMERA_KEYS_JS}">'
         f'<img alt="" src="data:," style="display:none" onerror="{_PAGE_KEYS_JS}">'
         f'<img alt="" src="data:," style="display:none" onerror="{_TAB_SCENES_JS}">'
+        f'<img alt="" src="data:," style="display:none" onerror="{_UPLOADS_JS}">'
     )
 
 

@@ -337,7 +337,10 @@ def test_in_a_browser_the_printed_url_connects_and_the_bare_one_does_not(
             page.get_by_role("tab", name="Session", exact=True).click()
             page.locator("input[type=file]").first.set_input_files(str(big))
             page.get_by_text("the upload limit is 20 MiB").first.wait_for(timeout=30_000)
-            page.get_by_text("File uploaded successfully.").first.wait_for(timeout=15_000)  # viser's own
+            # viser's own notice, once the page has sent every part, is hidden: the refusal stands alone.
+            notice = page.locator("[role=alert]", has_text="File uploaded successfully.")
+            notice.first.wait_for(state="attached", timeout=30_000)
+            assert not notice.first.is_visible()
             row = tmp_path / "plans.jsonl"
             env_id = wb.app.catalog.ids()[0]
             row.write_text(f'{{"env_id": "{env_id}", "source": "browser/after", "output": "x"}}\n')
