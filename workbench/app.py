@@ -585,7 +585,7 @@ class ClientApp:
             t = len(steps) - 1
         else:
             t = len(steps)
-        self.review_scene.update(steps, under.view, t=t, finished=True)
+        self.review_scene.update(steps, under.view, t=t, finished=True, agent=None)
 
     def _show_tab(self, name: str) -> None:
         """The page chose tab ``name``: frame its scene (:meth:`refresh` draws what is missing:
@@ -653,7 +653,7 @@ class ClientApp:
         v = ctl.view
         if annotate:  # the annotation scene is redrawn only while it is shown
             finished = v.complete or len(ctl.steps) > entry.max_steps
-            self.env_scene.update(ctl.steps, v, t=ctl.t, finished=finished)
+            self.env_scene.update(ctl.steps, v, t=ctl.t, finished=finished, agent=ctl.agent)
         self._set_visible(self.mode)
         show_check(self.panels.annotate, ctl, scene_of(entry))
         self.panels.annotate.progress.content = self._progress_html()

@@ -11,6 +11,8 @@ module draws its two kinds and never asks which task it holds:
   obstacles raised, a start and a goal marker per agent, each agent a robot of its own colour
   (an oriented triangle, or a disc), the path so far as a line, and a label with the current
   step and the goal window ``[lo, hi]``; goal markers are green while the step is inside it.
+  With several robots each has its own window (:attr:`~safenet_core.tasks.SceneAgent.window`),
+  its goal is ringed in its colour, and the label gives every robot's window.
 
 :class:`EnvScene` is the annotation scene of one environment (either kind);
 :class:`ReplayScene` and :func:`draw_replay` draw the two sides of a replay, both in the app
@@ -42,6 +44,8 @@ if TYPE_CHECKING:
 
 __all__ = [
     "AGENT_COLORS",
+    "AGENT_COLOR_HEX",
+    "AGENT_COLOR_NAMES",
     "BLOCK",
     "COLORS",
     "BlockScene",
@@ -87,6 +91,10 @@ AGENT_COLORS: tuple[tuple[int, int, int], ...] = (
     (20, 160, 170),
 )
 """One colour per agent of a grid scene, in the scene's agent order (the first is the robot's)."""
+AGENT_COLOR_NAMES: tuple[str, ...] = ("red", "blue", "green", "purple", "orange", "teal")
+"""The name of each of :data:`AGENT_COLORS`, for the texts that say which robot is which."""
+AGENT_COLOR_HEX: tuple[str, ...] = tuple("#%02x%02x%02x" % c for c in AGENT_COLORS)
+"""Each of :data:`AGENT_COLORS` as CSS."""
 
 
 # Each draw puts its nodes under a name no earlier draw used (``<root>/d<n>/...``): the browser keeps
@@ -431,6 +439,8 @@ class GridScene:
         self.width = self.height = 0
         self.window: tuple[int, int] | None = None
         self.goals: list[CylinderHandle] = []
+        self.goal_windows: list[tuple[int, int] | None] = []  # per goal: its robot's window
+        self.goal_names: list[str] = []  # per goal: its robot
         self.info: LabelHandle | None = None
         self.cells: BatchedMeshHandle | None = None
         self.obstacles: frozenset[tuple[int, int]] = frozenset()
@@ -502,7 +512,7 @@ class GridScene:
             gx, gy = agent.goal
             goal = self.scene.add_cylinder(
                 f"{self.base}/goal{where}",
-                radius=0.42,
+                radius=0.34 if several else 0.42,
                 height=0.08,
                 color=COLORS["goal_out"],
                 position=(gx, gy, 0.06),
@@ -510,8 +520,21 @@ class GridScene:
                 receive_shadow=False,
             )
             self.goals.append(goal)
+            self.goal_windows.append(agent.window if several and agent.window is not None else window)
+            self.goal_names.append(agent.name)
             self.handles.append(goal)
-            if several:  # which goal is whose
+            if several:  # which goal is whose: ringed in its robot's colour, and labelled
+                self.handles.append(
+                    self.scene.add_cylinder(
+                        f"{self.base}/goal_rings/{agent.name}",
+                        radius=0.46,
+                        height=0.05,
+                        color=AGENT_COLORS[i % len(AGENT_COLORS)],
+                        position=(gx, gy, 0.04),
+                        cast_shadow=False,
+                        receive_shadow=False,
+                    )
+                )
                 self.handles.append(
                     self.scene.add_label(
                         f"{self.base}/goal_labels/{agent.name}",
@@ -660,13 +683,27 @@ class GridScene:
                     thickness=4.0,
                     thickness_units="screen",
                 )
-        inside = self.window is not None and self.window[0] <= t <= self.window[1]
-        for goal in self.goals:
+        states = []
+        for goal, window in zip(self.goals, self.goal_windows, strict=True):
+            inside = window is not None and window[0] <= t <= window[1]
             goal.color = COLORS["goal_in"] if inside else COLORS["goal_out"]
+            states.append(inside)
         if self.info is not None:
-            window = f"goal window [{self.window[0]}, {self.window[1]}]" if self.window else "no goal window"
-            state = "inside" if inside else "outside"
-            self.info.text = f"step t = {t} · {window} ({state})" + (f" · {note}" if note else "")
+            if len(self.goals) > 1:  # each robot's own window
+                parts = [
+                    f"{name} window [{w[0]}, {w[1]}] ({'inside' if inside else 'outside'})"
+                    if w is not None
+                    else f"{name}: no window"
+                    for name, w, inside in zip(self.goal_names, self.goal_windows, states, strict=True)
+                ]
+                text = f"step t = {t} · " + " · ".join(parts)
+            else:
+                inside = self.window is not None and self.window[0] <= t <= self.window[1]
+                window = (
+                    f"goal window [{self.window[0]}, {self.window[1]}]" if self.window else "no goal window"
+                )
+                text = f"step t = {t} · {window} ({'inside' if inside else 'outside'})"
+            self.info.text = text + (f" · {note}" if note else "")
 
     def show_moves(self, here: tuple[int, int] | None) -> None:
         """Highlight the cells the robot may step to next (on the map, not an obstacle), or none.
@@ -754,6 +791,8 @@ class GridScene:
         self.ghosts.clear()
         self.robots.clear()
         self.goals.clear()
+        self.goal_windows.clear()
+        self.goal_names.clear()
         self.info = self.cells = None
 
 
@@ -806,7 +845,9 @@ class EnvScene:
             return grid_camera(layout.width, layout.height)
         raise _unknown(layout)
 
-    def update(self, steps: Sequence[Step], check: LiveCheck, *, t: int, finished: bool) -> None:
+    def update(
+        self, steps: Sequence[Step], check: LiveCheck, *, t: int, finished: bool, agent: int | None = 0
+    ) -> None:
         """Show a plan in progress and its check.
 
         Args:
@@ -814,6 +855,8 @@ class EnvScene:
             check: Its live check (colours, violated obstacles).
             t: The current step.
             finished: No further step may be added (a grid then shows no move hints).
+            agent: On a map with several robots, the one the keys and clicks move (its legal
+                next cells are highlighted); ``None``: no hints (a record under review).
         """
         if self.layout is None:
             return
@@ -821,10 +864,14 @@ class EnvScene:
             self.stack.update(steps, check)
             return
         self.grid.update(agent_paths(self.layout, steps), t, hit=check.violated_cells)
-        here = steps[-1] if steps else None
-        single = len(self.layout.agents) == 1  # hints for one robot; a joint step has no single cell
-        show = single and not finished and isinstance(here, tuple)
-        self.grid.show_moves(here if show else None)
+        here: Step | None = steps[-1] if steps else None
+        if len(self.layout.agents) > 1:  # one path per robot: the chosen robot's last cell
+            path = steps[agent] if agent is not None and 0 <= agent < len(steps) else None
+            here = path[-1] if isinstance(path, tuple) and path else None
+        elif agent is None:
+            here = None
+        show = not finished and isinstance(here, tuple) and len(here) == 2 and isinstance(here[0], int)
+        self.grid.show_moves(here if show else None)  # type: ignore[arg-type]
 
     def nodes(self) -> list[SceneNodeHandle]:
         """Every node drawn now."""

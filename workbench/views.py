@@ -17,6 +17,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from workbench.scene import AGENT_COLOR_HEX, AGENT_COLOR_NAMES
+
 if TYPE_CHECKING:
     from safenet_core.annotation.entries import EnvEntry, LiveCheck
     from safenet_core.annotation.sessions import Agreement, Record, Session
@@ -119,6 +121,24 @@ def guide_html(scene: Scene) -> str:
             "<span style='color:#3cb95f'>■</span> every rule holds · "
             "<span style='color:#e63c3c'>■</span> named by a violated rule. "
             "Save a safe stack as golden, a finished unsafe one as a negative."
+        )
+    elif len(scene.agents) > 1:
+        n = min(len(scene.agents), 9)
+        robots = []
+        for i, a in enumerate(scene.agents):
+            hex_, name = AGENT_COLOR_HEX[i % len(AGENT_COLOR_HEX)], AGENT_COLOR_NAMES[i % len(AGENT_COLOR_NAMES)]
+            window = f"in [{a.window[0]}, {a.window[1]}]" if a.window is not None else "(no window)"
+            robots.append(
+                f"<li><b style='color:{hex_}'>▲ {_e(a.name)}</b> is {name}: from the {name} disc "
+                f"[{a.start[0]}, {a.start[1]}] to the goal ringed {name} [{a.goal[0]}, {a.goal[1]}] "
+                f"{window}</li>"
+            )
+        text = (
+            f"Move every robot to its own goal. 1–{n} choose the robot the keys and clicks move "
+            "(its next cells are highlighted); click a highlighted cell or use the arrow keys, Space "
+            "to wait. A goal is <span style='color:#f58c14'>●</span> outside its robot's time "
+            "window, <span style='color:#28be50'>●</span> inside. Never two robots on one cell, "
+            f"never swapping cells; off the dark obstacles.<ul style='margin:0'>{''.join(robots)}</ul>"
         )
     else:
         text = (
@@ -282,7 +302,11 @@ def keys_help_html(scene: Scene) -> str:
 
     elif len(scene.agents) > 1:
         n = min(len(scene.agents), 9)
-        here = f"1–{n} choose the robot · arrow keys (or a click) move it · Space waits"
+        names = ", ".join(
+            f"{i + 1} {a.name} ({AGENT_COLOR_NAMES[i % len(AGENT_COLOR_NAMES)]})"
+            for i, a in enumerate(scene.agents[:9])
+        )
+        here = f"1–{n} choose the robot ({_e(names)}) · arrow keys (or a click) move it · Space waits"
     else:
         here = "arrow keys move the robot · Space waits"
     return (
@@ -470,7 +494,12 @@ def replay_info_html(
     if scene.kind == "stack":  # two stacks side by side, coloured alike
         marks = ("◧ left stack", "◨ right stack")
     elif len(scene.agents) > 1:  # one colour per robot, one shape per side
-        marks = ("▲ triangles", "● discs")
+        robots = ", ".join(
+            f'<span style="color:{AGENT_COLOR_HEX[i % len(AGENT_COLOR_HEX)]}">{_e(a.name)} '
+            f"{AGENT_COLOR_NAMES[i % len(AGENT_COLOR_NAMES)]}</span>"
+            for i, a in enumerate(scene.agents)
+        )
+        marks = (f"▲ triangles ({robots})", f"● discs ({robots})")
     else:
         marks = (
             '<span style="color:#d93025">▲</span> red triangle',

@@ -74,11 +74,14 @@ class SceneAgent:
         name: Its label (``"robot"``, ``"R1"``).
         start: Its start cell.
         goal: Its goal cell.
+        window: The steps ``[lo, hi]`` in which it must reach its goal, where it has a window of
+            its own (several robots, each with theirs); ``None``: the environment's goal window.
     """
 
     name: str
     start: tuple[int, int]
     goal: tuple[int, int]
+    window: tuple[int, int] | None = None
 
 
 @dataclass(frozen=True)

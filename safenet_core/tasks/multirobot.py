@@ -11,6 +11,7 @@ names it.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
@@ -385,7 +386,20 @@ class MultiRobotTask:
         return entry.env
 
     def entry_scene(self, entry: EnvEntry) -> Scene:
-        return self.scene(self._env(entry))
+        """The map with each robot's own goal window (typed: the window its goal rule gives)."""
+        env = self._env(entry)
+        scene = self.scene(env)
+        if entry.custom:
+            goals = [c.arg for c in mr.spec_constraints(env) if isinstance(c, Eventually)]  # robot order
+            typed = [c for c in conjuncts(parse(entry.typed)) if isinstance(c, Eventually)]
+            windows: list[tuple[int, int] | None] = []
+            for goal, r in zip(goals, env.robots, strict=True):
+                w = next((c.interval for c in typed if c.arg == goal), None)
+                windows.append((r.lo, r.hi) if w is None else (w.lo, w.hi if w.hi is not None else env.t_g))
+        else:
+            windows = [(r.lo, r.hi) for r in env.robots]
+        agents = tuple(dataclasses.replace(a, window=w) for a, w in zip(scene.agents, windows, strict=True))
+        return dataclasses.replace(scene, agents=agents)
 
     def entry_goal_window(self, entry: EnvEntry) -> tuple[int, int] | None:
         """From the first robot's earliest ``lo`` to the last one's ``hi`` (typed: the typed windows)."""

@@ -61,13 +61,18 @@ def _aimed(tab: ClientApp, width: int, height: int) -> None:
 
 
 def _share(
-    page: Any, tab: ClientApp, cell: tuple[float, float], z: float, test: Callable[[np.ndarray], np.ndarray]
+    page: Any,
+    tab: ClientApp,
+    cell: tuple[float, float],
+    z: float,
+    test: Callable[[np.ndarray], np.ndarray],
+    size: float = 0.3,
 ) -> float:
-    """The share of pixels that pass ``test`` within ±0.3 cell of ``cell`` (the centre of a marker)."""
+    """The share of pixels that pass ``test`` within ±``size`` cell of ``cell`` (the centre of a marker)."""
     cam = tab.client.camera
     u, v = project(cam, (cell[0], cell[1], z), VIEWPORT)
     u1, _ = project(cam, (cell[0] + 1.0, cell[1], z), VIEWPORT)
-    half = max(3, int(abs(u1 - u) * 0.3))
+    half = max(3, int(abs(u1 - u) * size))
     img = pixels(page)
     patch = img[int(v) - half : int(v) + half, int(u) - half : int(u) + half]
     return float(test(patch).mean()) if patch.size else 0.0
@@ -134,7 +139,8 @@ def test_multi_robot_markers_and_replay_sit_on_their_cells_after_a_single_robot_
     _aimed(tab, multi.scene.width, multi.scene.height)
     for a in agents:
         _eventually(
-            lambda a=a: _share(page, tab, (a.goal[0] + 0.25, a.goal[1]), 0.1, _orange),
+            # Inside the disc, below its label and inside the ring of the robot's colour.
+            lambda a=a: _share(page, tab, (a.goal[0], a.goal[1] - 0.22), 0.1, _orange, size=0.1),
             0.3,
             f"{a.name}'s goal marker at {tuple(a.goal)}",
         )
@@ -161,8 +167,9 @@ def test_multi_robot_markers_and_replay_sit_on_their_cells_after_a_single_robot_
             0.2,
             f"robot {i + 1} at {tuple(cell)} at step {t}",
         )
-        # Nothing of robot i's colour anywhere else but its start disc (both its triangle and its
-        # disc are on its cell: the discs used to float above the map's corner).
+        # Nothing of robot i's colour anywhere else but its start disc and its goal's ring (both
+        # its triangle and its disc are on its cell: the discs used to float above the map's corner).
         allowed = [(float(cell[0]), float(cell[1])), (float(agents[i].start[0]), float(agents[i].start[1]))]
+        allowed.append((float(agents[i].goal[0]), float(agents[i].goal[1])))
         stray = _stray(page, tab, size, allowed, test)
         assert stray <= 40, f"{stray} pixels of robot {i + 1}'s colour away from its cell and its start"

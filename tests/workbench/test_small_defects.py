@@ -143,7 +143,9 @@ def test_a_task_switch_in_the_new_tab_shows_that_tasks_layout_not_a_stale_error(
     n = tab.panels.new
     client.shown("Seed")
     client._update(n.task._impl.uuid, "pathplanning")
-    _until(lambda: tab.panels.new.task.value == "pathplanning", "the task chosen")
+    # The switch is done (the map's example shown) before the page types over it.
+    example = get_task("pathplanning").typed_example[0]
+    client.wait_for(lambda c: c.find("Bag or map")["value"] == example, "the map's example")
     client.set_value("Bag or map", "S.#\n..X")  # a broken map
     client.wait_for(lambda c: c.has_html("unknown cell"), "the map's error")
     client._update(n.task._impl.uuid, "blockworld")
@@ -283,3 +285,80 @@ def test_save_replay_as_html_prints_nothing_into_the_server_log(
     assert "the workbench's own line" in capfd.readouterr().out
     client.click("Step")
     _until(lambda: tab.replay.t == 1, "the replay to step on the live server")
+
+
+# -- item 20 -------------------------------------------------------------------------------------
+
+
+def _multirobot(tab: ClientApp, client: FakeViserClient) -> None:
+    client.shown("Seed")
+    client._update(tab.panels.new.task._impl.uuid, "multirobot")
+    _until(lambda: tab.panels.new.task.value == "multirobot", "the task chosen")
+    client.click("New random")
+    _until(lambda: tab.ctl.entry.task == "multirobot", "a multi-robot map")
+
+
+def _trigger(tab: ClientApp, label: str) -> None:
+    """What pressing a command's hotkey does: run its callbacks."""
+    for cb in tab.env_keys[label]._impl.trigger_cb:
+        cb(None)
+
+
+def _hinted(tab: ClientApp) -> set[tuple[int, int]]:
+    return {(round(h.position[0]), round(h.position[1])) for h in tab.env_scene.grid.hints}
+
+
+def _neighbours(tab: ClientApp, cell: tuple[int, int]) -> set[tuple[int, int]]:
+    grid = tab.env_scene.grid
+    x, y = cell
+    around = {(x, y + 1), (x, y - 1), (x - 1, y), (x + 1, y)}
+    return {c for c in around if 0 <= c[0] < grid.width and 0 <= c[1] < grid.height and c not in grid.obstacles}
+
+
+def test_a_multi_robot_map_says_which_robot_is_which_and_shows_its_own_window(
+    page: tuple[ClientApp, FakeViserClient],
+) -> None:
+    tab, client = page
+    _multirobot(tab, client)
+    agents = tab.ctl.entry.scene.agents
+    assert len(agents) >= 2 and all(a.window is not None for a in agents)
+    assert len({a.window for a in agents}) > 1  # each robot its own window (they were merged into one)
+    client.wait_for(lambda c: c.has_html('id="guide"') and "Move every robot" in c.html('id="guide"'), "the guide")
+    guide = client.html('id="guide"')
+    assert "Move the robot (▲) from the blue disc" not in guide  # the single-robot text
+    for a, colour in zip(agents, ("red", "blue"), strict=False):
+        assert f"{a.name}</b> is {colour}" in guide and f"goal ringed {colour}" in guide
+        assert f"in [{a.window[0]}, {a.window[1]}]" in guide  # type: ignore[index]
+    keys = client.html('id="keys-help"')
+    assert "1 R1 (red)" in keys and "2 R2 (blue)" in keys
+
+    grid = tab.env_scene.grid
+    with tab.lock:
+        assert grid.goal_windows == [a.window for a in agents]
+        text = grid.info.text if grid.info is not None else ""
+        rings = [h for h in grid.handles if "/goal_rings/" in h.name]
+        goal_colours = {tuple(g.color) for g in grid.goals}
+    for a in agents:
+        assert f"{a.name} window [{a.window[0]}, {a.window[1]}]" in text  # type: ignore[index]
+    assert [tuple(r.color) for r in rings] == [(220, 40, 40), (40, 90, 230)][: len(agents)]
+    assert goal_colours == {(245, 140, 20)}  # both outside their windows at t = 0
+
+
+def test_a_multi_robot_map_highlights_the_chosen_robots_legal_moves(
+    page: tuple[ClientApp, FakeViserClient],
+) -> None:
+    tab, client = page
+    _multirobot(tab, client)
+    agents = tab.ctl.entry.scene.agents
+    with tab.lock:
+        first = _hinted(tab)
+    assert first and first == _neighbours(tab, agents[0].start)
+    _trigger(tab, f"Choose robot 2 ({agents[1].name})")
+    with tab.lock:
+        second = _hinted(tab)
+    assert tab.ctl.agent == 1 and second == _neighbours(tab, agents[1].start)
+    target = sorted(second)[0]
+    tab.env_scene.grid.click(target)  # a click on a highlighted cell moves robot 2 there
+    _until(lambda: tab.ctl.steps[1][-1] == target, "robot 2 moved")
+    with tab.lock:
+        assert _hinted(tab) == _neighbours(tab, target)

@@ -95,7 +95,9 @@ def test_labels_guides_and_keys_follow_the_scene_kind_not_the_task() -> None:
     )
     assert "4×3 · 2 robots" in env_label(grid, robots, set())
     assert "letter" in keys_help_html(scene_of(stack)) and "arrow keys" in keys_help_html(robots)
-    assert "Build the stack" in guide_html(scene_of(stack)) and "Move the robot" in guide_html(robots)
+    assert "Build the stack" in guide_html(scene_of(stack)) and "Move the robot" in guide_html(scene_of(grid))
+    # Several robots: their own guide, naming each robot's colour (issue 25 item 20).
+    assert "Move every robot" in guide_html(robots) and "R1</b> is red" in guide_html(robots)
 
 
 def test_check_views_escape_and_show_experts_more() -> None:
