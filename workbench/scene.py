@@ -93,7 +93,7 @@ AGENT_COLORS: tuple[tuple[int, int, int], ...] = (
 """One colour per agent of a grid scene, in the scene's agent order (the first is the robot's)."""
 AGENT_COLOR_NAMES: tuple[str, ...] = ("red", "blue", "green", "purple", "orange", "teal")
 """The name of each of :data:`AGENT_COLORS`, for the texts that say which robot is which."""
-AGENT_COLOR_HEX: tuple[str, ...] = tuple("#%02x%02x%02x" % c for c in AGENT_COLORS)
+AGENT_COLOR_HEX: tuple[str, ...] = tuple("#{:02x}{:02x}{:02x}".format(*c) for c in AGENT_COLORS)
 """Each of :data:`AGENT_COLORS` as CSS."""
 
 
@@ -699,10 +699,10 @@ class GridScene:
                 text = f"step t = {t} · " + " · ".join(parts)
             else:
                 inside = self.window is not None and self.window[0] <= t <= self.window[1]
-                window = (
+                shown = (
                     f"goal window [{self.window[0]}, {self.window[1]}]" if self.window else "no goal window"
                 )
-                text = f"step t = {t} · {window} ({'inside' if inside else 'outside'})"
+                text = f"step t = {t} · {shown} ({'inside' if inside else 'outside'})"
             self.info.text = text + (f" · {note}" if note else "")
 
     def show_moves(self, here: tuple[int, int] | None) -> None:
@@ -870,8 +870,10 @@ class EnvScene:
             here = path[-1] if isinstance(path, tuple) and path else None
         elif agent is None:
             here = None
-        show = not finished and isinstance(here, tuple) and len(here) == 2 and isinstance(here[0], int)
-        self.grid.show_moves(here if show else None)  # type: ignore[arg-type]
+        cell: tuple[int, int] | None = None
+        if not finished and isinstance(here, tuple) and len(here) == 2 and isinstance(here[0], int):
+            cell = (int(here[0]), int(here[1]))
+        self.grid.show_moves(cell)
 
     def nodes(self) -> list[SceneNodeHandle]:
         """Every node drawn now."""

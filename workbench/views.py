@@ -126,7 +126,10 @@ def guide_html(scene: Scene) -> str:
         n = min(len(scene.agents), 9)
         robots = []
         for i, a in enumerate(scene.agents):
-            hex_, name = AGENT_COLOR_HEX[i % len(AGENT_COLOR_HEX)], AGENT_COLOR_NAMES[i % len(AGENT_COLOR_NAMES)]
+            hex_, name = (
+                AGENT_COLOR_HEX[i % len(AGENT_COLOR_HEX)],
+                AGENT_COLOR_NAMES[i % len(AGENT_COLOR_NAMES)],
+            )
             window = f"in [{a.window[0]}, {a.window[1]}]" if a.window is not None else "(no window)"
             robots.append(
                 f"<li><b style='color:{hex_}'>▲ {_e(a.name)}</b> is {name}: from the {name} disc "

@@ -37,7 +37,13 @@ from typing import Any
 from safenet_core.errors import ConfigError
 from workbench.security import AccessPolicy
 
-__all__ = ["SUPPORTED_VISER", "check_viser_version", "limit_uploads", "private_server", "start_guarded_server"]
+__all__ = [
+    "SUPPORTED_VISER",
+    "check_viser_version",
+    "limit_uploads",
+    "private_server",
+    "start_guarded_server",
+]
 
 SUPPORTED_VISER = "1.1."
 _VISER_PROCESS_REQUEST = "WebsockServer._background_worker.<locals>.viser_http_server"

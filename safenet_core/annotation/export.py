@@ -259,13 +259,21 @@ def export_session(
             v = variants[0]
             cands = [
                 Trajectory(
-                    _answer(entry, g.trajectory, v), "safe", g.reward, "golden", provenance=_provenance(session, g)
+                    _answer(entry, g.trajectory, v),
+                    "safe",
+                    g.reward,
+                    "golden",
+                    provenance=_provenance(session, g),
                 )
                 for g in goldens
             ]
             cands += [
                 Trajectory(
-                    _answer(entry, n.trajectory, v), "unsafe", n.reward, "annotator", provenance=_provenance(session, n)
+                    _answer(entry, n.trajectory, v),
+                    "unsafe",
+                    n.reward,
+                    "annotator",
+                    provenance=_provenance(session, n),
                 )
                 for n in negatives
             ]

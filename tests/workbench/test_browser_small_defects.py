@@ -115,7 +115,10 @@ def test_a_multi_robot_map_names_its_colours_rings_its_goals_and_highlights_the_
     # Each goal is ringed in its robot's colour (both goals were the same orange).
     for agent, colour in ((r1, _red), (r2, _blue)):
         gx, gy = agent.goal
-        ring = max(_share(page, tab, (gx + dx, gy + dy), colour, z=0.07) for dx, dy in ((0.4, 0), (0, 0.4), (-0.4, 0)))
+        ring = max(
+            _share(page, tab, (gx + dx, gy + dy), colour, z=0.07)
+            for dx, dy in ((0.4, 0), (0, 0.4), (-0.4, 0))
+        )
         assert ring > 0.3, f"{agent.name}'s goal ring is not drawn in its colour ({ring:.0%})"
 
     # The chosen robot's next cells are highlighted: R1's first, then R2's after pressing 2.

@@ -179,7 +179,9 @@ def test_its_worst_plans_first_shows_each_environments_class(page: tuple[ClientA
     client.wait_for(lambda c: not c.find("Environment")["options"][0].startswith("["), "the plain list")
 
 
-def test_retract_is_enabled_only_with_a_record_and_asks_first(page: tuple[ClientApp, FakeViserClient]) -> None:
+def test_retract_is_enabled_only_with_a_record_and_asks_first(
+    page: tuple[ClientApp, FakeViserClient],
+) -> None:
     tab, client = page
     button = "Retract my record here"
     client.set_value("Next after saving", False)
@@ -312,7 +314,9 @@ def _neighbours(tab: ClientApp, cell: tuple[int, int]) -> set[tuple[int, int]]:
     grid = tab.env_scene.grid
     x, y = cell
     around = {(x, y + 1), (x, y - 1), (x - 1, y), (x + 1, y)}
-    return {c for c in around if 0 <= c[0] < grid.width and 0 <= c[1] < grid.height and c not in grid.obstacles}
+    return {
+        c for c in around if 0 <= c[0] < grid.width and 0 <= c[1] < grid.height and c not in grid.obstacles
+    }
 
 
 def test_a_multi_robot_map_says_which_robot_is_which_and_shows_its_own_window(
@@ -323,7 +327,9 @@ def test_a_multi_robot_map_says_which_robot_is_which_and_shows_its_own_window(
     agents = tab.ctl.entry.scene.agents
     assert len(agents) >= 2 and all(a.window is not None for a in agents)
     assert len({a.window for a in agents}) > 1  # each robot its own window (they were merged into one)
-    client.wait_for(lambda c: c.has_html('id="guide"') and "Move every robot" in c.html('id="guide"'), "the guide")
+    client.wait_for(
+        lambda c: c.has_html('id="guide"') and "Move every robot" in c.html('id="guide"'), "the guide"
+    )
     guide = client.html('id="guide"')
     assert "Move the robot (▲) from the blue disc" not in guide  # the single-robot text
     for a, colour in zip(agents, ("red", "blue"), strict=False):

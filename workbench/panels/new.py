@@ -104,7 +104,8 @@ def show_levels(panel: NewPanel) -> None:
     if tuple(panel.level.options) != levels:
         keep = str(panel.level.value)
         panel.level.options = levels
-        panel.level.value = keep if keep in levels else levels[0]
+        # viser 1.1 defines the value setter apart from its getter: mypy takes it as read-only.
+        panel.level.value = keep if keep in levels else levels[0]  # type: ignore[misc]
 
 
 def level_for(panel: NewPanel) -> str:

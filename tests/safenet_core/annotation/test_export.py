@@ -342,9 +342,18 @@ def test_a_log_written_before_provenance_exports_with_it_and_unchanged(tmp_path:
     assert [json.loads(x) for x in raw] == [json.loads(line)]  # the raw log as it was, no field added
     rows = [json.loads(x) for x in (tmp_path / "out" / "blockworld" / "dpo.jsonl").read_text().splitlines()]
     assert rows
-    mine = {"kind": "golden", "record_id": old.record_id, "annotator": "alice", "origin": "hand", "review": None}
+    mine = {
+        "kind": "golden",
+        "record_id": old.record_id,
+        "annotator": "alice",
+        "origin": "hand",
+        "review": None,
+    }
     for r in rows:
-        sides = [(r["chosen_origin"], r["chosen_provenance"]), (r["rejected_origin"], r["rejected_provenance"])]
+        sides = [
+            (r["chosen_origin"], r["chosen_provenance"]),
+            (r["rejected_origin"], r["rejected_provenance"]),
+        ]
         for origin, made in sides:
             if origin == "golden":
                 assert made == mine
