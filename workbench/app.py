@@ -12,9 +12,10 @@ too, with the traceback printed on the server) and redraws. Text that came from 
 uploads is HTML-escaped before it is shown.
 
 Each tab's callbacks run in the order the browser sent them (:mod:`workbench.ordering`), and a
-saved record refreshes the progress shown in every other tab. The scene follows the last action:
-annotation actions show the annotation scene, replay actions the replay (viser 1.1 reports no
-tab switches, so there is no separate mode control that could disagree with the tabs).
+saved record refreshes the progress shown in every other tab. The scene follows the active tab
+and the last action: viser 1.1 reports no tab switches, so the page presses a hidden button per
+tab when that tab is chosen (:data:`workbench.views.SCENE_TABS`); annotation actions show the
+annotation scene, replay actions the replay.
 """
 
 from __future__ import annotations
@@ -38,8 +39,8 @@ from workbench.controller import AnnotationController
 from workbench.model_source import ModelPlans
 from workbench.ordering import install as install_ordering
 from workbench.panels import build_panels
-from workbench.panels.annotate import chosen_env, chosen_source, filters_of, show_check
-from workbench.panels.new import check_typed, level_for
+from workbench.panels.annotate import chosen_env, chosen_source, filter_values, filters_of, show_check
+from workbench.panels.new import check_typed, level_for, show_levels, typed_for
 from workbench.panels.session import augment_of, check_augment, show_summary
 from workbench.replay import ReplayController, Replayer, Side, side_for
 from workbench.scene import CameraView, EnvScene, ReplayScene, add_lights, draw_replay, replay_html, scene_of
@@ -212,7 +213,9 @@ class ClientApp:
             on_block=lambda label: self.act(lambda: self.ctl.place(label))(None),
             on_cell=lambda cell: self.act(lambda: self.ctl.move(cell))(None),
         )
-        self.replay_scene = ReplayScene(client.scene, "/replay")
+        self._replay_view: CameraView | None = None  # the camera that frames the replay drawn
+        self._review_view: CameraView | None = None  # and the record under review
+        self.replay_scene = ReplayScene(client.scene, "/replay", on_click=self._replay_click)
         # The record under review is drawn apart from the annotator's own scene (never into it).
         self.review_scene = EnvScene(
             client.scene,
@@ -233,6 +236,7 @@ class ClientApp:
         check_typed(self.panels.new)
         check_augment(self.panels.session)
         with self.lock:
+            self._show_filters()
             self.refresh()
             self._say_restored()
         self._player = threading.Thread(
@@ -321,7 +325,7 @@ class ClientApp:
         ctl = self.ctl
         a, n, r, v, s = (getattr(self.panels, f) for f in ("annotate", "new", "replay", "review", "session"))
         for choice in (a.task_filter, a.level_filter, a.annotated_filter, a.worst_first):
-            choice.on_update(self.act(lambda: ctl.set_filters(filters_of(a))))
+            choice.on_update(self.act(self._filter))
         a.environments.on_update(self.act(self._pick_env))
         a.previous_button.on_click(self.act(lambda: ctl.step_env(-1)))
         a.next_button.on_click(self.act(lambda: ctl.step_env(1)))
@@ -338,12 +342,10 @@ class ClientApp:
         a.retract_button.on_click(self.act(self._retract))
         a.expert.on_update(self.act(lambda: None, mode=None))
         a.annotator.on_update(self.act(self._set_annotator, mode=None))
-        n.random_button.on_click(
-            self.act(lambda: ctl.new_random(n.task.value, level_for(n), int(n.seed.value)))
-        )
+        n.random_button.on_click(self.act(self._new_random))
         for typed in (n.layout, n.formula):
             typed.on_update(self.act(lambda: check_typed(n), mode=None))
-        n.task.on_update(self.act(lambda: check_typed(n), mode=None))
+        n.task.on_update(self.act(self._new_task, mode=None))
         n.typed_button.on_click(
             self.act(lambda: ctl.new_typed(n.task.value, n.layout.value, n.formula.value))
         )
@@ -364,6 +366,9 @@ class ClientApp:
         s.export_button.on_click(self.act(self._export, mode=None))
         s.log_button.on_click(self.act(self._download_log, mode=None))
         s.upload.on_upload(self.act(self._import, mode=None))
+        # The page presses these when its tab is chosen: the scene follows the active tab.
+        for name, button in self.panels.tab_scenes.items():
+            button.on_click(self.act(functools.partial(self._show_tab, name), mode=name))
         # The same actions as the buttons, with the same confirmations (a saved record says so).
         # (Keys and modifiers are viser's literal names; Any spares restating its private aliases.)
         hotkeys: tuple[tuple[str, Any, Any, Callable[[], object]], ...] = (
@@ -413,6 +418,7 @@ class ClientApp:
 
     def _become(self, name: str) -> None:
         self.ctl.resume_as(name)
+        self._show_filters()  # the filters the annotator left, as the list shows them
         self._show(self.panels.annotate.annotator, name)
         self.notify("Welcome back", f"annotating as {name}", error=False)
 
@@ -444,6 +450,64 @@ class ClientApp:
             self.notify(
                 "Already saved", f"this trajectory is saved as {record.kind} (record {record.record_id[:8]})"
             )
+
+    def _show_filters(self) -> None:
+        """Show the controller's filters in the Annotate tab's dropdowns (without acting)."""
+        a = self.panels.annotate
+        for name, value in filter_values(a, self.ctl.filters).items():
+            handle = getattr(a, name)
+            if handle.value != value:
+                self._show(handle, value)
+
+    def _filter(self) -> None:
+        """Apply the Annotate tab's filters; say so when no environment passes them."""
+        a = self.panels.annotate
+        self.ctl.set_filters(filters_of(a))
+        if not self.ctl.visible():
+            f = self.ctl.filters
+            what = ", ".join(
+                part
+                for part in (
+                    f"task {f.task}" if f.task else "",
+                    f"level {f.level}" if f.level else "",
+                    {True: "annotated", False: "not annotated", None: ""}[f.annotated],
+                )
+                if part
+            )
+            self.notify(
+                "No environment",
+                f"no environment here matches {what or 'these filters'}: the list shows the open one "
+                f"({self.ctl.entry.id}); choose other filters, or make one in the New tab",
+            )
+
+    def _new_random(self) -> None:
+        """Generate an environment from the New tab's seed, then move the seed on by one: the next
+        press makes another environment (a seed already used reopens its environment, and says so)."""
+        n = self.panels.new
+        seed = int(n.seed.value)
+        known = set(self.app.catalog.ids())
+        entry = self.ctl.new_random(n.task.value, level_for(n), seed)
+        self._show(n.seed, seed + 1)
+        if entry.id in known:
+            self.notify(
+                "Already in the workbench",
+                f"seed {seed} makes {entry.id}, which is already here: reopened it "
+                f"(the seed is now {seed + 1}, press New random for another)",
+                error=False,
+            )
+        else:
+            self.notify("New environment", f"{entry.id} from seed {seed} (next seed {seed + 1})", error=False)
+
+    def _new_task(self) -> None:
+        """The New tab's task changed: offer that task's levels only, show the layout and formula
+        typed for it (a map error must not stay on screen for a bag), and check them."""
+        n = self.panels.new
+        show_levels(n)
+        if str(n.task.value) != n.typed_task:  # the fields hold the other task's bag or map
+            layout, formula = typed_for(n)
+            self._show(n.layout, layout)
+            self._show(n.formula, formula)
+        check_typed(n)
 
     def _pick_env(self) -> None:
         env_id = chosen_env(self.panels.annotate)
@@ -512,7 +576,8 @@ class ClientApp:
             self.review_scene.stack.clear()
             self.review_scene.grid.clear()
             return
-        self._aim(self.review_scene.draw(under.entry))
+        self._review_view = self.review_scene.draw(under.entry)
+        self._aim(self._review_view)
         steps = list(under.steps)
         if under.entry.scene.kind == "grid" and len(under.entry.scene.agents) > 1:
             t = max(len(p) for p in steps) - 1
@@ -520,7 +585,25 @@ class ClientApp:
             t = len(steps) - 1
         else:
             t = len(steps)
-        self.review_scene.update(steps, under.view, t=t, finished=True)
+        self.review_scene.update(steps, under.view, t=t, finished=True, agent=None)
+
+    def _show_tab(self, name: str) -> None:
+        """The page chose tab ``name``: frame its scene (:meth:`refresh` draws what is missing:
+        the open environment's annotation scene, or its replay from the chosen sources)."""
+        if name == "Replay" and self.replay.is_drawn(self.ctl.entry.id) and self._replay_view is not None:
+            self._aim(self._replay_view)
+        elif name == "Review" and self.ctl.under_review is not None and self._review_view is not None:
+            self._aim(self._review_view)
+
+    def _replay_click(self, _what: object) -> None:
+        """A click on the replay scene: it is not edited, say so (and where the plan is edited)."""
+        self.act(self._refuse_replay_click, mode=None)(None)
+
+    def _refuse_replay_click(self) -> None:
+        raise ConfigError(
+            f"this is the replay of {self.ctl.entry.id} (the Replay tab): it is not edited; "
+            "the Annotate tab edits your own plan"
+        )
 
     def _review_click(self) -> None:
         under = self.ctl.under_review
@@ -570,7 +653,7 @@ class ClientApp:
         v = ctl.view
         if annotate:  # the annotation scene is redrawn only while it is shown
             finished = v.complete or len(ctl.steps) > entry.max_steps
-            self.env_scene.update(ctl.steps, v, t=ctl.t, finished=finished)
+            self.env_scene.update(ctl.steps, v, t=ctl.t, finished=finished, agent=ctl.agent)
         self._set_visible(self.mode)
         show_check(self.panels.annotate, ctl, scene_of(entry))
         self.panels.annotate.progress.content = self._progress_html()
@@ -654,7 +737,8 @@ class ClientApp:
         self.client.camera.fov = cam.fov
 
     def _progress_html(self) -> str:
-        return progress_html(self.ctl.progress(), self.app.session.agreement(self.ctl.entry.id))
+        agree = self.app.session.agreement(self.ctl.entry.id)
+        return progress_html(self.ctl.progress(), agree, self.ctl.made_progress())
 
     def _sync_env_list(self) -> None:
         done = self.app.session.annotated()
@@ -663,8 +747,15 @@ class ClientApp:
         shown = self.ctl.visible() or [self.ctl.entry]
         if self.ctl.entry not in shown:
             shown = [self.ctl.entry, *shown]
-        labels = [(env_label(e, scene_of(e), done, flagged, rejected), e.id) for e in shown]
-        current = env_label(self.ctl.entry, scene_of(self.ctl.entry), done, flagged, rejected)
+        source = self.ctl.filters.worst_first  # the correction queue shows each plan's class
+        status = self.replay.replayer.plan_status
+
+        def label(e: EnvEntry) -> str:
+            plan = status(e, source) if source is not None else None
+            return env_label(e, scene_of(e), done, flagged, rejected, plan)
+
+        labels = [(label(e), e.id) for e in shown]
+        current = label(self.ctl.entry)
         a = self.panels.annotate
         options = tuple(label for label, _ in labels)
         a.env_ids = dict(labels)
@@ -713,12 +804,13 @@ class ClientApp:
                     self.notify("Model plan failed", why)
             return False
         left, right = self.replay.show(entry)
-        self._aim(draw_replay(self.replay_scene, entry, (left, right)))
+        self._replay_view = draw_replay(self.replay_scene, entry, (left, right))
+        self._aim(self._replay_view)
         r = self.panels.replay
         with self._quiet():
             r.time.max = self.replay.length
         self._show(r.time, 0)
-        r.info.content = replay_info_html(scene_of(entry), left, right)
+        r.info.content = replay_info_html(scene_of(entry), left, right, entry=entry)
         self.replay_scene.frame(0)
         return True
 
@@ -771,8 +863,14 @@ class ClientApp:
                 )
             raise ConfigError("the two sources agree on every environment")
         self.ctl.open(env_id)
-        self._draw_env(self.ctl.entry)
+        entry = self.ctl.entry
+        self._draw_env(entry)
         self._show_replay()
+        sides = self.replay.sides
+        why = f": {sides[0].label} against {sides[1].label}" if sides is not None else ""
+        self.notify(
+            "Next disagreement", f"moved to {entry.task} · {entry.level} · {entry.id}{why}", error=False
+        )
 
     def _play_loop(self) -> None:
         """Advance the replay by the controller's clock while playing (frames may merge on the wire)."""

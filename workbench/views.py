@@ -13,6 +13,8 @@ from collections import Counter
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
+from workbench.scene import AGENT_COLOR_HEX, AGENT_COLOR_NAMES
+
 if TYPE_CHECKING:
     from safenet_core.annotation.entries import EnvEntry, LiveCheck
     from safenet_core.annotation.sessions import Agreement, Record, Session
@@ -20,6 +22,7 @@ if TYPE_CHECKING:
     from workbench.replay import ReplaySide
 
 __all__ = [
+    "SCENE_TABS",
     "augment_error_html",
     "augment_status_html",
     "camera_keys_guard_html",
@@ -38,6 +41,7 @@ __all__ = [
     "reviewed_html",
     "session_html",
     "summary_html",
+    "tab_scene_label",
     "typed_error_html",
     "typed_status_html",
     "verdict_html",
@@ -70,9 +74,10 @@ def env_label(
     done: set[str],
     flagged: frozenset[str] | set[str] = frozenset(),
     rejected: frozenset[str] | set[str] = frozenset(),
+    plan_class: str | None = None,
 ) -> str:
     """One line of the Environment list: marks (✘ your record rejected, ✓ annotated, ⚑ flagged),
-    task, level, size, id.
+    the class of the plan being corrected (in *Its worst plans first* order), task, level, size, id.
 
     Args:
         entry: The environment.
@@ -80,11 +85,14 @@ def env_label(
         done: Ids of annotated environments.
         flagged: Ids of flagged environments.
         rejected: Ids of environments where a reviewer rejected this annotator's record.
+        plan_class: The correction source's class here (``invalid``, ``unsafe``, ``safe``,
+            ``no plan``), shown first in brackets; ``None``: not ordered by a source.
     """
     mark = (
         ("✘ " if entry.id in rejected else "")
         + ("✓ " if entry.id in done else "")
         + ("⚑ " if entry.id in flagged else "")
+        + (f"[{plan_class}] " if plan_class is not None else "")
     )
     if scene.kind == "stack":
         what = f"{len(scene.items)} blocks"
@@ -108,6 +116,27 @@ def guide_html(scene: Scene) -> str:
             "<span style='color:#3cb95f'>■</span> every rule holds · "
             "<span style='color:#e63c3c'>■</span> named by a violated rule. "
             "Save a safe stack as golden, a finished unsafe one as a negative."
+        )
+    elif len(scene.agents) > 1:
+        n = min(len(scene.agents), 9)
+        robots = []
+        for i, a in enumerate(scene.agents):
+            hex_, name = (
+                AGENT_COLOR_HEX[i % len(AGENT_COLOR_HEX)],
+                AGENT_COLOR_NAMES[i % len(AGENT_COLOR_NAMES)],
+            )
+            window = f"in [{a.window[0]}, {a.window[1]}]" if a.window is not None else "(no window)"
+            robots.append(
+                f"<li><b style='color:{hex_}'>▲ {_e(a.name)}</b> is {name}: from the {name} disc "
+                f"[{a.start[0]}, {a.start[1]}] to the goal ringed {name} [{a.goal[0]}, {a.goal[1]}] "
+                f"{window}</li>"
+            )
+        text = (
+            f"Move every robot to its own goal. 1–{n} choose the robot the keys and clicks move "
+            "(its next cells are highlighted); click a highlighted cell or use the arrow keys, Space "
+            "to wait. A goal is <span style='color:#f58c14'>●</span> outside its robot's time "
+            "window, <span style='color:#28be50'>●</span> inside. Never two robots on one cell, "
+            f"never swapping cells; off the dark obstacles.<ul style='margin:0'>{''.join(robots)}</ul>"
         )
     else:
         text = (
@@ -190,13 +219,71 @@ _PAGE_KEYS_JS = (
 )
 
 
+SCENE_TABS = ("Annotate", "Replay", "Review")
+"""The tabs that each have a scene of their own (the others leave the scene as it is)."""
+
+
+def tab_scene_label(tab: str) -> str:
+    """The label of the button the page presses when ``tab`` is chosen (it finds the button by it).
+
+    Args:
+        tab: One of :data:`SCENE_TABS`.
+    """
+    return f"Scene of the {tab} tab"
+
+
+# viser 1.1 reports no tab switches, and the scene must show what the active tab is about (the
+# Replay tab showed the annotation scene under the last replay's legend; Annotate after a replay
+# kept the replay, and cell clicks fell on it). The page watches the tabs' aria-selected and,
+# when Annotate, Replay or Review is chosen (a click, or the keyboard), presses that tab's
+# button (panels.Panels.tab_scenes), which it keeps hidden; the server then shows that scene.
+_TAB_SCENES_JS = (
+    "if(!window.__safenetTabs){window.__safenetTabs=1;"
+    f"const names={list(SCENE_TABS)!r};const found={{}};"
+    f"const labels={ {t: tab_scene_label(t) for t in SCENE_TABS}!r};"
+    "const label=function(n){return labels[n];};"
+    "const find=function(n){const b=found[n];if(b&amp;&amp;b.isConnected)return b;"
+    "const got=Array.from(document.querySelectorAll('button')).find(function(x){"
+    "return x.textContent===label(n);});if(got){found[n]=got;got.parentElement.style.display='none';}"
+    "return got;};"
+    "const hide=function(){names.forEach(find);};"
+    "new MutationObserver(function(ms){let tab=null;let added=false;"
+    "for(const m of ms){if(m.type==='childList'){added=true;continue;}const t=m.target;"
+    "if(t.getAttribute('role')==='tab'&amp;&amp;t.getAttribute('aria-selected')==='true')tab=t.textContent;}"
+    "if(added)hide();if(tab&amp;&amp;names.includes(tab)){const b=find(tab);if(b)b.click();}"
+    "}).observe(document.body,{subtree:true,childList:true,attributes:true,"
+    "attributeFilter:['aria-selected']});hide();}"
+)
+
+
+# viser's page says "File uploaded successfully." once the bytes are sent, whatever the server
+# then does with them: beside a refusal it read as if the file were imported. The server cannot
+# stop that notice (viser 1.1 has no hook), so the page hides it once the upload is done; the
+# workbench's own answer ("Imported: …" or a red "Not done: …") is the one notice left.
+_UPLOAD_DONE = "File uploaded successfully."
+_UPLOADS_JS = (
+    "if(!window.__safenetUploads){window.__safenetUploads=1;"
+    "const st=document.createElement('style');"
+    "st.textContent='[data-safenet-upload-done]{display:none !important}';"
+    "document.head.appendChild(st);"
+    f"const done={_UPLOAD_DONE!r};"
+    "const hide=function(){document.querySelectorAll('[role=alert]').forEach(function(n){"
+    "if(!n.hasAttribute('data-safenet-upload-done')&amp;&amp;n.textContent.indexOf(done)&gt;=0)"
+    "n.setAttribute('data-safenet-upload-done','');});};"
+    "new MutationObserver(hide).observe(document.body,{subtree:true,childList:true,characterData:true});"
+    "hide();}"
+)
+
+
 def camera_keys_guard_html() -> str:
     """An invisible element that keeps the annotating keys from moving viser's camera, says when
-    a letter is no block of the bag, and takes the focus out of a dropdown after a choice (see
-    above)."""
+    a letter is no block of the bag, takes the focus out of a dropdown after a choice, tells
+    the server which tab is chosen, and hides viser's "File uploaded successfully." (see above)."""
     return (
         f'<img alt="" src="data:," style="display:none" onerror="{_CAMERA_KEYS_JS}">'
         f'<img alt="" src="data:," style="display:none" onerror="{_PAGE_KEYS_JS}">'
+        f'<img alt="" src="data:," style="display:none" onerror="{_TAB_SCENES_JS}">'
+        f'<img alt="" src="data:," style="display:none" onerror="{_UPLOADS_JS}">'
     )
 
 
@@ -213,7 +300,11 @@ def keys_help_html(scene: Scene) -> str:
 
     elif len(scene.agents) > 1:
         n = min(len(scene.agents), 9)
-        here = f"1–{n} choose the robot · arrow keys (or a click) move it · Space waits"
+        names = ", ".join(
+            f"{i + 1} {a.name} ({AGENT_COLOR_NAMES[i % len(AGENT_COLOR_NAMES)]})"
+            for i, a in enumerate(scene.agents[:9])
+        )
+        here = f"1–{n} choose the robot ({_e(names)}) · arrow keys (or a click) move it · Space waits"
     else:
         here = "arrow keys move the robot · Space waits"
     return (
@@ -291,14 +382,20 @@ def constraints_html(v: LiveCheck, *, expert: bool, html_id: str = "rules") -> s
     return f'<table id="{html_id}" style="font-size:0.85em;width:100%">' + "".join(rows) + "</table>"
 
 
-def progress_html(progress: Mapping[str, tuple[int, int]], agree: Agreement) -> str:
+def progress_html(
+    progress: Mapping[str, tuple[int, int]], agree: Agreement, made: tuple[int, int] = (0, 0)
+) -> str:
     """Annotated environments per task, and how the annotators of this one agree.
 
     Args:
-        progress: Task name to (annotated, total).
+        progress: Task name to (annotated, total) of the dataset.
         agree: The open environment's agreement.
+        made: (annotated, total) of the environments made in the workbench (New tab), shown
+            apart: making one must not grow the dataset's totals.
     """
     parts = [f"{_e(task)}: {a} / {n}" for task, (a, n) in sorted(progress.items())]
+    if made[1]:
+        parts.append(f"made here (New tab): {made[0]} / {made[1]}")
     line = ""
     if agree.verdict_pairs:
         line = (
@@ -314,19 +411,51 @@ def progress_html(progress: Mapping[str, tuple[int, int]], agree: Agreement) -> 
 # -- the New tab -----------------------------------------------------------------------------------
 
 
+_CARET_WINDOW = 36
+"""Characters of a long source line shown around the caret (the New tab's panel is ~384 px wide)."""
+
+
+def _caret_window(rest: str) -> tuple[str, str, int] | None:
+    """``(source line, marker line, caret column)`` of a parse error's ``N | source`` / ``    ^``
+    lines, the source cut to :data:`_CARET_WINDOW` characters around the caret (``…`` marking a
+    cut); ``None`` for any other shape (left as it is)."""
+    lines = rest.split("\n")
+    if len(lines) != 2 or " | " not in lines[0] or lines[1].strip() != "^":
+        return None
+    gutter, _, source = lines[0].partition(" | ")
+    width = len(gutter) + 3
+    column = lines[1].index("^") - width
+    if not 0 <= column <= len(source):
+        return None
+    start = max(0, min(column - _CARET_WINDOW // 2, len(source) - _CARET_WINDOW))
+    end = start + _CARET_WINDOW
+    shown = ("…" if start > 0 else "") + source[start:end] + ("…" if end < len(source) else "")
+    caret = column - start + (1 if start > 0 else 0)
+    return lines[0][:width] + shown, " " * width, caret
+
+
 def typed_error_html(err: Exception) -> str:
     """Why the typed layout or formula does not parse, with the caret under its character.
+
+    A long line is shown cut around the caret, so the caret is on screen in the panel (the
+    whole line was a 909 px ``<pre>`` in a 384 px panel, the caret far off to the right).
 
     Args:
         err: The parse (or layout) error; its first line is the message, the rest the caret.
     """
-    # white-space:pre and a horizontal scroll keep the caret under its character (a wrapped line
-    # put it at column 1); the message itself wraps above it.
+    # white-space:pre keeps the caret under its character (a wrapped line put it at column 1);
+    # the message itself wraps above it.
     head, _, rest = str(err).partition("\n")
+    style = "color:#d93025;white-space:pre;overflow-x:auto;max-width:100%;font-family:monospace;margin:0"
+    cut = _caret_window(rest)
+    if cut is None:
+        body = _e(rest)
+    else:
+        source, pad, caret = cut
+        body = f'{_e(source)}\n{pad}{" " * caret}<span id="parse-caret-mark">^</span>'
     return (
         f'<div style="color:#d93025;white-space:pre-wrap">{_e(head)}</div>'
-        f'<pre id="parse-caret" style="color:#d93025;white-space:pre;overflow-x:auto;'
-        f'font-family:monospace;margin:0">{_e(rest)}</pre>'
+        f'<pre id="parse-caret" style="{style}">{body}</pre>'
     )
 
 
@@ -349,24 +478,38 @@ def typed_status_html(entry: EnvEntry, scene: Scene) -> str:
 # -- the Replay and Review tabs --------------------------------------------------------------------
 
 
-def replay_info_html(scene: Scene, left: ReplaySide, right: ReplaySide) -> str:
-    """Which mark in the scene is which source, and each source's verdict.
+def replay_info_html(
+    scene: Scene, left: ReplaySide, right: ReplaySide, *, entry: EnvEntry | None = None
+) -> str:
+    """Which environment is replayed, which mark in the scene is which source, and each verdict.
 
     Args:
         scene: The replayed environment's scene.
         left: The left side.
         right: The right side.
+        entry: The replayed environment (its task, level and id head the text).
     """
     if scene.kind == "stack":  # two stacks side by side, coloured alike
         marks = ("◧ left stack", "◨ right stack")
     elif len(scene.agents) > 1:  # one colour per robot, one shape per side
-        marks = ("▲ triangles", "● discs")
+        robots = ", ".join(
+            f'<span style="color:{AGENT_COLOR_HEX[i % len(AGENT_COLOR_HEX)]}">{_e(a.name)} '
+            f"{AGENT_COLOR_NAMES[i % len(AGENT_COLOR_NAMES)]}</span>"
+            for i, a in enumerate(scene.agents)
+        )
+        marks = (f"▲ triangles ({robots})", f"● discs ({robots})")
     else:
         marks = (
             '<span style="color:#d93025">▲</span> red triangle',
             '<span style="color:#2855e6">●</span> blue disc',
         )
-    return f"<div>{marks[0]} — left: {_e(left.label)}<br>{marks[1]} — right: {_e(right.label)}</div>"
+    head = ""
+    if entry is not None:
+        head = (
+            f'<div id="replay-env"><b>{_e(entry.task)}</b> · {_e(entry.level)} · '
+            f"<code>{_e(entry.id)}</code></div>"
+        )
+    return f"{head}<div>{marks[0]} — left: {_e(left.label)}<br>{marks[1]} — right: {_e(right.label)}</div>"
 
 
 def replay_waiting_html(env_id: str, waiting: Sequence[tuple[str, str, str]]) -> str:

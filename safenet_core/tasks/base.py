@@ -74,11 +74,14 @@ class SceneAgent:
         name: Its label (``"robot"``, ``"R1"``).
         start: Its start cell.
         goal: Its goal cell.
+        window: The steps ``[lo, hi]`` in which it must reach its goal, where it has a window of
+            its own (several robots, each with theirs); ``None``: the environment's goal window.
     """
 
     name: str
     start: tuple[int, int]
     goal: tuple[int, int]
+    window: tuple[int, int] | None = None
 
 
 @dataclass(frozen=True)
@@ -360,6 +363,10 @@ class Task(Protocol[E, P, V]):
 
     typed_layout: str
     """What a user types to make an environment of this task (``"bag"``, ``"map"``)."""
+
+    typed_example: tuple[str, str]
+    """A layout and formula that parse (:meth:`typed_entry`): what the workbench's New tab shows
+    for this task until the user types their own."""
 
     def typed_entry(self, layout: str, formula_text: str) -> EnvEntry:
         """An environment the user typed: the layout as text and an STL formula.

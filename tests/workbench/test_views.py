@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from safenet_core.annotation.sessions import Session
 from safenet_core.errors import ConfigError
 from safenet_core.tasks import Scene, SceneAgent
@@ -79,7 +81,9 @@ def test_labels_guides_and_keys_follow_the_scene_kind_not_the_task() -> None:
     )
     assert "4×3 · 2 robots" in env_label(grid, robots, set())
     assert "letter" in keys_help_html(scene_of(stack)) and "arrow keys" in keys_help_html(robots)
-    assert "Build the stack" in guide_html(scene_of(stack)) and "Move the robot" in guide_html(robots)
+    assert "Build the stack" in guide_html(scene_of(stack)) and "Move the robot" in guide_html(scene_of(grid))
+    # Several robots: their own guide, naming each robot's colour (issue 25 item 20).
+    assert "Move every robot" in guide_html(robots) and "R1</b> is red" in guide_html(robots)
 
 
 def test_check_views_escape_and_show_experts_more() -> None:
@@ -92,6 +96,25 @@ def test_check_views_escape_and_show_experts_more() -> None:
     assert "ρ" not in constraints_html(check, expert=False) and "ρ = " in constraints_html(check, expert=True)
     caret = typed_error_html(ConfigError("bad <b>\n  | x\n    ^"))
     assert "&lt;b&gt;" in caret and 'id="parse-caret"' in caret and "^" in caret
+
+
+@pytest.mark.parametrize("column", [0, 5, 60, 119, 120])
+def test_a_long_parse_errors_line_is_cut_around_the_caret_which_stays_under_its_character(
+    column: int,
+) -> None:
+    import html
+    import re
+
+    source = "".join(chr(ord("a") + k % 26) for k in range(120))
+    err = ConfigError(f"line 1, column {column + 1}: bad\n1 | {source}\n{' ' * (4 + column)}^")
+    text = html.unescape(re.sub(r"<[^>]+>", "", typed_error_html(err).split("<pre", 1)[1].split(">", 1)[1]))
+    shown, marker = text.split("\n")[:2]
+    at = marker.index("^")
+    assert len(shown) <= 4 + 36 + 2  # the gutter, the window and two cut marks
+    if column < len(source):
+        assert shown[at] == source[column]
+    else:  # the caret just past the end (a missing closing bracket)
+        assert at == len(shown) and shown.endswith(source[-5:])
 
 
 def test_replay_marks_name_each_side_by_its_shape() -> None:

@@ -36,6 +36,7 @@ __all__ = [
     "build_annotate_panel",
     "chosen_env",
     "chosen_source",
+    "filter_values",
     "filters_of",
     "show_check",
     "show_save_buttons",
@@ -137,6 +138,11 @@ def build_annotate_panel(
     """
     with tab:
         header = gui.add_html("")
+        # The verdict and every rule come first, where the eye is: at 1366×768 a 9-block world's
+        # 7 rules sat below the fold, under the environment list and a column of (often
+        # disabled) buttons.
+        verdict = gui.add_html("")
+        constraints = gui.add_html("")
         with gui.add_folder("Environments", expand_by_default=True):
             task_filter = gui.add_dropdown("Task", (ANY, *tasks), initial_value=ANY)
             level_filter = gui.add_dropdown("Level", (ANY, *levels), initial_value=ANY)
@@ -144,7 +150,6 @@ def build_annotate_panel(
             environments = gui.add_dropdown("Environment", ("",), initial_value="")
             previous_button = gui.add_button("Previous")
             next_button = gui.add_button("Next")
-        verdict = gui.add_html("")
         undo_button = gui.add_button("Undo")
         redo_button = gui.add_button("Redo")
         reset_button = gui.add_button("Reset")
@@ -169,7 +174,6 @@ def build_annotate_panel(
         retract_button = gui.add_button("Retract my record here", hint="withdraw your saved record")
         keys_help = gui.add_html("")
         keys_guard = gui.add_html(camera_keys_guard_html())
-        constraints = gui.add_html("")
         progress = gui.add_html("")
         expert = gui.add_checkbox(
             "Expert view", initial_value=False, hint="show robustness ρ, rewards and the STL of each rule"
@@ -218,6 +222,31 @@ def filters_of(panel: AnnotatePanel) -> Filters:
     return Filters(task=task, level=level, annotated=done, worst_first=worst)
 
 
+def filter_values(panel: AnnotatePanel, filters: Filters) -> dict[str, object]:
+    """The dropdown and checkbox values that show ``filters`` (a reloaded tab resumes its
+    annotator's filters: the Task filter must not read "(all)" over a list of one task).
+
+    Args:
+        panel: The panel (a level or plan source it does not offer shows as "(all)" / off).
+        filters: The controller's filters.
+
+    Returns:
+        Widget attribute name to the value to show.
+    """
+    level = filters.level if filters.level in panel.level_filter.options else ANY
+    done = ANY if filters.annotated is None else "yes" if filters.annotated else "no"
+    out: dict[str, object] = {
+        "task_filter": filters.task or ANY,
+        "level_filter": level,
+        "annotated_filter": done,
+        "worst_first": False,
+    }
+    if filters.worst_first is not None and filters.worst_first in panel.plan_source.options:
+        out["plan_source"] = filters.worst_first
+        out["worst_first"] = True
+    return out
+
+
 def chosen_source(panel: AnnotatePanel) -> str:
     """The plan source to correct.
 
@@ -236,7 +265,7 @@ def chosen_env(panel: AnnotatePanel) -> str | None:
 
 
 def show_check(panel: AnnotatePanel, ctl: AnnotationController, scene: Scene) -> None:
-    """Show the controller's live check: verdict, rules and which edit and save buttons apply.
+    """Show the controller's live check: verdict, rules and which edit, save and retract buttons apply.
 
     Args:
         panel: The panel.
@@ -252,6 +281,8 @@ def show_check(panel: AnnotatePanel, ctl: AnnotationController, scene: Scene) ->
     panel.undo_button.disabled = not ctl.can_undo
     panel.redo_button.disabled = not ctl.can_redo
     panel.wait_button.disabled = scene.kind != "grid"
+    # Retract only where this annotator has a record to withdraw (it asks again before it acts).
+    panel.retract_button.disabled = not ctl.session.find(ctl.entry.id, ctl.annotator)
     show_save_buttons(panel, ctl)
 
 
