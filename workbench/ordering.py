@@ -8,9 +8,10 @@ a tab the order is the order of arrival; different tabs run side by side (16 lan
 tabs get a lane each, later ones share), so one slow action never stalls every tab.
 
 viser (pinned ``<1.2``) keeps the pool in a private attribute of the server and of its GUI and
-scene APIs, set before any tab connects; :func:`install` swaps it there, and refuses (raises)
-when that attribute is missing, so a viser upgrade fails loudly in the tests instead of
-silently losing the ordering.
+scene APIs, set before any tab connects; :func:`install` swaps it there through
+:func:`workbench.viser_compat.swap_callback_executor`, which refuses (raises
+:class:`~workbench.viser_compat.ViserInternalsChanged`, naming the attribute) when it is
+missing, so a viser upgrade fails loudly in the tests instead of silently losing the ordering.
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ import threading
 from collections.abc import Callable
 from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from typing import Any, ParamSpec, TypeVar
+
+from workbench.viser_compat import swap_callback_executor
 
 __all__ = ["LaneExecutor", "install"]
 
@@ -79,18 +82,9 @@ def install(server: Any, executor: LaneExecutor | None = None) -> LaneExecutor:
         executor: The executor to use (default: a new :class:`LaneExecutor`).
 
     Raises:
-        RuntimeError: This viser version keeps its callback pool elsewhere.
+        ViserInternalsChanged: This viser version keeps its callback pool elsewhere (a
+            ``RuntimeError``; the message names the missing attribute).
     """
     ex = executor or LaneExecutor()
-    holders = [server, server.gui, server.scene]
-    for h in holders:
-        if not isinstance(getattr(h, "_thread_executor", None), Executor):
-            raise RuntimeError(
-                f"viser's {type(h).__name__} has no `_thread_executor`: this viser version is not "
-                "supported (the workbench pins viser<1.2)"
-            )
-    old = server._thread_executor
-    for h in holders:
-        h._thread_executor = ex
-    old.shutdown(wait=False)
+    swap_callback_executor(server, ex).shutdown(wait=False)
     return ex

@@ -1,27 +1,28 @@
-"""The only places the workbench reaches into viser's internals, for viser 1.1 only.
+"""The access check and the upload limit, put in front of viser (1.1 only).
 
 viser 1.1 offers no hook for the websocket handshake and none for upload sizes, so:
 
 - :func:`start_guarded_server` starts a ``viser.ViserServer`` whose HTTP and websocket
   handshakes pass an :class:`~workbench.security.AccessPolicy` first. viser serves its page and
   its websocket on one port through the ``websockets`` library, handing ``serve()`` a
-  ``process_request`` function; while the server starts, ``websockets.asyncio.server.serve``
-  is wrapped (under a lock, and only for viser's own call) so that the policy runs before
-  viser's function. The wrapper is removed as soon as the server listens, and the guard is
-  there before the first connection can be accepted.
+  ``process_request`` function; while the server starts, that call is wrapped (under a lock, and
+  only for viser's own call) so that the policy runs before viser's function. The wrapper is
+  removed as soon as the server listens, and the guard is there before the first connection can
+  be accepted.
 - :func:`limit_uploads` refuses an upload whose declared size is over the limit as soon as its
   first message arrives, instead of after viser has buffered every part. viser's page still
   sends the parts (it does not wait for the server), and the server drops each one as it
   arrives; a client that sends more than it declared, or splits a file into parts of a few
   bytes, is cut off too.
-
 - :func:`private_server` runs a short-lived in-process server (the one that records a replay
   as a standalone HTML file) without writing into the workbench's log: viser prints its banner
   and "Server stopped" with ``rich.print`` whatever ``verbose`` says, so ``rich.print`` is
   wrapped once to drop what the private server's threads print (its creator's, while it runs,
   and its own event loop's); every other print goes through.
 
-Both check ``viser.__version__`` (:func:`check_viser_version`); the tests in
+Every viser internal they touch is reached through :mod:`workbench.viser_compat`
+(the only module that names one), which also holds the version gate
+(:func:`~workbench.viser_compat.check_viser_version`, named here too); the tests in
 ``tests/workbench/test_security.py`` prove each hook works on the installed viser.
 """
 
@@ -29,13 +30,21 @@ from __future__ import annotations
 
 import contextlib
 import http
-import io
 import threading
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from safenet_core.errors import ConfigError
 from workbench.security import AccessPolicy
+from workbench.viser_compat import (
+    SUPPORTED_VISER,
+    UploadTable,
+    check_viser_version,
+    client_wire,
+    server_loop_thread,
+    server_wire,
+    start_server_hooking_handshake,
+    upload_messages,
+)
 
 __all__ = [
     "SUPPORTED_VISER",
@@ -45,9 +54,6 @@ __all__ = [
     "start_guarded_server",
 ]
 
-SUPPORTED_VISER = "1.1."
-_VISER_PROCESS_REQUEST = "WebsockServer._background_worker.<locals>.viser_http_server"
-_install_lock = threading.Lock()
 _MIN_PART_BYTES = 4096  # viser's page sends 512 KiB parts; far more parts is a hostile client
 
 
@@ -92,8 +98,7 @@ def private_server() -> Iterator[Any]:
     loop: int | None = None
     try:
         server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-        thread = getattr(server._websock_server, "_server_thread", None)
-        loop = thread.ident if isinstance(thread, threading.Thread) else None
+        loop = server_loop_thread(server).ident
         if loop is not None:
             with _silence_lock:
                 _silenced.add(loop)
@@ -107,21 +112,6 @@ def private_server() -> Iterator[Any]:
                 _silenced.discard(me)
             if loop is not None:
                 _silenced.discard(loop)
-
-
-def check_viser_version() -> None:
-    """Refuse a viser other than 1.1.x, whose internals these hooks were written against.
-
-    Raises:
-        ConfigError: Another viser version is installed.
-    """
-    import viser
-
-    if not str(viser.__version__).startswith(SUPPORTED_VISER):
-        raise ConfigError(
-            f"the workbench's access checks are written for viser 1.1 (installed: {viser.__version__}); "
-            "install it with: pip install 'viser>=1.1.1,<1.2'"
-        )
 
 
 def _first(headers: Any, name: str) -> str | None:
@@ -164,36 +154,10 @@ def start_guarded_server(host: str, port: int, policy: AccessPolicy) -> Any:
 
     Raises:
         ConfigError: An unsupported viser version.
-        RuntimeError: viser did not start through the hooked call (a changed viser).
+        ViserInternalsChanged: viser did not start through the hooked call (a changed viser; a
+            ``RuntimeError``).
     """
-    check_viser_version()
-    import viser
-    import websockets.asyncio.server as ws_server
-
-    with _install_lock:
-        original = ws_server.serve
-        guarded = 0
-
-        def serve(*args: Any, **kwargs: Any) -> Any:
-            nonlocal guarded
-            inner = kwargs.get("process_request")
-            if inner is not None and getattr(inner, "__qualname__", "") == _VISER_PROCESS_REQUEST:
-                kwargs["process_request"] = _guard(inner, policy)
-                guarded += 1
-            return original(*args, **kwargs)
-
-        ws_server.serve = serve  # type: ignore[misc,assignment]
-        try:
-            # viser prints a banner with the URL but without the token (a URL that answers 403):
-            # the workbench prints its own.
-            with contextlib.redirect_stdout(io.StringIO()):
-                server = viser.ViserServer(host=host, port=port, verbose=False)
-        finally:
-            ws_server.serve = original  # type: ignore[misc]
-    if not guarded:
-        server.stop()
-        raise RuntimeError("viser started without the workbench's access check (viser changed?)")
-    return server
+    return start_server_hooking_handshake(host, port, lambda inner: _guard(inner, policy))
 
 
 def limit_uploads(server: Any, max_bytes: int, refuse: Callable[[int, str], None]) -> None:
@@ -209,27 +173,26 @@ def limit_uploads(server: Any, max_bytes: int, refuse: Callable[[int, str], None
         refuse: Called as ``refuse(client_id, message)`` for each refused upload.
     """
     check_viser_version()
-    _limit(server.gui, server._websock_server, max_bytes, refuse)
+    _limit(server.gui, server_wire(server), max_bytes, refuse)
 
     async def hook_tab(client: Any) -> None:  # async: runs on viser's loop, before any tab message
-        _limit(client.gui, client._websock_connection, max_bytes, refuse)
+        _limit(client.gui, client_wire(client), max_bytes, refuse)
 
     server.on_client_connect(hook_tab)
 
 
 def _limit(gui: Any, wire: Any, max_bytes: int, refuse: Callable[[int, str], None]) -> None:
     """Hook one viser ``GuiApi`` (its uploads table) through the interface its messages come by."""
-    from viser import _messages
-
-    uploads: dict[str, dict[str, Any]] = gui._current_file_upload_states
+    start_message, part_message, ack_message = upload_messages()
+    uploads = UploadTable(gui)
 
     def drop(client_id: int, message: Any, why: str) -> None:
-        state = uploads.pop(message.transfer_uuid, None)
+        state = uploads.pop(message.transfer_uuid)
         if state is None:
             return
         total = max(int(state["total_bytes"]), 0)
         wire.queue_message(
-            _messages.FileTransferPartAck(
+            ack_message(
                 source_component_uuid=message.source_component_uuid,
                 transfer_uuid=message.transfer_uuid,
                 transferred_bytes=total,
@@ -264,5 +227,5 @@ def _limit(gui: Any, wire: Any, max_bytes: int, refuse: Callable[[int, str], Non
         if state is not None and state["transferred_bytes"] > min(int(state["total_bytes"]), max_bytes):
             drop(client_id, message, f"{state['filename']}: more data arrived than the file's declared size")
 
-    wire.register_handler(_messages.FileTransferStartUpload, on_start)
-    wire.register_handler(_messages.FileTransferPart, on_part)
+    wire.register_handler(start_message, on_start)
+    wire.register_handler(part_message, on_part)

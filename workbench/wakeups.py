@@ -11,21 +11,23 @@ coroutines wait on it raised it 2 to 7 times in 3 seconds (four runs).
 :class:`LoopSafeEvent` is an ``asyncio.Event`` whose ``set`` from another thread only raises the
 flag (what viser reads at once) and hands the waking of the waiters to the loop
 (``call_soon_threadsafe``, at most one wake outstanding, so a burst of updates costs one); on the
-loop's own thread it is the plain ``set``. :func:`install` gives one to every message buffer: the
-server's broadcast buffer now, and each tab's buffer as viser makes it. Like
-:mod:`workbench.ordering`, it refuses (raises) when this viser version keeps its buffers
-elsewhere, so an upgrade fails loudly in the tests instead of silently racing again.
+loop's own thread it is the plain ``set``. :func:`install` gives one to every message buffer of
+one server: its broadcast buffer now, and each tab's buffer as viser makes it (through
+:func:`workbench.viser_compat.patch_buffer_events`, per server and undone by the function it
+returns). Like :mod:`workbench.ordering`, it refuses (raises) when this viser version keeps its
+buffers elsewhere, so an upgrade fails loudly in the tests instead of silently racing again.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+from collections.abc import Callable
 from typing import Any
 
-__all__ = ["LoopSafeEvent", "install"]
+from workbench.viser_compat import patch_buffer_events
 
-_MARK = "_safenet_loop_safe_events"
+__all__ = ["LoopSafeEvent", "install"]
 
 
 class LoopSafeEvent(asyncio.Event):
@@ -65,49 +67,23 @@ class LoopSafeEvent(asyncio.Event):
                     fut.set_result(True)
 
 
-def _buffer_class() -> Any:
-    try:
-        from viser.infra._async_message_buffer import AsyncMessageBuffer
-    except ImportError as e:  # pragma: no cover - only a viser upgrade gets here
-        raise RuntimeError(
-            f"viser has no AsyncMessageBuffer ({e}): this viser version is not supported "
-            "(the workbench pins viser<1.2)"
-        ) from e
-    return AsyncMessageBuffer
-
-
-def _patch_buffer_class(cls: Any) -> None:
-    """Every buffer viser makes from now on gets a :class:`LoopSafeEvent` (once per process)."""
-    if getattr(cls, _MARK, False):
-        return
-    made = cls.__init__
-
-    def __init__(self: Any, *args: Any, **kwargs: Any) -> None:
-        made(self, *args, **kwargs)
-        self.message_event = LoopSafeEvent(self.event_loop)
-
-    cls.__init__ = __init__
-    setattr(cls, _MARK, True)
-
-
-def install(server: Any) -> None:
+def install(server: Any) -> Callable[[], None]:
     """Make every message buffer of ``server`` safe to wake from any thread (before tabs connect).
+
+    Only this server's buffers change (its broadcast buffer now, each tab's as viser makes it, on
+    the server's event loop); another server in the same process keeps viser's own events.
+    Installing twice on one server is harmless.
 
     Args:
         server: A ``viser.ViserServer``.
 
+    Returns:
+        Undo: later buffers of this server get viser's own event again (buffers made meanwhile
+        keep theirs, on which coroutines may wait), and viser's class is as it was once no
+        server is patched.
+
     Raises:
-        RuntimeError: This viser version keeps its buffers or their event elsewhere.
+        ViserInternalsChanged: This viser version keeps its buffers or their event elsewhere (a
+            ``RuntimeError``; the message names the missing internal).
     """
-    cls = _buffer_class()
-    buffer = getattr(getattr(server, "_websock_server", None), "_broadcast_buffer", None)
-    if not isinstance(buffer, cls) or not isinstance(getattr(buffer, "message_event", None), asyncio.Event):
-        raise RuntimeError(
-            "viser's server has no broadcast buffer with a `message_event`: this viser version is "
-            "not supported (the workbench pins viser<1.2)"
-        )
-    if not hasattr(asyncio.Event(), "_waiters"):  # pragma: no cover - a Python that changed Event
-        raise RuntimeError("this Python's asyncio.Event keeps no `_waiters`: LoopSafeEvent cannot wake them")
-    _patch_buffer_class(cls)
-    if not isinstance(buffer.message_event, LoopSafeEvent):
-        buffer.message_event = LoopSafeEvent(buffer.event_loop)
+    return patch_buffer_events(server, LoopSafeEvent)

@@ -103,9 +103,21 @@ def test_every_buffer_viser_makes_after_install_gets_a_loop_safe_event(wb: Workb
 def test_a_buffer_event_set_from_another_thread_never_raises_and_still_wakes(
     wb: Workbench, loop: asyncio.AbstractEventLoop
 ) -> None:
-    buffer = AsyncMessageBuffer(loop, persistent_messages=False)
-    assert isinstance(buffer.message_event, LoopSafeEvent)
-    errors, sets, woken = _stress(loop, buffer.message_event, 2.0)
+    # Only the workbench's own server is patched: a buffer on another event loop (another
+    # viser server in the process) keeps viser's event.
+    other = AsyncMessageBuffer(loop, persistent_messages=False)
+    assert type(other.message_event) is asyncio.Event
+    # A buffer made on the workbench server's loop gets the loop-safe event.
+    ours_loop = wb.app.server._websock_server._broadcast_buffer.event_loop
+    made: list[AsyncMessageBuffer] = []
+    ours_loop.call_soon_threadsafe(
+        lambda: made.append(AsyncMessageBuffer(ours_loop, persistent_messages=False))
+    )
+    deadline = time.monotonic() + 10
+    while not made and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert made and isinstance(made[0].message_event, LoopSafeEvent)
+    errors, sets, woken = _stress(loop, LoopSafeEvent(loop), 2.0)
     assert sets > 0 and errors == 0, f"{errors} of {sets} sets raised"
     assert woken > 0
 
@@ -147,5 +159,5 @@ def test_a_set_after_the_loop_closed_is_quiet() -> None:
 
 
 def test_install_refuses_a_server_it_does_not_know() -> None:
-    with pytest.raises(RuntimeError, match=r"viser<1\.2"):
+    with pytest.raises(RuntimeError, match=r"`ViserServer._websock_server` is missing.*viser>=1\.1\.1,<1\.2"):
         install(object())

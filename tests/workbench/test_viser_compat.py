@@ -1,0 +1,142 @@
+"""workbench.viser_compat: one contract test per hook on the installed viser, and the rule that no
+other workbench module names one of viser's internals (so a viser upgrade is one file to re-check)."""
+
+from __future__ import annotations
+
+import asyncio
+import re
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import pytest
+
+pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
+
+import viser
+
+from safenet_core.errors import ConfigError
+from workbench import viser_compat as vc
+
+pytestmark = pytest.mark.gui
+
+WORKBENCH = Path(__file__).resolve().parents[2] / "workbench"
+# viser's private names (an attribute or module that starts with "_" reached on viser's objects).
+_PRIVATE = re.compile(
+    r"_websock_server|_websock_connection|_thread_executor|_broadcast_buffer|_server_thread"
+    r"|_current_file_upload_states|_client_state_from_id|viser\.infra|viser\._messages|from viser import _"
+)
+
+
+@pytest.fixture(scope="module")
+def server() -> Any:
+    srv = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    yield srv
+    srv.stop()
+
+
+def test_no_other_workbench_module_names_a_viser_internal() -> None:
+    offenders = [
+        f"{path.relative_to(WORKBENCH.parent)}:{n}: {line.strip()}"
+        for path in sorted(WORKBENCH.rglob("*.py"))
+        if path.name != "viser_compat.py"
+        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1)
+        if _PRIVATE.search(line)
+    ]
+    assert not offenders, "viser internals outside workbench/viser_compat.py:\n" + "\n".join(offenders)
+
+
+def test_the_version_gate_names_the_supported_range() -> None:
+    vc.check_viser_version()  # the installed viser is supported
+    vc.check_viser_version("1.1.1")
+    for bad in ("1.2.0", "1.0.9", "2.0"):
+        with pytest.raises(
+            ConfigError, match=rf"installed: {re.escape(bad)}.*pip install 'viser>=1\.1\.1,<1\.2'"
+        ):
+            vc.check_viser_version(bad)
+
+
+def test_the_callback_executor_is_swapped_on_the_server_its_gui_and_its_scene(server: Any) -> None:
+    mine = ThreadPoolExecutor(max_workers=1)
+    try:
+        old = vc.swap_callback_executor(server, mine)
+        assert old is not mine
+        assert vc.swap_callback_executor(server, old) is mine  # all three held it
+    finally:
+        mine.shutdown()
+    fake = SimpleNamespace(_thread_executor=mine, gui=SimpleNamespace(), scene=None)
+    with pytest.raises(vc.ViserInternalsChanged, match=r"`GuiApi\._thread_executor`.*ordered callback lanes"):
+        vc.swap_callback_executor(fake, mine)
+
+
+def test_the_broadcast_buffer_has_the_loop_and_event_the_wakeups_need(server: Any) -> None:
+    buffer = vc.broadcast_buffer(server)
+    assert isinstance(buffer, vc.message_buffer_class())
+    assert isinstance(buffer.event_loop, asyncio.AbstractEventLoop)
+    assert isinstance(buffer.message_event, asyncio.Event)
+    vc.check_event_internals()
+    with pytest.raises(vc.ViserInternalsChanged, match=r"`WebsockServer\._broadcast_buffer`") as e:
+        vc.broadcast_buffer(SimpleNamespace(_websock_server=SimpleNamespace()))
+    assert e.value.internal == "WebsockServer._broadcast_buffer"
+
+
+def test_patched_buffer_events_reach_only_that_servers_loop_and_are_undone(server: Any) -> None:
+    class Marked(asyncio.Event):
+        pass
+
+    cls = vc.message_buffer_class()
+    before = cls.__init__
+    loop = vc.broadcast_buffer(server).event_loop
+    undo = vc.patch_buffer_events(server, lambda lp: Marked())
+    try:
+        assert isinstance(vc.broadcast_buffer(server).message_event, Marked)
+        made: list[Any] = []
+        loop.call_soon_threadsafe(lambda: made.append(cls(loop, persistent_messages=False)))
+        done = threading.Event()
+        loop.call_soon_threadsafe(done.set)
+        assert done.wait(10) and made and isinstance(made[0].message_event, Marked)
+        other = asyncio.new_event_loop()
+        try:
+            assert type(cls(other, persistent_messages=False).message_event) is asyncio.Event
+        finally:
+            other.close()
+    finally:
+        undo()
+    assert cls.__init__ is before  # the last patched server gone: viser's class as it was
+
+
+def test_the_handshake_hook_wraps_visers_own_request_function() -> None:
+    wrapped: list[Any] = []
+
+    def wrap(inner: Any) -> Any:
+        wrapped.append(inner)
+        return inner
+
+    srv = vc.start_server_hooking_handshake("127.0.0.1", 0, wrap)
+    try:
+        assert len(wrapped) == 1 and callable(wrapped[0])
+        assert isinstance(srv, viser.ViserServer)
+    finally:
+        srv.stop()
+
+
+def test_the_wires_loop_thread_and_upload_internals_are_where_the_hooks_look(server: Any) -> None:
+    wire = vc.server_wire(server)
+    assert callable(wire.register_handler) and callable(wire.queue_message)
+    thread = vc.server_loop_thread(server)
+    assert isinstance(thread, threading.Thread) and thread.is_alive()
+    start, part, ack = vc.upload_messages()
+    assert all(isinstance(m, type) for m in (start, part, ack))
+    table = vc.UploadTable(server.gui)
+    assert "no-such-transfer" not in table and list(table.items()) == []
+    with pytest.raises(vc.ViserInternalsChanged, match=r"`ClientHandle\._websock_connection`.*upload limit"):
+        vc.client_wire(SimpleNamespace())
+    with pytest.raises(vc.ViserInternalsChanged, match=r"`WebsockServer\._server_thread`"):
+        vc.server_loop_thread(SimpleNamespace(_websock_server=SimpleNamespace()))
+    with pytest.raises(vc.ViserInternalsChanged, match=r"`GuiApi\._current_file_upload_states`"):
+        vc.UploadTable(SimpleNamespace())
+    partial = SimpleNamespace(_current_file_upload_states={"t": {"client_id": 1, "filename": "f"}})
+    with pytest.raises(vc.ViserInternalsChanged, match=r"'total_bytes'"):
+        vc.UploadTable(partial).get("t")
