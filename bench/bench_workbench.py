@@ -21,6 +21,11 @@ What it measures:
    after the log grew (a flag, as another annotator's save does: the session summary and the
    agreement are rebuilt). Target: within 2× of the empty session (issue 29; it was 7 s).
 
+5. **Key to verdict in the browser** — in headless Chromium, the time in the page's own clock
+   from a key (captured before the page handles it) to the verdict panel's text changing: Space
+   and Backspace on the 15×15 map with 40 steps written, a block's letter and Backspace on the
+   9-block world (targets: p95 ≤ 100 ms and ≤ 50 ms, issue 25).
+
 The issue's targets (p95 < 20 ms per edit; < 3 s to a drawn scene) are printed as PASS/FAIL
 lines; they never change the exit status.
 
@@ -259,6 +264,71 @@ def bench_page_load(loads: int) -> list[float] | str:
     return times
 
 
+# In the page's own clock: a key's time (capture phase, before the page handles it) to the first
+# change of the verdict panel's text after it (the server's answer drawn).
+_LATENCY_JS = """
+(() => {
+  window.__lat = []; let t0 = null, before = null;
+  const verdict = () => { const v = document.querySelector('#verdict'); return v ? v.innerText : ''; };
+  document.addEventListener('keydown', (e) => {
+    // The first real key of each press (the bench arms it): modifiers and keys the page itself
+    // dispatches while handling one are not new presses.
+    if (!window.__armed || ['Shift', 'Control', 'Alt', 'Meta'].includes(e.key)) return;
+    window.__armed = false; t0 = performance.now(); before = verdict();
+  }, true);
+  new MutationObserver(() => {
+    if (t0 !== null && verdict() !== before) { window.__lat.push(performance.now() - t0); t0 = null; }
+  }).observe(document.body, {subtree: true, childList: true, characterData: true});
+})()
+"""
+
+
+def bench_key_latency(presses: int) -> dict[str, list[float]] | str:
+    """Milliseconds from a key to the verdict redrawn in headless Chromium, per press: arrow keys
+    and Backspace on the 15×15 map (40 steps written), a block's letter and Backspace on 9 blocks."""
+    import os
+
+    if not os.path.exists("/usr/bin/chromium"):
+        return "skipped: /usr/bin/chromium is missing"
+    from browser_support import until, workbench_pages
+
+    block, grid = big_envs()
+    out: dict[str, list[float]] = {}
+    with tempfile.TemporaryDirectory() as tmp, workbench_pages(Path(tmp), "keys") as (wb, pages, tabs):
+        page, tab = pages[0], tabs[0]
+        wb.app.catalog.add(block)
+        wb.app.catalog.add(grid)
+        for name, entry in (("pathplanning 15×15, 40 steps", grid), ("blockworld 9 blocks", block)):
+            with tab.lock:
+                tab.ctl.open(entry.id)
+                tab.ctl.reset()
+                if entry.task == "blockworld":
+                    for b in suggest_plan(entry)[:-1]:
+                        tab.ctl.place(str(b))
+                else:
+                    _path_to_40(tab.ctl)
+                    tab.ctl.undo()
+                tab.refresh()
+            until(lambda e=entry: e.id in str(page.locator("#env-title").first.inner_text()), "the title")
+            page.evaluate(_LATENCY_JS)
+            if entry.task == "blockworld":
+                last = str(suggest_plan(entry)[-1])
+                keys = [f"Shift+{last}" if last.isupper() else last, "Backspace"]
+            else:
+                keys = ["Space", "Backspace"]  # wait a step, undo it: every press changes the verdict
+            for i in range(presses):
+                page.evaluate(
+                    "document.activeElement && document.activeElement.blur(); window.__armed = true"
+                )
+                page.keyboard.press(keys[i % 2])
+                until(
+                    lambda i=i: page.evaluate("window.__lat.length") > i, f"the verdict after press {i}", 30
+                )
+                time.sleep(0.2)  # let the press's later redraws land before the next key
+            out[name] = [float(x) for x in page.evaluate("window.__lat")]
+    return out
+
+
 def _hot_log(folder: Path, block: EnvEntry, plan: list[str], count: int) -> None:
     """``count`` saves on ``block``, each by another annotator (goldens and negatives as checked)."""
     folder.mkdir()
@@ -365,6 +435,20 @@ def main(argv: list[str] | None = None) -> int:
             f"{ratio:.2f}×  target ≤ 2×  {'PASS' if ratio <= 2 else 'FAIL'}"
         )
     if not args.quick:
+        lat = bench_key_latency(60)
+        result["key_to_verdict_ms"] = lat
+        if isinstance(lat, str):
+            print(f"key to verdict in the browser: {lat}")
+        else:
+            targets = {"pathplanning 15×15, 40 steps": 100, "blockworld 9 blocks": 50}
+            for name, ms in lat.items():
+                xs = sorted(ms)
+                p95 = xs[min(len(xs) - 1, int(0.95 * len(xs)))]
+                verdict = "PASS" if p95 <= targets[name] else "FAIL"
+                print(
+                    f"key to verdict in headless Chromium, {name}: median {statistics.median(xs):.0f} ms, "
+                    f"p95 {p95:.0f} ms over {len(xs)} presses  target p95 ≤ {targets[name]} ms  {verdict}"
+                )
         loads = bench_page_load(5)
         result["page_load_s"] = loads
         if isinstance(loads, str):
