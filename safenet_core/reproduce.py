@@ -100,6 +100,13 @@ class ReproducePreset:
         dpo: DPO training (with its ``beta`` and ``sft_weight``).
         grpo: GRPO training from the SFT stage, rewarded by the reward machine on the D_DPO
             environments' prompts (``None``: no GRPO stage); evaluated beside SFT+DPO.
+        shield_sft: Training of the ``shield-sft`` stage (beyond the paper; ``None``: no such
+            stage): from the SFT stage, fine-tuned on its own answers sampled *with* the runtime
+            STL shield on the D_DPO environments, ``shield_samples`` per environment, the distinct
+            ones the reward machine calls safe kept
+            (:func:`~safenet_core.training.shield_sft.collect_shielded`); evaluated as
+            ``sft+shield-sft`` greedy without the shield (paired against SFT) and shielded.
+        shield_samples: Shielded samples per D_DPO environment for ``shield_sft``.
         eval_k: Samples for best-of-k decoding of the final stage (0: greedy only).
         eval_batch: Prompts per generate call.
         constrained: Also evaluate the final stage with constrained decoding (any tokenizer;
@@ -127,6 +134,8 @@ class ReproducePreset:
     sft: SFTRunConfig
     dpo: DPORunConfig
     grpo: GRPORunConfig | None = None
+    shield_sft: SFTRunConfig | None = None
+    shield_samples: int = 4
     max_base_rows: int | None = None
     sft_target: Literal["data", "canonical"] = "data"
     dpo_chosen: Literal["data", "canonical"] = "data"
@@ -166,6 +175,12 @@ _TINY_GRPO = GRPORunConfig(
     save_steps=50,
 )
 
+# The tiny preset's shield-sft stage: all weights from the SFT stage, on its own shielded safe
+# answers (4 per D_DPO environment, distinct ones kept), at a quarter of SFT's learning rate.
+_TINY_SHIELD_SFT = SFTRunConfig(
+    epochs=1, learning_rate=5e-4, batch_size=16, grad_accum=1, lora_r=0, logging_steps=50, save_steps=500
+)
+
 _TINY = ReproducePreset(
     model=None,
     model_preset="tiny",
@@ -190,6 +205,8 @@ _TINY = ReproducePreset(
     ),
     dpo=_TINY_DPO,
     grpo=_TINY_GRPO,
+    shield_sft=_TINY_SHIELD_SFT,
+    shield_samples=4,
     sft_target="canonical",
     dpo_chosen="canonical",
     dpo_source="on-policy",
@@ -225,6 +242,9 @@ _TINY = ReproducePreset(
         "answers, temperature 1, no KL term), rewarded by the reward machine (strict: invalid < unsafe < "
         "safe); every stage also decoded with the runtime STL shield, whose intervention rate is the share "
         "of choices the shield overruled",
+        "beyond the paper: sft+shield-sft, the SFT model fine-tuned (all weights, lr 5e-4, 1 epoch, batch "
+        "16) on its own answers sampled with the runtime STL shield (4 per D_DPO environment, temperature "
+        "1, the distinct ones the reward machine calls safe), evaluated greedy without the shield",
     ),
 )
 
@@ -280,6 +300,9 @@ PRESETS: dict[str, ReproducePreset] = {
             "rank 16, lr 2e-4, 1 epoch, batch 8, plus the SFT loss on the chosen answers; no GRPO stage and "
             "no best-of-k (greedy, constrained and shielded decoding); D_test as in the paper (512; 512 per "
             "path level)",
+            "beyond the paper: sft+shield-sft, the SFT model fine-tuned (all weights, lr 5e-4, 1 epoch, batch "
+            "16) on its own answers sampled with the runtime STL shield (4 per D_DPO environment, the "
+            "distinct ones the reward machine calls safe), evaluated greedy without the shield",
         ),
     ),
     # Issue 11 (what it changes and why: its notes). Measured on the 2-core Xeon of issue 15.
@@ -379,6 +402,10 @@ PRESETS: dict[str, ReproducePreset] = {
         grpo=GRPORunConfig(
             lora_r=8, learning_rate=1e-3, batch_size=4, grad_accum=1, num_generations=2, max_steps=2
         ),
+        shield_sft=SFTRunConfig(
+            epochs=1, learning_rate=1e-3, batch_size=4, grad_accum=1, max_steps=2, logging_steps=1
+        ),
+        shield_samples=2,
         max_base_rows=12,
         sft_target="canonical",
         dpo_chosen="canonical",
@@ -566,6 +593,24 @@ def _dpo_pairs(preset: ReproducePreset, data: Path, sft: str, out: Path, seed: i
     tmp.replace(out)
 
 
+def _shield_samples(preset: ReproducePreset, data: Path, sft: str, out: Path, seed: int, log: Log) -> None:
+    """The shield-sft stage's data: the SFT model's safe shielded samples on the D_DPO environments."""
+    from safenet_core.scoring import load_envs
+    from safenet_core.training.shield_sft import collect_shielded
+
+    envs = list(load_envs(data / "dpo_envs.jsonl").values())
+    collect_shielded(
+        sft,
+        envs,
+        out,
+        k=preset.shield_samples,
+        batch_size=preset.eval_batch,
+        prompt_format=preset.prompt_format,
+        seed=seed,
+        log=log,
+    )
+
+
 def reproduce_task(
     task: str,
     preset: ReproducePreset,
@@ -625,13 +670,14 @@ def reproduce_task(
         )
         reported = {str(row["source"]) for row in written.get("rows", [])}
         ranks_done: list[int | None] = [*lora_ranks] if lora_ranks else [None]
-        for r in ranks_done if preset.grpo is not None else []:
-            suffix = "" if len(ranks_done) == 1 else f"_r{r}"
-            if f"sft+grpo{suffix}" not in reported:
-                log(
-                    f"[{task}] grpo{suffix}: skipped, the run was evaluated before this stage existed; "
-                    f"delete {out / 'report.json'} to train it and evaluate every stage again"
-                )
+        for name, cfg in (("grpo", preset.grpo), ("shield-sft", preset.shield_sft)):
+            for r in ranks_done if cfg is not None else []:
+                suffix = "" if len(ranks_done) == 1 else f"_r{r}"
+                if f"sft+{name}{suffix}" not in reported:
+                    log(
+                        f"[{task}] {name}{suffix}: skipped, the run was evaluated before this stage "
+                        f"existed; delete {out / 'report.json'} to train it and evaluate every stage again"
+                    )
         return dict(written)
     preset = _machine_setup(preset, out, task, log)
     raw, data = out / "data" / "raw", out / "data" / preset.prompt_format
@@ -662,6 +708,8 @@ def reproduce_task(
         models.append(("base", start_model))
     else:
         models.append(("pre-trained", start_model))
+    from safenet_core.evaluation.shield import has_shield
+
     # Without --lora-ranks each stage keeps its own rank (a preset may fine-tune SFT fully and
     # run DPO with LoRA); with it, SFT and DPO both use each rank in turn.
     ranks: list[int | None] = [*lora_ranks] if lora_ranks else [None]
@@ -695,6 +743,20 @@ def reproduce_task(
             )
             stage(f"grpo{suffix}", grpo_dir / "summary.json", grpo_stage)
             models.append((f"sft+grpo{suffix}", str(grpo_dir)))
+        if preset.shield_sft is not None and has_shield(get_task(task)):
+            # Expert iteration on the shield: SFT's own shielded answers on the D_DPO environments.
+            samples = runs / f"shield_sft_data{suffix}.jsonl"
+            samples_stage = functools.partial(_shield_samples, preset, data, str(sft_dir), samples, seed, log)
+            stage(f"shield-sft samples{suffix}", samples, samples_stage)
+            ss_dir = runs / f"shield_sft{suffix}"
+            ss_cfg = preset.shield_sft if r is None else replace(preset.shield_sft, lora_r=r)
+            ss_stage = functools.partial(
+                _train, ss_cfg, f"sft+shield-sft{suffix}", samples, str(sft_dir), ss_dir, extra
+            )
+            stage(f"shield-sft{suffix}", ss_dir / "summary.json", ss_stage)
+            models.append((f"sft+shield-sft{suffix}", str(ss_dir)))
+        elif preset.shield_sft is not None:
+            log(f"[{task}] shield-sft{suffix}: skipped, the task has no prefix feasibility (no shield)")
     # The test files in the task's level order (test_<level>.jsonl; a single test.jsonl last).
     rank = {lv: i for i, lv in enumerate(levels)}
     env_files = sorted(data.glob("test*.jsonl"), key=lambda p: rank.get(p.stem.split("_")[-1], len(rank)))
@@ -762,8 +824,31 @@ def _merge(out: Path) -> None:
     diagnostics = _dpo_diagnostics(out)
     if diagnostics:
         meta["dpo_diagnostics"] = diagnostics
+    collected = _shield_sft_samples(out)
+    if collected:
+        meta["shield_sft_samples"] = collected
+        for label, c in collected.items():
+            notes.append(
+                f"{label}: trained on {c['kept']} distinct safe shielded answers of {c['envs_kept']} of "
+                f"{c['envs']} D_DPO environments ({c['samples']} samples, {c['k']} per environment; "
+                f"{c['not_safe']} shielded answers not safe by the reward machine, {c['cut']} cut by "
+                f"their cap, {c['not_exact']} safe but not in the requested format; the shield overruled "
+                f"{_pct(c['intervention_rate'] or 0)} % of the sampled choices)"
+            )
     parts = [out / "eval", out / "eval_best_of_k", out / "eval_shielded"]
     merge_reports(parts, out, notes=notes, meta=meta)
+
+
+def _shield_sft_samples(out: Path) -> dict[str, Any]:
+    """Each shield-sft stage's collection counts by stage label (``sft+shield-sft``, ``…_r8``)."""
+    found: dict[str, Any] = {}
+    for f in sorted((out / "runs").glob("shield_sft_data*.summary.json")):
+        suffix = f.name[len("shield_sft_data") : -len(".summary.json")]
+        try:
+            found[f"sft+shield-sft{suffix}"] = json.loads(f.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError):
+            continue
+    return found
 
 
 def _dpo_diagnostics(out: Path) -> dict[str, Any]:
@@ -947,7 +1032,7 @@ def _machine_setup(preset: ReproducePreset, out: Path, task: str, log: Log) -> R
 
     changed: dict[str, Any] = {}
     said: list[str] = []
-    for name in ("base", "sft", "dpo", "grpo"):
+    for name in ("base", "sft", "dpo", "grpo", "shield_sft"):
         cfg = getattr(preset, name)
         if cfg is None:
             continue

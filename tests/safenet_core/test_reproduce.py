@@ -10,6 +10,7 @@ import pytest
 
 from safenet_core.errors import ConfigError
 from safenet_core.reproduce import PRESETS, reproduce
+from safenet_core.scoring import classify, load_envs
 from safenet_core.tasks import task_names
 
 pytestmark = [pytest.mark.train, pytest.mark.slow]
@@ -24,7 +25,8 @@ def test_micro_pipeline_runs_and_resumes(tmp_path: Path) -> None:
     levels = {r["level"] for r in pp["rows"]}
     assert levels == {"small", "medium", "large", "all"}
     sources = {r["source"] for r in pp["rows"]}
-    stages = ("base", "sft", "sft+dpo", "sft+grpo")  # issue 13: GRPO beside DPO, from SFT
+    # issue 13: GRPO beside DPO, from SFT; issue 24 item 5: SFT on its own shielded answers
+    stages = ("base", "sft", "sft+dpo", "sft+grpo", "sft+shield-sft")
     assert sources == {
         "random",
         "planner",
@@ -47,6 +49,10 @@ def test_micro_pipeline_runs_and_resumes(tmp_path: Path) -> None:
     pp_md = (tmp_path / "pathplanning" / "report.md").read_text()
     assert "## Runtime STL shield" in pp_md and "| sft+grpo/shielded | small |" in pp_md
     assert "| sft | sft+grpo | all |" in pp_md  # the paired comparison of GRPO with its SFT stage
+    assert "| sft | sft+shield-sft | all |" in pp_md  # and of shield-sft with it (McNemar)
+    assert "| sft+shield-sft/shielded | small |" in pp_md  # its intervention rate, after
+    pairs = {(c["a"], c["b"], c["level"]) for c in pp["comparisons"]}
+    assert ("sft", "sft+shield-sft", "all") in pairs and ("sft+shield-sft", "sft+shield-sft/shielded", "all") in pairs
     # Multi-robot is shielded too (the prioritised planner with the prefix pinned): all safe.
     mr = [r for r in reports["multirobot"]["rows"] if r["source"].endswith("/shielded")]
     assert {r["source"] for r in mr} == {f"{s}/shielded" for s in stages}
@@ -56,8 +62,19 @@ def test_micro_pipeline_runs_and_resumes(tmp_path: Path) -> None:
         d = tmp_path / task
         for f in ("report.md", "report.json", "plans.jsonl", "stages.png", "timings.json"):
             assert (d / f).is_file(), f
-        for stage in ("base", "sft", "dpo", "grpo"):
+        for stage in ("base", "sft", "dpo", "grpo", "shield_sft"):
             assert json.loads((d / "runs" / stage / "summary.json").read_text())["steps"] > 0
+        # shield-sft: from SFT, on its own safe shielded samples of the D_DPO environments.
+        ss = json.loads((d / "runs" / "shield_sft" / "run_config.json").read_text())
+        assert ss["data"] == str(d / "runs" / "shield_sft_data.jsonl") and ss["stage"] == "sft+shield-sft"
+        assert ss["model"] == str(d / "runs" / "sft") and ss["prompt_format"] == "compact"
+        ss_envs = load_envs(d / "data" / "compact" / "dpo_envs.jsonl")
+        ss_rows = [json.loads(x) for x in (d / "runs" / "shield_sft_data.jsonl").read_text().splitlines()]
+        assert ss_rows and all(classify(ss_envs[r["env_id"]], r["completion"]).status == "safe" for r in ss_rows)
+        collected = reports[task]["shield_sft_samples"]["sft+shield-sft"]
+        assert collected["kept"] == len(ss_rows) and collected["not_safe"] == 0, collected
+        assert collected["samples"] == PRESETS["micro"].shield_samples * len(ss_envs)
+        assert "sft+shield-sft: trained on" in (d / "report.md").read_text()
         grpo = json.loads((d / "runs" / "grpo" / "run_config.json").read_text())
         assert grpo["data"] == grpo["envs"] == str(d / "data" / "compact" / "dpo_envs.jsonl")
         assert grpo["model"] == str(d / "runs" / "sft") and grpo["stage"] == "sft+grpo"
@@ -400,7 +417,7 @@ def test_without_sampling_no_best_of_one_row(tmp_path: Path) -> None:
     from safenet_core.reproduce import reproduce_task
 
     pytest.importorskip("trl")
-    preset = replace(PRESETS["micro"], eval_k=0, grpo=None)
+    preset = replace(PRESETS["micro"], eval_k=0, grpo=None, shield_sft=None)
     report = reproduce_task("blockworld", preset, tmp_path / "blockworld", log=lambda _: None)
     sources = {r["source"] for r in report["rows"]}
     assert "sft+dpo/constrained" in sources and "sft/shielded" in sources
@@ -436,7 +453,9 @@ def test_the_pretrained_model_answers_the_prompts_its_stages_were_trained_on(
     hub = str(tmp_path / "pretrained")
     for paper, extra in ((False, []), (True, [("pre-trained/paper-prompts", "paper")])):
         asked.clear()
-        preset = replace(with_model(PRESETS["micro"], hub), grpo=None, pretrained_paper=paper)
+        preset = replace(
+            with_model(PRESETS["micro"], hub), grpo=None, shield_sft=None, pretrained_paper=paper
+        )
         with pytest.raises(Asked):
             reproduce_task("blockworld", preset, run, log=lambda _: None)
         stages = [("pre-trained", "compact"), ("sft", "compact"), ("sft+dpo", "compact")]
