@@ -319,6 +319,9 @@ def test_timings_name_the_machine_and_old_files_still_read(
     (run / "data" / "raw" / "manifest.json").unlink()
     (run / "runs" / "grpo").mkdir()
     (run / "runs" / "grpo" / "summary.json").write_text("{}")
+    (run / "runs" / "shield_sft_data.jsonl").write_text("")
+    (run / "runs" / "shield_sft").mkdir()
+    (run / "runs" / "shield_sft" / "summary.json").write_text("{}")
     monkeypatch.setattr(ev, "evaluate", lambda *a, **k: None)
     monkeypatch.setattr(rp, "_merge", lambda out: (out / "report.json").write_text(report))
     logs: list[str] = []
@@ -407,6 +410,9 @@ def test_a_run_finished_before_the_grpo_stage_is_left_as_it_was(tmp_path: Path) 
     assert len(grpo) == 1 and "evaluated before this stage existed" in grpo[0]
     assert f"delete {run / 'report.json'}" in grpo[0]
     assert not (run / "runs" / "grpo").exists()
+    shield = [x for x in logs if x.startswith("[blockworld] shield-sft:")]  # issue 24 item 5 too
+    assert len(shield) == 1 and "evaluated before this stage existed" in shield[0]
+    assert not (run / "runs" / "shield_sft").exists() and not (run / "runs" / "shield_sft_data.jsonl").exists()
 
 
 def test_without_sampling_no_best_of_one_row(tmp_path: Path) -> None:
