@@ -50,8 +50,8 @@ def _scalar(tp: Any) -> Any:
     return tp
 
 
-def _add_config_flags(p: argparse.ArgumentParser, cls: type[TrainConfig]) -> None:
-    hints = {f.name: f for f in dataclasses.fields(cls)}
+def _add_config_flags(p: argparse.ArgumentParser, cls: type[TrainConfig], skip: tuple[str, ...] = ()) -> None:
+    hints = {f.name: f for f in dataclasses.fields(cls) if f.name not in skip}
     import typing
 
     types_ = typing.get_type_hints(cls)
@@ -82,10 +82,10 @@ def _add_config_flags(p: argparse.ArgumentParser, cls: type[TrainConfig]) -> Non
 
 
 def register(sub: Any) -> None:
-    """Add the ``train`` group and its ``sft``, ``dpo`` and ``grpo`` commands to ``sub``."""
+    """Add the ``train`` group and its ``sft``, ``dpo``, ``grpo`` and ``shield-sft`` commands to ``sub``."""
     p = sub.add_parser(
         "train",
-        help="fine-tune a model with SFT, DPO or GRPO (LoRA, TRL)",
+        help="fine-tune a model with SFT, DPO, GRPO or SFT on its own shielded answers (LoRA, TRL)",
         description="Fine-tune a causal LM on SafeNet datasets: SFT first, then DPO (paper IV-D).",
     )
     p.set_defaults(group_parser=p)
@@ -125,6 +125,9 @@ def register(sub: Any) -> None:
     from safenet_core.cli.grpo import register_grpo
 
     register_grpo(s)
+    from safenet_core.cli.shield_sft import register_shield_sft
+
+    register_shield_sft(s)
 
 
 def _resolve(args: argparse.Namespace, cls: type[TrainConfig]) -> Any:

@@ -26,6 +26,8 @@ def _parser() -> argparse.ArgumentParser:
         (["model", "init"], "tokenizer built from the"),
         (["train", "sft"], "LoRA rank 16"),
         (["train", "dpo"], "learning rate 8e-8"),
+        (["train", "shield-sft"], "sampled with the runtime STL shield"),
+        (["train", "shield-sft"], "safenet evaluate --model runs/bw-sft --model runs/bw-shield-sft"),
         (["evaluate"], "best-of-k"),
         (["reproduce"], "resumes"),
     ],

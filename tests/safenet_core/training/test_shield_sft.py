@@ -95,3 +95,32 @@ def test_bad_options_are_refused(micro_model: Path, bw_raw: Path, tmp_path: Path
         collect_shielded(str(micro_model), [], tmp_path / "a.jsonl")
     with pytest.raises(ConfigError, match="`k`"):
         collect_shielded(str(micro_model), envs, tmp_path / "a.jsonl", k=0)
+
+
+def test_the_command_samples_trains_and_resumes(
+    micro_model: Path, bw_raw: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("trl")
+    from safenet_core.cli import main
+
+    out = tmp_path / "run"
+    argv = ["train", "shield-sft", "--envs", str(bw_raw / "dpo_envs.jsonl"), "--model", str(micro_model)]
+    argv += ["--out", str(out), "--samples", "2", "--max-steps", "1", "--lora-r", "0", "--batch-size", "2"]
+    assert main(argv) == 0
+    rows = [json.loads(x) for x in (out / "shield_samples.jsonl").read_text().splitlines()]
+    counts = json.loads((out / "shield_samples.summary.json").read_text())
+    assert rows and counts["kept"] == len(rows) and counts["samples"] == 2 * counts["envs"]
+    cfg = json.loads((out / "run_config.json").read_text())
+    assert cfg["data"] == str(out / "shield_samples.jsonl") and cfg["stage"] == "sft+shield-sft"
+    assert json.loads((out / "summary.json").read_text())["steps"] == 1
+    capsys.readouterr()
+    main(argv)  # again: the samples are kept, not drawn again
+    assert "sampling skipped" in capsys.readouterr().out
+    assert [json.loads(x) for x in (out / "shield_samples.jsonl").read_text().splitlines()] == rows
+
+
+def test_the_command_needs_environments(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from safenet_core.cli import main
+
+    code = main(["train", "shield-sft", "--model", "m", "--out", str(tmp_path / "r")])
+    assert code != 0 and "`--envs` is required" in capsys.readouterr().err
