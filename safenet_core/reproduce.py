@@ -1,7 +1,9 @@
 """``safenet reproduce``: the paper's pipeline in one resumable command.
 
 build data → (tiny/quick/micro presets) compact data, model init and a base stage → SFT → DPO,
-and GRPO from the same SFT stage (beyond the paper) → evaluate every stage on D_test (all three
+and GRPO from the same SFT stage (beyond the paper), and (tiny/quick/micro) shield-sft: SFT from
+the SFT stage on its own safe answers sampled under the runtime STL shield
+(:mod:`safenet_core.training.shield_sft`) → evaluate every stage on D_test (all three
 levels for path planning; greedy, and shielded on the CPU presets) → one report. Each stage
 writes into ``OUT/<task>/`` and is skipped when its output is complete, so an interrupted run
 continues where it stopped; once ``report.json`` is written the run is finished and nothing is

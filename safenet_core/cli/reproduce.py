@@ -20,7 +20,8 @@ def register(sub: Any) -> None:
         help="run the paper's pipeline (data, SFT, DPO, evaluation) in one command",
         description=textwrap.fill(
             "Build the datasets, train each stage (SFT, then DPO and, beyond the paper, GRPO with the "
-            "reward machine as the reward, both from SFT) and evaluate every stage on D_test (all three "
+            "reward machine as the reward, both from SFT; tiny, quick and micro: shield-sft, SFT on the "
+            "SFT model's own answers sampled under the runtime STL shield) and evaluate every stage on D_test (all three "
             "levels for path planning; greedy, and shielded on the CPU presets) into one report "
             "(OUT/<task>/report.md). Finished stages are skipped, so rerunning the command resumes; a "
             "task whose report.json is written is finished (delete it to evaluate again). "
