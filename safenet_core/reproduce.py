@@ -302,8 +302,8 @@ PRESETS: dict[str, ReproducePreset] = {
             "rank 16, lr 2e-4, 1 epoch, batch 8, plus the SFT loss on the chosen answers; no GRPO stage and "
             "no best-of-k (greedy, constrained and shielded decoding); D_test as in the paper (512; 512 per "
             "path level)",
-            "beyond the paper: sft+shield-sft, the SFT model fine-tuned (all weights, lr 5e-4, 1 epoch, batch "
-            "16) on its own answers sampled with the runtime STL shield (4 per D_DPO environment, the "
+            "beyond the paper: sft+shield-sft, the SFT model fine-tuned (all weights, lr 5e-4, 1 epoch, "
+            "batch 16) on its own answers sampled with the runtime STL shield (4 per D_DPO environment, the "
             "distinct ones the reward machine calls safe), evaluated greedy without the shield",
         ),
     ),

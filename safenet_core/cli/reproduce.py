@@ -21,9 +21,9 @@ def register(sub: Any) -> None:
         description=textwrap.fill(
             "Build the datasets, train each stage (SFT, then DPO and, beyond the paper, GRPO with the "
             "reward machine as the reward, both from SFT; tiny, quick and micro: shield-sft, SFT on the "
-            "SFT model's own answers sampled under the runtime STL shield) and evaluate every stage on D_test (all three "
-            "levels for path planning; greedy, and shielded on the CPU presets) into one report "
-            "(OUT/<task>/report.md). Finished stages are skipped, so rerunning the command resumes; a "
+            "SFT model's own answers sampled under the runtime STL shield) and evaluate every stage on "
+            "D_test (all three levels for path planning; greedy, and shielded on the CPU presets) into one "
+            "report (OUT/<task>/report.md). Finished stages are skipped, so rerunning the command resumes; a "
             "task whose report.json is written is finished (delete it to evaluate again). "
             "'tiny' trains a 0.97M-parameter model from scratch on CPU (block world and path planning "
             "in about 30 minutes on the 2-core CPU it was timed on, 2.8 times longer measured on another "

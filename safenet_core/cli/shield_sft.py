@@ -72,11 +72,13 @@ def register_shield_sft(train_sub: Any) -> None:
         help="environments to sample (repeatable; e.g. dpo_envs.jsonl of `safenet data build`) (required)",
     )
     c.add_argument(
-        "--samples", type=ascii_int(), default=4, metavar="K", help="shielded answers per environment (default 4)"
+        "--samples",
+        type=ascii_int(),
+        default=4,
+        metavar="K",
+        help="shielded answers per environment (default 4)",
     )
-    c.add_argument(
-        "--temperature", type=finite_float, default=1.0, help="sampling temperature (default 1.0)"
-    )
+    c.add_argument("--temperature", type=finite_float, default=1.0, help="sampling temperature (default 1.0)")
     c.add_argument(
         "--sample-batch",
         type=ascii_int(),

@@ -52,7 +52,11 @@ def test_micro_pipeline_runs_and_resumes(tmp_path: Path) -> None:
     assert "| sft | sft+shield-sft | all |" in pp_md  # and of shield-sft with it (McNemar)
     assert "| sft+shield-sft/shielded | small |" in pp_md  # its intervention rate, after
     pairs = {(c["a"], c["b"], c["level"]) for c in pp["comparisons"]}
-    assert ("sft", "sft+shield-sft", "all") in pairs and ("sft+shield-sft", "sft+shield-sft/shielded", "all") in pairs
+    assert ("sft", "sft+shield-sft", "all") in pairs and (
+        "sft+shield-sft",
+        "sft+shield-sft/shielded",
+        "all",
+    ) in pairs
     # Multi-robot is shielded too (the prioritised planner with the prefix pinned): all safe.
     mr = [r for r in reports["multirobot"]["rows"] if r["source"].endswith("/shielded")]
     assert {r["source"] for r in mr} == {f"{s}/shielded" for s in stages}
@@ -70,7 +74,9 @@ def test_micro_pipeline_runs_and_resumes(tmp_path: Path) -> None:
         assert ss["model"] == str(d / "runs" / "sft") and ss["prompt_format"] == "compact"
         ss_envs = load_envs(d / "data" / "compact" / "dpo_envs.jsonl")
         ss_rows = [json.loads(x) for x in (d / "runs" / "shield_sft_data.jsonl").read_text().splitlines()]
-        assert ss_rows and all(classify(ss_envs[r["env_id"]], r["completion"]).status == "safe" for r in ss_rows)
+        assert ss_rows and all(
+            classify(ss_envs[r["env_id"]], r["completion"]).status == "safe" for r in ss_rows
+        )
         collected = reports[task]["shield_sft_samples"]["sft+shield-sft"]
         assert collected["kept"] == len(ss_rows) and collected["not_safe"] == 0, collected
         assert collected["samples"] == PRESETS["micro"].shield_samples * len(ss_envs)
@@ -412,7 +418,9 @@ def test_a_run_finished_before_the_grpo_stage_is_left_as_it_was(tmp_path: Path) 
     assert not (run / "runs" / "grpo").exists()
     shield = [x for x in logs if x.startswith("[blockworld] shield-sft:")]  # issue 24 item 5 too
     assert len(shield) == 1 and "evaluated before this stage existed" in shield[0]
-    assert not (run / "runs" / "shield_sft").exists() and not (run / "runs" / "shield_sft_data.jsonl").exists()
+    assert (
+        not (run / "runs" / "shield_sft").exists() and not (run / "runs" / "shield_sft_data.jsonl").exists()
+    )
 
 
 def test_without_sampling_no_best_of_one_row(tmp_path: Path) -> None:

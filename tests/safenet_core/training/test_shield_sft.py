@@ -26,7 +26,9 @@ def _envs(bw_raw: Path, pp_raw: Path) -> list:
     return bw + pp
 
 
-def test_kept_answers_are_safe_and_counted(micro_model: Path, bw_raw: Path, pp_raw: Path, tmp_path: Path) -> None:
+def test_kept_answers_are_safe_and_counted(
+    micro_model: Path, bw_raw: Path, pp_raw: Path, tmp_path: Path
+) -> None:
     envs = _envs(bw_raw, pp_raw)
     out = tmp_path / "shield_sft_data.jsonl"
     logs: list[str] = []
