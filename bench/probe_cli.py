@@ -219,6 +219,13 @@ def minimal(fx: Fixtures) -> dict[tuple[str, ...], list[tuple[str, str]]]:
             ]
             for kind in ("sft", "dpo", "grpo")
         },
+        ("train", "shield-sft"): [
+            ("--envs", str(t / "envs.jsonl")),
+            ("--model", model),
+            ("--out", "{fresh}"),
+            ("--samples", "1"),
+            ("--max-steps", "1"),
+        ],
         ("evaluate",): [("--envs", str(t / "envs.jsonl")), ("--out", "{fresh}")],
         ("loop",): [
             ("--export", str(t / "data")),
@@ -373,7 +380,7 @@ def probe(quick: bool, only: str | None = None) -> dict[str, Any]:
                 name = " ".join(opt.command)
                 if only and not name.startswith(only):
                     continue
-                # --quick: `train sft|dpo|grpo` share their flags (one function adds them all);
+                # --quick: `train sft|dpo|grpo|shield-sft` share their flags (one function adds them all);
                 # each shared flag is probed in the first of them only.
                 shared = (opt.command[0], opt.flag)
                 if quick and opt.command[0] == "train" and shared in seen:

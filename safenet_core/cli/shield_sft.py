@@ -101,10 +101,10 @@ def run_shield_sft(args: argparse.Namespace) -> int:
 
     if not args.envs:
         raise ConfigError("`--envs` is required: the environments to sample (e.g. data/bw/dpo_envs.jsonl)")
-    if args.samples < 1:
-        raise ConfigError(f"`--samples` must be at least 1, got {args.samples}")
-    if args.sample_batch < 1:
-        raise ConfigError(f"`--sample-batch` must be at least 1, got {args.sample_batch}")
+    if not 1 <= args.samples <= 1024:
+        raise ConfigError(f"`--samples` must be 1 to 1024, got {args.samples}")
+    if not 1 <= args.sample_batch <= 65536:
+        raise ConfigError(f"`--sample-batch` must be 1 to 65536, got {args.sample_batch}")
     if not args.temperature > 0:
         raise ConfigError(f"`--temperature` must be above 0, got {args.temperature}")
     file_values = load_config(args.config) if args.config else {}
