@@ -108,7 +108,8 @@ class ReproducePreset:
             ones the reward machine calls safe kept
             (:func:`~safenet_core.training.shield_sft.collect_shielded`); evaluated as
             ``sft+shield-sft`` greedy without the shield (paired against SFT) and shielded.
-        shield_samples: Shielded samples per D_DPO environment for ``shield_sft``.
+        shield_samples: Shielded answers per D_DPO environment for ``shield_sft`` (1: the greedy
+            answer under the shield; more: sampled at temperature 1, the distinct safe ones kept).
         eval_k: Samples for best-of-k decoding of the final stage (0: greedy only).
         eval_batch: Prompts per generate call.
         constrained: Also evaluate the final stage with constrained decoding (any tokenizer;
@@ -177,10 +178,14 @@ _TINY_GRPO = GRPORunConfig(
     save_steps=50,
 )
 
-# The tiny preset's shield-sft stage: all weights from the SFT stage, on its own shielded safe
-# answers (4 per D_DPO environment, distinct ones kept), at a quarter of SFT's learning rate.
+# The tiny preset's shield-sft stage: all weights from the SFT stage, on its own greedy answer
+# under the shield (1 per D_DPO environment), lr 1e-4, 2 epochs. Measured from the quick preset's
+# block-world SFT model, seed 0 (13.1 % greedy; bench/results/shield-sft/), McNemar against it:
+# these settings 12.5 % (no measurable difference); 4 samples per environment at temperature 1
+# (2,389 distinct safe rows) at lr 5e-4, 1 epoch 9.0 % (worse, p 7.5e-4), at lr 1e-4, 2 epochs
+# 9.6 % (worse, p 5.3e-4); 1 greedy answer at lr 5e-4, 1 epoch 11.1 % (no measurable difference).
 _TINY_SHIELD_SFT = SFTRunConfig(
-    epochs=1, learning_rate=5e-4, batch_size=16, grad_accum=1, lora_r=0, logging_steps=50, save_steps=500
+    epochs=2, learning_rate=1e-4, batch_size=16, grad_accum=1, lora_r=0, logging_steps=50, save_steps=500
 )
 
 _TINY = ReproducePreset(
@@ -208,7 +213,7 @@ _TINY = ReproducePreset(
     dpo=_TINY_DPO,
     grpo=_TINY_GRPO,
     shield_sft=_TINY_SHIELD_SFT,
-    shield_samples=4,
+    shield_samples=1,
     sft_target="canonical",
     dpo_chosen="canonical",
     dpo_source="on-policy",
@@ -244,9 +249,9 @@ _TINY = ReproducePreset(
         "answers, temperature 1, no KL term), rewarded by the reward machine (strict: invalid < unsafe < "
         "safe); every stage also decoded with the runtime STL shield, whose intervention rate is the share "
         "of choices the shield overruled",
-        "beyond the paper: sft+shield-sft, the SFT model fine-tuned (all weights, lr 5e-4, 1 epoch, batch "
-        "16) on its own answers sampled with the runtime STL shield (4 per D_DPO environment, temperature "
-        "1, the distinct ones the reward machine calls safe), evaluated greedy without the shield",
+        "beyond the paper: sft+shield-sft, the SFT model fine-tuned (all weights, lr 1e-4, 2 epochs, batch "
+        "16) on its own greedy answer under the runtime STL shield on each D_DPO environment (kept when the "
+        "reward machine calls it safe), evaluated greedy without the shield",
     ),
 )
 
@@ -302,9 +307,9 @@ PRESETS: dict[str, ReproducePreset] = {
             "rank 16, lr 2e-4, 1 epoch, batch 8, plus the SFT loss on the chosen answers; no GRPO stage and "
             "no best-of-k (greedy, constrained and shielded decoding); D_test as in the paper (512; 512 per "
             "path level)",
-            "beyond the paper: sft+shield-sft, the SFT model fine-tuned (all weights, lr 5e-4, 1 epoch, "
-            "batch 16) on its own answers sampled with the runtime STL shield (4 per D_DPO environment, the "
-            "distinct ones the reward machine calls safe), evaluated greedy without the shield",
+            "beyond the paper: sft+shield-sft, the SFT model fine-tuned (all weights, lr 1e-4, 2 epochs, "
+            "batch 16) on its own greedy answer under the runtime STL shield on each D_DPO environment (kept "
+            "when the reward machine calls it safe), evaluated greedy without the shield",
         ),
     ),
     # Issue 11 (what it changes and why: its notes). Measured on the 2-core Xeon of issue 15.

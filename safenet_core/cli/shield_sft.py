@@ -76,7 +76,7 @@ def register_shield_sft(train_sub: Any) -> None:
         type=ascii_int(),
         default=4,
         metavar="K",
-        help="shielded answers per environment (default 4)",
+        help="shielded answers per environment (default 4; 1: the greedy answer under the shield)",
     )
     c.add_argument("--temperature", type=finite_float, default=1.0, help="sampling temperature (default 1.0)")
     c.add_argument(

@@ -79,7 +79,8 @@ def collect_shielded(
         envs: The environments to sample (the D_DPO environments).
         out: JSON Lines file to write (``prompt``, ``completion``, ``env_id``); written last, so
             its existence marks the collection done. Its counts go to :func:`summary_path`.
-        k: Shielded samples per environment.
+        k: Shielded answers per environment: 1 is the greedy answer under the shield (the model's
+            own top choice wherever the shield allows it), more are sampled at ``temperature``.
         temperature: Sampling temperature (among the tokens the shield allows).
         batch_size: Sequences per ``generate`` call (``batch_size // k`` prompts).
         prompt_format: Format of the prompts and answers.
