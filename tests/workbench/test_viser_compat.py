@@ -87,16 +87,20 @@ def test_patched_buffer_events_reach_only_that_servers_loop_and_are_undone(serve
         pass
 
     cls = vc.message_buffer_class()
-    before = cls.__init__
     loop = vc.broadcast_buffer(server).event_loop
-    undo = vc.patch_buffer_events(server, lambda lp: Marked())
-    try:
-        assert isinstance(vc.broadcast_buffer(server).message_event, Marked)
+
+    def made_on_loop() -> Any:
         made: list[Any] = []
         loop.call_soon_threadsafe(lambda: made.append(cls(loop, persistent_messages=False)))
         done = threading.Event()
         loop.call_soon_threadsafe(done.set)
-        assert done.wait(10) and made and isinstance(made[0].message_event, Marked)
+        assert done.wait(10) and made
+        return made[0]
+
+    undo = vc.patch_buffer_events(server, lambda lp: Marked())
+    try:
+        assert isinstance(vc.broadcast_buffer(server).message_event, Marked)
+        assert isinstance(made_on_loop().message_event, Marked)
         other = asyncio.new_event_loop()
         try:
             assert type(cls(other, persistent_messages=False).message_event) is asyncio.Event
@@ -104,7 +108,11 @@ def test_patched_buffer_events_reach_only_that_servers_loop_and_are_undone(serve
             other.close()
     finally:
         undo()
-    assert cls.__init__ is before  # the last patched server gone: viser's class as it was
+    # Undone for this server: its next buffer is viser's own again (other servers a test run
+    # still holds may keep the class wrapped; the wrapper then passes this loop by).
+    assert type(made_on_loop().message_event) is asyncio.Event
+    if not vc._BUFFERS.loops:
+        assert cls.__init__.__qualname__ == "AsyncMessageBuffer.__init__" and vc._BUFFERS.original is None
 
 
 def test_the_handshake_hook_wraps_visers_own_request_function() -> None:
