@@ -176,6 +176,8 @@ def _quiet(argv: list[str]) -> tuple[int, str]:
 
 def minimal(fx: Fixtures) -> dict[tuple[str, ...], list[tuple[str, str]]]:
     """Otherwise-minimal valid arguments per command: ``(flag, value)``, a positional as ``("", value)``."""
+    from safenet_core.prompts.blockworld import EXAMPLE_ENV  # the environment of envs.jsonl
+
     t = fx.tmp
     model = fx.model or str(t / "model")
     return {
@@ -208,6 +210,14 @@ def minimal(fx: Fixtures) -> dict[tuple[str, ...], list[tuple[str, str]]]:
             ("--b", "b"),
         ],
         ("plans", "solve"): [("--envs", str(t / "envs.jsonl")), ("--out", "{fresh}")],
+        ("plans", "figure"): [
+            ("--envs", str(t / "envs.jsonl")),
+            ("--plans", str(t / "plans.jsonl")),
+            ("--env", EXAMPLE_ENV.id),
+            ("--a", "a"),
+            ("--b", "b"),
+            ("--out", "{fresh}.svg"),
+        ],
         ("model", "init"): [("--preset", "micro"), ("--out", "{fresh}")],
         ("model", "import"): [("--gguf", str(t / "empty.gguf")), ("--out", "{fresh}")],
         **{
@@ -266,7 +276,7 @@ def argv_for(opt: Option, value: str, fx: Fixtures, base: list[tuple[str, str]])
             continue
         if opt.command == ("data", "build") and flag == "--task":
             v = _data_task(opt.flag) or v
-        v = fx.fresh() if v == "{fresh}" else v
+        v = fx.fresh() + v.removeprefix("{fresh}") if v.startswith("{fresh}") else v  # {fresh}.svg: a suffix
         if flag in ("text", "model"):
             positional.append(v)
         else:
