@@ -34,6 +34,7 @@ __all__ = [
     "AccessPolicy",
     "Refusal",
     "allowed_origins",
+    "check_host",
     "is_loopback",
     "machine_addresses",
     "new_token",
@@ -98,6 +99,37 @@ def normalize_origin(origin: str) -> str:
 def is_loopback(host: str) -> bool:
     """Whether binding ``host`` keeps the server on this machine."""
     return host in ("127.0.0.1", "localhost", "::1") or host.startswith("127.")
+
+
+def check_host(host: str) -> None:
+    """Refuse a ``--host`` this machine cannot listen on, before the server starts.
+
+    viser's server thread ends without a word when the host does not resolve or is not one of
+    this machine's addresses (it tries 1,000 ports, then stops), and its start then waits forever;
+    a name past DNS's 63-character label printed a traceback besides. So the host is resolved and
+    each of its addresses bound once (port 0, closed at once), as the server will bind them.
+
+    Raises:
+        ConfigError: It does not resolve, or an address of it is not this machine's.
+    """
+    shown = f"{host[:60]}…" if len(host) > 60 else host
+    try:
+        infos = socket.getaddrinfo(host or None, 0, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+    except (OSError, UnicodeError) as e:
+        why = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
+        raise ConfigError(
+            f"--host {shown!r} is not an address or a name this machine resolves ({why}); "
+            "use 127.0.0.1 (this machine), 0.0.0.0 (every interface) or one of its addresses"
+        ) from None
+    for family, kind, proto, _, address in infos:
+        try:
+            with socket.socket(family, kind, proto) as probe:
+                probe.bind(address)
+        except OSError as e:
+            raise ConfigError(
+                f"cannot listen on --host {shown!r} (address {address[0]}): {e.strerror or e}; "
+                "use 127.0.0.1 (this machine), 0.0.0.0 (every interface) or one of its addresses"
+            ) from None
 
 
 def machine_addresses() -> list[str]:

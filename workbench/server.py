@@ -25,6 +25,7 @@ from workbench.security import (
     AccessPolicy,
     Refusal,
     allowed_origins,
+    check_host,
     is_loopback,
     machine_addresses,
     new_token,
@@ -175,6 +176,7 @@ def start(config: WorkbenchConfig, *, generate: Generate | None = None) -> Workb
         raise MissingExtraError("the workbench needs viser and trimesh: pip install 'safenet[gui]'") from None
     from workbench.viser_guard import limit_uploads, start_guarded_server
 
+    check_host(config.host)
     session = Session(config.sessions_dir, config.session)
     catalog, plans = load_data(config, session)
     models = model_plans(config, session, plans, generate)

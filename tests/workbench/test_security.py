@@ -206,6 +206,25 @@ def test_all_interfaces_warns_and_prints_the_reachable_urls(tmp_path: Path) -> N
         bench.stop()
 
 
+@pytest.mark.parametrize(
+    ("host", "message"),
+    [
+        ("a" * 70, r"--host 'a{60}…' is not an address or a name this machine resolves \(.*label too long"),
+        ("192.0.2.1", r"cannot listen on --host '192.0.2.1' \(address 192.0.2.1\): Cannot assign"),
+    ],
+)
+def test_a_host_this_machine_cannot_listen_on_is_refused_before_the_server_starts(
+    tmp_path: Path, host: str, message: str
+) -> None:
+    """viser's server thread ended without a word on such a host and the start waited forever (a
+    name past DNS's 63-character label also printed a thread's traceback)."""
+    t = time.monotonic()
+    with pytest.raises(ConfigError, match=message):
+        start(WorkbenchConfig(host=host, port=0, sessions_dir=tmp_path, session="h", token=TOKEN))
+    assert time.monotonic() - t < 10
+    assert not (tmp_path / "h").exists()  # refused before the session was opened
+
+
 # -- uploads -------------------------------------------------------------------------------------
 
 
