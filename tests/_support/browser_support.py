@@ -21,7 +21,17 @@ from typing import Any
 import numpy as np
 import pytest
 
-__all__ = ["CHROMIUM", "FLAGS", "chromium_or_skip", "close", "launch", "pixels", "project", "workbench_pages"]
+__all__ = [
+    "CHROMIUM",
+    "FLAGS",
+    "chromium_or_skip",
+    "close",
+    "launch",
+    "new_tab_task",
+    "pixels",
+    "project",
+    "workbench_pages",
+]
 
 CHROMIUM = "/usr/bin/chromium"
 FLAGS = [
@@ -132,6 +142,25 @@ def until(cond: Callable[[], bool], what: str = "condition", timeout: float = 15
             return
         time.sleep(0.05)
     raise AssertionError(f"timed out waiting for {what}")
+
+
+def new_tab_task(page: Any, tab: Any, task: str) -> tuple[Any, Any]:
+    """Pick ``task`` in the New tab's Task dropdown and wait until the switch has landed.
+
+    The switch puts that task's typed map and formula in the fields (a callback on a worker), so
+    a ``fill`` before it lands is overwritten; this returns once the page shows what the server
+    holds. Returns the page's map and formula textareas.
+    """
+    n = tab.panels.new
+    n.task.value = task
+    layout = page.get_by_text("Bag or map", exact=True).locator("xpath=following::textarea[1]")
+    formula = page.get_by_text("STL formula", exact=True).locator("xpath=following::textarea[1]")
+    until(lambda: n.typed_task == task, f"the New tab switched to {task}")
+    until(
+        lambda: layout.input_value() == str(n.layout.value) and formula.input_value() == str(n.formula.value),
+        "the page showing the fields the switch put there",
+    )
+    return layout, formula
 
 
 @contextmanager

@@ -16,8 +16,8 @@ import pytest
 
 pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 
+from browser_support import new_tab_task, workbench_pages
 from browser_support import until as _until
-from browser_support import workbench_pages
 
 from workbench.app import ClientApp
 from workbench.server import Workbench
@@ -90,9 +90,7 @@ def test_a_typed_map_checks_its_drawn_obstacle_and_the_caret_sits_under_the_erro
 ) -> None:
     _, page, tab, _, _ = two
     page.get_by_role("tab", name="New", exact=True).click()
-    tab.panels.new.task.value = "pathplanning"  # the Task dropdown
-    layout = page.get_by_text("Bag or map", exact=True).locator("xpath=following::textarea[1]")
-    formula = page.get_by_text("STL formula", exact=True).locator("xpath=following::textarea[1]")
+    layout, formula = new_tab_task(page, tab, "pathplanning")  # the Task dropdown
     layout.fill("S.#.\n..#.\n...G")
     bad = "F[0,20](x = 3 ∧ y = 0) ∧ G[0,20](x ≥ 0) ∧ G[0,20](y ≥ 0) ∧ G[0,20](x ≤ 3 ∧ y ≤ 2)) ∧ G[0,9](x ≥ 0)"
     formula.fill(bad)

@@ -15,8 +15,8 @@ import pytest
 
 pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 
+from browser_support import new_tab_task, workbench_pages
 from browser_support import until as _until
-from browser_support import workbench_pages
 
 from workbench.app import ClientApp
 from workbench.server import Workbench
@@ -86,11 +86,8 @@ def test_the_caret_under_a_long_formulas_parse_error_is_on_screen_in_the_panel(
 ) -> None:
     _, page, tab = laptop
     page.get_by_role("tab", name="New", exact=True).click()
-    tab.panels.new.task.value = "pathplanning"  # the Task dropdown
-    page.get_by_text("Bag or map", exact=True).locator("xpath=following::textarea[1]").fill(
-        "S.#.\n..#.\n...G"
-    )
-    formula = page.get_by_text("STL formula", exact=True).locator("xpath=following::textarea[1]")
+    layout, formula = new_tab_task(page, tab, "pathplanning")  # the Task dropdown
+    layout.fill("S.#.\n..#.\n...G")
     rules = " ∧ ".join(f"G[0,20](x ≥ {k} ∨ y ≥ {k})" for k in range(6))
     bad = f"F[0,20](x = 3 ∧ y = 0) ∧ {rules}) ∧ G[0,9](x ≥ 0)"  # the stray ')' ~190 characters in
     formula.fill(bad)
