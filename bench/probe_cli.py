@@ -36,6 +36,7 @@ import shutil
 import signal
 import sys
 import tempfile
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterator
@@ -296,6 +297,10 @@ def run_one(argv: list[str], limit_s: float) -> tuple[str, str]:
     old_stdin = sys.stdin
     sys.stdin = io.StringIO("")
     code: int | None = None
+    # An exception that ends a thread (a server's) is a traceback too, even when the command
+    # then waits (as a server does) until the limit stops it.
+    in_threads: list[threading.ExceptHookArgs] = []
+    old_hook, threading.excepthook = threading.excepthook, in_threads.append
     # Repeating every 0.5 s after the limit: a signal that lands in a finalizer is only printed
     # ("Exception ignored in …"), so it fires again until it stops the command.
     signal.setitimer(signal.ITIMER_REAL, limit_s, 0.5)
@@ -310,7 +315,8 @@ def run_one(argv: list[str], limit_s: float) -> tuple[str, str]:
                     out.flush()
                     err.flush()
     except _Limit:
-        return "ran", f"still running after {limit_s:g} s"
+        if not in_threads:
+            return "ran", f"still running after {limit_s:g} s"
     except BaseException as e:  # counting them is the point
         signal.setitimer(signal.ITIMER_REAL, 0)
         tb = "".join(traceback.format_exception(e)[-3:])
@@ -318,6 +324,11 @@ def run_one(argv: list[str], limit_s: float) -> tuple[str, str]:
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         sys.stdin = old_stdin
+        threading.excepthook = old_hook
+    if in_threads:
+        first = in_threads[0]
+        name = first.thread.name if first.thread is not None else "a thread"
+        return "traceback", f"in {name}: {first.exc_type.__name__}: {str(first.exc_value)[:200]}"
     text = err_bytes.getvalue().decode("utf-8", "replace")
     if "_Limit" in text:  # the limit fired where Python ignores exceptions: the run was cut short
         return "ran", f"stopped by the {limit_s:g} s limit"
