@@ -6,7 +6,7 @@ fresh process so its peak RSS is its own, ``Session(folder, name)`` opens it thr
 first open re-checks every record with the reward machine and fills
 ``verdicts.sqlite``; the second and third read the verdicts instead. Printed: records,
 environments, log size, each open's seconds, how many records were re-checked, and peak RSS.
-Issue 28's target (50,000 records ≤ 3 s, ≤ 400 MB) is printed as PASS/FAIL for the cached open;
+Issue 28's target (50,000 records ≤ 3 s, ≤ 400 MB) is printed as PASS/FAIL for the median cached open;
 the exit status does not depend on it.
 
 The same script measures older code too (``PYTHONPATH=<a checkout of it>``): the baseline in
@@ -95,8 +95,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", default="2000,10000", help="log sizes in records (default 2000,10000)")
     ap.add_argument("--json", type=Path, help="also write the figures as JSON")
+    ap.add_argument(
+        "--opens", type=int, default=3, help="opens per size, each in a fresh process (default 3)"
+    )
     args = ap.parse_args(argv)
-    rows = [open_times(int(n)) for n in args.sizes.split(",")]
+    if args.opens < 2:
+        ap.error("--opens must be at least 2 (the first fills the verdict cache, the next read it)")
+    rows = [open_times(int(n), args.opens) for n in args.sizes.split(",")]
     print("| records | environments | log | open, re-checking all | cached opens | re-checked | peak RSS |")
     print("|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
@@ -109,8 +114,10 @@ def main(argv: list[str] | None = None) -> int:
             f"| {rss:.0f} MB |"
         )
         if r["records"] == 50_000 and rest:
-            ok = rest[-1]["seconds"] <= 3 and rss <= 400
-            print(f"50,000 records, cached open ≤ 3 s and ≤ 400 MB: {'PASS' if ok else 'FAIL'}")
+            median = sorted(o["seconds"] for o in rest)[len(rest) // 2]
+            ok = median <= 3 and rss <= 400
+            verdict = "PASS" if ok else "FAIL"
+            print(f"50,000 records, cached open (median {median:.2f} s) ≤ 3 s and ≤ 400 MB: {verdict}")
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2) + "\n")
     return 0

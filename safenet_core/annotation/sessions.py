@@ -46,6 +46,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import pydantic_core
+
 from safenet_core import __version__
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError, StoreError
@@ -74,6 +76,7 @@ _MAX_STEPS = 10_000
 # A temporary session.json older than this (seconds) was left by a killed writer; a younger one
 # may be another process's atomic replace in flight (which takes milliseconds).
 _STALE_TMP = 600.0
+_VALID_NAMES: set[str] = set()  # names that passed validate_name (only str is ever added)
 _REQUIRED = ("record_id", "kind", "env_id", "task", "trajectory", "status", "annotator", "saved_at")
 
 
@@ -87,11 +90,15 @@ def validate_name(name: str, what: str = "session") -> str:
     Raises:
         ConfigError: The name is empty, too long, or could leave the sessions folder.
     """
+    if type(name) is str and name in _VALID_NAMES:
+        return name
     if not isinstance(name, str) or not _NAME.fullmatch(name) or ".." in name:
         raise ConfigError(
             f"`{what}` name {name!r} is not allowed: use 1-64 letters, digits, '.', '_' or '-', "
             "starting with a letter or digit (no '/', no '..')"
         )
+    if len(_VALID_NAMES) < 4096:  # the names seen (a session's annotators): each checked once
+        _VALID_NAMES.add(name)
     return name
 
 
@@ -249,8 +256,25 @@ class Record:
         )
 
 
+def _load_line(raw: bytes) -> Any:
+    """One log line's JSON value, exactly as ``json.loads(raw.decode("utf-8"))`` reads it.
+
+    pydantic's Rust parser (a core dependency) reads a line in about half the time; it agrees
+    with ``json`` on every line it accepts (numbers, escapes, ``NaN``/``Infinity``, duplicate
+    keys: the last wins) and refuses some that ``json`` takes (a lone surrogate escape, nesting
+    past 200), so any line it refuses is read by ``json`` again: the same values, and the same
+    errors for a bad line, as before.
+    """
+    try:
+        return pydantic_core.from_json(raw, cache_strings="keys")
+    except ValueError:
+        return json.loads(raw.decode("utf-8"))
+
+
 def _number(value: Any, key: str, low: float | None = None, high: float | None = None) -> float:
     """A finite JSON number (not a bool, not Infinity/NaN), within ``[low, high]`` when given."""
+    if type(value) is float and low is not None and high is not None and low <= value <= high:
+        return value  # the common case, decided by the checks below in the same way
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ConfigError(f"a record's `{key}` must be a number, got {value!r:.40}")
     try:
@@ -267,7 +291,11 @@ def _number(value: Any, key: str, low: float | None = None, high: float | None =
 
 def _steps(traj: Any, task: Any) -> tuple[Any, ...]:
     """A trajectory's steps, read by the record's task (block labels, cells ``[x, y]``, …)."""
-    if task not in task_names():
+    try:
+        found = get_task(task) if type(task) is str else None
+    except ConfigError:
+        found = None
+    if found is None:
         names = ", ".join(map(repr, task_names()))
         raise ConfigError(f"record task must be one of {names}, got {task!r:.40}")
     if not isinstance(traj, list):
@@ -275,7 +303,7 @@ def _steps(traj: Any, task: Any) -> tuple[Any, ...]:
     if len(traj) > _MAX_STEPS:
         raise ConfigError(f"a record's `trajectory` has {len(traj)} steps; at most {_MAX_STEPS} are allowed")
     try:
-        return tuple(get_task(task).plan_from_json(traj))
+        return tuple(found.plan_from_json(traj))
     except ValueError as e:
         raise ConfigError(f"the trajectory: {e}") from None
 
@@ -465,7 +493,7 @@ class Session:
                     if not raw.strip():
                         continue
                     try:
-                        record = Record.from_json(json.loads(raw.decode("utf-8")))
+                        record = Record.from_json(_load_line(raw))
                     except (UnicodeDecodeError, ValueError, RecursionError, OverflowError) as e:
                         skipped.append((lineno, f"skipped a bad record ({_short(e)})"))
                         continue

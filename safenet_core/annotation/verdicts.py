@@ -103,7 +103,7 @@ class VerdictCache:
         if self._secret is None:
             return [b""] * len(lines)
         secret, prefix = self._secret, self._prefix
-        return [hmac.new(secret, prefix + line, hashlib.sha256).digest() for line in lines]
+        return [hmac.digest(secret, prefix + line, "sha256") for line in lines]  # = hmac.new(…).digest()
 
     def _connect(self) -> sqlite3.Connection | None:
         if self._secret is None or self.path.is_symlink():

@@ -341,6 +341,11 @@ class PathPlanningTask:
             raise ValueError("a path must be a list of cells [x, y]")
         out: list[Cell] = []
         for i, c in enumerate(obj):
+            if type(c) is list and len(c) == 2:  # the common case, decided as below but faster
+                x, y = c
+                if type(x) is int and type(y) is int and abs(x) <= MAX_COORD and abs(y) <= MAX_COORD:
+                    out.append((x, y))
+                    continue
             if (
                 not isinstance(c, list | tuple)
                 or len(c) != 2

@@ -199,3 +199,31 @@ def test_a_session_log_skips_a_record_past_the_limits(tmp_path: Path) -> None:
     again = Session(tmp_path, "s", check=False)
     assert len(again.records) == 1
     assert any("`seconds` must be between 0" in w for w in again.warnings)
+
+
+def test_lines_the_fast_parser_refuses_are_read_as_json_reads_them(tmp_path: Path) -> None:
+    """The log is read by pydantic's parser with ``json`` behind it: a line only ``json`` takes
+    (a lone surrogate escape, nesting past 200) is kept with the same values, and a line neither
+    takes is skipped with the same warning as before."""
+    s = Session(tmp_path, "s", check=False)
+    s.append(_record())
+    deep: object = "leaf"
+    for _ in range(300):
+        deep = [deep]
+    lone = {**_record(env_id="bw-2").to_json(), "record_id": "lone", "note": "\ud800 half a pair"}
+    nested = {**_record(env_id="bw-3").to_json(), "record_id": "deep"}
+    nested["provenance"] = {"origin": "hand", "x": deep}
+    with s.log_path.open("a") as f:
+        f.write(json.dumps(lone) + "\n" + json.dumps(nested) + "\n")
+    with s.log_path.open("ab") as f:
+        f.write(b"\xef\xbb\xbf" + json.dumps(_record(env_id="bw-4").to_json()).encode() + b"\n")
+        f.write(b'{"record_id": "x"}trailing\n')
+        f.write(b'{"note": "\xff"}\n')
+    again = Session(tmp_path, "s", check=False)
+    by_id = {r.record_id: r for r in again.records}
+    assert by_id["lone"].note == "\ud800 half a pair"
+    assert by_id["deep"].provenance == nested["provenance"]
+    assert len(by_id) == 3
+    assert [w.split(": ", 1)[0].rsplit(":", 1)[1] for w in again.warnings] == ["4", "5", "6"]
+    assert "skipped a bad record (Unexpected UTF-8 BOM" in again.warnings[0]
+    assert "Extra data" in again.warnings[1] and "can't decode byte 0xff" in again.warnings[2]
