@@ -144,7 +144,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
         chat=args.chat,
         baselines=not args.no_baselines,
     )
-    report = evaluate(specs, args.envs, args.out, cfg, log=quiet)
+    report = evaluate(specs, args.envs, args.out, cfg, log=quiet, progress=True)
     print(render_table(score_rows(report)))
     print(f"wrote {args.out}/plans.jsonl, report.json, report.md, {', '.join(report['figures'])}")
     return 0

@@ -233,6 +233,7 @@ def evaluate(
     config: EvalConfig | None = None,
     *,
     log: Log = print,
+    progress: bool = False,
 ) -> dict[str, Any]:
     """Generate, classify and report; writes plans.jsonl, report.json, report.md and PNG figures.
 
@@ -242,6 +243,7 @@ def evaluate(
         out: Folder to write (created).
         config: Generation options.
         log: Where progress lines go.
+        progress: Show a progress bar on stderr while each model and decoding answers.
 
     Returns:
         The JSON report.
@@ -357,6 +359,7 @@ def evaluate(
                         constrain=constrain,
                         shield=shielded,
                         formats=answer_formats,
+                        progress=source if progress else None,
                     )
                     chosen = best_of_k(envs, answers, answer_formats)
                 else:
@@ -371,6 +374,7 @@ def evaluate(
                         constrain=constrain,
                         shield=shielded,
                         formats=answer_formats,
+                        progress=source if progress else None,
                     )
                     chosen = [a[0] for a in answers]
                 # The shield's counts of the answer kept (best-of-k: the chosen sample's).

@@ -81,6 +81,7 @@ def generate_texts(
     constrain: Sequence[Env] | None = None,
     shield: bool = False,
     formats: Sequence[AnswerFormat] | None = None,
+    progress: str | None = None,
 ) -> tuple[list[list[str]], GenerationStats]:
     """Answer every prompt: greedy when ``num_samples == 1``, else ``num_samples`` samples each.
 
@@ -104,6 +105,8 @@ def generate_texts(
             interventions.
         formats: With ``constrain``, the answer format of each prompt; ``None`` reads it from
             each prompt (:func:`~safenet_core.evaluation.formats.requested_format`).
+        progress: A label for a progress bar on stderr (problems answered, per batch); ``None``
+            shows none.
 
     Returns:
         The answers per prompt (in prompt order) and the cost.
@@ -163,7 +166,10 @@ def generate_texts(
     new_tokens = 0
     mask_s = 0.0
     start = time.perf_counter()
-    with torch.inference_mode():
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(texts), desc=progress, unit="problem", disable=progress is None, leave=True)
+    with torch.inference_mode(), bar:
         for idx in batches:
             enc = tokenizer(
                 [texts[i] for i in idx], return_tensors="pt", padding=True, add_special_tokens=False
@@ -211,6 +217,7 @@ def generate_texts(
                     counts[i] = tuple(processor.counts[rows])
             if processor is not None:
                 mask_s += processor.mask_s
+            bar.update(len(idx))
     wall = time.perf_counter() - start
     stats = GenerationStats(
         len(texts),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from collections import Counter
 from pathlib import Path
 
@@ -249,3 +250,18 @@ def test_a_model_init_folder_is_evaluated_in_the_compact_format_it_was_built_for
     )
     rows = [json.loads(line) for line in (tmp_path / "e" / "plans.jsonl").read_text().splitlines()]
     assert rows and {r["prompt_format"] for r in rows} == {"compact"}
+
+
+def test_safenet_evaluate_shows_a_progress_bar_per_model_and_decoding(
+    micro_base: Path, bw_compact: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A shielded run of a real model takes minutes; it showed nothing until the table."""
+    from safenet_core.cli import main
+
+    argv = ["evaluate", "--model", str(micro_base), "--envs", str(bw_compact / "test.jsonl")]
+    argv += ["--out", str(tmp_path / "e"), "--no-baselines", "--decode", "greedy", "--decode", "shielded"]
+    assert main([*argv, "--batch-size", "2", "--max-new-tokens", "8"]) == 0
+    err = capsys.readouterr().err
+    n = len(load_envs(bw_compact / "test.jsonl"))
+    for source in ("base", "base/shielded"):
+        assert re.search(rf"{re.escape(source)}: 100%\|.*\| {n}/{n} ", err), err[-800:]
