@@ -166,7 +166,7 @@ def generate_texts(
     new_tokens = 0
     mask_s = 0.0
     start = time.perf_counter()
-    from tqdm.auto import tqdm
+    from tqdm.auto import tqdm  # a dependency of transformers
 
     bar = tqdm(total=len(texts), desc=progress, unit="problem", disable=progress is None, leave=True)
     with torch.inference_mode(), bar:
