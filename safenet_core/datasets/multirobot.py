@@ -23,7 +23,7 @@ import numpy as np
 from safenet_core.datasets.common import DatasetWriter, Trajectory, env_rng, prepare_out_dir
 from safenet_core.domains import multirobot as mr
 from safenet_core.errors import ConfigError
-from safenet_core.planners.multirobot import diverse_plans
+from safenet_core.planners.multirobot import diverse_plans, generate
 from safenet_core.planners.pathplanning import shortest_plan
 from safenet_core.prompts import multirobot as prompts
 
@@ -110,7 +110,7 @@ def generate_envs(config: MultiRobotDataConfig) -> Iterator[tuple[str, mr.MultiR
     for split, level, count in plan:
         made = 0
         while made < count:
-            env = mr.generate(rng, level=level)
+            env = generate(rng, level=level)
             if env.id in seen:
                 continue
             seen.add(env.id)

@@ -24,9 +24,11 @@ drawn first, then constraints that are true of it.
 
 from __future__ import annotations
 
+import itertools
 import string
 from collections.abc import Mapping, Sequence
 from functools import cached_property, lru_cache
+from math import factorial
 from typing import Any, Literal
 
 import numpy as np
@@ -35,6 +37,7 @@ from pydantic import BaseModel, ConfigDict, Field, computed_field, model_validat
 from safenet_core.domains.common import JsonInt, Verdict, content_id, verdict_of
 from safenet_core.errors import ConfigError
 from safenet_core.reward import RewardMachine
+from safenet_core.reward.live import LivePrefix, live_states
 from safenet_core.stl import (
     Always,
     And,
@@ -49,6 +52,7 @@ from safenet_core.stl import (
     Var,
     to_text,
 )
+from safenet_core.stl.online import Domain, Status3, ValueSet
 
 __all__ = [
     "LABELS",
@@ -59,6 +63,8 @@ __all__ = [
     "BlockWorldEnv",
     "ConstraintKind",
     "Pairing",
+    "blockworld_prefix",
+    "blockworld_states",
     "check_order",
     "env_from_json",
     "generate",
@@ -431,3 +437,73 @@ def env_from_json(obj: Mapping[str, Any]) -> BlockWorldEnv:
         obj: A decoded JSON object.
     """
     return BlockWorldEnv.model_validate(obj)
+
+
+# --------------------------------------------------------------------------- live checking
+
+
+def blockworld_prefix(blocks: Sequence[str], order: Sequence[str]) -> LivePrefix:
+    """The block-world trace of a partial placing order (see
+    :func:`trace`).
+
+    The trace has ``n + 1`` steps. A placed block is known at every step; another block is 0 up
+    to the current step and then either still 0 or at a free position it has reached by then
+    (at the last step every block is placed).
+
+    Args:
+        blocks: The bag.
+        order: The blocks placed so far, bottom first (distinct, from the bag).
+
+    Raises:
+        ConfigError: The order repeats a block or names one not in the bag.
+    """
+    n, k = len(blocks), len(order)
+    if len(set(order)) != k or not set(order) <= set(blocks):
+        raise ConfigError(f"`order` {list(order)} is not a partial permutation of the bag {list(blocks)}")
+    known: dict[str, list[float]] = {}
+    bounds: dict[str, list[Domain]] = {}
+    placed = {b: i + 1 for i, b in enumerate(order)}
+    # At step t > k an unplaced block is 0 or at a free position k+1..t; at step n it is placed.
+    unplaced: list[Domain] = [
+        ValueSet(tuple(range(k + 1, t + 1)) if t == n else (0, *range(k + 1, t + 1)))
+        for t in range(k + 1, n + 1)
+    ]
+    for b in blocks:
+        if b in placed:
+            p = placed[b]
+            known[b] = [float(p if t >= p else 0) for t in range(n + 1)]
+        else:
+            known[b] = [0.0] * (k + 1)
+            if unplaced:
+                bounds[b] = unplaced
+    return LivePrefix(known, bounds, n + 1)
+
+
+def blockworld_states(
+    machine: RewardMachine, blocks: Sequence[str], order: Sequence[str], *, exact_budget: int = 4000
+) -> tuple[Status3, ...]:
+    """Every sub-constraint's state on a partial stack.
+
+    Args:
+        machine: The environment's reward machine.
+        blocks: The bag.
+        order: The blocks placed so far, bottom first.
+        exact_budget: Decide what the interval monitor leaves open by scoring every order of the
+            remaining blocks, when (orders × sub-constraints) is at most this: for a few rules
+            up to 6 remaining blocks (720 orders), for a few hundred rules 3 (6 orders).
+    """
+    states = list(live_states(machine, blockworld_prefix(blocks, order)))
+    rest = [b for b in blocks if b not in order]
+    open_ = [i for i, s in enumerate(states) if s == "open"]
+    n_orders = factorial(len(rest))
+    if not open_ or n_orders < 2 or n_orders * len(machine.constraints) > exact_budget:
+        return tuple(states)
+    index = {b: i for i, b in enumerate(blocks)}
+    head = [index[b] for b in order]
+    orders = np.array([head + [index[b] for b in p] for p in itertools.permutations(rest)], dtype=np.int64)
+    batch = traces(blocks, orders)
+    slots = [machine.monitor.slot(machine.constraints[i]) for i in open_]
+    ok = machine.monitor.values_at(batch, slots, boolean=True)
+    for i, row in zip(open_, ok, strict=True):
+        states[i] = "satisfied" if row.all() else "violated" if not row.any() else "open"
+    return tuple(states)

@@ -38,13 +38,11 @@ that step T does not already have, and no swap).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 from typing import Literal
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, computed_field, model_validator
 
 from safenet_core.domains import pathplanning as pp
@@ -78,7 +76,6 @@ __all__ = [
     "Robot",
     "check_plan",
     "collision_formulas",
-    "generate",
     "illegal_plan",
     "map_to_ascii",
     "parse_ascii_map",
@@ -95,8 +92,6 @@ Paths = tuple[tuple[Cell, ...], ...]
 """A plan: one path per robot (robot 1 first), each its cells step 0 first."""
 
 MAX_ROBOTS = 8
-# Draws before generate gives up (the levels redraw about 1 timed draw in 1,000).
-_MAX_DRAWS = 10_000
 _FileCell = tuple[JsonInt, JsonInt]
 
 
@@ -416,80 +411,6 @@ def check_plan(env: MultiRobotEnv, plan: Sequence[Sequence[Cell]]) -> Verdict:
     if why is not None:
         return Verdict(status="invalid", reason=why)
     return verdict_of(reward_machine(env).score(trace(plan)))
-
-
-def generate(
-    rng: np.random.Generator,
-    *,
-    level: str = "train",
-    ranges: LevelSpec | None = None,
-) -> MultiRobotEnv:
-    """Draw an environment the planner solves.
-
-    Robots, side and obstacles are uniform in the level's ranges; the starts, goals and
-    obstacles are distinct cells drawn uniformly. Each robot's timing follows path planning
-    (paper V-D1) around the obstacles: ``Tg ~ U[ceil(1.2·max t_min), 40]``, then per robot
-    ``hi ~ U[t_min, Tg]`` and ``lo ~ U[0, t_min]``. A draw with an unreachable goal, a too long
-    shortest path, or no plan from :func:`~safenet_core.planners.multirobot.plan` (the robots
-    block each other) is redrawn, so every environment drawn has a safe plan the planner finds.
-
-    Args:
-        rng: The random generator.
-        level: One of :data:`LEVELS`; stored on the environment.
-        ranges: Ranges to draw from instead of the level's (the level name is still stored).
-
-    Raises:
-        ConfigError: The level is unknown, the ranges are empty or do not fit on the map, or
-            10,000 draws in a row had no plan.
-    """
-    from safenet_core.planners.multirobot import plan as solve
-
-    if ranges is None:
-        if level not in LEVELS:
-            raise ConfigError(f"multi-robot planning has the levels {', '.join(LEVELS)}, not {level!r}")
-        ranges = LEVELS[level]
-    for name, (lo, hi), least in (
-        ("robots", ranges.robots, 2),
-        ("size", ranges.size, 2),
-        ("obstacles", ranges.obstacles, 0),
-    ):
-        if lo < least or lo > hi:
-            raise ConfigError(f"`{name}` must be a range lo..hi with {least} <= lo <= hi, got {lo}..{hi}")
-    if ranges.robots[1] > MAX_ROBOTS:
-        raise ConfigError(f"`robots` may be at most {MAX_ROBOTS}, got {ranges.robots[1]}")
-    if ranges.obstacles[1] + 2 * ranges.robots[1] > ranges.size[0] ** 2:
-        raise ConfigError(
-            f"{ranges.robots[1]} robots and {ranges.obstacles[1]} obstacles do not fit on a "
-            f"{ranges.size[0]}×{ranges.size[0]} map"
-        )
-    for _ in range(_MAX_DRAWS):
-        n = int(rng.integers(ranges.robots[0], ranges.robots[1] + 1))
-        side = int(rng.integers(ranges.size[0], ranges.size[1] + 1))
-        k = int(rng.integers(ranges.obstacles[0], ranges.obstacles[1] + 1))
-        flat = rng.choice(side * side, size=k + 2 * n, replace=False)
-        cells = [(int(c) % side, int(c) // side) for c in flat]
-        starts, goals, obs = cells[:n], cells[n : 2 * n], tuple(sorted(cells[2 * n :]))
-        t_mins = [pp.shortest_distance(side, side, s, g, obs) for s, g in zip(starts, goals, strict=True)]
-        if any(t is None for t in t_mins):
-            continue
-        t_min = [int(t) for t in t_mins if t is not None]
-        if math.ceil(1.2 * max(t_min)) > pp.MAX_TG:
-            continue
-        t_g = int(rng.integers(math.ceil(1.2 * max(t_min)), pp.MAX_TG + 1))
-        robots = tuple(
-            Robot(
-                start=s,
-                goal=g,
-                t_min=t,
-                lo=int(rng.integers(0, t + 1)),
-                hi=int(rng.integers(t, t_g + 1)),
-            )
-            for s, g, t in zip(starts, goals, t_min, strict=True)
-        )
-        env = MultiRobotEnv(width=side, height=side, obstacles=obs, robots=robots, t_g=t_g, level=level)
-        if solve(env) is not None:
-            return env
-    raise ConfigError(f"no draw of {_MAX_DRAWS:,} had a plan; the ranges leave the robots too little room")
 
 
 _STARTS = "12345678"

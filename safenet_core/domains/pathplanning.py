@@ -31,6 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field, computed_field, model_validat
 from safenet_core.domains.common import JsonInt, Verdict, content_id, verdict_of
 from safenet_core.errors import ConfigError
 from safenet_core.reward import RewardMachine
+from safenet_core.reward.live import LivePrefix, live_states
 from safenet_core.stl import (
     Always,
     And,
@@ -44,6 +45,7 @@ from safenet_core.stl import (
     Var,
     to_text,
 )
+from safenet_core.stl.online import Domain, Status3, ValueRange
 
 __all__ = [
     "LEVELS",
@@ -58,6 +60,8 @@ __all__ = [
     "illegal_step",
     "map_to_ascii",
     "parse_ascii_map",
+    "path_prefix",
+    "path_states",
     "reward_machine",
     "shortest_distance",
     "spec_constraints",
@@ -403,3 +407,66 @@ def map_to_ascii(env: PathEnv) -> str:
             )
         rows.append(row)
     return "\n".join(rows)
+
+
+# --------------------------------------------------------------------------- live checking
+
+
+# With no length limit, the robot's reach is tracked this many steps past the plan (then anything).
+_REACH_STEPS = 64
+
+
+def path_prefix(
+    plan: Sequence[tuple[int, int]], *, final: bool = False, max_len: int | None = None
+) -> LivePrefix:
+    """The path-planning trace of a partial plan (see :func:`trace`).
+
+    ``x`` and ``y`` are known for the plan's steps. After them the robot moves at most one cell a
+    step (it may leave the map: that is legal, only unsafe), so at the ``j``-th step after the
+    plan each coordinate is within ``j`` of its last value.
+
+    Args:
+        plan: Cells ``s_0..s_t`` so far (at least one: every plan starts at the start cell).
+        final: The plan is finished: the trace is exactly these steps.
+        max_len: Longest trace the plan can grow to (``None``: no limit).
+
+    Raises:
+        ConfigError: An empty plan, or ``max_len`` shorter than the plan.
+    """
+    k = len(plan)
+    if k == 0:
+        raise ConfigError("`plan` is empty: a partial plan has at least its start cell")
+    if max_len is not None and max_len < k:
+        raise ConfigError(f"`max_len`={max_len} is shorter than the plan ({k} steps)")
+    known = {"x": [float(c[0]) for c in plan], "y": [float(c[1]) for c in plan]}
+    if final:
+        return LivePrefix(known, {}, k)
+    ahead = _REACH_STEPS if max_len is None else max(max_len - k, 1)
+    x, y = plan[-1]
+    bounds = {"x": _reach(x, ahead, max_len is None), "y": _reach(y, ahead, max_len is None)}
+    return LivePrefix(known, bounds, (k, max_len))
+
+
+@lru_cache(maxsize=4096)
+def _reach(last: int, ahead: int, then_anything: bool) -> tuple[Domain, ...]:
+    """Within j of ``last`` at the j-th step ahead, for ``ahead`` steps (then any value)."""
+    reach: list[Domain] = [ValueRange(last - j, last + j) for j in range(1, ahead + 1)]
+    return (*reach, ValueRange()) if then_anything else tuple(reach)
+
+
+def path_states(
+    machine: RewardMachine,
+    plan: Sequence[tuple[int, int]],
+    *,
+    final: bool = False,
+    max_len: int | None = None,
+) -> tuple[Status3, ...]:
+    """Every sub-constraint's state on a partial path; see :func:`path_prefix`.
+
+    Args:
+        machine: The environment's reward machine.
+        plan: Cells ``s_0..s_t`` so far.
+        final: The plan is finished.
+        max_len: Longest trace the plan can grow to (``None``: no limit).
+    """
+    return live_states(machine, path_prefix(plan, final=final, max_len=max_len))

@@ -13,7 +13,7 @@ Every path returned is safe by construction, and the combined plan (all paths wa
 longest) is checked with the reward machine by the tests. When some robot finds no path, the
 next priority order is tried: earliest deadline first, then the other orders (all of them for up
 to four robots). Prioritised planning is not complete: it can miss a plan that needs a robot to
-step aside for one planned after it. :func:`~safenet_core.domains.multirobot.generate` keeps
+step aside for one planned after it. :func:`generate` (here, beside the planner it asks) keeps
 only environments this planner solves, so it is 100 % safe on every generated environment; on a
 loaded environment ``None`` means "no plan found", not "infeasible".
 """
@@ -21,17 +21,33 @@ loaded environment ``None`` means "no plan found", not "infeasible".
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Sequence
 
 import numpy as np
 
-from safenet_core.domains.multirobot import Cell, MultiRobotEnv, Paths, Robot
+from safenet_core.domains import pathplanning as pp
+from safenet_core.domains.multirobot import (
+    LEVELS,
+    MAX_ROBOTS,
+    Cell,
+    LevelSpec,
+    MultiRobotEnv,
+    Paths,
+    Robot,
+    illegal_plan,
+    reward_machine,
+    trace,
+)
+from safenet_core.errors import ConfigError
 
-__all__ = ["complete", "diverse_plans", "plan", "priority_orders"]
+__all__ = ["complete", "diverse_plans", "generate", "plan", "priority_orders"]
 
 # Waits first: the deterministic walk back takes the last option, so it prefers moving.
 _MOVES: tuple[Cell, ...] = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))
 _MAX_ORDERS = 24
+# Draws before generate gives up (the levels redraw about 1 timed draw in 1,000).
+_MAX_DRAWS = 10_000
 
 
 class _Reserved:
@@ -228,8 +244,6 @@ def complete(
             machine's verdict, for a caller that checks many at once (and calls again with
             ``True`` for one that fails); ``None`` then still means no order gives a plan.
     """
-    from safenet_core.domains.multirobot import illegal_plan, reward_machine, trace
-
     k = len(written)
     if k > env.n or (length is not None and (length < 1 or length > env.t_g + 1)):
         return None
@@ -341,3 +355,75 @@ def diverse_plans(env: MultiRobotEnv, k: int, *, seed: int = 0, tries: int | Non
             seen.add(found)
             plans.append(found)
     return plans
+
+
+def generate(
+    rng: np.random.Generator,
+    *,
+    level: str = "train",
+    ranges: LevelSpec | None = None,
+) -> MultiRobotEnv:
+    """Draw an environment the planner solves.
+
+    Robots, side and obstacles are uniform in the level's ranges; the starts, goals and
+    obstacles are distinct cells drawn uniformly. Each robot's timing follows path planning
+    (paper V-D1) around the obstacles: ``Tg ~ U[ceil(1.2·max t_min), 40]``, then per robot
+    ``hi ~ U[t_min, Tg]`` and ``lo ~ U[0, t_min]``. A draw with an unreachable goal, a too long
+    shortest path, or no plan from :func:`plan` (the robots
+    block each other) is redrawn, so every environment drawn has a safe plan the planner finds.
+
+    Args:
+        rng: The random generator.
+        level: One of :data:`LEVELS`; stored on the environment.
+        ranges: Ranges to draw from instead of the level's (the level name is still stored).
+
+    Raises:
+        ConfigError: The level is unknown, the ranges are empty or do not fit on the map, or
+            10,000 draws in a row had no plan.
+    """
+    if ranges is None:
+        if level not in LEVELS:
+            raise ConfigError(f"multi-robot planning has the levels {', '.join(LEVELS)}, not {level!r}")
+        ranges = LEVELS[level]
+    for name, (lo, hi), least in (
+        ("robots", ranges.robots, 2),
+        ("size", ranges.size, 2),
+        ("obstacles", ranges.obstacles, 0),
+    ):
+        if lo < least or lo > hi:
+            raise ConfigError(f"`{name}` must be a range lo..hi with {least} <= lo <= hi, got {lo}..{hi}")
+    if ranges.robots[1] > MAX_ROBOTS:
+        raise ConfigError(f"`robots` may be at most {MAX_ROBOTS}, got {ranges.robots[1]}")
+    if ranges.obstacles[1] + 2 * ranges.robots[1] > ranges.size[0] ** 2:
+        raise ConfigError(
+            f"{ranges.robots[1]} robots and {ranges.obstacles[1]} obstacles do not fit on a "
+            f"{ranges.size[0]}×{ranges.size[0]} map"
+        )
+    for _ in range(_MAX_DRAWS):
+        n = int(rng.integers(ranges.robots[0], ranges.robots[1] + 1))
+        side = int(rng.integers(ranges.size[0], ranges.size[1] + 1))
+        k = int(rng.integers(ranges.obstacles[0], ranges.obstacles[1] + 1))
+        flat = rng.choice(side * side, size=k + 2 * n, replace=False)
+        cells = [(int(c) % side, int(c) // side) for c in flat]
+        starts, goals, obs = cells[:n], cells[n : 2 * n], tuple(sorted(cells[2 * n :]))
+        t_mins = [pp.shortest_distance(side, side, s, g, obs) for s, g in zip(starts, goals, strict=True)]
+        if any(t is None for t in t_mins):
+            continue
+        t_min = [int(t) for t in t_mins if t is not None]
+        if math.ceil(1.2 * max(t_min)) > pp.MAX_TG:
+            continue
+        t_g = int(rng.integers(math.ceil(1.2 * max(t_min)), pp.MAX_TG + 1))
+        robots = tuple(
+            Robot(
+                start=s,
+                goal=g,
+                t_min=t,
+                lo=int(rng.integers(0, t + 1)),
+                hi=int(rng.integers(t, t_g + 1)),
+            )
+            for s, g, t in zip(starts, goals, t_min, strict=True)
+        )
+        env = MultiRobotEnv(width=side, height=side, obstacles=obs, robots=robots, t_g=t_g, level=level)
+        if plan(env) is not None:
+            return env
+    raise ConfigError(f"no draw of {_MAX_DRAWS:,} had a plan; the ranges leave the robots too little room")

@@ -33,7 +33,6 @@ from safenet_core.errors import ConfigError
 from safenet_core.planners import blockworld as planner
 from safenet_core.prompts import blockworld as prompts
 from safenet_core.prompts.tags import AnswerPieces
-from safenet_core.reward.live import blockworld_states
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import Formula, parse, signals, to_text
 from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene
@@ -393,7 +392,7 @@ class BlockWorldTask:
         # An order that breaks the rules has no completions to speak of: everything stays open.
         undecided: ConstraintState = "open"
         states = (
-            blockworld_states(machine, entry.blocks, order)
+            bw.blockworld_states(machine, entry.blocks, order)
             if why is None
             else (undecided,) * len(machine.constraints)
         )

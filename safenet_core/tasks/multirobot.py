@@ -31,7 +31,7 @@ from safenet_core.errors import ConfigError
 from safenet_core.planners import multirobot as planner
 from safenet_core.prompts import multirobot as prompts
 from safenet_core.prompts.tags import AnswerPieces
-from safenet_core.reward.live import LivePrefix, live_states, path_prefix
+from safenet_core.reward.live import LivePrefix, live_states
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import And, Eventually, Formula, conjuncts, parse, signals, to_text
 from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, SceneAgent, Task
@@ -227,7 +227,7 @@ def live_prefix(plan: Paths, *, final: bool = False, max_len: int | None = None)
     """The trace of a partial plan for the prefix monitor: each robot as path planning's one.
 
     Robot i's signals are known for its own path's steps, and after them it moves at most one
-    cell a step (:func:`~safenet_core.reward.live.path_prefix`); the robots are independent
+    cell a step (:func:`~safenet_core.domains.pathplanning.path_prefix`); the robots are independent
     there, which keeps the answers sound (a collision rule left open may still be decided by a
     later step). An unfinished plan's paths may differ in length (the editor moves one robot at
     a time): a shorter path is not padded with waits here, since its robot may still move at
@@ -247,7 +247,7 @@ def live_prefix(plan: Paths, *, final: bool = False, max_len: int | None = None)
     known: dict[str, Any] = {}
     bounds: dict[str, Any] = {}
     for i, path in enumerate(plan, 1):
-        one = path_prefix(path, final=final, max_len=max_len)
+        one = pp.path_prefix(path, final=final, max_len=max_len)
         for axis, name in zip(("x", "y"), mr.robot_axes(i), strict=True):
             known[name] = one.known[axis]
             if axis in one.bounds:
@@ -305,7 +305,7 @@ class MultiRobotTask:
 
     def generate(self, rng: np.random.Generator, level: str) -> mr.MultiRobotEnv:
         """A map of a level's robots, size and obstacle count that the planner solves."""
-        return mr.generate(rng, level=level)
+        return planner.generate(rng, level=level)
 
     def trace(self, env: mr.MultiRobotEnv, plan: Paths) -> dict[str, list[Any]]:
         return dict(mr.trace(plan))

@@ -28,7 +28,6 @@ from safenet_core.errors import ConfigError
 from safenet_core.planners import pathplanning as planner
 from safenet_core.prompts import pathplanning as prompts
 from safenet_core.prompts.tags import AnswerPieces
-from safenet_core.reward.live import path_states
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import And, CmpOp, Compare, Const, Eventually, Formula, Var, parse, signals, to_text
 from safenet_core.stl.formula import conjuncts
@@ -498,7 +497,7 @@ class PathPlanningTask:
             result = machine.score(pp.trace(plan))
             verdict = verdict_of(result)  # the core's check_plan on the same trace, scored once
             # A complete plan is scored as it stands; else it may grow up to the editor's limit.
-            states = path_states(machine, plan, final=complete, max_len=self.entry_max_steps(entry) + 1)
+            states = pp.path_states(machine, plan, final=complete, max_len=self.entry_max_steps(entry) + 1)
             for i, (c, state) in enumerate(zip(result.constraints, states, strict=True)):
                 f = machine.constraints[i]
                 where = where_decided(c, state, f)

@@ -10,17 +10,12 @@ import pytest
 
 from safenet_core.domains import blockworld as bw
 from safenet_core.domains import pathplanning as pp
+from safenet_core.domains.blockworld import blockworld_prefix, blockworld_states
+from safenet_core.domains.pathplanning import path_prefix, path_states
 from safenet_core.errors import ConfigError
 from safenet_core.planners.pathplanning import shortest_plan
 from safenet_core.reward import RewardMachine
-from safenet_core.reward.live import (
-    LivePrefix,
-    blockworld_prefix,
-    blockworld_states,
-    live_states,
-    path_prefix,
-    path_states,
-)
+from safenet_core.reward.live import LivePrefix, live_states
 from safenet_core.stl import parse, satisfied
 from safenet_core.stl.online import ValueRange
 
