@@ -43,7 +43,7 @@ def _well_formed(envs: list[Any], g: int, seed: int = 0) -> tuple[list[str], lis
     """``g`` well-formed compact answers per environment (canonical plan first), ids and prompts."""
     import numpy as np
 
-    from safenet_core.evaluation.formats import prompt_for, render_plan
+    from safenet_core.scoring.formats import prompt_for, render_plan
     from safenet_core.tasks import task_of
 
     rng = np.random.default_rng(seed)

@@ -36,7 +36,7 @@ _WRITE = textwrap.dedent(
     import sys
     from pathlib import Path
     import numpy as np
-    from safenet_core.annotation.entries import entry_from_env
+    from safenet_core.tasks.entries import entry_from_env
     from safenet_core.annotation.sessions import Record, new_record_id
     from safenet_core.domains.common import dumps
     from safenet_core.tasks import get_task

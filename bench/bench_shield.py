@@ -58,10 +58,10 @@ def _measure(
     model: Any, tok: Any, task: Any, envs: list[Any], batch: int, repeat: int, fmt: str = "compact"
 ) -> list[dict[str, Any]]:
     from safenet_core.evaluation.evaluate import masked_caps
-    from safenet_core.evaluation.formats import longest_answer_tokens, prompt_for
     from safenet_core.evaluation.generate import generate_texts
     from safenet_core.evaluation.shield import intervention_rate, step_intervention_rate
     from safenet_core.scoring import classify
+    from safenet_core.scoring.formats import longest_answer_tokens, prompt_for
 
     prompts = [prompt_for(e, fmt) for e in envs]  # type: ignore[arg-type]
     cap = longest_answer_tokens(envs, tok, fmt) + 8  # type: ignore[arg-type]

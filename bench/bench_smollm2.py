@@ -74,10 +74,10 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--problems, --rounds and every batch size must be positive")
 
     from safenet_core.errors import SafenetError
-    from safenet_core.evaluation.formats import longest_answer_tokens, prompt_for
     from safenet_core.evaluation.generate import generate_texts
     from safenet_core.models import init_model, load_model
     from safenet_core.scoring import classify
+    from safenet_core.scoring.formats import longest_answer_tokens, prompt_for
     from safenet_core.tasks import get_task
 
     results: dict[str, Any] = {

@@ -76,10 +76,10 @@ def main(argv: list[str] | None = None) -> int:
     k = 2 if args.quick else 8
     problems = 8 if args.quick else 64
 
-    from safenet_core.evaluation.formats import longest_answer_tokens, prompt_for
     from safenet_core.evaluation.generate import best_of_k, generate_texts
     from safenet_core.models import init_model, load_model
     from safenet_core.scoring import load_envs
+    from safenet_core.scoring.formats import longest_answer_tokens, prompt_for
     from safenet_core.training.compact import convert_dataset
 
     task = get_task(args.task)

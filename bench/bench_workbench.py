@@ -56,11 +56,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "_support
 
 from session_support import checked_record
 
-from safenet_core.annotation.entries import EnvEntry, entry_from_env
 from safenet_core.annotation.sessions import Session
 from safenet_core.domains import blockworld as bw
 from safenet_core.domains import pathplanning as pp
 from safenet_core.domains.common import dumps
+from safenet_core.tasks.entries import EnvEntry, entry_from_env
 from workbench.catalog import Catalog
 from workbench.controller import AnnotationController, suggest_plan
 

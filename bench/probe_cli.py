@@ -138,11 +138,11 @@ def bad_values(fx: Fixtures) -> dict[str, Callable[[], str]]:
 
 def make_fixtures(tmp: Path) -> Fixtures:
     """Environment, plan, trace and session files, a tiny dataset and (train extra) a micro model."""
-    from safenet_core.annotation.entries import entry_from_env
     from safenet_core.annotation.sessions import Session
     from safenet_core.domains.common import dumps
     from safenet_core.prompts.blockworld import EXAMPLE_ENV as BW_ENV
     from safenet_core.tasks import get_task
+    from safenet_core.tasks.entries import entry_from_env
 
     fx = Fixtures(tmp)
     (tmp / "envs.jsonl").write_text(dumps(BW_ENV.model_dump(mode="json")) + "\n")

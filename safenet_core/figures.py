@@ -16,7 +16,7 @@ pre-trained and a fine-tuned model's plan) for one environment as a vector PDF o
   breaks.
 
 Where a plan breaks its specification comes from the core: each side's
-:meth:`~safenet_core.annotation.entries.EnvEntry.check` (the reward machine's verdict, each
+:meth:`~safenet_core.tasks.entries.EnvEntry.check` (the reward machine's verdict, each
 rule's state and first failing step, the obstacles and blocks it names). An obstacle a violated
 rule names is drawn red, the robot at the failing step gets a red cross, a violated rule's
 blocks are red. Nothing here decides a verdict.
@@ -37,10 +37,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from safenet_core.annotation.entries import EnvEntry, LiveCheck, Step
 from safenet_core.annotation.sides import PlanSide, is_path
 from safenet_core.errors import ConfigError, MissingExtraError
 from safenet_core.tasks import Scene
+from safenet_core.tasks.entries import EnvEntry, LiveCheck, Step
 
 __all__ = [
     "DPI",
@@ -488,7 +488,7 @@ _Failure = tuple[int, frozenset[tuple[int, int]], tuple[int, ...]]
 
 def _failures(check: LiveCheck | None) -> list[_Failure]:
     """``(step, cells, agents)`` of each violated rule that fails at one step: the obstacles it
-    names and the robots it is about (the core's :class:`~safenet_core.annotation.entries.ConstraintView`)."""
+    names and the robots it is about (the core's :class:`~safenet_core.tasks.entries.ConstraintView`)."""
     if check is None:
         return []
     return [

@@ -49,10 +49,10 @@ from pathlib import Path
 from typing import Any, Literal
 
 from safenet_core.errors import ConfigError, SafenetError
-from safenet_core.evaluation.formats import PromptFormat
-from safenet_core.evaluation.stats import format_p
 from safenet_core.models.hub import HUB_PRESETS
 from safenet_core.progress import Log
+from safenet_core.scoring.formats import PromptFormat
+from safenet_core.scoring.stats import format_p
 from safenet_core.tasks import Task, get_task, task_names
 from safenet_core.training.config import DPORunConfig, SFTRunConfig
 from safenet_core.training.grpo import GRPORunConfig

@@ -29,11 +29,11 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
-from safenet_core.annotation.entries import EnvEntry
 from safenet_core.annotation.export import ExportConfig, export_zip
 from safenet_core.annotation.sessions import Record, Session
 from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.tasks import Scene, tasks
+from safenet_core.tasks.entries import EnvEntry
 from workbench.catalog import Catalog, PlanSet
 from workbench.controller import AnnotationController
 from workbench.model_source import ModelPlans

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from safenet_core.annotation.entries import EnvEntry, TaskName, entry_from_env
 from safenet_core.errors import ConfigError
 from safenet_core.scoring import iter_envs, read_plans
 from safenet_core.tasks import all_levels, task_names, task_of, tasks
+from safenet_core.tasks.entries import EnvEntry, TaskName, entry_from_env
 
 __all__ = ["DEMO_SEED", "Catalog", "PlanSet", "demo_catalog", "demo_plans", "load_folder"]
 

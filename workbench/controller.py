@@ -22,7 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from safenet_core.annotation.entries import (
+from safenet_core.annotation.sessions import Record, RecordKind, Session, new_record_id, validate_name
+from safenet_core.errors import ConfigError, SafenetError
+from safenet_core.tasks import get_task, task_names
+from safenet_core.tasks.entries import (
     EnvEntry,
     LiveCheck,
     Step,
@@ -31,9 +34,6 @@ from safenet_core.annotation.entries import (
     entry_from_json,
     typed_entry,
 )
-from safenet_core.annotation.sessions import Record, RecordKind, Session, new_record_id, validate_name
-from safenet_core.errors import ConfigError, SafenetError
-from safenet_core.tasks import get_task, task_names
 from workbench.catalog import Catalog
 
 __all__ = ["AnnotationController", "EditRefused", "Filters", "UnderReview", "suggest_plan"]

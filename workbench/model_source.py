@@ -5,7 +5,7 @@
 environment it has not answered yet, :class:`ModelPlans` queues the environment on one worker
 thread (viser's event loop and the tab's callbacks never wait for a model) and the tab shows
 "generating…" until the answer is there. Each model answers as ``safenet evaluate`` would
-make it (:mod:`safenet_core.evaluation.generate` and :mod:`safenet_core.evaluation.formats`):
+make it (:mod:`safenet_core.evaluation.generate` and :mod:`safenet_core.scoring.formats`):
 greedy, its chat template as the run was trained, and enough new tokens for the environment's
 longest plan. ``LABEL=PATH:shielded`` answers under the runtime STL shield instead (as
 ``safenet evaluate --decode shielded``: only answers from which the specification can still be
@@ -35,10 +35,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from safenet_core.annotation.entries import EnvEntry
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError, SafenetError
-from safenet_core.evaluation.formats import PromptFormat
+from safenet_core.scoring.formats import PromptFormat
+from safenet_core.tasks.entries import EnvEntry
 
 __all__ = [
     "CACHE_NAME",
@@ -182,8 +182,8 @@ class _Loaded:
         self.chat = uses_chat_template(self.tokenizer, run["summary"].get("chat_template"))
 
     def answer(self, env: Any, decode: Decode = "greedy") -> str:
-        from safenet_core.evaluation.formats import longest_answer_tokens, prompt_for, prompt_format_of
         from safenet_core.evaluation.generate import generate_texts
+        from safenet_core.scoring.formats import longest_answer_tokens, prompt_for, prompt_format_of
 
         fmt = self.prompt_format
         if decode in _MASKED:  # as safenet evaluate --decode shielded|constrained answers

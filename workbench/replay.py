@@ -17,11 +17,11 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Literal
 
-from safenet_core.annotation.entries import EnvEntry, Step
 from safenet_core.annotation.sessions import Session
 from safenet_core.annotation.sides import PlanSide, is_path, plan_side, steps_side
 from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.tasks import Scene
+from safenet_core.tasks.entries import EnvEntry, Step
 from workbench.catalog import Catalog, PlanSet
 from workbench.controller import suggest_plan
 from workbench.model_source import ModelPlans, PlanPending, PlanState

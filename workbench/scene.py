@@ -18,7 +18,7 @@ module draws its two kinds and never asks which task it holds:
 :class:`ReplayScene` and :func:`draw_replay` draw the two sides of a replay, both in the app
 and in the standalone HTML file (:func:`replay_html`). Each draw creates the nodes once;
 ``update`` only moves and recolours them, so an edit costs a few small messages. Nothing here
-decides a verdict: colours follow the controller's :class:`~safenet_core.annotation.entries.LiveCheck`.
+decides a verdict: colours follow the controller's :class:`~safenet_core.tasks.entries.LiveCheck`.
 """
 
 from __future__ import annotations
@@ -33,9 +33,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from safenet_core.annotation.entries import EnvEntry, LiveCheck, Step
 from safenet_core.errors import ConfigError
 from safenet_core.tasks import Scene
+from safenet_core.tasks.entries import EnvEntry, LiveCheck, Step
 
 if TYPE_CHECKING:
     from viser import BatchedMeshHandle, BoxHandle, CylinderHandle, LabelHandle, SceneApi, SceneNodeHandle

@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from safenet_core.annotation.entries import entry_from_json
 from safenet_core.annotation.sessions import Session, validate_name
 from safenet_core.errors import ConfigError, SafenetError
+from safenet_core.tasks.entries import entry_from_json
 from workbench.app import WorkbenchApp
 from workbench.catalog import Catalog, PlanSet, demo_catalog, demo_plans, load_folder
 from workbench.model_source import CACHE_NAME, Generate, ModelPlans, ModelSource

@@ -17,12 +17,12 @@ from dataclasses import dataclass
 
 from pydantic import ValidationError
 
-from safenet_core.annotation.entries import entry_from_env
 from safenet_core.annotation.sessions import Record, Session
 from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.inputs import MAX_UPLOAD_BYTES, iter_bytes_lines, loads
 from safenet_core.scoring import PlanRow, env_from_json, known_rows
 from safenet_core.tasks import task_names
+from safenet_core.tasks.entries import entry_from_env
 from workbench.catalog import Catalog, PlanSet
 
 __all__ = ["MAX_UPLOAD_BYTES", "ImportResult", "import_upload"]

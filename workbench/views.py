@@ -16,9 +16,9 @@ from typing import TYPE_CHECKING, Any
 from workbench.scene import AGENT_COLOR_HEX, AGENT_COLOR_NAMES
 
 if TYPE_CHECKING:
-    from safenet_core.annotation.entries import EnvEntry, LiveCheck
     from safenet_core.annotation.sessions import Agreement, Record, Session
     from safenet_core.tasks import Scene
+    from safenet_core.tasks.entries import EnvEntry, LiveCheck
     from workbench.replay import ReplaySide
 
 __all__ = [

@@ -40,12 +40,12 @@ from typing import Any
 
 import numpy as np
 
-from safenet_core.annotation.entries import EnvEntry, entry_from_json
 from safenet_core.annotation.sessions import Record, Session
 from safenet_core.datasets.common import DatasetWriter, JsonlSink, Trajectory, prepare_out_dir
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.tasks import get_task, tasks
+from safenet_core.tasks.entries import EnvEntry, entry_from_json
 
 __all__ = [
     "AUGMENT_FIELDS",

@@ -10,10 +10,10 @@ loads quickly.
 
 from __future__ import annotations
 
-from safenet_core.annotation.entries import EnvEntry, entry_from_json
 from safenet_core.annotation.sessions import Record
 from safenet_core.domains.common import dumps
 from safenet_core.errors import SafenetError
+from safenet_core.tasks.entries import EnvEntry, entry_from_json
 
 __all__ = ["Rechecker"]
 

@@ -14,10 +14,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from safenet_core.annotation.entries import EnvEntry, Step
 from safenet_core.domains.common import Verdict
 from safenet_core.errors import ConfigError
 from safenet_core.tasks import Scene
+from safenet_core.tasks.entries import EnvEntry, Step
 
 __all__ = ["PlanSide", "as_steps", "is_path", "plan_side", "start_steps", "steps_side", "valid_prefix"]
 

@@ -39,7 +39,7 @@ __all__ = ["CACHE_NAME", "VerdictCache", "checker_fingerprint"]
 CACHE_NAME = "verdicts.sqlite"
 _PACKAGE = Path(__file__).resolve().parents[1]
 # The code a verdict depends on; a change to any of it re-checks every record once.
-_CHECKER_SOURCES = ("stl", "reward", "tasks", "domains", "annotation/entries.py", "annotation/recheck.py")
+_CHECKER_SOURCES = ("stl", "reward", "tasks", "domains", "annotation/recheck.py")
 
 
 @lru_cache(maxsize=1)

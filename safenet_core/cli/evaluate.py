@@ -16,7 +16,7 @@ __all__ = ["register", "run_evaluate"]
 def register(sub: Any) -> None:
     """Add the ``evaluate`` command to ``sub``."""
     from safenet_core.evaluation.evaluate import DECODES
-    from safenet_core.evaluation.formats import PROMPT_FORMATS
+    from safenet_core.scoring.formats import PROMPT_FORMATS
 
     p = sub.add_parser(
         "evaluate",

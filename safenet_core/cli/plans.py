@@ -364,9 +364,9 @@ def run_figure(args: argparse.Namespace) -> int:
     Args:
         args: The parsed command line.
     """
-    from safenet_core.annotation.entries import entry_from_env
     from safenet_core.annotation.sides import plan_side, steps_side
     from safenet_core.figures import figure_format, require_matplotlib, write_figure
+    from safenet_core.tasks.entries import entry_from_env
 
     try:  # before any work: a bad suffix, or no matplotlib, is said at once
         figure_format(args.out)

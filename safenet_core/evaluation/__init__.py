@@ -1,7 +1,5 @@
 """Safe-rate evaluation of planners (paper V-B): generate plans, classify them, report Table I.
 
-- :mod:`safenet_core.evaluation.formats`: prompt formats (paper, compact), the answer format a
-  prompt asks for, and strict parsing against it, for every registered task.
 - :mod:`safenet_core.evaluation.generate`: batched generation with left padding, greedy or
   verifier-guided best-of-k, for a model, run folder or adapter.
 - :mod:`safenet_core.evaluation.answer_grammar`: can a text still become a well-formed
@@ -12,6 +10,9 @@
 - :mod:`safenet_core.evaluation.report`: ``report.json``, ``report.md`` and the PNG figures.
 - :mod:`safenet_core.evaluation.evaluate`: :func:`~safenet_core.evaluation.evaluate.evaluate`, the
   whole of ``safenet evaluate`` (models, random baseline and planner oracle in one report).
+
+Prompt and answer formats, statistics and plan-file scores are :mod:`safenet_core.scoring`'s
+(below this package: the annotation exports classify answers too).
 
 Importing this package loads neither torch nor matplotlib; the functions that need them do.
 Models are loaded through :mod:`safenet_core.models`; nothing here imports

@@ -1,7 +1,7 @@
 """Can this text still become a well-formed (and safe) answer? The text-level check behind
 constrained and shielded decoding, for every answer format a prompt may ask for.
 
-An answer in any :class:`~safenet_core.evaluation.formats.AnswerFormat` is written piece by piece
+An answer in any :class:`~safenet_core.scoring.formats.AnswerFormat` is written piece by piece
 (:class:`~safenet_core.prompts.tags.AnswerPieces`): the head (``<sequence>[``), one piece per plan
 step (``A``, ``, B``; ``(3, 3)``, ``, (3, 2)``), then the tail (``]</sequence>``). An
 :class:`AnswerGrammar` knows, after any text, which pieces may come next:
@@ -18,7 +18,7 @@ step (``A``, ``, B``; ``(3, 3)``, ``, (3, 2)``), then the tail (``]</sequence>``
 It reads characters, not tokens: a tokenizer's vocabulary is matched against it by
 :mod:`safenet_core.evaluation.token_mask`, one implementation for every tokenizer. The answer is
 the format's text exactly, with nothing around it (what
-:func:`~safenet_core.evaluation.formats.strict_classify` accepts), so the strict and the lenient
+:func:`~safenet_core.scoring.formats.strict_classify` accepts), so the strict and the lenient
 verdicts agree on it.
 """
 
@@ -29,8 +29,8 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.formats import AnswerFormat
 from safenet_core.scoring import Env
+from safenet_core.scoring.formats import AnswerFormat
 from safenet_core.tasks import get_task, task_of, tasks
 from safenet_core.tasks.base import END
 

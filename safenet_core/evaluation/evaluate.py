@@ -19,16 +19,16 @@ import numpy as np
 
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError, SafenetError
-from safenet_core.evaluation.formats import (
+from safenet_core.models.load import is_adapter, read_run
+from safenet_core.progress import Log
+from safenet_core.scoring import Env, iter_envs, read_plans, score_plans
+from safenet_core.scoring.formats import (
     PromptFormat,
     longest_answer_tokens_by_level,
     prompt_for,
     prompt_format_of,
     render_plan,
 )
-from safenet_core.models.load import is_adapter, read_run
-from safenet_core.progress import Log
-from safenet_core.scoring import Env, iter_envs, read_plans, score_plans
 from safenet_core.tasks import task_of
 
 __all__ = [

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.formats import AnswerFormat, requested_format, strict_classify
 from safenet_core.scoring import Env, classify
+from safenet_core.scoring.formats import AnswerFormat, requested_format, strict_classify
 
 if TYPE_CHECKING:
     from safenet_core.evaluation.shield import ShieldCount
@@ -103,7 +103,7 @@ def generate_texts(
             completed (:mod:`safenet_core.evaluation.shield`); the stats then count the shield's
             interventions.
         formats: With ``constrain``, the answer format of each prompt; ``None`` reads it from
-            each prompt (:func:`~safenet_core.evaluation.formats.requested_format`).
+            each prompt (:func:`~safenet_core.scoring.formats.requested_format`).
 
     Returns:
         The answers per prompt (in prompt order) and the cost.

@@ -6,7 +6,7 @@ Figures (matplotlib, Agg backend, so no display is needed):
 - ``rsafe_vs_rank.png``: R_safe against LoRA rank, one curve per stage and one panel per level,
   when ``reproduce --lora-ranks`` trained the stages at several ranks (Fig. 8b, :func:`rank_series`).
 
-Every R_safe carries its 95 % Wilson interval (:mod:`safenet_core.evaluation.stats`), and stage
+Every R_safe carries its 95 % Wilson interval (:mod:`safenet_core.scoring.stats`), and stage
 against stage (base → SFT → SFT+DPO, greedy → each other decoding of one model) is a paired
 comparison over the same environments: the flips each way and an exact McNemar p-value
 (:func:`default_pairs`, :func:`paired_comparisons`).
@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Any
 
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.stats import compare_paired, format_p
 from safenet_core.scoring import (
     Env,
     ScoreRow,
@@ -34,6 +33,7 @@ from safenet_core.scoring import (
     render_table,
     safe_by_source,
 )
+from safenet_core.scoring.stats import compare_paired, format_p
 from safenet_core.tasks import all_levels
 
 __all__ = [
@@ -155,7 +155,7 @@ def paired_comparisons(
 
     Returns:
         JSON-ready dicts: ``a``, ``b``, ``level`` and
-        :meth:`~safenet_core.evaluation.stats.PairedComparison.to_json`'s fields.
+        :meth:`~safenet_core.scoring.stats.PairedComparison.to_json`'s fields.
 
     Raises:
         ConfigError: A pair names an unknown source.

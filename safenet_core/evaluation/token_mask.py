@@ -31,9 +31,9 @@ from typing import Any
 
 from safenet_core.errors import ConfigError
 from safenet_core.evaluation.answer_grammar import AnswerGrammar, AnswerState, Mode
-from safenet_core.evaluation.formats import AnswerFormat
 from safenet_core.evaluation.shield import ShieldCount
 from safenet_core.scoring import Env
+from safenet_core.scoring.formats import AnswerFormat
 
 __all__ = ["PlanMaskProcessor", "TrieNode", "Vocabulary", "allowed_tokens", "token_texts"]
 

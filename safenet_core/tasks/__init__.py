@@ -10,14 +10,11 @@ task" walks through the multi-robot domain as the example.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Any
-
-from safenet_core.errors import ConfigError
 from safenet_core.tasks.base import Parsed, Scene, SceneAgent, Task
 from safenet_core.tasks.blockworld import BLOCKWORLD
 from safenet_core.tasks.multirobot import MULTIROBOT
 from safenet_core.tasks.pathplanning import PATHPLANNING
+from safenet_core.tasks.registry import all_levels, get_task, register, task_names, task_of, tasks
 
 __all__ = [
     "Parsed",
@@ -31,76 +28,6 @@ __all__ = [
     "task_of",
     "tasks",
 ]
-
-AnyTask = Task[Any, Any, Any]
-
-_TASKS: dict[str, AnyTask] = {}
-_LOADED_ENTRY_POINTS = False
-
-
-def register(task: AnyTask) -> AnyTask:
-    """Add a task to the registry (its :attr:`~Task.name` must be new); returns it.
-
-    Raises:
-        ConfigError: A task of that name is registered already.
-    """
-    if task.name in _TASKS and _TASKS[task.name] is not task:
-        raise ConfigError(f"a task named {task.name!r} is registered already")
-    _TASKS[task.name] = task
-    return task
-
-
-def _load_entry_points() -> None:
-    global _LOADED_ENTRY_POINTS
-    if _LOADED_ENTRY_POINTS:
-        return
-    _LOADED_ENTRY_POINTS = True
-    from importlib.metadata import entry_points
-
-    for ep in entry_points(group="safenet.tasks"):
-        register(ep.load())
-
-
-def tasks() -> Mapping[str, AnyTask]:
-    """Every registered task by name, in registration order (built-in tasks first)."""
-    _load_entry_points()
-    return dict(_TASKS)
-
-
-def task_names() -> tuple[str, ...]:
-    """The names of every registered task."""
-    return tuple(tasks())
-
-
-def get_task(name: str) -> AnyTask:
-    """The task of a name.
-
-    Raises:
-        ConfigError: No task has that name (the message lists the names that exist).
-    """
-    _load_entry_points()
-    found = _TASKS.get(name)  # no copy: every entry's check looks its task up
-    if found is None:
-        raise ConfigError(f"unknown task {name!r} (expected one of {', '.join(map(repr, task_names()))})")
-    return found
-
-
-def task_of(env: Any) -> AnyTask:
-    """The task an environment belongs to (by its ``task`` field).
-
-    Raises:
-        ConfigError: The environment names no registered task.
-    """
-    return get_task(str(getattr(env, "task", None)))
-
-
-def all_levels() -> tuple[str, ...]:
-    """Every test level of every task, each once, in the tasks' difficulty order."""
-    out: dict[str, None] = {}
-    for t in tasks().values():
-        out.update(dict.fromkeys(t.levels))
-    return tuple(out)
-
 
 register(BLOCKWORLD)
 register(PATHPLANNING)

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any, Generic, Protocol, TypeVar
 import numpy as np
 
 if TYPE_CHECKING:
-    from safenet_core.annotation.entries import EnvEntry, LiveCheck
+    from safenet_core.tasks.entries import EnvEntry, LiveCheck
 
 from safenet_core.datasets.common import Trajectory
 from safenet_core.domains.common import Verdict
@@ -358,7 +358,7 @@ class Task(Protocol[E, P, V]):
         ...
 
     # An annotator edits a trajectory one step at a time (a block placed, a cell moved to); the
-    # methods below judge such step lists for an :class:`~safenet_core.annotation.entries.EnvEntry`,
+    # methods below judge such step lists for an :class:`~safenet_core.tasks.entries.EnvEntry`,
     # generated or typed. ``EnvEntry`` delegates to them, so shared code never asks the task.
 
     typed_layout: str

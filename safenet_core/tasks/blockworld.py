@@ -17,14 +17,6 @@ from typing import Any
 
 import numpy as np
 
-from safenet_core.annotation.entries import (
-    ConstraintState,
-    ConstraintView,
-    EnvEntry,
-    LiveCheck,
-    first_failure,
-    where_decided,
-)
 from safenet_core.datasets import blockworld as data
 from safenet_core.datasets.common import Trajectory
 from safenet_core.domains import blockworld as bw
@@ -36,6 +28,14 @@ from safenet_core.prompts.tags import AnswerPieces
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import Formula, parse, signals, to_text
 from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene
+from safenet_core.tasks.entries import (
+    ConstraintState,
+    ConstraintView,
+    EnvEntry,
+    LiveCheck,
+    first_failure,
+    where_decided,
+)
 
 __all__ = ["BLOCKWORLD", "BlockWorldTask", "Order", "block_rules", "rule_owner"]
 

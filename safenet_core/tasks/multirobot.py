@@ -21,7 +21,6 @@ from typing import Any
 
 import numpy as np
 
-from safenet_core.annotation.entries import ConstraintView, EnvEntry, LiveCheck, first_failure, where_decided
 from safenet_core.datasets import multirobot as data
 from safenet_core.datasets.common import Trajectory
 from safenet_core.domains import multirobot as mr
@@ -35,6 +34,7 @@ from safenet_core.reward.live import LivePrefix, live_states
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import And, Eventually, Formula, conjuncts, parse, signals, to_text
 from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, SceneAgent, Task
+from safenet_core.tasks.entries import ConstraintView, EnvEntry, LiveCheck, first_failure, where_decided
 
 __all__ = ["MAX_COORD", "MULTIROBOT", "MultiRobotTask", "describe_constraints", "live_prefix"]
 

@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 
-from safenet_core.annotation.entries import ConstraintView, EnvEntry, LiveCheck, first_failure, where_decided
 from safenet_core.datasets import pathplanning as data
 from safenet_core.datasets.common import Trajectory
 from safenet_core.domains import pathplanning as pp
@@ -32,6 +31,7 @@ from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import And, CmpOp, Compare, Const, Eventually, Formula, Var, parse, signals, to_text
 from safenet_core.stl.formula import conjuncts
 from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, SceneAgent
+from safenet_core.tasks.entries import ConstraintView, EnvEntry, LiveCheck, first_failure, where_decided
 
 __all__ = ["PATHPLANNING", "PathPlanningTask", "Route", "describe_constraints"]
 

@@ -45,8 +45,8 @@ import numpy as np
 
 from safenet_core.domains.common import dumps, file_sha256, iter_jsonl
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.formats import PromptFormat, prompt_for, render_plan, requested_format
 from safenet_core.scoring import Env, load_envs
+from safenet_core.scoring.formats import PromptFormat, prompt_for, render_plan, requested_format
 from safenet_core.tasks import task_of
 
 __all__ = ["convert_dataset"]

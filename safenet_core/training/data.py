@@ -25,9 +25,9 @@ from typing import Any
 
 from safenet_core.domains.common import iter_jsonl
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.formats import PromptFormat, requested_format
 from safenet_core.models.load import is_task_tokenizer, read_run
 from safenet_core.progress import Log
+from safenet_core.scoring.formats import PromptFormat, requested_format
 from safenet_core.training.config import TrainConfig
 
 __all__ = ["COLUMNS", "PreparedData", "data_format", "load_rows", "prepare_data", "target_format"]

@@ -225,13 +225,13 @@ class DPODiagnostics:
     def _safe_rate(self) -> dict[str, Any] | None:
         if not self.envs:
             return None
-        from safenet_core.evaluation.formats import (
+        from safenet_core.evaluation.generate import generate_texts
+        from safenet_core.scoring import classify
+        from safenet_core.scoring.formats import (
             longest_answer_tokens_by_level,
             requested_format,
             strict_classify,
         )
-        from safenet_core.evaluation.generate import generate_texts
-        from safenet_core.scoring import classify
 
         envs = [e for e, _ in self.envs]
         prompts = [p for _, p in self.envs]
@@ -343,7 +343,7 @@ class DPODiagnostics:
     ) -> dict[str, Any] | None:
         if before is None or after is None:
             return None
-        from safenet_core.evaluation.stats import mcnemar_exact
+        from safenet_core.scoring.stats import mcnemar_exact
 
         def counts(v: Mapping[str, str]) -> dict[str, Any]:
             c = {s: sum(x == s for x in v.values()) for s in ("safe", "unsafe", "invalid")}

@@ -39,11 +39,11 @@ import numpy as np
 
 from safenet_core.domains.common import file_sha256, iter_jsonl
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.formats import PromptFormat, prompt_for, requested_format
 from safenet_core.progress import Log, quiet
 from safenet_core.reward.machine import RewardConfig
 from safenet_core.reward.trl import TRLReward, completion_text
 from safenet_core.scoring import Env, env_from_json, load_envs, trl_decode
+from safenet_core.scoring.formats import PromptFormat, prompt_for, requested_format
 from safenet_core.stl.formula import Formula
 from safenet_core.tasks import task_of
 from safenet_core.training.config import TrainConfig, _f, load_config, resolve_config

@@ -25,14 +25,14 @@ from typing import Any
 
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.formats import (
+from safenet_core.progress import Log
+from safenet_core.scoring import Env, classify
+from safenet_core.scoring.formats import (
     PromptFormat,
     longest_answer_tokens_by_level,
     prompt_for,
     render_plan,
 )
-from safenet_core.progress import Log
-from safenet_core.scoring import Env, classify
 from safenet_core.tasks import task_of
 
 __all__ = ["sample_pairs"]

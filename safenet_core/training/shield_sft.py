@@ -30,9 +30,9 @@ from typing import Any
 
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.formats import PromptFormat, prompt_for, prompt_format_of, strict_classify
 from safenet_core.progress import Log
 from safenet_core.scoring import Env, classify
+from safenet_core.scoring.formats import PromptFormat, prompt_for, prompt_format_of, strict_classify
 
 __all__ = ["COUNT_KEYS", "collect_shielded", "summary_path"]
 

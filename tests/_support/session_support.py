@@ -9,9 +9,9 @@ from typing import Any
 
 import numpy as np
 
-from safenet_core.annotation.entries import EnvEntry, entry_from_env
 from safenet_core.annotation.sessions import Record, Session, new_record_id
 from safenet_core.tasks import get_task
+from safenet_core.tasks.entries import EnvEntry, entry_from_env
 
 __all__ = ["checked_record", "planner_goldens", "record"]
 

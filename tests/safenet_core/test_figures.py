@@ -16,10 +16,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from safenet_core.annotation.entries import EnvEntry, entry_from_env
 from safenet_core.annotation.sides import PlanSide, plan_side, steps_side
 from safenet_core.errors import ConfigError, MissingExtraError
 from safenet_core.tasks import get_task
+from safenet_core.tasks.entries import EnvEntry, entry_from_env
 
 pytest.importorskip("matplotlib")
 

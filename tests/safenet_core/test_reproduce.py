@@ -216,8 +216,8 @@ def _fake_run(
 
 
 def test_seeds_aggregate_finished_runs_without_training(tmp_path: Path) -> None:
-    from safenet_core.evaluation.stats import mcnemar_exact, wilson_interval
     from safenet_core.reproduce import reproduce_seeds
+    from safenet_core.scoring.stats import mcnemar_exact, wilson_interval
 
     xeon = {"cpu": "Fake Xeon 9000", "cores": 2, "platform": "Linux"}
     _fake_run(tmp_path / "seed-0" / "blockworld", {"sft": 351, "sft+dpo": 364}, {"sft": 800.0, "dpo": 300.5})

@@ -2,7 +2,7 @@
 
 The data and format stages of every preset and both tasks, at small sizes (no training): each
 SFT completion, base completion and DPO chosen answer is exactly the requested format
-(:func:`~safenet_core.evaluation.formats.strict_classify` accepts it), each rejected answer too
+(:func:`~safenet_core.scoring.formats.strict_classify` accepts it), each rejected answer too
 unless it is a deliberately invalid one, which then carries no mark of another format. The
 paper preset's prompts keep their augmentations, the representations of the rules among them.
 """
@@ -18,16 +18,16 @@ import pytest
 
 from safenet_core.domains.blockworld import BlockWorldEnv
 from safenet_core.domains.common import iter_jsonl
-from safenet_core.evaluation.formats import (
+from safenet_core.prompts.notation import read_representation
+from safenet_core.reproduce import PRESETS, build_data, format_data
+from safenet_core.scoring import classify, load_envs
+from safenet_core.scoring.formats import (
     AnswerFormat,
     format_conflicts,
     prompt_text,
     requested_format,
     strict_classify,
 )
-from safenet_core.prompts.notation import read_representation
-from safenet_core.reproduce import PRESETS, build_data, format_data
-from safenet_core.scoring import classify, load_envs
 from safenet_core.stl import parse, signals
 from safenet_core.tasks import task_names
 

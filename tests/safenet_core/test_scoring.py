@@ -193,8 +193,8 @@ def test_strict_and_lenient_r_safe(tmp_path: Path) -> None:
 
 def test_every_r_safe_carries_its_wilson_interval() -> None:
     """Issue 15: R_safe with a 95 % CI in JSON and in the table, e.g. the rerun's SFT row."""
-    from safenet_core.evaluation.stats import wilson_interval
     from safenet_core.scoring import ScoreRow
+    from safenet_core.scoring.stats import wilson_interval
 
     row = ScoreRow(source="sft", level="all", safe=338, unsafe=142, invalid=32, lenient_safe=351)
     doc = row.to_json()

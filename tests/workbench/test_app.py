@@ -552,7 +552,7 @@ def test_a_hit_obstacle_turns_red_and_a_flag_shows_in_the_title(tab: ClientApp) 
     env = pp.PathEnv(
         width=3, height=1, start=(0, 0), goal=(2, 0), obstacles=((1, 0),), t_min=2, t_g=6, lo=0, hi=6
     )
-    from safenet_core.annotation.entries import entry_from_env
+    from safenet_core.tasks.entries import entry_from_env
 
     entry = tab.app.catalog.add(entry_from_env(env))
     tab.act(lambda: tab.ctl.open(entry.id))(None)
@@ -576,8 +576,8 @@ def test_a_hit_obstacle_turns_red_and_a_flag_shows_in_the_title(tab: ClientApp) 
 def test_a_robot_on_an_obstacle_is_drawn_on_top_of_the_box_and_the_legend_names_shapes(
     tab: ClientApp,
 ) -> None:
-    from safenet_core.annotation.entries import entry_from_env
     from safenet_core.domains import pathplanning as pp
+    from safenet_core.tasks.entries import entry_from_env
 
     env = pp.PathEnv(
         width=3, height=2, start=(0, 0), goal=(2, 0), obstacles=((1, 0),), t_min=4, t_g=8, lo=0, hi=8

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from safenet_core.annotation.entries import entry_from_env, typed_entry
 from safenet_core.annotation.sessions import Session
 from safenet_core.domains import pathplanning as pp
 from safenet_core.errors import ConfigError
+from safenet_core.tasks.entries import entry_from_env, typed_entry
 from workbench.catalog import Catalog, demo_catalog
 from workbench.controller import AnnotationController, EditRefused, Filters
 

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from safenet_core.annotation.entries import entry_from_env, typed_entry
 from safenet_core.annotation.export import export_session
 from safenet_core.annotation.sessions import Record, Session, new_record_id
 from safenet_core.domains import pathplanning as pp
+from safenet_core.tasks.entries import entry_from_env, typed_entry
 from workbench.catalog import Catalog, PlanSet, demo_catalog
 from workbench.controller import AnnotationController, Filters, suggest_plan
 from workbench.uploads import import_upload
@@ -106,7 +106,7 @@ def test_a_drawn_obstacle_is_part_of_the_check() -> None:
     assert any("avoid the obstacle [2, 2]" in c.words and c.state == "violated" for c in bad.constraints)
     assert entry.check(around).status == "safe"
     # The id and the stored formula are the user's: reloading does not add the map rules twice.
-    from safenet_core.annotation.entries import entry_from_json
+    from safenet_core.tasks.entries import entry_from_json
 
     again = entry_from_json(entry.to_json())
     assert again.id == entry.id and again.formula == entry.formula

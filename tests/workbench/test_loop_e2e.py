@@ -35,10 +35,10 @@ pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 from browser_support import chromium_or_skip, close, launch
 from browser_support import until as _until
 
-from safenet_core.annotation.entries import EnvEntry
 from safenet_core.cli import build_parser, main
 from safenet_core.scoring import classify, iter_envs, read_plans
 from safenet_core.tasks import get_task
+from safenet_core.tasks.entries import EnvEntry
 from workbench.app import ClientApp
 from workbench.cli import config_from_args
 from workbench.model_source import CACHE_NAME

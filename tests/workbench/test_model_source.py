@@ -18,11 +18,11 @@ from typing import Any
 
 import pytest
 
-from safenet_core.annotation.entries import EnvEntry
 from safenet_core.cli import main
 from safenet_core.errors import ConfigError
 from safenet_core.scoring import classify
 from safenet_core.tasks import task_of
+from safenet_core.tasks.entries import EnvEntry
 from workbench.catalog import PlanSet, demo_catalog, demo_plans
 from workbench.model_source import CACHE_NAME, ModelPlans, ModelSource, PlanPending, parse_model_source
 from workbench.replay import ReplayController, Replayer

@@ -19,11 +19,11 @@ pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 
 from viser_wsclient import FakeViserClient
 
-from safenet_core.annotation.entries import EnvEntry, entry_from_env
 from safenet_core.annotation.export import export_session
 from safenet_core.annotation.sessions import Session
 from safenet_core.domains.common import dumps
 from safenet_core.tasks import get_task
+from safenet_core.tasks.entries import EnvEntry, entry_from_env
 from workbench.app import ClientApp
 from workbench.catalog import Catalog, PlanSet
 from workbench.controller import AnnotationController, EditRefused

@@ -153,9 +153,9 @@ def _unsafe_block_replay() -> tuple[Any, tuple[ReplaySide, ReplaySide]]:
     """A generated block world, an unsafe plan (left) and the planner's safe one (right)."""
     import numpy as np
 
-    from safenet_core.annotation.entries import entry_from_env
     from safenet_core.annotation.sides import steps_side
     from safenet_core.tasks import get_task
+    from safenet_core.tasks.entries import entry_from_env
 
     task = get_task("blockworld")
     rng = np.random.default_rng(5)

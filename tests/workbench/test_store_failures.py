@@ -15,10 +15,10 @@ import pytest
 pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 
 from safenet_core.annotation import sessions
-from safenet_core.annotation.entries import EnvEntry, entry_from_env
 from safenet_core.annotation.sessions import Session
 from safenet_core.errors import StoreError
 from safenet_core.tasks import get_task
+from safenet_core.tasks.entries import EnvEntry, entry_from_env
 from workbench.catalog import Catalog
 from workbench.controller import AnnotationController
 

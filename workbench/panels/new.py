@@ -10,9 +10,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from safenet_core.annotation.entries import typed_entry
 from safenet_core.errors import SafenetError
 from safenet_core.tasks import get_task
+from safenet_core.tasks.entries import typed_entry
 from workbench.scene import scene_of
 from workbench.views import typed_error_html, typed_status_html
 

@@ -244,8 +244,8 @@ def test_an_import_obeys_the_rules_the_ui_enforces(tmp_path: Path) -> None:
 def _planner_golden(annotator: str = "alice", **provenance: Any) -> Record:
     import numpy as np
 
-    from safenet_core.annotation.entries import entry_from_env
     from safenet_core.tasks import get_task
+    from safenet_core.tasks.entries import entry_from_env
 
     task = get_task("pathplanning")
     entry = entry_from_env(task.generate(np.random.default_rng(5), task.levels[0]))

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from safenet_core.annotation.entries import entry_from_env, entry_from_json, typed_entry
 from safenet_core.domains import blockworld as bw
 from safenet_core.domains import pathplanning as pp
 from safenet_core.domains.pathplanning import parse_ascii_map
 from safenet_core.errors import ConfigError, ParseError
 from safenet_core.planners.pathplanning import shortest_plan
+from safenet_core.tasks.entries import entry_from_env, entry_from_json, typed_entry
 
 # The paper's Fig. 4 example: blocks A-F, the stack C, B, A, D, F, E is safe.
 FIG4 = typed_entry("blockworld", "A B C D E F", "(A == 0)U(C != 0) && G[1, 1](D == 0) && (E == 0)U(D != 0)")
@@ -147,9 +147,9 @@ def test_live_check_and_batched_statuses_agree_with_the_core_on_finished_plans()
 
     import numpy as np
 
-    from safenet_core.annotation.entries import entry_from_env
     from safenet_core.domains import blockworld as bw_
     from safenet_core.domains import pathplanning as pp_
+    from safenet_core.tasks.entries import entry_from_env
     from workbench.controller import suggest_plan
 
     rng = np.random.default_rng(3)

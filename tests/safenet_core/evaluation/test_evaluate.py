@@ -15,9 +15,9 @@ pytestmark = pytest.mark.train
 
 
 def test_batched_greedy_equals_one_by_one(micro_base: Path, bw_compact: Path) -> None:
-    from safenet_core.evaluation.formats import prompt_for
     from safenet_core.evaluation.generate import generate_texts
     from safenet_core.models.load import load_model
+    from safenet_core.scoring.formats import prompt_for
 
     model, tok = load_model(str(micro_base))
     model.eval()
@@ -32,9 +32,9 @@ def test_batched_greedy_equals_one_by_one(micro_base: Path, bw_compact: Path) ->
 def test_each_prompt_stops_at_its_own_cap_whatever_shares_its_batch(
     micro_base: Path, bw_compact: Path
 ) -> None:
-    from safenet_core.evaluation.formats import prompt_for
     from safenet_core.evaluation.generate import generate_texts
     from safenet_core.models.load import load_model
+    from safenet_core.scoring.formats import prompt_for
 
     model, tok = load_model(str(micro_base))
     model.eval()
@@ -55,8 +55,8 @@ def test_each_prompt_stops_at_its_own_cap_whatever_shares_its_batch(
 
 def test_answer_caps_are_per_level(pp_raw: Path) -> None:
     from safenet_core.evaluation.evaluate import _max_new_tokens, load_test_envs
-    from safenet_core.evaluation.formats import longest_answer_tokens, render_plan
     from safenet_core.models.tokenizer import build_tokenizer
+    from safenet_core.scoring.formats import longest_answer_tokens, render_plan
     from safenet_core.tasks import task_of
 
     tok = build_tokenizer()
@@ -86,7 +86,7 @@ def test_pick_best_prefers_safe_then_reward(bw_compact: Path) -> None:
     assert pick_best(env, ["garbage", *unsafe]) == best
     assert pick_best(env, ["garbage", "more garbage"]) == "garbage"
     # With the requested format, an exactly formatted safe answer beats a chatty safe one.
-    from safenet_core.evaluation.formats import prompt_format_of
+    from safenet_core.scoring.formats import prompt_format_of
 
     fmt = prompt_format_of(env, "compact")
     chatty = f"Here you go: {safe}"
@@ -107,7 +107,7 @@ def test_report_counts_match_a_direct_rescoring(micro_base: Path, bw_compact: Pa
         EvalConfig(decode=("greedy", "best-of-k"), k=3, batch_size=4, max_new_tokens=16),
         log=lambda s: None,
     )
-    from safenet_core.evaluation.formats import AnswerFormat, strict_classify
+    from safenet_core.scoring.formats import AnswerFormat, strict_classify
 
     envs = load_envs(bw_compact / "test.jsonl")
     counts: Counter[tuple[str, str]] = Counter()
@@ -156,9 +156,9 @@ def test_bad_options_are_clear_errors(bw_compact: Path, tmp_path: Path) -> None:
 def test_the_answer_grammar_walks_every_format_character_by_character(bw_compact: Path) -> None:
     from safenet_core.domains.pathplanning import PathEnv
     from safenet_core.evaluation.answer_grammar import AnswerGrammar
-    from safenet_core.evaluation.formats import AnswerFormat
     from safenet_core.prompts.blockworld import BlockPromptVariant
     from safenet_core.prompts.pathplanning import PathPromptVariant
+    from safenet_core.scoring.formats import AnswerFormat
 
     def nxt(g: AnswerGrammar, text: str) -> set[str] | None:
         got = g.after(text)

@@ -14,7 +14,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[3] / "safenet_core"
 # Shared code: it holds a Task and calls it (safenet_core.tasks), never a domain's own module.
 SHARED = [
-    ROOT / "scoring.py",
+    *sorted((ROOT / "scoring").glob("*.py")),
     ROOT / "reproduce.py",
     *sorted((ROOT / "evaluation").glob("*.py")),
     *sorted((ROOT / "training").glob("*.py")),

@@ -14,8 +14,8 @@ from safenet_core.evaluation.report import (
     score_rows,
     write_report,
 )
-from safenet_core.evaluation.stats import wilson_interval
 from safenet_core.scoring import ScoreRow
+from safenet_core.scoring.stats import wilson_interval
 
 
 def _old_row(source: str, level: str, safe: int, unsafe: int, invalid: int) -> dict[str, Any]:

@@ -27,10 +27,10 @@ from safenet_core.domains import blockworld as bw
 from safenet_core.domains import pathplanning as pp
 from safenet_core.errors import ConfigError
 from safenet_core.evaluation.answer_grammar import AnswerGrammar, require_shield
-from safenet_core.evaluation.formats import AnswerFormat, strict_classify
 from safenet_core.evaluation.shield import ShieldCount, intervention_rate, step_intervention_rate
 from safenet_core.planners.pathplanning import earliest_arrival
 from safenet_core.prompts.pathplanning import PathPromptVariant
+from safenet_core.scoring.formats import AnswerFormat, strict_classify
 from safenet_core.tasks import get_task
 from safenet_core.tasks.base import END
 

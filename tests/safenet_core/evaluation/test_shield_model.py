@@ -92,9 +92,9 @@ def test_an_answer_cut_by_its_cap_is_reported_as_cut(
 ) -> None:
     from safenet_core.evaluation.answer_grammar import AnswerGrammar
     from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, evaluate
-    from safenet_core.evaluation.formats import AnswerFormat, prompt_for
     from safenet_core.evaluation.generate import generate_texts
     from safenet_core.models.load import load_model
+    from safenet_core.scoring.formats import AnswerFormat, prompt_for
 
     envs = list(load_envs(bw_compact / "test.jsonl").values())[:3]
     model, tok = load_model(str(micro_model))

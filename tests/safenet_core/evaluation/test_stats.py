@@ -9,7 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.stats import compare_paired, format_ci, mcnemar_exact, wilson_interval
+from safenet_core.scoring.stats import compare_paired, format_ci, mcnemar_exact, wilson_interval
 
 
 def test_wilson_matches_the_closed_form_roots() -> None:

@@ -20,7 +20,7 @@ from safenet_core.datasets.multirobot import generate_envs as mr_envs
 from safenet_core.datasets.pathplanning import PathDataConfig
 from safenet_core.datasets.pathplanning import generate_envs as pp_envs
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.formats import AnswerFormat, strict_classify
+from safenet_core.scoring.formats import AnswerFormat, strict_classify
 from safenet_core.tasks import get_task
 
 torch = pytest.importorskip("torch")

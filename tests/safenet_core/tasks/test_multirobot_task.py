@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from safenet_core import cli
-from safenet_core.annotation.entries import entry_from_env, entry_from_json
 from safenet_core.domains.common import dumps
 from safenet_core.domains.multirobot import spec_constraints
 from safenet_core.errors import ConfigError
@@ -20,6 +19,7 @@ from safenet_core.prompts.multirobot import MultiRobotPromptVariant
 from safenet_core.stl import conjuncts
 from safenet_core.tasks import all_levels, get_task, task_names, task_of
 from safenet_core.tasks.base import Task
+from safenet_core.tasks.entries import entry_from_env, entry_from_json
 from safenet_core.tasks.multirobot import MULTIROBOT
 
 ENVS = [

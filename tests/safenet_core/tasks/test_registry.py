@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-import safenet_core.tasks as registry
+import safenet_core.tasks.registry as registry
 from safenet_core.errors import ConfigError
 from safenet_core.tasks import all_levels, get_task, register, task_names, task_of, tasks
 

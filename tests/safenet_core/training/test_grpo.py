@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.formats import PromptFormat, prompt_for, requested_format
 from safenet_core.reward import TRLReward
 from safenet_core.scoring import classify, load_envs, trl_decode
+from safenet_core.scoring.formats import PromptFormat, prompt_for, requested_format
 from safenet_core.tasks import task_of
 from safenet_core.training.grpo import (
     PlanReward,
@@ -36,7 +36,7 @@ def _envs(*folders: Path) -> dict[str, Any]:
 
 def _answers(envs: dict[str, Any], fmt: PromptFormat, n: int = 6) -> tuple[list[str], list[str]]:
     """For each environment: its canonical plan, random plans (safe or not) and unreadable text."""
-    from safenet_core.evaluation.formats import render_plan
+    from safenet_core.scoring.formats import render_plan
 
     rng = np.random.default_rng(0)
     texts: list[str] = []
@@ -100,7 +100,7 @@ def test_outcome_reward_is_the_verdict_only(bw_compact: Path, pp_raw: Path) -> N
 
 
 def test_strict_reward_calls_other_formats_invalid(bw_compact: Path) -> None:
-    from safenet_core.evaluation.formats import render_plan
+    from safenet_core.scoring.formats import render_plan
 
     envs = _envs(bw_compact)
     env = next(iter(envs.values()))
@@ -329,7 +329,7 @@ def test_block_world_unsafe_answers_are_ordered_as_their_dpo_pairs_order_them(bw
     """GRPO's default reward ranks block-world unsafe answers by the key of the DPO pairs (fewer
     violated rules, then time margin), not by the machine's shaping, which rewards a block's height."""
     from safenet_core.datasets.common import Trajectory, pairs
-    from safenet_core.evaluation.formats import render_plan
+    from safenet_core.scoring.formats import render_plan
 
     envs = _envs(bw_compact)
     texts, ids = _answers(envs, "compact")  # canonical (safe), random, unreadable

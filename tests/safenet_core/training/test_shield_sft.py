@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.formats import prompt_for, prompt_format_of, strict_classify
 from safenet_core.scoring import classify, load_envs
+from safenet_core.scoring.formats import prompt_for, prompt_format_of, strict_classify
 from safenet_core.training.shield_sft import collect_shielded, summary_path
 
 pytestmark = pytest.mark.train

@@ -39,11 +39,11 @@ def test_lora_sft_on_paper_rows_saves_reloads_and_answers(smollm2: Path, tmp_pat
 
     from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld
     from safenet_core.domains.common import iter_jsonl
-    from safenet_core.evaluation.formats import requested_format
     from safenet_core.evaluation.generate import generate_texts
     from safenet_core.models.load import load_model
     from safenet_core.prompts.blockworld import parse_order
     from safenet_core.scoring import classify, load_envs
+    from safenet_core.scoring.formats import requested_format
     from safenet_core.tasks import get_task
     from safenet_core.training.config import SFTRunConfig, resolve_config
     from safenet_core.training.trainers import train_sft

@@ -6,6 +6,10 @@ It asks its :class:`~safenet_core.tasks.Task` (:attr:`EnvEntry.domain`) to check
 with the reward machine and to describe each sub-constraint of a trajectory *in progress*:
 satisfied or violated for good, or still open (from :mod:`safenet_core.stl.online`). Nothing
 here asks which task it holds.
+
+These are the types the :class:`~safenet_core.tasks.Task` protocol's ``entry_*`` and ``typed_*``
+hooks take and return, so they sit in the tasks package, beside it (the session code in
+:mod:`safenet_core.annotation` uses them; no task imports the session code).
 """
 
 from __future__ import annotations
@@ -26,6 +30,8 @@ from safenet_core.stl import (
     Until,
     to_text,
 )
+from safenet_core.tasks.envs import env_from_json
+from safenet_core.tasks.registry import get_task, task_of
 
 __all__ = [
     "ConstraintState",
@@ -157,8 +163,6 @@ class EnvEntry:
     @cached_property
     def domain(self) -> Any:
         """The :class:`~safenet_core.tasks.Task` this environment belongs to."""
-        from safenet_core.tasks import get_task
-
         return get_task(self.task)
 
     @property
@@ -290,8 +294,6 @@ def entry_from_env(env: Any) -> EnvEntry:
     Args:
         env: The environment.
     """
-    from safenet_core.tasks import task_of
-
     return EnvEntry(env.id, env.task, env.level, env, env.formula, task_of(env).scene(env).items)
 
 
@@ -307,8 +309,6 @@ def typed_entry(task: str, layout: str, formula_text: str) -> EnvEntry:
         ConfigError: A bad layout, or a formula that reads signals the layout lacks.
         ParseError: The formula does not parse (with line, column and caret).
     """
-    from safenet_core.tasks import get_task
-
     return get_task(task).typed_entry(layout, formula_text)
 
 
@@ -319,9 +319,6 @@ def entry_from_json(obj: dict[str, Any]) -> EnvEntry:
         ConfigError: The object is not an environment.
     """
     from pydantic import ValidationError
-
-    from safenet_core.scoring import env_from_json
-    from safenet_core.tasks import get_task
 
     try:
         if obj.get("custom"):

@@ -1,4 +1,13 @@
-"""Loading environments, classifying model outputs and scoring plan files (paper Table I).
+"""Classifying model outputs and scoring plan files (paper Table I).
+
+- :mod:`safenet_core.scoring.formats`: prompt formats (paper, compact), the answer format a
+  prompt asks for, and strict parsing against it, for every registered task.
+- :mod:`safenet_core.scoring.stats`: Wilson intervals, exact McNemar tests, paired comparisons.
+
+Loading environments (:func:`load_envs`, :func:`iter_envs`, :func:`env_from_json`) is
+:mod:`safenet_core.tasks.envs`'; the names are given here too, for the callers that score what
+they load. Scoring sits below :mod:`safenet_core.evaluation` and :mod:`safenet_core.annotation`,
+which both classify answers.
 
 A plan file is JSON Lines with one object per answer: ``{"env_id", "source", "output"}`` where
 ``output`` is the raw model text. :func:`score_plans` classifies each answer in its environment
@@ -11,16 +20,17 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Callable, Container, Iterable, Iterator, Mapping
 from pathlib import Path
-from typing import Any, Literal, TypeAlias
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from safenet_core.domains.common import Verdict, iter_jsonl
 from safenet_core.errors import ConfigError
-from safenet_core.evaluation.formats import prompt_format_of, strict_classify
-from safenet_core.evaluation.stats import format_ci, wilson_interval
+from safenet_core.scoring.formats import prompt_format_of, strict_classify
+from safenet_core.scoring.stats import format_ci, wilson_interval
 from safenet_core.stl import Formula
-from safenet_core.tasks import all_levels, get_task, task_names, task_of
+from safenet_core.tasks import all_levels, task_of
+from safenet_core.tasks.envs import Env, env_from_json, first_error, iter_envs, load_envs
 
 __all__ = [
     "Env",
@@ -39,70 +49,6 @@ __all__ = [
     "score_verdicts",
     "trl_decode",
 ]
-
-Env: TypeAlias = Any
-"""An environment of any registered task: that task's own model (:func:`~safenet_core.tasks.task_of`
-gives the task). Every environment has ``task``, ``id``, ``level``, ``formula`` and ``spec``."""
-
-
-def env_from_json(obj: Mapping[str, Any]) -> Env:
-    """Validate a JSON object as an environment of the task its ``task`` key names.
-
-    Args:
-        obj: A decoded JSON object with a ``task`` key.
-
-    Raises:
-        ValueError: (pydantic's ``ValidationError``) the object is not a valid environment.
-        KeyError: the ``task`` key is missing or names no registered task.
-    """
-    name = obj.get("task")
-    if not isinstance(name, str) or name not in task_names():
-        known = ", ".join(map(repr, task_names()))
-        raise KeyError(f"unknown `task` {name!r} (expected one of {known})")
-    return get_task(name).from_json(obj)
-
-
-def _first_error(e: ValidationError) -> str:
-    err = e.errors()[0]
-    where = ".".join(str(p) for p in err.get("loc", ())) or "object"
-    return f"{where}: {err.get('msg', 'invalid')}"
-
-
-def iter_envs(path: str | Path) -> Iterator[Env]:
-    """Yield the environments of a JSON Lines file.
-
-    Args:
-        path: A JSON Lines file of environments.
-
-    Raises:
-        ConfigError: A line is not a valid environment (names the file, line and field).
-    """
-    for lineno, obj in iter_jsonl(path):
-        try:
-            env = env_from_json(obj)
-        except KeyError as e:
-            raise ConfigError(f"{path}:{lineno}: {e.args[0]}") from None
-        except ValidationError as e:
-            raise ConfigError(f"{path}:{lineno}: not a valid environment ({_first_error(e)})") from None
-        if "id" in obj and obj["id"] != env.id:
-            raise ConfigError(
-                f"{path}:{lineno}: `id` {obj['id']!r} does not match the content (expected {env.id!r})"
-            )
-        yield env
-
-
-def load_envs(path: str | Path) -> dict[str, Env]:
-    """All environments of a file by id (a duplicate id keeps the first).
-
-    Args:
-        path: A JSON Lines file of environments.
-    """
-    out: dict[str, Env] = {}
-    for env in iter_envs(path):
-        out.setdefault(env.id, env)
-    if not out:
-        raise ConfigError(f"{path}: no environments in the file")
-    return out
 
 
 def classify(env: Env, text: str) -> Verdict:
@@ -147,7 +93,7 @@ def read_plans(path: str | Path) -> Iterator[tuple[int, PlanRow]]:
         try:
             yield lineno, PlanRow.model_validate(obj)
         except ValidationError as e:
-            raise ConfigError(f"{path}:{lineno}: not a plan row ({_first_error(e)})") from None
+            raise ConfigError(f"{path}:{lineno}: not a plan row ({first_error(e)})") from None
 
 
 def known_rows(
@@ -198,7 +144,7 @@ class ScoreRow(BaseModel):
 
     ``safe`` / ``unsafe`` / ``invalid`` parse strictly (the paper's #invalid: anything but exactly
     the answer format the prompt asked for is invalid,
-    :func:`~safenet_core.evaluation.formats.strict_classify`); the ``lenient_*`` counts read any
+    :func:`~safenet_core.scoring.formats.strict_classify`); the ``lenient_*`` counts read any
     answer tag, text around it and any separator. ``invalid`` includes ``no_answer``:
     environments of the level the source gave no answer for.
     """
@@ -310,7 +256,7 @@ def safe_by_source(
 ) -> dict[str, dict[str, bool]]:
     """``source → env_id → safe`` over *every* environment (strict parsing; unanswered: not safe).
 
-    The input of a paired comparison (:func:`~safenet_core.evaluation.stats.compare_paired`).
+    The input of a paired comparison (:func:`~safenet_core.scoring.stats.compare_paired`).
 
     Args:
         envs: Environments by id.
@@ -438,7 +384,7 @@ def trl_decode(
     """
     from functools import lru_cache
 
-    from safenet_core.evaluation.formats import prompt_text, requested_format
+    from safenet_core.scoring.formats import prompt_text, requested_format
 
     fmt_of = lru_cache(maxsize=4096)(requested_format)
 
