@@ -116,10 +116,6 @@ FILE_CYCLES_KEPT: Mapping[frozenset[str], str] = {
         "the rechecker reads the session's records: left as it is, splitting the record type out "
         "of sessions.py was not needed for straight packages"
     ),
-    frozenset({"safenet_core.cli.grpo", "safenet_core.cli.shield_sft", "safenet_core.cli.train"}): (
-        "`safenet train` registers its grpo and shield-sft commands, which build their flags with "
-        "train's config-flag helper (lazy imports both ways): one command group in three files"
-    ),
     frozenset({"workbench.replay", "workbench.scene"}): (
         "the scene draws replay frames and the replay asks for a task's scene; left for the "
         "scene-kind drawers of issue 26 (one drawer module per kind)"

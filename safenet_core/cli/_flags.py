@@ -13,11 +13,14 @@ import dataclasses
 import re
 import types
 import typing
-from typing import Any, Literal, Union, get_args, get_origin
+from typing import TYPE_CHECKING, Any, Literal, Union, get_args, get_origin
 
-from safenet_core.cli.args import ascii_int
+from safenet_core.cli.args import ascii_int, finite_float, path_arg
 
-__all__ = ["add_flag", "attribute_help", "field_default", "field_types", "given_options"]
+if TYPE_CHECKING:
+    from safenet_core.training.config import TrainConfig
+
+__all__ = ["add_config_flags", "add_flag", "attribute_help", "field_default", "field_types", "given_options"]
 
 _ATTR = re.compile(r"^\s{4,8}(\w+):\s*(.*)$")
 
@@ -96,3 +99,37 @@ def given_options(args: argparse.Namespace, cls: type) -> dict[str, Any]:
         for f in dataclasses.fields(cls)
         if getattr(args, f.name, None) is not None
     }
+
+
+def add_config_flags(p: argparse.ArgumentParser, cls: type[TrainConfig], skip: tuple[str, ...] = ()) -> None:
+    """Add a flag for every field of a training config (``skip``: fields the command sets itself).
+
+    Paths (``data``, ``model``, ``out``, ``envs``) take a path; a bool is a ``--x/--no-x`` switch; a
+    tuple is comma-separated; numbers are checked as they are read. Every flag defaults to ``None``.
+    """
+    hints = {f.name: f for f in dataclasses.fields(cls) if f.name not in skip}
+    types_ = typing.get_type_hints(cls)
+    for name, f in hints.items():
+        flag = "--" + name.replace("_", "-")
+        tp = _scalar(types_[name])
+        default = f.default
+        shown = ",".join(default) if isinstance(default, tuple) else default
+        help_ = f.metadata.get("help", "")
+        if name in ("data", "model", "out"):
+            p.add_argument(
+                flag, type=path_arg, default=None, metavar=name.upper(), help=help_ + " (required)"
+            )
+        elif name == "envs":  # GRPO's environment files, separated by commas
+            p.add_argument(flag, type=path_arg, default=None, help=f"{help_} (default {shown})")
+        elif tp is bool:
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=help_)
+        elif get_origin(tp) is tuple:
+            p.add_argument(flag, default=None, metavar="A,B,…", help=f"{help_} (default {shown})")
+        elif tp is int:  # ASCII digits, at most 18 (10**400 is refused here, ranges by the config)
+            p.add_argument(
+                flag, type=ascii_int(), default=None, metavar="N", help=f"{help_} (default {shown})"
+            )
+        elif tp is float:
+            p.add_argument(flag, type=finite_float, default=None, help=f"{help_} (default {shown})")
+        else:
+            p.add_argument(flag, type=tp, default=None, help=f"{help_} (default {shown})")

@@ -12,6 +12,7 @@ import dataclasses
 import textwrap
 from typing import Any
 
+from safenet_core.cli._flags import add_config_flags
 from safenet_core.cli.args import path_arg
 from safenet_core.training.grpo import GRPORunConfig
 
@@ -40,8 +41,6 @@ start from an SFT run that writes a valid answer at least some of the time."""
 
 def register_grpo(train_sub: Any) -> None:
     """Add the ``grpo`` command to the ``train`` group's subparsers ``train_sub``."""
-    from safenet_core.cli.train import _add_config_flags
-
     c = train_sub.add_parser(
         "grpo",
         help=_WHAT,
@@ -60,7 +59,7 @@ def register_grpo(train_sub: Any) -> None:
     c.add_argument(
         "--config", type=path_arg, metavar="FILE", help="JSON or TOML file of options (flags override it)"
     )
-    _add_config_flags(c, GRPORunConfig)
+    add_config_flags(c, GRPORunConfig)
     c.set_defaults(func=run_grpo)
 
 

@@ -16,6 +16,7 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
+from safenet_core.cli._flags import add_config_flags
 from safenet_core.cli.args import ascii_int, finite_float, path_arg
 from safenet_core.training.config import SFTRunConfig
 
@@ -50,8 +51,6 @@ shield are refused by name."""
 
 def register_shield_sft(train_sub: Any) -> None:
     """Add the ``shield-sft`` command to the ``train`` group's subparsers ``train_sub``."""
-    from safenet_core.cli.train import _add_config_flags
-
     c = train_sub.add_parser(
         "shield-sft",
         help=_WHAT + " (beyond the paper)",
@@ -89,7 +88,7 @@ def register_shield_sft(train_sub: Any) -> None:
     c.add_argument(
         "--config", type=path_arg, metavar="FILE", help="JSON or TOML file of SFT options (flags override it)"
     )
-    _add_config_flags(c, SFTRunConfig, skip=("data",))
+    add_config_flags(c, SFTRunConfig, skip=("data",))
     c.set_defaults(func=run_shield_sft)
 
 

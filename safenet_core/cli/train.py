@@ -10,10 +10,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import textwrap
-import types
-from typing import Any, Union, get_args, get_origin
+from typing import Any
 
-from safenet_core.cli.args import ascii_int, finite_float, path_arg
+from safenet_core.cli._flags import add_config_flags
+from safenet_core.cli.args import path_arg
 from safenet_core.training.config import DPORunConfig, SFTRunConfig, TrainConfig
 
 __all__ = ["register", "run_dpo", "run_sft"]
@@ -42,43 +42,6 @@ _EPILOG = {
         "reference (a copy of the adapter on the same base model: no second model in memory)."
     ),
 }
-
-
-def _scalar(tp: Any) -> Any:
-    if get_origin(tp) in (Union, types.UnionType):
-        tp = next(a for a in get_args(tp) if a is not type(None))
-    return tp
-
-
-def _add_config_flags(p: argparse.ArgumentParser, cls: type[TrainConfig], skip: tuple[str, ...] = ()) -> None:
-    hints = {f.name: f for f in dataclasses.fields(cls) if f.name not in skip}
-    import typing
-
-    types_ = typing.get_type_hints(cls)
-    for name, f in hints.items():
-        flag = "--" + name.replace("_", "-")
-        tp = _scalar(types_[name])
-        default = f.default
-        shown = ",".join(default) if isinstance(default, tuple) else default
-        help_ = f.metadata.get("help", "")
-        if name in ("data", "model", "out"):
-            p.add_argument(
-                flag, type=path_arg, default=None, metavar=name.upper(), help=help_ + " (required)"
-            )
-        elif name == "envs":  # GRPO's environment files, separated by commas
-            p.add_argument(flag, type=path_arg, default=None, help=f"{help_} (default {shown})")
-        elif tp is bool:
-            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=help_)
-        elif get_origin(tp) is tuple:
-            p.add_argument(flag, default=None, metavar="A,B,…", help=f"{help_} (default {shown})")
-        elif tp is int:  # ASCII digits, at most 18 (10**400 is refused here, ranges by the config)
-            p.add_argument(
-                flag, type=ascii_int(), default=None, metavar="N", help=f"{help_} (default {shown})"
-            )
-        elif tp is float:
-            p.add_argument(flag, type=finite_float, default=None, help=f"{help_} (default {shown})")
-        else:
-            p.add_argument(flag, type=tp, default=None, help=f"{help_} (default {shown})")
 
 
 def register(sub: Any) -> None:
@@ -120,7 +83,7 @@ def register(sub: Any) -> None:
         c.add_argument(
             "--config", type=path_arg, metavar="FILE", help="JSON or TOML file of options (flags override it)"
         )
-        _add_config_flags(c, cls)
+        add_config_flags(c, cls)
         c.set_defaults(func=fn)
     from safenet_core.cli.grpo import register_grpo
 
