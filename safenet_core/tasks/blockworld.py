@@ -17,14 +17,6 @@ from typing import Any
 
 import numpy as np
 
-from safenet_core.annotation.entries import (
-    ConstraintState,
-    ConstraintView,
-    EnvEntry,
-    LiveCheck,
-    first_failure,
-    where_decided,
-)
 from safenet_core.datasets import blockworld as data
 from safenet_core.datasets.common import Trajectory
 from safenet_core.domains import blockworld as bw
@@ -33,10 +25,17 @@ from safenet_core.errors import ConfigError
 from safenet_core.planners import blockworld as planner
 from safenet_core.prompts import blockworld as prompts
 from safenet_core.prompts.tags import AnswerPieces
-from safenet_core.reward.live import blockworld_states
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import Formula, parse, signals, to_text
 from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene
+from safenet_core.tasks.entries import (
+    ConstraintState,
+    ConstraintView,
+    EnvEntry,
+    LiveCheck,
+    first_failure,
+    where_decided,
+)
 
 __all__ = ["BLOCKWORLD", "BlockWorldTask", "Order", "block_rules", "rule_owner"]
 
@@ -393,7 +392,7 @@ class BlockWorldTask:
         # An order that breaks the rules has no completions to speak of: everything stays open.
         undecided: ConstraintState = "open"
         states = (
-            blockworld_states(machine, entry.blocks, order)
+            bw.blockworld_states(machine, entry.blocks, order)
             if why is None
             else (undecided,) * len(machine.constraints)
         )
