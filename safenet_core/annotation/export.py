@@ -162,13 +162,24 @@ def variant_pool(task: str, augment: Augment = ()) -> tuple[Any, list[Any]]:
         and every other variant of the core's ``VARIANTS`` whose fields are all allowed.
     """
     t = get_task(task)
+    hit = _POOLS.get((task, augment))
+    if hit is not None and hit[0] is t:  # the same registered task: its variants are the same
+        return hit[1], list(hit[2])
     own = t.variant_type.model_fields
     allowed = {name: set(values) for name, values in augment if name in own}
     first = t.variant_type(**{name: values[0] for name, values in augment if name in allowed})
     rest = [
         v for v in t.variants if v != first and all(getattr(v, name) in ok for name, ok in allowed.items())
     ]
+    if len(_POOLS) < 256:
+        _POOLS[(task, augment)] = (t, first, tuple(rest))
     return first, rest
+
+
+# (task, augment) -> (the task, first, rest): an export asked this once per environment, and each
+# time compared every variant (4,320 in path planning) with the first: 54 % of a 10,000-record
+# export. The variants are frozen models, so the cached ones are shared safely.
+_POOLS: dict[tuple[str, Augment], tuple[Any, Any, tuple[Any, ...]]] = {}
 
 
 def _variants(entry: EnvEntry, k: int, rng: np.random.Generator, augment: Augment = ()) -> list[Any]:

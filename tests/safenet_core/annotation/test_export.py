@@ -224,6 +224,10 @@ def test_variant_pool_narrows_the_cores_variants() -> None:
     assert paper == bwp.BlockPromptVariant() and everything == [v for v in bwp.VARIANTS if v != paper]
     path_first, path_rest = variant_pool("pathplanning", parse_augment(["agent=car", "collection=sack"]))
     assert path_first.agent == "car" and len(path_rest) == 5 * 4 * 3 * 12 - 1
+    # Asked again (an export asks once per environment): the same pool, from the cache, and a
+    # caller's change to its list does not reach the next caller.
+    everything.clear()
+    assert variant_pool("blockworld") == (paper, [v for v in bwp.VARIANTS if v != paper])
 
 
 def test_export_draws_only_the_named_augmentations(annotated: Session, tmp_path: Path) -> None:
