@@ -26,6 +26,7 @@ import subprocess
 import sys
 import tempfile
 import textwrap
+import time
 from pathlib import Path
 from typing import Any
 
@@ -72,8 +73,9 @@ _OPEN = textwrap.dedent(
 )
 
 
-def open_times(n: int, opens: int = 3) -> dict[str, Any]:
-    """Write a log of ``n`` records and open it ``opens`` times, each in a fresh process."""
+def open_times(n: int, opens: int = 3, export: bool = False) -> dict[str, Any]:
+    """Write a log of ``n`` records and open it ``opens`` times, each in a fresh process; with
+    ``export``, then time ``safenet session export`` of it (a fresh process, the cache filled)."""
     with tempfile.TemporaryDirectory() as tmp:
         subprocess.run([sys.executable, "-c", _WRITE, tmp, str(n)], check=True)
         size = (Path(tmp) / "s" / "records.jsonl").stat().st_size
@@ -83,7 +85,13 @@ def open_times(n: int, opens: int = 3) -> dict[str, Any]:
                 [sys.executable, "-c", _OPEN, tmp], check=True, capture_output=True, text=True
             )
             runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
-    return {"records": n, "environments": n // 5, "log_mb": size / 1e6, "opens": runs}
+        row: dict[str, Any] = {"records": n, "environments": n // 5, "log_mb": size / 1e6, "opens": runs}
+        if export:
+            argv = ["session", "export", "--session", "s", "--sessions-dir", tmp, "--out", f"{tmp}/export"]
+            t = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "safenet_core", *argv], check=True, capture_output=True)
+            row["export_s"] = time.perf_counter() - t
+    return row
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -98,10 +106,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--opens", type=int, default=3, help="opens per size, each in a fresh process (default 3)"
     )
+    ap.add_argument(
+        "--export",
+        action="store_true",
+        help="also time `safenet session export` of each log (issue 28: ≤ 20 s)",
+    )
     args = ap.parse_args(argv)
     if args.opens < 2:
         ap.error("--opens must be at least 2 (the first fills the verdict cache, the next read it)")
-    rows = [open_times(int(n), args.opens) for n in args.sizes.split(",")]
+    rows = [open_times(int(n), args.opens, args.export) for n in args.sizes.split(",")]
     print("| records | environments | log | open, re-checking all | cached opens | re-checked | peak RSS |")
     print("|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
@@ -118,6 +131,12 @@ def main(argv: list[str] | None = None) -> int:
             ok = median <= 3 and rss <= 400
             verdict = "PASS" if ok else "FAIL"
             print(f"50,000 records, cached open (median {median:.2f} s) ≤ 3 s and ≤ 400 MB: {verdict}")
+        if "export_s" in r:
+            ok = r["records"] != 50_000 or r["export_s"] <= 20
+            print(
+                f"{r['records']:,} records: session export {r['export_s']:.1f} s"
+                + ("" if ok else " (FAIL: > 20 s)")
+            )
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2) + "\n")
     return 0
