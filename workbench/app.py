@@ -223,16 +223,19 @@ class ClientApp:
             on_block=lambda _label: self.act(self._review_click, mode="Review")(None),
             on_cell=lambda _cell: self.act(self._review_click, mode="Review")(None),
         )
-        self.panels = build_panels(
-            client.gui,
-            tasks=tuple(tasks().values()),
-            levels=self.app.catalog.levels(),
-            sources=self.app.plans.sources(),
-            annotator=self.ctl.annotator,
-        )
         self.commands: dict[str, CommandHandle] = {}
         self.env_keys: dict[str, CommandHandle] = {}
-        self._wire()
+        # The page gets the widgets only once their callbacks are connected: a press on a button
+        # shown before its callback was dropped without a word.
+        with client.atomic():
+            self.panels = build_panels(
+                client.gui,
+                tasks=tuple(tasks().values()),
+                levels=self.app.catalog.levels(),
+                sources=self.app.plans.sources(),
+                annotator=self.ctl.annotator,
+            )
+            self._wire()
         check_typed(self.panels.new)
         check_augment(self.panels.session)
         with self.lock:

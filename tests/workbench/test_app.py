@@ -588,3 +588,23 @@ def test_a_robot_on_an_obstacle_is_drawn_on_top_of_the_box_and_the_legend_names_
     assert tab.env_scene.grid.robots["robot"].position[2] > 0.7  # the box is 0.7 tall
     _click(tab.panels.replay.step_button)
     assert "red triangle" in tab.panels.replay.info.content and "(red)" not in tab.panels.replay.info.content
+
+
+def test_a_press_as_soon_as_a_button_shows_is_never_dropped(
+    wb: Workbench, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The page got a tab's widgets before the app connected their callbacks, so a press in
+    between did nothing (a test's 1-in-8 timeout; a real user on a slow machine could lose a
+    click). The wiring is slowed here to make that window wide: the page must still see no
+    button until it works."""
+    wire = ClientApp._wire
+
+    def slow_wire(self: ClientApp) -> None:
+        time.sleep(1.0)
+        wire(self)
+
+    monkeypatch.setattr(ClientApp, "_wire", slow_wire)
+    with FakeViserClient(wb.url) as tab:
+        tab.wait_for(lambda t: any(g.get("label") == "Download raw log" for g in t.gui.values()), "the GUI")
+        tab.click("Download raw log")  # at once, without waiting for the tab to be built
+        tab.wait_for(lambda t: bool(t.downloads), "the download", timeout=10.0)

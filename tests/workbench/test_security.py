@@ -171,9 +171,6 @@ def test_downloads_need_the_token(wb: Workbench, tmp_path: Path) -> None:
         assert "403" in _refused(**attempt)
     with FakeViserClient(wb.url, origin=f"http://127.0.0.1:{wb.server.get_port()}") as tab:
         tab.wait_for(lambda t: any(g.get("label") == "Download raw log" for g in t.gui.values()), "the GUI")
-        # The button reaches the page before the app connects its callback (a click in between
-        # is dropped: the cause of a 1-in-8 timeout here); press it once the tab is built.
-        wb.app.wait_for_clients(1)
         tab.click("Download raw log")
         tab.wait_for(lambda t: bool(t.downloads), "the download")
         assert tab.downloads == {"sec-records.jsonl": log.read_bytes()}
