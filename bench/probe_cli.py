@@ -153,6 +153,8 @@ def make_fixtures(tmp: Path) -> Fixtures:
     (tmp / "plans.jsonl").write_text("".join(dumps(r) + "\n" for r in rows))
     (tmp / "trace.json").write_text('{"x": [0, 1, 2], "y": [0, 0, 1]}\n')
     Session(tmp / "sessions", "s1").append(checked_record(entry, steps))
+    (tmp / "records.jsonl").write_bytes(Session(tmp / "sessions", "s1").export_log())
+    Session(tmp / "migrate-sessions", "m1").append(checked_record(entry, steps))
     sizes = ["--n-sft", "2", "--n-dpo", "2", "--n-test", "2"]
     code, _ = _quiet(["data", "build", "--task", "blockworld", "--out", str(tmp / "data"), *sizes])
     if code != 0:
@@ -193,6 +195,12 @@ def minimal(fx: Fixtures) -> dict[tuple[str, ...], list[tuple[str, str]]]:
             ("--out", "{fresh}"),
             ("--sessions-dir", str(t / "sessions")),
         ],
+        ("session", "import"): [
+            ("--session", "s2"),
+            ("--file", str(t / "records.jsonl")),
+            ("--sessions-dir", str(t / "import-sessions")),
+        ],
+        ("session", "migrate"): [("--session", "m1"), ("--sessions-dir", str(t / "migrate-sessions"))],
         ("stl", "parse"): [("text", "G[0,2](x <= 1)")],
         ("stl", "check"): [("--formula", "G[0,2](x <= 2)"), ("--trace", str(t / "trace.json"))],
         ("data", "build"): [

@@ -26,7 +26,6 @@ import threading
 import time
 import traceback
 from collections.abc import Callable, Iterator
-from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from safenet_core.annotation.export import ExportConfig, export_zip
@@ -66,6 +65,7 @@ T = TypeVar("T")
 
 __all__ = ["ClientApp", "WorkbenchApp"]
 
+POLL_SECONDS = 0.5  # how often a server reads the records other servers saved to its session
 _STORAGE_KEY = "safenet.annotator"  # the browser remembers who annotates in it
 
 
@@ -101,6 +101,9 @@ class WorkbenchApp:
         install_ordering(server)
         install_wakeups(server)
         session.on_change(self._record_saved)
+        self._closed = threading.Event()
+        self.poll_errors: list[str] = []  # why reading other servers' records failed (last few)
+        threading.Thread(target=self._poll_session, name="session-poll", daemon=True).start()
         server.gui.configure_theme(show_share_button=False, control_width="large", dark_mode=False)
         server.scene.set_up_direction("+z")
         add_lights(server.scene)
@@ -131,6 +134,16 @@ class WorkbenchApp:
                 a.inbox.append(("Record rejected", why))
             a.stale.set()
 
+    def _poll_session(self) -> None:
+        """Read what other processes (a second server, an import) save to this session, twice a
+        second: their records reach every tab's progress and agreement through
+        :meth:`_record_saved` (``Session.refresh`` calls the session's listeners)."""
+        while not self._closed.wait(POLL_SECONDS):
+            try:
+                self.session.refresh()
+            except SafenetError as e:  # a busy or vanished store: try again, keep serving
+                self.poll_errors = [*self.poll_errors[-9:], str(e)]
+
     def _disconnect(self, client: ClientHandle) -> None:
         with self._lock:
             app = self.clients.pop(client.client_id, None)
@@ -154,7 +167,8 @@ class WorkbenchApp:
         raise TimeoutError(f"{n} clients did not connect within {timeout} s")
 
     def close(self) -> None:
-        """Stop every tab's playback thread and the model sources' worker."""
+        """Stop the session poll, every tab's playback thread and the model sources' worker."""
+        self._closed.set()
         with self._lock:
             apps = list(self.clients.values())
             self.clients.clear()
@@ -923,7 +937,7 @@ class ClientApp:
 
     def _download_log(self) -> None:
         session = self.app.session
-        self.download(f"{session.name}-records.jsonl", Path(session.log_path).read_bytes())
+        self.download(f"{session.name}-records.jsonl", session.export_log())
 
     def _import(self) -> None:
         f = self.panels.session.upload.value

@@ -13,6 +13,7 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
+from safenet_core.annotation.stores import STORES
 from safenet_core.cli.args import ascii_int, path_value
 from safenet_core.errors import MissingExtraError
 
@@ -70,6 +71,18 @@ def register(sub: Any) -> None:
         type=path_value,
         default=Path("sessions"),
         help="folder of sessions (default sessions/)",
+    )
+    p.add_argument(
+        "--store",
+        choices=STORES,
+        default=None,
+        help=(
+            "where a new session's records live: jsonl (sessions/NAME/records.jsonl) or sqlite "
+            "(sessions/NAME/records.sqlite: one transaction a save; several servers on this machine "
+            "may share it). An existing session keeps its store; --store sqlite moves a JSON Lines one "
+            "into SQLite, keeping the old file as records.jsonl.migrated (default: what the session "
+            "has, else jsonl)"
+        ),
     )
     p.add_argument(
         "--plans",
@@ -148,6 +161,7 @@ def config_from_args(args: argparse.Namespace) -> Any:
         token=args.token if args.require_token else None,
         require_token=args.require_token,
         allow_origins=tuple(args.allow_origin),
+        store=args.store,
     )
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from safenet_core.annotation.sessions import Session, validate_name
+from safenet_core.annotation.stores import validate_store
 from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.tasks.entries import entry_from_json
 from workbench.app import WorkbenchApp
@@ -55,6 +56,9 @@ class WorkbenchConfig:
             the port may use it (the Origin check stays).
         allow_origins: Origins besides this server allowed to open the websocket
             (``--allow-origin``, e.g. a reverse proxy's ``https://workbench.example.org``).
+        store: Where a new session's log lives (``--store``: ``jsonl`` or ``sqlite``; an existing
+            JSON Lines session asked for ``sqlite`` is moved into it); ``None``: what the session
+            folder has, else ``jsonl`` (:mod:`safenet_core.annotation.stores`).
     """
 
     host: str = "127.0.0.1"
@@ -68,6 +72,7 @@ class WorkbenchConfig:
     token: str | None = None
     require_token: bool = True
     allow_origins: tuple[str, ...] = ()
+    store: str | None = None
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
@@ -78,6 +83,7 @@ class WorkbenchConfig:
             validate_token(self.token)
         allowed_origins(self.allow_origins)
         validate_name(self.session, "session")
+        validate_store(self.store)
         validate_name(self.annotator, "annotator")
         labels = [m.label for m in self.models]
         twice = sorted({x for x in labels if labels.count(x) > 1})
@@ -177,7 +183,7 @@ def start(config: WorkbenchConfig, *, generate: Generate | None = None) -> Workb
     from workbench.viser_guard import limit_uploads, start_guarded_server
 
     check_host(config.host)
-    session = Session(config.sessions_dir, config.session)
+    session = Session(config.sessions_dir, config.session, store=config.store)
     catalog, plans = load_data(config, session)
     models = model_plans(config, session, plans, generate)
     token = (config.token or new_token()) if config.require_token else None

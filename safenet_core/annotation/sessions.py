@@ -1,13 +1,16 @@
-"""Annotation sessions on disk: ``sessions/<name>/records.jsonl`` and ``session.json``.
+"""Annotation sessions on disk: ``sessions/<name>/`` holds the log, ``session.json`` and drafts.
 
-The log is append-only JSON Lines, one record a line. :meth:`Session.append` writes the line,
-flushes and fsyncs before it returns, under a thread lock and an ``flock`` on the file, so every
-record the UI confirms survives a crash and records from several browser tabs (or processes)
-never interleave. On open, a torn last line (a crash mid-write) is reported, moved aside to
-``records.jsonl.torn`` and cut off; every line before it is kept. A write the disk refuses is cut
-back, so the log is as it was (:class:`~safenet_core.errors.StoreError` says why), and a torn tail
-another process left is fenced before the next line is written. Opened ``read_only`` (``session
-list``, ``session export``), a session reads and reports, and writes, cuts and sweeps nothing.
+The log is append-only, one record a line, in one of two stores
+(:mod:`safenet_core.annotation.stores`): ``records.jsonl`` (JSON Lines, flushed and fsynced per
+line under an ``flock``) or ``records.sqlite`` (one committed transaction a save, WAL,
+``synchronous=FULL``). :meth:`Session.append` makes the record durable before it returns, under
+a thread lock and the store's exclusive hold, so every record the UI confirms survives a crash.
+Several processes may share a session: a save first reads what the others wrote and is checked
+against it, and :meth:`Session.refresh` reads their records for a live server. On open, a torn
+last JSON Lines line (a crash mid-write) is reported, moved aside to ``records.jsonl.torn`` and
+cut off; every line before it is kept. A write the store refuses leaves the log as it was
+(:class:`~safenet_core.errors.StoreError` says why). Opened ``read_only`` (``session list``,
+``session export``), a session reads and reports, and writes, cuts and sweeps nothing.
 
 Every record is re-checked when it is loaded (and when it is imported): its environment must
 validate and have the id the record names, a golden must be complete and safe, a negative
@@ -33,7 +36,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import errno
-import fcntl
 import json
 import math
 import os
@@ -49,6 +51,7 @@ from typing import Any, Literal
 import pydantic_core
 
 from safenet_core import __version__
+from safenet_core.annotation import stores
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError, StoreError
 from safenet_core.tasks import get_task, task_names
@@ -65,7 +68,7 @@ __all__ = [
     "validate_name",
 ]
 
-LOG_NAME = "records.jsonl"
+LOG_NAME = stores.JSONL_NAME
 META_NAME = "session.json"
 RecordKind = Literal["golden", "negative", "retraction", "review", "flag"]
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
@@ -421,7 +424,14 @@ class Session:
     """
 
     def __init__(
-        self, root: str | Path, name: str, *, create: bool = True, check: bool = True, read_only: bool = False
+        self,
+        root: str | Path,
+        name: str,
+        *,
+        create: bool = True,
+        check: bool = True,
+        read_only: bool = False,
+        store: str | None = None,
     ) -> None:
         self.name = validate_name(name)
         self.root = Path(root)
@@ -436,15 +446,14 @@ class Session:
                 self.dir.mkdir(parents=True, exist_ok=True)
             except OSError as e:
                 raise StoreError(f"cannot create the session folder {self.dir}: {_why_os(e)}") from None
-        self.log_path = self.dir / LOG_NAME
         self.meta_path = self.dir / META_NAME
-        for path in (self.log_path, self.meta_path):
+        for path in (self.dir / stores.JSONL_NAME, self.dir / stores.SQLITE_NAME, self.meta_path):
             if path.is_symlink():
                 raise ConfigError(f"{path} is a symbolic link; a session's files must be real files")
         self._lock = threading.Lock()
         self._check = check
         self.warnings: list[str] = []
-        self.rechecked = 0  # saves the reward machine re-checked on open (the rest: the verdict cache)
+        self.rechecked = 0  # saves the reward machine re-checked (the rest: the verdict cache)
         self._log: list[Record] = []  # every accepted line, retractions included
         self._active: dict[str, Record] = {}  # record_id -> golden/negative record not retracted
         self._ids: set[str] = set()
@@ -454,99 +463,141 @@ class Session:
         self._saves: dict[str, dict[str, list[int]]] = {}  # env -> annotator -> [goldens, negatives]
         self._verdicts: dict[str, list[int]] = {}  # env -> [annotators who saved, those with a golden]
         self._flags: dict[str, list[Record]] = {}  # env -> its flags
+        self._envs: dict[str, dict[str, Any]] = {}  # env_id -> the first record's environment JSON
         self._listeners: list[Any] = []
+        self._rechecker: Any = None
+        self._cache: Any = None
         self.drafts = Drafts(self.dir / "drafts")
+        kind = stores.store_kind(self.dir, store)
+        if kind == "sqlite" and not (self.dir / stores.SQLITE_NAME).exists():
+            if read_only:
+                kind = "jsonl"  # a read-only open moves nothing: it reads the log that is there
+            else:
+                moved = stores.migrate_jsonl(self.dir)
+                if moved is not None:
+                    self.warnings.append(moved)
+        elif kind == "sqlite" and not read_only:
+            left = stores.migrate_jsonl(self.dir)  # a move a crash cut between its two renames
+            if left is not None:
+                self.warnings.append(left)
+        self._store: stores.LogStore = stores.open_store(self.dir, kind, read_only=read_only)
+        self.log_path = self._store.path
         self._recover()
         if not read_only and not self.meta_path.exists():
             self._write_meta(
                 {"name": self.name, "created_at": time.time(), "version": __version__, "current": {}}
             )
 
+    @property
+    def store(self) -> str:
+        """Where the log lives: ``jsonl`` or ``sqlite`` (see :mod:`safenet_core.annotation.stores`)."""
+        return self._store.kind
+
+    def close(self) -> None:
+        """Release the store (a database connection); the session is not used after this."""
+        with self._lock:
+            self._store.close()
+
+    def __enter__(self) -> Session:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     # -- reading ------------------------------------------------------------------------------
 
     def _recover(self) -> None:
-        """Load the log; report and cut off a torn last line, skip (and report) bad lines.
+        """Load the log: skip (and report) bad lines; the store reports a torn last line.
 
         Read-only, the torn line is reported and left where it is, and nothing is swept.
         """
-        if not self.log_path.exists():
-            if not self.read_only:
-                self.log_path.touch()
-            return
-        from safenet_core.annotation.recheck import Rechecker
-        from safenet_core.annotation.verdicts import VerdictCache
-
-        recheck = Rechecker() if self._check else None
-        flags = os.O_RDONLY if self.read_only else os.O_RDWR
-        with os.fdopen(os.open(self.log_path, flags | os.O_NOFOLLOW), "rb" if self.read_only else "rb+") as f:
-            fcntl.flock(f, fcntl.LOCK_SH if self.read_only else fcntl.LOCK_EX)
-            try:
-                data = f.read()
-                lines = data.split(b"\n")
-                torn = lines[-1]  # after the last newline: empty unless a write was cut short
-                good_end = len(data) - len(torn)
-                parsed: list[tuple[int, Record]] = []
-                raws: dict[int, bytes] = {}  # id(record) -> its line, for the verdict cache
-                envs: dict[str, dict[str, Any]] = {}  # env_id -> the first record's environment JSON
-                skipped: list[tuple[int, str]] = []  # reported in line order
-                for lineno, raw in enumerate(lines[:-1], start=1):
-                    if not raw.strip():
-                        continue
-                    try:
-                        record = Record.from_json(_load_line(raw))
-                    except (UnicodeDecodeError, ValueError, RecursionError, OverflowError) as e:
-                        skipped.append((lineno, f"skipped a bad record ({_short(e)})"))
-                        continue
-                    shared = envs.setdefault(record.env_id, record.env)
-                    if shared is not record.env and shared == record.env:
-                        # One environment's records share its JSON object: 5 records an environment
-                        # held 5 copies (50,000 records: ~700 MB).
-                        object.__setattr__(record, "env", shared)
-                    parsed.append((lineno, record))
-                    raws[id(record)] = raw
-                # The reward machine re-checks every saved trajectory, batched per environment, but
-                # for the lines it passed before on this machine with this checker (the cache).
-                saves = [r for _, r in parsed if r.kind in ("golden", "negative")]
-                verdicts: dict[int, str | None] = {}
-                if recheck is not None:
-                    cache = VerdictCache(self.dir, writable=not self.read_only)
-                    keys = cache.keys([raws[id(r)] for r in saves])
-                    known = cache.known(keys)
-                    todo = [r for r, k in zip(saves, keys, strict=True) if k not in known]
-                    verdicts = dict(zip(map(id, todo), recheck.many(todo), strict=True))
-                    cache.add(
-                        k
-                        for r, k in zip(saves, keys, strict=True)
-                        if id(r) in verdicts and verdicts[id(r)] is None
-                    )
-                    self.rechecked = len(todo)
-                for lineno, record in parsed:
-                    why = self._refuse(record) or verdicts.get(id(record))
-                    if why is not None:
-                        skipped.append((lineno, f"skipped record {record.record_id} ({why})"))
-                        continue
-                    self._index(record)
-                self.warnings += [f"{self.log_path}:{n}: {text}" for n, text in sorted(skipped)]
-                if torn and self.read_only:
-                    self.warnings.append(
-                        f"{self.log_path}:{len(lines)}: the last line is incomplete (a crash mid-write, "
-                        "or a save in progress); it was skipped, every line before it is kept"
-                    )
-                elif torn:
-                    lineno = len(lines)
-                    self.warnings.append(
-                        f"{self.log_path}:{lineno}: the last line is incomplete (a crash mid-write?); "
-                        f"it was skipped and moved to {LOG_NAME}.torn, every line before it is kept"
-                    )
-                    with (self.dir / f"{LOG_NAME}.torn").open("ab") as t:
-                        t.write(torn + b"\n")
-                    f.truncate(good_end)
-                    f.flush()
-                    os.fsync(f.fileno())
-            finally:
-                fcntl.flock(f, fcntl.LOCK_UN)
+        self._ingest(self._store.load())
+        self._take_store_warnings()
         if not self.read_only:
             self._sweep_temporary()
+
+    def _take_store_warnings(self) -> None:
+        self.warnings += self._store.warnings
+        self._store.warnings.clear()
+
+    def _ingest(self, lines: list[tuple[int, bytes]]) -> list[Record]:
+        """Parse, re-check and index log lines (the caller holds the lock or is the constructor).
+
+        Returns:
+            The records that joined the session; the others are reported in :attr:`warnings`.
+        """
+        if not lines:
+            return []
+        parsed: list[tuple[int, Record]] = []
+        raws: dict[int, bytes] = {}  # id(record) -> its line, for the verdict cache
+        skipped: list[tuple[int, str]] = []  # reported in line order
+        envs = self._envs
+        for lineno, raw in lines:
+            try:
+                record = Record.from_json(_load_line(raw))
+            except (UnicodeDecodeError, ValueError, RecursionError, OverflowError) as e:
+                skipped.append((lineno, f"skipped a bad record ({_short(e)})"))
+                continue
+            shared = envs.setdefault(record.env_id, record.env)
+            if shared is not record.env and shared == record.env:
+                # One environment's records share its JSON object: 5 records an environment
+                # held 5 copies (50,000 records: ~700 MB).
+                object.__setattr__(record, "env", shared)
+            parsed.append((lineno, record))
+            raws[id(record)] = raw
+        # The reward machine re-checks every saved trajectory, batched per environment, but
+        # for the lines it passed before on this machine with this checker (the cache).
+        saves = [r for _, r in parsed if r.kind in ("golden", "negative")]
+        verdicts: dict[int, str | None] = {}
+        if self._check and saves:
+            from safenet_core.annotation.recheck import Rechecker
+            from safenet_core.annotation.verdicts import VerdictCache
+
+            if self._rechecker is None:
+                self._rechecker = Rechecker()
+                self._cache = VerdictCache(self.dir, writable=not self.read_only)
+            keys = self._cache.keys([raws[id(r)] for r in saves])
+            known = self._cache.known(keys)
+            todo = [r for r, k in zip(saves, keys, strict=True) if k not in known]
+            verdicts = dict(zip(map(id, todo), self._rechecker.many(todo), strict=True))
+            self._cache.add(
+                k for r, k in zip(saves, keys, strict=True) if id(r) in verdicts and verdicts[id(r)] is None
+            )
+            self.rechecked += len(todo)
+        accepted: list[Record] = []
+        for lineno, record in parsed:
+            why = self._refuse(record) or verdicts.get(id(record))
+            if why is not None:
+                skipped.append((lineno, f"skipped record {record.record_id} ({why})"))
+                continue
+            self._index(record)
+            accepted.append(record)
+        self.warnings += [f"{self._store.where(n)}: {text}" for n, text in sorted(skipped)]
+        return accepted
+
+    def refresh(self) -> list[Record]:
+        """Read the records other processes wrote to this session since it last read.
+
+        Each is re-checked and indexed as on open, and every :meth:`on_change` listener is
+        called with it (a workbench server polls this, so the records another server saves
+        reach its tabs). Cheap when nothing changed.
+
+        Returns:
+            The records that joined.
+        """
+        with self._lock:
+            if not self._store.changed():
+                return []
+            new = self._ingest(self._store.read_new())
+            self._take_store_warnings()
+        for record in new:
+            self._notify(record)
+        return new
+
+    def export_log(self) -> bytes:
+        """The whole log as JSON Lines, from whichever store holds it (a download of the log)."""
+        with self._lock:
+            return self._store.dump()
 
     def _sweep_temporary(self) -> None:
         """Delete the temporary files a writer killed mid-replace left, and only those: a file
@@ -805,8 +856,15 @@ class Session:
         """Call ``fn(record)`` after every record written (e.g. to refresh other tabs)."""
         self._listeners.append(fn)
 
+    def _notify(self, record: Record) -> None:
+        for fn in list(self._listeners):
+            fn(record)
+
     def append(self, record: Record) -> Record:
-        """Append one record: write, flush and fsync before returning (under a lock).
+        """Append one record: durable in the store before this returns (under a lock).
+
+        First the records other processes wrote since this one last read are read (see
+        :meth:`refresh`), under the store's exclusive hold, so the rules below see all of them.
 
         Args:
             record: The record to save.
@@ -814,92 +872,59 @@ class Session:
         Raises:
             ConfigError: Its id is already in the log, it is about a record that is not active, or it
                 breaks a rule of :meth:`_refuse` (a self-review, another annotator's retraction).
-            StoreError: The disk refused the write; the log and this session are unchanged.
+            StoreError: The store refused the write; the log and this session are unchanged.
         """
+        return self._append(record, idempotent=False)[0]
+
+    def _append(self, record: Record, *, idempotent: bool) -> tuple[Record, bool]:
+        """Write a record unless refused; with ``idempotent``, an active same save is returned instead."""
         line = (dumps(record.to_json()) + "\n").encode("utf-8")
         if self.read_only:
             raise StoreError(
                 f"record {record.record_id} was not saved: session {self.name!r} is open read-only"
             )
-        with self._lock:
-            why = self._refuse(record)
-            if why is not None:
-                raise ConfigError(f"record {record.record_id} was not saved: {why}")
-            self._write_line(line, record.record_id)
-            self._index(record)
-        for fn in list(self._listeners):
-            fn(record)
-        return record
-
-    def _write_line(self, line: bytes, record_id: str) -> None:
-        """Append one line to the log, all of it or nothing (under the caller's lock and a flock).
-
-        A log whose last line has no newline (a write cut short by a crash or a full disk in
-        another process) is fenced first: the torn bytes go to ``records.jsonl.torn`` and are cut,
-        so the new line never glues onto them. A write that fails (``ENOSPC``, ``EIO``, …) is cut
-        back to the length the log had, so the log is as it was and the caller is told.
-
-        Raises:
-            StoreError: The line could not be written; nothing of it is left in the log.
-        """
+        caught: list[Record] = []
+        result: tuple[Record, bool] | None = None
+        refused: str | None = None
         try:
-            fd = os.open(self.log_path, os.O_RDWR | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o644)
-        except OSError as e:
-            raise StoreError(f"record {record_id} was not saved: {_why_os(e)}") from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX)
-            size = self._fence(fd)
-            try:
-                view = memoryview(line)
-                while view:
-                    view = view[os.write(fd, view) :]
-                os.fsync(fd)
-            except OSError:
-                with contextlib.suppress(OSError):
-                    os.ftruncate(fd, size)
-                    os.fsync(fd)
-                raise
-        except OSError as e:
-            raise StoreError(f"record {record_id} was not saved: {_why_os(e)}") from None
+            with self._lock:
+                try:
+                    with self._store.writing():
+                        caught = self._ingest(self._store.read_new())
+                        earlier = self._keys.get(record.key) if idempotent else None
+                        if earlier is not None:
+                            result = (self._active[earlier], False)
+                        else:
+                            refused = self._refuse(record)
+                            if refused is None:
+                                self._store.write(line, record.record_id)
+                                self._index(record)
+                                result = (record, True)
+                finally:
+                    self._take_store_warnings()
         finally:
-            os.close(fd)  # closing releases the flock
-
-    def _fence(self, fd: int) -> int:
-        """Cut a torn tail off the log (moved to ``records.jsonl.torn``); the log's length after."""
-        size = os.fstat(fd).st_size
-        if size == 0 or os.pread(fd, 1, size - 1) == b"\n":
-            return size
-        start = size
-        while start > 0:  # back to the byte after the last newline
-            chunk = os.pread(fd, min(start, 65536), max(0, start - 65536))
-            cut = chunk.rfind(b"\n")
-            if cut >= 0:
-                start = start - len(chunk) + cut + 1
-                break
-            start -= len(chunk)
-        torn = os.pread(fd, size - start, start)
-        with contextlib.suppress(OSError), (self.dir / f"{LOG_NAME}.torn").open("ab") as t:
-            t.write(torn + b"\n")
-        os.ftruncate(fd, start)
-        os.fsync(fd)
-        self.warnings.append(
-            f"{self.log_path}: its last {size - start} bytes were an incomplete line (a write cut "
-            f"short); they were moved to {LOG_NAME}.torn before the next record was written"
-        )
-        return start
+            for r in caught:
+                self._notify(r)
+        if refused is not None:
+            raise ConfigError(f"record {record.record_id} was not saved: {refused}")
+        assert result is not None
+        if result[1]:
+            self._notify(record)
+        return result
 
     def save(self, record: Record) -> tuple[Record, bool]:
         """Append a record unless the same save is already active (idempotent).
 
         Returns:
             ``(record, True)`` when written; ``(the earlier record, False)`` when the annotator
-            had already saved this trajectory for this environment with this kind.
+            had already saved this trajectory for this environment with this kind (in this
+            process or another one sharing the session).
         """
         with self._lock:
             earlier = self._keys.get(record.key)
             if earlier is not None:
                 return self._active[earlier], False
-        return self.append(record), True
+        return self._append(record, idempotent=True)
 
     def retract(self, record_id: str, annotator: str, note: str = "") -> Record:
         """Withdraw an active record by appending a retraction (the log stays append-only).
@@ -950,7 +975,16 @@ class Session:
                 continue
             if r.provenance:
                 r = dataclasses.replace(r, provenance={**r.provenance, "verified": False})
-            self.append(r)
+            try:  # another process may have saved (or retracted) meanwhile: the store decides
+                written = self._append(r, idempotent=r.kind in ("golden", "negative"))[1]
+            except ConfigError as e:
+                refused.append(f"entry {i} (record {r.record_id}): {str(e).split(': ', 1)[-1]}")
+                continue
+            if not written:
+                refused.append(
+                    f"entry {i} (record {r.record_id}): the same annotator already saved this trajectory here"
+                )
+                continue
             n += 1
         return n, refused
 
@@ -1009,13 +1043,7 @@ def _provenance_problem(provenance: dict[str, Any]) -> str | None:
 
 def _why_os(e: OSError) -> str:
     """What a failed write means for the annotator, in words."""
-    if e.errno == errno.ENOSPC or e.errno == errno.EDQUOT:
-        return "the disk is full; free some space and save again (nothing was written)"
-    if e.errno == errno.EROFS:
-        return "the disk is read-only (nothing was written)"
-    if e.errno == errno.ELOOP:
-        return f"{LOG_NAME} is a symbolic link; a session log must be a real file (nothing was written)"
-    return f"{e.strerror or type(e).__name__} (nothing was written)"
+    return stores.why_os(e)
 
 
 def _short(e: BaseException) -> str:

@@ -12,16 +12,16 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
-from safenet_core.annotation import export, sessions
+from safenet_core.annotation import export, sessions, stores
 from safenet_core.cli.args import ascii_int, non_empty_path, path_value
 from safenet_core.datasets.common import check_out_dir
 from safenet_core.errors import ConfigError
 
-__all__ = ["register", "run_export", "run_list"]
+__all__ = ["register", "run_export", "run_import", "run_list", "run_migrate"]
 
 
 def register(sub: Any) -> None:
-    """Add the ``session`` group and its ``list`` and ``export`` commands to ``sub``.
+    """Add the ``session`` group and its ``list``, ``export``, ``import`` and ``migrate`` commands.
 
     Args:
         sub: The ``safenet`` parser's subparsers object.
@@ -110,6 +110,62 @@ def register(sub: Any) -> None:
         "--seed", type=ascii_int(0), default=0, help="seed of variant and negative sampling (default 0)"
     )
     ex.set_defaults(func=run_export)
+    im = s.add_parser(
+        "import",
+        help="add the records of a records.jsonl to a session (each one re-checked)",
+        description=textwrap.fill(
+            "Add every record of FILE (JSON Lines, one record a line, as `session export` or the "
+            "workbench's download writes it) to the session, created if new. Every record is "
+            "re-checked by the reward machine and the session's rules (an id already used, the same "
+            "save by the same annotator, a review of a record that is not active); what is refused is "
+            "listed with its line and reason and nothing else is written. A malformed line refuses "
+            "the whole file before anything is written. Safe while a workbench serves the session: "
+            "its tabs see the imported records within a second.",
+            width=88,
+        ),
+        epilog=(
+            "examples:\n"
+            "  safenet session import --session merged --file exports/site-a/records.jsonl\n"
+            "  safenet session import --session merged --file site-b.jsonl --store sqlite"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    im.add_argument("--session", required=True, help="the session name (created when new)")
+    im.add_argument("--file", type=path_value, required=True, help="the records.jsonl to read")
+    im.add_argument(
+        "--sessions-dir",
+        type=path_value,
+        default=Path("sessions"),
+        help="folder of sessions (default sessions/)",
+    )
+    im.add_argument(
+        "--store",
+        choices=stores.STORES,
+        default=None,
+        help="the store of a new session (default: what the session has, else jsonl)",
+    )
+    im.set_defaults(func=run_import)
+    mv = s.add_parser(
+        "migrate",
+        help="move a session's records.jsonl into SQLite (records.sqlite)",
+        description=textwrap.fill(
+            "Move the session's log into sessions/NAME/records.sqlite, every line as it is (bad lines "
+            "included, so nothing is lost; a torn last line is kept apart in records.jsonl.torn as on "
+            "any open), and keep the old file as records.jsonl.migrated. A save is then one SQLite "
+            "transaction, and several workbench servers on this machine may share the session. Stop "
+            "the servers that have the session open first: one that still writes JSON Lines refuses "
+            "its next save and says to reopen the session.",
+            width=88,
+        ),
+    )
+    mv.add_argument("--session", required=True, help="the session name")
+    mv.add_argument(
+        "--sessions-dir",
+        type=path_value,
+        default=Path("sessions"),
+        help="folder of sessions (default sessions/)",
+    )
+    mv.set_defaults(func=run_migrate)
 
 
 def run_list(args: argparse.Namespace) -> int:
@@ -121,7 +177,8 @@ def run_list(args: argparse.Namespace) -> int:
     root: Path = args.sessions_dir
     if not root.is_dir():
         raise ConfigError(f"`--sessions-dir` {root} is not a folder")
-    for d in sorted(p for p in root.iterdir() if p.is_dir() and (p / sessions.LOG_NAME).exists()):
+    logs = (stores.JSONL_NAME, stores.SQLITE_NAME)
+    for d in sorted(p for p in root.iterdir() if p.is_dir() and any((p / n).exists() for n in logs)):
         s = sessions.Session(root, d.name, create=False, read_only=True)
         active = s.records
         golden = sum(r.kind == "golden" for r in active)
@@ -133,7 +190,8 @@ def run_list(args: argparse.Namespace) -> int:
         rejected = sum(v is not None and v.decision == "reject" for v in reviews)
         print(
             f"{s.name}: {len(active)} records ({golden} golden, {len(active) - golden} negative; "
-            f"{retracted} retracted; reviews: {accepted} accepted, {rejected} rejected; {flags} flags)"
+            f"{retracted} retracted; reviews: {accepted} accepted, {rejected} rejected; "
+            f"{flags} flags) [{s.store}]"
         )
         for w in s.warnings:
             print(f"  warning: {w}")
@@ -168,4 +226,52 @@ def run_export(args: argparse.Namespace) -> int:
         "ones left out as unverified; left out by review: "
         f"{summary['rejected']} rejected, {summary['unreviewed']} unreviewed)"
     )
+    return 0
+
+
+def run_import(args: argparse.Namespace) -> int:
+    """Import a records.jsonl into a session.
+
+    Args:
+        args: The parsed arguments.
+    """
+    from safenet_core.domains.common import iter_jsonl
+
+    records = []
+    for lineno, obj in iter_jsonl(args.file):
+        try:
+            records.append(sessions.Record.from_json(obj))
+        except ConfigError as e:
+            raise ConfigError(f"{args.file}:{lineno}: {e} (nothing was imported)") from None
+    if not records:
+        raise ConfigError(f"{args.file} holds no record (nothing was imported)")
+    with sessions.Session(args.sessions_dir, args.session, store=args.store) as s:
+        for w in s.warnings:
+            print(f"warning: {w}")
+        added, refused = s.extend(records)
+        for why in refused:
+            print(f"refused: {args.file}: {why}")
+        print(
+            f"imported {added} of {len(records)} records into session {s.name!r} ({s.store}); "
+            f"{len(refused)} refused"
+        )
+    return 0
+
+
+def run_migrate(args: argparse.Namespace) -> int:
+    """Move a session's log into SQLite.
+
+    Args:
+        args: The parsed arguments.
+    """
+    folder = Path(args.sessions_dir) / sessions.validate_name(args.session)
+    if not folder.is_dir():
+        raise ConfigError(f"no session {args.session!r} in {args.sessions_dir}")
+    if (folder / stores.SQLITE_NAME).exists() and not (folder / stores.JSONL_NAME).exists():
+        print(f"session {args.session!r} is already in SQLite ({folder / stores.SQLITE_NAME})")
+        return 0
+    with sessions.Session(args.sessions_dir, args.session, create=False, store="sqlite") as s:
+        for w in s.warnings:
+            print(f"warning: {w}")
+        print(f"session {s.name!r}: {len(s.log)} records in {s.log_path}")
     return 0
