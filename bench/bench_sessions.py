@@ -9,6 +9,12 @@ environments, log size, each open's seconds, how many records were re-checked, a
 Issue 28's target (50,000 records ≤ 3 s, ≤ 400 MB) is printed as PASS/FAIL for the median cached open;
 the exit status does not depend on it.
 
+``--store sqlite`` moves each log into ``records.sqlite`` (``session migrate``) before the opens.
+``--saves N`` times ``Session.append`` (the durable write a confirmed save waits for, the catch-up
+with other writers included) N times per store, all stores in one process on one disk: JSON
+Lines, SQLite and, where a server can be had (``--pg-url``, or a throwaway one as root),
+PostgreSQL with fsync on; issue 28's targets (p95 ≤ 20 ms SQLite, ≤ 30 ms PostgreSQL).
+
 The same script measures older code too (``PYTHONPATH=<a checkout of it>``): the baseline in
 ``bench/results/sessions_baseline_b2fbf8e.json`` is the code before the cache.
 
@@ -16,6 +22,9 @@ Run::
 
     .venv/bin/python bench/bench_sessions.py                 # 2,000 and 10,000 records (~1 min)
     .venv/bin/python bench/bench_sessions.py --sizes 2000,10000,50000 --json bench/results/sessions.json
+    .venv/bin/python bench/bench_sessions.py --sizes 50000 --store sqlite \\
+        --json bench/results/sessions_sqlite.json
+    .venv/bin/python bench/bench_sessions.py --sizes 0 --saves 500 --json bench/results/session_saves.json
 """
 
 from __future__ import annotations
@@ -30,7 +39,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["main", "open_times"]
+__all__ = ["main", "open_times", "save_times"]
 
 _WRITE = textwrap.dedent(
     """
@@ -63,7 +72,7 @@ _OPEN = textwrap.dedent(
     import json, resource, sys, time
     from safenet_core.annotation.sessions import Session
     t = time.perf_counter()
-    s = Session(sys.argv[1], "s")
+    s = Session(sys.argv[1], "s", store=sys.argv[2])
     dt = time.perf_counter() - t
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     # Code from before the verdict cache re-checks every record on every open.
@@ -73,25 +82,74 @@ _OPEN = textwrap.dedent(
 )
 
 
-def open_times(n: int, opens: int = 3, export: bool = False) -> dict[str, Any]:
-    """Write a log of ``n`` records and open it ``opens`` times, each in a fresh process; with
-    ``export``, then time ``safenet session export`` of it (a fresh process, the cache filled)."""
+def open_times(n: int, opens: int = 3, export: bool = False, store: str = "jsonl") -> dict[str, Any]:
+    """Write a log of ``n`` records (moved into ``store``) and open it ``opens`` times, each in a
+    fresh process; with ``export``, then time ``safenet session export`` of it (the cache filled)."""
     with tempfile.TemporaryDirectory() as tmp:
         subprocess.run([sys.executable, "-c", _WRITE, tmp, str(n)], check=True)
         size = (Path(tmp) / "s" / "records.jsonl").stat().st_size
+        if store != "jsonl":
+            from safenet_core.annotation.sessions import Session
+
+            Session(tmp, "s", check=False, store=store).close()
+            size = (Path(tmp) / "s" / "records.sqlite").stat().st_size
         runs = []
         for _ in range(opens):
             out = subprocess.run(
-                [sys.executable, "-c", _OPEN, tmp], check=True, capture_output=True, text=True
+                [sys.executable, "-c", _OPEN, tmp, store], check=True, capture_output=True, text=True
             )
             runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
-        row: dict[str, Any] = {"records": n, "environments": n // 5, "log_mb": size / 1e6, "opens": runs}
+        row: dict[str, Any] = {
+            "records": n,
+            "environments": n // 5,
+            "store": store,
+            "log_mb": size / 1e6,
+            "opens": runs,
+        }
         if export:
             argv = ["session", "export", "--session", "s", "--sessions-dir", tmp, "--out", f"{tmp}/export"]
             t = time.perf_counter()
             subprocess.run([sys.executable, "-m", "safenet_core", *argv], check=True, capture_output=True)
             row["export_s"] = time.perf_counter() - t
     return row
+
+
+def save_times(saves: int, pg_url: str | None) -> list[dict[str, Any]]:
+    """Milliseconds per :meth:`Session.append` in each store (one process, one disk)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "_support"))
+    import numpy as np
+    from session_support import checked_record
+
+    from safenet_core.annotation.sessions import Session
+    from safenet_core.tasks import get_task
+    from safenet_core.tasks.entries import entry_from_env
+
+    task = get_task("pathplanning")
+    rng = np.random.default_rng(0)
+    entries = [entry_from_env(task.generate(rng, task.levels[0])) for _ in range(50)]
+    stores = ["jsonl", "sqlite"] + ([pg_url] if pg_url else [])
+    out = []
+    with tempfile.TemporaryDirectory(dir=Path(__file__).resolve().parent) as tmp:  # this disk, not /tmp
+        for store in stores:
+            s = Session(Path(tmp) / store.split(":")[0], "s", check=False, store=store)
+            records = [checked_record(entries[i % len(entries)], annotator=f"a{i}") for i in range(saves)]
+            times = []
+            for r in records:
+                t = time.perf_counter()
+                s.append(r)
+                times.append((time.perf_counter() - t) * 1000)
+            s.close()
+            times.sort()
+            out.append(
+                {
+                    "store": s.store,
+                    "saves": saves,
+                    "p50_ms": round(times[len(times) // 2], 3),
+                    "p95_ms": round(times[int(0.95 * len(times))], 3),
+                    "max_ms": round(times[-1], 3),
+                }
+            )
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -111,12 +169,28 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="also time `safenet session export` of each log (issue 28: ≤ 20 s)",
     )
+    ap.add_argument(
+        "--store",
+        choices=("jsonl", "sqlite"),
+        default="jsonl",
+        help="the store of the opened logs (default jsonl)",
+    )
+    ap.add_argument("--saves", type=int, default=0, help="also time this many saves per store (default 0)")
+    ap.add_argument("--pg-url", help="--saves on this PostgreSQL server (default: a throwaway one, as root)")
     args = ap.parse_args(argv)
     if args.opens < 2:
         ap.error("--opens must be at least 2 (the first fills the verdict cache, the next read it)")
-    rows = [open_times(int(n), args.opens, args.export) for n in args.sizes.split(",")]
-    print("| records | environments | log | open, re-checking all | cached opens | re-checked | peak RSS |")
-    print("|---:|---:|---:|---:|---:|---:|---:|")
+    sizes = [int(n) for n in args.sizes.split(",") if int(n) > 0]
+    rows = [open_times(n, args.opens, args.export, args.store) for n in sizes]
+    report: dict[str, Any] | list[dict[str, Any]] = rows
+    if args.saves > 0:
+        saves = _saves(args.saves, args.pg_url)
+        report = {"opens": rows, "saves": saves}
+    if rows:
+        print(f"store: {args.store}")
+        head = "| records | environments | log | open, re-checking all | cached opens | re-checked "
+        head += "| peak RSS |"
+        print(head + "\n" + "|---:" * 7 + "|")
     for r in rows:
         first, *rest = r["opens"]
         cached = " / ".join(f"{o['seconds']:.1f} s" for o in rest)
@@ -138,8 +212,39 @@ def main(argv: list[str] | None = None) -> int:
                 + ("" if ok else " (FAIL: > 20 s)")
             )
     if args.json:
-        args.json.write_text(json.dumps(rows, indent=2) + "\n")
+        args.json.write_text(json.dumps(report, indent=2) + "\n")
     return 0
+
+
+def _saves(n: int, pg_url: str | None) -> list[dict[str, Any]]:
+    """:func:`save_times` with a PostgreSQL server where one can be had; prints the table."""
+    import contextlib
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "_support"))
+    import pg_support
+
+    with contextlib.ExitStack() as stack:
+        if pg_url is None:
+            why = pg_support.why_not()
+            if why is None:
+                pg_url = stack.enter_context(pg_support.cluster()).url
+            else:
+                print(f"PostgreSQL: not timed ({why})")
+        rows = save_times(n, pg_url)
+    targets = {"sqlite": 20.0, "postgresql": 30.0}
+    base = rows[0]["p95_ms"]
+    print("| store | saves | p50 | p95 | max | p95 vs JSON Lines | target |")
+    print("|---|---:|---:|---:|---:|---:|---|")
+    for r in rows:
+        target = targets.get(r["store"])
+        verdict = (
+            "" if target is None else f"p95 ≤ {target:g} ms {'PASS' if r['p95_ms'] <= target else 'FAIL'}"
+        )
+        print(
+            f"| {r['store']} | {r['saves']} | {r['p50_ms']:.2f} ms | {r['p95_ms']:.2f} ms "
+            f"| {r['max_ms']:.2f} ms | {r['p95_ms'] / base:.2f}x | {verdict} |"
+        )
+    return rows
 
 
 if __name__ == "__main__":

@@ -15,6 +15,17 @@ if [ ! -x /usr/bin/chromium ]; then
     echo "test.sh: /usr/bin/chromium is missing and this is not root; browser tests will skip" >&2
   fi
 fi
+# The PostgreSQL store's tests start a throwaway server from Debian's postgresql binaries (as the
+# postgres user, in a temporary folder, stopped after; tests/_support/pg_support.py). Under
+# CI=true they fail rather than skip when it is missing; without root they skip, saying why.
+if ! ls /usr/lib/postgresql/*/bin/pg_ctl >/dev/null 2>&1; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "test.sh: installing Debian's postgresql for the PostgreSQL store's tests"
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql >/dev/null
+  else
+    echo "test.sh: PostgreSQL is not installed and this is not root; its tests will skip" >&2
+  fi
+fi
 export OMP_WAIT_POLICY=PASSIVE
 echo "== ruff check";   .venv/bin/ruff check .
 echo "== ruff format";  .venv/bin/ruff format --check .

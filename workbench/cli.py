@@ -13,8 +13,7 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
-from safenet_core.annotation.stores import STORES
-from safenet_core.cli.args import ascii_int, path_value
+from safenet_core.cli.args import STORE_HELP, ascii_int, path_value, store_value
 from safenet_core.errors import MissingExtraError
 
 __all__ = ["config_from_args", "register", "run_workbench"]
@@ -72,18 +71,7 @@ def register(sub: Any) -> None:
         default=Path("sessions"),
         help="folder of sessions (default sessions/)",
     )
-    p.add_argument(
-        "--store",
-        choices=STORES,
-        default=None,
-        help=(
-            "where a new session's records live: jsonl (sessions/NAME/records.jsonl) or sqlite "
-            "(sessions/NAME/records.sqlite: one transaction a save; several servers on this machine "
-            "may share it). An existing session keeps its store; --store sqlite moves a JSON Lines one "
-            "into SQLite, keeping the old file as records.jsonl.migrated (default: what the session "
-            "has, else jsonl)"
-        ),
-    )
+    p.add_argument("--store", type=store_value, default=None, metavar="jsonl|sqlite|URL", help=STORE_HELP)
     p.add_argument(
         "--plans",
         type=path_value,

@@ -439,8 +439,9 @@ class Session:
         self.read_only = read_only
         if self.dir.is_symlink():
             raise ConfigError(f"session folder {self.dir} is a symbolic link; sessions must be real folders")
-        if not self.dir.is_dir():
-            if not create or read_only:
+        shared = stores.is_postgres(store)  # the log is the database's; the folder keeps drafts
+        if not self.dir.is_dir() and not (shared and read_only):
+            if (not create or read_only) and not shared:
                 raise ConfigError(f"no session {name!r} in {self.root}")
             try:
                 self.dir.mkdir(parents=True, exist_ok=True)
@@ -480,7 +481,14 @@ class Session:
             left = stores.migrate_jsonl(self.dir)  # a move a crash cut between its two renames
             if left is not None:
                 self.warnings.append(left)
-        self._store: stores.LogStore = stores.open_store(self.dir, kind, read_only=read_only)
+        if shared:
+            beside = [n for n in (stores.JSONL_NAME, stores.SQLITE_NAME) if (self.dir / n).exists()]
+            if beside:
+                self.warnings.append(
+                    f"{self.dir} also holds {' and '.join(beside)}, which this session does not read "
+                    "(its records are the database's; `safenet session import` adds them to it)"
+                )
+        self._store: stores.LogStore = stores.open_store(self.dir, kind, read_only=read_only, url=store)
         self.log_path = self._store.path
         self._recover()
         if not read_only and not self.meta_path.exists():
@@ -490,7 +498,7 @@ class Session:
 
     @property
     def store(self) -> str:
-        """Where the log lives: ``jsonl`` or ``sqlite`` (see :mod:`safenet_core.annotation.stores`)."""
+        """Where the log lives: ``jsonl``, ``sqlite`` or ``postgresql`` (see :mod:`.stores`)."""
         return self._store.kind
 
     def close(self) -> None:

@@ -42,7 +42,7 @@ import os
 import sqlite3
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 from safenet_core.errors import ConfigError, StoreError
 
@@ -53,7 +53,10 @@ __all__ = [
     "STORES",
     "JsonlStore",
     "LogStore",
+    "PostgresStore",
     "SqliteStore",
+    "is_postgres",
+    "list_postgres_sessions",
     "migrate_jsonl",
     "open_store",
     "store_kind",
@@ -63,7 +66,8 @@ __all__ = [
 JSONL_NAME = "records.jsonl"
 SQLITE_NAME = "records.sqlite"
 MIGRATED_NAME = "records.jsonl.migrated"
-STORES = ("jsonl", "sqlite")
+STORES = ("jsonl", "sqlite")  # and a PostgreSQL URL, postgresql://…
+_PG_SCHEMES = ("postgresql://", "postgres://")
 # One line of the log: (its number in the store: a line number or a row's seq, its bytes).
 Line = tuple[int, bytes]
 
@@ -108,8 +112,16 @@ class LogStore(Protocol):
         ...
 
 
+def is_postgres(wanted: str | None) -> bool:
+    """Whether ``wanted`` is a PostgreSQL URL (``postgresql://…`` or ``postgres://…``)."""
+    return wanted is not None and wanted.startswith(_PG_SCHEMES)
+
+
 def store_kind(folder: Path, wanted: str | None, default: str = "jsonl") -> str:
     """Which store a session folder uses: the one it has (SQLite once migrated), else ``wanted``.
+
+    A PostgreSQL URL is always its own store (``postgresql``): the folder then holds only the
+    session's drafts, ``session.json`` and verdict cache.
 
     Args:
         folder: The session folder.
@@ -120,6 +132,8 @@ def store_kind(folder: Path, wanted: str | None, default: str = "jsonl") -> str:
         ConfigError: ``wanted`` names no store, or asks for JSON Lines on a session already in SQLite.
     """
     validate_store(wanted)
+    if is_postgres(wanted):
+        return "postgresql"
     if (folder / SQLITE_NAME).exists():
         if wanted == "jsonl":
             raise ConfigError(
@@ -138,13 +152,29 @@ def validate_store(wanted: str | None) -> str | None:
     Raises:
         ConfigError: It names no store.
     """
-    if wanted is not None and wanted not in STORES:
-        raise ConfigError(f"`--store` must be one of {', '.join(STORES)}, got {wanted!r:.60}")
+    if wanted is not None and wanted not in STORES and not is_postgres(wanted):
+        raise ConfigError(
+            f"`--store` must be one of {', '.join(STORES)} or a postgresql:// URL, "
+            f"got {_redact(wanted)!r:.80}"
+        )
     return wanted
 
 
-def open_store(folder: Path, kind: str, *, read_only: bool) -> LogStore:
-    """The store of a session folder (see :func:`store_kind`)."""
+def _redact(url: str) -> str:
+    """A URL without its password (for messages)."""
+    head, at, tail = url.rpartition("@")
+    if not at or "://" not in head:
+        return url
+    scheme, _, auth = head.partition("://")
+    user = auth.split(":", 1)[0]
+    return f"{scheme}://{user}{':***' if ':' in auth else ''}@{tail}"
+
+
+def open_store(folder: Path, kind: str, *, read_only: bool, url: str | None = None) -> LogStore:
+    """The store of a session folder (see :func:`store_kind`; ``url`` for ``postgresql``)."""
+    if kind == "postgresql":
+        assert url is not None
+        return PostgresStore(url, folder.name, read_only=read_only)
     if kind == "sqlite":
         return SqliteStore(folder / SQLITE_NAME, read_only=read_only)
     return JsonlStore(folder / JSONL_NAME, read_only=read_only)
@@ -475,6 +505,225 @@ class SqliteStore:
     def close(self) -> None:
         with contextlib.suppress(sqlite3.Error):
             self._db.close()
+
+
+_NO_PSYCOPG = "a PostgreSQL store needs psycopg 3: pip install 'safenet[postgres]'"
+_PG_SCHEMA = """
+CREATE TABLE IF NOT EXISTS safenet_sessions (
+    session TEXT PRIMARY KEY,
+    next_seq BIGINT NOT NULL DEFAULT 1,
+    created_at DOUBLE PRECISION NOT NULL DEFAULT extract(epoch FROM now())
+);
+CREATE TABLE IF NOT EXISTS safenet_log (
+    session TEXT NOT NULL REFERENCES safenet_sessions (session),
+    seq BIGINT NOT NULL,
+    record_id TEXT,
+    line BYTEA NOT NULL,
+    PRIMARY KEY (session, seq)
+);
+"""
+
+
+class PostgresStore:
+    """A session's log in PostgreSQL (psycopg 3): the shared store of a team's servers.
+
+    Two tables serve every session of a database: ``safenet_sessions(session, next_seq)`` and
+    ``safenet_log(session, seq, record_id, line)``, each line's exact bytes. The hold is the
+    session's row in ``safenet_sessions`` locked ``FOR UPDATE``; a save inserts its line at
+    ``next_seq`` and commits (PostgreSQL's own fsync and ``synchronous_commit``, on by default,
+    make it durable), so ``seq`` has no gaps and a deleted row is reported as in SQLite. Other
+    servers' saves are found by polling ``next_seq`` (:meth:`changed`). A lost connection (the
+    database server restarted, the network) fails that save with :class:`StoreError` (nothing
+    confirmed is lost: an uncommitted save is not confirmed) and the next call reconnects.
+
+    Args:
+        url: A libpq URL, ``postgresql://user[:password]@host[:port]/database``.
+        session: The session's name (its key in the tables).
+        read_only: Read only: no table or session is created, nothing is written.
+    """
+
+    kind = "postgresql"
+
+    def __init__(self, url: str, session: str, *, read_only: bool) -> None:
+        try:
+            import psycopg
+        except ImportError:
+            from safenet_core.errors import MissingExtraError
+
+            raise MissingExtraError(_NO_PSYCOPG) from None
+        self._psycopg = psycopg
+        self.url = url
+        self.session = session
+        self.read_only = read_only
+        self.path = Path(_redact(url) + f"#{session}")  # how messages name the store
+        self.warnings: list[str] = []
+        self._seq = 0
+        self._conn: psycopg.Connection[tuple[object, ...]] | None = None
+        self._holding = False
+        db = self._db()
+        try:
+            with db.transaction():
+                if read_only:
+                    found = db.execute("SELECT to_regclass('safenet_sessions')").fetchone()
+                    known = (
+                        found is not None
+                        and found[0] is not None
+                        and db.execute(
+                            "SELECT 1 FROM safenet_sessions WHERE session = %s", (session,)
+                        ).fetchone()
+                    )
+                    if not known:
+                        raise ConfigError(f"no session {session!r} in {_redact(url)}")
+                else:
+                    db.execute("SELECT pg_advisory_xact_lock(hashtext('safenet schema'))")
+                    db.execute(_PG_SCHEMA)
+                    add = "INSERT INTO safenet_sessions (session) VALUES (%s) ON CONFLICT DO NOTHING"
+                    db.execute(add, (session,))
+        except psycopg.Error as e:
+            self._drop()
+            raise StoreError(f"cannot open session {session!r} in {_redact(url)}: {_pg_why(e)}") from None
+
+    def _db(self) -> Any:
+        """The connection, made again when it was lost."""
+        if self._conn is not None and not self._conn.closed and not self._conn.broken:
+            return self._conn
+        self._drop()
+        try:
+            self._conn = self._psycopg.connect(self.url, autocommit=True, connect_timeout=10)
+        except self._psycopg.Error as e:
+            raise StoreError(f"the database {_redact(self.url)} is unreachable: {_pg_why(e)}") from None
+        return self._conn
+
+    def _drop(self) -> None:
+        if self._conn is not None:
+            with contextlib.suppress(Exception):
+                self._conn.close()
+        self._conn = None
+
+    def where(self, n: int) -> str:
+        return f"{self.path} row {n}"
+
+    def load(self) -> list[Line]:
+        return self.read_new()
+
+    @contextlib.contextmanager
+    def writing(self) -> Iterator[None]:
+        if self.read_only:
+            raise StoreError(f"{self.path} is open read-only")
+        db = self._db()
+        try:
+            db.execute("BEGIN")
+            db.execute("SELECT next_seq FROM safenet_sessions WHERE session = %s FOR UPDATE", (self.session,))
+        except self._psycopg.Error as e:
+            self._abort()
+            raise StoreError(f"the database {_redact(self.url)} refused the save: {_pg_why(e)}") from None
+        self._holding = True
+        try:
+            yield
+        finally:
+            self._holding = False
+            self._abort()
+
+    def _abort(self) -> None:
+        conn = self._conn
+        if conn is not None and not conn.closed and not conn.broken and conn.info.transaction_status != 0:
+            with contextlib.suppress(Exception):
+                conn.execute("ROLLBACK")
+
+    def read_new(self) -> list[Line]:
+        try:
+            rows = (
+                self._db()
+                .execute(
+                    "SELECT seq, line FROM safenet_log WHERE session = %s AND seq > %s ORDER BY seq",
+                    (self.session, self._seq),
+                )
+                .fetchall()
+            )
+        except self._psycopg.Error as e:
+            if not self._holding:
+                self._drop()
+            raise StoreError(f"cannot read the session from {_redact(self.url)}: {_pg_why(e)}") from None
+        out: list[Line] = []
+        expected = self._seq + 1
+        for seq, line in rows:
+            if seq != expected:
+                self.warnings.append(
+                    f"{self.path}: rows {expected}..{seq - 1} are missing (deleted behind the "
+                    "store's back; the rows around them are kept)"
+                )
+            expected = seq + 1
+            out.append((int(seq), bytes(line)))
+        if rows:
+            self._seq = int(rows[-1][0])
+        return out
+
+    def write(self, line: bytes, record_id: str) -> None:
+        body = line[:-1] if line.endswith(b"\n") else line
+        db = self._db()
+        try:
+            bump = (
+                "UPDATE safenet_sessions SET next_seq = next_seq + 1 WHERE session = %s "
+                "RETURNING next_seq - 1"
+            )
+            (seq,) = db.execute(bump, (self.session,)).fetchone()
+            db.execute(
+                "INSERT INTO safenet_log (session, seq, record_id, line) VALUES (%s, %s, %s, %s)",
+                (self.session, seq, record_id, body),
+            )
+            db.execute("COMMIT")
+        except self._psycopg.Error as e:
+            self._abort()
+            why = _pg_why(e)
+            raise StoreError(f"record {record_id} was not saved: {why} (nothing was written)") from None
+        self._seq = int(seq)
+
+    def changed(self) -> bool:
+        try:
+            row = (
+                self._db()
+                .execute("SELECT next_seq FROM safenet_sessions WHERE session = %s", (self.session,))
+                .fetchone()
+            )
+        except (self._psycopg.Error, StoreError):
+            self._drop()
+            return False
+        return row is not None and int(row[0]) - 1 > self._seq
+
+    def dump(self) -> bytes:
+        rows = (
+            self._db()
+            .execute("SELECT line FROM safenet_log WHERE session = %s ORDER BY seq", (self.session,))
+            .fetchall()
+        )
+        return b"".join(bytes(line) + b"\n" for (line,) in rows)
+
+    def close(self) -> None:
+        self._drop()
+
+
+def list_postgres_sessions(url: str) -> list[str]:
+    """The names of the sessions a PostgreSQL database holds (empty when it holds none)."""
+    try:
+        import psycopg
+    except ImportError:
+        from safenet_core.errors import MissingExtraError
+
+        raise MissingExtraError(_NO_PSYCOPG) from None
+    try:
+        with psycopg.connect(url, autocommit=True, connect_timeout=10) as db:
+            found = db.execute("SELECT to_regclass('safenet_sessions')").fetchone()
+            if found is None or found[0] is None:
+                return []
+            return [str(r[0]) for r in db.execute("SELECT session FROM safenet_sessions ORDER BY session")]
+    except psycopg.Error as e:
+        raise StoreError(f"the database {_redact(url)} is unreachable: {_pg_why(e)}") from None
+
+
+def _pg_why(e: Exception) -> str:
+    text = str(e).strip().splitlines()
+    first = text[0] if text else type(e).__name__
+    return first if len(first) <= 200 else first[:200] + "…"
 
 
 def _why_sqlite(e: sqlite3.Error) -> str:

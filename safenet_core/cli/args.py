@@ -20,11 +20,13 @@ from pathlib import Path
 __all__ = [
     "MAX_NAME_BYTES",
     "MAX_PATH_BYTES",
+    "STORE_HELP",
     "ascii_int",
     "finite_float",
     "non_empty_path",
     "path_arg",
     "path_value",
+    "store_value",
 ]
 
 _INT = re.compile(r"[+-]?[0-9]{1,18}")
@@ -107,3 +109,27 @@ def non_empty_path(text: str) -> str:
 
 
 non_empty_path.__name__ = "path"
+
+
+def store_value(text: str) -> str:
+    """An argparse type: a session store, ``jsonl``, ``sqlite`` or a ``postgresql://`` URL."""
+    from safenet_core.annotation.stores import validate_store
+    from safenet_core.errors import ConfigError
+
+    try:
+        validate_store(text)
+    except ConfigError as e:
+        raise argparse.ArgumentTypeError(str(e).removeprefix("`--store` ")) from None
+    return text
+
+
+store_value.__name__ = "store"
+
+STORE_HELP = (
+    "where the session's records live: jsonl (sessions/NAME/records.jsonl), sqlite "
+    "(sessions/NAME/records.sqlite: one transaction a save; servers on this machine may share it) "
+    "or a PostgreSQL URL, postgresql://USER[:PASSWORD]@HOST[:PORT]/DB (needs the postgres extra; "
+    "servers on several machines may share it; drafts and the resume position stay in "
+    "sessions/NAME/). An existing session keeps its store; sqlite moves a JSON Lines one into "
+    "SQLite, keeping records.jsonl.migrated (default: what the session folder has, else jsonl)"
+)

@@ -13,7 +13,7 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
-from safenet_core.cli.args import ascii_int, non_empty_path, path_arg
+from safenet_core.cli.args import ascii_int, non_empty_path, path_arg, store_value
 from safenet_core.datasets.common import check_out_dir
 from safenet_core.training.loop import DECODES
 
@@ -86,6 +86,13 @@ def register(sub: Any) -> None:
         type=path_arg,
         default="sessions",
         help="folder of sessions for --session (default sessions/)",
+    )
+    p.add_argument(
+        "--store",
+        type=store_value,
+        default=None,
+        metavar="jsonl|sqlite|URL",
+        help="the store of --session when it is not in the folder: a postgresql:// URL",
     )
     p.add_argument(
         "--model",
@@ -164,6 +171,7 @@ def run_loop_command(args: argparse.Namespace) -> int:
         model=args.model,
         session=args.session,
         sessions_dir=args.sessions_dir,
+        store=args.store,
         export=args.export,
         test=tuple(args.test),
         test_count=args.test_count,

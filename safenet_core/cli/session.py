@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from safenet_core.annotation import export, sessions, stores
-from safenet_core.cli.args import ascii_int, non_empty_path, path_value
+from safenet_core.cli.args import STORE_HELP, ascii_int, non_empty_path, path_value, store_value
 from safenet_core.datasets.common import check_out_dir
 from safenet_core.errors import ConfigError
 
@@ -39,6 +39,13 @@ def register(sub: Any) -> None:
         type=path_value,
         default=Path("sessions"),
         help="folder of sessions (default sessions/)",
+    )
+    ls.add_argument(
+        "--store",
+        type=store_value,
+        default=None,
+        metavar="URL",
+        help="list the sessions of this PostgreSQL database instead of the folder's",
     )
     ls.set_defaults(func=run_list)
     ex = s.add_parser(
@@ -109,6 +116,7 @@ def register(sub: Any) -> None:
     ex.add_argument(
         "--seed", type=ascii_int(0), default=0, help="seed of variant and negative sampling (default 0)"
     )
+    ex.add_argument("--store", type=store_value, default=None, metavar="jsonl|sqlite|URL", help=STORE_HELP)
     ex.set_defaults(func=run_export)
     im = s.add_parser(
         "import",
@@ -138,12 +146,7 @@ def register(sub: Any) -> None:
         default=Path("sessions"),
         help="folder of sessions (default sessions/)",
     )
-    im.add_argument(
-        "--store",
-        choices=stores.STORES,
-        default=None,
-        help="the store of a new session (default: what the session has, else jsonl)",
-    )
+    im.add_argument("--store", type=store_value, default=None, metavar="jsonl|sqlite|URL", help=STORE_HELP)
     im.set_defaults(func=run_import)
     mv = s.add_parser(
         "migrate",
@@ -175,11 +178,15 @@ def run_list(args: argparse.Namespace) -> int:
         args: The parsed arguments.
     """
     root: Path = args.sessions_dir
-    if not root.is_dir():
+    if args.store is not None and stores.is_postgres(args.store):
+        names = stores.list_postgres_sessions(args.store)
+    elif not root.is_dir():
         raise ConfigError(f"`--sessions-dir` {root} is not a folder")
-    logs = (stores.JSONL_NAME, stores.SQLITE_NAME)
-    for d in sorted(p for p in root.iterdir() if p.is_dir() and any((p / n).exists() for n in logs)):
-        s = sessions.Session(root, d.name, create=False, read_only=True)
+    else:
+        logs = (stores.JSONL_NAME, stores.SQLITE_NAME)
+        names = sorted(p.name for p in root.iterdir() if p.is_dir() and any((p / n).exists() for n in logs))
+    for name in names:
+        s = sessions.Session(root, name, create=False, read_only=True, store=args.store)
         active = s.records
         golden = sum(r.kind == "golden" for r in active)
         log = s.log
@@ -204,7 +211,7 @@ def run_export(args: argparse.Namespace) -> int:
     Args:
         args: The parsed arguments.
     """
-    s = sessions.Session(args.sessions_dir, args.session, create=False, read_only=True)
+    s = sessions.Session(args.sessions_dir, args.session, create=False, read_only=True, store=args.store)
     check_out_dir(args.out)
     for w in s.warnings:
         print(f"warning: {w}")

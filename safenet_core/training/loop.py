@@ -66,6 +66,7 @@ class LoopConfig:
         model: The model to fine-tune (hub id, model folder or run folder); also the ``base`` stage.
         session: A session name (exported from ``sessions_dir``); or give ``export``.
         sessions_dir: Where sessions live.
+        store: The session's store when it is not in the folder (a ``postgresql://`` URL).
         export: A folder of ``safenet session export`` or ``safenet data build`` (``<task>/`` folders or
             one task's files).
         test: Test environment files; empty: ``test_count`` generated per task.
@@ -83,6 +84,7 @@ class LoopConfig:
     model: str
     session: str | None = None
     sessions_dir: str = "sessions"
+    store: str | None = None
     export: str | None = None
     test: tuple[str, ...] = ()
     test_count: int = 8
@@ -452,7 +454,7 @@ def run_loop(cfg: LoopConfig, *, log: Log = print) -> dict[str, Any]:
         from safenet_core.annotation.export import export_session
         from safenet_core.annotation.sessions import Session
 
-        session = Session(cfg.sessions_dir, cfg.session, create=False, read_only=True)
+        session = Session(cfg.sessions_dir, cfg.session, create=False, read_only=True, store=cfg.store)
         for w in session.warnings:
             log(f"warning: {w}")
         summary = export_session(session, export)

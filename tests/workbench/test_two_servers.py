@@ -1,5 +1,6 @@
-"""Two workbench servers on one SQLite session (as two processes would be: each its own Session):
-a save on one reaches the other's tabs by polling, and the same save is never written twice."""
+"""Two workbench servers on one session in SQLite or PostgreSQL (as two processes would be: each
+its own Session): a save on one reaches the other's tabs by polling, and the same save is never
+written twice."""
 
 from __future__ import annotations
 
@@ -20,12 +21,19 @@ from workbench.server import Workbench, WorkbenchConfig, start
 pytestmark = pytest.mark.gui
 
 
+@pytest.fixture(params=["sqlite", "postgresql"])
+def store(request: pytest.FixtureRequest) -> str:
+    return str(request.getfixturevalue("pg_url")) if request.param == "postgresql" else str(request.param)
+
+
 @pytest.fixture
-def servers(tmp_path: Path) -> Iterator[tuple[Workbench, Workbench]]:
-    made = [
-        start(WorkbenchConfig(port=0, sessions_dir=tmp_path, session="t", annotator="alice", store="sqlite"))
-        for _ in range(2)
+def servers(tmp_path: Path, store: str) -> Iterator[tuple[Workbench, Workbench]]:
+    # PostgreSQL: two sessions folders, as on two machines (they share the database, not the folder).
+    folders = [tmp_path / "m0", tmp_path / ("m1" if store.startswith("postgresql") else "m0")]
+    configs = [
+        WorkbenchConfig(port=0, sessions_dir=f, session="t", annotator="alice", store=store) for f in folders
     ]
+    made = [start(c) for c in configs]
     yield made[0], made[1]
     for wb in made:
         wb.stop()
@@ -45,10 +53,10 @@ def _wait(tab: ClientApp, text: str, timeout: float = 5.0) -> float:
 
 
 def test_a_save_on_one_server_reaches_the_other_servers_tabs(
-    servers: tuple[Workbench, Workbench], tmp_path: Path
+    servers: tuple[Workbench, Workbench], tmp_path: Path, store: str
 ) -> None:
     one, two = servers
-    assert one.app.session.store == two.app.session.store == "sqlite"
+    assert one.app.session.store == two.app.session.store == store.split(":")[0]
     with FakeViserClient(one.url), FakeViserClient(two.url):
         (a,) = one.app.wait_for_clients(1)
         (b,) = two.app.wait_for_clients(1)
@@ -69,5 +77,5 @@ def test_a_save_on_one_server_reaches_the_other_servers_tabs(
         _click(b.panels.annotate.submit_button)
         assert b.notes[-1][0] == "Saved as golden"
         _wait(a, "agreement here: 1/1")
-    log = Session(tmp_path, "t", check=False, read_only=True).log
+    log = Session(tmp_path / "m0", "t", check=False, read_only=True, store=store).log
     assert sorted(r.annotator for r in log) == ["alice", "bob"]

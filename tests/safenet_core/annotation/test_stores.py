@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import sqlite3
 import subprocess
 import sys
@@ -25,6 +26,14 @@ from safenet_core.tasks.entries import entry_from_env
 STORES = ("jsonl", "sqlite")
 
 
+@pytest.fixture(params=["jsonl", "sqlite", "postgresql"])
+def store(request: pytest.FixtureRequest) -> str:
+    """Each store's ``--store`` value (PostgreSQL: a fresh database, see tests/conftest.py)."""
+    if request.param == "postgresql":
+        return str(request.getfixturevalue("pg_url"))
+    return str(request.param)
+
+
 def _ids(s: Session) -> list[str]:
     return [r.record_id for r in s.records]
 
@@ -35,7 +44,6 @@ def _entries(n: int) -> list[Any]:
     return [entry_from_env(task.generate(rng, task.levels[0])) for _ in range(n)]
 
 
-@pytest.mark.parametrize("store", STORES)
 def test_every_kind_of_record_round_trips_through_the_store(tmp_path: Path, store: str) -> None:
     s = Session(tmp_path, "s", check=False, store=store)
     a = s.append(record(annotator="alice"))
@@ -44,8 +52,8 @@ def test_every_kind_of_record_round_trips_through_the_store(tmp_path: Path, stor
     s.review(b.record_id, "bob", "reject", "too high")
     s.flag("bw-3", "blockworld", "carol", "ambiguous", {})
     s.close()
-    again = Session(tmp_path, "s", check=False)
-    assert again.store == store and again.warnings == []
+    again = Session(tmp_path, "s", check=False, store=None if store in STORES else store)
+    assert again.store == store.split(":")[0] and again.warnings == []
     assert _ids(again) == [b.record_id]
     assert [r.kind for r in again.log] == ["golden", "golden", "retraction", "review", "flag"]
     assert again.review_of(b.record_id).decision == "reject"  # type: ignore[union-attr]
@@ -129,7 +137,6 @@ def test_a_json_lines_writer_refuses_once_another_process_moved_the_session(tmp_
     assert len(Session(tmp_path, "s", check=False).records) == 1
 
 
-@pytest.mark.parametrize("store", STORES)
 def test_a_save_first_catches_up_with_another_writer(tmp_path: Path, store: str) -> None:
     """Two servers on one session: each sees the other's records (refresh, and before every
     save), so the same save is not written twice and a retracted record cannot be reviewed."""
@@ -150,10 +157,9 @@ def test_a_save_first_catches_up_with_another_writer(tmp_path: Path, store: str)
     a.retract(target.record_id, "alice")
     with pytest.raises(ConfigError, match="not an active record"):
         b.review(target.record_id, "bob", "accept")
-    assert len(Session(tmp_path, "s", check=False).log) == 3
+    assert len(Session(tmp_path, "s", check=False, store=store).log) == 3
 
 
-@pytest.mark.parametrize("store", STORES)
 def test_two_processes_saving_at_once_lose_and_duplicate_nothing(tmp_path: Path, store: str) -> None:
     """Two processes, 60 saves each, half of them the same saves: every save is in the log once."""
     Session(tmp_path, "s", check=False, store=store).close()
@@ -163,7 +169,7 @@ def test_two_processes_saving_at_once_lose_and_duplicate_nothing(tmp_path: Path,
         sys.path.insert(0, {str(Path(__file__).parents[2] / "_support")!r})
         from session_support import record
         from safenet_core.annotation.sessions import Session
-        s = Session({str(tmp_path)!r}, "s", check=False)
+        s = Session({str(tmp_path)!r}, "s", check=False, store={store!r})
         me = sys.argv[1]
         for i in range(60):
             shared = i % 2 == 0  # both processes save these: one of them wins
@@ -173,7 +179,7 @@ def test_two_processes_saving_at_once_lose_and_duplicate_nothing(tmp_path: Path,
     )
     procs = [subprocess.Popen([sys.executable, "-c", script, who]) for who in ("p1", "p2")]
     assert [p.wait(timeout=120) for p in procs] == [0, 0]
-    s = Session(tmp_path, "s", check=False)
+    s = Session(tmp_path, "s", check=False, store=store)
     assert s.warnings == []
     envs = [r.env_id for r in s.records]
     assert len(envs) == len(set(envs)) == 30 + 30 + 30
@@ -240,3 +246,55 @@ def test_the_migrated_file_hash_is_what_was_copied(tmp_path: Path) -> None:
     with sqlite3.connect(tmp_path / "s" / stores.SQLITE_NAME) as db:
         (value,) = db.execute("SELECT value FROM store WHERE key = 'migrated_from_sha256'").fetchone()
     assert value == hashlib.sha256(data).hexdigest()
+
+
+def test_a_restarted_database_fails_the_save_in_words_then_saving_resumes(
+    tmp_path: Path, pg_server: Any, pg_url: str
+) -> None:
+    """The database server goes down mid-session: the save says so and writes nothing; once it
+    is back, the next save reconnects; every confirmed record is there."""
+    s = Session(tmp_path, "s", check=False, store=pg_url)
+    confirmed = [s.append(record(env_id=f"bw-{i}")).record_id for i in range(3)]
+    if pg_server.folder is None:
+        pytest.skip("SAFENET_TEST_POSTGRES names a server this test cannot restart")
+    pg_server.stop("immediate")
+    try:
+        with pytest.raises(StoreError) as down:
+            s.append(record(env_id="bw-down"))
+        # The connection the server dropped refuses this save; a later one finds no server.
+        assert re.search(r"refused the save|is unreachable", str(down.value))
+        with pytest.raises(StoreError, match=r"is unreachable"):
+            s.append(record(env_id="bw-down-again"))
+        assert s.refresh() == []  # a poll while the database is down is quiet
+    finally:
+        pg_server.start()
+    confirmed.append(s.append(record(env_id="bw-back")).record_id)
+    again = Session(tmp_path, "s", check=False, store=pg_url, read_only=True)
+    assert _ids(again) == confirmed and again.warnings == []
+
+
+def test_a_postgresql_session_is_read_only_where_asked_and_names_no_password(
+    tmp_path: Path, pg_url: str
+) -> None:
+    with pytest.raises(ConfigError, match="no session 'nope'"):
+        Session(tmp_path, "nope", store=pg_url, read_only=True)
+    assert not (tmp_path / "nope").exists()
+    secret = pg_url.replace("postgres@", "postgres:hunter2@")
+    with pytest.raises(ConfigError) as refused:
+        Session(tmp_path, "nope", store=secret, read_only=True)
+    assert "hunter2" not in str(refused.value) and "postgres:***@" in str(refused.value)
+    with pytest.raises(ConfigError, match="postgresql:// URL"):
+        Session(tmp_path, "s", store="mysql://x:hunter2@h/db")
+
+
+def test_a_deleted_postgresql_row_is_reported(tmp_path: Path, pg_url: str) -> None:
+    import psycopg
+
+    s = Session(tmp_path, "s", check=False, store=pg_url)
+    made = [s.append(record(env_id=f"bw-{i}")) for i in range(3)]
+    s.close()
+    with psycopg.connect(pg_url, autocommit=True) as db:
+        db.execute("DELETE FROM safenet_log WHERE seq = 2")
+    again = Session(tmp_path, "s", check=False, store=pg_url)
+    assert _ids(again) == [made[0].record_id, made[2].record_id]
+    assert any("rows 2..2 are missing" in w for w in again.warnings)

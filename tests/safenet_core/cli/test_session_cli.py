@@ -75,3 +75,21 @@ def test_migrate_then_list(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert Session(tmp_path / "a", "site-a").records == source.records
     assert main(["session", "migrate", "--session", "nope", "--sessions-dir", root]) == 2
     assert "error: no session 'nope'" in capsys.readouterr().err
+
+
+def test_import_list_and_export_a_postgresql_session(
+    tmp_path: Path, pg_url: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    file, source = _export(tmp_path)
+    where = ["--sessions-dir", str(tmp_path / "s"), "--store", pg_url]
+    assert main(["session", "import", "--session", "team", "--file", str(file), *where]) == 0
+    assert "imported 3 of 3 records into session 'team' (postgresql)" in capsys.readouterr().out
+    assert main(["session", "list", *where]) == 0
+    assert "team: 3 records (3 golden, 0 negative; 0 retracted" in capsys.readouterr().out
+    out = tmp_path / "x"
+    assert main(["session", "export", "--session", "team", "--out", str(out), *where]) == 0
+    assert (out / "records.jsonl").read_bytes() == file.read_bytes()
+    assert (out / "pathplanning" / "sft.jsonl").stat().st_size > 0
+    assert [r.record_id for r in Session(tmp_path / "elsewhere", "team", store=pg_url).records] == [
+        r.record_id for r in source.records
+    ]
