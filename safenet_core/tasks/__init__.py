@@ -10,7 +10,7 @@ task" walks through the multi-robot domain as the example.
 
 from __future__ import annotations
 
-from safenet_core.tasks.base import Parsed, Scene, SceneAgent, Task
+from safenet_core.tasks.base import Parsed, Scene, SceneAgent, SceneKind, Task
 from safenet_core.tasks.blockworld import BLOCKWORLD
 from safenet_core.tasks.multirobot import MULTIROBOT
 from safenet_core.tasks.pathplanning import PATHPLANNING
@@ -20,6 +20,7 @@ __all__ = [
     "Parsed",
     "Scene",
     "SceneAgent",
+    "SceneKind",
     "Task",
     "all_levels",
     "get_task",

@@ -23,7 +23,7 @@ import enum
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Generic, Protocol, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, Literal, Protocol, TypeVar
 
 import numpy as np
 
@@ -36,7 +36,7 @@ from safenet_core.prompts.tags import AnswerPieces
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import Formula
 
-__all__ = ["END", "Parsed", "PlanEnd", "Scene", "SceneAgent", "Task"]
+__all__ = ["END", "Parsed", "PlanEnd", "Scene", "SceneAgent", "SceneKind", "Task"]
 
 E = TypeVar("E")
 P = TypeVar("P")
@@ -84,6 +84,10 @@ class SceneAgent:
     window: tuple[int, int] | None = None
 
 
+SceneKind = Literal["stack", "grid"]
+"""The kinds of scene the workbench draws; each has one drawer module there (``workbench/scenes/``)."""
+
+
 @dataclass(frozen=True)
 class Scene:
     """What the workbench draws for an environment: a description, not drawing calls.
@@ -93,7 +97,7 @@ class Scene:
     moving one cell (or waiting) per step.
 
     Attributes:
-        kind: ``"stack"`` or ``"grid"``.
+        kind: ``"stack"`` or ``"grid"`` (a :data:`SceneKind`).
         items: The block labels of a stack scene.
         width: Columns of a grid scene.
         height: Rows of a grid scene.
@@ -101,7 +105,7 @@ class Scene:
         agents: The agents of a grid scene.
     """
 
-    kind: str
+    kind: SceneKind
     items: tuple[str, ...] = ()
     width: int = 0
     height: int = 0
