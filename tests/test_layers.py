@@ -116,10 +116,6 @@ FILE_CYCLES_KEPT: Mapping[frozenset[str], str] = {
         "the rechecker reads the session's records: left as it is, splitting the record type out "
         "of sessions.py was not needed for straight packages"
     ),
-    frozenset({"workbench.replay", "workbench.scene"}): (
-        "the scene draws replay frames and the replay asks for a task's scene; left for the "
-        "scene-kind drawers of issue 26 (one drawer module per kind)"
-    ),
 }
 """The only module-level cycles inside a package, each with the reason it is kept."""
 

@@ -44,6 +44,7 @@ from workbench.panels.new import check_typed, level_for, show_levels, typed_for
 from workbench.panels.session import augment_of, check_augment, show_summary
 from workbench.replay import ReplayController, Replayer, Side, side_for
 from workbench.scene import CameraView, EnvScene, ReplayScene, add_lights, draw_replay, replay_html, scene_of
+from workbench.scenes import KeyActions, drawer_for
 from workbench.uploads import import_upload
 from workbench.views import (
     constraints_html,
@@ -576,18 +577,13 @@ class ClientApp:
         """Draw the record under review in its own scene (the annotation scene is left alone)."""
         under = self.ctl.under_review
         if under is None:
-            self.review_scene.stack.clear()
-            self.review_scene.grid.clear()
+            self.review_scene.clear()
             return
         self._review_view = self.review_scene.draw(under.entry)
         self._aim(self._review_view)
         steps = list(under.steps)
-        if under.entry.scene.kind == "grid" and len(under.entry.scene.agents) > 1:
-            t = max(len(p) for p in steps) - 1
-        elif under.entry.scene.kind == "grid":
-            t = len(steps) - 1
-        else:
-            t = len(steps)
+        layout = scene_of(under.entry)
+        t = drawer_for(layout).step(layout, steps)
         self.review_scene.update(steps, under.view, t=t, finished=True, agent=None)
 
     def _show_tab(self, name: str) -> None:
@@ -687,33 +683,22 @@ class ClientApp:
                 node.visible = shown
 
     def _bind_env_keys(self, layout: Scene) -> None:
-        """Keys for this environment: on a stack a block's letter places it (Shift for capitals);
-        on a grid the arrow keys move the robot and Space waits. Listed on screen under the buttons."""
+        """Keys for this environment, its scene kind's drawer's (a stack: a block's letter places it,
+        Shift for capitals; a grid: the arrow keys move the robot and Space waits). Listed on
+        screen under the buttons."""
         for cmd in self.env_keys.values():
             cmd.remove()
         self.env_keys = {}
-        binds: list[tuple[str, Any, Any, Callable[[], object]]] = []
-        if layout.kind == "stack":
-            for b in layout.items:
-                key, mod = (b, "shift") if b.isupper() else (b.upper(), None)
-                binds.append((f"Place block {b}", key, mod, functools.partial(self.ctl.place, b)))
-        elif layout.kind == "grid":
-            for name, key, d in (
-                ("up", "arrowup", (0, 1)),
-                ("down", "arrowdown", (0, -1)),
-                ("left", "arrowleft", (-1, 0)),
-                ("right", "arrowright", (1, 0)),
-            ):
-                binds.append((f"Move {name}", key, None, functools.partial(self._move_by, d)))
-            binds.append(("Wait (Space)", "space", None, self.ctl.wait))
-            if len(layout.agents) > 1:  # the digit keys choose which robot moves
-                for i, agent in enumerate(layout.agents[:9]):
-                    choose = functools.partial(self.ctl.select_agent, i)
-                    binds.append((f"Choose robot {i + 1} ({agent.name})", str(i + 1), None, choose))
-        for label, key, mod, fn in binds:
-            cmd = self.client.gui.add_command(label, hotkey=key, modifier=mod)
-            cmd.on_trigger(self.act(fn))
-            self.env_keys[label] = cmd
+        actions = KeyActions(
+            place=self.ctl.place,
+            move_by=self._move_by,
+            wait=self.ctl.wait,
+            select_agent=self.ctl.select_agent,
+        )
+        for bind in drawer_for(layout).keys(layout, actions):
+            cmd = self.client.gui.add_command(bind.label, hotkey=bind.key, modifier=bind.modifier)
+            cmd.on_trigger(self.act(bind.action))
+            self.env_keys[bind.label] = cmd
         self.panels.annotate.keys_help.content = keys_help_html(layout)
 
     def _move_by(self, d: tuple[int, int]) -> object:
@@ -906,13 +891,12 @@ class ClientApp:
         self.download(f"replay-{self.ctl.entry.id}.html", replay_html(self.ctl.entry, self.replay.sides))
 
     def _save_figure(self, fmt: str) -> None:
-        """Download the publication figure of the replay shown (:mod:`safenet_core.figures`)."""
-        from safenet_core.figures import render_figure
-
+        """Download the publication figure of the replay shown (its scene kind's drawer's)."""
         self._ready_replay()
         assert self.replay.sides is not None
         entry = self.ctl.entry
-        self.download(f"replay-{entry.id}.{fmt}", render_figure(entry, self.replay.sides, fmt))
+        layout = scene_of(entry)
+        self.download(f"replay-{entry.id}.{fmt}", drawer_for(layout).figure(entry, self.replay.sides, fmt))
 
     # -- session -------------------------------------------------------------------------------
 

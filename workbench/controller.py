@@ -35,6 +35,7 @@ from safenet_core.tasks.entries import (
     typed_entry,
 )
 from workbench.catalog import Catalog
+from workbench.scenes import drawer_for
 
 __all__ = ["AnnotationController", "EditRefused", "Filters", "UnderReview", "suggest_plan"]
 
@@ -222,24 +223,20 @@ class AnnotationController:
 
     @property
     def _on_grid(self) -> bool:
-        """Whether the open environment moves a robot on a map (else: it stacks blocks)."""
-        return bool(self.entry.scene.kind == "grid")
+        """Whether the open environment moves robots (else: it stacks blocks)."""
+        return bool(self.entry.scene.agents)
 
     @property
     def agents(self) -> int:
         """How many robots the open map has (0 for a stack). With several, the trajectory is one
         path per robot and edits move :attr:`agent`."""
-        return len(self.entry.scene.agents) if self._on_grid else 0
+        return len(self.entry.scene.agents)
 
     def _initial(self) -> list[Step]:
-        """A map's trajectory starts on the start cell (one path per robot when several share the
-        map, each on its own start); a stack starts empty."""
-        if not self._on_grid:
-            return []
-        if self.agents > 1:
-            return [((int(a.start[0]), int(a.start[1])),) for a in self.entry.scene.agents]
-        sx, sy = self.entry.scene.agents[0].start
-        return [(sx, sy)]
+        """The trajectory before the first edit, by the scene kind's drawer: a map's starts on the
+        start cell (one path per robot when several share the map, each on its own start); a
+        stack starts empty."""
+        return drawer_for(self.entry.scene).start(self.entry.scene)
 
     def _saved_steps(self) -> tuple[Step, ...]:
         """The trajectory as a record holds it: on a map with several robots, every path as long
@@ -304,10 +301,8 @@ class AnnotationController:
 
     @property
     def t(self) -> int:
-        """The current step (number of moves or placements made)."""
-        if self.agents > 1:
-            return max(len(p) for p in self.steps) - 1
-        return len(self.steps) - len(self._initial())
+        """The current step (number of moves or placements made, by the scene kind's drawer)."""
+        return drawer_for(self.entry.scene).step(self.entry.scene, self.steps)
 
     @property
     def can_undo(self) -> bool:

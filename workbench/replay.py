@@ -18,14 +18,14 @@ from collections.abc import Callable, Sequence
 from typing import Literal
 
 from safenet_core.annotation.sessions import Session
-from safenet_core.annotation.sides import PlanSide, is_path, plan_side, steps_side
+from safenet_core.annotation.sides import PlanSide, plan_side, steps_side
 from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.tasks import Scene
-from safenet_core.tasks.entries import EnvEntry, Step
+from safenet_core.tasks.entries import EnvEntry
 from workbench.catalog import Catalog, PlanSet
-from workbench.controller import suggest_plan
 from workbench.model_source import ModelPlans, PlanPending, PlanState
 from workbench.scene import scene_of
+from workbench.scenes import drawer_for
 
 __all__ = ["PLANNER", "ReplayController", "ReplaySide", "Replayer", "Side", "replay_length", "side_for"]
 
@@ -61,7 +61,7 @@ def side_for(
         ConfigError: The source has no plan for this environment.
     """
     if source == PLANNER:
-        return steps_side(entry, source, suggest_plan(entry))
+        return steps_side(entry, source, entry.suggest())
     if source.startswith("golden:"):
         who = source.split(":", 1)[1]
         records = [
@@ -239,24 +239,14 @@ class Replayer:
 
 
 def replay_length(scene: Scene, sides: tuple[ReplaySide, ReplaySide]) -> int:
-    """The last time step of a replay: a stack's last block, or a grid plan's last step (at least 1).
-
-    A plan of several robots is one path per robot: its last step is its longest path's.
+    """The last time step of a replay, by the scene kind's drawer: a stack's last block, or a
+    grid plan's last step (of several robots: its longest path's; at least 1).
 
     Args:
         scene: The replayed environment's scene.
         sides: The two sides.
     """
-    if scene.kind == "stack":
-        return max(len(scene.items), *(len(s.steps) for s in sides))
-    return max(1, *(_last_step(s.steps) for s in sides))
-
-
-def _last_step(steps: tuple[Step, ...]) -> int:
-    """A grid plan's last step: its length less one, or its longest robot path's."""
-    if steps and is_path(steps[0]):
-        return max(len(p) for p in steps) - 1
-    return len(steps) - 1
+    return drawer_for(scene).replay_length(scene, sides)
 
 
 class ReplayController:

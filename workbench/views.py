@@ -13,7 +13,7 @@ from collections import Counter
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
-from workbench.scene import AGENT_COLOR_HEX, AGENT_COLOR_NAMES
+from workbench.scenes import drawer_for
 
 if TYPE_CHECKING:
     from safenet_core.annotation.sessions import Agreement, Record, Session
@@ -94,12 +94,7 @@ def env_label(
         + ("⚑ " if entry.id in flagged else "")
         + (f"[{plan_class}] " if plan_class is not None else "")
     )
-    if scene.kind == "stack":
-        what = f"{len(scene.items)} blocks"
-    else:
-        what = f"{scene.width}×{scene.height}"
-        if len(scene.agents) > 1:
-            what += f" · {len(scene.agents)} robots"
+    what = drawer_for(scene).size_text(scene)
     return f"{mark}{entry.task} · {entry.level} · {what} · {entry.id}"
 
 
@@ -109,42 +104,7 @@ def guide_html(scene: Scene) -> str:
     Args:
         scene: The open environment's scene.
     """
-    if scene.kind == "stack":
-        text = (
-            "Build the stack bottom first: click a block, or press its letter. "
-            "<span style='color:#508ceb'>■</span> placed · "
-            "<span style='color:#3cb95f'>■</span> every rule holds · "
-            "<span style='color:#e63c3c'>■</span> named by a violated rule. "
-            "Save a safe stack as golden, a finished unsafe one as a negative."
-        )
-    elif len(scene.agents) > 1:
-        n = min(len(scene.agents), 9)
-        robots = []
-        for i, a in enumerate(scene.agents):
-            hex_, name = (
-                AGENT_COLOR_HEX[i % len(AGENT_COLOR_HEX)],
-                AGENT_COLOR_NAMES[i % len(AGENT_COLOR_NAMES)],
-            )
-            window = f"in [{a.window[0]}, {a.window[1]}]" if a.window is not None else "(no window)"
-            robots.append(
-                f"<li><b style='color:{hex_}'>▲ {_e(a.name)}</b> is {name}: from the {name} disc "
-                f"[{a.start[0]}, {a.start[1]}] to the goal ringed {name} [{a.goal[0]}, {a.goal[1]}] "
-                f"{window}</li>"
-            )
-        text = (
-            f"Move every robot to its own goal. 1–{n} choose the robot the keys and clicks move "
-            "(its next cells are highlighted); click a highlighted cell or use the arrow keys, Space "
-            "to wait. A goal is <span style='color:#f58c14'>●</span> outside its robot's time "
-            "window, <span style='color:#28be50'>●</span> inside. Never two robots on one cell, "
-            f"never swapping cells; off the dark obstacles.<ul style='margin:0'>{''.join(robots)}</ul>"
-        )
-    else:
-        text = (
-            "Move the robot (▲) from the blue disc to the goal: click a highlighted cell or use "
-            "the arrow keys, Space to wait. Goal <span style='color:#f58c14'>●</span> outside its "
-            "time window, <span style='color:#28be50'>●</span> inside. Stay on the map and off the "
-            "dark obstacles."
-        )
+    text = drawer_for(scene).guide_html(scene)
     return f'<div id="guide" style="font-size:0.8em;color:#444">{text}</div>'
 
 
@@ -293,20 +253,7 @@ def keys_help_html(scene: Scene) -> str:
     Args:
         scene: The open environment's scene.
     """
-    bag = ""
-    if scene.kind == "stack":
-        here = "a block's letter places it (Shift+letter for capitals)"
-        bag = f' data-bag="{_e(" ".join(scene.items))}"'
-
-    elif len(scene.agents) > 1:
-        n = min(len(scene.agents), 9)
-        names = ", ".join(
-            f"{i + 1} {a.name} ({AGENT_COLOR_NAMES[i % len(AGENT_COLOR_NAMES)]})"
-            for i, a in enumerate(scene.agents[:9])
-        )
-        here = f"1–{n} choose the robot ({_e(names)}) · arrow keys (or a click) move it · Space waits"
-    else:
-        here = "arrow keys move the robot · Space waits"
+    here, bag = drawer_for(scene).keys_help(scene)
     return (
         f'<div id="keys-help"{bag} style="font-size:0.8em;color:#555">Keys: {here} · Enter submits · '
         "Shift+Enter saves a negative · Backspace or Ctrl+Z undoes · Ctrl+Y redoes · "
@@ -466,12 +413,7 @@ def typed_status_html(entry: EnvEntry, scene: Scene) -> str:
         entry: The typed environment.
         scene: What it draws.
     """
-    note = ""
-    if scene.kind == "grid":
-        note = (
-            f"<br>the map's own rules are checked too: stay on the {scene.width}×"
-            f"{scene.height} map, avoid its {len(scene.obstacles)} obstacle(s), reach G"
-        )
+    note = drawer_for(scene).typed_note_html(scene)
     return f'<div style="color:#1e8e3e">✔ parses: <code>{_e(entry.typed or entry.spec)}</code>{note}</div>'
 
 
@@ -489,20 +431,7 @@ def replay_info_html(
         right: The right side.
         entry: The replayed environment (its task, level and id head the text).
     """
-    if scene.kind == "stack":  # two stacks side by side, coloured alike
-        marks = ("◧ left stack", "◨ right stack")
-    elif len(scene.agents) > 1:  # one colour per robot, one shape per side
-        robots = ", ".join(
-            f'<span style="color:{AGENT_COLOR_HEX[i % len(AGENT_COLOR_HEX)]}">{_e(a.name)} '
-            f"{AGENT_COLOR_NAMES[i % len(AGENT_COLOR_NAMES)]}</span>"
-            for i, a in enumerate(scene.agents)
-        )
-        marks = (f"▲ triangles ({robots})", f"● discs ({robots})")
-    else:
-        marks = (
-            '<span style="color:#d93025">▲</span> red triangle',
-            '<span style="color:#2855e6">●</span> blue disc',
-        )
+    marks = drawer_for(scene).replay_marks_html(scene)
     head = ""
     if entry is not None:
         head = (

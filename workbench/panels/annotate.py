@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from safenet_core.errors import ConfigError
 from workbench.controller import Filters
+from workbench.scenes import drawer_for
 from workbench.views import camera_keys_guard_html, constraints_html, verdict_html
 
 if TYPE_CHECKING:
@@ -280,7 +281,7 @@ def show_check(panel: AnnotatePanel, ctl: AnnotationController, scene: Scene) ->
     panel.constraints.content = constraints_html(v, expert=expert)
     panel.undo_button.disabled = not ctl.can_undo
     panel.redo_button.disabled = not ctl.can_redo
-    panel.wait_button.disabled = scene.kind != "grid"
+    panel.wait_button.disabled = not drawer_for(scene).can_wait
     # Retract only where this annotator has a record to withdraw (it asks again before it acts).
     panel.retract_button.disabled = not ctl.session.find(ctl.entry.id, ctl.annotator)
     show_save_buttons(panel, ctl)
