@@ -169,7 +169,7 @@ class AnnotationController:
             saved = self.session.find(entry.id, self.annotator)
             if saved:  # reopening a saved environment shows what was saved (golden first)
                 best = next((r for r in saved if r.kind == "golden"), saved[0])
-                self.steps = [tuple(s) if isinstance(s, list | tuple) else s for s in best.trajectory]
+                self.steps = self._as_plan(best.trajectory)
                 self._undo = self._build_up(self.steps)  # Backspace takes it apart, step by step
         self.view: LiveCheck = entry.check(self.steps)
         self.session.set_current(self.annotator, entry.id)
@@ -180,9 +180,9 @@ class AnnotationController:
         if draft is None:
             return False
         try:
-            steps = _steps(draft["steps"])
-            undo = [_steps(x) for x in draft.get("undo", [])]
-            redo = [_steps(x) for x in draft.get("redo", [])]
+            steps = self._from_json(draft["steps"])
+            undo = [self._from_json(x) for x in draft.get("undo", [])]
+            redo = [self._from_json(x) for x in draft.get("redo", [])]
             if self.entry.check(steps).status == "invalid":
                 return False
         except (KeyError, TypeError, ValueError, OverflowError, SafenetError):  # 1e400 is inf
@@ -209,9 +209,9 @@ class AnnotationController:
             self.session.drafts.put(self.annotator, self.entry.id, None)
             return
         draft = {
-            "steps": _json_steps(self.steps),
-            "undo": [_json_steps(x) for x in self._undo[-200:]],
-            "redo": [_json_steps(x) for x in self._redo[-200:]],
+            "steps": self._to_json(self.steps),
+            "undo": [self._to_json(x) for x in self._undo[-200:]],
+            "redo": [self._to_json(x) for x in self._redo[-200:]],
             "origin": self.origin,
             "edits": self.edits,
             "original": self.original,
@@ -220,6 +220,26 @@ class AnnotationController:
             "saved_at": self._clock(),
         }
         self.session.drafts.put(self.annotator, self.entry.id, draft)
+
+    # A trajectory is the task's plan (blocks bottom first, cells, one path per robot…): it is
+    # read and written only through the task's plan JSON codec, never by its shape.
+
+    def _from_json(self, raw: object) -> list[Step]:
+        """A trajectory from JSON (a draft), read by the task (:meth:`Task.plan_from_json`).
+
+        Raises:
+            ValueError: Not a plan of the open environment's task.
+        """
+        return list(self.entry.domain.plan_from_json(raw))
+
+    def _to_json(self, steps: Sequence[Step]) -> object:
+        """A trajectory as JSON (a draft), written by the task (:meth:`Task.plan_to_json`)."""
+        return self.entry.domain.plan_to_json(tuple(steps))
+
+    def _as_plan(self, steps: Sequence[Step]) -> list[Step]:
+        """A trajectory from elsewhere (a record, the planner) as the editor holds one: through
+        the task's codec, so lists and tuples come out as the task's plan."""
+        return self._from_json(self._to_json(steps))
 
     @property
     def _on_grid(self) -> bool:
@@ -541,7 +561,7 @@ class AnnotationController:
     def suggest(self) -> LiveCheck:
         """Replace the trajectory by the planner's safe plan (undoable; the annotator may edit it)."""
         with self._lock:
-            view = self._edit(self.entry.suggest())
+            view = self._edit(self._as_plan(self.entry.suggest()))
             self.origin = "suggest"
             self._store_draft()
             return view
@@ -559,7 +579,7 @@ class AnnotationController:
             steps: Its valid prefix (what the editor can show).
         """
         with self._lock:
-            start = list(steps) or self._initial()
+            start = self._as_plan(steps) or self._initial()
             view = self._edit(start)
             self.origin = "corrected"
             self.original = {"source": source, "original": answer, "original_status": status}
@@ -603,7 +623,8 @@ class AnnotationController:
             if record.env_id not in self.catalog:
                 self.catalog.add(entry_from_json(record.env), made=True)
             entry = self.catalog.get(record.env_id)
-            steps = tuple(tuple(s) if isinstance(s, list | tuple) else s for s in record.trajectory)
+            task = entry.domain  # the trajectory as the editor holds one, through the task's codec
+            steps = tuple(task.plan_from_json(task.plan_to_json(record.trajectory)))
             self.under_review = UnderReview(record, entry, steps, entry.check(list(steps)))
             return record
 
@@ -780,24 +801,3 @@ class AnnotationController:
         done = self.session.annotated()
         made = [e.id for e in self.catalog if self.catalog.is_made(e.id)]
         return sum(i in done for i in made), len(made)
-
-
-def _steps(raw: object) -> list[Step]:
-    """Steps read back from a draft: labels stay strings, cells become ``(x, y)`` tuples."""
-    if not isinstance(raw, list):
-        raise TypeError("steps must be a list")
-    out: list[Step] = []
-    for s in raw:
-        if isinstance(s, str):
-            out.append(s)
-        elif isinstance(s, list) and len(s) == 2 and all(type(v) is int for v in s):
-            out.append((s[0], s[1]))
-        elif isinstance(s, list) and s and all(isinstance(c, list) and len(c) == 2 for c in s):
-            out.append(tuple((int(c[0]), int(c[1])) for c in s))  # one robot's path
-        else:
-            raise TypeError(f"not a step: {s!r:.40}")
-    return out
-
-
-def _json_steps(steps: list[Step]) -> list[object]:
-    return [[list(c) if isinstance(c, tuple) else c for c in s] if isinstance(s, tuple) else s for s in steps]

@@ -89,6 +89,29 @@ def test_undo_and_a_reload_restore_every_robots_path(tmp_path: Path) -> None:
     assert reopened.steps == before and reopened.restored == (3 - 1) + (2 - 1)
 
 
+def test_suggest_then_submit_saves_the_planners_plan(tmp_path: Path) -> None:
+    # The planner answers one list of cells per robot; the editor took it as it came, and Submit
+    # then padded a list with a tuple (TypeError: the golden was never saved). The editor now reads
+    # every plan through the task's JSON codec.
+    entry = _entry(1)
+    session = Session(tmp_path, "mr")
+    ctl = AnnotationController(Catalog([entry]), session, "ann")
+    ctl.suggest()
+    assert ctl.view.status == "safe" and all(isinstance(p, tuple) for p in ctl.steps)
+    record = ctl.submit()
+    assert record.trajectory == MR.plan_from_json(MR.plan_to_json(tuple(entry.suggest())))
+
+
+def test_a_draft_is_the_tasks_plan_json(tmp_path: Path) -> None:
+    entry = _entry(2)
+    session = Session(tmp_path, "mr")
+    ctl = AnnotationController(Catalog([entry]), session, "ann")
+    plan = entry.suggest()
+    _annotate(ctl, [plan[0][:3]])
+    draft = session.drafts.get("ann", entry.id)
+    assert draft is not None and draft["steps"] == MR.plan_to_json(tuple(ctl.steps))
+
+
 def test_the_export_answers_in_the_tasks_format_and_its_rows_are_safe(tmp_path: Path) -> None:
     entry = _entry(3, "medium")
     session = Session(tmp_path, "mr")
