@@ -90,7 +90,7 @@ def test_the_table_has_a_drawer_for_every_kind_of_the_literal_and_nothing_else()
 
 @pytest.mark.parametrize("kind", sorted(KINDS))
 def test_each_drawer_has_every_hook_with_the_protocols_parameters(kind: str) -> None:
-    drawer = DRAWERS[kind]  # type: ignore[index]
+    drawer = DRAWERS[kind]
     assert drawer.kind == kind
     for name in ATTRIBUTES:
         assert hasattr(drawer, name), f"the {kind} drawer has no {name}"
@@ -103,7 +103,7 @@ def test_each_drawer_has_every_hook_with_the_protocols_parameters(kind: str) -> 
 
 def test_an_unknown_kind_names_the_kinds_there_are() -> None:
     with pytest.raises(ConfigError, match="draws 'stack' and 'grid' scenes, not 'graph'"):
-        drawer_for(Scene(kind="graph"))  # type: ignore[arg-type]
+        drawer_for(Scene(kind="graph"))
 
 
 # -- and every hook runs, for an environment of each kind -----------------------------------------
