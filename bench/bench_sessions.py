@@ -72,7 +72,9 @@ _OPEN = textwrap.dedent(
     import json, resource, sys, time
     from safenet_core.annotation.sessions import Session
     t = time.perf_counter()
-    s = Session(sys.argv[1], "s", store=sys.argv[2])
+    # The folder's store is found (records.jsonl, or records.sqlite once migrated); older code
+    # without stores takes no `store` argument.
+    s = Session(sys.argv[1], "s")
     dt = time.perf_counter() - t
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     # Code from before the verdict cache re-checks every record on every open.

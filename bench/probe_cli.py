@@ -154,7 +154,7 @@ def make_fixtures(tmp: Path) -> Fixtures:
     (tmp / "trace.json").write_text('{"x": [0, 1, 2], "y": [0, 0, 1]}\n')
     Session(tmp / "sessions", "s1").append(checked_record(entry, steps))
     (tmp / "records.jsonl").write_bytes(Session(tmp / "sessions", "s1").export_log())
-    Session(tmp / "migrate-sessions", "m1").append(checked_record(entry, steps))
+    Session(tmp / "migrate-sessions", "m1", store="jsonl").append(checked_record(entry, steps))
     sizes = ["--n-sft", "2", "--n-dpo", "2", "--n-test", "2"]
     code, _ = _quiet(["data", "build", "--task", "blockworld", "--out", str(tmp / "data"), *sizes])
     if code != 0:

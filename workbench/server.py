@@ -56,9 +56,10 @@ class WorkbenchConfig:
             the port may use it (the Origin check stays).
         allow_origins: Origins besides this server allowed to open the websocket
             (``--allow-origin``, e.g. a reverse proxy's ``https://workbench.example.org``).
-        store: Where a new session's log lives (``--store``: ``jsonl`` or ``sqlite``; an existing
-            JSON Lines session asked for ``sqlite`` is moved into it); ``None``: what the session
-            folder has, else ``jsonl`` (:mod:`safenet_core.annotation.stores`).
+        store: Where the session's log lives (``--store``: ``jsonl``, ``sqlite`` or a
+            ``postgresql://`` URL; an existing JSON Lines session asked for ``sqlite`` is moved
+            into it); ``None``: what the session folder has, and SQLite for a new session
+            (:mod:`safenet_core.annotation.stores`).
     """
 
     host: str = "127.0.0.1"

@@ -47,6 +47,7 @@ from typing import Any, Protocol
 from safenet_core.errors import ConfigError, StoreError
 
 __all__ = [
+    "DEFAULT_STORE",
     "JSONL_NAME",
     "MIGRATED_NAME",
     "SQLITE_NAME",
@@ -66,6 +67,7 @@ __all__ = [
 JSONL_NAME = "records.jsonl"
 SQLITE_NAME = "records.sqlite"
 MIGRATED_NAME = "records.jsonl.migrated"
+DEFAULT_STORE = "sqlite"  # a new session's, when none is asked for
 STORES = ("jsonl", "sqlite")  # and a PostgreSQL URL, postgresql://…
 _PG_SCHEMES = ("postgresql://", "postgres://")
 # One line of the log: (its number in the store: a line number or a row's seq, its bytes).
@@ -117,7 +119,7 @@ def is_postgres(wanted: str | None) -> bool:
     return wanted is not None and wanted.startswith(_PG_SCHEMES)
 
 
-def store_kind(folder: Path, wanted: str | None, default: str = "jsonl") -> str:
+def store_kind(folder: Path, wanted: str | None, default: str = DEFAULT_STORE) -> str:
     """Which store a session folder uses: the one it has (SQLite once migrated), else ``wanted``.
 
     A PostgreSQL URL is always its own store (``postgresql``): the folder then holds only the

@@ -131,5 +131,5 @@ STORE_HELP = (
     "or a PostgreSQL URL, postgresql://USER[:PASSWORD]@HOST[:PORT]/DB (needs the postgres extra; "
     "servers on several machines may share it; drafts and the resume position stay in "
     "sessions/NAME/). An existing session keeps its store; sqlite moves a JSON Lines one into "
-    "SQLite, keeping records.jsonl.migrated (default: what the session folder has, else jsonl)"
+    "SQLite, keeping records.jsonl.migrated (default: what the session folder has; a new session: sqlite)"
 )

@@ -138,7 +138,7 @@ def register(sub: Any) -> None:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    im.add_argument("--session", required=True, help="the session name (created when new)")
+    im.add_argument("--session", required=True, help="the session name (created when new, in SQLite)")
     im.add_argument("--file", type=path_value, required=True, help="the records.jsonl to read")
     im.add_argument(
         "--sessions-dir",

@@ -85,7 +85,7 @@ def test_a_tab_builds_and_annotates_through_its_widgets(tab: ClientApp, wb: Work
     assert not tab.panels.annotate.submit_button.disabled
     _click(tab.panels.annotate.submit_button)
     assert tab.notes[-1][0] == "Saved as golden"
-    line = json.loads(wb.app.session.log_path.read_text())
+    line = json.loads(wb.app.session.export_log().decode())
     assert line["trajectory"] == ["i", "f", "G"] and line["annotator"] == "alice"
     assert "blockworld: 1 / 14" in tab.panels.annotate.progress.content
     _click(tab.panels.annotate.next_button)
@@ -100,7 +100,7 @@ def test_a_second_submit_writes_nothing_and_the_buttons_say_so(tab: ClientApp, w
     assert "saved as golden" in tab.panels.annotate.verdict.content
     _trigger(tab, "Submit golden")  # what a press of Ctrl+Enter (or a stale button) sends
     assert tab.notes[-1][0] == "Already saved"
-    assert len(wb.app.session.log_path.read_text().splitlines()) == 1
+    assert len(wb.app.session.export_log().decode().splitlines()) == 1
     tab.panels.annotate.advance.value = True
     _click(tab.panels.annotate.undo_button)
     _click(tab.panels.annotate.redo_button)  # the same trajectory again: still saved, still one record
@@ -228,7 +228,7 @@ def test_two_tabs_keep_their_own_trajectories_and_share_the_log(wb: Workbench) -
             tab.panels.annotate.advance.value = False  # stay, to see the agreement on this environment
             _click(tab.panels.annotate.suggest_button)
             _click(tab.panels.annotate.submit_button)
-        lines = wb.app.session.log_path.read_text().splitlines()
+        lines = wb.app.session.export_log().decode().splitlines()
         assert sorted(json.loads(x)["annotator"] for x in lines) == ["ann", "bob"]
         assert (
             "agreement here: 1/1" in a.panels.annotate.progress.content
@@ -442,7 +442,7 @@ def test_clicks_sent_back_to_back_apply_in_the_order_sent(wb: Workbench) -> None
             for label in ("Suggest", "Undo", "Submit golden"):
                 client.set_value(label, True, "GuiButtonMessage")
         client.wait_for(lambda t: t.count("Not done") >= rounds, f"{rounds} refused submits", timeout=60)
-        assert wb.app.session.records == [] and wb.app.session.log_path.read_text() == ""
+        assert wb.app.session.records == [] and wb.app.session.export_log().decode() == ""
         assert all("not complete" in body for title, body in tab.notes if title == "Not done")
 
 
@@ -456,12 +456,12 @@ def test_keys_alone_annotate_both_tasks(tab: ClientApp) -> None:
     order = suggest_plan(entry)
     assert {f"Place block {b}" for b in entry.blocks} == set(tab.env_keys)
     assert "a block's letter places it" in tab.panels.annotate.keys_help.content
-    before = len(tab.app.session.log_path.read_text().splitlines())
+    before = len(tab.app.session.export_log().decode().splitlines())
     for b in order:  # one key per block, then Enter: blocks + 1 keys
         press(f"Place block {b}")
     press("Submit (Enter)")
     assert tab.notes[-1][0] == "Saved as golden"
-    assert len(tab.app.session.log_path.read_text().splitlines()) == before + 1
+    assert len(tab.app.session.export_log().decode().splitlines()) == before + 1
     tab.panels.annotate.task_filter.value = "pathplanning"
     assert set(tab.env_keys) == {"Move up", "Move down", "Move left", "Move right", "Wait (Space)"}
     plan = suggest_plan(tab.ctl.entry)

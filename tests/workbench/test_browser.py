@@ -147,8 +147,8 @@ def test_clicking_blocks_builds_a_safe_stack_and_submit_writes_it(
     _wait_drawn(page, lambda im: _blueish(im) + _greenish(im) > 500, "the placed blocks")
     page.screenshot(path=str(tmp / "stack.png"))
     page.get_by_role("button", name="Submit golden", exact=True).click()
-    _until(lambda: wb.app.session.log_path.stat().st_size > 0, what="the record on disk")
-    record = json.loads(wb.app.session.log_path.read_text().splitlines()[-1])
+    _until(lambda: len(wb.app.session.export_log()) > 0, what="the record on disk")
+    record = json.loads(wb.app.session.export_log().decode().splitlines()[-1])
     assert record["trajectory"] == list(order) and record["kind"] == "golden"
     page.get_by_text("Saved as golden").first.wait_for(timeout=10_000)
 
@@ -178,9 +178,9 @@ def test_clicking_cells_and_wait_build_a_safe_path(env: tuple[Workbench, Any, Cl
         before = _verdict(page)
     assert "safe" in before and tab.ctl.view.complete
     page.screenshot(path=str(tmp / "path.png"))
-    n = len(wb.app.session.log_path.read_text().splitlines())
+    n = len(wb.app.session.export_log().decode().splitlines())
     page.get_by_role("button", name="Submit golden", exact=True).click()
-    _until(lambda: len(wb.app.session.log_path.read_text().splitlines()) == n + 1, what="the path record")
+    _until(lambda: len(wb.app.session.export_log().decode().splitlines()) == n + 1, what="the path record")
 
 
 def test_export_downloads_and_loads(env: tuple[Workbench, Any, ClientApp, Path]) -> None:

@@ -36,7 +36,7 @@ def _verdict(page: Any) -> str:
 
 
 def _lines(wb: Workbench) -> list[dict[str, Any]]:
-    return [json.loads(x) for x in wb.app.session.log_path.read_text().splitlines() if x.strip()]
+    return [json.loads(x) for x in wb.app.session.export_log().decode().splitlines() if x.strip()]
 
 
 def test_double_submit_writes_one_record_and_the_other_tab_sees_it(

@@ -73,7 +73,7 @@ def test_hotkeys_undo_redo_submit_next_and_wait(page_and_tab: tuple[Workbench, A
     assert "Class: safe" in _verdict(page)
 
     _press(page, "Control+Enter", lambda: page.get_by_text("Saved as golden").count() > 0, "the saved note")
-    saved = json.loads(wb.app.session.log_path.read_text(encoding="utf-8").splitlines()[-1])
+    saved = json.loads(wb.app.session.export_log().decode().splitlines()[-1])
     assert saved["env_id"] == entry.id and saved["kind"] == "golden" and saved["annotator"] == "kim"
     assert len(saved["trajectory"]) == n
 
@@ -117,7 +117,7 @@ def test_letters_arrows_and_enter_annotate_without_the_mouse(
         _press(page, f"Shift+{b}" if b.isupper() else b, lambda k=k: f"step {k}" in _verdict(page), b)
     assert "Class: safe" in _verdict(page)
     _press(page, "Enter", lambda: page.get_by_text("Saved as golden").count() > 0, "the saved note")
-    saved = json.loads(wb.app.session.log_path.read_text(encoding="utf-8").splitlines()[-1])
+    saved = json.loads(wb.app.session.export_log().decode().splitlines()[-1])
     assert saved["trajectory"] == order and saved["env_id"] == entry.id
 
     path = wb.app.catalog.filtered(task="pathplanning")[0]

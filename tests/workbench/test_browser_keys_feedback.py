@@ -40,7 +40,7 @@ def _verdict(page: Any) -> str:
 
 
 def _lines(wb: Workbench) -> list[dict[str, Any]]:
-    return [json.loads(x) for x in wb.app.session.log_path.read_text().splitlines() if x.strip()]
+    return [json.loads(x) for x in wb.app.session.export_log().decode().splitlines() if x.strip()]
 
 
 def _press(page: Any, keys: str, shows: Callable[[], bool], what: str) -> None:

@@ -34,7 +34,7 @@ def two(tmp_path: Path) -> Iterator[tuple[Workbench, Any, ClientApp, Any, Client
 
 
 def _lines(wb: Workbench) -> list[dict[str, Any]]:
-    return [json.loads(x) for x in wb.app.session.log_path.read_text().splitlines() if x.strip()]
+    return [json.loads(x) for x in wb.app.session.export_log().decode().splitlines() if x.strip()]
 
 
 def _title(page: Any) -> str:

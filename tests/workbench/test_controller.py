@@ -93,7 +93,7 @@ def test_path_with_waits_is_safe_and_submits(session: Session, tmp_path: Path) -
     clock.now += 12.5
     record = ctl.submit()
     assert record.kind == "golden" and record.annotator == "bob" and record.seconds == 12.5
-    line = json.loads((tmp_path / "test" / "records.jsonl").read_text().splitlines()[0])
+    line = json.loads(ctl.session.export_log().decode().splitlines()[0])
     assert line["trajectory"][0] == [3, 3] and line["status"] == "safe" and line["env"]["width"] == 4
     assert {"env_id", "reward", "started_at", "saved_at", "version"} <= set(line)
 

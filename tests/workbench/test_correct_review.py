@@ -94,7 +94,7 @@ def test_review_accept_and_reject_decide_the_export(tmp_path: Path, demo: tuple[
     assert (everything["records"], everything["rejected"]) == (2, 1)
     accepted = export_session(again, tmp_path / "acc", ExportConfig(accepted_only=True))
     assert (accepted["records"], accepted["unreviewed"]) == (1, 1)
-    lines = [json.loads(x) for x in again.log_path.read_text().splitlines()]
+    lines = [json.loads(x) for x in again.export_log().decode().splitlines()]
     assert [x["kind"] for x in lines] == ["golden"] * 3 + ["review"] * 2
     assert lines[-1]["decision"] == "reject" and lines[-1]["note"] == "the robot waits for no reason"
 

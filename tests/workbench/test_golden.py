@@ -79,7 +79,7 @@ def test_session_log_and_export_rows_match_their_golden_files(
     rev.review_next()
     rev.review(False, "two blocks swapped")
 
-    _check("session_records.jsonl", session.log_path.read_text(encoding="utf-8"))
+    _check("session_records.jsonl", session.export_log().decode())
     out = tmp_path / "export"
     summary = export_session(Session(tmp_path, "golden"), out, ExportConfig(seed=0))
     assert summary["rejected"] == 1 and summary["corrections"] == 1

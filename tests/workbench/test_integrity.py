@@ -31,7 +31,7 @@ def catalog() -> Catalog:
 
 
 def _lines(session: Session) -> list[dict[str, object]]:
-    return [json.loads(x) for x in session.log_path.read_text().splitlines() if x.strip()]
+    return [json.loads(x) for x in session.export_log().decode().splitlines() if x.strip()]
 
 
 def test_double_submit_writes_one_record(tmp_path: Path, catalog: Catalog) -> None:
@@ -171,7 +171,7 @@ def test_forged_records_are_refused_on_import_and_never_exported(tmp_path: Path,
 
 
 def test_a_bad_record_in_the_log_is_skipped_and_reported_not_fatal(tmp_path: Path, catalog: Catalog) -> None:
-    ctl = AnnotationController(catalog, Session(tmp_path, "s"), "alice")
+    ctl = AnnotationController(catalog, Session(tmp_path, "s", store="jsonl"), "alice")  # edited by hand
     ctl.suggest()
     good = ctl.submit()
     broken = good.to_json() | {"record_id": new_record_id(), "env_id": "bwx-1"}

@@ -74,8 +74,7 @@ def _title(page: Any) -> str:
 
 
 def _lines(wb: Workbench) -> list[dict[str, Any]]:
-    path = wb.app.session.log_path
-    return [json.loads(x) for x in path.read_text(encoding="utf-8").splitlines()] if path.exists() else []
+    return [json.loads(x) for x in wb.app.session.export_log().decode().splitlines()]
 
 
 def _choose(page: Any, label: str, option: str) -> None:

@@ -108,11 +108,9 @@ def test_upload_plans_envs_and_records(tmp_path: Path, demo: tuple[Catalog, Plan
     ctl = AnnotationController(demo_catalog(), src, "alice")
     ctl.suggest()
     ctl.submit()
-    result, _, _, dst = _upload(tmp_path / "d", "records.jsonl", src.log_path.read_bytes())
+    result, _, _, dst = _upload(tmp_path / "d", "records.jsonl", src.export_log())
     assert result.kind == "records" and result.added == 1 and len(dst.records) == 1
-    assert (
-        import_upload("records.jsonl", src.log_path.read_bytes(), demo_catalog(), PlanSet(), dst).added == 0
-    )
+    assert import_upload("records.jsonl", src.export_log(), demo_catalog(), PlanSet(), dst).added == 0
 
 
 @pytest.mark.parametrize(
@@ -162,7 +160,7 @@ def _golden_log(tmp_path: Path) -> dict[str, object]:
     ctl = AnnotationController(demo_catalog(), src, "alice")
     ctl.suggest()
     ctl.submit()
-    return json.loads(src.log_path.read_text().splitlines()[0])
+    return json.loads(src.export_log().decode().splitlines()[0])
 
 
 @pytest.mark.parametrize(

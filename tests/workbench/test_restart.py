@@ -41,7 +41,7 @@ class Served:
     def __init__(self, sessions: Path, cwd: Path) -> None:
         self.proc = subprocess.Popen(
             [
-                *(sys.executable, "-m", "safenet_core", "workbench", "--port", "0"),
+                *(sys.executable, "-m", "safenet_core", "workbench", "--port", "0", "--store", "jsonl"),
                 *("--session", SESSION, "--sessions-dir", str(sessions), "--annotator", "alice"),
             ],
             stdout=subprocess.PIPE,

@@ -24,6 +24,7 @@ import pytest
 
 pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 
+from session_support import record
 from viser_wsclient import FakeViserClient
 
 from safenet_core.errors import ConfigError
@@ -165,15 +166,16 @@ def test_the_page_needs_the_token_and_then_sets_the_cookie(wb: Workbench) -> Non
 
 
 def test_downloads_need_the_token(wb: Workbench, tmp_path: Path) -> None:
-    log = Path(wb.app.session.log_path)
-    log.write_text(log.read_text() + "the log's last line\n" if log.exists() else "the log's only line\n")
+    wb.app.session.append(record(annotator="someone"))  # a log with a line to download
+    log = wb.app.session.export_log()
+    assert log.count(b"\n") == 1
     for attempt in ({"url": _base(wb)}, {"url": wb.url, "origin": "http://evil.example"}):
         assert "403" in _refused(**attempt)
     with FakeViserClient(wb.url, origin=f"http://127.0.0.1:{wb.server.get_port()}") as tab:
         tab.wait_for(lambda t: any(g.get("label") == "Download raw log" for g in t.gui.values()), "the GUI")
         tab.click("Download raw log")
         tab.wait_for(lambda t: bool(t.downloads), "the download")
-        assert tab.downloads == {"sec-records.jsonl": log.read_bytes()}
+        assert tab.downloads == {"sec-records.jsonl": log}
 
 
 def test_no_token_still_checks_the_origin(tmp_path: Path) -> None:

@@ -70,7 +70,7 @@ def test_a_full_disk_refuses_the_save_in_words_and_the_retry_lands(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     entry = _entry("blockworld")
-    session = Session(tmp_path, "s")
+    session = Session(tmp_path, "s", store="jsonl")  # os.write is JSON Lines' (SQLite: test_stores)
     ctl = AnnotationController(Catalog([entry]), session, "ann")
     _fill(ctl, entry)
     real_write = os.write
@@ -86,7 +86,7 @@ def test_a_full_disk_refuses_the_save_in_words_and_the_retry_lands(
     monkeypatch.setattr(sessions.os, "write", real_write)
     record = ctl.submit()
     assert ctl.last_written
-    lines = session.log_path.read_text().splitlines()
+    lines = session.export_log().decode().splitlines()
     assert [json.loads(x)["record_id"] for x in lines] == [record.record_id]
 
 

@@ -337,7 +337,7 @@ def test_a_log_written_before_provenance_exports_with_it_and_unchanged(tmp_path:
     old = checked_record(entry, annotator="alice")
     line = json.dumps(old.to_json())
     assert '"provenance"' not in line  # the old format
-    s = Session(tmp_path, "old")
+    s = Session(tmp_path, "old", store="jsonl")  # a log from before: JSON Lines, written by hand
     s.log_path.write_text(line + "\n", encoding="utf-8")
     s = Session(tmp_path, "old")
     summary = export_session(s, tmp_path / "out")

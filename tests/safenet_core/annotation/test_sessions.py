@@ -37,10 +37,10 @@ def test_good_names_pass() -> None:
 
 
 def test_append_is_durable_and_reloads(tmp_path: Path) -> None:
-    s = Session(tmp_path, "s1", check=False)
+    s = Session(tmp_path, "s1", check=False, store="jsonl")
     r = s.append(_record())
     assert json.loads(s.log_path.read_text())["record_id"] == r.record_id
-    again = Session(tmp_path, "s1", check=False)
+    again = Session(tmp_path, "s1", check=False, store="jsonl")
     assert [x.record_id for x in again.records] == [r.record_id] and again.warnings == []
     meta = json.loads((tmp_path / "s1" / "session.json").read_text())
     assert meta["name"] == "s1" and "version" in meta
@@ -48,20 +48,20 @@ def test_append_is_durable_and_reloads(tmp_path: Path) -> None:
 
 def test_missing_session_is_an_error_when_not_creating(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="no session"):
-        Session(tmp_path, "nope", create=False)
+        Session(tmp_path, "nope", create=False, store="jsonl")
 
 
 def test_torn_last_line_is_reported_skipped_and_cut(tmp_path: Path) -> None:
-    s = Session(tmp_path, "s", check=False)
+    s = Session(tmp_path, "s", check=False, store="jsonl")
     a, b = s.append(_record()), s.append(_record(env_id="bw-2"))
     with s.log_path.open("ab") as f:
         f.write(b'{"record_id": "half", "kind": "gol')
-    again = Session(tmp_path, "s", check=False)
+    again = Session(tmp_path, "s", check=False, store="jsonl")
     assert [r.record_id for r in again.records] == [a.record_id, b.record_id]
     assert len(again.warnings) == 1 and "incomplete" in again.warnings[0] and ":3:" in again.warnings[0]
     assert (tmp_path / "s" / "records.jsonl.torn").read_bytes().startswith(b'{"record_id": "half"')
     c = again.append(_record(env_id="bw-3"))  # the next append starts on a clean line
-    assert [r.record_id for r in Session(tmp_path, "s", check=False).records] == [
+    assert [r.record_id for r in Session(tmp_path, "s", check=False, store="jsonl").records] == [
         a.record_id,
         b.record_id,
         c.record_id,
@@ -69,27 +69,27 @@ def test_torn_last_line_is_reported_skipped_and_cut(tmp_path: Path) -> None:
 
 
 def test_bad_middle_lines_are_skipped_with_a_warning(tmp_path: Path) -> None:
-    s = Session(tmp_path, "s", check=False)
+    s = Session(tmp_path, "s", check=False, store="jsonl")
     s.append(_record())
     with s.log_path.open("a") as f:
         f.write('{"not": "a record"}\n')
     s.append(_record())
-    again = Session(tmp_path, "s", check=False)
+    again = Session(tmp_path, "s", check=False, store="jsonl")
     assert len(again.records) == 2 and "line 2" not in again.warnings[0] and ":2:" in again.warnings[0]
 
 
 def test_resume_position_per_annotator(tmp_path: Path) -> None:
-    s = Session(tmp_path, "s", check=False)
+    s = Session(tmp_path, "s", check=False, store="jsonl")
     s.set_current("alice", "bw-1")
     s.set_current("bob", "pp-2")
-    again = Session(tmp_path, "s", check=False)
+    again = Session(tmp_path, "s", check=False, store="jsonl")
     assert (
         again.current("alice") == "bw-1" and again.current("bob") == "pp-2" and again.current("eve") is None
     )
 
 
 def test_many_threads_append_without_loss_or_interleaving(tmp_path: Path) -> None:
-    s = Session(tmp_path, "s", check=False)
+    s = Session(tmp_path, "s", check=False, store="jsonl")
     n_threads, per = 8, 25
 
     def work(k: int) -> None:
@@ -104,11 +104,11 @@ def test_many_threads_append_without_loss_or_interleaving(tmp_path: Path) -> Non
     lines = s.log_path.read_text().splitlines()
     assert len(lines) == n_threads * per
     assert len({json.loads(line)["env_id"] for line in lines}) == n_threads * per
-    assert Session(tmp_path, "s", check=False).warnings == []
+    assert Session(tmp_path, "s", check=False, store="jsonl").warnings == []
 
 
 def test_agreement_between_annotators(tmp_path: Path) -> None:
-    s = Session(tmp_path, "s", check=False)
+    s = Session(tmp_path, "s", check=False, store="jsonl")
     s.append(_record(annotator="alice", trajectory=("A", "B")))
     s.append(_record(annotator="bob", trajectory=("A", "B")))
     s.append(_record(annotator="carol", trajectory=("B", "A")))
@@ -128,7 +128,7 @@ _WRITER = textwrap.dedent(
     from workbench.controller import AnnotationController
     from safenet_core.annotation.sessions import Session
     catalog = demo_catalog()
-    ctl = AnnotationController(catalog, Session(sys.argv[1], "crash"), "alice")
+    ctl = AnnotationController(catalog, Session(sys.argv[1], "crash", store="jsonl"), "alice")
     i = 0
     while True:
         ctl.set_annotator(f"a{i}")  # saving is idempotent per annotator: a new one each round
@@ -159,7 +159,7 @@ def test_sigkill_mid_session_loses_no_confirmed_record(tmp_path: Path) -> None:
     # Read whatever else the writer had confirmed before the kill landed.
     confirmed += [line.split()[2] for line in proc.stdout.read().splitlines() if line.startswith("confirmed")]
     assert len(confirmed) >= 40
-    restarted = Session(tmp_path, "crash")
+    restarted = Session(tmp_path, "crash", store="jsonl")
     ids = [r.record_id for r in restarted.records]
     assert ids[: len(confirmed)] == confirmed  # every confirmed record, in order, nothing before lost
     assert len(ids) <= len(confirmed) + 1  # at most the one being written when the kill landed
@@ -191,12 +191,12 @@ def test_record_from_json_holds_the_core_limits(key: str, value: object, message
 
 
 def test_a_session_log_skips_a_record_past_the_limits(tmp_path: Path) -> None:
-    s = Session(tmp_path, "s", check=False)
+    s = Session(tmp_path, "s", check=False, store="jsonl")
     s.append(_record())
     bad = {**_record().to_json(), "seconds": -5}
     with s.log_path.open("a") as f:
         f.write(json.dumps(bad) + "\n")
-    again = Session(tmp_path, "s", check=False)
+    again = Session(tmp_path, "s", check=False, store="jsonl")
     assert len(again.records) == 1
     assert any("`seconds` must be between 0" in w for w in again.warnings)
 
@@ -205,7 +205,7 @@ def test_lines_the_fast_parser_refuses_are_read_as_json_reads_them(tmp_path: Pat
     """The log is read by pydantic's parser with ``json`` behind it: a line only ``json`` takes
     (a lone surrogate escape, nesting past 200) is kept with the same values, and a line neither
     takes is skipped with the same warning as before."""
-    s = Session(tmp_path, "s", check=False)
+    s = Session(tmp_path, "s", check=False, store="jsonl")
     s.append(_record())
     deep: object = "leaf"
     for _ in range(300):
@@ -219,7 +219,7 @@ def test_lines_the_fast_parser_refuses_are_read_as_json_reads_them(tmp_path: Pat
         f.write(b"\xef\xbb\xbf" + json.dumps(_record(env_id="bw-4").to_json()).encode() + b"\n")
         f.write(b'{"record_id": "x"}trailing\n')
         f.write(b'{"note": "\xff"}\n')
-    again = Session(tmp_path, "s", check=False)
+    again = Session(tmp_path, "s", check=False, store="jsonl")
     by_id = {r.record_id: r for r in again.records}
     assert by_id["lone"].note == "\ud800 half a pair"
     assert by_id["deep"].provenance == nested["provenance"]

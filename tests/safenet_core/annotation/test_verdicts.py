@@ -22,12 +22,17 @@ def _session(root: Path, n: int = 6) -> Session:
 
 
 def _forge_first_line(s: Session) -> str:
-    """Make the first golden unsafe (its path stops before the goal), keeping status 'safe'."""
-    lines = s.log_path.read_text().splitlines()
+    """Make the first golden unsafe (its path stops before the goal), keeping status 'safe',
+    behind the store's back (the SQLite row, or the JSON Lines file's first line)."""
+    lines = s.export_log().decode().splitlines()
     obj = json.loads(lines[0])
     obj["trajectory"] = obj["trajectory"][:1]
-    lines[0] = json.dumps(obj)
-    s.log_path.write_text("\n".join(lines) + "\n")
+    if s.store == "sqlite":
+        with sqlite3.connect(s.log_path) as db:
+            db.execute("UPDATE log SET line = ? WHERE seq = 1", (json.dumps(obj).encode(),))
+    else:
+        lines[0] = json.dumps(obj)
+        s.log_path.write_text("\n".join(lines) + "\n")
     return str(obj["record_id"])
 
 
@@ -53,7 +58,7 @@ def test_a_cache_row_written_behind_the_stores_back_is_not_trusted(tmp_path: Pat
     s = _session(tmp_path)
     Session(tmp_path, "s")
     _forge_first_line(s)
-    line = s.log_path.read_bytes().split(b"\n")[0]
+    line = s.export_log().split(b"\n")[0]
     db = sqlite3.connect(s.dir / verdicts.CACHE_NAME)
     with db:
         for guess in (

@@ -19,7 +19,7 @@ from safenet_core.tasks.entries import entry_from_env
 def _export(tmp_path: Path, n: int = 3) -> tuple[Path, Session]:
     task = get_task("pathplanning")
     rng = np.random.default_rng(11)
-    s = Session(tmp_path / "a", "site-a")
+    s = Session(tmp_path / "a", "site-a", store="jsonl")  # a session from before SQLite
     for _ in range(n):
         s.append(checked_record(entry_from_env(task.generate(rng, task.levels[0]))))
     out = tmp_path / "site-a.jsonl"
