@@ -67,16 +67,22 @@ def test_a_rejection_reaches_the_annotator_and_stops_counting_as_annotated(wb: W
 
         fa.wait_for(told, "the rejection notification in alice's tab", timeout=10)
         assert any(t == "Record rejected" and "bob" in b for t, b in alice.notes)
-        # The notification is shown before the panels are redrawn: wait for the redraw too.
+
+        # The notification is shown before the panels are redrawn, and the environment list is the
+        # redraw's last step (ClientApp.refresh_progress): wait for the whole redraw.
+        def label() -> str:
+            return next(k for k, v in alice.panels.annotate.env_ids.items() if v == entry.id)
+
         fa.wait_for(
-            lambda _c: "saved as golden" not in alice.panels.annotate.verdict.content,
-            "alice's verdict redrawn",
+            lambda _c: (
+                "saved as golden" not in alice.panels.annotate.verdict.content and label().startswith("✘ ")
+            ),
+            "alice's verdict and list redrawn",
         )
         verdict = alice.panels.annotate.verdict.content
         assert "saved as golden" not in verdict
         assert "was rejected</b> by <b>bob</b>" in verdict and "&lt;b&gt;ignores&lt;/b&gt; rule 2" in verdict
-        label = next(k for k, v in alice.panels.annotate.env_ids.items() if v == entry.id)
-        assert label.startswith("✘ ") and "✓" not in label
+        assert label().startswith("✘ ") and "✓" not in label()
         # No longer annotated: progress, the Annotated filter and "next unannotated" agree.
         assert entry.id not in wb.app.session.annotated()
         assert alice.ctl.progress()[task][0] == done_before - 1
