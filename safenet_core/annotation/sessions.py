@@ -908,6 +908,10 @@ class Session:
                                 self._store.write(line, record.record_id)
                                 self._index(record)
                                 result = (record, True)
+                except StoreError as e:  # the store could not be held or read: say which record
+                    if "was not saved" in str(e):
+                        raise
+                    raise StoreError(f"record {record.record_id} was not saved: {e}") from None
                 finally:
                     self._take_store_warnings()
         finally:

@@ -443,18 +443,8 @@ class SqliteStore:
             if self._seq == 0 and "no such table" in str(e):
                 return []  # an empty database a read-only open found
             raise StoreError(f"cannot read the session database {self.path}: {e}") from None
-        out: list[Line] = []
-        expected = self._seq + 1
-        for seq, line in rows:
-            if seq != expected:
-                self.warnings.append(
-                    f"{self.path}: rows {expected}..{seq - 1} are missing (deleted behind the "
-                    "store's back; the rows around them are kept)"
-                )
-            expected = seq + 1
-            out.append((seq, bytes(line)))
-        if rows:
-            self._seq = rows[-1][0]
+        out = _numbered(rows, self._seq, self.path, self.warnings)
+        self._seq = out[-1][0] if out else self._seq
         return out
 
     @contextlib.contextmanager
@@ -646,18 +636,8 @@ class PostgresStore:
             if not self._holding:
                 self._drop()
             raise StoreError(f"cannot read the session from {_redact(self.url)}: {_pg_why(e)}") from None
-        out: list[Line] = []
-        expected = self._seq + 1
-        for seq, line in rows:
-            if seq != expected:
-                self.warnings.append(
-                    f"{self.path}: rows {expected}..{seq - 1} are missing (deleted behind the "
-                    "store's back; the rows around them are kept)"
-                )
-            expected = seq + 1
-            out.append((int(seq), bytes(line)))
-        if rows:
-            self._seq = int(rows[-1][0])
+        out = _numbered(rows, self._seq, self.path, self.warnings)
+        self._seq = out[-1][0] if out else self._seq
         return out
 
     def write(self, line: bytes, record_id: str) -> None:
@@ -726,6 +706,22 @@ def _pg_why(e: Exception) -> str:
     text = str(e).strip().splitlines()
     first = text[0] if text else type(e).__name__
     return first if len(first) <= 200 else first[:200] + "…"
+
+
+def _numbered(rows: list[Any], after: int, where: Path, warnings: list[str]) -> list[Line]:
+    """``(seq, line)`` rows read after row ``after``, as lines; a gap in ``seq`` (rows deleted
+    behind the store's back: it never reuses one) is added to ``warnings``."""
+    out: list[Line] = []
+    expected = after + 1
+    for seq, line in rows:
+        if seq != expected:
+            warnings.append(
+                f"{where}: rows {expected}..{seq - 1} are missing (deleted behind the store's back; "
+                "the rows around them are kept)"
+            )
+        expected = int(seq) + 1
+        out.append((int(seq), bytes(line)))
+    return out
 
 
 def _why_sqlite(e: sqlite3.Error) -> str:

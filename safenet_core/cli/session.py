@@ -34,12 +34,7 @@ def register(sub: Any) -> None:
     p.set_defaults(group_parser=p)
     s = p.add_subparsers(dest="session_command", metavar="COMMAND")
     ls = s.add_parser("list", help="sessions with their record counts and any damage found in the log")
-    ls.add_argument(
-        "--sessions-dir",
-        type=path_value,
-        default=Path("sessions"),
-        help="folder of sessions (default sessions/)",
-    )
+    _sessions_dir(ls)
     ls.add_argument(
         "--store",
         type=store_value,
@@ -71,12 +66,7 @@ def register(sub: Any) -> None:
     )
     ex.add_argument("--session", required=True, help="the session name")
     ex.add_argument("--out", type=non_empty_path, required=True, help="output folder (created)")
-    ex.add_argument(
-        "--sessions-dir",
-        type=path_value,
-        default=Path("sessions"),
-        help="folder of sessions (default sessions/)",
-    )
+    _sessions_dir(ex)
     ex.add_argument(
         "--variants",
         type=ascii_int(1),
@@ -140,12 +130,7 @@ def register(sub: Any) -> None:
     )
     im.add_argument("--session", required=True, help="the session name (created when new, in SQLite)")
     im.add_argument("--file", type=path_value, required=True, help="the records.jsonl to read")
-    im.add_argument(
-        "--sessions-dir",
-        type=path_value,
-        default=Path("sessions"),
-        help="folder of sessions (default sessions/)",
-    )
+    _sessions_dir(im)
     im.add_argument("--store", type=store_value, default=None, metavar="jsonl|sqlite|URL", help=STORE_HELP)
     im.set_defaults(func=run_import)
     mv = s.add_parser(
@@ -162,13 +147,17 @@ def register(sub: Any) -> None:
         ),
     )
     mv.add_argument("--session", required=True, help="the session name")
-    mv.add_argument(
+    _sessions_dir(mv)
+    mv.set_defaults(func=run_migrate)
+
+
+def _sessions_dir(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
         "--sessions-dir",
         type=path_value,
         default=Path("sessions"),
         help="folder of sessions (default sessions/)",
     )
-    mv.set_defaults(func=run_migrate)
 
 
 def run_list(args: argparse.Namespace) -> int:

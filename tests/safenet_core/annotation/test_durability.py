@@ -77,7 +77,7 @@ def test_a_log_that_is_a_symlink_is_never_written_through(tmp_path: Path) -> Non
     s = Session(tmp_path, "s", check=False, store="jsonl")
     s.log_path.unlink()
     s.log_path.symlink_to(outside)
-    with pytest.raises(StoreError, match="symbolic link"):
+    with pytest.raises(StoreError, match=r"was not saved: .*symbolic link"):
         s.append(_record())
     assert outside.read_text() == "precious\n"
 
