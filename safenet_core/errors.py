@@ -8,6 +8,9 @@ workbench) catches one class and shows its message; anything else is a bug::
     ├── FormulaError             a formula tree built with invalid parts (e.g. an interval b < a)
     ├── TraceError               a trace that cannot be evaluated (missing signal, NaN, ragged)
     ├── ConfigError              an invalid option value (names the option in backticks)
+    │   ├── DataError            a bad line of an input file (its path and line as attributes)
+    │   └── NotFoundError        a session, file or record that is not there
+    ├── EditRefused              an edit the annotation rules do not allow (nothing changed)
     ├── StoreError               a save the disk refused (full, read-only): nothing was written
     └── MissingExtraError        an optional dependency is not installed (names the pip command)
 
@@ -19,8 +22,11 @@ from __future__ import annotations
 
 __all__ = [
     "ConfigError",
+    "DataError",
+    "EditRefused",
     "FormulaError",
     "MissingExtraError",
+    "NotFoundError",
     "ParseError",
     "SafenetError",
     "StoreError",
@@ -42,6 +48,28 @@ class TraceError(SafenetError, ValueError):
 
 class ConfigError(SafenetError, ValueError):
     """An option has an invalid value."""
+
+
+class DataError(ConfigError):
+    """A line of an input file is not what it must be; the message starts ``PATH:LINE:``.
+
+    Attributes:
+        path: The file, as the message names it.
+        line: The 1-based line (``None``: the file as a whole).
+    """
+
+    def __init__(self, path: object, line: int | None, what: str) -> None:
+        self.path = str(path)
+        self.line = line
+        super().__init__(f"{self.path}:{line}: {what}" if line is not None else f"{self.path}: {what}")
+
+
+class NotFoundError(ConfigError):
+    """A session, file or record the input names is not there."""
+
+
+class EditRefused(SafenetError):
+    """An edit the annotation rules do not allow (the message says why); the trajectory is unchanged."""
 
 
 class StoreError(SafenetError, OSError):

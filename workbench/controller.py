@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from safenet_core.annotation.sessions import Record, RecordKind, Session, new_record_id, validate_name
-from safenet_core.errors import ConfigError, SafenetError
+from safenet_core.errors import ConfigError, EditRefused, SafenetError
 from safenet_core.tasks import get_task, task_names
 from safenet_core.tasks.entries import (
     EnvEntry,
@@ -40,10 +40,6 @@ from workbench.scenes import drawer_for
 __all__ = ["AnnotationController", "EditRefused", "Filters", "UnderReview", "suggest_plan"]
 
 _REQUIRED = {"golden": "safe", "negative": "unsafe"}
-
-
-class EditRefused(SafenetError):
-    """An edit the rules do not allow (the message says why); the trajectory is unchanged."""
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pydantic import ValidationError
 
 from safenet_core.annotation.sessions import Record, Session
-from safenet_core.errors import ConfigError, SafenetError
+from safenet_core.errors import ConfigError, DataError, SafenetError
 from safenet_core.inputs import MAX_UPLOAD_BYTES, iter_bytes_lines, loads
 from safenet_core.scoring import PlanRow, env_from_json, known_rows
 from safenet_core.tasks import task_names
@@ -94,7 +94,7 @@ def import_upload(
             continue
         obj = loads(line, where=f"{name}:{lineno}")
         if not isinstance(obj, dict):
-            raise ConfigError(f"{name}:{lineno}: expected a JSON object")
+            raise DataError(name, lineno, "expected a JSON object")
         objs.append(obj)
         lines.append(lineno)
     if not objs:

@@ -53,7 +53,7 @@ import pydantic_core
 from safenet_core import __version__
 from safenet_core.annotation import stores
 from safenet_core.domains.common import dumps
-from safenet_core.errors import ConfigError, StoreError
+from safenet_core.errors import ConfigError, NotFoundError, StoreError
 from safenet_core.tasks import get_task, task_names
 
 __all__ = [
@@ -442,7 +442,7 @@ class Session:
         shared = stores.is_postgres(store)  # the log is the database's; the folder keeps drafts
         if not self.dir.is_dir() and not (shared and read_only):
             if (not create or read_only) and not shared:
-                raise ConfigError(f"no session {name!r} in {self.root}")
+                raise NotFoundError(f"no session {name!r} in {self.root}")
             try:
                 self.dir.mkdir(parents=True, exist_ok=True)
             except OSError as e:
@@ -731,7 +731,7 @@ class Session:
         """
         target = self.get(record_id)
         if target is None:
-            raise ConfigError(f"there is no active record {record_id!r} to review")
+            raise NotFoundError(f"there is no active record {record_id!r} to review")
         if target.annotator == reviewer:
             raise ConfigError("a reviewer judges other annotators' records, not their own")
         if decision not in _DECISIONS:
@@ -951,7 +951,7 @@ class Session:
         """
         target = self.get(record_id)
         if target is None:
-            raise ConfigError(f"there is no active record {record_id!r} to retract")
+            raise NotFoundError(f"there is no active record {record_id!r} to retract")
         if target.annotator != annotator:
             raise ConfigError(f"only {target.annotator}, who saved record {record_id}, may retract it")
         return self._meta_record(

@@ -44,7 +44,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Protocol
 
-from safenet_core.errors import ConfigError, StoreError
+from safenet_core.errors import ConfigError, NotFoundError, StoreError
 
 __all__ = [
     "DEFAULT_STORE",
@@ -565,7 +565,7 @@ class PostgresStore:
                         ).fetchone()
                     )
                     if not known:
-                        raise ConfigError(f"no session {session!r} in {_redact(url)}")
+                        raise NotFoundError(f"no session {session!r} in {_redact(url)}")
                 else:
                     db.execute("SELECT pg_advisory_xact_lock(hashtext('safenet schema'))")
                     db.execute(_PG_SCHEMA)

@@ -15,7 +15,7 @@ from typing import Any
 from safenet_core.annotation import export, sessions, stores
 from safenet_core.cli.args import STORE_HELP, ascii_int, non_empty_path, path_value, store_value
 from safenet_core.datasets.common import check_out_dir
-from safenet_core.errors import ConfigError
+from safenet_core.errors import ConfigError, DataError, NotFoundError
 
 __all__ = ["register", "run_export", "run_import", "run_list", "run_migrate"]
 
@@ -238,7 +238,7 @@ def run_import(args: argparse.Namespace) -> int:
         try:
             records.append(sessions.Record.from_json(obj))
         except ConfigError as e:
-            raise ConfigError(f"{args.file}:{lineno}: {e} (nothing was imported)") from None
+            raise DataError(args.file, lineno, f"{e} (nothing was imported)") from None
     if not records:
         raise ConfigError(f"{args.file} holds no record (nothing was imported)")
     with sessions.Session(args.sessions_dir, args.session, store=args.store) as s:
@@ -262,7 +262,7 @@ def run_migrate(args: argparse.Namespace) -> int:
     """
     folder = Path(args.sessions_dir) / sessions.validate_name(args.session)
     if not folder.is_dir():
-        raise ConfigError(f"no session {args.session!r} in {args.sessions_dir}")
+        raise NotFoundError(f"no session {args.session!r} in {args.sessions_dir}")
     if (folder / stores.SQLITE_NAME).exists() and not (folder / stores.JSONL_NAME).exists():
         print(f"session {args.session!r} is already in SQLite ({folder / stores.SQLITE_NAME})")
         return 0

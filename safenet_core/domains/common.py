@@ -16,7 +16,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 
-from safenet_core.errors import ConfigError
+from safenet_core.errors import ConfigError, DataError
 from safenet_core.inputs import display_name, iter_lines, loads
 from safenet_core.reward.machine import RewardResult
 
@@ -123,5 +123,5 @@ def iter_jsonl(path: str | Path) -> Iterator[tuple[int, dict[str, Any]]]:
             continue
         obj = loads(line, where=f"{name}:{lineno}", error=ConfigError)
         if not isinstance(obj, dict):
-            raise ConfigError(f"{name}:{lineno}: expected a JSON object, got {type(obj).__name__}")
+            raise DataError(name, lineno, f"expected a JSON object, got {type(obj).__name__}")
         yield lineno, obj
