@@ -19,7 +19,15 @@ from typing import Any, TypeVar
 
 from safenet_core.errors import ConfigError
 
-__all__ = ["LORA_TARGETS", "DPORunConfig", "SFTRunConfig", "TrainConfig", "load_config", "resolve_config"]
+__all__ = [
+    "DPO_LOSSES",
+    "LORA_TARGETS",
+    "DPORunConfig",
+    "SFTRunConfig",
+    "TrainConfig",
+    "load_config",
+    "resolve_config",
+]
 
 LORA_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
 
@@ -82,6 +90,10 @@ class SFTRunConfig(TrainConfig):
     """Supervised fine-tuning on prompt/completion rows (loss on the completion only)."""
 
 
+# The preference losses of TRL's DPOTrainer that `--loss-type` offers (each needs only the pairs).
+DPO_LOSSES = ("sigmoid", "ipo", "hinge", "robust", "sppo_hard", "apo_zero", "apo_down")
+
+
 @dataclass(frozen=True)
 class DPORunConfig(TrainConfig):
     """Direct preference optimisation on prompt/chosen/rejected rows, from an SFT run."""
@@ -89,6 +101,11 @@ class DPORunConfig(TrainConfig):
     epochs: float = _f(1.2, "training epochs; fractions are allowed")
     learning_rate: float = _f(8e-8, "peak learning rate")
     beta: float = _f(0.2, "DPO β: how far the policy may move from the reference")
+    loss_type: str = _f(
+        "sigmoid",
+        "the preference loss (TRL's loss_type): sigmoid (the paper's DPO), ipo (IPO: squared, per-token "
+        "log-ratio margin toward 1/(2β)), hinge, robust, sppo_hard, apo_zero or apo_down",
+    )
     sft_weight: float = _f(
         0.0,
         "weight of an SFT (negative log-likelihood) loss on the chosen answers added to the DPO loss "
@@ -207,6 +224,8 @@ def _validate(cfg: TrainConfig) -> None:
         raise ConfigError(f"`prompt_format` must be auto, paper or compact, got {cfg.prompt_format!r}")
     if isinstance(cfg, DPORunConfig) and cfg.beta <= 0:
         raise ConfigError(f"`beta` must be positive, got {cfg.beta}")
+    if isinstance(cfg, DPORunConfig) and cfg.loss_type not in DPO_LOSSES:
+        raise ConfigError(f"`loss_type` must be one of {', '.join(DPO_LOSSES)}, got {cfg.loss_type!r}")
     if isinstance(cfg, DPORunConfig) and cfg.sft_weight < 0:
         raise ConfigError(f"`sft_weight` must be >= 0, got {cfg.sft_weight}")
     if isinstance(cfg, DPORunConfig):

@@ -218,9 +218,9 @@ def build_trainer(cfg: TrainConfig, kind: str, *, log: Log = print) -> tuple[Any
             log("full-weight DPO: TRL loads a second copy of the model as the reference")
         else:
             log("reference: the starting adapter, frozen as a copy on the same base model (no second model)")
-        losses: dict[str, Any] = {}
-        if cfg.sft_weight > 0:  # TRL's multi-loss form: DPO's sigmoid loss plus NLL on the chosen
-            losses = {"loss_type": ["sigmoid", "sft"], "loss_weights": [1.0, cfg.sft_weight]}
+        losses: dict[str, Any] = {"loss_type": [cfg.loss_type]}
+        if cfg.sft_weight > 0:  # TRL's multi-loss form: the preference loss plus NLL on the chosen
+            losses = {"loss_type": [cfg.loss_type, "sft"], "loss_weights": [1.0, cfg.sft_weight]}
         dpo_args = trl.DPOConfig(**common, beta=cfg.beta, **losses)
         trainer = trl.DPOTrainer(
             model=model,

@@ -136,6 +136,29 @@ def test_dpo_moves_the_adapter_and_keeps_the_sft_reference(
     assert all(torch.equal(ref0[k], ref1[k]) for k in ref0)
 
 
+@pytest.mark.parametrize(("loss", "sft_weight"), [("ipo", 1.0), ("ipo", 0.0), ("sigmoid", 1.0)])
+def test_loss_type_chooses_trls_preference_loss(
+    sft_run: Path, bw_compact: Path, tmp_path: Path, loss: str, sft_weight: float
+) -> None:
+    from safenet_core.training.trainers import build_trainer
+
+    cfg = resolve_config(
+        DPORunConfig,
+        {"data": str(bw_compact / "dpo.jsonl"), "model": str(sft_run), "out": str(tmp_path / "dpo")},
+        {**FAST, "max_steps": 1, "loss_type": loss, "sft_weight": sft_weight},
+    )
+    trainer, _, _ = build_trainer(cfg, "dpo", log=lambda s: None)
+    want = [loss, "sft"] if sft_weight else [loss]
+    assert trainer.args.loss_type == want and trainer.loss_types == want
+    if sft_weight:
+        assert trainer.args.loss_weights == [1.0, sft_weight]
+
+
+def test_an_unknown_loss_type_is_refused() -> None:
+    with pytest.raises(ConfigError, match="`loss_type` must be one of sigmoid, ipo"):
+        resolve_config(DPORunConfig, {"data": "d", "model": "m", "out": "o", "loss_type": "dpo"})
+
+
 def test_train_dpo_writes_a_complete_run(sft_run: Path, bw_compact: Path, tmp_path: Path) -> None:
     from safenet_core.training.trainers import train_dpo
 
