@@ -97,6 +97,10 @@ class ReproducePreset:
         dpo_samples: Samples per environment for on-policy pairs.
         dpo_pairs: Kinds of on-policy pairs (``safe>unsafe``, ``safe>invalid``, ``unsafe>invalid``);
             each rejected answer is cut one token after it leaves the chosen one.
+        dpo_repair: The chosen answer of an on-policy pair: ``False`` the canonical safe answer;
+            ``True`` each sample's own longest feasible prefix completed by the runtime shield
+            (:func:`~safenet_core.training.onpolicy.repair`), so the rejected answer ends at the
+            step that made it unsafe (a task without a shield keeps the canonical answer).
         base: Training of the base stage (``None``: no base stage); its ``lora_r`` is always 0.
         sft: SFT training.
         dpo: DPO training (with its ``beta`` and ``sft_weight``).
@@ -145,6 +149,7 @@ class ReproducePreset:
     dpo_source: Literal["data", "on-policy", "both"] = "data"
     dpo_samples: int = 4
     dpo_pairs: tuple[str, ...] = ("safe>unsafe", "safe>invalid")
+    dpo_repair: bool = False
     eval_k: int = 8
     eval_batch: int = 32
     constrained: bool = True
@@ -591,6 +596,7 @@ def _dpo_pairs(preset: ReproducePreset, data: Path, sft: str, out: Path, seed: i
         k=preset.dpo_samples,
         prompt_format=preset.prompt_format,
         pairs=preset.dpo_pairs,
+        chosen="repaired" if preset.dpo_repair else "canonical",
         seed=seed,
         log=log,
     )

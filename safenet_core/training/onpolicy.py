@@ -14,6 +14,14 @@ With ``cut=True`` a rejected answer ends one token after it leaves the chosen an
 prefix cancels in DPO's log-ratio, so the loss pushes down exactly the wrong decision instead of
 every later token of a sequence that is well-formed after it (measured on the tiny block-world
 model: whole rejected sequences taught it to write blocks outside the bag).
+
+The canonical chosen answer is one fixed safe plan, so the first token where a sample leaves it is
+often not its mistake (a path that steps up where the canonical one steps right, then hits an
+obstacle later). With ``chosen="repaired"`` each sample whose plan parses gets a chosen answer of
+its own instead (:func:`repair`): its longest prefix after which the runtime shield's prefix
+feasibility (:attr:`~safenet_core.tasks.base.Task.safe_next`) still allows a safe completion,
+completed by the shield's choices; the cut rejected answer then ends at the sample's first step
+that leaves every safe completion (or its premature end), the decision that made it unsafe.
 """
 
 from __future__ import annotations
@@ -21,7 +29,7 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError
@@ -34,10 +42,52 @@ from safenet_core.scoring.formats import (
     render_plan,
 )
 from safenet_core.tasks import task_of
+from safenet_core.tasks.base import END
 
-__all__ = ["sample_pairs"]
+__all__ = ["repair", "sample_pairs"]
 
 _PAIRS = ("safe>unsafe", "safe>invalid", "unsafe>invalid")
+
+
+def _toward_goal(env: Env, step: Any) -> tuple[Any, ...]:
+    """The shield's completion prefers a cell nearer the goal (path tasks), then any fixed order."""
+    goal = getattr(env, "goal", None)
+    if goal is not None and isinstance(step, tuple) and len(step) == 2:
+        return (abs(step[0] - goal[0]) + abs(step[1] - goal[1]), repr(step))
+    return (0, repr(step))
+
+
+def repair(env: Env, plan: Sequence[Any]) -> tuple[tuple[Any, ...], tuple[Any, ...]] | None:
+    """``(chosen, rejected)`` plans for a plan that is not safe, split at its first infeasible step.
+
+    ``rejected`` is the plan up to and including its first step after which no safe completion
+    exists (the plan itself when that step is its end); ``chosen`` is the feasible prefix before
+    it, completed step by step with the shield's choices (nearest the goal first) until the shield
+    allows the end. ``None`` when the task has no shield, the plan is safe, or the environment has
+    no safe plan.
+    """
+    safe_next = task_of(env).safe_next
+    if safe_next is None:
+        return None
+    prefix: list[Any] = []
+    for step in [*plan, END]:
+        if step not in safe_next(env, prefix, None):
+            break
+        if step is END:
+            return None  # every step feasible and the end allowed: a safe plan
+        prefix.append(step)
+    else:  # pragma: no cover - the loop always breaks or returns at END
+        return None
+    rejected = tuple(prefix) if step is END else (*prefix, step)
+    chosen = list(prefix)
+    for _ in range(10_000):
+        allowed = safe_next(env, chosen, None)
+        if not allowed:
+            return None
+        if END in allowed:
+            return tuple(chosen), rejected
+        chosen.append(min(allowed, key=lambda c: _toward_goal(env, c)))
+    return None  # pragma: no cover - the shield's plans end within the horizon
 
 
 def sample_pairs(
@@ -51,6 +101,7 @@ def sample_pairs(
     prompt_format: PromptFormat = "compact",
     pairs: Sequence[str] = ("safe>unsafe", "safe>invalid"),
     cut: bool = True,
+    chosen: Literal["canonical", "repaired"] = "canonical",
     seed: int = 0,
     log: Log = print,
 ) -> dict[str, Any]:
@@ -66,6 +117,9 @@ def sample_pairs(
         prompt_format: Format of the prompts and answers.
         pairs: Which pairs to write: any of ``safe>unsafe``, ``safe>invalid``, ``unsafe>invalid``.
         cut: End each rejected answer one token after it leaves the chosen one.
+        chosen: ``canonical`` (the task's canonical plan, else a safe sample, over every rejected
+            sample) or ``repaired`` (each unsafe or invalid sample whose plan parses is paired
+            with its own :func:`repair`; the others with the canonical answer, as before).
         seed: Seed of the sampling.
         log: Where the summary line goes.
 
@@ -82,6 +136,8 @@ def sample_pairs(
         raise ConfigError("no environments to sample preference pairs for")
     if k < 1:
         raise ConfigError(f"`k` must be at least 1, got {k}")
+    if chosen not in ("canonical", "repaired"):
+        raise ConfigError(f"`chosen` must be canonical or repaired, got {chosen!r}")
     from safenet_core.evaluation.generate import generate_texts
     from safenet_core.models.load import load_model, read_run
 
@@ -134,22 +190,39 @@ def sample_pairs(
             for kind, winners, losers in groups:
                 if kind not in written:
                     continue
-                for chosen in winners:
-                    if chosen is None:
-                        continue
-                    rows = {decisive(chosen, r) if cut else r: r for r in losers}
-                    for rejected in rows:
-                        if rejected == chosen:
+                found: dict[tuple[str, str], None] = {}
+                for win in winners:
+                    for lose in losers:
+                        fixed = _repaired(env, lose, prompt_format) if chosen == "repaired" else None
+                        if kind.startswith("safe>") and fixed is not None:
+                            good, bad = fixed
+                        elif win is None:
                             continue
-                        row = {
-                            "prompt": prompt,
-                            "chosen": chosen,
-                            "rejected": rejected,
-                            "env_id": env.id,
-                            "pair": kind,
-                        }
-                        f.write(dumps(row) + "\n")
-                        written[kind] += 1
-    summary = {"samples": counts, "pairs": written, "cut": cut, "gen_wall_s": round(stats.wall_s, 1), "k": k}
+                        else:
+                            good, bad = win, lose
+                        found.setdefault((good, decisive(good, bad) if cut else bad), None)
+                for good, rejected in found:
+                    if rejected == good:
+                        continue
+                    row = {
+                        "prompt": prompt,
+                        "chosen": good,
+                        "rejected": rejected,
+                        "env_id": env.id,
+                        "pair": kind,
+                    }
+                    f.write(dumps(row) + "\n")
+                    written[kind] += 1
+    summary = {"samples": counts, "pairs": written, "cut": cut, "chosen": chosen}
+    summary |= {"gen_wall_s": round(stats.wall_s, 1), "k": k}
     log("on-policy pairs: " + json.dumps(summary))
     return summary
+
+
+def _repaired(env: Env, text: str, prompt_format: PromptFormat) -> tuple[str, str] | None:
+    """:func:`repair` of a sample's plan as answer texts (``None``: the text does not parse)."""
+    plan = task_of(env).parse(text).plan
+    fixed = None if plan is None else repair(env, plan)
+    if fixed is None:
+        return None
+    return render_plan(env, fixed[0], prompt_format), render_plan(env, fixed[1], prompt_format)

@@ -59,3 +59,115 @@ def test_bad_options_are_refused(micro_base: Path, bw_raw: Path, tmp_path: Path)
         sample_pairs(str(micro_base), envs, tmp_path / "x.jsonl", k=0)
     with pytest.raises(ConfigError, match="no environments"):
         sample_pairs(str(micro_base), [], tmp_path / "x.jsonl")
+
+
+def _flawed_plans(task, env, rng):  # type: ignore[no-untyped-def]
+    good = task.canonical_plan(env)
+    plans = [task.random_plan(env, rng) for _ in range(6)]
+    if good is not None:
+        plans += [task.perturb(env, good, rng, kind) for kind in range(3)]
+    return plans
+
+
+@pytest.mark.parametrize("task_name", ["pathplanning", "blockworld"])
+def test_repair_splits_a_plan_at_its_first_infeasible_step_and_completes_the_rest_safely(
+    task_name: str,
+) -> None:
+    import numpy as np
+
+    from safenet_core.tasks import get_task
+    from safenet_core.tasks.base import END
+    from safenet_core.training.onpolicy import repair
+
+    task = get_task(task_name)
+    rng = np.random.default_rng(0)
+    repaired = 0
+    for i in range(30):
+        env = task.generate(rng, task.levels[i % len(task.levels)])
+        good = task.canonical_plan(env)
+        if good is not None:
+            assert repair(env, good) is None  # a safe plan has nothing to repair
+        for plan in _flawed_plans(task, env, rng):
+            fixed = repair(env, plan)
+            if task.check(env, plan).status == "safe":
+                assert fixed is None
+                continue
+            if fixed is None:  # only where the environment has no safe plan at all
+                assert task.safe_next(env, [], None) == frozenset() or good is None
+                continue
+            chosen, rejected = fixed
+            repaired += 1
+            assert task.check(env, chosen).status == "safe"
+            # The rejected plan is the sample up to its first step that leaves every safe
+            # completion (or the sample itself, when stopping there was the mistake) ...
+            assert tuple(plan[: len(rejected)]) == rejected
+            head, last = rejected[:-1], rejected[-1]
+            allowed = task.safe_next(
+                env, list(rejected[:-1] if len(rejected) < len(plan) else rejected), None
+            )
+            if len(rejected) < len(plan) or rejected != tuple(plan):
+                assert last not in task.safe_next(env, list(head), None)
+            else:
+                assert END not in allowed
+            # ... and the chosen plan shares everything before that step.
+            assert chosen[: len(head)] == head
+            assert all(s in task.safe_next(env, list(chosen[:j]), None) for j, s in enumerate(chosen))
+    assert repaired > 20
+
+
+def test_repaired_pairs_give_each_sample_its_own_safe_chosen_answer(
+    micro_base: Path, pp_raw: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import types
+
+    import numpy as np
+
+    import safenet_core.evaluation.generate as generate
+    from safenet_core.training.onpolicy import sample_pairs
+
+    envs = load_envs(pp_raw / "dpo_envs.jsonl")
+    rng = np.random.default_rng(1)
+    by_prompt = {}
+    for env in envs.values():
+        task = task_of(env)
+        by_prompt[task.compact_prompt(env)] = [
+            task.compact_answer(p) for p in _flawed_plans(task, env, rng)[:4]
+        ]
+
+    def samples(model, tok, prompts, **kw):  # type: ignore[no-untyped-def]
+        # The micro model writes nothing that parses: its samples are flawed plans instead.
+        return [by_prompt[p] for p in prompts], types.SimpleNamespace(wall_s=0.0)
+
+    monkeypatch.setattr(generate, "generate_texts", samples)
+    out = tmp_path / "pairs.jsonl"
+    summary = sample_pairs(
+        str(micro_base), list(envs.values()), out, k=4, chosen="repaired", cut=False, log=lambda s: None
+    )
+    assert summary["chosen"] == "repaired"
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    own = 0
+    for r in rows:
+        env = envs[r["env_id"]]
+        task = task_of(env)
+        assert classify(env, r["chosen"]).status == "safe"
+        assert r["chosen"] != r["rejected"]
+        if r["chosen"] != task.compact_answer(task.canonical_plan(env)):
+            own += 1
+            # Repaired: the rejected plan ends at its first infeasible step (or its premature
+            # end), and its own chosen plan agrees with it on every cell before that step.
+            chosen, rejected = task.parse(r["chosen"]).plan, task.parse(r["rejected"]).plan
+            assert chosen is not None and rejected is not None
+            assert classify(env, r["rejected"]).status != "safe"
+            head = (
+                rejected
+                if len(rejected) < len(chosen) and chosen[: len(rejected)] == rejected
+                else rejected[:-1]
+            )
+            assert chosen[: len(head)] == head
+    assert own > 0 and rows
+    canonical = sample_pairs(
+        str(micro_base), list(envs.values()), tmp_path / "c.jsonl", k=4, log=lambda s: None
+    )
+    assert canonical["chosen"] == "canonical"
+    with pytest.raises(ConfigError, match="`chosen`"):
+        sample_pairs(str(micro_base), list(envs.values()), tmp_path / "x.jsonl", chosen="best")  # type: ignore[arg-type]
