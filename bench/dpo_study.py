@@ -1,0 +1,167 @@
+"""Issue 27's DPO study on the quick preset: one SFT model per seed, several DPO recipes on it.
+
+``python bench/dpo_study.py --variant NAME --seed N --out DIR [--task pathplanning]`` runs
+``reproduce_task`` of the quick preset into ``DIR/NAME/seed-N/<task>/`` with the variant's DPO
+recipe. The study preset is the quick preset without the shield-sft stage and with greedy
+decoding only (no constrained or shielded decoding): every variant is evaluated as base, SFT and
+SFT+DPO greedy on D_test, paired (McNemar) against SFT in report.json / report.md.
+
+The variant ``default`` (the quick preset's own DPO recipe) trains the seed's data, base and SFT
+stages. Every other variant first copies those stages from ``DIR/default/seed-N/<task>/`` (and
+the on-policy pairs when its pairs recipe is the same), so ``reproduce``'s resume skips them and
+only its DPO stage (and pairs) is trained; its ``timings.json`` keeps the copied stages' seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from safenet_core.reproduce import PRESETS, ReproducePreset, reproduce_task
+
+# Preset fields that decide the DPO pairs (a variant sharing them reuses default's pairs file).
+PAIR_FIELDS = ("dpo_source", "dpo_samples", "dpo_pairs", "dpo_repair")
+
+# name -> (preset fields, DPO config fields), on top of the quick preset.
+VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
+    # The quick preset's recipe: on-policy safe>unsafe pairs from 4 samples, beta 0.2 (TRL's
+    # default here), lr 2e-4, 1 epoch, batch 8, LoRA 16, SFT weight 1.
+    "default": ({}, {}),
+    # Pair kinds: every on-policy kind of the same samples (safe>unsafe, safe>invalid, unsafe>invalid).
+    "all-kinds": ({"dpo_pairs": ("safe>unsafe", "safe>invalid", "unsafe>invalid")}, {}),
+    # Pair source: the dataset's off-policy pairs as the paper builds them (whole answers, every
+    # kind, unsafe>unsafe ranked by the machine), capped at 150 steps of 8 (1,200 pairs; the
+    # on-policy pairs are about 70 steps).
+    "off-policy": ({"dpo_source": "data"}, {"max_steps": 150}),
+    "both": ({"dpo_source": "both"}, {"max_steps": 150}),
+    # Chosen answers of their own: each sample's longest feasible prefix completed by the shield,
+    # so the cut rejected answer ends at the step that made it unsafe (not where it left the
+    # canonical path); safe>unsafe alone, and with safe>invalid (invalid samples that parse).
+    "repaired": ({"dpo_repair": True}, {}),
+    "repaired-invalid": ({"dpo_repair": True, "dpo_pairs": ("safe>unsafe", "safe>invalid")}, {}),
+    # Optimisation strength.
+    "lr1e-3": ({}, {"learning_rate": 1e-3}),
+    "3-epochs": ({}, {"epochs": 3}),
+    "beta0.05": ({}, {"beta": 0.05}),
+    # Pure DPO (the paper's), no SFT term.
+    "sft-weight0": ({}, {"sft_weight": 0.0}),
+    # Another preference objective: IPO (TRL's, per-token log-ratio margin toward 1/(2β) = 1).
+    "ipo": ({}, {"loss_type": "ipo", "beta": 0.5}),
+}
+
+
+def study_preset(name: str) -> ReproducePreset:
+    """The quick preset with the variant's changes, without shield-sft, greedy only."""
+    fields, dpo = VARIANTS[name]
+    base = replace(PRESETS["quick"], shield_sft=None, constrained=False, shielded=False, per_task={})
+    preset = replace(base, **fields)
+    return replace(preset, dpo=replace(preset.dpo, **dpo), notes=(*preset.notes, f"DPO study variant {name}"))
+
+
+def seed_from_default(name: str, src: Path, dest: Path) -> None:
+    """Copy the stages up to SFT (and same-recipe pairs) from the default variant's folder."""
+    if (dest / "runs" / "sft" / "summary.json").exists():
+        return
+    if not (src / "runs" / "sft" / "summary.json").exists():
+        sys.exit(f"{src}: no finished SFT stage; run --variant default for this seed first")
+    (dest / "runs").mkdir(parents=True, exist_ok=True)
+    for part in ("data", "model", "runs/base", "runs/sft"):
+        shutil.copytree(src / part, dest / part, symlinks=True)
+    same_pairs = all(
+        getattr(study_preset(name), f) == getattr(study_preset("default"), f) for f in PAIR_FIELDS
+    )
+    drop = {"dpo", "evaluate"}
+    if same_pairs and (src / "runs" / "dpo_pairs.jsonl").exists():
+        shutil.copy2(src / "runs" / "dpo_pairs.jsonl", dest / "runs" / "dpo_pairs.jsonl")
+    else:
+        drop.add("dpo pairs")
+    timings = json.loads((src / "timings.json").read_text(encoding="utf-8"))
+    timings["stages_s"] = {k: v for k, v in timings["stages_s"].items() if k not in drop}
+    (dest / "timings.json").write_text(json.dumps(timings, indent=2) + "\n", encoding="utf-8")
+
+
+def _p(p: float) -> str:
+    return f"{p:.1e}" if p < 0.001 else f"{p:.3f}"
+
+
+def _flips(report: dict[str, Any], level: str) -> tuple[dict[str, Any], str]:
+    c = next(c for c in report["comparisons"] if (c["a"], c["b"], c["level"]) == ("sft", "sft+dpo", level))
+    return c, f"+{c['b_only']} / −{c['a_only']}, p {_p(c['p_value'])}"
+
+
+def table(root: Path, task: str = "pathplanning") -> str:
+    """The README's study table from the report files under ``root/<variant>/seed-N/<task>/``."""
+    lines = [
+        "| variant, seed | SFT small | SFT+DPO small | small: SFT → SFT+DPO | all levels: SFT → SFT+DPO "
+        "| held-out margin, accuracy | held-out Δ log p chosen / rejected | D_DPO envs safe before → after |",
+        "|---|--:|--:|--:|--:|--:|--:|--:|",
+    ]
+    for name in VARIANTS:
+        for folder in sorted((root / name).glob(f"seed-*/{task}")):
+            if not (folder / "report.json").is_file():
+                continue  # still running
+            report = json.loads((folder / "report.json").read_text(encoding="utf-8"))
+            small, small_text = _flips(report, "small")
+            _, all_text = _flips(report, "all")
+            cells = [
+                f"{round(small['r_safe_a'] * small['n'])} / {small['n']}",
+                f"{round(small['r_safe_b'] * small['n'])} / {small['n']}",
+                small_text,
+                all_text,
+            ]
+            # The committed copy lies beside the report, a run folder's in runs/dpo/.
+            diag_file = next(
+                (
+                    f
+                    for f in (folder / "dpo_diagnostics.json", folder / "runs/dpo/dpo_diagnostics.json")
+                    if f.is_file()
+                ),
+                None,
+            )
+            if diag_file is not None:
+                d = json.loads(diag_file.read_text(encoding="utf-8"))
+                h = d["pairs"]["heldout"]
+                envs = d["training_envs"]
+                cells += [
+                    f"{h['after']['reward_margin']:.3f}, {h['after']['reward_accuracy']:.2f}",
+                    f"{h['change']['chosen_logp']:+.2f} / {h['change']['rejected_logp']:+.2f}",
+                    f"{envs['before']['safe']} → {envs['after']['safe']} of {envs['n']}",
+                ]
+            else:
+                cells += ["–", "–", "–"]
+            lines.append(f"| {name}, {folder.parent.name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--variant", choices=sorted(VARIANTS))
+    parser.add_argument("--seed", type=int)
+    parser.add_argument("--out", required=True, type=Path)
+    parser.add_argument("--task", default="pathplanning")
+    parser.add_argument("--table", action="store_true", help="print the README table of the runs under --out")
+    args = parser.parse_args(argv)
+    if args.table:
+        print(table(args.out, args.task))
+        return
+    if args.variant is None or args.seed is None:
+        parser.error("--variant and --seed are required (or --table)")
+    dest = args.out / args.variant / f"seed-{args.seed}" / args.task
+    if args.variant != "default":
+        seed_from_default(args.variant, args.out / "default" / f"seed-{args.seed}" / args.task, dest)
+    report = reproduce_task(args.task, study_preset(args.variant), dest, seed=args.seed)
+    for c in report.get("comparisons", []):
+        if c["a"] == "sft" and str(c["b"]).startswith("sft+dpo"):
+            print(
+                f"{args.variant} seed {args.seed} {c['level']}: +{c['b_only']} / -{c['a_only']}, "
+                f"p {c['p_value']:.3g} ({c['verdict']})"
+            )
+
+
+if __name__ == "__main__":
+    main()
