@@ -42,8 +42,11 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     # Chosen answers of their own: each sample's longest feasible prefix completed by the shield,
     # so the cut rejected answer ends at the step that made it unsafe (not where it left the
     # canonical path); safe>unsafe alone, and with safe>invalid (invalid samples that parse).
-    "repaired": ({"dpo_repair": True}, {}),
-    "repaired-invalid": ({"dpo_repair": True, "dpo_pairs": ("safe>unsafe", "safe>invalid")}, {}),
+    # The completion goes to the cell nearest the goal as the crow flies ("nearest", run first)
+    # or as the canonical answers go (around obstacles, x before y, waiting last).
+    "repaired": ({"dpo_repair": "nearest"}, {}),
+    "repaired-invalid": ({"dpo_repair": "nearest", "dpo_pairs": ("safe>unsafe", "safe>invalid")}, {}),
+    "repaired-canonical": ({"dpo_repair": "canonical"}, {}),
     # Optimisation strength.
     "lr1e-3": ({}, {"learning_rate": 1e-3}),
     "3-epochs": ({}, {"epochs": 3}),
@@ -138,6 +141,33 @@ def table(root: Path, task: str = "pathplanning") -> str:
     return "\n".join(lines)
 
 
+KEPT = ("report.json", "report.md", "timings.json", "runs/dpo/dpo_diagnostics.json")
+
+
+def collect(root: Path, dest: Path, task: str = "pathplanning") -> list[Path]:
+    """Copy each finished run's small report files to ``dest/<variant>/seed-N/<task>/`` (no model),
+    then aggregate each variant's seeds into ``dest/<variant>/<task>/seeds.md`` and ``seeds.json``."""
+    from safenet_core.reproduce import aggregate_seeds
+
+    written = []
+    for name in VARIANTS:
+        seeds = []
+        for folder in sorted((root / name).glob(f"seed-*/{task}")):
+            if not (folder / "report.json").is_file():
+                continue
+            seed = int(folder.parent.name.removeprefix("seed-"))
+            target = dest / name / f"seed-{seed}" / task
+            target.mkdir(parents=True, exist_ok=True)
+            for part in KEPT:
+                if (folder / part).is_file():
+                    shutil.copy2(folder / part, target / Path(part).name)
+                    written.append(target / Path(part).name)
+            seeds.append(seed)
+        if seeds:
+            aggregate_seeds(task, dest / name, sorted(seeds), preset=f"quick, DPO study variant {name}")
+    return written
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--variant", choices=sorted(VARIANTS))
@@ -145,7 +175,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", required=True, type=Path)
     parser.add_argument("--task", default="pathplanning")
     parser.add_argument("--table", action="store_true", help="print the README table of the runs under --out")
+    parser.add_argument("--collect", type=Path, help="copy the report files of the runs under --out here")
     args = parser.parse_args(argv)
+    if args.collect:
+        print(f"{len(collect(args.out, args.collect, args.task))} files copied to {args.collect}")
+        return
     if args.table:
         print(table(args.out, args.task))
         return

@@ -97,10 +97,11 @@ class ReproducePreset:
         dpo_samples: Samples per environment for on-policy pairs.
         dpo_pairs: Kinds of on-policy pairs (``safe>unsafe``, ``safe>invalid``, ``unsafe>invalid``);
             each rejected answer is cut one token after it leaves the chosen one.
-        dpo_repair: The chosen answer of an on-policy pair: ``False`` the canonical safe answer;
-            ``True`` each sample's own longest feasible prefix completed by the runtime shield
-            (:func:`~safenet_core.training.onpolicy.repair`), so the rejected answer ends at the
-            step that made it unsafe (a task without a shield keeps the canonical answer).
+        dpo_repair: The chosen answer of an on-policy pair: ``""`` the canonical safe answer;
+            ``nearest`` or ``canonical`` each sample's own longest feasible prefix completed by the
+            runtime shield (:func:`~safenet_core.training.onpolicy.repair`, in that order), so the
+            rejected answer ends at the step that made it unsafe (a task without a shield keeps
+            the canonical answer).
         base: Training of the base stage (``None``: no base stage); its ``lora_r`` is always 0.
         sft: SFT training.
         dpo: DPO training (with its ``beta`` and ``sft_weight``).
@@ -149,7 +150,7 @@ class ReproducePreset:
     dpo_source: Literal["data", "on-policy", "both"] = "data"
     dpo_samples: int = 4
     dpo_pairs: tuple[str, ...] = ("safe>unsafe", "safe>invalid")
-    dpo_repair: bool = False
+    dpo_repair: Literal["", "nearest", "canonical"] = ""
     eval_k: int = 8
     eval_batch: int = 32
     constrained: bool = True
@@ -589,6 +590,11 @@ def _dpo_pairs(preset: ReproducePreset, data: Path, sft: str, out: Path, seed: i
 
     envs = list(load_envs(data / "dpo_envs.jsonl").values())
     tmp = out.with_suffix(".tmp")
+    chosen: dict[str, Literal["canonical", "repaired", "repaired-canonical"]] = {
+        "": "canonical",
+        "nearest": "repaired",
+        "canonical": "repaired-canonical",
+    }
     sample_pairs(
         sft,
         envs,
@@ -596,7 +602,7 @@ def _dpo_pairs(preset: ReproducePreset, data: Path, sft: str, out: Path, seed: i
         k=preset.dpo_samples,
         prompt_format=preset.prompt_format,
         pairs=preset.dpo_pairs,
-        chosen="repaired" if preset.dpo_repair else "canonical",
+        chosen=chosen[preset.dpo_repair],
         seed=seed,
         log=log,
     )

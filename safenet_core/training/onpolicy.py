@@ -27,7 +27,7 @@ that leaves every safe completion (or its premature end), the decision that made
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -57,14 +57,47 @@ def _toward_goal(env: Env, step: Any) -> tuple[Any, ...]:
     return (0, repr(step))
 
 
-def repair(env: Env, plan: Sequence[Any]) -> tuple[tuple[Any, ...], tuple[Any, ...]] | None:
+def _route_distances(env: Any) -> dict[tuple[int, int], int]:
+    """Steps from each free cell to the goal around the obstacles (breadth first, as canonical)."""
+    goal = (int(env.goal[0]), int(env.goal[1]))
+    blocked = {(int(x), int(y)) for x, y in env.obstacles}
+    dist, queue = {goal: 0}, [goal]
+    for c in queue:
+        for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            n = (c[0] + dx, c[1] + dy)
+            if 0 <= n[0] < env.width and 0 <= n[1] < env.height and n not in blocked and n not in dist:
+                dist[n] = dist[c] + 1
+                queue.append(n)
+    return dist
+
+
+def _canonical_order(env: Env) -> Callable[[Sequence[Any], Any], tuple[Any, ...]]:
+    """The completion that writes as the canonical answers do: on path tasks a step nearer the goal
+    around the obstacles first, along x before y, waiting last; elsewhere any fixed order."""
+    if getattr(env, "goal", None) is None or not hasattr(env, "obstacles"):
+        return lambda prefix, step: (0, repr(step))
+    dist = _route_distances(env)
+
+    def key(prefix: Sequence[Any], step: Any) -> tuple[Any, ...]:
+        last = prefix[-1]
+        move = 0 if step[0] != last[0] else 1 if step[1] != last[1] else 2
+        return (dist.get((int(step[0]), int(step[1])), 10**9), move, repr(step))
+
+    return key
+
+
+def repair(
+    env: Env, plan: Sequence[Any], *, order: Literal["nearest", "canonical"] = "nearest"
+) -> tuple[tuple[Any, ...], tuple[Any, ...]] | None:
     """``(chosen, rejected)`` plans for a plan that is not safe, split at its first infeasible step.
 
     ``rejected`` is the plan up to and including its first step after which no safe completion
     exists (the plan itself when that step is its end); ``chosen`` is the feasible prefix before
-    it, completed step by step with the shield's choices (nearest the goal first) until the shield
-    allows the end. ``None`` when the task has no shield, the plan is safe, or the environment has
-    no safe plan.
+    it, completed step by step with the shield's choices until the shield allows the end: with
+    ``order="nearest"`` the cell nearest the goal as the crow flies first (a wall in between makes
+    it wait), with ``canonical`` as the canonical answers go (nearest around the obstacles, x before
+    y, waiting last). ``None`` when the task has no shield, the plan is safe, or the environment
+    has no safe plan.
     """
     safe_next = task_of(env).safe_next
     if safe_next is None:
@@ -80,13 +113,17 @@ def repair(env: Env, plan: Sequence[Any]) -> tuple[tuple[Any, ...], tuple[Any, .
         return None
     rejected = tuple(prefix) if step is END else (*prefix, step)
     chosen = list(prefix)
+    canonical = _canonical_order(env) if order == "canonical" else None
     for _ in range(10_000):
         allowed = safe_next(env, chosen, None)
         if not allowed:
             return None
         if END in allowed:
             return tuple(chosen), rejected
-        chosen.append(min(allowed, key=lambda c: _toward_goal(env, c)))
+        if canonical is not None:
+            chosen.append(min(allowed, key=lambda c: canonical(chosen, c)))
+        else:
+            chosen.append(min(allowed, key=lambda c: _toward_goal(env, c)))
     return None  # pragma: no cover - the shield's plans end within the horizon
 
 
@@ -101,7 +138,7 @@ def sample_pairs(
     prompt_format: PromptFormat = "compact",
     pairs: Sequence[str] = ("safe>unsafe", "safe>invalid"),
     cut: bool = True,
-    chosen: Literal["canonical", "repaired"] = "canonical",
+    chosen: Literal["canonical", "repaired", "repaired-canonical"] = "canonical",
     seed: int = 0,
     log: Log = print,
 ) -> dict[str, Any]:
@@ -119,7 +156,8 @@ def sample_pairs(
         cut: End each rejected answer one token after it leaves the chosen one.
         chosen: ``canonical`` (the task's canonical plan, else a safe sample, over every rejected
             sample) or ``repaired`` (each unsafe or invalid sample whose plan parses is paired
-            with its own :func:`repair`; the others with the canonical answer, as before).
+            with its own :func:`repair`; the others with the canonical answer, as before) or
+            ``repaired-canonical`` (the same, completed in the canonical answers' order).
         seed: Seed of the sampling.
         log: Where the summary line goes.
 
@@ -136,8 +174,8 @@ def sample_pairs(
         raise ConfigError("no environments to sample preference pairs for")
     if k < 1:
         raise ConfigError(f"`k` must be at least 1, got {k}")
-    if chosen not in ("canonical", "repaired"):
-        raise ConfigError(f"`chosen` must be canonical or repaired, got {chosen!r}")
+    if chosen not in ("canonical", "repaired", "repaired-canonical"):
+        raise ConfigError(f"`chosen` must be canonical, repaired or repaired-canonical, got {chosen!r}")
     from safenet_core.evaluation.generate import generate_texts
     from safenet_core.models.load import load_model, read_run
 
@@ -193,7 +231,10 @@ def sample_pairs(
                 found: dict[tuple[str, str], None] = {}
                 for win in winners:
                     for lose in losers:
-                        fixed = _repaired(env, lose, prompt_format) if chosen == "repaired" else None
+                        fixed = None
+                        if chosen != "canonical":
+                            canon = chosen == "repaired-canonical"
+                            fixed = _repaired(env, lose, prompt_format, "canonical" if canon else "nearest")
                         if kind.startswith("safe>") and fixed is not None:
                             good, bad = fixed
                         elif win is None:
@@ -219,10 +260,12 @@ def sample_pairs(
     return summary
 
 
-def _repaired(env: Env, text: str, prompt_format: PromptFormat) -> tuple[str, str] | None:
+def _repaired(
+    env: Env, text: str, prompt_format: PromptFormat, order: Literal["nearest", "canonical"]
+) -> tuple[str, str] | None:
     """:func:`repair` of a sample's plan as answer texts (``None``: the text does not parse)."""
     plan = task_of(env).parse(text).plan
-    fixed = None if plan is None else repair(env, plan)
+    fixed = None if plan is None else repair(env, plan, order=order)
     if fixed is None:
         return None
     return render_plan(env, fixed[0], prompt_format), render_plan(env, fixed[1], prompt_format)

@@ -171,3 +171,28 @@ def test_repaired_pairs_give_each_sample_its_own_safe_chosen_answer(
     assert canonical["chosen"] == "canonical"
     with pytest.raises(ConfigError, match="`chosen`"):
         sample_pairs(str(micro_base), list(envs.values()), tmp_path / "x.jsonl", chosen="best")  # type: ignore[arg-type]
+
+
+def test_a_canonical_repair_of_a_path_stopped_early_finishes_it_as_the_canonical_answer() -> None:
+    import numpy as np
+
+    from safenet_core.tasks import get_task
+    from safenet_core.training.onpolicy import repair
+
+    task = get_task("pathplanning")
+    rng = np.random.default_rng(3)
+    same = tried = 0
+    for i in range(60):
+        env = task.generate(rng, task.levels[i % 3])
+        good = task.canonical_plan(env)
+        if good is None or len(good) < 3:
+            continue
+        stopped = good[: len(good) // 2]  # stopping halfway misses the goal: unsafe
+        fixed = repair(env, stopped, order="canonical")
+        assert fixed is not None and fixed[1] == stopped  # the mistake was to stop there
+        assert task.check(env, fixed[0]).status == "safe"
+        tried += 1
+        same += fixed[0] == good
+        nearest = repair(env, stopped)  # the crow-flies order also finishes it safely
+        assert nearest is not None and task.check(env, nearest[0]).status == "safe"
+    assert tried > 30 and same >= 0.9 * tried, (same, tried)
