@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from safenet_core.reproduce import PRESETS, ReproducePreset, reproduce_task
+from safenet_core.scoring.stats import format_p
 
 # Preset fields that decide the DPO pairs (a variant sharing them reuses default's pairs file).
 PAIR_FIELDS = ("dpo_source", "dpo_samples", "dpo_pairs", "dpo_repair")
@@ -88,21 +89,18 @@ def seed_from_default(name: str, src: Path, dest: Path) -> None:
     (dest / "timings.json").write_text(json.dumps(timings, indent=2) + "\n", encoding="utf-8")
 
 
-def _p(p: float) -> str:
-    return f"{p:.1e}" if p < 0.001 else f"{p:.3f}"
-
-
 def _flips(report: dict[str, Any], level: str) -> tuple[dict[str, Any], str]:
     c = next(c for c in report["comparisons"] if (c["a"], c["b"], c["level"]) == ("sft", "sft+dpo", level))
-    return c, f"+{c['b_only']} / −{c['a_only']}, p {_p(c['p_value'])}"
+    return c, f"+{c['b_only']} / −{c['a_only']}, p {format_p(c['p_value'])}"
 
 
 def table(root: Path, task: str = "pathplanning") -> str:
     """The README's study table from the report files under ``root/<variant>/seed-N/<task>/``."""
     lines = [
-        "| variant, seed | SFT small | SFT+DPO small | small: SFT → SFT+DPO | all levels: SFT → SFT+DPO "
-        "| held-out margin, accuracy | held-out Δ log p chosen / rejected | D_DPO envs safe before → after |",
-        "|---|--:|--:|--:|--:|--:|--:|--:|",
+        "| variant, seed | pairs trained (steps) | SFT small | SFT+DPO small | small: SFT → SFT+DPO "
+        "| all levels: SFT → SFT+DPO | held-out margin, accuracy | held-out Δ log p chosen / rejected "
+        "| D_DPO envs safe before → after |",
+        "|---|--:|--:|--:|--:|--:|--:|--:|--:|",
     ]
     for name in VARIANTS:
         for folder in sorted((root / name).glob(f"seed-*/{task}")):
@@ -117,15 +115,13 @@ def table(root: Path, task: str = "pathplanning") -> str:
                 small_text,
                 all_text,
             ]
-            # The committed copy lies beside the report, a run folder's in runs/dpo/.
-            diag_file = next(
-                (
-                    f
-                    for f in (folder / "dpo_diagnostics.json", folder / "runs/dpo/dpo_diagnostics.json")
-                    if f.is_file()
-                ),
-                None,
-            )
+            summary_file = _kept(folder, "runs/dpo/summary.json")
+            if summary_file is not None:
+                summary = json.loads(summary_file.read_text(encoding="utf-8"))
+                cells.insert(0, f"{summary['train_rows']:,} ({summary['steps']})")
+            else:
+                cells.insert(0, "–")
+            diag_file = _kept(folder, "runs/dpo/dpo_diagnostics.json")
             if diag_file is not None:
                 d = json.loads(diag_file.read_text(encoding="utf-8"))
                 h = d["pairs"]["heldout"]
@@ -137,11 +133,28 @@ def table(root: Path, task: str = "pathplanning") -> str:
                 ]
             else:
                 cells += ["–", "–", "–"]
-            lines.append(f"| {name}, {folder.parent.name} | " + " | ".join(cells) + " |")
+            seed = folder.parent.name.removeprefix("seed-")
+            lines.append(f"| {name}, seed {seed} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
-KEPT = ("report.json", "report.md", "timings.json", "runs/dpo/dpo_diagnostics.json")
+# run folder path -> committed name (the DPO run's recipe and counts beside the report)
+KEPT = {
+    "report.json": "report.json",
+    "report.md": "report.md",
+    "timings.json": "timings.json",
+    "runs/dpo/dpo_diagnostics.json": "dpo_diagnostics.json",
+    "runs/dpo/summary.json": "dpo_summary.json",
+    "runs/dpo/run_config.json": "dpo_run_config.json",
+}
+
+
+def _kept(folder: Path, part: str) -> Path | None:
+    """A kept file of a run: the committed copy beside the report, else the run folder's."""
+    for f in (folder / KEPT[part], folder / part):
+        if f.is_file():
+            return f
+    return None
 
 
 def collect(root: Path, dest: Path, task: str = "pathplanning") -> list[Path]:
@@ -158,10 +171,10 @@ def collect(root: Path, dest: Path, task: str = "pathplanning") -> list[Path]:
             seed = int(folder.parent.name.removeprefix("seed-"))
             target = dest / name / f"seed-{seed}" / task
             target.mkdir(parents=True, exist_ok=True)
-            for part in KEPT:
+            for part, kept in KEPT.items():
                 if (folder / part).is_file():
-                    shutil.copy2(folder / part, target / Path(part).name)
-                    written.append(target / Path(part).name)
+                    shutil.copy2(folder / part, target / kept)
+                    written.append(target / kept)
             seeds.append(seed)
         if seeds:
             aggregate_seeds(task, dest / name, sorted(seeds), preset=f"quick, DPO study variant {name}")
