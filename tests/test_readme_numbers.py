@@ -74,6 +74,7 @@ def _canon(number: str) -> str:
 
 def _renderings(value: float) -> set[str]:
     out: set[str] = set()
+    value = abs(value)  # the README's sign is not part of its number (a change of -2.05 is "2.05")
     for x in (value, value * 100, value * 1000):
         for digits in range(4):
             out.add(f"{x:.{digits}f}")
@@ -155,6 +156,8 @@ def test_the_check_finds_a_number_that_is_not_in_its_file(tmp_path: Path) -> Non
     assert _numbers("| SFT | 71.5 % (1,185) | 12.3 ms | 67.4 |") <= known
     assert _numbers("| SFT | 71.6 % | 1,186 |") - known == {"71.6", "1186"}
     assert _numbers("| `G[0,7]` on 2026-12-21 | 3e-4 | 0.4.10 |") == {"3e-4", "0.4"}
+    (tmp_path / "d.json").write_text(json.dumps({"change": -2.0496}))
+    assert _numbers("| Δ | −2.05 / -2.05 |") <= _file_numbers(tmp_path / "d.json")
     text = "<!-- numbers: r.json -->\n| a | b |\n|---|--:|\n| x | 1 |\n\n| c |\n|---|\n| y |\n"
     [(n1, m1, r1), (n2, m2, r2)] = list(_tables(text))
     assert (n1, m1, r1) == (2, "r.json", ["| x | 1 |"]) and (n2, m2, r2) == (6, None, ["| y |"])
