@@ -33,8 +33,6 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     # The quick preset's recipe: on-policy safe>unsafe pairs from 4 samples, beta 0.2 (TRL's
     # default here), lr 2e-4, 1 epoch, batch 8, LoRA 16, SFT weight 1.
     "default": ({}, {}),
-    # Pair kinds: every on-policy kind of the same samples (safe>unsafe, safe>invalid, unsafe>invalid).
-    "all-kinds": ({"dpo_pairs": ("safe>unsafe", "safe>invalid", "unsafe>invalid")}, {}),
     # Pair source: the dataset's off-policy pairs as the paper builds them (whole answers, every
     # kind, unsafe>unsafe ranked by the machine), capped at 150 steps of 8 (1,200 pairs; the
     # on-policy pairs are about 70 steps).
@@ -50,8 +48,6 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "repaired-canonical": ({"dpo_repair": "canonical"}, {}),
     # Optimisation strength.
     "lr1e-3": ({}, {"learning_rate": 1e-3}),
-    "3-epochs": ({}, {"epochs": 3}),
-    "beta0.05": ({}, {"beta": 0.05}),
     # Pure DPO (the paper's), no SFT term.
     "sft-weight0": ({}, {"sft_weight": 0.0}),
     # Another preference objective: IPO (TRL's, per-token log-ratio margin toward 1/(2β) = 1).
