@@ -593,9 +593,9 @@ class Session:
         Returns:
             The records that joined.
         """
+        if not self._store.changed():  # outside the lock: a slow database never holds up a save
+            return []
         with self._lock:
-            if not self._store.changed():
-                return []
             new = self._ingest(self._store.read_new())
             self._take_store_warnings()
         for record in new:

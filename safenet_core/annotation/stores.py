@@ -102,7 +102,10 @@ class LogStore(Protocol):
         ...
 
     def changed(self) -> bool:
-        """Whether the log may hold lines this process has not read (cheap; for polling)."""
+        """Whether the log may hold lines this process has not read (cheap; for polling).
+
+        Safe to call without the session's lock, from the polling thread only: it uses a handle
+        of its own, so a slow or unreachable database never holds up a save or a tab's read."""
         ...
 
     def dump(self) -> bytes:
@@ -408,7 +411,7 @@ class SqliteStore:
         self.read_only = read_only
         self.warnings: list[str] = []
         self._seq = 0  # the last row read
-        self._version = -1  # PRAGMA data_version when last read (changes on others' commits)
+        self._probe: sqlite3.Connection | None = None  # changed()'s own connection
         if path.is_symlink():
             raise ConfigError(f"{path} is a symbolic link; a session's files must be real files")
         if read_only and not path.exists():
@@ -438,7 +441,6 @@ class SqliteStore:
         try:
             query = "SELECT seq, line FROM log WHERE seq > ? ORDER BY seq"
             rows = self._db.execute(query, (self._seq,)).fetchall()
-            self._version = self._db.execute("PRAGMA data_version").fetchone()[0]
         except sqlite3.Error as e:
             if self._seq == 0 and "no such table" in str(e):
                 return []  # an empty database a read-only open found
@@ -478,9 +480,14 @@ class SqliteStore:
 
     def changed(self) -> bool:
         try:
-            return bool(self._db.execute("PRAGMA data_version").fetchone()[0] != self._version)
+            if self._probe is None:
+                self._probe = sqlite3.connect(
+                    f"file:{self.path}?mode=ro", uri=True, timeout=1.0, check_same_thread=False
+                )
+            (last,) = self._probe.execute("SELECT coalesce(max(seq), 0) FROM log").fetchone()
         except sqlite3.Error:
             return False
+        return int(last) > self._seq
 
     def dump(self) -> bytes:
         rows = self._db.execute("SELECT line FROM log ORDER BY seq").fetchall()
@@ -497,6 +504,8 @@ class SqliteStore:
     def close(self) -> None:
         with contextlib.suppress(sqlite3.Error):
             self._db.close()
+            if self._probe is not None:
+                self._probe.close()
 
 
 _NO_PSYCOPG = "a PostgreSQL store needs psycopg 3: pip install 'safenet[postgres]'"
@@ -551,6 +560,7 @@ class PostgresStore:
         self.warnings: list[str] = []
         self._seq = 0
         self._conn: psycopg.Connection[tuple[object, ...]] | None = None
+        self._probe: Any = None  # changed()'s own connection (the polling thread's)
         self._holding = False
         db = self._db()
         try:
@@ -662,13 +672,16 @@ class PostgresStore:
 
     def changed(self) -> bool:
         try:
-            row = (
-                self._db()
-                .execute("SELECT next_seq FROM safenet_sessions WHERE session = %s", (self.session,))
-                .fetchone()
-            )
-        except (self._psycopg.Error, StoreError):
-            self._drop()
+            if self._probe is None or self._probe.closed or self._probe.broken:
+                self._probe = self._psycopg.connect(self.url, autocommit=True, connect_timeout=5)
+            row = self._probe.execute(
+                "SELECT next_seq FROM safenet_sessions WHERE session = %s", (self.session,)
+            ).fetchone()
+        except self._psycopg.Error:
+            if self._probe is not None:
+                with contextlib.suppress(Exception):
+                    self._probe.close()
+            self._probe = None
             return False
         return row is not None and int(row[0]) - 1 > self._seq
 
@@ -682,6 +695,10 @@ class PostgresStore:
 
     def close(self) -> None:
         self._drop()
+        if self._probe is not None:
+            with contextlib.suppress(Exception):
+                self._probe.close()
+            self._probe = None
 
 
 def list_postgres_sessions(url: str) -> list[str]:

@@ -298,3 +298,30 @@ def test_a_deleted_postgresql_row_is_reported(tmp_path: Path, pg_url: str) -> No
     again = Session(tmp_path, "s", check=False, store=pg_url)
     assert _ids(again) == [made[0].record_id, made[2].record_id]
     assert any("rows 2..2 are missing" in w for w in again.warnings)
+
+
+def test_a_poll_waiting_on_the_store_never_holds_up_a_save(
+    tmp_path: Path, store: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The workbench polls from its own thread; a database slow to answer that poll (a remote
+    server, a restart) must not make a save or a tab's read wait for it."""
+    import threading
+
+    s = Session(tmp_path, "s", check=False, store=store)
+    real = s._store.changed
+    entered, release = threading.Event(), threading.Event()
+
+    def slow() -> bool:
+        entered.set()
+        release.wait(30)  # the poll is stuck in the store until the test lets it go
+        return real()
+
+    monkeypatch.setattr(s._store, "changed", slow)
+    poll = threading.Thread(target=s.refresh)
+    poll.start()
+    assert entered.wait(10)
+    saved = s.append(record())  # before the fix it waited for the poll (30 s), then went on
+    assert [r.record_id for r in s.records] == [saved.record_id]
+    assert poll.is_alive()  # the save did not wait: the poll is still in the store
+    release.set()
+    poll.join(30)
