@@ -541,7 +541,7 @@ def session_html(session: Session) -> str:
     warn = "".join(f"<br><span style='color:#b06000'>{_e(w)}</span>" for w in session.warnings)
     head = (
         f"Session <b>{_e(session.name)}</b>: {len(session.records)} records in "
-        f"<code>{_e(session.log_path)}</code>"
+        f"<code>{_e(session.location)}</code>"
     )
     return head + warn + summary_html(session)
 

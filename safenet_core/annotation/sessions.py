@@ -490,6 +490,7 @@ class Session:
                 )
         self._store: stores.LogStore = stores.open_store(self.dir, kind, read_only=read_only, url=store)
         self.log_path = self._store.path
+        self.location = self._store.name  # the log as messages and the UI name it (no password)
         self._recover()
         if not read_only and not self.meta_path.exists():
             self._write_meta(

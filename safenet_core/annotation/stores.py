@@ -79,6 +79,7 @@ class LogStore(Protocol):
 
     kind: str
     path: Path
+    name: str  # how messages and the UI name the log (a file's path, a URL without its password)
     warnings: list[str]
 
     def where(self, n: int) -> str:
@@ -218,6 +219,7 @@ class JsonlStore:
         self._offset = 0  # bytes read so far (always at a line boundary)
         self._lines = 0  # lines read so far (for line numbers)
         self._fd: int | None = None  # open while writing() holds the log
+        self.name = str(path)
 
     @property
     def _torn_path(self) -> Path:
@@ -410,6 +412,7 @@ class SqliteStore:
         self.path = path
         self.read_only = read_only
         self.warnings: list[str] = []
+        self.name = str(path)
         self._seq = 0  # the last row read
         self._probe: sqlite3.Connection | None = None  # changed()'s own connection
         if path.is_symlink():
@@ -556,7 +559,8 @@ class PostgresStore:
         self.url = url
         self.session = session
         self.read_only = read_only
-        self.path = Path(_redact(url) + f"#{session}")  # how messages name the store
+        self.name = f"{_redact(url)}#{session}"  # how messages name the store (no password)
+        self.path = Path(session)  # the protocol's file path: this store has no file
         self.warnings: list[str] = []
         self._seq = 0
         self._conn: psycopg.Connection[tuple[object, ...]] | None = None
@@ -603,7 +607,7 @@ class PostgresStore:
         self._conn = None
 
     def where(self, n: int) -> str:
-        return f"{self.path} row {n}"
+        return f"{self.name} row {n}"
 
     def load(self) -> list[Line]:
         return self.read_new()
@@ -611,7 +615,7 @@ class PostgresStore:
     @contextlib.contextmanager
     def writing(self) -> Iterator[None]:
         if self.read_only:
-            raise StoreError(f"{self.path} is open read-only")
+            raise StoreError(f"{self.name} is open read-only")
         db = self._db()
         try:
             db.execute("BEGIN")
@@ -646,7 +650,7 @@ class PostgresStore:
             if not self._holding:
                 self._drop()
             raise StoreError(f"cannot read the session from {_redact(self.url)}: {_pg_why(e)}") from None
-        out = _numbered(rows, self._seq, self.path, self.warnings)
+        out = _numbered(rows, self._seq, self.name, self.warnings)
         self._seq = out[-1][0] if out else self._seq
         return out
 
@@ -725,7 +729,7 @@ def _pg_why(e: Exception) -> str:
     return first if len(first) <= 200 else first[:200] + "…"
 
 
-def _numbered(rows: list[Any], after: int, where: Path, warnings: list[str]) -> list[Line]:
+def _numbered(rows: list[Any], after: int, where: object, warnings: list[str]) -> list[Line]:
     """``(seq, line)`` rows read after row ``after``, as lines; a gap in ``seq`` (rows deleted
     behind the store's back: it never reuses one) is added to ``warnings``."""
     out: list[Line] = []

@@ -297,7 +297,8 @@ def test_a_deleted_postgresql_row_is_reported(tmp_path: Path, pg_url: str) -> No
         db.execute("DELETE FROM safenet_log WHERE seq = 2")
     again = Session(tmp_path, "s", check=False, store=pg_url)
     assert _ids(again) == [made[0].record_id, made[2].record_id]
-    assert any("rows 2..2 are missing" in w for w in again.warnings)
+    assert any(w.startswith(f"{pg_url}#s: rows 2..2 are missing") for w in again.warnings)
+    assert again.location == f"{pg_url}#s"
 
 
 def test_a_poll_waiting_on_the_store_never_holds_up_a_save(
