@@ -470,17 +470,13 @@ class Session:
         self._cache: Any = None
         self.drafts = Drafts(self.dir / "drafts")
         kind = stores.store_kind(self.dir, store)
-        if kind == "sqlite" and not (self.dir / stores.SQLITE_NAME).exists():
-            if read_only:
-                kind = "jsonl"  # a read-only open moves nothing: it reads the log that is there
-            else:
-                moved = stores.migrate_jsonl(self.dir)
-                if moved is not None:
-                    self.warnings.append(moved)
+        if kind == "sqlite" and read_only and not (self.dir / stores.SQLITE_NAME).exists():
+            kind = "jsonl"  # a read-only open moves nothing: it reads the log that is there
         elif kind == "sqlite" and not read_only:
-            left = stores.migrate_jsonl(self.dir)  # a move a crash cut between its two renames
-            if left is not None:
-                self.warnings.append(left)
+            # Moves a records.jsonl into SQLite, or finishes a move a crash cut between its renames.
+            moved = stores.migrate_jsonl(self.dir)
+            if moved is not None:
+                self.warnings.append(moved)
         if shared:
             beside = [n for n in (stores.JSONL_NAME, stores.SQLITE_NAME) if (self.dir / n).exists()]
             if beside:

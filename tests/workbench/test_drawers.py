@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import ast
 import inspect
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, get_args
 
@@ -108,16 +107,7 @@ def test_an_unknown_kind_names_the_kinds_there_are() -> None:
 
 # -- and every hook runs, for an environment of each kind -----------------------------------------
 
-viser = pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
-
-
-@pytest.fixture
-def scene() -> Iterator[Any]:
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        yield server.scene
-    finally:
-        server.stop()
+pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 
 
 def _entries() -> list[Any]:

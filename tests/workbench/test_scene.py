@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import pytest
@@ -38,17 +38,6 @@ ROBOTS = Scene(
         SceneAgent("R3", (0, 3), (4, 3)),
     ),
 )
-
-
-@pytest.fixture
-def scene() -> Iterator[Any]:
-    import viser
-
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        yield server.scene
-    finally:
-        server.stop()
 
 
 def test_the_annotation_scene_draws_a_stack_or_a_grid_by_kind_and_reports_clicks(scene: Any) -> None:
