@@ -169,8 +169,16 @@ def test_two_processes_saving_at_once_lose_and_duplicate_nothing(tmp_path: Path,
         sys.path.insert(0, {str(Path(__file__).parents[2] / "_support")!r})
         from session_support import record
         from safenet_core.annotation.sessions import Session
+        import time
+        from pathlib import Path
         s = Session({str(tmp_path)!r}, "s", check=False, store={store!r})
         me = sys.argv[1]
+        # Both have the session open before either saves, so neither read the other's records
+        # on open (a second process that started after the first had finished would have).
+        (Path({str(tmp_path)!r}) / f"ready-{{me}}").touch()
+        end = time.monotonic() + 60
+        while len(list(Path({str(tmp_path)!r}).glob("ready-*"))) < 2 and time.monotonic() < end:
+            time.sleep(0.01)
         for i in range(60):
             shared = i % 2 == 0  # both processes save these: one of them wins
             env = f"bw-shared-{{i}}" if shared else f"bw-{{me}}-{{i}}"
