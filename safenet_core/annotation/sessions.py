@@ -292,6 +292,20 @@ def _number(value: Any, key: str, low: float | None = None, high: float | None =
     return x
 
 
+def _canonical(record: Record) -> Record:
+    """The record with its trajectory in its task's own form, as a loaded record has it.
+
+    A record built in Python may hold a plan as lists (a multi-robot plan: a list of cells per
+    robot); the task's JSON codec gives the hashable tuples the session's index needs. An
+    invalid trajectory is refused here, before anything is written.
+
+    Raises:
+        ConfigError: The trajectory is not one of the record's task.
+    """
+    steps = _steps(record.to_json()["trajectory"], record.task)
+    return record if steps == record.trajectory else dataclasses.replace(record, trajectory=steps)
+
+
 def _steps(traj: Any, task: Any) -> tuple[Any, ...]:
     """A trajectory's steps, read by the record's task (block labels, cells ``[x, y]``, …)."""
     try:
@@ -879,10 +893,13 @@ class Session:
                 breaks a rule of :meth:`_refuse` (a self-review, another annotator's retraction).
             StoreError: The store refused the write; the log and this session are unchanged.
         """
-        return self._append(record, idempotent=False)[0]
+        return self._append(_canonical(record), idempotent=False)[0]
 
     def _append(self, record: Record, *, idempotent: bool) -> tuple[Record, bool]:
-        """Write a record unless refused; with ``idempotent``, an active same save is returned instead."""
+        """Write a record unless refused; with ``idempotent``, an active same save is returned instead.
+
+        ``record`` is in its task's own form (:func:`_canonical`), so its key indexes: nothing
+        after the write can fail."""
         line = (dumps(record.to_json()) + "\n").encode("utf-8")
         if self.read_only:
             raise StoreError(
@@ -929,6 +946,7 @@ class Session:
             had already saved this trajectory for this environment with this kind (in this
             process or another one sharing the session).
         """
+        record = _canonical(record)
         with self._lock:
             earlier = self._keys.get(record.key)
             if earlier is not None:

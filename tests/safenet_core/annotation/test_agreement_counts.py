@@ -25,7 +25,7 @@ def test_verdict_agreement_matches_brute_force_through_adds_and_retractions(tmp_
                 kind=kind,  # type: ignore[arg-type]
                 env_id=rnd.choice(["e1", "e2"]),
                 task="blockworld",
-                trajectory=(rnd.choice("AB"), str(step)),
+                trajectory=(rnd.choice("AB"), chr(ord("C") + step % 24)),  # block labels, as saved
                 status="safe" if kind == "golden" else "unsafe",
                 reward=1.0,
                 violated=(),

@@ -334,3 +334,29 @@ def test_a_poll_waiting_on_the_store_never_holds_up_a_save(
     assert poll.is_alive()  # the save did not wait: the poll is still in the store
     release.set()
     poll.join(30)
+
+
+def test_a_multi_robot_plan_given_as_lists_is_saved_once_and_found(tmp_path: Path, store: str) -> None:
+    """A record built in Python with a task's plan as lists (a multi-robot plan: one list of cells
+    per robot) is stored in the task's own form: before, it was written and then failed to index
+    (an unhashable key), so a save the caller was told had failed was in the log."""
+    task = get_task("multirobot")
+    entry = entry_from_env(task.generate(np.random.default_rng(0), task.levels[0]))
+    made = checked_record(entry)
+    assert any(isinstance(step, list) for step in made.trajectory)
+    s = Session(tmp_path, "s", store=store)
+    saved = s.append(made)
+    assert saved.trajectory == tuple(task.plan_from_json(made.to_json()["trajectory"]))
+    assert s.saved_as(entry.id, made.annotator, saved.trajectory) == saved
+    again, written = s.save(checked_record(entry, record_id="another"))
+    assert (again.record_id, written) == (saved.record_id, False)
+    reopened = Session(tmp_path, "s", store=None if store in STORES else store)
+    assert [r.record_id for r in reopened.records] == [saved.record_id] and reopened.warnings == []
+
+
+def test_an_unreadable_trajectory_is_refused_before_it_is_written(tmp_path: Path, store: str) -> None:
+    """Before, ``append`` wrote it, and the next open skipped it as a bad record."""
+    s = Session(tmp_path, "s", check=False, store=store)
+    with pytest.raises(ConfigError, match="must be one block letter, got '10'"):
+        s.append(record(trajectory=("A", "10")))
+    assert s.export_log() == b"" and s.records == []
