@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import string
 from pathlib import Path
 
 import pytest
@@ -142,7 +143,7 @@ def test_the_summary_of_a_large_team_is_one_pass_and_stays_small(tmp_path: Path)
                 kind="golden",
                 env_id="bw-1",
                 task="blockworld",
-                trajectory=("A", str(i)),
+                trajectory=(string.ascii_letters[i // 52], string.ascii_letters[i % 52]),  # 300 distinct
                 status="safe",
                 reward=1.0,
                 violated=(),
