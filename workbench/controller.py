@@ -7,7 +7,7 @@ complete and safe; a negative must be complete and unsafe) and writes records th
 redraws from :attr:`AnnotationController.view`.
 
 Nothing an annotator does is lost or written twice: every edit stores the trajectory with its
-undo/redo history as a draft in the session folder (so a reload or a server restart resumes
+undo/redo history as a draft where the session's log is (so a reload or a server restart resumes
 it, per annotator and environment), saving is idempotent (the same trajectory saved again by
 the same annotator returns the saved record), and reopening an environment the annotator saved
 shows the saved trajectory.

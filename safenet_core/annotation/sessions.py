@@ -28,14 +28,13 @@ environment, with the same kind, returns the saved record and writes nothing.
 
 ``session.json`` holds the name, creation time, package version and, per annotator, the
 environment they were on (so reopening a session resumes it). It is replaced atomically.
-``drafts/<annotator>.json`` holds each annotator's work in progress (see :class:`Drafts`).
+Each annotator's work in progress (drafts) is kept where the log is: see :mod:`.drafts`.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
-import errno
 import json
 import math
 import os
@@ -52,6 +51,7 @@ import pydantic_core
 
 from safenet_core import __version__
 from safenet_core.annotation import stores
+from safenet_core.annotation.drafts import Drafts, FolderDrafts, PostgresDrafts, SqliteDrafts
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError, NotFoundError, StoreError
 from safenet_core.tasks import get_task, task_names
@@ -482,7 +482,6 @@ class Session:
         self._listeners: list[Any] = []
         self._rechecker: Any = None
         self._cache: Any = None
-        self.drafts = Drafts(self.dir / "drafts")
         kind = stores.store_kind(self.dir, store)
         if kind == "sqlite" and read_only and not (self.dir / stores.SQLITE_NAME).exists():
             kind = "jsonl"  # a read-only open moves nothing: it reads the log that is there
@@ -501,11 +500,24 @@ class Session:
         self._store: stores.LogStore = stores.open_store(self.dir, kind, read_only=read_only, url=store)
         self.log_path = self._store.path
         self.location = self._store.name  # the log as messages and the UI name it (no password)
+        self.drafts = self._drafts(read_only)
         self._recover()
         if not read_only and not self.meta_path.exists():
             self._write_meta(
                 {"name": self.name, "created_at": time.time(), "version": __version__, "current": {}}
             )
+
+    def _drafts(self, read_only: bool) -> Drafts:
+        """The annotators' drafts, kept where the log is (see :mod:`.drafts`)."""
+        folder = self.dir / "drafts"
+        check = lambda who: validate_name(who, "annotator")  # noqa: E731
+        store = self._store
+        if read_only or isinstance(store, stores.JsonlStore):
+            return Drafts(FolderDrafts(folder), check_name=check)
+        if isinstance(store, stores.SqliteStore):
+            return Drafts(SqliteDrafts(store.path), legacy=folder, check_name=check)
+        assert isinstance(store, stores.PostgresStore)
+        return Drafts(PostgresDrafts(store.url, store.session, store.name), legacy=folder, check_name=check)
 
     @property
     def store(self) -> str:
@@ -516,6 +528,7 @@ class Session:
         """Release the store (a database connection); the session is not used after this."""
         with self._lock:
             self._store.close()
+            self.drafts.close()
 
     def __enter__(self) -> Session:
         return self
@@ -823,6 +836,10 @@ class Session:
 
     def current(self, annotator: str) -> str | None:
         """The environment an annotator was last on (for resuming)."""
+        if self.drafts.shared:
+            value = self.drafts.position(annotator)
+            if value is not None:
+                return value
         cur = self.meta().get("current", {})
         value = cur.get(annotator) if isinstance(cur, dict) else None
         return value if isinstance(value, str) else None
@@ -1016,10 +1033,11 @@ class Session:
         return n, refused
 
     def set_current(self, annotator: str, env_id: str) -> bool:
-        """Remember where an annotator is (atomically replaces ``session.json``).
+        """Remember where an annotator is: in ``session.json`` (replaced atomically), or in the
+        database with the drafts when the log is in one (so another server resumes it too).
 
         Only a convenience for resuming: a disk that refuses the write (full, read-only) leaves the
-        old position and a warning, and never stops the work.
+        old position and a warning (a database: :attr:`Drafts.error`), and never stops the work.
 
         Args:
             annotator: The annotator.
@@ -1030,6 +1048,8 @@ class Session:
         """
         if self.read_only:
             return False
+        if self.drafts.shared:
+            return self.drafts.set_position(annotator, env_id)
         with self._lock:
             meta = self.meta()
             cur = meta.get("current")
@@ -1090,95 +1110,6 @@ def _replace_json(path: Path, obj: Any, *, fsync: bool = True, indent: int | Non
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
-
-
-class Drafts:
-    """Work in progress per annotator: ``drafts/<annotator>.json``, replaced atomically on each edit.
-
-    Each file maps environment ids to ``{"steps", "undo", "redo", "origin", "edits", "saved_at"}``
-    and keeps the annotator's ``filters``. A draft survives a reload of the tab and a restart of
-    the server; it is dropped when its trajectory is saved. Drafts are written without fsync
-    (a power cut may lose the last edits, never a saved record).
-
-    Drafts are a convenience and never stop a save: a write that fails (a full disk, ``drafts``
-    being a file, or a symbolic link, which is never written through) keeps the draft in memory,
-    and :attr:`error` says why until a write succeeds again.
-
-    Args:
-        folder: The drafts folder (created on first write).
-
-    Attributes:
-        error: Why the last write failed (``None`` when it succeeded).
-    """
-
-    def __init__(self, folder: Path) -> None:
-        self.folder = folder
-        self.error: str | None = None
-        self._lock = threading.RLock()
-        self._cache: dict[str, dict[str, Any]] = {}  # read once per annotator, then written through
-
-    def _path(self, annotator: str) -> Path:
-        return self.folder / f"{validate_name(annotator, 'annotator')}.json"
-
-    def load(self, annotator: str) -> dict[str, Any]:
-        """An annotator's drafts (empty when the file is missing or unreadable)."""
-        with self._lock:
-            if annotator not in self._cache:
-                try:
-                    path = self._path(annotator)
-                    if self.folder.is_symlink() or path.is_symlink():
-                        raise OSError(errno.ELOOP, "a symbolic link")
-                    obj = json.loads(path.read_text(encoding="utf-8"))
-                except (OSError, ValueError, RecursionError):
-                    obj = {}
-                self._cache[annotator] = obj if isinstance(obj, dict) else {}
-            return self._cache[annotator]
-
-    def get(self, annotator: str, env_id: str) -> dict[str, Any] | None:
-        """The draft of one environment, or ``None``."""
-        envs = self.load(annotator).get("envs")
-        draft = envs.get(env_id) if isinstance(envs, dict) else None
-        return draft if isinstance(draft, dict) else None
-
-    def put(self, annotator: str, env_id: str, draft: dict[str, Any] | None) -> None:
-        """Store (or with ``None`` drop) the draft of one environment."""
-        if draft is None and self.get(annotator, env_id) is None:
-            return  # nothing to drop: no write (and no file for a name typed half-way)
-        self._update(annotator, lambda obj: _set_env(obj, env_id, draft))
-
-    def set_filters(self, annotator: str, filters: dict[str, Any]) -> None:
-        """Remember the annotator's environment filters."""
-        self._update(annotator, lambda obj: obj.__setitem__("filters", filters))
-
-    def _update(self, annotator: str, change: Any) -> None:
-        path = self._path(annotator)
-        with self._lock:
-            obj = self.load(annotator)
-            change(obj)
-            try:
-                if self.folder.is_symlink() or path.is_symlink():
-                    raise OSError(errno.ELOOP, "a symbolic link")
-                self.folder.mkdir(parents=True, exist_ok=True)
-                _replace_json(path, obj, fsync=False, indent=None)
-            except OSError as e:
-                self.error = (
-                    f"drafts are not being stored ({self.folder}: "
-                    f"{'a symbolic link is never written through' if e.errno == errno.ELOOP else e.strerror})"
-                    "; saving still works"
-                )
-                return
-            self.error = None
-
-
-def _set_env(obj: dict[str, Any], env_id: str, draft: dict[str, Any] | None) -> None:
-    envs = obj.get("envs")
-    if not isinstance(envs, dict):
-        envs = {}
-    if draft is None:
-        envs.pop(env_id, None)
-    else:
-        envs[env_id] = draft
-    obj["envs"] = envs
 
 
 def new_record_id() -> str:

@@ -525,6 +525,13 @@ CREATE TABLE IF NOT EXISTS safenet_log (
     line BYTEA NOT NULL,
     PRIMARY KEY (session, seq)
 );
+CREATE TABLE IF NOT EXISTS safenet_drafts (
+    session TEXT NOT NULL REFERENCES safenet_sessions (session),
+    annotator TEXT NOT NULL,
+    key TEXT NOT NULL,
+    body TEXT NOT NULL,
+    PRIMARY KEY (session, annotator, key)
+);
 """
 
 

@@ -15,6 +15,7 @@ import pytest
 pytest.importorskip("viser", reason="the gui extra (viser) is not installed")
 
 from safenet_core.annotation import sessions
+from safenet_core.annotation.drafts import SqliteDrafts
 from safenet_core.annotation.sessions import Session
 from safenet_core.errors import StoreError
 from safenet_core.tasks import get_task
@@ -51,7 +52,7 @@ def test_a_draft_with_a_number_past_the_float_range_is_ignored(tmp_path: Path, v
 @pytest.mark.parametrize("kind", ["file", "symlink"])
 def test_a_drafts_folder_that_cannot_be_written_never_stops_a_save(tmp_path: Path, kind: str) -> None:
     entry = _entry("blockworld")
-    session = Session(tmp_path, "s")
+    session = Session(tmp_path, "s", store="jsonl")  # a folder keeps JSON Lines' drafts (SQLite: below)
     outside = tmp_path / "outside"
     outside.mkdir()
     if kind == "file":
@@ -62,8 +63,37 @@ def test_a_drafts_folder_that_cannot_be_written_never_stops_a_save(tmp_path: Pat
     _fill(ctl, entry)
     record = ctl.submit()
     assert ctl.last_written and session.drafts.error is not None
-    assert [r.record_id for r in Session(tmp_path, "s").records] == [record.record_id]
+    assert [r.record_id for r in Session(tmp_path, "s", store="jsonl").records] == [record.record_id]
     assert list(outside.iterdir()) == []
+
+
+def test_a_database_that_refuses_drafts_never_stops_a_save(tmp_path: Path) -> None:
+    """SQLite keeps drafts in records.sqlite: a write it refuses keeps the draft in memory, says
+    why, and the next write after the database is free again stores it."""
+    import sqlite3
+
+    entry = _entry("blockworld")
+    session = Session(tmp_path, "s")
+    ctl = AnnotationController(Catalog([entry]), session, "ann")
+    drafts = session.drafts.backend
+    assert isinstance(drafts, SqliteDrafts)
+    drafts._conn().execute("PRAGMA busy_timeout = 50")  # the test need not wait 2 s
+    blocker = sqlite3.connect(session.dir / "records.sqlite", isolation_level=None)
+    blocker.execute("BEGIN EXCLUSIVE")  # another process holds the database
+    try:
+        _fill(ctl, entry)
+        assert session.drafts.error is not None and "saving still works" in session.drafts.error
+        assert session.drafts.get("ann", entry.id) is not None  # kept in memory
+    finally:
+        blocker.execute("ROLLBACK")
+    ctl.undo()  # the next edits store the drafts again
+    ctl.redo()
+    assert session.drafts.error is None
+    other = Session(tmp_path, "s")
+    assert other.drafts.get("ann", entry.id) is not None  # in the database, not in memory only
+    record = ctl.submit()
+    assert ctl.last_written
+    assert [r.record_id for r in Session(tmp_path, "s").records] == [record.record_id]
 
 
 def test_a_full_disk_refuses_the_save_in_words_and_the_retry_lands(
@@ -98,7 +128,7 @@ def test_the_tab_says_once_that_drafts_are_not_stored_and_still_saves(tmp_path: 
 
     (tmp_path / "t").mkdir()
     (tmp_path / "t" / "drafts").write_text("a file where the folder should be")
-    wb = start(WorkbenchConfig(port=0, sessions_dir=tmp_path, session="t", annotator="alice"))
+    wb = start(WorkbenchConfig(port=0, sessions_dir=tmp_path, session="t", annotator="alice", store="jsonl"))
     try:
         with FakeViserClient(wb.url) as client:
             tab = wb.app.wait_for_clients(1)[0]
