@@ -104,6 +104,7 @@ class WorkbenchApp:
         session.on_change(self._record_saved)
         self._closed = threading.Event()
         self.poll_errors: list[str] = []  # why reading other servers' records failed (last few)
+        self.health: str | None = None  # why saves are failing, as every tab shows it (None: they work)
         threading.Thread(target=self._poll_session, name="session-poll", daemon=True).start()
         server.gui.configure_theme(show_share_button=False, control_width="large", dark_mode=False)
         server.scene.set_up_direction("+z")
@@ -132,7 +133,7 @@ class WorkbenchApp:
         for a in apps:
             if rejected is not None and isinstance(record, Record) and a.ctl.annotator == rejected.annotator:
                 why = f"{record.annotator} rejected your {rejected.kind} on {rejected.env_id}: {record.note}"
-                a.inbox.append(("Record rejected", why))
+                a.inbox.append(("Record rejected", why, True))
             a.stale.set()
 
     def _poll_session(self) -> None:
@@ -144,6 +145,26 @@ class WorkbenchApp:
                 self.session.refresh()
             except SafenetError as e:  # a busy or vanished store: try again, keep serving
                 self.poll_errors = [*self.poll_errors[-9:], str(e)]
+            self._check_health()
+
+    def _check_health(self) -> None:
+        """Tell every tab when saves start failing (a full disk, a database that went away) and
+        when they work again; while they fail, each tab's progress line says why."""
+        health = self.session.health()
+        if health == self.health:
+            return
+        self.health = health
+        if health is not None:
+            why = f"{health}. Nothing confirmed is lost; save again once it is back."
+            note = ("Saves are failing", why, True)
+        else:
+            back = "the session's store answers again; unsaved work stays on screen"
+            note = ("Saving works again", back, False)
+        with self._lock:
+            apps = list(self.clients.values())
+        for a in apps:
+            a.inbox.append(note)
+            a.stale.set()
 
     def _disconnect(self, client: ClientHandle) -> None:
         with self._lock:
@@ -217,7 +238,7 @@ class ClientApp:
         self.mode = "Annotate"
         self._last_mode = "Annotate"
         self.stale = threading.Event()  # another tab saved a record: progress must be redrawn
-        self.inbox: list[tuple[str, str]] = []  # notifications from other tabs' records, to show
+        self.inbox: list[tuple[str, str, bool]] = []  # (title, body, error) from the server, to show
         self._retract_armed: tuple[str, str] | None = None  # (record, annotator) a retract asked about
         self._retract_until = 0.0
         self._tl = threading.local()  # set while the app itself writes GUI values
@@ -679,8 +700,8 @@ class ClientApp:
         """Redraw what another tab's save changed: progress, agreement, lists and buttons."""
         self.stale.clear()
         while self.inbox:
-            title, body = self.inbox.pop(0)
-            self.notify(title, body)
+            title, body, error = self.inbox.pop(0)
+            self.notify(title, body, error=error)
         self.panels.annotate.progress.content = self._progress_html()
         show_summary(self.panels.session, self.app.session)
         show_check(self.panels.annotate, self.ctl, scene_of(self.ctl.entry))  # a review changes the verdict
@@ -740,7 +761,7 @@ class ClientApp:
 
     def _progress_html(self) -> str:
         agree = self.app.session.agreement(self.ctl.entry.id)
-        return progress_html(self.ctl.progress(), agree, self.ctl.made_progress())
+        return progress_html(self.ctl.progress(), agree, self.ctl.made_progress(), failing=self.app.health)
 
     def _sync_env_list(self) -> None:
         done = self.app.session.annotated()

@@ -330,7 +330,11 @@ def constraints_html(v: LiveCheck, *, expert: bool, html_id: str = "rules") -> s
 
 
 def progress_html(
-    progress: Mapping[str, tuple[int, int]], agree: Agreement, made: tuple[int, int] = (0, 0)
+    progress: Mapping[str, tuple[int, int]],
+    agree: Agreement,
+    made: tuple[int, int] = (0, 0),
+    *,
+    failing: str | None = None,
 ) -> str:
     """Annotated environments per task, and how the annotators of this one agree.
 
@@ -339,6 +343,7 @@ def progress_html(
         agree: The open environment's agreement.
         made: (annotated, total) of the environments made in the workbench (New tab), shown
             apart: making one must not grow the dataset's totals.
+        failing: Why saves are failing (shown first, in red, until they work again).
     """
     parts = [f"{_e(task)}: {a} / {n}" for task, (a, n) in sorted(progress.items())]
     if made[1]:
@@ -352,7 +357,13 @@ def progress_html(
         )
     elif agree.records:
         line = f"<br>{agree.records} golden record(s) here"
-    return f"<div>Annotated: {' · '.join(parts)}{line}</div>"
+    alert = ""
+    if failing is not None:
+        alert = (
+            f'<div id="saves-failing" style="color:#b00020;font-weight:600">⚠ Saves are failing: '
+            f"{_e(failing)}. Nothing confirmed is lost; save again once it is back.</div>"
+        )
+    return f"{alert}<div>Annotated: {' · '.join(parts)}{line}</div>"
 
 
 # -- the New tab -----------------------------------------------------------------------------------

@@ -480,6 +480,7 @@ class Session:
         self._flags: dict[str, list[Record]] = {}  # env -> its flags
         self._envs: dict[str, dict[str, Any]] = {}  # env_id -> the first record's environment JSON
         self._listeners: list[Any] = []
+        self._save_problem: str | None = None  # why the last save failed in the store (None: it worked)
         self._rechecker: Any = None
         self._cache: Any = None
         kind = stores.store_kind(self.dir, store)
@@ -617,7 +618,10 @@ class Session:
         Returns:
             The records that joined.
         """
+        was_down = self._store.unreachable is not None
         if not self._store.changed():  # outside the lock: a slow database never holds up a save
+            if was_down and self._store.unreachable is None:
+                self._save_problem = None  # the database is back: the next save will say how it went
             return []
         with self._lock:
             new = self._ingest(self._store.read_new())
@@ -625,6 +629,15 @@ class Session:
         for record in new:
             self._notify(record)
         return new
+
+    def health(self) -> str | None:
+        """Why saves are failing now, in words (``None``: they work, as far as is known).
+
+        Set by a save the store refused (a full disk, a database that went away) until a save
+        succeeds, and for a database by :meth:`refresh`'s look while it cannot reach it. The
+        workbench shows it in every tab until it clears.
+        """
+        return self._store.unreachable or self._save_problem
 
     def export_log(self) -> bytes:
         """The whole log as JSON Lines, from whichever store holds it (a download of the log)."""
@@ -939,10 +952,13 @@ class Session:
                                 self._store.write(line, record.record_id)
                                 self._index(record)
                                 result = (record, True)
+                    self._save_problem = None  # the store was held and read (and written, unless refused)
                 except StoreError as e:  # the store could not be held or read: say which record
-                    if "was not saved" in str(e):
-                        raise
-                    raise StoreError(f"record {record.record_id} was not saved: {e}") from None
+                    why = str(e)
+                    if "was not saved" not in why:
+                        why = f"record {record.record_id} was not saved: {why}"
+                    self._save_problem = why
+                    raise StoreError(why) from None
                 finally:
                     self._take_store_warnings()
         finally:

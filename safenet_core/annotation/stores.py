@@ -81,6 +81,7 @@ class LogStore(Protocol):
     path: Path
     name: str  # how messages and the UI name the log (a file's path, a URL without its password)
     warnings: list[str]
+    unreachable: str | None  # why the last :meth:`changed` could not reach the store (else None)
 
     def where(self, n: int) -> str:
         """How a message names line (or row) ``n``."""
@@ -211,6 +212,7 @@ class JsonlStore:
     """
 
     kind = "jsonl"
+    unreachable: str | None = None  # a file is always there to be looked at
 
     def __init__(self, path: Path, *, read_only: bool) -> None:
         self.path = path
@@ -407,6 +409,7 @@ class SqliteStore:
     """
 
     kind = "sqlite"
+    unreachable: str | None = None
 
     def __init__(self, path: Path, *, read_only: bool) -> None:
         self.path = path
@@ -554,6 +557,7 @@ class PostgresStore:
     """
 
     kind = "postgresql"
+    unreachable: str | None = None  # set and cleared by changed(), the poll's look
 
     def __init__(self, url: str, session: str, *, read_only: bool) -> None:
         try:
@@ -688,12 +692,14 @@ class PostgresStore:
             row = self._probe.execute(
                 "SELECT next_seq FROM safenet_sessions WHERE session = %s", (self.session,)
             ).fetchone()
-        except self._psycopg.Error:
+        except self._psycopg.Error as e:
             if self._probe is not None:
                 with contextlib.suppress(Exception):
                     self._probe.close()
             self._probe = None
+            self.unreachable = f"the database {_redact(self.url)} is unreachable: {_pg_why(e)}"
             return False
+        self.unreachable = None
         return row is not None and int(row[0]) - 1 > self._seq
 
     def dump(self) -> bytes:

@@ -141,3 +141,42 @@ def test_the_tab_says_once_that_drafts_are_not_stored_and_still_saves(tmp_path: 
             assert len(Session(tmp_path, "t").records) == 1
     finally:
         wb.stop()
+
+
+@pytest.mark.gui
+def test_every_tab_says_while_saves_are_failing_and_when_they_work_again(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A save the store refuses (here a full disk) puts a lasting line in every tab's progress,
+    not only a notification in the tab that pressed; the next save that lands clears it."""
+    from viser_wsclient import FakeViserClient
+
+    from workbench.server import WorkbenchConfig, start
+
+    wb = start(WorkbenchConfig(port=0, sessions_dir=tmp_path, session="t", annotator="alice"))
+    try:
+        with FakeViserClient(wb.url) as one, FakeViserClient(wb.url) as two:
+            tabs = wb.app.wait_for_clients(2)
+            for client in (one, two):
+                client.wait_for(lambda t: t.has_html('id="verdict"'), "the tab to build")
+            store = wb.app.session._store
+            real_write = store.write
+
+            def full_disk(line: bytes, record_id: str) -> None:
+                raise StoreError(f"record {record_id} was not saved: the disk is full (nothing was written)")
+
+            monkeypatch.setattr(store, "write", full_disk)
+            for label in ("Suggest", "Submit golden"):
+                one.set_value(label, True, "GuiButtonMessage")
+            for client in (one, two):  # the other tab is told too, and keeps saying it
+                client.wait_for(lambda t: t.has_html('id="saves-failing"'), "the failing line", timeout=30)
+            assert all("Saves are failing" in [title for title, _ in tab.notes] for tab in tabs)
+            assert Session(tmp_path, "t").records == []
+            monkeypatch.setattr(store, "write", real_write)
+            one.set_value("Submit golden", True, "GuiButtonMessage")
+            for client in (one, two):
+                client.wait_for(lambda t: not t.has_html('id="saves-failing"'), "the line to go", timeout=30)
+            assert all("Saving works again" in [title for title, _ in tab.notes] for tab in tabs)
+            assert len(Session(tmp_path, "t").records) == 1
+    finally:
+        wb.stop()

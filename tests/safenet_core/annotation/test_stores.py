@@ -233,8 +233,10 @@ def test_a_full_database_refuses_the_save_and_keeps_the_log(tmp_path: Path) -> N
         for i in range(200):
             s.append(record(env_id=f"bw-{i}", note="n" * 3000))
     survivors = _ids(s)
+    assert "the disk is full" in (s.health() or "")  # said until a save lands
     s._store._db.execute("PRAGMA max_page_count = 1073741823")  # type: ignore[attr-defined]
     after = s.append(record(env_id="bw-after"))
+    assert s.health() is None
     s.close()
     again = Session(tmp_path, "s", check=False)
     assert _ids(again) == [*survivors, after.record_id] and survivors[0] == first.record_id
@@ -274,8 +276,10 @@ def test_a_restarted_database_fails_the_save_in_words_then_saving_resumes(
         with pytest.raises(StoreError, match=r"is unreachable"):
             s.append(record(env_id="bw-down-again"))
         assert s.refresh() == []  # a poll while the database is down is quiet
+        assert "is unreachable" in (s.health() or "")  # and it knows saves are failing
     finally:
         pg_server.start()
+    assert s.refresh() == [] and s.health() is None  # the poll finds it back before any save
     confirmed.append(s.append(record(env_id="bw-back")).record_id)
     again = Session(tmp_path, "s", check=False, store=pg_url, read_only=True)
     assert _ids(again) == confirmed and again.warnings == []
