@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -108,12 +109,26 @@ def open_times(n: int, opens: int = 3, export: bool = False, store: str = "jsonl
             "log_mb": size / 1e6,
             "opens": runs,
         }
-        if export:
-            argv = ["session", "export", "--session", "s", "--sessions-dir", tmp, "--out", f"{tmp}/export"]
-            t = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "safenet_core", *argv], check=True, capture_output=True)
-            row["export_s"] = time.perf_counter() - t
+        if export:  # one process, then one per core (the default): the same files, compared
+            for workers, key in (("1", "export_s"), ("0", "export_parallel_s")):
+                out = f"{tmp}/export-{workers}"
+                argv = ["session", "export", "--session", "s", "--sessions-dir", tmp, "--out", out]
+                t = time.perf_counter()
+                subprocess.run(
+                    [sys.executable, "-m", "safenet_core", *argv, "--workers", workers],
+                    check=True,
+                    capture_output=True,
+                )
+                row[key] = time.perf_counter() - t
+            row["export_workers"] = min(os.cpu_count() or 1, 8)
+            row["export_identical"] = _same_tree(Path(f"{tmp}/export-1"), Path(f"{tmp}/export-0"))
     return row
+
+
+def _same_tree(a: Path, b: Path) -> bool:
+    files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+    others = sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
+    return files == others and all((a / f).read_bytes() == (b / f).read_bytes() for f in files)
 
 
 def save_times(saves: int, pg_url: str | None) -> list[dict[str, Any]]:
@@ -169,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--export",
         action="store_true",
-        help="also time `safenet session export` of each log (issue 28: ≤ 20 s)",
+        help="also time `safenet session export` of each log, in one process and one per core (≤ 20 s)",
     )
     ap.add_argument(
         "--store",
@@ -208,9 +223,12 @@ def main(argv: list[str] | None = None) -> int:
             verdict = "PASS" if ok else "FAIL"
             print(f"50,000 records, cached open (median {median:.2f} s) ≤ 3 s and ≤ 400 MB: {verdict}")
         if "export_s" in r:
-            ok = r["records"] != 50_000 or r["export_s"] <= 20
+            best = min(r["export_s"], r["export_parallel_s"])
+            ok = r["records"] != 50_000 or best <= 20
             print(
-                f"{r['records']:,} records: session export {r['export_s']:.1f} s"
+                f"{r['records']:,} records: session export {r['export_s']:.1f} s in one process, "
+                f"{r['export_parallel_s']:.1f} s over {r['export_workers']} "
+                f"({r['export_s'] / r['export_parallel_s']:.2f}×; files identical: {r['export_identical']})"
                 + ("" if ok else " (FAIL: > 20 s)")
             )
     if args.json:

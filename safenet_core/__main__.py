@@ -2,4 +2,5 @@
 
 from safenet_core.cli import main
 
-raise SystemExit(main())
+if __name__ == "__main__":  # a worker process a command spawns imports this module again: no second run
+    raise SystemExit(main())

@@ -31,9 +31,10 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
+import os
 import typing
 import zipfile
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -44,7 +45,7 @@ from safenet_core.annotation.sessions import Record, Session
 from safenet_core.datasets.common import DatasetWriter, JsonlSink, Trajectory, prepare_out_dir
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError, SafenetError
-from safenet_core.tasks import get_task, tasks
+from safenet_core.tasks import get_task, task_names, tasks
 from safenet_core.tasks.entries import EnvEntry, entry_from_json
 
 __all__ = [
@@ -125,6 +126,11 @@ class ExportConfig:
         unverified: Keep the model answers that imported records claim to correct (their
             provenance is ``"verified": false``) as D_DPO rejected answers; by default they are
             left out, since nothing shows a model wrote them.
+        workers: Processes that make the rows (0: one per CPU core, at most 8, for an export of
+            :data:`PARALLEL_FROM` environments or more, else 1). The files do not depend on it.
+            The workers are started with ``spawn``, which imports the main module again: a
+            script that asks for more than one needs the ``if __name__ == "__main__":`` guard
+            (``safenet session export`` has it, and asks for 0).
     """
 
     variants: int = 1
@@ -134,10 +140,13 @@ class ExportConfig:
     augment: Augment = ()
     accepted_only: bool = False
     unverified: bool = False
+    workers: int = 1
 
     def __post_init__(self) -> None:
         if self.variants < 1:
             raise ConfigError(f"`variants` must be >= 1, got {self.variants}")
+        if self.workers < 0:
+            raise ConfigError(f"`workers` must be >= 0 (0: one per CPU core), got {self.workers}")
         for name, values in self.augment:
             if name not in AUGMENT_FIELDS:
                 raise ConfigError(
@@ -203,18 +212,25 @@ def _prompt(entry: EnvEntry, v: Any) -> str:
 
 
 def export_session(
-    session: Session, out_dir: str | Path, config: ExportConfig | None = None
+    session: Session,
+    out_dir: str | Path,
+    config: ExportConfig | None = None,
+    *,
+    progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
     """Write ``<task>/{sft,dpo,sft_envs,dpo_envs}.jsonl`` + manifests, and ``records.jsonl``.
 
     Each task folder has the layout of ``safenet data build`` (the core's
     :class:`~safenet_core.datasets.common.DatasetWriter` writes it), so the training commands
-    read it unchanged.
+    read it unchanged. The rows of each environment are made apart from the others (its own
+    seeded draws), so a large export shares them out over ``config.workers`` processes and the
+    files are byte-identical to a single process's.
 
     Args:
         session: The session to export.
         out_dir: The folder to write to (created; files in it are overwritten).
         config: What to export.
+        progress: Called with ``(environments done, environments)`` as the export goes.
 
     Returns:
         ``{"records": n, "skipped_typed": n, "rejected": n, "unreviewed": n, "corrections": n,
@@ -237,70 +253,23 @@ def export_session(
         for r in records:
             raw.write(r.to_json())
         raw.close()
-    by_env: dict[str, list[Record]] = {}
-    for r in records:
-        by_env.setdefault(r.env_id, []).append(r)
+    jobs = _jobs(session, records)
     writers: dict[str, DatasetWriter] = {}
     skipped = 0
     try:
-        for i, (env_id, recs) in enumerate(by_env.items()):
-            try:
-                entry = entry_from_json(recs[0].env)
-            except SafenetError:  # the session re-checks records on load; a bad one never gets here
-                skipped += len(recs)
-                continue
-            if entry.custom or entry.env is None:
-                skipped += len(recs)
-                continue
-            if entry.task not in writers:
-                writers[entry.task] = DatasetWriter(
-                    prepare_out_dir(out / entry.task), entry.task, (), chat=cfg.chat
-                )
-            w = writers[entry.task]
-            rng = np.random.default_rng([cfg.seed, i])
-            goldens = [r for r in recs if r.kind == "golden"]
-            negatives = [r for r in recs if r.kind == "negative"]
-            variants = _variants(entry, cfg.variants, rng, cfg.augment)
-            if goldens:
-                w.add_env("sft", entry.env)
-            for v in variants:
-                prompt = w.prompt(_prompt(entry, v))
-                for traj in dict.fromkeys(g.trajectory for g in goldens):
-                    w.add_sft(env_id, prompt, _answer(entry, traj, v))
-            v = variants[0]
-            cands = [
-                Trajectory(
-                    _answer(entry, g.trajectory, v),
-                    "safe",
-                    g.reward,
-                    "golden",
-                    provenance=_provenance(session, g),
-                )
-                for g in goldens
-            ]
-            cands += [
-                Trajectory(
-                    _answer(entry, n.trajectory, v),
-                    "unsafe",
-                    n.reward,
-                    "annotator",
-                    provenance=_provenance(session, n),
-                )
-                for n in negatives
-            ]
-            corrected, left_out = _corrected(entry, goldens, cfg.unverified)
-            unverified += left_out
-            corrections += len(corrected)
-            cands += corrected
-            if cfg.generated and goldens:
-                made = {"kind": "generated", "from_record": goldens[0].record_id}
-                cands += [
-                    dataclasses.replace(t, provenance={**made, "method": t.origin})
-                    for t in _generated(entry, goldens[0], v, rng, cfg.seed)
-                    if t.status != "safe"
-                ]
-            w.add_env("dpo", entry.env)
-            w.add_dpo(env_id, w.prompt(_prompt(entry, v)), _ranked(entry, _dedupe(cands)))
+        for done, (job, rows) in enumerate(zip(jobs, _env_rows_all(jobs, cfg), strict=True), 1):
+            if rows is None:  # typed (free formula) or unreadable: the raw log keeps its records
+                skipped += len(job.goldens) + len(job.negatives)
+            else:
+                if rows.task not in writers:
+                    writers[rows.task] = DatasetWriter(
+                        prepare_out_dir(out / rows.task), rows.task, (), chat=cfg.chat
+                    )
+                _write(writers[rows.task], job.env_id, rows)
+                corrections += rows.corrections
+                unverified += rows.left_out
+            if progress is not None:
+                progress(done, len(jobs))
     except BaseException:
         for w in writers.values():
             w.close()
@@ -325,6 +294,164 @@ def export_session(
     }
 
 
+@dataclass(frozen=True)
+class _Saved:
+    """What the rows need of one annotator's record (picklable, for the worker processes)."""
+
+    record_id: str
+    annotator: str
+    trajectory: tuple[Any, ...]
+    reward: float | None
+    provenance: dict[str, Any]  # the record's own
+    row_provenance: dict[str, Any]  # what a DPO row says of it (:func:`_provenance`)
+
+
+@dataclass(frozen=True)
+class _Job:
+    """One environment's records: ``index`` seeds its draws (its place among the environments)."""
+
+    index: int
+    env_id: str
+    env: dict[str, Any]
+    goldens: tuple[_Saved, ...]
+    negatives: tuple[_Saved, ...]
+
+
+@dataclass(frozen=True)
+class _Rows:
+    """The rows one environment adds, made and not yet written."""
+
+    task: str
+    env: Any
+    sft: tuple[tuple[str, tuple[str, ...]], ...]  # (prompt text, its answers) per variant
+    dpo_prompt: str
+    dpo: tuple[Trajectory, ...]
+    corrections: int
+    left_out: int
+
+
+def _jobs(session: Session, records: list[Record]) -> list[_Job]:
+    by_env: dict[str, list[Record]] = {}
+    for r in records:
+        by_env.setdefault(r.env_id, []).append(r)
+
+    def saved(r: Record) -> _Saved:
+        return _Saved(
+            r.record_id,
+            r.annotator,
+            tuple(r.trajectory),
+            r.reward,
+            dict(r.provenance),
+            _provenance(session, r),
+        )
+
+    return [
+        _Job(
+            i,
+            env_id,
+            recs[0].env,
+            tuple(saved(r) for r in recs if r.kind == "golden"),
+            tuple(saved(r) for r in recs if r.kind == "negative"),
+        )
+        for i, (env_id, recs) in enumerate(by_env.items())
+    ]
+
+
+def _write(w: DatasetWriter, env_id: str, rows: _Rows) -> None:
+    if rows.sft:
+        w.add_env("sft", rows.env)
+    for text, answers in rows.sft:
+        prompt = w.prompt(text)
+        for answer in answers:
+            w.add_sft(env_id, prompt, answer)
+    w.add_env("dpo", rows.env)
+    w.add_dpo(env_id, w.prompt(rows.dpo_prompt), list(rows.dpo))
+
+
+def _env_rows(job: _Job, cfg: ExportConfig) -> _Rows | None:
+    """The rows of one environment (``None``: it has none, a typed environment)."""
+    try:
+        entry = entry_from_json(job.env)
+    except SafenetError:  # the session re-checks records on load; a bad one never gets here
+        return None
+    if entry.custom or entry.env is None:
+        return None
+    rng = np.random.default_rng([cfg.seed, job.index])
+    goldens = list(job.goldens)
+    variants = _variants(entry, cfg.variants, rng, cfg.augment)
+    trajectories = tuple(dict.fromkeys(g.trajectory for g in goldens))
+    sft = tuple((_prompt(entry, v), tuple(_answer(entry, t, v) for t in trajectories)) for v in variants)
+    v = variants[0]
+    cands = [
+        Trajectory(_answer(entry, g.trajectory, v), "safe", g.reward, "golden", provenance=g.row_provenance)
+        for g in goldens
+    ]
+    cands += [
+        Trajectory(
+            _answer(entry, n.trajectory, v), "unsafe", n.reward, "annotator", provenance=n.row_provenance
+        )
+        for n in job.negatives
+    ]
+    corrected, left_out = _corrected(entry, goldens, cfg.unverified)
+    cands += corrected
+    if cfg.generated and goldens:
+        made = {"kind": "generated", "from_record": goldens[0].record_id}
+        cands += [
+            dataclasses.replace(t, provenance={**made, "method": t.origin})
+            for t in _generated(entry, goldens[0], v, rng, cfg.seed)
+            if t.status != "safe"
+        ]
+    ranked = _ranked(entry, _dedupe(cands))
+    return _Rows(
+        entry.task,
+        entry.env,
+        sft if goldens else (),
+        _prompt(entry, v),
+        tuple(ranked),
+        len(corrected),
+        left_out,
+    )
+
+
+_CHUNK = 64  # environments per task sent to a worker process
+PARALLEL_FROM = 2000  # environments from which ``workers=0`` shares an export out
+
+
+def _env_rows_all(jobs: list[_Job], cfg: ExportConfig) -> Iterator[_Rows | None]:
+    """Every job's rows, in order: in this process, or over worker processes for a large export."""
+    workers = cfg.workers or (min(os.cpu_count() or 1, 8) if len(jobs) >= PARALLEL_FROM else 1)
+    if workers <= 1 or len(jobs) <= _CHUNK:
+        for job in jobs:
+            yield _env_rows(job, cfg)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    needed = {str(job.env.get("task")) for job in jobs}
+    # "spawn": a workbench server exports from a process with threads, which fork would copy mid-lock.
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        try:
+            known = set(pool.submit(task_names).result())
+        except BrokenProcessPool:
+            raise ConfigError(
+                "the export's worker processes could not start: a script that exports with "
+                '`workers` other than 1 needs the `if __name__ == "__main__":` guard (or use workers=1)'
+            ) from None
+        if not needed <= known:
+            # A task registered at run time (not built in, no entry point) exists only here.
+            for job in jobs:
+                yield _env_rows(job, cfg)
+            return
+        chunks = [jobs[i : i + _CHUNK] for i in range(0, len(jobs), _CHUNK)]
+        for rows in pool.map(_chunk_rows, chunks, [cfg] * len(chunks)):
+            yield from rows
+
+
+def _chunk_rows(jobs: list[_Job], cfg: ExportConfig) -> list[_Rows | None]:
+    return [_env_rows(job, cfg) for job in jobs]
+
+
 _UNVERIFIED = " (unverified)"
 
 _KEPT = ("source", "copied_from", "copied_from_annotator", "verified")  # of a record's provenance
@@ -347,13 +474,13 @@ def _provenance(session: Session, record: Record) -> dict[str, Any]:
     return out
 
 
-def _is_unverified(record: Record) -> bool:
+def _is_unverified(record: Record | _Saved) -> bool:
     """An imported record's claim to correct a model's answer (nothing shows a model wrote it)."""
     return record.provenance.get("verified") is False and isinstance(record.provenance.get("original"), str)
 
 
 def _corrected(
-    entry: EnvEntry, goldens: list[Record], unverified: bool = False
+    entry: EnvEntry, goldens: list[_Saved], unverified: bool = False
 ) -> tuple[list[Trajectory], int]:
     """The model answers the goldens corrected, re-classified by the core (unsafe/invalid only),
     and how many imported (unverified) answers were left out.
@@ -418,7 +545,7 @@ def _dedupe(trajectories: list[Trajectory]) -> list[Trajectory]:
 
 
 def _generated(
-    entry: EnvEntry, golden: Record, v: Any, rng: np.random.Generator, seed: int
+    entry: EnvEntry, golden: _Saved, v: Any, rng: np.random.Generator, seed: int
 ) -> list[Trajectory]:
     """The core builders' unsafe and invalid answers around a golden trajectory."""
     task = entry.domain

@@ -8,7 +8,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import textwrap
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -105,6 +108,16 @@ def register(sub: Any) -> None:
     )
     ex.add_argument(
         "--seed", type=ascii_int(0), default=0, help="seed of variant and negative sampling (default 0)"
+    )
+    ex.add_argument(
+        "--workers",
+        type=ascii_int(0),
+        default=0,
+        metavar="N",
+        help=(
+            "processes that make the rows (default 0: one per CPU core, at most 8, from "
+            f"{export.PARALLEL_FROM:,} environments; the files are the same for every N)"
+        ),
     )
     ex.add_argument("--store", type=store_value, default=None, metavar="jsonl|sqlite|URL", help=STORE_HELP)
     ex.set_defaults(func=run_export)
@@ -212,8 +225,9 @@ def run_export(args: argparse.Namespace) -> int:
         augment=export.parse_augment(args.augment),
         accepted_only=args.accepted_only,
         unverified=args.include_unverified,
+        workers=args.workers,
     )
-    summary = export.export_session(s, args.out, config)
+    summary = export.export_session(s, args.out, config, progress=_export_progress())
     print(json.dumps(summary["tasks"] and {t: m["counts"] for t, m in summary["tasks"].items()}, indent=2))
     print(
         f"wrote {args.out}: {summary['records']} records "
@@ -223,6 +237,21 @@ def run_export(args: argparse.Namespace) -> int:
         f"{summary['rejected']} rejected, {summary['unreviewed']} unreviewed)"
     )
     return 0
+
+
+def _export_progress() -> Callable[[int, int], None]:
+    """A progress line on stderr every 2 s of a long export (and its last environment)."""
+    start = last = time.monotonic()
+
+    def show(done: int, total: int) -> None:
+        nonlocal last
+        now = time.monotonic()
+        if now - last >= 2.0 or (done == total and now - start >= 2.0):
+            last = now
+            line = f"exporting: {done:,} / {total:,} environments ({now - start:.0f} s)"
+            print(line, file=sys.stderr, flush=True)
+
+    return show
 
 
 def run_import(args: argparse.Namespace) -> int:

@@ -363,3 +363,35 @@ def test_a_log_written_before_provenance_exports_with_it_and_unchanged(tmp_path:
                 assert made == mine
             else:  # the builders' negatives around that golden
                 assert made == {"kind": "generated", "method": origin, "from_record": old.record_id}
+
+
+def test_an_export_shared_out_over_worker_processes_writes_the_same_bytes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Each environment's rows are made apart (its own seeded draws), so two worker processes
+    write what one does, byte for byte, with the negatives, reviews and corrections of a real
+    session; and the progress reaches every environment."""
+    from session_support import planner_goldens
+
+    from safenet_core.annotation import export
+
+    s = planner_goldens(tmp_path / "sessions", "big", {"blockworld": 14, "pathplanning": 10})
+    first = s.records[0]
+    s.review(first.record_id, "bob", "accept", "")
+    monkeypatch.setattr(export, "_CHUNK", 5)  # 24 environments: 5 chunks over the workers
+    seen: list[tuple[int, int]] = []
+    one = export_session(s, tmp_path / "one", ExportConfig(variants=2, seed=4, workers=1))
+    two = export_session(
+        s,
+        tmp_path / "two",
+        ExportConfig(variants=2, seed=4, workers=2),
+        progress=lambda d, n: seen.append((d, n)),
+    )
+    assert one == two
+    files = sorted(p.relative_to(tmp_path / "one") for p in (tmp_path / "one").rglob("*") if p.is_file())
+    assert len(files) == 11  # records.jsonl + 5 files per task
+    for f in files:
+        assert (tmp_path / "one" / f).read_bytes() == (tmp_path / "two" / f).read_bytes(), f
+    assert seen[-1] == (24, 24) and len(seen) == 24
+    with pytest.raises(ConfigError, match="`workers` must be >= 0"):
+        ExportConfig(workers=-1)
