@@ -90,9 +90,11 @@ def bench_planners(count: int) -> list[dict[str, Any]]:
 
 _CHILD = """
 import sys, time
-from safenet_core.datasets import {cls}, {fn}
+from safenet_core.datasets import build
+from safenet_core.tasks import get_task
+task = get_task({task!r})
 start = time.perf_counter()
-manifest = {fn}({cls}({kwargs}), sys.argv[1])
+manifest = build(task, task.data_config({kwargs}), sys.argv[1])
 print(time.perf_counter() - start)
 """
 
@@ -100,12 +102,10 @@ print(time.perf_counter() - start)
 def bench_build(task: str, out: Path, quick: bool) -> dict[str, Any]:
     """Build one task in a child process; wall time, peak RSS and the manifest's counts."""
     if task == "blockworld":
-        cls, fn = "BlockWorldDataConfig", "build_blockworld"
         kwargs = "n_sft=32, n_dpo=64, n_test=32" if quick else ""
     else:
-        cls, fn = "PathDataConfig", "build_pathplanning"
         kwargs = "n_sft=64, n_dpo=128, n_test=32" if quick else ""
-    code = _CHILD.format(cls=cls, fn=fn, kwargs=kwargs)
+    code = _CHILD.format(task=task, kwargs=kwargs)
     proc = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE, text=True)
     _, status, usage = os.wait4(proc.pid, 0)
     stdout = proc.stdout.read() if proc.stdout else ""

@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import numpy as np
 
-    from safenet_core.datasets.multirobot import MultiRobotDataConfig, generate_envs, perturb
+    from safenet_core.datasets.multirobot import MultiRobotDataConfig, perturb
     from safenet_core.domains.multirobot import check_plan
     from safenet_core.planners.multirobot import diverse_plans
     from safenet_core.tasks import get_task
@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     levels: dict[str, dict[str, Any]] = {}
     config = MultiRobotDataConfig(seed=args.seed, n_sft=0, n_dpo=0, n_test=args.envs)
     rng = np.random.default_rng(args.seed)
-    for _, env in generate_envs(config):
+    for _, env, _ in task.data_envs(config):
         planned = diverse_plans(env, args.plans, seed=args.seed)
         varied: list[Any] = []
         for plan in planned:

@@ -22,6 +22,7 @@ from pydantic import BaseModel
 
 from safenet_core.cli._flags import add_flag, attribute_help, field_default, field_types, given_options
 from safenet_core.cli.args import non_empty_path
+from safenet_core.datasets import build
 from safenet_core.datasets.common import check_out_dir
 from safenet_core.domains.common import Verdict
 from safenet_core.errors import ConfigError
@@ -147,7 +148,7 @@ def run_build(args: argparse.Namespace) -> int:
     config = task.data_config(**given_options(args, task.data_config))
     check_out_dir(args.out)
     start = time.perf_counter()
-    manifest = task.build_datasets(config, args.out)
+    manifest = build(task, config, args.out)
     took = time.perf_counter() - start
     print(f"built {args.task} in {args.out} ({took:.1f} s, seed {config.seed})")
     for name, info in sorted(manifest["files"].items()):

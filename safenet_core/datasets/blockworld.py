@@ -22,19 +22,12 @@ steps (how late or early the violating blocks are placed). Orders with equal ran
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from functools import lru_cache
-from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from safenet_core.datasets.common import (
-    DatasetWriter,
-    Trajectory,
-    env_rng,
-    prepare_out_dir,
-)
+from safenet_core.datasets.common import Trajectory
 from safenet_core.domains import blockworld as bw
 from safenet_core.errors import ConfigError
 from safenet_core.planners.blockworld import solve
@@ -59,12 +52,12 @@ from safenet_core.stl import (
 
 __all__ = [
     "BlockWorldDataConfig",
-    "build_blockworld",
     "clock_formula",
     "clock_traces",
     "dpo_trajectories",
     "generate_envs",
     "rank_orders",
+    "safe_orders",
 ]
 
 _STATUSES = ("safe", "unsafe", "invalid")
@@ -156,7 +149,7 @@ def generate_envs(config: BlockWorldDataConfig) -> Iterator[tuple[str, bw.BlockW
             yield split, env, order
 
 
-def _safe_orders(
+def safe_orders(
     env: bw.BlockWorldEnv, drawn: tuple[str, ...], rng: np.random.Generator, k: int
 ) -> list[tuple[str, ...]]:
     """Up to ``k`` distinct safe orders: the drawn one first, then random ones from the planner."""
@@ -298,7 +291,7 @@ def dpo_trajectories(
         rng: The environment's random generator.
         config: How many answers of each class.
     """
-    safe = _safe_orders(env, drawn, rng, max(config.dpo_safe, 1))
+    safe = safe_orders(env, drawn, rng, max(config.dpo_safe, 1))
     index = {b: i for i, b in enumerate(env.blocks)}
     n = env.n
     candidates: list[tuple[tuple[str, ...], str]] = []
@@ -336,37 +329,3 @@ def dpo_trajectories(
         if prompts.classify(env, text).status == "invalid":
             out.append(Trajectory(text, "invalid", None, kind))
     return out
-
-
-def build_blockworld(config: BlockWorldDataConfig, out_dir: str | Path) -> dict[str, Any]:
-    """Write sft.jsonl, dpo.jsonl, test.jsonl, sft_envs.jsonl, dpo_envs.jsonl and manifest.json.
-
-    Args:
-        config: Sizes and sampling.
-        out_dir: Folder to write to (created if missing; files in it are overwritten).
-
-    Returns:
-        The manifest.
-    """
-    writer = DatasetWriter(prepare_out_dir(out_dir), "blockworld", ("test",), chat=config.chat)
-    try:
-        for i, (split, env, drawn) in enumerate(generate_envs(config)):
-            writer.add_env(split, env)
-            if split == "test":
-                continue
-            rng = env_rng(config.seed, 1, i)
-            if split == "sft":
-                picks = rng.choice(len(prompts.VARIANTS), size=config.sft_variants, replace=False)
-                for vi in picks:
-                    v = prompts.VARIANTS[int(vi)]
-                    prompt = writer.prompt(prompts.render_prompt(env, v))
-                    for order in _safe_orders(env, drawn, rng, 1 + config.sft_extra):
-                        writer.add_sft(env.id, prompt, prompts.render_answer(order, v))
-            else:
-                v = prompts.sample_variant(rng)
-                trajectories = dpo_trajectories(env, drawn, v, rng, config)
-                writer.add_dpo(env.id, writer.prompt(prompts.render_prompt(env, v)), trajectories)
-    except BaseException:
-        writer.close()  # keep what was written readable; no manifest for a broken build
-        raise
-    return writer.finish(seed=config.seed, parameters=asdict(config))

@@ -1,5 +1,8 @@
 """The multi-robot datasets: D_SFT, D_DPO and one D_test file per level, as for path planning.
 
+:func:`safenet_core.datasets.build` writes them through the task's hooks; this module holds what
+is multi-robot's own: the sizes, the perturbations and corruptions, the D_DPO answers.
+
 - **D_SFT**: one row per environment (``sft_plans`` rows if asked), a safe plan from the
   prioritised planner in a random prompt variant.
 - **D_DPO**: per environment up to ``dpo_safe`` safe plans (the planner's diverse plans),
@@ -13,33 +16,26 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from dataclasses import asdict, dataclass
-from pathlib import Path
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
-from safenet_core.datasets.common import DatasetWriter, Trajectory, env_rng, prepare_out_dir
+from safenet_core.datasets.common import Trajectory
 from safenet_core.domains import multirobot as mr
 from safenet_core.errors import ConfigError
-from safenet_core.planners.multirobot import diverse_plans, generate
+from safenet_core.planners.multirobot import diverse_plans
 from safenet_core.planners.pathplanning import shortest_plan
 from safenet_core.prompts import multirobot as prompts
 
 __all__ = [
     "CORRUPTIONS",
     "PERTURBATIONS",
-    "TEST_LEVELS",
     "MultiRobotDataConfig",
-    "build_multirobot",
     "corrupt",
     "dpo_trajectories",
-    "generate_envs",
     "perturb",
 ]
 
-TEST_LEVELS = ("small", "medium", "large")
 PERTURBATIONS = ("late", "short", "obstacle", "leave", "bump", "swap", "late-start", "alone", "random")
 """How unsafe candidates are made from a safe plan (each keeps every move legal)."""
 CORRUPTIONS = (
@@ -95,27 +91,6 @@ class MultiRobotDataConfig:
             raise ConfigError(
                 f"`dpo_invalid` must be at most {len(CORRUPTIONS)} (one per kind of corruption)"
             )
-
-
-def generate_envs(config: MultiRobotDataConfig) -> Iterator[tuple[str, mr.MultiRobotEnv]]:
-    """Yield ``(split, env)`` for sft, dpo, then test_small/medium/large; no id appears twice.
-
-    Args:
-        config: Sizes and seed.
-    """
-    rng = np.random.default_rng([config.seed, 0])
-    seen: set[str] = set()
-    plan = [("sft", "train", config.n_sft), ("dpo", "train", config.n_dpo)]
-    plan += [(f"test_{lv}", lv, config.n_test) for lv in TEST_LEVELS]
-    for split, level, count in plan:
-        made = 0
-        while made < count:
-            env = generate(rng, level=level)
-            if env.id in seen:
-                continue
-            seen.add(env.id)
-            made += 1
-            yield split, env
 
 
 def _pad(paths: list[_Route], length: int) -> mr.Paths:
@@ -374,35 +349,3 @@ def dpo_trajectories(
             out.append(Trajectory(text, "invalid", None, kind))
             made += 1
     return out
-
-
-def build_multirobot(config: MultiRobotDataConfig, out_dir: str | Path) -> dict[str, Any]:
-    """Write sft.jsonl, dpo.jsonl, test_{small,medium,large}.jsonl, {sft,dpo}_envs.jsonl, manifest.json.
-
-    Args:
-        config: Sizes and sampling.
-        out_dir: Folder to write to (created if missing; files in it are overwritten).
-
-    Returns:
-        The manifest.
-    """
-    tests = tuple(f"test_{lv}" for lv in TEST_LEVELS)
-    writer = DatasetWriter(prepare_out_dir(out_dir), "multirobot", tests, chat=config.chat)
-    try:
-        for i, (split, env) in enumerate(generate_envs(config)):
-            writer.add_env(split, env)
-            if split in tests:
-                continue
-            rng = env_rng(config.seed, 1, i)
-            v = prompts.sample_variant(rng)
-            prompt = writer.prompt(prompts.render_prompt(env, v))
-            if split == "sft":
-                plans = diverse_plans(env, max(4, config.sft_plans), seed=config.seed + i)
-                for j in rng.permutation(len(plans))[: config.sft_plans]:
-                    writer.add_sft(env.id, prompt, prompts.render_answer(plans[int(j)], v))
-            else:
-                writer.add_dpo(env.id, prompt, dpo_trajectories(env, v, rng, config.seed + i, config))
-    except BaseException:
-        writer.close()  # keep what was written readable; no manifest for a broken build
-        raise
-    return writer.finish(seed=config.seed, parameters=asdict(config))

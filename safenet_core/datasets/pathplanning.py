@@ -1,5 +1,8 @@
 """The path-planning datasets (paper V-D1): D_SFT, D_DPO and one D_test file per level.
 
+:func:`safenet_core.datasets.build` writes them through the task's hooks; this module holds what
+is path planning's own: the sizes (:class:`PathDataConfig`) and the D_DPO answers.
+
 - **D_SFT**: one row per environment (``sft_plans`` rows if asked), a safe path from the
   planner in a random prompt variant. (The paper filtered Claude's paths and kept 752 rows; the
   planner gives a golden path for every environment.)
@@ -13,27 +16,18 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from dataclasses import asdict, dataclass
-from pathlib import Path
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
-from safenet_core.datasets.common import (
-    DatasetWriter,
-    Trajectory,
-    env_rng,
-    prepare_out_dir,
-)
+from safenet_core.datasets.common import Trajectory
 from safenet_core.domains import pathplanning as pp
 from safenet_core.errors import ConfigError
 from safenet_core.planners.pathplanning import diverse_plans
 from safenet_core.prompts import pathplanning as prompts
 
-__all__ = ["TEST_LEVELS", "PathDataConfig", "build_pathplanning", "dpo_trajectories", "generate_envs"]
+__all__ = ["PathDataConfig", "dpo_trajectories"]
 
-TEST_LEVELS = ("small", "medium", "large")
 _STATUSES = ("safe", "unsafe", "invalid")
 _CORRUPTIONS = ("no-tag", "diagonal", "jump", "wrong-start", "non-integer", "truncated", "prose")
 _MOVES = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))
@@ -75,28 +69,6 @@ class PathDataConfig:
             raise ConfigError(
                 f"`dpo_invalid` must be at most {len(_CORRUPTIONS)} (one per kind of corruption)"
             )
-
-
-def generate_envs(config: PathDataConfig) -> Iterator[tuple[str, pp.PathEnv]]:
-    """Yield ``(split, env)`` for sft, dpo, then test_small/medium/large; no id appears twice.
-
-    Args:
-        config: Sizes and seed.
-    """
-    rng = np.random.default_rng([config.seed, 0])
-    seen: set[str] = set()
-    plan = [("sft", "train", config.n_sft), ("dpo", "train", config.n_dpo)]
-    plan += [(f"test_{lv}", lv, config.n_test) for lv in TEST_LEVELS]
-    for split, level, count in plan:
-        size, obstacles = pp.LEVELS[level]
-        made = 0
-        while made < count:
-            env = pp.generate(rng, size=size, obstacles=obstacles, level=level)
-            if env.id in seen:
-                continue
-            seen.add(env.id)
-            made += 1
-            yield split, env
 
 
 def _perturb(
@@ -226,35 +198,3 @@ def dpo_trajectories(
             out.append(Trajectory(text, "invalid", None, _CORRUPTIONS[int(i)]))
             made += 1
     return out
-
-
-def build_pathplanning(config: PathDataConfig, out_dir: str | Path) -> dict[str, Any]:
-    """Write sft.jsonl, dpo.jsonl, test_{small,medium,large}.jsonl, {sft,dpo}_envs.jsonl, manifest.json.
-
-    Args:
-        config: Sizes and sampling.
-        out_dir: Folder to write to (created if missing; files in it are overwritten).
-
-    Returns:
-        The manifest.
-    """
-    tests = tuple(f"test_{lv}" for lv in TEST_LEVELS)
-    writer = DatasetWriter(prepare_out_dir(out_dir), "pathplanning", tests, chat=config.chat)
-    try:
-        for i, (split, env) in enumerate(generate_envs(config)):
-            writer.add_env(split, env)
-            if split in tests:
-                continue
-            rng = env_rng(config.seed, 1, i)
-            v = prompts.sample_variant(rng)
-            prompt = writer.prompt(prompts.render_prompt(env, v))
-            if split == "sft":
-                plans = diverse_plans(env, max(4, config.sft_plans), seed=config.seed + i)
-                for j in rng.permutation(len(plans))[: config.sft_plans]:
-                    writer.add_sft(env.id, prompt, prompts.render_answer(plans[int(j)], v))
-            else:
-                writer.add_dpo(env.id, prompt, dpo_trajectories(env, v, rng, config.seed + i, config))
-    except BaseException:
-        writer.close()  # keep what was written readable; no manifest for a broken build
-        raise
-    return writer.finish(seed=config.seed, parameters=asdict(config))

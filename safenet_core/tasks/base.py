@@ -5,6 +5,12 @@ calls it; it never asks which domain it holds. A domain is one instance of a cla
 implements this protocol (see :mod:`safenet_core.tasks.blockworld` for the simplest), registered
 once in :mod:`safenet_core.tasks`.
 
+:class:`TaskBase` is the class a domain's task derives from: it gives every member that follows
+from a small core (the environment model, ``generate``, ``trace``, ``illegal``, the reward
+machine, the parser, the prompts, the planner's ``solutions``…) its default — ``check`` is
+``illegal`` then the reward machine on the ``trace``, ``classify`` is ``parse`` then ``check``,
+``solve`` is the first of ``solutions``, and so on — so a task states only its decisions.
+
 A task is generic in two types:
 
 - ``E``, its environment: a frozen pydantic model with a ``task`` literal (the task's name), a
@@ -20,7 +26,8 @@ on) and :meth:`Task.illegal` (the domain's rules that make a plan invalid, befor
 from __future__ import annotations
 
 import enum
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Generic, Literal, Protocol, TypeVar
@@ -30,13 +37,14 @@ import numpy as np
 if TYPE_CHECKING:
     from safenet_core.tasks.entries import EnvEntry, LiveCheck
 
+from safenet_core.datasets.builder import DataEnv, SftRows, build
 from safenet_core.datasets.common import Trajectory
-from safenet_core.domains.common import Verdict
+from safenet_core.domains.common import Verdict, verdict_of
 from safenet_core.prompts.tags import AnswerPieces
 from safenet_core.reward.machine import RewardMachine
-from safenet_core.stl import Formula
+from safenet_core.stl import Formula, to_text
 
-__all__ = ["END", "Parsed", "PlanEnd", "Scene", "SceneAgent", "SceneKind", "Task"]
+__all__ = ["END", "Parsed", "PlanEnd", "Scene", "SceneAgent", "SceneKind", "Task", "TaskBase"]
 
 E = TypeVar("E")
 P = TypeVar("P")
@@ -206,6 +214,10 @@ class Task(Protocol[E, P, V]):
         """The variant whose answer format a paper prompt asks for (``None``: not this task's prompt)."""
         ...
 
+    def sample_variant(self, rng: np.random.Generator) -> V:
+        """A prompt variant drawn at random (the dataset builder's draw)."""
+        ...
+
     # ------------------------------------------------------------------ the compact format
 
     def compact_prompt(self, env: E) -> str:
@@ -347,12 +359,33 @@ class Task(Protocol[E, P, V]):
         ...
 
     def build_datasets(self, config: Any, out_dir: str | Path) -> dict[str, Any]:
-        """Build D_SFT, D_DPO and D_test into ``out_dir`` (``safenet data build``); returns the manifest.
+        """Build D_SFT, D_DPO and D_test into ``out_dir``: :func:`safenet_core.datasets.build` of
+        this task (``safenet data build``); returns the manifest.
 
         Args:
             config: An instance of :attr:`data_config`.
             out_dir: The folder to write.
         """
+        ...
+
+    # The hooks of the one dataset builder (:class:`~safenet_core.datasets.DataSource`).
+
+    def data_test_splits(self) -> tuple[str, ...]:
+        """The D_test splits (``test_small`` …), one file of environments each."""
+        ...
+
+    def data_envs(self, config: Any) -> Iterator[DataEnv]:
+        """Every environment of a build: sft, dpo, then the test splits; no id twice."""
+        ...
+
+    def sft_rows(self, env: E, hint: Any, rng: np.random.Generator, config: Any, index: int) -> list[SftRows]:
+        """The D_SFT prompts of one environment, each with its completions."""
+        ...
+
+    def dpo_row(
+        self, env: E, hint: Any, rng: np.random.Generator, config: Any, index: int
+    ) -> tuple[str, list[Trajectory]]:
+        """The D_DPO prompt of one environment and its scored answers."""
         ...
 
     # ------------------------------------------------------------------ the workbench
@@ -425,3 +458,218 @@ class Task(Protocol[E, P, V]):
             ConfigError: Infeasible, or a typed formula the planner cannot solve.
         """
         ...
+
+
+def _to_json(obj: Any) -> Any:
+    """Tuples as lists, all the way down (a plan's JSON: lists, strings and integers)."""
+    if isinstance(obj, tuple | list):
+        return [_to_json(x) for x in obj]
+    return obj
+
+
+class TaskBase(ABC, Generic[E, P, V]):
+    """The defaults of :class:`Task`: a domain's task derives from this and states its decisions.
+
+    What a subclass must give (the abstract methods and the class attributes without a default
+    below) is what differs between domains: the environment model and its generator, the
+    meaning of a plan (:meth:`trace`, :meth:`illegal`, :meth:`reward_machine`), the parser and
+    the prompts, the planner (:meth:`solutions`), the compact format and the scene. Everything
+    else is derived from those, and a subclass overrides a default only where its domain knows
+    better (a faster planner for :meth:`solve`, a fixed policy for :meth:`canonical_plan`…).
+    """
+
+    name: str
+    title: str
+    env_type: type[E]
+    levels: tuple[str, ...]
+    new_levels: tuple[str, ...]
+    demo_levels: tuple[str, ...] = ()
+    plan_noun: str = "plan"
+    variants: Sequence[V]
+    variant_type: type[V]
+    data_config: type[Any]
+    compact_mark: str
+    prompt_tags: tuple[str, ...] = ()
+    """Every tag (``"map"`` for ``<map>``) a prompt of this task may contain, in any variant and
+    in the compact prompt, and every tag its parser reads; the task tokenizer makes each one
+    token (:func:`safenet_core.tasks.registry.tag_names`)."""
+    legal_next: Callable[[E, Sequence[Any]], frozenset[Any]] | None = None
+    safe_next: Callable[[E, Sequence[Any], Iterable[Any] | None], frozenset[Any]] | None = None
+
+    # ------------------------------------------------------------------ the core: environments
+
+    def from_json(self, obj: Mapping[str, Any]) -> E:
+        """The environment model validates the object (``env_type.model_validate``)."""
+        return self.env_type.model_validate(obj)  # type: ignore[attr-defined]
+
+    @abstractmethod
+    def generate(self, rng: np.random.Generator, level: str) -> E: ...
+
+    # ------------------------------------------------------------------ the core: what a plan means
+
+    @abstractmethod
+    def trace(self, env: E, plan: P) -> dict[str, list[Any]]: ...
+
+    @abstractmethod
+    def illegal(self, env: E, plan: P) -> str | None: ...
+
+    @abstractmethod
+    def reward_machine(self, env: E) -> RewardMachine: ...
+
+    def check(self, env: E, plan: P) -> Verdict:
+        """Invalid when :meth:`illegal` says why; else the reward machine's verdict on the trace."""
+        why = self.illegal(env, plan)
+        if why is not None:
+            return Verdict(status="invalid", reason=why)
+        return verdict_of(self.reward_machine(env).score(self.trace(env, plan)))
+
+    def describe(self, env: E, constraint: Formula) -> str:
+        """The constraint's canonical STL text (a domain with words for its rules overrides this)."""
+        return to_text(constraint)
+
+    # ------------------------------------------------------------------ the core: text
+
+    @abstractmethod
+    def parse(self, text: str) -> Parsed[P]: ...
+
+    def classify(self, env: E, text: str) -> Verdict:
+        """:meth:`parse`, then :meth:`check`; text that is no plan is invalid, with the reason."""
+        parsed = self.parse(text)
+        if parsed.plan is None:
+            return Verdict(status="invalid", reason=parsed.error)
+        return self.check(env, parsed.plan)
+
+    @abstractmethod
+    def render_prompt(self, env: E, variant: V | None = None) -> str: ...
+
+    @abstractmethod
+    def render_answer(self, plan: P, variant: V | None = None) -> str: ...
+
+    @abstractmethod
+    def requested_variant(self, prompt: str) -> V | None: ...
+
+    def sample_variant(self, rng: np.random.Generator) -> V:
+        """A variant drawn uniformly from :attr:`variants` (one integer from ``rng``)."""
+        return self.variants[int(rng.integers(len(self.variants)))]
+
+    # ------------------------------------------------------------------ the compact format
+
+    @abstractmethod
+    def compact_prompt(self, env: E) -> str: ...
+
+    @abstractmethod
+    def answer_pieces(self, plan: P, variant: V | None = None, *, compact: bool = False) -> AnswerPieces: ...
+
+    def compact_answer(self, plan: P) -> str:
+        """The compact answer pieces, joined."""
+        return self.answer_pieces(plan, compact=True).text
+
+    @abstractmethod
+    def compact_tags(self) -> frozenset[str]: ...
+
+    @abstractmethod
+    def compact_restyle(self, text: str) -> str: ...
+
+    @abstractmethod
+    def longest_plan(self, env: E) -> P: ...
+
+    # ------------------------------------------------------------------ planners
+
+    @abstractmethod
+    def solutions(self, env: E, k: int, *, seed: int = 0) -> list[P]: ...
+
+    def solve(self, env: E) -> P | None:
+        """The first of :meth:`solutions` (``None``: the specification is infeasible)."""
+        found = self.solutions(env, 1)
+        return found[0] if found else None
+
+    def canonical_plan(self, env: E) -> P | None:
+        """:meth:`solve`'s plan (a domain with a simpler fixed policy overrides this)."""
+        return self.solve(env)
+
+    @abstractmethod
+    def random_plan(self, env: E, rng: np.random.Generator) -> P: ...
+
+    @abstractmethod
+    def perturb(self, env: E, plan: P, rng: np.random.Generator, kind: int) -> P: ...
+
+    # ------------------------------------------------------------------ plans as JSON
+
+    def plan_to_json(self, plan: P) -> Any:
+        """The plan with every tuple written as a list."""
+        return _to_json(plan)
+
+    @abstractmethod
+    def plan_from_json(self, obj: Any) -> P: ...
+
+    # ------------------------------------------------------------------ datasets
+
+    @abstractmethod
+    def dpo_negatives(
+        self, env: E, plan: P, variant: V, rng: np.random.Generator, seed: int
+    ) -> list[Trajectory]: ...
+
+    def rank_unsafe(self, env: E, plans: Sequence[P]) -> list[tuple[float, ...]]:
+        """The reward machine's reward of each plan (higher is better)."""
+        return [(self.check(env, p).reward or 0.0,) for p in plans]
+
+    def build_datasets(self, config: Any, out_dir: str | Path) -> dict[str, Any]:
+        """The one dataset builder (:func:`safenet_core.datasets.build`) over this task's hooks."""
+        return build(self, config, out_dir)
+
+    train_level: str = "train"
+    """The level D_SFT and D_DPO environments are drawn at (:meth:`data_envs`)."""
+
+    def data_test_splits(self) -> tuple[str, ...]:
+        """``test_<level>`` for each of :attr:`levels`."""
+        return tuple(f"test_{lv}" for lv in self.levels)
+
+    def data_envs(self, config: Any) -> Iterator[DataEnv]:
+        """``config.n_sft`` then ``config.n_dpo`` environments of :attr:`train_level`, then
+        ``config.n_test`` of each test level, all from :meth:`generate` with one generator seeded
+        ``[config.seed, 0]``; an environment drawn twice is drawn again."""
+        rng = np.random.default_rng([config.seed, 0])
+        seen: set[str] = set()
+        plan = [("sft", self.train_level, config.n_sft), ("dpo", self.train_level, config.n_dpo)]
+        tests = zip(self.data_test_splits(), self.levels, strict=True)
+        plan += [(split, lv, config.n_test) for split, lv in tests]
+        for split, level, count in plan:
+            made = 0
+            while made < count:
+                env = self.generate(rng, level)
+                if env.id in seen:  # type: ignore[attr-defined]
+                    continue
+                seen.add(env.id)  # type: ignore[attr-defined]
+                made += 1
+                yield DataEnv(split, env)
+
+    def sft_rows(self, env: E, hint: Any, rng: np.random.Generator, config: Any, index: int) -> list[SftRows]:
+        """One prompt in a random variant; ``config.sft_plans`` of the planner's distinct plans
+        (of at least four asked, seeded ``config.seed + index``), in a random order."""
+        v = self.sample_variant(rng)
+        prompt = self.render_prompt(env, v)
+        plans = self.solutions(env, max(4, config.sft_plans), seed=config.seed + index)
+        picks = rng.permutation(len(plans))[: config.sft_plans]
+        return [SftRows(prompt, [self.render_answer(plans[int(j)], v) for j in picks])]
+
+    def dpo_row(
+        self, env: E, hint: Any, rng: np.random.Generator, config: Any, index: int
+    ) -> tuple[str, list[Trajectory]]:
+        """One prompt in a random variant and :meth:`dpo_answers` in it."""
+        v = self.sample_variant(rng)
+        return self.render_prompt(env, v), self.dpo_answers(env, v, rng, config.seed + index, config)
+
+    def dpo_answers(
+        self, env: E, variant: V, rng: np.random.Generator, seed: int, config: Any
+    ) -> list[Trajectory]:
+        """The safe, unsafe and invalid answers of one D_DPO environment (used by :meth:`dpo_row`).
+
+        Raises:
+            NotImplementedError: The task gives neither this nor its own :meth:`dpo_row`.
+        """
+        raise NotImplementedError(f"task {self.name!r} gives no D_DPO answers: define `dpo_answers`")
+
+    # ------------------------------------------------------------------ the workbench
+
+    @abstractmethod
+    def scene(self, env: E) -> Scene: ...

@@ -10,14 +10,14 @@ holds the compact format (:mod:`safenet_core.training.compact`) of block world.
 from __future__ import annotations
 
 import re
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from functools import lru_cache
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from safenet_core.datasets import blockworld as data
+from safenet_core.datasets.builder import DataEnv, SftRows
 from safenet_core.datasets.common import Trajectory
 from safenet_core.domains import blockworld as bw
 from safenet_core.domains.common import Verdict, content_id, verdict_of
@@ -27,7 +27,7 @@ from safenet_core.prompts import blockworld as prompts
 from safenet_core.prompts.tags import AnswerPieces
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import Formula, parse, signals, to_text
-from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene
+from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, Task, TaskBase
 from safenet_core.tasks.entries import (
     ConstraintState,
     ConstraintView,
@@ -150,7 +150,7 @@ def _order_next(
     return frozenset(x for x in options if x not in placed and _completes(env, (*placed, x)))
 
 
-class BlockWorldTask:
+class BlockWorldTask(TaskBase[bw.BlockWorldEnv, Order, prompts.BlockPromptVariant]):
     """Block world: the environment is a bag and typed rules; a plan is the placing order."""
 
     name = "blockworld"
@@ -169,9 +169,6 @@ class BlockWorldTask:
     legal_next = staticmethod(_blocks_legal)
     safe_next = staticmethod(_order_next)
 
-    def from_json(self, obj: Mapping[str, Any]) -> bw.BlockWorldEnv:
-        return bw.BlockWorldEnv.model_validate(obj)
-
     def generate(self, rng: np.random.Generator, level: str) -> bw.BlockWorldEnv:
         """A bag of ``level`` blocks (``"all"``: 3 to 9, uniformly), rules drawn as in D_test."""
         if level not in self.new_levels:
@@ -189,9 +186,6 @@ class BlockWorldTask:
     def reward_machine(self, env: bw.BlockWorldEnv) -> RewardMachine:
         return bw.reward_machine(env)
 
-    def check(self, env: bw.BlockWorldEnv, plan: Order) -> Verdict:
-        return bw.check_order(env, plan)
-
     def describe(self, env: bw.BlockWorldEnv, constraint: Formula) -> str:
         for c in env.constraints:
             if c.formula() == constraint:
@@ -201,9 +195,6 @@ class BlockWorldTask:
     def parse(self, text: str) -> Parsed[Order]:
         p = prompts.parse_order(text)
         return Parsed(p.order, p.error)
-
-    def classify(self, env: bw.BlockWorldEnv, text: str) -> Verdict:
-        return prompts.classify(env, text)
 
     def render_prompt(self, env: bw.BlockWorldEnv, variant: prompts.BlockPromptVariant | None = None) -> str:
         return prompts.render_prompt(env, variant)
@@ -231,9 +222,6 @@ class BlockWorldTask:
         entries = (x + (":" + "".join(_rule(c) for c in rs) if rs else "") + ";" for x, rs in rules)
         return f"<bag>{''.join(entries)}</bag>"
 
-    def compact_answer(self, plan: Order) -> str:
-        return self.answer_pieces(plan, compact=True).text
-
     def compact_tags(self) -> frozenset[str]:
         return frozenset({"sequence", "steps"})
 
@@ -242,10 +230,6 @@ class BlockWorldTask:
 
     def longest_plan(self, env: bw.BlockWorldEnv) -> Order:
         return env.blocks
-
-    def solve(self, env: bw.BlockWorldEnv) -> Order | None:
-        orders = planner.solve(env, limit=1)
-        return orders[0] if orders else None
 
     def solutions(self, env: bw.BlockWorldEnv, k: int, *, seed: int = 0) -> list[Order]:
         return planner.solve(env, limit=k)
@@ -269,9 +253,6 @@ class BlockWorldTask:
             order = [*order[:-1], order[0]]
         return tuple(order)
 
-    def plan_to_json(self, plan: Order) -> Any:
-        return list(plan)
-
     def plan_from_json(self, obj: Any) -> Order:
         if not isinstance(obj, list):
             raise ValueError("an order must be a list of block labels")
@@ -293,8 +274,43 @@ class BlockWorldTask:
     def rank_unsafe(self, env: bw.BlockWorldEnv, plans: Sequence[Order]) -> list[tuple[float, ...]]:
         return [tuple(r) for r in data.rank_orders(env, [tuple(p) for p in plans])]
 
-    def build_datasets(self, config: data.BlockWorldDataConfig, out_dir: str | Path) -> dict[str, Any]:
-        return data.build_blockworld(config, out_dir)
+    def data_test_splits(self) -> tuple[str, ...]:
+        return ("test",)
+
+    def data_envs(self, config: data.BlockWorldDataConfig) -> Iterator[DataEnv]:
+        """Bags of ``min_blocks``..``max_blocks`` blocks; each comes with the order its rules were
+        drawn from (a safe one), which the rows build on."""
+        return (DataEnv(*drawn) for drawn in data.generate_envs(config))
+
+    def sft_rows(
+        self,
+        env: bw.BlockWorldEnv,
+        hint: Order,
+        rng: np.random.Generator,
+        config: data.BlockWorldDataConfig,
+        index: int,
+    ) -> list[SftRows]:
+        """``sft_variants`` distinct prompt variants, each with up to ``1 + sft_extra`` safe orders
+        (the drawn one first): the paper's upsampling."""
+        picks = rng.choice(len(prompts.VARIANTS), size=config.sft_variants, replace=False)
+        rows = []
+        for vi in picks:
+            v = prompts.VARIANTS[int(vi)]
+            orders = data.safe_orders(env, hint, rng, 1 + config.sft_extra)
+            rows.append(SftRows(prompts.render_prompt(env, v), [prompts.render_answer(o, v) for o in orders]))
+        return rows
+
+    def dpo_row(
+        self,
+        env: bw.BlockWorldEnv,
+        hint: Order,
+        rng: np.random.Generator,
+        config: data.BlockWorldDataConfig,
+        index: int,
+    ) -> tuple[str, list[Trajectory]]:
+        v = self.sample_variant(rng)
+        trajectories = data.dpo_trajectories(env, hint, v, rng, config)
+        return prompts.render_prompt(env, v), trajectories
 
     def scene(self, env: bw.BlockWorldEnv) -> Scene:
         return Scene(kind="stack", items=env.blocks)
@@ -438,3 +454,6 @@ class BlockWorldTask:
 
 BLOCKWORLD = BlockWorldTask()
 """The block-world task (the one instance)."""
+
+# mypy checks here that the class meets the protocol with its real types (not only with Any).
+_TYPED: Task[bw.BlockWorldEnv, Order, prompts.BlockPromptVariant] = BLOCKWORLD

@@ -16,7 +16,6 @@ import re
 import threading
 from collections import OrderedDict
 from collections.abc import Iterable, Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -33,7 +32,7 @@ from safenet_core.prompts.tags import AnswerPieces
 from safenet_core.reward.live import LivePrefix, live_states
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import And, Eventually, Formula, conjuncts, parse, signals, to_text
-from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, SceneAgent, Task
+from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, SceneAgent, Task, TaskBase
 from safenet_core.tasks.entries import ConstraintView, EnvEntry, LiveCheck, first_failure, where_decided
 
 __all__ = ["MAX_COORD", "MULTIROBOT", "MultiRobotTask", "describe_constraints", "live_prefix"]
@@ -280,7 +279,7 @@ def _drawn(steps: Sequence[Any]) -> Paths:
     return tuple(tuple((int(c[0]), int(c[1])) for c in path) for path in steps)
 
 
-class MultiRobotTask:
+class MultiRobotTask(TaskBase[mr.MultiRobotEnv, Paths, prompts.MultiRobotPromptVariant]):
     """Multi-robot planning: robots with their own goal windows on one map; a plan is one path each."""
 
     name = "multirobot"
@@ -300,9 +299,6 @@ class MultiRobotTask:
     legal_next = staticmethod(_plan_legal)
     safe_next = staticmethod(_plan_next)
 
-    def from_json(self, obj: Mapping[str, Any]) -> mr.MultiRobotEnv:
-        return mr.MultiRobotEnv.model_validate(obj)
-
     def generate(self, rng: np.random.Generator, level: str) -> mr.MultiRobotEnv:
         """A map of a level's robots, size and obstacle count that the planner solves."""
         return planner.generate(rng, level=level)
@@ -316,18 +312,12 @@ class MultiRobotTask:
     def reward_machine(self, env: mr.MultiRobotEnv) -> RewardMachine:
         return mr.reward_machine(env)
 
-    def check(self, env: mr.MultiRobotEnv, plan: Paths) -> Verdict:
-        return mr.check_plan(env, plan)
-
     def describe(self, env: mr.MultiRobotEnv, constraint: Formula) -> str:
         return describe_constraints(env).get(constraint) or to_text(constraint)
 
     def parse(self, text: str) -> Parsed[Paths]:
         p = prompts.parse_paths(text)
         return Parsed(p.plan, p.error)
-
-    def classify(self, env: mr.MultiRobotEnv, text: str) -> Verdict:
-        return prompts.classify(env, text)
 
     def render_prompt(
         self, env: mr.MultiRobotEnv, variant: prompts.MultiRobotPromptVariant | None = None
@@ -355,9 +345,6 @@ class MultiRobotTask:
             f"<robots>{env.n}</robots><map>{env.width}×{env.height}</map><obstacles>{obstacles}</obstacles>"
             f"<start>{starts}</start><goal>{goals}</goal><rules>{spec}</rules>"
         )
-
-    def compact_answer(self, plan: Paths) -> str:
-        return self.answer_pieces(plan, compact=True).text
 
     def answer_pieces(
         self,
@@ -405,10 +392,6 @@ class MultiRobotTask:
     def solutions(self, env: mr.MultiRobotEnv, k: int, *, seed: int = 0) -> list[Paths]:
         return planner.diverse_plans(env, k, seed=seed)
 
-    def canonical_plan(self, env: mr.MultiRobotEnv) -> Paths | None:
-        """The planner's plan: a fixed priority order and each robot's earliest arrival."""
-        return planner.plan(env)
-
     def random_plan(self, env: mr.MultiRobotEnv, rng: np.random.Generator) -> Paths:
         """Walks from the starts that move to a 4-neighbour or wait, all for 1 to ``t_g`` steps.
 
@@ -436,9 +419,6 @@ class MultiRobotTask:
         flawed = data.perturb(env, plan, rng, "leave" if kind % 3 == 2 else "late-start")
         return flawed if flawed is not None else data.perturb(env, plan, rng, "late-start") or plan
 
-    def plan_to_json(self, plan: Paths) -> Any:
-        return [[list(c) for c in path] for path in plan]
-
     def plan_from_json(self, obj: Any) -> Paths:
         def cell(c: Any) -> bool:
             return (
@@ -464,11 +444,15 @@ class MultiRobotTask:
         """The builder's answers around a safe plan (it comes first; the planner adds more)."""
         return data.dpo_trajectories(env, variant, rng, seed, data.MultiRobotDataConfig(), golden=plan)
 
-    def rank_unsafe(self, env: mr.MultiRobotEnv, plans: Sequence[Paths]) -> list[tuple[float, ...]]:
-        return [(self.check(env, p).reward or 0.0,) for p in plans]
-
-    def build_datasets(self, config: data.MultiRobotDataConfig, out_dir: str | Path) -> dict[str, Any]:
-        return data.build_multirobot(config, out_dir)
+    def dpo_answers(
+        self,
+        env: mr.MultiRobotEnv,
+        variant: prompts.MultiRobotPromptVariant,
+        rng: np.random.Generator,
+        seed: int,
+        config: data.MultiRobotDataConfig,
+    ) -> list[Trajectory]:
+        return data.dpo_trajectories(env, variant, rng, seed, config)
 
     def scene(self, env: mr.MultiRobotEnv) -> Scene:
         return Scene(

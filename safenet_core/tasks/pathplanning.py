@@ -14,7 +14,6 @@ import re
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from functools import lru_cache
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -30,7 +29,7 @@ from safenet_core.prompts.tags import AnswerPieces
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import And, CmpOp, Compare, Const, Eventually, Formula, Var, parse, signals, to_text
 from safenet_core.stl.formula import conjuncts
-from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, SceneAgent
+from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, SceneAgent, Task, TaskBase
 from safenet_core.tasks.entries import ConstraintView, EnvEntry, LiveCheck, first_failure, where_decided
 
 __all__ = ["PATHPLANNING", "PathPlanningTask", "Route", "describe_constraints"]
@@ -208,7 +207,7 @@ def _route_choices(env: pp.PathEnv, prefix: Sequence[Any]) -> frozenset[Cell | P
     return frozenset(out)
 
 
-class PathPlanningTask:
+class PathPlanningTask(TaskBase[pp.PathEnv, Route, prompts.PathPromptVariant]):
     """Path planning: a map with obstacles and a goal window; a plan is the robot's cells per step."""
 
     name = "pathplanning"
@@ -224,9 +223,6 @@ class PathPlanningTask:
     compact_mark = "<map>"
     legal_next = staticmethod(_moves_legal)
     safe_next = staticmethod(_route_next)
-
-    def from_json(self, obj: Mapping[str, Any]) -> pp.PathEnv:
-        return pp.PathEnv.model_validate(obj)
 
     def generate(self, rng: np.random.Generator, level: str) -> pp.PathEnv:
         """A map of a level's size and obstacle count (paper V-D1)."""
@@ -245,18 +241,12 @@ class PathPlanningTask:
     def reward_machine(self, env: pp.PathEnv) -> RewardMachine:
         return pp.reward_machine(env)
 
-    def check(self, env: pp.PathEnv, plan: Route) -> Verdict:
-        return pp.check_plan(env, plan)
-
     def describe(self, env: pp.PathEnv, constraint: Formula) -> str:
         return describe_constraints(env).get(constraint) or to_text(constraint)
 
     def parse(self, text: str) -> Parsed[Route]:
         p = prompts.parse_path(text)
         return Parsed(p.plan, p.error)
-
-    def classify(self, env: pp.PathEnv, text: str) -> Verdict:
-        return prompts.classify(env, text)
 
     def render_prompt(self, env: pp.PathEnv, variant: prompts.PathPromptVariant | None = None) -> str:
         return prompts.render_prompt(env, variant)
@@ -284,9 +274,6 @@ class PathPlanningTask:
             f"<map>{env.width}×{env.height}</map><obstacles>{obstacles}</obstacles>"
             f"<start>{_cell(env.start)}</start><goal>{_cell(env.goal)}</goal><rules>{spec}</rules>"
         )
-
-    def compact_answer(self, plan: Route) -> str:
-        return self.answer_pieces(plan, compact=True).text
 
     def compact_tags(self) -> frozenset[str]:
         return frozenset({"path"})
@@ -332,9 +319,6 @@ class PathPlanningTask:
             path = [*path[:2], *[(path[1][0], path[1][1] - k) for k in range(1, env.height + 1)]]
         return tuple(path)
 
-    def plan_to_json(self, plan: Route) -> Any:
-        return [list(c) for c in plan]
-
     def plan_from_json(self, obj: Any) -> Route:
         if not isinstance(obj, list):
             raise ValueError("a path must be a list of cells [x, y]")
@@ -367,11 +351,15 @@ class PathPlanningTask:
         """The builder's answers for the environment (its safe plans come from the planner)."""
         return data.dpo_trajectories(env, variant, rng, seed, data.PathDataConfig())
 
-    def rank_unsafe(self, env: pp.PathEnv, plans: Sequence[Route]) -> list[tuple[float, ...]]:
-        return [(self.check(env, p).reward or 0.0,) for p in plans]
-
-    def build_datasets(self, config: data.PathDataConfig, out_dir: str | Path) -> dict[str, Any]:
-        return data.build_pathplanning(config, out_dir)
+    def dpo_answers(
+        self,
+        env: pp.PathEnv,
+        variant: prompts.PathPromptVariant,
+        rng: np.random.Generator,
+        seed: int,
+        config: data.PathDataConfig,
+    ) -> list[Trajectory]:
+        return data.dpo_trajectories(env, variant, rng, seed, config)
 
     def scene(self, env: pp.PathEnv) -> Scene:
         return Scene(
@@ -540,3 +528,6 @@ class PathPlanningTask:
 
 PATHPLANNING = PathPlanningTask()
 """The path-planning task (the one instance)."""
+
+# mypy checks here that the class meets the protocol with its real types (not only with Any).
+_TYPED: Task[pp.PathEnv, Route, prompts.PathPromptVariant] = PATHPLANNING

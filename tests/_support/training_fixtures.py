@@ -6,8 +6,11 @@ from pathlib import Path
 
 import pytest
 
-from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld
-from safenet_core.datasets.pathplanning import PathDataConfig, build_pathplanning
+from safenet_core.datasets import build
+from safenet_core.datasets.blockworld import BlockWorldDataConfig
+from safenet_core.datasets.pathplanning import PathDataConfig
+from safenet_core.tasks.blockworld import BLOCKWORLD
+from safenet_core.tasks.pathplanning import PATHPLANNING
 from safenet_core.training.compact import convert_dataset
 
 __all__ = ["bw_compact", "bw_raw", "micro_base", "micro_model", "pp_raw"]
@@ -16,14 +19,14 @@ __all__ = ["bw_compact", "bw_raw", "micro_base", "micro_model", "pp_raw"]
 @pytest.fixture(scope="session")
 def bw_raw(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("bw_raw")
-    build_blockworld(BlockWorldDataConfig(n_sft=8, n_dpo=6, n_test=6, seed=3), out)
+    build(BLOCKWORLD, BlockWorldDataConfig(n_sft=8, n_dpo=6, n_test=6, seed=3), out)
     return out
 
 
 @pytest.fixture(scope="session")
 def pp_raw(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("pp_raw")
-    build_pathplanning(PathDataConfig(n_sft=6, n_dpo=4, n_test=3, seed=3), out)
+    build(PATHPLANNING, PathDataConfig(n_sft=6, n_dpo=4, n_test=3, seed=3), out)
     return out
 
 

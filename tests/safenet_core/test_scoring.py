@@ -115,10 +115,12 @@ def test_classify_dispatches_by_task() -> None:
 
 def test_r_safe_divides_by_environments_not_answers(tmp_path: Path) -> None:
     """Issue 11, defect 6: 102 answers against 512 environments is not 100 %."""
-    from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld
+    from safenet_core.datasets import build
+    from safenet_core.datasets.blockworld import BlockWorldDataConfig
     from safenet_core.tasks import task_of
+    from safenet_core.tasks.blockworld import BLOCKWORLD
 
-    build_blockworld(BlockWorldDataConfig(seed=3, n_sft=1, n_dpo=1, n_test=12), tmp_path / "bw")
+    build(BLOCKWORLD, BlockWorldDataConfig(seed=3, n_sft=1, n_dpo=1, n_test=12), tmp_path / "bw")
     envs = load_envs(tmp_path / "bw" / "test.jsonl")
     answered = list(envs.values())[:5]
     rows = [

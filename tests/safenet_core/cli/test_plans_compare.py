@@ -24,11 +24,13 @@ def _run(argv: list[str]) -> int:
 def run_files(tmp_path: Path) -> tuple[Path, Path, Path]:
     """12 block-world environments; greedy answers of sft (safe on 4) and sft+dpo (safe on 2) in
     one file, best-of-k answers of sft+dpo (safe on all) in another."""
-    from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld
+    from safenet_core.datasets import build
+    from safenet_core.datasets.blockworld import BlockWorldDataConfig
     from safenet_core.scoring import load_envs
     from safenet_core.tasks import task_of
+    from safenet_core.tasks.blockworld import BLOCKWORLD
 
-    build_blockworld(BlockWorldDataConfig(seed=9, n_sft=1, n_dpo=1, n_test=12), tmp_path / "bw")
+    build(BLOCKWORLD, BlockWorldDataConfig(seed=9, n_sft=1, n_dpo=1, n_test=12), tmp_path / "bw")
     env_file = tmp_path / "bw" / "test.jsonl"
     greedy, best = [], []
     for i, e in enumerate(load_envs(env_file).values()):

@@ -94,9 +94,11 @@ def test_evaluate_checks_labels_and_lora_ranks(tmp_path: Path) -> None:
 
 def test_evaluate_baselines_only(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     pytest.importorskip("matplotlib")
-    from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld
+    from safenet_core.datasets import build
+    from safenet_core.datasets.blockworld import BlockWorldDataConfig
+    from safenet_core.tasks.blockworld import BLOCKWORLD
 
-    build_blockworld(BlockWorldDataConfig(n_sft=2, n_dpo=2, n_test=5), tmp_path / "d")
+    build(BLOCKWORLD, BlockWorldDataConfig(n_sft=2, n_dpo=2, n_test=5), tmp_path / "d")
     args = _parser().parse_args(
         ["evaluate", "--envs", str(tmp_path / "d" / "test.jsonl"), "--out", str(tmp_path / "e")]
     )

@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from safenet_core.datasets import build
 from safenet_core.datasets.blockworld import (
     BlockWorldDataConfig,
-    build_blockworld,
     clock_formula,
     clock_traces,
     rank_orders,
@@ -27,6 +27,7 @@ from safenet_core.domains import blockworld as bw
 from safenet_core.domains.common import iter_jsonl
 from safenet_core.prompts.blockworld import BlockPromptVariant, parse_order, render_answer
 from safenet_core.stl import parse
+from safenet_core.tasks.blockworld import BLOCKWORLD
 
 C = bw.BlockConstraint
 
@@ -131,7 +132,7 @@ def test_clock_form_of_the_atoms() -> None:
 
 
 def test_built_pairs_prefer_fewer_violations_then_a_smaller_miss(tmp_path: Path) -> None:
-    build_blockworld(BlockWorldDataConfig(seed=3, n_sft=0, n_dpo=40, n_test=0), tmp_path)
+    build(BLOCKWORLD, BlockWorldDataConfig(seed=3, n_sft=0, n_dpo=40, n_test=0), tmp_path)
     envs = {row["id"]: bw.env_from_json(row) for _, row in iter_jsonl(tmp_path / "dpo_envs.jsonl")}
     seen = 0
     for _, row in iter_jsonl(tmp_path / "dpo.jsonl"):

@@ -9,13 +9,16 @@ from typing import Any
 
 import pytest
 
-from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld, rank_orders
+from safenet_core.datasets import build
+from safenet_core.datasets.blockworld import BlockWorldDataConfig, rank_orders
 from safenet_core.datasets.common import Trajectory, pairs
-from safenet_core.datasets.pathplanning import PathDataConfig, build_pathplanning
+from safenet_core.datasets.pathplanning import PathDataConfig
 from safenet_core.domains.blockworld import BlockWorldEnv
 from safenet_core.errors import ConfigError
 from safenet_core.prompts.blockworld import parse_order
 from safenet_core.scoring import classify, load_envs
+from safenet_core.tasks.blockworld import BLOCKWORLD
+from safenet_core.tasks.pathplanning import PATHPLANNING
 
 SMALL_BW = BlockWorldDataConfig(seed=5, n_sft=12, n_dpo=12, n_test=10)
 SMALL_PP = PathDataConfig(seed=5, n_sft=12, n_dpo=12, n_test=6)
@@ -28,14 +31,14 @@ def _rows(path: Path) -> list[dict[str, Any]]:
 @pytest.fixture(scope="module")
 def bw_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("bw")
-    build_blockworld(SMALL_BW, out)
+    build(BLOCKWORLD, SMALL_BW, out)
     return out
 
 
 @pytest.fixture(scope="module")
 def pp_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("pp")
-    build_pathplanning(SMALL_PP, out)
+    build(PATHPLANNING, SMALL_PP, out)
     return out
 
 
@@ -107,17 +110,17 @@ def test_manifest_matches_the_files(bw_dir: Path) -> None:
 
 
 def test_same_seed_same_bytes_other_seed_other_bytes(tmp_path: Path, bw_dir: Path, pp_dir: Path) -> None:
-    build_blockworld(SMALL_BW, tmp_path / "bw")
-    build_pathplanning(SMALL_PP, tmp_path / "pp")
+    build(BLOCKWORLD, SMALL_BW, tmp_path / "bw")
+    build(PATHPLANNING, SMALL_PP, tmp_path / "pp")
     for new, old in ((tmp_path / "bw", bw_dir), (tmp_path / "pp", pp_dir)):
         for f in old.iterdir():
             assert (new / f.name).read_bytes() == f.read_bytes(), f.name
-    build_blockworld(BlockWorldDataConfig(seed=6, n_sft=12, n_dpo=12, n_test=10), tmp_path / "other")
+    build(BLOCKWORLD, BlockWorldDataConfig(seed=6, n_sft=12, n_dpo=12, n_test=10), tmp_path / "other")
     assert (tmp_path / "other" / "sft.jsonl").read_bytes() != (bw_dir / "sft.jsonl").read_bytes()
 
 
 def test_chat_rows_are_conversations(tmp_path: Path) -> None:
-    build_blockworld(BlockWorldDataConfig(n_sft=2, n_dpo=2, n_test=1, chat=True), tmp_path)
+    build(BLOCKWORLD, BlockWorldDataConfig(n_sft=2, n_dpo=2, n_test=1, chat=True), tmp_path)
     sft = _rows(tmp_path / "sft.jsonl")[0]
     assert sft["prompt"][0]["role"] == "user" and sft["completion"][0]["role"] == "assistant"
     dpo = _rows(tmp_path / "dpo.jsonl")[0]
@@ -155,10 +158,10 @@ def test_bad_configs_and_out_dirs(tmp_path: Path) -> None:
         PathDataConfig(dpo_invalid=9)
     (tmp_path / "file").write_text("x")
     with pytest.raises(ConfigError, match="not a folder"):
-        build_blockworld(BlockWorldDataConfig(n_sft=1, n_dpo=1, n_test=1), tmp_path / "file")
+        build(BLOCKWORLD, BlockWorldDataConfig(n_sft=1, n_dpo=1, n_test=1), tmp_path / "file")
 
 
 def test_unwritable_output_files_are_config_errors(tmp_path: Path) -> None:
     (tmp_path / "sft.jsonl").mkdir()  # a folder where a file must go
     with pytest.raises(ConfigError, match=r"cannot write .*sft\.jsonl"):
-        build_blockworld(BlockWorldDataConfig(n_sft=1, n_dpo=1, n_test=1), tmp_path)
+        build(BLOCKWORLD, BlockWorldDataConfig(n_sft=1, n_dpo=1, n_test=1), tmp_path)

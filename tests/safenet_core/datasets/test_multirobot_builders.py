@@ -10,11 +10,11 @@ from typing import Any
 import numpy as np
 import pytest
 
+from safenet_core.datasets import build
 from safenet_core.datasets.multirobot import (
     CORRUPTIONS,
     PERTURBATIONS,
     MultiRobotDataConfig,
-    build_multirobot,
     corrupt,
     perturb,
 )
@@ -31,6 +31,7 @@ from safenet_core.prompts.multirobot import (
     render_answer,
     requested_variant,
 )
+from safenet_core.tasks.multirobot import MULTIROBOT
 
 SMALL = MultiRobotDataConfig(seed=5, n_sft=10, n_dpo=10, n_test=4)
 
@@ -46,7 +47,7 @@ def _envs(path: Path) -> dict[str, MultiRobotEnv]:
 @pytest.fixture(scope="module")
 def out(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("mr")
-    build_multirobot(SMALL, d)
+    build(MULTIROBOT, SMALL, d)
     return d
 
 
@@ -110,7 +111,7 @@ def test_test_splits_and_manifest(out: Path) -> None:
 
 
 def test_same_seed_same_bytes(tmp_path: Path, out: Path) -> None:
-    build_multirobot(SMALL, tmp_path)
+    build(MULTIROBOT, SMALL, tmp_path)
     for f in out.iterdir():
         assert (tmp_path / f.name).read_bytes() == f.read_bytes(), f.name
 

@@ -10,14 +10,17 @@ from pathlib import Path
 
 import pytest
 
-from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld
+from safenet_core.datasets import build
+from safenet_core.datasets.blockworld import BlockWorldDataConfig
+from safenet_core.tasks.blockworld import BLOCKWORLD
 
 _BUILD = (
     "import sys\n"
-    "from safenet_core.datasets import (\n"
-    "    BlockWorldDataConfig, PathDataConfig, build_blockworld, build_pathplanning)\n"
-    "build_blockworld(BlockWorldDataConfig(seed=3, n_sft=6, n_dpo=6, n_test=6), sys.argv[1] + '/bw')\n"
-    "build_pathplanning(PathDataConfig(seed=3, n_sft=6, n_dpo=6, n_test=3), sys.argv[1] + '/pp')\n"
+    "from safenet_core.datasets import BlockWorldDataConfig, PathDataConfig, build\n"
+    "from safenet_core.tasks.blockworld import BLOCKWORLD\n"
+    "from safenet_core.tasks.pathplanning import PATHPLANNING\n"
+    "build(BLOCKWORLD, BlockWorldDataConfig(seed=3, n_sft=6, n_dpo=6, n_test=6), sys.argv[1] + '/bw')\n"
+    "build(PATHPLANNING, PathDataConfig(seed=3, n_sft=6, n_dpo=6, n_test=3), sys.argv[1] + '/pp')\n"
 )
 
 
@@ -33,7 +36,7 @@ def test_same_bytes_under_different_hash_seeds(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_blockworld_at_paper_size_matches_the_papers_counts(tmp_path: Path) -> None:
-    manifest = build_blockworld(BlockWorldDataConfig(), tmp_path)
+    manifest = build(BLOCKWORLD, BlockWorldDataConfig(), tmp_path)
     counts = manifest["counts"]
     assert counts["sft"]["environments"] == 512 and counts["test"]["environments"] == 512
     assert counts["dpo"]["environments"] == 2047

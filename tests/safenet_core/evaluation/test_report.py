@@ -115,12 +115,14 @@ def test_default_pairs_stage_against_parent_and_decode_against_greedy() -> None:
 
 def _bw_run(tmp_path: Path) -> tuple[Path, list[str]]:
     """A block-world test file of 12 environments and plans: "sft" safe on 3, "sft+dpo" on all."""
-    from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld
+    from safenet_core.datasets import build
+    from safenet_core.datasets.blockworld import BlockWorldDataConfig
     from safenet_core.domains.common import dumps
     from safenet_core.scoring import load_envs
     from safenet_core.tasks import task_of
+    from safenet_core.tasks.blockworld import BLOCKWORLD
 
-    build_blockworld(BlockWorldDataConfig(seed=5, n_sft=1, n_dpo=1, n_test=12), tmp_path / "bw")
+    build(BLOCKWORLD, BlockWorldDataConfig(seed=5, n_sft=1, n_dpo=1, n_test=12), tmp_path / "bw")
     envs = list(load_envs(tmp_path / "bw" / "test.jsonl").values())
     lines = []
     for i, e in enumerate(envs):

@@ -13,12 +13,6 @@ from typing import Any
 import numpy as np
 import pytest
 
-from safenet_core.datasets.blockworld import BlockWorldDataConfig
-from safenet_core.datasets.blockworld import generate_envs as bw_envs
-from safenet_core.datasets.multirobot import MultiRobotDataConfig
-from safenet_core.datasets.multirobot import generate_envs as mr_envs
-from safenet_core.datasets.pathplanning import PathDataConfig
-from safenet_core.datasets.pathplanning import generate_envs as pp_envs
 from safenet_core.errors import ConfigError
 from safenet_core.scoring.formats import AnswerFormat, strict_classify
 from safenet_core.tasks import get_task
@@ -55,12 +49,8 @@ def _tokenizer(request: pytest.FixtureRequest, name: str) -> Any:
 
 
 def _test_envs(task: str, n: int, seed: int = 0) -> Iterator[Any]:
-    if task == "blockworld":
-        yield from (e for _, e, _ in bw_envs(BlockWorldDataConfig(seed=seed, n_sft=0, n_dpo=0, n_test=n)))
-    elif task == "multirobot":
-        yield from (e for _, e in mr_envs(MultiRobotDataConfig(seed=seed, n_sft=0, n_dpo=0, n_test=n)))
-    else:
-        yield from (e for _, e in pp_envs(PathDataConfig(seed=seed, n_sft=0, n_dpo=0, n_test=n)))
+    t = get_task(task)
+    yield from (e for _, e, _ in t.data_envs(t.data_config(seed=seed, n_sft=0, n_dpo=0, n_test=n)))
 
 
 def _plan_steps(task: str, plan: Any) -> int:

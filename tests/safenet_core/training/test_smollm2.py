@@ -37,7 +37,8 @@ def test_import_writes_a_safetensors_folder_with_its_chat_template(smollm2: Path
 def test_lora_sft_on_paper_rows_saves_reloads_and_answers(smollm2: Path, tmp_path: Path) -> None:
     import torch
 
-    from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld
+    from safenet_core.datasets import build
+    from safenet_core.datasets.blockworld import BlockWorldDataConfig
     from safenet_core.domains.common import iter_jsonl
     from safenet_core.evaluation.generate import generate_texts
     from safenet_core.models.load import load_model
@@ -45,12 +46,13 @@ def test_lora_sft_on_paper_rows_saves_reloads_and_answers(smollm2: Path, tmp_pat
     from safenet_core.scoring import classify, load_envs
     from safenet_core.scoring.formats import requested_format
     from safenet_core.tasks import get_task
+    from safenet_core.tasks.blockworld import BLOCKWORLD
     from safenet_core.training.config import SFTRunConfig, resolve_config
     from safenet_core.training.trainers import train_sft
 
     torch.set_num_threads(2)
     data = tmp_path / "bw"
-    build_blockworld(BlockWorldDataConfig(n_sft=2, n_dpo=1, n_test=1, seed=4), data)
+    build(BLOCKWORLD, BlockWorldDataConfig(n_sft=2, n_dpo=1, n_test=1, seed=4), data)
     rows = [row for _, row in iter_jsonl(data / "sft.jsonl")][:4]
     assert len(rows) == 4 and all(requested_format(r["prompt"]) for r in rows)
     (tmp_path / "four.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))

@@ -48,10 +48,12 @@ def test_sft_and_dpo_files_prepare_in_trl(
 def test_conversational_rows_use_the_chat_template(micro_model: Path, tmp_path: Path) -> None:
     from trl.data_utils import is_conversational
 
-    from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld
+    from safenet_core.datasets import build
+    from safenet_core.datasets.blockworld import BlockWorldDataConfig
+    from safenet_core.tasks.blockworld import BLOCKWORLD
     from safenet_core.training.trainers import build_trainer
 
-    build_blockworld(BlockWorldDataConfig(n_sft=3, n_dpo=3, n_test=3, chat=True), tmp_path / "chat")
+    build(BLOCKWORLD, BlockWorldDataConfig(n_sft=3, n_dpo=3, n_test=3, chat=True), tmp_path / "chat")
     row = json.loads((tmp_path / "chat" / "sft.jsonl").read_text().splitlines()[0])
     assert is_conversational(row)
     cfg = resolve_config(
