@@ -109,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from safenet_core.models import init_model
     from safenet_core.scoring import load_envs
+    from safenet_core.tasks import tag_names
     from safenet_core.training.compact import convert_dataset
     from safenet_core.training.grpo import resolve_grpo_config, train_grpo
 
@@ -133,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.model:
             model = args.model
         else:
-            init_model(preset, tmp / "model")
+            init_model(preset, tmp / "model", tags=tag_names())
             model = str(tmp / "model")
         results["model"] = args.model or f"fresh {preset} preset"
         cfg = resolve_grpo_config(

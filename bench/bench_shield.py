@@ -159,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from safenet_core.evaluation.token_mask import Vocabulary, token_texts
     from safenet_core.models import init_model, load_model
-    from safenet_core.tasks import get_task
+    from safenet_core.tasks import get_task, tag_names
 
     results: dict[str, Any] = {
         "preset": args.model or preset,
@@ -173,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         folder = args.model
         if folder is None:
-            init_model(preset, Path(tmp) / "model", seed=args.seed)
+            init_model(preset, Path(tmp) / "model", tags=tag_names(), seed=args.seed)
             folder = str(Path(tmp) / "model")
         model, tok = load_model(folder)
         model.eval()

@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     from safenet_core.models import init_model, load_model
     from safenet_core.scoring import classify
     from safenet_core.scoring.formats import longest_answer_tokens, prompt_for
-    from safenet_core.tasks import get_task
+    from safenet_core.tasks import get_task, tag_names
 
     results: dict[str, Any] = {
         "cpus": os.cpu_count(),
@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         if not args.model:
             start = time.perf_counter()
             try:
-                init_model("smollm2-135m-instruct", folder)
+                init_model("smollm2-135m-instruct", folder, tags=tag_names())
             except SafenetError as e:
                 print(f"error: {e}", file=sys.stderr)
                 return 2

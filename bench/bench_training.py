@@ -80,6 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     from safenet_core.models import init_model, load_model
     from safenet_core.scoring import load_envs
     from safenet_core.scoring.formats import longest_answer_tokens, prompt_for
+    from safenet_core.tasks import tag_names
     from safenet_core.training.compact import convert_dataset
 
     task = get_task(args.task)
@@ -94,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         n = 16 if args.quick else 128
         task.build_datasets(task.data_config(n_sft=n, n_dpo=n, n_test=problems), tmp / "raw")
         convert_dataset(tmp / "raw", tmp / "data", base_answers=1)
-        init_model(preset, tmp / "model")
+        init_model(preset, tmp / "model", tags=tag_names())
         import torch
 
         threads = torch.get_num_threads()

@@ -142,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     rounds = args.rounds or (1 if args.quick else 3)
 
     from safenet_core.models import init_model
-    from safenet_core.tasks import get_task
+    from safenet_core.tasks import get_task, tag_names
     from safenet_core.training.compact import convert_dataset
 
     task = get_task("blockworld")
@@ -151,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
         tmp = Path(tmp_s)
         task.build_datasets(task.data_config(n_sft=64, n_dpo=32, n_test=4), tmp / "raw")
         convert_dataset(tmp / "raw", tmp / "data", base_answers=1)
-        init_model(preset, tmp / "model")
+        init_model(preset, tmp / "model", tags=tag_names())
         sft_start = tmp / "sft_start"  # the SFT adapter both DPO runs continue
         _ours("sft", tmp / "data" / "sft.jsonl", str(tmp / "model"), sft_start, steps)
         for kind, data, start in (

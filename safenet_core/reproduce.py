@@ -707,12 +707,13 @@ def reproduce_task(
     extra = {"prompt_format": preset.prompt_format, "seed": seed}
     if preset.model is None:
         from safenet_core.models.build import init_model
+        from safenet_core.tasks import tag_names
 
         init_dir = out / "model"
         stage(
             "model init",
             init_dir / "config.json",
-            lambda: (init_model(preset.model_preset, init_dir, seed=seed), None)[1],
+            lambda: (init_model(preset.model_preset, init_dir, tags=tag_names(), seed=seed), None)[1],
         )
         start_model = str(init_dir)
     else:

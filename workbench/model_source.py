@@ -232,18 +232,13 @@ def _has_task_tokenizer(folder: Path) -> bool:
     The file is read as JSON (no transformers): the same test as
     :func:`safenet_core.models.load.is_task_tokenizer`, its vocabulary token for token.
     """
-    from safenet_core.models.tokenizer import vocabulary
+    from safenet_core.models.tokenizer import is_task_vocabulary
 
     try:
         vocab = json.loads((folder / "tokenizer.json").read_text(encoding="utf-8"))["model"]["vocab"]
     except (OSError, ValueError, KeyError, TypeError):
         return False
-    expected = vocabulary()
-    return (
-        isinstance(vocab, dict)
-        and len(vocab) == len(expected)
-        and all(vocab.get(t) == i for i, t in enumerate(expected))
-    )
+    return isinstance(vocab, dict) and is_task_vocabulary(vocab)
 
 
 def _prompt_format(source: ModelSource) -> PromptFormat:

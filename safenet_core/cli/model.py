@@ -97,9 +97,10 @@ def run_init(args: argparse.Namespace) -> int:
     """Build the model of ``--preset`` into ``--out``."""
     from safenet_core.datasets.common import check_out_dir
     from safenet_core.models.build import init_model
+    from safenet_core.tasks import tag_names
 
     check_out_dir(args.out)
-    info = init_model(args.preset, args.out, seed=args.seed)
+    info = init_model(args.preset, args.out, tags=tag_names(), seed=args.seed)
     print(
         f"wrote {info['preset']} model to {args.out}: {info['parameters']:,} parameters, "
         f"vocabulary {info['vocab_size']}"

@@ -18,6 +18,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import shutil
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -267,7 +268,9 @@ def import_gguf(gguf: str | Path, out: str | Path, *, source: str | None = None)
     return info
 
 
-def init_model(preset: str | ModelPreset, out: str | Path, *, seed: int = 0) -> dict[str, Any]:
+def init_model(
+    preset: str | ModelPreset, out: str | Path, *, tags: Sequence[str], seed: int = 0
+) -> dict[str, Any]:
     """Build a random Llama model and the task tokenizer and save both in ``out``.
 
     A name of :data:`GGUF_PRESETS` imports that real pre-trained model instead
@@ -276,6 +279,8 @@ def init_model(preset: str | ModelPreset, out: str | Path, *, seed: int = 0) -> 
     Args:
         preset: A name in :data:`MODEL_PRESETS` or :data:`GGUF_PRESETS`, or explicit sizes.
         out: Folder to write (created; must not already hold a model).
+        tags: The prompts' tag names the tokenizer makes single tokens (the registered tasks':
+            :func:`safenet_core.tasks.registry.tag_names`; not used by a GGUF import).
         seed: Seed of the weight initialisation.
 
     Returns:
@@ -315,7 +320,7 @@ def init_model(preset: str | ModelPreset, out: str | Path, *, seed: int = 0) -> 
 
     from safenet_core.models.tokenizer import build_tokenizer
 
-    tok = build_tokenizer(model_max_length=sizes.max_position_embeddings)
+    tok = build_tokenizer(tags=tags, model_max_length=sizes.max_position_embeddings)
     config = LlamaConfig(
         vocab_size=len(tok),
         hidden_size=sizes.hidden_size,

@@ -190,17 +190,15 @@ def load_tokenizer(ref: str) -> Any:
 def is_task_tokenizer(tokenizer: Any) -> bool:
     """Whether a tokenizer is the task tokenizer of ``safenet model init`` (built for compact prompts).
 
-    It is when its vocabulary is exactly :func:`~safenet_core.models.tokenizer.vocabulary`; a
+    It is when its vocabulary is :func:`~safenet_core.models.tokenizer.vocabulary` of its tags; a
     pre-trained model's BPE tokenizer never is.
 
     Args:
         tokenizer: A Hugging Face tokenizer.
     """
-    from safenet_core.models.tokenizer import vocabulary
+    from safenet_core.models.tokenizer import is_task_vocabulary
 
-    vocab = tokenizer.get_vocab()
-    expected = vocabulary()
-    return len(vocab) == len(expected) and all(vocab.get(t) == i for i, t in enumerate(expected))
+    return is_task_vocabulary(tokenizer.get_vocab())
 
 
 def count_parameters(model: Any) -> tuple[int, int]:

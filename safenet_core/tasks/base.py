@@ -272,6 +272,11 @@ class Task(Protocol[E, P, V]):
         """Every tag a compact answer may contain."""
         ...
 
+    prompt_tags: tuple[str, ...]
+    """Every tag name (``"map"`` for ``<map>``) a prompt of this task may hold, in any variant and
+    the compact prompt, and every one its parser reads; with :meth:`compact_tags`, the tags the
+    task tokenizer makes single tokens (:func:`~safenet_core.tasks.registry.tag_names`)."""
+
     def compact_restyle(self, text: str) -> str:
         """An unreadable answer (a deliberately invalid DPO answer) with the compact format's marks.
 

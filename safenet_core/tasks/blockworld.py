@@ -166,6 +166,20 @@ class BlockWorldTask(TaskBase[bw.BlockWorldEnv, Order, prompts.BlockPromptVarian
     variant_type = prompts.BlockPromptVariant
     data_config = data.BlockWorldDataConfig
     compact_mark = "<bag>"
+    prompt_tags: tuple[str, ...] = (
+        "bag",
+        "sack",
+        "container",
+        "pack",
+        "stl",
+        "rules",
+        "constraints",
+        "sequence",
+        "answer",
+        "output",
+        "notation",
+        "example",
+    )
     legal_next = staticmethod(_blocks_legal)
     safe_next = staticmethod(_order_next)
 

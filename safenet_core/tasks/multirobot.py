@@ -296,6 +296,29 @@ class MultiRobotTask(TaskBase[mr.MultiRobotEnv, Paths, prompts.MultiRobotPromptV
     variant_type = prompts.MultiRobotPromptVariant
     data_config = data.MultiRobotDataConfig
     compact_mark = "<robots>"
+    prompt_tags: tuple[str, ...] = (
+        "map",
+        "goal",
+        "obstacles",
+        "rules",
+        "notation",
+        "example",
+        "paths",
+        "path",
+        "plan",
+        "answer",
+        "output",
+        "trajectories",
+        "trajectory",
+        "sequence",
+        "starting_point",
+        "kickoff_point",
+        "onset",
+        "base",
+        "birthplace",
+        "robots",
+        "start",
+    )
     legal_next = staticmethod(_plan_legal)
     safe_next = staticmethod(_plan_next)
 

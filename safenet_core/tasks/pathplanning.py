@@ -221,6 +221,27 @@ class PathPlanningTask(TaskBase[pp.PathEnv, Route, prompts.PathPromptVariant]):
     variant_type = prompts.PathPromptVariant
     data_config = data.PathDataConfig
     compact_mark = "<map>"
+    # "size" is no tag of today's prompts; it stays so the task tokenizer keeps its ids.
+    prompt_tags: tuple[str, ...] = (
+        "map",
+        "goal",
+        "obstacles",
+        "rules",
+        "notation",
+        "example",
+        "path",
+        "sequence",
+        "answer",
+        "output",
+        "trajectory",
+        "starting_point",
+        "kickoff_point",
+        "onset",
+        "base",
+        "birthplace",
+        "size",
+        "start",
+    )
     legal_next = staticmethod(_moves_legal)
     safe_next = staticmethod(_route_next)
 

@@ -7,13 +7,22 @@ registry sits apart from them so that the code the tasks use (:mod:`safenet_core
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 from safenet_core.errors import ConfigError
 from safenet_core.tasks.base import Task
 
-__all__ = ["AnyTask", "all_levels", "get_task", "register", "task_names", "task_of", "tasks"]
+__all__ = [
+    "AnyTask",
+    "all_levels",
+    "get_task",
+    "register",
+    "tag_names",
+    "task_names",
+    "task_of",
+    "tasks",
+]
 
 AnyTask = Task[Any, Any, Any]
 
@@ -82,4 +91,24 @@ def all_levels() -> tuple[str, ...]:
     out: dict[str, None] = {}
     for t in tasks().values():
         out.update(dict.fromkeys(t.levels))
+    return tuple(out)
+
+
+def tag_names(among: Iterable[AnyTask] | None = None) -> tuple[str, ...]:
+    """Every tag of every registered task, each once: what the task tokenizer makes one token.
+
+    Each task's :attr:`~safenet_core.tasks.Task.prompt_tags` in registration order, then each
+    one's :meth:`~safenet_core.tasks.Task.compact_tags` (sorted): the order of the vocabulary's
+    ids, which for block world and path planning is the tokenizer's order from before the tags
+    were the tasks' (so its ids did not move).
+
+    Args:
+        among: These tasks instead of the registered ones.
+    """
+    chosen = list(tasks().values() if among is None else among)
+    out: dict[str, None] = {}
+    for t in chosen:
+        out.update(dict.fromkeys(t.prompt_tags))
+    for t in chosen:
+        out.update(dict.fromkeys(sorted(t.compact_tags())))
     return tuple(out)

@@ -41,9 +41,10 @@ def bw_compact(bw_raw: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 def micro_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     pytest.importorskip("trl")
     from safenet_core.models.build import init_model
+    from safenet_core.tasks import tag_names
 
     out = tmp_path_factory.mktemp("micro") / "model"
-    init_model("micro", out, seed=0)
+    init_model("micro", out, tags=tag_names(), seed=0)
     return out
 
 

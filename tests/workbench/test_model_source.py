@@ -385,9 +385,10 @@ def test_the_replay_tab_says_generating_then_draws_the_answer(tmp_path: Path) ->
 def micro(tmp_path_factory: pytest.TempPathFactory) -> Path:
     pytest.importorskip("trl")
     from safenet_core.models.build import init_model
+    from safenet_core.tasks import tag_names
 
     out = tmp_path_factory.mktemp("micro") / "model"
-    init_model("micro", out, seed=0)
+    init_model("micro", out, tags=tag_names(), seed=0)
     return out
 
 

@@ -21,9 +21,10 @@ from safenet_core.training.loop import replay_command
 def micro(tmp_path_factory: pytest.TempPathFactory) -> Path:
     pytest.importorskip("trl")
     from safenet_core.models.build import init_model
+    from safenet_core.tasks import tag_names
 
     out = tmp_path_factory.mktemp("micro") / "model"
-    init_model("micro", out, seed=0)
+    init_model("micro", out, tags=tag_names(), seed=0)
     return out
 
 

@@ -58,9 +58,9 @@ def test_answer_caps_are_per_level(pp_raw: Path) -> None:
     from safenet_core.evaluation.evaluate import _max_new_tokens, load_test_envs
     from safenet_core.models.tokenizer import build_tokenizer
     from safenet_core.scoring.formats import longest_answer_tokens, render_plan
-    from safenet_core.tasks import task_of
+    from safenet_core.tasks import tag_names, task_of
 
-    tok = build_tokenizer()
+    tok = build_tokenizer(tags=tag_names())
     envs = load_test_envs(sorted(pp_raw.glob("test_*.jsonl")))
     caps = _max_new_tokens(envs, "compact", tok)
     by_level: dict[str, set[int]] = {}

@@ -24,8 +24,9 @@ pytest.importorskip("transformers")
 @pytest.fixture(scope="module")
 def task_tokenizer() -> Any:
     from safenet_core.models.tokenizer import build_tokenizer
+    from safenet_core.tasks import tag_names
 
-    return build_tokenizer()
+    return build_tokenizer(tags=tag_names())
 
 
 @pytest.fixture(scope="session")

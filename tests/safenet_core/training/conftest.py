@@ -19,11 +19,12 @@ def smollm2(tmp_path_factory: pytest.TempPathFactory) -> Path:
     pytest.importorskip("gguf", reason="the GGUF reader: bash scripts/setup.sh train installs it")
     from safenet_core.errors import MissingExtraError
     from safenet_core.models.build import find_gguf, init_model
+    from safenet_core.tasks import tag_names
 
     try:
         find_gguf("smollm2-135m-instruct")
     except MissingExtraError as e:
         pytest.skip(f"{e} (bash scripts/setup.sh train installs it)")
     out = tmp_path_factory.mktemp("smollm2") / "model"
-    init_model("smollm2-135m-instruct", out)
+    init_model("smollm2-135m-instruct", out, tags=tag_names())
     return out

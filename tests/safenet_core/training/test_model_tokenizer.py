@@ -54,8 +54,9 @@ def test_init_builds_a_loadable_llama(micro_model: Path) -> None:
 
 def test_init_refuses_bad_input(micro_model: Path) -> None:
     from safenet_core.models.build import init_model
+    from safenet_core.tasks import tag_names
 
     with pytest.raises(ConfigError, match="already holds a model"):
-        init_model("micro", micro_model)
+        init_model("micro", micro_model, tags=tag_names())
     with pytest.raises(ConfigError, match="`--preset` must be one of"):
-        init_model("huge", micro_model.parent / "x")
+        init_model("huge", micro_model.parent / "x", tags=tag_names())

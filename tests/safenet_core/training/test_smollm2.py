@@ -21,6 +21,7 @@ def test_import_writes_a_safetensors_folder_with_its_chat_template(smollm2: Path
 
     from safenet_core.models.build import init_model
     from safenet_core.models.tokenizer import uses_chat_template
+    from safenet_core.tasks import tag_names
 
     assert (smollm2 / "model.safetensors").is_file() and not list(smollm2.glob("*.gguf"))
     info = json.loads((smollm2 / "safenet_model.json").read_text())
@@ -31,7 +32,7 @@ def test_import_writes_a_safetensors_folder_with_its_chat_template(smollm2: Path
     tok = AutoTokenizer.from_pretrained(str(smollm2))
     assert uses_chat_template(tok) and tok.eos_token == "<|im_end|>" and tok.pad_token is not None
     with pytest.raises(ConfigError, match="already holds a model"):
-        init_model("smollm2-135m-instruct", smollm2)
+        init_model("smollm2-135m-instruct", smollm2, tags=tag_names())
 
 
 def test_lora_sft_on_paper_rows_saves_reloads_and_answers(smollm2: Path, tmp_path: Path) -> None:
