@@ -2,7 +2,7 @@
 
 Shared code looks a task up by name (:func:`get_task`) or by environment (:func:`task_of`) and
 calls it; it never asks which task it holds. The built-in tasks are registered below; a user's
-own task is registered with :func:`register`, or,
+own task is registered with :func:`register` (:func:`registered` for the length of a test), or,
 installed as a package, through the ``safenet.tasks`` entry-point group, each entry naming a
 ``Task`` instance; after that every command, the dataset builder, scoring and the workbench take
 it. A task derives from :class:`TaskBase`; the README's "Add your own task" says what it needs.
@@ -18,10 +18,12 @@ from safenet_core.tasks.registry import (
     all_levels,
     get_task,
     register,
+    registered,
     tag_names,
     task_names,
     task_of,
     tasks,
+    unregister,
 )
 
 __all__ = [
@@ -34,10 +36,12 @@ __all__ = [
     "all_levels",
     "get_task",
     "register",
+    "registered",
     "tag_names",
     "task_names",
     "task_of",
     "tasks",
+    "unregister",
 ]
 
 register(BLOCKWORLD)

@@ -7,7 +7,8 @@ registry sits apart from them so that the code the tasks use (:mod:`safenet_core
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
+from contextlib import contextmanager
 from typing import Any
 
 from safenet_core.errors import ConfigError
@@ -18,10 +19,12 @@ __all__ = [
     "all_levels",
     "get_task",
     "register",
+    "registered",
     "tag_names",
     "task_names",
     "task_of",
     "tasks",
+    "unregister",
 ]
 
 AnyTask = Task[Any, Any, Any]
@@ -40,6 +43,33 @@ def register(task: AnyTask) -> AnyTask:
         raise ConfigError(f"a task named {task.name!r} is registered already")
     _TASKS[task.name] = task
     return task
+
+
+def unregister(name: str) -> AnyTask:
+    """Remove a task from the registry (a test's own task, once the test is done); returns it.
+
+    Raises:
+        ConfigError: No task of that name is registered.
+    """
+    if name not in _TASKS:
+        raise ConfigError(f"no task named {name!r} is registered")
+    return _TASKS.pop(name)
+
+
+@contextmanager
+def registered(task: AnyTask) -> Iterator[AnyTask]:
+    """Register a task for the length of a ``with`` block (a test's own domain), then remove it.
+
+    Raises:
+        ConfigError: A task of that name is registered already.
+    """
+    if task.name in _TASKS:
+        raise ConfigError(f"a task named {task.name!r} is registered already")
+    register(task)
+    try:
+        yield task
+    finally:
+        _TASKS.pop(task.name, None)
 
 
 def _load_entry_points() -> None:

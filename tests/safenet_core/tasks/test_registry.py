@@ -62,3 +62,25 @@ def test_an_installed_package_registers_through_the_entry_point(monkeypatch: pyt
         lambda group: [EntryPoint()] if group == "safenet.tasks" else [],
     )
     assert get_task("toy") is toy and "toy" in task_names()
+
+
+def test_a_task_registered_for_a_test_is_gone_after_it() -> None:
+    from safenet_core.tasks import registered, unregister
+
+    class Toy:
+        name = "toy_for_a_while"
+
+    toy = Toy()
+    before = task_names()
+    with registered(toy) as got:  # type: ignore[arg-type]
+        assert got is toy and get_task("toy_for_a_while") is toy
+        assert task_names() == (*before, "toy_for_a_while")
+        with pytest.raises(ConfigError, match="registered already"), registered(toy):  # type: ignore[arg-type]
+            pass
+    assert task_names() == before
+    with pytest.raises(ConfigError, match=r"unknown task 'toy_for_a_while'"):
+        get_task("toy_for_a_while")
+    register(toy)  # type: ignore[arg-type]
+    assert unregister("toy_for_a_while") is toy and task_names() == before
+    with pytest.raises(ConfigError, match="no task named"):
+        unregister("toy_for_a_while")
