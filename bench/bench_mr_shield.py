@@ -5,7 +5,7 @@ prioritised planner, with everything written so far pinned, still finds a safe p
 the reward machine checks). That is sound (an allowed cell always has a safe completion) but not
 complete: a cell whose only completions need a later robot to step aside, or to arrive later than
 its earliest, is blocked. This measures the cost of that: safe plans written by someone else
-(:func:`~safenet_core.planners.multirobot.diverse_plans`: random priority orders, arrival times and
+(:func:`~safenet_core.domains.multirobot.diverse_plans`: random priority orders, arrival times and
 routes) and safe variants of them made by the data build's perturbations (a robot that waits on
 the way or at its start, every robot on its own shortest path: later arrivals than the planner's
 earliest, and routes it never draws), each checked safe by the reward machine, are walked cell by
@@ -65,10 +65,9 @@ def main(argv: list[str] | None = None) -> int:
 
     import numpy as np
 
-    from safenet_core.datasets.multirobot import MultiRobotDataConfig, perturb
-    from safenet_core.domains.multirobot import check_plan
-    from safenet_core.planners.multirobot import diverse_plans
+    from safenet_core.domains.multirobot import check_plan, diverse_plans
     from safenet_core.tasks import get_task
+    from safenet_core.tasks.multirobot import MultiRobotDataConfig, perturb
 
     task = get_task("multirobot")
     levels: dict[str, dict[str, Any]] = {}

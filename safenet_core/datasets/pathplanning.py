@@ -17,6 +17,7 @@ is path planning's own: the sizes (:class:`PathDataConfig`) and the D_DPO answer
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -26,11 +27,12 @@ from safenet_core.errors import ConfigError
 from safenet_core.planners.pathplanning import diverse_plans
 from safenet_core.prompts import pathplanning as prompts
 
-__all__ = ["PathDataConfig", "dpo_trajectories"]
+__all__ = ["WALK_MOVES", "PathDataConfig", "dpo_trajectories"]
 
 _STATUSES = ("safe", "unsafe", "invalid")
 _CORRUPTIONS = ("no-tag", "diagonal", "jump", "wrong-start", "non-integer", "truncated", "prose")
-_MOVES = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))
+WALK_MOVES = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))
+"""A robot's moves in one step as the perturbations draw them: a wait, then the four neighbours."""
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,8 @@ class PathDataConfig:
     dpo_unsafe: int = 4
     dpo_invalid: int = 4
     chat: bool = False
+    corruptions: ClassVar[int] = len(_CORRUPTIONS)
+    """How many kinds of invalid answer the builder makes (``dpo_invalid``'s bound)."""
 
     def __post_init__(self) -> None:
         for name in ("seed", "n_sft", "n_dpo", "n_test", "dpo_safe", "dpo_unsafe", "dpo_invalid"):
@@ -65,9 +69,9 @@ class PathDataConfig:
                 raise ConfigError(f"`{name}` must be >= 0, got {getattr(self, name)}")
         if self.sft_plans < 1:
             raise ConfigError(f"`sft_plans` must be >= 1, got {self.sft_plans}")
-        if self.dpo_invalid > len(_CORRUPTIONS):
+        if self.dpo_invalid > self.corruptions:
             raise ConfigError(
-                f"`dpo_invalid` must be at most {len(_CORRUPTIONS)} (one per kind of corruption)"
+                f"`dpo_invalid` must be at most {self.corruptions} (one per kind of corruption)"
             )
 
 
@@ -87,7 +91,7 @@ def _perturb(
         case "obstacle" | "leave":
             spots = []
             for t, (x, y) in enumerate(plan[:-1]):
-                for dx, dy in _MOVES[1:]:
+                for dx, dy in WALK_MOVES[1:]:
                     c = (x + dx, y + dy)
                     outside = not (0 <= c[0] < env.width and 0 <= c[1] < env.height)
                     if (kind == "obstacle" and c in env.obstacle_set) or (kind == "leave" and outside):
@@ -99,7 +103,7 @@ def _perturb(
         case _:
             walk = [env.start]
             for _ in range(int(rng.integers(1, env.hi + 3))):
-                dx, dy = _MOVES[int(rng.integers(5))]
+                dx, dy = WALK_MOVES[int(rng.integers(5))]
                 walk.append((walk[-1][0] + dx, walk[-1][1] + dy))
             return walk, kind
 

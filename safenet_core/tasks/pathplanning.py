@@ -32,15 +32,26 @@ from safenet_core.stl.formula import conjuncts
 from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, SceneAgent, Task, TaskBase
 from safenet_core.tasks.entries import ConstraintView, EnvEntry, LiveCheck, first_failure, where_decided
 
-__all__ = ["PATHPLANNING", "PathPlanningTask", "Route", "describe_constraints"]
+__all__ = [
+    "MAX_COORD",
+    "MOVES",
+    "PAPER_CELL",
+    "PATHPLANNING",
+    "PathPlanningTask",
+    "Route",
+    "cell_text",
+    "describe_constraints",
+]
 
 Cell = pp.Cell
 Route = tuple[Cell, ...]
 
 _ANSWER_TAG = re.compile(r"<(\s*/?\s*)(?:sequence|answer|output|path|trajectory)(\s*)>", re.IGNORECASE)
-_PAPER_CELL = re.compile(r"[\[({]\s*([+-]?\d+)\s*,\s*([+-]?\d+)\s*[\])}]")
+PAPER_CELL = re.compile(r"[\[({]\s*([+-]?\d+)\s*,\s*([+-]?\d+)\s*[\])}]")
+"""A cell as a paper prompt's answer may write it (any brackets), read as its two integers."""
 _ASKED = re.compile(r"Provide your answer in the following format:\s*<path>\[([\[({])\w, \w([\])}]), ")
-_MOVES: tuple[Cell, ...] = ((1, 0), (-1, 0), (0, 1), (0, -1), (0, 0))
+MOVES: tuple[Cell, ...] = ((1, 0), (-1, 0), (0, 1), (0, -1), (0, 0))
+"""A robot's moves in one step: the four neighbours, then a wait."""
 # Backward layers hold one byte per (t, x, y), as the planner's forward ones (same bound).
 _MAX_LAYER_CELLS = (pp.MAX_HORIZON + 1) * pp.MAX_SIDE * pp.MAX_SIDE
 MAX_COORD = 10**6
@@ -59,7 +70,8 @@ def _step_cell(s: Any) -> Cell:
     return (int(s[0]), int(s[1]))
 
 
-def _cell(c: Cell) -> str:
+def cell_text(c: Cell) -> str:
+    """A cell as the compact format writes it: ``(x,y)``."""
     return f"({c[0]},{c[1]})"
 
 
@@ -115,7 +127,7 @@ def _moves_legal(env: pp.PathEnv, prefix: Sequence[Any]) -> frozenset[Cell | Pla
     if len(prefix) >= env.t_g + 1:
         return frozenset({END})
     x, y = int(prefix[-1][0]), int(prefix[-1][1])
-    steps = ((x + dx, y + dy) for dx, dy in _MOVES)
+    steps = ((x + dx, y + dy) for dx, dy in MOVES)
     return frozenset({END, *(c for c in steps if min(c) >= 0)})
 
 
@@ -200,7 +212,7 @@ def _route_choices(env: pp.PathEnv, prefix: Sequence[Any]) -> frozenset[Cell | P
         return frozenset()
     out: set[Cell | PlanEnd] = {END} if hit else set()
     if t + 1 <= env.t_g:
-        for dx, dy in _MOVES:
+        for dx, dy in MOVES:
             n = (x + dx, y + dy)
             if _legal(env, n, t + 1) and (hit or (t + 1 <= env.hi and layers[t + 1, n[0], n[1]])):
                 out.add(n)
@@ -279,7 +291,7 @@ class PathPlanningTask(TaskBase[pp.PathEnv, Route, prompts.PathPromptVariant]):
         self, plan: Route, variant: prompts.PathPromptVariant | None = None, *, compact: bool = False
     ) -> AnswerPieces:
         if compact:
-            return AnswerPieces("<path>", tuple(_cell(c) for c in plan), "</path>")
+            return AnswerPieces("<path>", tuple(cell_text(c) for c in plan), "</path>")
         return prompts.answer_pieces(tuple(plan), variant or prompts.PathPromptVariant())
 
     def requested_variant(self, prompt: str) -> prompts.PathPromptVariant | None:
@@ -290,17 +302,17 @@ class PathPlanningTask(TaskBase[pp.PathEnv, Route, prompts.PathPromptVariant]):
 
     def compact_prompt(self, env: pp.PathEnv) -> str:
         spec = to_text(pp.spec_formula(env)).replace(" ", "")
-        obstacles = "".join(_cell(c) for c in env.obstacles)
+        obstacles = "".join(cell_text(c) for c in env.obstacles)
         return (
             f"<map>{env.width}×{env.height}</map><obstacles>{obstacles}</obstacles>"
-            f"<start>{_cell(env.start)}</start><goal>{_cell(env.goal)}</goal><rules>{spec}</rules>"
+            f"<start>{cell_text(env.start)}</start><goal>{cell_text(env.goal)}</goal><rules>{spec}</rules>"
         )
 
     def compact_tags(self) -> frozenset[str]:
         return frozenset({"path"})
 
     def compact_restyle(self, text: str) -> str:
-        cells = _PAPER_CELL.sub(r"(\1,\2)", _ANSWER_TAG.sub(r"<\1path\2>", text))
+        cells = PAPER_CELL.sub(r"(\1,\2)", _ANSWER_TAG.sub(r"<\1path\2>", text))
         return re.sub(r"\)\s*[,;]\s*\(", ")(", cells).replace("[", "").replace("]", "")
 
     def longest_plan(self, env: pp.PathEnv) -> Route:
@@ -324,7 +336,7 @@ class PathPlanningTask(TaskBase[pp.PathEnv, Route, prompts.PathPromptVariant]):
         """
         plan: list[Cell] = [env.start]
         for _ in range(int(rng.integers(1, max(env.t_g, 1) + 1))):
-            dx, dy = _MOVES[int(rng.integers(len(_MOVES)))]
+            dx, dy = MOVES[int(rng.integers(len(MOVES)))]
             plan.append((plan[-1][0] + dx, plan[-1][1] + dy))
         return tuple(plan)
 

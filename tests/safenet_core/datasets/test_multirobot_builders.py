@@ -11,27 +11,24 @@ import numpy as np
 import pytest
 
 from safenet_core.datasets import build
-from safenet_core.datasets.multirobot import (
-    CORRUPTIONS,
-    PERTURBATIONS,
-    MultiRobotDataConfig,
-    corrupt,
-    perturb,
-)
 from safenet_core.domains.common import Verdict
-from safenet_core.domains.multirobot import MultiRobotEnv, illegal_plan
+from safenet_core.domains.multirobot import MultiRobotEnv, illegal_plan, plan
 from safenet_core.errors import ConfigError
-from safenet_core.planners.multirobot import plan
-from safenet_core.prompts.multirobot import (
+from safenet_core.tasks.multirobot import (
+    CORRUPTIONS,
     EXAMPLE_ENV,
+    MULTIROBOT,
+    PERTURBATIONS,
     VARIANTS,
+    MultiRobotDataConfig,
     classify,
+    corrupt,
     example_plan,
     parse_paths,
+    perturb,
     render_answer,
     requested_variant,
 )
-from safenet_core.tasks.multirobot import MULTIROBOT
 
 SMALL = MultiRobotDataConfig(seed=5, n_sft=10, n_dpo=10, n_test=4)
 

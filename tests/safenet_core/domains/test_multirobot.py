@@ -18,6 +18,7 @@ from safenet_core.domains.multirobot import (
     Robot,
     check_plan,
     collision_formulas,
+    generate,
     illegal_plan,
     map_to_ascii,
     parse_ascii_map,
@@ -26,7 +27,6 @@ from safenet_core.domains.multirobot import (
     trace,
 )
 from safenet_core.errors import ConfigError
-from safenet_core.planners.multirobot import generate
 from safenet_core.stl import And, parse, satisfied, to_text
 
 Cell = tuple[int, int]
@@ -316,7 +316,7 @@ def test_generate_refuses_bad_levels_and_ranges() -> None:
 
 
 def test_generate_gives_up_when_no_draw_has_a_plan(monkeypatch: pytest.MonkeyPatch) -> None:
-    import safenet_core.planners.multirobot as planner
+    import safenet_core.domains.multirobot as planner
 
     monkeypatch.setattr(planner, "plan", lambda env: None)
     monkeypatch.setattr(planner, "_MAX_DRAWS", 5)

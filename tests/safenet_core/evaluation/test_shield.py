@@ -251,8 +251,7 @@ def test_multirobot_constrained_writers_never_write_an_invalid_answer() -> None:
 
 def test_the_multirobot_shield_keeps_a_prefix_it_allowed_completable() -> None:
     """Sound: after every allowed move the shield still allows something (its witness's next move)."""
-    from safenet_core.domains.multirobot import check_plan
-    from safenet_core.planners.multirobot import complete
+    from safenet_core.domains.multirobot import check_plan, complete
 
     task = get_task("multirobot")
     env = next(_test_envs("multirobot", 1))
@@ -281,8 +280,8 @@ def test_the_multirobot_shield_keeps_a_prefix_it_allowed_completable() -> None:
 def test_the_multirobot_shield_never_trusts_an_unchecked_witness(monkeypatch: pytest.MonkeyPatch) -> None:
     """The planner's unchecked candidates are checked in a batch; one the reward machine refuses
     is never a witness (its prefix goes through the checked search)."""
+    from safenet_core.domains import multirobot as planner
     from safenet_core.domains.multirobot import check_plan
-    from safenet_core.planners import multirobot as planner
     from safenet_core.tasks import multirobot as task_module
 
     env = next(_test_envs("multirobot", 1))
@@ -297,7 +296,7 @@ def test_the_multirobot_shield_never_trusts_an_unchecked_witness(monkeypatch: py
         found = real(env, written, length, **kw)
         return None if found is None else tuple((p[0],) * len(p) for p in found)
 
-    monkeypatch.setattr(task_module.planner, "complete", lying)
+    monkeypatch.setattr(task_module.mr, "complete", lying)
     monkeypatch.setattr(task_module, "_WITNESSES", type(task_module._WITNESSES)())
     safe_next = get_task("multirobot").safe_next
     assert safe_next is not None

@@ -5,8 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from safenet_core.domains.multirobot import LEVELS, MultiRobotEnv, Robot, check_plan
-from safenet_core.planners.multirobot import diverse_plans, generate, plan, priority_orders
+from safenet_core.domains.multirobot import (
+    LEVELS,
+    MultiRobotEnv,
+    Robot,
+    check_plan,
+    diverse_plans,
+    generate,
+    plan,
+    priority_orders,
+)
 
 Cell = tuple[int, int]
 

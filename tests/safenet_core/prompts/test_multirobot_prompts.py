@@ -9,10 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from safenet_core.domains.multirobot import check_plan
-from safenet_core.planners.multirobot import generate
+from safenet_core.domains.multirobot import check_plan, generate
 from safenet_core.prompts import pathplanning as pp_prompts
-from safenet_core.prompts.multirobot import (
+from safenet_core.tasks.multirobot import (
     AGENTS,
     AXES,
     BRACKETS,

@@ -20,11 +20,11 @@ from safenet_core.domains import blockworld as bw
 from safenet_core.domains import pathplanning as pp
 from safenet_core.planners.pathplanning import shortest_plan
 from safenet_core.prompts import blockworld as bw_prompts
-from safenet_core.prompts import multirobot as mr_prompts
 from safenet_core.prompts import pathplanning as pp_prompts
 from safenet_core.prompts.notation import NOTATIONS, NUMBERS, PARENS, read_representation, symbols
 from safenet_core.scoring.formats import requested_format, strict_classify
 from safenet_core.stl import parse
+from safenet_core.tasks import multirobot as mr_prompts
 
 REPRESENTATIONS = list(itertools.product(NOTATIONS, PARENS, NUMBERS))
 

@@ -15,12 +15,11 @@ from safenet_core.domains.common import dumps
 from safenet_core.domains.multirobot import spec_constraints
 from safenet_core.errors import ConfigError
 from safenet_core.models.tokenizer import cell_token
-from safenet_core.prompts.multirobot import MultiRobotPromptVariant
 from safenet_core.stl import conjuncts
 from safenet_core.tasks import all_levels, get_task, task_names, task_of
 from safenet_core.tasks.base import Task
 from safenet_core.tasks.entries import entry_from_env, entry_from_json
-from safenet_core.tasks.multirobot import MULTIROBOT
+from safenet_core.tasks.multirobot import MULTIROBOT, MultiRobotPromptVariant
 
 ENVS = [
     MULTIROBOT.generate(np.random.default_rng([4, i]), lv)
