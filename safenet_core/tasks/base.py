@@ -40,6 +40,7 @@ if TYPE_CHECKING:
 from safenet_core.datasets.builder import DataEnv, SftRows, build
 from safenet_core.datasets.common import Trajectory
 from safenet_core.domains.common import Verdict, verdict_of
+from safenet_core.errors import ConfigError
 from safenet_core.prompts.tags import AnswerPieces
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import Formula, to_text
@@ -678,3 +679,126 @@ class TaskBase(ABC, Generic[E, P, V]):
 
     @abstractmethod
     def scene(self, env: E) -> Scene: ...
+
+    # ------------------------------------------------------------------ the workbench's entries
+    # An entry's steps are what the editor holds; the defaults read them as a plan through the
+    # task's JSON codec, so a domain whose editor steps are its plan's steps needs none of these.
+    # Typed environments (a layout and a formula the user typed) are a domain's own: the
+    # defaults refuse them by the task's title.
+
+    typed_layout: str = ""
+    typed_example: tuple[str, str] = ("", "")
+
+    def typed_entry(self, layout: str, formula_text: str) -> EnvEntry:
+        """Refused: the task takes no typed environments (one that does overrides this)."""
+        raise ConfigError(f"{self.title} takes no typed environments")
+
+    def typed_from_json(self, obj: Mapping[str, Any]) -> EnvEntry:
+        """Refused, as :meth:`typed_entry`."""
+        raise ConfigError(f"{self.title} takes no typed environments")
+
+    def typed_to_json(self, entry: EnvEntry) -> dict[str, Any]:
+        """Refused, as :meth:`typed_entry`."""
+        raise ConfigError(f"{self.title} takes no typed environments")
+
+    def entry_plan(self, entry: EnvEntry, steps: Sequence[Any]) -> P:
+        """An editor's steps as a plan: through :meth:`plan_to_json` and :meth:`plan_from_json`.
+
+        Raises:
+            ValueError: The steps are not a plan of this task.
+        """
+        return self.plan_from_json(self.plan_to_json(tuple(steps)))  # type: ignore[arg-type]
+
+    def entry_scene(self, entry: EnvEntry) -> Scene:
+        """:meth:`scene` of the entry's environment."""
+        return self.scene(entry.env)
+
+    def entry_goal_window(self, entry: EnvEntry) -> tuple[int, int] | None:
+        """None: no goal window to show on the timeline."""
+        return None
+
+    def entry_verdict(self, entry: EnvEntry, steps: Sequence[Any]) -> Verdict:
+        """:meth:`check` of the steps as a plan (invalid when they are none); a typed entry's
+        formula is scored by its own reward machine."""
+        try:
+            plan = self.entry_plan(entry, steps)
+        except ValueError as e:
+            return Verdict(status="invalid", reason=str(e))
+        if not entry.custom:
+            return self.check(entry.env, plan)
+        why = self.illegal(entry.env, plan)
+        if why is not None:
+            return Verdict(status="invalid", reason=why)
+        return verdict_of(entry.machine.score(self.trace(entry.env, plan)))
+
+    @abstractmethod
+    def entry_complete(self, entry: EnvEntry, steps: Sequence[Any]) -> bool: ...
+
+    @abstractmethod
+    def entry_max_steps(self, entry: EnvEntry) -> int: ...
+
+    def entry_statuses(self, entry: EnvEntry, trajectories: Sequence[Sequence[Any]]) -> list[str]:
+        """Each trajectory's :meth:`entry_verdict`, or ``incomplete`` when it is legal but not
+        finished (one at a time: a domain with batched traces overrides this)."""
+        out = []
+        for steps in trajectories:
+            verdict = self.entry_verdict(entry, steps)
+            if verdict.status != "invalid" and not self.entry_complete(entry, steps):
+                out.append("incomplete")
+            else:
+                out.append(verdict.status)
+        return out
+
+    def entry_check(self, entry: EnvEntry, steps: Sequence[Any]) -> LiveCheck:
+        """The live check without a prefix model: a finished plan's sub-constraints as the reward
+        machine scores them; an unfinished one's all ``open`` (a domain with a prefix monitor,
+        :mod:`safenet_core.reward.live`, overrides this to decide them early)."""
+        from safenet_core.tasks.entries import ConstraintView, LiveCheck, first_failure, where_decided
+
+        machine = entry.machine
+        verdict = self.entry_verdict(entry, steps)
+        complete = verdict.status != "invalid" and self.entry_complete(entry, steps)
+        views = []
+        if complete:
+            result = machine.score(self.trace(entry.env, self.entry_plan(entry, steps)))
+            for i, c in enumerate(result.constraints):
+                f = machine.constraints[i]
+                state: Literal["satisfied", "violated"] = "satisfied" if c.satisfied else "violated"
+                words = self.describe(entry.env, f) if not entry.custom else to_text(f)
+                views.append(
+                    ConstraintView(
+                        i,
+                        words,
+                        c.formula,
+                        state,
+                        c.robustness,
+                        where_decided(c, state, f),
+                        step=first_failure(c, state),
+                    )
+                )
+        else:
+            for i, f in enumerate(machine.constraints):
+                words = self.describe(entry.env, f) if not entry.custom else to_text(f)
+                views.append(ConstraintView(i, words, machine.texts[i], "open", None, ""))
+        return LiveCheck(
+            status=verdict.status if (complete or verdict.status == "invalid") else "incomplete",
+            complete=complete,
+            reward=verdict.reward,
+            constraints=tuple(views),
+            reason=verdict.reason,
+            verdict=verdict,
+        )
+
+    def entry_suggest(self, entry: EnvEntry) -> list[Any]:
+        """:meth:`solve`'s plan as steps.
+
+        Raises:
+            ConfigError: A typed entry (the planner solves the generated specifications), or
+                no safe plan.
+        """
+        if entry.custom:
+            raise ConfigError(f"the {self.title} planner solves generated specifications only")
+        plan = self.solve(entry.env)
+        if plan is None:
+            raise ConfigError(f"the planner found no safe {self.plan_noun} for this environment")
+        return list(plan)  # type: ignore[call-overload]

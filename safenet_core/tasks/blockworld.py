@@ -367,9 +367,6 @@ class BlockWorldTask(TaskBase[bw.BlockWorldEnv, Order, prompts.BlockPromptVarian
     def entry_scene(self, entry: EnvEntry) -> Scene:
         return Scene(kind="stack", items=entry.blocks)
 
-    def entry_goal_window(self, entry: EnvEntry) -> tuple[int, int] | None:
-        return None
-
     def entry_verdict(self, entry: EnvEntry, steps: Sequence[Any]) -> Verdict:
         order = [str(s) for s in steps]
         if not entry.custom and isinstance(entry.env, bw.BlockWorldEnv):
