@@ -477,10 +477,18 @@ _Route = list[mr.Cell]
 
 @dataclass(frozen=True)
 class MultiRobotDataConfig(PathDataConfig):
-    """Sizes and sampling of the multi-robot datasets: path planning's fields and defaults.
+    """Sizes and sampling of the multi-robot datasets; path planning's fields and defaults.
 
-    ``n_sft`` and ``n_dpo`` environments are of the training level (2-4 robots, size 7-15, 0-6
-    obstacles); ``dpo_invalid`` may reach :data:`CORRUPTIONS`' count.
+    Attributes:
+        seed: Seed of every random choice; the same seed gives byte-identical files.
+        n_sft: Environments in D_SFT (training level: 2-4 robots, size 7-15, 0-6 obstacles).
+        n_dpo: Environments in D_DPO (training level).
+        n_test: Environments per test level (small, medium, large).
+        sft_plans: Rows (distinct safe plans) per D_SFT environment.
+        dpo_safe: Safe plans per D_DPO environment, at most.
+        dpo_unsafe: Unsafe plans per D_DPO environment, at most.
+        dpo_invalid: Invalid answers per D_DPO environment, at most.
+        chat: Write prompts and completions as conversations (``[{"role", "content"}]``).
     """
 
     corruptions: ClassVar[int] = len(CORRUPTIONS)
