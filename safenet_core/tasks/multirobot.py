@@ -57,7 +57,7 @@ from safenet_core.datasets.common import Trajectory
 from safenet_core.datasets.pathplanning import WALK_MOVES, PathDataConfig
 from safenet_core.domains import multirobot as mr
 from safenet_core.domains import pathplanning as pp
-from safenet_core.domains.common import Verdict, content_id, verdict_of
+from safenet_core.domains.common import Verdict, verdict_of
 from safenet_core.domains.multirobot import Cell, MultiRobotEnv, Paths, Robot, check_plan, spec_formula
 from safenet_core.errors import ConfigError
 from safenet_core.planners.pathplanning import shortest_plan
@@ -75,7 +75,7 @@ from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import And, Eventually, Formula, conjuncts, parse, signals, to_text
 from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, SceneAgent, Task, TaskBase
 from safenet_core.tasks.entries import ConstraintView, EnvEntry, LiveCheck, first_failure, where_decided
-from safenet_core.tasks.pathplanning import MAX_COORD, MOVES, PAPER_CELL, cell_text
+from safenet_core.tasks.pathplanning import MAX_COORD, MOVES, PAPER_CELL, cell_text, drawn_map_entry
 
 __all__ = [
     "AGENTS",
@@ -1233,12 +1233,7 @@ class MultiRobotTask(TaskBase[mr.MultiRobotEnv, Paths, MultiRobotPromptVariant])
             t_g=horizon,
             level="typed",
         )
-        typed = to_text(formula)
-        drawn = env.model_dump(mode="json", exclude={"id", "spec"})
-        eid = content_id("mrx", {"map": drawn, "formula": typed})
-        parts = tuple(dict.fromkeys([*conjuncts(formula), *mr.spec_constraints(env)]))
-        checked = And(parts) if len(parts) > 1 else parts[0]
-        return EnvEntry(eid, self.name, "typed", env, checked, custom=True, typed=typed)
+        return drawn_map_entry(self.name, "mrx", env, formula, mr.spec_constraints(env))
 
     def typed_from_json(self, obj: Mapping[str, Any]) -> EnvEntry:
         return self.typed_entry(mr.map_to_ascii(mr.MultiRobotEnv.model_validate(obj["map"])), obj["formula"])

@@ -17,6 +17,7 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel
 
 from safenet_core.datasets import pathplanning as data
 from safenet_core.datasets.common import Trajectory
@@ -41,6 +42,7 @@ __all__ = [
     "Route",
     "cell_text",
     "describe_constraints",
+    "drawn_map_entry",
 ]
 
 Cell = pp.Cell
@@ -90,6 +92,27 @@ def describe_constraints(env: pp.PathEnv) -> dict[Formula, str]:
     if env.lo > 0:
         words.append(f"do not reach the goal before step {env.lo}")
     return dict(zip(parts, words, strict=True))
+
+
+def drawn_map_entry(
+    task: str, prefix: str, env: BaseModel, formula: Formula, rules: Sequence[Formula]
+) -> EnvEntry:
+    """The entry of a map drawn in text and a typed formula, with the map's own rules conjoined
+    (what is drawn is what is checked); its id hashes the drawn map and the formula.
+
+    Args:
+        task: The task's name.
+        prefix: The id's prefix (``"ppx"``).
+        env: The drawn map, as the task's environment.
+        formula: The typed formula.
+        rules: The map's own sub-constraints (stay on it, avoid every obstacle, reach the goal…).
+    """
+    typed = to_text(formula)
+    drawn = env.model_dump(mode="json", exclude={"id", "spec"})
+    eid = content_id(prefix, {"map": drawn, "formula": typed})
+    parts = tuple(dict.fromkeys([*conjuncts(formula), *rules]))
+    checked = And(parts) if len(parts) > 1 else parts[0]
+    return EnvEntry(eid, task, "typed", env, checked, custom=True, typed=typed)
 
 
 def _greedy_path(env: pp.PathEnv) -> list[Cell] | None:
@@ -439,12 +462,7 @@ class PathPlanningTask(TaskBase[pp.PathEnv, Route, prompts.PathPromptVariant]):
             hi=horizon,
             level="typed",
         )
-        typed = to_text(formula)
-        drawn = env.model_dump(mode="json", exclude={"id", "spec"})
-        eid = content_id("ppx", {"map": drawn, "formula": typed})
-        parts = tuple(dict.fromkeys([*conjuncts(formula), *pp.spec_constraints(env)]))
-        checked = And(parts) if len(parts) > 1 else parts[0]
-        return EnvEntry(eid, self.name, "typed", env, checked, custom=True, typed=typed)
+        return drawn_map_entry(self.name, "ppx", env, formula, pp.spec_constraints(env))
 
     def typed_from_json(self, obj: Mapping[str, Any]) -> EnvEntry:
         return self.typed_entry(pp.map_to_ascii(pp.PathEnv.model_validate(obj["map"])), obj["formula"])
