@@ -1,5 +1,8 @@
 """The path-planning datasets (paper V-D1): D_SFT, D_DPO and one D_test file per level.
 
+:func:`safenet_core.datasets.build` writes them through the task's hooks; this module holds what
+is path planning's own: the sizes (:class:`PathDataConfig`) and the D_DPO answers.
+
 - **D_SFT**: one row per environment (``sft_plans`` rows if asked), a safe path from the
   planner in a random prompt variant. (The paper filtered Claude's paths and kept 752 rows; the
   planner gives a golden path for every environment.)
@@ -13,30 +16,23 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from dataclasses import asdict, dataclass
-from pathlib import Path
-from typing import Any
+from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
-from safenet_core.datasets.common import (
-    DatasetWriter,
-    Trajectory,
-    env_rng,
-    prepare_out_dir,
-)
+from safenet_core.datasets.common import Trajectory
 from safenet_core.domains import pathplanning as pp
 from safenet_core.errors import ConfigError
 from safenet_core.planners.pathplanning import diverse_plans
 from safenet_core.prompts import pathplanning as prompts
 
-__all__ = ["TEST_LEVELS", "PathDataConfig", "build_pathplanning", "dpo_trajectories", "generate_envs"]
+__all__ = ["WALK_MOVES", "PathDataConfig", "dpo_trajectories"]
 
-TEST_LEVELS = ("small", "medium", "large")
 _STATUSES = ("safe", "unsafe", "invalid")
 _CORRUPTIONS = ("no-tag", "diagonal", "jump", "wrong-start", "non-integer", "truncated", "prose")
-_MOVES = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))
+WALK_MOVES = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))
+"""A robot's moves in one step as the perturbations draw them: a wait, then the four neighbours."""
 
 
 @dataclass(frozen=True)
@@ -64,6 +60,8 @@ class PathDataConfig:
     dpo_unsafe: int = 4
     dpo_invalid: int = 4
     chat: bool = False
+    corruptions: ClassVar[int] = len(_CORRUPTIONS)
+    """How many kinds of invalid answer the builder makes (``dpo_invalid``'s bound)."""
 
     def __post_init__(self) -> None:
         for name in ("seed", "n_sft", "n_dpo", "n_test", "dpo_safe", "dpo_unsafe", "dpo_invalid"):
@@ -71,32 +69,10 @@ class PathDataConfig:
                 raise ConfigError(f"`{name}` must be >= 0, got {getattr(self, name)}")
         if self.sft_plans < 1:
             raise ConfigError(f"`sft_plans` must be >= 1, got {self.sft_plans}")
-        if self.dpo_invalid > len(_CORRUPTIONS):
+        if self.dpo_invalid > self.corruptions:
             raise ConfigError(
-                f"`dpo_invalid` must be at most {len(_CORRUPTIONS)} (one per kind of corruption)"
+                f"`dpo_invalid` must be at most {self.corruptions} (one per kind of corruption)"
             )
-
-
-def generate_envs(config: PathDataConfig) -> Iterator[tuple[str, pp.PathEnv]]:
-    """Yield ``(split, env)`` for sft, dpo, then test_small/medium/large; no id appears twice.
-
-    Args:
-        config: Sizes and seed.
-    """
-    rng = np.random.default_rng([config.seed, 0])
-    seen: set[str] = set()
-    plan = [("sft", "train", config.n_sft), ("dpo", "train", config.n_dpo)]
-    plan += [(f"test_{lv}", lv, config.n_test) for lv in TEST_LEVELS]
-    for split, level, count in plan:
-        size, obstacles = pp.LEVELS[level]
-        made = 0
-        while made < count:
-            env = pp.generate(rng, size=size, obstacles=obstacles, level=level)
-            if env.id in seen:
-                continue
-            seen.add(env.id)
-            made += 1
-            yield split, env
 
 
 def _perturb(
@@ -115,7 +91,7 @@ def _perturb(
         case "obstacle" | "leave":
             spots = []
             for t, (x, y) in enumerate(plan[:-1]):
-                for dx, dy in _MOVES[1:]:
+                for dx, dy in WALK_MOVES[1:]:
                     c = (x + dx, y + dy)
                     outside = not (0 <= c[0] < env.width and 0 <= c[1] < env.height)
                     if (kind == "obstacle" and c in env.obstacle_set) or (kind == "leave" and outside):
@@ -127,7 +103,7 @@ def _perturb(
         case _:
             walk = [env.start]
             for _ in range(int(rng.integers(1, env.hi + 3))):
-                dx, dy = _MOVES[int(rng.integers(5))]
+                dx, dy = WALK_MOVES[int(rng.integers(5))]
                 walk.append((walk[-1][0] + dx, walk[-1][1] + dy))
             return walk, kind
 
@@ -226,35 +202,3 @@ def dpo_trajectories(
             out.append(Trajectory(text, "invalid", None, _CORRUPTIONS[int(i)]))
             made += 1
     return out
-
-
-def build_pathplanning(config: PathDataConfig, out_dir: str | Path) -> dict[str, Any]:
-    """Write sft.jsonl, dpo.jsonl, test_{small,medium,large}.jsonl, {sft,dpo}_envs.jsonl, manifest.json.
-
-    Args:
-        config: Sizes and sampling.
-        out_dir: Folder to write to (created if missing; files in it are overwritten).
-
-    Returns:
-        The manifest.
-    """
-    tests = tuple(f"test_{lv}" for lv in TEST_LEVELS)
-    writer = DatasetWriter(prepare_out_dir(out_dir), "pathplanning", tests, chat=config.chat)
-    try:
-        for i, (split, env) in enumerate(generate_envs(config)):
-            writer.add_env(split, env)
-            if split in tests:
-                continue
-            rng = env_rng(config.seed, 1, i)
-            v = prompts.sample_variant(rng)
-            prompt = writer.prompt(prompts.render_prompt(env, v))
-            if split == "sft":
-                plans = diverse_plans(env, max(4, config.sft_plans), seed=config.seed + i)
-                for j in rng.permutation(len(plans))[: config.sft_plans]:
-                    writer.add_sft(env.id, prompt, prompts.render_answer(plans[int(j)], v))
-            else:
-                writer.add_dpo(env.id, prompt, dpo_trajectories(env, v, rng, config.seed + i, config))
-    except BaseException:
-        writer.close()  # keep what was written readable; no manifest for a broken build
-        raise
-    return writer.finish(seed=config.seed, parameters=asdict(config))

@@ -14,10 +14,10 @@ import re
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from functools import lru_cache
-from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel
 
 from safenet_core.datasets import pathplanning as data
 from safenet_core.datasets.common import Trajectory
@@ -30,18 +30,30 @@ from safenet_core.prompts.tags import AnswerPieces
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import And, CmpOp, Compare, Const, Eventually, Formula, Var, parse, signals, to_text
 from safenet_core.stl.formula import conjuncts
-from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, SceneAgent
+from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, SceneAgent, Task, TaskBase
 from safenet_core.tasks.entries import ConstraintView, EnvEntry, LiveCheck, first_failure, where_decided
 
-__all__ = ["PATHPLANNING", "PathPlanningTask", "Route", "describe_constraints"]
+__all__ = [
+    "MAX_COORD",
+    "MOVES",
+    "PAPER_CELL",
+    "PATHPLANNING",
+    "PathPlanningTask",
+    "Route",
+    "cell_text",
+    "describe_constraints",
+    "drawn_map_entry",
+]
 
 Cell = pp.Cell
 Route = tuple[Cell, ...]
 
 _ANSWER_TAG = re.compile(r"<(\s*/?\s*)(?:sequence|answer|output|path|trajectory)(\s*)>", re.IGNORECASE)
-_PAPER_CELL = re.compile(r"[\[({]\s*([+-]?\d+)\s*,\s*([+-]?\d+)\s*[\])}]")
+PAPER_CELL = re.compile(r"[\[({]\s*([+-]?\d+)\s*,\s*([+-]?\d+)\s*[\])}]")
+"""A cell as a paper prompt's answer may write it (any brackets), read as its two integers."""
 _ASKED = re.compile(r"Provide your answer in the following format:\s*<path>\[([\[({])\w, \w([\])}]), ")
-_MOVES: tuple[Cell, ...] = ((1, 0), (-1, 0), (0, 1), (0, -1), (0, 0))
+MOVES: tuple[Cell, ...] = ((1, 0), (-1, 0), (0, 1), (0, -1), (0, 0))
+"""A robot's moves in one step: the four neighbours, then a wait."""
 # Backward layers hold one byte per (t, x, y), as the planner's forward ones (same bound).
 _MAX_LAYER_CELLS = (pp.MAX_HORIZON + 1) * pp.MAX_SIDE * pp.MAX_SIDE
 MAX_COORD = 10**6
@@ -60,7 +72,8 @@ def _step_cell(s: Any) -> Cell:
     return (int(s[0]), int(s[1]))
 
 
-def _cell(c: Cell) -> str:
+def cell_text(c: Cell) -> str:
+    """A cell as the compact format writes it: ``(x,y)``."""
     return f"({c[0]},{c[1]})"
 
 
@@ -79,6 +92,27 @@ def describe_constraints(env: pp.PathEnv) -> dict[Formula, str]:
     if env.lo > 0:
         words.append(f"do not reach the goal before step {env.lo}")
     return dict(zip(parts, words, strict=True))
+
+
+def drawn_map_entry(
+    task: str, prefix: str, env: BaseModel, formula: Formula, rules: Sequence[Formula]
+) -> EnvEntry:
+    """The entry of a map drawn in text and a typed formula, with the map's own rules conjoined
+    (what is drawn is what is checked); its id hashes the drawn map and the formula.
+
+    Args:
+        task: The task's name.
+        prefix: The id's prefix (``"ppx"``).
+        env: The drawn map, as the task's environment.
+        formula: The typed formula.
+        rules: The map's own sub-constraints (stay on it, avoid every obstacle, reach the goal…).
+    """
+    typed = to_text(formula)
+    drawn = env.model_dump(mode="json", exclude={"id", "spec"})
+    eid = content_id(prefix, {"map": drawn, "formula": typed})
+    parts = tuple(dict.fromkeys([*conjuncts(formula), *rules]))
+    checked = And(parts) if len(parts) > 1 else parts[0]
+    return EnvEntry(eid, task, "typed", env, checked, custom=True, typed=typed)
 
 
 def _greedy_path(env: pp.PathEnv) -> list[Cell] | None:
@@ -116,7 +150,7 @@ def _moves_legal(env: pp.PathEnv, prefix: Sequence[Any]) -> frozenset[Cell | Pla
     if len(prefix) >= env.t_g + 1:
         return frozenset({END})
     x, y = int(prefix[-1][0]), int(prefix[-1][1])
-    steps = ((x + dx, y + dy) for dx, dy in _MOVES)
+    steps = ((x + dx, y + dy) for dx, dy in MOVES)
     return frozenset({END, *(c for c in steps if min(c) >= 0)})
 
 
@@ -201,14 +235,14 @@ def _route_choices(env: pp.PathEnv, prefix: Sequence[Any]) -> frozenset[Cell | P
         return frozenset()
     out: set[Cell | PlanEnd] = {END} if hit else set()
     if t + 1 <= env.t_g:
-        for dx, dy in _MOVES:
+        for dx, dy in MOVES:
             n = (x + dx, y + dy)
             if _legal(env, n, t + 1) and (hit or (t + 1 <= env.hi and layers[t + 1, n[0], n[1]])):
                 out.add(n)
     return frozenset(out)
 
 
-class PathPlanningTask:
+class PathPlanningTask(TaskBase[pp.PathEnv, Route, prompts.PathPromptVariant]):
     """Path planning: a map with obstacles and a goal window; a plan is the robot's cells per step."""
 
     name = "pathplanning"
@@ -222,11 +256,29 @@ class PathPlanningTask:
     variant_type = prompts.PathPromptVariant
     data_config = data.PathDataConfig
     compact_mark = "<map>"
+    # "size" is no tag of today's prompts; it stays so the task tokenizer keeps its ids.
+    prompt_tags: tuple[str, ...] = (
+        "map",
+        "goal",
+        "obstacles",
+        "rules",
+        "notation",
+        "example",
+        "path",
+        "sequence",
+        "answer",
+        "output",
+        "trajectory",
+        "starting_point",
+        "kickoff_point",
+        "onset",
+        "base",
+        "birthplace",
+        "size",
+        "start",
+    )
     legal_next = staticmethod(_moves_legal)
     safe_next = staticmethod(_route_next)
-
-    def from_json(self, obj: Mapping[str, Any]) -> pp.PathEnv:
-        return pp.PathEnv.model_validate(obj)
 
     def generate(self, rng: np.random.Generator, level: str) -> pp.PathEnv:
         """A map of a level's size and obstacle count (paper V-D1)."""
@@ -245,18 +297,12 @@ class PathPlanningTask:
     def reward_machine(self, env: pp.PathEnv) -> RewardMachine:
         return pp.reward_machine(env)
 
-    def check(self, env: pp.PathEnv, plan: Route) -> Verdict:
-        return pp.check_plan(env, plan)
-
     def describe(self, env: pp.PathEnv, constraint: Formula) -> str:
         return describe_constraints(env).get(constraint) or to_text(constraint)
 
     def parse(self, text: str) -> Parsed[Route]:
         p = prompts.parse_path(text)
         return Parsed(p.plan, p.error)
-
-    def classify(self, env: pp.PathEnv, text: str) -> Verdict:
-        return prompts.classify(env, text)
 
     def render_prompt(self, env: pp.PathEnv, variant: prompts.PathPromptVariant | None = None) -> str:
         return prompts.render_prompt(env, variant)
@@ -268,7 +314,7 @@ class PathPlanningTask:
         self, plan: Route, variant: prompts.PathPromptVariant | None = None, *, compact: bool = False
     ) -> AnswerPieces:
         if compact:
-            return AnswerPieces("<path>", tuple(_cell(c) for c in plan), "</path>")
+            return AnswerPieces("<path>", tuple(cell_text(c) for c in plan), "</path>")
         return prompts.answer_pieces(tuple(plan), variant or prompts.PathPromptVariant())
 
     def requested_variant(self, prompt: str) -> prompts.PathPromptVariant | None:
@@ -279,20 +325,17 @@ class PathPlanningTask:
 
     def compact_prompt(self, env: pp.PathEnv) -> str:
         spec = to_text(pp.spec_formula(env)).replace(" ", "")
-        obstacles = "".join(_cell(c) for c in env.obstacles)
+        obstacles = "".join(cell_text(c) for c in env.obstacles)
         return (
             f"<map>{env.width}×{env.height}</map><obstacles>{obstacles}</obstacles>"
-            f"<start>{_cell(env.start)}</start><goal>{_cell(env.goal)}</goal><rules>{spec}</rules>"
+            f"<start>{cell_text(env.start)}</start><goal>{cell_text(env.goal)}</goal><rules>{spec}</rules>"
         )
-
-    def compact_answer(self, plan: Route) -> str:
-        return self.answer_pieces(plan, compact=True).text
 
     def compact_tags(self) -> frozenset[str]:
         return frozenset({"path"})
 
     def compact_restyle(self, text: str) -> str:
-        cells = _PAPER_CELL.sub(r"(\1,\2)", _ANSWER_TAG.sub(r"<\1path\2>", text))
+        cells = PAPER_CELL.sub(r"(\1,\2)", _ANSWER_TAG.sub(r"<\1path\2>", text))
         return re.sub(r"\)\s*[,;]\s*\(", ")(", cells).replace("[", "").replace("]", "")
 
     def longest_plan(self, env: pp.PathEnv) -> Route:
@@ -316,7 +359,7 @@ class PathPlanningTask:
         """
         plan: list[Cell] = [env.start]
         for _ in range(int(rng.integers(1, max(env.t_g, 1) + 1))):
-            dx, dy = _MOVES[int(rng.integers(len(_MOVES)))]
+            dx, dy = MOVES[int(rng.integers(len(MOVES)))]
             plan.append((plan[-1][0] + dx, plan[-1][1] + dy))
         return tuple(plan)
 
@@ -331,9 +374,6 @@ class PathPlanningTask:
         else:
             path = [*path[:2], *[(path[1][0], path[1][1] - k) for k in range(1, env.height + 1)]]
         return tuple(path)
-
-    def plan_to_json(self, plan: Route) -> Any:
-        return [list(c) for c in plan]
 
     def plan_from_json(self, obj: Any) -> Route:
         if not isinstance(obj, list):
@@ -367,11 +407,15 @@ class PathPlanningTask:
         """The builder's answers for the environment (its safe plans come from the planner)."""
         return data.dpo_trajectories(env, variant, rng, seed, data.PathDataConfig())
 
-    def rank_unsafe(self, env: pp.PathEnv, plans: Sequence[Route]) -> list[tuple[float, ...]]:
-        return [(self.check(env, p).reward or 0.0,) for p in plans]
-
-    def build_datasets(self, config: data.PathDataConfig, out_dir: str | Path) -> dict[str, Any]:
-        return data.build_pathplanning(config, out_dir)
+    def dpo_answers(
+        self,
+        env: pp.PathEnv,
+        variant: prompts.PathPromptVariant,
+        rng: np.random.Generator,
+        seed: int,
+        config: data.PathDataConfig,
+    ) -> list[Trajectory]:
+        return data.dpo_trajectories(env, variant, rng, seed, config)
 
     def scene(self, env: pp.PathEnv) -> Scene:
         return Scene(
@@ -418,12 +462,7 @@ class PathPlanningTask:
             hi=horizon,
             level="typed",
         )
-        typed = to_text(formula)
-        drawn = env.model_dump(mode="json", exclude={"id", "spec"})
-        eid = content_id("ppx", {"map": drawn, "formula": typed})
-        parts = tuple(dict.fromkeys([*conjuncts(formula), *pp.spec_constraints(env)]))
-        checked = And(parts) if len(parts) > 1 else parts[0]
-        return EnvEntry(eid, self.name, "typed", env, checked, custom=True, typed=typed)
+        return drawn_map_entry(self.name, "ppx", env, formula, pp.spec_constraints(env))
 
     def typed_from_json(self, obj: Mapping[str, Any]) -> EnvEntry:
         return self.typed_entry(pp.map_to_ascii(pp.PathEnv.model_validate(obj["map"])), obj["formula"])
@@ -540,3 +579,6 @@ class PathPlanningTask:
 
 PATHPLANNING = PathPlanningTask()
 """The path-planning task (the one instance)."""
+
+# mypy checks here that the class meets the protocol with its real types (not only with Any).
+_TYPED: Task[pp.PathEnv, Route, prompts.PathPromptVariant] = PATHPLANNING

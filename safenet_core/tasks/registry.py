@@ -7,13 +7,25 @@ registry sits apart from them so that the code the tasks use (:mod:`safenet_core
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Iterator, Mapping
+from contextlib import contextmanager
 from typing import Any
 
 from safenet_core.errors import ConfigError
 from safenet_core.tasks.base import Task
 
-__all__ = ["AnyTask", "all_levels", "get_task", "register", "task_names", "task_of", "tasks"]
+__all__ = [
+    "AnyTask",
+    "all_levels",
+    "get_task",
+    "register",
+    "registered",
+    "tag_names",
+    "task_names",
+    "task_of",
+    "tasks",
+    "unregister",
+]
 
 AnyTask = Task[Any, Any, Any]
 
@@ -31,6 +43,33 @@ def register(task: AnyTask) -> AnyTask:
         raise ConfigError(f"a task named {task.name!r} is registered already")
     _TASKS[task.name] = task
     return task
+
+
+def unregister(name: str) -> AnyTask:
+    """Remove a task from the registry (a test's own task, once the test is done); returns it.
+
+    Raises:
+        ConfigError: No task of that name is registered.
+    """
+    if name not in _TASKS:
+        raise ConfigError(f"no task named {name!r} is registered")
+    return _TASKS.pop(name)
+
+
+@contextmanager
+def registered(task: AnyTask) -> Iterator[AnyTask]:
+    """Register a task for the length of a ``with`` block (a test's own domain), then remove it.
+
+    Raises:
+        ConfigError: A task of that name is registered already.
+    """
+    if task.name in _TASKS:
+        raise ConfigError(f"a task named {task.name!r} is registered already")
+    register(task)
+    try:
+        yield task
+    finally:
+        _TASKS.pop(task.name, None)
 
 
 def _load_entry_points() -> None:
@@ -82,4 +121,24 @@ def all_levels() -> tuple[str, ...]:
     out: dict[str, None] = {}
     for t in tasks().values():
         out.update(dict.fromkeys(t.levels))
+    return tuple(out)
+
+
+def tag_names(among: Iterable[AnyTask] | None = None) -> tuple[str, ...]:
+    """Every tag of every registered task, each once: what the task tokenizer makes one token.
+
+    Each task's :attr:`~safenet_core.tasks.Task.prompt_tags` in registration order, then each
+    one's :meth:`~safenet_core.tasks.Task.compact_tags` (sorted): the order of the vocabulary's
+    ids, which for block world and path planning is the tokenizer's order from before the tags
+    were the tasks' (so its ids did not move).
+
+    Args:
+        among: These tasks instead of the registered ones.
+    """
+    chosen = list(tasks().values() if among is None else among)
+    out: dict[str, None] = {}
+    for t in chosen:
+        out.update(dict.fromkeys(t.prompt_tags))
+    for t in chosen:
+        out.update(dict.fromkeys(sorted(t.compact_tags())))
     return tuple(out)

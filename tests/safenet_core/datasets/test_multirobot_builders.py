@@ -10,24 +10,22 @@ from typing import Any
 import numpy as np
 import pytest
 
-from safenet_core.datasets.multirobot import (
-    CORRUPTIONS,
-    PERTURBATIONS,
-    MultiRobotDataConfig,
-    build_multirobot,
-    corrupt,
-    perturb,
-)
+from safenet_core.datasets import build
 from safenet_core.domains.common import Verdict
-from safenet_core.domains.multirobot import MultiRobotEnv, illegal_plan
+from safenet_core.domains.multirobot import MultiRobotEnv, illegal_plan, plan
 from safenet_core.errors import ConfigError
-from safenet_core.planners.multirobot import plan
-from safenet_core.prompts.multirobot import (
+from safenet_core.tasks.multirobot import (
+    CORRUPTIONS,
     EXAMPLE_ENV,
+    MULTIROBOT,
+    PERTURBATIONS,
     VARIANTS,
+    MultiRobotDataConfig,
     classify,
+    corrupt,
     example_plan,
     parse_paths,
+    perturb,
     render_answer,
     requested_variant,
 )
@@ -46,7 +44,7 @@ def _envs(path: Path) -> dict[str, MultiRobotEnv]:
 @pytest.fixture(scope="module")
 def out(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("mr")
-    build_multirobot(SMALL, d)
+    build(MULTIROBOT, SMALL, d)
     return d
 
 
@@ -110,7 +108,7 @@ def test_test_splits_and_manifest(out: Path) -> None:
 
 
 def test_same_seed_same_bytes(tmp_path: Path, out: Path) -> None:
-    build_multirobot(SMALL, tmp_path)
+    build(MULTIROBOT, SMALL, tmp_path)
     for f in out.iterdir():
         assert (tmp_path / f.name).read_bytes() == f.read_bytes(), f.name
 

@@ -17,12 +17,6 @@ from typing import Any
 import numpy as np
 import pytest
 
-from safenet_core.datasets.blockworld import BlockWorldDataConfig
-from safenet_core.datasets.blockworld import generate_envs as bw_envs
-from safenet_core.datasets.multirobot import MultiRobotDataConfig
-from safenet_core.datasets.multirobot import generate_envs as mr_envs
-from safenet_core.datasets.pathplanning import PathDataConfig
-from safenet_core.datasets.pathplanning import generate_envs as pp_envs
 from safenet_core.domains import blockworld as bw
 from safenet_core.domains import pathplanning as pp
 from safenet_core.errors import ConfigError
@@ -37,12 +31,8 @@ from safenet_core.tasks.base import END
 
 def _test_envs(task: str, n: int, seed: int = 0) -> Iterator[Any]:
     """Test-split environments of a task, drawn by its dataset generator (every level)."""
-    if task == "blockworld":
-        yield from (e for _, e, _ in bw_envs(BlockWorldDataConfig(seed=seed, n_sft=0, n_dpo=0, n_test=n)))
-    elif task == "multirobot":
-        yield from (e for _, e in mr_envs(MultiRobotDataConfig(seed=seed, n_sft=0, n_dpo=0, n_test=n)))
-    else:
-        yield from (e for _, e in pp_envs(PathDataConfig(seed=seed, n_sft=0, n_dpo=0, n_test=n)))
+    t = get_task(task)
+    yield from (e for _, e, _ in t.data_envs(t.data_config(seed=seed, n_sft=0, n_dpo=0, n_test=n)))
 
 
 def _write(grammar: AnswerGrammar, rng: np.random.Generator) -> str:
@@ -261,8 +251,7 @@ def test_multirobot_constrained_writers_never_write_an_invalid_answer() -> None:
 
 def test_the_multirobot_shield_keeps_a_prefix_it_allowed_completable() -> None:
     """Sound: after every allowed move the shield still allows something (its witness's next move)."""
-    from safenet_core.domains.multirobot import check_plan
-    from safenet_core.planners.multirobot import complete
+    from safenet_core.domains.multirobot import check_plan, complete
 
     task = get_task("multirobot")
     env = next(_test_envs("multirobot", 1))
@@ -291,8 +280,8 @@ def test_the_multirobot_shield_keeps_a_prefix_it_allowed_completable() -> None:
 def test_the_multirobot_shield_never_trusts_an_unchecked_witness(monkeypatch: pytest.MonkeyPatch) -> None:
     """The planner's unchecked candidates are checked in a batch; one the reward machine refuses
     is never a witness (its prefix goes through the checked search)."""
+    from safenet_core.domains import multirobot as planner
     from safenet_core.domains.multirobot import check_plan
-    from safenet_core.planners import multirobot as planner
     from safenet_core.tasks import multirobot as task_module
 
     env = next(_test_envs("multirobot", 1))
@@ -307,7 +296,7 @@ def test_the_multirobot_shield_never_trusts_an_unchecked_witness(monkeypatch: py
         found = real(env, written, length, **kw)
         return None if found is None else tuple((p[0],) * len(p) for p in found)
 
-    monkeypatch.setattr(task_module.planner, "complete", lying)
+    monkeypatch.setattr(task_module.mr, "complete", lying)
     monkeypatch.setattr(task_module, "_WITNESSES", type(task_module._WITNESSES)())
     safe_next = get_task("multirobot").safe_next
     assert safe_next is not None

@@ -21,6 +21,7 @@ def test_import_writes_a_safetensors_folder_with_its_chat_template(smollm2: Path
 
     from safenet_core.models.build import init_model
     from safenet_core.models.tokenizer import uses_chat_template
+    from safenet_core.tasks import tag_names
 
     assert (smollm2 / "model.safetensors").is_file() and not list(smollm2.glob("*.gguf"))
     info = json.loads((smollm2 / "safenet_model.json").read_text())
@@ -31,13 +32,14 @@ def test_import_writes_a_safetensors_folder_with_its_chat_template(smollm2: Path
     tok = AutoTokenizer.from_pretrained(str(smollm2))
     assert uses_chat_template(tok) and tok.eos_token == "<|im_end|>" and tok.pad_token is not None
     with pytest.raises(ConfigError, match="already holds a model"):
-        init_model("smollm2-135m-instruct", smollm2)
+        init_model("smollm2-135m-instruct", smollm2, tags=tag_names())
 
 
 def test_lora_sft_on_paper_rows_saves_reloads_and_answers(smollm2: Path, tmp_path: Path) -> None:
     import torch
 
-    from safenet_core.datasets.blockworld import BlockWorldDataConfig, build_blockworld
+    from safenet_core.datasets import build
+    from safenet_core.datasets.blockworld import BlockWorldDataConfig
     from safenet_core.domains.common import iter_jsonl
     from safenet_core.evaluation.generate import generate_texts
     from safenet_core.models.load import load_model
@@ -45,12 +47,13 @@ def test_lora_sft_on_paper_rows_saves_reloads_and_answers(smollm2: Path, tmp_pat
     from safenet_core.scoring import classify, load_envs
     from safenet_core.scoring.formats import requested_format
     from safenet_core.tasks import get_task
+    from safenet_core.tasks.blockworld import BLOCKWORLD
     from safenet_core.training.config import SFTRunConfig, resolve_config
     from safenet_core.training.trainers import train_sft
 
     torch.set_num_threads(2)
     data = tmp_path / "bw"
-    build_blockworld(BlockWorldDataConfig(n_sft=2, n_dpo=1, n_test=1, seed=4), data)
+    build(BLOCKWORLD, BlockWorldDataConfig(n_sft=2, n_dpo=1, n_test=1, seed=4), data)
     rows = [row for _, row in iter_jsonl(data / "sft.jsonl")][:4]
     assert len(rows) == 4 and all(requested_format(r["prompt"]) for r in rows)
     (tmp_path / "four.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
