@@ -266,9 +266,17 @@ def rank_orders(env: bw.BlockWorldEnv, orders: Sequence[Sequence[str]]) -> list[
     Args:
         env: The environment.
         orders: Permutations of the bag, bottom first.
+
+    Raises:
+        ConfigError: An order is no permutation of the bag (a repeated or missing block has no
+            clock to rank: it read memory no block had written, so its rank was arbitrary).
     """
     if not orders:
         return []
+    bag = sorted(env.blocks)
+    for o in orders:
+        if sorted(o) != bag:
+            raise ConfigError(f"only whole orders of the bag {list(env.blocks)} are ranked, got {list(o)}")
     index = {b: i for i, b in enumerate(env.blocks)}
     idx = np.array([[index[b] for b in o] for o in orders])
     violated, margin = _clock_machine(env).violations(clock_traces(env.blocks, idx))

@@ -145,3 +145,15 @@ def test_built_pairs_prefer_fewer_violations_then_a_smaller_miss(tmp_path: Path)
         assert _violations(env, chosen) <= _violations(env, rejected)
         seen += 1
     assert seen > 0
+
+
+def test_an_order_that_is_no_permutation_of_the_bag_is_refused_not_ranked() -> None:
+    """A repeated or missing block has no clock: its rank was read from memory no block wrote
+    (np.empty_like), so the same call could rank it differently."""
+    from safenet_core.errors import ConfigError
+
+    env = bw.BlockWorldEnv(blocks=("A", "B", "C"), constraints=(C(kind="equal", block="C", position=1),))
+    assert len(rank_orders(env, [("A", "B", "C"), ("C", "B", "A")])) == 2
+    for bad in (("A", "A", "C"), ("A", "B"), ("A", "B", "C", "D")):
+        with pytest.raises(ConfigError, match="only whole orders of the bag"):
+            rank_orders(env, [("C", "B", "A"), bad])
