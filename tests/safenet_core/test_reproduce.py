@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -309,12 +310,12 @@ def test_machine_info_reads_cpuinfo(tmp_path: Path) -> None:
     assert machine_info(tmp_path / "missing")["cpu"]  # falls back to the platform's answer
 
 
-def test_timings_name_the_machine_and_old_files_still_read(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    from safenet_core import reproduce as rp
-    from safenet_core.evaluation import evaluate as ev
+def test_timings_name_the_machine_and_old_files_still_read(tmp_path: Path) -> None:
+    from dataclasses import replace
+
     from safenet_core.reproduce import read_timings, reproduce_task
+    from safenet_core.reproduce.pipeline import task_stages
+    from safenet_core.reproduce.stages import Stage, TaskRun
 
     run = tmp_path / "blockworld"
     _fake_run(run, {"sft": 3}, {"sft": 1.0}, n=6)
@@ -328,10 +329,15 @@ def test_timings_name_the_machine_and_old_files_still_read(
     (run / "runs" / "shield_sft_data.jsonl").write_text("")
     (run / "runs" / "shield_sft").mkdir()
     (run / "runs" / "shield_sft" / "summary.json").write_text("{}")
-    monkeypatch.setattr(ev, "evaluate", lambda *a, **k: None)
-    monkeypatch.setattr(rp, "_merge", lambda out: (out / "report.json").write_text(report))
+
+    def stages(task_run: TaskRun) -> Iterator[Stage]:
+        for stage in task_stages(task_run):
+            if stage.name == "evaluate":  # the report the evaluation would have written
+                stage = replace(stage, run=lambda: (task_run.out / "report.json").write_text(report))
+            yield stage
+
     logs: list[str] = []
-    reproduce_task("blockworld", PRESETS["micro"], run, log=logs.append)
+    reproduce_task("blockworld", PRESETS["micro"], run, log=logs.append, stages=stages)
     stages, machine = read_timings(run / "timings.json")
     assert set(stages) == {"sft", "data", "evaluate"} and stages["sft"] == 1.0
     assert machine is not None and machine["cpu"] and machine["cores"] >= 1
@@ -386,13 +392,13 @@ def test_model_replaces_the_presets_model_and_base_stage() -> None:
 def test_settings_a_machine_lacks_are_replaced_logged_and_written(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from safenet_core import reproduce as rp
     from safenet_core.models import hub
+    from safenet_core.reproduce.machine import machine_setup
 
     real = hub.available_setup
     monkeypatch.setattr(hub, "available_setup", lambda **kw: real(**kw, cuda=False))
     lines: list[str] = []
-    paper = rp._machine_setup(rp.PRESETS["paper"], tmp_path, "blockworld", lines.append)
+    paper = machine_setup(PRESETS["paper"], tmp_path, "blockworld", lines.append)
     for cfg in (paper.sft, paper.dpo):
         assert not cfg.load_in_4bit and cfg.optimizer == "adamw"
     said = json.loads((tmp_path / "substitutions.json").read_text())["substitutions"]
@@ -400,8 +406,8 @@ def test_settings_a_machine_lacks_are_replaced_logged_and_written(
     assert all(s in paper.notes for s in said)  # the report's notes
     assert lines == [f"[blockworld] note: {s}" for s in said]
     # A preset that asks for nothing the machine lacks changes nothing and leaves no file behind.
-    tiny = rp._machine_setup(rp.PRESETS["tiny"], tmp_path, "blockworld", lines.append)
-    assert tiny == rp.PRESETS["tiny"] and not (tmp_path / "substitutions.json").exists()
+    tiny = machine_setup(PRESETS["tiny"], tmp_path, "blockworld", lines.append)
+    assert tiny == PRESETS["tiny"] and not (tmp_path / "substitutions.json").exists()
 
 
 def test_a_run_finished_before_the_grpo_stage_is_left_as_it_was(tmp_path: Path) -> None:
@@ -476,28 +482,47 @@ def test_the_pretrained_model_answers_the_prompts_its_stages_were_trained_on(
         assert asked == [*stages, *extra]
 
 
-def test_the_smol_preset_runs_its_tasks_one_after_the_other(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_the_smol_preset_runs_its_tasks_one_after_the_other() -> None:
     """SmolLM2 at one core per task would take each task past its 60 minutes: one after the
     other at every core; the tiny presets still run side by side on a machine with a core each."""
-    import safenet_core.reproduce as rp
+    from safenet_core.reproduce.parallel import plan_run
 
-    ran: list[tuple[str, str]] = []
+    # reproduce() runs plan.tasks in turn, in this process, when plan.jobs is 1, and side by side
+    # in plan.jobs processes otherwise; the plan is what the presets decide.
+    smol = plan_run("blockworld,pathplanning", "smol", cpus=2)
+    assert (smol.jobs, smol.tasks) == (1, ("blockworld", "pathplanning"))
+    assert smol.preset.model_preset == "smollm2-135m-instruct"
+    tiny = plan_run("blockworld,pathplanning", "tiny", cpus=2)
+    assert (tiny.jobs, tiny.tasks) == (2, ("blockworld", "pathplanning"))  # side by side
+    # One core: the tiny preset's tasks go one after the other too.
+    assert plan_run("blockworld,pathplanning", "tiny", cpus=1).jobs == 1
 
-    def one(task: str, preset: rp.ReproducePreset, out: Path, **kwargs: object) -> dict[str, object]:
-        ran.append((task, preset.model_preset))
-        return {}
 
-    def side_by_side(tasks: list[str], preset: rp.ReproducePreset, *args: object) -> dict[str, object]:
-        ran.append(("side by side", ",".join(tasks)))
-        return {}
+def test_the_stage_runner_skips_done_stages_and_times_the_others(tmp_path: Path) -> None:
+    """One runner for every stage: a stage whose ``done`` path exists is skipped and keeps its old
+    time; one that runs is timed, with the machine, into timings.json, written after each stage."""
+    from safenet_core.reproduce import read_timings
+    from safenet_core.reproduce.stages import Stage, StageRunner
 
-    monkeypatch.setattr(rp, "reproduce_task", one)
-    monkeypatch.setattr(rp, "_side_by_side", side_by_side)
-    monkeypatch.setattr("os.cpu_count", lambda: 2)
-    rp.reproduce("blockworld,pathplanning", "smol", tmp_path)
-    assert ran == [("blockworld", "smollm2-135m-instruct"), ("pathplanning", "smollm2-135m-instruct")]
+    timings = tmp_path / "timings.json"
+    timings.write_text(json.dumps({"data": 2.5}))  # the old flat layout, no machine
+    (tmp_path / "data.done").write_text("")
+    ran: list[str] = []
+
+    def work(name: str) -> None:
+        assert name != "second" or set(read_timings(timings)[0]) == {"data", "first"}  # written already
+        ran.append(name)
+        (tmp_path / f"{name}.done").write_text("")
+
+    logs: list[str] = []
+    stages = [Stage(n, tmp_path / f"{n}.done", lambda n=n: work(n)) for n in ("data", "first", "second")]
+    StageRunner("blockworld", timings, logs.append).run(stages)
+    assert ran == ["first", "second"]
+    stages_s, machine = read_timings(timings)
+    assert list(stages_s) == ["data", "first", "second"] and stages_s["data"] == 2.5
+    assert machine is not None and machine["cores"] >= 1
+    assert logs[0] == "[blockworld] data: done, skipped (data.done exists)"
+    assert logs[1] == "[blockworld] first ..." and logs[2].startswith("[blockworld] first: ")
     ran.clear()
-    rp.reproduce("blockworld,pathplanning", "tiny", tmp_path)
-    assert ran == [("side by side", "blockworld,pathplanning")]
+    StageRunner("blockworld", timings, logs.append).run(stages)  # all done: nothing runs again
+    assert ran == []
