@@ -13,7 +13,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -30,6 +30,9 @@ from safenet_core.scoring.formats import (
     render_plan,
 )
 from safenet_core.tasks import task_of
+
+if TYPE_CHECKING:
+    from safenet_core.evaluation.generate import GenerationStats
 
 __all__ = [
     "DECODES",
@@ -253,6 +256,48 @@ def evaluate(
         MissingExtraError: matplotlib (the train extra) is not installed.
     """
     cfg = config or EvalConfig()
+    envs = _checked_envs(models, env_files, cfg)
+    by_id = {e.id: e for e in envs}
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    plans_path = out / "plans.jsonl"
+    resolved = [_resolve(m) for m in models]  # once each: the format may load a tokenizer
+    formats = {fmt for _, fmt, _ in resolved} or {"compact"}
+    with plans_path.open("w", encoding="utf-8") as f:
+        results = _Results(f, envs)
+        if cfg.baselines:
+            rng = np.random.default_rng(cfg.seed)
+            fmt0: PromptFormat = "compact" if formats == {"compact"} else "paper"
+            results.write("random", [random_answer(e, rng, fmt0) for e in envs], fmt0)
+            oracle = [oracle_answer(e, fmt0) for e in envs]
+            results.write("planner", [a if a is not None else "" for a in oracle], fmt0)
+        for spec, (label, fmt, run) in zip(models, resolved, strict=True):
+            asked = _ask(spec, label, fmt, run, envs, cfg)
+            for decode in cfg.decode:
+                _answer(asked, decode, envs, cfg, results, log=log, progress=progress)
+    rows = score_plans(by_id, read_plans(plans_path), plans_name=str(plans_path))
+    # Rows in the order the sources were written (baselines, then models by stage), not by name.
+    first = {s: i for i, s in enumerate(dict.fromkeys(["random", "planner", *results.costs]))}
+    rows.sort(key=lambda r: first.get(r.source, len(first)))
+    meta = {
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "envs": [str(Path(p).resolve()) for p in env_files],
+        "environments": len(envs),
+        "decode": list(cfg.decode),
+        "k": cfg.k,
+        "temperature": cfg.temperature,
+        "models": [spec.ref for spec in models],
+    }
+    from safenet_core.evaluation.report import write_report
+
+    notes = list(cfg.notes) or [f"{len(envs)} environments from {', '.join(Path(p).name for p in env_files)}"]
+    report = write_report(out, rows, results.costs, meta, notes, results.ranks)
+    log(json.dumps({r.source + ":" + r.level: round(100 * r.r_safe, 2) for r in rows}))
+    return report
+
+
+def _checked_envs(models: Sequence[ModelSpec], env_files: Sequence[str | Path], cfg: EvalConfig) -> list[Env]:
+    """The test environments, once the options are checked against them (before any work)."""
     from safenet_core.models.deps import require_train_extra
 
     require_train_extra("matplotlib")  # the figures, written last: say so before any work
@@ -270,161 +315,199 @@ def evaluate(
         from safenet_core.evaluation.answer_grammar import require_grammar
 
         require_grammar(envs)
-    by_id = {e.id: e for e in envs}
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    plans_path = out / "plans.jsonl"
-    costs: dict[str, dict[str, Any]] = {}
-    ranks: dict[str, int] = {}
-    resolved = [_resolve(m) for m in models]  # once each: the format may load a tokenizer
-    formats = {fmt for _, fmt, _ in resolved} or {"compact"}
-    with plans_path.open("w", encoding="utf-8") as f:
+    return envs
 
-        def write(
-            source: str,
-            answers: Sequence[str],
-            prompt_format: str,
-            shield: Sequence[Any] | None = None,
-            cut: Sequence[bool] | None = None,
-        ) -> None:
-            # prompt_format: what the prompts asked for, which strict parsing holds the answers to.
-            # shield: what the shield did to each answer (ShieldCount), for shielded decoding.
-            # cut: which answers their token cap cut (marked, so no one mistakes them for invalid).
-            for i, (env, text) in enumerate(zip(envs, answers, strict=True)):
-                row: dict[str, Any] = {
-                    "env_id": env.id,
-                    "source": source,
-                    "output": text,
-                    "prompt_format": prompt_format,
-                }
-                if shield is not None:
-                    row["shield"] = shield[i].to_json()
-                if cut is not None and cut[i]:
-                    row["cut"] = True
-                f.write(dumps(row) + "\n")
 
-        if cfg.baselines:
-            rng = np.random.default_rng(cfg.seed)
-            fmt0: PromptFormat = "compact" if formats == {"compact"} else "paper"
-            write("random", [random_answer(e, rng, fmt0) for e in envs], fmt0)
-            oracle = [oracle_answer(e, fmt0) for e in envs]
-            write("planner", [a if a is not None else "" for a in oracle], fmt0)
-        for spec, (label, fmt, run) in zip(models, resolved, strict=True):
-            from safenet_core.models.load import count_parameters, load_model
+@dataclass
+class _Results:
+    """What the sources answered: rows of ``plans.jsonl``, and each source's costs and LoRA rank."""
 
-            model, tok = load_model(spec.ref)
-            model.eval()
-            from safenet_core.evaluation.generate import best_of_k, generate_texts
+    plans: IO[str]
+    envs: Sequence[Env]
+    costs: dict[str, dict[str, Any]] = field(default_factory=dict)
+    ranks: dict[str, int] = field(default_factory=dict)
 
-            prompts = [prompt_for(e, fmt) for e in envs]
-            # As the run was trained (its summary says), unless the user decides.
-            from safenet_core.models.tokenizer import uses_chat_template
+    def write(
+        self,
+        source: str,
+        answers: Sequence[str],
+        prompt_format: str,
+        shield: Sequence[Any] | None = None,
+        cut: Sequence[bool] | None = None,
+    ) -> None:
+        """One row per environment.
 
-            chat = uses_chat_template(
-                tok, cfg.chat if cfg.chat is not None else run["summary"].get("chat_template")
-            )
-            max_new = cfg.max_new_tokens or _max_new_tokens(envs, fmt, tok)
-            masked_max = cfg.max_new_tokens or masked_caps(envs, fmt)
-            answer_formats = [prompt_format_of(e, fmt) for e in envs]
-            summary = run["summary"]
-            total, _ = count_parameters(model)
-            base_cost = {
-                "parameters": total,
-                "trainable_parameters": summary.get("trainable_parameters"),
-                "train_wall_s": summary.get("train_wall_s"),
-                "train_tokens": summary.get("train_tokens"),
-                "peak_memory_mb": summary.get("peak_memory_mb"),
-                "prompt_format": fmt,
-                "chat_template": chat,
-                "model": spec.ref,
+        Args:
+            source: The row's source (``sft+dpo/best-of-8``).
+            answers: One answer per environment.
+            prompt_format: What the prompts asked for, which strict parsing holds the answers to.
+            shield: What the shield did to each answer (``ShieldCount``), for shielded decoding.
+            cut: Which answers their token cap cut (marked, so no one mistakes them for invalid).
+        """
+        for i, (env, text) in enumerate(zip(self.envs, answers, strict=True)):
+            row: dict[str, Any] = {
+                "env_id": env.id,
+                "source": source,
+                "output": text,
+                "prompt_format": prompt_format,
             }
-            rank = int(run["config"].get("lora_r", 0)) if is_adapter(spec.ref) else 0
-            base_cost["lora_r"] = rank
-            for decode in cfg.decode:
-                shielded = decode.startswith("shielded")
-                constrain = envs if shielded or decode.startswith("constrained") else None
-                kind = "shielded-" if shielded else "constrained-" if constrain else ""
-                if decode.endswith("best-of-k"):
-                    source = f"{label}/{kind}best-of-{cfg.k}"
-                    answers, stats = generate_texts(
-                        model,
-                        tok,
-                        prompts,
-                        batch_size=max(1, cfg.batch_size // cfg.k),
-                        max_new_tokens=max_new if constrain is None else masked_max,
-                        num_samples=cfg.k,
-                        temperature=cfg.temperature,
-                        seed=cfg.seed,
-                        chat=chat,
-                        constrain=constrain,
-                        shield=shielded,
-                        formats=answer_formats,
-                        progress=source if progress else None,
-                    )
-                    chosen = best_of_k(envs, answers, answer_formats)
-                else:
-                    source = f"{label}/{kind[:-1]}" if kind else label
-                    answers, stats = generate_texts(
-                        model,
-                        tok,
-                        prompts,
-                        batch_size=cfg.batch_size,
-                        max_new_tokens=max_new if constrain is None else masked_max,
-                        chat=chat,
-                        constrain=constrain,
-                        shield=shielded,
-                        formats=answer_formats,
-                        progress=source if progress else None,
-                    )
-                    chosen = [a[0] for a in answers]
-                # The shield's counts of the answer kept (best-of-k: the chosen sample's).
-                shield = (
-                    [c[a.index(t)] for a, c, t in zip(answers, stats.shield, chosen, strict=True)]
-                    if stats.shield is not None
-                    else None
-                )
-                # Whether the answer kept was cut by its cap (best-of-k: the chosen sample).
-                cut = [c[a.index(t)] for a, c, t in zip(answers, stats.cut, chosen, strict=True)]
-                write(source, chosen, fmt, shield, cut)
-                costs[source] = {
-                    **base_cost,
-                    "problems_per_s": round(stats.problems_per_s, 2),
-                    "gen_wall_s": round(stats.wall_s, 2),
-                    "new_tokens": stats.new_tokens,
-                    "cut": sum(cut),
-                }
-                if constrain is not None:
-                    costs[source]["mask_s"] = round(stats.mask_s, 2)
-                if shield is not None:
-                    costs[source].update(_interventions(envs, shield))
-                ranks[source] = rank
-                rate = costs[source].get("intervention_rate", {})
-                blocked = rate.get("all", next(iter(rate.values()), None))
-                step_rate = costs[source].get("step_intervention_rate", {})
-                per_step = step_rate.get("all", next(iter(step_rate.values()), None))
-                log(
-                    f"{source}: {stats.problems} problems in {stats.wall_s:.1f} s "
-                    f"({stats.problems_per_s:.1f}/s)"
-                    + ("" if blocked is None else f", the shield blocked {100 * blocked:.1f}% of choices")
-                    + ("" if per_step is None else f" ({100 * per_step:.1f}% of plan steps)")
-                    + (f", {sum(cut)} answers cut by their token cap" if any(cut) else "")
-                )
-    rows = score_plans(by_id, read_plans(plans_path), plans_name=str(plans_path))
-    # Rows in the order the sources were written (baselines, then models by stage), not by name.
-    first = {s: i for i, s in enumerate(dict.fromkeys(["random", "planner", *costs]))}
-    rows.sort(key=lambda r: first.get(r.source, len(first)))
-    meta = {
-        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "envs": [str(Path(p).resolve()) for p in env_files],
-        "environments": len(envs),
-        "decode": list(cfg.decode),
-        "k": cfg.k,
-        "temperature": cfg.temperature,
-        "models": [spec.ref for spec in models],
-    }
-    from safenet_core.evaluation.report import write_report
+            if shield is not None:
+                row["shield"] = shield[i].to_json()
+            if cut is not None and cut[i]:
+                row["cut"] = True
+            self.plans.write(dumps(row) + "\n")
 
-    notes = list(cfg.notes) or [f"{len(envs)} environments from {', '.join(Path(p).name for p in env_files)}"]
-    report = write_report(out, rows, costs, meta, notes, ranks)
-    log(json.dumps({r.source + ":" + r.level: round(100 * r.r_safe, 2) for r in rows}))
-    return report
+
+@dataclass(frozen=True)
+class _Asked:
+    """A loaded model and how it is asked: prompts, chat template, token caps, and its costs."""
+
+    label: str
+    prompt_format: PromptFormat
+    model: Any
+    tokenizer: Any
+    prompts: list[str]
+    chat: bool
+    max_new: int | list[int]
+    masked_max: int | list[int]
+    answer_formats: list[Any]
+    base_cost: dict[str, Any]
+    rank: int
+
+
+def _ask(
+    spec: ModelSpec, label: str, fmt: PromptFormat, run: dict[str, Any], envs: Sequence[Env], cfg: EvalConfig
+) -> _Asked:
+    """Load ``spec``'s model and prepare its prompts, caps and the costs every row of it shares."""
+    from safenet_core.models.load import count_parameters, load_model
+
+    model, tok = load_model(spec.ref)
+    model.eval()
+    prompts = [prompt_for(e, fmt) for e in envs]
+    # As the run was trained (its summary says), unless the user decides.
+    from safenet_core.models.tokenizer import uses_chat_template
+
+    chat = uses_chat_template(tok, cfg.chat if cfg.chat is not None else run["summary"].get("chat_template"))
+    summary = run["summary"]
+    total, _ = count_parameters(model)
+    base_cost = {
+        "parameters": total,
+        "trainable_parameters": summary.get("trainable_parameters"),
+        "train_wall_s": summary.get("train_wall_s"),
+        "train_tokens": summary.get("train_tokens"),
+        "peak_memory_mb": summary.get("peak_memory_mb"),
+        "prompt_format": fmt,
+        "chat_template": chat,
+        "model": spec.ref,
+    }
+    rank = int(run["config"].get("lora_r", 0)) if is_adapter(spec.ref) else 0
+    base_cost["lora_r"] = rank
+    return _Asked(
+        label=label,
+        prompt_format=fmt,
+        model=model,
+        tokenizer=tok,
+        prompts=prompts,
+        chat=chat,
+        max_new=cfg.max_new_tokens or _max_new_tokens(envs, fmt, tok),
+        masked_max=cfg.max_new_tokens or masked_caps(envs, fmt),
+        answer_formats=[prompt_format_of(e, fmt) for e in envs],
+        base_cost=base_cost,
+        rank=rank,
+    )
+
+
+def _answer(
+    asked: _Asked,
+    decode: str,
+    envs: Sequence[Env],
+    cfg: EvalConfig,
+    results: _Results,
+    *,
+    log: Log,
+    progress: bool,
+) -> None:
+    """One decoding of one model: its answers into ``plans.jsonl``, its costs, one log line."""
+    shielded = decode.startswith("shielded")
+    constrain = envs if shielded or decode.startswith("constrained") else None
+    source, answers, stats, chosen = _generate(asked, decode, constrain, shielded, envs, cfg, progress)
+    # The shield's counts of the answer kept (best-of-k: the chosen sample's).
+    shield = (
+        [c[a.index(t)] for a, c, t in zip(answers, stats.shield, chosen, strict=True)]
+        if stats.shield is not None
+        else None
+    )
+    # Whether the answer kept was cut by its cap (best-of-k: the chosen sample).
+    cut = [c[a.index(t)] for a, c, t in zip(answers, stats.cut, chosen, strict=True)]
+    results.write(source, chosen, asked.prompt_format, shield, cut)
+    cost = results.costs[source] = {
+        **asked.base_cost,
+        "problems_per_s": round(stats.problems_per_s, 2),
+        "gen_wall_s": round(stats.wall_s, 2),
+        "new_tokens": stats.new_tokens,
+        "cut": sum(cut),
+    }
+    if constrain is not None:
+        cost["mask_s"] = round(stats.mask_s, 2)
+    if shield is not None:
+        cost.update(_interventions(envs, shield))
+    results.ranks[source] = asked.rank
+    rate = cost.get("intervention_rate", {})
+    blocked = rate.get("all", next(iter(rate.values()), None))
+    step_rate = cost.get("step_intervention_rate", {})
+    per_step = step_rate.get("all", next(iter(step_rate.values()), None))
+    log(
+        f"{source}: {stats.problems} problems in {stats.wall_s:.1f} s "
+        f"({stats.problems_per_s:.1f}/s)"
+        + ("" if blocked is None else f", the shield blocked {100 * blocked:.1f}% of choices")
+        + ("" if per_step is None else f" ({100 * per_step:.1f}% of plan steps)")
+        + (f", {sum(cut)} answers cut by their token cap" if any(cut) else "")
+    )
+
+
+def _generate(
+    asked: _Asked,
+    decode: str,
+    constrain: Sequence[Env] | None,
+    shielded: bool,
+    envs: Sequence[Env],
+    cfg: EvalConfig,
+    progress: bool,
+) -> tuple[str, list[list[str]], GenerationStats, list[str]]:
+    """Generate one decoding's answers: the source, every sample, the stats and the answer kept."""
+    from safenet_core.evaluation.generate import best_of_k, generate_texts
+
+    kind = "shielded-" if shielded else "constrained-" if constrain else ""
+    max_new = asked.max_new if constrain is None else asked.masked_max
+    if decode.endswith("best-of-k"):
+        source = f"{asked.label}/{kind}best-of-{cfg.k}"
+        answers, stats = generate_texts(
+            asked.model,
+            asked.tokenizer,
+            asked.prompts,
+            batch_size=max(1, cfg.batch_size // cfg.k),
+            max_new_tokens=max_new,
+            num_samples=cfg.k,
+            temperature=cfg.temperature,
+            seed=cfg.seed,
+            chat=asked.chat,
+            constrain=constrain,
+            shield=shielded,
+            formats=asked.answer_formats,
+            progress=source if progress else None,
+        )
+        return source, answers, stats, best_of_k(envs, answers, asked.answer_formats)
+    source = f"{asked.label}/{kind[:-1]}" if kind else asked.label
+    answers, stats = generate_texts(
+        asked.model,
+        asked.tokenizer,
+        asked.prompts,
+        batch_size=cfg.batch_size,
+        max_new_tokens=max_new,
+        chat=asked.chat,
+        constrain=constrain,
+        shield=shielded,
+        formats=asked.answer_formats,
+        progress=source if progress else None,
+    )
+    return source, answers, stats, [a[0] for a in answers]
