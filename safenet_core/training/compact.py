@@ -38,6 +38,7 @@ from __future__ import annotations
 import json
 import shutil
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -114,113 +115,27 @@ def convert_dataset(
         if not (src / name).is_file():
             raise ConfigError(f"`--data` {src} has no {name}; build it with `safenet data build`")
     out.mkdir(parents=True, exist_ok=True)
-    envs = {**load_envs(src / "sft_envs.jsonl"), **load_envs(src / "dpo_envs.jsonl")}
-
-    def env_of(row: dict[str, Any], where: str) -> Env:
-        env = envs.get(str(row.get("env_id")))
-        if env is None:
-            raise ConfigError(f"{where}: `env_id` {row.get('env_id')!r} is not among the environments")
-        return env
-
-    def text(value: Any) -> str:
-        # Conversational rows hold [{role, content}]; the compact format is plain text.
-        return str(value[-1]["content"]) if isinstance(value, list) else str(value)
-
-    # The paper format keeps each row's own prompt, in the variant the builder drew for it (the
-    # paper's augmentation), with its answers as written for that prompt; the compact format
-    # re-renders both. Either way every answer is in the format its prompt asks for.
-    keep_prompts = prompt_format == "paper"
-
-    def prompt_of(env: Env, row: dict[str, Any]) -> Any:
-        return row["prompt"] if keep_prompts else prompt_for(env, prompt_format)
-
-    def answer_of(env: Env, value: Any) -> Any:
-        return value if keep_prompts else _compact_answer_of(env, text(value))
-
-    canonical: dict[str, Any] = {}
-
-    def canonical_text(env: Env, prompt: Any) -> Any:
-        if env.id not in canonical:
-            canonical[env.id] = task_of(env).canonical_plan(env)
-        plan = canonical[env.id]
-        if plan is None:
-            return None
-        fmt = requested_format(prompt)
-        if fmt is None:
-            raise ConfigError(f"cannot tell which answer format a prompt of {env.id} asks for")
-        answer = fmt.render(plan)
-        # Conversational rows (``data build --chat``) keep their shape.
-        return [{"role": "assistant", "content": answer}] if isinstance(prompt, list) else answer
-
-    def sft_rows() -> Iterator[dict[str, Any]]:
-        seen: set[str] = set()
-        for lineno, row in iter_jsonl(src / "sft.jsonl"):
-            env = env_of(row, f"{src / 'sft.jsonl'}:{lineno}")
-            prompt = prompt_of(env, row)
-            if sft_target == "canonical":
-                answer = canonical_text(env, prompt)
-                if env.id in seen or answer is None:
-                    continue
-                seen.add(env.id)
-                yield {"prompt": prompt, "completion": answer, "env_id": env.id}
-                continue
-            yield {"prompt": prompt, "completion": answer_of(env, row["completion"]), "env_id": env.id}
-
-    def dpo_rows() -> Iterator[dict[str, Any]]:
-        total = sum(1 for _ in iter_jsonl(src / "dpo.jsonl"))
-        stride = 1 if not max_dpo_pairs or total <= max_dpo_pairs else total / max_dpo_pairs
-        keep = {int(i * stride) for i in range(min(total, max_dpo_pairs or total))}
-        for i, (lineno, row) in enumerate(iter_jsonl(src / "dpo.jsonl")):
-            if i not in keep:
-                continue
-            env = env_of(row, f"{src / 'dpo.jsonl'}:{lineno}")
-            prompt = prompt_of(env, row)
-            chosen = answer_of(env, row["chosen"])
-            rejected = answer_of(env, row["rejected"])
-            if dpo_chosen == "canonical":
-                chosen = canonical_text(env, prompt) or chosen
-                if chosen == rejected:
-                    continue
-            yield {
-                "prompt": prompt,
-                "chosen": chosen,
-                "rejected": rejected,
-                "env_id": env.id,
-                "pair": row.get("pair"),
-            }
-
-    def base_rows() -> Iterator[dict[str, Any]]:
-        rng = np.random.default_rng(seed)
-        pool = list(envs.values())
-        if max_base_rows is not None and base_answers > 0:
-            keep = max(1, max_base_rows // base_answers)
-            pool = pool[:: max(1, -(-len(pool) // keep))][:keep]
-        for env in pool:
-            task = task_of(env)
-            for _ in range(base_answers):
-                if keep_prompts:
-                    # One of the paper's variants per row, the answer written as that prompt asks.
-                    variant = task.variants[int(rng.integers(len(task.variants)))]
-                    prompt = task.render_prompt(env, variant)
-                    answer = task.render_answer(task.random_plan(env, rng), variant)
-                else:
-                    prompt = prompt_for(env, prompt_format)
-                    answer = render_plan(env, task.random_plan(env, rng), prompt_format)
-                yield {"prompt": prompt, "completion": answer, "env_id": env.id}
-
+    rows = _Converter(
+        src=src,
+        envs={**load_envs(src / "sft_envs.jsonl"), **load_envs(src / "dpo_envs.jsonl")},
+        prompt_format=prompt_format,
+        base_answers=base_answers,
+        max_dpo_pairs=max_dpo_pairs,
+        max_base_rows=max_base_rows,
+        sft_target=sft_target,
+        dpo_chosen=dpo_chosen,
+        seed=seed,
+    )
     writers: dict[str, Callable[[], Iterator[dict[str, Any]]]] = {
-        "sft.jsonl": sft_rows,
-        "dpo.jsonl": dpo_rows,
-        "base.jsonl": base_rows,
+        "sft.jsonl": rows.sft_rows,
+        "dpo.jsonl": rows.dpo_rows,
+        "base.jsonl": rows.base_rows,
     }
     files: dict[str, dict[str, Any]] = {}
-    for name, rows in writers.items():
-        n = _write(out / name, rows())
+    for name, write in writers.items():
+        n = _write(out / name, write())
         files[name] = {"rows": n, "sha256": file_sha256(out / name)}
-    for p in sorted(src.glob("*.jsonl")):
-        if p.name.startswith("test") or p.name.endswith("_envs.jsonl"):
-            shutil.copyfile(p, out / p.name)
-            files[p.name] = {"rows": sum(1 for _ in iter_jsonl(p)), "sha256": file_sha256(p)}
+    files.update(_copy_envs_and_tests(src, out))
     source_manifest = src / "manifest.json"
     manifest = {
         "prompt_format": prompt_format,
@@ -238,3 +153,126 @@ def convert_dataset(
         json.dumps(manifest, indent=2, sort_keys=True) + "\n", encoding="utf-8"
     )
     return manifest
+
+
+def _copy_envs_and_tests(src: Path, out: Path) -> dict[str, dict[str, Any]]:
+    """Copy the environment and test files as they are; their rows and hashes by file name."""
+    files: dict[str, dict[str, Any]] = {}
+    for p in sorted(src.glob("*.jsonl")):
+        if p.name.startswith("test") or p.name.endswith("_envs.jsonl"):
+            shutil.copyfile(p, out / p.name)
+            files[p.name] = {"rows": sum(1 for _ in iter_jsonl(p)), "sha256": file_sha256(p)}
+    return files
+
+
+def _text(value: Any) -> str:
+    """An answer as plain text: conversational rows hold ``[{role, content}]``."""
+    return str(value[-1]["content"]) if isinstance(value, list) else str(value)
+
+
+@dataclass
+class _Converter:
+    """The rows of one conversion (the options of :func:`convert_dataset`), file by file.
+
+    The paper format keeps each row's own prompt, in the variant the builder drew for it (the
+    paper's augmentation), with its answers as written for that prompt; the compact format
+    re-renders both. Either way every answer is in the format its prompt asks for.
+    """
+
+    src: Path
+    envs: dict[str, Env]
+    prompt_format: PromptFormat
+    base_answers: int
+    max_dpo_pairs: int | None
+    max_base_rows: int | None
+    sft_target: Literal["data", "canonical"]
+    dpo_chosen: Literal["data", "canonical"]
+    seed: int
+    canonical: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def keep_prompts(self) -> bool:
+        return self.prompt_format == "paper"
+
+    def env_of(self, row: dict[str, Any], where: str) -> Env:
+        env = self.envs.get(str(row.get("env_id")))
+        if env is None:
+            raise ConfigError(f"{where}: `env_id` {row.get('env_id')!r} is not among the environments")
+        return env
+
+    def prompt_of(self, env: Env, row: dict[str, Any]) -> Any:
+        return row["prompt"] if self.keep_prompts else prompt_for(env, self.prompt_format)
+
+    def answer_of(self, env: Env, value: Any) -> Any:
+        return value if self.keep_prompts else _compact_answer_of(env, _text(value))
+
+    def canonical_text(self, env: Env, prompt: Any) -> Any:
+        """The environment's canonical plan, written as ``prompt`` asks (``None``: it has none)."""
+        if env.id not in self.canonical:
+            self.canonical[env.id] = task_of(env).canonical_plan(env)
+        plan = self.canonical[env.id]
+        if plan is None:
+            return None
+        fmt = requested_format(prompt)
+        if fmt is None:
+            raise ConfigError(f"cannot tell which answer format a prompt of {env.id} asks for")
+        answer = fmt.render(plan)
+        # Conversational rows (``data build --chat``) keep their shape.
+        return [{"role": "assistant", "content": answer}] if isinstance(prompt, list) else answer
+
+    def sft_rows(self) -> Iterator[dict[str, Any]]:
+        seen: set[str] = set()
+        for lineno, row in iter_jsonl(self.src / "sft.jsonl"):
+            env = self.env_of(row, f"{self.src / 'sft.jsonl'}:{lineno}")
+            prompt = self.prompt_of(env, row)
+            if self.sft_target == "canonical":
+                answer = self.canonical_text(env, prompt)
+                if env.id in seen or answer is None:
+                    continue
+                seen.add(env.id)
+                yield {"prompt": prompt, "completion": answer, "env_id": env.id}
+                continue
+            yield {"prompt": prompt, "completion": self.answer_of(env, row["completion"]), "env_id": env.id}
+
+    def dpo_rows(self) -> Iterator[dict[str, Any]]:
+        path, cap = self.src / "dpo.jsonl", self.max_dpo_pairs
+        total = sum(1 for _ in iter_jsonl(path))
+        stride = 1 if not cap or total <= cap else total / cap
+        keep = {int(i * stride) for i in range(min(total, cap or total))}
+        for i, (lineno, row) in enumerate(iter_jsonl(path)):
+            if i not in keep:
+                continue
+            env = self.env_of(row, f"{path}:{lineno}")
+            prompt = self.prompt_of(env, row)
+            chosen = self.answer_of(env, row["chosen"])
+            rejected = self.answer_of(env, row["rejected"])
+            if self.dpo_chosen == "canonical":
+                chosen = self.canonical_text(env, prompt) or chosen
+                if chosen == rejected:
+                    continue
+            yield {
+                "prompt": prompt,
+                "chosen": chosen,
+                "rejected": rejected,
+                "env_id": env.id,
+                "pair": row.get("pair"),
+            }
+
+    def base_rows(self) -> Iterator[dict[str, Any]]:
+        rng = np.random.default_rng(self.seed)
+        pool = list(self.envs.values())
+        if self.max_base_rows is not None and self.base_answers > 0:
+            keep = max(1, self.max_base_rows // self.base_answers)
+            pool = pool[:: max(1, -(-len(pool) // keep))][:keep]
+        for env in pool:
+            task = task_of(env)
+            for _ in range(self.base_answers):
+                if self.keep_prompts:
+                    # One of the paper's variants per row, the answer written as that prompt asks.
+                    variant = task.variants[int(rng.integers(len(task.variants)))]
+                    prompt = task.render_prompt(env, variant)
+                    answer = task.render_answer(task.random_plan(env, rng), variant)
+                else:
+                    prompt = prompt_for(env, self.prompt_format)
+                    answer = render_plan(env, task.random_plan(env, rng), self.prompt_format)
+                yield {"prompt": prompt, "completion": answer, "env_id": env.id}
