@@ -15,7 +15,7 @@ from typing import Any, Literal
 from safenet_core.models.hub import HUB_PRESETS
 from safenet_core.scoring.formats import PromptFormat
 from safenet_core.training.config import DPORunConfig, SFTRunConfig
-from safenet_core.training.grpo import GRPORunConfig
+from safenet_core.training.grpo_config import GRPORunConfig
 
 __all__ = ["PAPER", "PRESETS", "ReproducePreset", "with_model"]
 

@@ -17,7 +17,7 @@ from safenet_core.progress import Log
 from safenet_core.reproduce.presets import ReproducePreset
 from safenet_core.tasks import Task, get_task, task_names
 from safenet_core.training.config import DPORunConfig, SFTRunConfig
-from safenet_core.training.grpo import GRPORunConfig
+from safenet_core.training.grpo_config import GRPORunConfig
 
 __all__ = ["build_data", "dpo_pairs", "format_data", "shield_samples", "task_named", "train"]
 
@@ -105,7 +105,8 @@ def train(
 
     values = {"data": str(data), "model": model, "out": str(out), "stage": stage, **extra}
     if isinstance(options, GRPORunConfig):
-        from safenet_core.training.grpo import resolve_grpo_config, train_grpo
+        from safenet_core.training.grpo import train_grpo
+        from safenet_core.training.grpo_config import resolve_grpo_config
 
         train_grpo(resolve_grpo_config(asdict(options), {**values, "envs": str(data)}))
     elif isinstance(options, DPORunConfig):

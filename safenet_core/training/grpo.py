@@ -20,6 +20,10 @@ from the last checkpoint.
 Prompts come from the files the project writes: ``sft.jsonl`` or ``base.jsonl`` rows (``prompt``
 and ``env_id``; the answer columns are ignored and repeated prompts count once), or environment
 rows (``sft_envs.jsonl``, ``test.jsonl``), whose prompts are written in ``--prompt-format``.
+
+The run's options, :class:`GRPORunConfig`, live beside this trainer in
+:mod:`safenet_core.training.grpo_config` (as TRL keeps ``GRPOConfig`` beside ``GRPOTrainer``) and
+are exported here too.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ import shutil
 import time
 from collections import Counter, defaultdict
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -46,8 +50,14 @@ from safenet_core.scoring import Env, env_from_json, load_envs, trl_decode
 from safenet_core.scoring.formats import PromptFormat, prompt_for, requested_format
 from safenet_core.stl.formula import Formula
 from safenet_core.tasks import task_of
-from safenet_core.training.config import TrainConfig, _f, load_config, resolve_config
 from safenet_core.training.distributed import check_launch, is_main_process, world_size
+from safenet_core.training.grpo_config import (
+    LOSS_TYPES,
+    REWARD_KINDS,
+    GRPORunConfig,
+    config_from_file_and_flags,
+    resolve_grpo_config,
+)
 from safenet_core.training.runs import data_manifest, is_complete, peak_memory_mb, write_model_card
 
 __all__ = [
@@ -66,9 +76,6 @@ __all__ = [
     "unsafe_rank_reward",
 ]
 
-LOSS_TYPES = ("grpo", "dapo", "dr_grpo", "bnpo", "cispo", "sapo", "luspo", "vespo")
-_SCALE_REWARDS = ("group", "batch", "none")
-REWARD_KINDS = ("machine", "outcome")
 # The rewards of reward_kind "outcome", by verdict.
 OUTCOME_REWARDS = {"safe": 1.0, "unsafe": 0.0, "invalid": -1.0}
 # Tasks whose unsafe answers rank by :meth:`Task.rank_unsafe`'s ``(-violated, margin)`` rather than by the
@@ -93,153 +100,6 @@ def unsafe_rank_reward(violated: float, margin: float, config: RewardConfig) -> 
     """
     bonus = -config.r_lo / (2.0 * (1.0 + abs(margin) / config.scale)) if math.isfinite(margin) else 0.0
     return config.r_lo * violated + bonus
-
-
-@dataclass(frozen=True)
-class GRPORunConfig(TrainConfig):
-    """Group-relative policy optimisation with the reward machine as the reward, from an SFT run.
-
-    ``batch_size`` counts completions, as in TRL: one optimizer step samples
-    ``batch_size × grad_accum`` completions, ``num_generations`` per prompt.
-    """
-
-    data: str = _f(
-        "",
-        "prompts: sft.jsonl or base.jsonl rows (`prompt` and `env_id`; answers are ignored, a repeated "
-        "prompt counts once), or environment rows (prompts written in --prompt-format)",
-    )
-    model: str = _f("", "the policy to start from: an SFT run folder (its adapter trains on), or a model")
-    epochs: float = _f(1.0, "passes over the prompts; fractions are allowed")
-    learning_rate: float = _f(1e-5, "peak learning rate")
-    batch_size: int = _f(
-        8, "completions per device and step; batch_size × grad_accum must be a multiple of num_generations"
-    )
-    grad_accum: int = _f(4, "gradient accumulation steps (one generation round per optimizer step)")
-    warmup: float = _f(0.0, "warmup: a ratio of the steps when < 1, else a number of steps")
-    max_length: int | None = _f(
-        None,
-        "longest prompt plus completion in tokens; a prompt that does not fit with max_completion_length "
-        "is refused, never truncated (default: the model's context)",
-    )
-    prompt_format: str = _f(
-        "auto",
-        "the prompt format to sample in: auto (a run folder's own; compact for a model with the task "
-        "tokenizer of `safenet model init`; else the data's), paper or compact; a prompt in another "
-        "format is written again from its environment; the resolved one is recorded for evaluation",
-    )
-    stage: str = _f("", "label of the stage in reports, e.g. sft+grpo (default: the run folder's name)")
-    logging_steps: int = _f(1, "log metrics (reward mean/std, safe fraction) every this many steps")
-    save_steps: int = _f(50, "write a resumable checkpoint every this many steps")
-    envs: str = _f(
-        "",
-        "environment files (comma-separated) holding the rows' env_id (default: every *_envs.jsonl "
-        "beside --data)",
-    )
-    num_generations: int = _f(8, "answers sampled per prompt (GRPO's group; at least 2)")
-    max_completion_length: int | None = _f(
-        None,
-        "longest sampled answer in tokens (default: the longest well-formed answer of the prompts' "
-        "environments plus 8)",
-    )
-    temperature: float = _f(1.0, "sampling temperature of the answers")
-    top_p: float = _f(1.0, "nucleus sampling: keep the smallest set of tokens with this probability")
-    beta: float = _f(
-        0.0,
-        "KL coefficient against the starting policy (0: no reference model; > 0 with an SFT run keeps a "
-        "frozen copy of its adapter on the same base model)",
-    )
-    epsilon: float = _f(0.2, "clipping range of the probability ratio")
-    num_iterations: int = _f(1, "optimisation passes over each generated batch (GRPO's μ)")
-    loss_type: str = _f("dapo", f"TRL's loss aggregation: {', '.join(LOSS_TYPES)}")
-    scale_rewards: str = _f(
-        "group", "divide advantages by the reward std of the group, of the batch, or none"
-    )
-    reward_format: str = _f(
-        "strict",
-        "strict: an answer not written exactly in the format its prompt asks for is invalid (as the "
-        "strict R_safe counts it); lenient: any answer the task's parser reads is scored",
-    )
-    reward_kind: str = _f(
-        "machine",
-        "machine: the reward machine's total reward (every safe answer above every unsafe one, and among "
-        "unsafe answers fewer violated sub-constraints score higher; block world's unsafe answers rank as "
-        "its DPO pairs do, by violations then time margin); outcome: only the verdict, 1 safe, "
-        "0 unsafe, -1 invalid (a plan that stops short of the goal, violating one constraint, then earns "
-        "nothing over one that violates two)",
-    )
-    reward_shaping: str = _f(
-        "tanh", "sub-reward of a satisfied sub-constraint from its robustness: tanh, clip or zero"
-    )
-    reward_scale: float = _f(1.0, "robustness that counts as comfortably satisfied for the shaping")
-    reward_r_lo: float = _f(-1.0, "sub-reward of a violated sub-constraint (below 0)")
-
-    def __post_init__(self) -> None:
-        positive = {
-            "num_iterations": self.num_iterations,
-            "temperature": self.temperature,
-            "epsilon": self.epsilon,
-        }
-        for name, v in positive.items():
-            if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
-                raise ConfigError(f"`{name}` must be positive, got {v!r}")
-        if isinstance(self.num_generations, bool) or not isinstance(self.num_generations, int):
-            raise ConfigError(f"`num_generations` must be a whole number, got {self.num_generations!r}")
-        if self.num_generations < 2:
-            raise ConfigError(
-                f"`num_generations` must be at least 2 (GRPO compares answers within a group), "
-                f"got {self.num_generations}"
-            )
-        per_step = self.batch_size * self.grad_accum
-        if isinstance(per_step, int) and per_step > 0 and per_step % self.num_generations:
-            raise ConfigError(
-                f"`batch_size` × `grad_accum` = {per_step} completions per step must be a multiple of "
-                f"`num_generations` {self.num_generations} (whole groups of answers per prompt)"
-            )
-        m = self.max_completion_length
-        if m is not None and (isinstance(m, bool) or not isinstance(m, int) or m < 1):
-            raise ConfigError(f"`max_completion_length` must be a positive whole number of tokens, got {m!r}")
-        if not 0 < self.top_p <= 1:
-            raise ConfigError(f"`top_p` must be in (0, 1], got {self.top_p}")
-        if self.beta < 0:
-            raise ConfigError(f"`beta` must be >= 0, got {self.beta}")
-        choices = {
-            "loss_type": (self.loss_type, LOSS_TYPES),
-            "scale_rewards": (self.scale_rewards, _SCALE_REWARDS),
-            "reward_format": (self.reward_format, ("strict", "lenient")),
-            "reward_kind": (self.reward_kind, REWARD_KINDS),
-        }
-        for name, (choice, allowed) in choices.items():
-            if choice not in allowed:
-                raise ConfigError(f"`{name}` must be one of {', '.join(allowed)}, got {choice!r}")
-        self.reward_config()  # validates shaping, scale and r_lo
-
-    def reward_config(self) -> RewardConfig:
-        """The reward machine's configuration these options describe."""
-        return RewardConfig(r_lo=self.reward_r_lo, shaping=self.reward_shaping, scale=self.reward_scale)  # type: ignore[arg-type]
-
-    def env_files(self) -> list[Path]:
-        """The environment files: ``envs`` as given, else every ``*_envs.jsonl`` beside ``data``."""
-        if self.envs:
-            return [Path(p) for p in self.envs.split(",") if p]
-        return sorted(Path(self.data).parent.glob("*_envs.jsonl"))
-
-
-def resolve_grpo_config(*layers: dict[str, Any]) -> GRPORunConfig:
-    """A :class:`GRPORunConfig` from the defaults and layers of overrides (later layers win).
-
-    Raises:
-        ConfigError: An unknown option or a value of the wrong type or range.
-    """
-    return resolve_config(GRPORunConfig, *layers)
-
-
-def config_from_file_and_flags(config_file: str | None, flags: dict[str, Any]) -> GRPORunConfig:
-    """Resolve defaults < ``config_file`` (JSON or TOML) < flags, as ``safenet train grpo`` does.
-
-    Raises:
-        ConfigError: An unreadable file, an unknown option or a bad value.
-    """
-    return resolve_grpo_config(load_config(config_file) if config_file else {}, flags)
 
 
 class PlanReward(TRLReward):
@@ -490,42 +350,14 @@ def build_grpo_trainer(cfg: GRPORunConfig, *, log: Log = print) -> tuple[Any, An
         ConfigError: Bad data, model or options (e.g. a run folder started with other options).
     """
     from safenet_core.models.deps import require_train_extra
-    from safenet_core.models.load import (
-        base_model_of,
-        is_adapter,
-        load_model,
-        load_tokenizer,
-        read_run,
-        resolve_ref,
-    )
-    from safenet_core.training.data import target_format
-    from safenet_core.training.trainers import (
-        _check_config_matches,
-        _metrics_callback,
-        _optimizer,
-        lora_config,
-    )
+    from safenet_core.models.load import base_model_of, is_adapter, load_model, resolve_ref
+    from safenet_core.training.trainers import _metrics_callback, lora_config
 
     out = Path(cfg.out).resolve()
     strict = cfg.reward_format == "strict"
     envs = _load_envs(cfg)
     ref = resolve_ref(cfg.model)
-    prompt_format, why = target_format(cfg.prompt_format, ref, load_tokenizer(ref), prompt_style(cfg.data))
-    cfg = replace(cfg, prompt_format=prompt_format)  # run_config.json records the resolved format
-    rows, rewritten = load_prompts(cfg.data, envs, prompt_format, strict=strict)
-    log(f"prompt format: {prompt_format} ({why})")
-    if rewritten:
-        log(
-            f"{rewritten} prompts of `--data` written again in the {prompt_format} format "
-            "from their environments"
-        )
-    per_step = cfg.batch_size * cfg.grad_accum // cfg.num_generations
-    if len(rows) < per_step:
-        # TRL's sampler drops an incomplete round: training would stop at step 0 without a word.
-        raise ConfigError(
-            f"`--data` {cfg.data} has {len(rows)} distinct prompts, but a step samples {per_step} "
-            f"(batch_size × grad_accum / num_generations); lower `grad_accum` or `batch_size`, or add prompts"
-        )
+    cfg, rows, rewritten = _prompt_rows(cfg, ref, envs, strict, log)
     require_train_extra()
     import importlib
 
@@ -536,80 +368,15 @@ def build_grpo_trainer(cfg: GRPORunConfig, *, log: Log = print) -> tuple[Any, An
 
     out.mkdir(parents=True, exist_ok=True)
     if is_main_process():  # under torch DDP only the main process writes the run folder
-        _check_config_matches(out, cfg)
-        (out / "run_config.json").write_text(json.dumps(asdict(cfg), indent=2) + "\n", encoding="utf-8")
-        manifest = data_manifest(cfg.data, len(rows))
-        manifest["envs"] = [{"path": str(f.resolve()), "sha256": file_sha256(f)} for f in cfg.env_files()]
-        (out / "data_manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
-
+        _write_run_files(out, cfg, len(rows))
     model, tok = load_model(ref, trainable=True, load_in_4bit=cfg.load_in_4bit)
     base_model = base_model_of(ref) if is_adapter(ref) else ref
-    from safenet_core.models.tokenizer import uses_chat_template
-
-    # Sample as the starting run was trained: through the chat template or not.
-    started_chat = read_run(ref)["summary"].get("chat_template") if Path(ref).is_dir() else None
-    chat = uses_chat_template(tok, cfg.chat_template if cfg.chat_template is not None else started_chat)
-    if chat:
-        rows = [
-            r
-            if isinstance(r["prompt"], list)
-            else {**r, "prompt": [{"role": "user", "content": r["prompt"]}]}
-            for r in rows
-        ]
-        log("chat template: on (each prompt is the user turn)")
-
+    rows, chat = _as_chat(rows, cfg, ref, tok, log)
     peft_config = lora_config(cfg, model, ref, base_model, log)
-
-    completion = cfg.max_completion_length or _completion_budget(rows, envs, tok) + 8
-    context = getattr(getattr(model, "config", None), "max_position_embeddings", None)
-    limit = cfg.max_length or (int(context) if context else None)
-    longest_prompt = _longest_prompt(rows, tok, chat)
-    if limit is not None and longest_prompt + completion > limit:
-        what = "`max_length`" if cfg.max_length else "the model's context (max_position_embeddings)"
-        raise ConfigError(
-            f"the longest prompt of `--data` {cfg.data} ({longest_prompt} tokens) plus "
-            f"`max_completion_length` {completion} exceeds {what} {limit}; prompts are never truncated"
-        )
-    log(f"longest prompt: {longest_prompt} tokens; answers up to {completion} tokens")
-
+    completion, longest_prompt = _lengths(cfg, rows, envs, model, tok, chat, log)
     cuda = torch.cuda.is_available()
-    checkpointing = cfg.gradient_checkpointing if cfg.gradient_checkpointing is not None else cuda
-    try:
-        args = trl.GRPOConfig(
-            output_dir=str(out / "checkpoints"),
-            num_train_epochs=cfg.epochs,
-            max_steps=cfg.max_steps,
-            learning_rate=cfg.learning_rate,
-            per_device_train_batch_size=cfg.batch_size,
-            gradient_accumulation_steps=cfg.grad_accum,
-            warmup_steps=cfg.warmup,
-            logging_steps=cfg.logging_steps,
-            logging_first_step=True,
-            save_strategy="steps",
-            save_steps=cfg.save_steps,
-            save_total_limit=2,
-            seed=cfg.seed,
-            optim=_optimizer(cfg, log),
-            bf16=bool(cuda and torch.cuda.is_bf16_supported()),
-            gradient_checkpointing=checkpointing,
-            report_to="none",
-            disable_tqdm=True,
-            dataloader_num_workers=0,
-            num_generations=cfg.num_generations,
-            max_completion_length=completion,
-            temperature=cfg.temperature,
-            top_p=cfg.top_p,
-            beta=cfg.beta,
-            epsilon=cfg.epsilon,
-            num_iterations=cfg.num_iterations,
-            loss_type=cfg.loss_type,
-            scale_rewards=cfg.scale_rewards,
-            log_completions=False,
-            # Several processes without CUDA: distributed (gloo) only when told the device is the CPU.
-            use_cpu=not cuda and world_size() > 1,
-        )
-    except ValueError as e:  # TRL's own checks of option combinations
-        raise ConfigError(f"GRPO options: {e}") from None
+    bf16 = bool(cuda and torch.cuda.is_bf16_supported())
+    args = _trl_args(trl, cfg, out, completion, cuda=cuda, bf16=bf16, log=log)
     decode = strict_decode(envs) if strict else trl_decode(envs)
     reward = PlanReward(decode, cfg.reward_config(), outcome=cfg.reward_kind == "outcome", envs=envs)
     reward_funcs: list[Any] = [reward]
@@ -636,6 +403,145 @@ def build_grpo_trainer(cfg: GRPORunConfig, *, log: Log = print) -> tuple[Any, An
         "prompts_rewritten": rewritten,
     }
     return trainer, tok, info
+
+
+def _prompt_rows(
+    cfg: GRPORunConfig, ref: str, envs: dict[str, Env], strict: bool, log: Log
+) -> tuple[GRPORunConfig, list[dict[str, Any]], int]:
+    """The prompts in the resolved prompt format: ``(cfg with that format, rows, prompts rewritten)``.
+
+    Raises:
+        ConfigError: Fewer distinct prompts than one step samples.
+    """
+    from safenet_core.models.load import load_tokenizer
+    from safenet_core.training.data import target_format
+
+    prompt_format, why = target_format(cfg.prompt_format, ref, load_tokenizer(ref), prompt_style(cfg.data))
+    cfg = replace(cfg, prompt_format=prompt_format)  # run_config.json records the resolved format
+    rows, rewritten = load_prompts(cfg.data, envs, prompt_format, strict=strict)
+    log(f"prompt format: {prompt_format} ({why})")
+    if rewritten:
+        log(
+            f"{rewritten} prompts of `--data` written again in the {prompt_format} format "
+            "from their environments"
+        )
+    per_step = cfg.batch_size * cfg.grad_accum // cfg.num_generations
+    if len(rows) < per_step:
+        # TRL's sampler drops an incomplete round: training would stop at step 0 without a word.
+        raise ConfigError(
+            f"`--data` {cfg.data} has {len(rows)} distinct prompts, but a step samples {per_step} "
+            f"(batch_size × grad_accum / num_generations); lower `grad_accum` or `batch_size`, or add prompts"
+        )
+    return cfg, rows, rewritten
+
+
+def _write_run_files(out: Path, cfg: GRPORunConfig, n_rows: int) -> None:
+    """``run_config.json`` and ``data_manifest.json`` (refused when the folder holds another run)."""
+    from safenet_core.training.trainers import _check_config_matches
+
+    _check_config_matches(out, cfg)
+    (out / "run_config.json").write_text(json.dumps(asdict(cfg), indent=2) + "\n", encoding="utf-8")
+    manifest = data_manifest(cfg.data, n_rows)
+    manifest["envs"] = [{"path": str(f.resolve()), "sha256": file_sha256(f)} for f in cfg.env_files()]
+    (out / "data_manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+
+
+def _as_chat(
+    rows: list[dict[str, Any]], cfg: GRPORunConfig, ref: str, tok: Any, log: Log
+) -> tuple[list[dict[str, Any]], bool]:
+    """The rows as the starting run was trained: through the chat template (prompt = user turn) or not."""
+    from safenet_core.models.load import read_run
+    from safenet_core.models.tokenizer import uses_chat_template
+
+    started_chat = read_run(ref)["summary"].get("chat_template") if Path(ref).is_dir() else None
+    chat = uses_chat_template(tok, cfg.chat_template if cfg.chat_template is not None else started_chat)
+    if chat:
+        rows = [
+            r
+            if isinstance(r["prompt"], list)
+            else {**r, "prompt": [{"role": "user", "content": r["prompt"]}]}
+            for r in rows
+        ]
+        log("chat template: on (each prompt is the user turn)")
+    return rows, chat
+
+
+def _lengths(
+    cfg: GRPORunConfig,
+    rows: list[dict[str, Any]],
+    envs: Mapping[str, Env],
+    model: Any,
+    tok: Any,
+    chat: bool,
+    log: Log,
+) -> tuple[int, int]:
+    """``(max_completion_length, longest prompt)`` in tokens.
+
+    Raises:
+        ConfigError: The longest prompt and the completion do not fit ``max_length`` or the
+            model's context (prompts are never truncated).
+    """
+    completion = cfg.max_completion_length or _completion_budget(rows, envs, tok) + 8
+    context = getattr(getattr(model, "config", None), "max_position_embeddings", None)
+    limit = cfg.max_length or (int(context) if context else None)
+    longest_prompt = _longest_prompt(rows, tok, chat)
+    if limit is not None and longest_prompt + completion > limit:
+        what = "`max_length`" if cfg.max_length else "the model's context (max_position_embeddings)"
+        raise ConfigError(
+            f"the longest prompt of `--data` {cfg.data} ({longest_prompt} tokens) plus "
+            f"`max_completion_length` {completion} exceeds {what} {limit}; prompts are never truncated"
+        )
+    log(f"longest prompt: {longest_prompt} tokens; answers up to {completion} tokens")
+    return completion, longest_prompt
+
+
+def _trl_args(
+    trl: Any, cfg: GRPORunConfig, out: Path, completion: int, *, cuda: bool, bf16: bool, log: Log
+) -> Any:
+    """TRL's ``GRPOConfig`` for ``cfg``.
+
+    Raises:
+        ConfigError: TRL refuses the combination of options.
+    """
+    from safenet_core.training.trainers import _optimizer
+
+    checkpointing = cfg.gradient_checkpointing if cfg.gradient_checkpointing is not None else cuda
+    try:
+        return trl.GRPOConfig(
+            output_dir=str(out / "checkpoints"),
+            num_train_epochs=cfg.epochs,
+            max_steps=cfg.max_steps,
+            learning_rate=cfg.learning_rate,
+            per_device_train_batch_size=cfg.batch_size,
+            gradient_accumulation_steps=cfg.grad_accum,
+            warmup_steps=cfg.warmup,
+            logging_steps=cfg.logging_steps,
+            logging_first_step=True,
+            save_strategy="steps",
+            save_steps=cfg.save_steps,
+            save_total_limit=2,
+            seed=cfg.seed,
+            optim=_optimizer(cfg, log),
+            bf16=bf16,
+            gradient_checkpointing=checkpointing,
+            report_to="none",
+            disable_tqdm=True,
+            dataloader_num_workers=0,
+            num_generations=cfg.num_generations,
+            max_completion_length=completion,
+            temperature=cfg.temperature,
+            top_p=cfg.top_p,
+            beta=cfg.beta,
+            epsilon=cfg.epsilon,
+            num_iterations=cfg.num_iterations,
+            loss_type=cfg.loss_type,
+            scale_rewards=cfg.scale_rewards,
+            log_completions=False,
+            # Several processes without CUDA: distributed (gloo) only when told the device is the CPU.
+            use_cpu=not cuda and world_size() > 1,
+        )
+    except ValueError as e:  # TRL's own checks of option combinations
+        raise ConfigError(f"GRPO options: {e}") from None
 
 
 def _longest_prompt(rows: list[dict[str, Any]], tok: Any, chat: bool) -> int:
