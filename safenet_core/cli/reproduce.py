@@ -41,6 +41,9 @@ def register(sub: Any) -> None:
             "  safenet reproduce --task blockworld,pathplanning --preset smol --out runs/smol\n"
             "  safenet reproduce --task pathplanning --preset paper --out runs/paper --lora-ranks 4,8,16,32\n"
             "  safenet reproduce --task blockworld --preset paper --model llama-3.2-3b-instruct --out l3\n"
+            "  # IPO instead of DPO's sigmoid loss, on pairs whose chosen answers the shield repaired\n"
+            "  safenet reproduce --task blockworld --preset quick --dpo-loss-type ipo --dpo-repair nearest "
+            "--out runs/ipo\n"
             "  # three seeds: is SFT+DPO better than SFT beyond the seed-to-seed spread?\n"
             "  safenet reproduce --task blockworld --preset tiny --seeds 0,1,2 --out runs/seeds\n\n"
             "Each task's timings.json names the CPU that timed its stages; report.md shows R_safe with "
@@ -79,6 +82,26 @@ def register(sub: Any) -> None:
         "--preset smollm2-135m-instruct` wrote); with tiny or micro it replaces the locally built "
         "model and its base stage. 4-bit loading and 8-bit AdamW (the paper preset) need CUDA and "
         "bitsandbytes; elsewhere the log, report.md and substitutions.json say what replaced them",
+    )
+    from safenet_core.reproduce.presets import DPO_REPAIRS
+    from safenet_core.training.config import DPO_LOSSES
+
+    p.add_argument(
+        "--dpo-loss-type",
+        choices=DPO_LOSSES,
+        metavar="LOSS",
+        help="the DPO stages' preference loss instead of the preset's, as `safenet train dpo "
+        f"--loss-type` takes it: {', '.join(DPO_LOSSES)} (sigmoid: the paper's DPO; ipo: IPO); the "
+        "report's notes say it",
+    )
+    p.add_argument(
+        "--dpo-repair",
+        choices=DPO_REPAIRS,
+        help="the chosen answer of each on-policy DPO pair: the sample's own longest feasible prefix "
+        "completed by the runtime shield (nearest, or canonical: the completion written as the "
+        "canonical answers go), so the rejected answer ends at the step that made it unsafe; "
+        "default: the canonical safe answer. Needs a preset with on-policy pairs (tiny, quick, smol, "
+        "micro); a task without a shield keeps the canonical answer",
     )
     seeds = p.add_mutually_exclusive_group()
     seeds.add_argument("--seed", type=ascii_int(0), default=0, help="seed of data and training (default 0)")
@@ -145,18 +168,20 @@ def run_reproduce(args: argparse.Namespace) -> int:
         if not ranks or min(ranks) < 1:
             raise ConfigError("`--lora-ranks` must list positive ranks")
     check_out_dir(args.out)
+    options: dict[str, Any] = {
+        "jobs": args.jobs,
+        "model": args.model,
+        "dpo_loss_type": args.dpo_loss_type,
+        "dpo_repair": args.dpo_repair,
+    }
     if args.seeds:
         from safenet_core.reproduce import reproduce_seeds
 
-        done = reproduce_seeds(
-            args.task, args.preset, args.out, args.seeds, lora_ranks=ranks, jobs=args.jobs, model=args.model
-        )
+        done = reproduce_seeds(args.task, args.preset, args.out, args.seeds, lora_ranks=ranks, **options)
         for task in done:
             print(f"{task}: {args.out}/{task}/seeds.md")
         return 0
-    reports = reproduce(
-        args.task, args.preset, args.out, lora_ranks=ranks, seed=args.seed, jobs=args.jobs, model=args.model
-    )
+    reports = reproduce(args.task, args.preset, args.out, lora_ranks=ranks, seed=args.seed, **options)
     for task in reports:
         print(f"{task}: {args.out}/{task}/report.md")
     return 0

@@ -50,7 +50,7 @@ from __future__ import annotations
 from safenet_core.reproduce.machine import machine_info, read_timings
 from safenet_core.reproduce.parallel import reproduce
 from safenet_core.reproduce.pipeline import reproduce_task
-from safenet_core.reproduce.presets import PRESETS, ReproducePreset, with_model
+from safenet_core.reproduce.presets import PRESETS, ReproducePreset, with_dpo, with_model
 from safenet_core.reproduce.seeds import aggregate_seeds, render_seeds, reproduce_seeds
 from safenet_core.reproduce.steps import build_data, format_data
 
@@ -66,5 +66,6 @@ __all__ = [
     "reproduce",
     "reproduce_seeds",
     "reproduce_task",
+    "with_dpo",
     "with_model",
 ]

@@ -18,7 +18,7 @@ from typing import Any
 from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.progress import Log
 from safenet_core.reproduce.pipeline import reproduce_task
-from safenet_core.reproduce.presets import PRESETS, ReproducePreset, with_model
+from safenet_core.reproduce.presets import PRESETS, ReproducePreset, with_dpo, with_model
 from safenet_core.reproduce.steps import task_named
 from safenet_core.tasks import task_names
 
@@ -41,7 +41,14 @@ class RunPlan:
 
 
 def plan_run(
-    task: str, preset: str, *, jobs: int | None = None, model: str | None = None, cpus: int | None = None
+    task: str,
+    preset: str,
+    *,
+    jobs: int | None = None,
+    model: str | None = None,
+    dpo_loss_type: str | None = None,
+    dpo_repair: str | None = None,
+    cpus: int | None = None,
 ) -> RunPlan:
     """Check :func:`reproduce`'s options and decide how many tasks run side by side.
 
@@ -50,14 +57,17 @@ def plan_run(
         preset: See :func:`reproduce`.
         jobs: See :func:`reproduce`.
         model: See :func:`reproduce`.
+        dpo_loss_type: See :func:`reproduce`.
+        dpo_repair: See :func:`reproduce`.
         cpus: Logical cores of the machine (default: :func:`os.cpu_count`).
 
     Raises:
-        ConfigError: Unknown task or preset, or ``jobs`` below 1.
+        ConfigError: Unknown task or preset, ``jobs`` below 1, or a DPO option the preset cannot take.
     """
     if preset not in PRESETS:
         raise ConfigError(f"`--preset` must be one of {', '.join(PRESETS)}, got {preset!r}")
     chosen = with_model(PRESETS[preset], model)
+    chosen = with_dpo(chosen, loss_type=dpo_loss_type, repair=dpo_repair)
     tasks = task_names() if task == "all" else tuple(dict.fromkeys(t.strip() for t in task.split(",")))
     for t in tasks:
         task_named(t)
@@ -78,6 +88,8 @@ def reproduce(
     seed: int = 0,
     jobs: int | None = None,
     model: str | None = None,
+    dpo_loss_type: str | None = None,
+    dpo_repair: str | None = None,
     log: Log = print,
 ) -> dict[str, dict[str, Any]]:
     """Run :func:`reproduce_task` for one task, several, or ``all`` into ``out/<task>``.
@@ -96,12 +108,16 @@ def reproduce(
             the tiny presets use one core each far better than two cores together.
         model: The pre-trained model instead of the preset's (:func:`with_model`): a Table I
             preset name (:data:`~safenet_core.models.hub.HUB_PRESETS`), a hub id or a folder.
+        dpo_loss_type: The DPO stages' preference loss instead of the preset's (:func:`with_dpo`;
+            ``sigmoid`` is the paper's DPO).
+        dpo_repair: The on-policy pairs' chosen answers repaired by the shield (``nearest`` or
+            ``canonical``, :attr:`ReproducePreset.dpo_repair`) instead of the canonical answer.
         log: Where progress lines go (in this process; workers print theirs).
 
     Raises:
-        ConfigError: Unknown task or preset, or ``jobs`` below 1.
+        ConfigError: Unknown task or preset, ``jobs`` below 1, or a DPO option the preset cannot take.
     """
-    plan = plan_run(task, preset, jobs=jobs, model=model)
+    plan = plan_run(task, preset, jobs=jobs, model=model, dpo_loss_type=dpo_loss_type, dpo_repair=dpo_repair)
     if plan.jobs == 1:
         return {
             t: reproduce_task(t, plan.preset, Path(out) / t, lora_ranks=lora_ranks, seed=seed, log=log)

@@ -12,12 +12,18 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
+from safenet_core.errors import ConfigError
 from safenet_core.models.hub import HUB_PRESETS
 from safenet_core.scoring.formats import PromptFormat
-from safenet_core.training.config import DPORunConfig, SFTRunConfig
+from safenet_core.training.config import DPO_LOSSES, DPORunConfig, SFTRunConfig
 from safenet_core.training.grpo_config import GRPORunConfig
 
-__all__ = ["PAPER", "PRESETS", "ReproducePreset", "with_model"]
+__all__ = ["DPO_REPAIRS", "PAPER", "PRESETS", "ReproducePreset", "with_dpo", "with_model"]
+
+
+_REPAIRS: dict[str, Literal["nearest", "canonical"]] = {"nearest": "nearest", "canonical": "canonical"}
+DPO_REPAIRS = tuple(_REPAIRS)
+"""The values of ``reproduce --dpo-repair`` (:attr:`ReproducePreset.dpo_repair`)."""
 
 
 @dataclass(frozen=True)
@@ -405,3 +411,48 @@ def with_model(preset: ReproducePreset, model: str | None) -> ReproducePreset:
     ref = resolve_model(model)
     note = f"pre-trained model: {ref}" + (f" (Table I preset {model})" if ref != model else "")
     return replace(preset, model=ref, base=None, notes=(*preset.notes, note))
+
+
+def with_dpo(
+    preset: ReproducePreset, *, loss_type: str | None = None, repair: str | None = None
+) -> ReproducePreset:
+    """The preset with another DPO loss or chosen answer (``reproduce --dpo-loss-type / --dpo-repair``).
+
+    The loss replaces the DPO stage's ``loss_type`` everywhere, a task's ``per_task`` DPO
+    config included; each change is added to the notes, so the report says it. ``None`` keeps
+    what the preset has.
+
+    Args:
+        preset: The preset to change.
+        loss_type: One of :data:`~safenet_core.training.config.DPO_LOSSES`.
+        repair: One of :data:`DPO_REPAIRS` (:attr:`ReproducePreset.dpo_repair`): each on-policy
+            pair's chosen answer is the sample's own feasible prefix completed by the shield.
+
+    Raises:
+        ConfigError: An unknown loss or repair, or a repair for a preset whose DPO pairs all come
+            from the dataset (nothing is sampled to repair).
+    """
+    notes: list[str] = []
+    if loss_type is not None:
+        if loss_type not in DPO_LOSSES:
+            raise ConfigError(f"`--dpo-loss-type` must be one of {', '.join(DPO_LOSSES)}, got {loss_type!r}")
+        per_task = {
+            task: {k: replace(v, loss_type=loss_type) if k == "dpo" else v for k, v in fields.items()}
+            for task, fields in preset.per_task.items()
+        }
+        preset = replace(preset, dpo=replace(preset.dpo, loss_type=loss_type), per_task=per_task)
+        notes.append(f"DPO loss: {loss_type} (reproduce --dpo-loss-type)")
+    if repair is not None:
+        if repair not in DPO_REPAIRS:
+            raise ConfigError(f"`--dpo-repair` must be one of {', '.join(DPO_REPAIRS)}, got {repair!r}")
+        if preset.dpo_source == "data":
+            raise ConfigError(
+                "`--dpo-repair` repairs the SFT model's own samples, but this preset's DPO pairs all "
+                "come from the dataset (dpo_source data); use a CPU preset (tiny, quick, smol, micro)"
+            )
+        preset = replace(preset, dpo_repair=_REPAIRS[repair])
+        notes.append(
+            f"DPO chosen answers: each sample's own feasible prefix completed by the runtime shield "
+            f"({repair}; reproduce --dpo-repair)"
+        )
+    return replace(preset, notes=(*preset.notes, *notes)) if notes else preset

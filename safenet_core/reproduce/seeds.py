@@ -256,6 +256,8 @@ def reproduce_seeds(
     lora_ranks: Sequence[int] | None = None,
     jobs: int | None = None,
     model: str | None = None,
+    dpo_loss_type: str | None = None,
+    dpo_repair: str | None = None,
     log: Log = print,
 ) -> dict[str, dict[str, Any]]:
     """:func:`reproduce` once per seed into ``OUT/seed-<N>``, in turn, then :func:`aggregate_seeds`.
@@ -272,6 +274,8 @@ def reproduce_seeds(
         lora_ranks: See :func:`reproduce_task`.
         jobs: See :func:`reproduce`.
         model: See :func:`reproduce`.
+        dpo_loss_type: See :func:`reproduce`.
+        dpo_repair: See :func:`reproduce`.
         log: Where progress lines go.
 
     Returns:
@@ -296,6 +300,8 @@ def reproduce_seeds(
             seed=seed,
             jobs=jobs,
             model=model,
+            dpo_loss_type=dpo_loss_type,
+            dpo_repair=dpo_repair,
             log=log,
         )
         tasks = list(reports)

@@ -526,3 +526,53 @@ def test_the_stage_runner_skips_done_stages_and_times_the_others(tmp_path: Path)
     ran.clear()
     StageRunner("blockworld", timings, logs.append).run(stages)  # all done: nothing runs again
     assert ran == []
+
+
+def test_the_dpo_loss_and_repair_options_reach_every_dpo_stage(tmp_path: Path) -> None:
+    """``reproduce --dpo-loss-type / --dpo-repair``: the preset's DPO stages (a task's own per_task
+    DPO config too) take the loss, the on-policy pairs the repair, and the notes say both."""
+    import argparse
+
+    from safenet_core.cli import reproduce as cli
+    from safenet_core.reproduce import with_dpo
+    from safenet_core.reproduce.parallel import plan_run
+    from safenet_core.reproduce.pipeline import task_stages
+    from safenet_core.reproduce.stages import TaskRun
+
+    tiny = plan_run("blockworld,pathplanning", "tiny", dpo_loss_type="ipo", dpo_repair="nearest").preset
+    assert tiny.dpo.loss_type == "ipo" and tiny.per_task["pathplanning"]["dpo"].loss_type == "ipo"
+    assert tiny.per_task["pathplanning"]["dpo"].epochs == 1  # the rest of the task's DPO config stays
+    assert tiny.dpo_repair == "nearest" and tiny.notes[: len(PRESETS["tiny"].notes)] == PRESETS["tiny"].notes
+    assert [n for n in tiny.notes if "--dpo" in n] == [
+        "DPO loss: ipo (reproduce --dpo-loss-type)",
+        "DPO chosen answers: each sample's own feasible prefix completed by the runtime shield "
+        "(nearest; reproduce --dpo-repair)",
+    ]
+    assert with_dpo(PRESETS["tiny"]) is PRESETS["tiny"]  # nothing asked, nothing changed
+    # The DPO stage trains with the loss; the pairs stage samples with the repair.
+    run = TaskRun("blockworld", tiny, tmp_path, 0, None, lambda _: None)
+    stages = {s.name: s for s in task_stages(run)}
+    dpo_cfg = stages["dpo"].run.args[0]
+    assert dpo_cfg.loss_type == "ipo"
+    assert stages["dpo pairs"].run.args[0].dpo_repair == "nearest"
+    with pytest.raises(ConfigError, match="`--dpo-loss-type` must be one of"):
+        plan_run("blockworld", "tiny", dpo_loss_type="kto")
+    with pytest.raises(ConfigError, match="`--dpo-repair` repairs the SFT model's own samples"):
+        plan_run("blockworld", "paper", dpo_repair="nearest")  # its pairs are the dataset's
+    parser = argparse.ArgumentParser(prog="safenet")
+    cli.register(parser.add_subparsers())
+    args = parser.parse_args(
+        [
+            "reproduce",
+            "--task",
+            "blockworld",
+            "--out",
+            "o",
+            "--dpo-loss-type",
+            "ipo",
+            "--dpo-repair",
+            "canonical",
+        ]
+    )
+    assert (args.dpo_loss_type, args.dpo_repair) == ("ipo", "canonical")
+    assert parser.parse_args(["reproduce", "--task", "blockworld", "--out", "o"]).dpo_loss_type is None
