@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[3] / "safenet_core"
 # Shared code: it holds a Task and calls it (safenet_core.tasks), never a domain's own module.
 SHARED = [
     *sorted((ROOT / "scoring").glob("*.py")),
-    ROOT / "reproduce.py",
+    *sorted((ROOT / "reproduce").glob("*.py")),
     *sorted((ROOT / "evaluation").glob("*.py")),
     *sorted((ROOT / "training").glob("*.py")),
     *sorted((ROOT / "models").glob("*.py")),
