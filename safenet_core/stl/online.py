@@ -21,7 +21,9 @@ every completion (a hypothesis property in ``tests/safenet_core/stl/test_online.
 nothing is unknown (every sample known, one length) it is also **exact**: the answer is that
 trace's verdict.
 
-**How.** Each subformula's value at each step is three-valued (true / false / unknown), kept as
+**How.** The formulas are compiled by :func:`~safenet_core.stl.program.compile_program`, the
+compiler the offline semantics uses, and each :class:`~safenet_core.stl.program.Op` has one kernel
+here (``_kernel``). Each subformula's value at each step is three-valued (true / false / unknown), kept as
 two bit sets: the steps where it *must* hold and those where it *may* hold (Kleene logic:
 ``¬`` swaps them, every other operator is monotone and maps each set alone). An atom is decided at
 a step when its terms' possible values decide it: interval arithmetic over the bounds (``+ - *``,
@@ -54,10 +56,10 @@ modelled, only each signal's own domain. None of this makes an answer wrong, onl
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Any, Literal, TypeAlias
+from typing import Any, Literal, TypeAlias, assert_never
 
 import numpy as np
 
@@ -65,28 +67,17 @@ from safenet_core.errors import ConfigError, FormulaError, TraceError
 from safenet_core.stl.formula import (
     Abs,
     Add,
-    Always,
-    And,
-    BoolConst,
     CmpOp,
     Compare,
     Const,
-    Eventually,
     Formula,
-    Iff,
-    Implies,
     Mul,
     Neg,
-    Next,
-    Not,
-    Or,
-    Prop,
     Sub,
     Term,
-    Until,
     Var,
-    Xor,
 )
+from safenet_core.stl.program import Instr, Op, Program, compile_program
 
 __all__ = [
     "Domain",
@@ -153,26 +144,15 @@ _ANY = ValueRange()
 _MAX_PAIRS = 4096
 
 
-# --------------------------------------------------------------------------- compilation
-
-_CONST, _ATOM, _NOT, _AND, _OR, _IMPLIES, _IFF, _XOR, _ALWAYS, _EVENTUALLY, _NEXT, _UNTIL = range(12)
+# --------------------------------------------------------------------------- the program's extent
 
 
 @dataclass(frozen=True, slots=True)
-class _Node:
-    op: int
-    args: tuple[int, ...]
-    lo: int = 0
-    hi: int | None = None  # None: unbounded
-    value: bool = False  # for _CONST
-    atom: Compare | None = None  # for _ATOM
+class _Plan:
+    """A compiled program (:func:`~safenet_core.stl.program.compile_program`) and how far past
+    the known part of a trace its answers can still change."""
 
-
-@dataclass(frozen=True, slots=True)
-class _Program:
-    nodes: tuple[_Node, ...]
-    roots: tuple[int, ...]
-    signals: frozenset[str]
+    program: Program
     # Furthest step (from 0) the roots read, or None when some window is unbounded.
     reach: int | None
     # Extra steps past the known part after which the answer is the same for every longer trace
@@ -180,107 +160,56 @@ class _Program:
     horizon: int
 
 
-@lru_cache(maxsize=256)
-def _compile(formulas: tuple[Formula, ...]) -> _Program:
-    """Flatten formulas into nodes in dependency order; equal subtrees share one node."""
-    index: dict[Any, int] = {}
-    nodes: list[_Node] = []
-    reach: list[float] = []  # per node: furthest step read, relative to its own step
-    tail: list[int] = []  # per node: steps from the trace end over which its value may vary
-    settle: list[int] = []  # per node: tail steps before its value at a known step settles
-    sigs: set[str] = set()
+@dataclass(frozen=True, slots=True)
+class _Extent:
+    """Of one instruction, relative to its own step: the furthest step it reads (``inf``:
+    unbounded); the steps from the trace end over which its value may vary; the tail steps before
+    its value at a known step settles."""
 
-    def add(node: _Node, r: float, d: int, m: int) -> int:
-        nodes.append(node)
-        reach.append(r)
-        tail.append(d)
-        settle.append(m)
-        return len(nodes) - 1
-
-    def emit(f: Formula) -> int:
-        if f in index:
-            return index[f]
-        match f:
-            case BoolConst(value=v):
-                i = add(_Node(_CONST, (), value=v), 0, 1, 0)
-            case Compare():
-                sigs.update(_term_signals(f.left) | _term_signals(f.right))
-                i = add(_Node(_ATOM, (), atom=f), 0, 1, 0)
-            case Not(arg=g):
-                c = emit(g)
-                i = add(_Node(_NOT, (c,)), reach[c], tail[c], settle[c])
-            case And(args=gs) | Or(args=gs):
-                cs = tuple(emit(g) for g in gs)
-                op = _AND if isinstance(f, And) else _OR
-                i = add(
-                    _Node(op, cs),
-                    max(reach[c] for c in cs),
-                    max(tail[c] for c in cs),
-                    max(settle[c] for c in cs),
-                )
-            case Prop(name=name):  # a bare signal holds where it is > 0
-                sigs.add(name)
-                i = add(_Node(_ATOM, (), atom=Compare(CmpOp.GT, Var(name), Const(0))), 0, 1, 0)
-            case Implies(left=a, right=b) | Iff(left=a, right=b) | Xor(left=a, right=b):
-                cs = (emit(a), emit(b))
-                op = _IMPLIES if isinstance(f, Implies) else _IFF if isinstance(f, Iff) else _XOR
-                i = add(
-                    _Node(op, cs),
-                    max(reach[c] for c in cs),
-                    max(tail[c] for c in cs),
-                    max(settle[c] for c in cs),
-                )
-            case Always(arg=g, interval=iv) | Eventually(arg=g, interval=iv):
-                c = emit(g)
-                op = _ALWAYS if isinstance(f, Always) else _EVENTUALLY
-                far = iv.hi if iv.hi is not None else iv.lo + 1
-                r = math.inf if iv.hi is None else iv.hi + reach[c]
-                i = add(_Node(op, (c,), iv.lo, iv.hi), r, tail[c] + far, max(settle[c], far + tail[c] + 1))
-            case Next(arg=g):
-                c = emit(g)
-                i = add(_Node(_NEXT, (c,)), reach[c] + 1, tail[c] + 1, max(settle[c], tail[c] + 2))
-            case Until(left=a, right=b, interval=iv):
-                cs = (emit(a), emit(b))
-                far = iv.hi if iv.hi is not None else iv.lo + 1
-                d = max(tail[c] for c in cs)
-                r = math.inf if iv.hi is None else iv.hi + max(reach[c] for c in cs)
-                m = max(max(settle[c] for c in cs), far + 2 * d + 2)
-                i = add(_Node(_UNTIL, cs, iv.lo, iv.hi), r, d + far + 1, m)
-            case _:
-                raise FormulaError(
-                    f"prefix monitoring does not know the formula node {type(f).__name__}: "
-                    "add it to safenet_core.stl.online"
-                )
-        index[f] = i
-        return i
-
-    roots = tuple(emit(f) for f in formulas)
-    far_read = max(reach[r] for r in roots)
-    horizon = max(settle[r] + tail[r] + 1 for r in roots)
-    return _Program(
-        tuple(nodes),
-        roots,
-        frozenset(sigs),
-        None if math.isinf(far_read) else int(far_read),
-        horizon,
-    )
+    reach: float
+    tail: int
+    settle: int
 
 
-def _term_signals(t: Term) -> frozenset[str]:
-    match t:
-        case Var(name=name):
-            return frozenset((name,))
-        case Const():
-            return frozenset()
-        case Neg(arg=a) | Abs(arg=a):
-            return _term_signals(a)
-        case Add(left=a, right=b) | Sub(left=a, right=b) | Mul(left=a, right=b):
-            return _term_signals(a) | _term_signals(b)
+_LEAF = _Extent(0, 1, 0)
+
+
+def _extent(ins: Instr, of: Sequence[_Extent]) -> _Extent:
+    """An instruction's extent from its operands' (mypy checks that no operator is missing)."""
+    cs = [of[c] for c in ins.args]
+    iv = ins.interval
+    far = iv.hi if iv.hi is not None else iv.lo + 1
+    match ins.op:
+        case Op.CONST | Op.ATOM:
+            return _LEAF
+        case Op.NOT | Op.AND | Op.OR | Op.IMPLIES | Op.IFF | Op.XOR:
+            return _Extent(max(c.reach for c in cs), max(c.tail for c in cs), max(c.settle for c in cs))
+        case Op.ALWAYS | Op.EVENTUALLY:
+            (c,) = cs
+            reach = math.inf if iv.hi is None else iv.hi + c.reach
+            return _Extent(reach, c.tail + far, max(c.settle, far + c.tail + 1))
+        case Op.NEXT:
+            (c,) = cs
+            return _Extent(c.reach + 1, c.tail + 1, max(c.settle, c.tail + 2))
+        case Op.UNTIL:
+            d = max(c.tail for c in cs)
+            reach = math.inf if iv.hi is None else iv.hi + max(c.reach for c in cs)
+            settle = max(max(c.settle for c in cs), far + 2 * d + 2)
+            return _Extent(reach, d + far + 1, settle)
         case _:
-            raise FormulaError(
-                f"prefix monitoring does not know the term {type(t).__name__}: "
-                "add it to safenet_core.stl.online"
-            )
+            assert_never(ins.op)
+
+
+@lru_cache(maxsize=256)
+def _plan(formulas: tuple[Formula, ...]) -> _Plan:
+    program = compile_program(formulas)
+    extents: list[_Extent] = []
+    for ins in program.instrs:
+        extents.append(_extent(ins, extents))
+    roots = [extents[r] for r in program.roots]
+    far_read = max(e.reach for e in roots)
+    horizon = max(e.settle + e.tail + 1 for e in roots)
+    return _Plan(program, None if math.isinf(far_read) else int(far_read), horizon)
 
 
 # --------------------------------------------------------------------------- the trace's abstraction
@@ -597,8 +526,8 @@ class PrefixMonitor:
         )
         if not self.formulas:
             raise ConfigError("`formulas` is empty: give at least one formula to monitor")
-        self._program = _compile(self.formulas)
-        self.signals: frozenset[str] = self._program.signals
+        self._plan = _plan(self.formulas)
+        self.signals: frozenset[str] = self._plan.program.signals
 
     def statuses(
         self,
@@ -622,7 +551,8 @@ class PrefixMonitor:
             TraceError: A known signal is not 1-D numeric or holds NaN.
             ConfigError: An invalid ``length`` or ``bounds``.
         """
-        program = self._program
+        plan = self._plan
+        program = plan.program
         known = {s: _known_samples(s, prefix[s]) for s in program.signals if s in prefix}
         domains = {s: _domains(s, bounds[s]) for s in program.signals if bounds and s in bounds}
         k = max((len(a) for a in known.values()), default=0)
@@ -632,7 +562,7 @@ class PrefixMonitor:
             [k, *(len(known.get(s, ())) + len(d) - 1 for s, d in domains.items())],
         )
         # Longer traces than this give the same answers (see the module docstring).
-        need = program.reach + 1 if program.reach is not None else tail + program.horizon
+        need = plan.reach + 1 if plan.reach is not None else tail + plan.horizon
         cap = max(lo, need) if hi is None else min(hi, max(lo, need))
         rows = _rows(lo, cap, cap)
         sig = {
@@ -685,63 +615,148 @@ def _length_range(length: int | tuple[int, int | None] | None, k: int, reads: bo
     return max(lo, k, 1), hi
 
 
-def _run(program: _Program, sig: Mapping[str, _Signal], rows: _Rows) -> tuple[list[int], list[int]]:
-    """The must/may bit sets of every node (every operator keeps them within ``rows.full``)."""
-    must: list[int] = []
-    may: list[int] = []
-    full, absent, present, last = rows.full, rows.absent, rows.present, rows.steps - 1
-    atoms = iter(_atom_bits([n.atom for n in program.nodes if n.atom is not None], sig, rows))
-    for node in program.nodes:
-        op, args = node.op, node.args
-        if op == _ATOM:
-            m, y = next(atoms)
-        elif op == _CONST:
-            m = y = full if node.value else 0
-        elif op == _NOT:
-            m, y = full & ~may[args[0]], full & ~must[args[0]]
-        elif op == _AND:
-            m, y = must[args[0]], may[args[0]]
-            for c in args[1:]:
-                m &= must[c]
-                y &= may[c]
-        elif op == _OR:
-            m, y = must[args[0]], may[args[0]]
-            for c in args[1:]:
-                m |= must[c]
-                y |= may[c]
-        elif op == _IMPLIES:
-            a, b = args
-            m, y = (full & ~may[a]) | must[b], (full & ~must[a]) | may[b]
-        elif op == _IFF:  # both or neither
-            ma, ya, mb, yb = must[args[0]], may[args[0]], must[args[1]], may[args[1]]
-            m = (ma & mb) | (full & ~ya & ~yb)
-            y = (ya & yb) | (full & ~ma & ~mb)
-        elif op == _XOR:  # exactly one
-            ma, ya, mb, yb = must[args[0]], may[args[0]], must[args[1]], may[args[1]]
-            m = (ma & ~yb) | (mb & ~ya)
-            y = (ya & full & ~mb) | (yb & full & ~ma)
-        elif op in (_ALWAYS, _EVENTUALLY):
-            c, lo, hi = args[0], node.lo, node.hi
-            if lo > last:  # the window starts past the end of every trace
-                m = y = full if op == _ALWAYS else 0
-            else:
-                b = last if hi is None or hi > last else hi
-                if op == _ALWAYS:  # steps past the end count as true
-                    m, y = _window(must[c] | absent, may[c] | absent, lo, b, use_or=False)
-                else:  # ... and as false
-                    m, y = _window(must[c] & present, may[c] & present, lo, b, use_or=True)
-        elif op == _NEXT:  # true at the last step
-            c = args[0]
-            m, y = (must[c] | absent) >> 1, (may[c] | absent) >> 1
-        elif op == _UNTIL:
-            a, b = args
-            m = _until(must[a], must[b], node.lo, node.hi, rows)
-            y = _until(may[a], may[b], node.lo, node.hi, rows)
-        else:  # pragma: no cover - _compile emits only the ops above
-            raise AssertionError(op)
+@dataclass(slots=True)
+class _Bits:
+    """One check in progress: the rows, the atoms' bit sets (in program order) and the must/may
+    bit sets of the instructions computed so far (every kernel keeps them within ``rows.full``)."""
+
+    rows: _Rows
+    atoms: Iterator[tuple[int, int]]
+    must: list[int] = field(default_factory=list)
+    may: list[int] = field(default_factory=list)
+
+
+# A kernel computes its instruction's (must, may) bit sets from its operands'.
+_Kernel = Callable[[Instr, _Bits], tuple[int, int]]
+
+
+def _run(program: Program, sig: Mapping[str, _Signal], rows: _Rows) -> tuple[list[int], list[int]]:
+    """The must/may bit sets of every instruction."""
+    atoms = [ins.atom for ins in program.instrs if ins.atom is not None]
+    bits = _Bits(rows, iter(_atom_bits(atoms, sig, rows)))
+    must, may = bits.must, bits.may
+    for ins in program.instrs:
+        m, y = _KERNELS[ins.op](ins, bits)
         must.append(m)
         may.append(y)
     return must, may
+
+
+def _const(ins: Instr, bits: _Bits) -> tuple[int, int]:
+    v = bits.rows.full if ins.value else 0
+    return v, v
+
+
+def _atom_bits_of(ins: Instr, bits: _Bits) -> tuple[int, int]:
+    return next(bits.atoms)  # computed together for all atoms, before the run
+
+
+def _not(ins: Instr, bits: _Bits) -> tuple[int, int]:
+    (a,), full = ins.args, bits.rows.full
+    return full & ~bits.may[a], full & ~bits.must[a]
+
+
+def _and(ins: Instr, bits: _Bits) -> tuple[int, int]:
+    must, may, args = bits.must, bits.may, ins.args
+    m, y = must[args[0]], may[args[0]]
+    for c in args[1:]:
+        m &= must[c]
+        y &= may[c]
+    return m, y
+
+
+def _or(ins: Instr, bits: _Bits) -> tuple[int, int]:
+    must, may, args = bits.must, bits.may, ins.args
+    m, y = must[args[0]], may[args[0]]
+    for c in args[1:]:
+        m |= must[c]
+        y |= may[c]
+    return m, y
+
+
+def _implies(ins: Instr, bits: _Bits) -> tuple[int, int]:
+    (a, b), full, must, may = ins.args, bits.rows.full, bits.must, bits.may
+    return (full & ~may[a]) | must[b], (full & ~must[a]) | may[b]
+
+
+def _iff(ins: Instr, bits: _Bits) -> tuple[int, int]:  # both or neither
+    (a, b), full = ins.args, bits.rows.full
+    ma, ya, mb, yb = bits.must[a], bits.may[a], bits.must[b], bits.may[b]
+    return (ma & mb) | (full & ~ya & ~yb), (ya & yb) | (full & ~ma & ~mb)
+
+
+def _xor(ins: Instr, bits: _Bits) -> tuple[int, int]:  # exactly one
+    (a, b), full = ins.args, bits.rows.full
+    ma, ya, mb, yb = bits.must[a], bits.may[a], bits.must[b], bits.may[b]
+    return (ma & ~yb) | (mb & ~ya), (ya & full & ~mb) | (yb & full & ~ma)
+
+
+def _always(ins: Instr, bits: _Bits) -> tuple[int, int]:
+    (c,), iv, rows = ins.args, ins.interval, bits.rows
+    last = rows.steps - 1
+    if iv.lo > last:  # the window starts past the end of every trace
+        return rows.full, rows.full
+    b = last if iv.hi is None or iv.hi > last else iv.hi
+    # Steps past the end count as true.
+    return _window(bits.must[c] | rows.absent, bits.may[c] | rows.absent, iv.lo, b, use_or=False)
+
+
+def _eventually(ins: Instr, bits: _Bits) -> tuple[int, int]:
+    (c,), iv, rows = ins.args, ins.interval, bits.rows
+    last = rows.steps - 1
+    if iv.lo > last:
+        return 0, 0
+    b = last if iv.hi is None or iv.hi > last else iv.hi
+    # Steps past the end count as false.
+    return _window(bits.must[c] & rows.present, bits.may[c] & rows.present, iv.lo, b, use_or=True)
+
+
+def _next(ins: Instr, bits: _Bits) -> tuple[int, int]:  # true at the last step
+    (c,), absent = ins.args, bits.rows.absent
+    return (bits.must[c] | absent) >> 1, (bits.may[c] | absent) >> 1
+
+
+def _until_bits(ins: Instr, bits: _Bits) -> tuple[int, int]:
+    (a, b), iv, rows = ins.args, ins.interval, bits.rows
+    return (
+        _until(bits.must[a], bits.must[b], iv.lo, iv.hi, rows),
+        _until(bits.may[a], bits.may[b], iv.lo, iv.hi, rows),
+    )
+
+
+def _kernel(op: Op) -> _Kernel:
+    """The three-valued semantics of each operator (mypy checks that none is missing)."""
+    match op:
+        case Op.CONST:
+            return _const
+        case Op.ATOM:
+            return _atom_bits_of
+        case Op.NOT:
+            return _not
+        case Op.AND:
+            return _and
+        case Op.OR:
+            return _or
+        case Op.IMPLIES:
+            return _implies
+        case Op.IFF:
+            return _iff
+        case Op.XOR:
+            return _xor
+        case Op.ALWAYS:
+            return _always
+        case Op.EVENTUALLY:
+            return _eventually
+        case Op.NEXT:
+            return _next
+        case Op.UNTIL:
+            return _until_bits
+        case _:
+            assert_never(op)
+
+
+# Indexed by the op's value (see safenet_core.stl.semantics._KERNELS).
+_KERNELS: tuple[_Kernel, ...] = tuple(_kernel(op) for op in Op)
 
 
 @lru_cache(maxsize=256)

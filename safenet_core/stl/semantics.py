@@ -34,18 +34,19 @@ it holds and ``x != c`` exactly when it is violated, as do strict comparisons on
 Never derive the verdict from ``robustness >= 0`` on integer-valued signals.
 
 Every operator is O(N·T) in numpy (see :mod:`safenet_core.stl.windows`). A formula is compiled
-once into a flat program with shared subformulas evaluated once; evaluation at one step computes
-each subformula only at the steps its parents read (a top-level ``G[0,39]`` becomes one reduction),
-reuses the buffers of dead intermediates, and walks large batches in cache-sized slices of traces.
+once into a flat program (:mod:`safenet_core.stl.program`, shared with the prefix monitor) with
+shared subformulas evaluated once; each :class:`~safenet_core.stl.program.Op` has one kernel here
+(``_impl``). Evaluation at one step computes each subformula only at the steps its parents read
+(a top-level ``G[0,39]`` becomes one reduction), reuses the buffers of dead intermediates, and
+walks large batches in cache-sized slices of traces.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
-from functools import lru_cache
-from typing import Any, Literal
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal, assert_never
 
 import numpy as np
 
@@ -53,29 +54,16 @@ from safenet_core.errors import TraceError
 from safenet_core.stl.formula import (
     Abs,
     Add,
-    Always,
-    And,
-    BoolConst,
     CmpOp,
-    Compare,
     Const,
-    Eventually,
     Formula,
-    Iff,
-    Implies,
     Mul,
     Neg,
-    Next,
-    Not,
-    Or,
-    Prop,
     Sub,
     Term,
-    Until,
     Var,
-    Xor,
-    signals,
 )
+from safenet_core.stl.program import Instr, Op, Program, compile_program
 from safenet_core.stl.windows import Array, shift, until_at, until_unbounded, window_reduce
 
 __all__ = [
@@ -179,72 +167,67 @@ def _shape(s: tuple[int, ...]) -> str:
     return f"{s[1]} steps" if s[0] == 1 else f"{s[0]} traces × {s[1]} steps"
 
 
-# --------------------------------------------------------------------------- compilation
-
-
-@dataclass(frozen=True, slots=True)
-class _Instr:
-    op: str
-    args: tuple[int, ...]
-    node: Any  # the formula node (or term) this instruction computes
-
-
-@dataclass(frozen=True, slots=True)
-class _Program:
-    instrs: tuple[_Instr, ...]
-    signals: frozenset[str]
-    slots: Mapping[Any, int]
-    # Per instruction: the slots whose last reader it is (their buffers can be reused after it).
-    frees: tuple[tuple[int, ...], ...]
-
-
-@lru_cache(maxsize=4096)
-def _compile(formula: Formula) -> _Program:
-    """Flatten a formula into instructions in dependency order; equal subtrees share a slot."""
-    slots: dict[Any, int] = {}
-    instrs: list[_Instr] = []
-
-    def emit(node: Any) -> int:
-        if node in slots:
-            return slots[node]
-        match node:
-            case Compare():
-                args: tuple[int, ...] = ()
-                op = "compare"
-            case Prop():
-                args, op = (), "prop"
-            case BoolConst():
-                args, op = (), "const"
-            case Not(arg=g) | Always(arg=g) | Eventually(arg=g) | Next(arg=g):
-                args, op = (emit(g),), type(node).__name__.lower()
-            case And(args=gs) | Or(args=gs):
-                args, op = tuple(emit(g) for g in gs), type(node).__name__.lower()
-            case (
-                Implies(left=a, right=b)
-                | Iff(left=a, right=b)
-                | Xor(left=a, right=b)
-                | Until(left=a, right=b)
-            ):
-                args, op = (emit(a), emit(b)), type(node).__name__.lower()
-            case _:
-                raise TypeError(f"not a formula: {node!r}")
-        slots[node] = len(instrs)
-        instrs.append(_Instr(op, args, node))
-        return slots[node]
-
-    emit(formula)
-    last_use = {slot: i for i, ins in enumerate(instrs) for slot in ins.args}
-    frees = tuple(tuple(sorted({s for s in ins.args if last_use[s] == i})) for i, ins in enumerate(instrs))
-    return _Program(tuple(instrs), signals(formula), slots, frees)
-
-
 # --------------------------------------------------------------------------- evaluation
 
 # A slot's value: rows for steps lo..lo+len-1 of a time-major (steps, N) array.
 _Reg = tuple[Array, int]
 
 
-def _needed(program: _Program, length: int, at: int | None, every: bool) -> list[tuple[int, int]]:
+@dataclass(slots=True)
+class _Run:
+    """One evaluation in progress: what every kernel reads besides its own instruction.
+
+    Attributes:
+        frame: The traces (a slice of the batch, time-major).
+        boolean: Boolean semantics instead of robustness.
+        top: True / ``+∞``, the value of ``true`` and of an empty ``G`` window.
+        bottom: False / ``-∞``.
+        dtype: ``bool`` or ``float64``.
+        regs: The values of the slots computed so far (``None``: needed at no step).
+        pool: Buffers of dead slots by row count, reused to spare fresh allocations (page faults
+            on fresh (T, N) arrays cost more than the arithmetic).
+    """
+
+    frame: _Frame
+    boolean: bool
+    top: Any
+    bottom: Any
+    dtype: Any
+    regs: list[_Reg | None] = field(default_factory=list)
+    pool: dict[int, list[Array]] = field(default_factory=dict)
+
+    def take(self, rows: int) -> Array:
+        """A (rows, n) buffer to write into: a dead slot's, or a new one."""
+        free = self.pool.get(rows)
+        return free.pop() if free else np.empty((rows, self.frame.n), dtype=self.dtype)
+
+    def rows(self, slot: int, lo: int, hi: int) -> Array:
+        """Rows for steps lo..hi of a slot's value (which must cover them)."""
+        reg = self.regs[slot]
+        assert reg is not None
+        return reg[0][lo - reg[1] : hi - reg[1] + 1]
+
+    def full(self, rows: int, value: Any) -> Array:
+        return np.full((rows, self.frame.n), value, dtype=self.dtype)
+
+
+# A kernel computes its instruction over steps lo..hi: the rows, and whether the caller owns them
+# (False for a broadcast constant, whose buffer must not be reused).
+_Kernel = Callable[[Instr, int, int, _Run], tuple[Array, bool]]
+# The steps of its operands an instruction reads to compute steps lo..hi: (slot, lo, hi) each,
+# given the last step of the trace.
+_Reads = Callable[[Instr, int, int, int], Sequence[tuple[int, int, int]]]
+
+
+@dataclass(frozen=True, slots=True)
+class _Impl:
+    """The offline semantics of one :class:`Op`."""
+
+    kernel: _Kernel
+    reads: _Reads
+
+
+def _needed(program: Program, length: int, at: int | None, every: bool) -> list[tuple[int, int]]:
     """The steps at which each slot's value is needed, as ``(lo, hi)``; ``lo > hi`` if none.
 
     Evaluating at one step only needs the root there; a ``G[a,b]`` needs its body on
@@ -255,40 +238,44 @@ def _needed(program: _Program, length: int, at: int | None, every: bool) -> list
     if every:
         return [(0, last)] * len(program.instrs)
     need = [(length, -1)] * len(program.instrs)
-    need[-1] = (0, last) if at is None else (at, at)
-
-    def want(slot: int, lo: int, hi: int) -> None:
-        lo, hi = max(lo, 0), min(hi, last)
-        if lo <= hi:
-            old = need[slot]
-            need[slot] = (min(old[0], lo), max(old[1], hi))
-
+    need[program.roots[0]] = (0, last) if at is None else (at, at)
     for i in range(len(program.instrs) - 1, -1, -1):
         lo, hi = need[i]
         if lo > hi:
             continue
         ins = program.instrs[i]
-        match ins.op:
-            case "not" | "and" | "or" | "implies" | "iff" | "xor":
-                for a in ins.args:
-                    want(a, lo, hi)
-            case "always" | "eventually":
-                iv = ins.node.interval
-                want(ins.args[0], lo + iv.lo, last if iv.hi is None else hi + iv.hi)
-            case "next":
-                want(ins.args[0], lo + 1, hi + 1)
-            case "until":
-                iv = ins.node.interval
-                if lo == hi and iv.hi is not None:
-                    want(ins.args[0], lo, lo + iv.hi - 1)
-                    want(ins.args[1], lo + iv.lo, lo + iv.hi)
-                elif lo == hi:
-                    want(ins.args[0], lo, last)
-                    want(ins.args[1], lo + iv.lo, last)
-                else:
-                    want(ins.args[0], lo, last)
-                    want(ins.args[1], lo, last)
+        for slot, a, b in _READS[ins.op](ins, lo, hi, last):
+            a, b = max(a, 0), min(b, last)
+            if a <= b:
+                old = need[slot]
+                need[slot] = (min(old[0], a), max(old[1], b))
     return need
+
+
+def _reads_nothing(ins: Instr, lo: int, hi: int, last: int) -> Sequence[tuple[int, int, int]]:
+    return ()
+
+
+def _reads_pointwise(ins: Instr, lo: int, hi: int, last: int) -> Sequence[tuple[int, int, int]]:
+    return [(a, lo, hi) for a in ins.args]
+
+
+def _reads_window(ins: Instr, lo: int, hi: int, last: int) -> Sequence[tuple[int, int, int]]:
+    iv = ins.interval
+    return ((ins.args[0], lo + iv.lo, last if iv.hi is None else hi + iv.hi),)
+
+
+def _reads_next(ins: Instr, lo: int, hi: int, last: int) -> Sequence[tuple[int, int, int]]:
+    return ((ins.args[0], lo + 1, hi + 1),)
+
+
+def _reads_until(ins: Instr, lo: int, hi: int, last: int) -> Sequence[tuple[int, int, int]]:
+    (phi, psi), iv = ins.args, ins.interval
+    if lo == hi and iv.hi is not None:
+        return ((phi, lo, lo + iv.hi - 1), (psi, lo + iv.lo, lo + iv.hi))
+    if lo == hi:
+        return ((phi, lo, last), (psi, lo + iv.lo, last))
+    return ((phi, lo, last), (psi, lo, last))
 
 
 def _rows(reg: _Reg | None, lo: int, hi: int) -> Array:
@@ -330,17 +317,18 @@ _BOOL_CMP = {
 }
 
 
-def _atom(node: Compare, batch: _Frame, boolean: bool, lo: int, hi: int, out: Array) -> tuple[Array, bool]:
-    """The atom over steps lo..hi, written into ``out`` when it reads a signal.
-
-    Returns the value and whether it is ``out`` (constant-only atoms are a broadcast scalar).
-    """
-    left, right = _term(node.left, batch, lo, hi), _term(node.right, batch, lo, hi)
+def _atom(ins: Instr, lo: int, hi: int, run: _Run) -> tuple[Array, bool]:
+    """The atom over steps lo..hi, in a buffer of its own when it reads a signal (constant-only
+    atoms are a broadcast scalar)."""
+    node = ins.atom
+    assert node is not None
+    out = run.take(hi - lo + 1)
+    left, right = _term(node.left, run.frame, lo, hi), _term(node.right, run.frame, lo, hi)
     if not isinstance(left, np.ndarray) and not isinstance(right, np.ndarray):
-        value = _atom_scalar(node.op, float(left), float(right), boolean)
+        value = _atom_scalar(node.op, float(left), float(right), run.boolean)
         return np.broadcast_to(np.array(value), out.shape), False
     op = node.op
-    if boolean:
+    if run.boolean:
         _BOOL_CMP[op](left, right, out=out)
         return out, True
     match op:
@@ -372,8 +360,177 @@ def _atom_scalar(op: CmpOp, left: float, right: float, boolean: bool) -> bool | 
             return abs(left - right)
 
 
+def _const(ins: Instr, lo: int, hi: int, run: _Run) -> tuple[Array, bool]:
+    value = np.array(run.top if ins.value else run.bottom, dtype=run.dtype)
+    return np.broadcast_to(value, (hi - lo + 1, run.frame.n)), False
+
+
+def _not(ins: Instr, lo: int, hi: int, run: _Run) -> tuple[Array, bool]:
+    return _negate(run.rows(ins.args[0], lo, hi), run.take(hi - lo + 1), run.boolean), True
+
+
+def _and(ins: Instr, lo: int, hi: int, run: _Run) -> tuple[Array, bool]:
+    args, rows = ins.args, run.rows
+    r = run.take(hi - lo + 1)
+    np.minimum(rows(args[0], lo, hi), rows(args[1], lo, hi), out=r)
+    for k in args[2:]:
+        np.minimum(r, rows(k, lo, hi), out=r)
+    return r, True
+
+
+def _or(ins: Instr, lo: int, hi: int, run: _Run) -> tuple[Array, bool]:
+    args, rows = ins.args, run.rows
+    r = run.take(hi - lo + 1)
+    np.maximum(rows(args[0], lo, hi), rows(args[1], lo, hi), out=r)
+    for k in args[2:]:
+        np.maximum(r, rows(k, lo, hi), out=r)
+    return r, True
+
+
+def _implies(ins: Instr, lo: int, hi: int, run: _Run) -> tuple[Array, bool]:
+    a, b = ins.args
+    r = _negate(run.rows(a, lo, hi), run.take(hi - lo + 1), run.boolean)
+    np.maximum(r, run.rows(b, lo, hi), out=r)
+    return r, True
+
+
+def _xor(ins: Instr, lo: int, hi: int, run: _Run) -> tuple[Array, bool]:
+    a, b = ins.args
+    # For Booleans _distance is "they differ", which is xor.
+    return _distance(run.rows(a, lo, hi), run.rows(b, lo, hi), run.take(hi - lo + 1)), True
+
+
+def _iff(ins: Instr, lo: int, hi: int, run: _Run) -> tuple[Array, bool]:
+    r, _ = _xor(ins, lo, hi, run)
+    if run.boolean:
+        np.logical_not(r, out=r)
+    else:
+        np.negative(r, out=r)
+    return r, True
+
+
+def _distance(a: Array, b: Array, out: Array) -> Array:
+    """``|a - b|`` for robustness (0 where both are the same infinity), ``a != b`` for Booleans."""
+    if out.dtype == np.bool_:
+        return np.not_equal(a, b, out=out)
+    with np.errstate(invalid="ignore"):  # inf - inf: NaN, replaced below
+        np.subtract(a, b, out=out)
+    np.abs(out, out=out)
+    return np.nan_to_num(out, copy=False, nan=0.0, posinf=np.inf, neginf=-np.inf)
+
+
+def _negate(x: Array, out: Array, boolean: bool) -> Array:
+    return np.logical_not(x, out=out) if boolean else np.negative(x, out=out)
+
+
+def _always(ins: Instr, lo: int, hi: int, run: _Run) -> tuple[Array, bool]:
+    return _window(ins, lo, hi, run, use_max=False), True
+
+
+def _eventually(ins: Instr, lo: int, hi: int, run: _Run) -> tuple[Array, bool]:
+    return _window(ins, lo, hi, run, use_max=True), True
+
+
+def _window(ins: Instr, lo: int, hi: int, run: _Run, *, use_max: bool) -> Array:
+    """``G`` (min) or ``F`` (max) over the instruction's window, for steps lo..hi."""
+    iv, length = ins.interval, run.frame.length
+    identity = run.bottom if use_max else run.top
+    first = lo + iv.lo
+    if first > length - 1:
+        return run.full(hi - lo + 1, identity)
+    child = run.regs[ins.args[0]]
+    if lo == hi:
+        # One step: a plain reduction over the window.
+        end = length - 1 if iv.hi is None else min(lo + iv.hi, length - 1)
+        seg = _rows(child, first, end)
+        if seg.shape[0] > 64 and seg.shape[1] < 32:
+            # numpy reduces along axis 0 row by row: with narrow rows, transposing first is 4x faster.
+            seg = np.ascontiguousarray(seg.T).T
+        return (seg.max(axis=0) if use_max else seg.min(axis=0))[None]
+    end = length - 1 if iv.hi is None else min(hi + iv.hi, length - 1)
+    x = _rows(child, first, end)
+    width = None if iv.hi is None else iv.hi - iv.lo
+    return window_reduce(x, 0, width, use_max=use_max, identity=identity, length=hi - lo + 1)
+
+
+def _next(ins: Instr, lo: int, hi: int, run: _Run) -> tuple[Array, bool]:
+    last = run.frame.length - 1
+    r = run.full(hi - lo + 1, run.top)
+    if lo + 1 <= last:
+        src = run.rows(ins.args[0], lo + 1, min(hi + 1, last))
+        r[: src.shape[0]] = src
+    return r, True
+
+
+def _until(ins: Instr, lo: int, hi: int, run: _Run) -> tuple[Array, bool]:
+    """``φ U[a,b] ψ`` over steps lo..hi.
+
+    At one step: running minima of φ (:func:`until_at`). Over a range, from three O(N·T) pieces
+    (exact in both semantics, checked by tests): ``φ U[0,c] ψ = F[0,c] ψ ∧ φ U ψ`` and
+    ``φ U[a,b] ψ (t) = G[0,a-1] φ (t) ∧ (φ U[0,b-a] ψ)(t+a)``.
+    """
+    a, b = ins.interval.lo, ins.interval.hi
+    phi_slot, psi_slot = ins.args
+    n, last, top, bottom = run.frame.n, run.frame.length - 1, run.top, run.bottom
+    if lo == hi:
+        if lo + a > last:
+            return run.full(1, bottom), True
+        end = last if b is None else min(lo + b, last)
+        psi = run.rows(psi_slot, lo + a, end)
+        # φ is needed on [lo, end-1]; pad ψ's rows before lo+a so indices line up with φ's.
+        phi = run.rows(phi_slot, lo, end - 1) if end > lo else np.empty((0, n), dtype=run.dtype)
+        full_psi = run.full(end - lo + 1, bottom)
+        full_psi[a:] = psi
+        return until_at(phi, full_psi, a, end - lo, top=top, bottom=bottom)[None], True
+    phi = np.ascontiguousarray(run.rows(phi_slot, lo, last))
+    psi = np.ascontiguousarray(run.rows(psi_slot, lo, last))
+    r = until_unbounded(phi, psi)
+    if b is not None:
+        np.minimum(r, window_reduce(psi, 0, b - a, use_max=True, identity=bottom), out=r)
+    if a > 0:
+        r = np.minimum(window_reduce(phi, 0, a - 1, use_max=False, identity=top), shift(r, a, bottom))
+    return r[: hi - lo + 1], True
+
+
+def _impl(op: Op) -> _Impl:
+    """The offline semantics of each operator (mypy checks that none is missing)."""
+    match op:
+        case Op.CONST:
+            return _Impl(_const, _reads_nothing)
+        case Op.ATOM:
+            return _Impl(_atom, _reads_nothing)
+        case Op.NOT:
+            return _Impl(_not, _reads_pointwise)
+        case Op.AND:
+            return _Impl(_and, _reads_pointwise)
+        case Op.OR:
+            return _Impl(_or, _reads_pointwise)
+        case Op.IMPLIES:
+            return _Impl(_implies, _reads_pointwise)
+        case Op.IFF:
+            return _Impl(_iff, _reads_pointwise)
+        case Op.XOR:
+            return _Impl(_xor, _reads_pointwise)
+        case Op.ALWAYS:
+            return _Impl(_always, _reads_window)
+        case Op.EVENTUALLY:
+            return _Impl(_eventually, _reads_window)
+        case Op.NEXT:
+            return _Impl(_next, _reads_next)
+        case Op.UNTIL:
+            return _Impl(_until, _reads_until)
+        case _:
+            assert_never(op)
+
+
+# Indexed by the op's value: the run loop never matches on an enum (a class attribute lookup per
+# case costs more than a kernel on a small batch).
+_KERNELS: tuple[_Kernel, ...] = tuple(_impl(op).kernel for op in Op)
+_READS: tuple[_Reads, ...] = tuple(_impl(op).reads for op in Op)
+
+
 def _run(
-    program: _Program,
+    program: Program,
     batch: _Frame,
     boolean: bool,
     at: int | None = None,
@@ -391,73 +548,21 @@ def _run(
         every: Compute every slot at every step (for explanations), needed or not.
         keep: Slots whose buffers must survive to the end (the caller reads them).
     """
-    top: Any = True if boolean else math.inf
-    bottom: Any = False if boolean else -math.inf
-    dtype = np.bool_ if boolean else np.float64
-    n, length = batch.n, batch.length
-    need = _needed(program, length, at, every)
-    regs: list[_Reg | None] = []
-    # Buffers of slots nobody reads any more, by row count, reused to spare fresh allocations
-    # (page faults on fresh (T, N) arrays cost more than the arithmetic). Kept off in `every` mode,
-    # where all slots are returned.
-    pool: dict[int, list[Array]] = {}
+    if boolean:
+        run = _Run(batch, True, True, False, np.bool_)
+    else:
+        run = _Run(batch, False, math.inf, -math.inf, np.float64)
+    need = _needed(program, batch.length, at, every)
+    regs, pool = run.regs, run.pool
+    # Buffers go back to the pool when their slot is dead; kept off in `every` mode, where all
+    # slots are returned.
     owned = [False] * len(program.instrs)
     kept = frozenset(keep)
-
-    def take(rows: int) -> Array:
-        free = pool.get(rows)
-        return free.pop() if free else np.empty((rows, n), dtype=dtype)
-
     for i, (ins, (lo, hi)) in enumerate(zip(program.instrs, need, strict=True)):
         if lo > hi:
             regs.append(None)
             continue
-        a = ins.args
-        rows = hi - lo + 1
-        mine = True
-        match ins.op:
-            case "compare":
-                r, mine = _atom(ins.node, batch, boolean, lo, hi, take(rows))
-            case "prop":
-                r = take(rows)
-                values = batch.signals[ins.node.name][lo : hi + 1]
-                if boolean:
-                    np.greater(values, 0.0, out=r)
-                else:
-                    np.copyto(r, values)
-            case "const":
-                r = np.broadcast_to(np.array(top if ins.node.value else bottom, dtype=dtype), (rows, n))
-                mine = False
-            case "not":
-                r = _negate(_rows(regs[a[0]], lo, hi), take(rows), boolean)
-            case "and" | "or":
-                ufunc = np.minimum if ins.op == "and" else np.maximum
-                r = take(rows)
-                ufunc(_rows(regs[a[0]], lo, hi), _rows(regs[a[1]], lo, hi), out=r)
-                for k in a[2:]:
-                    ufunc(r, _rows(regs[k], lo, hi), out=r)
-            case "implies":
-                r = _negate(_rows(regs[a[0]], lo, hi), take(rows), boolean)
-                np.maximum(r, _rows(regs[a[1]], lo, hi), out=r)
-            case "iff" | "xor":
-                r = _distance(_rows(regs[a[0]], lo, hi), _rows(regs[a[1]], lo, hi), take(rows))
-                if boolean:
-                    # _distance of Booleans is "they differ"; iff is its negation.
-                    if ins.op == "iff":
-                        np.logical_not(r, out=r)
-                elif ins.op == "iff":
-                    np.negative(r, out=r)
-            case "always" | "eventually":
-                r = _window(ins.node, regs[a[0]], lo, hi, length, n, top, bottom, dtype)
-            case "next":
-                r = np.full((rows, n), top, dtype=dtype)
-                if lo + 1 <= length - 1:
-                    src = _rows(regs[a[0]], lo + 1, min(hi + 1, length - 1))
-                    r[: src.shape[0]] = src
-            case "until":
-                r = _until(ins.node, regs[a[0]], regs[a[1]], lo, hi, length, n, top, bottom, dtype)
-            case _:  # pragma: no cover - _compile emits only the ops above
-                raise AssertionError(ins.op)
+        r, mine = _KERNELS[ins.op](ins, lo, hi, run)
         regs.append((r, lo))
         owned[i] = mine
         if not every:
@@ -467,91 +572,6 @@ def _run(
                     pool.setdefault(reg[0].shape[0], []).append(reg[0])
                     owned[s] = False
     return regs
-
-
-def _distance(a: Array, b: Array, out: Array) -> Array:
-    """``|a - b|`` for robustness (0 where both are the same infinity), ``a != b`` for Booleans."""
-    if out.dtype == np.bool_:
-        return np.not_equal(a, b, out=out)
-    with np.errstate(invalid="ignore"):  # inf - inf: NaN, replaced below
-        np.subtract(a, b, out=out)
-    np.abs(out, out=out)
-    return np.nan_to_num(out, copy=False, nan=0.0, posinf=np.inf, neginf=-np.inf)
-
-
-def _negate(x: Array, out: Array, boolean: bool) -> Array:
-    return np.logical_not(x, out=out) if boolean else np.negative(x, out=out)
-
-
-def _window(
-    node: Always | Eventually,
-    child: _Reg | None,
-    lo: int,
-    hi: int,
-    length: int,
-    n: int,
-    top: Any,
-    bottom: Any,
-    dtype: Any,
-) -> Array:
-    iv = node.interval
-    use_max = isinstance(node, Eventually)
-    identity = bottom if use_max else top
-    first = lo + iv.lo
-    if first > length - 1:
-        return np.full((hi - lo + 1, n), identity, dtype=dtype)
-    if lo == hi:
-        # One step: a plain reduction over the window.
-        end = length - 1 if iv.hi is None else min(lo + iv.hi, length - 1)
-        seg = _rows(child, first, end)
-        if seg.shape[0] > 64 and seg.shape[1] < 32:
-            # numpy reduces along axis 0 row by row: with narrow rows, transposing first is 4x faster.
-            seg = np.ascontiguousarray(seg.T).T
-        return (seg.max(axis=0) if use_max else seg.min(axis=0))[None]
-    end = length - 1 if iv.hi is None else min(hi + iv.hi, length - 1)
-    x = _rows(child, first, end)
-    width = None if iv.hi is None else iv.hi - iv.lo
-    return window_reduce(x, 0, width, use_max=use_max, identity=identity, length=hi - lo + 1)
-
-
-def _until(
-    node: Until,
-    phi_reg: _Reg | None,
-    psi_reg: _Reg | None,
-    lo: int,
-    hi: int,
-    length: int,
-    n: int,
-    top: Any,
-    bottom: Any,
-    dtype: Any,
-) -> Array:
-    """``φ U[a,b] ψ`` over steps lo..hi.
-
-    At one step: running minima of φ (:func:`until_at`). Over a range, from three O(N·T) pieces
-    (exact in both semantics, checked by tests): ``φ U[0,c] ψ = F[0,c] ψ ∧ φ U ψ`` and
-    ``φ U[a,b] ψ (t) = G[0,a-1] φ (t) ∧ (φ U[0,b-a] ψ)(t+a)``.
-    """
-    a, b = node.interval.lo, node.interval.hi
-    last = length - 1
-    if lo == hi:
-        if lo + a > last:
-            return np.full((1, n), bottom, dtype=dtype)
-        end = last if b is None else min(lo + b, last)
-        psi = _rows(psi_reg, lo + a, end)
-        # φ is needed on [lo, end-1]; pad ψ's rows before lo+a so indices line up with φ's.
-        phi = _rows(phi_reg, lo, end - 1) if end > lo else np.empty((0, n), dtype=dtype)
-        full_psi = np.full((end - lo + 1, n), bottom, dtype=dtype)
-        full_psi[a:] = psi
-        return until_at(phi, full_psi, a, end - lo, top=top, bottom=bottom)[None]
-    phi = np.ascontiguousarray(_rows(phi_reg, lo, last))
-    psi = np.ascontiguousarray(_rows(psi_reg, lo, last))
-    r = until_unbounded(phi, psi)
-    if b is not None:
-        np.minimum(r, window_reduce(psi, 0, b - a, use_max=True, identity=bottom), out=r)
-    if a > 0:
-        r = np.minimum(window_reduce(phi, 0, a - 1, use_max=False, identity=top), shift(r, a, bottom))
-    return r[: hi - lo + 1]
 
 
 class Monitor:
@@ -566,7 +586,7 @@ class Monitor:
 
     def __init__(self, formula: Formula) -> None:
         self.formula = formula
-        self._program = _compile(formula)
+        self._program = compile_program((formula,))
         self.signals: frozenset[str] = self._program.signals
 
     def batch(self, trace: Mapping[str, Any] | Batch) -> Batch:
@@ -611,14 +631,14 @@ class Monitor:
         return _at(self._program, self.batch(trace), t, boolean=True)
 
 
-def _prepare(formula: Formula, trace: Mapping[str, Any] | Batch) -> tuple[_Program, Batch]:
-    program = _compile(formula)
+def _prepare(formula: Formula, trace: Mapping[str, Any] | Batch) -> tuple[Program, Batch]:
+    program = compile_program((formula,))
     batch = trace if isinstance(trace, Batch) else as_batch(trace, program.signals)
     return program, batch
 
 
-def _signal(program: _Program, batch: Batch, boolean: bool) -> Array:
-    reg = _run(program, _frame(batch, 0, batch.n), boolean)[-1]
+def _signal(program: Program, batch: Batch, boolean: bool) -> Array:
+    reg = _run(program, _frame(batch, 0, batch.n), boolean)[program.roots[0]]
     assert reg is not None
     return np.ascontiguousarray(reg[0].T, dtype=np.bool_ if boolean else np.float64)
 
@@ -652,12 +672,12 @@ def _frames(batch: Batch) -> list[tuple[int, _Frame]]:
 
 
 def _at(
-    program: _Program, batch: Batch, t: int, *, boolean: bool, slots: Sequence[int] | None = None
+    program: Program, batch: Batch, t: int, *, boolean: bool, slots: Sequence[int] | None = None
 ) -> Array:
     """The root (or the given slots, shape (len(slots), N)) at step t."""
     if not 0 <= t < batch.length:
         raise TraceError(f"step t={t} is outside the trace (steps 0..{batch.length - 1})")
-    wanted = [len(program.instrs) - 1] if slots is None else list(slots)
+    wanted = [program.roots[0]] if slots is None else list(slots)
     out: Array = np.empty((len(wanted), batch.n), dtype=np.bool_ if boolean else np.float64)
     for c, part in _frames(batch):
         regs = _run(program, part, boolean, at=t, keep=wanted)
