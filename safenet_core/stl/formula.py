@@ -60,34 +60,35 @@ __all__ = [
 class _TermOps:
     """Arithmetic sugar shared by all term nodes: ``x - y``, ``2 * x``, ``-x``, ``abs(x - y)``.
 
-    Numbers on either side become :class:`Const`; the result is a plain term node.
+    Numbers on either side become :class:`Const`; the result is a plain term node. ``self`` goes
+    through :func:`_as_term` too: it is always a term node, and that check tells mypy so.
     """
 
     __slots__ = ()
 
     def __add__(self, other: Term | float) -> Add:
-        return Add(self, _as_term(other))  # type: ignore[arg-type]
+        return Add(_as_term(self), _as_term(other))
 
     def __radd__(self, other: float) -> Add:
-        return Add(_as_term(other), self)  # type: ignore[arg-type]
+        return Add(_as_term(other), _as_term(self))
 
     def __sub__(self, other: Term | float) -> Sub:
-        return Sub(self, _as_term(other))  # type: ignore[arg-type]
+        return Sub(_as_term(self), _as_term(other))
 
     def __rsub__(self, other: float) -> Sub:
-        return Sub(_as_term(other), self)  # type: ignore[arg-type]
+        return Sub(_as_term(other), _as_term(self))
 
     def __mul__(self, other: Term | float) -> Mul:
-        return Mul(self, _as_term(other))  # type: ignore[arg-type]
+        return Mul(_as_term(self), _as_term(other))
 
     def __rmul__(self, other: float) -> Mul:
-        return Mul(_as_term(other), self)  # type: ignore[arg-type]
+        return Mul(_as_term(other), _as_term(self))
 
     def __neg__(self) -> Neg:
-        return Neg(self)  # type: ignore[arg-type]
+        return Neg(_as_term(self))
 
     def __abs__(self) -> Abs:
-        return Abs(self)  # type: ignore[arg-type]
+        return Abs(_as_term(self))
 
 
 @dataclass(frozen=True, slots=True)
@@ -248,29 +249,33 @@ UNBOUNDED = Interval()
 
 
 class _FormulaOps:
-    """Operator sugar shared by all formula nodes: ``a & b``, ``a | b``, ``~a``, ``a >> b``, ``a ^ b``."""
+    """Operator sugar shared by all formula nodes: ``a & b``, ``a | b``, ``~a``, ``a >> b``, ``a ^ b``.
+
+    ``self`` goes through :func:`_as_formula`: it is always a formula node, and that check tells
+    mypy so.
+    """
 
     __slots__ = ()
 
     def __and__(self, other: Formula) -> And:
-        return And((self, other))  # type: ignore[arg-type]
+        return And((_as_formula(self), other))
 
     def __or__(self, other: Formula) -> Or:
-        return Or((self, other))  # type: ignore[arg-type]
+        return Or((_as_formula(self), other))
 
     def __invert__(self) -> Not:
-        return Not(self)  # type: ignore[arg-type]
+        return Not(_as_formula(self))
 
     def __rshift__(self, other: Formula) -> Implies:
-        return Implies(self, other)  # type: ignore[arg-type]
+        return Implies(_as_formula(self), other)
 
     def __xor__(self, other: Formula) -> Xor:
-        return Xor(self, other)  # type: ignore[arg-type]
+        return Xor(_as_formula(self), other)
 
     def __str__(self) -> str:
         from safenet_core.stl.printer import to_text
 
-        return to_text(self)  # type: ignore[arg-type]
+        return to_text(_as_formula(self))
 
 
 @dataclass(frozen=True, slots=True)
@@ -417,6 +422,12 @@ Formula: TypeAlias = (
 )
 
 _FORMULA_TYPES = (BoolConst, Compare, Prop, Not, And, Or, Implies, Iff, Xor, Always, Eventually, Next, Until)
+
+
+def _as_formula(v: object) -> Formula:
+    if isinstance(v, _FORMULA_TYPES):
+        return v
+    raise FormulaError(f"expected a formula, got {v!r}")
 
 
 def _check_nary(kind: str, args: tuple[Formula, ...]) -> None:
