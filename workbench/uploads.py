@@ -22,7 +22,7 @@ from safenet_core.errors import ConfigError, DataError, SafenetError
 from safenet_core.inputs import MAX_UPLOAD_BYTES, iter_bytes_lines, loads
 from safenet_core.scoring import PlanRow, env_from_json, known_rows
 from safenet_core.tasks import task_names
-from safenet_core.tasks.entries import entry_from_env
+from safenet_core.tasks.entries import EnvEntry, entry_from_env
 from workbench.catalog import Catalog, PlanSet
 
 __all__ = ["MAX_UPLOAD_BYTES", "ImportResult", "import_upload"]
@@ -137,7 +137,8 @@ def import_upload(
     else:
         added = 0
         for entry in parsed:
-            before = len(catalog)
-            catalog.add(entry)  # type: ignore[arg-type]
-            added += len(catalog) > before
+            if isinstance(entry, EnvEntry):  # every one is, as in the branches above
+                before = len(catalog)
+                catalog.add(entry)
+                added += len(catalog) > before
     return ImportResult(kind, added, len(parsed), tuple(refused))

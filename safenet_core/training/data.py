@@ -92,8 +92,9 @@ def target_format(
         tokenizer: The model's tokenizer.
         data: The data's own format (:func:`data_format`).
     """
-    if requested in ("paper", "compact"):
-        return requested, "as `--prompt-format` asks"  # type: ignore[return-value]
+    match requested:  # a literal pattern narrows `str` to the PromptFormat it names
+        case "paper" | "compact":
+            return requested, "as `--prompt-format` asks"
     if Path(ref).is_dir():
         trained = read_run(ref)["config"].get("prompt_format")
         if trained in ("paper", "compact"):
