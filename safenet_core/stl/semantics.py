@@ -208,6 +208,7 @@ class _Run:
         return reg[0][lo - reg[1] : hi - reg[1] + 1]
 
     def full(self, rows: int, value: Any) -> Array:
+        """A new (rows, n) array of one value."""
         return np.full((rows, self.frame.n), value, dtype=self.dtype)
 
 
