@@ -242,9 +242,9 @@ def _needed(program: Program, length: int, at: int | None, every: bool) -> list[
     need[program.roots[0]] = (0, last) if at is None else (at, at)
     for i in range(len(program.instrs) - 1, -1, -1):
         lo, hi = need[i]
-        if lo > hi:
-            continue
         ins = program.instrs[i]
+        if lo > hi or not ins.args:  # not needed, or a leaf
+            continue
         for slot, a, b in _READS[ins.op](ins, lo, hi, last):
             a, b = max(a, 0), min(b, last)
             if a <= b:
