@@ -23,18 +23,17 @@ trace's verdict.
 
 **How.** The formulas are compiled by :func:`~safenet_core.stl.program.compile_program`, the
 compiler the offline semantics uses, and each :class:`~safenet_core.stl.program.Op` has one kernel
-here (``_kernel``). Each subformula's value at each step is three-valued (true / false / unknown), kept as
-two bit sets: the steps where it *must* hold and those where it *may* hold (Kleene logic:
+here (``_kernel``). Each subformula's value at each step is three-valued (true / false / unknown),
+kept as two bit sets: the steps where it *must* hold and those where it *may* hold (Kleene logic:
 ``¬`` swaps them, every other operator is monotone and maps each set alone). An atom is decided at
 a step when its terms' possible values decide it: interval arithmetic over the bounds (``+ - *``,
 ``abs``), and exact comparison over the values of a :class:`ValueSet` for a plain signal. An
 unknown trace length is enumerated: each allowed length is one row of the bit sets, with the
 window cuts of the semantics (``G`` over an empty window true, ``F`` and ``U`` false, ``X`` true
-at the last step) applied per row. Lengths past the point where no answer can change are one
-row: for formulas with bounded windows only, past the furthest step the formula reads; otherwise
-past a horizon computed from the intervals, beyond which the (constant) unknown tail only
-repeats. All rows share the bits of one Python integer, so a step of a temporal operator is a
-shift and a mask.
+at the last step) applied per row. Lengths past the point where no answer can change are one row:
+for formulas with bounded windows only, past the furthest step the formula reads; otherwise past a
+horizon computed from the intervals, beyond which the (constant) unknown tail only repeats. All
+rows share the bits of one Python integer, so a step of a temporal operator is a shift and a mask.
 
 **Incomplete.** The values of different atoms, and of one atom at different steps, are treated
 as independent, so correlations between them are lost: ``x > 0 ∨ x <= 0`` on an unknown sample
