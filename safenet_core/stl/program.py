@@ -85,9 +85,10 @@ class Instr:
     value: bool = False
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class Program:
-    """Formulas compiled together.
+    """Formulas compiled together (compared and hashed by identity: evaluators cache per program,
+    and :func:`compile_program` returns one program per distinct tuple of formulas).
 
     Attributes:
         instrs: The instructions in dependency order.

@@ -46,6 +46,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any, Literal, assert_never
 
 import numpy as np
@@ -195,11 +196,15 @@ class _Run:
     dtype: Any
     regs: list[_Reg | None] = field(default_factory=list)
     pool: dict[int, list[Array]] = field(default_factory=dict)
+    n: int = field(init=False)  # frame.n, read by every buffer allocation
+
+    def __post_init__(self) -> None:
+        self.n = self.frame.n
 
     def take(self, rows: int) -> Array:
         """A (rows, n) buffer to write into: a dead slot's, or a new one."""
         free = self.pool.get(rows)
-        return free.pop() if free else np.empty((rows, self.frame.n), dtype=self.dtype)
+        return free.pop() if free else np.empty((rows, self.n), dtype=self.dtype)
 
     def rows(self, slot: int, lo: int, hi: int) -> Array:
         """Rows for steps lo..hi of a slot's value (which must cover them)."""
@@ -209,7 +214,7 @@ class _Run:
 
     def full(self, rows: int, value: Any) -> Array:
         """A new (rows, n) array of one value."""
-        return np.full((rows, self.frame.n), value, dtype=self.dtype)
+        return np.full((rows, self.n), value, dtype=self.dtype)
 
 
 # A kernel computes its instruction over steps lo..hi: the rows, and whether the caller owns them
@@ -228,16 +233,18 @@ class _Impl:
     reads: _Reads
 
 
-def _needed(program: Program, length: int, at: int | None, every: bool) -> list[tuple[int, int]]:
+@lru_cache(maxsize=1024)
+def _needed(program: Program, length: int, at: int | None, every: bool) -> tuple[tuple[int, int], ...]:
     """The steps at which each slot's value is needed, as ``(lo, hi)``; ``lo > hi`` if none.
 
     Evaluating at one step only needs the root there; a ``G[a,b]`` needs its body on
     ``[lo+a, hi+b]`` and so on down. Operators whose whole range is one step then reduce over
     their window instead of sliding it, and the other subformulas skip steps nobody reads.
+    Cached: a checker evaluates one program at one step of traces of one length again and again.
     """
     last = length - 1
     if every:
-        return [(0, last)] * len(program.instrs)
+        return ((0, last),) * len(program.instrs)
     need = [(length, -1)] * len(program.instrs)
     need[program.roots[0]] = (0, last) if at is None else (at, at)
     for i in range(len(program.instrs) - 1, -1, -1):
@@ -250,7 +257,7 @@ def _needed(program: Program, length: int, at: int | None, every: bool) -> list[
             if a <= b:
                 old = need[slot]
                 need[slot] = (min(old[0], a), max(old[1], b))
-    return need
+    return tuple(need)
 
 
 def _reads_nothing(ins: Instr, lo: int, hi: int, last: int) -> Sequence[tuple[int, int, int]]:
@@ -321,15 +328,15 @@ _BOOL_CMP = {
 def _atom(ins: Instr, lo: int, hi: int, run: _Run) -> tuple[Array, bool]:
     """The atom over steps lo..hi, in a buffer of its own when it reads a signal (constant-only
     atoms are a broadcast scalar)."""
-    node = ins.atom
+    node, frame, boolean = ins.atom, run.frame, run.boolean
     assert node is not None
     out = run.take(hi - lo + 1)
-    left, right = _term(node.left, run.frame, lo, hi), _term(node.right, run.frame, lo, hi)
+    left, right = _term(node.left, frame, lo, hi), _term(node.right, frame, lo, hi)
     if not isinstance(left, np.ndarray) and not isinstance(right, np.ndarray):
-        value = _atom_scalar(node.op, float(left), float(right), run.boolean)
+        value = _atom_scalar(node.op, float(left), float(right), boolean)
         return np.broadcast_to(np.array(value), out.shape), False
     op = node.op
-    if run.boolean:
+    if boolean:
         _BOOL_CMP[op](left, right, out=out)
         return out, True
     match op:
