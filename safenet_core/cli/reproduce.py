@@ -103,6 +103,14 @@ def register(sub: Any) -> None:
         "default: the canonical safe answer. Needs a preset with on-policy pairs (tiny, quick, smol, "
         "micro); a task without a shield keeps the canonical answer",
     )
+    p.add_argument(
+        "--shielded",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="evaluate every stage also shielded and the last one constrained (rows <stage>/shielded "
+        "and <stage>/constrained beside greedy; the tiny, quick and micro presets do by default, smol "
+        "does not, for its budget), or with --no-shielded greedy only; the report's notes say it",
+    )
     seeds = p.add_mutually_exclusive_group()
     seeds.add_argument("--seed", type=ascii_int(0), default=0, help="seed of data and training (default 0)")
     seeds.add_argument(
@@ -173,6 +181,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
         "model": args.model,
         "dpo_loss_type": args.dpo_loss_type,
         "dpo_repair": args.dpo_repair,
+        "shielded": args.shielded,
     }
     if args.seeds:
         from safenet_core.reproduce import reproduce_seeds

@@ -18,7 +18,7 @@ from typing import Any
 from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.progress import Log
 from safenet_core.reproduce.pipeline import reproduce_task
-from safenet_core.reproduce.presets import PRESETS, ReproducePreset, with_dpo, with_model
+from safenet_core.reproduce.presets import PRESETS, ReproducePreset, with_decoding, with_dpo, with_model
 from safenet_core.reproduce.steps import task_named
 from safenet_core.tasks import task_names
 
@@ -48,6 +48,7 @@ def plan_run(
     model: str | None = None,
     dpo_loss_type: str | None = None,
     dpo_repair: str | None = None,
+    shielded: bool | None = None,
     cpus: int | None = None,
 ) -> RunPlan:
     """Check :func:`reproduce`'s options and decide how many tasks run side by side.
@@ -59,6 +60,7 @@ def plan_run(
         model: See :func:`reproduce`.
         dpo_loss_type: See :func:`reproduce`.
         dpo_repair: See :func:`reproduce`.
+        shielded: See :func:`reproduce`.
         cpus: Logical cores of the machine (default: :func:`os.cpu_count`).
 
     Raises:
@@ -68,6 +70,7 @@ def plan_run(
         raise ConfigError(f"`--preset` must be one of {', '.join(PRESETS)}, got {preset!r}")
     chosen = with_model(PRESETS[preset], model)
     chosen = with_dpo(chosen, loss_type=dpo_loss_type, repair=dpo_repair)
+    chosen = with_decoding(chosen, shielded=shielded)
     tasks = task_names() if task == "all" else tuple(dict.fromkeys(t.strip() for t in task.split(",")))
     for t in tasks:
         task_named(t)
@@ -90,6 +93,7 @@ def reproduce(
     model: str | None = None,
     dpo_loss_type: str | None = None,
     dpo_repair: str | None = None,
+    shielded: bool | None = None,
     log: Log = print,
 ) -> dict[str, dict[str, Any]]:
     """Run :func:`reproduce_task` for one task, several, or ``all`` into ``out/<task>``.
@@ -112,12 +116,22 @@ def reproduce(
             ``sigmoid`` is the paper's DPO).
         dpo_repair: The on-policy pairs' chosen answers repaired by the shield (``nearest`` or
             ``canonical``, :attr:`ReproducePreset.dpo_repair`) instead of the canonical answer.
+        shielded: Evaluate every stage also constrained and shielded (``True``), greedy only
+            (``False``), or as the preset does (``None``; :func:`with_decoding`).
         log: Where progress lines go (in this process; workers print theirs).
 
     Raises:
         ConfigError: Unknown task or preset, ``jobs`` below 1, or a DPO option the preset cannot take.
     """
-    plan = plan_run(task, preset, jobs=jobs, model=model, dpo_loss_type=dpo_loss_type, dpo_repair=dpo_repair)
+    plan = plan_run(
+        task,
+        preset,
+        jobs=jobs,
+        model=model,
+        dpo_loss_type=dpo_loss_type,
+        dpo_repair=dpo_repair,
+        shielded=shielded,
+    )
     if plan.jobs == 1:
         return {
             t: reproduce_task(t, plan.preset, Path(out) / t, lora_ranks=lora_ranks, seed=seed, log=log)

@@ -340,8 +340,10 @@ _SMOL = replace(
         "5e-4, batch 8; D_DPO 128 / 16 environments, 2 samples of the SFT model each, the canonical "
         "safe answer over each distinct unsafe or invalid sample (cut one token after it leaves the "
         "chosen one), DPO lr 1e-4, 1 epoch, batch 8, plus the SFT loss on the chosen answers; D_test "
-        "128 block-world environments / 43 per path level; greedy decoding only (constrained and "
-        "shielded decoding take SmolLM2's tokenizer, but this preset does not run them yet)",
+        "128 block-world environments / 43 per path level; greedy decoding only, for the budget "
+        "(`reproduce --shielded` adds a shielded row per stage and a constrained one: SmolLM2 answers "
+        "shielded at 0.42 problems/s in block world and about 0.1 in path planning, batch 8, so about "
+        "15 and 65 minutes more per task)",
         "block world's pre-trained model is also asked the paper's prompts (row "
         "pre-trained/paper-prompts): the compact prompts do not explain the task, the paper's do; path "
         "planning's are not, for the budget (0.01-0.02 problems/s measured by bench/bench_smollm2.py)",
@@ -411,6 +413,25 @@ def with_model(preset: ReproducePreset, model: str | None) -> ReproducePreset:
     ref = resolve_model(model)
     note = f"pre-trained model: {ref}" + (f" (Table I preset {model})" if ref != model else "")
     return replace(preset, model=ref, base=None, notes=(*preset.notes, note))
+
+
+def with_decoding(preset: ReproducePreset, *, shielded: bool | None = None) -> ReproducePreset:
+    """The preset with shielded evaluation of every stage (and constrained of the last) on or off
+    (``reproduce --shielded`` / ``--no-shielded``); ``None`` keeps the preset's. The notes say it.
+
+    Args:
+        preset: The preset to change.
+        shielded: Evaluate every stage also with the runtime STL shield (:attr:`shielded`) and
+            the last with the answer grammar (:attr:`constrained`), each a row beside greedy.
+    """
+    if shielded is None or (preset.shielded, preset.constrained) == (shielded, shielded):
+        return preset
+    note = (
+        "every stage also evaluated shielded, the last one also constrained (reproduce --shielded)"
+        if shielded
+        else "greedy evaluation only, no constrained or shielded rows (reproduce --no-shielded)"
+    )
+    return replace(preset, shielded=shielded, constrained=shielded, notes=(*preset.notes, note))
 
 
 def with_dpo(

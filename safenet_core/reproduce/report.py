@@ -71,9 +71,10 @@ def evaluate_stages(run: TaskRun, models: Sequence[tuple[str, str]]) -> None:
     if preset.shielded and not shielded:
         log(f"[{task}] shielded decoding: skipped, the task has no prefix feasibility")
     if shielded:
-        # Every stage shielded: its intervention rate is how much safety it did not learn.
+        # Every stage shielded: its intervention rate is how much safety it did not learn (the
+        # pre-trained model on the paper's prompts too, where the preset asks it those).
         cfg_s = replace(cfg, decode=("shielded",), baselines=False)
-        evaluate(specs, env_files, out / "eval_shielded", cfg_s, log=log)
+        evaluate(asked, env_files, out / "eval_shielded", cfg_s, log=log)
     merge_report(out)
 
 

@@ -258,6 +258,7 @@ def reproduce_seeds(
     model: str | None = None,
     dpo_loss_type: str | None = None,
     dpo_repair: str | None = None,
+    shielded: bool | None = None,
     log: Log = print,
 ) -> dict[str, dict[str, Any]]:
     """:func:`reproduce` once per seed into ``OUT/seed-<N>``, in turn, then :func:`aggregate_seeds`.
@@ -276,6 +277,7 @@ def reproduce_seeds(
         model: See :func:`reproduce`.
         dpo_loss_type: See :func:`reproduce`.
         dpo_repair: See :func:`reproduce`.
+        shielded: See :func:`reproduce`.
         log: Where progress lines go.
 
     Returns:
@@ -302,6 +304,7 @@ def reproduce_seeds(
             model=model,
             dpo_loss_type=dpo_loss_type,
             dpo_repair=dpo_repair,
+            shielded=shielded,
             log=log,
         )
         tasks = list(reports)

@@ -482,6 +482,75 @@ def test_the_pretrained_model_answers_the_prompts_its_stages_were_trained_on(
         assert asked == [*stages, *extra]
 
 
+def test_reproduce_shielded_evaluates_every_stage_shielded_and_the_paper_prompts_too(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Issue 24 item 3: ``reproduce --shielded`` on a preset that does not shield (smol) adds a
+    shielded row per stage, the pre-trained model on the paper's prompts included, and the
+    last stage constrained; ``--no-shielded`` takes them away; the notes say which."""
+    import argparse
+    from dataclasses import replace
+
+    import safenet_core.evaluation.evaluate as ev
+    from safenet_core.cli import reproduce as cli
+    from safenet_core.reproduce import reproduce_task, with_model
+    from safenet_core.reproduce.parallel import plan_run
+    from safenet_core.reproduce.presets import with_decoding
+
+    smol = plan_run("blockworld", "smol", shielded=True).preset
+    assert (smol.shielded, smol.constrained) == (True, True) and not PRESETS["smol"].shielded
+    assert (
+        smol.notes[-1]
+        == "every stage also evaluated shielded, the last one also constrained (reproduce --shielded)"
+    )
+    off = plan_run("blockworld", "tiny", shielded=False).preset
+    assert (off.shielded, off.constrained) == (False, False) and "--no-shielded" in off.notes[-1]
+    assert with_decoding(PRESETS["tiny"], shielded=True) is PRESETS["tiny"]  # already: unchanged
+    assert with_decoding(PRESETS["smol"]) is PRESETS["smol"]
+    parser = argparse.ArgumentParser(prog="safenet")
+    cli.register(parser.add_subparsers())
+    base = ["reproduce", "--task", "blockworld", "--out", "o"]
+    assert [
+        parser.parse_args(base + extra).shielded for extra in ([], ["--shielded"], ["--no-shielded"])
+    ] == [
+        None,
+        True,
+        False,
+    ]
+
+    run = tmp_path / "blockworld"
+    for stage in ("sft", "dpo"):  # trained already: only the evaluations run
+        (run / "runs" / stage).mkdir(parents=True)
+        (run / "runs" / stage / "summary.json").write_text("{}")
+    (run / "runs" / "dpo_pairs.jsonl").write_text("")
+    calls: list[tuple[tuple[str, ...], list[str | None]]] = []
+
+    class Done(Exception):
+        pass
+
+    def record(
+        models: list[ev.ModelSpec], envs: object, out: object, cfg: ev.EvalConfig, **kw: object
+    ) -> None:
+        calls.append((tuple(cfg.decode), [m.label for m in models]))
+        if cfg.decode == ("shielded",):
+            raise Done
+
+    monkeypatch.setattr(ev, "evaluate", record)
+    preset = replace(
+        with_model(PRESETS["micro"], str(tmp_path / "pretrained")),
+        grpo=None,
+        shield_sft=None,
+        pretrained_paper=True,
+        shielded=False,
+        constrained=False,
+        eval_k=0,  # as smol: no best-of-k
+    )
+    with pytest.raises(Done):
+        reproduce_task("blockworld", with_decoding(preset, shielded=True), run, log=lambda _: None)
+    rows = ["pre-trained", "sft", "sft+dpo", "pre-trained/paper-prompts"]
+    assert calls == [(("greedy",), rows), (("constrained",), ["sft+dpo"]), (("shielded",), rows)]
+
+
 def test_the_smol_preset_runs_its_tasks_one_after_the_other() -> None:
     """SmolLM2 at one core per task would take each task past its 60 minutes: one after the
     other at every core; the tiny presets still run side by side on a machine with a core each."""
