@@ -328,6 +328,9 @@ class ClientApp:
                     traceback.print_exc()
                     self.notify("Internal error", f"{type(e).__name__}: {e}")
                 self.refresh()
+                # viser holds a tab's messages for a window of 1/60 s: the answer to a key went out
+                # when the window closed (issue 25's key-to-verdict targets).
+                self.client.flush()
 
         return handler
 
@@ -684,15 +687,16 @@ class ClientApp:
         if self.drawn != entry.id or (annotate and self._last_mode != "Annotate"):
             self._draw_env(entry)
         self._last_mode = self.mode
+        # The panel before the scene: what the annotator reads is queued first.
+        show_check(self.panels.annotate, ctl, scene_of(entry))
+        self.panels.annotate.progress.content = self._progress_html()
+        self._sync_env_list()
+        show_summary(self.panels.session, self.app.session)
         v = ctl.view
         if annotate:  # the annotation scene is redrawn only while it is shown
             finished = v.complete or len(ctl.steps) > entry.max_steps
             self.env_scene.update(ctl.steps, v, t=ctl.t, finished=finished, agent=ctl.agent)
         self._set_visible(self.mode)
-        show_check(self.panels.annotate, ctl, scene_of(entry))
-        self.panels.annotate.progress.content = self._progress_html()
-        self._sync_env_list()
-        show_summary(self.panels.session, self.app.session)
         if self.mode == "Replay" and not self.replay.is_drawn(entry.id):
             self._show_replay()
 

@@ -83,6 +83,9 @@ def add_lights(scene: SceneApi) -> None:
         scene: A viser ``SceneApi``.
     """
     scene.configure_environment_map(None)  # building it costs ~5 s of the first frame on software WebGL
+    # viser's default lights stay (the scene's look), without their shadows: no node casts or
+    # receives one, yet their three cascaded shadow maps were drawn on every frame.
+    scene.configure_default_lights(True, cast_shadow=False)
     scene.add_light_ambient("/lights/ambient", intensity=1.0)
     scene.add_light_directional("/lights/front", intensity=1.2, position=(0.0, -10.0, 8.0))
 

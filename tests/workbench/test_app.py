@@ -608,3 +608,19 @@ def test_a_press_as_soon_as_a_button_shows_is_never_dropped(
         tab.wait_for(lambda t: any(g.get("label") == "Download raw log" for g in t.gui.values()), "the GUI")
         tab.click("Download raw log")  # at once, without waiting for the tab to be built
         tab.wait_for(lambda t: bool(t.downloads), "the download", timeout=10.0)
+
+
+def test_a_keys_answer_goes_out_at_once_not_when_visers_window_closes(
+    page: tuple[ClientApp, FakeViserClient],
+) -> None:
+    """viser sends a tab's messages in windows (1/60 s); a key's verdict was sent only when its window
+    closed. With the window made 30 s long, the verdict still arrives at once (issue 25)."""
+    tab, client = page
+    tab.notify("barrier", "")  # everything sent so far has arrived once this has
+    client.wait_for(lambda c: ("barrier", "") in c.notifications, "the tab's first frames")
+    tab.client._websock_connection.get_message_buffer().window_duration_sec = 30.0
+    uuid = tab.panels.annotate.verdict._impl.uuid
+    for block in suggest_plan(tab.ctl.entry)[:2]:
+        _trigger(tab, f"Place block {block}")
+        sent = tab.panels.annotate.verdict.content
+        client.wait_for(lambda c, s=sent: c.gui[uuid].get("content") == s, "the verdict", timeout=10)
