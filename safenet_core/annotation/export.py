@@ -380,7 +380,16 @@ def _env_rows(job: _Job, cfg: ExportConfig) -> _Rows | None:
     goldens = list(job.goldens)
     variants = _variants(entry, cfg.variants, rng, cfg.augment)
     trajectories = tuple(dict.fromkeys(g.trajectory for g in goldens))
-    sft = tuple((_prompt(entry, v), tuple(_answer(entry, t, v) for t in trajectories)) for v in variants)
+    # The first variant's prompt is the DPO rows' too: rendered once (a prompt costs ~0.6 ms).
+    texts = [_prompt(entry, v) for v in variants] if goldens else [_prompt(entry, variants[0])]
+    sft = (
+        tuple(
+            (text, tuple(_answer(entry, t, v) for t in trajectories))
+            for text, v in zip(texts, variants, strict=True)
+        )
+        if goldens
+        else ()
+    )
     v = variants[0]
     cands = [
         Trajectory(_answer(entry, g.trajectory, v), "safe", g.reward, "golden", provenance=g.row_provenance)
@@ -405,8 +414,8 @@ def _env_rows(job: _Job, cfg: ExportConfig) -> _Rows | None:
     return _Rows(
         entry.task,
         entry.env,
-        sft if goldens else (),
-        _prompt(entry, v),
+        sft,
+        texts[0],
         tuple(ranked),
         len(corrected),
         left_out,

@@ -341,18 +341,21 @@ class DatasetWriter:
         """
         self.trajectories.update(t.status for t in trajectories)
         sink, eid = self.sinks["dpo.jsonl"], dumps(env_id)
+        # Each answer is in many pairs: its text, origin and provenance are serialised once.
+        parts = {
+            id(t): (message_json(t.text, "assistant", self.chat), dumps(t.origin), dumps(t.provenance))
+            for t in trajectories
+        }
         for kind, chosen, rejected in pairs(trajectories):
             self.pairs[kind] += 1
-            c = message_json(chosen.text, "assistant", self.chat)
-            r = message_json(rejected.text, "assistant", self.chat)
+            (c, co, cprov), (r, ro, rprov) = parts[id(chosen)], parts[id(rejected)]
             cp = rp = ""  # keys kept sorted; only rows whose answers know their provenance have them
             if chosen.provenance is not None or rejected.provenance is not None:
-                cp = f',"chosen_provenance":{dumps(chosen.provenance)}'
-                rp = f',"rejected_provenance":{dumps(rejected.provenance)}'
+                cp, rp = f',"chosen_provenance":{cprov}', f',"rejected_provenance":{rprov}'
             sink.write_line(
-                f'{{"chosen":{c},"chosen_origin":{dumps(chosen.origin)}{cp},"chosen_status":"{chosen.status}",'
+                f'{{"chosen":{c},"chosen_origin":{co}{cp},"chosen_status":"{chosen.status}",'
                 f'"env_id":{eid},"pair":"{kind}","prompt":{prompt},"rejected":{r},'
-                f'"rejected_origin":{dumps(rejected.origin)}{rp},"rejected_status":"{rejected.status}",'
+                f'"rejected_origin":{ro}{rp},"rejected_status":"{rejected.status}",'
                 f'"task":"{self.task}"}}'
             )
 

@@ -616,8 +616,24 @@ class TaskBase(ABC, Generic[E, P, V]):
     ) -> list[Trajectory]: ...
 
     def rank_unsafe(self, env: E, plans: Sequence[P]) -> list[tuple[float, ...]]:
-        """The reward machine's reward of each plan (higher is better)."""
-        return [(self.check(env, p).reward or 0.0,) for p in plans]
+        """The reward machine's reward of each plan (higher is better; an illegal plan ranks 0).
+
+        What :meth:`check` would give each, in one batched reward-machine call per trace shape
+        (an export ranked every environment's unsafe answers one at a time: 13 % of its time)."""
+        out: list[tuple[float, ...]] = [(0.0,)] * len(plans)
+        groups: dict[tuple[tuple[str, int], ...], list[tuple[int, dict[str, list[Any]]]]] = {}
+        for i, plan in enumerate(plans):
+            if self.illegal(env, plan) is None:
+                trace = self.trace(env, plan)
+                shape = tuple(sorted((name, len(values)) for name, values in trace.items()))
+                groups.setdefault(shape, []).append((i, trace))
+        machine = self.reward_machine(env)
+        for shape, group in groups.items():
+            batch = {name: np.array([t[name] for _, t in group], dtype=np.float64) for name, _ in shape}
+            rewards, _ = machine.rewards(batch)
+            for (i, _), r in zip(group, rewards.tolist(), strict=True):
+                out[i] = (float(r),)
+        return out
 
     def build_datasets(self, config: Any, out_dir: str | Path) -> dict[str, Any]:
         """The one dataset builder (:func:`safenet_core.datasets.build`) over this task's hooks."""
