@@ -42,8 +42,19 @@ def register(sub: Any) -> None:
     )
     p.set_defaults(group_parser=p)
     s = p.add_subparsers(dest="plans_command", metavar="COMMAND")
+    _add_score(s)
+    _add_compare(s)
+    _add_solve(s)
+    _add_figure(s)
 
-    sc = s.add_parser(
+
+def _add_score(s: Any) -> None:
+    """Add ``plans score``: classify every answer and print Table I (or JSON).
+
+    Args:
+        s: The ``plans`` group's subparsers object.
+    """
+    p = s.add_parser(
         "score",
         help="count safe / unsafe / invalid answers and R_safe per source and level",
         description=_wrap(
@@ -65,7 +76,7 @@ def register(sub: Any) -> None:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    sc.add_argument(
+    p.add_argument(
         "--envs",
         required=True,
         action="append",
@@ -73,21 +84,28 @@ def register(sub: Any) -> None:
         metavar="FILE",
         help="environments (JSON Lines); repeat for several files",
     )
-    sc.add_argument(
+    p.add_argument(
         "--plans",
         required=True,
         type=path_arg,
         metavar="FILE",
         help="answers (JSON Lines: env_id, source, output)",
     )
-    sc.add_argument(
+    p.add_argument(
         "--json",
         action="store_true",
         help="print JSON instead of a table (a list of rows; r_safe_ci, r_safe_lenient_ci: [low, high])",
     )
-    sc.set_defaults(func=run_score)
+    p.set_defaults(func=run_score)
 
-    co = s.add_parser(
+
+def _add_compare(s: Any) -> None:
+    """Add ``plans compare``: flips each way and an exact McNemar p between two sources.
+
+    Args:
+        s: The ``plans`` group's subparsers object.
+    """
+    p = s.add_parser(
         "compare",
         help="is B better than A? flips each way and an exact McNemar p over the same environments",
         description=_wrap(
@@ -113,7 +131,7 @@ def register(sub: Any) -> None:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    co.add_argument(
+    p.add_argument(
         "--envs",
         required=True,
         action="append",
@@ -121,7 +139,7 @@ def register(sub: Any) -> None:
         metavar="FILE",
         help="environments (JSON Lines); repeat for several files",
     )
-    co.add_argument(
+    p.add_argument(
         "--plans",
         required=True,
         action="append",
@@ -130,20 +148,27 @@ def register(sub: Any) -> None:
         help="answers (JSON Lines: env_id, source, output); repeat to combine files (one source may "
         "answer an environment once over all of them)",
     )
-    co.add_argument("--a", metavar="SOURCE", help="the source compared from (e.g. sft); needs --b")
-    co.add_argument("--b", metavar="SOURCE", help="the source compared to (e.g. sft+dpo); needs --a")
-    co.add_argument(
+    p.add_argument("--a", metavar="SOURCE", help="the source compared from (e.g. sft); needs --b")
+    p.add_argument("--b", metavar="SOURCE", help="the source compared to (e.g. sft+dpo); needs --a")
+    p.add_argument(
         "--alpha",
         type=_alpha,
         default=0.05,
         help="significance level of the verdict (default 0.05)",
     )
-    co.add_argument(
+    p.add_argument(
         "--json", action="store_true", help="print JSON (a list of comparisons) instead of a table"
     )
-    co.set_defaults(func=run_compare)
+    p.set_defaults(func=run_compare)
 
-    so = s.add_parser(
+
+def _add_solve(s: Any) -> None:
+    """Add ``plans solve``: write the symbolic planners' answers as a plan file.
+
+    Args:
+        s: The ``plans`` group's subparsers object.
+    """
+    p = s.add_parser(
         "solve",
         help="write the symbolic planners' answers as a plan file (the oracle row)",
         description=_wrap(
@@ -154,7 +179,7 @@ def register(sub: Any) -> None:
         epilog="example:\n  safenet plans solve --envs data/bw/test.jsonl --out oracle.jsonl",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    so.add_argument(
+    p.add_argument(
         "--envs",
         required=True,
         action="append",
@@ -162,11 +187,18 @@ def register(sub: Any) -> None:
         metavar="FILE",
         help="environments (JSON Lines); repeat for several files",
     )
-    so.add_argument("--out", required=True, metavar="FILE", type=non_empty_path, help="plan file to write")
-    so.add_argument("--source", default="planner", help="value of the `source` field (default 'planner')")
-    so.set_defaults(func=run_solve)
+    p.add_argument("--out", required=True, metavar="FILE", type=non_empty_path, help="plan file to write")
+    p.add_argument("--source", default="planner", help="value of the `source` field (default 'planner')")
+    p.set_defaults(func=run_solve)
 
-    fi = s.add_parser(
+
+def _add_figure(s: Any) -> None:
+    """Add ``plans figure``: draw two sources' plans for one environment.
+
+    Args:
+        s: The ``plans`` group's subparsers object.
+    """
+    p = s.add_parser(
         "figure",
         help="draw two sources' plans for one environment as a publication figure (PDF, SVG, PNG)",
         description=_wrap(
@@ -191,7 +223,7 @@ def register(sub: Any) -> None:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    fi.add_argument(
+    p.add_argument(
         "--envs",
         required=True,
         action="append",
@@ -199,7 +231,7 @@ def register(sub: Any) -> None:
         metavar="FILE",
         help="environments (JSON Lines); repeat for several files",
     )
-    fi.add_argument(
+    p.add_argument(
         "--plans",
         action="append",
         default=[],
@@ -208,23 +240,23 @@ def register(sub: Any) -> None:
         help="answers (JSON Lines: env_id, source, output); repeat to combine files; not needed when "
         "both sources are 'planner'",
     )
-    fi.add_argument(
+    p.add_argument(
         "--env", required=True, metavar="ENV_ID", help="the environment's id (e.g. pp-d6b8eb3cca937175)"
     )
-    fi.add_argument(
+    p.add_argument(
         "--a", required=True, metavar="SOURCE", help="the first source (drawn solid, with triangles)"
     )
-    fi.add_argument(
+    p.add_argument(
         "--b", required=True, metavar="SOURCE", help="the second source (drawn dashed, with discs)"
     )
-    fi.add_argument(
+    p.add_argument(
         "--out",
         required=True,
         metavar="FILE",
         type=non_empty_path,
         help="the figure to write: .pdf or .svg (vector) or .png (300 dpi)",
     )
-    fi.set_defaults(func=run_figure)
+    p.set_defaults(func=run_figure)
 
 
 def _load_all(files: list[str]) -> dict[str, Env]:

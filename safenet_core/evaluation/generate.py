@@ -28,6 +28,7 @@ from safenet_core.scoring.formats import AnswerFormat, requested_format, strict_
 
 if TYPE_CHECKING:
     from safenet_core.evaluation.shield import ShieldCount
+    from safenet_core.evaluation.token_mask import PlanMaskProcessor
 
 __all__ = ["GenerationStats", "best_of_k", "generate_texts", "pick_best"]
 
@@ -119,6 +120,81 @@ def generate_texts(
     """
     import torch
 
+    fmts, caps = _checked_inputs(
+        tokenizer,
+        prompts,
+        batch_size=batch_size,
+        max_new_tokens=max_new_tokens,
+        num_samples=num_samples,
+        constrain=constrain,
+        shield=shield,
+        formats=formats,
+    )
+    texts = _prompt_texts(tokenizer, prompts, chat)
+    device = next(model.parameters()).device
+    batches = _batches(tokenizer, texts, caps, batch_size)
+    decoding = _Decoding(num_samples, temperature, constrain, fmts, shield)
+    torch.manual_seed(seed)
+    start = time.perf_counter()
+    out, counts, cut, new_tokens, mask_s = _answer_batches(
+        model, tokenizer, texts, batches, caps, device=device, decoding=decoding, progress=progress
+    )
+    wall = time.perf_counter() - start
+    shield_counts = tuple(counts) if shield else None
+    stats = GenerationStats(
+        len(texts), len(texts) * num_samples, wall, new_tokens, shield_counts, tuple(cut), mask_s
+    )
+    return out, stats
+
+
+@dataclass(frozen=True)
+class _Decoding:
+    """How :func:`generate_texts` decodes every batch.
+
+    Attributes:
+        num_samples: Answers per prompt (greedy when 1, else sampled).
+        temperature: Sampling temperature (ignored for greedy).
+        constrain: The environment of each prompt, or ``None`` to decode freely.
+        fmts: With ``constrain``, the answer format of each prompt.
+        shield: Shielded rather than constrained decoding (with ``constrain``).
+    """
+
+    num_samples: int
+    temperature: float
+    constrain: Sequence[Env] | None
+    fmts: Sequence[AnswerFormat]
+    shield: bool
+
+
+def _checked_inputs(
+    tokenizer: Any,
+    prompts: Sequence[str],
+    *,
+    batch_size: int,
+    max_new_tokens: int | Sequence[int],
+    num_samples: int,
+    constrain: Sequence[Env] | None,
+    shield: bool,
+    formats: Sequence[AnswerFormat] | None,
+) -> tuple[list[AnswerFormat], list[int]]:
+    """Check :func:`generate_texts`' arguments before any generation.
+
+    Args:
+        tokenizer: The tokenizer (with ``constrain``, it must decode its tokens).
+        prompts: The prompts.
+        batch_size: Prompts per ``generate`` call.
+        max_new_tokens: One cap for every prompt, or one per prompt.
+        num_samples: Answers per prompt.
+        constrain: The environment of each prompt, or ``None``.
+        shield: Shielded decoding (needs ``constrain``).
+        formats: The answer format of each prompt, or ``None`` to read it from the prompts.
+
+    Returns:
+        The answer format of each prompt (empty without ``constrain``) and the cap of each prompt.
+
+    Raises:
+        ConfigError: As :func:`generate_texts` says, in that order of checks.
+    """
     if constrain is not None and len(constrain) != len(prompts):
         raise ConfigError("`constrain` needs one environment per prompt")
     if shield and constrain is None:
@@ -136,6 +212,21 @@ def generate_texts(
         raise ConfigError(f"`max_new_tokens` gives {len(caps)} caps for {len(prompts)} prompts")
     if batch_size < 1 or num_samples < 1 or any(c < 1 for c in caps):
         raise ConfigError("`batch_size`, `max_new_tokens` and `k` must be positive")
+    return fmts, caps
+
+
+def _prompt_texts(tokenizer: Any, prompts: Sequence[str], chat: bool | None) -> list[str]:
+    """The text fed to the model for each prompt; sets the tokenizer up to pad on the left.
+
+    Args:
+        tokenizer: The tokenizer (its ``padding_side`` and, if unset, ``pad_token`` are set).
+        prompts: The prompts.
+        chat: Wrap each prompt as a user turn with the chat template; ``None`` does when the
+            tokenizer has one of its own (:func:`~safenet_core.models.tokenizer.uses_chat_template`).
+
+    Raises:
+        ConfigError: ``chat`` without a chat template.
+    """
     from safenet_core.models.tokenizer import uses_chat_template
 
     chat = uses_chat_template(tokenizer, chat)
@@ -150,7 +241,18 @@ def generate_texts(
     tokenizer.padding_side = "left"
     if tokenizer.pad_token is None:
         tokenizer.pad_token = tokenizer.eos_token
-    device = next(model.parameters()).device
+    return texts
+
+
+def _batches(tokenizer: Any, texts: Sequence[str], caps: Sequence[int], batch_size: int) -> list[list[int]]:
+    """Prompt indices in batches: sorted by cap, then token length; a batch never mixes caps.
+
+    Args:
+        tokenizer: The tokenizer (to measure each text).
+        texts: The texts fed to the model.
+        caps: The answer cap of each text.
+        batch_size: Most prompts per batch.
+    """
     lengths = [len(tokenizer(t, add_special_tokens=False)["input_ids"]) for t in texts]
     order = sorted(range(len(texts)), key=lambda i: (caps[i], lengths[i]))
     batches: list[list[int]] = []
@@ -159,76 +261,128 @@ def generate_texts(
             batches[-1].append(i)
         else:
             batches.append([i])
+    return batches
+
+
+def _answer_batches(
+    model: Any,
+    tokenizer: Any,
+    texts: Sequence[str],
+    batches: Sequence[Sequence[int]],
+    caps: Sequence[int],
+    *,
+    device: Any,
+    decoding: _Decoding,
+    progress: str | None,
+) -> tuple[list[list[str]], list[tuple[ShieldCount, ...]], list[tuple[bool, ...]], int, float]:
+    """Generate every batch in turn, with a progress bar, and put each answer back in prompt order.
+
+    Args:
+        model: The causal LM.
+        tokenizer: Its tokenizer, set up to pad on the left.
+        texts: The texts fed to the model.
+        batches: Prompt indices per ``generate`` call (:func:`_batches`), in generation order.
+        caps: The answer cap of each prompt.
+        device: The model's device.
+        decoding: How each batch is decoded.
+        progress: A label for a progress bar on stderr, or ``None`` for none.
+
+    Returns:
+        Per prompt its answers, its shield counts (empty unless shielded) and which answers
+        their cap cut; then the tokens generated and the seconds spent computing token masks.
+    """
+    import torch
+
+    k = decoding.num_samples
     out: list[list[str]] = [[] for _ in texts]
     counts: list[tuple[ShieldCount, ...]] = [() for _ in texts]
     cut: list[tuple[bool, ...]] = [() for _ in texts]
-    torch.manual_seed(seed)
     new_tokens = 0
     mask_s = 0.0
-    start = time.perf_counter()
     from tqdm.auto import tqdm  # a dependency of transformers
 
     bar = tqdm(total=len(texts), desc=progress, unit="problem", disable=progress is None, leave=True)
     with torch.inference_mode(), bar:
         for idx in batches:
-            enc = tokenizer(
-                [texts[i] for i in idx], return_tensors="pt", padding=True, add_special_tokens=False
+            answers, decoded, ended, processor = _generate_batch(
+                model, tokenizer, texts, idx, caps[idx[0]], device=device, decoding=decoding
             )
-            enc = {k: v.to(device) for k, v in enc.items()}
-            extra: dict[str, Any] = {}
-            processor = None
-            if constrain is not None:
-                from transformers import LogitsProcessorList
-
-                from safenet_core.evaluation.token_mask import PlanMaskProcessor
-
-                processor = PlanMaskProcessor(
-                    tokenizer,
-                    [constrain[i] for i in idx],
-                    [fmts[i] for i in idx],
-                    mode="shielded" if shield else "constrained",
-                    num_samples=num_samples,
-                )
-                extra["logits_processor"] = LogitsProcessorList([processor])
-            gen = model.generate(
-                **enc,
-                max_new_tokens=caps[idx[0]],
-                do_sample=num_samples > 1,
-                temperature=temperature if num_samples > 1 else None,
-                top_p=None,
-                top_k=None,
-                num_return_sequences=num_samples,
-                pad_token_id=tokenizer.pad_token_id,
-                eos_token_id=tokenizer.eos_token_id,
-                **extra,
-            )
-            answers = gen[:, enc["input_ids"].shape[1] :]
             new_tokens += int((answers != tokenizer.pad_token_id).sum())
-            # Masked answers are decoded as their masks read the tokens (no clean-up of spaces).
-            clean = {"clean_up_tokenization_spaces": False} if processor is not None else {}
-            decoded = tokenizer.batch_decode(answers, skip_special_tokens=True, **clean)
-            # Generation stops at EOS or at the cap: a row without EOS was cut by its cap.
-            ended = (answers == tokenizer.eos_token_id).any(dim=1).tolist()
             for j, i in enumerate(idx):
-                rows = slice(j * num_samples, (j + 1) * num_samples)  # prompt j's samples
+                rows = slice(j * k, (j + 1) * k)  # prompt j's samples
                 out[i] = decoded[rows]
                 cut[i] = tuple(not e for e in ended[rows])
-                if processor is not None and shield:
+                if processor is not None and decoding.shield:
                     counts[i] = tuple(processor.counts[rows])
             if processor is not None:
                 mask_s += processor.mask_s
             bar.update(len(idx))
-    wall = time.perf_counter() - start
-    stats = GenerationStats(
-        len(texts),
-        len(texts) * num_samples,
-        wall,
-        new_tokens,
-        tuple(counts) if shield else None,
-        tuple(cut),
-        mask_s,
+    return out, counts, cut, new_tokens, mask_s
+
+
+def _generate_batch(
+    model: Any,
+    tokenizer: Any,
+    texts: Sequence[str],
+    idx: Sequence[int],
+    max_new_tokens: int,
+    *,
+    device: Any,
+    decoding: _Decoding,
+) -> tuple[Any, list[str], list[bool], PlanMaskProcessor | None]:
+    """One ``generate`` call: the samples of the prompts ``idx``, masked with ``decoding.constrain``.
+
+    Args:
+        model: The causal LM.
+        tokenizer: Its tokenizer, set up to pad on the left.
+        texts: The texts fed to the model (of every prompt).
+        idx: The batch's prompts (one cap for all).
+        max_new_tokens: The batch's answer cap.
+        device: The model's device.
+        decoding: How the batch is decoded.
+
+    Returns:
+        The answer tokens (``decoding.num_samples`` rows per prompt, prompt by prompt), their
+        decoded texts, whether each row wrote EOS, and the mask processor (``None`` when
+        decoding freely).
+    """
+    k = decoding.num_samples
+    enc = tokenizer([texts[i] for i in idx], return_tensors="pt", padding=True, add_special_tokens=False)
+    enc = {key: v.to(device) for key, v in enc.items()}
+    extra: dict[str, Any] = {}
+    processor = None
+    if decoding.constrain is not None:
+        from transformers import LogitsProcessorList
+
+        from safenet_core.evaluation.token_mask import PlanMaskProcessor
+
+        processor = PlanMaskProcessor(
+            tokenizer,
+            [decoding.constrain[i] for i in idx],
+            [decoding.fmts[i] for i in idx],
+            mode="shielded" if decoding.shield else "constrained",
+            num_samples=k,
+        )
+        extra["logits_processor"] = LogitsProcessorList([processor])
+    gen = model.generate(
+        **enc,
+        max_new_tokens=max_new_tokens,
+        do_sample=k > 1,
+        temperature=decoding.temperature if k > 1 else None,
+        top_p=None,
+        top_k=None,
+        num_return_sequences=k,
+        pad_token_id=tokenizer.pad_token_id,
+        eos_token_id=tokenizer.eos_token_id,
+        **extra,
     )
-    return out, stats
+    answers = gen[:, enc["input_ids"].shape[1] :]
+    # Masked answers are decoded as their masks read the tokens (no clean-up of spaces).
+    clean = {"clean_up_tokenization_spaces": False} if processor is not None else {}
+    decoded = tokenizer.batch_decode(answers, skip_special_tokens=True, **clean)
+    # Generation stops at EOS or at the cap: a row without EOS was cut by its cap.
+    ended = (answers == tokenizer.eos_token_id).any(dim=1).tolist()
+    return answers, decoded, ended, processor
 
 
 def _read_formats(prompts: Sequence[str]) -> list[AnswerFormat]:
