@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 
 from safenet_core.tasks import get_task
+from safenet_core.tasks.base import TaskBase
 
 
 @pytest.mark.parametrize("name", ["pathplanning", "multirobot"])
 def test_batched_ranks_equal_one_check_per_plan(name: str) -> None:
     task = get_task(name)
-    assert type(task).rank_unsafe is type(get_task("pathplanning")).rank_unsafe  # the default one
+    assert type(task).rank_unsafe is TaskBase.rank_unsafe  # the default one
     rng = np.random.default_rng(7)
     for level in task.levels:
         env = task.generate(rng, level)
