@@ -7,9 +7,9 @@ text from models, uploads and annotators never reaches the page as markup.
 
 from __future__ import annotations
 
+import heapq
 import html
 import statistics
-from collections import Counter
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -601,55 +601,33 @@ def augment_error_html(err: Exception, fields: Mapping[str, tuple[str, Sequence[
 def summary_html(session: Session, most: int = 20) -> str:
     """Per annotator and for the team: goldens, negatives, retractions, reviews, time per item.
 
-    One pass over the log (it is rebuilt after every save, in every tab): with 3,000 annotators
-    on 3,000 records a table per annotator over every record took 2 s. Past ``most`` annotators
-    the table shows the ``most`` with the most records and says how many more there are.
+    Rebuilt after every save, in every tab, from the counts the session keeps as records join
+    (:meth:`~safenet_core.annotation.sessions.Session.team`): no pass over the log. Past ``most``
+    annotators the table shows the ``most`` with the most records and says how many more there are.
 
     Args:
         session: The session.
         most: The most annotators given a row of their own.
     """
-    log = session.log
-    active = session.records
-    reviews = session.reviews()
-    golden: Counter[str | None] = Counter()
-    negative: Counter[str | None] = Counter()
-    retracted: Counter[str | None] = Counter()
-    accepted: Counter[str | None] = Counter()
-    rejected: Counter[str | None] = Counter()
-    secs: dict[str | None, list[float]] = {None: []}
-    names_seen: set[str] = set()
-    for r in log:
-        if r.kind in ("golden", "negative", "retraction"):
-            names_seen.add(r.annotator)
-        if r.kind == "retraction":
-            retracted[r.annotator] += 1
-    for r in active:
-        who = r.annotator
-        (golden if r.kind == "golden" else negative)[who] += 1
-        review = reviews.get(r.record_id)
-        if review is not None:
-            (accepted if review.decision == "accept" else rejected)[who] += 1
-        if r.seconds > 0:
-            secs.setdefault(who, []).append(r.seconds)
-            secs[None].append(r.seconds)
-    for c in (golden, negative, retracted, accepted, rejected):
-        c[None] = sum(c.values())
-    counts = {
-        who: [golden[who], negative[who], retracted[who], accepted[who], rejected[who]]
-        for who in [*names_seen, None]
-    }
-    names = sorted(k for k in counts if k is not None)
-    hidden = 0
-    if len(names) > most:
-        top = sorted(names, key=lambda n: (-(counts[n][0] + counts[n][1]), n))[:most]
-        hidden = len(names) - most
-        names = sorted(top)
+    team = session.team()
+    columns = (team.golden, team.negative, team.retracted, team.accepted, team.rejected)
+
+    def saves(name: str) -> int:
+        return team.golden.get(name, 0) + team.negative.get(name, 0)
+
+    hidden = max(len(team.annotators) - most, 0)
+    if hidden:
+        names = sorted(heapq.nsmallest(most, team.annotators, key=lambda n: (-saves(n), n)))
+    else:
+        names = sorted(team.annotators)
     rows = []
-    row_of: list[str | None] = [*names, None]
-    for person in row_of:
-        n_golden, n_negative, n_retracted, n_accepted, n_rejected = counts[person]
-        times = secs.get(person, [])
+    for person in [*names, None]:
+        if person is None:
+            n_golden, n_negative, n_retracted, n_accepted, n_rejected = (sum(c.values()) for c in columns)
+            times = team.all_seconds
+        else:
+            n_golden, n_negative, n_retracted, n_accepted, n_rejected = (c.get(person, 0) for c in columns)
+            times = team.seconds.get(person, [])
         median = f"{statistics.median(times):.0f} s" if times else "–"
         label = "<b>team</b>" if person is None else _e(person)
         rows.append(
@@ -667,7 +645,7 @@ def summary_html(session: Session, most: int = 20) -> str:
         "<th>accepted / rejected</th><th>median time</th></tr>"
     )
     table = f'<table id="team-summary" style="font-size:0.8em;width:100%">{head}{"".join(rows)}</table>'
-    return table + records_plot_svg([r for r in log if r.kind in ("golden", "negative")])
+    return table + _plot_svg(team.saved_at)
 
 
 def records_plot_svg(
@@ -691,15 +669,27 @@ def records_plot_svg(
         lines_at_most: The most annotators drawn.
         points: The most steps of one line.
     """
-    if not records:
-        return "<div style='font-size:0.8em;color:#888'>no records yet</div>"
-    t0 = min(r.saved_at for r in records)
-    t1 = max(r.saved_at for r in records)
-    span = max(t1 - t0, 1.0)
     by: dict[str, list[float]] = {}
     for r in records:
         by.setdefault(r.annotator, []).append(r.saved_at)
-    shown = sorted(sorted(by, key=lambda w: (-len(by[w]), w))[:lines_at_most])
+    return _plot_svg(by, width, height, lines_at_most=lines_at_most, points=points)
+
+
+def _plot_svg(
+    by: Mapping[str, Sequence[float]],
+    width: int = 300,
+    height: int = 120,
+    *,
+    lines_at_most: int = 8,
+    points: int = 120,
+) -> str:
+    """:func:`records_plot_svg` from each annotator's save times."""
+    if not by:
+        return "<div style='font-size:0.8em;color:#888'>no records yet</div>"
+    t0 = min(min(v) for v in by.values())
+    t1 = max(max(v) for v in by.values())
+    span = max(t1 - t0, 1.0)
+    shown = sorted(heapq.nsmallest(lines_at_most, by, key=lambda w: (-len(by[w]), w)))
     top = max(len(v) for v in by.values())
     pad = 22
     lines = []

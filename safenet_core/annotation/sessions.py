@@ -33,6 +33,7 @@ Each annotator's work in progress (drafts) is kept where the log is: see :mod:`.
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import dataclasses
 import json
@@ -64,6 +65,7 @@ __all__ = [
     "Record",
     "RecordKind",
     "Session",
+    "TeamSummary",
     "new_record_id",
     "validate_name",
 ]
@@ -375,6 +377,108 @@ def _copied(record: Record) -> bool:
     return record.provenance.get("origin") == "copied"
 
 
+@dataclass(frozen=True)
+class TeamSummary:
+    """Per annotator, what a session's summary shows (a snapshot: :meth:`Session.team`).
+
+    Attributes:
+        annotators: Everyone with a golden, a negative or a retraction in the log.
+        golden: Active goldens by annotator.
+        negative: Active negatives by annotator.
+        retracted: Retractions by who wrote them.
+        accepted: Active records whose latest review accepts them, by the record's annotator.
+        rejected: The same for rejections.
+        seconds: Each annotator's seconds per active record (those with a time), sorted.
+        all_seconds: Everyone's, sorted.
+        saved_at: When each golden and negative of the log was saved (retracted ones too), by
+            annotator, in log order.
+    """
+
+    annotators: frozenset[str]
+    golden: dict[str, int]
+    negative: dict[str, int]
+    retracted: dict[str, int]
+    accepted: dict[str, int]
+    rejected: dict[str, int]
+    seconds: dict[str, list[float]]
+    all_seconds: list[float]
+    saved_at: dict[str, list[float]]
+
+
+class _Team:
+    """:class:`TeamSummary`'s counts, kept up to date per record as the log grows.
+
+    The workbench rebuilt its session summary from every record after every save, in every tab
+    (15 ms at 3,000 records, every tab, every save); this keeps it O(log n) per record.
+    """
+
+    def __init__(self) -> None:
+        self.annotators: set[str] = set()
+        self.counts: dict[str, dict[str, int]] = {
+            k: {} for k in ("golden", "negative", "retracted", "accepted", "rejected")
+        }
+        self.seconds: dict[str, list[float]] = {}
+        self.all_seconds: list[float] = []
+        self.saved_at: dict[str, list[float]] = {}
+
+    def _bump(self, what: str, who: str, sign: int) -> None:
+        d = self.counts[what]
+        n = d.get(who, 0) + sign
+        if n:
+            d[who] = n
+        else:
+            d.pop(who, None)
+
+    def _time(self, r: Record, sign: int) -> None:
+        if r.seconds <= 0:
+            return
+        for values in (self.seconds.setdefault(r.annotator, []), self.all_seconds):
+            if sign > 0:
+                bisect.insort(values, r.seconds)
+            else:
+                del values[bisect.bisect_left(values, r.seconds)]
+        if not self.seconds[r.annotator]:
+            del self.seconds[r.annotator]
+
+    def saved(self, r: Record) -> None:
+        """A golden or negative joined the active records."""
+        self.annotators.add(r.annotator)
+        self._bump(r.kind, r.annotator, +1)
+        self._time(r, +1)
+        self.saved_at.setdefault(r.annotator, []).append(r.saved_at)
+
+    def reviewed(self, target: Record | None, old: Record | None, new: Record) -> None:
+        """``target``'s latest review went from ``old`` to ``new`` (``target``: ``None`` if not active)."""
+        if target is None:
+            return
+        if old is not None:
+            self._bump("accepted" if old.decision == "accept" else "rejected", target.annotator, -1)
+        self._bump("accepted" if new.decision == "accept" else "rejected", target.annotator, +1)
+
+    def retracted(self, r: Record, target: Record, review: Record | None) -> None:
+        """``r`` retracted the active record ``target`` (whose latest review is ``review``)."""
+        self.annotators.add(r.annotator)
+        self._bump("retracted", r.annotator, +1)
+        self._bump(target.kind, target.annotator, -1)
+        self._time(target, -1)
+        if review is not None:
+            self._bump("accepted" if review.decision == "accept" else "rejected", target.annotator, -1)
+
+    def snapshot(self) -> TeamSummary:
+        c = self.counts
+        return TeamSummary(
+            frozenset(self.annotators),
+            dict(c["golden"]),
+            dict(c["negative"]),
+            dict(c["retracted"]),
+            dict(c["accepted"]),
+            dict(c["rejected"]),
+            {k: list(v) for k, v in self.seconds.items()},
+            list(self.all_seconds),
+            {k: list(v) for k, v in self.saved_at.items()},
+        )
+
+
 class _Tally:
     """Pair counts of one environment's goldens, kept up to date in O(1) per record.
 
@@ -475,6 +579,7 @@ class Session:
         self._keys: dict[tuple[Any, ...], str] = {}  # Record.key -> record_id of the active one
         self._tally: dict[str, _Tally] = {}
         self._reviews: dict[str, Record] = {}  # record_id -> its latest review
+        self._team = _Team()
         self._saves: dict[str, dict[str, list[int]]] = {}  # env -> annotator -> [goldens, negatives]
         self._verdicts: dict[str, list[int]] = {}  # env -> [annotators who saved, those with a golden]
         self._flags: dict[str, list[Record]] = {}  # env -> its flags
@@ -687,19 +792,23 @@ class Session:
         self._log.append(record)
         self._ids.add(record.record_id)
         if record.kind == "review":
-            self._reviews[record.retracts or ""] = record
+            judged = record.retracts or ""
+            self._team.reviewed(self._active.get(judged), self._reviews.get(judged), record)
+            self._reviews[judged] = record
             return
         if record.kind == "flag":
             self._flags.setdefault(record.env_id, []).append(record)
             return
         if record.kind == "retraction":
             target = self._active.pop(record.retracts or "")
+            self._team.retracted(record, target, self._reviews.get(target.record_id))
             self._keys.pop(target.key, None)
             if target.kind == "golden":
                 self._tally[target.env_id].add(target, -1)
             self._count_save(target, -1)
             return
         self._active[record.record_id] = record
+        self._team.saved(record)
         self._keys.setdefault(record.key, record.record_id)
         if record.kind == "golden":
             self._tally.setdefault(record.env_id, _Tally()).add(record, +1)
@@ -734,6 +843,11 @@ class Session:
         """Every record of the log, retractions included, in log order (a copy)."""
         with self._lock:
             return list(self._log)
+
+    def team(self) -> TeamSummary:
+        """Per annotator: goldens, negatives, retractions, reviews, times (kept as records join)."""
+        with self._lock:
+            return self._team.snapshot()
 
     def review_of(self, record_id: str) -> Record | None:
         """The latest review of a record, or ``None``."""
