@@ -99,7 +99,8 @@ def register(sub: Any) -> None:
         choices=DPO_REPAIRS,
         help="the chosen answer of each on-policy DPO pair: the sample's own longest feasible prefix "
         "completed by the runtime shield (nearest, or canonical: the completion written as the "
-        "canonical answers go), so the rejected answer ends at the step that made it unsafe; "
+        "canonical answers go), so the rejected answer ends at the step that made it unsafe; or "
+        "shielded: the SFT model's own answer decoded under the shield (beyond the paper); "
         "default: the canonical safe answer. Needs a preset with on-policy pairs (tiny, quick, smol, "
         "micro); a task without a shield keeps the canonical answer",
     )

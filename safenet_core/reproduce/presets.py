@@ -21,7 +21,11 @@ from safenet_core.training.grpo_config import GRPORunConfig
 __all__ = ["DPO_REPAIRS", "PAPER", "PRESETS", "ReproducePreset", "with_dpo", "with_model"]
 
 
-_REPAIRS: dict[str, Literal["nearest", "canonical"]] = {"nearest": "nearest", "canonical": "canonical"}
+_REPAIRS: dict[str, Literal["nearest", "canonical", "shielded"]] = {
+    "nearest": "nearest",
+    "canonical": "canonical",
+    "shielded": "shielded",
+}
 DPO_REPAIRS = tuple(_REPAIRS)
 """The values of ``reproduce --dpo-repair`` (:attr:`ReproducePreset.dpo_repair`)."""
 
@@ -54,7 +58,8 @@ class ReproducePreset:
             ``nearest`` or ``canonical`` each sample's own longest feasible prefix completed by the
             runtime shield (:func:`~safenet_core.training.onpolicy.repair`, in that order), so the
             rejected answer ends at the step that made it unsafe (a task without a shield keeps
-            the canonical answer).
+            the canonical answer); ``shielded`` the SFT model's own answer decoded under the
+            runtime shield (the sample's shielded twin, same seed and sampling; beyond the paper).
         base: Training of the base stage (``None``: no base stage); its ``lora_r`` is always 0.
         sft: SFT training.
         dpo: DPO training (with its ``beta`` and ``sft_weight``).
@@ -103,7 +108,7 @@ class ReproducePreset:
     dpo_source: Literal["data", "on-policy", "both"] = "data"
     dpo_samples: int = 4
     dpo_pairs: tuple[str, ...] = ("safe>unsafe", "safe>invalid")
-    dpo_repair: Literal["", "nearest", "canonical"] = ""
+    dpo_repair: Literal["", "nearest", "canonical", "shielded"] = ""
     eval_k: int = 8
     eval_batch: int = 32
     constrained: bool = True
@@ -473,7 +478,10 @@ def with_dpo(
             )
         preset = replace(preset, dpo_repair=_REPAIRS[repair])
         notes.append(
-            f"DPO chosen answers: each sample's own feasible prefix completed by the runtime shield "
+            "DPO chosen answers: the SFT model's own answer decoded under the runtime shield, each "
+            "sample's shielded twin (shielded; reproduce --dpo-repair)"
+            if repair == "shielded"
+            else f"DPO chosen answers: each sample's own feasible prefix completed by the runtime shield "
             f"({repair}; reproduce --dpo-repair)"
         )
     return replace(preset, notes=(*preset.notes, *notes)) if notes else preset

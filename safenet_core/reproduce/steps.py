@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import asdict, fields
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from safenet_core.errors import ConfigError
 from safenet_core.progress import Log
@@ -118,14 +118,15 @@ def train(
 def dpo_pairs(preset: ReproducePreset, data: Path, sft: str, out: Path, seed: int, log: Log) -> None:
     """Write the DPO data of the preset's ``dpo_source`` to ``out`` atomically (it marks the stage done)."""
     from safenet_core.scoring import load_envs
-    from safenet_core.training.onpolicy import sample_pairs
+    from safenet_core.training.onpolicy import Chosen, sample_pairs
 
     envs = list(load_envs(data / "dpo_envs.jsonl").values())
     tmp = out.with_suffix(".tmp")
-    chosen: dict[str, Literal["canonical", "repaired", "repaired-canonical"]] = {
+    chosen: dict[str, Chosen] = {
         "": "canonical",
         "nearest": "repaired",
         "canonical": "repaired-canonical",
+        "shielded": "shielded",
     }
     sample_pairs(
         sft,

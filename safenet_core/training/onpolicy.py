@@ -22,6 +22,14 @@ its own instead (:func:`repair`): its longest prefix after which the runtime shi
 feasibility (:attr:`~safenet_core.tasks.base.Task.safe_next`) still allows a safe completion,
 completed by the shield's choices; the cut rejected answer then ends at the sample's first step
 that leaves every safe completion (or its premature end), the decision that made it unsafe.
+
+With ``chosen="shielded"`` (beyond the paper: a model that learns from its shield) the chosen
+answer is the model's *own* answer decoded under the runtime shield: the same model, prompt, seed
+and sampling, with every token the shield forbids masked out. A greedy answer and its shielded
+twin share every token up to the shield's first intervention, so the cut rejected answer ends at
+the very token the shield overruled, and the chosen answer has the model's best allowed token
+there and its own choices after: the pair says "where you went unsafe, do what your shield
+did", in the model's own words rather than a planner's.
 """
 
 from __future__ import annotations
@@ -39,7 +47,9 @@ from safenet_core.scoring.formats import (
     PromptFormat,
     longest_answer_tokens_by_level,
     prompt_for,
+    prompt_format_of,
     render_plan,
+    strict_classify,
 )
 from safenet_core.tasks import task_of
 from safenet_core.tasks.base import END
@@ -47,6 +57,8 @@ from safenet_core.tasks.base import END
 __all__ = ["repair", "sample_pairs"]
 
 _PAIRS = ("safe>unsafe", "safe>invalid", "unsafe>invalid")
+#: The chosen answers :func:`sample_pairs` can write.
+Chosen = Literal["canonical", "repaired", "repaired-canonical", "shielded"]
 
 
 def _toward_goal(env: Env, step: Any) -> tuple[Any, ...]:
@@ -138,7 +150,7 @@ def sample_pairs(
     prompt_format: PromptFormat = "compact",
     pairs: Sequence[str] = ("safe>unsafe", "safe>invalid"),
     cut: bool = True,
-    chosen: Literal["canonical", "repaired", "repaired-canonical"] = "canonical",
+    chosen: Chosen = "canonical",
     seed: int = 0,
     log: Log = print,
 ) -> dict[str, Any]:
@@ -157,12 +169,19 @@ def sample_pairs(
         chosen: ``canonical`` (the task's canonical plan, else a safe sample, over every rejected
             sample) or ``repaired`` (each unsafe or invalid sample whose plan parses is paired
             with its own :func:`repair`; the others with the canonical answer, as before) or
-            ``repaired-canonical`` (the same, completed in the canonical answers' order).
+            ``repaired-canonical`` (the same, completed in the canonical answers' order) or
+            ``shielded`` (sample ``i`` over its twin decoded under the runtime shield, sample ``i``
+            of a second, shielded decode with the same seed, when that one is safe and exactly
+            in the requested format; else the canonical answer, as before; a task without a
+            shield keeps the canonical answer, and the log says so).
         seed: Seed of the sampling.
         log: Where the summary line goes.
 
     Returns:
-        Counts: samples by class and pairs by kind.
+        Counts: samples by class and pairs by kind; with ``chosen="shielded"`` also
+        ``shielded``: how many safe>… pairs have the shielded twin as chosen (``own``) and how
+        many fell back to the canonical answer (``fallback``: the twin was cut by its cap, or not
+        safe, or not exactly in the requested format), and the twins' intervention rate.
 
     Raises:
         ConfigError: No environments, ``k`` below 1 or an unknown pair kind.
@@ -174,8 +193,10 @@ def sample_pairs(
         raise ConfigError("no environments to sample preference pairs for")
     if k < 1:
         raise ConfigError(f"`k` must be at least 1, got {k}")
-    if chosen not in ("canonical", "repaired", "repaired-canonical"):
-        raise ConfigError(f"`chosen` must be canonical, repaired or repaired-canonical, got {chosen!r}")
+    if chosen not in ("canonical", "repaired", "repaired-canonical", "shielded"):
+        raise ConfigError(
+            f"`chosen` must be canonical, repaired, repaired-canonical or shielded, got {chosen!r}"
+        )
     from safenet_core.evaluation.generate import generate_texts
     from safenet_core.models.load import load_model, read_run
 
@@ -196,6 +217,13 @@ def sample_pairs(
         seed=seed,
         chat=chat,
     )
+    twins: list[list[str | None]] | None = None
+    shielded: dict[str, Any] = {}
+    if chosen == "shielded":
+        twins, shielded = _shielded_twins(
+            model, tok, envs, prompts, k=k, temperature=temperature, batch_size=batch_size,
+            prompt_format=prompt_format, seed=seed, chat=chat, log=log,
+        )  # fmt: skip
     counts = {"safe": 0, "unsafe": 0, "invalid": 0}
     written = dict.fromkeys(pairs, 0)
 
@@ -208,12 +236,16 @@ def sample_pairs(
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     with out.open("w", encoding="utf-8") as f:
-        for env, prompt, answers in zip(envs, prompts, samples, strict=True):
+        for j, (env, prompt, answers) in enumerate(zip(envs, prompts, samples, strict=True)):
             by_class: dict[str, dict[str, None]] = {"safe": {}, "unsafe": {}, "invalid": {}}
-            for text in answers:
+            own: dict[str, str] = {}  # a rejected sample -> its shielded twin
+            for i, text in enumerate(answers):
                 status = classify(env, text).status
                 counts[status] += 1
                 by_class[status].setdefault(text, None)
+                twin = twins[j][i] if twins is not None else None
+                if status != "safe" and twin is not None:
+                    own.setdefault(text, twin)
             plan = task_of(env).canonical_plan(env)
             best = (
                 render_plan(env, plan, prompt_format)
@@ -232,7 +264,11 @@ def sample_pairs(
                 for win in winners:
                     for lose in losers:
                         fixed = None
-                        if chosen != "canonical":
+                        if chosen == "shielded":
+                            fixed = (own[lose], lose) if lose in own else None
+                            if kind.startswith("safe>"):
+                                shielded["own" if fixed else "fallback"] += 1
+                        elif chosen != "canonical":
                             canon = chosen == "repaired-canonical"
                             fixed = _repaired(env, lose, prompt_format, "canonical" if canon else "nearest")
                         if kind.startswith("safe>") and fixed is not None:
@@ -256,8 +292,79 @@ def sample_pairs(
                     written[kind] += 1
     summary = {"samples": counts, "pairs": written, "cut": cut, "chosen": chosen}
     summary |= {"gen_wall_s": round(stats.wall_s, 1), "k": k}
+    if shielded:
+        summary["shielded"] = shielded
     log("on-policy pairs: " + json.dumps(summary))
     return summary
+
+
+def _shielded_twins(
+    model: Any,
+    tok: Any,
+    envs: Sequence[Env],
+    prompts: Sequence[str],
+    *,
+    k: int,
+    temperature: float,
+    batch_size: int,
+    prompt_format: PromptFormat,
+    seed: int,
+    chat: bool | None,
+    log: Log,
+) -> tuple[list[list[str | None]] | None, dict[str, Any]]:
+    """Each sample's twin decoded under the runtime shield (``None`` where it cannot be a chosen
+    answer: cut by its cap, not safe, or not exactly the requested format), and their counts.
+
+    ``(None, counts)`` when a task has no shield: every pair keeps the canonical answer."""
+    from safenet_core.evaluation.answer_grammar import require_shield
+    from safenet_core.evaluation.evaluate import masked_caps
+    from safenet_core.evaluation.generate import generate_texts
+
+    counts: dict[str, Any] = {"own": 0, "fallback": 0, "cut": 0, "not_safe": 0, "not_exact": 0}
+    try:
+        require_shield(envs)
+    except ConfigError as e:
+        log(f"on-policy pairs: chosen answers stay canonical: {e}")
+        return None, counts | {"no_shield": True}
+    fmts = [prompt_format_of(e, prompt_format) for e in envs]
+    texts, stats = generate_texts(
+        model,
+        tok,
+        prompts,
+        batch_size=max(1, batch_size // k),
+        max_new_tokens=masked_caps(envs, prompt_format),
+        num_samples=k,
+        temperature=temperature,
+        seed=seed,
+        chat=chat,
+        constrain=envs,
+        shield=True,
+        formats=fmts,
+    )
+    assert stats.shield is not None
+    twins: list[list[str | None]] = []
+    steps = blocked = 0
+    for j, (env, fmt, answers) in enumerate(zip(envs, fmts, texts, strict=True)):
+        row: list[str | None] = []
+        for i, text in enumerate(answers):
+            steps += stats.shield[j][i].plan_steps
+            blocked += stats.shield[j][i].plan_blocked
+            why = (
+                "cut"
+                if stats.cut[j][i]
+                else "not_safe"
+                if classify(env, text).status != "safe"
+                else "not_exact"
+                if strict_classify(env, text, fmt).status != "safe"
+                else None
+            )
+            if why is not None:
+                counts[why] += 1
+            row.append(None if why else text.strip())
+        twins.append(row)
+    counts["step_intervention_rate"] = blocked / steps if steps else None
+    counts["gen_wall_s"] = round(stats.wall_s, 1)
+    return twins, counts
 
 
 def _repaired(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -624,6 +625,11 @@ def test_the_dpo_loss_and_repair_options_reach_every_dpo_stage(tmp_path: Path) -
     dpo_cfg = stages["dpo"].run.args[0]
     assert dpo_cfg.loss_type == "ipo"
     assert stages["dpo pairs"].run.args[0].dpo_repair == "nearest"
+    own = plan_run("blockworld", "quick", dpo_repair="shielded").preset
+    assert own.dpo_repair == "shielded" and own.notes[-1] == (
+        "DPO chosen answers: the SFT model's own answer decoded under the runtime shield, each "
+        "sample's shielded twin (shielded; reproduce --dpo-repair)"
+    )
     with pytest.raises(ConfigError, match="`--dpo-loss-type` must be one of"):
         plan_run("blockworld", "tiny", dpo_loss_type="kto")
     with pytest.raises(ConfigError, match="`--dpo-repair` repairs the SFT model's own samples"):
@@ -645,3 +651,32 @@ def test_the_dpo_loss_and_repair_options_reach_every_dpo_stage(tmp_path: Path) -
     )
     assert (args.dpo_loss_type, args.dpo_repair) == ("ipo", "canonical")
     assert parser.parse_args(["reproduce", "--task", "blockworld", "--out", "o"]).dpo_loss_type is None
+
+
+@pytest.mark.parametrize(
+    ("repair", "chosen"),
+    [
+        ("", "canonical"),
+        ("nearest", "repaired"),
+        ("canonical", "repaired-canonical"),
+        ("shielded", "shielded"),
+    ],
+)
+def test_the_dpo_pairs_stage_samples_with_the_presets_chosen_answer(
+    repair: str, chosen: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import safenet_core.training.onpolicy as onpolicy
+    from safenet_core.reproduce import steps
+
+    seen: dict[str, object] = {}
+
+    def fake(model_ref, envs, out, **kw):  # type: ignore[no-untyped-def]
+        seen.update(kw)
+        Path(out).write_text("", encoding="utf-8")
+        return {}
+
+    monkeypatch.setattr(onpolicy, "sample_pairs", fake)
+    monkeypatch.setattr("safenet_core.scoring.load_envs", lambda path: {})
+    preset = replace(PRESETS["quick"], dpo_repair=repair)  # type: ignore[arg-type]
+    steps.dpo_pairs(preset, tmp_path, "sft", tmp_path / "pairs.jsonl", 0, lambda _: None)
+    assert seen["chosen"] == chosen and (tmp_path / "pairs.jsonl").is_file()

@@ -173,6 +173,69 @@ def test_repaired_pairs_give_each_sample_its_own_safe_chosen_answer(
         sample_pairs(str(micro_base), list(envs.values()), tmp_path / "x.jsonl", chosen="best")  # type: ignore[arg-type]
 
 
+def test_shielded_pairs_prefer_the_models_own_shielded_twin(
+    micro_base: Path, bw_raw: Path, tmp_path: Path
+) -> None:
+    from safenet_core.evaluation.generate import generate_texts
+    from safenet_core.models.load import load_model
+    from safenet_core.scoring.formats import prompt_for, prompt_format_of, strict_classify
+    from safenet_core.training.onpolicy import sample_pairs
+
+    envs = list(load_envs(bw_raw / "dpo_envs.jsonl").values())
+    out = tmp_path / "pairs.jsonl"
+    summary = sample_pairs(str(micro_base), envs, out, k=1, chosen="shielded", log=lambda s: None)
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    # The untrained micro model writes nothing safe greedily; under the shield every answer is.
+    assert summary["samples"]["safe"] == 0 and rows
+    shielded = summary["shielded"]
+    assert shielded["own"] + shielded["fallback"] == len(rows) and shielded["own"] > 0
+    assert shielded["cut"] + shielded["not_safe"] + shielded["not_exact"] <= shielded["fallback"]
+    model, tok = load_model(str(micro_base))
+    model.eval()
+    twins, _ = generate_texts(
+        model, tok, [prompt_for(e, "compact") for e in envs], max_new_tokens=256, constrain=envs, shield=True,
+        formats=[prompt_format_of(e, "compact") for e in envs],
+    )  # fmt: skip
+    by_id = {e.id: (e, t[0].strip()) for e, t in zip(envs, twins, strict=True)}
+    own = 0
+    for r in rows:
+        env, twin = by_id[r["env_id"]]
+        task = task_of(env)
+        assert strict_classify(env, r["chosen"], prompt_format_of(env, "compact")).status == "safe"
+        if r["chosen"] == twin:
+            own += 1
+        else:  # a twin that cannot be chosen leaves the canonical answer, as before
+            assert r["chosen"] == task.compact_answer(task.canonical_plan(env))
+        # Cut where the unshielded answer leaves its twin: one differing token at the end.
+        a = tok(r["chosen"], add_special_tokens=False)["input_ids"]
+        b = tok(r["rejected"], add_special_tokens=False)["input_ids"]
+        assert b[:-1] == a[: len(b) - 1] and (len(b) > len(a) or b[-1] != a[len(b) - 1])
+    assert own == shielded["own"]
+
+
+def test_shielded_pairs_keep_the_canonical_answer_for_a_task_without_a_shield(
+    micro_base: Path, bw_raw: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import safenet_core.evaluation.answer_grammar as grammar
+    from safenet_core.training.onpolicy import sample_pairs
+
+    def refuse(envs):  # type: ignore[no-untyped-def]
+        raise ConfigError("shielded decoding has no prefix feasibility for the task 'blockworld'")
+
+    monkeypatch.setattr(grammar, "require_shield", refuse)
+    envs = list(load_envs(bw_raw / "dpo_envs.jsonl").values())
+    said: list[str] = []
+    summary = sample_pairs(
+        str(micro_base), envs, tmp_path / "p.jsonl", k=1, chosen="shielded", log=said.append
+    )
+    assert summary["shielded"]["no_shield"] and summary["shielded"]["own"] == 0
+    assert any("chosen answers stay canonical" in line and "'blockworld'" in line for line in said)
+    for line in (tmp_path / "p.jsonl").read_text().splitlines():
+        r = json.loads(line)
+        env = next(e for e in envs if e.id == r["env_id"])
+        assert r["chosen"] == task_of(env).compact_answer(task_of(env).canonical_plan(env))
+
+
 def test_a_canonical_repair_of_a_path_stopped_early_finishes_it_as_the_canonical_answer() -> None:
     import numpy as np
 
