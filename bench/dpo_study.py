@@ -46,6 +46,10 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "repaired": ({"dpo_repair": "nearest"}, {}),
     "repaired-invalid": ({"dpo_repair": "nearest", "dpo_pairs": ("safe>unsafe", "safe>invalid")}, {}),
     "repaired-canonical": ({"dpo_repair": "canonical"}, {}),
+    # Chosen answers in the model's own words: each sample's twin decoded under the runtime shield
+    # (same seed and sampling, the shield's mask on), so the cut rejected answer ends at the token
+    # the shield overruled and the chosen answer is what this model writes with its shield on.
+    "shielded": ({"dpo_repair": "shielded"}, {}),
     # Optimisation strength.
     "lr1e-3": ({}, {"learning_rate": 1e-3}),
     # Pure DPO (the paper's), no SFT term.

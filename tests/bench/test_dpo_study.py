@@ -18,6 +18,7 @@ def test_the_study_presets_change_only_dpo_and_evaluate_greedy() -> None:
     assert default.dpo_source == "on-policy" and default.dpo_repair == ""
     assert study.study_preset("repaired").dpo_repair == "nearest"
     assert study.study_preset("repaired-canonical").dpo_repair == "canonical"
+    assert study.study_preset("shielded").dpo_repair == "shielded"
     assert study.study_preset("ipo").dpo.loss_type == "ipo"
     assert study.study_preset("off-policy").dpo_source == "data"
     for name in study.VARIANTS:  # SFT is the same model in every variant
