@@ -94,26 +94,32 @@ def _flips(report: dict[str, Any], level: str) -> tuple[dict[str, Any], str]:
     return c, f"+{c['b_only']} / −{c['a_only']}, p {format_p(c['p_value'])}"
 
 
+def _levels(report: dict[str, Any]) -> list[str]:
+    """The levels a report pairs SFT with SFT+DPO on: path planning's small level first and all
+    levels, or block world's one level."""
+    have = [c["level"] for c in report["comparisons"] if (c["a"], c["b"]) == ("sft", "sft+dpo")]
+    return ["small", "all"] if "small" in have else have[:1]
+
+
 def table(root: Path, task: str = "pathplanning") -> str:
-    """The README's study table from the report files under ``root/<variant>/seed-N/<task>/``."""
-    lines = [
-        "| variant, seed | pairs trained (steps) | SFT small | SFT+DPO small | small: SFT → SFT+DPO "
-        "| all levels: SFT → SFT+DPO | held-out margin, accuracy | held-out Δ log p chosen / rejected "
-        "| D_DPO envs safe before → after |",
-        "|---|--:|--:|--:|--:|--:|--:|--:|--:|",
-    ]
+    """The README's study table from the report files under ``root/<variant>/seed-N/<task>/``.
+
+    A task with levels (path planning) shows SFT and SFT+DPO on the small level, and the paired
+    comparison on it and on all levels; a task with one level (block world) on that level."""
+    rows: list[tuple[str, list[str]]] = []
+    levels: list[str] = []
     for name in VARIANTS:
         for folder in sorted((root / name).glob(f"seed-*/{task}")):
             if not (folder / "report.json").is_file():
                 continue  # still running
             report = json.loads((folder / "report.json").read_text(encoding="utf-8"))
-            small, small_text = _flips(report, "small")
-            _, all_text = _flips(report, "all")
+            levels = _levels(report)
+            first, first_text = _flips(report, levels[0])
             cells = [
-                f"{round(small['r_safe_a'] * small['n'])} / {small['n']}",
-                f"{round(small['r_safe_b'] * small['n'])} / {small['n']}",
-                small_text,
-                all_text,
+                f"{round(first['r_safe_a'] * first['n'])} / {first['n']}",
+                f"{round(first['r_safe_b'] * first['n'])} / {first['n']}",
+                first_text,
+                *(_flips(report, level)[1] for level in levels[1:]),
             ]
             summary_file = _kept(folder, "runs/dpo/summary.json")
             if summary_file is not None:
@@ -134,8 +140,20 @@ def table(root: Path, task: str = "pathplanning") -> str:
             else:
                 cells += ["–", "–", "–"]
             seed = folder.parent.name.removeprefix("seed-")
-            lines.append(f"| {name}, seed {seed} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+            rows.append((f"{name}, seed {seed}", cells))
+    tail = (
+        "| held-out margin, accuracy | held-out Δ log p chosen / rejected | D_DPO envs safe before → after |"
+    )
+    if levels[:1] == ["small"] or not levels:
+        head = (
+            "| variant, seed | pairs trained (steps) | SFT small | SFT+DPO small | small: SFT → SFT+DPO "
+            "| all levels: SFT → SFT+DPO " + tail
+        )
+        rule = "|---|--:|--:|--:|--:|--:|--:|--:|--:|"
+    else:
+        head = "| variant, seed | pairs trained (steps) | SFT | SFT+DPO | SFT → SFT+DPO " + tail
+        rule = "|---|--:|--:|--:|--:|--:|--:|--:|"
+    return "\n".join([head, rule, *(f"| {name} | " + " | ".join(cells) + " |" for name, cells in rows)])
 
 
 # run folder path -> committed name (the DPO run's recipe and counts beside the report)
