@@ -29,10 +29,10 @@ import string
 from collections.abc import Mapping, Sequence
 from functools import cached_property, lru_cache
 from math import factorial
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, computed_field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, computed_field, model_serializer, model_validator
 
 from safenet_core.domains.common import JsonInt, Verdict, content_id, verdict_of
 from safenet_core.errors import ConfigError
@@ -50,6 +50,8 @@ from safenet_core.stl import (
     Or,
     Until,
     Var,
+    parse,
+    signals,
     to_text,
 )
 from safenet_core.stl.online import Domain, Status3, ValueSet
@@ -63,6 +65,7 @@ __all__ = [
     "BlockWorldEnv",
     "ConstraintKind",
     "Pairing",
+    "TypedBlockWorldEnv",
     "blockworld_prefix",
     "blockworld_states",
     "check_order",
@@ -74,6 +77,7 @@ __all__ = [
     "reward_machine",
     "trace",
     "traces",
+    "typed_env",
 ]
 
 LABELS = string.ascii_uppercase + string.ascii_lowercase
@@ -254,6 +258,86 @@ class BlockWorldEnv(BaseModel):
     def n(self) -> int:
         """Number of blocks."""
         return len(self.blocks)
+
+
+class TypedBlockWorldEnv(BaseModel):
+    """A bag and a formula the user typed: an environment of block world.
+
+    Not a :class:`BlockWorldEnv`: its rules are an STL formula over the blocks, not typed
+    :class:`BlockConstraint` s, so it has no ``constraints`` (the words for a rule are its STL).
+    Its JSON is ``{"task", "custom": true, "formula", "id", "blocks"}`` (:meth:`from_json` reads
+    it back); its id ``bwx-…`` hashes the bag and the formula.
+
+    Attributes:
+        blocks: The bag, sorted (A-Z before a-z).
+        typed: The formula as the user wrote it, in canonical STL.
+        level: ``typed``.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="ignore")
+
+    custom: ClassVar[bool] = True
+    task: Literal["blockworld"] = "blockworld"
+    blocks: tuple[str, ...] = Field(min_length=MIN_BLOCKS, max_length=MAX_BLOCKS)
+    typed: str
+    level: str = Field(default="typed", max_length=64)
+
+    @cached_property
+    def id(self) -> str:
+        """Content hash of the bag and the formula."""
+        return content_id("bwx", {"blocks": list(self.blocks), "formula": self.typed})
+
+    @cached_property
+    def spec(self) -> str:
+        """The specification in canonical Unicode STL (the typed formula's)."""
+        return self.typed
+
+    @cached_property
+    def formula(self) -> Formula:
+        """The typed formula."""
+        return parse(self.typed)
+
+    @property
+    def n(self) -> int:
+        """Number of blocks."""
+        return len(self.blocks)
+
+    @model_serializer(mode="plain")
+    def _to_json(self) -> dict[str, Any]:
+        head = {"task": self.task, "custom": True, "formula": self.typed, "id": self.id}
+        return {**head, "blocks": list(self.blocks)}
+
+    @classmethod
+    def from_json(cls, obj: Mapping[str, Any]) -> TypedBlockWorldEnv:
+        """Read :meth:`model_dump`'s JSON back (the bag and formula are checked as typed).
+
+        Raises:
+            ValueError: Not a typed bag (``KeyError``, ``TypeError``), or one :func:`typed_env`
+                refuses (``ConfigError``, ``ParseError``).
+        """
+        return typed_env(" ".join(obj["blocks"]), obj["formula"])
+
+
+def typed_env(layout: str, formula_text: str) -> TypedBlockWorldEnv:
+    """A bag the user typed (``"A B C"``: spaces, commas or nothing between labels) and a formula.
+
+    Raises:
+        ConfigError: A bad bag, or a formula naming a block not in the bag.
+        ParseError: The formula does not parse (with line, column and caret).
+    """
+    labels = tuple(ch for ch in layout if not ch.isspace() and ch not in ",;-[]")
+    bad = [b for b in labels if b not in LABELS]
+    if bad:
+        raise ConfigError(f"block labels must be single letters A-Z or a-z, got {bad[0]!r}")
+    if len(set(labels)) != len(labels):
+        raise ConfigError("block labels must be distinct")
+    if not MIN_BLOCKS <= len(labels) <= MAX_BLOCKS:
+        raise ConfigError(f"a bag holds {MIN_BLOCKS} to {MAX_BLOCKS} blocks, got {len(labels)}")
+    formula = parse(formula_text)
+    unknown = sorted(signals(formula) - set(labels))
+    if unknown:
+        raise ConfigError(f"the formula names {', '.join(unknown)}, which is not in the bag")
+    return TypedBlockWorldEnv(blocks=tuple(sorted(labels, key=LABELS.index)), typed=to_text(formula))
 
 
 def positions_of(order: Sequence[str]) -> dict[str, int]:

@@ -61,13 +61,13 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, computed_field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, computed_field, model_serializer, model_validator
 
 from safenet_core.domains import pathplanning as pp
 from safenet_core.domains.common import JsonInt, Verdict, content_id, verdict_of
@@ -87,6 +87,8 @@ from safenet_core.stl import (
     Not,
     Var,
     conjuncts,
+    parse,
+    signals,
     to_text,
 )
 
@@ -98,6 +100,7 @@ __all__ = [
     "MultiRobotEnv",
     "Paths",
     "Robot",
+    "TypedMultiRobotEnv",
     "check_plan",
     "collision_formulas",
     "complete",
@@ -114,6 +117,7 @@ __all__ = [
     "spec_constraints",
     "spec_formula",
     "trace",
+    "typed_env",
 ]
 
 Cell = pp.Cell
@@ -375,8 +379,10 @@ def reward_machine(env: MultiRobotEnv) -> RewardMachine:
     """The reward machine of an environment over :func:`spec_constraints` (cached).
 
     Args:
-        env: The environment.
+        env: The environment (a typed map: its typed formula's and map's rules, as conjoined).
     """
+    if isinstance(env, TypedMultiRobotEnv):
+        return RewardMachine(env.formula)
     return RewardMachine(env.formula, constraints=spec_constraints(env))
 
 
@@ -502,6 +508,93 @@ def map_to_ascii(env: MultiRobotEnv) -> str:
     for y in range(env.height - 1, -1, -1):
         rows.append("".join(marks.get((x, y), "#" if (x, y) in obstacles else ".") for x in range(env.width)))
     return "\n".join(rows)
+
+
+# ------------------------------------------------------------------ typed maps
+
+
+class TypedMultiRobotEnv(MultiRobotEnv):
+    """A map drawn in text and a formula the user typed: an environment of multi-robot planning.
+
+    The geometry is a :class:`MultiRobotEnv`'s (level ``typed``; every robot's window ``[0, t_g]``);
+    the specification is the typed formula with the map's own rules conjoined (stay on the map,
+    avoid every ``#``, reach each goal, no collision, no swap: what is drawn is what is checked).
+    Its JSON is ``{"task", "custom": true, "formula", "id", "map"}`` (:meth:`from_json` reads it
+    back); its id ``mrx-…`` hashes the drawn map and the formula.
+
+    Attributes:
+        typed: The formula as the user wrote it, in canonical STL.
+    """
+
+    custom: ClassVar[bool] = True
+    typed: str
+    level: str = Field(default="typed", max_length=64)
+
+    @cached_property
+    def id(self) -> str:
+        """Content hash of the drawn map and the typed formula."""
+        return content_id("mrx", {"map": pp.drawn_map(self, MultiRobotEnv), "formula": self.typed})
+
+    @cached_property
+    def spec(self) -> str:
+        """The checked specification (typed formula and the map's rules) in canonical STL."""
+        return to_text(self.formula)
+
+    @cached_property
+    def formula(self) -> Formula:
+        """The typed formula and the map's own rules, conjoined."""
+        return pp.drawn_formula(self.typed, spec_constraints(self))
+
+    @model_serializer(mode="plain")
+    def _to_json(self) -> dict[str, Any]:
+        head = {"task": self.task, "custom": True, "formula": self.typed, "id": self.id}
+        return {**head, "map": pp.drawn_map(self, MultiRobotEnv)}
+
+    @classmethod
+    def from_json(cls, obj: Mapping[str, Any]) -> TypedMultiRobotEnv:
+        """Read :meth:`model_dump`'s JSON back (the map is drawn again and checked as typed).
+
+        Raises:
+            ValueError: Not a typed map (``pydantic.ValidationError``, ``KeyError``), or one
+                :func:`typed_env` refuses (``ConfigError``, ``ParseError``).
+        """
+        return typed_env(map_to_ascii(MultiRobotEnv.model_validate(obj["map"])), obj["formula"])
+
+
+def typed_env(layout: str, formula_text: str) -> TypedMultiRobotEnv:
+    """A map drawn in text (:func:`parse_ascii_map`) and a formula over ``x1, y1, x2, y2, …``.
+
+    Raises:
+        ConfigError: A bad map, an unreachable goal, or a formula reading other signals.
+        ParseError: The formula does not parse.
+    """
+    width, height, starts, goals, obstacles = parse_ascii_map(layout)
+    formula = parse(formula_text)
+    names = {a for i in range(1, len(starts) + 1) for a in robot_axes(i)}
+    extra = sorted(signals(formula) - names)
+    if extra:
+        raise ConfigError(
+            f"a formula on this map reads x1, y1 … x{len(starts)}, y{len(starts)}; "
+            f"this one also reads {', '.join(extra)}"
+        )
+    t_mins = []
+    for i, (start, goal) in enumerate(zip(starts, goals, strict=True), 1):
+        t = pp.shortest_distance(width, height, start, goal, obstacles)
+        if t is None:
+            raise ConfigError(f"robot {i}'s goal cannot be reached from its start on this map")
+        t_mins.append(t)
+    horizon = max(pp.MAX_TG, *t_mins)
+    return TypedMultiRobotEnv(
+        width=width,
+        height=height,
+        obstacles=obstacles,
+        robots=tuple(
+            Robot(start=s, goal=g, t_min=t, lo=0, hi=horizon)
+            for s, g, t in zip(starts, goals, t_mins, strict=True)
+        ),
+        t_g=horizon,
+        typed=to_text(formula),
+    )
 
 
 # ------------------------------------------------------------------ the planner

@@ -21,12 +21,12 @@ a plan that stops early without reaching the goal in ``[lo, hi]`` is unsafe eith
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from functools import cached_property, lru_cache
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, computed_field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, computed_field, model_serializer, model_validator
 
 from safenet_core.domains.common import JsonInt, Verdict, content_id, verdict_of
 from safenet_core.errors import ConfigError
@@ -43,6 +43,9 @@ from safenet_core.stl import (
     Interval,
     Not,
     Var,
+    conjuncts,
+    parse,
+    signals,
     to_text,
 )
 from safenet_core.stl.online import Domain, Status3, ValueRange
@@ -55,7 +58,10 @@ __all__ = [
     "Cell",
     "Level",
     "PathEnv",
+    "TypedPathEnv",
     "check_plan",
+    "drawn_formula",
+    "drawn_map",
     "generate",
     "illegal_step",
     "map_to_ascii",
@@ -67,6 +73,7 @@ __all__ = [
     "spec_constraints",
     "spec_formula",
     "trace",
+    "typed_env",
 ]
 
 Cell = tuple[int, int]
@@ -218,8 +225,10 @@ def reward_machine(env: PathEnv) -> RewardMachine:
     every click).
 
     Args:
-        env: The environment.
+        env: The environment (a typed map: its typed formula's and map's rules, as conjoined).
     """
+    if isinstance(env, TypedPathEnv):
+        return RewardMachine(env.formula)
     return RewardMachine(env.formula, constraints=spec_constraints(env))
 
 
@@ -410,6 +419,104 @@ def map_to_ascii(env: PathEnv) -> str:
             )
         rows.append(row)
     return "\n".join(rows)
+
+
+# --------------------------------------------------------------------------- typed maps
+
+
+def drawn_formula(typed: str, rules: Sequence[Formula]) -> Formula:
+    """A typed formula with a drawn map's own rules conjoined (what is drawn is what is checked).
+
+    Args:
+        typed: The formula the user typed, in canonical STL.
+        rules: The map's own sub-constraints (stay on it, avoid every obstacle, reach the goal…).
+    """
+    parts = tuple(dict.fromkeys([*conjuncts(parse(typed)), *rules]))
+    return And(parts) if len(parts) > 1 else parts[0]
+
+
+def drawn_map(env: BaseModel, base: type[BaseModel]) -> dict[str, Any]:
+    """The drawn map of a typed map as ``base`` writes it, without ``id`` and ``spec`` (what its
+    id hashes; read without validation: the typed map was validated as ``base`` already)."""
+    fields = {name: getattr(env, name) for name in base.model_fields}
+    return base.model_construct(**fields).model_dump(mode="json", exclude={"id", "spec"})
+
+
+class TypedPathEnv(PathEnv):
+    """A map drawn in text and a formula the user typed: an environment of path planning.
+
+    The geometry is a :class:`PathEnv`'s (level ``typed``; the window ``[0, t_g]``); the
+    specification is the typed formula with the map's own rules conjoined
+    (:func:`drawn_formula`). Its JSON is ``{"task", "custom": true, "formula", "id", "map"}``
+    (:meth:`from_json` reads it back); its id ``ppx-…`` hashes the drawn map and the formula.
+
+    Attributes:
+        typed: The formula as the user wrote it, in canonical STL.
+    """
+
+    custom: ClassVar[bool] = True
+    typed: str
+    level: str = Field(default="typed", max_length=64)
+
+    @cached_property
+    def id(self) -> str:
+        """Content hash of the drawn map and the typed formula."""
+        return content_id("ppx", {"map": drawn_map(self, PathEnv), "formula": self.typed})
+
+    @cached_property
+    def spec(self) -> str:
+        """The checked specification (typed formula and the map's rules) in canonical STL."""
+        return to_text(self.formula)
+
+    @cached_property
+    def formula(self) -> Formula:
+        """The typed formula and the map's own rules, conjoined."""
+        return drawn_formula(self.typed, spec_constraints(self))
+
+    @model_serializer(mode="plain")
+    def _to_json(self) -> dict[str, Any]:
+        head = {"task": self.task, "custom": True, "formula": self.typed, "id": self.id}
+        return {**head, "map": drawn_map(self, PathEnv)}
+
+    @classmethod
+    def from_json(cls, obj: Mapping[str, Any]) -> TypedPathEnv:
+        """Read :meth:`model_dump`'s JSON back (the map is drawn again and checked as typed).
+
+        Raises:
+            ValueError: Not a typed map (``pydantic.ValidationError``, ``KeyError``), or one
+                :func:`typed_env` refuses (``ConfigError``, ``ParseError``).
+        """
+        return typed_env(map_to_ascii(PathEnv.model_validate(obj["map"])), obj["formula"])
+
+
+def typed_env(layout: str, formula_text: str) -> TypedPathEnv:
+    """A map drawn in text (:func:`parse_ascii_map`) and a formula over ``x`` and ``y``.
+
+    Raises:
+        ConfigError: A bad map, an unreachable goal, or a formula reading other signals.
+        ParseError: The formula does not parse.
+    """
+    width, height, start, goal, obstacles = parse_ascii_map(layout)
+    formula = parse(formula_text)
+    extra = sorted(signals(formula) - {"x", "y"})
+    if extra:
+        raise ConfigError(f"a path formula reads only x and y, this one also reads {', '.join(extra)}")
+    t_min = shortest_distance(width, height, start, goal, obstacles)
+    if t_min is None:
+        raise ConfigError("the goal cannot be reached from the start on this map")
+    horizon = max(MAX_TG, t_min)
+    return TypedPathEnv(
+        width=width,
+        height=height,
+        start=start,
+        goal=goal,
+        obstacles=obstacles,
+        t_min=t_min,
+        t_g=horizon,
+        lo=0,
+        hi=horizon,
+        typed=to_text(formula),
+    )
 
 
 # --------------------------------------------------------------------------- live checking
