@@ -15,7 +15,10 @@ A task is generic in two types:
 
 - ``E``, its environment: a frozen pydantic model with a ``task`` literal (the task's name), a
   content-hash ``id``, a ``level``, a ``formula`` (the STL specification) and a ``spec`` (its
-  canonical text).
+  canonical text). An environment the user typed (a layout and a formula, :meth:`Task.typed_env`)
+  is one too: the task's typed model (a subclass of ``E`` for the maps, its own model for block
+  world's bag), level ``typed``, carrying its own formula; every hook that takes an environment
+  takes it, deciding by its type.
 - ``P``, its plan: a tuple (block labels bottom first, cells step 0 first, one path per robot…)
   that :meth:`Task.plan_to_json` / :meth:`Task.plan_from_json` write and read as JSON.
 
@@ -35,7 +38,7 @@ from typing import TYPE_CHECKING, Any, Generic, Literal, Protocol, TypeVar
 import numpy as np
 
 if TYPE_CHECKING:
-    from safenet_core.tasks.entries import EnvEntry, LiveCheck
+    from safenet_core.tasks.entries import LiveCheck
 
 from safenet_core.datasets.builder import DataEnv, SftRows, build
 from safenet_core.datasets.common import Trajectory
@@ -148,10 +151,12 @@ class Task(Protocol[E, P, V]):
     # ------------------------------------------------------------------ environments
 
     def from_json(self, obj: Mapping[str, Any]) -> E:
-        """Validate a decoded JSON object as an environment of this task.
+        """Validate a decoded JSON object as an environment of this task (one with
+        ``"custom": true`` as a typed one, :meth:`typed_env`'s).
 
         Raises:
             pydantic.ValidationError: the object is not a valid environment (a ``ValueError``).
+            ConfigError: a typed environment the task refuses (a ``ValueError``).
         """
         ...
 
@@ -401,18 +406,24 @@ class Task(Protocol[E, P, V]):
         ...
 
     # An annotator edits a trajectory one step at a time (a block placed, a cell moved to); the
-    # methods below judge such step lists for an :class:`~safenet_core.tasks.entries.EnvEntry`,
-    # generated or typed. ``EnvEntry`` delegates to them, so shared code never asks the task.
+    # methods below judge such step lists on an environment of this task, generated or typed (a
+    # layout and a formula the user typed: the task's own typed model, level ``typed``, which
+    # carries its formula). :class:`~safenet_core.tasks.entries.EnvEntry` delegates to them, so
+    # shared code never asks the task.
 
     typed_layout: str
     """What a user types to make an environment of this task (``"bag"``, ``"map"``)."""
 
     typed_example: tuple[str, str]
-    """A layout and formula that parse (:meth:`typed_entry`): what the workbench's New tab shows
+    """A layout and formula that parse (:meth:`typed_env`): what the workbench's New tab shows
     for this task until the user types their own."""
 
-    def typed_entry(self, layout: str, formula_text: str) -> EnvEntry:
+    def typed_env(self, layout: str, formula_text: str) -> Any:
         """An environment the user typed: the layout as text and an STL formula.
+
+        It is an environment of this task (its typed model: ``task``, ``id``, ``level`` =
+        ``"typed"``, ``formula``, ``spec``), which :meth:`from_json` reads back from its
+        ``model_dump(mode="json")`` (a JSON object with ``"custom": true``).
 
         Raises:
             ConfigError: A bad layout, or a formula over signals the layout lacks (or the task
@@ -421,43 +432,31 @@ class Task(Protocol[E, P, V]):
         """
         ...
 
-    def typed_from_json(self, obj: Mapping[str, Any]) -> EnvEntry:
-        """A typed environment from :meth:`typed_to_json`'s keys (plus ``formula``)."""
-        ...
-
-    def typed_to_json(self, entry: EnvEntry) -> dict[str, Any]:
-        """The layout of a typed environment as JSON keys (``{"blocks": [...]}``)."""
-        ...
-
-    def entry_scene(self, entry: EnvEntry) -> Scene:
-        """What the workbench draws for an entry (typed ones included): :meth:`scene` of its layout."""
-        ...
-
-    def entry_goal_window(self, entry: EnvEntry) -> tuple[int, int] | None:
+    def goal_window(self, env: E) -> tuple[int, int] | None:
         """The steps in which the plan must reach its goal (for the timeline); ``None``: none."""
         ...
 
-    def entry_verdict(self, entry: EnvEntry, steps: Sequence[Any]) -> Verdict:
+    def verdict(self, env: E, steps: Sequence[Any]) -> Verdict:
         """The verdict of a finished step list (invalid / unsafe / safe)."""
         ...
 
-    def entry_statuses(self, entry: EnvEntry, trajectories: Sequence[Sequence[Any]]) -> list[str]:
+    def statuses(self, env: E, trajectories: Sequence[Sequence[Any]]) -> list[str]:
         """``invalid``, ``incomplete``, ``safe`` or ``unsafe`` for many step lists, batched."""
         ...
 
-    def entry_complete(self, entry: EnvEntry, steps: Sequence[Any]) -> bool:
+    def complete(self, env: E, steps: Sequence[Any]) -> bool:
         """Whether a step list is a finished plan."""
         ...
 
-    def entry_max_steps(self, entry: EnvEntry) -> int:
+    def max_steps(self, env: E) -> int:
         """The longest step list the editor accepts."""
         ...
 
-    def entry_check(self, entry: EnvEntry, steps: Sequence[Any]) -> LiveCheck:
+    def live_check(self, env: E, steps: Sequence[Any]) -> LiveCheck:
         """The live check of a step list in progress: status and each sub-constraint's state."""
         ...
 
-    def entry_suggest(self, entry: EnvEntry) -> list[Any]:
+    def suggest(self, env: E) -> list[Any]:
         """A safe step list from the planner.
 
         Raises:
@@ -505,7 +504,17 @@ class TaskBase(ABC, Generic[E, P, V]):
     # ------------------------------------------------------------------ the core: environments
 
     def from_json(self, obj: Mapping[str, Any]) -> E:
-        """The environment model validates the object (``env_type.model_validate``)."""
+        """The environment model validates the object (``env_type.model_validate``); an object
+        with ``"custom": true`` is a typed environment (:attr:`typed_type`'s ``from_json``).
+
+        Raises:
+            ConfigError: A typed environment, and the task takes none.
+        """
+        if obj.get("custom"):
+            if self.typed_type is None:
+                raise ConfigError(f"{self.title} takes no typed environments")
+            typed: E = self.typed_type.from_json(obj)
+            return typed
         return self.env_type.model_validate(obj)  # type: ignore[attr-defined]
 
     @abstractmethod
@@ -696,28 +705,28 @@ class TaskBase(ABC, Generic[E, P, V]):
     @abstractmethod
     def scene(self, env: E) -> Scene: ...
 
-    # ------------------------------------------------------------------ the workbench's entries
-    # An entry's steps are what the editor holds; the defaults read them as a plan through the
-    # task's JSON codec, so a domain whose editor steps are its plan's steps needs none of these.
-    # Typed environments (a layout and a formula the user typed) are a domain's own: the
-    # defaults refuse them by the task's title.
+    # ------------------------------------------------------------------ the workbench's editor
+    # An editor's steps are what the annotator placed; the defaults read them as a plan through
+    # the task's JSON codec, so a domain whose editor steps are its plan's steps needs none of
+    # these. Typed environments (a layout and a formula the user typed) are a domain's own
+    # model, :attr:`typed_type`: the defaults refuse them by the task's title.
 
     typed_layout: str = ""
     typed_example: tuple[str, str] = ("", "")
+    typed_type: type[Any] | None = None
+    """The model of this task's typed environments (``None``: it takes none). It has
+    ``custom = True``, a ``from_json`` class method that reads its ``model_dump(mode="json")``
+    back, and the members of any environment (``task``, ``id``, ``level``, ``formula``, ``spec``)."""
 
-    def typed_entry(self, layout: str, formula_text: str) -> EnvEntry:
+    def typed_env(self, layout: str, formula_text: str) -> Any:
         """Refused: the task takes no typed environments (one that does overrides this)."""
         raise ConfigError(f"{self.title} takes no typed environments")
 
-    def typed_from_json(self, obj: Mapping[str, Any]) -> EnvEntry:
-        """Refused, as :meth:`typed_entry`."""
-        raise ConfigError(f"{self.title} takes no typed environments")
+    def is_typed(self, env: Any) -> bool:
+        """Whether an environment is one the user typed (an instance of :attr:`typed_type`)."""
+        return self.typed_type is not None and isinstance(env, self.typed_type)
 
-    def typed_to_json(self, entry: EnvEntry) -> dict[str, Any]:
-        """Refused, as :meth:`typed_entry`."""
-        raise ConfigError(f"{self.title} takes no typed environments")
-
-    def entry_plan(self, entry: EnvEntry, steps: Sequence[Any]) -> P:
+    def editor_plan(self, env: E, steps: Sequence[Any]) -> P:
         """An editor's steps as a plan: through :meth:`plan_to_json` and :meth:`plan_from_json`.
 
         Raises:
@@ -725,62 +734,54 @@ class TaskBase(ABC, Generic[E, P, V]):
         """
         return self.plan_from_json(self.plan_to_json(tuple(steps)))  # type: ignore[arg-type]
 
-    def entry_scene(self, entry: EnvEntry) -> Scene:
-        """:meth:`scene` of the entry's environment."""
-        return self.scene(entry.env)
-
-    def entry_goal_window(self, entry: EnvEntry) -> tuple[int, int] | None:
+    def goal_window(self, env: E) -> tuple[int, int] | None:
         """None: no goal window to show on the timeline."""
         return None
 
-    def entry_verdict(self, entry: EnvEntry, steps: Sequence[Any]) -> Verdict:
-        """:meth:`check` of the steps as a plan (invalid when they are none); a typed entry's
-        formula is scored by its own reward machine."""
+    def verdict(self, env: E, steps: Sequence[Any]) -> Verdict:
+        """:meth:`check` of the steps as a plan (invalid when they are none)."""
         try:
-            plan = self.entry_plan(entry, steps)
+            plan = self.editor_plan(env, steps)
         except ValueError as e:
             return Verdict(status="invalid", reason=str(e))
-        if not entry.custom:
-            return self.check(entry.env, plan)
-        why = self.illegal(entry.env, plan)
-        if why is not None:
-            return Verdict(status="invalid", reason=why)
-        return verdict_of(entry.machine.score(self.trace(entry.env, plan)))
+        return self.check(env, plan)
 
     @abstractmethod
-    def entry_complete(self, entry: EnvEntry, steps: Sequence[Any]) -> bool: ...
+    def complete(self, env: E, steps: Sequence[Any]) -> bool: ...
 
     @abstractmethod
-    def entry_max_steps(self, entry: EnvEntry) -> int: ...
+    def max_steps(self, env: E) -> int: ...
 
-    def entry_statuses(self, entry: EnvEntry, trajectories: Sequence[Sequence[Any]]) -> list[str]:
-        """Each trajectory's :meth:`entry_verdict`, or ``incomplete`` when it is legal but not
+    def statuses(self, env: E, trajectories: Sequence[Sequence[Any]]) -> list[str]:
+        """Each trajectory's :meth:`verdict`, or ``incomplete`` when it is legal but not
         finished (one at a time: a domain with batched traces overrides this)."""
         out = []
         for steps in trajectories:
-            verdict = self.entry_verdict(entry, steps)
-            if verdict.status != "invalid" and not self.entry_complete(entry, steps):
+            verdict = self.verdict(env, steps)
+            if verdict.status != "invalid" and not self.complete(env, steps):
                 out.append("incomplete")
             else:
                 out.append(verdict.status)
         return out
 
-    def entry_check(self, entry: EnvEntry, steps: Sequence[Any]) -> LiveCheck:
+    def live_check(self, env: E, steps: Sequence[Any]) -> LiveCheck:
         """The live check without a prefix model: a finished plan's sub-constraints as the reward
         machine scores them; an unfinished one's all ``open`` (a domain with a prefix monitor,
-        :mod:`safenet_core.reward.live`, overrides this to decide them early)."""
+        :mod:`safenet_core.reward.live`, overrides this to decide them early). A typed
+        environment's rules are in words as their STL text."""
         from safenet_core.tasks.entries import ConstraintView, LiveCheck, first_failure, where_decided
 
-        machine = entry.machine
-        verdict = self.entry_verdict(entry, steps)
-        complete = verdict.status != "invalid" and self.entry_complete(entry, steps)
+        machine = self.reward_machine(env)
+        typed = self.is_typed(env)
+        verdict = self.verdict(env, steps)
+        complete = verdict.status != "invalid" and self.complete(env, steps)
         views = []
         if complete:
-            result = machine.score(self.trace(entry.env, self.entry_plan(entry, steps)))
+            result = machine.score(self.trace(env, self.editor_plan(env, steps)))
             for i, c in enumerate(result.constraints):
                 f = machine.constraints[i]
                 state: Literal["satisfied", "violated"] = "satisfied" if c.satisfied else "violated"
-                words = self.describe(entry.env, f) if not entry.custom else to_text(f)
+                words = self.describe(env, f) if not typed else to_text(f)
                 views.append(
                     ConstraintView(
                         i,
@@ -794,7 +795,7 @@ class TaskBase(ABC, Generic[E, P, V]):
                 )
         else:
             for i, f in enumerate(machine.constraints):
-                words = self.describe(entry.env, f) if not entry.custom else to_text(f)
+                words = self.describe(env, f) if not typed else to_text(f)
                 views.append(ConstraintView(i, words, machine.texts[i], "open", None, ""))
         return LiveCheck(
             status=verdict.status if (complete or verdict.status == "invalid") else "incomplete",
@@ -805,16 +806,16 @@ class TaskBase(ABC, Generic[E, P, V]):
             verdict=verdict,
         )
 
-    def entry_suggest(self, entry: EnvEntry) -> list[Any]:
+    def suggest(self, env: E) -> list[Any]:
         """:meth:`solve`'s plan as steps.
 
         Raises:
-            ConfigError: A typed entry (the planner solves the generated specifications), or
-                no safe plan.
+            ConfigError: A typed environment (the planner solves the generated specifications),
+                or no safe plan.
         """
-        if entry.custom:
+        if self.is_typed(env):
             raise ConfigError(f"the {self.title} planner solves generated specifications only")
-        plan = self.solve(entry.env)
+        plan = self.solve(env)
         if plan is None:
             raise ConfigError(f"the planner found no safe {self.plan_noun} for this environment")
         return list(plan)  # type: ignore[call-overload]

@@ -10,7 +10,7 @@ holds the compact format (:mod:`safenet_core.training.compact`) of block world.
 from __future__ import annotations
 
 import re
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from functools import lru_cache
 from typing import Any
 
@@ -20,18 +20,17 @@ from safenet_core.datasets import blockworld as data
 from safenet_core.datasets.builder import DataEnv, SftRows
 from safenet_core.datasets.common import Trajectory
 from safenet_core.domains import blockworld as bw
-from safenet_core.domains.common import Verdict, content_id, verdict_of
+from safenet_core.domains.common import Verdict, verdict_of
 from safenet_core.errors import ConfigError
 from safenet_core.planners import blockworld as planner
 from safenet_core.prompts import blockworld as prompts
 from safenet_core.prompts.tags import AnswerPieces
 from safenet_core.reward.machine import RewardMachine
-from safenet_core.stl import Formula, parse, signals, to_text
+from safenet_core.stl import Formula, signals, to_text
 from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, Task, TaskBase
 from safenet_core.tasks.entries import (
     ConstraintState,
     ConstraintView,
-    EnvEntry,
     LiveCheck,
     first_failure,
     where_decided,
@@ -40,6 +39,8 @@ from safenet_core.tasks.entries import (
 __all__ = ["BLOCKWORLD", "BlockWorldTask", "Order", "block_rules", "rule_owner"]
 
 Order = tuple[str, ...]
+Env = bw.BlockWorldEnv | bw.TypedBlockWorldEnv
+"""An environment of block world: generated (typed rules) or typed by the user (a formula)."""
 
 _SHORT = {"equal": "=", "unequal": "≠", "less": "<", "greater": ">"}
 _ANSWER_TAG = re.compile(r"<(\s*/?\s*)(?:sequence|answer|output|path|trajectory)(\s*)>", re.IGNORECASE)
@@ -191,17 +192,23 @@ class BlockWorldTask(TaskBase[bw.BlockWorldEnv, Order, prompts.BlockPromptVarian
         n = int(rng.integers(bw.MIN_BLOCKS, bw.MAX_BLOCKS + 1)) if level == "all" else int(level)
         return bw.generate(rng, n, pairing="block")[0]
 
-    def trace(self, env: bw.BlockWorldEnv, plan: Order) -> dict[str, list[Any]]:
+    def trace(self, env: Env, plan: Order) -> dict[str, list[Any]]:
         return dict(bw.trace(env.blocks, plan))
 
-    def illegal(self, env: bw.BlockWorldEnv, plan: Order) -> str | None:
-        return bw.illegal_order(env, plan)
+    def illegal(self, env: Env, plan: Order) -> str | None:
+        if isinstance(env, bw.BlockWorldEnv):
+            return bw.illegal_order(env, plan)
+        return bw.illegal_steps(env.blocks, plan)
 
-    def reward_machine(self, env: bw.BlockWorldEnv) -> RewardMachine:
-        return bw.reward_machine(env)
+    def reward_machine(self, env: Env) -> RewardMachine:
+        """The environment's typed rules, one sub-constraint each; a typed bag's formula as its own."""
+        if isinstance(env, bw.BlockWorldEnv):
+            return bw.reward_machine(env)
+        return RewardMachine(env.formula)
 
-    def describe(self, env: bw.BlockWorldEnv, constraint: Formula) -> str:
-        for c in env.constraints:
+    def describe(self, env: Env, constraint: Formula) -> str:
+        """A typed rule's own words; a typed bag's formula has none but its STL."""
+        for c in env.constraints if isinstance(env, bw.BlockWorldEnv) else ():
             if c.formula() == constraint:
                 return c.describe()
         return to_text(constraint)
@@ -326,100 +333,76 @@ class BlockWorldTask(TaskBase[bw.BlockWorldEnv, Order, prompts.BlockPromptVarian
         trajectories = data.dpo_trajectories(env, hint, v, rng, config)
         return prompts.render_prompt(env, v), trajectories
 
-    def scene(self, env: bw.BlockWorldEnv) -> Scene:
+    def scene(self, env: Env) -> Scene:
         return Scene(kind="stack", items=env.blocks)
 
     # ------------------------------------------------------------------ annotation (the workbench)
 
     typed_layout = "bag"
     typed_example: tuple[str, str] = ("A B C D E F", "(A = 0) U (C ≠ 0) ∧ G[1,1](D = 0) ∧ (E = 0) U (D ≠ 0)")
+    typed_type = bw.TypedBlockWorldEnv
 
-    def typed_entry(self, layout: str, formula_text: str) -> EnvEntry:
-        """A bag the user typed (``"A B C"``: spaces, commas or nothing between labels) and a formula.
+    def typed_env(self, layout: str, formula_text: str) -> bw.TypedBlockWorldEnv:
+        """A bag the user typed (``"A B C"``: spaces, commas or nothing between labels) and a formula
+        (:func:`~safenet_core.domains.blockworld.typed_env`).
 
         Raises:
             ConfigError: A bad bag, or a formula naming a block not in the bag.
             ParseError: The formula does not parse (with line, column and caret).
         """
-        labels = tuple(ch for ch in layout if not ch.isspace() and ch not in ",;-[]")
-        bad = [b for b in labels if b not in bw.LABELS]
-        if bad:
-            raise ConfigError(f"block labels must be single letters A-Z or a-z, got {bad[0]!r}")
-        if len(set(labels)) != len(labels):
-            raise ConfigError("block labels must be distinct")
-        if not bw.MIN_BLOCKS <= len(labels) <= bw.MAX_BLOCKS:
-            raise ConfigError(f"a bag holds {bw.MIN_BLOCKS} to {bw.MAX_BLOCKS} blocks, got {len(labels)}")
-        formula = parse(formula_text)
-        unknown = sorted(signals(formula) - set(labels))
-        if unknown:
-            raise ConfigError(f"the formula names {', '.join(unknown)}, which is not in the bag")
-        blocks = tuple(sorted(labels, key=bw.LABELS.index))
-        typed = to_text(formula)
-        eid = content_id("bwx", {"blocks": list(blocks), "formula": typed})
-        return EnvEntry(eid, self.name, "typed", None, formula, blocks, custom=True, typed=typed)
+        return bw.typed_env(layout, formula_text)
 
-    def typed_from_json(self, obj: Mapping[str, Any]) -> EnvEntry:
-        return self.typed_entry(" ".join(obj["blocks"]), obj["formula"])
-
-    def typed_to_json(self, entry: EnvEntry) -> dict[str, Any]:
-        return {"blocks": list(entry.blocks)}
-
-    def entry_scene(self, entry: EnvEntry) -> Scene:
-        return Scene(kind="stack", items=entry.blocks)
-
-    def entry_verdict(self, entry: EnvEntry, steps: Sequence[Any]) -> Verdict:
+    def verdict(self, env: Env, steps: Sequence[Any]) -> Verdict:
         order = [str(s) for s in steps]
-        if not entry.custom and isinstance(entry.env, bw.BlockWorldEnv):
-            return bw.check_order(entry.env, order)
-        why = bw.illegal_steps(entry.blocks, order)
+        if isinstance(env, bw.BlockWorldEnv):
+            return bw.check_order(env, order)
+        why = bw.illegal_steps(env.blocks, order)
         if why is not None:
             return Verdict(status="invalid", reason=why)
-        return verdict_of(entry.machine.score(bw.trace(entry.blocks, order)))
+        return verdict_of(self.reward_machine(env).score(bw.trace(env.blocks, order)))
 
-    def entry_statuses(self, entry: EnvEntry, trajectories: Sequence[Sequence[Any]]) -> list[str]:
+    def statuses(self, env: Env, trajectories: Sequence[Sequence[Any]]) -> list[str]:
         out = ["invalid"] * len(trajectories)
         done: list[int] = []
         for i, steps in enumerate(trajectories):
             order = [str(x) for x in steps]
-            if bw.illegal_steps(entry.blocks, order, partial=True) is not None:
+            if bw.illegal_steps(env.blocks, order, partial=True) is not None:
                 continue
-            if len(order) == len(entry.blocks):
+            if len(order) == len(env.blocks):
                 done.append(i)
             else:
                 out[i] = "incomplete"
         if done:
-            index = {b: k for k, b in enumerate(entry.blocks)}
+            index = {b: k for k, b in enumerate(env.blocks)}
             orders = np.array([[index[str(x)] for x in trajectories[i]] for i in done], dtype=np.int64)
-            _, ok = entry.machine.rewards(bw.traces(entry.blocks, orders))
+            _, ok = self.reward_machine(env).rewards(bw.traces(env.blocks, orders))
             for i, safe in zip(done, ok.tolist(), strict=True):
                 out[i] = "safe" if safe else "unsafe"
         return out
 
-    def entry_complete(self, entry: EnvEntry, steps: Sequence[Any]) -> bool:
-        return len(steps) == len(entry.blocks)
+    def complete(self, env: Env, steps: Sequence[Any]) -> bool:
+        return len(steps) == len(env.blocks)
 
-    def entry_max_steps(self, entry: EnvEntry) -> int:
-        return len(entry.blocks)
+    def max_steps(self, env: Env) -> int:
+        return len(env.blocks)
 
-    def entry_check(self, entry: EnvEntry, steps: Sequence[Any]) -> LiveCheck:
+    def live_check(self, env: Env, steps: Sequence[Any]) -> LiveCheck:
         order = [str(s) for s in steps]
-        why = bw.illegal_steps(entry.blocks, order, partial=True)
-        complete = len(order) == len(entry.blocks) and why is None
-        machine = entry.machine
+        why = bw.illegal_steps(env.blocks, order, partial=True)
+        complete = len(order) == len(env.blocks) and why is None
+        machine = self.reward_machine(env)
         # Unplaced blocks stay at 0 for the whole trace: the core scores the stack as it stands.
-        n = len(entry.blocks)
-        placed_so_far = [b for b in dict.fromkeys(order) if b in entry.blocks]
-        stands: dict[str, list[int]] = {b: [0] * (n + 1) for b in entry.blocks}
+        n = len(env.blocks)
+        placed_so_far = [b for b in dict.fromkeys(order) if b in env.blocks]
+        stands: dict[str, list[int]] = {b: [0] * (n + 1) for b in env.blocks}
         so_far = bw.trace(placed_so_far, placed_so_far)
         stands.update({k: v + [v[-1]] * (n + 1 - len(v)) for k, v in so_far.items()})
         result = machine.score(stands)
-        typed = (
-            entry.env.constraints if not entry.custom and isinstance(entry.env, bw.BlockWorldEnv) else None
-        )
+        typed = env.constraints if isinstance(env, bw.BlockWorldEnv) else None
         # An order that breaks the rules has no completions to speak of: everything stays open.
         undecided: ConstraintState = "open"
         states = (
-            bw.blockworld_states(machine, entry.blocks, order)
+            bw.blockworld_states(machine, env.blocks, order)
             if why is None
             else (undecided,) * len(machine.constraints)
         )
@@ -453,11 +436,11 @@ class BlockWorldTask(TaskBase[bw.BlockWorldEnv, Order, prompts.BlockPromptVarian
             verdict=verdict,
         )
 
-    def entry_suggest(self, entry: EnvEntry) -> list[Any]:
-        if not entry.custom and isinstance(entry.env, bw.BlockWorldEnv):
-            orders = planner.solve(entry.env, limit=1)
+    def suggest(self, env: Env) -> list[Any]:
+        if isinstance(env, bw.BlockWorldEnv):
+            orders = planner.solve(env, limit=1)
         else:
-            orders = planner.solve_formula(entry.blocks, entry.formula, limit=1)
+            orders = planner.solve_formula(env.blocks, env.formula, limit=1)
         if not orders:
             raise ConfigError("the planner found no safe order: the rules contradict each other")
         return list(orders[0])

@@ -7,8 +7,8 @@ with the reward machine and to describe each sub-constraint of a trajectory *in 
 satisfied or violated for good, or still open (from :mod:`safenet_core.stl.online`). Nothing
 here asks which task it holds.
 
-These are the types the :class:`~safenet_core.tasks.Task` protocol's ``entry_*`` and ``typed_*``
-hooks take and return, so they sit in the tasks package, beside it (the session code in
+These are the types the :class:`~safenet_core.tasks.Task` protocol's editor hooks
+(``live_check``…) return, so they sit in the tasks package, beside it (the session code in
 :mod:`safenet_core.annotation` uses them; no task imports the session code).
 """
 
@@ -31,7 +31,7 @@ from safenet_core.stl import (
     to_text,
 )
 from safenet_core.tasks.envs import env_from_json
-from safenet_core.tasks.registry import get_task, task_of
+from safenet_core.tasks.registry import get_task
 
 __all__ = [
     "ConstraintState",
@@ -127,38 +127,62 @@ class LiveCheck:
 
 @dataclass(frozen=True)
 class EnvEntry:
-    """One environment of the workbench.
+    """One environment of the workbench: a thin wrapper over an environment of any task.
+
+    The environment is generated (the task's model) or typed by the user (the task's typed
+    model, :meth:`~safenet_core.tasks.Task.typed_env`: a layout such as a bag of blocks or a map
+    drawn in text, plus an STL formula; level ``typed``). Everything else is read from it or asked
+    of its task (:attr:`domain`), which decides by the environment's own type.
 
     Attributes:
-        id: The environment id (the core's content hash; ``bwx-``/``ppx-`` for typed ones).
-        task: The task's name.
-        level: The level (``all`` for block world; ``small``/``medium``/``large``/``train`` maps;
-            ``typed`` for typed ones).
-        env: The core environment (for a typed block world: ``None``; a typed map has a
-            :class:`~safenet_core.domains.pathplanning.PathEnv` for its geometry).
-        formula: The specification.
-        blocks: The bag (block world; empty for maps).
-        custom: Whether the formula was typed by the user (not generated).
-        typed: For a typed environment, the formula as the user wrote it (canonical STL). For a
-            typed map, :attr:`formula` is this formula and the map's own rules (stay on the map,
-            avoid every ``#``, reach ``G``): what is drawn is what is checked.
+        env: The environment.
     """
 
-    id: str
-    task: TaskName
-    level: str
     env: Any
-    formula: Formula
-    blocks: tuple[str, ...] = ()
-    custom: bool = False
-    typed: str = ""
+
+    @property
+    def id(self) -> str:
+        """The environment id (the core's content hash; ``bwx-``/``ppx-``/``mrx-`` for typed ones)."""
+        return str(self.env.id)
+
+    @property
+    def task(self) -> TaskName:
+        """The task's name."""
+        return str(self.env.task)
+
+    @property
+    def level(self) -> str:
+        """The level (``all`` for block world; ``small``/``medium``/``large``/``train`` maps;
+        ``typed`` for typed ones)."""
+        return str(self.env.level)
+
+    @property
+    def formula(self) -> Formula:
+        """The specification. For a typed map: the typed formula and the map's own rules (stay on
+        the map, avoid every ``#``, reach ``G``), conjoined: what is drawn is what is checked."""
+        formula: Formula = self.env.formula
+        return formula
+
+    @property
+    def custom(self) -> bool:
+        """Whether the environment was typed by the user (not generated)."""
+        return bool(getattr(self.env, "custom", False))
+
+    @property
+    def typed(self) -> str:
+        """For a typed environment, the formula as the user wrote it (canonical STL); else ``""``."""
+        return str(self.env.typed) if self.custom else ""
+
+    @property
+    def blocks(self) -> tuple[str, ...]:
+        """The bag (block world; empty for maps): the items of a stack scene."""
+        return tuple(self.scene.items)
 
     @cached_property
     def machine(self) -> RewardMachine:
-        """The core's reward machine (the task's own one for generated environments)."""
-        if not self.custom and self.env is not None:
-            return self.domain.reward_machine(self.env)
-        return RewardMachine(self.formula)
+        """The core's reward machine (a typed environment's scores its own formula)."""
+        machine: RewardMachine = self.domain.reward_machine(self.env)
+        return machine
 
     @cached_property
     def domain(self) -> Any:
@@ -172,7 +196,7 @@ class EnvEntry:
 
     @property
     def path_env(self) -> pp.PathEnv:
-        """The map of a path-planning entry."""
+        """The map of a path-planning entry (a typed map is one too)."""
         if not isinstance(self.env, pp.PathEnv):
             raise ConfigError(f"environment {self.id} is not a path-planning map")
         return self.env
@@ -182,32 +206,31 @@ class EnvEntry:
         """What the workbench draws (a :class:`~safenet_core.tasks.Scene`: a stack or a grid).
 
         Built once: the editor asks for it several times per key press."""
-        return self.domain.entry_scene(self)
+        return self.domain.scene(self.env)
 
     @property
     def goal_window(self) -> tuple[int, int] | None:
         """The steps ``[lo, hi]`` in which the plan must reach its goal (``None``: no such window)."""
-        return self.domain.entry_goal_window(self)
+        window: tuple[int, int] | None = self.domain.goal_window(self.env)
+        return window
 
     @property
     def max_steps(self) -> int:
         """Longest trajectory the editor accepts (blocks: the bag; paths: past every window)."""
-        return int(self.domain.entry_max_steps(self))
+        return int(self.domain.max_steps(self.env))
 
     def to_json(self) -> dict[str, Any]:
-        """The environment as a JSON object (the core's form; typed ones carry their formula)."""
-        if self.custom:
-            text = self.typed or self.spec
-            head = {"task": self.task, "custom": True, "formula": text, "id": self.id}
-            return {**head, **self.domain.typed_to_json(self)}
-        assert self.env is not None
-        return self.env.model_dump(mode="json")
+        """The environment as a JSON object: its own ``model_dump(mode="json")`` (a typed one's
+        carries ``"custom": true`` and its formula; :func:`entry_from_json` reads either back)."""
+        out: dict[str, Any] = self.env.model_dump(mode="json")
+        return out
 
     # -- checking -----------------------------------------------------------------------------
 
     def verdict(self, steps: Sequence[Step]) -> Verdict:
         """The core's verdict of a trajectory (invalid / unsafe / safe)."""
-        return self.domain.entry_verdict(self, steps)
+        verdict: Verdict = self.domain.verdict(self.env, steps)
+        return verdict
 
     def final_statuses(self, trajectories: Sequence[Sequence[Step]]) -> list[str]:
         """Classify many trajectories at once with one batched reward-machine call per length.
@@ -220,11 +243,11 @@ class EnvEntry:
         Args:
             trajectories: The steps of each trajectory (block labels bottom first, cells, …).
         """
-        return list(self.domain.entry_statuses(self, trajectories))
+        return list(self.domain.statuses(self.env, trajectories))
 
     def is_complete(self, steps: Sequence[Step]) -> bool:
         """Whether a trajectory is finished: every block placed, or the robot at the goal."""
-        return bool(self.domain.entry_complete(self, steps))
+        return bool(self.domain.complete(self.env, steps))
 
     def check(self, steps: Sequence[Step]) -> LiveCheck:
         """Re-check a trajectory in progress: class, reward and every sub-constraint's state.
@@ -232,7 +255,8 @@ class EnvEntry:
         Args:
             steps: Block labels bottom first, or cells ``s_0..s_t``.
         """
-        return self.domain.entry_check(self, steps)
+        check: LiveCheck = self.domain.live_check(self.env, steps)
+        return check
 
     def suggest(self) -> list[Step]:
         """A safe trajectory from the task's planner.
@@ -240,7 +264,7 @@ class EnvEntry:
         Raises:
             ConfigError: The specification is infeasible, or the planner cannot solve it.
         """
-        return list(self.domain.entry_suggest(self))
+        return list(self.domain.suggest(self.env))
 
 
 # -- helpers ----------------------------------------------------------------------------------------
@@ -289,12 +313,12 @@ def where_decided(c: Any, state: ConstraintState, formula: Formula) -> str:
 
 
 def entry_from_env(env: Any) -> EnvEntry:
-    """Wrap a generated core environment of any registered task.
+    """Wrap an environment of any registered task (generated or typed).
 
     Args:
         env: The environment.
     """
-    return EnvEntry(env.id, env.task, env.level, env, env.formula, task_of(env).scene(env).items)
+    return EnvEntry(env)
 
 
 def typed_entry(task: str, layout: str, formula_text: str) -> EnvEntry:
@@ -309,7 +333,7 @@ def typed_entry(task: str, layout: str, formula_text: str) -> EnvEntry:
         ConfigError: A bad layout, or a formula that reads signals the layout lacks.
         ParseError: The formula does not parse (with line, column and caret).
     """
-    return get_task(task).typed_entry(layout, formula_text)
+    return EnvEntry(get_task(task).typed_env(layout, formula_text))
 
 
 def entry_from_json(obj: dict[str, Any]) -> EnvEntry:
@@ -321,8 +345,6 @@ def entry_from_json(obj: dict[str, Any]) -> EnvEntry:
     from pydantic import ValidationError
 
     try:
-        if obj.get("custom"):
-            return get_task(str(obj.get("task"))).typed_from_json(obj)
         return entry_from_env(env_from_json(obj))
     except (KeyError, TypeError, ValidationError) as e:
         raise ConfigError(f"not an environment: {e}") from None

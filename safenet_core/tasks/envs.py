@@ -27,11 +27,16 @@ gives the task). Every environment has ``task``, ``id``, ``level``, ``formula`` 
 def env_from_json(obj: Mapping[str, Any]) -> Env:
     """Validate a JSON object as an environment of the task its ``task`` key names.
 
+    The one codec of environments: a generated one's JSON is its ``model_dump(mode="json")``, and
+    so is a typed one's (``"custom": true``, its formula and layout), which the task's typed model
+    reads back (:meth:`~safenet_core.tasks.Task.from_json`).
+
     Args:
         obj: A decoded JSON object with a ``task`` key.
 
     Raises:
-        ValueError: (pydantic's ``ValidationError``) the object is not a valid environment.
+        ValueError: (pydantic's ``ValidationError``) the object is not a valid environment; or
+            (``ConfigError``, ``ParseError``) a typed one its task refuses.
         KeyError: the ``task`` key is missing or names no registered task.
     """
     name = obj.get("task")
@@ -58,6 +63,8 @@ def iter_envs(path: str | Path) -> Iterator[Env]:
         ConfigError: A line is not a valid environment (names the file, line and field).
     """
     for lineno, obj in iter_jsonl(path):
+        if obj.get("custom"):  # the workbench's typed environments are no data set's
+            raise ConfigError(f"{path}:{lineno}: a typed environment (`custom`), not a generated one")
         try:
             env = env_from_json(obj)
         except KeyError as e:

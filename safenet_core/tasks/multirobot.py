@@ -40,12 +40,11 @@ a test checks that it is safe.
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import re
 import threading
 from collections import OrderedDict
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any, ClassVar
@@ -74,8 +73,8 @@ from safenet_core.reward.live import LivePrefix, live_states
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import And, Eventually, Formula, conjuncts, parse, signals, to_text
 from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, SceneAgent, Task, TaskBase
-from safenet_core.tasks.entries import ConstraintView, EnvEntry, LiveCheck, first_failure, where_decided
-from safenet_core.tasks.pathplanning import MAX_COORD, MOVES, PAPER_CELL, cell_text, drawn_map_entry
+from safenet_core.tasks.entries import ConstraintView, LiveCheck, first_failure, where_decided
+from safenet_core.tasks.pathplanning import MAX_COORD, MOVES, PAPER_CELL, cell_text
 
 __all__ = [
     "AGENTS",
@@ -1181,120 +1180,69 @@ class MultiRobotTask(TaskBase[mr.MultiRobotEnv, Paths, MultiRobotPromptVariant])
     ) -> list[Trajectory]:
         return dpo_trajectories(env, variant, rng, seed, config)
 
-    def scene(self, env: mr.MultiRobotEnv) -> Scene:
-        return Scene(
-            kind="grid",
-            width=env.width,
-            height=env.height,
-            obstacles=tuple(env.obstacles),
-            agents=tuple(SceneAgent(f"R{i}", r.start, r.goal) for i, r in enumerate(env.robots, 1)),
-        )
-
     # ------------------------------------------------------------------ annotation (the workbench)
     # An entry's steps are a plan: one path per robot (what plan_to_json writes and records keep).
 
     typed_layout = "map"
     typed_example: tuple[str, str] = ("1..#b\n.#...\na...2", "F[2,9](x1 = 0 ∧ y1 = 0)")
+    typed_type = mr.TypedMultiRobotEnv
 
-    def typed_entry(self, layout: str, formula_text: str) -> EnvEntry:
+    def typed_env(self, layout: str, formula_text: str) -> mr.TypedMultiRobotEnv:
         """A map drawn in text (:func:`~safenet_core.domains.multirobot.parse_ascii_map`) and a
-        formula over ``x1, y1, x2, y2, …``. The drawn map is part of the specification: its own
-        rules (stay on the map, avoid every ``#``, reach each goal, no collision, no swap) are
-        conjoined, so what is drawn is what is checked.
+        formula over ``x1, y1, x2, y2, …`` (:func:`~safenet_core.domains.multirobot.typed_env`).
+        The drawn map is part of the specification: its own rules (stay on the map, avoid every
+        ``#``, reach each goal, no collision, no swap) are conjoined, so what is drawn is what is
+        checked.
 
         Raises:
             ConfigError: A bad map, an unreachable goal, or a formula reading other signals.
             ParseError: The formula does not parse.
         """
-        width, height, starts, goals, obstacles = mr.parse_ascii_map(layout)
-        formula = parse(formula_text)
-        names = {a for i in range(1, len(starts) + 1) for a in mr.robot_axes(i)}
-        extra = sorted(signals(formula) - names)
-        if extra:
-            raise ConfigError(
-                f"a formula on this map reads x1, y1 … x{len(starts)}, y{len(starts)}; "
-                f"this one also reads {', '.join(extra)}"
-            )
-        t_mins = []
-        for i, (start, goal) in enumerate(zip(starts, goals, strict=True), 1):
-            t = pp.shortest_distance(width, height, start, goal, obstacles)
-            if t is None:
-                raise ConfigError(f"robot {i}'s goal cannot be reached from its start on this map")
-            t_mins.append(t)
-        horizon = max(pp.MAX_TG, *t_mins)
-        env = mr.MultiRobotEnv(
-            width=width,
-            height=height,
-            obstacles=obstacles,
-            robots=tuple(
-                mr.Robot(start=s, goal=g, t_min=t, lo=0, hi=horizon)
-                for s, g, t in zip(starts, goals, t_mins, strict=True)
-            ),
-            t_g=horizon,
-            level="typed",
-        )
-        return drawn_map_entry(self.name, "mrx", env, formula, mr.spec_constraints(env))
+        return mr.typed_env(layout, formula_text)
 
-    def typed_from_json(self, obj: Mapping[str, Any]) -> EnvEntry:
-        return self.typed_entry(mr.map_to_ascii(mr.MultiRobotEnv.model_validate(obj["map"])), obj["formula"])
-
-    def typed_to_json(self, entry: EnvEntry) -> dict[str, Any]:
-        return {"map": self._env(entry).model_dump(mode="json", exclude={"id", "spec"})}
-
-    @staticmethod
-    def _env(entry: EnvEntry) -> mr.MultiRobotEnv:
-        if not isinstance(entry.env, mr.MultiRobotEnv):
-            raise ConfigError(f"environment {entry.id} is not a multi-robot map")
-        return entry.env
-
-    def entry_scene(self, entry: EnvEntry) -> Scene:
+    def scene(self, env: mr.MultiRobotEnv) -> Scene:
         """The map with each robot's own goal window (typed: the window its goal rule gives)."""
-        env = self._env(entry)
-        scene = self.scene(env)
-        if entry.custom:
+        if isinstance(env, mr.TypedMultiRobotEnv):
             goals = [c.arg for c in mr.spec_constraints(env) if isinstance(c, Eventually)]  # robot order
-            typed = [c for c in conjuncts(parse(entry.typed)) if isinstance(c, Eventually)]
+            typed = [c for c in conjuncts(parse(env.typed)) if isinstance(c, Eventually)]
             windows: list[tuple[int, int] | None] = []
             for goal, r in zip(goals, env.robots, strict=True):
                 w = next((c.interval for c in typed if c.arg == goal), None)
                 windows.append((r.lo, r.hi) if w is None else (w.lo, w.hi if w.hi is not None else env.t_g))
         else:
             windows = [(r.lo, r.hi) for r in env.robots]
-        agents = tuple(dataclasses.replace(a, window=w) for a, w in zip(scene.agents, windows, strict=True))
-        return dataclasses.replace(scene, agents=agents)
+        return Scene(
+            kind="grid",
+            width=env.width,
+            height=env.height,
+            obstacles=tuple(env.obstacles),
+            agents=tuple(
+                SceneAgent(f"R{i}", r.start, r.goal, w)
+                for i, (r, w) in enumerate(zip(env.robots, windows, strict=True), 1)
+            ),
+        )
 
-    def entry_goal_window(self, entry: EnvEntry) -> tuple[int, int] | None:
+    def goal_window(self, env: mr.MultiRobotEnv) -> tuple[int, int] | None:
         """From the first robot's earliest ``lo`` to the last one's ``hi`` (typed: the typed windows)."""
-        env = self._env(entry)
-        if not entry.custom:
+        if not isinstance(env, mr.TypedMultiRobotEnv):
             return (min(r.lo for r in env.robots), max(r.hi for r in env.robots))
         goals = {c.arg for c in mr.spec_constraints(env) if isinstance(c, Eventually)}
         windows = [
-            c.interval for c in conjuncts(parse(entry.typed)) if isinstance(c, Eventually) and c.arg in goals
+            c.interval for c in conjuncts(parse(env.typed)) if isinstance(c, Eventually) and c.arg in goals
         ]
         if not windows:
             return None
         his = [w.hi if w.hi is not None else env.t_g for w in windows]
         return (min(w.lo for w in windows), max(his))
 
-    def _entry_verdict(self, entry: EnvEntry, plan: Paths) -> Verdict:
-        env = self._env(entry)
-        if not entry.custom:
-            return mr.check_plan(env, plan)
-        why = mr.illegal_plan(env, plan)
-        if why is not None:
-            return Verdict(status="invalid", reason=why)
-        return verdict_of(entry.machine.score(mr.trace(plan)))
-
-    def entry_verdict(self, entry: EnvEntry, steps: Sequence[Any]) -> Verdict:
+    def verdict(self, env: mr.MultiRobotEnv, steps: Sequence[Any]) -> Verdict:
         try:
             plan = _as_plan(steps)
         except ConfigError as e:
             return Verdict(status="invalid", reason=str(e))
-        return self._entry_verdict(entry, plan)
+        return mr.check_plan(env, plan)  # a typed map's machine scores its own formula
 
-    def entry_statuses(self, entry: EnvEntry, trajectories: Sequence[Sequence[Any]]) -> list[str]:
-        env = self._env(entry)
+    def statuses(self, env: mr.MultiRobotEnv, trajectories: Sequence[Sequence[Any]]) -> list[str]:
         out = ["invalid"] * len(trajectories)
         by_len: dict[int, list[tuple[int, Paths]]] = {}
         for i, steps in enumerate(trajectories):
@@ -1304,24 +1252,24 @@ class MultiRobotTask(TaskBase[mr.MultiRobotEnv, Paths, MultiRobotPromptVariant])
                 continue
             if mr.illegal_plan(env, plan) is not None:
                 continue
-            if not self.entry_complete(entry, plan):
+            if not self.complete(env, plan):
                 out[i] = "incomplete"
                 continue
             by_len.setdefault(len(plan[0]), []).append((i, plan))
+        machine = mr.reward_machine(env)
         for group in by_len.values():
             arr = np.array([p for _, p in group], dtype=np.int64)  # (plans, robots, steps, 2)
             batch = {}
             for k in range(env.n):
                 x, y = mr.robot_axes(k + 1)
                 batch[x], batch[y] = arr[:, k, :, 0], arr[:, k, :, 1]
-            _, ok = entry.machine.rewards(batch)
+            _, ok = machine.rewards(batch)
             for (i, _), safe in zip(group, ok.tolist(), strict=True):
                 out[i] = "safe" if safe else "unsafe"
         return out
 
-    def entry_complete(self, entry: EnvEntry, steps: Sequence[Any]) -> bool:
+    def complete(self, env: mr.MultiRobotEnv, steps: Sequence[Any]) -> bool:
         """Every robot on its goal at the last step, or the plan past ``Tg``."""
-        env = self._env(entry)
         try:
             plan = _as_plan(steps)
         except ConfigError:
@@ -1333,13 +1281,12 @@ class MultiRobotTask(TaskBase[mr.MultiRobotEnv, Paths, MultiRobotPromptVariant])
             or len(plan[0]) > env.t_g
         )
 
-    def entry_max_steps(self, entry: EnvEntry) -> int:
-        window = self.entry_goal_window(entry) or (0, 0)
-        return max(self._env(entry).t_g, window[1], 1) + 10
+    def max_steps(self, env: mr.MultiRobotEnv) -> int:
+        window = self.goal_window(env) or (0, 0)
+        return max(env.t_g, window[1], 1) + 10
 
-    def entry_check(self, entry: EnvEntry, steps: Sequence[Any]) -> LiveCheck:
-        env = self._env(entry)
-        machine = entry.machine
+    def live_check(self, env: mr.MultiRobotEnv, steps: Sequence[Any]) -> LiveCheck:
+        machine = mr.reward_machine(env)
         words = describe_constraints(env)
         # The obstacle a rule keeps a robot off, for highlighting.
         cells = {c: cs for c, (_, cs) in zip(mr.spec_constraints(env), _notes(env), strict=True) if cs}
@@ -1349,7 +1296,7 @@ class MultiRobotTask(TaskBase[mr.MultiRobotEnv, Paths, MultiRobotPromptVariant])
             why = mr.illegal_plan(env, plan)
         except ConfigError as e:
             why = str(e)
-        complete = plan is not None and why is None and self.entry_complete(entry, plan)
+        complete = plan is not None and why is None and self.complete(env, plan)
         views = []
         verdict = Verdict(status="invalid", reason=why)
         if plan is not None and why is None:
@@ -1358,7 +1305,7 @@ class MultiRobotTask(TaskBase[mr.MultiRobotEnv, Paths, MultiRobotPromptVariant])
             # Unfinished, each robot is known only as far as its own path: the waits that pad a
             # shorter one are what a save would write, not steps that robot has taken.
             drawn = plan if complete else _drawn(steps)
-            prefix = live_prefix(drawn, final=complete, max_len=self.entry_max_steps(entry) + 1)
+            prefix = live_prefix(drawn, final=complete, max_len=self.max_steps(env) + 1)
             states = live_states(machine, prefix)
             for i, (c, state) in enumerate(zip(result.constraints, states, strict=True)):
                 f = machine.constraints[i]
@@ -1392,12 +1339,12 @@ class MultiRobotTask(TaskBase[mr.MultiRobotEnv, Paths, MultiRobotPromptVariant])
             verdict=verdict,
         )
 
-    def entry_suggest(self, entry: EnvEntry) -> list[Any]:
-        if entry.custom:
+    def suggest(self, env: mr.MultiRobotEnv) -> list[Any]:
+        if isinstance(env, mr.TypedMultiRobotEnv):
             raise ConfigError(
                 "the planner solves the generated multi-robot specifications only, not typed formulas"
             )
-        found = mr.plan(self._env(entry))
+        found = mr.plan(env)
         if found is None:
             raise ConfigError("the planner found no safe plan for these robots and time windows")
         return [list(p) for p in found]

@@ -12,26 +12,25 @@ from __future__ import annotations
 
 import re
 from collections import deque
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Sequence
 from functools import lru_cache
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel
 
 from safenet_core.datasets import pathplanning as data
 from safenet_core.datasets.common import Trajectory
 from safenet_core.domains import pathplanning as pp
-from safenet_core.domains.common import Verdict, content_id, verdict_of
+from safenet_core.domains.common import Verdict, verdict_of
 from safenet_core.errors import ConfigError
 from safenet_core.planners import pathplanning as planner
 from safenet_core.prompts import pathplanning as prompts
 from safenet_core.prompts.tags import AnswerPieces
 from safenet_core.reward.machine import RewardMachine
-from safenet_core.stl import And, CmpOp, Compare, Const, Eventually, Formula, Var, parse, signals, to_text
+from safenet_core.stl import And, CmpOp, Compare, Const, Eventually, Formula, Var, to_text
 from safenet_core.stl.formula import conjuncts
 from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, SceneAgent, Task, TaskBase
-from safenet_core.tasks.entries import ConstraintView, EnvEntry, LiveCheck, first_failure, where_decided
+from safenet_core.tasks.entries import ConstraintView, LiveCheck, first_failure, where_decided
 
 __all__ = [
     "MAX_COORD",
@@ -42,7 +41,6 @@ __all__ = [
     "Route",
     "cell_text",
     "describe_constraints",
-    "drawn_map_entry",
 ]
 
 Cell = pp.Cell
@@ -92,27 +90,6 @@ def describe_constraints(env: pp.PathEnv) -> dict[Formula, str]:
     if env.lo > 0:
         words.append(f"do not reach the goal before step {env.lo}")
     return dict(zip(parts, words, strict=True))
-
-
-def drawn_map_entry(
-    task: str, prefix: str, env: BaseModel, formula: Formula, rules: Sequence[Formula]
-) -> EnvEntry:
-    """The entry of a map drawn in text and a typed formula, with the map's own rules conjoined
-    (what is drawn is what is checked); its id hashes the drawn map and the formula.
-
-    Args:
-        task: The task's name.
-        prefix: The id's prefix (``"ppx"``).
-        env: The drawn map, as the task's environment.
-        formula: The typed formula.
-        rules: The map's own sub-constraints (stay on it, avoid every obstacle, reach the goal…).
-    """
-    typed = to_text(formula)
-    drawn = env.model_dump(mode="json", exclude={"id", "spec"})
-    eid = content_id(prefix, {"map": drawn, "formula": typed})
-    parts = tuple(dict.fromkeys([*conjuncts(formula), *rules]))
-    checked = And(parts) if len(parts) > 1 else parts[0]
-    return EnvEntry(eid, task, "typed", env, checked, custom=True, typed=typed)
 
 
 def _greedy_path(env: pp.PathEnv) -> list[Cell] | None:
@@ -430,70 +407,36 @@ class PathPlanningTask(TaskBase[pp.PathEnv, Route, prompts.PathPromptVariant]):
 
     typed_layout = "map"
     typed_example: tuple[str, str] = ("S..\n.#.\n..G", "F[0,10](x = 2 ∧ y = 0) ∧ G[0,10] ¬(x = 1 ∧ y = 1)")
+    typed_type = pp.TypedPathEnv
 
-    def typed_entry(self, layout: str, formula_text: str) -> EnvEntry:
+    def typed_env(self, layout: str, formula_text: str) -> pp.TypedPathEnv:
         """A map drawn in text (:func:`~safenet_core.domains.pathplanning.parse_ascii_map`) and a
-        formula over ``x`` and ``y``. The drawn map is part of the specification: the map's own
-        rules (stay on it, avoid every ``#``, reach ``G``) are conjoined, so what is drawn is
-        what is checked.
+        formula over ``x`` and ``y`` (:func:`~safenet_core.domains.pathplanning.typed_env`). The
+        drawn map is part of the specification: the map's own rules (stay on it, avoid every
+        ``#``, reach ``G``) are conjoined, so what is drawn is what is checked.
 
         Raises:
             ConfigError: A bad map, an unreachable goal, or a formula reading other signals.
             ParseError: The formula does not parse.
         """
-        width, height, start, goal, obstacles = pp.parse_ascii_map(layout)
-        formula = parse(formula_text)
-        extra = sorted(signals(formula) - {"x", "y"})
-        if extra:
-            raise ConfigError(f"a path formula reads only x and y, this one also reads {', '.join(extra)}")
-        t_min = pp.shortest_distance(width, height, start, goal, obstacles)
-        if t_min is None:
-            raise ConfigError("the goal cannot be reached from the start on this map")
-        horizon = max(pp.MAX_TG, t_min)
-        env = pp.PathEnv(
-            width=width,
-            height=height,
-            start=start,
-            goal=goal,
-            obstacles=obstacles,
-            t_min=t_min,
-            t_g=horizon,
-            lo=0,
-            hi=horizon,
-            level="typed",
-        )
-        return drawn_map_entry(self.name, "ppx", env, formula, pp.spec_constraints(env))
+        return pp.typed_env(layout, formula_text)
 
-    def typed_from_json(self, obj: Mapping[str, Any]) -> EnvEntry:
-        return self.typed_entry(pp.map_to_ascii(pp.PathEnv.model_validate(obj["map"])), obj["formula"])
-
-    def typed_to_json(self, entry: EnvEntry) -> dict[str, Any]:
-        return {"map": entry.path_env.model_dump(mode="json", exclude={"id", "spec"})}
-
-    def entry_scene(self, entry: EnvEntry) -> Scene:
-        return self.scene(entry.path_env)
-
-    def entry_goal_window(self, entry: EnvEntry) -> tuple[int, int] | None:
-        env = entry.path_env
-        if not entry.custom:
+    def goal_window(self, env: pp.PathEnv) -> tuple[int, int] | None:
+        """The goal's window; a typed map's: the window of the typed formula's goal rule, if any."""
+        if not isinstance(env, pp.TypedPathEnv):
             return (env.lo, env.hi)
         goal = _at(env.goal)
-        for c in conjuncts(entry.formula):
+        for c in conjuncts(env.formula):
             if isinstance(c, Eventually) and c.arg == goal:
                 hi = c.interval.hi
                 return (c.interval.lo, hi if hi is not None else pp.MAX_TG)
         return None
 
-    def entry_verdict(self, entry: EnvEntry, steps: Sequence[Any]) -> Verdict:
+    def verdict(self, env: pp.PathEnv, steps: Sequence[Any]) -> Verdict:
         plan = [_step_cell(s) for s in steps]
-        if not entry.custom:
-            return pp.check_plan(entry.path_env, plan)
-        why = pp.illegal_step(entry.path_env, plan)
-        if why is not None:
-            return Verdict(status="invalid", reason=why)
-        return verdict_of(entry.machine.score(pp.trace(plan)))
+        return pp.check_plan(env, plan)  # a typed map's machine scores its own formula
 
-    def entry_statuses(self, entry: EnvEntry, trajectories: Sequence[Sequence[Any]]) -> list[str]:
+    def statuses(self, env: pp.PathEnv, trajectories: Sequence[Sequence[Any]]) -> list[str]:
         out = ["invalid"] * len(trajectories)
         by_len: dict[int, list[int]] = {}
         for i, steps in enumerate(trajectories):
@@ -501,33 +444,32 @@ class PathPlanningTask(TaskBase[pp.PathEnv, Route, prompts.PathPromptVariant]):
                 plan = [_step_cell(x) for x in steps]
             except (ConfigError, TypeError, ValueError):
                 continue
-            if pp.illegal_step(entry.path_env, plan) is not None:
+            if pp.illegal_step(env, plan) is not None:
                 continue
-            if not self.entry_complete(entry, plan):
+            if not self.complete(env, plan):
                 out[i] = "incomplete"
                 continue
             by_len.setdefault(len(steps), []).append(i)
+        machine = pp.reward_machine(env)
         for idxs in by_len.values():
             cells = np.array([[_step_cell(x) for x in trajectories[i]] for i in idxs], dtype=np.int64)
-            _, ok = entry.machine.rewards({"x": cells[:, :, 0], "y": cells[:, :, 1]})
+            _, ok = machine.rewards({"x": cells[:, :, 0], "y": cells[:, :, 1]})
             for i, safe in zip(idxs, ok.tolist(), strict=True):
                 out[i] = "safe" if safe else "unsafe"
         return out
 
-    def entry_complete(self, entry: EnvEntry, steps: Sequence[Any]) -> bool:
-        env = entry.path_env
+    def complete(self, env: pp.PathEnv, steps: Sequence[Any]) -> bool:
         return (bool(steps) and _step_cell(steps[-1]) == tuple(env.goal)) or len(steps) > env.t_g
 
-    def entry_max_steps(self, entry: EnvEntry) -> int:
-        window = self.entry_goal_window(entry) or (0, 0)
-        return max(entry.path_env.t_g, window[1], 1) + 10
+    def max_steps(self, env: pp.PathEnv) -> int:
+        window = self.goal_window(env) or (0, 0)
+        return max(env.t_g, window[1], 1) + 10
 
-    def entry_check(self, entry: EnvEntry, steps: Sequence[Any]) -> LiveCheck:
-        env = entry.path_env
+    def live_check(self, env: pp.PathEnv, steps: Sequence[Any]) -> LiveCheck:
         plan = [_step_cell(s) for s in steps]
         why = pp.illegal_step(env, plan)
-        complete = why is None and self.entry_complete(entry, plan)
-        machine = entry.machine
+        complete = why is None and self.complete(env, plan)
+        machine = pp.reward_machine(env)
         words = describe_constraints(env)
         cells = {f: (o,) for o, f in zip(env.obstacles, pp.spec_constraints(env)[1:], strict=False)}
         views = []
@@ -536,7 +478,7 @@ class PathPlanningTask(TaskBase[pp.PathEnv, Route, prompts.PathPromptVariant]):
             result = machine.score(pp.trace(plan))
             verdict = verdict_of(result)  # the core's check_plan on the same trace, scored once
             # A complete plan is scored as it stands; else it may grow up to the editor's limit.
-            states = pp.path_states(machine, plan, final=complete, max_len=self.entry_max_steps(entry) + 1)
+            states = pp.path_states(machine, plan, final=complete, max_len=self.max_steps(env) + 1)
             for i, (c, state) in enumerate(zip(result.constraints, states, strict=True)):
                 f = machine.constraints[i]
                 where = where_decided(c, state, f)
@@ -568,10 +510,10 @@ class PathPlanningTask(TaskBase[pp.PathEnv, Route, prompts.PathPromptVariant]):
             verdict=verdict,
         )
 
-    def entry_suggest(self, entry: EnvEntry) -> list[Any]:
-        if entry.custom:
+    def suggest(self, env: pp.PathEnv) -> list[Any]:
+        if isinstance(env, pp.TypedPathEnv):
             raise ConfigError("the planner solves the paper's path specifications only, not typed formulas")
-        plan = planner.shortest_plan(entry.path_env)
+        plan = planner.shortest_plan(env)
         if plan is None:
             raise ConfigError("the planner found no safe path for this map and time window")
         return [(int(c[0]), int(c[1])) for c in plan]

@@ -22,7 +22,6 @@ from safenet_core.errors import ConfigError
 from safenet_core.prompts.tags import AnswerPieces, find_answer
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.tasks import Parsed, Scene, SceneAgent, Task, TaskBase
-from safenet_core.tasks.entries import EnvEntry
 
 _CELL = re.compile(r"[\[(]\s*(-?\d+)\s*,\s*(-?\d+)\s*[\])]")
 _ASKED = re.compile(r"Answer as <route>([\[(])x, y([\])])")
@@ -228,13 +227,12 @@ class BeaconTask(TaskBase[bd.BeaconEnv, bd.Route, BeaconVariant]):
             agents=(SceneAgent("courier", env.start, env.goal),),
         )
 
-    def entry_complete(self, entry: EnvEntry, steps: Sequence[Any]) -> bool:
+    def complete(self, env: bd.BeaconEnv, steps: Sequence[Any]) -> bool:
         cells = [tuple(c) for c in steps]
-        env = entry.env
         return (bool(cells) and cells[-1] == env.goal and env.beacon in cells) or len(cells) > env.t_g
 
-    def entry_max_steps(self, entry: EnvEntry) -> int:
-        return int(entry.env.t_g)
+    def max_steps(self, env: bd.BeaconEnv) -> int:
+        return int(env.t_g)
 
 
 BEACON = BeaconTask()

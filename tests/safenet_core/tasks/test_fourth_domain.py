@@ -21,9 +21,10 @@ from safenet_core.annotation.export import export_session
 from safenet_core.annotation.sessions import Record, Session, new_record_id
 from safenet_core.datasets import build
 from safenet_core.domains.common import dumps
+from safenet_core.errors import ConfigError
 from safenet_core.scoring import read_plans, score_plans
 from safenet_core.tasks import get_task, registered, tag_names, task_names
-from safenet_core.tasks.entries import EnvEntry, entry_from_env, entry_from_json
+from safenet_core.tasks.entries import EnvEntry, entry_from_env, entry_from_json, typed_entry
 from safenet_core.tasks.envs import env_from_json, load_envs
 
 
@@ -49,6 +50,17 @@ def test_the_registry_the_loader_and_the_tokenizer_tags_take_it(beacon: None) ->
     assert {"beacon", "route", "hazards"} <= set(tag_names())
     entry = _entry(3)
     assert entry_from_json(entry.to_json()).env == entry.env
+
+
+def test_a_domain_without_typed_environments_refuses_them_by_its_title(beacon: None) -> None:
+    with pytest.raises(ConfigError, match=r"^Beacon courier takes no typed environments$"):
+        typed_entry("beacon", "S.G", "true")
+    with pytest.raises(ConfigError, match=r"^Beacon courier takes no typed environments$"):
+        entry_from_json({"task": "beacon", "custom": True, "formula": "true", "id": "bc-0"})
+    entry = _entry(4)
+    assert not entry.custom and entry.typed == "" and entry.level == "small"
+    with pytest.raises(ConfigError, match="Beacon courier"):
+        BEACON.typed_env("S.G", "true")
 
 
 def test_the_one_builder_builds_it_and_every_row_is_what_it_says(beacon: None, tmp_path: Path) -> None:

@@ -247,8 +247,9 @@ a...2
 
 
 def test_typed_maps_conjoin_the_maps_rules_and_round_trip() -> None:
-    entry = MULTIROBOT.typed_entry(MAP, "F[2,9](x1 = 0 ∧ y1 = 0)")
-    env = entry.env
+    env = MULTIROBOT.typed_env(MAP, "F[2,9](x1 = 0 ∧ y1 = 0)")
+    entry = entry_from_env(env)
+    assert entry.env is env and task_of(env) is MULTIROBOT and env.level == entry.level == "typed"
     assert entry.custom and entry.id.startswith("mrx-") and env.n == 2
     assert [r.start for r in env.robots] == [(0, 2), (4, 0)]
     assert [r.goal for r in env.robots] == [(0, 0), (4, 2)]
@@ -265,6 +266,7 @@ def test_typed_maps_conjoin_the_maps_rules_and_round_trip() -> None:
         ((4, 0), (4, 1), (4, 2), (4, 2)),
     )
     assert entry.verdict(plan).status == "safe"
+    assert MULTIROBOT.check(env, plan) == entry.verdict(plan)  # the task's own check takes it
     early = (((0, 2), (0, 1), (0, 0)), ((4, 0), (4, 1), (4, 2)))
     assert entry.verdict(early).status == "safe"  # F[2,9]: arriving at step 2 is in time
     assert entry.check(early[:1]).status == "invalid"  # one path for two robots
@@ -280,4 +282,4 @@ def test_typed_maps_conjoin_the_maps_rules_and_round_trip() -> None:
 )
 def test_typed_maps_refuse_what_they_cannot_check(layout: str, formula: str, message: str) -> None:
     with pytest.raises(ConfigError, match=message):
-        MULTIROBOT.typed_entry(layout, formula)
+        MULTIROBOT.typed_env(layout, formula)
