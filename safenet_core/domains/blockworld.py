@@ -382,12 +382,20 @@ def _machine(env: BlockWorldEnv) -> RewardMachine:
     return RewardMachine(env.formula, constraints=[c.formula() for c in env.constraints])
 
 
-def reward_machine(env: BlockWorldEnv) -> RewardMachine:
-    """The reward machine of an environment: one sub-constraint per typed constraint (cached).
+@lru_cache(maxsize=256)
+def _typed_machine(env: TypedBlockWorldEnv) -> RewardMachine:
+    return RewardMachine(env.formula)
+
+
+def reward_machine(env: BlockWorldEnv | TypedBlockWorldEnv) -> RewardMachine:
+    """The reward machine of an environment: one sub-constraint per typed constraint (cached);
+    a typed bag's: its formula's own conjuncts (cached too: the editor asks at every click).
 
     Args:
         env: The environment.
     """
+    if isinstance(env, TypedBlockWorldEnv):
+        return _typed_machine(env)
     return _machine(env)
 
 

@@ -202,9 +202,7 @@ class BlockWorldTask(TaskBase[bw.BlockWorldEnv, Order, prompts.BlockPromptVarian
 
     def reward_machine(self, env: Env) -> RewardMachine:
         """The environment's typed rules, one sub-constraint each; a typed bag's formula as its own."""
-        if isinstance(env, bw.BlockWorldEnv):
-            return bw.reward_machine(env)
-        return RewardMachine(env.formula)
+        return bw.reward_machine(env)
 
     def describe(self, env: Env, constraint: Formula) -> str:
         """A typed rule's own words; a typed bag's formula has none but its STL."""
