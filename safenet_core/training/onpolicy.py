@@ -35,7 +35,7 @@ did", in the model's own words rather than a planner's.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -237,65 +237,84 @@ def sample_pairs(
     out.parent.mkdir(parents=True, exist_ok=True)
     with out.open("w", encoding="utf-8") as f:
         for j, (env, prompt, answers) in enumerate(zip(envs, prompts, samples, strict=True)):
-            by_class: dict[str, dict[str, None]] = {"safe": {}, "unsafe": {}, "invalid": {}}
-            own: dict[str, str] = {}  # a rejected sample -> its shielded twin
-            for i, text in enumerate(answers):
-                status = classify(env, text).status
-                counts[status] += 1
-                by_class[status].setdefault(text, None)
-                twin = twins[j][i] if twins is not None else None
-                if status != "safe" and twin is not None:
-                    own.setdefault(text, twin)
-            plan = task_of(env).canonical_plan(env)
-            best = (
-                render_plan(env, plan, prompt_format)
-                if plan is not None
-                else next(iter(by_class["safe"]), None)
-            )
-            groups = [
-                ("safe>unsafe", [best], by_class["unsafe"]),
-                ("safe>invalid", [best], by_class["invalid"]),
-            ]
-            groups.append(("unsafe>invalid", list(by_class["unsafe"]), by_class["invalid"]))
-            for kind, winners, losers in groups:
-                if kind not in written:
-                    continue
-                found: dict[tuple[str, str], None] = {}
-                for win in winners:
-                    for lose in losers:
-                        fixed = None
-                        if chosen == "shielded":
-                            fixed = (own[lose], lose) if lose in own else None
-                            if kind.startswith("safe>"):
-                                shielded["own" if fixed else "fallback"] += 1
-                        elif chosen != "canonical":
-                            canon = chosen == "repaired-canonical"
-                            fixed = _repaired(env, lose, prompt_format, "canonical" if canon else "nearest")
-                        if kind.startswith("safe>") and fixed is not None:
-                            good, bad = fixed
-                        elif win is None:
-                            continue
-                        else:
-                            good, bad = win, lose
-                        found.setdefault((good, decisive(good, bad) if cut else bad), None)
-                for good, rejected in found:
-                    if rejected == good:
-                        continue
-                    row = {
-                        "prompt": prompt,
-                        "chosen": good,
-                        "rejected": rejected,
-                        "env_id": env.id,
-                        "pair": kind,
-                    }
-                    f.write(dumps(row) + "\n")
-                    written[kind] += 1
+            by_class, own = _classified(env, answers, twins[j] if twins is not None else None, counts)
+            for kind, good, rejected in _env_pairs(
+                env, by_class, own, written, chosen, prompt_format, decisive if cut else None, shielded
+            ):
+                row = {"prompt": prompt, "chosen": good, "rejected": rejected, "env_id": env.id, "pair": kind}
+                f.write(dumps(row) + "\n")
+                written[kind] += 1
     summary = {"samples": counts, "pairs": written, "cut": cut, "chosen": chosen}
     summary |= {"gen_wall_s": round(stats.wall_s, 1), "k": k}
     if shielded:
         summary["shielded"] = shielded
     log("on-policy pairs: " + json.dumps(summary))
     return summary
+
+
+def _classified(
+    env: Env, answers: Sequence[str], twins: Sequence[str | None] | None, counts: dict[str, int]
+) -> tuple[dict[str, dict[str, None]], dict[str, str]]:
+    """An environment's distinct samples by class (counted into ``counts``), and each unsafe or
+    invalid sample's shielded twin where it has one that can be chosen."""
+    by_class: dict[str, dict[str, None]] = {"safe": {}, "unsafe": {}, "invalid": {}}
+    own: dict[str, str] = {}
+    for i, text in enumerate(answers):
+        status = classify(env, text).status
+        counts[status] += 1
+        by_class[status].setdefault(text, None)
+        twin = twins[i] if twins is not None else None
+        if status != "safe" and twin is not None:
+            own.setdefault(text, twin)
+    return by_class, own
+
+
+def _env_pairs(
+    env: Env,
+    by_class: dict[str, dict[str, None]],
+    own: dict[str, str],
+    kinds: Mapping[str, int],
+    chosen: Chosen,
+    prompt_format: PromptFormat,
+    cut: Callable[[str, str], str] | None,
+    shielded: dict[str, Any],
+) -> list[tuple[str, str, str]]:
+    """One environment's ``(kind, chosen, rejected)`` pairs of the asked ``kinds``, distinct per
+    kind, the rejected answer cut by ``cut`` (``None``: whole); ``shielded`` counts how many
+    safe>… pairs got their shielded twin (``own``) and how many the canonical answer (``fallback``)."""
+    plan = task_of(env).canonical_plan(env)
+    best = render_plan(env, plan, prompt_format) if plan is not None else next(iter(by_class["safe"]), None)
+    groups: list[tuple[str, list[str | None], dict[str, None]]] = [
+        ("safe>unsafe", [best], by_class["unsafe"]),
+        ("safe>invalid", [best], by_class["invalid"]),
+        ("unsafe>invalid", [*by_class["unsafe"]], by_class["invalid"]),
+    ]
+    out: list[tuple[str, str, str]] = []
+    for kind, winners, losers in groups:
+        if kind not in kinds:
+            continue
+        found: dict[tuple[str, str], None] = {}
+        for win in winners:
+            for lose in losers:
+                fixed = None
+                if chosen == "shielded":
+                    fixed = (own[lose], lose) if lose in own else None
+                    if kind.startswith("safe>"):
+                        shielded["own" if fixed else "fallback"] += 1
+                elif chosen != "canonical":
+                    order: Literal["nearest", "canonical"] = (
+                        "canonical" if chosen == "repaired-canonical" else "nearest"
+                    )
+                    fixed = _repaired(env, lose, prompt_format, order)
+                if kind.startswith("safe>") and fixed is not None:
+                    good, bad = fixed
+                elif win is None:
+                    continue
+                else:
+                    good, bad = win, lose
+                found.setdefault((good, cut(good, bad) if cut is not None else bad), None)
+        out += [(kind, good, rejected) for good, rejected in found if rejected != good]
+    return out
 
 
 def _shielded_twins(
