@@ -50,6 +50,11 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     # (same seed and sampling, the shield's mask on), so the cut rejected answer ends at the token
     # the shield overruled and the chosen answer is what this model writes with its shield on.
     "shielded": ({"dpo_repair": "shielded"}, {}),
+    # Invalid samples paired too (block world's quick SFT model writes mostly invalid answers, so
+    # safe>unsafe alone leaves a few dozen pairs): with the canonical chosen answer, and with the
+    # shielded twin (which is well-formed by construction) as chosen.
+    "pairs-invalid": ({"dpo_pairs": ("safe>unsafe", "safe>invalid")}, {}),
+    "shielded-invalid": ({"dpo_repair": "shielded", "dpo_pairs": ("safe>unsafe", "safe>invalid")}, {}),
     # Optimisation strength.
     "lr1e-3": ({}, {"learning_rate": 1e-3}),
     # Pure DPO (the paper's), no SFT term.
