@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from safenet_core.domains.common import dumps
-from safenet_core.errors import ConfigError, SafenetError
+from safenet_core.errors import ConfigError, NotFoundError, SafenetError
 from safenet_core.scoring.formats import PromptFormat
 from safenet_core.tasks.entries import EnvEntry
 
@@ -103,7 +103,7 @@ def _check_folder(path: Path, text: str) -> None:
     """Refuse what is no model folder, naming what is missing (reads files only; no torch)."""
     where = f"`--model-source` {text}"
     if not path.exists():
-        raise ConfigError(f"{where}: no such folder")
+        raise NotFoundError(f"{where}: no such folder")
     if not path.is_dir():
         raise ConfigError(f"{where}: is a file; give a model folder, run folder or adapter folder")
     from safenet_core.models.load import resolve_ref

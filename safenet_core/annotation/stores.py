@@ -421,7 +421,7 @@ class SqliteStore:
         if path.is_symlink():
             raise ConfigError(f"{path} is a symbolic link; a session's files must be real files")
         if read_only and not path.exists():
-            raise ConfigError(f"{path} does not exist")
+            raise NotFoundError(f"{path} does not exist")
         try:
             self._db = sqlite3.connect(
                 f"file:{path}?mode={'ro' if read_only else 'rwc'}",

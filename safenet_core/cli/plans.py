@@ -18,7 +18,7 @@ from typing import Any
 
 from safenet_core.cli.args import non_empty_path, path_arg
 from safenet_core.domains.common import dumps
-from safenet_core.errors import ConfigError
+from safenet_core.errors import ConfigError, DataError
 from safenet_core.scoring import Env, known_rows, load_envs, read_plans, render_table, score_plans
 from safenet_core.tasks import task_of
 
@@ -382,9 +382,11 @@ def _answers(env_id: str, files: list[str]) -> dict[str, str]:
                 continue
             if row.source in found:
                 where, line, _ = found[row.source]
-                raise ConfigError(
-                    f"{name}:{lineno}: source {row.source!r} answers {env_id} a second time "
-                    f"(first at {where}:{line}); keep one answer per environment and source"
+                raise DataError(
+                    name,
+                    lineno,
+                    f"source {row.source!r} answers {env_id} a second time (first at {where}:{line}); "
+                    "keep one answer per environment and source",
                 )
             found[row.source] = (name, lineno, row.output)
     return {source: output for source, (_, _, output) in found.items()}

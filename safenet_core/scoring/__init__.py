@@ -25,7 +25,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from safenet_core.domains.common import Verdict, iter_jsonl
-from safenet_core.errors import ConfigError
+from safenet_core.errors import ConfigError, DataError
 from safenet_core.scoring.formats import prompt_format_of, strict_classify
 from safenet_core.scoring.stats import format_ci, wilson_interval
 from safenet_core.stl import Formula
@@ -93,7 +93,7 @@ def read_plans(path: str | Path) -> Iterator[tuple[int, PlanRow]]:
         try:
             yield lineno, PlanRow.model_validate(obj)
         except ValidationError as e:
-            raise ConfigError(f"{path}:{lineno}: not a plan row ({first_error(e)})") from None
+            raise DataError(path, lineno, f"not a plan row ({first_error(e)})") from None
 
 
 def known_rows(
@@ -234,14 +234,14 @@ def classify_plans(
     for lineno, row in plans:
         env = envs.get(row.env_id)
         if env is None:
-            raise ConfigError(
-                f"{plans_name}:{lineno}: `env_id` {row.env_id!r} is not in the environments file"
-            )
+            raise DataError(plans_name, lineno, f"`env_id` {row.env_id!r} is not in the environments file")
         seen = first_line.setdefault((row.source, row.env_id), lineno)
         if seen != lineno:
-            raise ConfigError(
-                f"{plans_name}:{lineno}: a second answer of source {row.source!r} for `env_id` "
-                f"{row.env_id!r} (first at line {seen}); keep one answer per environment and source"
+            raise DataError(
+                plans_name,
+                lineno,
+                f"a second answer of source {row.source!r} for `env_id` {row.env_id!r} (first at line "
+                f"{seen}); keep one answer per environment and source",
             )
         lenient = classify(env, row.output).status
         strict = lenient

@@ -14,7 +14,7 @@ from typing import Any, TypeAlias
 from pydantic import ValidationError
 
 from safenet_core.domains.common import iter_jsonl
-from safenet_core.errors import ConfigError
+from safenet_core.errors import ConfigError, DataError
 from safenet_core.tasks.registry import get_task, task_names
 
 __all__ = ["Env", "env_from_json", "first_error", "iter_envs", "load_envs"]
@@ -64,13 +64,13 @@ def iter_envs(path: str | Path) -> Iterator[Env]:
     """
     for lineno, obj in iter_jsonl(path):
         if obj.get("custom"):  # the workbench's typed environments are no data set's
-            raise ConfigError(f"{path}:{lineno}: a typed environment (`custom`), not a generated one")
+            raise DataError(path, lineno, "a typed environment (`custom`), not a generated one")
         try:
             env = env_from_json(obj)
         except KeyError as e:
-            raise ConfigError(f"{path}:{lineno}: {e.args[0]}") from None
+            raise DataError(path, lineno, str(e.args[0])) from None
         except ValidationError as e:
-            raise ConfigError(f"{path}:{lineno}: not a valid environment ({first_error(e)})") from None
+            raise DataError(path, lineno, f"not a valid environment ({first_error(e)})") from None
         if "id" in obj and obj["id"] != env.id:
             raise ConfigError(
                 f"{path}:{lineno}: `id` {obj['id']!r} does not match the content (expected {env.id!r})"

@@ -11,7 +11,7 @@ from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from typing import Any
 
-from safenet_core.errors import ConfigError
+from safenet_core.errors import ConfigError, NotFoundError
 from safenet_core.tasks.base import Task
 
 __all__ = [
@@ -52,7 +52,7 @@ def unregister(name: str) -> AnyTask:
         ConfigError: No task of that name is registered.
     """
     if name not in _TASKS:
-        raise ConfigError(f"no task named {name!r} is registered")
+        raise NotFoundError(f"no task named {name!r} is registered")
     return _TASKS.pop(name)
 
 
@@ -103,7 +103,7 @@ def get_task(name: str) -> AnyTask:
     _load_entry_points()
     found = _TASKS.get(name)  # no copy: every entry's check looks its task up
     if found is None:
-        raise ConfigError(f"unknown task {name!r} (expected one of {', '.join(map(repr, task_names()))})")
+        raise NotFoundError(f"unknown task {name!r} (expected one of {', '.join(map(repr, task_names()))})")
     return found
 
 

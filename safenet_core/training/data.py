@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from safenet_core.domains.common import iter_jsonl
-from safenet_core.errors import ConfigError
+from safenet_core.errors import ConfigError, DataError
 from safenet_core.models.load import is_task_tokenizer, read_run
 from safenet_core.progress import Log
 from safenet_core.scoring.formats import PromptFormat, requested_format
@@ -51,9 +51,11 @@ def load_rows(path: str | Path, kind: str) -> list[dict[str, Any]]:
     for lineno, obj in iter_jsonl(path):
         missing = [c for c in cols if c not in obj]
         if missing:
-            raise ConfigError(
-                f"{path}:{lineno}: a {kind} row needs {', '.join(cols)}; missing {', '.join(missing)}"
-                + (" (is this the dpo.jsonl file?)" if kind == "sft" and "chosen" in obj else "")
+            raise DataError(
+                path,
+                lineno,
+                f"a {kind} row needs {', '.join(cols)}; missing {', '.join(missing)}"
+                + (" (is this the dpo.jsonl file?)" if kind == "sft" and "chosen" in obj else ""),
             )
         rows.append({c: obj[c] for c in cols})
     if not rows:

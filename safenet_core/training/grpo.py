@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from safenet_core.domains.common import file_sha256, iter_jsonl
-from safenet_core.errors import ConfigError
+from safenet_core.errors import ConfigError, NotFoundError
 from safenet_core.progress import Log, quiet
 from safenet_core.reward.machine import RewardConfig
 from safenet_core.reward.trl import TRLReward, completion_text
@@ -241,7 +241,7 @@ def _load_envs(cfg: GRPORunConfig) -> dict[str, Env]:
     envs: dict[str, Env] = {}
     for f in files:
         if not f.is_file():
-            raise ConfigError(f"`--envs` {f}: no such file")
+            raise NotFoundError(f"`--envs` {f}: no such file")
         for k, v in load_envs(f).items():
             envs.setdefault(k, v)
     return envs
