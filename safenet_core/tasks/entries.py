@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from functools import cached_property
 from typing import Any, Literal
 
-from safenet_core.domains import pathplanning as pp
 from safenet_core.domains.common import Verdict
 from safenet_core.errors import ConfigError
 from safenet_core.reward import RewardMachine
@@ -193,13 +192,6 @@ class EnvEntry:
     def spec(self) -> str:
         """The specification in canonical STL."""
         return to_text(self.formula)
-
-    @property
-    def path_env(self) -> pp.PathEnv:
-        """The map of a path-planning entry (a typed map is one too)."""
-        if not isinstance(self.env, pp.PathEnv):
-            raise ConfigError(f"environment {self.id} is not a path-planning map")
-        return self.env
 
     @cached_property
     def scene(self) -> Any:

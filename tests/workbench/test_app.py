@@ -154,11 +154,11 @@ def test_grid_cells_clicks_and_wait(tab: ClientApp) -> None:
     tab.panels.annotate.task_filter.value = "pathplanning"
     entry = tab.ctl.entry
     assert entry.task == "pathplanning" and tab.env_scene.grid.cells is not None
-    sx, sy = entry.path_env.start
-    target = (sx + 1, sy) if sx + 1 < entry.path_env.width else (sx - 1, sy)
+    sx, sy = entry.env.start
+    target = (sx + 1, sy) if sx + 1 < entry.env.width else (sx - 1, sy)
 
     # what a click on instance i of /annotate/grid/cells reports
-    tab.env_scene.grid.click_instance(target[0] * entry.path_env.height + target[1])
+    tab.env_scene.grid.click_instance(target[0] * entry.env.height + target[1])
     assert tab.ctl.steps[-1] == target
     _click(tab.panels.annotate.wait_button)
     assert tab.ctl.steps[-2:] == [target, target] and "step 2" in tab.panels.annotate.verdict.content
@@ -513,14 +513,12 @@ def test_correct_a_model_plan_and_review_it_in_the_panels(wb: Workbench) -> None
 def test_maps_show_legal_moves_plain_rules_and_the_whole_replayed_paths(tab: ClientApp) -> None:
     tab.panels.annotate.task_filter.value = "pathplanning"
     entry = tab.ctl.entry
-    sx, sy = entry.path_env.start
+    sx, sy = entry.env.start
     cells = {tuple(int(v) for v in h.position[:2]) for h in tab.env_scene.grid.hints}
     legal = {
         (x, y)
         for x, y in ((sx + 1, sy), (sx - 1, sy), (sx, sy + 1), (sx, sy - 1))
-        if 0 <= x < entry.path_env.width
-        and 0 <= y < entry.path_env.height
-        and (x, y) not in entry.path_env.obstacle_set
+        if 0 <= x < entry.env.width and 0 <= y < entry.env.height and (x, y) not in entry.env.obstacle_set
     }
     assert cells == legal and legal
     assert (

@@ -160,9 +160,9 @@ def test_clicking_cells_and_wait_build_a_safe_path(env: tuple[Workbench, Any, Cl
     with tab.lock:
         tab.ctl.open(entry.id)
         tab.refresh()
-    _settled(page, tab, grid_camera(entry.path_env.width, entry.path_env.height).look_at)
+    _settled(page, tab, grid_camera(entry.env.width, entry.env.height).look_at)
     img = _wait_drawn(page, lambda im: _reddish(im) > 30, "the robot")
-    assert _darkish(img) > 0 or not entry.path_env.obstacles
+    assert _darkish(img) > 0 or not entry.env.obstacles
     page.screenshot(path=str(tmp / "grid.png"))
     plan = suggest_plan(entry)
     before = _verdict(page)
@@ -236,7 +236,7 @@ def test_upload_through_the_file_input(env: tuple[Workbench, Any, ClientApp, Pat
 
 def test_play_and_pause_move_the_robots(env: tuple[Workbench, Any, ClientApp, Path]) -> None:
     wb, page, tab, tmp = env
-    path = max(wb.app.catalog.filtered(task="pathplanning"), key=lambda e: e.path_env.t_min)
+    path = max(wb.app.catalog.filtered(task="pathplanning"), key=lambda e: e.env.t_min)
     with tab.lock:  # a long map, whatever an earlier test's save moved on to
         tab.ctl.open(path.id)
         tab.refresh()

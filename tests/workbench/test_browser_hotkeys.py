@@ -90,7 +90,7 @@ def test_hotkeys_undo_redo_submit_next_and_wait(page_and_tab: tuple[Workbench, A
         tab.refresh()
     _until(lambda: path.id in _title(page) and "step 0" in _verdict(page), "the map")
     _press(page, "Alt+w", lambda: "step 1" in _verdict(page), "one waited step")
-    start_cell = tuple(path.path_env.start)
+    start_cell = tuple(path.env.start)
     assert tab.ctl.steps == [start_cell, start_cell]
     _press(page, "Alt+w", lambda: "step 2" in _verdict(page), "a second waited step")
     _press(page, "Control+z", lambda: "step 1" in _verdict(page), "the undone wait")

@@ -155,7 +155,7 @@ def test_new_random_and_typed_environments(session: Session) -> None:
     n = len(catalog)
     e = ctl.new_random("blockworld", "9", 7)
     assert len(e.blocks) == 9 and e.id in catalog and len(catalog) == n + 1
-    assert ctl.new_random("pathplanning", "large", 7).path_env.width >= 13
+    assert ctl.new_random("pathplanning", "large", 7).env.width >= 13
     with pytest.raises(ConfigError, match="`level`"):
         ctl.new_random("pathplanning", "huge", 1)
     typed = ctl.new_typed("blockworld", "A B C", "G[1,1](A = 0)")

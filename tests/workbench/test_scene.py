@@ -51,11 +51,11 @@ def test_the_annotation_scene_draws_a_stack_or_a_grid_by_kind_and_reports_clicks
     grid = catalog.filtered(task="pathplanning")[0]
     view.draw(grid)
     assert view.stack.boxes == {} and set(view.grid.robots) == {"robot"} and view.layout == scene_of(grid)
-    h = grid.path_env.height
+    h = grid.env.height
     view.grid.click_instance(3 * h + 1)  # instances are x-major
     view.grid.click_instance(None)  # a click that hit no instance
     assert clicked == [stack.blocks[0], (3, 1)]
-    start = tuple(grid.path_env.start)
+    start = tuple(grid.env.start)
     view.update([start], grid.check([start]), t=0, finished=False)
     assert view.grid.hints  # the moves open to the robot
 

@@ -70,7 +70,7 @@ def test_labels_guides_and_keys_follow_the_scene_kind_not_the_task() -> None:
     assert env_label(stack, scene_of(stack), {stack.id}) == (
         f"✓ blockworld · {stack.level} · {len(stack.blocks)} blocks · {stack.id}"
     )
-    w, h = grid.path_env.width, grid.path_env.height
+    w, h = grid.env.width, grid.env.height
     assert env_label(grid, scene_of(grid), set(), {grid.id}).startswith(
         f"⚑ pathplanning · {grid.level} · {w}×{h}"
     )
