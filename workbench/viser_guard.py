@@ -59,23 +59,39 @@ _MIN_PART_BYTES = 4096  # viser's page sends 512 KiB parts; far more parts is a 
 
 _silenced: set[int] = set()  # idents of the threads whose rich.print is dropped
 _silence_lock = threading.Lock()
+_rich_original: list[Any] = []  # (rich.print as it was, the wrap) while a private server runs
+_private_servers = 0  # private servers running now: the wrap is undone when the last one stops
 
 
 def _silence_rich() -> None:
-    """Wrap ``rich.print`` (once) so the threads in :data:`_silenced` print nothing."""
+    """Wrap ``rich.print`` so the threads in :data:`_silenced` print nothing, while a private
+    server runs (the caller holds :data:`_silence_lock`; :func:`_unsilence_rich` undoes it)."""
     import rich
 
-    with _silence_lock:
-        if getattr(rich.print, "_safenet_silencer", False):
-            return
-        original = rich.print
+    global _private_servers
+    _private_servers += 1
+    if _rich_original:
+        return
+    original = rich.print
 
-        def print_unless_silenced(*args: Any, **kwargs: Any) -> None:
-            if threading.get_ident() not in _silenced:
-                original(*args, **kwargs)
+    def print_unless_silenced(*args: Any, **kwargs: Any) -> None:
+        if threading.get_ident() not in _silenced:
+            original(*args, **kwargs)
 
-        print_unless_silenced._safenet_silencer = True  # type: ignore[attr-defined]
-        rich.print = print_unless_silenced
+    _rich_original.append((original, print_unless_silenced))
+    rich.print = print_unless_silenced
+
+
+def _unsilence_rich() -> None:
+    """One private server stopped; the last one puts ``rich.print`` back (the caller holds the lock)."""
+    import rich
+
+    global _private_servers
+    _private_servers -= 1
+    if _private_servers == 0 and _rich_original:
+        original, wrap = _rich_original.pop()
+        if rich.print is wrap:  # else someone wrapped it since: theirs stays
+            rich.print = original
 
 
 @contextlib.contextmanager
@@ -90,9 +106,9 @@ def private_server() -> Iterator[Any]:
     """
     import viser
 
-    _silence_rich()
     me = threading.get_ident()
     with _silence_lock:
+        _silence_rich()
         nested = me in _silenced
         _silenced.add(me)
     loop: int | None = None
@@ -112,6 +128,7 @@ def private_server() -> Iterator[Any]:
                 _silenced.discard(me)
             if loop is not None:
                 _silenced.discard(loop)
+            _unsilence_rich()
 
 
 def _first(headers: Any, name: str) -> str | None:

@@ -289,6 +289,20 @@ def test_save_replay_as_html_prints_nothing_into_the_server_log(
     _until(lambda: tab.replay.t == 1, "the replay to step on the live server")
 
 
+def test_a_private_server_puts_rich_print_back_when_the_last_one_stops() -> None:
+    """Silencing the private server wrapped ``rich.print`` for the whole process, for good."""
+    import rich
+
+    from workbench.viser_guard import private_server
+
+    before = rich.print
+    with private_server():
+        with private_server():  # two at once: the wrap stays until the last one stops
+            assert rich.print is not before
+        assert rich.print is not before
+    assert rich.print is before
+
+
 # -- item 20 -------------------------------------------------------------------------------------
 
 
