@@ -148,3 +148,37 @@ def test_the_wires_loop_thread_and_upload_internals_are_where_the_hooks_look(ser
     partial = SimpleNamespace(_current_file_upload_states={"t": {"client_id": 1, "filename": "f"}})
     with pytest.raises(vc.ViserInternalsChanged, match=r"'total_bytes'"):
         vc.UploadTable(partial).get("t")
+
+
+def test_each_remaining_hook_names_the_internal_it_misses(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The hooks without a server-shaped fake above: a viser whose request function, buffer
+    module or upload messages moved, and a Python whose ``asyncio.Event`` keeps its state elsewhere."""
+    import sys
+
+    from viser import _messages
+
+    monkeypatch.setattr(vc, "_VISER_PROCESS_REQUEST", "no.such.function")
+    with pytest.raises(vc.ViserInternalsChanged, match=r"process_request=no\.such\.function.*access check"):
+        vc.start_server_hooking_handshake("127.0.0.1", 0, lambda inner: inner)
+    monkeypatch.undo()
+
+    monkeypatch.setitem(sys.modules, "viser.infra._async_message_buffer", None)  # import fails
+    with pytest.raises(
+        vc.ViserInternalsChanged, match=r"`viser\.infra\._async_message_buffer\.AsyncMessageBuffer`"
+    ):
+        vc.message_buffer_class()
+    monkeypatch.undo()
+
+    monkeypatch.delattr(_messages, "FileTransferPartAck")
+    with pytest.raises(
+        vc.ViserInternalsChanged, match=r"`viser\._messages\.FileTransferPartAck`.*upload limit"
+    ):
+        vc.upload_messages()
+    monkeypatch.undo()
+
+    class Bare:
+        _value = False
+
+    monkeypatch.setattr(asyncio, "Event", Bare)
+    with pytest.raises(vc.ViserInternalsChanged, match=r"`asyncio\.Event\._waiters`.*a Python change"):
+        vc.check_event_internals()
