@@ -246,8 +246,7 @@ class ClientApp:
         self.env_scene = EnvScene(
             client.scene,
             "/annotate",
-            on_block=lambda label: self.act(lambda: self.ctl.place(label))(None),
-            on_cell=lambda cell: self.act(lambda: self.ctl.move(cell))(None),
+            on_pick=lambda step: self.act(lambda: self._pick(step))(None),
         )
         self._replay_view: CameraView | None = None  # the camera that frames the replay drawn
         self._review_view: CameraView | None = None  # and the record under review
@@ -256,8 +255,7 @@ class ClientApp:
         self.review_scene = EnvScene(
             client.scene,
             "/review",
-            on_block=lambda _label: self.act(self._review_click, mode="Review")(None),
-            on_cell=lambda _cell: self.act(self._review_click, mode="Review")(None),
+            on_pick=lambda _step: self.act(self._review_click, mode="Review")(None),
         )
         self.commands: dict[str, CommandHandle] = {}
         self.env_keys: dict[str, CommandHandle] = {}
@@ -728,17 +726,26 @@ class ClientApp:
         for cmd in self.env_keys.values():
             cmd.remove()
         self.env_keys = {}
-        actions = KeyActions(
-            place=self.ctl.place,
-            move_by=self._move_by,
-            wait=self.ctl.wait,
-            select_agent=self.ctl.select_agent,
-        )
-        for bind in drawer_for(layout).keys(layout, actions):
+        for bind in drawer_for(layout).keys(layout, self._actions()):
             cmd = self.client.gui.add_command(bind.label, hotkey=bind.key, modifier=bind.modifier)
             cmd.on_trigger(self.act(bind.action))
             self.env_keys[bind.label] = cmd
         self.panels.annotate.keys_help.content = keys_help_html(layout)
+
+    def _actions(self) -> KeyActions:
+        """The edits a drawer's keys and clicks bind: this tab's controller's."""
+        return KeyActions(
+            place=self.ctl.place,
+            move=self.ctl.move,
+            move_by=self._move_by,
+            wait=self.ctl.wait,
+            select_agent=self.ctl.select_agent,
+        )
+
+    def _pick(self, step: Any) -> object:
+        """A click in the annotation scene chose ``step``: what the drawn kind does with it."""
+        layout = self.env_scene.layout
+        return None if layout is None else drawer_for(layout).pick(step, self._actions())
 
     def _move_by(self, d: tuple[int, int]) -> object:
         here = self.ctl.here

@@ -99,8 +99,8 @@ class EnvScene:
     Args:
         scene: A viser ``SceneApi``.
         root: Name of the subtree (``/annotate``).
-        on_block: Called with a block label when a block is clicked.
-        on_cell: Called with ``(x, y)`` when a cell (or its move hint) is clicked.
+        on_pick: Called with the step a click chose (a block's label, a cell or its move hint);
+            the drawer's :meth:`~workbench.scenes.common.Drawer.pick` says what it does.
 
     Attributes:
         parts: Each kind's drawing, by kind (empty while another kind is shown).
@@ -112,12 +112,10 @@ class EnvScene:
         scene: SceneApi,
         root: str,
         *,
-        on_block: Callable[[str], None],
-        on_cell: Callable[[tuple[int, int]], None],
+        on_pick: Callable[[Step], None],
     ) -> None:
         self.parts: dict[str, Any] = {
-            kind: d.annotation_part(scene, root, on_block=on_block, on_cell=on_cell)
-            for kind, d in DRAWERS.items()
+            kind: d.annotation_part(scene, root, on_pick=on_pick) for kind, d in DRAWERS.items()
         }
         self.layout: Scene | None = None
 

@@ -128,7 +128,7 @@ def test_every_hook_of_a_kinds_drawer_runs_on_an_environment_of_it(scene: Any, e
     layout = entry.scene
     drawer = drawer_for(layout)
     clicks: list[object] = []
-    part = drawer.annotation_part(scene, "/t", on_block=clicks.append, on_cell=clicks.append)
+    part = drawer.annotation_part(scene, "/t", on_pick=clicks.append)
     drawer.draw(part, entry, layout)
     start = drawer.start(layout)
     assert drawer.step(layout, start) == 0
@@ -142,12 +142,20 @@ def test_every_hook_of_a_kinds_drawer_runs_on_an_environment_of_it(scene: Any, e
 
     calls: list[object] = []
     actions = KeyActions(
-        place=calls.append, move_by=calls.append, wait=lambda: calls.append("wait"), select_agent=calls.append
+        place=lambda b: calls.append(("place", b)),
+        move=lambda c: calls.append(("move", c)),
+        move_by=calls.append,
+        wait=lambda: calls.append("wait"),
+        select_agent=calls.append,
     )
     keys = drawer.keys(layout, actions)
     assert keys and len({k.label for k in keys}) == len(keys)
     keys[0].action()
     assert calls
+    # A click chose a step: a stack places the block, a grid moves the robot to the cell.
+    calls.clear()
+    drawer.pick(plan[-1], actions)
+    assert calls == [({"stack": "place", "grid": "move"}[layout.kind], plan[-1])]
 
     side = side_for(entry, PLANNER, PlanSet(), None)
     replay = drawer.replay_part(scene, "/r", on_click=None)

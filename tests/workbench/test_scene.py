@@ -42,7 +42,7 @@ ROBOTS = Scene(
 
 def test_the_annotation_scene_draws_a_stack_or_a_grid_by_kind_and_reports_clicks(scene: Any) -> None:
     clicked: list[object] = []
-    view = EnvScene(scene, "/annotate", on_block=clicked.append, on_cell=clicked.append)
+    view = EnvScene(scene, "/annotate", on_pick=clicked.append)
     catalog = demo_catalog()
     stack = catalog.filtered(task="blockworld")[0]
     view.draw(stack)
@@ -119,7 +119,7 @@ def test_no_node_of_a_draw_reuses_a_name_of_an_earlier_draw(scene: Any) -> None:
     single = Scene(
         kind="grid", width=4, height=3, obstacles=(), agents=(SceneAgent("robot", (1, 1), (3, 2)),)
     )
-    env = EnvScene(scene, "/annotate", on_block=lambda _b: None, on_cell=lambda _c: None)
+    env = EnvScene(scene, "/annotate", on_pick=lambda _step: None)
     replay = ReplayScene(scene, "/replay")
     seen: set[str] = set()
     for layout in (single, ROBOTS, single, ROBOTS):

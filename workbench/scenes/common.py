@@ -125,16 +125,18 @@ class KeyBinding:
 
 @dataclass(frozen=True)
 class KeyActions:
-    """The edits a drawer's keys may bind (the app gives the tab's controller's methods).
+    """The edits a drawer's keys and clicks may bind (the app gives the tab's controller's methods).
 
     Attributes:
         place: Put a block on the stack, by label.
+        move: Move the chosen robot to a cell (a click on it).
         move_by: Move the chosen robot one cell, by ``(dx, dy)``.
         wait: The chosen robot stays one step.
         select_agent: Choose the robot the keys move (0-based).
     """
 
     place: Callable[[str], object]
+    move: Callable[[tuple[int, int]], object]
     move_by: Callable[[tuple[int, int]], object]
     wait: Callable[[], object]
     select_agent: Callable[[int], object]
@@ -165,15 +167,14 @@ class Drawer(Protocol):
 
     # -- the annotation scene --------------------------------------------------------------------
 
-    def annotation_part(
-        self,
-        scene: SceneApi,
-        root: str,
-        *,
-        on_block: Callable[[str], None],
-        on_cell: Callable[[tuple[int, int]], None],
-    ) -> Part:
-        """The drawing this kind's annotation scene lives in (under ``root``), made once per tab."""
+    def annotation_part(self, scene: SceneApi, root: str, *, on_pick: Callable[[Step], None]) -> Part:
+        """The drawing this kind's annotation scene lives in (under ``root``), made once per tab;
+        a click on something an edit can choose calls ``on_pick`` with that step (a block's
+        label, a cell)."""
+        ...
+
+    def pick(self, step: Step, actions: KeyActions) -> object:
+        """What choosing ``step`` in the scene (:meth:`annotation_part`'s ``on_pick``) does."""
         ...
 
     def draw(self, part: Any, entry: EnvEntry, layout: Scene) -> CameraView:

@@ -616,15 +616,11 @@ class GridDrawer:
     kind: SceneKind = "grid"
     can_wait = True  # a robot may stay on its cell for a step
 
-    def annotation_part(
-        self,
-        scene: SceneApi,
-        root: str,
-        *,
-        on_block: Callable[[str], None],
-        on_cell: Callable[[tuple[int, int]], None],
-    ) -> GridScene:
-        return GridScene(scene, f"{root}/grid", on_click=on_cell)
+    def annotation_part(self, scene: SceneApi, root: str, *, on_pick: Callable[[Step], None]) -> GridScene:
+        return GridScene(scene, f"{root}/grid", on_click=on_pick)
+
+    def pick(self, step: Step, actions: KeyActions) -> object:
+        return actions.move(step)
 
     def draw(self, part: GridScene, entry: EnvEntry, layout: Scene) -> CameraView:
         part.draw(layout, window=entry.goal_window)

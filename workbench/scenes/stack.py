@@ -323,15 +323,11 @@ class StackDrawer:
     kind: SceneKind = "stack"
     can_wait = False  # every step places a block
 
-    def annotation_part(
-        self,
-        scene: SceneApi,
-        root: str,
-        *,
-        on_block: Callable[[str], None],
-        on_cell: Callable[[tuple[int, int]], None],
-    ) -> BlockScene:
-        return BlockScene(scene, f"{root}/stack", on_click=on_block)
+    def annotation_part(self, scene: SceneApi, root: str, *, on_pick: Callable[[Step], None]) -> BlockScene:
+        return BlockScene(scene, f"{root}/stack", on_click=on_pick)
+
+    def pick(self, step: Step, actions: KeyActions) -> object:
+        return actions.place(step)
 
     def draw(self, part: BlockScene, entry: EnvEntry, layout: Scene) -> CameraView:
         part.draw(layout)
