@@ -188,6 +188,38 @@ def test_the_workbench_annotates_and_replays_it(beacon: None, tmp_path: Path) ->
     assert replay_length(entry.scene, (planner, model)) == len(plan) - 1
     assert list(planner.at(1)) == list(plan[:2])
 
+    # Drawn by the app's scenes on a real viser server: annotated (a click on a cell moves the
+    # courier there, through the grid drawer) and replayed, with no beacon code in the workbench.
+    import viser
+
+    from workbench.scene import EnvScene, ReplayScene
+    from workbench.scenes import KeyActions, drawer_for
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        picked: list[object] = []
+        view = EnvScene(server.scene, "/annotate", on_pick=picked.append)
+        view.draw(entry)
+        view.update(list(plan), entry.check(list(plan)), t=len(plan) - 1, finished=True)
+        assert view.nodes()
+        ctl.reset()
+        actions = KeyActions(
+            place=ctl.place,
+            move=ctl.move,
+            move_by=lambda d: None,
+            wait=ctl.wait,
+            select_agent=ctl.select_agent,
+        )
+        drawer_for(entry.scene).pick(tuple(plan[1]), actions)  # what a click on that cell does
+        assert list(ctl.steps) == list(plan[:2])
+        replay = ReplayScene(server.scene, "/replay")
+        replay.draw(entry.scene, (planner, model), window=entry.goal_window, check=entry.check)
+        for t in range(replay_length(entry.scene, (planner, model)) + 1):
+            replay.frame(t)
+        assert replay.nodes()
+    finally:
+        server.stop()
+
 
 def test_the_domain_is_two_files() -> None:
     support = Path(bd.__file__).parent
