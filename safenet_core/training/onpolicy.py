@@ -179,9 +179,11 @@ def sample_pairs(
 
     Returns:
         Counts: samples by class and pairs by kind; with ``chosen="shielded"`` also
-        ``shielded``: how many safe>… pairs have the shielded twin as chosen (``own``) and how
-        many fell back to the canonical answer (``fallback``: the twin was cut by its cap, or not
-        safe, or not exactly in the requested format), and the twins' intervention rate.
+        ``shielded``: how many safe>… candidate pairs (one per distinct unsafe or invalid sample,
+        before pairs that cut to the same rejected answer are merged) have the shielded twin as
+        chosen (``own``) and how many fell back to the canonical answer (``fallback``); of the
+        twins, how many could not be chosen (``cut`` by their cap, ``not_safe``, ``not_exact``:
+        not exactly in the requested format), and their intervention rate per plan step.
 
     Raises:
         ConfigError: No environments, ``k`` below 1 or an unknown pair kind.
@@ -281,7 +283,8 @@ def _env_pairs(
 ) -> list[tuple[str, str, str]]:
     """One environment's ``(kind, chosen, rejected)`` pairs of the asked ``kinds``, distinct per
     kind, the rejected answer cut by ``cut`` (``None``: whole); ``shielded`` counts how many
-    safe>… pairs got their shielded twin (``own``) and how many the canonical answer (``fallback``)."""
+    safe>… candidates got their shielded twin (``own``) and how many the canonical answer
+    (``fallback``), before identical pairs are merged."""
     plan = task_of(env).canonical_plan(env)
     best = render_plan(env, plan, prompt_format) if plan is not None else next(iter(by_class["safe"]), None)
     groups: list[tuple[str, list[str | None], dict[str, None]]] = [

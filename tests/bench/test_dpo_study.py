@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 from bench_support import load_bench
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -44,10 +45,18 @@ def test_a_variant_starts_from_the_default_runs_sft(tmp_path: Path) -> None:
     assert json.loads((other / "timings.json").read_text())["stages_s"] == {"sft": 1.0}
 
 
-def test_the_readme_shows_the_table_of_the_committed_reports() -> None:
+@pytest.mark.parametrize(
+    ("folder", "task"),
+    [
+        ("dpo-study", "pathplanning"),
+        ("dpo-study-shielded", "blockworld"),
+        ("dpo-study-shielded", "pathplanning"),
+    ],
+)
+def test_the_readme_shows_the_table_of_the_committed_reports(folder: str, task: str) -> None:
     study = load_bench("dpo_study")
-    results = ROOT / "bench" / "results" / "dpo-study"
-    rows = study.table(results).splitlines()
+    results = ROOT / "bench" / "results" / folder
+    rows = study.table(results, task).splitlines()
     assert len(rows) > 2 + 3  # header, rule and at least one variant's three seeds
     readme = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
     for row in rows:
