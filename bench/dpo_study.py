@@ -53,6 +53,11 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     # Invalid samples paired too (block world's quick SFT model writes mostly invalid answers, so
     # safe>unsafe alone leaves a few dozen pairs): with the canonical chosen answer, and with the
     # shielded twin (which is well-formed by construction) as chosen.
+    # The twin of the greedy answer (one answer per environment, no sampling): it agrees with the
+    # unshielded greedy answer token for token up to the shield's first intervention, and goes on
+    # with the model's own top allowed tokens, so the chosen answer is as likely as a shielded
+    # answer can be under this model (sampled twins at temperature 1 are not).
+    "shielded-greedy": ({"dpo_repair": "shielded", "dpo_samples": 1}, {}),
     "pairs-invalid": ({"dpo_pairs": ("safe>unsafe", "safe>invalid")}, {}),
     "shielded-invalid": ({"dpo_repair": "shielded", "dpo_pairs": ("safe>unsafe", "safe>invalid")}, {}),
     # Optimisation strength.
