@@ -49,7 +49,6 @@ from safenet_core.scoring.formats import (
     prompt_for,
     prompt_format_of,
     render_plan,
-    strict_classify,
 )
 from safenet_core.tasks import task_of
 from safenet_core.tasks.base import END
@@ -339,8 +338,7 @@ def _shielded_twins(
 
     ``(None, counts)`` when a task has no shield: every pair keeps the canonical answer."""
     from safenet_core.evaluation.answer_grammar import require_shield
-    from safenet_core.evaluation.evaluate import masked_caps
-    from safenet_core.evaluation.generate import generate_texts
+    from safenet_core.training.shield_sft import not_kept, sample_shielded
 
     counts: dict[str, Any] = {"own": 0, "fallback": 0, "cut": 0, "not_safe": 0, "not_exact": 0}
     try:
@@ -349,21 +347,10 @@ def _shielded_twins(
         log(f"on-policy pairs: chosen answers stay canonical: {e}")
         return None, counts | {"no_shield": True}
     fmts = [prompt_format_of(e, prompt_format) for e in envs]
-    texts, stats = generate_texts(
-        model,
-        tok,
-        prompts,
-        batch_size=max(1, batch_size // k),
-        max_new_tokens=masked_caps(envs, prompt_format),
-        num_samples=k,
-        temperature=temperature,
-        seed=seed,
-        chat=chat,
-        constrain=envs,
-        shield=True,
-        formats=fmts,
-    )
-    assert stats.shield is not None
+    texts, stats = sample_shielded(
+        model, tok, chat, envs, prompts, fmts, k=k, temperature=temperature, batch_size=batch_size,
+        prompt_format=prompt_format, seed=seed,
+    )  # fmt: skip
     twins: list[list[str | None]] = []
     steps = blocked = 0
     for j, (env, fmt, answers) in enumerate(zip(envs, fmts, texts, strict=True)):
@@ -371,15 +358,7 @@ def _shielded_twins(
         for i, text in enumerate(answers):
             steps += stats.shield[j][i].plan_steps
             blocked += stats.shield[j][i].plan_blocked
-            why = (
-                "cut"
-                if stats.cut[j][i]
-                else "not_safe"
-                if classify(env, text).status != "safe"
-                else "not_exact"
-                if strict_classify(env, text, fmt).status != "safe"
-                else None
-            )
+            why = not_kept(env, text, fmt, stats.cut[j][i])
             if why is not None:
                 counts[why] += 1
             row.append(None if why else text.strip())

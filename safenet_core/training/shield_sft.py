@@ -34,7 +34,7 @@ from safenet_core.progress import Log
 from safenet_core.scoring import Env, classify
 from safenet_core.scoring.formats import PromptFormat, prompt_for, prompt_format_of, strict_classify
 
-__all__ = ["COUNT_KEYS", "collect_shielded", "summary_path"]
+__all__ = ["COUNT_KEYS", "collect_shielded", "not_kept", "sample_shielded", "summary_path"]
 
 #: The counts of a collection (summed over chunks).
 COUNT_KEYS = (
@@ -171,24 +171,27 @@ def _load(model_ref: str) -> tuple[Any, Any, bool | None]:
     return model, tok, chat
 
 
-def _sample_chunk(
+def sample_shielded(
     model: Any,
     tok: Any,
     chat: bool | None,
     envs: Sequence[Env],
+    prompts: Sequence[str],
+    fmts: Sequence[Any],
     *,
     k: int,
     temperature: float,
     batch_size: int,
     prompt_format: PromptFormat,
     seed: int,
-) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+) -> tuple[list[list[str]], Any]:
+    """``k`` answers per prompt decoded under the runtime shield (greedy for ``k == 1``), each
+    capped as a masked answer (:func:`~safenet_core.evaluation.evaluate.masked_caps`); returns the
+    answers and :func:`~safenet_core.evaluation.generate.generate_texts`' stats (``cut``, ``shield``)."""
     from safenet_core.evaluation.evaluate import masked_caps
     from safenet_core.evaluation.generate import generate_texts
 
-    prompts = [prompt_for(e, prompt_format) for e in envs]
-    fmts = [prompt_format_of(e, prompt_format) for e in envs]
-    samples, stats = generate_texts(
+    texts, stats = generate_texts(
         model,
         tok,
         prompts,
@@ -202,11 +205,45 @@ def _sample_chunk(
         shield=True,
         formats=fmts,
     )
+    assert stats.shield is not None
+    return texts, stats
+
+
+def not_kept(env: Env, text: str, fmt: Any, cut: bool) -> str | None:
+    """Why a shielded answer cannot be learned from: ``cut`` by its cap, ``not_safe`` by the
+    reward machine (the shield should allow none), ``not_exact`` (safe, but not exactly the
+    requested format); ``None`` when it can."""
+    if cut:
+        return "cut"
+    if classify(env, text).status != "safe":
+        return "not_safe"
+    if strict_classify(env, text, fmt).status != "safe":
+        return "not_exact"
+    return None
+
+
+def _sample_chunk(
+    model: Any,
+    tok: Any,
+    chat: bool | None,
+    envs: Sequence[Env],
+    *,
+    k: int,
+    temperature: float,
+    batch_size: int,
+    prompt_format: PromptFormat,
+    seed: int,
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    prompts = [prompt_for(e, prompt_format) for e in envs]
+    fmts = [prompt_format_of(e, prompt_format) for e in envs]
+    samples, stats = sample_shielded(
+        model, tok, chat, envs, prompts, fmts, k=k, temperature=temperature, batch_size=batch_size,
+        prompt_format=prompt_format, seed=seed,
+    )  # fmt: skip
     counts: dict[str, Any] = dict.fromkeys(COUNT_KEYS, 0)
     counts["envs"] = len(envs)
     counts["gen_wall_s"] = stats.wall_s
     rows: list[dict[str, Any]] = []
-    assert stats.shield is not None
     for j, (env, prompt, fmt, answers) in enumerate(zip(envs, prompts, fmts, samples, strict=True)):
         kept: dict[str, None] = {}
         for s, text in enumerate(answers):
@@ -216,17 +253,13 @@ def _sample_chunk(
             counts["blocked"] += c.blocked
             counts["plan_steps"] += c.plan_steps
             counts["plan_blocked"] += c.plan_blocked
-            if stats.cut[j][s]:
-                counts["cut"] += 1
-                continue
-            if classify(env, text).status != "safe":
-                counts["not_safe"] += 1  # the reward machine disagrees with the shield
-                continue
-            counts["safe"] += 1
-            if strict_classify(env, text, fmt).status != "safe":
-                counts["not_exact"] += 1  # safe, but not exactly the requested format
-                continue
-            kept.setdefault(text.strip(), None)
+            why = not_kept(env, text, fmt, stats.cut[j][s])
+            if why is not None:
+                counts[why] += 1
+            if why in (None, "not_exact"):
+                counts["safe"] += 1
+            if why is None:
+                kept.setdefault(text.strip(), None)
         for text in kept:
             rows.append({"prompt": prompt, "completion": text, "env_id": env.id})
         counts["kept"] += len(kept)
