@@ -139,40 +139,40 @@ class EnvEntry:
 
     env: Any
 
-    @property
+    @cached_property
     def id(self) -> str:
         """The environment id (the core's content hash; ``bwx-``/``ppx-``/``mrx-`` for typed ones)."""
         return str(self.env.id)
 
-    @property
+    @cached_property
     def task(self) -> TaskName:
         """The task's name."""
         return str(self.env.task)
 
-    @property
+    @cached_property
     def level(self) -> str:
         """The level (``all`` for block world; ``small``/``medium``/``large``/``train`` maps;
         ``typed`` for typed ones)."""
         return str(self.env.level)
 
-    @property
+    @cached_property
     def formula(self) -> Formula:
         """The specification. For a typed map: the typed formula and the map's own rules (stay on
         the map, avoid every ``#``, reach ``G``), conjoined: what is drawn is what is checked."""
         formula: Formula = self.env.formula
         return formula
 
-    @property
+    @cached_property
     def custom(self) -> bool:
         """Whether the environment was typed by the user (not generated)."""
         return bool(getattr(self.env, "custom", False))
 
-    @property
+    @cached_property
     def typed(self) -> str:
         """For a typed environment, the formula as the user wrote it (canonical STL); else ``""``."""
         return str(self.env.typed) if self.custom else ""
 
-    @property
+    @cached_property
     def blocks(self) -> tuple[str, ...]:
         """The bag (block world; empty for maps): the items of a stack scene."""
         return tuple(self.scene.items)
@@ -188,7 +188,7 @@ class EnvEntry:
         """The :class:`~safenet_core.tasks.Task` this environment belongs to."""
         return get_task(self.task)
 
-    @property
+    @cached_property
     def spec(self) -> str:
         """The specification in canonical STL."""
         return to_text(self.formula)
@@ -200,13 +200,13 @@ class EnvEntry:
         Built once: the editor asks for it several times per key press."""
         return self.domain.scene(self.env)
 
-    @property
+    @cached_property
     def goal_window(self) -> tuple[int, int] | None:
         """The steps ``[lo, hi]`` in which the plan must reach its goal (``None``: no such window)."""
         window: tuple[int, int] | None = self.domain.goal_window(self.env)
         return window
 
-    @property
+    @cached_property
     def max_steps(self) -> int:
         """Longest trajectory the editor accepts (blocks: the bag; paths: past every window)."""
         return int(self.domain.max_steps(self.env))
