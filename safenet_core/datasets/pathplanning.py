@@ -172,16 +172,10 @@ def dpo_trajectories(
         got = _perturb(env, safe[int(rng.integers(len(safe)))], rng)
         if got is not None:
             candidates.setdefault(tuple(got[0]), got[1])
-    machine = pp.reward_machine(env)
-    scored: dict[tuple[pp.Cell, ...], tuple[float, bool]] = {}
-    by_len: dict[int, list[tuple[pp.Cell, ...]]] = {}
-    for p in [*map(tuple, safe[: config.dpo_safe]), *candidates]:
-        by_len.setdefault(len(p), []).append(p)
-    for length, group in by_len.items():
-        arr = np.array(group, dtype=np.float64).reshape(len(group), length, 2)
-        rewards, ok = machine.rewards({"x": arr[:, :, 0], "y": arr[:, :, 1]})
-        for p, r, good in zip(group, rewards.tolist(), ok.tolist(), strict=True):
-            scored[p] = (r, good)
+    plans = list(dict.fromkeys([*map(tuple, safe[: config.dpo_safe]), *candidates]))
+    # One pass over plans of every length (an export made ~9 passes per environment, one per length).
+    rewards, ok = pp.reward_machine(env).rewards(pp.plan_batch(plans))
+    scored = dict(zip(plans, zip(rewards.tolist(), ok.tolist(), strict=True), strict=True))
     out: list[Trajectory] = []
     for plan in safe[: config.dpo_safe]:
         r, good = scored[tuple(plan)]

@@ -35,6 +35,7 @@ from safenet_core.reward.live import LivePrefix, live_states
 from safenet_core.stl import (
     Always,
     And,
+    Batch,
     CmpOp,
     Compare,
     Const,
@@ -43,6 +44,7 @@ from safenet_core.stl import (
     Interval,
     Not,
     Var,
+    as_batch,
     conjuncts,
     parse,
     signals,
@@ -68,6 +70,7 @@ __all__ = [
     "parse_ascii_map",
     "path_prefix",
     "path_states",
+    "plan_batch",
     "reward_machine",
     "shortest_distance",
     "spec_constraints",
@@ -218,7 +221,6 @@ def spec_constraints(env: PathEnv) -> tuple[Formula, ...]:
 
 
 @lru_cache(maxsize=4096)
-@lru_cache(maxsize=256)
 def reward_machine(env: PathEnv) -> RewardMachine:
     """The reward machine of an environment over :func:`spec_constraints` (cached: an export
     asked for one environment's machine three times, 9 % of its time, and the live check at
@@ -239,6 +241,20 @@ def trace(plan: Sequence[Cell]) -> dict[str, list[int]]:
         plan: Positions ``s_0..s_T``.
     """
     return {"x": [p[0] for p in plan], "y": [p[1] for p in plan]}
+
+
+def plan_batch(plans: Sequence[Sequence[Cell]]) -> Batch:
+    """The traces of plans of any lengths as one batch, for one reward-machine pass over all.
+
+    Args:
+        plans: Each plan's positions ``s_0..s_T`` (at least one).
+    """
+    lengths = np.fromiter(map(len, plans), dtype=np.int64, count=len(plans))
+    cells = np.empty((len(plans), int(lengths.max()) if len(plans) else 1, 2), dtype=np.float64)
+    for i, plan in enumerate(plans):
+        cells[i, : len(plan)] = plan
+        cells[i, len(plan) :] = plan[-1]  # never read: the batch knows each plan's length
+    return as_batch({"x": cells[:, :, 0], "y": cells[:, :, 1]}, lengths=lengths)
 
 
 def illegal_step(env: PathEnv, plan: Sequence[Cell]) -> str | None:

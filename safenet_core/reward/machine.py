@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any, Literal
 
 import numpy as np
@@ -175,7 +176,6 @@ class RewardMachine:
         self.formula = formula
         self.config = config or RewardConfig()
         self.constraints: tuple[Formula, ...] = tuple(constraints) if constraints else conjuncts(formula)
-        self.texts = tuple(to_text(c) for c in self.constraints)
         m = len(self.constraints)
         self.r_up = float(m) if self.config.r_up is None else float(self.config.r_up)
         floor = (m - 1) * 1.0 + self.config.r_lo
@@ -191,6 +191,12 @@ class RewardMachine:
         self._explained = tuple(_Explained(c, self.monitor) for c in self.constraints)
         self._slots = [e.slot for e in self._explained]
         self.signals: frozenset[str] = self.monitor.signals
+
+    @cached_property
+    def texts(self) -> tuple[str, ...]:
+        """Each sub-constraint as text (printed when first asked: an export that only scores
+        never prints them, and printing was half of building a machine)."""
+        return tuple(to_text(c) for c in self.constraints)
 
     def _batch(self, trace: Mapping[str, Any] | Batch) -> Batch:
         return trace if isinstance(trace, Batch) else as_batch(trace, self.signals)

@@ -58,6 +58,7 @@ from safenet_core.stl.semantics import (
     robustness_signal,
     satisfaction_signal,
     satisfied,
+    stack_traces,
 )
 
 __all__ = [
@@ -107,6 +108,7 @@ __all__ = [
     "satisfaction_signal",
     "satisfied",
     "signals",
+    "stack_traces",
     "term_signals",
     "to_text",
 ]

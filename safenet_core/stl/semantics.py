@@ -78,6 +78,7 @@ __all__ = [
     "robustness_signal",
     "satisfaction_signal",
     "satisfied",
+    "stack_traces",
 ]
 
 Semantics = Literal["robustness", "boolean"]
@@ -96,12 +97,16 @@ class Verdict:
 
 @dataclass(frozen=True, slots=True)
 class Batch:
-    """N traces of equal length T, validated: one C-contiguous float64 array of shape (N, T)
-    per signal."""
+    """N traces, validated: one C-contiguous float64 array of shape (N, T) per signal.
+
+    ``lengths`` (``None``: every trace has T steps) gives each trace's own length when traces of
+    different lengths share one batch (:func:`stack_traces`): a shorter trace's row is padded
+    past its end, and the evaluators give each trace the numbers it gets alone."""
 
     signals: Mapping[str, Array]
     n: int
     length: int
+    lengths: Array | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,17 +117,26 @@ class _Frame:
     signals: Mapping[str, Array]
     n: int
     length: int
+    beyond: Array | None = None  # (T, n): True at the steps past each trace's own end
 
 
-def as_batch(trace: Mapping[str, Any], needed: frozenset[str] | set[str] | None = None) -> Batch:
+def as_batch(
+    trace: Mapping[str, Any],
+    needed: frozenset[str] | set[str] | None = None,
+    *,
+    lengths: Sequence[int] | Array | None = None,
+) -> Batch:
     """Validate a trace or batch of traces and convert it to a :class:`Batch`.
 
     Args:
         trace: Signal name to values: a sequence (one trace) or a 2-D array (N traces).
         needed: Signals that must be present; others may be present and are ignored.
+        lengths: Each trace's own number of steps (1..T), when traces of several lengths share
+            the batch; the values past a trace's end are never read (any finite padding).
 
     Raises:
-        TraceError: Naming the signal that is missing, not numeric, NaN, or of another shape.
+        TraceError: Naming the signal that is missing, not numeric, NaN, or of another shape;
+            or lengths that do not fit the batch.
     """
     if not isinstance(trace, Mapping):
         raise TraceError(f"a trace maps signal names to values, got {type(trace).__name__}")
@@ -161,7 +175,62 @@ def as_batch(trace: Mapping[str, Any], needed: frozenset[str] | set[str] | None 
         shape = (1, 1)
     if shape[1] == 0:
         raise TraceError("traces must have at least one step")
-    return Batch(out, shape[0], shape[1])
+    return Batch(out, shape[0], shape[1], None if lengths is None else _lengths(lengths, shape))
+
+
+def _lengths(lengths: Sequence[int] | Array, shape: tuple[int, ...]) -> Array | None:
+    ends = np.asarray(lengths)
+    if ends.shape != (shape[0],) or ends.dtype.kind not in "iu":
+        raise TraceError(f"`lengths` must be {shape[0]} integers (one per trace), got shape {ends.shape}")
+    if ends.size and (ends.min() < 1 or ends.max() > shape[1]):
+        bad = int(np.flatnonzero((ends < 1) | (ends > shape[1]))[0])
+        raise TraceError(
+            f"trace {bad} has length {int(ends[bad])}, outside 1..{shape[1]} (the batch's steps)"
+        )
+    return None if (ends == shape[1]).all() else ends.astype(np.int64)
+
+
+def stack_traces(
+    traces: Sequence[Mapping[str, Any]], needed: frozenset[str] | set[str] | None = None
+) -> Batch:
+    """One batch of single traces of any lengths (each signal of a trace as long as the others).
+
+    Every evaluator gives each trace exactly the numbers it gets alone: a temporal operator never
+    reads past a trace's own end (its window is cut there, as at the end of a lone trace), so a
+    reward machine scores plans of many lengths in one pass instead of one per length.
+
+    Args:
+        traces: Signal name to values (a sequence), one mapping per trace.
+        needed: Signals that must be present; others are ignored (default: the first trace's).
+
+    Raises:
+        TraceError: No traces; or which trace has an empty, ragged, non-numeric or NaN signal,
+            or lacks one.
+    """
+    if not traces:
+        raise TraceError("no traces to stack")
+    names = sorted(needed) if needed is not None else sorted(traces[0])
+    rows: list[dict[str, Array]] = []
+    lengths = np.empty(len(traces), dtype=np.int64)
+    for i, trace in enumerate(traces):
+        try:
+            b = as_batch(trace, frozenset(names))
+        except TraceError as e:
+            raise TraceError(f"trace {i}: {e}") from None
+        if b.n != 1:
+            raise TraceError(f"trace {i}: stack_traces takes single traces (1-D signals), got {b.n}")
+        rows.append(dict(b.signals))
+        lengths[i] = b.length
+    length = int(lengths.max())
+    signals: dict[str, Array] = {}
+    for name in names:
+        a = np.empty((len(traces), length), dtype=np.float64)
+        for i, row in enumerate(rows):
+            v = row[name][0]
+            a[i, : v.shape[0]] = v
+            a[i, v.shape[0] :] = v[-1]  # any finite value: the evaluators never read past the end
+        signals[name] = a
+    return Batch(signals, len(traces), length, _lengths(lengths, (len(traces), length)))
 
 
 def _shape(s: tuple[int, ...]) -> str:
@@ -215,6 +284,17 @@ class _Run:
     def full(self, rows: int, value: Any) -> Array:
         """A new (rows, n) array of one value."""
         return np.full((rows, self.n), value, dtype=self.dtype)
+
+    def read(self, slot: int, lo: int, hi: int, fill: Any) -> Array:
+        """What a temporal operator reads of a slot for steps lo..hi: its rows, with ``fill``
+        (the operator's identity) past each trace's own end in a batch of several lengths."""
+        x = self.regs[slot]
+        assert x is not None
+        rows = x[0][lo - x[1] : hi - x[1] + 1]
+        beyond = self.frame.beyond
+        if beyond is None:
+            return rows
+        return np.where(beyond[lo : hi + 1], fill, rows)
 
 
 # A kernel computes its instruction over steps lo..hi: the rows, and whether the caller owns them
@@ -284,13 +364,6 @@ def _reads_until(ins: Instr, lo: int, hi: int, last: int) -> Sequence[tuple[int,
     if lo == hi:
         return ((phi, lo, last), (psi, lo + iv.lo, last))
     return ((phi, lo, last), (psi, lo, last))
-
-
-def _rows(reg: _Reg | None, lo: int, hi: int) -> Array:
-    """Rows for steps lo..hi of a slot's value (which must cover them)."""
-    assert reg is not None
-    arr, base = reg
-    return arr[lo - base : hi - base + 1]
 
 
 def _term(t: Term, batch: _Frame, lo: int, hi: int) -> Array | float:
@@ -446,17 +519,17 @@ def _window(ins: Instr, lo: int, hi: int, run: _Run, *, use_max: bool) -> Array:
     first = lo + iv.lo
     if first > length - 1:
         return run.full(hi - lo + 1, identity)
-    child = run.regs[ins.args[0]]
+    child = ins.args[0]
     if lo == hi:
         # One step: a plain reduction over the window.
         end = length - 1 if iv.hi is None else min(lo + iv.hi, length - 1)
-        seg = _rows(child, first, end)
+        seg = run.read(child, first, end, identity)
         if seg.shape[0] > 64 and seg.shape[1] < 32:
             # numpy reduces along axis 0 row by row: with narrow rows, transposing first is 4x faster.
             seg = np.ascontiguousarray(seg.T).T
         return (seg.max(axis=0) if use_max else seg.min(axis=0))[None]
     end = length - 1 if iv.hi is None else min(hi + iv.hi, length - 1)
-    x = _rows(child, first, end)
+    x = run.read(child, first, end, identity)
     width = None if iv.hi is None else iv.hi - iv.lo
     return window_reduce(x, 0, width, use_max=use_max, identity=identity, length=hi - lo + 1)
 
@@ -465,7 +538,7 @@ def _next(ins: Instr, lo: int, hi: int, run: _Run) -> tuple[Array, bool]:
     last = run.frame.length - 1
     r = run.full(hi - lo + 1, run.top)
     if lo + 1 <= last:
-        src = run.rows(ins.args[0], lo + 1, min(hi + 1, last))
+        src = run.read(ins.args[0], lo + 1, min(hi + 1, last), run.top)
         r[: src.shape[0]] = src
     return r, True
 
@@ -484,14 +557,15 @@ def _until(ins: Instr, lo: int, hi: int, run: _Run) -> tuple[Array, bool]:
         if lo + a > last:
             return run.full(1, bottom), True
         end = last if b is None else min(lo + b, last)
-        psi = run.rows(psi_slot, lo + a, end)
+        psi = run.read(psi_slot, lo + a, end, bottom)
         # φ is needed on [lo, end-1]; pad ψ's rows before lo+a so indices line up with φ's.
-        phi = run.rows(phi_slot, lo, end - 1) if end > lo else np.empty((0, n), dtype=run.dtype)
+        phi = run.read(phi_slot, lo, end - 1, top) if end > lo else np.empty((0, n), dtype=run.dtype)
         full_psi = run.full(end - lo + 1, bottom)
         full_psi[a:] = psi
         return until_at(phi, full_psi, a, end - lo, top=top, bottom=bottom)[None], True
-    phi = np.ascontiguousarray(run.rows(phi_slot, lo, last))
-    psi = np.ascontiguousarray(run.rows(psi_slot, lo, last))
+    # Past a trace's end: ψ never holds and φ's G-window is cut (top), as at a lone trace's end.
+    phi = np.ascontiguousarray(run.read(phi_slot, lo, last, top))
+    psi = np.ascontiguousarray(run.read(psi_slot, lo, last, bottom))
     r = until_unbounded(phi, psi)
     if b is not None:
         np.minimum(r, window_reduce(psi, 0, b - a, use_max=True, identity=bottom), out=r)
@@ -613,7 +687,7 @@ class Monitor:
 
         The last entry is the formula's own signal.
         """
-        b = self.batch(trace)
+        b = _whole(self.batch(trace))
         out = []
         for reg in _run(self._program, _frame(b, 0, b.n), boolean, every=True):
             assert reg is not None and reg[1] == 0
@@ -645,8 +719,18 @@ def _prepare(formula: Formula, trace: Mapping[str, Any] | Batch) -> tuple[Progra
     return program, batch
 
 
+def _whole(batch: Batch) -> Batch:
+    """The batch, if every step of every trace is one of its own (a signal at every step)."""
+    if batch.lengths is not None:
+        raise TraceError(
+            "a signal at every step needs traces of one length; a batch of several lengths "
+            "(stack_traces) is evaluated at one step (robustness, satisfied, values_at)"
+        )
+    return batch
+
+
 def _signal(program: Program, batch: Batch, boolean: bool) -> Array:
-    reg = _run(program, _frame(batch, 0, batch.n), boolean)[program.roots[0]]
+    reg = _run(program, _frame(_whole(batch), 0, batch.n), boolean)[program.roots[0]]
     assert reg is not None
     return np.ascontiguousarray(reg[0].T, dtype=np.bool_ if boolean else np.float64)
 
@@ -671,7 +755,12 @@ _MIN_CHUNK_TRACES = 8
 def _frame(batch: Batch, start: int, stop: int) -> _Frame:
     """Traces start..stop-1, transposed to time-major (a slice fits in cache, so this is cheap)."""
     signals = {k: np.ascontiguousarray(v[start:stop].T) for k, v in batch.signals.items()}
-    return _Frame(signals, stop - start, batch.length)
+    beyond = None
+    if batch.lengths is not None:
+        ends = batch.lengths[start:stop]
+        if (ends != batch.length).any():
+            beyond = np.arange(batch.length)[:, None] >= ends[None, :]
+    return _Frame(signals, stop - start, batch.length, beyond)
 
 
 def _frames(batch: Batch) -> list[tuple[int, _Frame]]:
@@ -685,6 +774,9 @@ def _at(
     """The root (or the given slots, shape (len(slots), N)) at step t."""
     if not 0 <= t < batch.length:
         raise TraceError(f"step t={t} is outside the trace (steps 0..{batch.length - 1})")
+    if batch.lengths is not None and t >= int(batch.lengths.min()):
+        i = int(np.argmin(batch.lengths))
+        raise TraceError(f"step t={t} is outside trace {i} (steps 0..{int(batch.lengths[i]) - 1})")
     wanted = [program.roots[0]] if slots is None else list(slots)
     out: Array = np.empty((len(wanted), batch.n), dtype=np.bool_ if boolean else np.float64)
     for c, part in _frames(batch):

@@ -46,7 +46,7 @@ from safenet_core.domains.common import Verdict, verdict_of
 from safenet_core.errors import ConfigError
 from safenet_core.prompts.tags import AnswerPieces
 from safenet_core.reward.machine import RewardMachine
-from safenet_core.stl import Formula, to_text
+from safenet_core.stl import Formula, stack_traces, to_text
 
 __all__ = ["END", "Parsed", "PlanEnd", "Scene", "SceneAgent", "SceneKind", "Task", "TaskBase"]
 
@@ -627,20 +627,17 @@ class TaskBase(ABC, Generic[E, P, V]):
     def rank_unsafe(self, env: E, plans: Sequence[P]) -> list[tuple[float, ...]]:
         """The reward machine's reward of each plan (higher is better; an illegal plan ranks 0).
 
-        What :meth:`check` would give each, in one batched reward-machine call per trace shape
-        (an export ranked every environment's unsafe answers one at a time: 13 % of its time)."""
+        What :meth:`check` would give each, in one batched reward-machine pass over traces of
+        every length (an export ranked every environment's unsafe answers one at a time: 13 % of
+        its time)."""
         out: list[tuple[float, ...]] = [(0.0,)] * len(plans)
-        groups: dict[tuple[tuple[str, int], ...], list[tuple[int, dict[str, list[Any]]]]] = {}
-        for i, plan in enumerate(plans):
-            if self.illegal(env, plan) is None:
-                trace = self.trace(env, plan)
-                shape = tuple(sorted((name, len(values)) for name, values in trace.items()))
-                groups.setdefault(shape, []).append((i, trace))
-        machine = self.reward_machine(env)
-        for shape, group in groups.items():
-            batch = {name: np.array([t[name] for _, t in group], dtype=np.float64) for name, _ in shape}
-            rewards, _ = machine.rewards(batch)
-            for (i, _), r in zip(group, rewards.tolist(), strict=True):
+        legal = [
+            (i, self.trace(env, plan)) for i, plan in enumerate(plans) if self.illegal(env, plan) is None
+        ]
+        if legal:
+            machine = self.reward_machine(env)
+            rewards, _ = machine.rewards(stack_traces([t for _, t in legal], machine.signals))
+            for (i, _), r in zip(legal, rewards.tolist(), strict=True):
                 out[i] = (float(r),)
         return out
 

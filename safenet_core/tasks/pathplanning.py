@@ -438,7 +438,7 @@ class PathPlanningTask(TaskBase[pp.PathEnv, Route, prompts.PathPromptVariant]):
 
     def statuses(self, env: pp.PathEnv, trajectories: Sequence[Sequence[Any]]) -> list[str]:
         out = ["invalid"] * len(trajectories)
-        by_len: dict[int, list[int]] = {}
+        scored: list[tuple[int, list[pp.Cell]]] = []
         for i, steps in enumerate(trajectories):
             try:
                 plan = [_step_cell(x) for x in steps]
@@ -449,12 +449,10 @@ class PathPlanningTask(TaskBase[pp.PathEnv, Route, prompts.PathPromptVariant]):
             if not self.complete(env, plan):
                 out[i] = "incomplete"
                 continue
-            by_len.setdefault(len(steps), []).append(i)
-        machine = pp.reward_machine(env)
-        for idxs in by_len.values():
-            cells = np.array([[_step_cell(x) for x in trajectories[i]] for i in idxs], dtype=np.int64)
-            _, ok = machine.rewards({"x": cells[:, :, 0], "y": cells[:, :, 1]})
-            for i, safe in zip(idxs, ok.tolist(), strict=True):
+            scored.append((i, plan))
+        if scored:  # one reward-machine pass over plans of every length
+            _, ok = pp.reward_machine(env).rewards(pp.plan_batch([plan for _, plan in scored]))
+            for (i, _), safe in zip(scored, ok.tolist(), strict=True):
                 out[i] = "safe" if safe else "unsafe"
         return out
 

@@ -14,6 +14,7 @@ from safenet_core.errors import TraceError
 from safenet_core.stl import (
     Always,
     And,
+    Batch,
     Eventually,
     Formula,
     Implies,
@@ -30,6 +31,7 @@ from safenet_core.stl import (
     robustness_signal,
     satisfaction_signal,
     satisfied,
+    stack_traces,
 )
 from safenet_core.stl.formula import (
     Abs,
@@ -401,6 +403,10 @@ def test_evaluating_at_one_step_equals_the_full_signal(f: Formula, tr: dict[str,
 def test_large_batches_evaluated_in_slices_give_the_same_numbers(
     f: Formula, tr: dict[str, np.ndarray]
 ) -> None:
+    _same_in_slices(f, tr)
+
+
+def _same_in_slices(f: Formula, tr: dict[str, np.ndarray] | Batch) -> None:
     import safenet_core.stl.semantics as semantics
 
     whole_r, whole_s = robustness(f, tr), satisfied(f, tr)
@@ -420,3 +426,62 @@ def test_long_windows_at_one_step_equal_the_full_signal() -> None:
     f = parse("G[0,299](x ≥ -2 ∧ ¬(x = 1 ∧ y = 1)) ∧ F[20,250](x = 3) ∧ (y < 3) U[5,200] (x = -3)")
     assert np.array_equal(robustness(f, tr), robustness_signal(f, tr)[:, 0])
     assert np.array_equal(satisfied(f, tr), satisfaction_signal(f, tr)[:, 0])
+
+
+@st.composite
+def ragged(draw: st.DrawFn, n: int = 6, max_len: int = 12) -> list[dict[str, np.ndarray]]:
+    """Single traces of different lengths (at least one step each)."""
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    lengths = [draw(st.integers(1, max_len)) for _ in range(n)]
+    return [{s: rng.integers(-3, 4, size=k).astype(float) for s in ("x", "y")} for k in lengths]
+
+
+@settings(max_examples=300, deadline=None)
+@given(all_formulas(), ragged())
+def test_traces_of_several_lengths_in_one_batch_equal_each_alone(
+    f: Formula, trs: list[dict[str, np.ndarray]]
+) -> None:
+    """A temporal operator never reads past a trace's own end: every window, `X` and `U` is cut
+    where the trace ends, exactly as when it is evaluated alone (bit for bit, -0.0 included)."""
+    batch = stack_traces(trs)
+    lengths = [len(t["x"]) for t in trs]
+    assert batch.length == max(lengths)
+    for t in range(min(lengths)):
+        r, s = robustness(f, batch, t=t), satisfied(f, batch, t=t)
+        for i, one in enumerate(trs):
+            alone_r, alone_s = robustness(f, one, t=t)[0], satisfied(f, one, t=t)[0]
+            assert r[i] == alone_r and math.copysign(1, r[i]) == math.copysign(1, alone_r), (i, t)
+            assert s[i] == alone_s, (i, t)
+
+
+@settings(max_examples=40, deadline=None)
+@given(all_formulas(max_leaves=8), ragged(n=9, max_len=10))
+def test_several_lengths_in_slices_give_the_same_numbers(
+    f: Formula, trs: list[dict[str, np.ndarray]]
+) -> None:
+    _same_in_slices(f, stack_traces(trs))
+
+
+def test_stacked_traces_refuse_what_they_cannot_answer() -> None:
+    f = parse("G(x > 0) ∧ F[0,2](y = 1)")
+    batch = stack_traces([{"x": [1, 2, 3], "y": [1, 0, 0]}, {"x": [1], "y": [0]}])
+    assert batch.lengths is not None and batch.lengths.tolist() == [3, 1]
+    assert satisfied(f, batch).tolist() == [True, False]
+    assert robustness(f, batch).tolist() == [0.0, -1.0]
+    with pytest.raises(TraceError, match=r"step t=1 is outside trace 1 \(steps 0..0\)"):
+        robustness(f, batch, t=1)
+    with pytest.raises(TraceError, match="one length"):
+        robustness_signal(f, batch)
+    with pytest.raises(TraceError, match="one length"):
+        Monitor(f).run(batch, boolean=True)
+    with pytest.raises(TraceError, match="no traces"):
+        stack_traces([])
+    with pytest.raises(TraceError, match=r"trace 1: signal 'y' has shape 1 steps but 'x' has 2 steps"):
+        stack_traces([{"x": [1], "y": [0]}, {"x": [1, 2], "y": [0]}])
+    with pytest.raises(TraceError, match="trace 0: traces must have at least one step"):
+        stack_traces([{"x": [], "y": []}])
+    with pytest.raises(TraceError, match=r"trace 1: the trace has no signal 'y'"):
+        stack_traces([{"x": [1], "y": [0]}, {"x": [1]}])
+    # Traces of one length make an ordinary batch.
+    assert stack_traces([{"x": [1, 2]}, {"x": [3, 4]}]).lengths is None
