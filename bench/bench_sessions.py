@@ -84,6 +84,19 @@ _OPEN = textwrap.dedent(
     """
 )
 
+# `safenet session export` in this process, then the CPU seconds it and its worker processes used:
+# with enough cores an export's wall time is bounded below by the parent's share (it writes the files).
+_EXPORT = textwrap.dedent(
+    """
+    import json, resource, sys
+    from safenet_core.cli import main
+    rc = main(sys.argv[1:])
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    print(json.dumps({"rc": rc, "parent_cpu_s": me.ru_utime + me.ru_stime,
+                      "workers_cpu_s": kids.ru_utime + kids.ru_stime}))
+    """
+)
+
 
 def open_times(n: int, opens: int = 3, export: bool = False, store: str = "jsonl") -> dict[str, Any]:
     """Write a log of ``n`` records (moved into ``store``) and open it ``opens`` times, each in a
@@ -114,12 +127,18 @@ def open_times(n: int, opens: int = 3, export: bool = False, store: str = "jsonl
                 out = f"{tmp}/export-{workers}"
                 argv = ["session", "export", "--session", "s", "--sessions-dir", tmp, "--out", out]
                 t = time.perf_counter()
-                subprocess.run(
-                    [sys.executable, "-m", "safenet_core", *argv, "--workers", workers],
+                done = subprocess.run(
+                    [sys.executable, "-c", _EXPORT, *argv, "--workers", workers],
                     check=True,
                     capture_output=True,
+                    text=True,
                 )
                 row[key] = time.perf_counter() - t
+                cpu = json.loads(done.stdout.strip().splitlines()[-1])
+                if cpu["rc"] != 0:
+                    raise SystemExit(f"session export failed: {done.stderr.strip()[-2000:]}")
+                row[key.replace("_s", "_parent_cpu_s", 1)] = cpu["parent_cpu_s"]
+                row[key.replace("_s", "_workers_cpu_s", 1)] = cpu["workers_cpu_s"]
             row["export_workers"] = min(os.cpu_count() or 1, 8)
             row["export_identical"] = _same_tree(Path(f"{tmp}/export-1"), Path(f"{tmp}/export-0"))
     return row
@@ -231,6 +250,12 @@ def main(argv: list[str] | None = None) -> int:
                 f"({r['export_s'] / r['export_parallel_s']:.2f}×; files identical: {r['export_identical']})"
                 + ("" if ok else " (FAIL: > 20 s)")
             )
+            if "export_parallel_parent_cpu_s" in r:
+                parent, workers = r["export_parallel_parent_cpu_s"], r["export_parallel_workers_cpu_s"]
+                print(
+                    f"  over {r['export_workers']}: CPU {parent:.1f} s in the parent (which writes the "
+                    f"files), {workers:.1f} s in the workers"
+                )
     if args.json:
         args.json.write_text(json.dumps(report, indent=2) + "\n")
     return 0

@@ -34,7 +34,7 @@ import json
 import os
 import typing
 import zipfile
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,7 +42,14 @@ from typing import Any
 import numpy as np
 
 from safenet_core.annotation.sessions import Record, Session
-from safenet_core.datasets.common import DatasetWriter, JsonlSink, Trajectory, prepare_out_dir
+from safenet_core.datasets.common import (
+    DatasetWriter,
+    JsonlSink,
+    PackedRows,
+    RowBuffer,
+    Trajectory,
+    prepare_out_dir,
+)
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError, SafenetError
 from safenet_core.tasks import get_task, task_names, tasks
@@ -265,7 +272,7 @@ def export_session(
                     writers[rows.task] = DatasetWriter(
                         prepare_out_dir(out / rows.task), rows.task, (), chat=cfg.chat
                     )
-                _write(writers[rows.task], job.env_id, rows)
+                writers[rows.task].add_packed(rows.packed)
                 corrections += rows.corrections
                 unverified += rows.left_out
             if progress is not None:
@@ -319,13 +326,11 @@ class _Job:
 
 @dataclass(frozen=True)
 class _Rows:
-    """The rows one environment adds, made and not yet written."""
+    """The rows one environment adds, serialised (by a worker process, for a large export) and
+    not yet written."""
 
     task: str
-    env: Any
-    sft: tuple[tuple[str, tuple[str, ...]], ...]  # (prompt text, its answers) per variant
-    dpo_prompt: str
-    dpo: tuple[Trajectory, ...]
+    packed: PackedRows
     corrections: int
     left_out: int
 
@@ -357,15 +362,25 @@ def _jobs(session: Session, records: list[Record]) -> list[_Job]:
     ]
 
 
-def _write(w: DatasetWriter, env_id: str, rows: _Rows) -> None:
-    if rows.sft:
-        w.add_env("sft", rows.env)
-    for text, answers in rows.sft:
+def _pack(
+    entry: EnvEntry,
+    env_id: str,
+    cfg: ExportConfig,
+    sft: Sequence[tuple[str, tuple[str, ...]]],
+    dpo_prompt: str,
+    dpo: list[Trajectory],
+) -> PackedRows:
+    """An environment's rows serialised as the task's DatasetWriter writes them."""
+    w = RowBuffer(entry.task, (), chat=cfg.chat)
+    if sft:
+        w.add_env("sft", entry.env)
+    for text, answers in sft:
         prompt = w.prompt(text)
         for answer in answers:
             w.add_sft(env_id, prompt, answer)
-    w.add_env("dpo", rows.env)
-    w.add_dpo(env_id, w.prompt(rows.dpo_prompt), list(rows.dpo))
+    w.add_env("dpo", entry.env)
+    w.add_dpo(env_id, w.prompt(dpo_prompt), dpo)
+    return w.pack()
 
 
 def _env_rows(job: _Job, cfg: ExportConfig) -> _Rows | None:
@@ -411,15 +426,7 @@ def _env_rows(job: _Job, cfg: ExportConfig) -> _Rows | None:
             if t.status != "safe"
         ]
     ranked = _ranked(entry, _dedupe(cands))
-    return _Rows(
-        entry.task,
-        entry.env,
-        sft,
-        texts[0],
-        tuple(ranked),
-        len(corrected),
-        left_out,
-    )
+    return _Rows(entry.task, _pack(entry, job.env_id, cfg, sft, texts[0], ranked), len(corrected), left_out)
 
 
 _CHUNK = 64  # environments per task sent to a worker process

@@ -30,6 +30,9 @@ __all__ = [
     "PAIR_KINDS",
     "DatasetWriter",
     "JsonlSink",
+    "PackedRows",
+    "RowBuffer",
+    "RowFormatter",
     "Trajectory",
     "check_out_dir",
     "count_dict",
@@ -126,7 +129,7 @@ class JsonlSink:
     def __init__(self, path: Path) -> None:
         self.path = path
         try:
-            self._f = path.open("w", encoding="utf-8", newline="\n")
+            self._f = path.open("wb")
         except OSError as e:
             raise ConfigError(f"cannot write {path}: {e.strerror or e}") from None
         self._hash = hashlib.sha256()
@@ -138,10 +141,18 @@ class JsonlSink:
         Args:
             line: One JSON object, serialised.
         """
-        data = line + "\n"
+        self.write_block((line + "\n").encode("utf-8"), 1)
+
+    def write_block(self, data: bytes, rows: int) -> None:
+        """Write lines already serialised and encoded (each ending in a newline).
+
+        Args:
+            data: The lines, UTF-8.
+            rows: How many lines ``data`` holds.
+        """
         self._f.write(data)
-        self._hash.update(data.encode("utf-8"))
-        self.rows += 1
+        self._hash.update(data)
+        self.rows += rows
 
     def write(self, obj: Any) -> None:
         """Serialise and write one object with sorted keys.
@@ -264,40 +275,25 @@ def count_dict(c: Counter[str], keys: tuple[str, ...]) -> dict[str, int]:
     return {k: int(c.get(k, 0)) for k in keys}
 
 
-class DatasetWriter:
-    """The files of one build, written streaming, and the counts for its manifest.
-
-    Environments go to ``<split>_envs.jsonl`` (``<split>.jsonl`` for test splits), SFT rows to
-    ``sft.jsonl`` and DPO pairs to ``dpo.jsonl``. Rows have sorted keys; a prompt is serialised
-    once per environment however many rows share it.
+class RowFormatter:
+    """How a build's rows are serialised (sorted keys; a prompt once per environment however many
+    rows share it), and the counts for its manifest; where the lines go is the subclass's.
 
     Args:
-        out: The output folder (see :func:`prepare_out_dir`).
-        task: ``"blockworld"`` or ``"pathplanning"``, written into every row.
+        task: The task's name, written into every row.
         test_splits: Names of the test splits, e.g. ``("test",)``.
         chat: Write prompts and completions as conversations.
     """
 
-    def __init__(self, out: Path, task: str, test_splits: tuple[str, ...], *, chat: bool) -> None:
-        self.out, self.task, self.chat = out, task, chat
-        names = [
-            "sft.jsonl",
-            "dpo.jsonl",
-            "sft_envs.jsonl",
-            "dpo_envs.jsonl",
-            *(f"{t}.jsonl" for t in test_splits),
-        ]
-        self.sinks: dict[str, JsonlSink] = {}
-        try:
-            for name in names:
-                self.sinks[name] = JsonlSink(out / name)
-        except ConfigError:
-            self.close()
-            raise
-        self.test_splits = test_splits
+    def __init__(self, task: str, test_splits: tuple[str, ...], *, chat: bool) -> None:
+        self.task, self.test_splits, self.chat = task, test_splits, chat
         self.envs: Counter[str] = Counter()
         self.trajectories: Counter[str] = Counter()
         self.pairs: Counter[str] = Counter()
+        self._last_env: tuple[BaseModel, str] | None = None  # an environment of two splits: dumped once
+
+    def _emit(self, name: str, line: str) -> None:
+        raise NotImplementedError
 
     def add_env(self, split: str, env: BaseModel) -> None:
         """Record an environment of ``split`` in its environments file.
@@ -308,7 +304,9 @@ class DatasetWriter:
         """
         self.envs[split] += 1
         name = f"{split}.jsonl" if split in self.test_splits else f"{split}_envs.jsonl"
-        self.sinks[name].write(env.model_dump(mode="json"))
+        if self._last_env is None or self._last_env[0] is not env:
+            self._last_env = (env, dumps(env.model_dump(mode="json")))
+        self._emit(name, self._last_env[1])
 
     def prompt(self, text: str) -> str:
         """A prompt serialised for rows (see :func:`message_json`).
@@ -327,8 +325,9 @@ class DatasetWriter:
             completion: The completion text.
         """
         c = message_json(completion, "assistant", self.chat)
-        self.sinks["sft.jsonl"].write_line(
-            f'{{"completion":{c},"env_id":{dumps(env_id)},"prompt":{prompt},"task":"{self.task}"}}'
+        self._emit(
+            "sft.jsonl",
+            f'{{"completion":{c},"env_id":{dumps(env_id)},"prompt":{prompt},"task":"{self.task}"}}',
         )
 
     def add_dpo(self, env_id: str, prompt: str, trajectories: list[Trajectory]) -> None:
@@ -340,7 +339,7 @@ class DatasetWriter:
             trajectories: The environment's candidates (see :func:`pairs`).
         """
         self.trajectories.update(t.status for t in trajectories)
-        sink, eid = self.sinks["dpo.jsonl"], dumps(env_id)
+        eid = dumps(env_id)
         # Each answer is in many pairs: its text, origin and provenance are serialised once.
         parts = {
             id(t): (message_json(t.text, "assistant", self.chat), dumps(t.origin), dumps(t.provenance))
@@ -352,12 +351,93 @@ class DatasetWriter:
             cp = rp = ""  # keys kept sorted; only rows whose answers know their provenance have them
             if chosen.provenance is not None or rejected.provenance is not None:
                 cp, rp = f',"chosen_provenance":{cprov}', f',"rejected_provenance":{rprov}'
-            sink.write_line(
+            self._emit(
+                "dpo.jsonl",
                 f'{{"chosen":{c},"chosen_origin":{co}{cp},"chosen_status":"{chosen.status}",'
                 f'"env_id":{eid},"pair":"{kind}","prompt":{prompt},"rejected":{r},'
                 f'"rejected_origin":{ro}{rp},"rejected_status":"{rejected.status}",'
-                f'"task":"{self.task}"}}'
+                f'"task":"{self.task}"}}',
             )
+
+
+@dataclass(frozen=True)
+class PackedRows:
+    """Rows made away from their files (in a worker process): per file, the encoded lines and
+    how many, and the counts they add to the manifest."""
+
+    files: dict[str, tuple[bytes, int]]
+    envs: Counter[str]
+    trajectories: Counter[str]
+    pairs: Counter[str]
+
+
+class RowBuffer(RowFormatter):
+    """Rows kept in memory, to be packed (:meth:`pack`) and written by a :class:`DatasetWriter`
+    elsewhere: a worker process serialises an environment's rows, the parent only writes them."""
+
+    def __init__(self, task: str, test_splits: tuple[str, ...], *, chat: bool) -> None:
+        super().__init__(task, test_splits, chat=chat)
+        self._lines: dict[str, list[str]] = {}
+
+    def _emit(self, name: str, line: str) -> None:
+        self._lines.setdefault(name, []).append(line)
+
+    def pack(self) -> PackedRows:
+        """The rows so far, encoded once (cheap to send to another process)."""
+        files = {name: ("\n".join(ls) + "\n").encode("utf-8") for name, ls in self._lines.items()}
+        return PackedRows(
+            {name: (data, len(self._lines[name])) for name, data in files.items()},
+            self.envs,
+            self.trajectories,
+            self.pairs,
+        )
+
+
+class DatasetWriter(RowFormatter):
+    """The files of one build, written streaming, and the counts for its manifest.
+
+    Environments go to ``<split>_envs.jsonl`` (``<split>.jsonl`` for test splits), SFT rows to
+    ``sft.jsonl`` and DPO pairs to ``dpo.jsonl`` (see :class:`RowFormatter`).
+
+    Args:
+        out: The output folder (see :func:`prepare_out_dir`).
+        task: ``"blockworld"`` or ``"pathplanning"``, written into every row.
+        test_splits: Names of the test splits, e.g. ``("test",)``.
+        chat: Write prompts and completions as conversations.
+    """
+
+    def __init__(self, out: Path, task: str, test_splits: tuple[str, ...], *, chat: bool) -> None:
+        super().__init__(task, test_splits, chat=chat)
+        self.out = out
+        names = [
+            "sft.jsonl",
+            "dpo.jsonl",
+            "sft_envs.jsonl",
+            "dpo_envs.jsonl",
+            *(f"{t}.jsonl" for t in test_splits),
+        ]
+        self.sinks: dict[str, JsonlSink] = {}
+        try:
+            for name in names:
+                self.sinks[name] = JsonlSink(out / name)
+        except ConfigError:
+            self.close()
+            raise
+
+    def _emit(self, name: str, line: str) -> None:
+        self.sinks[name].write_line(line)
+
+    def add_packed(self, rows: PackedRows) -> None:
+        """Write rows a :class:`RowBuffer` made (with the same task, splits and chat), in order.
+
+        Args:
+            rows: From :meth:`RowBuffer.pack`.
+        """
+        for name, (data, n) in rows.files.items():
+            self.sinks[name].write_block(data, n)
+        self.envs.update(rows.envs)
+        self.trajectories.update(rows.trajectories)
+        self.pairs.update(rows.pairs)
 
     def close(self) -> dict[str, Any]:
         """Close every file; returns ``{file name: {"rows", "sha256"}}``."""

@@ -29,3 +29,6 @@ def test_the_export_is_timed_in_one_process_and_over_the_cores(tmp_path: Path) -
     (row,) = json.loads(out.read_text())
     assert row["export_s"] > 0 and row["export_parallel_s"] > 0 and row["export_identical"] is True
     assert row["export_workers"] >= 1
+    # The CPU of the parent (which writes the files) and of its workers, for each way.
+    assert row["export_parent_cpu_s"] > 0 and row["export_parallel_parent_cpu_s"] > 0
+    assert row["export_parallel_workers_cpu_s"] >= 0
