@@ -46,8 +46,10 @@ def register(sub: Any) -> None:
             "--out runs/ipo\n"
             "  # three seeds: is SFT+DPO better than SFT beyond the seed-to-seed spread?\n"
             "  safenet reproduce --task blockworld --preset tiny --seeds 0,1,2 --out runs/seeds\n\n"
-            "Each task's timings.json names the CPU that timed its stages; report.md shows R_safe with "
-            "its\n95 % interval and paired comparisons (exact McNemar) of each stage with the one before."
+            "Each task's timings.json names the CPU that timed its stages and its vector ISA (torch's\n"
+            "kernels round per ISA: another CPU trains other weights from the same seeds); report.md\n"
+            "shows R_safe with its 95 % interval and paired comparisons (exact McNemar) of each stage\n"
+            "with the one before."
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

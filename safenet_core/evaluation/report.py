@@ -315,6 +315,8 @@ def _machine_markdown(machine: Mapping[str, Any] | None, timings: Mapping[str, f
     cpu = "not recorded"
     if machine:
         cpu = f"{machine.get('cpu', 'unknown')}, {machine.get('cores', '?')} logical cores"
+        if machine.get("vector_isa"):
+            cpu += f", {machine['vector_isa'].upper()} kernels"
         if machine.get("platform"):
             cpu += f" ({machine['platform']})"
     lines = [

@@ -23,11 +23,16 @@ __all__ = ["cpu_text", "machine_info", "machine_setup", "read_timings", "write_t
 
 
 def machine_info(cpuinfo: str | Path = "/proc/cpuinfo") -> dict[str, Any]:
-    """The machine that runs the stages: CPU model, logical cores and platform.
+    """The machine that runs the stages: CPU model, logical cores, platform and vector ISA.
 
     The CPU model is the first ``model name`` (x86) or ``Hardware`` / ``Processor`` / ``cpu model``
     line of ``cpuinfo`` (Linux); elsewhere, or without such a line, :func:`platform.processor` or
-    the machine type.
+    the machine type. ``vector_isa`` is the widest x86 vector extension torch's CPU kernels can
+    use (``avx512``, ``avx2``; ``default`` without either, or when ``ATEN_CPU_CAPABILITY`` forces
+    it lower): torch picks its kernels by it and they round differently, so the same command with
+    the same seeds trains other weights on a machine of another ISA (measured: the micro preset's
+    every model, the freshly initialised one included, differs between ``avx2`` and ``default``).
+    ``""`` where ``cpuinfo`` has no x86 ``flags`` line.
 
     Args:
         cpuinfo: The file to read the CPU model from.
@@ -51,14 +56,35 @@ def machine_info(cpuinfo: str | Path = "/proc/cpuinfo") -> dict[str, Any]:
         "cpu": cpu or platform.processor() or platform.machine() or "unknown",
         "cores": os.cpu_count() or 1,
         "platform": platform.platform(),
+        "vector_isa": _vector_isa(found.get("flags")),
     }
+
+
+_ISA_ORDER = ("default", "avx2", "avx512")
+
+
+def _vector_isa(flags: str | None) -> str:
+    """The widest of torch's x86 kernel families the CPU flags allow (and the environment permits)."""
+    if flags is None:
+        return ""
+    have = set(flags.split())
+    isa = "default"
+    if {"avx512f", "avx512bw", "avx512vl", "avx512dq"} <= have:
+        isa = "avx512"
+    elif "avx2" in have:
+        isa = "avx2"
+    forced = os.environ.get("ATEN_CPU_CAPABILITY", "").strip().lower()
+    if forced in _ISA_ORDER and _ISA_ORDER.index(forced) < _ISA_ORDER.index(isa):
+        isa = forced
+    return isa
 
 
 def cpu_text(machine: Mapping[str, Any] | None) -> str:
     """A machine record in words: ``CPU model (N logical cores)``, or ``not recorded``."""
     if not machine:
         return "not recorded"
-    return f"{machine.get('cpu', 'unknown')} ({machine.get('cores', '?')} logical cores)"
+    isa = f", {machine['vector_isa'].upper()}" if machine.get("vector_isa") else ""
+    return f"{machine.get('cpu', 'unknown')} ({machine.get('cores', '?')} logical cores{isa})"
 
 
 def read_timings(path: str | Path) -> tuple[dict[str, float], dict[str, Any] | None]:

@@ -305,10 +305,41 @@ def test_machine_info_reads_cpuinfo(tmp_path: Path) -> None:
     )
     info = machine_info(x86)
     assert info["cpu"] == "Intel(R) Xeon(R) CPU @ 2.20GHz" and info["cores"] >= 1 and info["platform"]
+    assert info["vector_isa"] == ""  # no flags line: not known
     arm = tmp_path / "arm"
     arm.write_text("processor\t: 0\nBogoMIPS\t: 48.00\n\nHardware\t: BCM2835\n")
     assert machine_info(arm)["cpu"] == "BCM2835"
     assert machine_info(tmp_path / "missing")["cpu"]  # falls back to the platform's answer
+
+
+@pytest.mark.parametrize(
+    ("flags", "forced", "isa"),
+    [
+        ("fpu sse4_2 avx avx2 fma", None, "avx2"),
+        ("fpu avx2 avx512f avx512dq avx512bw avx512vl", None, "avx512"),
+        ("fpu avx2 avx512f", None, "avx2"),  # torch's AVX-512 kernels need BW, VL and DQ too
+        ("fpu sse4_2 avx", None, "default"),
+        ("fpu avx2 avx512f avx512dq avx512bw avx512vl", "AVX2", "avx2"),
+        ("fpu avx2", "default", "default"),
+        ("fpu avx2", "avx512", "avx2"),  # an environment cannot raise it above the CPU's
+    ],
+)
+def test_machine_info_names_the_vector_isa_torch_kernels_use(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, flags: str, forced: str | None, isa: str
+) -> None:
+    """Models trained on CPUs of another ISA differ (torch rounds per kernel family): recorded."""
+    from safenet_core.reproduce import machine_info
+    from safenet_core.reproduce.machine import cpu_text
+
+    if forced is None:
+        monkeypatch.delenv("ATEN_CPU_CAPABILITY", raising=False)
+    else:
+        monkeypatch.setenv("ATEN_CPU_CAPABILITY", forced)
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text(f"processor\t: 0\nmodel name\t: AMD EPYC\nflags\t\t: {flags}\n")
+    info = machine_info(cpuinfo)
+    assert info["vector_isa"] == isa
+    assert cpu_text(info).endswith(f" logical cores, {isa.upper()})")
 
 
 def test_timings_name_the_machine_and_old_files_still_read(tmp_path: Path) -> None:

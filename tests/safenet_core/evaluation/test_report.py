@@ -200,6 +200,13 @@ def test_report_names_the_machine_and_the_stage_times(tmp_path: Path) -> None:
     md = (tmp_path / "report.md").read_text(encoding="utf-8")
     assert "Stages timed on: Fake EPYC 7B13, 2 logical cores (Linux-6.1)" in md
     assert "| sft | 2,248.0 |" in md and "| total | 3,623.4 |" in md
+    (tmp_path / "isa").mkdir()
+    isa = write_report(
+        tmp_path / "isa", rows, {}, {**meta, "machine": {**machine, "vector_isa": "avx2"}}, ["n"], {}
+    )
+    assert isa["machine"]["vector_isa"] == "avx2"
+    md = (tmp_path / "isa" / "report.md").read_text(encoding="utf-8")
+    assert "Stages timed on: Fake EPYC 7B13, 2 logical cores, AVX2 kernels (Linux-6.1)" in md
 
 
 def test_an_old_report_gets_its_comparisons_from_its_plans(tmp_path: Path) -> None:

@@ -231,3 +231,35 @@ def test_bad_data_is_a_clear_error(micro_model: Path, bw_compact: Path, tmp_path
     )
     with pytest.raises(ConfigError, match="not a model folder"):
         train_sft(cfg, log=lambda s: None)
+
+
+_RETRAIN = """
+import json, sys
+import torch
+torch.set_num_threads(1)
+from safenet_core.training.config import SFTRunConfig, resolve_config
+from safenet_core.training.trainers import train_sft
+cfg = json.loads(open(sys.argv[1]).read())
+cfg["out"] = sys.argv[2]
+train_sft(resolve_config(SFTRunConfig, cfg), log=lambda s: None)
+"""
+
+
+@pytest.mark.slow
+def test_sft_trained_again_in_a_fresh_process_gives_the_same_weights(sft_run: Path, tmp_path: Path) -> None:
+    """A run is a function of its config: another process, another string-hash seed (set and dict
+    orders of strings) and one CPU thread instead of the machine's, and the same adapter, bit for bit."""
+    import os
+    import subprocess
+    import sys
+
+    again = tmp_path / "again"
+    env = {**os.environ, "PYTHONHASHSEED": "12345", "OMP_WAIT_POLICY": "PASSIVE"}
+    subprocess.run(
+        [sys.executable, "-c", _RETRAIN, str(sft_run / "run_config.json"), str(again)],
+        check=True,
+        env=env,
+        capture_output=True,
+    )
+    assert _sha(again / "adapter_model.safetensors") == _sha(sft_run / "adapter_model.safetensors")
+    assert _losses(again) == _losses(sft_run)
