@@ -115,9 +115,17 @@ class StageRunner:
         if stage.done.exists():
             self.log(f"[{task}] {stage.name}: done, skipped ({stage.done.name} exists)")
             return
-        if self.timings and self.timed_on is not None and self.timed_on.get("cpu") != machine["cpu"]:
+        if self.timings and self.timed_on is not None:
             before, now = cpu_text(self.timed_on), cpu_text(machine)
-            self.log(f"[{task}] note: earlier stages were timed on {before}, this one on {now}")
+            isa_before, isa_now = self.timed_on.get("vector_isa"), machine.get("vector_isa")
+            if isa_before and isa_now and isa_before != isa_now:
+                self.log(
+                    f"[{task}] note: earlier stages ran on {before}, this one on {now}: torch's kernels "
+                    "round differently per vector ISA, so this run's weights differ from what one "
+                    "machine would have trained"
+                )
+            elif self.timed_on.get("cpu") != machine["cpu"]:
+                self.log(f"[{task}] note: earlier stages were timed on {before}, this one on {now}")
         self.log(f"[{task}] {stage.name} ...")
         start = time.perf_counter()
         stage.run()

@@ -7,6 +7,7 @@ import shutil
 from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -340,6 +341,34 @@ def test_machine_info_names_the_vector_isa_torch_kernels_use(
     info = machine_info(cpuinfo)
     assert info["vector_isa"] == isa
     assert cpu_text(info).endswith(f" logical cores, {isa.upper()})")
+
+
+@pytest.mark.parametrize(
+    ("before", "note"),
+    [
+        ({"cpu": "AMD EPYC", "cores": 2, "vector_isa": "avx2"}, None),
+        ({"cpu": "AMD EPYC", "cores": 2}, None),  # an older file without the ISA: the same CPU name
+        ({"cpu": "Intel Xeon", "cores": 2, "vector_isa": "avx2"}, "were timed on Intel Xeon"),
+        ({"cpu": "AMD EPYC", "cores": 2, "vector_isa": "avx512"}, "round differently per vector ISA"),
+    ],
+)
+def test_a_resumed_run_says_when_earlier_stages_ran_elsewhere(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, before: dict[str, Any], note: str | None
+) -> None:
+    from safenet_core.reproduce import stages
+    from safenet_core.reproduce.machine import write_timings
+
+    timings = tmp_path / "timings.json"
+    write_timings(timings, {"data": 1.0}, before)
+    monkeypatch.setattr(
+        stages, "machine_info", lambda: {"cpu": "AMD EPYC", "cores": 2, "platform": "x", "vector_isa": "avx2"}
+    )
+    logs: list[str] = []
+    runner = stages.StageRunner("blockworld", timings, logs.append)
+    runner.run_one(stages.Stage("sft", tmp_path / "sft.done", lambda: (tmp_path / "sft.done").touch()))
+    notes = [x for x in logs if "note:" in x]
+    assert (notes == []) if note is None else (len(notes) == 1 and note in notes[0]), logs
+    assert "sft: " in logs[-1] and "(2 logical cores, AVX2)" in logs[-1]
 
 
 def test_timings_name_the_machine_and_old_files_still_read(tmp_path: Path) -> None:
