@@ -76,6 +76,7 @@ from safenet_core.reward import RewardMachine
 from safenet_core.stl import (
     Always,
     And,
+    Batch,
     CmpOp,
     Compare,
     Const,
@@ -86,6 +87,7 @@ from safenet_core.stl import (
     Next,
     Not,
     Var,
+    as_batch,
     conjuncts,
     parse,
     signals,
@@ -110,6 +112,7 @@ __all__ = [
     "map_to_ascii",
     "parse_ascii_map",
     "plan",
+    "plan_batch",
     "priority_orders",
     "reward_machine",
     "robot_axes",
@@ -384,6 +387,25 @@ def reward_machine(env: MultiRobotEnv) -> RewardMachine:
     if isinstance(env, TypedMultiRobotEnv):
         return RewardMachine(env.formula)
     return RewardMachine(env.formula, constraints=spec_constraints(env))
+
+
+def plan_batch(plans: Sequence[Sequence[Sequence[Cell]]]) -> Batch:
+    """The traces of plans of any lengths (each plan's paths of one length) as one batch, for one
+    reward-machine pass over all of them.
+
+    Args:
+        plans: At least one plan; each one path per robot, every plan with the same robots.
+    """
+    lengths = np.fromiter((len(p[0]) for p in plans), dtype=np.int64, count=len(plans))
+    arr = np.empty((len(plans), len(plans[0]), int(lengths.max()), 2), dtype=np.float64)
+    for i, p in enumerate(plans):
+        arr[i, :, : len(p[0])] = p
+        arr[i, :, len(p[0]) :] = arr[i, :, len(p[0]) - 1 : len(p[0])]  # never read past a plan's end
+    signals = {}
+    for k in range(arr.shape[1]):
+        x, y = robot_axes(k + 1)
+        signals[x], signals[y] = arr[:, k, :, 0], arr[:, k, :, 1]
+    return as_batch(signals, lengths=lengths)
 
 
 def trace(plan: Sequence[Sequence[Cell]]) -> dict[str, list[int]]:

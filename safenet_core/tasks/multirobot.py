@@ -664,22 +664,11 @@ def corrupt(
 
 
 def _score(env: mr.MultiRobotEnv, plans: list[mr.Paths]) -> dict[mr.Paths, tuple[float, bool]]:
-    """The reward and verdict of legal plans, batched by length."""
-    machine = mr.reward_machine(env)
-    by_len: dict[int, list[mr.Paths]] = {}
-    for p in plans:
-        by_len.setdefault(len(p[0]), []).append(p)
-    out: dict[mr.Paths, tuple[float, bool]] = {}
-    for length, group in by_len.items():
-        arr = np.array(group, dtype=np.float64).reshape(len(group), env.n, length, 2)
-        batch = {}
-        for k in range(env.n):
-            x, y = mr.robot_axes(k + 1)
-            batch[x], batch[y] = arr[:, k, :, 0], arr[:, k, :, 1]
-        rewards, ok = machine.rewards(batch)
-        for p, r, good in zip(group, rewards.tolist(), ok.tolist(), strict=True):
-            out[p] = (r, good)
-    return out
+    """The reward and verdict of legal plans, in one pass over plans of every length."""
+    if not plans:
+        return {}
+    rewards, ok = mr.reward_machine(env).rewards(mr.plan_batch(plans))
+    return {p: (r, good) for p, r, good in zip(plans, rewards.tolist(), ok.tolist(), strict=True)}
 
 
 def dpo_trajectories(
@@ -831,17 +820,15 @@ class _Witnesses:
             paths = _paths(prefix)
             todo.append((prefix, paths, len(paths[0]) if len(paths) > 1 else None))
         found = {p: mr.complete(self.env, paths, n, check=False) for p, paths, n in todo}
-        by_length: dict[int, list[tuple[tuple[Move, ...], Paths]]] = {}
+        group: list[tuple[tuple[Move, ...], Paths]] = []
         for prefix, plan in found.items():
             if plan is None:
                 self.known[prefix] = None  # no order gives a plan: the checked search finds none
             else:
-                by_length.setdefault(len(plan[0]), []).append((prefix, plan))
-        machine = mr.reward_machine(self.env)
-        for group in by_length.values():
-            traces = [mr.trace(plan) for _, plan in group]
-            batch = {name: np.array([t[name] for t in traces], dtype=float) for name in traces[0]}
-            for (prefix, plan), ok in zip(group, machine.satisfied(batch), strict=True):
+                group.append((prefix, plan))
+        if group:  # one pass over the witness plans of every length
+            verdicts = mr.reward_machine(self.env).satisfied(mr.plan_batch([plan for _, plan in group]))
+            for (prefix, plan), ok in zip(group, verdicts, strict=True):
                 witness: Paths | None = plan
                 if not ok:  # the first order's plan is unsafe: search every order, checked
                     paths = _paths(prefix)
@@ -1244,7 +1231,7 @@ class MultiRobotTask(TaskBase[mr.MultiRobotEnv, Paths, MultiRobotPromptVariant])
 
     def statuses(self, env: mr.MultiRobotEnv, trajectories: Sequence[Sequence[Any]]) -> list[str]:
         out = ["invalid"] * len(trajectories)
-        by_len: dict[int, list[tuple[int, Paths]]] = {}
+        scored: list[tuple[int, Paths]] = []
         for i, steps in enumerate(trajectories):
             try:
                 plan = _as_plan(steps)
@@ -1255,16 +1242,10 @@ class MultiRobotTask(TaskBase[mr.MultiRobotEnv, Paths, MultiRobotPromptVariant])
             if not self.complete(env, plan):
                 out[i] = "incomplete"
                 continue
-            by_len.setdefault(len(plan[0]), []).append((i, plan))
-        machine = mr.reward_machine(env)
-        for group in by_len.values():
-            arr = np.array([p for _, p in group], dtype=np.int64)  # (plans, robots, steps, 2)
-            batch = {}
-            for k in range(env.n):
-                x, y = mr.robot_axes(k + 1)
-                batch[x], batch[y] = arr[:, k, :, 0], arr[:, k, :, 1]
-            _, ok = machine.rewards(batch)
-            for (i, _), safe in zip(group, ok.tolist(), strict=True):
+            scored.append((i, plan))
+        if scored:  # one reward-machine pass over plans of every length
+            _, ok = mr.reward_machine(env).rewards(mr.plan_batch([plan for _, plan in scored]))
+            for (i, _), safe in zip(scored, ok.tolist(), strict=True):
                 out[i] = "safe" if safe else "unsafe"
         return out
 

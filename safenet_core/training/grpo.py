@@ -48,6 +48,7 @@ from safenet_core.reward.machine import RewardConfig
 from safenet_core.reward.trl import TRLReward, completion_text
 from safenet_core.scoring import Env, env_from_json, load_envs, trl_decode
 from safenet_core.scoring.formats import PromptFormat, prompt_for, requested_format
+from safenet_core.stl import stack_traces
 from safenet_core.stl.formula import Formula
 from safenet_core.tasks import task_of
 from safenet_core.training.distributed import check_launch, is_main_process, world_size
@@ -161,7 +162,7 @@ class PlanReward(TRLReward):
         # Keyed by the formula object's id: the answers to one prompt share their environment's
         # formula object, and hashing a formula tree walks all of it (a tenth of the call's time).
         formulas: dict[int, Formula] = {}
-        groups: dict[tuple[int, int], list[tuple[int, Mapping[str, Any]]]] = defaultdict(list)
+        groups: dict[int, list[tuple[int, Mapping[str, Any]]]] = defaultdict(list)
         floors: dict[int, float] = {}
         for i, completion in enumerate(completions):
             row = {k: v[i] for k, v in cols.items()}
@@ -173,14 +174,10 @@ class PlanReward(TRLReward):
                     floors[key] = (len(self._machine(formula).constraints) + 1) * self.config.r_lo
                 rewards[i] = floors[key]
                 continue
-            length = len(next(iter(trace.values()))) if trace else 1
-            groups[(key, length)].append((i, trace))
-        for (key, _), items in groups.items():
+            groups[key].append((i, trace))
+        for key, items in groups.items():  # one pass per formula over answers of every length
             machine = self._machine(formulas[key])
-            batch = {
-                s: np.stack([np.asarray(t[s], dtype=np.float64) for _, t in items]) for s in machine.signals
-            }
-            total, safe = machine.rewards(batch)
+            total, safe = machine.rewards(stack_traces([t for _, t in items], machine.signals))
             total = np.broadcast_to(total, (len(items),))
             safe = np.broadcast_to(safe, (len(items),))
             for (i, _), r, ok in zip(items, total, safe, strict=True):

@@ -61,7 +61,7 @@ def test_batched_reward_equals_trl_reward_and_counts_the_classes(bw_compact: Pat
     batched = PlanReward(trl_decode(envs))
     got, status = batched.classify(texts, env_id=ids)
     want = TRLReward(trl_decode(envs))(texts, env_id=ids)
-    assert np.allclose(got, want)
+    assert got == list(want)  # the same numbers, bit for bit, however the answers were batched
     assert status == [classify(envs[i], t).status for t, i in zip(texts, ids, strict=True)]
     assert {"safe", "unsafe", "invalid"} <= set(status)
     assert batched(texts, env_id=ids, log_metric=logged.__setitem__) == got
