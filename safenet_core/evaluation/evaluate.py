@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -181,6 +182,38 @@ def _resolve(spec: ModelSpec) -> tuple[str, PromptFormat, dict[str, Any]]:
     return label, fmt, run
 
 
+def _unique_labels(
+    models: Sequence[ModelSpec], resolved: list[tuple[str, PromptFormat, dict[str, Any]]], baselines: bool
+) -> list[tuple[str, PromptFormat, dict[str, Any]]]:
+    """Each model's source name, one of its own: two runs of one stage (two rounds of
+    shield-sft) are told apart by their folders' names, then by their place in the list.
+
+    Raises:
+        ConfigError: The same ``--label`` given twice, or a label the baselines use.
+    """
+    taken = {"random", "planner"} if baselines else set()
+    given = [m.label for m in models if m.label]
+    for label in given:
+        if given.count(label) > 1:
+            raise ConfigError(
+                f"two models are both labelled {label!r} (`--label`): give each a name of its own"
+            )
+        if label in taken:
+            raise ConfigError(f"the label {label!r} is a baseline's name in the report: choose another")
+    labels = [label for label, _, _ in resolved]
+    counts = Counter(labels)
+    for i, (spec, label) in enumerate(zip(models, labels, strict=True)):
+        if spec.label is None and (counts[label] > 1 or label in taken):
+            labels[i] = f"{label} ({Path(spec.ref).name})"
+    counts = Counter(labels)
+    seen: Counter[str] = Counter()
+    for i, label in enumerate(labels):
+        if counts[label] > 1 or label in taken:  # the same folder name twice: number them
+            seen[label] += 1
+            labels[i] = f"{label} #{seen[label]}"
+    return [(label, fmt, run) for label, (_, fmt, run) in zip(labels, resolved, strict=True)]
+
+
 def _built_for(ref: str) -> PromptFormat:
     """The format a model folder without a run config answers in: compact for the task tokenizer of
     ``safenet model init`` (what it was built and trained for, as ``train`` resolves it), else the
@@ -258,10 +291,10 @@ def evaluate(
     cfg = config or EvalConfig()
     envs = _checked_envs(models, env_files, cfg)
     by_id = {e.id: e for e in envs}
+    resolved = _unique_labels(models, [_resolve(m) for m in models], cfg.baselines)  # may load a tokenizer
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     plans_path = out / "plans.jsonl"
-    resolved = [_resolve(m) for m in models]  # once each: the format may load a tokenizer
     formats = {fmt for _, fmt, _ in resolved} or {"compact"}
     with plans_path.open("w", encoding="utf-8") as f:
         results = _Results(f, envs)

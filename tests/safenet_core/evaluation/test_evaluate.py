@@ -141,6 +141,36 @@ def test_report_counts_match_a_direct_rescoring(micro_base: Path, bw_compact: Pa
         assert report["costs"][source]["cut"] == counts[(source, "cut")]
 
 
+def test_two_runs_of_one_stage_get_names_of_their_own(
+    micro_base: Path, bw_compact: Path, tmp_path: Path
+) -> None:
+    """Two run folders of the same stage (two rounds of shield-sft, say) are two sources in the
+    report, named after their folders; it used to generate every answer and then refuse its own
+    plans file ("a second answer of source ... for env_id ...")."""
+    import shutil
+
+    from safenet_core.evaluation.evaluate import EvalConfig, ModelSpec, evaluate
+
+    again = tmp_path / "round2"
+    shutil.copytree(micro_base, again)
+    report = evaluate(
+        [ModelSpec(str(micro_base)), ModelSpec(str(again))],
+        [bw_compact / "test.jsonl"],
+        tmp_path / "eval",
+        EvalConfig(batch_size=4, max_new_tokens=8, baselines=False),
+        log=lambda s: None,
+    )
+    assert [r["source"] for r in report["rows"]] == ["base (base)", "base (round2)"]
+    # A name given twice is the user's to fix, and is refused before any work.
+    with pytest.raises(ConfigError, match="two models are both labelled 'mine'"):
+        evaluate(
+            [ModelSpec(str(micro_base), label="mine"), ModelSpec(str(again), label="mine")],
+            [bw_compact / "test.jsonl"],
+            tmp_path / "eval2",
+        )
+    assert not (tmp_path / "eval2").exists()
+
+
 def test_bad_options_are_clear_errors(bw_compact: Path, tmp_path: Path) -> None:
     from safenet_core.evaluation.evaluate import EvalConfig, evaluate
 
