@@ -1,0 +1,23 @@
+#!/bin/bash
+# Expert iteration from the shield on tiny block world seed 0: each round samples the previous
+# round's model greedily under the shield on the D_DPO environments and fine-tunes it on the
+# safe answers (the tiny preset's shield-sft settings), then all rounds are evaluated greedy.
+# Run here with D=/work/runs/tiny-bw-s0/blockworld (reproduce --task blockworld --preset tiny --seed 0)
+# and OUT=/work/runs/ei-bw-s0, 2026-12-24, on the 2-core AMD EPYC (AVX2), niced beside a test run.
+set -e
+cd "$(dirname "$0")/../../../.."  # the repository root; D and OUT relative to it
+D=${D:?a tiny block-world reproduce folder: D=runs/tiny/blockworld}
+OUT=${OUT:-runs/expert-iteration}
+prev=$D/runs/shield_sft   # round 1 is the preset's own shield-sft stage
+for r in 2 3 4 5; do
+  if [ ! -f $OUT/round$r/summary.json ]; then
+    OMP_WAIT_POLICY=PASSIVE .venv/bin/python -m safenet_core train shield-sft --envs $D/data/compact/dpo_envs.jsonl \
+      --samples 1 --model $prev --out $OUT/round$r --epochs 2 --learning-rate 1e-4 --batch-size 16 \
+      --grad-accum 1 --warmup 0.05 --lora-r 0 --prompt-format compact --seed 0
+  fi
+  prev=$OUT/round$r
+done
+# then every round, greedy and shielded, paired against SFT (report.json / report.md here):
+.venv/bin/python -m safenet_core evaluate --model $D/runs/sft --model $D/runs/shield_sft \
+  --model $OUT/round2 --model $OUT/round3 --model $OUT/round4 --model $OUT/round5 \
+  --envs $D/data/compact/test.jsonl --decode greedy --decode shielded --prompt-format compact --out $OUT/eval
