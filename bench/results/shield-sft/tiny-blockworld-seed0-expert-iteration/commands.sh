@@ -24,14 +24,18 @@ done
 
 # More environments instead of more rounds: the shield's greedy answers on the D_DPO environments
 # and 16,000 of the SFT environments (18,047), from SFT; then a second such round from it on the
-# D_DPO environments and the next 16,000 SFT environments (wide/, wide-round2/ here).
+# D_DPO environments and the next 16,000 SFT environments, and a third (wide/, wide-round2/,
+# wide-round3/ here).
 head -16000 $D/data/compact/sft_envs.jsonl > $OUT/wide_envs.jsonl
 sed -n 16001,32000p $D/data/compact/sft_envs.jsonl > $OUT/wide2_envs.jsonl
+sed -n 32001,48000p $D/data/compact/sft_envs.jsonl > $OUT/wide3_envs.jsonl
 SETTINGS="--samples 1 --epochs 2 --learning-rate 1e-4 --batch-size 16 --grad-accum 1 --warmup 0.05 --lora-r 0 --prompt-format compact --seed 0"
 .venv/bin/python -m safenet_core train shield-sft --envs $D/data/compact/dpo_envs.jsonl --envs $OUT/wide_envs.jsonl \
   --model $D/runs/sft --out $OUT/wide $SETTINGS
 .venv/bin/python -m safenet_core train shield-sft --envs $D/data/compact/dpo_envs.jsonl --envs $OUT/wide2_envs.jsonl \
   --model $OUT/wide --out $OUT/wide-round2 $SETTINGS
+.venv/bin/python -m safenet_core train shield-sft --envs $D/data/compact/dpo_envs.jsonl --envs $OUT/wide3_envs.jsonl \
+  --model $OUT/wide-round2 --out $OUT/wide-round3 $SETTINGS
 .venv/bin/python -m safenet_core evaluate --model $D/runs/sft --model $D/runs/shield_sft --model $OUT/round2 \
-  --model $OUT/wide --model $OUT/wide-round2 \
+  --model $OUT/wide --model $OUT/wide-round2 --model $OUT/wide-round3 \
   --envs $D/data/compact/test.jsonl --decode greedy --decode shielded --prompt-format compact --out $OUT/eval-wide
