@@ -29,6 +29,8 @@ done
 head -16000 $D/data/compact/sft_envs.jsonl > $OUT/wide_envs.jsonl
 sed -n 16001,32000p $D/data/compact/sft_envs.jsonl > $OUT/wide2_envs.jsonl
 sed -n 32001,48000p $D/data/compact/sft_envs.jsonl > $OUT/wide3_envs.jsonl
+sed -n 48001,64000p $D/data/compact/sft_envs.jsonl > $OUT/wide4_envs.jsonl
+sed -n 64001,80000p $D/data/compact/sft_envs.jsonl > $OUT/wide5_envs.jsonl
 SETTINGS="--samples 1 --epochs 2 --learning-rate 1e-4 --batch-size 16 --grad-accum 1 --warmup 0.05 --lora-r 0 --prompt-format compact --seed 0"
 .venv/bin/python -m safenet_core train shield-sft --envs $D/data/compact/dpo_envs.jsonl --envs $OUT/wide_envs.jsonl \
   --model $D/runs/sft --out $OUT/wide $SETTINGS
@@ -36,6 +38,11 @@ SETTINGS="--samples 1 --epochs 2 --learning-rate 1e-4 --batch-size 16 --grad-acc
   --model $OUT/wide --out $OUT/wide-round2 $SETTINGS
 .venv/bin/python -m safenet_core train shield-sft --envs $D/data/compact/dpo_envs.jsonl --envs $OUT/wide3_envs.jsonl \
   --model $OUT/wide-round2 --out $OUT/wide-round3 $SETTINGS
+for r in 4 5; do
+  .venv/bin/python -m safenet_core train shield-sft --envs $D/data/compact/dpo_envs.jsonl --envs $OUT/wide${r}_envs.jsonl \
+    --model $OUT/wide-round$((r - 1)) --out $OUT/wide-round$r $SETTINGS
+done
 .venv/bin/python -m safenet_core evaluate --model $D/runs/sft --model $D/runs/shield_sft --model $OUT/round2 \
-  --model $OUT/wide --model $OUT/wide-round2 --model $OUT/wide-round3 \
+  --model $OUT/wide --model $OUT/wide-round2 --model $OUT/wide-round3 --model $OUT/wide-round4 \
+  --model $OUT/wide-round5 \
   --envs $D/data/compact/test.jsonl --decode greedy --decode shielded --prompt-format compact --out $OUT/eval-wide
