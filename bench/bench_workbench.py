@@ -24,7 +24,9 @@ What it measures:
 5. **Key to verdict in the browser** — in headless Chromium, the time in the page's own clock
    from a key (captured before the page handles it) to the verdict panel's text changing: Space
    and Backspace on the 15×15 map with 40 steps written, a block's letter and Backspace on the
-   9-block world (targets: p95 ≤ 100 ms and ≤ 50 ms, issue 25).
+   9-block world (targets: p95 ≤ 100 ms and ≤ 50 ms, issue 25). ``--split`` says where those
+   milliseconds go on the 9-block world (to the server, its callback, back to the verdict), as
+   shipped and with the scene update withheld.
 
 The issue's targets (p95 < 20 ms per edit; < 3 s to a drawn scene) are printed as PASS/FAIL
 lines; they never change the exit status.
@@ -33,6 +35,7 @@ Run::
 
     .venv/bin/python bench/bench_workbench.py            # about half a minute on 2 cores
     .venv/bin/python bench/bench_workbench.py --quick    # fewer repeats, no browser
+    .venv/bin/python bench/bench_workbench.py --split    # where a key's milliseconds go
 """
 
 from __future__ import annotations
@@ -283,6 +286,23 @@ _LATENCY_JS = """
 """
 
 
+# Beside _LATENCY_JS: each press's key and verdict on the wall clock, to set against the server's.
+_KEY_TIMES_JS = """
+(() => {
+  window.__keys = []; let key = null, before = null;
+  const verdict = () => { const v = document.querySelector('#verdict'); return v ? v.innerText : ''; };
+  // On window, so it sees a press before _LATENCY_JS (on document) disarms it.
+  window.addEventListener('keydown', (e) => {
+    if (!window.__armed || ['Shift', 'Control', 'Alt', 'Meta'].includes(e.key)) return;
+    key = Date.now(); before = verdict();
+  }, true);
+  new MutationObserver(() => {
+    if (key !== null && verdict() !== before) { window.__keys.push([key, Date.now()]); key = null; }
+  }).observe(document.body, {subtree: true, childList: true, characterData: true});
+})()
+"""
+
+
 def bench_key_latency(presses: int) -> dict[str, list[float]] | str:
     """Milliseconds from a key to the verdict redrawn in headless Chromium, per press: arrow keys
     and Backspace on the 15×15 map (40 steps written), a block's letter and Backspace on 9 blocks."""
@@ -311,21 +331,95 @@ def bench_key_latency(presses: int) -> dict[str, list[float]] | str:
                 tab.refresh()
             until(lambda e=entry: e.id in str(page.locator("#env-title").first.inner_text()), "the title")
             page.evaluate(_LATENCY_JS)
-            if entry.task == "blockworld":
-                last = str(suggest_plan(entry)[-1])
-                keys = [f"Shift+{last}" if last.isupper() else last, "Backspace"]
-            else:
-                keys = ["Space", "Backspace"]  # wait a step, undo it: every press changes the verdict
-            for i in range(presses):
-                page.evaluate(
-                    "document.activeElement && document.activeElement.blur(); window.__armed = true"
-                )
-                page.keyboard.press(keys[i % 2])
-                until(
-                    lambda i=i: page.evaluate("window.__lat.length") > i, f"the verdict after press {i}", 30
-                )
-                time.sleep(0.2)  # let the press's later redraws land before the next key
+            # 15×15: wait a step, undo it (every press changes the verdict)
+            keys = _block_keys(entry) if entry.task == "blockworld" else ["Space", "Backspace"]
+            _press(page, keys, presses)
             out[name] = [float(x) for x in page.evaluate("window.__lat")]
+    return out
+
+
+def _block_keys(entry: EnvEntry) -> list[str]:
+    """Place the last block of the planner's stack, take it back: every press changes the verdict."""
+    last = str(suggest_plan(entry)[-1])
+    return [f"Shift+{last}" if last.isupper() else last, "Backspace"]
+
+
+def _press(page: Any, keys: list[str], presses: int) -> None:
+    """Press ``keys`` in turn, each once the verdict of the one before it changed."""
+    from browser_support import until
+
+    start = int(page.evaluate("window.__lat.length"))
+    for i in range(presses):
+        page.evaluate("document.activeElement && document.activeElement.blur(); window.__armed = true")
+        page.keyboard.press(keys[i % 2])
+        until(
+            lambda i=i: page.evaluate("window.__lat.length") > start + i, f"the verdict after press {i}", 30
+        )
+        time.sleep(0.2)  # let the press's later redraws land before the next key
+
+
+def bench_key_split(presses: int) -> dict[str, dict[str, list[float]]] | str:
+    """Where a key's milliseconds go on the 9-block world, as shipped and with the scene update
+    withheld (a diagnosis only: the scene then lags the panel): key to the server's callback,
+    the callback, and its end to the verdict redrawn. The page's ``Date.now()`` and the server's
+    ``time.time()`` read one clock (one machine)."""
+    import os
+
+    if not os.path.exists("/usr/bin/chromium"):
+        return "skipped: /usr/bin/chromium is missing"
+    from browser_support import until, workbench_pages
+
+    import workbench.app as app
+    import workbench.scenes.stack as stack
+
+    calls: list[tuple[float, float]] = []
+    act, update = app.ClientApp.act, stack.BlockScene.update
+
+    def timed_act(self: Any, fn: Callable[[], object], **kw: Any) -> Callable[[Any], None]:
+        handler = act(self, fn, **kw)
+
+        def run(event: Any = None) -> None:
+            t0 = time.time() * 1000
+            handler(event)
+            calls.append((t0, time.time() * 1000))
+
+        return run
+
+    block, _ = big_envs()
+    out: dict[str, dict[str, list[float]]] = {}
+    app.ClientApp.act = timed_act  # type: ignore[method-assign]
+    try:
+        with tempfile.TemporaryDirectory() as tmp, workbench_pages(Path(tmp), "split") as (wb, pages, tabs):
+            page, tab = pages[0], tabs[0]
+            wb.app.catalog.add(block)
+            with tab.lock:
+                tab.ctl.open(block.id)
+                for b in suggest_plan(block)[:-1]:
+                    tab.ctl.place(str(b))
+                tab.refresh()
+            until(lambda: block.id in str(page.locator("#env-title").first.inner_text()), "the title")
+            page.evaluate(_LATENCY_JS)
+            page.evaluate(_KEY_TIMES_JS)
+            for name, scene_update in (("as shipped", update), ("scene update withheld", None)):
+                stack.BlockScene.update = scene_update or (lambda *a, **k: None)  # type: ignore[method-assign]
+                page.evaluate("window.__keys = []")
+                calls.clear()
+                _press(page, _block_keys(block), presses)
+                rows: dict[str, list[float]] = {
+                    "to server": [],
+                    "callback": [],
+                    "to verdict": [],
+                    "total": [],
+                }
+                for key, shown in page.evaluate("window.__keys"):
+                    start, end = next(c for c in calls if c[0] >= key - 1)  # its callback
+                    for part, ms in zip(
+                        rows, (start - key, end - start, shown - end, shown - key), strict=True
+                    ):
+                        rows[part].append(ms)
+                out[name] = rows
+    finally:
+        app.ClientApp.act, stack.BlockScene.update = act, update  # type: ignore[method-assign]
     return out
 
 
@@ -390,7 +484,29 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="fewer repeats and no browser")
     ap.add_argument("--json", type=Path, help="also write the numbers as JSON")
+    ap.add_argument(
+        "--split",
+        action="store_true",
+        help="only where a key's milliseconds go on the 9-block world (browser; about a minute)",
+    )
     args = ap.parse_args(argv)
+    if args.split:
+        split = bench_key_split(40)
+        if isinstance(split, str):
+            print(f"key to verdict, split: {split}")
+            return 0
+        print("key to verdict, 9-block world, headless Chromium (software WebGL), ms: median / p95")
+        for name, rows in split.items():
+            cells = []
+            for part, xs in rows.items():
+                ys = sorted(xs)
+                cells.append(
+                    f"{part} {statistics.median(ys):5.1f} / {ys[min(len(ys) - 1, int(0.95 * len(ys)))]:5.1f}"
+                )
+            print(f"{name:<22} " + "   ".join(cells))
+        if args.json:
+            args.json.write_text(json.dumps({"key_split_ms": split}, indent=2) + "\n")
+        return 0
     n = 10 if args.quick else 50
     edits = bench_edits(n)
     result: dict[str, Any] = {"edits": {}}

@@ -288,9 +288,7 @@ class _Run:
     def read(self, slot: int, lo: int, hi: int, fill: Any) -> Array:
         """What a temporal operator reads of a slot for steps lo..hi: its rows, with ``fill``
         (the operator's identity) past each trace's own end in a batch of several lengths."""
-        x = self.regs[slot]
-        assert x is not None
-        rows = x[0][lo - x[1] : hi - x[1] + 1]
+        rows = self.rows(slot, lo, hi)
         beyond = self.frame.beyond
         if beyond is None:
             return rows

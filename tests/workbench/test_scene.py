@@ -135,6 +135,28 @@ def test_no_node_of_a_draw_reuses_a_name_of_an_earlier_draw(scene: Any) -> None:
         seen |= names
 
 
+def test_a_new_draw_leaves_nothing_of_the_one_before_in_the_scene(scene: Any) -> None:
+    # Found measuring issue 25's key latency: a draw's nodes were removed, but the group frames
+    # above them (``/annotate/grid/d2/obstacles``…, made by viser for a node's missing parents)
+    # stayed, so every environment opened left 3 to 5 empty frames that each tab kept and
+    # traversed on every frame of the session. (The scene API's own registry of live nodes.)
+    def live() -> set[str]:
+        return set(scene._handle_from_node_name)
+
+    catalog = demo_catalog()
+    stack, grid = catalog.filtered(task="blockworld")[0], catalog.filtered(task="pathplanning")[0]
+    view = EnvScene(scene, "/annotate", on_pick=lambda _step: None)
+    replay = ReplayScene(scene, "/replay")
+    side = ReplaySide("planner", Verdict(status="safe"), (tuple(grid.env.start),))
+    counts = set()
+    for _ in range(4):  # the first round adds each part's own frame (``/annotate/grid``), once
+        view.draw(grid)
+        view.draw(stack)
+        replay.draw(scene_of(grid), (side, side))
+        counts.add(len(live()))
+    assert len(counts) == 1, f"nodes left behind by earlier draws: {sorted(counts)}"
+
+
 # -- issue 25 item 13: the block-world replay ---------------------------------------------------
 
 

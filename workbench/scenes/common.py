@@ -78,9 +78,12 @@ AGENT_COLOR_HEX: tuple[str, ...] = tuple("#{:02x}{:02x}{:02x}".format(*c) for c 
 _DRAWS = itertools.count()
 
 
-def fresh(root: str) -> str:
-    """A subtree name under ``root`` that no earlier draw has used."""
-    return f"{root}/d{next(_DRAWS)}"
+def fresh(scene: SceneApi, root: str) -> tuple[str, SceneNodeHandle]:
+    """A subtree name under ``root`` that no earlier draw has used, and a frame there: removing it
+    after the draw's nodes takes the group frames viser made above them (``…/d2/obstacles``)
+    too, which otherwise stayed in every tab, 3 to 5 per environment opened."""
+    name = f"{root}/d{next(_DRAWS)}"
+    return name, scene.add_frame(name, show_axes=False)
 
 
 @dataclass(frozen=True)

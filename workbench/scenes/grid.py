@@ -144,6 +144,7 @@ class GridScene:
         self.scene = scene
         self.root = root
         self.base = root  # where the nodes of the current draw live (a fresh subtree per draw)
+        self._frame: SceneNodeHandle | None = None  # the frame at self.base (cleared with it)
         self.on_click = on_click
         self.handles: list[SceneNodeHandle] = []
         self.robots: dict[str, SceneNodeHandle] = {}
@@ -178,7 +179,7 @@ class GridScene:
                 named ``agent`` or ``side/agent`` starts at that agent's start.
         """
         self.clear()
-        self.base = fresh(self.root)
+        self.base, self._frame = fresh(self.scene, self.root)
         self.width, self.height = w, h = layout.width, layout.height
         self.window = window
         self.obstacles = frozenset((int(o[0]), int(o[1])) for o in layout.obstacles)
@@ -498,6 +499,9 @@ class GridScene:
         """Remove every node of this scene."""
         for h in self.nodes():
             h.remove()
+        if self._frame is not None:
+            self._frame.remove()
+            self._frame = None
         self.handles.clear()
         self.paths.clear()
         self.hints.clear()

@@ -84,6 +84,7 @@ class BlockScene:
         self.root = root
         self.label_scale = label_scale
         self.base = root  # where the nodes of the current draw live (a fresh subtree per draw)
+        self._frame: SceneNodeHandle | None = None  # the frame at self.base (cleared with it)
         self.offset = offset
         self.on_click = on_click
         self.boxes: dict[str, BoxHandle] = {}
@@ -112,7 +113,7 @@ class BlockScene:
             status: A second line under the title (replay: the verdict).
         """
         self.clear()
-        self.base = fresh(self.root)
+        self.base, self._frame = fresh(self.scene, self.root)
         self.blocks = layout.items
         n = len(self.blocks)
         ox, oy = self.offset
@@ -230,6 +231,9 @@ class BlockScene:
         """Remove every node of this scene."""
         for h in self.nodes():
             h.remove()
+        if self._frame is not None:
+            self._frame.remove()
+            self._frame = None
         self.table = None
         self.title = None
         self.status = None
