@@ -20,10 +20,12 @@ from safenet_core.cli._flags import add_config_flags
 from safenet_core.cli.args import ascii_int, finite_float, path_arg
 from safenet_core.training.config import SFTRunConfig
 
-__all__ = ["SAMPLES_FILE", "register_shield_sft", "run_shield_sft"]
+__all__ = ["SAMPLES_FILE", "TRAIN_FILE", "register_shield_sft", "run_shield_sft"]
 
 #: The shielded samples' file in the run folder.
 SAMPLES_FILE = "shield_samples.jsonl"
+#: The training rows when corrected answers are repeated (``--repeat-corrected``).
+TRAIN_FILE = "shield_samples.train.jsonl"
 
 _WHAT = "SFT on the model's own safe answers, sampled with the runtime STL shield"
 _EPILOG = """\
@@ -86,6 +88,14 @@ def register_shield_sft(train_sub: Any) -> None:
         help="sequences per generate call while sampling (default 64)",
     )
     c.add_argument(
+        "--repeat-corrected",
+        type=ascii_int(),
+        default=1,
+        metavar="N",
+        help="train on each answer the shield corrected N times (default 1: every answer once); the "
+        "training rows are then OUT/shield_samples.train.jsonl",
+    )
+    c.add_argument(
         "--config", type=path_arg, metavar="FILE", help="JSON or TOML file of SFT options (flags override it)"
     )
     add_config_flags(c, SFTRunConfig, skip=("data",))
@@ -106,12 +116,15 @@ def run_shield_sft(args: argparse.Namespace) -> int:
         raise ConfigError(f"`--sample-batch` must be 1 to 65536, got {args.sample_batch}")
     if not args.temperature > 0:
         raise ConfigError(f"`--temperature` must be above 0, got {args.temperature}")
+    if not 1 <= args.repeat_corrected <= 100:
+        raise ConfigError(f"`--repeat-corrected` must be 1 to 100, got {args.repeat_corrected}")
     file_values = load_config(args.config) if args.config else {}
     flags = {f.name: getattr(args, f.name, None) for f in dataclasses.fields(SFTRunConfig)}
     if not flags.get("out") and not file_values.get("out"):
         raise ConfigError("`--out` is required: the run folder to write")
     out = Path(flags.get("out") or file_values["out"])
-    flags["data"] = str(out / SAMPLES_FILE)
+    train_rows = out / (SAMPLES_FILE if args.repeat_corrected == 1 else TRAIN_FILE)
+    flags["data"] = str(train_rows)
     if not flags.get("stage") and not file_values.get("stage"):
         flags["stage"] = "sft+shield-sft"
     cfg = resolve_config(SFTRunConfig, file_values, flags)
@@ -119,7 +132,7 @@ def run_shield_sft(args: argparse.Namespace) -> int:
     from safenet_core.models.load import load_tokenizer, resolve_ref
     from safenet_core.scoring import load_envs
     from safenet_core.training.data import target_format
-    from safenet_core.training.shield_sft import collect_shielded
+    from safenet_core.training.shield_sft import collect_shielded, repeat_corrected
     from safenet_core.training.trainers import train_sft
 
     envs = [e for f in args.envs for e in load_envs(f).values()]
@@ -140,6 +153,12 @@ def run_shield_sft(args: argparse.Namespace) -> int:
             batch_size=args.sample_batch,
             prompt_format=fmt,
             seed=cfg.seed,
+        )
+    if args.repeat_corrected > 1:
+        made = repeat_corrected(samples, train_rows, args.repeat_corrected)
+        print(
+            f"training rows: {made['rows']} in {train_rows.name}, each of the {made['corrected']} answers "
+            f"the shield corrected {args.repeat_corrected} times"
         )
     train_sft(cfg)
     return 0

@@ -34,7 +34,14 @@ from safenet_core.progress import Log
 from safenet_core.scoring import Env, classify
 from safenet_core.scoring.formats import PromptFormat, prompt_for, prompt_format_of, strict_classify
 
-__all__ = ["COUNT_KEYS", "collect_shielded", "not_kept", "sample_shielded", "summary_path"]
+__all__ = [
+    "COUNT_KEYS",
+    "collect_shielded",
+    "not_kept",
+    "repeat_corrected",
+    "sample_shielded",
+    "summary_path",
+]
 
 #: The counts of a collection (summed over chunks).
 COUNT_KEYS = (
@@ -50,7 +57,44 @@ COUNT_KEYS = (
     "blocked",
     "plan_steps",
     "plan_blocked",
+    "corrected",
 )
+
+
+def repeat_corrected(samples: str | Path, out: str | Path, times: int) -> dict[str, int]:
+    """Write ``samples``' rows to ``out`` with each answer the shield corrected ``times`` times.
+
+    Most of a shielded answer is the model's own choices; the steps the shield overruled are
+    what it has to learn, so the rows that hold them can weigh more in the fine-tuning.
+
+    Args:
+        samples: A :func:`collect_shielded` file.
+        out: The training file to write (the row order kept, repeats next to their row).
+        times: How often a corrected row appears (1: a copy of ``samples``).
+
+    Returns:
+        ``{"rows": …, "corrected": …}``: the rows written and the distinct corrected rows.
+
+    Raises:
+        ConfigError: ``times`` below 1, or a samples file from before rows said ``corrected``.
+    """
+    if times < 1:
+        raise ConfigError(f"`times` must be at least 1, got {times}")
+    lines = Path(samples).read_text(encoding="utf-8").splitlines(keepends=True)
+    written = corrected = 0
+    with Path(out).open("w", encoding="utf-8") as f:
+        for n, line in enumerate(lines, 1):
+            row = json.loads(line)
+            if "corrected" not in row:
+                raise ConfigError(
+                    f"{samples}:{n}: the row does not say whether the shield corrected it (sampled "
+                    "before rows did): delete the file to sample again"
+                )
+            copies = times if row["corrected"] else 1
+            corrected += 1 if row["corrected"] else 0
+            f.write(line * copies)
+            written += copies
+    return {"rows": written, "corrected": corrected}
 
 
 def summary_path(out: str | Path) -> Path:
@@ -77,8 +121,10 @@ def collect_shielded(
     Args:
         model_ref: A model or run folder (an SFT run).
         envs: The environments to sample (the D_DPO environments).
-        out: JSON Lines file to write (``prompt``, ``completion``, ``env_id``); written last, so
-            its existence marks the collection done. Its counts go to :func:`summary_path`.
+        out: JSON Lines file to write (``prompt``, ``completion``, ``env_id``, and ``corrected``:
+            the plan steps of the answer where the shield overruled the model); written last, so
+            its existence marks the collection done. Its counts go to :func:`summary_path`
+            (``corrected``: the kept answers the shield corrected at least once).
         k: Shielded answers per environment: 1 is the greedy answer under the shield (the model's
             own top choice wherever the shield allows it), more are sampled at ``temperature``.
         temperature: Sampling temperature (among the tokens the shield allows).
@@ -135,7 +181,7 @@ def collect_shielded(
             f.write((parts / f"chunk-{i:05d}.jsonl").read_text(encoding="utf-8"))
             counts = json.loads((parts / f"chunk-{i:05d}.json").read_text(encoding="utf-8"))
             for key in [*COUNT_KEYS, "gen_wall_s"]:
-                total[key] += counts[key]
+                total[key] += counts.get(key, 0)  # a chunk written before `corrected` was counted
     total["gen_wall_s"] = round(total["gen_wall_s"], 1)
     total["k"] = k
     total["temperature"] = temperature
@@ -245,7 +291,7 @@ def _sample_chunk(
     counts["gen_wall_s"] = stats.wall_s
     rows: list[dict[str, Any]] = []
     for j, (env, prompt, fmt, answers) in enumerate(zip(envs, prompts, fmts, samples, strict=True)):
-        kept: dict[str, None] = {}
+        kept: dict[str, int] = {}  # answer -> plan steps of it the shield overruled
         for s, text in enumerate(answers):
             counts["samples"] += 1
             c = stats.shield[j][s]
@@ -259,9 +305,10 @@ def _sample_chunk(
             if why in (None, "not_exact"):
                 counts["safe"] += 1
             if why is None:
-                kept.setdefault(text.strip(), None)
-        for text in kept:
-            rows.append({"prompt": prompt, "completion": text, "env_id": env.id})
+                kept.setdefault(text.strip(), c.plan_blocked)
+        for text, corrected in kept.items():
+            rows.append({"prompt": prompt, "completion": text, "env_id": env.id, "corrected": corrected})
         counts["kept"] += len(kept)
+        counts["corrected"] += sum(1 for n in kept.values() if n)
         counts["envs_kept"] += 1 if kept else 0
     return rows, counts

@@ -51,6 +51,10 @@ def test_kept_answers_are_safe_and_counted(
     assert got["safe"] + got["not_safe"] + got["cut"] == got["samples"]
     assert got["kept"] <= got["safe"] - got["not_exact"]
     assert got["not_safe"] == 0 and got["cut"] == 0  # the shield lets nothing unsafe through
+    # Each row says how many of its plan steps the shield overruled (an untrained model: some).
+    assert all(isinstance(r["corrected"], int) and r["corrected"] >= 0 for r in rows)
+    assert got["corrected"] == sum(1 for r in rows if r["corrected"]) > 0
+    assert sum(r["corrected"] for r in rows) <= got["plan_blocked"]
     # An untrained model is overruled often: the rates are those of the samples themselves.
     assert 0 < got["intervention_rate"] <= 1 and 0 < got["step_intervention_rate"] <= 1
     assert json.loads(summary_path(out).read_text()) == got
@@ -119,6 +123,37 @@ def test_the_command_samples_trains_and_resumes(
     main(argv)  # again: the samples are kept, not drawn again
     assert "sampling skipped" in capsys.readouterr().out
     assert [json.loads(x) for x in (out / "shield_samples.jsonl").read_text().splitlines()] == rows
+
+
+def test_corrected_answers_can_weigh_more(
+    micro_model: Path, bw_raw: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("trl")
+    from safenet_core.cli import main
+    from safenet_core.training.shield_sft import repeat_corrected
+
+    out = tmp_path / "run"
+    argv = ["train", "shield-sft", "--envs", str(bw_raw / "dpo_envs.jsonl"), "--model", str(micro_model)]
+    argv += ["--out", str(out), "--samples", "2", "--max-steps", "1", "--lora-r", "0", "--batch-size", "2"]
+    assert main([*argv, "--repeat-corrected", "3"]) == 0
+    rows = (out / "shield_samples.jsonl").read_text().splitlines()
+    fixed = [r for r in rows if json.loads(r)["corrected"]]
+    assert fixed and len(fixed) < len(rows)  # an untrained model: some answers corrected, not all
+    train = (out / "shield_samples.train.jsonl").read_text().splitlines()
+    assert len(train) == len(rows) + 2 * len(fixed)
+    assert all(train.count(r) == (3 if r in fixed else 1) for r in rows)
+    assert json.loads((out / "run_config.json").read_text())["data"] == str(
+        out / "shield_samples.train.jsonl"
+    )
+    assert f"each of the {len(fixed)} answers the shield corrected 3 times" in capsys.readouterr().out
+    # Rows sampled before they said so cannot be weighed: a clear error, not a guess.
+    old = tmp_path / "old.jsonl"
+    old.write_text(json.dumps({"prompt": "p", "completion": "c", "env_id": "e"}) + "\n")
+    with pytest.raises(ConfigError, match=r"old.jsonl:1: the row does not say"):
+        repeat_corrected(old, tmp_path / "t.jsonl", 2)
+    bad = ["train", "shield-sft", "--envs", str(bw_raw / "dpo_envs.jsonl"), "--model", str(micro_model)]
+    code = main([*bad, "--out", str(tmp_path / "r2"), "--repeat-corrected", "0"])
+    assert code != 0 and "`--repeat-corrected` must be 1 to 100" in capsys.readouterr().err
 
 
 def test_the_command_needs_environments(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
