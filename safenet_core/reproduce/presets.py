@@ -73,6 +73,10 @@ class ReproducePreset:
             ``sft+shield-sft`` greedy without the shield (paired against SFT) and shielded.
         shield_samples: Shielded answers per D_DPO environment for ``shield_sft`` (1: the greedy
             answer under the shield; more: sampled at temperature 1, the distinct safe ones kept).
+        shield_sft_envs: SFT environments sampled for ``shield_sft`` beside the D_DPO ones (the
+            first of ``sft_envs.jsonl``; 0: D_DPO only). The SFT model fits its own training
+            environments no better than new ones (its interventions there are as frequent), and
+            more environments taught it more than more rounds on the same ones.
         eval_k: Samples for best-of-k decoding of the final stage (0: greedy only).
         eval_batch: Prompts per generate call.
         constrained: Also evaluate the final stage with constrained decoding (any tokenizer;
@@ -102,6 +106,7 @@ class ReproducePreset:
     grpo: GRPORunConfig | None = None
     shield_sft: SFTRunConfig | None = None
     shield_samples: int = 4
+    shield_sft_envs: int = 0
     max_base_rows: int | None = None
     sft_target: Literal["data", "canonical"] = "data"
     dpo_chosen: Literal["data", "canonical"] = "data"
@@ -233,11 +238,16 @@ _TINY = replace(
     shielded=True,
     # Measured: 8 samples and 2 epochs gave block world +2.5 points over SFT (1 epoch of 4
     # samples: +1.4) but path planning none (-0.2), at 7 minutes more of the 30.
+    # Block world's shield-sft stage samples 16,000 SFT environments besides D_DPO: from seed 0's
+    # SFT model (53.9 %) that gave 62.1 % greedy (+51 / -9, p 3.1e-8) where D_DPO alone gave
+    # 56.2 % (p 0.104); 4 more minutes to sample and 5 to train (bench/results/shield-sft/
+    # tiny-blockworld-seed0-expert-iteration/eval-wide/). Path planning's is unmeasured so.
     per_task={
+        "blockworld": {"shield_sft_envs": 16000},
         "pathplanning": {
             "dpo": replace(_TINY_DPO, epochs=1),
             "dpo_samples": 4,
-        }
+        },
     },
     notes=(
         "tiny preset: a 0.97M-parameter Llama (hidden 128, 4 layers) built locally and trained from "
@@ -259,7 +269,7 @@ _TINY = replace(
         "answers, temperature 1, no KL term), rewarded by the reward machine (strict: invalid < unsafe < "
         "safe); every stage also decoded with the runtime STL shield, whose intervention rate is the share "
         "of choices the shield overruled",
-        _SHIELD_SFT_NOTE,
+        _SHIELD_SFT_NOTE + "; block world samples the first 16,000 SFT environments as well",
     ),
 )
 
@@ -383,6 +393,7 @@ _MICRO = replace(
     ),
     shield_sft=replace(_MICRO_SFT, max_steps=2),
     shield_samples=2,
+    shield_sft_envs=4,
     max_base_rows=12,
     dpo_source="both",
     dpo_samples=2,

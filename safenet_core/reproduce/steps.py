@@ -146,11 +146,17 @@ def dpo_pairs(preset: ReproducePreset, data: Path, sft: str, out: Path, seed: in
 
 
 def shield_samples(preset: ReproducePreset, data: Path, sft: str, out: Path, seed: int, log: Log) -> None:
-    """The shield-sft stage's data: the SFT model's safe shielded samples on the D_DPO environments."""
+    """The shield-sft stage's data: the SFT model's safe shielded samples on the D_DPO environments
+    (and the first ``preset.shield_sft_envs`` SFT environments)."""
+    from itertools import islice
+
     from safenet_core.scoring import load_envs
+    from safenet_core.tasks.envs import iter_envs
     from safenet_core.training.shield_sft import collect_shielded
 
     envs = list(load_envs(data / "dpo_envs.jsonl").values())
+    if preset.shield_sft_envs:
+        envs += islice(iter_envs(data / "sft_envs.jsonl"), preset.shield_sft_envs)
     collect_shielded(
         sft,
         envs,

@@ -71,15 +71,21 @@ def test_micro_pipeline_runs_and_resumes(tmp_path: Path) -> None:
             assert (d / f).is_file(), f
         for stage in ("base", "sft", "dpo", "grpo", "shield_sft"):
             assert json.loads((d / "runs" / stage / "summary.json").read_text())["steps"] > 0
-        # shield-sft: from SFT, on its own safe shielded samples of the D_DPO environments.
+        # shield-sft: from SFT, on its own safe shielded samples of the D_DPO environments and
+        # the preset's first `shield_sft_envs` SFT environments.
         ss = json.loads((d / "runs" / "shield_sft" / "run_config.json").read_text())
         assert ss["data"] == str(d / "runs" / "shield_sft_data.jsonl") and ss["stage"] == "sft+shield-sft"
         assert ss["model"] == str(d / "runs" / "sft") and ss["prompt_format"] == "compact"
         ss_envs = load_envs(d / "data" / "compact" / "dpo_envs.jsonl")
+        extra = list(load_envs(d / "data" / "compact" / "sft_envs.jsonl").values())
+        extra = extra[: PRESETS["micro"].shield_sft_envs]
+        assert extra and not set(ss_envs) & {e.id for e in extra}
+        ss_envs.update((e.id, e) for e in extra)
         ss_rows = [json.loads(x) for x in (d / "runs" / "shield_sft_data.jsonl").read_text().splitlines()]
         assert ss_rows and all(
             classify(ss_envs[r["env_id"]], r["completion"]).status == "safe" for r in ss_rows
         )
+        assert {r["env_id"] for r in ss_rows} & {e.id for e in extra}  # the SFT environments sampled
         collected = reports[task]["shield_sft_samples"]["sft+shield-sft"]
         assert collected["kept"] == len(ss_rows) and collected["not_safe"] == 0, collected
         assert collected["samples"] == PRESETS["micro"].shield_samples * len(ss_envs)
