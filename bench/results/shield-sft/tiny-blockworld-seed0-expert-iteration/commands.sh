@@ -46,3 +46,39 @@ done
   --model $OUT/wide --model $OUT/wide-round2 --model $OUT/wide-round3 --model $OUT/wide-round4 \
   --model $OUT/wide-round5 \
   --envs $D/data/compact/test.jsonl --decode greedy --decode shielded --prompt-format compact --out $OUT/eval-wide
+
+# Rounds 6-10 on new environments: every SFT environment had been sampled once by round 5, so
+# 96,000 more block worlds from the generator's seed 1 (the tiny preset's sizes), less any whose
+# id is in seed 0's D_SFT, D_DPO or D_test (16 were; none in D_test), 16,000 per round, each
+# round again with the D_DPO environments (fresh/fresh<k>_envs.jsonl, not committed: rebuilt here).
+F=$OUT/fresh
+.venv/bin/python -m safenet_core data build --task blockworld --seed 1 --n-sft 96000 --n-dpo 1 --n-test 1 \
+  --sft-variants 1 --out $F/raw
+.venv/bin/python - "$D/data/compact" "$F" <<'PY'
+import json, sys
+seed0, fresh = sys.argv[1], sys.argv[2]
+seen = {json.loads(line)["id"] for f in ("test", "dpo_envs", "sft_envs") for line in open(f"{seed0}/{f}.jsonl")}
+kept = []
+for line in open(f"{fresh}/raw/sft_envs.jsonl"):
+    i = json.loads(line)["id"]
+    if i not in seen:
+        seen.add(i)
+        kept.append(line)
+for k in range(len(kept) // 16000):
+    open(f"{fresh}/fresh{k + 1}_envs.jsonl", "w").writelines(kept[k * 16000 : (k + 1) * 16000])
+PY
+prev=$OUT/wide-round5
+for r in 6 7; do
+  .venv/bin/python -m safenet_core train shield-sft --envs $D/data/compact/dpo_envs.jsonl \
+    --envs $F/fresh$((r - 5))_envs.jsonl --model $prev --out $OUT/wide-round$r $SETTINGS
+  prev=$OUT/wide-round$r
+done
+# Round 7 again with every answer the shield corrected repeated 3 times (the same samples), and a
+# round 8 at lr 3e-4 on the third 16,000; then the new models greedy and shielded (eval-fresh/).
+.venv/bin/python -m safenet_core train shield-sft --envs $D/data/compact/dpo_envs.jsonl --envs $F/fresh2_envs.jsonl \
+  --model $OUT/wide-round6 --out $OUT/wide-round7-rc3 $SETTINGS --repeat-corrected 3
+.venv/bin/python -m safenet_core train shield-sft --envs $D/data/compact/dpo_envs.jsonl --envs $F/fresh3_envs.jsonl \
+  --model $OUT/wide-round7 --out $OUT/wide-round8-lr3e-4 $(echo $SETTINGS | sed 's/--learning-rate 1e-4/--learning-rate 3e-4/')
+.venv/bin/python -m safenet_core evaluate --model $D/runs/sft --model $OUT/wide-round5 --model $OUT/wide-round6 \
+  --model $OUT/wide-round7 --model $OUT/wide-round7-rc3 --model $OUT/wide-round8-lr3e-4 \
+  --envs $D/data/compact/test.jsonl --decode greedy --decode shielded --prompt-format compact --out $OUT/eval-fresh
