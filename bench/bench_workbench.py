@@ -268,36 +268,22 @@ def bench_page_load(loads: int) -> list[float] | str:
 
 
 # In the page's own clock: a key's time (capture phase, before the page handles it) to the first
-# change of the verdict panel's text after it (the server's answer drawn).
+# change of the verdict panel's text after it (the server's answer drawn). Each press's key and
+# verdict on the wall clock too (window.__keys), to set against the server's.
 _LATENCY_JS = """
 (() => {
-  window.__lat = []; let t0 = null, before = null;
+  window.__lat = []; window.__keys = []; let t0 = null, key = null, before = null;
   const verdict = () => { const v = document.querySelector('#verdict'); return v ? v.innerText : ''; };
   document.addEventListener('keydown', (e) => {
     // The first real key of each press (the bench arms it): modifiers and keys the page itself
     // dispatches while handling one are not new presses.
     if (!window.__armed || ['Shift', 'Control', 'Alt', 'Meta'].includes(e.key)) return;
-    window.__armed = false; t0 = performance.now(); before = verdict();
+    window.__armed = false; t0 = performance.now(); key = Date.now(); before = verdict();
   }, true);
   new MutationObserver(() => {
-    if (t0 !== null && verdict() !== before) { window.__lat.push(performance.now() - t0); t0 = null; }
-  }).observe(document.body, {subtree: true, childList: true, characterData: true});
-})()
-"""
-
-
-# Beside _LATENCY_JS: each press's key and verdict on the wall clock, to set against the server's.
-_KEY_TIMES_JS = """
-(() => {
-  window.__keys = []; let key = null, before = null;
-  const verdict = () => { const v = document.querySelector('#verdict'); return v ? v.innerText : ''; };
-  // On window, so it sees a press before _LATENCY_JS (on document) disarms it.
-  window.addEventListener('keydown', (e) => {
-    if (!window.__armed || ['Shift', 'Control', 'Alt', 'Meta'].includes(e.key)) return;
-    key = Date.now(); before = verdict();
-  }, true);
-  new MutationObserver(() => {
-    if (key !== null && verdict() !== before) { window.__keys.push([key, Date.now()]); key = null; }
+    if (t0 !== null && verdict() !== before) {
+      window.__lat.push(performance.now() - t0); window.__keys.push([key, Date.now()]); t0 = null;
+    }
   }).observe(document.body, {subtree: true, childList: true, characterData: true});
 })()
 """
@@ -399,7 +385,6 @@ def bench_key_split(presses: int) -> dict[str, dict[str, list[float]]] | str:
                 tab.refresh()
             until(lambda: block.id in str(page.locator("#env-title").first.inner_text()), "the title")
             page.evaluate(_LATENCY_JS)
-            page.evaluate(_KEY_TIMES_JS)
             for name, scene_update in (("as shipped", update), ("scene update withheld", None)):
                 stack.BlockScene.update = scene_update or (lambda *a, **k: None)  # type: ignore[method-assign]
                 page.evaluate("window.__keys = []")

@@ -103,6 +103,24 @@ def test_bad_options_are_refused(micro_model: Path, bw_raw: Path, tmp_path: Path
         collect_shielded(str(micro_model), envs, tmp_path / "a.jsonl", k=0)
 
 
+def _command(model: Path, bw_raw: Path, out: Path) -> list[str]:
+    """``safenet train shield-sft`` on the block-world D_DPO environments, one training step."""
+    envs, steps = str(bw_raw / "dpo_envs.jsonl"), ["--max-steps", "1", "--lora-r", "0", "--batch-size", "2"]
+    return [
+        "train",
+        "shield-sft",
+        "--envs",
+        envs,
+        "--model",
+        str(model),
+        "--out",
+        str(out),
+        "--samples",
+        "2",
+        *steps,
+    ]
+
+
 def test_the_command_samples_trains_and_resumes(
     micro_model: Path, bw_raw: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -110,8 +128,7 @@ def test_the_command_samples_trains_and_resumes(
     from safenet_core.cli import main
 
     out = tmp_path / "run"
-    argv = ["train", "shield-sft", "--envs", str(bw_raw / "dpo_envs.jsonl"), "--model", str(micro_model)]
-    argv += ["--out", str(out), "--samples", "2", "--max-steps", "1", "--lora-r", "0", "--batch-size", "2"]
+    argv = _command(micro_model, bw_raw, out)
     assert main(argv) == 0
     rows = [json.loads(x) for x in (out / "shield_samples.jsonl").read_text().splitlines()]
     counts = json.loads((out / "shield_samples.summary.json").read_text())
@@ -133,8 +150,7 @@ def test_corrected_answers_can_weigh_more(
     from safenet_core.training.shield_sft import repeat_corrected
 
     out = tmp_path / "run"
-    argv = ["train", "shield-sft", "--envs", str(bw_raw / "dpo_envs.jsonl"), "--model", str(micro_model)]
-    argv += ["--out", str(out), "--samples", "2", "--max-steps", "1", "--lora-r", "0", "--batch-size", "2"]
+    argv = _command(micro_model, bw_raw, out)
     assert main([*argv, "--repeat-corrected", "3"]) == 0
     rows = (out / "shield_samples.jsonl").read_text().splitlines()
     fixed = [r for r in rows if json.loads(r)["corrected"]]
@@ -151,8 +167,7 @@ def test_corrected_answers_can_weigh_more(
     old.write_text(json.dumps({"prompt": "p", "completion": "c", "env_id": "e"}) + "\n")
     with pytest.raises(ConfigError, match=r"old.jsonl:1: the row does not say"):
         repeat_corrected(old, tmp_path / "t.jsonl", 2)
-    bad = ["train", "shield-sft", "--envs", str(bw_raw / "dpo_envs.jsonl"), "--model", str(micro_model)]
-    code = main([*bad, "--out", str(tmp_path / "r2"), "--repeat-corrected", "0"])
+    code = main([*_command(micro_model, bw_raw, tmp_path / "r2"), "--repeat-corrected", "0"])
     assert code != 0 and "`--repeat-corrected` must be 1 to 100" in capsys.readouterr().err
 
 
