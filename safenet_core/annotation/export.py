@@ -535,11 +535,16 @@ def _corrected(
 def _ranked(entry: EnvEntry, trajectories: list[Trajectory]) -> list[Trajectory]:
     """The candidates with every unsafe one ranked by its task's one key (:meth:`Task.rank_unsafe`).
 
-    Annotators' negatives, corrected model answers and generated negatives come with different
-    (or no) ranks; pairing them as they come would compare one's rank with another's reward.
+    Annotators' negatives and corrected model answers come with no rank (pairing them as they
+    come would compare one's rank with another's reward): each is parsed back and ranked. The
+    builder's answers come ranked by that key already (:meth:`Task.dpo_negatives`).
     """
     unsafe = [i for i, t in enumerate(trajectories) if t.status == "unsafe"]
     if len(unsafe) < 2:
+        return trajectories
+    # Parsing the builder's answers back to rank them again was 10 % of an export.
+    unsafe = [i for i in unsafe if trajectories[i].rank is None]
+    if not unsafe:
         return trajectories
     plans = [entry.domain.parse(trajectories[i].text).plan for i in unsafe]
     ranks = entry.domain.rank_unsafe(entry.env, plans)

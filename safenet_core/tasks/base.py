@@ -31,7 +31,7 @@ from __future__ import annotations
 import enum
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Generic, Literal, Protocol, TypeVar
 
@@ -48,7 +48,7 @@ from safenet_core.prompts.tags import AnswerPieces
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import Formula, stack_traces, to_text
 
-__all__ = ["END", "Parsed", "PlanEnd", "Scene", "SceneAgent", "SceneKind", "Task", "TaskBase"]
+__all__ = ["END", "Parsed", "PlanEnd", "Scene", "SceneAgent", "SceneKind", "Task", "TaskBase", "ranked_by_reward"]
 
 E = TypeVar("E")
 P = TypeVar("P")
@@ -345,6 +345,11 @@ class Task(Protocol[E, P, V]):
     ) -> list[Trajectory]:
         """The dataset builder's D_DPO answers around a safe plan (safe, unsafe and invalid ones).
 
+        An unsafe answer may carry its :meth:`rank_unsafe` key as ``rank`` (the builder knows
+        its plans; a session export parses back and ranks only the unsafe answers without one).
+        A rank given must be exactly that key: tests/safenet_core/tasks/test_dpo_negatives_ranks.py
+        holds the built-in tasks to it.
+
         Args:
             env: The environment.
             plan: A safe plan (an annotator's golden).
@@ -463,6 +468,16 @@ class Task(Protocol[E, P, V]):
             ConfigError: Infeasible, or a typed formula the planner cannot solve.
         """
         ...
+
+
+def ranked_by_reward(trajectories: list[Trajectory]) -> list[Trajectory]:
+    """A builder's answers with each unsafe one's ``rank`` set to ``(reward,)``: the key
+    :meth:`TaskBase.rank_unsafe` gives it, for a builder that scored its plans with the task's
+    own reward machine (the batched pass gives each plan its lone reward bit for bit)."""
+    return [
+        replace(t, rank=(float(t.reward),)) if t.status == "unsafe" and t.reward is not None else t
+        for t in trajectories
+    ]
 
 
 def _to_json(obj: Any) -> Any:
@@ -625,7 +640,8 @@ class TaskBase(ABC, Generic[E, P, V]):
     ) -> list[Trajectory]: ...
 
     def rank_unsafe(self, env: E, plans: Sequence[P]) -> list[tuple[float, ...]]:
-        """The reward machine's reward of each plan (higher is better; an illegal plan ranks 0).
+        """The reward machine's reward of each plan (higher is better; an illegal plan ranks 0;
+        :func:`ranked_by_reward` gives a builder's scored answers the same key).
 
         What :meth:`check` would give each, in one batched reward-machine pass over traces of
         every length (an export ranked every environment's unsafe answers one at a time: 13 % of

@@ -72,7 +72,7 @@ from safenet_core.prompts.tags import AnswerPieces, find_answer
 from safenet_core.reward.live import LivePrefix, live_states
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import And, Eventually, Formula, conjuncts, parse, signals, to_text
-from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, SceneAgent, Task, TaskBase
+from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, SceneAgent, Task, TaskBase, ranked_by_reward
 from safenet_core.tasks.entries import ConstraintView, LiveCheck, first_failure, where_decided
 from safenet_core.tasks.pathplanning import MAX_COORD, MOVES, PAPER_CELL, cell_text
 
@@ -1155,7 +1155,7 @@ class MultiRobotTask(TaskBase[mr.MultiRobotEnv, Paths, MultiRobotPromptVariant])
         seed: int,
     ) -> list[Trajectory]:
         """The builder's answers around a safe plan (it comes first; the planner adds more)."""
-        return dpo_trajectories(env, variant, rng, seed, MultiRobotDataConfig(), golden=plan)
+        return ranked_by_reward(dpo_trajectories(env, variant, rng, seed, MultiRobotDataConfig(), golden=plan))
 
     def dpo_answers(
         self,

@@ -29,7 +29,7 @@ from safenet_core.prompts.tags import AnswerPieces
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import And, CmpOp, Compare, Const, Eventually, Formula, Var, to_text
 from safenet_core.stl.formula import conjuncts
-from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, SceneAgent, Task, TaskBase
+from safenet_core.tasks.base import END, Parsed, PlanEnd, Scene, SceneAgent, Task, TaskBase, ranked_by_reward
 from safenet_core.tasks.entries import ConstraintView, LiveCheck, first_failure, where_decided
 
 __all__ = [
@@ -382,7 +382,7 @@ class PathPlanningTask(TaskBase[pp.PathEnv, Route, prompts.PathPromptVariant]):
         seed: int,
     ) -> list[Trajectory]:
         """The builder's answers for the environment (its safe plans come from the planner)."""
-        return data.dpo_trajectories(env, variant, rng, seed, data.PathDataConfig())
+        return ranked_by_reward(data.dpo_trajectories(env, variant, rng, seed, data.PathDataConfig()))
 
     def dpo_answers(
         self,
