@@ -152,7 +152,7 @@ class PathEnv(BaseModel):
     @cached_property
     def spec(self) -> str:
         """The specification in canonical Unicode STL over signals x and y."""
-        return to_text(spec_formula(self))
+        return to_text(self.formula)
 
     @cached_property
     def formula(self) -> Formula:

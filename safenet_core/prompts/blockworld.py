@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import itertools
 import re
+from functools import lru_cache
 from typing import Literal
 
 import numpy as np
@@ -195,9 +196,14 @@ def render_prompt(env: BlockWorldEnv, variant: BlockPromptVariant | None = None)
         sym=symbols(v.notation),
         zero=number(0, v.numbers),
         example_bag=v.separator.join(EXAMPLE_ENV.blocks),
-        example_spec=rules_text(EXAMPLE_FORMULA, v.notation, v.parens, v.numbers),
+        example_spec=_example_spec(v.notation, v.parens, v.numbers),
         example_answer=render_answer(EXAMPLE_ORDER, v),
     )
+
+
+@lru_cache(maxsize=64)  # the worked example's rules: the same in every prompt of a notation
+def _example_spec(notation: Notation, parens: Parens, numbers: Numbers) -> str:
+    return rules_text(EXAMPLE_FORMULA, notation, parens, numbers)
 
 
 class ParsedOrder(BaseModel):

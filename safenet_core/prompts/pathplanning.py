@@ -228,10 +228,6 @@ def render_prompt(env: PathEnv, variant: PathPromptVariant | None = None) -> str
     """
     v = variant or PathPromptVariant()
     axes = (v.axes[0], v.axes[1])
-
-    def cells(cs: tuple[Cell, ...]) -> str:
-        return ", ".join(v.state_cell(c) for c in cs) if cs else "none"
-
     return _TEMPLATE.format(
         agent=v.agent,
         start=v.start,
@@ -245,18 +241,30 @@ def render_prompt(env: PathEnv, variant: PathPromptVariant | None = None) -> str
         hm1=env.height - 1,
         start_cell=v.state_cell(env.start),
         goal_cell=v.state_cell(env.goal),
-        obstacles=cells(env.obstacles),
+        obstacles=_cells(v, env.obstacles),
         spec=v.rules(spec_formula(env, axes)),
         sym=symbols(v.notation),
         answer=ANSWER_TAG,
-        ex_width=EXAMPLE_ENV.width,
-        ex_height=EXAMPLE_ENV.height,
-        ex_start=v.state_cell(EXAMPLE_ENV.start),
-        ex_goal=v.state_cell(EXAMPLE_ENV.goal),
-        ex_obstacles=cells(EXAMPLE_ENV.obstacles),
-        ex_spec=v.rules(spec_formula(EXAMPLE_ENV, axes)),
-        ex_answer=render_answer(example_plan(), v),
+        **_example(v),
     )
+
+
+def _cells(v: PathPromptVariant, cs: tuple[Cell, ...]) -> str:
+    return ", ".join(v.state_cell(c) for c in cs) if cs else "none"
+
+
+@lru_cache(maxsize=8192)  # one entry per variant (4,320): the example is the same in every prompt
+def _example(v: PathPromptVariant) -> dict[str, str | int]:
+    """The worked example's fields of :func:`render_prompt` in variant ``v``."""
+    return {
+        "ex_width": EXAMPLE_ENV.width,
+        "ex_height": EXAMPLE_ENV.height,
+        "ex_start": v.state_cell(EXAMPLE_ENV.start),
+        "ex_goal": v.state_cell(EXAMPLE_ENV.goal),
+        "ex_obstacles": _cells(v, EXAMPLE_ENV.obstacles),
+        "ex_spec": v.rules(spec_formula(EXAMPLE_ENV, (v.axes[0], v.axes[1]))),
+        "ex_answer": render_answer(example_plan(), v),
+    }
 
 
 class ParsedPath(BaseModel):
