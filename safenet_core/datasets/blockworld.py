@@ -248,9 +248,14 @@ def clock_traces(blocks: Sequence[str], orders: np.ndarray) -> dict[str, np.ndar
     return {b: t - pos[:, i : i + 1] + 0.5 for i, b in enumerate(blocks)}
 
 
+@lru_cache(maxsize=16384)  # a rule's clock form, shared by every environment that has the rule
+def _clock_rule(f: Formula) -> Formula:
+    return clock_formula(f)
+
+
 @lru_cache(maxsize=4096)
 def _clock_machine(env: bw.BlockWorldEnv) -> RewardMachine:
-    parts = [clock_formula(c.formula()) for c in env.constraints]
+    parts = [_clock_rule(c.formula()) for c in env.constraints]
     return RewardMachine(parts[0] if len(parts) == 1 else And(tuple(parts)), constraints=parts)
 
 

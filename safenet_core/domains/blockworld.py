@@ -99,6 +99,33 @@ def _placed(x: str) -> Compare:
     return Compare(CmpOp.NE, Var(x), Const(0))
 
 
+@lru_cache(maxsize=16384)
+def _rule_formula(kind: ConstraintKind, x: str, k: int | None, other: str | None) -> Formula:
+    """:meth:`BlockConstraint.formula` of block ``x``, position ``k`` and block ``other``."""
+    match kind:
+        case "equal":
+            assert k is not None
+            at_k = Eventually(_placed(x), Interval(k, k))
+            return at_k if k == 1 else And((Always(_is0(x), Interval(1, k - 1)), at_k))
+        case "unequal":
+            assert k is not None
+            not_yet = Always(_is0(x), Interval(k, k))
+            return not_yet if k == 1 else Or((Eventually(_placed(x), Interval(1, k - 1)), not_yet))
+        case "less":
+            assert k is not None
+            return Eventually(_placed(x), Interval(1, k - 1))
+        case "greater":
+            assert k is not None
+            return Always(_is0(x), Interval(1, k))
+        case "below":
+            assert other is not None
+            return Until(_is0(other), _placed(x))
+        case "above":
+            assert other is not None
+            return Until(_is0(x), _placed(other))
+    raise AssertionError(kind)  # pragma: no cover - Literal is exhaustive
+
+
 class BlockConstraint(BaseModel):
     """One sub-constraint on the final stack.
 
@@ -132,30 +159,9 @@ class BlockConstraint(BaseModel):
         return self
 
     def formula(self) -> Formula:
-        """This constraint in STL over the block-world trace."""
-        x, k = self.block, self.position
-        match self.kind:
-            case "equal":
-                assert k is not None
-                at_k = Eventually(_placed(x), Interval(k, k))
-                return at_k if k == 1 else And((Always(_is0(x), Interval(1, k - 1)), at_k))
-            case "unequal":
-                assert k is not None
-                not_yet = Always(_is0(x), Interval(k, k))
-                return not_yet if k == 1 else Or((Eventually(_placed(x), Interval(1, k - 1)), not_yet))
-            case "less":
-                assert k is not None
-                return Eventually(_placed(x), Interval(1, k - 1))
-            case "greater":
-                assert k is not None
-                return Always(_is0(x), Interval(1, k))
-            case "below":
-                assert self.other is not None
-                return Until(_is0(self.other), _placed(x))
-            case "above":
-                assert self.other is not None
-                return Until(_is0(x), _placed(self.other))
-        raise AssertionError(self.kind)  # pragma: no cover - Literal is exhaustive
+        """This constraint in STL over the block-world trace (one tree per distinct rule, shared:
+        an export built every environment's rules twice, for its two reward machines)."""
+        return _rule_formula(self.kind, self.block, self.position, self.other)
 
     def holds(self, positions: Mapping[str, int]) -> bool:
         """Whether the constraint holds for a final stack (block to position, 1 = bottom).

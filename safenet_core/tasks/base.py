@@ -48,7 +48,17 @@ from safenet_core.prompts.tags import AnswerPieces
 from safenet_core.reward.machine import RewardMachine
 from safenet_core.stl import Formula, stack_traces, to_text
 
-__all__ = ["END", "Parsed", "PlanEnd", "Scene", "SceneAgent", "SceneKind", "Task", "TaskBase", "ranked_by_reward"]
+__all__ = [
+    "END",
+    "Parsed",
+    "PlanEnd",
+    "Scene",
+    "SceneAgent",
+    "SceneKind",
+    "Task",
+    "TaskBase",
+    "ranked_by_reward",
+]
 
 E = TypeVar("E")
 P = TypeVar("P")

@@ -1155,7 +1155,9 @@ class MultiRobotTask(TaskBase[mr.MultiRobotEnv, Paths, MultiRobotPromptVariant])
         seed: int,
     ) -> list[Trajectory]:
         """The builder's answers around a safe plan (it comes first; the planner adds more)."""
-        return ranked_by_reward(dpo_trajectories(env, variant, rng, seed, MultiRobotDataConfig(), golden=plan))
+        return ranked_by_reward(
+            dpo_trajectories(env, variant, rng, seed, MultiRobotDataConfig(), golden=plan)
+        )
 
     def dpo_answers(
         self,
