@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Iterable, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -171,23 +172,31 @@ def _search(blocks: Sequence[str], domains: list[int], relations: _Relations) ->
     neighbours: list[list[tuple[int, list[int]]]] = [[] for _ in range(n)]
     for (a, b), tab in relations.items():
         neighbours[a].append((b, tab))
+    # Depth first with an explicit stack (a recursive generator passed every order up through
+    # one frame per block: 3 % of an export). A frame is [position, domains, unplaced, next block].
+    needs = [_mask(range(p + 1, n + 1)) for p in range(n + 1)]
     order: list[int] = []
-
-    def rec(p: int, doms: list[int], unplaced: int) -> Iterator[tuple[str, ...]]:
+    stack: list[list[Any]] = [[1, list(domains), (1 << n) - 1, 0]]
+    while stack:
+        frame = stack[-1]
+        p, doms, unplaced, start = frame
         if p > n:
             yield tuple(blocks[i] for i in order)
-            return
-        for i in range(n):
+            stack.pop()
+            order.pop()
+            continue
+        later = ~((1 << (p + 1)) - 1)  # positions above p
+        need = needs[p]
+        for i in range(start, n):
             if not (unplaced >> i & 1) or not (doms[i] >> p & 1):
                 continue
             new = doms.copy()
             rest = unplaced & ~(1 << i)
-            later = ~((1 << (p + 1)) - 1)  # positions above p
-            dead = False
             for j, tab in neighbours[i]:
                 if rest >> j & 1:
                     new[j] &= tab[p]
             cover = 0
+            dead = False
             for j in range(n):
                 if rest >> j & 1:
                     new[j] &= later
@@ -195,13 +204,13 @@ def _search(blocks: Sequence[str], domains: list[int], relations: _Relations) ->
                         dead = True
                         break
                     cover |= new[j]
-            if dead:
+            if dead or cover & need != need:
                 continue
-            need = _mask(range(p + 1, n + 1))
-            if cover & need != need:
-                continue
+            frame[3] = i + 1
             order.append(i)
-            yield from rec(p + 1, new, rest)
-            order.pop()
-
-    yield from rec(1, list(domains), (1 << n) - 1)
+            stack.append([p + 1, new, rest, 0])
+            break
+        else:
+            stack.pop()
+            if order:
+                order.pop()

@@ -122,8 +122,10 @@ def compile_program(formulas: tuple[Formula, ...]) -> Program:
     instrs: list[Instr] = []
 
     def emit(f: Formula) -> int:
-        if f in slots:
-            return slots[f]
+        # A node's hash walks its whole subtree: looked up once here and stored once below.
+        known = slots.get(f)
+        if known is not None:
+            return known
         match f:
             case BoolConst(value=v):
                 ins = Instr(Op.CONST, value=v)
@@ -156,9 +158,9 @@ def compile_program(formulas: tuple[Formula, ...]) -> Program:
                     f"the STL compiler does not know the formula node {type(f).__name__}: "
                     "add it to safenet_core.stl.program and to every evaluator"
                 )
-        slots[f] = len(instrs)
+        slot = slots[f] = len(instrs)
         instrs.append(ins)
-        return slots[f]
+        return slot
 
     roots = tuple(emit(f) for f in formulas)
     last_use = {slot: i for i, ins in enumerate(instrs) for slot in ins.args}
