@@ -52,7 +52,12 @@ def dumps(obj: Any) -> str:
     Args:
         obj: Any JSON-able value.
     """
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+    return _ENCODER.encode(obj)
+
+
+# What json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False) builds on every
+# call (an export dumps ~10 values per record; the encoder keeps no state between calls).
+_ENCODER = json.JSONEncoder(sort_keys=True, separators=(",", ":"), ensure_ascii=False)
 
 
 def file_sha256(path: str | Path) -> str:
