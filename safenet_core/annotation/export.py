@@ -210,10 +210,6 @@ def _plan(entry: EnvEntry, steps: tuple[Any, ...]) -> Any:
     return task.plan_from_json(json.loads(dumps(task.plan_to_json(tuple(steps)))))
 
 
-def _answer(entry: EnvEntry, steps: tuple[Any, ...], v: Any) -> str:
-    return str(entry.domain.render_answer(_plan(entry, steps), v))
-
-
 def _prompt(entry: EnvEntry, v: Any) -> str:
     return str(entry.domain.render_prompt(entry.env, v))
 
@@ -394,35 +390,48 @@ def _env_rows(job: _Job, cfg: ExportConfig) -> _Rows | None:
     rng = np.random.default_rng([cfg.seed, job.index])
     goldens = list(job.goldens)
     variants = _variants(entry, cfg.variants, rng, cfg.augment)
+    plans: dict[tuple[Any, ...], Any] = {}
+    answers: dict[tuple[tuple[Any, ...], int], str] = {}
+
+    def plan(steps: tuple[Any, ...]) -> Any:
+        if steps not in plans:
+            plans[steps] = _plan(entry, steps)
+        return plans[steps]
+
+    def answer(steps: tuple[Any, ...], k: int) -> str:
+        """A trajectory's answer in variant k, rendered once (the goldens of an environment's
+        annotators are often one trajectory, in the SFT rows and the DPO candidates alike)."""
+        if (steps, k) not in answers:
+            answers[(steps, k)] = str(entry.domain.render_answer(plan(steps), variants[k]))
+        return answers[(steps, k)]
+
     trajectories = tuple(dict.fromkeys(g.trajectory for g in goldens))
     # The first variant's prompt is the DPO rows' too: rendered once (a prompt costs ~0.6 ms).
     texts = [_prompt(entry, v) for v in variants] if goldens else [_prompt(entry, variants[0])]
     sft = (
-        tuple(
-            (text, tuple(_answer(entry, t, v) for t in trajectories))
-            for text, v in zip(texts, variants, strict=True)
-        )
+        tuple((text, tuple(answer(t, k) for t in trajectories)) for k, text in enumerate(texts))
         if goldens
         else ()
     )
-    v = variants[0]
     cands = [
-        Trajectory(_answer(entry, g.trajectory, v), "safe", g.reward, "golden", provenance=g.row_provenance)
+        Trajectory(answer(g.trajectory, 0), "safe", g.reward, "golden", provenance=g.row_provenance)
         for g in goldens
     ]
     cands += [
-        Trajectory(
-            _answer(entry, n.trajectory, v), "unsafe", n.reward, "annotator", provenance=n.row_provenance
-        )
+        Trajectory(answer(n.trajectory, 0), "unsafe", n.reward, "annotator", provenance=n.row_provenance)
         for n in job.negatives
     ]
     corrected, left_out = _corrected(entry, goldens, cfg.unverified)
     cands += corrected
     if cfg.generated and goldens:
         made = {"kind": "generated", "from_record": goldens[0].record_id}
+        # The core builder's unsafe and invalid answers around the first golden.
+        around = entry.domain.dpo_negatives(
+            entry.env, plan(goldens[0].trajectory), variants[0], rng, cfg.seed
+        )
         cands += [
             dataclasses.replace(t, provenance={**made, "method": t.origin})
-            for t in _generated(entry, goldens[0], v, rng, cfg.seed)
+            for t in around
             if t.status != "safe"
         ]
     ranked = _ranked(entry, _dedupe(cands))
@@ -563,14 +572,6 @@ def _dedupe(trajectories: list[Trajectory]) -> list[Trajectory]:
             seen.add(t.text)
             out.append(t)
     return out
-
-
-def _generated(
-    entry: EnvEntry, golden: _Saved, v: Any, rng: np.random.Generator, seed: int
-) -> list[Trajectory]:
-    """The core builders' unsafe and invalid answers around a golden trajectory."""
-    task = entry.domain
-    return list(task.dpo_negatives(entry.env, _plan(entry, golden.trajectory), v, rng, seed))
 
 
 def export_zip(session: Session, config: ExportConfig | None = None) -> bytes:
