@@ -106,7 +106,7 @@ def bench_build(task: str, out: Path, quick: bool) -> dict[str, Any]:
     else:
         kwargs = "n_sft=64, n_dpo=128, n_test=32" if quick else ""
     code = _CHILD.format(task=task, kwargs=kwargs)
-    proc = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-P", "-c", code, str(out)], stdout=subprocess.PIPE, text=True)
     _, status, usage = os.wait4(proc.pid, 0)
     stdout = proc.stdout.read() if proc.stdout else ""
     if status != 0:

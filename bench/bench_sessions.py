@@ -42,6 +42,11 @@ from typing import Any
 
 __all__ = ["main", "open_times", "save_times"]
 
+# `-P`: `python -c` puts the current folder first on sys.path, so run from a checkout the child
+# processes imported that checkout's code whatever PYTHONPATH said (a comparison of two codes
+# measured one code twice).
+_PYTHON = (sys.executable, "-P")
+
 _WRITE = textwrap.dedent(
     """
     import sys
@@ -102,7 +107,7 @@ def open_times(n: int, opens: int = 3, export: bool = False, store: str = "jsonl
     """Write a log of ``n`` records (moved into ``store``) and open it ``opens`` times, each in a
     fresh process; with ``export``, then time ``safenet session export`` of it (the cache filled)."""
     with tempfile.TemporaryDirectory() as tmp:
-        subprocess.run([sys.executable, "-c", _WRITE, tmp, str(n)], check=True)
+        subprocess.run([*_PYTHON, "-c", _WRITE, tmp, str(n)], check=True)
         size = (Path(tmp) / "s" / "records.jsonl").stat().st_size
         if store != "jsonl":
             from safenet_core.annotation.sessions import Session
@@ -112,7 +117,7 @@ def open_times(n: int, opens: int = 3, export: bool = False, store: str = "jsonl
         runs = []
         for _ in range(opens):
             out = subprocess.run(
-                [sys.executable, "-c", _OPEN, tmp, store], check=True, capture_output=True, text=True
+                [*_PYTHON, "-c", _OPEN, tmp, store], check=True, capture_output=True, text=True
             )
             runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
         row: dict[str, Any] = {
@@ -128,7 +133,7 @@ def open_times(n: int, opens: int = 3, export: bool = False, store: str = "jsonl
                 argv = ["session", "export", "--session", "s", "--sessions-dir", tmp, "--out", out]
                 t = time.perf_counter()
                 done = subprocess.run(
-                    [sys.executable, "-c", _EXPORT, *argv, "--workers", workers],
+                    [*_PYTHON, "-c", _EXPORT, *argv, "--workers", workers],
                     check=True,
                     capture_output=True,
                     text=True,
