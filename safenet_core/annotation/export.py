@@ -252,15 +252,20 @@ def export_session(
             unreviewed += 1
         else:
             records.append(r)
-    with JsonlSink(out / "records.jsonl") as raw:
-        for r in records:
-            raw.write(r.to_json())
-        raw.close()
+
+    def write_raw() -> None:
+        with JsonlSink(out / "records.jsonl") as raw:
+            for r in records:
+                raw.write(r.to_json())
+            raw.close()
+
     jobs = _jobs(session, records)
     writers: dict[str, DatasetWriter] = {}
     skipped = 0
     try:
-        for done, (job, rows) in enumerate(zip(jobs, _env_rows_all(jobs, cfg), strict=True), 1):
+        # The raw log is written while the worker processes start and make the first rows.
+        made = _env_rows_all(jobs, cfg, meanwhile=write_raw)
+        for done, (job, rows) in enumerate(zip(jobs, made, strict=True), 1):
             if rows is None:  # typed (free formula) or unreadable: the raw log keeps its records
                 skipped += len(job.goldens) + len(job.negatives)
             else:
@@ -442,10 +447,14 @@ _CHUNK = 64  # environments per task sent to a worker process
 PARALLEL_FROM = 2000  # environments from which ``workers=0`` shares an export out
 
 
-def _env_rows_all(jobs: list[_Job], cfg: ExportConfig) -> Iterator[_Rows | None]:
-    """Every job's rows, in order: in this process, or over worker processes for a large export."""
+def _env_rows_all(
+    jobs: list[_Job], cfg: ExportConfig, meanwhile: Callable[[], None] = lambda: None
+) -> Iterator[_Rows | None]:
+    """Every job's rows, in order: in this process, or over worker processes for a large export
+    (``meanwhile`` is called once the work is handed out, before the first rows are awaited)."""
     workers = cfg.workers or (min(os.cpu_count() or 1, 8) if len(jobs) >= PARALLEL_FROM else 1)
     if workers <= 1 or len(jobs) <= _CHUNK:
+        meanwhile()
         for job in jobs:
             yield _env_rows(job, cfg)
         return
@@ -456,8 +465,10 @@ def _env_rows_all(jobs: list[_Job], cfg: ExportConfig) -> Iterator[_Rows | None]
     needed = {str(job.env.get("task")) for job in jobs}
     # "spawn": a workbench server exports from a process with threads, which fork would copy mid-lock.
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        probe = pool.submit(task_names)
+        meanwhile()  # while the workers start (each imports the core)
         try:
-            known = set(pool.submit(task_names).result())
+            known = set(probe.result())
         except BrokenProcessPool:
             raise ConfigError(
                 "the export's worker processes could not start: a script that exports with "
