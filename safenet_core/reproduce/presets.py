@@ -241,12 +241,16 @@ _TINY = replace(
     # Block world's shield-sft stage samples 16,000 SFT environments besides D_DPO: from seed 0's
     # SFT model (53.9 %) that gave 62.1 % greedy (+51 / -9, p 3.1e-8) where D_DPO alone gave
     # 56.2 % (p 0.104); 4 more minutes to sample and 5 to train (bench/results/shield-sft/
-    # tiny-blockworld-seed0-expert-iteration/eval-wide/). Path planning's is unmeasured so.
+    # tiny-blockworld-seed0-expert-iteration/eval-wide/). Path planning's does too: from seed 0's
+    # SFT model (73.2 % over all levels) 75.2 % (+39 / -9, p 1.5e-5), where D_DPO alone gave
+    # 72.8 % (p 0.401); 4 more minutes to sample and 11 to train (bench/results/shield-sft/
+    # tiny-pathplanning-seed0-wide/).
     per_task={
         "blockworld": {"shield_sft_envs": 16000},
         "pathplanning": {
             "dpo": replace(_TINY_DPO, epochs=1),
             "dpo_samples": 4,
+            "shield_sft_envs": 16000,
         },
     },
     notes=(
@@ -269,7 +273,7 @@ _TINY = replace(
         "answers, temperature 1, no KL term), rewarded by the reward machine (strict: invalid < unsafe < "
         "safe); every stage also decoded with the runtime STL shield, whose intervention rate is the share "
         "of choices the shield overruled",
-        _SHIELD_SFT_NOTE + "; block world samples the first 16,000 SFT environments as well",
+        _SHIELD_SFT_NOTE + "; it samples the first 16,000 SFT environments as well",
     ),
 )
 
