@@ -40,6 +40,7 @@ import hashlib
 import json
 import os
 import sqlite3
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Protocol
@@ -395,6 +396,22 @@ CREATE TABLE IF NOT EXISTS store (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 """
 
 
+def _wal(db: sqlite3.Connection, seconds: float = 30.0) -> None:
+    """Switch ``db`` to WAL, waiting for the others that open it. SQLite answers "database is
+    locked" at once, without the busy timeout, to a connection that switches a new database to
+    WAL while another one does (processes opening one new session together: 4 of 240 opens
+    failed so), so the switch is retried here, up to the timeout the other statements have."""
+    deadline = time.monotonic() + seconds
+    while True:
+        try:
+            db.execute("PRAGMA journal_mode=WAL")
+            return
+        except sqlite3.OperationalError as e:
+            if "locked" not in str(e) or time.monotonic() > deadline:
+                raise
+            time.sleep(0.01)
+
+
 class SqliteStore:
     """``records.sqlite``: the log as rows of one table, a save one committed transaction.
 
@@ -431,7 +448,7 @@ class SqliteStore:
                 check_same_thread=False,  # the session's lock serialises every use
             )
             if not read_only:
-                self._db.execute("PRAGMA journal_mode=WAL")
+                _wal(self._db)
                 self._db.execute("PRAGMA synchronous=FULL")
                 self._db.executescript(_SCHEMA)
         except sqlite3.Error as e:

@@ -179,6 +179,33 @@ def test_two_processes_opening_one_new_session_both_work(tmp_path: Path) -> None
     assert meta["name"] == "new"
 
 
+def test_processes_creating_the_same_new_sessions_at_once_all_open_them(tmp_path: Path) -> None:
+    """Four processes each open 60 new SQLite sessions, the same 60 names in the same order.
+
+    SQLite answers "database is locked" at once, without the busy timeout, to a connection that
+    switches a new database to WAL while another one does: 4 of the 240 opens failed so (and CI's
+    two-process test above, once, under load)."""
+    code = (
+        "import sys; from safenet_core.annotation.sessions import Session\n"
+        "for i in range(60):\n"
+        "    Session(sys.argv[1], f'n{i}', check=False).close()\n"
+        "print('ok')\n"
+    )
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", code, str(tmp_path)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for _ in range(4)
+    ]
+    outs = [p.communicate(timeout=120) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0, 0, 0], [err[-800:] for _, err in outs]
+    assert all(out.strip() == "ok" for out, _ in outs)
+    assert len(list(tmp_path.glob("n*/records.sqlite"))) == 60
+
+
 @pytest.mark.parametrize("key", ["saved_at", "reward", "seconds", "started_at"])
 def test_a_number_past_the_float_range_skips_its_record_not_the_session(tmp_path: Path, key: str) -> None:
     """10**400 (an integer JSON allows) is reported with its line; the other records load."""
