@@ -32,3 +32,18 @@ def test_the_export_is_timed_in_one_process_and_over_the_cores(tmp_path: Path) -
     # The CPU of the parent (which writes the files) and of its workers, for each way.
     assert row["export_parent_cpu_s"] > 0 and row["export_parallel_parent_cpu_s"] > 0
     assert row["export_parallel_workers_cpu_s"] >= 0
+
+
+def test_child_processes_import_the_core_that_pythonpath_names_not_the_current_folder(tmp_path: Path) -> None:
+    """Started from a checkout, ``python -c`` imported that checkout's core whatever PYTHONPATH
+    said: a comparison of two codes measured one of them twice."""
+    import subprocess
+
+    (tmp_path / "safenet_core").mkdir()
+    (tmp_path / "safenet_core" / "__init__.py").write_text("")
+    code = "import safenet_core, pathlib; print(pathlib.Path(safenet_core.__file__).parent)"
+    bench = load_bench("bench_sessions")
+    out = subprocess.run(
+        [*bench._PYTHON, "-c", code], cwd=tmp_path, capture_output=True, text=True, check=True
+    )
+    assert Path(out.stdout.strip()) != tmp_path / "safenet_core"

@@ -105,19 +105,19 @@ def test_bad_options_are_refused(micro_model: Path, bw_raw: Path, tmp_path: Path
 
 def _command(model: Path, bw_raw: Path, out: Path) -> list[str]:
     """``safenet train shield-sft`` on the block-world D_DPO environments, one training step."""
-    envs, steps = str(bw_raw / "dpo_envs.jsonl"), ["--max-steps", "1", "--lora-r", "0", "--batch-size", "2"]
+    argv = ["train", "shield-sft", "--envs", str(bw_raw / "dpo_envs.jsonl"), "--model", str(model)]
     return [
-        "train",
-        "shield-sft",
-        "--envs",
-        envs,
-        "--model",
-        str(model),
+        *argv,
         "--out",
         str(out),
         "--samples",
         "2",
-        *steps,
+        "--max-steps",
+        "1",
+        "--lora-r",
+        "0",
+        "--batch-size",
+        "2",
     ]
 
 
