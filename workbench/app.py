@@ -105,7 +105,8 @@ class WorkbenchApp:
         self._closed = threading.Event()
         self.poll_errors: list[str] = []  # why reading other servers' records failed (last few)
         self.health: str | None = None  # why saves are failing, as every tab shows it (None: they work)
-        threading.Thread(target=self._poll_session, name="session-poll", daemon=True).start()
+        self._poller = threading.Thread(target=self._poll_session, name="session-poll", daemon=True)
+        self._poller.start()
         server.gui.configure_theme(show_share_button=False, control_width="large", dark_mode=False)
         server.scene.set_up_direction("+z")
         add_lights(server.scene)
@@ -189,8 +190,11 @@ class WorkbenchApp:
         raise TimeoutError(f"{n} clients did not connect within {timeout} s")
 
     def close(self) -> None:
-        """Stop the session poll, every tab's playback thread and the model sources' worker."""
+        """Stop the session poll (waiting for a read in progress), every tab's playback thread and
+        the model sources' worker."""
         self._closed.set()
+        if self._poller is not threading.current_thread():
+            self._poller.join(10)
         with self._lock:
             apps = list(self.clients.values())
             self.clients.clear()

@@ -111,9 +111,11 @@ class Workbench:
     also: tuple[str, ...] = ()
 
     def stop(self) -> None:
-        """Stop the playback threads and the server."""
+        """Stop the playback threads and the server, then release the session's store (its
+        files or database connection: a process that starts and stops workbenches kept them all)."""
         self.app.close()
         self.server.stop()
+        self.app.session.close()
 
 
 def load_data(config: WorkbenchConfig, session: Session) -> tuple[Catalog, PlanSet]:

@@ -64,14 +64,17 @@ import contextlib
 import io
 import re
 import threading
+import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor
 from typing import Any
 
-from safenet_core.errors import ConfigError
+from safenet_core.errors import ConfigError, SafenetError
 
 __all__ = [
+    "START_TIMEOUT_S",
     "SUPPORTED_VISER",
+    "ServerStartError",
     "UploadTable",
     "ViserInternalsChanged",
     "broadcast_buffer",
@@ -90,6 +93,10 @@ SUPPORTED_VISER = (">=1.1.1", "<1.2")
 """The viser versions these hooks were written against (as in ``pyproject.toml``)."""
 _LOW, _HIGH = (1, 1, 1), (1, 2)
 _VISER_PROCESS_REQUEST = "WebsockServer._background_worker.<locals>.viser_http_server"
+
+
+class ServerStartError(SafenetError, RuntimeError):
+    """viser's server did not start listening: its thread stopped or did not answer in time."""
 
 
 class ViserInternalsChanged(RuntimeError):
@@ -287,12 +294,39 @@ def patch_buffer_events(
 
 _serve_lock = threading.Lock()
 
+START_TIMEOUT_S = 60.0
+"""How long :func:`start_server_hooking_handshake` waits for viser's server to listen."""
+
+
+class _RecordedServe:
+    """``websockets.asyncio.server.serve(...)`` as viser enters it, keeping each failed bind."""
+
+    def __init__(self, inner: Any, refused: list[OSError]) -> None:
+        self._inner = inner
+        self._refused = refused
+
+    async def __aenter__(self) -> Any:
+        try:
+            return await self._inner.__aenter__()
+        except OSError as e:
+            self._refused.append(e)
+            raise
+
+    async def __aexit__(self, *exc: Any) -> Any:
+        return await self._inner.__aexit__(*exc)
+
 
 def start_server_hooking_handshake(
     host: str, port: int, wrap: Callable[[Callable[[Any, Any], Any]], Callable[[Any, Any], Any]]
 ) -> Any:
     """Start a ``viser.ViserServer`` whose ``process_request`` (HTTP and websocket handshakes)
     is ``wrap(viser's own)``.
+
+    viser's constructor waits, without a timeout, for its server thread to say it listens; a
+    thread that cannot bind (viser tries 1,000 ports, then gives up: every try fails alike when
+    the process has no file descriptor left) or that dies never says so, and the constructor
+    would wait forever. Here the wait ends as soon as that thread has stopped, or after
+    :data:`START_TIMEOUT_S`, with :class:`ServerStartError` naming the last bind failure.
 
     Args:
         host: Interface to bind.
@@ -302,6 +336,7 @@ def start_server_hooking_handshake(
     Raises:
         ConfigError: An unsupported viser version.
         ViserInternalsChanged: viser did not start through the hooked call.
+        ServerStartError: The server did not start listening.
     """
     check_viser_version()
     import viser
@@ -310,6 +345,8 @@ def start_server_hooking_handshake(
     with _serve_lock:
         original = ws_server.serve
         wrapped = 0
+        loop_threads: list[threading.Thread] = []
+        refused: list[OSError] = []
 
         def serve(*args: Any, **kwargs: Any) -> Any:
             nonlocal wrapped
@@ -317,14 +354,19 @@ def start_server_hooking_handshake(
             if inner is not None and getattr(inner, "__qualname__", "") == _VISER_PROCESS_REQUEST:
                 kwargs["process_request"] = wrap(inner)
                 wrapped += 1
+                loop_threads.append(threading.current_thread())
+                return _RecordedServe(original(*args, **kwargs), refused)
             return original(*args, **kwargs)
 
-        ws_server.serve = serve  # type: ignore[misc,assignment]
-        try:
+        def make() -> Any:
             # viser prints a banner with the URL but without the token (a URL that answers 403):
             # the workbench prints its own.
             with contextlib.redirect_stdout(io.StringIO()):
-                server = viser.ViserServer(host=host, port=port, verbose=False)
+                return viser.ViserServer(host=host, port=port, verbose=False)
+
+        ws_server.serve = serve  # type: ignore[misc,assignment]
+        try:
+            server = _started(make, loop_threads, refused, f"{host or '0.0.0.0'} port {port}")
         finally:
             ws_server.serve = original  # type: ignore[misc]
     if not wrapped:
@@ -333,6 +375,37 @@ def start_server_hooking_handshake(
             f"websockets.asyncio.server.serve(process_request={_VISER_PROCESS_REQUEST})", "the access check"
         )
     return server
+
+
+def _started(
+    make: Callable[[], Any], loop_threads: list[threading.Thread], refused: list[OSError], where: str
+) -> Any:
+    """``make()`` run on a helper thread, waited for until viser's loop thread has stopped or
+    :data:`START_TIMEOUT_S` has passed (then :class:`ServerStartError`)."""
+    done = threading.Event()
+    box: dict[str, Any] = {}
+
+    def run() -> None:
+        try:
+            box["server"] = make()
+        except BaseException as e:  # handed to the caller below
+            box["error"] = e
+        finally:
+            done.set()
+
+    threading.Thread(target=run, name="viser-start", daemon=True).start()
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while not done.wait(0.05):
+        stopped = bool(loop_threads) and not loop_threads[0].is_alive()
+        if stopped or time.monotonic() > deadline:
+            late = f"it did not listen within {START_TIMEOUT_S:g} s"
+            what = "its server thread stopped" if stopped else late
+            last = f"; {len(refused)} binds failed, the last with: {refused[-1]}" if refused else ""
+            unseen = "" if loop_threads else "; its thread never reached its bind"
+            raise ServerStartError(f"the workbench's server could not start on {where}: {what}{last}{unseen}")
+    if "error" in box:
+        raise box["error"]
+    return box["server"]
 
 
 def server_wire(server: Any) -> Any:

@@ -15,6 +15,7 @@ compressed size, a zstd-compressed msgpack ``{"messages": [...]}``, then raw bin
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import threading
 import time
 from collections.abc import Callable
@@ -67,6 +68,9 @@ class FakeViserClient:
         except BaseException as e:  # refused, or the server went away: tests see it in the message
             self._error = e
             self._ready.set()
+        finally:  # the loop's selector, self-pipe and resolver thread go with it
+            self._loop.run_until_complete(self._loop.shutdown_default_executor())
+            self._loop.close()
 
     async def _main(self) -> None:
         import msgspec
@@ -324,8 +328,9 @@ class FakeViserClient:
 
     def close(self) -> None:
         """Disconnect."""
-        if self._closed is not None and not self._loop.is_closed():
-            self._loop.call_soon_threadsafe(self._closed.set)
+        if self._closed is not None:
+            with contextlib.suppress(RuntimeError):  # the loop has closed: already disconnected
+                self._loop.call_soon_threadsafe(self._closed.set)
         self._thread.join(5)
 
     def __enter__(self) -> FakeViserClient:

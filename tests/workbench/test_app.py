@@ -622,3 +622,34 @@ def test_a_keys_answer_goes_out_at_once_not_when_visers_window_closes(
         _trigger(tab, f"Place block {block}")
         sent = tab.panels.annotate.verdict.content
         client.wait_for(lambda c, s=sent: c.gui[uuid].get("content") == s, "the verdict", timeout=10)
+
+
+def _open_under(folder: Path) -> list[str]:
+    """The files under ``folder`` this process holds open."""
+    held = []
+    for fd in Path("/proc/self/fd").iterdir():
+        try:
+            target = fd.readlink()
+        except OSError:  # closed meanwhile (the listing's own descriptor)
+            continue
+        if str(target).startswith(str(folder)):
+            held.append(str(target))
+    return held
+
+
+@pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="reads the open files in /proc/self/fd")
+@pytest.mark.parametrize("store", ["jsonl", "sqlite"])
+def test_a_stopped_workbench_holds_none_of_its_sessions_files(tmp_path: Path, store: str) -> None:
+    """Each stopped workbench kept its session's store open (SQLite: 5 descriptors): a process that
+    starts and stops workbenches, as the test suite and the probes do, ran out of them."""
+    bench = start(WorkbenchConfig(port=0, sessions_dir=tmp_path, session="t", annotator="alice", store=store))
+    with FakeViserClient(bench.url) as client:
+        tab = bench.app.wait_for_clients(1)[0]
+        client.wait_for(lambda t: t.has_html('id="verdict"'), "the tab to build")
+        tab.ctl.suggest()
+        tab.ctl.submit()
+    assert len(bench.app.session.records) == 1
+    if store == "sqlite":
+        assert _open_under(tmp_path), "the check must see the open database while it serves"
+    bench.stop()
+    assert _open_under(tmp_path) == []

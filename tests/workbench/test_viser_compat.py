@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import re
 import threading
+import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from types import SimpleNamespace
@@ -128,6 +129,85 @@ def test_the_handshake_hook_wraps_visers_own_request_function() -> None:
         assert isinstance(srv, viser.ViserServer)
     finally:
         srv.stop()
+
+
+class _RefusedBind:
+    """``websockets.asyncio.server.serve(...)`` whose bind fails as a process out of descriptors
+    makes every bind fail, or that waits for ``release`` first."""
+
+    def __init__(self, release: threading.Event | None = None) -> None:
+        self.release = release
+
+    async def __aenter__(self) -> Any:
+        while self.release is not None and not self.release.is_set():
+            await asyncio.sleep(0.02)
+        raise OSError(24, "Too many open files")
+
+    async def __aexit__(self, *exc: Any) -> None:
+        return None
+
+
+def _start_in_background(host: str = "127.0.0.1") -> tuple[threading.Thread, dict[str, Any]]:
+    """Start a hooked server on a thread, so that a start that never returns fails the test."""
+    out: dict[str, Any] = {}
+
+    def run() -> None:
+        try:
+            out["server"] = vc.start_server_hooking_handshake(host, 0, lambda inner: inner)
+        except Exception as e:
+            out["error"] = e
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    return thread, out
+
+
+def test_a_server_that_cannot_bind_is_an_error_that_says_why_not_a_wait_forever(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """CI hung in viser's constructor: its thread tried 1,000 ports, each refused, and stopped
+    without saying it listens, and the constructor waited for that signal forever."""
+    import websockets.asyncio.server as ws_server
+
+    monkeypatch.setattr(ws_server, "serve", lambda *a, **k: _RefusedBind())
+    thread, out = _start_in_background()
+    thread.join(30)
+    assert not thread.is_alive(), "the start still waits 30 s after viser's thread gave up"
+    error = out.get("error")
+    assert isinstance(error, vc.ServerStartError), out
+    assert str(error) == (
+        "the workbench's server could not start on 127.0.0.1 port 0: its server thread stopped; "
+        "1000 binds failed, the last with: [Errno 24] Too many open files"
+    )
+
+
+def test_a_server_that_never_listens_is_an_error_after_the_start_timeout(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import websockets.asyncio.server as ws_server
+
+    release = threading.Event()
+    binds: list[_RefusedBind] = []
+
+    def serve(*args: Any, **kwargs: Any) -> _RefusedBind:
+        binds.append(_RefusedBind(release))
+        return binds[-1]
+
+    monkeypatch.setattr(ws_server, "serve", serve)
+    monkeypatch.setattr(vc, "START_TIMEOUT_S", 0.5)
+    try:
+        thread, out = _start_in_background()
+        thread.join(30)
+        assert not thread.is_alive(), "the start still waits 30 s, past its 0.5 s timeout"
+        assert isinstance(out.get("error"), vc.ServerStartError), out
+        assert str(out["error"]) == (
+            "the workbench's server could not start on 127.0.0.1 port 0: it did not listen within 0.5 s"
+        )
+    finally:
+        release.set()  # viser's thread then tries its other 999 ports and stops
+        deadline = time.monotonic() + 30
+        while len(binds) < 1000 and time.monotonic() < deadline:
+            time.sleep(0.02)
 
 
 def test_the_wires_loop_thread_and_upload_internals_are_where_the_hooks_look(server: Any) -> None:
