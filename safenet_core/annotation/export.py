@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from safenet_core.annotation.gcpause import paused_gc
 from safenet_core.annotation.sessions import Record, Session
 from safenet_core.datasets.common import (
     DatasetWriter,
@@ -259,7 +260,8 @@ def export_session(
                 raw.write(r.to_json())
             raw.close()
 
-    jobs = _jobs(session, records)
+    with paused_gc():
+        jobs = _jobs(session, records)
     writers: dict[str, DatasetWriter] = {}
     skipped = 0
     try:
@@ -455,8 +457,8 @@ def _env_rows_all(
     workers = cfg.workers or (min(os.cpu_count() or 1, 8) if len(jobs) >= PARALLEL_FROM else 1)
     if workers <= 1 or len(jobs) <= _CHUNK:
         meanwhile()
-        for job in jobs:
-            yield _env_rows(job, cfg)
+        for i in range(0, len(jobs), _CHUNK):
+            yield from _chunk_rows(jobs[i : i + _CHUNK], cfg)
         return
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
@@ -476,8 +478,8 @@ def _env_rows_all(
             ) from None
         if not needed <= known:
             # A task registered at run time (not built in, no entry point) exists only here.
-            for job in jobs:
-                yield _env_rows(job, cfg)
+            for i in range(0, len(jobs), _CHUNK):
+                yield from _chunk_rows(jobs[i : i + _CHUNK], cfg)
             return
         chunks = [jobs[i : i + _CHUNK] for i in range(0, len(jobs), _CHUNK)]
         for rows in pool.map(_chunk_rows, chunks, [cfg] * len(chunks)):
@@ -485,7 +487,9 @@ def _env_rows_all(
 
 
 def _chunk_rows(jobs: list[_Job], cfg: ExportConfig) -> list[_Rows | None]:
-    return [_env_rows(job, cfg) for job in jobs]
+    """The rows of a few environments, the cycle collector held off while they are made."""
+    with paused_gc():
+        return [_env_rows(job, cfg) for job in jobs]
 
 
 _UNVERIFIED = " (unverified)"

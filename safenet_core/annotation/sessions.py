@@ -53,6 +53,7 @@ import pydantic_core
 from safenet_core import __version__
 from safenet_core.annotation import stores
 from safenet_core.annotation.drafts import Drafts, FolderDrafts, PostgresDrafts, SqliteDrafts
+from safenet_core.annotation.gcpause import paused_gc
 from safenet_core.domains.common import dumps
 from safenet_core.errors import ConfigError, NotFoundError, StoreError
 from safenet_core.tasks import get_task, task_names
@@ -607,7 +608,8 @@ class Session:
         self.log_path = self._store.path
         self.location = self._store.name  # the log as messages and the UI name it (no password)
         self.drafts = self._drafts(read_only)
-        self._recover()
+        with paused_gc():  # the records it loads are long-lived: see gcpause
+            self._recover()
         if not read_only and not self.meta_path.exists():
             self._write_meta(
                 {"name": self.name, "created_at": time.time(), "version": __version__, "current": {}}
