@@ -47,6 +47,8 @@ __all__ = ["main", "open_times", "save_times"]
 # measured one code twice).
 _PYTHON = (sys.executable, "-P")
 
+# The log: 5 annotators' goldens per environment, each with its own time (2-240 s): the team
+# summary keeps every time sorted, and a constant time (as here before) hid a quadratic insert.
 _WRITE = textwrap.dedent(
     """
     import sys
@@ -59,6 +61,7 @@ _WRITE = textwrap.dedent(
     root, n = Path(sys.argv[1]), int(sys.argv[2])
     tasks = [get_task("blockworld"), get_task("pathplanning")]
     rng = np.random.default_rng(0)
+    times = np.random.default_rng(1)  # apart: the environments stay those of rng
     (root / "s").mkdir()
     with (root / "s" / "records.jsonl").open("w") as f:
         for e in range(n // 5):
@@ -69,7 +72,8 @@ _WRITE = textwrap.dedent(
             for k in range(5):
                 r = Record(record_id=new_record_id(), kind="golden", env_id=entry.id, task=entry.task,
                            trajectory=steps, status=c.status, reward=c.reward, violated=(),
-                           annotator=f"a{k}", started_at=1.0, saved_at=2.0, seconds=1.0, env=entry.to_json())
+                           annotator=f"a{k}", started_at=1.0, saved_at=2.0,
+                           seconds=round(float(times.uniform(2, 240)), 3), env=entry.to_json())
                 f.write(dumps(r.to_json()) + "\\n")
     """
 )

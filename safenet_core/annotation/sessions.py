@@ -406,6 +406,40 @@ class TeamSummary:
     saved_at: dict[str, list[float]]
 
 
+class _SortedOnRead:
+    """Floats handed out sorted: an add appends, the first read after adds sorts once.
+
+    ``bisect.insort`` per record moved half the list each time: opening a log whose records
+    take varied times went quadratic (1,000,000 inserts into one list: minutes). Timsort finds
+    the sorted part and merges the new tail in, so a save between reads costs O(n) once, when
+    read, and an open O(n log n).
+    """
+
+    __slots__ = ("_dirty", "_values")
+
+    def __init__(self) -> None:
+        self._values: list[float] = []
+        self._dirty = False
+
+    def add(self, x: float) -> None:
+        self._values.append(x)
+        self._dirty = True
+
+    def remove(self, x: float) -> None:
+        values = self.sorted()
+        del values[bisect.bisect_left(values, x)]
+
+    def sorted(self) -> list[float]:
+        """The values, sorted (the list itself: copy it to keep it)."""
+        if self._dirty:
+            self._values.sort()
+            self._dirty = False
+        return self._values
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+
 class _Team:
     """:class:`TeamSummary`'s counts, kept up to date per record as the log grows.
 
@@ -418,8 +452,8 @@ class _Team:
         self.counts: dict[str, dict[str, int]] = {
             k: {} for k in ("golden", "negative", "retracted", "accepted", "rejected")
         }
-        self.seconds: dict[str, list[float]] = {}
-        self.all_seconds: list[float] = []
+        self.seconds: dict[str, _SortedOnRead] = {}
+        self.all_seconds = _SortedOnRead()
         self.saved_at: dict[str, list[float]] = {}
 
     def _bump(self, what: str, who: str, sign: int) -> None:
@@ -433,11 +467,11 @@ class _Team:
     def _time(self, r: Record, sign: int) -> None:
         if r.seconds <= 0:
             return
-        for values in (self.seconds.setdefault(r.annotator, []), self.all_seconds):
+        for values in (self.seconds.setdefault(r.annotator, _SortedOnRead()), self.all_seconds):
             if sign > 0:
-                bisect.insort(values, r.seconds)
+                values.add(r.seconds)
             else:
-                del values[bisect.bisect_left(values, r.seconds)]
+                values.remove(r.seconds)
         if not self.seconds[r.annotator]:
             del self.seconds[r.annotator]
 
@@ -474,8 +508,8 @@ class _Team:
             dict(c["retracted"]),
             dict(c["accepted"]),
             dict(c["rejected"]),
-            {k: list(v) for k, v in self.seconds.items()},
-            list(self.all_seconds),
+            {k: list(v.sorted()) for k, v in self.seconds.items()},
+            list(self.all_seconds.sorted()),
             {k: list(v) for k, v in self.saved_at.items()},
         )
 
