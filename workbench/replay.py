@@ -66,8 +66,8 @@ def side_for(
         who = source.split(":", 1)[1]
         records = [
             r
-            for r in (session.records if session else [])
-            if r.kind == "golden" and r.env_id == entry.id and r.annotator == who
+            for r in (session.records_of(entry.id) if session else [])
+            if r.kind == "golden" and r.annotator == who
         ]
         if not records:
             raise ConfigError(f"{who} has no golden trajectory for {entry.id}")
@@ -123,11 +123,7 @@ class Replayer:
             names += models
         if self.session:
             names += sorted(
-                {
-                    f"golden:{r.annotator}"
-                    for r in self.session.records
-                    if r.kind == "golden" and r.env_id == entry.id
-                }
+                {f"golden:{r.annotator}" for r in self.session.records_of(entry.id) if r.kind == "golden"}
             )
         return list(dict.fromkeys(names))  # a plan file's "planner" rows are the planner's
 

@@ -610,6 +610,7 @@ class Session:
         self.rechecked = 0  # saves the reward machine re-checked (the rest: the verdict cache)
         self._log: list[Record] = []  # every accepted line, retractions included
         self._active: dict[str, Record] = {}  # record_id -> golden/negative record not retracted
+        self._by_env: dict[str, dict[str, Record]] = {}  # env_id -> its part of _active, in order
         self._ids: set[str] = set()
         self._keys: dict[tuple[Any, ...], str] = {}  # Record.key -> record_id of the active one
         self._tally: dict[str, _Tally] = {}
@@ -837,6 +838,10 @@ class Session:
             return
         if record.kind == "retraction":
             target = self._active.pop(record.retracts or "")
+            here = self._by_env[target.env_id]
+            del here[target.record_id]
+            if not here:
+                del self._by_env[target.env_id]
             self._team.retracted(record, target, self._reviews.get(target.record_id))
             self._keys.pop(target.key, None)
             if target.kind == "golden":
@@ -844,6 +849,7 @@ class Session:
             self._count_save(target, -1)
             return
         self._active[record.record_id] = record
+        self._by_env.setdefault(record.env_id, {})[record.record_id] = record
         self._team.saved(record)
         self._keys.setdefault(record.key, record.record_id)
         if record.kind == "golden":
@@ -960,11 +966,15 @@ class Session:
             return self._active.get(record_id)
 
     def find(self, env_id: str, annotator: str) -> list[Record]:
-        """The active records one annotator saved for one environment, newest first."""
+        """The active records one annotator saved for one environment, newest first (O(records
+        of that environment): the workbench asks on every environment it opens)."""
         with self._lock:
-            return [
-                r for r in reversed(self._active.values()) if r.env_id == env_id and r.annotator == annotator
-            ]
+            return [r for r in reversed(self._by_env.get(env_id, {}).values()) if r.annotator == annotator]
+
+    def records_of(self, env_id: str) -> list[Record]:
+        """The active records of one environment, in log order (a copy; O(its records))."""
+        with self._lock:
+            return list(self._by_env.get(env_id, {}).values())
 
     def saved_as(self, env_id: str, annotator: str, trajectory: tuple[Any, ...]) -> Record | None:
         """The active golden (else negative) record of exactly this save, if any (O(1))."""

@@ -78,6 +78,19 @@ def test_team_counts_match_a_pass_over_the_log(tmp_path: Path) -> None:
             )
             live.append(s.append(r))
         assert s.team() == _by_scan(s), step
+        _same_per_environment(s, people)
     assert gone and any(r.record_id in s.reviews() for r in gone)  # reviewed, then retracted
     reopened = Session(tmp_path, "s", check=False)
     assert reopened.team() == _by_scan(reopened) == s.team()
+    _same_per_environment(reopened, people)
+
+
+def _same_per_environment(s: Session, people: list[str]) -> None:
+    """``records_of`` and ``find`` (kept per environment) say what a scan of every record says."""
+    everything = s.records
+    for env in ("e0", "e1", "e2", "nowhere"):
+        assert s.records_of(env) == [r for r in everything if r.env_id == env]
+        for who in people:
+            assert s.find(env, who) == [
+                r for r in reversed(everything) if r.env_id == env and r.annotator == who
+            ]
