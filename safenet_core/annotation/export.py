@@ -457,8 +457,7 @@ def _env_rows_all(
     workers = cfg.workers or (min(os.cpu_count() or 1, 8) if len(jobs) >= PARALLEL_FROM else 1)
     if workers <= 1 or len(jobs) <= _CHUNK:
         meanwhile()
-        for i in range(0, len(jobs), _CHUNK):
-            yield from _chunk_rows(jobs[i : i + _CHUNK], cfg)
+        yield from _rows_here(jobs, cfg)
         return
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
@@ -478,12 +477,17 @@ def _env_rows_all(
             ) from None
         if not needed <= known:
             # A task registered at run time (not built in, no entry point) exists only here.
-            for i in range(0, len(jobs), _CHUNK):
-                yield from _chunk_rows(jobs[i : i + _CHUNK], cfg)
+            yield from _rows_here(jobs, cfg)
             return
         chunks = [jobs[i : i + _CHUNK] for i in range(0, len(jobs), _CHUNK)]
         for rows in pool.map(_chunk_rows, chunks, [cfg] * len(chunks)):
             yield from rows
+
+
+def _rows_here(jobs: list[_Job], cfg: ExportConfig) -> Iterator[_Rows | None]:
+    """Every job's rows in this process, a chunk at a time (as a worker makes them)."""
+    for i in range(0, len(jobs), _CHUNK):
+        yield from _chunk_rows(jobs[i : i + _CHUNK], cfg)
 
 
 def _chunk_rows(jobs: list[_Job], cfg: ExportConfig) -> list[_Rows | None]:
