@@ -2,7 +2,7 @@
 
 Loading a log makes a dozen long-lived objects per record, and the collector's full passes scan
 every object the process holds, again and again as the count grows: with it running, a cached
-open of 50,000 records took 3.0 s here, without it 2.2 s. The rows of an export are short-lived,
+open of 50,000 records took 3.1 s here (median of 3), without it 2.2 s. The rows of an export are short-lived,
 with a few hundred objects in cycles per 64 environments, so the collector is held off while a
 chunk is made and runs as usual between chunks. Reference counting frees everything else as
 usual meanwhile.
