@@ -3,9 +3,11 @@
 A log of N golden records over N/5 environments (half block world, half path planning, the
 planner's safe plans, 5 annotators each) is written straight to ``records.jsonl``; then, each in a
 fresh process so its peak RSS is its own, ``Session(folder, name)`` opens it three times: the
-first open re-checks every record with the reward machine and fills
-``verdicts.sqlite``; the second and third read the verdicts instead. Printed: records,
-environments, log size, each open's seconds, how many records were re-checked, and peak RSS.
+first open re-checks every record with the reward machine, fills ``verdicts.sqlite`` and writes
+``index.snapshot``; the second and third take the lines from the snapshot instead. A last,
+read-only open with the snapshot moved aside reads every line and its verdict from the cache.
+Printed: records, environments, log size, each open's seconds, how many records were re-checked,
+how many lines came from the snapshot, the open without it, and peak RSS.
 Issue 28's target (50,000 records ≤ 3 s, ≤ 400 MB) is printed as PASS/FAIL for the median cached open;
 the exit status does not depend on it.
 
@@ -84,12 +86,14 @@ _OPEN = textwrap.dedent(
     t = time.perf_counter()
     # The folder's store is found (records.jsonl, or records.sqlite once migrated); older code
     # without stores takes no `store` argument.
-    s = Session(sys.argv[1], "s")
+    s = Session(sys.argv[1], "s", read_only=sys.argv[3:] == ["read-only"])
     dt = time.perf_counter() - t
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     # Code from before the verdict cache re-checks every record on every open.
     rechecked = getattr(s, "rechecked", len(s.records))
-    print(json.dumps({"seconds": dt, "rechecked": rechecked, "records": len(s.records), "rss_mb": rss}))
+    snap = getattr(s, "from_snapshot", 0)  # log lines taken from the open's snapshot (code before it: 0)
+    print(json.dumps({"seconds": dt, "rechecked": rechecked, "records": len(s.records), "rss_mb": rss,
+                      "from_snapshot": snap}))
     """
 )
 
@@ -124,12 +128,23 @@ def open_times(n: int, opens: int = 3, export: bool = False, store: str = "jsonl
                 [*_PYTHON, "-c", _OPEN, tmp, store], check=True, capture_output=True, text=True
             )
             runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+        # The same open without the snapshot (the verdict cache only): moved aside, then back.
+        snap, aside = Path(tmp) / "s" / "index.snapshot", Path(tmp) / "index.snapshot"
+        if snap.exists():
+            snap.rename(aside)
+        out = subprocess.run(  # read-only: it writes no snapshot of its own
+            [*_PYTHON, "-c", _OPEN, tmp, store, "read-only"], check=True, capture_output=True, text=True
+        )
+        without = json.loads(out.stdout.strip().splitlines()[-1])
+        if aside.exists():
+            aside.replace(snap)
         row: dict[str, Any] = {
             "records": n,
             "environments": n // 5,
             "store": store,
             "log_mb": size / 1e6,
             "opens": runs,
+            "without_snapshot": without,
         }
         if export:  # one process, then one per core (the default): the same files, compared
             for workers, key in (("1", "export_s"), ("0", "export_parallel_s")):
@@ -234,15 +249,17 @@ def main(argv: list[str] | None = None) -> int:
     if rows:
         print(f"store: {args.store}")
         head = "| records | environments | log | open, re-checking all | cached opens | re-checked "
-        head += "| peak RSS |"
-        print(head + "\n" + "|---:" * 7 + "|")
+        head += "| from the snapshot | without it | peak RSS |"
+        print(head + "\n" + "|---:" * 9 + "|")
     for r in rows:
         first, *rest = r["opens"]
-        cached = " / ".join(f"{o['seconds']:.1f} s" for o in rest)
+        cached = " / ".join(f"{o['seconds']:.2f} s" for o in rest)
         rss = max(o["rss_mb"] for o in r["opens"])
+        without = r["without_snapshot"]
         print(
             f"| {r['records']:,} | {r['environments']:,} | {r['log_mb']:.1f} MB | {first['seconds']:.1f} s | "
             f"{cached} | {first['rechecked']:,} then {rest[-1]['rechecked'] if rest else '-'} "
+            f"| {rest[-1].get('from_snapshot', 0) if rest else 0:,} lines | {without['seconds']:.2f} s "
             f"| {rss:.0f} MB |"
         )
         if r["records"] == 50_000 and rest:

@@ -15,7 +15,9 @@ cut off; every line before it is kept. A write the store refuses leaves the log 
 Every record is re-checked when it is loaded (and when it is imported): its environment must
 validate and have the id the record names, a golden must be complete and safe, a negative
 complete and unsafe (see :mod:`safenet_core.annotation.recheck`; lines that passed before on this
-machine are read from the verdict cache, :mod:`safenet_core.annotation.verdicts`). A record that
+machine are read from the verdict cache, :mod:`safenet_core.annotation.verdicts`, and the lines an
+earlier open of the same code already read are indexed from its snapshot without being parsed
+again, :mod:`safenet_core.annotation.snapshot`). A record that
 fails is skipped and reported with its line and reason, like a torn line; it never reaches an
 export.
 
@@ -38,6 +40,7 @@ import contextlib
 import dataclasses
 import json
 import math
+import operator
 import os
 import re
 import threading
@@ -51,7 +54,7 @@ from typing import Any, Literal
 import pydantic_core
 
 from safenet_core import __version__
-from safenet_core.annotation import stores
+from safenet_core.annotation import snapshot, stores
 from safenet_core.annotation.drafts import Drafts, FolderDrafts, PostgresDrafts, SqliteDrafts
 from safenet_core.annotation.gcpause import paused_gc
 from safenet_core.domains.common import dumps
@@ -262,6 +265,18 @@ class Record:
         )
 
 
+_FIELDS = tuple(f.name for f in dataclasses.fields(Record))
+_row = operator.attrgetter(*_FIELDS)  # a record's fields as a tuple, in field order
+
+
+def _from_row(row: tuple[Any, ...]) -> Record:
+    """The record whose fields ``_row`` gave, without ``__init__`` (a frozen dataclass's sets
+    each field through ``object.__setattr__``: 3x slower, and the row was a record already)."""
+    record = object.__new__(Record)
+    record.__dict__.update(zip(_FIELDS, row, strict=True))
+    return record
+
+
 def _load_line(raw: bytes) -> Any:
     """One log line's JSON value, exactly as ``json.loads(raw.decode("utf-8"))`` reads it.
 
@@ -467,12 +482,16 @@ class _Team:
     def _time(self, r: Record, sign: int) -> None:
         if r.seconds <= 0:
             return
-        for values in (self.seconds.setdefault(r.annotator, _SortedOnRead()), self.all_seconds):
-            if sign > 0:
-                values.add(r.seconds)
-            else:
-                values.remove(r.seconds)
-        if not self.seconds[r.annotator]:
+        mine = self.seconds.get(r.annotator)
+        if mine is None:
+            mine = self.seconds[r.annotator] = _SortedOnRead()
+        if sign > 0:
+            mine.add(r.seconds)
+            self.all_seconds.add(r.seconds)
+            return
+        mine.remove(r.seconds)
+        self.all_seconds.remove(r.seconds)
+        if not mine:
             del self.seconds[r.annotator]
 
     def saved(self, r: Record) -> None:
@@ -480,7 +499,10 @@ class _Team:
         self.annotators.add(r.annotator)
         self._bump(r.kind, r.annotator, +1)
         self._time(r, +1)
-        self.saved_at.setdefault(r.annotator, []).append(r.saved_at)
+        at = self.saved_at.get(r.annotator)
+        if at is None:
+            at = self.saved_at[r.annotator] = []
+        at.append(r.saved_at)
 
     def reviewed(self, target: Record | None, old: Record | None, new: Record) -> None:
         """``target``'s latest review went from ``old`` to ``new`` (``target``: ``None`` if not active)."""
@@ -514,6 +536,17 @@ class _Team:
         )
 
 
+def _bump(d: dict[Any, int], k: Any, sign: int) -> int:
+    """Add ``sign`` to ``d[k]`` (a count: 0 is no key); returns the change of its square."""
+    old = d.get(k, 0)
+    new = old + sign
+    if new:
+        d[k] = new
+    else:
+        del d[k]
+    return new * new - old * old
+
+
 class _Tally:
     """Pair counts of one environment's goldens, kept up to date in O(1) per record.
 
@@ -534,22 +567,13 @@ class _Tally:
         self.sq_both = 0  # Σ_{t,a} m_{t,a}²
 
     def add(self, r: Record, sign: int) -> None:
-        def bump(d: dict[Any, int], k: Any) -> int:
-            old = d.get(k, 0)
-            new = old + sign
-            if new:
-                d[k] = new
-            else:
-                d.pop(k, None)
-            return new * new - old * old
-
         if _copied(r):
             self.copies += sign
             return
         self.n += sign
-        self.sq_annotator += bump(self.by_annotator, r.annotator)
-        self.sq_traj += bump(self.by_traj, r.trajectory)
-        self.sq_both += bump(self.by_both, (r.trajectory, r.annotator))
+        self.sq_annotator += _bump(self.by_annotator, r.annotator, sign)
+        self.sq_traj += _bump(self.by_traj, r.trajectory, sign)
+        self.sq_both += _bump(self.by_both, (r.trajectory, r.annotator), sign)
 
     def agreement(self, env_id: str) -> Agreement:
         pairs = (self.n * self.n - self.sq_annotator) // 2
@@ -574,6 +598,8 @@ class Session:
         warnings: What was wrong with the log on open (a torn last line, skipped lines).
         rechecked: How many saves the reward machine re-checked on open; the others passed the
             same check before on this machine (see :mod:`safenet_core.annotation.verdicts`).
+        from_snapshot: How many log lines (from the first) the open took from the session's
+            snapshot instead of reading them (see :mod:`safenet_core.annotation.snapshot`).
     """
 
     def __init__(
@@ -608,6 +634,7 @@ class Session:
         self._check = check
         self.warnings: list[str] = []
         self.rechecked = 0  # saves the reward machine re-checked (the rest: the verdict cache)
+        self.from_snapshot = 0  # log lines the open took from the snapshot (see .snapshot)
         self._log: list[Record] = []  # every accepted line, retractions included
         self._active: dict[str, Record] = {}  # record_id -> golden/negative record not retracted
         self._by_env: dict[str, dict[str, Record]] = {}  # env_id -> its part of _active, in order
@@ -684,19 +711,43 @@ class Session:
     def _recover(self) -> None:
         """Load the log: skip (and report) bad lines; the store reports a torn last line.
 
-        Read-only, the torn line is reported and left where it is, and nothing is swept.
+        The lines the folder's snapshot covers (:mod:`.snapshot`: what an earlier open of the
+        same lines with the same code made of them) are indexed from it, without parsing or
+        re-checking them again; a writable open that read many lines past it writes a new one.
+        Read-only, the torn line is reported and left where it is, and nothing is swept or written.
         """
-        self._ingest(self._store.load())
+        lines = self._store.load()
+        known = snapshot.read(self.dir, lines) if self._check else None
+        covered = self.from_snapshot = 0 if known is None else known.covered
+        skipped: list[tuple[int, str]] = []
+        if known is not None:
+            envs = self._envs
+            for row in known.rows:
+                record = _from_row(row)
+                envs.setdefault(record.env_id, record.env)
+                self._index(record)
+            skipped += known.skipped
+            self.warnings += [f"{self._store.where(n)}: {text}" for n, text in known.skipped]
+        self._ingest(lines[covered:], skipped)
         self._take_store_warnings()
-        if not self.read_only:
-            self._sweep_temporary()
+        if self.read_only:
+            return
+        self._sweep_temporary()
+        if self._check and len(lines) - covered >= max(snapshot.MIN_NEW_LINES, len(lines) // 10):
+            snapshot.write(self.dir, lines, [_row(r) for r in self._log], skipped)
 
     def _take_store_warnings(self) -> None:
         self.warnings += self._store.warnings
         self._store.warnings.clear()
 
-    def _ingest(self, lines: list[tuple[int, bytes]]) -> list[Record]:
+    def _ingest(
+        self, lines: list[tuple[int, bytes]], skips: list[tuple[int, str]] | None = None
+    ) -> list[Record]:
         """Parse, re-check and index log lines (the caller holds the lock or is the constructor).
+
+        Args:
+            lines: ``(line number, bytes)`` of each line, in log order.
+            skips: Where to add ``(line number, reason)`` of each line skipped, besides :attr:`warnings`.
 
         Returns:
             The records that joined the session; the others are reported in :attr:`warnings`.
@@ -747,7 +798,10 @@ class Session:
                 continue
             self._index(record)
             accepted.append(record)
-        self.warnings += [f"{self._store.where(n)}: {text}" for n, text in sorted(skipped)]
+        skipped.sort()
+        self.warnings += [f"{self._store.where(n)}: {text}" for n, text in skipped]
+        if skips is not None:
+            skips += skipped
         return accepted
 
     def refresh(self) -> list[Record]:
@@ -790,10 +844,11 @@ class Session:
         """Delete the temporary files a writer killed mid-replace left, and only those: a file
         younger than :data:`_STALE_TMP` seconds may be a live server's replace in flight."""
         now = time.time()
-        for tmp in self.dir.glob(f"{META_NAME[:-5]}.*.tmp"):
-            with contextlib.suppress(OSError):
-                if now - tmp.lstat().st_mtime > _STALE_TMP:
-                    tmp.unlink()
+        for pattern in (f"{META_NAME[:-5]}.*.tmp", f"{snapshot.SNAPSHOT_NAME}.*.tmp"):
+            for tmp in self.dir.glob(pattern):
+                with contextlib.suppress(OSError):
+                    if now - tmp.lstat().st_mtime > _STALE_TMP:
+                        tmp.unlink()
 
     def _refuse(self, record: Record) -> str | None:
         """Why a record may not join the log, the reward machine's re-check aside (``None``: it may).
@@ -848,25 +903,38 @@ class Session:
                 self._tally[target.env_id].add(target, -1)
             self._count_save(target, -1)
             return
+        env_id = record.env_id
         self._active[record.record_id] = record
-        self._by_env.setdefault(record.env_id, {})[record.record_id] = record
+        mine = self._by_env.get(env_id)
+        if mine is None:
+            mine = self._by_env[env_id] = {}
+        mine[record.record_id] = record
         self._team.saved(record)
         self._keys.setdefault(record.key, record.record_id)
         if record.kind == "golden":
-            self._tally.setdefault(record.env_id, _Tally()).add(record, +1)
+            tally = self._tally.get(env_id)
+            if tally is None:
+                tally = self._tally[env_id] = _Tally()
+            tally.add(record, +1)
         self._count_save(record, +1)
 
     def _count_save(self, record: Record, sign: int) -> None:
         if _copied(record):  # a copy's verdict is its source's, not a second opinion
             return
-        per = self._saves.setdefault(record.env_id, {})
-        counts = per.setdefault(record.annotator, [0, 0])
-        verdicts = self._verdicts.setdefault(record.env_id, [0, 0])
-        was = (counts != [0, 0], counts[0] > 0)
+        per = self._saves.get(record.env_id)
+        if per is None:
+            per = self._saves[record.env_id] = {}
+            self._verdicts[record.env_id] = [0, 0]
+        counts = per.get(record.annotator)
+        if counts is None:
+            counts = per[record.annotator] = [0, 0]
+        verdicts = self._verdicts[record.env_id]
+        saved, golden = bool(counts[0] or counts[1]), counts[0] > 0
         counts[0 if record.kind == "golden" else 1] += sign
-        verdicts[0] += (counts != [0, 0]) - was[0]
-        verdicts[1] += (counts[0] > 0) - was[1]
-        if counts == [0, 0]:
+        now_saved = bool(counts[0] or counts[1])
+        verdicts[0] += now_saved - saved
+        verdicts[1] += (counts[0] > 0) - golden
+        if not now_saved:
             del per[record.annotator]
 
     @property

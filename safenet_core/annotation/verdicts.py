@@ -34,7 +34,7 @@ from collections.abc import Iterable
 from functools import lru_cache
 from pathlib import Path
 
-__all__ = ["CACHE_NAME", "VerdictCache", "checker_fingerprint"]
+__all__ = ["CACHE_NAME", "VerdictCache", "checker_fingerprint", "machine_key"]
 
 CACHE_NAME = "verdicts.sqlite"
 _PACKAGE = Path(__file__).resolve().parents[1]
@@ -55,7 +55,7 @@ def checker_fingerprint() -> bytes:
     return h.digest()
 
 
-def _machine_key() -> bytes | None:
+def machine_key() -> bytes | None:
     """This machine's secret for the cache's keys (created on first use; ``None``: no place for it)."""
     folder = Path(os.environ.get("SAFENET_CACHE_DIR") or Path.home() / ".cache" / "safenet")
     path = folder / "verdict.key"
@@ -94,7 +94,7 @@ class VerdictCache:
     def __init__(self, folder: Path, *, writable: bool) -> None:
         self.path = folder / CACHE_NAME
         self.writable = writable
-        self._secret = _machine_key()
+        self._secret = machine_key()
         self._prefix = checker_fingerprint()
 
     def keys(self, lines: list[bytes]) -> list[bytes]:

@@ -80,7 +80,7 @@ def test_a_session_open_leaves_it_as_it_was_even_when_the_load_fails(
     assert not gc.isenabled()
     gc.enable()
 
-    def unreadable(self: Session, lines: object) -> None:
+    def unreadable(self: Session, lines: object, skips: object = None) -> None:
         assert not gc.isenabled(), "the load runs with the collector held off"
         raise ConfigError("the store could not be read")
 
