@@ -647,6 +647,8 @@ class Session:
         self._verdicts: dict[str, list[int]] = {}  # env -> [annotators who saved, those with a golden]
         self._flags: dict[str, list[Record]] = {}  # env -> its flags
         self._envs: dict[str, dict[str, Any]] = {}  # env_id -> the first record's environment JSON
+        self._plans: dict[tuple[Any, ...], tuple[Any, ...]] = {}  # each trajectory read, once
+        self._cells: dict[Any, Any] = {}  # each step (a cell, a block) of those, once
         self._listeners: list[Any] = []
         self._save_problem: str | None = None  # why the last save failed in the store (None: it worked)
         self._rechecker: Any = None
@@ -757,7 +759,7 @@ class Session:
         parsed: list[tuple[int, Record]] = []
         raws: dict[int, bytes] = {}  # id(record) -> its line, for the verdict cache
         skipped: list[tuple[int, str]] = []  # reported in line order
-        envs = self._envs
+        envs, plans, cells = self._envs, self._plans, self._cells
         for lineno, raw in lines:
             try:
                 record = Record.from_json(_load_line(raw))
@@ -769,6 +771,13 @@ class Session:
                 # One environment's records share its JSON object: 5 records an environment
                 # held 5 copies (50,000 records: ~700 MB).
                 object.__setattr__(record, "env", shared)
+            plan = plans.get(record.trajectory)
+            if plan is None:  # a plan not seen yet: its steps (cells) shared with the others'
+                plan = plans[record.trajectory] = tuple([cells.setdefault(x, x) for x in record.trajectory])
+            if plan is not record.trajectory:
+                # Equal plans (annotators who agree) and equal cells share one tuple: a path's
+                # cells were a tuple each, all tracked by the cycle collector until it ran.
+                object.__setattr__(record, "trajectory", plan)
             parsed.append((lineno, record))
             raws[id(record)] = raw
         # The reward machine re-checks every saved trajectory, batched per environment, but

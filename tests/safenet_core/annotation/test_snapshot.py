@@ -257,3 +257,23 @@ def test_no_machine_key_means_no_snapshot_and_a_full_read(
     s = Session(tmp_path, "s")
     assert s.rechecked == 3 and len(s.records) == 3
     assert not (tmp_path / "s" / snapshot.SNAPSHOT_NAME).exists()
+
+
+def test_equal_plans_and_cells_are_one_object_after_a_read_and_after_the_snapshot(tmp_path: Path) -> None:
+    """Annotators who agree hold one trajectory tuple, and paths one tuple per cell (memory, and
+    the cycle collector's first pass over a loaded log)."""
+    s = planner_goldens(tmp_path, "s", {"pathplanning": 2})
+    for r in list(s.records):
+        s.append(checked_record(_entry(r), annotator="bob"))
+    s.close()
+    for _ in range(2):  # a full read (it writes the snapshot), then an open from the snapshot
+        again = Session(tmp_path, "s")
+        by_env: dict[str, list[sessions.Record]] = {}
+        for r in again.records:
+            by_env.setdefault(r.env_id, []).append(r)
+        for alice, bob in by_env.values():
+            assert alice.trajectory == bob.trajectory and alice.trajectory is bob.trajectory
+        cells = [c for r in again.records for c in r.trajectory]
+        assert len({id(c) for c in cells}) == len(set(cells)) < len(cells)
+        again.close()
+    assert again.from_snapshot == 4
