@@ -28,7 +28,8 @@ the session's own code); only parsing, validation and the re-check of the covere
 skipped. Like the verdict cache, a missing, stale, corrupt or unwritable snapshot only means a
 slower open, never an error. Only writable opens write it, and only when at least
 :data:`MIN_NEW_LINES` lines (and a tenth of the log) are not covered yet: rewriting it costs
-about a fifth of a full open.
+about a fifth of a full open; and never when the disk would keep less than
+:data:`KEEP_FREE_BYTES` free besides twice its size (the log's saves need that room more).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ import hmac
 import io
 import os
 import pickle
+import shutil
 import sys
 from array import array
 from dataclasses import dataclass
@@ -50,11 +52,13 @@ import pydantic_core
 from safenet_core import __version__
 from safenet_core.annotation import verdicts
 
-__all__ = ["MIN_NEW_LINES", "SNAPSHOT_NAME", "Snapshot", "fingerprint", "read", "write"]
+__all__ = ["KEEP_FREE_BYTES", "MIN_NEW_LINES", "SNAPSHOT_NAME", "Snapshot", "fingerprint", "read", "write"]
 
 SNAPSHOT_NAME = "index.snapshot"
 # A log with fewer uncovered lines opens in well under a second without one.
 MIN_NEW_LINES = 2000
+# No snapshot is written unless the disk keeps this much free besides twice its size.
+KEEP_FREE_BYTES = 256 * 1024 * 1024
 _MAGIC = b"SNSNAP01"
 _PACKAGE = Path(__file__).resolve().parents[1]
 # The code that turns a line into an accepted record or a skip, besides the checker's.
@@ -146,6 +150,11 @@ def write(
     mac.update(head)
     mac.update(payload)
     path = folder / SNAPSHOT_NAME
+    try:  # a cache never takes the room the log's next saves need
+        if shutil.disk_usage(folder).free < 2 * len(payload) + KEEP_FREE_BYTES:
+            return
+    except OSError:
+        return
     tmp = folder / f"{SNAPSHOT_NAME}.{os.getpid()}.tmp"
     try:
         with open(tmp, "wb") as f:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import shutil
 import sqlite3
 from pathlib import Path
 from typing import Any
@@ -277,3 +278,22 @@ def test_equal_plans_and_cells_are_one_object_after_a_read_and_after_the_snapsho
         assert len({id(c) for c in cells}) == len(set(cells)) < len(cells)
         again.close()
     assert again.from_snapshot == 4
+
+
+def test_no_snapshot_is_written_onto_a_nearly_full_disk(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The log's next saves need the room more than a cache does."""
+    planner_goldens(tmp_path, "s", {"pathplanning": 3}).close()
+    path = tmp_path / "s" / snapshot.SNAPSHOT_NAME
+    path.unlink(missing_ok=True)
+    usage = shutil.disk_usage(tmp_path)
+    monkeypatch.setattr(
+        snapshot.shutil, "disk_usage", lambda _: usage._replace(free=snapshot.KEEP_FREE_BYTES + 1000)
+    )
+    assert len(Session(tmp_path, "s").records) == 3
+    assert not path.exists() and not list(path.parent.glob("*.tmp"))
+    monkeypatch.undo()
+    monkeypatch.setattr(snapshot, "MIN_NEW_LINES", 1)
+    Session(tmp_path, "s").close()
+    assert path.is_file()
