@@ -27,9 +27,10 @@ are indexed again on every open (the counts, agreement and review state are alwa
 the session's own code); only parsing, validation and the re-check of the covered lines are
 skipped. Like the verdict cache, a missing, stale, corrupt or unwritable snapshot only means a
 slower open, never an error. Only writable opens write it, and only when at least
-:data:`MIN_NEW_LINES` lines (and a tenth of the log) are not covered yet: rewriting it costs
-about a fifth of a full open; and never when the disk would keep less than
-:data:`KEEP_FREE_BYTES` free besides twice its size (the log's saves need that room more).
+:data:`MIN_NEW_LINES` lines (and a tenth of the log) are not covered yet: writing it costs about
+a quarter of a full read (1,000,000 records: 68 s for an open that wrote it, 53-57 s to read);
+and never when the disk would keep less than :data:`KEEP_FREE_BYTES` free besides twice its
+size (the log's saves need that room more).
 """
 
 from __future__ import annotations
