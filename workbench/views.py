@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import heapq
 import html
-import statistics
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
+from safenet_core.annotation.sessions import save_curves
 from workbench.scenes import drawer_for
 
 if TYPE_CHECKING:
@@ -71,7 +71,7 @@ def _fmt(x: float | None) -> str:
 def env_label(
     entry: EnvEntry,
     scene: Scene,
-    done: set[str],
+    done: frozenset[str] | set[str],
     flagged: frozenset[str] | set[str] = frozenset(),
     rejected: frozenset[str] | set[str] = frozenset(),
     plan_class: str | None = None,
@@ -551,7 +551,7 @@ def session_html(session: Session) -> str:
     """
     warn = "".join(f"<br><span style='color:#b06000'>{_e(w)}</span>" for w in session.warnings)
     head = (
-        f"Session <b>{_e(session.name)}</b>: {len(session.records)} records in "
+        f"Session <b>{_e(session.name)}</b>: {session.active_count} records in "
         f"<code>{_e(session.location)}</code>"
     )
     return head + warn + summary_html(session)
@@ -602,14 +602,15 @@ def summary_html(session: Session, most: int = 20) -> str:
     """Per annotator and for the team: goldens, negatives, retractions, reviews, time per item.
 
     Rebuilt after every save, in every tab, from the counts the session keeps as records join
-    (:meth:`~safenet_core.annotation.sessions.Session.team`): no pass over the log. Past ``most``
-    annotators the table shows the ``most`` with the most records and says how many more there are.
+    (:meth:`~safenet_core.annotation.sessions.Session.team_digest`): no pass over the log, no
+    copy of its times. Past ``most`` annotators the table shows the ``most`` with the most
+    records and says how many more there are.
 
     Args:
         session: The session.
         most: The most annotators given a row of their own.
     """
-    team = session.team()
+    team = session.team_digest()
     columns = (team.golden, team.negative, team.retracted, team.accepted, team.rejected)
 
     def saves(name: str) -> int:
@@ -624,15 +625,15 @@ def summary_html(session: Session, most: int = 20) -> str:
     for person in [*names, None]:
         if person is None:
             n_golden, n_negative, n_retracted, n_accepted, n_rejected = (sum(c.values()) for c in columns)
-            times = team.all_seconds
+            median = team.team_median_seconds
         else:
             n_golden, n_negative, n_retracted, n_accepted, n_rejected = (c.get(person, 0) for c in columns)
-            times = team.seconds.get(person, [])
-        median = f"{statistics.median(times):.0f} s" if times else "–"
+            median = team.median_seconds.get(person)
+        shown = f"{median:.0f} s" if median is not None else "–"
         label = "<b>team</b>" if person is None else _e(person)
         rows.append(
             f"<tr><td>{label}</td><td>{n_golden}</td><td>{n_negative}</td><td>{n_retracted}</td>"
-            f"<td>{n_accepted} / {n_rejected}</td><td>{median}</td></tr>"
+            f"<td>{n_accepted} / {n_rejected}</td><td>{shown}</td></tr>"
         )
     if hidden:
         rows.insert(
@@ -645,7 +646,7 @@ def summary_html(session: Session, most: int = 20) -> str:
         "<th>accepted / rejected</th><th>median time</th></tr>"
     )
     table = f'<table id="team-summary" style="font-size:0.8em;width:100%">{head}{"".join(rows)}</table>'
-    return table + _plot_svg(team.saved_at)
+    return table + _plot_svg(team.curves, team.saves, team.first_saved, team.last_saved)
 
 
 def records_plot_svg(
@@ -672,43 +673,43 @@ def records_plot_svg(
     by: dict[str, list[float]] = {}
     for r in records:
         by.setdefault(r.annotator, []).append(r.saved_at)
-    return _plot_svg(by, width, height, lines_at_most=lines_at_most, points=points)
+    for times in by.values():
+        times.sort()
+    curves = save_curves(by, lines_at_most, points)
+    first = min((v[0] for v in by.values()), default=None)
+    last = max((v[-1] for v in by.values()), default=None)
+    return _plot_svg(curves, {w: len(v) for w, v in by.items()}, first, last, width, height)
 
 
 def _plot_svg(
-    by: Mapping[str, Sequence[float]],
+    curves: Mapping[str, Sequence[tuple[int, float]]],
+    saves: Mapping[str, int],
+    first: float | None,
+    last: float | None,
     width: int = 300,
     height: int = 120,
-    *,
-    lines_at_most: int = 8,
-    points: int = 120,
 ) -> str:
-    """:func:`records_plot_svg` from each annotator's save times."""
-    if not by:
+    """:func:`records_plot_svg` from sampled curves (see :func:`~.sessions.save_curves`)."""
+    if not saves or first is None or last is None:
         return "<div style='font-size:0.8em;color:#888'>no records yet</div>"
-    t0 = min(min(v) for v in by.values())
-    t1 = max(max(v) for v in by.values())
-    span = max(t1 - t0, 1.0)
-    shown = sorted(heapq.nsmallest(lines_at_most, by, key=lambda w: (-len(by[w]), w)))
-    top = max(len(v) for v in by.values())
+    t0, span = first, max(last - first, 1.0)
+    top = max(saves.values())
     pad = 22
     lines = []
     legend = []
-    for i, who in enumerate(shown):
-        times = sorted(by[who])
+    for i, (who, samples) in enumerate(curves.items()):
         color = _PALETTE[i % len(_PALETTE)]
         pts: list[tuple[float, float]] = [(pad, height - pad)]
-        stride = max(1, -(-len(times) // points))
-        for k in [*range(stride, len(times), stride), len(times)]:
-            x = pad + (times[k - 1] - t0) / span * (width - 2 * pad)
+        for k, t in samples:
+            x = pad + (t - t0) / span * (width - 2 * pad)
             y = height - pad - k / top * (height - 2 * pad)
             pts.append((x, pts[-1][1]))
             pts.append((x, y))
         path = " ".join(f"{x:.1f},{y:.1f}" for x, y in pts)
         lines.append(f'<polyline fill="none" stroke="{color}" stroke-width="1.5" points="{path}"/>')
-        legend.append(f'<span style="color:{color}">■</span> {_e(who)} ({len(times)})')
-    if len(by) > len(shown):
-        legend.append(f"{len(by) - len(shown)} more annotators not drawn")
+        legend.append(f'<span style="color:{color}">■</span> {_e(who)} ({saves[who]})')
+    if len(saves) > len(curves):
+        legend.append(f"{len(saves) - len(curves)} more annotators not drawn")
     minutes = span / 60
     axis = (
         f'<line x1="{pad}" y1="{height - pad}" x2="{width - pad}" y2="{height - pad}" stroke="#999"/>'

@@ -38,6 +38,7 @@ from __future__ import annotations
 import bisect
 import contextlib
 import dataclasses
+import heapq
 import json
 import math
 import operator
@@ -69,8 +70,10 @@ __all__ = [
     "Record",
     "RecordKind",
     "Session",
+    "TeamDigest",
     "TeamSummary",
     "new_record_id",
+    "save_curves",
     "validate_name",
 ]
 
@@ -421,6 +424,69 @@ class TeamSummary:
     saved_at: dict[str, list[float]]
 
 
+@dataclass(frozen=True)
+class TeamDigest:
+    """What the workbench's team summary draws, made without copying the session's times
+    (:meth:`Session.team_digest`): its cost grows with the annotators and the plot's points, not
+    with the records (a :class:`TeamSummary` copies every time: 0.2 s at 1,000,000 records, in
+    every tab after every save).
+
+    Attributes:
+        annotators: As :class:`TeamSummary`.
+        golden: As :class:`TeamSummary`.
+        negative: As :class:`TeamSummary`.
+        retracted: As :class:`TeamSummary`.
+        accepted: As :class:`TeamSummary`.
+        rejected: As :class:`TeamSummary`.
+        median_seconds: Each annotator's median seconds per active record (those with a time).
+        team_median_seconds: Everyone's (``None``: no times).
+        saves: How many goldens and negatives each annotator saved (retracted ones too).
+        first_saved: The earliest of those saves (``None``: none).
+        last_saved: The latest.
+        curves: For the ``lines`` annotators with the most saves (ties by name), their cumulative
+            saves as ``(k, time of the k-th save)`` at every ``stride``-th save and the last, with
+            ``stride`` = ceil(saves / ``points``) (see :func:`save_curves`).
+    """
+
+    annotators: frozenset[str]
+    golden: dict[str, int]
+    negative: dict[str, int]
+    retracted: dict[str, int]
+    accepted: dict[str, int]
+    rejected: dict[str, int]
+    median_seconds: dict[str, float]
+    team_median_seconds: float | None
+    saves: dict[str, int]
+    first_saved: float | None
+    last_saved: float | None
+    curves: dict[str, list[tuple[int, float]]]
+
+
+def _median(values: list[float]) -> float:
+    """The median of sorted ``values`` (as :func:`statistics.median` computes it)."""
+    n = len(values)
+    return values[n // 2] if n % 2 else (values[n // 2 - 1] + values[n // 2]) / 2
+
+
+def save_curves(
+    by: dict[str, list[float]], lines: int = 8, points: int = 120
+) -> dict[str, list[tuple[int, float]]]:
+    """Cumulative saves per annotator, sampled: see :attr:`TeamDigest.curves`.
+
+    Args:
+        by: Each annotator's save times, sorted.
+        lines: The most annotators given a curve (those with the most saves; ties by name).
+        points: The most samples of one curve.
+    """
+    shown = heapq.nsmallest(lines, by, key=lambda w: (-len(by[w]), w))
+    out: dict[str, list[tuple[int, float]]] = {}
+    for who in sorted(shown):
+        times = by[who]
+        stride = max(1, -(-len(times) // points))
+        out[who] = [(k, times[k - 1]) for k in [*range(stride, len(times), stride), len(times)]]
+    return out
+
+
 class _SortedOnRead:
     """Floats handed out sorted: an add appends, the first read after adds sorts once.
 
@@ -470,6 +536,7 @@ class _Team:
         self.seconds: dict[str, _SortedOnRead] = {}
         self.all_seconds = _SortedOnRead()
         self.saved_at: dict[str, list[float]] = {}
+        self.saved_sorted: dict[str, _SortedOnRead] = {}  # the same times, handed out sorted
 
     def _bump(self, what: str, who: str, sign: int) -> None:
         d = self.counts[what]
@@ -502,7 +569,9 @@ class _Team:
         at = self.saved_at.get(r.annotator)
         if at is None:
             at = self.saved_at[r.annotator] = []
+            self.saved_sorted[r.annotator] = _SortedOnRead()
         at.append(r.saved_at)
+        self.saved_sorted[r.annotator].add(r.saved_at)
 
     def reviewed(self, target: Record | None, old: Record | None, new: Record) -> None:
         """``target``'s latest review went from ``old`` to ``new`` (``target``: ``None`` if not active)."""
@@ -520,6 +589,25 @@ class _Team:
         self._time(target, -1)
         if review is not None:
             self._bump("accepted" if review.decision == "accept" else "rejected", target.annotator, -1)
+
+    def digest(self, lines: int, points: int) -> TeamDigest:
+        c = self.counts
+        times = {who: v.sorted() for who, v in self.saved_sorted.items()}
+        everyone = self.all_seconds.sorted()
+        return TeamDigest(
+            annotators=frozenset(self.annotators),
+            golden=dict(c["golden"]),
+            negative=dict(c["negative"]),
+            retracted=dict(c["retracted"]),
+            accepted=dict(c["accepted"]),
+            rejected=dict(c["rejected"]),
+            median_seconds={k: _median(v.sorted()) for k, v in self.seconds.items()},
+            team_median_seconds=_median(everyone) if everyone else None,
+            saves={who: len(v) for who, v in times.items()},
+            first_saved=min((v[0] for v in times.values()), default=None),
+            last_saved=max((v[-1] for v in times.values()), default=None),
+            curves=save_curves(times, lines, points),
+        )
 
     def snapshot(self) -> TeamSummary:
         c = self.counts
@@ -645,6 +733,9 @@ class Session:
         self._team = _Team()
         self._saves: dict[str, dict[str, list[int]]] = {}  # env -> annotator -> [goldens, negatives]
         self._verdicts: dict[str, list[int]] = {}  # env -> [annotators who saved, those with a golden]
+        self._rejected: dict[str, int] = {}  # env -> its active goldens whose latest review rejects them
+        self._annotated: set[str] = set()  # envs with more active goldens than rejected ones
+        self._annotated_view: frozenset[str] | None = frozenset()  # what annotated() hands out
         self._flags: dict[str, list[Record]] = {}  # env -> its flags
         self._envs: dict[str, dict[str, Any]] = {}  # env_id -> the first record's environment JSON
         self._plans: dict[tuple[Any, ...], tuple[Any, ...]] = {}  # each trajectory read, once
@@ -894,8 +985,12 @@ class Session:
         self._ids.add(record.record_id)
         if record.kind == "review":
             judged = record.retracts or ""
-            self._team.reviewed(self._active.get(judged), self._reviews.get(judged), record)
+            target, old = self._active.get(judged), self._reviews.get(judged)
+            self._team.reviewed(target, old, record)
             self._reviews[judged] = record
+            if target is not None and target.kind == "golden":
+                was = old is not None and old.decision == "reject"
+                self._rejected_goldens(target.env_id, (record.decision == "reject") - was)
             return
         if record.kind == "flag":
             self._flags.setdefault(record.env_id, []).append(record)
@@ -910,6 +1005,8 @@ class Session:
             self._keys.pop(target.key, None)
             if target.kind == "golden":
                 self._tally[target.env_id].add(target, -1)
+                review = self._reviews.get(target.record_id)
+                self._rejected_goldens(target.env_id, -(review is not None and review.decision == "reject"))
             self._count_save(target, -1)
             return
         env_id = record.env_id
@@ -925,7 +1022,25 @@ class Session:
             if tally is None:
                 tally = self._tally[env_id] = _Tally()
             tally.add(record, +1)
+            self._rejected_goldens(env_id, 0)
         self._count_save(record, +1)
+
+    def _rejected_goldens(self, env_id: str, change: int) -> None:
+        """Add ``change`` to the environment's active goldens whose latest review rejects them,
+        and say again whether it counts as annotated (see :meth:`annotated`)."""
+        rejected = self._rejected.get(env_id, 0) + change
+        if rejected:
+            self._rejected[env_id] = rejected
+        else:
+            self._rejected.pop(env_id, None)
+        tally = self._tally.get(env_id)
+        was = env_id in self._annotated
+        if tally is not None and tally.n + tally.copies > rejected:
+            self._annotated.add(env_id)
+        else:
+            self._annotated.discard(env_id)
+        if was != (env_id in self._annotated):
+            self._annotated_view = None
 
     def _count_save(self, record: Record, sign: int) -> None:
         if _copied(record):  # a copy's verdict is its source's, not a second opinion
@@ -967,6 +1082,17 @@ class Session:
         """Per annotator: goldens, negatives, retractions, reviews, times (kept as records join)."""
         with self._lock:
             return self._team.snapshot()
+
+    def team_digest(self, lines: int = 8, points: int = 120) -> TeamDigest:
+        """What the workbench's summary draws (:class:`TeamDigest`), without copying the times."""
+        with self._lock:
+            return self._team.digest(lines, points)
+
+    @property
+    def active_count(self) -> int:
+        """How many records :attr:`records` holds, without copying them."""
+        with self._lock:
+            return len(self._active)
 
     def review_of(self, record_id: str) -> Record | None:
         """The latest review of a record, or ``None``."""
@@ -1070,19 +1196,18 @@ class Session:
             return {"name": self.name, "current": {}}
         return obj if isinstance(obj, dict) else {"name": self.name, "current": {}}
 
-    def annotated(self) -> set[str]:
+    def annotated(self) -> frozenset[str]:
         """Ids of environments with an active golden record that no review rejects.
 
         A golden whose latest review is a rejection is sent back to its annotator: it does not
-        count until they save another one (O(reviews)).
+        count until they save another one. Kept as records join (a pass over the environments
+        and reviews took 60 ms at 1,000,000 records, three times per redraw of every tab), and
+        handed out as one frozen set until it changes (a copy of 200,000 ids took 11 ms).
         """
         with self._lock:
-            rejected: dict[str, int] = {}
-            for record_id, review in self._reviews.items():
-                target = self._active.get(record_id)
-                if review.decision == "reject" and target is not None and target.kind == "golden":
-                    rejected[target.env_id] = rejected.get(target.env_id, 0) + 1
-            return {env_id for env_id, t in self._tally.items() if t.n + t.copies > rejected.get(env_id, 0)}
+            if self._annotated_view is None:
+                self._annotated_view = frozenset(self._annotated)
+            return self._annotated_view
 
     def current(self, annotator: str) -> str | None:
         """The environment an annotator was last on (for resuming)."""

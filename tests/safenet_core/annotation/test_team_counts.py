@@ -4,11 +4,13 @@ again after the session is reopened from disk."""
 
 from __future__ import annotations
 
+import math
 import random
+import statistics
 from collections import Counter
 from pathlib import Path
 
-from safenet_core.annotation.sessions import Record, Session, TeamSummary, new_record_id
+from safenet_core.annotation.sessions import Record, Session, TeamDigest, TeamSummary, new_record_id
 
 
 def _by_scan(s: Session) -> TeamSummary:
@@ -78,11 +80,40 @@ def test_team_counts_match_a_pass_over_the_log(tmp_path: Path) -> None:
             )
             live.append(s.append(r))
         assert s.team() == _by_scan(s), step
+        assert s.team_digest(lines=3, points=7) == _digest_of(_by_scan(s), 3, 7), step
+        assert s.active_count == len(s.records)
         _same_per_environment(s, people)
     assert gone and any(r.record_id in s.reviews() for r in gone)  # reviewed, then retracted
     reopened = Session(tmp_path, "s", check=False)
     assert reopened.team() == _by_scan(reopened) == s.team()
+    assert reopened.team_digest() == _digest_of(_by_scan(reopened), 8, 120) == s.team_digest()
     _same_per_environment(reopened, people)
+
+
+def _digest_of(team: TeamSummary, lines: int, points: int) -> TeamDigest:
+    """What the workbench's summary draws, from a full summary: medians of the times, and for
+    the ``lines`` annotators with the most saves every ceil(n / points)-th save and the last."""
+    by = {who: sorted(v) for who, v in team.saved_at.items()}
+    shown = sorted(sorted(by, key=lambda w: (-len(by[w]), w))[:lines])
+    curves = {}
+    for who in shown:
+        n = len(by[who])
+        stride = math.ceil(n / points)
+        curves[who] = [(k, by[who][k - 1]) for k in [*range(stride, n, stride), n]]
+    return TeamDigest(
+        team.annotators,
+        team.golden,
+        team.negative,
+        team.retracted,
+        team.accepted,
+        team.rejected,
+        {who: statistics.median(v) for who, v in team.seconds.items()},
+        statistics.median(team.all_seconds) if team.all_seconds else None,
+        {who: len(v) for who, v in by.items()},
+        min((v[0] for v in by.values()), default=None),
+        max((v[-1] for v in by.values()), default=None),
+        curves,
+    )
 
 
 def _same_per_environment(s: Session, people: list[str]) -> None:
@@ -94,3 +125,64 @@ def _same_per_environment(s: Session, people: list[str]) -> None:
             assert s.find(env, who) == [
                 r for r in reversed(everything) if r.env_id == env and r.annotator == who
             ]
+
+
+def _annotated_by_scan(s: Session) -> set[str]:
+    """Environments with more active goldens (copies too) than goldens whose latest review rejects."""
+    goldens: Counter[str] = Counter(r.env_id for r in s.records if r.kind == "golden")
+    reviews = s.reviews()
+    rejected: Counter[str] = Counter(
+        r.env_id
+        for r in s.records
+        if r.kind == "golden" and r.record_id in reviews and reviews[r.record_id].decision == "reject"
+    )
+    return {env for env, n in goldens.items() if n > rejected[env]}
+
+
+def test_annotated_environments_match_a_pass_over_the_records(tmp_path: Path) -> None:
+    """Kept as records join: through rejections, reviews that change their mind, retractions of
+    rejected goldens, copies and negatives, on many environments with few records each."""
+    rnd = random.Random(11)
+    people = ["a", "b", "c"]
+    s = Session(tmp_path, "s", check=False)
+    live: list[Record] = []
+    toggled = 0
+    before = s.annotated()
+    for step in range(600):
+        roll = rnd.random()
+        if live and roll < 0.2:
+            victim = live.pop(rnd.randrange(len(live)))
+            s.retract(victim.record_id, victim.annotator)
+        elif live and roll < 0.55:
+            target = rnd.choice(live)
+            reviewer = rnd.choice([p for p in people if p != target.annotator])
+            decision = rnd.choice(["accept", "reject", "reject"])
+            s.review(target.record_id, reviewer, decision, "why" if decision == "reject" else "")
+        else:
+            kind = rnd.choice(["golden", "golden", "negative"])
+            who = rnd.choice(people)
+            copied = rnd.random() < 0.2
+            r = Record(
+                record_id=new_record_id(),
+                kind=kind,  # type: ignore[arg-type]
+                env_id=f"e{rnd.randrange(15)}",
+                task="blockworld",
+                trajectory=(rnd.choice("AB"), chr(ord("C") + step % 24)),
+                status="safe" if kind == "golden" else "unsafe",
+                reward=1.0,
+                violated=(),
+                annotator=who,
+                started_at=1.0,
+                saved_at=float(step),
+                seconds=1.0,
+                provenance={"origin": "copied", "copied_from": "x", "copied_from_annotator": "z"}
+                if copied
+                else {},
+            )
+            live.append(s.append(r))
+        now = s.annotated()
+        assert now == _annotated_by_scan(s), step
+        toggled += len(now ^ before)
+        before = now
+    assert toggled > 30, "environments went in and out of the annotated set"
+    assert Session(tmp_path, "s", check=False).annotated() == s.annotated()
