@@ -679,7 +679,7 @@ class ClientApp:
         )
 
     def _left_to_review(self) -> int:
-        return len(self.ctl.review_queue())
+        return self.ctl.left_to_review()
 
     def refresh(self) -> None:
         """Redraw whatever the last action changed (scene, verdict, lists, replay)."""

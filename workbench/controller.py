@@ -595,11 +595,16 @@ class AnnotationController:
         flagged = self.session.flagged()
         return sorted(self.session.review_queue(self.annotator), key=lambda r: r.env_id not in flagged)
 
+    def left_to_review(self) -> int:
+        """How many records :meth:`review_queue` holds (without making it)."""
+        return self.session.left_to_review(self.annotator)
+
     def flags_without_record(self) -> list[Record]:
         """The flags raised on environments that have no record in the review queue (a flag is
         about the environment: the reviewer reads it even when there is no record to judge)."""
-        queued = {r.env_id for r in self.review_queue()}
-        return [f for env_id in sorted(self.session.flagged() - queued) for f in self.session.flags(env_id)]
+        flagged = sorted(self.session.flagged())
+        unqueued = [e for e in flagged if not self.session.to_review_on(e, self.annotator)]
+        return [f for env_id in unqueued for f in self.session.flags(env_id)]
 
     def review_next(self) -> Record:
         """Open the next record of another annotator that has no review yet, for review only
@@ -612,10 +617,9 @@ class AnnotationController:
             EditRefused: Nothing is left to review.
         """
         with self._lock:
-            queue = self.review_queue()
-            if not queue:
+            record = self.session.next_to_review(self.annotator, self.session.flagged())
+            if record is None:
                 raise EditRefused("nothing to review: every other annotator's record has a review")
-            record = queue[0]
             if record.env_id not in self.catalog:
                 self.catalog.add(entry_from_json(record.env), made=True)
             entry = self.catalog.get(record.env_id)

@@ -736,6 +736,9 @@ class Session:
         self._rejected: dict[str, int] = {}  # env -> its active goldens whose latest review rejects them
         self._annotated: set[str] = set()  # envs with more active goldens than rejected ones
         self._annotated_view: frozenset[str] | None = frozenset()  # what annotated() hands out
+        self._unreviewed: dict[str, int] = {}  # record_id -> its save number, active records with no review
+        self._unreviewed_by: dict[str, int] = {}  # annotator -> how many of theirs are in _unreviewed
+        self._saves_made = 0  # save numbers, in log order
         self._flags: dict[str, list[Record]] = {}  # env -> its flags
         self._envs: dict[str, dict[str, Any]] = {}  # env_id -> the first record's environment JSON
         self._plans: dict[tuple[Any, ...], tuple[Any, ...]] = {}  # each trajectory read, once
@@ -988,6 +991,8 @@ class Session:
             target, old = self._active.get(judged), self._reviews.get(judged)
             self._team.reviewed(target, old, record)
             self._reviews[judged] = record
+            if target is not None:
+                self._reviewed(target)
             if target is not None and target.kind == "golden":
                 was = old is not None and old.decision == "reject"
                 self._rejected_goldens(target.env_id, (record.decision == "reject") - was)
@@ -1002,6 +1007,7 @@ class Session:
             if not here:
                 del self._by_env[target.env_id]
             self._team.retracted(record, target, self._reviews.get(target.record_id))
+            self._reviewed(target)
             self._keys.pop(target.key, None)
             if target.kind == "golden":
                 self._tally[target.env_id].add(target, -1)
@@ -1016,6 +1022,9 @@ class Session:
             mine = self._by_env[env_id] = {}
         mine[record.record_id] = record
         self._team.saved(record)
+        self._saves_made += 1
+        self._unreviewed[record.record_id] = self._saves_made
+        self._unreviewed_by[record.annotator] = self._unreviewed_by.get(record.annotator, 0) + 1
         self._keys.setdefault(record.key, record.record_id)
         if record.kind == "golden":
             tally = self._tally.get(env_id)
@@ -1024,6 +1033,11 @@ class Session:
             tally.add(record, +1)
             self._rejected_goldens(env_id, 0)
         self._count_save(record, +1)
+
+    def _reviewed(self, target: Record) -> None:
+        """``target`` left the review queue (its first review, or its retraction)."""
+        if self._unreviewed.pop(target.record_id, None) is not None:
+            self._unreviewed_by[target.annotator] -= 1
 
     def _rejected_goldens(self, env_id: str, change: int) -> None:
         """Add ``change`` to the environment's active goldens whose latest review rejects them,
@@ -1112,6 +1126,41 @@ class Session:
                 for r in self._active.values()
                 if r.annotator != reviewer and r.record_id not in self._reviews
             ]
+
+    def left_to_review(self, reviewer: str) -> int:
+        """How many records :meth:`review_queue` holds for ``reviewer``, without making it."""
+        with self._lock:
+            return len(self._unreviewed) - self._unreviewed_by.get(reviewer, 0)
+
+    def next_to_review(self, reviewer: str, first: Iterable[str] = ()) -> Record | None:
+        """The first record of :meth:`review_queue`, those on the environments ``first`` names
+        (flagged ones, for the workbench) before the others, each group oldest first.
+
+        Without making the queue: the environments in ``first`` are looked through, then the
+        unreviewed records in order until one is another annotator's.
+        """
+        with self._lock:
+            best: tuple[int, Record] | None = None
+            for env_id in first:
+                for r in self._by_env.get(env_id, {}).values():
+                    n = self._unreviewed.get(r.record_id)
+                    if n is not None and r.annotator != reviewer and (best is None or n < best[0]):
+                        best = (n, r)
+            if best is not None:
+                return best[1]
+            for record_id in self._unreviewed:
+                r = self._active[record_id]
+                if r.annotator != reviewer:
+                    return r
+            return None
+
+    def to_review_on(self, env_id: str, reviewer: str) -> bool:
+        """Whether :meth:`review_queue` holds a record on ``env_id`` for ``reviewer``."""
+        with self._lock:
+            return any(
+                r.record_id in self._unreviewed and r.annotator != reviewer
+                for r in self._by_env.get(env_id, {}).values()
+            )
 
     def review(self, record_id: str, reviewer: str, decision: str, note: str = "") -> Record:
         """Accept or reject an active record (a review record; the latest one counts).

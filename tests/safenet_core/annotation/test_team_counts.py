@@ -83,9 +83,11 @@ def test_team_counts_match_a_pass_over_the_log(tmp_path: Path) -> None:
         assert s.team_digest(lines=3, points=7) == _digest_of(_by_scan(s), 3, 7), step
         assert s.active_count == len(s.records)
         _same_per_environment(s, people)
+        _same_review_queue(s, people)
     assert gone and any(r.record_id in s.reviews() for r in gone)  # reviewed, then retracted
     reopened = Session(tmp_path, "s", check=False)
     assert reopened.team() == _by_scan(reopened) == s.team()
+    _same_review_queue(reopened, people)
     assert reopened.team_digest() == _digest_of(_by_scan(reopened), 8, 120) == s.team_digest()
     _same_per_environment(reopened, people)
 
@@ -114,6 +116,23 @@ def _digest_of(team: TeamSummary, lines: int, points: int) -> TeamDigest:
         max((v[-1] for v in by.values()), default=None),
         curves,
     )
+
+
+def _same_review_queue(s: Session, people: list[str]) -> None:
+    """What is left to review, the next record (flagged environments first) and the flagged
+    environments with a record to review, as a pass over the active records says."""
+    reviews, flagged = s.reviews(), s.flagged()
+    for who in people:
+        queue = [r for r in s.records if r.annotator != who and r.record_id not in reviews]
+        assert s.review_queue(who) == queue
+        assert s.left_to_review(who) == len(queue)
+        ordered = sorted(queue, key=lambda r: r.env_id not in flagged)
+        assert s.next_to_review(who, flagged) == (ordered[0] if ordered else None)
+        assert s.next_to_review(who) == (queue[0] if queue else None)
+        one = sorted(queue, key=lambda r: r.env_id != "e1")  # one environment first, as a flag puts it
+        assert s.next_to_review(who, {"e1", "nowhere"}) == (one[0] if one else None)
+        for env in ("e0", "e1", "e2", "nowhere"):
+            assert s.to_review_on(env, who) == any(r.env_id == env for r in queue)
 
 
 def _same_per_environment(s: Session, people: list[str]) -> None:
