@@ -552,9 +552,12 @@ class _Team:
         mine = self.seconds.get(r.annotator)
         if mine is None:
             mine = self.seconds[r.annotator] = _SortedOnRead()
-        if sign > 0:
-            mine.add(r.seconds)
-            self.all_seconds.add(r.seconds)
+        if sign > 0:  # _SortedOnRead.add, inlined: twice per record loaded
+            mine._values.append(r.seconds)
+            mine._dirty = True
+            everyone = self.all_seconds
+            everyone._values.append(r.seconds)
+            everyone._dirty = True
             return
         mine.remove(r.seconds)
         self.all_seconds.remove(r.seconds)
@@ -571,7 +574,9 @@ class _Team:
             at = self.saved_at[r.annotator] = []
             self.saved_sorted[r.annotator] = _SortedOnRead()
         at.append(r.saved_at)
-        self.saved_sorted[r.annotator].add(r.saved_at)
+        ordered = self.saved_sorted[r.annotator]  # _SortedOnRead.add, inlined: once per record loaded
+        ordered._values.append(r.saved_at)
+        ordered._dirty = True
 
     def reviewed(self, target: Record | None, old: Record | None, new: Record) -> None:
         """``target``'s latest review went from ``old`` to ``new`` (``target``: ``None`` if not active)."""
@@ -1031,7 +1036,10 @@ class Session:
             if tally is None:
                 tally = self._tally[env_id] = _Tally()
             tally.add(record, +1)
-            self._rejected_goldens(env_id, 0)
+            # A golden joined: the environment may become annotated, never stop being so.
+            if env_id not in self._annotated and tally.n + tally.copies > self._rejected.get(env_id, 0):
+                self._annotated.add(env_id)
+                self._annotated_view = None
         self._count_save(record, +1)
 
     def _reviewed(self, target: Record) -> None:
