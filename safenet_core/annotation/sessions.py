@@ -397,7 +397,19 @@ def _copied(record: Record) -> bool:
 
 
 @dataclass(frozen=True)
-class TeamSummary:
+class _TeamCounts:
+    """The counts :class:`TeamSummary` and :class:`TeamDigest` both hold (see their attributes)."""
+
+    annotators: frozenset[str]
+    golden: dict[str, int]
+    negative: dict[str, int]
+    retracted: dict[str, int]
+    accepted: dict[str, int]
+    rejected: dict[str, int]
+
+
+@dataclass(frozen=True)
+class TeamSummary(_TeamCounts):
     """Per annotator, what a session's summary shows (a snapshot: :meth:`Session.team`).
 
     Attributes:
@@ -413,19 +425,13 @@ class TeamSummary:
             annotator, in log order.
     """
 
-    annotators: frozenset[str]
-    golden: dict[str, int]
-    negative: dict[str, int]
-    retracted: dict[str, int]
-    accepted: dict[str, int]
-    rejected: dict[str, int]
     seconds: dict[str, list[float]]
     all_seconds: list[float]
     saved_at: dict[str, list[float]]
 
 
 @dataclass(frozen=True)
-class TeamDigest:
+class TeamDigest(_TeamCounts):
     """What the workbench's team summary draws, made without copying the session's times
     (:meth:`Session.team_digest`): its cost grows with the annotators and the plot's points, not
     with the records (a :class:`TeamSummary` copies every time: 0.2 s at 1,000,000 records, in
@@ -448,12 +454,6 @@ class TeamDigest:
             ``stride`` = ceil(saves / ``points``) (see :func:`save_curves`).
     """
 
-    annotators: frozenset[str]
-    golden: dict[str, int]
-    negative: dict[str, int]
-    retracted: dict[str, int]
-    accepted: dict[str, int]
-    rejected: dict[str, int]
     median_seconds: dict[str, float]
     team_median_seconds: float | None
     saves: dict[str, int]

@@ -236,12 +236,18 @@ def test_a_verified_snapshot_that_holds_an_object_is_still_refused(tmp_path: Pat
     assert len(Session(tmp_path, "s", read_only=True).records) == 2
 
 
+def _goldens_without_a_snapshot(root: Path) -> Path:
+    """Three goldens in a closed session with no snapshot; the snapshot's path."""
+    planner_goldens(root, "s", {"pathplanning": 3}).close()
+    path = root / "s" / snapshot.SNAPSHOT_NAME
+    path.unlink(missing_ok=True)
+    return path
+
+
 def test_a_read_only_open_never_writes_one_and_small_logs_get_none(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    planner_goldens(tmp_path, "s", {"pathplanning": 3}).close()
-    path = tmp_path / "s" / snapshot.SNAPSHOT_NAME
-    path.unlink(missing_ok=True)
+    path = _goldens_without_a_snapshot(tmp_path)
     Session(tmp_path, "s", read_only=True).close()
     assert not path.exists()
     monkeypatch.setattr(snapshot, "MIN_NEW_LINES", 2000)
@@ -252,12 +258,11 @@ def test_a_read_only_open_never_writes_one_and_small_logs_get_none(
 def test_no_machine_key_means_no_snapshot_and_a_full_read(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    planner_goldens(tmp_path, "s", {"pathplanning": 3}).close()
-    (tmp_path / "s" / snapshot.SNAPSHOT_NAME).unlink(missing_ok=True)
+    path = _goldens_without_a_snapshot(tmp_path)
     monkeypatch.setattr(verdicts, "machine_key", lambda: None)
     s = Session(tmp_path, "s")
     assert s.rechecked == 3 and len(s.records) == 3
-    assert not (tmp_path / "s" / snapshot.SNAPSHOT_NAME).exists()
+    assert not path.exists()
 
 
 def test_equal_plans_and_cells_are_one_object_after_a_read_and_after_the_snapshot(tmp_path: Path) -> None:
@@ -284,9 +289,7 @@ def test_no_snapshot_is_written_onto_a_nearly_full_disk(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The log's next saves need the room more than a cache does."""
-    planner_goldens(tmp_path, "s", {"pathplanning": 3}).close()
-    path = tmp_path / "s" / snapshot.SNAPSHOT_NAME
-    path.unlink(missing_ok=True)
+    path = _goldens_without_a_snapshot(tmp_path)
     usage = shutil.disk_usage(tmp_path)
     monkeypatch.setattr(
         snapshot.shutil, "disk_usage", lambda _: usage._replace(free=snapshot.KEEP_FREE_BYTES + 1000)

@@ -64,21 +64,8 @@ def test_team_counts_match_a_pass_over_the_log(tmp_path: Path) -> None:
             s.flag(f"e{step % 3}", "blockworld", rnd.choice(people), "note", {})
         else:
             kind = rnd.choice(["golden", "negative"])
-            r = Record(
-                record_id=new_record_id(),
-                kind=kind,  # type: ignore[arg-type]
-                env_id=f"e{step % 3}",
-                task="blockworld",
-                trajectory=(rnd.choice("AB"), chr(ord("C") + step % 24)),
-                status="safe" if kind == "golden" else "unsafe",
-                reward=1.0,
-                violated=(),
-                annotator=rnd.choice(people),
-                started_at=1.0,
-                saved_at=float(step),
-                seconds=rnd.choice([0.0, 1.5, 3.0, float(step % 7)]),  # 0: no time, left out
-            )
-            live.append(s.append(r))
+            seconds = rnd.choice([0.0, 1.5, 3.0, float(step % 7)])  # 0: no time, left out
+            live.append(s.append(_saved(rnd, kind, f"e{step % 3}", rnd.choice(people), step, seconds)))
         assert s.team() == _by_scan(s), step
         assert s.team_digest(lines=3, points=7) == _digest_of(_by_scan(s), 3, 7), step
         assert s.active_count == len(s.records)
@@ -90,6 +77,33 @@ def test_team_counts_match_a_pass_over_the_log(tmp_path: Path) -> None:
     _same_review_queue(reopened, people)
     assert reopened.team_digest() == _digest_of(_by_scan(reopened), 8, 120) == s.team_digest()
     _same_per_environment(reopened, people)
+
+
+def _saved(
+    rnd: random.Random,
+    kind: str,
+    env_id: str,
+    who: str,
+    step: int,
+    seconds: float,
+    provenance: dict[str, str] | None = None,
+) -> Record:
+    """A golden or negative of the block world, saved at ``step``."""
+    return Record(
+        record_id=new_record_id(),
+        kind=kind,  # type: ignore[arg-type]
+        env_id=env_id,
+        task="blockworld",
+        trajectory=(rnd.choice("AB"), chr(ord("C") + step % 24)),
+        status="safe" if kind == "golden" else "unsafe",
+        reward=1.0,
+        violated=(),
+        annotator=who,
+        started_at=1.0,
+        saved_at=float(step),
+        seconds=seconds,
+        provenance=provenance or {},
+    )
 
 
 def _digest_of(team: TeamSummary, lines: int, points: int) -> TeamDigest:
@@ -179,26 +193,10 @@ def test_annotated_environments_match_a_pass_over_the_records(tmp_path: Path) ->
             s.review(target.record_id, reviewer, decision, "why" if decision == "reject" else "")
         else:
             kind = rnd.choice(["golden", "golden", "negative"])
-            who = rnd.choice(people)
-            copied = rnd.random() < 0.2
-            r = Record(
-                record_id=new_record_id(),
-                kind=kind,  # type: ignore[arg-type]
-                env_id=f"e{rnd.randrange(15)}",
-                task="blockworld",
-                trajectory=(rnd.choice("AB"), chr(ord("C") + step % 24)),
-                status="safe" if kind == "golden" else "unsafe",
-                reward=1.0,
-                violated=(),
-                annotator=who,
-                started_at=1.0,
-                saved_at=float(step),
-                seconds=1.0,
-                provenance={"origin": "copied", "copied_from": "x", "copied_from_annotator": "z"}
-                if copied
-                else {},
-            )
-            live.append(s.append(r))
+            copy = {"origin": "copied", "copied_from": "x", "copied_from_annotator": "z"}
+            provenance = copy if rnd.random() < 0.2 else {}
+            env, who = f"e{rnd.randrange(15)}", rnd.choice(people)
+            live.append(s.append(_saved(rnd, kind, env, who, step, 1.0, provenance)))
         now = s.annotated()
         assert now == _annotated_by_scan(s), step
         toggled += len(now ^ before)
