@@ -138,12 +138,20 @@ def read(folder: Path, lines: list[Line]) -> Snapshot | None:
     return Snapshot(covered, rows, skipped)
 
 
+def _free(folder: Path) -> int:
+    """Bytes free on the folder's disk (0 when that cannot be told)."""
+    try:
+        return shutil.disk_usage(folder).free
+    except OSError:
+        return 0
+
+
 def write(
     folder: Path, lines: list[Line], rows: list[tuple[Any, ...]], skipped: list[tuple[int, str]]
 ) -> None:
     """Keep what an open made of ``lines`` (atomically replaced; ignored when it cannot be written)."""
     secret = verdicts.machine_key()
-    if secret is None:
+    if secret is None or _free(folder) < KEEP_FREE_BYTES:  # full already: no payload made in vain
         return
     head = len(lines).to_bytes(8, "big") + _digest(lines)
     payload = pickle.dumps((rows, skipped), protocol=5)
@@ -151,10 +159,7 @@ def write(
     mac.update(head)
     mac.update(payload)
     path = folder / SNAPSHOT_NAME
-    try:  # a cache never takes the room the log's next saves need
-        if shutil.disk_usage(folder).free < 2 * len(payload) + KEEP_FREE_BYTES:
-            return
-    except OSError:
+    if _free(folder) < 2 * len(payload) + KEEP_FREE_BYTES:  # the log's next saves need the room more
         return
     tmp = folder / f"{SNAPSHOT_NAME}.{os.getpid()}.tmp"
     try:
